@@ -1,0 +1,29 @@
+# Set up a virtual environment and run the project's jobs. DDS stays on this machine:
+# every job here runs with LOCALHOST discovery and its own domain id.
+PYTHON ?= python3.11
+VENV ?= .venv
+BIN := $(VENV)/bin
+export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+export ROS_DOMAIN_ID ?= 42
+
+.PHONY: setup demo test bench clean
+
+$(BIN)/.installed: setup.py setup.cfg package.xml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --upgrade pip
+	$(BIN)/pip install -e ".[ros,test]"
+	touch $@
+
+setup: $(BIN)/.installed
+
+demo: setup
+	$(BIN)/cable-calibration demo
+
+test: setup
+	$(BIN)/python -m pytest -q
+
+bench: setup
+	$(BIN)/python bench/identification.py
+
+clean:
+	rm -rf $(VENV) build *.egg-info

@@ -1,0 +1,71 @@
+"""Damped Gauss-Newton (Levenberg-Marquardt) on many independent poses at once.
+
+Each pose n has its own residual vector r_n (m entries) and 6 unknowns, the pose increment
+(dp, dw): ``p <- p + dp``, ``R <- exp([dw]_x) R``, dw in the reference frame. Poses are solved independently, but their steps are computed
+together with batched linear algebra. A step is taken only where it lowers that pose's
+cost, so no pose can run away from its start.
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from .rotations import exp_so3
+
+ResidualFunction = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+def apply_pose_increment(position: np.ndarray, rotation: np.ndarray, delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Poses moved by increments ``delta`` (N, 6): ``p + dp`` and ``exp([dw]_x) R``."""
+    return position + delta[:, :3], exp_so3(delta[:, 3:]) @ rotation
+
+
+def solve_poses(
+    fun: ResidualFunction,
+    position: np.ndarray,
+    rotation: np.ndarray,
+    *,
+    cost_tol: float = 0.0,
+    rtol: float = 1e-14,
+    max_iterations: int = 100,
+    with_jacobian: bool = True,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """Minimize ``sum(r_n**2)`` for every pose n.
+
+    ``fun(index (K,), position (K, 3), rotation (K, 3, 3))`` returns the residuals (K, m) and
+    Jacobians (K, m, 6) of poses ``index`` at the given poses. A pose stops when its cost falls to ``cost_tol``, when a step lowers
+    it by less than ``rtol`` relative, or when no step lowers it any more.
+    Returns the poses, their costs (N,) and the number of iterations run.
+    """
+    position = np.array(position, dtype=float)
+    rotation = np.array(rotation, dtype=float)
+    n = position.shape[0]
+    res, jac = fun(np.arange(n), position, rotation)
+    cost = np.sum(res**2, axis=1)
+    damping = np.full(n, 1e-3)
+    active = cost > cost_tol
+    iterations = 0
+    while np.any(active) and iterations < max_iterations:
+        iterations += 1
+        idx = np.flatnonzero(active)
+        j, r = jac[idx], res[idx]
+        jtj = np.einsum("nki,nkj->nij", j, j)
+        grad = np.einsum("nki,nk->ni", j, r)
+        diag = np.einsum("nii->ni", jtj)
+        lhs = jtj + (damping[idx, None] * diag + 1e-15)[..., None] * np.eye(6)
+        step = -np.linalg.solve(lhs, grad[..., None])[..., 0]
+        step = np.where(np.isfinite(step), step, 0.0)
+        new_pos, new_rot = apply_pose_increment(position[idx], rotation[idx], step)
+        new_res, new_jac = fun(idx, new_pos, new_rot)
+        new_cost = np.sum(new_res**2, axis=1)
+        better = np.isfinite(new_cost) & (new_cost < cost[idx])
+        small_gain = better & (cost[idx] - new_cost <= rtol * cost[idx])
+        take = idx[better]
+        position[take], rotation[take] = new_pos[better], new_rot[better]
+        res[take], jac[take], cost[take] = new_res[better], new_jac[better], new_cost[better]
+        damping[take] = np.maximum(damping[take] / 3.0, 1e-12)
+        damping[idx[~better]] *= 5.0
+        active[idx[small_gain]] = False
+        active &= (cost > cost_tol) & (damping < 1e10)
+    return position, rotation, cost, iterations

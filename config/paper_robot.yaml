@@ -1,0 +1,41 @@
+# The seed paper's 6-cable robot as a ROS 2 params file for node `cable_calibration`.
+# Units: metres, radians, kilograms, newtons, seconds. Write doubles with a decimal point
+# (a YAML 5 is an integer). Cable numbers are 1-based.
+cable_calibration:
+  ros__parameters:
+    robot:
+      name: "paper_robot"            # a saved state of another robot name is refused
+      cable_joints: ["cable_1", "cable_2", "cable_3", "cable_4", "cable_5", "cable_6"]  # JointState names, cable order
+      home_depth: 0.8                # m, platform centroid under the base centroid at home
+      home_yaw: -1.0471975511965976  # rad (-60 deg) about the vertical, b1 between a1 and a6
+      mass: 5.0                      # kg, platform mass (static tensions)
+      center_of_mass: [0.1286, 0.0743, -0.05]  # m, in frame B
+      tension_min: 1.0               # N, every cable must pull at least this ...
+      tension_max: 500.0             # N, ... and at most this
+    nominal:
+      # Table 1 (base frame A: origin at a1, x toward a3, z up), x1 y1 z1 ... x6 y6 z6, m
+      base_attachments: [0.0, 0.0, 0.0,  0.0, 0.0, 0.0,  0.8189, 0.0, 0.0,  0.8189, 0.0, 0.0,
+                         0.4095, 0.7092, 0.0,  0.4095, 0.7092, 0.0]
+      # Table 3 (platform frame B = inclinometer frame, b1 at its origin), m
+      platform_attachments: [0.0, 0.0, 0.0,  0.2572, 0.0, 0.0,  0.2572, 0.0, 0.0,
+                             0.1286, 0.2228, 0.0,  0.1286, 0.2228, 0.0,  0.0, 0.0, 0.0]
+      cable_offsets: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # m, true length = encoder reading + offset
+      inclinometer_gamma: 0.0        # rad, non-perpendicularity of the two inclinometers
+    convention:                      # which points fix the 7 unidentifiable quantities
+      base_origin: 1                 # a1 at the origin of A
+      base_x_axis: 3                 # A's x axis toward a3 (a3.y = 0); a2 would be ill conditioned
+      platform_origin: 1             # b1 at the origin of B
+    noise:
+      cable: 1.0e-05                 # m, standard deviation of one encoder sample
+      tilt: 1.7453292519943296e-05   # rad (0.001 deg), of one inclinometer sample
+    prior:                           # manufacturing tolerance around the nominal (0.0 = none)
+      base_sigma: 0.05               # m
+      platform_sigma: 0.05           # m
+      offset_sigma: 0.05             # m
+      gamma_sigma: 0.05              # rad
+    identification:
+      max_iterations: 100            # Levenberg-Marquardt iterations
+      loss: "cauchy"                 # linear | huber | cauchy (cauchy: outliers barely count)
+      loss_scale: 3.0                # robust threshold, in standard deviations
+      max_chi2_dof: 10.0             # above: reported as a poor fit, never accepted
+      first_order_model: false       # true: the paper's first-order inclinometer model

@@ -1,0 +1,49 @@
+"""Shared fixtures. DDS stays on this machine: tests that start ROS nodes run with LOCALHOST
+discovery and a domain id of this test session's own (set here unless the harness did)."""
+import os
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+os.environ.setdefault("ROS_DOMAIN_ID", str(20 + os.getpid() % 60))
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from cable_calibration import paper_robot  # noqa: E402
+from cable_calibration.simulation import Workspace, measure, sample_poses  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def nominal():
+    return paper_robot.nominal_geometry()
+
+
+@pytest.fixture(scope="session")
+def truth():
+    return paper_robot.true_geometry()
+
+
+@pytest.fixture(scope="session")
+def home(nominal):
+    return Workspace().home(nominal)
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(12345)
+
+
+@pytest.fixture(scope="session")
+def poses(truth):
+    return sample_poses(truth, 60, np.random.default_rng(7))
+
+
+def _simulate(truth, n, seed, **kwargs):
+    rng = np.random.default_rng(seed)
+    position, rotation = sample_poses(truth, n, rng)
+    return measure(truth, position, rotation, rng, **kwargs), position, rotation
+
+
+@pytest.fixture(scope="session")
+def simulate():
+    """``simulate(truth, n, seed)``: observations of n random feasible poses, and the poses."""
+    return _simulate

@@ -1,0 +1,57 @@
+import numpy as np
+import pytest
+
+from cable_calibration.errors import InputError
+from cable_calibration.geometry import FrameConvention
+from cable_calibration.identification import _Problem, IdentificationOptions, reduced_information
+from cable_calibration.observability import indices, information, information_factors, select_poses
+from cable_calibration.simulation import Noise, measure
+
+FREE = FrameConvention().free_indices
+
+
+@pytest.fixture(scope="module")
+def factors(truth, poses):
+    sig = np.r_[np.full(6, Noise().cable), np.full(2, Noise().tilt)]
+    return information_factors(truth, *poses, sig)
+
+
+def test_factors_equal_the_solvers_schur_complement(truth, poses, factors):
+    obs = measure(truth, *poses, np.random.default_rng(0))
+    problem = _Problem(obs, truth, FREE, IdentificationOptions())
+    u, _, v, w, _ = problem.normal_equations(truth.to_vector()[FREE], *poses)
+    schur = reduced_information(u, v, w)
+    info = information(factors[:, :, FREE])
+    assert np.allclose(info, schur, rtol=1e-6, atol=1e-6 * np.abs(schur).max())
+
+
+def test_indices_of_a_pose_set(factors):
+    idx = indices(factors[:, :, FREE])
+    assert idx.n_poses == len(factors)
+    assert np.isfinite(idx.condition) and idx.condition > 1
+    assert idx.max_std < 1e-2 and idx.min_singular > 0
+    few = indices(factors[:10, :, FREE])  # 20 equations for 36 unknowns
+    assert few.condition == np.inf and few.log_det == -np.inf and few.max_std == np.inf
+
+
+@pytest.mark.parametrize("criterion", ["d_optimal", "condition"])
+def test_selection_beats_the_first_poses(factors, criterion):
+    f = factors[:, :, FREE]
+    chosen = select_poses(f, 25, criterion)
+    assert len(set(chosen.tolist())) == 25
+    picked, first = indices(f[chosen]), indices(f[:25])
+    if criterion == "d_optimal":
+        assert picked.log_det > first.log_det
+    else:
+        assert picked.condition < first.condition
+
+
+def test_selection_rejects_bad_arguments(factors):
+    with pytest.raises(InputError):
+        select_poses(factors, 0)
+    with pytest.raises(InputError):
+        select_poses(factors, len(factors) + 1)
+    with pytest.raises(InputError):
+        select_poses(factors, 3, "a_optimal")
+    with pytest.raises(InputError):
+        select_poses(factors[:, :1], 3)
