@@ -197,24 +197,30 @@ class _Problem:
     def prior_residuals(self, theta):
         return (theta[self.prior_mask] - self.prior_mean) / self.prior_sigma
 
-    def cost(self, theta, position, rotation) -> tuple[float, np.ndarray]:
-        r, _ = self.measurement_residuals(theta, position, rotation)
-        rho, _ = _loss_weights(self.options.loss, self.scale, r)
-        return 0.5 * (float(np.sum(rho)) + float(np.sum(self.prior_residuals(theta) ** 2))), r
-
-    def normal_equations(self, theta, position, rotation):
-        """Blocks of J^T J and J^T r (IRLS-weighted): U, g, V_n, W_n, g_n."""
+    def cost(self, theta, position, rotation):
+        """Half the (robust) sum of squares, with the residuals and the prediction it came
+        from (which :meth:`normal_equations` reuses at the same point)."""
         r, pred = self.measurement_residuals(theta, position, rotation)
+        rho, _ = _loss_weights(self.options.loss, self.scale, r)
+        return 0.5 * (float(np.sum(rho)) + float(np.sum(self.prior_residuals(theta) ** 2))), (r, pred)
+
+    def normal_equations(self, theta, position, rotation, evaluated=None):
+        """Blocks of J^T J and J^T r (IRLS-weighted): U, g, V_n, W_n, g_n. ``evaluated``:
+        the (residuals, prediction) pair :meth:`cost` returned at this point, if at hand."""
+        r, pred = evaluated if evaluated is not None else self.measurement_residuals(theta, position, rotation)
         _, weight = _loss_weights(self.options.loss, self.scale, r)
         sw = np.sqrt(weight) / self.sigmas  # row scale: robust weight over sigma
         jg = pred.geometry[:, :, self.free] * sw[..., None]
         jp = pred.pose * sw[..., None]
         rw = r * np.sqrt(weight)
-        u = np.einsum("nki,nkj->ij", jg, jg)
-        g = np.einsum("nki,nk->i", jg, rw)
-        v = np.einsum("nki,nkj->nij", jp, jp)
-        w = np.einsum("nki,nkj->nij", jg, jp)
-        gp = np.einsum("nki,nk->ni", jp, rw)
+        # Batched matrix products (BLAS) rather than einsum: this is the solver's hot path.
+        flat = jg.reshape(-1, jg.shape[2])
+        u = flat.T @ flat
+        g = flat.T @ rw.ravel()
+        jp_t = jp.transpose(0, 2, 1)
+        v = jp_t @ jp
+        w = jg.transpose(0, 2, 1) @ jp
+        gp = (jp_t @ rw[..., None])[..., 0]
         if self.prior_mask.any():
             idx = np.flatnonzero(self.prior_mask)
             u[idx, idx] += 1.0 / self.prior_sigma**2
@@ -232,17 +238,20 @@ def _schur_step(u, g, v, w, gp, damping: float):
     rhs_blocks = np.concatenate([np.transpose(w, (0, 2, 1)), gp[..., None]], axis=2)  # (N, 6, nf + 1)
     solved = np.linalg.solve(vd, rhs_blocks)  # V_n^-1 [W_n^T, g_n]
     vinv_wt, vinv_g = solved[..., :-1], solved[..., -1]
-    schur = ud - np.einsum("nij,njk->ik", w, vinv_wt)
-    rhs = -(g - np.einsum("nij,nj->i", w, vinv_g))
+    n, nf, _ = w.shape
+    w_flat = w.transpose(1, 0, 2).reshape(nf, 6 * n)  # [W_1 ... W_N], (nf, 6N)
+    schur = ud - w_flat @ vinv_wt.reshape(6 * n, nf)  # U - sum_n W_n V_n^-1 W_n^T
+    rhs = -(g - w_flat @ vinv_g.ravel())
     d_theta = np.linalg.solve(schur, rhs)
-    d_pose = -(vinv_g + np.einsum("nij,j->ni", vinv_wt, d_theta))
+    d_pose = -(vinv_g + vinv_wt @ d_theta)
     return d_theta, d_pose, schur
 
 
 def reduced_information(u, v, w) -> np.ndarray:
     """Information matrix of theta with the poses marginalized: U - sum W V^-1 W^T."""
     vinv_wt = np.linalg.solve(v + 1e-14 * np.eye(6), np.transpose(w, (0, 2, 1)))
-    return u - np.einsum("nij,njk->ik", w, vinv_wt)
+    n, nf, _ = w.shape
+    return u - w.transpose(1, 0, 2).reshape(nf, 6 * n) @ vinv_wt.reshape(6 * n, nf)
 
 
 def _validate(obs: Observations, free: np.ndarray, options: IdentificationOptions) -> None:
@@ -264,6 +273,7 @@ def refine_poses(
     *,
     first_order: bool = False,
     max_iterations: int = 100,
+    rtol: float = 1e-12,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Poses that best explain every observation (readings and tilts) for a fixed geometry.
 
@@ -280,7 +290,7 @@ def refine_poses(
 
     position = np.broadcast_to(np.asarray(position0, dtype=float), (n, 3))
     rotation = np.broadcast_to(np.asarray(rotation0, dtype=float), (n, 3, 3))
-    position, rotation, cost, _ = solve_poses(residuals, position, rotation, max_iterations=max_iterations)
+    position, rotation, cost, _ = solve_poses(residuals, position, rotation, rtol=rtol, max_iterations=max_iterations)
     return position, rotation, cost
 
 
@@ -353,10 +363,12 @@ def identify(
     _validate(obs, free, options)
     n = len(obs)
     p0, r0 = _initial_poses(n, position0, rotation0, home)
-    position, rotation, _ = refine_poses(start, obs, p0, r0, first_order=options.first_order)
+    # Starting poses: the best fit of each pose for the start geometry. It need not be tight,
+    # the joint iteration refines the poses with the geometry.
+    position, rotation, _ = refine_poses(start, obs, p0, r0, first_order=options.first_order, rtol=1e-4, max_iterations=50)
     problem = _Problem(obs, start, free, options)
     theta = start.to_vector()[free]
-    cost, r = problem.cost(theta, position, rotation)
+    cost, evaluated = problem.cost(theta, position, rotation)
     history = [cost]
     damping = 1e-3  # Marquardt damping, relative to the diagonal
     status, message = None, ""
@@ -370,10 +382,10 @@ def identify(
             break
         iterations += 1
         scale = problem.scale
-        problem.update_scale(r)
+        problem.update_scale(evaluated[0])
         if problem.scale != scale:  # the robust cost changed with its threshold
-            cost, r = problem.cost(theta, position, rotation)
-        u, g, v, w, gp = problem.normal_equations(theta, position, rotation)
+            cost, evaluated = problem.cost(theta, position, rotation)
+        u, g, v, w, gp = problem.normal_equations(theta, position, rotation, evaluated)
         if _scaled_gradient(u, g, v, gp, np.sqrt(2.0 * cost)) < options.gtol:
             status, message = Status.CONVERGED, "gradient below gtol"
             break
@@ -383,7 +395,7 @@ def identify(
                 d_theta, d_pose, schur = _schur_step(u, g, v, w, gp, damping)
                 new_theta = theta + d_theta
                 new_position, new_rotation = apply_pose_increment(position, rotation, d_pose)
-                new_cost, new_r = problem.cost(new_theta, new_position, new_rotation)
+                new_cost, new_evaluated = problem.cost(new_theta, new_position, new_rotation)
             except (np.linalg.LinAlgError, ValueError):  # singular blocks, or a step out of the model's domain
                 new_cost = np.inf
             if np.isfinite(new_cost) and new_cost < cost:
@@ -402,9 +414,12 @@ def identify(
         gain = (cost - new_cost) / cost
         # The step measured in standard deviations of the parameters (from the damped
         # reduced matrix, so slightly smaller than the true ones: a conservative test).
-        sigma = np.sqrt(np.maximum(np.diag(np.linalg.pinv(schur)), 1e-300))
+        try:
+            sigma = np.sqrt(np.maximum(np.diag(np.linalg.inv(schur)), 1e-300))
+        except np.linalg.LinAlgError:
+            sigma = np.full(len(theta), np.inf)
         step_sigma = float(np.max(np.abs(d_theta) / sigma))
-        theta, position, rotation, cost, r = new_theta, new_position, new_rotation, new_cost, new_r
+        theta, position, rotation, cost, evaluated = new_theta, new_position, new_rotation, new_cost, new_evaluated
         history.append(cost)
         damping = max(damping / 3.0, 1e-9)
         if problem.scale > options.loss_scale:

@@ -50,8 +50,9 @@ def solve_poses(
         iterations += 1
         idx = np.flatnonzero(active)
         j, r = jac[idx], res[idx]
-        jtj = np.einsum("nki,nkj->nij", j, j)
-        grad = np.einsum("nki,nk->ni", j, r)
+        j_t = j.transpose(0, 2, 1)
+        jtj = j_t @ j
+        grad = (j_t @ r[..., None])[..., 0]
         diag = np.einsum("nii->ni", jtj)
         lhs = jtj + (damping[idx, None] * diag + 1e-15)[..., None] * np.eye(6)
         step = -np.linalg.solve(lhs, grad[..., None])[..., 0]
