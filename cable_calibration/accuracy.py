@@ -11,7 +11,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .geometry import Geometry
+from .identification import refine_poses
 from .kinematics import direct_kinematics, encoder_readings
+from .measurement import predict
 from .rotations import log_so3
 
 
@@ -39,4 +41,25 @@ def pose_accuracy(model: Geometry, truth: Geometry, position: np.ndarray, rotati
         return PoseAccuracy(np.inf, np.inf, np.inf, np.inf, int(len(ok)))
     return PoseAccuracy(
         float(np.sqrt(np.mean(dp**2))), float(dp.max()), float(np.sqrt(np.mean(dr**2))), float(dr.max()), int((~ok).sum())
+    )
+
+
+@dataclass(frozen=True)
+class Explained:
+    """How well a geometry explains observations, each pose fitted on its own: RMS of the
+    cable residuals (metres) and tilt residuals (radians), median chi-square per pose, and the
+    per-pose chi-square (N,)."""
+
+    rms_cable: float
+    rms_tilt: float
+    median_chi2: float
+    chi2: np.ndarray
+
+
+def explain(geometry: Geometry, obs, position0, rotation0, first_order: bool = False) -> Explained:
+    """Fit each pose to its observation with ``geometry`` fixed, and report the residuals."""
+    position, rotation, chi2 = refine_poses(geometry, obs, position0, rotation0, first_order=first_order)
+    resid = predict(geometry, position, rotation, first_order).values - obs.values
+    return Explained(
+        float(np.sqrt(np.mean(resid[:, :6] ** 2))), float(np.sqrt(np.mean(resid[:, 6:] ** 2))), float(np.median(chi2)), chi2
     )

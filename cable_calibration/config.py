@@ -17,7 +17,9 @@ import yaml
 
 from .errors import ConfigError
 from .geometry import FrameConvention, Geometry, to_convention
+from .acceptance import AcceptanceRules
 from .identification import IdentificationOptions, Prior
+from .rest_poses import RestSettings
 from .paper_robot import NOMINAL_BASE, NOMINAL_PLATFORM
 from .simulation import Noise, Physics, Workspace
 
@@ -54,11 +56,35 @@ SCHEMA: tuple[Setting, ...] = (
     Setting("prior.platform_sigma", 0.05, "m", "Prior standard deviation of each platform coordinate (0 = no prior)."),
     Setting("prior.offset_sigma", 0.05, "m", "Prior standard deviation of each encoder offset (0 = no prior)."),
     Setting("prior.gamma_sigma", 0.05, "rad", "Prior standard deviation of gamma (0 = no prior)."),
+    Setting("topics.joint_states", "/joint_states", "", "sensor_msgs/JointState topic of the cable lengths (position = encoder length, m)."),
+    Setting("topics.inclinometer_1", "/inclinometer_1/imu", "", "sensor_msgs/Imu topic of inclinometer 1 (its axis is x of frame B)."),
+    Setting("topics.inclinometer_1_axis", "x", "", "Sensitive axis of inclinometer 1 in its Imu frame: x, y or z."),
+    Setting("topics.inclinometer_2", "/inclinometer_2/imu", "", "sensor_msgs/Imu topic of inclinometer 2 (the same topic twice for a dual-axis device)."),
+    Setting("topics.inclinometer_2_axis", "x", "", "Sensitive axis of inclinometer 2 in its Imu frame: x, y or z."),
+    Setting("rest.length_tolerance", 1e-4, "m", "A dwell lasts while every cable stays this close to the dwell's mean."),
+    Setting("rest.min_duration", 1.0, "s", "Shortest usable dwell, after settling and trimming."),
+    Setting("rest.settle_time", 0.5, "s", "Dropped at the start of a dwell (the platform still swings)."),
+    Setting("rest.trim_time", 0.1, "s", "Dropped at the end of a dwell (motion starting)."),
+    Setting("rest.max_gap", 0.25, "s", "A pause of the cable stream longer than this ends a dwell."),
+    Setting("rest.max_latency", 0.5, "s", "How long a finished dwell waits for late inclinometer samples."),
+    Setting("rest.min_tilt_samples", 10, "", "Fewer inclinometer samples than this in a dwell: that sensor is silent."),
+    Setting("rest.max_tilt_spread", 1e-4, "rad", "Robust spread of the tilt over a dwell above which the platform is not at rest."),
+    Setting("rest.outlier_threshold", 5.0, "MAD", "Samples further than this many robust deviations from the dwell median are dropped."),
+    Setting("window.size", 100, "", "Most rest poses kept for identification."),
+    Setting("window.min_poses", 30, "", "Fewest poses in the window before an identification runs."),
+    Setting("window.max_age_s", 604800.0, "s", "Poses older than this (stamp time) leave the window."),
+    Setting("identification.period_s", 60.0, "s", "Identification re-runs this often (stamp time) when new poses came."),
     Setting("identification.max_iterations", 100, "", "Levenberg-Marquardt iteration budget."),
     Setting("identification.loss", "cauchy", "", "Residual loss: linear, huber or cauchy."),
     Setting("identification.loss_scale", 3.0, "sigma", "Robust loss threshold, in standard deviations."),
     Setting("identification.max_chi2_dof", 10.0, "", "A fit above this chi-square per degree of freedom is a poor fit."),
     Setting("identification.first_order_model", False, "", "Use the paper's first-order inclinometer model."),
+    Setting("acceptance.holdout_fraction", 0.2, "", "Share of the window held out to validate a new estimate."),
+    Setting("acceptance.max_condition", 1e5, "", "Largest condition number of the scaled identification Jacobian accepted."),
+    Setting("acceptance.max_std", 5e-3, "m", "Largest standard deviation of a length accepted."),
+    Setting("acceptance.max_deviation", 0.15, "m", "Largest change of a coordinate or offset from the nominal accepted."),
+    Setting("acceptance.max_gamma_deviation", 0.1, "rad", "Largest change of gamma from the nominal accepted."),
+    Setting("acceptance.holdout_tolerance", 2.0, "stderr", "A new estimate may score this many standard errors worse than the current on held-out poses."),
 )
 DEFAULTS: dict[str, Any] = {s.name: s.default for s in SCHEMA}
 BY_NAME: dict[str, Setting] = {s.name: s for s in SCHEMA}
@@ -175,6 +201,25 @@ class Settings:
                 raise ConfigError(f"{name} must be >= 0 (0 = no prior), got {v[name]}")
         if v["identification.max_iterations"] < 1:
             raise ConfigError("identification.max_iterations must be >= 1")
+        for name in ("topics.inclinometer_1_axis", "topics.inclinometer_2_axis"):
+            if v[name] not in ("x", "y", "z"):
+                raise ConfigError(f"{name} must be x, y or z, got {v[name]!r}")
+        if v["topics.inclinometer_1"] == v["topics.inclinometer_2"] and v["topics.inclinometer_1_axis"] == v["topics.inclinometer_2_axis"]:
+            raise ConfigError("both inclinometers read the same axis of the same topic")
+        for name in ("rest.length_tolerance", "rest.min_duration", "rest.max_gap", "rest.max_latency", "rest.max_tilt_spread",
+                     "rest.outlier_threshold", "window.max_age_s", "identification.period_s", "acceptance.max_condition",
+                     "acceptance.max_std", "acceptance.max_deviation", "acceptance.max_gamma_deviation"):
+            if v[name] <= 0:
+                raise ConfigError(f"{name} must be positive, got {v[name]}")
+        for name in ("rest.settle_time", "rest.trim_time"):
+            if v[name] < 0:
+                raise ConfigError(f"{name} must be >= 0, got {v[name]}")
+        if v["rest.min_tilt_samples"] < 1 or v["window.size"] < 2:
+            raise ConfigError("rest.min_tilt_samples must be >= 1 and window.size >= 2")
+        if not 2 <= v["window.min_poses"] <= v["window.size"]:
+            raise ConfigError(f"window.min_poses must be between 2 and window.size, got {v['window.min_poses']}")
+        if not 0 <= v["acceptance.holdout_fraction"] < 0.5 or v["acceptance.holdout_tolerance"] < 0:
+            raise ConfigError("acceptance.holdout_fraction must be in [0, 0.5) and acceptance.holdout_tolerance >= 0")
         try:
             self.convention()
             self.nominal()
@@ -224,6 +269,38 @@ class Settings:
         if not np.any(sig > 0):
             return None
         return Prior(self.nominal(), np.where(sig > 0, sig, np.inf))
+
+    def rest(self) -> RestSettings:
+        v = self.values
+        return RestSettings(
+            length_tolerance=v["rest.length_tolerance"],
+            min_duration=v["rest.min_duration"],
+            settle_time=v["rest.settle_time"],
+            trim_time=v["rest.trim_time"],
+            max_gap=v["rest.max_gap"],
+            max_latency=v["rest.max_latency"],
+            min_tilt_samples=v["rest.min_tilt_samples"],
+            max_tilt_spread=v["rest.max_tilt_spread"],
+            outlier_threshold=v["rest.outlier_threshold"],
+            cable_noise=v["noise.cable"],
+            tilt_noise=v["noise.tilt"],
+        )
+
+    def acceptance(self) -> AcceptanceRules:
+        v = self.values
+        return AcceptanceRules(
+            holdout_fraction=v["acceptance.holdout_fraction"],
+            max_condition=v["acceptance.max_condition"],
+            max_std=v["acceptance.max_std"],
+            max_deviation=v["acceptance.max_deviation"],
+            max_gamma_deviation=v["acceptance.max_gamma_deviation"],
+            holdout_tolerance=v["acceptance.holdout_tolerance"],
+        )
+
+    def inclinometers(self) -> list[tuple[str, str]]:
+        """(topic, axis) of inclinometers 1 and 2."""
+        v = self.values
+        return [(v["topics.inclinometer_1"], v["topics.inclinometer_1_axis"]), (v["topics.inclinometer_2"], v["topics.inclinometer_2_axis"])]
 
     def identification_options(self) -> IdentificationOptions:
         v = self.values

@@ -27,6 +27,7 @@ import numpy as np
 from .errors import InputError, InsufficientDataError
 from .geometry import N_PARAMS, PARAM_NAMES, FrameConvention, Geometry
 from .measurement import Observations, predict
+from .observability import scaled_condition
 from .pose_solver import apply_pose_increment, solve_poses
 
 LOSSES = ("linear", "huber", "cauchy")
@@ -110,7 +111,7 @@ class IdentificationResult:
     free_indices: np.ndarray
     cost: float
     chi2_dof: float
-    dof: int
+    dof: float
     residuals: np.ndarray
     cable_residuals: np.ndarray
     tilt_residuals: np.ndarray
@@ -440,30 +441,35 @@ def _finish(problem, obs, start, free, theta, position, rotation, iterations, st
     cov = np.zeros((N_PARAMS, N_PARAMS))
     condition = np.inf
     rho, _ = _loss_weights(options.loss, problem.scale, r)
-    prior_r = problem.prior_residuals(theta)
-    dof = 2 * n - len(free) + len(prior_r)
-    chi2_dof = float((np.sum(rho) + np.sum(prior_r**2)) / dof) if dof > 0 else float("nan")
+    # Degrees of freedom: 2 net equations per pose, less the parameters the data determine.
+    # With a prior those are fewer than the free ones: n_eff = n_free - trace(P C), P the
+    # prior information and C the covariance (the linear-Gaussian count).
+    n_eff = float(len(free))
     if np.all(np.isfinite(r)):
         u, _, v, w, _ = problem.normal_equations(theta, position, rotation)
-        info = reduced_information(u, v, w)
-        scale = np.sqrt(np.maximum(np.diag(info), 1e-300))
-        scaled = info / np.outer(scale, scale)
-        eig = np.linalg.eigvalsh(scaled)
-        condition = float(np.sqrt(eig[-1] / eig[0])) if eig[0] > 0 else np.inf
-        if condition <= options.max_condition:
-            cov_free = np.linalg.inv(scaled) / np.outer(scale, scale)
+        info = reduced_information(u, v, w)  # includes the prior
+        prior_info = np.zeros(len(free))
+        prior_info[problem.prior_mask] = 1.0 / problem.prior_sigma**2
+        condition = scaled_condition(info - np.diag(prior_info))  # of the data alone
+        total_condition = scaled_condition(info) if prior_info.any() else condition
+        if total_condition <= options.max_condition:
+            scale = np.sqrt(np.diag(info))
+            cov_free = np.linalg.inv(info / np.outer(scale, scale)) / np.outer(scale, scale)
             cov[np.ix_(free, free)] = cov_free
             std[free] = np.sqrt(np.maximum(np.diag(cov_free), 0.0))
+            n_eff -= float(np.sum(prior_info * np.diag(cov_free)))
         else:
             std[free] = np.inf
             if status is Status.CONVERGED:
                 status = Status.NOT_IDENTIFIABLE
                 message = (
-                    f"the identification Jacobian is rank deficient for these poses (condition {condition:.3g} > "
+                    f"the identification Jacobian is rank deficient for these poses (condition {total_condition:.3g} > "
                     f"{options.max_condition:.3g}): some free parameters are not identifiable from them"
                 )
     elif status is not Status.NUMERICAL_ERROR:
         status, message = Status.NUMERICAL_ERROR, "residuals are not finite at the end"
+    dof = 2 * n - n_eff
+    chi2_dof = float(np.sum(rho) / dof) if dof > 0.5 else float("nan")
     if status is Status.CONVERGED and np.isfinite(chi2_dof) and chi2_dof > options.max_chi2_dof:
         status = Status.POOR_FIT
         message = (

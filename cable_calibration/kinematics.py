@@ -169,6 +169,15 @@ def cable_tensions(
     return tensions
 
 
+def hangs_below_base(geometry: Geometry, position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+    """True where every platform point lies below every base point (N,): the assembly mode a
+    hanging cable robot can be in. The mirror image through the base plane, which has nearly
+    the same cable lengths, fails this test."""
+    position, rotation = _as_poses(position, rotation)
+    z = position[:, None, 2] + np.einsum("nk,ik->ni", rotation[:, 2, :], geometry.platform)
+    return np.all(z < geometry.base[:, 2].min(), axis=1)
+
+
 def tensions_feasible(tensions: np.ndarray, minimum: float, maximum: float) -> np.ndarray:
     """True where every cable pulls with at least ``minimum`` and at most ``maximum`` newtons."""
     return np.all(np.isfinite(tensions), axis=1) & np.all(tensions >= minimum, axis=1) & np.all(tensions <= maximum, axis=1)

@@ -49,13 +49,11 @@ def information(factors: np.ndarray) -> np.ndarray:
 
 
 def scaled_condition(info: np.ndarray) -> float:
-    """Condition number of ``info`` scaled to unit diagonal (invariant to parameter units).
-
-    The square root of this is the condition number of the column-scaled identification
-    Jacobian."""
+    """Condition number of the identification Jacobian whose normal matrix is ``info``, its
+    columns scaled to unit norm (so that parameter units do not matter); inf if singular."""
     d = np.sqrt(np.maximum(np.diag(info), 1e-300))
     eig = np.linalg.eigvalsh(info / np.outer(d, d))
-    return float(eig[-1] / eig[0]) if eig[0] > 0 else float("inf")
+    return float(np.sqrt(eig[-1] / eig[0])) if eig[0] > 0 else float("inf")
 
 
 @dataclass(frozen=True)
@@ -80,12 +78,10 @@ def indices(factors: np.ndarray) -> ObservabilityIndices:
     info = information(factors)
     eig = np.linalg.eigvalsh(info)
     ok = eig[0] > eig[-1] * 1e-15
-    cond = scaled_condition(info)
-    jac_cond = float(np.sqrt(cond)) if np.isfinite(cond) else float("inf")
     max_std = float(np.sqrt(np.max(np.diag(np.linalg.inv(info))))) if ok else float("inf")
     return ObservabilityIndices(
         n_poses=factors.shape[0],
-        condition=jac_cond,
+        condition=scaled_condition(info),
         log_det=float(np.sum(np.log(eig))) if ok else float("-inf"),
         min_singular=float(np.sqrt(max(eig[0], 0.0))),
         max_std=max_std,

@@ -25,6 +25,26 @@ cable_calibration:
       base_origin: 1                 # a1 at the origin of A
       base_x_axis: 3                 # A's x axis toward a3 (a3.y = 0); a2 would be ill conditioned
       platform_origin: 1             # b1 at the origin of B
+    topics:                          # sensor_msgs/JointState and sensor_msgs/Imu topics
+      joint_states: "/joint_states"  # position = encoder cable length (m), joints robot.cable_joints
+      inclinometer_1: "/inclinometer_1/imu"
+      inclinometer_1_axis: "x"       # sensitive axis in the Imu frame (x, y or z)
+      inclinometer_2: "/inclinometer_2/imu"  # a dual-axis device: the same topic as inclinometer_1 ...
+      inclinometer_2_axis: "x"       # ... with axis "y"
+    rest:                            # dwell detection (rest poses)
+      length_tolerance: 0.0001       # m, every cable within this of the dwell mean
+      min_duration: 1.0              # s, shortest usable dwell after settling and trimming
+      settle_time: 0.5               # s, dropped at the start of a dwell (platform swinging)
+      trim_time: 0.1                 # s, dropped at the end (motion starting)
+      max_gap: 0.25                  # s, a longer pause of the cable stream ends a dwell
+      max_latency: 0.5               # s, a finished dwell waits this long for late tilt samples
+      min_tilt_samples: 10           # fewer in a dwell: that inclinometer is silent
+      max_tilt_spread: 0.0001        # rad, robust tilt spread above which the platform is not at rest
+      outlier_threshold: 5.0         # MADs from the dwell median beyond which a sample is dropped
+    window:
+      size: 100                      # most rest poses kept
+      min_poses: 30                  # fewest before an identification runs
+      max_age_s: 604800.0            # s (a week, stamp time), older poses leave the window
     noise:
       cable: 1.0e-05                 # m, standard deviation of one encoder sample
       tilt: 1.7453292519943296e-05   # rad (0.001 deg), of one inclinometer sample
@@ -34,8 +54,16 @@ cable_calibration:
       offset_sigma: 0.05             # m
       gamma_sigma: 0.05              # rad
     identification:
+      period_s: 60.0                 # s (stamp time) between identifications, when new poses came
       max_iterations: 100            # Levenberg-Marquardt iterations
       loss: "cauchy"                 # linear | huber | cauchy (cauchy: outliers barely count)
       loss_scale: 3.0                # robust threshold, in standard deviations
       max_chi2_dof: 10.0             # above: reported as a poor fit, never accepted
       first_order_model: false       # true: the paper's first-order inclinometer model
+    acceptance:                      # a new estimate replaces the geometry only if ...
+      holdout_fraction: 0.2          # ... on this share of the window, held out of the trial fit,
+      holdout_tolerance: 2.0         # ... it scores no more than this many standard errors worse,
+      max_condition: 100000.0        # ... the scaled identification Jacobian is conditioned below this,
+      max_std: 0.005                 # m, ... no length has a larger standard deviation,
+      max_deviation: 0.15            # m, ... no coordinate or offset moved further from the nominal,
+      max_gamma_deviation: 0.1       # rad, ... nor gamma.

@@ -1,0 +1,123 @@
+import math
+
+import numpy as np
+import pytest
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import Imu, JointState
+
+from cable_calibration.rotations import from_euler_zyx, rot_z
+from msg_adapters import Rejected, imu_tilt, joint_state_lengths, lengths_to_joint_state, stamp_seconds, tilt_state_to_imu
+from msg_adapters.cdr import decode_imu, decode_joint_state
+
+JOINTS = [f"cable_{i}" for i in range(1, 7)]
+
+
+def _js(names, positions):
+    msg = JointState()
+    msg.name = names
+    msg.position = positions
+    return msg
+
+
+def test_lengths_round_trip_and_bag_decoded_messages():
+    lengths = np.array([0.91, 0.92, 0.93, 0.94, 0.95, 0.96])
+    msg = lengths_to_joint_state(lengths, JOINTS, 1234.5)
+    assert stamp_seconds(msg) == pytest.approx(1234.5)
+    assert np.array_equal(joint_state_lengths(msg, JOINTS), lengths)
+    decoded = decode_joint_state(serialize_message(msg))
+    assert np.array_equal(joint_state_lengths(decoded, JOINTS), lengths)
+    assert stamp_seconds(decoded) == pytest.approx(1234.5)
+
+
+def test_joints_matched_by_name_in_any_order_with_others():
+    names = ["gripper", "cable_6", "cable_2", "cable_1", "cable_4", "cable_3", "cable_5"]
+    msg = _js(names, [9.0, 6.0, 2.0, 1.0, 4.0, 3.0, 5.0])
+    assert joint_state_lengths(msg, JOINTS).tolist() == [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
+    assert len(msg.velocity) == 0 and len(msg.effort) == 0  # empty arrays are normal
+
+
+@pytest.mark.parametrize(
+    "names, positions, reason",
+    [
+        (["j1", "j2"], [1.0, 2.0], "missing_joint"),
+        (JOINTS[:5], [1.0] * 5, "missing_joint"),
+        (JOINTS + ["cable_1"], [1.0] * 7, "duplicate_joint"),
+        (JOINTS, [1.0] * 5, "length_mismatch"),
+        (JOINTS, [], "length_mismatch"),
+        (JOINTS, [1.0, float("nan"), 1.0, 1.0, 1.0, 1.0], "non_finite"),
+        (JOINTS, [1.0, 1.0, float("inf"), 1.0, 1.0, 1.0], "non_finite"),
+    ],
+)
+def test_bad_joint_states(names, positions, reason):
+    with pytest.raises(Rejected) as err:
+        joint_state_lengths(_js(names, positions), JOINTS)
+    assert err.value.reason == reason
+    assert str(err.value)
+
+
+def test_missing_joint_message_names_what_came():
+    with pytest.raises(Rejected, match=r"expected joints \['cable_1'.*got \['j1', 'j2'\]"):
+        joint_state_lengths(_js(["j1", "j2"], [1.0, 2.0]), JOINTS)
+
+
+@pytest.mark.parametrize("yaw, pitch, roll", [(0.3, 0.2, -0.1), (-2.0, -0.35, 0.3), (1.0, 0.0, 0.0)])
+def test_tilt_from_orientation_and_acceleration_agree(yaw, pitch, roll):
+    rot = from_euler_zyx(yaw, pitch, roll)
+    msg = tilt_state_to_imu(rot, 10.0, "imu")
+    expected_x = math.asin(rot[2, 0])
+    expected_y = math.asin(rot[2, 1])
+    assert imu_tilt(msg, "x") == pytest.approx(expected_x, abs=1e-12)
+    assert imu_tilt(msg, "y") == pytest.approx(expected_y, abs=1e-12)
+    msg.orientation_covariance[0] = -1.0  # orientation absent: read the specific force
+    assert imu_tilt(msg, "x") == pytest.approx(expected_x, abs=1e-12)
+    decoded = decode_imu(serialize_message(msg))
+    assert imu_tilt(decoded, "y") == pytest.approx(expected_y, abs=1e-12)
+
+
+def test_second_inclinometer_frame_reads_its_axis():
+    gamma = 0.01
+    platform = from_euler_zyx(0.5, 0.1, 0.2)
+    sensor = platform @ rot_z(np.pi / 2 + gamma)  # x axis = (-sin g, cos g, 0) in B
+    msg = tilt_state_to_imu(sensor, 0.0, "inclinometer_2")
+    expected = math.asin(platform[2, 1] * math.cos(gamma) - platform[2, 0] * math.sin(gamma))
+    assert imu_tilt(msg, "x") == pytest.approx(expected, abs=1e-12)
+
+
+def _imu(q=(0.0, 0.0, 0.0, 1.0), accel=(0.0, 0.0, 9.81), orientation=True, acceleration=True):
+    msg = Imu()
+    msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w = q
+    msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z = accel
+    msg.orientation_covariance[0] = 0.0 if orientation else -1.0
+    msg.linear_acceleration_covariance[0] = 0.0 if acceleration else -1.0
+    return msg
+
+
+@pytest.mark.parametrize(
+    "kwargs, reason",
+    [
+        (dict(q=(0.0, 0.0, 0.0, 0.0)), "bad_quaternion"),
+        (dict(q=(0.0, 0.0, 0.0, 0.9)), "bad_quaternion"),
+        (dict(q=(float("nan"), 0.0, 0.0, 1.0)), "non_finite"),
+        (dict(orientation=False, accel=(0.0, 0.0, 0.0)), "no_gravity"),
+        (dict(orientation=False, accel=(0.01, 0.0, 0.3)), "no_gravity"),
+        (dict(orientation=False, accel=(float("inf"), 0.0, 9.8)), "non_finite"),
+        (dict(orientation=False, acceleration=False), "no_tilt_source"),
+    ],
+)
+def test_bad_imu_messages(kwargs, reason):
+    with pytest.raises(Rejected) as err:
+        imu_tilt(_imu(**kwargs), "x")
+    assert err.value.reason == reason
+
+
+def test_bad_stamp_and_axis():
+    msg = _imu()
+    msg_js = _js(JOINTS, [1.0] * 6)
+    assert stamp_seconds(msg_js) == 0.0
+    decoded = decode_imu(serialize_message(msg))
+    decoded.header.stamp.nanosec = 2_000_000_000
+    with pytest.raises(Rejected) as err:
+        stamp_seconds(decoded)
+    assert err.value.reason == "bad_stamp"
+    with pytest.raises(ValueError):
+        imu_tilt(msg, "w")

@@ -1,0 +1,147 @@
+import numpy as np
+import pytest
+import yaml
+from rosbags.rosbag2 import Reader
+from rosbags.typesys import Stores, get_typestore
+
+from cable_calibration.bag import (
+    BagWriter,
+    bag_files,
+    bag_topics,
+    check_topics,
+    message_definition,
+    read_raw,
+    type_hash,
+)
+from cable_calibration.errors import BagError
+from cable_calibration.rotations import from_euler_zyx
+from msg_adapters import imu_tilt, joint_state_lengths, lengths_to_joint_state, tilt_state_to_imu
+from msg_adapters.cdr import decode_imu, decode_joint_state
+
+JOINTS = [f"cable_{i}" for i in range(1, 7)]
+JS, IMU = "sensor_msgs/msg/JointState", "sensor_msgs/msg/Imu"
+
+
+def _write(path, n=50, seed=0):
+    rng = np.random.default_rng(seed)
+    sent = []
+    with BagWriter(path) as bag:
+        bag.add_topic("/joint_states", JS)
+        bag.add_topic("/inclinometer_1/imu", IMU)
+        for i in range(n):
+            t = 100.0 + 0.01 * i
+            lengths = 0.9 + rng.normal(0, 0.01, 6)
+            bag.write("/joint_states", lengths_to_joint_state(lengths, JOINTS, t), int(t * 1e9))
+            rot = from_euler_zyx(*rng.uniform(-0.3, 0.3, 3))
+            bag.write("/inclinometer_1/imu", tilt_state_to_imu(rot, t + 0.003, "imu"), int((t + 0.003) * 1e9))
+            sent.append((lengths, float(np.arcsin(rot[2, 0])), t))
+    return sent
+
+
+def test_round_trip_through_the_independent_reader(tmp_path):
+    path = tmp_path / "rec"
+    sent = _write(path)
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    got_js, got_imu = [], []
+    with Reader(path) as reader:
+        assert {c.topic: c.msgtype for c in reader.connections} == {"/joint_states": JS, "/inclinometer_1/imu": IMU}
+        for conn, stamp, raw in reader.messages():
+            msg = typestore.deserialize_cdr(raw, conn.msgtype)
+            (got_js if conn.msgtype == JS else got_imu).append((stamp, msg))
+    assert len(got_js) == len(got_imu) == len(sent)
+    for (lengths, tilt, t), (stamp_js, js), (_, imu) in zip(sent, got_js, got_imu):
+        assert stamp_js == int(t * 1e9)
+        assert np.array_equal(joint_state_lengths(js, JOINTS), lengths)
+        assert imu_tilt(imu, "x") == pytest.approx(tilt, abs=1e-12)
+        assert js.header.stamp.sec == int(t)
+    # Our own reader and decoders give the same messages.
+    ours = list(read_raw(path, ["/joint_states", "/inclinometer_1/imu"]))
+    js_ours = [decode_joint_state(d) for topic, _, d in ours if topic == "/joint_states"]
+    assert all(np.array_equal(joint_state_lengths(m, JOINTS), s[0]) for m, s in zip(js_ours, sent))
+    imu_ours = [decode_imu(d) for topic, _, d in ours if topic != "/joint_states"]
+    assert all(imu_tilt(m) == pytest.approx(s[1], abs=1e-12) for m, s in zip(imu_ours, sent))
+
+
+def test_rosbag2_layout(tmp_path):
+    path = tmp_path / "rec"
+    _write(path, n=5)
+    assert (path / "rec_0.mcap").is_file()
+    info = yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert info["version"] == 9 and info["storage_identifier"] == "mcap" and info["message_count"] == 10
+    assert info["relative_file_paths"] == ["rec_0.mcap"]
+    topics = {t["topic_metadata"]["name"]: t for t in info["topics_with_message_count"]}
+    assert topics["/joint_states"]["message_count"] == 5
+    assert topics["/joint_states"]["topic_metadata"]["type_description_hash"].startswith("RIHS01_")
+    from mcap.reader import make_reader
+
+    with open(path / "rec_0.mcap", "rb") as f:
+        reader = make_reader(f)
+        assert reader.get_header().profile == "ros2"
+        summary = reader.get_summary()
+        assert summary.statistics.message_count == 10
+        for channel in summary.channels.values():
+            assert channel.message_encoding == "cdr"
+            assert "offered_qos_profiles" in channel.metadata and channel.metadata["topic_type_hash"].startswith("RIHS01_")
+            qos = yaml.safe_load(channel.metadata["offered_qos_profiles"])
+            assert qos[0]["reliability"] == "reliable"
+        schemas = {s.name: s for s in summary.schemas.values()}
+        assert schemas[IMU].encoding == "ros2msg"
+        assert "MSG: geometry_msgs/Quaternion" in schemas[IMU].data.decode()
+        assert any(m.name == "rosbag2" for m in reader.iter_metadata())
+
+
+def test_message_definition_lists_each_dependency_once():
+    text = message_definition(IMU)
+    assert text.count("MSG: std_msgs/Header") == 1 and text.count("MSG: builtin_interfaces/Time") == 1
+    assert text.count("MSG: geometry_msgs/Vector3") == 1
+    assert text.count("=" * 80) == 4  # Header, Time, Quaternion, Vector3
+    assert type_hash(JS).startswith("RIHS01_")
+    with pytest.raises(BagError):
+        message_definition("sensor_msgs/msg/NoSuchType")
+
+
+def test_topics_and_checks(tmp_path):
+    path = tmp_path / "rec"
+    _write(path, n=3)
+    topics = bag_topics(path)
+    assert topics["/joint_states"].message_count == 3
+    assert bag_topics(path / "rec_0.mcap") == topics  # the file alone reads the same
+    check_topics(path, {"/joint_states": JS})
+    with pytest.raises(BagError, match=r"/inclinometer_2/imu .* is not in the bag"):
+        check_topics(path, {"/inclinometer_2/imu": IMU})
+    with pytest.raises(BagError, match="has type sensor_msgs/msg/Imu, expected sensor_msgs/msg/JointState"):
+        check_topics(path, {"/inclinometer_1/imu": JS})
+
+
+def test_bad_bags(tmp_path):
+    with pytest.raises(BagError, match="no bag at"):
+        bag_files(tmp_path / "absent")
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(BagError, match="holds no .mcap"):
+        bag_files(empty)
+    path = tmp_path / "rec"
+    _write(path, n=200)
+    data = (path / "rec_0.mcap").read_bytes()
+    truncated = tmp_path / "truncated.mcap"
+    truncated.write_bytes(data[: len(data) // 2])
+    with pytest.raises(BagError, match="truncated.mcap"):
+        bag_topics(truncated)
+    with pytest.raises(BagError, match="truncated.mcap"):
+        list(read_raw(truncated, ["/joint_states"]))
+    garbage = tmp_path / "garbage.mcap"
+    garbage.write_bytes(b"not an mcap file at all" * 10)
+    with pytest.raises(BagError, match="garbage.mcap"):
+        bag_topics(garbage)
+    sqlite = tmp_path / "sqlite"
+    sqlite.mkdir()
+    (sqlite / "metadata.yaml").write_text(
+        "rosbag2_bagfile_information: {version: 5, storage_identifier: sqlite3, relative_file_paths: [a.db3]}\n"
+    )
+    with pytest.raises(BagError, match="only MCAP"):
+        bag_files(sqlite)
+    (path / "metadata.yaml").write_text("rosbag2_bagfile_information: {relative_file_paths: [x.mcap], storage_identifier: mcap}\n")
+    with pytest.raises(BagError, match="missing"):
+        bag_files(path)
+    with pytest.raises(BagError, match="exists already"):
+        BagWriter(path)
