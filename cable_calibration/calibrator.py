@@ -193,7 +193,8 @@ class Calibrator:
             start = (near.position, near.rotation)
         else:
             start = self.home
-        position, rotation, _ = refine_poses(geometry, obs, *start, first_order=self.options.first_order)
+        # A start for the joint fit, not the final pose: a loose tolerance is plenty.
+        position, rotation, _ = refine_poses(geometry, obs, *start, first_order=self.options.first_order, rtol=1e-6, max_iterations=30)
         # Tensions under a geometry still centimetres off are not a safe test (legitimate
         # poses come out slightly negative); the assembly mode is.
         if not hangs_below_base(geometry, position, rotation)[0]:

@@ -178,9 +178,10 @@ class RestPoseExtractor:
             self._tilt_epoch[sensor] += 1
         self._last_tilt[sensor] = stamp
         self._tilts[sensor].append((self._tilt_epoch[sensor], stamp, tilt))
-        if self._last_length is not None:
+        if self._pending and self._last_length is not None:
             done += self._finish_ready(self._last_length)
-        self._prune()
+        if len(self._tilts[sensor]) > 256:  # pruning every sample costs more than it saves
+            self._prune()
         return done
 
     def flush(self) -> list[RestPose]:

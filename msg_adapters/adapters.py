@@ -9,6 +9,7 @@ horizontal plane, positive up: ``asin(z component of R e)`` from the orientation
 """
 from __future__ import annotations
 
+import functools
 import math
 from typing import Sequence
 
@@ -51,10 +52,20 @@ def joint_state_lengths(msg, joint_names: Sequence[str]) -> np.ndarray:
     Joints are matched by name; other joints are ignored, in any order. Empty ``velocity``
     and ``effort`` are normal and not looked at.
     """
-    names = list(msg.name)
+    names = msg.name
     position = msg.position
     if len(names) != len(position):
         raise Rejected("length_mismatch", f"JointState has {len(names)} names but {len(position)} positions")
+    order = _joint_order(tuple(names), tuple(joint_names))
+    lengths = np.array([position[i] for i in order], dtype=float)
+    if not np.all(np.isfinite(lengths)):
+        raise Rejected("non_finite", f"JointState positions are not finite: {lengths.tolist()}")
+    return lengths
+
+
+@functools.lru_cache(maxsize=64)
+def _joint_order(names: tuple[str, ...], joint_names: tuple[str, ...]) -> tuple[int, ...]:
+    """Where each of ``joint_names`` sits in ``names`` (cached: a stream repeats its names)."""
     index: dict[str, int] = {}
     for i, name in enumerate(names):
         if name in index:
@@ -62,11 +73,8 @@ def joint_state_lengths(msg, joint_names: Sequence[str]) -> np.ndarray:
         index[name] = i
     missing = [j for j in joint_names if j not in index]
     if missing:
-        raise Rejected("missing_joint", f"expected joints {list(joint_names)}, got {names} (missing {missing})")
-    lengths = np.array([position[index[j]] for j in joint_names], dtype=float)
-    if not np.all(np.isfinite(lengths)):
-        raise Rejected("non_finite", f"JointState positions are not finite: {lengths.tolist()}")
-    return lengths
+        raise Rejected("missing_joint", f"expected joints {list(joint_names)}, got {list(names)} (missing {missing})")
+    return tuple(index[j] for j in joint_names)
 
 
 def _axis(axis) -> tuple[float, float, float]:
