@@ -19,6 +19,8 @@ setup(
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*.yaml")),
         ("share/" + package_name + "/launch", glob("launch/*.py")),
+        ("share/" + package_name + "/bags", glob("bags/*.yaml")),
+        ("share/" + package_name + "/bags/paper_robot", glob("bags/paper_robot/*")),
     ],
     python_requires=">=3.10",
     install_requires=["setuptools", "numpy>=1.24", "scipy>=1.10", "PyYAML>=6", "mcap>=1.1"],
@@ -35,6 +37,7 @@ setup(
     entry_points={
         "console_scripts": [
             "cable-calibration = cable_calibration.cli:main",
+            "calibration_node = cable_calibration.node:main",
         ],
     },
 )

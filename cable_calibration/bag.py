@@ -335,16 +335,17 @@ def check_topics(path: str | Path, wanted: dict[str, str]) -> dict[str, BagTopic
     return topics
 
 
-def read_raw(path: str | Path, topics: Iterable[str]) -> Iterator[tuple[str, int, bytes]]:
+def read_raw(path: str | Path, topics: Iterable[str], ordered: bool = False) -> Iterator[tuple[str, int, bytes]]:
     """(topic, log time in ns, CDR bytes) of the messages on ``topics``, file by file in the
     order they were written (rosbag2 writes them as they arrive, so each topic is in order;
-    sorting every message by log time costs more than all the decoding)."""
+    sorting every message by log time costs more than all the decoding), or in log time
+    order if ``ordered`` (for playing a bag back in time)."""
     wanted = list(topics)
     for file in bag_files(path):
         with open(file, "rb") as stream:
             reader = _reader(stream, file)
             try:
-                for _, channel, message in reader.iter_messages(topics=wanted, log_time_order=False):
+                for _, channel, message in reader.iter_messages(topics=wanted, log_time_order=ordered):
                     if channel.message_encoding != "cdr":
                         raise BagError(f"{file}: topic {channel.topic} is encoded {channel.message_encoding!r}, expected cdr")
                     yield channel.topic, message.log_time, message.data

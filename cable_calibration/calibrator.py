@@ -15,6 +15,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .accuracy import Explained, explain
 from .acceptance import AcceptanceRules, Decision, HoldoutScore, judge
 from .config import Settings
 from .geometry import FrameConvention, Geometry
@@ -42,6 +43,8 @@ class CalibrationState:
     condition_number: float = float("nan")
     updated_at: float = 0.0
     updates: int = 0
+    nominal_rms_cable: float = float("nan")
+    nominal_rms_tilt: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -68,6 +71,7 @@ class Outcome:
     result: IdentificationResult | None
     decision: Decision
     factors: np.ndarray | None = None
+    nominal: Explained | None = None  # how the nominal geometry explains the same window
 
 
 @dataclass
@@ -126,11 +130,12 @@ def run_job(job: Job) -> Outcome:
     position[train], rotation[train] = trial.position, trial.rotation
     full = identify(obs, trial.geometry, position0=position, rotation0=rotation, **kw)
     decision = judge(full, job.nominal, job.rules, holdout)
-    factors = None
+    factors = nominal = None
     if decision.accepted:
         factors = information_factors(full.geometry, full.position, full.rotation, obs.sigmas, first_order=first_order)
         factors = factors[:, :, job.convention.free_indices]
-    return Outcome(job, full, decision, factors)
+        nominal = explain(job.nominal, obs, full.position, full.rotation, first_order)
+    return Outcome(job, full, decision, factors, nominal)
 
 
 class Calibrator:
@@ -275,6 +280,8 @@ class Calibrator:
             condition_number=r.condition_number,
             updated_at=job.stamp,
             updates=self.state.updates + 1,
+            nominal_rms_cable=outcome.nominal.rms_cable if outcome.nominal else float("nan"),
+            nominal_rms_tilt=outcome.nominal.rms_tilt if outcome.nominal else float("nan"),
         )
         # Members that took part in the fit take its poses and factors (members that came
         # while it ran keep theirs).

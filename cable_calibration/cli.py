@@ -147,6 +147,20 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _play(args: argparse.Namespace) -> int:
+    from .player import play
+
+    n = play(args.bag, rate=args.rate, loop=args.loop, wait=args.wait, topics=args.topics)
+    print(f"played {n} messages from {args.bag}")
+    return 0
+
+
+def _live(args: argparse.Namespace) -> int:
+    from .live_demo import live_demo
+
+    return live_demo(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="cable-calibration", description="Calibration of a 6-cable parallel robot.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -178,10 +192,30 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--dropouts", type=int, default=0, help="spans of 3 s where one sensor is silent (default 0)")
     sim.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
     sim.set_defaults(func=_simulate)
+
+    ply = sub.add_parser("play", help="publish a bag's messages on their topics with their original timing")
+    ply.add_argument("bag", help="a .mcap file or a rosbag2 folder")
+    ply.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default 1)")
+    ply.add_argument("--loop", action="store_true", help="start over at the end, until interrupted")
+    ply.add_argument("--wait", type=float, default=0.0, help="seconds to wait for subscribers first (default 0)")
+    ply.add_argument("--topics", nargs="+", help="only these topics")
+    ply.set_defaults(func=_play)
+
+    live = sub.add_parser("live", help="the main job: start the node, play a bag into it over DDS, print what it publishes")
+    live.add_argument("--bag", default=None, help="bag to play (default: the bundled recording of the paper's robot)")
+    live.add_argument("--params-file", default=None, help="params file for the node (default: config/paper_robot.yaml)")
+    live.add_argument("--rate", type=float, default=10.0, help="playback speed factor (default 10)")
+    live.set_defaults(func=_live)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
+    if argv is None:
+        argv = sys.argv[1:]
+        if "--ros-args" in argv:
+            from rclpy.utilities import remove_ros_args
+
+            argv = remove_ros_args(sys.argv)[1:]
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)

@@ -8,6 +8,7 @@ as on the robot; the engine's indices are 0-based.
 """
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -79,6 +80,9 @@ SCHEMA: tuple[Setting, ...] = (
     Setting("identification.loss_scale", 3.0, "sigma", "Robust loss threshold, in standard deviations."),
     Setting("identification.max_chi2_dof", 10.0, "", "A fit above this chi-square per degree of freedom is a poor fit."),
     Setting("identification.first_order_model", False, "", "Use the paper's first-order inclinometer model."),
+    Setting("state.file", "", "", "State file (geometry and window) saved after each accepted update; empty: $ROS_HOME/cable_calibration/<robot.name>.state.yaml."),
+    Setting("state.params_file", "", "", "Where ~/save writes the geometry as a params file; empty: beside the state file."),
+    Setting("diagnostics.silent_after_s", 2.0, "s", "A topic with no message for this long (wall time) while others arrive is reported silent."),
     Setting("acceptance.holdout_fraction", 0.2, "", "Share of the window held out to validate a new estimate."),
     Setting("acceptance.max_condition", 1e5, "", "Largest condition number of the scaled identification Jacobian accepted."),
     Setting("acceptance.max_std", 5e-3, "m", "Largest standard deviation of a length accepted."),
@@ -206,7 +210,7 @@ class Settings:
                 raise ConfigError(f"{name} must be x, y or z, got {v[name]!r}")
         if v["topics.inclinometer_1"] == v["topics.inclinometer_2"] and v["topics.inclinometer_1_axis"] == v["topics.inclinometer_2_axis"]:
             raise ConfigError("both inclinometers read the same axis of the same topic")
-        for name in ("rest.length_tolerance", "rest.min_duration", "rest.max_gap", "rest.max_latency", "rest.max_tilt_spread",
+        for name in ("diagnostics.silent_after_s", "rest.length_tolerance", "rest.min_duration", "rest.max_gap", "rest.max_latency", "rest.max_tilt_spread",
                      "rest.outlier_threshold", "window.max_age_s", "identification.period_s", "acceptance.max_condition",
                      "acceptance.max_std", "acceptance.max_deviation", "acceptance.max_gamma_deviation"):
             if v[name] <= 0:
@@ -296,6 +300,20 @@ class Settings:
             max_gamma_deviation=v["acceptance.max_gamma_deviation"],
             holdout_tolerance=v["acceptance.holdout_tolerance"],
         )
+
+    def state_file(self) -> Path:
+        """The state file: ``state.file``, or the default under ``$ROS_HOME`` (``~/.ros``)."""
+        if self.values["state.file"]:
+            return Path(self.values["state.file"]).expanduser()
+        home = Path(os.environ.get("ROS_HOME", Path.home() / ".ros")).expanduser()
+        return home / "cable_calibration" / f"{self.values['robot.name']}.state.yaml"
+
+    def params_output(self) -> Path:
+        """Where ``~/save`` writes: ``state.params_file``, or beside the state file."""
+        if self.values["state.params_file"]:
+            return Path(self.values["state.params_file"]).expanduser()
+        state = self.state_file()
+        return state.with_name(f"{self.values['robot.name']}.geometry.yaml")
 
     def inclinometers(self) -> list[tuple[str, str]]:
         """(topic, axis) of inclinometers 1 and 2."""

@@ -62,6 +62,8 @@ def published_values(state, message: str = "") -> dict[str, Any]:
             "calibration.message": message,
             "calibration.residual_rms_cable": _finite(state.residual_rms_cable),
             "calibration.residual_rms_tilt": _finite(state.residual_rms_tilt),
+            "calibration.nominal_residual_rms_cable": _finite(state.nominal_rms_cable),
+            "calibration.nominal_residual_rms_tilt": _finite(state.nominal_rms_tilt),
             "calibration.chi2_dof": _finite(state.chi2_dof),
             "calibration.poses_used": int(state.poses_used),
             "calibration.condition_number": _finite(state.condition_number),

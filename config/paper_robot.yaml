@@ -60,6 +60,11 @@ cable_calibration:
       loss_scale: 3.0                # robust threshold, in standard deviations
       max_chi2_dof: 10.0             # above: reported as a poor fit, never accepted
       first_order_model: false       # true: the paper's first-order inclinometer model
+    state:
+      file: ""                       # state file; "": $ROS_HOME/cable_calibration/<robot.name>.state.yaml
+      params_file: ""                # ~/save writes here; "": beside the state file
+    diagnostics:
+      silent_after_s: 2.0            # s (wall time) without a message on a topic: reported silent
     acceptance:                      # a new estimate replaces the geometry only if ...
       holdout_fraction: 0.2          # ... on this share of the window, held out of the trial fit,
       holdout_tolerance: 2.0         # ... it scores no more than this many standard errors worse,
