@@ -17,7 +17,7 @@ import sys
 import threading
 import time
 from collections import Counter
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -27,6 +27,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from rclpy.task import Future
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
@@ -66,7 +67,7 @@ class CalibrationNode(Node):
         self.received: Counter = Counter()
         self._last_arrival: dict[str, float] = {}
         self._started = time.monotonic()
-        self._job: Future | None = None
+        self._job = None  # the identification queued or running on the worker (a concurrent Future)
         self._last_flush: float | None = None
         self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="identification")
         self.state_path = self.settings.state_file()
@@ -214,19 +215,23 @@ class CalibrationNode(Node):
         return decision
 
     # --- services ------------------------------------------------------------------------
-    def _srv_calibrate_now(self, request, response):
+    async def _srv_calibrate_now(self, request, response):
+        # A coroutine: while the worker identifies, the executor goes on serving messages and
+        # the parameter services; the response is sent when the worker is done.
         with self._lock:
             n, need = len(self.calibrator.window), self.calibrator.min_poses
             job = self.calibrator.prepare() if n >= need else None
             if job is not None:
-                if self._job is not None:  # one at a time: this one queues behind it
-                    self._job.result()
-                self._job = future = self._worker.submit(self._run_and_apply, job)
+                done = Future(executor=self.executor)
+                done.add_done_callback(lambda _: None)  # so that set_result wakes the executor
+                work = self._worker.submit(self._run_and_apply, job)  # queues behind a running one
+                self._job = work
+                work.add_done_callback(lambda f: done.set_result(None if f.exception() else f.result()))
         if job is None:
             response.success = False
             response.message = f"not enough poses: {n} in the window, {need} needed"
             return response
-        decision = future.result()
+        decision = await done
         response.success = bool(decision is not None and decision.accepted)
         response.message = decision.summary if decision is not None else "identification failed (see the log)"
         return response

@@ -77,7 +77,8 @@ def observations_of(poses: list[RestPose]) -> Observations:
 class _Dwell:
     start: float  # first sample of the run
     end: float  # last sample of the run
-    epoch: int = 0
+    epoch: int = 0  # of the cable stream
+    tilt_epochs: tuple[int, int] = (0, 0)  # of the tilt streams when the run ended
     stamps: list = field(default_factory=list)
     lengths: list = field(default_factory=list)
 
@@ -108,8 +109,9 @@ class RestPoseExtractor:
         self._last_length: float | None = None
         self._last_tilt: list[float | None] = [None, None]
         self._tilts: list[deque] = [deque(), deque()]  # (epoch, stamp, tilt) per inclinometer
-        # Each stream counts its backward time jumps (a bag played in a loop, a sim-time reset):
-        # a dwell only takes tilt samples of its own epoch, never a later pass's same stamps.
+        # Each stream counts its backward time jumps (a bag played in a loop, a sim-time reset).
+        # A dwell takes the tilt samples of the epochs the tilt streams were in when it ended,
+        # never a later (or earlier) pass's samples with the same stamps.
         self._length_epoch = 0
         self._epoch_start: float | None = None
         self._tilt_epoch = [0, 0]
@@ -203,14 +205,15 @@ class RestPoseExtractor:
             self.counts["rejected_too_short"] += 1
             return []
         run.start, run.end = usable_start, usable_end
+        run.tilt_epochs = (self._tilt_epoch[0], self._tilt_epoch[1])
         self._pending.append(run)
         return []
 
     def _caught_up(self, dwell: _Dwell, now: float) -> bool:
         """Have the tilt streams passed the dwell's end (or waited long enough)?"""
         ready = all(
-            e > dwell.epoch or (e == dwell.epoch and t is not None and t >= dwell.end)
-            for e, t in zip(self._tilt_epoch, self._last_tilt)
+            e > mine or (e == mine and t is not None and t >= dwell.end)
+            for e, mine, t in zip(self._tilt_epoch, dwell.tilt_epochs, self._last_tilt)
         )
         if ready:
             return True
@@ -232,14 +235,16 @@ class RestPoseExtractor:
 
     def _prune(self) -> None:
         """Forget tilt samples no open or pending dwell can use."""
-        needed = [(d.epoch, d.start) for d in self._pending] + ([(self._run.epoch, self._run.start)] if self._run else [])
-        if needed:
-            keep_from = min(needed)
-        elif self._last_length is not None:
-            keep_from = (self._length_epoch, self._last_length - self.settings.max_latency)
-        else:
-            return
-        for buf in self._tilts:
+        for k, buf in enumerate(self._tilts):
+            needed = [(d.tilt_epochs[k], d.start) for d in self._pending]
+            if self._run is not None:
+                needed.append((self._tilt_epoch[k], self._run.start))
+            if needed:
+                keep_from = min(needed)
+            elif self._last_length is not None:
+                keep_from = (self._tilt_epoch[k], self._last_length - self.settings.max_latency)
+            else:
+                continue
             while buf and buf[0][:2] < keep_from:
                 buf.popleft()
 
@@ -253,7 +258,8 @@ class RestPoseExtractor:
             return self._reject("too_many_outliers")
         tilt_mean, tilt_sigma, tilt_count = [], [], []
         for k, buf in enumerate(self._tilts):
-            values = np.array([v for e, t, v in buf if e == dwell.epoch and dwell.start <= t <= dwell.end])
+            mine = dwell.tilt_epochs[k]
+            values = np.array([v for e, t, v in buf if e == mine and dwell.start <= t <= dwell.end])
             if len(values) < s.min_tilt_samples:
                 return self._reject(f"inclinometer_{k + 1}_silent")
             mean_t, spread_t, count_t, mad_t = _robust_mean(values[:, None], s.tilt_noise, s.outlier_threshold)

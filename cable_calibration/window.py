@@ -4,8 +4,9 @@ At most ``size`` poses, kept well conditioned: while there is room every new pos
 once full, a new pose enters only if exchanging it for some member raises the window's
 D-optimal index (the log-determinant of the reduced information), and the member whose
 removal costs least leaves. Poses older than ``max_age`` seconds (stamp time) age out, so
-the window follows a robot that changes. Exact repeats of a member (a bag played in a loop)
-are refused: they are not new information.
+the window follows a robot that changes. A pose whose dwell overlaps a member's in stamp
+time (a bag played in a loop) is refused: it is the same data again, not new information. (A
+simulation restarted from time zero therefore needs ``~/reset``.)
 """
 from __future__ import annotations
 
@@ -56,7 +57,9 @@ class PoseWindow:
         return info + np.eye(info.shape[0]) * self.ridge * max(np.trace(info) / info.shape[0], 1e-300)
 
     def is_duplicate(self, pose: RestPose) -> bool:
-        return any(np.array_equal(e.pose.readings, pose.readings) and np.array_equal(e.pose.tilts, pose.tilts) for e in self.entries)
+        """A pose whose dwell overlaps a member's in time is the same data again (a bag played
+        in a loop, a replayed stream): the robot cannot rest in two places at once."""
+        return any(max(e.pose.start, pose.start) < min(e.pose.end, pose.end) for e in self.entries)
 
     def offer(self, entry: WindowEntry) -> tuple[bool, str]:
         """Offer a new pose; returns whether it entered and why (or why not)."""

@@ -121,3 +121,12 @@ def test_late_tilt_samples_are_waited_for(rng, latency):
     events.sort(key=lambda e: e[0])
     poses, _ = _run(events)
     assert len(poses) == 1 and min(poses[0].n_tilts) > 100
+
+
+def test_a_jump_of_the_cable_stream_alone_keeps_the_tilts(rng):
+    segs = [(1.0, None, None), (2.5, BASE, (0.1, 0.2)), (1.0, None, None)]
+    events = _stream(segs, rng)
+    first_length = next(i for i, e in enumerate(events) if e[1] == "l" and e[0] > 0.5)
+    events.insert(first_length, (0.2, "l", BASE))  # one cable sample from the past
+    poses, counts = _run(events)
+    assert counts["time_jump"] == 1 and len(poses) == 1

@@ -7,7 +7,7 @@ from cable_calibration.window import PoseWindow, WindowEntry
 
 def _entry(rng, end, factor=None, readings=None):
     pose = RestPose(
-        start=end - 2.0,
+        start=end - 0.5,
         end=end,
         readings=rng.normal(size=6) if readings is None else readings,
         tilts=rng.normal(size=2),
@@ -43,6 +43,10 @@ def test_duplicates_are_refused(rng):
     window.offer(first)
     again = WindowEntry(first.pose, first.position, first.rotation, first.factor)
     assert window.offer(again) == (False, "duplicate")
+    # The same span of stamps played again, read slightly differently (a lost sample): still a repeat.
+    overlapping = _entry(rng, first.pose.end + 0.2)
+    assert window.offer(overlapping) == (False, "duplicate")
+    assert window.offer(_entry(rng, first.pose.end + 2.5)) == (True, "added")
 
 
 def test_old_poses_age_out(rng):
