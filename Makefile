@@ -3,10 +3,10 @@
 PYTHON ?= python3.11
 VENV ?= .venv
 BIN := $(VENV)/bin
-export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export ROS_DOMAIN_ID ?= 42
 
-.PHONY: setup demo test bench clean
+.PHONY: setup demo simulate-demo test bench clean
 
 $(BIN)/.installed: setup.py setup.cfg package.xml
 	$(PYTHON) -m venv $(VENV)
@@ -17,6 +17,9 @@ $(BIN)/.installed: setup.py setup.cfg package.xml
 setup: $(BIN)/.installed
 
 demo: setup
+	$(BIN)/cable-calibration live
+
+simulate-demo: setup
 	$(BIN)/cable-calibration demo
 
 test: setup
@@ -24,6 +27,8 @@ test: setup
 
 bench: setup
 	$(BIN)/python bench/identification.py
+	$(BIN)/python bench/replay.py
+	$(BIN)/python bench/node.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
