@@ -2,7 +2,7 @@
 
 Subscribes to the cable lengths and the inclinometers with sensor-data QoS, feeds the
 :class:`calibrator.Calibrator` through the same :class:`ingest.MessageRouter` replay uses,
-runs identifications on a worker thread (so subscriptions and the parameter services keep
+runs identifications in a worker process (so subscriptions and the parameter services keep
 answering), and publishes the accepted geometry as parameters (``geometry.*``,
 ``calibration.*``), diagnostics on ``/diagnostics``, and services ``~/calibrate_now``,
 ``~/reset`` and ``~/save``. The accepted geometry and the window are saved to a state file
@@ -17,7 +17,11 @@ import sys
 import threading
 import time
 from collections import Counter
-from concurrent.futures import ThreadPoolExecutor
+import multiprocessing
+from concurrent.futures import Future as ConcurrentFuture
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import replace
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -50,6 +54,11 @@ PUBLISHED_HELP = {
 }
 
 
+def _new_pool() -> ProcessPoolExecutor:
+    # spawn, not fork: forking a process that runs DDS threads is not safe.
+    return ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+
+
 class CalibrationNode(Node):
     """See the module docstring. Raises :class:`ConfigError` for bad settings."""
 
@@ -67,9 +76,12 @@ class CalibrationNode(Node):
         self.received: Counter = Counter()
         self._last_arrival: dict[str, float] = {}
         self._started = time.monotonic()
-        self._job = None  # the identification queued or running on the worker (a concurrent Future)
+        self._job = None  # the identification queued or running (a concurrent Future of its decision)
         self._last_flush: float | None = None
-        self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="identification")
+        # Identification runs in its own process: its numpy work then never holds this
+        # process's interpreter lock, and the executor answers messages and parameter queries
+        # at once while it runs.
+        self._pool = _new_pool()
         self.state_path = self.settings.state_file()
         self._restore()
 
@@ -191,28 +203,43 @@ class CalibrationNode(Node):
             if topic == self.router.length_topic and self._job is None and self.calibrator.due():
                 job = self.calibrator.prepare()
                 if job is not None:
-                    self._job = self._worker.submit(self._run_and_apply, job)
+                    self._job = self._submit(job)
 
-    def _run_and_apply(self, job: Job):
-        """On the worker thread: identify, then install the outcome (under the lock)."""
+    def _submit(self, job: Job):
+        """Run ``job`` in the identification process; returns a concurrent Future of the
+        decision (None if it failed). The outcome is installed from the pool's thread."""
+        result: ConcurrentFuture = ConcurrentFuture()
         t0 = time.monotonic()
         try:
-            outcome = run_job(job)
-        except Exception as err:  # a numerical surprise must not kill the worker
-            self.get_logger().error(f"identification failed: {type(err).__name__}: {err}")
-            with self._lock:
-                self._job = None
-            return None
-        with self._lock:
-            decision = self.calibrator.apply(outcome)
-            self._job = None
-            if decision.accepted:
-                self._save_state()
-        elapsed = time.monotonic() - t0
-        log = self.get_logger().info if decision.accepted else self.get_logger().warning
-        log(f"identification on {len(job.observations)} poses ({elapsed:.2f} s): {decision.summary}")
-        self._publish_parameters()
-        return decision
+            work = self._pool.submit(run_job, job)
+        except (BrokenProcessPool, RuntimeError) as err:
+            self.get_logger().error(f"identification process unavailable ({err}); starting a new one")
+            self._pool = _new_pool()
+            work = self._pool.submit(run_job, job)
+
+        def finished(f) -> None:
+            decision = None
+            try:
+                # The outcome crossed a process boundary: give it back the job it came from,
+                # whose poses and geometry are the very objects the calibrator holds.
+                outcome = replace(f.result(), job=job)
+            except Exception as err:  # a numerical surprise or a dead worker must not stop the node
+                self.get_logger().error(f"identification failed: {type(err).__name__}: {err}")
+                with self._lock:
+                    self._job = None
+            else:
+                with self._lock:
+                    decision = self.calibrator.apply(outcome)
+                    self._job = None
+                    if decision.accepted:
+                        self._save_state()
+                log = self.get_logger().info if decision.accepted else self.get_logger().warning
+                log(f"identification on {len(job.observations)} poses ({time.monotonic() - t0:.2f} s): {decision.summary}")
+                self._publish_parameters()
+            result.set_result(decision)
+
+        work.add_done_callback(finished)
+        return result
 
     # --- services ------------------------------------------------------------------------
     async def _srv_calibrate_now(self, request, response):
@@ -224,7 +251,7 @@ class CalibrationNode(Node):
             if job is not None:
                 done = Future(executor=self.executor)
                 done.add_done_callback(lambda _: None)  # so that set_result wakes the executor
-                work = self._worker.submit(self._run_and_apply, job)  # queues behind a running one
+                work = self._submit(job)  # queues behind a running one
                 self._job = work
                 work.add_done_callback(lambda f: done.set_result(None if f.exception() else f.result()))
         if job is None:
@@ -331,8 +358,8 @@ class CalibrationNode(Node):
         self._diagnostics.publish(array)
 
     def shutdown(self) -> None:
-        """Stop the worker (an identification running finishes first)."""
-        self._worker.shutdown(wait=True, cancel_futures=True)
+        """Stop the identification process (one running is abandoned)."""
+        self._pool.shutdown(wait=True, cancel_futures=True)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -1,0 +1,171 @@
+"""Benchmark: the message rate the node sustains, and its memory after an hour of data.
+
+The node runs in its own process (as deployed); this process publishes JointState and two
+Imu streams at a given rate per topic, with real dwells and moves (a simulated recording),
+and reads from the node's /diagnostics how many messages it received. Each rate runs twice:
+with identifications disabled (window.min_poses above what the run can give) and with them
+running every 5 s of stamp time. Loss = 1 - received / sent. Baseline in the same run: this
+publisher's own rate limit (what it reaches with nobody listening). Memory: the node's
+resident set size before and after an hour of simulated data (stamp time) published as fast as
+the node takes it.
+
+Usage: python bench/node.py [--rates 200 500 1000] [--seconds 10] [--hour-rate 20]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Imu, JointState
+
+from cable_calibration import paper_robot
+from cable_calibration.config import Settings
+from cable_calibration.recording import RecordingPlan, record
+from msg_adapters import lengths_to_joint_state, tilt_state_to_imu
+
+ROOT = Path(__file__).resolve().parents[1]
+TOPICS = ["/joint_states", "/inclinometer_1/imu", "/inclinometer_2/imu"]
+
+
+def rss_mb(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def messages(rec, n: int):
+    """n messages per topic from the recording, in time order: (topic index, serialized)."""
+    from rclpy.serialization import serialize_message
+
+    joints = [f"cable_{i}" for i in range(1, 7)]
+    out = []
+    for i in range(n):
+        k = i % len(rec.length_times)
+        out.append((0, serialize_message(lengths_to_joint_state(rec.lengths[k], joints, rec.length_times[k]))))
+        for s in range(2):
+            j = i % len(rec.tilt_times[s])
+            out.append((s + 1, serialize_message(tilt_state_to_imu(rec.tilt_rotations[s][j], rec.tilt_times[s][j], f"imu{s}"))))
+    return out
+
+
+class Bench:
+    def __init__(self):
+        rclpy.init()
+        self.node = rclpy.create_node("bench_publisher")
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        self.pubs = [self.node.create_publisher(t, n, qos) for t, n in zip((JointState, Imu, Imu), TOPICS)]
+        self.diag = None
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
+
+    def _on_diag(self, msg):
+        self.diag = {kv.key: kv.value for kv in msg.status[0].values}
+
+    def start_node(self, state: Path, min_poses: int, period: float):
+        cmd = [sys.executable, "-m", "cable_calibration.node", "--ros-args", "--params-file", str(ROOT / "config" / "paper_robot.yaml"),
+               "-p", f"state.file:={state}", "-p", f"window.min_poses:={min_poses}", "-p", f"identification.period_s:={period}"]  # fmt: skip
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not all(p.get_subscription_count() for p in self.pubs):
+            rclpy.spin_once(self.node, timeout_sec=0.05)
+        return proc
+
+    def publish(self, msgs, rate: float) -> float:
+        """Publish at ``rate`` per topic; returns the rate reached per topic."""
+        period = 1.0 / rate
+        t0 = time.perf_counter()
+        for i in range(0, len(msgs), 3):
+            due = t0 + (i // 3) * period
+            while time.perf_counter() < due:
+                pass
+            for k, data in msgs[i : i + 3]:
+                self.pubs[k].publish(data)
+        return (len(msgs) // 3) / (time.perf_counter() - t0)
+
+    def received(self, wait: float = 2.5) -> dict:
+        self.diag = None
+        deadline = time.monotonic() + wait
+        while time.monotonic() < deadline or self.diag is None:
+            rclpy.spin_once(self.node, timeout_sec=0.1)
+            if time.monotonic() > deadline + 10:
+                break
+        return self.diag or {}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rates", type=float, nargs="+", default=[200.0, 500.0, 1000.0])
+    parser.add_argument("--seconds", type=float, default=10.0)
+    parser.add_argument("--hour-rate", type=float, default=20.0, help="sensor rate (Hz) of the hour of data")
+    args = parser.parse_args()
+    settings = Settings()
+    rec = record(paper_robot.true_geometry(), settings.nominal(), np.random.default_rng(3),
+                 RecordingPlan(n_poses=120, candidates=300))  # fmt: skip
+    bench = Bench()
+    n_max = int(max(args.rates) * args.seconds)
+    msgs = messages(rec, n_max)
+    print(f"{'rate/topic':>10} {'identify':>9} {'reached':>8} {'sent/topic':>10} {'received':>26} {'loss':>7} {'identifications':>15}")
+    with tempfile.TemporaryDirectory() as tmp:
+        for rate in args.rates:
+            n = int(rate * args.seconds)
+            for identify in (False, True):
+                state = Path(tmp) / f"s{rate}{identify}.yaml"
+                proc = bench.start_node(state, min_poses=30 if identify else 100, period=5.0)
+                reached = bench.publish(msgs[: 3 * n], rate)
+                diag = bench.received()
+                got = [int(diag.get(f"received {t}", 0)) for t in TOPICS]
+                loss = 1.0 - sum(got) / (3 * n)
+                print(f"{rate:10.0f} {str(identify):>9} {reached:8.0f} {n:10d} {str(got):>26} {loss:7.2%} {diag.get('identifications', '?'):>15}")
+                proc.terminate()
+                proc.wait(timeout=30)
+        # An hour of stamp time at hour-rate per topic, published as fast as the node takes it.
+        hour = int(args.hour_rate * 3600)
+        state = Path(tmp) / "hour.yaml"
+        proc = bench.start_node(state, min_poses=30, period=60.0)
+        time.sleep(1.0)
+        before = rss_mb(proc.pid)
+        step = 1.0 / args.hour_rate
+        chunk = 20000
+        t0 = time.perf_counter()
+        sent = 0
+        base = rec.length_times[0]
+        for start in range(0, hour, chunk):
+            batch = []
+            for i in range(start, min(start + chunk, hour)):
+                k = i % len(rec.length_times)
+                loop = i // len(rec.length_times)
+                t = base + i * step  # stamps move forward an hour, poses repeat the recording
+                batch.append((0, lengths_to_joint_state(rec.lengths[k], [f"cable_{j}" for j in range(1, 7)], t)))
+                for s in range(2):
+                    j = min(k, len(rec.tilt_times[s]) - 1)
+                    batch.append((s + 1, tilt_state_to_imu(rec.tilt_rotations[s][j], t + 0.001 * (s + 1), f"imu{s}")))
+                _ = loop
+            for kind, msg in batch:
+                bench.pubs[kind].publish(msg)
+            sent += len(batch)
+            time.sleep(0.05)
+        elapsed = time.perf_counter() - t0
+        diag = bench.received(3.0)
+        after = rss_mb(proc.pid)
+        got = sum(int(diag.get(f"received {t}", 0)) for t in TOPICS)
+        print(
+            f"\nan hour of data ({hour} samples per topic at {args.hour_rate:g} Hz stamp rate) published in {elapsed:.0f} s: "
+            f"node received {got}/{sent}, window {diag.get('window_poses')} poses, {diag.get('identifications')} identifications; "
+            f"resident memory {before:.0f} MB before, {after:.0f} MB after"
+        )
+        proc.terminate()
+        proc.wait(timeout=30)
+    os._exit(0)
+
+
+if __name__ == "__main__":
+    main()
