@@ -220,26 +220,37 @@ class CalibrationNode(Node):
         def finished(f) -> None:
             decision = None
             try:
-                # The outcome crossed a process boundary: give it back the job it came from,
-                # whose poses and geometry are the very objects the calibrator holds.
-                outcome = replace(f.result(), job=job)
-            except Exception as err:  # a numerical surprise or a dead worker must not stop the node
-                self.get_logger().error(f"identification failed: {type(err).__name__}: {err}")
-                with self._lock:
-                    self._job = None
-            else:
-                with self._lock:
-                    decision = self.calibrator.apply(outcome)
-                    self._job = None
-                    if decision.accepted:
-                        self._save_state()
-                log = self.get_logger().info if decision.accepted else self.get_logger().warning
-                log(f"identification on {len(job.observations)} poses ({time.monotonic() - t0:.2f} s): {decision.summary}")
-                self._publish_parameters()
-            result.set_result(decision)
+                decision = self._install(f, job, t0)
+            finally:  # whatever happens, whoever waits gets an answer
+                result.set_result(decision)
 
         work.add_done_callback(finished)
         return result
+
+    def _install(self, f, job: Job, t0: float):
+        """Install a finished job's outcome; returns the decision (None if the job failed)."""
+        try:
+            # The outcome crossed a process boundary: give it back the job it came from,
+            # whose poses and geometry are the very objects the calibrator holds.
+            outcome = replace(f.result(), job=job)
+        except Exception as err:  # a numerical surprise or a dead worker must not stop the node
+            self.get_logger().error(f"identification failed: {type(err).__name__}: {err}")
+            with self._lock:
+                self._job = None
+            return None
+        with self._lock:
+            decision = self.calibrator.apply(outcome)
+            self._job = None
+            if decision.accepted:
+                self._save_state()
+        text = f"identification on {len(job.observations)} poses ({time.monotonic() - t0:.2f} s): {decision.summary}"
+        # (rclpy refuses one logging call site used at two severities)
+        if decision.accepted:
+            self.get_logger().info(text)
+        else:
+            self.get_logger().warning(text)
+        self._publish_parameters()
+        return decision
 
     # --- services ------------------------------------------------------------------------
     async def _srv_calibrate_now(self, request, response):

@@ -1,9 +1,11 @@
 """Shared fixtures. DDS stays on this machine: tests that start ROS nodes run with LOCALHOST
-discovery and a domain id of this test session's own (set here unless the harness did)."""
+discovery and a domain id of this test session's own, so that no other node on the machine
+(another test run, a demo) answers in their place. The node and player processes the tests
+start inherit both."""
 import os
 
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-os.environ.setdefault("ROS_DOMAIN_ID", str(20 + os.getpid() % 60))
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ["ROS_DOMAIN_ID"] = str(1 + os.getpid() % 100)
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
