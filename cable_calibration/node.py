@@ -18,6 +18,7 @@ import threading
 import time
 from collections import Counter
 import multiprocessing
+import os
 from concurrent.futures import Future as ConcurrentFuture
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -54,9 +55,30 @@ PUBLISHED_HELP = {
 }
 
 
+WORKER_NICENESS = 10  # identification is background work: the node's I/O (and the controller) come first
+_SINGLE_THREAD_BLAS = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+def _lower_priority() -> None:
+    os.nice(WORKER_NICENESS)
+
+
 def _new_pool() -> ProcessPoolExecutor:
-    # spawn, not fork: forking a process that runs DDS threads is not safe.
-    return ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+    """The identification process, started now (its imports cost a second): spawned, not
+    forked (forking a process that runs DDS threads is not safe), at a lower priority, and
+    with single-threaded BLAS so that it keeps to one core."""
+    saved = {k: os.environ.get(k) for k in _SINGLE_THREAD_BLAS}
+    os.environ.update(_SINGLE_THREAD_BLAS)  # the child reads them at its start
+    try:
+        pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"), initializer=_lower_priority)
+        pool.submit(int).result()
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    return pool
 
 
 class CalibrationNode(Node):

@@ -142,6 +142,7 @@ def test_parameter_queries_answer_while_identifying(calibrated):
         latencies.append(time.perf_counter() - t0)
     worker.join()
     other.close()
+    print(f"parameter queries during identifications: {len(latencies)}, median {np.median(latencies) * 1e3:.1f} ms, max {max(latencies) * 1e3:.1f} ms")
     assert len(results) == 6 and len(latencies) > 20
     assert max(latencies) < 0.1, f"slowest parameter query {max(latencies) * 1e3:.0f} ms"
     assert int(client.get(["calibration.updates"])["calibration.updates"]) >= before  # the node kept working
