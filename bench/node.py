@@ -4,12 +4,13 @@ The node runs in its own process (as deployed); this process publishes JointStat
 Imu streams at a given rate per topic, with real dwells and moves (a simulated recording),
 and reads from the node's /diagnostics how many messages it received. Each rate runs twice:
 with identifications disabled (window.min_poses above what the run can give) and with them
-running every 5 s of stamp time. Loss = 1 - received / sent. Baseline in the same run: this
+running every 2 s of stamp time once 8 poses are in (the recording has short dwells, so that
+at any rate here identifications run through most of the measurement). Loss = 1 - received / sent. Baseline in the same run: this
 publisher's own rate limit (what it reaches with nobody listening). Memory: the node's
 resident set size before and after an hour of simulated data (stamp time) published as fast as
 the node takes it.
 
-Usage: python bench/node.py [--rates 200 500 1000] [--seconds 10] [--hour-rate 20]
+Usage: python bench/node.py [--rates 200 500 1000] [--seconds 20] [--hour-rate 20]
 """
 from __future__ import annotations
 
@@ -104,12 +105,12 @@ class Bench:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rates", type=float, nargs="+", default=[200.0, 500.0, 1000.0])
-    parser.add_argument("--seconds", type=float, default=10.0)
+    parser.add_argument("--seconds", type=float, default=20.0)
     parser.add_argument("--hour-rate", type=float, default=20.0, help="sensor rate (Hz) of the hour of data")
     args = parser.parse_args()
     settings = Settings()
     rec = record(paper_robot.true_geometry(), settings.nominal(), np.random.default_rng(3),
-                 RecordingPlan(n_poses=120, candidates=300))  # fmt: skip
+                 RecordingPlan(n_poses=160, candidates=300, dwell=1.8, min_move=0.5, speed=0.5))  # fmt: skip
     bench = Bench()
     n_max = int(max(args.rates) * args.seconds)
     msgs = messages(rec, n_max)
@@ -119,7 +120,7 @@ def main() -> None:
             n = int(rate * args.seconds)
             for identify in (False, True):
                 state = Path(tmp) / f"s{rate}{identify}.yaml"
-                proc = bench.start_node(state, min_poses=30 if identify else 100, period=5.0)
+                proc = bench.start_node(state, min_poses=8 if identify else 100, period=2.0)
                 reached = bench.publish(msgs[: 3 * n], rate)
                 diag = bench.received()
                 got = [int(diag.get(f"received {t}", 0)) for t in TOPICS]
@@ -127,32 +128,29 @@ def main() -> None:
                 print(f"{rate:10.0f} {str(identify):>9} {reached:8.0f} {n:10d} {str(got):>26} {loss:7.2%} {diag.get('identifications', '?'):>15}")
                 proc.terminate()
                 proc.wait(timeout=30)
-        # An hour of stamp time at hour-rate per topic, published as fast as the node takes it.
+        # An hour of stamp time at hour-rate per topic, paced at 1000 messages per topic and
+        # second (what the node was shown to take without loss above).
         hour = int(args.hour_rate * 3600)
         state = Path(tmp) / "hour.yaml"
         proc = bench.start_node(state, min_poses=30, period=60.0)
         time.sleep(1.0)
         before = rss_mb(proc.pid)
         step = 1.0 / args.hour_rate
-        chunk = 20000
+        joints = [f"cable_{j}" for j in range(1, 7)]
+        base = rec.length_times[0]
         t0 = time.perf_counter()
         sent = 0
-        base = rec.length_times[0]
-        for start in range(0, hour, chunk):
-            batch = []
-            for i in range(start, min(start + chunk, hour)):
-                k = i % len(rec.length_times)
-                loop = i // len(rec.length_times)
-                t = base + i * step  # stamps move forward an hour, poses repeat the recording
-                batch.append((0, lengths_to_joint_state(rec.lengths[k], [f"cable_{j}" for j in range(1, 7)], t)))
-                for s in range(2):
-                    j = min(k, len(rec.tilt_times[s]) - 1)
-                    batch.append((s + 1, tilt_state_to_imu(rec.tilt_rotations[s][j], t + 0.001 * (s + 1), f"imu{s}")))
-                _ = loop
-            for kind, msg in batch:
-                bench.pubs[kind].publish(msg)
-            sent += len(batch)
-            time.sleep(0.05)
+        for i in range(hour):
+            due = t0 + i / 1000.0
+            while time.perf_counter() < due:
+                pass
+            k = i % len(rec.length_times)
+            t = base + i * step  # stamps move forward an hour; the poses repeat the recording
+            bench.pubs[0].publish(lengths_to_joint_state(rec.lengths[k], joints, t))
+            for s in range(2):
+                j = min(k, len(rec.tilt_times[s]) - 1)
+                bench.pubs[s + 1].publish(tilt_state_to_imu(rec.tilt_rotations[s][j], t + 0.001 * (s + 1), f"imu{s}"))
+            sent += 3
         elapsed = time.perf_counter() - t0
         diag = bench.received(3.0)
         after = rss_mb(proc.pid)

@@ -75,8 +75,7 @@ def _replay(args: argparse.Namespace) -> int:
     cal, router = out.calibrator, out.router
     counts = cal.extractor.summary()
     print(f"Replayed {args.bag}: {out.messages} messages in {elapsed:.2f} s")
-    accepted = {t: n for t, n in router.accepted.items()}
-    print(f"messages used: {accepted}; rejected: {router.rejected_by_reason() or 'none'}")
+    print(f"messages used: {dict(router.accepted)}; rejected: {router.rejected_by_reason() or 'none'}")
     rejected = {k[len('rejected_'):]: v for k, v in counts.items() if k.startswith("rejected_")}
     print(
         f"dwells: {counts.get('dwells_found', 0)} found, {counts.get('dwells_kept', 0)} kept, rejected {rejected or 'none'}; "

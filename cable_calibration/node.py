@@ -92,6 +92,7 @@ class CalibrationNode(Node):
         self.settings = Settings({s.name: self.get_parameter(s.name).value for s in SCHEMA})
         self._lock = threading.RLock()  # guards the calibrator and the counters
         self._publishing = threading.Lock()
+        self._saving = threading.Lock()
         self._publisher_thread: int | None = None
         self.calibrator = Calibrator(self.settings)
         self.router = MessageRouter(self.calibrator)
@@ -165,11 +166,18 @@ class CalibrationNode(Node):
             f"{state.updates} updates, last at stamp {state.updated_at:.3f}"
         )
 
-    def _save_state(self) -> None:
-        try:
-            save_state(self.state_path, self.settings, self.calibrator.state, [e.pose for e in self.calibrator.window.entries])
-        except OSError as err:
-            self.get_logger().error(f"cannot save the state to {self.state_path}: {err}")
+    def _snapshot(self):
+        """What the state file holds, taken under the lock (cheap)."""
+        return self.calibrator.state, [e.pose for e in self.calibrator.window.entries]
+
+    def _save_state(self, snapshot) -> None:
+        """Write a snapshot, outside the lock: formatting a full window takes tens of
+        milliseconds, which the sensor callbacks must not wait for."""
+        with self._saving:  # one writer at a time, in order
+            try:
+                save_state(self.state_path, self.settings, *snapshot)
+            except OSError as err:
+                self.get_logger().error(f"cannot save the state to {self.state_path}: {err}")
 
     # --- parameters ----------------------------------------------------------------------
     def _published(self) -> dict:
@@ -263,8 +271,9 @@ class CalibrationNode(Node):
         with self._lock:
             decision = self.calibrator.apply(outcome)
             self._job = None
-            if decision.accepted:
-                self._save_state()
+            snapshot = self._snapshot() if decision.accepted else None
+        if snapshot is not None:
+            self._save_state(snapshot)
         text = f"identification on {len(job.observations)} poses ({time.monotonic() - t0:.2f} s): {decision.summary}"
         # (rclpy refuses one logging call site used at two severities)
         if decision.accepted:
@@ -299,7 +308,8 @@ class CalibrationNode(Node):
     def _srv_reset(self, request, response):
         with self._lock:
             self.calibrator.reset()
-            self._save_state()
+            snapshot = self._snapshot()
+        self._save_state(snapshot)
         self._publish_parameters()
         self.get_logger().info("reset: back to the nominal geometry, window cleared")
         response.success, response.message = True, "back to the nominal geometry, window cleared"

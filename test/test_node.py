@@ -234,12 +234,31 @@ def test_restart_restores_geometry_and_window(calibrated):
 
 
 def test_reset_and_save(calibrated):
-    client = calibrated["client"]
+    from rcl_interfaces.msg import ParameterEvent
+
+    client, ctx = calibrated["client"], calibrated["ctx"]
     ok, path = client.trigger("save")
     assert ok and Path(path).is_file()
     saved = yaml.safe_load(Path(path).read_text())["/cable_calibration"]["ros__parameters"]
     assert len(saved["geometry"]["base_attachments"]) == 18
+    # A controller follows the geometry on /parameter_events: one event carries all of it.
+    listener = rclpy.create_node("event_listener", context=ctx)
+    events = []
+    listener.create_subscription(ParameterEvent, "/parameter_events", lambda m: events.append(m), 100)
+    executor = rclpy.executors.SingleThreadedExecutor(context=ctx)
+    executor.add_node(listener)
+    executor.spin_once(timeout_sec=0.5)
     ok, message = client.trigger("reset")
+    deadline = time.monotonic() + 5
+    ours = []
+    while time.monotonic() < deadline and not ours:
+        executor.spin_once(timeout_sec=0.1)
+        ours = [e for e in events if e.node == "/cable_calibration" and any(p.name == "geometry.base_attachments" for p in e.changed_parameters)]
+    executor.shutdown()
+    listener.destroy_node()
+    assert ours, "no /parameter_events message from the node"
+    changed = {p.name for p in ours[0].changed_parameters}
+    assert set(GEOMETRY_NAMES) <= changed and "calibration.status" in changed
     assert ok
     assert np.allclose(_geometry(client).to_vector(), calibrated["nominal"].to_vector())
     ok, message = client.trigger("calibrate_now")
