@@ -78,6 +78,11 @@ class Bench:
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline and not all(p.get_subscription_count() for p in self.pubs):
             rclpy.spin_once(self.node, timeout_sec=0.05)
+        # Matched here does not yet mean matched there: give the node's side a moment, or the
+        # first samples are lost to discovery, not to the node.
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end:
+            rclpy.spin_once(self.node, timeout_sec=0.05)
         return proc
 
     def publish(self, msgs, rate: float) -> float:

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import InputError, InsufficientDataError
-from .geometry import N_PARAMS, PARAM_NAMES, FrameConvention, Geometry
+from .geometry import N_PARAMS, FrameConvention, Geometry
 from .measurement import Observations, predict
 from .observability import scaled_condition
 from .pose_solver import apply_pose_increment, solve_poses
@@ -93,7 +93,7 @@ class IdentificationOptions:
 
 @dataclass(frozen=True)
 class IdentificationResult:
-    """What :func:`identify` found. Arrays over the 43 parameters follow :data:`PARAM_NAMES`.
+    """What :func:`identify` found. Arrays over the 43 parameters follow :data:`geometry.PARAM_NAMES`.
 
     ``std``: standard deviations (0 for fixed parameters). ``covariance``: 43 x 43 (zero rows
     and columns for fixed ones). ``cost``: half the sum of squared normalized residuals (robust
@@ -130,15 +130,6 @@ class IdentificationResult:
     @property
     def n_poses(self) -> int:
         return self.residuals.shape[0]
-
-    def std_geometry(self) -> Geometry:
-        """Standard deviations laid out as a geometry (for printing and parameters)."""
-        std = np.where(np.isfinite(self.std), self.std, 0.0)
-        std[42] = min(std[42], np.pi / 4 - 1e-9)
-        return Geometry.from_vector(std)
-
-    def named_std(self) -> dict[str, float]:
-        return dict(zip(PARAM_NAMES, self.std.tolist()))
 
 
 def _loss_weights(loss: str, scale: float, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -204,11 +204,3 @@ def record(
         rotation=rotation,
         dropouts=[(s, a + t0, b + t0) for s, a, b in drops],
     )
-
-
-def sensor_tilts(rotations: np.ndarray) -> np.ndarray:
-    """Tilt (radians) of the x axis of sensor frames (M, 3, 3): ``asin(R[2, 0])``."""
-    return np.arcsin(np.clip(rotations[:, 2, 0], -1.0, 1.0))
-
-
-__all__ = ["Recording", "RecordingPlan", "record", "sensor_tilts"]
