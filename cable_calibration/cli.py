@@ -203,7 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
     live = sub.add_parser("live", help="the main job: start the node, play a bag into it over DDS, print what it publishes")
     live.add_argument("--bag", default=None, help="bag to play (default: the bundled recording of the paper's robot)")
     live.add_argument("--params-file", default=None, help="params file for the node (default: config/paper_robot.yaml)")
-    live.add_argument("--rate", type=float, default=10.0, help="playback speed factor (default 10)")
+    live.add_argument("--rate", type=float, default=5.0, help="playback speed factor (default 5)")
     live.set_defaults(func=_live)
     return parser
 
