@@ -16,9 +16,8 @@ import numpy as np
 
 from .geometry import Geometry
 from .kinematics import GRAVITY, encoder_readings
-from .observability import information_factors, select_poses
 from .rotations import exp_so3, log_so3, rot_z
-from .simulation import Noise, Physics, Workspace, sample_poses
+from .simulation import Noise, Physics, Workspace, select_feasible_poses
 
 
 @dataclass(frozen=True)
@@ -139,13 +138,11 @@ def record(
     noise: Noise = Noise(),
 ) -> Recording:
     """Simulate a recording of ``truth``: ``plan.n_poses`` dwell poses chosen D-optimally (with
-    the ``model`` geometry the user knows) among ``plan.candidates`` feasible ones."""
-    position, rotation = sample_poses(truth, max(plan.candidates, plan.n_poses), rng, workspace, physics)
-    if plan.candidates > plan.n_poses:
-        sig = np.r_[np.full(6, noise.cable), np.full(2, noise.tilt)]
-        chosen = select_poses(information_factors(model, position, rotation, sig)[:, :, 6:], plan.n_poses)
-        chosen = np.sort(chosen)  # the order they were drawn in, not the order chosen
-        position, rotation = position[chosen], rotation[chosen]
+    the ``model`` geometry the user knows) among ``plan.candidates`` feasible ones, visited in
+    the order they were chosen."""
+    position, rotation = select_feasible_poses(
+        truth, model, plan.candidates, plan.n_poses, rng, workspace=workspace, physics=physics, noise=noise
+    )
     traj = _Trajectory(position, rotation, plan, workspace.home(truth))
 
     # Cable lengths.

@@ -122,6 +122,33 @@ class SimulatedData:
     rotation: np.ndarray
 
 
+def select_feasible_poses(
+    truth: Geometry,
+    model: Geometry,
+    n_candidates: int,
+    k: int,
+    rng: np.random.Generator,
+    *,
+    workspace: Workspace = Workspace(),
+    physics: Physics = Physics(),
+    noise: Noise = Noise(),
+    criterion: str = "d_optimal",
+    free_indices: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's steps 1-2: ``n_candidates`` feasible poses of the real robot ``truth``, and
+    the ``k`` best for identification chosen with the ``model`` geometry (what the user knows:
+    the nominal one) over ``free_indices`` (default: the default convention's free set), in
+    the order they were chosen."""
+    position, rotation = sample_poses(truth, max(n_candidates, k), rng, workspace, physics)
+    if k >= len(position):
+        return position, rotation
+    sigmas = np.concatenate([np.full(6, noise.cable), np.full(2, noise.tilt)])
+    free = FrameConvention().free_indices if free_indices is None else np.asarray(free_indices)
+    factors = information_factors(model, position, rotation, sigmas)[:, :, free]
+    chosen = select_poses(factors, k, criterion)
+    return position[chosen], rotation[chosen]
+
+
 def simulate_calibration(
     truth: Geometry,
     model: Geometry,
@@ -136,14 +163,9 @@ def simulate_calibration(
     criterion: str = "d_optimal",
     free_indices: np.ndarray | None = None,
 ) -> SimulatedData:
-    """The paper's simulation: ``n_candidates`` feasible poses of the real robot ``truth``,
-    the ``k`` best for identification chosen with the ``model`` geometry (what the user
-    knows: the nominal one) over ``free_indices`` (default: the default convention's free
-    set), then measured with noise."""
-    position, rotation = sample_poses(truth, n_candidates, rng, workspace, physics)
-    sigmas = np.concatenate([np.full(6, noise.cable), np.full(2, noise.tilt)])
-    free = FrameConvention().free_indices if free_indices is None else np.asarray(free_indices)
-    factors = information_factors(model, position, rotation, sigmas)[:, :, free]
-    chosen = select_poses(factors, k, criterion) if k < n_candidates else np.arange(n_candidates)
-    position, rotation = position[chosen], rotation[chosen]
+    """The paper's simulation: :func:`select_feasible_poses`, then measured with noise."""
+    position, rotation = select_feasible_poses(
+        truth, model, n_candidates, k, rng, workspace=workspace, physics=physics, noise=noise, criterion=criterion,
+        free_indices=free_indices,
+    )  # fmt: skip
     return SimulatedData(truth, measure(truth, position, rotation, rng, noise, samples), position, rotation)

@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 230227079424
+    nanoseconds: 235828490240
   starting_time:
-    nanoseconds_since_epoch: 1700000000007206656
-  message_count: 34385
+    nanoseconds_since_epoch: 1700000000006906112
+  message_count: 35225
   topics_with_message_count:
   - topic_metadata:
       name: /joint_states
@@ -24,21 +24,21 @@ rosbag2_bagfile_information:
         liveliness_lease_duration: *id001
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
-    message_count: 11511
+    message_count: 11791
   - topic_metadata:
       name: /inclinometer_1/imu
       type: sensor_msgs/msg/Imu
       serialization_format: cdr
       offered_qos_profiles: *id002
       type_description_hash: RIHS01_7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b
-    message_count: 11362
+    message_count: 11642
   - topic_metadata:
       name: /inclinometer_2/imu
       type: sensor_msgs/msg/Imu
       serialization_format: cdr
       offered_qos_profiles: *id002
       type_description_hash: RIHS01_7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b
-    message_count: 11512
+    message_count: 11792
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -46,9 +46,9 @@ rosbag2_bagfile_information:
   files:
   - path: paper_robot_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1700000000007206656
+      nanoseconds_since_epoch: 1700000000006906112
     duration:
-      nanoseconds: 230227079424
-    message_count: 34385
+      nanoseconds: 235828490240
+    message_count: 35225
   custom_data: {}
   ros_distro: jazzy
