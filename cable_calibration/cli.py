@@ -154,6 +154,25 @@ def _play(args: argparse.Namespace) -> int:
     return 0
 
 
+def _call(args: argparse.Namespace) -> int:
+    import rclpy
+
+    from .ros_client import NodeClient
+
+    rclpy.init()
+    client = NodeClient(target=args.node)
+    ok = True
+    try:
+        for _ in range(args.repeat):
+            success, message = client.trigger(args.service)
+            print(f"{args.service}: {message}", flush=True)
+            ok = ok and success
+    finally:
+        client.close()
+        rclpy.try_shutdown()
+    return 0 if ok or args.repeat > 1 else 1
+
+
 def _live(args: argparse.Namespace) -> int:
     from .live_demo import live_demo
 
@@ -199,6 +218,12 @@ def build_parser() -> argparse.ArgumentParser:
     ply.add_argument("--wait", type=float, default=0.0, help="seconds to wait for subscribers first (default 0)")
     ply.add_argument("--topics", nargs="+", help="only these topics")
     ply.set_defaults(func=_play)
+
+    call = sub.add_parser("call", help="call a Trigger service of the node (calibrate_now, reset, save)")
+    call.add_argument("service", choices=["calibrate_now", "reset", "save"])
+    call.add_argument("--repeat", type=int, default=1, help="call it this many times in a row (default 1)")
+    call.add_argument("--node", default="cable_calibration", help="node name (default cable_calibration)")
+    call.set_defaults(func=_call)
 
     live = sub.add_parser("live", help="the main job: start the node, play a bag into it over DDS, print what it publishes")
     live.add_argument("--bag", default=None, help="bag to play (default: the bundled recording of the paper's robot)")

@@ -80,7 +80,7 @@ SCHEMA: tuple[Setting, ...] = (
     Setting("identification.loss_scale", 3.0, "sigma", "Robust loss threshold, in standard deviations."),
     Setting("identification.max_chi2_dof", 10.0, "", "A fit above this chi-square per degree of freedom is a poor fit."),
     Setting("identification.first_order_model", False, "", "Use the paper's first-order inclinometer model."),
-    Setting("state.file", "", "", "State file (geometry and window) saved after each accepted update; empty: $ROS_HOME/cable_calibration/<robot.name>.state.yaml."),
+    Setting("state.file", "", "", "State file (geometry and window) saved after each accepted update; empty: $ROS_HOME/cable_calibration/<robot.name>.state.json."),
     Setting("state.params_file", "", "", "Where ~/save writes the geometry as a params file; empty: beside the state file."),
     Setting("diagnostics.silent_after_s", 2.0, "s", "A topic with no message for this long (wall time) while others arrive is reported silent."),
     Setting("acceptance.holdout_fraction", 0.2, "", "Share of the window held out to validate a new estimate."),
@@ -306,7 +306,7 @@ class Settings:
         if self.values["state.file"]:
             return Path(self.values["state.file"]).expanduser()
         home = Path(os.environ.get("ROS_HOME", Path.home() / ".ros")).expanduser()
-        return home / "cable_calibration" / f"{self.values['robot.name']}.state.yaml"
+        return home / "cable_calibration" / f"{self.values['robot.name']}.state.json"
 
     def params_output(self) -> Path:
         """Where ``~/save`` writes: ``state.params_file``, or beside the state file."""

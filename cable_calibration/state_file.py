@@ -1,5 +1,5 @@
-"""The node's state on disk: the accepted geometry and the window, saved atomically and
-restored at start. A state belongs to one robot configuration: its file names the robot
+"""The node's state on disk (JSON): the accepted geometry and the window, saved atomically
+and restored at start. A state belongs to one robot configuration: its file names the robot
 and a fingerprint of what the estimate depends on (nominal geometry, frame convention, cable
 joints); another robot's or another configuration's state is refused."""
 from __future__ import annotations
@@ -9,7 +9,6 @@ import json
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from .calibrator import CalibrationState
 from .config import Settings
@@ -63,7 +62,9 @@ def save_state(path: str | Path, settings: Settings, state: CalibrationState, wi
             for p in window
         ],
     }
-    atomic_write(path, yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=120))
+    # JSON, not YAML: the node writes this after every update, and Python's YAML writer takes
+    # tens of milliseconds for a full window, time the sensor callbacks would wait for.
+    atomic_write(path, json.dumps(data, indent=1, allow_nan=True))
 
 
 def load_state(path: str | Path, settings: Settings) -> tuple[CalibrationState, list[RestPose]]:
@@ -71,8 +72,8 @@ def load_state(path: str | Path, settings: Settings) -> tuple[CalibrationState, 
     another robot configuration."""
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError, UnicodeDecodeError) as err:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError, UnicodeDecodeError) as err:
         raise StateError(f"state file {path} cannot be read: {err}") from err
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise StateError(f"state file {path} is not a cable_calibration state (format {FORMAT})")

@@ -61,7 +61,7 @@ cable_calibration:
       max_chi2_dof: 10.0             # above: reported as a poor fit, never accepted
       first_order_model: false       # true: the paper's first-order inclinometer model
     state:
-      file: ""                       # state file; "": $ROS_HOME/cable_calibration/<robot.name>.state.yaml
+      file: ""                       # state file; "": $ROS_HOME/cable_calibration/<robot.name>.state.json
       params_file: ""                # ~/save writes here; "": beside the state file
     diagnostics:
       silent_after_s: 2.0            # s (wall time) without a message on a topic: reported silent

@@ -4,7 +4,6 @@ import math
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -90,7 +89,7 @@ def calibrated(ros, tmp_path_factory):
     """A node that has calibrated from the bundled bag played into it over DDS."""
     ctx, client = ros
     tmp = tmp_path_factory.mktemp("node")
-    node = NodeProcess(tmp / "state.yaml", tmp / "node.log")
+    node = NodeProcess(tmp / "state.json", tmp / "node.log")
     client.wait_for_node(timeout=60)
     nominal = _geometry(client)
     player = subprocess.run([sys.executable, "-m", "cable_calibration.cli", "play", str(BAG), "--rate", "5", "--wait", "20"], capture_output=True, text=True, timeout=300)
@@ -129,21 +128,19 @@ def test_outside_sets_are_refused(calibrated):
 
 def test_parameter_queries_answer_while_identifying(calibrated):
     client = calibrated["client"]
-    ctx = calibrated["ctx"]
-    other = NodeClient(context=ctx)  # its own node: the service calls run on the first
     before = int(client.get(["calibration.updates"])["calibration.updates"])
-    results = []
-    worker = threading.Thread(target=lambda: results.extend(other.trigger("calibrate_now") for _ in range(6)))
-    worker.start()
+    # Another process asks for identifications, one after the other, while this one queries.
+    caller = subprocess.Popen([sys.executable, "-m", "cable_calibration.cli", "call", "calibrate_now", "--repeat", "6"],
+                              stdout=subprocess.PIPE, text=True)  # fmt: skip
     latencies = []
-    while worker.is_alive():
+    while caller.poll() is None:
         t0 = time.perf_counter()
         client.get(["geometry.base_attachments", "calibration.status"])
         latencies.append(time.perf_counter() - t0)
-    worker.join()
-    other.close()
+    out = caller.stdout.read()
     print(f"parameter queries during identifications: {len(latencies)}, median {np.median(latencies) * 1e3:.1f} ms, max {max(latencies) * 1e3:.1f} ms")
-    assert len(results) == 6 and len(latencies) > 20
+    assert caller.returncode == 0 and out.count("calibrate_now:") == 6, out
+    assert len(latencies) > 20
     assert max(latencies) < 0.1, f"slowest parameter query {max(latencies) * 1e3:.0f} ms"
     assert int(client.get(["calibration.updates"])["calibration.updates"]) >= before  # the node kept working
 
@@ -223,7 +220,7 @@ def test_restart_restores_geometry_and_window(calibrated):
     poses = int(values["window_poses"])
     assert node.stop(signal.SIGTERM) == 0
     assert "shut down" in node.text()
-    again = NodeProcess(calibrated["tmp"] / "state.yaml", calibrated["tmp"] / "node2.log")
+    again = NodeProcess(calibrated["tmp"] / "state.json", calibrated["tmp"] / "node2.log")
     calibrated["node"] = again
     client.wait_for_node(timeout=60)
     assert wait_until(lambda: np.array_equal(_geometry(client).to_vector(), geometry), 10)
@@ -265,10 +262,13 @@ def test_reset_and_save(calibrated):
     assert not ok and "not enough poses" in message
 
 
-@pytest.mark.parametrize("content", ["{{{ not yaml", "format: 1\nrobot: other_robot\n", "format: 1\nrobot: paper_robot\nfingerprint: x\n"])
+@pytest.mark.parametrize(
+    "content",
+    ["{{{ not json", '{"format": 1, "robot": "other_robot"}', '{"format": 1, "robot": "paper_robot", "fingerprint": "x"}', "[1, 2]"],
+)
 def test_bad_state_files_are_refused(ros, tmp_path, content):
     ctx, client = ros
-    state = tmp_path / "state.yaml"
+    state = tmp_path / "state.json"
     state.write_text(content)
     node = NodeProcess(state, tmp_path / "node.log")
     try:
