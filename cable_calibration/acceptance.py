@@ -86,7 +86,9 @@ def judge(result: IdentificationResult, nominal: Geometry, rules: AcceptanceRule
     if not np.max(length_std) <= rules.max_std:
         reasons.append(f"standard deviation {np.max(length_std) * 1e3:.3g} mm > {rules.max_std * 1e3:.3g} mm")
     if rules.holdout_fraction > 0:
-        if holdout.count == 0 or not np.isfinite(holdout.new):
+        if holdout.count == 0:
+            reasons.append("no pose the current geometry was not fitted on: nothing to validate a new estimate with")
+        elif not np.isfinite(holdout.new):
             reasons.append("held-out poses could not be evaluated")
         elif holdout.new - holdout.current > rules.holdout_tolerance * holdout.stderr:
             reasons.append(

@@ -92,6 +92,7 @@ class CalibrationNode(Node):
         self.settings = Settings({s.name: self.get_parameter(s.name).value for s in SCHEMA})
         self._lock = threading.RLock()  # guards the calibrator and the counters
         self._publishing = threading.Lock()
+        self._last_published: dict = {}
         self._saving = threading.Lock()
         self._publisher_thread: int | None = None
         self.calibrator = Calibrator(self.settings)
@@ -184,15 +185,22 @@ class CalibrationNode(Node):
         return published_values(self.calibrator.state, self.calibrator.report.last_decision)
 
     def _publish_parameters(self) -> None:
+        """Set the published parameters that changed, atomically (one /parameter_events
+        message per update)."""
         with self._lock:
             values = self._published()
-        params = [Parameter(name, value=value) for name, value in values.items()]
         with self._publishing:
+            changed = {k: v for k, v in values.items() if self._last_published.get(k) != v}
+            if not changed:
+                return
+            params = [Parameter(name, value=value) for name, value in changed.items()]
             self._publisher_thread = threading.get_ident()
             try:
                 result = self.set_parameters_atomically(params)
             finally:
                 self._publisher_thread = None
+            if result.successful:
+                self._last_published.update(changed)
         if not result.successful:
             self.get_logger().error(f"could not publish the geometry parameters: {result.reason}")
 

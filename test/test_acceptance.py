@@ -27,7 +27,7 @@ def test_each_rule_can_reject(truth, nominal, home, simulate):
         (AcceptanceRules(max_deviation=0.01), good, "out of bounds"),
         (AcceptanceRules(max_gamma_deviation=1e-4), good, "gamma"),
         (AcceptanceRules(), worse, "held-out poses worse"),
-        (AcceptanceRules(), HoldoutScore.none(), "could not be evaluated"),
+        (AcceptanceRules(), HoldoutScore.none(), "nothing to validate"),
     ]
     for rules, holdout, text in cases:
         decision = judge(result, nominal, rules, holdout)

@@ -130,16 +130,19 @@ def test_parameter_queries_answer_while_identifying(calibrated):
     client = calibrated["client"]
     before = int(client.get(["calibration.updates"])["calibration.updates"])
     # Another process asks for identifications, one after the other, while this one queries.
-    caller = subprocess.Popen([sys.executable, "-m", "cable_calibration.cli", "call", "calibrate_now", "--repeat", "6"],
+    caller = subprocess.Popen([sys.executable, "-m", "cable_calibration.cli", "call", "calibrate_now", "--repeat", "8"],
                               stdout=subprocess.PIPE, text=True)  # fmt: skip
+    # Measure once the caller is up and its first identification is through: its start-up
+    # and discovery load the machine, not the node's identification.
+    first = caller.stdout.readline()  # the first answer
     latencies = []
     while caller.poll() is None:
         t0 = time.perf_counter()
         client.get(["geometry.base_attachments", "calibration.status"])
         latencies.append(time.perf_counter() - t0)
-    out = caller.stdout.read()
+    out = first + caller.stdout.read()
     print(f"parameter queries during identifications: {len(latencies)}, median {np.median(latencies) * 1e3:.1f} ms, max {max(latencies) * 1e3:.1f} ms")
-    assert caller.returncode == 0 and out.count("calibrate_now:") == 6, out
+    assert caller.returncode == 0 and out.count("calibrate_now:") == 8, out
     assert len(latencies) > 20
     assert max(latencies) < 0.1, f"slowest parameter query {max(latencies) * 1e3:.0f} ms"
     assert int(client.get(["calibration.updates"])["calibration.updates"]) >= before  # the node kept working
