@@ -1,5 +1,6 @@
 """Integration tests over real DDS between processes: the node in one process, the player in
 another, this test process reading parameters through AsyncParameterClient."""
+import gc
 import math
 import signal
 import subprocess
@@ -97,9 +98,10 @@ def calibrated(ros, tmp_path_factory):
     time.sleep(3.0)  # quiet: the node finishes the last dwell
     ok, message = client.trigger("calibrate_now")
     assert ok, message
-    yield {"node": node, "client": client, "ctx": ctx, "tmp": tmp, "nominal": nominal, "geometry": _geometry(client), "std": _std(client)}
-    if node.proc.poll() is None:
-        node.stop()
+    running = {"node": node, "client": client, "ctx": ctx, "tmp": tmp, "nominal": nominal, "geometry": _geometry(client), "std": _std(client)}
+    yield running
+    if running["node"].proc.poll() is None:  # the node now running (a test restarts it)
+        running["node"].stop()
 
 
 def test_starts_nominal_and_matches_replay(calibrated):
@@ -136,10 +138,17 @@ def test_parameter_queries_answer_while_identifying(calibrated):
     # and discovery load the machine, not the node's identification.
     first = caller.stdout.readline()  # the first answer
     latencies = []
-    while caller.poll() is None:
-        t0 = time.perf_counter()
-        client.get(["geometry.base_attachments", "calibration.status"])
-        latencies.append(time.perf_counter() - t0)
+    # This process's garbage collector must not pause the measurement: it is the node's
+    # answers that are timed, not this test's housekeeping.
+    gc.collect()
+    gc.disable()
+    try:
+        while caller.poll() is None:
+            t0 = time.perf_counter()
+            client.get(["geometry.base_attachments", "calibration.status"])
+            latencies.append(time.perf_counter() - t0)
+    finally:
+        gc.enable()
     out = first + caller.stdout.read()
     print(f"parameter queries during identifications: {len(latencies)}, median {np.median(latencies) * 1e3:.1f} ms, max {max(latencies) * 1e3:.1f} ms")
     assert caller.returncode == 0 and out.count("calibrate_now:") == 8, out
