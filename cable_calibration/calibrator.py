@@ -78,13 +78,11 @@ class Outcome:
 class Report:
     """Counters for diagnostics and summaries."""
 
-    poses_offered: int = 0
     window: Counter = field(default_factory=Counter)
     identifications: int = 0
     accepted: int = 0
     rejected: int = 0
     last_decision: str = ""
-    last_result: str = ""
 
 
 def _holdout(unseen: np.ndarray, fraction: float) -> np.ndarray:
@@ -141,7 +139,7 @@ def run_job(job: Job) -> Outcome:
 class Calibrator:
     """The calibration loop of one robot (see the module docstring)."""
 
-    def __init__(self, settings: Settings, state: CalibrationState | None = None, window_poses: list[RestPose] | None = None):
+    def __init__(self, settings: Settings):
         self.settings = settings
         self.nominal = settings.nominal()
         self.convention = settings.convention()
@@ -158,9 +156,7 @@ class Calibrator:
         self._last_run: float | None = None
         self._new_poses = 0
         self._fitted: set[int] = set()  # ids of the rest poses the current geometry was fitted on
-        self.state = state or self.nominal_state()
-        for pose in window_poses or []:
-            self._offer(pose)
+        self.state = self.nominal_state()
 
     def nominal_state(self) -> CalibrationState:
         return CalibrationState(geometry=self.nominal, std=np.zeros(43))
@@ -187,7 +183,6 @@ class Calibrator:
         return poses
 
     def _offer(self, pose: RestPose) -> None:
-        self.report.poses_offered += 1
         obs = observations_of([pose])
         geometry = self.state.geometry
         # Start the pose solve from the window pose whose readings are closest (the same
@@ -260,9 +255,6 @@ class Calibrator:
         self.report.identifications += 1
         if job.generation != self.generation or job.current is not self.state.geometry:
             decision = Decision(False, ("stale: the window or the geometry changed while it ran",), decision.holdout)
-        if outcome.result is not None:
-            r = outcome.result
-            self.report.last_result = f"{r.status.value}, chi2/dof {r.chi2_dof:.3g}, {r.n_poses} poses, condition {r.condition_number:.3g}"
         self.report.last_decision = decision.summary
         if not decision.accepted:
             self.report.rejected += 1

@@ -28,7 +28,6 @@ class MessageRouter:
             self.tilt_topics.setdefault(topic, []).append((k, axis))
         self.rejected: Counter = Counter()  # (topic, reason) -> count
         self.accepted: Counter = Counter()  # topic -> count
-        self.last_stamp: dict[str, float] = {}
 
     def topics(self) -> dict[str, str]:
         """Topic -> message type this router reads."""
@@ -46,7 +45,6 @@ class MessageRouter:
             if topic == self.length_topic:
                 lengths = joint_state_lengths(msg, self.joints)
                 self.accepted[topic] += 1
-                self.last_stamp[topic] = stamp
                 return self.calibrator.add_lengths(stamp, lengths)
             done: list[RestPose] = []
             readings = [(k, imu_tilt(msg, axis)) for k, axis in self.tilt_topics.get(topic, ())]
@@ -56,7 +54,6 @@ class MessageRouter:
         if not readings:
             return []
         self.accepted[topic] += 1
-        self.last_stamp[topic] = stamp
         for k, tilt in readings:
             done += self.calibrator.add_tilt(k, stamp, tilt)
         return done

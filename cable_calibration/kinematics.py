@@ -16,7 +16,7 @@ import numpy as np
 
 from .errors import InputError
 from .geometry import Geometry
-from .pose_solver import apply_pose_increment, solve_poses  # noqa: F401 (re-exported)
+from .pose_solver import solve_poses
 from .rotations import from_euler_zyx
 
 GRAVITY = 9.80665  # m/s^2, along -z of frame A
