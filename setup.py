@@ -6,14 +6,14 @@ tests need.
 """
 from glob import glob
 
-from setuptools import setup
+from setuptools import find_packages, setup
 
 package_name = "cable_calibration"
 
 setup(
     name=package_name,
     version="0.1.0",
-    packages=[package_name, "msg_adapters"],
+    packages=find_packages(include=[package_name, package_name + ".*", "msg_adapters"]),
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
@@ -23,11 +23,11 @@ setup(
         ("share/" + package_name + "/bags/paper_robot", glob("bags/paper_robot/*")),
     ],
     python_requires=">=3.10",
-    install_requires=["setuptools", "numpy>=1.24", "scipy>=1.10", "PyYAML>=6", "mcap>=1.1"],
+    install_requires=["setuptools", "numpy>=1.24", "scipy>=1.11", "PyYAML>=6", "mcap>=1.1"],
     extras_require={
         "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces"],
         "plot": ["matplotlib>=3.6"],
-        "test": ["pytest>=7", "rosbags>=0.10", "matplotlib>=3.6"],
+        "test": ["pytest>=7", "import-linter>=2.0", "rosbags>=0.10", "matplotlib>=3.6"],
     },
     zip_safe=True,
     maintainer="cable_calibration maintainers",
@@ -36,8 +36,8 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "cable-calibration = cable_calibration.cli:main",
-            "calibration_node = cable_calibration.node:main",
+            "cable-calibration = cable_calibration.cli.main:main",
+            "calibration_node = cable_calibration.ros.node:main",
         ],
     },
 )

@@ -1,7 +1,7 @@
 """Benchmark: our estimator against the paper's method on the same simulated data.
 
 Ours: maximum likelihood with the poses as unknowns, Schur-complement Levenberg-Marquardt,
-analytic Jacobians (cable_calibration.identification.identify).
+analytic Jacobians (cable_calibration.estimation.identification.identify).
 The paper's method, as a careful user would write it: for a trial geometry, solve the direct
 kinematics of every pose from its encoder readings (our vectorized damped solver, started from
 the poses found at the nominal geometry), predict the tilts, and let
@@ -24,12 +24,13 @@ import time
 import numpy as np
 from scipy.optimize import least_squares
 
-from cable_calibration import paper_robot
-from cable_calibration.geometry import FrameConvention, Geometry
-from cable_calibration.identification import IdentificationOptions, identify
-from cable_calibration.kinematics import direct_kinematics
-from cable_calibration.measurement import tilts
-from cable_calibration.simulation import Workspace, simulate_calibration
+from cable_calibration.model import paper_robot
+from cable_calibration.model.geometry import FrameConvention, Geometry
+from cable_calibration.estimation.identification import IdentificationOptions, identify
+from cable_calibration.model.kinematics import direct_kinematics
+from cable_calibration.model.measurement import tilts
+from cable_calibration.model.robot import Workspace
+from cable_calibration.sim.simulation import simulate_calibration
 
 
 CONVERGED_ERROR = 5e-3  # m

@@ -28,9 +28,9 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 
-from cable_calibration import paper_robot
-from cable_calibration.config import Settings
-from cable_calibration.recording import RecordingPlan, record
+from cable_calibration.model import paper_robot
+from cable_calibration.io.settings import Settings
+from cable_calibration.sim.recording import RecordingPlan, record
 from msg_adapters import lengths_to_joint_state, tilt_state_to_imu
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -72,7 +72,7 @@ class Bench:
         self.diag = {kv.key: kv.value for kv in msg.status[0].values}
 
     def start_node(self, state: Path, min_poses: int, period: float):
-        cmd = [sys.executable, "-m", "cable_calibration.node", "--ros-args", "--params-file", str(ROOT / "config" / "paper_robot.yaml"),
+        cmd = [sys.executable, "-m", "cable_calibration.ros.node", "--ros-args", "--params-file", str(ROOT / "config" / "paper_robot.yaml"),
                "-p", f"state.file:={state}", "-p", f"window.min_poses:={min_poses}", "-p", f"identification.period_s:={period}"]  # fmt: skip
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         deadline = time.monotonic() + 30

@@ -18,12 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
-from cable_calibration import paper_robot
-from cable_calibration.bag import read_raw
-from cable_calibration.config import Settings
-from cable_calibration.recording import RecordingPlan, record
-from cable_calibration.replay import replay
-from cable_calibration.simulate_bag import write_bag
+from cable_calibration.model import paper_robot
+from cable_calibration.io.bag import read_raw
+from cable_calibration.io.settings import Settings
+from cable_calibration.sim.recording import RecordingPlan, record
+from cable_calibration.io.replay import replay
+from cable_calibration.cli.simulate_bag import write_bag
 
 
 def main() -> None:

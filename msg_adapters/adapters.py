@@ -151,15 +151,14 @@ def tilt_state_to_imu(
     frame) and whose linear acceleration agrees with it: the specific force of magnitude
     ``specific_force`` (m/s^2) along the world's up direction, in the sensor frame. Angular
     velocity is flagged absent."""
+    from scipy.spatial.transform import Rotation
     from sensor_msgs.msg import Imu
-
-    from cable_calibration.rotations import matrix_to_quaternion
 
     rotation = np.asarray(rotation, dtype=float)
     msg = Imu()
     _set_stamp(msg.header, stamp)
     msg.header.frame_id = frame_id
-    q = matrix_to_quaternion(rotation)
+    q = Rotation.from_matrix(rotation).as_quat(canonical=True)  # (x, y, z, w), w >= 0
     msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w = (float(v) for v in q)
     msg.orientation_covariance = [orientation_variance, 0.0, 0.0, 0.0, orientation_variance, 0.0, 0.0, 0.0, 0.0]
     f = specific_force * rotation[2]  # R^T e_z: the up direction in the sensor frame

@@ -10,8 +10,9 @@ os.environ["ROS_DOMAIN_ID"] = str(1 + os.getpid() % 100)
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from cable_calibration import paper_robot  # noqa: E402
-from cable_calibration.simulation import Workspace, measure, sample_poses  # noqa: E402
+from cable_calibration.model import paper_robot  # noqa: E402
+from cable_calibration.model.robot import Workspace  # noqa: E402
+from cable_calibration.sim.simulation import measure, sample_poses  # noqa: E402
 
 
 @pytest.fixture(scope="session")

@@ -2,8 +2,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from cable_calibration.acceptance import AcceptanceRules, HoldoutScore, judge
-from cable_calibration.identification import identify
+from cable_calibration.online.acceptance import AcceptanceRules, HoldoutScore, judge
+from cable_calibration.estimation.identification import identify
 
 
 def _result(truth, nominal, home, simulate):

@@ -5,7 +5,7 @@ import pytest
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Imu, JointState
 
-from cable_calibration.rotations import from_euler_zyx, rot_z
+from cable_calibration.model.rotations import from_euler_zyx, rot_z
 from msg_adapters import Rejected, imu_tilt, joint_state_lengths, lengths_to_joint_state, stamp_seconds, tilt_state_to_imu
 from msg_adapters.cdr import decode_imu, decode_joint_state
 

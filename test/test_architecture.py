@@ -1,14 +1,44 @@
+"""The architecture as a contract: the import rules of ``.importlinter`` hold, and the numeric
+core, imported alone, pulls in no ROS, message or bag package."""
+import os
+import shutil
 import subprocess
 import sys
+from pathlib import Path
 
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
 CORE = [
-    "geometry", "kinematics", "pose_solver", "measurement", "identification", "identifiability", "observability",
-    "simulation", "recording", "rest_poses", "window", "acceptance", "calibrator", "accuracy", "rotations",
+    "cable_calibration.model.geometry", "cable_calibration.model.kinematics", "cable_calibration.model.measurement",
+    "cable_calibration.model.robot", "cable_calibration.estimation.identification",
+    "cable_calibration.estimation.identifiability", "cable_calibration.estimation.observability",
+    "cable_calibration.sim.simulation", "cable_calibration.sim.recording", "cable_calibration.online.calibrator",
+    "cable_calibration",
 ]  # fmt: skip
 
 
+def test_import_contracts_hold():
+    exe = shutil.which("lint-imports", path=os.path.dirname(sys.executable)) or shutil.which("lint-imports")
+    if exe is None:
+        pytest.fail("lint-imports (import-linter) is not installed: it is in the test extras")
+    run = subprocess.run([exe, str(ROOT / ".importlinter")], cwd=ROOT, capture_output=True, text=True)
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "0 broken" in run.stdout, run.stdout
+
+
 def test_the_numeric_core_imports_no_ros():
-    code = "import sys\n" + "".join(f"import cable_calibration.{m}\n" for m in CORE)
-    code += "bad = [m for m in sys.modules if m.split('.')[0] in ('rclpy', 'sensor_msgs', 'mcap', 'msg_adapters')]\nprint(bad)\n"
+    code = "import sys\n" + "".join(f"import {m}\n" for m in CORE)
+    code += "bad = [m for m in sys.modules if m.split('.')[0] in ('rclpy', 'sensor_msgs', 'mcap', 'msg_adapters', 'yaml')]\nprint(bad)\n"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     assert out == "[]", f"the core pulled in {out}"
+
+
+def test_public_api_imports_from_the_package():
+    import cable_calibration as cc
+
+    for name in ("Geometry", "FrameConvention", "identify", "IdentificationOptions", "direct_kinematics",
+                 "simulate_calibration", "Workspace", "paper_robot"):  # fmt: skip
+        assert hasattr(cc, name), name
+    geometry = cc.paper_robot.nominal_geometry()
+    assert isinstance(geometry, cc.Geometry)

@@ -4,7 +4,7 @@ import yaml
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 
-from cable_calibration.bag import (
+from cable_calibration.io.bag import (
     BagWriter,
     bag_files,
     bag_topics,
@@ -14,7 +14,7 @@ from cable_calibration.bag import (
     type_hash,
 )
 from cable_calibration.errors import BagError
-from cable_calibration.rotations import from_euler_zyx
+from cable_calibration.model.rotations import from_euler_zyx
 from msg_adapters import imu_tilt, joint_state_lengths, lengths_to_joint_state, tilt_state_to_imu
 from msg_adapters.cdr import decode_imu, decode_joint_state
 

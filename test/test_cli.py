@@ -1,6 +1,6 @@
 import re
 
-from cable_calibration.cli import main
+from cable_calibration.cli.main import main
 
 
 def test_demo_calibrates_the_papers_robot(capsys):

@@ -3,8 +3,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cable_calibration import paper_robot
-from cable_calibration.config import DEFAULTS, SCHEMA, Settings, flatten, read_params_file
+from cable_calibration.model import paper_robot
+from cable_calibration.io.settings import DEFAULTS, SCHEMA, Settings, flatten, read_params_file
 from cable_calibration.errors import ConfigError
 
 CONFIG = Path(__file__).resolve().parents[1] / "config" / "paper_robot.yaml"

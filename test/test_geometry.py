@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from cable_calibration import paper_robot
+from cable_calibration.model import paper_robot
 from cable_calibration.errors import GeometryError
-from cable_calibration.geometry import (
+from cable_calibration.model.geometry import (
     N_PARAMS,
     PARAM_NAMES,
     FrameConvention,
@@ -12,8 +12,8 @@ from cable_calibration.geometry import (
     param_index,
     to_convention,
 )
-from cable_calibration.kinematics import cable_lengths
-from cable_calibration.measurement import tilts
+from cable_calibration.model.kinematics import cable_lengths
+from cable_calibration.model.measurement import tilts
 
 
 def test_pack_unpack_round_trip(truth):

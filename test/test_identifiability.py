@@ -1,14 +1,14 @@
 import numpy as np
 import pytest
 
-from cable_calibration import paper_robot
+from cable_calibration.model import paper_robot
 from cable_calibration.errors import InputError
-from cable_calibration.geometry import Geometry
-from cable_calibration.identifiability import PAPER_FIXED, analyze, check_fixed_set, gauge_basis
-from cable_calibration.kinematics import cable_lengths
-from cable_calibration.measurement import tilts
-from cable_calibration.observability import information_factors
-from cable_calibration.rotations import rot_z
+from cable_calibration.model.geometry import Geometry
+from cable_calibration.estimation.identifiability import PAPER_FIXED, analyze, check_fixed_set, gauge_basis
+from cable_calibration.model.kinematics import cable_lengths
+from cable_calibration.model.measurement import tilts
+from cable_calibration.estimation.observability import information_factors
+from cable_calibration.model.rotations import rot_z
 
 
 @pytest.fixture(scope="module")

@@ -2,11 +2,11 @@ import numpy as np
 import pytest
 
 from cable_calibration.errors import InputError, InsufficientDataError
-from cable_calibration.geometry import FrameConvention
-from cable_calibration.identification import IdentificationOptions, Prior, Status, identify, refine_poses
-from cable_calibration.kinematics import encoder_readings
-from cable_calibration.measurement import Observations, tilts
-from cable_calibration.simulation import measure
+from cable_calibration.model.geometry import FrameConvention
+from cable_calibration.estimation.identification import IdentificationOptions, Prior, Status, identify, refine_poses
+from cable_calibration.model.kinematics import encoder_readings
+from cable_calibration.model.measurement import Observations, tilts
+from cable_calibration.sim.simulation import measure
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
@@ -65,7 +65,7 @@ def test_prior_makes_a_small_window_well_posed(truth, nominal, home, simulate):
 
 
 def test_first_order_model_option_fits_first_order_data(truth, nominal, home):
-    from cable_calibration.simulation import sample_poses
+    from cable_calibration.sim.simulation import sample_poses
 
     rng = np.random.default_rng(8)
     position, rotation = sample_poses(truth, 80, rng)

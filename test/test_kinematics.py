@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 
 from cable_calibration.errors import InputError
-from cable_calibration.geometry import Geometry
-from cable_calibration.kinematics import (
+from cable_calibration.model.geometry import Geometry
+from cable_calibration.model.kinematics import (
     GRAVITY,
     cable_jacobians,
     cable_lengths,
@@ -12,9 +12,9 @@ from cable_calibration.kinematics import (
     encoder_readings,
     tensions_feasible,
 )
-from cable_calibration.pose_solver import apply_pose_increment
-from cable_calibration.rotations import from_euler_zyx
-from cable_calibration.simulation import Physics
+from cable_calibration.model.pose_solver import apply_pose_increment
+from cable_calibration.model.rotations import from_euler_zyx
+from cable_calibration.model.robot import Physics
 
 
 def test_pose_jacobian_matches_finite_differences(truth, poses):

@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 
 from cable_calibration.errors import InputError
-from cable_calibration.geometry import GAMMA_INDEX, N_PARAMS, Geometry
-from cable_calibration.measurement import Observations, predict, tilt_jacobians, tilts
-from cable_calibration.pose_solver import apply_pose_increment
+from cable_calibration.model.geometry import GAMMA_INDEX, N_PARAMS, Geometry
+from cable_calibration.model.measurement import Observations, predict, tilt_jacobians, tilts
+from cable_calibration.model.pose_solver import apply_pose_increment
 
 
 @pytest.mark.parametrize("first_order", [False, True])

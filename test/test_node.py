@@ -18,10 +18,10 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 
-from cable_calibration.config import Settings
-from cable_calibration.params_io import GEOMETRY_NAMES, geometry_from_values
-from cable_calibration.replay import replay
-from cable_calibration.ros_client import NodeClient, wait_until
+from cable_calibration.io.settings import Settings
+from cable_calibration.io.params_io import GEOMETRY_NAMES, geometry_from_values
+from cable_calibration.io.replay import replay
+from cable_calibration.ros.client import NodeClient, wait_until
 from msg_adapters import lengths_to_joint_state, tilt_state_to_imu
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -34,7 +34,7 @@ class NodeProcess:
     def __init__(self, state: Path, log: Path):
         self.log_path = log
         self.log = open(log, "a")
-        cmd = [sys.executable, "-m", "cable_calibration.node", "--ros-args", "--params-file", str(CONFIG), "-p", f"state.file:={state}",
+        cmd = [sys.executable, "-m", "cable_calibration.ros.node", "--ros-args", "--params-file", str(CONFIG), "-p", f"state.file:={state}",
                "-p", "diagnostics.silent_after_s:=1.5"]  # fmt: skip
         self.proc = subprocess.Popen(cmd, stdout=self.log, stderr=subprocess.STDOUT)
 
@@ -93,7 +93,7 @@ def calibrated(ros, tmp_path_factory):
     node = NodeProcess(tmp / "state.json", tmp / "node.log")
     client.wait_for_node(timeout=60)
     nominal = _geometry(client)
-    player = subprocess.run([sys.executable, "-m", "cable_calibration.cli", "play", str(BAG), "--rate", "5", "--wait", "20"], capture_output=True, text=True, timeout=300)
+    player = subprocess.run([sys.executable, "-m", "cable_calibration.cli.main", "play", str(BAG), "--rate", "5", "--wait", "20"], capture_output=True, text=True, timeout=300)
     assert player.returncode == 0, player.stderr
     time.sleep(3.0)  # quiet: the node finishes the last dwell
     ok, message = client.trigger("calibrate_now")
@@ -132,7 +132,7 @@ def test_parameter_queries_answer_while_identifying(calibrated):
     client = calibrated["client"]
     before = int(client.get(["calibration.updates"])["calibration.updates"])
     # Another process asks for identifications, one after the other, while this one queries.
-    caller = subprocess.Popen([sys.executable, "-m", "cable_calibration.cli", "call", "calibrate_now", "--repeat", "8"],
+    caller = subprocess.Popen([sys.executable, "-m", "cable_calibration.cli.main", "call", "calibrate_now", "--repeat", "8"],
                               stdout=subprocess.PIPE, text=True)  # fmt: skip
     # Measure once the caller is up and its first identification is through: its start-up
     # and discovery load the machine, not the node's identification.
@@ -214,7 +214,7 @@ def test_bad_live_input_is_counted_and_changes_nothing(calibrated):
 def test_a_bag_played_in_a_loop_changes_nothing(calibrated):
     client = calibrated["client"]
     geometry = _geometry(client).to_vector()
-    player = subprocess.Popen([sys.executable, "-m", "cable_calibration.cli", "play", str(BAG), "--rate", "20", "--loop", "--wait", "10"])
+    player = subprocess.Popen([sys.executable, "-m", "cable_calibration.cli.main", "play", str(BAG), "--rate", "20", "--loop", "--wait", "10"])
     time.sleep(18.0)  # more than one pass at 20x (11.5 s)
     player.send_signal(signal.SIGINT)
     player.wait(timeout=30)

@@ -2,10 +2,11 @@ import numpy as np
 import pytest
 
 from cable_calibration.errors import InputError
-from cable_calibration.geometry import FrameConvention
-from cable_calibration.identification import _Problem, IdentificationOptions, reduced_information
-from cable_calibration.observability import indices, information, information_factors, select_poses
-from cable_calibration.simulation import Noise, measure
+from cable_calibration.model.geometry import FrameConvention
+from cable_calibration.estimation.identification import _Problem, IdentificationOptions, reduced_information
+from cable_calibration.estimation.observability import indices, information, information_factors, select_poses
+from cable_calibration.model.robot import Noise
+from cable_calibration.sim.simulation import measure
 
 FREE = FrameConvention().free_indices
 

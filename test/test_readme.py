@@ -1,6 +1,6 @@
 from pathlib import Path
 
-from cable_calibration.config import SCHEMA
+from cable_calibration.io.settings import SCHEMA
 
 README = (Path(__file__).resolve().parents[1] / "README.md").read_text()
 

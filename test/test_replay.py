@@ -3,13 +3,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cable_calibration.cli import main
-from cable_calibration.config import Settings, read_params_file
+from cable_calibration.cli.main import main
+from cable_calibration.io.settings import Settings, read_params_file
 from cable_calibration.errors import BagError
-from cable_calibration.params_io import geometry_from_values
-from cable_calibration.recording import RecordingPlan, record
-from cable_calibration.replay import replay
-from cable_calibration.simulate_bag import read_truth, truth_path, write_bag
+from cable_calibration.io.params_io import geometry_from_values
+from cable_calibration.sim.recording import RecordingPlan, record
+from cable_calibration.io.replay import replay
+from cable_calibration.cli.simulate_bag import read_truth, truth_path, write_bag
 
 ROOT = Path(__file__).resolve().parents[1]
 BAG = ROOT / "bags" / "paper_robot"

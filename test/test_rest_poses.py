@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from cable_calibration.rest_poses import RestPoseExtractor, RestSettings, observations_of
+from cable_calibration.online.rest_poses import RestPoseExtractor, RestSettings, observations_of
 
 SETTINGS = RestSettings(cable_noise=1e-5, tilt_noise=2e-5)
 BASE = np.array([0.90, 0.91, 0.92, 0.93, 0.94, 0.95])

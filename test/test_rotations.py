@@ -1,6 +1,6 @@
 import numpy as np
 
-from cable_calibration.rotations import exp_so3, from_euler_zyx, log_so3, matrix_to_quaternion, quaternion_to_matrix, skew
+from cable_calibration.model.rotations import exp_so3, from_euler_zyx, log_so3, matrix_to_quaternion, quaternion_to_matrix, skew
 
 
 def test_exp_log_round_trip(rng):

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from cable_calibration.rest_poses import RestPose
-from cable_calibration.window import PoseWindow, WindowEntry
+from cable_calibration.online.rest_poses import RestPose
+from cable_calibration.online.window import PoseWindow, WindowEntry
 
 
 def _entry(rng, end, factor=None, readings=None):

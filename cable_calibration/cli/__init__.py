@@ -1,0 +1,1 @@
+"""The ``cable-calibration`` command line, its text reports and plots."""

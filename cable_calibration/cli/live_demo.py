@@ -1,0 +1,103 @@
+"""The main job: the node in one process, the bundled bag played into it over DDS from
+another, and what the node publishes read back through its parameter services."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import CalibrationError
+from ..model.geometry import Geometry
+from ..io.params_io import GEOMETRY_NAMES, geometry_from_values
+from .report import geometry_table
+from ..io.resources import share_path
+
+FIGURES = (
+    "calibration.status",
+    "calibration.poses_used",
+    "calibration.chi2_dof",
+    "calibration.condition_number",
+    "calibration.residual_rms_cable",
+    "calibration.residual_rms_tilt",
+    "calibration.nominal_residual_rms_cable",
+    "calibration.nominal_residual_rms_tilt",
+    "calibration.message",
+    "calibration.std.base_attachments",
+    "calibration.std.platform_attachments",
+    "calibration.std.cable_offsets",
+    "calibration.std.inclinometer_gamma",
+)
+
+
+def _std_vector(values: dict) -> np.ndarray:
+    return np.concatenate(
+        [
+            values["calibration.std.base_attachments"],
+            values["calibration.std.platform_attachments"],
+            values["calibration.std.cable_offsets"],
+            [values["calibration.std.inclinometer_gamma"]],
+        ]
+    )
+
+
+def live_demo(args) -> int:
+    import rclpy
+
+    from ..ros.client import NodeClient
+
+    bag = Path(args.bag) if args.bag else share_path("bags/paper_robot")
+    params_file = Path(args.params_file) if args.params_file else share_path("config/paper_robot.yaml")
+    env = dict(os.environ)
+    with tempfile.TemporaryDirectory() as tmp:
+        state = Path(tmp) / "state.yaml"
+        node_cmd = [sys.executable, "-m", "cable_calibration.node", "--ros-args", "--params-file", str(params_file),
+                    "-p", f"state.file:={state}"]  # fmt: skip
+        print(f"starting the node: {' '.join(node_cmd[1:])}", flush=True)
+        node = subprocess.Popen(node_cmd, env=env)
+        rclpy.init()
+        client = NodeClient()
+        try:
+            client.wait_for_node(timeout=60.0)
+            before = client.get(list(GEOMETRY_NAMES))
+            print(f"playing {bag} into it at {args.rate:g}x over DDS ...", flush=True)
+            play_cmd = [sys.executable, "-m", "cable_calibration.cli", "play", str(bag), "--rate", str(args.rate), "--wait", "20"]
+            t0 = time.monotonic()
+            subprocess.run(play_cmd, env=env, check=True)
+            # Once the sensors have been quiet for diagnostics.silent_after_s the node finishes
+            # the last dwell; then one more identification takes it in.
+            quiet = float(client.get(["diagnostics.silent_after_s"])["diagnostics.silent_after_s"])
+            print(f"played in {time.monotonic() - t0:.1f} s; after {quiet + 1.5:g} s of quiet, ~/calibrate_now", flush=True)
+            time.sleep(quiet + 1.5)
+            ok, message = client.trigger("calibrate_now")
+            print(f"~/calibrate_now: {message}")
+            after = client.get(list(GEOMETRY_NAMES) + list(FIGURES))
+        finally:
+            client.close()
+            rclpy.try_shutdown()
+            node.send_signal(signal.SIGINT)
+            try:
+                node.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                node.kill()
+    nominal: Geometry = geometry_from_values(before)
+    current = geometry_from_values(after)
+    print("\nWhat the node publishes (read over its parameter services, as `ros2 param get` does):")
+    print(geometry_table(nominal, current, _std_vector(after)))
+    print(
+        f"\nstatus {after['calibration.status']}, {after['calibration.poses_used']} poses used, "
+        f"chi2/dof {after['calibration.chi2_dof']:.3f}, condition {after['calibration.condition_number']:.3g}"
+    )
+    print(
+        f"residual RMS over the window, nominal -> calibrated: cable {after['calibration.nominal_residual_rms_cable'] * 1e6:.1f} -> "
+        f"{after['calibration.residual_rms_cable'] * 1e6:.2f} um, tilt {np.rad2deg(after['calibration.nominal_residual_rms_tilt']):.4f} -> "
+        f"{np.rad2deg(after['calibration.residual_rms_tilt']):.6f} deg"
+    )
+    if after["calibration.status"] != "calibrated":
+        raise CalibrationError(f"the node did not calibrate: {after['calibration.message']}")
+    return 0

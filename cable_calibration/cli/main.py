@@ -1,0 +1,252 @@
+"""The ``cable-calibration`` command line. Subcommands print; the engine they call does not."""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..model import paper_robot
+from ..sim.accuracy import pose_accuracy
+from ..io.settings import Settings
+from ..errors import CalibrationError
+from ..estimation.identifiability import analyze
+from ..estimation.identification import identify
+from ..estimation.observability import indices, information_factors
+from .report import accuracy_line, geometry_table, result_summary
+from ..sim.simulation import sample_poses, simulate_calibration
+
+
+def _demo(args: argparse.Namespace) -> int:
+    settings = Settings.from_file(args.params_file)
+    nominal = settings.nominal()
+    convention = settings.convention()
+    truth = paper_robot.true_geometry(convention)
+    rng = np.random.default_rng(args.seed)
+    workspace, physics, noise = settings.workspace(), settings.physics(), settings.noise()
+    print(f"Simulating the paper's robot (Tables 2 and 4, offsets, gamma {np.rad2deg(truth.gamma):.2f} deg); frame: {convention.describe()}")
+    data = simulate_calibration(
+        truth, nominal, args.candidates, args.poses, rng, workspace=workspace, physics=physics, noise=noise,
+        free_indices=convention.free_indices,
+    )
+    sig = data.observations.sigmas
+    factors = information_factors(nominal, data.position, data.rotation, sig)
+    idx = indices(factors[:, :, convention.free_indices])
+    print(
+        f"{args.poses} of {args.candidates} feasible poses selected (D-optimal): condition {idx.condition:.3g}, "
+        f"largest Cramer-Rao std {idx.max_std * 1e3:.3f} mm"
+    )
+    print("Identifiability at the nominal geometry:\n  " + analyze(nominal, factors, convention=convention).summary().replace("\n", "\n  "))
+    t0 = time.perf_counter()
+    result = identify(
+        data.observations, nominal, convention=convention, home=workspace.home(nominal), options=settings.identification_options()
+    )
+    elapsed = time.perf_counter() - t0
+    print(f"\nIdentification from the nominal geometry: {result_summary(result)}; {elapsed:.3f} s\n")
+    print(geometry_table(nominal, result.geometry, result.std, truth))
+    test_p, test_r = sample_poses(truth, args.test_poses, rng, workspace, physics)
+    print(f"\nPose accuracy on {args.test_poses} other poses (direct kinematics from the true encoder readings):")
+    print(accuracy_line("nominal", pose_accuracy(nominal, truth, test_p, test_r)))
+    print(accuracy_line("calibrated", pose_accuracy(result.geometry, truth, test_p, test_r)))
+    return 0 if result.success else 1
+
+
+def _progress(done: int, total: int, result) -> None:
+    cal = result.calibrator
+    print(
+        f"replay: {100.0 * done / max(total, 1):5.1f}% ({done}/{total} messages), {len(cal.window)} poses in the window, "
+        f"{cal.report.identifications} identifications",
+        file=sys.stderr,
+        flush=True,
+    )
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from ..estimation.residuals import explain
+    from ..io.params_io import published_values, write_params_file
+    from ..io.replay import replay
+
+    settings = Settings.from_file(args.params_file)
+    t0 = time.perf_counter()
+    out = replay(args.bag, settings, progress=None if args.quiet else _progress)
+    elapsed = time.perf_counter() - t0
+    cal, router = out.calibrator, out.router
+    counts = cal.extractor.summary()
+    print(f"Replayed {args.bag}: {out.messages} messages in {elapsed:.2f} s")
+    print(f"messages used: {dict(router.accepted)}; rejected: {router.rejected_by_reason() or 'none'}")
+    rejected = {k[len('rejected_'):]: v for k, v in counts.items() if k.startswith("rejected_")}
+    print(
+        f"dwells: {counts.get('dwells_found', 0)} found, {counts.get('dwells_kept', 0)} kept, rejected {rejected or 'none'}; "
+        f"samples dropped: {{{', '.join(f'{k}: {v}' for k, v in counts.items() if k.startswith('sample_') or k == 'time_jump')}}}"
+    )
+    print(f"window: {len(cal.window)} poses; {dict(cal.report.window)}")
+    for i, d in enumerate(out.decisions, 1):
+        print(f"identification {i}: {d}")
+    warnings = []
+    state = cal.state
+    if len(cal.window) < cal.min_poses:
+        warnings.append(f"only {len(cal.window)} rest poses: fewer than window.min_poses = {cal.min_poses}, nothing identified")
+    if state.status != "calibrated":
+        warnings.append("no estimate was accepted: the nominal geometry stands")
+    if len(cal.window):
+        obs = cal.window.observations()
+        p0 = np.array([e.position for e in cal.window.entries])
+        r0 = np.array([e.rotation for e in cal.window.entries])
+        before = explain(cal.nominal, obs, p0, r0)
+        after = explain(state.geometry, obs, p0, r0)
+        print(
+            f"residual RMS over the window, nominal -> current: cable {before.rms_cable * 1e6:.1f} -> {after.rms_cable * 1e6:.2f} um, "
+            f"tilt {np.rad2deg(before.rms_tilt):.4f} -> {np.rad2deg(after.rms_tilt):.6f} deg; "
+            f"median chi2 per pose {before.median_chi2:.3g} -> {after.median_chi2:.3g}"
+        )
+        if args.plot:
+            from .plots import replay_plot
+
+            replay_plot(args.plot, before, after, obs.tilts, f"{args.bag}: {state.status}, {len(obs)} poses")
+            print(f"plot written to {args.plot}")
+    if state.status == "calibrated":
+        print(f"\ngeometry ({state.status}, {state.poses_used} poses, chi2/dof {state.chi2_dof:.3f}, condition {state.condition_number:.3g}):")
+        print(geometry_table(cal.nominal, state.geometry, state.std))
+    for w in warnings:
+        print(f"warning: {w}")
+    if args.output:
+        header = f"cable_calibration replay of {Path(args.bag).name}: {state.status}, {state.poses_used} poses"
+        write_params_file(args.output, published_values(state, cal.report.last_decision), header=header)
+        print(f"parameters written to {args.output}")
+    return 0 if state.status == "calibrated" else 1
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    from ..sim.recording import RecordingPlan, record
+    from .simulate_bag import write_bag
+
+    settings = Settings.from_file(args.params_file)
+    convention = settings.convention()
+    truth = paper_robot.true_geometry(convention)
+    plan = RecordingPlan(
+        n_poses=args.poses,
+        candidates=max(args.poses, args.candidates),
+        dwell=args.dwell,
+        length_rate=args.length_rate,
+        tilt_rate=args.tilt_rate,
+        outlier_rate=args.outliers,
+        dropouts=args.dropouts,
+    )
+    rng = np.random.default_rng(args.seed)
+    t0 = time.perf_counter()
+    rec = record(truth, settings.nominal(), rng, plan, workspace=settings.workspace(), physics=settings.physics(), noise=settings.noise())
+    info = {"seed": args.seed, "plan": {k: getattr(plan, k) for k in plan.__dataclass_fields__}}
+    truth_file = write_bag(rec, args.out, settings, info)
+    print(
+        f"wrote {args.out}: {rec.duration:.1f} s, {len(rec.dwells)} dwells, {len(rec.length_times)} cable samples, "
+        f"{sum(len(t) for t in rec.tilt_times)} inclinometer samples ({time.perf_counter() - t0:.1f} s); truth in {truth_file}"
+    )
+    return 0
+
+
+def _play(args: argparse.Namespace) -> int:
+    from ..ros.player import play
+
+    n = play(args.bag, rate=args.rate, loop=args.loop, wait=args.wait, topics=args.topics)
+    print(f"played {n} messages from {args.bag}")
+    return 0
+
+
+def _call(args: argparse.Namespace) -> int:
+    import rclpy
+
+    from ..ros.client import NodeClient
+
+    rclpy.init()
+    client = NodeClient(target=args.node)
+    ok = True
+    try:
+        for _ in range(args.repeat):
+            success, message = client.trigger(args.service)
+            print(f"{args.service}: {message}", flush=True)
+            ok = ok and success
+    finally:
+        client.close()
+        rclpy.try_shutdown()
+    return 0 if ok or args.repeat > 1 else 1
+
+
+def _live(args: argparse.Namespace) -> int:
+    from .live_demo import live_demo
+
+    return live_demo(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="cable-calibration", description="Calibration of a 6-cable parallel robot.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    demo = sub.add_parser("demo", help="calibrate the paper's simulated robot from its nominal geometry")
+    demo.add_argument("--params-file", help="ROS params file (default: the paper's robot)")
+    demo.add_argument("--poses", type=int, default=100, help="poses used for identification (default 100)")
+    demo.add_argument("--candidates", type=int, default=400, help="feasible candidate poses to select from (default 400)")
+    demo.add_argument("--test-poses", type=int, default=200, help="poses for the accuracy check (default 200)")
+    demo.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    demo.set_defaults(func=_demo)
+
+    rep = sub.add_parser("replay", help="calibrate from a rosbag2 MCAP bag, offline (no DDS)")
+    rep.add_argument("bag", help="a .mcap file or a rosbag2 folder")
+    rep.add_argument("--params-file", help="ROS params file (default: the paper's robot)")
+    rep.add_argument("--output", help="write the result as a ROS params file (ros2 param dump layout)")
+    rep.add_argument("--plot", help="write residuals and pose coverage as a PNG")
+    rep.add_argument("--quiet", action="store_true", help="no progress lines")
+    rep.set_defaults(func=_replay)
+
+    sim = sub.add_parser("simulate", help="write a synthetic recording of the robot as a bag, with its truth")
+    sim.add_argument("--out", required=True, help="bag folder to create")
+    sim.add_argument("--params-file", help="ROS params file (default: the paper's robot)")
+    sim.add_argument("--poses", type=int, default=60, help="dwell poses (default 60)")
+    sim.add_argument("--candidates", type=int, default=300, help="feasible poses to choose them from (default 300)")
+    sim.add_argument("--dwell", type=float, default=2.0, help="dwell duration, s (default 2)")
+    sim.add_argument("--length-rate", type=float, default=100.0, help="JointState rate, Hz (default 100)")
+    sim.add_argument("--tilt-rate", type=float, default=100.0, help="rate of each Imu, Hz (default 100)")
+    sim.add_argument("--outliers", type=float, default=0.0, help="fraction of samples that are spikes (default 0)")
+    sim.add_argument("--dropouts", type=int, default=0, help="spans of 3 s where one sensor is silent (default 0)")
+    sim.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    sim.set_defaults(func=_simulate)
+
+    ply = sub.add_parser("play", help="publish a bag's messages on their topics with their original timing")
+    ply.add_argument("bag", help="a .mcap file or a rosbag2 folder")
+    ply.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default 1)")
+    ply.add_argument("--loop", action="store_true", help="start over at the end, until interrupted")
+    ply.add_argument("--wait", type=float, default=0.0, help="seconds to wait for subscribers first (default 0)")
+    ply.add_argument("--topics", nargs="+", help="only these topics")
+    ply.set_defaults(func=_play)
+
+    call = sub.add_parser("call", help="call a Trigger service of the node (calibrate_now, reset, save)")
+    call.add_argument("service", choices=["calibrate_now", "reset", "save"])
+    call.add_argument("--repeat", type=int, default=1, help="call it this many times in a row (default 1)")
+    call.add_argument("--node", default="cable_calibration", help="node name (default cable_calibration)")
+    call.set_defaults(func=_call)
+
+    live = sub.add_parser("live", help="the main job: start the node, play a bag into it over DDS, print what it publishes")
+    live.add_argument("--bag", default=None, help="bag to play (default: the bundled recording of the paper's robot)")
+    live.add_argument("--params-file", default=None, help="params file for the node (default: config/paper_robot.yaml)")
+    live.add_argument("--rate", type=float, default=5.0, help="playback speed factor (default 5)")
+    live.set_defaults(func=_live)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    if argv is None:
+        argv = sys.argv[1:]
+        if "--ros-args" in argv:
+            from rclpy.utilities import remove_ros_args
+
+            argv = remove_ros_args(sys.argv)[1:]
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except CalibrationError as err:
+        print(f"cable-calibration: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

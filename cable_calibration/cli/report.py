@@ -1,0 +1,49 @@
+"""Text reports of geometries and results, for terminals and logs (the core never prints:
+these functions return strings)."""
+from __future__ import annotations
+
+import numpy as np
+
+from ..sim.accuracy import PoseAccuracy
+from ..model.geometry import PARAM_NAMES, Geometry
+from ..estimation.identification import IdentificationResult
+
+
+def geometry_table(before: Geometry, after: Geometry, std: np.ndarray | None = None, truth: Geometry | None = None) -> str:
+    """One line per parameter: before, after (+- std), and the truth and error if known.
+    Lengths in millimetres, gamma in degrees."""
+    b, a = before.to_vector(), after.to_vector()
+    t = truth.to_vector() if truth is not None else None
+    head = f"{'param':>7} {'before':>10} {'after':>10} {'+-std':>8}"
+    if t is not None:
+        head += f" {'truth':>10} {'error':>8} {'err/std':>7}"
+    lines = [head + "   (mm; gamma in deg)"]
+    for i, name in enumerate(PARAM_NAMES):
+        k = np.rad2deg(1.0) if name == "gamma" else 1e3
+        s = std[i] * k if std is not None else np.nan
+        line = f"{name:>7} {b[i] * k:10.3f} {a[i] * k:10.3f} "
+        line += f"{s:8.3f}" if std is not None and std[i] > 0 else f"{'fixed':>8}"
+        if t is not None:
+            err = (a[i] - t[i]) * k
+            ratio = f"{err / s:7.2f}" if std is not None and std[i] > 0 else f"{'':>7}"
+            line += f" {t[i] * k:10.3f} {err:8.3f} {ratio}"
+        lines.append(line)
+    return "\n".join(lines)
+
+
+def result_summary(result: IdentificationResult) -> str:
+    rms_cable = float(np.sqrt(np.mean(result.cable_residuals**2)))
+    rms_tilt = float(np.sqrt(np.mean(result.tilt_residuals**2)))
+    return (
+        f"status {result.status.value} ({result.message}); {result.iterations} iterations, {result.n_poses} poses; "
+        f"chi2/dof {result.chi2_dof:.3f} (dof {result.dof}); residual RMS cable {rms_cable * 1e6:.2f} um, "
+        f"tilt {np.rad2deg(rms_tilt) * 3600:.3f} arcsec; condition {result.condition_number:.3g}"
+    )
+
+
+def accuracy_line(label: str, acc: PoseAccuracy) -> str:
+    return (
+        f"{label:<12} position RMS {acc.position_rms * 1e3:8.3f} mm (max {acc.position_max * 1e3:8.3f}), "
+        f"orientation RMS {np.rad2deg(acc.orientation_rms):7.4f} deg (max {np.rad2deg(acc.orientation_max):7.4f})"
+        + (f", {acc.failed} poses unsolved" if acc.failed else "")
+    )

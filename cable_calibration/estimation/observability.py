@@ -1,0 +1,128 @@
+"""Observability of the geometry from a set of poses, and pose selection.
+
+Each rest pose gives 8 measurements and costs 6 unknowns (its pose). Eliminating the pose
+leaves 2 equations on the geometry: with the weighted Jacobians Jg (8 x P) and Jp (8 x 6)
+of one pose, and Q (8 x 2) an orthonormal basis of the vectors orthogonal to Jp's columns,
+
+    F = Q^T Jg          (2 x P, the pose's "information factor")
+
+and that pose's share of the reduced information matrix is F^T F (= Jg^T (I - Jp Jp^+) Jg).
+Stacking F over poses gives the identification Jacobian of the paper's nested formulation
+(up to a rotation within each pose's two rows); the information of a pose set is the sum of
+its poses' shares, so indices and selection work on F alone.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError
+from ..model.geometry import Geometry
+from ..model.measurement import predict
+
+CRITERIA = ("d_optimal", "condition")
+
+
+def information_factors(
+    geometry: Geometry,
+    position: np.ndarray,
+    rotation: np.ndarray,
+    sigmas: np.ndarray,
+    *,
+    first_order: bool = False,
+) -> np.ndarray:
+    """Per-pose information factors F (N, 2, 43) over all 43 parameters; ``sigmas`` (N, 8)
+    or (8,) are the measurement standard deviations (readings in metres, tilts in radians)."""
+    pred = predict(geometry, position, rotation, first_order)
+    sig = np.broadcast_to(np.asarray(sigmas, dtype=float), pred.values.shape)
+    jp = pred.pose / sig[..., None]
+    jg = pred.geometry / sig[..., None]
+    u, _, _ = np.linalg.svd(jp, full_matrices=True)  # (N, 8, 8); the last 2 columns span Jp's left null space
+    q = u[:, :, 6:]
+    return np.einsum("nki,nkj->nij", q, jg)
+
+
+def information(factors: np.ndarray) -> np.ndarray:
+    """Reduced information matrix sum_n F_n^T F_n of a set of factors (N, 2, P)."""
+    return np.einsum("nki,nkj->ij", factors, factors)
+
+
+def scaled_condition(info: np.ndarray) -> float:
+    """Condition number of the identification Jacobian whose normal matrix is ``info``, its
+    columns scaled to unit norm (so that parameter units do not matter); inf if singular."""
+    d = np.sqrt(np.maximum(np.diag(info), 1e-300))
+    eig = np.linalg.eigvalsh(info / np.outer(d, d))
+    return float(np.sqrt(eig[-1] / eig[0])) if eig[0] > 0 else float("inf")
+
+
+@dataclass(frozen=True)
+class ObservabilityIndices:
+    """Indices of one pose set over the chosen parameters.
+
+    ``condition``: condition number of the unit-diagonal-scaled identification Jacobian (the
+    paper's criterion, lower is better; inf if rank deficient). ``log_det``: log-determinant
+    of the information (D-optimality, higher is better). ``min_singular``: smallest singular
+    value of the identification Jacobian (E-optimality). ``max_std``: the largest Cramer-Rao
+    standard deviation of a parameter (metres or radians)."""
+
+    n_poses: int
+    condition: float
+    log_det: float
+    min_singular: float
+    max_std: float
+
+
+def indices(factors: np.ndarray) -> ObservabilityIndices:
+    """Observability indices of the pose set whose factors (N, 2, P) are given."""
+    info = information(factors)
+    eig = np.linalg.eigvalsh(info)
+    ok = eig[0] > eig[-1] * 1e-15
+    max_std = float(np.sqrt(np.max(np.diag(np.linalg.inv(info))))) if ok else float("inf")
+    return ObservabilityIndices(
+        n_poses=factors.shape[0],
+        condition=scaled_condition(info),
+        log_det=float(np.sum(np.log(eig))) if ok else float("-inf"),
+        min_singular=float(np.sqrt(max(eig[0], 0.0))),
+        max_std=max_std,
+    )
+
+
+def select_poses(factors: np.ndarray, k: int, criterion: str = "d_optimal", *, ridge: float = 1e-9) -> np.ndarray:
+    """Greedy choice of ``k`` of the N candidate poses (factors (N, 2, P)), as the paper's step 2.
+
+    ``d_optimal`` adds, at each step, the pose that most raises the log-determinant of the
+    information (computed cheaply by the matrix determinant lemma); ``condition`` adds the
+    pose that most lowers the scaled condition number. Until P/2 poses are chosen the
+    information is singular: a small ``ridge`` (relative to the candidates' mean diagonal)
+    stands in for it. Returns the chosen indices in the order they were added.
+    """
+    factors = np.asarray(factors, dtype=float)
+    if factors.ndim != 3 or factors.shape[1] != 2:
+        raise InputError(f"factors must have shape (N, 2, P), got {factors.shape}")
+    n, _, p = factors.shape
+    if not 1 <= k <= n:
+        raise InputError(f"k must be between 1 and the {n} candidates, got {k}")
+    if criterion not in CRITERIA:
+        raise InputError(f"criterion must be one of {CRITERIA}, got {criterion!r}")
+    scale = np.mean(np.einsum("nki,nki->i", factors, factors)) / n
+    info = np.eye(p) * ridge * max(scale, 1e-300)
+    chosen: list[int] = []
+    free = np.ones(n, dtype=bool)
+    for _ in range(k):
+        cand = np.flatnonzero(free)
+        if criterion == "d_optimal":
+            inv = np.linalg.inv(info)
+            m = np.einsum("nki,ij,nlj->nkl", factors[cand], inv, factors[cand])  # F S^-1 F^T, (K, 2, 2)
+            score = np.linalg.slogdet(np.eye(2) + m)[1]  # det(S + F^T F) = det(S) det(I + F S^-1 F^T)
+            best = cand[int(np.argmax(score))]
+        else:
+            trial = info[None] + np.einsum("nki,nkj->nij", factors[cand], factors[cand])
+            d = np.sqrt(np.einsum("nii->ni", trial))
+            eig = np.linalg.eigvalsh(trial / (d[:, :, None] * d[:, None, :]))
+            score = eig[:, -1] / np.maximum(eig[:, 0], 1e-300)
+            best = cand[int(np.argmin(score))]
+        chosen.append(int(best))
+        free[best] = False
+        info = info + factors[best].T @ factors[best]
+    return np.array(chosen)

@@ -1,0 +1,32 @@
+"""How well a fixed geometry explains observations: each pose fitted on its own, residuals
+in physical units (metres for cables, radians for tilts) and chi-square per pose."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..model.geometry import Geometry
+from ..model.measurement import predict
+from .identification import refine_poses
+
+
+@dataclass(frozen=True)
+class Explained:
+    """How well a geometry explains observations, each pose fitted on its own: RMS of the
+    cable residuals (metres) and tilt residuals (radians), median chi-square per pose, and the
+    per-pose chi-square (N,)."""
+
+    rms_cable: float
+    rms_tilt: float
+    median_chi2: float
+    chi2: np.ndarray
+
+
+def explain(geometry: Geometry, obs, position0, rotation0, first_order: bool = False) -> Explained:
+    """Fit each pose to its observation with ``geometry`` fixed, and report the residuals."""
+    position, rotation, chi2 = refine_poses(geometry, obs, position0, rotation0, first_order=first_order)
+    resid = predict(geometry, position, rotation, first_order).values - obs.values
+    return Explained(
+        float(np.sqrt(np.mean(resid[:, :6] ** 2))), float(np.sqrt(np.mean(resid[:, 6:] ** 2))), float(np.median(chi2)), chi2
+    )

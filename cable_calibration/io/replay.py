@@ -1,0 +1,66 @@
+"""Offline replay of a bag through the very loop the node runs (no DDS).
+
+Messages are read in log-time order, decoded, routed (:mod:`ingest`) into a
+:class:`calibrator.Calibrator`; identifications run when the schedule says so (stamp time),
+and once more at the end of the bag if poses came since the last one.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from msg_adapters.cdr import DECODERS, CdrError
+
+from .bag import check_topics, read_raw
+from ..online.calibrator import Calibrator
+from .settings import Settings
+from .router import MessageRouter
+
+
+@dataclass
+class ReplayResult:
+    calibrator: Calibrator
+    router: MessageRouter
+    messages: int = 0
+    decisions: list[str] = field(default_factory=list)
+
+
+def replay(
+    bag: str | Path,
+    settings: Settings,
+    progress: Callable[[int, int, ReplayResult], None] | None = None,
+    progress_every: int = 20000,
+) -> ReplayResult:
+    """Run ``bag`` through a fresh calibrator; ``progress(done, total, result)`` is called
+    every ``progress_every`` messages."""
+    calibrator = Calibrator(settings)
+    router = MessageRouter(calibrator)
+    wanted = router.topics()
+    topics = check_topics(bag, wanted)
+    total = sum(topics[t].message_count for t in wanted)
+    decoders = {topic: DECODERS[type_name] for topic, type_name in wanted.items()}
+    out = ReplayResult(calibrator, router)
+    length_topic = router.length_topic
+    for topic, _, data in read_raw(bag, wanted):
+        out.messages += 1
+        try:
+            msg = decoders[topic](data)
+        except CdrError:
+            router.reject(topic, "decode_error")
+            continue
+        router.handle(topic, msg)
+        if topic == length_topic and calibrator.due():
+            _identify(out)
+        if progress is not None and out.messages % progress_every == 0:
+            progress(out.messages, total, out)
+    calibrator.flush()
+    if calibrator.due(ignore_period=True):
+        _identify(out)
+    return out
+
+
+def _identify(out: ReplayResult) -> None:
+    decision = out.calibrator.identify_now()
+    if decision is not None:
+        out.decisions.append(decision.summary)

@@ -1,0 +1,65 @@
+"""Messages into the calibrator: the one path the node and replay share.
+
+Routes each message by topic: JointState to cable lengths, Imu to the tilt of each
+inclinometer configured on that topic (a dual-axis device is one topic, two axes). A message
+the adapters reject is counted by topic and reason and goes no further.
+"""
+from __future__ import annotations
+
+from collections import Counter
+
+from msg_adapters import Rejected, imu_tilt, joint_state_lengths, stamp_seconds
+
+from ..online.calibrator import Calibrator
+from ..online.rest_poses import RestPose
+
+JOINT_STATE = "sensor_msgs/msg/JointState"
+IMU = "sensor_msgs/msg/Imu"
+
+
+class MessageRouter:
+    def __init__(self, calibrator: Calibrator):
+        settings = calibrator.settings
+        self.calibrator = calibrator
+        self.joints = list(settings["robot.cable_joints"])
+        self.length_topic = settings["topics.joint_states"]
+        self.tilt_topics: dict[str, list[tuple[int, str]]] = {}
+        for k, (topic, axis) in enumerate(settings.inclinometers()):
+            self.tilt_topics.setdefault(topic, []).append((k, axis))
+        self.rejected: Counter = Counter()  # (topic, reason) -> count
+        self.accepted: Counter = Counter()  # topic -> count
+
+    def topics(self) -> dict[str, str]:
+        """Topic -> message type this router reads."""
+        out = {self.length_topic: JOINT_STATE}
+        out.update({t: IMU for t in self.tilt_topics})
+        return out
+
+    def reject(self, topic: str, reason: str) -> None:
+        self.rejected[(topic, reason)] += 1
+
+    def handle(self, topic: str, msg) -> list[RestPose]:
+        """Feed one message; returns the rest poses it completed."""
+        try:
+            stamp = stamp_seconds(msg)
+            if topic == self.length_topic:
+                lengths = joint_state_lengths(msg, self.joints)
+                self.accepted[topic] += 1
+                return self.calibrator.add_lengths(stamp, lengths)
+            done: list[RestPose] = []
+            readings = [(k, imu_tilt(msg, axis)) for k, axis in self.tilt_topics.get(topic, ())]
+        except Rejected as err:
+            self.reject(topic, err.reason)
+            return []
+        if not readings:
+            return []
+        self.accepted[topic] += 1
+        for k, tilt in readings:
+            done += self.calibrator.add_tilt(k, stamp, tilt)
+        return done
+
+    def rejected_by_reason(self) -> dict[str, int]:
+        out: Counter = Counter()
+        for (_, reason), n in self.rejected.items():
+            out[reason] += n
+        return dict(out)

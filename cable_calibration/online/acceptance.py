@@ -1,0 +1,104 @@
+"""When a new estimate may replace the geometry the controller uses.
+
+A new estimate is accepted only if it converged, is identifiable and well conditioned, its
+standard deviations are small enough, it explains held-out window poses at least as well as
+the current geometry, and it stays within bounds of the nominal. Otherwise the current
+geometry stays, and the reasons say why.
+
+"At least as well" is judged paired, pose by pose, on poses neither geometry was fitted on:
+the mean difference of their chi-squares must not exceed ``holdout_tolerance`` standard
+errors of that mean. Once both geometries are at the noise level, which is better on a dozen
+poses is a coin toss; a demand for a strict improvement would then refuse every further
+update, and with it the smaller standard deviations that more poses bring.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..model.geometry import BASE_SLICE, GAMMA_INDEX, OFFSET_SLICE, PLATFORM_SLICE, Geometry
+from ..estimation.identification import IdentificationResult
+
+
+@dataclass(frozen=True)
+class AcceptanceRules:
+    """``holdout_fraction``: share of the window held out of the trial fit. ``max_condition``:
+    of the column-scaled identification Jacobian. ``max_std``: largest standard deviation of a
+    length (m). ``max_deviation``: largest change of a coordinate or offset from the nominal
+    (m); ``max_gamma_deviation`` (rad). ``holdout_tolerance``: how many standard errors worse than the current
+    geometry the new one may score on the held-out poses (0: no worse on average)."""
+
+    holdout_fraction: float = 0.2
+    max_condition: float = 1e5
+    max_std: float = 5e-3
+    max_deviation: float = 0.15
+    max_gamma_deviation: float = 0.1
+    holdout_tolerance: float = 2.0
+
+
+@dataclass(frozen=True)
+class HoldoutScore:
+    """Mean chi-square per held-out pose under the new and the current geometry, and the
+    standard error of their paired difference (NaN when nothing was held out)."""
+
+    new: float
+    current: float
+    stderr: float
+    count: int
+
+    @classmethod
+    def of(cls, new: np.ndarray, current: np.ndarray) -> "HoldoutScore":
+        diff = new - current
+        stderr = float(np.std(diff, ddof=1) / np.sqrt(len(diff))) if len(diff) > 1 else float("inf")
+        return cls(float(np.mean(new)), float(np.mean(current)), stderr, len(diff))
+
+    @classmethod
+    def none(cls) -> "HoldoutScore":
+        nan = float("nan")
+        return cls(nan, nan, nan, 0)
+
+
+@dataclass(frozen=True)
+class Decision:
+    accepted: bool
+    reasons: tuple[str, ...]
+    holdout: HoldoutScore
+
+    @property
+    def summary(self) -> str:
+        head = "accepted" if self.accepted else "rejected"
+        text = f"{head}: " + "; ".join(self.reasons)
+        h = self.holdout
+        if h.count:
+            text += f" (held-out mean chi2 {h.new:.3g} vs current {h.current:.3g}, {h.count} poses)"
+        return text
+
+
+def judge(result: IdentificationResult, nominal: Geometry, rules: AcceptanceRules, holdout: HoldoutScore) -> Decision:
+    """Apply the rules to a finished identification and its held-out score."""
+    reasons: list[str] = []
+    if not result.success:
+        reasons.append(f"identification {result.status.value}: {result.message}")
+    if not result.condition_number <= rules.max_condition:
+        reasons.append(f"ill-conditioned window: condition {result.condition_number:.3g} > {rules.max_condition:.3g}")
+    length_std = np.delete(result.std, GAMMA_INDEX)
+    if not np.max(length_std) <= rules.max_std:
+        reasons.append(f"standard deviation {np.max(length_std) * 1e3:.3g} mm > {rules.max_std * 1e3:.3g} mm")
+    if rules.holdout_fraction > 0:
+        if holdout.count == 0:
+            reasons.append("no pose the current geometry was not fitted on: nothing to validate a new estimate with")
+        elif not np.isfinite(holdout.new):
+            reasons.append("held-out poses could not be evaluated")
+        elif holdout.new - holdout.current > rules.holdout_tolerance * holdout.stderr:
+            reasons.append(
+                f"explains held-out poses worse than the current geometry (mean chi2 {holdout.new:.3g} vs "
+                f"{holdout.current:.3g}, {(holdout.new - holdout.current) / holdout.stderr:.1f} standard errors)"
+            )
+    delta = result.geometry.to_vector() - nominal.to_vector()
+    lengths = np.abs(np.concatenate([delta[BASE_SLICE], delta[PLATFORM_SLICE], delta[OFFSET_SLICE]]))
+    if lengths.max() > rules.max_deviation:
+        reasons.append(f"out of bounds: {lengths.max() * 1e3:.1f} mm from the nominal > {rules.max_deviation * 1e3:.0f} mm")
+    if abs(delta[GAMMA_INDEX]) > rules.max_gamma_deviation:
+        reasons.append(f"out of bounds: gamma {delta[GAMMA_INDEX]:.3g} rad from the nominal")
+    return Decision(not reasons, tuple(reasons) if reasons else ("all checks passed",), holdout)

@@ -1,0 +1,92 @@
+"""The rolling window of rest poses used for identification.
+
+At most ``size`` poses, kept well conditioned: while there is room every new pose enters;
+once full, a new pose enters only if exchanging it for some member raises the window's
+D-optimal index (the log-determinant of the reduced information), and the member whose
+removal costs least leaves. Poses older than ``max_age`` seconds (stamp time) age out, so
+the window follows a robot that changes. A pose whose dwell overlaps a member's in stamp
+time (a bag played in a loop) is refused: it is the same data again, not new information. (A
+simulation restarted from time zero therefore needs ``~/reset``.)
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..model.measurement import Observations
+from ..estimation.observability import ObservabilityIndices, indices
+from .rest_poses import RestPose, observations_of
+
+
+@dataclass
+class WindowEntry:
+    """A rest pose with its latest pose estimate (p (3,), R (3, 3)) and information factor
+    (2, P) at the geometry that estimate came from."""
+
+    pose: RestPose
+    position: np.ndarray
+    rotation: np.ndarray
+    factor: np.ndarray
+
+
+class PoseWindow:
+    def __init__(self, size: int, max_age: float, ridge: float = 1e-9):
+        if size < 1:
+            raise ValueError(f"window size must be >= 1, got {size}")
+        self.size = size
+        self.max_age = max_age
+        self.ridge = ridge
+        self.entries: list[WindowEntry] = []
+
+    def __len__(self) -> int:
+        return len(self.entries)
+
+    def clear(self) -> None:
+        self.entries = []
+
+    def age_out(self, now: float) -> int:
+        """Drop poses whose dwell ended more than ``max_age`` seconds before ``now``."""
+        before = len(self.entries)
+        self.entries = [e for e in self.entries if now - e.pose.end <= self.max_age]
+        return before - len(self.entries)
+
+    def _information(self) -> np.ndarray:
+        f = np.array([e.factor for e in self.entries])
+        info = np.einsum("nki,nkj->ij", f, f)
+        return info + np.eye(info.shape[0]) * self.ridge * max(np.trace(info) / info.shape[0], 1e-300)
+
+    def is_duplicate(self, pose: RestPose) -> bool:
+        """A pose whose dwell overlaps a member's in time is the same data again (a bag played
+        in a loop, a replayed stream): the robot cannot rest in two places at once."""
+        return any(max(e.pose.start, pose.start) < min(e.pose.end, pose.end) for e in self.entries)
+
+    def offer(self, entry: WindowEntry) -> tuple[bool, str]:
+        """Offer a new pose; returns whether it entered and why (or why not)."""
+        if self.is_duplicate(entry.pose):
+            return False, "duplicate"
+        if len(self.entries) < self.size:
+            self.entries.append(entry)
+            return True, "added"
+        info = self._information()
+        with_new = info + entry.factor.T @ entry.factor
+        inv = np.linalg.inv(with_new)
+        members = np.array([e.factor for e in self.entries])  # (N, 2, P)
+        # det(S + Fc'Fc - Fm'Fm) = det(S + Fc'Fc) det(I - Fm (S + Fc'Fc)^-1 Fm') (determinant lemma)
+        m = np.eye(2) - np.einsum("nki,ij,nlj->nkl", members, inv, members)
+        sign, logdet_drop = np.linalg.slogdet(m)
+        logdet_drop = np.where(sign > 0, logdet_drop, -np.inf)
+        best = int(np.argmax(logdet_drop))
+        gain = np.linalg.slogdet(with_new)[1] + logdet_drop[best] - np.linalg.slogdet(info)[1]
+        if gain <= 0:
+            return False, "no_gain"
+        self.entries[best] = entry
+        return True, "exchanged"
+
+    def observations(self) -> Observations:
+        return observations_of([e.pose for e in self.entries])
+
+    def indices(self) -> ObservabilityIndices | None:
+        if not self.entries:
+            return None
+        return indices(np.array([e.factor for e in self.entries]))

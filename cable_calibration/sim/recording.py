@@ -1,0 +1,204 @@
+"""A synthetic recording of the robot: dwells at feasible poses and smooth moves between them,
+sampled by unsynchronized sensors with noise, the acceleration motion adds to the
+inclinometers, and optional outliers and dropouts. No ROS here: the ``simulate`` command
+turns these samples into messages and a bag.
+
+Time is in seconds from ``start_time``. The inclinometers sit at the platform's origin; each
+reads the tilt of the specific force ``f = g e_z + a`` (a: the platform's acceleration), so
+during motion, and while the platform still swings at the start of a dwell, its readings are
+wrong in the way a real accelerometer-based inclinometer's are.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..model.geometry import Geometry
+from ..model.kinematics import GRAVITY, encoder_readings
+from ..model.rotations import exp_so3, log_so3, rot_z
+from ..model.robot import Noise, Physics, Workspace
+from .simulation import select_feasible_poses
+
+
+@dataclass(frozen=True)
+class RecordingPlan:
+    """What to record. Rates in Hz, durations in seconds, ``speed`` in m/s (and rad/s) of the
+    moves. ``swing``: tilt amplitude (radians) of the platform's swing at the start of a
+    dwell, decaying with ``swing_decay`` seconds. ``outlier_rate``: fraction of samples of
+    each sensor replaced by a spike (``outlier_size_cable`` metres, ``outlier_size_tilt``
+    radians). ``dropouts``: number of spans of ``dropout_duration`` seconds during which one
+    sensor, drawn at random, publishes nothing."""
+
+    n_poses: int = 60
+    candidates: int = 300
+    dwell: float = 2.0
+    speed: float = 0.15
+    min_move: float = 1.0
+    length_rate: float = 100.0
+    tilt_rate: float = 100.0
+    jitter: float = 0.0005
+    swing: float = float(np.deg2rad(0.05))
+    swing_decay: float = 0.08
+    outlier_rate: float = 0.0
+    outlier_size_cable: float = 1e-3
+    outlier_size_tilt: float = float(np.deg2rad(0.2))
+    dropouts: int = 0
+    dropout_duration: float = 3.0
+    start_time: float = 1_700_000_000.0
+
+
+@dataclass(frozen=True)
+class Recording:
+    """Samples of the three sensors: ``length_times`` (N,) and ``lengths`` (N, 6) encoder
+    readings (metres); per inclinometer k, ``tilt_times[k]`` (M_k,), the sensor frame's
+    apparent rotation ``tilt_rotations[k]`` (M_k, 3, 3) (sensor to A: its x axis is the
+    sensitive axis) and the specific force magnitude ``tilt_force[k]`` (M_k,, m/s^2). The
+    truth: ``dwells`` (start, end) and the poses held (``position``, ``rotation``)."""
+
+    truth: Geometry
+    length_times: np.ndarray
+    lengths: np.ndarray
+    tilt_times: list[np.ndarray]
+    tilt_rotations: list[np.ndarray]
+    tilt_force: list[np.ndarray]
+    dwells: np.ndarray
+    position: np.ndarray
+    rotation: np.ndarray
+    dropouts: list[tuple[int, float, float]] = field(default_factory=list)
+
+    @property
+    def duration(self) -> float:
+        return float(self.length_times[-1] - self.length_times[0])
+
+
+def _min_jerk(s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Minimum-jerk profile on [0, 1]: position and second derivative (per unit time^2)."""
+    return 10 * s**3 - 15 * s**4 + 6 * s**5, 60 * s - 180 * s**2 + 120 * s**3
+
+
+class _Trajectory:
+    """Piecewise motion: dwells (constant pose) and minimum-jerk moves between poses."""
+
+    def __init__(self, position: np.ndarray, rotation: np.ndarray, plan: RecordingPlan, home):
+        starts, ends, p0, p1, r0, r1 = [], [], [], [], [], []
+        t = 0.0
+        cur_p, cur_r = home
+        dwells = []
+        for p, r in zip(position, rotation):
+            dist = max(np.linalg.norm(p - cur_p), np.linalg.norm(log_so3(r @ cur_r.T)) * 0.3)
+            move = max(plan.min_move, dist / plan.speed)
+            starts.append(t), ends.append(t + move), p0.append(cur_p), p1.append(p), r0.append(cur_r), r1.append(r)
+            t += move
+            dwells.append((t, t + plan.dwell))
+            starts.append(t), ends.append(t + plan.dwell), p0.append(p), p1.append(p), r0.append(r), r1.append(r)
+            t += plan.dwell
+            cur_p, cur_r = p, r
+        self.starts, self.ends = np.array(starts), np.array(ends)
+        self.p0, self.p1 = np.array(p0), np.array(p1)
+        self.r0 = np.array(r0)
+        self.rot_step = log_so3(np.einsum("nij,nkj->nik", np.array(r1), self.r0))  # R1 R0^T as a rotation vector
+        self.dwells = np.array(dwells)
+        self.duration = t
+
+    def evaluate(self, times: np.ndarray):
+        """Pose, linear acceleration (frame A) and time since the segment began, at ``times``."""
+        seg = np.clip(np.searchsorted(self.starts, times, side="right") - 1, 0, len(self.starts) - 1)
+        length = self.ends[seg] - self.starts[seg]
+        since = times - self.starts[seg]
+        s, s_dd = _min_jerk(np.clip(since / length, 0.0, 1.0))
+        position = self.p0[seg] + (self.p1[seg] - self.p0[seg]) * s[:, None]
+        accel = (self.p1[seg] - self.p0[seg]) * (s_dd / length**2)[:, None]
+        rotation = exp_so3(self.rot_step[seg] * s[:, None]) @ self.r0[seg]
+        moving = np.any(self.p1[seg] != self.p0[seg], axis=1) | np.any(self.rot_step[seg] != 0, axis=1)
+        return position, rotation, accel, since, moving
+
+
+def _sample_times(duration: float, rate: float, phase: float, jitter: float, rng) -> np.ndarray:
+    n = int(duration * rate)
+    return np.arange(n) / rate + phase + rng.normal(0.0, jitter, n).clip(-0.4 / rate, 0.4 / rate)
+
+
+def _up_to_ez(up: np.ndarray) -> np.ndarray:
+    """Rotations (N, 3, 3) taking unit vectors ``up`` to e_z by the shortest arc."""
+    axis = np.cross(up, [0.0, 0.0, 1.0])
+    sin = np.linalg.norm(axis, axis=1)
+    angle = np.arctan2(sin, up[:, 2])
+    unit = axis / np.maximum(sin, 1e-300)[:, None]
+    return exp_so3(unit * angle[:, None])
+
+
+def record(
+    truth: Geometry,
+    model: Geometry,
+    rng: np.random.Generator,
+    plan: RecordingPlan = RecordingPlan(),
+    *,
+    workspace: Workspace = Workspace(),
+    physics: Physics = Physics(),
+    noise: Noise = Noise(),
+) -> Recording:
+    """Simulate a recording of ``truth``: ``plan.n_poses`` dwell poses chosen D-optimally (with
+    the ``model`` geometry the user knows) among ``plan.candidates`` feasible ones, visited in
+    the order they were chosen."""
+    position, rotation = select_feasible_poses(
+        truth, model, plan.candidates, plan.n_poses, rng, workspace=workspace, physics=physics, noise=noise
+    )
+    traj = _Trajectory(position, rotation, plan, workspace.home(truth))
+
+    # Cable lengths.
+    lt = _sample_times(traj.duration, plan.length_rate, 0.0, plan.jitter, rng)
+    lt = np.sort(lt[(lt >= 0) & (lt < traj.duration)])
+    p, r, _, _, _ = traj.evaluate(lt)
+    lengths = encoder_readings(truth, p, r) + rng.normal(0.0, noise.cable, (len(lt), 6))
+    spikes = rng.random(lengths.shape) < plan.outlier_rate / 6
+    lengths[spikes] += rng.choice([-1.0, 1.0], spikes.sum()) * plan.outlier_size_cable
+
+    # Inclinometers: sensor frames are B (inclinometer 1) and B turned by 90 deg + gamma about
+    # B's z (inclinometer 2), so each sensor's x axis is its sensitive axis.
+    mounts = [np.eye(3), rot_z(np.pi / 2 + truth.gamma)]
+    tilt_times, tilt_rot, tilt_force = [], [], []
+    for k, mount in enumerate(mounts):
+        tt = _sample_times(traj.duration, plan.tilt_rate, (k + 1) * 0.37 / plan.tilt_rate, plan.jitter, rng)
+        tt = np.sort(tt[(tt >= 0) & (tt < traj.duration)])
+        p, r, accel, since, moving = traj.evaluate(tt)
+        # Swing at the start of a dwell: a decaying rocking of the platform.
+        swing = np.where(moving, 0.0, plan.swing * np.exp(-since / plan.swing_decay) * np.cos(2 * np.pi * 2.0 * since))
+        rock = exp_so3(np.stack([swing, 0.7 * swing, np.zeros_like(swing)], axis=1))
+        force = GRAVITY * np.array([0.0, 0.0, 1.0]) + accel
+        magnitude = np.linalg.norm(force, axis=1)
+        # Apparent orientation: the true one, turned so that its "up" is the specific force.
+        apparent = np.einsum("nij,njk->nik", _up_to_ez(force / magnitude[:, None]), rock @ r) @ mount
+        w = np.zeros((len(tt), 3))
+        w[:, :2] = rng.normal(0.0, noise.tilt, (len(tt), 2))
+        spike = rng.random(len(tt)) < plan.outlier_rate
+        w[spike, :2] += rng.choice([-1.0, 1.0], (spike.sum(), 2)) * plan.outlier_size_tilt
+        apparent = exp_so3(w) @ apparent
+        tilt_times.append(tt), tilt_rot.append(apparent), tilt_force.append(magnitude)
+
+    # Dropouts: spans where one sensor (0: cables, 1, 2: inclinometers) is silent.
+    drops = []
+    for _ in range(plan.dropouts):
+        sensor = int(rng.integers(0, 3))
+        t0 = float(rng.uniform(0.0, max(traj.duration - plan.dropout_duration, 0.0)))
+        drops.append((sensor, t0, t0 + plan.dropout_duration))
+        if sensor == 0:
+            keep = (lt < t0) | (lt >= t0 + plan.dropout_duration)
+            lt, lengths = lt[keep], lengths[keep]
+        else:
+            k = sensor - 1
+            keep = (tilt_times[k] < t0) | (tilt_times[k] >= t0 + plan.dropout_duration)
+            tilt_times[k], tilt_rot[k], tilt_force[k] = tilt_times[k][keep], tilt_rot[k][keep], tilt_force[k][keep]
+    t0 = plan.start_time
+    return Recording(
+        truth=truth,
+        length_times=lt + t0,
+        lengths=lengths,
+        tilt_times=[t + t0 for t in tilt_times],
+        tilt_rotations=tilt_rot,
+        tilt_force=tilt_force,
+        dwells=traj.dwells + t0,
+        position=position,
+        rotation=rotation,
+        dropouts=[(s, a + t0, b + t0) for s, a, b in drops],
+    )

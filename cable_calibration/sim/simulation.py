@@ -1,0 +1,130 @@
+"""Simulated calibration data, following the paper's procedure.
+
+Random poses are drawn around the home pose, kept where every cable pulls (static
+equilibrium under gravity with tensions within limits), measured by the true geometry
+with noise on both sensors, and the best-conditioned k are selected.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError
+from ..model.geometry import FrameConvention, Geometry
+from ..model.kinematics import encoder_readings
+from ..model.robot import Noise, Physics, Workspace
+from ..model.measurement import Observations, tilts
+from ..estimation.observability import information_factors, select_poses
+from ..model.rotations import from_euler_zyx
+
+
+def sample_poses(
+    geometry: Geometry,
+    n: int,
+    rng: np.random.Generator,
+    workspace: Workspace = Workspace(),
+    physics: Physics = Physics(),
+    max_draws: int = 100,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` random feasible poses (positions (n, 3), rotations (n, 3, 3)) of ``geometry``."""
+    if n < 1:
+        raise InputError(f"n must be >= 1, got {n}")
+    home_p, _ = workspace.home(geometry)
+    positions, rotations, have = [], [], 0
+    for _ in range(max_draws):
+        m = 2 * (n - have) + 16
+        offset = rng.uniform(-1, 1, (m, 3)) * [workspace.horizontal, workspace.horizontal, workspace.vertical]
+        yaw = workspace.home_yaw + rng.uniform(-1, 1, m) * workspace.yaw
+        pitch, roll = rng.uniform(-1, 1, (2, m)) * workspace.tilt
+        rot = from_euler_zyx(yaw, pitch, roll)
+        # Draw the platform centroid, not the origin of B, around its home position.
+        centroid = geometry.platform.mean(axis=0)
+        _, home_r = workspace.home(geometry)
+        pos = home_p + home_r @ centroid + offset - rot @ centroid
+        ok = physics.feasible(geometry, pos, rot)
+        positions.append(pos[ok])
+        rotations.append(rot[ok])
+        have += int(ok.sum())
+        if have >= n:
+            break
+    if have < n:
+        raise InputError(f"only {have} of {n} feasible poses found in the workspace: widen it or check the physics")
+    return np.concatenate(positions)[:n], np.concatenate(rotations)[:n]
+
+
+def measure(
+    geometry: Geometry,
+    position: np.ndarray,
+    rotation: np.ndarray,
+    rng: np.random.Generator,
+    noise: Noise = Noise(),
+    samples: int = 1,
+) -> Observations:
+    """Observations of these poses: encoder readings and tilts with noise, each the mean of
+    ``samples`` sensor samples (so their standard deviation is the noise over sqrt(samples))."""
+    readings = encoder_readings(geometry, position, rotation)
+    angles = tilts(rotation, geometry.gamma)
+    scale = 1.0 / np.sqrt(samples)
+    readings = readings + rng.normal(0.0, noise.cable * scale, readings.shape)
+    angles = angles + rng.normal(0.0, noise.tilt * scale, angles.shape)
+    return Observations(readings, angles, noise.cable * scale, noise.tilt * scale)
+
+
+@dataclass(frozen=True)
+class SimulatedData:
+    """Observations of ``truth`` at the poses (``position``, ``rotation``) that made them."""
+
+    truth: Geometry
+    observations: Observations
+    position: np.ndarray
+    rotation: np.ndarray
+
+
+def select_feasible_poses(
+    truth: Geometry,
+    model: Geometry,
+    n_candidates: int,
+    k: int,
+    rng: np.random.Generator,
+    *,
+    workspace: Workspace = Workspace(),
+    physics: Physics = Physics(),
+    noise: Noise = Noise(),
+    criterion: str = "d_optimal",
+    free_indices: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's steps 1-2: ``n_candidates`` feasible poses of the real robot ``truth``, and
+    the ``k`` best for identification chosen with the ``model`` geometry (what the user knows:
+    the nominal one) over ``free_indices`` (default: the default convention's free set), in
+    the order they were chosen."""
+    position, rotation = sample_poses(truth, max(n_candidates, k), rng, workspace, physics)
+    if k >= len(position):
+        return position, rotation
+    sigmas = np.concatenate([np.full(6, noise.cable), np.full(2, noise.tilt)])
+    free = FrameConvention().free_indices if free_indices is None else np.asarray(free_indices)
+    factors = information_factors(model, position, rotation, sigmas)[:, :, free]
+    chosen = select_poses(factors, k, criterion)
+    return position[chosen], rotation[chosen]
+
+
+def simulate_calibration(
+    truth: Geometry,
+    model: Geometry,
+    n_candidates: int,
+    k: int,
+    rng: np.random.Generator,
+    *,
+    workspace: Workspace = Workspace(),
+    physics: Physics = Physics(),
+    noise: Noise = Noise(),
+    samples: int = 1,
+    criterion: str = "d_optimal",
+    free_indices: np.ndarray | None = None,
+) -> SimulatedData:
+    """The paper's simulation: :func:`select_feasible_poses`, then measured with noise."""
+    position, rotation = select_feasible_poses(
+        truth, model, n_candidates, k, rng, workspace=workspace, physics=physics, noise=noise, criterion=criterion,
+        free_indices=free_indices,
+    )  # fmt: skip
+    return SimulatedData(truth, measure(truth, position, rotation, rng, noise, samples), position, rotation)
