@@ -37,7 +37,7 @@ def test_robust_loss_resists_outlier_poses(truth, nominal, home, simulate):
     tilt = obs.tilts.copy()
     tilt[:5, 0] += np.deg2rad(0.5)  # five poses read while the platform still swung
     bad = Observations(obs.readings, tilt, obs.sigma_readings, obs.sigma_tilts)
-    plain = identify(bad, nominal, home=home, options=IdentificationOptions(max_chi2_dof=1e9))
+    plain = identify(bad, nominal, home=home, options=IdentificationOptions(loss="linear", max_chi2_dof=1e9))
     robust = identify(bad, nominal, home=home, options=IdentificationOptions(loss="cauchy"))
     huber = identify(bad, nominal, home=home, options=IdentificationOptions(loss="huber", max_chi2_dof=1e9))
     err_plain = np.max(np.abs(plain.geometry.to_vector() - truth.to_vector()))
@@ -49,7 +49,7 @@ def test_robust_loss_resists_outlier_poses(truth, nominal, home, simulate):
     assert err_huber < 0.5 * err_plain  # bounded influence, not rejection
     assert np.all(np.max(np.abs(robust.residuals[:5]), axis=1) > 10)  # the outliers stand out
     assert np.median(np.abs(robust.residuals[5:])) < 2
-    strict = identify(bad, nominal, home=home)  # plain least squares, default chi2 limit
+    strict = identify(bad, nominal, home=home, options=IdentificationOptions(loss="linear"))  # plain least squares, default chi2 limit
     assert strict.status is Status.POOR_FIT
 
 

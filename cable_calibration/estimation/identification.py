@@ -29,6 +29,7 @@ from ..model.geometry import N_PARAMS, FrameConvention, Geometry
 from ..model.measurement import Observations, predict
 from .observability import scaled_condition
 from ..model.pose_solver import apply_pose_increment, solve_poses
+from ..setting import setting
 
 LOSSES = ("linear", "huber", "cauchy")
 
@@ -69,19 +70,22 @@ class IdentificationOptions:
     ``xtol_sigma``: stop when a step moves no parameter by more than this many of its
     standard deviations (further iterations could not change the estimate materially).
     ``max_chi2_dof``: a converged fit whose chi-square per degree of freedom exceeds this is
-    reported as ``POOR_FIT``. ``max_condition``: the column-scaled identification Jacobian is
-    judged rank deficient above this condition number. ``first_order``: the paper's inclinometer model.
+    reported as ``POOR_FIT``. ``singular_condition``: the reduced normal matrix (prior
+    included) is judged singular above this condition number of the column-scaled
+    Jacobian, and the result ``NOT_IDENTIFIABLE`` (a numerical limit, unlike the on-line
+    loop's ``acceptance.max_condition``, which judges the data alone). ``first_order``: the
+    paper's inclinometer model.
     """
 
-    max_iterations: int = 100
+    max_iterations: int = setting(100, "", "Levenberg-Marquardt iteration budget.", low=1)
     ftol: float = 1e-10
     gtol: float = 1e-10
     xtol_sigma: float = 1e-4
-    loss: str = "linear"
-    loss_scale: float = 3.0
-    max_chi2_dof: float = 10.0
-    max_condition: float = 1e6
-    first_order: bool = False
+    loss: str = setting("cauchy", "", "Residual loss: linear, huber or cauchy.", choices=LOSSES)
+    loss_scale: float = setting(3.0, "sigma", "Robust loss threshold, in standard deviations.", low=0.0, low_open=True)
+    max_chi2_dof: float = setting(10.0, "", "A fit above this chi-square per degree of freedom is a poor fit.", low=0.0, low_open=True)
+    singular_condition: float = 1e6
+    first_order: bool = setting(False, "", "Use the paper's first-order inclinometer model.", name="first_order_model")
     prior: Prior | None = None
 
     def __post_init__(self) -> None:
@@ -443,7 +447,7 @@ def _finish(problem, obs, start, free, theta, position, rotation, iterations, st
         prior_info[problem.prior_mask] = 1.0 / problem.prior_sigma**2
         condition = scaled_condition(info - np.diag(prior_info))  # of the data alone
         total_condition = scaled_condition(info) if prior_info.any() else condition
-        if total_condition <= options.max_condition:
+        if total_condition <= options.singular_condition:
             scale = np.sqrt(np.diag(info))
             cov_free = np.linalg.inv(info / np.outer(scale, scale)) / np.outer(scale, scale)
             cov[np.ix_(free, free)] = cov_free
@@ -455,7 +459,7 @@ def _finish(problem, obs, start, free, theta, position, rotation, iterations, st
                 status = Status.NOT_IDENTIFIABLE
                 message = (
                     f"the identification Jacobian is rank deficient for these poses (condition {total_condition:.3g} > "
-                    f"{options.max_condition:.3g}): some free parameters are not identifiable from them"
+                    f"{options.singular_condition:.3g}): some free parameters are not identifiable from them"
                 )
     elif status is not Status.NUMERICAL_ERROR:
         status, message = Status.NUMERICAL_ERROR, "residuals are not finite at the end"
