@@ -17,4 +17,4 @@ def test_bad_params_file_is_a_clear_error(tmp_path, capsys):
     bad = tmp_path / "bad.yaml"
     bad.write_text("cable_calibration: {ros__parameters: {noise: {cable: 0.0}}}\n")
     assert main(["demo", "--params-file", str(bad)]) == 2
-    assert "noise.cable must be positive" in capsys.readouterr().err
+    assert "noise.cable must be > 0, got 0.0" in capsys.readouterr().err

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from cable_calibration.model import paper_robot
-from cable_calibration.io.settings import DEFAULTS, SCHEMA, Settings, flatten, read_params_file
+from cable_calibration.io.params_files import flatten, read_params_file
+from cable_calibration.io.settings import DEFAULTS, SCHEMA, Settings
 from cable_calibration.errors import ConfigError
 
 CONFIG = Path(__file__).resolve().parents[1] / "config" / "paper_robot.yaml"
@@ -42,11 +43,11 @@ def test_wildcard_and_node_entries(tmp_path):
         ("[1, 2]", "must map node names"),
         ("other_node: {ros__parameters: {}}", "no entry for node"),
         ("cable_calibration: {parameters: {}}", "no ros__parameters"),
-        ("cable_calibration: {ros__parameters: {noise: {cable: -1.0}}}", "positive"),
+        ("cable_calibration: {ros__parameters: {noise: {cable: -1.0}}}", "noise.cable must be > 0"),
         ("cable_calibration: {ros__parameters: {noise: {cable: fast}}}", "finite number"),
         ("cable_calibration: {ros__parameters: {robot: {cable_joints: [a, a, b, c, d, e]}}}", "distinct"),
         ("cable_calibration: {ros__parameters: {robot: {cable_joints: [a, b]}}}", "list of 6"),
-        ("cable_calibration: {ros__parameters: {convention: {base_origin: 7}}}", "cable number"),
+        ("cable_calibration: {ros__parameters: {convention: {base_origin: 7}}}", r"convention.base_origin must be \[1, 6\]"),
         ("cable_calibration: {ros__parameters: {convention: {base_x_axis: 2}}}", "cannot define the x axis"),
         ("cable_calibration: {ros__parameters: {convention: {base_origin: 1.0}}}", "integer"),
         ("cable_calibration: {ros__parameters: {identification: {loss: l1}}}", "loss"),

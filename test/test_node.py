@@ -19,7 +19,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 
 from cable_calibration.io.settings import Settings
-from cable_calibration.io.params_io import GEOMETRY_NAMES, geometry_from_values
+from cable_calibration.io.published import GEOMETRY_NAMES, geometry_from_values
 from cable_calibration.io.replay import replay
 from cable_calibration.ros.client import NodeClient, wait_until
 from msg_adapters import lengths_to_joint_state, tilt_state_to_imu

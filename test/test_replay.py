@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 
 from cable_calibration.cli.main import main
-from cable_calibration.io.settings import Settings, read_params_file
+from cable_calibration.io.params_files import read_params_file
+from cable_calibration.io.settings import Settings
 from cable_calibration.errors import BagError
-from cable_calibration.io.params_io import geometry_from_values
+from cable_calibration.io.published import geometry_from_values
 from cable_calibration.sim.recording import RecordingPlan, record
 from cable_calibration.io.replay import replay
 from cable_calibration.cli.simulate_bag import read_truth, truth_path, write_bag

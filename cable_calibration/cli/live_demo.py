@@ -14,7 +14,7 @@ import numpy as np
 
 from ..errors import CalibrationError
 from ..model.geometry import Geometry
-from ..io.params_io import GEOMETRY_NAMES, geometry_from_values
+from ..io.published import GEOMETRY_NAMES, geometry_from_values
 from .report import geometry_table
 from ..io.resources import share_path
 

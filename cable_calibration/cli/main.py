@@ -65,7 +65,8 @@ def _progress(done: int, total: int, result) -> None:
 
 def _replay(args: argparse.Namespace) -> int:
     from ..estimation.residuals import explain
-    from ..io.params_io import published_values, write_params_file
+    from ..io.params_files import write_params_file
+    from ..io.published import published_values
     from ..io.replay import replay
 
     settings = Settings.from_file(args.params_file)

@@ -11,7 +11,8 @@ from ..io.bag import BagWriter
 from ..io.settings import Settings
 from ..model.geometry import PARAM_NAMES
 from ..io.router import IMU, JOINT_STATE
-from ..io.params_io import atomic_write, geometry_from_values, geometry_values
+from ..io.atomic import atomic_write
+from ..io.published import geometry_from_values, geometry_values
 from ..sim.recording import Recording
 from ..model.rotations import matrix_to_quaternion
 

@@ -34,8 +34,8 @@ def replay(
 ) -> ReplayResult:
     """Run ``bag`` through a fresh calibrator; ``progress(done, total, result)`` is called
     every ``progress_every`` messages."""
-    calibrator = Calibrator(settings)
-    router = MessageRouter(calibrator)
+    calibrator = Calibrator(settings.calibrator_config())
+    router = MessageRouter(calibrator, settings)
     wanted = router.topics()
     topics = check_topics(bag, wanted)
     total = sum(topics[t].message_count for t in wanted)

@@ -11,6 +11,7 @@ from collections import Counter
 from msg_adapters import Rejected, imu_tilt, joint_state_lengths, stamp_seconds
 
 from ..online.calibrator import Calibrator
+from .settings import Settings
 from ..online.rest_poses import RestPose
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
@@ -18,8 +19,7 @@ IMU = "sensor_msgs/msg/Imu"
 
 
 class MessageRouter:
-    def __init__(self, calibrator: Calibrator):
-        settings = calibrator.settings
+    def __init__(self, calibrator: Calibrator, settings: Settings):
         self.calibrator = calibrator
         self.joints = list(settings["robot.cable_joints"])
         self.length_topic = settings["topics.joint_states"]

@@ -14,7 +14,7 @@ from ..online.calibrator import CalibrationState
 from .settings import Settings
 from ..errors import StateError
 from ..model.geometry import Geometry
-from .params_io import atomic_write
+from .atomic import atomic_write
 from ..online.rest_poses import RestPose
 
 FORMAT = 1

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..setting import setting
 from .geometry import Geometry
 from .kinematics import cable_tensions, home_pose, tensions_feasible
 
@@ -16,10 +17,10 @@ class Physics:
     """What decides whether a pose can be held: platform ``mass`` (kg), ``center_of_mass``
     (frame B, metres) and the allowed cable tensions (newtons)."""
 
-    mass: float = 5.0
-    center_of_mass: tuple[float, float, float] = (0.1286, 0.0743, -0.05)
-    tension_min: float = 1.0
-    tension_max: float = 500.0
+    mass: float = setting(5.0, "kg", "Platform mass, for the static cable tensions.", low=0.0, low_open=True)
+    center_of_mass: tuple[float, float, float] = setting((0.1286, 0.0743, -0.05), "m", "Platform centre of mass in frame B.")
+    tension_min: float = setting(1.0, "N", "A pose is feasible only if every cable pulls with at least this (below robot.tension_max).", low=0.0)
+    tension_max: float = setting(500.0, "N", "... and at most this.", low=0.0, low_open=True)
 
     def feasible(self, geometry: Geometry, position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
         """True where the pose is held with every tension within limits."""
@@ -34,8 +35,8 @@ class Workspace:
     ``+-horizontal`` and ``+-vertical`` metres, ``+-tilt`` radians of roll and pitch and
     ``+-yaw`` radians about the vertical."""
 
-    home_depth: float = 0.8
-    home_yaw: float = float(np.deg2rad(-60.0))
+    home_depth: float = setting(0.8, "m", "Home pose: platform centroid this far under the base centroid (seeds the first pose solve).", low=0.0, low_open=True)
+    home_yaw: float = setting(float(np.deg2rad(-60.0)), "rad", "Home pose: rotation of the platform about the vertical.")
     horizontal: float = 0.15
     vertical: float = 0.15
     tilt: float = float(np.deg2rad(20.0))
@@ -49,5 +50,5 @@ class Workspace:
 class Noise:
     """Standard deviations of one sensor sample: encoder (metres) and inclinometer (radians)."""
 
-    cable: float = 10e-6
-    tilt: float = float(np.deg2rad(0.001))
+    cable: float = setting(10e-6, "m", "Standard deviation of one encoder sample.", low=0.0, low_open=True)
+    tilt: float = setting(float(np.deg2rad(0.001)), "rad", "Standard deviation of one inclinometer sample (0.001 deg).", low=0.0, low_open=True)

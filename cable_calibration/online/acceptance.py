@@ -19,6 +19,7 @@ import numpy as np
 
 from ..model.geometry import BASE_SLICE, GAMMA_INDEX, OFFSET_SLICE, PLATFORM_SLICE, Geometry
 from ..estimation.identification import IdentificationResult
+from ..setting import setting
 
 
 @dataclass(frozen=True)
@@ -29,12 +30,12 @@ class AcceptanceRules:
     (m); ``max_gamma_deviation`` (rad). ``holdout_tolerance``: how many standard errors worse than the current
     geometry the new one may score on the held-out poses (0: no worse on average)."""
 
-    holdout_fraction: float = 0.2
-    max_condition: float = 1e5
-    max_std: float = 5e-3
-    max_deviation: float = 0.15
-    max_gamma_deviation: float = 0.1
-    holdout_tolerance: float = 2.0
+    holdout_fraction: float = setting(0.2, "", "Share of the window held out to validate a new estimate.", low=0.0, high=0.5, high_open=True)
+    max_condition: float = setting(1e5, "", "Largest condition number of the scaled identification Jacobian (data alone) accepted.", low=0.0, low_open=True)
+    max_std: float = setting(5e-3, "m", "Largest standard deviation of a length accepted.", low=0.0, low_open=True)
+    max_deviation: float = setting(0.15, "m", "Largest change of a coordinate or offset from the nominal accepted.", low=0.0, low_open=True)
+    max_gamma_deviation: float = setting(0.1, "rad", "Largest change of gamma from the nominal accepted.", low=0.0, low_open=True)
+    holdout_tolerance: float = setting(2.0, "stderr", "A new estimate may score this many standard errors worse than the current on held-out poses.", low=0.0)
 
 
 @dataclass(frozen=True)

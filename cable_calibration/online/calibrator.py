@@ -17,14 +17,38 @@ import numpy as np
 
 from ..estimation.residuals import Explained, explain
 from .acceptance import AcceptanceRules, Decision, HoldoutScore, judge
-from ..io.settings import Settings
-from ..model.geometry import FrameConvention, Geometry
+from ..model.geometry import N_PARAMS, FrameConvention, Geometry
 from ..estimation.identification import IdentificationOptions, IdentificationResult, identify, refine_poses
 from ..model.kinematics import hangs_below_base
+from ..model.robot import Workspace
+from ..setting import setting
 from ..model.measurement import Observations
 from ..estimation.observability import information_factors
-from .rest_poses import RestPose, RestPoseExtractor, observations_of
-from .window import PoseWindow, WindowEntry
+from .rest_poses import RestPose, RestPoseExtractor, RestSettings, observations_of
+from .window import PoseWindow, WindowEntry, WindowSettings
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """When identifications run (seconds of stamp time)."""
+
+    period_s: float = setting(60.0, "s", "Identification re-runs this often (stamp time) when new poses came.", low=0.0, low_open=True)
+
+
+@dataclass(frozen=True)
+class CalibratorConfig:
+    """Everything one robot's calibration loop needs, as plain engine objects. ``nominal``:
+    the nominal geometry, already in ``convention``. ``home``: the pose (p (3,) metres in
+    A, R (3, 3) B to A) that seeds the first pose solve; None: ``Workspace().home(nominal)``."""
+
+    nominal: Geometry
+    convention: FrameConvention = FrameConvention()
+    home: tuple[np.ndarray, np.ndarray] | None = None
+    rest: RestSettings = RestSettings()
+    window: WindowSettings = WindowSettings()
+    schedule: Schedule = Schedule()
+    options: IdentificationOptions = IdentificationOptions()
+    rules: AcceptanceRules = AcceptanceRules()
 
 
 @dataclass(frozen=True)
@@ -139,27 +163,27 @@ def run_job(job: Job) -> Outcome:
 class Calibrator:
     """The calibration loop of one robot (see the module docstring)."""
 
-    def __init__(self, settings: Settings):
-        self.settings = settings
-        self.nominal = settings.nominal()
-        self.convention = settings.convention()
-        self.options = settings.identification_options()
-        self.rules = settings.acceptance()
-        self.home = settings.workspace().home(self.nominal)
-        self.period = settings["identification.period_s"]
-        self.min_poses = settings["window.min_poses"]
-        self.extractor = RestPoseExtractor(settings.rest())
-        self.window = PoseWindow(settings["window.size"], settings["window.max_age_s"])
+    def __init__(self, config: CalibratorConfig):
+        self.config = config
+        self.nominal = config.nominal
+        self.convention = config.convention
+        self.options = config.options
+        self.rules = config.rules
+        self.home = config.home if config.home is not None else Workspace().home(self.nominal)
+        self.period = config.schedule.period_s
+        self.min_poses = config.window.min_poses
+        self.extractor = RestPoseExtractor(config.rest)
+        self.window = PoseWindow(config.window.size, config.window.max_age_s)
         self.report = Report()
         self.generation = 0
         self.now: float | None = None
         self._last_run: float | None = None
         self._new_poses = 0
-        self._fitted: set[int] = set()  # ids of the rest poses the current geometry was fitted on
+        self._fitted: set[tuple[float, float]] = set()  # keys of the rest poses the current geometry was fitted on
         self.state = self.nominal_state()
 
     def nominal_state(self) -> CalibrationState:
-        return CalibrationState(geometry=self.nominal, std=np.zeros(43))
+        return CalibrationState(geometry=self.nominal, std=np.zeros(N_PARAMS))
 
     # --- samples -----------------------------------------------------------------------
     def add_lengths(self, stamp: float, lengths: np.ndarray) -> list[RestPose]:
@@ -238,7 +262,7 @@ class Calibrator:
             generation=self.generation,
             stamp=self.now if self.now is not None else 0.0,
             poses=tuple(e.pose for e in entries),
-            unseen=np.array([id(e.pose) not in self._fitted for e in entries], dtype=bool),
+            unseen=np.array([e.pose.key not in self._fitted for e in entries], dtype=bool),
             observations=self.window.observations(),
             position=np.array([e.position for e in entries]),
             rotation=np.array([e.rotation for e in entries]),
@@ -277,10 +301,10 @@ class Calibrator:
         )
         # Members that took part in the fit take its poses and factors (members that came
         # while it ran keep theirs).
-        row = {id(pose): i for i, pose in enumerate(job.poses)}
+        row = {pose.key: i for i, pose in enumerate(job.poses)}
         self._fitted = set(row)
         for entry in self.window.entries:
-            i = row.get(id(entry.pose))
+            i = row.get(entry.pose.key)
             if i is not None:
                 entry.position, entry.rotation, entry.factor = r.position[i], r.rotation[i], outcome.factors[i]
         return decision
@@ -309,4 +333,4 @@ class Calibrator:
         for pose in window_poses:
             self._offer(pose)
         self._new_poses = 0
-        self._fitted = {id(e.pose) for e in self.window.entries}  # the saved geometry came from them
+        self._fitted = {e.pose.key for e in self.window.entries}  # the saved geometry came from them

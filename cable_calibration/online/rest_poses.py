@@ -23,6 +23,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..model.measurement import Observations
+from ..model.robot import Noise
+from ..setting import setting
 
 SUSPECTS_FOR_MOTION = 3  # consecutive off-mean length samples that mean the robot moves
 
@@ -32,19 +34,19 @@ class RestSettings:
     """Thresholds of the dwell detector (seconds, metres, radians); see the module docstring.
     ``cable_noise`` and ``tilt_noise`` are one sample's standard deviations."""
 
-    length_tolerance: float = 1e-4
-    min_duration: float = 1.0
-    settle_time: float = 0.3
-    trim_time: float = 0.1
-    max_gap: float = 0.25
-    max_latency: float = 0.5
-    min_tilt_samples: int = 10
-    max_tilt_spread: float = 1e-4
-    outlier_threshold: float = 5.0
+    length_tolerance: float = setting(1e-4, "m", "A dwell lasts while every cable stays this close to the dwell's mean.", low=0.0, low_open=True)
+    min_duration: float = setting(1.0, "s", "Shortest usable dwell, after settling and trimming.", low=0.0, low_open=True)
+    settle_time: float = setting(0.5, "s", "Dropped at the start of a dwell (the platform still swings).", low=0.0)
+    trim_time: float = setting(0.1, "s", "Dropped at the end of a dwell (motion starting).", low=0.0)
+    max_gap: float = setting(0.25, "s", "A pause of the cable stream longer than this ends a dwell.", low=0.0, low_open=True)
+    max_latency: float = setting(0.5, "s", "How long a finished dwell waits for late inclinometer samples.", low=0.0, low_open=True)
+    min_tilt_samples: int = setting(10, "", "Fewer inclinometer samples than this in a dwell: that sensor is silent.", low=1)
+    max_tilt_spread: float = setting(1e-4, "rad", "Robust spread of the tilt over a dwell above which the platform is not at rest.", low=0.0, low_open=True)
+    outlier_threshold: float = setting(5.0, "MAD", "Samples further than this many robust deviations from the dwell median are dropped.", low=0.0, low_open=True)
     max_outlier_fraction: float = 0.2
     max_samples: int = 5000
-    cable_noise: float = 1e-5
-    tilt_noise: float = 1.745e-5
+    cable_noise: float = Noise.cable  # the settings noise.cable and noise.tilt (declared on Noise)
+    tilt_noise: float = Noise.tilt
 
 
 @dataclass(frozen=True)
@@ -61,6 +63,13 @@ class RestPose:
     sigma_tilts: np.ndarray
     n_lengths: int
     n_tilts: tuple[int, int]
+
+    @property
+    def key(self) -> tuple[float, float]:
+        """What identifies this pose over its life: its stamp span. (The window refuses a pose
+        whose span overlaps a member's, so no two members share one; an object's ``id()``
+        would not do, CPython reuses the ids of freed objects.)"""
+        return (self.start, self.end)
 
 
 def observations_of(poses: list[RestPose]) -> Observations:

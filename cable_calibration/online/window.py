@@ -16,7 +16,18 @@ import numpy as np
 
 from ..model.measurement import Observations
 from ..estimation.observability import ObservabilityIndices, indices
+from ..setting import setting
 from .rest_poses import RestPose, observations_of
+
+
+@dataclass(frozen=True)
+class WindowSettings:
+    """How many rest poses the window holds, how many an identification needs, and how long
+    (seconds of stamp time) a pose stays."""
+
+    size: int = setting(100, "", "Most rest poses kept for identification.", low=2)
+    min_poses: int = setting(30, "", "Fewest poses in the window before an identification runs (2 .. window.size).", low=2)
+    max_age_s: float = setting(604800.0, "s", "Poses older than this (stamp time) leave the window.", low=0.0, low_open=True)
 
 
 @dataclass

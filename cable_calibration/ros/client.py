@@ -9,7 +9,7 @@ from rclpy.parameter import parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 from std_srvs.srv import Trigger
 
-from ..io.settings import NODE_NAME
+from ..io.params_files import NODE_NAME
 from ..errors import CalibrationError
 
 

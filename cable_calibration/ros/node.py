@@ -42,7 +42,8 @@ from ..online.calibrator import Calibrator, Job, run_job
 from ..io.settings import NODE_NAME, SCHEMA, Settings
 from ..errors import ConfigError, StateError
 from ..io.router import MessageRouter
-from ..io.params_io import published_values, write_params_file
+from ..io.params_files import write_params_file
+from ..io.published import published_values
 from ..io.state_file import load_state, save_state
 
 PUBLISHED_PREFIXES = ("geometry.", "calibration.")
@@ -95,8 +96,8 @@ class CalibrationNode(Node):
         self._last_published: dict = {}
         self._saving = threading.Lock()
         self._publisher_thread: int | None = None
-        self.calibrator = Calibrator(self.settings)
-        self.router = MessageRouter(self.calibrator)
+        self.calibrator = Calibrator(self.settings.calibrator_config())
+        self.router = MessageRouter(self.calibrator, self.settings)
         self.received: Counter = Counter()
         self._last_arrival: dict[str, float] = {}
         self._started = time.monotonic()

@@ -1,4 +1,4 @@
-"""The published geometry as ROS parameters, and params files in ``ros2 param dump``'s layout.
+"""The published geometry as ROS parameters: names, layouts and values.
 
 Names and layouts (metres, radians; frames of the convention):
 ``geometry.base_attachments`` (18: x1 y1 z1 ... x6 y6 z6, frame A),
@@ -9,15 +9,9 @@ deviations of every geometry value under ``calibration.std.*`` in the same layou
 """
 from __future__ import annotations
 
-import os
-import tempfile
-from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
-
-from .settings import NODE_NAME
 from ..model.geometry import Geometry
 
 GEOMETRY_NAMES = (
@@ -46,15 +40,18 @@ def geometry_from_values(values: dict[str, Any], prefix: str = "geometry.") -> G
     )
 
 
+NOT_AVAILABLE = -1.0  # published for a figure that is not available (the engine's NaN or inf)
+
+
 def _finite(x: float) -> float:
     """ROS parameters carry NaN, but YAML readers and controllers prefer a plain number:
-    -1.0 means "not available" for these non-negative figures."""
-    return float(x) if np.isfinite(x) else -1.0
+    :data:`NOT_AVAILABLE` stands for "not available" in these non-negative figures."""
+    return float(x) if np.isfinite(x) else NOT_AVAILABLE
 
 
 def published_values(state, message: str = "") -> dict[str, Any]:
     """Every published parameter for a :class:`calibrator.CalibrationState`."""
-    std = np.where(np.isfinite(state.std), state.std, -1.0)
+    std = np.where(np.isfinite(state.std), state.std, NOT_AVAILABLE)
     values = geometry_values(state.geometry)
     values.update(
         {
@@ -76,38 +73,3 @@ def published_values(state, message: str = "") -> dict[str, Any]:
         }
     )
     return values
-
-
-def nest(flat: dict[str, Any]) -> dict[str, Any]:
-    """Dotted names back to nested maps, as ``ros2 param dump`` prints them."""
-    tree: dict[str, Any] = {}
-    for name, value in sorted(flat.items()):
-        node = tree
-        *parents, leaf = name.split(".")
-        for part in parents:
-            node = node.setdefault(part, {})
-        node[leaf] = value
-    return tree
-
-
-def atomic_write(path: str | Path, text: str) -> None:
-    """Write a file so that readers see the old or the new content, never a part."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def write_params_file(path: str | Path, flat: dict[str, Any], node_name: str = NODE_NAME, header: str = "") -> None:
-    """A ROS params file for ``node_name`` holding ``flat`` (dotted names)."""
-    text = yaml.safe_dump({f"/{node_name}": {"ros__parameters": nest(flat)}}, sort_keys=False, default_flow_style=None, width=100)
-    comment = "".join(f"# {line}\n" for line in header.splitlines())
-    atomic_write(path, comment + text)

@@ -1,0 +1,31 @@
+"""The prior on the geometry as the user sets it: one standard deviation per kind of
+parameter around the nominal geometry (manufacturing tolerance), 0 for no prior."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..model.geometry import BASE_SLICE, GAMMA_INDEX, N_PARAMS, OFFSET_SLICE, PLATFORM_SLICE, Geometry
+from ..setting import setting
+from .identification import Prior
+
+
+@dataclass(frozen=True)
+class PriorSettings:
+    """Prior standard deviations around the nominal: base and platform coordinates and
+    encoder offsets (metres), gamma (radians); 0 = no prior on that kind."""
+
+    base_sigma: float = setting(0.05, "m", "Prior standard deviation of each base coordinate around the nominal (0 = no prior).", low=0.0)
+    platform_sigma: float = setting(0.05, "m", "Prior standard deviation of each platform coordinate (0 = no prior).", low=0.0)
+    offset_sigma: float = setting(0.05, "m", "Prior standard deviation of each encoder offset (0 = no prior).", low=0.0)
+    gamma_sigma: float = setting(0.05, "rad", "Prior standard deviation of gamma (0 = no prior).", low=0.0)
+
+    def prior(self, nominal: Geometry) -> Prior | None:
+        """The Gaussian prior around ``nominal`` (None when every sigma is 0)."""
+        sigma = np.empty(N_PARAMS)
+        sigma[BASE_SLICE], sigma[PLATFORM_SLICE] = self.base_sigma, self.platform_sigma
+        sigma[OFFSET_SLICE], sigma[GAMMA_INDEX] = self.offset_sigma, self.gamma_sigma
+        if not np.any(sigma > 0):
+            return None
+        return Prior(nominal, np.where(sigma > 0, sigma, np.inf))
