@@ -20,6 +20,10 @@ from .router import MessageRouter
 
 @dataclass
 class ReplayResult:
+    """What a replay leaves: the calibrator (its state, window and counters), the router (messages
+    used and rejected by topic and reason), the number of messages read and each
+    identification's decision in order."""
+
     calibrator: Calibrator
     router: MessageRouter
     messages: int = 0

@@ -19,6 +19,10 @@ IMU = "sensor_msgs/msg/Imu"
 
 
 class MessageRouter:
+    """Routes decoded messages of the configured topics into one :class:`Calibrator`:
+    cable lengths (metres, matched by joint name) and tilts (radians, per inclinometer);
+    stamps in seconds. Counts what it accepted by topic and rejected by (topic, reason)."""
+
     def __init__(self, calibrator: Calibrator, settings: Settings):
         self.calibrator = calibrator
         self.joints = list(settings["robot.cable_joints"])

@@ -62,6 +62,10 @@ class HoldoutScore:
 
 @dataclass(frozen=True)
 class Decision:
+    """Whether an estimate replaces the current geometry, the reasons (each rule that failed,
+    or "all checks passed"), and the held-out score it was judged on. It stays an object
+    until it is printed (:attr:`summary`)."""
+
     accepted: bool
     reasons: tuple[str, ...]
     holdout: HoldoutScore

@@ -53,9 +53,12 @@ class CalibratorConfig:
 
 @dataclass(frozen=True)
 class CalibrationState:
-    """The geometry in use and what is known about it. ``std``: (43,) standard deviations
-    (zeros for the nominal, which is not estimated). ``updated_at``: stamp (s) of the last
-    accepted update, 0 for none. ``status``: 'nominal', 'restored' or 'calibrated'."""
+    """The geometry in use (frames of the convention, metres and radians) and what is known
+    about it. ``std``: (43,) standard deviations in :data:`~cable_calibration.model.geometry.PARAM_NAMES`
+    order, 0 for the parameters the convention fixes. Throughout the engine NaN means "not
+    available": the nominal's std (it is not estimated) and figures not yet computed; the
+    published parameters write it as -1. ``updated_at``: stamp (s) of the last accepted
+    update, 0 for none. ``status``: 'nominal', 'restored' or 'calibrated'."""
 
     geometry: Geometry
     std: np.ndarray
@@ -91,6 +94,10 @@ class Job:
 
 @dataclass(frozen=True)
 class Outcome:
+    """A finished :class:`Job`: the identification on the whole window (None if none ran),
+    the decision, and, when accepted, the information factors (N, 2, P) of its poses at the
+    new geometry (for the window) and how the nominal explains the same window."""
+
     job: Job
     result: IdentificationResult | None
     decision: Decision
@@ -183,7 +190,7 @@ class Calibrator:
         self.state = self.nominal_state()
 
     def nominal_state(self) -> CalibrationState:
-        return CalibrationState(geometry=self.nominal, std=np.zeros(N_PARAMS))
+        return CalibrationState(geometry=self.nominal, std=np.full(N_PARAMS, np.nan))  # not estimated: not available
 
     # --- samples -----------------------------------------------------------------------
     def add_lengths(self, stamp: float, lengths: np.ndarray) -> list[RestPose]:

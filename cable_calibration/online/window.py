@@ -42,6 +42,11 @@ class WindowEntry:
 
 
 class PoseWindow:
+    """The window (see the module docstring). ``size``: most members; ``max_age``: seconds
+    of stamp time a pose stays; ``ridge``: relative regularisation of the information
+    matrix in the D-optimal index (keeps it defined before the window determines every
+    parameter)."""
+
     def __init__(self, size: int, max_age: float, ridge: float = 1e-9):
         if size < 1:
             raise ValueError(f"window size must be >= 1, got {size}")
