@@ -2,7 +2,7 @@
 
 An engine option dataclass (``RestSettings``, ``IdentificationOptions``, ...) declares each
 of its user-facing fields with :func:`setting`, which keeps the default in the field and the
-unit, bounds and meaning in its metadata. :mod:`cable_calibration.io.settings` collects
+unit, bounds and meaning in its metadata (a :class:`Setting` without name and default). :mod:`cable_calibration.io.settings` collects
 these declarations (and the few settings that belong to no engine object) into the one table
 from which the node's parameter descriptors, the params-file validation and the README's
 table are all derived. This module imports nothing of ours, so every layer may use it.
@@ -61,21 +61,6 @@ class Setting:
         return ""
 
 
-@dataclass(frozen=True)
-class Spec:
-    """What :func:`setting` stores in a field's metadata (the name and default come from the
-    field, unless ``name`` gives the setting another last part)."""
-
-    unit: str
-    description: str
-    low: float | None = None
-    high: float | None = None
-    low_open: bool = False
-    high_open: bool = False
-    choices: tuple[str, ...] | None = None
-    name: str | None = None
-
-
 def setting(
     default: Any,
     unit: str,
@@ -88,8 +73,10 @@ def setting(
     choices: tuple[str, ...] | None = None,
     name: str | None = None,
 ) -> Any:
-    """A dataclass field with ``default`` that is also a user-facing setting."""
-    spec = Spec(unit, description, low, high, low_open, high_open, choices, name)
+    """A dataclass field with ``default`` that is also a user-facing setting. Its metadata
+    holds a :class:`Setting` whose ``name`` is the last part of the setting's name when it
+    differs from the field's ('' otherwise) and whose default is left to the field."""
+    spec = Setting(name or "", None, unit, description, low, high, low_open, high_open, choices)
     if isinstance(default, (list, dict)):
         return dataclasses.field(default_factory=lambda: type(default)(default), metadata={SPEC_KEY: spec})
     return dataclasses.field(default=default, metadata={SPEC_KEY: spec})
@@ -107,10 +94,7 @@ def declared(cls: type, section: str) -> list[Setting]:
             default = list(default)
         if isinstance(default, float) and not math.isfinite(default):
             raise ValueError(f"{cls.__name__}.{f.name}: a setting's default must be finite")
-        out.append(
-            Setting(f"{section}.{spec.name or f.name}", default, spec.unit, spec.description,
-                    spec.low, spec.high, spec.low_open, spec.high_open, spec.choices)  # fmt: skip
-        )
+        out.append(dataclasses.replace(spec, name=f"{section}.{spec.name or f.name}", default=default))
     return out
 
 
