@@ -4,16 +4,32 @@ import pytest
 from cable_calibration.model import paper_robot
 from cable_calibration.errors import GeometryError
 from cable_calibration.model.geometry import (
+    GAMMA_INDEX,
     N_PARAMS,
     PARAM_NAMES,
     FrameConvention,
     Geometry,
-    is_in_convention,
-    param_index,
     to_convention,
 )
 from cable_calibration.model.kinematics import cable_lengths
 from cable_calibration.model.measurement import tilts
+from cable_calibration.model.rotations import rot_z
+
+
+def _in_convention(geometry, convention=FrameConvention(), tol=1e-12):
+    """The 7 fixed parameters are zero and the x point lies on the +x axis."""
+    vec = geometry.to_vector()
+    return bool(np.all(np.abs(vec[convention.fixed_indices]) <= tol) and geometry.base[convention.base_x_axis, 0] > 0)
+
+
+def _poses_in_convention(raw, convention, position, rotation):
+    """Poses (p, R) of ``raw``'s frames expressed as :func:`to_convention` moves the frames:
+    p' = yaw^T (p + R b_o - a_o), R' = yaw^T R."""
+    shift = raw.base[convention.base_origin]
+    toward = raw.base[convention.base_x_axis] - shift
+    yaw = rot_z(np.arctan2(toward[1], toward[0]))
+    moved = position + rotation @ raw.platform[convention.platform_origin] - shift
+    return moved @ yaw, np.einsum("ji,njk->nik", yaw, rotation)
 
 
 def test_pack_unpack_round_trip(truth):
@@ -21,8 +37,8 @@ def test_pack_unpack_round_trip(truth):
     assert vec.shape == (N_PARAMS,)
     again = Geometry.from_vector(vec)
     assert np.array_equal(again.to_vector(), vec)
-    assert PARAM_NAMES[param_index("b2.y")] == "b2.y"
-    assert vec[param_index("gamma")] == truth.gamma
+    assert vec[PARAM_NAMES.index("b2.y")] == truth.platform[1, 1]
+    assert vec[GAMMA_INDEX] == truth.gamma and PARAM_NAMES[GAMMA_INDEX] == "gamma"
 
 
 def test_default_convention_fixes_seven():
@@ -33,18 +49,18 @@ def test_default_convention_fixes_seven():
 
 def test_transform_keeps_lengths_and_tilts(poses):
     raw = Geometry(paper_robot.REAL_BASE + [0.3, -0.2, 0.1], paper_robot.REAL_PLATFORM + [0.01, 0.02, -0.03], paper_robot.REAL_OFFSETS, 0.01)
-    new, transform = to_convention(raw, FrameConvention())
-    assert is_in_convention(new)
+    new = to_convention(raw, FrameConvention())
+    assert _in_convention(new) and not _in_convention(raw)
     position, rotation = poses
-    p2, r2 = transform.apply_to_poses(position, rotation)
+    p2, r2 = _poses_in_convention(raw, FrameConvention(), position, rotation)
     assert np.allclose(cable_lengths(raw, position, rotation), cable_lengths(new, p2, r2), atol=1e-12)
     assert np.allclose(tilts(rotation, raw.gamma), tilts(r2, new.gamma), atol=1e-12)
 
 
 def test_other_convention(truth):
     conv = FrameConvention(base_origin=4, base_x_axis=0, platform_origin=3)
-    new, _ = to_convention(truth, conv)
-    assert is_in_convention(new, conv)
+    new = to_convention(truth, conv)
+    assert _in_convention(new, conv)
     assert np.allclose(new.base[4], 0) and abs(new.base[0, 1]) < 1e-15 and new.base[0, 0] > 0
 
 
@@ -74,7 +90,5 @@ def test_bad_convention_and_names():
         FrameConvention(base_origin=0, base_x_axis=0)
     with pytest.raises(GeometryError):
         FrameConvention(platform_origin=6)
-    with pytest.raises(GeometryError, match="unknown parameter"):
-        param_index("c1.x")
     with pytest.raises(GeometryError, match="43"):
         Geometry.from_vector(np.zeros(42))

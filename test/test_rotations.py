@@ -1,31 +1,51 @@
 import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
 
-from cable_calibration.model.rotations import exp_so3, from_euler_zyx, log_so3, matrix_to_quaternion, quaternion_to_matrix, skew
+from cable_calibration.model.rotations import exp_so3, from_euler_zyx, log_so3, rot_z
 
 
 def test_exp_log_round_trip(rng):
     w = rng.normal(size=(200, 3))
     w *= (rng.uniform(0, np.pi - 1e-3, 200) / np.linalg.norm(w, axis=1))[:, None]
     rot = exp_so3(w)
+    assert rot.shape == (200, 3, 3)
     assert np.allclose(rot @ rot.transpose(0, 2, 1), np.eye(3), atol=1e-12)
     assert np.allclose(np.linalg.det(rot), 1.0)
     assert np.allclose(log_so3(rot), w, atol=1e-9)
 
 
-def test_small_and_half_turn_angles():
-    assert np.allclose(exp_so3(np.zeros(3)), np.eye(3))
-    assert np.allclose(log_so3(exp_so3(np.array([1e-10, 0, 0]))), [1e-10, 0, 0])
-    w = np.array([0.0, np.pi, 0.0])
-    assert np.allclose(np.abs(log_so3(exp_so3(w))), np.abs(w), atol=1e-6)
+def test_exp_is_rodrigues(rng):
+    # exp([w]_x) = I + sin(t)/t [w]_x + (1 - cos t)/t^2 [w]_x^2, t = |w|
+    w = rng.normal(size=3)
+    t = np.linalg.norm(w)
+    k = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    assert np.allclose(exp_so3(w), np.eye(3) + np.sin(t) / t * k + (1 - np.cos(t)) / t**2 * k @ k, atol=1e-14)
+    assert exp_so3(rng.normal(size=(4, 5, 3))).shape == (4, 5, 3, 3)
+    assert exp_so3(np.zeros((0, 3))).shape == (0, 3, 3)
 
 
-def test_skew_is_cross_product(rng):
-    a, b = rng.normal(size=(2, 3))
-    assert np.allclose(skew(a) @ b, np.cross(a, b))
+@pytest.mark.parametrize("angle", [0.0, 1e-12, 1e-7, 1e-5, 0.3, 2.0, np.pi - 1e-4, np.pi - 1e-7, np.pi])
+def test_log_matches_scipy_small_and_near_half_turn(rng, angle):
+    axis = rng.normal(size=(20, 3))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    rot = Rotation.from_rotvec(axis * angle).as_matrix()
+    got = log_so3(rot)
+    want = Rotation.from_matrix(rot).as_rotvec()
+    assert np.allclose(np.linalg.norm(got, axis=1), angle, rtol=1e-6, atol=1e-9)
+    if angle < np.pi - 1e-3:
+        assert np.allclose(got, want, rtol=1e-6, atol=1e-13)
+    else:  # at a half turn w and -w are the same rotation
+        assert np.allclose(exp_so3(got), rot, atol=1e-6)
 
 
-def test_quaternion_round_trip(rng):
-    rot = from_euler_zyx(*rng.uniform(-1, 1, (3, 50)))
-    q = matrix_to_quaternion(rot)
-    assert np.allclose(np.linalg.norm(q, axis=1), 1.0)
-    assert np.allclose(quaternion_to_matrix(q), rot, atol=1e-12)
+def test_euler_order_and_rot_z():
+    yaw, pitch, roll = 0.3, -0.2, 0.1
+    c, s = np.cos, np.sin
+    rz = np.array([[c(yaw), -s(yaw), 0], [s(yaw), c(yaw), 0], [0, 0, 1]])
+    ry = np.array([[c(pitch), 0, s(pitch)], [0, 1, 0], [-s(pitch), 0, c(pitch)]])
+    rx = np.array([[1, 0, 0], [0, c(roll), -s(roll)], [0, s(roll), c(roll)]])
+    assert np.allclose(from_euler_zyx(yaw, pitch, roll), rz @ ry @ rx, atol=1e-15)
+    assert np.allclose(rot_z(yaw), rz, atol=1e-15)
+    batch = from_euler_zyx(np.array([yaw, 0.0]), pitch, np.array([[roll], [0.0]]))  # broadcast to (2, 2)
+    assert batch.shape == (2, 2, 3, 3) and np.allclose(batch[0, 0], rz @ ry @ rx)

@@ -4,6 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import yaml
+from scipy.spatial.transform import Rotation
 
 from msg_adapters import lengths_to_joint_state, tilt_state_to_imu
 
@@ -14,7 +15,6 @@ from ..io.router import IMU, JOINT_STATE
 from ..io.atomic import atomic_write
 from ..io.published import geometry_from_values, geometry_values
 from ..sim.recording import Recording
-from ..model.rotations import matrix_to_quaternion
 
 
 def truth_path(bag: str | Path) -> Path:
@@ -62,7 +62,7 @@ def write_bag(recording: Recording, path: str | Path, settings: Settings, info: 
                 "start": float(a),
                 "end": float(b),
                 "position": p.tolist(),
-                "orientation_xyzw": matrix_to_quaternion(r).tolist(),
+                "orientation_xyzw": Rotation.from_matrix(r).as_quat(canonical=True).tolist(),  # (x, y, z, w), w >= 0
             }
             for (a, b), p, r in zip(recording.dwells, recording.position, recording.rotation)
         ],

@@ -184,7 +184,7 @@ class Settings:
             v["nominal.cable_offsets"],
             v["nominal.inclinometer_gamma"],
         )
-        return to_convention(raw, self.convention())[0]
+        return to_convention(raw, self.convention())
 
     def convention(self) -> FrameConvention:
         v = self.values

@@ -33,14 +33,6 @@ OFFSET_SLICE = slice(36, 42)
 GAMMA_INDEX = 42
 
 
-def param_index(name: str) -> int:
-    """Index of a named parameter (``'a3.y'``, ``'rho2'``, ``'gamma'``) in the packed vector."""
-    try:
-        return PARAM_NAMES.index(name)
-    except ValueError:
-        raise GeometryError(f"unknown parameter {name!r}; expected one of a1.x..a6.z, b1.x..b6.z, rho1..rho6, gamma") from None
-
-
 @dataclass(frozen=True)
 class Geometry:
     """The 43 geometric quantities of a 6-cable robot (metres, radians)."""
@@ -136,29 +128,15 @@ class FrameConvention:
         )
 
 
-@dataclass(frozen=True)
-class ConventionTransform:
-    """How poses change when a geometry is moved into a frame convention.
-
-    New base coordinates are ``a' = yaw^T (a - shift)``, new platform coordinates
-    ``b' = b - platform_shift``; a pose (p, R) becomes ``p' = yaw^T (p + R platform_shift - shift)``,
-    ``R' = yaw^T R``. Tilts do not change: ``yaw`` is a rotation about the vertical.
-    """
-
-    yaw: np.ndarray  # (3, 3)
-    shift: np.ndarray  # (3,) in the old frame A
-    platform_shift: np.ndarray  # (3,) in frame B
-
-    def apply_to_poses(self, position: np.ndarray, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        p = np.einsum("ji,nj->ni", self.yaw, position + rotation @ self.platform_shift - self.shift)
-        return p, np.einsum("ji,njk->nik", self.yaw, rotation)
-
-
-def to_convention(geometry: Geometry, convention: FrameConvention = FrameConvention()) -> tuple[Geometry, ConventionTransform]:
-    """Express ``geometry`` in ``convention``; returns the new geometry and the transform.
+def to_convention(geometry: Geometry, convention: FrameConvention = FrameConvention()) -> Geometry:
+    """Express ``geometry`` in ``convention``.
 
     Only a translation of A, a rotation of A about the vertical and a translation of B are
-    used, which are exactly the changes that leave every cable length and tilt unchanged.
+    used, which are exactly the changes that leave every cable length and tilt unchanged:
+    with ``shift`` = the origin point a_o, ``yaw`` = the rotation about z putting the x point
+    on +x, and ``platform_shift`` = b_o, the new points are ``a' = yaw^T (a - shift)`` and
+    ``b' = b - platform_shift``, and a pose (p, R) becomes
+    ``p' = yaw^T (p + R platform_shift - shift)``, ``R' = yaw^T R``.
     """
     shift = geometry.base[convention.base_origin].copy()
     toward = geometry.base[convention.base_x_axis] - shift
@@ -174,11 +152,4 @@ def to_convention(geometry: Geometry, convention: FrameConvention = FrameConvent
     base[convention.base_x_axis, 1] = 0.0
     platform_shift = geometry.platform[convention.platform_origin].copy()
     platform = geometry.platform - platform_shift
-    new = geometry.replace(base=base, platform=platform)
-    return new, ConventionTransform(yaw=yaw, shift=shift, platform_shift=platform_shift)
-
-
-def is_in_convention(geometry: Geometry, convention: FrameConvention = FrameConvention(), tol: float = 1e-12) -> bool:
-    """True when the 7 fixed parameters are zero and the x point lies on the +x axis."""
-    vec = geometry.to_vector()
-    return bool(np.all(np.abs(vec[convention.fixed_indices]) <= tol) and geometry.base[convention.base_x_axis, 0] > 0)
+    return geometry.replace(base=base, platform=platform)

@@ -48,5 +48,4 @@ def nominal_geometry() -> Geometry:
 
 def true_geometry(convention: FrameConvention = FrameConvention()) -> Geometry:
     """Tables 2 and 4 with :data:`REAL_OFFSETS` and :data:`REAL_GAMMA`, moved into ``convention``."""
-    geometry, _ = to_convention(Geometry(REAL_BASE, REAL_PLATFORM, REAL_OFFSETS, REAL_GAMMA), convention)
-    return geometry
+    return to_convention(Geometry(REAL_BASE, REAL_PLATFORM, REAL_OFFSETS, REAL_GAMMA), convention)

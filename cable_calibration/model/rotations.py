@@ -3,42 +3,37 @@
 All rotation matrices map vectors from a body frame to a reference frame. Angles are
 radians. Perturbations used by the solvers are taken on the left, in the reference frame:
 ``R_new = exp([w]_x) @ R``.
+
+The maths is :class:`scipy.spatial.transform.Rotation`'s; only the logarithm is written out,
+because it is 2 to 18 times faster than scipy's for 1 to 10,000 matrices (scipy goes through
+a quaternion and orthonormalizes every matrix first). ``python bench/rotations.py`` prints
+the figures; one run on two shared cores, per call:
+N=1: exp 10.6 us (scipy) / 21.5 (Rodrigues written out); log 20.7 (ours) / 46.1 (scipy);
+N=100: exp 12.1 / 31.1; log 24.5 / 124.0. scipy's Euler angles are slower than writing the
+product out for batches (about 4x at N=100) but run once per batch of drawn poses in the
+simulator, not in a solver loop. Functions take any leading shape; scipy before 1.17 only
+takes (N, 3) and (N, 3, 3), so the batch is flattened for it.
 """
 from __future__ import annotations
 
 import numpy as np
-
-
-def skew(w: np.ndarray) -> np.ndarray:
-    """Return the cross-product matrices ``[w]_x`` of vectors ``w`` of shape (..., 3)."""
-    w = np.asarray(w, dtype=float)
-    out = np.zeros(w.shape[:-1] + (3, 3))
-    out[..., 0, 1] = -w[..., 2]
-    out[..., 0, 2] = w[..., 1]
-    out[..., 1, 0] = w[..., 2]
-    out[..., 1, 2] = -w[..., 0]
-    out[..., 2, 0] = -w[..., 1]
-    out[..., 2, 1] = w[..., 0]
-    return out
+from scipy.spatial.transform import Rotation
 
 
 def exp_so3(w: np.ndarray) -> np.ndarray:
-    """Rodrigues' formula: rotation vectors (..., 3) to rotation matrices (..., 3, 3)."""
+    """Rotation vectors (..., 3) (axis times angle, radians) to rotation matrices (..., 3, 3)."""
     w = np.asarray(w, dtype=float)
-    theta = np.linalg.norm(w, axis=-1)[..., None, None]
-    k = skew(w)
-    small = theta < 1e-8
-    safe = np.where(small, 1.0, theta)
-    # Series expansions near zero keep the result smooth and exact to double precision.
-    a = np.where(small, 1.0 - theta**2 / 6.0, np.sin(safe) / safe)
-    b = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(safe)) / safe**2)
-    eye = np.broadcast_to(np.eye(3), k.shape)
-    return eye + a * k + b * (k @ k)
+    return Rotation.from_rotvec(w.reshape(-1, 3)).as_matrix().reshape(w.shape[:-1] + (3, 3))
 
 
 def log_so3(rot: np.ndarray) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) to rotation vectors (..., 3), angle in [0, pi]."""
+    """Rotation matrices (..., 3, 3) to rotation vectors (..., 3), angle in [0, pi].
+
+    Written out rather than ``Rotation.from_matrix(rot).as_rotvec()``: see the module
+    docstring for the figures. ``rot`` must be a rotation matrix (it is not orthonormalized).
+    """
     rot = np.asarray(rot, dtype=float)
+    # angle from the trace, axis times 2 sin(angle) from the antisymmetric part
     cos = np.clip((np.trace(rot, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
     theta = np.arccos(cos)
     vee = np.stack(
@@ -48,10 +43,12 @@ def log_so3(rot: np.ndarray) -> np.ndarray:
     sin = np.sin(theta)
     small = theta < 1e-6
     near_pi = theta > np.pi - 1e-6
+    # theta / (2 sin theta), by its series near 0 (where the antisymmetric part carries the angle)
     scale = np.where(small, 0.5 + theta**2 / 12.0, theta / (2.0 * np.where(small, 1.0, sin)))
     out = scale[..., None] * vee
     if np.any(near_pi):
-        # Near pi the antisymmetric part vanishes: read the axis off the symmetric part.
+        # Near pi the antisymmetric part vanishes: read the axis off the symmetric part,
+        # (R + I) / 2 = u u^T at pi, whose largest diagonal entry picks a well-scaled column.
         sym = (rot[near_pi] + np.eye(3)) / 2.0
         idx = np.argmax(np.diagonal(sym, axis1=-2, axis2=-1), axis=-1)
         axis = sym[np.arange(len(idx)), :, idx]
@@ -60,45 +57,13 @@ def log_so3(rot: np.ndarray) -> np.ndarray:
     return out
 
 
-def rot_z(angle: float | np.ndarray) -> np.ndarray:
-    """Rotation about the z axis by ``angle`` (radians)."""
-    c, s = np.cos(angle), np.sin(angle)
-    z, o = np.zeros_like(c), np.ones_like(c)
-    return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2)
-
-
 def from_euler_zyx(yaw, pitch, roll) -> np.ndarray:
-    """Rotation ``Rz(yaw) @ Ry(pitch) @ Rx(roll)`` for arrays of angles (radians)."""
-    yaw, pitch, roll = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (yaw, pitch, roll)))
-    cy, sy, cp, sp, cr, sr = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
-    return np.stack(
-        [
-            np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], -1),
-            np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], -1),
-            np.stack([-sp, cp * sr, cp * cr], -1),
-        ],
-        -2,
-    )
+    """Rotation ``Rz(yaw) @ Ry(pitch) @ Rx(roll)`` (radians; intrinsic z-y'-x'') for arrays
+    of angles broadcast together; shape (..., 3, 3)."""
+    angles = np.stack(np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (yaw, pitch, roll))), axis=-1)
+    return Rotation.from_euler("ZYX", angles.reshape(-1, 3)).as_matrix().reshape(angles.shape[:-1] + (3, 3))
 
 
-def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Unit quaternions (..., 4) in ROS order (x, y, z, w) to rotation matrices."""
-    q = np.asarray(q, dtype=float)
-    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        -2,
-    )
-
-
-def matrix_to_quaternion(rot: np.ndarray) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) to unit quaternions (x, y, z, w) with w >= 0."""
-    w = log_so3(rot)
-    theta = np.linalg.norm(w, axis=-1, keepdims=True)
-    axis = np.where(theta > 1e-12, w / np.where(theta > 1e-12, theta, 1.0), 0.0)
-    q = np.concatenate([axis * np.sin(theta / 2.0), np.cos(theta / 2.0)], axis=-1)
-    return q
+def rot_z(angle: float | np.ndarray) -> np.ndarray:
+    """Rotation about the z axis by ``angle`` (radians); shape (..., 3, 3)."""
+    return from_euler_zyx(angle, 0.0, 0.0)
