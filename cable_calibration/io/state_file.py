@@ -1,23 +1,38 @@
 """The node's state on disk (JSON): the accepted geometry and the window, saved atomically
 and restored at start. A state belongs to one robot configuration: its file names the robot
 and a fingerprint of what the estimate depends on (nominal geometry, frame convention, cable
-joints); another robot's or another configuration's state is refused."""
+joints); another robot's or another configuration's state is refused.
+
+The file holds :class:`CalibrationState` and each window :class:`RestPose` field by field,
+under the fields' names: the geometry as its 43-vector, arrays and tuples as lists. A figure
+that is not available (NaN in the engine) is written as JSON ``null`` and read back as NaN.
+Files of format 1 written before that (``NaN`` tokens, ``-1`` for a standard deviation not
+available, no ``nominal_rms_*``) still load.
+"""
 from __future__ import annotations
 
 import hashlib
 import json
+import math
+from dataclasses import fields, replace
 from pathlib import Path
+from typing import Any, get_args, get_origin, get_type_hints
 
 import numpy as np
 
 from ..online.calibrator import CalibrationState
 from .settings import Settings
 from ..errors import StateError
-from ..model.geometry import Geometry
+from ..model.geometry import N_PARAMS, Geometry
 from .atomic import atomic_write
 from ..online.rest_poses import RestPose
 
 FORMAT = 1
+
+# Shapes of the array fields (the geometry is its 43-vector).
+_SHAPES = {"std": (N_PARAMS,), "readings": (6,), "tilts": (2,), "sigma_readings": (6,), "sigma_tilts": (2,)}
+# State fields the first files of format 1 lack: they load as their defaults.
+_OPTIONAL = frozenset({"nominal_rms_cable", "nominal_rms_tilt"})
 
 
 def fingerprint(settings: Settings) -> str:
@@ -29,42 +44,92 @@ def fingerprint(settings: Settings) -> str:
     return hashlib.sha256(blob).hexdigest()[:16]
 
 
+def _encode(value: Any) -> Any:
+    """A field's value as JSON: a geometry as its vector, arrays and tuples as lists, a
+    non-finite float as None (null)."""
+    if isinstance(value, Geometry):
+        value = value.to_vector()
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if isinstance(value, (list, tuple)):
+        return [_encode(v) for v in value]
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    return value
+
+
+def _record(obj) -> dict[str, Any]:
+    """A dataclass instance as a JSON object, field by field."""
+    return {f.name: _encode(getattr(obj, f.name)) for f in fields(obj)}
+
+
+def _float(name: str, raw: Any) -> float:
+    if raw is None:
+        return float("nan")
+    if isinstance(raw, bool) or not isinstance(raw, (int, float)):
+        raise ValueError(f"{name} must be a number, got {raw!r}")
+    return float(raw)
+
+
+def _value(name: str, kind: Any, raw: Any) -> Any:
+    """The field ``name`` of type ``kind`` from its JSON value."""
+    if kind is Geometry or kind is np.ndarray:
+        shape = (N_PARAMS,) if kind is Geometry else _SHAPES[name]
+        if not isinstance(raw, list):
+            raise ValueError(f"{name} must be a list, got {raw!r}")
+        array = np.array([_float(name, v) for v in raw], dtype=float)
+        if array.shape != shape:
+            raise ValueError(f"{name} has {array.size} values, expected {int(np.prod(shape))}")
+        return Geometry.from_vector(array) if kind is Geometry else array
+    if kind is float:
+        return _float(name, raw)
+    if kind is int:
+        if isinstance(raw, bool) or not isinstance(raw, int):
+            raise ValueError(f"{name} must be an integer, got {raw!r}")
+        return raw
+    if kind is str:
+        if not isinstance(raw, str):
+            raise ValueError(f"{name} must be a string, got {raw!r}")
+        return raw
+    if get_origin(kind) is tuple:
+        args = get_args(kind)
+        if not isinstance(raw, list) or len(raw) != len(args):
+            raise ValueError(f"{name} must be a list of {len(args)} values, got {raw!r}")
+        return tuple(_value(name, t, r) for t, r in zip(args, raw))
+    raise TypeError(f"{name}: no JSON form for {kind!r}")  # pragma: no cover - a new field type
+
+
+def _from_record(cls: type, record: Any, optional: frozenset = frozenset()):
+    """An instance of the dataclass ``cls`` from its JSON object (see :func:`_record`);
+    fields in ``optional`` may be missing and take their defaults."""
+    if not isinstance(record, dict):
+        raise ValueError(f"a {cls.__name__} must be an object, got {type(record).__name__}")
+    hints = get_type_hints(cls)
+    kwargs = {}
+    for f in fields(cls):
+        if f.name in record:
+            kwargs[f.name] = _value(f.name, hints[f.name], record[f.name])
+        elif f.name not in optional:
+            raise ValueError(f"{cls.__name__} field {f.name!r} is missing")
+    return cls(**kwargs)
+
+
 def save_state(path: str | Path, settings: Settings, state: CalibrationState, window: list[RestPose]) -> None:
     data = {
         "format": FORMAT,
         "robot": settings["robot.name"],
         "fingerprint": fingerprint(settings),
-        "state": {
-            "geometry": state.geometry.to_vector().tolist(),
-            "std": [float(x) if np.isfinite(x) else -1.0 for x in state.std],
-            "status": state.status,
-            "residual_rms_cable": state.residual_rms_cable,
-            "residual_rms_tilt": state.residual_rms_tilt,
-            "chi2_dof": state.chi2_dof,
-            "poses_used": state.poses_used,
-            "condition_number": state.condition_number,
-            "updated_at": state.updated_at,
-            "updates": state.updates,
-            "nominal_rms_cable": state.nominal_rms_cable,
-            "nominal_rms_tilt": state.nominal_rms_tilt,
-        },
-        "window": [
-            {
-                "start": p.start,
-                "end": p.end,
-                "readings": p.readings.tolist(),
-                "tilts": p.tilts.tolist(),
-                "sigma_readings": p.sigma_readings.tolist(),
-                "sigma_tilts": p.sigma_tilts.tolist(),
-                "n_lengths": p.n_lengths,
-                "n_tilts": list(p.n_tilts),
-            }
-            for p in window
-        ],
+        "state": _record(state),
+        "window": [_record(p) for p in window],
     }
     # JSON, not YAML: the node writes this after every update, and Python's YAML writer takes
     # tens of milliseconds for a full window, time the sensor callbacks would wait for.
-    atomic_write(path, json.dumps(data, indent=1, allow_nan=True))
+    # allow_nan=False: every non-finite figure was written as null, and NaN is not JSON.
+    atomic_write(path, json.dumps(data, indent=1, allow_nan=False))
 
 
 def load_state(path: str | Path, settings: Settings) -> tuple[CalibrationState, list[RestPose]]:
@@ -82,40 +147,23 @@ def load_state(path: str | Path, settings: Settings) -> tuple[CalibrationState, 
     if data.get("fingerprint") != fingerprint(settings):
         raise StateError(f"state file {path} was saved for another configuration of {settings['robot.name']!r} (nominal geometry, convention or joints differ)")
     try:
-        s = data["state"]
-        std = np.array(s["std"], dtype=float)
-        if std.shape != (43,):
-            raise ValueError(f"std has {std.size} values, expected 43")
-        state = CalibrationState(
-            geometry=Geometry.from_vector(np.array(s["geometry"], dtype=float)),
-            std=np.where(std < 0, np.inf, std),
-            status=str(s["status"]),
-            residual_rms_cable=float(s["residual_rms_cable"]),
-            residual_rms_tilt=float(s["residual_rms_tilt"]),
-            chi2_dof=float(s["chi2_dof"]),
-            poses_used=int(s["poses_used"]),
-            condition_number=float(s["condition_number"]),
-            updated_at=float(s["updated_at"]),
-            updates=int(s["updates"]),
-            nominal_rms_cable=float(s.get("nominal_rms_cable", float("nan"))),
-            nominal_rms_tilt=float(s.get("nominal_rms_tilt", float("nan"))),
-        )
+        if "state" not in data or "window" not in data:
+            raise ValueError("it has no 'state' or no 'window'")
+        state = _from_record(CalibrationState, data["state"], _OPTIONAL)
+        if np.any(state.std < 0):  # files of format 1 wrote -1 for "not available"
+            state = replace(state, std=np.where(state.std < 0, np.nan, state.std))
+        if not isinstance(data["window"], list):
+            raise ValueError("the window must be a list of poses")
         window = []
         for w in data["window"]:
-            pose = RestPose(
-                start=float(w["start"]),
-                end=float(w["end"]),
-                readings=np.array(w["readings"], dtype=float).reshape(6),
-                tilts=np.array(w["tilts"], dtype=float).reshape(2),
-                sigma_readings=np.array(w["sigma_readings"], dtype=float).reshape(6),
-                sigma_tilts=np.array(w["sigma_tilts"], dtype=float).reshape(2),
-                n_lengths=int(w["n_lengths"]),
-                n_tilts=(int(w["n_tilts"][0]), int(w["n_tilts"][1])),
-            )
+            pose = _from_record(RestPose, w)
             arrays = (pose.readings, pose.tilts, pose.sigma_readings, pose.sigma_tilts)
             if not all(np.all(np.isfinite(a)) for a in arrays) or np.any(pose.sigma_readings <= 0) or np.any(pose.sigma_tilts <= 0):
                 raise ValueError("a window pose holds non-finite or non-positive values")
+            if not (math.isfinite(pose.start) and math.isfinite(pose.end) and pose.start <= pose.end):
+                raise ValueError(f"a window pose has a bad span {pose.start!r} .. {pose.end!r}")
             window.append(pose)
     except (KeyError, TypeError, ValueError, IndexError) as err:
         raise StateError(f"state file {path} is corrupt: {err}") from err
     return state, window
+
