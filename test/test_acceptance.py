@@ -1,24 +1,39 @@
 from dataclasses import replace
 
 import numpy as np
+import pytest
 
 from cable_calibration.online.acceptance import AcceptanceRules, HoldoutScore, judge
 from cable_calibration.estimation.identification import identify
 
+WORSE = "explains held-out poses worse"
 
-def _result(truth, nominal, home, simulate):
+
+@pytest.fixture(scope="module")
+def result(truth, nominal, home, simulate):
+    """A good identification: converged, well conditioned, within bounds."""
     obs, _, _ = simulate(truth, 60, 21)
-    return identify(obs, nominal, home=home)
+    out = identify(obs, nominal, home=home)
+    assert out.success
+    return out
 
 
-def test_a_good_estimate_is_accepted(truth, nominal, home, simulate):
-    result = _result(truth, nominal, home, simulate)
+def _paired(mean, half_spread, n=12):
+    """Held-out chi-squares whose paired differences (new - current) have exactly this mean
+    and standard error ``half_spread / sqrt(n - 1)`` (n even): the differences are mean -/+
+    half_spread, alternately."""
+    current = np.linspace(1.0, 3.0, n)
+    diff = mean + half_spread * np.tile([-1.0, 1.0], n // 2)
+    return current + diff, current
+
+
+def test_a_good_estimate_is_accepted(result, nominal):
     decision = judge(result, nominal, AcceptanceRules(), HoldoutScore.of(np.full(5, 2.0), np.full(5, 50.0)))
     assert decision.accepted and decision.reasons == ("all checks passed",)
+    assert decision.summary.startswith("accepted: all checks passed (held-out mean chi2 2 vs current 50, 5 poses)")
 
 
-def test_each_rule_can_reject(truth, nominal, home, simulate):
-    result = _result(truth, nominal, home, simulate)
+def test_each_rule_can_reject(result, nominal):
     good = HoldoutScore.of(np.full(5, 2.0), np.full(5, 50.0))
     worse = HoldoutScore.of(np.array([3.0, 3.1, 2.9, 3.2, 3.0]), np.array([2.0, 2.1, 1.9, 2.0, 2.1]))
     cases = [
@@ -26,20 +41,72 @@ def test_each_rule_can_reject(truth, nominal, home, simulate):
         (AcceptanceRules(max_std=1e-6), good, "standard deviation"),
         (AcceptanceRules(max_deviation=0.01), good, "out of bounds"),
         (AcceptanceRules(max_gamma_deviation=1e-4), good, "gamma"),
-        (AcceptanceRules(), worse, "held-out poses worse"),
+        (AcceptanceRules(), worse, WORSE),
         (AcceptanceRules(), HoldoutScore.none(), "nothing to validate"),
+        (AcceptanceRules(), HoldoutScore.of(np.array([np.nan, 1.0]), np.array([1.0, 1.0])), "could not be evaluated"),
     ]
     for rules, holdout, text in cases:
         decision = judge(result, nominal, rules, holdout)
         assert not decision.accepted and any(text in r for r in decision.reasons), (text, decision.reasons)
+        assert decision.summary.startswith("rejected: ")
     failed = replace(result, status=type(result.status).MAX_ITERATIONS, message="ran out")
-    assert "max_iterations" in judge(failed, nominal, AcceptanceRules(), good).summary
+    decision = judge(failed, nominal, AcceptanceRules(), good)
+    assert not decision.accepted and "identification max_iterations: ran out" in decision.reasons
 
 
-def test_noise_level_differences_pass():
-    # Two geometries at the noise level differ by chance: that is no reason to refuse.
+def test_no_holdout_needed_when_the_fraction_is_zero(result, nominal):
+    decision = judge(result, nominal, AcceptanceRules(holdout_fraction=0.0), HoldoutScore.none())
+    assert decision.accepted and decision.summary == "accepted: all checks passed"
+
+
+def test_holdout_score_of_paired_chi_squares():
+    new, current = np.array([1.0, 2.0, 4.0, 5.0]), np.array([2.0, 2.0, 2.0, 2.0])
+    h = HoldoutScore.of(new, current)
+    assert (h.new, h.current, h.count) == (3.0, 2.0, 4)
+    assert h.stderr == pytest.approx(np.std(new - current, ddof=1) / 2.0)
+    none = HoldoutScore.none()
+    assert none.count == 0 and np.isnan(none.new) and np.isnan(none.stderr)
+
+
+def test_noise_level_differences_pass_and_a_worse_geometry_fails(result, nominal):
+    # Two geometries at the noise level differ by chance, pose by pose: no reason to refuse.
     rng = np.random.default_rng(3)
     current = rng.chisquare(2, 12)
-    new = current + rng.normal(0, 0.3, 12)
-    h = HoldoutScore.of(new, current)
-    assert abs(h.new - h.current) < 2 * h.stderr
+    scores = [HoldoutScore.of(current + rng.normal(0.0, 0.3, 12), current) for _ in range(40)]
+    accepted = [judge(result, nominal, AcceptanceRules(), h).accepted for h in scores]
+    assert sum(accepted) >= 38  # a one-sided 2-standard-error test refuses about 2 % by chance
+    # The new geometry explains every held-out pose worse by one unit of chi-square.
+    h = HoldoutScore.of(current + 1.0 + rng.normal(0.0, 0.3, 12), current)
+    decision = judge(result, nominal, AcceptanceRules(), h)
+    assert not decision.accepted and decision.reasons[0].startswith(WORSE)
+    assert f"{(h.new - h.current) / h.stderr:.1f} standard errors" in decision.reasons[0]
+    # ... but a better one is accepted however sure the difference is.
+    assert judge(result, nominal, AcceptanceRules(holdout_tolerance=0.0), HoldoutScore.of(current - 1.0, current)).accepted
+
+
+@pytest.mark.parametrize("tolerance", [0.5, 2.0, 3.0])
+def test_the_tolerance_is_the_boundary(result, nominal, tolerance):
+    stderr = 0.2 / np.sqrt(11)  # of _paired(mean, 0.2)
+    for factor, accepted in [(0.999, True), (1.001, False), (0.0, True), (-5.0, True), (3.0, False)]:
+        new, current = _paired(factor * tolerance * stderr, 0.2)
+        h = HoldoutScore.of(new, current)
+        assert h.stderr == pytest.approx(stderr, rel=1e-9)
+        decision = judge(result, nominal, AcceptanceRules(holdout_tolerance=tolerance), h)
+        assert decision.accepted is accepted, (factor, decision.reasons)
+        if not accepted:
+            assert decision.reasons == (decision.reasons[0],) and decision.reasons[0].startswith(WORSE)
+    # Tolerance 0: no worse on average.
+    new, current = _paired(0.01 * stderr, 0.2)
+    assert not judge(result, nominal, AcceptanceRules(holdout_tolerance=0.0), HoldoutScore.of(new, current)).accepted
+
+
+@pytest.mark.xfail(strict=True, reason="judge divides by a zero standard error (ZeroDivisionError) when the paired differences are all equal and positive")
+def test_equal_positive_differences_are_rejected_not_raised(result, nominal):
+    decision = judge(result, nominal, AcceptanceRules(), HoldoutScore.of(np.array([2.0, 2.0, 2.0]), np.array([1.0, 1.0, 1.0])))
+    assert not decision.accepted and decision.reasons[0].startswith(WORSE)
+
+
+@pytest.mark.xfail(strict=True, reason="with one held-out pose the standard error is inf and tolerance 0 gives 0 * inf = NaN: any worse score is accepted")
+def test_one_held_out_pose_much_worse_with_tolerance_zero_is_rejected(result, nominal):
+    decision = judge(result, nominal, AcceptanceRules(holdout_tolerance=0.0), HoldoutScore.of(np.array([10.0]), np.array([1.0])))
+    assert not decision.accepted
