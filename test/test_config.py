@@ -1,3 +1,4 @@
+import re
 from pathlib import Path
 
 import numpy as np
@@ -5,7 +6,15 @@ import pytest
 
 from cable_calibration.model import paper_robot
 from cable_calibration.io.params_files import flatten, read_params_file
-from cable_calibration.io.settings import DEFAULTS, SCHEMA, Settings
+from cable_calibration.estimation.identification import IdentificationOptions
+from cable_calibration.estimation.priors import PriorSettings
+from cable_calibration.io.settings import DEFAULTS, SCHEMA, SECTIONS, Settings
+from cable_calibration.model.robot import Noise, Physics, Workspace
+from cable_calibration.online.acceptance import AcceptanceRules
+from cable_calibration.online.calibrator import Schedule
+from cable_calibration.online.rest_poses import RestSettings
+from cable_calibration.online.window import WindowSettings
+from cable_calibration.setting import declared, field_name
 from cable_calibration.errors import ConfigError
 
 CONFIG = Path(__file__).resolve().parents[1] / "config" / "paper_robot.yaml"
@@ -20,9 +29,169 @@ def test_bundled_params_file_sets_every_setting():
     assert settings.identification_options().prior is not None
 
 
-def test_every_setting_is_documented():
-    for s in SCHEMA:
-        assert s.description and s.name.count(".") >= 1
+def _is_int(setting):
+    return isinstance(setting.default, int) and not isinstance(setting.default, bool)
+
+
+def _other(setting):
+    """A valid value of ``setting`` other than its default."""
+    d = setting.default
+    if isinstance(d, bool):
+        return not d
+    if setting.choices:
+        return next(c for c in setting.choices if c != d)
+    if _is_int(setting):
+        return d + 1 if setting.high is None or d < setting.high else d - 1
+    if isinstance(d, float):
+        return d * 0.5 if d else 0.1
+    if isinstance(d, list) and isinstance(d[0], float):
+        return [0.5 * v + 0.01 for v in d]
+    raise AssertionError(f"no other value for {setting.name}")  # pragma: no cover
+
+
+def _outside(setting):
+    """Values just outside each bound of ``setting`` (exactly an open bound, a step past a
+    closed one), far outside, and a value that is not a choice."""
+    step = 1 if _is_int(setting) else 1e-9
+    values = []
+    if setting.choices:
+        values.append("w")
+    if setting.low is not None:
+        values += [setting.low if setting.low_open else setting.low - step, setting.low - 10]
+    if setting.high is not None:
+        values += [setting.high if setting.high_open else setting.high + step, setting.high + 10]
+    return [v if _is_int(setting) or isinstance(v, str) else float(v) for v in values]
+
+
+BOUNDED = [s for s in SCHEMA if s.low is not None or s.high is not None or s.choices]
+# Settings that must move with another one to stay consistent at a bound.
+COMPANIONS = {"window.size": {"window.min_poses": 2}, "convention.base_x_axis": {"convention.base_origin": 3},
+              "robot.tension_max": {"robot.tension_min": 0.0}}
+
+
+@pytest.mark.parametrize("setting", SCHEMA, ids=lambda s: s.name)
+def test_every_default_passes_its_own_bounds(setting):
+    assert setting.bound_error(setting.default) is None
+    assert Settings({setting.name: setting.default}, strict=True)[setting.name] == setting.default
+    assert setting.description and setting.name.count(".") == 1 and setting.name.split(".")[0] in {
+        "robot", "nominal", "convention", "topics", "rest", "window", "noise", "prior", "identification", "state",
+        "diagnostics", "acceptance"}  # fmt: skip
+
+
+def test_the_bounded_settings_are_the_expected_ones():
+    # A bound lost from a declaration would silently drop its test below.
+    names = {s.name for s in BOUNDED}
+    assert {"rest.settle_time", "window.size", "window.min_poses", "noise.cable", "acceptance.holdout_fraction",
+            "identification.loss", "topics.inclinometer_2_axis", "convention.base_origin", "robot.tension_max"} <= names  # fmt: skip
+    assert len(BOUNDED) >= 35
+
+
+@pytest.mark.parametrize("setting", BOUNDED, ids=lambda s: s.name)
+def test_each_bound_is_enforced_naming_the_setting(setting):
+    values = _outside(setting)
+    assert values
+    for value in values:
+        with pytest.raises(ConfigError, match=rf"^{re.escape(setting.name)} must be .*, got {re.escape(repr(value))}$"):
+            Settings({setting.name: value})
+    # A closed bound is allowed, and just inside an open one.
+    inside = []
+    for bound, is_open, sign in ((setting.low, setting.low_open, 1), (setting.high, setting.high_open, -1)):
+        if bound is not None:
+            inside.append(bound + sign * 1e-6 * max(1.0, abs(bound)) if is_open else (bound if _is_int(setting) else float(bound)))
+    inside += list(setting.choices or ())
+    for value in inside:
+        assert Settings({setting.name: value, **COMPANIONS.get(setting.name, {})})[setting.name] == value
+
+
+@pytest.mark.parametrize(
+    "values, match",
+    [
+        ({"robot.tension_min": 500.0}, "robot.tension_min must be below robot.tension_max"),
+        ({"robot.tension_min": 20.0, "robot.tension_max": 10.0}, "robot.tension_min must be below robot.tension_max"),
+        ({"window.min_poses": 101}, "window.min_poses must be at most window.size, got 101 > 100"),
+        ({"window.size": 10, "window.min_poses": 11}, "window.min_poses must be at most window.size, got 11 > 10"),
+        ({"topics.inclinometer_2": "/inclinometer_1/imu"}, "both inclinometers read the same axis of the same topic"),
+        ({"topics.inclinometer_1": "/tilt", "topics.inclinometer_2": "/tilt", "topics.inclinometer_1_axis": "y",
+          "topics.inclinometer_2_axis": "y"}, "both inclinometers read the same axis of the same topic"),  # fmt: skip
+        ({"robot.cable_joints": ["a", "b", "c", "d", "e", ""]}, "robot.cable_joints must be 6 distinct names"),
+        ({"convention.base_origin": 3}, "base_origin and base_x_axis must be different base points"),
+    ],
+)
+def test_relations_between_settings_are_checked(values, match):
+    with pytest.raises(ConfigError, match=match):
+        Settings(values)
+
+
+def test_consistent_relations_are_accepted():
+    assert Settings({"robot.tension_min": 10.0, "robot.tension_max": 10.5}).physics().tension_max == 10.5
+    assert Settings({"window.size": 12, "window.min_poses": 12}).calibrator_config().window.min_poses == 12
+    # A dual-axis inclinometer: one topic, two axes.
+    dual = Settings({"topics.inclinometer_1": "/tilt", "topics.inclinometer_2": "/tilt", "topics.inclinometer_2_axis": "y"})
+    assert dual.inclinometers() == [("/tilt", "x"), ("/tilt", "y")]
+    # Two topics may use the same axis.
+    assert Settings({"topics.inclinometer_2_axis": "x"}).inclinometers()[1] == ("/inclinometer_2/imu", "x")
+
+
+# Where the calibration loop (or the simulator) reads each engine object a section configures.
+ENGINE = {
+    Workspace: lambda s: s.workspace(),
+    Physics: lambda s: s.physics(),
+    Noise: lambda s: s.noise(),
+    RestSettings: lambda s: s.calibrator_config().rest,
+    WindowSettings: lambda s: s.calibrator_config().window,
+    Schedule: lambda s: s.calibrator_config().schedule,
+    IdentificationOptions: lambda s: s.calibrator_config().options,
+    AcceptanceRules: lambda s: s.calibrator_config().rules,
+}
+ENGINE_SETTINGS = [(cls, s) for section, cls in SECTIONS if cls is not PriorSettings for s in declared(cls, section)]
+
+
+@pytest.mark.parametrize("cls, setting", ENGINE_SETTINGS, ids=lambda x: getattr(x, "name", None) or x.__name__)
+def test_engine_objects_get_the_values(cls, setting):
+    value = _other(setting)
+    assert value != setting.default and setting.bound_error(value) is None
+    got = getattr(ENGINE[cls](Settings({setting.name: value})), field_name(cls, setting.name))
+    assert (list(got) if isinstance(got, tuple) else got) == value
+    default = getattr(ENGINE[cls](Settings()), field_name(cls, setting.name))
+    assert (list(default) if isinstance(default, tuple) else default) == setting.default
+
+
+def test_engine_values_examples():
+    assert Settings({"rest.settle_time": 0.7}).calibrator_config().rest.settle_time == 0.7
+    assert Settings({"identification.period_s": 5.0}).calibrator_config().schedule.period_s == 5.0
+    assert Settings({"identification.first_order_model": True}).calibrator_config().options.first_order is True
+    # The sensor noise reaches the dwell detector too.
+    rest = Settings({"noise.cable": 3e-5, "noise.tilt": 4e-5}).calibrator_config().rest
+    assert (rest.cable_noise, rest.tilt_noise) == (3e-5, 4e-5)
+    # The home pose seeds the first pose solve.
+    settings = Settings({"robot.home_depth": 0.6, "robot.home_yaw": 0.3})
+    position, rotation = settings.calibrator_config().home
+    expected = Workspace(home_depth=0.6, home_yaw=0.3).home(settings.nominal())
+    np.testing.assert_array_equal(position, expected[0])
+    np.testing.assert_array_equal(rotation, expected[1])
+
+
+def test_prior_settings_reach_the_identification():
+    values = {"prior.base_sigma": 0.01, "prior.platform_sigma": 0.02, "prior.offset_sigma": 0.03, "prior.gamma_sigma": 0.04}
+    settings = Settings(values)
+    prior = settings.calibrator_config().options.prior
+    np.testing.assert_array_equal(prior.mean.to_vector(), settings.nominal().to_vector())
+    assert set(prior.sigma[0:18]) == {0.01} and set(prior.sigma[18:36]) == {0.02}
+    assert set(prior.sigma[36:42]) == {0.03} and prior.sigma[42] == 0.04
+    # 0: no prior on that kind; all 0: no prior at all.
+    partial = Settings({"prior.base_sigma": 0.0}).calibrator_config().options.prior
+    assert np.all(np.isinf(partial.sigma[0:18])) and np.all(partial.sigma[18:] == 0.05)
+    assert Settings({name: 0.0 for name in values}).calibrator_config().options.prior is None
+
+
+def test_settings_outside_the_engine_reach_their_readers():
+    settings = Settings({"nominal.cable_offsets": [0.001, 0.0, 0.0, 0.0, 0.0, -0.002], "nominal.inclinometer_gamma": 0.01,
+                         "convention.platform_origin": 2, "state.file": "states/r2.json", "robot.name": "r2"})  # fmt: skip
+    nominal = settings.calibrator_config().nominal
+    assert nominal.offsets.tolist() == [0.001, 0.0, 0.0, 0.0, 0.0, -0.002] and nominal.gamma == 0.01
+    assert settings.calibrator_config().convention.platform_origin == 1  # 1-based in settings, 0-based in the engine
+    np.testing.assert_allclose(nominal.platform[1], 0.0, atol=1e-15)  # b2 at the origin of B
+    assert settings.state_file() == Path("states/r2.json") and settings.params_output().name == "r2.geometry.yaml"
 
 
 def test_wildcard_and_node_entries(tmp_path):
