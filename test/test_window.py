@@ -28,6 +28,10 @@ def _logdet(factors):
     return value
 
 
+def _same_members(window, members):
+    return len(window.entries) == len(members) and all(a is b for a, b in zip(window.entries, members))
+
+
 def _full(rng, size=6, max_age=1e9):
     window = PoseWindow(size=size, max_age=max_age)
     for i in range(size):
@@ -96,7 +100,7 @@ def test_the_exchange_is_the_best_one(rng):
             assert (entered, why) == (True, "exchanged")
             assert window.entries[int(np.argmax(after))] is candidate
         elif max(after) < before - 1e-9:
-            assert (entered, why) == (False, "no_gain") and window.entries == members
+            assert (entered, why) == (False, "no_gain") and _same_members(window, members)
     assert seen == {"exchanged", "no_gain"}  # both cases were met
 
 
@@ -105,7 +109,7 @@ def test_a_pose_that_adds_nothing_is_refused(rng):
     members = list(window.entries)
     before = window.indices().log_det
     assert window.offer(_entry(rng, 100.0, factor=1e-6 * rng.normal(size=(2, P)))) == (False, "no_gain")
-    assert window.entries == members and window.indices().log_det == before
+    assert _same_members(window, members) and window.indices().log_det == before
 
 
 def test_old_poses_age_out_exactly():
@@ -148,7 +152,7 @@ def test_a_repeat_is_refused_even_when_it_would_gain(rng):
     window = _full(rng)
     members = list(window.entries)
     strong = _entry(rng, members[2].pose.end, factor=100.0 * rng.normal(size=(2, P)), start=members[2].pose.start)
-    assert window.offer(strong) == (False, "duplicate") and window.entries == members
+    assert window.offer(strong) == (False, "duplicate") and _same_members(window, members)
 
 
 def test_observations_follow_the_members(rng):
