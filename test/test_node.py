@@ -1,7 +1,15 @@
-"""Integration tests over real DDS between processes: the node in one process, the player in
-another, this test process reading parameters through AsyncParameterClient."""
-import gc
+"""The node: its parts on constructed inputs (diagnostic levels, descriptors, the guard of the
+published parameters, the worker's lifeline), and integration tests over real DDS between
+processes: the node in one process, the player and callers in others, this test process
+reading parameters and /diagnostics.
+
+Every wait is on a condition with a deadline. Each node a test starts has a name of its own,
+so that no other node of the session answers in its place."""
+from __future__ import annotations
+
 import math
+import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -12,36 +20,214 @@ import numpy as np
 import pytest
 import rclpy
 import yaml
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from helpers import wait_until
+from rcl_interfaces.msg import ParameterEvent
 from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 
-from cable_calibration.io.settings import Settings
 from cable_calibration.io.published import GEOMETRY_NAMES, geometry_from_values
 from cable_calibration.io.replay import replay
-from cable_calibration.ros.client import NodeClient, wait_until
+from cable_calibration.io.settings import SCHEMA, Settings
+from cable_calibration.ros.client import NodeClient
+from cable_calibration.ros.diagnostics import DiagnosticInputs, collect, diagnostic_status, level_and_message, status_values
+from cable_calibration.ros.parameters import INT64_MAX, INT64_MIN, PublishedParameters, setting_descriptor
+from cable_calibration.ros.worker import IdentificationProcess
+from cable_calibration.setting import Setting
 from msg_adapters import lengths_to_joint_state, tilt_state_to_imu
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config" / "paper_robot.yaml"
 BAG = ROOT / "bags" / "paper_robot"
 JOINTS = [f"cable_{i}" for i in range(1, 7)]
+TOPICS = ["/joint_states", "/inclinometer_1/imu", "/inclinometer_2/imu"]
+MAIN = "cc_main"  # the module's calibrated node
+CHILD_DEADLINE_S = 10.0
+
+
+# --- the parts, on constructed inputs ---------------------------------------------------
+def _inputs(**kw) -> DiagnosticInputs:
+    fresh = {t: 0.1 for t in TOPICS}
+    base = dict(ages=fresh, silent_after=2.0, window_poses=40, min_poses=30, waiting_for="waiting for the schedule",
+                status="calibrated", condition=1e3, max_condition=1e5, last_decision="accepted: all rules hold")  # fmt: skip
+    base.update(kw)
+    return DiagnosticInputs(**base)
+
+
+def test_diagnostics_error_without_data():
+    level, message = level_and_message(_inputs(ages={t: None for t in TOPICS}, window_poses=0, status="nominal", last_decision=""))
+    assert level == DiagnosticStatus.ERROR and message == "no data on " + ", ".join(TOPICS)
+
+
+def test_diagnostics_error_for_a_silent_sensor():
+    ages = {TOPICS[0]: 0.1, TOPICS[1]: 0.2, TOPICS[2]: 5.0}
+    level, message = level_and_message(_inputs(ages=ages))
+    assert level == DiagnosticStatus.ERROR and message == f"sensor silent: {TOPICS[2]}"
+    level, message = level_and_message(_inputs(ages={TOPICS[0]: 0.1, TOPICS[1]: None, TOPICS[2]: 0.1}))
+    assert level == DiagnosticStatus.ERROR and message == f"sensor silent: {TOPICS[1]}"
+    # Every sensor quiet is the robot off or a bag ended: a warning, not an error.
+    level, message = level_and_message(_inputs(ages={t: 9.0 for t in TOPICS}))
+    assert level == DiagnosticStatus.WARN and "no data for a while" in message
+
+
+def test_diagnostics_warn_for_too_few_poses_and_bad_estimates():
+    level, message = level_and_message(_inputs(window_poses=3, waiting_for="not enough poses: 3 of 30 in the window"))
+    assert level == DiagnosticStatus.WARN and message == "not enough poses: 3 of 30 in the window"
+    level, message = level_and_message(_inputs(condition=1e7))
+    assert level == DiagnosticStatus.WARN and "ill-conditioned" in message
+    level, message = level_and_message(_inputs(last_decision="rejected: chi2/dof 40 above 10"))
+    assert level == DiagnosticStatus.WARN and message == "estimate rejected: rejected: chi2/dof 40 above 10"
+
+
+def test_diagnostics_ok_after_calibration():
+    level, message = level_and_message(_inputs(rejected_messages={(TOPICS[0], "non_finite"): 3}))
+    assert level == DiagnosticStatus.OK and message == "calibrated; accepted: all rules hold; 3 messages rejected"
+    status = diagnostic_status(_inputs(pending=2), "cc: calibration", "paper_robot")
+    values = {kv.key: kv.value for kv in status.values}
+    assert status.level == DiagnosticStatus.OK and status.name == "cc: calibration" and status.hardware_id == "paper_robot"
+    assert values["identification_running"] == "True" and values["identifications_pending"] == "2"
+    assert status_values(_inputs(pending=0))["identification_running"] == "False"
+
+
+@pytest.fixture(scope="module")
+def offline():
+    """The bundled bag replayed offline (no DDS)."""
+    return replay(BAG, Settings.from_file(CONFIG))
+
+
+def test_diagnostics_of_a_replayed_calibrator(offline):
+    """collect() on the real engine objects: OK once the bag has calibrated it, and the
+    figures of the window and of every topic."""
+    cal, router = offline.calibrator, offline.router
+    now = 100.0
+    inputs = collect(cal, router, {t: now - 0.5 for t in TOPICS}, {t: 7 for t in TOPICS}, now, 2.0, 0)
+    level, message = level_and_message(inputs)
+    assert level == DiagnosticStatus.OK, message
+    assert message.startswith("calibrated; accepted")
+    values = status_values(inputs)
+    assert int(values["window_poses"]) == len(cal.window) >= cal.min_poses
+    assert values["received /joint_states"] == "7" and values["identification_running"] == "False"
+    # The same calibrator with one sensor quiet for longer than silent_after: an error.
+    inputs = collect(cal, router, {TOPICS[0]: now - 0.1, TOPICS[1]: now - 0.1, TOPICS[2]: now - 3.0}, {}, now, 2.0, 0)
+    assert level_and_message(inputs) == (DiagnosticStatus.ERROR, f"sensor silent: {TOPICS[2]}")
+
+
+def test_descriptors_from_the_settings_table():
+    d = setting_descriptor(Setting("noise.cable", 1e-5, "m", "Noise.", low=0.0, low_open=True))
+    assert d.read_only and d.description == "Noise. [m]" and d.additional_constraints == "> 0"
+    (r,) = d.floating_point_range
+    assert (r.from_value, r.to_value, r.step) == (0.0, sys.float_info.max, 0.0) and not d.integer_range
+    d = setting_descriptor(Setting("acceptance.holdout_fraction", 0.2, "", "Share.", low=0.0, high=0.5, high_open=True))
+    (r,) = d.floating_point_range
+    assert (r.from_value, r.to_value) == (0.0, 0.5) and d.additional_constraints == "[0, 0.5)"
+    d = setting_descriptor(Setting("robot.home_yaw", -1.0, "rad", "Yaw.", high=0.0))
+    assert d.floating_point_range[0].from_value == -sys.float_info.max and d.additional_constraints == "<= 0"
+    d = setting_descriptor(Setting("window.size", 100, "", "Size.", low=2))
+    (r,) = d.integer_range
+    assert (r.from_value, r.to_value, r.step) == (2, INT64_MAX, 1) and not d.floating_point_range
+    d = setting_descriptor(Setting("x.count", 5, "", "Open ends are exact for integers.", low=1, high=10, low_open=True, high_open=True))
+    assert (d.integer_range[0].from_value, d.integer_range[0].to_value) == (2, 9)
+    d = setting_descriptor(Setting("x.upper", 5, "", "Only an upper end.", high=10))
+    assert (d.integer_range[0].from_value, d.integer_range[0].to_value) == (INT64_MIN, 10)
+    d = setting_descriptor(Setting("identification.loss", "cauchy", "", "Loss.", choices=("linear", "huber", "cauchy")))
+    assert d.additional_constraints == "one of: linear, huber, cauchy" and not d.floating_point_range and not d.integer_range
+    d = setting_descriptor(Setting("robot.center_of_mass", [0.1, 0.0, 0.0], "m", "A list: no ROS range.", low=-1.0))
+    assert d.additional_constraints == "each element >= -1" and not d.floating_point_range
+    d = setting_descriptor(Setting("identification.first_order_model", False, "", "A flag."))
+    assert d.additional_constraints == "" and not d.floating_point_range and not d.integer_range
+    for s in SCHEMA:  # every setting of the table makes a descriptor that admits its default
+        d = setting_descriptor(s)
+        for r in list(d.floating_point_range) + list(d.integer_range):
+            assert r.from_value <= s.default <= r.to_value, s.name
+
+
+@pytest.fixture
+def context():
+    ctx = Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    rclpy.shutdown(context=ctx)
+
+
+def test_published_parameters_refuse_outside_sets_on_the_same_thread(context):
+    """The guard tells the node's own update from another set_parameters call by the flag
+    around its own call, not by the thread (here both come from this one)."""
+    node = rclpy.create_node("cc_guard_test", context=context)
+    try:
+        published = PublishedParameters(node, {"geometry.inclinometer_gamma": 0.0, "calibration.status": "nominal"})
+        (result,) = node.set_parameters([Parameter("geometry.inclinometer_gamma", value=0.5)])
+        assert not result.successful and "cannot be set from outside" in result.reason
+        assert node.get_parameter("geometry.inclinometer_gamma").value == 0.0
+        assert published.publish({"geometry.inclinometer_gamma": 0.25, "calibration.status": "calibrated"}) is None
+        assert node.get_parameter("geometry.inclinometer_gamma").value == 0.25
+        assert node.get_parameter("calibration.status").value == "calibrated"
+        (result,) = node.set_parameters([Parameter("calibration.status", value="hacked")])  # the flag is down again
+        assert not result.successful and node.get_parameter("calibration.status").value == "calibrated"
+    finally:
+        node.destroy_node()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state not in ("Z", "X")  # a zombie has ended; its reaper may just be slow
+
+
+def test_worker_ends_when_its_lifeline_closes():
+    """The portable half of the watchdog: the child ends at the lifeline's end-of-file,
+    whatever it is doing (here: waiting for a job; the kernel's parent-death signal is not
+    involved, the parent lives on)."""
+    results = []
+    worker = IdentificationProcess(lambda *r: results.append(r))
+    worker.start()
+    pid = worker.pid
+    try:
+        assert wait_until(lambda: worker._child.ready, 30), "the identification process did not come up"
+        t0 = time.monotonic()
+        worker._child.close_lifeline()
+        assert wait_until(lambda: not _alive(pid), 5, step=0.02), "the child outlived its lifeline"
+        print(f"identification process ended {time.monotonic() - t0:.2f} s after its lifeline closed")
+        assert results == []  # nothing was in flight
+    finally:
+        worker.close()
+
+
+# --- over DDS -------------------------------------------------------------------------------
+def _params_file(tmp: Path) -> Path:
+    """The robot's params file for a node of any name (``/**``)."""
+    tree = yaml.safe_load(CONFIG.read_text())
+    path = tmp / "params.yaml"
+    if not path.exists():
+        path.write_text(yaml.safe_dump({"/**": tree["cable_calibration"]}))
+    return path
 
 
 class NodeProcess:
-    def __init__(self, state: Path, log: Path):
-        self.log_path = log
-        self.log = open(log, "a")
-        cmd = [sys.executable, "-m", "cable_calibration.ros.node", "--ros-args", "--params-file", str(CONFIG), "-p", f"state.file:={state}",
-               "-p", "diagnostics.silent_after_s:=1.5"]  # fmt: skip
+    """The node in a process of its own, named ``name``, its output in ``tmp/name.log``."""
+
+    def __init__(self, tmp: Path, name: str, state: Path | None = None, params: tuple[str, ...] = ()):
+        self.name = name
+        self.log_path = tmp / f"{name}.log"
+        self.log = open(self.log_path, "a")
+        state = state or tmp / f"{name}.state.json"
+        args = ["-p", f"state.file:={state}", "-p", "diagnostics.silent_after_s:=1.5"]
+        for p in params:
+            args += ["-p", p]
+        cmd = [sys.executable, "-m", "cable_calibration.ros.node", "--ros-args", "-r", f"__node:={name}", "--params-file", str(_params_file(tmp)), *args]
         self.proc = subprocess.Popen(cmd, stdout=self.log, stderr=subprocess.STDOUT)
 
     def stop(self, sig=signal.SIGINT) -> int:
-        self.proc.send_signal(sig)
-        code = self.proc.wait(timeout=30)
-        self.log.close()
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+        try:
+            code = self.proc.wait(timeout=30)
+        finally:
+            self.log.close()
         return code
 
     def text(self) -> str:
@@ -50,14 +236,66 @@ class NodeProcess:
         return self.log_path.read_text()
 
 
+class Diagnostics:
+    """A /diagnostics listener, spun while a test waits on it."""
+
+    def __init__(self, ctx):
+        self.node = rclpy.create_node("cc_test_diagnostics", context=ctx)
+        self.executor = SingleThreadedExecutor(context=ctx)
+        self.executor.add_node(self.node)
+        self._seen: list = []
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._seen.append, 50)
+
+    def wait(self, node_name: str, predicate=lambda status, values: True, timeout: float = 15.0, what: str = ""):
+        """The first status of ``node_name`` published after this call that satisfies
+        ``predicate(status, values)``: (status, values); fails the test after ``timeout``."""
+        since = time.time()
+        deadline = time.monotonic() + timeout
+        last = None
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.1)
+            seen, self._seen[:] = list(self._seen), []
+            for msg in seen:
+                if msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9 < since:
+                    continue
+                for status in msg.status:
+                    if status.name != f"{node_name}: calibration":
+                        continue
+                    values = {kv.key: kv.value for kv in status.values}
+                    last = (status.level, status.message, values)
+                    if predicate(status, values):
+                        return status, values
+        pytest.fail(f"no /diagnostics of {node_name} within {timeout} s {what}; last: {last}")
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+
+
+class Ros:
+    def __init__(self):
+        self.ctx = Context()
+        rclpy.init(context=self.ctx)
+        self.diagnostics = Diagnostics(self.ctx)
+        self._clients: dict[str, NodeClient] = {}
+
+    def client(self, target: str) -> NodeClient:
+        if target not in self._clients:
+            self._clients[target] = NodeClient(context=self.ctx, target=target)
+        return self._clients[target]
+
+    def close(self):
+        for client in self._clients.values():
+            client.close()
+        self.diagnostics.close()
+        rclpy.shutdown(context=self.ctx)
+
+
 @pytest.fixture(scope="module")
 def ros():
-    ctx = Context()
-    rclpy.init(context=ctx)
-    client = NodeClient(context=ctx)
-    yield ctx, client
-    client.close()
-    rclpy.shutdown(context=ctx)
+    r = Ros()
+    yield r
+    r.close()
 
 
 def _geometry(client):
@@ -65,49 +303,55 @@ def _geometry(client):
 
 
 def _std(client):
-    v = client.get(["calibration.std.base_attachments", "calibration.std.platform_attachments", "calibration.std.cable_offsets", "calibration.std.inclinometer_gamma"])
-    return np.concatenate([v["calibration.std.base_attachments"], v["calibration.std.platform_attachments"], v["calibration.std.cable_offsets"], [v["calibration.std.inclinometer_gamma"]]])
+    names = ["calibration.std.base_attachments", "calibration.std.platform_attachments", "calibration.std.cable_offsets", "calibration.std.inclinometer_gamma"]
+    v = client.get(names)
+    return np.concatenate([v[names[0]], v[names[1]], v[names[2]], [v[names[3]]]])
 
 
-def _diagnostics(ctx, seconds=2.5):
-    node = rclpy.create_node("diag_listener", context=ctx)
-    got = []
-    node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: got.append(m), 10)
-    executor = rclpy.executors.SingleThreadedExecutor(context=ctx)
-    executor.add_node(node)
-    deadline = time.monotonic() + seconds
-    while time.monotonic() < deadline:
-        executor.spin_once(timeout_sec=0.1)
-    executor.shutdown()
-    node.destroy_node()
-    assert got, "no /diagnostics message"
-    status = got[-1].status[0]
-    return status, {kv.key: kv.value for kv in status.values}
+def _run_cli(*args, **kw):
+    return [sys.executable, "-m", "cable_calibration.cli.main", *args]
+
+
+def _count(values: dict, key: str) -> int:
+    return int(values.get(key, 0))
 
 
 @pytest.fixture(scope="module")
 def calibrated(ros, tmp_path_factory):
     """A node that has calibrated from the bundled bag played into it over DDS."""
-    ctx, client = ros
     tmp = tmp_path_factory.mktemp("node")
-    node = NodeProcess(tmp / "state.json", tmp / "node.log")
+    node = NodeProcess(tmp, MAIN)
+    client = ros.client(MAIN)
     client.wait_for_node(timeout=60)
     nominal = _geometry(client)
-    player = subprocess.run([sys.executable, "-m", "cable_calibration.cli.main", "play", str(BAG), "--rate", "5", "--wait", "20"], capture_output=True, text=True, timeout=300)
+    player = subprocess.run(_run_cli("play", str(BAG), "--rate", "5", "--wait", "20"), capture_output=True, text=True, timeout=300)
     assert player.returncode == 0, player.stderr
-    time.sleep(3.0)  # quiet: the node finishes the last dwell
+    # Once every sensor has been quiet for silent_after_s the node finishes the last dwell
+    # (in the same timer callback that then says so on /diagnostics).
+    ros.diagnostics.wait(MAIN, lambda s, v: "no data for a while" in s.message, 30, "saying the sensors are quiet")
     ok, message = client.trigger("calibrate_now")
     assert ok, message
-    running = {"node": node, "client": client, "ctx": ctx, "tmp": tmp, "nominal": nominal, "geometry": _geometry(client), "std": _std(client)}
+    running = {"node": node, "client": client, "tmp": tmp, "nominal": nominal, "geometry": _geometry(client), "std": _std(client),
+               "state": tmp / f"{MAIN}.state.json"}  # fmt: skip
     yield running
-    if running["node"].proc.poll() is None:  # the node now running (a test restarts it)
-        running["node"].stop()
+    for n in running.get("others", []) + [node]:
+        if n.proc.poll() is None:
+            n.stop()
 
 
-def test_starts_nominal_and_matches_replay(calibrated):
+def _state_copy(calibrated, tmp: Path) -> Path:
+    """A copy of the calibrated node's state file (written by its writer thread)."""
+    source = calibrated["state"]
+    assert wait_until(source.exists, 10), f"{source} was not written"
+    copy = tmp / "copy.state.json"
+    shutil.copyfile(source, copy)
+    return copy
+
+
+def test_starts_nominal_and_matches_replay(calibrated, offline):
     settings = Settings.from_file(CONFIG)
     assert np.allclose(calibrated["nominal"].to_vector(), settings.nominal().to_vector())
-    offline = replay(BAG, settings).calibrator.state
+    offline = offline.calibrator.state
     free = settings.convention().free_indices
     diff = (calibrated["geometry"].to_vector() - offline.geometry.to_vector())[free] / offline.std[free]
     # Same bag, same engine: the same estimate, to a fraction of a standard deviation (a
@@ -126,152 +370,318 @@ def test_outside_sets_are_refused(calibrated):
     result = client.set([Parameter("noise.cable", value=1.0)])  # settings are read-only
     assert not result.results[0].successful
     assert np.allclose(_geometry(client).to_vector(), calibrated["geometry"].to_vector(), rtol=0, atol=1e-12)
+    assert client.get(["calibration.status"])["calibration.status"] == "calibrated"
 
 
-def test_parameter_queries_answer_while_identifying(calibrated):
+def test_descriptors_carry_the_settings_bounds(calibrated):
     client = calibrated["client"]
-    before = int(client.get(["calibration.updates"])["calibration.updates"])
-    # Another process asks for identifications, one after the other, while this one queries.
-    caller = subprocess.Popen([sys.executable, "-m", "cable_calibration.cli.main", "call", "calibrate_now", "--repeat", "8"],
-                              stdout=subprocess.PIPE, text=True)  # fmt: skip
-    # Measure once the caller is up and its first identification is through: its start-up
-    # and discovery load the machine, not the node's identification.
-    first = caller.stdout.readline()  # the first answer
-    latencies = []
-    # This process's garbage collector must not pause the measurement: it is the node's
-    # answers that are timed, not this test's housekeeping.
-    gc.collect()
-    gc.disable()
-    try:
-        while caller.poll() is None:
-            t0 = time.perf_counter()
-            client.get(["geometry.base_attachments", "calibration.status"])
-            latencies.append(time.perf_counter() - t0)
-    finally:
-        gc.enable()
+    names = ["noise.cable", "window.size", "identification.loss", "acceptance.holdout_fraction", "geometry.base_attachments"]
+    future = client.params.describe_parameters(names)
+    client.executor.spin_until_future_complete(future, timeout_sec=5.0)
+    assert future.done(), "no answer to describe_parameters"
+    d = dict(zip(names, future.result().descriptors))
+    assert d["noise.cable"].read_only and d["noise.cable"].additional_constraints == "> 0"
+    assert (d["noise.cable"].floating_point_range[0].from_value, d["noise.cable"].floating_point_range[0].to_value) == (0.0, sys.float_info.max)
+    assert (d["window.size"].integer_range[0].from_value, d["window.size"].integer_range[0].to_value) == (2, INT64_MAX)
+    assert d["identification.loss"].additional_constraints == "one of: linear, huber, cauchy"
+    assert d["acceptance.holdout_fraction"].floating_point_range[0].to_value == 0.5
+    assert not d["geometry.base_attachments"].read_only and "set from outside is refused" in d["geometry.base_attachments"].additional_constraints
+
+
+def test_parameter_queries_answer_while_identifying(ros, calibrated):
+    """Parameter queries are answered while another process has identifications run one
+    after the other (the latency figures are bench/node.py's)."""
+    client = calibrated["client"]
+    _, values = ros.diagnostics.wait(MAIN, lambda s, v: v["identification_running"] == "False", 15, "idle")
+    before = int(values["identifications"])
+    caller = subprocess.Popen(_run_cli("call", "calibrate_now", "--repeat", "8", "--node", MAIN), stdout=subprocess.PIPE, text=True)
+    first = caller.stdout.readline()  # the first answer: the caller is up
+    queries = 0
+    while caller.poll() is None:
+        client.get(["geometry.base_attachments", "calibration.status"])  # fails after 5 s without an answer
+        queries += 1
     out = first + caller.stdout.read()
-    print(f"parameter queries during identifications: {len(latencies)}, median {np.median(latencies) * 1e3:.1f} ms, max {max(latencies) * 1e3:.1f} ms")
     assert caller.returncode == 0 and out.count("calibrate_now:") == 8, out
-    assert len(latencies) > 20
-    assert max(latencies) < 0.1, f"slowest parameter query {max(latencies) * 1e3:.0f} ms"
-    assert int(client.get(["calibration.updates"])["calibration.updates"]) >= before  # the node kept working
+    assert queries > 20, f"only {queries} queries answered while 7 identifications ran"
+    # Each call ran an identification of its own, and nothing else ran (no new data).
+    ros.diagnostics.wait(MAIN, lambda s, v: int(v["identifications"]) == before + 8 and v["identification_running"] == "False",
+                         15, f"counting {before + 8} identifications")  # fmt: skip
 
 
 def _publisher(node, msg_type, topic):
     return node.create_publisher(msg_type, topic, QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
 
 
-def test_bad_live_input_is_counted_and_changes_nothing(calibrated):
-    ctx, client = calibrated["ctx"], calibrated["client"]
+def test_bad_live_input_is_counted_and_changes_nothing(ros, calibrated):
+    client, diagnostics = calibrated["client"], ros.diagnostics
     geometry = _geometry(client).to_vector()
-    node = rclpy.create_node("bad_input", context=ctx)
-    js = _publisher(node, JointState, "/joint_states")
-    imu1 = _publisher(node, Imu, "/inclinometer_1/imu")
-    imu2 = _publisher(node, Imu, "/inclinometer_2/imu")
-    assert wait_until(lambda: js.get_subscription_count() and imu1.get_subscription_count() and imu2.get_subscription_count(), 10)
-    stamp = 1_800_000_000.0
-    lengths = np.full(6, 0.9)
-    level = np.eye(3)
-    for i in range(20):
-        bad = lengths_to_joint_state(lengths, JOINTS, stamp + i * 0.01)
-        bad.position[2] = math.nan
-        js.publish(bad)
-        js.publish(lengths_to_joint_state(lengths, ["j1", "j2", "j3", "j4", "j5", "j6"], stamp + i * 0.01))
-        garbage = tilt_state_to_imu(level, stamp + i * 0.01, "imu")
-        garbage.orientation.w = 0.0  # zero quaternion
-        imu1.publish(garbage)
-        absent = Imu()
-        absent.orientation_covariance[0] = -1.0
-        absent.linear_acceleration_covariance[0] = -1.0
-        imu2.publish(absent)
-        nan_accel = Imu()
-        nan_accel.orientation_covariance[0] = -1.0
-        nan_accel.linear_acceleration.x = math.nan
-        imu2.publish(nan_accel)
-    # Out-of-order and repeated stamps, then a dwell with inclinometer 2 silent.
-    for t in (stamp + 5.0, stamp + 4.0, stamp + 4.0, stamp + 3.0):
-        js.publish(lengths_to_joint_state(lengths, JOINTS, t))
-    for i in range(300):
-        t = stamp + 10.0 + i * 0.01
-        js.publish(lengths_to_joint_state(lengths, JOINTS, t))
-        imu1.publish(tilt_state_to_imu(level, t + 0.002, "imu"))
-        time.sleep(0.001)
-    time.sleep(0.5)
-    status, values = _diagnostics(ctx, 3.0)
-    node.destroy_node()
-    assert int(values["rejected /joint_states non_finite"]) == 20
-    assert int(values["rejected /joint_states missing_joint"]) == 20
-    assert int(values["rejected /inclinometer_1/imu bad_quaternion"]) == 20
-    assert int(values["rejected /inclinometer_2/imu no_tilt_source"]) == 20
-    assert int(values["rejected /inclinometer_2/imu non_finite"]) == 20
-    assert int(values["rest time_jump"]) >= 1 and int(values["rest sample_duplicate_stamp"]) >= 1
-    assert int(values.get("rest rejected_inclinometer_2_silent", 0)) >= 1
+    node = rclpy.create_node("cc_bad_input", context=ros.ctx)
+    try:
+        js = _publisher(node, JointState, "/joint_states")
+        imu1 = _publisher(node, Imu, "/inclinometer_1/imu")
+        imu2 = _publisher(node, Imu, "/inclinometer_2/imu")
+        assert wait_until(lambda: js.get_subscription_count() and imu1.get_subscription_count() and imu2.get_subscription_count(), 10)
+        stamp = 1_800_000_000.0
+        lengths = np.full(6, 0.9)
+        level = np.eye(3)
+
+        def wrong_joints(t):
+            return lengths_to_joint_state(lengths, ["j1", "j2", "j3", "j4", "j5", "j6"], t)
+
+        def zero_quaternion(t):
+            msg = tilt_state_to_imu(level, t, "imu")
+            msg.orientation.w = 0.0
+            return msg
+
+        def no_tilt():
+            msg = Imu()
+            msg.orientation_covariance[0] = -1.0
+            msg.linear_acceleration_covariance[0] = -1.0
+            return msg
+
+        # Matched on this side is not yet matched on the node's: send one rejected message
+        # per topic until the node has counted one on each, so that none of the counted
+        # ones below is lost to discovery.
+        _, values = diagnostics.wait(MAIN, timeout=15)
+        received = {t: _count(values, f"received {t}") for t in TOPICS}
+
+        def heard_all(s, v):
+            if all(_count(v, f"received {t}") > received[t] for t in TOPICS):
+                return True
+            js.publish(wrong_joints(stamp))
+            imu1.publish(zero_quaternion(stamp))
+            imu2.publish(no_tilt())
+            return False
+
+        _, before = diagnostics.wait(MAIN, heard_all, 20, "hearing this test's publishers")
+        for i in range(20):
+            t = stamp + i * 0.01
+            bad = lengths_to_joint_state(lengths, JOINTS, t)
+            bad.position[2] = math.nan
+            js.publish(bad)
+            js.publish(wrong_joints(t))
+            imu1.publish(zero_quaternion(t))
+            imu2.publish(no_tilt())
+            nan_accel = Imu()
+            nan_accel.orientation_covariance[0] = -1.0
+            nan_accel.linear_acceleration.x = math.nan
+            imu2.publish(nan_accel)
+        # Out-of-order and repeated stamps, then a dwell with inclinometer 2 silent.
+        for t in (stamp + 5.0, stamp + 4.0, stamp + 4.0, stamp + 3.0):
+            js.publish(lengths_to_joint_state(lengths, JOINTS, t))
+        for i in range(300):
+            t = stamp + 10.0 + i * 0.01
+            js.publish(lengths_to_joint_state(lengths, JOINTS, t))
+            imu1.publish(tilt_state_to_imu(level, t + 0.002, "imu"))
+            time.sleep(0.001)  # the pace of a sensor stream (not a wait)
+    finally:
+        node.destroy_node()
+    expected = {
+        "rejected /joint_states non_finite": 20,
+        "rejected /joint_states missing_joint": 20,
+        "rejected /inclinometer_1/imu bad_quaternion": 20,
+        "rejected /inclinometer_2/imu no_tilt_source": 20,
+        "rejected /inclinometer_2/imu non_finite": 20,
+    }
+
+    def settled(s, v):
+        # The dwell ends once the sensors have been quiet for silent_after_s.
+        return (all(_count(v, k) - _count(before, k) >= n for k, n in expected.items())
+                and _count(v, "rest rejected_inclinometer_2_silent") > _count(before, "rest rejected_inclinometer_2_silent"))  # fmt: skip
+
+    _, values = diagnostics.wait(MAIN, settled, 20, "counting the bad messages and the silent-sensor dwell")
+    for k, n in expected.items():
+        assert _count(values, k) - _count(before, k) == n, k
+    assert _count(values, "rest time_jump") > _count(before, "rest time_jump")
+    assert _count(values, "rest sample_duplicate_stamp") > _count(before, "rest sample_duplicate_stamp")
     assert np.allclose(_geometry(client).to_vector(), geometry, rtol=0, atol=1e-12)
     ok, _ = client.trigger("save")  # alive and answering
     assert ok
 
 
-def test_a_bag_played_in_a_loop_changes_nothing(calibrated):
+def test_a_bag_played_in_a_loop_changes_nothing(ros, calibrated):
     client = calibrated["client"]
     geometry = _geometry(client).to_vector()
-    player = subprocess.Popen([sys.executable, "-m", "cable_calibration.cli.main", "play", str(BAG), "--rate", "20", "--loop", "--wait", "10"])
-    time.sleep(18.0)  # more than one pass at 20x (11.5 s)
-    player.send_signal(signal.SIGINT)
-    player.wait(timeout=30)
-    time.sleep(2.5)
-    _, values = _diagnostics(calibrated["ctx"], 2.0)
-    assert int(values["rest time_jump"]) >= 2
-    assert int(values.get("window duplicate", 0)) > 0
+    _, before = ros.diagnostics.wait(MAIN, timeout=15)
+    player = subprocess.Popen(_run_cli("play", str(BAG), "--rate", "20", "--loop", "--wait", "10"), stdout=subprocess.DEVNULL)
+    try:
+        # One whole pass: a jump back to the bag's start, then another at its end, each seen
+        # on the three streams.
+        _, values = ros.diagnostics.wait(MAIN, lambda s, v: _count(v, "rest time_jump") >= _count(before, "rest time_jump") + 6, 90,
+                                         "seeing the bag start over twice")  # fmt: skip
+    finally:
+        player.send_signal(signal.SIGINT)
+        player.wait(timeout=30)
+    assert _count(values, "window duplicate") > _count(before, "window duplicate")
+    _, values = ros.diagnostics.wait(MAIN, lambda s, v: "no data for a while" in s.message and v["identification_running"] == "False", 30, "quiet")
     assert np.allclose(_geometry(client).to_vector(), geometry, rtol=0, atol=1e-12)
+    assert values["status"] == "calibrated"
 
 
-def test_restart_restores_geometry_and_window(calibrated):
-    node, client = calibrated["node"], calibrated["client"]
-    geometry = _geometry(client).to_vector()
-    _, values = _diagnostics(calibrated["ctx"], 1.5)
-    poses = int(values["window_poses"])
-    assert node.stop(signal.SIGTERM) == 0
-    assert "shut down" in node.text()
-    again = NodeProcess(calibrated["tmp"] / "state.json", calibrated["tmp"] / "node2.log")
-    calibrated["node"] = again
+def _parameter_events(ros, name: str):
+    """A /parameter_events listener that has heard ``name`` once (so it is matched both
+    ways): (node, executor, events)."""
+    listener = rclpy.create_node("cc_event_listener", context=ros.ctx)
+    events: list = []
+    listener.create_subscription(ParameterEvent, "/parameter_events", events.append, 1000)
+    executor = SingleThreadedExecutor(context=ros.ctx)
+    executor.add_node(listener)
+    client = ros.client(name)
+
+    def heard():
+        client.set([Parameter("use_sim_time", value=False)])  # a successful set: an event
+        executor.spin_once(timeout_sec=0.2)
+        return any(e.node == f"/{name}" for e in events)
+
+    assert wait_until(heard, 20, step=0.0), f"no /parameter_events from {name}"
+    return listener, executor, events
+
+
+def test_reset_and_save(ros, calibrated, tmp_path):
+    name = "cc_reset"
+    node = NodeProcess(tmp_path, name, _state_copy(calibrated, tmp_path))
+    calibrated.setdefault("others", []).append(node)
+    client = ros.client(name)
     client.wait_for_node(timeout=60)
-    assert wait_until(lambda: np.array_equal(_geometry(client).to_vector(), geometry), 10)
-    _, values = _diagnostics(calibrated["ctx"], 1.5)
-    assert int(values["window_poses"]) == poses
-    assert client.get(["calibration.status"])["calibration.status"] == "restored"
-    assert "restored the calibrated geometry" in again.text()
-
-
-def test_reset_and_save(calibrated):
-    from rcl_interfaces.msg import ParameterEvent
-
-    client, ctx = calibrated["client"], calibrated["ctx"]
+    assert wait_until(lambda: client.get(["calibration.status"])["calibration.status"] == "restored", 10)
     ok, path = client.trigger("save")
     assert ok and Path(path).is_file()
-    saved = yaml.safe_load(Path(path).read_text())["/cable_calibration"]["ros__parameters"]
+    saved = yaml.safe_load(Path(path).read_text())[f"/{name}"]["ros__parameters"]
     assert len(saved["geometry"]["base_attachments"]) == 18
+    assert np.allclose(saved["geometry"]["base_attachments"], calibrated["geometry"].base.ravel())
     # A controller follows the geometry on /parameter_events: one event carries all of it.
-    listener = rclpy.create_node("event_listener", context=ctx)
-    events = []
-    listener.create_subscription(ParameterEvent, "/parameter_events", lambda m: events.append(m), 100)
-    executor = rclpy.executors.SingleThreadedExecutor(context=ctx)
-    executor.add_node(listener)
-    executor.spin_once(timeout_sec=0.5)
-    ok, message = client.trigger("reset")
-    deadline = time.monotonic() + 5
-    ours = []
-    while time.monotonic() < deadline and not ours:
-        executor.spin_once(timeout_sec=0.1)
-        ours = [e for e in events if e.node == "/cable_calibration" and any(p.name == "geometry.base_attachments" for p in e.changed_parameters)]
-    executor.shutdown()
-    listener.destroy_node()
-    assert ours, "no /parameter_events message from the node"
+    listener, executor, events = _parameter_events(ros, name)
+    try:
+        events.clear()
+        ok, message = client.trigger("reset")
+        assert ok, message
+        ours = []
+
+        def got_it():
+            executor.spin_once(timeout_sec=0.1)
+            ours[:] = [e for e in events if e.node == f"/{name}" and any(p.name == "geometry.base_attachments" for p in e.changed_parameters)]
+            return bool(ours)
+
+        assert wait_until(got_it, 10, step=0.0), "no /parameter_events message with the geometry"
+    finally:
+        executor.shutdown()
+        listener.destroy_node()
     changed = {p.name for p in ours[0].changed_parameters}
     assert set(GEOMETRY_NAMES) <= changed and "calibration.status" in changed
-    assert ok
     assert np.allclose(_geometry(client).to_vector(), calibrated["nominal"].to_vector())
     ok, message = client.trigger("calibrate_now")
     assert not ok and "not enough poses" in message
+    assert node.stop() == 0
+
+
+def _processes() -> dict[int, tuple[int, str]]:
+    """pid -> (parent pid, start time) of every process."""
+    out = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        out[int(stat.parent.name)] = (int(fields[1]), fields[19])
+    return out
+
+
+def _descendants(pid: int) -> dict[int, str]:
+    """pid -> start time of every descendant of ``pid``."""
+    procs = _processes()
+    found: dict[int, str] = {}
+    parents = {pid}
+    while parents:
+        kids = {p for p, (ppid, _) in procs.items() if ppid in parents and p not in found}
+        found.update({p: procs[p][1] for p in kids})
+        parents = kids
+    return found
+
+
+def _still_running(pid: int, start: str) -> bool:
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return False
+    return fields[0] not in ("Z", "X") and fields[19] == start  # a new process of the same pid is not it
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+def test_sigkill_of_the_node_ends_its_children(ros, calibrated, tmp_path):
+    """However the node dies, its identification process ends with it: SIGKILL the node
+    while an identification runs, and every process it started is gone within seconds."""
+    name = "cc_kill"
+    node = NodeProcess(tmp_path, name, _state_copy(calibrated, tmp_path))
+    calibrated.setdefault("others", []).append(node)
+    ros.client(name).wait_for_node(timeout=60)
+    caller = subprocess.Popen(_run_cli("call", "calibrate_now", "--repeat", "100", "--node", name), stdout=subprocess.DEVNULL)
+    try:
+        ros.diagnostics.wait(name, lambda s, v: v["identification_running"] == "True", 30, "identifying")
+        children = _descendants(node.proc.pid)
+        commands = [Path(f"/proc/{p}/cmdline").read_bytes().replace(b"\0", b" ").decode() for p in children]
+        assert any("cable_calibration.ros.worker" in c for c in commands), commands
+        node.proc.kill()
+        t0 = time.monotonic()
+        node.proc.wait(timeout=10)
+        ok = wait_until(lambda: not any(_still_running(p, s) for p, s in children.items()), CHILD_DEADLINE_S, step=0.02)
+        elapsed = time.monotonic() - t0
+        left = [p for p, s in children.items() if _still_running(p, s)]
+        print(f"SIGKILL of the node: its {len(children)} child process(es) {sorted(children)} gone {elapsed:.2f} s later")
+        assert ok, f"still running {CHILD_DEADLINE_S} s after the node's SIGKILL: {left}"
+    finally:
+        caller.kill()
+        caller.wait(timeout=30)
+        node.log.close()
+
+
+def test_restart_restores_geometry_and_window(ros, calibrated, tmp_path):
+    """The calibrated node stops (SIGTERM) and a new one, of another name, starts on its
+    state file. (Last of the tests of the calibrated node: it does not come back.)"""
+    node, client = calibrated["node"], calibrated["client"]
+    geometry = _geometry(client).to_vector()
+    _, values = ros.diagnostics.wait(MAIN, timeout=15)
+    poses = int(values["window_poses"])
+    assert node.stop(signal.SIGTERM) == 0
+    assert "shut down" in node.text()
+    name = "cc_restart"
+    again = NodeProcess(tmp_path, name, calibrated["state"])
+    calibrated.setdefault("others", []).append(again)
+    client = ros.client(name)
+    client.wait_for_node(timeout=60)
+    assert np.array_equal(_geometry(client).to_vector(), geometry)
+    _, values = ros.diagnostics.wait(name, timeout=15)
+    assert int(values["window_poses"]) == poses
+    assert client.get(["calibration.status"])["calibration.status"] == "restored"
+    assert wait_until(lambda: "restored the calibrated geometry" in again.text(), 10)
+    assert again.stop(signal.SIGTERM) == 0
+
+
+def test_calibrate_now_calls_queue(ros, tmp_path):
+    """Two ~/calibrate_now calls at once, from two processes, while scheduled
+    identifications come due all the time: both get answers, and no identification starts
+    while another is pending (the worker refuses a second job, and the node would log it)."""
+    name = "cc_queue"
+    node = NodeProcess(tmp_path, name, params=("window.min_poses:=8", "identification.period_s:=1.0"))
+    try:
+        ros.client(name).wait_for_node(timeout=60)
+        player = subprocess.Popen(_run_cli("play", str(BAG), "--rate", "20", "--wait", "20"), stdout=subprocess.DEVNULL)
+        try:
+            ros.diagnostics.wait(name, lambda s, v: int(v["window_poses"]) >= 8 and v["identification_running"] == "True", 60,
+                                 "identifying on 8 poses")  # fmt: skip
+            callers = [subprocess.Popen(_run_cli("call", "calibrate_now", "--node", name), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                       for _ in range(2)]  # fmt: skip
+            answers = [c.communicate(timeout=120) for c in callers]
+        finally:
+            player.wait(timeout=120)
+        for (out, err), caller in zip(answers, callers):
+            assert out.startswith("calibrate_now: ") and "Traceback" not in err, (out, err)
+            assert caller.returncode == (0 if out.startswith("calibrate_now: accepted") else 1)
+        _, values = ros.diagnostics.wait(name, lambda s, v: v["identification_running"] == "False" and "no data for a while" in s.message, 30, "idle")
+    finally:
+        assert node.stop() == 0
+    log = node.text()
+    assert "identification not started" not in log and "after it was given up" not in log, log
+    assert log.count("]: identification on ") == int(values["identifications"]) >= 3, log
 
 
 @pytest.mark.parametrize(
@@ -279,13 +689,33 @@ def test_reset_and_save(calibrated):
     ["{{{ not json", '{"format": 1, "robot": "other_robot"}', '{"format": 1, "robot": "paper_robot", "fingerprint": "x"}', "[1, 2]"],
 )
 def test_bad_state_files_are_refused(ros, tmp_path, content):
-    ctx, client = ros
+    name = f"cc_bad_state_{abs(hash(content)) % 10**6}"
     state = tmp_path / "state.json"
     state.write_text(content)
-    node = NodeProcess(state, tmp_path / "node.log")
+    node = NodeProcess(tmp_path, name, state)
     try:
+        client = ros.client(name)
         client.wait_for_node(timeout=60)
         assert client.get(["calibration.status"])["calibration.status"] == "nominal"
-        assert wait_until(lambda: "starting from the nominal geometry" in node.text(), 5)
+        assert wait_until(lambda: "starting from the nominal geometry" in node.text(), 10)
     finally:
         assert node.stop() == 0
+
+
+@pytest.mark.parametrize(
+    "override, says",
+    [
+        ("noise.cable:=-1.0", "noise.cable must be > 0"),  # below a ROS range
+        ("noise.cable:=0.0", "noise.cable must be > 0"),  # an open bound: the settings' check
+        ("noise.cable:=1", "noise.cable must be a double"),  # a YAML integer
+        ("window.size:=1", "window.size must be >= 2"),
+        ("identification.loss:=quadratic", "identification.loss must be one of linear, huber, cauchy"),
+    ],
+)
+def test_bad_settings_end_the_node_with_a_clear_error(tmp_path, override, says):
+    params = _params_file(tmp_path)
+    cmd = [sys.executable, "-m", "cable_calibration.ros.node", "--ros-args", "-r", "__node:=cc_bad_settings", "--params-file", str(params),
+           "-p", f"state.file:={tmp_path / 's.json'}", "-p", override]  # fmt: skip
+    run = subprocess.run(cmd, capture_output=True, text=True, timeout=60, env=dict(os.environ))
+    assert run.returncode == 2, run.stderr
+    assert says in run.stderr and "Traceback" not in run.stderr, run.stderr

@@ -128,16 +128,15 @@ class IdentifiabilityReport:
     """Rank and structure of the identification Jacobian over all 43 parameters.
 
     ``singular_values``: descending (of the Jacobian weighted by the measurement noise).
-    ``rank``: how many exceed ``tolerance`` times the largest. ``null_space`` (43, 43-rank):
-    the unidentifiable directions found; ``gauge_match``: the largest principal angle
-    (radians) between that null space and the 7 analytic gauge directions (0 when they are
-    the same space). ``weakest``: (singular value, named combination) of the weakest
-    identifiable directions under ``convention``'s free set. ``fixed_set``: the convention's
-    fixed parameters judged by :func:`check_fixed_set`."""
+    ``rank``: how many exceed ``tolerance`` times the largest. ``gauge_match``: the largest
+    principal angle (radians) between the null space found (the 43-rank unidentifiable
+    directions) and the 7 analytic gauge directions (0 when they are the same space).
+    ``weakest``: (singular value, named combination) of the weakest identifiable directions
+    under ``convention``'s free set. ``fixed_set``: the convention's fixed parameters judged
+    by :func:`check_fixed_set`."""
 
     singular_values: np.ndarray
     rank: int
-    null_space: np.ndarray
     gauge_match: float
     weakest: tuple[tuple[float, str], ...]
     free_singular_values: np.ndarray
@@ -198,7 +197,6 @@ def analyze(
     return IdentifiabilityReport(
         singular_values=sv,
         rank=rank,
-        null_space=null,
         gauge_match=match,
         weakest=weakest,
         free_singular_values=fsv,

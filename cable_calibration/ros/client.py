@@ -2,8 +2,6 @@
 ``ros2 service call`` do: parameters through the node's parameter services, Trigger services."""
 from __future__ import annotations
 
-import time
-
 import rclpy
 from rclpy.parameter import parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
@@ -38,10 +36,6 @@ class NodeClient:
         response = self._wait(self.params.get_parameters(names), timeout)
         return {n: parameter_value_to_python(v) for n, v in zip(names, response.values)}
 
-    def list(self, prefix: str = "", timeout: float = 5.0) -> list[str]:
-        response = self._wait(self.params.list_parameters([prefix] if prefix else [], 10), timeout)
-        return list(response.result.names)
-
     def set(self, params, timeout: float = 5.0):
         return self._wait(self.params.set_parameters(params), timeout)
 
@@ -58,12 +52,3 @@ class NodeClient:
     def close(self) -> None:
         self.executor.shutdown()
         self.node.destroy_node()
-
-
-def wait_until(predicate, timeout: float, step: float = 0.1) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(step)
-    return False
