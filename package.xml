@@ -19,7 +19,8 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <!-- The Python mcap library has no rosdep key: pip install mcap (setup.py lists it). -->
+  <!-- The Python mcap and rosbags libraries (bag writing and reading) are not declared by rosdep key:
+       pip install mcap rosbags (setup.py lists them). -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -23,11 +23,11 @@ setup(
         ("share/" + package_name + "/bags/paper_robot", glob("bags/paper_robot/*")),
     ],
     python_requires=">=3.10",
-    install_requires=["setuptools", "numpy>=1.24", "scipy>=1.11", "PyYAML>=6", "mcap>=1.1"],
+    install_requires=["setuptools", "numpy>=1.24", "scipy>=1.11", "PyYAML>=6", "mcap>=1.1", "rosbags>=0.10"],
     extras_require={
         "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces"],
         "plot": ["matplotlib>=3.6"],
-        "test": ["pytest>=7", "import-linter>=2.0", "rosbags>=0.10", "matplotlib>=3.6"],
+        "test": ["pytest>=7", "import-linter>=2.0", "matplotlib>=3.6"],
     },
     zip_safe=True,
     maintainer="cable_calibration maintainers",

@@ -3,8 +3,9 @@
 Simulates a 10-minute recording of the paper's robot at 100 Hz on three topics (JointState
 and two Imu), writes it as a rosbag2 MCAP bag in a temporary folder, and replays it through
 the same loop the node runs. Baselines measured in the same run: reading the bag's messages
-without decoding them (the mcap library alone), and decoding them with
-rclpy.serialization.deserialize_message instead of our decoders.
+without decoding them (the mcap library alone), and decoding them with our decoders
+(msg_adapters.cdr), with rosbags' typestore.deserialize_cdr and with
+rclpy.serialization.deserialize_message: the figure that keeps msg_adapters.cdr.
 
 Prints the recording's duration, the replay time, their ratio (target: at least 100), and
 the baselines. Usage: python bench/replay.py [--minutes 10] [--rate 100]
@@ -19,11 +20,13 @@ from pathlib import Path
 import numpy as np
 
 from cable_calibration.model import paper_robot
-from cable_calibration.io.bag import read_raw
+from cable_calibration.io.bag_reader import read_raw
 from cable_calibration.io.settings import Settings
 from cable_calibration.sim.recording import RecordingPlan, record
 from cable_calibration.io.replay import replay
 from cable_calibration.cli.simulate_bag import write_bag
+
+JS, IMU = "sensor_msgs/msg/JointState", "sensor_msgs/msg/Imu"
 
 
 def main() -> None:
@@ -50,17 +53,33 @@ def main() -> None:
         from rclpy.serialization import deserialize_message
         from sensor_msgs.msg import Imu, JointState
 
+        from cable_calibration.io.interfaces import typestore
         from msg_adapters.cdr import decode_imu, decode_joint_state
 
-        t0 = time.perf_counter()
-        for topic, _, data in raw:
-            deserialize_message(data, JointState if topic == "/joint_states" else Imu)
-        t_rclpy = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        for topic, _, data in raw:
-            (decode_joint_state if topic == "/joint_states" else decode_imu)(data)
-        t_ours = time.perf_counter() - t0
-        print(f"baseline, decode with rclpy:           {t_rclpy:6.2f} s; with msg_adapters.cdr: {t_ours:.2f} s ({t_rclpy / t_ours:.1f} x faster)")
+        store = typestore()
+        js = [data for topic, _, data in raw if topic == "/joint_states"]
+        imu = [data for topic, _, data in raw if topic != "/joint_states"]
+        decoders = {  # name: (decode a JointState, decode an Imu), each from CDR bytes
+            "msg_adapters.cdr": (decode_joint_state, decode_imu),
+            "rosbags": (lambda data: store.deserialize_cdr(data, JS), lambda data: store.deserialize_cdr(data, IMU)),
+            "rclpy": (lambda data: deserialize_message(data, JointState), lambda data: deserialize_message(data, Imu)),
+        }
+        times = {}
+        for name, (decode_js, decode_other) in decoders.items():
+            t0 = time.perf_counter()
+            for data in js:
+                decode_js(data)
+            t1 = time.perf_counter()
+            for data in imu:
+                decode_other(data)
+            times[name] = (t1 - t0, time.perf_counter() - t1)
+        base = times["msg_adapters.cdr"]
+        print(f"decode {len(js)} JointState and {len(imu)} Imu messages (per message; x: times msg_adapters.cdr's):")
+        for name, (t_js, t_imu) in times.items():
+            print(
+                f"  {name:17s} {t_js + t_imu:6.2f} s; JointState {t_js / len(js) * 1e6:5.1f} us ({t_js / base[0]:4.1f} x), "
+                f"Imu {t_imu / len(imu) * 1e6:5.1f} us ({t_imu / base[1]:4.1f} x)"
+            )
 
         t0 = time.perf_counter()
         out = replay(bag, settings)

@@ -5,7 +5,6 @@ decoded from bags (:mod:`msg_adapters.cdr`) alike. A message that cannot be used
 :class:`Rejected` with a short ``reason`` code (for counting) and a sentence (for logs).
 """
 from .adapters import (
-    REJECT_REASONS,
     Rejected,
     imu_tilt,
     joint_state_lengths,
@@ -15,7 +14,6 @@ from .adapters import (
 )
 
 __all__ = [
-    "REJECT_REASONS",
     "Rejected",
     "imu_tilt",
     "joint_state_lengths",

@@ -6,31 +6,31 @@ specific force in the sensor frame, which at rest is +g along the up direction. 
 a sensor axis e (a unit vector in the sensor frame) is the angle between e and the
 horizontal plane, positive up: ``asin(z component of R e)`` from the orientation, or
 ``asin(e . f / |f|)`` from the specific force f.
+
+The builders (:func:`lengths_to_joint_state`, :func:`tilt_state_to_imu`) make rclpy messages,
+or, given ``types`` (a mapping from type name to message class, such as a rosbags typestore's
+``types``), messages of those classes: what a bag writer serializes without rclpy.
 """
 from __future__ import annotations
 
-import functools
+import importlib
 import math
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
-REJECT_REASONS = (
-    "missing_joint",
-    "duplicate_joint",
-    "length_mismatch",
-    "non_finite",
-    "bad_quaternion",
-    "no_gravity",
-    "no_tilt_source",
-    "bad_stamp",
-)
 AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
+# m/s^2, the standard gravity (CGPM 1901). The same value as the engine's
+# cable_calibration.model.kinematics.GRAVITY, which is the source: neither package may import
+# the other (see .importlinter), and test/test_adapters.py checks that they agree.
 STANDARD_GRAVITY = 9.80665
 
 
 class Rejected(ValueError):
-    """A message the calibration cannot use. ``reason`` is one of :data:`REJECT_REASONS`."""
+    """A message the calibration cannot use. ``reason`` is a short code for counting:
+    ``missing_joint``, ``duplicate_joint``, ``length_mismatch``, ``non_finite``,
+    ``bad_quaternion``, ``no_gravity``, ``no_tilt_source`` or ``bad_stamp``."""
 
     def __init__(self, reason: str, text: str):
         super().__init__(text)
@@ -50,31 +50,25 @@ def joint_state_lengths(msg, joint_names: Sequence[str]) -> np.ndarray:
     """The positions (metres) of ``joint_names``, in that order, from a JointState.
 
     Joints are matched by name; other joints are ignored, in any order. Empty ``velocity``
-    and ``effort`` are normal and not looked at.
+    and ``effort`` are normal and not looked at. Not cached: for six cables looking the names
+    up costs about a microsecond (the decoder of :mod:`msg_adapters.cdr` keeps the one names
+    cache, of the parsed names, which costs more).
     """
     names = msg.name
     position = msg.position
     if len(names) != len(position):
         raise Rejected("length_mismatch", f"JointState has {len(names)} names but {len(position)} positions")
-    order = _joint_order(tuple(names), tuple(joint_names))
-    lengths = np.array([position[i] for i in order], dtype=float)
-    if not np.all(np.isfinite(lengths)):
+    if len(set(names)) != len(names):
+        twice = next(name for i, name in enumerate(names) if name in names[:i])
+        raise Rejected("duplicate_joint", f"JointState names joint {twice!r} twice")
+    try:
+        lengths = np.array([position[names.index(j)] for j in joint_names], dtype=float)
+    except ValueError:
+        missing = [j for j in joint_names if j not in names]
+        raise Rejected("missing_joint", f"expected joints {list(joint_names)}, got {list(names)} (missing {missing})") from None
+    if not np.isfinite(lengths).all():
         raise Rejected("non_finite", f"JointState positions are not finite: {lengths.tolist()}")
     return lengths
-
-
-@functools.lru_cache(maxsize=64)
-def _joint_order(names: tuple[str, ...], joint_names: tuple[str, ...]) -> tuple[int, ...]:
-    """Where each of ``joint_names`` sits in ``names`` (cached: a stream repeats its names)."""
-    index: dict[str, int] = {}
-    for i, name in enumerate(names):
-        if name in index:
-            raise Rejected("duplicate_joint", f"JointState names joint {name!r} twice")
-        index[name] = i
-    missing = [j for j in joint_names if j not in index]
-    if missing:
-        raise Rejected("missing_joint", f"expected joints {list(joint_names)}, got {list(names)} (missing {missing})")
-    return tuple(index[j] for j in joint_names)
 
 
 def _axis(axis) -> tuple[float, float, float]:
@@ -121,22 +115,34 @@ def imu_tilt(msg, axis="x", *, quaternion_tolerance: float = 1e-3, min_gravity: 
     return math.asin(max(-1.0, min(1.0, (ex * fx + ey * fy + ez * fz) / norm)))
 
 
-def _set_stamp(header, stamp: float) -> None:
+def _classes(types: Mapping | None, *names: str) -> list:
+    """Message classes of type names ``pkg/msg/Type``: ``types[name]``, or the rclpy classes
+    when ``types`` is None (imported on first use: this package needs no ROS otherwise)."""
+    if types is not None:
+        return [types[n] for n in names]
+    return [getattr(importlib.import_module(f"{pkg}.{kind}"), cls) for pkg, kind, cls in (n.split("/") for n in names)]
+
+
+def _header(header_class, time_class, stamp: float, frame_id: str):
+    """A std_msgs/Header at ``stamp`` (seconds), nanoseconds rounded and kept under 1e9."""
     sec = int(np.floor(stamp))
-    header.stamp.sec = sec
-    header.stamp.nanosec = min(int(round((stamp - sec) * 1e9)), 999_999_999)
+    nanosec = min(int(round((stamp - sec) * 1e9)), 999_999_999)
+    return header_class(stamp=time_class(sec=sec, nanosec=nanosec), frame_id=frame_id)
 
 
-def lengths_to_joint_state(lengths: Sequence[float], joint_names: Sequence[str], stamp: float, frame_id: str = ""):
-    """A ``sensor_msgs/JointState`` holding cable lengths (metres) under ``joint_names``."""
-    from sensor_msgs.msg import JointState
-
-    msg = JointState()
-    _set_stamp(msg.header, stamp)
-    msg.header.frame_id = frame_id
-    msg.name = list(joint_names)
-    msg.position = [float(v) for v in lengths]
-    return msg
+def lengths_to_joint_state(
+    lengths: Sequence[float], joint_names: Sequence[str], stamp: float, frame_id: str = "", *, types: Mapping | None = None
+):
+    """A ``sensor_msgs/JointState`` stamped ``stamp`` (seconds) holding cable lengths (metres)
+    under ``joint_names``; of ``types``' classes if given (see the module docstring)."""
+    joint_state, header, time = _classes(types, "sensor_msgs/msg/JointState", "std_msgs/msg/Header", "builtin_interfaces/msg/Time")
+    return joint_state(
+        header=_header(header, time, stamp, frame_id),
+        name=list(joint_names),
+        position=np.array(lengths, dtype=float),
+        velocity=np.zeros(0),
+        effort=np.zeros(0),
+    )
 
 
 def tilt_state_to_imu(
@@ -146,22 +152,29 @@ def tilt_state_to_imu(
     *,
     specific_force: float = STANDARD_GRAVITY,
     orientation_variance: float = 0.0,
+    types: Mapping | None = None,
 ):
-    """A ``sensor_msgs/Imu`` whose orientation is ``rotation`` (sensor frame to an up-z world
-    frame) and whose linear acceleration agrees with it: the specific force of magnitude
-    ``specific_force`` (m/s^2) along the world's up direction, in the sensor frame. Angular
-    velocity is flagged absent."""
-    from scipy.spatial.transform import Rotation
-    from sensor_msgs.msg import Imu
-
+    """A ``sensor_msgs/Imu`` stamped ``stamp`` (seconds) whose orientation is ``rotation``
+    (sensor frame to an up-z world frame) and whose linear acceleration agrees with it: the
+    specific force of magnitude ``specific_force`` (m/s^2) along the world's up direction, in
+    the sensor frame. Orientation variance in rad^2; angular velocity is flagged absent
+    (covariance[0] = -1). Of ``types``' classes if given (see the module docstring)."""
+    imu, header, time, quaternion, vector3 = _classes(
+        types, "sensor_msgs/msg/Imu", "std_msgs/msg/Header", "builtin_interfaces/msg/Time",
+        "geometry_msgs/msg/Quaternion", "geometry_msgs/msg/Vector3",
+    )  # fmt: skip
     rotation = np.asarray(rotation, dtype=float)
-    msg = Imu()
-    _set_stamp(msg.header, stamp)
-    msg.header.frame_id = frame_id
-    q = Rotation.from_matrix(rotation).as_quat(canonical=True)  # (x, y, z, w), w >= 0
-    msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w = (float(v) for v in q)
-    msg.orientation_covariance = [orientation_variance, 0.0, 0.0, 0.0, orientation_variance, 0.0, 0.0, 0.0, 0.0]
-    f = specific_force * rotation[2]  # R^T e_z: the up direction in the sensor frame
-    msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z = (float(v) for v in f)
-    msg.angular_velocity_covariance[0] = -1.0
-    return msg
+    x, y, z, w = (float(v) for v in Rotation.from_matrix(rotation).as_quat(canonical=True))  # w >= 0
+    fx, fy, fz = (float(v) for v in specific_force * rotation[2])  # R^T e_z: the up direction in the sensor frame
+    v = float(orientation_variance)
+    absent = np.zeros(9)
+    absent[0] = -1.0
+    return imu(
+        header=_header(header, time, stamp, frame_id),
+        orientation=quaternion(x=x, y=y, z=z, w=w),
+        orientation_covariance=np.array([v, 0.0, 0.0, 0.0, v, 0.0, 0.0, 0.0, 0.0]),
+        angular_velocity=vector3(x=0.0, y=0.0, z=0.0),
+        angular_velocity_covariance=absent,
+        linear_acceleration=vector3(x=fx, y=fy, z=fz),
+        linear_acceleration_covariance=np.zeros(9),
+    )

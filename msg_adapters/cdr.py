@@ -1,11 +1,15 @@
 """Fast decoding of the two message types the calibration reads from bags.
 
-rosbag2 stores messages as CDR (XCDR1, the ROS 2 default). Decoding with
-``rclpy.serialization.deserialize_message`` costs 17-28 us per message here, which alone
-would spend most of replay's budget; these decoders read the same bytes with precompiled
-``struct`` formats and return light objects with the messages' field names
+rosbag2 stores messages as CDR (XCDR1, the ROS 2 default). These decoders read the bytes with
+precompiled ``struct`` formats and return light objects with the messages' field names
 (``msg.header.stamp.sec``, ``msg.position``, ``msg.orientation.w`` ...), so the adapters take
 them exactly as they take rclpy messages. Tests compare them with rclpy on many messages.
+
+Kept because the libraries are slower where replay spends its time: ``python bench/replay.py``
+decodes the bag's messages with each in the same run; one run (2-minute bag, 13k JointState
+and 26k Imu, two shared cores), per message: these 5.4 us (JointState) and 6.7 us (Imu),
+rosbags' ``typestore.deserialize_cdr`` 14.6 and 13.3 us (2.7 and 2.0 times), rclpy's
+``deserialize_message`` 27.0 and 38.5 us (5.0 and 5.7 times).
 
 CDR layout: after the 4-byte encapsulation header (``00 01`` little endian, ``00 00`` big
 endian), each primitive is aligned to its size, counted from the end of that header; strings
@@ -134,14 +138,3 @@ def decode_imu(data: bytes) -> SimpleNamespace:
 
 
 DECODERS = {"sensor_msgs/msg/JointState": decode_joint_state, "sensor_msgs/msg/Imu": decode_imu}
-_PARSERS = {"sensor_msgs/msg/JointState": _joint_state, "sensor_msgs/msg/Imu": _imu}
-
-
-def cdr_size(data: bytes, type_name: str) -> int:
-    """Bytes the CDR message really takes (encapsulation header included).
-
-    ``rclpy.serialization.serialize_message`` returns its buffer with bytes past the end of
-    the message (8 were seen with Fast DDS); a DDS payload, and what ``ros2 bag record``
-    stores, ends with the message. Readers such as rosbags refuse more than 3 trailing bytes.
-    """
-    return 4 + _PARSERS[type_name](*_open(data))[1]

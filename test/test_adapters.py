@@ -5,8 +5,12 @@ import pytest
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Imu, JointState
 
+from rosbags.typesys import Stores, get_typestore
+
+from cable_calibration.model.kinematics import GRAVITY
 from cable_calibration.model.rotations import from_euler_zyx, rot_z
 from msg_adapters import Rejected, imu_tilt, joint_state_lengths, lengths_to_joint_state, stamp_seconds, tilt_state_to_imu
+from msg_adapters.adapters import STANDARD_GRAVITY
 from msg_adapters.cdr import decode_imu, decode_joint_state
 
 JOINTS = [f"cable_{i}" for i in range(1, 7)]
@@ -27,6 +31,40 @@ def test_lengths_round_trip_and_bag_decoded_messages():
     decoded = decode_joint_state(serialize_message(msg))
     assert np.array_equal(joint_state_lengths(decoded, JOINTS), lengths)
     assert stamp_seconds(decoded) == pytest.approx(1234.5)
+
+
+def test_builders_make_the_same_message_of_rosbags_classes():
+    """With ``types`` the builders make rosbags messages (what the bag writer takes) that hold
+    what the rclpy ones hold, and read back through the adapters alike."""
+    types = get_typestore(Stores.ROS2_JAZZY).types
+    lengths = np.array([0.91, 0.92, 0.93, 0.94, 0.95, 0.96])
+    ours = lengths_to_joint_state(lengths, JOINTS, 7.25, "base", types=types)
+    ref = lengths_to_joint_state(lengths, JOINTS, 7.25, "base")
+    assert type(ours) is types["sensor_msgs/msg/JointState"]
+    assert (ours.header.stamp.sec, ours.header.stamp.nanosec, ours.header.frame_id) == (7, 250_000_000, "base")
+    assert ours.name == list(ref.name) and np.array_equal(ours.position, ref.position) and len(ours.velocity) == len(ours.effort) == 0
+    assert np.array_equal(joint_state_lengths(ours, JOINTS), lengths)
+    rot = from_euler_zyx(0.4, -0.2, 0.1)
+    imu = tilt_state_to_imu(rot, 3.0, "imu", orientation_variance=1e-6, types=types)
+    ref = tilt_state_to_imu(rot, 3.0, "imu", orientation_variance=1e-6)
+    assert type(imu) is types["sensor_msgs/msg/Imu"]
+    for field in ("orientation", "angular_velocity", "linear_acceleration"):
+        assert [getattr(getattr(imu, field), a) for a in "xyz"] == [getattr(getattr(ref, field), a) for a in "xyz"]
+        assert np.array_equal(getattr(imu, f"{field}_covariance"), getattr(ref, f"{field}_covariance"))
+    assert imu.orientation.w == ref.orientation.w > 0 and imu.angular_velocity_covariance[0] == -1.0
+    assert imu_tilt(imu, "x") == pytest.approx(math.asin(rot[2, 0]), abs=1e-12)
+
+
+def test_stamp_rounding_stays_under_a_second():
+    msg = lengths_to_joint_state([1.0], ["j"], 5.9999999999)
+    assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (5, 999_999_999)
+    msg = lengths_to_joint_state([1.0], ["j"], -0.25)  # before the epoch: sec floors, nanosec positive
+    assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (-1, 750_000_000)
+
+
+def test_gravity_is_the_engines():
+    # msg_adapters and the engine may not import each other: two names, one value.
+    assert STANDARD_GRAVITY == GRAVITY == 9.80665
 
 
 def test_joints_matched_by_name_in_any_order_with_others():

@@ -81,18 +81,3 @@ def test_unknown_encapsulation_is_refused():
     with pytest.raises(CdrError, match="encapsulation"):
         decode_imu(b"\x00\x07\x00\x00" + b"\0" * 400)
 
-
-def test_cdr_size_cuts_rclpys_trailing_bytes(rng):
-    from rclpy.serialization import deserialize_message
-
-    from msg_adapters.cdr import cdr_size
-
-    for n in range(7):
-        msg = _joint_state(rng, n, "f" * n)
-        data = serialize_message(msg)
-        size = cdr_size(data, "sensor_msgs/msg/JointState")
-        assert size <= len(data)
-        again = deserialize_message(data[:size], JointState)  # rclpy reads the cut message
-        assert list(again.name) == list(msg.name) and list(again.position) == list(msg.position)
-    imu = serialize_message(Imu())
-    assert cdr_size(imu, "sensor_msgs/msg/Imu") <= len(imu)

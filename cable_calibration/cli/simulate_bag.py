@@ -8,7 +8,7 @@ from scipy.spatial.transform import Rotation
 
 from msg_adapters import lengths_to_joint_state, tilt_state_to_imu
 
-from ..io.bag import BagWriter
+from ..io.bag_writer import BagWriter
 from ..io.settings import Settings
 from ..model.geometry import PARAM_NAMES
 from ..io.router import IMU, JOINT_STATE
@@ -40,7 +40,7 @@ def write_bag(recording: Recording, path: str | Path, settings: Settings, info: 
             bag.add_topic(topic, IMU)
         for t, kind, i in events:
             if kind == 0:
-                msg = lengths_to_joint_state(recording.lengths[i], joints, t)
+                msg = lengths_to_joint_state(recording.lengths[i], joints, t, types=bag.types)
                 topic = length_topic
             else:
                 k = kind - 1
@@ -50,6 +50,7 @@ def write_bag(recording: Recording, path: str | Path, settings: Settings, info: 
                     f"inclinometer_{k + 1}",
                     specific_force=recording.tilt_force[k][i],
                     orientation_variance=float(settings["noise.tilt"]) ** 2,
+                    types=bag.types,
                 )
                 topic = tilt_topics[k]
             bag.write(topic, msg, int(round(t * 1e9)))

@@ -12,7 +12,7 @@ from typing import Callable
 
 from msg_adapters.cdr import DECODERS, CdrError
 
-from .bag import check_topics, read_raw
+from .bag_reader import check_topics, read_raw
 from ..online.calibrator import Calibrator
 from .settings import Settings
 from .router import MessageRouter

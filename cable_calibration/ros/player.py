@@ -7,8 +7,18 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from ..io.bag import bag_topics, message_class, read_raw
+from ..io.bag_reader import bag_topics, read_raw
+from ..io.interfaces import split_type
 from ..errors import BagError
+
+
+def message_class(type_name: str):
+    """The rclpy message class of ``pkg/msg/Type`` (ImportError or AttributeError when that
+    type is not installed)."""
+    import importlib
+
+    pkg, kind, name = split_type(type_name)
+    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
 
 
 def play(bag: str | Path, *, rate: float = 1.0, loop: bool = False, wait: float = 0.0, topics: list[str] | None = None, log=print) -> int:
