@@ -1,48 +1,66 @@
 """Maximum-likelihood identification of the geometry, with the poses as unknowns.
 
-Unknowns: the free geometry parameters theta (36 under a frame convention) and one pose
-per observation (6 each). Residuals per pose: the six encoder readings and the two tilts,
-each divided by its standard deviation; optionally a Gaussian prior on theta around a
-nominal geometry. Minimizing their sum of squares is the maximum-likelihood estimate.
+Unknowns: the free geometry parameters theta (36 under a frame convention; metres and
+radians) and one pose per observation (6 each: position of B in A, metres, and rotation B to
+A). Residuals per pose: the six encoder readings and the two tilts, prediction minus
+measurement, each divided by its standard deviation; optionally a Gaussian prior on theta
+around a nominal geometry. Minimizing their sum of squares is the maximum-likelihood
+estimate; a robust loss (Huber, Cauchy) bounds the pull of outlier poses.
 
-Each pose couples only to theta, so the Gauss-Newton normal matrix is
-
-    [ U    W ]      U = sum_n Jg_n^T Jg_n (36 x 36), V_n = Jp_n^T Jp_n (6 x 6),
-    [ W^T  V ]      W_n = Jg_n^T Jp_n (36 x 6), V block diagonal,
-
-and a Levenberg-Marquardt step reduces, through the Schur complement over the 6 x 6 blocks,
-to the 36 x 36 system  (U - sum_n W_n V_n^-1 W_n^T) d_theta = -(g - sum_n W_n V_n^-1 g_n),
-after which each pose step is d_n = -V_n^-1 (g_n + W_n^T d_theta). The cost of an
-iteration grows linearly with the number of poses. The undamped Schur complement at the
-solution is the information matrix of theta with the poses marginalized; its inverse is the
-parameter covariance.
+Each pose couples only to theta, so the Gauss-Newton normal matrix is block-arrow shaped and
+a Levenberg-Marquardt step reduces, through the Schur complement over the 6 x 6 pose blocks,
+to a system in theta alone; the cost of an iteration grows linearly with the number of poses.
+The undamped Schur complement at the solution is the information matrix of theta with the
+poses marginalized; its inverse is the parameter covariance. The linear algebra, the
+termination tests, the robust loss and the covariance are the pieces of :mod:`.lm`;
+:func:`identify` strings them together.
 """
 from __future__ import annotations
 
-import enum
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from ..errors import InputError, InsufficientDataError
 from ..model.geometry import N_PARAMS, FrameConvention, Geometry
-from ..model.measurement import Observations, predict
-from .observability import scaled_condition
+from ..model.measurement import Observations, Prediction, predict
 from ..model.pose_solver import apply_pose_increment, solve_poses
 from ..setting import setting
+from .lm import (
+    DAMPING_DECREASE,
+    DAMPING_INCREASE,
+    INITIAL_DAMPING,
+    LOSSES,
+    MAX_TRIES,
+    MIN_DAMPING,
+    NormalEquations,
+    Status,
+    Step,
+    check_gradient,
+    check_predicted_decrease,
+    check_termination,
+    covariance_at_solution,
+    damped_step,
+    degrees_of_freedom,
+    judge_no_descent,
+    loss_function,
+    reduced_information,
+    robust_threshold,
+    scale_for_robust_loss,
+    step_in_sigmas,
+)
 
-LOSSES = ("linear", "huber", "cauchy")
+__all__ = [
+    "LOSSES", "IdentificationOptions", "IdentificationResult", "Prior", "Status", "identify", "reduced_information",
+    "refine_poses",
+]  # fmt: skip
 
-
-class Status(str, enum.Enum):
-    """How an identification ended. Only ``CONVERGED`` is a usable estimate."""
-
-    CONVERGED = "converged"
-    MAX_ITERATIONS = "max_iterations"  # still improving when the iteration budget ran out
-    STALLED = "stalled"  # no step lowers the cost, yet the gradient is not small
-    POOR_FIT = "poor_fit"  # converged, but the residuals are far above the noise: a wrong minimum or a wrong model
-    NOT_IDENTIFIABLE = "not_identifiable"  # the reduced normal matrix is singular for these poses
-    NUMERICAL_ERROR = "numerical_error"  # NaN or infinite values appeared
+# The starting poses: each pose fitted to its observation with the start geometry fixed. The
+# fit need not be tight (the joint iteration refines the poses with the geometry): a pose
+# stops once a step lowers its chi-square by less than this fraction, or after this many steps.
+START_POSE_RTOL = 1e-4
+START_POSE_ITERATIONS = 50
 
 
 @dataclass(frozen=True)
@@ -99,19 +117,19 @@ class IdentificationOptions:
 class IdentificationResult:
     """What :func:`identify` found. Arrays over the 43 parameters follow :data:`geometry.PARAM_NAMES`.
 
-    ``std``: standard deviations (0 for fixed parameters). ``covariance``: 43 x 43 (zero rows
-    and columns for fixed ones). ``cost``: half the sum of squared normalized residuals (robust
-    cost if a robust loss was used). ``residuals``: (N, 8) normalized measurement residuals
-    (predicted minus measured, over sigma); ``cable_residuals`` (N, 6, metres) and
-    ``tilt_residuals`` (N, 2, radians) the same in physical units. ``condition_number``: of
-    the column-scaled identification Jacobian (the square root of that of the reduced normal
-    matrix scaled to unit diagonal), as :func:`observability.indices` reports it.
+    ``std``: standard deviations (metres, radians; 0 for fixed parameters, inf when not
+    identifiable). ``cost``: half the sum of squared normalized residuals (the robust cost if
+    a robust loss was used, prior included). ``dof``: degrees of freedom of the chi-square.
+    ``residuals``: (N, 8) normalized measurement residuals (predicted minus measured, over
+    sigma); ``cable_residuals`` (N, 6, metres) and ``tilt_residuals`` (N, 2, radians) the
+    same in physical units. ``position`` (N, 3, metres) and ``rotation`` (N, 3, 3): the poses
+    found, B in A. ``condition_number``: of the column-scaled identification Jacobian (the
+    square root of that of the reduced normal matrix scaled to unit diagonal), as
+    :func:`observability.indices` reports it.
     """
 
     geometry: Geometry
-    start: Geometry
     std: np.ndarray
-    covariance: np.ndarray
     free_indices: np.ndarray
     cost: float
     chi2_dof: float
@@ -125,7 +143,6 @@ class IdentificationResult:
     status: Status
     message: str
     condition_number: float
-    history: tuple[float, ...] = field(default=())
 
     @property
     def success(self) -> bool:
@@ -136,32 +153,28 @@ class IdentificationResult:
         return self.residuals.shape[0]
 
 
-def _loss_weights(loss: str, scale: float, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per-residual robust cost rho(r^2) (so that rho = r^2 for 'linear') and IRLS weight."""
-    s = r**2
-    if loss == "linear":
-        return s, np.ones_like(r)
-    k2 = scale**2
-    if loss == "huber":
-        inside = s <= k2
-        absr = np.sqrt(s)
-        rho = np.where(inside, s, 2.0 * scale * absr - k2)
-        weight = np.where(inside, 1.0, scale / np.maximum(absr, 1e-300))
-        return rho, weight
-    rho = k2 * np.log1p(s / k2)  # cauchy
-    return rho, 1.0 / (1.0 + s / k2)
+class Evaluation(NamedTuple):
+    """The joint problem at one point: ``cost`` (half the robust sum of squares, prior
+    included), normalized ``residuals`` (N, 8) and the ``prediction`` they came from (with
+    the Jacobians that :meth:`_Problem.normal_equations` reuses)."""
+
+    cost: float
+    residuals: np.ndarray
+    prediction: Prediction
 
 
 class _Problem:
-    """Residuals and Jacobians of the joint problem for one set of observations."""
+    """Residuals and Jacobians of the joint problem for one set of observations.
+    ``threshold``: the robust loss threshold in use (standard deviations)."""
 
     def __init__(self, obs: Observations, start: Geometry, free: np.ndarray, options: IdentificationOptions):
         self.values = obs.values
         self.sigmas = obs.sigmas
+        self.inv_sigmas = 1.0 / self.sigmas
         self.template = start.to_vector()
         self.free = free
         self.options = options
-        self.scale = options.loss_scale
+        self.threshold = options.loss_scale
         prior = options.prior
         if prior is not None:
             sig = prior.sigma[free]
@@ -171,44 +184,65 @@ class _Problem:
         else:
             self.prior_mask = np.zeros(len(free), dtype=bool)
             self.prior_mean = self.prior_sigma = np.zeros(0)
-
-    def update_scale(self, r: np.ndarray) -> None:
-        """Anneal the robust threshold: never below ``loss_scale``, but at least three robust
-        standard deviations of the current residuals. Far from the solution (a nominal start)
-        every residual is large and none should count as an outlier; near it the threshold
-        settles at ``loss_scale``."""
-        if self.options.loss != "linear":
-            robust_sigma = 1.4826 * float(np.median(np.abs(r)))
-            self.scale = max(self.options.loss_scale, 3.0 * robust_sigma)
+        self.prior_index = np.flatnonzero(self.prior_mask)
 
     def geometry(self, theta: np.ndarray) -> Geometry:
         vec = self.template.copy()
         vec[self.free] = theta
         return Geometry.from_vector(vec)
 
-    def measurement_residuals(self, theta, position, rotation):
-        pred = predict(self.geometry(theta), position, rotation, self.options.first_order)
-        return (pred.values - self.values) / self.sigmas, pred
-
     def prior_residuals(self, theta):
         return (theta[self.prior_mask] - self.prior_mean) / self.prior_sigma
 
-    def cost(self, theta, position, rotation):
-        """Half the (robust) sum of squares, with the residuals and the prediction it came
-        from (which :meth:`normal_equations` reuses at the same point)."""
-        r, pred = self.measurement_residuals(theta, position, rotation)
-        rho, _ = _loss_weights(self.options.loss, self.scale, r)
-        return 0.5 * (float(np.sum(rho)) + float(np.sum(self.prior_residuals(theta) ** 2))), (r, pred)
+    def prior_information(self) -> np.ndarray:
+        """Diagonal of the prior's information (n_f,), 0 where there is no prior."""
+        info = np.zeros(len(self.free))
+        info[self.prior_mask] = 1.0 / self.prior_sigma**2
+        return info
 
-    def normal_equations(self, theta, position, rotation, evaluated=None):
-        """Blocks of J^T J and J^T r (IRLS-weighted): U, g, V_n, W_n, g_n. ``evaluated``:
-        the (residuals, prediction) pair :meth:`cost` returned at this point, if at hand."""
-        r, pred = evaluated if evaluated is not None else self.measurement_residuals(theta, position, rotation)
-        _, weight = _loss_weights(self.options.loss, self.scale, r)
-        sw = np.sqrt(weight) / self.sigmas  # row scale: robust weight over sigma
+    def robust_cost(self, r: np.ndarray) -> np.ndarray:
+        """Per-residual robust cost rho (N, 8) at the current threshold."""
+        return loss_function(self.options.loss, self.threshold, r)[0]
+
+    def evaluate(self, theta, position, rotation) -> Evaluation:
+        """Residuals and cost at (theta, poses). Raises ``ValueError`` if theta is outside
+        the model's domain."""
+        pred = predict(self.geometry(theta), position, rotation, self.options.first_order)
+        r = (pred.values - self.values) / self.sigmas
+        return Evaluation(self.cost(theta, r), r, pred)
+
+    def cost(self, theta, r) -> float:
+        """Half the robust sum of squares of residuals ``r`` at the current threshold, prior included."""
+        return 0.5 * (float(np.sum(self.robust_cost(r))) + float(np.sum(self.prior_residuals(theta) ** 2)))
+
+    def anneal(self, theta, evaluation: Evaluation) -> Evaluation:
+        """Move the robust threshold to :func:`lm.robust_threshold` of the residuals of
+        ``evaluation``; returns the evaluation with its cost at the new threshold (the
+        residuals do not depend on it)."""
+        threshold = robust_threshold(self.options.loss, self.options.loss_scale, evaluation.residuals)
+        if threshold == self.threshold:
+            return evaluation
+        self.threshold = threshold
+        return evaluation._replace(cost=self.cost(theta, evaluation.residuals))
+
+    @property
+    def annealing(self) -> bool:
+        """Whether the threshold is still above ``loss_scale``: not the final problem yet."""
+        return self.threshold > self.options.loss_scale
+
+    def normal_equations(self, theta, position, rotation, evaluation: Evaluation | None = None) -> NormalEquations:
+        """Blocks of J^T J and J^T r, robustly reweighted (:func:`lm.scale_for_robust_loss`).
+        ``evaluation``: :meth:`evaluate` at this point, if at hand."""
+        if evaluation is None:
+            evaluation = self.evaluate(theta, position, rotation)
+        r, pred = evaluation.residuals, evaluation.prediction
+        if self.options.loss == "linear":
+            sw, rw = self.inv_sigmas, r
+        else:
+            row = scale_for_robust_loss(self.options.loss, self.threshold, r)
+            sw, rw = row * self.inv_sigmas, r * row  # row scale: robust weight over sigma
         jg = pred.geometry[:, :, self.free] * sw[..., None]
         jp = pred.pose * sw[..., None]
-        rw = r * np.sqrt(weight)
         # Batched matrix products (BLAS) rather than einsum: this is the solver's hot path.
         flat = jg.reshape(-1, jg.shape[2])
         u = flat.T @ flat
@@ -217,37 +251,11 @@ class _Problem:
         v = jp_t @ jp
         w = jg.transpose(0, 2, 1) @ jp
         gp = (jp_t @ rw[..., None])[..., 0]
-        if self.prior_mask.any():
-            idx = np.flatnonzero(self.prior_mask)
+        if self.prior_index.size:
+            idx = self.prior_index
             u[idx, idx] += 1.0 / self.prior_sigma**2
             g[idx] += self.prior_residuals(theta) / self.prior_sigma
-        return u, g, v, w, gp
-
-
-def _schur_step(u, g, v, w, gp, damping: float):
-    """Solve the damped normal equations through the Schur complement over pose blocks."""
-    eye6 = np.eye(6)
-    dv = np.einsum("nii->ni", v)
-    vd = v + (damping * dv + 1e-12)[..., None] * eye6
-    du = np.diag(u)
-    ud = u + np.diag(damping * du + 1e-12 * (1.0 + du))
-    rhs_blocks = np.concatenate([np.transpose(w, (0, 2, 1)), gp[..., None]], axis=2)  # (N, 6, nf + 1)
-    solved = np.linalg.solve(vd, rhs_blocks)  # V_n^-1 [W_n^T, g_n]
-    vinv_wt, vinv_g = solved[..., :-1], solved[..., -1]
-    n, nf, _ = w.shape
-    w_flat = w.transpose(1, 0, 2).reshape(nf, 6 * n)  # [W_1 ... W_N], (nf, 6N)
-    schur = ud - w_flat @ vinv_wt.reshape(6 * n, nf)  # U - sum_n W_n V_n^-1 W_n^T
-    rhs = -(g - w_flat @ vinv_g.ravel())
-    d_theta = np.linalg.solve(schur, rhs)
-    d_pose = -(vinv_g + vinv_wt @ d_theta)
-    return d_theta, d_pose, schur
-
-
-def reduced_information(u, v, w) -> np.ndarray:
-    """Information matrix of theta with the poses marginalized: U - sum W V^-1 W^T."""
-    vinv_wt = np.linalg.solve(v + 1e-14 * np.eye(6), np.transpose(w, (0, 2, 1)))
-    n, nf, _ = w.shape
-    return u - w.transpose(1, 0, 2).reshape(nf, 6 * n) @ vinv_wt.reshape(6 * n, nf)
+        return NormalEquations(u, g, v, w, gp)
 
 
 def _validate(obs: Observations, free: np.ndarray, options: IdentificationOptions) -> None:
@@ -271,10 +279,12 @@ def refine_poses(
     max_iterations: int = 100,
     rtol: float = 1e-12,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Poses that best explain every observation (readings and tilts) for a fixed geometry.
+    """Poses that best explain every observation (readings and tilts) for a fixed geometry,
+    by plain least squares on the normalized residuals.
 
-    Starts from ``position0``/``rotation0`` ((3,) and (3, 3), or one per pose). Returns the
-    poses and each pose's chi-square (sum of squared normalized residuals).
+    Starts from ``position0``/``rotation0`` ((3,) and (3, 3), or one per pose; metres, B to
+    A). Returns the poses ((N, 3), (N, 3, 3)) and each pose's chi-square (sum of squared
+    normalized residuals).
     """
     n = len(obs)
     values, sigmas = obs.values, obs.sigmas
@@ -290,23 +300,6 @@ def refine_poses(
     return position, rotation, cost
 
 
-def _scaled_gradient(u, g, v, gp, r_norm: float) -> float:
-    """Largest cosine between a column of J and the residual vector (MINPACK's gtol test)."""
-    if r_norm == 0.0:
-        return 0.0
-    col_theta = np.sqrt(np.maximum(np.diag(u), 1e-300))
-    col_pose = np.sqrt(np.maximum(np.einsum("nii->ni", v), 1e-300))
-    return float(max(np.max(np.abs(g) / col_theta), np.max(np.abs(gp) / col_pose)) / r_norm)
-
-
-def _predicted_decrease(u, g, v, w, gp) -> float:
-    try:
-        d_theta, d_pose, _ = _schur_step(u, g, v, w, gp, 0.0)
-    except np.linalg.LinAlgError:
-        return np.inf
-    return float(-0.5 * (g @ d_theta + np.sum(gp * d_pose)))
-
-
 def _free_indices(convention: FrameConvention, free_indices) -> np.ndarray:
     if free_indices is None:
         return convention.free_indices
@@ -317,15 +310,85 @@ def _free_indices(convention: FrameConvention, free_indices) -> np.ndarray:
 
 
 def _initial_poses(n, position0, rotation0, home):
+    """The poses to start from and whether the caller gave them (a warm start)."""
     if position0 is not None and rotation0 is not None:
         position0 = np.asarray(position0, dtype=float)
         rotation0 = np.asarray(rotation0, dtype=float)
         if position0.shape not in ((3,), (n, 3)) or rotation0.shape not in ((3, 3), (n, 3, 3)):
             raise InputError(f"initial poses must have shapes ({n}, 3) and ({n}, 3, 3), got {position0.shape} and {rotation0.shape}")
-        return position0, rotation0
+        return position0, rotation0, True
     if home is None:
         raise InputError("identify needs initial poses (position0, rotation0) or a home pose")
-    return home
+    return home[0], home[1], False
+
+
+def _rows(keep: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Per pose (first axis), ``a`` where ``keep`` else ``b``."""
+    return np.where(keep.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)
+
+
+def _starting_point(problem: _Problem, theta, start: Geometry, obs: Observations, p0, r0, warm: bool):
+    """Poses and evaluation to start the joint iteration from.
+
+    Each pose is fitted to its observation with the start geometry held fixed
+    (:func:`refine_poses`, loosely). That fit is plain least squares: under a robust loss it
+    moves a pose off the robust optimum that a previous solution found for it, and the joint
+    iteration would then spend iterations bringing it back. So on a warm start a given pose
+    is kept wherever it scores lower under the robust cost at ``loss_scale``.
+    """
+    n = len(obs)
+    position, rotation, _ = refine_poses(
+        start, obs, p0, r0, first_order=problem.options.first_order, rtol=START_POSE_RTOL, max_iterations=START_POSE_ITERATIONS
+    )
+    evaluation = problem.evaluate(theta, position, rotation)
+    if warm and problem.options.loss != "linear":
+        p0 = np.broadcast_to(p0, (n, 3))
+        r0 = np.broadcast_to(r0, (n, 3, 3))
+        given = problem.evaluate(theta, p0, r0)
+        keep = np.sum(problem.robust_cost(given.residuals), axis=1) < np.sum(problem.robust_cost(evaluation.residuals), axis=1)
+        if np.any(keep):
+            position, rotation = _rows(keep, p0, position), _rows(keep, r0, rotation)
+            a, b = given.prediction, evaluation.prediction
+            pred = Prediction(_rows(keep, a.values, b.values), _rows(keep, a.pose, b.pose), _rows(keep, a.geometry, b.geometry))
+            r = _rows(keep, given.residuals, evaluation.residuals)
+            evaluation = Evaluation(problem.cost(theta, r), r, pred)
+    return position, rotation, evaluation
+
+
+class _Accepted(NamedTuple):
+    """A step that lowered the cost, and the point it leads to."""
+
+    step: Step
+    theta: np.ndarray
+    position: np.ndarray
+    rotation: np.ndarray
+    evaluation: Evaluation
+
+
+def _lower_the_cost(problem: _Problem, theta, position, rotation, here: Evaluation, normal: NormalEquations, damping: float, may_stop: bool):
+    """Damped steps from ``here`` until one lowers the cost, the damping multiplied by
+    :data:`lm.DAMPING_INCREASE` after each that does not (singular, out of the model's
+    domain, or uphill). Returns (the accepted step or None, the damping, a final status or
+    None, its message). After a failed first try, if ``may_stop``, the run ends as converged
+    when even the Gauss-Newton step promises less than ``ftol`` (:func:`lm.check_predicted_decrease`);
+    after :data:`lm.MAX_TRIES` failures, :func:`lm.judge_no_descent` decides."""
+    for attempt in range(MAX_TRIES):
+        step = None
+        try:
+            step = damped_step(normal, damping)
+            trial_position, trial_rotation = apply_pose_increment(position, rotation, step.d_pose)
+            trial = problem.evaluate(theta + step.d_theta, trial_position, trial_rotation)
+            if np.isfinite(trial.cost) and trial.cost < here.cost:
+                return _Accepted(step, theta + step.d_theta, trial_position, trial_rotation, trial), damping, None, ""
+        except (np.linalg.LinAlgError, ValueError):  # singular blocks, or a step out of the model's domain
+            pass
+        if attempt == 0 and step is not None and may_stop:
+            # At a minimum no step can pay: damping it MAX_TRIES times would only prove it at length.
+            status, message = check_predicted_decrease(normal, step, here.cost, problem.options.ftol)
+            if status is not None:
+                return None, damping, status, message
+        damping *= DAMPING_INCREASE
+    return (None, damping) + judge_no_descent(normal, here.cost)
 
 
 def identify(
@@ -344,8 +407,9 @@ def identify(
     ``start``: the geometry to start from (nominal, or the current estimate for a warm
     start); parameters not free keep its values. ``convention`` gives the free set (36
     parameters) unless ``free_indices`` names another. Poses start from ``position0`` and
-    ``rotation0`` (one per observation, e.g. a previous solution) or from the ``home`` pose
-    (p (3,), R (3, 3)); they are first fitted to the observations with ``start`` held fixed.
+    ``rotation0`` (one per observation, e.g. a previous solution; metres, B to A) or from the
+    ``home`` pose (p (3,), R (3, 3)); they are first fitted to the observations with
+    ``start`` held fixed.
 
     Raises :class:`InputError` for malformed arguments and :class:`InsufficientDataError`
     when there are too few poses. A numerical failure does not raise: the result's
@@ -357,114 +421,71 @@ def identify(
         raise InputError(f"start must be a Geometry, got {type(start).__name__}")
     free = _free_indices(convention, free_indices)
     _validate(obs, free, options)
-    n = len(obs)
-    p0, r0 = _initial_poses(n, position0, rotation0, home)
-    # Starting poses: the best fit of each pose for the start geometry. It need not be tight,
-    # the joint iteration refines the poses with the geometry.
-    position, rotation, _ = refine_poses(start, obs, p0, r0, first_order=options.first_order, rtol=1e-4, max_iterations=50)
+    p0, r0, warm = _initial_poses(len(obs), position0, rotation0, home)
     problem = _Problem(obs, start, free, options)
     theta = start.to_vector()[free]
-    cost, evaluated = problem.cost(theta, position, rotation)
-    history = [cost]
-    damping = 1e-3  # Marquardt damping, relative to the diagonal
+    position, rotation, here = _starting_point(problem, theta, start, obs, p0, r0, warm)
+    normal = None  # the normal equations at ``here``, once computed
+    damping = INITIAL_DAMPING
     status, message = None, ""
     iterations = 0
-    if not np.isfinite(cost):
+    previous_cost = here.cost
+    if not np.isfinite(here.cost):
         status, message = Status.NUMERICAL_ERROR, "the cost at the start is not finite"
     while status is None:
         if iterations >= options.max_iterations:
             status = Status.MAX_ITERATIONS
-            message = f"no convergence in {iterations} iterations (cost still falling: {history[-2]:.6g} -> {history[-1]:.6g})"
+            message = f"no convergence in {iterations} iterations (cost still falling: {previous_cost:.6g} -> {here.cost:.6g})"
             break
         iterations += 1
-        scale = problem.scale
-        problem.update_scale(evaluated[0])
-        if problem.scale != scale:  # the robust cost changed with its threshold
-            cost, evaluated = problem.cost(theta, position, rotation)
-        u, g, v, w, gp = problem.normal_equations(theta, position, rotation, evaluated)
-        if _scaled_gradient(u, g, v, gp, np.sqrt(2.0 * cost)) < options.gtol:
-            status, message = Status.CONVERGED, "gradient below gtol"
+        here = problem.anneal(theta, here)
+        normal = problem.normal_equations(theta, position, rotation, here)
+        if not normal.is_finite():
+            status, message = Status.NUMERICAL_ERROR, "the Jacobian holds NaN or infinite values"
             break
-        new_cost = np.inf
-        for _ in range(40):
-            try:
-                d_theta, d_pose, schur = _schur_step(u, g, v, w, gp, damping)
-                new_theta = theta + d_theta
-                new_position, new_rotation = apply_pose_increment(position, rotation, d_pose)
-                new_cost, new_evaluated = problem.cost(new_theta, new_position, new_rotation)
-            except (np.linalg.LinAlgError, ValueError):  # singular blocks, or a step out of the model's domain
-                new_cost = np.inf
-            if np.isfinite(new_cost) and new_cost < cost:
-                break
-            damping *= 4.0
-        else:
-            # No step lowers the cost. At a minimum that is expected: the Gauss-Newton
-            # step's predicted decrease, -g.d / 2, is then at round-off level.
-            predicted = _predicted_decrease(u, g, v, w, gp)
-            if predicted <= 1e-9 * cost:
-                status, message = Status.CONVERGED, f"at a minimum (predicted decrease {predicted:.2e})"
-            else:
-                status = Status.STALLED
-                message = f"no step lowers the cost {cost:.6g} though a decrease of {predicted:.3g} is predicted"
+        status, message = check_gradient(normal, here.cost, options.gtol)
+        if status is not None:
             break
-        gain = (cost - new_cost) / cost
-        # The step measured in standard deviations of the parameters (from the damped
-        # reduced matrix, so slightly smaller than the true ones: a conservative test).
-        try:
-            sigma = np.sqrt(np.maximum(np.diag(np.linalg.inv(schur)), 1e-300))
-        except np.linalg.LinAlgError:
-            sigma = np.full(len(theta), np.inf)
-        step_sigma = float(np.max(np.abs(d_theta) / sigma))
-        theta, position, rotation, cost, evaluated = new_theta, new_position, new_rotation, new_cost, new_evaluated
-        history.append(cost)
-        damping = max(damping / 3.0, 1e-9)
-        if problem.scale > options.loss_scale:
+        annealing = problem.annealing  # the threshold only moves at the start of an iteration
+        accepted, damping, status, message = _lower_the_cost(problem, theta, position, rotation, here, normal, damping, not annealing)
+        if status is not None:
+            break
+        gain = (here.cost - accepted.evaluation.cost) / here.cost
+        step_sigma = step_in_sigmas(accepted.step)
+        previous_cost = here.cost
+        theta, position, rotation, here, normal = accepted.theta, accepted.position, accepted.rotation, accepted.evaluation, None
+        damping = max(damping / DAMPING_DECREASE, MIN_DAMPING)
+        if annealing:
             continue  # still annealing the robust threshold: not at the final problem yet
-        if gain < options.ftol:
-            status, message = Status.CONVERGED, f"relative cost reduction {gain:.2e} below ftol"
-        elif step_sigma < options.xtol_sigma:
-            status, message = Status.CONVERGED, f"last step {step_sigma:.2e} standard deviations, below xtol_sigma"
-    return _finish(problem, obs, start, free, theta, position, rotation, iterations, status, message, history)
+        status, message = check_termination(gain, step_sigma, options.ftol, options.xtol_sigma)
+    return _finish(problem, theta, position, rotation, here, normal, iterations, status, message)
 
 
-def _finish(problem, obs, start, free, theta, position, rotation, iterations, status, message, history) -> IdentificationResult:
-    options = problem.options
-    geometry = problem.geometry(theta)
-    r, pred = problem.measurement_residuals(theta, position, rotation)
-    n = len(obs)
+def _finish(problem: _Problem, theta, position, rotation, here: Evaluation, normal, iterations, status, message) -> IdentificationResult:
+    """The result at the last accepted point: covariance, degrees of freedom, final status."""
+    options, free = problem.options, problem.free
+    r = here.residuals
+    n = r.shape[0]
     std = np.zeros(N_PARAMS)
-    cov = np.zeros((N_PARAMS, N_PARAMS))
     condition = np.inf
-    rho, _ = _loss_weights(options.loss, problem.scale, r)
-    # Degrees of freedom: 2 net equations per pose, less the parameters the data determine.
-    # With a prior those are fewer than the free ones: n_eff = n_free - trace(P C), P the
-    # prior information and C the covariance (the linear-Gaussian count).
     n_eff = float(len(free))
-    if np.all(np.isfinite(r)):
-        u, _, v, w, _ = problem.normal_equations(theta, position, rotation)
-        info = reduced_information(u, v, w)  # includes the prior
-        prior_info = np.zeros(len(free))
-        prior_info[problem.prior_mask] = 1.0 / problem.prior_sigma**2
-        condition = scaled_condition(info - np.diag(prior_info))  # of the data alone
-        total_condition = scaled_condition(info) if prior_info.any() else condition
-        if total_condition <= options.singular_condition:
-            scale = np.sqrt(np.diag(info))
-            cov_free = np.linalg.inv(info / np.outer(scale, scale)) / np.outer(scale, scale)
-            cov[np.ix_(free, free)] = cov_free
-            std[free] = np.sqrt(np.maximum(np.diag(cov_free), 0.0))
-            n_eff -= float(np.sum(prior_info * np.diag(cov_free)))
-        else:
-            std[free] = np.inf
-            if status is Status.CONVERGED:
-                status = Status.NOT_IDENTIFIABLE
-                message = (
-                    f"the identification Jacobian is rank deficient for these poses (condition {total_condition:.3g} > "
-                    f"{options.singular_condition:.3g}): some free parameters are not identifiable from them"
-                )
+    if np.all(np.isfinite(r)) and normal is None:
+        normal = problem.normal_equations(theta, position, rotation, here)
+    if np.all(np.isfinite(r)) and normal.is_finite():
+        info = reduced_information(normal.u, normal.v, normal.w)  # includes the prior
+        uncertainty = covariance_at_solution(info, problem.prior_information(), options.singular_condition)
+        condition, n_eff = uncertainty.condition, uncertainty.n_eff
+        std[free] = uncertainty.std
+        if not uncertainty.identifiable and status is Status.CONVERGED:
+            status = Status.NOT_IDENTIFIABLE
+            message = (
+                f"the identification Jacobian is rank deficient for these poses (condition {uncertainty.total_condition:.3g} > "
+                f"{options.singular_condition:.3g}): some free parameters are not identifiable from them"
+            )
     elif status is not Status.NUMERICAL_ERROR:
         status, message = Status.NUMERICAL_ERROR, "residuals are not finite at the end"
-    dof = 2 * n - n_eff
-    chi2_dof = float(np.sum(rho) / dof) if dof > 0.5 else float("nan")
+    dof = degrees_of_freedom(n, n_eff)
+    chi2_dof = float(np.sum(problem.robust_cost(r)) / dof) if dof > 0.5 else float("nan")
     if status is Status.CONVERGED and np.isfinite(chi2_dof) and chi2_dof > options.max_chi2_dof:
         status = Status.POOR_FIT
         message = (
@@ -473,12 +494,10 @@ def _finish(problem, obs, start, free, theta, position, rotation, iterations, st
         )
     sig = problem.sigmas
     return IdentificationResult(
-        geometry=geometry,
-        start=start,
+        geometry=problem.geometry(theta),
         std=std,
-        covariance=cov,
         free_indices=free,
-        cost=float(history[-1]),
+        cost=float(here.cost),
         chi2_dof=chi2_dof,
         dof=dof,
         residuals=r,
@@ -490,5 +509,4 @@ def _finish(problem, obs, start, free, theta, position, rotation, iterations, st
         status=status,
         message=message,
         condition_number=condition,
-        history=tuple(history),
     )
