@@ -2,8 +2,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
+from scipy.spatial.transform import Rotation
 
 from cable_calibration.cli.main import main
+from cable_calibration.model import paper_robot
+from cable_calibration.model.kinematics import encoder_readings
+from cable_calibration.model.measurement import tilts
 from cable_calibration.io.params_files import read_params_file
 from cable_calibration.io.settings import Settings
 from cable_calibration.errors import BagError
@@ -21,13 +26,21 @@ def bundled():
     return replay(BAG, Settings.from_file(ROOT / "config" / "paper_robot.yaml"))
 
 
+def _z(state, geometry, free):
+    """Errors of the estimate from ``geometry``, in the estimate's standard deviations."""
+    return (state.geometry.to_vector() - geometry.to_vector())[free] / state.std[free]
+
+
 def test_bundled_bag_recovers_the_real_geometry(bundled):
     truth = read_truth(truth_path(BAG))
+    # The bag is the paper's real robot (Tables 2 and 4, offsets, gamma), not its nominal.
+    np.testing.assert_allclose(truth.to_vector(), paper_robot.true_geometry().to_vector(), rtol=0, atol=1e-12)
     state = bundled.calibrator.state
     assert state.status == "calibrated" and state.poses_used >= 50
     free = bundled.calibrator.convention.free_indices
-    z = (state.geometry.to_vector() - truth.to_vector())[free] / state.std[free]
-    assert np.max(np.abs(z)) < 4.5
+    assert np.all(np.isfinite(state.std[free])) and np.all(state.std[free] > 0)
+    assert np.max(np.abs(_z(state, truth, free))) < 4.5  # the truth within a few standard deviations
+    assert np.max(np.abs(_z(state, Settings().nominal(), free))) > 100  # ... which the nominal is far from
     assert 0.5 < state.chi2_dof < 1.5
     counts = bundled.calibrator.extractor.summary()
     assert counts["dwells_found"] >= 58 and counts["dwells_kept"] >= 55
@@ -51,21 +64,29 @@ def test_cli_replay_writes_a_params_file_that_loads_back(tmp_path, bundled, caps
 
 
 def _small_bag(tmp_path, name, **plan):
+    """A bag of the paper's real robot (its truth written beside it), poses chosen with the nominal."""
     settings = Settings()
     base = dict(n_poses=35, candidates=120, length_rate=40.0, tilt_rate=40.0)
     base.update(plan)
-    rec = record(settings.nominal(), settings.nominal(), np.random.default_rng(5), RecordingPlan(**base))
+    truth = paper_robot.true_geometry(settings.convention())
+    rec = record(truth, settings.nominal(), np.random.default_rng(5), RecordingPlan(**base))
     path = tmp_path / name
     write_bag(rec, path, settings)
     return path
 
 
 def test_outliers_and_dropouts_are_handled(tmp_path):
-    path = _small_bag(tmp_path, "noisy", outlier_rate=0.01, dropouts=3)
+    path = _small_bag(tmp_path, "noisy", n_poses=38, length_rate=20.0, tilt_rate=20.0, outlier_rate=0.01, dropouts=3)
+    truth = read_truth(truth_path(path))
+    assert len(yaml.safe_load(truth_path(path).read_text())["dropouts"]) == 3
     out = replay(path, Settings())
     counts = out.calibrator.extractor.summary()
-    assert counts.get("sample_outlier", 0) > 0
-    assert out.calibrator.state.status == "calibrated"
+    assert counts.get("sample_outlier", 0) > 0 and counts["dwells_kept"] >= 30
+    state = out.calibrator.state
+    assert state.status == "calibrated" and state.poses_used >= 30
+    free = out.calibrator.convention.free_indices
+    assert np.max(np.abs(_z(state, truth, free))) < 4.5  # spikes and silences did not bias it
+    assert 0.3 < state.chi2_dof < 2.0  # about 30 degrees of freedom
 
 
 def test_bag_without_enough_dwells_keeps_the_nominal(tmp_path, capsys):
@@ -92,8 +113,21 @@ def test_missing_topic_and_bad_bag_are_clear_errors(tmp_path, capsys):
 
 def test_simulate_command_writes_bag_and_truth(tmp_path, capsys):
     out = tmp_path / "sim"
-    assert main(["simulate", "--out", str(out), "--poses", "4", "--candidates", "10", "--length-rate", "20", "--tilt-rate", "20", "--dropouts", "1"]) == 0
+    args = ["--poses", "6", "--candidates", "12", "--length-rate", "20", "--tilt-rate", "20", "--dropouts", "1"]
+    assert main(["simulate", "--out", str(out), *args]) == 0
     assert (out / "sim_0.mcap").is_file() and (out / "metadata.yaml").is_file()
+    assert "6 dwells" in capsys.readouterr().out
     truth = read_truth(truth_path(out))
-    assert np.allclose(truth.to_vector(), Settings().nominal().to_vector(), atol=0.2)
-    assert "4 dwells" in capsys.readouterr().out
+    assert truth.to_vector().tolist() == paper_robot.true_geometry(Settings().convention()).to_vector().tolist()
+    # The truth file describes the bag: the rest poses replay finds are its dwells' readings and tilts.
+    written = yaml.safe_load(truth_path(out).read_text())
+    dwells = written["dwells"]
+    assert len(dwells) == 6 and len(written["dropouts"]) == 1
+    poses = [e.pose for e in replay(out, Settings()).calibrator.window.entries]
+    assert len(poses) >= 4  # a dropout may cost a dwell or two
+    for pose in poses:
+        (dwell,) = [d for d in dwells if d["start"] <= pose.start < pose.end <= d["end"]]
+        rotation = Rotation.from_quat(dwell["orientation_xyzw"]).as_matrix()[None]
+        position = np.array(dwell["position"])[None]
+        np.testing.assert_allclose(pose.readings, encoder_readings(truth, position, rotation)[0], atol=2e-5)
+        np.testing.assert_allclose(pose.tilts, tilts(rotation, truth.gamma)[0], atol=5e-5)
