@@ -58,6 +58,11 @@ def test_dwells_are_found_and_averaged(rng):
         assert pose.n_lengths > 150 and min(pose.n_tilts) > 100
         # standard deviation of a mean of n samples
         assert np.allclose(pose.sigma_readings, 1e-5 / np.sqrt(pose.n_lengths), rtol=0.3)
+        assert np.allclose(pose.sigma_tilts, 2e-5 / np.sqrt(pose.n_tilts), rtol=0.3)
+        # The span averaged: the dwell less its settling and trimming.
+        # (The run may start a sample or two late, where the motion's last samples end it.)
+        assert pose.start == pytest.approx(3.5 * i + 1.0 + SETTINGS.settle_time, abs=0.035)
+        assert pose.end == pytest.approx(3.5 * (i + 1) - 0.01 - SETTINGS.trim_time, abs=0.011)
     obs = observations_of(poses)
     assert obs.readings.shape == (3, 6) and obs.tilts.shape == (3, 2)
 
@@ -111,7 +116,10 @@ def test_gap_in_the_cable_stream_ends_the_dwell(rng):
     events = [e for e in _stream(segs, rng) if not (e[1] == "l" and 2.0 < e[0] < 2.6)]
     poses, counts = _run(events)
     # Before the gap 1.0 s of dwell (too short after settling), after it 0.9 s: none kept.
-    assert poses == [] and counts["dwells_found"] >= 1
+    assert poses == [] and counts["dwells_found"] == 2 and counts["rejected_too_short"] == 2
+    # Without the gap, the same samples are one dwell.
+    poses, counts = _run(_stream(segs, np.random.default_rng(1)))
+    assert len(poses) == 1 and counts["dwells_found"] == 1
 
 
 @pytest.mark.parametrize("latency", [0.0, 0.3])
@@ -130,3 +138,15 @@ def test_a_jump_of_the_cable_stream_alone_keeps_the_tilts(rng):
     events.insert(first_length, (0.2, "l", BASE))  # one cable sample from the past
     poses, counts = _run(events)
     assert counts["time_jump"] == 1 and len(poses) == 1
+
+
+def test_too_many_tilt_outliers_reject_the_dwell(rng):
+    segs = [(1.0, None, None), (2.5, BASE, (0.1, 0.2)), (1.0, None, None)]
+    # 60 spikes of inclinometer 1 among its ~150 samples of the usable span: more than 20 %.
+    spikes = [(1.6 + 0.03 * i + 0.001, 0, 0.5) for i in range(60)]
+    poses, counts = _run(_stream(segs, rng, spikes=spikes))
+    assert poses == [] and counts["rejected_too_many_outliers"] == 1
+    # A few are dropped and the dwell kept.
+    poses, counts = _run(_stream(segs, np.random.default_rng(2), spikes=spikes[:10]))
+    assert len(poses) == 1 and np.allclose(poses[0].tilts, (0.1, 0.2), atol=2e-5)
+    assert poses[0].n_tilts[0] == poses[0].n_tilts[1]  # exactly the spikes were dropped
