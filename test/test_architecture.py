@@ -42,3 +42,19 @@ def test_public_api_imports_from_the_package():
         assert hasattr(cc, name), name
     geometry = cc.paper_robot.nominal_geometry()
     assert isinstance(geometry, cc.Geometry)
+
+
+def test_readme_layout_names_every_module():
+    readme = (ROOT / "README.md").read_text()
+    layout = readme[readme.index("## Layout"):]
+    missing = []
+    for path in sorted((ROOT / "cable_calibration").rglob("*.py")):
+        rel = path.relative_to(ROOT / "cable_calibration")
+        if rel.name == "__init__.py":
+            continue
+        room = rel.parts[0] if len(rel.parts) > 1 else None
+        if room is not None and f"`cable_calibration/{room}/`" not in layout:
+            missing.append(f"room {room}")
+        if f"`{rel.stem}`" not in layout and f"`cable_calibration/{rel}`" not in layout:
+            missing.append(str(rel))
+    assert not missing, f"README's Layout section does not name: {missing}"
