@@ -100,13 +100,11 @@ def test_the_tolerance_is_the_boundary(result, nominal, tolerance):
     assert not judge(result, nominal, AcceptanceRules(holdout_tolerance=0.0), HoldoutScore.of(new, current)).accepted
 
 
-@pytest.mark.xfail(strict=True, reason="judge divides by a zero standard error (ZeroDivisionError) when the paired differences are all equal and positive")
 def test_equal_positive_differences_are_rejected_not_raised(result, nominal):
     decision = judge(result, nominal, AcceptanceRules(), HoldoutScore.of(np.array([2.0, 2.0, 2.0]), np.array([1.0, 1.0, 1.0])))
     assert not decision.accepted and decision.reasons[0].startswith(WORSE)
 
 
-@pytest.mark.xfail(strict=True, reason="with one held-out pose the standard error is inf and tolerance 0 gives 0 * inf = NaN: any worse score is accepted")
 def test_one_held_out_pose_much_worse_with_tolerance_zero_is_rejected(result, nominal):
     decision = judge(result, nominal, AcceptanceRules(holdout_tolerance=0.0), HoldoutScore.of(np.array([10.0]), np.array([1.0])))
     assert not decision.accepted

@@ -188,7 +188,10 @@ class Settings:
 
     def convention(self) -> FrameConvention:
         v = self.values
-        return FrameConvention(v["convention.base_origin"] - 1, v["convention.base_x_axis"] - 1, v["convention.platform_origin"] - 1)
+        try:
+            return FrameConvention(v["convention.base_origin"] - 1, v["convention.base_x_axis"] - 1, v["convention.platform_origin"] - 1)
+        except ValueError as err:
+            raise ConfigError(f"convention.base_origin / convention.base_x_axis / convention.platform_origin: {err}") from err
 
     def physics(self) -> Physics:
         return _build(Physics, "robot", self.values)

@@ -80,6 +80,13 @@ class Decision:
         return text
 
 
+def _margin(tolerance: float, stderr: float) -> float:
+    """How much worse (mean chi-square per held-out pose) a new estimate may score: ``tolerance``
+    standard errors; none at tolerance 0, even where the standard error is unknown (inf, one
+    held-out pose) or zero (identical differences)."""
+    return tolerance * stderr if tolerance > 0 else 0.0
+
+
 def judge(result: IdentificationResult, nominal: Geometry, rules: AcceptanceRules, holdout: HoldoutScore) -> Decision:
     """Apply the rules to a finished identification and its held-out score."""
     reasons: list[str] = []
@@ -95,10 +102,11 @@ def judge(result: IdentificationResult, nominal: Geometry, rules: AcceptanceRule
             reasons.append("no pose the current geometry was not fitted on: nothing to validate a new estimate with")
         elif not np.isfinite(holdout.new):
             reasons.append("held-out poses could not be evaluated")
-        elif holdout.new - holdout.current > rules.holdout_tolerance * holdout.stderr:
+        elif (worse := holdout.new - holdout.current) > _margin(rules.holdout_tolerance, holdout.stderr):
+            how_much = f"{worse / holdout.stderr:.1f} standard errors" if 0 < holdout.stderr < np.inf else "standard error unknown"
             reasons.append(
                 f"explains held-out poses worse than the current geometry (mean chi2 {holdout.new:.3g} vs "
-                f"{holdout.current:.3g}, {(holdout.new - holdout.current) / holdout.stderr:.1f} standard errors)"
+                f"{holdout.current:.3g}, {how_much})"
             )
     delta = result.geometry.to_vector() - nominal.to_vector()
     lengths = np.abs(np.concatenate([delta[BASE_SLICE], delta[PLATFORM_SLICE], delta[OFFSET_SLICE]]))
