@@ -1,36 +1,38 @@
-"""The on-line calibration node (ROS 2 Jazzy, rclpy).
+"""The on-line calibration node (ROS 2 Jazzy, rclpy): the wiring, and ``main``.
 
 Subscribes to the cable lengths and the inclinometers with sensor-data QoS, feeds the
-:class:`calibrator.Calibrator` through the same :class:`ingest.MessageRouter` replay uses,
-runs identifications in a worker process (so subscriptions and the parameter services keep
+:class:`~cable_calibration.online.calibrator.Calibrator` through the same
+:class:`~cable_calibration.io.router.MessageRouter` replay uses, runs identifications in a
+worker process (:mod:`.worker`, so that subscriptions and the parameter services keep
 answering), and publishes the accepted geometry as parameters (``geometry.*``,
-``calibration.*``), diagnostics on ``/diagnostics``, and services ``~/calibrate_now``,
-``~/reset`` and ``~/save``. The accepted geometry and the window are saved to a state file
-after each update and restored at start.
+``calibration.*``; :mod:`.parameters`), diagnostics on ``/diagnostics``
+(:mod:`.diagnostics`), and services ``~/calibrate_now``, ``~/reset`` and ``~/save``. The
+accepted geometry and the window are saved to a state file after each update and restored at
+start (:mod:`.persistence`).
+
+Threads: every callback runs on the executor's one thread (``main`` spins a
+SingleThreadedExecutor), so the node's state needs no lock. The only other threads are the
+worker's reader, which hands a finished job's outcome over through a queue and a guard
+condition (:class:`Handover`) and touches nothing else, and the state file's writer.
 
 Run: ``ros2 run cable_calibration calibration_node --ros-args --params-file config/paper_robot.yaml``
 (or the console script ``calibration_node`` of a pip install).
 """
 from __future__ import annotations
 
+import queue
 import sys
-import threading
 import time
-from collections import Counter
-import multiprocessing
-import os
-from concurrent.futures import Future as ConcurrentFuture
-from concurrent.futures import ProcessPoolExecutor
-from concurrent.futures.process import BrokenProcessPool
-from dataclasses import replace
+from collections import Counter, deque
+from dataclasses import dataclass, replace
+from typing import Callable
 
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from rclpy.task import Future
 from sensor_msgs.msg import Imu, JointState
@@ -38,48 +40,58 @@ from std_srvs.srv import Trigger
 
 from msg_adapters.cdr import DECODERS, CdrError
 
-from ..online.calibrator import Calibrator, Job, run_job
-from ..io.settings import NODE_NAME, SCHEMA, Settings
-from ..errors import ConfigError, StateError
-from ..io.router import MessageRouter
+from ..errors import ConfigError
 from ..io.params_files import write_params_file
 from ..io.published import published_values
-from ..io.state_file import load_state, save_state
+from ..io.router import MessageRouter
+from ..io.settings import NODE_NAME, SCHEMA, Settings
+from ..online.calibrator import Calibrator, Job
+from .diagnostics import collect, diagnostic_status
+from .parameters import PublishedParameters, declare_settings
+from .persistence import StateStore
+from .worker import IdentificationProcess, WorkerBusy
 
-PUBLISHED_PREFIXES = ("geometry.", "calibration.")
 SENSOR_QUEUE_DEPTH = 100
-PUBLISHED_HELP = {
-    "geometry.base_attachments": "Base attachment points a_i, x1 y1 z1 ... x6 y6 z6, metres, base frame A.",
-    "geometry.platform_attachments": "Platform attachment points b_i, metres, platform (inclinometer) frame B.",
-    "geometry.cable_offsets": "Encoder offsets rho_i, metres (true length = reading + offset).",
-    "geometry.inclinometer_gamma": "Non-perpendicularity of the inclinometers, radians.",
-}
 
 
-WORKER_NICENESS = 10  # identification is background work: the node's I/O (and the controller) come first
-_SINGLE_THREAD_BLAS = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+class Handover:
+    """Items from other threads, handed to ``deliver`` on the node's executor: :meth:`put`
+    queues an item and triggers a guard condition; the guard condition's callback, which the
+    executor runs like any other, takes every queued item."""
+
+    def __init__(self, node: Node, deliver: Callable):
+        self._items: queue.SimpleQueue = queue.SimpleQueue()
+        self._deliver = deliver
+        self._guard = node.create_guard_condition(self._drain)  # the node's default callback group
+
+    def put(self, item) -> None:
+        """Any thread."""
+        self._items.put(item)
+        try:
+            self._guard.trigger()
+        except InvalidHandle:  # the node is gone: nobody to hand it to
+            pass
+
+    def _drain(self) -> None:
+        # Triggers may coalesce (two puts, one callback), or come after their item was taken:
+        # take whatever is there.
+        while True:
+            try:
+                item = self._items.get_nowait()
+            except queue.Empty:
+                return
+            self._deliver(item)
 
 
-def _lower_priority() -> None:
-    os.nice(WORKER_NICENESS)
+@dataclass
+class _Running:
+    """The identification in the worker: its job and who waits for its decision (a
+    ``~/calibrate_now`` call; None for a scheduled one)."""
 
-
-def _new_pool() -> ProcessPoolExecutor:
-    """The identification process, started now (its imports cost a second): spawned, not
-    forked (forking a process that runs DDS threads is not safe), at a lower priority, and
-    with single-threaded BLAS so that it keeps to one core."""
-    saved = {k: os.environ.get(k) for k in _SINGLE_THREAD_BLAS}
-    os.environ.update(_SINGLE_THREAD_BLAS)  # the child reads them at its start
-    try:
-        pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"), initializer=_lower_priority)
-        pool.submit(int).result()
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-    return pool
+    seq: int
+    job: Job
+    started: float
+    waiter: Future | None
 
 
 class CalibrationNode(Node):
@@ -87,39 +99,24 @@ class CalibrationNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
-        for s in SCHEMA:
-            desc = ParameterDescriptor(description=f"{s.description} [{s.unit}]" if s.unit else s.description, read_only=True)
-            self.declare_parameter(s.name, s.default, desc)
-        self.settings = Settings({s.name: self.get_parameter(s.name).value for s in SCHEMA})
-        self._lock = threading.RLock()  # guards the calibrator and the counters
-        self._publishing = threading.Lock()
-        self._last_published: dict = {}
-        self._saving = threading.Lock()
-        self._publisher_thread: int | None = None
+        self.settings = Settings(declare_settings(self, SCHEMA))
         self.calibrator = Calibrator(self.settings.calibrator_config())
         self.router = MessageRouter(self.calibrator, self.settings)
         self.received: Counter = Counter()
         self._last_arrival: dict[str, float] = {}
-        self._started = time.monotonic()
-        self._job = None  # the identification queued or running (a concurrent Future of its decision)
         self._last_flush: float | None = None
-        # Identification runs in its own process: its numpy work then never holds this
-        # process's interpreter lock, and the executor answers messages and parameter queries
-        # at once while it runs.
-        self._pool = _new_pool()
-        self.state_path = self.settings.state_file()
-        self._restore()
-
-        # Published parameters: writable only by this node (see _on_set_parameters).
-        for name, value in self._published().items():
-            help_text = PUBLISHED_HELP.get(name, "Calibration status and figures (see the README).")
-            desc = ParameterDescriptor(
-                description=help_text,
-                additional_constraints="Published by cable_calibration; set from outside is refused.",
-            )
-            self.declare_parameter(name, value, desc)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        # One identification at a time in the worker; ~/calibrate_now calls queue behind it
+        # (each gets its own job, prepared when the worker is free, from the window and
+        # geometry of then) and scheduled ones wait until nothing is pending.
+        self._running: _Running | None = None
+        self._queued: deque[Future] = deque()
+        self.store = StateStore(self.settings.state_file(), self.settings, self.get_logger())
+        self.store.restore(self.calibrator)
+        self.published = PublishedParameters(self, self._published())
         self._publish_parameters()
+        self._finished = Handover(self, self._on_finished)
+        self.worker = IdentificationProcess(lambda seq, outcome, error: self._finished.put((seq, outcome, error)), self.get_logger())
+        self.worker.start()  # its imports take a second: now, not at the first job
 
         # Sensor-data QoS (best effort, volatile: it matches drivers and ros2 bag play alike),
         # with a deeper queue so that bursts are not dropped. Messages arrive serialized and are
@@ -130,195 +127,139 @@ class CalibrationNode(Node):
             durability=qos_profile_sensor_data.durability,
             history=qos_profile_sensor_data.history,
         )
-        sensors = MutuallyExclusiveCallbackGroup()
         self._sensor_subscriptions = []
         for topic, type_name in self.router.topics().items():
             msg_type = JointState if type_name.endswith("JointState") else Imu
             decode = DECODERS[type_name]
             self._sensor_subscriptions.append(
-                self.create_subscription(
-                    msg_type, topic, lambda data, t=topic, d=decode: self._on_raw(t, d, data), qos, callback_group=sensors, raw=True
-                )
+                self.create_subscription(msg_type, topic, lambda data, t=topic, d=decode: self._on_raw(t, d, data), qos, raw=True)
             )
-        services = MutuallyExclusiveCallbackGroup()
-        self.create_service(Trigger, "~/calibrate_now", self._srv_calibrate_now, callback_group=services)
-        self.create_service(Trigger, "~/reset", self._srv_reset, callback_group=services)
-        self.create_service(Trigger, "~/save", self._srv_save, callback_group=services)
+        # ~/calibrate_now is a coroutine that waits for its identification: a group of its own
+        # (reentrant, so that calls queue in the node, not in DDS), lest it hold the default
+        # group, which serves the parameter services, ~/reset and ~/save meanwhile.
+        self.create_service(Trigger, "~/calibrate_now", self._srv_calibrate_now, callback_group=ReentrantCallbackGroup())
+        self.create_service(Trigger, "~/reset", self._srv_reset)
+        self.create_service(Trigger, "~/save", self._srv_save)
         self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_timer(1.0, self._publish_diagnostics, callback_group=MutuallyExclusiveCallbackGroup())
+        self.create_timer(1.0, self._publish_diagnostics)
         self.get_logger().info(
             f"listening on {', '.join(self.router.topics())}; window {len(self.calibrator.window)} poses; "
-            f"state file {self.state_path}"
+            f"state file {self.store.path}; identification process {self.worker.pid}"
         )
-
-    # --- state ---------------------------------------------------------------------------
-    def _restore(self) -> None:
-        path = self.state_path
-        if not path.exists():
-            self.get_logger().info(f"no state file at {path}: starting from the nominal geometry")
-            return
-        try:
-            state, window = load_state(path, self.settings)
-        except StateError as err:
-            self.get_logger().warning(f"{err}; starting from the nominal geometry")
-            return
-        self.calibrator.restore(state, window)
-        self.get_logger().info(
-            f"restored the {state.status} geometry from {path}: {len(self.calibrator.window)} window poses, "
-            f"{state.updates} updates, last at stamp {state.updated_at:.3f}"
-        )
-
-    def _snapshot(self):
-        """What the state file holds, taken under the lock (cheap)."""
-        return self.calibrator.state, [e.pose for e in self.calibrator.window.entries]
-
-    def _save_state(self, snapshot) -> None:
-        """Write a snapshot, outside the lock: formatting a full window takes tens of
-        milliseconds, which the sensor callbacks must not wait for."""
-        with self._saving:  # one writer at a time, in order
-            try:
-                save_state(self.state_path, self.settings, *snapshot)
-            except OSError as err:
-                self.get_logger().error(f"cannot save the state to {self.state_path}: {err}")
 
     # --- parameters ----------------------------------------------------------------------
     def _published(self) -> dict:
         return published_values(self.calibrator.state, self.calibrator.report.last_decision)
 
     def _publish_parameters(self) -> None:
-        """Set the published parameters that changed, atomically (one /parameter_events
-        message per update)."""
-        with self._lock:
-            values = self._published()
-        with self._publishing:
-            changed = {k: v for k, v in values.items() if self._last_published.get(k) != v}
-            if not changed:
-                return
-            params = [Parameter(name, value=value) for name, value in changed.items()]
-            self._publisher_thread = threading.get_ident()
-            try:
-                result = self.set_parameters_atomically(params)
-            finally:
-                self._publisher_thread = None
-            if result.successful:
-                self._last_published.update(changed)
-        if not result.successful:
-            self.get_logger().error(f"could not publish the geometry parameters: {result.reason}")
-
-    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        if threading.get_ident() == self._publisher_thread:
-            return SetParametersResult(successful=True)
-        for p in params:
-            if p.name.startswith(PUBLISHED_PREFIXES):
-                return SetParametersResult(
-                    successful=False,
-                    reason=f"{p.name} is published by {NODE_NAME} from its estimate and cannot be set from outside "
-                    "(use the ~/reset or ~/calibrate_now services)",
-                )
-        return SetParametersResult(successful=True)
+        why = self.published.publish(self._published())
+        if why is not None:
+            self.get_logger().error(f"could not publish the geometry parameters: {why}")
 
     # --- data ----------------------------------------------------------------------------
     def _on_raw(self, topic: str, decode, data: bytes) -> None:
         try:
             msg = decode(data)
         except CdrError:
-            with self._lock:
-                self.received[topic] += 1
-                self.router.reject(topic, "decode_error")
+            self.received[topic] += 1
+            self.router.reject(topic, "decode_error")
             return
         self._on_message(topic, msg)
 
     def _on_message(self, topic: str, msg) -> None:
-        now = time.monotonic()
-        with self._lock:
-            self.received[topic] += 1
-            self._last_arrival[topic] = now
-            try:
-                self.router.handle(topic, msg)
-            except Exception as err:  # bad input must never stop the node
-                self.router.reject(topic, "internal_error")
-                self.get_logger().error(f"message on {topic} could not be processed: {type(err).__name__}: {err}", throttle_duration_sec=5.0)
+        self.received[topic] += 1
+        self._last_arrival[topic] = time.monotonic()
+        try:
+            self.router.handle(topic, msg)
+        except Exception as err:  # bad input must never stop the node
+            self.router.reject(topic, "internal_error")
+            self.get_logger().error(f"message on {topic} could not be processed: {type(err).__name__}: {err}", throttle_duration_sec=5.0)
+            return
+        if topic == self.router.length_topic and self.pending() == 0 and self.calibrator.due():
+            self._start(None)
+
+    # --- identification ------------------------------------------------------------------
+    def pending(self) -> int:
+        """Identifications running or queued."""
+        return (self._running is not None) + len(self._queued)
+
+    def _start(self, waiter: Future | None) -> None:
+        """Start an identification in the (idle) worker; ``waiter`` gets (success, message)."""
+        n, need = len(self.calibrator.window), self.calibrator.min_poses
+        try:
+            job = self.calibrator.prepare() if waiter is None or n >= need else None
+            if job is None:
+                if waiter is not None:
+                    waiter.set_result((False, f"not enough poses: {n} in the window, {need} needed"))
                 return
-            if topic == self.router.length_topic and self._job is None and self.calibrator.due():
-                job = self.calibrator.prepare()
-                if job is not None:
-                    self._job = self._submit(job)
+            seq = self.worker.submit(job)
+        except (OSError, RuntimeError, ValueError, WorkerBusy) as err:  # no worker, or a surprise: logged, never fatal
+            self.get_logger().error(f"identification not started: {type(err).__name__}: {err}")
+            if waiter is not None:
+                waiter.set_result((False, f"identification not started: {err}"))
+            return
+        self._running = _Running(seq, job, time.monotonic(), waiter)
 
-    def _submit(self, job: Job):
-        """Run ``job`` in the identification process; returns a concurrent Future of the
-        decision (None if it failed). The outcome is installed from the pool's thread."""
-        result: ConcurrentFuture = ConcurrentFuture()
-        t0 = time.monotonic()
+    def _start_next(self) -> None:
+        while self._running is None and self._queued:
+            self._start(self._queued.popleft())
+
+    def _on_finished(self, item) -> None:
+        """A job's result, on the executor (the Handover's guard condition)."""
+        seq, outcome, error = item
+        running = self._running
+        if running is None or running.seq != seq:
+            self.get_logger().warning(f"result of identification {seq} came after it was given up")
+            return
+        self._running = None
+        answer = (False, "identification failed (see the log)")
         try:
-            work = self._pool.submit(run_job, job)
-        except (BrokenProcessPool, RuntimeError) as err:
-            self.get_logger().error(f"identification process unavailable ({err}); starting a new one")
-            self._pool = _new_pool()
-            work = self._pool.submit(run_job, job)
+            answer = self._install(running, outcome, error)
+        except Exception as err:  # whatever happens, whoever waits gets an answer
+            self.get_logger().error(f"installing an identification failed: {type(err).__name__}: {err}")
+        finally:
+            if running.waiter is not None:
+                # The waiting coroutine resumes when this callback returns: the executor then
+                # takes up its pending tasks again (no wake-up of its own is needed).
+                running.waiter.set_result(answer)
+            self._start_next()
 
-        def finished(f) -> None:
-            decision = None
-            try:
-                decision = self._install(f, job, t0)
-            finally:  # whatever happens, whoever waits gets an answer
-                result.set_result(decision)
-
-        work.add_done_callback(finished)
-        return result
-
-    def _install(self, f, job: Job, t0: float):
-        """Install a finished job's outcome; returns the decision (None if the job failed)."""
-        try:
-            # The outcome crossed a process boundary: give it back the job it came from,
-            # whose poses and geometry are the very objects the calibrator holds.
-            outcome = replace(f.result(), job=job)
-        except Exception as err:  # a numerical surprise or a dead worker must not stop the node
-            self.get_logger().error(f"identification failed: {type(err).__name__}: {err}")
-            with self._lock:
-                self._job = None
-            return None
-        with self._lock:
-            decision = self.calibrator.apply(outcome)
-            self._job = None
-            snapshot = self._snapshot() if decision.accepted else None
-        if snapshot is not None:
-            self._save_state(snapshot)
-        text = f"identification on {len(job.observations)} poses ({time.monotonic() - t0:.2f} s): {decision.summary}"
+    def _install(self, running: _Running, outcome, error: str | None) -> tuple[bool, str]:
+        if error is not None:  # a numerical surprise or a dead worker must not stop the node
+            self.get_logger().error(f"identification failed: {error}")
+            return False, f"identification failed: {error}"
+        # The outcome crossed a process boundary without its job: give it back the job it
+        # came from, whose poses and geometry are the very objects the calibrator holds.
+        decision = self.calibrator.apply(replace(outcome, job=running.job))
+        if decision.accepted:
+            self.store.save(self.calibrator)
+        text = f"identification on {len(running.job.observations)} poses ({time.monotonic() - running.started:.2f} s): {decision.summary}"
         # (rclpy refuses one logging call site used at two severities)
         if decision.accepted:
             self.get_logger().info(text)
         else:
             self.get_logger().warning(text)
         self._publish_parameters()
-        return decision
+        return bool(decision.accepted), decision.summary
 
     # --- services ------------------------------------------------------------------------
     async def _srv_calibrate_now(self, request, response):
-        # A coroutine: while the worker identifies, the executor goes on serving messages and
-        # the parameter services; the response is sent when the worker is done.
-        with self._lock:
-            n, need = len(self.calibrator.window), self.calibrator.min_poses
-            job = self.calibrator.prepare() if n >= need else None
-            if job is not None:
-                done = Future(executor=self.executor)
-                done.add_done_callback(lambda _: None)  # so that set_result wakes the executor
-                work = self._submit(job)  # queues behind a running one
-                self._job = work
-                work.add_done_callback(lambda f: done.set_result(None if f.exception() else f.result()))
-        if job is None:
-            response.success = False
-            response.message = f"not enough poses: {n} in the window, {need} needed"
+        # A coroutine: while its identification runs (or waits for the one before it), the
+        # executor goes on serving messages and the parameter services; the response is sent
+        # with the decision of this call's own job.
+        n, need = len(self.calibrator.window), self.calibrator.min_poses
+        if n < need:
+            response.success, response.message = False, f"not enough poses: {n} in the window, {need} needed"
             return response
-        decision = await done
-        response.success = bool(decision is not None and decision.accepted)
-        response.message = decision.summary if decision is not None else "identification failed (see the log)"
+        waiter = Future()
+        self._queued.append(waiter)
+        self._start_next()
+        response.success, response.message = await waiter
         return response
 
     def _srv_reset(self, request, response):
-        with self._lock:
-            self.calibrator.reset()
-            snapshot = self._snapshot()
-        self._save_state(snapshot)
+        self.calibrator.reset()
+        self.store.save(self.calibrator)
         self._publish_parameters()
         self.get_logger().info("reset: back to the nominal geometry, window cleared")
         response.success, response.message = True, "back to the nominal geometry, window cleared"
@@ -326,10 +267,9 @@ class CalibrationNode(Node):
 
     def _srv_save(self, request, response):
         path = self.settings.params_output()
-        with self._lock:
-            values = self._published()
+        name = self.get_fully_qualified_name().lstrip("/")
         try:
-            write_params_file(path, values, header=f"{NODE_NAME}: geometry saved by ~/save")
+            write_params_file(path, self._published(), node_name=name, header=f"{name}: geometry saved by ~/save")
         except OSError as err:
             response.success, response.message = False, f"cannot write {path}: {err}"
             return response
@@ -337,81 +277,32 @@ class CalibrationNode(Node):
         return response
 
     # --- diagnostics ---------------------------------------------------------------------
-    def diagnostic_status(self) -> DiagnosticStatus:
-        """What /diagnostics says now: level, reason and the figures behind it."""
-        now = time.monotonic()
-        silent_after = self.settings["diagnostics.silent_after_s"]
-        with self._lock:
-            cal, router = self.calibrator, self.router
-            topics = list(router.topics())
-            heard = {t: self._last_arrival.get(t) for t in topics}
-            rejected = dict(router.rejected)
-            index = cal.window.indices()
-            level, message = DiagnosticStatus.OK, ""
-            silent = [t for t, last in heard.items() if last is not None and now - last > silent_after]
-            never = [t for t, last in heard.items() if last is None]
-            if all(last is None for last in heard.values()):
-                level, message = DiagnosticStatus.ERROR, "no data on " + ", ".join(topics)
-            elif never or (silent and len(silent) < len(topics)):
-                level, message = DiagnosticStatus.ERROR, "sensor silent: " + ", ".join(never + silent)
-            elif len(silent) == len(topics):
-                level, message = DiagnosticStatus.WARN, "no data for a while on any topic (robot off or bag ended)"
-            elif len(cal.window) < cal.min_poses:
-                level, message = DiagnosticStatus.WARN, cal.waiting_for()
-            elif index is not None and index.condition > cal.rules.max_condition:
-                level, message = DiagnosticStatus.WARN, f"ill-conditioned window (condition {index.condition:.3g})"
-            elif cal.report.last_decision.startswith("rejected"):
-                level, message = DiagnosticStatus.WARN, f"estimate rejected: {cal.report.last_decision}"
-            else:
-                message = f"{cal.state.status}; {cal.report.last_decision or cal.waiting_for()}"
-            if rejected and level == DiagnosticStatus.OK:
-                message += f"; {sum(rejected.values())} messages rejected"
-            values = {
-                "status": cal.state.status,
-                "window_poses": len(cal.window),
-                "window_condition": f"{index.condition:.4g}" if index else "n/a",
-                "window_log_det": f"{index.log_det:.4g}" if index else "n/a",
-                "identifications": cal.report.identifications,
-                "accepted": cal.report.accepted,
-                "rejected": cal.report.rejected,
-                "last_decision": cal.report.last_decision,
-                "identification_running": self._job is not None,
-            }
-            for t in topics:
-                values[f"received {t}"] = self.received.get(t, 0)
-            for (t, reason), n in sorted(rejected.items()):
-                values[f"rejected {t} {reason}"] = n
-            for k, n in cal.extractor.summary().items():
-                values[f"rest {k}"] = n
-            for k, n in sorted(cal.report.window.items()):
-                values[f"window {k}"] = n
-        status = DiagnosticStatus(level=level, name=f"{self.get_name()}: calibration", message=message, hardware_id=self.settings["robot.name"])
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-        return status
-
-    def _flush_if_quiet(self) -> None:
+    def _flush_if_quiet(self, now: float) -> None:
         """When every sensor has gone quiet (the robot stopped publishing, a bag ended), finish
         the dwell still open: no later sample will close it."""
-        now = time.monotonic()
         quiet = self.settings["diagnostics.silent_after_s"]
-        with self._lock:
-            last = [self._last_arrival.get(t) for t in self.router.topics()]
-            if all(t is not None and now - t > quiet for t in last) and self._last_flush != max(last):
-                self._last_flush = max(last)
-                done = self.calibrator.flush()
-                if done:
-                    self.get_logger().info(f"sensors quiet: finished {len(done)} open dwell(s)")
+        last = [self._last_arrival.get(t) for t in self.router.topics()]
+        if all(t is not None and now - t > quiet for t in last) and self._last_flush != max(last):
+            self._last_flush = max(last)
+            done = self.calibrator.flush()
+            if done:
+                self.get_logger().info(f"sensors quiet: finished {len(done)} open dwell(s)")
 
     def _publish_diagnostics(self) -> None:
-        self._flush_if_quiet()
+        now = time.monotonic()
+        self._flush_if_quiet(now)
+        inputs = collect(self.calibrator, self.router, self._last_arrival, self.received, now,
+                         self.settings["diagnostics.silent_after_s"], self.pending())  # fmt: skip
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()
-        array.status = [self.diagnostic_status()]
+        array.status = [diagnostic_status(inputs, f"{self.get_name()}: calibration", self.settings["robot.name"])]
         self._diagnostics.publish(array)
 
     def shutdown(self) -> None:
-        """Stop the identification process (one running is abandoned)."""
-        self._pool.shutdown(wait=True, cancel_futures=True)
+        """End the identification process (one running is abandoned) and write the state
+        file's last snapshot."""
+        self.worker.close()
+        self.store.close()
 
 
 def main(args: list[str] | None = None) -> int:
@@ -421,7 +312,7 @@ def main(args: list[str] | None = None) -> int:
     try:
         node = CalibrationNode()
         # One executor thread serves the sensors, the services and the parameter services;
-        # identification runs on the node's own worker thread, so none of them waits for it.
+        # identification runs in the node's worker process, so none of them waits for it.
         # (rclpy's MultiThreadedExecutor costs several times more per message.)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
