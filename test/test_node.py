@@ -187,7 +187,7 @@ def test_worker_ends_when_its_lifeline_closes():
     worker.start()
     pid = worker.pid
     try:
-        assert wait_until(lambda: worker._child.ready, 30), "the identification process did not come up"
+        assert wait_until(lambda: worker.ready, 30), "the identification process did not come up"
         t0 = time.monotonic()
         worker._child.close_lifeline()
         assert wait_until(lambda: not _alive(pid), 5, step=0.02), "the child outlived its lifeline"
@@ -308,7 +308,7 @@ def _std(client):
     return np.concatenate([v[names[0]], v[names[1]], v[names[2]], [v[names[3]]]])
 
 
-def _run_cli(*args, **kw):
+def _run_cli(*args):
     return [sys.executable, "-m", "cable_calibration.cli.main", *args]
 
 
