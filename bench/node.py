@@ -8,13 +8,18 @@ running every 2 s of stamp time once 8 poses are in (the recording has short dwe
 at any rate here identifications run through most of the measurement). Loss = 1 - received / sent. Baseline in the same run: this
 publisher's own rate limit (what it reaches with nobody listening). Memory: the node's
 resident set size before and after an hour of simulated data (stamp time) published as fast as
-the node takes it.
+the node takes it. Latency: how long the node takes to answer parameter queries (as
+``ros2 param get`` makes them) while another process has identifications run back to back on
+the bundled bag's window; the slowest must stay under 100 ms (the exit status says whether it
+did).
 
-Usage: python bench/node.py [--rates 200 500 1000] [--seconds 20] [--hour-rate 20]
+Usage: python bench/node.py [--parts rates hour latency] [--rates 200 500 1000] [--seconds 20]
+[--hour-rate 20] [--calls 8]
 """
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import subprocess
 import sys
@@ -28,12 +33,18 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 
-from cable_calibration.model import paper_robot
+from cable_calibration.io.replay import replay
 from cable_calibration.io.settings import Settings
+from cable_calibration.io.state_file import save_state
+from cable_calibration.model import paper_robot
+from cable_calibration.ros.client import NodeClient
 from cable_calibration.sim.recording import RecordingPlan, record
 from msg_adapters import lengths_to_joint_state, tilt_state_to_imu
 
 ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "config" / "paper_robot.yaml"
+BAG = ROOT / "bags" / "paper_robot"
+LATENCY_LIMIT_S = 0.1  # the slowest parameter query while identifications run
 TOPICS = ["/joint_states", "/inclinometer_1/imu", "/inclinometer_2/imu"]
 
 
@@ -42,6 +53,13 @@ def rss_mb(pid: int) -> float:
         if line.startswith("VmRSS:"):
             return int(line.split()[1]) / 1024.0
     return float("nan")
+
+
+def children(pid: int) -> list[int]:
+    out = []
+    for f in Path(f"/proc/{pid}/task").glob("*/children"):
+        out += [int(c) for c in f.read_text().split()]
+    return out
 
 
 def messages(rec, n: int):
@@ -72,7 +90,7 @@ class Bench:
         self.diag = {kv.key: kv.value for kv in msg.status[0].values}
 
     def start_node(self, state: Path, min_poses: int, period: float):
-        cmd = [sys.executable, "-m", "cable_calibration.ros.node", "--ros-args", "--params-file", str(ROOT / "config" / "paper_robot.yaml"),
+        cmd = [sys.executable, "-m", "cable_calibration.ros.node", "--ros-args", "--params-file", str(CONFIG),
                "-p", f"state.file:={state}", "-p", f"window.min_poses:={min_poses}", "-p", f"identification.period_s:={period}"]  # fmt: skip
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         deadline = time.monotonic() + 30
@@ -107,67 +125,143 @@ class Bench:
         return self.diag or {}
 
 
+def rates(bench: Bench, args, rec, tmp: Path) -> None:
+    n_max = int(max(args.rates) * args.seconds)
+    msgs = messages(rec, n_max)
+    print(f"{'rate/topic':>10} {'identify':>9} {'reached':>8} {'sent/topic':>10} {'received':>26} {'loss':>7} {'identifications':>15}")
+    for rate in args.rates:
+        n = int(rate * args.seconds)
+        for identify in (False, True):
+            state = tmp / f"s{rate}{identify}.json"
+            proc = bench.start_node(state, min_poses=8 if identify else 100, period=2.0)
+            reached = bench.publish(msgs[: 3 * n], rate)
+            diag = bench.received()
+            got = [int(diag.get(f"received {t}", 0)) for t in TOPICS]
+            loss = 1.0 - sum(got) / (3 * n)
+            print(f"{rate:10.0f} {str(identify):>9} {reached:8.0f} {n:10d} {str(got):>26} {loss:7.2%} {diag.get('identifications', '?'):>15}")
+            proc.terminate()
+            proc.wait(timeout=30)
+
+
+def hour(bench: Bench, args, rec, tmp: Path) -> None:
+    """An hour of stamp time at hour-rate per topic, paced at 1000 messages per topic and
+    second (what the node was shown to take without loss)."""
+    samples = int(args.hour_rate * 3600)
+    proc = bench.start_node(tmp / "hour.json", min_poses=30, period=60.0)
+    time.sleep(1.0)
+    before = rss_mb(proc.pid)
+    workers = children(proc.pid)
+    worker_before = sum(rss_mb(c) for c in workers)
+    step = 1.0 / args.hour_rate
+    joints = [f"cable_{j}" for j in range(1, 7)]
+    base = rec.length_times[0]
+    t0 = time.perf_counter()
+    sent = 0
+    for i in range(samples):
+        due = t0 + i / 1000.0
+        while time.perf_counter() < due:
+            pass
+        k = i % len(rec.length_times)
+        t = base + i * step  # stamps move forward an hour; the poses repeat the recording
+        bench.pubs[0].publish(lengths_to_joint_state(rec.lengths[k], joints, t))
+        for s in range(2):
+            j = min(k, len(rec.tilt_times[s]) - 1)
+            bench.pubs[s + 1].publish(tilt_state_to_imu(rec.tilt_rotations[s][j], t + 0.001 * (s + 1), f"imu{s}"))
+        sent += 3
+    elapsed = time.perf_counter() - t0
+    diag = bench.received(3.0)
+    after = rss_mb(proc.pid)
+    worker_after = sum(rss_mb(c) for c in children(proc.pid))
+    got = sum(int(diag.get(f"received {t}", 0)) for t in TOPICS)
+    print(
+        f"\nan hour of data ({samples} samples per topic at {args.hour_rate:g} Hz stamp rate) published in {elapsed:.0f} s: "
+        f"node received {got}/{sent}, window {diag.get('window_poses')} poses, {diag.get('identifications')} identifications; "
+        f"resident memory {before:.0f} MB before, {after:.0f} MB after (identification process {worker_before:.0f} -> {worker_after:.0f} MB)"
+    )
+    proc.terminate()
+    proc.wait(timeout=30)
+
+
+def latency(args, tmp: Path) -> bool:
+    """Parameter queries timed while ``args.calls`` ~/calibrate_now calls from another process
+    run identifications back to back on the bundled bag's window; True if the slowest
+    stayed under LATENCY_LIMIT_S."""
+    settings = Settings.from_file(CONFIG)
+    cal = replay(BAG, settings).calibrator
+    state = tmp / "latency.json"
+    save_state(state, settings, cal.state, [e.pose for e in cal.window.entries])
+    cmd = [sys.executable, "-m", "cable_calibration.ros.node", "--ros-args", "--params-file", str(CONFIG), "-p", f"state.file:={state}"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    client = NodeClient()
+
+    def timed(until) -> np.ndarray:
+        """Milliseconds per query, querying until ``until()``. This process's garbage
+        collector must not pause the measurement: it is the node's answers that are timed,
+        not this process's housekeeping."""
+        times = []
+        gc.collect()
+        gc.disable()
+        try:
+            while not until():
+                t0 = time.perf_counter()
+                client.get(["geometry.base_attachments", "calibration.status"])
+                times.append(time.perf_counter() - t0)
+        finally:
+            gc.enable()
+        return np.array(times) * 1e3
+
+    try:
+        client.wait_for_node(timeout=60)
+        end = time.monotonic() + 3.0
+        idle = timed(lambda: time.monotonic() > end)  # the machine's own share: no identification
+        caller = subprocess.Popen([sys.executable, "-m", "cable_calibration.cli.main", "call", "calibrate_now", "--repeat", str(args.calls)],
+                                  stdout=subprocess.PIPE, text=True)  # fmt: skip
+        # Timed once the caller is up and its first identification is through: its start-up
+        # and discovery load the machine, not the node's identification.
+        first = caller.stdout.readline()
+        t_start = time.perf_counter()
+        ms = timed(lambda: caller.poll() is not None)
+        span = time.perf_counter() - t_start
+        answers = (first + caller.stdout.read()).count("calibrate_now:")
+    finally:
+        client.close()
+        proc.terminate()
+        proc.wait(timeout=30)
+    ok = len(ms) > 0 and ms.max() < LATENCY_LIMIT_S * 1e3
+    print(
+        f"\nparameter queries with no identification (3 s): {len(idle)} queries, median {np.median(idle):.1f} ms, "
+        f"99th percentile {np.percentile(idle, 99):.1f} ms, max {idle.max():.1f} ms; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores"
+    )
+    print(
+        f"parameter queries while {answers - 1} identifications ran back to back ({span:.1f} s, {len(cal.window)} poses): {len(ms)} queries, "
+        f"median {np.median(ms):.1f} ms, 99th percentile {np.percentile(ms, 99):.1f} ms, max {ms.max():.1f} ms "
+        f"(limit {LATENCY_LIMIT_S * 1e3:.0f} ms: {'ok' if ok else 'EXCEEDED'})"
+    )
+    return ok
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--parts", nargs="+", choices=["rates", "hour", "latency"], default=["rates", "hour", "latency"])
     parser.add_argument("--rates", type=float, nargs="+", default=[200.0, 500.0, 1000.0])
     parser.add_argument("--seconds", type=float, default=20.0)
     parser.add_argument("--hour-rate", type=float, default=20.0, help="sensor rate (Hz) of the hour of data")
+    parser.add_argument("--calls", type=int, default=8, help="~/calibrate_now calls of the latency part")
     args = parser.parse_args()
     settings = Settings()
     rec = record(paper_robot.true_geometry(), settings.nominal(), np.random.default_rng(3),
                  RecordingPlan(n_poses=160, candidates=300, dwell=1.8, min_move=0.5, speed=0.5))  # fmt: skip
     bench = Bench()
-    n_max = int(max(args.rates) * args.seconds)
-    msgs = messages(rec, n_max)
-    print(f"{'rate/topic':>10} {'identify':>9} {'reached':>8} {'sent/topic':>10} {'received':>26} {'loss':>7} {'identifications':>15}")
+    ok = True
     with tempfile.TemporaryDirectory() as tmp:
-        for rate in args.rates:
-            n = int(rate * args.seconds)
-            for identify in (False, True):
-                state = Path(tmp) / f"s{rate}{identify}.yaml"
-                proc = bench.start_node(state, min_poses=8 if identify else 100, period=2.0)
-                reached = bench.publish(msgs[: 3 * n], rate)
-                diag = bench.received()
-                got = [int(diag.get(f"received {t}", 0)) for t in TOPICS]
-                loss = 1.0 - sum(got) / (3 * n)
-                print(f"{rate:10.0f} {str(identify):>9} {reached:8.0f} {n:10d} {str(got):>26} {loss:7.2%} {diag.get('identifications', '?'):>15}")
-                proc.terminate()
-                proc.wait(timeout=30)
-        # An hour of stamp time at hour-rate per topic, paced at 1000 messages per topic and
-        # second (what the node was shown to take without loss above).
-        hour = int(args.hour_rate * 3600)
-        state = Path(tmp) / "hour.yaml"
-        proc = bench.start_node(state, min_poses=30, period=60.0)
-        time.sleep(1.0)
-        before = rss_mb(proc.pid)
-        step = 1.0 / args.hour_rate
-        joints = [f"cable_{j}" for j in range(1, 7)]
-        base = rec.length_times[0]
-        t0 = time.perf_counter()
-        sent = 0
-        for i in range(hour):
-            due = t0 + i / 1000.0
-            while time.perf_counter() < due:
-                pass
-            k = i % len(rec.length_times)
-            t = base + i * step  # stamps move forward an hour; the poses repeat the recording
-            bench.pubs[0].publish(lengths_to_joint_state(rec.lengths[k], joints, t))
-            for s in range(2):
-                j = min(k, len(rec.tilt_times[s]) - 1)
-                bench.pubs[s + 1].publish(tilt_state_to_imu(rec.tilt_rotations[s][j], t + 0.001 * (s + 1), f"imu{s}"))
-            sent += 3
-        elapsed = time.perf_counter() - t0
-        diag = bench.received(3.0)
-        after = rss_mb(proc.pid)
-        got = sum(int(diag.get(f"received {t}", 0)) for t in TOPICS)
-        print(
-            f"\nan hour of data ({hour} samples per topic at {args.hour_rate:g} Hz stamp rate) published in {elapsed:.0f} s: "
-            f"node received {got}/{sent}, window {diag.get('window_poses')} poses, {diag.get('identifications')} identifications; "
-            f"resident memory {before:.0f} MB before, {after:.0f} MB after"
-        )
-        proc.terminate()
-        proc.wait(timeout=30)
-    os._exit(0)
+        if "rates" in args.parts:
+            rates(bench, args, rec, Path(tmp))
+        if "hour" in args.parts:
+            hour(bench, args, rec, Path(tmp))
+        if "latency" in args.parts:
+            ok = latency(args, Path(tmp))
+    sys.stdout.flush()
+    os._exit(0 if ok else 1)
 
 
 if __name__ == "__main__":

@@ -55,8 +55,8 @@ def live_demo(args) -> int:
     params_file = Path(args.params_file) if args.params_file else share_path("config/paper_robot.yaml")
     env = dict(os.environ)
     with tempfile.TemporaryDirectory() as tmp:
-        state = Path(tmp) / "state.yaml"
-        node_cmd = [sys.executable, "-m", "cable_calibration.node", "--ros-args", "--params-file", str(params_file),
+        state = Path(tmp) / "state.json"  # the state file holds JSON
+        node_cmd = [sys.executable, "-m", "cable_calibration.ros.node", "--ros-args", "--params-file", str(params_file),
                     "-p", f"state.file:={state}"]  # fmt: skip
         print(f"starting the node: {' '.join(node_cmd[1:])}", flush=True)
         node = subprocess.Popen(node_cmd, env=env)
@@ -66,7 +66,7 @@ def live_demo(args) -> int:
             client.wait_for_node(timeout=60.0)
             before = client.get(list(GEOMETRY_NAMES))
             print(f"playing {bag} into it at {args.rate:g}x over DDS ...", flush=True)
-            play_cmd = [sys.executable, "-m", "cable_calibration.cli", "play", str(bag), "--rate", str(args.rate), "--wait", "20"]
+            play_cmd = [sys.executable, "-m", "cable_calibration.cli.main", "play", str(bag), "--rate", str(args.rate), "--wait", "20"]
             t0 = time.monotonic()
             subprocess.run(play_cmd, env=env, check=True)
             # Once the sensors have been quiet for diagnostics.silent_after_s the node finishes
