@@ -235,6 +235,16 @@ class NodeProcess:
             self.log.flush()
         return self.log_path.read_text()
 
+    def wait_up(self, client: NodeClient, timeout: float = 60.0) -> None:
+        """Until the node's parameter services answer; fails at once if the process ends."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                pytest.fail(f"node {self.name} ended (exit status {self.proc.returncode}):\n{self.text()}")
+            if client.params.wait_for_services(timeout_sec=0.5):
+                return
+        pytest.fail(f"node {self.name} did not come up within {timeout} s:\n{self.text()}")
+
 
 class Diagnostics:
     """A /diagnostics listener, spun while a test waits on it."""
@@ -322,7 +332,7 @@ def calibrated(ros, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("node")
     node = NodeProcess(tmp, MAIN)
     client = ros.client(MAIN)
-    client.wait_for_node(timeout=60)
+    node.wait_up(client)
     nominal = _geometry(client)
     player = subprocess.run(_run_cli("play", str(BAG), "--rate", "5", "--wait", "20"), capture_output=True, text=True, timeout=300)
     assert player.returncode == 0, player.stderr
@@ -542,7 +552,7 @@ def test_reset_and_save(ros, calibrated, tmp_path):
     node = NodeProcess(tmp_path, name, _state_copy(calibrated, tmp_path))
     calibrated.setdefault("others", []).append(node)
     client = ros.client(name)
-    client.wait_for_node(timeout=60)
+    node.wait_up(client)
     assert wait_until(lambda: client.get(["calibration.status"])["calibration.status"] == "restored", 10)
     ok, path = client.trigger("save")
     assert ok and Path(path).is_file()
@@ -613,7 +623,7 @@ def test_sigkill_of_the_node_ends_its_children(ros, calibrated, tmp_path):
     name = "cc_kill"
     node = NodeProcess(tmp_path, name, _state_copy(calibrated, tmp_path))
     calibrated.setdefault("others", []).append(node)
-    ros.client(name).wait_for_node(timeout=60)
+    node.wait_up(ros.client(name))
     caller = subprocess.Popen(_run_cli("call", "calibrate_now", "--repeat", "100", "--node", name), stdout=subprocess.DEVNULL)
     try:
         ros.diagnostics.wait(name, lambda s, v: v["identification_running"] == "True", 30, "identifying")
@@ -647,7 +657,7 @@ def test_restart_restores_geometry_and_window(ros, calibrated, tmp_path):
     again = NodeProcess(tmp_path, name, calibrated["state"])
     calibrated.setdefault("others", []).append(again)
     client = ros.client(name)
-    client.wait_for_node(timeout=60)
+    again.wait_up(client)
     assert np.array_equal(_geometry(client).to_vector(), geometry)
     _, values = ros.diagnostics.wait(name, timeout=15)
     assert int(values["window_poses"]) == poses
@@ -663,7 +673,7 @@ def test_calibrate_now_calls_queue(ros, tmp_path):
     name = "cc_queue"
     node = NodeProcess(tmp_path, name, params=("window.min_poses:=8", "identification.period_s:=1.0"))
     try:
-        ros.client(name).wait_for_node(timeout=60)
+        node.wait_up(ros.client(name))
         player = subprocess.Popen(_run_cli("play", str(BAG), "--rate", "20", "--wait", "20"), stdout=subprocess.DEVNULL)
         try:
             ros.diagnostics.wait(name, lambda s, v: int(v["window_poses"]) >= 8 and v["identification_running"] == "True", 60,
@@ -695,7 +705,7 @@ def test_bad_state_files_are_refused(ros, tmp_path, content):
     node = NodeProcess(tmp_path, name, state)
     try:
         client = ros.client(name)
-        client.wait_for_node(timeout=60)
+        node.wait_up(client)
         assert client.get(["calibration.status"])["calibration.status"] == "nominal"
         assert wait_until(lambda: "starting from the nominal geometry" in node.text(), 10)
     finally:
