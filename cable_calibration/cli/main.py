@@ -126,20 +126,38 @@ def _simulate(args: argparse.Namespace) -> int:
     settings = Settings.from_file(args.params_file)
     convention = settings.convention()
     truth = paper_robot.true_geometry(convention)
-    plan = RecordingPlan(
-        n_poses=args.poses,
-        candidates=max(args.poses, args.candidates),
-        dwell=args.dwell,
-        length_rate=args.length_rate,
-        tilt_rate=args.tilt_rate,
-        outlier_rate=args.outliers,
-        dropouts=args.dropouts,
-    )
+    for name in ("wild_stamp_rate", "garbage_rate"):
+        if not 0.0 <= getattr(args, name) <= 1.0:
+            print(f"cable-calibration simulate: error: --{name.replace('_', '-')} must be in [0, 1]", file=sys.stderr)
+            return 2
+    try:
+        plan = RecordingPlan(
+            n_poses=args.poses,
+            candidates=max(args.poses, args.candidates),
+            dwell=args.dwell,
+            length_rate=args.length_rate,
+            tilt_rate=args.tilt_rate,
+            outlier_rate=args.outliers,
+            dropouts=args.dropouts,
+            tilt_noise_tau=args.tilt_noise_tau,
+            cable_resolution=args.cable_resolution,
+            tilt_bias=tuple(args.tilt_bias),
+            tilt_scale=tuple(args.tilt_scale),
+        )
+    except ValueError as err:
+        print(f"cable-calibration simulate: error: {err}", file=sys.stderr)
+        return 2
     rng = np.random.default_rng(args.seed)
     t0 = time.perf_counter()
     rec = record(truth, settings.nominal(), rng, plan, workspace=settings.workspace(), physics=settings.physics(), noise=settings.noise())
-    info = {"seed": args.seed, "plan": {k: getattr(plan, k) for k in plan.__dataclass_fields__}}
-    truth_file = write_bag(rec, args.out, settings, info)
+    info = {
+        "seed": args.seed,
+        "plan": {k: getattr(plan, k) for k in plan.__dataclass_fields__},
+        "bag": {"wild_stamp_rate": args.wild_stamp_rate, "garbage_rate": args.garbage_rate},
+    }
+    # The bag's glitches draw from the same generator, after the recording: the recording is
+    # the same with them or without.
+    truth_file = write_bag(rec, args.out, settings, info, wild_stamp_rate=args.wild_stamp_rate, garbage_rate=args.garbage_rate, rng=rng)
     print(
         f"wrote {args.out}: {rec.duration:.1f} s, {len(rec.dwells)} dwells, {len(rec.length_times)} cable samples, "
         f"{sum(len(t) for t in rec.tilt_times)} inclinometer samples ({time.perf_counter() - t0:.1f} s); truth in {truth_file}"
@@ -209,6 +227,30 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--tilt-rate", type=float, default=100.0, help="rate of each Imu, Hz (default 100)")
     sim.add_argument("--outliers", type=float, default=0.0, help="fraction of samples that are spikes (default 0)")
     sim.add_argument("--dropouts", type=int, default=0, help="spans of 3 s where one sensor is silent (default 0)")
+    sim.add_argument(
+        "--tilt-noise-tau", type=float, default=0.0, metavar="S",
+        help="correlation time of the inclinometers' noise (AR(1), sd noise.tilt), s (default 0: white)",
+    )
+    sim.add_argument(
+        "--cable-resolution", type=float, default=0.0, metavar="M",
+        help="encoder count: readings are multiples of it, noise under the count, m (default 0: none)",
+    )
+    sim.add_argument(
+        "--tilt-bias", type=float, nargs=2, default=[0.0, 0.0], metavar=("B1", "B2"),
+        help="zero bias of inclinometers 1 and 2, rad (default 0 0; negative values as -0.002, not -2e-3)",
+    )
+    sim.add_argument(
+        "--tilt-scale", type=float, nargs=2, default=[0.0, 0.0], metavar=("S1", "S2"),
+        help="scale error of inclinometers 1 and 2 (dimensionless): they read (1 + S) tilt + B (default 0 0)",
+    )
+    sim.add_argument(
+        "--wild-stamp-rate", type=float, default=0.0, metavar="F",
+        help="fraction of each topic's messages whose header stamp seconds are 2^31 - 1, log time right (default 0)",
+    )
+    sim.add_argument(
+        "--garbage-rate", type=float, default=0.0, metavar="F",
+        help="fraction of messages written as random or truncated bytes (default 0)",
+    )
     sim.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
     sim.set_defaults(func=_simulate)
 

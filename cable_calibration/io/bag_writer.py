@@ -98,6 +98,11 @@ class BagWriter:
     def write(self, topic: str, msg, log_time_ns: int) -> None:
         """Serialize ``msg`` (a message of :attr:`types`) to CDR and write it at ``log_time_ns``
         (nanoseconds since the epoch, or of simulated time)."""
+        self.write_serialized(topic, self.serialize(topic, msg), log_time_ns)
+
+    def serialize(self, topic: str, msg) -> bytes:
+        """The CDR bytes (encapsulation header included) :meth:`write` writes for ``msg`` on
+        ``topic``."""
         entry = self._topics.get(topic)
         if entry is None:
             raise BagError(f"topic {topic} was not added to the bag")
@@ -108,10 +113,12 @@ class BagWriter:
                 f"topic {topic}: cannot serialize a {type(msg).__module__}.{type(msg).__name__} as {entry.type_name} "
                 f"(write takes messages of BagWriter.types, numpy arrays for array fields): {err}"
             ) from err
-        self.write_serialized(topic, bytes(data), log_time_ns)
+        return bytes(data)
 
     def write_serialized(self, topic: str, data: bytes, log_time_ns: int) -> None:
-        """Write a message already serialized to CDR (encapsulation header included)."""
+        """Write a message already serialized to CDR (encapsulation header included). The
+        bytes are written as given, unchecked: any bytes, such as the corrupt or truncated
+        messages a simulated bag carries to test readers, go on the topic's channel."""
         entry = self._topics.get(topic)
         if entry is None:
             raise BagError(f"topic {topic} was not added to the bag")

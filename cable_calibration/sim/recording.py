@@ -7,6 +7,14 @@ Time is in seconds from ``start_time``. The inclinometers sit at the platform's 
 reads the tilt of the specific force ``f = g e_z + a`` (a: the platform's acceleration), so
 during motion, and while the platform still swings at the start of a dwell, its readings are
 wrong in the way a real accelerometer-based inclinometer's are.
+
+Optional sensor errors (:class:`RecordingPlan`, all off by default: a plan without them
+records exactly what it recorded before they existed, for the same seed; none of them draws
+random numbers of its own, so turning one on changes nothing else of the recording):
+correlated (AR(1)) inclinometer noise (``tilt_noise_tau``), encoder counts
+(``cable_resolution``), an inclinometer zero bias and scale error (``tilt_bias``,
+``tilt_scale``). Stamp glitches and corrupt messages are written at the bag level
+(:func:`cable_calibration.cli.simulate_bag.write_bag`).
 """
 from __future__ import annotations
 
@@ -28,7 +36,20 @@ class RecordingPlan:
     dwell, decaying with ``swing_decay`` seconds. ``outlier_rate``: fraction of samples of
     each sensor replaced by a spike (``outlier_size_cable`` metres, ``outlier_size_tilt``
     radians). ``dropouts``: number of spans of ``dropout_duration`` seconds during which one
-    sensor, drawn at random, publishes nothing."""
+    sensor, drawn at random, publishes nothing.
+
+    Sensor errors (0 = none, the default), the world's and not the estimator's: they are
+    independent of what the estimator assumes (``Noise`` only gives the white noise's
+    standard deviations here):
+
+    - ``tilt_noise_tau`` (s): correlation time of each inclinometer's noise, AR(1) over the
+      actual (jittered) sample spacing dt: ``x_k = phi x_(k-1) + sqrt(1 - phi^2) e_k``,
+      ``phi = exp(-dt / tau)``, stationary standard deviation ``noise.tilt`` (0: white).
+    - ``cable_resolution`` (m): encoder count; each reading is
+      ``res * round((true reading + noise) / res)`` (spikes included before rounding).
+    - ``tilt_bias`` (rad) and ``tilt_scale`` (dimensionless), one per inclinometer: the
+      sensor reports ``(1 + scale) * alpha + bias`` for a true tilt alpha of its sensitive
+      axis (before its noise is added); see :func:`apply_tilt_error`."""
 
     n_poses: int = 60
     candidates: int = 300
@@ -46,6 +67,33 @@ class RecordingPlan:
     dropouts: int = 0
     dropout_duration: float = 3.0
     start_time: float = 1_700_000_000.0
+    tilt_noise_tau: float = 0.0
+    cable_resolution: float = 0.0
+    tilt_bias: tuple[float, float] = (0.0, 0.0)
+    tilt_scale: tuple[float, float] = (0.0, 0.0)
+
+    def __post_init__(self):
+        for name in ("tilt_noise_tau", "cable_resolution"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        for name in ("tilt_bias", "tilt_scale"):
+            value = tuple(float(v) for v in getattr(self, name))
+            if len(value) != 2 or not np.all(np.isfinite(value)):
+                raise ValueError(f"{name} takes two finite values (inclinometers 1 and 2), got {getattr(self, name)!r}")
+            object.__setattr__(self, name, value)
+        if min(self.tilt_scale) <= -1:
+            raise ValueError(f"tilt_scale must be > -1, got {self.tilt_scale!r}")
+
+    def sensor_errors(self) -> dict:
+        """The sensor errors of this plan, by field name (s, m, rad, dimensionless), as plain
+        numbers and lists: what the truth file of a simulated bag records."""
+        return {
+            "tilt_noise_tau": float(self.tilt_noise_tau),
+            "cable_resolution": float(self.cable_resolution),
+            "tilt_bias": list(self.tilt_bias),
+            "tilt_scale": list(self.tilt_scale),
+        }
 
 
 @dataclass(frozen=True)
@@ -54,7 +102,9 @@ class Recording:
     readings (metres); per inclinometer k, ``tilt_times[k]`` (M_k,), the sensor frame's
     apparent rotation ``tilt_rotations[k]`` (M_k, 3, 3) (sensor to A: its x axis is the
     sensitive axis) and the specific force magnitude ``tilt_force[k]`` (M_k,, m/s^2). The
-    truth: ``dwells`` (start, end) and the poses held (``position``, ``rotation``)."""
+    truth: ``dwells`` (start, end) and the poses held (``position``, ``rotation``);
+    ``sensors``: the sensor model recorded with, ``noise_cable`` (m), ``noise_tilt`` (rad)
+    and :meth:`RecordingPlan.sensor_errors`."""
 
     truth: Geometry
     length_times: np.ndarray
@@ -66,6 +116,7 @@ class Recording:
     position: np.ndarray
     rotation: np.ndarray
     dropouts: list[tuple[int, float, float]] = field(default_factory=list)
+    sensors: dict = field(default_factory=dict)
 
     @property
     def duration(self) -> float:
@@ -128,6 +179,51 @@ def _up_to_ez(up: np.ndarray) -> np.ndarray:
     return exp_so3(unit * angle[:, None])
 
 
+def ar1_noise(white: np.ndarray, times: np.ndarray, tau: float) -> np.ndarray:
+    """Correlated noise from white noise: ``white`` (N, ...) independent draws of standard
+    deviation sigma at the increasing sample ``times`` (N,, s) become the AR(1) process
+    ``x_0 = white_0``, ``x_k = phi_k x_(k-1) + sqrt(1 - phi_k^2) white_k`` with
+    ``phi_k = exp(-(t_k - t_(k-1)) / tau)`` (tau in s): stationary, of the same marginal
+    (normal, sigma), correlation ``exp(-|t_j - t_k| / tau)`` between any two samples.
+    ``tau = 0`` returns ``white`` itself."""
+    white = np.asarray(white, dtype=float)
+    if tau == 0 or len(white) == 0:
+        return white
+    dt = np.diff(np.asarray(times, dtype=float))
+    phi = np.exp(-dt / tau)
+    gain = np.sqrt(-np.expm1(-2.0 * dt / tau))  # sqrt(1 - phi^2), without cancellation for small dt
+    out = np.empty_like(white)
+    out[0] = white[0]
+    prev = out[0]
+    for k in range(1, len(white)):
+        prev = phi[k - 1] * prev + gain[k - 1] * white[k]
+        out[k] = prev
+    return out
+
+
+def apply_tilt_error(rotations: np.ndarray, bias: float, scale: float) -> np.ndarray:
+    """Sensor frames (N, 3, 3; sensor to A, z up, sensitive axis x) turned so that the tilt
+    of their sensitive axis reads ``(1 + scale) * alpha + bias`` (radians; alpha the tilt of
+    the axis against the horizontal, ``asin`` of its z component in A, as
+    ``msg_adapters.imu_tilt`` reads it from an orientation or the specific force).
+
+    Each frame is rotated (in A) about the horizontal axis perpendicular to its sensitive
+    axis by the difference, so the axis stays in its vertical plane and makes exactly the
+    reported angle with the horizontal; the frame's other axes follow (a rigid turn), so an
+    orientation and the specific force made from the result agree. The reported angle is
+    clipped to [-pi/2, pi/2]; a vertical sensitive axis (no horizontal direction) is left
+    as it is."""
+    rotations = np.asarray(rotations, dtype=float)
+    u = rotations[:, :, 0]  # the sensitive axis in A
+    horizontal = np.hypot(u[:, 0], u[:, 1])
+    alpha = np.arctan2(u[:, 2], horizontal)
+    reported = np.clip((1.0 + scale) * alpha + bias, -np.pi / 2, np.pi / 2)
+    # Turning u about u x e_z / |u x e_z| by theta raises its tilt by theta.
+    axis = np.cross(u, [0.0, 0.0, 1.0])
+    unit = axis / np.maximum(horizontal, 1e-300)[:, None]
+    return exp_so3(unit * (reported - alpha)[:, None]) @ rotations
+
+
 def record(
     truth: Geometry,
     model: Geometry,
@@ -140,7 +236,7 @@ def record(
 ) -> Recording:
     """Simulate a recording of ``truth``: ``plan.n_poses`` dwell poses chosen D-optimally (with
     the ``model`` geometry the user knows) among ``plan.candidates`` feasible ones, visited in
-    the order they were chosen."""
+    the order they were chosen, with the sensor errors the plan asks for."""
     position, rotation = select_feasible_poses(
         truth, model, plan.candidates, plan.n_poses, rng, workspace=workspace, physics=physics, noise=noise
     )
@@ -153,6 +249,8 @@ def record(
     lengths = encoder_readings(truth, p, r) + rng.normal(0.0, noise.cable, (len(lt), 6))
     spikes = rng.random(lengths.shape) < plan.outlier_rate / 6
     lengths[spikes] += rng.choice([-1.0, 1.0], spikes.sum()) * plan.outlier_size_cable
+    if plan.cable_resolution > 0:  # encoder counts
+        lengths = plan.cable_resolution * np.round(lengths / plan.cable_resolution)
 
     # Inclinometers: sensor frames are B (inclinometer 1) and B turned by 90 deg + gamma about
     # B's z (inclinometer 2), so each sensor's x axis is its sensitive axis.
@@ -169,8 +267,13 @@ def record(
         magnitude = np.linalg.norm(force, axis=1)
         # Apparent orientation: the true one, turned so that its "up" is the specific force.
         apparent = np.einsum("nij,njk->nik", _up_to_ez(force / magnitude[:, None]), rock @ r) @ mount
+        if plan.tilt_bias[k] != 0 or plan.tilt_scale[k] != 0:
+            apparent = apply_tilt_error(apparent, plan.tilt_bias[k], plan.tilt_scale[k])
+        # Noise: a small rotation about A's horizontal axes (the tilt's noise: sd noise.tilt at any tilt).
         w = np.zeros((len(tt), 3))
         w[:, :2] = rng.normal(0.0, noise.tilt, (len(tt), 2))
+        if plan.tilt_noise_tau > 0:
+            w[:, :2] = ar1_noise(w[:, :2], tt, plan.tilt_noise_tau)
         spike = rng.random(len(tt)) < plan.outlier_rate
         w[spike, :2] += rng.choice([-1.0, 1.0], (spike.sum(), 2)) * plan.outlier_size_tilt
         apparent = exp_so3(w) @ apparent
@@ -201,4 +304,5 @@ def record(
         position=position,
         rotation=rotation,
         dropouts=[(s, a + t0, b + t0) for s, a, b in drops],
+        sensors={"noise_cable": float(noise.cable), "noise_tilt": float(noise.tilt), **plan.sensor_errors()},
     )
