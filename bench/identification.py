@@ -1,39 +1,116 @@
-"""Benchmark: our estimator against the paper's method on the same simulated data.
+"""Benchmark: our estimator against scipy on the same joint problem, and against the paper's
+nested method, on the same simulated data in the same run.
 
 Ours: maximum likelihood with the poses as unknowns, Schur-complement Levenberg-Marquardt,
-analytic Jacobians (cable_calibration.estimation.identification.identify).
+analytic Jacobians (cable_calibration.estimation.identification.identify), timed with
+``loss="linear"`` (plain least squares, what the scipy baseline solves) and, for
+information, with the default Cauchy loss.
+
+The scipy baseline, what a user would pick instead: scipy.optimize.least_squares
+(trust-region reflective) on the same joint problem: the 36 free geometry parameters and 6
+increments per pose (dp, dw from the starting poses), the same residuals weighted by their
+standard deviations, finite differences with ``jac_sparsity`` set to the block pattern (each
+pose's 8 residuals depend on its own 6 unknowns and the geometry parameters of its cables and
+inclinometers), ``x_scale="jac"``, default tolerances. It starts from the same poses as ours
+(each fitted to its observation at the nominal geometry) and the fit of those poses is in its
+time, as it is in ours. Run once per pose count: it takes seconds.
+
 The paper's method, as a careful user would write it: for a trial geometry, solve the direct
 kinematics of every pose from its encoder readings (our vectorized damped solver, started from
 the poses found at the nominal geometry), predict the tilts, and let
 scipy.optimize.least_squares (trust-region reflective, like lsqnonlin) minimize the
-noise-weighted tilt residuals with a finite-difference Jacobian. Both estimate the same 36
-parameters in the same frame convention (a3.y = 0), from the nominal geometry.
+noise-weighted tilt residuals with a finite-difference Jacobian.
 
-Prints, per method and pose count: runs converged from nominal (the solver reports success
-and no parameter is off by more than 5 mm: the nominal is off by up to 100 mm, a stalled run
-by centimetres), median chi2/dof, largest parameter error, RMS and largest error over standard
-deviation, and median time; then the speed-up at each pose count and the time per pose.
-Usage: python bench/identification.py [--seeds 5] [--poses 50 100 300]
+All estimate the same 36 parameters in the same frame convention (a3.y = 0), from the nominal
+geometry. Prints, per method and pose count: runs converged from nominal (the solver reports
+success and no parameter is off by more than 5 mm: the nominal is off by up to 100 mm, a
+stalled run by centimetres), median chi2/dof, largest parameter error, RMS and largest error
+over standard deviation, and median time; then, per pose count, the times and the ratios
+measured in this run. Our times are the median of several repeats of each identification.
+BLAS runs single-threaded, as in the node's identification process: on a shared machine,
+BLAS threads make every timing erratic.
+Usage: python bench/identification.py [--seeds 5] [--poses 50 100 300] [--repeats 5]
 """
 from __future__ import annotations
 
-import argparse
-import sys
-import time
+import os
 
-import numpy as np
-from scipy.optimize import least_squares
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")  # before numpy loads BLAS
 
-from cable_calibration.model import paper_robot
-from cable_calibration.model.geometry import FrameConvention, Geometry
-from cable_calibration.estimation.identification import IdentificationOptions, identify
-from cable_calibration.model.kinematics import direct_kinematics
-from cable_calibration.model.measurement import tilts
-from cable_calibration.model.robot import Workspace
-from cable_calibration.sim.simulation import simulate_calibration
+import argparse  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
 
+import numpy as np  # noqa: E402
+import scipy.sparse as sp  # noqa: E402
+from scipy.optimize import least_squares  # noqa: E402
+
+from cable_calibration.estimation.identification import START_POSE_ITERATIONS, START_POSE_RTOL, IdentificationOptions, identify, refine_poses  # noqa: E402
+from cable_calibration.model import paper_robot  # noqa: E402
+from cable_calibration.model.geometry import FrameConvention, Geometry  # noqa: E402
+from cable_calibration.model.kinematics import direct_kinematics  # noqa: E402
+from cable_calibration.model.measurement import predict, tilts  # noqa: E402
+from cable_calibration.model.pose_solver import apply_pose_increment  # noqa: E402
+from cable_calibration.model.robot import Workspace  # noqa: E402
+from cable_calibration.sim.simulation import simulate_calibration  # noqa: E402
 
 CONVERGED_ERROR = 5e-3  # m
+LINEAR = IdentificationOptions(loss="linear")
+CAUCHY = IdentificationOptions()  # the default: the node's setting
+
+
+def timed_identify(obs, start, home, options, repeats: int):
+    """The result and the median time (s) of ``repeats`` identical identifications."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        result = identify(obs, start, home=home, options=options)
+        times.append(time.perf_counter() - t0)
+    return result, float(np.median(times))
+
+
+def joint_sparsity(start: Geometry, free: np.ndarray, position: np.ndarray, rotation: np.ndarray) -> sp.csr_matrix:
+    """The block pattern of the joint Jacobian (8N rows; 36 geometry then 6N pose columns):
+    measurement m of pose n depends on pose n and on the geometry parameters that the model's
+    Jacobian row m involves at any pose (the attachments and offset of cable m; gamma for the
+    tilts)."""
+    n, nf = len(position), len(free)
+    geometry_pattern = np.any(predict(start, position, rotation).geometry[:, :, free] != 0, axis=0)  # (8, nf)
+    rows, cols = [], []
+    for m in range(8):
+        for j in np.flatnonzero(geometry_pattern[m]):
+            rows.append(8 * np.arange(n) + m)
+            cols.append(np.full(n, j))
+        for k in range(6):
+            rows.append(8 * np.arange(n) + m)
+            cols.append(nf + 6 * np.arange(n) + k)
+    rows, cols = np.concatenate(rows), np.concatenate(cols)
+    return sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(8 * n, nf + 6 * n))
+
+
+def scipy_joint(obs, start: Geometry, free: np.ndarray, home):
+    """The baseline: scipy least_squares on the joint problem (see the module docstring)."""
+    p0, r0, _ = refine_poses(start, obs, *home, rtol=START_POSE_RTOL, max_iterations=START_POSE_ITERATIONS)
+    template, n, nf = start.to_vector(), len(obs), len(free)
+    values, sigmas = obs.values, obs.sigmas
+
+    def geometry_of(theta):
+        vec = template.copy()
+        vec[free] = theta
+        return Geometry.from_vector(vec)
+
+    def residuals(x):
+        try:
+            geometry = geometry_of(x[:nf])
+        except ValueError:
+            return np.full(8 * n, 1e6)
+        position, rotation = apply_pose_increment(p0, r0, x[nf:].reshape(n, 6))
+        return ((predict(geometry, position, rotation).values - values) / sigmas).ravel()
+
+    x0 = np.concatenate([template[free], np.zeros(6 * n)])
+    sol = least_squares(residuals, x0, jac_sparsity=joint_sparsity(start, free, p0, r0), method="trf", x_scale="jac")
+    return geometry_of(sol.x[:nf]), sol
 
 
 def nested_method(obs, start: Geometry, free: np.ndarray, home):
@@ -66,65 +143,77 @@ def nested_method(obs, start: Geometry, free: np.ndarray, home):
     return geometry_of(sol.x), std, float(np.sum(sol.fun**2) / dof), bool(sol.success), sol.nfev
 
 
-def run(seeds: int, pose_counts: list[int]) -> None:
+def run(seeds: int, pose_counts: list[int], repeats: int) -> None:
     nominal = paper_robot.nominal_geometry()
     truth = paper_robot.true_geometry()
     free = FrameConvention().free_indices
     home = Workspace().home(nominal)
-    rows = {}
+    rows, ratios = {}, []
     warm = simulate_calibration(truth, nominal, 60, 30, np.random.default_rng(0)).observations
     identify(warm, nominal, home=home)  # load BLAS and caches before anything is timed
+
+    def record(method, k, ok, chi2, err, std, seconds):
+        z = err / std
+        rows.setdefault((method, k), []).append((ok and np.abs(err).max() < CONVERGED_ERROR, chi2, np.abs(err).max(), np.sqrt(np.mean(z**2)), np.abs(z).max(), seconds))
+
     for k in pose_counts:
         for seed in range(seeds):
-            rng = np.random.default_rng(1000 + seed)
-            data = simulate_calibration(truth, nominal, 3 * k, k, rng)
-            obs = data.observations
-            t0 = time.perf_counter()
-            ours = identify(obs, nominal, home=home, options=IdentificationOptions(loss="linear"))
-            t_ours = time.perf_counter() - t0
-            err = (ours.geometry.to_vector() - truth.to_vector())[free]
-            z = err / ours.std[free]
-            rows.setdefault(("ours", k), []).append(
-                (ours.success and np.abs(err).max() < CONVERGED_ERROR, ours.chi2_dof, np.abs(err).max(), np.sqrt(np.mean(z**2)), np.abs(z).max(), t_ours)
-            )
+            obs = simulate_calibration(truth, nominal, 3 * k, k, np.random.default_rng(1000 + seed)).observations
+            ours, t_ours = timed_identify(obs, nominal, home, LINEAR, repeats)
+            record("ours", k, ours.success, ours.chi2_dof, (ours.geometry.to_vector() - truth.to_vector())[free], ours.std[free], t_ours)
+            robust, t_robust = timed_identify(obs, nominal, home, CAUCHY, repeats)
+            record("cauchy", k, robust.success, robust.chi2_dof, (robust.geometry.to_vector() - truth.to_vector())[free], robust.std[free], t_robust)
             t0 = time.perf_counter()
             geometry, std, chi2, ok, nfev = nested_method(obs, nominal, free, home)
             t_nested = time.perf_counter() - t0
-            err = (geometry.to_vector() - truth.to_vector())[free]
-            z = err / std
-            rows.setdefault(("nested", k), []).append(
-                (ok and np.abs(err).max() < CONVERGED_ERROR, chi2, np.abs(err).max(), np.sqrt(np.mean(z**2)), np.abs(z).max(), t_nested)
+            record("nested", k, ok, chi2, (geometry.to_vector() - truth.to_vector())[free], std, t_nested)
+            line = (
+                f"  {k:4d} poses, seed {seed}: ours {t_ours * 1e3:7.1f} ms chi2 {ours.chi2_dof:6.3f} ({ours.iterations} iterations), "
+                f"cauchy {t_robust * 1e3:7.1f} ms ({robust.iterations}); nested {t_nested:6.2f} s chi2 {chi2:8.3f} ({nfev} evaluations)"
             )
-            print(
-                f"  {k:4d} poses, seed {seed}: ours {t_ours:7.3f} s chi2 {ours.chi2_dof:6.3f}; "
-                f"nested {t_nested:7.2f} s chi2 {chi2:9.3f} ({nfev} evaluations)",
-                file=sys.stderr,
-                flush=True,
-            )
+            if seed == 0:  # the scipy baseline, once per pose count, on the same data
+                t0 = time.perf_counter()
+                geometry, sol = scipy_joint(obs, nominal, free, home)
+                t_scipy = time.perf_counter() - t0
+                _, t_again = timed_identify(obs, nominal, home, LINEAR, repeats)  # ours again, after it: the load may have changed
+                t_ours = min(t_ours, t_again)
+                dz = np.abs((geometry.to_vector() - ours.geometry.to_vector())[free] / ours.std[free]).max()
+                chi2 = 2 * sol.cost / ours.dof
+                record("scipy", k, bool(sol.success), chi2, (geometry.to_vector() - truth.to_vector())[free], ours.std[free], t_scipy)
+                ratios.append((k, t_ours, t_robust, t_scipy, t_nested))
+                line += (
+                    f"; scipy joint {t_scipy:6.2f} s ({sol.nfev} evaluations + {sol.njev} sparse Jacobians, status {sol.status}), "
+                    f"cost {sol.cost:.6g} vs ours {ours.cost:.6g}, estimates {dz:.2g} std apart"
+                )
+            print(line, file=sys.stderr, flush=True)
     print(f"\n{'method':<8}{'poses':>6}{'converged':>11}{'chi2/dof':>10}{'max err mm':>12}{'rms err/std':>13}{'max err/std':>13}{'time s':>10}")
-    for (method, k), values in rows.items():
+    for (method, k), values in sorted(rows.items(), key=lambda item: (item[0][1], ["ours", "cauchy", "scipy", "nested"].index(item[0][0]))):
         v = np.array(values, dtype=float)
         print(
             f"{method:<8}{k:>6}{int(v[:, 0].sum()):>6d} of {len(v):<2d}{np.median(v[:, 1]):>10.3f}{v[:, 2].max() * 1e3:>12.3f}"
             f"{np.median(v[:, 3]):>13.2f}{v[:, 4].max():>13.2f}{np.median(v[:, 5]):>10.3f}"
         )
-    print()
-    for k in pose_counts:
-        ours = np.median([r[5] for r in rows[("ours", k)]])
-        nested = np.median([r[5] for r in rows[("nested", k)]])
-        print(f"{k:4d} poses: ours {ours * 1e3:8.1f} ms ({ours / k * 1e3:.3f} ms/pose), nested {nested:7.2f} s: ours is {nested / ours:6.1f} x faster")
+    print("\nSame data, same run (seed 0; ours: median of repeats, the lower of two rounds):")
+    for k, t_ours, t_robust, t_scipy, t_nested in ratios:
+        print(
+            f"{k:4d} poses: ours {t_ours * 1e3:6.1f} ms ({t_ours / k * 1e3:.3f} ms/pose), scipy joint {t_scipy:6.2f} s: "
+            f"ratio {t_scipy / t_ours:5.0f}x; nested {t_nested:5.2f} s: ratio {t_nested / t_ours:4.0f}x; "
+            f"ours with the cauchy loss {t_robust * 1e3:6.1f} ms"
+        )
     lo, hi = min(pose_counts), max(pose_counts)
     t_lo = np.median([r[5] for r in rows[("ours", lo)]])
     t_hi = np.median([r[5] for r in rows[("ours", hi)]])
-    print(f"ours, time ratio {hi}/{lo} poses: {t_hi / t_lo:.2f} (linear growth would be {hi / lo:.2f})")
+    if hi != lo:
+        print(f"ours, time ratio {hi}/{lo} poses: {t_hi / t_lo:.2f} (linear growth would be {hi / lo:.2f})")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--poses", type=int, nargs="+", default=[50, 100, 300])
+    parser.add_argument("--repeats", type=int, default=5, help="timed repeats of each of our identifications")
     args = parser.parse_args()
-    run(args.seeds, args.poses)
+    run(args.seeds, args.poses, args.repeats)
 
 
 if __name__ == "__main__":

@@ -7,7 +7,7 @@ from cable_calibration.estimation import lm
 from cable_calibration.estimation.identification import IdentificationOptions, Prior, Status, identify, refine_poses
 from cable_calibration.model.geometry import FrameConvention
 from cable_calibration.model.kinematics import encoder_readings
-from cable_calibration.model.measurement import Observations, Prediction, tilts
+from cable_calibration.model.measurement import Observations, predict, tilts
 from cable_calibration.model.pose_solver import apply_pose_increment
 from cable_calibration.sim.simulation import measure
 
@@ -102,28 +102,29 @@ def test_refine_poses_solves_the_poses_for_a_known_geometry(truth, poses, home):
 # --- the pieces, each against a dense computation of the full joint problem ---------------
 
 
-def _perturbed_problem(truth, nominal, poses, n, loss, prior=None):
+def _perturbed_problem(truth, nominal, poses, n, loss, prior=None, free=FREE):
     """A joint problem away from its solution: nominal geometry, true poses moved a little."""
     position, rotation = poses[0][:n], poses[1][:n]
     obs = measure(truth, position, rotation, np.random.default_rng(20))
-    problem = ident._Problem(obs, nominal, FREE, IdentificationOptions(loss=loss, prior=prior))
+    problem = ident._Problem(obs, nominal, free, IdentificationOptions(loss=loss, prior=prior))
     rng = np.random.default_rng(21)
     position, rotation = apply_pose_increment(position, rotation, rng.normal(0, 1e-3, (n, 6)))
-    theta = nominal.to_vector()[FREE]
+    theta = nominal.to_vector()[free]
     here = problem.anneal(theta, problem.evaluate(theta, position, rotation))
     return problem, theta, position, rotation, here
 
 
-def _dense_system(problem, theta, here):
-    """J (8N [+ prior rows], n_f + 6N) and r of the joint problem, dense, with the rows
-    scaled for the robust loss as the solver scales them."""
-    pred, res = here.prediction, here.residuals
+def _dense_system(problem, theta, position, rotation, here):
+    """J (8N [+ prior rows], n_f + 6N) and r of the joint problem, dense, from the model's
+    dense Jacobians (:func:`predict`), with the rows scaled for the robust loss as the solver
+    scales them."""
+    pred, res = predict(problem.geometry(theta), position, rotation), here.residuals
     n, nf = res.shape[0], len(theta)
     row = lm.scale_for_robust_loss(problem.options.loss, problem.threshold, res)
     sw = row / problem.sigmas
     jac = np.zeros((8 * n, nf + 6 * n))
     for k in range(n):
-        jac[8 * k : 8 * k + 8, :nf] = pred.geometry[k][:, FREE] * sw[k][:, None]
+        jac[8 * k : 8 * k + 8, :nf] = pred.geometry[k][:, problem.free] * sw[k][:, None]
         jac[8 * k : 8 * k + 8, nf + 6 * k : nf + 6 * k + 6] = pred.pose[k] * sw[k][:, None]
     r = (res * row).ravel()
     idx = problem.prior_index
@@ -135,15 +136,35 @@ def _dense_system(problem, theta, here):
     return jac, r
 
 
-@pytest.mark.parametrize("loss", ["linear", "cauchy"])
-def test_normal_equations_are_those_of_the_dense_jacobian(truth, nominal, poses, loss):
+@pytest.mark.parametrize("first_order", [False, True])
+def test_the_sparse_model_point_is_predict(truth, poses, first_order):
+    geometry = truth.replace(gamma=0.03)
+    dense = predict(geometry, *poses, first_order)
+    sparse = ident.model_point(geometry, *poses, first_order)
+    assert np.array_equal(sparse.values, dense.values) and np.array_equal(sparse.pose, dense.pose)
+    rebuilt = np.zeros_like(dense.geometry)
+    for m in range(8):
+        for k, p in enumerate(ident.JACOBIAN_PARAMS[m]):
+            if p >= 0:
+                rebuilt[:, m, p] = sparse.geometry[:, m, k]
+            else:
+                assert np.all(sparse.geometry[:, m, k] == 0)
+    assert np.array_equal(rebuilt, dense.geometry)  # nothing outside the sparse layout
+
+
+@pytest.mark.parametrize(
+    "loss, free",
+    [("linear", FREE), ("cauchy", FREE), ("linear", np.r_[0:12, 30:36, 40]), ("linear", np.arange(43))],  # fmt: skip
+    ids=["linear", "cauchy", "subset-without-gamma", "all-43"],
+)
+def test_normal_equations_are_those_of_the_dense_jacobian(truth, nominal, poses, loss, free):
     prior = Prior(nominal, np.where(np.arange(43) % 5 == 0, 0.01, np.inf))
-    problem, theta, position, rotation, here = _perturbed_problem(truth, nominal, poses, 8, loss, prior)
+    problem, theta, position, rotation, here = _perturbed_problem(truth, nominal, poses, 8, loss, prior, free)
     if loss == "cauchy":
         assert problem.threshold > problem.options.loss_scale  # annealed: the weights matter
         assert np.ptp(lm.scale_for_robust_loss(loss, problem.threshold, here.residuals)) > 0.1
     ne = problem.normal_equations(theta, position, rotation, here)
-    jac, r = _dense_system(problem, theta, here)
+    jac, r = _dense_system(problem, theta, position, rotation, here)
     h, grad = jac.T @ jac, jac.T @ r
     nf, n = len(theta), len(position)
     scale = np.abs(h).max()
@@ -163,7 +184,7 @@ def test_damped_step_solves_the_damped_joint_normal_equations(truth, nominal, po
     problem, theta, position, rotation, here = _perturbed_problem(truth, nominal, poses, 24, loss)
     ne = problem.normal_equations(theta, position, rotation, here)
     step = lm.damped_step(ne, damping)
-    jac, r = _dense_system(problem, theta, here)
+    jac, r = _dense_system(problem, theta, position, rotation, here)
     h, grad = jac.T @ jac, jac.T @ r
     nf = len(theta)
     diag = np.diag(h)
@@ -190,7 +211,7 @@ def test_the_undamped_step_solves_the_gauss_newton_equations(truth, nominal, pos
     problem, theta, position, rotation, here = _perturbed_problem(truth, nominal, poses, 24, "linear")
     ne = problem.normal_equations(theta, position, rotation, here)
     step = lm.damped_step(ne, 0.0)
-    jac, r = _dense_system(problem, theta, here)
+    jac, r = _dense_system(problem, theta, position, rotation, here)
     ours = np.concatenate([step.d_theta, step.d_pose.ravel()])
     # Gauss-Newton: J^T (r + J d) = 0 (up to the ridges), the least-squares solution.
     assert np.linalg.norm(jac.T @ (r + jac @ ours)) < 1e-7 * np.linalg.norm(jac.T @ r)
@@ -222,7 +243,7 @@ def test_covariance_is_the_marginal_of_the_dense_inverse(truth, nominal, home, s
     ne = problem.normal_equations(theta, result.position, result.rotation, here)
     info = lm.reduced_information(ne.u, ne.v, ne.w)
     uncertainty = lm.covariance_at_solution(info, problem.prior_information(), 1e6)
-    jac, _ = _dense_system(problem, theta, here)
+    jac, _ = _dense_system(problem, theta, result.position, result.rotation, here)
     h = jac.T @ jac
     s = 1.0 / np.sqrt(np.diag(h))
     marginal = (s[:, None] * np.linalg.inv(h * np.outer(s, s)) * s)[: len(theta), : len(theta)]
@@ -411,15 +432,15 @@ def test_nan_observations_are_a_numerical_error(truth, nominal, home, simulate):
 
 def test_a_nan_jacobian_is_a_numerical_error(truth, nominal, simulate, monkeypatch):
     obs, position, rotation = simulate(truth, 30, 15)
-    real = ident.predict
+    real = ident.model_point
 
     def nan_jacobian(*args, **kwargs):
-        pred = real(*args, **kwargs)
-        geometry = pred.geometry.copy()
-        geometry[0, 0, 3] = np.nan
-        return Prediction(pred.values, pred.pose, geometry)
+        model = real(*args, **kwargs)
+        geometry = model.geometry.copy()
+        geometry[0, 1, 0] = np.nan  # d q_2 / d a2.x, a free parameter
+        return model._replace(geometry=geometry)
 
-    monkeypatch.setattr(ident, "predict", nan_jacobian)
+    monkeypatch.setattr(ident, "model_point", nan_jacobian)
     result = identify(obs, nominal, position0=position, rotation0=rotation, options=IdentificationOptions(loss="linear"))
     assert result.status is Status.NUMERICAL_ERROR and "Jacobian" in result.message
     assert result.iterations == 1
@@ -429,13 +450,13 @@ def test_a_wrong_jacobian_stalls(truth, nominal, simulate, monkeypatch):
     # Every step the (sign-flipped) model proposes goes uphill: no step lowers the cost,
     # though the model predicts a decrease.
     obs, position, rotation = simulate(truth, 30, 16)
-    real = ident.predict
+    real = ident.model_point
 
     def flipped(*args, **kwargs):
-        pred = real(*args, **kwargs)
-        return Prediction(pred.values, -pred.pose, -pred.geometry)
+        model = real(*args, **kwargs)
+        return model._replace(pose=-model.pose, geometry=-model.geometry)
 
-    monkeypatch.setattr(ident, "predict", flipped)
+    monkeypatch.setattr(ident, "model_point", flipped)
     result = identify(obs, nominal, position0=position, rotation0=rotation, options=IdentificationOptions(loss="linear"))
     assert result.status is Status.STALLED, result.message
     assert "no step lowers the cost" in result.message and result.iterations == 1

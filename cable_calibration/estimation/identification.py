@@ -17,14 +17,16 @@ termination tests, the robust loss and the covariance are the pieces of :mod:`.l
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 
 from ..errors import InputError, InsufficientDataError
-from ..model.geometry import N_PARAMS, FrameConvention, Geometry
-from ..model.measurement import Observations, Prediction, predict
+from ..model.geometry import BASE_SLICE, GAMMA_INDEX, N_CABLES, N_PARAMS, OFFSET_SLICE, PLATFORM_SLICE, FrameConvention, Geometry
+from ..model.kinematics import cable_jacobians
+from ..model.measurement import N_MEASUREMENTS, Observations, tilt_jacobians
 from ..model.pose_solver import apply_pose_increment, solve_poses
 from ..setting import setting
 from .lm import (
@@ -153,14 +155,86 @@ class IdentificationResult:
         return self.residuals.shape[0]
 
 
+# The geometry Jacobian of a pose is sparse: encoder m reads l_m - rho_m, which depends on
+# a_m, b_m and rho_m only, and the tilts depend on gamma only. Row m of this table names the
+# parameters of the (at most 7) entries of measurement m that can be nonzero; -1: none.
+JACOBIAN_PARAMS = np.full((N_MEASUREMENTS, 7), -1)
+for _m in range(N_CABLES):
+    JACOBIAN_PARAMS[_m, :3] = BASE_SLICE.start + 3 * _m + np.arange(3)
+    JACOBIAN_PARAMS[_m, 3:6] = PLATFORM_SLICE.start + 3 * _m + np.arange(3)
+    JACOBIAN_PARAMS[_m, 6] = OFFSET_SLICE.start + _m
+JACOBIAN_PARAMS[N_CABLES:, 0] = GAMMA_INDEX
+
+
+class ModelPoint(NamedTuple):
+    """The measurement model at N poses (what :func:`measurement.predict` computes, with the
+    geometry Jacobian kept sparse): ``values`` (N, 8; metres, radians), ``pose`` (N, 8, 6),
+    their Jacobian with respect to the pose increments (dp, dw), and ``geometry`` (N, 8, 7),
+    the entries of their Jacobian with respect to the parameters :data:`JACOBIAN_PARAMS`
+    (zero where it names none)."""
+
+    values: np.ndarray
+    pose: np.ndarray
+    geometry: np.ndarray
+
+
+def model_point(geometry: Geometry, position: np.ndarray, rotation: np.ndarray, first_order: bool = False) -> ModelPoint:
+    """:func:`measurement.predict` with the geometry Jacobian in the sparse layout of
+    :data:`JACOBIAN_PARAMS` (the solver's hot path: the dense (N, 8, 43) one is mostly zeros)."""
+    cab = cable_jacobians(geometry, position, rotation)
+    angles, tilt_pose, tilt_gamma = tilt_jacobians(rotation, geometry.gamma, first_order)
+    n = cab.lengths.shape[0]
+    values = np.empty((n, N_MEASUREMENTS))
+    values[:, :N_CABLES] = cab.lengths - geometry.offsets
+    values[:, N_CABLES:] = angles
+    pose = np.empty((n, N_MEASUREMENTS, 6))
+    pose[:, :N_CABLES] = cab.pose
+    pose[:, N_CABLES:] = tilt_pose
+    jac = np.zeros((n, N_MEASUREMENTS, 7))
+    jac[:, :N_CABLES, :3] = cab.base  # d q_m / d a_m
+    jac[:, :N_CABLES, 3:6] = cab.platform  # d q_m / d b_m
+    jac[:, :N_CABLES, 6] = -1.0  # q_m = l_m - rho_m
+    jac[:, N_CABLES:, 0] = tilt_gamma
+    return ModelPoint(values, pose, jac)
+
+
+class _Sparsity:
+    """Where the entries of :class:`ModelPoint` ``geometry`` go among the free parameters
+    ``free`` (n_f of them).
+
+    ``row``, ``col``: measurement row and column (in the sparse layout) of each entry that
+    is a free parameter, ``free``: its position in theta. ``u_pairs`` / ``u_target``: for
+    each pair of such entries on the same row, its flat index in the per-row products
+    (8, 7, 7) and in U (n_f * n_f); pairs with the same target (gamma, in both tilt rows)
+    add up."""
+
+    def __init__(self, free: np.ndarray):
+        nf = len(free)
+        position = np.full(N_PARAMS + 1, -1)
+        position[free] = np.arange(nf)
+        where = position[JACOBIAN_PARAMS]  # -1 for no parameter (index -1 reads the sentinel)
+        self.row, self.col = np.nonzero(where >= 0)
+        self.free = where[self.row, self.col]
+        pairs = [(m, i, j) for m in range(N_MEASUREMENTS) for i in self.col[self.row == m] for j in self.col[self.row == m]]
+        m, i, j = (np.array(a, dtype=int) for a in zip(*pairs)) if pairs else (np.zeros(0, int),) * 3
+        self.u_pairs = (m * 7 + i) * 7 + j
+        self.u_target = where[m, i] * nf + where[m, j]
+        self.n_free = nf
+
+
+@functools.lru_cache(maxsize=8)
+def _sparsity(free: tuple[int, ...]) -> _Sparsity:
+    return _Sparsity(np.array(free, dtype=int))
+
+
 class Evaluation(NamedTuple):
     """The joint problem at one point: ``cost`` (half the robust sum of squares, prior
-    included), normalized ``residuals`` (N, 8) and the ``prediction`` they came from (with
-    the Jacobians that :meth:`_Problem.normal_equations` reuses)."""
+    included), normalized ``residuals`` (N, 8) and the ``model`` they came from (with the
+    Jacobians that :meth:`_Problem.normal_equations` reuses)."""
 
     cost: float
     residuals: np.ndarray
-    prediction: Prediction
+    model: ModelPoint
 
 
 class _Problem:
@@ -185,6 +259,7 @@ class _Problem:
             self.prior_mask = np.zeros(len(free), dtype=bool)
             self.prior_mean = self.prior_sigma = np.zeros(0)
         self.prior_index = np.flatnonzero(self.prior_mask)
+        self.sparsity = _sparsity(tuple(free))
 
     def geometry(self, theta: np.ndarray) -> Geometry:
         vec = self.template.copy()
@@ -207,13 +282,15 @@ class _Problem:
     def evaluate(self, theta, position, rotation) -> Evaluation:
         """Residuals and cost at (theta, poses). Raises ``ValueError`` if theta is outside
         the model's domain."""
-        pred = predict(self.geometry(theta), position, rotation, self.options.first_order)
-        r = (pred.values - self.values) / self.sigmas
-        return Evaluation(self.cost(theta, r), r, pred)
+        model = model_point(self.geometry(theta), position, rotation, self.options.first_order)
+        r = (model.values - self.values) / self.sigmas
+        return Evaluation(self.cost(theta, r), r, model)
 
     def cost(self, theta, r) -> float:
         """Half the robust sum of squares of residuals ``r`` at the current threshold, prior included."""
-        return 0.5 * (float(np.sum(self.robust_cost(r))) + float(np.sum(self.prior_residuals(theta) ** 2)))
+        measurements = float(np.vdot(r, r)) if self.options.loss == "linear" else float(np.sum(self.robust_cost(r)))
+        prior = self.prior_residuals(theta) if self.prior_index.size else None
+        return 0.5 * (measurements + (0.0 if prior is None else float(prior @ prior)))
 
     def anneal(self, theta, evaluation: Evaluation) -> Evaluation:
         """Move the robust threshold to :func:`lm.robust_threshold` of the residuals of
@@ -232,24 +309,31 @@ class _Problem:
 
     def normal_equations(self, theta, position, rotation, evaluation: Evaluation | None = None) -> NormalEquations:
         """Blocks of J^T J and J^T r, robustly reweighted (:func:`lm.scale_for_robust_loss`).
-        ``evaluation``: :meth:`evaluate` at this point, if at hand."""
+        ``evaluation``: :meth:`evaluate` at this point, if at hand.
+
+        U is summed from the sparse geometry Jacobian (:data:`JACOBIAN_PARAMS`), row by row
+        over the 7 x 7 products of its entries, rather than as a dense (8N x n_f) product."""
         if evaluation is None:
             evaluation = self.evaluate(theta, position, rotation)
-        r, pred = evaluation.residuals, evaluation.prediction
+        r, model, sp = evaluation.residuals, evaluation.model, self.sparsity
         if self.options.loss == "linear":
             sw, rw = self.inv_sigmas, r
         else:
             row = scale_for_robust_loss(self.options.loss, self.threshold, r)
             sw, rw = row * self.inv_sigmas, r * row  # row scale: robust weight over sigma
-        jg = pred.geometry[:, :, self.free] * sw[..., None]
-        jp = pred.pose * sw[..., None]
-        # Batched matrix products (BLAS) rather than einsum: this is the solver's hot path.
-        flat = jg.reshape(-1, jg.shape[2])
-        u = flat.T @ flat
-        g = flat.T @ rw.ravel()
+        jg = model.geometry * sw[..., None]  # (N, 8, 7), sparse layout
+        jp = model.pose * sw[..., None]  # (N, 8, 6)
+        n, nf = r.shape[0], sp.n_free
+        per_row = jg.transpose(1, 2, 0) @ jg.transpose(1, 0, 2)  # (8, 7, 7): sum over poses, row by row
+        u = np.bincount(sp.u_target, weights=per_row.ravel()[sp.u_pairs], minlength=nf * nf).reshape(nf, nf)
+        # W and g from the Jacobian laid out over the free parameters (a parameter appears at
+        # most once in a row, so the scatter assigns each entry to a place of its own).
+        dense = np.zeros((n, N_MEASUREMENTS, nf))
+        dense[:, sp.row, sp.free] = jg[:, sp.row, sp.col]
         jp_t = jp.transpose(0, 2, 1)
+        w = (jp_t @ dense).transpose(0, 2, 1)  # (N, n_f, 6), a view of the contiguous W^T the Schur step multiplies
+        g = dense.reshape(-1, nf).T @ rw.ravel()
         v = jp_t @ jp
-        w = jg.transpose(0, 2, 1) @ jp
         gp = (jp_t @ rw[..., None])[..., 0]
         if self.prior_index.size:
             idx = self.prior_index
@@ -290,9 +374,9 @@ def refine_poses(
     values, sigmas = obs.values, obs.sigmas
 
     def residuals(index, pos, rot):
-        pred = predict(geometry, pos, rot, first_order)
+        model = model_point(geometry, pos, rot, first_order)
         sig = sigmas[index]
-        return (pred.values - values[index]) / sig, pred.pose / sig[..., None]
+        return (model.values - values[index]) / sig, model.pose / sig[..., None]
 
     position = np.broadcast_to(np.asarray(position0, dtype=float), (n, 3))
     rotation = np.broadcast_to(np.asarray(rotation0, dtype=float), (n, 3, 3))
@@ -348,10 +432,10 @@ def _starting_point(problem: _Problem, theta, start: Geometry, obs: Observations
         keep = np.sum(problem.robust_cost(given.residuals), axis=1) < np.sum(problem.robust_cost(evaluation.residuals), axis=1)
         if np.any(keep):
             position, rotation = _rows(keep, p0, position), _rows(keep, r0, rotation)
-            a, b = given.prediction, evaluation.prediction
-            pred = Prediction(_rows(keep, a.values, b.values), _rows(keep, a.pose, b.pose), _rows(keep, a.geometry, b.geometry))
+            a, b = given.model, evaluation.model
+            model = ModelPoint(*(_rows(keep, x, y) for x, y in zip(a, b)))
             r = _rows(keep, given.residuals, evaluation.residuals)
-            evaluation = Evaluation(problem.cost(theta, r), r, pred)
+            evaluation = Evaluation(problem.cost(theta, r), r, model)
     return position, rotation, evaluation
 
 
@@ -451,13 +535,12 @@ def identify(
         if status is not None:
             break
         gain = (here.cost - accepted.evaluation.cost) / here.cost
-        step_sigma = step_in_sigmas(accepted.step)
         previous_cost = here.cost
         theta, position, rotation, here, normal = accepted.theta, accepted.position, accepted.rotation, accepted.evaluation, None
         damping = max(damping / DAMPING_DECREASE, MIN_DAMPING)
         if annealing:
             continue  # still annealing the robust threshold: not at the final problem yet
-        status, message = check_termination(gain, step_sigma, options.ftol, options.xtol_sigma)
+        status, message = check_termination(gain, step_in_sigmas(accepted.step), options.ftol, options.xtol_sigma)
     return _finish(problem, theta, position, rotation, here, normal, iterations, status, message)
 
 

@@ -78,7 +78,10 @@ class NormalEquations(NamedTuple):
     gp: np.ndarray
 
     def is_finite(self) -> bool:
-        return all(bool(np.all(np.isfinite(a))) for a in self)
+        """Whether every block is finite. A NaN or infinity anywhere in J or r reaches the
+        sums U, V or the gradient (each Jacobian entry enters a diagonal squared), so
+        their totals tell (an overflow to inf of a finite total is out of reach)."""
+        return bool(np.isfinite(np.sum(self.u) + np.sum(self.v) + np.sum(self.g) + np.sum(self.gp)))
 
 
 class Step(NamedTuple):
@@ -100,12 +103,10 @@ class Step(NamedTuple):
 
 # --- linear algebra over the 6 x 6 pose blocks ---------------------------------------------
 
-_DIAG6 = np.arange(6)
-
-
 def _lower_inverse(lower: np.ndarray) -> np.ndarray:
     """Inverses of lower-triangular matrices (..., k, k), row by row (forward substitution on
-    the identity). For 6 x 6 blocks this batched loop beats ``np.linalg.solve`` several-fold."""
+    the identity). For 6 x 6 blocks this batched loop beats ``np.linalg.solve`` or ``inv``
+    several-fold."""
     k = lower.shape[-1]
     inv = np.zeros_like(lower)
     d = 1.0 / np.diagonal(lower, axis1=-2, axis2=-1)
@@ -124,22 +125,19 @@ def _eliminate_poses(u: np.ndarray, v: np.ndarray, w: np.ndarray, gp: np.ndarray
     With V~_n = L_n L_n^T (Cholesky) and Y_n = L_n^-1 [W_n^T, g_n], the complement is
     ``U - sum_n Yw_n^T Yw_n`` (one symmetric product over all poses) and the reduced
     right-hand side ``g - sum_n Yw_n^T Yg_n``. Returns (complement, reduced gradient or None,
-    L^-1 (N, 6, 6), Yw (N, 6, n_f), Yg (N, 6) or None). Raises ``LinAlgError`` if a damped
-    block is not positive definite."""
+    L^-1 (N, 6, 6), Yw stacked (6N, n_f), Yg (N, 6) or None). Raises ``LinAlgError`` if a
+    damped block is not positive definite."""
     n, nf = w.shape[0], w.shape[1]
     vd = v.copy()
-    vd[:, _DIAG6, _DIAG6] += pose_diag
+    vd.reshape(n, 36)[:, ::7] += pose_diag  # the diagonals, through a strided view
     linv = _lower_inverse(np.linalg.cholesky(vd))
-    wt = w.transpose(0, 2, 1)
-    rhs = wt if gp is None else np.concatenate([wt, gp[..., None]], axis=2)  # (N, 6, n_f [+ 1])
-    y = linv @ rhs
-    y_w = y[..., :nf]
-    flat = np.ascontiguousarray(y_w).reshape(6 * n, nf)
+    # (The identification builds W as a view of a contiguous W^T: this product is then fastest.)
+    flat = (linv @ w.transpose(0, 2, 1)).reshape(6 * n, nf)  # Yw, (6N, n_f)
     complement = u - flat.T @ flat
     if gp is None:
-        return complement, None, linv, y_w, None
-    y_g = y[..., nf]
-    return complement, flat.T @ y_g.ravel(), linv, y_w, y_g
+        return complement, None, linv, flat, None
+    y_g = (linv @ gp[..., None])[..., 0]
+    return complement, flat.T @ y_g.ravel(), linv, flat, y_g
 
 
 def damped_step(ne: NormalEquations, damping: float) -> Step:
@@ -157,7 +155,7 @@ def damped_step(ne: NormalEquations, damping: float) -> Step:
     du = np.diag(u)
     pose_diag = damping * dv + POSE_RIDGE
     theta_diag = damping * du + GEOMETRY_RIDGE * (1.0 + du)
-    complement, g_poses, linv, y_w, y_g = _eliminate_poses(u, v, w, gp, pose_diag)
+    complement, g_poses, linv, flat_y_w, y_g = _eliminate_poses(u, v, w, gp, pose_diag)
     schur = complement + np.diag(theta_diag)
     rhs = -(g - g_poses)
     factor, info = lapack.dpotrf(schur, lower=1, clean=1)
@@ -167,7 +165,7 @@ def damped_step(ne: NormalEquations, damping: float) -> Step:
         factor = None
         d_theta = np.linalg.solve(schur, rhs)
     # d_n = -L_n^-T (Yg_n + Yw_n d_theta), since V~_n^-1 = L_n^-T L_n^-1.
-    z = y_g + y_w @ d_theta
+    z = y_g + (flat_y_w @ d_theta).reshape(y_g.shape)
     d_pose = -(linv.transpose(0, 2, 1) @ z[..., None])[..., 0]
     # Decrease of the linearized cost: with (H + D) d = -g, -g.d - d.H.d / 2 = (-g.d + d.D.d) / 2.
     g_dot_d = g @ d_theta + np.vdot(gp, d_pose)
