@@ -464,6 +464,16 @@ def test_bad_live_input_is_counted_and_changes_nothing(ros, calibrated):
             return False
 
         _, before = diagnostics.wait(MAIN, heard_all, 20, "hearing this test's publishers")
+        expected = {
+            "rejected /joint_states non_finite": 20,
+            "rejected /joint_states missing_joint": 20,
+            "rejected /inclinometer_1/imu bad_quaternion": 20,
+            "rejected /inclinometer_2/imu no_tilt_source": 20,
+            "rejected /inclinometer_2/imu non_finite": 20,
+        }
+        # Each stage waits until the node has taken it in: a best-effort subscription drops
+        # the oldest of its 100 queued messages when the node falls behind (a loaded
+        # machine), and every message below is counted.
         for i in range(20):
             t = stamp + i * 0.01
             bad = lengths_to_joint_state(lengths, JOINTS, t)
@@ -476,34 +486,35 @@ def test_bad_live_input_is_counted_and_changes_nothing(ros, calibrated):
             nan_accel.orientation_covariance[0] = -1.0
             nan_accel.linear_acceleration.x = math.nan
             imu2.publish(nan_accel)
-        # Out-of-order and repeated stamps, then a dwell with inclinometer 2 silent.
+            time.sleep(0.002)  # the pace of a sensor stream (not a wait)
+        _, values = diagnostics.wait(MAIN, lambda s, v: all(_count(v, k) - _count(before, k) >= n for k, n in expected.items()), 15,
+                                     "counting the bad messages")  # fmt: skip
+        for k, n in expected.items():
+            assert _count(values, k) - _count(before, k) == n, k
+        # Out-of-order and repeated stamps ...
         for t in (stamp + 5.0, stamp + 4.0, stamp + 4.0, stamp + 3.0):
             js.publish(lengths_to_joint_state(lengths, JOINTS, t))
+        diagnostics.wait(MAIN, lambda s, v: _count(v, "received /joint_states") >= _count(before, "received /joint_states") + 44, 15,
+                         "receiving the out-of-order stamps")  # fmt: skip
+        # ... then a dwell with inclinometer 2 silent.
         for i in range(300):
             t = stamp + 10.0 + i * 0.01
             js.publish(lengths_to_joint_state(lengths, JOINTS, t))
             imu1.publish(tilt_state_to_imu(level, t + 0.002, "imu"))
-            time.sleep(0.001)  # the pace of a sensor stream (not a wait)
+            time.sleep(0.003)  # the pace of a sensor stream (not a wait)
     finally:
         node.destroy_node()
-    expected = {
-        "rejected /joint_states non_finite": 20,
-        "rejected /joint_states missing_joint": 20,
-        "rejected /inclinometer_1/imu bad_quaternion": 20,
-        "rejected /inclinometer_2/imu no_tilt_source": 20,
-        "rejected /inclinometer_2/imu non_finite": 20,
-    }
+    # The dwell ends once the sensors have been quiet for silent_after_s.
+    key = "rest rejected_inclinometer_2_silent"
+    _, values = diagnostics.wait(MAIN, lambda s, v: _count(v, key) == _count(before, key) + 1, 20, "refusing the dwell without inclinometer 2")
 
-    def settled(s, v):
-        # The dwell ends once the sensors have been quiet for silent_after_s.
-        return (all(_count(v, k) - _count(before, k) >= n for k, n in expected.items())
-                and _count(v, "rest rejected_inclinometer_2_silent") > _count(before, "rest rejected_inclinometer_2_silent"))  # fmt: skip
+    def delta(k):
+        return _count(values, f"rest {k}") - _count(before, f"rest {k}")
 
-    _, values = diagnostics.wait(MAIN, settled, 20, "counting the bad messages and the silent-sensor dwell")
-    for k, n in expected.items():
-        assert _count(values, k) - _count(before, k) == n, k
-    assert _count(values, "rest time_jump") > _count(before, "rest time_jump")
-    assert _count(values, "rest sample_duplicate_stamp") > _count(before, "rest sample_duplicate_stamp")
+    # The two steps back (5 -> 4, 4 -> 3) are counted as time jumps, or as stamps out of line
+    # with their stream (a jump counts once later samples confirm it); the repeat as such.
+    assert delta("time_jump") + delta("sample_stamp_outlier") >= 2, values
+    assert delta("sample_duplicate_stamp") >= 1, values
     assert np.allclose(_geometry(client).to_vector(), geometry, rtol=0, atol=1e-12)
     ok, _ = client.trigger("save")  # alive and answering
     assert ok
