@@ -61,13 +61,13 @@ CAUCHY = IdentificationOptions()  # the default: the node's setting
 
 
 def timed_identify(obs, start, home, options, repeats: int):
-    """The result and the median time (s) of ``repeats`` identical identifications."""
+    """The result, and the median and least time (s) of ``repeats`` identical identifications."""
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         result = identify(obs, start, home=home, options=options)
         times.append(time.perf_counter() - t0)
-    return result, float(np.median(times))
+    return result, float(np.median(times)), float(np.min(times))
 
 
 def joint_sparsity(start: Geometry, free: np.ndarray, position: np.ndarray, rotation: np.ndarray) -> sp.csr_matrix:
@@ -159,9 +159,9 @@ def run(seeds: int, pose_counts: list[int], repeats: int) -> None:
     for k in pose_counts:
         for seed in range(seeds):
             obs = simulate_calibration(truth, nominal, 3 * k, k, np.random.default_rng(1000 + seed)).observations
-            ours, t_ours = timed_identify(obs, nominal, home, LINEAR, repeats)
+            ours, t_ours, least = timed_identify(obs, nominal, home, LINEAR, repeats)
             record("ours", k, ours.success, ours.chi2_dof, (ours.geometry.to_vector() - truth.to_vector())[free], ours.std[free], t_ours)
-            robust, t_robust = timed_identify(obs, nominal, home, CAUCHY, repeats)
+            robust, t_robust, _ = timed_identify(obs, nominal, home, CAUCHY, repeats)
             record("cauchy", k, robust.success, robust.chi2_dof, (robust.geometry.to_vector() - truth.to_vector())[free], robust.std[free], t_robust)
             t0 = time.perf_counter()
             geometry, std, chi2, ok, nfev = nested_method(obs, nominal, free, home)
@@ -175,12 +175,12 @@ def run(seeds: int, pose_counts: list[int], repeats: int) -> None:
                 t0 = time.perf_counter()
                 geometry, sol = scipy_joint(obs, nominal, free, home)
                 t_scipy = time.perf_counter() - t0
-                _, t_again = timed_identify(obs, nominal, home, LINEAR, repeats)  # ours again, after it: the load may have changed
-                t_ours = min(t_ours, t_again)
+                _, t_again, least_again = timed_identify(obs, nominal, home, LINEAR, repeats)  # ours again, after it: the load may have changed
+                t_ours, least = min(t_ours, t_again), min(least, least_again)
                 dz = np.abs((geometry.to_vector() - ours.geometry.to_vector())[free] / ours.std[free]).max()
                 chi2 = 2 * sol.cost / ours.dof
                 record("scipy", k, bool(sol.success), chi2, (geometry.to_vector() - truth.to_vector())[free], ours.std[free], t_scipy)
-                ratios.append((k, t_ours, t_robust, t_scipy, t_nested))
+                ratios.append((k, t_ours, least, t_robust, t_scipy, t_nested))
                 line += (
                     f"; scipy joint {t_scipy:6.2f} s ({sol.nfev} evaluations + {sol.njev} sparse Jacobians, status {sol.status}), "
                     f"cost {sol.cost:.6g} vs ours {ours.cost:.6g}, estimates {dz:.2g} std apart"
@@ -193,10 +193,10 @@ def run(seeds: int, pose_counts: list[int], repeats: int) -> None:
             f"{method:<8}{k:>6}{int(v[:, 0].sum()):>6d} of {len(v):<2d}{np.median(v[:, 1]):>10.3f}{v[:, 2].max() * 1e3:>12.3f}"
             f"{np.median(v[:, 3]):>13.2f}{v[:, 4].max():>13.2f}{np.median(v[:, 5]):>10.3f}"
         )
-    print("\nSame data, same run (seed 0; ours: median of repeats, the lower of two rounds):")
-    for k, t_ours, t_robust, t_scipy, t_nested in ratios:
+    print("\nSame data, same run (seed 0; ours: median of repeats, the lower of two rounds, least time in brackets; ratios on the median):")
+    for k, t_ours, least, t_robust, t_scipy, t_nested in ratios:
         print(
-            f"{k:4d} poses: ours {t_ours * 1e3:6.1f} ms ({t_ours / k * 1e3:.3f} ms/pose), scipy joint {t_scipy:6.2f} s: "
+            f"{k:4d} poses: ours {t_ours * 1e3:6.1f} ms [{least * 1e3:5.1f}] ({t_ours / k * 1e3:.3f} ms/pose), scipy joint {t_scipy:6.2f} s: "
             f"ratio {t_scipy / t_ours:5.0f}x; nested {t_nested:5.2f} s: ratio {t_nested / t_ours:4.0f}x; "
             f"ours with the cauchy loss {t_robust * 1e3:6.1f} ms"
         )

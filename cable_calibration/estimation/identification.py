@@ -86,7 +86,9 @@ class IdentificationOptions:
 
     ``loss``: 'linear' (plain least squares), 'huber' or 'cauchy', on residuals normalized by
     their standard deviations, with threshold ``loss_scale`` (in standard deviations).
-    ``ftol``: stop when an accepted step lowers the cost by less than this fraction.
+    ``ftol``: stop when an accepted step lowers the cost by less than this fraction (or,
+    once a step failed to lower it, when even the Gauss-Newton step promises less).
+    ``gtol``: stop when no column of the Jacobian has a cosine with the residuals above this.
     ``xtol_sigma``: stop when a step moves no parameter by more than this many of its
     standard deviations (further iterations could not change the estimate materially).
     ``max_chi2_dof``: a converged fit whose chi-square per degree of freedom exceeds this is
