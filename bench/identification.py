@@ -27,8 +27,10 @@ success and no parameter is off by more than 5 mm: the nominal is off by up to 1
 stalled run by centimetres), median chi2/dof, largest parameter error, RMS and largest error
 over standard deviation, and median time; then, per pose count, the times and the ratios
 measured in this run. Our times are the median of several repeats of each identification.
-BLAS runs single-threaded, as in the node's identification process: on a shared machine,
-BLAS threads make every timing erratic.
+Times are the CPU time of this process (``time.process_time``), with BLAS single-threaded as
+in the node's identification process: on a shared machine the wall time also counts the
+time other processes hold the cores, and BLAS threads make every timing erratic. The
+per-seed lines give the wall time of the scipy baseline too.
 Usage: python bench/identification.py [--seeds 5] [--poses 50 100 300] [--repeats 5]
 """
 from __future__ import annotations
@@ -64,9 +66,9 @@ def timed_identify(obs, start, home, options, repeats: int):
     """The result, and the median and least time (s) of ``repeats`` identical identifications."""
     times = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         result = identify(obs, start, home=home, options=options)
-        times.append(time.perf_counter() - t0)
+        times.append(time.process_time() - t0)
     return result, float(np.median(times)), float(np.min(times))
 
 
@@ -163,18 +165,18 @@ def run(seeds: int, pose_counts: list[int], repeats: int) -> None:
             record("ours", k, ours.success, ours.chi2_dof, (ours.geometry.to_vector() - truth.to_vector())[free], ours.std[free], t_ours)
             robust, t_robust, _ = timed_identify(obs, nominal, home, CAUCHY, repeats)
             record("cauchy", k, robust.success, robust.chi2_dof, (robust.geometry.to_vector() - truth.to_vector())[free], robust.std[free], t_robust)
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             geometry, std, chi2, ok, nfev = nested_method(obs, nominal, free, home)
-            t_nested = time.perf_counter() - t0
+            t_nested = time.process_time() - t0
             record("nested", k, ok, chi2, (geometry.to_vector() - truth.to_vector())[free], std, t_nested)
             line = (
                 f"  {k:4d} poses, seed {seed}: ours {t_ours * 1e3:7.1f} ms chi2 {ours.chi2_dof:6.3f} ({ours.iterations} iterations), "
                 f"cauchy {t_robust * 1e3:7.1f} ms ({robust.iterations}); nested {t_nested:6.2f} s chi2 {chi2:8.3f} ({nfev} evaluations)"
             )
             if seed == 0:  # the scipy baseline, once per pose count, on the same data
-                t0 = time.perf_counter()
+                t0, w0 = time.process_time(), time.perf_counter()
                 geometry, sol = scipy_joint(obs, nominal, free, home)
-                t_scipy = time.perf_counter() - t0
+                t_scipy, wall_scipy = time.process_time() - t0, time.perf_counter() - w0
                 _, t_again, least_again = timed_identify(obs, nominal, home, LINEAR, repeats)  # ours again, after it: the load may have changed
                 t_ours, least = min(t_ours, t_again), min(least, least_again)
                 dz = np.abs((geometry.to_vector() - ours.geometry.to_vector())[free] / ours.std[free]).max()
@@ -182,7 +184,7 @@ def run(seeds: int, pose_counts: list[int], repeats: int) -> None:
                 record("scipy", k, bool(sol.success), chi2, (geometry.to_vector() - truth.to_vector())[free], ours.std[free], t_scipy)
                 ratios.append((k, t_ours, least, t_robust, t_scipy, t_nested))
                 line += (
-                    f"; scipy joint {t_scipy:6.2f} s ({sol.nfev} evaluations + {sol.njev} sparse Jacobians, status {sol.status}), "
+                    f"; scipy joint {t_scipy:6.2f} s (wall {wall_scipy:.2f} s; {sol.nfev} evaluations + {sol.njev} sparse Jacobians, status {sol.status}), "
                     f"cost {sol.cost:.6g} vs ours {ours.cost:.6g}, estimates {dz:.2g} std apart"
                 )
             print(line, file=sys.stderr, flush=True)
@@ -193,7 +195,7 @@ def run(seeds: int, pose_counts: list[int], repeats: int) -> None:
             f"{method:<8}{k:>6}{int(v[:, 0].sum()):>6d} of {len(v):<2d}{np.median(v[:, 1]):>10.3f}{v[:, 2].max() * 1e3:>12.3f}"
             f"{np.median(v[:, 3]):>13.2f}{v[:, 4].max():>13.2f}{np.median(v[:, 5]):>10.3f}"
         )
-    print("\nSame data, same run (seed 0; ours: median of repeats, the lower of two rounds, least time in brackets; ratios on the median):")
+    print("\nSame data, same run, CPU times (seed 0; ours: median of repeats, the lower of two rounds, least time in brackets; ratios on the median):")
     for k, t_ours, least, t_robust, t_scipy, t_nested in ratios:
         print(
             f"{k:4d} poses: ours {t_ours * 1e3:6.1f} ms [{least * 1e3:5.1f}] ({t_ours / k * 1e3:.3f} ms/pose), scipy joint {t_scipy:6.2f} s: "
