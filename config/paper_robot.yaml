@@ -48,6 +48,7 @@ cable_calibration:
     noise:
       cable: 1.0e-05                 # m, standard deviation of one encoder sample
       tilt: 1.7453292519943296e-05   # rad (0.001 deg), of one inclinometer sample
+      cable_resolution: 0.0          # m, encoder count (quantization step); 0.0 = none
     prior:                           # manufacturing tolerance around the nominal (0.0 = none)
       base_sigma: 0.05               # m
       platform_sigma: 0.05           # m

@@ -204,7 +204,7 @@ class Settings:
 
     def rest(self) -> RestSettings:
         noise = self.noise()
-        return _build(RestSettings, "rest", self.values, cable_noise=noise.cable, tilt_noise=noise.tilt)
+        return _build(RestSettings, "rest", self.values, cable_noise=noise.cable, tilt_noise=noise.tilt, cable_resolution=noise.cable_resolution)
 
     def identification_options(self) -> IdentificationOptions:
         prior = _build(PriorSettings, "prior", self.values).prior(self.nominal())

@@ -48,7 +48,10 @@ class Workspace:
 
 @dataclass(frozen=True)
 class Noise:
-    """Standard deviations of one sensor sample: encoder (metres) and inclinometer (radians)."""
+    """Standard deviations of one sensor sample: encoder (metres) and inclinometer (radians);
+    ``cable_resolution``: the encoder's count (metres, 0 for none), whose rounding a dwell's
+    averaging does not remove at rest."""
 
     cable: float = setting(10e-6, "m", "Standard deviation of one encoder sample.", low=0.0, low_open=True)
     tilt: float = setting(float(np.deg2rad(0.001)), "rad", "Standard deviation of one inclinometer sample (0.001 deg).", low=0.0, low_open=True)
+    cable_resolution: float = setting(0.0, "m", "Encoder count (quantization step) of the cable lengths; 0: none. Its rounding error at rest is a floor of a dwell mean's standard deviation.", low=0.0)
