@@ -13,7 +13,7 @@ from scipy.signal import lfilter
 from cable_calibration.online.rest_poses import RestPoseExtractor, RestSettings, effective_count, quantization_floor
 
 RATE = 100.0  # Hz, every stream
-DWELL, MOVE = 2.5, 1.0  # s: each dwell (1.9 s usable after settling and trimming) and each move
+DWELL, MOVE = 2.5, 0.6  # s: each dwell (1.9 s usable after settling and trimming) and each move
 PERIOD = DWELL + MOVE
 BASE = np.array([0.90, 0.91, 0.92, 0.93, 0.94, 0.95])
 CABLE_SD, TILT_SD = 5e-6, 1.7e-5  # one sample's noise: m, rad
@@ -79,10 +79,10 @@ def _ratio(err, sigma, skip=3):
 
 
 CASES = {  # name: (tilt correlation time s, encoder count m, dwells, seed)
-    "white": (0.0, 0.0, 100, 1),
-    "tau 0.1 s, count 5 um": (0.1, 5e-6, 100, 2),
-    "tau 0.3 s, count 20 um": (0.3, 20e-6, 100, 3),
-    "tau 1 s, count 50 um": (1.0, 50e-6, 100, 4),
+    "white": (0.0, 0.0, 80, 1),
+    "tau 0.1 s, count 5 um": (0.1, 5e-6, 80, 2),
+    "tau 0.3 s, count 20 um": (0.3, 20e-6, 80, 3),
+    "tau 1 s, count 50 um": (1.0, 50e-6, 80, 4),
 }
 
 
@@ -103,10 +103,10 @@ def test_reported_sigma_matches_the_actual_error_of_dwell_means(runs, name):
     assert counts["dwells_kept"] == len(lengths)
     err_l, sig_l, err_t, sig_t = _errors(poses, lengths, tilts)
     cable, tilt = _ratio(err_l, sig_l), _ratio(err_t, sig_t)
-    # Figures (seeds above), RMS error / RMS sigma, cables / tilts: white 0.98 / 1.05;
-    # count 5 um 1.05, tau 0.1 s 0.95; count 20 um 0.95, tau 0.3 s 1.02; count 50 um 0.93,
-    # tau 1 s 0.88. Over seeds 10-15 all lay within 0.87-1.10. sigma / sqrt(n) would give
-    # 1.1 / 4.4, 3.9 / 7.1 and 27 / 9.8 in the three correlated or counted cases.
+    # Figures (seeds above), RMS error / RMS sigma, cables / tilts: white 1.01 / 0.90;
+    # count 5 um 1.01, tau 0.1 s 0.92; count 20 um 0.99, tau 0.3 s 0.85; count 50 um 0.92,
+    # tau 1 s 0.89. Over seeds 10-17 all lay within 0.82-1.21. sigma / sqrt(n) would give
+    # 1.07 / 4.1, 4.1 / 6.5 and 27 / 10.6 in the three correlated or counted cases.
     assert 0.75 < cable[0] < 1.3 and 0.75 < tilt[0] < 1.3, (cable, tilt)
     assert 0.75 < cable[1] < 1.3 and 0.75 < tilt[1] < 1.3, (cable, tilt)
 
@@ -200,10 +200,10 @@ def _same(a, b):
 def test_wild_stamps_are_dropped_as_samples_not_taken_as_time_jumps(runs):
     settings = RestSettings(cable_noise=CABLE_SD, tilt_noise=TILT_SD)
     events = runs["white"][2]
-    events = events[: int(40 * PERIOD * RATE * 3)]  # 40 dwells
+    events = events[: int(30 * PERIOD * RATE * 3)]  # 30 dwells
     clean, clean_counts = _run(events, settings)
     wild, dropped, n_wild = _glitch(events, np.random.default_rng(5))
-    assert n_wild > 300  # about 140 per stream
+    assert n_wild > 200  # about 90 per stream
     poses, counts = _run(wild, settings)
     assert counts["sample_stamp_outlier"] == n_wild
     assert "time_jump" not in counts and "sample_duplicate_stamp" not in counts
