@@ -69,13 +69,18 @@ class CableJacobians:
 def cable_jacobians(geometry: Geometry, position: np.ndarray, rotation: np.ndarray) -> CableJacobians:
     """Lengths and analytic Jacobians (see :class:`CableJacobians`)."""
     position, rotation = _as_poses(position, rotation)
-    rb = np.einsum("njk,ik->nij", rotation, geometry.platform)  # R b_i, (N, 6, 3)
+    rb = geometry.platform @ rotation.transpose(0, 2, 1)  # R b_i, (N, 6, 3)
     vec = position[:, None, :] + rb - geometry.base[None]
-    lengths = np.linalg.norm(vec, axis=-1)
+    lengths = np.sqrt(np.einsum("nij,nij->ni", vec, vec))
     unit = vec / lengths[..., None]  # u_i, from a_i toward the platform point
-    # dl = u . (dp + dw x R b) = u . dp + (R b x u) . dw
-    pose = np.concatenate([unit, np.cross(rb, unit)], axis=-1)
-    platform = np.einsum("nkj,nik->nij", rotation, unit)  # R^T u_i
+    # dl = u . (dp + dw x R b) = u . dp + (R b x u) . dw; the cross product written out in
+    # place (np.cross and np.concatenate are several times slower on arrays this small).
+    pose = np.empty(unit.shape[:-1] + (6,))
+    pose[..., :3] = unit
+    pose[..., 3] = rb[..., 1] * unit[..., 2] - rb[..., 2] * unit[..., 1]
+    pose[..., 4] = rb[..., 2] * unit[..., 0] - rb[..., 0] * unit[..., 2]
+    pose[..., 5] = rb[..., 0] * unit[..., 1] - rb[..., 1] * unit[..., 0]
+    platform = unit @ rotation  # R^T u_i, (N, 6, 3)
     return CableJacobians(lengths=lengths, pose=pose, base=-unit, platform=platform)
 
 

@@ -39,20 +39,24 @@ def tilt_jacobians(rotation: np.ndarray, gamma: float, first_order: bool = False
     rotation = np.asarray(rotation, dtype=float)
     s1, s2 = _sines(rotation, gamma, first_order)
     n = rotation.shape[0]
-    # Under R <- (I + [dw]x) R the bottom row changes by d R[2,j] = R[1,j] dw_x - R[0,j] dw_y.
-    d_row0 = np.stack([rotation[:, 1, 0], -rotation[:, 0, 0], np.zeros(n)], axis=-1)  # d R[2,0] / dw
-    d_row1 = np.stack([rotation[:, 1, 1], -rotation[:, 0, 1], np.zeros(n)], axis=-1)  # d R[2,1] / dw
+    # Under R <- (I + [dw]x) R the bottom row changes by d R[2,j] = R[1,j] dw_x - R[0,j] dw_y
+    # (and not with dw_z); the entries are written in place (np.stack is slow on small arrays).
     cos_g, sin_g = (1.0 if first_order else np.cos(gamma)), np.sin(gamma)
     inv1 = 1.0 / np.sqrt(np.maximum(1.0 - s1**2, 1e-12))
     inv2 = 1.0 / np.sqrt(np.maximum(1.0 - s2**2, 1e-12))
     pose = np.zeros((n, 2, 6))
-    pose[:, 0, 3:] = d_row0 * inv1[:, None]
-    pose[:, 1, 3:] = (cos_g * d_row1 - sin_g * d_row0) * inv2[:, None]
+    pose[:, 0, 3] = rotation[:, 1, 0] * inv1  # d R[2,0] / dw_x
+    pose[:, 0, 4] = -rotation[:, 0, 0] * inv1  # d R[2,0] / dw_y
+    pose[:, 1, 3] = (cos_g * rotation[:, 1, 1] - sin_g * rotation[:, 1, 0]) * inv2
+    pose[:, 1, 4] = (sin_g * rotation[:, 0, 0] - cos_g * rotation[:, 0, 1]) * inv2
     d_s2_d_gamma = -rotation[:, 2, 0] * np.cos(gamma)
     if not first_order:
         d_s2_d_gamma = d_s2_d_gamma - rotation[:, 2, 1] * sin_g
-    d_gamma = np.stack([np.zeros(n), d_s2_d_gamma * inv2], axis=-1)
-    angles = np.arcsin(np.clip(np.stack([s1, s2], axis=-1), -1.0, 1.0))
+    d_gamma = np.zeros((n, 2))
+    d_gamma[:, 1] = d_s2_d_gamma * inv2
+    angles = np.empty((n, 2))
+    angles[:, 0], angles[:, 1] = s1, s2
+    angles = np.arcsin(np.clip(angles, -1.0, 1.0, out=angles), out=angles)
     return angles, pose, d_gamma
 
 
