@@ -29,6 +29,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 
+from cable_calibration.errors import CalibrationError
 from cable_calibration.io.published import GEOMETRY_NAMES, geometry_from_values
 from cable_calibration.io.replay import replay
 from cable_calibration.io.settings import SCHEMA, Settings
@@ -242,8 +243,50 @@ class NodeProcess:
             if self.proc.poll() is not None:
                 pytest.fail(f"node {self.name} ended (exit status {self.proc.returncode}):\n{self.text()}")
             if client.params.wait_for_services(timeout_sec=0.5):
+                client.get(["calibration.status"])  # one answer: matched both ways
                 return
         pytest.fail(f"node {self.name} did not come up within {timeout} s:\n{self.text()}")
+
+
+class Client(NodeClient):
+    """The node's client, asking idempotent requests again when no answer comes: Fast DDS
+    drops a service's response when the server has not yet matched the reader of a client it
+    has just heard from (100 ms: "failed to send response (timeout): client will not receive
+    response" in the node's log), which a loaded machine makes likely for a new client.
+    ~/calibrate_now is not asked again (it would run a second identification)."""
+
+    ATTEMPT_S = 3.0
+    DEADLINE_S = 30.0
+
+    def _again(self, ask, timeout):
+        end = time.monotonic() + max(timeout, self.DEADLINE_S)
+        while True:
+            try:
+                return ask(min(timeout, self.ATTEMPT_S))
+            except CalibrationError:
+                if time.monotonic() > end:
+                    raise
+
+    def get(self, names, timeout: float = 5.0):
+        return self._again(lambda t: super(Client, self).get(names, timeout=t), timeout)
+
+    def set(self, params, timeout: float = 5.0):
+        return self._again(lambda t: super(Client, self).set(params, timeout=t), timeout)
+
+    def trigger(self, service: str, timeout: float = 120.0):
+        if service == "calibrate_now":
+            return super().trigger(service, timeout)
+        return self._again(lambda t: super(Client, self).trigger(service, timeout=t), timeout)
+
+    def describe(self, names, timeout: float = 5.0):
+        def ask(t):
+            future = self.params.describe_parameters(names)
+            self.executor.spin_until_future_complete(future, timeout_sec=t)
+            if not future.done():
+                raise CalibrationError(f"no answer from {self.target} within {t} s")
+            return future.result().descriptors
+
+        return self._again(ask, timeout)
 
 
 class Diagnostics:
@@ -287,11 +330,11 @@ class Ros:
         self.ctx = Context()
         rclpy.init(context=self.ctx)
         self.diagnostics = Diagnostics(self.ctx)
-        self._clients: dict[str, NodeClient] = {}
+        self._clients: dict[str, Client] = {}
 
-    def client(self, target: str) -> NodeClient:
+    def client(self, target: str) -> Client:
         if target not in self._clients:
-            self._clients[target] = NodeClient(context=self.ctx, target=target)
+            self._clients[target] = Client(context=self.ctx, target=target)
         return self._clients[target]
 
     def close(self):
@@ -386,10 +429,7 @@ def test_outside_sets_are_refused(calibrated):
 def test_descriptors_carry_the_settings_bounds(calibrated):
     client = calibrated["client"]
     names = ["noise.cable", "window.size", "identification.loss", "acceptance.holdout_fraction", "geometry.base_attachments"]
-    future = client.params.describe_parameters(names)
-    client.executor.spin_until_future_complete(future, timeout_sec=5.0)
-    assert future.done(), "no answer to describe_parameters"
-    d = dict(zip(names, future.result().descriptors))
+    d = dict(zip(names, client.describe(names)))
     assert d["noise.cable"].read_only and d["noise.cable"].additional_constraints == "> 0"
     assert (d["noise.cable"].floating_point_range[0].from_value, d["noise.cable"].floating_point_range[0].to_value) == (0.0, sys.float_info.max)
     assert (d["window.size"].integer_range[0].from_value, d["window.size"].integer_range[0].to_value) == (2, INT64_MAX)
