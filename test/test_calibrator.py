@@ -98,10 +98,13 @@ def test_identification_is_due_period_seconds_of_stamp_time_after_the_last(dwell
     assert not cal.due() and cal.waiting_for() == "waiting for the schedule"
     assert cal.due(ignore_period=True)
     # The cable stream goes on: due exactly once PERIOD seconds have passed.
-    cal.add_lengths(last + PERIOD - 0.01, dwells[0][30])
-    assert not cal.due()
+    stamp = cal.now
+    while stamp + 0.05 < last + PERIOD:
+        stamp += 0.05
+        cal.add_lengths(stamp, dwells[0][30])
+    assert cal.now == stamp and not cal.due()
     cal.add_lengths(last + PERIOD, dwells[0][30])
-    assert cal.due()
+    assert cal.now == last + PERIOD and cal.due()
 
 
 def test_time_going_backwards_restarts_the_schedule(dwells, calibrated):
@@ -272,3 +275,33 @@ def test_restore(dwells, calibrated, tmp_path):
         assert cal.state.status == "calibrated" and cal.state.updates == 2
     else:
         assert decision.reasons[0].startswith("explains held-out poses worse") and cal.state.status == "restored"
+
+
+def test_a_wild_cable_stamp_moves_neither_the_schedule_nor_the_ages(dwells):
+    # A driver's clock glitch: the first length sample of a dwell (the one that completes the
+    # previous rest pose) stamped 2^31 - 1 s.
+    wild = float(2**31 - 1)
+
+    class Glitching:
+        """Passes samples to the calibrator, the ``at``-th length sample with a wild stamp."""
+
+        def __init__(self, cal, at):
+            self.cal, self.at, self.lengths = cal, at, 0
+
+        def add_lengths(self, t, x):
+            self.lengths += 1
+            return self.cal.add_lengths(wild if self.lengths == self.at else t, x)
+
+        def add_tilt(self, s, t, a):
+            return self.cal.add_tilt(s, t, a)
+
+    cal = _calibrator(**{"window.max_age_s": 3600.0})
+    _feed(Glitching(cal, at=41 * 6 + 1), dwells, range(12))
+    assert cal.now < T0 + 12 * EVERY  # never the wild stamp
+    assert cal.report.window.get("aged_out", 0) == 0 and len(cal.window) == 11
+    assert cal.due() and cal.identify_now() is not None and not cal.due()
+    # Three more dwells, less than PERIOD later, with another glitch: still not due (a wild
+    # stamp followed by a normal one must not read as time going backwards).
+    _feed(Glitching(cal, at=41 + 1), dwells, range(12, 15), t0=cal.now + 2.0)
+    assert cal.extractor.summary().get("sample_stamp_outlier", 0) == 2
+    assert len(cal.window) == 14 and not cal.due() and cal.waiting_for() == "waiting for the schedule"

@@ -137,7 +137,9 @@ def test_a_jump_of_the_cable_stream_alone_keeps_the_tilts(rng):
     first_length = next(i for i, e in enumerate(events) if e[1] == "l" and e[0] > 0.5)
     events.insert(first_length, (0.2, "l", BASE))  # one cable sample from the past
     poses, counts = _run(events)
-    assert counts["time_jump"] == 1 and len(poses) == 1
+    # A lone sample out of line is a glitch, not a jump (a confirmed cable-only jump is in
+    # test_dwell_noise): it is dropped and counted, and the dwell and its tilts stand.
+    assert counts["sample_stamp_outlier"] == 1 and counts.get("time_jump", 0) == 0 and len(poses) == 1
 
 
 def test_too_many_tilt_outliers_reject_the_dwell(rng):

@@ -179,10 +179,11 @@ def test_rejections_are_counted_per_topic(pose):
     for topic in (TILT_1, TILT_2, TILT_2):
         router.handle(topic, _imu(T0, np.eye(3), orientation=False, acceleration=False))
     router.handle(LENGTHS, _joint_state(T0, JOINTS[:5], pose[0][:5]))
-    router.handle(LENGTHS, _joint_state(T0 + 0.05, JOINTS, pose[0]))  # a good one
+    for k in range(1, 5):  # good ones (a stream's first stamps count once later ones confirm them)
+        router.handle(LENGTHS, _joint_state(T0 + 0.05 * k, JOINTS, pose[0]))
     assert router.rejected == {(TILT_1, "no_tilt_source"): 1, (TILT_2, "no_tilt_source"): 2, (LENGTHS, "missing_joint"): 1}
     assert router.rejected_by_reason() == {"no_tilt_source": 3, "missing_joint": 1}
-    assert router.accepted == {LENGTHS: 1} and router.calibrator.now == pytest.approx(T0 + 0.05)
+    assert router.accepted == {LENGTHS: 4} and router.calibrator.now == pytest.approx(T0 + 0.2)
 
 
 def test_other_topics_are_ignored(pose):

@@ -196,10 +196,15 @@ class Calibrator:
     def add_lengths(self, stamp: float, lengths: np.ndarray) -> list[RestPose]:
         """A cable-length sample; returns the rest poses it completed (already offered to the
         window)."""
-        if self.now is not None and stamp < self.now:
-            self._last_run = None  # time went backwards: restart the schedule from here
-        self.now = stamp
-        return self._take(self.extractor.add_lengths(stamp, lengths))
+        done = self.extractor.add_lengths(stamp, lengths)
+        # Stamp time is the extractor's: a lone wild stamp (a driver's clock glitch) is held
+        # back and dropped there, and moves neither the schedule nor the window's ages.
+        taken = self.extractor.stamp
+        if taken is not None:
+            if self.now is not None and taken < self.now:
+                self._last_run = None  # time went backwards: restart the schedule from here
+            self.now = taken
+        return self._take(done)
 
     def add_tilt(self, sensor: int, stamp: float, tilt: float) -> list[RestPose]:
         return self._take(self.extractor.add_tilt(sensor, stamp, tilt))
