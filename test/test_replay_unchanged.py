@@ -1,6 +1,14 @@
-"""Replay of the bundled bag gives the decisions and the geometry it gave before the engine
-was reorganised (recorded in ``test/data/bundled_replay_before.json`` from the flat-package
-code, commit 9646e79). A change that alters them must say so and record them anew."""
+"""Replay of the bundled bag gives the decisions and the geometry recorded in
+``test/data/bundled_replay.json``. A change that alters them must say so, in the commit that
+records them anew. History:
+
+- recorded from the flat-package code (commit 9646e79); the reorganisation into rooms, the
+  settings table and the solver split left them unchanged to 1e-9 (checked through 0783c4d);
+- recorded anew when dwell sigmas came to be estimated from the data (pooled AR(1)
+  correlation per stream): the same three accepted decisions on the same 60 poses, held-out
+  chi-squares 13.6/3.04/1.65 -> 13.7/2.99/1.62, chi2/dof 0.849 -> 0.827, standard deviations
+  0.8-1.3 % larger, the geometry within 0.026 of its standard deviation of before.
+"""
 import json
 from pathlib import Path
 
@@ -13,7 +21,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_bundled_bag_replays_as_before():
-    before = json.loads((ROOT / "test" / "data" / "bundled_replay_before.json").read_text())
+    before = json.loads((ROOT / "test" / "data" / "bundled_replay.json").read_text())
     out = replay(ROOT / "bags" / "paper_robot", Settings.from_file(ROOT / "config" / "paper_robot.yaml"))
     state = out.calibrator.state
     assert out.messages == before["messages"]
