@@ -33,6 +33,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 
+from cable_calibration.errors import CalibrationError
 from cable_calibration.io.replay import replay
 from cable_calibration.io.settings import Settings
 from cable_calibration.io.state_file import save_state
@@ -212,6 +213,12 @@ def latency(args, tmp: Path) -> bool:
 
     try:
         client.wait_for_node(timeout=60)
+        for _ in range(10):  # Fast DDS may drop the answers to a client the node has not matched yet
+            try:
+                client.get(["calibration.status"], timeout=2.0)
+                break
+            except CalibrationError:
+                pass
         end = time.monotonic() + 3.0
         idle = timed(lambda: time.monotonic() > end)  # the machine's own share: no identification
         caller = subprocess.Popen([sys.executable, "-m", "cable_calibration.cli.main", "call", "calibrate_now", "--repeat", str(args.calls)],

@@ -22,9 +22,7 @@ class StateStore:
         self._log = logger
         self._cond = threading.Condition()
         self._pending = None  # the snapshot to write next
-        self._writing = False
         self._closed = False
-        self.writes = 0
         self._thread = threading.Thread(target=self._run, name="state-writer", daemon=True)
         self._thread.start()
 
@@ -56,11 +54,6 @@ class StateStore:
             self._pending = snapshot
             self._cond.notify()
 
-    def flush(self, timeout: float = 10.0) -> bool:
-        """Wait until every snapshot taken so far is written."""
-        with self._cond:
-            return self._cond.wait_for(lambda: self._pending is None and not self._writing, timeout)
-
     def close(self, timeout: float = 10.0) -> None:
         """Write what is pending, then stop the writer."""
         with self._cond:
@@ -73,15 +66,9 @@ class StateStore:
             with self._cond:
                 self._cond.wait_for(lambda: self._pending is not None or self._closed)
                 snapshot, self._pending = self._pending, None
-                if snapshot is None:  # closed, nothing left
-                    return
-                self._writing = True
+            if snapshot is None:  # closed, nothing left
+                return
             try:
                 save_state(self.path, self._settings, *snapshot)
-                self.writes += 1
             except (OSError, ValueError) as err:
                 self._log.error(f"cannot save the state to {self.path}: {err}")
-            finally:
-                with self._cond:
-                    self._writing = False
-                    self._cond.notify_all()

@@ -81,7 +81,6 @@ class IdentificationProcess:
         self._in_flight: int | None = None
         self._seq = 0
         self._closed = False
-        self.starts = 0
 
     @property
     def pid(self) -> int | None:
@@ -93,10 +92,6 @@ class IdentificationProcess:
         """Has the child finished its imports (and said so)?"""
         child = self._child
         return child is not None and child.alive and child.ready
-
-    @property
-    def busy(self) -> bool:
-        return self._in_flight is not None
 
     def start(self) -> None:
         """Start the child if none is running (its imports take a second: start it early)."""
@@ -124,7 +119,6 @@ class IdentificationProcess:
             for fd in (r_jobs, w_results, r_life):
                 os.close(fd)
         child = _Child(proc, os.fdopen(w_jobs, "wb"), os.fdopen(r_results, "rb"), w_life)
-        self.starts += 1
         threading.Thread(target=self._send, args=(child,), name="identification-sender", daemon=True).start()
         threading.Thread(target=self._read, args=(child,), name="identification-reader", daemon=True).start()
         return child
