@@ -1,0 +1,225 @@
+"""Noise scales from the residuals: one variance component per sensor group.
+
+The standard deviations a fit weights its residuals with (each dwell's, from the samples'
+own spread and correlation) can still be wrong: a sensor noisier than configured, an
+effect the model lacks. A variance component per sensor group -- the cables, inclinometer
+1, inclinometer 2 -- estimates by how much, from the fit's own residuals (Helmert /
+Foerstner variance component estimation): for group g, with normalized residuals r_i and
+redundancy numbers r_ii = 1 - h_ii (h the hat matrix of the joint problem, poses and
+geometry),
+
+    s_g^2 = sum_{i in g} w_i r_i^2 / sum_{i in g} w_i r_ii,
+
+w the robust loss's weights. The group's standard deviations are multiplied by s_g and the
+problem solved again, until the factors settle. The covariance of the last fit is then
+honest when the configured noise was not, and the factors themselves say where residuals
+exceed the noise the dwells show (a sign of model error).
+
+The hat diagonal of the joint problem follows from the block structure: with V_n, W_n the
+pose blocks of the normal matrix and S the reduced information of the geometry (prior
+included), h_i = j_p V_n^-1 j_p^T + g S^-1 g^T, g = j_g - j_p V_n^-1 W_n^T, for measurement
+row i of pose n (whitened Jacobian rows j_g over the free parameters, j_p over the pose).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..model.geometry import FrameConvention
+from ..model.measurement import Observations, predict
+from .identification import IdentificationOptions, IdentificationResult, identify
+from .lm import Status, loss_function
+
+GROUPS = ("cable", "inclinometer_1", "inclinometer_2")
+GROUP_COLUMNS = (slice(0, 6), slice(6, 7), slice(7, 8))  # of an observation's 8 values
+MAX_ROUNDS = 6  # refits with rescaled noise at most
+SETTLED = 0.02  # the factors have settled when none changes by more than this fraction
+FACTOR_RANGE = (0.05, 1000.0)  # a factor outside this is clipped (and reported as such)
+MIN_REDUNDANCY = 3.0  # a group with less redundancy keeps its factor at 1: nothing to estimate it from
+
+
+@dataclass(frozen=True)
+class NoiseScales:
+    """By how much each sensor group's standard deviations were multiplied: ``factors``
+    (3,) for cables, inclinometer 1, inclinometer 2 (1 = as the dwells said). ``redundancy``
+    (3,): the equations each group contributed beyond what the fit consumed (the
+    denominators of the estimates). ``rounds``: refits made; ``settled``: whether the factors
+    settled within :data:`MAX_ROUNDS`."""
+
+    factors: np.ndarray
+    redundancy: np.ndarray
+    rounds: int
+    settled: bool
+
+    @classmethod
+    def none(cls) -> "NoiseScales":
+        return cls(np.ones(3), np.full(3, np.nan), 0, True)
+
+    def as_dict(self) -> dict[str, float]:
+        return {g: float(f) for g, f in zip(GROUPS, self.factors)}
+
+
+def hat_diagonal(result: IdentificationResult, obs: Observations, options: IdentificationOptions) -> np.ndarray:
+    """Diagonal (N, 8) of the hat matrix of the (robustly weighted) joint problem at
+    ``result``: how much of each measurement the fit absorbs (0..1; a pose's 8 values share
+    its 6 unknowns, so about 6/8 of them go to the poses)."""
+    free = np.asarray(result.free_indices)
+    pred = predict(result.geometry, result.position, result.rotation)
+    r = (pred.values - obs.values) / obs.sigmas
+    _, weight = loss_function(options.loss, options.loss_scale, r)
+    row = np.sqrt(weight) / obs.sigmas  # (N, 8): whitening and robust weight of each row
+    jg = pred.geometry[:, :, free] * row[..., None]  # (N, 8, nf)
+    jp = pred.pose * row[..., None]  # (N, 8, 6)
+    v = jp.transpose(0, 2, 1) @ jp  # (N, 6, 6)
+    w_t = jp.transpose(0, 2, 1) @ jg  # W_n^T, (N, 6, nf)
+    v_inv = np.linalg.inv(v + 1e-14 * np.eye(6))
+    info = np.einsum("nki,nkj->ij", jg, jg) - np.einsum("nai,nab,nbj->ij", w_t, v_inv, w_t)
+    if options.prior is not None:
+        sigma = options.prior.sigma[free]
+        info[np.diag_indices_from(info)] += np.where(np.isfinite(sigma), 1.0 / sigma**2, 0.0)
+    g = jg - jp @ (v_inv @ w_t)  # (N, 8, nf)
+    pose_part = np.einsum("nka,nab,nkb->nk", jp, v_inv, jp)
+    geometry_part = np.einsum("nki,ij,nkj->nk", g, np.linalg.pinv(info, hermitian=True), g)
+    return np.clip(pose_part + geometry_part, 0.0, 1.0)
+
+
+def group_factors(result: IdentificationResult, obs: Observations, options: IdentificationOptions) -> tuple[np.ndarray, np.ndarray]:
+    """The variance-component factors s_g (3,) of the module docstring for a fit
+    ``result`` of ``obs``, and each group's redundancy (3,)."""
+    pred = predict(result.geometry, result.position, result.rotation)
+    r = (pred.values - obs.values) / obs.sigmas
+    _, weight = loss_function(options.loss, options.loss_scale, r)
+    redundancy = weight * (1.0 - hat_diagonal(result, obs, options))
+    factors, red = np.ones(3), np.zeros(3)
+    for k, cols in enumerate(GROUP_COLUMNS):
+        red[k] = float(np.sum(redundancy[:, cols]))
+        if red[k] >= MIN_REDUNDANCY:
+            factors[k] = np.sqrt(float(np.sum(weight[:, cols] * r[:, cols] ** 2)) / red[k])
+    return factors, red
+
+
+def scaled(obs: Observations, factors: np.ndarray) -> Observations:
+    """``obs`` with each group's standard deviations multiplied by its factor."""
+    per_column = np.concatenate([np.full(6, factors[0]), factors[1:3]])
+    return Observations(obs.readings, obs.tilts, obs.sigma_readings * per_column[:6], obs.sigma_tilts * per_column[6:])
+
+
+def identify_with_noise_scales(
+    obs: Observations,
+    first: IdentificationResult,
+    *,
+    convention: FrameConvention,
+    options: IdentificationOptions,
+) -> tuple[IdentificationResult, NoiseScales]:
+    """Starting from ``first`` (a fit of ``obs``, converged or a poor fit), estimate the
+    groups' noise factors and refit with the rescaled standard deviations, warm-started,
+    until the factors settle. Returns the last fit (its std and chi-square under the
+    rescaled noise; its residuals normalized by the rescaled sigmas) and the factors. A fit
+    that is neither converged nor a poor fit is returned as it is, with factors of 1."""
+    if first.status not in (Status.CONVERGED, Status.POOR_FIT):
+        return first, NoiseScales.none()
+    total = np.ones(3)
+    result, settled, rounds = first, False, 0
+    for rounds in range(1, MAX_ROUNDS + 1):
+        factors, redundancy = group_factors(result, scaled(obs, total), options)
+        new_total = np.clip(total * factors, *FACTOR_RANGE)
+        change = np.max(np.abs(new_total / total - 1.0))
+        if rounds > 1 and change <= SETTLED:
+            settled = True
+            break
+        total = new_total
+        refit = identify(
+            scaled(obs, total), result.geometry, convention=convention, free_indices=result.free_indices,
+            position0=result.position, rotation0=result.rotation, options=options,
+        )  # fmt: skip
+        if refit.status not in (Status.CONVERGED, Status.POOR_FIT):
+            break  # keep the last usable fit
+        result = refit
+        if change <= SETTLED:
+            settled = True
+            break
+    return result, NoiseScales(total, redundancy, rounds, settled)
+
+
+def noise_from_dwells(obs: Observations) -> np.ndarray:
+    """Median standard deviation (3,) the dwells carry per group, for reporting factors in
+    the units of the settings (metres, radians)."""
+    return np.array([np.median(obs.sigma_readings), np.median(obs.sigma_tilts[:, 0]), np.median(obs.sigma_tilts[:, 1])])
+
+
+
+POSE_VARIABLES = ("x", "y", "z", "roll", "pitch", "yaw")
+FOLLOWS = 0.5  # a residual "follows" a pose variable whose correlation with it exceeds this
+
+
+def _pose_variables(position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+    """(N, 6): position (m, frame A) and roll, pitch, yaw (rad, ZYX angles of B in A)."""
+    roll = np.arctan2(rotation[:, 2, 1], rotation[:, 2, 2])
+    pitch = -np.arcsin(np.clip(rotation[:, 2, 0], -1.0, 1.0))
+    yaw = np.arctan2(rotation[:, 1, 0], rotation[:, 0, 0])
+    return np.column_stack([position, roll, pitch, yaw])
+
+
+def _column_factor_step(result: IdentificationResult, obs: Observations, options: IdentificationOptions) -> np.ndarray:
+    """One variance-component estimate per measurement column (8,): cables 1-6, inclinometers
+    1 and 2 (1 where a column has too little redundancy)."""
+    pred = predict(result.geometry, result.position, result.rotation)
+    r = (pred.values - obs.values) / obs.sigmas
+    _, weight = loss_function(options.loss, options.loss_scale, r)
+    redundancy = np.sum(weight * (1.0 - hat_diagonal(result, obs, options)), axis=0)
+    spread = np.sum(weight * r**2, axis=0)
+    return np.where(redundancy >= MIN_REDUNDANCY, np.sqrt(spread / np.maximum(redundancy, 1e-300)), 1.0)
+
+
+DIAGNOSIS_ROUNDS = 12  # refits of the per-column variance components when a misfit is described
+TIED = 0.8  # a second column whose factor is within this fraction of the largest is named too
+
+
+def column_factors(result: IdentificationResult, obs: Observations, *, convention: FrameConvention, options: IdentificationOptions) -> np.ndarray:
+    """Variance components (8,) per measurement column, iterated with refits: a model error
+    on one sensor ends up on its own column, although a single fit spreads it over the others
+    (the tilts are mostly spent on the poses, so they take up what a cable's error turns the
+    pose by). Costs up to :data:`DIAGNOSIS_ROUNDS` warm-started fits: for diagnosis only."""
+    total, fit = np.ones(8), result
+    for _ in range(DIAGNOSIS_ROUNDS):
+        rescaled = Observations(obs.readings, obs.tilts, obs.sigma_readings * total[:6], obs.sigma_tilts * total[6:])
+        step = _column_factor_step(fit, rescaled, options)
+        total = np.clip(total * step, *FACTOR_RANGE)
+        if np.max(np.abs(step - 1.0)) <= SETTLED:
+            break
+        rescaled = Observations(obs.readings, obs.tilts, obs.sigma_readings * total[:6], obs.sigma_tilts * total[6:])
+        refit = identify(
+            rescaled, fit.geometry, convention=convention, free_indices=fit.free_indices,
+            position0=fit.position, rotation0=fit.rotation, options=options,
+        )  # fmt: skip
+        if refit.status not in (Status.CONVERGED, Status.POOR_FIT):
+            break
+        fit = refit
+    return total
+
+
+def _column_name(column: int) -> str:
+    return f"cable {column + 1}" if column < 6 else f"inclinometer {column - 5}"
+
+
+def describe_misfit(result: IdentificationResult, obs: Observations, *, convention: FrameConvention, options: IdentificationOptions) -> str:
+    """Where residuals exceed the dwells' own noise (``obs``: as the dwells gave it), in
+    words: the measurement column(s) with the largest factor (:func:`column_factors`), and
+    the pose variable the residual follows, if any (a sign of what the model lacks: a
+    pulley, a stretching cable, a bias or scale of an inclinometer)."""
+    factors = column_factors(result, obs, convention=convention, options=options)
+    order = np.argsort(factors)[::-1]
+    column = int(order[0])
+    where = f"{_column_name(column)} ({factors[column]:.2g} x the noise its dwells show)"
+    if factors[order[1]] >= TIED * factors[column]:
+        where += f" and {_column_name(int(order[1]))} ({factors[order[1]]:.2g} x; the data hardly tell them apart)"
+    pred = predict(result.geometry, result.position, result.rotation)
+    r = (pred.values - obs.values) / obs.sigmas
+    variables = _pose_variables(result.position, result.rotation)
+    if len(r) >= 5 and np.std(r[:, column]) > 0:
+        corr = np.array([abs(np.corrcoef(r[:, column], v)[0, 1]) if np.std(v) > 0 else 0.0 for v in variables.T])
+        j = int(np.argmax(corr))
+        if corr[j] > FOLLOWS:
+            where += f", its residual following the platform's {POSE_VARIABLES[j]} (correlation {corr[j]:.2f})"
+    return f"residuals above the noise, most on {where}: model error or noise set too low"

@@ -1,0 +1,106 @@
+"""Variance components per sensor group: the hat matrix of the joint problem, the factors
+that make the reported standard deviations honest when the dwells' noise is wrong, and the
+misfit description. Data come from the simulator, their noise scaled apart from what the
+observations claim, so the estimator is told the wrong noise."""
+import numpy as np
+import pytest
+
+from cable_calibration import FrameConvention, IdentificationOptions, identify
+from cable_calibration.estimation.noise_components import (
+    MAX_ROUNDS,
+    describe_misfit,
+    group_factors,
+    hat_diagonal,
+    identify_with_noise_scales,
+    scaled,
+)
+from cable_calibration.model.kinematics import encoder_readings
+from cable_calibration.model.measurement import Observations, predict, tilts
+from cable_calibration.sim.simulation import measure, sample_poses
+
+LINEAR = IdentificationOptions(loss="linear", max_chi2_dof=1e9)
+
+
+def _observations(truth, n, seed, factors=(1.0, 1.0, 1.0), extra=None):
+    """Observations of n poses whose true noise is ``factors`` times the sigmas they carry
+    (cables, inclinometer 1, inclinometer 2); ``extra(position, rotation)`` (N, 8) is added to
+    the values (a model error)."""
+    rng = np.random.default_rng(seed)
+    position, rotation = sample_poses(truth, n, rng)
+    sig = measure(truth, position, rotation, rng).sigmas
+    values = np.concatenate([encoder_readings(truth, position, rotation), tilts(rotation, truth.gamma)], axis=1)
+    scale = np.concatenate([np.full(6, factors[0]), factors[1:]])
+    values = values + rng.normal(0.0, 1.0, values.shape) * sig * scale
+    if extra is not None:
+        values = values + extra(position, rotation)
+    return Observations(values[:, :6], values[:, 6:], sig[:, :6], sig[:, 6:]), position, rotation
+
+
+def test_hat_diagonal_is_the_dense_one(truth, nominal, home):
+    obs, _, _ = _observations(truth, 20, 3)
+    fit = identify(obs, nominal, home=home, options=LINEAR)
+    free = fit.free_indices
+    pred = predict(fit.geometry, fit.position, fit.rotation)
+    n, nf = len(obs), len(free)
+    dense = np.zeros((8 * n, nf + 6 * n))
+    for k in range(n):
+        rows = slice(8 * k, 8 * k + 8)
+        dense[rows, :nf] = pred.geometry[k][:, free] / obs.sigmas[k][:, None]
+        dense[rows, nf + 6 * k : nf + 6 * k + 6] = pred.pose[k] / obs.sigmas[k][:, None]
+    q, _ = np.linalg.qr(dense)
+    expected = np.sum(q**2, axis=1).reshape(n, 8)
+    np.testing.assert_allclose(hat_diagonal(fit, obs, LINEAR), expected, atol=1e-8)
+    assert hat_diagonal(fit, obs, LINEAR).sum() == pytest.approx(6 * n + nf, abs=1e-6)
+
+
+def test_factors_are_one_when_the_noise_is_right(truth, nominal, home):
+    factors = []
+    for seed in range(6):
+        obs, _, _ = _observations(truth, 100, seed)
+        fit = identify(obs, nominal, home=home, options=LINEAR)
+        factors.append(group_factors(fit, obs, LINEAR)[0])
+    mean = np.mean(factors, axis=0)
+    assert abs(mean[0] - 1.0) < 0.05  # ~150 redundant cable equations a fit
+    assert np.all(np.abs(mean[1:] - 1.0) < 0.2)  # ~9 redundant equations each: the tilts are mostly spent on the poses
+
+
+@pytest.mark.parametrize("factors", [(3.0, 1.0, 1.0), (1.0, 3.0, 3.0), (0.4, 1.0, 1.0)])
+def test_rescaled_standard_deviations_are_honest(truth, nominal, home, factors):
+    told, rescaled = [], []
+    for seed in range(6):
+        obs, _, _ = _observations(truth, 100, 10 + seed, factors)
+        first = identify(obs, nominal, home=home, options=LINEAR)
+        fit, scales = identify_with_noise_scales(obs, first, convention=FrameConvention(), options=LINEAR)
+        assert fit.success and 1 <= scales.rounds <= MAX_ROUNDS
+        free = fit.free_indices
+        err = (fit.geometry.to_vector() - truth.to_vector())[free]
+        told.append(np.mean((err / first.std[free]) ** 2))
+        rescaled.append(np.mean((err / fit.std[free]) ** 2))
+    z_told, z = np.sqrt(np.mean(told)), np.sqrt(np.mean(rescaled))
+    assert 0.7 < z < 1.4, (z_told, z)
+    assert abs(np.log(z)) < 0.5 * abs(np.log(z_told))  # far nearer 1 than with the noise as told
+
+
+def test_a_cable_model_error_is_described(truth, nominal, home):
+    def error(position, rotation):  # cable 3 reads long where the platform is off-centre in x
+        out = np.zeros((len(position), 8))
+        out[:, 2] = 200e-6 * ((position[:, 0] - position[:, 0].mean()) / 0.1) ** 2
+        return out
+
+    obs, _, _ = _observations(truth, 100, 5, extra=error)
+    first = identify(obs, nominal, home=home, options=LINEAR)
+    fit, scales = identify_with_noise_scales(obs, first, convention=FrameConvention(), options=LINEAR)
+    assert scales.factors[0] > 2.0
+    text = describe_misfit(fit, obs, convention=FrameConvention(), options=LINEAR)
+    # Cables 3 and 4 share a base point in the paper's 3-3 design, so an error on one of them
+    # may be told only as "3 and 4": cable 3 must be named, and no inclinometer.
+    assert text.startswith("residuals above the noise, most on cable ") and "cable 3 (" in text, text
+    assert "inclinometer" not in text.split(":")[0], text
+
+
+def test_scaled_multiplies_each_group(truth):
+    obs, _, _ = _observations(truth, 5, 1)
+    out = scaled(obs, np.array([2.0, 3.0, 4.0]))
+    np.testing.assert_allclose(out.sigma_readings, 2.0 * obs.sigma_readings)
+    np.testing.assert_allclose(out.sigma_tilts, obs.sigma_tilts * [3.0, 4.0])
+    np.testing.assert_array_equal(out.readings, obs.readings)
