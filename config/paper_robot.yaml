@@ -21,6 +21,8 @@ cable_calibration:
                              0.1286, 0.2228, 0.0,  0.1286, 0.2228, 0.0,  0.0, 0.0, 0.0]
       cable_offsets: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # m, true length = encoder reading + offset
       inclinometer_gamma: 0.0        # rad, non-perpendicularity of the two inclinometers
+      inclinometer_bias: [0.0, 0.0]  # rad, zero bias of inclinometers 1, 2 (reading = scale alpha + bias)
+      inclinometer_scale: [1.0, 1.0] # scale factor of inclinometers 1, 2 (1.0 = no scale error)
     convention:                      # which points fix the 7 unidentifiable quantities
       base_origin: 1                 # a1 at the origin of A
       base_x_axis: 3                 # A's x axis toward a3 (a3.y = 0); a2 would be ill conditioned
@@ -54,13 +56,14 @@ cable_calibration:
       platform_sigma: 0.05           # m
       offset_sigma: 0.05             # m
       gamma_sigma: 0.05              # rad
+      inclinometer_bias_sigma: 0.0008726646259971648  # rad (0.05 deg, a datasheet's zero offset)
+      inclinometer_scale_sigma: 0.001  # scale factor (0.1 %, a datasheet's sensitivity error)
     identification:
       period_s: 60.0                 # s (stamp time) between identifications, when new poses came
       max_iterations: 100            # Levenberg-Marquardt iterations
       loss: "cauchy"                 # linear | huber | cauchy (cauchy: outliers barely count)
       loss_scale: 3.0                # robust threshold, in standard deviations
       max_chi2_dof: 10.0             # above: reported as a poor fit, never accepted
-      first_order_model: false       # true: the paper's first-order inclinometer model
     state:
       file: ""                       # state file; "": $ROS_HOME/cable_calibration/<robot.name>.state.json
       params_file: ""                # ~/save writes here; "": beside the state file
@@ -72,4 +75,6 @@ cable_calibration:
       max_condition: 100000.0        # ... the scaled identification Jacobian is conditioned below this,
       max_std: 0.005                 # m, ... no length has a larger standard deviation,
       max_deviation: 0.15            # m, ... no coordinate or offset moved further from the nominal,
-      max_gamma_deviation: 0.1       # rad, ... nor gamma.
+      max_gamma_deviation: 0.1       # rad, ... nor gamma,
+      max_bias_deviation: 0.01       # rad, ... nor an inclinometer's zero bias,
+      max_scale_deviation: 0.02      # ... nor an inclinometer's scale factor.

@@ -108,3 +108,27 @@ def test_equal_positive_differences_are_rejected_not_raised(result, nominal):
 def test_one_held_out_pose_much_worse_with_tolerance_zero_is_rejected(result, nominal):
     decision = judge(result, nominal, AcceptanceRules(holdout_tolerance=0.0), HoldoutScore.of(np.array([10.0]), np.array([1.0])))
     assert not decision.accepted
+
+
+def test_the_inclinometer_errors_are_judged_by_their_own_bounds(result, nominal):
+    """The length rules (max_std, max_deviation, in metres) see only the coordinates and
+    offsets; gamma, the biases (rad) and the scales (dimensionless) have bounds of their own."""
+    good = HoldoutScore.of(np.full(5, 2.0), np.full(5, 50.0))
+    from cable_calibration.model.geometry import BIAS_SLICE, LENGTH_SLICE, SCALE_SLICE
+
+    # A scale's sd of 0.01 (dimensionless) is not a length's 10 mm: the length rule ignores it.
+    std = result.std.copy()
+    std[SCALE_SLICE] = 0.01
+    std[BIAS_SLICE] = 0.01
+    assert np.max(std[LENGTH_SLICE]) < AcceptanceRules().max_std
+    assert judge(replace(result, std=std), nominal, AcceptanceRules(), good).accepted
+    # A scale 1 % off the nominal is not a 10 mm move either; it has its own bound.
+    off = result.geometry.replace(inclinometer_scale=[1.01, 1.0], inclinometer_bias=[0.0, 0.005])
+    assert judge(replace(result, geometry=off), nominal, AcceptanceRules(), good).accepted
+    cases = [
+        (AcceptanceRules(max_scale_deviation=0.005), "inclinometer scale 0.01 from the nominal"),
+        (AcceptanceRules(max_bias_deviation=0.001), "inclinometer bias 0.005 rad from the nominal"),
+    ]
+    for rules, text in cases:
+        decision = judge(replace(result, geometry=off), nominal, rules, good)
+        assert not decision.accepted and any(text in r for r in decision.reasons), decision.reasons

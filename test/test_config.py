@@ -9,6 +9,7 @@ from cable_calibration.io.params_files import flatten, read_params_file
 from cable_calibration.estimation.identification import IdentificationOptions
 from cable_calibration.estimation.priors import PriorSettings
 from cable_calibration.io.settings import DEFAULTS, SCHEMA, SECTIONS, Settings
+from cable_calibration.model.geometry import BASE_SLICE, BIAS_SLICE, GAMMA_INDEX, OFFSET_SLICE, PLATFORM_SLICE, SCALE_SLICE
 from cable_calibration.model.robot import Noise, Physics, Workspace
 from cable_calibration.online.acceptance import AcceptanceRules
 from cable_calibration.online.calibrator import Schedule
@@ -159,7 +160,19 @@ def test_engine_objects_get_the_values(cls, setting):
 def test_engine_values_examples():
     assert Settings({"rest.settle_time": 0.7}).calibrator_config().rest.settle_time == 0.7
     assert Settings({"identification.period_s": 5.0}).calibrator_config().schedule.period_s == 5.0
-    assert Settings({"identification.first_order_model": True}).calibrator_config().options.first_order is True
+    # The paper's first-order inclinometer form is gone: a params file that still sets it is
+    # read (unknown names are ignored, as for geometry.*) and the options have no such field.
+    assert not hasattr(Settings({"identification.first_order_model": True}).calibrator_config().options, "first_order")
+    assert "identification.first_order_model" not in DEFAULTS
+    # The nominal inclinometer bias and scale reach the nominal geometry (and the prior's mean).
+    settings = Settings({"nominal.inclinometer_bias": [1e-3, -2e-3], "nominal.inclinometer_scale": [1.001, 0.998]})
+    assert settings.nominal().inclinometer_bias.tolist() == [1e-3, -2e-3]
+    assert settings.nominal().inclinometer_scale.tolist() == [1.001, 0.998]
+    assert settings.calibrator_config().options.prior.mean.inclinometer_scale.tolist() == [1.001, 0.998]
+    with pytest.raises(ConfigError, match="inclinometer_scale"):
+        Settings({"nominal.inclinometer_scale": [1.0, -0.2]})
+    with pytest.raises(ConfigError, match="inclinometer_bias"):
+        Settings({"nominal.inclinometer_bias": [2.0, 0.0]})
     # The sensor noise reaches the dwell detector too.
     rest = Settings({"noise.cable": 3e-5, "noise.tilt": 4e-5}).calibrator_config().rest
     assert (rest.cable_noise, rest.tilt_noise) == (3e-5, 4e-5)
@@ -172,15 +185,22 @@ def test_engine_values_examples():
 
 
 def test_prior_settings_reach_the_identification():
-    values = {"prior.base_sigma": 0.01, "prior.platform_sigma": 0.02, "prior.offset_sigma": 0.03, "prior.gamma_sigma": 0.04}
+    values = {"prior.base_sigma": 0.01, "prior.platform_sigma": 0.02, "prior.offset_sigma": 0.03, "prior.gamma_sigma": 0.04,
+              "prior.inclinometer_bias_sigma": 0.005, "prior.inclinometer_scale_sigma": 0.006}  # fmt: skip
     settings = Settings(values)
     prior = settings.calibrator_config().options.prior
     np.testing.assert_array_equal(prior.mean.to_vector(), settings.nominal().to_vector())
-    assert set(prior.sigma[0:18]) == {0.01} and set(prior.sigma[18:36]) == {0.02}
-    assert set(prior.sigma[36:42]) == {0.03} and prior.sigma[42] == 0.04
+    assert set(prior.sigma[BASE_SLICE]) == {0.01} and set(prior.sigma[PLATFORM_SLICE]) == {0.02}
+    assert set(prior.sigma[OFFSET_SLICE]) == {0.03} and prior.sigma[GAMMA_INDEX] == 0.04
+    assert set(prior.sigma[BIAS_SLICE]) == {0.005} and set(prior.sigma[SCALE_SLICE]) == {0.006}
+    # The defaults: a datasheet's 0.05 deg of zero offset and 0.1 % of sensitivity error.
+    default = Settings().calibrator_config().options.prior
+    assert np.allclose(default.sigma[BIAS_SLICE], np.deg2rad(0.05)) and np.all(default.sigma[SCALE_SLICE] == 1e-3)
     # 0: no prior on that kind; all 0: no prior at all.
     partial = Settings({"prior.base_sigma": 0.0}).calibrator_config().options.prior
-    assert np.all(np.isinf(partial.sigma[0:18])) and np.all(partial.sigma[18:] == 0.05)
+    assert np.all(np.isinf(partial.sigma[0:18])) and np.all(partial.sigma[18:GAMMA_INDEX + 1] == 0.05)
+    no_scale = Settings({"prior.inclinometer_scale_sigma": 0.0}).calibrator_config().options.prior
+    assert np.all(np.isinf(no_scale.sigma[SCALE_SLICE])) and np.all(np.isfinite(no_scale.sigma[:SCALE_SLICE.start]))
     assert Settings({name: 0.0 for name in values}).calibrator_config().options.prior is None
 
 
@@ -221,7 +241,6 @@ def test_wildcard_and_node_entries(tmp_path):
         ("cable_calibration: {ros__parameters: {convention: {base_origin: 1.0}}}", "integer"),
         ("cable_calibration: {ros__parameters: {identification: {loss: l1}}}", "loss"),
         ("cable_calibration: {ros__parameters: {nominal: {inclinometer_gamma: 2.0}}}", "gamma"),
-        ("cable_calibration: {ros__parameters: {identification: {first_order_model: 1}}}", "true or false"),
         ("cable_calibration: {ros__parameters: [", "not valid YAML"),
     ],
 )

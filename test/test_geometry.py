@@ -4,8 +4,10 @@ import pytest
 from cable_calibration.model import paper_robot
 from cable_calibration.errors import GeometryError
 from cable_calibration.model.geometry import (
+    BIAS_SLICE,
     GAMMA_INDEX,
     N_PARAMS,
+    SCALE_SLICE,
     PARAM_NAMES,
     FrameConvention,
     Geometry,
@@ -39,12 +41,21 @@ def test_pack_unpack_round_trip(truth):
     assert np.array_equal(again.to_vector(), vec)
     assert vec[PARAM_NAMES.index("b2.y")] == truth.platform[1, 1]
     assert vec[GAMMA_INDEX] == truth.gamma and PARAM_NAMES[GAMMA_INDEX] == "gamma"
+    assert N_PARAMS == 47 and PARAM_NAMES[GAMMA_INDEX + 1 :] == ("bias1", "bias2", "scale1", "scale2")
+    # Existing constructors give no inclinometer error: bias 0, scale 1.
+    assert np.array_equal(vec[BIAS_SLICE], [0.0, 0.0]) and np.array_equal(vec[SCALE_SLICE], [1.0, 1.0])
+    errs = truth.replace(inclinometer_bias=[1e-3, -2e-3], inclinometer_scale=[1.001, 0.999])
+    again = Geometry.from_vector(errs.to_vector())
+    assert np.array_equal(again.inclinometer_bias, [1e-3, -2e-3]) and np.array_equal(again.inclinometer_scale, [1.001, 0.999])
+    assert to_convention(errs).inclinometer_scale[0] == 1.001  # the convention moves frames, not sensors
 
 
 def test_default_convention_fixes_seven():
     conv = FrameConvention()
     assert conv.fixed_names == ["a1.x", "a1.y", "a1.z", "a3.y", "b1.x", "b1.y", "b1.z"]
-    assert len(conv.free_indices) == 36
+    # Every other parameter is free: 36 geometric ones and the inclinometers' biases and scales.
+    assert len(conv.free_indices) == 40
+    assert [PARAM_NAMES[i] for i in conv.free_indices[-5:]] == ["gamma", "bias1", "bias2", "scale1", "scale2"]
 
 
 def test_transform_keeps_lengths_and_tilts(poses):
@@ -78,6 +89,10 @@ def test_coincident_axis_points_are_refused(nominal):
         ({"offsets": np.zeros(7)}, "shape"),
         ({"gamma": 1.0}, "gamma"),
         ({"gamma": float("nan")}, "gamma"),
+        ({"inclinometer_bias": [0.0]}, "shape"),
+        ({"inclinometer_bias": [1.6, 0.0]}, "inclinometer_bias"),
+        ({"inclinometer_scale": [1.0, float("nan")]}, "NaN"),
+        ({"inclinometer_scale": [0.0, 1.0]}, "inclinometer_scale"),
     ],
 )
 def test_bad_geometry(truth, kwargs, match):
@@ -90,5 +105,5 @@ def test_bad_convention_and_names():
         FrameConvention(base_origin=0, base_x_axis=0)
     with pytest.raises(GeometryError):
         FrameConvention(platform_origin=6)
-    with pytest.raises(GeometryError, match="43"):
-        Geometry.from_vector(np.zeros(42))
+    with pytest.raises(GeometryError, match="47"):
+        Geometry.from_vector(np.zeros(43))

@@ -18,10 +18,33 @@ def factors(truth, poses):
 
 def test_exactly_seven_gauge_directions(truth, factors):
     report = analyze(truth, factors)
-    assert report.rank == 36 and report.n_unidentifiable == 7
+    # 47 parameters, 40 identifiable: the inclinometers' biases and scales add no gauge.
+    assert report.rank == 40 and report.n_unidentifiable == 7
     assert report.gauge_match < 1e-4  # the null space found is the analytic gauge
     assert report.fixed_set.removes_gauge and not report.fixed_set.overconstrained
     assert "= the 7 gauge directions" in report.summary()
+    assert report.free_names[-4:] == ("bias1", "bias2", "scale1", "scale2") and len(report.free_names) == 40
+
+
+def test_inclinometer_bias_and_scale_are_identifiable_and_cost_little_condition(truth):
+    """The figures of the module docstring (100 random feasible poses, dwell-level noise):
+    every bias and scale has a finite Cramer-Rao sd well under the datasheet prior, and
+    freeing all four raises the scaled condition by a fifth at most, far under
+    acceptance.max_condition."""
+    from cable_calibration.sim.simulation import sample_poses
+
+    position, rotation = sample_poses(truth, 100, np.random.default_rng(0))
+    f = information_factors(truth, position, rotation, np.r_[np.full(6, 1e-6), np.full(2, 1.4e-6)])
+    with_errors = analyze(truth, f)
+    without = analyze(truth, f, fixed=list(with_errors.fixed_set.fixed) + ["bias1", "bias2", "scale1", "scale2"])
+    for name in ("bias1", "bias2"):
+        assert 2e-5 < with_errors.std_of(name) < 1e-4  # rad: 0.001-0.006 deg, against a 0.05 deg prior
+    for name in ("scale1", "scale2"):
+        assert 2e-5 < with_errors.std_of(name) < 1.2e-4  # against a 1e-3 prior
+    assert 1e3 < without.condition < with_errors.condition < 1.2 * without.condition < 1e5
+    # Fixing them is reported as biasing: they are identifiable, not gauge.
+    assert without.fixed_set.removes_gauge and set(without.fixed_set.biasing) == {"bias1", "bias2", "scale1", "scale2"}
+    assert "inclinometer errors, Cramer-Rao sd: bias1" in with_errors.summary()
 
 
 def test_gauge_directions_change_no_measurement(truth, poses):

@@ -5,9 +5,8 @@ import cable_calibration.estimation.identification as ident
 from cable_calibration.errors import InputError, InsufficientDataError
 from cable_calibration.estimation import lm
 from cable_calibration.estimation.identification import IdentificationOptions, Prior, Status, identify, refine_poses
-from cable_calibration.model.geometry import FrameConvention
-from cable_calibration.model.kinematics import encoder_readings
-from cable_calibration.model.measurement import Observations, predict, tilts
+from cable_calibration.model.geometry import N_PARAMS, FrameConvention
+from cable_calibration.model.measurement import Observations, predict
 from cable_calibration.model.pose_solver import apply_pose_increment
 from cable_calibration.sim.simulation import measure
 
@@ -66,29 +65,14 @@ def test_robust_loss_resists_outlier_poses(truth, nominal, home, simulate):
 
 def test_prior_makes_a_small_window_well_posed(truth, nominal, home, simulate):
     obs, _, _ = simulate(truth, 12, 6)
-    with pytest.raises(InsufficientDataError, match="at least 18 poses"):
+    with pytest.raises(InsufficientDataError, match="at least 20 poses"):
         identify(obs, nominal, home=home)
-    prior = Prior(nominal, np.full(43, 0.1))
+    prior = Prior(nominal, np.full(N_PARAMS, 0.1))
     result = identify(obs, nominal, home=home, options=IdentificationOptions(prior=prior, max_iterations=400))
     assert result.status is Status.CONVERGED, result.message
     assert np.all(np.isfinite(result.std[result.free_indices]))
     assert np.all(result.std[result.free_indices] <= 0.1 + 1e-12)  # never less certain than the prior
-    assert 0 < result.dof < 2 * 12  # the prior determines some parameters: fewer than 36 count
-
-
-def test_first_order_model_option_fits_first_order_data(truth, nominal, home):
-    from cable_calibration.sim.simulation import sample_poses
-
-    rng = np.random.default_rng(8)
-    position, rotation = sample_poses(truth, 80, rng)
-    geometry = truth.replace(gamma=np.deg2rad(5.0))
-    readings = encoder_readings(geometry, position, rotation) + rng.normal(0, 1e-5, (80, 6))
-    angles = tilts(rotation, geometry.gamma, first_order=True) + rng.normal(0, 1.745e-5, (80, 2))
-    obs = Observations(readings, angles, 1e-5, 1.745e-5)
-    first = identify(obs, nominal, home=home, options=IdentificationOptions(first_order=True))
-    exact = identify(obs, nominal, home=home, options=IdentificationOptions(max_chi2_dof=1e9))
-    assert first.success and abs(first.chi2_dof - 1) < 0.4
-    assert exact.chi2_dof > first.chi2_dof + 0.3  # the O(g^2) difference shows at 5 deg (not at 2: it is absorbed)
+    assert 0 < result.dof < 2 * 12  # the prior determines some parameters: fewer than 40 count
 
 
 def test_refine_poses_solves_the_poses_for_a_known_geometry(truth, poses, home):
@@ -136,11 +120,13 @@ def _dense_system(problem, theta, position, rotation, here):
     return jac, r
 
 
-@pytest.mark.parametrize("first_order", [False, True])
-def test_the_sparse_model_point_is_predict(truth, poses, first_order):
+@pytest.mark.parametrize("errors", [False, True], ids=["ideal", "bias-and-scale"])
+def test_the_sparse_model_point_is_predict(truth, poses, errors):
     geometry = truth.replace(gamma=0.03)
-    dense = predict(geometry, *poses, first_order)
-    sparse = ident.model_point(geometry, *poses, first_order)
+    if errors:
+        geometry = geometry.replace(inclinometer_bias=[3e-4, -2e-4], inclinometer_scale=[1.0003, 0.9998])
+    dense = predict(geometry, *poses)
+    sparse = ident.model_point(geometry, *poses)
     assert np.array_equal(sparse.values, dense.values) and np.array_equal(sparse.pose, dense.pose)
     rebuilt = np.zeros_like(dense.geometry)
     for m in range(8):
@@ -154,11 +140,12 @@ def test_the_sparse_model_point_is_predict(truth, poses, first_order):
 
 @pytest.mark.parametrize(
     "loss, free",
-    [("linear", FREE), ("cauchy", FREE), ("linear", np.r_[0:12, 30:36, 40]), ("linear", np.arange(43))],  # fmt: skip
-    ids=["linear", "cauchy", "subset-without-gamma", "all-43"],
+    [("linear", FREE), ("cauchy", FREE), ("linear", np.r_[0:12, 30:36, 40]), ("linear", np.r_[0:12, 30:36, 40, 44, 45]),
+     ("linear", np.arange(N_PARAMS))],  # fmt: skip
+    ids=["linear", "cauchy", "subset-without-gamma", "subset-with-bias2-scale1", "all-47"],
 )
 def test_normal_equations_are_those_of_the_dense_jacobian(truth, nominal, poses, loss, free):
-    prior = Prior(nominal, np.where(np.arange(43) % 5 == 0, 0.01, np.inf))
+    prior = Prior(nominal, np.where(np.arange(N_PARAMS) % 5 == 0, 0.01, np.inf))
     problem, theta, position, rotation, here = _perturbed_problem(truth, nominal, poses, 8, loss, prior, free)
     if loss == "cauchy":
         assert problem.threshold > problem.options.loss_scale  # annealed: the weights matter
@@ -254,7 +241,7 @@ def test_covariance_is_the_marginal_of_the_dense_inverse(truth, nominal, home, s
 
 
 def test_with_a_prior_the_data_determine_fewer_parameters(truth, nominal, home, simulate):
-    prior = Prior(truth, np.full(43, 1e-4))  # as certain as the data: both count
+    prior = Prior(truth, np.full(N_PARAMS, 1e-4))  # as certain as the data: both count
     result, problem, theta, here = _solution(truth, nominal, home, simulate, prior=prior)
     ne = problem.normal_equations(theta, result.position, result.rotation, here)
     info = lm.reduced_information(ne.u, ne.v, ne.w)
@@ -383,7 +370,7 @@ def test_malformed_arguments_raise(truth, nominal, home, simulate):
     with pytest.raises(InputError, match="loss"):
         IdentificationOptions(loss="l1")
     with pytest.raises(InputError, match="positive"):
-        Prior(nominal, np.zeros(43))
+        Prior(nominal, np.zeros(N_PARAMS))
 
 
 def test_identical_poses_are_not_identifiable(truth, nominal, home, simulate):
@@ -408,8 +395,14 @@ def test_unexplainable_measurements_are_a_poor_fit(truth, nominal, home, simulat
     obs, _, _ = simulate(truth, 60, 12)
     rng = np.random.default_rng(0)
     scrambled = Observations(obs.readings[rng.permutation(60)], obs.tilts, obs.sigma_readings, obs.sigma_tilts)
-    result = identify(scrambled, nominal, home=home)
+    # Without the inclinometer errors free, the fit converges to nonsense (gamma at its bound).
+    result = identify(scrambled, nominal, home=home, free_indices=FREE[:-4])
     assert result.status is Status.POOR_FIT, result.message
+    assert result.chi2_dof > 10
+    # With them free, the scales wander off too (1.7) and the budget runs out first: either
+    # way no success.
+    result = identify(scrambled, nominal, home=home)
+    assert result.status in (Status.POOR_FIT, Status.MAX_ITERATIONS) and not result.success, result.message
     assert result.chi2_dof > 10
 
 

@@ -89,25 +89,37 @@ def test_published_layout(truth):
     for name, size in [("base_attachments", 18), ("platform_attachments", 18), ("cable_offsets", 6)]:
         assert len(values[f"geometry.{name}"]) == size and len(values[f"calibration.std.{name}"]) == size
     assert isinstance(values["geometry.inclinometer_gamma"], float) and isinstance(values["calibration.std.inclinometer_gamma"], float)
-    # x1 y1 z1 ... x6 y6 z6, in the order of the 43-vector.
+    for name in ("inclinometer_bias", "inclinometer_scale"):
+        assert len(values[f"geometry.{name}"]) == 2 and len(values[f"calibration.std.{name}"]) == 2
+    # x1 y1 z1 ... x6 y6 z6, in the order of the 47-vector.
     assert values["geometry.base_attachments"][3:6] == truth.base[1].tolist()
     assert values["geometry.platform_attachments"][15:18] == truth.platform[5].tolist()
     assert values["geometry.cable_offsets"] == truth.offsets.tolist()
     assert values["geometry.inclinometer_gamma"] == truth.gamma
+    assert values["geometry.inclinometer_bias"] == [0.0, 0.0] and values["geometry.inclinometer_scale"] == [1.0, 1.0]
     std = np.arange(1, N_PARAMS + 1) * 1e-5
     published_std = (values["calibration.std.base_attachments"] + values["calibration.std.platform_attachments"]
-                     + values["calibration.std.cable_offsets"] + [values["calibration.std.inclinometer_gamma"]])  # fmt: skip
+                     + values["calibration.std.cable_offsets"] + [values["calibration.std.inclinometer_gamma"]]
+                     + values["calibration.std.inclinometer_bias"] + values["calibration.std.inclinometer_scale"])  # fmt: skip
     np.testing.assert_array_equal(published_std, std)
     assert values["calibration.status"] == "calibrated" and values["calibration.message"] == "accepted: all checks passed"
     assert values["calibration.residual_rms_cable"] == 1e-5 and values["calibration.nominal_residual_rms_tilt"] == 4e-3
     assert values["calibration.poses_used"] == 40 and values["calibration.updates"] == 2
     assert values["calibration.last_update_stamp"] == 1.7e9 + 0.5 and values["calibration.condition_number"] == 321.0
     assert geometry_from_values(values).to_vector().tolist() == truth.to_vector().tolist()
+    # The published scale is the factor (1 = none), the bias in radians.
+    errs = truth.replace(inclinometer_bias=[3e-4, -2e-4], inclinometer_scale=[1.0003, 0.9998])
+    values = published_values(_state(errs))
+    assert values["geometry.inclinometer_bias"] == [3e-4, -2e-4] and values["geometry.inclinometer_scale"] == [1.0003, 0.9998]
+    assert geometry_from_values(values).to_vector().tolist() == errs.to_vector().tolist()
+    # A params file written before them reads with no inclinometer error.
+    old = {k: v for k, v in values.items() if k not in ("geometry.inclinometer_bias", "geometry.inclinometer_scale")}
+    assert geometry_from_values(old).to_vector().tolist() == truth.to_vector().tolist()
 
 
 def test_not_available_is_published_as_minus_one(nominal):
     std = np.full(N_PARAMS, 1e-4)
-    std[[5, 20, 40, 42]] = [np.nan, np.inf, np.nan, np.nan]
+    std[[5, 20, 40, 42, 44, 45]] = [np.nan, np.inf, np.nan, np.nan, np.nan, np.inf]
     state = _state(nominal, std=std, residual_rms_tilt=float("nan"), chi2_dof=float("inf"),
                    condition_number=float("nan"), nominal_rms_cable=float("nan"))  # fmt: skip
     values = published_values(state)
@@ -115,6 +127,7 @@ def test_not_available_is_published_as_minus_one(nominal):
     assert values["calibration.std.base_attachments"][5] == -1.0 and values["calibration.std.base_attachments"][4] == 1e-4
     assert values["calibration.std.platform_attachments"][2] == -1.0
     assert values["calibration.std.cable_offsets"][4] == -1.0 and values["calibration.std.inclinometer_gamma"] == -1.0
+    assert values["calibration.std.inclinometer_bias"] == [1e-4, -1.0] and values["calibration.std.inclinometer_scale"] == [-1.0, 1e-4]
     for name in ("residual_rms_tilt", "chi2_dof", "condition_number", "nominal_residual_rms_cable"):
         assert values[f"calibration.{name}"] == -1.0, name
     assert values["calibration.residual_rms_cable"] == 1e-5  # finite figures pass unchanged

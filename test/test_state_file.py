@@ -117,6 +117,17 @@ def test_a_file_of_the_previous_code_still_loads(tmp_path, settings):
     assert state.updated_at == 1700000100.25 and state.chi2_dof == 1.02 and state.condition_number == 1234.5
     assert state.geometry.gamma == 0.0087 and state.geometry.offsets[5] == 0.003
     assert np.isnan(state.std[42])  # -1 was "not available": NaN in the engine
+    # Written before the inclinometer bias and scale were parameters (43 values): no
+    # inclinometer error, and its standard deviations not available.
+    assert len(state.geometry.to_vector()) == len(state.std) == N_PARAMS == 47
+    assert state.geometry.inclinometer_bias.tolist() == [0.0, 0.0] and state.geometry.inclinometer_scale.tolist() == [1.0, 1.0]
+    assert np.all(np.isnan(state.std[43:]))
+    # Saved again, it is in the 47-value format and loads the same.
+    save_state(tmp_path / "new.json", settings, state, window)
+    again, _ = load_state(tmp_path / "new.json", settings)
+    assert len(json.loads((tmp_path / "new.json").read_text())["state"]["geometry"]) == 47
+    np.testing.assert_array_equal(again.geometry.to_vector(), state.geometry.to_vector())
+    np.testing.assert_array_equal(again.std, state.std)
     assert state.std[3] == 1e-4 and state.std[0] == 0.0
     assert np.isnan(state.nominal_rms_cable) and np.isnan(state.nominal_rms_tilt)
     assert [p.key for p in window] == [(1700000010.5, 1700000012.0), (1700000020.5, 1700000022.0)]
@@ -168,9 +179,10 @@ def _set(where, key, value):
 @pytest.mark.parametrize(
     "edit, match",
     [
-        (_set("state", "std", [0.001] * 42), "corrupt: std has 42 values, expected 43"),
-        (_set("state", "geometry", [0.0] * 44), "corrupt: geometry has 44 values, expected 43"),
-        (_set("state", "geometry", [None] * 43), "corrupt: .*NaN"),  # a geometry must be finite
+        (_set("state", "std", [0.001] * 42), "corrupt: std has 42 values, expected 47"),
+        (_set("state", "geometry", [0.0] * 44), "corrupt: geometry has 44 values, expected 47"),
+        (_set("state", "geometry", [None] * 47), "corrupt: .*NaN"),  # a geometry must be finite
+        (_set("state", "geometry", [None] * 43), "corrupt: .*NaN"),  # in the 43-value format too
         (_set("pose", "readings", [0.9] * 5), "corrupt: readings has 5 values, expected 6"),
         (_set("pose", "tilts", [[0.1, 0.2]]), "corrupt: tilts must be a number"),
         (_set("pose", "sigma_tilts", [1e-6, 1e-6, 1e-6]), "corrupt: sigma_tilts has 3 values, expected 2"),

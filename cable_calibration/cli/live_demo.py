@@ -32,6 +32,8 @@ FIGURES = (
     "calibration.std.platform_attachments",
     "calibration.std.cable_offsets",
     "calibration.std.inclinometer_gamma",
+    "calibration.std.inclinometer_bias",
+    "calibration.std.inclinometer_scale",
 )
 
 
@@ -42,6 +44,8 @@ def _std_vector(values: dict) -> np.ndarray:
             values["calibration.std.platform_attachments"],
             values["calibration.std.cable_offsets"],
             [values["calibration.std.inclinometer_gamma"]],
+            values["calibration.std.inclinometer_bias"],
+            values["calibration.std.inclinometer_scale"],
         ]
     )
 

@@ -11,15 +11,16 @@ from ..estimation.identification import IdentificationResult
 
 def geometry_table(before: Geometry, after: Geometry, std: np.ndarray | None = None, truth: Geometry | None = None) -> str:
     """One line per parameter: before, after (+- std), and the truth and error if known.
-    Lengths in millimetres, gamma in degrees."""
+    Lengths in millimetres, gamma and the inclinometer biases in degrees, the inclinometer
+    scale factors in thousandths (1000 = no scale error)."""
     b, a = before.to_vector(), after.to_vector()
     t = truth.to_vector() if truth is not None else None
     head = f"{'param':>7} {'before':>10} {'after':>10} {'+-std':>8}"
     if t is not None:
         head += f" {'truth':>10} {'error':>8} {'err/std':>7}"
-    lines = [head + "   (mm; gamma in deg)"]
+    lines = [head + "   (mm; gamma, bias in deg; scale x 1000)"]
     for i, name in enumerate(PARAM_NAMES):
-        k = np.rad2deg(1.0) if name == "gamma" else 1e3
+        k = np.rad2deg(1.0) if name == "gamma" or name.startswith("bias") else 1e3
         s = std[i] * k if std is not None else np.nan
         line = f"{name:>7} {b[i] * k:10.3f} {a[i] * k:10.3f} "
         line += f"{s:8.3f}" if std is not None and std[i] > 0 else f"{'fixed':>8}"

@@ -1,20 +1,49 @@
 """Identifiability: which parameter combinations a pose set determines, and which it cannot.
 
-Works on the stacked identification Jacobian over all 43 parameters (the information
+Works on the stacked identification Jacobian over all 47 parameters (the information
 factors of :mod:`observability`). Its null space holds the combinations no measurement can
 see. For this robot there are exactly 7 (the gauge): the translation of A (3), the rotation
 of A about the vertical (1) and the translation of B (3). A set of fixed parameters removes
 the gauge when it pins every one of those directions; fixing more than that constrains
 identifiable quantities and biases the estimate unless the fixed values are exactly right.
+
+The inclinometers' zero biases and scale factors are identifiable. Measured on the paper's
+robot (:func:`sim.simulation.sample_poses`: random feasible poses, tilts up to 20 deg, the
+true geometry; seed 0, seeds 1 and 2 within 10 %): the rank stays 47 - 7 = 40 and the null
+space is the same 7 gauge directions. A bias is mostly a rotation of frame B (about 94 % of
+it is absorbed by the platform points; the rest grows like bias (1 - cos tilt)), a scale
+mostly a change of the platform's size (scale1 correlates 0.95 with b2.x); what is left is
+ample. Cramer-Rao standard deviations and the condition number of the column-scaled
+information of the free set (what ``acceptance.max_condition`` judges), at one sample's
+noise (10 um, 0.001 deg) and at dwell-level noise (1 um, 1.4 urad):
+
+    poses  noise   free set        condition  largest length sd  bias1, bias2 sd (rad)  scale1, scale2 sd
+    100    sample  36 (no errors)  1.96e3     0.58 mm            -                      -
+    100    sample  36 + scales     2.09e3     0.60 mm            -                      5.6e-4, 5.4e-4
+    100    sample  36 + biases     2.06e3     0.59 mm            4.6e-4, 4.3e-4         -
+    100    sample  40 (all four)   2.27e3     0.63 mm            4.6e-4, 4.7e-4         6.0e-4, 5.4e-4
+    300    sample  40              2.10e3     0.35 mm            2.2e-4, 2.6e-4         3.4e-4, 2.9e-4
+    100    dwell   40              2.27e3     0.062 mm           4.6e-5, 4.6e-5         5.9e-5, 5.3e-5
+    300    dwell   40              2.10e3     0.034 mm           2.2e-5, 2.6e-5         3.3e-5, 2.9e-5
+
+The four cost 16 % of condition (far below the 1e5 of ``acceptance.max_condition``) and
+11 % on the median length's standard deviation (10 % on the largest). The length most
+entangled with them is b2.x, the platform's size along inclinometer 1's axis: its sd grows
+from 3.9 to 15 um at 100 dwell-level poses (still a quarter of the largest), then b5.y's
+by 1.7 times. Left out, they bias the geometry by many standard deviations (measured in
+``reality.md``: a 0.01 deg bias, 8.5 sd; a 1e-3 scale error, 20 sd). So all four are free
+by default (:attr:`FrameConvention.free_indices`: 40 parameters), with a datasheet prior
+(:class:`priors.PriorSettings`: 0.05 deg, 1e-3) that only small windows feel.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..errors import InputError
 from ..model.geometry import N_PARAMS, PARAM_NAMES, FrameConvention, Geometry
+from .observability import scaled_condition
 
 GAUGE_NAMES = (
     "translation of A along x",
@@ -28,7 +57,7 @@ GAUGE_NAMES = (
 
 
 def gauge_basis(geometry: Geometry) -> np.ndarray:
-    """The 7 gauge directions (43, 7) at ``geometry``, columns in :data:`GAUGE_NAMES` order,
+    """The 7 gauge directions (47, 7) at ``geometry``, columns in :data:`GAUGE_NAMES` order,
     each of unit norm. Moving the parameters along one (with the poses moved to match)
     changes no cable length and no tilt."""
     basis = np.zeros((N_PARAMS, 7))
@@ -125,15 +154,18 @@ def check_fixed_set(geometry: Geometry, fixed, weak: float = 0.05) -> FixedSetRe
 
 @dataclass(frozen=True)
 class IdentifiabilityReport:
-    """Rank and structure of the identification Jacobian over all 43 parameters.
+    """Rank and structure of the identification Jacobian over all 47 parameters.
 
     ``singular_values``: descending (of the Jacobian weighted by the measurement noise).
     ``rank``: how many exceed ``tolerance`` times the largest. ``gauge_match``: the largest
-    principal angle (radians) between the null space found (the 43-rank unidentifiable
+    principal angle (radians) between the null space found (the 47-rank unidentifiable
     directions) and the 7 analytic gauge directions (0 when they are the same space).
     ``weakest``: (singular value, named combination) of the weakest identifiable directions
     under ``convention``'s free set. ``fixed_set``: the convention's fixed parameters judged
-    by :func:`check_fixed_set`."""
+    by :func:`check_fixed_set`. ``free_names``, ``std``: the free parameters and their
+    Cramer-Rao standard deviations (in their units; inf if the free set is singular);
+    ``condition``: the condition number of the column-scaled Jacobian of the free set
+    (:func:`observability.scaled_condition`, what ``acceptance.max_condition`` judges)."""
 
     singular_values: np.ndarray
     rank: int
@@ -141,6 +173,13 @@ class IdentifiabilityReport:
     weakest: tuple[tuple[float, str], ...]
     free_singular_values: np.ndarray
     fixed_set: FixedSetReport
+    free_names: tuple[str, ...] = ()
+    std: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    condition: float = float("nan")
+
+    def std_of(self, name: str) -> float:
+        """The Cramer-Rao standard deviation of free parameter ``name``."""
+        return float(self.std[self.free_names.index(name)])
 
     @property
     def n_unidentifiable(self) -> int:
@@ -153,6 +192,10 @@ class IdentifiabilityReport:
             f"singular values of the free set: largest {self.free_singular_values[0]:.3g}, smallest "
             f"{self.free_singular_values[-1]:.3g}, ratio {self.free_singular_values[0] / max(self.free_singular_values[-1], 1e-300):.3g}",
         ]
+        lines.append(f"condition of the column-scaled free set {self.condition:.3g}")
+        errors = [n for n in self.free_names if n.startswith(("bias", "scale"))]
+        if errors:
+            lines.append("inclinometer errors, Cramer-Rao sd: " + ", ".join(f"{n} {self.std_of(n):.2g}" for n in errors))
         lines += [f"weak direction (sv {sv:.3g}): {text}" for sv, text in self.weakest]
         lines += self.fixed_set.messages()
         return "\n".join(lines)
@@ -167,7 +210,7 @@ def analyze(
     tolerance: float = 1e-8,
     n_weakest: int = 3,
 ) -> IdentifiabilityReport:
-    """Identifiability of the geometry from poses whose information factors (N, 2, 43) are
+    """Identifiability of the geometry from poses whose information factors (N, 2, 47) are
     given (see :func:`observability.information_factors`). The fixed set is ``fixed`` (names
     or indices) or, by default, that of ``convention`` (the project's default convention)."""
     factors = np.asarray(factors, dtype=float)
@@ -194,6 +237,9 @@ def analyze(
     weakest = tuple(
         (float(fsv[-1 - j]), describe_combination(fvt[-1 - j], names=names)) for j in range(min(n_weakest, len(fsv)))
     )
+    std = np.full(len(free), np.inf)
+    if fsv[-1] > tolerance * fsv[0]:
+        std = np.sqrt(np.sum((fvt / fsv[:, None]) ** 2, axis=0))  # diag(V S^-2 V^T)
     return IdentifiabilityReport(
         singular_values=sv,
         rank=rank,
@@ -201,6 +247,9 @@ def analyze(
         weakest=weakest,
         free_singular_values=fsv,
         fixed_set=report,
+        free_names=tuple(names),
+        std=std,
+        condition=scaled_condition(jac[:, free].T @ jac[:, free]),
     )
 
 

@@ -1,8 +1,9 @@
 """Maximum-likelihood identification of the geometry, with the poses as unknowns.
 
-Unknowns: the free geometry parameters theta (36 under a frame convention; metres and
-radians) and one pose per observation (6 each: position of B in A, metres, and rotation B to
-A). Residuals per pose: the six encoder readings and the two tilts, prediction minus
+Unknowns: the free geometry parameters theta (40 under a frame convention: 36 geometric ones
+and the inclinometers' zero biases and scale factors; metres, radians, dimensionless) and
+one pose per observation (6 each: position of B in A, metres, and rotation B to A).
+Residuals per pose: the six encoder readings and the two tilts, prediction minus
 measurement, each divided by its standard deviation; optionally a Gaussian prior on theta
 around a nominal geometry. Minimizing their sum of squares is the maximum-likelihood
 estimate; a robust loss (Huber, Cauchy) bounds the pull of outlier poses.
@@ -24,7 +25,9 @@ from typing import NamedTuple
 import numpy as np
 
 from ..errors import InputError, InsufficientDataError
-from ..model.geometry import BASE_SLICE, GAMMA_INDEX, N_CABLES, N_PARAMS, OFFSET_SLICE, PLATFORM_SLICE, FrameConvention, Geometry
+from ..model.geometry import (
+    BASE_SLICE, BIAS_SLICE, GAMMA_INDEX, N_CABLES, N_PARAMS, OFFSET_SLICE, PLATFORM_SLICE, SCALE_SLICE, FrameConvention, Geometry,
+)  # fmt: skip
 from ..model.kinematics import cable_jacobians
 from ..model.measurement import N_MEASUREMENTS, Observations, tilt_jacobians
 from ..model.pose_solver import apply_pose_increment, solve_poses
@@ -67,8 +70,9 @@ START_POSE_ITERATIONS = 50
 
 @dataclass(frozen=True)
 class Prior:
-    """Gaussian prior on the geometry: ``mean`` and per-parameter ``sigma`` (43, metres or
-    radians; ``inf`` for no prior on that parameter)."""
+    """Gaussian prior on the geometry: ``mean`` and per-parameter ``sigma`` (47, in the units
+    of :data:`geometry.PARAM_NAMES`: metres, radians, the scale factors dimensionless;
+    ``inf`` for no prior on that parameter)."""
 
     mean: Geometry
     sigma: np.ndarray
@@ -95,8 +99,7 @@ class IdentificationOptions:
     reported as ``POOR_FIT``. ``singular_condition``: the reduced normal matrix (prior
     included) is judged singular above this condition number of the column-scaled
     Jacobian, and the result ``NOT_IDENTIFIABLE`` (a numerical limit, unlike the on-line
-    loop's ``acceptance.max_condition``, which judges the data alone). ``first_order``: the
-    paper's inclinometer model.
+    loop's ``acceptance.max_condition``, which judges the data alone).
     """
 
     max_iterations: int = setting(100, "", "Levenberg-Marquardt iteration budget.", low=1)
@@ -107,7 +110,6 @@ class IdentificationOptions:
     loss_scale: float = setting(3.0, "sigma", "Robust loss threshold, in standard deviations.", low=0.0, low_open=True)
     max_chi2_dof: float = setting(10.0, "", "A fit above this chi-square per degree of freedom is a poor fit.", low=0.0, low_open=True)
     singular_condition: float = 1e6
-    first_order: bool = setting(False, "", "Use the paper's first-order inclinometer model.", name="first_order_model")
     prior: Prior | None = None
 
     def __post_init__(self) -> None:
@@ -119,10 +121,11 @@ class IdentificationOptions:
 
 @dataclass(frozen=True)
 class IdentificationResult:
-    """What :func:`identify` found. Arrays over the 43 parameters follow :data:`geometry.PARAM_NAMES`.
+    """What :func:`identify` found. Arrays over the 47 parameters follow :data:`geometry.PARAM_NAMES`.
 
     ``std``: standard deviations (metres, radians; 0 for fixed parameters, inf when not
-    identifiable). ``cost``: half the sum of squared normalized residuals (the robust cost if
+    identifiable). ``free_indices``: the parameters estimated (the others kept the start's
+    values). ``cost``: half the sum of squared normalized residuals (the robust cost if
     a robust loss was used, prior included). ``dof``: degrees of freedom of the chi-square.
     ``residuals``: (N, 8) normalized measurement residuals (predicted minus measured, over
     sigma); ``cable_residuals`` (N, 6, metres) and ``tilt_residuals`` (N, 2, radians) the
@@ -158,14 +161,17 @@ class IdentificationResult:
 
 
 # The geometry Jacobian of a pose is sparse: encoder m reads l_m - rho_m, which depends on
-# a_m, b_m and rho_m only, and the tilts depend on gamma only. Row m of this table names the
-# parameters of the (at most 7) entries of measurement m that can be nonzero; -1: none.
+# a_m, b_m and rho_m only, and tilt k depends on gamma, bias_k and scale_k only. Row m of this
+# table names the parameters of the (at most 7) entries of measurement m that can be nonzero;
+# -1: none.
 JACOBIAN_PARAMS = np.full((N_MEASUREMENTS, 7), -1)
 for _m in range(N_CABLES):
     JACOBIAN_PARAMS[_m, :3] = BASE_SLICE.start + 3 * _m + np.arange(3)
     JACOBIAN_PARAMS[_m, 3:6] = PLATFORM_SLICE.start + 3 * _m + np.arange(3)
     JACOBIAN_PARAMS[_m, 6] = OFFSET_SLICE.start + _m
-JACOBIAN_PARAMS[N_CABLES:, 0] = GAMMA_INDEX
+JACOBIAN_PARAMS[N_CABLES:, 0] = GAMMA_INDEX  # (tilt 1's entry is zero: kept for a uniform layout)
+JACOBIAN_PARAMS[N_CABLES:, 1] = BIAS_SLICE.start + np.arange(2)
+JACOBIAN_PARAMS[N_CABLES:, 2] = SCALE_SLICE.start + np.arange(2)
 
 
 class ModelPoint(NamedTuple):
@@ -180,11 +186,11 @@ class ModelPoint(NamedTuple):
     geometry: np.ndarray
 
 
-def model_point(geometry: Geometry, position: np.ndarray, rotation: np.ndarray, first_order: bool = False) -> ModelPoint:
+def model_point(geometry: Geometry, position: np.ndarray, rotation: np.ndarray) -> ModelPoint:
     """:func:`measurement.predict` with the geometry Jacobian in the sparse layout of
-    :data:`JACOBIAN_PARAMS` (the solver's hot path: the dense (N, 8, 43) one is mostly zeros)."""
+    :data:`JACOBIAN_PARAMS` (the solver's hot path: the dense (N, 8, 47) one is mostly zeros)."""
     cab = cable_jacobians(geometry, position, rotation)
-    angles, tilt_pose, tilt_gamma = tilt_jacobians(rotation, geometry.gamma, first_order)
+    angles, tilt_pose, tilt_gamma, tilt_scale = tilt_jacobians(rotation, geometry.gamma, geometry.inclinometer_bias, geometry.inclinometer_scale)
     n = cab.lengths.shape[0]
     values = np.empty((n, N_MEASUREMENTS))
     values[:, :N_CABLES] = cab.lengths - geometry.offsets
@@ -197,6 +203,8 @@ def model_point(geometry: Geometry, position: np.ndarray, rotation: np.ndarray, 
     jac[:, :N_CABLES, 3:6] = cab.platform  # d q_m / d b_m
     jac[:, :N_CABLES, 6] = -1.0  # q_m = l_m - rho_m
     jac[:, N_CABLES:, 0] = tilt_gamma
+    jac[:, N_CABLES:, 1] = 1.0  # d reading_k / d bias_k
+    jac[:, N_CABLES:, 2] = tilt_scale  # d reading_k / d scale_k = alpha_k
     return ModelPoint(values, pose, jac)
 
 
@@ -284,7 +292,7 @@ class _Problem:
     def evaluate(self, theta, position, rotation) -> Evaluation:
         """Residuals and cost at (theta, poses). Raises ``ValueError`` if theta is outside
         the model's domain."""
-        model = model_point(self.geometry(theta), position, rotation, self.options.first_order)
+        model = model_point(self.geometry(theta), position, rotation)
         r = (model.values - self.values) / self.sigmas
         return Evaluation(self.cost(theta, r), r, model)
 
@@ -361,7 +369,6 @@ def refine_poses(
     position0: np.ndarray,
     rotation0: np.ndarray,
     *,
-    first_order: bool = False,
     max_iterations: int = 100,
     rtol: float = 1e-12,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -376,7 +383,7 @@ def refine_poses(
     values, sigmas = obs.values, obs.sigmas
 
     def residuals(index, pos, rot):
-        model = model_point(geometry, pos, rot, first_order)
+        model = model_point(geometry, pos, rot)
         sig = sigmas[index]
         return (model.values - values[index]) / sig, model.pose / sig[..., None]
 
@@ -424,7 +431,7 @@ def _starting_point(problem: _Problem, theta, start: Geometry, obs: Observations
     """
     n = len(obs)
     position, rotation, _ = refine_poses(
-        start, obs, p0, r0, first_order=problem.options.first_order, rtol=START_POSE_RTOL, max_iterations=START_POSE_ITERATIONS
+        start, obs, p0, r0, rtol=START_POSE_RTOL, max_iterations=START_POSE_ITERATIONS
     )
     evaluation = problem.evaluate(theta, position, rotation)
     if warm and problem.options.loss != "linear":
@@ -491,8 +498,9 @@ def identify(
     """Maximum-likelihood geometry from rest-pose observations (see the module docstring).
 
     ``start``: the geometry to start from (nominal, or the current estimate for a warm
-    start); parameters not free keep its values. ``convention`` gives the free set (36
-    parameters) unless ``free_indices`` names another. Poses start from ``position0`` and
+    start); parameters not free keep its values. ``convention`` gives the free set (40
+    parameters, :attr:`FrameConvention.free_indices`) unless ``free_indices`` names another
+    (e.g. without the inclinometer biases and scales, to hold them at ``start``'s values). Poses start from ``position0`` and
     ``rotation0`` (one per observation, e.g. a previous solution; metres, B to A) or from the
     ``home`` pose (p (3,), R (3, 3)); they are first fitted to the observations with
     ``start`` held fixed.

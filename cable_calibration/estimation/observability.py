@@ -29,12 +29,10 @@ def information_factors(
     position: np.ndarray,
     rotation: np.ndarray,
     sigmas: np.ndarray,
-    *,
-    first_order: bool = False,
 ) -> np.ndarray:
-    """Per-pose information factors F (N, 2, 43) over all 43 parameters; ``sigmas`` (N, 8)
+    """Per-pose information factors F (N, 2, 47) over all 47 parameters; ``sigmas`` (N, 8)
     or (8,) are the measurement standard deviations (readings in metres, tilts in radians)."""
-    pred = predict(geometry, position, rotation, first_order)
+    pred = predict(geometry, position, rotation)
     sig = np.broadcast_to(np.asarray(sigmas, dtype=float), pred.values.shape)
     jp = pred.pose / sig[..., None]
     jg = pred.geometry / sig[..., None]

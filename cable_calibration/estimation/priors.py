@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..model.geometry import BASE_SLICE, GAMMA_INDEX, N_PARAMS, OFFSET_SLICE, PLATFORM_SLICE, Geometry
+from ..model.geometry import BASE_SLICE, BIAS_SLICE, GAMMA_INDEX, N_PARAMS, OFFSET_SLICE, PLATFORM_SLICE, SCALE_SLICE, Geometry
 from ..setting import setting
 from .identification import Prior
 
@@ -14,18 +14,33 @@ from .identification import Prior
 @dataclass(frozen=True)
 class PriorSettings:
     """Prior standard deviations around the nominal: base and platform coordinates and
-    encoder offsets (metres), gamma (radians); 0 = no prior on that kind."""
+    encoder offsets (metres), gamma (radians), the inclinometers' zero bias (radians) and
+    scale factor (dimensionless); 0 = no prior on that kind.
+
+    The inclinometer defaults are what a datasheet of a precision inclinometer gives: a zero
+    offset within about 0.05 deg and a sensitivity error within about 0.1 %. Either is far
+    wider than what 100 rest poses determine (about 0.003 deg and 6e-5 at dwell-level noise,
+    :mod:`cable_calibration.estimation.identifiability`), so the prior matters only for small
+    windows.
+    """
 
     base_sigma: float = setting(0.05, "m", "Prior standard deviation of each base coordinate around the nominal (0 = no prior).", low=0.0)
     platform_sigma: float = setting(0.05, "m", "Prior standard deviation of each platform coordinate (0 = no prior).", low=0.0)
     offset_sigma: float = setting(0.05, "m", "Prior standard deviation of each encoder offset (0 = no prior).", low=0.0)
     gamma_sigma: float = setting(0.05, "rad", "Prior standard deviation of gamma (0 = no prior).", low=0.0)
+    inclinometer_bias_sigma: float = setting(
+        float(np.deg2rad(0.05)), "rad", "Prior standard deviation of each inclinometer's zero bias (0.05 deg, a datasheet's zero offset; 0 = no prior).", low=0.0
+    )  # fmt: skip
+    inclinometer_scale_sigma: float = setting(
+        1e-3, "", "Prior standard deviation of each inclinometer's scale factor (0.1 %, a datasheet's sensitivity error; 0 = no prior).", low=0.0
+    )  # fmt: skip
 
     def prior(self, nominal: Geometry) -> Prior | None:
         """The Gaussian prior around ``nominal`` (None when every sigma is 0)."""
         sigma = np.empty(N_PARAMS)
         sigma[BASE_SLICE], sigma[PLATFORM_SLICE] = self.base_sigma, self.platform_sigma
         sigma[OFFSET_SLICE], sigma[GAMMA_INDEX] = self.offset_sigma, self.gamma_sigma
+        sigma[BIAS_SLICE], sigma[SCALE_SLICE] = self.inclinometer_bias_sigma, self.inclinometer_scale_sigma
         if not np.any(sigma > 0):
             return None
         return Prior(nominal, np.where(sigma > 0, sigma, np.inf))

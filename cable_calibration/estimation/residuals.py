@@ -23,10 +23,10 @@ class Explained:
     chi2: np.ndarray
 
 
-def explain(geometry: Geometry, obs, position0, rotation0, first_order: bool = False) -> Explained:
+def explain(geometry: Geometry, obs, position0, rotation0) -> Explained:
     """Fit each pose to its observation with ``geometry`` fixed, and report the residuals."""
-    position, rotation, chi2 = refine_poses(geometry, obs, position0, rotation0, first_order=first_order)
-    resid = predict(geometry, position, rotation, first_order).values - obs.values
+    position, rotation, chi2 = refine_poses(geometry, obs, position0, rotation0)
+    resid = predict(geometry, position, rotation).values - obs.values
     return Explained(
         float(np.sqrt(np.mean(resid[:, :6] ** 2))), float(np.sqrt(np.mean(resid[:, 6:] ** 2))), float(np.median(chi2)), chi2
     )

@@ -3,22 +3,27 @@
 Names and layouts (metres, radians; frames of the convention):
 ``geometry.base_attachments`` (18: x1 y1 z1 ... x6 y6 z6, frame A),
 ``geometry.platform_attachments`` (18, frame B), ``geometry.cable_offsets`` (6),
-``geometry.inclinometer_gamma``; and ``calibration.*``: status, residual RMS, chi-square per
-degree of freedom, poses used, condition number, last update stamp, and the standard
-deviations of every geometry value under ``calibration.std.*`` in the same layouts.
+``geometry.inclinometer_gamma``, ``geometry.inclinometer_bias`` (2, rad: zero bias of
+inclinometers 1 and 2), ``geometry.inclinometer_scale`` (2: their scale factors, 1 = none;
+inclinometer k reads ``scale_k * alpha_k + bias_k``); and ``calibration.*``: status,
+residual RMS, chi-square per degree of freedom, poses used, condition number, last update
+stamp, and the standard deviations of every geometry value under ``calibration.std.*`` in
+the same layouts.
 """
 from __future__ import annotations
 
 from typing import Any
 
 import numpy as np
-from ..model.geometry import Geometry
+from ..model.geometry import BASE_SLICE, BIAS_SLICE, GAMMA_INDEX, OFFSET_SLICE, PLATFORM_SLICE, SCALE_SLICE, Geometry
 
 GEOMETRY_NAMES = (
     "geometry.base_attachments",
     "geometry.platform_attachments",
     "geometry.cable_offsets",
     "geometry.inclinometer_gamma",
+    "geometry.inclinometer_bias",
+    "geometry.inclinometer_scale",
 )
 
 
@@ -28,6 +33,8 @@ def geometry_values(geometry: Geometry, prefix: str = "geometry.") -> dict[str, 
         f"{prefix}platform_attachments": geometry.platform.ravel().tolist(),
         f"{prefix}cable_offsets": geometry.offsets.tolist(),
         f"{prefix}inclinometer_gamma": float(geometry.gamma),
+        f"{prefix}inclinometer_bias": geometry.inclinometer_bias.tolist(),
+        f"{prefix}inclinometer_scale": geometry.inclinometer_scale.tolist(),
     }
 
 
@@ -37,6 +44,8 @@ def geometry_from_values(values: dict[str, Any], prefix: str = "geometry.") -> G
         np.reshape(values[f"{prefix}platform_attachments"], (6, 3)),
         values[f"{prefix}cable_offsets"],
         values[f"{prefix}inclinometer_gamma"],
+        values.get(f"{prefix}inclinometer_bias", [0.0, 0.0]),  # absent from files written before them
+        values.get(f"{prefix}inclinometer_scale", [1.0, 1.0]),
     )
 
 
@@ -66,10 +75,12 @@ def published_values(state, message: str = "") -> dict[str, Any]:
             "calibration.condition_number": _finite(state.condition_number),
             "calibration.last_update_stamp": float(state.updated_at),
             "calibration.updates": int(state.updates),
-            "calibration.std.base_attachments": std[0:18].tolist(),
-            "calibration.std.platform_attachments": std[18:36].tolist(),
-            "calibration.std.cable_offsets": std[36:42].tolist(),
-            "calibration.std.inclinometer_gamma": float(std[42]),
+            "calibration.std.base_attachments": std[BASE_SLICE].tolist(),
+            "calibration.std.platform_attachments": std[PLATFORM_SLICE].tolist(),
+            "calibration.std.cable_offsets": std[OFFSET_SLICE].tolist(),
+            "calibration.std.inclinometer_gamma": float(std[GAMMA_INDEX]),
+            "calibration.std.inclinometer_bias": std[BIAS_SLICE].tolist(),
+            "calibration.std.inclinometer_scale": std[SCALE_SLICE].tolist(),
         }
     )
     return values

@@ -63,6 +63,8 @@ SCHEMA: tuple[Setting, ...] = (
     Setting("nominal.platform_attachments", NOMINAL_PLATFORM.ravel().tolist(), "m", "Nominal b_i, platform (inclinometer) frame B."),
     Setting("nominal.cable_offsets", [0.0] * 6, "m", "Nominal encoder offsets rho_i (true length = reading + rho_i)."),
     Setting("nominal.inclinometer_gamma", 0.0, "rad", "Nominal non-perpendicularity of the inclinometers."),
+    Setting("nominal.inclinometer_bias", [0.0, 0.0], "rad", "Nominal zero bias of inclinometers 1 and 2 (inclinometer k reads scale_k alpha_k + bias_k)."),
+    Setting("nominal.inclinometer_scale", [1.0, 1.0], "", "Nominal scale factor of inclinometers 1 and 2 (positive; 1 = no scale error)."),
     Setting("convention.base_origin", _CONVENTION.base_origin + 1, "", "Base point at the origin of A (cable number).", low=1, high=6),
     Setting("convention.base_x_axis", _CONVENTION.base_x_axis + 1, "", "Base point that defines A's x axis (its y is 0).", low=1, high=6),
     Setting("convention.platform_origin", _CONVENTION.platform_origin + 1, "", "Platform point at the origin of B.", low=1, high=6),
@@ -183,6 +185,8 @@ class Settings:
             np.reshape(v["nominal.platform_attachments"], (6, 3)),
             v["nominal.cable_offsets"],
             v["nominal.inclinometer_gamma"],
+            v["nominal.inclinometer_bias"],
+            v["nominal.inclinometer_scale"],
         )
         return to_convention(raw, self.convention())
 

@@ -4,10 +4,12 @@ and a fingerprint of what the estimate depends on (nominal geometry, frame conve
 joints); another robot's or another configuration's state is refused.
 
 The file holds :class:`CalibrationState` and each window :class:`RestPose` field by field,
-under the fields' names: the geometry as its 43-vector, arrays and tuples as lists. A figure
+under the fields' names: the geometry as its 47-vector, arrays and tuples as lists. A figure
 that is not available (NaN in the engine) is written as JSON ``null`` and read back as NaN.
 Files of format 1 written before that (``NaN`` tokens, ``-1`` for a standard deviation not
-available, no ``nominal_rms_*``) still load.
+available, no ``nominal_rms_*``) still load, and so do those written before the inclinometer
+bias and scale were parameters (a 43-vector geometry and std): their geometry loads with
+bias 0 and scale 1, whose standard deviations are not available (NaN).
 """
 from __future__ import annotations
 
@@ -23,16 +25,20 @@ import numpy as np
 from ..online.calibrator import CalibrationState
 from .settings import Settings
 from ..errors import StateError
-from ..model.geometry import N_PARAMS, Geometry
+from ..model.geometry import N_PARAMS, N_PARAMS_V1, Geometry
 from .atomic import atomic_write
 from ..online.rest_poses import RestPose
 
 FORMAT = 1
 
-# Shapes of the array fields (the geometry is its 43-vector).
+# Shapes of the array fields (the geometry is its 47-vector).
 _SHAPES = {"std": (N_PARAMS,), "readings": (6,), "tilts": (2,), "sigma_readings": (6,), "sigma_tilts": (2,)}
 # State fields the first files of format 1 lack: they load as their defaults.
 _OPTIONAL = frozenset({"nominal_rms_cable", "nominal_rms_tilt"})
+# What a 43-vector of the files before the inclinometer bias and scale lacks: bias1 bias2
+# scale1 scale2 of the geometry (no error: 0, 0, 1, 1), and their standard deviations (NaN).
+_V1_GEOMETRY_TAIL = (0.0, 0.0, 1.0, 1.0)
+_V1_STD_TAIL = (float("nan"),) * 4
 
 
 def fingerprint(settings: Settings) -> str:
@@ -40,7 +46,11 @@ def fingerprint(settings: Settings) -> str:
     keys = ("robot.name", "robot.cable_joints", "nominal.base_attachments", "nominal.platform_attachments",
             "nominal.cable_offsets", "nominal.inclinometer_gamma", "convention.base_origin", "convention.base_x_axis",
             "convention.platform_origin")  # fmt: skip
-    blob = json.dumps([settings[k] for k in keys], sort_keys=True).encode()
+    # The nominal inclinometer bias and scale count only when set (not no error), so that the
+    # states saved before they were settings keep their fingerprint.
+    later = [(k, settings[k]) for k, none in (("nominal.inclinometer_bias", [0.0, 0.0]), ("nominal.inclinometer_scale", [1.0, 1.0]))
+             if list(settings[k]) != none]  # fmt: skip
+    blob = json.dumps([settings[k] for k in keys] + ([later] if later else []), sort_keys=True).encode()
     return hashlib.sha256(blob).hexdigest()[:16]
 
 
@@ -82,6 +92,8 @@ def _value(name: str, kind: Any, raw: Any) -> Any:
         if not isinstance(raw, list):
             raise ValueError(f"{name} must be a list, got {raw!r}")
         array = np.array([_float(name, v) for v in raw], dtype=float)
+        if shape == (N_PARAMS,) and array.shape == (N_PARAMS_V1,):  # a file from before the inclinometer errors
+            array = np.concatenate([array, _V1_GEOMETRY_TAIL if kind is Geometry else _V1_STD_TAIL])
         if array.shape != shape:
             raise ValueError(f"{name} has {array.size} values, expected {int(np.prod(shape))}")
         return Geometry.from_vector(array) if kind is Geometry else array

@@ -1,14 +1,18 @@
 """The two-inclinometer measurement model.
 
 Inclinometer 1's sensitive axis is x of frame B; inclinometer 2's is ``(-sin g, cos g, 0)``
-in B, g being the non-perpendicularity angle. Each reads the angle (radians) between its axis
-and the horizontal plane of A, positive when the axis points up:
+in B, g being the non-perpendicularity angle. The angle (radians) between axis k and the
+horizontal plane of A, positive when the axis points up, is
 
     alpha1 = asin(R[2,0])
-    alpha2 = asin(R[2,1] cos g - R[2,0] sin g)          (exact)
-    alpha2 = asin(R[2,1] - R[2,0] sin g)                (the paper's first-order form)
+    alpha2 = asin(R[2,1] cos g - R[2,0] sin g)
 
-Jacobians are with respect to the rotation increment dw of :mod:`kinematics` (frame A) and g.
+and inclinometer k reads ``scale_k * alpha_k + bias_k`` (zero bias ``bias_k`` in radians,
+scale factor ``scale_k`` dimensionless, 1 = none; :class:`Geometry` ``inclinometer_bias``,
+``inclinometer_scale``).
+
+Jacobians are with respect to the rotation increment dw of :mod:`kinematics` (frame A), g,
+the biases and the scales.
 """
 from __future__ import annotations
 
@@ -17,47 +21,60 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
-from .geometry import GAMMA_INDEX, N_PARAMS, Geometry
+from .geometry import BIAS_SLICE, GAMMA_INDEX, N_PARAMS, OFFSET_SLICE, PLATFORM_SLICE, SCALE_SLICE, Geometry
 from .kinematics import cable_jacobians
 
+_ONE = np.ones(2)  # no scale error
+_ZERO = np.zeros(2)  # no bias
+_ONE.setflags(write=False)
+_ZERO.setflags(write=False)
 
-def _sines(rotation: np.ndarray, gamma: float, first_order: bool) -> tuple[np.ndarray, np.ndarray]:
+
+def _sines(rotation: np.ndarray, gamma: float) -> tuple[np.ndarray, np.ndarray]:
     r20, r21 = rotation[:, 2, 0], rotation[:, 2, 1]
-    cos_g = 1.0 if first_order else np.cos(gamma)
-    return r20, r21 * cos_g - r20 * np.sin(gamma)
+    return r20, r21 * np.cos(gamma) - r20 * np.sin(gamma)
 
 
-def tilts(rotation: np.ndarray, gamma: float, first_order: bool = False) -> np.ndarray:
-    """Inclinometer angles (N, 2), radians, at rotations (N, 3, 3)."""
-    s1, s2 = _sines(np.asarray(rotation, dtype=float), gamma, first_order)
+def angles_to_axes(rotation: np.ndarray, gamma: float) -> np.ndarray:
+    """The true angles alpha (N, 2), radians, of the two sensitive axes above the horizontal
+    at rotations (N, 3, 3) (B to A), without bias and scale."""
+    s1, s2 = _sines(np.asarray(rotation, dtype=float), gamma)
     return np.arcsin(np.clip(np.stack([s1, s2], axis=-1), -1.0, 1.0))
 
 
-def tilt_jacobians(rotation: np.ndarray, gamma: float, first_order: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Angles (N, 2), their Jacobian with respect to the pose increment (N, 2, 6; zero
-    for dp) and with respect to gamma (N, 2)."""
+def tilts(rotation: np.ndarray, gamma: float, bias=_ZERO, scale=_ONE) -> np.ndarray:
+    """Inclinometer readings (N, 2), radians, at rotations (N, 3, 3): ``scale * alpha + bias``
+    (``bias`` (2,) rad, ``scale`` (2,) factor; none by default)."""
+    return angles_to_axes(rotation, gamma) * np.asarray(scale, dtype=float) + np.asarray(bias, dtype=float)
+
+
+def tilt_jacobians(rotation: np.ndarray, gamma: float, bias=_ZERO, scale=_ONE) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Readings (N, 2, radians), their Jacobian with respect to the pose increment (N, 2, 6;
+    zero for dp), with respect to gamma (N, 2), and with respect to the scale factors
+    (N, 2: reading k's derivative by scale_k, which is alpha_k; the derivative by bias_k is 1)."""
     rotation = np.asarray(rotation, dtype=float)
-    s1, s2 = _sines(rotation, gamma, first_order)
+    s1, s2 = _sines(rotation, gamma)
     n = rotation.shape[0]
+    k1, k2 = float(scale[0]), float(scale[1])
     # Under R <- (I + [dw]x) R the bottom row changes by d R[2,j] = R[1,j] dw_x - R[0,j] dw_y
     # (and not with dw_z); the entries are written in place (np.stack is slow on small arrays).
-    cos_g, sin_g = (1.0 if first_order else np.cos(gamma)), np.sin(gamma)
-    inv1 = 1.0 / np.sqrt(np.maximum(1.0 - s1**2, 1e-12))
-    inv2 = 1.0 / np.sqrt(np.maximum(1.0 - s2**2, 1e-12))
+    cos_g, sin_g = np.cos(gamma), np.sin(gamma)
+    inv1 = k1 / np.sqrt(np.maximum(1.0 - s1**2, 1e-12))  # scale_k d asin(s) / ds
+    inv2 = k2 / np.sqrt(np.maximum(1.0 - s2**2, 1e-12))
     pose = np.zeros((n, 2, 6))
     pose[:, 0, 3] = rotation[:, 1, 0] * inv1  # d R[2,0] / dw_x
     pose[:, 0, 4] = -rotation[:, 0, 0] * inv1  # d R[2,0] / dw_y
     pose[:, 1, 3] = (cos_g * rotation[:, 1, 1] - sin_g * rotation[:, 1, 0]) * inv2
     pose[:, 1, 4] = (sin_g * rotation[:, 0, 0] - cos_g * rotation[:, 0, 1]) * inv2
-    d_s2_d_gamma = -rotation[:, 2, 0] * np.cos(gamma)
-    if not first_order:
-        d_s2_d_gamma = d_s2_d_gamma - rotation[:, 2, 1] * sin_g
     d_gamma = np.zeros((n, 2))
-    d_gamma[:, 1] = d_s2_d_gamma * inv2
-    angles = np.empty((n, 2))
-    angles[:, 0], angles[:, 1] = s1, s2
-    angles = np.arcsin(np.clip(angles, -1.0, 1.0, out=angles), out=angles)
-    return angles, pose, d_gamma
+    d_gamma[:, 1] = -(rotation[:, 2, 0] * cos_g + rotation[:, 2, 1] * sin_g) * inv2
+    alpha = np.empty((n, 2))
+    alpha[:, 0], alpha[:, 1] = s1, s2
+    alpha = np.arcsin(np.clip(alpha, -1.0, 1.0, out=alpha), out=alpha)
+    readings = np.empty((n, 2))
+    readings[:, 0] = k1 * alpha[:, 0] + float(bias[0])
+    readings[:, 1] = k2 * alpha[:, 1] + float(bias[1])
+    return readings, pose, d_gamma, alpha
 
 
 # --- The full measurement of one rest pose: six encoder readings and two tilts -------------
@@ -122,17 +139,17 @@ class Observations:
 @dataclass(frozen=True)
 class Prediction:
     """Predicted measurements (N, 8) and their Jacobians: ``pose`` (N, 8, 6) with respect to
-    the pose increments, ``geometry`` (N, 8, 43) with respect to the packed geometry."""
+    the pose increments, ``geometry`` (N, 8, 47) with respect to the packed geometry."""
 
     values: np.ndarray
     pose: np.ndarray
     geometry: np.ndarray
 
 
-def predict(geometry: Geometry, position: np.ndarray, rotation: np.ndarray, first_order: bool = False) -> Prediction:
+def predict(geometry: Geometry, position: np.ndarray, rotation: np.ndarray) -> Prediction:
     """Encoder readings and tilts the model predicts at these poses, with Jacobians."""
     cab = cable_jacobians(geometry, position, rotation)
-    angles, tilt_pose, tilt_gamma = tilt_jacobians(rotation, geometry.gamma, first_order)
+    angles, tilt_pose, tilt_gamma, tilt_scale = tilt_jacobians(rotation, geometry.gamma, geometry.inclinometer_bias, geometry.inclinometer_scale)
     n = cab.lengths.shape[0]
     values = np.concatenate([cab.lengths - geometry.offsets, angles], axis=1)
     pose = np.concatenate([cab.pose, tilt_pose], axis=1)
@@ -140,7 +157,10 @@ def predict(geometry: Geometry, position: np.ndarray, rotation: np.ndarray, firs
     cables = np.arange(6)
     for k in range(3):
         jac[:, cables, 3 * cables + k] = cab.base[:, :, k]  # d q_i / d a_i
-        jac[:, cables, 18 + 3 * cables + k] = cab.platform[:, :, k]  # d q_i / d b_i
-    jac[:, cables, 36 + cables] = -1.0  # q_i = l_i - rho_i
+        jac[:, cables, PLATFORM_SLICE.start + 3 * cables + k] = cab.platform[:, :, k]  # d q_i / d b_i
+    jac[:, cables, OFFSET_SLICE.start + cables] = -1.0  # q_i = l_i - rho_i
     jac[:, 6:, GAMMA_INDEX] = tilt_gamma
+    tilt_rows = np.arange(2)
+    jac[:, 6 + tilt_rows, BIAS_SLICE.start + tilt_rows] = 1.0  # reading_k = scale_k alpha_k + bias_k
+    jac[:, 6 + tilt_rows, SCALE_SLICE.start + tilt_rows] = tilt_scale
     return Prediction(values=values, pose=pose, geometry=jac)

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..model.geometry import BASE_SLICE, GAMMA_INDEX, OFFSET_SLICE, PLATFORM_SLICE, Geometry
+from ..model.geometry import BIAS_SLICE, GAMMA_INDEX, LENGTH_SLICE, SCALE_SLICE, Geometry
 from ..estimation.identification import IdentificationResult
 from ..setting import setting
 
@@ -27,14 +27,22 @@ class AcceptanceRules:
     """``holdout_fraction``: share of the window held out of the trial fit. ``max_condition``:
     of the column-scaled identification Jacobian. ``max_std``: largest standard deviation of a
     length (m). ``max_deviation``: largest change of a coordinate or offset from the nominal
-    (m); ``max_gamma_deviation`` (rad). ``holdout_tolerance``: how many standard errors worse than the current
-    geometry the new one may score on the held-out poses (0: no worse on average)."""
+    (m); ``max_gamma_deviation`` (rad); ``max_bias_deviation`` (rad) and ``max_scale_deviation``
+    (dimensionless) for the inclinometers' zero bias and scale factor. ``holdout_tolerance``:
+    how many standard errors worse than the current geometry the new one may score on the
+    held-out poses (0: no worse on average)."""
 
     holdout_fraction: float = setting(0.2, "", "Share of the window held out to validate a new estimate.", low=0.0, high=0.5, high_open=True)
     max_condition: float = setting(1e5, "", "Largest condition number of the scaled identification Jacobian (data alone) accepted.", low=0.0, low_open=True)
     max_std: float = setting(5e-3, "m", "Largest standard deviation of a length accepted.", low=0.0, low_open=True)
     max_deviation: float = setting(0.15, "m", "Largest change of a coordinate or offset from the nominal accepted.", low=0.0, low_open=True)
     max_gamma_deviation: float = setting(0.1, "rad", "Largest change of gamma from the nominal accepted.", low=0.0, low_open=True)
+    max_bias_deviation: float = setting(
+        0.01, "rad", "Largest change of an inclinometer's zero bias from the nominal accepted (0.57 deg).", low=0.0, low_open=True
+    )  # fmt: skip
+    max_scale_deviation: float = setting(
+        0.02, "", "Largest change of an inclinometer's scale factor from the nominal accepted.", low=0.0, low_open=True
+    )  # fmt: skip
     holdout_tolerance: float = setting(2.0, "stderr", "A new estimate may score this many standard errors worse than the current on held-out poses.", low=0.0)
 
 
@@ -94,7 +102,7 @@ def judge(result: IdentificationResult, nominal: Geometry, rules: AcceptanceRule
         reasons.append(f"identification {result.status.value}: {result.message}")
     if not result.condition_number <= rules.max_condition:
         reasons.append(f"ill-conditioned window: condition {result.condition_number:.3g} > {rules.max_condition:.3g}")
-    length_std = np.delete(result.std, GAMMA_INDEX)
+    length_std = result.std[LENGTH_SLICE]  # coordinates and offsets, metres
     if not np.max(length_std) <= rules.max_std:
         reasons.append(f"standard deviation {np.max(length_std) * 1e3:.3g} mm > {rules.max_std * 1e3:.3g} mm")
     if rules.holdout_fraction > 0:
@@ -109,9 +117,13 @@ def judge(result: IdentificationResult, nominal: Geometry, rules: AcceptanceRule
                 f"{holdout.current:.3g}, {how_much})"
             )
     delta = result.geometry.to_vector() - nominal.to_vector()
-    lengths = np.abs(np.concatenate([delta[BASE_SLICE], delta[PLATFORM_SLICE], delta[OFFSET_SLICE]]))
+    lengths = np.abs(delta[LENGTH_SLICE])
     if lengths.max() > rules.max_deviation:
         reasons.append(f"out of bounds: {lengths.max() * 1e3:.1f} mm from the nominal > {rules.max_deviation * 1e3:.0f} mm")
     if abs(delta[GAMMA_INDEX]) > rules.max_gamma_deviation:
         reasons.append(f"out of bounds: gamma {delta[GAMMA_INDEX]:.3g} rad from the nominal")
+    if np.max(np.abs(delta[BIAS_SLICE])) > rules.max_bias_deviation:
+        reasons.append(f"out of bounds: inclinometer bias {np.max(np.abs(delta[BIAS_SLICE])):.3g} rad from the nominal")
+    if np.max(np.abs(delta[SCALE_SLICE])) > rules.max_scale_deviation:
+        reasons.append(f"out of bounds: inclinometer scale {np.max(np.abs(delta[SCALE_SLICE])):.3g} from the nominal")
     return Decision(not reasons, tuple(reasons) if reasons else ("all checks passed",), holdout)

@@ -54,7 +54,7 @@ class CalibratorConfig:
 @dataclass(frozen=True)
 class CalibrationState:
     """The geometry in use (frames of the convention, metres and radians) and what is known
-    about it. ``std``: (43,) standard deviations in :data:`~cable_calibration.model.geometry.PARAM_NAMES`
+    about it. ``std``: (47,) standard deviations in :data:`~cable_calibration.model.geometry.PARAM_NAMES`
     order, 0 for the parameters the convention fixes. Throughout the engine NaN means "not
     available": the nominal's std (it is not estimated) and figures not yet computed; the
     published parameters write it as -1. ``updated_at``: stamp (s) of the last accepted
@@ -130,11 +130,11 @@ def _holdout(unseen: np.ndarray, fraction: float) -> np.ndarray:
 HOLDOUT_CLIP = 50.0  # a held-out pose's chi-square counts at most this much (an outlier under any geometry)
 
 
-def _holdout_chi2(geometry: Geometry, obs: Observations, position, rotation, first_order: bool) -> np.ndarray:
+def _holdout_chi2(geometry: Geometry, obs: Observations, position, rotation) -> np.ndarray:
     """Chi-square of each held-out pose, fitted with ``geometry`` fixed, clipped at
     :data:`HOLDOUT_CLIP`. Both geometries are scored on the same poses, so the comparison is
     paired: measurement noise weighs on both alike."""
-    _, _, chi2 = refine_poses(geometry, obs, position, rotation, first_order=first_order)
+    _, _, chi2 = refine_poses(geometry, obs, position, rotation)
     return np.minimum(chi2, HOLDOUT_CLIP)
 
 
@@ -149,9 +149,8 @@ def run_job(job: Job) -> Outcome:
     if not trial.success:
         decision = Decision(False, (f"identification {trial.status.value}: {trial.message}",), HoldoutScore.none())
         return Outcome(job, trial, decision)
-    first_order = job.options.first_order
     if len(hold):
-        held = (obs.subset(hold), job.position[hold], job.rotation[hold], first_order)
+        held = (obs.subset(hold), job.position[hold], job.rotation[hold])
         holdout = HoldoutScore.of(_holdout_chi2(trial.geometry, *held), _holdout_chi2(job.current, *held))
     else:
         holdout = HoldoutScore.none()
@@ -161,9 +160,9 @@ def run_job(job: Job) -> Outcome:
     decision = judge(full, job.nominal, job.rules, holdout)
     factors = nominal = None
     if decision.accepted:
-        factors = information_factors(full.geometry, full.position, full.rotation, obs.sigmas, first_order=first_order)
+        factors = information_factors(full.geometry, full.position, full.rotation, obs.sigmas)
         factors = factors[:, :, job.convention.free_indices]
-        nominal = explain(job.nominal, obs, full.position, full.rotation, first_order)
+        nominal = explain(job.nominal, obs, full.position, full.rotation)
     return Outcome(job, full, decision, factors, nominal)
 
 
@@ -230,13 +229,13 @@ class Calibrator:
         else:
             start = self.home
         # A start for the joint fit, not the final pose: a loose tolerance is plenty.
-        position, rotation, _ = refine_poses(geometry, obs, *start, first_order=self.options.first_order, rtol=1e-6, max_iterations=30)
+        position, rotation, _ = refine_poses(geometry, obs, *start, rtol=1e-6, max_iterations=30)
         # Tensions under a geometry still centimetres off are not a safe test (legitimate
         # poses come out slightly negative); the assembly mode is.
         if not hangs_below_base(geometry, position, rotation)[0]:
             self.report.window["rejected_wrong_assembly"] += 1
             return
-        factor = information_factors(geometry, position, rotation, obs.sigmas, first_order=self.options.first_order)
+        factor = information_factors(geometry, position, rotation, obs.sigmas)
         entry = WindowEntry(pose, position[0], rotation[0], factor[0][:, self.convention.free_indices])
         if self.now is not None:
             self.report.window["aged_out"] += self.window.age_out(self.now)
