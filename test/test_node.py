@@ -37,6 +37,7 @@ from cable_calibration.ros.client import NodeClient
 from cable_calibration.ros.diagnostics import DiagnosticInputs, collect, diagnostic_status, level_and_message, status_values
 from cable_calibration.ros.parameters import INT64_MAX, INT64_MIN, PublishedParameters, setting_descriptor
 from cable_calibration.ros.worker import IdentificationProcess
+from cable_calibration.online.acceptance import Decision, HoldoutScore
 from cable_calibration.setting import Setting
 from msg_adapters import lengths_to_joint_state, tilt_state_to_imu
 
@@ -50,16 +51,19 @@ CHILD_DEADLINE_S = 10.0
 
 
 # --- the parts, on constructed inputs ---------------------------------------------------
+ACCEPTED = Decision(True, ("all checks passed",), HoldoutScore.none())
+
+
 def _inputs(**kw) -> DiagnosticInputs:
     fresh = {t: 0.1 for t in TOPICS}
     base = dict(ages=fresh, silent_after=2.0, window_poses=40, min_poses=30, waiting_for="waiting for the schedule",
-                status="calibrated", condition=1e3, max_condition=1e5, last_decision="accepted: all rules hold")  # fmt: skip
+                status="calibrated", condition=1e3, max_condition=1e5, last_decision=ACCEPTED)  # fmt: skip
     base.update(kw)
     return DiagnosticInputs(**base)
 
 
 def test_diagnostics_error_without_data():
-    level, message = level_and_message(_inputs(ages={t: None for t in TOPICS}, window_poses=0, status="nominal", last_decision=""))
+    level, message = level_and_message(_inputs(ages={t: None for t in TOPICS}, window_poses=0, status="nominal", last_decision=None))
     assert level == DiagnosticStatus.ERROR and message == "no data on " + ", ".join(TOPICS)
 
 
@@ -79,13 +83,17 @@ def test_diagnostics_warn_for_too_few_poses_and_bad_estimates():
     assert level == DiagnosticStatus.WARN and message == "not enough poses: 3 of 30 in the window"
     level, message = level_and_message(_inputs(condition=1e7))
     assert level == DiagnosticStatus.WARN and "ill-conditioned" in message
-    level, message = level_and_message(_inputs(last_decision="rejected: chi2/dof 40 above 10"))
-    assert level == DiagnosticStatus.WARN and message == "estimate rejected: rejected: chi2/dof 40 above 10"
+    rejected = Decision(False, ("identification poor_fit: chi2/dof 40 above 10",), HoldoutScore.none())
+    level, message = level_and_message(_inputs(last_decision=rejected))
+    assert level == DiagnosticStatus.WARN and message == "estimate rejected: rejected: identification poor_fit: chi2/dof 40 above 10"
+    warned = Decision(True, ("all checks passed",), HoldoutScore.none(), ("residuals above the noise, most on cable 3",))
+    level, message = level_and_message(_inputs(last_decision=warned))
+    assert level == DiagnosticStatus.WARN and message == "estimate installed with a warning: residuals above the noise, most on cable 3"
 
 
 def test_diagnostics_ok_after_calibration():
     level, message = level_and_message(_inputs(rejected_messages={(TOPICS[0], "non_finite"): 3}))
-    assert level == DiagnosticStatus.OK and message == "calibrated; accepted: all rules hold; 3 messages rejected"
+    assert level == DiagnosticStatus.OK and message == "calibrated; accepted: all checks passed; 3 messages rejected"
     status = diagnostic_status(_inputs(pending=2), "cc: calibration", "paper_robot")
     values = {kv.key: kv.value for kv in status.values}
     assert status.level == DiagnosticStatus.OK and status.name == "cc: calibration" and status.hardware_id == "paper_robot"
@@ -743,6 +751,23 @@ def test_calibrate_now_calls_queue(ros, tmp_path):
     log = node.text()
     assert "identification not started" not in log and "after it was given up" not in log, log
     assert log.count("]: identification on ") == int(values["identifications"]) >= 3, log
+
+
+def test_sigterm_while_data_flows_is_a_clean_shutdown(ros, tmp_path):
+    """SIGTERM shuts rclpy's context down from its signal thread while the executor is busy
+    with messages: the node still ends cleanly (it once ended with a traceback and status 1
+    about one time in three)."""
+    player = subprocess.Popen(_run_cli("play", str(BAG), "--rate", "10", "--loop"), stdout=subprocess.DEVNULL)
+    try:
+        for k in range(4):
+            node = NodeProcess(tmp_path, f"cc_term_{k}")
+            node.wait_up(ros.client(node.name))
+            ros.diagnostics.wait(node.name, lambda s, v: _count(v, "received /joint_states") > 0, 20, "receiving the bag")
+            code = node.stop(signal.SIGTERM)
+            assert code == 0 and "Traceback" not in node.text(), node.text()
+    finally:
+        player.send_signal(signal.SIGINT)
+        player.wait(timeout=30)
 
 
 @pytest.mark.parametrize(

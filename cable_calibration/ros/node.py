@@ -149,7 +149,7 @@ class CalibrationNode(Node):
 
     # --- parameters ----------------------------------------------------------------------
     def _published(self) -> dict:
-        return published_values(self.calibrator.state, self.calibrator.report.last_decision)
+        return published_values(self.calibrator.state, self.calibrator.report.last_summary)
 
     def _publish_parameters(self) -> None:
         why = self.published.publish(self._published())
@@ -322,6 +322,13 @@ def main(args: list[str] | None = None) -> int:
     except ConfigError as err:
         print(f"calibration_node: bad settings: {err}", file=sys.stderr)
         code = 2
+    except RuntimeError:
+        # SIGTERM shuts the context down from rclpy's signal thread, and the executor can be
+        # caught between its check of the context and its next wait set ("failed to
+        # initialize wait set: the given context is not valid", an RCLError, or an
+        # InvalidHandle): that is the same clean shutdown. Any other error is one.
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.shutdown()
