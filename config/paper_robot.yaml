@@ -78,3 +78,5 @@ cable_calibration:
       max_gamma_deviation: 0.1       # rad, ... nor gamma,
       max_bias_deviation: 0.01       # rad, ... nor an inclinometer's zero bias,
       max_scale_deviation: 0.02      # ... nor an inclinometer's scale factor.
+      misfit_factor: 2.0             # residuals this many times the dwells' noise show a model error;
+      misfit_gain: 0.1               # with one, a new estimate must beat the current on held-out poses by 10 %.

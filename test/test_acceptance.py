@@ -132,3 +132,29 @@ def test_the_inclinometer_errors_are_judged_by_their_own_bounds(result, nominal)
     for rules, text in cases:
         decision = judge(replace(result, geometry=off), nominal, rules, good)
         assert not decision.accepted and any(text in r for r in decision.reasons), decision.reasons
+
+
+MISFIT = "residuals above the noise, most on cable 3 (5 x the noise its dwells show): model error or noise set too low"
+
+
+def test_a_misfit_is_installed_with_a_warning_only_for_a_practical_gain(result, nominal):
+    rules = AcceptanceRules(misfit_gain=0.1)
+    clearly_better = HoldoutScore.of(np.full(6, 20.0) + np.arange(6), np.full(6, 40.0) + np.arange(6))
+    decision = judge(result, nominal, rules, clearly_better, MISFIT)
+    assert decision.accepted and decision.warnings == (MISFIT,)
+    assert decision.summary.endswith("; warning: " + MISFIT)
+    # Not worse, but no practical gain: a coin toss between two wrong models is refused.
+    barely = HoldoutScore.of(np.full(6, 38.0) + np.arange(6), np.full(6, 40.0) + np.arange(6))
+    decision = judge(result, nominal, rules, barely, MISFIT)
+    assert not decision.accepted and decision.reasons[0].startswith(MISFIT) and "10% better needed" in decision.reasons[0]
+    assert decision.warnings == ()
+    # The same scores without a misfit pass the ordinary rule.
+    assert judge(result, nominal, rules, barely).accepted
+
+
+def test_the_misfit_gain_boundary(result, nominal):
+    current = np.full(5, 40.0) + np.arange(5)
+    at = HoldoutScore.of(0.9 * current, current)
+    above = HoldoutScore.of(0.9 * current + 0.01, current)
+    assert judge(result, nominal, AcceptanceRules(misfit_gain=0.1), at, MISFIT).accepted
+    assert not judge(result, nominal, AcceptanceRules(misfit_gain=0.1), above, MISFIT).accepted

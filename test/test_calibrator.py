@@ -9,6 +9,7 @@ import pytest
 
 from cable_calibration.io.settings import Settings
 from cable_calibration.io.state_file import load_state, save_state
+from cable_calibration.model.geometry import LENGTH_SLICE as LENGTHS
 from cable_calibration.model.kinematics import encoder_readings
 from cable_calibration.model.measurement import tilts
 from cable_calibration.model.robot import Noise
@@ -150,7 +151,7 @@ def test_good_data_is_accepted_and_the_state_changes(dwells, truth, nominal):
     assert 0.5 < state.chi2_dof < 1.5 and np.isfinite(state.condition_number)
     assert state.nominal_rms_cable > 10 * state.residual_rms_cable
     assert (cal.report.identifications, cal.report.accepted, cal.report.rejected) == (1, 1, 0)
-    assert cal.report.last_decision == decision.summary
+    assert cal.report.last_decision is decision and cal.report.last_summary == decision.summary
     # The window's poses now carry the fit's pose estimates.
     for entry in cal.window.entries:
         assert np.all(np.isfinite(entry.position)) and np.allclose(entry.rotation @ entry.rotation.T, np.eye(3))
@@ -229,7 +230,7 @@ def test_a_result_whose_window_or_geometry_changed_is_stale(dwells, calibrated, 
     assert not decision.accepted and decision.reasons == (STALE,)
     assert cal.state is state and _keys(cal) == keys
     assert cal.report.rejected == report["rejected"] + 1 and cal.report.accepted == report["accepted"]
-    assert cal.report.last_decision.startswith("rejected: " + STALE)
+    assert cal.report.last_summary.startswith("rejected: " + STALE)
 
 
 def test_reset(dwells, calibrated):
@@ -305,3 +306,19 @@ def test_a_wild_cable_stamp_moves_neither_the_schedule_nor_the_ages(dwells):
     _feed(Glitching(cal, at=41 + 1), dwells, range(12, 15), t0=cal.now + 2.0)
     assert cal.extractor.summary().get("sample_stamp_outlier", 0) == 2
     assert len(cal.window) == 14 and not cal.due() and cal.waiting_for() == "waiting for the schedule"
+
+
+def test_the_noise_the_residuals_imply_is_estimated_and_used(dwells):
+    # Configured encoder noise 5x the truth (the samples carry Noise().cable): the dwells'
+    # sigmas follow the configuration (it is their floor), the residuals do not.
+    told = 5 * Noise().cable
+    cal = _calibrated(dwells, **{"noise.cable": told})
+    implied = cal.state.noise
+    assert implied.shape == (3,) and np.all(np.isfinite(implied))
+    assert 0.6 * Noise().cable < implied[0] < 1.6 * Noise().cable, implied
+    # The covariance follows: the std are those of a fit with the right noise, not 5x larger.
+    right = _calibrated(dwells)
+    free = right.state.std[LENGTHS] > 0
+    ratio = np.median(cal.state.std[LENGTHS][free] / right.state.std[LENGTHS][free])
+    assert 0.6 < ratio < 1.6, ratio
+    assert not cal.report.last_decision.warnings  # less noise than told is no model error

@@ -44,7 +44,7 @@ def test_bundled_bag_recovers_the_real_geometry(bundled):
     assert 0.5 < state.chi2_dof < 1.5
     counts = bundled.calibrator.extractor.summary()
     assert counts["dwells_found"] >= 58 and counts["dwells_kept"] >= 55
-    assert all(d.startswith("accepted") for d in bundled.decisions)
+    assert all(d.accepted for d in bundled.decisions)
 
 
 def test_cli_replay_writes_a_params_file_that_loads_back(tmp_path, bundled, capsys):

@@ -7,7 +7,13 @@ records them anew. History:
 - recorded anew when dwell sigmas came to be estimated from the data (pooled AR(1)
   correlation per stream): the same three accepted decisions on the same 60 poses, held-out
   chi-squares 13.6/3.04/1.65 -> 13.7/2.99/1.62, chi2/dof 0.849 -> 0.827, standard deviations
-  0.8-1.3 % larger, the geometry within 0.026 of its standard deviation of before.
+  0.8-1.3 % larger, the geometry within 0.026 of its standard deviation of before;
+- recorded anew when the inclinometers' bias and scale became parameters (47, 40 free) and
+  the fit came to rescale each sensor group's noise from its residuals: the same three
+  accepted decisions on the same 60 poses (held-out 25.8/3.25/1.57 against 13.7/2.99/1.62),
+  chi2/dof 1.00, the 43 old parameters moved by up to 3.4 of their old sd (they share
+  directions with the bias and scale), against the truth RMS error/sd 0.94, worst 1.76
+  (before: 1.01 and 1.98); implied noise 9.1 um, 20 and 12 urad.
 """
 import json
 from pathlib import Path
@@ -25,7 +31,7 @@ def test_bundled_bag_replays_as_before():
     out = replay(ROOT / "bags" / "paper_robot", Settings.from_file(ROOT / "config" / "paper_robot.yaml"))
     state = out.calibrator.state
     assert out.messages == before["messages"]
-    assert out.decisions == before["decisions"]
+    assert [d.summary for d in out.decisions] == before["decisions"]
     assert (state.status, state.updates, state.poses_used) == (before["status"], before["updates"], before["poses_used"])
     assert len(out.calibrator.window) == before["window_size"]
     assert dict(out.calibrator.report.window) == before["window"]

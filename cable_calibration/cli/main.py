@@ -84,7 +84,7 @@ def _replay(args: argparse.Namespace) -> int:
     )
     print(f"window: {len(cal.window)} poses; {dict(cal.report.window)}")
     for i, d in enumerate(out.decisions, 1):
-        print(f"identification {i}: {d}")
+        print(f"identification {i}: {d.summary}")
     warnings = []
     state = cal.state
     if len(cal.window) < cal.min_poses:
@@ -114,7 +114,7 @@ def _replay(args: argparse.Namespace) -> int:
         print(f"warning: {w}")
     if args.output:
         header = f"cable_calibration replay of {Path(args.bag).name}: {state.status}, {state.poses_used} poses"
-        write_params_file(args.output, published_values(state, cal.report.last_decision), header=header)
+        write_params_file(args.output, published_values(state, cal.report.last_summary), header=header)
         print(f"parameters written to {args.output}")
     return 0 if state.status == "calibrated" else 1
 

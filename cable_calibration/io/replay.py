@@ -13,6 +13,7 @@ from typing import Callable
 from msg_adapters.cdr import DECODERS, CdrError
 
 from .bag_reader import check_topics, read_raw
+from ..online.acceptance import Decision
 from ..online.calibrator import Calibrator
 from .settings import Settings
 from .router import MessageRouter
@@ -27,7 +28,7 @@ class ReplayResult:
     calibrator: Calibrator
     router: MessageRouter
     messages: int = 0
-    decisions: list[str] = field(default_factory=list)
+    decisions: list[Decision] = field(default_factory=list)
 
 
 def replay(
@@ -67,4 +68,4 @@ def replay(
 def _identify(out: ReplayResult) -> None:
     decision = out.calibrator.identify_now()
     if decision is not None:
-        out.decisions.append(decision.summary)
+        out.decisions.append(decision)

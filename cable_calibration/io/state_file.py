@@ -32,9 +32,9 @@ from ..online.rest_poses import RestPose
 FORMAT = 1
 
 # Shapes of the array fields (the geometry is its 47-vector).
-_SHAPES = {"std": (N_PARAMS,), "readings": (6,), "tilts": (2,), "sigma_readings": (6,), "sigma_tilts": (2,)}
+_SHAPES = {"std": (N_PARAMS,), "noise": (3,), "readings": (6,), "tilts": (2,), "sigma_readings": (6,), "sigma_tilts": (2,)}
 # State fields the first files of format 1 lack: they load as their defaults.
-_OPTIONAL = frozenset({"nominal_rms_cable", "nominal_rms_tilt"})
+_OPTIONAL = frozenset({"nominal_rms_cable", "nominal_rms_tilt", "noise"})
 # What a 43-vector of the files before the inclinometer bias and scale lacks: bias1 bias2
 # scale1 scale2 of the geometry (no error: 0, 0, 1, 1), and their standard deviations (NaN).
 _V1_GEOMETRY_TAIL = (0.0, 0.0, 1.0, 1.0)

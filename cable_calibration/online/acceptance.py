@@ -30,7 +30,9 @@ class AcceptanceRules:
     (m); ``max_gamma_deviation`` (rad); ``max_bias_deviation`` (rad) and ``max_scale_deviation``
     (dimensionless) for the inclinometers' zero bias and scale factor. ``holdout_tolerance``:
     how many standard errors worse than the current geometry the new one may score on the
-    held-out poses (0: no worse on average)."""
+    held-out poses (0: no worse on average). ``misfit_factor`` and ``misfit_gain``: when a
+    fit's noise scales show a model error, and how much better on held-out poses it must
+    then be (see :func:`judge`)."""
 
     holdout_fraction: float = setting(0.2, "", "Share of the window held out to validate a new estimate.", low=0.0, high=0.5, high_open=True)
     max_condition: float = setting(1e5, "", "Largest condition number of the scaled identification Jacobian (data alone) accepted.", low=0.0, low_open=True)
@@ -44,6 +46,13 @@ class AcceptanceRules:
         0.02, "", "Largest change of an inclinometer's scale factor from the nominal accepted.", low=0.0, low_open=True
     )  # fmt: skip
     holdout_tolerance: float = setting(2.0, "stderr", "A new estimate may score this many standard errors worse than the current on held-out poses.", low=0.0)
+    misfit_factor: float = setting(
+        2.0, "", "A sensor group whose residuals exceed its dwells' noise by this factor shows a model error (reported, and judged by acceptance.misfit_gain).", low=1.0
+    )  # fmt: skip
+    misfit_gain: float = setting(
+        0.1, "", "With a model error, a new estimate is installed (with its rescaled uncertainty and a warning) only if its held-out mean chi-square beats the current by this fraction.",
+        low=0.0, high=1.0, high_open=True,
+    )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -77,6 +86,7 @@ class Decision:
     accepted: bool
     reasons: tuple[str, ...]
     holdout: HoldoutScore
+    warnings: tuple[str, ...] = ()  # what an accepted estimate's user should know (a model error)
 
     @property
     def summary(self) -> str:
@@ -85,6 +95,8 @@ class Decision:
         h = self.holdout
         if h.count:
             text += f" (held-out mean chi2 {h.new:.3g} vs current {h.current:.3g}, {h.count} poses)"
+        if self.warnings:
+            text += "; warning: " + "; ".join(self.warnings)
         return text
 
 
@@ -95,9 +107,26 @@ def _margin(tolerance: float, stderr: float) -> float:
     return tolerance * stderr if tolerance > 0 else 0.0
 
 
-def judge(result: IdentificationResult, nominal: Geometry, rules: AcceptanceRules, holdout: HoldoutScore) -> Decision:
-    """Apply the rules to a finished identification and its held-out score."""
+def judge(
+    result: IdentificationResult, nominal: Geometry, rules: AcceptanceRules, holdout: HoldoutScore, misfit: str | None = None
+) -> Decision:
+    """Apply the rules to a finished identification and its held-out score. ``misfit``: the
+    description of a model error the fit showed (residuals above the dwells' noise by more
+    than ``rules.misfit_factor``), or None. A fit with a misfit is installed -- with the
+    uncertainty its rescaled noise gives, and a warning -- only if it explains the held-out
+    poses better than the current geometry by ``rules.misfit_gain`` (a practical margin,
+    not a coin toss between two wrong models)."""
     reasons: list[str] = []
+    warnings: tuple[str, ...] = ()
+    if misfit is not None and rules.holdout_fraction > 0 and holdout.count and np.isfinite(holdout.new):
+        if not holdout.new <= (1.0 - rules.misfit_gain) * holdout.current:
+            reasons.append(
+                f"{misfit}; and no practical gain on held-out poses (mean chi2 {holdout.new:.3g} vs {holdout.current:.3g}, "
+                f"{rules.misfit_gain:.0%} better needed)"
+            )
+        warnings = (misfit,)
+    elif misfit is not None:
+        warnings = (misfit,)
     if not result.success:
         reasons.append(f"identification {result.status.value}: {result.message}")
     if not result.condition_number <= rules.max_condition:
@@ -126,4 +155,4 @@ def judge(result: IdentificationResult, nominal: Geometry, rules: AcceptanceRule
         reasons.append(f"out of bounds: inclinometer bias {np.max(np.abs(delta[BIAS_SLICE])):.3g} rad from the nominal")
     if np.max(np.abs(delta[SCALE_SLICE])) > rules.max_scale_deviation:
         reasons.append(f"out of bounds: inclinometer scale {np.max(np.abs(delta[SCALE_SLICE])):.3g} from the nominal")
-    return Decision(not reasons, tuple(reasons) if reasons else ("all checks passed",), holdout)
+    return Decision(not reasons, tuple(reasons) if reasons else ("all checks passed",), holdout, warnings if not reasons else ())

@@ -23,6 +23,8 @@ from ..model.kinematics import hangs_below_base
 from ..model.robot import Workspace
 from ..setting import setting
 from ..model.measurement import Observations
+from ..estimation.lm import Status
+from ..estimation.noise_components import NoiseScales, describe_misfit, identify_with_noise_scales, scaled
 from ..estimation.observability import information_factors
 from .rest_poses import RestPose, RestPoseExtractor, RestSettings, observations_of
 from .window import PoseWindow, WindowEntry, WindowSettings
@@ -58,7 +60,11 @@ class CalibrationState:
     order, 0 for the parameters the convention fixes. Throughout the engine NaN means "not
     available": the nominal's std (it is not estimated) and figures not yet computed; the
     published parameters write it as -1. ``updated_at``: stamp (s) of the last accepted
-    update, 0 for none. ``status``: 'nominal', 'restored' or 'calibrated'."""
+    update, 0 for none. ``status``: 'nominal', 'restored' or 'calibrated'. ``noise`` (3,):
+    the per-sample noise the residuals imply for the cables (m), inclinometer 1 and 2 (rad):
+    the configured noise times the fit's noise factors (see
+    :mod:`~cable_calibration.estimation.noise_components`); ``chi2_dof`` is then that of the
+    fit under the rescaled noise."""
 
     geometry: Geometry
     std: np.ndarray
@@ -72,6 +78,7 @@ class CalibrationState:
     updates: int = 0
     nominal_rms_cable: float = float("nan")
     nominal_rms_tilt: float = float("nan")
+    noise: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
 
 
 @dataclass(frozen=True)
@@ -96,24 +103,31 @@ class Job:
 class Outcome:
     """A finished :class:`Job`: the identification on the whole window (None if none ran),
     the decision, and, when accepted, the information factors (N, 2, P) of its poses at the
-    new geometry (for the window) and how the nominal explains the same window."""
+    new geometry (for the window) and how the nominal explains the same window; ``scales``:
+    the noise factors per sensor group the fit found (None if it did not get that far)."""
 
     job: Job
     result: IdentificationResult | None
     decision: Decision
     factors: np.ndarray | None = None
     nominal: Explained | None = None  # how the nominal geometry explains the same window
+    scales: NoiseScales | None = None
 
 
 @dataclass
 class Report:
-    """Counters for diagnostics and summaries."""
+    """Counters for diagnostics and summaries, and the last decision (an object until it is
+    printed: :attr:`last_summary` is its text)."""
 
     window: Counter = field(default_factory=Counter)
     identifications: int = 0
     accepted: int = 0
     rejected: int = 0
-    last_decision: str = ""
+    last_decision: Decision | None = None
+
+    @property
+    def last_summary(self) -> str:
+        return self.last_decision.summary if self.last_decision is not None else ""
 
 
 def _holdout(unseen: np.ndarray, fraction: float) -> np.ndarray:
@@ -146,7 +160,7 @@ def run_job(job: Job) -> Outcome:
     train = np.setdiff1d(np.arange(n), hold)
     kw = dict(convention=job.convention, options=job.options)
     trial = identify(obs.subset(train), job.current, position0=job.position[train], rotation0=job.rotation[train], **kw)
-    if not trial.success:
+    if trial.status not in (Status.CONVERGED, Status.POOR_FIT):  # a poor fit is still a geometry to validate
         decision = Decision(False, (f"identification {trial.status.value}: {trial.message}",), HoldoutScore.none())
         return Outcome(job, trial, decision)
     if len(hold):
@@ -156,14 +170,20 @@ def run_job(job: Job) -> Outcome:
         holdout = HoldoutScore.none()
     position, rotation = job.position.copy(), job.rotation.copy()
     position[train], rotation[train] = trial.position, trial.rotation
-    full = identify(obs, trial.geometry, position0=position, rotation0=rotation, **kw)
-    decision = judge(full, job.nominal, job.rules, holdout)
+    first = identify(obs, trial.geometry, position0=position, rotation0=rotation, **kw)
+    # The noise each sensor group shows in the residuals, and the fit under it: its
+    # covariance is honest where the dwells' noise was not (noise_components).
+    full, scales = identify_with_noise_scales(obs, first, **kw)
+    misfit = None
+    if np.max(scales.factors) > job.rules.misfit_factor:
+        misfit = describe_misfit(full, obs, **kw)
+    decision = judge(full, job.nominal, job.rules, holdout, misfit)
     factors = nominal = None
     if decision.accepted:
-        factors = information_factors(full.geometry, full.position, full.rotation, obs.sigmas)
+        factors = information_factors(full.geometry, full.position, full.rotation, scaled(obs, scales.factors).sigmas)
         factors = factors[:, :, job.convention.free_indices]
         nominal = explain(job.nominal, obs, full.position, full.rotation)
-    return Outcome(job, full, decision, factors, nominal)
+    return Outcome(job, full, decision, factors, nominal, scales)
 
 
 class Calibrator:
@@ -290,7 +310,7 @@ class Calibrator:
         self.report.identifications += 1
         if job.generation != self.generation or job.current is not self.state.geometry:
             decision = Decision(False, ("stale: the window or the geometry changed while it ran",), decision.holdout)
-        self.report.last_decision = decision.summary
+        self.report.last_decision = decision
         if not decision.accepted:
             self.report.rejected += 1
             return decision
@@ -309,6 +329,7 @@ class Calibrator:
             updates=self.state.updates + 1,
             nominal_rms_cable=outcome.nominal.rms_cable if outcome.nominal else float("nan"),
             nominal_rms_tilt=outcome.nominal.rms_tilt if outcome.nominal else float("nan"),
+            noise=self._implied_noise(outcome.scales),
         )
         # Members that took part in the fit take its poses and factors (members that came
         # while it ran keep theirs).
@@ -319,6 +340,13 @@ class Calibrator:
             if i is not None:
                 entry.position, entry.rotation, entry.factor = r.position[i], r.rotation[i], outcome.factors[i]
         return decision
+
+    def _implied_noise(self, scales: NoiseScales | None) -> np.ndarray:
+        """Per-sample noise (3,) the residuals imply: configured noise times the factors."""
+        if scales is None:
+            return np.full(3, np.nan)
+        rest = self.config.rest
+        return scales.factors * np.array([rest.cable_noise, rest.tilt_noise, rest.tilt_noise])
 
     def identify_now(self) -> Decision | None:
         """Prepare, run and apply one identification in this thread (replay, services)."""

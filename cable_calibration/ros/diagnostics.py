@@ -7,6 +7,8 @@ from dataclasses import dataclass, field
 
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
+from ..online.acceptance import Decision
+
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
 
 
@@ -25,7 +27,7 @@ class DiagnosticInputs:
     condition: float | None = None
     log_det: float | None = None
     max_condition: float = float("inf")
-    last_decision: str = ""
+    last_decision: Decision | None = None
     identifications: int = 0
     accepted: int = 0
     rejected: int = 0
@@ -67,7 +69,8 @@ def collect(calibrator, router, last_arrival: dict[str, float], received: dict[s
 
 def level_and_message(d: DiagnosticInputs) -> tuple[int, str]:
     """ERROR: no data, or a sensor silent while others talk. WARN: every sensor quiet (robot
-    off, bag ended), too few poses, an ill-conditioned window, a rejected estimate. Else OK."""
+    off, bag ended), too few poses, an ill-conditioned window, a rejected estimate, an estimate
+    installed with a warning (a model error). Else OK."""
     topics = list(d.ages)
     never = [t for t, age in d.ages.items() if age is None]
     silent = [t for t, age in d.ages.items() if age is not None and age > d.silent_after]
@@ -81,9 +84,12 @@ def level_and_message(d: DiagnosticInputs) -> tuple[int, str]:
         return WARN, d.waiting_for
     if d.condition is not None and d.condition > d.max_condition:
         return WARN, f"ill-conditioned window (condition {d.condition:.3g})"
-    if d.last_decision.startswith("rejected"):
-        return WARN, f"estimate rejected: {d.last_decision}"
-    message = f"{d.status}; {d.last_decision or d.waiting_for}"
+    decision = d.last_decision
+    if decision is not None and not decision.accepted:
+        return WARN, f"estimate rejected: {decision.summary}"
+    if decision is not None and decision.warnings:
+        return WARN, f"estimate installed with a warning: {'; '.join(decision.warnings)}"
+    message = f"{d.status}; {decision.summary if decision is not None else d.waiting_for}"
     if d.rejected_messages:
         message += f"; {sum(d.rejected_messages.values())} messages rejected"
     return OK, message
@@ -98,7 +104,7 @@ def status_values(d: DiagnosticInputs) -> dict[str, str]:
         "identifications": d.identifications,
         "accepted": d.accepted,
         "rejected": d.rejected,
-        "last_decision": d.last_decision,
+        "last_decision": d.last_decision.summary if d.last_decision is not None else "",
         "identification_running": d.pending > 0,
         "identifications_pending": d.pending,
     }
