@@ -110,6 +110,15 @@ def _replay(args: argparse.Namespace) -> int:
     if state.status == "calibrated":
         print(f"\ngeometry ({state.status}, {state.poses_used} poses, chi2/dof {state.chi2_dof:.3f}, condition {state.condition_number:.3g}):")
         print(geometry_table(cal.nominal, state.geometry, state.std))
+        configured = settings.noise()
+        print(
+            f"noise the residuals imply (per sample): cable {state.noise[0] * 1e6:.3g} um (configured {configured.cable * 1e6:.3g}), "
+            f"inclinometer 1 {state.noise[1] * 1e6:.3g} urad, inclinometer 2 {state.noise[2] * 1e6:.3g} urad "
+            f"(configured {configured.tilt * 1e6:.3g})"
+        )
+    last = cal.report.last_decision
+    if last is not None and last.accepted and last.warnings:
+        warnings += list(last.warnings)
     for w in warnings:
         print(f"warning: {w}")
     if args.output:
