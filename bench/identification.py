@@ -132,7 +132,8 @@ def nested_method(obs, start: Geometry, free: np.ndarray, home):
         except ValueError:
             return np.full(2 * len(obs), 1e6)
         dk = direct_kinematics(geometry, obs.readings, p0, r0, tol=1e-12)
-        return ((tilts(dk.rotation, geometry.gamma) - obs.tilts) / obs.sigma_tilts).ravel()
+        readings = tilts(dk.rotation, geometry.gamma, geometry.inclinometer_bias, geometry.inclinometer_scale)
+        return ((readings - obs.tilts) / obs.sigma_tilts).ravel()
 
     sol = least_squares(residuals, template[free], jac="2-point", method="trf", x_scale="jac", max_nfev=200 * len(free))
     jac = sol.jac

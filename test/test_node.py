@@ -364,9 +364,10 @@ def _geometry(client):
 
 
 def _std(client):
-    names = ["calibration.std.base_attachments", "calibration.std.platform_attachments", "calibration.std.cable_offsets", "calibration.std.inclinometer_gamma"]
+    names = ["calibration.std.base_attachments", "calibration.std.platform_attachments", "calibration.std.cable_offsets",
+             "calibration.std.inclinometer_gamma", "calibration.std.inclinometer_bias", "calibration.std.inclinometer_scale"]  # fmt: skip
     v = client.get(names)
-    return np.concatenate([v[names[0]], v[names[1]], v[names[2]], [v[names[3]]]])
+    return np.concatenate([np.atleast_1d(v[name]) for name in names])
 
 
 def _run_cli(*args):
@@ -418,6 +419,12 @@ def test_starts_nominal_and_matches_replay(calibrated, offline):
     # Same bag, same engine: the same estimate, to a fraction of a standard deviation (a
     # best-effort sample lost on a loaded machine moves a dwell's average a little).
     assert np.max(np.abs(diff)) < 0.3, diff
+    # The published standard deviations are the estimate's, in the 47-value layout.
+    std = calibrated["std"]
+    assert std.shape == offline.std.shape and np.all(std[free] > 0)
+    np.testing.assert_allclose(std[free], offline.std[free], rtol=0.2)
+    noise = calibrated["client"].get(["calibration.noise.cable", "calibration.noise.inclinometer_1", "calibration.noise.inclinometer_2"])
+    np.testing.assert_allclose(list(noise.values()), offline.noise, rtol=0.3)
     figures = calibrated["client"].get(["calibration.status", "calibration.poses_used", "calibration.chi2_dof"])
     assert figures["calibration.status"] == "calibrated" and abs(figures["calibration.poses_used"] - offline.poses_used) <= 1
 

@@ -20,6 +20,11 @@ PUBLISHED_HELP = {
     "geometry.platform_attachments": "Platform attachment points b_i, metres, platform (inclinometer) frame B.",
     "geometry.cable_offsets": "Encoder offsets rho_i, metres (true length = reading + offset).",
     "geometry.inclinometer_gamma": "Non-perpendicularity of the inclinometers, radians.",
+    "geometry.inclinometer_bias": "Zero bias of inclinometers 1 and 2, radians (reading = scale * tilt + bias).",
+    "geometry.inclinometer_scale": "Scale factor of inclinometers 1 and 2 (1 = none; reading = scale * tilt + bias).",
+    "calibration.noise.cable": "Per-sample encoder noise the residuals imply, metres (-1: not available).",
+    "calibration.noise.inclinometer_1": "Per-sample noise of inclinometer 1 the residuals imply, radians (-1: not available).",
+    "calibration.noise.inclinometer_2": "Per-sample noise of inclinometer 2 the residuals imply, radians (-1: not available).",
 }
 PUBLISHED_CONSTRAINT = "Published by cable_calibration; set from outside is refused."
 INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1

@@ -64,7 +64,7 @@ def measure(
     """Observations of these poses: encoder readings and tilts with noise, each the mean of
     ``samples`` sensor samples (so their standard deviation is the noise over sqrt(samples))."""
     readings = encoder_readings(geometry, position, rotation)
-    angles = tilts(rotation, geometry.gamma)
+    angles = tilts(rotation, geometry.gamma, geometry.inclinometer_bias, geometry.inclinometer_scale)
     scale = 1.0 / np.sqrt(samples)
     readings = readings + rng.normal(0.0, noise.cable * scale, readings.shape)
     angles = angles + rng.normal(0.0, noise.tilt * scale, angles.shape)
