@@ -8,6 +8,10 @@ its reported standard deviation, and the platform pose error on fresh poses. The
 column is the pose error of an estimator given the true noise: the same rest poses, each
 weighted by the standard deviation its dwell mean really has under the simulated noise.
 
+The encoder's count (``noise.cable_resolution``) is configured in the rows that have one, as
+a user would from the datasheet; without it the loop still calibrates (the count shows in
+the readings), with a misfit warning and a rescaled noise.
+
 Targets (issue 8): calibrated in every row; RMS error / sigma within 0.7-1.4 and worst below
 4; pose error within 1.5 x that of the estimator that knows the true noise.
 
@@ -91,6 +95,8 @@ def _true_sigmas(poses, plan: RecordingPlan, noise) -> Observations:
 
 def run_case(name: str, effects: dict, poses: int, seed: int, workdir: Path) -> dict:
     settings = Settings.from_file(ROOT / "config" / "paper_robot.yaml")
+    if effects.get("cable_resolution"):  # the encoder's count is on its datasheet: the user sets it
+        settings = Settings({**settings.values, "noise.cable_resolution": effects["cable_resolution"]})
     convention = settings.convention()
     plan = RecordingPlan(n_poses=poses, candidates=max(300, poses), **effects)
     rng = np.random.default_rng(seed)
@@ -115,7 +121,8 @@ def run_case(name: str, effects: dict, poses: int, seed: int, workdir: Path) -> 
     window = [e.pose for e in cal.window.entries]
     p0 = np.array([e.position for e in cal.window.entries])
     r0 = np.array([e.rotation for e in cal.window.entries])
-    oracle = identify(_true_sigmas(window, plan, settings.noise()), settings.nominal(), convention=convention,
+    start = state.geometry if row["calibrated"] else settings.nominal()
+    oracle = identify(_true_sigmas(window, plan, settings.noise()), start, convention=convention,
                       position0=p0, rotation0=r0, options=settings.identification_options())  # fmt: skip
     row["oracle_mm"] = pose_accuracy(oracle.geometry, truth_model, *fresh).position_rms * 1e3
     row["messages"] = out.messages

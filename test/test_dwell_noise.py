@@ -268,3 +268,14 @@ def test_a_confirmed_jump_of_the_cable_stream_alone_keeps_the_tilts(runs):
     assert len(poses) == 2 and min(min(p.n_tilts) for p in poses) > 150
     poses, counts = _run(events[:at] + past[:1] + events[at:], settings)
     assert counts["sample_stamp_outlier"] == 1 and "time_jump" not in counts and len(poses) == 2
+
+
+def test_counts_not_configured_are_no_outliers():
+    # A 50 um encoder whose count nobody configured: at rest it reads one or two counts, the
+    # MAD of a dwell is 0, and without the counts the readings show, the neighbouring count
+    # would be dropped as an outlier and the dwell rejected.
+    lengths, tilts, events = _recording(np.random.default_rng(6), 20, resolution=50e-6)
+    poses, counts = _run(events, RestSettings(cable_noise=CABLE_SD, tilt_noise=TILT_SD))
+    assert len(poses) == 20 and counts.get("rejected_too_many_outliers", 0) == 0, counts
+    err_l, sig_l, _, _ = _errors(poses, lengths, tilts)
+    assert np.sqrt(np.mean(err_l**2)) < 50e-6 / np.sqrt(12) * 1.5  # the means are a count's rounding off, not more

@@ -36,6 +36,7 @@ GROUP_COLUMNS = (slice(0, 6), slice(6, 7), slice(7, 8))  # of an observation's 8
 MAX_ROUNDS = 6  # refits with rescaled noise at most
 SETTLED = 0.02  # the factors have settled when none changes by more than this fraction
 FACTOR_RANGE = (0.05, 1000.0)  # a factor outside this is clipped (and reported as such)
+USABLE = (Status.CONVERGED, Status.POOR_FIT, Status.MAX_ITERATIONS)  # fits whose residuals say something about the noise
 MIN_REDUNDANCY = 3.0  # a group with less redundancy keeps its factor at 1: nothing to estimate it from
 
 
@@ -116,8 +117,9 @@ def identify_with_noise_scales(
     groups' noise factors and refit with the rescaled standard deviations, warm-started,
     until the factors settle. Returns the last fit (its std and chi-square under the
     rescaled noise; its residuals normalized by the rescaled sigmas) and the factors. A fit
-    that is neither converged nor a poor fit is returned as it is, with factors of 1."""
-    if first.status not in (Status.CONVERGED, Status.POOR_FIT):
+    that is not converged, a poor fit or out of iterations (a robust loss converges slowly
+    where the noise is set far too low) is returned as it is, with factors of 1."""
+    if first.status not in USABLE:
         return first, NoiseScales.none()
     total = np.ones(3)
     result, settled, rounds = first, False, 0
@@ -133,7 +135,7 @@ def identify_with_noise_scales(
             scaled(obs, total), result.geometry, convention=convention, free_indices=result.free_indices,
             position0=result.position, rotation0=result.rotation, options=options,
         )  # fmt: skip
-        if refit.status not in (Status.CONVERGED, Status.POOR_FIT):
+        if refit.status not in USABLE:
             break  # keep the last usable fit
         result = refit
         if change <= SETTLED:

@@ -23,8 +23,7 @@ from ..model.kinematics import hangs_below_base
 from ..model.robot import Workspace
 from ..setting import setting
 from ..model.measurement import Observations
-from ..estimation.lm import Status
-from ..estimation.noise_components import NoiseScales, describe_misfit, identify_with_noise_scales, scaled
+from ..estimation.noise_components import USABLE, NoiseScales, describe_misfit, identify_with_noise_scales, scaled
 from ..estimation.observability import information_factors
 from .rest_poses import RestPose, RestPoseExtractor, RestSettings, observations_of
 from .window import PoseWindow, WindowEntry, WindowSettings
@@ -160,7 +159,7 @@ def run_job(job: Job) -> Outcome:
     train = np.setdiff1d(np.arange(n), hold)
     kw = dict(convention=job.convention, options=job.options)
     trial = identify(obs.subset(train), job.current, position0=job.position[train], rotation0=job.rotation[train], **kw)
-    if trial.status not in (Status.CONVERGED, Status.POOR_FIT):  # a poor fit is still a geometry to validate
+    if trial.status not in USABLE:  # a poor fit is still a geometry to validate
         decision = Decision(False, (f"identification {trial.status.value}: {trial.message}",), HoldoutScore.none())
         return Outcome(job, trial, decision)
     if len(hold):

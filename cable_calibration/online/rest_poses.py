@@ -286,14 +286,32 @@ class _Dwell:
     lengths: list = field(default_factory=list)
 
 
+QUANTIZED_SHARE = 0.25  # a column with fewer distinct values than this share of its samples is counted
+
+
+def _apparent_counts(values: np.ndarray) -> np.ndarray:
+    """Per column of ``values`` (n, k): the smallest spacing between its distinct values when
+    they are few (counted readings), else 0."""
+    out = np.zeros(values.shape[1])
+    for c in range(values.shape[1]):
+        distinct = np.unique(values[:, c])
+        if 1 < len(distinct) <= QUANTIZED_SHARE * len(values):
+            out[c] = float(np.min(np.diff(distinct)))
+    return out
+
+
 def _robust_mean(values: np.ndarray, noise: float, threshold: float, resolution: float = 0.0):
     """Mean, spread, kept count, MAD and kept mask of ``values`` (n, k) per column after
     dropping samples more than ``threshold`` robust deviations from the median (scale floored
     at half the noise, and at one count of ``resolution``: counted readings at rest mostly
-    repeat one count, MAD 0, and the neighbouring count is not an outlier)."""
+    repeat one count, MAD 0, and the neighbouring count is not an outlier). Where the count
+    is not configured but a column takes few distinct values, their smallest spacing (the
+    count the readings show) floors the scale the same way."""
     median = np.median(values, axis=0)
     mad = 1.4826 * np.median(np.abs(values - median), axis=0)
     scale = np.maximum(mad, max(0.5 * noise, resolution))
+    if resolution <= 0.0 and values.ndim == 2:
+        scale = np.maximum(scale, _apparent_counts(values))
     keep = np.abs(values - median) <= threshold * scale
     count = keep.sum(axis=0)
     mean = np.where(count > 0, np.sum(np.where(keep, values, 0.0), axis=0) / np.maximum(count, 1), median)
