@@ -158,3 +158,15 @@ def test_the_misfit_gain_boundary(result, nominal):
     above = HoldoutScore.of(0.9 * current + 0.01, current)
     assert judge(result, nominal, AcceptanceRules(misfit_gain=0.1), at, MISFIT).accepted
     assert not judge(result, nominal, AcceptanceRules(misfit_gain=0.1), above, MISFIT).accepted
+
+
+def test_a_misfit_without_held_out_poses_is_not_installed(result, nominal):
+    decision = judge(result, nominal, AcceptanceRules(holdout_fraction=0.0), HoldoutScore.none(), MISFIT)
+    assert not decision.accepted and decision.reasons == (f"{MISFIT}; and no held-out poses to show a practical gain",)
+
+
+def test_a_misfit_rejected_for_another_reason_still_names_its_cause(result, nominal):
+    clearly_better = HoldoutScore.of(np.full(6, 20.0) + np.arange(6), np.full(6, 40.0) + np.arange(6))
+    decision = judge(result, nominal, AcceptanceRules(max_std=1e-9), clearly_better, MISFIT)
+    assert not decision.accepted and any(r.startswith("standard deviation") for r in decision.reasons)
+    assert MISFIT in decision.reasons and decision.warnings == ()

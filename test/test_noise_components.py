@@ -104,3 +104,34 @@ def test_scaled_multiplies_each_group(truth):
     np.testing.assert_allclose(out.sigma_readings, 2.0 * obs.sigma_readings)
     np.testing.assert_allclose(out.sigma_tilts, obs.sigma_tilts * [3.0, 4.0])
     np.testing.assert_array_equal(out.readings, obs.readings)
+
+
+def test_the_factors_returned_are_those_the_returned_fit_used(truth, nominal, home, monkeypatch):
+    import dataclasses
+
+    import cable_calibration.estimation.noise_components as nc
+    from cable_calibration.estimation.lm import Status
+
+    obs, _, _ = _observations(truth, 100, 21, (3.0, 1.0, 1.0))
+    first = identify(obs, nominal, home=home, options=LINEAR)
+    real = nc.identify
+    monkeypatch.setattr(nc, "identify", lambda *a, **k: dataclasses.replace(real(*a, **k), status=Status.NOT_IDENTIFIABLE))
+    fit, scales = identify_with_noise_scales(obs, first, convention=FrameConvention(), options=LINEAR)
+    assert fit is first and np.all(scales.factors == 1.0)  # the refit failed: the first fit, with its own weights
+    monkeypatch.setattr(nc, "identify", real)
+    fit, scales = identify_with_noise_scales(obs, first, convention=FrameConvention(), options=LINEAR)
+    assert fit is not first and scales.factors[0] > 2.0
+    # Fitted again under exactly those factors, the fit does not move.
+    again = identify(scaled(obs, scales.factors), fit.geometry, position0=fit.position, rotation0=fit.rotation, options=LINEAR)
+    assert np.allclose(again.std, fit.std, rtol=0.05)
+
+
+def test_per_sample_noise_of_white_dwells():
+    from types import SimpleNamespace
+
+    from cable_calibration.estimation.noise_components import per_sample_noise
+
+    poses = [SimpleNamespace(sigma_readings=np.full(6, 1e-5 / np.sqrt(n)), n_lengths=n,
+                             sigma_tilts=np.array([2e-5, 3e-5]) / np.sqrt(n), n_tilts=(n, n)) for n in (100, 150, 200)]  # fmt: skip
+    np.testing.assert_allclose(per_sample_noise(poses, np.array([2.0, 1.0, 0.5])), [2e-5, 2e-5, 1.5e-5])
+    assert np.all(np.isnan(per_sample_noise([], np.ones(3))))

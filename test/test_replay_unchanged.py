@@ -13,7 +13,10 @@ records them anew. History:
   accepted decisions on the same 60 poses (held-out 25.8/3.25/1.57 against 13.7/2.99/1.62),
   chi2/dof 1.00, the 43 old parameters moved by up to 3.4 of their old sd (they share
   directions with the bias and scale), against the truth RMS error/sd 0.94, worst 1.76
-  (before: 1.01 and 1.98); implied noise 9.1 um, 20 and 12 urad.
+  (before: 1.01 and 1.98); implied noise 9.1 um, 20 and 12 urad;
+- recorded anew when the trial fit, too, came to be weighed by the noise scales and the
+  implied noise to be read off the dwells' own sigmas: the same decisions (held-out 25.7 /
+  3.25 / 1.57), the geometry within 0.003 sd, implied noise 9.4 um, 20 and 12 urad.
 """
 import json
 from pathlib import Path

@@ -35,7 +35,7 @@ GROUPS = ("cable", "inclinometer_1", "inclinometer_2")
 GROUP_COLUMNS = (slice(0, 6), slice(6, 7), slice(7, 8))  # of an observation's 8 values
 MAX_ROUNDS = 6  # refits with rescaled noise at most
 SETTLED = 0.02  # the factors have settled when none changes by more than this fraction
-FACTOR_RANGE = (0.05, 1000.0)  # a factor outside this is clipped (and reported as such)
+FACTOR_RANGE = (0.05, 1000.0)  # a factor is kept within this range (beyond it the data say nothing useful)
 USABLE = (Status.CONVERGED, Status.POOR_FIT, Status.MAX_ITERATIONS)  # fits whose residuals say something about the noise
 MIN_REDUNDANCY = 3.0  # a group with less redundancy keeps its factor at 1: nothing to estimate it from
 
@@ -112,43 +112,48 @@ def identify_with_noise_scales(
     *,
     convention: FrameConvention,
     options: IdentificationOptions,
+    factors0: np.ndarray | None = None,
 ) -> tuple[IdentificationResult, NoiseScales]:
-    """Starting from ``first`` (a fit of ``obs``, converged or a poor fit), estimate the
-    groups' noise factors and refit with the rescaled standard deviations, warm-started,
-    until the factors settle. Returns the last fit (its std and chi-square under the
-    rescaled noise; its residuals normalized by the rescaled sigmas) and the factors. A fit
-    that is not converged, a poor fit or out of iterations (a robust loss converges slowly
-    where the noise is set far too low) is returned as it is, with factors of 1."""
+    """Starting from ``first`` (a fit of ``scaled(obs, factors0)``; ``factors0`` 1 by
+    default), estimate the groups' noise factors and refit with the rescaled standard
+    deviations, warm-started, until the factors settle. Returns the last accepted fit (its
+    std and chi-square under the rescaled noise) and the factors it was fitted with -- the
+    two always belong together. A refit is accepted if it is usable (converged, a poor fit,
+    or out of iterations: a robust loss converges slowly where the noise is set far too
+    low) and does not trade a converged fit for one that is not. A ``first`` that is not
+    usable is returned as it is."""
+    used = np.ones(3) if factors0 is None else np.asarray(factors0, dtype=float)
     if first.status not in USABLE:
-        return first, NoiseScales.none()
-    total = np.ones(3)
-    result, settled, rounds = first, False, 0
+        return first, NoiseScales(used, np.full(3, np.nan), 0, False)
+    result, settled, rounds, redundancy = first, False, 0, np.full(3, np.nan)
     for rounds in range(1, MAX_ROUNDS + 1):
-        factors, redundancy = group_factors(result, scaled(obs, total), options)
-        new_total = np.clip(total * factors, *FACTOR_RANGE)
-        change = np.max(np.abs(new_total / total - 1.0))
-        if rounds > 1 and change <= SETTLED:
+        factors, redundancy = group_factors(result, scaled(obs, used), options)
+        proposal = np.clip(used * factors, *FACTOR_RANGE)
+        if np.max(np.abs(proposal / used - 1.0)) <= SETTLED:
             settled = True
             break
-        total = new_total
         refit = identify(
-            scaled(obs, total), result.geometry, convention=convention, free_indices=result.free_indices,
+            scaled(obs, proposal), result.geometry, convention=convention, free_indices=result.free_indices,
             position0=result.position, rotation0=result.rotation, options=options,
         )  # fmt: skip
-        if refit.status not in USABLE:
-            break  # keep the last usable fit
-        result = refit
-        if change <= SETTLED:
-            settled = True
-            break
-    return result, NoiseScales(total, redundancy, rounds, settled)
+        if refit.status not in USABLE or (result.status is Status.CONVERGED and refit.status is not Status.CONVERGED):
+            break  # keep the last accepted fit, with the factors it was fitted with
+        result, used = refit, proposal
+    return result, NoiseScales(used, redundancy, rounds, settled)
 
 
-def noise_from_dwells(obs: Observations) -> np.ndarray:
-    """Median standard deviation (3,) the dwells carry per group, for reporting factors in
-    the units of the settings (metres, radians)."""
-    return np.array([np.median(obs.sigma_readings), np.median(obs.sigma_tilts[:, 0]), np.median(obs.sigma_tilts[:, 1])])
-
+def per_sample_noise(poses, factors: np.ndarray) -> np.ndarray:
+    """The noise (3,) of one sample the fit's weights imply, per group: cables (m),
+    inclinometers 1 and 2 (rad): the factor times the median over the poses of a dwell
+    mean's sigma times the square root of its sample count (for white noise the per-sample
+    standard deviation; with correlated noise or counts, the white noise that would weigh
+    the same). ``poses``: the rest poses (readings' ``sigma_readings`` (6,), ``n_lengths``,
+    ``sigma_tilts`` (2,), ``n_tilts`` (2,))."""
+    if not poses:
+        return np.full(3, np.nan)
+    cable = np.median([np.median(p.sigma_readings) * np.sqrt(p.n_lengths) for p in poses])
+    tilt = [np.median([p.sigma_tilts[k] * np.sqrt(p.n_tilts[k]) for p in poses]) for k in range(2)]
+    return np.asarray(factors, dtype=float) * np.array([cable, *tilt])
 
 
 POSE_VARIABLES = ("x", "y", "z", "roll", "pitch", "yaw")

@@ -126,7 +126,8 @@ def judge(
             )
         warnings = (misfit,)
     elif misfit is not None:
-        warnings = (misfit,)
+        # No held-out poses to show a practical gain: a misfit estimate is not installed.
+        reasons.append(f"{misfit}; and no held-out poses to show a practical gain")
     if not result.success:
         reasons.append(f"identification {result.status.value}: {result.message}")
     if not result.condition_number <= rules.max_condition:
@@ -155,4 +156,6 @@ def judge(
         reasons.append(f"out of bounds: inclinometer bias {np.max(np.abs(delta[BIAS_SLICE])):.3g} rad from the nominal")
     if np.max(np.abs(delta[SCALE_SLICE])) > rules.max_scale_deviation:
         reasons.append(f"out of bounds: inclinometer scale {np.max(np.abs(delta[SCALE_SLICE])):.3g} from the nominal")
+    if reasons and misfit is not None and not any(misfit in r for r in reasons):
+        reasons.append(misfit)  # the cause, beside the symptom another rule saw
     return Decision(not reasons, tuple(reasons) if reasons else ("all checks passed",), holdout, warnings if not reasons else ())

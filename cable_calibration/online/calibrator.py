@@ -23,7 +23,7 @@ from ..model.kinematics import hangs_below_base
 from ..model.robot import Workspace
 from ..setting import setting
 from ..model.measurement import Observations
-from ..estimation.noise_components import USABLE, NoiseScales, describe_misfit, identify_with_noise_scales, scaled
+from ..estimation.noise_components import USABLE, NoiseScales, describe_misfit, identify_with_noise_scales, per_sample_noise, scaled
 from ..estimation.observability import information_factors
 from .rest_poses import RestPose, RestPoseExtractor, RestSettings, observations_of
 from .window import PoseWindow, WindowEntry, WindowSettings
@@ -96,6 +96,7 @@ class Job:
     convention: FrameConvention
     options: IdentificationOptions
     rules: AcceptanceRules
+    noise_factors: np.ndarray = field(default_factory=lambda: np.ones(3))  # of the current geometry's fit
 
 
 @dataclass(frozen=True)
@@ -158,7 +159,12 @@ def run_job(job: Job) -> Outcome:
     hold = _holdout(job.unseen, job.rules.holdout_fraction)
     train = np.setdiff1d(np.arange(n), hold)
     kw = dict(convention=job.convention, options=job.options)
-    trial = identify(obs.subset(train), job.current, position0=job.position[train], rotation0=job.rotation[train], **kw)
+    # Every fit weighs each sensor group by the noise its residuals show (noise_components),
+    # starting from the factors of the current geometry's fit: the trial that the held-out
+    # poses judge is weighted as the geometry that will be installed.
+    train_obs = obs.subset(train)
+    trial0 = identify(scaled(train_obs, job.noise_factors), job.current, position0=job.position[train], rotation0=job.rotation[train], **kw)
+    trial, trial_scales = identify_with_noise_scales(train_obs, trial0, factors0=job.noise_factors, **kw)
     if trial.status not in USABLE:  # a poor fit is still a geometry to validate
         decision = Decision(False, (f"identification {trial.status.value}: {trial.message}",), HoldoutScore.none())
         return Outcome(job, trial, decision)
@@ -169,10 +175,10 @@ def run_job(job: Job) -> Outcome:
         holdout = HoldoutScore.none()
     position, rotation = job.position.copy(), job.rotation.copy()
     position[train], rotation[train] = trial.position, trial.rotation
-    first = identify(obs, trial.geometry, position0=position, rotation0=rotation, **kw)
-    # The noise each sensor group shows in the residuals, and the fit under it: its
-    # covariance is honest where the dwells' noise was not (noise_components).
-    full, scales = identify_with_noise_scales(obs, first, **kw)
+    first = identify(scaled(obs, trial_scales.factors), trial.geometry, position0=position, rotation0=rotation, **kw)
+    # The fit under the noise the residuals show: its covariance is honest where the dwells'
+    # noise was not.
+    full, scales = identify_with_noise_scales(obs, first, factors0=trial_scales.factors, **kw)
     misfit = None
     if np.max(scales.factors) > job.rules.misfit_factor:
         misfit = describe_misfit(full, obs, **kw)
@@ -205,6 +211,7 @@ class Calibrator:
         self._last_run: float | None = None
         self._new_poses = 0
         self._fitted: set[tuple[float, float]] = set()  # keys of the rest poses the current geometry was fitted on
+        self._noise_factors = np.ones(3)  # the current geometry's fit's noise factors (cables, inclinometers 1, 2)
         self.state = self.nominal_state()
 
     def nominal_state(self) -> CalibrationState:
@@ -254,7 +261,8 @@ class Calibrator:
         if not hangs_below_base(geometry, position, rotation)[0]:
             self.report.window["rejected_wrong_assembly"] += 1
             return
-        factor = information_factors(geometry, position, rotation, obs.sigmas)
+        # Weighted as the window's members are: by the noise the last fit's residuals showed.
+        factor = information_factors(geometry, position, rotation, scaled(obs, self._noise_factors).sigmas)
         entry = WindowEntry(pose, position[0], rotation[0], factor[0][:, self.convention.free_indices])
         if self.now is not None:
             self.report.window["aged_out"] += self.window.age_out(self.now)
@@ -301,6 +309,7 @@ class Calibrator:
             convention=self.convention,
             options=self.options,
             rules=self.rules,
+            noise_factors=self._noise_factors.copy(),
         )
 
     def apply(self, outcome: Outcome) -> Decision:
@@ -328,7 +337,7 @@ class Calibrator:
             updates=self.state.updates + 1,
             nominal_rms_cable=outcome.nominal.rms_cable if outcome.nominal else float("nan"),
             nominal_rms_tilt=outcome.nominal.rms_tilt if outcome.nominal else float("nan"),
-            noise=self._implied_noise(outcome.scales),
+            noise=per_sample_noise(job.poses, outcome.scales.factors) if outcome.scales is not None else np.full(3, np.nan),
         )
         # Members that took part in the fit take its poses and factors (members that came
         # while it ran keep theirs).
@@ -338,14 +347,10 @@ class Calibrator:
             i = row.get(entry.pose.key)
             if i is not None:
                 entry.position, entry.rotation, entry.factor = r.position[i], r.rotation[i], outcome.factors[i]
+        if outcome.scales is not None:
+            self._noise_factors = outcome.scales.factors.copy()
         return decision
 
-    def _implied_noise(self, scales: NoiseScales | None) -> np.ndarray:
-        """Per-sample noise (3,) the residuals imply: configured noise times the factors."""
-        if scales is None:
-            return np.full(3, np.nan)
-        rest = self.config.rest
-        return scales.factors * np.array([rest.cable_noise, rest.tilt_noise, rest.tilt_noise])
 
     def identify_now(self) -> Decision | None:
         """Prepare, run and apply one identification in this thread (replay, services)."""
@@ -362,12 +367,14 @@ class Calibrator:
         self._new_poses = 0
         self._last_run = None
         self._fitted = set()
+        self._noise_factors = np.ones(3)
 
     def restore(self, state: CalibrationState, window_poses: list[RestPose]) -> None:
         """Install a saved state and window (the node's restart)."""
         self.generation += 1
         self.window.clear()
         self.state = replace(state, status="restored")
+        self._noise_factors = np.ones(3)  # the window is weighed by the dwells' own noise until the next fit
         for pose in window_poses:
             self._offer(pose)
         self._new_poses = 0

@@ -284,7 +284,11 @@ class CalibrationNode(Node):
         last = [self._last_arrival.get(t) for t in self.router.topics()]
         if all(t is not None and now - t > quiet for t in last) and self._last_flush != max(last):
             self._last_flush = max(last)
-            done = self.calibrator.flush()
+            try:
+                done = self.calibrator.flush()
+            except Exception as err:  # bad data must never stop the node (as in _on_message)
+                self.get_logger().error(f"finishing the open dwells failed: {type(err).__name__}: {err}")
+                return
             if done:
                 self.get_logger().info(f"sensors quiet: finished {len(done)} open dwell(s)")
 
