@@ -15,7 +15,11 @@ the readings), with a misfit warning and a rescaled noise.
 Targets (issue 8): calibrated in every row; RMS error / sigma within 0.7-1.4 and worst below
 4; pose error within 1.5 x that of the estimator that knows the true noise.
 
-Run: ``.venv/bin/python bench/sensors.py [--poses N] [--seed S] [--cases NAME ...]``.
+Each row pools several seeds (three by default): the RMS of error / sigma over all of their
+parameters, the worst of them, and the mean pose errors; one seed's RMS over 40 parameters
+scatters by about 0.1, so a single seed can cross a target by chance.
+
+Run: ``.venv/bin/python bench/sensors.py [--poses N] [--seeds S ...] [--cases NAME ...]``.
 """
 from __future__ import annotations
 
@@ -102,7 +106,7 @@ def run_case(name: str, effects: dict, poses: int, seed: int, workdir: Path) -> 
     rng = np.random.default_rng(seed)
     truth_model = paper_robot.true_geometry(convention)
     rec = record(truth_model, settings.nominal(), rng, plan, workspace=settings.workspace(), physics=settings.physics(), noise=settings.noise())
-    bag = workdir / name.replace(" ", "_").replace(".", "p")
+    bag = workdir / f"{name.replace(' ', '_').replace('.', 'p')}_{seed}"
     write_bag(rec, bag, settings)
     out = replay(bag, settings)
     cal = out.calibrator
@@ -132,21 +136,32 @@ def run_case(name: str, effects: dict, poses: int, seed: int, workdir: Path) -> 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--poses", type=int, default=60)
-    parser.add_argument("--seed", type=int, default=7)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[7, 8, 9])
     parser.add_argument("--cases", nargs="*", default=list(CASES))
     args = parser.parse_args(argv)
-    print(f"{'case':16s} {'calibrated':>10s} {'chi2/dof':>9s} {'rms err/sd':>10s} {'worst':>7s} {'pose mm':>8s} {'true-noise mm':>13s} {'ratio':>6s} {'time s':>7s}")
+    print(f"seeds {args.seeds}, {args.poses} poses each")
+    print(f"{'case':16s} {'calibrated':>10s} {'chi2/dof':>9s} {'rms err/sd':>10s} {'worst':>7s} {'pose mm':>8s} {'true-noise mm':>13s} {'ratio':>6s} {'time s':>7s}  [rms err/sd per seed]")
     ok = True
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.cases:
             t0 = time.perf_counter()
-            row = run_case(name, CASES[name], args.poses, args.seed, Path(tmp))
+            rows = [run_case(name, CASES[name], args.poses, seed, Path(tmp)) for seed in args.seeds]
+            row = {
+                "calibrated": all(r["calibrated"] for r in rows),
+                "chi2_dof": float(np.mean([r["chi2_dof"] for r in rows])),
+                "rms_z": float(np.sqrt(np.mean([r["rms_z"] ** 2 for r in rows]))),
+                "worst_z": float(np.max([r["worst_z"] for r in rows])),
+                "pose_mm": float(np.mean([r["pose_mm"] for r in rows])),
+                "oracle_mm": float(np.mean([r["oracle_mm"] for r in rows])),
+                "per_seed": " ".join(f"{r['rms_z']:.2f}" for r in rows),
+            }
             ratio = row["pose_mm"] / row["oracle_mm"]
             meets = row["calibrated"] and 0.7 <= row["rms_z"] <= 1.4 and row["worst_z"] < 4 and ratio <= 1.5
             ok &= bool(meets)
             print(
                 f"{name:16s} {'yes' if row['calibrated'] else 'NO':>10s} {row['chi2_dof']:9.3f} {row['rms_z']:10.2f} {row['worst_z']:7.2f} "
-                f"{row['pose_mm']:8.3f} {row['oracle_mm']:13.3f} {ratio:6.2f} {time.perf_counter() - t0:7.1f}{'' if meets else '  <- misses a target'}",
+                f"{row['pose_mm']:8.3f} {row['oracle_mm']:13.3f} {ratio:6.2f} {time.perf_counter() - t0:7.1f}  [{row['per_seed']}]"
+                f"{'' if meets else '  <- misses a target'}",
                 flush=True,
             )
     print("all targets met" if ok else "some targets missed")
