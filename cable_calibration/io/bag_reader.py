@@ -46,6 +46,9 @@ def bag_files(path: str | Path) -> list[Path]:
 
 @dataclass(frozen=True)
 class BagTopic:
+    """A topic of a bag: its ``name``, message ``type_name`` (``sensor_msgs/msg/Imu``) and how
+    many messages it holds (over all of the bag's files)."""
+
     name: str
     type_name: str
     message_count: int
