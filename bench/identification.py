@@ -91,20 +91,22 @@ def joint_sparsity(start: Geometry, free: np.ndarray, position: np.ndarray, rota
     return sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(8 * n, nf + 6 * n))
 
 
+def _geometry_of(template: np.ndarray, free: np.ndarray, theta: np.ndarray) -> Geometry:
+    """The geometry whose parameters ``free`` are ``theta``, the others those of ``template``."""
+    vec = template.copy()
+    vec[free] = theta
+    return Geometry.from_vector(vec)
+
+
 def scipy_joint(obs, start: Geometry, free: np.ndarray, home):
     """The baseline: scipy least_squares on the joint problem (see the module docstring)."""
     p0, r0, _ = refine_poses(start, obs, *home, rtol=START_POSE_RTOL, max_iterations=START_POSE_ITERATIONS)
     template, n, nf = start.to_vector(), len(obs), len(free)
     values, sigmas = obs.values, obs.sigmas
 
-    def geometry_of(theta):
-        vec = template.copy()
-        vec[free] = theta
-        return Geometry.from_vector(vec)
-
     def residuals(x):
         try:
-            geometry = geometry_of(x[:nf])
+            geometry = _geometry_of(template, free, x[:nf])
         except ValueError:
             return np.full(8 * n, 1e6)
         position, rotation = apply_pose_increment(p0, r0, x[nf:].reshape(n, 6))
@@ -112,7 +114,7 @@ def scipy_joint(obs, start: Geometry, free: np.ndarray, home):
 
     x0 = np.concatenate([template[free], np.zeros(6 * n)])
     sol = least_squares(residuals, x0, jac_sparsity=joint_sparsity(start, free, p0, r0), method="trf", x_scale="jac")
-    return geometry_of(sol.x[:nf]), sol
+    return _geometry_of(template, free, sol.x[:nf]), sol
 
 
 def nested_method(obs, start: Geometry, free: np.ndarray, home):
@@ -121,14 +123,9 @@ def nested_method(obs, start: Geometry, free: np.ndarray, home):
     dk0 = direct_kinematics(start, obs.readings, *home)
     p0, r0 = dk0.position, dk0.rotation
 
-    def geometry_of(theta):
-        vec = template.copy()
-        vec[free] = theta
-        return Geometry.from_vector(vec)
-
     def residuals(theta):
         try:
-            geometry = geometry_of(theta)
+            geometry = _geometry_of(template, free, theta)
         except ValueError:
             return np.full(2 * len(obs), 1e6)
         dk = direct_kinematics(geometry, obs.readings, p0, r0, tol=1e-12)
@@ -143,7 +140,7 @@ def nested_method(obs, start: Geometry, free: np.ndarray, home):
         std = np.sqrt(np.abs(np.diag(cov)))
     except np.linalg.LinAlgError:
         std = np.full(len(free), np.inf)
-    return geometry_of(sol.x), std, float(np.sum(sol.fun**2) / dof), bool(sol.success), sol.nfev
+    return _geometry_of(template, free, sol.x), std, float(np.sum(sol.fun**2) / dof), bool(sol.success), sol.nfev
 
 
 def run(seeds: int, pose_counts: list[int], repeats: int) -> None:

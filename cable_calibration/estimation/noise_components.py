@@ -31,7 +31,6 @@ from ..model.measurement import Observations, predict
 from .identification import IdentificationOptions, IdentificationResult, identify
 from .lm import Status, loss_function
 
-GROUPS = ("cable", "inclinometer_1", "inclinometer_2")
 GROUP_COLUMNS = (slice(0, 6), slice(6, 7), slice(7, 8))  # of an observation's 8 values
 MAX_ROUNDS = 6  # refits with rescaled noise at most
 SETTLED = 0.02  # the factors have settled when none changes by more than this fraction
@@ -45,20 +44,11 @@ class NoiseScales:
     """By how much each sensor group's standard deviations were multiplied: ``factors``
     (3,) for cables, inclinometer 1, inclinometer 2 (1 = as the dwells said). ``redundancy``
     (3,): the equations each group contributed beyond what the fit consumed (the
-    denominators of the estimates). ``rounds``: refits made; ``settled``: whether the factors
-    settled within :data:`MAX_ROUNDS`."""
+    denominators of the estimates). ``rounds``: estimates made (at most :data:`MAX_ROUNDS`)."""
 
     factors: np.ndarray
     redundancy: np.ndarray
     rounds: int
-    settled: bool
-
-    @classmethod
-    def none(cls) -> "NoiseScales":
-        return cls(np.ones(3), np.full(3, np.nan), 0, True)
-
-    def as_dict(self) -> dict[str, float]:
-        return {g: float(f) for g, f in zip(GROUPS, self.factors)}
 
 
 def hat_diagonal(result: IdentificationResult, obs: Observations, options: IdentificationOptions) -> np.ndarray:
@@ -124,13 +114,12 @@ def identify_with_noise_scales(
     usable is returned as it is."""
     used = np.ones(3) if factors0 is None else np.asarray(factors0, dtype=float)
     if first.status not in USABLE:
-        return first, NoiseScales(used, np.full(3, np.nan), 0, False)
-    result, settled, rounds, redundancy = first, False, 0, np.full(3, np.nan)
+        return first, NoiseScales(used, np.full(3, np.nan), 0)
+    result, rounds, redundancy = first, 0, np.full(3, np.nan)
     for rounds in range(1, MAX_ROUNDS + 1):
         factors, redundancy = group_factors(result, scaled(obs, used), options)
         proposal = np.clip(used * factors, *FACTOR_RANGE)
         if np.max(np.abs(proposal / used - 1.0)) <= SETTLED:
-            settled = True
             break
         refit = identify(
             scaled(obs, proposal), result.geometry, convention=convention, free_indices=result.free_indices,
@@ -139,7 +128,7 @@ def identify_with_noise_scales(
         if refit.status not in USABLE or (result.status is Status.CONVERGED and refit.status is not Status.CONVERGED):
             break  # keep the last accepted fit, with the factors it was fitted with
         result, used = refit, proposal
-    return result, NoiseScales(used, redundancy, rounds, settled)
+    return result, NoiseScales(used, redundancy, rounds)
 
 
 def per_sample_noise(poses, factors: np.ndarray) -> np.ndarray:
