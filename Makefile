@@ -28,6 +28,7 @@ test: setup
 bench: setup
 	$(BIN)/python bench/identification.py
 	$(BIN)/python bench/sensors.py
+	$(BIN)/python bench/change.py
 	$(BIN)/python bench/rotations.py
 	$(BIN)/python bench/replay.py
 	$(BIN)/python bench/node.py

@@ -30,7 +30,7 @@ def _paired(mean, half_spread, n=12):
 def test_a_good_estimate_is_accepted(result, nominal):
     decision = judge(result, nominal, AcceptanceRules(), HoldoutScore.of(np.full(5, 2.0), np.full(5, 50.0)))
     assert decision.accepted and decision.reasons == ("all checks passed",)
-    assert decision.summary.startswith("accepted: all checks passed (held-out mean chi2 2 vs current 50, 5 poses)")
+    assert decision.summary.startswith("accepted: all checks passed (held-out mean score 2 vs current 50, 5 poses)")
 
 
 def test_each_rule_can_reject(result, nominal):
@@ -43,7 +43,9 @@ def test_each_rule_can_reject(result, nominal):
         (AcceptanceRules(max_gamma_deviation=1e-4), good, "gamma"),
         (AcceptanceRules(), worse, WORSE),
         (AcceptanceRules(), HoldoutScore.none(), "nothing to validate"),
-        (AcceptanceRules(), HoldoutScore.of(np.array([np.nan, 1.0]), np.array([1.0, 1.0])), "could not be evaluated"),
+        (AcceptanceRules(), HoldoutScore.of(np.array([np.nan, 1.0, 1.0, 1.0]), np.ones(4)), "could not be evaluated"),
+        (AcceptanceRules(), HoldoutScore.of(np.full(3, 2.0), np.full(3, 50.0)), "only 3 held-out poses"),
+        (AcceptanceRules(), HoldoutScore.of(np.full(5, 40.0), np.full(5, 50.0), expected=3.0), "not explained"),
     ]
     for rules, holdout, text in cases:
         decision = judge(result, nominal, rules, holdout)
@@ -101,13 +103,36 @@ def test_the_tolerance_is_the_boundary(result, nominal, tolerance):
 
 
 def test_equal_positive_differences_are_rejected_not_raised(result, nominal):
-    decision = judge(result, nominal, AcceptanceRules(), HoldoutScore.of(np.array([2.0, 2.0, 2.0]), np.array([1.0, 1.0, 1.0])))
+    decision = judge(result, nominal, AcceptanceRules(), HoldoutScore.of(np.full(4, 2.0), np.ones(4)))
     assert not decision.accepted and decision.reasons[0].startswith(WORSE)
 
 
-def test_one_held_out_pose_much_worse_with_tolerance_zero_is_rejected(result, nominal):
-    decision = judge(result, nominal, AcceptanceRules(holdout_tolerance=0.0), HoldoutScore.of(np.array([10.0]), np.array([1.0])))
-    assert not decision.accepted
+@pytest.mark.parametrize("tolerance", [0.0, 2.0, 1e6])
+def test_one_held_out_pose_validates_nothing(result, nominal, tolerance):
+    # Its standard error is infinite: at any tolerance above 0 a margin of "tolerance times
+    # inf" would pass anything. Too few held-out poses are refused before it comes to that.
+    decision = judge(result, nominal, AcceptanceRules(holdout_tolerance=tolerance), HoldoutScore.of(np.array([1.0]), np.array([10.0])))
+    assert not decision.accepted and "only 1 held-out poses" in decision.reasons[0]
+
+
+def test_a_grossly_wrong_estimate_is_not_scored_like_a_slightly_wrong_one(result, nominal):
+    # Uncapped scores: where both geometries are bad, the grossly wrong one scores worse
+    # (a cap at 50 made every pose 50 under both, a difference of 0 with standard error 0).
+    gross = HoldoutScore.of(np.array([900.0, 1200.0, 800.0, 1500.0]), np.array([60.0, 80.0, 55.0, 70.0]))
+    assert gross.new > gross.current and gross.stderr > 0
+    assert not judge(result, nominal, AcceptanceRules(), gross).accepted
+
+
+def test_a_worse_score_that_moves_the_poses_by_micrometres_is_not_felt(result, nominal):
+    # Significant (3 standard errors) but tiny: the held-out poses move by 2 um and 1e-6 rad.
+    new, current = np.full(8, 2.0) + np.linspace(0, 1e-6, 8) + 1e-6, np.full(8, 2.0) + np.linspace(0, 1e-6, 8)
+    tiny = HoldoutScore.of(new + np.array([0, 1, 0, 1, 0, 1, 0, 1]) * 1e-7, current, 2e-6, 1e-6)
+    assert (tiny.new - tiny.current) > 3 * tiny.stderr
+    assert judge(result, nominal, AcceptanceRules(), tiny).accepted
+    # The same statistics with poses that move by 0.1 mm: felt, refused.
+    felt = replace(tiny, position_shift=1e-4)
+    decision = judge(result, nominal, AcceptanceRules(), felt)
+    assert not decision.accepted and decision.reasons[0].startswith(WORSE)
 
 
 def test_the_inclinometer_errors_are_judged_by_their_own_bounds(result, nominal):

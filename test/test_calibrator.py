@@ -140,7 +140,8 @@ def test_good_data_is_accepted_and_the_state_changes(dwells, truth, nominal):
     assert decision.accepted and decision.reasons == ("all checks passed",)
     assert decision.holdout.count == 6 and decision.holdout.new < decision.holdout.current  # 20 % of 30
     state = cal.state
-    assert state.status == "calibrated" and state.updates == 1 and state.poses_used == 30
+    # What is installed is the fit the held-out poses validated: the 24 others.
+    assert state.status == "calibrated" and state.updates == 1 and state.poses_used == 24
     assert state.updated_at == cal.now
     free, fixed = cal.convention.free_indices, cal.convention.fixed_indices
     assert np.all(np.isfinite(state.std[free])) and np.all(state.std[free] > 0)
@@ -159,22 +160,32 @@ def test_good_data_is_accepted_and_the_state_changes(dwells, truth, nominal):
 
 def test_held_out_poses_are_only_poses_the_geometry_was_not_fitted_on(dwells, calibrated):
     cal = calibrated
-    fitted = set(_keys(cal))
-    assert cal._fitted == fitted  # every member took part in the accepted fit
-    # Nothing new: nothing to validate a new estimate with.
-    job = cal.prepare()
-    assert not job.unseen.any()
-    decision = cal.apply(run_job(job))
-    assert not decision.accepted and "nothing to validate" in decision.reasons[0] and cal.state.updates == 1
-    # Three new poses: they, and only they, may be held out.
+    fitted = set(cal._fitted)
+    assert len(fitted) == 24 and fitted < set(_keys(cal))  # the held-out six stay unseen by the installed fit
+    # Three new poses: they and the six held out last time may be held out, no other.
     _feed(cal, dwells, range(30, 34), t0=cal.now + 2.0)
     job = cal.prepare()
     new = [p.key not in fitted for p in job.poses]
-    assert sum(new) == 3 and job.unseen.tolist() == new
+    assert sum(new) == 9 and job.unseen.tolist() == new
     outcome = run_job(job)
-    assert outcome.decision.holdout.count == 3
+    held = {job.poses[i].key for i in np.setdiff1d(np.arange(len(job.poses)), outcome.train)}
+    assert outcome.decision.holdout.count == len(held) == 7 and not held & fitted  # 20 % of 33
     assert cal.apply(outcome).accepted and cal.state.updates == 2
-    assert cal._fitted == set(_keys(cal)) == {p.key for p in job.poses}
+    assert cal._fitted == {job.poses[i].key for i in outcome.train} and not held & cal._fitted
+
+
+def test_an_identification_waits_for_enough_poses_to_validate_with(dwells, calibrated):
+    # Every pose fitted (a restore from the state file): nothing to validate with, so none is
+    # due, and a forced one says why; each new pose is unseen, and at min_holdout it is due.
+    cal = calibrated
+    cal.restore(cal.state, [e.pose for e in cal.window.entries])
+    assert not cal.due(ignore_period=True)
+    decision = cal.apply(run_job(cal.prepare()))
+    assert not decision.accepted and "nothing to validate" in decision.reasons[0]
+    _feed(cal, dwells, range(30, 34), t0=cal.now + 2.0)  # three complete, the fourth still open
+    assert not cal.due(ignore_period=True) and "to validate with: 3 of 4" in cal.waiting_for()
+    cal.flush()
+    assert cal.due(ignore_period=True)
 
 
 def test_poses_count_as_fitted_by_their_span_not_by_object(dwells, calibrated):
@@ -185,7 +196,7 @@ def test_poses_count_as_fitted_by_their_span_not_by_object(dwells, calibrated):
         entry.pose = replace(entry.pose)  # another object, the same dwell
     _feed(cal, dwells, range(30, 33), t0=cal.now + 2.0)
     job = cal.prepare()
-    assert job.unseen.sum() == 2  # the two new poses only (the third is still open)
+    assert job.unseen.sum() == 2 + 6  # the two new poses (the third is still open) and the six held out
     assert all(u == (p.key not in cal._fitted) for u, p in zip(job.unseen, job.poses))
 
 
@@ -206,10 +217,10 @@ def test_poses_that_came_while_it_ran_keep_theirs(dwells, calibrated):
         if entry.pose.key in late:  # keeps the pose solved when it came
             np.testing.assert_array_equal(entry.position, before[entry.pose.key])
         else:  # takes the fit's pose and factor
-            np.testing.assert_array_equal(entry.position, outcome.result.position[row[entry.pose.key]])
+            np.testing.assert_array_equal(entry.position, outcome.position[row[entry.pose.key]])
             np.testing.assert_array_equal(entry.factor, outcome.factors[row[entry.pose.key]])
-    assert cal._fitted == {p.key for p in job.poses} and not late & cal._fitted
-    assert cal.prepare().unseen.sum() == 4
+    assert cal._fitted == {job.poses[i].key for i in outcome.train} and not late & cal._fitted
+    assert cal.prepare().unseen.sum() == 4 + len(job.poses) - len(outcome.train)
 
 
 @pytest.mark.parametrize("change", ["reset", "restore", "geometry"])

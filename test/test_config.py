@@ -12,6 +12,7 @@ from cable_calibration.io.settings import DEFAULTS, SCHEMA, SECTIONS, Settings
 from cable_calibration.model.geometry import BASE_SLICE, BIAS_SLICE, GAMMA_INDEX, OFFSET_SLICE, PLATFORM_SLICE, SCALE_SLICE
 from cable_calibration.model.robot import Noise, Physics, Workspace
 from cable_calibration.online.acceptance import AcceptanceRules
+from cable_calibration.online.change_detection import ChangeSettings
 from cable_calibration.online.calibrator import Schedule
 from cable_calibration.online.rest_poses import RestSettings
 from cable_calibration.online.window import WindowSettings
@@ -76,7 +77,7 @@ def test_every_default_passes_its_own_bounds(setting):
     assert Settings({setting.name: setting.default}, strict=True)[setting.name] == setting.default
     assert setting.description and setting.name.count(".") == 1 and setting.name.split(".")[0] in {
         "robot", "nominal", "convention", "topics", "rest", "window", "noise", "prior", "identification", "state",
-        "diagnostics", "acceptance"}  # fmt: skip
+        "diagnostics", "acceptance", "change"}  # fmt: skip
 
 
 def test_the_bounded_settings_are_the_expected_ones():
@@ -143,6 +144,7 @@ ENGINE = {
     Schedule: lambda s: s.calibrator_config().schedule,
     IdentificationOptions: lambda s: s.calibrator_config().options,
     AcceptanceRules: lambda s: s.calibrator_config().rules,
+    ChangeSettings: lambda s: s.calibrator_config().change,
 }
 ENGINE_SETTINGS = [(cls, s) for section, cls in SECTIONS if cls is not PriorSettings for s in declared(cls, section)]
 

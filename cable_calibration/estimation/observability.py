@@ -33,12 +33,33 @@ def information_factors(
     """Per-pose information factors F (N, 2, 47) over all 47 parameters; ``sigmas`` (N, 8)
     or (8,) are the measurement standard deviations (readings in metres, tilts in radians)."""
     pred = predict(geometry, position, rotation)
+    q, jg, _ = _null_space(pred, sigmas)
+    return np.einsum("nki,nkj->nij", q, jg)
+
+
+def _null_space(pred, sigmas):
+    """Q (N, 8, 2), an orthonormal basis of the left null space of each pose's weighted pose
+    Jacobian, the weighted geometry Jacobian (N, 8, 47), and the sigmas (N, 8)."""
     sig = np.broadcast_to(np.asarray(sigmas, dtype=float), pred.values.shape)
     jp = pred.pose / sig[..., None]
     jg = pred.geometry / sig[..., None]
     u, _, _ = np.linalg.svd(jp, full_matrices=True)  # (N, 8, 8); the last 2 columns span Jp's left null space
-    q = u[:, :, 6:]
-    return np.einsum("nki,nkj->nij", q, jg)
+    return u[:, :, 6:], jg, sig
+
+
+def projected_residuals(
+    geometry: Geometry, position: np.ndarray, rotation: np.ndarray, values: np.ndarray, sigmas: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """What each pose says about the geometry once its own pose is eliminated: ``z`` (N, 2),
+    the normalized residuals (measured ``values`` (N, 8) minus predicted, over ``sigmas``)
+    in the basis Q of the left null space of the pose Jacobian, and the information
+    factors F (N, 2, 47) in the same basis. At a pose fitted with the geometry fixed the
+    residual lies in that null space, and to first order ``z = F (theta_true - theta) +
+    noise``, the noise white with unit variance: the linear model of change detection."""
+    pred = predict(geometry, position, rotation)
+    q, jg, sig = _null_space(pred, sigmas)
+    r = (np.asarray(values, dtype=float) - pred.values) / sig
+    return np.einsum("nki,nk->ni", q, r), np.einsum("nki,nkj->nij", q, jg)
 
 
 def information(factors: np.ndarray) -> np.ndarray:

@@ -8,7 +8,10 @@ inclinometers 1 and 2), ``geometry.inclinometer_scale`` (2: their scale factors,
 inclinometer k reads ``scale_k * alpha_k + bias_k``); and ``calibration.*``: status,
 residual RMS, chi-square per degree of freedom, poses used, condition number, last update
 stamp, and the standard deviations of every geometry value under ``calibration.std.*`` in
-the same layouts.
+the same layouts; the changes of the robot found (``calibration.changes_detected``,
+``calibration.last_change_stamp`` s, ``calibration.last_change`` in words) and the creep of
+each encoder offset the geometry follows (``calibration.offset_rates``, 6, m/s; the
+published offsets are those at ``calibration.last_update_stamp``).
 """
 from __future__ import annotations
 
@@ -78,6 +81,10 @@ def published_values(state, message: str = "") -> dict[str, Any]:
             "calibration.noise.cable": _finite(state.noise[0]),
             "calibration.noise.inclinometer_1": _finite(state.noise[1]),
             "calibration.noise.inclinometer_2": _finite(state.noise[2]),
+            "calibration.changes_detected": int(state.changes_detected),
+            "calibration.last_change_stamp": float(state.last_change_stamp),
+            "calibration.last_change": state.last_change,
+            "calibration.offset_rates": np.asarray(state.offset_rates, dtype=float).tolist(),
             "calibration.std.base_attachments": std[BASE_SLICE].tolist(),
             "calibration.std.platform_attachments": std[PLATFORM_SLICE].tolist(),
             "calibration.std.cable_offsets": std[OFFSET_SLICE].tolist(),

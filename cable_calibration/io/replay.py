@@ -14,7 +14,7 @@ from msg_adapters.cdr import DECODERS, CdrError
 
 from .bag_reader import check_topics, read_raw
 from ..online.acceptance import Decision
-from ..online.calibrator import Calibrator
+from ..online.calibrator import Calibrator, Event
 from .settings import Settings
 from .router import MessageRouter
 
@@ -29,6 +29,7 @@ class ReplayResult:
     router: MessageRouter
     messages: int = 0
     decisions: list[Decision] = field(default_factory=list)
+    events: list[Event] = field(default_factory=list)  # changes found and resolved, creeps followed, in order
 
 
 def replay(
@@ -55,11 +56,14 @@ def replay(
             router.reject(topic, "decode_error")
             continue
         router.handle(topic, msg)
+        if calibrator.events:
+            out.events += calibrator.take_events()
         if topic == length_topic and calibrator.due():
             _identify(out)
         if progress is not None and out.messages % progress_every == 0:
             progress(out.messages, total, out)
     calibrator.flush()
+    out.events += calibrator.take_events()
     if calibrator.due(ignore_period=True):
         _identify(out)
     return out
@@ -69,3 +73,4 @@ def _identify(out: ReplayResult) -> None:
     decision = out.calibrator.identify_now()
     if decision is not None:
         out.decisions.append(decision)
+    out.events += out.calibrator.take_events()

@@ -27,6 +27,7 @@ from ..model.paper_robot import NOMINAL_BASE, NOMINAL_PLATFORM
 from ..model.robot import Noise, Physics, Workspace
 from ..online.acceptance import AcceptanceRules
 from ..online.calibrator import CalibratorConfig, Schedule
+from ..online.change_detection import ChangeSettings
 from ..online.rest_poses import RestSettings
 from ..online.window import WindowSettings
 from ..setting import Setting, declared, field_name
@@ -48,6 +49,7 @@ SECTIONS: tuple[tuple[str, type], ...] = (
     ("identification", Schedule),
     ("identification", IdentificationOptions),
     ("acceptance", AcceptanceRules),
+    ("change", ChangeSettings),
 )
 
 
@@ -82,6 +84,7 @@ SCHEMA: tuple[Setting, ...] = (
     Setting("state.params_file", "", "", "Where ~/save writes the geometry as a params file; empty: beside the state file."),
     Setting("diagnostics.silent_after_s", 2.0, "s", "A topic with no message for this long (wall time) while others arrive is reported silent.", low=0.0, low_open=True),
     *_section("acceptance"),
+    *_section("change"),
 )  # fmt: skip
 DEFAULTS: dict[str, Any] = {s.name: s.default for s in SCHEMA}
 BY_NAME: dict[str, Setting] = {s.name: s for s in SCHEMA}
@@ -229,6 +232,7 @@ class Settings:
             schedule=_build(Schedule, "identification", self.values),
             options=self.identification_options(),
             rules=self.acceptance(),
+            change=_build(ChangeSettings, "change", self.values),
         )
 
     # --- edges ------------------------------------------------------------------------

@@ -4,6 +4,8 @@ and a fingerprint of what the estimate depends on (nominal geometry, frame conve
 joints); another robot's or another configuration's state is refused.
 
 The file holds :class:`CalibrationState` and each window :class:`RestPose` field by field,
+and, while the loop recovers from a change of the robot, that change (the geometry before
+it, the poses before it, what its resolution freed), so that a restart resumes there;
 under the fields' names: the geometry as its 47-vector, arrays and tuples as lists. A figure
 that is not available (NaN in the engine) is written as JSON ``null`` and read back as NaN.
 Files of format 1 written before that (``NaN`` tokens, ``-1`` for a standard deviation not
@@ -16,13 +18,15 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-from dataclasses import fields, replace
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any, get_args, get_origin, get_type_hints
 
 import numpy as np
 
 from ..online.calibrator import CalibrationState
+from ..online.change_detection import Change
+from ..online.recovery import Recovery
 from .settings import Settings
 from ..errors import StateError
 from ..model.geometry import N_PARAMS, N_PARAMS_V1, Geometry
@@ -32,9 +36,10 @@ from ..online.rest_poses import RestPose
 FORMAT = 1
 
 # Shapes of the array fields (the geometry is its 47-vector).
-_SHAPES = {"std": (N_PARAMS,), "noise": (3,), "readings": (6,), "tilts": (2,), "sigma_readings": (6,), "sigma_tilts": (2,)}
+_SHAPES = {"std": (N_PARAMS,), "noise": (3,), "readings": (6,), "tilts": (2,), "sigma_readings": (6,), "sigma_tilts": (2,),
+           "offset_rates": (6,)}  # fmt: skip
 # State fields the first files of format 1 lack: they load as their defaults.
-_OPTIONAL = frozenset({"nominal_rms_cable", "nominal_rms_tilt", "noise"})
+_OPTIONAL = frozenset({"nominal_rms_cable", "nominal_rms_tilt", "noise", "offset_rates", "changes_detected", "last_change_stamp", "last_change"})
 # What a 43-vector of the files before the inclinometer bias and scale lacks: bias1 bias2
 # scale1 scale2 of the geometry (no error: 0, 0, 1, 1), and their standard deviations (NaN).
 _V1_GEOMETRY_TAIL = (0.0, 0.0, 1.0, 1.0)
@@ -130,13 +135,58 @@ def _from_record(cls: type, record: Any, optional: frozenset = frozenset()):
     return cls(**kwargs)
 
 
-def save_state(path: str | Path, settings: Settings, state: CalibrationState, window: list[RestPose]) -> None:
+def _recovery_record(recovery: Recovery) -> dict[str, Any]:
+    """A change being recovered from, as JSON: the change found, the geometry before it with
+    its standard deviations, the archived poses, and what its resolution freed."""
+    c = recovery.change
+    return {
+        "since": _encode(c.since), "found_at": _encode(c.found_at), "poses": int(c.poses),
+        "statistic": _encode(c.statistic), "threshold": _encode(c.threshold), "text": recovery.text,
+        "before": _encode(recovery.before), "before_std": _encode(recovery.before_std),
+        "archived": [_record(p) for p in recovery.archived], "resolved": bool(recovery.resolved),
+        "release": [int(i) for i in recovery.release],
+        "prior_mean": _encode(recovery.prior_mean) if recovery.prior_mean is not None else None,
+        "named": recovery.named,
+    }  # fmt: skip
+
+
+def _recovery_from(record: Any) -> Recovery:
+    if not isinstance(record, dict):
+        raise ValueError("the recovery must be an object")
+    change = Change(
+        since=_value("since", float, record["since"]), found_at=_value("found_at", float, record["found_at"]),
+        poses=_value("poses", int, record["poses"]), statistic=_value("statistic", float, record["statistic"]),
+        threshold=_value("threshold", float, record["threshold"]), named=(),
+    )  # fmt: skip
+    release = record["release"]
+    if not isinstance(release, list) or not all(isinstance(i, int) and 0 <= i < N_PARAMS for i in release):
+        raise ValueError(f"release must be a list of parameter indices, got {release!r}")
+    archived = record["archived"]
+    if not isinstance(archived, list):
+        raise ValueError("the archived poses must be a list")
+    mean = record.get("prior_mean")
+    return Recovery(
+        change=change,
+        before=_value("before", Geometry, record["before"]),
+        before_std=_value("std", np.ndarray, record["before_std"]),
+        archived=tuple(_pose(w) for w in archived),
+        text=_value("text", str, record["text"]),
+        resolved=bool(record["resolved"]),
+        release=tuple(release),
+        prior_mean=_value("prior_mean", Geometry, mean) if mean is not None else None,
+        named=_value("named", str, record.get("named", "")),
+    )
+
+
+def save_state(path: str | Path, settings: Settings, state: CalibrationState, window: list[RestPose], recovery: Recovery | None = None) -> None:
+    """Write the state, the window and the change being recovered from (if any)."""
     data = {
         "format": FORMAT,
         "robot": settings["robot.name"],
         "fingerprint": fingerprint(settings),
         "state": _record(state),
         "window": [_record(p) for p in window],
+        "recovery": _recovery_record(recovery) if recovery is not None else None,
     }
     # JSON, not YAML: the node writes this after every update, and Python's YAML writer takes
     # tens of milliseconds for a full window, time the sensor callbacks would wait for.
@@ -147,6 +197,32 @@ def save_state(path: str | Path, settings: Settings, state: CalibrationState, wi
 def load_state(path: str | Path, settings: Settings) -> tuple[CalibrationState, list[RestPose]]:
     """The saved state and window; :class:`StateError` if the file is corrupt or belongs to
     another robot configuration."""
+    saved = load_saved(path, settings)
+    return saved.state, saved.window
+
+
+@dataclass(frozen=True)
+class Saved:
+    """What a state file holds: the state, the window, and the change being recovered from
+    (None: none, or a file from before change detection)."""
+
+    state: CalibrationState
+    window: list
+    recovery: Recovery | None = None
+
+
+def _pose(record: Any) -> RestPose:
+    pose = _from_record(RestPose, record)
+    arrays = (pose.readings, pose.tilts, pose.sigma_readings, pose.sigma_tilts)
+    if not all(np.all(np.isfinite(a)) for a in arrays) or np.any(pose.sigma_readings <= 0) or np.any(pose.sigma_tilts <= 0):
+        raise ValueError("a window pose holds non-finite or non-positive values")
+    if not (math.isfinite(pose.start) and math.isfinite(pose.end) and pose.start <= pose.end):
+        raise ValueError(f"a window pose has a bad span {pose.start!r} .. {pose.end!r}")
+    return pose
+
+
+def load_saved(path: str | Path, settings: Settings) -> Saved:
+    """:func:`load_state`, with the change being recovered from."""
     path = Path(path)
     try:
         data = json.loads(path.read_text())
@@ -166,16 +242,9 @@ def load_state(path: str | Path, settings: Settings) -> tuple[CalibrationState, 
             state = replace(state, std=np.where(state.std < 0, np.nan, state.std))
         if not isinstance(data["window"], list):
             raise ValueError("the window must be a list of poses")
-        window = []
-        for w in data["window"]:
-            pose = _from_record(RestPose, w)
-            arrays = (pose.readings, pose.tilts, pose.sigma_readings, pose.sigma_tilts)
-            if not all(np.all(np.isfinite(a)) for a in arrays) or np.any(pose.sigma_readings <= 0) or np.any(pose.sigma_tilts <= 0):
-                raise ValueError("a window pose holds non-finite or non-positive values")
-            if not (math.isfinite(pose.start) and math.isfinite(pose.end) and pose.start <= pose.end):
-                raise ValueError(f"a window pose has a bad span {pose.start!r} .. {pose.end!r}")
-            window.append(pose)
+        window = [_pose(w) for w in data["window"]]
+        recovery = _recovery_from(data["recovery"]) if data.get("recovery") is not None else None
     except (KeyError, TypeError, ValueError, IndexError) as err:
         raise StateError(f"state file {path} is corrupt: {err}") from err
-    return state, window
+    return Saved(state, window, recovery)
 

@@ -5,11 +5,20 @@ standard deviations are small enough, it explains held-out window poses at least
 the current geometry, and it stays within bounds of the nominal. Otherwise the current
 geometry stays, and the reasons say why.
 
-"At least as well" is judged paired, pose by pose, on poses neither geometry was fitted on:
-the mean difference of their chi-squares must not exceed ``holdout_tolerance`` standard
-errors of that mean. Once both geometries are at the noise level, which is better on a dozen
-poses is a coin toss; a demand for a strict improvement would then refuse every further
-update, and with it the smaller standard deviations that more poses bring.
+"At least as well" is judged paired, pose by pose, on poses neither geometry was fitted on
+(at least ``min_holdout`` of them): each pose scores the fit's own robust cost (the sum over
+its residuals of the loss, unbounded: a grossly wrong geometry scores worse than a slightly
+wrong one, where a capped chi-square would score both at the cap), and the mean difference
+must not exceed ``holdout_tolerance`` standard errors of that mean. Once both geometries are
+at the noise level, which is better on a dozen poses is a coin toss; a demand for a strict
+improvement would then refuse every further update, and with it the smaller standard
+deviations that more poses bring.
+
+Significance is not size: two geometries whose held-out poses differ by micrometres can
+differ "significantly" when their score differences are all alike. So a worse score is a
+reason to refuse only when it is also felt: when the platform poses the two geometries give
+for the held-out readings differ by more than ``negligible_position`` (rms, metres) or
+``negligible_rotation`` (rms, radians), what a controller using them would see.
 """
 from __future__ import annotations
 
@@ -24,7 +33,8 @@ from ..setting import setting
 
 @dataclass(frozen=True)
 class AcceptanceRules:
-    """``holdout_fraction``: share of the window held out of the trial fit. ``max_condition``:
+    """``holdout_fraction``: share of the window held out of the trial fit (at least
+    ``min_holdout`` poses). ``max_condition``:
     of the column-scaled identification Jacobian. ``max_std``: largest standard deviation of a
     length (m). ``max_deviation``: largest change of a coordinate or offset from the nominal
     (m); ``max_gamma_deviation`` (rad); ``max_bias_deviation`` (rad) and ``max_scale_deviation``
@@ -46,6 +56,17 @@ class AcceptanceRules:
         0.02, "", "Largest change of an inclinometer's scale factor from the nominal accepted.", low=0.0, low_open=True
     )  # fmt: skip
     holdout_tolerance: float = setting(2.0, "stderr", "A new estimate may score this many standard errors worse than the current on held-out poses.", low=0.0)
+    min_holdout: int = setting(4, "poses", "Fewest held-out poses (not fitted by the current geometry) a new estimate is validated on.", low=2)
+    negligible_position: float = setting(
+        2e-5, "m", "Held-out platform positions that move less than this (rms) between two geometries: a worse score is not felt.", low=0.0
+    )  # fmt: skip
+    max_holdout_excess: float = setting(
+        10.0, "", "A new estimate's mean held-out score may be at most this multiple of what the noise and its own uncertainty explain; above, the poses show a robot neither geometry describes (a change under way).",
+        low=1.0,
+    )  # fmt: skip
+    negligible_rotation: float = setting(
+        2e-5, "rad", "Held-out platform orientations that turn less than this (rms) between two geometries: a worse score is not felt.", low=0.0
+    )  # fmt: skip
     misfit_factor: float = setting(
         2.0, "", "A sensor group whose residuals exceed its dwells' noise by this factor shows a model error (reported, and judged by acceptance.misfit_gain).", low=1.0
     )  # fmt: skip
@@ -57,24 +78,41 @@ class AcceptanceRules:
 
 @dataclass(frozen=True)
 class HoldoutScore:
-    """Mean chi-square per held-out pose under the new and the current geometry, and the
-    standard error of their paired difference (NaN when nothing was held out)."""
+    """Mean score (robust cost) per held-out pose under the new and the current geometry,
+    the standard error of their paired difference (NaN when nothing was held out), and how
+    far the held-out platform poses move from the current geometry to the new one (rms:
+    ``position_shift`` metres, ``rotation_shift`` radians; NaN when not computed).
+    ``expected``: the mean score a held-out pose would have under the new estimate from the
+    noise and the estimate's own uncertainty, ``2 + trace(F Sigma F')`` per pose (2: the
+    residual dimensions a pose leaves; F its information factor, Sigma the covariance)."""
 
     new: float
     current: float
     stderr: float
     count: int
+    position_shift: float = float("nan")
+    rotation_shift: float = float("nan")
+    expected: float = float("nan")  # mean score per held-out pose the noise and the new estimate's uncertainty explain
 
     @classmethod
-    def of(cls, new: np.ndarray, current: np.ndarray) -> "HoldoutScore":
+    def of(cls, new: np.ndarray, current: np.ndarray, position_shift: float = float("nan"), rotation_shift: float = float("nan"),
+           expected: float = float("nan")) -> "HoldoutScore":  # fmt: skip
+        new, current = np.asarray(new, dtype=float), np.asarray(current, dtype=float)
         diff = new - current
         stderr = float(np.std(diff, ddof=1) / np.sqrt(len(diff))) if len(diff) > 1 else float("inf")
-        return cls(float(np.mean(new)), float(np.mean(current)), stderr, len(diff))
+        return cls(float(np.mean(new)), float(np.mean(current)), stderr, len(diff), float(position_shift), float(rotation_shift), float(expected))
 
     @classmethod
     def none(cls) -> "HoldoutScore":
         nan = float("nan")
         return cls(nan, nan, nan, 0)
+
+    def felt(self, rules: "AcceptanceRules") -> bool:
+        """Do the held-out poses move enough between the two geometries for a controller to
+        feel it? (True when the shifts are unknown.)"""
+        if not (np.isfinite(self.position_shift) and np.isfinite(self.rotation_shift)):
+            return True
+        return self.position_shift > rules.negligible_position or self.rotation_shift > rules.negligible_rotation
 
 
 @dataclass(frozen=True)
@@ -94,7 +132,10 @@ class Decision:
         text = f"{head}: " + "; ".join(self.reasons)
         h = self.holdout
         if h.count:
-            text += f" (held-out mean chi2 {h.new:.3g} vs current {h.current:.3g}, {h.count} poses)"
+            text += f" (held-out mean score {h.new:.3g} vs current {h.current:.3g}, {h.count} poses"
+            if np.isfinite(h.position_shift):
+                text += f"; poses move {h.position_shift * 1e3:.3g} mm, {np.rad2deg(h.rotation_shift):.2g} deg rms"
+            text += ")"
         if self.warnings:
             text += "; warning: " + "; ".join(self.warnings)
         return text
@@ -103,7 +144,8 @@ class Decision:
 def _margin(tolerance: float, stderr: float) -> float:
     """How much worse (mean chi-square per held-out pose) a new estimate may score: ``tolerance``
     standard errors; none at tolerance 0, even where the standard error is unknown (inf, one
-    held-out pose) or zero (identical differences)."""
+    held-out pose) or zero (identical differences). (Too few held-out poses are refused
+    before it comes to this: see ``min_holdout``.)"""
     return tolerance * stderr if tolerance > 0 else 0.0
 
 
@@ -121,7 +163,7 @@ def judge(
     if misfit is not None and rules.holdout_fraction > 0 and holdout.count and np.isfinite(holdout.new):
         if not holdout.new <= (1.0 - rules.misfit_gain) * holdout.current:
             reasons.append(
-                f"{misfit}; and no practical gain on held-out poses (mean chi2 {holdout.new:.3g} vs {holdout.current:.3g}, "
+                f"{misfit}; and no practical gain on held-out poses (mean score {holdout.new:.3g} vs {holdout.current:.3g}, "
                 f"{rules.misfit_gain:.0%} better needed)"
             )
         warnings = (misfit,)
@@ -138,12 +180,19 @@ def judge(
     if rules.holdout_fraction > 0:
         if holdout.count == 0:
             reasons.append("no pose the current geometry was not fitted on: nothing to validate a new estimate with")
+        elif holdout.count < rules.min_holdout:
+            reasons.append(f"only {holdout.count} held-out poses: at least {rules.min_holdout} are needed to validate a new estimate")
         elif not np.isfinite(holdout.new):
             reasons.append("held-out poses could not be evaluated")
-        elif (worse := holdout.new - holdout.current) > _margin(rules.holdout_tolerance, holdout.stderr):
+        elif np.isfinite(holdout.expected) and holdout.new > rules.max_holdout_excess * holdout.expected:
+            reasons.append(
+                f"held-out poses not explained (mean score {holdout.new:.3g} per pose, {holdout.expected:.2g} expected from the "
+                "noise and the estimate's uncertainty): the robot may be changing"
+            )
+        elif (worse := holdout.new - holdout.current) > _margin(rules.holdout_tolerance, holdout.stderr) and holdout.felt(rules):
             how_much = f"{worse / holdout.stderr:.1f} standard errors" if 0 < holdout.stderr < np.inf else "standard error unknown"
             reasons.append(
-                f"explains held-out poses worse than the current geometry (mean chi2 {holdout.new:.3g} vs "
+                f"explains held-out poses worse than the current geometry (mean score {holdout.new:.3g} vs "
                 f"{holdout.current:.3g}, {how_much})"
             )
     delta = result.geometry.to_vector() - nominal.to_vector()

@@ -17,14 +17,19 @@ import numpy as np
 
 from ..estimation.residuals import Explained, explain
 from .acceptance import AcceptanceRules, Decision, HoldoutScore, judge
-from ..model.geometry import N_PARAMS, FrameConvention, Geometry
-from ..estimation.identification import IdentificationOptions, IdentificationResult, identify, refine_poses
+from ..model.geometry import N_CABLES, N_PARAMS, FrameConvention, Geometry
+from ..estimation.identification import IdentificationOptions, IdentificationResult, identify, model_point, refine_poses
+from ..estimation.lm import loss_function
 from ..model.kinematics import hangs_below_base
 from ..model.robot import Workspace
+from ..model.rotations import log_so3
 from ..setting import setting
 from ..model.measurement import Observations
 from ..estimation.noise_components import USABLE, NoiseScales, describe_misfit, identify_with_noise_scales, per_sample_noise, scaled
-from ..estimation.observability import information_factors
+from ..estimation.observability import information_factors, projected_residuals
+from .change_detection import Change, ChangeDetector, ChangeSettings
+from .drift import RateEstimate, advanced, corrected, estimate_rates
+from .recovery import Recovery, Release, choose_release, name_change, recovery_prior
 from .rest_poses import RestPose, RestPoseExtractor, RestSettings, observations_of
 from .window import PoseWindow, WindowEntry, WindowSettings
 
@@ -50,6 +55,7 @@ class CalibratorConfig:
     schedule: Schedule = Schedule()
     options: IdentificationOptions = IdentificationOptions()
     rules: AcceptanceRules = AcceptanceRules()
+    change: ChangeSettings = ChangeSettings()
 
 
 @dataclass(frozen=True)
@@ -63,7 +69,11 @@ class CalibrationState:
     the per-sample noise the residuals imply for the cables (m), inclinometer 1 and 2 (rad):
     the configured noise times the fit's noise factors (see
     :mod:`~cable_calibration.estimation.noise_components`); ``chi2_dof`` is then that of the
-    fit under the rescaled noise."""
+    fit under the rescaled noise. ``offset_rates`` (6,, m/s): the creep of each encoder
+    offset the loop follows (0: none; :mod:`.drift`); the offsets are those at
+    ``updated_at``. ``changes_detected``: changes of the robot found since the state began
+    (start or reset), the last one's start (``last_change_stamp``, s) and words
+    (``last_change``)."""
 
     geometry: Geometry
     std: np.ndarray
@@ -78,11 +88,19 @@ class CalibrationState:
     nominal_rms_cable: float = float("nan")
     nominal_rms_tilt: float = float("nan")
     noise: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    offset_rates: np.ndarray = field(default_factory=lambda: np.zeros(N_CABLES))
+    changes_detected: int = 0
+    last_change_stamp: float = 0.0
+    last_change: str = ""
 
 
 @dataclass(frozen=True)
 class Job:
-    """A snapshot for one identification (immutable inputs of :func:`run_job`)."""
+    """A snapshot for one identification (immutable inputs of :func:`run_job`). ``stamps``:
+    each pose's mid-dwell stamp (s); ``current``: the geometry in use, its offsets moved on
+    to ``stamp`` by ``rates``; ``updates``: the state's update count it was taken at;
+    ``recovery``: the change being recovered from, and ``with_prior``: whether the geometry
+    before it is a prior (the poses since the change are still few)."""
 
     generation: int
     stamp: float
@@ -97,14 +115,24 @@ class Job:
     options: IdentificationOptions
     rules: AcceptanceRules
     noise_factors: np.ndarray = field(default_factory=lambda: np.ones(3))  # of the current geometry's fit
+    stamps: np.ndarray | None = None
+    rates: RateEstimate = field(default_factory=RateEstimate.none)
+    track_drift: bool = False
+    updates: int = 0
+    recovery: Recovery | None = None
+    with_prior: bool = False
+    rechoose: bool = True  # in a recovery, choose again which groups the change moved (the poses since it are still few)
 
 
 @dataclass(frozen=True)
 class Outcome:
-    """A finished :class:`Job`: the identification on the whole window (None if none ran),
-    the decision, and, when accepted, the information factors (N, 2, P) of its poses at the
-    new geometry (for the window) and how the nominal explains the same window; ``scales``:
-    the noise factors per sensor group the fit found (None if it did not get that far)."""
+    """A finished :class:`Job`: the identification that was validated and is installed if
+    accepted (None if none ran), the decision, and, when accepted, the information factors
+    (N, 2, P) of every window pose at the new geometry with the poses found for them
+    (``position``, ``rotation``), the covariance (P, P) of the free parameters, how the
+    nominal explains the same window, and which poses the fit used (``train``);
+    ``scales``: the noise factors per sensor group the fit found; ``rates``: the creep it
+    follows; ``release``: in a recovery with a prior, the parameters it freed."""
 
     job: Job
     result: IdentificationResult | None
@@ -112,12 +140,19 @@ class Outcome:
     factors: np.ndarray | None = None
     nominal: Explained | None = None  # how the nominal geometry explains the same window
     scales: NoiseScales | None = None
+    rates: RateEstimate | None = None
+    release: Release | None = None
+    train: np.ndarray | None = None
+    position: np.ndarray | None = None
+    rotation: np.ndarray | None = None
+    covariance: np.ndarray | None = None
 
 
 @dataclass
 class Report:
-    """Counters for diagnostics and summaries, and the last decision (an object until it is
-    printed: :attr:`last_summary` is its text)."""
+    """Counters for diagnostics and summaries, the last decision (an object until it is
+    printed: :attr:`last_summary` is its text), and the change events not yet handed on
+    (:meth:`Calibrator.take_events`)."""
 
     window: Counter = field(default_factory=Counter)
     identifications: int = 0
@@ -130,65 +165,152 @@ class Report:
         return self.last_decision.summary if self.last_decision is not None else ""
 
 
-def _holdout(unseen: np.ndarray, fraction: float) -> np.ndarray:
-    """Indices held out of the trial fit: up to ``fraction`` of the window, spread evenly over
-    the poses the current geometry was not fitted on (a pose it was fitted on would favour
-    it unfairly)."""
+@dataclass(frozen=True)
+class Event:
+    """Something a person should hear of: ``kind`` ('change_found', 'change_resolved',
+    'false_alarm', 'drift'), ``stamp`` (s) and the words."""
+
+    kind: str
+    stamp: float
+    text: str
+
+
+def _holdout(unseen: np.ndarray, fraction: float, minimum: int = 1) -> np.ndarray:
+    """Indices held out of the trial fit: ``fraction`` of the window, at least ``minimum``
+    (while enough remain to fit), spread evenly over the poses the current geometry was not
+    fitted on (a pose it was fitted on would favour it unfairly)."""
     candidates = np.flatnonzero(unseen)
     if fraction <= 0 or len(unseen) < 5 or len(candidates) == 0:
         return np.arange(0)
-    k = min(len(candidates), max(1, int(round(fraction * len(unseen)))))
+    k = min(len(candidates), max(minimum, int(round(fraction * len(unseen)))), len(unseen) // 2)
     return np.unique(candidates[np.round(np.linspace(0, len(candidates) - 1, k)).astype(int)])
 
 
-HOLDOUT_CLIP = 50.0  # a held-out pose's chi-square counts at most this much (an outlier under any geometry)
+def _pose_scores(geometry: Geometry, obs: Observations, position, rotation, options: IdentificationOptions):
+    """Each held-out pose fitted with ``geometry`` fixed: its score (the sum over its
+    residuals of the fit's loss, in standard deviations: unbounded, so no cap makes two
+    wrong geometries alike) and the pose found."""
+    position, rotation, _ = refine_poses(geometry, obs, position, rotation)
+    r = (model_point(geometry, position, rotation).values - obs.values) / obs.sigmas
+    score = np.sum(loss_function(options.loss, options.loss_scale, r)[0], axis=1)
+    return score, position, rotation
 
 
-def _holdout_chi2(geometry: Geometry, obs: Observations, position, rotation) -> np.ndarray:
-    """Chi-square of each held-out pose, fitted with ``geometry`` fixed, clipped at
-    :data:`HOLDOUT_CLIP`. Both geometries are scored on the same poses, so the comparison is
-    paired: measurement noise weighs on both alike."""
-    _, _, chi2 = refine_poses(geometry, obs, position, rotation)
-    return np.minimum(chi2, HOLDOUT_CLIP)
+def _holdout_score(new, current, obs: Observations, position, rotation, options) -> tuple[HoldoutScore, np.ndarray, np.ndarray]:
+    """The paired comparison of two models on the held-out poses: ``new`` and ``current`` are
+    (geometry, observations corrected for that model's creep). Returns the score, and the
+    poses the new geometry gives them."""
+    s_new, p_new, r_new = _pose_scores(new[0], new[1], position, rotation, options)
+    s_cur, p_cur, r_cur = _pose_scores(current[0], current[1], position, rotation, options)
+    shift = float(np.sqrt(np.mean(np.sum((p_new - p_cur) ** 2, axis=1))))
+    turn = float(np.sqrt(np.mean(np.sum(log_so3(np.einsum("nij,nkj->nik", r_new, r_cur)) ** 2, axis=1))))
+    return HoldoutScore.of(s_new, s_cur, shift, turn), p_new, r_new
+
+
+RATE_ROUNDS = 3  # refits at most while the creep estimate settles (it is linear: one usually does)
+
+
+def _fit(job: Job, train, start: Geometry, position, rotation, options, rates: RateEstimate):
+    """The fit of the ``train`` poses from ``start``: first under the noise of the current
+    geometry's fit, with the creep of the offsets refitted where it is followed (before the
+    noise factors are, which would otherwise take a creep for noise), then under the noise
+    its residuals show. Returns the observations corrected for the creep found, the fit,
+    its noise scales and the creep."""
+    kw = dict(convention=job.convention, options=options)
+    raw, stamps = job.observations, job.stamps
+    obs = corrected(raw, stamps, job.stamp, rates.rates)
+    p0, r0 = position[train], rotation[train]
+    first = identify(scaled(obs.subset(train), job.noise_factors), start, position0=p0, rotation0=r0, **kw)
+    for _ in range(RATE_ROUNDS if job.track_drift else 0):
+        if first.status not in USABLE:
+            break
+        est = estimate_rates(
+            first.geometry, scaled(obs.subset(train), job.noise_factors), first.position, first.rotation, stamps[train], job.stamp,
+            job.convention, rates.rates, rates.tracked,
+        )  # fmt: skip
+        std = np.where(np.isfinite(est.std), est.std, np.inf)
+        settled = np.array_equal(est.tracked, rates.tracked) and np.all(np.abs(est.rates - rates.rates) <= 0.1 * std)
+        rates = est
+        if settled:
+            break
+        obs = corrected(raw, stamps, job.stamp, rates.rates)
+        first = identify(scaled(obs.subset(train), job.noise_factors), first.geometry, position0=first.position, rotation0=first.rotation, **kw)
+    fit, scales = identify_with_noise_scales(obs.subset(train), first, factors0=job.noise_factors, **kw)
+    return obs, fit, scales, rates
 
 
 def run_job(job: Job) -> Outcome:
     """Identify on the window less its held-out poses, judge the held-out poses under the new
-    and the current geometry, refit on the whole window, and apply the acceptance rules."""
-    obs, n = job.observations, len(job.observations)
-    hold = _holdout(job.unseen, job.rules.holdout_fraction)
+    and the current geometry, and apply the acceptance rules. What is installed is the fit
+    the held-out poses judged; they stay unseen by it, and validate the next estimate.
+
+    In a recovery with a prior, :func:`~.recovery.choose_release` first picks the
+    parameters the change freed. Where the creep of offsets is followed, the readings are
+    corrected to the job's stamp with the rates, and the rates are refitted with the
+    geometry (:mod:`.drift`)."""
+    raw, n = job.observations, len(job.observations)
+    if job.stamps is None:
+        job = replace(job, stamps=np.full(n, job.stamp))
+    stamps = job.stamps
+    hold = _holdout(job.unseen, job.rules.holdout_fraction, job.rules.min_holdout)
     train = np.setdiff1d(np.arange(n), hold)
-    kw = dict(convention=job.convention, options=job.options)
-    # Every fit weighs each sensor group by the noise its residuals show (noise_components),
-    # starting from the factors of the current geometry's fit: the trial that the held-out
-    # poses judge is weighted as the geometry that will be installed.
-    train_obs = obs.subset(train)
-    trial0 = identify(scaled(train_obs, job.noise_factors), job.current, position0=job.position[train], rotation0=job.rotation[train], **kw)
-    trial, trial_scales = identify_with_noise_scales(train_obs, trial0, factors0=job.noise_factors, **kw)
+    options, start, release, rules = job.options, job.current, None, job.rules
+    position, rotation = job.position, job.rotation
+    rates = job.rates
+    obs = corrected(raw, stamps, job.stamp, rates.rates)
+    if job.recovery is not None and job.with_prior:
+        mean = job.recovery.prior_mean if job.recovery.prior_mean is not None else job.recovery.before
+        if job.recovery.resolved and not job.rechoose:  # what the change moved is known: the prior holds the rest
+            indices = job.recovery.release
+        else:
+            # From the geometry before the change, which the poses since are judged against.
+            before = advanced(job.recovery.before, rates.rates, job.stamp - job.recovery.change.since)
+            release = choose_release(obs.subset(train), position[train], rotation[train], before, job.recovery.before_std, job.convention, options)
+            if release.fit is None:
+                decision = Decision(False, (f"no parameter group explains the change (fits tried: {_costs(release)})",), HoldoutScore.none())
+                return Outcome(job, None, decision, release=release)
+            indices, mean = release.indices, release.mean
+            start = release.fit.geometry
+            position, rotation = position.copy(), rotation.copy()
+            position[train], rotation[train] = release.fit.position, release.fit.rotation
+        options = replace(options, prior=recovery_prior(mean, job.recovery.before_std, indices))
+        # The poses since the change determine the freed groups; the prior the rest. The
+        # data alone are ill-conditioned by design (the solver still refuses a singular whole).
+        rules = replace(rules, max_condition=np.inf)
+    obs, trial, scales, rates = _fit(job, train, start, position, rotation, options, rates)
     if trial.status not in USABLE:  # a poor fit is still a geometry to validate
         decision = Decision(False, (f"identification {trial.status.value}: {trial.message}",), HoldoutScore.none())
-        return Outcome(job, trial, decision)
+        return Outcome(job, trial, decision, scales=scales, rates=rates, release=release)
+    position, rotation = position.copy(), rotation.copy()
+    position[train], rotation[train] = trial.position, trial.rotation
+    free = job.convention.free_indices
     if len(hold):
-        held = (obs.subset(hold), job.position[hold], job.rotation[hold])
-        holdout = HoldoutScore.of(_holdout_chi2(trial.geometry, *held), _holdout_chi2(job.current, *held))
+        # Both models judged under the noise the new fit's residuals show, each with its own creep.
+        mine = scaled(obs.subset(hold), scales.factors)
+        theirs = scaled(corrected(raw, stamps, job.stamp, job.rates.rates).subset(hold), scales.factors)
+        holdout, p_hold, r_hold = _holdout_score((trial.geometry, mine), (job.current, theirs), mine, position[hold], rotation[hold], job.options)
+        position[hold], rotation[hold] = p_hold, r_hold
     else:
         holdout = HoldoutScore.none()
-    position, rotation = job.position.copy(), job.rotation.copy()
-    position[train], rotation[train] = trial.position, trial.rotation
-    first = identify(scaled(obs, trial_scales.factors), trial.geometry, position0=position, rotation0=rotation, **kw)
-    # The fit under the noise the residuals show: its covariance is honest where the dwells'
-    # noise was not.
-    full, scales = identify_with_noise_scales(obs, first, factors0=trial_scales.factors, **kw)
+    # Every window pose's information at the new geometry, and the covariance of the fit.
+    factors = information_factors(trial.geometry, position, rotation, scaled(obs, scales.factors).sigmas)[:, :, free]
+    info = np.einsum("nki,nkj->ij", factors[train], factors[train])
+    if options.prior is not None:
+        info = info + np.diag(1.0 / options.prior.sigma[free] ** 2)
+    covariance = np.linalg.pinv(info)
+    if len(hold):
+        expected = 2.0 + np.einsum("nki,ij,nkj->n", factors[hold], covariance, factors[hold])
+        holdout = replace(holdout, expected=float(np.mean(expected)))
     misfit = None
     if np.max(scales.factors) > job.rules.misfit_factor:
-        misfit = describe_misfit(full, obs, **kw)
-    decision = judge(full, job.nominal, job.rules, holdout, misfit)
-    factors = nominal = None
-    if decision.accepted:
-        factors = information_factors(full.geometry, full.position, full.rotation, scaled(obs, scales.factors).sigmas)
-        factors = factors[:, :, job.convention.free_indices]
-        nominal = explain(job.nominal, obs, full.position, full.rotation)
-    return Outcome(job, full, decision, factors, nominal, scales)
+        misfit = describe_misfit(trial, obs.subset(train), convention=job.convention, options=options)
+    decision = judge(trial, job.nominal, rules, holdout, misfit)
+    nominal = explain(job.nominal, obs, position, rotation) if decision.accepted else None
+    return Outcome(job, trial, decision, factors, nominal, scales, rates, release, train, position, rotation, covariance)
+
+
+def _costs(release: Release) -> str:
+    return ", ".join(f"{k} {v:.3g}" for k, v in release.tried.items())
 
 
 class Calibrator:
@@ -200,18 +322,24 @@ class Calibrator:
         self.convention = config.convention
         self.options = config.options
         self.rules = config.rules
+        self.change_settings = config.change
         self.home = config.home if config.home is not None else Workspace().home(self.nominal)
         self.period = config.schedule.period_s
         self.min_poses = config.window.min_poses
         self.extractor = RestPoseExtractor(config.rest)
         self.window = PoseWindow(config.window.size, config.window.max_age_s)
+        self.detector = ChangeDetector(config.change, config.convention)
         self.report = Report()
         self.generation = 0
         self.now: float | None = None
+        self.recovery: Recovery | None = None
+        self.events: list[Event] = []
+        self.change_notice = ""  # a change found or resolved, until the next accepted update after it (diagnostics WARN)
         self._last_run: float | None = None
         self._new_poses = 0
         self._fitted: set[tuple[float, float]] = set()  # keys of the rest poses the current geometry was fitted on
         self._noise_factors = np.ones(3)  # the current geometry's fit's noise factors (cables, inclinometers 1, 2)
+        self._rates = RateEstimate.none()  # the creep the current geometry follows
         self.state = self.nominal_state()
 
     def nominal_state(self) -> CalibrationState:
@@ -238,14 +366,32 @@ class Calibrator:
         """End of data: finish the dwells still open."""
         return self._take(self.extractor.flush())
 
+    def add_rest_poses(self, poses: list[RestPose]) -> list[RestPose]:
+        """Rest poses found elsewhere (a dwell detector upstream, a simulated stream): each is
+        offered as if the extractor had found it, and moves stamp time to its end."""
+        for pose in poses:
+            if self.now is None or pose.end > self.now:
+                self.now = pose.end
+        return self._take(list(poses))
+
+    def take_events(self) -> list[Event]:
+        """The change events since the last call (for the node's log and diagnostics)."""
+        events, self.events = self.events, []
+        return events
+
     def _take(self, poses: list[RestPose]) -> list[RestPose]:
         for pose in poses:
             self._offer(pose)
         return poses
 
+    def geometry_at(self, stamp: float) -> Geometry:
+        """The geometry in use, its offsets moved on to ``stamp`` by the creep it follows."""
+        return advanced(self.state.geometry, self._rates.rates, stamp - self.state.updated_at)
+
     def _offer(self, pose: RestPose) -> None:
         obs = observations_of([pose])
-        geometry = self.state.geometry
+        stamp = 0.5 * (pose.start + pose.end)
+        geometry = self.geometry_at(stamp)
         # Start the pose solve from the window pose whose readings are closest (the same
         # assembly mode), else from home.
         if self.window.entries:
@@ -262,20 +408,110 @@ class Calibrator:
             self.report.window["rejected_wrong_assembly"] += 1
             return
         # Weighted as the window's members are: by the noise the last fit's residuals showed.
-        factor = information_factors(geometry, position, rotation, scaled(obs, self._noise_factors).sigmas)
-        entry = WindowEntry(pose, position[0], rotation[0], factor[0][:, self.convention.free_indices])
+        sig = scaled(obs, self._noise_factors)
+        if self.detector.armed:
+            z, factor = projected_residuals(geometry, position, rotation, sig.values, sig.sigmas)
+            factor = factor[:, :, self.convention.free_indices]
+        else:
+            factor = information_factors(geometry, position, rotation, sig.sigmas)[:, :, self.convention.free_indices]
+        entry = WindowEntry(pose, position[0], rotation[0], factor[0])
         if self.now is not None:
             self.report.window["aged_out"] += self.window.age_out(self.now)
         entered, why = self.window.offer(entry)
         self.report.window[why] += 1
         if entered:
             self._new_poses += 1
+        if self.detector.armed and why != "duplicate":
+            change = self.detector.add(pose.start, stamp, z[0], factor[0])
+            if change is not None:
+                self._on_change(change)
+
+    # --- changes -----------------------------------------------------------------------
+    def _on_change(self, change: Change) -> None:
+        """A change found: the poses before it leave the window (archived), identification
+        restarts on the poses since, and everyone hears of it."""
+        text = f"change found since stamp {change.since:.3f} ({change.poses} poses show it): probably {change.describe()}"
+        before = [e for e in self.window.entries if e.pose.start < change.since]
+        self.window.entries = [e for e in self.window.entries if e.pose.start >= change.since]
+        archived = tuple(e.pose for e in before)
+        self.recovery = Recovery(change, self.state.geometry, self.state.std.copy(), archived, text)
+        self.generation += 1  # a job still running was fitted across the change: stale
+        self._new_poses = len(self.window)
+        self._last_run = None
+        self._fitted = set()  # the current geometry is not the changed robot's: every pose is unseen by it
+        self.state = replace(
+            self.state, changes_detected=self.state.changes_detected + 1, last_change_stamp=change.since, last_change=text
+        )  # fmt: skip
+        self.events.append(Event("change_found", change.found_at, text))
+        self.change_notice = text
+
+    def _resolve(self, outcome: Outcome) -> None:
+        """An accepted estimate of the changed robot. The first: say what changed, and forget
+        the archive (the change is confirmed); a later one that names the change otherwise
+        (more poses tell an anchor from an offset, a remount from a zero shift) says so
+        again. The recovery ends once the window is full of poses of the changed robot."""
+        rec = self.recovery
+        release = outcome.release
+        if release is not None and (not rec.resolved or release.words != rec.named):
+            named = name_change(rec.before, rec.before_std, outcome.result.geometry, outcome.result.std, self.convention, release.sets)
+            words = "; ".join(g.describe() for g in named) if named else "no parameter moved significantly"
+            revised = " (revised)" if rec.resolved else ""
+            text = f"change since stamp {rec.change.since:.3f} resolved{revised}: {words}"
+            self.state = replace(self.state, last_change=text)
+            self.events.append(Event("change_resolved", outcome.job.stamp, text))
+            self.change_notice = text
+            rec = replace(rec, archived=(), resolved=True, release=tuple(release.indices), prior_mean=release.mean, named=release.words)
+        elif not rec.resolved:  # resolved on the poses since the change alone
+            rec = replace(rec, archived=(), resolved=True)
+        # The prior stays until the window is full of the changed robot's poses (or the
+        # release it was resolved with stops fitting: see apply).
+        full = len(self.window) >= self.window.size
+        self.recovery = rec if outcome.job.with_prior and not full else None
+
+    def _false_alarm(self, outcome: Outcome) -> None:
+        """The poses since a 'change' are explained by the geometry before it: put the archived
+        poses back and go on."""
+        rec = self.recovery
+        text = f"change since stamp {rec.change.since:.3f} not confirmed: the geometry before it explains the poses since; window restored"
+        self.recovery = None
+        for pose in rec.archived:
+            self._offer(pose)
+        self._fitted = {e.pose.key for e in self.window.entries if e.pose.end <= rec.change.since}
+        self.state = replace(self.state, last_change=text)
+        self.events.append(Event("false_alarm", outcome.job.stamp, text))
+        self.change_notice = text
+        self._arm()
+
+    def _arm(self, covariance: np.ndarray | None = None) -> None:
+        """Test new poses against the current geometry (not the nominal: its error is not
+        known), with its covariance (from the window's factors when not given)."""
+        if self.state.status == "nominal" or (self.recovery is not None and not self.recovery.resolved):
+            self.detector.disarm()
+            return
+        if covariance is None:
+            if not self.window.entries:
+                return
+            f = np.array([e.factor for e in self.window.entries])
+            covariance = np.linalg.pinv(np.einsum("nki,nkj->ij", f, f))
+        self.detector.arm(self.state.geometry, covariance)
 
     # --- schedule and identification ---------------------------------------------------
+    def poses_needed(self) -> int:
+        """Poses the window must hold for an identification: the configured minimum, or after
+        a change the fewer that, with the geometry before it as a prior, are enough."""
+        if self.recovery is not None:
+            return min(self.min_poses, self.change_settings.recovery_poses)
+        return self.min_poses
+
+    def _unseen(self) -> int:
+        return sum(e.pose.key not in self._fitted for e in self.window.entries)
+
     def due(self, ignore_period: bool = False) -> bool:
         """Is an identification due at the current stamp time? (``ignore_period``: due as soon
         as the window holds enough poses and new ones came, as at the end of a replay.)"""
-        if len(self.window) < self.min_poses or self._new_poses == 0 or self.now is None:
+        if len(self.window) < self.poses_needed() or self._new_poses == 0 or self.now is None:
+            return False
+        if self.rules.holdout_fraction > 0 and self.state.status != "nominal" and self._unseen() < self.rules.min_holdout:
             return False
         return ignore_period or self._last_run is None or self.now - self._last_run >= self.period
 
@@ -283,48 +519,72 @@ class Calibrator:
         """Why no identification is due, in words (for diagnostics)."""
         if self.now is None:
             return "no data"
-        if len(self.window) < self.min_poses:
-            return f"not enough poses: {len(self.window)} of {self.min_poses} in the window"
+        if len(self.window) < self.poses_needed():
+            since = " since the change" if self.recovery is not None else ""
+            return f"not enough poses{since}: {len(self.window)} of {self.poses_needed()} in the window"
         if self._new_poses == 0:
             return "no new poses since the last identification"
+        if self.rules.holdout_fraction > 0 and self.state.status != "nominal" and self._unseen() < self.rules.min_holdout:
+            return f"waiting for poses to validate with: {self._unseen()} of {self.rules.min_holdout} not yet fitted"
         return "waiting for the schedule"
 
     def prepare(self) -> Job | None:
         """Snapshot the window for an identification (None if the window is too small)."""
-        if len(self.window) < max(2, self.min_poses // 2):
+        if len(self.window) < max(2, self.poses_needed() // 2):
             return None
         self._last_run = self.now
         self._new_poses = 0
         entries = self.window.entries
+        stamp = self.now if self.now is not None else 0.0
         return Job(
             generation=self.generation,
-            stamp=self.now if self.now is not None else 0.0,
+            stamp=stamp,
             poses=tuple(e.pose for e in entries),
             unseen=np.array([e.pose.key not in self._fitted for e in entries], dtype=bool),
             observations=self.window.observations(),
             position=np.array([e.position for e in entries]),
             rotation=np.array([e.rotation for e in entries]),
-            current=self.state.geometry,
+            current=self.geometry_at(stamp),
             nominal=self.nominal,
             convention=self.convention,
             options=self.options,
             rules=self.rules,
             noise_factors=self._noise_factors.copy(),
+            stamps=np.array([0.5 * (e.pose.start + e.pose.end) for e in entries]),
+            rates=self._rates,
+            track_drift=self.change_settings.track_drift,
+            updates=self.state.updates,
+            recovery=self.recovery,
+            with_prior=self.recovery is not None,
+            rechoose=self.recovery is not None and (not self.recovery.resolved or len(entries) < self.min_poses),
         )
 
     def apply(self, outcome: Outcome) -> Decision:
         """Install an accepted outcome (if its job still matches the window and geometry)."""
         job, decision = outcome.job, outcome.decision
         self.report.identifications += 1
-        if job.generation != self.generation or job.current is not self.state.geometry:
+        if job.generation != self.generation or job.updates != self.state.updates:
             decision = Decision(False, ("stale: the window or the geometry changed while it ran",), decision.holdout)
+        elif (
+            self.recovery is not None and not self.recovery.resolved and job.recovery is self.recovery
+            and outcome.release is not None and outcome.release.fit is None and not outcome.release.sets
+        ):  # fmt: skip
+            if np.isfinite(outcome.release.tried.get("none", np.nan)):
+                self.report.last_decision = decision
+                self.report.rejected += 1
+                self._false_alarm(outcome)
+                return decision
         self.report.last_decision = decision
         if not decision.accepted:
             self.report.rejected += 1
+            rec = self.recovery
+            if rec is not None and rec.resolved and job.recovery is rec and len(self.window) >= self.min_poses:
+                self.recovery = None  # the groups the change was resolved with no longer fit: identify on the data alone
             return decision
         r = outcome.result
         self.report.accepted += 1
-        self.state = CalibrationState(
+        self.state = replace(
+            self.state,
             geometry=r.geometry,
             std=r.std.copy(),
             status="calibrated",
@@ -338,19 +598,36 @@ class Calibrator:
             nominal_rms_cable=outcome.nominal.rms_cable if outcome.nominal else float("nan"),
             nominal_rms_tilt=outcome.nominal.rms_tilt if outcome.nominal else float("nan"),
             noise=per_sample_noise(job.poses, outcome.scales.factors) if outcome.scales is not None else np.full(3, np.nan),
+            offset_rates=outcome.rates.rates.copy() if outcome.rates is not None else np.zeros(N_CABLES),
         )
-        # Members that took part in the fit take its poses and factors (members that came
-        # while it ran keep theirs).
+        # The poses the fit used count as fitted; the held-out ones stay unseen, to validate
+        # the next estimate. Members that took part take its poses and factors (members that
+        # came while it ran keep theirs).
         row = {pose.key: i for i, pose in enumerate(job.poses)}
-        self._fitted = set(row)
+        train = outcome.train if outcome.train is not None else np.arange(len(job.poses))
+        self._fitted = {job.poses[i].key for i in train}
         for entry in self.window.entries:
             i = row.get(entry.pose.key)
             if i is not None:
-                entry.position, entry.rotation, entry.factor = r.position[i], r.rotation[i], outcome.factors[i]
+                entry.position, entry.rotation, entry.factor = outcome.position[i], outcome.rotation[i], outcome.factors[i]
         if outcome.scales is not None:
             self._noise_factors = outcome.scales.factors.copy()
+        if outcome.rates is not None:
+            self._report_drift(outcome.rates, job.stamp)
+            self._rates = outcome.rates
+        resolving = self.recovery is not None and job.recovery is self.recovery
+        if not (resolving and not self.recovery.resolved):
+            self.change_notice = ""  # the update after a change's resolution: quiet again
+        if resolving:
+            self._resolve(outcome)
+        self._arm(outcome.covariance)
         return decision
 
+    def _report_drift(self, rates: RateEstimate, stamp: float) -> None:
+        """A creep that starts or stops being followed is an event."""
+        if not np.array_equal(rates.tracked, self._rates.tracked):
+            text = f"creep followed: {rates.describe()}" if rates.tracked.any() else "no creep of an encoder offset any more"
+            self.events.append(Event("drift", stamp, text))
 
     def identify_now(self) -> Decision | None:
         """Prepare, run and apply one identification in this thread (replay, services)."""
@@ -368,14 +645,25 @@ class Calibrator:
         self._last_run = None
         self._fitted = set()
         self._noise_factors = np.ones(3)
+        self._rates = RateEstimate.none()
+        self.recovery = None
+        self.change_notice = ""
+        self.detector.disarm()
 
-    def restore(self, state: CalibrationState, window_poses: list[RestPose]) -> None:
-        """Install a saved state and window (the node's restart)."""
+    def restore(self, state: CalibrationState, window_poses: list[RestPose], recovery: Recovery | None = None) -> None:
+        """Install a saved state and window (the node's restart), and the change it was
+        recovering from, if any (the window then holds the poses since the change)."""
         self.generation += 1
         self.window.clear()
+        self.detector.disarm()
         self.state = replace(state, status="restored")
         self._noise_factors = np.ones(3)  # the window is weighed by the dwells' own noise until the next fit
+        rates = np.asarray(state.offset_rates, dtype=float)
+        self._rates = RateEstimate(rates, np.full(N_CABLES, np.nan), rates != 0)
+        self.recovery = recovery
         for pose in window_poses:
             self._offer(pose)
-        self._new_poses = 0
-        self._fitted = {e.pose.key for e in self.window.entries}  # the saved geometry came from them
+        self._new_poses = 0 if recovery is None else len(self.window)
+        # The saved geometry came from the window's poses (in a recovery it came from before the change).
+        self._fitted = {e.pose.key for e in self.window.entries} if recovery is None else set()
+        self._arm()

@@ -36,6 +36,9 @@ class DiagnosticInputs:
     rejected_messages: dict[tuple[str, str], int] = field(default_factory=dict)
     rest: dict[str, int] = field(default_factory=dict)
     window: dict[str, int] = field(default_factory=dict)
+    changes_detected: int = 0
+    last_change: str = ""
+    change_notice: str = ""  # a change found or resolved that a person should hear of, until the next quiet update
 
 
 def collect(calibrator, router, last_arrival: dict[str, float], received: dict[str, int], now: float,
@@ -49,7 +52,7 @@ def collect(calibrator, router, last_arrival: dict[str, float], received: dict[s
         ages={t: (now - last_arrival[t]) if t in last_arrival else None for t in topics},
         silent_after=silent_after,
         window_poses=len(calibrator.window),
-        min_poses=calibrator.min_poses,
+        min_poses=calibrator.poses_needed(),
         waiting_for=calibrator.waiting_for(),
         status=calibrator.state.status,
         condition=index.condition if index is not None else None,
@@ -64,13 +67,17 @@ def collect(calibrator, router, last_arrival: dict[str, float], received: dict[s
         rejected_messages=dict(router.rejected),
         rest=dict(calibrator.extractor.summary()),
         window=dict(report.window),
+        changes_detected=calibrator.state.changes_detected,
+        last_change=calibrator.state.last_change,
+        change_notice=calibrator.change_notice,
     )
 
 
 def level_and_message(d: DiagnosticInputs) -> tuple[int, str]:
     """ERROR: no data, or a sensor silent while others talk. WARN: every sensor quiet (robot
-    off, bag ended), too few poses, an ill-conditioned window, a rejected estimate, an estimate
-    installed with a warning (a model error). Else OK."""
+    off, bag ended), a change of the robot found or just resolved, too few poses, an
+    ill-conditioned window, a rejected estimate, an estimate installed with a warning (a
+    model error). Else OK."""
     topics = list(d.ages)
     never = [t for t, age in d.ages.items() if age is None]
     silent = [t for t, age in d.ages.items() if age is not None and age > d.silent_after]
@@ -80,6 +87,8 @@ def level_and_message(d: DiagnosticInputs) -> tuple[int, str]:
         return ERROR, "sensor silent: " + ", ".join(never + silent)
     if len(silent) == len(topics):
         return WARN, "no data for a while on any topic (robot off or bag ended)"
+    if d.change_notice:
+        return WARN, d.change_notice
     if d.window_poses < d.min_poses:
         return WARN, d.waiting_for
     if d.condition is not None and d.condition > d.max_condition:
@@ -107,6 +116,8 @@ def status_values(d: DiagnosticInputs) -> dict[str, str]:
         "last_decision": d.last_decision.summary if d.last_decision is not None else "",
         "identification_running": d.pending > 0,
         "identifications_pending": d.pending,
+        "changes_detected": d.changes_detected,
+        "last_change": d.last_change,
     }
     for t, n in d.received.items():
         values[f"received {t}"] = n

@@ -175,8 +175,23 @@ class CalibrationNode(Node):
             self.router.reject(topic, "internal_error")
             self.get_logger().error(f"message on {topic} could not be processed: {type(err).__name__}: {err}", throttle_duration_sec=5.0)
             return
+        if self.calibrator.events:
+            self._announce()
         if topic == self.router.length_topic and self.pending() == 0 and self.calibrator.due():
             self._start(None)
+
+    def _announce(self) -> None:
+        """Log the calibrator's change events (a change found or not confirmed: WARN), save
+        the state (a change's archive survives a restart) and republish the parameters."""
+        events = self.calibrator.take_events()
+        for event in events:
+            if event.kind in ("change_found", "false_alarm"):
+                self.get_logger().warning(event.text)
+            else:
+                self.get_logger().info(event.text)
+        if events:
+            self.store.save(self.calibrator)
+            self._publish_parameters()
 
     # --- identification ------------------------------------------------------------------
     def pending(self) -> int:
@@ -185,7 +200,7 @@ class CalibrationNode(Node):
 
     def _start(self, waiter: Future | None) -> None:
         """Start an identification in the (idle) worker; ``waiter`` gets (success, message)."""
-        n, need = len(self.calibrator.window), self.calibrator.min_poses
+        n, need = len(self.calibrator.window), self.calibrator.poses_needed()
         try:
             job = self.calibrator.prepare() if waiter is None or n >= need else None
             if job is None:
@@ -233,6 +248,8 @@ class CalibrationNode(Node):
         decision = self.calibrator.apply(replace(outcome, job=running.job))
         if decision.accepted:
             self.store.save(self.calibrator)
+        if self.calibrator.events:
+            self._announce()
         text = f"identification on {len(running.job.observations)} poses ({time.monotonic() - running.started:.2f} s): {decision.summary}"
         # (rclpy refuses one logging call site used at two severities)
         if decision.accepted:
@@ -247,7 +264,7 @@ class CalibrationNode(Node):
         # A coroutine: while its identification runs (or waits for the one before it), the
         # executor goes on serving messages and the parameter services; the response is sent
         # with the decision of this call's own job.
-        n, need = len(self.calibrator.window), self.calibrator.min_poses
+        n, need = len(self.calibrator.window), self.calibrator.poses_needed()
         if n < need:
             response.success, response.message = False, f"not enough poses: {n} in the window, {need} needed"
             return response

@@ -10,7 +10,7 @@ import threading
 from pathlib import Path
 
 from ..errors import StateError
-from ..io.state_file import load_state, save_state
+from ..io.state_file import load_saved, save_state
 
 
 class StateStore:
@@ -34,11 +34,14 @@ class StateStore:
             self._log.info(f"no state file at {path}: starting from the nominal geometry")
             return False
         try:
-            state, window = load_state(path, self._settings)
+            saved = load_saved(path, self._settings)
         except StateError as err:
             self._log.warning(f"{err}; starting from the nominal geometry")
             return False
-        calibrator.restore(state, window)
+        state = saved.state
+        calibrator.restore(state, saved.window, saved.recovery)
+        if saved.recovery is not None:
+            self._log.warning(f"resuming the recovery from a change: {saved.recovery.text}")
         self._log.info(
             f"restored the {state.status} geometry from {path}: {len(calibrator.window)} window poses, "
             f"{state.updates} updates, last at stamp {state.updated_at:.3f}"
@@ -47,7 +50,7 @@ class StateStore:
 
     def save(self, calibrator) -> None:
         """Snapshot ``calibrator`` now; the writer thread writes it."""
-        snapshot = (calibrator.state, [e.pose for e in calibrator.window.entries])
+        snapshot = (calibrator.state, [e.pose for e in calibrator.window.entries], calibrator.recovery)
         with self._cond:
             if self._closed:
                 return

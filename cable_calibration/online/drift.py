@@ -1,0 +1,112 @@
+"""Creeping encoder offsets: a rate per cable, so that the geometry follows a cable that
+settles (a new polymer cable, a spliced steel one) instead of averaging it over the window.
+
+Model: cable i's offset drifts linearly in stamp time, ``rho_i(t) = rho_i(now) + r_i (t -
+now)`` (``r_i`` in metres per second). A reading ``q`` taken at ``t`` then says ``l = q +
+rho_i(t)``, so the reading "as if taken now" is ``q + r_i (t - now)``: with the readings so
+corrected, the identification sees a robot that does not change, and its offsets are those
+of ``now``.
+
+The rates are estimated where the window shows them: at a fit's solution, each pose's
+projected residual ``z_k`` (:func:`~cable_calibration.estimation.observability.projected_residuals`)
+is regressed on the geometry's columns ``F_k`` and on the offsets' columns times ``t_k -
+now`` (the Gauss-Newton step of the model with rates, the poses eliminated). A cable's
+rate is tracked once it is significant (:data:`START_Z` standard deviations, and the six
+jointly at :data:`START_P`) and dropped when it no longer is (:data:`STOP_Z`).
+
+Why rates and not a forgetting window: at dwell-level noise the offsets are known to a few
+micrometres from a full window, and a creep of 0.02 mm per pose moves an offset 1 mm over a
+window of 100 poses; a window short enough to follow that (a handful of poses) would not
+determine the other 39 parameters. A rate costs one parameter per creeping cable and keeps
+the whole window's information (measured in ``bench/change.py``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import chi2 as chi2_distribution
+
+from ..estimation.observability import projected_residuals
+from ..model.geometry import N_CABLES, OFFSET_SLICE, FrameConvention, Geometry
+from ..model.measurement import Observations
+
+START_Z = 5.0  # a rate is tracked once it is this many standard deviations from 0 ...
+START_P = 1e-6  # ... and the six rates are jointly significant at this level
+STOP_Z = 2.0  # a tracked rate within this many standard deviations of 0 is dropped
+
+
+def corrected(obs: Observations, stamps: np.ndarray, now: float, rates: np.ndarray) -> Observations:
+    """The readings as if taken at ``now`` (s) under offsets creeping at ``rates`` (6,; m/s):
+    ``q + r (t - now)`` for a reading taken at ``stamps`` (N,; s)."""
+    rates = np.asarray(rates, dtype=float)
+    if not np.any(rates):
+        return obs
+    shift = (np.asarray(stamps, dtype=float) - now)[:, None] * rates[None, :]
+    return Observations(obs.readings + shift, obs.tilts, obs.sigma_readings, obs.sigma_tilts)
+
+
+def advanced(geometry: Geometry, rates: np.ndarray, seconds: float) -> Geometry:
+    """``geometry`` with its offsets moved on by ``rates`` (m/s) for ``seconds``."""
+    rates = np.asarray(rates, dtype=float)
+    if not np.any(rates) or seconds == 0:
+        return geometry
+    return geometry.replace(offsets=geometry.offsets + rates * seconds)
+
+
+@dataclass(frozen=True)
+class RateEstimate:
+    """Offset rates (6,; m/s) with their standard deviations, and which are tracked."""
+
+    rates: np.ndarray
+    std: np.ndarray
+    tracked: np.ndarray  # (6,) bool
+
+    @classmethod
+    def none(cls) -> "RateEstimate":
+        return cls(np.zeros(N_CABLES), np.full(N_CABLES, np.nan), np.zeros(N_CABLES, dtype=bool))
+
+    def describe(self) -> str:
+        """The tracked creeps in words (per hour of stamp time)."""
+        parts = [
+            f"cable {i + 1} offset creeping {self.rates[i] * 3.6e6:+.3f} mm/h +- {self.std[i] * 3.6e6:.3f}"
+            for i in np.flatnonzero(self.tracked)
+        ]
+        return "; ".join(parts)
+
+
+def estimate_rates(
+    geometry: Geometry,
+    obs: Observations,
+    position: np.ndarray,
+    rotation: np.ndarray,
+    stamps: np.ndarray,
+    now: float,
+    convention: FrameConvention,
+    rates: np.ndarray,
+    tracked: np.ndarray,
+) -> RateEstimate:
+    """The offset rates the residuals of a fit show (see the module docstring). ``geometry``,
+    ``position``/``rotation``: the fit of ``obs`` corrected with ``rates`` (m/s); ``tracked``:
+    which rates were tracked. Returns the rates after the correction, and which to track."""
+    free = convention.free_indices
+    z, factors = projected_residuals(geometry, position, rotation, obs.values, obs.sigmas)
+    dt = (np.asarray(stamps, dtype=float) - now)[:, None, None]
+    x = np.concatenate([factors[:, :, free], factors[:, :, OFFSET_SLICE] * dt], axis=2)
+    info = np.einsum("nki,nkj->ij", x, x)
+    grad = np.einsum("nki,nk->i", x, z)
+    try:
+        cov = np.linalg.inv(info)
+    except np.linalg.LinAlgError:
+        return RateEstimate(np.where(tracked, rates, 0.0), np.full(N_CABLES, np.inf), np.asarray(tracked, dtype=bool))
+    step = cov @ grad
+    p = len(free)
+    new = np.asarray(rates, dtype=float) + step[p:]
+    cov_r = cov[p:, p:]
+    std = np.sqrt(np.maximum(np.diag(cov_r), 0.0))
+    zscore = np.abs(new) / np.maximum(std, 1e-300)
+    joint = float(new @ np.linalg.solve(cov_r, new))
+    start = (zscore > START_Z) & (joint > chi2_distribution.isf(START_P, N_CABLES))
+    keep = np.asarray(tracked, dtype=bool) & (zscore > STOP_Z)
+    track = start | keep
+    return RateEstimate(np.where(track, new, 0.0), std, track)

@@ -1,0 +1,223 @@
+"""Recovery from a change: which parameters to free, and what changed, in words.
+
+After a change (:mod:`.change_detection`) the loop identifies again on the poses of the
+changed robot alone, started from the geometry before the change. While those poses are
+too few to determine every parameter, the geometry before the change is a prior on the
+parameters the change did not touch. Which did it touch? A few poses after a change, the
+linear test at detection often cannot tell an anchor from the platform point and the offset
+of the same cable; nonlinear fits on the poses since the change can. :func:`choose_release`
+tries the groups greedily (each anchor, platform point and offset, the inclinometer block
+turned, the inclinometers' zero), each freeing its parameters and holding the rest to their
+prior, and keeps a group while it explains the poses significantly better. :func:`name_change` says, once a
+geometry of the changed robot is accepted, which groups moved and by how much, with their
+uncertainty.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from scipy.stats import chi2 as chi2_distribution
+
+from ..errors import InsufficientDataError
+from ..estimation.identification import IdentificationOptions, IdentificationResult, Prior, identify, refine_poses
+from ..estimation.observability import projected_residuals
+from ..model.rotations import exp_so3
+from ..model.geometry import N_PARAMS, FrameConvention, Geometry
+from ..model.measurement import Observations
+from .change_detection import MAX_NAMED, NAMING_P, Change, GroupChange, ParameterGroup, parameter_groups
+
+PRIOR_INFLATION = 2.0  # the geometry before a change is a prior at this many times its standard deviations
+
+
+@dataclass(frozen=True)
+class ReleaseSet:
+    """Parameters a change may have moved: ``name`` in words, ``indices`` into the 47-vector,
+    and the ``groups`` it covers (for the words once it is resolved)."""
+
+    name: str
+    indices: tuple[int, ...]
+    groups: tuple[ParameterGroup, ...]
+    turn: bool = False  # the inclinometer block turned: frees nothing, moves the prior's mean (see choose_release)
+
+
+def release_sets(convention: FrameConvention, geometry: Geometry) -> tuple[ReleaseSet, ...]:
+    """One set per group of :func:`~.change_detection.parameter_groups`: each base anchor,
+    platform point and offset, the inclinometer block turned (every platform point), the
+    inclinometers' zero."""
+    free = convention.free_indices
+    out = []
+    for g in parameter_groups(convention, geometry):
+        if g.kind == "mounting":
+            out.append(ReleaseSet(g.name, (), (g,), turn=True))
+        else:
+            out.append(ReleaseSet(g.name, tuple(int(free[j]) for j in g.released()), (g,)))
+    return tuple(out)
+
+
+def turned(geometry: Geometry, rotation_vector: np.ndarray) -> Geometry:
+    """``geometry`` with the inclinometer block turned on the platform by ``rotation_vector``
+    (rad, in B): the platform points in the block's new frame, ``M^T b`` with ``M =
+    exp(w)``."""
+    return geometry.replace(platform=geometry.platform @ exp_so3(np.asarray(rotation_vector, dtype=float)))
+
+
+def estimate_turn(geometry: Geometry, obs: Observations, position, rotation, convention: FrameConvention, rounds: int = 3) -> Geometry:
+    """The geometry with the inclinometer block turned as far as the poses ``obs`` say:
+    Gauss-Newton on the turn alone (the other parameters held), on the poses' projected
+    residuals."""
+    free = convention.free_indices
+    turn = np.zeros(3)
+    current = geometry
+    for _ in range(rounds):
+        p, r, _ = refine_poses(current, obs, position, rotation)
+        z, f = projected_residuals(current, p, r, obs.values, obs.sigmas)
+        basis = next(g.basis for g in parameter_groups(convention, current) if g.kind == "mounting")
+        x = f[:, :, free] @ basis  # (N, 2, 3)
+        step = np.linalg.lstsq(x.reshape(-1, 3), z.reshape(-1), rcond=None)[0]
+        turn = turn + step
+        current = turned(geometry, turn)
+        position, rotation = p, r
+    return current
+
+
+def recovery_prior(before: Geometry, before_std: np.ndarray, released) -> Prior | None:
+    """The geometry before the change as a prior (at :data:`PRIOR_INFLATION` times its
+    standard deviations) on every parameter outside ``released``; None if its standard
+    deviations are not known."""
+    std = np.asarray(before_std, dtype=float)
+    if std.shape != (N_PARAMS,) or not np.any(np.isfinite(std) & (std > 0)):
+        return None
+    sigma = np.where(np.isfinite(std) & (std > 0), std * PRIOR_INFLATION, np.inf)
+    sigma[list(released)] = np.inf
+    return Prior(before, sigma)
+
+
+@dataclass(frozen=True)
+class Release:
+    """What :func:`choose_release` chose: the sets, the indices freed, the fit with them, and
+    the cost of every fit tried (for the log)."""
+
+    sets: tuple[ReleaseSet, ...]
+    indices: tuple[int, ...]
+    fit: IdentificationResult | None
+    tried: dict = field(default_factory=dict)
+    mean: Geometry | None = None  # the prior's mean: the geometry before the change, its block turned if that was chosen
+
+    @property
+    def words(self) -> str:
+        return ", ".join(s.name for s in self.sets) if self.sets else "nothing"
+
+
+def _fit(obs, mean, before_std, released, position, rotation, convention, options) -> IdentificationResult | None:
+    prior = recovery_prior(mean, before_std, released)
+    if prior is None:
+        return None
+    try:
+        result = identify(obs, mean, convention=convention, position0=position, rotation0=rotation, options=replace(options, prior=prior))
+    except InsufficientDataError:
+        return None
+    return result if np.isfinite(result.cost) else None
+
+
+def choose_release(
+    obs: Observations,
+    position: np.ndarray,
+    rotation: np.ndarray,
+    before: Geometry,
+    before_std: np.ndarray,
+    convention: FrameConvention,
+    options: IdentificationOptions,
+) -> Release:
+    """Greedy choice of up to :data:`~.change_detection.MAX_NAMED` release sets for the poses
+    ``obs`` of the changed robot (poses to start from: ``position``/``rotation``): start
+    with none (the geometry before the change, held to its prior), add the set whose fit
+    has the lowest chi-square plus a penalty per freed parameter (the 1 - NAMING_P quantile
+    of one degree of freedom: fewer parameters win a near tie, or an anchor's three would
+    soak up an offset's jump on a few poses), and keep it while the chi-square drops
+    significantly (as many degrees of freedom as it frees) and by more than 10 %."""
+    sets = release_sets(convention, before)
+    chosen: list[ReleaseSet] = []
+    indices: set[int] = set()
+    mean = before
+    current = _fit(obs, before, before_std, (), position, rotation, convention, options)
+    tried = {"none": current.cost if current is not None else float("nan")}
+    if current is None:
+        return Release((), (), None, tried, before)
+    turn_mean = None
+    penalty = chi2_distribution.isf(NAMING_P, 1)  # chi-square a freed parameter must buy (parsimony: an offset before an anchor)
+    while len(chosen) < MAX_NAMED:
+        best = None
+        for s in sets:
+            if s in chosen:
+                continue
+            if s.turn and turn_mean is None:
+                turn_mean = estimate_turn(before, obs, current.position, current.rotation, convention)
+            trial_mean = turn_mean if s.turn else mean
+            fit = _fit(obs, trial_mean, before_std, sorted(indices | set(s.indices)), current.position, current.rotation, convention, options)
+            tried[" + ".join(c.name for c in chosen + [s])] = fit.cost if fit is not None else float("nan")
+            if fit is None:
+                continue
+            score = 2.0 * fit.cost + penalty * (3 if s.turn else len(set(s.indices) - indices))
+            if best is None or score < best[2]:
+                best = (s, fit, score)
+        if best is None:
+            break
+        s, fit, _ = best
+        drop = 2.0 * (current.cost - fit.cost)  # the cost is half the chi-square
+        freed = 3 if s.turn else len(set(s.indices) - indices)
+        if not (drop > chi2_distribution.isf(NAMING_P, max(freed, 1)) and drop > 0.1 * 2.0 * current.cost):
+            break
+        chosen.append(s)
+        indices |= set(s.indices)
+        mean = turn_mean if s.turn else mean
+        current = fit
+    return Release(tuple(chosen), tuple(sorted(indices)), current if chosen else None, tried, mean)
+
+
+def name_change(
+    before: Geometry, before_std: np.ndarray, after: Geometry, after_std: np.ndarray, convention: FrameConvention, sets=None
+) -> tuple[GroupChange, ...]:
+    """Which groups moved from ``before`` to ``after`` (both with their standard deviations,
+    47), and by how much: each group (of ``sets``, default every group) whose change is
+    significant (its chi-square above the 1 - NAMING_P / groups quantile), most significant
+    first. The uncertainty of a difference is that of both geometries together."""
+    free = convention.free_indices
+    delta = (after.to_vector() - before.to_vector())[free]
+    var = (np.nan_to_num(np.asarray(before_std, dtype=float), nan=0.0) ** 2 + np.nan_to_num(np.asarray(after_std, dtype=float), nan=0.0) ** 2)[free]
+    var = np.maximum(var, 1e-30)
+    groups = parameter_groups(convention, before) if sets is None else tuple(g for s in sets for g in s.groups)
+    if sets is not None and any(g.kind == "mounting" for g in groups):
+        groups = tuple(g for g in groups if g.kind == "mounting")  # the block turned: not each point on its own
+    found = []
+    for g in groups:
+        b = g.basis
+        w = b / var[:, None]
+        normal = b.T @ w
+        cov = np.linalg.inv(normal)
+        x = cov @ (w.T @ delta)
+        score = float(x @ normal @ x)
+        if score > chi2_distribution.isf(NAMING_P / len(groups), g.size):
+            found.append((score / g.size, GroupChange(g, x, np.sqrt(np.diag(cov)))))
+    found.sort(key=lambda item: -item[0])
+    return tuple(gc for _, gc in found)
+
+
+@dataclass(frozen=True)
+class Recovery:
+    """The loop's memory of a change it is recovering from: the ``change`` found, the
+    geometry ``before`` it with its standard deviations (47), and the rest poses before the
+    change point (``archived``: out of the estimation window, kept for diagnostics and the
+    state file until the change is resolved). Once ``resolved``, the geometry before the
+    change stays a prior on what the change did not move (``release`` says what it did)
+    until the window is full of poses of the changed robot."""
+
+    change: Change
+    before: Geometry
+    before_std: np.ndarray
+    archived: tuple = ()
+    text: str = ""  # what was said when it was found
+    resolved: bool = False  # an estimate of the changed robot was accepted (the change is confirmed)
+    release: tuple[int, ...] = ()  # the parameters (into the 47-vector) the resolving estimate freed
+    prior_mean: Geometry | None = None  # the prior's mean from then on (the geometry before, its block turned if it was)
+    named: str = ""  # the groups the resolution freed, in words (a later one that frees others revises the name)
