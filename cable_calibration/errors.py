@@ -31,3 +31,8 @@ class BagError(CalibrationError):
 
 class StateError(CalibrationError):
     """A saved state file is corrupt or belongs to another robot configuration."""
+
+
+class ReportError(CalibrationError):
+    """A calibration report cannot be made: its result file, bag or output folder is unusable,
+    or the bag is not a recording of the robot the result is of."""

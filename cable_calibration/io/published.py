@@ -50,6 +50,14 @@ def geometry_from_values(values: dict[str, Any], prefix: str = "geometry.") -> G
 
 
 NOT_AVAILABLE = -1.0  # published for a figure that is not available (the engine's NaN or inf)
+STD_NAMES = tuple(name.replace("geometry.", "calibration.std.") for name in GEOMETRY_NAMES)
+
+
+def std_from_values(values: dict[str, Any]) -> np.ndarray:
+    """The standard deviations ``calibration.std.*`` as one vector in the order of
+    :meth:`Geometry.to_vector` (metres, radians), :data:`NOT_AVAILABLE` read back as NaN."""
+    std = np.concatenate([np.ravel(np.asarray(values[name], dtype=float)) for name in STD_NAMES])
+    return np.where(std == NOT_AVAILABLE, np.nan, std)
 
 
 def _finite(x: float) -> float:

@@ -22,13 +22,15 @@ from .router import MessageRouter
 @dataclass
 class ReplayResult:
     """What a replay leaves: the calibrator (its state, window and counters), the router (messages
-    used and rejected by topic and reason), the number of messages read and each
-    identification's decision in order."""
+    used and rejected by topic and reason), the number of messages read, each
+    identification's decision in order and the stamp time (s) it ran at (``stamps``, one per
+    decision)."""
 
     calibrator: Calibrator
     router: MessageRouter
     messages: int = 0
     decisions: list[Decision] = field(default_factory=list)
+    stamps: list[float] = field(default_factory=list)
 
 
 def replay(
@@ -69,3 +71,4 @@ def _identify(out: ReplayResult) -> None:
     decision = out.calibrator.identify_now()
     if decision is not None:
         out.decisions.append(decision)
+        out.stamps.append(float(out.calibrator.now))
