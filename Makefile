@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export ROS_DOMAIN_ID ?= 42
 
-.PHONY: setup demo simulate-demo test bench clean
+.PHONY: setup demo simulate-demo report-docs test bench clean
 
 $(BIN)/.installed: setup.py setup.cfg package.xml
 	$(PYTHON) -m venv $(VENV)
@@ -17,7 +17,13 @@ $(BIN)/.installed: setup.py setup.cfg package.xml
 setup: $(BIN)/.installed
 
 demo: setup
-	$(BIN)/cable-calibration live
+	$(BIN)/cable-calibration live --report build/report
+
+# The report of the bundled recording, committed under docs/report/ (README "The calibration report").
+report-docs: setup
+	mkdir -p build
+	$(BIN)/cable-calibration replay bags/paper_robot --quiet --output build/paper_robot_result.yaml
+	$(BIN)/cable-calibration report build/paper_robot_result.yaml --bag bags/paper_robot --out docs/report
 
 simulate-demo: setup
 	$(BIN)/cable-calibration demo

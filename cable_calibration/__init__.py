@@ -4,8 +4,9 @@ inclinometers.
 The package is built in layers, each importing only the ones below it (CI checks the
 contract in ``.importlinter``):
 
-- :mod:`cable_calibration.cli` -- the command line, reports and plots;
+- :mod:`cable_calibration.cli` -- the command line and its text reports;
 - :mod:`cable_calibration.ros` -- the node, player and client (rclpy lives here only);
+- :mod:`cable_calibration.report` -- the calibration report (a page with figures);
 - :mod:`cable_calibration.io` -- settings, params files, the state file, bags, replay;
 - :mod:`cable_calibration.online` -- rest poses, window, acceptance, the calibrator loop;
   :mod:`cable_calibration.sim` -- simulated robots and sensor streams;

@@ -1,1 +1,1 @@
-"""The ``cable-calibration`` command line, its text reports and plots."""
+"""The ``cable-calibration`` command line and its text reports."""

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..errors import CalibrationError
 from ..model.geometry import Geometry
-from ..io.published import GEOMETRY_NAMES, geometry_from_values
+from ..io.published import GEOMETRY_NAMES, STD_NAMES, geometry_from_values, std_from_values
 from .report import geometry_table
 from ..io.resources import share_path
 
@@ -28,26 +28,22 @@ FIGURES = (
     "calibration.nominal_residual_rms_cable",
     "calibration.nominal_residual_rms_tilt",
     "calibration.message",
-    "calibration.std.base_attachments",
-    "calibration.std.platform_attachments",
-    "calibration.std.cable_offsets",
-    "calibration.std.inclinometer_gamma",
-    "calibration.std.inclinometer_bias",
-    "calibration.std.inclinometer_scale",
+    *STD_NAMES,
 )
 
 
-def _std_vector(values: dict) -> np.ndarray:
-    return np.concatenate(
-        [
-            values["calibration.std.base_attachments"],
-            values["calibration.std.platform_attachments"],
-            values["calibration.std.cable_offsets"],
-            [values["calibration.std.inclinometer_gamma"]],
-            values["calibration.std.inclinometer_bias"],
-            values["calibration.std.inclinometer_scale"],
-        ]
-    )
+def _report(saved: tuple[bool, str], out_dir: str, params_file: Path, bag: Path) -> Path:
+    """The report of what the node saved (``~/save``'s answer: its params file)."""
+    from dataclasses import replace
+
+    from ..io.settings import Settings
+    from ..report import read_result, write_report
+
+    ok, path = saved
+    if not ok:
+        raise CalibrationError(f"the node's ~/save failed: {path}")
+    result = replace(read_result(path), source="what the node's ~/save wrote")
+    return write_report(result, out_dir, Settings.from_file(params_file), bag=bag)
 
 
 def live_demo(args) -> int:
@@ -81,6 +77,7 @@ def live_demo(args) -> int:
             ok, message = client.trigger("calibrate_now")
             print(f"~/calibrate_now: {message}")
             after = client.get(list(GEOMETRY_NAMES) + list(FIGURES))
+            saved = client.trigger("save") if args.report else (False, "")
         finally:
             client.close()
             rclpy.try_shutdown()
@@ -89,10 +86,12 @@ def live_demo(args) -> int:
                 node.wait(timeout=20)
             except subprocess.TimeoutExpired:
                 node.kill()
+        if args.report:
+            page = _report(saved, args.report, params_file, bag)
     nominal: Geometry = geometry_from_values(before)
     current = geometry_from_values(after)
     print("\nWhat the node publishes (read over its parameter services, as `ros2 param get` does):")
-    print(geometry_table(nominal, current, _std_vector(after)))
+    print(geometry_table(nominal, current, std_from_values(after)))
     print(
         f"\nstatus {after['calibration.status']}, {after['calibration.poses_used']} poses used, "
         f"chi2/dof {after['calibration.chi2_dof']:.3f}, condition {after['calibration.condition_number']:.3g}"
@@ -102,6 +101,8 @@ def live_demo(args) -> int:
         f"{after['calibration.residual_rms_cable'] * 1e6:.2f} um, tilt {np.rad2deg(after['calibration.nominal_residual_rms_tilt']):.4f} -> "
         f"{np.rad2deg(after['calibration.residual_rms_tilt']):.6f} deg"
     )
+    if args.report:
+        print(f"\ncalibration report (the node's ~/save, the bag replayed for the residuals and decisions): {page}")
     if after["calibration.status"] != "calibrated":
         raise CalibrationError(f"the node did not calibrate: {after['calibration.message']}")
     return 0

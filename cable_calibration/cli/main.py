@@ -103,7 +103,7 @@ def _replay(args: argparse.Namespace) -> int:
             f"median chi2 per pose {before.median_chi2:.3g} -> {after.median_chi2:.3g}"
         )
         if args.plot:
-            from .plots import replay_plot
+            from ..report.figures import replay_plot
 
             replay_plot(args.plot, before, after, obs.tilts, f"{args.bag}: {state.status}, {len(obs)} poses")
             print(f"plot written to {args.plot}")
@@ -123,9 +123,20 @@ def _replay(args: argparse.Namespace) -> int:
         print(f"warning: {w}")
     if args.output:
         header = f"cable_calibration replay of {Path(args.bag).name}: {state.status}, {state.poses_used} poses"
-        write_params_file(args.output, published_values(state, cal.report.last_summary), header=header)
+        values = published_values(state, cal.report.last_summary)
+        values["robot.name"] = settings["robot.name"]  # whose result it is (the report checks it)
+        write_params_file(args.output, values, header=header)
         print(f"parameters written to {args.output}")
     return 0 if state.status == "calibrated" else 1
+
+
+def _report(args: argparse.Namespace) -> int:
+    from ..report import write_report
+
+    settings = Settings.from_file(args.params_file)
+    page = write_report(args.result, args.out, settings, bag=args.bag)
+    print(f"report written: {page}")
+    return 0
 
 
 def _simulate(args: argparse.Namespace) -> int:
@@ -226,6 +237,13 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--quiet", action="store_true", help="no progress lines")
     rep.set_defaults(func=_replay)
 
+    rpt = sub.add_parser("report", help="write the calibration report of a result as a page with figures (HTML, PNG)")
+    rpt.add_argument("result", help="result params file (replay --output, the node's ~/save)")
+    rpt.add_argument("--bag", help="the recording the result came from: residuals, coverage, validation and decisions")
+    rpt.add_argument("--params-file", help="ROS params file of the robot (default: the paper's robot)")
+    rpt.add_argument("--out", required=True, help="folder to write index.html and its figures into")
+    rpt.set_defaults(func=_report)
+
     sim = sub.add_parser("simulate", help="write a synthetic recording of the robot as a bag, with its truth")
     sim.add_argument("--out", required=True, help="bag folder to create")
     sim.add_argument("--params-file", help="ROS params file (default: the paper's robot)")
@@ -281,6 +299,7 @@ def build_parser() -> argparse.ArgumentParser:
     live.add_argument("--bag", default=None, help="bag to play (default: the bundled recording of the paper's robot)")
     live.add_argument("--params-file", default=None, help="params file for the node (default: config/paper_robot.yaml)")
     live.add_argument("--rate", type=float, default=5.0, help="playback speed factor (default 5)")
+    live.add_argument("--report", metavar="DIR", help="also write the calibration report of what the node saved into DIR")
     live.set_defaults(func=_live)
     return parser
 

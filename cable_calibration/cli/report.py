@@ -7,6 +7,7 @@ import numpy as np
 from ..sim.accuracy import PoseAccuracy
 from ..model.geometry import PARAM_NAMES, Geometry
 from ..estimation.identification import IdentificationResult
+from ..report.units import UNITS_NOTE, display_unit
 
 
 def geometry_table(before: Geometry, after: Geometry, std: np.ndarray | None = None, truth: Geometry | None = None) -> str:
@@ -18,9 +19,9 @@ def geometry_table(before: Geometry, after: Geometry, std: np.ndarray | None = N
     head = f"{'param':>7} {'before':>10} {'after':>10} {'+-std':>8}"
     if t is not None:
         head += f" {'truth':>10} {'error':>8} {'err/std':>7}"
-    lines = [head + "   (mm; gamma, bias in deg; scale x 1000)"]
+    lines = [head + f"   ({UNITS_NOTE})"]
     for i, name in enumerate(PARAM_NAMES):
-        k = np.rad2deg(1.0) if name == "gamma" or name.startswith("bias") else 1e3
+        k = display_unit(name)[0]
         s = std[i] * k if std is not None else np.nan
         line = f"{name:>7} {b[i] * k:10.3f} {a[i] * k:10.3f} "
         line += f"{s:8.3f}" if std is not None and std[i] > 0 else f"{'fixed':>8}"
