@@ -173,3 +173,11 @@ def test_bad_input_is_a_clear_error(tmp_path, result_file, capsys):
     with pytest.raises(ReportError, match="cannot create the report folder"):
         write_report(result_file, blocker)
 
+
+
+def test_docs_report_is_complete():
+    """docs/report/ (``make report-docs``) holds the page and every figure it shows."""
+    docs = ROOT / "docs" / "report"
+    page = (docs / PAGE).read_text()
+    for name in GEOMETRY_FIGURES + RUN_FIGURES:
+        assert f'src="{name}"' in page and (docs / name).stat().st_size > 10_000, name
