@@ -174,7 +174,6 @@ def test_bad_input_is_a_clear_error(tmp_path, result_file, capsys):
         write_report(result_file, blocker)
 
 
-
 def test_docs_report_is_complete():
     """docs/report/ (``make report-docs``) holds the page and every figure it shows."""
     docs = ROOT / "docs" / "report"
