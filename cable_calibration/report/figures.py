@@ -126,7 +126,7 @@ def deviation_figure(path: str | Path, names: Sequence[str], change: np.ndarray,
         top.bar(x, change[idx], color=CALIBRATED, yerr=3 * sig, ecolor="k", capsize=2)
         top.axhline(0, color="k", lw=0.6)
         top.set_ylabel(f"calibrated - nominal ({unit})")
-        kind = {"mm": "lengths", "deg": "angles", "x 1000": "scale factors"}.get(unit, unit)
+        kind = {"mm": "lengths", "deg": "angles", "x 1000": "scales"}.get(unit, unit)
         top.set_title(f"Change from the nominal, {kind} (3-sigma bars)" if col == 0 else kind)
         bottom.bar(x, sig, color="tab:purple")
         bottom.set_ylabel(f"standard deviation ({unit})")
@@ -191,7 +191,7 @@ def coverage_figure(path: str | Path, positions: np.ndarray, tilts: np.ndarray, 
     return _save(fig, path)
 
 
-def validation_figure(path: str | Path, new: np.ndarray, current: np.ndarray, stderr: np.ndarray, accepted: np.ndarray) -> Path:
+def validation_figure(path: str | Path, new: np.ndarray, current: np.ndarray, stderr: np.ndarray, accepted: np.ndarray, dof: int = 2) -> Path:
     """Each identification's held-out check: mean chi-square per held-out pose under the new
     estimate (with its paired standard error) and under the geometry then in use; filled:
     accepted, cross: rejected. NaN where nothing was held out."""
@@ -204,11 +204,12 @@ def validation_figure(path: str | Path, new: np.ndarray, current: np.ndarray, st
     ax.errorbar(x[ok], new[ok], yerr=err[ok], fmt="o", color=CALIBRATED, capsize=3, label="new estimate, accepted")
     if bad.any():
         ax.errorbar(x[bad], new[bad], yerr=err[bad], fmt="x", color="tab:red", capsize=3, label="new estimate, rejected")
-    ax.axhline(2.0, color="k", lw=0.8, ls="--", label="expected (2 dof)")
+    ax.axhline(dof, color="k", lw=0.8, ls="--", label=f"expected ({dof} dof)")
     if np.any(np.isfinite(new) & (new > 0)):
-        from matplotlib.ticker import NullFormatter, ScalarFormatter
+        from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter
 
         ax.set_yscale("log")
+        ax.yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
         ax.yaxis.set_major_formatter(ScalarFormatter())
         ax.yaxis.set_minor_formatter(NullFormatter())
     ax.set_xticks(x)

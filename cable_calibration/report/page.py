@@ -27,7 +27,7 @@ PAGE = "index.html"
 # Figure files by section; those of the run need its rest poses (a bag or the node's window).
 GEOMETRY_FIGURES = ("geometry.png", "deviations.png")
 RUN_FIGURES = ("residuals_per_sensor.png", "residuals_per_pose.png", "coverage.png", "validation.png")
-POSE_DOF = 2  # a pose's chi-square: m + 2 readings less its 6 pose unknowns, for m = 6 cables (the reference)
+POSE_UNKNOWNS = 6  # a pose's chi-square has m + 2 readings less these degrees of freedom (m cables)
 
 
 @dataclass(frozen=True)
@@ -40,6 +40,11 @@ class _Fit:
     sigmas: np.ndarray  # (N, m + 2) standard deviation of each pose's readings
     tilts: np.ndarray  # (N, 2) rad
     times: np.ndarray  # (N,) s
+
+    @property
+    def dof(self) -> int:
+        """Degrees of freedom of one pose's chi-square: its readings less its pose unknowns."""
+        return self.sigmas.shape[1] - POSE_UNKNOWNS
 
 
 def write_report(
@@ -243,7 +248,7 @@ def _run_sections(out: Path, result: CalibrationResult, run: RunRecord, fit: _Fi
     sigma = np.median(fit.sigmas, axis=0)
     groups = [("Cables", slice(0, m), 1e6, "um"), ("Inclinometers", slice(m, m + 2), 1e6, "urad")]
     figures.sensor_residuals_figure(out / RUN_FIGURES[0], labels, rms_before, rms_after, sigma, groups)
-    figures.pose_residuals_figure(out / RUN_FIGURES[1], fit.times, fit.before.chi2, fit.after.chi2, POSE_DOF)
+    figures.pose_residuals_figure(out / RUN_FIGURES[1], fit.times, fit.before.chi2, fit.after.chi2, fit.dof)
     figures.coverage_figure(out / RUN_FIGURES[2], fit.after.position, fit.tilts, result.geometry.base)
     rows = [[_esc(label), "um" if k < m else "urad", _cell(f"rms_before.{label}", _num(rms_before[k] * 1e6, ".4g")),
              _cell(f"rms_after.{label}", _num(rms_after[k] * 1e6, ".4g")), _num(sigma[k] * 1e6, ".3g")]
@@ -254,7 +259,7 @@ def _run_sections(out: Path, result: CalibrationResult, run: RunRecord, fit: _Fi
         "under the nominal and under the calibrated geometry (residual = model - measurement).</p>\n"
         + _figure(RUN_FIGURES[0], "RMS residual of each sensor over the poses, nominal and calibrated; the bar: the median standard deviation of a pose's reading.")
         + _table(["sensor", "unit", "RMS, nominal", "RMS, calibrated", "a reading's std"], rows, "sensors")
-        + _figure(RUN_FIGURES[1], f"Chi-square of each pose, nominal and calibrated (expected about {POSE_DOF} at the noise level).")
+        + _figure(RUN_FIGURES[1], f"Chi-square of each pose, nominal and calibrated (expected about {fit.dof} at the noise level).")
         + f"<p>Median chi-square per pose: nominal {_cell('median_chi2_before', _num(fit.before.median_chi2, '.4g'))}, "
         f"calibrated {_cell('median_chi2_after', _num(fit.after.median_chi2, '.4g'))}.</p>\n"
     )
@@ -266,17 +271,17 @@ def _run_sections(out: Path, result: CalibrationResult, run: RunRecord, fit: _Fi
         + f"<p>{_cell('poses', str(n))} poses; x {span(pos[:, 0])} m, y {span(pos[:, 1])} m, z {span(pos[:, 2])} m (frame A); "
         f"tilt 1 {span(deg[:, 0])} deg, tilt 2 {span(deg[:, 1])} deg.</p>\n"
     )
-    return text + _decisions_section(out, result, run)
+    return text + _decisions_section(out, result, run, fit.dof)
 
 
-def _decisions_section(out: Path, result: CalibrationResult, run: RunRecord) -> str:
+def _decisions_section(out: Path, result: CalibrationResult, run: RunRecord, dof: int) -> str:
     ids = run.identifications
     text = "<h2>Validation and decisions</h2>\n"
     if ids:
         h = [i.decision.holdout for i in ids]
         figures.validation_figure(
             out / RUN_FIGURES[3], np.array([x.new for x in h]), np.array([x.current for x in h]), np.array([x.stderr for x in h]),
-            np.array([i.decision.accepted for i in ids]),
+            np.array([i.decision.accepted for i in ids]), dof,
         )  # fmt: skip
         text += _figure(RUN_FIGURES[3], "Each identification's check on held-out poses: the new estimate against the geometry then in use "
                         f"(a pose's chi-square counts at most {HOLDOUT_CLIP:g}).")
