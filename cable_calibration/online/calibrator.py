@@ -422,7 +422,7 @@ class Calibrator:
         if entered:
             self._new_poses += 1
         if self.detector.armed and why != "duplicate":
-            change = self.detector.add(pose.start, stamp, z[0], factor[0])
+            change = self.detector.add(pose.start, stamp, z[0], factor[0], geometry.to_vector()[self.convention.free_indices])
             if change is not None:
                 self._on_change(change)
 
@@ -493,7 +493,7 @@ class Calibrator:
                 return
             f = np.array([e.factor for e in self.window.entries])
             covariance = np.linalg.pinv(np.einsum("nki,nkj->ij", f, f))
-        self.detector.arm(self.state.geometry, covariance)
+        self.detector.arm(self.state.geometry, covariance, self.geometry_at)
 
     # --- schedule and identification ---------------------------------------------------
     def poses_needed(self) -> int:

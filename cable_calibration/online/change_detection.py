@@ -56,7 +56,7 @@ class ChangeSettings:
     memory: int = setting(50, "poses", "Change points tested: up to this many of the latest rest poses.", low=2)
     min_poses: int = setting(3, "poses", "A change must show in at least this many rest poses (one wild pose is an outlier, not a change).", low=1)
     recovery_poses: int = setting(
-        8, "poses", "After a change, identify again once this many rest poses of the changed robot are in the window.", low=2
+        10, "poses", "After a change, identify again once this many rest poses of the changed robot are in the window.", low=2
     )  # fmt: skip
     track_drift: bool = setting(
         True, "", "Model creeping encoder offsets (a rate per cable, fitted where the window shows one) so the geometry follows them.",
@@ -187,20 +187,26 @@ class ChangeDetector:
         self.n_free = len(convention.free_indices)
         self.groups: tuple[ParameterGroup, ...] = ()
         self._memory: deque = deque(maxlen=settings.memory)
-        self._theta: np.ndarray | None = None
         self._sigma: np.ndarray | None = None
 
     @property
     def armed(self) -> bool:
         return self.settings.enabled and self._sigma is not None
 
-    def arm(self, geometry, covariance: np.ndarray) -> None:
-        """Test against ``geometry`` (its free parameters' ``covariance`` (P, P)). Poses already
-        in memory are carried over to first order (``z -= F (theta - theta_then)``), so a
-        change under way when a new geometry is installed still adds up."""
-        theta = geometry.to_vector()[self.convention.free_indices]
-        self._memory = deque(((a, t, z - f @ (theta - th), f, theta) for a, t, z, f, th in self._memory), maxlen=self.settings.memory)
-        self._theta, self._sigma = theta, np.asarray(covariance, dtype=float)
+    def arm(self, geometry, covariance: np.ndarray, geometry_at=None) -> None:
+        """Test against ``geometry`` (its free parameters' ``covariance`` (P, P));
+        ``geometry_at(stamp)``: the geometry at a stamp when it changes with time (creeping
+        offsets), default ``geometry`` itself. Poses already in memory are carried over to
+        first order (``z -= F (theta(t_k) - theta_then)``), so a change under way when a new
+        geometry is installed still adds up."""
+        at = geometry_at if geometry_at is not None else (lambda stamp: geometry)
+        free = self.convention.free_indices
+        memory = deque(maxlen=self.settings.memory)
+        for start, stamp, z, f, then in self._memory:
+            theta = at(stamp).to_vector()[free]
+            memory.append((start, stamp, z - f @ (theta - then), f, theta))
+        self._memory = memory
+        self._sigma = np.asarray(covariance, dtype=float)
         self.groups = parameter_groups(self.convention, geometry)
         tail = 1.0 / (self.settings.false_alarm_poses * len(self.groups) * self.settings.memory)
         self.thresholds = np.array([chi2_distribution.isf(tail, g.size) for g in self.groups])
@@ -208,20 +214,21 @@ class ChangeDetector:
 
     def disarm(self) -> None:
         self._memory.clear()
-        self._theta = self._sigma = None
+        self._sigma = None
 
     def __len__(self) -> int:
         return len(self._memory)
 
-    def add(self, start: float, stamp: float, z: np.ndarray, factor: np.ndarray) -> Change | None:
+    def add(self, start: float, stamp: float, z: np.ndarray, factor: np.ndarray, theta: np.ndarray) -> Change | None:
         """One new rest pose (its dwell's ``start`` and mid ``stamp``, s; ``z`` (2,) and ``factor``
-        (2, P) at the armed geometry). Returns the change it reveals, or None."""
+        (2, P) at the geometry whose free parameters are ``theta`` (P,): the armed geometry at
+        that stamp). Returns the change it reveals, or None."""
         if not self.armed:
             return None
         z, factor = np.asarray(z, dtype=float), np.asarray(factor, dtype=float)
         if not (np.all(np.isfinite(z)) and np.all(np.isfinite(factor))):
             return None  # a pose the geometry cannot explain at all is the window's business, not a change
-        self._memory.append((start, stamp, z, factor, self._theta))
+        self._memory.append((start, stamp, z, factor, np.asarray(theta, dtype=float)))
         if len(self._memory) < self.settings.min_poses:
             return None
         ratio, statistic, group = self._test()

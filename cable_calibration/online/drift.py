@@ -11,8 +11,10 @@ The rates are estimated where the window shows them: at a fit's solution, each p
 projected residual ``z_k`` (:func:`~cable_calibration.estimation.observability.projected_residuals`)
 is regressed on the geometry's columns ``F_k`` and on the offsets' columns times ``t_k -
 now`` (the Gauss-Newton step of the model with rates, the poses eliminated). A cable's
-rate is tracked once it is significant (:data:`START_Z` standard deviations, and the six
-jointly at :data:`START_P`) and dropped when it no longer is (:data:`STOP_Z`).
+rate is tracked once it is significant on its own (:data:`START_Z` standard deviations, and
+a drop of the chi-square significant at :data:`START_P`; cables are taken in one at a time,
+since a creep of all six alike is nearly a pose change) and dropped when it no longer is
+(:data:`STOP_Z`).
 
 Why rates and not a forgetting window: at dwell-level noise the offsets are known to a few
 micrometres from a full window, and a creep of 0.02 mm per pose moves an offset 1 mm over a
@@ -32,7 +34,7 @@ from ..model.geometry import N_CABLES, OFFSET_SLICE, FrameConvention, Geometry
 from ..model.measurement import Observations
 
 START_Z = 5.0  # a rate is tracked once it is this many standard deviations from 0 ...
-START_P = 1e-6  # ... and the six rates are jointly significant at this level
+START_P = 1e-6  # ... and it lowers the chi-square significantly at this level
 STOP_Z = 2.0  # a tracked rate within this many standard deviations of 0 is dropped
 
 
@@ -92,21 +94,42 @@ def estimate_rates(
     free = convention.free_indices
     z, factors = projected_residuals(geometry, position, rotation, obs.values, obs.sigmas)
     dt = (np.asarray(stamps, dtype=float) - now)[:, None, None]
-    x = np.concatenate([factors[:, :, free], factors[:, :, OFFSET_SLICE] * dt], axis=2)
-    info = np.einsum("nki,nkj->ij", x, x)
-    grad = np.einsum("nki,nk->i", x, z)
-    try:
-        cov = np.linalg.inv(info)
-    except np.linalg.LinAlgError:
-        return RateEstimate(np.where(tracked, rates, 0.0), np.full(N_CABLES, np.inf), np.asarray(tracked, dtype=bool))
-    step = cov @ grad
+    base = factors[:, :, free].reshape(-1, len(free))
+    ramps = (factors[:, :, OFFSET_SLICE] * dt).reshape(-1, N_CABLES)
+    y = z.reshape(-1)
     p = len(free)
-    new = np.asarray(rates, dtype=float) + step[p:]
-    cov_r = cov[p:, p:]
-    std = np.sqrt(np.maximum(np.diag(cov_r), 0.0))
-    zscore = np.abs(new) / np.maximum(std, 1e-300)
-    joint = float(new @ np.linalg.solve(cov_r, new))
-    start = (zscore > START_Z) & (joint > chi2_distribution.isf(START_P, N_CABLES))
-    keep = np.asarray(tracked, dtype=bool) & (zscore > STOP_Z)
-    track = start | keep
-    return RateEstimate(np.where(track, new, 0.0), std, track)
+
+    def solve(cables: list[int]):
+        """The step of the model with rates for ``cables``: (its chi-square, rate steps, stds)."""
+        x = np.hstack([base, ramps[:, cables]])
+        info = x.T @ x
+        try:
+            cov = np.linalg.inv(info)
+        except np.linalg.LinAlgError:
+            return np.inf, np.zeros(len(cables)), np.full(len(cables), np.inf)
+        step = cov @ (x.T @ y)
+        chi2 = float(np.sum((y - x @ step) ** 2))
+        return chi2, step[p:], np.sqrt(np.maximum(np.diag(cov)[p:], 0.0))
+
+    # Uniform creep of every cable is nearly a pose change (the platform drops a little): a
+    # rate per cable is poorly determined when all six are fitted at once. Cables are taken
+    # in one at a time, each where its rate is significant on its own.
+    rates = np.asarray(rates, dtype=float)
+    chosen = [int(i) for i in np.flatnonzero(tracked)]
+    current = solve(chosen)[0]
+    while len(chosen) < N_CABLES:
+        trials = [(solve(chosen + [i]), i) for i in range(N_CABLES) if i not in chosen]
+        (chi2, step, std), cable = min(trials, key=lambda t: t[0][0])
+        z_new = abs(rates[cable] + step[-1]) / max(std[-1], 1e-300)
+        if not (current - chi2 > chi2_distribution.isf(START_P, 1) and z_new > START_Z):
+            break
+        chosen.append(cable)
+        current = chi2
+    _, step, std = solve(chosen)
+    new = np.zeros(N_CABLES)
+    sd = np.full(N_CABLES, np.nan)
+    for k, cable in enumerate(chosen):
+        new[cable], sd[cable] = rates[cable] + step[k], std[k]
+    # A tracked rate that is no longer significant is dropped.
+    keep = np.array([i in chosen and abs(new[i]) > STOP_Z * sd[i] for i in range(N_CABLES)])
+    return RateEstimate(np.where(keep, new, 0.0), sd, keep)

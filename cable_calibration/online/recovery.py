@@ -27,7 +27,7 @@ from ..model.geometry import N_PARAMS, FrameConvention, Geometry
 from ..model.measurement import Observations
 from .change_detection import MAX_NAMED, NAMING_P, Change, GroupChange, ParameterGroup, parameter_groups
 
-PRIOR_INFLATION = 2.0  # the geometry before a change is a prior at this many times its standard deviations
+PRIOR_INFLATION = 1.0  # the geometry before a change is a prior at this many times its standard deviations (its own)
 
 
 @dataclass(frozen=True)
@@ -132,10 +132,9 @@ def choose_release(
     """Greedy choice of up to :data:`~.change_detection.MAX_NAMED` release sets for the poses
     ``obs`` of the changed robot (poses to start from: ``position``/``rotation``): start
     with none (the geometry before the change, held to its prior), add the set whose fit
-    has the lowest chi-square plus a penalty per freed parameter (the 1 - NAMING_P quantile
-    of one degree of freedom: fewer parameters win a near tie, or an anchor's three would
-    soak up an offset's jump on a few poses), and keep it while the chi-square drops
-    significantly (as many degrees of freedom as it frees) and by more than 10 %."""
+    lowers the chi-square most beyond the 1 - NAMING_P quantile for the parameters it frees
+    (fewer parameters win a near tie: an anchor's three would soak up an offset's jump on a
+    few poses), and keep adding while one does so, and by more than 10 %."""
     sets = release_sets(convention, before)
     chosen: list[ReleaseSet] = []
     indices: set[int] = set()
@@ -145,7 +144,6 @@ def choose_release(
     if current is None:
         return Release((), (), None, tried, before)
     turn_mean = None
-    penalty = chi2_distribution.isf(NAMING_P, 1)  # chi-square a freed parameter must buy (parsimony: an offset before an anchor)
     while len(chosen) < MAX_NAMED:
         best = None
         for s in sets:
@@ -158,15 +156,18 @@ def choose_release(
             tried[" + ".join(c.name for c in chosen + [s])] = fit.cost if fit is not None else float("nan")
             if fit is None:
                 continue
-            score = 2.0 * fit.cost + penalty * (3 if s.turn else len(set(s.indices) - indices))
-            if best is None or score < best[2]:
-                best = (s, fit, score)
+            # The likelihood-ratio test of freeing it: the drop of the chi-square above its
+            # 1 - NAMING_P quantile for the parameters it frees (a near tie goes to fewer
+            # parameters: an offset before the anchor that can also soak up its jump).
+            freed = 3 if s.turn else len(set(s.indices) - indices)
+            drop = 2.0 * (current.cost - fit.cost)  # the cost is half the chi-square
+            margin = drop - chi2_distribution.isf(NAMING_P, max(freed, 1))
+            if best is None or margin > best[2]:
+                best = (s, fit, margin, drop)
         if best is None:
             break
-        s, fit, _ = best
-        drop = 2.0 * (current.cost - fit.cost)  # the cost is half the chi-square
-        freed = 3 if s.turn else len(set(s.indices) - indices)
-        if not (drop > chi2_distribution.isf(NAMING_P, max(freed, 1)) and drop > 0.1 * 2.0 * current.cost):
+        s, fit, margin, drop = best
+        if not (margin > 0 and drop > 0.1 * 2.0 * current.cost):
             break
         chosen.append(s)
         indices |= set(s.indices)

@@ -16,7 +16,6 @@ from ..errors import ReportError
 from ..estimation.residuals import Explained, explain
 from ..io.settings import Settings
 from ..model.geometry import Geometry
-from ..online.calibrator import HOLDOUT_CLIP
 from ..online.rest_poses import observations_of
 from . import figures
 from .result import CalibrationResult, read_result
@@ -284,15 +283,18 @@ def _decisions_section(out: Path, result: CalibrationResult, run: RunRecord, dof
             np.array([i.decision.accepted for i in ids]), dof,
         )  # fmt: skip
         text += _figure(RUN_FIGURES[3], "Each identification's check on held-out poses: the new estimate against the geometry then in use "
-                        f"(a pose's chi-square counts at most {HOLDOUT_CLIP:g}).")
+                        f"(each pose scores the fit's robust cost, uncapped; the poses move by the figures in the table).")
     rows = []
     for k, ident in enumerate(ids, 1):
         d, hs = ident.decision, ident.decision.holdout
-        held = f"{_num(hs.new, '.3g')} vs {_num(hs.current, '.3g')} (stderr {_num(hs.stderr, '.2g')}, {hs.count} poses)" if hs.count else "none held out"
+        held = f"{_num(hs.new, '.3g')} vs {_num(hs.current, '.3g')} (stderr {_num(hs.stderr, '.2g')}, {hs.count} poses" if hs.count else "none held out"
+        if hs.count:
+            moved = f"; poses move {_num(hs.position_shift * 1e3, '.2g')} mm, {_num(np.rad2deg(hs.rotation_shift), '.2g')} deg" if np.isfinite(hs.position_shift) else ""
+            held += moved + ")"
         t = _num(ident.stamp - run.start, ".1f") if np.isfinite(ident.stamp) else "n/a"
         rows.append([str(k), t, _cell(f"decision.{k}", "accepted" if d.accepted else "rejected"),
                      _cell(f"reasons.{k}", "; ".join(d.reasons)), held, _esc("; ".join(d.warnings) or "-")])  # fmt: skip
-    text += _table(["#", "t (s)", "decision", "reasons", "held-out mean chi-square: new vs in use", "warnings"], rows, "decisions")
+    text += _table(["#", "t (s)", "decision", "reasons", "held-out mean score: new vs in use", "warnings"], rows, "decisions")
     if not ids:
         text += "<p>No identification ran in this run.</p>\n"
     final = run.final

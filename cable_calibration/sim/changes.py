@@ -62,6 +62,17 @@ class RobotChange:
             raise InputError(f"inclinometer_turn is a rotation vector of 3 finite values (rad), got {self.inclinometer_turn!r}")
         object.__setattr__(self, "inclinometer_turn", tuple(turn.tolist()))
 
+    def as_dict(self) -> dict:
+        """Plain numbers and lists (a truth file's record of the change; cables 1-based)."""
+        return {
+            "at_rest_pose": int(self.at),
+            "base_shift": [[i + 1, list(d)] for i, d in self.base_shift],
+            "platform_shift": [[i + 1, list(d)] for i, d in self.platform_shift],
+            "offset_jump": [[i + 1, d] for i, d in self.offset_jump],
+            "inclinometer_turn": list(self.inclinometer_turn),
+            "offset_creep": [[i + 1, d] for i, d in self.offset_creep],
+        }
+
     def apply(self, geometry: Geometry, mount: np.ndarray, pose_index: int) -> tuple[Geometry, np.ndarray]:
         """The robot at rest pose ``pose_index`` after this change, from ``geometry`` and the
         inclinometer block's ``mount`` (3, 3; block to platform body) before it."""

@@ -26,6 +26,7 @@ from ..model.geometry import Geometry
 from ..model.kinematics import GRAVITY, encoder_readings
 from ..model.rotations import exp_so3, log_so3, rot_z
 from ..model.robot import Noise, Physics, Workspace
+from .changes import RobotChange, World
 from .simulation import select_feasible_poses
 
 
@@ -49,7 +50,11 @@ class RecordingPlan:
       ``res * round((true reading + noise) / res)`` (spikes included before rounding).
     - ``tilt_bias`` (rad) and ``tilt_scale`` (dimensionless), one per inclinometer: the
       sensor reports ``(1 + scale) * alpha + bias`` for a true tilt alpha of its sensitive
-      axis (before its noise is added); see :func:`apply_tilt_error`."""
+      axis (before its noise is added); see :func:`apply_tilt_error`.
+
+    ``changes``: the robot changes while it works (:class:`~.changes.RobotChange`, by rest
+    pose index): the cables read the changed geometry, the inclinometers sit on the turned
+    block, from the move into that rest pose on."""
 
     n_poses: int = 60
     candidates: int = 300
@@ -71,6 +76,7 @@ class RecordingPlan:
     cable_resolution: float = 0.0
     tilt_bias: tuple[float, float] = (0.0, 0.0)
     tilt_scale: tuple[float, float] = (0.0, 0.0)
+    changes: tuple = ()  # RobotChange: the robot changing while it works (sim.changes), by rest pose index
 
     def __post_init__(self):
         for name in ("tilt_noise_tau", "cable_resolution"):
@@ -84,16 +90,22 @@ class RecordingPlan:
             object.__setattr__(self, name, value)
         if min(self.tilt_scale) <= -1:
             raise ValueError(f"tilt_scale must be > -1, got {self.tilt_scale!r}")
+        if not all(isinstance(c, RobotChange) for c in self.changes):
+            raise ValueError("changes must be RobotChange objects")
+        object.__setattr__(self, "changes", tuple(self.changes))
 
     def sensor_errors(self) -> dict:
         """The sensor errors of this plan, by field name (s, m, rad, dimensionless), as plain
         numbers and lists: what the truth file of a simulated bag records."""
-        return {
+        out = {
             "tilt_noise_tau": float(self.tilt_noise_tau),
             "cable_resolution": float(self.cable_resolution),
             "tilt_bias": list(self.tilt_bias),
             "tilt_scale": list(self.tilt_scale),
         }
+        if self.changes:
+            out["changes"] = [c.as_dict() for c in self.changes]
+        return out
 
 
 @dataclass(frozen=True)
@@ -151,6 +163,11 @@ class _Trajectory:
         self.rot_step = log_so3(np.einsum("nij,nkj->nik", np.array(r1), self.r0))  # R1 R0^T as a rotation vector
         self.dwells = np.array(dwells)
         self.duration = t
+
+    def dwell_index(self, times: np.ndarray) -> np.ndarray:
+        """The rest pose each time belongs to: its dwell, or the move into it."""
+        seg = np.clip(np.searchsorted(self.starts, times, side="right") - 1, 0, len(self.starts) - 1)
+        return seg // 2
 
     def evaluate(self, times: np.ndarray):
         """Pose, linear acceleration (frame A) and time since the segment began, at ``times``."""
@@ -246,7 +263,16 @@ def record(
     lt = _sample_times(traj.duration, plan.length_rate, 0.0, plan.jitter, rng)
     lt = np.sort(lt[(lt >= 0) & (lt < traj.duration)])
     p, r, _, _, _ = traj.evaluate(lt)
-    lengths = encoder_readings(truth, p, r) + rng.normal(0.0, noise.cable, (len(lt), 6))
+    world = World(truth, plan.changes)
+    if world.changing:  # each sample reads the robot as it is at its rest pose
+        lengths = np.empty((len(lt), 6))
+        index = traj.dwell_index(lt)
+        for k in np.unique(index):
+            at = index == k
+            lengths[at] = encoder_readings(world.at(int(k))[0], p[at], r[at])
+        lengths += rng.normal(0.0, noise.cable, (len(lt), 6))
+    else:
+        lengths = encoder_readings(truth, p, r) + rng.normal(0.0, noise.cable, (len(lt), 6))
     spikes = rng.random(lengths.shape) < plan.outlier_rate / 6
     lengths[spikes] += rng.choice([-1.0, 1.0], spikes.sum()) * plan.outlier_size_cable
     if plan.cable_resolution > 0:  # encoder counts
@@ -266,7 +292,11 @@ def record(
         force = GRAVITY * np.array([0.0, 0.0, 1.0]) + accel
         magnitude = np.linalg.norm(force, axis=1)
         # Apparent orientation: the true one, turned so that its "up" is the specific force.
-        apparent = np.einsum("nij,njk->nik", _up_to_ez(force / magnitude[:, None]), rock @ r) @ mount
+        body = rock @ r
+        if world.changing:  # the inclinometer block as mounted at each sample's rest pose
+            index = traj.dwell_index(tt)
+            body = np.einsum("nij,njk->nik", body, np.array([world.at(int(k))[1] for k in index]))
+        apparent = np.einsum("nij,njk->nik", _up_to_ez(force / magnitude[:, None]), body) @ mount
         if plan.tilt_bias[k] != 0 or plan.tilt_scale[k] != 0:
             apparent = apply_tilt_error(apparent, plan.tilt_bias[k], plan.tilt_scale[k])
         # Noise: a small rotation about A's horizontal axes (the tilt's noise: sd noise.tilt at any tilt).
