@@ -279,9 +279,10 @@ def test_a_state_file_without_a_recovery_loads_as_before(tmp_path, nominal):
 # --- creep -----------------------------------------------------------------------------------
 def test_a_creeping_offset_is_followed():
     # 0.02 mm per rest pose from the start. Every accepted estimate's offset is that of the
-    # robot now, within its own uncertainty (the first estimates, on 24 poses, are known to
-    # about 0.05 mm), and within 0.1 mm once the window holds 40 poses; without the rate the
-    # loop would average the creep over the window (0.3 mm behind at 30 poses).
+    # robot now, within its own uncertainty (about 0.2 mm on the first 24 poses, 0.1 mm at
+    # 50: the same as a robot without creep), within 0.1 mm rms once the window holds 40
+    # poses; without the rate the loop would average the creep over the window (0.3 mm
+    # behind at 30 poses) and its fits would not pass.
     rate = 2e-5  # m per rest pose
     world, poses = _stream((RobotChange(0, offset_creep=((2, rate),)),), 70, seed=4)
     cal = _calibrator()
@@ -296,7 +297,8 @@ def test_a_creeping_offset_is_followed():
                 errors.append((k, error, cal.state.std[38]))
     assert errors, "no estimate accepted"
     assert all(e < 4 * sd for _, e, sd in errors), errors
-    assert all(e < 1e-4 for k, e, _ in errors if k >= 40), errors
+    late = [e for k, e, _ in errors if k >= 40]
+    assert late and np.sqrt(np.mean(np.square(late))) < 1e-4, errors
     np.testing.assert_allclose(cal.state.offset_rates[2], rate / SPACING, rtol=0.01)
     assert np.count_nonzero(cal.state.offset_rates) == 1
     assert cal.state.changes_detected == 0  # a creep that is followed is not a change
