@@ -16,7 +16,14 @@ records them anew. History:
   (before: 1.01 and 1.98); implied noise 9.1 um, 20 and 12 urad;
 - recorded anew when the trial fit, too, came to be weighed by the noise scales and the
   implied noise to be read off the dwells' own sigmas: the same decisions (held-out 25.7 /
-  3.25 / 1.57), the geometry within 0.003 sd, implied noise 9.4 um, 20 and 12 urad.
+  3.25 / 1.57), the geometry within 0.003 sd, implied noise 9.4 um, 20 and 12 urad;
+- recorded anew when acceptance came to install the fit the held-out poses validated (the
+  window less its held-out 20 %, not a refit on all of it) and to score held-out poses by
+  the fit's robust cost uncapped: the same three accepted decisions, now on 48 poses
+  (held-out scores 22.1 / 3.72 / 1.66 against 25.7 / 3.25 / 1.57 capped chi-squares),
+  standard deviations 1.28x (median), the geometry within 1.27 of its old sd, against the
+  truth RMS error/sd 0.87, worst 1.96 (before: 0.94 and 1.76); chi2/dof 0.98; no change
+  found in it (a robot that does not change).
 """
 import json
 from pathlib import Path
