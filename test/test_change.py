@@ -319,3 +319,40 @@ def test_rates_are_refitted_from_the_residuals_and_stay_off_without_creep(truth,
             assert abs(est.rates[2] - creep) < 3 * est.std[2] + 0.02 * creep
             fixed = corrected(obs, stamps, now, est.rates)
             np.testing.assert_allclose(fixed.readings[-1, 2] - obs.readings[-1, 2], est.rates[2] * (stamps[-1] - now))
+
+
+def test_within_thirty_poses_the_error_is_near_a_fit_of_the_changed_robot_alone():
+    # The platform position error on fresh poses of the changed robot, 30 poses after the
+    # change, with the geometry the loop publishes, is at most 1.5 times that of an estimator
+    # fitted to those 30 poses alone (rms over three robots' runs: one run's ratio swings
+    # with the luck of either fit).
+    from cable_calibration.sim.accuracy import pose_accuracy
+
+    ours, theirs = [], []
+    for seed in (6, 7, 8):
+        world, poses = _stream((RobotChange(AT, base_shift=((4, (0.0016, -0.0012, 0.0)),)),), AT + 30, seed=seed)
+        cal = _calibrator()
+        _run(cal, poses)
+        truth, _ = world.at(len(poses) - 1)
+        p, r = sample_poses(truth, 40, np.random.default_rng(60 + seed))
+        alone = identify(observations_of(poses[AT:]), cal.nominal, convention=CONVENTION, home=cal.home, options=cal.options)
+        ours.append(pose_accuracy(cal.geometry_at(poses[-1].end), truth, p, r).position_rms)
+        theirs.append(pose_accuracy(alone.geometry, truth, p, r).position_rms)
+    assert np.sqrt(np.mean(np.square(ours))) <= 1.5 * np.sqrt(np.mean(np.square(theirs))), (ours, theirs)
+
+
+def test_a_change_is_published_and_warned_about(nominal):
+    from cable_calibration.io.published import published_values
+    from cable_calibration.ros.diagnostics import WARN, DiagnosticInputs, level_and_message
+
+    world, poses = _stream((RobotChange(AT, offset_jump=((1, 0.003),)),), AT + 6, seed=3)
+    cal = _calibrator()
+    _run(cal, poses)
+    assert cal.recovery is not None and cal.change_notice.startswith("change found")
+    values = published_values(cal.state, "")
+    assert values["calibration.changes_detected"] == 1 and values["calibration.last_change"].startswith("change found since stamp")
+    assert values["calibration.last_change_stamp"] == poses[AT].start and values["calibration.offset_rates"] == [0.0] * 6
+    inputs = DiagnosticInputs(ages={"/joint_states": 0.1}, silent_after=2.0, window_poses=len(cal.window), min_poses=cal.poses_needed(),
+                              waiting_for=cal.waiting_for(), change_notice=cal.change_notice)  # fmt: skip
+    level, message = level_and_message(inputs)
+    assert level == WARN and message.startswith("change found")

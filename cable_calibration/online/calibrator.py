@@ -146,6 +146,7 @@ class Outcome:
     position: np.ndarray | None = None
     rotation: np.ndarray | None = None
     covariance: np.ndarray | None = None
+    misplaced: int = 0  # in a recovery: how many of the first poses since the change were the robot before it
 
 
 @dataclass
@@ -270,6 +271,12 @@ def run_job(job: Job) -> Outcome:
                 decision = Decision(False, (f"no parameter group explains the change (fits tried: {_costs(release)})",), HoldoutScore.none())
                 return Outcome(job, None, decision, release=release)
             indices, mean = release.indices, release.mean
+            # Poses at the start that the changed robot's fit cannot explain were the robot
+            # before the change (the change point came one pose early): they go to the archive.
+            late = _before_the_change(release.fit, obs.subset(train), job, train)
+            if late:
+                decision = Decision(False, (f"the change began {late} poses later than found: they join the poses before it",), HoldoutScore.none())
+                return Outcome(job, None, decision, release=release, train=train[:0], misplaced=late)
             start = release.fit.geometry
             position, rotation = position.copy(), rotation.copy()
             position[train], rotation[train] = release.fit.position, release.fit.rotation
@@ -307,6 +314,23 @@ def run_job(job: Job) -> Outcome:
     decision = judge(trial, job.nominal, rules, holdout, misfit)
     nominal = explain(job.nominal, obs, position, rotation) if decision.accepted else None
     return Outcome(job, trial, decision, factors, nominal, scales, rates, release, train, position, rotation, covariance)
+
+
+MISPLACED = 25.0  # chi-square per pose (2 dof) above which a pose at the start of a recovery is not the changed robot's
+
+
+def _before_the_change(fit: IdentificationResult, obs: Observations, job: Job, train: np.ndarray) -> int:
+    """How many of the earliest poses (in stamp order, among ``train``) the changed robot's
+    fit leaves far above the noise (:data:`MISPLACED`), counted from the first pose on until
+    one fits."""
+    order = np.argsort(job.stamps[train])
+    chi2 = np.sum(fit.residuals**2, axis=1)
+    count = 0
+    for i in order:
+        if chi2[i] <= MISPLACED:
+            break
+        count += 1
+    return count if count < len(train) // 2 else 0
 
 
 def _costs(release: Release) -> str:
@@ -482,6 +506,20 @@ class Calibrator:
         self.change_notice = text
         self._arm()
 
+    def _move_change_point(self, count: int) -> None:
+        """The first ``count`` poses since the change were the robot before it: into the
+        archive, and the change begins at the next one."""
+        rec = self.recovery
+        entries = sorted(self.window.entries, key=lambda e: e.pose.start)
+        moved, kept = entries[:count], entries[count:]
+        since = kept[0].pose.start if kept else rec.change.since
+        self.window.entries = [e for e in self.window.entries if e in kept]
+        change = replace(rec.change, since=since, poses=max(rec.change.poses - count, 1))
+        self.recovery = replace(rec, change=change, archived=rec.archived + tuple(e.pose for e in moved))
+        self.state = replace(self.state, last_change_stamp=since)
+        self.generation += 1
+        self._new_poses = len(self.window)
+
     def _arm(self, covariance: np.ndarray | None = None) -> None:
         """Test new poses against the current geometry (not the nominal: its error is not
         known), with its covariance (from the window's factors when not given)."""
@@ -565,6 +603,11 @@ class Calibrator:
         self.report.identifications += 1
         if job.generation != self.generation or job.updates != self.state.updates:
             decision = Decision(False, ("stale: the window or the geometry changed while it ran",), decision.holdout)
+        elif outcome.misplaced and self.recovery is not None and job.recovery is self.recovery:
+            self.report.last_decision = decision
+            self.report.rejected += 1
+            self._move_change_point(outcome.misplaced)
+            return decision
         elif (
             self.recovery is not None and not self.recovery.resolved and job.recovery is self.recovery
             and outcome.release is not None and outcome.release.fit is None and not outcome.release.sets

@@ -295,10 +295,11 @@ class ChangeDetector:
     # --- naming --------------------------------------------------------------------------
     def _name(self, statistic: float, threshold: float, group: int) -> Change:
         starts, stamps, z, f = self._arrays(clip=False)
-        # The change point: where the evidence (unshrunk) for the group that raised the
-        # change is largest, over every point.
+        # The change point: where the evidence (unshrunk), for the group that explains it
+        # best there, is largest relative to that group's threshold, over every point.
         s, info, cross = self._suffix(f, z)
-        tau = int(np.argmax(self._statistics(s, info, cross, self.groups[group].basis)))
+        ratio = np.max([self._statistics(s, info, cross, g.basis) / th for g, th in zip(self.groups, self.thresholds)], axis=0)
+        tau = int(np.argmax(ratio))
         z, f, stamps = z[tau:], f[tau:], stamps[tau:]
         s, info, cross = s[tau : tau + 1], info[tau : tau + 1], cross[tau : tau + 1]
         single = np.array([self._statistics(s, info, cross, g.basis)[0] for g in self.groups])
