@@ -13,9 +13,10 @@ case without one); ``named``: what the loop said once it resolved the change; ``
 +k``: rms platform position error (mm) / orientation error (deg) on fresh poses of the
 robot as it is, k poses after the change, with the geometry the loop publishes, and
 ``post-only``: with an estimator fitted to the k poses since the change alone (the
-configured prior around the nominal; at 10 poses that is all it has). Creep rows: the
-largest error of the published offset against the true one of now, once the first
-estimate was accepted (``creep err``).
+configured prior around the nominal; at 10 poses that is all it has). ``offset 3 err``
+(creep rows, and the robot without change for comparison): the largest error (mm) of the
+published offset of cable 3 against the true one of now over the first 150 poses, once the
+first estimate was accepted / from rest pose 40 on.
 """
 from __future__ import annotations
 
@@ -118,10 +119,13 @@ def run_case(name: str, changes: tuple, n: int, seed: int) -> dict:
             row["ours"][after] = _pose_error(cal.geometry_at(stream.dwells[k]["end"]), world, k, test_rng)
             post = [RestPose(**d) for d in stream.dwells[CHANGE_AT : k + 1]]
             row["post"][after] = _post_only(settings, post, world, k, test_rng)
-        if creeping and cal.state.updates:
+        if not stepped and cal.state.updates and k < 150:
             truth, _ = world.at(k)
             published = cal.state.geometry.offsets[2]  # what ros2 param get shows now
-            row["creep"] = max(row["creep"], abs(published - truth.offsets[2]) * 1e3)
+            err = abs(published - truth.offsets[2]) * 1e3
+            row["creep"] = max(row["creep"], err)
+            if k >= 40:
+                row["creep_late"] = max(row.get("creep_late", 0.0), err)
     row["seconds"] = seconds
     row["poses"] = n
     return row
@@ -136,14 +140,14 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=1, help="seeds per case")
     parser.add_argument("--quick", action="store_true", help="200 poses without change, not 1000")
     args = parser.parse_args()
-    print(f"{'case':24} {'delay':>5} {'false':>5} " + " ".join(f"{'ours +' + str(a):>13} {'post-only +' + str(a):>15}" for a in AFTER) + f" {'creep err':>9}  named")
+    print(f"{'case':24} {'delay':>5} {'false':>5} " + " ".join(f"{'ours +' + str(a):>13} {'post-only +' + str(a):>15}" for a in AFTER) + f" {'offset 3 err':>12}  named")
     for name, changes, n in cases(args.quick):
         for seed in range(args.seeds):
             row = run_case(name, changes, n, seed)
             cols = " ".join(f"{_fmt(row['ours'].get(a)):>13} {_fmt(row['post'].get(a)):>15}" for a in AFTER)
-            creep = f"{row['creep']:.3f} mm" if "creep" in name else "-"
+            creep = f"{row['creep']:.2f}/{row.get('creep_late', float('nan')):.2f}" if not row["ours"] else "-"
             delay = "-" if row["delay"] is None else str(row["delay"])
-            print(f"{name:24} {delay:>5} {row['false']:>5} {cols} {creep:>9}  {row['named'][:150]}  [{row['seconds']:.1f} s, {row['poses']} poses]", flush=True)
+            print(f"{name:24} {delay:>5} {row['false']:>5} {cols} {creep:>12}  {row['named'][:150]}  [{row['seconds']:.1f} s, {row['poses']} poses]", flush=True)
 
 
 if __name__ == "__main__":

@@ -72,7 +72,7 @@ cable_calibration:
     acceptance:                      # a new estimate replaces the geometry only if ...
       holdout_fraction: 0.2          # ... on this share of the window, held out of the trial fit,
       holdout_tolerance: 2.0         # ... it scores no more than this many standard errors worse,
-      min_holdout: 4                 # ... on at least this many held-out poses,
+      min_holdout: 3                 # ... on at least this many held-out poses (an identification waits for twice as many new),
       max_holdout_excess: 10.0       # ... it explains them within this multiple of what noise and its uncertainty give,
       negligible_position: 2.0e-05   # m: held-out poses moving less than this (rms) make a worse score unfelt,
       negligible_rotation: 2.0e-05   # rad: ... and turning less than this,

@@ -43,8 +43,8 @@ def test_each_rule_can_reject(result, nominal):
         (AcceptanceRules(max_gamma_deviation=1e-4), good, "gamma"),
         (AcceptanceRules(), worse, WORSE),
         (AcceptanceRules(), HoldoutScore.none(), "nothing to validate"),
-        (AcceptanceRules(), HoldoutScore.of(np.array([np.nan, 1.0, 1.0, 1.0]), np.ones(4)), "could not be evaluated"),
-        (AcceptanceRules(), HoldoutScore.of(np.full(3, 2.0), np.full(3, 50.0)), "only 3 held-out poses"),
+        (AcceptanceRules(), HoldoutScore.of(np.array([np.nan, 1.0, 1.0]), np.ones(3)), "could not be evaluated"),
+        (AcceptanceRules(), HoldoutScore.of(np.full(2, 2.0), np.full(2, 50.0)), "only 2 held-out poses"),
         (AcceptanceRules(), HoldoutScore.of(np.full(5, 40.0), np.full(5, 50.0), expected=3.0), "not explained"),
     ]
     for rules, holdout, text in cases:
@@ -103,7 +103,7 @@ def test_the_tolerance_is_the_boundary(result, nominal, tolerance):
 
 
 def test_equal_positive_differences_are_rejected_not_raised(result, nominal):
-    decision = judge(result, nominal, AcceptanceRules(), HoldoutScore.of(np.full(4, 2.0), np.ones(4)))
+    decision = judge(result, nominal, AcceptanceRules(), HoldoutScore.of(np.full(3, 2.0), np.ones(3)))
     assert not decision.accepted and decision.reasons[0].startswith(WORSE)
 
 

@@ -94,7 +94,7 @@ def test_identification_is_due_period_seconds_of_stamp_time_after_the_last(dwell
     assert not cal.due() and cal.waiting_for() == "no new poses since the last identification"
     # New poses, but less than PERIOD seconds of stamp time later.
     start = last + 2.0
-    _feed(cal, dwells, range(30, 35), t0=start)  # samples up to start + 18.05 + 2
+    _feed(cal, dwells, range(30, 37), t0=start)  # samples up to start + 26.05 + 2: six poses, enough to validate with
     assert cal.now - last < PERIOD
     assert not cal.due() and cal.waiting_for() == "waiting for the schedule"
     assert cal.due(ignore_period=True)
@@ -112,8 +112,8 @@ def test_time_going_backwards_restarts_the_schedule(dwells, calibrated):
     cal = calibrated
     assert cal.now > T0 + 29 * EVERY
     # A simulation restarted from an earlier time: its poses span other stamps, they enter.
-    _feed(cal, dwells, range(30, 33), t0=T0 - 500.0)
-    assert cal.extractor.summary()["time_jump"] >= 1 and len(cal.window) >= 32
+    _feed(cal, dwells, range(30, 37), t0=T0 - 500.0)  # six new poses complete: enough to validate with
+    assert cal.extractor.summary()["time_jump"] >= 1 and len(cal.window) >= 36
     assert cal.now < T0
     assert cal.due()  # no waiting for a stamp PERIOD after the last run, which lies in the future
 
@@ -140,8 +140,9 @@ def test_good_data_is_accepted_and_the_state_changes(dwells, truth, nominal):
     assert decision.accepted and decision.reasons == ("all checks passed",)
     assert decision.holdout.count == 6 and decision.holdout.new < decision.holdout.current  # 20 % of 30
     state = cal.state
-    # What is installed is the fit the held-out poses validated: the 24 others.
-    assert state.status == "calibrated" and state.updates == 1 and state.poses_used == 24
+    # What is installed is the fit the held-out poses validated, refitted on all 30 (the
+    # refit stays within the validated fit's uncertainty, so the validation covers it).
+    assert state.status == "calibrated" and state.updates == 1 and state.poses_used == 30
     assert state.updated_at == cal.now
     free, fixed = cal.convention.free_indices, cal.convention.fixed_indices
     assert np.all(np.isfinite(state.std[free])) and np.all(state.std[free] > 0)
@@ -160,18 +161,23 @@ def test_good_data_is_accepted_and_the_state_changes(dwells, truth, nominal):
 
 def test_held_out_poses_are_only_poses_the_geometry_was_not_fitted_on(dwells, calibrated):
     cal = calibrated
-    fitted = set(cal._fitted)
-    assert len(fitted) == 24 and fitted < set(_keys(cal))  # the held-out six stay unseen by the installed fit
-    # Three new poses: they and the six held out last time may be held out, no other.
-    _feed(cal, dwells, range(30, 34), t0=cal.now + 2.0)
+    fitted = set(_keys(cal))
+    assert cal._fitted == fitted  # the installed refit used every member
+    # Nothing new: nothing to validate a new estimate with.
+    job = cal.prepare()
+    assert not job.unseen.any()
+    decision = cal.apply(run_job(job))
+    assert not decision.accepted and "nothing to validate" in decision.reasons[0] and cal.state.updates == 1
+    # Six new poses: half of them, and only they, are held out (the other half goes into the
+    # trial, so that the held-out poses judge what new poses did to the estimate).
+    _feed(cal, dwells, range(30, 37), t0=cal.now + 2.0)
     job = cal.prepare()
     new = [p.key not in fitted for p in job.poses]
-    assert sum(new) == 9 and job.unseen.tolist() == new
+    assert sum(new) == 6 and job.unseen.tolist() == new
     outcome = run_job(job)
-    held = {job.poses[i].key for i in np.setdiff1d(np.arange(len(job.poses)), outcome.train)}
-    assert outcome.decision.holdout.count == len(held) == 7 and not held & fitted  # 20 % of 33
+    assert outcome.decision.holdout.count == 3
     assert cal.apply(outcome).accepted and cal.state.updates == 2
-    assert cal._fitted == {job.poses[i].key for i in outcome.train} and not held & cal._fitted
+    assert cal._fitted == {job.poses[i].key for i in outcome.train}
 
 
 def test_an_identification_waits_for_enough_poses_to_validate_with(dwells, calibrated):
@@ -182,8 +188,8 @@ def test_an_identification_waits_for_enough_poses_to_validate_with(dwells, calib
     assert not cal.due(ignore_period=True)
     decision = cal.apply(run_job(cal.prepare()))
     assert not decision.accepted and "nothing to validate" in decision.reasons[0]
-    _feed(cal, dwells, range(30, 34), t0=cal.now + 2.0)  # three complete, the fourth still open
-    assert not cal.due(ignore_period=True) and "to validate with: 3 of 4" in cal.waiting_for()
+    _feed(cal, dwells, range(30, 36), t0=cal.now + 2.0)  # five complete, the sixth still open
+    assert not cal.due(ignore_period=True) and "to validate with: 5 of 6" in cal.waiting_for()
     cal.flush()
     assert cal.due(ignore_period=True)
 
@@ -196,15 +202,15 @@ def test_poses_count_as_fitted_by_their_span_not_by_object(dwells, calibrated):
         entry.pose = replace(entry.pose)  # another object, the same dwell
     _feed(cal, dwells, range(30, 33), t0=cal.now + 2.0)
     job = cal.prepare()
-    assert job.unseen.sum() == 2 + 6  # the two new poses (the third is still open) and the six held out
+    assert job.unseen.sum() == 2  # the two new poses only (the third is still open)
     assert all(u == (p.key not in cal._fitted) for u, p in zip(job.unseen, job.poses))
 
 
 def test_poses_that_came_while_it_ran_keep_theirs(dwells, calibrated):
     cal = calibrated
-    _feed(cal, dwells, range(30, 34), t0=cal.now + 2.0)
+    _feed(cal, dwells, range(30, 37), t0=cal.now + 2.0)
     job = cal.prepare()
-    came = _feed(cal, dwells, range(34, 38), t0=cal.now + 2.0)  # while the job runs
+    came = _feed(cal, dwells, range(37, 41), t0=cal.now + 2.0)  # while the job runs
     assert len(came) == 4
     before = {e.pose.key: e.position.copy() for e in cal.window.entries}
     outcome = run_job(job)
@@ -220,13 +226,13 @@ def test_poses_that_came_while_it_ran_keep_theirs(dwells, calibrated):
             np.testing.assert_array_equal(entry.position, outcome.position[row[entry.pose.key]])
             np.testing.assert_array_equal(entry.factor, outcome.factors[row[entry.pose.key]])
     assert cal._fitted == {job.poses[i].key for i in outcome.train} and not late & cal._fitted
-    assert cal.prepare().unseen.sum() == 4 + len(job.poses) - len(outcome.train)
+    assert cal.prepare().unseen.sum() == 4 + len(job.poses) - len(outcome.train)  # the late four (and any held out, if the trial was installed)
 
 
 @pytest.mark.parametrize("change", ["reset", "restore", "geometry"])
 def test_a_result_whose_window_or_geometry_changed_is_stale(dwells, calibrated, change):
     cal = calibrated
-    _feed(cal, dwells, range(30, 35), t0=cal.now + 2.0)
+    _feed(cal, dwells, range(30, 37), t0=cal.now + 2.0)
     job = cal.prepare()
     if change == "reset":
         cal.reset()
@@ -281,9 +287,9 @@ def test_restore(dwells, calibrated, tmp_path):
     job = cal.prepare()
     assert job.unseen.sum() == 6
     decision = cal.apply(run_job(job))
-    assert decision.holdout.count == 6 and np.isfinite(decision.holdout.new)
+    assert decision.holdout.count == 3 and np.isfinite(decision.holdout.new)  # half of them: the others go into the trial
     assert not any("nothing to validate" in r for r in decision.reasons)
-    if decision.accepted:  # whether 6 noise-level poses prefer it is a coin toss
+    if decision.accepted:  # whether 3 noise-level poses prefer it is a coin toss
         assert cal.state.status == "calibrated" and cal.state.updates == 2
     else:
         assert decision.reasons[0].startswith("explains held-out poses worse") and cal.state.status == "restored"

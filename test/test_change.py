@@ -3,6 +3,7 @@ in the middle of a recovery. The robot is simulated changing (sim.changes: ancho
 offsets jumped, the inclinometer block turned on the platform, offsets creeping), its rest
 poses streamed into the calibration loop (sim.rest_stream: tilts read off each sensor's own
 turned axis, not through the estimator's inclinometer model)."""
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -167,9 +168,9 @@ def test_one_wild_pose_is_not_a_change(fitted):
 @pytest.mark.parametrize(
     "change, named",
     [
-        (RobotChange(AT, base_shift=((4, (0.0016, -0.0012, 0.0)),)), "base anchor 5 moved (1.6"),
-        (RobotChange(AT, offset_jump=((1, 0.001),)), "cable 2 offset +1.0"),
-        (RobotChange(AT, base_shift=((4, (0.004, -0.003, 0.002)),), offset_jump=((1, 0.003),)), "cable 2 offset +3.0"),
+        (RobotChange(AT, base_shift=((4, (0.0016, -0.0012, 0.0)),)), r"base anchor 5 moved \(1\.[56]\d, -1\.[12]\d"),
+        (RobotChange(AT, offset_jump=((1, 0.001),)), r"cable 2 offset \+(0\.9[5-9]|1\.0[0-5]) mm"),
+        (RobotChange(AT, base_shift=((4, (0.004, -0.003, 0.002)),), offset_jump=((1, 0.003),)), r"cable 2 offset \+(2\.9[5-9]|3\.0[0-5]) mm"),
     ],
     ids=["anchor 2 mm", "offset 1 mm", "anchor and offset"],
 )
@@ -181,9 +182,9 @@ def test_a_change_is_found_within_ten_poses_named_and_followed(change, named):
     assert found and AT <= found[0] < AT + 10, events
     assert cal.state.changes_detected == 1 and cal.state.last_change_stamp == poses[AT].start  # the change point, exactly
     resolved = _resolved(events)
-    assert resolved and named in resolved[0], resolved
+    assert resolved and re.search(named, resolved[0]), resolved
     if change.base_shift and change.offset_jump:
-        assert "base anchor 5 moved (4.0" in resolved[0]
+        assert re.search(r"base anchor 5 moved \((3\.9|4\.0)\d, -(2\.9|3\.0)\d", resolved[0]), resolved
     # Followed: the published geometry is the changed robot's, within a few of its stds.
     truth, _ = world.at(len(poses) - 1)
     free = CONVENTION.free_indices
@@ -265,7 +266,7 @@ def test_a_restart_in_the_middle_of_a_recovery_resumes_it(tmp_path):
     assert again.recovery is not None and len(again.window) == len(cal.window)
     events = _run(again, poses[k:])
     resolved = _resolved(events)
-    assert resolved and "cable 2 offset +3.0" in resolved[0]
+    assert resolved and re.search(r"cable 2 offset \+(2\.9[5-9]|3\.0[0-5]) mm", resolved[0]), resolved
 
 
 def test_a_state_file_without_a_recovery_loads_as_before(tmp_path, nominal):

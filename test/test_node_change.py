@@ -4,6 +4,7 @@ read the changed robot from the move into that pose on) is played into a node; i
 parameters then say what changed and carry the changed robot's geometry."""
 from __future__ import annotations
 
+import re
 import subprocess
 
 import numpy as np
@@ -55,7 +56,7 @@ def test_the_node_follows_a_change_live(ros, changed_bag, tmp_path):
         values = client.get(["calibration.changes_detected", "calibration.last_change", "calibration.last_change_stamp",
                              "calibration.offset_rates", "calibration.std.cable_offsets"])  # fmt: skip
         assert values["calibration.changes_detected"] == 1
-        assert "cable 2 offset +3.0" in values["calibration.last_change"], values["calibration.last_change"]
+        assert re.search(r"cable 2 offset \+(2\.9[5-9]|3\.0[0-5]) mm", values["calibration.last_change"]), values["calibration.last_change"]
         assert values["calibration.last_change_stamp"] > 0
         assert not np.any(values["calibration.offset_rates"])  # a jump, not a creep
         geometry = _geometry(client)

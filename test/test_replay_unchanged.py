@@ -17,13 +17,16 @@ records them anew. History:
 - recorded anew when the trial fit, too, came to be weighed by the noise scales and the
   implied noise to be read off the dwells' own sigmas: the same decisions (held-out 25.7 /
   3.25 / 1.57), the geometry within 0.003 sd, implied noise 9.4 um, 20 and 12 urad;
-- recorded anew when acceptance came to install the fit the held-out poses validated (the
-  window less its held-out 20 %, not a refit on all of it) and to score held-out poses by
-  the fit's robust cost uncapped: the same three accepted decisions, now on 48 poses
-  (held-out scores 22.1 / 3.72 / 1.66 against 25.7 / 3.25 / 1.57 capped chi-squares),
-  standard deviations 1.28x (median), the geometry within 1.27 of its old sd, against the
-  truth RMS error/sd 0.87, worst 1.96 (before: 0.94 and 1.76); chi2/dof 0.98; no change
-  found in it (a robot that does not change).
+- recorded anew when acceptance came to validate what it installs: at most half the poses
+  the current geometry was not fitted on are held out (the rest go into the trial), the
+  trial is refitted on every pose only when the refit stays within the trial's uncertainty,
+  held-out poses score the fit's robust cost uncapped, and a worse score counts only when
+  the held-out poses move by more than 0.02 mm or 2e-5 rad: two accepted decisions (held-out
+  22.1 and 3.26 against 25.7 and 3.25 capped chi-squares), the third refused (1.99 vs 1.75,
+  2.3 standard errors, the poses turning 0.0016 deg), so the estimate is that of 45 poses
+  (standard deviations 1.02x), the geometry within 1.05 of its old sd, against the truth RMS
+  error/sd 0.87, worst 1.55 (before: 0.94 and 1.76); no change found (a robot that does
+  not change).
 """
 import json
 from pathlib import Path

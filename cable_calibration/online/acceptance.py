@@ -56,7 +56,9 @@ class AcceptanceRules:
         0.02, "", "Largest change of an inclinometer's scale factor from the nominal accepted.", low=0.0, low_open=True
     )  # fmt: skip
     holdout_tolerance: float = setting(2.0, "stderr", "A new estimate may score this many standard errors worse than the current on held-out poses.", low=0.0)
-    min_holdout: int = setting(4, "poses", "Fewest held-out poses (not fitted by the current geometry) a new estimate is validated on.", low=2)
+    min_holdout: int = setting(
+        3, "poses", "Fewest held-out poses (not fitted by the current geometry) a new estimate is validated on; an identification waits for twice as many new poses (half go into the fit).", low=2,
+    )  # fmt: skip
     negligible_position: float = setting(
         2e-5, "m", "Held-out platform positions that move less than this (rms) between two geometries: a worse score is not felt.", low=0.0
     )  # fmt: skip

@@ -14,6 +14,7 @@ from collections import Counter
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from scipy.stats import chi2 as chi2_distribution
 
 from ..estimation.residuals import Explained, explain
 from .acceptance import AcceptanceRules, Decision, HoldoutScore, judge
@@ -177,13 +178,17 @@ class Event:
 
 
 def _holdout(unseen: np.ndarray, fraction: float, minimum: int = 1) -> np.ndarray:
-    """Indices held out of the trial fit: ``fraction`` of the window, at least ``minimum``
-    (while enough remain to fit), spread evenly over the poses the current geometry was not
-    fitted on (a pose it was fitted on would favour it unfairly)."""
+    """Indices held out of the trial fit: ``fraction`` of the window, at least ``minimum``,
+    spread evenly over the poses the current geometry was not fitted on (a pose it was
+    fitted on would favour it unfairly), and at most half of them: the other half goes into
+    the trial, so that what the held-out poses judge is what the new poses did to the
+    estimate (holding out all of them would leave the trial the current geometry again)."""
     candidates = np.flatnonzero(unseen)
     if fraction <= 0 or len(unseen) < 5 or len(candidates) == 0:
         return np.arange(0)
-    k = min(len(candidates), max(minimum, int(round(fraction * len(unseen)))), len(unseen) // 2)
+    k = min(max(minimum, int(round(fraction * len(unseen)))), len(candidates) // 2)
+    if k == 0:
+        return np.arange(0)
     return np.unique(candidates[np.round(np.linspace(0, len(candidates) - 1, k)).astype(int)])
 
 
@@ -243,7 +248,9 @@ def _fit(job: Job, train, start: Geometry, position, rotation, options, rates: R
 def run_job(job: Job) -> Outcome:
     """Identify on the window less its held-out poses, judge the held-out poses under the new
     and the current geometry, and apply the acceptance rules. What is installed is the fit
-    the held-out poses judged; they stay unseen by it, and validate the next estimate.
+    the held-out poses judged, refitted on every pose when the validation covers the refit
+    (:func:`_refit`: it stays within the validated fit's uncertainty); else the validated
+    fit itself, whose held-out poses then stay unseen and validate the next estimate.
 
     In a recovery with a prior, :func:`~.recovery.choose_release` first picks the
     parameters the change freed. Where the creep of offsets is followed, the readings are
@@ -312,8 +319,44 @@ def run_job(job: Job) -> Outcome:
     if np.max(scales.factors) > job.rules.misfit_factor:
         misfit = describe_misfit(trial, obs.subset(train), convention=job.convention, options=options)
     decision = judge(trial, job.nominal, rules, holdout, misfit)
+    result = trial
+    if decision.accepted and len(hold):
+        refit = _refit(job, obs, trial, scales, position, rotation, options, covariance)
+        if refit is not None:  # the validation covers it: install the estimate on every pose
+            result, scales, position, rotation = refit
+            train = np.arange(n)
+            factors = information_factors(result.geometry, position, rotation, scaled(obs, scales.factors).sigmas)[:, :, free]
+            info = np.einsum("nki,nkj->ij", factors, factors)
+            if options.prior is not None:
+                info = info + np.diag(1.0 / options.prior.sigma[free] ** 2)
+            covariance = np.linalg.pinv(info)
     nominal = explain(job.nominal, obs, position, rotation) if decision.accepted else None
-    return Outcome(job, trial, decision, factors, nominal, scales, rates, release, train, position, rotation, covariance)
+    return Outcome(job, result, decision, factors, nominal, scales, rates, release, train, position, rotation, covariance)
+
+
+REFIT_P = 1e-3  # a refit on every pose is covered by the trial's validation unless it moves this improbably far
+
+
+def _refit(job: Job, obs: Observations, trial: IdentificationResult, scales: NoiseScales, position, rotation, options, covariance):
+    """The validated trial refitted on every window pose (held-out ones included), if the
+    validation covers it: if it moves from the trial by no more than the trial's own
+    uncertainty allows (the chi-square of the move in the trial's covariance below its 1 -
+    :data:`REFIT_P` quantile; adding a fifth more poses moves an estimate by about half its
+    standard deviation). Otherwise None, and the trial itself is installed. Returns (fit,
+    noise scales, poses, rotations)."""
+    kw = dict(convention=job.convention, options=options)
+    first = identify(scaled(obs, scales.factors), trial.geometry, position0=position, rotation0=rotation, **kw)
+    if first.status not in USABLE:
+        return None
+    refit, refit_scales = identify_with_noise_scales(obs, first, factors0=scales.factors, **kw)
+    if not refit.success:
+        return None
+    free = job.convention.free_indices
+    move = (refit.geometry.to_vector() - trial.geometry.to_vector())[free]
+    distance = float(move @ np.linalg.lstsq(covariance, move, rcond=None)[0])
+    if not distance <= chi2_distribution.isf(REFIT_P, len(free)):
+        return None
+    return refit, refit_scales, refit.position, refit.rotation
 
 
 MISPLACED = 25.0  # chi-square per pose (2 dof) above which a pose at the start of a recovery is not the changed robot's
@@ -549,7 +592,7 @@ class Calibrator:
         as the window holds enough poses and new ones came, as at the end of a replay.)"""
         if len(self.window) < self.poses_needed() or self._new_poses == 0 or self.now is None:
             return False
-        if self.rules.holdout_fraction > 0 and self.state.status != "nominal" and self._unseen() < self.rules.min_holdout:
+        if self.rules.holdout_fraction > 0 and self.state.status != "nominal" and self._unseen() < 2 * self.rules.min_holdout:
             return False
         return ignore_period or self._last_run is None or self.now - self._last_run >= self.period
 
@@ -562,8 +605,8 @@ class Calibrator:
             return f"not enough poses{since}: {len(self.window)} of {self.poses_needed()} in the window"
         if self._new_poses == 0:
             return "no new poses since the last identification"
-        if self.rules.holdout_fraction > 0 and self.state.status != "nominal" and self._unseen() < self.rules.min_holdout:
-            return f"waiting for poses to validate with: {self._unseen()} of {self.rules.min_holdout} not yet fitted"
+        if self.rules.holdout_fraction > 0 and self.state.status != "nominal" and self._unseen() < 2 * self.rules.min_holdout:
+            return f"waiting for poses to validate with: {self._unseen()} of {2 * self.rules.min_holdout} not yet fitted (half to fit, half to hold out)"
         return "waiting for the schedule"
 
     def prepare(self) -> Job | None:
