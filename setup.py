@@ -21,6 +21,7 @@ setup(
         ("share/" + package_name + "/launch", glob("launch/*.py")),
         ("share/" + package_name + "/bags", glob("bags/*.yaml")),
         ("share/" + package_name + "/bags/paper_robot", glob("bags/paper_robot/*")),
+        ("share/" + package_name + "/bags/eight_cable_robot", glob("bags/eight_cable_robot/*")),
     ],
     python_requires=">=3.10",
     install_requires=["setuptools", "numpy>=1.24", "scipy>=1.11", "PyYAML>=6", "mcap>=1.1", "rosbags>=0.10"],

@@ -31,7 +31,13 @@ Times are the CPU time of this process (``time.process_time``), with BLAS single
 in the node's identification process: on a shared machine the wall time also counts the
 time other processes hold the cores, and BLAS threads make every timing erratic. The
 per-seed lines give the wall time of the scipy baseline too.
-Usage: python bench/identification.py [--seeds 5] [--poses 50 100 300] [--repeats 5]
+
+Last, the cost of the real robots' model: identification at ``--robot-poses`` (100) poses of
+the eight-cable robot with swivelling pulleys and elastic cables (69 parameters, 62 free;
+10 measurements per pose; data from the simulator's world) against the six-cable
+point-anchor robot, same options (the default Cauchy loss), same run, the median over seeds
+of each one's median time; the target is at most 2x.
+Usage: python bench/identification.py [--seeds 5] [--poses 50 100 300] [--repeats 5] [--robot-poses 100] [--robots-only]
 """
 from __future__ import annotations
 
@@ -49,13 +55,14 @@ import scipy.sparse as sp  # noqa: E402
 from scipy.optimize import least_squares  # noqa: E402
 
 from cable_calibration.estimation.identification import START_POSE_ITERATIONS, START_POSE_RTOL, IdentificationOptions, identify, refine_poses  # noqa: E402
-from cable_calibration.model import paper_robot  # noqa: E402
+from cable_calibration.model import eight_cable_robot, paper_robot  # noqa: E402
 from cable_calibration.model.geometry import FrameConvention, Geometry  # noqa: E402
 from cable_calibration.model.kinematics import direct_kinematics  # noqa: E402
 from cable_calibration.model.measurement import predict, tilts  # noqa: E402
 from cable_calibration.model.pose_solver import apply_pose_increment  # noqa: E402
 from cable_calibration.model.robot import Workspace  # noqa: E402
 from cable_calibration.sim.simulation import simulate_calibration  # noqa: E402
+from cable_calibration.sim.world import World  # noqa: E402
 
 CONVERGED_ERROR = 5e-3  # m
 LINEAR = IdentificationOptions(loss="linear")
@@ -207,13 +214,46 @@ def run(seeds: int, pose_counts: list[int], repeats: int) -> None:
         print(f"ours, time ratio {hi}/{lo} poses: {t_hi / t_lo:.2f} (linear growth would be {hi / lo:.2f})")
 
 
+def robots(seeds: int, k: int, repeats: int) -> None:
+    """The eight-cable pulley robot against the six-cable one at ``k`` poses (see the docstring)."""
+    cases = {
+        "six cables, point anchors": (paper_robot.true_geometry(), paper_robot.nominal_geometry(), Workspace(), None, {}),
+        "eight cables, pulleys, stretch": (
+            eight_cable_robot.true_geometry(), eight_cable_robot.nominal_geometry(), eight_cable_robot.workspace(),
+            World(eight_cable_robot.true_geometry(), np.full(8, eight_cable_robot.STIFFNESS), eight_cable_robot.physics()),
+            {"physics": eight_cable_robot.physics(), "workspace": eight_cable_robot.workspace()},
+        ),
+    }  # fmt: skip
+    data = {name: [simulate_calibration(t, n, 3 * k, k, np.random.default_rng(2000 + s), world=w, **kw).observations for s in range(seeds)]
+            for name, (t, n, _, w, kw) in cases.items()}  # fmt: skip
+    times: dict[str, list[float]] = {name: [] for name in cases}
+    for s in range(seeds):  # alternate the two on each seed: the machine's load weighs on both alike
+        for name, (truth, nominal, workspace, _, _) in cases.items():
+            result, t_median, _ = timed_identify(data[name][s], nominal, workspace.home(nominal), CAUCHY, repeats)
+            free = result.free_indices
+            z = (result.geometry.to_vector() - truth.to_vector())[free] / result.std[free]
+            times[name].append(t_median)
+            print(
+                f"  {name}, seed {s}: {t_median * 1e3:7.1f} ms, {result.status.value}, {result.iterations} iterations, "
+                f"chi2/dof {result.chi2_dof:.3f}, rms err/std {np.sqrt(np.mean(z**2)):.2f}, {len(free)} free",
+                file=sys.stderr, flush=True,
+            )  # fmt: skip
+    six, eight = (float(np.median(v)) for v in times.values())
+    print(f"\nReal robots at {k} poses, same run, CPU time, median over {seeds} seeds of the median of {repeats} repeats:")
+    print(f"  six cables, point anchors: {six * 1e3:.1f} ms; eight cables with pulleys and stretch: {eight * 1e3:.1f} ms; ratio {eight / six:.2f}x (target <= 2x)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--poses", type=int, nargs="+", default=[50, 100, 300])
     parser.add_argument("--repeats", type=int, default=5, help="timed repeats of each of our identifications")
+    parser.add_argument("--robot-poses", type=int, default=100, help="poses of the real robots' comparison (default 100)")
+    parser.add_argument("--robots-only", action="store_true", help="only the real robots' comparison")
     args = parser.parse_args()
-    run(args.seeds, args.poses, args.repeats)
+    if not args.robots_only:
+        run(args.seeds, args.poses, args.repeats)
+    robots(args.seeds, args.robot_poses, args.repeats)
 
 
 if __name__ == "__main__":

@@ -12,6 +12,7 @@ cable_calibration:
       center_of_mass: [0.1286, 0.0743, -0.05]  # m, in frame B
       tension_min: 1.0               # N, every cable must pull at least this ...
       tension_max: 500.0             # N, ... and at most this
+      cable_stiffness: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # N, EA per cable; 0.0 = rigid
     nominal:
       # Table 1 (base frame A: origin at a1, x toward a3, z up), x1 y1 z1 ... x6 y6 z6, m
       base_attachments: [0.0, 0.0, 0.0,  0.0, 0.0, 0.0,  0.8189, 0.0, 0.0,  0.8189, 0.0, 0.0,
@@ -20,6 +21,8 @@ cable_calibration:
       platform_attachments: [0.0, 0.0, 0.0,  0.2572, 0.0, 0.0,  0.2572, 0.0, 0.0,
                              0.1286, 0.2228, 0.0,  0.1286, 0.2228, 0.0,  0.0, 0.0, 0.0]
       cable_offsets: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # m, true length = encoder reading + offset
+      pulley_radii: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # m, swivelling pulleys; 0.0 = a point anchor (the paper's)
+      pulley_axes: [0.0, 0.0, 1.0,  0.0, 0.0, 1.0,  0.0, 0.0, 1.0,  0.0, 0.0, 1.0,  0.0, 0.0, 1.0,  0.0, 0.0, 1.0]  # unit swivel axes, frame A
       inclinometer_gamma: 0.0        # rad, non-perpendicularity of the two inclinometers
       inclinometer_bias: [0.0, 0.0]  # rad, zero bias of inclinometers 1, 2 (reading = scale alpha + bias)
       inclinometer_scale: [1.0, 1.0] # scale factor of inclinometers 1, 2 (1.0 = no scale error)
@@ -58,6 +61,7 @@ cable_calibration:
       gamma_sigma: 0.05              # rad
       inclinometer_bias_sigma: 0.0008726646259971648  # rad (0.05 deg, a datasheet's zero offset)
       inclinometer_scale_sigma: 0.001  # scale factor (0.1 %, a datasheet's sensitivity error)
+      pulley_radius_sigma: 0.005     # m, robots with pulleys
     identification:
       period_s: 60.0                 # s (stamp time) between identifications, when new poses came
       max_iterations: 100            # Levenberg-Marquardt iterations

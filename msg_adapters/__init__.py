@@ -7,6 +7,7 @@ decoded from bags (:mod:`msg_adapters.cdr`) alike. A message that cannot be used
 from .adapters import (
     Rejected,
     imu_tilt,
+    joint_state_efforts,
     joint_state_lengths,
     lengths_to_joint_state,
     stamp_seconds,
@@ -16,6 +17,7 @@ from .adapters import (
 __all__ = [
     "Rejected",
     "imu_tilt",
+    "joint_state_efforts",
     "joint_state_lengths",
     "lengths_to_joint_state",
     "stamp_seconds",

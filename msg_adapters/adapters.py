@@ -71,6 +71,22 @@ def joint_state_lengths(msg, joint_names: Sequence[str]) -> np.ndarray:
     return lengths
 
 
+def joint_state_efforts(msg, joint_names: Sequence[str]) -> np.ndarray | None:
+    """The efforts (for cable robots the cables' tensions, newtons) of ``joint_names``, in
+    that order, or None when the JointState carries none (empty ``effort``: a driver
+    without force sensors) or not for every one of these joints (a NaN). Call after
+    :func:`joint_state_lengths` accepted the message (the names are checked there); an
+    ``effort`` that is neither empty nor one per name is rejected as ``effort_mismatch``."""
+    effort = msg.effort
+    if len(effort) == 0:
+        return None
+    names = msg.name
+    if len(effort) != len(names):
+        raise Rejected("effort_mismatch", f"JointState has {len(names)} names but {len(effort)} efforts")
+    values = np.array([effort[names.index(j)] for j in joint_names], dtype=float)
+    return values if np.isfinite(values).all() else None
+
+
 def _axis(axis) -> tuple[float, float, float]:
     if isinstance(axis, str):
         try:
@@ -131,17 +147,19 @@ def _header(header_class, time_class, stamp: float, frame_id: str):
 
 
 def lengths_to_joint_state(
-    lengths: Sequence[float], joint_names: Sequence[str], stamp: float, frame_id: str = "", *, types: Mapping | None = None
+    lengths: Sequence[float], joint_names: Sequence[str], stamp: float, frame_id: str = "", *, types: Mapping | None = None,
+    efforts: Sequence[float] | None = None,
 ):
     """A ``sensor_msgs/JointState`` stamped ``stamp`` (seconds) holding cable lengths (metres)
-    under ``joint_names``; of ``types``' classes if given (see the module docstring)."""
+    under ``joint_names``, and their ``efforts`` (tensions, newtons) if given; of ``types``'
+    classes if given (see the module docstring)."""
     joint_state, header, time = _classes(types, "sensor_msgs/msg/JointState", "std_msgs/msg/Header", "builtin_interfaces/msg/Time")
     return joint_state(
         header=_header(header, time, stamp, frame_id),
         name=list(joint_names),
         position=np.array(lengths, dtype=float),
         velocity=np.zeros(0),
-        effort=np.zeros(0),
+        effort=np.zeros(0) if efforts is None else np.array(efforts, dtype=float),
     )
 
 

@@ -92,9 +92,11 @@ def test_the_bounded_settings_are_the_expected_ones():
 def test_each_bound_is_enforced_naming_the_setting(setting):
     values = _outside(setting)
     assert values
+    # A per-cable list is bounded element by element: the message names the element.
+    as_given = (lambda v: [v] * len(setting.default)) if isinstance(setting.default, list) else (lambda v: v)
     for value in values:
         with pytest.raises(ConfigError, match=rf"^{re.escape(setting.name)} must be .*, got {re.escape(repr(value))}$"):
-            Settings({setting.name: value})
+            Settings({setting.name: as_given(value)})
     # A closed bound is allowed, and just inside an open one.
     inside = []
     for bound, is_open, sign in ((setting.low, setting.low_open, 1), (setting.high, setting.high_open, -1)):
@@ -102,7 +104,7 @@ def test_each_bound_is_enforced_naming_the_setting(setting):
             inside.append(bound + sign * 1e-6 * max(1.0, abs(bound)) if is_open else (bound if _is_int(setting) else float(bound)))
     inside += list(setting.choices or ())
     for value in inside:
-        assert Settings({setting.name: value, **COMPANIONS.get(setting.name, {})})[setting.name] == value
+        assert Settings({setting.name: as_given(value), **COMPANIONS.get(setting.name, {})})[setting.name] == as_given(value)
 
 
 @pytest.mark.parametrize(
@@ -237,8 +239,20 @@ def test_wildcard_and_node_entries(tmp_path):
         ("cable_calibration: {ros__parameters: {noise: {cable: -1.0}}}", "noise.cable must be > 0"),
         ("cable_calibration: {ros__parameters: {noise: {cable: fast}}}", "finite number"),
         ("cable_calibration: {ros__parameters: {robot: {cable_joints: [a, a, b, c, d, e]}}}", "distinct"),
-        ("cable_calibration: {ros__parameters: {robot: {cable_joints: [a, b]}}}", "list of 6"),
-        ("cable_calibration: {ros__parameters: {convention: {base_origin: 7}}}", r"convention.base_origin must be \[1, 6\]"),
+        ("cable_calibration: {ros__parameters: {robot: {cable_joints: [a, b]}}}", "at least 6 cables"),
+        ("cable_calibration: {ros__parameters: {convention: {base_origin: 7}}}", r"convention.base_origin must be a cable number 1..6, got 7"),
+        # Eight joints and the 6-cable nominal lists: named, not a crash or a silent truncation.
+        ("cable_calibration: {ros__parameters: {robot: {cable_joints: [a, b, c, d, e, f, g, h]}}}",
+         r"robot.cable_stiffness holds 6 values, robot.cable_joints names 8 cables: 8 expected \(the 6-cable default"),
+        ("cable_calibration: {ros__parameters: {nominal: {pulley_radii: [0.02, 0.02, 0.02, 0.02, 0.02, 0.02],"
+         " pulley_axes: [0.0, 0.0, 2.0,  0.0, 0.0, 1.0,  0.0, 0.0, 1.0,  0.0, 0.0, 1.0,  0.0, 0.0, 1.0,  0.0, 0.0, 1.0]}}}",
+         r"pulley_axes must be unit vectors: cables \[1\]"),
+        ("cable_calibration: {ros__parameters: {nominal: {pulley_radii: [-0.02, 0.02, 0.02, 0.02, 0.02, 0.02]}}}",
+         "nominal.pulley_radii must be >= 0"),
+        ("cable_calibration: {ros__parameters: {robot: {cable_stiffness: [1.0, 1.0, 1.0, 1.0, 1.0, -5.0]}}}",
+         "robot.cable_stiffness must be >= 0"),
+        ("cable_calibration: {ros__parameters: {nominal: {cable_offsets: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]}}}",
+         "nominal.cable_offsets holds 7 values, robot.cable_joints names 6 cables"),
         ("cable_calibration: {ros__parameters: {convention: {base_x_axis: 2}}}", "cannot define the x axis"),
         ("cable_calibration: {ros__parameters: {convention: {base_origin: 1.0}}}", "integer"),
         ("cable_calibration: {ros__parameters: {identification: {loss: l1}}}", "loss"),

@@ -11,6 +11,7 @@ from cable_calibration.model.geometry import (
     PARAM_NAMES,
     FrameConvention,
     Geometry,
+    layout_of,
     to_convention,
 )
 from cable_calibration.model.kinematics import cable_lengths
@@ -104,6 +105,9 @@ def test_bad_convention_and_names():
     with pytest.raises(GeometryError):
         FrameConvention(base_origin=0, base_x_axis=0)
     with pytest.raises(GeometryError):
-        FrameConvention(platform_origin=6)
+        FrameConvention(platform_origin=-1)
+    with pytest.raises(GeometryError, match="0..5"):
+        FrameConvention(platform_origin=6).fixed()  # no cable 7 on a 6-cable robot
+    assert FrameConvention(platform_origin=6).fixed(layout_of(8))[-1] == 24 + 20  # b7.z of an 8-cable robot
     with pytest.raises(GeometryError, match="47"):
         Geometry.from_vector(np.zeros(43))

@@ -643,7 +643,9 @@ def test_reset_and_save(ros, calibrated, tmp_path):
         executor.shutdown()
         listener.destroy_node()
     changed = {p.name for p in ours[0].changed_parameters}
-    assert set(GEOMETRY_NAMES) <= changed and "calibration.status" in changed
+    # A point-anchor robot's pulley parameters (radii 0, default axes) never change: not in the event.
+    moving = set(GEOMETRY_NAMES) - {"geometry.pulley_radii", "geometry.pulley_axes"}
+    assert moving <= changed and "calibration.status" in changed
     assert np.allclose(_geometry(client).to_vector(), calibrated["nominal"].to_vector())
     ok, message = client.trigger("calibrate_now")
     assert not ok and "not enough poses" in message

@@ -15,6 +15,7 @@ import numpy as np
 from ..errors import CalibrationError
 from ..model.geometry import Geometry
 from ..io.published import GEOMETRY_NAMES, STD_NAMES, geometry_from_values, std_from_values
+from .robots import ROBOTS
 from .report import geometry_table
 from ..io.resources import share_path
 
@@ -51,8 +52,9 @@ def live_demo(args) -> int:
 
     from ..ros.client import NodeClient
 
-    bag = Path(args.bag) if args.bag else share_path("bags/paper_robot")
-    params_file = Path(args.params_file) if args.params_file else share_path("config/paper_robot.yaml")
+    robot = ROBOTS[getattr(args, "robot", "paper")]
+    bag = Path(args.bag) if args.bag else share_path(robot.bag)
+    params_file = Path(args.params_file) if args.params_file else share_path(robot.params_file)
     env = dict(os.environ)
     with tempfile.TemporaryDirectory() as tmp:
         state = Path(tmp) / "state.json"  # the state file holds JSON

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..model import paper_robot
+from .robots import ROBOTS, robot_setup
 from ..sim.accuracy import pose_accuracy
 from ..io.settings import Settings
 from ..errors import CalibrationError
@@ -19,21 +19,31 @@ from .report import accuracy_line, geometry_table, result_summary
 from ..sim.simulation import sample_poses, simulate_calibration
 
 
+def _params_file(args) -> str | None:
+    """The params file asked for, or the bundled one of the robot asked for."""
+    if args.params_file or args.robot == "paper":
+        return args.params_file
+    from ..io.resources import share_path
+
+    return str(share_path(ROBOTS[args.robot].params_file))
+
+
 def _demo(args: argparse.Namespace) -> int:
-    settings = Settings.from_file(args.params_file)
+    settings = Settings.from_file(_params_file(args))
     nominal = settings.nominal()
     convention = settings.convention()
-    truth = paper_robot.true_geometry(convention)
+    truth, world, workspace = robot_setup(args.robot, settings)
     rng = np.random.default_rng(args.seed)
-    workspace, physics, noise = settings.workspace(), settings.physics(), settings.noise()
-    print(f"Simulating the paper's robot (Tables 2 and 4, offsets, gamma {np.rad2deg(truth.gamma):.2f} deg); frame: {convention.describe()}")
+    physics, noise = settings.physics(), settings.noise()
+    free = convention.free(nominal.layout)
+    print(f"Simulating {ROBOTS[args.robot].description}; frame: {convention.describe()}")
     data = simulate_calibration(
         truth, nominal, args.candidates, args.poses, rng, workspace=workspace, physics=physics, noise=noise,
-        free_indices=convention.free_indices,
+        free_indices=free, world=world,
     )
     sig = data.observations.sigmas
-    factors = information_factors(nominal, data.position, data.rotation, sig)
-    idx = indices(factors[:, :, convention.free_indices])
+    factors = information_factors(nominal, data.position, data.rotation, sig, data.observations.stretch)
+    idx = indices(factors[:, :, free])
     print(
         f"{args.poses} of {args.candidates} feasible poses selected (D-optimal): condition {idx.condition:.3g}, "
         f"largest Cramer-Rao std {idx.max_std * 1e3:.3f} mm"
@@ -119,6 +129,8 @@ def _replay(args: argparse.Namespace) -> int:
     last = cal.report.last_decision
     if last is not None and last.accepted and last.warnings:
         warnings += list(last.warnings)
+    if cal.stretch.warning:
+        warnings.append(cal.stretch.warning)
     for w in warnings:
         print(f"warning: {w}")
     if args.output:
@@ -143,9 +155,8 @@ def _simulate(args: argparse.Namespace) -> int:
     from ..sim.recording import RecordingPlan, record
     from .simulate_bag import write_bag
 
-    settings = Settings.from_file(args.params_file)
-    convention = settings.convention()
-    truth = paper_robot.true_geometry(convention)
+    settings = Settings.from_file(_params_file(args))
+    truth, world, workspace = robot_setup(args.robot, settings)
     for name in ("wild_stamp_rate", "garbage_rate"):
         if not 0.0 <= getattr(args, name) <= 1.0:
             print(f"cable-calibration simulate: error: --{name.replace('_', '-')} must be in [0, 1]", file=sys.stderr)
@@ -169,7 +180,10 @@ def _simulate(args: argparse.Namespace) -> int:
         return 2
     rng = np.random.default_rng(args.seed)
     t0 = time.perf_counter()
-    rec = record(truth, settings.nominal(), rng, plan, workspace=settings.workspace(), physics=settings.physics(), noise=settings.noise())
+    rec = record(
+        truth, settings.nominal(), rng, plan, workspace=workspace, physics=settings.physics(), noise=settings.noise(), world=world,
+        tension_noise=args.tension_noise,
+    )  # fmt: skip
     info = {
         "seed": args.seed,
         "plan": {k: getattr(plan, k) for k in plan.__dataclass_fields__},
@@ -219,10 +233,11 @@ def _live(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="cable-calibration", description="Calibration of a 6-cable parallel robot.")
+    parser = argparse.ArgumentParser(prog="cable-calibration", description="Calibration of cable-driven parallel robots (6 or more cables).")
     sub = parser.add_subparsers(dest="command", required=True)
     demo = sub.add_parser("demo", help="calibrate the paper's simulated robot from its nominal geometry")
-    demo.add_argument("--params-file", help="ROS params file (default: the paper's robot)")
+    demo.add_argument("--robot", choices=sorted(ROBOTS), default="paper", help="bundled robot simulated (default paper)")
+    demo.add_argument("--params-file", help="ROS params file (default: the robot's bundled one)")
     demo.add_argument("--poses", type=int, default=100, help="poses used for identification (default 100)")
     demo.add_argument("--candidates", type=int, default=400, help="feasible candidate poses to select from (default 400)")
     demo.add_argument("--test-poses", type=int, default=200, help="poses for the accuracy check (default 200)")
@@ -246,7 +261,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     sim = sub.add_parser("simulate", help="write a synthetic recording of the robot as a bag, with its truth")
     sim.add_argument("--out", required=True, help="bag folder to create")
-    sim.add_argument("--params-file", help="ROS params file (default: the paper's robot)")
+    sim.add_argument("--robot", choices=sorted(ROBOTS), default="paper", help="bundled robot simulated (default paper)")
+    sim.add_argument("--params-file", help="ROS params file (default: the robot's bundled one)")
+    sim.add_argument("--tension-noise", type=float, default=0.5, metavar="N",
+                     help="force sensors' noise on the tensions (JointState effort) of robots with pulleys or elastic cables, N (default 0.5)")
     sim.add_argument("--poses", type=int, default=60, help="dwell poses (default 60)")
     sim.add_argument("--candidates", type=int, default=300, help="feasible poses to choose them from (default 300)")
     sim.add_argument("--dwell", type=float, default=2.0, help="dwell duration, s (default 2)")
@@ -296,8 +314,9 @@ def build_parser() -> argparse.ArgumentParser:
     call.set_defaults(func=_call)
 
     live = sub.add_parser("live", help="the main job: start the node, play a bag into it over DDS, print what it publishes")
-    live.add_argument("--bag", default=None, help="bag to play (default: the bundled recording of the paper's robot)")
-    live.add_argument("--params-file", default=None, help="params file for the node (default: config/paper_robot.yaml)")
+    live.add_argument("--robot", choices=sorted(ROBOTS), default="paper", help="bundled robot whose recording and params file to use (default paper)")
+    live.add_argument("--bag", default=None, help="bag to play (default: the bundled recording of the robot)")
+    live.add_argument("--params-file", default=None, help="params file for the node (default: the robot's, config/<robot>.yaml)")
     live.add_argument("--rate", type=float, default=5.0, help="playback speed factor (default 5)")
     live.add_argument("--report", metavar="DIR", help="also write the calibration report of what the node saved into DIR")
     live.set_defaults(func=_live)

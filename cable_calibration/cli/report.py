@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..sim.accuracy import PoseAccuracy
-from ..model.geometry import PARAM_NAMES, Geometry
+from ..model.geometry import Geometry
 from ..estimation.identification import IdentificationResult
 from ..report.units import UNITS_NOTE, display_unit
 
@@ -20,7 +20,7 @@ def geometry_table(before: Geometry, after: Geometry, std: np.ndarray | None = N
     if t is not None:
         head += f" {'truth':>10} {'error':>8} {'err/std':>7}"
     lines = [head + f"   ({UNITS_NOTE})"]
-    for i, name in enumerate(PARAM_NAMES):
+    for i, name in enumerate(after.layout.names):
         k = display_unit(name)[0]
         s = std[i] * k if std is not None else np.nan
         line = f"{name:>7} {b[i] * k:10.3f} {a[i] * k:10.3f} "

@@ -17,7 +17,6 @@ from msg_adapters import lengths_to_joint_state, tilt_state_to_imu
 
 from ..io.bag_writer import BagWriter
 from ..io.settings import Settings
-from ..model.geometry import PARAM_NAMES
 from ..io.router import IMU, JOINT_STATE
 from ..io.atomic import atomic_write
 from ..io.published import geometry_from_values, geometry_values
@@ -59,6 +58,8 @@ def write_bag(
     if (wild_stamp_rate > 0 or garbage_rate > 0) and rng is None:
         raise ValueError("write_bag needs rng for wild_stamp_rate or garbage_rate above 0")
     joints = list(settings["robot.cable_joints"])
+    if len(joints) != recording.lengths.shape[1]:
+        raise ValueError(f"the recording has {recording.lengths.shape[1]} cables, robot.cable_joints names {len(joints)}")
     length_topic = settings["topics.joint_states"]
     tilt_topics = [topic for topic, _ in settings.inclinometers()]
     if any(axis != "x" for _, axis in settings.inclinometers()) or tilt_topics[0] == tilt_topics[1]:
@@ -77,7 +78,8 @@ def write_bag(
             bag.add_topic(topic, IMU)
         for n, (t, kind, i) in enumerate(events):
             if kind == 0:
-                msg = lengths_to_joint_state(recording.lengths[i], joints, t, types=bag.types)
+                efforts = recording.efforts[i] if recording.efforts is not None else None
+                msg = lengths_to_joint_state(recording.lengths[i], joints, t, types=bag.types, efforts=efforts)
             else:
                 k = kind - 1
                 msg = tilt_state_to_imu(
@@ -101,7 +103,7 @@ def write_bag(
             bag.write(topic, msg, log_time)
     truth = {
         "truth": geometry_values(recording.truth),
-        "truth_named": dict(zip(PARAM_NAMES, recording.truth.to_vector().tolist())),
+        "truth_named": recording.truth.as_dict(),
         "frame_convention": settings.convention().describe(),
         "dwells": [
             {

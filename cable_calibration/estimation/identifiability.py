@@ -42,7 +42,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
-from ..model.geometry import N_PARAMS, PARAM_NAMES, FrameConvention, Geometry
+from ..model.geometry import PARAM_NAMES, FrameConvention, Geometry
 from .observability import scaled_condition
 
 GAUGE_NAMES = (
@@ -57,15 +57,18 @@ GAUGE_NAMES = (
 
 
 def gauge_basis(geometry: Geometry) -> np.ndarray:
-    """The 7 gauge directions (47, 7) at ``geometry``, columns in :data:`GAUGE_NAMES` order,
-    each of unit norm. Moving the parameters along one (with the poses moved to match)
-    changes no cable length and no tilt."""
-    basis = np.zeros((N_PARAMS, 7))
+    """The 7 gauge directions (P, 7) at ``geometry`` (P = 47 for the 6-cable robot), columns
+    in :data:`GAUGE_NAMES` order, each of unit norm. Moving the parameters along one (with
+    the poses moved to match) changes no cable length and no tilt. (With pulleys whose axes
+    are not vertical, a yaw of A turns the axes too, which the vector does not hold: the
+    yaw direction then shows in the data, and the convention's a_x.y pins it.)"""
+    lay = geometry.layout
+    basis = np.zeros((lay.n_params, 7))
     for axis in range(3):
-        basis[axis:18:3, axis] = 1.0  # every a_i moves with A's origin
-        basis[18 + axis : 36 : 3, 4 + axis] = 1.0  # every b_i moves with B's origin
+        basis[lay.base.start + axis : lay.base.stop : 3, axis] = 1.0  # every a_i moves with A's origin
+        basis[lay.platform.start + axis : lay.platform.stop : 3, 4 + axis] = 1.0  # every b_i moves with B's origin
     ez_cross_a = np.cross([0.0, 0.0, 1.0], geometry.base)  # d a_i for a small yaw of A
-    basis[0:18, 3] = ez_cross_a.ravel()
+    basis[lay.base, 3] = ez_cross_a.ravel()
     return basis / np.linalg.norm(basis, axis=0)
 
 
@@ -119,9 +122,13 @@ def check_fixed_set(geometry: Geometry, fixed, weak: float = 0.05) -> FixedSetRe
     smallest singular value of those rows (after orthonormalizing the basis) below which a
     direction counts as weakly pinned.
     """
-    idx = np.array([PARAM_NAMES.index(f) if isinstance(f, str) else int(f) for f in fixed], dtype=int)
-    if idx.size and (idx.min() < 0 or idx.max() >= N_PARAMS):
-        raise InputError(f"fixed parameters must be indices 0..{N_PARAMS - 1} or names")
+    names = geometry.layout.names
+    n_params = len(names)
+    if any(isinstance(f, str) and f not in names for f in fixed):
+        raise InputError(f"fixed parameters must be names of {names[0]} .. {names[-1]}, got {[f for f in fixed if f not in names]}")
+    idx = np.array([names.index(f) if isinstance(f, str) else int(f) for f in fixed], dtype=int)
+    if idx.size and (idx.min() < 0 or idx.max() >= n_params):
+        raise InputError(f"fixed parameters must be indices 0..{n_params - 1} or names")
     basis, _ = np.linalg.qr(gauge_basis(geometry))
     rows = basis[idx]  # (F, 7)
     sv = np.linalg.svd(rows, compute_uv=False) if idx.size else np.zeros(0)
@@ -139,11 +146,11 @@ def check_fixed_set(geometry: Geometry, fixed, weak: float = 0.05) -> FixedSetRe
     for i in range(len(idx)):
         r = int(np.linalg.matrix_rank(rows[: i + 1], tol=1e-9))
         if r == rank_so_far:
-            biasing.append(PARAM_NAMES[idx[i]])
+            biasing.append(names[idx[i]])
         rank_so_far = r
     extra = len(biasing)
     return FixedSetReport(
-        fixed=tuple(PARAM_NAMES[i] for i in idx),
+        fixed=tuple(names[i] for i in idx),
         free_gauge=7 - pinned,
         weak_gauge=weak_names,
         strength=float(sv[-1]),
@@ -183,11 +190,11 @@ class IdentifiabilityReport:
 
     @property
     def n_unidentifiable(self) -> int:
-        return N_PARAMS - self.rank
+        return len(self.singular_values) - self.rank
 
     def summary(self) -> str:
         lines = [
-            f"rank {self.rank} of {N_PARAMS}: {self.n_unidentifiable} unidentifiable direction(s)"
+            f"rank {self.rank} of {len(self.singular_values)}: {self.n_unidentifiable} unidentifiable direction(s)"
             + (" = the 7 gauge directions" if self.n_unidentifiable == 7 and self.gauge_match < 1e-3 else ""),
             f"singular values of the free set: largest {self.free_singular_values[0]:.3g}, smallest "
             f"{self.free_singular_values[-1]:.3g}, ratio {self.free_singular_values[0] / max(self.free_singular_values[-1], 1e-300):.3g}",
@@ -214,11 +221,13 @@ def analyze(
     given (see :func:`observability.information_factors`). The fixed set is ``fixed`` (names
     or indices) or, by default, that of ``convention`` (the project's default convention)."""
     factors = np.asarray(factors, dtype=float)
-    if factors.ndim != 3 or factors.shape[1:] != (2, N_PARAMS):
-        raise InputError(f"factors must have shape (N, 2, {N_PARAMS}), got {factors.shape}")
-    jac = factors.reshape(-1, N_PARAMS)
+    all_names = geometry.layout.names
+    n_params, rows = len(all_names), geometry.n_cables - 4
+    if factors.ndim != 3 or factors.shape[1:] != (rows, n_params):
+        raise InputError(f"factors must have shape (N, {rows}, {n_params}), got {factors.shape}")
+    jac = factors.reshape(-1, n_params)
     _, sv, vt = np.linalg.svd(jac, full_matrices=True)
-    sv = np.concatenate([sv, np.zeros(N_PARAMS - len(sv))])
+    sv = np.concatenate([sv, np.zeros(n_params - len(sv))])
     rank = int(np.sum(sv > tolerance * sv[0]))
     null = vt[rank:].T
     gauge, _ = np.linalg.qr(gauge_basis(geometry))
@@ -228,12 +237,12 @@ def analyze(
     else:
         match = float("nan")
     if fixed is None:
-        fixed = (convention or FrameConvention()).fixed_indices
+        fixed = (convention or FrameConvention()).fixed(geometry.layout)
     report = check_fixed_set(geometry, fixed)
-    fixed_idx = [PARAM_NAMES.index(f) for f in report.fixed]
-    free = np.setdiff1d(np.arange(N_PARAMS), fixed_idx)
+    fixed_idx = [all_names.index(f) for f in report.fixed]
+    free = np.setdiff1d(np.arange(n_params), fixed_idx)
     _, fsv, fvt = np.linalg.svd(jac[:, free], full_matrices=False)
-    names = [PARAM_NAMES[i] for i in free]
+    names = [all_names[i] for i in free]
     weakest = tuple(
         (float(fsv[-1 - j]), describe_combination(fvt[-1 - j], names=names)) for j in range(min(n_weakest, len(fsv)))
     )
@@ -256,3 +265,96 @@ def analyze(
 PAPER_FIXED = ("a1.x", "a1.y", "a1.z", "a2.y", "b1.x", "b1.y", "b1.z", "b2.y")
 """The 8 parameters the seed paper fixes (its convention: a1 at the origin, a2.y = 0,
 b1 at the origin, b2.y = 0)."""
+
+
+# --- Swivelling pulleys: which of their parameters the data determine ----------------------
+
+MAX_RADIUS_STD = 1e-3  # m: a pulley radius the data pin less well than this is held at the nominal
+MAX_AXIS_STD = 0.01  # rad: a swivel axis direction the data would pin better than this is identifiable
+
+
+@dataclass(frozen=True)
+class PulleyReport:
+    """What a pose set determines of the pulleys, at the data's noise (Cramer-Rao, the poses
+    marginalized, no prior): per cable the radius' standard deviation ``radius_std`` (m,
+    metres) and whether it is identifiable (``radius_identifiable``, below
+    :data:`MAX_RADIUS_STD`); the standard deviation of the position of a_i along its swivel
+    axis ``along_axis_std`` (m, metres; it is part of a_i); and ``axis_std`` (m, radians),
+    the larger of the two tilts of the swivel axis, were it estimated too (the axes are held
+    at the nominal: :class:`~cable_calibration.model.geometry.Layout` does not hold them),
+    with ``axis_identifiable`` below :data:`MAX_AXIS_STD`."""
+
+    radius_std: np.ndarray
+    radius_identifiable: np.ndarray
+    along_axis_std: np.ndarray
+    axis_std: np.ndarray
+    axis_identifiable: np.ndarray
+
+    def summary(self) -> str:
+        fixed = np.flatnonzero(~self.radius_identifiable) + 1
+        axes = np.flatnonzero(self.axis_identifiable) + 1
+        return (
+            f"pulley radii sd {np.min(self.radius_std) * 1e3:.3g}..{np.max(self.radius_std) * 1e3:.3g} mm"
+            + (f", radii of cables {fixed.tolist()} not identifiable (held at the nominal)" if fixed.size else ", all identifiable")
+            + f"; a_i along its axis sd up to {np.max(self.along_axis_std) * 1e3:.3g} mm"
+            + f"; swivel axes would be identifiable for cables {axes.tolist()} (sd {np.min(self.axis_std):.2g}..{np.max(self.axis_std):.2g} rad; held at the nominal)"
+        )
+
+
+def pulley_report(geometry: Geometry, position: np.ndarray, rotation: np.ndarray, sigmas: np.ndarray, *,
+                  convention: FrameConvention = FrameConvention(), stretch: np.ndarray | None = None) -> PulleyReport:  # fmt: skip
+    """Identifiability of the pulley parameters of ``geometry`` (which must have pulleys) from
+    poses ``position`` (N, 3), ``rotation`` (N, 3, 3) measured with standard deviations
+    ``sigmas`` (N, m + 2) (see :class:`PulleyReport`). The axes' columns are the lengths'
+    derivatives along two directions orthogonal to each axis, added to the free set."""
+    from ..model.kinematics import cable_jacobians  # the model's pulley derivatives
+    from ..model.measurement import predict
+
+    if not geometry.has_pulleys:
+        raise InputError("pulley_report needs a geometry with pulleys")
+    lay, m = geometry.layout, geometry.n_cables
+    pred = predict(geometry, position, rotation, stretch)
+    sig = np.broadcast_to(np.asarray(sigmas, dtype=float), pred.values.shape)
+    inv = np.ones((len(position), m)) if stretch is None else 1.0 / np.asarray(stretch)
+    d_axis = cable_jacobians(geometry, position, rotation).axis * inv[..., None]  # (N, m, 3)
+    tangents = np.empty((m, 2, 3))
+    for i, e in enumerate(geometry.pulley_axes):
+        t1 = np.cross(e, [1.0, 0.0, 0.0] if abs(e[0]) < 0.9 else [0.0, 1.0, 0.0])
+        t1 /= np.linalg.norm(t1)
+        tangents[i] = (t1, np.cross(e, t1))
+    axis_cols = np.zeros(pred.values.shape + (2 * m,))
+    for i in range(m):
+        axis_cols[:, i, 2 * i : 2 * i + 2] = d_axis[:, i] @ tangents[i].T  # d l_i / d(tilt of e_i about t1, t2)
+    free = convention.free(lay)
+    jg = np.concatenate([pred.geometry[:, :, free], axis_cols], axis=2) / sig[..., None]
+    jp = pred.pose / sig[..., None]
+    q = np.linalg.svd(jp, full_matrices=True)[0][:, :, 6:]  # each pose's left null space of its pose columns
+    f = np.einsum("nki,nkj->nij", q, jg).reshape(-1, jg.shape[2])
+    info = f.T @ f
+    base_cov = np.linalg.pinv(info[: len(free), : len(free)], hermitian=True)  # the estimated set alone
+    full_cov = np.linalg.pinv(info, hermitian=True)  # with the axes as well
+    where = {int(p): k for k, p in enumerate(free)}
+    radius_std = np.array([np.sqrt(max(base_cov[where[lay.radii.start + i]] [where[lay.radii.start + i]], 0.0)) for i in range(m)])
+    along = np.zeros(m)
+    for i in range(m):
+        idx = [where.get(3 * i + k) for k in range(3)]
+        e = geometry.pulley_axes[i]
+        cov = np.zeros((3, 3))
+        for a, ia in enumerate(idx):
+            for b, ib in enumerate(idx):
+                if ia is not None and ib is not None:
+                    cov[a, b] = base_cov[ia, ib]
+        along[i] = np.sqrt(max(e @ cov @ e, 0.0))
+    diag = np.diag(full_cov)[len(free) :].reshape(m, 2)
+    axis_std = np.sqrt(np.maximum(diag, 0.0)).max(axis=1)
+    return PulleyReport(radius_std, radius_std < MAX_RADIUS_STD, along, axis_std, axis_std < MAX_AXIS_STD)
+
+
+def identifiable_free(geometry: Geometry, report: PulleyReport | None, convention: FrameConvention = FrameConvention()) -> np.ndarray:
+    """The free set of ``convention`` for ``geometry``, less the pulley radii ``report`` finds
+    not identifiable (held at the start geometry's values, the nominal's or the current's)."""
+    free = convention.free(geometry.layout)
+    if report is None or not geometry.has_pulleys:
+        return free
+    drop = geometry.layout.radii.start + np.flatnonzero(~report.radius_identifiable)
+    return np.setdiff1d(free, drop)

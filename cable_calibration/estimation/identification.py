@@ -25,11 +25,9 @@ from typing import NamedTuple
 import numpy as np
 
 from ..errors import InputError, InsufficientDataError
-from ..model.geometry import (
-    BASE_SLICE, BIAS_SLICE, GAMMA_INDEX, N_CABLES, N_PARAMS, OFFSET_SLICE, PLATFORM_SLICE, SCALE_SLICE, FrameConvention, Geometry,
-)  # fmt: skip
+from ..model.geometry import FrameConvention, Geometry, Layout
 from ..model.kinematics import cable_jacobians
-from ..model.measurement import N_MEASUREMENTS, Observations, tilt_jacobians
+from ..model.measurement import N_TILTS, Observations, tilt_jacobians
 from ..model.pose_solver import apply_pose_increment, solve_poses
 from ..setting import setting
 from .lm import (
@@ -70,7 +68,8 @@ START_POSE_ITERATIONS = 50
 
 @dataclass(frozen=True)
 class Prior:
-    """Gaussian prior on the geometry: ``mean`` and per-parameter ``sigma`` (47, in the units
+    """Gaussian prior on the geometry: ``mean`` and per-parameter ``sigma`` (one per entry of
+    the mean's vector, 47 for the 6-cable robot, in the units
     of :data:`geometry.PARAM_NAMES`: metres, radians, the scale factors dimensionless;
     ``inf`` for no prior on that parameter)."""
 
@@ -78,7 +77,7 @@ class Prior:
     sigma: np.ndarray
 
     def __post_init__(self) -> None:
-        sigma = np.broadcast_to(np.asarray(self.sigma, dtype=float), (N_PARAMS,)).copy()
+        sigma = np.broadcast_to(np.asarray(self.sigma, dtype=float), (self.mean.layout.n_params,)).copy()
         if np.any(np.isnan(sigma)) or np.any(sigma <= 0):
             raise InputError("prior standard deviations must be positive (inf for none)")
         object.__setattr__(self, "sigma", sigma)
@@ -160,81 +159,107 @@ class IdentificationResult:
         return self.residuals.shape[0]
 
 
-# The geometry Jacobian of a pose is sparse: encoder m reads l_m - rho_m, which depends on
-# a_m, b_m and rho_m only, and tilt k depends on gamma, bias_k and scale_k only. Row m of this
-# table names the parameters of the (at most 7) entries of measurement m that can be nonzero;
-# -1: none.
-JACOBIAN_PARAMS = np.full((N_MEASUREMENTS, 7), -1)
-for _m in range(N_CABLES):
-    JACOBIAN_PARAMS[_m, :3] = BASE_SLICE.start + 3 * _m + np.arange(3)
-    JACOBIAN_PARAMS[_m, 3:6] = PLATFORM_SLICE.start + 3 * _m + np.arange(3)
-    JACOBIAN_PARAMS[_m, 6] = OFFSET_SLICE.start + _m
-JACOBIAN_PARAMS[N_CABLES:, 0] = GAMMA_INDEX  # (tilt 1's entry is zero: kept for a uniform layout)
-JACOBIAN_PARAMS[N_CABLES:, 1] = BIAS_SLICE.start + np.arange(2)
-JACOBIAN_PARAMS[N_CABLES:, 2] = SCALE_SLICE.start + np.arange(2)
+# The geometry Jacobian of a pose is sparse: encoder i reads l_i / stretch_i - rho_i, which
+# depends on a_i, b_i, rho_i (and the pulley radius r_i) only, and tilt k depends on gamma,
+# bias_k and scale_k only. Row i of the table names the parameters of the (at most 7, or 8
+# with pulleys) entries of measurement i that can be nonzero; -1: none.
+@functools.lru_cache(maxsize=16)
+def jacobian_params(layout: Layout) -> np.ndarray:
+    """The sparse layout (m + 2, width) of a pose's geometry Jacobian (see above)."""
+    m = layout.n_cables
+    table = np.full((m + N_TILTS, 8 if layout.pulleys else 7), -1)
+    for i in range(m):
+        table[i, :3] = layout.base.start + 3 * i + np.arange(3)
+        table[i, 3:6] = layout.platform.start + 3 * i + np.arange(3)
+        table[i, 6] = layout.offsets.start + i
+        if layout.pulleys:
+            table[i, 7] = layout.radii.start + i
+    table[m:, 0] = layout.gamma  # (tilt 1's entry is zero: kept for a uniform layout)
+    table[m:, 1] = layout.bias.start + np.arange(2)
+    table[m:, 2] = layout.scale.start + np.arange(2)
+    table.setflags(write=False)
+    return table
+
+
+JACOBIAN_PARAMS = jacobian_params(Layout())  # the 6-cable robot's
 
 
 class ModelPoint(NamedTuple):
     """The measurement model at N poses (what :func:`measurement.predict` computes, with the
-    geometry Jacobian kept sparse): ``values`` (N, 8; metres, radians), ``pose`` (N, 8, 6),
-    their Jacobian with respect to the pose increments (dp, dw), and ``geometry`` (N, 8, 7),
-    the entries of their Jacobian with respect to the parameters :data:`JACOBIAN_PARAMS`
-    (zero where it names none)."""
+    geometry Jacobian kept sparse): ``values`` (N, m + 2; metres, radians), ``pose``
+    (N, m + 2, 6), their Jacobian with respect to the pose increments (dp, dw), and
+    ``geometry`` (N, m + 2, width), the entries of their Jacobian with respect to the
+    parameters :func:`jacobian_params` names (zero where it names none)."""
 
     values: np.ndarray
     pose: np.ndarray
     geometry: np.ndarray
 
 
-def model_point(geometry: Geometry, position: np.ndarray, rotation: np.ndarray) -> ModelPoint:
+def model_point(geometry: Geometry, position: np.ndarray, rotation: np.ndarray, inv_stretch: np.ndarray | None = None) -> ModelPoint:
     """:func:`measurement.predict` with the geometry Jacobian in the sparse layout of
-    :data:`JACOBIAN_PARAMS` (the solver's hot path: the dense (N, 8, 47) one is mostly zeros)."""
+    :func:`jacobian_params` (the solver's hot path: the dense (N, m + 2, P) one is mostly
+    zeros). ``inv_stretch`` (N, m): one over the cables' stretch factors (None: rigid)."""
     cab = cable_jacobians(geometry, position, rotation)
     angles, tilt_pose, tilt_gamma, tilt_scale = tilt_jacobians(rotation, geometry.gamma, geometry.inclinometer_bias, geometry.inclinometer_scale)
+    m = geometry.n_cables
     n = cab.lengths.shape[0]
-    values = np.empty((n, N_MEASUREMENTS))
-    values[:, :N_CABLES] = cab.lengths - geometry.offsets
-    values[:, N_CABLES:] = angles
-    pose = np.empty((n, N_MEASUREMENTS, 6))
-    pose[:, :N_CABLES] = cab.pose
-    pose[:, N_CABLES:] = tilt_pose
-    jac = np.zeros((n, N_MEASUREMENTS, 7))
-    jac[:, :N_CABLES, :3] = cab.base  # d q_m / d a_m
-    jac[:, :N_CABLES, 3:6] = cab.platform  # d q_m / d b_m
-    jac[:, :N_CABLES, 6] = -1.0  # q_m = l_m - rho_m
-    jac[:, N_CABLES:, 0] = tilt_gamma
-    jac[:, N_CABLES:, 1] = 1.0  # d reading_k / d bias_k
-    jac[:, N_CABLES:, 2] = tilt_scale  # d reading_k / d scale_k = alpha_k
+    values = np.empty((n, m + N_TILTS))
+    pose = np.empty((n, m + N_TILTS, 6))
+    jac = np.zeros((n, m + N_TILTS, 8 if geometry.has_pulleys else 7))
+    if inv_stretch is None:
+        values[:, :m] = cab.lengths - geometry.offsets
+        pose[:, :m] = cab.pose
+        jac[:, :m, :3] = cab.base  # d q_m / d a_m
+        jac[:, :m, 3:6] = cab.platform  # d q_m / d b_m
+        if cab.radius is not None:
+            jac[:, :m, 7] = cab.radius  # d q_m / d r_m
+    else:  # q_m = l_m / stretch_m - rho_m
+        values[:, :m] = cab.lengths * inv_stretch - geometry.offsets
+        pose[:, :m] = cab.pose * inv_stretch[..., None]
+        jac[:, :m, :3] = cab.base * inv_stretch[..., None]
+        jac[:, :m, 3:6] = cab.platform * inv_stretch[..., None]
+        if cab.radius is not None:
+            jac[:, :m, 7] = cab.radius * inv_stretch
+    values[:, m:] = angles
+    pose[:, m:] = tilt_pose
+    jac[:, :m, 6] = -1.0  # q_m = l_m - rho_m
+    jac[:, m:, 0] = tilt_gamma
+    jac[:, m:, 1] = 1.0  # d reading_k / d bias_k
+    jac[:, m:, 2] = tilt_scale  # d reading_k / d scale_k = alpha_k
     return ModelPoint(values, pose, jac)
 
 
 class _Sparsity:
     """Where the entries of :class:`ModelPoint` ``geometry`` go among the free parameters
-    ``free`` (n_f of them).
+    ``free`` (n_f of them) of ``layout``.
 
     ``row``, ``col``: measurement row and column (in the sparse layout) of each entry that
     is a free parameter, ``free``: its position in theta. ``u_pairs`` / ``u_target``: for
     each pair of such entries on the same row, its flat index in the per-row products
-    (8, 7, 7) and in U (n_f * n_f); pairs with the same target (gamma, in both tilt rows)
-    add up."""
+    (m + 2, width, width) and in U (n_f * n_f); pairs with the same target (gamma, in both
+    tilt rows) add up."""
 
-    def __init__(self, free: np.ndarray):
+    def __init__(self, free: np.ndarray, layout: Layout):
         nf = len(free)
-        position = np.full(N_PARAMS + 1, -1)
+        table = jacobian_params(layout)
+        rows, width = table.shape
+        position = np.full(layout.n_params + 1, -1)
         position[free] = np.arange(nf)
-        where = position[JACOBIAN_PARAMS]  # -1 for no parameter (index -1 reads the sentinel)
+        where = position[table]  # -1 for no parameter (index -1 reads the sentinel)
         self.row, self.col = np.nonzero(where >= 0)
         self.free = where[self.row, self.col]
-        pairs = [(m, i, j) for m in range(N_MEASUREMENTS) for i in self.col[self.row == m] for j in self.col[self.row == m]]
+        pairs = [(m, i, j) for m in range(rows) for i in self.col[self.row == m] for j in self.col[self.row == m]]
         m, i, j = (np.array(a, dtype=int) for a in zip(*pairs)) if pairs else (np.zeros(0, int),) * 3
-        self.u_pairs = (m * 7 + i) * 7 + j
+        self.u_pairs = (m * width + i) * width + j
         self.u_target = where[m, i] * nf + where[m, j]
         self.n_free = nf
+        self.n_rows = rows
 
 
 @functools.lru_cache(maxsize=8)
-def _sparsity(free: tuple[int, ...]) -> _Sparsity:
-    return _Sparsity(np.array(free, dtype=int))
+def _sparsity(free: tuple[int, ...], layout: Layout = Layout()) -> _Sparsity:
+    return _Sparsity(np.array(free, dtype=int), layout)
 
 
 class Evaluation(NamedTuple):
@@ -256,6 +281,8 @@ class _Problem:
         self.sigmas = obs.sigmas
         self.inv_sigmas = 1.0 / self.sigmas
         self.template = start.to_vector()
+        self.start = start
+        self.inv_stretch = None if obs.stretch is None else 1.0 / obs.stretch
         self.free = free
         self.options = options
         self.threshold = options.loss_scale
@@ -269,12 +296,12 @@ class _Problem:
             self.prior_mask = np.zeros(len(free), dtype=bool)
             self.prior_mean = self.prior_sigma = np.zeros(0)
         self.prior_index = np.flatnonzero(self.prior_mask)
-        self.sparsity = _sparsity(tuple(free))
+        self.sparsity = _sparsity(tuple(free), start.layout)
 
     def geometry(self, theta: np.ndarray) -> Geometry:
         vec = self.template.copy()
         vec[self.free] = theta
-        return Geometry.from_vector(vec)
+        return self.start.with_vector(vec)
 
     def prior_residuals(self, theta):
         return (theta[self.prior_mask] - self.prior_mean) / self.prior_sigma
@@ -292,7 +319,7 @@ class _Problem:
     def evaluate(self, theta, position, rotation) -> Evaluation:
         """Residuals and cost at (theta, poses). Raises ``ValueError`` if theta is outside
         the model's domain."""
-        model = model_point(self.geometry(theta), position, rotation)
+        model = model_point(self.geometry(theta), position, rotation, self.inv_stretch)
         r = (model.values - self.values) / self.sigmas
         return Evaluation(self.cost(theta, r), r, model)
 
@@ -322,7 +349,7 @@ class _Problem:
         ``evaluation``: :meth:`evaluate` at this point, if at hand.
 
         U is summed from the sparse geometry Jacobian (:data:`JACOBIAN_PARAMS`), row by row
-        over the 7 x 7 products of its entries, rather than as a dense (8N x n_f) product."""
+        over the products of its entries, rather than as a dense ((m + 2) N x n_f) product."""
         if evaluation is None:
             evaluation = self.evaluate(theta, position, rotation)
         r, model, sp = evaluation.residuals, evaluation.model, self.sparsity
@@ -331,14 +358,14 @@ class _Problem:
         else:
             row = scale_for_robust_loss(self.options.loss, self.threshold, r)
             sw, rw = row * self.inv_sigmas, r * row  # row scale: robust weight over sigma
-        jg = model.geometry * sw[..., None]  # (N, 8, 7), sparse layout
-        jp = model.pose * sw[..., None]  # (N, 8, 6)
+        jg = model.geometry * sw[..., None]  # (N, m + 2, width), sparse layout
+        jp = model.pose * sw[..., None]  # (N, m + 2, 6)
         n, nf = r.shape[0], sp.n_free
-        per_row = jg.transpose(1, 2, 0) @ jg.transpose(1, 0, 2)  # (8, 7, 7): sum over poses, row by row
+        per_row = jg.transpose(1, 2, 0) @ jg.transpose(1, 0, 2)  # (m + 2, width, width): sum over poses, row by row
         u = np.bincount(sp.u_target, weights=per_row.ravel()[sp.u_pairs], minlength=nf * nf).reshape(nf, nf)
         # W and g from the Jacobian laid out over the free parameters (a parameter appears at
         # most once in a row, so the scatter assigns each entry to a place of its own).
-        dense = np.zeros((n, N_MEASUREMENTS, nf))
+        dense = np.zeros((n, sp.n_rows, nf))
         dense[:, sp.row, sp.free] = jg[:, sp.row, sp.col]
         jp_t = jp.transpose(0, 2, 1)
         w = (jp_t @ dense).transpose(0, 2, 1)  # (N, n_f, 6), a view of the contiguous W^T the Schur step multiplies
@@ -355,11 +382,12 @@ class _Problem:
 def _validate(obs: Observations, free: np.ndarray, options: IdentificationOptions) -> None:
     n_free = len(free)
     n_prior = 0 if options.prior is None else int(np.sum(np.isfinite(options.prior.sigma[free])))
-    # Each pose brings 8 measurements and 6 unknowns: 2 net equations.
-    if 2 * len(obs) + n_prior < n_free:
+    # Each pose brings m + 2 measurements and 6 unknowns: m - 4 net equations.
+    net = obs.n_cables + N_TILTS - 6
+    if net * len(obs) + n_prior < n_free:
         raise InsufficientDataError(
-            f"{len(obs)} poses give {2 * len(obs)} net equations for {n_free} free parameters: "
-            f"at least {int(np.ceil((n_free - n_prior) / 2))} poses are needed (without a prior on the geometry)"
+            f"{len(obs)} poses give {net * len(obs)} net equations for {n_free} free parameters: "
+            f"at least {int(np.ceil((n_free - n_prior) / net))} poses are needed (without a prior on the geometry)"
         )
 
 
@@ -381,9 +409,10 @@ def refine_poses(
     """
     n = len(obs)
     values, sigmas = obs.values, obs.sigmas
+    inv_stretch = None if obs.stretch is None else 1.0 / obs.stretch
 
     def residuals(index, pos, rot):
-        model = model_point(geometry, pos, rot)
+        model = model_point(geometry, pos, rot, None if inv_stretch is None else inv_stretch[index])
         sig = sigmas[index]
         return (model.values - values[index]) / sig, model.pose / sig[..., None]
 
@@ -393,12 +422,12 @@ def refine_poses(
     return position, rotation, cost
 
 
-def _free_indices(convention: FrameConvention, free_indices) -> np.ndarray:
+def _free_indices(convention: FrameConvention, free_indices, layout: Layout) -> np.ndarray:
     if free_indices is None:
-        return convention.free_indices
+        return convention.free(layout)
     free = np.unique(np.asarray(free_indices, dtype=int))
-    if free.size == 0 or free.min() < 0 or free.max() >= N_PARAMS:
-        raise InputError(f"free_indices must be indices 0..{N_PARAMS - 1}, got {np.asarray(free_indices).tolist()}")
+    if free.size == 0 or free.min() < 0 or free.max() >= layout.n_params:
+        raise InputError(f"free_indices must be indices 0..{layout.n_params - 1}, got {np.asarray(free_indices).tolist()}")
     return free
 
 
@@ -513,7 +542,11 @@ def identify(
         raise InputError(f"obs must be an Observations, got {type(obs).__name__}")
     if not isinstance(start, Geometry):
         raise InputError(f"start must be a Geometry, got {type(start).__name__}")
-    free = _free_indices(convention, free_indices)
+    if obs.n_cables != start.n_cables:
+        raise InputError(f"the observations have {obs.n_cables} cables, the geometry {start.n_cables}")
+    free = _free_indices(convention, free_indices, start.layout)
+    if options.prior is not None and options.prior.sigma.shape != (start.layout.n_params,):
+        raise InputError(f"the prior has {options.prior.sigma.size} sigmas, the geometry {start.layout.n_params} parameters")
     _validate(obs, free, options)
     p0, r0, warm = _initial_poses(len(obs), position0, rotation0, home)
     problem = _Problem(obs, start, free, options)
@@ -559,7 +592,8 @@ def _finish(problem: _Problem, theta, position, rotation, here: Evaluation, norm
     options, free = problem.options, problem.free
     r = here.residuals
     n = r.shape[0]
-    std = np.zeros(N_PARAMS)
+    std = np.zeros(problem.template.size)
+    m = problem.start.n_cables
     condition = np.inf
     n_eff = float(len(free))
     if np.all(np.isfinite(r)) and normal is None:
@@ -577,7 +611,7 @@ def _finish(problem: _Problem, theta, position, rotation, here: Evaluation, norm
             )
     elif status is not Status.NUMERICAL_ERROR:
         status, message = Status.NUMERICAL_ERROR, "residuals are not finite at the end"
-    dof = degrees_of_freedom(n, n_eff)
+    dof = degrees_of_freedom(n, n_eff, r.shape[1] - 6)
     chi2_dof = float(np.sum(problem.robust_cost(r)) / dof) if dof > 0.5 else float("nan")
     if status is Status.CONVERGED and np.isfinite(chi2_dof) and chi2_dof > options.max_chi2_dof:
         status = Status.POOR_FIT
@@ -594,8 +628,8 @@ def _finish(problem: _Problem, theta, position, rotation, here: Evaluation, norm
         chi2_dof=chi2_dof,
         dof=dof,
         residuals=r,
-        cable_residuals=r[:, :6] * sig[:, :6],
-        tilt_residuals=r[:, 6:] * sig[:, 6:],
+        cable_residuals=r[:, :m] * sig[:, :m],
+        tilt_residuals=r[:, m:] * sig[:, m:],
         position=position,
         rotation=rotation,
         iterations=iterations,

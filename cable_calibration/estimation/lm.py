@@ -341,7 +341,8 @@ def covariance_at_solution(info: np.ndarray, prior_info: np.ndarray, singular_co
     return Uncertainty(cov, std, condition, total_condition, n_eff)
 
 
-def degrees_of_freedom(n_poses: int, n_eff: float) -> float:
-    """Degrees of freedom of the measurement chi-square: each pose brings 8 measurements and
-    6 unknowns, 2 net equations, less the n_eff parameters the data determine."""
-    return 2.0 * n_poses - n_eff
+def degrees_of_freedom(n_poses: int, n_eff: float, per_pose: int = 2) -> float:
+    """Degrees of freedom of the measurement chi-square: each pose brings m + 2 measurements
+    and 6 unknowns, ``per_pose`` = m - 4 net equations (2 for six cables), less the n_eff
+    parameters the data determine."""
+    return float(per_pose) * n_poses - n_eff

@@ -31,7 +31,12 @@ from ..model.measurement import Observations, predict
 from .identification import IdentificationOptions, IdentificationResult, identify
 from .lm import Status, loss_function
 
-GROUP_COLUMNS = (slice(0, 6), slice(6, 7), slice(7, 8))  # of an observation's 8 values
+def group_columns(n_cables: int) -> tuple[slice, slice, slice]:
+    """The columns of each sensor group among an observation's m + 2 values."""
+    return slice(0, n_cables), slice(n_cables, n_cables + 1), slice(n_cables + 1, n_cables + 2)
+
+
+GROUP_COLUMNS = group_columns(6)  # of the 6-cable robot's 8 values
 MAX_ROUNDS = 6  # refits with rescaled noise at most
 SETTLED = 0.02  # the factors have settled when none changes by more than this fraction
 FACTOR_RANGE = (0.05, 1000.0)  # a factor is kept within this range (beyond it the data say nothing useful)
@@ -52,16 +57,16 @@ class NoiseScales:
 
 
 def hat_diagonal(result: IdentificationResult, obs: Observations, options: IdentificationOptions) -> np.ndarray:
-    """Diagonal (N, 8) of the hat matrix of the (robustly weighted) joint problem at
-    ``result``: how much of each measurement the fit absorbs (0..1; a pose's 8 values share
-    its 6 unknowns, so about 6/8 of them go to the poses)."""
+    """Diagonal (N, m + 2) of the hat matrix of the (robustly weighted) joint problem at
+    ``result``: how much of each measurement the fit absorbs (0..1; a pose's m + 2 values
+    share its 6 unknowns, so about 6/(m + 2) of them go to the poses)."""
     free = np.asarray(result.free_indices)
-    pred = predict(result.geometry, result.position, result.rotation)
+    pred = predict(result.geometry, result.position, result.rotation, obs.stretch)
     r = (pred.values - obs.values) / obs.sigmas
     _, weight = loss_function(options.loss, options.loss_scale, r)
-    row = np.sqrt(weight) / obs.sigmas  # (N, 8): whitening and robust weight of each row
-    jg = pred.geometry[:, :, free] * row[..., None]  # (N, 8, nf)
-    jp = pred.pose * row[..., None]  # (N, 8, 6)
+    row = np.sqrt(weight) / obs.sigmas  # (N, m + 2): whitening and robust weight of each row
+    jg = pred.geometry[:, :, free] * row[..., None]  # (N, m + 2, nf)
+    jp = pred.pose * row[..., None]  # (N, m + 2, 6)
     v = jp.transpose(0, 2, 1) @ jp  # (N, 6, 6)
     w_t = jp.transpose(0, 2, 1) @ jg  # W_n^T, (N, 6, nf)
     v_inv = np.linalg.inv(v + 1e-14 * np.eye(6))
@@ -69,7 +74,7 @@ def hat_diagonal(result: IdentificationResult, obs: Observations, options: Ident
     if options.prior is not None:
         sigma = options.prior.sigma[free]
         info[np.diag_indices_from(info)] += np.where(np.isfinite(sigma), 1.0 / sigma**2, 0.0)
-    g = jg - jp @ (v_inv @ w_t)  # (N, 8, nf)
+    g = jg - jp @ (v_inv @ w_t)  # (N, m + 2, nf)
     pose_part = np.einsum("nka,nab,nkb->nk", jp, v_inv, jp)
     geometry_part = np.einsum("nki,ij,nkj->nk", g, np.linalg.pinv(info, hermitian=True), g)
     return np.clip(pose_part + geometry_part, 0.0, 1.0)
@@ -78,12 +83,12 @@ def hat_diagonal(result: IdentificationResult, obs: Observations, options: Ident
 def group_factors(result: IdentificationResult, obs: Observations, options: IdentificationOptions) -> tuple[np.ndarray, np.ndarray]:
     """The variance-component factors s_g (3,) of the module docstring for a fit
     ``result`` of ``obs``, and each group's redundancy (3,)."""
-    pred = predict(result.geometry, result.position, result.rotation)
+    pred = predict(result.geometry, result.position, result.rotation, obs.stretch)
     r = (pred.values - obs.values) / obs.sigmas
     _, weight = loss_function(options.loss, options.loss_scale, r)
     redundancy = weight * (1.0 - hat_diagonal(result, obs, options))
     factors, red = np.ones(3), np.zeros(3)
-    for k, cols in enumerate(GROUP_COLUMNS):
+    for k, cols in enumerate(group_columns(obs.n_cables)):
         red[k] = float(np.sum(redundancy[:, cols]))
         if red[k] >= MIN_REDUNDANCY:
             factors[k] = np.sqrt(float(np.sum(weight[:, cols] * r[:, cols] ** 2)) / red[k])
@@ -92,8 +97,7 @@ def group_factors(result: IdentificationResult, obs: Observations, options: Iden
 
 def scaled(obs: Observations, factors: np.ndarray) -> Observations:
     """``obs`` with each group's standard deviations multiplied by its factor."""
-    per_column = np.concatenate([np.full(6, factors[0]), factors[1:3]])
-    return Observations(obs.readings, obs.tilts, obs.sigma_readings * per_column[:6], obs.sigma_tilts * per_column[6:])
+    return obs.rescaled(factors[0], np.asarray(factors[1:3]))
 
 
 def identify_with_noise_scales(
@@ -136,7 +140,7 @@ def per_sample_noise(poses, factors: np.ndarray) -> np.ndarray:
     inclinometers 1 and 2 (rad): the factor times the median over the poses of a dwell
     mean's sigma times the square root of its sample count (for white noise the per-sample
     standard deviation; with correlated noise or counts, the white noise that would weigh
-    the same). ``poses``: the rest poses (readings' ``sigma_readings`` (6,), ``n_lengths``,
+    the same). ``poses``: the rest poses (readings' ``sigma_readings`` (m,), ``n_lengths``,
     ``sigma_tilts`` (2,), ``n_tilts`` (2,))."""
     if not poses:
         return np.full(3, np.nan)
@@ -158,9 +162,9 @@ def _pose_variables(position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
 
 
 def _column_factor_step(result: IdentificationResult, obs: Observations, options: IdentificationOptions) -> np.ndarray:
-    """One variance-component estimate per measurement column (8,): cables 1-6, inclinometers
-    1 and 2 (1 where a column has too little redundancy)."""
-    pred = predict(result.geometry, result.position, result.rotation)
+    """One variance-component estimate per measurement column (m + 2,): cables 1-m,
+    inclinometers 1 and 2 (1 where a column has too little redundancy)."""
+    pred = predict(result.geometry, result.position, result.rotation, obs.stretch)
     r = (pred.values - obs.values) / obs.sigmas
     _, weight = loss_function(options.loss, options.loss_scale, r)
     redundancy = np.sum(weight * (1.0 - hat_diagonal(result, obs, options)), axis=0)
@@ -173,18 +177,19 @@ TIED = 0.8  # a second column whose factor is within this fraction of the larges
 
 
 def column_factors(result: IdentificationResult, obs: Observations, *, convention: FrameConvention, options: IdentificationOptions) -> np.ndarray:
-    """Variance components (8,) per measurement column, iterated with refits: a model error
+    """Variance components (m + 2,) per measurement column, iterated with refits: a model error
     on one sensor ends up on its own column, although a single fit spreads it over the others
     (the tilts are mostly spent on the poses, so they take up what a cable's error turns the
     pose by). Costs up to :data:`DIAGNOSIS_ROUNDS` warm-started fits: for diagnosis only."""
-    total, fit = np.ones(8), result
+    m = obs.n_cables
+    total, fit = np.ones(m + 2), result
     for _ in range(DIAGNOSIS_ROUNDS):
-        rescaled = Observations(obs.readings, obs.tilts, obs.sigma_readings * total[:6], obs.sigma_tilts * total[6:])
+        rescaled = obs.rescaled(total[:m], total[m:])
         step = _column_factor_step(fit, rescaled, options)
         total = np.clip(total * step, *FACTOR_RANGE)
         if np.max(np.abs(step - 1.0)) <= SETTLED:
             break
-        rescaled = Observations(obs.readings, obs.tilts, obs.sigma_readings * total[:6], obs.sigma_tilts * total[6:])
+        rescaled = obs.rescaled(total[:m], total[m:])
         refit = identify(
             rescaled, fit.geometry, convention=convention, free_indices=fit.free_indices,
             position0=fit.position, rotation0=fit.rotation, options=options,
@@ -195,8 +200,8 @@ def column_factors(result: IdentificationResult, obs: Observations, *, conventio
     return total
 
 
-def _column_name(column: int) -> str:
-    return f"cable {column + 1}" if column < 6 else f"inclinometer {column - 5}"
+def _column_name(column: int, n_cables: int) -> str:
+    return f"cable {column + 1}" if column < n_cables else f"inclinometer {column - n_cables + 1}"
 
 
 def describe_misfit(result: IdentificationResult, obs: Observations, *, convention: FrameConvention, options: IdentificationOptions) -> str:
@@ -207,10 +212,11 @@ def describe_misfit(result: IdentificationResult, obs: Observations, *, conventi
     factors = column_factors(result, obs, convention=convention, options=options)
     order = np.argsort(factors)[::-1]
     column = int(order[0])
-    where = f"{_column_name(column)} ({factors[column]:.2g} x the noise its dwells show)"
+    m = obs.n_cables
+    where = f"{_column_name(column, m)} ({factors[column]:.2g} x the noise its dwells show)"
     if factors[order[1]] >= TIED * factors[column]:
-        where += f" and {_column_name(int(order[1]))} ({factors[order[1]]:.2g} x; the data hardly tell them apart)"
-    pred = predict(result.geometry, result.position, result.rotation)
+        where += f" and {_column_name(int(order[1]), m)} ({factors[order[1]]:.2g} x; the data hardly tell them apart)"
+    pred = predict(result.geometry, result.position, result.rotation, obs.stretch)
     r = (pred.values - obs.values) / obs.sigmas
     variables = _pose_variables(result.position, result.rotation)
     if len(r) >= 5 and np.std(r[:, column]) > 0:

@@ -1,7 +1,7 @@
 """Observability of the geometry from a set of poses, and pose selection.
 
-Each rest pose gives 8 measurements and costs 6 unknowns (its pose). Eliminating the pose
-leaves 2 equations on the geometry: with the weighted Jacobians Jg (8 x P) and Jp (8 x 6)
+Each rest pose gives 8 measurements (m + 2 with m cables) and costs 6 unknowns (its pose).
+Eliminating the pose leaves 2 equations (m - 4) on the geometry: with the weighted Jacobians Jg (8 x P) and Jp (8 x 6)
 of one pose, and Q (8 x 2) an orthonormal basis of the vectors orthogonal to Jp's columns,
 
     F = Q^T Jg          (2 x P, the pose's "information factor")
@@ -29,34 +29,40 @@ def information_factors(
     position: np.ndarray,
     rotation: np.ndarray,
     sigmas: np.ndarray,
+    stretch: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Per-pose information factors F (N, 2, 47) over all 47 parameters; ``sigmas`` (N, 8)
-    or (8,) are the measurement standard deviations (readings in metres, tilts in radians)."""
-    pred = predict(geometry, position, rotation)
+    """Per-pose information factors F (N, m - 4, P) over all P parameters of the geometry's
+    layout (N, 2, 47 for the 6-cable robot: each pose's m + 2 measurements less its 6
+    unknowns); ``sigmas`` (N, m + 2) or (m + 2,) are the measurement standard deviations
+    (readings in metres, tilts in radians); ``stretch`` (N, m) the cables' stretch factors."""
+    pred = predict(geometry, position, rotation, stretch)
     q, jg, _ = _null_space(pred, sigmas)
     return np.einsum("nki,nkj->nij", q, jg)
 
 
 def _null_space(pred, sigmas):
-    """Q (N, 8, 2), an orthonormal basis of the left null space of each pose's weighted pose
-    Jacobian, the weighted geometry Jacobian (N, 8, 47), and the sigmas (N, 8)."""
+    """Q (N, m + 2, m - 4), an orthonormal basis of the left null space of each pose's
+    weighted pose Jacobian, the weighted geometry Jacobian (N, m + 2, P), and the sigmas
+    (N, m + 2)."""
     sig = np.broadcast_to(np.asarray(sigmas, dtype=float), pred.values.shape)
     jp = pred.pose / sig[..., None]
     jg = pred.geometry / sig[..., None]
-    u, _, _ = np.linalg.svd(jp, full_matrices=True)  # (N, 8, 8); the last 2 columns span Jp's left null space
+    u, _, _ = np.linalg.svd(jp, full_matrices=True)  # (N, m + 2, m + 2); the last m - 4 columns span Jp's left null space
     return u[:, :, 6:], jg, sig
 
 
 def projected_residuals(
-    geometry: Geometry, position: np.ndarray, rotation: np.ndarray, values: np.ndarray, sigmas: np.ndarray
+    geometry: Geometry, position: np.ndarray, rotation: np.ndarray, values: np.ndarray, sigmas: np.ndarray,
+    stretch: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """What each pose says about the geometry once its own pose is eliminated: ``z`` (N, 2),
-    the normalized residuals (measured ``values`` (N, 8) minus predicted, over ``sigmas``)
+    """What each pose says about the geometry once its own pose is eliminated: ``z`` (N, m - 4),
+    the normalized residuals (measured ``values`` (N, m + 2) minus predicted, over ``sigmas``)
     in the basis Q of the left null space of the pose Jacobian, and the information
-    factors F (N, 2, 47) in the same basis. At a pose fitted with the geometry fixed the
+    factors F (N, m - 4, P) in the same basis. At a pose fitted with the geometry fixed the
     residual lies in that null space, and to first order ``z = F (theta_true - theta) +
-    noise``, the noise white with unit variance: the linear model of change detection."""
-    pred = predict(geometry, position, rotation)
+    noise``, the noise white with unit variance: the linear model of change detection.
+    ``stretch`` (N, m): the cables' stretch factors (None: rigid)."""
+    pred = predict(geometry, position, rotation, stretch)
     q, jg, sig = _null_space(pred, sigmas)
     r = (np.asarray(values, dtype=float) - pred.values) / sig
     return np.einsum("nki,nk->ni", q, r), np.einsum("nki,nkj->nij", q, jg)
@@ -108,7 +114,8 @@ def indices(factors: np.ndarray) -> ObservabilityIndices:
 
 
 def select_poses(factors: np.ndarray, k: int, criterion: str = "d_optimal", *, ridge: float = 1e-9) -> np.ndarray:
-    """Greedy choice of ``k`` of the N candidate poses (factors (N, 2, P)), as the paper's step 2.
+    """Greedy choice of ``k`` of the N candidate poses (factors (N, m - 4, P): (N, 2, P) for
+    six cables), as the paper's step 2.
 
     ``d_optimal`` adds, at each step, the pose that most raises the log-determinant of the
     information (computed cheaply by the matrix determinant lemma); ``condition`` adds the
@@ -117,9 +124,9 @@ def select_poses(factors: np.ndarray, k: int, criterion: str = "d_optimal", *, r
     stands in for it. Returns the chosen indices in the order they were added.
     """
     factors = np.asarray(factors, dtype=float)
-    if factors.ndim != 3 or factors.shape[1] != 2:
-        raise InputError(f"factors must have shape (N, 2, P), got {factors.shape}")
-    n, _, p = factors.shape
+    if factors.ndim != 3 or factors.shape[1] < 2:
+        raise InputError(f"factors must have shape (N, m - 4, P), got {factors.shape}")
+    n, rows, p = factors.shape
     if not 1 <= k <= n:
         raise InputError(f"k must be between 1 and the {n} candidates, got {k}")
     if criterion not in CRITERIA:
@@ -132,8 +139,12 @@ def select_poses(factors: np.ndarray, k: int, criterion: str = "d_optimal", *, r
         cand = np.flatnonzero(free)
         if criterion == "d_optimal":
             inv = np.linalg.inv(info)
-            m = np.einsum("nki,ij,nlj->nkl", factors[cand], inv, factors[cand])  # F S^-1 F^T, (K, 2, 2)
-            score = np.linalg.slogdet(np.eye(2) + m)[1]  # det(S + F^T F) = det(S) det(I + F S^-1 F^T)
+            if rows == 2:  # six cables: as it always was (the same choices to the last bit)
+                m = np.einsum("nki,ij,nlj->nkl", factors[cand], inv, factors[cand])  # F S^-1 F^T, (K, rows, rows)
+            else:  # batched products: einsum's triple product is slow for P ~ 60
+                f = factors[cand]
+                m = (f @ inv) @ f.transpose(0, 2, 1)
+            score = np.linalg.slogdet(np.eye(rows) + m)[1]  # det(S + F^T F) = det(S) det(I + F S^-1 F^T)
             best = cand[int(np.argmax(score))]
         else:
             trial = info[None] + np.einsum("nki,nkj->nij", factors[cand], factors[cand])

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..model.geometry import BASE_SLICE, BIAS_SLICE, GAMMA_INDEX, N_PARAMS, OFFSET_SLICE, PLATFORM_SLICE, SCALE_SLICE, Geometry
+from ..model.geometry import Geometry
 from ..setting import setting
 from .identification import Prior
 
@@ -34,13 +34,17 @@ class PriorSettings:
     inclinometer_scale_sigma: float = setting(
         1e-3, "", "Prior standard deviation of each inclinometer's scale factor (0.1 %, a datasheet's sensitivity error; 0 = no prior).", low=0.0
     )  # fmt: skip
+    pulley_radius_sigma: float = setting(0.005, "m", "Prior standard deviation of each pulley radius around the nominal (robots with pulleys; 0 = no prior).", low=0.0)
 
     def prior(self, nominal: Geometry) -> Prior | None:
-        """The Gaussian prior around ``nominal`` (None when every sigma is 0)."""
-        sigma = np.empty(N_PARAMS)
-        sigma[BASE_SLICE], sigma[PLATFORM_SLICE] = self.base_sigma, self.platform_sigma
-        sigma[OFFSET_SLICE], sigma[GAMMA_INDEX] = self.offset_sigma, self.gamma_sigma
-        sigma[BIAS_SLICE], sigma[SCALE_SLICE] = self.inclinometer_bias_sigma, self.inclinometer_scale_sigma
+        """The Gaussian prior around ``nominal`` (None when every sigma is 0), in its layout."""
+        lay = nominal.layout
+        sigma = np.empty(lay.n_params)
+        sigma[lay.base], sigma[lay.platform] = self.base_sigma, self.platform_sigma
+        sigma[lay.offsets], sigma[lay.gamma] = self.offset_sigma, self.gamma_sigma
+        sigma[lay.bias], sigma[lay.scale] = self.inclinometer_bias_sigma, self.inclinometer_scale_sigma
+        if lay.radii is not None:
+            sigma[lay.radii] = self.pulley_radius_sigma
         if not np.any(sigma > 0):
             return None
         return Prior(nominal, np.where(sigma > 0, sigma, np.inf))

@@ -31,8 +31,8 @@ class Explained:
 def explain(geometry: Geometry, obs, position0, rotation0) -> Explained:
     """Fit each pose to its observation with ``geometry`` fixed, and report the residuals."""
     position, rotation, chi2 = refine_poses(geometry, obs, position0, rotation0)
-    resid = predict(geometry, position, rotation).values - obs.values
-    m = obs.readings.shape[1]
+    resid = predict(geometry, position, rotation, obs.stretch).values - obs.values
+    m = obs.n_cables
     return Explained(
         float(np.sqrt(np.mean(resid[:, :m] ** 2))), float(np.sqrt(np.mean(resid[:, m:] ** 2))), float(np.median(chi2)), chi2,
         resid, position, rotation,

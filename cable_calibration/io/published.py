@@ -1,8 +1,10 @@
 """The published geometry as ROS parameters: names, layouts and values.
 
-Names and layouts (metres, radians; frames of the convention):
-``geometry.base_attachments`` (18: x1 y1 z1 ... x6 y6 z6, frame A),
-``geometry.platform_attachments`` (18, frame B), ``geometry.cable_offsets`` (6),
+Names and layouts (metres, radians; frames of the convention; m cables, 6 for the paper's
+robot): ``geometry.base_attachments`` (3m: x1 y1 z1 ... xm ym zm, frame A),
+``geometry.platform_attachments`` (3m, frame B), ``geometry.cable_offsets`` (m),
+``geometry.pulley_radii`` (m, metres; 0 = a point anchor) and ``geometry.pulley_axes`` (3m,
+unit vectors in frame A; held at the nominal, not estimated),
 ``geometry.inclinometer_gamma``, ``geometry.inclinometer_bias`` (2, rad: zero bias of
 inclinometers 1 and 2), ``geometry.inclinometer_scale`` (2: their scale factors, 1 = none;
 inclinometer k reads ``scale_k * alpha_k + bias_k``); and ``calibration.*``: status,
@@ -18,7 +20,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from ..model.geometry import BASE_SLICE, BIAS_SLICE, GAMMA_INDEX, OFFSET_SLICE, PLATFORM_SLICE, SCALE_SLICE, Geometry
+from ..model.geometry import DEFAULT_PULLEY_AXIS, Geometry
 
 GEOMETRY_NAMES = (
     "geometry.base_attachments",
@@ -27,10 +29,13 @@ GEOMETRY_NAMES = (
     "geometry.inclinometer_gamma",
     "geometry.inclinometer_bias",
     "geometry.inclinometer_scale",
+    "geometry.pulley_radii",
+    "geometry.pulley_axes",
 )
 
 
 def geometry_values(geometry: Geometry, prefix: str = "geometry.") -> dict[str, Any]:
+    m = geometry.n_cables
     return {
         f"{prefix}base_attachments": geometry.base.ravel().tolist(),
         f"{prefix}platform_attachments": geometry.platform.ravel().tolist(),
@@ -38,28 +43,44 @@ def geometry_values(geometry: Geometry, prefix: str = "geometry.") -> dict[str, 
         f"{prefix}inclinometer_gamma": float(geometry.gamma),
         f"{prefix}inclinometer_bias": geometry.inclinometer_bias.tolist(),
         f"{prefix}inclinometer_scale": geometry.inclinometer_scale.tolist(),
+        f"{prefix}pulley_radii": (geometry.pulley_radii if geometry.has_pulleys else np.zeros(m)).tolist(),
+        f"{prefix}pulley_axes": (geometry.pulley_axes if geometry.has_pulleys else np.tile(DEFAULT_PULLEY_AXIS, (m, 1))).ravel().tolist(),
     }
 
 
 def geometry_from_values(values: dict[str, Any], prefix: str = "geometry.") -> Geometry:
+    """The geometry of published values (radii all 0 or absent: the point-anchor model)."""
+    offsets = values[f"{prefix}cable_offsets"]
+    m = len(offsets)
+    radii = np.asarray(values.get(f"{prefix}pulley_radii", np.zeros(m)), dtype=float)  # absent from older files
+    pulleys = bool(np.any(radii > 0))
     return Geometry(
-        np.reshape(values[f"{prefix}base_attachments"], (6, 3)),
-        np.reshape(values[f"{prefix}platform_attachments"], (6, 3)),
-        values[f"{prefix}cable_offsets"],
+        np.reshape(values[f"{prefix}base_attachments"], (m, 3)),
+        np.reshape(values[f"{prefix}platform_attachments"], (m, 3)),
+        offsets,
         values[f"{prefix}inclinometer_gamma"],
         values.get(f"{prefix}inclinometer_bias", [0.0, 0.0]),  # absent from files written before them
         values.get(f"{prefix}inclinometer_scale", [1.0, 1.0]),
+        radii if pulleys else None,
+        np.reshape(values.get(f"{prefix}pulley_axes", np.tile(DEFAULT_PULLEY_AXIS, m)), (m, 3)) if pulleys else None,
     )
 
 
 NOT_AVAILABLE = -1.0  # published for a figure that is not available (the engine's NaN or inf)
-STD_NAMES = tuple(name.replace("geometry.", "calibration.std.") for name in GEOMETRY_NAMES)
+# The standard deviations, in the order of the vector: the axes are not estimated (none).
+STD_NAMES = tuple(name.replace("geometry.", "calibration.std.") for name in GEOMETRY_NAMES if name != "geometry.pulley_axes")
+_RADII_STD = "calibration.std.pulley_radii"
 
 
-def std_from_values(values: dict[str, Any]) -> np.ndarray:
+def std_from_values(values: dict[str, Any], geometry: Geometry | None = None) -> np.ndarray:
     """The standard deviations ``calibration.std.*`` as one vector in the order of
-    :meth:`Geometry.to_vector` (metres, radians), :data:`NOT_AVAILABLE` read back as NaN."""
-    std = np.concatenate([np.ravel(np.asarray(values[name], dtype=float)) for name in STD_NAMES])
+    :meth:`Geometry.to_vector` of ``geometry`` (by default the one the values publish; the
+    radii's only for a geometry with pulleys), metres, radians; :data:`NOT_AVAILABLE` read
+    back as NaN."""
+    if geometry is None:
+        geometry = geometry_from_values(values)
+    names = [n for n in STD_NAMES if n != _RADII_STD or geometry.has_pulleys]
+    std = np.concatenate([np.ravel(np.asarray(values[name], dtype=float)) for name in names if name in values])
     return np.where(std == NOT_AVAILABLE, np.nan, std)
 
 
@@ -72,6 +93,7 @@ def _finite(x: float) -> float:
 def published_values(state, message: str = "") -> dict[str, Any]:
     """Every published parameter for a :class:`calibrator.CalibrationState`."""
     std = np.where(np.isfinite(state.std), state.std, NOT_AVAILABLE)
+    lay = state.geometry.layout
     values = geometry_values(state.geometry)
     values.update(
         {
@@ -93,12 +115,14 @@ def published_values(state, message: str = "") -> dict[str, Any]:
             "calibration.last_change_stamp": float(state.last_change_stamp),
             "calibration.last_change": state.last_change,
             "calibration.offset_rates": np.asarray(state.offset_rates, dtype=float).tolist(),
-            "calibration.std.base_attachments": std[BASE_SLICE].tolist(),
-            "calibration.std.platform_attachments": std[PLATFORM_SLICE].tolist(),
-            "calibration.std.cable_offsets": std[OFFSET_SLICE].tolist(),
-            "calibration.std.inclinometer_gamma": float(std[GAMMA_INDEX]),
-            "calibration.std.inclinometer_bias": std[BIAS_SLICE].tolist(),
-            "calibration.std.inclinometer_scale": std[SCALE_SLICE].tolist(),
+            "calibration.std.base_attachments": std[lay.base].tolist(),
+            "calibration.std.platform_attachments": std[lay.platform].tolist(),
+            "calibration.std.cable_offsets": std[lay.offsets].tolist(),
+            "calibration.std.inclinometer_gamma": float(std[lay.gamma]),
+            "calibration.std.inclinometer_bias": std[lay.bias].tolist(),
+            "calibration.std.inclinometer_scale": std[lay.scale].tolist(),
+            # A point anchor has no radius to estimate: 0, as for any parameter held fixed.
+            "calibration.std.pulley_radii": (std[lay.radii] if lay.radii is not None else np.zeros(lay.n_cables)).tolist(),
         }
     )
     return values

@@ -1,6 +1,7 @@
 """Messages into the calibrator: the one path the node and replay share.
 
-Routes each message by topic: JointState to cable lengths, Imu to the tilt of each
+Routes each message by topic: JointState to cable lengths (and the cables' tensions where
+the driver fills ``effort``), Imu to the tilt of each
 inclinometer configured on that topic (a dual-axis device is one topic, two axes). A message
 the adapters reject is counted by topic and reason and goes no further.
 """
@@ -8,7 +9,7 @@ from __future__ import annotations
 
 from collections import Counter
 
-from msg_adapters import Rejected, imu_tilt, joint_state_lengths, stamp_seconds
+from msg_adapters import Rejected, imu_tilt, joint_state_efforts, joint_state_lengths, stamp_seconds
 
 from ..online.calibrator import Calibrator
 from .settings import Settings
@@ -26,6 +27,7 @@ class MessageRouter:
     def __init__(self, calibrator: Calibrator, settings: Settings):
         self.calibrator = calibrator
         self.joints = list(settings["robot.cable_joints"])
+        self.wants_efforts = calibrator.stretch.elastic  # tensions matter only for elastic cables
         self.length_topic = settings["topics.joint_states"]
         self.tilt_topics: dict[str, list[tuple[int, str]]] = {}
         for k, (topic, axis) in enumerate(settings.inclinometers()):
@@ -48,8 +50,9 @@ class MessageRouter:
             stamp = stamp_seconds(msg)
             if topic == self.length_topic:
                 lengths = joint_state_lengths(msg, self.joints)
+                efforts = joint_state_efforts(msg, self.joints) if self.wants_efforts else None
                 self.accepted[topic] += 1
-                return self.calibrator.add_lengths(stamp, lengths)
+                return self.calibrator.add_lengths(stamp, lengths, efforts)
             done: list[RestPose] = []
             readings = [(k, imu_tilt(msg, axis)) for k, axis in self.tilt_topics.get(topic, ())]
         except Rejected as err:

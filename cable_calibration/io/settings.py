@@ -59,17 +59,20 @@ def _section(name: str) -> tuple[Setting, ...]:
 
 SCHEMA: tuple[Setting, ...] = (
     Setting("robot.name", "paper_robot", "", "Name of the robot configuration; a saved state of another robot is refused."),
-    Setting("robot.cable_joints", _JOINTS, "", "JointState names of cables 1..6, in cable order (distinct)."),
+    Setting("robot.cable_joints", _JOINTS, "", "JointState names of cables 1..m (m >= 6), in cable order (distinct); the nominal lists below hold m or 3m values to match."),
     *_section("robot"),
-    Setting("nominal.base_attachments", NOMINAL_BASE.ravel().tolist(), "m", "Nominal a_i, x1 y1 z1 ... x6 y6 z6, base frame A (z up)."),
+    Setting("robot.cable_stiffness", [0.0] * 6, "N", "Cable stiffness EA of cables 1..m (0 = rigid): the encoder reads the unstretched cable, l = (q + rho)(1 + T/EA), T from JointState effort, else (6 cables) the static tensions.", low=0.0),
+    Setting("nominal.base_attachments", NOMINAL_BASE.ravel().tolist(), "m", "Nominal a_i, x1 y1 z1 ... xm ym zm, base frame A (z up); with a pulley, where the cable meets it, on its swivel axis."),
     Setting("nominal.platform_attachments", NOMINAL_PLATFORM.ravel().tolist(), "m", "Nominal b_i, platform (inclinometer) frame B."),
     Setting("nominal.cable_offsets", [0.0] * 6, "m", "Nominal encoder offsets rho_i (true length = reading + rho_i)."),
+    Setting("nominal.pulley_radii", [0.0] * 6, "m", "Nominal swivelling-pulley radius of cables 1..m (0 = a point anchor; all 0: the point-anchor model).", low=0.0),
+    Setting("nominal.pulley_axes", [0.0, 0.0, 1.0] * 6, "-", "Swivel axis of each pulley, 3m values: per cable a unit vector in frame A, the way the cable runs along it as it reaches the pulley."),
     Setting("nominal.inclinometer_gamma", 0.0, "rad", "Nominal non-perpendicularity of the inclinometers."),
     Setting("nominal.inclinometer_bias", [0.0, 0.0], "rad", "Nominal zero bias of inclinometers 1 and 2 (inclinometer k reads scale_k alpha_k + bias_k)."),
     Setting("nominal.inclinometer_scale", [1.0, 1.0], "", "Nominal scale factor of inclinometers 1 and 2 (positive; 1 = no scale error)."),
-    Setting("convention.base_origin", _CONVENTION.base_origin + 1, "", "Base point at the origin of A (cable number).", low=1, high=6),
-    Setting("convention.base_x_axis", _CONVENTION.base_x_axis + 1, "", "Base point that defines A's x axis (its y is 0).", low=1, high=6),
-    Setting("convention.platform_origin", _CONVENTION.platform_origin + 1, "", "Platform point at the origin of B.", low=1, high=6),
+    Setting("convention.base_origin", _CONVENTION.base_origin + 1, "", "Base point at the origin of A (cable number, 1..m).", low=1),
+    Setting("convention.base_x_axis", _CONVENTION.base_x_axis + 1, "", "Base point that defines A's x axis (its y is 0).", low=1),
+    Setting("convention.platform_origin", _CONVENTION.platform_origin + 1, "", "Platform point at the origin of B.", low=1),
     Setting("topics.joint_states", "/joint_states", "", "sensor_msgs/JointState topic of the cable lengths (position = encoder length, m)."),
     Setting("topics.inclinometer_1", "/inclinometer_1/imu", "", "sensor_msgs/Imu topic of inclinometer 1 (its axis is x of frame B)."),
     Setting("topics.inclinometer_1_axis", "x", "", "Sensitive axis of inclinometer 1 in its Imu frame.", choices=("x", "y", "z")),
@@ -87,6 +90,12 @@ SCHEMA: tuple[Setting, ...] = (
     *_section("change"),
 )  # fmt: skip
 DEFAULTS: dict[str, Any] = {s.name: s.default for s in SCHEMA}
+# Settings with one (or three) values per cable: their length follows robot.cable_joints.
+PER_CABLE: dict[str, int] = {
+    "robot.cable_joints": 1, "robot.cable_stiffness": 1, "nominal.base_attachments": 3, "nominal.platform_attachments": 3,
+    "nominal.cable_offsets": 1, "nominal.pulley_radii": 1, "nominal.pulley_axes": 3,
+}  # fmt: skip
+MIN_CABLES = 6
 BY_NAME: dict[str, Setting] = {s.name: s for s in SCHEMA}
 assert len(BY_NAME) == len(SCHEMA), "a setting is declared twice"
 
@@ -108,7 +117,11 @@ def _coerce(setting: Setting, value: Any) -> Any:
         if not isinstance(value, str):
             raise ConfigError(f"{name} must be a string, got {value!r}")
     elif isinstance(default, list):
-        if not isinstance(value, (list, tuple)) or len(value) != len(default):
+        per = PER_CABLE.get(name)
+        if per is not None:
+            if not isinstance(value, (list, tuple)) or len(value) % per or len(value) < per * MIN_CABLES:
+                raise ConfigError(f"{name} must be a list of {per} value(s) per cable, at least {MIN_CABLES} cables, got {value!r}")
+        elif not isinstance(value, (list, tuple)) or len(value) != len(default):
             raise ConfigError(f"{name} must be a list of {len(default)} values, got {value!r}")
         if isinstance(default[0], str):
             if not all(isinstance(v, str) for v in value):
@@ -150,6 +163,7 @@ class Settings:
                 continue
             merged[name] = _coerce(setting, value)
         self.values = merged
+        self._defaulted = {k for k in PER_CABLE if k not in (values or {})}
         self._check()
 
     @classmethod
@@ -165,6 +179,16 @@ class Settings:
         joints = v["robot.cable_joints"]
         if len(set(joints)) != len(joints) or any(not j for j in joints):
             raise ConfigError(f"robot.cable_joints must be {len(joints)} distinct names, got {joints}")
+        m = len(joints)
+        for name, per in PER_CABLE.items():
+            if len(v[name]) != per * m:
+                raise ConfigError(
+                    f"{name} holds {len(v[name])} values, robot.cable_joints names {m} cables: {per * m} expected"
+                    + (" (the 6-cable default is kept unless the params file sets it)" if name in self._defaulted else "")
+                )
+        for name in ("convention.base_origin", "convention.base_x_axis", "convention.platform_origin"):
+            if v[name] > m:
+                raise ConfigError(f"{name} must be a cable number 1..{m}, got {v[name]}")
         if not v["robot.tension_min"] < v["robot.tension_max"]:
             raise ConfigError("robot.tension_min must be below robot.tension_max")
         if v["topics.inclinometer_1"] == v["topics.inclinometer_2"] and v["topics.inclinometer_1_axis"] == v["topics.inclinometer_2_axis"]:
@@ -183,15 +207,28 @@ class Settings:
         """The nominal geometry, moved into the frame convention (a no-op when the params file
         already gives it so, as ``config/paper_robot.yaml`` does)."""
         v = self.values
-        raw = Geometry(
-            np.reshape(v["nominal.base_attachments"], (6, 3)),
-            np.reshape(v["nominal.platform_attachments"], (6, 3)),
-            v["nominal.cable_offsets"],
-            v["nominal.inclinometer_gamma"],
-            v["nominal.inclinometer_bias"],
-            v["nominal.inclinometer_scale"],
-        )
+        m = len(v["robot.cable_joints"])
+        radii = np.asarray(v["nominal.pulley_radii"], dtype=float)
+        pulleys = bool(np.any(radii > 0))  # all 0: the point-anchor model (and its parameter vector)
+        try:
+            raw = Geometry(
+                np.reshape(v["nominal.base_attachments"], (m, 3)),
+                np.reshape(v["nominal.platform_attachments"], (m, 3)),
+                v["nominal.cable_offsets"],
+                v["nominal.inclinometer_gamma"],
+                v["nominal.inclinometer_bias"],
+                v["nominal.inclinometer_scale"],
+                radii if pulleys else None,
+                np.reshape(v["nominal.pulley_axes"], (m, 3)) if pulleys else None,
+            )
+        except ValueError as err:
+            raise ConfigError(f"nominal geometry: {err}") from err
         return to_convention(raw, self.convention())
+
+    def stiffness(self) -> np.ndarray | None:
+        """The cables' stiffness EA (m,, newtons), or None when every cable is rigid."""
+        k = np.asarray(self.values["robot.cable_stiffness"], dtype=float)
+        return k if np.any(k > 0) else None
 
     def convention(self) -> FrameConvention:
         v = self.values
@@ -233,6 +270,8 @@ class Settings:
             options=self.identification_options(),
             rules=self.acceptance(),
             change=_build(ChangeSettings, "change", self.values),
+            stiffness=self.stiffness(),
+            physics=self.physics(),
         )
 
     # --- edges ------------------------------------------------------------------------
@@ -261,6 +300,8 @@ def _default_text(setting: Setting) -> str:
         return "Table 1"
     if setting.name == "nominal.platform_attachments":
         return "Table 3"
+    if setting.name == "nominal.pulley_axes":
+        return "6 x [0, 0, 1]"
     if isinstance(d, list):
         if d and all(x == d[0] for x in d) and len(d) > 3:
             return f"{len(d)} x {d[0]!r}"

@@ -18,9 +18,10 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import types
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
-from typing import Any, get_args, get_origin, get_type_hints
+from typing import Any, Union, get_args, get_origin, get_type_hints
 
 import numpy as np
 
@@ -35,11 +36,18 @@ from ..online.rest_poses import RestPose
 
 FORMAT = 1
 
-# Shapes of the array fields (the geometry is its 47-vector).
-_SHAPES = {"std": (N_PARAMS,), "noise": (3,), "readings": (6,), "tilts": (2,), "sigma_readings": (6,), "sigma_tilts": (2,),
-           "offset_rates": (6,)}  # fmt: skip
 # State fields the first files of format 1 lack: they load as their defaults.
 _OPTIONAL = frozenset({"nominal_rms_cable", "nominal_rms_tilt", "noise", "offset_rates", "changes_detected", "last_change_stamp", "last_change"})
+# Rest-pose fields of robots with elastic cables (absent from older files: None).
+_POSE_OPTIONAL = frozenset({"tensions", "stretch"})
+
+
+def _shapes(nominal: Geometry) -> dict[str, tuple[int, ...]]:
+    """Shapes of the array fields for a robot like ``nominal`` (a geometry is its vector:
+    47 entries for the 6-cable robot)."""
+    m, p = nominal.n_cables, nominal.layout.n_params
+    return {"geometry": (p,), "std": (p,), "noise": (3,), "readings": (m,), "tilts": (2,), "sigma_readings": (m,),
+            "sigma_tilts": (2,), "tensions": (m,), "stretch": (m,), "offset_rates": (m,)}  # fmt: skip
 # What a 43-vector of the files before the inclinometer bias and scale lacks: bias1 bias2
 # scale1 scale2 of the geometry (no error: 0, 0, 1, 1), and their standard deviations (NaN).
 _V1_GEOMETRY_TAIL = (0.0, 0.0, 1.0, 1.0)
@@ -53,8 +61,11 @@ def fingerprint(settings: Settings) -> str:
             "convention.platform_origin")  # fmt: skip
     # The nominal inclinometer bias and scale count only when set (not no error), so that the
     # states saved before they were settings keep their fingerprint.
-    later = [(k, settings[k]) for k, none in (("nominal.inclinometer_bias", [0.0, 0.0]), ("nominal.inclinometer_scale", [1.0, 1.0]))
-             if list(settings[k]) != none]  # fmt: skip
+    # So do the pulleys and the cable stiffness (robots with pulleys or elastic cables).
+    m = len(settings["robot.cable_joints"])
+    defaults = (("nominal.inclinometer_bias", [0.0, 0.0]), ("nominal.inclinometer_scale", [1.0, 1.0]),
+                ("nominal.pulley_radii", [0.0] * m), ("nominal.pulley_axes", [0.0, 0.0, 1.0] * m), ("robot.cable_stiffness", [0.0] * m))
+    later = [(k, settings[k]) for k, none in defaults if list(settings[k]) != none]  # fmt: skip
     blob = json.dumps([settings[k] for k in keys] + ([later] if later else []), sort_keys=True).encode()
     return hashlib.sha256(blob).hexdigest()[:16]
 
@@ -90,10 +101,15 @@ def _float(name: str, raw: Any) -> float:
     return float(raw)
 
 
-def _value(name: str, kind: Any, raw: Any) -> Any:
-    """The field ``name`` of type ``kind`` from its JSON value."""
+def _value(name: str, kind: Any, raw: Any, nominal: Geometry) -> Any:
+    """The field ``name`` of type ``kind`` from its JSON value (arrays shaped for a robot
+    like ``nominal``; its pulley axes, not in the vector, go with a geometry)."""
+    if get_origin(kind) in (Union, types.UnionType) and type(None) in get_args(kind):  # optional: null is None
+        if raw is None:
+            return None
+        kind = next(a for a in get_args(kind) if a is not type(None))
     if kind is Geometry or kind is np.ndarray:
-        shape = (N_PARAMS,) if kind is Geometry else _SHAPES[name]
+        shape = _shapes(nominal)["geometry" if kind is Geometry else name]
         if not isinstance(raw, list):
             raise ValueError(f"{name} must be a list, got {raw!r}")
         array = np.array([_float(name, v) for v in raw], dtype=float)
@@ -101,7 +117,7 @@ def _value(name: str, kind: Any, raw: Any) -> Any:
             array = np.concatenate([array, _V1_GEOMETRY_TAIL if kind is Geometry else _V1_STD_TAIL])
         if array.shape != shape:
             raise ValueError(f"{name} has {array.size} values, expected {int(np.prod(shape))}")
-        return Geometry.from_vector(array) if kind is Geometry else array
+        return nominal.with_vector(array) if kind is Geometry else array
     if kind is float:
         return _float(name, raw)
     if kind is int:
@@ -116,20 +132,20 @@ def _value(name: str, kind: Any, raw: Any) -> Any:
         args = get_args(kind)
         if not isinstance(raw, list) or len(raw) != len(args):
             raise ValueError(f"{name} must be a list of {len(args)} values, got {raw!r}")
-        return tuple(_value(name, t, r) for t, r in zip(args, raw))
+        return tuple(_value(name, t, r, nominal) for t, r in zip(args, raw))
     raise TypeError(f"{name}: no JSON form for {kind!r}")  # pragma: no cover - a new field type
 
 
-def _from_record(cls: type, record: Any, optional: frozenset = frozenset()):
-    """An instance of the dataclass ``cls`` from its JSON object (see :func:`_record`);
-    fields in ``optional`` may be missing and take their defaults."""
+def _from_record(cls: type, record: Any, nominal: Geometry, optional: frozenset = frozenset()):
+    """An instance of the dataclass ``cls`` from its JSON object (see :func:`_record`) of a
+    robot like ``nominal``; fields in ``optional`` may be missing and take their defaults."""
     if not isinstance(record, dict):
         raise ValueError(f"a {cls.__name__} must be an object, got {type(record).__name__}")
     hints = get_type_hints(cls)
     kwargs = {}
     for f in fields(cls):
         if f.name in record:
-            kwargs[f.name] = _value(f.name, hints[f.name], record[f.name])
+            kwargs[f.name] = _value(f.name, hints[f.name], record[f.name], nominal)
         elif f.name not in optional:
             raise ValueError(f"{cls.__name__} field {f.name!r} is missing")
     return cls(**kwargs)
@@ -150,16 +166,16 @@ def _recovery_record(recovery: Recovery) -> dict[str, Any]:
     }  # fmt: skip
 
 
-def _recovery_from(record: Any) -> Recovery:
+def _recovery_from(record: Any, nominal: Geometry) -> Recovery:
     if not isinstance(record, dict):
         raise ValueError("the recovery must be an object")
     change = Change(
-        since=_value("since", float, record["since"]), found_at=_value("found_at", float, record["found_at"]),
-        poses=_value("poses", int, record["poses"]), statistic=_value("statistic", float, record["statistic"]),
-        threshold=_value("threshold", float, record["threshold"]), named=(),
+        since=_value("since", float, record["since"], nominal), found_at=_value("found_at", float, record["found_at"], nominal),
+        poses=_value("poses", int, record["poses"], nominal), statistic=_value("statistic", float, record["statistic"], nominal),
+        threshold=_value("threshold", float, record["threshold"], nominal), named=(),
     )  # fmt: skip
     release = record["release"]
-    if not isinstance(release, list) or not all(isinstance(i, int) and 0 <= i < N_PARAMS for i in release):
+    if not isinstance(release, list) or not all(isinstance(i, int) and 0 <= i < nominal.layout.n_params for i in release):
         raise ValueError(f"release must be a list of parameter indices, got {release!r}")
     archived = record["archived"]
     if not isinstance(archived, list):
@@ -167,14 +183,14 @@ def _recovery_from(record: Any) -> Recovery:
     mean = record.get("prior_mean")
     return Recovery(
         change=change,
-        before=_value("before", Geometry, record["before"]),
-        before_std=_value("std", np.ndarray, record["before_std"]),
-        archived=tuple(_pose(w) for w in archived),
-        text=_value("text", str, record["text"]),
+        before=_value("before", Geometry, record["before"], nominal),
+        before_std=_value("std", np.ndarray, record["before_std"], nominal),
+        archived=tuple(_pose(w, nominal) for w in archived),
+        text=_value("text", str, record["text"], nominal),
         resolved=bool(record["resolved"]),
         release=tuple(release),
-        prior_mean=_value("prior_mean", Geometry, mean) if mean is not None else None,
-        named=_value("named", str, record.get("named", "")),
+        prior_mean=_value("prior_mean", Geometry, mean, nominal) if mean is not None else None,
+        named=_value("named", str, record.get("named", ""), nominal),
     )
 
 
@@ -211,8 +227,8 @@ class Saved:
     recovery: Recovery | None = None
 
 
-def _pose(record: Any) -> RestPose:
-    pose = _from_record(RestPose, record)
+def _pose(record: Any, nominal: Geometry) -> RestPose:
+    pose = _from_record(RestPose, record, nominal, _POSE_OPTIONAL)
     arrays = (pose.readings, pose.tilts, pose.sigma_readings, pose.sigma_tilts)
     if not all(np.all(np.isfinite(a)) for a in arrays) or np.any(pose.sigma_readings <= 0) or np.any(pose.sigma_tilts <= 0):
         raise ValueError("a window pose holds non-finite or non-positive values")
@@ -237,13 +253,14 @@ def load_saved(path: str | Path, settings: Settings) -> Saved:
     try:
         if "state" not in data or "window" not in data:
             raise ValueError("it has no 'state' or no 'window'")
-        state = _from_record(CalibrationState, data["state"], _OPTIONAL)
+        nominal = settings.nominal()
+        state = _from_record(CalibrationState, data["state"], nominal, _OPTIONAL)
         if np.any(state.std < 0):  # files of format 1 wrote -1 for "not available"
             state = replace(state, std=np.where(state.std < 0, np.nan, state.std))
         if not isinstance(data["window"], list):
             raise ValueError("the window must be a list of poses")
-        window = [_pose(w) for w in data["window"]]
-        recovery = _recovery_from(data["recovery"]) if data.get("recovery") is not None else None
+        window = [_pose(w, nominal) for w in data["window"]]
+        recovery = _recovery_from(data["recovery"], nominal) if data.get("recovery") is not None else None
     except (KeyError, TypeError, ValueError, IndexError) as err:
         raise StateError(f"state file {path} is corrupt: {err}") from err
     return Saved(state, window, recovery)

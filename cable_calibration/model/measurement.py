@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
-from .geometry import BIAS_SLICE, GAMMA_INDEX, N_PARAMS, OFFSET_SLICE, PLATFORM_SLICE, SCALE_SLICE, Geometry
+from .geometry import N_CABLES, Geometry
 from .kinematics import cable_jacobians
 
 _ONE = np.ones(2)  # no scale error
@@ -77,45 +77,58 @@ def tilt_jacobians(rotation: np.ndarray, gamma: float, bias=_ZERO, scale=_ONE) -
     return readings, pose, d_gamma, alpha
 
 
-# --- The full measurement of one rest pose: six encoder readings and two tilts -------------
+# --- The full measurement of one rest pose: m encoder readings and two tilts -------------
 
-N_MEASUREMENTS = 8  # per pose: q_1..q_6 (metres), alpha_1, alpha_2 (radians)
+N_TILTS = 2
+N_MEASUREMENTS = N_CABLES + N_TILTS  # per pose of the 6-cable robot: q_1..q_6 (metres), alpha_1, alpha_2 (radians)
 
 
 @dataclass(frozen=True)
 class Observations:
     """Rest-pose measurements with their standard deviations.
 
-    ``readings`` (N, 6): encoder cable lengths, metres. ``tilts`` (N, 2): inclinometer
-    angles, radians. ``sigma_readings`` (N, 6) and ``sigma_tilts`` (N, 2): the standard
+    ``readings`` (N, m): encoder cable lengths, metres. ``tilts`` (N, 2): inclinometer
+    angles, radians. ``sigma_readings`` (N, m) and ``sigma_tilts`` (N, 2): the standard
     deviation of each value (scalars are broadcast), e.g. a sensor's noise divided by the
-    square root of the samples averaged over a dwell.
+    square root of the samples averaged over a dwell. ``stretch`` (N, m), optional: each
+    cable's elastic stretch factor ``1 + T_i / EA_i`` at that pose (:mod:`.stretch`; None:
+    rigid cables), so that the encoder reads ``l_i / stretch_i - rho_i``.
     """
 
     readings: np.ndarray
     tilts: np.ndarray
     sigma_readings: np.ndarray
     sigma_tilts: np.ndarray
+    stretch: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         readings = np.array(self.readings, dtype=float)
         tilts_ = np.array(self.tilts, dtype=float)
-        if readings.ndim != 2 or readings.shape[1] != 6:
-            raise InputError(f"readings must have shape (N, 6), got {readings.shape}")
-        n = readings.shape[0]
+        if readings.ndim != 2 or readings.shape[1] < 6:
+            raise InputError(f"readings must have shape (N, m) with m >= 6 cables, got {readings.shape}")
+        n, m = readings.shape
         if tilts_.shape != (n, 2):
             raise InputError(f"tilts must have shape ({n}, 2) to match the readings, got {tilts_.shape}")
-        sig_r = np.broadcast_to(np.asarray(self.sigma_readings, dtype=float), (n, 6)).copy()
+        sig_r = np.broadcast_to(np.asarray(self.sigma_readings, dtype=float), (n, m)).copy()
         sig_t = np.broadcast_to(np.asarray(self.sigma_tilts, dtype=float), (n, 2)).copy()
-        for name, arr in (("readings", readings), ("tilts", tilts_), ("sigma_readings", sig_r), ("sigma_tilts", sig_t)):
+        arrays = [("readings", readings), ("tilts", tilts_), ("sigma_readings", sig_r), ("sigma_tilts", sig_t)]
+        stretch = None
+        if self.stretch is not None:
+            stretch = np.array(self.stretch, dtype=float)
+            if stretch.shape != (n, m):
+                raise InputError(f"stretch must have shape ({n}, {m}) to match the readings, got {stretch.shape}")
+            arrays.append(("stretch", stretch))
+        for name, arr in arrays:
             if not np.all(np.isfinite(arr)):
                 bad = np.flatnonzero(~np.all(np.isfinite(arr.reshape(n, -1)), axis=1))
                 raise InputError(f"{name} hold NaN or infinite values (poses {bad[:10].tolist()})")
         if np.any(sig_r <= 0) or np.any(sig_t <= 0):
             raise InputError("standard deviations must be positive")
+        if stretch is not None and np.any(stretch < 1.0):
+            raise InputError("stretch factors 1 + T/EA must be >= 1 (a cable does not push)")
         if np.any(np.abs(tilts_) >= np.pi / 2):
             raise InputError("tilts must lie strictly between -pi/2 and pi/2 rad")
-        for name, arr in (("readings", readings), ("tilts", tilts_), ("sigma_readings", sig_r), ("sigma_tilts", sig_t)):
+        for name, arr in arrays:
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
 
@@ -123,44 +136,61 @@ class Observations:
         return self.readings.shape[0]
 
     @property
+    def n_cables(self) -> int:
+        return self.readings.shape[1]
+
+    @property
     def values(self) -> np.ndarray:
-        """(N, 8): readings then tilts."""
+        """(N, m + 2): readings then tilts."""
         return np.concatenate([self.readings, self.tilts], axis=1)
 
     @property
     def sigmas(self) -> np.ndarray:
-        """(N, 8): standard deviations matching :attr:`values`."""
+        """(N, m + 2): standard deviations matching :attr:`values`."""
         return np.concatenate([self.sigma_readings, self.sigma_tilts], axis=1)
 
     def subset(self, index) -> "Observations":
-        return Observations(self.readings[index], self.tilts[index], self.sigma_readings[index], self.sigma_tilts[index])
+        stretch = None if self.stretch is None else self.stretch[index]
+        return Observations(self.readings[index], self.tilts[index], self.sigma_readings[index], self.sigma_tilts[index], stretch)
+
+    def rescaled(self, cable_factor, tilt_factors) -> "Observations":
+        """The same measurements with their sigmas multiplied (cables by ``cable_factor``,
+        scalar or (m,); tilts by ``tilt_factors`` (2,))."""
+        return Observations(self.readings, self.tilts, self.sigma_readings * cable_factor, self.sigma_tilts * tilt_factors, self.stretch)
 
 
 @dataclass(frozen=True)
 class Prediction:
-    """Predicted measurements (N, 8) and their Jacobians: ``pose`` (N, 8, 6) with respect to
-    the pose increments, ``geometry`` (N, 8, 47) with respect to the packed geometry."""
+    """Predicted measurements (N, m + 2) and their Jacobians: ``pose`` (N, m + 2, 6) with
+    respect to the pose increments, ``geometry`` (N, m + 2, P) with respect to the packed
+    geometry (its :attr:`Geometry.layout`; P = 47 for the 6-cable robot)."""
 
     values: np.ndarray
     pose: np.ndarray
     geometry: np.ndarray
 
 
-def predict(geometry: Geometry, position: np.ndarray, rotation: np.ndarray) -> Prediction:
-    """Encoder readings and tilts the model predicts at these poses, with Jacobians."""
+def predict(geometry: Geometry, position: np.ndarray, rotation: np.ndarray, stretch: np.ndarray | None = None) -> Prediction:
+    """Encoder readings and tilts the model predicts at these poses, with Jacobians;
+    ``stretch`` (N, m): the cables' stretch factors (None: rigid)."""
     cab = cable_jacobians(geometry, position, rotation)
     angles, tilt_pose, tilt_gamma, tilt_scale = tilt_jacobians(rotation, geometry.gamma, geometry.inclinometer_bias, geometry.inclinometer_scale)
+    lay = geometry.layout
+    m = lay.n_cables
     n = cab.lengths.shape[0]
-    values = np.concatenate([cab.lengths - geometry.offsets, angles], axis=1)
-    pose = np.concatenate([cab.pose, tilt_pose], axis=1)
-    jac = np.zeros((n, N_MEASUREMENTS, N_PARAMS))
-    cables = np.arange(6)
+    inv = np.ones((n, m)) if stretch is None else 1.0 / np.asarray(stretch, dtype=float)
+    values = np.concatenate([cab.lengths * inv - geometry.offsets, angles], axis=1)
+    pose = np.concatenate([cab.pose * inv[..., None], tilt_pose], axis=1)
+    jac = np.zeros((n, m + N_TILTS, lay.n_params))
+    cables = np.arange(m)
     for k in range(3):
-        jac[:, cables, 3 * cables + k] = cab.base[:, :, k]  # d q_i / d a_i
-        jac[:, cables, PLATFORM_SLICE.start + 3 * cables + k] = cab.platform[:, :, k]  # d q_i / d b_i
-    jac[:, cables, OFFSET_SLICE.start + cables] = -1.0  # q_i = l_i - rho_i
-    jac[:, 6:, GAMMA_INDEX] = tilt_gamma
+        jac[:, cables, lay.base.start + 3 * cables + k] = cab.base[:, :, k] * inv  # d q_i / d a_i
+        jac[:, cables, lay.platform.start + 3 * cables + k] = cab.platform[:, :, k] * inv  # d q_i / d b_i
+    jac[:, cables, lay.offsets.start + cables] = -1.0  # q_i = l_i / stretch_i - rho_i
+    if lay.radii is not None:
+        jac[:, cables, lay.radii.start + cables] = cab.radius * inv
+    jac[:, m:, lay.gamma] = tilt_gamma
     tilt_rows = np.arange(2)
-    jac[:, 6 + tilt_rows, BIAS_SLICE.start + tilt_rows] = 1.0  # reading_k = scale_k alpha_k + bias_k
-    jac[:, 6 + tilt_rows, SCALE_SLICE.start + tilt_rows] = tilt_scale
+    jac[:, m + tilt_rows, lay.bias.start + tilt_rows] = 1.0  # reading_k = scale_k alpha_k + bias_k
+    jac[:, m + tilt_rows, lay.scale.start + tilt_rows] = tilt_scale
     return Prediction(values=values, pose=pose, geometry=jac)

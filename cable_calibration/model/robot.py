@@ -9,7 +9,8 @@ import numpy as np
 
 from ..setting import setting
 from .geometry import Geometry
-from .kinematics import cable_tensions, home_pose, tensions_feasible
+from .kinematics import home_pose
+from .statics import tensions_within_limits
 
 
 @dataclass(frozen=True)
@@ -23,9 +24,17 @@ class Physics:
     tension_max: float = setting(500.0, "N", "... and at most this.", low=0.0, low_open=True)
 
     def feasible(self, geometry: Geometry, position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
-        """True where the pose is held with every tension within limits."""
-        t = cable_tensions(geometry, position, rotation, mass=self.mass, center_of_mass=np.asarray(self.center_of_mass))
-        return tensions_feasible(t, self.tension_min, self.tension_max)
+        """True where the pose is held with every tension within limits (for m > 6 cables: some
+        distribution of tensions, :mod:`.statics`)."""
+        return self.tensions(geometry, position, rotation)[0]
+
+    def tensions(self, geometry: Geometry, position: np.ndarray, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Whether each pose can be held (N,) and tensions holding it (N, m, newtons; NaN where
+        none): static for 6 cables, the most central within limits for more."""
+        return tensions_within_limits(
+            geometry, position, rotation, mass=self.mass, center_of_mass=np.asarray(self.center_of_mass),
+            minimum=self.tension_min, maximum=self.tension_max,
+        )  # fmt: skip
 
 
 @dataclass(frozen=True)

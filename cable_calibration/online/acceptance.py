@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..model.geometry import BIAS_SLICE, GAMMA_INDEX, LENGTH_SLICE, SCALE_SLICE, Geometry
+from ..model.geometry import Geometry
 from ..estimation.identification import IdentificationResult
 from ..setting import setting
 
@@ -174,7 +174,8 @@ def judge(
         reasons.append(f"identification {result.status.value}: {result.message}")
     if not result.condition_number <= rules.max_condition:
         reasons.append(f"ill-conditioned window: condition {result.condition_number:.3g} > {rules.max_condition:.3g}")
-    length_std = result.std[LENGTH_SLICE]  # coordinates and offsets, metres
+    lay = result.geometry.layout
+    length_std = result.std[lay.length_indices]  # coordinates, offsets and pulley radii, metres
     if not np.max(length_std) <= rules.max_std:
         reasons.append(f"standard deviation {np.max(length_std) * 1e3:.3g} mm > {rules.max_std * 1e3:.3g} mm")
     if rules.holdout_fraction > 0:
@@ -196,15 +197,15 @@ def judge(
                 f"{holdout.current:.3g}, {how_much})"
             )
     delta = result.geometry.to_vector() - nominal.to_vector()
-    lengths = np.abs(delta[LENGTH_SLICE])
+    lengths = np.abs(delta[lay.length_indices])
     if lengths.max() > rules.max_deviation:
         reasons.append(f"out of bounds: {lengths.max() * 1e3:.1f} mm from the nominal > {rules.max_deviation * 1e3:.0f} mm")
-    if abs(delta[GAMMA_INDEX]) > rules.max_gamma_deviation:
-        reasons.append(f"out of bounds: gamma {delta[GAMMA_INDEX]:.3g} rad from the nominal")
-    if np.max(np.abs(delta[BIAS_SLICE])) > rules.max_bias_deviation:
-        reasons.append(f"out of bounds: inclinometer bias {np.max(np.abs(delta[BIAS_SLICE])):.3g} rad from the nominal")
-    if np.max(np.abs(delta[SCALE_SLICE])) > rules.max_scale_deviation:
-        reasons.append(f"out of bounds: inclinometer scale {np.max(np.abs(delta[SCALE_SLICE])):.3g} from the nominal")
+    if abs(delta[lay.gamma]) > rules.max_gamma_deviation:
+        reasons.append(f"out of bounds: gamma {delta[lay.gamma]:.3g} rad from the nominal")
+    if np.max(np.abs(delta[lay.bias])) > rules.max_bias_deviation:
+        reasons.append(f"out of bounds: inclinometer bias {np.max(np.abs(delta[lay.bias])):.3g} rad from the nominal")
+    if np.max(np.abs(delta[lay.scale])) > rules.max_scale_deviation:
+        reasons.append(f"out of bounds: inclinometer scale {np.max(np.abs(delta[lay.scale])):.3g} from the nominal")
     if reasons and misfit is not None and not any(misfit in r for r in reasons):
         reasons.append(misfit)  # the cause, beside the symptom another rule saw
     return Decision(not reasons, tuple(reasons) if reasons else ("all checks passed",), holdout, warnings if not reasons else ())

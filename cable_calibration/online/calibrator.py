@@ -17,20 +17,22 @@ import numpy as np
 
 from ..estimation.residuals import Explained, explain
 from .acceptance import AcceptanceRules, Decision, HoldoutScore, judge
-from ..model.geometry import N_CABLES, N_PARAMS, FrameConvention, Geometry
+from ..model.geometry import FrameConvention, Geometry
 from ..estimation.identification import IdentificationOptions, IdentificationResult, identify, model_point, refine_poses
 from ..estimation.lm import loss_function
 from ..model.kinematics import hangs_below_base
-from ..model.robot import Workspace
+from ..model.robot import Physics, Workspace
 from ..model.rotations import log_so3
 from ..setting import setting
 from ..model.measurement import Observations
 from ..estimation.noise_components import USABLE, NoiseScales, describe_misfit, identify_with_noise_scales, per_sample_noise, scaled
+from ..estimation.identifiability import identifiable_free, pulley_report
 from ..estimation.observability import information_factors, projected_residuals
 from .change_detection import Change, ChangeDetector, ChangeSettings
 from .drift import RateEstimate, advanced, corrected, estimate_rates
 from .recovery import Recovery, Release, choose_release, name_change, recovery_prior
 from .rest_poses import RestPose, RestPoseExtractor, RestSettings, observations_of
+from .stretch_source import StretchSource
 from .window import PoseWindow, WindowEntry, WindowSettings
 
 
@@ -45,7 +47,9 @@ class Schedule:
 class CalibratorConfig:
     """Everything one robot's calibration loop needs, as plain engine objects. ``nominal``:
     the nominal geometry, already in ``convention``. ``home``: the pose (p (3,) metres in
-    A, R (3, 3) B to A) that seeds the first pose solve; None: ``Workspace().home(nominal)``."""
+    A, R (3, 3) B to A) that seeds the first pose solve; None: ``Workspace().home(nominal)``.
+    ``stiffness`` (m,, newtons; 0 or None: rigid) and ``physics``: elastic cables and the
+    platform whose weight they hold (:mod:`.stretch_source`)."""
 
     nominal: Geometry
     convention: FrameConvention = FrameConvention()
@@ -56,13 +60,15 @@ class CalibratorConfig:
     options: IdentificationOptions = IdentificationOptions()
     rules: AcceptanceRules = AcceptanceRules()
     change: ChangeSettings = ChangeSettings()
+    stiffness: np.ndarray | None = None
+    physics: Physics = Physics()
 
 
 @dataclass(frozen=True)
 class CalibrationState:
     """The geometry in use (frames of the convention, metres and radians) and what is known
-    about it. ``std``: (47,) standard deviations in :data:`~cable_calibration.model.geometry.PARAM_NAMES`
-    order, 0 for the parameters the convention fixes. Throughout the engine NaN means "not
+    about it. ``std``: standard deviations in the geometry's layout (47,
+    :data:`~cable_calibration.model.geometry.PARAM_NAMES`, for the 6-cable robot), 0 for the parameters the convention fixes. Throughout the engine NaN means "not
     available": the nominal's std (it is not estimated) and figures not yet computed; the
     published parameters write it as -1. ``updated_at``: stamp (s) of the last accepted
     update, 0 for none. ``status``: 'nominal', 'restored' or 'calibrated'. ``noise`` (3,):
@@ -192,7 +198,8 @@ def _pose_scores(geometry: Geometry, obs: Observations, position, rotation, opti
     residuals of the fit's loss, in standard deviations: unbounded, so no cap makes two
     wrong geometries alike) and the pose found."""
     position, rotation, _ = refine_poses(geometry, obs, position, rotation)
-    r = (model_point(geometry, position, rotation).values - obs.values) / obs.sigmas
+    inv_stretch = None if obs.stretch is None else 1.0 / obs.stretch
+    r = (model_point(geometry, position, rotation, inv_stretch).values - obs.values) / obs.sigmas
     score = np.sum(loss_function(options.loss, options.loss_scale, r)[0], axis=1)
     return score, position, rotation
 
@@ -211,17 +218,17 @@ def _holdout_score(new, current, obs: Observations, position, rotation, options)
 RATE_ROUNDS = 3  # refits at most while the creep estimate settles (it is linear: one usually does)
 
 
-def _fit(job: Job, train, start: Geometry, position, rotation, options, rates: RateEstimate):
+def _fit(job: Job, train, start: Geometry, position, rotation, options, rates: RateEstimate, free=None):
     """The fit of the ``train`` poses from ``start``: first under the noise of the current
     geometry's fit, with the creep of the offsets refitted where it is followed (before the
     noise factors are, which would otherwise take a creep for noise), then under the noise
     its residuals show. Returns the observations corrected for the creep found, the fit,
-    its noise scales and the creep."""
+    its noise scales and the creep. ``free``: the parameters to fit (default: the convention's)."""
     kw = dict(convention=job.convention, options=options)
     raw, stamps = job.observations, job.stamps
     obs = corrected(raw, stamps, job.stamp, rates.rates)
     p0, r0 = position[train], rotation[train]
-    first = identify(scaled(obs.subset(train), job.noise_factors), start, position0=p0, rotation0=r0, **kw)
+    first = identify(scaled(obs.subset(train), job.noise_factors), start, position0=p0, rotation0=r0, free_indices=free, **kw)
     for _ in range(RATE_ROUNDS if job.track_drift else 0):
         if first.status not in USABLE:
             break
@@ -235,7 +242,8 @@ def _fit(job: Job, train, start: Geometry, position, rotation, options, rates: R
         if settled:
             break
         obs = corrected(raw, stamps, job.stamp, rates.rates)
-        first = identify(scaled(obs.subset(train), job.noise_factors), first.geometry, position0=first.position, rotation0=first.rotation, **kw)
+        first = identify(scaled(obs.subset(train), job.noise_factors), first.geometry, position0=first.position, rotation0=first.rotation,
+                         free_indices=first.free_indices, **kw)  # fmt: skip
     fit, scales = identify_with_noise_scales(obs.subset(train), first, factors0=job.noise_factors, **kw)
     return obs, fit, scales, rates
 
@@ -259,6 +267,10 @@ def run_job(job: Job) -> Outcome:
     position, rotation = job.position, job.rotation
     rates = job.rates
     obs = corrected(raw, stamps, job.stamp, rates.rates)
+    free = None  # the convention's free set; with pulleys, less the radii the window does not determine
+    if job.current.has_pulleys:
+        report = pulley_report(job.current, position, rotation, obs.sigmas, convention=job.convention, stretch=obs.stretch)
+        free = identifiable_free(job.current, report, job.convention)
     if job.recovery is not None and job.with_prior:
         mean = job.recovery.prior_mean if job.recovery.prior_mean is not None else job.recovery.before
         if job.recovery.resolved and not job.rechoose:  # what the change moved is known: the prior holds the rest
@@ -284,13 +296,13 @@ def run_job(job: Job) -> Outcome:
         # The poses since the change determine the freed groups; the prior the rest. The
         # data alone are ill-conditioned by design (the solver still refuses a singular whole).
         rules = replace(rules, max_condition=np.inf)
-    obs, trial, scales, rates = _fit(job, train, start, position, rotation, options, rates)
+    obs, trial, scales, rates = _fit(job, train, start, position, rotation, options, rates, free)
     if trial.status not in USABLE:  # a poor fit is still a geometry to validate
         decision = Decision(False, (f"identification {trial.status.value}: {trial.message}",), HoldoutScore.none())
         return Outcome(job, trial, decision, scales=scales, rates=rates, release=release)
     position, rotation = position.copy(), rotation.copy()
     position[train], rotation[train] = trial.position, trial.rotation
-    free = job.convention.free_indices
+    free = job.convention.free(trial.geometry.layout)
     if len(hold):
         # Both models judged under the noise the new fit's residuals show, each with its own creep.
         mine = scaled(obs.subset(hold), scales.factors)
@@ -300,13 +312,13 @@ def run_job(job: Job) -> Outcome:
     else:
         holdout = HoldoutScore.none()
     # Every window pose's information at the new geometry, and the covariance of the fit.
-    factors = information_factors(trial.geometry, position, rotation, scaled(obs, scales.factors).sigmas)[:, :, free]
+    factors = information_factors(trial.geometry, position, rotation, scaled(obs, scales.factors).sigmas, obs.stretch)[:, :, free]
     info = np.einsum("nki,nkj->ij", factors[train], factors[train])
     if options.prior is not None:
         info = info + np.diag(1.0 / options.prior.sigma[free] ** 2)
     covariance = np.linalg.pinv(info)
-    if len(hold):
-        expected = 2.0 + np.einsum("nki,ij,nkj->n", factors[hold], covariance, factors[hold])
+    if len(hold):  # a held-out pose's chi-square: its m - 4 net equations, and the fit's uncertainty
+        expected = (obs.n_cables - 4.0) + np.einsum("nki,ij,nkj->n", factors[hold], covariance, factors[hold])
         holdout = replace(holdout, expected=float(np.mean(expected)))
     misfit = None
     if np.max(scales.factors) > job.rules.misfit_factor:
@@ -350,7 +362,8 @@ class Calibrator:
         self.home = config.home if config.home is not None else Workspace().home(self.nominal)
         self.period = config.schedule.period_s
         self.min_poses = config.window.min_poses
-        self.extractor = RestPoseExtractor(config.rest)
+        self.extractor = RestPoseExtractor(config.rest, self.nominal.n_cables)
+        self.stretch = StretchSource(self.nominal.n_cables, config.stiffness, config.physics)
         self.window = PoseWindow(config.window.size, config.window.max_age_s)
         self.detector = ChangeDetector(config.change, config.convention)
         self.report = Report()
@@ -367,13 +380,13 @@ class Calibrator:
         self.state = self.nominal_state()
 
     def nominal_state(self) -> CalibrationState:
-        return CalibrationState(geometry=self.nominal, std=np.full(N_PARAMS, np.nan))  # not estimated: not available
+        return CalibrationState(geometry=self.nominal, std=np.full(self.nominal.layout.n_params, np.nan))  # not estimated: not available
 
     # --- samples -----------------------------------------------------------------------
-    def add_lengths(self, stamp: float, lengths: np.ndarray) -> list[RestPose]:
-        """A cable-length sample; returns the rest poses it completed (already offered to the
-        window)."""
-        done = self.extractor.add_lengths(stamp, lengths)
+    def add_lengths(self, stamp: float, lengths: np.ndarray, efforts: np.ndarray | None = None) -> list[RestPose]:
+        """A cable-length sample (and the cables' measured tensions, newtons, if any); returns
+        the rest poses it completed (already offered to the window)."""
+        done = self.extractor.add_lengths(stamp, lengths, efforts)
         # Stamp time is the extractor's: a lone wild stamp (a driver's clock glitch) is held
         # back and dropped there, and moves neither the schedule nor the window's ages.
         taken = self.extractor.stamp
@@ -431,13 +444,17 @@ class Calibrator:
         if not hangs_below_base(geometry, position, rotation)[0]:
             self.report.window["rejected_wrong_assembly"] += 1
             return
+        if self.stretch.elastic:
+            pose = self.stretch.apply(pose, geometry, position, rotation)
+            obs = observations_of([pose])
         # Weighted as the window's members are: by the noise the last fit's residuals showed.
         sig = scaled(obs, self._noise_factors)
+        free = self.convention.free(geometry.layout)
         if self.detector.armed:
-            z, factor = projected_residuals(geometry, position, rotation, sig.values, sig.sigmas)
-            factor = factor[:, :, self.convention.free_indices]
+            z, factor = projected_residuals(geometry, position, rotation, sig.values, sig.sigmas, obs.stretch)
+            factor = factor[:, :, free]
         else:
-            factor = information_factors(geometry, position, rotation, sig.sigmas)[:, :, self.convention.free_indices]
+            factor = information_factors(geometry, position, rotation, sig.sigmas, obs.stretch)[:, :, free]
         entry = WindowEntry(pose, position[0], rotation[0], factor[0])
         if self.now is not None:
             self.report.window["aged_out"] += self.window.age_out(self.now)
@@ -653,6 +670,8 @@ class Calibrator:
             i = row.get(entry.pose.key)
             if i is not None:
                 entry.position, entry.rotation, entry.factor = outcome.position[i], outcome.rotation[i], outcome.factors[i]
+                if self.stretch.from_statics and entry.pose.tensions is None:  # statics of the new geometry
+                    entry.pose = self.stretch.apply(entry.pose, outcome.result.geometry, outcome.position[i], outcome.rotation[i])
         if outcome.scales is not None:
             self._noise_factors = outcome.scales.factors.copy()
         if outcome.rates is not None:

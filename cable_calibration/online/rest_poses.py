@@ -245,9 +245,12 @@ class RestSettings:
 
 @dataclass(frozen=True)
 class RestPose:
-    """One averaged dwell. ``readings`` (6,) metres and ``tilts`` (2,) radians with their
+    """One averaged dwell. ``readings`` (m,) metres and ``tilts`` (2,) radians with their
     standard deviations; ``start``/``end``: the span averaged (stamps, seconds); counts of the
-    samples kept."""
+    samples kept. ``tensions`` (m,) newtons: the mean of the cables' measured tensions
+    (JointState effort) over the span, or None where the driver gave none. ``stretch``
+    (m,): the cables' stretch factors ``1 + T / EA`` the loop found for the pose
+    (:mod:`cable_calibration.online.stretch_source`; None: rigid)."""
 
     start: float
     end: float
@@ -257,6 +260,8 @@ class RestPose:
     sigma_tilts: np.ndarray
     n_lengths: int
     n_tilts: tuple[int, int]
+    tensions: np.ndarray | None = None
+    stretch: np.ndarray | None = None
 
     @property
     def key(self) -> tuple[float, float]:
@@ -266,13 +271,20 @@ class RestPose:
         return (self.start, self.end)
 
 
-def observations_of(poses: list[RestPose]) -> Observations:
-    """The engine's observations of a list of rest poses."""
+def observations_of(poses: list[RestPose], n_cables: int | None = None) -> Observations:
+    """The engine's observations of a list of rest poses (of ``n_cables`` cables; by default
+    as many as the poses' readings). The poses' stretch factors go with them where any pose
+    has some (1, rigid, for a pose without)."""
+    m = n_cables if n_cables is not None else (len(poses[0].readings) if poses else 6)
+    stretch = None
+    if any(p.stretch is not None for p in poses):
+        stretch = np.array([p.stretch if p.stretch is not None else np.ones(m) for p in poses]).reshape(-1, m)
     return Observations(
-        np.array([p.readings for p in poses]).reshape(-1, 6),
+        np.array([p.readings for p in poses]).reshape(-1, m),
         np.array([p.tilts for p in poses]).reshape(-1, 2),
-        np.array([p.sigma_readings for p in poses]).reshape(-1, 6),
+        np.array([p.sigma_readings for p in poses]).reshape(-1, m),
         np.array([p.sigma_tilts for p in poses]).reshape(-1, 2),
+        stretch,
     )
 
 
@@ -284,6 +296,7 @@ class _Dwell:
     tilt_epochs: tuple[int, int] = (0, 0)  # of the tilt streams when the run ended
     stamps: list = field(default_factory=list)
     lengths: list = field(default_factory=list)
+    efforts: list = field(default_factory=list)  # per sample: (m,) newtons or None
 
 
 QUANTIZED_SHARE = 0.25  # a column with fewer distinct values than this share of its samples is counted
@@ -399,11 +412,12 @@ class RestPoseExtractor:
     returns the rest poses that sample completed. :attr:`counts` tallies dwells found, kept
     and rejected (by reason) and samples dropped (by reason)."""
 
-    def __init__(self, settings: RestSettings = RestSettings()):
+    def __init__(self, settings: RestSettings = RestSettings(), n_cables: int = 6):
         self.settings = settings
+        self.n_cables = n_cables
         self.counts: Counter = Counter()
         self._run: _Dwell | None = None
-        self._sum = np.zeros(6)
+        self._sum = np.zeros(n_cables)
         self._last_length: float | None = None
         self._last_tilt: list[float | None] = [None, None]
         self._tilts: list[deque] = [deque(), deque()]  # (epoch, stamp, tilt) per inclinometer
@@ -418,8 +432,8 @@ class RestPoseExtractor:
         # Stamp glitches are told from jumps per stream before anything else sees them.
         self._length_gate = _StampGate(settings.max_gap)
         self._tilt_gates = [_StampGate(settings.max_gap), _StampGate(settings.max_gap)]
-        # Pooled lag sums of each stream over its dwells: cables 1-6, inclinometers 1-2.
-        self._pools = [_NoisePool() for _ in range(8)]
+        # Pooled lag sums of each stream over its dwells: cables 1-m, inclinometers 1-2.
+        self._pools = [_NoisePool() for _ in range(n_cables + 2)]
 
     @property
     def stamp(self) -> float | None:
@@ -427,11 +441,13 @@ class RestPoseExtractor:
         return self._last_length
 
     # --- input -------------------------------------------------------------------------
-    def add_lengths(self, stamp: float, lengths: np.ndarray) -> list[RestPose]:
-        """A cable-length sample (stamp in seconds, six encoder readings in metres)."""
-        gated = self._length_gate.push(stamp, lengths)
+    def add_lengths(self, stamp: float, lengths: np.ndarray, efforts: np.ndarray | None = None) -> list[RestPose]:
+        """A cable-length sample (stamp in seconds, m encoder readings in metres), and the
+        cables' tensions (m, newtons) where the driver measures them."""
+        payload = (lengths, efforts)
+        gated = self._length_gate.push(stamp, payload)
         if gated is None:
-            return self._take_lengths(stamp, lengths)
+            return self._take_lengths(stamp, payload)
         return [pose for t, q in self._count(*gated) for pose in self._take_lengths(t, q)]
 
     def add_tilt(self, sensor: int, stamp: float, tilt: float) -> list[RestPose]:
@@ -448,7 +464,8 @@ class RestPoseExtractor:
             self.counts["sample_stamp_outlier"] += outliers
         return passed
 
-    def _take_lengths(self, stamp: float, lengths: np.ndarray) -> list[RestPose]:
+    def _take_lengths(self, stamp: float, payload) -> list[RestPose]:
+        lengths = payload[0]
         s = self.settings
         done: list[RestPose] = []
         last = self._last_length
@@ -470,7 +487,7 @@ class RestPoseExtractor:
         if run is not None and np.max(np.abs(lengths - self._sum / len(run.lengths))) > s.length_tolerance:
             # Off the run's mean: a spike, or motion. Motion shows in consecutive samples;
             # an isolated spike is dropped and the run goes on.
-            self._suspects.append((stamp, lengths))
+            self._suspects.append((stamp, payload))
             if len(self._suspects) < SUSPECTS_FOR_MOTION:
                 return done
             suspects, self._suspects = self._suspects, []
@@ -481,19 +498,21 @@ class RestPoseExtractor:
             if self._suspects:
                 self.counts["sample_outlier"] += len(self._suspects)
                 self._suspects = []
-            self._append(stamp, lengths)
+            self._append(stamp, payload)
         done += self._finish_ready(stamp)
         return done
 
-    def _append(self, stamp: float, lengths: np.ndarray) -> None:
+    def _append(self, stamp: float, payload) -> None:
+        lengths, efforts = payload
         run = self._run
         if run is None:
             run = self._run = _Dwell(start=stamp, end=stamp, epoch=self._length_epoch)
-            self._sum = np.zeros(6)
+            self._sum = np.zeros(self.n_cables)
         run.end = stamp
         if len(run.lengths) < self.settings.max_samples:
             run.stamps.append(stamp)
             run.lengths.append(lengths)
+            run.efforts.append(efforts)
             self._sum += lengths
 
     def _take_tilt(self, sensor: int, stamp: float, tilt: float) -> list[RestPose]:
@@ -605,8 +624,12 @@ class RestPoseExtractor:
         self.counts["dwells_kept"] += 1
         # Only a kept dwell enters the pools (a rejected one may be motion, not noise).
         sums = _lag_sums(lengths, keep_l, mean_l, stamps[span])
-        sigma_l = np.array([self._sigma(c, s.cable_noise, *(x[c] for x in sums), s.cable_resolution) for c in range(6)])
-        sigma_t = np.array([self._sigma(6 + k, s.tilt_noise, *(x[0] for x in tilt_sums[k])) for k in range(2)])
+        m = self.n_cables
+        sigma_l = np.array([self._sigma(c, s.cable_noise, *(x[c] for x in sums), s.cable_resolution) for c in range(m)])
+        sigma_t = np.array([self._sigma(m + k, s.tilt_noise, *(x[0] for x in tilt_sums[k])) for k in range(2)])
+        efforts = [e for e, inside in zip(dwell.efforts, span) if inside and e is not None]
+        # The tension of a dwell: the mean of its samples' efforts, if every sample had them.
+        tensions = np.mean(efforts, axis=0) if efforts and len(efforts) == int(span.sum()) else None
         return RestPose(
             start=dwell.start,
             end=dwell.end,
@@ -616,6 +639,7 @@ class RestPoseExtractor:
             sigma_tilts=sigma_t,
             n_lengths=int(count_l.min()),
             n_tilts=(tilt_count[0], tilt_count[1]),
+            tensions=tensions,
         )
 
     def _sigma(self, stream: int, noise: float, n: int, pairs: int, s0: float, s1: float, resolution: float = 0.0) -> float:

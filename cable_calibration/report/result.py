@@ -56,7 +56,8 @@ class CalibrationResult:
             raise ReportError(f"{where} is not a calibration result (no {', '.join(missing)}): {HOW_TO_WRITE}")
         try:
             geometry = geometry_from_values(values)
-            std = std_from_values(values) if all(n in values for n in STD_NAMES) else np.full(geometry.to_vector().size, np.nan)
+            needed = [n for n in STD_NAMES if n != "calibration.std.pulley_radii" or geometry.has_pulleys]  # radii: robots with pulleys
+            std = std_from_values(values, geometry) if all(n in values for n in needed) else np.full(geometry.to_vector().size, np.nan)
         except (GeometryError, ValueError, TypeError) as err:
             raise ReportError(f"{where} holds a malformed geometry: {err}") from err
         if std.shape != geometry.to_vector().shape:

@@ -104,6 +104,7 @@ class CalibrationNode(Node):
         self.router = MessageRouter(self.calibrator, self.settings)
         self.received: Counter = Counter()
         self._last_arrival: dict[str, float] = {}
+        self._stretch_warned = False  # the stretch warning (elastic cables without tensions) is logged once
         self._last_flush: float | None = None
         # One identification at a time in the worker; ~/calibrate_now calls queue behind it
         # (each gets its own job, prepared when the worker is free, from the window and
@@ -170,13 +171,17 @@ class CalibrationNode(Node):
         self.received[topic] += 1
         self._last_arrival[topic] = time.monotonic()
         try:
-            self.router.handle(topic, msg)
+            done = self.router.handle(topic, msg)
         except Exception as err:  # bad input must never stop the node
             self.router.reject(topic, "internal_error")
             self.get_logger().error(f"message on {topic} could not be processed: {type(err).__name__}: {err}", throttle_duration_sec=5.0)
             return
         if self.calibrator.events:
             self._announce()
+        stretch = self.calibrator.stretch
+        if done and stretch.warning and not self._stretch_warned:  # once: elastic cables without tensions
+            self._stretch_warned = True
+            self.get_logger().warning(stretch.warning)
         if topic == self.router.length_topic and self.pending() == 0 and self.calibrator.due():
             self._start(None)
 

@@ -16,12 +16,14 @@ from ..setting import Setting
 
 PUBLISHED_PREFIXES = ("geometry.", "calibration.")
 PUBLISHED_HELP = {
-    "geometry.base_attachments": "Base attachment points a_i, x1 y1 z1 ... x6 y6 z6, metres, base frame A.",
+    "geometry.base_attachments": "Base attachment points a_i, x1 y1 z1 ... xm ym zm, metres, base frame A (with a pulley: where the cable meets it).",
     "geometry.platform_attachments": "Platform attachment points b_i, metres, platform (inclinometer) frame B.",
     "geometry.cable_offsets": "Encoder offsets rho_i, metres (true length = reading + offset).",
     "geometry.inclinometer_gamma": "Non-perpendicularity of the inclinometers, radians.",
     "geometry.inclinometer_bias": "Zero bias of inclinometers 1 and 2, radians (reading = scale * tilt + bias).",
     "geometry.inclinometer_scale": "Scale factor of inclinometers 1 and 2 (1 = none; reading = scale * tilt + bias).",
+    "geometry.pulley_radii": "Swivelling-pulley radius of each cable, metres (0 = a point anchor).",
+    "geometry.pulley_axes": "Swivel axis of each pulley, unit vectors x1 y1 z1 ... in frame A (held at the nominal).",
     "calibration.noise.cable": "Per-sample encoder noise the residuals imply, metres (-1: not available).",
     "calibration.noise.inclinometer_1": "Per-sample noise of inclinometer 1 the residuals imply, radians (-1: not available).",
     "calibration.noise.inclinometer_2": "Per-sample noise of inclinometer 2 the residuals imply, radians (-1: not available).",

@@ -13,6 +13,8 @@ import numpy as np
 from ..model.geometry import Geometry
 from ..model.kinematics import direct_kinematics, encoder_readings
 from ..model.rotations import log_so3
+from ..model.stretch import stretch_factors
+from .world import World
 
 
 @dataclass(frozen=True)
@@ -27,10 +29,21 @@ class PoseAccuracy:
     failed: int
 
 
-def pose_accuracy(model: Geometry, truth: Geometry, position: np.ndarray, rotation: np.ndarray) -> PoseAccuracy:
+def pose_accuracy(
+    model: Geometry, truth: Geometry, position: np.ndarray, rotation: np.ndarray, *, world: World | None = None, stiffness: np.ndarray | None = None
+) -> PoseAccuracy:
     """Accuracy of ``model`` on the true poses (position (N, 3), rotation (N, 3, 3)) of
-    ``truth``; both geometries in the same frame convention."""
-    readings = encoder_readings(truth, position, rotation)
+    ``truth``; both geometries in the same frame convention. ``world``: the real robot that
+    the encoders read (pulleys, stretch; default: ``truth``'s rigid model). ``stiffness``
+    (m,, N): what the controller takes the cables' EA to be, with the world's tensions
+    (its force sensors): it solves for the stretched lengths ``(q + rho)(1 + T / EA)``
+    (None: rigid cables, as the model without stretch has it)."""
+    if world is None:
+        readings = encoder_readings(truth, position, rotation)
+    else:
+        readings, tension = world.measure(position, rotation)
+        if stiffness is not None:  # the stretched lengths, as readings of the model's offsets
+            readings = (readings + model.offsets) * stretch_factors(tension, stiffness) - model.offsets
     dk = direct_kinematics(model, readings, position, rotation)
     ok = dk.converged
     dp = np.linalg.norm(dk.position[ok] - position[ok], axis=1)

@@ -28,6 +28,7 @@ from ..model.rotations import exp_so3, log_so3, rot_z
 from ..model.robot import Noise, Physics, Workspace
 from .changes import RobotChange, World
 from .simulation import select_feasible_poses
+from .world import World as RealWorld
 
 
 @dataclass(frozen=True)
@@ -110,8 +111,9 @@ class RecordingPlan:
 
 @dataclass(frozen=True)
 class Recording:
-    """Samples of the three sensors: ``length_times`` (N,) and ``lengths`` (N, 6) encoder
-    readings (metres); per inclinometer k, ``tilt_times[k]`` (M_k,), the sensor frame's
+    """Samples of the three sensors: ``length_times`` (N,) and ``lengths`` (N, m) encoder
+    readings (metres), and ``efforts`` (N, m; newtons) the force sensors' tensions when the
+    robot measures them; per inclinometer k, ``tilt_times[k]`` (M_k,), the sensor frame's
     apparent rotation ``tilt_rotations[k]`` (M_k, 3, 3) (sensor to A: its x axis is the
     sensitive axis) and the specific force magnitude ``tilt_force[k]`` (M_k,, m/s^2). The
     truth: ``dwells`` (start, end) and the poses held (``position``, ``rotation``);
@@ -129,6 +131,7 @@ class Recording:
     rotation: np.ndarray
     dropouts: list[tuple[int, float, float]] = field(default_factory=list)
     sensors: dict = field(default_factory=dict)
+    efforts: np.ndarray | None = None  # (N, m) newtons: the cables' measured tensions, with the lengths
 
     @property
     def duration(self) -> float:
@@ -250,10 +253,17 @@ def record(
     workspace: Workspace = Workspace(),
     physics: Physics = Physics(),
     noise: Noise = Noise(),
+    world: RealWorld | None = None,
+    tension_noise: float = 0.0,
 ) -> Recording:
     """Simulate a recording of ``truth``: ``plan.n_poses`` dwell poses chosen D-optimally (with
     the ``model`` geometry the user knows) among ``plan.candidates`` feasible ones, visited in
-    the order they were chosen, with the sensor errors the plan asks for."""
+    the order they were chosen, with the sensor errors the plan asks for.
+
+    ``world``: the real robot measured (pulleys, elastic cables: :mod:`.world`) instead of
+    ``truth``'s rigid point-anchor model; with it the recording carries the cables' tensions
+    as force sensors measure them (``tension_noise`` newtons of white noise per sample;
+    the statics of each sampled pose, motion's dynamics left out)."""
     position, rotation = select_feasible_poses(
         truth, model, plan.candidates, plan.n_poses, rng, workspace=workspace, physics=physics, noise=noise
     )
@@ -263,20 +273,30 @@ def record(
     lt = _sample_times(traj.duration, plan.length_rate, 0.0, plan.jitter, rng)
     lt = np.sort(lt[(lt >= 0) & (lt < traj.duration)])
     p, r, _, _, _ = traj.evaluate(lt)
-    world = World(truth, plan.changes)
-    if world.changing:  # each sample reads the robot as it is at its rest pose
-        lengths = np.empty((len(lt), 6))
+    m = truth.n_cables
+    efforts = None
+    changing = World(truth, plan.changes)
+    if changing.changing:  # each sample reads the robot as it is at its rest pose
+        if world is not None:
+            raise ValueError("a changing robot is recorded with point anchors and rigid cables (no world)")
+        lengths = np.empty((len(lt), m))
         index = traj.dwell_index(lt)
         for k in np.unique(index):
             at = index == k
-            lengths[at] = encoder_readings(world.at(int(k))[0], p[at], r[at])
-        lengths += rng.normal(0.0, noise.cable, (len(lt), 6))
+            lengths[at] = encoder_readings(changing.at(int(k))[0], p[at], r[at])
+        lengths += rng.normal(0.0, noise.cable, (len(lt), m))
     else:
-        lengths = encoder_readings(truth, p, r) + rng.normal(0.0, noise.cable, (len(lt), 6))
-    spikes = rng.random(lengths.shape) < plan.outlier_rate / 6
+        if world is None:
+            clean = encoder_readings(truth, p, r)
+        else:
+            clean, tension = world.measure(p, r)
+        lengths = clean + rng.normal(0.0, noise.cable, (len(lt), m))
+    spikes = rng.random(lengths.shape) < plan.outlier_rate / m
     lengths[spikes] += rng.choice([-1.0, 1.0], spikes.sum()) * plan.outlier_size_cable
     if plan.cable_resolution > 0:  # encoder counts
         lengths = plan.cable_resolution * np.round(lengths / plan.cable_resolution)
+    if world is not None:  # drawn after everything else: a world changes nothing of the rest
+        efforts = tension + (rng.normal(0.0, tension_noise, tension.shape) if tension_noise > 0 else 0.0)
 
     # Inclinometers: sensor frames are B (inclinometer 1) and B turned by 90 deg + gamma about
     # B's z (inclinometer 2), so each sensor's x axis is its sensitive axis.
@@ -293,9 +313,9 @@ def record(
         magnitude = np.linalg.norm(force, axis=1)
         # Apparent orientation: the true one, turned so that its "up" is the specific force.
         body = rock @ r
-        if world.changing:  # the inclinometer block as mounted at each sample's rest pose
+        if changing.changing:  # the inclinometer block as mounted at each sample's rest pose
             index = traj.dwell_index(tt)
-            body = np.einsum("nij,njk->nik", body, np.array([world.at(int(k))[1] for k in index]))
+            body = np.einsum("nij,njk->nik", body, np.array([changing.at(int(k))[1] for k in index]))
         apparent = np.einsum("nij,njk->nik", _up_to_ez(force / magnitude[:, None]), body) @ mount
         if plan.tilt_bias[k] != 0 or plan.tilt_scale[k] != 0:
             apparent = apply_tilt_error(apparent, plan.tilt_bias[k], plan.tilt_scale[k])
@@ -318,6 +338,7 @@ def record(
         if sensor == 0:
             keep = (lt < t0) | (lt >= t0 + plan.dropout_duration)
             lt, lengths = lt[keep], lengths[keep]
+            efforts = efforts[keep] if efforts is not None else None
         else:
             k = sensor - 1
             keep = (tilt_times[k] < t0) | (tilt_times[k] >= t0 + plan.dropout_duration)
@@ -334,5 +355,7 @@ def record(
         position=position,
         rotation=rotation,
         dropouts=[(s, a + t0, b + t0) for s, a, b in drops],
-        sensors={"noise_cable": float(noise.cable), "noise_tilt": float(noise.tilt), **plan.sensor_errors()},
+        sensors={"noise_cable": float(noise.cable), "noise_tilt": float(noise.tilt), **plan.sensor_errors(),
+                 **({"tension_noise": float(tension_noise)} if world is not None else {})},  # fmt: skip
+        efforts=efforts,
     )

@@ -17,6 +17,8 @@ from ..model.robot import Noise, Physics, Workspace
 from ..model.measurement import Observations, tilts
 from ..estimation.observability import information_factors, select_poses
 from ..model.rotations import from_euler_zyx
+from ..model.stretch import stretch_factors
+from .world import World
 
 
 def sample_poses(
@@ -60,15 +62,29 @@ def measure(
     rng: np.random.Generator,
     noise: Noise = Noise(),
     samples: int = 1,
+    world: World | None = None,
+    tension_noise: float = 0.0,
 ) -> Observations:
     """Observations of these poses: encoder readings and tilts with noise, each the mean of
-    ``samples`` sensor samples (so their standard deviation is the noise over sqrt(samples))."""
-    readings = encoder_readings(geometry, position, rotation)
+    ``samples`` sensor samples (so their standard deviation is the noise over sqrt(samples)).
+
+    ``world``: the real robot (pulleys, elastic cables, :mod:`.world`) measured instead of
+    ``geometry``'s rigid point-anchor model; with elastic cables the observations carry the
+    stretch factors of the tensions its force sensors measure (``tension_noise`` newtons of
+    noise, over sqrt(samples)), for the stiffness the world has."""
+    if world is None:
+        readings = encoder_readings(geometry, position, rotation)
+    else:
+        readings, tension = world.measure(position, rotation)
     angles = tilts(rotation, geometry.gamma, geometry.inclinometer_bias, geometry.inclinometer_scale)
     scale = 1.0 / np.sqrt(samples)
     readings = readings + rng.normal(0.0, noise.cable * scale, readings.shape)
     angles = angles + rng.normal(0.0, noise.tilt * scale, angles.shape)
-    return Observations(readings, angles, noise.cable * scale, noise.tilt * scale)
+    stretch = None
+    if world is not None and world.elastic:
+        measured = tension + rng.normal(0.0, tension_noise * scale, tension.shape) if tension_noise > 0 else tension
+        stretch = stretch_factors(measured, world.stiffness)
+    return Observations(readings, angles, noise.cable * scale, noise.tilt * scale, stretch)
 
 
 @dataclass(frozen=True)
@@ -101,8 +117,8 @@ def select_feasible_poses(
     position, rotation = sample_poses(truth, max(n_candidates, k), rng, workspace, physics)
     if k >= len(position):
         return position, rotation
-    sigmas = np.concatenate([np.full(6, noise.cable), np.full(2, noise.tilt)])
-    free = FrameConvention().free_indices if free_indices is None else np.asarray(free_indices)
+    sigmas = np.concatenate([np.full(model.n_cables, noise.cable), np.full(2, noise.tilt)])
+    free = FrameConvention().free(model.layout) if free_indices is None else np.asarray(free_indices)
     factors = information_factors(model, position, rotation, sigmas)[:, :, free]
     chosen = select_poses(factors, k, criterion)
     return position[chosen], rotation[chosen]
@@ -121,10 +137,12 @@ def simulate_calibration(
     samples: int = 1,
     criterion: str = "d_optimal",
     free_indices: np.ndarray | None = None,
+    world: World | None = None,
 ) -> SimulatedData:
-    """The paper's simulation: :func:`select_feasible_poses`, then measured with noise."""
+    """The paper's simulation: :func:`select_feasible_poses`, then measured with noise
+    (``world``: the real robot measured, see :func:`measure`)."""
     position, rotation = select_feasible_poses(
         truth, model, n_candidates, k, rng, workspace=workspace, physics=physics, noise=noise, criterion=criterion,
         free_indices=free_indices,
     )  # fmt: skip
-    return SimulatedData(truth, measure(truth, position, rotation, rng, noise, samples), position, rotation)
+    return SimulatedData(truth, measure(truth, position, rotation, rng, noise, samples, world), position, rotation)

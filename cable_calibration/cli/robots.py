@@ -1,0 +1,41 @@
+"""The bundled robots: what the ``demo``, ``simulate`` and ``live`` commands know of each --
+its simulated truth, params file and recording (paths in the package's share folder)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from types import ModuleType
+
+from ..io.settings import Settings
+from ..model import eight_cable_robot, paper_robot
+from ..sim.world import World
+
+
+@dataclass(frozen=True)
+class BundledRobot:
+    description: str
+    module: ModuleType  # with true_geometry(convention) and, optionally, workspace()
+    params_file: str
+    bag: str
+
+
+ROBOTS = {
+    "paper": BundledRobot("the paper's robot (Tables 2 and 4, offsets, gamma 0.5 deg)", paper_robot,
+                          "config/paper_robot.yaml", "bags/paper_robot"),
+    "eight_cable": BundledRobot("the eight-cable pulley robot (pulleys 40 mm, cables EA 200 kN)", eight_cable_robot,
+                                "config/eight_cable_robot.yaml", "bags/eight_cable_robot"),
+}  # fmt: skip
+
+
+def robot_setup(robot: str, settings: Settings):
+    """The simulated truth of a bundled robot in the settings' convention, the world that
+    measures it (None for a rigid point-anchor robot: the rigid model itself measures it, as
+    always, so its recordings stay what they were), and the workspace poses are drawn from
+    (the settings' home, the robot's extents)."""
+    module = ROBOTS[robot].module
+    truth = module.true_geometry(settings.convention())
+    stiffness = settings.stiffness()
+    world = World(truth, stiffness, settings.physics()) if truth.has_pulleys or stiffness is not None else None
+    workspace = settings.workspace()
+    if hasattr(module, "workspace"):
+        workspace = replace(module.workspace(), home_depth=workspace.home_depth, home_yaw=workspace.home_yaw)
+    return truth, world, workspace

@@ -1,0 +1,153 @@
+"""Swivelling pulleys: the length formula on hand-worked cases, its Jacobians against finite
+differences, and the estimator's closed form against the simulator's own construction."""
+import numpy as np
+import pytest
+
+from cable_calibration.errors import GeometryError, InputError
+from cable_calibration.model import eight_cable_robot, paper_robot
+from cable_calibration.model.kinematics import cable_jacobians, cable_lengths, pulley_lengths
+from cable_calibration.model.pose_solver import apply_pose_increment
+from cable_calibration.model.robot import Workspace
+from cable_calibration.sim.world import cable_paths
+
+UP = np.array([[0.0, 0.0, 1.0]])
+
+
+@pytest.mark.parametrize(
+    "v, r, length, tangent",
+    [
+        # Centre (1, 0, 0); P level with it at 2 r: the cable goes up from a (the circle's
+        # leftmost point), over the top and leaves at 60 deg toward P: wrap 2 pi / 3, span sqrt 3.
+        ((3.0, 0.0, 0.0), 1.0, 2 * np.pi / 3 + np.sqrt(3), (np.sqrt(3) / 2, 0.0, -0.5)),
+        # P straight above the centre at 2 r: the first tangent point is at 150 deg: wrap pi / 6.
+        ((1.0, 0.0, 2.0), 1.0, np.pi / 6 + np.sqrt(3), (0.5, 0.0, np.sqrt(3) / 2)),
+        # P straight below the centre: the cable goes over the top and round to -30 deg: 7 pi / 6.
+        ((1.0, 0.0, -2.0), 1.0, 7 * np.pi / 6 + np.sqrt(3), (-0.5, 0.0, -np.sqrt(3) / 2)),
+        # The same below, with the plane swivelled to the y axis and a radius of 0.5 m.
+        ((0.0, 0.5, -1.0), 0.5, 0.5 * 7 * np.pi / 6 + np.sqrt(0.75), (0.0, -0.5, -np.sqrt(3) / 2)),
+        # r = 0: a point anchor, |v|.
+        ((1.0, 2.0, -2.0), 0.0, 3.0, (1 / 3, 2 / 3, -2 / 3)),
+    ],
+)
+def test_length_formula_on_hand_worked_cases(v, r, length, tangent):
+    lengths, grad, _, _ = pulley_lengths(np.array([[v]]), np.array([r]), UP)
+    assert lengths[0, 0] == pytest.approx(length, abs=1e-12)
+    assert np.allclose(grad[0, 0], tangent, atol=1e-12)  # the unit tangent toward P: the pull is its opposite
+    # The simulator's construction (circle, tangent found numerically) agrees.
+    geometry = paper_robot.nominal_geometry()
+    base = np.zeros((6, 3))
+    platform = np.zeros((6, 3))
+    platform[0] = v
+    g = geometry.replace(base=base, platform=platform, pulley_radii=np.full(6, r), pulley_axes=np.tile(UP, (6, 1)))
+    lengths_w, pulls = cable_paths(g.replace(platform=np.tile(v, (6, 1))), np.zeros(3), np.eye(3))
+    assert lengths_w[0, 0] == pytest.approx(length, abs=1e-9)
+    assert np.allclose(-pulls[0, 0], tangent, atol=1e-9)
+
+
+def test_a_point_inside_its_pulley_is_an_error_not_a_length():
+    with pytest.raises(InputError, match="inside its pulley"):
+        pulley_lengths(np.array([[[1.5, 0.0, 0.0]]]), np.array([1.0]), UP)  # rho = 0.5 < r
+
+
+def test_bad_pulleys_are_refused():
+    g = paper_robot.nominal_geometry()
+    with pytest.raises(GeometryError, match="unit vectors: cables \\[2\\]"):
+        g.replace(pulley_radii=np.full(6, 0.02), pulley_axes=np.array([[0, 0, 1.0], [0, 0, 2.0]] + [[0, 0, 1.0]] * 4))
+    with pytest.raises(GeometryError, match=">= 0"):
+        g.replace(pulley_radii=np.array([0.02, -0.01, 0.02, 0.02, 0.02, 0.02]))
+    with pytest.raises(GeometryError, match="shape \\(6,\\)"):
+        g.replace(pulley_radii=np.full(8, 0.02))
+
+
+def _pulley_robot():
+    truth = eight_cable_robot.true_geometry()
+    rng = np.random.default_rng(3)
+    axes = np.array([[0.0, 0.0, 1.0]] * 8) + rng.normal(0, 0.2, (8, 3))  # tilted swivel axes, to exercise every term
+    axes /= np.linalg.norm(axes, axis=1)[:, None]
+    truth = truth.replace(pulley_axes=axes)
+    home = Workspace(home_depth=1.8, home_yaw=0.0).home(truth)
+    n = 6
+    delta = np.hstack([rng.uniform(-0.5, 0.5, (n, 3)), rng.uniform(-0.15, 0.15, (n, 3))])
+    position, rotation = apply_pose_increment(np.tile(home[0], (n, 1)), np.tile(home[1], (n, 1, 1)), delta)
+    return truth, position, rotation
+
+
+def test_the_closed_form_matches_the_simulators_construction():
+    truth, position, rotation = _pulley_robot()
+    jac = cable_jacobians(truth, position, rotation)
+    lengths, pulls = cable_paths(truth, position, rotation)
+    assert np.max(np.abs(jac.lengths - lengths)) < 1e-9
+    assert np.max(np.abs(jac.direction + pulls)) < 1e-8  # the cable pulls along the tangent
+    assert np.all(jac.lengths > np.linalg.norm(position[:, None] + np.einsum("njk,ik->nij", rotation, truth.platform) - truth.base, axis=2))
+
+
+def test_pulley_jacobians_match_finite_differences():
+    truth, position, rotation = _pulley_robot()
+    jac = cable_jacobians(truth, position, rotation)
+    h = 1e-6
+    for k in range(6):  # pose increments
+        d = np.zeros((len(position), 6))
+        d[:, k] = h
+        fd = (cable_lengths(truth, *apply_pose_increment(position, rotation, d)) - cable_lengths(truth, *apply_pose_increment(position, rotation, -d))) / (2 * h)
+        assert np.allclose(fd, jac.pose[:, :, k], atol=1e-8)
+    for field, analytic in (("base", jac.base), ("platform", jac.platform)):
+        for i in range(8):
+            for k in range(3):
+                pts = getattr(truth, field).copy()
+                pts[i, k] += h
+                plus = cable_lengths(truth.replace(**{field: pts}), position, rotation)
+                pts[i, k] -= 2 * h
+                minus = cable_lengths(truth.replace(**{field: pts}), position, rotation)
+                fd = (plus - minus) / (2 * h)
+                assert np.allclose(fd[:, i], analytic[:, i, k], atol=1e-8)
+                assert np.allclose(np.delete(fd, i, axis=1), 0.0, atol=1e-10)
+    for i in range(8):  # radius
+        radii = truth.pulley_radii.copy()
+        radii[i] += h
+        plus = cable_lengths(truth.replace(pulley_radii=radii), position, rotation)
+        radii[i] -= 2 * h
+        minus = cable_lengths(truth.replace(pulley_radii=radii), position, rotation)
+        assert np.allclose((plus - minus)[:, i] / (2 * h), jac.radius[:, i], atol=1e-8)
+    # The axis, as a free 3-vector (the formula reads e as given).
+    vec = position[:, None] + np.einsum("njk,ik->nij", rotation, truth.platform) - truth.base
+    for k in range(3):
+        axes = truth.pulley_axes.copy()
+        axes[:, k] += h
+        plus = pulley_lengths(vec, truth.pulley_radii, axes)[0]
+        axes[:, k] -= 2 * h
+        minus = pulley_lengths(vec, truth.pulley_radii, axes)[0]
+        assert np.allclose((plus - minus) / (2 * h), jac.axis[:, :, k], atol=1e-8)
+
+
+def test_radius_zero_is_the_point_anchor_model(truth, poses):
+    position, rotation = poses[0][:10], poses[1][:10]
+    point = cable_jacobians(truth, position, rotation)
+    zero = cable_jacobians(truth.replace(pulley_radii=np.zeros(6)), position, rotation)
+    for a, b in ((point.lengths, zero.lengths), (point.pose, zero.pose), (point.base, zero.base), (point.platform, zero.platform)):
+        assert np.allclose(a, b, atol=1e-12)
+    # A radius of zero leaves the layout with the radii (the model has pulleys) ...
+    assert zero.radius is not None and truth.replace(pulley_radii=np.zeros(6)).layout.n_params == 53
+    # ... while the point-anchor geometry keeps the 47-vector.
+    assert truth.layout.n_params == 47 and point.radius is None
+
+
+def test_pulley_identifiability_frees_the_radii_the_data_determine():
+    from cable_calibration.estimation.identifiability import identifiable_free, pulley_report
+    from cable_calibration.model.geometry import FrameConvention
+    from cable_calibration.sim.simulation import sample_poses
+
+    truth = eight_cable_robot.true_geometry()
+    position, rotation = sample_poses(truth, 60, np.random.default_rng(0), eight_cable_robot.workspace(), eight_cable_robot.physics())
+    dwell = np.concatenate([np.full(8, 1e-6), np.full(2, 1.7e-6)])  # dwell-level noise: radii to tens of micrometres
+    report = pulley_report(truth, position, rotation, dwell)
+    assert report.radius_identifiable.all() and np.all(report.radius_std < 1e-4)
+    assert np.array_equal(identifiable_free(truth, report), FrameConvention().free(truth.layout))
+    assert np.all(report.along_axis_std < 1e-3) and report.axis_std.shape == (8,)
+    assert "held at the nominal" in report.summary()
+    # Ten poses and metre-level noise: the data say nothing of the radii; they are held.
+    poor = pulley_report(truth, position[:10], rotation[:10], np.concatenate([np.full(8, 1e-2), np.full(2, 1e-2)]))
+    assert not poor.radius_identifiable.any()
+    free = identifiable_free(truth, poor)
+    assert not np.isin(np.arange(truth.layout.radii.start, truth.layout.radii.stop), free).any() and len(free) == 62 - 8
+    with pytest.raises(InputError, match="needs a geometry with pulleys"):
+        pulley_report(paper_robot.true_geometry(), position[:3], rotation[:3], np.ones(8))

@@ -1,0 +1,124 @@
+"""Real cable robots: eight cables over swivelling pulleys, elastic cables. Data come from
+the simulator's world (its own wrap construction, stretch and tensions); the estimator must
+recover the truth, and the model without pulleys and stretch must not fit."""
+import numpy as np
+import pytest
+
+from cable_calibration.errors import InputError
+from cable_calibration.estimation.identification import IdentificationOptions, identify
+from cable_calibration.estimation.priors import PriorSettings
+from cable_calibration.model import eight_cable_robot, paper_robot
+from cable_calibration.model.kinematics import direct_kinematics, wrench_matrix, gravity_wrench, encoder_readings
+from cable_calibration.model.measurement import Observations
+from cable_calibration.model.robot import Physics, Workspace
+from cable_calibration.model.statics import feasible_tensions, tensions_within_limits
+from cable_calibration.model.stretch import stretch_factors
+from cable_calibration.online.rest_poses import RestPose
+from cable_calibration.online.stretch_source import StretchSource
+from cable_calibration.sim.simulation import simulate_calibration
+from cable_calibration.sim.world import World
+
+
+def _options(nominal):
+    return IdentificationOptions(prior=PriorSettings().prior(nominal))
+
+
+@pytest.fixture(scope="module")
+def eight():
+    truth, nominal = eight_cable_robot.true_geometry(), eight_cable_robot.nominal_geometry()
+    world = World(truth, np.full(8, eight_cable_robot.STIFFNESS), eight_cable_robot.physics())
+    data = simulate_calibration(
+        truth, nominal, 200, 100, np.random.default_rng(0), workspace=eight_cable_robot.workspace(),
+        physics=eight_cable_robot.physics(), samples=100, world=world,
+    )  # fmt: skip
+    return truth, nominal, data
+
+
+def test_eight_cables_with_pulleys_and_stretch_recover_the_truth(eight):
+    truth, nominal, data = eight
+    home = eight_cable_robot.workspace().home(nominal)
+    result = identify(data.observations, nominal, home=home, options=_options(nominal))
+    assert result.success, result.message
+    assert 0.7 < result.chi2_dof < 1.4
+    free = result.free_indices
+    ratio = (result.geometry.to_vector() - truth.to_vector())[free] / result.std[free]
+    assert 0.6 < np.sqrt(np.mean(ratio**2)) < 1.4 and np.max(np.abs(ratio)) < 4.5
+    radii = truth.layout.radii
+    assert np.all(np.abs(result.geometry.pulley_radii - truth.pulley_radii) < 4 * result.std[radii])
+    assert np.max(result.std[radii]) < 1e-4  # the radii are identified, to tens of micrometres
+    # The model without stretch, and without pulleys as well, does not fit: a misfit, not an estimate.
+    rigid = Observations(data.observations.readings, data.observations.tilts, data.observations.sigma_readings, data.observations.sigma_tilts)
+    without = identify(rigid, nominal, home=home, options=_options(nominal))
+    point = nominal.replace(pulley_radii=None, pulley_axes=None)
+    neither = identify(rigid, point, home=eight_cable_robot.workspace().home(point), options=_options(point))
+    assert without.chi2_dof > 50 and neither.chi2_dof > 50
+
+
+def test_direct_kinematics_of_eight_cables_is_a_least_squares_pose(eight):
+    truth, _, data = eight
+    readings = encoder_readings(truth, data.position[:10], data.rotation[:10])
+    dk = direct_kinematics(truth, readings, *eight_cable_robot.workspace().home(truth))
+    assert dk.converged.all() and np.allclose(dk.position, data.position[:10], atol=1e-8)
+    noisy = readings + np.random.default_rng(1).normal(0, 1e-5, readings.shape)  # inconsistent lengths
+    dk = direct_kinematics(truth, noisy, *eight_cable_robot.workspace().home(truth))
+    assert dk.converged.all() and np.max(np.abs(dk.position - data.position[:10])) < 1e-4
+    with pytest.raises(InputError, match="\\(N, 8\\) for 8 cables"):
+        direct_kinematics(truth, readings[:, :6], *eight_cable_robot.workspace().home(truth))
+
+
+def test_tension_feasibility_is_a_linear_program():
+    truth = eight_cable_robot.true_geometry()
+    physics = eight_cable_robot.physics()
+    position, rotation = eight_cable_robot.workspace().home(truth)
+    ok, t = tensions_within_limits(truth, position, rotation, mass=physics.mass, center_of_mass=physics.center_of_mass, minimum=5.0, maximum=1500.0)
+    assert ok[0] and np.all(t >= 5.0) and np.all(t <= 1500.0)
+    w, g = wrench_matrix(truth, position, rotation)[0], gravity_wrench(rotation[None], physics.mass, physics.center_of_mass)[0]
+    assert np.allclose(w @ t[0], -g, atol=1e-6)  # the weight is balanced
+    # Limits no distribution meets: the total pull must hold 196 N.
+    assert feasible_tensions(w, g, 0.0, 10.0) is None
+    ok, t = tensions_within_limits(truth, position, rotation, mass=physics.mass, center_of_mass=physics.center_of_mass, minimum=0.0, maximum=10.0)
+    assert not ok[0] and np.all(np.isnan(t))
+    # The LP itself (the pre-check bypassed): a minimum near what the pre-check's answer holds.
+    x = feasible_tensions(w, g, 20.0, 1500.0)
+    assert x is not None and np.all(x >= 20.0 - 1e-7) and np.allclose(w @ x, -g, atol=1e-6)
+    # Upside down the cables would have to push: infeasible.
+    flipped = rotation @ np.diag([1.0, -1.0, -1.0])
+    assert not Physics(mass=20.0, center_of_mass=(0.0, 0.0, 0.0), tension_min=1.0, tension_max=1e4).feasible(truth, position + [0, 0, 4.0], flipped)[0]
+
+
+def test_six_elastic_cables_take_the_static_tensions(simulate):
+    truth, nominal = paper_robot.true_geometry(), paper_robot.nominal_geometry()
+    physics = Physics()
+    world = World(truth, np.full(6, 5e3), physics)  # a soft cable: about 1e-3 of strain at 5 N
+    rng = np.random.default_rng(4)
+    data = simulate_calibration(truth, nominal, 300, 60, rng, samples=100, world=world)
+    obs = data.observations
+    assert obs.stretch is not None and obs.stretch.max() > 1.0005
+    # The loop's stretch from statics, at the poses and geometry of a calibration: the world's
+    # own tensions (from its wrap construction) and the model's statics agree.
+    source = StretchSource(6, np.full(6, 5e3), physics)
+    stretch = []
+    for k in range(len(obs)):
+        pose = RestPose(0.0, 1.0, obs.readings[k], obs.tilts[k], obs.sigma_readings[k], obs.sigma_tilts[k], 100, (100, 100))
+        stretch.append(source.apply(pose, truth, data.position[k], data.rotation[k]).stretch)
+    assert source.counts == {"stretch_from_statics": len(obs)} and not source.warning
+    assert np.max(np.abs(np.array(stretch) - obs.stretch)) < 1e-12
+    home = Workspace().home(nominal)
+    elastic = Observations(obs.readings, obs.tilts, obs.sigma_readings, obs.sigma_tilts, np.array(stretch))
+    result = identify(elastic, nominal, home=home, options=_options(nominal))
+    assert result.success and result.chi2_dof < 1.5
+    rigid = Observations(obs.readings, obs.tilts, obs.sigma_readings, obs.sigma_tilts)
+    assert identify(rigid, nominal, home=home, options=_options(nominal)).chi2_dof > 5 * result.chi2_dof
+
+
+def test_stretch_without_tensions_is_said_and_rigid():
+    source = StretchSource(8, np.full(8, 2e5))
+    pose = RestPose(0.0, 1.0, np.ones(8), np.zeros(2), np.full(8, 1e-6), np.full(2, 1e-6), 100, (100, 100))
+    assert source.apply(pose, eight_cable_robot.nominal_geometry(), np.zeros(3), np.eye(3)).stretch is None
+    assert "cannot model cable stretch" in source.warning and source.counts == {"stretch_not_modelled": 1}
+    measured = source.apply(pose.__class__(**{**pose.__dict__, "tensions": np.full(8, 100.0)}), eight_cable_robot.nominal_geometry(), np.zeros(3), np.eye(3))
+    assert np.allclose(measured.stretch, 1.0 + 100.0 / 2e5)
+    with pytest.raises(InputError, match="8 values"):
+        StretchSource(8, np.full(6, 2e5))
+    with pytest.raises(InputError, match=">= 0"):
+        stretch_factors(np.ones((1, 6)), np.array([1.0, 1, 1, 1, 1, -1]))
