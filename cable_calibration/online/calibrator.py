@@ -365,7 +365,7 @@ class Calibrator:
         self.extractor = RestPoseExtractor(config.rest, self.nominal.n_cables)
         self.stretch = StretchSource(self.nominal.n_cables, config.stiffness, config.physics)
         self.window = PoseWindow(config.window.size, config.window.max_age_s)
-        self.detector = ChangeDetector(config.change, config.convention)
+        self.detector = ChangeDetector(config.change, config.convention, self.nominal.layout)
         self.report = Report()
         self.generation = 0
         self.now: float | None = None
@@ -376,11 +376,12 @@ class Calibrator:
         self._new_poses = 0
         self._fitted: set[tuple[float, float]] = set()  # keys of the rest poses the current geometry was fitted on
         self._noise_factors = np.ones(3)  # the current geometry's fit's noise factors (cables, inclinometers 1, 2)
-        self._rates = RateEstimate.none()  # the creep the current geometry follows
+        self._rates = RateEstimate.none(self.nominal.n_cables)  # the creep the current geometry follows
         self.state = self.nominal_state()
 
     def nominal_state(self) -> CalibrationState:
-        return CalibrationState(geometry=self.nominal, std=np.full(self.nominal.layout.n_params, np.nan))  # not estimated: not available
+        m = self.nominal.n_cables
+        return CalibrationState(geometry=self.nominal, std=np.full(self.nominal.layout.n_params, np.nan), offset_rates=np.zeros(m))  # not estimated: not available
 
     # --- samples -----------------------------------------------------------------------
     def add_lengths(self, stamp: float, lengths: np.ndarray, efforts: np.ndarray | None = None) -> list[RestPose]:
@@ -463,7 +464,7 @@ class Calibrator:
         if entered:
             self._new_poses += 1
         if self.detector.armed and why != "duplicate":
-            change = self.detector.add(pose.start, stamp, z[0], factor[0], geometry.to_vector()[self.convention.free_indices])
+            change = self.detector.add(pose.start, stamp, z[0], factor[0], geometry.to_vector()[free])
             if change is not None:
                 self._on_change(change)
 
@@ -658,7 +659,7 @@ class Calibrator:
             nominal_rms_cable=outcome.nominal.rms_cable if outcome.nominal else float("nan"),
             nominal_rms_tilt=outcome.nominal.rms_tilt if outcome.nominal else float("nan"),
             noise=per_sample_noise(job.poses, outcome.scales.factors) if outcome.scales is not None else np.full(3, np.nan),
-            offset_rates=outcome.rates.rates.copy() if outcome.rates is not None else np.zeros(N_CABLES),
+            offset_rates=outcome.rates.rates.copy() if outcome.rates is not None else np.zeros(self.nominal.n_cables),
         )
         # The poses the fit used count as fitted; the held-out ones stay unseen, to validate
         # the next estimate. Members that took part take its poses and factors (members that
@@ -707,7 +708,7 @@ class Calibrator:
         self._last_run = None
         self._fitted = set()
         self._noise_factors = np.ones(3)
-        self._rates = RateEstimate.none()
+        self._rates = RateEstimate.none(self.nominal.n_cables)
         self.recovery = None
         self.change_notice = ""
         self.detector.disarm()
@@ -721,7 +722,7 @@ class Calibrator:
         self.state = replace(state, status="restored")
         self._noise_factors = np.ones(3)  # the window is weighed by the dwells' own noise until the next fit
         rates = np.asarray(state.offset_rates, dtype=float)
-        self._rates = RateEstimate(rates, np.full(N_CABLES, np.nan), rates != 0)
+        self._rates = RateEstimate(rates, np.full(len(rates), np.nan), rates != 0)
         self.recovery = recovery
         for pose in window_poses:
             self._offer(pose)

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import chi2 as chi2_distribution
 
-from ..model.geometry import AXES, BASE_SLICE, BIAS_SLICE, GAMMA_INDEX, N_CABLES, OFFSET_SLICE, PLATFORM_SLICE, FrameConvention
+from ..model.geometry import AXES, SIX_CABLES, FrameConvention, Layout
 from ..setting import setting
 
 CLIP = 5.0  # largest norm of one pose's z in the detection statistic (standard deviations)
@@ -95,7 +95,8 @@ def parameter_groups(convention: FrameConvention, geometry) -> tuple[ParameterGr
     parameters the gauge fixes entirely, such as the origin's anchor, has none to change and
     is left out: a move of it shows as a move of the others). ``released`` of a group gives
     indices among the free parameters."""
-    free = convention.free_indices
+    lay = geometry.layout
+    free = convention.free(lay)
     position = {int(i): j for j, i in enumerate(free)}
     p = len(free)
     groups = []
@@ -108,19 +109,20 @@ def parameter_groups(convention: FrameConvention, geometry) -> tuple[ParameterGr
                 basis[position[i], col] = 1.0
             groups.append(ParameterGroup(name, kind, cable, tuple(lab for _, lab in kept), basis))
 
-    for i in range(N_CABLES):
-        pick(f"base anchor {i + 1}", "base", i, range(BASE_SLICE.start + 3 * i, BASE_SLICE.start + 3 * i + 3), AXES)
-    for i in range(N_CABLES):
-        pick(f"platform point {i + 1}", "platform", i, range(PLATFORM_SLICE.start + 3 * i, PLATFORM_SLICE.start + 3 * i + 3), AXES)
-    for i in range(N_CABLES):
-        pick(f"cable {i + 1} offset", "offset", i, [OFFSET_SLICE.start + i], ("rho",))
-    pick("inclinometer zero", "zero", -1, [BIAS_SLICE.start, BIAS_SLICE.start + 1], ("bias1", "bias2"))
+    m = lay.n_cables
+    for i in range(m):
+        pick(f"base anchor {i + 1}", "base", i, range(lay.base.start + 3 * i, lay.base.start + 3 * i + 3), AXES)
+    for i in range(m):
+        pick(f"platform point {i + 1}", "platform", i, range(lay.platform.start + 3 * i, lay.platform.start + 3 * i + 3), AXES)
+    for i in range(m):
+        pick(f"cable {i + 1} offset", "offset", i, [lay.offsets.start + i], ("rho",))
+    pick("inclinometer zero", "zero", -1, [lay.bias.start, lay.bias.start + 1], ("bias1", "bias2"))
     # The block turned by w: b_i -> b_i - w x b_i, i.e. d b_i / d w = [b_i]_x.
     basis = np.zeros((p, 3))
     for i, b in enumerate(np.asarray(geometry.platform, dtype=float)):
         cross = np.array([[0.0, -b[2], b[1]], [b[2], 0.0, -b[0]], [-b[1], b[0], 0.0]])  # [b]_x: [b]_x w = b x w = -w x b
         for axis in range(3):
-            index = PLATFORM_SLICE.start + 3 * i + axis
+            index = lay.platform.start + 3 * i + axis
             if index in position:
                 basis[position[index]] = cross[axis]
     if np.any(basis):
@@ -181,10 +183,10 @@ class ChangeDetector:
     ``F``; a :class:`Change` comes back when one is found (the detector then disarms itself
     until it is armed again, with a geometry of the changed robot)."""
 
-    def __init__(self, settings: ChangeSettings, convention: FrameConvention):
+    def __init__(self, settings: ChangeSettings, convention: FrameConvention, layout: Layout = SIX_CABLES):
         self.settings = settings
         self.convention = convention
-        self.n_free = len(convention.free_indices)
+        self.n_free = len(convention.free(layout))
         self.groups: tuple[ParameterGroup, ...] = ()
         self._memory: deque = deque(maxlen=settings.memory)
         self._sigma: np.ndarray | None = None
@@ -200,7 +202,7 @@ class ChangeDetector:
         first order (``z -= F (theta(t_k) - theta_then)``), so a change under way when a new
         geometry is installed still adds up."""
         at = geometry_at if geometry_at is not None else (lambda stamp: geometry)
-        free = self.convention.free_indices
+        free = self.convention.free(geometry.layout)
         memory = deque(maxlen=self.settings.memory)
         for start, stamp, z, f, then in self._memory:
             theta = at(stamp).to_vector()[free]

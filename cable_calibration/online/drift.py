@@ -30,7 +30,7 @@ import numpy as np
 from scipy.stats import chi2 as chi2_distribution
 
 from ..estimation.observability import projected_residuals
-from ..model.geometry import N_CABLES, OFFSET_SLICE, FrameConvention, Geometry
+from ..model.geometry import N_CABLES, FrameConvention, Geometry
 from ..model.measurement import Observations
 
 START_Z = 5.0  # a rate is tracked once it is this many standard deviations from 0 ...
@@ -45,7 +45,7 @@ def corrected(obs: Observations, stamps: np.ndarray, now: float, rates: np.ndarr
     if not np.any(rates):
         return obs
     shift = (np.asarray(stamps, dtype=float) - now)[:, None] * rates[None, :]
-    return Observations(obs.readings + shift, obs.tilts, obs.sigma_readings, obs.sigma_tilts)
+    return Observations(obs.readings + shift, obs.tilts, obs.sigma_readings, obs.sigma_tilts, obs.stretch)
 
 
 def advanced(geometry: Geometry, rates: np.ndarray, seconds: float) -> Geometry:
@@ -65,8 +65,8 @@ class RateEstimate:
     tracked: np.ndarray  # (6,) bool
 
     @classmethod
-    def none(cls) -> "RateEstimate":
-        return cls(np.zeros(N_CABLES), np.full(N_CABLES, np.nan), np.zeros(N_CABLES, dtype=bool))
+    def none(cls, n_cables: int = N_CABLES) -> "RateEstimate":
+        return cls(np.zeros(n_cables), np.full(n_cables, np.nan), np.zeros(n_cables, dtype=bool))
 
     def describe(self) -> str:
         """The tracked creeps in words (per hour of stamp time)."""
@@ -91,11 +91,12 @@ def estimate_rates(
     """The offset rates the residuals of a fit show (see the module docstring). ``geometry``,
     ``position``/``rotation``: the fit of ``obs`` corrected with ``rates`` (m/s); ``tracked``:
     which rates were tracked. Returns the rates after the correction, and which to track."""
-    free = convention.free_indices
-    z, factors = projected_residuals(geometry, position, rotation, obs.values, obs.sigmas)
+    lay, m = geometry.layout, geometry.n_cables
+    free = convention.free(lay)
+    z, factors = projected_residuals(geometry, position, rotation, obs.values, obs.sigmas, obs.stretch)
     dt = (np.asarray(stamps, dtype=float) - now)[:, None, None]
     base = factors[:, :, free].reshape(-1, len(free))
-    ramps = (factors[:, :, OFFSET_SLICE] * dt).reshape(-1, N_CABLES)
+    ramps = (factors[:, :, lay.offsets] * dt).reshape(-1, m)
     y = z.reshape(-1)
     p = len(free)
 
@@ -117,8 +118,8 @@ def estimate_rates(
     rates = np.asarray(rates, dtype=float)
     chosen = [int(i) for i in np.flatnonzero(tracked)]
     current = solve(chosen)[0]
-    while len(chosen) < N_CABLES:
-        trials = [(solve(chosen + [i]), i) for i in range(N_CABLES) if i not in chosen]
+    while len(chosen) < m:
+        trials = [(solve(chosen + [i]), i) for i in range(m) if i not in chosen]
         (chi2, step, std), cable = min(trials, key=lambda t: t[0][0])
         z_new = abs(rates[cable] + step[-1]) / max(std[-1], 1e-300)
         if not (current - chi2 > chi2_distribution.isf(START_P, 1) and z_new > START_Z):
@@ -126,10 +127,10 @@ def estimate_rates(
         chosen.append(cable)
         current = chi2
     _, step, std = solve(chosen)
-    new = np.zeros(N_CABLES)
-    sd = np.full(N_CABLES, np.nan)
+    new = np.zeros(m)
+    sd = np.full(m, np.nan)
     for k, cable in enumerate(chosen):
         new[cable], sd[cable] = rates[cable] + step[k], std[k]
     # A tracked rate that is no longer significant is dropped.
-    keep = np.array([i in chosen and abs(new[i]) > STOP_Z * sd[i] for i in range(N_CABLES)])
+    keep = np.array([i in chosen and abs(new[i]) > STOP_Z * sd[i] for i in range(m)])
     return RateEstimate(np.where(keep, new, 0.0), sd, keep)

@@ -23,7 +23,7 @@ from ..errors import InsufficientDataError
 from ..estimation.identification import IdentificationOptions, IdentificationResult, Prior, identify, refine_poses
 from ..estimation.observability import projected_residuals
 from ..model.rotations import exp_so3
-from ..model.geometry import N_PARAMS, FrameConvention, Geometry
+from ..model.geometry import FrameConvention, Geometry
 from ..model.measurement import Observations
 from .change_detection import MAX_NAMED, NAMING_P, Change, GroupChange, ParameterGroup, parameter_groups
 
@@ -45,7 +45,7 @@ def release_sets(convention: FrameConvention, geometry: Geometry) -> tuple[Relea
     """One set per group of :func:`~.change_detection.parameter_groups`: each base anchor,
     platform point and offset, the inclinometer block turned (every platform point), the
     inclinometers' zero."""
-    free = convention.free_indices
+    free = convention.free(geometry.layout)
     out = []
     for g in parameter_groups(convention, geometry):
         if g.kind == "mounting":
@@ -66,12 +66,12 @@ def estimate_turn(geometry: Geometry, obs: Observations, position, rotation, con
     """The geometry with the inclinometer block turned as far as the poses ``obs`` say:
     Gauss-Newton on the turn alone (the other parameters held), on the poses' projected
     residuals."""
-    free = convention.free_indices
+    free = convention.free(geometry.layout)
     turn = np.zeros(3)
     current = geometry
     for _ in range(rounds):
         p, r, _ = refine_poses(current, obs, position, rotation)
-        z, f = projected_residuals(current, p, r, obs.values, obs.sigmas)
+        z, f = projected_residuals(current, p, r, obs.values, obs.sigmas, obs.stretch)
         basis = next(g.basis for g in parameter_groups(convention, current) if g.kind == "mounting")
         x = f[:, :, free] @ basis  # (N, 2, 3)
         step = np.linalg.lstsq(x.reshape(-1, 3), z.reshape(-1), rcond=None)[0]
@@ -86,7 +86,7 @@ def recovery_prior(before: Geometry, before_std: np.ndarray, released) -> Prior 
     standard deviations) on every parameter outside ``released``; None if its standard
     deviations are not known."""
     std = np.asarray(before_std, dtype=float)
-    if std.shape != (N_PARAMS,) or not np.any(np.isfinite(std) & (std > 0)):
+    if std.shape != (before.layout.n_params,) or not np.any(np.isfinite(std) & (std > 0)):
         return None
     sigma = np.where(np.isfinite(std) & (std > 0), std * PRIOR_INFLATION, np.inf)
     sigma[list(released)] = np.inf
@@ -183,7 +183,7 @@ def name_change(
     47), and by how much: each group (of ``sets``, default every group) whose change is
     significant (its chi-square above the 1 - NAMING_P / groups quantile), most significant
     first. The uncertainty of a difference is that of both geometries together."""
-    free = convention.free_indices
+    free = convention.free(before.layout)
     delta = (after.to_vector() - before.to_vector())[free]
     var = (np.nan_to_num(np.asarray(before_std, dtype=float), nan=0.0) ** 2 + np.nan_to_num(np.asarray(after_std, dtype=float), nan=0.0) ** 2)[free]
     var = np.maximum(var, 1e-30)
