@@ -76,6 +76,10 @@ cable_calibration:
     acceptance:                      # a new estimate replaces the geometry only if ...
       holdout_fraction: 0.2          # ... on this share of the window, held out of the trial fit,
       holdout_tolerance: 2.0         # ... it scores no more than this many standard errors worse,
+      min_holdout: 4                 # ... on at least this many held-out poses,
+      max_holdout_excess: 10.0       # ... it explains them within this multiple of what noise and its uncertainty give,
+      negligible_position: 2.0e-05   # m: held-out poses moving less than this (rms) make a worse score unfelt,
+      negligible_rotation: 2.0e-05   # rad: ... and turning less than this,
       max_condition: 100000.0        # ... the scaled identification Jacobian is conditioned below this,
       max_std: 0.005                 # m, ... no length has a larger standard deviation,
       max_deviation: 0.15            # m, ... no coordinate or offset moved further from the nominal,
@@ -84,3 +88,10 @@ cable_calibration:
       max_scale_deviation: 0.02      # ... nor an inclinometer's scale factor.
       misfit_factor: 2.0             # residuals this many times the dwells' noise show a model error;
       misfit_gain: 0.1               # with one, a new estimate must beat the current on held-out poses by 10 %.
+    change:                          # changes of the robot while it works (see README "Following a changing robot")
+      enabled: true                  # test each new rest pose against the current geometry
+      false_alarm_poses: 10000.0     # rest poses between false alarms on a robot that does not change
+      memory: 50                     # change points tested: up to this many of the latest rest poses
+      min_poses: 3                   # a change must show in at least this many rest poses
+      recovery_poses: 8              # after a change, identify again with this many poses of the changed robot
+      track_drift: true              # follow creeping encoder offsets with a rate per cable

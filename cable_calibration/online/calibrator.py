@@ -17,7 +17,7 @@ import numpy as np
 
 from ..estimation.residuals import Explained, explain
 from .acceptance import AcceptanceRules, Decision, HoldoutScore, judge
-from ..model.geometry import FrameConvention, Geometry
+from ..model.geometry import N_CABLES, FrameConvention, Geometry
 from ..estimation.identification import IdentificationOptions, IdentificationResult, identify, model_point, refine_poses
 from ..estimation.lm import loss_function
 from ..model.kinematics import hangs_below_base
