@@ -93,5 +93,5 @@ cable_calibration:
       false_alarm_poses: 10000.0     # rest poses between false alarms on a robot that does not change
       memory: 50                     # change points tested: up to this many of the latest rest poses
       min_poses: 3                   # a change must show in at least this many rest poses
-      recovery_poses: 8              # after a change, identify again with this many poses of the changed robot
+      recovery_poses: 10             # after a change, identify again with this many poses of the changed robot
       track_drift: true              # follow creeping encoder offsets with a rate per cable
