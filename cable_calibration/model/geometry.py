@@ -213,27 +213,21 @@ class Geometry:
     def with_vector(self, vec: np.ndarray) -> "Geometry":
         """This geometry with the values of ``vec`` (in :attr:`layout`); the pulley axes
         (not in the vector) are kept."""
-        lay = self.layout
-        vec = np.asarray(vec, dtype=float)
-        if vec.shape != (lay.n_params,):
-            raise GeometryError(f"a geometry vector of {lay.n_cables} cables has {lay.n_params} entries, got shape {vec.shape}")
-        m = lay.n_cables
-        return Geometry(
-            vec[lay.base].reshape(m, 3), vec[lay.platform].reshape(m, 3), vec[lay.offsets], vec[lay.gamma],
-            vec[lay.bias], vec[lay.scale], None if lay.radii is None else vec[lay.radii], self.pulley_axes,
-        )  # fmt: skip
+        return Geometry.from_vector(vec, self.layout, self.pulley_axes)
 
     @classmethod
-    def from_vector(cls, vec: np.ndarray, layout: Layout = SIX_CABLES) -> "Geometry":
+    def from_vector(cls, vec: np.ndarray, layout: Layout = SIX_CABLES, pulley_axes: np.ndarray | None = None) -> "Geometry":
         """Unpack a vector in ``layout`` (default: the 6-cable 47-vector, :data:`PARAM_NAMES`);
-        pulley axes take :data:`DEFAULT_PULLEY_AXIS` (use :meth:`with_vector` to keep others)."""
+        with pulleys, their axes are ``pulley_axes`` (default :data:`DEFAULT_PULLEY_AXIS`;
+        :meth:`with_vector` keeps a geometry's own)."""
         vec = np.asarray(vec, dtype=float)
         if vec.shape != (layout.n_params,):
-            raise GeometryError(f"a geometry vector has {layout.n_params} entries, got shape {vec.shape}")
+            raise GeometryError(f"a geometry vector of {layout.n_cables} cables has {layout.n_params} entries, got shape {vec.shape}")
         m = layout.n_cables
         return cls(
             vec[layout.base].reshape(m, 3), vec[layout.platform].reshape(m, 3), vec[layout.offsets], vec[layout.gamma],
             vec[layout.bias], vec[layout.scale], None if layout.radii is None else vec[layout.radii],
+            None if layout.radii is None else pulley_axes,
         )  # fmt: skip
 
     def replace(self, **changes) -> "Geometry":
