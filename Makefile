@@ -35,6 +35,7 @@ bench: setup
 	$(BIN)/python bench/identification.py
 	$(BIN)/python bench/sensors.py
 	$(BIN)/python bench/change.py
+	$(BIN)/python bench/robots.py
 	$(BIN)/python bench/rotations.py
 	$(BIN)/python bench/replay.py
 	$(BIN)/python bench/node.py
