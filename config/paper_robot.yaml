@@ -27,11 +27,11 @@ cable_calibration:
       base_origin: 1                 # a1 at the origin of A
       base_x_axis: 3                 # A's x axis toward a3 (a3.y = 0); a2 would be ill conditioned
       platform_origin: 1             # b1 at the origin of B
-    topics:                          # sensor_msgs/JointState and sensor_msgs/Imu topics
-      joint_states: "/joint_states"  # position = encoder cable length (m), joints robot.cable_joints
-      inclinometer_1: "/inclinometer_1/imu"
+    topics:                          # sensor_msgs/JointState and sensor_msgs/Imu topics (relative: in the node's namespace)
+      joint_states: "joint_states"   # position = encoder cable length (m), joints robot.cable_joints
+      inclinometer_1: "inclinometer_1/imu"
       inclinometer_1_axis: "x"       # sensitive axis in the Imu frame (x, y or z)
-      inclinometer_2: "/inclinometer_2/imu"  # a dual-axis device: the same topic as inclinometer_1 ...
+      inclinometer_2: "inclinometer_2/imu"  # a dual-axis device: the same topic as inclinometer_1 ...
       inclinometer_2_axis: "x"       # ... with axis "y"
     rest:                            # dwell detection (rest poses)
       length_tolerance: 0.0001       # m, every cable within this of the dwell mean
@@ -84,6 +84,7 @@ cable_calibration:
       max_scale_deviation: 0.02      # ... nor an inclinometer's scale factor.
       misfit_factor: 2.0             # residuals this many times the dwells' noise show a model error;
       misfit_gain: 0.1               # with one, a new estimate must beat the current on held-out poses by 10 %.
+      auto_apply: true               # false: an accepted estimate waits as candidate.* for ~/apply or ~/reject
     change:                          # changes of the robot while it works (see README "Following a changing robot")
       enabled: true                  # test each new rest pose against the current geometry
       false_alarm_poses: 10000.0     # rest poses between false alarms on a robot that does not change
@@ -91,3 +92,8 @@ cable_calibration:
       min_poses: 3                   # a change must show in at least this many rest poses
       recovery_poses: 10             # after a change, identify again with this many poses of the changed robot
       track_drift: true              # follow creeping encoder offsets with a rate per cable
+    lifecycle:
+      autostart: true                # configure and activate at start; false: wait for a lifecycle manager
+    markers:                         # ~/markers (visualization_msgs/MarkerArray, latched)
+      frame_id: "cable_base"         # TF frame of the base frame A
+      ellipsoid_scale: 100.0         # 3-sigma ellipsoids drawn this many times their size

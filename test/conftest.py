@@ -54,3 +54,14 @@ def _simulate(truth, n, seed, **kwargs):
 def simulate():
     """``simulate(truth, n, seed)``: observations of n random feasible poses, and the poses."""
     return _simulate
+
+
+@pytest.fixture(scope="module")
+def ros():
+    """A ROS context of this module's own, with a /diagnostics listener and the nodes'
+    clients (``ros_helpers.Ros``)."""
+    from ros_helpers import Ros
+
+    r = Ros()
+    yield r
+    r.close()

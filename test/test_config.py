@@ -77,7 +77,7 @@ def test_every_default_passes_its_own_bounds(setting):
     assert Settings({setting.name: setting.default}, strict=True)[setting.name] == setting.default
     assert setting.description and setting.name.count(".") == 1 and setting.name.split(".")[0] in {
         "robot", "nominal", "convention", "topics", "rest", "window", "noise", "prior", "identification", "state",
-        "diagnostics", "acceptance", "change"}  # fmt: skip
+        "diagnostics", "acceptance", "change", "lifecycle", "markers"}  # fmt: skip
 
 
 def test_the_bounded_settings_are_the_expected_ones():
@@ -112,7 +112,7 @@ def test_each_bound_is_enforced_naming_the_setting(setting):
         ({"robot.tension_min": 20.0, "robot.tension_max": 10.0}, "robot.tension_min must be below robot.tension_max"),
         ({"window.min_poses": 101}, "window.min_poses must be at most window.size, got 101 > 100"),
         ({"window.size": 10, "window.min_poses": 11}, "window.min_poses must be at most window.size, got 11 > 10"),
-        ({"topics.inclinometer_2": "/inclinometer_1/imu"}, "both inclinometers read the same axis of the same topic"),
+        ({"topics.inclinometer_2": "inclinometer_1/imu"}, "both inclinometers read the same axis of the same topic"),
         ({"topics.inclinometer_1": "/tilt", "topics.inclinometer_2": "/tilt", "topics.inclinometer_1_axis": "y",
           "topics.inclinometer_2_axis": "y"}, "both inclinometers read the same axis of the same topic"),  # fmt: skip
         ({"robot.cable_joints": ["a", "b", "c", "d", "e", ""]}, "robot.cable_joints must be 6 distinct names"),
@@ -131,7 +131,7 @@ def test_consistent_relations_are_accepted():
     dual = Settings({"topics.inclinometer_1": "/tilt", "topics.inclinometer_2": "/tilt", "topics.inclinometer_2_axis": "y"})
     assert dual.inclinometers() == [("/tilt", "x"), ("/tilt", "y")]
     # Two topics may use the same axis.
-    assert Settings({"topics.inclinometer_2_axis": "x"}).inclinometers()[1] == ("/inclinometer_2/imu", "x")
+    assert Settings({"topics.inclinometer_2_axis": "x"}).inclinometers()[1] == ("inclinometer_2/imu", "x")
 
 
 # Where the calibration loop (or the simulator) reads each engine object a section configures.

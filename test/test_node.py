@@ -20,8 +20,9 @@ import numpy as np
 import pytest
 import rclpy
 import yaml
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticStatus
 from helpers import wait_until
+from ros_helpers import BAG, CONFIG, NodeProcess, params_file, run_cli
 from rcl_interfaces.msg import ParameterEvent
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
@@ -29,11 +30,9 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 
-from cable_calibration.errors import CalibrationError
 from cable_calibration.io.published import GEOMETRY_NAMES, geometry_from_values
 from cable_calibration.io.replay import replay
 from cable_calibration.io.settings import SCHEMA, Settings
-from cable_calibration.ros.client import NodeClient
 from cable_calibration.ros.diagnostics import DiagnosticInputs, collect, diagnostic_status, level_and_message, status_values
 from cable_calibration.ros.parameters import INT64_MAX, INT64_MIN, PublishedParameters, setting_descriptor
 from cable_calibration.ros.worker import IdentificationProcess
@@ -41,9 +40,6 @@ from cable_calibration.online.acceptance import Decision, HoldoutScore
 from cable_calibration.setting import Setting
 from msg_adapters import lengths_to_joint_state, tilt_state_to_imu
 
-ROOT = Path(__file__).resolve().parents[1]
-CONFIG = ROOT / "config" / "paper_robot.yaml"
-BAG = ROOT / "bags" / "paper_robot"
 JOINTS = [f"cable_{i}" for i in range(1, 7)]
 TOPICS = ["/joint_states", "/inclinometer_1/imu", "/inclinometer_2/imu"]
 MAIN = "cc_main"  # the module's calibrated node
@@ -207,158 +203,6 @@ def test_worker_ends_when_its_lifeline_closes():
 
 
 # --- over DDS -------------------------------------------------------------------------------
-def _params_file(tmp: Path) -> Path:
-    """The robot's params file for a node of any name (``/**``)."""
-    tree = yaml.safe_load(CONFIG.read_text())
-    path = tmp / "params.yaml"
-    if not path.exists():
-        path.write_text(yaml.safe_dump({"/**": tree["cable_calibration"]}))
-    return path
-
-
-class NodeProcess:
-    """The node in a process of its own, named ``name``, its output in ``tmp/name.log``."""
-
-    def __init__(self, tmp: Path, name: str, state: Path | None = None, params: tuple[str, ...] = ()):
-        self.name = name
-        self.log_path = tmp / f"{name}.log"
-        self.log = open(self.log_path, "a")
-        state = state or tmp / f"{name}.state.json"
-        args = ["-p", f"state.file:={state}", "-p", "diagnostics.silent_after_s:=1.5"]
-        for p in params:
-            args += ["-p", p]
-        cmd = [sys.executable, "-m", "cable_calibration.ros.node", "--ros-args", "-r", f"__node:={name}", "--params-file", str(_params_file(tmp)), *args]
-        self.proc = subprocess.Popen(cmd, stdout=self.log, stderr=subprocess.STDOUT)
-
-    def stop(self, sig=signal.SIGINT) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-        try:
-            code = self.proc.wait(timeout=30)
-        finally:
-            self.log.close()
-        return code
-
-    def text(self) -> str:
-        if not self.log.closed:
-            self.log.flush()
-        return self.log_path.read_text()
-
-    def wait_up(self, client: NodeClient, timeout: float = 60.0) -> None:
-        """Until the node's parameter services answer; fails at once if the process ends."""
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if self.proc.poll() is not None:
-                pytest.fail(f"node {self.name} ended (exit status {self.proc.returncode}):\n{self.text()}")
-            if client.params.wait_for_services(timeout_sec=0.5):
-                client.get(["calibration.status"])  # one answer: matched both ways
-                return
-        pytest.fail(f"node {self.name} did not come up within {timeout} s:\n{self.text()}")
-
-
-class Client(NodeClient):
-    """The node's client, asking idempotent requests again when no answer comes: Fast DDS
-    drops a service's response when the server has not yet matched the reader of a client it
-    has just heard from (100 ms: "failed to send response (timeout): client will not receive
-    response" in the node's log), which a loaded machine makes likely for a new client.
-    ~/calibrate_now is not asked again (it would run a second identification)."""
-
-    ATTEMPT_S = 3.0
-    DEADLINE_S = 30.0
-
-    def _again(self, ask, timeout):
-        end = time.monotonic() + max(timeout, self.DEADLINE_S)
-        while True:
-            try:
-                return ask(min(timeout, self.ATTEMPT_S))
-            except CalibrationError:
-                if time.monotonic() > end:
-                    raise
-
-    def get(self, names, timeout: float = 5.0):
-        return self._again(lambda t: super(Client, self).get(names, timeout=t), timeout)
-
-    def set(self, params, timeout: float = 5.0):
-        return self._again(lambda t: super(Client, self).set(params, timeout=t), timeout)
-
-    def trigger(self, service: str, timeout: float = 120.0):
-        if service == "calibrate_now":
-            return super().trigger(service, timeout)
-        return self._again(lambda t: super(Client, self).trigger(service, timeout=t), timeout)
-
-    def describe(self, names, timeout: float = 5.0):
-        def ask(t):
-            future = self.params.describe_parameters(names)
-            self.executor.spin_until_future_complete(future, timeout_sec=t)
-            if not future.done():
-                raise CalibrationError(f"no answer from {self.target} within {t} s")
-            return future.result().descriptors
-
-        return self._again(ask, timeout)
-
-
-class Diagnostics:
-    """A /diagnostics listener, spun while a test waits on it."""
-
-    def __init__(self, ctx):
-        self.node = rclpy.create_node("cc_test_diagnostics", context=ctx)
-        self.executor = SingleThreadedExecutor(context=ctx)
-        self.executor.add_node(self.node)
-        self._seen: list = []
-        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._seen.append, 50)
-
-    def wait(self, node_name: str, predicate=lambda status, values: True, timeout: float = 15.0, what: str = ""):
-        """The first status of ``node_name`` published after this call that satisfies
-        ``predicate(status, values)``: (status, values); fails the test after ``timeout``."""
-        since = time.time()
-        deadline = time.monotonic() + timeout
-        last = None
-        while time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.1)
-            seen, self._seen[:] = list(self._seen), []
-            for msg in seen:
-                if msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9 < since:
-                    continue
-                for status in msg.status:
-                    if status.name != f"{node_name}: calibration":
-                        continue
-                    values = {kv.key: kv.value for kv in status.values}
-                    last = (status.level, status.message, values)
-                    if predicate(status, values):
-                        return status, values
-        pytest.fail(f"no /diagnostics of {node_name} within {timeout} s {what}; last: {last}")
-
-    def close(self):
-        self.executor.shutdown()
-        self.node.destroy_node()
-
-
-class Ros:
-    def __init__(self):
-        self.ctx = Context()
-        rclpy.init(context=self.ctx)
-        self.diagnostics = Diagnostics(self.ctx)
-        self._clients: dict[str, Client] = {}
-
-    def client(self, target: str) -> Client:
-        if target not in self._clients:
-            self._clients[target] = Client(context=self.ctx, target=target)
-        return self._clients[target]
-
-    def close(self):
-        for client in self._clients.values():
-            client.close()
-        self.diagnostics.close()
-        rclpy.shutdown(context=self.ctx)
-
-
-@pytest.fixture(scope="module")
-def ros():
-    r = Ros()
-    yield r
-    r.close()
-
-
 def _geometry(client):
     return geometry_from_values(client.get(list(GEOMETRY_NAMES)))
 
@@ -368,10 +212,6 @@ def _std(client):
              "calibration.std.inclinometer_gamma", "calibration.std.inclinometer_bias", "calibration.std.inclinometer_scale"]  # fmt: skip
     v = client.get(names)
     return np.concatenate([np.atleast_1d(v[name]) for name in names])
-
-
-def _run_cli(*args):
-    return [sys.executable, "-m", "cable_calibration.cli.main", *args]
 
 
 def _count(values: dict, key: str) -> int:
@@ -386,7 +226,7 @@ def calibrated(ros, tmp_path_factory):
     client = ros.client(MAIN)
     node.wait_up(client)
     nominal = _geometry(client)
-    player = subprocess.run(_run_cli("play", str(BAG), "--rate", "5", "--wait", "20"), capture_output=True, text=True, timeout=300)
+    player = subprocess.run(run_cli("play", str(BAG), "--rate", "5", "--wait", "20"), capture_output=True, text=True, timeout=300)
     assert player.returncode == 0, player.stderr
     # Once every sensor has been quiet for silent_after_s the node finishes the last dwell
     # (in the same timer callback that then says so on /diagnostics).
@@ -459,7 +299,7 @@ def test_parameter_queries_answer_while_identifying(ros, calibrated):
     client = calibrated["client"]
     _, values = ros.diagnostics.wait(MAIN, lambda s, v: v["identification_running"] == "False", 15, "idle")
     before = int(values["identifications"])
-    caller = subprocess.Popen(_run_cli("call", "calibrate_now", "--repeat", "8", "--node", MAIN), stdout=subprocess.PIPE, text=True)
+    caller = subprocess.Popen(run_cli("call", "calibrate_now", "--repeat", "8", "--node", MAIN), stdout=subprocess.PIPE, text=True)
     first = caller.stdout.readline()  # the first answer: the caller is up
     queries = 0
     while caller.poll() is None:
@@ -579,7 +419,7 @@ def test_a_bag_played_in_a_loop_changes_nothing(ros, calibrated):
     client = calibrated["client"]
     geometry = _geometry(client).to_vector()
     _, before = ros.diagnostics.wait(MAIN, timeout=15)
-    player = subprocess.Popen(_run_cli("play", str(BAG), "--rate", "20", "--loop", "--wait", "10"), stdout=subprocess.DEVNULL)
+    player = subprocess.Popen(run_cli("play", str(BAG), "--rate", "20", "--loop", "--wait", "10"), stdout=subprocess.DEVNULL)
     try:
         # One whole pass: a jump back to the bag's start, then another at its end, each seen
         # on the three streams.
@@ -690,7 +530,7 @@ def test_sigkill_of_the_node_ends_its_children(ros, calibrated, tmp_path):
     node = NodeProcess(tmp_path, name, _state_copy(calibrated, tmp_path))
     calibrated.setdefault("others", []).append(node)
     node.wait_up(ros.client(name))
-    caller = subprocess.Popen(_run_cli("call", "calibrate_now", "--repeat", "100", "--node", name), stdout=subprocess.DEVNULL)
+    caller = subprocess.Popen(run_cli("call", "calibrate_now", "--repeat", "100", "--node", name), stdout=subprocess.DEVNULL)
     try:
         ros.diagnostics.wait(name, lambda s, v: v["identification_running"] == "True", 30, "identifying")
         children = _descendants(node.proc.pid)
@@ -740,11 +580,11 @@ def test_calibrate_now_calls_queue(ros, tmp_path):
     node = NodeProcess(tmp_path, name, params=("window.min_poses:=8", "identification.period_s:=1.0"))
     try:
         node.wait_up(ros.client(name))
-        player = subprocess.Popen(_run_cli("play", str(BAG), "--rate", "20", "--wait", "20"), stdout=subprocess.DEVNULL)
+        player = subprocess.Popen(run_cli("play", str(BAG), "--rate", "20", "--wait", "20"), stdout=subprocess.DEVNULL)
         try:
             ros.diagnostics.wait(name, lambda s, v: int(v["window_poses"]) >= 8 and v["identification_running"] == "True", 60,
                                  "identifying on 8 poses")  # fmt: skip
-            callers = [subprocess.Popen(_run_cli("call", "calibrate_now", "--node", name), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            callers = [subprocess.Popen(run_cli("call", "calibrate_now", "--node", name), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
                        for _ in range(2)]  # fmt: skip
             answers = [c.communicate(timeout=120) for c in callers]
         finally:
@@ -764,7 +604,7 @@ def test_sigterm_while_data_flows_is_a_clean_shutdown(ros, tmp_path):
     """SIGTERM shuts rclpy's context down from its signal thread while the executor is busy
     with messages: the node still ends cleanly (it once ended with a traceback and status 1
     about one time in three)."""
-    player = subprocess.Popen(_run_cli("play", str(BAG), "--rate", "10", "--loop"), stdout=subprocess.DEVNULL)
+    player = subprocess.Popen(run_cli("play", str(BAG), "--rate", "10", "--loop"), stdout=subprocess.DEVNULL)
     try:
         for k in range(4):
             node = NodeProcess(tmp_path, f"cc_term_{k}")
@@ -806,7 +646,7 @@ def test_bad_state_files_are_refused(ros, tmp_path, content):
     ],
 )
 def test_bad_settings_end_the_node_with_a_clear_error(tmp_path, override, says):
-    params = _params_file(tmp_path)
+    params = params_file(tmp_path)
     cmd = [sys.executable, "-m", "cable_calibration.ros.node", "--ros-args", "-r", "__node:=cc_bad_settings", "--params-file", str(params),
            "-p", f"state.file:={tmp_path / 's.json'}", "-p", override]  # fmt: skip
     run = subprocess.run(cmd, capture_output=True, text=True, timeout=60, env=dict(os.environ))

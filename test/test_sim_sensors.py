@@ -20,7 +20,7 @@ from cable_calibration.io.bag_reader import read_raw
 from cable_calibration.io.bag_writer import BagWriter
 from cable_calibration.io.interfaces import typestore
 from cable_calibration.io.replay import replay
-from cable_calibration.io.router import IMU, JOINT_STATE
+from cable_calibration.io.router import IMU, JOINT_STATE, root_topic
 from cable_calibration.io.settings import Settings
 from cable_calibration.model import paper_robot
 from cable_calibration.model.kinematics import encoder_readings
@@ -283,7 +283,7 @@ def test_wild_stamps_and_garbage_in_a_written_bag(tmp_path):
     bag = tmp_path / "glitches"
     truth_file = write_bag(rec, bag, settings, wild_stamp_rate=wild_rate, garbage_rate=garbage_rate, rng=np.random.default_rng(62))
     sensors = read_sensors(truth_file)
-    wanted = {settings["topics.joint_states"]: JOINT_STATE, settings["topics.inclinometer_1"]: IMU, settings["topics.inclinometer_2"]: IMU}
+    wanted = {root_topic(settings[f"topics.{name}"]): kind for name, kind in (("joint_states", JOINT_STATE), ("inclinometer_1", IMU), ("inclinometer_2", IMU))}
     messages = {t: 0 for t in wanted}
     garbage = {t: 0 for t in wanted}
     wild = {t: 0 for t in wanted}

@@ -188,7 +188,7 @@ def _simulate(args: argparse.Namespace) -> int:
 def _play(args: argparse.Namespace) -> int:
     from ..ros.player import play
 
-    n = play(args.bag, rate=args.rate, loop=args.loop, wait=args.wait, topics=args.topics)
+    n = play(args.bag, rate=args.rate, loop=args.loop, wait=args.wait, topics=args.topics, namespace=args.namespace)
     print(f"played {n} messages from {args.bag}")
     return 0
 
@@ -287,12 +287,13 @@ def build_parser() -> argparse.ArgumentParser:
     ply.add_argument("--loop", action="store_true", help="start over at the end, until interrupted")
     ply.add_argument("--wait", type=float, default=0.0, help="seconds to wait for subscribers first (default 0)")
     ply.add_argument("--topics", nargs="+", help="only these topics")
+    ply.add_argument("--namespace", default="", help="publish the topics under this namespace, e.g. /robot7 (default: as recorded)")
     ply.set_defaults(func=_play)
 
-    call = sub.add_parser("call", help="call a Trigger service of the node (calibrate_now, reset, save)")
-    call.add_argument("service", choices=["calibrate_now", "reset", "save"])
+    call = sub.add_parser("call", help="call a Trigger service of the node (calibrate_now, reset, save, apply, reject)")
+    call.add_argument("service", choices=["calibrate_now", "reset", "save", "apply", "reject"])
     call.add_argument("--repeat", type=int, default=1, help="call it this many times in a row (default 1)")
-    call.add_argument("--node", default="cable_calibration", help="node name (default cable_calibration)")
+    call.add_argument("--node", default="cable_calibration", help="node name, with its namespace if any: robot7/cable_calibration (default cable_calibration)")
     call.set_defaults(func=_call)
 
     live = sub.add_parser("live", help="the main job: start the node, play a bag into it over DDS, print what it publishes")

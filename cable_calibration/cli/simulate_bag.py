@@ -18,7 +18,7 @@ from msg_adapters import lengths_to_joint_state, tilt_state_to_imu
 from ..io.bag_writer import BagWriter
 from ..io.settings import Settings
 from ..model.geometry import PARAM_NAMES
-from ..io.router import IMU, JOINT_STATE
+from ..io.router import IMU, JOINT_STATE, root_topic
 from ..io.atomic import atomic_write
 from ..io.published import geometry_from_values, geometry_values
 from ..sim.recording import Recording
@@ -59,8 +59,8 @@ def write_bag(
     if (wild_stamp_rate > 0 or garbage_rate > 0) and rng is None:
         raise ValueError("write_bag needs rng for wild_stamp_rate or garbage_rate above 0")
     joints = list(settings["robot.cable_joints"])
-    length_topic = settings["topics.joint_states"]
-    tilt_topics = [topic for topic, _ in settings.inclinometers()]
+    length_topic = root_topic(settings["topics.joint_states"])
+    tilt_topics = [root_topic(topic) for topic, _ in settings.inclinometers()]
     if any(axis != "x" for _, axis in settings.inclinometers()) or tilt_topics[0] == tilt_topics[1]:
         raise ValueError("the simulator writes one Imu topic per inclinometer, sensitive axis x")
     events = [(t, 0, i) for i, t in enumerate(recording.length_times)]

@@ -102,3 +102,53 @@ def published_values(state, message: str = "") -> dict[str, Any]:
         }
     )
     return values
+
+
+CANDIDATE = "candidate."
+# The figures of calibration.* a candidate shows (calibration.std.* and .noise.* too).
+CANDIDATE_FIGURES = ("message", "residual_rms_cable", "residual_rms_tilt", "nominal_residual_rms_cable", "nominal_residual_rms_tilt",
+                     "chi2_dof", "poses_used", "condition_number", "last_update_stamp")  # fmt: skip
+
+
+def candidate_values(current, candidate=None, decision=None, free: np.ndarray | None = None) -> dict[str, Any]:
+    """The ``candidate.*`` parameters: an accepted estimate waiting for ``~/apply``
+    (``candidate``: the :class:`calibrator.CalibrationState` applying it would make;
+    ``decision``: its acceptance decision) in the layouts of ``geometry.*`` and the figures of
+    ``calibration.*`` under ``candidate.`` (``candidate.last_update_stamp`` is
+    ``candidate.stamp``, of its estimate), ``candidate.status`` 'pending',
+    ``candidate.message`` the decision, the held-out figures it was judged on, and what
+    changes against ``current`` (the state in use): ``candidate.change.*`` (candidate minus
+    current, in the layouts of ``geometry.*``, m and rad) and ``candidate.max_change_sigma``
+    (the largest change of the ``free`` parameters, in the candidate's standard
+    deviations). Without a candidate: status 'none', the current geometry in the layouts, no
+    change, figures :data:`NOT_AVAILABLE`."""
+    shown = candidate if candidate is not None else current
+    now = published_values(current)
+    values: dict[str, Any] = {}
+    for name, value in published_values(shown, decision.summary if decision is not None else "").items():
+        group, _, rest = name.partition(".")
+        if group == "geometry":
+            values[f"{CANDIDATE}{rest}"] = value
+            values[f"{CANDIDATE}change.{rest}"] = (np.subtract(value, now[name]).tolist() if isinstance(value, list) else value - now[name])
+        elif rest in CANDIDATE_FIGURES or rest.startswith(("std.", "noise.")):
+            values[f"{CANDIDATE}{rest}"] = value if candidate is not None or rest == "message" else _blank(value)
+    values[f"{CANDIDATE}stamp"] = values.pop(f"{CANDIDATE}last_update_stamp")  # of its estimate (s, stamp time)
+    values[f"{CANDIDATE}status"] = "pending" if candidate is not None else "none"
+    if candidate is not None and free is not None and np.all(candidate.std[free] > 0):
+        change = candidate.geometry.to_vector() - current.geometry.to_vector()
+        values[f"{CANDIDATE}max_change_sigma"] = float(np.max(np.abs(change[free]) / candidate.std[free]))
+    else:
+        values[f"{CANDIDATE}max_change_sigma"] = NOT_AVAILABLE
+    holdout = decision.holdout if decision is not None else None
+    count = holdout.count if holdout is not None else 0
+    values[f"{CANDIDATE}holdout_poses"] = int(count)
+    values[f"{CANDIDATE}holdout_chi2"] = _finite(holdout.new) if count else NOT_AVAILABLE
+    values[f"{CANDIDATE}holdout_current_chi2"] = _finite(holdout.current) if count else NOT_AVAILABLE
+    return values
+
+
+def _blank(value):
+    """A figure not available, in its type (a count is 0)."""
+    if isinstance(value, list):
+        return [NOT_AVAILABLE] * len(value)
+    return 0 if isinstance(value, int) else NOT_AVAILABLE

@@ -7,6 +7,7 @@ the adapters reject is counted by topic and reason and goes no further.
 from __future__ import annotations
 
 from collections import Counter
+from typing import Callable
 
 from msg_adapters import Rejected, imu_tilt, joint_state_lengths, stamp_seconds
 
@@ -18,18 +19,27 @@ JOINT_STATE = "sensor_msgs/msg/JointState"
 IMU = "sensor_msgs/msg/Imu"
 
 
+def root_topic(name: str) -> str:
+    """What a configured topic name means in the root namespace, where bags keep their
+    topics: a relative name (``joint_states``) gets a leading slash, an absolute one stays.
+    (The node resolves names in its own namespace instead, with ROS's rules.)"""
+    return name if name.startswith("/") else "/" + name
+
+
 class MessageRouter:
     """Routes decoded messages of the configured topics into one :class:`Calibrator`:
     cable lengths (metres, matched by joint name) and tilts (radians, per inclinometer);
-    stamps in seconds. Counts what it accepted by topic and rejected by (topic, reason)."""
+    stamps in seconds. Counts what it accepted by topic and rejected by (topic, reason).
+    Topics are the configured names resolved by ``resolve`` (the node's namespace and
+    remappings; :func:`root_topic` for bags)."""
 
-    def __init__(self, calibrator: Calibrator, settings: Settings):
+    def __init__(self, calibrator: Calibrator, settings: Settings, resolve: Callable[[str], str] = root_topic):
         self.calibrator = calibrator
         self.joints = list(settings["robot.cable_joints"])
-        self.length_topic = settings["topics.joint_states"]
+        self.length_topic = resolve(settings["topics.joint_states"])
         self.tilt_topics: dict[str, list[tuple[int, str]]] = {}
         for k, (topic, axis) in enumerate(settings.inclinometers()):
-            self.tilt_topics.setdefault(topic, []).append((k, axis))
+            self.tilt_topics.setdefault(resolve(topic), []).append((k, axis))
         self.rejected: Counter = Counter()  # (topic, reason) -> count
         self.accepted: Counter = Counter()  # topic -> count
 

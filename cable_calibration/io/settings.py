@@ -70,10 +70,10 @@ SCHEMA: tuple[Setting, ...] = (
     Setting("convention.base_origin", _CONVENTION.base_origin + 1, "", "Base point at the origin of A (cable number).", low=1, high=6),
     Setting("convention.base_x_axis", _CONVENTION.base_x_axis + 1, "", "Base point that defines A's x axis (its y is 0).", low=1, high=6),
     Setting("convention.platform_origin", _CONVENTION.platform_origin + 1, "", "Platform point at the origin of B.", low=1, high=6),
-    Setting("topics.joint_states", "/joint_states", "", "sensor_msgs/JointState topic of the cable lengths (position = encoder length, m)."),
-    Setting("topics.inclinometer_1", "/inclinometer_1/imu", "", "sensor_msgs/Imu topic of inclinometer 1 (its axis is x of frame B)."),
+    Setting("topics.joint_states", "joint_states", "", "sensor_msgs/JointState topic of the cable lengths (position = encoder length, m); relative names resolve in the node's namespace."),
+    Setting("topics.inclinometer_1", "inclinometer_1/imu", "", "sensor_msgs/Imu topic of inclinometer 1 (its axis is x of frame B)."),
     Setting("topics.inclinometer_1_axis", "x", "", "Sensitive axis of inclinometer 1 in its Imu frame.", choices=("x", "y", "z")),
-    Setting("topics.inclinometer_2", "/inclinometer_2/imu", "", "sensor_msgs/Imu topic of inclinometer 2 (the same topic twice for a dual-axis device)."),
+    Setting("topics.inclinometer_2", "inclinometer_2/imu", "", "sensor_msgs/Imu topic of inclinometer 2 (the same topic twice for a dual-axis device)."),
     Setting("topics.inclinometer_2_axis", "x", "", "Sensitive axis of inclinometer 2 in its Imu frame.", choices=("x", "y", "z")),
     *_section("rest"),
     *_section("window"),
@@ -84,7 +84,11 @@ SCHEMA: tuple[Setting, ...] = (
     Setting("state.params_file", "", "", "Where ~/save writes the geometry as a params file; empty: beside the state file."),
     Setting("diagnostics.silent_after_s", 2.0, "s", "A topic with no message for this long (wall time) while others arrive is reported silent.", low=0.0, low_open=True),
     *_section("acceptance"),
+    Setting("acceptance.auto_apply", True, "", "An accepted estimate replaces the published geometry at once; false: it is published as candidate.* until ~/apply (or ~/reject)."),
     *_section("change"),
+    Setting("lifecycle.autostart", True, "", "Configure and activate at start (ros2 run behaves as an unmanaged node); false: wait in unconfigured for a lifecycle manager."),
+    Setting("markers.frame_id", "cable_base", "", "TF frame of the base frame A, in which ~/markers draws the geometry."),
+    Setting("markers.ellipsoid_scale", 100.0, "", "The 3-sigma uncertainty ellipsoids on ~/markers are drawn this many times their size (said in the marker text).", low=0.0, low_open=True),
 )  # fmt: skip
 DEFAULTS: dict[str, Any] = {s.name: s.default for s in SCHEMA}
 BY_NAME: dict[str, Setting] = {s.name: s for s in SCHEMA}

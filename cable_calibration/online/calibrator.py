@@ -597,11 +597,14 @@ class Calibrator:
             rechoose=self.recovery is not None and (not self.recovery.resolved or len(entries) < self.min_poses),
         )
 
-    def apply(self, outcome: Outcome) -> Decision:
-        """Install an accepted outcome (if its job still matches the window and geometry)."""
+    def apply(self, outcome: Outcome, install: bool = True) -> Decision:
+        """Judge an outcome against the window and geometry of now (stale if either changed
+        while it ran) and count it; install it if accepted and ``install``. With ``install``
+        False the caller holds an accepted outcome (a candidate) and may :meth:`install` it
+        later, while it is still :meth:`is_current`."""
         job, decision = outcome.job, outcome.decision
         self.report.identifications += 1
-        if job.generation != self.generation or job.updates != self.state.updates:
+        if not self.is_current(job):
             decision = Decision(False, ("stale: the window or the geometry changed while it ran",), decision.holdout)
         elif outcome.misplaced and self.recovery is not None and job.recovery is self.recovery:
             self.report.last_decision = decision
@@ -624,9 +627,19 @@ class Calibrator:
             if rec is not None and rec.resolved and job.recovery is rec and len(self.window) >= self.min_poses:
                 self.recovery = None  # the groups the change was resolved with no longer fit: identify on the data alone
             return decision
-        r = outcome.result
         self.report.accepted += 1
-        self.state = replace(
+        if install:
+            self.install(outcome)
+        return decision
+
+    def is_current(self, job: Job) -> bool:
+        """Was ``job`` prepared from this window generation and the geometry in use now?"""
+        return job.generation == self.generation and job.updates == self.state.updates
+
+    def state_of(self, outcome: Outcome) -> CalibrationState:
+        """The state an accepted outcome makes when installed on the current one."""
+        job, r = outcome.job, outcome.result
+        return replace(
             self.state,
             geometry=r.geometry,
             std=r.std.copy(),
@@ -643,6 +656,11 @@ class Calibrator:
             noise=per_sample_noise(job.poses, outcome.scales.factors) if outcome.scales is not None else np.full(3, np.nan),
             offset_rates=outcome.rates.rates.copy() if outcome.rates is not None else np.zeros(N_CABLES),
         )
+
+    def install(self, outcome: Outcome) -> None:
+        """Make an accepted, current outcome the geometry in use."""
+        job = outcome.job
+        self.state = self.state_of(outcome)
         # The poses the fit used count as fitted; the held-out ones stay unseen, to validate
         # the next estimate. Members that took part take its poses and factors (members that
         # came while it ran keep theirs).
@@ -664,7 +682,6 @@ class Calibrator:
         if resolving:
             self._resolve(outcome)
         self._arm(outcome.covariance)
-        return decision
 
     def _report_drift(self, rates: RateEstimate, stamp: float) -> None:
         """A creep that starts or stops being followed is an event."""

@@ -16,7 +16,8 @@ OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.E
 class DiagnosticInputs:
     """A snapshot of the node. ``ages``: seconds since the last message on each topic (None:
     none yet), in topic order. ``condition``/``log_det``: the window's (None: no window
-    index). ``pending``: identifications queued or running."""
+    index). ``pending``: identifications queued or running. ``active``: the lifecycle state
+    is active (else the node neither listens nor identifies)."""
 
     ages: dict[str, float | None]
     silent_after: float
@@ -39,10 +40,11 @@ class DiagnosticInputs:
     changes_detected: int = 0
     last_change: str = ""
     change_notice: str = ""  # a change found or resolved that a person should hear of, until the next quiet update
+    active: bool = True
 
 
 def collect(calibrator, router, last_arrival: dict[str, float], received: dict[str, int], now: float,
-            silent_after: float, pending: int) -> DiagnosticInputs:  # fmt: skip
+            silent_after: float, pending: int, active: bool = True) -> DiagnosticInputs:  # fmt: skip
     """The snapshot of a running calibrator and router (``last_arrival``: monotonic time of
     the last message per topic; ``now`` on the same clock)."""
     topics = list(router.topics())
@@ -70,6 +72,7 @@ def collect(calibrator, router, last_arrival: dict[str, float], received: dict[s
         changes_detected=calibrator.state.changes_detected,
         last_change=calibrator.state.last_change,
         change_notice=calibrator.change_notice,
+        active=active,
     )
 
 
@@ -77,7 +80,9 @@ def level_and_message(d: DiagnosticInputs) -> tuple[int, str]:
     """ERROR: no data, or a sensor silent while others talk. WARN: every sensor quiet (robot
     off, bag ended), a change of the robot found or just resolved, too few poses, an
     ill-conditioned window, a rejected estimate, an estimate installed with a warning (a
-    model error). Else OK."""
+    model error). Else OK. Inactive (a lifecycle manager's choice): OK, saying so."""
+    if not d.active:
+        return OK, f"inactive: not listening, the {d.status} geometry held"
     topics = list(d.ages)
     never = [t for t, age in d.ages.items() if age is None]
     silent = [t for t, age in d.ages.items() if age is not None and age > d.silent_after]
@@ -107,6 +112,7 @@ def level_and_message(d: DiagnosticInputs) -> tuple[int, str]:
 def status_values(d: DiagnosticInputs) -> dict[str, str]:
     values = {
         "status": d.status,
+        "active": d.active,
         "window_poses": d.window_poses,
         "window_condition": f"{d.condition:.4g}" if d.condition is not None else "n/a",
         "window_log_det": f"{d.log_det:.4g}" if d.log_det is not None else "n/a",

@@ -1,14 +1,27 @@
-"""The on-line calibration node (ROS 2 Jazzy, rclpy): the wiring, and ``main``.
+"""The on-line calibration node (ROS 2 Jazzy, rclpy): a managed (lifecycle) node, the wiring,
+and ``main``.
 
-Subscribes to the cable lengths and the inclinometers with sensor-data QoS, feeds the
+Subscribes to the cable lengths and the inclinometers with sensor-data QoS (relative names,
+resolved in the node's namespace), feeds the
 :class:`~cable_calibration.online.calibrator.Calibrator` through the same
 :class:`~cable_calibration.io.router.MessageRouter` replay uses, runs identifications in a
 worker process (:mod:`.worker`, so that subscriptions and the parameter services keep
 answering), and publishes the accepted geometry as parameters (``geometry.*``,
-``calibration.*``; :mod:`.parameters`), diagnostics on ``/diagnostics``
-(:mod:`.diagnostics`), and services ``~/calibrate_now``, ``~/reset`` and ``~/save``. The
-accepted geometry and the window are saved to a state file after each update and restored at
-start (:mod:`.persistence`).
+``calibration.*``; :mod:`.parameters`), or with ``acceptance.auto_apply`` false as
+``candidate.*`` until ``~/apply`` (:mod:`~cable_calibration.io.candidate`); diagnostics on
+``/diagnostics`` (:mod:`.diagnostics`), the geometry on ``~/markers`` (:mod:`.markers`),
+and services ``~/calibrate_now``, ``~/reset``, ``~/save``, ``~/apply`` and ``~/reject``.
+The accepted geometry and the window are saved to a state file after each update and
+restored at configure (:mod:`.persistence`).
+
+Lifecycle: *configure* reads the settings, restores the state, starts the worker and
+publishes the geometry; *activate* subscribes to the sensors and lets identifications run;
+*deactivate* unsubscribes, stops identifying (a running identification's result is
+discarded, queued ``~/calibrate_now`` calls are answered) and holds the geometry;
+*cleanup* and *shutdown* save the state and end the worker. ``lifecycle.autostart`` (default
+true) configures and activates at start. Services answer in every state, with a refusal
+that says why where the state does not allow them; a transition the state does not allow is
+refused (ChangeState answers false) and logged.
 
 Threads: every callback runs on the executor's one thread (``main`` spins a
 SingleThreadedExecutor), so the node's state needs no lock. The only other threads are the
@@ -27,30 +40,36 @@ from collections import Counter, deque
 from dataclasses import dataclass, replace
 from typing import Callable
 
+import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.task import Future
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
 
 from msg_adapters.cdr import DECODERS, CdrError
 
 from ..errors import ConfigError
+from ..io.candidate import CandidateHolder
 from ..io.params_files import write_params_file
 from ..io.published import published_values
 from ..io.router import MessageRouter
 from ..io.settings import NODE_NAME, SCHEMA, Settings
 from ..online.calibrator import Calibrator, Job
 from .diagnostics import collect, diagnostic_status
+from .markers import geometry_markers
 from .parameters import PublishedParameters, declare_settings
 from .persistence import StateStore
 from .worker import IdentificationProcess, WorkerBusy
 
+SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
 SENSOR_QUEUE_DEPTH = 100
 
 
@@ -94,30 +113,127 @@ class _Running:
     waiter: Future | None
 
 
-class CalibrationNode(Node):
-    """See the module docstring. Raises :class:`ConfigError` for bad settings."""
+class CalibrationNode(LifecycleNode):
+    """See the module docstring. Raises :class:`ConfigError` for a setting of the wrong type
+    or out of its ROS range (at construction); other bad settings fail *configure*
+    (:attr:`config_error` says why)."""
 
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
-        self.settings = Settings(declare_settings(self, SCHEMA))
-        self.calibrator = Calibrator(self.settings.calibrator_config())
-        self.router = MessageRouter(self.calibrator, self.settings)
+        self._values = declare_settings(self, SCHEMA)
+        self.autostart = bool(self._values["lifecycle.autostart"])
+        self.config_error: ConfigError | None = None
+        self.settings: Settings | None = None
+        self.calibrator: Calibrator | None = None
+        self.router: MessageRouter | None = None
+        self.candidates: CandidateHolder | None = None
+        self.store: StateStore | None = None
+        self.worker: IdentificationProcess | None = None
+        self.published: PublishedParameters | None = None  # declared at the first configure
+        self.active = False
         self.received: Counter = Counter()
         self._last_arrival: dict[str, float] = {}
         self._last_flush: float | None = None
+        self._marked = None  # what the markers last drew (geometry, last pose key)
         # One identification at a time in the worker; ~/calibrate_now calls queue behind it
         # (each gets its own job, prepared when the worker is free, from the window and
         # geometry of then) and scheduled ones wait until nothing is pending.
         self._running: _Running | None = None
         self._queued: deque[Future] = deque()
+        self._sensor_subscriptions: list = []
+        self._finished = Handover(self, self._on_finished)
+        # ~/calibrate_now is a coroutine that waits for its identification: a group of its own
+        # (reentrant, so that calls queue in the node, not in DDS), lest it hold the default
+        # group, which serves the parameter services and the other services meanwhile.
+        self.create_service(Trigger, "~/calibrate_now", self._srv_calibrate_now, callback_group=ReentrantCallbackGroup())
+        for name, serve in (("reset", self._srv_reset), ("save", self._srv_save), ("apply", self._srv_apply), ("reject", self._srv_reject)):
+            self.create_service(Trigger, f"~/{name}", self._guarded(name, serve))
+        self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self._markers = self.create_publisher(MarkerArray, "~/markers", latched)
+        self.create_timer(1.0, self._publish_diagnostics)
+        self._guard_transitions()
+
+    # --- lifecycle -------------------------------------------------------------------------
+    def _guard_transitions(self) -> None:
+        """Refuse (and log) a ChangeState request the current state does not allow: rclpy's
+        own callback raises out of the executor for one, which would end the node."""
+        service = self._service_change_state  # rclpy.lifecycle's ChangeState service
+        inner = service.callback
+
+        def guarded(request, response):
+            available = self._state_machine.available_transitions  # (id, label, start id, start label, goal id, goal label)
+            wanted = request.transition
+            if not any((wanted.label and wanted.label == t[1]) or (not wanted.label and wanted.id == t[0]) for t in available):
+                state = self._state_machine.current_state[1]
+                allowed = ", ".join(t[1] for t in available) or "none"
+                self.get_logger().warning(f"transition {wanted.label or wanted.id} refused in state {state} (allowed: {allowed})")
+                response.success = False
+                return response
+            return inner(request, response)
+
+        service.callback = guarded
+
+    def _transition(self, name: str, step: Callable[[], None]) -> TransitionCallbackReturn:
+        """Run one transition's ``step``; an exception fails it, logged (rclpy would turn
+        it into an ERROR without a word)."""
+        try:
+            step()
+        except ConfigError as err:
+            self.config_error = err
+            self.get_logger().error(f"{name} failed: bad settings: {err}")
+            self._teardown(save=False)
+            return FAILURE
+        except Exception as err:
+            self.get_logger().error(f"{name} failed: {type(err).__name__}: {err}")
+            self._teardown(save=False)
+            return FAILURE
+        self.get_logger().info(f"{name}: done")
+        return SUCCESS
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return self._transition("configure", self._configure)
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return self._transition("activate", self._activate)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return self._transition("deactivate", self._deactivate)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return self._transition("cleanup", self._teardown)
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return self._transition("shutdown", self._teardown)
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return self._transition("error processing", self._teardown)  # success: back to unconfigured
+
+    def _configure(self) -> None:
+        self.config_error = None
+        self.settings = Settings(self._values)
+        self.calibrator = Calibrator(self.settings.calibrator_config())
+        # Relative topic names resolve in the node's namespace, with its remappings
+        # (``__ns:=/robot7``: /robot7/joint_states); /diagnostics is absolute.
+        self.router = MessageRouter(self.calibrator, self.settings, resolve=self.resolve_topic_name)
+        self.candidates = None if self.settings["acceptance.auto_apply"] else CandidateHolder(self.calibrator)
+        self.received.clear()
+        self._last_arrival.clear()
+        self._last_flush = None
         self.store = StateStore(self.settings.state_file(), self.settings, self.get_logger())
         self.store.restore(self.calibrator)
-        self.published = PublishedParameters(self, self._published())
-        self._publish_parameters()
-        self._finished = Handover(self, self._on_finished)
+        if self.published is None:
+            self.published = PublishedParameters(self, self._published())
+        self._publish()
         self.worker = IdentificationProcess(lambda seq, outcome, error: self._finished.put((seq, outcome, error)), self.get_logger())
         self.worker.start()  # its imports take a second: now, not at the first job
+        mode = "auto_apply" if self.candidates is None else "candidates wait for ~/apply"
+        self.get_logger().info(
+            f"configured: topics {', '.join(self.router.topics())}; window {len(self.calibrator.window)} poses; "
+            f"state file {self.store.path}; identification process {self.worker.pid}; {mode}"
+        )
 
+    def _activate(self) -> None:
         # Sensor-data QoS (best effort, volatile: it matches drivers and ros2 bag play alike),
         # with a deeper queue so that bursts are not dropped. Messages arrive serialized and are
         # decoded by the same fast decoders as bags (rclpy's own decoding costs 20-30 us each).
@@ -127,37 +243,101 @@ class CalibrationNode(Node):
             durability=qos_profile_sensor_data.durability,
             history=qos_profile_sensor_data.history,
         )
-        self._sensor_subscriptions = []
         for topic, type_name in self.router.topics().items():
             msg_type = JointState if type_name.endswith("JointState") else Imu
             decode = DECODERS[type_name]
             self._sensor_subscriptions.append(
                 self.create_subscription(msg_type, topic, lambda data, t=topic, d=decode: self._on_raw(t, d, data), qos, raw=True)
             )
-        # ~/calibrate_now is a coroutine that waits for its identification: a group of its own
-        # (reentrant, so that calls queue in the node, not in DDS), lest it hold the default
-        # group, which serves the parameter services, ~/reset and ~/save meanwhile.
-        self.create_service(Trigger, "~/calibrate_now", self._srv_calibrate_now, callback_group=ReentrantCallbackGroup())
-        self.create_service(Trigger, "~/reset", self._srv_reset)
-        self.create_service(Trigger, "~/save", self._srv_save)
-        self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_timer(1.0, self._publish_diagnostics)
-        self.get_logger().info(
-            f"listening on {', '.join(self.router.topics())}; window {len(self.calibrator.window)} poses; "
-            f"state file {self.store.path}; identification process {self.worker.pid}"
-        )
+        self.active = True
+        self.get_logger().info(f"active: listening on {', '.join(self.router.topics())}")
+
+    def _deactivate(self) -> None:
+        self.active = False
+        for sub in self._sensor_subscriptions:
+            self.destroy_subscription(sub)
+        self._sensor_subscriptions.clear()
+        while self._queued:
+            self._queued.popleft().set_result((False, "the node was deactivated: no identification"))
+        if self._running is not None and self._running.waiter is not None:
+            self._running.waiter.set_result((False, "the node was deactivated: the running identification's result is discarded"))
+            self._running = replace(self._running, waiter=None)
+        if self.context.ok():  # (not at the end of main: rosout is gone)
+            self.get_logger().info("inactive: not listening, not identifying; the geometry is held")
+
+    def _teardown(self, save: bool = True) -> None:
+        """Back to unconfigured from any state: stop listening, save the state (``save``),
+        end the worker (a running identification is abandoned)."""
+        if self.active:
+            self._deactivate()
+        if self.worker is not None:
+            self.worker.close()
+            self.worker = None
+        self._running = None
+        if self.store is not None:
+            if save and self.calibrator is not None:
+                self.store.save(self.calibrator)
+            self.store.close()
+            self.store = None
+        self.calibrator = self.router = self.candidates = None
+
+    def shutdown(self) -> None:
+        """The end of ``main``: whatever the lifecycle state, save the state file's last
+        snapshot and end the identification process (as the shutdown transition does)."""
+        self._teardown()
+
+    def _state(self) -> str:
+        return self._state_machine.current_state[1]
+
+    def _refuse(self, response, need_active: bool):
+        """Fill ``response`` with a refusal if the lifecycle state does not allow the call;
+        returns whether it did."""
+        if self.calibrator is None:
+            response.success, response.message = False, f"the node is {self._state()}: configure it first"
+        elif need_active and not self.active:
+            response.success, response.message = False, f"the node is {self._state()}: the geometry is held; activate it first"
+        else:
+            return False
+        return True
 
     # --- parameters ----------------------------------------------------------------------
     def _published(self) -> dict:
-        return published_values(self.calibrator.state, self.calibrator.report.last_summary)
+        values = published_values(self.calibrator.state, self.calibrator.report.last_summary)
+        if self.candidates is not None:
+            values.update(self.candidates.values())
+        return values
 
-    def _publish_parameters(self) -> None:
+    def _publish(self) -> None:
+        """The parameters (one atomic set) and the markers of the state now."""
         why = self.published.publish(self._published())
         if why is not None:
             self.get_logger().error(f"could not publish the geometry parameters: {why}")
+        self._publish_markers()
+
+    def _publish_markers(self, force: bool = True) -> None:
+        """Markers of the geometry in use at the last rest pose (the newest window member;
+        home without one). Unless ``force``, only when the geometry or that pose changed."""
+        cal = self.calibrator
+        entries = cal.window.entries
+        last = max(entries, key=lambda e: e.pose.end) if entries else None
+        key = (cal.state.geometry, last.pose.key if last is not None else None)
+        if not force and self._marked is not None and self._marked[0] is key[0] and self._marked[1] == key[1]:
+            return
+        self._marked = key
+        position, rotation = (last.position, last.rotation) if last is not None else cal.home
+        try:
+            markers = geometry_markers(cal.state.geometry, cal.state.std, np.asarray(position), np.asarray(rotation),
+                                       frame_id=self.settings["markers.frame_id"], scale=self.settings["markers.ellipsoid_scale"],
+                                       stamp=self.get_clock().now().to_msg(), label=f"{self.settings['robot.name']}: {cal.state.status}")  # fmt: skip
+        except Exception as err:  # a drawing must never stop the node
+            self.get_logger().error(f"markers not published: {type(err).__name__}: {err}", throttle_duration_sec=10.0)
+            return
+        self._markers.publish(markers)
 
     # --- data ----------------------------------------------------------------------------
     def _on_raw(self, topic: str, decode, data: bytes) -> None:
+        if not self.active:  # taken before deactivate destroyed the subscription
+            return
         try:
             msg = decode(data)
         except CdrError:
@@ -191,7 +371,7 @@ class CalibrationNode(Node):
                 self.get_logger().info(event.text)
         if events:
             self.store.save(self.calibrator)
-            self._publish_parameters()
+            self._publish()
 
     # --- identification ------------------------------------------------------------------
     def pending(self) -> int:
@@ -216,7 +396,7 @@ class CalibrationNode(Node):
         self._running = _Running(seq, job, time.monotonic(), waiter)
 
     def _start_next(self) -> None:
-        while self._running is None and self._queued:
+        while self.active and self._running is None and self._queued:
             self._start(self._queued.popleft())
 
     def _on_finished(self, item) -> None:
@@ -229,7 +409,11 @@ class CalibrationNode(Node):
         self._running = None
         answer = (False, "identification failed (see the log)")
         try:
-            answer = self._install(running, outcome, error)
+            if not self.active:
+                answer = (False, "the node is inactive: the result is discarded, the geometry held")
+                self.get_logger().info(f"identification {seq} finished while inactive: discarded")
+            else:
+                answer = self._install(running, outcome, error)
         except Exception as err:  # whatever happens, whoever waits gets an answer
             self.get_logger().error(f"installing an identification failed: {type(err).__name__}: {err}")
         finally:
@@ -245,25 +429,47 @@ class CalibrationNode(Node):
             return False, f"identification failed: {error}"
         # The outcome crossed a process boundary without its job: give it back the job it
         # came from, whose poses and geometry are the very objects the calibrator holds.
-        decision = self.calibrator.apply(replace(outcome, job=running.job))
-        if decision.accepted:
-            self.store.save(self.calibrator)
+        outcome = replace(outcome, job=running.job)
+        if self.candidates is None:
+            decision = self.calibrator.apply(outcome)
+            if decision.accepted:
+                self.store.save(self.calibrator)
+        else:  # held as the candidate: the published geometry stays until ~/apply
+            decision = self.candidates.offer(outcome)
         if self.calibrator.events:
             self._announce()
         text = f"identification on {len(running.job.observations)} poses ({time.monotonic() - running.started:.2f} s): {decision.summary}"
+        if decision.accepted and self.candidates is not None:
+            text += " (held as the candidate: ~/apply installs it)"
         # (rclpy refuses one logging call site used at two severities)
         if decision.accepted:
             self.get_logger().info(text)
         else:
             self.get_logger().warning(text)
-        self._publish_parameters()
+        self._publish()
         return bool(decision.accepted), decision.summary
 
     # --- services ------------------------------------------------------------------------
+    def _guarded(self, name: str, serve: Callable):
+        """``serve`` answering a failure, logged, where it raises: an exception out of a
+        service callback would end the node."""
+
+        def call(request, response):
+            try:
+                return serve(request, response)
+            except Exception as err:
+                self.get_logger().error(f"~/{name} failed: {type(err).__name__}: {err}")
+                response.success, response.message = False, f"~/{name} failed: {type(err).__name__}: {err}"
+                return response
+
+        return call
+
     async def _srv_calibrate_now(self, request, response):
         # A coroutine: while its identification runs (or waits for the one before it), the
         # executor goes on serving messages and the parameter services; the response is sent
         # with the decision of this call's own job.
+        if self._refuse(response, need_active=True):
+            return response
         n, need = len(self.calibrator.window), self.calibrator.poses_needed()
         if n < need:
             response.success, response.message = False, f"not enough poses: {n} in the window, {need} needed"
@@ -275,18 +481,53 @@ class CalibrationNode(Node):
         return response
 
     def _srv_reset(self, request, response):
+        if self._refuse(response, need_active=True):
+            return response
         self.calibrator.reset()
         self.store.save(self.calibrator)
-        self._publish_parameters()
+        self._publish()
         self.get_logger().info("reset: back to the nominal geometry, window cleared")
         response.success, response.message = True, "back to the nominal geometry, window cleared"
         return response
 
+    def _srv_apply(self, request, response):
+        if self._refuse(response, need_active=True):
+            return response
+        if self.candidates is None:
+            response.success, response.message = False, "acceptance.auto_apply is true: accepted estimates are applied as they come"
+            return response
+        response.success, response.message = self.candidates.apply()
+        if response.success:
+            self.store.save(self.calibrator)
+        if self.calibrator.events:
+            self._announce()
+        self._publish()  # geometry.*, calibration.* and candidate.* in one set
+        # (rclpy refuses one logging call site used at two severities)
+        if response.success:
+            self.get_logger().info(f"~/apply: {response.message}")
+        else:
+            self.get_logger().warning(f"~/apply: {response.message}")
+        return response
+
+    def _srv_reject(self, request, response):
+        if self._refuse(response, need_active=False):
+            return response
+        if self.candidates is None:
+            response.success, response.message = False, "acceptance.auto_apply is true: there are no candidates"
+            return response
+        response.success, response.message = self.candidates.reject()
+        self._publish()
+        return response
+
     def _srv_save(self, request, response):
+        if self._refuse(response, need_active=False):
+            return response
         path = self.settings.params_output()
         name = self.get_fully_qualified_name().lstrip("/")
         try:
-            write_params_file(path, self._published(), node_name=name, header=f"{name}: geometry saved by ~/save")
+            # The geometry in use and its figures; a candidate is not saved (it waits for ~/apply).
+            values = {k: v for k, v in self._published().items() if not k.startswith("candidate.")}
+            write_params_file(path, values, node_name=name, header=f"{name}: geometry saved by ~/save")
         except OSError as err:
             response.success, response.message = False, f"cannot write {path}: {err}"
             return response
@@ -310,20 +551,19 @@ class CalibrationNode(Node):
                 self.get_logger().info(f"sensors quiet: finished {len(done)} open dwell(s)")
 
     def _publish_diagnostics(self) -> None:
+        if self.calibrator is None:  # unconfigured: nothing to say yet
+            return
         now = time.monotonic()
-        self._flush_if_quiet(now)
+        if self.active:
+            self._flush_if_quiet(now)
+        self._publish_markers(force=False)  # a new rest pose moves the platform
         inputs = collect(self.calibrator, self.router, self._last_arrival, self.received, now,
-                         self.settings["diagnostics.silent_after_s"], self.pending())  # fmt: skip
+                         self.settings["diagnostics.silent_after_s"], self.pending(), self.active)  # fmt: skip
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()
-        array.status = [diagnostic_status(inputs, f"{self.get_name()}: calibration", self.settings["robot.name"])]
+        # "node: task", the node named with its namespace: two robots on one graph stay apart.
+        array.status = [diagnostic_status(inputs, f"{self.get_fully_qualified_name().lstrip('/')}: calibration", self.settings["robot.name"])]
         self._diagnostics.publish(array)
-
-    def shutdown(self) -> None:
-        """End the identification process (one running is abandoned) and write the state
-        file's last snapshot."""
-        self.worker.close()
-        self.store.close()
 
 
 def main(args: list[str] | None = None) -> int:
@@ -332,6 +572,13 @@ def main(args: list[str] | None = None) -> int:
     code = 0
     try:
         node = CalibrationNode()
+        if node.autostart:  # as an unmanaged node: configured and active at once
+            if node.trigger_configure() != SUCCESS:
+                raise node.config_error or ConfigError("configure failed (see the log)")
+            if node.trigger_activate() != SUCCESS:
+                raise RuntimeError("activate failed (see the log)")
+        else:
+            node.get_logger().info("lifecycle.autostart is false: unconfigured, waiting for a lifecycle manager")
         # One executor thread serves the sensors, the services and the parameter services;
         # identification runs in the node's worker process, so none of them waits for it.
         # (rclpy's MultiThreadedExecutor costs several times more per message.)

@@ -14,7 +14,7 @@ from rclpy.parameter import Parameter
 from ..errors import ConfigError
 from ..setting import Setting
 
-PUBLISHED_PREFIXES = ("geometry.", "calibration.")
+PUBLISHED_PREFIXES = ("geometry.", "calibration.", "candidate.")
 PUBLISHED_HELP = {
     "geometry.base_attachments": "Base attachment points a_i, x1 y1 z1 ... x6 y6 z6, metres, base frame A.",
     "geometry.platform_attachments": "Platform attachment points b_i, metres, platform (inclinometer) frame B.",
@@ -26,6 +26,7 @@ PUBLISHED_HELP = {
     "calibration.noise.inclinometer_1": "Per-sample noise of inclinometer 1 the residuals imply, radians (-1: not available).",
     "calibration.noise.inclinometer_2": "Per-sample noise of inclinometer 2 the residuals imply, radians (-1: not available).",
 }
+CANDIDATE_HELP = "An accepted estimate waiting for ~/apply, in the layouts of geometry.* and calibration.* (see the README)."
 PUBLISHED_CONSTRAINT = "Published by cable_calibration; set from outside is refused."
 INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
 
@@ -112,7 +113,7 @@ def declare_settings(node, schema) -> dict[str, Any]:
 
 def published_descriptor(name: str) -> ParameterDescriptor:
     return ParameterDescriptor(
-        description=PUBLISHED_HELP.get(name, "Calibration status and figures (see the README)."),
+        description=PUBLISHED_HELP.get(name, CANDIDATE_HELP if name.startswith("candidate.") else "Calibration status and figures (see the README)."),
         additional_constraints=PUBLISHED_CONSTRAINT,
     )
 
@@ -167,6 +168,6 @@ class PublishedParameters:
                 return SetParametersResult(
                     successful=False,
                     reason=f"{p.name} is published by {self._node.get_name()} from its estimate and cannot be set from outside "
-                    "(use the ~/reset or ~/calibrate_now services)",
+                    "(use the ~/reset, ~/calibrate_now or ~/apply services)",
                 )
         return SetParametersResult(successful=True)

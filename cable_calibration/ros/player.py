@@ -1,7 +1,8 @@
 """``cable-calibration play``: publish a bag's messages on their topics with their original
 timing, for machines without ``ros2 bag play``. Messages go out as recorded (serialized
 bytes), stamps untouched; with ``loop`` the bag starts over, stamps going back in time as they
-do with ``ros2 bag play --loop``."""
+do with ``ros2 bag play --loop``. With ``namespace`` (``/robot7``) each topic goes out under it
+(``/robot7/joint_states``), as ``ros2 bag play`` remapped into a robot's namespace would."""
 from __future__ import annotations
 
 import time
@@ -21,9 +22,17 @@ def message_class(type_name: str):
     return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
 
 
-def play(bag: str | Path, *, rate: float = 1.0, loop: bool = False, wait: float = 0.0, topics: list[str] | None = None, log=print) -> int:
+def in_namespace(topic: str, namespace: str) -> str:
+    """The bag's (absolute) ``topic`` under ``namespace`` ('' or '/': unchanged)."""
+    namespace = namespace.strip("/")
+    return f"/{namespace}{topic}" if namespace else topic
+
+
+def play(bag: str | Path, *, rate: float = 1.0, loop: bool = False, wait: float = 0.0, topics: list[str] | None = None,
+         namespace: str = "", log=print) -> int:  # fmt: skip
     """Publish the bag; returns the number of messages published. ``wait``: seconds to wait
-    for every topic to have a subscriber before starting (0: start at once)."""
+    for every topic to have a subscriber before starting (0: start at once); ``namespace``:
+    publish under it (see the module docstring)."""
     import rclpy
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
@@ -42,7 +51,7 @@ def play(bag: str | Path, *, rate: float = 1.0, loop: bool = False, wait: float 
         pubs = {}
         for t in chosen:
             try:
-                pubs[t] = node.create_publisher(message_class(available[t].type_name), t, qos)
+                pubs[t] = node.create_publisher(message_class(available[t].type_name), in_namespace(t, namespace), qos)
             except (ImportError, AttributeError):
                 log(f"play: skipping {t}: type {available[t].type_name} is not installed")
         deadline = time.monotonic() + wait
