@@ -67,6 +67,7 @@ cable_calibration:
     state:
       file: ""                       # state file; "": $ROS_HOME/cable_calibration/<robot.name>.state.json
       params_file: ""                # ~/save writes here; "": beside the state file
+      report_dir: ""                 # ~/save writes the calibration report here; "": <robot.name>.report beside the params file
     diagnostics:
       silent_after_s: 2.0            # s (wall time) without a message on a topic: reported silent
     acceptance:                      # a new estimate replaces the geometry only if ...

@@ -10,9 +10,13 @@ from __future__ import annotations
 
 import subprocess
 
+import html
+from pathlib import Path
+
 import numpy as np
 import pytest
 import rclpy
+import yaml
 from helpers import wait_until
 from rcl_interfaces.msg import ParameterEvent
 from rclpy.executors import SingleThreadedExecutor
@@ -175,6 +179,16 @@ def test_candidates_apply_reject_and_markers(ros, tmp_path):
         settings = Settings.from_file(CONFIG)
         assert wait_until(lambda: state_file.exists() and np.array_equal(load_state(state_file, settings)[0].geometry.to_vector(),
                                                                           applied.to_vector()), 10), "the applied geometry was not saved"  # fmt: skip
+        # --- ~/save: the params file, and the report of it and the window beside it ------
+        ok, path = client.trigger("save")
+        assert ok, path
+        saved = yaml.safe_load(Path(path).read_text())[f"/{node.target}"]["ros__parameters"]
+        np.testing.assert_allclose(saved["geometry"]["base_attachments"], applied.base.ravel(), rtol=0, atol=1e-12)
+        assert "candidate" not in saved  # a candidate is not saved
+        page = Path(path).with_name("paper_robot.report") / "index.html"  # the default state.report_dir
+        assert page.is_file(), node.text()
+        assert all((page.parent / f).is_file() for f in ("geometry.png", "residuals_per_pose.png", "coverage.png")), sorted(page.parent.iterdir())
+        assert "rest poses of the node's window" in html.unescape(page.read_text())  # the run: the node's own window
         # --- markers of the applied geometry: the 3-sigma ellipsoids, scaled -------------
         array = listener.markers(lambda a: "calibrated" in by_ns(a).get("label", [Marker()])[0].text)
         assert _counts(array) == {"base_anchors": 6, "platform_points": 6, "cables": 1, "label": 1,

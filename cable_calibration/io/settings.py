@@ -82,6 +82,7 @@ SCHEMA: tuple[Setting, ...] = (
     *_section("identification"),
     Setting("state.file", "", "", "State file (geometry and window) saved after each accepted update; empty: $ROS_HOME/cable_calibration/<robot.name>.state.json."),
     Setting("state.params_file", "", "", "Where ~/save writes the geometry as a params file; empty: beside the state file."),
+    Setting("state.report_dir", "", "", "Folder where ~/save writes the calibration report (index.html and its figures); empty: <robot.name>.report beside the params file."),
     Setting("diagnostics.silent_after_s", 2.0, "s", "A topic with no message for this long (wall time) while others arrive is reported silent.", low=0.0, low_open=True),
     *_section("acceptance"),
     Setting("acceptance.auto_apply", True, "", "An accepted estimate replaces the published geometry at once; false: it is published as candidate.* until ~/apply (or ~/reject)."),
@@ -257,6 +258,12 @@ class Settings:
         if self.values["state.params_file"]:
             return Path(self.values["state.params_file"]).expanduser()
         return self.state_file().with_name(f"{self.values['robot.name']}.geometry.yaml")
+
+    def report_output(self) -> Path:
+        """Where ``~/save`` writes the report: ``state.report_dir``, or beside the params file."""
+        if self.values["state.report_dir"]:
+            return Path(self.values["state.report_dir"]).expanduser()
+        return self.params_output().with_name(f"{self.values['robot.name']}.report")
 
 
 def _default_text(setting: Setting) -> str:

@@ -33,7 +33,6 @@ Run: ``ros2 run cable_calibration calibration_node --ros-args --params-file conf
 """
 from __future__ import annotations
 
-import queue
 import sys
 import time
 from collections import Counter, deque
@@ -44,10 +43,8 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
-from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.task import Future
 from sensor_msgs.msg import Imu, JointState
@@ -64,6 +61,8 @@ from ..io.router import MessageRouter
 from ..io.settings import NODE_NAME, SCHEMA, Settings
 from ..online.calibrator import Calibrator, Job
 from .diagnostics import collect, diagnostic_status
+from .handover import Handover
+from .report_writer import ReportWriter
 from .markers import geometry_markers
 from .parameters import PublishedParameters, declare_settings
 from .persistence import StateStore
@@ -71,35 +70,6 @@ from .worker import IdentificationProcess, WorkerBusy
 
 SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
 SENSOR_QUEUE_DEPTH = 100
-
-
-class Handover:
-    """Items from other threads, handed to ``deliver`` on the node's executor: :meth:`put`
-    queues an item and triggers a guard condition; the guard condition's callback, which the
-    executor runs like any other, takes every queued item."""
-
-    def __init__(self, node: Node, deliver: Callable):
-        self._items: queue.SimpleQueue = queue.SimpleQueue()
-        self._deliver = deliver
-        self._guard = node.create_guard_condition(self._drain)  # the node's default callback group
-
-    def put(self, item) -> None:
-        """Any thread."""
-        self._items.put(item)
-        try:
-            self._guard.trigger()
-        except InvalidHandle:  # the node is gone: nobody to hand it to
-            pass
-
-    def _drain(self) -> None:
-        # Triggers may coalesce (two puts, one callback), or come after their item was taken:
-        # take whatever is there.
-        while True:
-            try:
-                item = self._items.get_nowait()
-            except queue.Empty:
-                return
-            self._deliver(item)
 
 
 @dataclass
@@ -146,8 +116,11 @@ class CalibrationNode(LifecycleNode):
         # (reentrant, so that calls queue in the node, not in DDS), lest it hold the default
         # group, which serves the parameter services and the other services meanwhile.
         self.create_service(Trigger, "~/calibrate_now", self._srv_calibrate_now, callback_group=ReentrantCallbackGroup())
-        for name, serve in (("reset", self._srv_reset), ("save", self._srv_save), ("apply", self._srv_apply), ("reject", self._srv_reject)):
+        for name, serve in (("reset", self._srv_reset), ("apply", self._srv_apply), ("reject", self._srv_reject)):
             self.create_service(Trigger, f"~/{name}", self._guarded(name, serve))
+        # ~/save waits for its report, written on a thread (seconds): a coroutine too.
+        self.create_service(Trigger, "~/save", self._srv_save, callback_group=ReentrantCallbackGroup())
+        self._reports = ReportWriter(self)
         self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self._markers = self.create_publisher(MarkerArray, "~/markers", latched)
@@ -519,19 +492,31 @@ class CalibrationNode(LifecycleNode):
         self._publish()
         return response
 
-    def _srv_save(self, request, response):
+    async def _srv_save(self, request, response):
+        """The published geometry as a params file (answered with its path), and the
+        calibration report of it and the window beside it (its page's path logged)."""
         if self._refuse(response, need_active=False):
             return response
         path = self.settings.params_output()
         name = self.get_fully_qualified_name().lstrip("/")
+        # The geometry in use and its figures; a candidate is not saved (it waits for ~/apply).
+        values = {k: v for k, v in self._published().items() if not k.startswith("candidate.")}
         try:
-            # The geometry in use and its figures; a candidate is not saved (it waits for ~/apply).
-            values = {k: v for k, v in self._published().items() if not k.startswith("candidate.")}
             write_params_file(path, values, node_name=name, header=f"{name}: geometry saved by ~/save")
         except OSError as err:
             response.success, response.message = False, f"cannot write {path}: {err}"
             return response
         response.success, response.message = True, str(path)
+        try:
+            done = self._reports.start(values, self.calibrator, self.settings, self.settings.report_output())
+        except Exception as err:  # the report is a courtesy: the params file is saved
+            self.get_logger().error(f"~/save: no report: {type(err).__name__}: {err}")
+            return response
+        ok, text = await done
+        if ok:
+            self.get_logger().info(f"~/save: {path} written, and the calibration report {text}")
+        else:
+            self.get_logger().warning(f"~/save: {path} written; no report: {text}")
         return response
 
     # --- diagnostics ---------------------------------------------------------------------
