@@ -9,7 +9,8 @@ import subprocess
 import numpy as np
 import pytest
 from helpers import wait_until
-from test_node import CONFIG, NodeProcess, Ros, _geometry, _run_cli
+from ros_helpers import CONFIG, NodeProcess, run_cli
+from test_node import _geometry
 
 from cable_calibration.cli.simulate_bag import write_bag
 from cable_calibration.io.settings import Settings
@@ -19,13 +20,6 @@ from cable_calibration.sim.recording import RecordingPlan, record
 NAME = "cc_change"
 AT = 42  # the first rest pose of the changed robot
 JUMP = 3e-3  # m, cable 2's offset
-
-
-@pytest.fixture(scope="module")
-def ros():
-    r = Ros()
-    yield r
-    r.close()
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +38,7 @@ def test_the_node_follows_a_change_live(ros, changed_bag, tmp_path):
     client = ros.client(NAME)
     try:
         node.wait_up(client)
-        player = subprocess.run(_run_cli("play", str(bag), "--rate", "8", "--wait", "20"), capture_output=True, text=True, timeout=600)
+        player = subprocess.run(run_cli("play", str(bag), "--rate", "8", "--wait", "20"), capture_output=True, text=True, timeout=600)
         assert player.returncode == 0, player.stderr
 
         def resolved():
