@@ -71,15 +71,17 @@ cable_calibration:
     state:
       file: ""                       # state file; "": $ROS_HOME/cable_calibration/<robot.name>.state.json
       params_file: ""                # ~/save writes here; "": beside the state file
+      report_dir: ""                 # ~/save writes the calibration report here; "": <robot.name>.report beside the params file
     diagnostics:
       silent_after_s: 2.0            # s (wall time) without a message on a topic: reported silent
     acceptance:                      # a new estimate replaces the geometry only if ...
+      auto_apply: true               # false: an accepted estimate waits as candidate.* for ~/apply or ~/reject
       holdout_fraction: 0.2          # ... on this share of the window, held out of the trial fit,
       holdout_tolerance: 2.0         # ... it scores no more than this many standard errors worse,
       min_holdout: 4                 # ... on at least this many held-out poses,
       max_holdout_excess: 10.0       # ... it explains them within this multiple of what noise and its uncertainty give,
-      negligible_position: 2.0e-05   # m: held-out poses moving less than this (rms) make a worse score unfelt,
-      negligible_rotation: 2.0e-05   # rad: ... and turning less than this,
+      negligible_position: 5.0e-05   # m: held-out poses moving less than this (rms) make a worse score unfelt,
+      negligible_rotation: 5.0e-05   # rad: ... and turning less than this,
       max_condition: 100000.0        # ... the scaled identification Jacobian is conditioned below this,
       max_std: 0.005                 # m, ... no length has a larger standard deviation,
       max_deviation: 0.15            # m, ... no coordinate or offset moved further from the nominal,
@@ -95,3 +97,8 @@ cable_calibration:
       min_poses: 3                   # a change must show in at least this many rest poses
       recovery_poses: 10             # after a change, identify again with this many poses of the changed robot
       track_drift: true              # follow creeping encoder offsets with a rate per cable
+    lifecycle:
+      autostart: true                # configure and activate at start; false: wait for a lifecycle manager
+    markers:                         # ~/markers (visualization_msgs/MarkerArray, latched)
+      frame_id: "cable_base"         # TF frame of the base frame A
+      ellipsoid_scale: 100.0         # 3-sigma ellipsoids drawn this many times their size

@@ -25,7 +25,7 @@ from ros_helpers import BAG, CONFIG, NodeProcess, run_cli
 from visualization_msgs.msg import Marker, MarkerArray
 
 from cable_calibration.io.candidate import CandidateHolder
-from cable_calibration.io.published import GEOMETRY_NAMES, geometry_from_values
+from cable_calibration.io.published import GEOMETRY_NAMES, geometry_from_values, geometry_values
 from cable_calibration.io.bag_reader import read_raw
 from cable_calibration.io.router import MessageRouter
 from cable_calibration.io.settings import Settings
@@ -102,7 +102,7 @@ def _play(rate: str):
 
 
 def _vector(values: dict, prefix: str) -> np.ndarray:
-    """The 47-vector of published layouts under ``prefix`` (a change, say: no geometry)."""
+    """The published layouts under ``prefix``, concatenated (a change, say: no geometry)."""
     return np.concatenate([np.atleast_1d(values[n.replace("geometry.", prefix)]) for n in GEOMETRY_NAMES])
 
 
@@ -156,7 +156,8 @@ def test_candidates_apply_reject_and_markers(ros, tmp_path):
         assert figures["candidate.max_change_sigma"] > 100  # the nominal is far from the robot
         change = client.get([n.replace("candidate.", "candidate.change.") for n in CANDIDATE_NAMES])
         candidate = geometry_from_values(figures, prefix="candidate.")
-        np.testing.assert_allclose(_vector(change, "candidate.change."), candidate.to_vector() - nominal.to_vector(), atol=1e-12)
+        expected = _vector(geometry_values(candidate), "geometry.") - _vector(geometry_values(nominal), "geometry.")
+        np.testing.assert_allclose(_vector(change, "candidate.change."), expected, atol=1e-12)
         # --- reject: dropped, nothing changes --------------------------------------------
         ok, message = client.trigger("reject")
         assert ok and "rejected the candidate" in message, message

@@ -14,7 +14,7 @@ from helpers import wait_until
 from ros_helpers import BAG, CONFIG, NodeProcess, run_cli
 
 from cable_calibration.cli.simulate_bag import read_truth, truth_path
-from cable_calibration.io.published import GEOMETRY_NAMES, geometry_from_values
+from cable_calibration.io.published import GEOMETRY_NAMES, STD_NAMES, geometry_from_values
 from cable_calibration.io.settings import Settings
 
 NAME = "cable_calibration"  # both nodes: the default name, told apart by their namespaces
@@ -59,7 +59,7 @@ def test_two_namespaced_robots_calibrate_each_its_own(ros, tmp_path, robot_b_bag
             ok, message = client.trigger("calibrate_now")
             assert message.startswith(("accepted", "rejected")), f"{ns}: {message}"
             assert client.get(["calibration.status"])["calibration.status"] == "calibrated", f"{ns}: {message}"
-            std = client.get([n.replace("geometry.", "calibration.std.") for n in GEOMETRY_NAMES])
+            std = client.get(list(STD_NAMES))
             results[ns] = (geometry_from_values(client.get(list(GEOMETRY_NAMES))), geometry_from_values(std, prefix="calibration.std."))
     finally:
         for player in players:

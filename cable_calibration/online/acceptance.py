@@ -60,14 +60,14 @@ class AcceptanceRules:
         3, "poses", "Fewest held-out poses (not fitted by the current geometry) a new estimate is validated on; an identification waits for twice as many new poses (half go into the fit).", low=2,
     )  # fmt: skip
     negligible_position: float = setting(
-        2e-5, "m", "Held-out platform positions that move less than this (rms) between two geometries: a worse score is not felt.", low=0.0
+        5e-5, "m", "Held-out platform positions that move less than this (rms) between two geometries: a worse score is not felt (below a calibrated robot's own accuracy).", low=0.0
     )  # fmt: skip
     max_holdout_excess: float = setting(
         10.0, "", "A new estimate's mean held-out score may be at most this multiple of what the noise and its own uncertainty explain; above, the poses show a robot neither geometry describes (a change under way).",
         low=1.0,
     )  # fmt: skip
     negligible_rotation: float = setting(
-        2e-5, "rad", "Held-out platform orientations that turn less than this (rms) between two geometries: a worse score is not felt.", low=0.0
+        5e-5, "rad", "Held-out platform orientations that turn less than this (rms) between two geometries: a worse score is not felt (0.003 deg).", low=0.0
     )  # fmt: skip
     misfit_factor: float = setting(
         2.0, "", "A sensor group whose residuals exceed its dwells' noise by this factor shows a model error (reported, and judged by acceptance.misfit_gain).", low=1.0

@@ -14,7 +14,9 @@ now`` (the Gauss-Newton step of the model with rates, the poses eliminated). A c
 rate is tracked once it is significant on its own (:data:`START_Z` standard deviations, and
 a drop of the chi-square significant at :data:`START_P`; cables are taken in one at a time,
 since a creep of all six alike is nearly a pose change) and dropped when it no longer is
-(:data:`STOP_Z`).
+(:data:`STOP_Z`). A new rate must show in the older three quarters of the window too, with
+the same rate: a step change in the last poses looks like a ramp over the whole window, but
+not over its older part.
 
 Why rates and not a forgetting window: at dwell-level noise the offsets are known to a few
 micrometres from a full window, and a creep of 0.02 mm per pose moves an offset 1 mm over a
@@ -97,12 +99,16 @@ def estimate_rates(
     dt = (np.asarray(stamps, dtype=float) - now)[:, None, None]
     base = factors[:, :, free].reshape(-1, len(free))
     ramps = (factors[:, :, lay.offsets] * dt).reshape(-1, m)
-    y = z.reshape(-1)
     p = len(free)
 
-    def solve(cables: list[int]):
-        """The step of the model with rates for ``cables``: (its chi-square, rate steps, stds)."""
-        x = np.hstack([base, ramps[:, cables]])
+    t = np.repeat(np.asarray(stamps, dtype=float), z.shape[1])
+    older = t <= np.quantile(np.asarray(stamps, dtype=float), 0.75)  # the older three quarters of the poses
+
+    def solve(cables: list[int], rows=slice(None)):
+        """The step of the model with rates for ``cables`` (on ``rows``): (its chi-square,
+        rate steps, stds)."""
+        x = np.hstack([base, ramps[:, cables]])[rows]
+        y = z.reshape(-1)[rows]
         info = x.T @ x
         try:
             cov = np.linalg.inv(info)
@@ -123,6 +129,12 @@ def estimate_rates(
         (chi2, step, std), cable = min(trials, key=lambda t: t[0][0])
         z_new = abs(rates[cable] + step[-1]) / max(std[-1], 1e-300)
         if not (current - chi2 > chi2_distribution.isf(START_P, 1) and z_new > START_Z):
+            break
+        # A creep shows over the whole window; a step at its end (a change under way, the
+        # change detector's business) looks like a ramp too, but not in the older poses.
+        _, early, early_std = solve(chosen + [cable], older)
+        rate, early_rate = rates[cable] + step[-1], rates[cable] + early[-1]
+        if not (early_rate * rate > 0 and abs(early_rate) > 0.5 * START_Z * early_std[-1] and abs(early_rate - rate) < 3 * np.hypot(early_std[-1], std[-1])):
             break
         chosen.append(cable)
         current = chi2
