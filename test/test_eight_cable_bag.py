@@ -44,7 +44,7 @@ def test_replay_calibrates_the_eight_cable_robot_from_its_bag(replayed):
     settings, out = replayed
     cal = out.calibrator
     state = cal.state
-    assert state.status == "calibrated" and state.poses_used == 48  # the validated fit: 60 poses less the 12 held out
+    assert state.status == "calibrated" and state.poses_used == 57  # the validated trial refitted on the window (57 of the 60 dwells kept)
     assert cal.stretch.counts == {"stretch_from_effort": 60} and not cal.stretch.warning  # tensions from the bag's efforts
     assert 0.7 < state.chi2_dof < 1.4
     truth = read_truth(BAG.with_name("eight_cable_robot_truth.yaml"))

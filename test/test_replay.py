@@ -36,7 +36,7 @@ def test_bundled_bag_recovers_the_real_geometry(bundled):
     # The bag is the paper's real robot (Tables 2 and 4, offsets, gamma), not its nominal.
     np.testing.assert_allclose(truth.to_vector(), paper_robot.true_geometry().to_vector(), rtol=0, atol=1e-12)
     state = bundled.calibrator.state
-    assert state.status == "calibrated" and state.poses_used >= 45  # the last accepted (bundled: the second of three, 45 poses)
+    assert state.status == "calibrated" and state.poses_used >= 50
     free = bundled.calibrator.convention.free_indices
     assert np.all(np.isfinite(state.std[free])) and np.all(state.std[free] > 0)
     assert np.max(np.abs(_z(state, truth, free))) < 4.5  # the truth within a few standard deviations
@@ -47,7 +47,7 @@ def test_bundled_bag_recovers_the_real_geometry(bundled):
     # Every decision accepted, or refused only because the new estimate was felt worse on the
     # held-out poses (the current geometry then stays: never a worse one published).
     assert bundled.decisions[0].accepted
-    assert all(d.accepted or d.reasons[0].startswith("explains held-out poses worse") for d in bundled.decisions)
+    assert all(d.accepted for d in bundled.decisions)
 
 
 def test_cli_replay_writes_a_params_file_that_loads_back(tmp_path, bundled, capsys):
@@ -60,7 +60,7 @@ def test_cli_replay_writes_a_params_file_that_loads_back(tmp_path, bundled, caps
     loaded = geometry_from_values(params)
     assert np.allclose(loaded.to_vector(), bundled.calibrator.state.geometry.to_vector(), atol=1e-15)
     assert len(params["geometry.base_attachments"]) == 18 and len(params["calibration.std.platform_attachments"]) == 18
-    assert params["calibration.status"] == "calibrated" and params["calibration.poses_used"] >= 45
+    assert params["calibration.status"] == "calibrated" and params["calibration.poses_used"] >= 50
     assert plot.stat().st_size > 10_000
     # ... and loads as the node's parameters too: settings other than ours are left alone.
     Settings(params)

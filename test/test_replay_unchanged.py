@@ -21,12 +21,11 @@ records them anew. History:
   the current geometry was not fitted on are held out (the rest go into the trial), the
   trial is refitted on every pose only when the refit stays within the trial's uncertainty,
   held-out poses score the fit's robust cost uncapped, and a worse score counts only when
-  the held-out poses move by more than 0.05 mm or 5e-5 rad: two accepted decisions (held-out
-  22.1 and 3.26 against 25.7 and 3.25 capped chi-squares), the third refused (1.99 vs 1.75,
-  2.3 standard errors, the poses turning 0.0016 deg), so the estimate is that of 45 poses
-  (standard deviations 1.02x), the geometry within 1.05 of its old sd, against the truth RMS
-  error/sd 0.87, worst 1.55 (before: 0.94 and 1.76); no change found (a robot that does
-  not change).
+  the held-out poses move by more than 0.05 mm or 5e-5 rad: the same three accepted
+  decisions on the same 60 poses (held-out scores 22.1 / 3.26 / 1.99 against capped
+  chi-squares 25.7 / 3.25 / 1.57; the third 2.3 standard errors worse but its poses move
+  0.009 mm and 0.0016 deg, not felt), chi2/dof 1.00, against the truth RMS error/sd 0.94,
+  worst 1.72 (before: 0.94 and 1.76); no change found (a robot that does not change).
 """
 import json
 from pathlib import Path

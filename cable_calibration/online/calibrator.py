@@ -357,13 +357,13 @@ def _refit(job: Job, obs: Observations, trial: IdentificationResult, scales: Noi
     standard deviation). Otherwise None, and the trial itself is installed. Returns (fit,
     noise scales, poses, rotations)."""
     kw = dict(convention=job.convention, options=options)
-    first = identify(scaled(obs, scales.factors), trial.geometry, position0=position, rotation0=rotation, **kw)
+    first = identify(scaled(obs, scales.factors), trial.geometry, position0=position, rotation0=rotation, free_indices=trial.free_indices, **kw)
     if first.status not in USABLE:
         return None
     refit, refit_scales = identify_with_noise_scales(obs, first, factors0=scales.factors, **kw)
     if not refit.success:
         return None
-    free = job.convention.free_indices
+    free = job.convention.free(trial.geometry.layout)  # the covariance's parameters
     move = (refit.geometry.to_vector() - trial.geometry.to_vector())[free]
     distance = float(move @ np.linalg.lstsq(covariance, move, rcond=None)[0])
     if not distance <= chi2_distribution.isf(REFIT_P, len(free)):
