@@ -14,8 +14,8 @@ now`` (the Gauss-Newton step of the model with rates, the poses eliminated). A c
 rate is tracked once it is significant on its own (:data:`START_Z` standard deviations, and
 a drop of the chi-square significant at :data:`START_P`; cables are taken in one at a time,
 since a creep of all six alike is nearly a pose change) and dropped when it no longer is
-(:data:`STOP_Z`). A new rate must show in the older three quarters of the window too, with
-the same rate: a step change in the last poses looks like a ramp over the whole window, but
+(:data:`STOP_Z`). A new rate must agree (within 3 standard deviations) with the rate of the
+older three quarters of the window: a step change in the last poses looks like a ramp over the whole window, but
 not over its older part.
 
 Why rates and not a forgetting window: at dwell-level noise the offsets are known to a few
@@ -134,7 +134,7 @@ def estimate_rates(
         # change detector's business) looks like a ramp too, but not in the older poses.
         _, early, early_std = solve(chosen + [cable], older)
         rate, early_rate = rates[cable] + step[-1], rates[cable] + early[-1]
-        if not (early_rate * rate > 0 and abs(early_rate) > 0.5 * START_Z * early_std[-1] and abs(early_rate - rate) < 3 * np.hypot(early_std[-1], std[-1])):
+        if not abs(early_rate - rate) < 3 * np.hypot(early_std[-1], std[-1]):
             break
         chosen.append(cable)
         current = chi2
