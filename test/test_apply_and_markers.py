@@ -25,7 +25,7 @@ from ros_helpers import BAG, CONFIG, NodeProcess, run_cli
 from visualization_msgs.msg import Marker, MarkerArray
 
 from cable_calibration.io.candidate import CandidateHolder
-from cable_calibration.io.published import GEOMETRY_NAMES, geometry_from_values, geometry_values
+from cable_calibration.io.published import GEOMETRY_NAMES, STD_NAMES, geometry_from_values, geometry_values
 from cable_calibration.io.bag_reader import read_raw
 from cable_calibration.io.router import MessageRouter
 from cable_calibration.io.settings import Settings
@@ -36,7 +36,6 @@ from cable_calibration.ros.markers import FIXED_DIAMETER, POINT_DIAMETER
 
 NS = "/cc_apply_ns"
 NAME = "cc_apply"
-STD_NAMES = [n.replace("geometry.", "calibration.std.") for n in GEOMETRY_NAMES]
 CANDIDATE_NAMES = [n.replace("geometry.", "candidate.") for n in GEOMETRY_NAMES]
 
 
@@ -166,7 +165,7 @@ def test_candidates_apply_reject_and_markers(ros, tmp_path):
         # --- apply: one atomic update, saved ---------------------------------------------
         ok, message = client.trigger("calibrate_now")
         assert ok, message
-        waiting = client.get(CANDIDATE_NAMES + [n.replace("geometry.", "candidate.std.") for n in GEOMETRY_NAMES])
+        waiting = client.get(CANDIDATE_NAMES + [n.replace("calibration.std.", "candidate.std.") for n in STD_NAMES])
         listener.events.clear()
         ok, message = client.trigger("apply")
         assert ok and message.startswith("applied the candidate"), message
@@ -175,7 +174,8 @@ def test_candidates_apply_reject_and_markers(ros, tmp_path):
         assert client.get(["calibration.status", "candidate.status"]) == {"calibration.status": "calibrated", "candidate.status": "none"}
         events = listener.spin_for_events(lambda e: any(p.name == "geometry.base_attachments" for p in e.changed_parameters))
         changed = {p.name for p in events[0].changed_parameters}
-        assert set(GEOMETRY_NAMES) <= changed and {"calibration.status", "candidate.status"} <= changed  # one event: all of it
+        moved = set(GEOMETRY_NAMES) - {"geometry.pulley_radii", "geometry.pulley_axes"}  # point anchors: those stay as they were
+        assert moved <= changed and {"calibration.status", "candidate.status"} <= changed  # one event: all of it
         state_file = tmp_path / f"{NS.strip('/')}_{NAME}.state.json"
         settings = Settings.from_file(CONFIG)
         assert wait_until(lambda: state_file.exists() and np.array_equal(load_state(state_file, settings)[0].geometry.to_vector(),

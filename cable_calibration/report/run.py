@@ -64,7 +64,7 @@ def _counts(calibrator: Calibrator) -> dict[str, dict[str, int]]:
     }
 
 
-def run_of_calibrator(calibrator: Calibrator, source: str = "the node's window") -> RunRecord:
+def run_of_calibrator(calibrator: Calibrator, source: str = "node's window") -> RunRecord:
     """A snapshot of a live calibrator (cheap: take it where the calibrator is driven, build
     the report elsewhere). Its window and counters; of its identifications only the last
     decision is kept by the calibrator, and its stamp is not (NaN)."""
