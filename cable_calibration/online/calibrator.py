@@ -106,8 +106,8 @@ class Job:
     """A snapshot for one identification (immutable inputs of :func:`run_job`). ``stamps``:
     each pose's mid-dwell stamp (s); ``current``: the geometry in use, its offsets moved on
     to ``stamp`` by ``rates``; ``updates``: the state's update count it was taken at;
-    ``recovery``: the change being recovered from, and ``with_prior``: whether the geometry
-    before it is a prior (the poses since the change are still few)."""
+    ``recovery``: the change being recovered from (the geometry before it is then a prior on
+    what the change did not move)."""
 
     generation: int
     stamp: float
@@ -127,7 +127,6 @@ class Job:
     track_drift: bool = False
     updates: int = 0
     recovery: Recovery | None = None
-    with_prior: bool = False
     rechoose: bool = True  # in a recovery, choose again which groups the change moved (the poses since it are still few)
 
 
@@ -278,7 +277,7 @@ def run_job(job: Job) -> Outcome:
     if job.current.has_pulleys:
         report = pulley_report(job.current, position, rotation, obs.sigmas, convention=job.convention, stretch=obs.stretch)
         free = identifiable_free(job.current, report, job.convention)
-    if job.recovery is not None and job.with_prior:
+    if job.recovery is not None:
         mean = job.recovery.prior_mean if job.recovery.prior_mean is not None else job.recovery.before
         if job.recovery.resolved and not job.rechoose:  # what the change moved is known: the prior holds the rest
             indices = job.recovery.release
@@ -551,7 +550,7 @@ class Calibrator:
         # The prior stays until the window is full of the changed robot's poses (or the
         # release it was resolved with stops fitting: see apply).
         full = len(self.window) >= self.window.size
-        self.recovery = rec if outcome.job.with_prior and not full else None
+        self.recovery = None if full else rec
 
     def _false_alarm(self, outcome: Outcome) -> None:
         """The poses since a 'change' are explained by the geometry before it: put the archived
@@ -654,7 +653,6 @@ class Calibrator:
             track_drift=self.change_settings.track_drift,
             updates=self.state.updates,
             recovery=self.recovery,
-            with_prior=self.recovery is not None,
             rechoose=self.recovery is not None and (not self.recovery.resolved or len(entries) < self.min_poses),
         )
 

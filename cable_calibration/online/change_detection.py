@@ -85,9 +85,9 @@ class ParameterGroup:
         return self.basis.shape[1]
 
     def released(self) -> np.ndarray:
-        """Indices into the 47-vector this change can move (for a refit after it)."""
-        rows = np.flatnonzero(np.any(self.basis != 0, axis=1))
-        return rows
+        """Positions among the convention's free parameters that this change can move (for
+        a refit after it)."""
+        return np.flatnonzero(np.any(self.basis != 0, axis=1))
 
 
 def parameter_groups(convention: FrameConvention, geometry) -> tuple[ParameterGroup, ...]:
@@ -327,13 +327,13 @@ class ChangeDetector:
             everything = self._statistics(s, info, cross, np.eye(self.n_free))[0]
             rest = self.n_free - sum(self.groups[k].size for k in chosen)
             unexplained = bool(everything - total > max(chi2_distribution.isf(NAMING_P, rest), 0.05 * total))
-        named = self._estimates(chosen, s, info, cross, z, f, stamps)
+        named = self._estimates(chosen, s, info, cross)
         return Change(
             since=float(starts[tau]), found_at=float(stamps[-1]), poses=len(z), statistic=statistic,
             threshold=float(threshold), named=named, unexplained=unexplained,
         )  # fmt: skip
 
-    def _estimates(self, chosen, s, info, cross, z, f, stamps) -> tuple[GroupChange, ...]:
+    def _estimates(self, chosen, s, info, cross) -> tuple[GroupChange, ...]:
         """Sizes of the named groups' changes, fitted jointly."""
         basis = np.hstack([self.groups[k].basis for k in chosen])
         t, delta, cov = (x[0] for x in self._statistics(s, info, cross, basis, estimate=True))
