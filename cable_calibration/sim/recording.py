@@ -26,7 +26,8 @@ from ..model.geometry import Geometry
 from ..model.kinematics import GRAVITY, encoder_readings
 from ..model.rotations import exp_so3, log_so3, rot_z
 from ..model.robot import Noise, Physics, Workspace
-from .changes import RobotChange, World
+from .changes import RobotChange
+from .changes import World as ChangingRobot
 from .simulation import select_feasible_poses
 from .world import World as RealWorld
 
@@ -87,7 +88,9 @@ class RecordingPlan:
         for name in ("tilt_bias", "tilt_scale"):
             value = tuple(float(v) for v in getattr(self, name))
             if len(value) != 2 or not np.all(np.isfinite(value)):
-                raise ValueError(f"{name} takes two finite values (inclinometers 1 and 2), got {getattr(self, name)!r}")
+                raise ValueError(
+                    f"{name} takes two finite values (inclinometers 1 and 2), got {getattr(self, name)!r}"
+                )
             object.__setattr__(self, name, value)
         if min(self.tilt_scale) <= -1:
             raise ValueError(f"tilt_scale must be > -1, got {self.tilt_scale!r}")
@@ -186,8 +189,11 @@ class _Trajectory:
 
 
 def _sample_times(duration: float, rate: float, phase: float, jitter: float, rng) -> np.ndarray:
+    """A sensor's sample times (s), sorted, within [0, ``duration``): every 1 / ``rate`` from
+    ``phase`` on, each shifted by normal ``jitter`` (s) clipped to 0.4 of the spacing."""
     n = int(duration * rate)
-    return np.arange(n) / rate + phase + rng.normal(0.0, jitter, n).clip(-0.4 / rate, 0.4 / rate)
+    times = np.arange(n) / rate + phase + rng.normal(0.0, jitter, n).clip(-0.4 / rate, 0.4 / rate)
+    return np.sort(times[(times >= 0) & (times < duration)])
 
 
 def _up_to_ez(up: np.ndarray) -> np.ndarray:
@@ -244,6 +250,140 @@ def apply_tilt_error(rotations: np.ndarray, bias: float, scale: float) -> np.nda
     return exp_so3(unit * (reported - alpha)[:, None]) @ rotations
 
 
+@dataclass(frozen=True)
+class _CableSamples:
+    """The encoders' samples: ``times`` (N,, s from the recording's start), ``lengths`` (N, m;
+    metres) and the force sensors' ``efforts`` (N, m; newtons, or None)."""
+
+    times: np.ndarray
+    lengths: np.ndarray
+    efforts: np.ndarray | None
+
+    def without(self, start: float, end: float) -> _CableSamples:
+        """These samples less those in [start, end) (a dropout)."""
+        keep = (self.times < start) | (self.times >= end)
+        efforts = self.efforts[keep] if self.efforts is not None else None
+        return _CableSamples(self.times[keep], self.lengths[keep], efforts)
+
+
+@dataclass(frozen=True)
+class _TiltSamples:
+    """One inclinometer's samples: ``times`` (M,, s from the recording's start), apparent
+    sensor frames ``rotations`` (M, 3, 3; sensor to A) and specific force ``force`` (M,, m/s^2)."""
+
+    times: np.ndarray
+    rotations: np.ndarray
+    force: np.ndarray
+
+    def without(self, start: float, end: float) -> _TiltSamples:
+        """These samples less those in [start, end) (a dropout)."""
+        keep = (self.times < start) | (self.times >= end)
+        return _TiltSamples(self.times[keep], self.rotations[keep], self.force[keep])
+
+
+def _true_readings(robot: ChangingRobot, traj: _Trajectory, times: np.ndarray,
+                   world: RealWorld | None) -> tuple[np.ndarray, np.ndarray | None]:
+    """Noise-free encoder readings (N, m; metres) at ``times`` and, with a ``world``, the true
+    tensions (N, m; newtons, else None). A changing robot is read as it is at each sample's
+    rest pose."""
+    position, rotation, _, _, _ = traj.evaluate(times)
+    if not robot.changing:
+        if world is None:
+            return encoder_readings(robot.truth, position, rotation), None
+        return world.measure(position, rotation)
+    readings = np.empty((len(times), robot.truth.n_cables))
+    index = traj.dwell_index(times)
+    for k in np.unique(index):
+        at = index == k
+        readings[at] = encoder_readings(robot.at(int(k))[0], position[at], rotation[at])
+    return readings, None
+
+
+def _record_cables(robot: ChangingRobot, traj: _Trajectory, plan: RecordingPlan, noise: Noise,
+                   world: RealWorld | None, tension_noise: float, rng) -> _CableSamples:
+    """The encoders (with their noise, spikes and counts) and, with a ``world``, the force
+    sensors, sampled along ``traj``."""
+    times = _sample_times(traj.duration, plan.length_rate, 0.0, plan.jitter, rng)
+    clean, tension = _true_readings(robot, traj, times, world)
+    m = robot.truth.n_cables
+    lengths = clean + rng.normal(0.0, noise.cable, (len(times), m))
+    spikes = rng.random(lengths.shape) < plan.outlier_rate / m
+    lengths[spikes] += rng.choice([-1.0, 1.0], spikes.sum()) * plan.outlier_size_cable
+    if plan.cable_resolution > 0:  # encoder counts
+        lengths = plan.cable_resolution * np.round(lengths / plan.cable_resolution)
+    efforts = None
+    if world is not None:  # drawn after everything else: a world changes nothing of the rest
+        efforts = tension + (rng.normal(0.0, tension_noise, tension.shape) if tension_noise > 0 else 0.0)
+    return _CableSamples(times, lengths, efforts)
+
+
+def _apparent_frames(robot: ChangingRobot, traj: _Trajectory, plan: RecordingPlan, times: np.ndarray,
+                     mount: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Noise-free apparent frames (M, 3, 3; sensor to A) of the inclinometer mounted at
+    ``mount`` (sensor to B) and the specific force's magnitude (M,, m/s^2), at ``times``."""
+    _, rotation, accel, since, moving = traj.evaluate(times)
+    # Swing at the start of a dwell: a decaying rocking of the platform.
+    swing = np.where(moving, 0.0, plan.swing * np.exp(-since / plan.swing_decay) * np.cos(2 * np.pi * 2.0 * since))
+    rock = exp_so3(np.stack([swing, 0.7 * swing, np.zeros_like(swing)], axis=1))
+    force = GRAVITY * np.array([0.0, 0.0, 1.0]) + accel
+    magnitude = np.linalg.norm(force, axis=1)
+    # Apparent orientation: the true one, turned so that its "up" is the specific force.
+    body = rock @ rotation
+    if robot.changing:  # the inclinometer block as mounted at each sample's rest pose
+        index = traj.dwell_index(times)
+        body = np.einsum("nij,njk->nik", body, np.array([robot.at(int(k))[1] for k in index]))
+    return np.einsum("nij,njk->nik", _up_to_ez(force / magnitude[:, None]), body) @ mount, magnitude
+
+
+def _tilt_noise(times: np.ndarray, plan: RecordingPlan, noise: Noise, rng) -> np.ndarray:
+    """Rotation vectors (M, 3; frame A) of an inclinometer's noise: a small rotation about A's
+    horizontal axes (sd ``noise.tilt`` at any tilt; AR(1) with ``plan.tilt_noise_tau``), and
+    its spikes."""
+    w = np.zeros((len(times), 3))
+    w[:, :2] = rng.normal(0.0, noise.tilt, (len(times), 2))
+    if plan.tilt_noise_tau > 0:
+        w[:, :2] = ar1_noise(w[:, :2], times, plan.tilt_noise_tau)
+    spike = rng.random(len(times)) < plan.outlier_rate
+    w[spike, :2] += rng.choice([-1.0, 1.0], (spike.sum(), 2)) * plan.outlier_size_tilt
+    return w
+
+
+def _record_inclinometer(k: int, robot: ChangingRobot, traj: _Trajectory, plan: RecordingPlan,
+                         noise: Noise, rng) -> _TiltSamples:
+    """Inclinometer ``k`` (0 or 1) sampled along ``traj``, with its errors and noise. Sensor
+    frames are B (inclinometer 1) and B turned by 90 deg + gamma about B's z (inclinometer 2),
+    so each sensor's x axis is its sensitive axis."""
+    mount = np.eye(3) if k == 0 else rot_z(np.pi / 2 + robot.truth.gamma)
+    times = _sample_times(traj.duration, plan.tilt_rate, (k + 1) * 0.37 / plan.tilt_rate, plan.jitter, rng)
+    apparent, magnitude = _apparent_frames(robot, traj, plan, times, mount)
+    if plan.tilt_bias[k] != 0 or plan.tilt_scale[k] != 0:
+        apparent = apply_tilt_error(apparent, plan.tilt_bias[k], plan.tilt_scale[k])
+    return _TiltSamples(times, exp_so3(_tilt_noise(times, plan, noise, rng)) @ apparent, magnitude)
+
+
+def _draw_dropouts(plan: RecordingPlan, duration: float, rng) -> list[tuple[int, float, float]]:
+    """``plan.dropouts`` spans (sensor, start, end; s from the recording's start) where one
+    sensor (0: cables, 1, 2: inclinometers) is silent."""
+    drops = []
+    for _ in range(plan.dropouts):
+        sensor = int(rng.integers(0, 3))
+        start = float(rng.uniform(0.0, max(duration - plan.dropout_duration, 0.0)))
+        drops.append((sensor, start, start + plan.dropout_duration))
+    return drops
+
+
+def _silenced(cables: _CableSamples, tilts: list[_TiltSamples],
+              drops: list[tuple[int, float, float]]) -> tuple[_CableSamples, list[_TiltSamples]]:
+    """The samples less those of each dropout's sensor within its span (see :func:`_draw_dropouts`)."""
+    tilts = list(tilts)
+    for sensor, start, end in drops:
+        if sensor == 0:
+            cables = cables.without(start, end)
+        else:
+            tilts[sensor - 1] = tilts[sensor - 1].without(start, end)
+    return cables, tilts
+
+
 def record(
     truth: Geometry,
     model: Geometry,
@@ -263,99 +403,36 @@ def record(
     ``world``: the real robot measured (pulleys, elastic cables: :mod:`.world`) instead of
     ``truth``'s rigid point-anchor model; with it the recording carries the cables' tensions
     as force sensors measure them (``tension_noise`` newtons of white noise per sample;
-    the statics of each sampled pose, motion's dynamics left out)."""
+    the statics of each sampled pose, motion's dynamics left out).
+
+    The draws from ``rng`` come in a fixed order (poses, cables, inclinometer 1, inclinometer 2,
+    dropouts), so that a recording is reproduced from its seed."""
+    robot = ChangingRobot(truth, plan.changes)
+    if robot.changing and world is not None:
+        raise ValueError("a changing robot is recorded with point anchors and rigid cables (no world)")
     position, rotation = select_feasible_poses(
         truth, model, plan.candidates, plan.n_poses, rng, workspace=workspace, physics=physics, noise=noise
     )
     traj = _Trajectory(position, rotation, plan, workspace.home(truth))
-
-    # Cable lengths.
-    lt = _sample_times(traj.duration, plan.length_rate, 0.0, plan.jitter, rng)
-    lt = np.sort(lt[(lt >= 0) & (lt < traj.duration)])
-    p, r, _, _, _ = traj.evaluate(lt)
-    m = truth.n_cables
-    efforts = None
-    changing = World(truth, plan.changes)
-    if changing.changing:  # each sample reads the robot as it is at its rest pose
-        if world is not None:
-            raise ValueError("a changing robot is recorded with point anchors and rigid cables (no world)")
-        lengths = np.empty((len(lt), m))
-        index = traj.dwell_index(lt)
-        for k in np.unique(index):
-            at = index == k
-            lengths[at] = encoder_readings(changing.at(int(k))[0], p[at], r[at])
-        lengths += rng.normal(0.0, noise.cable, (len(lt), m))
-    else:
-        if world is None:
-            clean = encoder_readings(truth, p, r)
-        else:
-            clean, tension = world.measure(p, r)
-        lengths = clean + rng.normal(0.0, noise.cable, (len(lt), m))
-    spikes = rng.random(lengths.shape) < plan.outlier_rate / m
-    lengths[spikes] += rng.choice([-1.0, 1.0], spikes.sum()) * plan.outlier_size_cable
-    if plan.cable_resolution > 0:  # encoder counts
-        lengths = plan.cable_resolution * np.round(lengths / plan.cable_resolution)
-    if world is not None:  # drawn after everything else: a world changes nothing of the rest
-        efforts = tension + (rng.normal(0.0, tension_noise, tension.shape) if tension_noise > 0 else 0.0)
-
-    # Inclinometers: sensor frames are B (inclinometer 1) and B turned by 90 deg + gamma about
-    # B's z (inclinometer 2), so each sensor's x axis is its sensitive axis.
-    mounts = [np.eye(3), rot_z(np.pi / 2 + truth.gamma)]
-    tilt_times, tilt_rot, tilt_force = [], [], []
-    for k, mount in enumerate(mounts):
-        tt = _sample_times(traj.duration, plan.tilt_rate, (k + 1) * 0.37 / plan.tilt_rate, plan.jitter, rng)
-        tt = np.sort(tt[(tt >= 0) & (tt < traj.duration)])
-        p, r, accel, since, moving = traj.evaluate(tt)
-        # Swing at the start of a dwell: a decaying rocking of the platform.
-        swing = np.where(moving, 0.0, plan.swing * np.exp(-since / plan.swing_decay) * np.cos(2 * np.pi * 2.0 * since))
-        rock = exp_so3(np.stack([swing, 0.7 * swing, np.zeros_like(swing)], axis=1))
-        force = GRAVITY * np.array([0.0, 0.0, 1.0]) + accel
-        magnitude = np.linalg.norm(force, axis=1)
-        # Apparent orientation: the true one, turned so that its "up" is the specific force.
-        body = rock @ r
-        if changing.changing:  # the inclinometer block as mounted at each sample's rest pose
-            index = traj.dwell_index(tt)
-            body = np.einsum("nij,njk->nik", body, np.array([changing.at(int(k))[1] for k in index]))
-        apparent = np.einsum("nij,njk->nik", _up_to_ez(force / magnitude[:, None]), body) @ mount
-        if plan.tilt_bias[k] != 0 or plan.tilt_scale[k] != 0:
-            apparent = apply_tilt_error(apparent, plan.tilt_bias[k], plan.tilt_scale[k])
-        # Noise: a small rotation about A's horizontal axes (the tilt's noise: sd noise.tilt at any tilt).
-        w = np.zeros((len(tt), 3))
-        w[:, :2] = rng.normal(0.0, noise.tilt, (len(tt), 2))
-        if plan.tilt_noise_tau > 0:
-            w[:, :2] = ar1_noise(w[:, :2], tt, plan.tilt_noise_tau)
-        spike = rng.random(len(tt)) < plan.outlier_rate
-        w[spike, :2] += rng.choice([-1.0, 1.0], (spike.sum(), 2)) * plan.outlier_size_tilt
-        apparent = exp_so3(w) @ apparent
-        tilt_times.append(tt), tilt_rot.append(apparent), tilt_force.append(magnitude)
-
-    # Dropouts: spans where one sensor (0: cables, 1, 2: inclinometers) is silent.
-    drops = []
-    for _ in range(plan.dropouts):
-        sensor = int(rng.integers(0, 3))
-        t0 = float(rng.uniform(0.0, max(traj.duration - plan.dropout_duration, 0.0)))
-        drops.append((sensor, t0, t0 + plan.dropout_duration))
-        if sensor == 0:
-            keep = (lt < t0) | (lt >= t0 + plan.dropout_duration)
-            lt, lengths = lt[keep], lengths[keep]
-            efforts = efforts[keep] if efforts is not None else None
-        else:
-            k = sensor - 1
-            keep = (tilt_times[k] < t0) | (tilt_times[k] >= t0 + plan.dropout_duration)
-            tilt_times[k], tilt_rot[k], tilt_force[k] = tilt_times[k][keep], tilt_rot[k][keep], tilt_force[k][keep]
+    cables = _record_cables(robot, traj, plan, noise, world, tension_noise, rng)
+    tilts = [_record_inclinometer(k, robot, traj, plan, noise, rng) for k in range(2)]
+    drops = _draw_dropouts(plan, traj.duration, rng)
+    cables, tilts = _silenced(cables, tilts, drops)
     t0 = plan.start_time
+    sensors = {"noise_cable": float(noise.cable), "noise_tilt": float(noise.tilt), **plan.sensor_errors()}
+    if world is not None:
+        sensors["tension_noise"] = float(tension_noise)
     return Recording(
         truth=truth,
-        length_times=lt + t0,
-        lengths=lengths,
-        tilt_times=[t + t0 for t in tilt_times],
-        tilt_rotations=tilt_rot,
-        tilt_force=tilt_force,
+        length_times=cables.times + t0,
+        lengths=cables.lengths,
+        tilt_times=[s.times + t0 for s in tilts],
+        tilt_rotations=[s.rotations for s in tilts],
+        tilt_force=[s.force for s in tilts],
         dwells=traj.dwells + t0,
         position=position,
         rotation=rotation,
         dropouts=[(s, a + t0, b + t0) for s, a, b in drops],
-        sensors={"noise_cable": float(noise.cable), "noise_tilt": float(noise.tilt), **plan.sensor_errors(),
-                 **({"tension_noise": float(tension_noise)} if world is not None else {})},  # fmt: skip
-        efforts=efforts,
+        sensors=sensors,
+        efforts=cables.efforts,
     )
