@@ -30,6 +30,7 @@ def truth_path(bag: str | Path) -> Path:
 
 
 WILD_STAMP_SEC = 2**31 - 1  # s: the header stamp seconds of a glitched message (int32's largest)
+_SENSOR_NAMES = ("cables", "inclinometer_1", "inclinometer_2")  # the sensors by index (0: cables), in the truth file
 
 
 def write_bag(
@@ -52,81 +53,113 @@ def write_bag(
     as the message truncated to a random shorter length (the other half), on the same
     channel at the same log time. Both draw from ``rng`` (needed when a rate is above 0);
     at 0, the default, nothing is drawn and the bag is what it was without them."""
+    _check_glitch_rates(wild_stamp_rate, garbage_rate, rng)
+    joints, topics = _joints_and_topics(recording, settings)
+    events = _events(recording)
+    wild = _draw_glitches(len(events), wild_stamp_rate, rng)
+    garbage = _draw_glitches(len(events), garbage_rate, rng)
+    counts = {topic: {"messages": 0, "wild_stamps": 0, "garbage": 0} for topic in topics}
+    with BagWriter(path) as bag:
+        bag.add_topic(topics[0], JOINT_STATE)
+        for topic in topics[1:]:
+            bag.add_topic(topic, IMU)
+        for (t, sensor, i), is_wild, is_garbage in zip(events, wild, garbage):
+            topic = topics[sensor]
+            msg = _message(recording, sensor, i, t, joints, float(settings["noise.tilt"]), bag.types)
+            log_time = int(round(t * 1e9))
+            counts[topic]["messages"] += 1
+            if is_garbage:
+                counts[topic]["garbage"] += 1
+                bag.write_serialized(topic, _garbage(bag.serialize(topic, msg), rng), log_time)
+                continue
+            if is_wild:
+                counts[topic]["wild_stamps"] += 1
+                msg.header.stamp.sec = WILD_STAMP_SEC
+            bag.write(topic, msg, log_time)
+    glitches = {"wild_stamp_rate": float(wild_stamp_rate), "garbage_rate": float(garbage_rate), "messages": counts}
+    out = truth_path(path)
+    truth = _truth(recording, settings, glitches, info)
+    atomic_write(out, yaml.safe_dump(truth, sort_keys=False, default_flow_style=None, width=120))
+    return out
+
+
+def _check_glitch_rates(wild_stamp_rate: float, garbage_rate: float, rng: np.random.Generator | None) -> None:
+    """ValueError unless both rates lie in [0, 1] and ``rng`` is given where one is above 0."""
     for name, rate in (("wild_stamp_rate", wild_stamp_rate), ("garbage_rate", garbage_rate)):
         if not 0.0 <= rate <= 1.0:
             raise ValueError(f"{name} must be in [0, 1], got {rate!r}")
     if (wild_stamp_rate > 0 or garbage_rate > 0) and rng is None:
         raise ValueError("write_bag needs rng for wild_stamp_rate or garbage_rate above 0")
+
+
+def _joints_and_topics(recording: Recording, settings: Settings) -> tuple[list[str], list[str]]:
+    """The cable joints' names and the topics by sensor (the JointState topic, then one Imu
+    topic per inclinometer), checked against what the simulator writes."""
     joints = list(settings["robot.cable_joints"])
     if len(joints) != recording.lengths.shape[1]:
-        raise ValueError(f"the recording has {recording.lengths.shape[1]} cables, robot.cable_joints names {len(joints)}")
-    length_topic = root_topic(settings["topics.joint_states"])
+        raise ValueError(
+            f"the recording has {recording.lengths.shape[1]} cables, robot.cable_joints names {len(joints)}"
+        )
     tilt_topics = [root_topic(topic) for topic, _ in settings.inclinometers()]
     if any(axis != "x" for _, axis in settings.inclinometers()) or tilt_topics[0] == tilt_topics[1]:
         raise ValueError("the simulator writes one Imu topic per inclinometer, sensitive axis x")
+    return joints, [root_topic(settings["topics.joint_states"]), *tilt_topics]
+
+
+def _events(recording: Recording) -> list[tuple[float, int, int]]:
+    """Every sample as (stamp, sensor, index), in time order (sensor 0: cables, 1, 2: inclinometers;
+    index: the sample's within its sensor)."""
     events = [(t, 0, i) for i, t in enumerate(recording.length_times)]
     for k in range(2):
         events += [(t, k + 1, i) for i, t in enumerate(recording.tilt_times[k])]
     events.sort()
-    wild = rng.random(len(events)) < wild_stamp_rate if wild_stamp_rate > 0 else np.zeros(len(events), bool)
-    garbage = rng.random(len(events)) < garbage_rate if garbage_rate > 0 else np.zeros(len(events), bool)
-    topics = [length_topic, *tilt_topics]
-    counts = {topic: {"messages": 0, "wild_stamps": 0, "garbage": 0} for topic in topics}
-    with BagWriter(path) as bag:
-        bag.add_topic(length_topic, JOINT_STATE)
-        for topic in tilt_topics:
-            bag.add_topic(topic, IMU)
-        for n, (t, kind, i) in enumerate(events):
-            if kind == 0:
-                efforts = recording.efforts[i] if recording.efforts is not None else None
-                msg = lengths_to_joint_state(recording.lengths[i], joints, t, types=bag.types, efforts=efforts)
-            else:
-                k = kind - 1
-                msg = tilt_state_to_imu(
-                    recording.tilt_rotations[k][i],
-                    t,
-                    f"inclinometer_{k + 1}",
-                    specific_force=recording.tilt_force[k][i],
-                    orientation_variance=float(settings["noise.tilt"]) ** 2,
-                    types=bag.types,
-                )
-            topic = topics[kind]
-            log_time = int(round(t * 1e9))
-            counts[topic]["messages"] += 1
-            if garbage[n]:
-                counts[topic]["garbage"] += 1
-                bag.write_serialized(topic, _garbage(bag.serialize(topic, msg), rng), log_time)
-                continue
-            if wild[n]:
-                counts[topic]["wild_stamps"] += 1
-                msg.header.stamp.sec = WILD_STAMP_SEC
-            bag.write(topic, msg, log_time)
-    truth = {
+    return events
+
+
+def _draw_glitches(n: int, rate: float, rng: np.random.Generator | None) -> np.ndarray:
+    """Which of ``n`` messages (n,, bool) a glitch of this ``rate`` hits; nothing drawn at 0."""
+    return rng.random(n) < rate if rate > 0 else np.zeros(n, bool)
+
+
+def _message(recording: Recording, sensor: int, i: int, stamp: float, joints: list[str], noise_tilt: float, types):
+    """Sample ``i`` of ``sensor`` (0: a JointState of the cables, 1, 2: an inclinometer's Imu,
+    whose orientation variance is ``noise_tilt`` (rad) squared), stamped ``stamp`` (s)."""
+    if sensor == 0:
+        efforts = recording.efforts[i] if recording.efforts is not None else None
+        return lengths_to_joint_state(recording.lengths[i], joints, stamp, types=types, efforts=efforts)
+    k = sensor - 1
+    return tilt_state_to_imu(
+        recording.tilt_rotations[k][i],
+        stamp,
+        f"inclinometer_{k + 1}",
+        specific_force=recording.tilt_force[k][i],
+        orientation_variance=noise_tilt**2,
+        types=types,
+    )
+
+
+def _truth(recording: Recording, settings: Settings, glitches: dict, info: dict | None) -> dict:
+    """The truth file's content: the true geometry, the dwells held, the dropouts, the sensor
+    model and the bag's ``glitches`` (rates and counts), and ``info`` on the simulation."""
+    dwells = [
+        {
+            "start": float(a),
+            "end": float(b),
+            "position": p.tolist(),
+            "orientation_xyzw": Rotation.from_matrix(r).as_quat(canonical=True).tolist(),  # (x, y, z, w), w >= 0
+        }
+        for (a, b), p, r in zip(recording.dwells, recording.position, recording.rotation)
+    ]
+    return {
         "truth": geometry_values(recording.truth),
         "truth_named": recording.truth.as_dict(),
         "frame_convention": settings.convention().describe(),
-        "dwells": [
-            {
-                "start": float(a),
-                "end": float(b),
-                "position": p.tolist(),
-                "orientation_xyzw": Rotation.from_matrix(r).as_quat(canonical=True).tolist(),  # (x, y, z, w), w >= 0
-            }
-            for (a, b), p, r in zip(recording.dwells, recording.position, recording.rotation)
-        ],
-        "dropouts": [{"sensor": ["cables", "inclinometer_1", "inclinometer_2"][s], "start": a, "end": b} for s, a, b in recording.dropouts],
+        "dwells": dwells,
+        "dropouts": [{"sensor": _SENSOR_NAMES[s], "start": a, "end": b} for s, a, b in recording.dropouts],
         # Sensor model (m, rad, s; scale dimensionless) and the bag's glitches, as drawn.
-        "sensors": {
-            **recording.sensors,
-            "wild_stamp_rate": float(wild_stamp_rate),
-            "garbage_rate": float(garbage_rate),
-            "messages": counts,
-        },
+        "sensors": {**recording.sensors, **glitches},
         "simulation": info or {},
     }
-    out = truth_path(path)
-    atomic_write(out, yaml.safe_dump(truth, sort_keys=False, default_flow_style=None, width=120))
-    return out
 
 
 def _garbage(data: bytes, rng: np.random.Generator) -> bytes:
