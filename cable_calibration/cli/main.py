@@ -48,11 +48,13 @@ def _demo(args: argparse.Namespace) -> int:
         f"{args.poses} of {args.candidates} feasible poses selected (D-optimal): condition {idx.condition:.3g}, "
         f"largest Cramer-Rao std {idx.max_std * 1e3:.3f} mm"
     )
-    print("Identifiability at the nominal geometry:\n  " + analyze(nominal, factors, convention=convention).summary().replace("\n", "\n  "))
+    identifiability = analyze(nominal, factors, convention=convention).summary()
+    print("Identifiability at the nominal geometry:\n  " + identifiability.replace("\n", "\n  "))
     t0 = time.perf_counter()
     result = identify(
-        data.observations, nominal, convention=convention, home=workspace.home(nominal), options=settings.identification_options()
-    )
+        data.observations, nominal, convention=convention, home=workspace.home(nominal),
+        options=settings.identification_options(),
+    )  # fmt: skip
     elapsed = time.perf_counter() - t0
     print(f"\nIdentification from the nominal geometry: {result_summary(result)}; {elapsed:.3f} s\n")
     print(geometry_table(nominal, result.geometry, result.std, truth))
@@ -66,7 +68,8 @@ def _demo(args: argparse.Namespace) -> int:
 def _progress(done: int, total: int, result) -> None:
     cal = result.calibrator
     print(
-        f"replay: {100.0 * done / max(total, 1):5.1f}% ({done}/{total} messages), {len(cal.window)} poses in the window, "
+        f"replay: {100.0 * done / max(total, 1):5.1f}% ({done}/{total} messages), "
+        f"{len(cal.window)} poses in the window, "
         f"{cal.report.identifications} identifications",
         file=sys.stderr,
         flush=True,
@@ -74,72 +77,109 @@ def _progress(done: int, total: int, result) -> None:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from ..estimation.residuals import explain
-    from ..io.params_files import write_params_file
-    from ..io.published import published_values
     from ..io.replay import replay
 
     settings = Settings.from_file(args.params_file)
     t0 = time.perf_counter()
     out = replay(args.bag, settings, progress=None if args.quiet else _progress)
-    elapsed = time.perf_counter() - t0
-    cal, router = out.calibrator, out.router
-    counts = cal.extractor.summary()
-    print(f"Replayed {args.bag}: {out.messages} messages in {elapsed:.2f} s")
-    print(f"messages used: {dict(router.accepted)}; rejected: {router.rejected_by_reason() or 'none'}")
-    rejected = {k[len('rejected_'):]: v for k, v in counts.items() if k.startswith("rejected_")}
-    print(
-        f"dwells: {counts.get('dwells_found', 0)} found, {counts.get('dwells_kept', 0)} kept, rejected {rejected or 'none'}; "
-        f"samples dropped: {{{', '.join(f'{k}: {v}' for k, v in counts.items() if k.startswith('sample_') or k == 'time_jump')}}}"
-    )
-    print(f"window: {len(cal.window)} poses; {dict(cal.report.window)}")
+    print(f"Replayed {args.bag}: {out.messages} messages in {time.perf_counter() - t0:.2f} s")
+    _print_intake(out)
     for i, d in enumerate(out.decisions, 1):
         print(f"identification {i}: {d.summary}")
-    warnings = []
-    state = cal.state
-    if len(cal.window) < cal.min_poses:
-        warnings.append(f"only {len(cal.window)} rest poses: fewer than window.min_poses = {cal.min_poses}, nothing identified")
-    if state.status != "calibrated":
-        warnings.append("no estimate was accepted: the nominal geometry stands")
+    cal = out.calibrator
     if len(cal.window):
-        obs = cal.window.observations()
-        p0 = np.array([e.position for e in cal.window.entries])
-        r0 = np.array([e.rotation for e in cal.window.entries])
-        before = explain(cal.nominal, obs, p0, r0)
-        after = explain(state.geometry, obs, p0, r0)
-        print(
-            f"residual RMS over the window, nominal -> current: cable {before.rms_cable * 1e6:.1f} -> {after.rms_cable * 1e6:.2f} um, "
-            f"tilt {np.rad2deg(before.rms_tilt):.4f} -> {np.rad2deg(after.rms_tilt):.6f} deg; "
-            f"median chi2 per pose {before.median_chi2:.3g} -> {after.median_chi2:.3g}"
-        )
-        if args.plot:
-            from ..report.figures import replay_plot
+        _print_window_residuals(cal, args.bag, args.plot)
+    if cal.state.status == "calibrated":
+        _print_calibrated(cal, settings)
+    for w in _replay_warnings(cal):
+        print(f"warning: {w}")
+    if args.output:
+        _write_replay_result(args.output, cal, settings, Path(args.bag).name)
+    return 0 if cal.state.status == "calibrated" else 1
 
-            replay_plot(args.plot, before, after, obs.tilts, f"{args.bag}: {state.status}, {len(obs)} poses")
-            print(f"plot written to {args.plot}")
-    if state.status == "calibrated":
-        print(f"\ngeometry ({state.status}, {state.poses_used} poses, chi2/dof {state.chi2_dof:.3f}, condition {state.condition_number:.3g}):")
-        print(geometry_table(cal.nominal, state.geometry, state.std))
-        configured = settings.noise()
-        print(
-            f"noise the residuals imply (per sample): cable {state.noise[0] * 1e6:.3g} um (configured {configured.cable * 1e6:.3g}), "
-            f"inclinometer 1 {state.noise[1] * 1e6:.3g} urad, inclinometer 2 {state.noise[2] * 1e6:.3g} urad "
-            f"(configured {configured.tilt * 1e6:.3g})"
+
+def _print_intake(out) -> None:
+    """What a replay's router and rest-pose extractor took in, kept and dropped, and its window."""
+    cal, router = out.calibrator, out.router
+    counts = cal.extractor.summary()
+    print(f"messages used: {dict(router.accepted)}; rejected: {router.rejected_by_reason() or 'none'}")
+    rejected = {k[len('rejected_'):]: v for k, v in counts.items() if k.startswith("rejected_")}
+    dropped = ", ".join(f"{k}: {v}" for k, v in counts.items() if k.startswith("sample_") or k == "time_jump")
+    print(
+        f"dwells: {counts.get('dwells_found', 0)} found, {counts.get('dwells_kept', 0)} kept, "
+        f"rejected {rejected or 'none'}; samples dropped: {{{dropped}}}"
+    )
+    print(f"window: {len(cal.window)} poses; {dict(cal.report.window)}")
+
+
+def _print_window_residuals(cal, bag: str, plot: str | None) -> None:
+    """The residuals over the window, nominal and current geometry (and their figure at ``plot``)."""
+    from ..estimation.residuals import explain
+
+    obs = cal.window.observations()
+    p0 = np.array([e.position for e in cal.window.entries])
+    r0 = np.array([e.rotation for e in cal.window.entries])
+    before = explain(cal.nominal, obs, p0, r0)
+    after = explain(cal.state.geometry, obs, p0, r0)
+    print(
+        f"residual RMS over the window, nominal -> current: cable {before.rms_cable * 1e6:.1f} -> "
+        f"{after.rms_cable * 1e6:.2f} um, "
+        f"tilt {np.rad2deg(before.rms_tilt):.4f} -> {np.rad2deg(after.rms_tilt):.6f} deg; "
+        f"median chi2 per pose {before.median_chi2:.3g} -> {after.median_chi2:.3g}"
+    )
+    if plot:
+        from ..report.figures import replay_plot
+
+        replay_plot(plot, before, after, obs.tilts, f"{bag}: {cal.state.status}, {len(obs)} poses")
+        print(f"plot written to {plot}")
+
+
+def _print_calibrated(cal, settings: Settings) -> None:
+    """The calibrated geometry against the nominal one, and the noise its residuals imply."""
+    state = cal.state
+    print(
+        f"\ngeometry ({state.status}, {state.poses_used} poses, chi2/dof {state.chi2_dof:.3f}, "
+        f"condition {state.condition_number:.3g}):"
+    )
+    print(geometry_table(cal.nominal, state.geometry, state.std))
+    configured = settings.noise()
+    print(
+        f"noise the residuals imply (per sample): cable {state.noise[0] * 1e6:.3g} um "
+        f"(configured {configured.cable * 1e6:.3g}), "
+        f"inclinometer 1 {state.noise[1] * 1e6:.3g} urad, inclinometer 2 {state.noise[2] * 1e6:.3g} urad "
+        f"(configured {configured.tilt * 1e6:.3g})"
+    )
+
+
+def _replay_warnings(cal) -> list[str]:
+    """What a replay's user should know: too few poses, no estimate accepted, the last accepted
+    decision's warnings, the stretch source's."""
+    warnings = []
+    if len(cal.window) < cal.min_poses:
+        warnings.append(
+            f"only {len(cal.window)} rest poses: fewer than window.min_poses = {cal.min_poses}, nothing identified"
         )
+    if cal.state.status != "calibrated":
+        warnings.append("no estimate was accepted: the nominal geometry stands")
     last = cal.report.last_decision
     if last is not None and last.accepted and last.warnings:
         warnings += list(last.warnings)
     if cal.stretch.warning:
         warnings.append(cal.stretch.warning)
-    for w in warnings:
-        print(f"warning: {w}")
-    if args.output:
-        header = f"cable_calibration replay of {Path(args.bag).name}: {state.status}, {state.poses_used} poses"
-        values = published_values(state, cal.report.last_summary)
-        values["robot.name"] = settings["robot.name"]  # whose result it is (the report checks it)
-        write_params_file(args.output, values, header=header)
-        print(f"parameters written to {args.output}")
-    return 0 if state.status == "calibrated" else 1
+    return warnings
+
+
+def _write_replay_result(output: str, cal, settings: Settings, bag_name: str) -> None:
+    """The replay's result as a params file at ``output``."""
+    from ..io.params_files import write_params_file
+    from ..io.published import published_values
+
+    state = cal.state
+    header = f"cable_calibration replay of {bag_name}: {state.status}, {state.poses_used} poses"
+    values = published_values(state, cal.report.last_summary)
+    values["robot.name"] = settings["robot.name"]  # whose result it is (the report checks it)
+    write_params_file(output, values, header=header)
+    print(f"parameters written to {output}")
 
 
 def _report(args: argparse.Namespace) -> int:
@@ -152,7 +192,7 @@ def _report(args: argparse.Namespace) -> int:
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    from ..sim.recording import RecordingPlan, record
+    from ..sim.recording import record
     from .simulate_bag import write_bag
 
     settings = Settings.from_file(_params_file(args))
@@ -162,27 +202,15 @@ def _simulate(args: argparse.Namespace) -> int:
             print(f"cable-calibration simulate: error: --{name.replace('_', '-')} must be in [0, 1]", file=sys.stderr)
             return 2
     try:
-        plan = RecordingPlan(
-            n_poses=args.poses,
-            candidates=max(args.poses, args.candidates),
-            dwell=args.dwell,
-            length_rate=args.length_rate,
-            tilt_rate=args.tilt_rate,
-            outlier_rate=args.outliers,
-            dropouts=args.dropouts,
-            tilt_noise_tau=args.tilt_noise_tau,
-            cable_resolution=args.cable_resolution,
-            tilt_bias=tuple(args.tilt_bias),
-            tilt_scale=tuple(args.tilt_scale),
-        )
+        plan = _recording_plan(args)
     except ValueError as err:
         print(f"cable-calibration simulate: error: {err}", file=sys.stderr)
         return 2
     rng = np.random.default_rng(args.seed)
     t0 = time.perf_counter()
     rec = record(
-        truth, settings.nominal(), rng, plan, workspace=workspace, physics=settings.physics(), noise=settings.noise(), world=world,
-        tension_noise=args.tension_noise,
+        truth, settings.nominal(), rng, plan, workspace=workspace, physics=settings.physics(), noise=settings.noise(),
+        world=world, tension_noise=args.tension_noise,
     )  # fmt: skip
     info = {
         "seed": args.seed,
@@ -191,12 +219,34 @@ def _simulate(args: argparse.Namespace) -> int:
     }
     # The bag's glitches draw from the same generator, after the recording: the recording is
     # the same with them or without.
-    truth_file = write_bag(rec, args.out, settings, info, wild_stamp_rate=args.wild_stamp_rate, garbage_rate=args.garbage_rate, rng=rng)
+    truth_file = write_bag(
+        rec, args.out, settings, info, wild_stamp_rate=args.wild_stamp_rate, garbage_rate=args.garbage_rate, rng=rng
+    )
     print(
         f"wrote {args.out}: {rec.duration:.1f} s, {len(rec.dwells)} dwells, {len(rec.length_times)} cable samples, "
-        f"{sum(len(t) for t in rec.tilt_times)} inclinometer samples ({time.perf_counter() - t0:.1f} s); truth in {truth_file}"
+        f"{sum(len(t) for t in rec.tilt_times)} inclinometer samples ({time.perf_counter() - t0:.1f} s); "
+        f"truth in {truth_file}"
     )
     return 0
+
+
+def _recording_plan(args: argparse.Namespace):
+    """The :class:`~..sim.recording.RecordingPlan` of ``simulate``'s options (ValueError when one is out of range)."""
+    from ..sim.recording import RecordingPlan
+
+    return RecordingPlan(
+        n_poses=args.poses,
+        candidates=max(args.poses, args.candidates),
+        dwell=args.dwell,
+        length_rate=args.length_rate,
+        tilt_rate=args.tilt_rate,
+        outlier_rate=args.outliers,
+        dropouts=args.dropouts,
+        tilt_noise_tau=args.tilt_noise_tau,
+        cable_resolution=args.cable_resolution,
+        tilt_bias=tuple(args.tilt_bias),
+        tilt_scale=tuple(args.tilt_scale),
+    )
 
 
 def _play(args: argparse.Namespace) -> int:
@@ -233,17 +283,34 @@ def _live(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="cable-calibration", description="Calibration of cable-driven parallel robots (6 or more cables).")
+    parser = argparse.ArgumentParser(
+        prog="cable-calibration", description="Calibration of cable-driven parallel robots (6 or more cables)."
+    )
     sub = parser.add_subparsers(dest="command", required=True)
+    for add_command in (_add_demo, _add_replay, _add_report, _add_simulate, _add_play, _add_call, _add_live):
+        add_command(sub)
+    return parser
+
+
+def _add_bundled_robot(command: argparse.ArgumentParser) -> None:
+    """``--robot`` and ``--params-file`` of the commands that simulate a bundled robot."""
+    command.add_argument("--robot", choices=sorted(ROBOTS), default="paper",
+                         help="bundled robot simulated (default paper)")
+    command.add_argument("--params-file", help="ROS params file (default: the robot's bundled one)")
+
+
+def _add_demo(sub) -> None:
     demo = sub.add_parser("demo", help="calibrate the paper's simulated robot from its nominal geometry")
-    demo.add_argument("--robot", choices=sorted(ROBOTS), default="paper", help="bundled robot simulated (default paper)")
-    demo.add_argument("--params-file", help="ROS params file (default: the robot's bundled one)")
+    _add_bundled_robot(demo)
     demo.add_argument("--poses", type=int, default=100, help="poses used for identification (default 100)")
-    demo.add_argument("--candidates", type=int, default=400, help="feasible candidate poses to select from (default 400)")
+    demo.add_argument("--candidates", type=int, default=400,
+                      help="feasible candidate poses to select from (default 400)")
     demo.add_argument("--test-poses", type=int, default=200, help="poses for the accuracy check (default 200)")
     demo.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
     demo.set_defaults(func=_demo)
 
+
+def _add_replay(sub) -> None:
     rep = sub.add_parser("replay", help="calibrate from a rosbag2 MCAP bag, offline (no DDS)")
     rep.add_argument("bag", help="a .mcap file or a rosbag2 folder")
     rep.add_argument("--params-file", help="ROS params file (default: the paper's robot)")
@@ -252,6 +319,8 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--quiet", action="store_true", help="no progress lines")
     rep.set_defaults(func=_replay)
 
+
+def _add_report(sub) -> None:
     rpt = sub.add_parser("report", help="write the calibration report of a result as a page with figures (HTML, PNG)")
     rpt.add_argument("result", help="result params file (replay --output, the node's ~/save)")
     rpt.add_argument("--bag", help="the recording the result came from: residuals, coverage, validation and decisions")
@@ -259,12 +328,14 @@ def build_parser() -> argparse.ArgumentParser:
     rpt.add_argument("--out", required=True, help="folder to write index.html and its figures into")
     rpt.set_defaults(func=_report)
 
+
+def _add_simulate(sub) -> None:
     sim = sub.add_parser("simulate", help="write a synthetic recording of the robot as a bag, with its truth")
     sim.add_argument("--out", required=True, help="bag folder to create")
-    sim.add_argument("--robot", choices=sorted(ROBOTS), default="paper", help="bundled robot simulated (default paper)")
-    sim.add_argument("--params-file", help="ROS params file (default: the robot's bundled one)")
+    _add_bundled_robot(sim)
     sim.add_argument("--tension-noise", type=float, default=0.5, metavar="N",
-                     help="force sensors' noise on the tensions (JointState effort) of robots with pulleys or elastic cables, N (default 0.5)")
+                     help="force sensors' noise on the tensions (JointState effort) of robots with pulleys or "
+                          "elastic cables, N (default 0.5)")  # fmt: skip
     sim.add_argument("--poses", type=int, default=60, help="dwell poses (default 60)")
     sim.add_argument("--candidates", type=int, default=300, help="feasible poses to choose them from (default 300)")
     sim.add_argument("--dwell", type=float, default=2.0, help="dwell duration, s (default 2)")
@@ -272,6 +343,21 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--tilt-rate", type=float, default=100.0, help="rate of each Imu, Hz (default 100)")
     sim.add_argument("--outliers", type=float, default=0.0, help="fraction of samples that are spikes (default 0)")
     sim.add_argument("--dropouts", type=int, default=0, help="spans of 3 s where one sensor is silent (default 0)")
+    _add_sensor_errors(sim)
+    sim.add_argument(
+        "--wild-stamp-rate", type=float, default=0.0, metavar="F",
+        help="fraction of each topic's messages whose header stamp seconds are 2^31 - 1, log time right (default 0)",
+    )
+    sim.add_argument(
+        "--garbage-rate", type=float, default=0.0, metavar="F",
+        help="fraction of messages written as random or truncated bytes (default 0)",
+    )
+    sim.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    sim.set_defaults(func=_simulate)
+
+
+def _add_sensor_errors(sim: argparse.ArgumentParser) -> None:
+    """The options of ``simulate`` for the sensor errors of :class:`~..sim.recording.RecordingPlan`."""
     sim.add_argument(
         "--tilt-noise-tau", type=float, default=0.0, metavar="S",
         help="correlation time of the inclinometers' noise (AR(1), sd noise.tilt), s (default 0: white)",
@@ -288,40 +374,41 @@ def build_parser() -> argparse.ArgumentParser:
         "--tilt-scale", type=float, nargs=2, default=[0.0, 0.0], metavar=("S1", "S2"),
         help="scale error of inclinometers 1 and 2 (dimensionless): they read (1 + S) tilt + B (default 0 0)",
     )
-    sim.add_argument(
-        "--wild-stamp-rate", type=float, default=0.0, metavar="F",
-        help="fraction of each topic's messages whose header stamp seconds are 2^31 - 1, log time right (default 0)",
-    )
-    sim.add_argument(
-        "--garbage-rate", type=float, default=0.0, metavar="F",
-        help="fraction of messages written as random or truncated bytes (default 0)",
-    )
-    sim.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
-    sim.set_defaults(func=_simulate)
 
+
+def _add_play(sub) -> None:
     ply = sub.add_parser("play", help="publish a bag's messages on their topics with their original timing")
     ply.add_argument("bag", help="a .mcap file or a rosbag2 folder")
     ply.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default 1)")
     ply.add_argument("--loop", action="store_true", help="start over at the end, until interrupted")
     ply.add_argument("--wait", type=float, default=0.0, help="seconds to wait for subscribers first (default 0)")
     ply.add_argument("--topics", nargs="+", help="only these topics")
-    ply.add_argument("--namespace", default="", help="publish the topics under this namespace, e.g. /robot7 (default: as recorded)")
+    ply.add_argument("--namespace", default="",
+                     help="publish the topics under this namespace, e.g. /robot7 (default: as recorded)")
     ply.set_defaults(func=_play)
 
+
+def _add_call(sub) -> None:
     call = sub.add_parser("call", help="call a Trigger service of the node (calibrate_now, reset, save, apply, reject)")
     call.add_argument("service", choices=["calibrate_now", "reset", "save", "apply", "reject"])
     call.add_argument("--repeat", type=int, default=1, help="call it this many times in a row (default 1)")
-    call.add_argument("--node", default="cable_calibration", help="node name, with its namespace if any: robot7/cable_calibration (default cable_calibration)")
+    call.add_argument("--node", default="cable_calibration",
+                      help="node name, with its namespace if any: robot7/cable_calibration (default cable_calibration)")
     call.set_defaults(func=_call)
 
-    live = sub.add_parser("live", help="the main job: start the node, play a bag into it over DDS, print what it publishes")
-    live.add_argument("--robot", choices=sorted(ROBOTS), default="paper", help="bundled robot whose recording and params file to use (default paper)")
+
+def _add_live(sub) -> None:
+    live = sub.add_parser("live",
+                          help="the main job: start the node, play a bag into it over DDS, print what it publishes")
+    live.add_argument("--robot", choices=sorted(ROBOTS), default="paper",
+                      help="bundled robot whose recording and params file to use (default paper)")
     live.add_argument("--bag", default=None, help="bag to play (default: the bundled recording of the robot)")
-    live.add_argument("--params-file", default=None, help="params file for the node (default: the robot's, config/<robot>.yaml)")
+    live.add_argument("--params-file", default=None,
+                      help="params file for the node (default: the robot's, config/<robot>.yaml)")
     live.add_argument("--rate", type=float, default=5.0, help="playback speed factor (default 5)")
-    live.add_argument("--report", metavar="DIR", help="also write the calibration report of what the node saved into DIR")
+    live.add_argument("--report", metavar="DIR",
+                      help="also write the calibration report of what the node saved into DIR")
     live.set_defaults(func=_live)
-    return parser
 
 
 def main(argv: list[str] | None = None) -> int:
