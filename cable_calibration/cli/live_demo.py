@@ -48,48 +48,76 @@ def _report(saved: tuple[bool, str], out_dir: str, params_file: Path, bag: Path)
 
 
 def live_demo(args) -> int:
+    robot = ROBOTS[getattr(args, "robot", "paper")]
+    bag = Path(args.bag) if args.bag else share_path(robot.bag)
+    params_file = Path(args.params_file) if args.params_file else share_path(robot.params_file)
+    with tempfile.TemporaryDirectory() as tmp:
+        node = _start_node(params_file, Path(tmp) / "state.json")  # the state file holds JSON
+        before, after, saved = _play_into(node, bag, args.rate, save=bool(args.report))
+        if args.report:
+            page = _report(saved, args.report, params_file, bag)
+    _print_published(before, after)
+    if args.report:
+        print(f"\ncalibration report (the node's ~/save, the bag replayed for the residuals and decisions): {page}")
+    if after["calibration.status"] != "calibrated":
+        raise CalibrationError(f"the node did not calibrate: {after['calibration.message']}")
+    return 0
+
+
+def _start_node(params_file: Path, state: Path) -> subprocess.Popen:
+    """The node, started in a process of its own with ``params_file`` and its state file at ``state``."""
+    node_cmd = [sys.executable, "-m", "cable_calibration.ros.node", "--ros-args", "--params-file", str(params_file),
+                "-p", f"state.file:={state}"]  # fmt: skip
+    print(f"starting the node: {' '.join(node_cmd[1:])}", flush=True)
+    return subprocess.Popen(node_cmd, env=dict(os.environ))
+
+
+def _play_into(node: subprocess.Popen, bag: Path, rate: float, save: bool) -> tuple[dict, dict, tuple[bool, str]]:
+    """Play ``bag`` into the running ``node`` at ``rate`` times its speed, ask for one last
+    identification once the node has seen the sensors fall quiet, and stop the node. Returns
+    what the node published before (its geometry) and after (geometry and figures), and, with
+    ``save``, the answer of its ``~/save`` (else ``(False, "")``)."""
     import rclpy
 
     from ..ros.client import NodeClient
 
-    robot = ROBOTS[getattr(args, "robot", "paper")]
-    bag = Path(args.bag) if args.bag else share_path(robot.bag)
-    params_file = Path(args.params_file) if args.params_file else share_path(robot.params_file)
-    env = dict(os.environ)
-    with tempfile.TemporaryDirectory() as tmp:
-        state = Path(tmp) / "state.json"  # the state file holds JSON
-        node_cmd = [sys.executable, "-m", "cable_calibration.ros.node", "--ros-args", "--params-file", str(params_file),
-                    "-p", f"state.file:={state}"]  # fmt: skip
-        print(f"starting the node: {' '.join(node_cmd[1:])}", flush=True)
-        node = subprocess.Popen(node_cmd, env=env)
-        rclpy.init()
-        client = NodeClient()
-        try:
-            client.wait_for_node(timeout=60.0)
-            before = client.get(list(GEOMETRY_NAMES))
-            print(f"playing {bag} into it at {args.rate:g}x over DDS ...", flush=True)
-            play_cmd = [sys.executable, "-m", "cable_calibration.cli.main", "play", str(bag), "--rate", str(args.rate), "--wait", "20"]
-            t0 = time.monotonic()
-            subprocess.run(play_cmd, env=env, check=True)
-            # Once the sensors have been quiet for diagnostics.silent_after_s the node finishes
-            # the last dwell; then one more identification takes it in.
-            quiet = float(client.get(["diagnostics.silent_after_s"])["diagnostics.silent_after_s"])
-            print(f"played in {time.monotonic() - t0:.1f} s; after {quiet + 1.5:g} s of quiet, ~/calibrate_now", flush=True)
-            time.sleep(quiet + 1.5)
-            ok, message = client.trigger("calibrate_now")
-            print(f"~/calibrate_now: {message}")
-            after = client.get(list(GEOMETRY_NAMES) + list(FIGURES))
-            saved = client.trigger("save") if args.report else (False, "")
-        finally:
-            client.close()
-            rclpy.try_shutdown()
-            node.send_signal(signal.SIGINT)
-            try:
-                node.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                node.kill()
-        if args.report:
-            page = _report(saved, args.report, params_file, bag)
+    rclpy.init()
+    client = NodeClient()
+    try:
+        client.wait_for_node(timeout=60.0)
+        before = client.get(list(GEOMETRY_NAMES))
+        print(f"playing {bag} into it at {rate:g}x over DDS ...", flush=True)
+        play_cmd = [sys.executable, "-m", "cable_calibration.cli.main", "play", str(bag), "--rate", str(rate),
+                    "--wait", "20"]  # fmt: skip
+        t0 = time.monotonic()
+        subprocess.run(play_cmd, env=dict(os.environ), check=True)
+        # Once the sensors have been quiet for diagnostics.silent_after_s the node finishes
+        # the last dwell; then one more identification takes it in.
+        quiet = float(client.get(["diagnostics.silent_after_s"])["diagnostics.silent_after_s"])
+        print(f"played in {time.monotonic() - t0:.1f} s; after {quiet + 1.5:g} s of quiet, ~/calibrate_now", flush=True)
+        time.sleep(quiet + 1.5)
+        _, message = client.trigger("calibrate_now")
+        print(f"~/calibrate_now: {message}")
+        after = client.get(list(GEOMETRY_NAMES) + list(FIGURES))
+        saved = client.trigger("save") if save else (False, "")
+    finally:
+        client.close()
+        rclpy.try_shutdown()
+        _stop(node)
+    return before, after, saved
+
+
+def _stop(node: subprocess.Popen) -> None:
+    """The node stopped as Ctrl-C stops it, killed if it has not ended within 20 s."""
+    node.send_signal(signal.SIGINT)
+    try:
+        node.wait(timeout=20)
+    except subprocess.TimeoutExpired:
+        node.kill()
+
+
+def _print_published(before: dict, after: dict) -> None:
+    """The geometry the node published before and after, and its figures."""
     nominal: Geometry = geometry_from_values(before)
     current = geometry_from_values(after)
     print("\nWhat the node publishes (read over its parameter services, as `ros2 param get` does):")
@@ -99,12 +127,9 @@ def live_demo(args) -> int:
         f"chi2/dof {after['calibration.chi2_dof']:.3f}, condition {after['calibration.condition_number']:.3g}"
     )
     print(
-        f"residual RMS over the window, nominal -> calibrated: cable {after['calibration.nominal_residual_rms_cable'] * 1e6:.1f} -> "
-        f"{after['calibration.residual_rms_cable'] * 1e6:.2f} um, tilt {np.rad2deg(after['calibration.nominal_residual_rms_tilt']):.4f} -> "
+        f"residual RMS over the window, nominal -> calibrated: "
+        f"cable {after['calibration.nominal_residual_rms_cable'] * 1e6:.1f} -> "
+        f"{after['calibration.residual_rms_cable'] * 1e6:.2f} um, "
+        f"tilt {np.rad2deg(after['calibration.nominal_residual_rms_tilt']):.4f} -> "
         f"{np.rad2deg(after['calibration.residual_rms_tilt']):.6f} deg"
     )
-    if args.report:
-        print(f"\ncalibration report (the node's ~/save, the bag replayed for the residuals and decisions): {page}")
-    if after["calibration.status"] != "calibrated":
-        raise CalibrationError(f"the node did not calibrate: {after['calibration.message']}")
-    return 0
