@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+from helpers import central_differences
 
 import cable_calibration.estimation.identification as ident
 from cable_calibration.errors import InputError, InsufficientDataError
@@ -338,7 +339,7 @@ def test_scale_for_robust_loss_gives_the_gradient_of_the_robust_cost(loss):
     r = jac @ x - b
     c = lm.scale_for_robust_loss(loss, 3.0, r)
     gradient = (c[:, None] * jac).T @ (c * r)
-    numeric = np.array([(cost(x + e) - cost(x - e)) / 2e-6 for e in np.eye(3) * 1e-6])
+    numeric = central_differences(cost, x, 1e-6)
     assert np.allclose(gradient, numeric, rtol=1e-6)
 
 

@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+from helpers import central_differences, pose_differences
 
 from cable_calibration.errors import InputError
 from cable_calibration.model.geometry import Geometry
@@ -12,7 +13,6 @@ from cable_calibration.model.kinematics import (
     encoder_readings,
     tensions_feasible,
 )
-from cable_calibration.model.pose_solver import apply_pose_increment
 from cable_calibration.model.rotations import from_euler_zyx
 from cable_calibration.model.robot import Physics
 
@@ -20,30 +20,22 @@ from cable_calibration.model.robot import Physics
 def test_pose_jacobian_matches_finite_differences(truth, poses):
     position, rotation = poses[0][:10], poses[1][:10]
     jac = cable_jacobians(truth, position, rotation).pose
-    h = 1e-7
+    fd = pose_differences(lambda p, r: cable_lengths(truth, p, r), position, rotation, 1e-7)
     for k in range(6):
-        d = np.zeros((10, 6))
-        d[:, k] = h
-        plus = cable_lengths(truth, *apply_pose_increment(position, rotation, d))
-        minus = cable_lengths(truth, *apply_pose_increment(position, rotation, -d))
-        assert np.allclose((plus - minus) / (2 * h), jac[:, :, k], atol=1e-7)
+        assert np.allclose(fd[:, :, k], jac[:, :, k], atol=1e-7)
 
 
 def test_geometry_jacobians_match_finite_differences(truth, poses):
     position, rotation = poses[0][:5], poses[1][:5]
     jac = cable_jacobians(truth, position, rotation)
-    h = 1e-7
     for field, analytic in (("base", jac.base), ("platform", jac.platform)):
+        fd = central_differences(lambda pts: cable_lengths(truth.replace(**{field: pts}), position, rotation),
+                                 getattr(truth, field), 1e-7)  # fmt: skip
         for i in range(6):
             for k in range(3):
-                pts = getattr(truth, field).copy()
-                pts[i, k] += h
-                plus = cable_lengths(truth.replace(**{field: pts}), position, rotation)
-                pts[i, k] -= 2 * h
-                minus = cable_lengths(truth.replace(**{field: pts}), position, rotation)
-                fd = (plus - minus) / (2 * h)
-                assert np.allclose(fd[:, i], analytic[:, i, k], atol=1e-7)
-                assert np.allclose(np.delete(fd, i, axis=1), 0.0, atol=1e-9)  # cable i alone depends on point i
+                assert np.allclose(fd[:, i, i, k], analytic[:, i, k], atol=1e-7)
+                # Cable i alone depends on point i.
+                assert np.allclose(np.delete(fd[:, :, i, k], i, axis=1), 0.0, atol=1e-9)
 
 
 def test_inverse_direct_round_trip_from_home(truth, poses, home):

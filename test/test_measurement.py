@@ -1,10 +1,10 @@
 import numpy as np
 import pytest
+from helpers import central_differences, pose_differences
 
 from cable_calibration.errors import InputError
 from cable_calibration.model.geometry import BIAS_SLICE, GAMMA_INDEX, N_PARAMS, SCALE_SLICE, Geometry
 from cable_calibration.model.measurement import Observations, angles_to_axes, predict, tilt_jacobians, tilts
-from cable_calibration.model.pose_solver import apply_pose_increment
 
 BIAS = np.array([3e-4, -2.5e-4])  # rad
 SCALE = np.array([1.0004, 0.9997])
@@ -17,22 +17,17 @@ def test_tilt_jacobians_match_finite_differences(poses, bias, scale):
     readings, jac_pose, jac_gamma, jac_scale = tilt_jacobians(rotation, gamma, bias, scale)
     assert np.allclose(readings, tilts(rotation, gamma, bias, scale), atol=1e-15)
     h = 1e-7
+    fd = pose_differences(lambda _, r: tilts(r, gamma, bias, scale), np.zeros((10, 3)), rotation, h)
     for k in range(3):
-        d = np.zeros((10, 6))
-        d[:, 3 + k] = h
-        _, plus = apply_pose_increment(np.zeros((10, 3)), rotation, d)
-        _, minus = apply_pose_increment(np.zeros((10, 3)), rotation, -d)
-        fd = (tilts(plus, gamma, bias, scale) - tilts(minus, gamma, bias, scale)) / (2 * h)
-        assert np.allclose(fd, jac_pose[:, :, 3 + k], atol=1e-7)
+        assert np.allclose(fd[:, :, 3 + k], jac_pose[:, :, 3 + k], atol=1e-7)
     assert np.all(jac_pose[:, :, :3] == 0) and np.all(jac_pose[:, :, 5] == 0)  # no position, no yaw
-    fd_gamma = (tilts(rotation, gamma + h, bias, scale) - tilts(rotation, gamma - h, bias, scale)) / (2 * h)
+    fd_gamma = central_differences(lambda g: tilts(rotation, g, bias, scale), gamma, h)
     assert np.allclose(fd_gamma, jac_gamma, atol=1e-7)
+    fd_scale = central_differences(lambda s: tilts(rotation, gamma, bias, s), scale, h)
+    fd_bias = central_differences(lambda b: tilts(rotation, gamma, b, scale), bias, h)
     for k in range(2):
-        e = np.eye(2)[k] * h
-        fd_scale = (tilts(rotation, gamma, bias, scale + e) - tilts(rotation, gamma, bias, scale - e)) / (2 * h)
-        fd_bias = (tilts(rotation, gamma, bias + e, scale) - tilts(rotation, gamma, bias - e, scale)) / (2 * h)
-        assert np.allclose(fd_scale[:, k], jac_scale[:, k], atol=1e-7) and np.all(fd_scale[:, 1 - k] == 0)
-        assert np.allclose(fd_bias[:, k], 1.0, atol=1e-7) and np.all(fd_bias[:, 1 - k] == 0)
+        assert np.allclose(fd_scale[:, k, k], jac_scale[:, k], atol=1e-7) and np.all(fd_scale[:, 1 - k, k] == 0)
+        assert np.allclose(fd_bias[:, k, k], 1.0, atol=1e-7) and np.all(fd_bias[:, 1 - k, k] == 0)
 
 
 def test_readings_are_scale_times_angle_plus_bias(poses):
@@ -49,24 +44,18 @@ def test_prediction_jacobians_match_finite_differences(truth, poses, errors):
     if errors:
         geometry = geometry.replace(inclinometer_bias=BIAS, inclinometer_scale=SCALE)
     pred = predict(geometry, position, rotation)
-    vec = geometry.to_vector()
     h = 1e-7
-    fd = np.zeros((4, 8, N_PARAMS))
-    for j in range(N_PARAMS):
-        e = np.zeros(N_PARAMS)
-        e[j] = h
-        fd[:, :, j] = (predict(Geometry.from_vector(vec + e), position, rotation).values - predict(Geometry.from_vector(vec - e), position, rotation).values) / (2 * h)
+    fd = central_differences(lambda vec: predict(Geometry.from_vector(vec), position, rotation).values,
+                             geometry.to_vector(), h)  # fmt: skip
+    assert fd.shape == (4, 8, N_PARAMS)
     assert np.allclose(fd, pred.geometry, atol=1e-7)
     assert np.all(pred.geometry[:, 6:, :GAMMA_INDEX] == 0)  # tilts see gamma, biases and scales only
     assert np.all(pred.geometry[:, :6, GAMMA_INDEX:] == 0)  # cables see none of them
     assert np.array_equal(pred.geometry[:, 6:, BIAS_SLICE], np.broadcast_to(np.eye(2), (4, 2, 2)))
     np.testing.assert_allclose(pred.geometry[:, 6:, SCALE_SLICE], angles_to_axes(rotation, 0.02)[:, :, None] * np.eye(2), atol=1e-15)
+    fd = pose_differences(lambda p, r: predict(geometry, p, r).values, position, rotation, h)
     for k in range(6):
-        d = np.zeros((4, 6))
-        d[:, k] = h
-        plus = predict(geometry, *apply_pose_increment(position, rotation, d)).values
-        minus = predict(geometry, *apply_pose_increment(position, rotation, -d)).values
-        assert np.allclose((plus - minus) / (2 * h), pred.pose[:, :, k], atol=1e-7)
+        assert np.allclose(fd[:, :, k], pred.pose[:, :, k], atol=1e-7)
 
 
 def test_observations_validate():

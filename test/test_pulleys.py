@@ -2,6 +2,7 @@
 differences, and the estimator's closed form against the simulator's own construction."""
 import numpy as np
 import pytest
+from helpers import central_differences, pose_differences
 
 from cable_calibration.errors import GeometryError, InputError
 from cable_calibration.model import eight_cable_robot, paper_robot
@@ -85,38 +86,26 @@ def test_pulley_jacobians_match_finite_differences():
     truth, position, rotation = _pulley_robot()
     jac = cable_jacobians(truth, position, rotation)
     h = 1e-6
+    fd = pose_differences(lambda p, r: cable_lengths(truth, p, r), position, rotation, h)
     for k in range(6):  # pose increments
-        d = np.zeros((len(position), 6))
-        d[:, k] = h
-        fd = (cable_lengths(truth, *apply_pose_increment(position, rotation, d)) - cable_lengths(truth, *apply_pose_increment(position, rotation, -d))) / (2 * h)
-        assert np.allclose(fd, jac.pose[:, :, k], atol=1e-8)
+        assert np.allclose(fd[:, :, k], jac.pose[:, :, k], atol=1e-8)
     for field, analytic in (("base", jac.base), ("platform", jac.platform)):
+        fd = central_differences(lambda pts: cable_lengths(truth.replace(**{field: pts}), position, rotation),
+                                 getattr(truth, field), h)  # fmt: skip
         for i in range(8):
             for k in range(3):
-                pts = getattr(truth, field).copy()
-                pts[i, k] += h
-                plus = cable_lengths(truth.replace(**{field: pts}), position, rotation)
-                pts[i, k] -= 2 * h
-                minus = cable_lengths(truth.replace(**{field: pts}), position, rotation)
-                fd = (plus - minus) / (2 * h)
-                assert np.allclose(fd[:, i], analytic[:, i, k], atol=1e-8)
-                assert np.allclose(np.delete(fd, i, axis=1), 0.0, atol=1e-10)
+                assert np.allclose(fd[:, i, i, k], analytic[:, i, k], atol=1e-8)
+                assert np.allclose(np.delete(fd[:, :, i, k], i, axis=1), 0.0, atol=1e-10)
+    fd = central_differences(lambda radii: cable_lengths(truth.replace(pulley_radii=radii), position, rotation),
+                             truth.pulley_radii, h)  # fmt: skip
     for i in range(8):  # radius
-        radii = truth.pulley_radii.copy()
-        radii[i] += h
-        plus = cable_lengths(truth.replace(pulley_radii=radii), position, rotation)
-        radii[i] -= 2 * h
-        minus = cable_lengths(truth.replace(pulley_radii=radii), position, rotation)
-        assert np.allclose((plus - minus)[:, i] / (2 * h), jac.radius[:, i], atol=1e-8)
-    # The axis, as a free 3-vector (the formula reads e as given).
+        assert np.allclose(fd[:, i, i], jac.radius[:, i], atol=1e-8)
+    # The axis, as a free 3-vector (the formula reads e as given), the same step on every cable's.
     vec = position[:, None] + np.einsum("njk,ik->nij", rotation, truth.platform) - truth.base
+    fd = central_differences(lambda e: pulley_lengths(vec, truth.pulley_radii, truth.pulley_axes + e)[0],
+                             np.zeros(3), h)  # fmt: skip
     for k in range(3):
-        axes = truth.pulley_axes.copy()
-        axes[:, k] += h
-        plus = pulley_lengths(vec, truth.pulley_radii, axes)[0]
-        axes[:, k] -= 2 * h
-        minus = pulley_lengths(vec, truth.pulley_radii, axes)[0]
-        assert np.allclose((plus - minus) / (2 * h), jac.axis[:, :, k], atol=1e-8)
+        assert np.allclose(fd[:, :, k], jac.axis[:, :, k], atol=1e-8)
 
 
 def test_radius_zero_is_the_point_anchor_model(truth, poses):
