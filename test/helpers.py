@@ -48,3 +48,14 @@ def pose_differences(f, position: np.ndarray, rotation: np.ndarray, h: float) ->
         return f(*apply_pose_increment(position, rotation, np.tile(increment, (len(position), 1))))
 
     return central_differences(at, np.zeros(6), h)
+
+
+def feed_extractor(extractor, events) -> tuple[list, dict]:
+    """Feed ``events`` ((stamp s, kind, value): kind ``"l"`` for the cable lengths (m,),
+    0 or 1 for that inclinometer's tilt, rad), in their order, to a rest-pose ``extractor``
+    and flush it: the rest poses it completed, and its summary counts."""
+    poses = []
+    for ts, kind, value in events:
+        poses += extractor.add_lengths(ts, value) if kind == "l" else extractor.add_tilt(kind, ts, value)
+    poses += extractor.flush()
+    return poses, extractor.summary()

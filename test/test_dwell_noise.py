@@ -8,6 +8,7 @@ Units: metres, radians, seconds.
 """
 import numpy as np
 import pytest
+from helpers import feed_extractor
 from scipy.signal import lfilter
 
 from cable_calibration.online.rest_poses import RestPoseExtractor, RestSettings, effective_count, quantization_floor
@@ -55,12 +56,7 @@ def _recording(rng, n_dwells, tilt_tau=0.0, resolution=0.0):
 
 
 def _run(events, settings):
-    ex = RestPoseExtractor(settings)
-    poses = []
-    for ts, kind, value in events:
-        poses += ex.add_lengths(ts, value) if kind == "l" else ex.add_tilt(kind, ts, value)
-    poses += ex.flush()
-    return poses, ex.summary()
+    return feed_extractor(RestPoseExtractor(settings), events)
 
 
 def _errors(poses, lengths, tilts):

@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+from helpers import feed_extractor
 
 from cable_calibration.online.rest_poses import RestPoseExtractor, RestSettings, observations_of
 
@@ -37,12 +38,7 @@ def _stream(segments, rng, rate=100.0, tilt_rate=80.0, silent=(), swing=0.0, dec
 
 
 def _run(events, settings=SETTINGS):
-    ex = RestPoseExtractor(settings)
-    poses = []
-    for ts, kind, value in events:
-        poses += ex.add_lengths(ts, value) if kind == "l" else ex.add_tilt(kind, ts, value)
-    poses += ex.flush()
-    return poses, ex.summary()
+    return feed_extractor(RestPoseExtractor(settings), events)
 
 
 def test_dwells_are_found_and_averaged(rng):

@@ -82,6 +82,19 @@ def _dwell(router, readings, imus, names=None, seconds=2.0, rate=20.0, rng=None)
     return done + router.calibrator.flush()
 
 
+def _at_rest(router, joint_state, imu_1, imu_2):
+    """A 2 s dwell, noise-free: 41 JointStates ``joint_state(t)`` 50 ms apart from T0, each
+    followed 10 ms later by the Imus ``imu_1(t + 0.01)`` and ``imu_2(t + 0.01)``. Returns the
+    rest poses completed (after a flush)."""
+    done = []
+    for k in range(41):
+        t = T0 + k / 20.0
+        done += router.handle(LENGTHS, joint_state(t))
+        done += router.handle(TILT_1, imu_1(t + 0.01))
+        done += router.handle(TILT_2, imu_2(t + 0.01))
+    return done + router.calibrator.flush()
+
+
 def test_topics():
     assert _router().topics() == {LENGTHS: JOINT_STATE, TILT_1: IMU, TILT_2: IMU}
     dual = _router(**{"topics.inclinometer_1": "/tilt", "topics.inclinometer_2": "/tilt", "topics.inclinometer_2_axis": "y"})
@@ -130,13 +143,8 @@ def test_tilt_from_the_acceleration_when_the_orientation_is_absent(truth, pose):
     readings, rotation, expected_tilts = pose
     first, second = _sensor_rotations(rotation, truth.gamma)
     router = _router()
-    done = []
-    for k in range(41):
-        t = T0 + k / 20.0
-        done += router.handle(LENGTHS, _joint_state(t, JOINTS, readings))
-        done += router.handle(TILT_1, _imu(t + 0.01, first, orientation=False))
-        done += router.handle(TILT_2, _imu(t + 0.01, second, orientation=False))
-    (got,) = done + router.calibrator.flush()
+    (got,) = _at_rest(router, lambda t: _joint_state(t, JOINTS, readings),
+                      lambda t: _imu(t, first, orientation=False), lambda t: _imu(t, second, orientation=False))
     np.testing.assert_allclose(got.tilts, expected_tilts, atol=1e-9)
 
 
@@ -200,13 +208,9 @@ def test_rclpy_messages_give_the_same_pose(truth, pose):
     readings, rotation, expected_tilts = pose
     first, second = _sensor_rotations(rotation, truth.gamma)
     router = _router()
-    done = []
-    for k in range(41):
-        t = T0 + k / 20.0
-        done += router.handle(LENGTHS, lengths_to_joint_state(readings[::-1], JOINTS[::-1], t))
-        done += router.handle(TILT_1, tilt_state_to_imu(first, t + 0.01, "inclinometer_1"))
-        done += router.handle(TILT_2, tilt_state_to_imu(second, t + 0.01, "inclinometer_2"))
-    (got,) = done + router.calibrator.flush()
+    (got,) = _at_rest(router, lambda t: lengths_to_joint_state(readings[::-1], JOINTS[::-1], t),
+                      lambda t: tilt_state_to_imu(first, t, "inclinometer_1"),
+                      lambda t: tilt_state_to_imu(second, t, "inclinometer_2"))
     np.testing.assert_allclose(got.readings, readings, atol=1e-12)
     np.testing.assert_allclose(got.tilts, expected_tilts, atol=1e-9)
     assert got.start == pytest.approx(T0 + 0.5) and got.end == pytest.approx(T0 + 1.9)
