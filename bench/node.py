@@ -34,7 +34,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 
 from cable_calibration.errors import CalibrationError
-from cable_calibration.io.replay import replay
+from cable_calibration.intake.replay import replay
 from cable_calibration.io.settings import Settings
 from cable_calibration.io.state_file import save_state
 from cable_calibration.model import paper_robot

@@ -23,7 +23,7 @@ from cable_calibration.model import paper_robot
 from cable_calibration.io.bag_reader import read_raw
 from cable_calibration.io.settings import Settings
 from cable_calibration.sim.recording import RecordingPlan, record
-from cable_calibration.io.replay import replay
+from cable_calibration.intake.replay import replay
 from cable_calibration.cli.simulate_bag import write_bag
 
 JS, IMU = "sensor_msgs/msg/JointState", "sensor_msgs/msg/Imu"

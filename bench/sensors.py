@@ -36,7 +36,7 @@ import numpy as np  # noqa: E402
 
 from cable_calibration.cli.simulate_bag import write_bag  # noqa: E402
 from cable_calibration.estimation.identification import identify  # noqa: E402
-from cable_calibration.io.replay import replay  # noqa: E402
+from cable_calibration.intake.replay import replay  # noqa: E402
 from cable_calibration.io.settings import Settings  # noqa: E402
 from cable_calibration.model import paper_robot  # noqa: E402
 from cable_calibration.model.geometry import Geometry  # noqa: E402

@@ -7,7 +7,8 @@ contract in ``.importlinter``):
 - :mod:`cable_calibration.cli` -- the command line and its text reports;
 - :mod:`cable_calibration.ros` -- the node, player and client (rclpy lives here only);
 - :mod:`cable_calibration.report` -- the calibration report (a page with figures);
-- :mod:`cable_calibration.io` -- settings, params files, the state file, bags, replay;
+- :mod:`cable_calibration.intake` -- messages into the loop: the router, offline replay;
+- :mod:`cable_calibration.io` -- settings, params files, the state file, bags;
 - :mod:`cable_calibration.online` -- rest poses, window, acceptance, the calibrator loop;
   :mod:`cable_calibration.sim` -- simulated robots and sensor streams;
 - :mod:`cable_calibration.estimation` -- identification, identifiability, observability;

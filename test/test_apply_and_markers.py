@@ -27,7 +27,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from cable_calibration.io.candidate import CandidateHolder
 from cable_calibration.io.published import GEOMETRY_NAMES, STD_NAMES, geometry_from_values, geometry_values
 from cable_calibration.io.bag_reader import read_raw
-from cable_calibration.io.router import MessageRouter
+from cable_calibration.intake.router import MessageRouter
 from cable_calibration.io.settings import Settings
 from cable_calibration.io.state_file import load_state
 from cable_calibration.online.calibrator import Calibrator, run_job

@@ -11,7 +11,7 @@ import yaml
 from cable_calibration.cli.simulate_bag import read_truth
 from cable_calibration.io.params_files import read_params_file
 from cable_calibration.io.published import published_values
-from cable_calibration.io.replay import replay
+from cable_calibration.intake.replay import replay
 from cable_calibration.io.settings import Settings
 from cable_calibration.model import eight_cable_robot
 

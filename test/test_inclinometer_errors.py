@@ -14,7 +14,7 @@ from cable_calibration.cli.simulate_bag import read_truth, truth_path
 from cable_calibration.estimation.identification import IdentificationOptions, Status, identify
 from cable_calibration.estimation.priors import PriorSettings
 from cable_calibration.io.published import published_values
-from cable_calibration.io.replay import replay
+from cable_calibration.intake.replay import replay
 from cable_calibration.io.settings import Settings
 from cable_calibration.model.geometry import BIAS_SLICE, PARAM_NAMES, SCALE_SLICE, FrameConvention
 from cable_calibration.model.kinematics import encoder_readings

@@ -20,7 +20,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from cable_calibration.io.published import GEOMETRY_NAMES, geometry_from_values
-from cable_calibration.io.replay import replay
+from cable_calibration.intake.replay import replay
 from cable_calibration.io.settings import Settings
 from cable_calibration.io.state_file import load_state, save_state
 from cable_calibration.ros.diagnostics import DiagnosticInputs, level_and_message, status_values

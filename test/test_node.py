@@ -31,7 +31,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 
 from cable_calibration.io.published import GEOMETRY_NAMES, geometry_from_values
-from cable_calibration.io.replay import replay
+from cable_calibration.intake.replay import replay
 from cable_calibration.io.settings import SCHEMA, Settings
 from cable_calibration.ros.diagnostics import DiagnosticInputs, collect, diagnostic_status, level_and_message, status_values
 from cable_calibration.ros.parameters import INT64_MAX, INT64_MIN, PublishedParameters, setting_descriptor

@@ -14,7 +14,7 @@ from cable_calibration.io.settings import Settings
 from cable_calibration.errors import BagError
 from cable_calibration.io.published import geometry_from_values
 from cable_calibration.sim.recording import RecordingPlan, record
-from cable_calibration.io.replay import replay
+from cable_calibration.intake.replay import replay
 from cable_calibration.cli.simulate_bag import read_truth, truth_path, write_bag
 
 ROOT = Path(__file__).resolve().parents[1]

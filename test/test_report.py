@@ -14,7 +14,7 @@ from cable_calibration.cli.simulate_bag import write_bag
 from cable_calibration.errors import ReportError
 from cable_calibration.io.params_files import write_params_file
 from cable_calibration.io.published import published_values
-from cable_calibration.io.replay import replay
+from cable_calibration.intake.replay import replay
 from cable_calibration.io.settings import Settings
 from cable_calibration.model import paper_robot
 from cable_calibration.report import read_result, run_of_calibrator, run_of_replay, write_report

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from cable_calibration.io.router import IMU, JOINT_STATE, MessageRouter
+from cable_calibration.intake.router import IMU, JOINT_STATE, MessageRouter
 from cable_calibration.io.settings import Settings
 from cable_calibration.model.kinematics import encoder_readings
 from cable_calibration.model.measurement import tilts

@@ -19,8 +19,8 @@ from cable_calibration.cli.simulate_bag import WILD_STAMP_SEC, read_sensors, tru
 from cable_calibration.io.bag_reader import read_raw
 from cable_calibration.io.bag_writer import BagWriter
 from cable_calibration.io.interfaces import typestore
-from cable_calibration.io.replay import replay
-from cable_calibration.io.router import IMU, JOINT_STATE, root_topic
+from cable_calibration.intake.replay import replay
+from cable_calibration.intake.router import IMU, JOINT_STATE, root_topic
 from cable_calibration.io.settings import Settings
 from cable_calibration.model import paper_robot
 from cable_calibration.model.kinematics import encoder_readings

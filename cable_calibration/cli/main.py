@@ -77,7 +77,7 @@ def _replay(args: argparse.Namespace) -> int:
     from ..estimation.residuals import explain
     from ..io.params_files import write_params_file
     from ..io.published import published_values
-    from ..io.replay import replay
+    from ..intake.replay import replay
 
     settings = Settings.from_file(args.params_file)
     t0 = time.perf_counter()

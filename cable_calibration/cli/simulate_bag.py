@@ -17,7 +17,7 @@ from msg_adapters import lengths_to_joint_state, tilt_state_to_imu
 
 from ..io.bag_writer import BagWriter
 from ..io.settings import Settings
-from ..io.router import IMU, JOINT_STATE, root_topic
+from ..intake.router import IMU, JOINT_STATE, root_topic
 from ..io.atomic import atomic_write
 from ..io.published import geometry_from_values, geometry_values
 from ..sim.recording import Recording

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ReportError
-from ..io.replay import ReplayResult, replay
+from ..intake.replay import ReplayResult, replay
 from ..io.settings import Settings
 from ..online.acceptance import Decision
 from ..online.calibrator import CalibrationState, Calibrator

@@ -4,7 +4,7 @@ and ``main``.
 Subscribes to the cable lengths and the inclinometers with sensor-data QoS (relative names,
 resolved in the node's namespace), feeds the
 :class:`~cable_calibration.online.calibrator.Calibrator` through the same
-:class:`~cable_calibration.io.router.MessageRouter` replay uses, runs identifications in a
+:class:`~cable_calibration.intake.router.MessageRouter` replay uses, runs identifications in a
 worker process (:mod:`.worker`, so that subscriptions and the parameter services keep
 answering), and publishes the accepted geometry as parameters (``geometry.*``,
 ``calibration.*``; :mod:`.parameters`), or with ``acceptance.auto_apply`` false as
@@ -57,7 +57,7 @@ from ..errors import ConfigError
 from ..io.candidate import CandidateHolder
 from ..io.params_files import write_params_file
 from ..io.published import published_values
-from ..io.router import MessageRouter
+from ..intake.router import MessageRouter
 from ..io.settings import NODE_NAME, SCHEMA, Settings
 from ..online.calibrator import Calibrator, Job
 from .diagnostics import collect, diagnostic_status

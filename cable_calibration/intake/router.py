@@ -12,8 +12,8 @@ from typing import Callable
 
 from msg_adapters import Rejected, imu_tilt, joint_state_efforts, joint_state_lengths, stamp_seconds
 
+from ..io.settings import Settings
 from ..online.calibrator import Calibrator
-from .settings import Settings
 from ..online.rest_poses import RestPose
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
