@@ -24,13 +24,15 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from ros_helpers import BAG, CONFIG, NodeProcess, run_cli
 from visualization_msgs.msg import Marker, MarkerArray
 
-from cable_calibration.io.candidate import CandidateHolder
-from cable_calibration.io.published import GEOMETRY_NAMES, STD_NAMES, geometry_from_values, geometry_values
+from cable_calibration.io.published import (
+    GEOMETRY_NAMES, STD_NAMES, geometry_from_values, geometry_values, held_candidate_values,
+)
 from cable_calibration.io.bag_reader import read_raw
 from cable_calibration.intake.router import MessageRouter
 from cable_calibration.io.settings import Settings
 from cable_calibration.io.state_file import load_state
 from cable_calibration.online.calibrator import Calibrator, run_job
+from cable_calibration.online.candidate import CandidateHolder
 from msg_adapters.cdr import DECODERS
 from cable_calibration.ros.markers import FIXED_DIAMETER, POINT_DIAMETER
 
@@ -252,11 +254,11 @@ def test_candidates_on_the_real_engine(fed):
     assert holder.offer(one).accepted and holder.held.outcome is one
     assert holder.offer(two).accepted and holder.held.outcome is two  # the newer replaces it
     assert cal.state is nominal  # held, not installed
-    values = holder.values()
+    values = held_candidate_values(holder)
     assert values["candidate.status"] == "pending" and values["candidate.max_change_sigma"] > 100
     assert holder.reject() == (True, f"rejected the candidate of stamp {two.job.stamp:.3f}; the geometry stays")
     assert holder.apply() == (False, "no candidate to apply") and holder.reject() == (False, "no candidate to reject")
-    assert holder.values()["candidate.status"] == "none"
+    assert held_candidate_values(holder)["candidate.status"] == "none"
     assert other.offer(two).accepted  # another holder keeps one estimated on the nominal
     assert holder.offer(one).accepted
     expected = holder.held.state

@@ -171,6 +171,16 @@ def candidate_values(current, candidate=None, decision=None, free: np.ndarray | 
     return values
 
 
+def held_candidate_values(holder) -> dict[str, Any]:
+    """The ``candidate.*`` parameters of a
+    :class:`~cable_calibration.online.candidate.CandidateHolder` now: of the candidate it
+    holds, or status 'none' without one (:func:`candidate_values`)."""
+    held, cal = holder.held, holder.calibrator
+    if held is None:
+        return candidate_values(cal.state)
+    return candidate_values(cal.state, held.state, held.decision, cal.convention.free_indices)
+
+
 def _blank(value):
     """A figure not available, in its type (a count is 0)."""
     if isinstance(value, list):

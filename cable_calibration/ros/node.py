@@ -8,7 +8,7 @@ resolved in the node's namespace), feeds the
 worker process (:mod:`.worker`, so that subscriptions and the parameter services keep
 answering), and publishes the accepted geometry as parameters (``geometry.*``,
 ``calibration.*``; :mod:`.parameters`), or with ``acceptance.auto_apply`` false as
-``candidate.*`` until ``~/apply`` (:mod:`~cable_calibration.io.candidate`); diagnostics on
+``candidate.*`` until ``~/apply`` (:mod:`~cable_calibration.online.candidate`); diagnostics on
 ``/diagnostics`` (:mod:`.diagnostics`), the geometry on ``~/markers`` (:mod:`.markers`),
 and services ``~/calibrate_now``, ``~/reset``, ``~/save``, ``~/apply`` and ``~/reject``.
 The accepted geometry and the window are saved to a state file after each update and
@@ -54,12 +54,12 @@ from visualization_msgs.msg import MarkerArray
 from msg_adapters.cdr import DECODERS, CdrError
 
 from ..errors import ConfigError
-from ..io.candidate import CandidateHolder
 from ..io.params_files import write_params_file
-from ..io.published import published_values
+from ..io.published import held_candidate_values, published_values
 from ..intake.router import MessageRouter
 from ..io.settings import NODE_NAME, SCHEMA, Settings
 from ..online.calibrator import Calibrator, Job
+from ..online.candidate import CandidateHolder
 from .diagnostics import collect, diagnostic_status
 from .handover import Handover
 from .report_writer import ReportWriter
@@ -278,7 +278,7 @@ class CalibrationNode(LifecycleNode):
     def _published(self) -> dict:
         values = published_values(self.calibrator.state, self.calibrator.report.last_summary)
         if self.candidates is not None:
-            values.update(self.candidates.values())
+            values.update(held_candidate_values(self.candidates))
         return values
 
     def _publish(self) -> None:

@@ -7,15 +7,14 @@ applied only while it is current: estimated on the geometry in use and the windo
 generation of now (:meth:`Calibrator.is_current`); one older than the current geometry (the
 geometry was reset or another estimate installed since) is refused and dropped. Applying
 goes through the calibrator's own :meth:`~Calibrator.install`, so an applied candidate is
-exactly what ``auto_apply`` would have installed."""
+exactly what ``auto_apply`` would have installed. (The ``candidate.*`` parameters that show it
+are laid out by :func:`cable_calibration.io.published.held_candidate_values`.)"""
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
-from ..online.acceptance import Decision
-from ..online.calibrator import CalibrationState, Calibrator, Outcome
-from .published import candidate_values
+from .acceptance import Decision
+from .calibrator import CalibrationState, Calibrator, Outcome
 
 
 @dataclass(frozen=True)
@@ -66,10 +65,3 @@ class CandidateHolder:
 
     def clear(self) -> None:
         self.held = None
-
-    def values(self) -> dict[str, Any]:
-        """The ``candidate.*`` parameters now."""
-        held, cal = self.held, self.calibrator
-        if held is None:
-            return candidate_values(cal.state)
-        return candidate_values(cal.state, held.state, held.decision, cal.convention.free_indices)
