@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigError
+from ..errors import ConfigError, GeometryError
 from ..estimation.identification import IdentificationOptions
 from ..estimation.priors import PriorSettings
 from ..model.geometry import FrameConvention, Geometry, to_convention
@@ -200,11 +200,12 @@ class Settings:
             raise ConfigError("both inclinometers read the same axis of the same topic")
         if not v["window.min_poses"] <= v["window.size"]:
             raise ConfigError(f"window.min_poses must be at most window.size, got {v['window.min_poses']} > {v['window.size']}")
+        # The one check left to an engine object: the nominal geometry itself (unit pulley
+        # axes, gamma) and its frame convention (points that define the frame). Every other
+        # engine object's own checks are the table's bounds and choices, checked above.
         try:
-            self.calibrator_config()
-        except ConfigError:
-            raise
-        except ValueError as err:
+            self.nominal()
+        except GeometryError as err:  # (the convention's points; the geometry's own is a ConfigError)
             raise ConfigError(str(err)) from err
 
     # --- engine objects ---------------------------------------------------------------
