@@ -40,9 +40,11 @@ def params_file(tmp: Path) -> Path:
 
 class NodeProcess:
     """The node in a process of its own, named ``name`` (in ``namespace``, if given), its
-    output in ``tmp/<name>.log``. ``target``: its name as clients address it."""
+    output in ``tmp/<name>.log``. ``target``: its name as clients address it. ``params_files``:
+    more params files, after the robot's."""
 
-    def __init__(self, tmp: Path, name: str, state: Path | None = None, params: tuple[str, ...] = (), namespace: str = ""):
+    def __init__(self, tmp: Path, name: str, state: Path | None = None, params: tuple[str, ...] = (), namespace: str = "",
+                 params_files: tuple[Path, ...] = ()):  # fmt: skip
         self.name = name
         self.target = f"{namespace.strip('/')}/{name}" if namespace else name
         stem = self.target.replace("/", "_")
@@ -54,6 +56,8 @@ class NodeProcess:
             args += ["-r", f"__ns:={namespace}"]
         for p in params:
             args += ["-p", p]
+        for path in params_files:
+            args += ["--params-file", str(path)]
         cmd = [sys.executable, "-m", "cable_calibration.ros.node", "--ros-args", "--params-file", str(params_file(tmp)), *args]
         self.proc = subprocess.Popen(cmd, stdout=self.log, stderr=subprocess.STDOUT)
 

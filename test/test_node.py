@@ -654,3 +654,48 @@ def test_bad_settings_end_the_node_with_a_clear_error(tmp_path, override, says):
     run = subprocess.run(cmd, capture_output=True, text=True, timeout=60, env=dict(os.environ))
     assert run.returncode == 2, run.stderr
     assert says in run.stderr and "Traceback" not in run.stderr, run.stderr
+
+
+@pytest.mark.parametrize(
+    "entry, says",
+    [
+        ("noise: {cabel: 2.0e-5}", "unknown setting 'noise.cabel' (did you mean 'noise.cable'?)"),
+        ("windw: {size: 40}", "unknown setting 'windw.size' (did you mean 'window.size'?)"),
+        ("zebra_count: 3", "unknown setting 'zebra_count' (no known name is near it"),
+    ],
+    ids=["noise.cabel", "windw.size", "far"],
+)
+def test_a_misspelt_setting_ends_the_node_naming_the_nearest(tmp_path, entry, says):
+    """A params file's name no one knows ends the node at start (rclpy would ignore it, and
+    the default run in its place), as replay refuses it."""
+    typo = tmp_path / "typo.yaml"
+    typo.write_text(f"/**:\n  ros__parameters:\n    {entry}\n")
+    cmd = [sys.executable, "-m", "cable_calibration.ros.node", "--ros-args", "-r", "__node:=cc_misspelt",
+           "--params-file", str(params_file(tmp_path)), "--params-file", str(typo), "-p", f"state.file:={tmp_path / 's.json'}"]  # fmt: skip
+    run = subprocess.run(cmd, capture_output=True, text=True, timeout=60, env=dict(os.environ))
+    assert run.returncode == 2, run.stderr
+    assert f"calibration_node: bad settings: {says}" in run.stderr and "Traceback" not in run.stderr, run.stderr
+
+
+def test_a_result_file_serves_as_the_nodes_params_file(ros, tmp_path, offline):
+    """The published names of a result file (replay --output, ~/save) and rclpy's own
+    (use_sim_time) are no settings, and are not refused: the node comes up and, as before,
+    publishes its own estimate over the file's (a fresh state: the nominal)."""
+    from cable_calibration.io.params_files import write_params_file
+    from cable_calibration.io.published import published_values
+
+    values = dict(published_values(offline.calibrator.state), **{"robot.name": "paper_robot", "use_sim_time": False})
+    assert values["calibration.status"] == "calibrated"
+    result = tmp_path / "result.yaml"
+    write_params_file(result, values, node_name="**")
+    name = "cc_result_params"
+    node = NodeProcess(tmp_path, name, params_files=(result,))
+    try:
+        client = ros.client(name)
+        node.wait_up(client)
+        published = client.get(["calibration.status", *GEOMETRY_NAMES])
+        assert published["calibration.status"] == "nominal"
+        nominal = Settings.from_file(CONFIG).nominal()
+        np.testing.assert_allclose(geometry_from_values(published).to_vector(), nominal.to_vector(), rtol=0, atol=1e-12)
+    finally:
+        assert node.stop() == 0

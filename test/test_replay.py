@@ -114,6 +114,36 @@ def test_missing_topic_and_bad_bag_are_clear_errors(tmp_path, capsys):
     assert "broken.mcap" in capsys.readouterr().err
 
 
+MISSPELT = [
+    ("noise: {cabel: 2.0e-5}", "unknown setting 'noise.cabel' (did you mean 'noise.cable'?)"),
+    ("windw: {size: 40}", "unknown setting 'windw.size' (did you mean 'window.size'?)"),
+    ("zebra_count: 3", "unknown setting 'zebra_count' (no known name is near it"),
+]
+
+
+@pytest.mark.parametrize("entry, says", MISSPELT, ids=["noise.cabel", "windw.size", "far"])
+def test_a_misspelt_setting_is_refused_naming_the_nearest(tmp_path, capsys, entry, says):
+    """A name no one knows ends replay at start, with a clear error (the default would
+    otherwise run in its place without a word)."""
+    params = tmp_path / "p.yaml"
+    params.write_text(f"cable_calibration:\n  ros__parameters:\n    {entry}\n")
+    assert main(["replay", str(BAG), "--params-file", str(params), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert f"params file {params}: {says}" in err and "Traceback" not in err, err
+
+
+def test_a_result_file_serves_as_a_params_file(tmp_path, bundled):
+    """The published names of a result (replay --output, ~/save) and rclpy's own are no
+    settings, and are not refused."""
+    from cable_calibration.io.params_files import write_params_file
+    from cable_calibration.io.published import candidate_values, published_values
+
+    state = bundled.calibrator.state
+    values = {**published_values(state), **candidate_values(state), "robot.name": "paper_robot", "use_sim_time": True}
+    write_params_file(tmp_path / "result.yaml", values)
+    assert Settings.from_file(tmp_path / "result.yaml").values == Settings().values
+
+
 def test_simulate_command_writes_bag_and_truth(tmp_path, capsys):
     out = tmp_path / "sim"
     args = ["--poses", "6", "--candidates", "12", "--length-rate", "20", "--tilt-rate", "20", "--dropouts", "1"]

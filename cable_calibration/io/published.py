@@ -22,6 +22,8 @@ from typing import Any
 import numpy as np
 from ..model.geometry import DEFAULT_PULLEY_AXIS, Geometry
 
+# The parameters the node publishes from its estimate: every name under these prefixes.
+PUBLISHED_PREFIXES = ("geometry.", "calibration.", "candidate.")
 GEOMETRY_NAMES = (
     "geometry.base_attachments",
     "geometry.platform_attachments",

@@ -11,11 +11,12 @@ as on the robot; the engine's indices are 0-based.
 """
 from __future__ import annotations
 
+import difflib
 import math
 import os
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterable
 
 import numpy as np
 
@@ -32,8 +33,9 @@ from ..online.rest_poses import RestSettings
 from ..online.window import WindowSettings
 from ..setting import Setting, declared, field_name
 from .params_files import NODE_NAME, read_params_file
+from .published import GEOMETRY_NAMES, PUBLISHED_PREFIXES
 
-__all__ = ["NODE_NAME", "SCHEMA", "DEFAULTS", "BY_NAME", "Settings", "markdown_table"]
+__all__ = ["NODE_NAME", "SCHEMA", "DEFAULTS", "BY_NAME", "Settings", "markdown_table", "refuse_unknown"]
 
 _CONVENTION = FrameConvention()
 _JOINTS = [f"cable_{i}" for i in range(1, 7)]
@@ -103,6 +105,33 @@ PER_CABLE: dict[str, int] = {
 MIN_CABLES = 6
 BY_NAME: dict[str, Setting] = {s.name: s for s in SCHEMA}
 assert len(BY_NAME) == len(SCHEMA), "a setting is declared twice"
+# The parameters rclpy declares on every node: a params file for the node may set them.
+ROS_NODE_PARAMETERS = ("use_sim_time", "start_type_description_service")
+_NEAREST_CUTOFF = 0.6  # difflib's similarity ratio below which no known name is suggested
+
+
+def _nearest(name: str) -> str:
+    """The known name nearest to ``name``, as words for an error message."""
+    close = difflib.get_close_matches(name, [*BY_NAME, *GEOMETRY_NAMES, *ROS_NODE_PARAMETERS], n=1, cutoff=_NEAREST_CUTOFF)
+    return f"did you mean {close[0]!r}?" if close else "no known name is near it; see the settings table"
+
+
+def _unknown(names: list[str]) -> ConfigError:
+    said = ", ".join(f"{name!r} ({_nearest(name)})" for name in names)
+    return ConfigError(f"unknown setting{'s' if len(names) > 1 else ''} {said}")
+
+
+def refuse_unknown(names: Iterable[str], also_known: Iterable[str] = ()) -> None:
+    """Refuse the names of a params file that no one knows: a misspelt setting would
+    otherwise leave its default in force without a word. Known are the settings, the
+    parameters the node publishes (every name under ``geometry.``, ``calibration.``,
+    ``candidate.``: a result file of ``replay --output`` or ``~/save`` may serve as a params
+    file; they set nothing), rclpy's own (:data:`ROS_NODE_PARAMETERS`) and ``also_known``.
+    Raises :class:`ConfigError` naming each unknown name and the known name nearest to it."""
+    known = {*BY_NAME, *ROS_NODE_PARAMETERS, *also_known}
+    unknown = [name for name in names if name not in known and not name.startswith(PUBLISHED_PREFIXES)]
+    if unknown:
+        raise _unknown(unknown)
 
 
 def _coerce(setting: Setting, value: Any) -> Any:
@@ -156,7 +185,8 @@ def _build(cls: type, section: str, values: dict[str, Any], **extra: Any):
 class Settings:
     """Validated settings (``values``: dotted name -> value), and the engine objects they
     describe. Unknown names are ignored (``geometry.*``, ``use_sim_time`` belong to others)
-    unless ``strict``. Raises :class:`ConfigError` with the offending name."""
+    unless ``strict``; a params file's are refused (:meth:`from_file`). Raises
+    :class:`ConfigError` with the offending name."""
 
     def __init__(self, values: dict[str, Any] | None = None, *, strict: bool = False):
         merged = dict(DEFAULTS)
@@ -164,7 +194,7 @@ class Settings:
             setting = BY_NAME.get(name)
             if setting is None:
                 if strict:
-                    raise ConfigError(f"unknown setting {name!r}")
+                    raise _unknown([name])
                 continue
             merged[name] = _coerce(setting, value)
         self.values = merged
@@ -173,7 +203,16 @@ class Settings:
 
     @classmethod
     def from_file(cls, path: str | Path | None) -> "Settings":
-        return cls(read_params_file(path) if path else {})
+        """The settings of a params file (None: the defaults); a name no one knows is refused
+        (:func:`refuse_unknown`), the node's published parameters and rclpy's are left alone."""
+        if not path:
+            return cls({})
+        values = read_params_file(path)
+        try:
+            refuse_unknown(values)
+        except ConfigError as err:
+            raise ConfigError(f"params file {path}: {err}") from err
+        return cls(values)
 
     def __getitem__(self, name: str) -> Any:
         return self.values[name]

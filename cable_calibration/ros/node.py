@@ -64,7 +64,7 @@ from .diagnostics import collect, diagnostic_status
 from .handover import Handover
 from .report_writer import ReportWriter
 from .markers import geometry_markers
-from .parameters import PublishedParameters, declare_settings
+from .parameters import PublishedParameters, declare_settings, refuse_unknown_overrides
 from .persistence import StateStore
 from .worker import IdentificationProcess, WorkerBusy
 
@@ -85,12 +85,13 @@ class _Running:
 
 class CalibrationNode(LifecycleNode):
     """See the module docstring. Raises :class:`ConfigError` for a setting of the wrong type
-    or out of its ROS range (at construction); other bad settings fail *configure*
-    (:attr:`config_error` says why)."""
+    or out of its ROS range, or a name no one knows (at construction); other bad settings fail
+    *configure* (:attr:`config_error` says why)."""
 
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
         self._values = declare_settings(self, SCHEMA)
+        refuse_unknown_overrides(self)
         self.autostart = bool(self._values["lifecycle.autostart"])
         self.config_error: ConfigError | None = None
         self.settings: Settings | None = None

@@ -12,9 +12,10 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.parameter import Parameter
 
 from ..errors import ConfigError
+from ..io.published import PUBLISHED_PREFIXES
+from ..io.settings import refuse_unknown
 from ..setting import Setting
 
-PUBLISHED_PREFIXES = ("geometry.", "calibration.", "candidate.")
 PUBLISHED_HELP = {
     "geometry.base_attachments": "Base attachment points a_i, x1 y1 z1 ... xm ym zm, metres, base frame A (with a pulley: where the cable meets it).",
     "geometry.platform_attachments": "Platform attachment points b_i, metres, platform (inclinometer) frame B.",
@@ -111,6 +112,23 @@ def declare(node, name: str, default: Any, descriptor: ParameterDescriptor, boun
 def declare_settings(node, schema) -> dict[str, Any]:
     """Declare every setting of ``schema`` read-only; returns the values the node got."""
     return {s.name: declare(node, s.name, s.default, setting_descriptor(s), s.bounds_text()) for s in schema}
+
+
+def refuse_unknown_overrides(node) -> None:
+    """Refuse what the params files and ``-p`` give ``node`` that is no setting, no published
+    parameter and none of rclpy's own (a misspelt setting, which rclpy would ignore without a
+    word and leave its default in force): a :class:`ConfigError` naming each and the nearest
+    known name (:func:`~cable_calibration.io.settings.refuse_unknown`, as replay refuses them).
+    Call it once the node has declared its parameters."""
+    # rclpy keeps a node's overrides (its entries of every --params-file, matched to the node's
+    # name and namespace by rcl, the -p values, the constructor's parameter_overrides) in
+    # Node._parameter_overrides, where declare_parameter reads them, and has no public accessor
+    # for them. Reading that protected attribute from our subclass is the least private way:
+    # the public alternatives are to parse --ros-args again (rcl's matching of wildcards and
+    # namespaces redone, launch's overrides missed) or automatically_declare_parameters_from_
+    # overrides, which declares every name before our descriptors and publishes each.
+    overrides = node._parameter_overrides
+    refuse_unknown(overrides, also_known=[name for name in overrides if node.has_parameter(name)])
 
 
 def published_descriptor(name: str) -> ParameterDescriptor:
