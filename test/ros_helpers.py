@@ -43,8 +43,8 @@ class NodeProcess:
     output in ``tmp/<name>.log``. ``target``: its name as clients address it. ``params_files``:
     more params files, after the robot's."""
 
-    def __init__(self, tmp: Path, name: str, state: Path | None = None, params: tuple[str, ...] = (), namespace: str = "",
-                 params_files: tuple[Path, ...] = ()):  # fmt: skip
+    def __init__(self, tmp: Path, name: str, state: Path | None = None, params: tuple[str, ...] = (),
+                 namespace: str = "", params_files: tuple[Path, ...] = ()):  # fmt: skip
         self.name = name
         self.target = f"{namespace.strip('/')}/{name}" if namespace else name
         stem = self.target.replace("/", "_")

@@ -671,7 +671,8 @@ def test_a_misspelt_setting_ends_the_node_naming_the_nearest(tmp_path, entry, sa
     typo = tmp_path / "typo.yaml"
     typo.write_text(f"/**:\n  ros__parameters:\n    {entry}\n")
     cmd = [sys.executable, "-m", "cable_calibration.ros.node", "--ros-args", "-r", "__node:=cc_misspelt",
-           "--params-file", str(params_file(tmp_path)), "--params-file", str(typo), "-p", f"state.file:={tmp_path / 's.json'}"]  # fmt: skip
+           "--params-file", str(params_file(tmp_path)), "--params-file", str(typo),
+           "-p", f"state.file:={tmp_path / 's.json'}"]  # fmt: skip
     run = subprocess.run(cmd, capture_output=True, text=True, timeout=60, env=dict(os.environ))
     assert run.returncode == 2, run.stderr
     assert f"calibration_node: bad settings: {says}" in run.stderr and "Traceback" not in run.stderr, run.stderr

@@ -112,7 +112,8 @@ _NEAREST_CUTOFF = 0.6  # difflib's similarity ratio below which no known name is
 
 def _nearest(name: str) -> str:
     """The known name nearest to ``name``, as words for an error message."""
-    close = difflib.get_close_matches(name, [*BY_NAME, *GEOMETRY_NAMES, *ROS_NODE_PARAMETERS], n=1, cutoff=_NEAREST_CUTOFF)
+    known = [*BY_NAME, *GEOMETRY_NAMES, *ROS_NODE_PARAMETERS]
+    close = difflib.get_close_matches(name, known, n=1, cutoff=_NEAREST_CUTOFF)
     return f"did you mean {close[0]!r}?" if close else "no known name is near it; see the settings table"
 
 

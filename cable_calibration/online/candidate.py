@@ -49,12 +49,13 @@ class CandidateHolder:
             return False, "no candidate to apply"
         self.held = None
         if not self.calibrator.is_current(held.outcome.job):
-            return False, (f"candidate of stamp {held.outcome.job.stamp:.3f} refused and dropped: it was estimated on a geometry "
-                           "or window that has changed since (reset or another update); wait for the next estimate")  # fmt: skip
+            return False, (f"candidate of stamp {held.outcome.job.stamp:.3f} refused and dropped: it was estimated "
+                           "on a geometry or window that has changed since (reset or another update); "
+                           "wait for the next estimate")  # fmt: skip
         before = self.calibrator.state
         self.calibrator.install(held.outcome)
-        return True, (f"applied the candidate of stamp {held.outcome.job.stamp:.3f} ({held.state.poses_used} poses) over the "
-                      f"{before.status} geometry: {held.decision.summary}")  # fmt: skip
+        return True, (f"applied the candidate of stamp {held.outcome.job.stamp:.3f} ({held.state.poses_used} poses) "
+                      f"over the {before.status} geometry: {held.decision.summary}")  # fmt: skip
 
     def reject(self) -> tuple[bool, str]:
         """Drop the candidate: (True, which) or (False, 'no candidate')."""

@@ -6,11 +6,13 @@ resolved in the node's namespace), feeds the
 :class:`~cable_calibration.online.calibrator.Calibrator` through the same
 :class:`~cable_calibration.intake.router.MessageRouter` replay uses, runs identifications in a
 worker process (:mod:`.worker`, so that subscriptions and the parameter services keep
-answering), and publishes the accepted geometry as parameters (``geometry.*``,
+answering; queued by :mod:`.identification_queue`), and publishes the accepted geometry as parameters (``geometry.*``,
 ``calibration.*``; :mod:`.parameters`), or with ``acceptance.auto_apply`` false as
 ``candidate.*`` until ``~/apply`` (:mod:`~cable_calibration.online.candidate`); diagnostics on
 ``/diagnostics`` (:mod:`.diagnostics`), the geometry on ``~/markers`` (:mod:`.markers`),
-and services ``~/calibrate_now``, ``~/reset``, ``~/save``, ``~/apply`` and ``~/reject``.
+and services ``~/calibrate_now``, ``~/reset``, ``~/save``, ``~/apply`` and ``~/reject``
+(:mod:`.services`). When every sensor falls quiet, the open dwell is finished
+(:mod:`~cable_calibration.online.quiet_flush`, asked on the diagnostics timer).
 The accepted geometry and the window are saved to a state file after each update and
 restored at configure (:mod:`.persistence`).
 
@@ -35,52 +37,37 @@ from __future__ import annotations
 
 import sys
 import time
-from collections import Counter, deque
-from dataclasses import dataclass, replace
+from collections import Counter
+from functools import partial
 from typing import Callable
 
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from rclpy.task import Future
 from sensor_msgs.msg import Imu, JointState
-from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 from msg_adapters.cdr import DECODERS, CdrError
 
 from ..errors import ConfigError
-from ..io.params_files import write_params_file
-from ..io.published import held_candidate_values, published_values
 from ..intake.router import MessageRouter
+from ..io.published import held_candidate_values, published_values
 from ..io.settings import NODE_NAME, SCHEMA, Settings
-from ..online.calibrator import Calibrator, Job
+from ..online.calibrator import Calibrator, Outcome
 from ..online.candidate import CandidateHolder
+from ..online.quiet_flush import QuietFlush
 from .diagnostics import collect, diagnostic_status
-from .handover import Handover
-from .report_writer import ReportWriter
+from .identification_queue import IdentificationQueue
 from .markers import geometry_markers
 from .parameters import PublishedParameters, declare_settings, refuse_unknown_overrides
 from .persistence import StateStore
-from .worker import IdentificationProcess, WorkerBusy
+from .services import NodeServices
 
 SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
 SENSOR_QUEUE_DEPTH = 100
-
-
-@dataclass
-class _Running:
-    """The identification in the worker: its job and who waits for its decision (a
-    ``~/calibrate_now`` call; None for a scheduled one)."""
-
-    seq: int
-    job: Job
-    started: float
-    waiter: Future | None
 
 
 class CalibrationNode(LifecycleNode):
@@ -99,32 +86,20 @@ class CalibrationNode(LifecycleNode):
         self.router: MessageRouter | None = None
         self.candidates: CandidateHolder | None = None
         self.store: StateStore | None = None
-        self.worker: IdentificationProcess | None = None
+        self.quiet: QuietFlush | None = None
         self.published: PublishedParameters | None = None  # declared at the first configure
         self.active = False
         self.received: Counter = Counter()
         self._last_arrival: dict[str, float] = {}
         self._stretch_warned = False  # the stretch warning (elastic cables without tensions) is logged once
-        self._last_flush: float | None = None
         self._marked = None  # what the markers last drew (geometry, last pose key)
-        # One identification at a time in the worker; ~/calibrate_now calls queue behind it
-        # (each gets its own job, prepared when the worker is free, from the window and
-        # geometry of then) and scheduled ones wait until nothing is pending.
-        self._running: _Running | None = None
-        self._queued: deque[Future] = deque()
         self._sensor_subscriptions: list = []
-        self._finished = Handover(self, self._on_finished)
-        # ~/calibrate_now is a coroutine that waits for its identification: a group of its own
-        # (reentrant, so that calls queue in the node, not in DDS), lest it hold the default
-        # group, which serves the parameter services and the other services meanwhile.
-        self.create_service(Trigger, "~/calibrate_now", self._srv_calibrate_now, callback_group=ReentrantCallbackGroup())
-        for name, serve in (("reset", self._srv_reset), ("apply", self._srv_apply), ("reject", self._srv_reject)):
-            self.create_service(Trigger, f"~/{name}", self._guarded(name, serve))
-        # ~/save waits for its report, written on a thread (seconds): a coroutine too.
-        self.create_service(Trigger, "~/save", self._srv_save, callback_group=ReentrantCallbackGroup())
-        self._reports = ReportWriter(self)
+        self.identifications = IdentificationQueue(self, lambda: self.active, self._install)
+        self._trigger_services = NodeServices(self)  # (rclpy's Node keeps its own list in _services)
         self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        latched = QoSProfile(
+            depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+        )
         self._markers = self.create_publisher(MarkerArray, "~/markers", latched)
         self.create_timer(1.0, self._publish_diagnostics)
         self._guard_transitions()
@@ -137,12 +112,15 @@ class CalibrationNode(LifecycleNode):
         inner = service.callback
 
         def guarded(request, response):
-            available = self._state_machine.available_transitions  # (id, label, start id, start label, goal id, goal label)
+            # (id, label, start id, start label, goal id, goal label) of each transition
+            available = self._state_machine.available_transitions
             wanted = request.transition
-            if not any((wanted.label and wanted.label == t[1]) or (not wanted.label and wanted.id == t[0]) for t in available):
+            if not any(wanted.label == t[1] if wanted.label else wanted.id == t[0] for t in available):
                 state = self._state_machine.current_state[1]
                 allowed = ", ".join(t[1] for t in available) or "none"
-                self.get_logger().warning(f"transition {wanted.label or wanted.id} refused in state {state} (allowed: {allowed})")
+                self.get_logger().warning(
+                    f"transition {wanted.label or wanted.id} refused in state {state} (allowed: {allowed})"
+                )
                 response.success = False
                 return response
             return inner(request, response)
@@ -194,18 +172,17 @@ class CalibrationNode(LifecycleNode):
         self.candidates = None if self.settings["acceptance.auto_apply"] else CandidateHolder(self.calibrator)
         self.received.clear()
         self._last_arrival.clear()
-        self._last_flush = None
+        self.quiet = QuietFlush(self.calibrator, self.settings["diagnostics.silent_after_s"])
         self.store = StateStore(self.settings.state_file(), self.settings, self.get_logger())
         self.store.restore(self.calibrator)
         if self.published is None:
-            self.published = PublishedParameters(self, self._published())
-        self._publish()
-        self.worker = IdentificationProcess(lambda seq, outcome, error: self._finished.put((seq, outcome, error)), self.get_logger())
-        self.worker.start()  # its imports take a second: now, not at the first job
+            self.published = PublishedParameters(self, self.current_parameters())
+        self.publish_state()
+        self.identifications.open(self.calibrator)
         mode = "auto_apply" if self.candidates is None else "candidates wait for ~/apply"
         self.get_logger().info(
             f"configured: topics {', '.join(self.router.topics())}; window {len(self.calibrator.window)} poses; "
-            f"state file {self.store.path}; identification process {self.worker.pid}; {mode}"
+            f"state file {self.store.path}; identification process {self.identifications.pid}; {mode}"
         )
 
     def _activate(self) -> None:
@@ -221,9 +198,8 @@ class CalibrationNode(LifecycleNode):
         for topic, type_name in self.router.topics().items():
             msg_type = JointState if type_name.endswith("JointState") else Imu
             decode = DECODERS[type_name]
-            self._sensor_subscriptions.append(
-                self.create_subscription(msg_type, topic, lambda data, t=topic, d=decode: self._on_raw(t, d, data), qos, raw=True)
-            )
+            on_raw = partial(self._on_raw, topic, decode)  # called with the message's bytes
+            self._sensor_subscriptions.append(self.create_subscription(msg_type, topic, on_raw, qos, raw=True))
         self.active = True
         self.get_logger().info(f"active: listening on {', '.join(self.router.topics())}")
 
@@ -232,11 +208,7 @@ class CalibrationNode(LifecycleNode):
         for sub in self._sensor_subscriptions:
             self.destroy_subscription(sub)
         self._sensor_subscriptions.clear()
-        while self._queued:
-            self._queued.popleft().set_result((False, "the node was deactivated: no identification"))
-        if self._running is not None and self._running.waiter is not None:
-            self._running.waiter.set_result((False, "the node was deactivated: the running identification's result is discarded"))
-            self._running = replace(self._running, waiter=None)
+        self.identifications.stop()
         if self.context.ok():  # (not at the end of main: rosout is gone)
             self.get_logger().info("inactive: not listening, not identifying; the geometry is held")
 
@@ -245,46 +217,34 @@ class CalibrationNode(LifecycleNode):
         end the worker (a running identification is abandoned)."""
         if self.active:
             self._deactivate()
-        if self.worker is not None:
-            self.worker.close()
-            self.worker = None
-        self._running = None
+        self.identifications.close()
         if self.store is not None:
             if save and self.calibrator is not None:
                 self.store.save(self.calibrator)
             self.store.close()
             self.store = None
-        self.calibrator = self.router = self.candidates = None
+        self.calibrator = self.router = self.candidates = self.quiet = None
 
     def shutdown(self) -> None:
         """The end of ``main``: whatever the lifecycle state, save the state file's last
         snapshot and end the identification process (as the shutdown transition does)."""
         self._teardown()
 
-    def _state(self) -> str:
+    def lifecycle_label(self) -> str:
+        """The lifecycle state now: 'unconfigured', 'inactive', 'active', ..."""
         return self._state_machine.current_state[1]
 
-    def _refuse(self, response, need_active: bool):
-        """Fill ``response`` with a refusal if the lifecycle state does not allow the call;
-        returns whether it did."""
-        if self.calibrator is None:
-            response.success, response.message = False, f"the node is {self._state()}: configure it first"
-        elif need_active and not self.active:
-            response.success, response.message = False, f"the node is {self._state()}: the geometry is held; activate it first"
-        else:
-            return False
-        return True
-
     # --- parameters ----------------------------------------------------------------------
-    def _published(self) -> dict:
+    def current_parameters(self) -> dict:
+        """Every published parameter of the state now (``candidate.*`` too without auto_apply)."""
         values = published_values(self.calibrator.state, self.calibrator.report.last_summary)
         if self.candidates is not None:
             values.update(held_candidate_values(self.candidates))
         return values
 
-    def _publish(self) -> None:
+    def publish_state(self) -> None:
         """The parameters (one atomic set) and the markers of the state now."""
-        why = self.published.publish(self._published())
+        why = self.published.publish(self.current_parameters())
         if why is not None:
             self.get_logger().error(f"could not publish the geometry parameters: {why}")
         self._publish_markers()
@@ -301,9 +261,11 @@ class CalibrationNode(LifecycleNode):
         self._marked = key
         position, rotation = (last.position, last.rotation) if last is not None else cal.home
         try:
-            markers = geometry_markers(cal.state.geometry, cal.state.std, np.asarray(position), np.asarray(rotation),
-                                       frame_id=self.settings["markers.frame_id"], scale=self.settings["markers.ellipsoid_scale"],
-                                       stamp=self.get_clock().now().to_msg(), label=f"{self.settings['robot.name']}: {cal.state.status}")  # fmt: skip
+            markers = geometry_markers(
+                cal.state.geometry, cal.state.std, np.asarray(position), np.asarray(rotation),
+                frame_id=self.settings["markers.frame_id"], scale=self.settings["markers.ellipsoid_scale"],
+                stamp=self.get_clock().now().to_msg(), label=f"{self.settings['robot.name']}: {cal.state.status}",
+            )  # fmt: skip
         except Exception as err:  # a drawing must never stop the node
             self.get_logger().error(f"markers not published: {type(err).__name__}: {err}", throttle_duration_sec=10.0)
             return
@@ -328,18 +290,20 @@ class CalibrationNode(LifecycleNode):
             done = self.router.handle(topic, msg)
         except Exception as err:  # bad input must never stop the node
             self.router.reject(topic, "internal_error")
-            self.get_logger().error(f"message on {topic} could not be processed: {type(err).__name__}: {err}", throttle_duration_sec=5.0)
+            self.get_logger().error(
+                f"message on {topic} could not be processed: {type(err).__name__}: {err}", throttle_duration_sec=5.0
+            )
             return
         if self.calibrator.events:
-            self._announce()
+            self.announce_events()
         stretch = self.calibrator.stretch
         if done and stretch.warning and not self._stretch_warned:  # once: elastic cables without tensions
             self._stretch_warned = True
             self.get_logger().warning(stretch.warning)
-        if topic == self.router.length_topic and self.pending() == 0 and self.calibrator.due():
-            self._start(None)
+        if topic == self.router.length_topic:
+            self.identifications.start_if_due()
 
-    def _announce(self) -> None:
+    def announce_events(self) -> None:
         """Log the calibrator's change events (a change found or not confirmed: WARN), save
         the state (a change's archive survives a restart) and republish the parameters."""
         events = self.calibrator.take_events()
@@ -350,65 +314,13 @@ class CalibrationNode(LifecycleNode):
                 self.get_logger().info(event.text)
         if events:
             self.store.save(self.calibrator)
-            self._publish()
+            self.publish_state()
 
     # --- identification ------------------------------------------------------------------
-    def pending(self) -> int:
-        """Identifications running or queued."""
-        return (self._running is not None) + len(self._queued)
-
-    def _start(self, waiter: Future | None) -> None:
-        """Start an identification in the (idle) worker; ``waiter`` gets (success, message)."""
-        n, need = len(self.calibrator.window), self.calibrator.poses_needed()
-        try:
-            job = self.calibrator.prepare() if waiter is None or n >= need else None
-            if job is None:
-                if waiter is not None:
-                    waiter.set_result((False, f"not enough poses: {n} in the window, {need} needed"))
-                return
-            seq = self.worker.submit(job)
-        except (OSError, RuntimeError, ValueError, WorkerBusy) as err:  # no worker, or a surprise: logged, never fatal
-            self.get_logger().error(f"identification not started: {type(err).__name__}: {err}")
-            if waiter is not None:
-                waiter.set_result((False, f"identification not started: {err}"))
-            return
-        self._running = _Running(seq, job, time.monotonic(), waiter)
-
-    def _start_next(self) -> None:
-        while self.active and self._running is None and self._queued:
-            self._start(self._queued.popleft())
-
-    def _on_finished(self, item) -> None:
-        """A job's result, on the executor (the Handover's guard condition)."""
-        seq, outcome, error = item
-        running = self._running
-        if running is None or running.seq != seq:
-            self.get_logger().warning(f"result of identification {seq} came after it was given up")
-            return
-        self._running = None
-        answer = (False, "identification failed (see the log)")
-        try:
-            if not self.active:
-                answer = (False, "the node is inactive: the result is discarded, the geometry held")
-                self.get_logger().info(f"identification {seq} finished while inactive: discarded")
-            else:
-                answer = self._install(running, outcome, error)
-        except Exception as err:  # whatever happens, whoever waits gets an answer
-            self.get_logger().error(f"installing an identification failed: {type(err).__name__}: {err}")
-        finally:
-            if running.waiter is not None:
-                # The waiting coroutine resumes when this callback returns: the executor then
-                # takes up its pending tasks again (no wake-up of its own is needed).
-                running.waiter.set_result(answer)
-            self._start_next()
-
-    def _install(self, running: _Running, outcome, error: str | None) -> tuple[bool, str]:
-        if error is not None:  # a numerical surprise or a dead worker must not stop the node
-            self.get_logger().error(f"identification failed: {error}")
-            return False, f"identification failed: {error}"
-        # The outcome crossed a process boundary without its job: give it back the job it
-        # came from, whose poses and geometry are the very objects the calibrator holds.
-        outcome = replace(outcome, job=running.job)
+    def _install(self, outcome: Outcome, started: float) -> tuple[bool, str]:
+        """A finished identification's outcome (:class:`IdentificationQueue` hands it over;
+        ``started``: monotonic seconds): installed, or held as the candidate without
+        auto_apply; logged and published. Returns (accepted, the decision's summary)."""
         if self.candidates is None:
             decision = self.calibrator.apply(outcome)
             if decision.accepted:
@@ -416,8 +328,9 @@ class CalibrationNode(LifecycleNode):
         else:  # held as the candidate: the published geometry stays until ~/apply
             decision = self.candidates.offer(outcome)
         if self.calibrator.events:
-            self._announce()
-        text = f"identification on {len(running.job.observations)} poses ({time.monotonic() - running.started:.2f} s): {decision.summary}"
+            self.announce_events()
+        seconds = time.monotonic() - started
+        text = f"identification on {len(outcome.job.observations)} poses ({seconds:.2f} s): {decision.summary}"
         if decision.accepted and self.candidates is not None:
             text += " (held as the candidate: ~/apply installs it)"
         # (rclpy refuses one logging call site used at two severities)
@@ -425,135 +338,35 @@ class CalibrationNode(LifecycleNode):
             self.get_logger().info(text)
         else:
             self.get_logger().warning(text)
-        self._publish()
+        self.publish_state()
         return bool(decision.accepted), decision.summary
 
-    # --- services ------------------------------------------------------------------------
-    def _guarded(self, name: str, serve: Callable):
-        """``serve`` answering a failure, logged, where it raises: an exception out of a
-        service callback would end the node."""
-
-        def call(request, response):
-            try:
-                return serve(request, response)
-            except Exception as err:
-                self.get_logger().error(f"~/{name} failed: {type(err).__name__}: {err}")
-                response.success, response.message = False, f"~/{name} failed: {type(err).__name__}: {err}"
-                return response
-
-        return call
-
-    async def _srv_calibrate_now(self, request, response):
-        # A coroutine: while its identification runs (or waits for the one before it), the
-        # executor goes on serving messages and the parameter services; the response is sent
-        # with the decision of this call's own job.
-        if self._refuse(response, need_active=True):
-            return response
-        n, need = len(self.calibrator.window), self.calibrator.poses_needed()
-        if n < need:
-            response.success, response.message = False, f"not enough poses: {n} in the window, {need} needed"
-            return response
-        waiter = Future()
-        self._queued.append(waiter)
-        self._start_next()
-        response.success, response.message = await waiter
-        return response
-
-    def _srv_reset(self, request, response):
-        if self._refuse(response, need_active=True):
-            return response
-        self.calibrator.reset()
-        self.store.save(self.calibrator)
-        self._publish()
-        self.get_logger().info("reset: back to the nominal geometry, window cleared")
-        response.success, response.message = True, "back to the nominal geometry, window cleared"
-        return response
-
-    def _srv_apply(self, request, response):
-        if self._refuse(response, need_active=True):
-            return response
-        if self.candidates is None:
-            response.success, response.message = False, "acceptance.auto_apply is true: accepted estimates are applied as they come"
-            return response
-        response.success, response.message = self.candidates.apply()
-        if response.success:
-            self.store.save(self.calibrator)
-        if self.calibrator.events:
-            self._announce()
-        self._publish()  # geometry.*, calibration.* and candidate.* in one set
-        # (rclpy refuses one logging call site used at two severities)
-        if response.success:
-            self.get_logger().info(f"~/apply: {response.message}")
-        else:
-            self.get_logger().warning(f"~/apply: {response.message}")
-        return response
-
-    def _srv_reject(self, request, response):
-        if self._refuse(response, need_active=False):
-            return response
-        if self.candidates is None:
-            response.success, response.message = False, "acceptance.auto_apply is true: there are no candidates"
-            return response
-        response.success, response.message = self.candidates.reject()
-        self._publish()
-        return response
-
-    async def _srv_save(self, request, response):
-        """The published geometry as a params file (answered with its path), and the
-        calibration report of it and the window beside it (its page's path logged)."""
-        if self._refuse(response, need_active=False):
-            return response
-        path = self.settings.params_output()
-        name = self.get_fully_qualified_name().lstrip("/")
-        # The geometry in use and its figures; a candidate is not saved (it waits for ~/apply).
-        values = {k: v for k, v in self._published().items() if not k.startswith("candidate.")}
-        try:
-            write_params_file(path, values, node_name=name, header=f"{name}: geometry saved by ~/save")
-        except OSError as err:
-            response.success, response.message = False, f"cannot write {path}: {err}"
-            return response
-        response.success, response.message = True, str(path)
-        try:
-            done = self._reports.start(values, self.calibrator, self.settings, self.settings.report_output())
-        except Exception as err:  # the report is a courtesy: the params file is saved
-            self.get_logger().error(f"~/save: no report: {type(err).__name__}: {err}")
-            return response
-        ok, text = await done
-        if ok:
-            self.get_logger().info(f"~/save: {path} written, and the calibration report {text}")
-        else:
-            self.get_logger().warning(f"~/save: {path} written; no report: {text}")
-        return response
-
     # --- diagnostics ---------------------------------------------------------------------
-    def _flush_if_quiet(self, now: float) -> None:
-        """When every sensor has gone quiet (the robot stopped publishing, a bag ended), finish
-        the dwell still open: no later sample will close it."""
-        quiet = self.settings["diagnostics.silent_after_s"]
-        last = [self._last_arrival.get(t) for t in self.router.topics()]
-        if all(t is not None and now - t > quiet for t in last) and self._last_flush != max(last):
-            self._last_flush = max(last)
-            try:
-                done = self.calibrator.flush()
-            except Exception as err:  # bad data must never stop the node (as in _on_message)
-                self.get_logger().error(f"finishing the open dwells failed: {type(err).__name__}: {err}")
-                return
-            if done:
-                self.get_logger().info(f"sensors quiet: finished {len(done)} open dwell(s)")
+    def _finish_if_quiet(self, now: float) -> None:
+        """The open dwell finished when every sensor has gone quiet (:class:`QuietFlush`)."""
+        try:
+            done = self.quiet.check([self._last_arrival.get(t) for t in self.router.topics()], now)
+        except Exception as err:  # bad data must never stop the node (as in _on_message)
+            self.get_logger().error(f"finishing the open dwells failed: {type(err).__name__}: {err}")
+            return
+        if done:
+            self.get_logger().info(f"sensors quiet: finished {len(done)} open dwell(s)")
 
     def _publish_diagnostics(self) -> None:
         if self.calibrator is None:  # unconfigured: nothing to say yet
             return
         now = time.monotonic()
         if self.active:
-            self._flush_if_quiet(now)
+            self._finish_if_quiet(now)
         self._publish_markers(force=False)  # a new rest pose moves the platform
         inputs = collect(self.calibrator, self.router, self._last_arrival, self.received, now,
-                         self.settings["diagnostics.silent_after_s"], self.pending(), self.active)  # fmt: skip
+                         self.settings["diagnostics.silent_after_s"], self.identifications.pending(),
+                         self.active)  # fmt: skip
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()
         # "node: task", the node named with its namespace: two robots on one graph stay apart.
-        array.status = [diagnostic_status(inputs, f"{self.get_fully_qualified_name().lstrip('/')}: calibration", self.settings["robot.name"])]
+        task = f"{self.get_fully_qualified_name().lstrip('/')}: calibration"
+        array.status = [diagnostic_status(inputs, task, self.settings["robot.name"])]
         self._diagnostics.publish(array)
 
 

@@ -17,7 +17,10 @@ from ..io.settings import refuse_unknown
 from ..setting import Setting
 
 PUBLISHED_HELP = {
-    "geometry.base_attachments": "Base attachment points a_i, x1 y1 z1 ... xm ym zm, metres, base frame A (with a pulley: where the cable meets it).",
+    "geometry.base_attachments": (
+        "Base attachment points a_i, x1 y1 z1 ... xm ym zm, metres, base frame A "
+        "(with a pulley: where the cable meets it)."
+    ),
     "geometry.platform_attachments": "Platform attachment points b_i, metres, platform (inclinometer) frame B.",
     "geometry.cable_offsets": "Encoder offsets rho_i, metres (true length = reading + offset).",
     "geometry.inclinometer_gamma": "Non-perpendicularity of the inclinometers, radians.",
@@ -26,10 +29,17 @@ PUBLISHED_HELP = {
     "geometry.pulley_radii": "Swivelling-pulley radius of each cable, metres (0 = a point anchor).",
     "geometry.pulley_axes": "Swivel axis of each pulley, unit vectors x1 y1 z1 ... in frame A (held at the nominal).",
     "calibration.noise.cable": "Per-sample encoder noise the residuals imply, metres (-1: not available).",
-    "calibration.noise.inclinometer_1": "Per-sample noise of inclinometer 1 the residuals imply, radians (-1: not available).",
-    "calibration.noise.inclinometer_2": "Per-sample noise of inclinometer 2 the residuals imply, radians (-1: not available).",
+    "calibration.noise.inclinometer_1": (
+        "Per-sample noise of inclinometer 1 the residuals imply, radians (-1: not available)."
+    ),
+    "calibration.noise.inclinometer_2": (
+        "Per-sample noise of inclinometer 2 the residuals imply, radians (-1: not available)."
+    ),
 }
-CANDIDATE_HELP = "An accepted estimate waiting for ~/apply, in the layouts of geometry.* and calibration.* (see the README)."
+CANDIDATE_HELP = (
+    "An accepted estimate waiting for ~/apply, in the layouts of geometry.* and calibration.* (see the README)."
+)
+FIGURES_HELP = "Calibration status and figures (see the README)."
 PUBLISHED_CONSTRAINT = "Published by cable_calibration; set from outside is refused."
 INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
 
@@ -133,7 +143,7 @@ def refuse_unknown_overrides(node) -> None:
 
 def published_descriptor(name: str) -> ParameterDescriptor:
     return ParameterDescriptor(
-        description=PUBLISHED_HELP.get(name, CANDIDATE_HELP if name.startswith("candidate.") else "Calibration status and figures (see the README)."),
+        description=PUBLISHED_HELP.get(name, CANDIDATE_HELP if name.startswith("candidate.") else FIGURES_HELP),
         additional_constraints=PUBLISHED_CONSTRAINT,
     )
 
@@ -187,7 +197,7 @@ class PublishedParameters:
             if p.name.startswith(PUBLISHED_PREFIXES):
                 return SetParametersResult(
                     successful=False,
-                    reason=f"{p.name} is published by {self._node.get_name()} from its estimate and cannot be set from outside "
-                    "(use the ~/reset, ~/calibrate_now or ~/apply services)",
+                    reason=f"{p.name} is published by {self._node.get_name()} from its estimate and cannot be set "
+                    "from outside (use the ~/reset, ~/calibrate_now or ~/apply services)",
                 )
         return SetParametersResult(successful=True)
