@@ -77,7 +77,7 @@ def _progress(done: int, total: int, result) -> None:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from ..io.replay import replay
+    from ..intake.replay import replay
 
     settings = Settings.from_file(args.params_file)
     t0 = time.perf_counter()

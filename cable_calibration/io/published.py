@@ -22,6 +22,8 @@ from typing import Any
 import numpy as np
 from ..model.geometry import DEFAULT_PULLEY_AXIS, Geometry
 
+# The parameters the node publishes from its estimate: every name under these prefixes.
+PUBLISHED_PREFIXES = ("geometry.", "calibration.", "candidate.")
 GEOMETRY_NAMES = (
     "geometry.base_attachments",
     "geometry.platform_attachments",
@@ -169,6 +171,16 @@ def candidate_values(current, candidate=None, decision=None, free: np.ndarray | 
     values[f"{CANDIDATE}holdout_chi2"] = _finite(holdout.new) if count else NOT_AVAILABLE
     values[f"{CANDIDATE}holdout_current_chi2"] = _finite(holdout.current) if count else NOT_AVAILABLE
     return values
+
+
+def held_candidate_values(holder) -> dict[str, Any]:
+    """The ``candidate.*`` parameters of a
+    :class:`~cable_calibration.online.candidate.CandidateHolder` now: of the candidate it
+    holds, or status 'none' without one (:func:`candidate_values`)."""
+    held, cal = holder.held, holder.calibrator
+    if held is None:
+        return candidate_values(cal.state)
+    return candidate_values(cal.state, held.state, held.decision, cal.convention.free_indices)
 
 
 def _blank(value):

@@ -7,15 +7,14 @@ applied only while it is current: estimated on the geometry in use and the windo
 generation of now (:meth:`Calibrator.is_current`); one older than the current geometry (the
 geometry was reset or another estimate installed since) is refused and dropped. Applying
 goes through the calibrator's own :meth:`~Calibrator.install`, so an applied candidate is
-exactly what ``auto_apply`` would have installed."""
+exactly what ``auto_apply`` would have installed. (The ``candidate.*`` parameters that show it
+are laid out by :func:`cable_calibration.io.published.held_candidate_values`.)"""
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
-from ..online.acceptance import Decision
-from ..online.calibrator import CalibrationState, Calibrator, Outcome
-from .published import candidate_values
+from .acceptance import Decision
+from .calibrator import CalibrationState, Calibrator, Outcome
 
 
 @dataclass(frozen=True)
@@ -50,12 +49,13 @@ class CandidateHolder:
             return False, "no candidate to apply"
         self.held = None
         if not self.calibrator.is_current(held.outcome.job):
-            return False, (f"candidate of stamp {held.outcome.job.stamp:.3f} refused and dropped: it was estimated on a geometry "
-                           "or window that has changed since (reset or another update); wait for the next estimate")  # fmt: skip
+            return False, (f"candidate of stamp {held.outcome.job.stamp:.3f} refused and dropped: it was estimated "
+                           "on a geometry or window that has changed since (reset or another update); "
+                           "wait for the next estimate")  # fmt: skip
         before = self.calibrator.state
         self.calibrator.install(held.outcome)
-        return True, (f"applied the candidate of stamp {held.outcome.job.stamp:.3f} ({held.state.poses_used} poses) over the "
-                      f"{before.status} geometry: {held.decision.summary}")  # fmt: skip
+        return True, (f"applied the candidate of stamp {held.outcome.job.stamp:.3f} ({held.state.poses_used} poses) "
+                      f"over the {before.status} geometry: {held.decision.summary}")  # fmt: skip
 
     def reject(self) -> tuple[bool, str]:
         """Drop the candidate: (True, which) or (False, 'no candidate')."""
@@ -66,10 +66,3 @@ class CandidateHolder:
 
     def clear(self) -> None:
         self.held = None
-
-    def values(self) -> dict[str, Any]:
-        """The ``candidate.*`` parameters now."""
-        held, cal = self.held, self.calibrator
-        if held is None:
-            return candidate_values(cal.state)
-        return candidate_values(cal.state, held.state, held.decision, cal.convention.free_indices)
