@@ -44,17 +44,31 @@ def test_public_api_imports_from_the_package():
     assert isinstance(geometry, cc.Geometry)
 
 
-def test_readme_layout_names_every_module():
-    readme = (ROOT / "README.md").read_text()
-    layout = readme[readme.index("## Layout"):]
-    missing = []
+def _modules_by_room() -> list[tuple[str | None, Path]]:
+    """Every module of the package with its room (None for a module at the package's top)."""
+    found = []
     for path in sorted((ROOT / "cable_calibration").rglob("*.py")):
         rel = path.relative_to(ROOT / "cable_calibration")
-        if rel.name == "__init__.py":
-            continue
-        room = rel.parts[0] if len(rel.parts) > 1 else None
+        if rel.name != "__init__.py":
+            found.append((rel.parts[0] if len(rel.parts) > 1 else None, rel))
+    return found
+
+
+def test_readme_layout_names_every_room():
+    readme = (ROOT / "README.md").read_text()
+    layout = readme.split("\n## Layout\n", 1)[1].split("\n## ", 1)[0]  # the section alone
+    modules = _modules_by_room()
+    missing = sorted({f"room {room}" for room, _ in modules if room and f"`cable_calibration/{room}/`" not in layout})
+    missing += [str(rel) for room, rel in modules if room is None and f"{rel.name}`" not in layout]
+    assert not missing, f"README's Layout section does not name: {missing}"
+
+
+def test_docs_layout_names_every_module():
+    layout = (ROOT / "docs" / "layout.md").read_text()
+    missing = []
+    for room, rel in _modules_by_room():
         if room is not None and f"`cable_calibration/{room}/`" not in layout:
             missing.append(f"room {room}")
         if f"`{rel.stem}`" not in layout and f"`cable_calibration/{rel}`" not in layout:
             missing.append(str(rel))
-    assert not missing, f"README's Layout section does not name: {missing}"
+    assert not missing, f"docs/layout.md does not name: {missing}"
