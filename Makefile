@@ -19,7 +19,7 @@ setup: $(BIN)/.installed
 demo: setup
 	$(BIN)/cable-calibration live --report build/report
 
-# The report of the bundled recording, committed under docs/report/ (README "The calibration report").
+# The report of the bundled recording, committed under docs/report/ (docs/report.md).
 report-docs: setup
 	mkdir -p build
 	$(BIN)/cable-calibration replay bags/paper_robot --quiet --output build/paper_robot_result.yaml

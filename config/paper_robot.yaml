@@ -90,7 +90,7 @@ cable_calibration:
       misfit_factor: 2.0             # residuals this many times the dwells' noise show a model error;
       misfit_gain: 0.1               # with one, a new estimate must beat the current on held-out poses by 10 %.
       auto_apply: true               # false: an accepted estimate waits as candidate.* for ~/apply or ~/reject
-    change:                          # changes of the robot while it works (see README "Following a changing robot")
+    change:                          # changes of the robot while it works (see docs/estimator.md)
       enabled: true                  # test each new rest pose against the current geometry
       false_alarm_poses: 10000.0     # rest poses between false alarms on a robot that does not change
       memory: 50                     # change points tested: up to this many of the latest rest poses

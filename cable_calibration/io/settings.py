@@ -5,7 +5,7 @@ Settings that configure an engine object are declared beside its field, with
 here by section; the few that belong to no engine object (the robot's name and joints, its
 nominal geometry and frame convention, topics, files, diagnostics) are declared here. From
 this one table come the node's parameter descriptors, the validation of params files, the
-README's table (``python -m cable_calibration.io.settings --markdown``, checked by a test)
+table of docs/settings.md (``python -m cable_calibration.io.settings --markdown``, checked by a test)
 and, through :class:`Settings`, the engine objects. Cable numbers in settings are 1-based,
 as on the robot; the engine's indices are 0-based.
 """
@@ -330,7 +330,7 @@ def _default_text(setting: Setting) -> str:
 
 
 def markdown_table() -> str:
-    """The README's table of settings, made from :data:`SCHEMA`."""
+    """The table of settings that docs/settings.md holds, made from :data:`SCHEMA`."""
     rows = ["| name | default | unit | values | meaning |", "|---|---|---|---|---|"]
     for s in SCHEMA:
         rows.append(f"| `{s.name}` | {_default_text(s)} | {s.unit or '-'} | {s.bounds_text() or '-'} | {s.description} |")

@@ -28,7 +28,10 @@ PUBLISHED_HELP = {
     "calibration.noise.inclinometer_1": "Per-sample noise of inclinometer 1 the residuals imply, radians (-1: not available).",
     "calibration.noise.inclinometer_2": "Per-sample noise of inclinometer 2 the residuals imply, radians (-1: not available).",
 }
-CANDIDATE_HELP = "An accepted estimate waiting for ~/apply, in the layouts of geometry.* and calibration.* (see the README)."
+CANDIDATE_HELP = (
+    "An accepted estimate waiting for ~/apply, in the layouts of geometry.* and calibration.* (see docs/node.md)."
+)
+STATUS_HELP = "Calibration status and figures (see docs/node.md)."
 PUBLISHED_CONSTRAINT = "Published by cable_calibration; set from outside is refused."
 INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
 
@@ -115,7 +118,7 @@ def declare_settings(node, schema) -> dict[str, Any]:
 
 def published_descriptor(name: str) -> ParameterDescriptor:
     return ParameterDescriptor(
-        description=PUBLISHED_HELP.get(name, CANDIDATE_HELP if name.startswith("candidate.") else "Calibration status and figures (see the README)."),
+        description=PUBLISHED_HELP.get(name, CANDIDATE_HELP if name.startswith("candidate.") else STATUS_HELP),
         additional_constraints=PUBLISHED_CONSTRAINT,
     )
 
