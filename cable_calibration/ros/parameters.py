@@ -37,9 +37,9 @@ PUBLISHED_HELP = {
     ),
 }
 CANDIDATE_HELP = (
-    "An accepted estimate waiting for ~/apply, in the layouts of geometry.* and calibration.* (see the README)."
+    "An accepted estimate waiting for ~/apply, in the layouts of geometry.* and calibration.* (see docs/node.md)."
 )
-FIGURES_HELP = "Calibration status and figures (see the README)."
+STATUS_HELP = "Calibration status and figures (see docs/node.md)."
 PUBLISHED_CONSTRAINT = "Published by cable_calibration; set from outside is refused."
 INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
 
@@ -143,7 +143,7 @@ def refuse_unknown_overrides(node) -> None:
 
 def published_descriptor(name: str) -> ParameterDescriptor:
     return ParameterDescriptor(
-        description=PUBLISHED_HELP.get(name, CANDIDATE_HELP if name.startswith("candidate.") else FIGURES_HELP),
+        description=PUBLISHED_HELP.get(name, CANDIDATE_HELP if name.startswith("candidate.") else STATUS_HELP),
         additional_constraints=PUBLISHED_CONSTRAINT,
     )
 
