@@ -86,7 +86,8 @@ def main() -> None:
         t_replay = time.perf_counter() - t0
         state = out.calibrator.state
         print(
-            f"replay (read, decode, rest poses, window, {out.calibrator.report.identifications} identifications): {t_replay:6.2f} s; "
+            f"replay (read, decode, rest poses, window, {out.calibrator.counters.identifications} identifications): "
+            f"{t_replay:6.2f} s; "
             f"{state.status}, {state.poses_used} poses"
         )
         print(f"replay speed: {rec.duration / t_replay:.0f} x the recording's duration (target >= 100)")

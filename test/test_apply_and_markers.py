@@ -30,7 +30,8 @@ from cable_calibration.io.bag_reader import read_raw
 from cable_calibration.io.router import MessageRouter
 from cable_calibration.io.settings import Settings
 from cable_calibration.io.state_file import load_state
-from cable_calibration.online.calibrator import Calibrator, run_job
+from cable_calibration.online.calibrator import Calibrator
+from cable_calibration.online.trial import run_job
 from msg_adapters.cdr import DECODERS
 from cable_calibration.ros.markers import FIXED_DIAMETER, POINT_DIAMETER
 

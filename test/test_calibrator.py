@@ -13,7 +13,8 @@ from cable_calibration.model.geometry import LENGTH_SLICE as LENGTHS
 from cable_calibration.model.kinematics import encoder_readings
 from cable_calibration.model.measurement import tilts
 from cable_calibration.model.robot import Noise
-from cable_calibration.online.calibrator import Calibrator, run_job
+from cable_calibration.online.calibrator import Calibrator
+from cable_calibration.online.trial import run_job
 from cable_calibration.sim.simulation import sample_poses
 
 T0 = 1_000.0  # stamp of the first dwell (s)
@@ -123,7 +124,7 @@ def test_prepare_needs_half_the_minimum_of_poses(dwells):
     _feed(cal, dwells, range(5))  # 4 poses: fewer than 10 // 2
     assert len(cal.window) == 4
     assert cal.prepare() is None and cal.identify_now() is None
-    assert cal.state.status == "nominal" and cal.report.identifications == 0
+    assert cal.state.status == "nominal" and cal.counters.identifications == 0
     _feed(cal, dwells, range(5, 7), t0=T0 + 5 * EVERY)
     assert len(cal.window) == 6
     job = cal.prepare()  # calibrate_now may run below the minimum (down to half of it)
@@ -152,8 +153,8 @@ def test_good_data_is_accepted_and_the_state_changes(dwells, truth, nominal):
     assert np.max(np.abs(error)) < 0.1 * np.max(np.abs((nominal.to_vector() - truth.to_vector())[free]))
     assert 0.5 < state.chi2_dof < 1.5 and np.isfinite(state.condition_number)
     assert state.nominal_rms_cable > 10 * state.residual_rms_cable
-    assert (cal.report.identifications, cal.report.accepted, cal.report.rejected) == (1, 1, 0)
-    assert cal.report.last_decision is decision and cal.report.last_summary == decision.summary
+    assert (cal.counters.identifications, cal.counters.accepted, cal.counters.rejected) == (1, 1, 0)
+    assert cal.counters.last_decision is decision and cal.counters.last_summary == decision.summary
     # The window's poses now carry the fit's pose estimates.
     for entry in cal.window.entries:
         assert np.all(np.isfinite(entry.position)) and np.allclose(entry.rotation @ entry.rotation.T, np.eye(3))
@@ -162,7 +163,7 @@ def test_good_data_is_accepted_and_the_state_changes(dwells, truth, nominal):
 def test_held_out_poses_are_only_poses_the_geometry_was_not_fitted_on(dwells, calibrated):
     cal = calibrated
     fitted = set(_keys(cal))
-    assert cal._fitted == fitted  # the installed refit used every member
+    assert cal.fitted == fitted  # the installed refit used every member
     # Nothing new: nothing to validate a new estimate with.
     job = cal.prepare()
     assert not job.unseen.any()
@@ -177,7 +178,7 @@ def test_held_out_poses_are_only_poses_the_geometry_was_not_fitted_on(dwells, ca
     outcome = run_job(job)
     assert outcome.decision.holdout.count == 3
     assert cal.apply(outcome).accepted and cal.state.updates == 2
-    assert cal._fitted == {job.poses[i].key for i in outcome.train}
+    assert cal.fitted == {job.poses[i].key for i in outcome.train}
 
 
 def test_an_identification_waits_for_enough_poses_to_validate_with(dwells, calibrated):
@@ -203,7 +204,7 @@ def test_poses_count_as_fitted_by_their_span_not_by_object(dwells, calibrated):
     _feed(cal, dwells, range(30, 33), t0=cal.now + 2.0)
     job = cal.prepare()
     assert job.unseen.sum() == 2  # the two new poses only (the third is still open)
-    assert all(u == (p.key not in cal._fitted) for u, p in zip(job.unseen, job.poses))
+    assert all(u == (p.key not in cal.fitted) for u, p in zip(job.unseen, job.poses))
 
 
 def test_poses_that_came_while_it_ran_keep_theirs(dwells, calibrated):
@@ -225,7 +226,7 @@ def test_poses_that_came_while_it_ran_keep_theirs(dwells, calibrated):
         else:  # takes the fit's pose and factor
             np.testing.assert_array_equal(entry.position, outcome.position[row[entry.pose.key]])
             np.testing.assert_array_equal(entry.factor, outcome.factors[row[entry.pose.key]])
-    assert cal._fitted == {job.poses[i].key for i in outcome.train} and not late & cal._fitted
+    assert cal.fitted == {job.poses[i].key for i in outcome.train} and not late & cal.fitted
     assert cal.prepare().unseen.sum() == 4 + len(job.poses) - len(outcome.train)  # the late four (and any held out, if the trial was installed)
 
 
@@ -240,14 +241,14 @@ def test_a_result_whose_window_or_geometry_changed_is_stale(dwells, calibrated, 
         cal.restore(cal.state, [e.pose for e in cal.window.entries])
     else:  # another identification was accepted meanwhile
         assert cal.apply(run_job(cal.prepare())).accepted
-    state, keys, report = cal.state, _keys(cal), dict(vars(cal.report))
+    state, keys, report = cal.state, _keys(cal), dict(vars(cal.counters))
     outcome = run_job(job)
     assert outcome.decision.accepted  # on its own it would have been accepted
     decision = cal.apply(outcome)
     assert not decision.accepted and decision.reasons == (STALE,)
     assert cal.state is state and _keys(cal) == keys
-    assert cal.report.rejected == report["rejected"] + 1 and cal.report.accepted == report["accepted"]
-    assert cal.report.last_summary.startswith("rejected: " + STALE)
+    assert cal.counters.rejected == report["rejected"] + 1 and cal.counters.accepted == report["accepted"]
+    assert cal.counters.last_summary.startswith("rejected: " + STALE)
 
 
 def test_reset(dwells, calibrated):
@@ -258,7 +259,7 @@ def test_reset(dwells, calibrated):
     state = cal.state
     assert state.status == "nominal" and state.updates == 0 and state.geometry is cal.nominal
     assert np.all(np.isnan(state.std)) and np.isnan(state.chi2_dof)
-    assert len(cal.window) == 0 and cal._fitted == set() and not cal.due() and cal.prepare() is None
+    assert len(cal.window) == 0 and cal.fitted == set() and not cal.due() and cal.prepare() is None
     # The loop starts over: new poses, a new first identification.
     _feed(cal, dwells, range(30, 60), t0=cal.now + 2.0)
     assert cal.due() and cal.identify_now().accepted and cal.state.updates == 1
@@ -277,7 +278,7 @@ def test_restore(dwells, calibrated, tmp_path):
     np.testing.assert_array_equal(cal.state.geometry.to_vector(), source.state.geometry.to_vector())
     np.testing.assert_array_equal(cal.state.std, source.state.std)
     assert _keys(cal) == [p.key for p in saved_window]  # the window refilled, in order
-    assert cal._fitted == set(_keys(cal))  # the saved geometry came from them
+    assert cal.fitted == set(_keys(cal))  # the saved geometry came from them
     assert not cal.due()  # nothing new
     assert not cal.prepare().unseen.any()  # nothing to validate a new estimate with
     # New poses after the restart: they, and only they, validate a new estimate against the
@@ -316,7 +317,7 @@ def test_a_wild_cable_stamp_moves_neither_the_schedule_nor_the_ages(dwells):
     cal = _calibrator(**{"window.max_age_s": 3600.0})
     _feed(Glitching(cal, at=41 * 6 + 1), dwells, range(12))
     assert cal.now < T0 + 12 * EVERY  # never the wild stamp
-    assert cal.report.window.get("aged_out", 0) == 0 and len(cal.window) == 11
+    assert cal.counters.window.get("aged_out", 0) == 0 and len(cal.window) == 11
     assert cal.due() and cal.identify_now() is not None and not cal.due()
     # Three more dwells, less than PERIOD later, with another glitch: still not due (a wild
     # stamp followed by a normal one must not read as time going backwards).
@@ -338,4 +339,4 @@ def test_the_noise_the_residuals_imply_is_estimated_and_used(dwells):
     free = right.state.std[LENGTHS] > 0
     ratio = np.median(cal.state.std[LENGTHS][free] / right.state.std[LENGTHS][free])
     assert 0.6 < ratio < 1.6, ratio
-    assert not cal.report.last_decision.warnings  # less noise than told is no model error
+    assert not cal.counters.last_decision.warnings  # less noise than told is no model error

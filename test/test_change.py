@@ -17,7 +17,8 @@ from cable_calibration.io.state_file import load_saved, save_state
 from cable_calibration.model.geometry import FrameConvention
 from cable_calibration.model.measurement import Observations, predict, tilts
 from cable_calibration.model.paper_robot import true_geometry
-from cable_calibration.online.calibrator import Calibrator, run_job
+from cable_calibration.online.calibrator import Calibrator
+from cable_calibration.online.trial import run_job
 from cable_calibration.online.change_detection import ChangeDetector, ChangeSettings, parameter_groups
 from cable_calibration.online.drift import corrected, estimate_rates
 from cable_calibration.online.rest_poses import RestPose, observations_of

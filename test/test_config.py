@@ -13,7 +13,7 @@ from cable_calibration.model.geometry import BASE_SLICE, BIAS_SLICE, GAMMA_INDEX
 from cable_calibration.model.robot import Noise, Physics, Workspace
 from cable_calibration.online.acceptance import AcceptanceRules
 from cable_calibration.online.change_detection import ChangeSettings
-from cable_calibration.online.calibrator import Schedule
+from cable_calibration.online.loop_types import Schedule
 from cable_calibration.online.rest_poses import RestSettings
 from cable_calibration.online.window import WindowSettings
 from cable_calibration.setting import declared, field_name

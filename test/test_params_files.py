@@ -11,7 +11,7 @@ from cable_calibration.errors import ConfigError
 from cable_calibration.io.params_files import NODE_NAME, flatten, nest, read_params_file, write_params_file
 from cable_calibration.io.published import NOT_AVAILABLE, geometry_from_values, geometry_values, published_values
 from cable_calibration.model.geometry import N_PARAMS
-from cable_calibration.online.calibrator import CalibrationState
+from cable_calibration.online.loop_types import CalibrationState
 
 
 def _write(tmp_path, text, name="p.yaml"):

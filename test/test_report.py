@@ -35,7 +35,7 @@ def bundled():
 def result_file(bundled, tmp_path_factory):
     """What ``replay --output`` writes for the bundled bag."""
     path = tmp_path_factory.mktemp("result") / "result.yaml"
-    values = published_values(bundled.calibrator.state, bundled.calibrator.report.last_summary)
+    values = published_values(bundled.calibrator.state, bundled.calibrator.counters.last_summary)
     values["robot.name"] = "paper_robot"
     write_params_file(path, values)
     return path
@@ -97,13 +97,13 @@ def test_report_of_the_bundled_bag(tmp_path, bundled, result_file, capsys):
 
 def test_node_way_in_published_values_and_a_calibrator_snapshot(tmp_path, bundled):
     cal = bundled.calibrator
-    values = published_values(cal.state, cal.report.last_summary)
+    values = published_values(cal.state, cal.counters.last_summary)
     page = write_report(values, tmp_path / "node", Settings.from_file(PARAMS), run=run_of_calibrator(cal))
     keyed = _keyed(page)
     assert keyed["status"] == "calibrated" and keyed["poses"] == str(len(cal.window))
     # The calibrator keeps only its last decision.
     assert [k for k in keyed if k.startswith("decision.")] == ["decision.1"]
-    assert keyed["reasons.1"] == "; ".join(cal.report.last_decision.reasons)
+    assert keyed["reasons.1"] == "; ".join(cal.counters.last_decision.reasons)
     _check_images(tmp_path / "node", GEOMETRY_FIGURES + RUN_FIGURES)
 
 

@@ -10,7 +10,7 @@ from cable_calibration.errors import StateError
 from cable_calibration.io.settings import Settings
 from cable_calibration.io.state_file import fingerprint, load_state, save_state
 from cable_calibration.model.geometry import N_PARAMS
-from cable_calibration.online.calibrator import CalibrationState
+from cable_calibration.online.loop_types import CalibrationState
 from cable_calibration.online.rest_poses import RestPose
 from cable_calibration.sim.simulation import measure, sample_poses
 

@@ -67,7 +67,7 @@ def _progress(done: int, total: int, result) -> None:
     cal = result.calibrator
     print(
         f"replay: {100.0 * done / max(total, 1):5.1f}% ({done}/{total} messages), {len(cal.window)} poses in the window, "
-        f"{cal.report.identifications} identifications",
+        f"{cal.counters.identifications} identifications",
         file=sys.stderr,
         flush=True,
     )
@@ -92,7 +92,7 @@ def _replay(args: argparse.Namespace) -> int:
         f"dwells: {counts.get('dwells_found', 0)} found, {counts.get('dwells_kept', 0)} kept, rejected {rejected or 'none'}; "
         f"samples dropped: {{{', '.join(f'{k}: {v}' for k, v in counts.items() if k.startswith('sample_') or k == 'time_jump')}}}"
     )
-    print(f"window: {len(cal.window)} poses; {dict(cal.report.window)}")
+    print(f"window: {len(cal.window)} poses; {dict(cal.counters.window)}")
     for i, d in enumerate(out.decisions, 1):
         print(f"identification {i}: {d.summary}")
     warnings = []
@@ -126,7 +126,7 @@ def _replay(args: argparse.Namespace) -> int:
             f"inclinometer 1 {state.noise[1] * 1e6:.3g} urad, inclinometer 2 {state.noise[2] * 1e6:.3g} urad "
             f"(configured {configured.tilt * 1e6:.3g})"
         )
-    last = cal.report.last_decision
+    last = cal.counters.last_decision
     if last is not None and last.accepted and last.warnings:
         warnings += list(last.warnings)
     if cal.stretch.warning:
@@ -135,7 +135,7 @@ def _replay(args: argparse.Namespace) -> int:
         print(f"warning: {w}")
     if args.output:
         header = f"cable_calibration replay of {Path(args.bag).name}: {state.status}, {state.poses_used} poses"
-        values = published_values(state, cal.report.last_summary)
+        values = published_values(state, cal.counters.last_summary)
         values["robot.name"] = settings["robot.name"]  # whose result it is (the report checks it)
         write_params_file(args.output, values, header=header)
         print(f"parameters written to {args.output}")

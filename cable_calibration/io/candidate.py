@@ -14,7 +14,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..online.acceptance import Decision
-from ..online.calibrator import CalibrationState, Calibrator, Outcome
+from ..online.calibrator import Calibrator
+from ..online.loop_types import CalibrationState, Outcome
 from .published import candidate_values
 
 

@@ -14,7 +14,8 @@ from msg_adapters.cdr import DECODERS, CdrError
 
 from .bag_reader import check_topics, read_raw
 from ..online.acceptance import Decision
-from ..online.calibrator import Calibrator, Event
+from ..online.calibrator import Calibrator
+from ..online.loop_types import Event
 from .settings import Settings
 from .router import MessageRouter
 

@@ -26,7 +26,7 @@ from ..model.geometry import FrameConvention, Geometry, to_convention
 from ..model.paper_robot import NOMINAL_BASE, NOMINAL_PLATFORM
 from ..model.robot import Noise, Physics, Workspace
 from ..online.acceptance import AcceptanceRules
-from ..online.calibrator import CalibratorConfig, Schedule
+from ..online.loop_types import CalibratorConfig, Schedule
 from ..online.change_detection import ChangeSettings
 from ..online.rest_poses import RestSettings
 from ..online.window import WindowSettings

@@ -25,9 +25,8 @@ from typing import Any, Union, get_args, get_origin, get_type_hints
 
 import numpy as np
 
-from ..online.calibrator import CalibrationState
+from ..online.loop_types import CalibrationState, Recovery
 from ..online.change_detection import Change
-from ..online.recovery import Recovery
 from .settings import Settings
 from ..errors import StateError
 from ..model.geometry import N_PARAMS, N_PARAMS_V1, Geometry

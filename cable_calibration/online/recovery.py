@@ -1,224 +1,195 @@
-"""Recovery from a change: which parameters to free, and what changed, in words.
+"""Recovery from a change: its start, its trials and its end.
 
 After a change (:mod:`.change_detection`) the loop identifies again on the poses of the
-changed robot alone, started from the geometry before the change. While those poses are
-too few to determine every parameter, the geometry before the change is a prior on the
-parameters the change did not touch. Which did it touch? A few poses after a change, the
-linear test at detection often cannot tell an anchor from the platform point and the offset
-of the same cable; nonlinear fits on the poses since the change can. :func:`choose_release`
-tries the groups greedily (each anchor, platform point and offset, the inclinometer block
-turned, the inclinometers' zero), each freeing its parameters and holding the rest to their
-prior, and keeps a group while it explains the poses significantly better. :func:`name_change` says, once a
-geometry of the changed robot is accepted, which groups moved and by how much, with their
-uncertainty.
+changed robot alone, started from the geometry before the change. The loop's memory of it
+is a :class:`~.loop_types.Recovery`; the functions here are the steps of its course, which
+the calibrator calls:
+
+- :func:`begin`: the window's poses before the change point leave for an archive (kept for
+  diagnostics and the state file until the change is confirmed), and the recovery starts
+  from the geometry in use with its standard deviations. Until an estimate of the changed
+  robot is accepted the change detector waits (:func:`holds_detector`).
+- :func:`trial_start`: while the poses since the change are too few to determine every
+  parameter, the geometry before it is a prior on the parameters the change did not touch;
+  which it touched is chosen again on each trial (:func:`~.release.choose_release`) until
+  the change is resolved and the window holds ``window.min_poses``. A trial whose first
+  poses the changed robot's fit cannot explain says the change began later.
+- its end: an accepted estimate of the changed robot resolves it (:func:`resolve`: what
+  changed, in words; the archive is forgotten; the prior stays until the window is full of
+  the changed robot's poses). A rejected trial may say more (:func:`after_rejection`): the
+  change began later (:func:`move_change_point`), the geometry before it explains the poses
+  since (:func:`false_alarm`: the archive comes back), or the groups it was resolved with
+  no longer fit (the prior is dropped).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
+from enum import Enum
+from typing import Callable
 
 import numpy as np
-from scipy.stats import chi2 as chi2_distribution
 
-from ..errors import InsufficientDataError
-from ..estimation.identification import IdentificationOptions, IdentificationResult, Prior, identify, refine_poses
-from ..estimation.observability import projected_residuals
-from ..model.rotations import exp_so3
 from ..model.geometry import FrameConvention, Geometry
 from ..model.measurement import Observations
-from .change_detection import MAX_NAMED, NAMING_P, Change, GroupChange, ParameterGroup, parameter_groups
+from .change_detection import Change
+from .drift import advanced
+from .loop_types import Event, Job, Outcome, Recovery, TrialStart
+from .release import choose_release, name_change, recovery_prior
+from .rest_poses import RestPose
+from .window import PoseWindow
 
-PRIOR_INFLATION = 1.0  # the geometry before a change is a prior at this many times its standard deviations (its own)
-
-
-@dataclass(frozen=True)
-class ReleaseSet:
-    """Parameters a change may have moved: ``name`` in words, ``indices`` into the 47-vector,
-    and the ``groups`` it covers (for the words once it is resolved)."""
-
-    name: str
-    indices: tuple[int, ...]
-    groups: tuple[ParameterGroup, ...]
-    turn: bool = False  # the inclinometer block turned: frees nothing, moves the prior's mean (see choose_release)
+MISPLACED = 25.0  # chi-square per pose (2 dof) above which a pose at the start of a recovery is not the changed robot's
 
 
-def release_sets(convention: FrameConvention, geometry: Geometry) -> tuple[ReleaseSet, ...]:
-    """One set per group of :func:`~.change_detection.parameter_groups`: each base anchor,
-    platform point and offset, the inclinometer block turned (every platform point), the
-    inclinometers' zero."""
-    free = convention.free(geometry.layout)
-    out = []
-    for g in parameter_groups(convention, geometry):
-        if g.kind == "mounting":
-            out.append(ReleaseSet(g.name, (), (g,), turn=True))
-        else:
-            out.append(ReleaseSet(g.name, tuple(int(free[j]) for j in g.released()), (g,)))
-    return tuple(out)
+# --- its start ------------------------------------------------------------------------
+def begin(change: Change, window: PoseWindow, geometry: Geometry, std: np.ndarray) -> tuple[Recovery, Event]:
+    """A change found: the window's poses before it leave for the archive (identification
+    restarts on the poses since), and the recovery begins from ``geometry``, the one in use,
+    with its standard deviations ``std``. Returns the recovery and its event."""
+    text = f"change found since stamp {change.since:.3f} ({change.poses} poses show it): probably {change.describe()}"
+    archived = tuple(e.pose for e in window.entries if e.pose.start < change.since)
+    window.entries = [e for e in window.entries if e.pose.start >= change.since]
+    return Recovery(change, geometry, std.copy(), archived, text), Event("change_found", change.found_at, text)
 
 
-def turned(geometry: Geometry, rotation_vector: np.ndarray) -> Geometry:
-    """``geometry`` with the inclinometer block turned on the platform by ``rotation_vector``
-    (rad, in B): the platform points in the block's new frame, ``M^T b`` with ``M =
-    exp(w)``."""
-    return geometry.replace(platform=geometry.platform @ exp_so3(np.asarray(rotation_vector, dtype=float)))
+def holds_detector(recovery: Recovery | None) -> bool:
+    """Whether the change detector waits: a change was found and no estimate of the changed
+    robot accepted yet (the geometry in use is not the changed robot's)."""
+    return recovery is not None and not recovery.resolved
 
 
-def estimate_turn(geometry: Geometry, obs: Observations, position, rotation, convention: FrameConvention, rounds: int = 3) -> Geometry:
-    """The geometry with the inclinometer block turned as far as the poses ``obs`` say:
-    Gauss-Newton on the turn alone (the other parameters held), on the poses' projected
-    residuals."""
-    free = convention.free(geometry.layout)
-    turn = np.zeros(3)
-    current = geometry
-    for _ in range(rounds):
-        p, r, _ = refine_poses(current, obs, position, rotation)
-        z, f = projected_residuals(current, p, r, obs.values, obs.sigmas, obs.stretch)
-        basis = next(g.basis for g in parameter_groups(convention, current) if g.kind == "mounting")
-        x = f[:, :, free] @ basis  # (N, 2, 3)
-        step = np.linalg.lstsq(x.reshape(-1, 3), z.reshape(-1), rcond=None)[0]
-        turn = turn + step
-        current = turned(geometry, turn)
-        position, rotation = p, r
-    return current
+def rechooses(recovery: Recovery | None, poses: int, min_poses: int) -> bool:
+    """Whether a trial on ``poses`` window poses in ``recovery`` chooses again which groups
+    the change moved: until the change is resolved, and while the poses since it are fewer
+    than ``min_poses``."""
+    return recovery is not None and (not recovery.resolved or poses < min_poses)
 
 
-def recovery_prior(before: Geometry, before_std: np.ndarray, released) -> Prior | None:
-    """The geometry before the change as a prior (at :data:`PRIOR_INFLATION` times its
-    standard deviations) on every parameter outside ``released``; None if its standard
-    deviations are not known."""
-    std = np.asarray(before_std, dtype=float)
-    if std.shape != (before.layout.n_params,) or not np.any(np.isfinite(std) & (std > 0)):
-        return None
-    sigma = np.where(np.isfinite(std) & (std > 0), std * PRIOR_INFLATION, np.inf)
-    sigma[list(released)] = np.inf
-    return Prior(before, sigma)
+# --- its trials -----------------------------------------------------------------------
+def trial_start(job: Job, obs: Observations, train: np.ndarray) -> TrialStart:
+    """How the trial of ``job`` (in a recovery) starts, fitting the poses ``train`` of the
+    window's observations ``obs`` (corrected for the creep followed): with the geometry
+    before the change as a prior on what the change did not move, and, when the groups are
+    chosen again, from the fit of the groups chosen. The data alone are ill-conditioned by
+    design (the poses since the change determine the freed groups, the prior the rest), so
+    the rules' condition limit is lifted (the solver still refuses a singular whole)."""
+    rec = job.recovery
+    rules = replace(job.rules, max_condition=np.inf)
+    mean = rec.prior_mean if rec.prior_mean is not None else rec.before
+    geometry, position, rotation, release = job.current, job.position, job.rotation, None
+    if rec.resolved and not job.rechoose:  # what the change moved is known: the prior holds the rest
+        indices = rec.release
+    else:
+        # From the geometry before the change, which the poses since are judged against.
+        before = advanced(rec.before, job.rates.rates, job.stamp - rec.change.since)
+        release = choose_release(
+            obs.subset(train), position[train], rotation[train], before, rec.before_std, job.convention, job.options
+        )  # fmt: skip
+        if release.fit is None:
+            refusal = f"no parameter group explains the change (fits tried: {release.costs()})"
+            return TrialStart(job.options, rules, release=release, refusal=refusal)
+        # Poses at the start that the changed robot's fit cannot explain were the robot
+        # before the change (the change point came one pose early): they go to the archive.
+        late = _before_the_change(release.fit, job.stamps[train])
+        if late:
+            refusal = f"the change began {late} poses later than found: they join the poses before it"
+            return TrialStart(job.options, rules, release=release, refusal=refusal, misplaced=late)
+        indices, mean = release.indices, release.mean
+        geometry = release.fit.geometry
+        position, rotation = position.copy(), rotation.copy()
+        position[train], rotation[train] = release.fit.position, release.fit.rotation
+    options = replace(job.options, prior=recovery_prior(mean, rec.before_std, indices))
+    return TrialStart(options, rules, geometry, position, rotation, release)
 
 
-@dataclass(frozen=True)
-class Release:
-    """What :func:`choose_release` chose: the sets, the indices freed, the fit with them, and
-    the cost of every fit tried (for the log)."""
-
-    sets: tuple[ReleaseSet, ...]
-    indices: tuple[int, ...]
-    fit: IdentificationResult | None
-    tried: dict = field(default_factory=dict)
-    mean: Geometry | None = None  # the prior's mean: the geometry before the change, its block turned if that was chosen
-
-    @property
-    def words(self) -> str:
-        return ", ".join(s.name for s in self.sets) if self.sets else "nothing"
-
-
-def _fit(obs, mean, before_std, released, position, rotation, convention, options) -> IdentificationResult | None:
-    prior = recovery_prior(mean, before_std, released)
-    if prior is None:
-        return None
-    try:
-        result = identify(obs, mean, convention=convention, position0=position, rotation0=rotation, options=replace(options, prior=prior))
-    except InsufficientDataError:
-        return None
-    return result if np.isfinite(result.cost) else None
-
-
-def choose_release(
-    obs: Observations,
-    position: np.ndarray,
-    rotation: np.ndarray,
-    before: Geometry,
-    before_std: np.ndarray,
-    convention: FrameConvention,
-    options: IdentificationOptions,
-) -> Release:
-    """Greedy choice of up to :data:`~.change_detection.MAX_NAMED` release sets for the poses
-    ``obs`` of the changed robot (poses to start from: ``position``/``rotation``): start
-    with none (the geometry before the change, held to its prior), add the set whose fit
-    lowers the chi-square most beyond the 1 - NAMING_P quantile for the parameters it frees
-    (fewer parameters win a near tie: an anchor's three would soak up an offset's jump on a
-    few poses), and keep adding while one does so, and by more than 10 %."""
-    sets = release_sets(convention, before)
-    chosen: list[ReleaseSet] = []
-    indices: set[int] = set()
-    mean = before
-    current = _fit(obs, before, before_std, (), position, rotation, convention, options)
-    tried = {"none": current.cost if current is not None else float("nan")}
-    if current is None:
-        return Release((), (), None, tried, before)
-    turn_mean = None
-    while len(chosen) < MAX_NAMED:
-        best = None
-        for s in sets:
-            if s in chosen:
-                continue
-            if s.turn and turn_mean is None:
-                turn_mean = estimate_turn(before, obs, current.position, current.rotation, convention)
-            trial_mean = turn_mean if s.turn else mean
-            fit = _fit(obs, trial_mean, before_std, sorted(indices | set(s.indices)), current.position, current.rotation, convention, options)
-            tried[" + ".join(c.name for c in chosen + [s])] = fit.cost if fit is not None else float("nan")
-            if fit is None:
-                continue
-            # The likelihood-ratio test of freeing it: the drop of the chi-square above its
-            # 1 - NAMING_P quantile for the parameters it frees (a near tie goes to fewer
-            # parameters: an offset before the anchor that can also soak up its jump).
-            freed = 3 if s.turn else len(set(s.indices) - indices)
-            drop = 2.0 * (current.cost - fit.cost)  # the cost is half the chi-square
-            margin = drop - chi2_distribution.isf(NAMING_P, max(freed, 1))
-            if best is None or margin > best[2]:
-                best = (s, fit, margin, drop)
-        if best is None:
+def _before_the_change(fit, stamps: np.ndarray) -> int:
+    """How many of the earliest poses of ``fit`` (in the order of their ``stamps``) the
+    changed robot's fit leaves far above the noise (:data:`MISPLACED`), counted from the
+    first pose on until one fits; 0 if that is half of them or more."""
+    chi2 = np.sum(fit.residuals**2, axis=1)
+    count = 0
+    for i in np.argsort(stamps):
+        if chi2[i] <= MISPLACED:
             break
-        s, fit, margin, drop = best
-        if not (margin > 0 and drop > 0.1 * 2.0 * current.cost):
-            break
-        chosen.append(s)
-        indices |= set(s.indices)
-        mean = turn_mean if s.turn else mean
-        current = fit
-    return Release(tuple(chosen), tuple(sorted(indices)), current if chosen else None, tried, mean)
+        count += 1
+    return count if count < len(stamps) // 2 else 0
 
 
-def name_change(
-    before: Geometry, before_std: np.ndarray, after: Geometry, after_std: np.ndarray, convention: FrameConvention, sets=None
-) -> tuple[GroupChange, ...]:
-    """Which groups moved from ``before`` to ``after`` (both with their standard deviations,
-    47), and by how much: each group (of ``sets``, default every group) whose change is
-    significant (its chi-square above the 1 - NAMING_P / groups quantile), most significant
-    first. The uncertainty of a difference is that of both geometries together."""
-    free = convention.free(before.layout)
-    delta = (after.to_vector() - before.to_vector())[free]
-    var = (np.nan_to_num(np.asarray(before_std, dtype=float), nan=0.0) ** 2 + np.nan_to_num(np.asarray(after_std, dtype=float), nan=0.0) ** 2)[free]
-    var = np.maximum(var, 1e-30)
-    groups = parameter_groups(convention, before) if sets is None else tuple(g for s in sets for g in s.groups)
-    if sets is not None and any(g.kind == "mounting" for g in groups):
-        groups = tuple(g for g in groups if g.kind == "mounting")  # the block turned: not each point on its own
-    found = []
-    for g in groups:
-        b = g.basis
-        w = b / var[:, None]
-        normal = b.T @ w
-        cov = np.linalg.inv(normal)
-        x = cov @ (w.T @ delta)
-        score = float(x @ normal @ x)
-        if score > chi2_distribution.isf(NAMING_P / len(groups), g.size):
-            found.append((score / g.size, GroupChange(g, x, np.sqrt(np.diag(cov)))))
-    found.sort(key=lambda item: -item[0])
-    return tuple(gc for _, gc in found)
+# --- its end --------------------------------------------------------------------------
+def resolve(
+    recovery: Recovery, outcome: Outcome, convention: FrameConvention, window_full: bool
+) -> tuple[Recovery | None, Event | None]:
+    """An accepted estimate of the changed robot, installed. The first says what changed and
+    forgets the archive (the change is confirmed); a later one that names the change
+    otherwise (more poses tell an anchor from an offset, a remount from a zero shift) says so
+    again. Returns the recovery as it goes on (None once the window is full of poses of the
+    changed robot: the prior is no longer needed) and the event, if one is said."""
+    rec, release, event = recovery, outcome.release, None
+    if release is not None and (not rec.resolved or release.words != rec.named):
+        result = outcome.result
+        named = name_change(rec.before, rec.before_std, result.geometry, result.std, convention, release.sets)
+        words = "; ".join(g.describe() for g in named) if named else "no parameter moved significantly"
+        revised = " (revised)" if rec.resolved else ""
+        text = f"change since stamp {rec.change.since:.3f} resolved{revised}: {words}"
+        event = Event("change_resolved", outcome.job.stamp, text)
+        freed = tuple(release.indices)
+        rec = replace(rec, archived=(), resolved=True, release=freed, prior_mean=release.mean, named=release.words)
+    elif not rec.resolved:  # resolved on the poses since the change alone
+        rec = replace(rec, archived=(), resolved=True)
+    # The prior stays until the window is full of the changed robot's poses (or the
+    # release it was resolved with stops fitting: see after_rejection).
+    return (None if window_full else rec), event
 
 
-@dataclass(frozen=True)
-class Recovery:
-    """The loop's memory of a change it is recovering from: the ``change`` found, the
-    geometry ``before`` it with its standard deviations (47), and the rest poses before the
-    change point (``archived``: out of the estimation window, kept for diagnostics and the
-    state file until the change is resolved). Once ``resolved``, the geometry before the
-    change stays a prior on what the change did not move (``release`` says what it did)
-    until the window is full of poses of the changed robot."""
+class Turn(Enum):
+    """What a rejected trial says of the recovery it ran in."""
 
-    change: Change
-    before: Geometry
-    before_std: np.ndarray
-    archived: tuple = ()
-    text: str = ""  # what was said when it was found
-    resolved: bool = False  # an estimate of the changed robot was accepted (the change is confirmed)
-    release: tuple[int, ...] = ()  # the parameters (into the 47-vector) the resolving estimate freed
-    prior_mean: Geometry | None = None  # the prior's mean from then on (the geometry before, its block turned if it was)
-    named: str = ""  # the groups the resolution freed, in words (a later one that frees others revises the name)
+    NOTHING = "nothing"
+    BEGAN_LATER = "the change began later"  # its first poses were the robot before it: the change point moves on
+    FALSE_ALARM = "false alarm"  # the geometry before the change explains the poses since
+    PRIOR_DROPPED = "prior dropped"  # the groups it was resolved with no longer fit: identify on the data alone
+
+
+def after_rejection(recovery: Recovery | None, outcome: Outcome, current: bool, poses: int, min_poses: int) -> Turn:
+    """What a rejected ``outcome`` says of ``recovery``, the one in course (``current``: the
+    outcome was prepared from this window and geometry, not stale; ``poses``: the window's
+    size, ``min_poses`` the configured minimum)."""
+    if recovery is None or outcome.job.recovery is not recovery:
+        return Turn.NOTHING
+    release = outcome.release
+    if current and outcome.misplaced:
+        return Turn.BEGAN_LATER
+    if (
+        current and not recovery.resolved and release is not None and release.fit is None and not release.sets
+        and np.isfinite(release.tried.get("none", np.nan))
+    ):  # fmt: skip
+        return Turn.FALSE_ALARM
+    if recovery.resolved and poses >= min_poses:
+        return Turn.PRIOR_DROPPED
+    return Turn.NOTHING
+
+
+def move_change_point(recovery: Recovery, window: PoseWindow, count: int) -> Recovery:
+    """The first ``count`` window poses since the change were the robot before it: they join
+    the archive, and the change begins at the next one."""
+    entries = sorted(window.entries, key=lambda e: e.pose.start)
+    moved, kept = entries[:count], entries[count:]
+    since = kept[0].pose.start if kept else recovery.change.since
+    window.entries = [e for e in window.entries if e in kept]
+    change = replace(recovery.change, since=since, poses=max(recovery.change.poses - count, 1))
+    return replace(recovery, change=change, archived=recovery.archived + tuple(e.pose for e in moved))
+
+
+def false_alarm(
+    recovery: Recovery, offer: Callable[[RestPose], None], window: PoseWindow, stamp: float
+) -> tuple[set[tuple[float, float]], Event]:
+    """The poses since a 'change' are explained by the geometry before it: the archived
+    poses go back (through ``offer``, the loop's intake). Returns the keys of the window
+    poses the geometry in use was fitted on (those before the change) and the event (at
+    ``stamp``, s)."""
+    since = recovery.change.since
+    explained = "the geometry before it explains the poses since; window restored"
+    text = f"change since stamp {since:.3f} not confirmed: {explained}"
+    for pose in recovery.archived:
+        offer(pose)
+    return {e.pose.key for e in window.entries if e.pose.end <= since}, Event("false_alarm", stamp, text)

@@ -12,7 +12,8 @@ from ..errors import ReportError
 from ..io.replay import ReplayResult, replay
 from ..io.settings import Settings
 from ..online.acceptance import Decision
-from ..online.calibrator import CalibrationState, Calibrator
+from ..online.calibrator import Calibrator
+from ..online.loop_types import CalibrationState
 from ..online.rest_poses import RestPose
 
 
@@ -60,7 +61,7 @@ def _counts(calibrator: Calibrator) -> dict[str, dict[str, int]]:
     return {
         "dwells": {k: v for k, v in counts.items() if k.startswith(("dwells_", "rejected_"))},
         "samples dropped": {k: v for k, v in counts.items() if k.startswith("sample_") or k == "time_jump"},
-        "window decisions": dict(calibrator.report.window),
+        "window decisions": dict(calibrator.counters.window),
     }
 
 
@@ -69,7 +70,7 @@ def run_of_calibrator(calibrator: Calibrator, source: str = "node's window") -> 
     the report elsewhere). Its window and counters; of its identifications only the last
     decision is kept by the calibrator, and its stamp is not (NaN)."""
     poses, position, rotation = _window(calibrator)
-    last = calibrator.report.last_decision
+    last = calibrator.counters.last_decision
     identifications = (Identification(float("nan"), last),) if last is not None else ()
     return RunRecord(poses, position, rotation, identifications, _counts(calibrator), calibrator.state, source)
 

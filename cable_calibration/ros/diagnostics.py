@@ -49,7 +49,7 @@ def collect(calibrator, router, last_arrival: dict[str, float], received: dict[s
     the last message per topic; ``now`` on the same clock)."""
     topics = list(router.topics())
     index = calibrator.window.indices()
-    report = calibrator.report
+    counters = calibrator.counters
     return DiagnosticInputs(
         ages={t: (now - last_arrival[t]) if t in last_arrival else None for t in topics},
         silent_after=silent_after,
@@ -60,15 +60,15 @@ def collect(calibrator, router, last_arrival: dict[str, float], received: dict[s
         condition=index.condition if index is not None else None,
         log_det=index.log_det if index is not None else None,
         max_condition=calibrator.rules.max_condition,
-        last_decision=report.last_decision,
-        identifications=report.identifications,
-        accepted=report.accepted,
-        rejected=report.rejected,
+        last_decision=counters.last_decision,
+        identifications=counters.identifications,
+        accepted=counters.accepted,
+        rejected=counters.rejected,
         pending=pending,
         received={t: received.get(t, 0) for t in topics},
         rejected_messages=dict(router.rejected),
         rest=dict(calibrator.extractor.summary()),
-        window=dict(report.window),
+        window=dict(counters.window),
         changes_detected=calibrator.state.changes_detected,
         last_change=calibrator.state.last_change,
         change_notice=calibrator.change_notice,

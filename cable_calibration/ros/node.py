@@ -59,7 +59,8 @@ from ..io.params_files import write_params_file
 from ..io.published import published_values
 from ..io.router import MessageRouter
 from ..io.settings import NODE_NAME, SCHEMA, Settings
-from ..online.calibrator import Calibrator, Job
+from ..online.calibrator import Calibrator
+from ..online.loop_types import Job
 from .diagnostics import collect, diagnostic_status
 from .handover import Handover
 from .report_writer import ReportWriter
@@ -276,7 +277,7 @@ class CalibrationNode(LifecycleNode):
 
     # --- parameters ----------------------------------------------------------------------
     def _published(self) -> dict:
-        values = published_values(self.calibrator.state, self.calibrator.report.last_summary)
+        values = published_values(self.calibrator.state, self.calibrator.counters.last_summary)
         if self.candidates is not None:
             values.update(self.candidates.values())
         return values

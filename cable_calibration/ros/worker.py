@@ -240,7 +240,7 @@ def _serve(jobs_fd: int, results_fd: int, lifeline_fd: int, parent: int) -> int:
         os.nice(WORKER_NICENESS)
     except OSError:
         pass
-    from ..online.calibrator import run_job
+    from ..online.trial import run_job
 
     jobs = os.fdopen(jobs_fd, "rb")
     results = os.fdopen(results_fd, "wb")
