@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 from scipy.signal import lfilter
 
-from cable_calibration.online.rest_poses import RestPoseExtractor, RestSettings, effective_count, quantization_floor
+from cable_calibration.online.dwell_noise import effective_count, quantization_floor
+from cable_calibration.online.rest_poses import RestPoseExtractor, RestSettings
 
 RATE = 100.0  # Hz, every stream
 DWELL, MOVE = 2.5, 0.6  # s: each dwell (1.9 s usable after settling and trimming) and each move

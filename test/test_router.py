@@ -171,7 +171,7 @@ def test_unusable_messages_are_rejected_and_counted_by_topic_and_reason(pose, to
     assert router.rejected_by_reason() == {reason: 3}
     assert not router.accepted
     assert router.calibrator.now is None  # nothing reached the calibrator
-    assert router.calibrator.extractor._last_tilt == [None, None]
+    assert router.calibrator.extractor.tilt_stamps == (None, None)
 
 
 def test_rejections_are_counted_per_topic(pose):
@@ -190,7 +190,7 @@ def test_other_topics_are_ignored(pose):
     router = _router()
     assert router.handle("/camera/imu", _imu(T0, np.eye(3))) == []
     assert not router.accepted and not router.rejected
-    assert router.calibrator.extractor._last_tilt == [None, None]
+    assert router.calibrator.extractor.tilt_stamps == (None, None)
 
 
 def test_rclpy_messages_give_the_same_pose(truth, pose):
