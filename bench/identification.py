@@ -54,7 +54,8 @@ import numpy as np  # noqa: E402
 import scipy.sparse as sp  # noqa: E402
 from scipy.optimize import least_squares  # noqa: E402
 
-from cable_calibration.estimation.identification import START_POSE_ITERATIONS, START_POSE_RTOL, IdentificationOptions, identify, refine_poses  # noqa: E402
+from cable_calibration.estimation.identification import START_POSE_ITERATIONS, START_POSE_RTOL, IdentificationOptions, identify  # noqa: E402
+from cable_calibration.model.pose_refinement import refine_poses  # noqa: E402
 from cable_calibration.model import eight_cable_robot, paper_robot  # noqa: E402
 from cable_calibration.model.geometry import FrameConvention, Geometry  # noqa: E402
 from cable_calibration.model.kinematics import direct_kinematics  # noqa: E402

@@ -10,13 +10,14 @@ import numpy as np
 import pytest
 
 from cable_calibration.errors import InputError
-from cable_calibration.estimation.identification import identify, refine_poses
+from cable_calibration.estimation.identification import identify
 from cable_calibration.estimation.observability import information_factors, projected_residuals
 from cable_calibration.io.settings import Settings
 from cable_calibration.io.state_file import load_saved, save_state
 from cable_calibration.model.geometry import FrameConvention
 from cable_calibration.model.measurement import Observations, predict, tilts
 from cable_calibration.model.paper_robot import true_geometry
+from cable_calibration.model.pose_refinement import refine_poses
 from cable_calibration.online.calibrator import Calibrator
 from cable_calibration.online.trial import run_job
 from cable_calibration.online.change_detection import ChangeDetector, ChangeSettings, parameter_groups

@@ -4,10 +4,12 @@ import pytest
 import cable_calibration.estimation.identification as ident
 from cable_calibration.errors import InputError, InsufficientDataError
 from cable_calibration.estimation import lm
-from cable_calibration.estimation.identification import IdentificationOptions, Prior, Status, identify, refine_poses
+from cable_calibration.estimation.identification import IdentificationOptions, Prior, Status, identify
 from cable_calibration.model.geometry import N_PARAMS, FrameConvention
 from cable_calibration.model.measurement import Observations, predict
+from cable_calibration.model.pose_refinement import refine_poses
 from cable_calibration.model.pose_solver import apply_pose_increment
+from cable_calibration.model.sparse_model import JACOBIAN_PARAMS, model_point
 from cable_calibration.sim.simulation import measure
 
 FREE = FrameConvention().free_indices
@@ -126,11 +128,11 @@ def test_the_sparse_model_point_is_predict(truth, poses, errors):
     if errors:
         geometry = geometry.replace(inclinometer_bias=[3e-4, -2e-4], inclinometer_scale=[1.0003, 0.9998])
     dense = predict(geometry, *poses)
-    sparse = ident.model_point(geometry, *poses)
+    sparse = model_point(geometry, *poses)
     assert np.array_equal(sparse.values, dense.values) and np.array_equal(sparse.pose, dense.pose)
     rebuilt = np.zeros_like(dense.geometry)
     for m in range(8):
-        for k, p in enumerate(ident.JACOBIAN_PARAMS[m]):
+        for k, p in enumerate(JACOBIAN_PARAMS[m]):
             if p >= 0:
                 rebuilt[:, m, p] = sparse.geometry[:, m, k]
             else:

@@ -1,11 +1,12 @@
 """Maximum-likelihood identification of the geometry, with the poses as unknowns.
 
-Unknowns: the free geometry parameters theta (40 under a frame convention: 36 geometric ones
-and the inclinometers' zero biases and scale factors; metres, radians, dimensionless) and
-one pose per observation (6 each: position of B in A, metres, and rotation B to A).
-Residuals per pose: the six encoder readings and the two tilts, prediction minus
-measurement, each divided by its standard deviation; optionally a Gaussian prior on theta
-around a nominal geometry. Minimizing their sum of squares is the maximum-likelihood
+Unknowns: the free geometry parameters theta (all but the 7 a frame convention fixes: 40 for
+the paper's six cables, 36 geometric ones and the inclinometers' zero biases and scale
+factors; metres, radians, dimensionless) and one pose per observation (6 each: position of
+B in A, metres, and rotation B to A). Residuals per pose: the m encoder readings and the two
+tilts, prediction minus measurement, each divided by its standard deviation (the sparse
+measurement model of :mod:`~cable_calibration.model.sparse_model`); optionally a Gaussian
+prior on theta around a nominal geometry. Minimizing their sum of squares is the maximum-likelihood
 estimate; a robust loss (Huber, Cauchy) bounds the pull of outlier poses.
 
 Each pose couples only to theta, so the Gauss-Newton normal matrix is block-arrow shaped and
@@ -18,7 +19,6 @@ termination tests, the robust loss and the covariance are the pieces of :mod:`.l
 """
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -26,9 +26,10 @@ import numpy as np
 
 from ..errors import InputError, InsufficientDataError
 from ..model.geometry import FrameConvention, Geometry, Layout
-from ..model.kinematics import cable_jacobians
-from ..model.measurement import N_TILTS, Observations, tilt_jacobians
-from ..model.pose_solver import apply_pose_increment, solve_poses
+from ..model.measurement import N_TILTS, Observations
+from ..model.pose_refinement import refine_poses
+from ..model.pose_solver import apply_pose_increment
+from ..model.sparse_model import ModelPoint, model_point, sparsity
 from ..setting import setting
 from .lm import (
     DAMPING_DECREASE,
@@ -56,7 +57,6 @@ from .lm import (
 
 __all__ = [
     "LOSSES", "IdentificationOptions", "IdentificationResult", "Prior", "Status", "identify", "reduced_information",
-    "refine_poses",
 ]  # fmt: skip
 
 # The starting poses: each pose fitted to its observation with the start geometry fixed. The
@@ -120,14 +120,15 @@ class IdentificationOptions:
 
 @dataclass(frozen=True)
 class IdentificationResult:
-    """What :func:`identify` found. Arrays over the 47 parameters follow :data:`geometry.PARAM_NAMES`.
+    """What :func:`identify` found. Arrays over the parameters follow the geometry's layout
+    (:attr:`~cable_calibration.model.geometry.Layout.names`; 47 for the paper's six cables).
 
     ``std``: standard deviations (metres, radians; 0 for fixed parameters, inf when not
     identifiable). ``free_indices``: the parameters estimated (the others kept the start's
     values). ``cost``: half the sum of squared normalized residuals (the robust cost if
     a robust loss was used, prior included). ``dof``: degrees of freedom of the chi-square.
-    ``residuals``: (N, 8) normalized measurement residuals (predicted minus measured, over
-    sigma); ``cable_residuals`` (N, 6, metres) and ``tilt_residuals`` (N, 2, radians) the
+    ``residuals``: (N, m + 2) normalized measurement residuals (predicted minus measured, over
+    sigma); ``cable_residuals`` (N, m, metres) and ``tilt_residuals`` (N, 2, radians) the
     same in physical units. ``position`` (N, 3, metres) and ``rotation`` (N, 3, 3): the poses
     found, B in A. ``condition_number``: of the column-scaled identification Jacobian (the
     square root of that of the reduced normal matrix scaled to unit diagonal), as
@@ -159,112 +160,9 @@ class IdentificationResult:
         return self.residuals.shape[0]
 
 
-# The geometry Jacobian of a pose is sparse: encoder i reads l_i / stretch_i - rho_i, which
-# depends on a_i, b_i, rho_i (and the pulley radius r_i) only, and tilt k depends on gamma,
-# bias_k and scale_k only. Row i of the table names the parameters of the (at most 7, or 8
-# with pulleys) entries of measurement i that can be nonzero; -1: none.
-@functools.lru_cache(maxsize=16)
-def jacobian_params(layout: Layout) -> np.ndarray:
-    """The sparse layout (m + 2, width) of a pose's geometry Jacobian (see above)."""
-    m = layout.n_cables
-    table = np.full((m + N_TILTS, 8 if layout.pulleys else 7), -1)
-    for i in range(m):
-        table[i, :3] = layout.base.start + 3 * i + np.arange(3)
-        table[i, 3:6] = layout.platform.start + 3 * i + np.arange(3)
-        table[i, 6] = layout.offsets.start + i
-        if layout.pulleys:
-            table[i, 7] = layout.radii.start + i
-    table[m:, 0] = layout.gamma  # (tilt 1's entry is zero: kept for a uniform layout)
-    table[m:, 1] = layout.bias.start + np.arange(2)
-    table[m:, 2] = layout.scale.start + np.arange(2)
-    table.setflags(write=False)
-    return table
-
-
-JACOBIAN_PARAMS = jacobian_params(Layout())  # the 6-cable robot's
-
-
-class ModelPoint(NamedTuple):
-    """The measurement model at N poses (what :func:`measurement.predict` computes, with the
-    geometry Jacobian kept sparse): ``values`` (N, m + 2; metres, radians), ``pose``
-    (N, m + 2, 6), their Jacobian with respect to the pose increments (dp, dw), and
-    ``geometry`` (N, m + 2, width), the entries of their Jacobian with respect to the
-    parameters :func:`jacobian_params` names (zero where it names none)."""
-
-    values: np.ndarray
-    pose: np.ndarray
-    geometry: np.ndarray
-
-
-def model_point(geometry: Geometry, position: np.ndarray, rotation: np.ndarray, inv_stretch: np.ndarray | None = None) -> ModelPoint:
-    """:func:`measurement.predict` with the geometry Jacobian in the sparse layout of
-    :func:`jacobian_params` (the solver's hot path: the dense (N, m + 2, P) one is mostly
-    zeros). ``inv_stretch`` (N, m): one over the cables' stretch factors (None: rigid)."""
-    cab = cable_jacobians(geometry, position, rotation)
-    angles, tilt_pose, tilt_gamma, tilt_scale = tilt_jacobians(rotation, geometry.gamma, geometry.inclinometer_bias, geometry.inclinometer_scale)
-    m = geometry.n_cables
-    n = cab.lengths.shape[0]
-    values = np.empty((n, m + N_TILTS))
-    pose = np.empty((n, m + N_TILTS, 6))
-    jac = np.zeros((n, m + N_TILTS, 8 if geometry.has_pulleys else 7))
-    if inv_stretch is None:
-        values[:, :m] = cab.lengths - geometry.offsets
-        pose[:, :m] = cab.pose
-        jac[:, :m, :3] = cab.base  # d q_m / d a_m
-        jac[:, :m, 3:6] = cab.platform  # d q_m / d b_m
-        if cab.radius is not None:
-            jac[:, :m, 7] = cab.radius  # d q_m / d r_m
-    else:  # q_m = l_m / stretch_m - rho_m
-        values[:, :m] = cab.lengths * inv_stretch - geometry.offsets
-        pose[:, :m] = cab.pose * inv_stretch[..., None]
-        jac[:, :m, :3] = cab.base * inv_stretch[..., None]
-        jac[:, :m, 3:6] = cab.platform * inv_stretch[..., None]
-        if cab.radius is not None:
-            jac[:, :m, 7] = cab.radius * inv_stretch
-    values[:, m:] = angles
-    pose[:, m:] = tilt_pose
-    jac[:, :m, 6] = -1.0  # q_m = l_m - rho_m
-    jac[:, m:, 0] = tilt_gamma
-    jac[:, m:, 1] = 1.0  # d reading_k / d bias_k
-    jac[:, m:, 2] = tilt_scale  # d reading_k / d scale_k = alpha_k
-    return ModelPoint(values, pose, jac)
-
-
-class _Sparsity:
-    """Where the entries of :class:`ModelPoint` ``geometry`` go among the free parameters
-    ``free`` (n_f of them) of ``layout``.
-
-    ``row``, ``col``: measurement row and column (in the sparse layout) of each entry that
-    is a free parameter, ``free``: its position in theta. ``u_pairs`` / ``u_target``: for
-    each pair of such entries on the same row, its flat index in the per-row products
-    (m + 2, width, width) and in U (n_f * n_f); pairs with the same target (gamma, in both
-    tilt rows) add up."""
-
-    def __init__(self, free: np.ndarray, layout: Layout):
-        nf = len(free)
-        table = jacobian_params(layout)
-        rows, width = table.shape
-        position = np.full(layout.n_params + 1, -1)
-        position[free] = np.arange(nf)
-        where = position[table]  # -1 for no parameter (index -1 reads the sentinel)
-        self.row, self.col = np.nonzero(where >= 0)
-        self.free = where[self.row, self.col]
-        pairs = [(m, i, j) for m in range(rows) for i in self.col[self.row == m] for j in self.col[self.row == m]]
-        m, i, j = (np.array(a, dtype=int) for a in zip(*pairs)) if pairs else (np.zeros(0, int),) * 3
-        self.u_pairs = (m * width + i) * width + j
-        self.u_target = where[m, i] * nf + where[m, j]
-        self.n_free = nf
-        self.n_rows = rows
-
-
-@functools.lru_cache(maxsize=8)
-def _sparsity(free: tuple[int, ...], layout: Layout = Layout()) -> _Sparsity:
-    return _Sparsity(np.array(free, dtype=int), layout)
-
-
 class Evaluation(NamedTuple):
     """The joint problem at one point: ``cost`` (half the robust sum of squares, prior
-    included), normalized ``residuals`` (N, 8) and the ``model`` they came from (with the
+    included), normalized ``residuals`` (N, m + 2) and the ``model`` they came from (with the
     Jacobians that :meth:`_Problem.normal_equations` reuses)."""
 
     cost: float
@@ -296,7 +194,7 @@ class _Problem:
             self.prior_mask = np.zeros(len(free), dtype=bool)
             self.prior_mean = self.prior_sigma = np.zeros(0)
         self.prior_index = np.flatnonzero(self.prior_mask)
-        self.sparsity = _sparsity(tuple(free), start.layout)
+        self.sparsity = sparsity(tuple(free), start.layout)
 
     def geometry(self, theta: np.ndarray) -> Geometry:
         vec = self.template.copy()
@@ -313,7 +211,7 @@ class _Problem:
         return info
 
     def robust_cost(self, r: np.ndarray) -> np.ndarray:
-        """Per-residual robust cost rho (N, 8) at the current threshold."""
+        """Per-residual robust cost rho (N, m + 2) at the current threshold."""
         return loss_function(self.options.loss, self.threshold, r)[0]
 
     def evaluate(self, theta, position, rotation) -> Evaluation:
@@ -348,8 +246,9 @@ class _Problem:
         """Blocks of J^T J and J^T r, robustly reweighted (:func:`lm.scale_for_robust_loss`).
         ``evaluation``: :meth:`evaluate` at this point, if at hand.
 
-        U is summed from the sparse geometry Jacobian (:data:`JACOBIAN_PARAMS`), row by row
-        over the products of its entries, rather than as a dense ((m + 2) N x n_f) product."""
+        U is summed from the sparse geometry Jacobian
+        (:func:`~cable_calibration.model.sparse_model.jacobian_params`), row by row over the
+        products of its entries, rather than as a dense ((m + 2) N x n_f) product."""
         if evaluation is None:
             evaluation = self.evaluate(theta, position, rotation)
         r, model, sp = evaluation.residuals, evaluation.model, self.sparsity
@@ -389,37 +288,6 @@ def _validate(obs: Observations, free: np.ndarray, options: IdentificationOption
             f"{len(obs)} poses give {net * len(obs)} net equations for {n_free} free parameters: "
             f"at least {int(np.ceil((n_free - n_prior) / net))} poses are needed (without a prior on the geometry)"
         )
-
-
-def refine_poses(
-    geometry: Geometry,
-    obs: Observations,
-    position0: np.ndarray,
-    rotation0: np.ndarray,
-    *,
-    max_iterations: int = 100,
-    rtol: float = 1e-12,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Poses that best explain every observation (readings and tilts) for a fixed geometry,
-    by plain least squares on the normalized residuals.
-
-    Starts from ``position0``/``rotation0`` ((3,) and (3, 3), or one per pose; metres, B to
-    A). Returns the poses ((N, 3), (N, 3, 3)) and each pose's chi-square (sum of squared
-    normalized residuals).
-    """
-    n = len(obs)
-    values, sigmas = obs.values, obs.sigmas
-    inv_stretch = None if obs.stretch is None else 1.0 / obs.stretch
-
-    def residuals(index, pos, rot):
-        model = model_point(geometry, pos, rot, None if inv_stretch is None else inv_stretch[index])
-        sig = sigmas[index]
-        return (model.values - values[index]) / sig, model.pose / sig[..., None]
-
-    position = np.broadcast_to(np.asarray(position0, dtype=float), (n, 3))
-    rotation = np.broadcast_to(np.asarray(rotation0, dtype=float), (n, 3, 3))
-    position, rotation, cost, _ = solve_poses(residuals, position, rotation, rtol=rtol, max_iterations=max_iterations)
-    return position, rotation, cost
 
 
 def _free_indices(convention: FrameConvention, free_indices, layout: Layout) -> np.ndarray:
@@ -527,17 +395,28 @@ def identify(
     """Maximum-likelihood geometry from rest-pose observations (see the module docstring).
 
     ``start``: the geometry to start from (nominal, or the current estimate for a warm
-    start); parameters not free keep its values. ``convention`` gives the free set (40
-    parameters, :attr:`FrameConvention.free_indices`) unless ``free_indices`` names another
-    (e.g. without the inclinometer biases and scales, to hold them at ``start``'s values). Poses start from ``position0`` and
-    ``rotation0`` (one per observation, e.g. a previous solution; metres, B to A) or from the
-    ``home`` pose (p (3,), R (3, 3)); they are first fitted to the observations with
-    ``start`` held fixed.
+    start); parameters not free keep its values. ``convention`` gives the free set
+    (:meth:`FrameConvention.free` of ``start``'s layout: 40 parameters for six cables) unless
+    ``free_indices`` names another (e.g. without the inclinometer biases and scales, to hold
+    them at ``start``'s values). Poses start from ``position0`` and ``rotation0`` (one per
+    observation, e.g. a previous solution; metres, B to A) or from the ``home`` pose (p (3,),
+    R (3, 3)); they are first fitted to the observations with ``start`` held fixed.
 
     Raises :class:`InputError` for malformed arguments and :class:`InsufficientDataError`
     when there are too few poses. A numerical failure does not raise: the result's
     ``status`` and ``message`` say what happened.
     """
+    free = _checked(obs, start, convention, free_indices, options)
+    p0, r0, warm = _initial_poses(len(obs), position0, rotation0, home)
+    problem = _Problem(obs, start, free, options)
+    theta = start.to_vector()[free]
+    position, rotation, here = _starting_point(problem, theta, start, obs, p0, r0, warm)
+    return _finish(problem, *_iterate(problem, theta, position, rotation, here))
+
+
+def _checked(obs: Observations, start: Geometry, convention: FrameConvention, free_indices, options) -> np.ndarray:
+    """The free parameters, once the arguments of :func:`identify` are checked (raises
+    :class:`InputError` or :class:`InsufficientDataError`)."""
     if not isinstance(obs, Observations):
         raise InputError(f"obs must be an Observations, got {type(obs).__name__}")
     if not isinstance(start, Geometry):
@@ -545,13 +424,19 @@ def identify(
     if obs.n_cables != start.n_cables:
         raise InputError(f"the observations have {obs.n_cables} cables, the geometry {start.n_cables}")
     free = _free_indices(convention, free_indices, start.layout)
-    if options.prior is not None and options.prior.sigma.shape != (start.layout.n_params,):
-        raise InputError(f"the prior has {options.prior.sigma.size} sigmas, the geometry {start.layout.n_params} parameters")
+    n_params = start.layout.n_params
+    if options.prior is not None and options.prior.sigma.shape != (n_params,):
+        raise InputError(f"the prior has {options.prior.sigma.size} sigmas, the geometry {n_params} parameters")
     _validate(obs, free, options)
-    p0, r0, warm = _initial_poses(len(obs), position0, rotation0, home)
-    problem = _Problem(obs, start, free, options)
-    theta = start.to_vector()[free]
-    position, rotation, here = _starting_point(problem, theta, start, obs, p0, r0, warm)
+    return free
+
+
+def _iterate(problem: _Problem, theta, position, rotation, here: Evaluation):
+    """The Levenberg-Marquardt iteration from (theta, poses) whose evaluation is ``here``,
+    until a termination test (:mod:`.lm`) gives a status. Returns the last accepted point,
+    its evaluation, the normal equations there if computed (else None), the iterations
+    run, the status and its message (the arguments of :func:`_finish`)."""
+    options = problem.options
     normal = None  # the normal equations at ``here``, once computed
     damping = INITIAL_DAMPING
     status, message = None, ""
@@ -562,7 +447,8 @@ def identify(
     while status is None:
         if iterations >= options.max_iterations:
             status = Status.MAX_ITERATIONS
-            message = f"no convergence in {iterations} iterations (cost still falling: {previous_cost:.6g} -> {here.cost:.6g})"
+            falling = f"{previous_cost:.6g} -> {here.cost:.6g}"
+            message = f"no convergence in {iterations} iterations (cost still falling: {falling})"
             break
         iterations += 1
         here = problem.anneal(theta, here)
@@ -574,17 +460,20 @@ def identify(
         if status is not None:
             break
         annealing = problem.annealing  # the threshold only moves at the start of an iteration
-        accepted, damping, status, message = _lower_the_cost(problem, theta, position, rotation, here, normal, damping, not annealing)
+        accepted, damping, status, message = _lower_the_cost(
+            problem, theta, position, rotation, here, normal, damping, not annealing
+        )  # fmt: skip
         if status is not None:
             break
         gain = (here.cost - accepted.evaluation.cost) / here.cost
         previous_cost = here.cost
-        theta, position, rotation, here, normal = accepted.theta, accepted.position, accepted.rotation, accepted.evaluation, None
+        theta, position, rotation, here = accepted.theta, accepted.position, accepted.rotation, accepted.evaluation
+        normal = None
         damping = max(damping / DAMPING_DECREASE, MIN_DAMPING)
         if annealing:
             continue  # still annealing the robust threshold: not at the final problem yet
         status, message = check_termination(gain, step_in_sigmas(accepted.step), options.ftol, options.xtol_sigma)
-    return _finish(problem, theta, position, rotation, here, normal, iterations, status, message)
+    return theta, position, rotation, here, normal, iterations, status, message
 
 
 def _finish(problem: _Problem, theta, position, rotation, here: Evaluation, normal, iterations, status, message) -> IdentificationResult:

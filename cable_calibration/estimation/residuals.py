@@ -8,7 +8,7 @@ import numpy as np
 
 from ..model.geometry import Geometry
 from ..model.measurement import predict
-from .identification import refine_poses
+from ..model.pose_refinement import refine_poses
 
 
 @dataclass(frozen=True)

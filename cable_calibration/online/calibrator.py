@@ -18,11 +18,11 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..estimation.identification import refine_poses
 from ..estimation.noise_components import per_sample_noise, scaled
 from ..estimation.observability import information_factors, projected_residuals
 from ..model.geometry import Geometry
 from ..model.kinematics import hangs_below_base
+from ..model.pose_refinement import refine_poses
 from ..model.robot import Workspace
 from . import recovery
 from .acceptance import Decision

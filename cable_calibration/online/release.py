@@ -19,10 +19,11 @@ import numpy as np
 from scipy.stats import chi2 as chi2_distribution
 
 from ..errors import InsufficientDataError
-from ..estimation.identification import IdentificationOptions, IdentificationResult, Prior, identify, refine_poses
+from ..estimation.identification import IdentificationOptions, IdentificationResult, Prior, identify
 from ..estimation.observability import projected_residuals
 from ..model.geometry import FrameConvention, Geometry
 from ..model.measurement import Observations
+from ..model.pose_refinement import refine_poses
 from ..model.rotations import exp_so3
 from .change_detection import MAX_NAMED, NAMING_P, GroupChange, ParameterGroup, parameter_groups
 

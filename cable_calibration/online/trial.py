@@ -18,16 +18,16 @@ import numpy as np
 from scipy.stats import chi2 as chi2_distribution
 
 from ..estimation.identifiability import identifiable_free, pulley_report
-from ..estimation.identification import (
-    IdentificationOptions, IdentificationResult, Prior, identify, model_point, refine_poses,
-)  # fmt: skip
+from ..estimation.identification import IdentificationOptions, IdentificationResult, Prior, identify
 from ..estimation.lm import loss_function
 from ..estimation.noise_components import USABLE, NoiseScales, describe_misfit, identify_with_noise_scales, scaled
 from ..estimation.observability import information, information_factors
 from ..estimation.residuals import explain
 from ..model.geometry import Geometry
 from ..model.measurement import Observations
+from ..model.pose_refinement import refine_poses
 from ..model.rotations import log_so3
+from ..model.sparse_model import model_point
 from .acceptance import Decision, HoldoutScore, judge
 from .drift import RateEstimate, corrected, estimate_rates
 from .loop_types import Job, Outcome, TrialStart
