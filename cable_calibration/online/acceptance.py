@@ -152,62 +152,84 @@ def _margin(tolerance: float, stderr: float) -> float:
 
 
 def judge(
-    result: IdentificationResult, nominal: Geometry, rules: AcceptanceRules, holdout: HoldoutScore, misfit: str | None = None
-) -> Decision:
+    result: IdentificationResult, nominal: Geometry, rules: AcceptanceRules, holdout: HoldoutScore,
+    misfit: str | None = None,
+) -> Decision:  # fmt: skip
     """Apply the rules to a finished identification and its held-out score. ``misfit``: the
     description of a model error the fit showed (residuals above the dwells' noise by more
     than ``rules.misfit_factor``), or None. A fit with a misfit is installed -- with the
     uncertainty its rescaled noise gives, and a warning -- only if it explains the held-out
     poses better than the current geometry by ``rules.misfit_gain`` (a practical margin,
     not a coin toss between two wrong models)."""
-    reasons: list[str] = []
-    warnings: tuple[str, ...] = ()
-    if misfit is not None and rules.holdout_fraction > 0 and holdout.count and np.isfinite(holdout.new):
-        if not holdout.new <= (1.0 - rules.misfit_gain) * holdout.current:
-            reasons.append(
-                f"{misfit}; and no practical gain on held-out poses (mean score {holdout.new:.3g} vs {holdout.current:.3g}, "
-                f"{rules.misfit_gain:.0%} better needed)"
-            )
-        warnings = (misfit,)
-    elif misfit is not None:
-        # No held-out poses to show a practical gain: a misfit estimate is not installed.
-        reasons.append(f"{misfit}; and no held-out poses to show a practical gain")
+    reasons, warnings = _misfit_reasons(rules, holdout, misfit)
     if not result.success:
         reasons.append(f"identification {result.status.value}: {result.message}")
     if not result.condition_number <= rules.max_condition:
         reasons.append(f"ill-conditioned window: condition {result.condition_number:.3g} > {rules.max_condition:.3g}")
-    lay = result.geometry.layout
-    length_std = result.std[lay.length_indices]  # coordinates, offsets and pulley radii, metres
+    length_std = result.std[result.geometry.layout.length_indices]  # coordinates, offsets and pulley radii, metres
     if not np.max(length_std) <= rules.max_std:
         reasons.append(f"standard deviation {np.max(length_std) * 1e3:.3g} mm > {rules.max_std * 1e3:.3g} mm")
     if rules.holdout_fraction > 0:
-        if holdout.count == 0:
-            reasons.append("no pose the current geometry was not fitted on: nothing to validate a new estimate with")
-        elif holdout.count < rules.min_holdout:
-            reasons.append(f"only {holdout.count} held-out poses: at least {rules.min_holdout} are needed to validate a new estimate")
-        elif not np.isfinite(holdout.new):
-            reasons.append("held-out poses could not be evaluated")
-        elif np.isfinite(holdout.expected) and holdout.new > rules.max_holdout_excess * holdout.expected:
-            reasons.append(
-                f"held-out poses not explained (mean score {holdout.new:.3g} per pose, {holdout.expected:.2g} expected from the "
-                "noise and the estimate's uncertainty): the robot may be changing"
-            )
-        elif (worse := holdout.new - holdout.current) > _margin(rules.holdout_tolerance, holdout.stderr) and holdout.felt(rules):
-            how_much = f"{worse / holdout.stderr:.1f} standard errors" if 0 < holdout.stderr < np.inf else "standard error unknown"
-            reasons.append(
-                f"explains held-out poses worse than the current geometry (mean score {holdout.new:.3g} vs "
-                f"{holdout.current:.3g}, {how_much})"
-            )
-    delta = result.geometry.to_vector() - nominal.to_vector()
+        reasons += _holdout_reasons(rules, holdout)
+    reasons += _bounds_reasons(result.geometry, nominal, rules)
+    if reasons and misfit is not None and not any(misfit in r for r in reasons):
+        reasons.append(misfit)  # the cause, beside the symptom another rule saw
+    if reasons:
+        return Decision(False, tuple(reasons), holdout, ())
+    return Decision(True, ("all checks passed",), holdout, warnings)
+
+
+def _misfit_reasons(rules: AcceptanceRules, holdout: HoldoutScore, misfit: str | None):
+    """Why a fit with a model error is refused (no practical gain on the held-out poses, or
+    none to show one), and the warning it is installed with otherwise."""
+    if misfit is None:
+        return [], ()
+    if rules.holdout_fraction > 0 and holdout.count and np.isfinite(holdout.new):
+        if not holdout.new <= (1.0 - rules.misfit_gain) * holdout.current:
+            gain = f"mean score {holdout.new:.3g} vs {holdout.current:.3g}, {rules.misfit_gain:.0%} better needed"
+            return [f"{misfit}; and no practical gain on held-out poses ({gain})"], (misfit,)
+        return [], (misfit,)
+    # No held-out poses to show a practical gain: a misfit estimate is not installed.
+    return [f"{misfit}; and no held-out poses to show a practical gain"], ()
+
+
+def _holdout_reasons(rules: AcceptanceRules, holdout: HoldoutScore) -> list[str]:
+    """Why the held-out poses do not validate the new estimate (none: they do)."""
+    if holdout.count == 0:
+        return ["no pose the current geometry was not fitted on: nothing to validate a new estimate with"]
+    if holdout.count < rules.min_holdout:
+        needed = f"at least {rules.min_holdout} are needed to validate a new estimate"
+        return [f"only {holdout.count} held-out poses: {needed}"]
+    if not np.isfinite(holdout.new):
+        return ["held-out poses could not be evaluated"]
+    if np.isfinite(holdout.expected) and holdout.new > rules.max_holdout_excess * holdout.expected:
+        scores = f"mean score {holdout.new:.3g} per pose, {holdout.expected:.2g} expected"
+        why = f"({scores} from the noise and the estimate's uncertainty): the robot may be changing"
+        return [f"held-out poses not explained {why}"]
+    worse = holdout.new - holdout.current
+    if worse > _margin(rules.holdout_tolerance, holdout.stderr) and holdout.felt(rules):
+        known = 0 < holdout.stderr < np.inf
+        how_much = f"{worse / holdout.stderr:.1f} standard errors" if known else "standard error unknown"
+        return [
+            f"explains held-out poses worse than the current geometry (mean score {holdout.new:.3g} vs "
+            f"{holdout.current:.3g}, {how_much})"
+        ]
+    return []
+
+
+def _bounds_reasons(geometry: Geometry, nominal: Geometry, rules: AcceptanceRules) -> list[str]:
+    """Why ``geometry`` is out of the bounds around the nominal (none: it is within)."""
+    lay = geometry.layout
+    delta = geometry.to_vector() - nominal.to_vector()
+    reasons = []
     lengths = np.abs(delta[lay.length_indices])
     if lengths.max() > rules.max_deviation:
-        reasons.append(f"out of bounds: {lengths.max() * 1e3:.1f} mm from the nominal > {rules.max_deviation * 1e3:.0f} mm")
+        far = f"{lengths.max() * 1e3:.1f} mm from the nominal > {rules.max_deviation * 1e3:.0f} mm"
+        reasons.append(f"out of bounds: {far}")
     if abs(delta[lay.gamma]) > rules.max_gamma_deviation:
         reasons.append(f"out of bounds: gamma {delta[lay.gamma]:.3g} rad from the nominal")
     if np.max(np.abs(delta[lay.bias])) > rules.max_bias_deviation:
         reasons.append(f"out of bounds: inclinometer bias {np.max(np.abs(delta[lay.bias])):.3g} rad from the nominal")
     if np.max(np.abs(delta[lay.scale])) > rules.max_scale_deviation:
         reasons.append(f"out of bounds: inclinometer scale {np.max(np.abs(delta[lay.scale])):.3g} from the nominal")
-    if reasons and misfit is not None and not any(misfit in r for r in reasons):
-        reasons.append(misfit)  # the cause, beside the symptom another rule saw
-    return Decision(not reasons, tuple(reasons) if reasons else ("all checks passed",), holdout, warnings if not reasons else ())
+    return reasons

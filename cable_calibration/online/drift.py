@@ -13,7 +13,7 @@ is regressed on the geometry's columns ``F_k`` and on the offsets' columns times
 now`` (the Gauss-Newton step of the model with rates, the poses eliminated). A cable's
 rate is tracked once it is significant on its own (:data:`START_Z` standard deviations, and
 a drop of the chi-square significant at :data:`START_P`; cables are taken in one at a time,
-since a creep of all six alike is nearly a pose change) and dropped when it no longer is
+since a creep of every cable alike is nearly a pose change) and dropped when it no longer is
 (:data:`STOP_Z`). A new rate must agree (within 3 standard deviations) with the rate of the
 older three quarters of the window: a step change in the last poses looks like a ramp over the whole window, but
 not over its older part.
@@ -41,7 +41,7 @@ STOP_Z = 2.0  # a tracked rate within this many standard deviations of 0 is drop
 
 
 def corrected(obs: Observations, stamps: np.ndarray, now: float, rates: np.ndarray) -> Observations:
-    """The readings as if taken at ``now`` (s) under offsets creeping at ``rates`` (6,; m/s):
+    """The readings as if taken at ``now`` (s) under offsets creeping at ``rates`` (m,; m/s):
     ``q + r (t - now)`` for a reading taken at ``stamps`` (N,; s)."""
     rates = np.asarray(rates, dtype=float)
     if not np.any(rates):
@@ -60,11 +60,11 @@ def advanced(geometry: Geometry, rates: np.ndarray, seconds: float) -> Geometry:
 
 @dataclass(frozen=True)
 class RateEstimate:
-    """Offset rates (6,; m/s) with their standard deviations, and which are tracked."""
+    """Offset rates (m,; m/s) with their standard deviations, and which are tracked."""
 
     rates: np.ndarray
     std: np.ndarray
-    tracked: np.ndarray  # (6,) bool
+    tracked: np.ndarray  # (m,) bool
 
     @classmethod
     def none(cls, n_cables: int = N_CABLES) -> "RateEstimate":
@@ -91,54 +91,14 @@ def estimate_rates(
     tracked: np.ndarray,
 ) -> RateEstimate:
     """The offset rates the residuals of a fit show (see the module docstring). ``geometry``,
-    ``position``/``rotation``: the fit of ``obs`` corrected with ``rates`` (m/s); ``tracked``:
-    which rates were tracked. Returns the rates after the correction, and which to track."""
-    lay, m = geometry.layout, geometry.n_cables
-    free = convention.free(lay)
-    z, factors = projected_residuals(geometry, position, rotation, obs.values, obs.sigmas, obs.stretch)
-    dt = (np.asarray(stamps, dtype=float) - now)[:, None, None]
-    base = factors[:, :, free].reshape(-1, len(free))
-    ramps = (factors[:, :, lay.offsets] * dt).reshape(-1, m)
-    p = len(free)
-
-    t = np.repeat(np.asarray(stamps, dtype=float), z.shape[1])
-    older = t <= np.quantile(np.asarray(stamps, dtype=float), 0.75)  # the older three quarters of the poses
-
-    def solve(cables: list[int], rows=slice(None)):
-        """The step of the model with rates for ``cables`` (on ``rows``): (its chi-square,
-        rate steps, stds)."""
-        x = np.hstack([base, ramps[:, cables]])[rows]
-        y = z.reshape(-1)[rows]
-        info = x.T @ x
-        try:
-            cov = np.linalg.inv(info)
-        except np.linalg.LinAlgError:
-            return np.inf, np.zeros(len(cables)), np.full(len(cables), np.inf)
-        step = cov @ (x.T @ y)
-        chi2 = float(np.sum((y - x @ step) ** 2))
-        return chi2, step[p:], np.sqrt(np.maximum(np.diag(cov)[p:], 0.0))
-
-    # Uniform creep of every cable is nearly a pose change (the platform drops a little): a
-    # rate per cable is poorly determined when all six are fitted at once. Cables are taken
-    # in one at a time, each where its rate is significant on its own.
+    ``position``/``rotation``: the fit of ``obs`` corrected with ``rates`` (m/s); ``stamps``
+    (N,; s): when each pose was read; ``tracked``: which rates were tracked. Returns the
+    rates after the correction, and which to track."""
+    m = geometry.n_cables
+    regression = _RateRegression(geometry, obs, position, rotation, stamps, now, convention)
     rates = np.asarray(rates, dtype=float)
-    chosen = [int(i) for i in np.flatnonzero(tracked)]
-    current = solve(chosen)[0]
-    while len(chosen) < m:
-        trials = [(solve(chosen + [i]), i) for i in range(m) if i not in chosen]
-        (chi2, step, std), cable = min(trials, key=lambda t: t[0][0])
-        z_new = abs(rates[cable] + step[-1]) / max(std[-1], 1e-300)
-        if not (current - chi2 > chi2_distribution.isf(START_P, 1) and z_new > START_Z):
-            break
-        # A creep shows over the whole window; a step at its end (a change under way, the
-        # change detector's business) looks like a ramp too, but not in the older poses.
-        _, early, early_std = solve(chosen + [cable], older)
-        rate, early_rate = rates[cable] + step[-1], rates[cable] + early[-1]
-        if not abs(early_rate - rate) < 3 * np.hypot(early_std[-1], std[-1]):
-            break
-        chosen.append(cable)
-        current = chi2
-    _, step, std = solve(chosen)
+    chosen = _chosen_cables(regression, rates, [int(i) for i in np.flatnonzero(tracked)], m)
+    _, step, std = regression.solve(chosen)
     new = np.zeros(m)
     sd = np.full(m, np.nan)
     for k, cable in enumerate(chosen):
@@ -146,3 +106,60 @@ def estimate_rates(
     # A tracked rate that is no longer significant is dropped.
     keep = np.array([i in chosen and abs(new[i]) > STOP_Z * sd[i] for i in range(m)])
     return RateEstimate(np.where(keep, new, 0.0), sd, keep)
+
+
+class _RateRegression:
+    """The model with rates, linearized at a fit's solution with the poses eliminated: each
+    pose's projected residual ``z_k`` regressed on the geometry's columns ``F_k`` and on the
+    offsets' columns times ``t_k - now``."""
+
+    def __init__(self, geometry: Geometry, obs: Observations, position, rotation, stamps, now: float, convention):
+        lay = geometry.layout
+        free = convention.free(lay)
+        z, factors = projected_residuals(geometry, position, rotation, obs.values, obs.sigmas, obs.stretch)
+        stamps = np.asarray(stamps, dtype=float)
+        dt = (stamps - now)[:, None, None]
+        self.base = factors[:, :, free].reshape(-1, len(free))
+        self.ramps = (factors[:, :, lay.offsets] * dt).reshape(-1, geometry.n_cables)
+        self.z = z.reshape(-1)
+        self.n_free = len(free)
+        t = np.repeat(stamps, z.shape[1])
+        self.older = t <= np.quantile(stamps, 0.75)  # rows of the older three quarters of the poses
+
+    def solve(self, cables: list[int], rows=slice(None)):
+        """The step of the model with rates for ``cables`` (on ``rows``): (its chi-square,
+        rate steps, stds)."""
+        x = np.hstack([self.base, self.ramps[:, cables]])[rows]
+        y = self.z[rows]
+        info = x.T @ x
+        try:
+            cov = np.linalg.inv(info)
+        except np.linalg.LinAlgError:
+            return np.inf, np.zeros(len(cables)), np.full(len(cables), np.inf)
+        step = cov @ (x.T @ y)
+        chi2 = float(np.sum((y - x @ step) ** 2))
+        p = self.n_free
+        return chi2, step[p:], np.sqrt(np.maximum(np.diag(cov)[p:], 0.0))
+
+
+def _chosen_cables(regression: _RateRegression, rates: np.ndarray, chosen: list[int], m: int) -> list[int]:
+    """The cables whose rates are tracked: ``chosen`` (those tracked), and more taken in one
+    at a time, each where its rate is significant on its own and agrees with the older
+    poses'. Uniform creep of every cable is nearly a pose change (the platform drops a
+    little): a rate per cable is poorly determined when all are fitted at once."""
+    current = regression.solve(chosen)[0]
+    while len(chosen) < m:
+        trials = [(regression.solve(chosen + [i]), i) for i in range(m) if i not in chosen]
+        (chi2, step, std), cable = min(trials, key=lambda t: t[0][0])
+        z_new = abs(rates[cable] + step[-1]) / max(std[-1], 1e-300)
+        if not (current - chi2 > chi2_distribution.isf(START_P, 1) and z_new > START_Z):
+            break
+        # A creep shows over the whole window; a step at its end (a change under way, the
+        # change detector's business) looks like a ramp too, but not in the older poses.
+        _, early, early_std = regression.solve(chosen + [cable], regression.older)
+        rate, early_rate = rates[cable] + step[-1], rates[cable] + early[-1]
+        if not abs(early_rate - rate) < 3 * np.hypot(early_std[-1], std[-1]):
+            break
+        chosen.append(cable)
+        current = chi2
+    return chosen
