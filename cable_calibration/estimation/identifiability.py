@@ -1,7 +1,7 @@
 """Identifiability: which parameter combinations a pose set determines, and which it cannot.
 
-Works on the stacked identification Jacobian over all 47 parameters (the information
-factors of :mod:`observability`). Its null space holds the combinations no measurement can
+Works on the stacked identification Jacobian over all the layout's parameters (47 for the
+paper's six cables; the information factors of :mod:`observability`). Its null space holds the combinations no measurement can
 see. For this robot there are exactly 7 (the gauge): the translation of A (3), the rotation
 of A about the vertical (1) and the translation of B (3). A set of fixed parameters removes
 the gauge when it pins every one of those directions; fixing more than that constrains
@@ -161,11 +161,11 @@ def check_fixed_set(geometry: Geometry, fixed, weak: float = 0.05) -> FixedSetRe
 
 @dataclass(frozen=True)
 class IdentifiabilityReport:
-    """Rank and structure of the identification Jacobian over all 47 parameters.
+    """Rank and structure of the identification Jacobian over all the layout's parameters.
 
     ``singular_values``: descending (of the Jacobian weighted by the measurement noise).
     ``rank``: how many exceed ``tolerance`` times the largest. ``gauge_match``: the largest
-    principal angle (radians) between the null space found (the 47-rank unidentifiable
+    principal angle (radians) between the null space found (the P - rank unidentifiable
     directions) and the 7 analytic gauge directions (0 when they are the same space).
     ``weakest``: (singular value, named combination) of the weakest identifiable directions
     under ``convention``'s free set. ``fixed_set``: the convention's fixed parameters judged
@@ -217,7 +217,7 @@ def analyze(
     tolerance: float = 1e-8,
     n_weakest: int = 3,
 ) -> IdentifiabilityReport:
-    """Identifiability of the geometry from poses whose information factors (N, 2, 47) are
+    """Identifiability of the geometry from poses whose information factors (N, m - 4, P) are
     given (see :func:`observability.information_factors`). The fixed set is ``fixed`` (names
     or indices) or, by default, that of ``convention`` (the project's default convention)."""
     factors = np.asarray(factors, dtype=float)

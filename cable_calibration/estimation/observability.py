@@ -69,7 +69,7 @@ def projected_residuals(
 
 
 def information(factors: np.ndarray) -> np.ndarray:
-    """Reduced information matrix sum_n F_n^T F_n of a set of factors (N, 2, P)."""
+    """Reduced information matrix sum_n F_n^T F_n of a set of factors (N, m - 4, P)."""
     return np.einsum("nki,nkj->ij", factors, factors)
 
 
@@ -99,7 +99,7 @@ class ObservabilityIndices:
 
 
 def indices(factors: np.ndarray) -> ObservabilityIndices:
-    """Observability indices of the pose set whose factors (N, 2, P) are given."""
+    """Observability indices of the pose set whose factors (N, m - 4, P) are given."""
     info = information(factors)
     eig = np.linalg.eigvalsh(info)
     ok = eig[0] > eig[-1] * 1e-15

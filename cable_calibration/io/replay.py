@@ -1,6 +1,6 @@
 """Offline replay of a bag through the very loop the node runs (no DDS).
 
-Messages are read in log-time order, decoded, routed (:mod:`ingest`) into a
+Messages are read in log-time order, decoded, routed (:mod:`.router`) into a
 :class:`calibrator.Calibrator`; identifications run when the schedule says so (stamp time),
 and once more at the end of the bag if poses came since the last one.
 """

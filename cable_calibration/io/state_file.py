@@ -6,7 +6,7 @@ joints); another robot's or another configuration's state is refused.
 The file holds :class:`CalibrationState` and each window :class:`RestPose` field by field,
 and, while the loop recovers from a change of the robot, that change (the geometry before
 it, the poses before it, what its resolution freed), so that a restart resumes there;
-under the fields' names: the geometry as its 47-vector, arrays and tuples as lists. A figure
+under the fields' names: the geometry as its parameter vector, arrays and tuples as lists. A figure
 that is not available (NaN in the engine) is written as JSON ``null`` and read back as NaN.
 Files of format 1 written before that (``NaN`` tokens, ``-1`` for a standard deviation not
 available, no ``nominal_rms_*``) still load, and so do those written before the inclinometer

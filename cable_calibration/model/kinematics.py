@@ -38,7 +38,7 @@ def _as_poses(position: np.ndarray, rotation: np.ndarray) -> tuple[np.ndarray, n
 
 
 def cable_vectors(geometry: Geometry, position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
-    """Vectors from base point to platform point, ``p + R b_i - a_i``, shape (N, 6, 3), frame A."""
+    """Vectors from base point to platform point, ``p + R b_i - a_i``, shape (N, m, 3), frame A."""
     position, rotation = _as_poses(position, rotation)
     return position[:, None, :] + np.einsum("njk,ik->nij", rotation, geometry.platform) - geometry.base[None]
 
@@ -252,8 +252,8 @@ def cable_tensions(
 
     Solves ``sum_i t_i w_i = -w_gravity`` (:func:`wrench_matrix`, :func:`gravity_wrench`).
     Poses whose structure matrix is singular get NaN. With more than six cables the
-    tensions are not determined by statics (:func:`tension_feasible` asks whether some
-    distribution within limits exists); this raises :class:`InputError`.
+    tensions are not determined by statics (:func:`.statics.tensions_within_limits` asks
+    whether some distribution within limits exists); this raises :class:`InputError`.
     """
     if geometry.n_cables != 6:
         raise InputError(f"static tensions are determined for 6 cables only, not {geometry.n_cables}: measure them (JointState effort)")

@@ -29,7 +29,6 @@ def solve_poses(
     cost_tol: float = 0.0,
     rtol: float = 1e-14,
     max_iterations: int = 100,
-    with_jacobian: bool = True,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """Minimize ``sum(r_n**2)`` for every pose n.
 

@@ -222,8 +222,8 @@ class ChangeDetector:
         return len(self._memory)
 
     def add(self, start: float, stamp: float, z: np.ndarray, factor: np.ndarray, theta: np.ndarray) -> Change | None:
-        """One new rest pose (its dwell's ``start`` and mid ``stamp``, s; ``z`` (2,) and ``factor``
-        (2, P) at the geometry whose free parameters are ``theta`` (P,): the armed geometry at
+        """One new rest pose (its dwell's ``start`` and mid ``stamp``, s; ``z`` (m - 4,) and ``factor``
+        (m - 4, P) at the geometry whose free parameters are ``theta`` (P,): the armed geometry at
         that stamp). Returns the change it reveals, or None."""
         if not self.armed:
             return None
@@ -236,7 +236,7 @@ class ChangeDetector:
         ratio, statistic, group = self._test()
         if ratio <= 1.0:
             return None
-        change = self._name(statistic, self.thresholds[group], group)
+        change = self._name(statistic, self.thresholds[group])
         self.disarm()
         return change
 
@@ -295,7 +295,7 @@ class ChangeDetector:
         return best
 
     # --- naming --------------------------------------------------------------------------
-    def _name(self, statistic: float, threshold: float, group: int) -> Change:
+    def _name(self, statistic: float, threshold: float) -> Change:
         starts, stamps, z, f = self._arrays(clip=False)
         # The change point: where the evidence (unshrunk), for the group that explains it
         # best there, is largest relative to that group's threshold, over every point.

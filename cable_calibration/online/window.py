@@ -33,7 +33,7 @@ class WindowSettings:
 @dataclass
 class WindowEntry:
     """A rest pose with its latest pose estimate (p (3,), R (3, 3)) and information factor
-    (2, P) at the geometry that estimate came from."""
+    (m - 4, P) at the geometry that estimate came from."""
 
     pose: RestPose
     position: np.ndarray
@@ -87,7 +87,7 @@ class PoseWindow:
         info = self._information()
         with_new = info + entry.factor.T @ entry.factor
         inv = np.linalg.inv(with_new)
-        members = np.array([e.factor for e in self.entries])  # (N, 2, P)
+        members = np.array([e.factor for e in self.entries])  # (N, m - 4, P)
         # det(S + Fc'Fc - Fm'Fm) = det(S + Fc'Fc) det(I - Fm (S + Fc'Fc)^-1 Fm') (determinant lemma)
         m = np.eye(2) - np.einsum("nki,ij,nlj->nkl", members, inv, members)
         sign, logdet_drop = np.linalg.slogdet(m)

@@ -74,7 +74,7 @@ def _ellipsoids(ns, centres, sigmas, rotation, frame_id, stamp, scale, text) -> 
 
 def geometry_markers(geometry, std: np.ndarray, position: np.ndarray, rotation: np.ndarray, *, frame_id: str, scale: float,
                      stamp: Time, label: str) -> MarkerArray:  # fmt: skip
-    """The markers of ``geometry`` (frames A and B, metres) with its (47,) standard
+    """The markers of ``geometry`` (frames A and B, metres) with its (P,) standard
     deviations ``std`` (NaN: none), the platform at ``position`` (3,) in A and ``rotation``
     (3, 3) B to A; ``scale``: the ellipsoids' drawing scale; ``label``: the text's head."""
     base, platform = geometry.base, geometry.platform

@@ -140,8 +140,10 @@ class World:
     def elastic(self) -> bool:
         return is_elastic(self.stiffness)
 
-    def tensions(self, position: np.ndarray, rotation: np.ndarray, pulls: np.ndarray) -> np.ndarray:
-        """Cable tensions (N, m), newtons, holding the platform at rest (see the module docstring)."""
+    def tensions(self, rotation: np.ndarray, pulls: np.ndarray) -> np.ndarray:
+        """Cable tensions (N, m), newtons, holding the platform at rest at rotations ``rotation``
+        (N, 3, 3; B to A) with the cables pulling along ``pulls`` (N, m, 3; unit, in A; see the
+        module docstring): the platform's position does not enter, only the directions."""
         rotation = np.asarray(rotation, dtype=float).reshape(-1, 3, 3)
         rb = np.einsum("njk,ik->nij", rotation, self.truth.platform)
         structure = np.concatenate([pulls, np.cross(rb, pulls)], axis=-1).transpose(0, 2, 1)  # (N, 6, m)
@@ -173,7 +175,7 @@ class World:
         """What the encoders read at these poses (N, m, metres, noise-free) and the true
         tensions (N, m, newtons)."""
         lengths, pulls = cable_paths(self.truth, position, rotation)
-        tension = self.tensions(position, rotation, pulls)
+        tension = self.tensions(rotation, pulls)
         if self.elastic:  # the encoder counts the unstretched cable: L_0 = l / (1 + T / EA)
             for i, ea in enumerate(self.stiffness):
                 if ea > 0:
