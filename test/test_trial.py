@@ -1,7 +1,7 @@
 """The trial of one identification (``run_job``) on a robot with elastic cables: what it
 installs (every window pose's information factors and the covariance of the free
-parameters, which arm the change detector and weigh the window) carries the cables' stretch,
-after the refit on every pose as before it."""
+parameters, which weigh the window and arm the change detector) carries the cables' stretch,
+also when the validated trial was refitted on every pose (that copy once left it out)."""
 from pathlib import Path
 
 import numpy as np
@@ -67,13 +67,14 @@ def test_the_installed_covariance_of_elastic_cables_carries_their_stretch(elasti
 
     def shares(stretch):
         """Each pose's share F^T F of the information (basis-free: F is defined up to a turn of its rows)."""
-        f = information_factors(outcome.result.geometry, outcome.position, outcome.rotation, sigmas, stretch)[:, :, free]
-        return np.einsum("nki,nkj->nij", f, f)
+        f = information_factors(outcome.result.geometry, outcome.position, outcome.rotation, sigmas, stretch)
+        return np.einsum("nki,nkj->nij", f[:, :, free], f[:, :, free])
 
-    def std(shares):
-        return np.sqrt(np.diag(np.linalg.pinv(shares.sum(axis=0) + np.diag(1.0 / job.options.prior.sigma[free] ** 2))))
+    def std(per_pose):
+        return np.sqrt(np.diag(np.linalg.pinv(per_pose.sum(axis=0) + np.diag(1.0 / job.options.prior.sigma[free] ** 2))))
 
     elastic, rigid = shares(obs.stretch), shares(None)
     assert np.max(np.abs(std(rigid) / std(elastic) - 1.0)) > 1e-3  # the stretch matters, or this test proves nothing
-    np.testing.assert_allclose(np.einsum("nki,nkj->nij", outcome.factors, outcome.factors), elastic, rtol=1e-8, atol=0.0)
+    installed = np.einsum("nki,nkj->nij", outcome.factors, outcome.factors)
+    np.testing.assert_allclose(installed, elastic, rtol=1e-8, atol=0.0)
     np.testing.assert_allclose(np.sqrt(np.diag(outcome.covariance)), std(elastic), rtol=1e-6, atol=0.0)

@@ -29,7 +29,7 @@ from ..model.pose_refinement import refine_poses
 from ..model.rotations import log_so3
 from ..model.sparse_model import model_point
 from .acceptance import Decision, HoldoutScore, judge
-from .drift import RateEstimate, corrected, estimate_rates
+from .drift import corrected, estimate_rates
 from .loop_types import Job, Outcome, TrialStart
 from .recovery import trial_start
 
