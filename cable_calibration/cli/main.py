@@ -70,7 +70,7 @@ def _progress(done: int, total: int, result) -> None:
     print(
         f"replay: {100.0 * done / max(total, 1):5.1f}% ({done}/{total} messages), "
         f"{len(cal.window)} poses in the window, "
-        f"{cal.report.identifications} identifications",
+        f"{cal.counters.identifications} identifications",
         file=sys.stderr,
         flush=True,
     )
@@ -109,7 +109,7 @@ def _print_intake(out) -> None:
         f"dwells: {counts.get('dwells_found', 0)} found, {counts.get('dwells_kept', 0)} kept, "
         f"rejected {rejected or 'none'}; samples dropped: {{{dropped}}}"
     )
-    print(f"window: {len(cal.window)} poses; {dict(cal.report.window)}")
+    print(f"window: {len(cal.window)} poses; {dict(cal.counters.window)}")
 
 
 def _print_window_residuals(cal, bag: str, plot: str | None) -> None:
@@ -161,7 +161,7 @@ def _replay_warnings(cal) -> list[str]:
         )
     if cal.state.status != "calibrated":
         warnings.append("no estimate was accepted: the nominal geometry stands")
-    last = cal.report.last_decision
+    last = cal.counters.last_decision
     if last is not None and last.accepted and last.warnings:
         warnings += list(last.warnings)
     if cal.stretch.warning:
@@ -176,7 +176,7 @@ def _write_replay_result(output: str, cal, settings: Settings, bag_name: str) ->
 
     state = cal.state
     header = f"cable_calibration replay of {bag_name}: {state.status}, {state.poses_used} poses"
-    values = published_values(state, cal.report.last_summary)
+    values = published_values(state, cal.counters.last_summary)
     values["robot.name"] = settings["robot.name"]  # whose result it is (the report checks it)
     write_params_file(output, values, header=header)
     print(f"parameters written to {output}")

@@ -15,7 +15,8 @@ from msg_adapters.cdr import DECODERS, CdrError
 from ..io.bag_reader import check_topics, read_raw
 from ..io.settings import Settings
 from ..online.acceptance import Decision
-from ..online.calibrator import Calibrator, Event
+from ..online.calibrator import Calibrator
+from ..online.loop_types import Event
 from .router import MessageRouter
 
 

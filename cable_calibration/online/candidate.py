@@ -14,7 +14,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .acceptance import Decision
-from .calibrator import CalibrationState, Calibrator, Outcome
+from .calibrator import Calibrator
+from .loop_types import CalibrationState, Outcome
 
 
 @dataclass(frozen=True)

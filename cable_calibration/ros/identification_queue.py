@@ -20,7 +20,8 @@ from typing import Callable
 
 from rclpy.task import Future
 
-from ..online.calibrator import Calibrator, Job, Outcome
+from ..online.calibrator import Calibrator
+from ..online.loop_types import Job, Outcome
 from .handover import Handover
 from .worker import IdentificationProcess, WorkerBusy
 

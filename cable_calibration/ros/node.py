@@ -56,7 +56,8 @@ from ..errors import ConfigError
 from ..intake.router import MessageRouter
 from ..io.published import held_candidate_values, published_values
 from ..io.settings import NODE_NAME, SCHEMA, Settings
-from ..online.calibrator import Calibrator, Outcome
+from ..online.calibrator import Calibrator
+from ..online.loop_types import Outcome
 from ..online.candidate import CandidateHolder
 from ..online.quiet_flush import QuietFlush
 from .diagnostics import collect, diagnostic_status
@@ -237,7 +238,7 @@ class CalibrationNode(LifecycleNode):
     # --- parameters ----------------------------------------------------------------------
     def current_parameters(self) -> dict:
         """Every published parameter of the state now (``candidate.*`` too without auto_apply)."""
-        values = published_values(self.calibrator.state, self.calibrator.report.last_summary)
+        values = published_values(self.calibrator.state, self.calibrator.counters.last_summary)
         if self.candidates is not None:
             values.update(held_candidate_values(self.candidates))
         return values
