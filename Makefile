@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export ROS_DOMAIN_ID ?= 42
 
-.PHONY: setup demo simulate-demo report-docs test bench clean
+.PHONY: setup demo simulate-demo report-docs test lint format bench clean
 
 $(BIN)/.installed: setup.py setup.cfg package.xml
 	$(PYTHON) -m venv $(VENV)
@@ -30,6 +30,14 @@ simulate-demo: setup
 
 test: setup
 	$(BIN)/python -m pytest -q
+
+# The linter and the formatter's check (ruff.toml); `make format` rewrites what the check refuses.
+lint: setup
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+format: setup
+	$(BIN)/ruff format .
 
 bench: setup
 	$(BIN)/python bench/identification.py

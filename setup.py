@@ -4,6 +4,7 @@ colcon: ``colcon build --packages-select cable_calibration`` in a Jazzy workspac
 pip: ``pip install ".[ros]"`` brings the ROS 2 Jazzy wheels too; ``.[ros,test]`` adds what the
 tests need.
 """
+
 from glob import glob
 
 from setuptools import find_packages, setup
@@ -28,7 +29,7 @@ setup(
     extras_require={
         "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces"],
         "plot": ["matplotlib>=3.6"],
-        "test": ["pytest>=7", "import-linter>=2.0", "matplotlib>=3.6"],
+        "test": ["pytest>=7", "import-linter>=2.0", "matplotlib>=3.6", "ruff==0.17.7"],
     },
     zip_safe=True,
     maintainer="cable_calibration maintainers",

@@ -18,6 +18,7 @@ configured prior around the nominal; at 10 poses that is all it has). ``offset 3
 published offset of cable 3 against the true one of now over the first 150 poses, once the
 first estimate was accepted / from rest pose 40 on.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -57,7 +58,11 @@ def cases(quick: bool) -> list[tuple[str, tuple, int]]:
         ("anchor 5 +5 mm", (RobotChange(CHANGE_AT, base_shift=((4, (0.004, -0.003, 0.0)),)),), n),
         ("offset 2 +1 mm", (RobotChange(CHANGE_AT, offset_jump=((1, 0.001),)),), n),
         ("offset 2 +3 mm", (RobotChange(CHANGE_AT, offset_jump=((1, 0.003),)),), n),
-        ("anchor 5 and offset 2", (RobotChange(CHANGE_AT, base_shift=((4, (0.004, -0.003, 0.002)),), offset_jump=((1, 0.003),)),), n),
+        (
+            "anchor 5 and offset 2",
+            (RobotChange(CHANGE_AT, base_shift=((4, (0.004, -0.003, 0.002)),), offset_jump=((1, 0.003),)),),
+            n,
+        ),
         ("remount 0.2 deg", (RobotChange(CHANGE_AT, inclinometer_turn=(0.6 * TURN, 0.8 * TURN, 0.0)),), n),
         ("creep 0.005 mm/pose", (RobotChange(0, offset_creep=((2, 5e-6),)),), 150),
         ("creep 0.02 mm/pose", (RobotChange(0, offset_creep=((2, 2e-5),)),), 150),
@@ -76,7 +81,13 @@ def _pose_error(geometry, world: World, k: int, rng) -> tuple[float, float]:
 def _post_only(settings: Settings, poses, world: World, k: int, rng) -> tuple[float, float]:
     config = settings.calibrator_config()
     try:
-        fit = identify(observations_of(poses), config.nominal, convention=config.convention, home=config.home, options=config.options)
+        fit = identify(
+            observations_of(poses),
+            config.nominal,
+            convention=config.convention,
+            home=config.home,
+            options=config.options,
+        )
     except InsufficientDataError:
         return float("nan"), float("nan")
     return _pose_error(fit.geometry, world, k, rng)
@@ -89,7 +100,16 @@ def run_case(name: str, changes: tuple, n: int, seed: int) -> dict:
     stream = rest_stream(world, n, rng, spacing=SPACING)
     cal = Calibrator(settings.calibrator_config())
     test_rng = np.random.default_rng(seed + 1000)
-    row = {"name": name, "delay": None, "false": 0, "named": "", "ours": {}, "post": {}, "creep": 0.0, "accepted_at": None}
+    row = {
+        "name": name,
+        "delay": None,
+        "false": 0,
+        "named": "",
+        "ours": {},
+        "post": {},
+        "creep": 0.0,
+        "accepted_at": None,
+    }
     creeping = [c for c in changes if c.offset_creep]
     stepped = bool(changes) and not creeping
     seconds = 0.0
@@ -139,14 +159,22 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=1, help="seeds per case")
     parser.add_argument("--quick", action="store_true", help="200 poses without change, not 1000")
     args = parser.parse_args()
-    print(f"{'case':24} {'delay':>5} {'false':>5} " + " ".join(f"{'ours +' + str(a):>13} {'post-only +' + str(a):>15}" for a in AFTER) + f" {'offset 3 err':>12}  named")
+    print(
+        f"{'case':24} {'delay':>5} {'false':>5} "
+        + " ".join(f"{'ours +' + str(a):>13} {'post-only +' + str(a):>15}" for a in AFTER)
+        + f" {'offset 3 err':>12}  named"
+    )
     for name, changes, n in cases(args.quick):
         for seed in range(args.seeds):
             row = run_case(name, changes, n, seed)
             cols = " ".join(f"{_fmt(row['ours'].get(a)):>13} {_fmt(row['post'].get(a)):>15}" for a in AFTER)
             creep = f"{row['creep']:.2f}/{row.get('creep_late', float('nan')):.2f}" if not row["ours"] else "-"
             delay = "-" if row["delay"] is None else str(row["delay"])
-            print(f"{name:24} {delay:>5} {row['false']:>5} {cols} {creep:>12}  {row['named'][:150]}  [{row['seconds']:.1f} s, {row['poses']} poses]", flush=True)
+            print(
+                f"{name:24} {delay:>5} {row['false']:>5} {cols} {creep:>12}  {row['named'][:150]}  "
+                f"[{row['seconds']:.1f} s, {row['poses']} poses]",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

@@ -39,6 +39,7 @@ point-anchor robot, same options (the default Cauchy loss), same run, the median
 of each one's median time; the target is at most 2x.
 Usage: python bench/identification.py [--seeds 5] [--poses 50 100 300] [--repeats 5] [--robot-poses 100] [--robots-only]
 """
+
 from __future__ import annotations
 
 import os
@@ -54,7 +55,12 @@ import numpy as np  # noqa: E402
 import scipy.sparse as sp  # noqa: E402
 from scipy.optimize import least_squares  # noqa: E402
 
-from cable_calibration.estimation.identification import START_POSE_ITERATIONS, START_POSE_RTOL, IdentificationOptions, identify  # noqa: E402
+from cable_calibration.estimation.identification import (  # noqa: E402
+    START_POSE_ITERATIONS,
+    START_POSE_RTOL,
+    IdentificationOptions,
+    identify,
+)  # noqa: E402
 from cable_calibration.model.pose_refinement import refine_poses  # noqa: E402
 from cable_calibration.model import eight_cable_robot, paper_robot  # noqa: E402
 from cable_calibration.model.geometry import FrameConvention, Geometry  # noqa: E402
@@ -162,49 +168,97 @@ def run(seeds: int, pose_counts: list[int], repeats: int) -> None:
 
     def record(method, k, ok, chi2, err, std, seconds):
         z = err / std
-        rows.setdefault((method, k), []).append((ok and np.abs(err).max() < CONVERGED_ERROR, chi2, np.abs(err).max(), np.sqrt(np.mean(z**2)), np.abs(z).max(), seconds))
+        rows.setdefault((method, k), []).append(
+            (
+                ok and np.abs(err).max() < CONVERGED_ERROR,
+                chi2,
+                np.abs(err).max(),
+                np.sqrt(np.mean(z**2)),
+                np.abs(z).max(),
+                seconds,
+            )
+        )
 
     for k in pose_counts:
         for seed in range(seeds):
             obs = simulate_calibration(truth, nominal, 3 * k, k, np.random.default_rng(1000 + seed)).observations
             ours, t_ours, least = timed_identify(obs, nominal, home, LINEAR, repeats)
-            record("ours", k, ours.success, ours.chi2_dof, (ours.geometry.to_vector() - truth.to_vector())[free], ours.std[free], t_ours)
+            record(
+                "ours",
+                k,
+                ours.success,
+                ours.chi2_dof,
+                (ours.geometry.to_vector() - truth.to_vector())[free],
+                ours.std[free],
+                t_ours,
+            )
             robust, t_robust, _ = timed_identify(obs, nominal, home, CAUCHY, repeats)
-            record("cauchy", k, robust.success, robust.chi2_dof, (robust.geometry.to_vector() - truth.to_vector())[free], robust.std[free], t_robust)
+            record(
+                "cauchy",
+                k,
+                robust.success,
+                robust.chi2_dof,
+                (robust.geometry.to_vector() - truth.to_vector())[free],
+                robust.std[free],
+                t_robust,
+            )
             t0 = time.process_time()
             geometry, std, chi2, ok, nfev = nested_method(obs, nominal, free, home)
             t_nested = time.process_time() - t0
             record("nested", k, ok, chi2, (geometry.to_vector() - truth.to_vector())[free], std, t_nested)
             line = (
-                f"  {k:4d} poses, seed {seed}: ours {t_ours * 1e3:7.1f} ms chi2 {ours.chi2_dof:6.3f} ({ours.iterations} iterations), "
-                f"cauchy {t_robust * 1e3:7.1f} ms ({robust.iterations}); nested {t_nested:6.2f} s chi2 {chi2:8.3f} ({nfev} evaluations)"
+                f"  {k:4d} poses, seed {seed}: ours {t_ours * 1e3:7.1f} ms chi2 {ours.chi2_dof:6.3f} "
+                f"({ours.iterations} iterations), "
+                f"cauchy {t_robust * 1e3:7.1f} ms ({robust.iterations}); nested {t_nested:6.2f} s chi2 {chi2:8.3f} "
+                f"({nfev} evaluations)"
             )
             if seed == 0:  # the scipy baseline, once per pose count, on the same data
                 t0, w0 = time.process_time(), time.perf_counter()
                 geometry, sol = scipy_joint(obs, nominal, free, home)
                 t_scipy, wall_scipy = time.process_time() - t0, time.perf_counter() - w0
-                _, t_again, least_again = timed_identify(obs, nominal, home, LINEAR, repeats)  # ours again, after it: the load may have changed
+                _, t_again, least_again = timed_identify(
+                    obs, nominal, home, LINEAR, repeats
+                )  # ours again, after it: the load may have changed
                 t_ours, least = min(t_ours, t_again), min(least, least_again)
                 dz = np.abs((geometry.to_vector() - ours.geometry.to_vector())[free] / ours.std[free]).max()
                 chi2 = 2 * sol.cost / ours.dof
-                record("scipy", k, bool(sol.success), chi2, (geometry.to_vector() - truth.to_vector())[free], ours.std[free], t_scipy)
+                record(
+                    "scipy",
+                    k,
+                    bool(sol.success),
+                    chi2,
+                    (geometry.to_vector() - truth.to_vector())[free],
+                    ours.std[free],
+                    t_scipy,
+                )
                 ratios.append((k, t_ours, least, t_robust, t_scipy, t_nested))
                 line += (
-                    f"; scipy joint {t_scipy:6.2f} s (wall {wall_scipy:.2f} s; {sol.nfev} evaluations + {sol.njev} sparse Jacobians, status {sol.status}), "
+                    f"; scipy joint {t_scipy:6.2f} s (wall {wall_scipy:.2f} s; {sol.nfev} evaluations + {sol.njev} "
+                    f"sparse Jacobians, status {sol.status}), "
                     f"cost {sol.cost:.6g} vs ours {ours.cost:.6g}, estimates {dz:.2g} std apart"
                 )
             print(line, file=sys.stderr, flush=True)
-    print(f"\n{'method':<8}{'poses':>6}{'converged':>11}{'chi2/dof':>10}{'max err mm':>12}{'rms err/std':>13}{'max err/std':>13}{'time s':>10}")
-    for (method, k), values in sorted(rows.items(), key=lambda item: (item[0][1], ["ours", "cauchy", "scipy", "nested"].index(item[0][0]))):
+    print(
+        f"\n{'method':<8}{'poses':>6}{'converged':>11}{'chi2/dof':>10}{'max err mm':>12}"
+        f"{'rms err/std':>13}{'max err/std':>13}{'time s':>10}"
+    )
+    for (method, k), values in sorted(
+        rows.items(), key=lambda item: (item[0][1], ["ours", "cauchy", "scipy", "nested"].index(item[0][0]))
+    ):
         v = np.array(values, dtype=float)
         print(
-            f"{method:<8}{k:>6}{int(v[:, 0].sum()):>6d} of {len(v):<2d}{np.median(v[:, 1]):>10.3f}{v[:, 2].max() * 1e3:>12.3f}"
+            f"{method:<8}{k:>6}{int(v[:, 0].sum()):>6d} of "
+            f"{len(v):<2d}{np.median(v[:, 1]):>10.3f}{v[:, 2].max() * 1e3:>12.3f}"
             f"{np.median(v[:, 3]):>13.2f}{v[:, 4].max():>13.2f}{np.median(v[:, 5]):>10.3f}"
         )
-    print("\nSame data, same run, CPU times (seed 0; ours: median of repeats, the lower of two rounds, least time in brackets; ratios on the median):")
+    print(
+        "\nSame data, same run, CPU times (seed 0; ours: median of repeats, the lower of two rounds, least time in "
+        "brackets; ratios on the median):"
+    )
     for k, t_ours, least, t_robust, t_scipy, t_nested in ratios:
         print(
-            f"{k:4d} poses: ours {t_ours * 1e3:6.1f} ms [{least * 1e3:5.1f}] ({t_ours / k * 1e3:.3f} ms/pose), scipy joint {t_scipy:6.2f} s: "
+            f"{k:4d} poses: ours {t_ours * 1e3:6.1f} ms [{least * 1e3:5.1f}] ({t_ours / k * 1e3:.3f} ms/pose), scipy "
+            f"joint {t_scipy:6.2f} s: "
             f"ratio {t_scipy / t_ours:5.0f}x; nested {t_nested:5.2f} s: ratio {t_nested / t_ours:4.0f}x; "
             f"ours with the cauchy loss {t_robust * 1e3:6.1f} ms"
         )
@@ -218,15 +272,30 @@ def run(seeds: int, pose_counts: list[int], repeats: int) -> None:
 def robots(seeds: int, k: int, repeats: int) -> None:
     """The eight-cable pulley robot against the six-cable one at ``k`` poses (see the docstring)."""
     cases = {
-        "six cables, point anchors": (paper_robot.true_geometry(), paper_robot.nominal_geometry(), Workspace(), None, {}),
+        "six cables, point anchors": (
+            paper_robot.true_geometry(),
+            paper_robot.nominal_geometry(),
+            Workspace(),
+            None,
+            {},
+        ),
         "eight cables, pulleys, stretch": (
-            eight_cable_robot.true_geometry(), eight_cable_robot.nominal_geometry(), eight_cable_robot.workspace(),
-            World(eight_cable_robot.true_geometry(), np.full(8, eight_cable_robot.STIFFNESS), eight_cable_robot.physics()),
+            eight_cable_robot.true_geometry(),
+            eight_cable_robot.nominal_geometry(),
+            eight_cable_robot.workspace(),
+            World(
+                eight_cable_robot.true_geometry(), np.full(8, eight_cable_robot.STIFFNESS), eight_cable_robot.physics()
+            ),
             {"physics": eight_cable_robot.physics(), "workspace": eight_cable_robot.workspace()},
         ),
-    }  # fmt: skip
-    data = {name: [simulate_calibration(t, n, 3 * k, k, np.random.default_rng(2000 + s), world=w, **kw).observations for s in range(seeds)]
-            for name, (t, n, _, w, kw) in cases.items()}  # fmt: skip
+    }
+    data = {
+        name: [
+            simulate_calibration(t, n, 3 * k, k, np.random.default_rng(2000 + s), world=w, **kw).observations
+            for s in range(seeds)
+        ]
+        for name, (t, n, _, w, kw) in cases.items()
+    }
     times: dict[str, list[float]] = {name: [] for name in cases}
     for s in range(seeds):  # alternate the two on each seed: the machine's load weighs on both alike
         for name, (truth, nominal, workspace, _, _) in cases.items():
@@ -237,11 +306,17 @@ def robots(seeds: int, k: int, repeats: int) -> None:
             print(
                 f"  {name}, seed {s}: {t_median * 1e3:7.1f} ms, {result.status.value}, {result.iterations} iterations, "
                 f"chi2/dof {result.chi2_dof:.3f}, rms err/std {np.sqrt(np.mean(z**2)):.2f}, {len(free)} free",
-                file=sys.stderr, flush=True,
-            )  # fmt: skip
+                file=sys.stderr,
+                flush=True,
+            )
     six, eight = (float(np.median(v)) for v in times.values())
-    print(f"\nReal robots at {k} poses, same run, CPU time, median over {seeds} seeds of the median of {repeats} repeats:")
-    print(f"  six cables, point anchors: {six * 1e3:.1f} ms; eight cables with pulleys and stretch: {eight * 1e3:.1f} ms; ratio {eight / six:.2f}x (target <= 2x)")
+    print(
+        f"\nReal robots at {k} poses, same run, CPU time, median over {seeds} seeds of the median of {repeats} repeats:"
+    )
+    print(
+        f"  six cables, point anchors: {six * 1e3:.1f} ms; eight cables with pulleys and stretch: {eight * 1e3:.1f} "
+        f"ms; ratio {eight / six:.2f}x (target <= 2x)"
+    )
 
 
 def main() -> None:
@@ -249,7 +324,9 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--poses", type=int, nargs="+", default=[50, 100, 300])
     parser.add_argument("--repeats", type=int, default=5, help="timed repeats of each of our identifications")
-    parser.add_argument("--robot-poses", type=int, default=100, help="poses of the real robots' comparison (default 100)")
+    parser.add_argument(
+        "--robot-poses", type=int, default=100, help="poses of the real robots' comparison (default 100)"
+    )
     parser.add_argument("--robots-only", action="store_true", help="only the real robots' comparison")
     args = parser.parse_args()
     if not args.robots_only:

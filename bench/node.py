@@ -1,21 +1,22 @@
 """Benchmark: the message rate the node sustains, and its memory after an hour of data.
 
-The node runs in its own process (as deployed); this process publishes JointState and two
-Imu streams at a given rate per topic, with real dwells and moves (a simulated recording),
-and reads from the node's /diagnostics how many messages it received. Each rate runs twice:
-with identifications disabled (window.min_poses above what the run can give) and with them
-running every 2 s of stamp time once 8 poses are in (the recording has short dwells, so that
-at any rate here identifications run through most of the measurement). Loss = 1 - received / sent. Baseline in the same run: this
-publisher's own rate limit (what it reaches with nobody listening). Memory: the node's
-resident set size before and after an hour of simulated data (stamp time) published as fast as
-the node takes it. Latency: how long the node takes to answer parameter queries (as
-``ros2 param get`` makes them) while another process has identifications run back to back on
-the bundled bag's window; the slowest must stay under 100 ms (the exit status says whether it
-did).
+The node runs in its own process (as deployed); this process publishes JointState and two Imu
+streams at a given rate per topic, with real dwells and moves (a simulated recording), and
+reads from the node's /diagnostics how many messages it received. Each rate runs twice: with
+identifications disabled (window.min_poses above what the run can give) and with them running
+every 2 s of stamp time once 8 poses are in (the recording has short dwells, so that at any
+rate here identifications run through most of the measurement). Loss = 1 - received / sent.
+Baseline in the same run: this publisher's own rate limit (what it reaches with nobody
+listening). Memory: the node's resident set size before and after an hour of simulated data
+(stamp time) published as fast as the node takes it. Latency: how long the node takes to answer
+parameter queries (as ``ros2 param get`` makes them) while another process has identifications
+run back to back on the bundled bag's window; the slowest must stay under 100 ms (the exit
+status says whether it did).
 
 Usage: python bench/node.py [--parts rates hour latency] [--rates 200 500 1000] [--seconds 20]
 [--hour-rate 20] [--calls 8]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -74,7 +75,9 @@ def messages(rec, n: int):
         out.append((0, serialize_message(lengths_to_joint_state(rec.lengths[k], joints, rec.length_times[k]))))
         for s in range(2):
             j = i % len(rec.tilt_times[s])
-            out.append((s + 1, serialize_message(tilt_state_to_imu(rec.tilt_rotations[s][j], rec.tilt_times[s][j], f"imu{s}"))))
+            out.append(
+                (s + 1, serialize_message(tilt_state_to_imu(rec.tilt_rotations[s][j], rec.tilt_times[s][j], f"imu{s}")))
+            )
     return out
 
 
@@ -91,8 +94,20 @@ class Bench:
         self.diag = {kv.key: kv.value for kv in msg.status[0].values}
 
     def start_node(self, state: Path, min_poses: int, period: float):
-        cmd = [sys.executable, "-m", "cable_calibration.ros.node", "--ros-args", "--params-file", str(CONFIG),
-               "-p", f"state.file:={state}", "-p", f"window.min_poses:={min_poses}", "-p", f"identification.period_s:={period}"]  # fmt: skip
+        cmd = [
+            sys.executable,
+            "-m",
+            "cable_calibration.ros.node",
+            "--ros-args",
+            "--params-file",
+            str(CONFIG),
+            "-p",
+            f"state.file:={state}",
+            "-p",
+            f"window.min_poses:={min_poses}",
+            "-p",
+            f"identification.period_s:={period}",
+        ]
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline and not all(p.get_subscription_count() for p in self.pubs):
@@ -129,7 +144,10 @@ class Bench:
 def rates(bench: Bench, args, rec, tmp: Path) -> None:
     n_max = int(max(args.rates) * args.seconds)
     msgs = messages(rec, n_max)
-    print(f"{'rate/topic':>10} {'identify':>9} {'reached':>8} {'sent/topic':>10} {'received':>26} {'loss':>7} {'identifications':>15}")
+    print(
+        f"{'rate/topic':>10} {'identify':>9} {'reached':>8} {'sent/topic':>10} {'received':>26} {'loss':>7} "
+        f"{'identifications':>15}"
+    )
     for rate in args.rates:
         n = int(rate * args.seconds)
         for identify in (False, True):
@@ -139,7 +157,10 @@ def rates(bench: Bench, args, rec, tmp: Path) -> None:
             diag = bench.received()
             got = [int(diag.get(f"received {t}", 0)) for t in TOPICS]
             loss = 1.0 - sum(got) / (3 * n)
-            print(f"{rate:10.0f} {str(identify):>9} {reached:8.0f} {n:10d} {str(got):>26} {loss:7.2%} {diag.get('identifications', '?'):>15}")
+            print(
+                f"{rate:10.0f} {str(identify):>9} {reached:8.0f} {n:10d} {str(got):>26} {loss:7.2%} "
+                f"{diag.get('identifications', '?'):>15}"
+            )
             proc.terminate()
             proc.wait(timeout=30)
 
@@ -175,9 +196,12 @@ def hour(bench: Bench, args, rec, tmp: Path) -> None:
     worker_after = sum(rss_mb(c) for c in children(proc.pid))
     got = sum(int(diag.get(f"received {t}", 0)) for t in TOPICS)
     print(
-        f"\nan hour of data ({samples} samples per topic at {args.hour_rate:g} Hz stamp rate) published in {elapsed:.0f} s: "
-        f"node received {got}/{sent}, window {diag.get('window_poses')} poses, {diag.get('identifications')} identifications; "
-        f"resident memory {before:.0f} MB before, {after:.0f} MB after (identification process {worker_before:.0f} -> {worker_after:.0f} MB)"
+        f"\nan hour of data ({samples} samples per topic at {args.hour_rate:g} Hz stamp rate) published in "
+        f"{elapsed:.0f} s: "
+        f"node received {got}/{sent}, window {diag.get('window_poses')} poses, {diag.get('identifications')} "
+        "identifications; "
+        f"resident memory {before:.0f} MB before, {after:.0f} MB after (identification process {worker_before:.0f} -> "
+        f"{worker_after:.0f} MB)"
     )
     proc.terminate()
     proc.wait(timeout=30)
@@ -191,7 +215,16 @@ def latency(args, tmp: Path) -> bool:
     cal = replay(BAG, settings).calibrator
     state = tmp / "latency.json"
     save_state(state, settings, cal.state, [e.pose for e in cal.window.entries])
-    cmd = [sys.executable, "-m", "cable_calibration.ros.node", "--ros-args", "--params-file", str(CONFIG), "-p", f"state.file:={state}"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "cable_calibration.ros.node",
+        "--ros-args",
+        "--params-file",
+        str(CONFIG),
+        "-p",
+        f"state.file:={state}",
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     client = NodeClient()
 
@@ -221,8 +254,11 @@ def latency(args, tmp: Path) -> bool:
                 pass
         end = time.monotonic() + 3.0
         idle = timed(lambda: time.monotonic() > end)  # the machine's own share: no identification
-        caller = subprocess.Popen([sys.executable, "-m", "cable_calibration.cli.main", "call", "calibrate_now", "--repeat", str(args.calls)],
-                                  stdout=subprocess.PIPE, text=True)  # fmt: skip
+        caller = subprocess.Popen(
+            [sys.executable, "-m", "cable_calibration.cli.main", "call", "calibrate_now", "--repeat", str(args.calls)],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
         # Timed once the caller is up and its first identification is through: its start-up
         # and discovery load the machine, not the node's identification.
         first = caller.stdout.readline()
@@ -237,10 +273,12 @@ def latency(args, tmp: Path) -> bool:
     ok = len(ms) > 0 and ms.max() < LATENCY_LIMIT_S * 1e3
     print(
         f"\nparameter queries with no identification (3 s): {len(idle)} queries, median {np.median(idle):.1f} ms, "
-        f"99th percentile {np.percentile(idle, 99):.1f} ms, max {idle.max():.1f} ms; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores"
+        f"99th percentile {np.percentile(idle, 99):.1f} ms, max {idle.max():.1f} ms; load average "
+        f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores"
     )
     print(
-        f"parameter queries while {answers - 1} identifications ran back to back ({span:.1f} s, {len(cal.window)} poses): {len(ms)} queries, "
+        f"parameter queries while {answers - 1} identifications ran back to back ({span:.1f} s, {len(cal.window)} "
+        f"poses): {len(ms)} queries, "
         f"median {np.median(ms):.1f} ms, 99th percentile {np.percentile(ms, 99):.1f} ms, max {ms.max():.1f} ms "
         f"(limit {LATENCY_LIMIT_S * 1e3:.0f} ms: {'ok' if ok else 'EXCEEDED'})"
     )
@@ -249,15 +287,21 @@ def latency(args, tmp: Path) -> bool:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--parts", nargs="+", choices=["rates", "hour", "latency"], default=["rates", "hour", "latency"])
+    parser.add_argument(
+        "--parts", nargs="+", choices=["rates", "hour", "latency"], default=["rates", "hour", "latency"]
+    )
     parser.add_argument("--rates", type=float, nargs="+", default=[200.0, 500.0, 1000.0])
     parser.add_argument("--seconds", type=float, default=20.0)
     parser.add_argument("--hour-rate", type=float, default=20.0, help="sensor rate (Hz) of the hour of data")
     parser.add_argument("--calls", type=int, default=8, help="~/calibrate_now calls of the latency part")
     args = parser.parse_args()
     settings = Settings()
-    rec = record(paper_robot.true_geometry(), settings.nominal(), np.random.default_rng(3),
-                 RecordingPlan(n_poses=160, candidates=300, dwell=1.8, min_move=0.5, speed=0.5))  # fmt: skip
+    rec = record(
+        paper_robot.true_geometry(),
+        settings.nominal(),
+        np.random.default_rng(3),
+        RecordingPlan(n_poses=160, candidates=300, dwell=1.8, min_move=0.5, speed=0.5),
+    )
     bench = Bench()
     ok = True
     with tempfile.TemporaryDirectory() as tmp:

@@ -10,6 +10,7 @@ rclpy.serialization.deserialize_message: the figure that keeps msg_adapters.cdr.
 Prints the recording's duration, the replay time, their ratio (target: at least 100), and
 the baselines. Usage: python bench/replay.py [--minutes 10] [--rate 100]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -35,20 +36,28 @@ def main() -> None:
     parser.add_argument("--rate", type=float, default=100.0)
     args = parser.parse_args()
     settings = Settings()
-    plan = RecordingPlan(n_poses=int(args.minutes * 60 / 3.6), candidates=400, length_rate=args.rate, tilt_rate=args.rate)
+    plan = RecordingPlan(
+        n_poses=int(args.minutes * 60 / 3.6), candidates=400, length_rate=args.rate, tilt_rate=args.rate
+    )
     t0 = time.perf_counter()
     rec = record(paper_robot.true_geometry(), settings.nominal(), np.random.default_rng(11), plan)
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / "bench"
         write_bag(rec, bag, settings)
         size = sum(f.stat().st_size for f in bag.iterdir())
-        print(f"recording: {rec.duration:.1f} s, {len(rec.dwells)} dwells, {size / 1e6:.1f} MB, made in {time.perf_counter() - t0:.1f} s")
+        print(
+            f"recording: {rec.duration:.1f} s, {len(rec.dwells)} dwells, {size / 1e6:.1f} MB, made in "
+            f"{time.perf_counter() - t0:.1f} s"
+        )
         topics = ["/joint_states", "/inclinometer_1/imu", "/inclinometer_2/imu"]
 
         t0 = time.perf_counter()
         raw = list(read_raw(bag, topics))
         t_read = time.perf_counter() - t0
-        print(f"baseline, read only (mcap):            {t_read:6.2f} s for {len(raw)} messages ({t_read / len(raw) * 1e6:.1f} us each)")
+        print(
+            f"baseline, read only (mcap):            {t_read:6.2f} s for {len(raw)} messages "
+            f"({t_read / len(raw) * 1e6:.1f} us each)"
+        )
 
         from rclpy.serialization import deserialize_message
         from sensor_msgs.msg import Imu, JointState
@@ -77,7 +86,8 @@ def main() -> None:
         print(f"decode {len(js)} JointState and {len(imu)} Imu messages (per message; x: times msg_adapters.cdr's):")
         for name, (t_js, t_imu) in times.items():
             print(
-                f"  {name:17s} {t_js + t_imu:6.2f} s; JointState {t_js / len(js) * 1e6:5.1f} us ({t_js / base[0]:4.1f} x), "
+                f"  {name:17s} {t_js + t_imu:6.2f} s; JointState {t_js / len(js) * 1e6:5.1f} us "
+                f"({t_js / base[0]:4.1f} x), "
                 f"Imu {t_imu / len(imu) * 1e6:5.1f} us ({t_imu / base[1]:4.1f} x)"
             )
 

@@ -12,6 +12,7 @@ calls a model error a misfit), and the platform pose error of the direct kinemat
 fresh poses, nominal and calibrated (position mm, orientation deg; RMS).
 Usage: python bench/robots.py [--seeds 3] [--poses 100]
 """
+
 from __future__ import annotations
 
 import os
@@ -43,9 +44,25 @@ def _robots():
     stiffness = np.full(8, e8.STIFFNESS)
     truth8 = e8.true_geometry()
     return [
-        ("paper, 6 cables", paper_robot.true_geometry(), paper_robot.nominal_geometry(), Workspace(), Physics(), None, None),
-        ("8 cables, pulleys, stretch", truth8, e8.nominal_geometry(), e8.workspace(), e8.physics(), World(truth8, stiffness, e8.physics()), stiffness),
-    ]  # fmt: skip
+        (
+            "paper, 6 cables",
+            paper_robot.true_geometry(),
+            paper_robot.nominal_geometry(),
+            Workspace(),
+            Physics(),
+            None,
+            None,
+        ),
+        (
+            "8 cables, pulleys, stretch",
+            truth8,
+            e8.nominal_geometry(),
+            e8.workspace(),
+            e8.physics(),
+            World(truth8, stiffness, e8.physics()),
+            stiffness,
+        ),
+    ]
 
 
 def _calibrate(obs, nominal, workspace):
@@ -65,31 +82,59 @@ def run(seeds: int, k: int) -> None:
             figures = []
             for seed in range(seeds):
                 rng = np.random.default_rng(3000 + seed)
-                data = simulate_calibration(truth, nominal, 3 * k, k, rng, workspace=workspace, physics=physics, samples=SAMPLES, world=world)
+                data = simulate_calibration(
+                    truth, nominal, 3 * k, k, rng, workspace=workspace, physics=physics, samples=SAMPLES, world=world
+                )
                 obs = data.observations
                 if model_stiffness is None and obs.stretch is not None:
                     obs = Observations(obs.readings, obs.tilts, obs.sigma_readings, obs.sigma_tilts)
                 result, factor = _calibrate(obs, model, workspace)
                 free = result.free_indices
                 # Against the truth where the model has the truth's parameters (the full model).
-                z = (result.geometry.to_vector() - truth.to_vector())[free] / result.std[free] if model.layout == truth.layout else np.full(1, np.nan)
+                z = (
+                    (result.geometry.to_vector() - truth.to_vector())[free] / result.std[free]
+                    if model.layout == truth.layout
+                    else np.full(1, np.nan)
+                )
                 test_p, test_r = sample_poses(truth, 200, rng, workspace, physics)
                 before = pose_accuracy(model, truth, test_p, test_r, world=world, stiffness=model_stiffness)
                 after = pose_accuracy(result.geometry, truth, test_p, test_r, world=world, stiffness=model_stiffness)
-                figures.append((len(obs), result.chi2_dof, np.sqrt(np.mean(z**2)), factor, before.position_rms, after.position_rms,
-                                before.orientation_rms, after.orientation_rms, result.status.value))  # fmt: skip
-                print(f"  {name}, {label}, seed {seed}: {result.status.value}, chi2/dof {result.chi2_dof:.3g}, factor {factor:.3g}", flush=True)
+                figures.append(
+                    (
+                        len(obs),
+                        result.chi2_dof,
+                        np.sqrt(np.mean(z**2)),
+                        factor,
+                        before.position_rms,
+                        after.position_rms,
+                        before.orientation_rms,
+                        after.orientation_rms,
+                        result.status.value,
+                    )
+                )
+                print(
+                    f"  {name}, {label}, seed {seed}: {result.status.value}, chi2/dof {result.chi2_dof:.3g}, factor "
+                    f"{factor:.3g}",
+                    flush=True,
+                )
             rows.append((name, label, figures))
-    print(f"\n{'robot':<28}{'model':<24}{'poses':>6}{'fit':>16}{'chi2/dof':>10}{'err/std':>9}{'noise factor':>14}"
-          f"{'pos mm nominal':>16}{'calibrated':>12}{'ori deg nominal':>17}{'calibrated':>12}")  # fmt: skip
+    print(
+        f"\n{'robot':<28}{'model':<24}{'poses':>6}{'fit':>16}{'chi2/dof':>10}{'err/std':>9}{'noise factor':>14}"
+        f"{'pos mm nominal':>16}{'calibrated':>12}{'ori deg nominal':>17}{'calibrated':>12}"
+    )
     for name, label, figures in rows:
         v = np.array([f[:8] for f in figures], dtype=float)
         med = np.median(v, axis=0)
         statuses = sorted({f[8] for f in figures})
-        print(f"{name:<28}{label:<24}{int(med[0]):>6d}{'/'.join(statuses):>16}{med[1]:>10.3g}{med[2]:>9.2f}{med[3]:>14.3g}"
-              f"{med[4] * 1e3:>16.3f}{med[5] * 1e3:>12.4f}{np.rad2deg(med[6]):>17.4f}{np.rad2deg(med[7]):>12.5f}")  # fmt: skip
-    print(f"(medians over {seeds} seeds; err/std: RMS over the free parameters; noise factor above 2: a misfit, refused or installed only with a warning;"
-          " a fit whose every residual is an outlier of the robust loss gets no noise factor, 1)")
+        print(
+            f"{name:<28}{label:<24}{int(med[0]):>6d}{'/'.join(statuses):>16}{med[1]:>10.3g}{med[2]:>9.2f}{med[3]:>14.3g}"
+            f"{med[4] * 1e3:>16.3f}{med[5] * 1e3:>12.4f}{np.rad2deg(med[6]):>17.4f}{np.rad2deg(med[7]):>12.5f}"
+        )
+    print(
+        f"(medians over {seeds} seeds; err/std: RMS over the free parameters; noise factor above 2: a misfit, refused "
+        "or installed only with a warning;"
+        " a fit whose every residual is an outlier of the robust loss gets no noise factor, 1)"
+    )
 
 
 def main() -> None:

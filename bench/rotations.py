@@ -5,6 +5,7 @@ metric pass).
 Prints, for N = 1, 100 and 10,000, the time per call of each and the ratio (how many times
 the slower one takes). Usage: python bench/rotations.py
 """
+
 from __future__ import annotations
 
 import timeit
@@ -38,13 +39,16 @@ def main() -> None:
     for n in (1, 100, 10_000):
         w = rng.normal(size=(n, 3))
         rot = Rotation.from_rotvec(w).as_matrix()
-        assert np.allclose(rodrigues(w), rot, atol=1e-12) and np.allclose(log_so3(rot), Rotation.from_matrix(rot).as_rotvec(), atol=1e-8)
+        assert np.allclose(rodrigues(w), rot, atol=1e-12) and np.allclose(
+            log_so3(rot), Rotation.from_matrix(rot).as_rotvec(), atol=1e-8
+        )
         exp_scipy = per_call_us(lambda: Rotation.from_rotvec(w).as_matrix(), n)
         exp_ours = per_call_us(lambda: rodrigues(w), n)
         log_scipy = per_call_us(lambda: Rotation.from_matrix(rot).as_rotvec(), n)
         log_ours = per_call_us(lambda: log_so3(rot), n)
         print(
-            f"N={n:>6}: exp scipy {exp_scipy:8.1f} us, Rodrigues {exp_ours:8.1f} us (scipy {exp_ours / exp_scipy:4.1f} x faster); "
+            f"N={n:>6}: exp scipy {exp_scipy:8.1f} us, Rodrigues {exp_ours:8.1f} us (scipy "
+            f"{exp_ours / exp_scipy:4.1f} x faster); "
             f"log ours {log_ours:8.1f} us, scipy {log_scipy:8.1f} us (ours {log_scipy / log_ours:4.1f} x faster)"
         )
 

@@ -21,6 +21,7 @@ scatters by about 0.1, so a single seed can cross a target by chance.
 
 Run: ``.venv/bin/python bench/sensors.py [--poses N] [--seeds S ...] [--cases NAME ...]``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -59,7 +60,12 @@ CASES = {
     "count 50 um": {"cable_resolution": 50e-6},
     "bias 0.02 deg": {"tilt_bias": (0.02 * DEG, -0.02 * DEG)},
     "scale 5e-4": {"tilt_scale": (5e-4, -5e-4)},
-    "all together": {"tilt_noise_tau": 0.3, "cable_resolution": 20e-6, "tilt_bias": (0.02 * DEG, -0.015 * DEG), "tilt_scale": (5e-4, -2e-4)},
+    "all together": {
+        "tilt_noise_tau": 0.3,
+        "cable_resolution": 20e-6,
+        "tilt_bias": (0.02 * DEG, -0.015 * DEG),
+        "tilt_scale": (5e-4, -2e-4),
+    },
 }
 
 
@@ -70,7 +76,11 @@ def _true_geometry(plan: RecordingPlan, convention) -> Geometry:
     if hasattr(truth, "inclinometer_bias"):
         from dataclasses import replace
 
-        truth = replace(truth, inclinometer_bias=np.asarray(plan.tilt_bias, float), inclinometer_scale=1.0 + np.asarray(plan.tilt_scale, float))
+        truth = replace(
+            truth,
+            inclinometer_bias=np.asarray(plan.tilt_bias, float),
+            inclinometer_scale=1.0 + np.asarray(plan.tilt_scale, float),
+        )
     return truth
 
 
@@ -105,7 +115,15 @@ def run_case(name: str, effects: dict, poses: int, seed: int, workdir: Path) -> 
     plan = RecordingPlan(n_poses=poses, candidates=max(300, poses), **effects)
     rng = np.random.default_rng(seed)
     truth_model = paper_robot.true_geometry(convention)
-    rec = record(truth_model, settings.nominal(), rng, plan, workspace=settings.workspace(), physics=settings.physics(), noise=settings.noise())
+    rec = record(
+        truth_model,
+        settings.nominal(),
+        rng,
+        plan,
+        workspace=settings.workspace(),
+        physics=settings.physics(),
+        noise=settings.noise(),
+    )
     bag = workdir / f"{name.replace(' ', '_').replace('.', 'p')}_{seed}"
     write_bag(rec, bag, settings)
     out = replay(bag, settings)
@@ -120,14 +138,22 @@ def run_case(name: str, effects: dict, poses: int, seed: int, workdir: Path) -> 
         row.update(rms_z=float(np.sqrt(np.mean(z**2))), worst_z=float(np.max(np.abs(z))))
         row["pose_mm"] = pose_accuracy(state.geometry, truth_model, *fresh).position_rms * 1e3
     else:
-        row.update(rms_z=np.nan, worst_z=np.nan, pose_mm=pose_accuracy(state.geometry, truth_model, *fresh).position_rms * 1e3)
+        row.update(
+            rms_z=np.nan, worst_z=np.nan, pose_mm=pose_accuracy(state.geometry, truth_model, *fresh).position_rms * 1e3
+        )
     # The estimator that knows the true noise: the same rest poses, true dwell sigmas.
     window = [e.pose for e in cal.window.entries]
     p0 = np.array([e.position for e in cal.window.entries])
     r0 = np.array([e.rotation for e in cal.window.entries])
     start = state.geometry if row["calibrated"] else settings.nominal()
-    oracle = identify(_true_sigmas(window, plan, settings.noise()), start, convention=convention,
-                      position0=p0, rotation0=r0, options=settings.identification_options())  # fmt: skip
+    oracle = identify(
+        _true_sigmas(window, plan, settings.noise()),
+        start,
+        convention=convention,
+        position0=p0,
+        rotation0=r0,
+        options=settings.identification_options(),
+    )
     row["oracle_mm"] = pose_accuracy(oracle.geometry, truth_model, *fresh).position_rms * 1e3
     row["messages"] = out.messages
     return row
@@ -140,7 +166,10 @@ def main(argv=None) -> int:
     parser.add_argument("--cases", nargs="*", default=list(CASES))
     args = parser.parse_args(argv)
     print(f"seeds {args.seeds}, {args.poses} poses each")
-    print(f"{'case':16s} {'calibrated':>10s} {'chi2/dof':>9s} {'rms err/sd':>10s} {'worst':>7s} {'pose mm':>8s} {'true-noise mm':>13s} {'ratio':>6s} {'time s':>7s}  [rms err/sd per seed]")
+    print(
+        f"{'case':16s} {'calibrated':>10s} {'chi2/dof':>9s} {'rms err/sd':>10s} {'worst':>7s} {'pose mm':>8s} "
+        f"{'true-noise mm':>13s} {'ratio':>6s} {'time s':>7s}  [rms err/sd per seed]"
+    )
     ok = True
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.cases:
@@ -159,8 +188,10 @@ def main(argv=None) -> int:
             meets = row["calibrated"] and 0.7 <= row["rms_z"] <= 1.4 and row["worst_z"] < 4 and ratio <= 1.5
             ok &= bool(meets)
             print(
-                f"{name:16s} {'yes' if row['calibrated'] else 'NO':>10s} {row['chi2_dof']:9.3f} {row['rms_z']:10.2f} {row['worst_z']:7.2f} "
-                f"{row['pose_mm']:8.3f} {row['oracle_mm']:13.3f} {ratio:6.2f} {time.perf_counter() - t0:7.1f}  [{row['per_seed']}]"
+                f"{name:16s} {'yes' if row['calibrated'] else 'NO':>10s} {row['chi2_dof']:9.3f} {row['rms_z']:10.2f} "
+                f"{row['worst_z']:7.2f} "
+                f"{row['pose_mm']:8.3f} {row['oracle_mm']:13.3f} {ratio:6.2f} {time.perf_counter() - t0:7.1f}  "
+                f"[{row['per_seed']}]"
                 f"{'' if meets else '  <- misses a target'}",
                 flush=True,
             )

@@ -18,6 +18,7 @@ contract in ``.importlinter``):
 The engine's public API is importable from here: the names below keep their signatures
 whichever room they live in.
 """
+
 from .estimation.identification import IdentificationOptions, IdentificationResult, identify
 from .model import paper_robot
 from .model.geometry import FrameConvention, Geometry

@@ -2,6 +2,7 @@
 
 Every message says what was expected and what came, so that it can be logged as is.
 """
+
 from __future__ import annotations
 
 

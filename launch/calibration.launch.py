@@ -1,8 +1,9 @@
 """Start the calibration node with the paper robot's params file (or another one).
 
-    ros2 launch cable_calibration calibration.launch.py
-    ros2 launch cable_calibration calibration.launch.py params_file:=/path/to/robot.yaml
+ros2 launch cable_calibration calibration.launch.py
+ros2 launch cable_calibration calibration.launch.py params_file:=/path/to/robot.yaml
 """
+
 import os
 
 from ament_index_python.packages import get_package_share_directory
@@ -17,7 +18,9 @@ def generate_launch_description():
     params_file = LaunchConfiguration("params_file")
     return LaunchDescription(
         [
-            DeclareLaunchArgument("params_file", default_value=default_params, description="ROS params file of the robot"),
+            DeclareLaunchArgument(
+                "params_file", default_value=default_params, description="ROS params file of the robot"
+            ),
             Node(
                 package="cable_calibration",
                 executable="calibration_node",

@@ -4,6 +4,7 @@ Functions read message fields by name, so they take rclpy messages and the light
 decoded from bags (:mod:`msg_adapters.cdr`) alike. A message that cannot be used raises
 :class:`Rejected` with a short ``reason`` code (for counting) and a sentence (for logs).
 """
+
 from .adapters import (
     Rejected,
     imu_tilt,

@@ -11,6 +11,7 @@ The builders (:func:`lengths_to_joint_state`, :func:`tilt_state_to_imu`) make rc
 or, given ``types`` (a mapping from type name to message class, such as a rosbags typestore's
 ``types``), messages of those classes: what a bag writer serializes without rclpy.
 """
+
 from __future__ import annotations
 
 import importlib
@@ -65,7 +66,9 @@ def joint_state_lengths(msg, joint_names: Sequence[str]) -> np.ndarray:
         lengths = np.array([position[names.index(j)] for j in joint_names], dtype=float)
     except ValueError:
         missing = [j for j in joint_names if j not in names]
-        raise Rejected("missing_joint", f"expected joints {list(joint_names)}, got {list(names)} (missing {missing})") from None
+        raise Rejected(
+            "missing_joint", f"expected joints {list(joint_names)}, got {list(names)} (missing {missing})"
+        ) from None
     if not np.isfinite(lengths).all():
         raise Rejected("non_finite", f"JointState positions are not finite: {lengths.tolist()}")
     return lengths
@@ -99,7 +102,9 @@ def _axis(axis) -> tuple[float, float, float]:
     return float(vec[0]), float(vec[1]), float(vec[2])
 
 
-def imu_tilt(msg, axis="x", *, quaternion_tolerance: float = 1e-3, min_gravity: float = 0.1 * STANDARD_GRAVITY) -> float:
+def imu_tilt(
+    msg, axis="x", *, quaternion_tolerance: float = 1e-3, min_gravity: float = 0.1 * STANDARD_GRAVITY
+) -> float:
     """Tilt (radians) of the sensor axis ``axis`` from an Imu message.
 
     From the orientation where ``orientation_covariance[0] != -1``; else from the linear
@@ -127,7 +132,9 @@ def imu_tilt(msg, axis="x", *, quaternion_tolerance: float = 1e-3, min_gravity: 
     if not math.isfinite(norm):
         raise Rejected("non_finite", f"Imu linear acceleration is not finite: {[fx, fy, fz]}")
     if norm < min_gravity:
-        raise Rejected("no_gravity", f"Imu linear acceleration {norm:.3g} m/s^2 is too small to give a tilt (free fall or no data)")
+        raise Rejected(
+            "no_gravity", f"Imu linear acceleration {norm:.3g} m/s^2 is too small to give a tilt (free fall or no data)"
+        )
     return math.asin(max(-1.0, min(1.0, (ex * fx + ey * fy + ez * fz) / norm)))
 
 
@@ -147,13 +154,20 @@ def _header(header_class, time_class, stamp: float, frame_id: str):
 
 
 def lengths_to_joint_state(
-    lengths: Sequence[float], joint_names: Sequence[str], stamp: float, frame_id: str = "", *, types: Mapping | None = None,
+    lengths: Sequence[float],
+    joint_names: Sequence[str],
+    stamp: float,
+    frame_id: str = "",
+    *,
+    types: Mapping | None = None,
     efforts: Sequence[float] | None = None,
 ):
     """A ``sensor_msgs/JointState`` stamped ``stamp`` (seconds) holding cable lengths (metres)
     under ``joint_names``, and their ``efforts`` (tensions, newtons) if given; of ``types``'
     classes if given (see the module docstring)."""
-    joint_state, header, time = _classes(types, "sensor_msgs/msg/JointState", "std_msgs/msg/Header", "builtin_interfaces/msg/Time")
+    joint_state, header, time = _classes(
+        types, "sensor_msgs/msg/JointState", "std_msgs/msg/Header", "builtin_interfaces/msg/Time"
+    )
     return joint_state(
         header=_header(header, time, stamp, frame_id),
         name=list(joint_names),
@@ -178,9 +192,13 @@ def tilt_state_to_imu(
     the sensor frame. Orientation variance in rad^2; angular velocity is flagged absent
     (covariance[0] = -1). Of ``types``' classes if given (see the module docstring)."""
     imu, header, time, quaternion, vector3 = _classes(
-        types, "sensor_msgs/msg/Imu", "std_msgs/msg/Header", "builtin_interfaces/msg/Time",
-        "geometry_msgs/msg/Quaternion", "geometry_msgs/msg/Vector3",
-    )  # fmt: skip
+        types,
+        "sensor_msgs/msg/Imu",
+        "std_msgs/msg/Header",
+        "builtin_interfaces/msg/Time",
+        "geometry_msgs/msg/Quaternion",
+        "geometry_msgs/msg/Vector3",
+    )
     rotation = np.asarray(rotation, dtype=float)
     x, y, z, w = (float(v) for v in Rotation.from_matrix(rotation).as_quat(canonical=True))  # w >= 0
     fx, fy, fz = (float(v) for v in specific_force * rotation[2])  # R^T e_z: the up direction in the sensor frame

@@ -16,6 +16,7 @@ endian), each primitive is aligned to its size, counted from the end of that hea
 are a uint32 length (with the terminating NUL) and the bytes; sequences a uint32 count and the
 elements.
 """
+
 from __future__ import annotations
 
 import struct

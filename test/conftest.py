@@ -2,6 +2,7 @@
 discovery and a domain id of this test session's own, so that no other node on the machine
 (another test run, a demo) answers in their place. The node and player processes the tests
 start inherit both."""
+
 import os
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"

@@ -1,4 +1,5 @@
 """Helpers shared by the tests (importable as ``helpers``: pytest puts test/ on sys.path)."""
+
 from __future__ import annotations
 
 import time

@@ -1,6 +1,7 @@
 """The integration tests' side of DDS (importable as ``ros_helpers``): the node in a process of
 its own, its client asking again when Fast DDS drops a response, and a /diagnostics listener.
 Every wait is on a condition with a deadline."""
+
 from __future__ import annotations
 
 import signal
@@ -43,8 +44,15 @@ class NodeProcess:
     output in ``tmp/<name>.log``. ``target``: its name as clients address it. ``params_files``:
     more params files, after the robot's."""
 
-    def __init__(self, tmp: Path, name: str, state: Path | None = None, params: tuple[str, ...] = (),
-                 namespace: str = "", params_files: tuple[Path, ...] = ()):  # fmt: skip
+    def __init__(
+        self,
+        tmp: Path,
+        name: str,
+        state: Path | None = None,
+        params: tuple[str, ...] = (),
+        namespace: str = "",
+        params_files: tuple[Path, ...] = (),
+    ):
         self.name = name
         self.target = f"{namespace.strip('/')}/{name}" if namespace else name
         stem = self.target.replace("/", "_")
@@ -58,7 +66,15 @@ class NodeProcess:
             args += ["-p", p]
         for path in params_files:
             args += ["--params-file", str(path)]
-        cmd = [sys.executable, "-m", "cable_calibration.ros.node", "--ros-args", "--params-file", str(params_file(tmp)), *args]
+        cmd = [
+            sys.executable,
+            "-m",
+            "cable_calibration.ros.node",
+            "--ros-args",
+            "--params-file",
+            str(params_file(tmp)),
+            *args,
+        ]
         self.proc = subprocess.Popen(cmd, stdout=self.log, stderr=subprocess.STDOUT)
 
     def stop(self, sig=signal.SIGINT) -> int:
@@ -138,7 +154,7 @@ class Diagnostics:
         self._seen: list = []
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._seen.append, 50)
 
-    def wait(self, node_name: str, predicate=lambda status, values: True, timeout: float = 15.0, what: str = ""):
+    def wait(self, node_name: str, predicate=lambda _status, _values: True, timeout: float = 15.0, what: str = ""):
         """The first status of ``node_name`` published after this call that satisfies
         ``predicate(status, values)``: (status, values); fails the test after ``timeout``."""
         since = time.time()
@@ -183,8 +199,6 @@ class Ros:
         rclpy.shutdown(context=self.ctx)
 
 
-
-
 class Lifecycle:
     """The lifecycle services of node ``target`` (lifecycle_msgs ChangeState and GetState),
     called as a lifecycle manager does."""
@@ -199,7 +213,9 @@ class Lifecycle:
         self._change = self.node.create_client(ChangeState, f"/{target}/change_state")
         self._get = self.node.create_client(GetState, f"/{target}/get_state")
         self._get_request = GetState.Request
-        assert self._change.wait_for_service(timeout_sec=30) and self._get.wait_for_service(timeout_sec=30), f"no lifecycle services of {target}"
+        assert self._change.wait_for_service(timeout_sec=30) and self._get.wait_for_service(timeout_sec=30), (
+            f"no lifecycle services of {target}"
+        )
 
     def _call(self, client, request, timeout: float = 60.0):
         # The request is idempotent only for get_state; a change is asked once, with a long

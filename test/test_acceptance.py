@@ -83,7 +83,9 @@ def test_noise_level_differences_pass_and_a_worse_geometry_fails(result, nominal
     assert not decision.accepted and decision.reasons[0].startswith(WORSE)
     assert f"{(h.new - h.current) / h.stderr:.1f} standard errors" in decision.reasons[0]
     # ... but a better one is accepted however sure the difference is.
-    assert judge(result, nominal, AcceptanceRules(holdout_tolerance=0.0), HoldoutScore.of(current - 1.0, current)).accepted
+    assert judge(
+        result, nominal, AcceptanceRules(holdout_tolerance=0.0), HoldoutScore.of(current - 1.0, current)
+    ).accepted
 
 
 @pytest.mark.parametrize("tolerance", [0.5, 2.0, 3.0])
@@ -111,7 +113,12 @@ def test_equal_positive_differences_are_rejected_not_raised(result, nominal):
 def test_one_held_out_pose_validates_nothing(result, nominal, tolerance):
     # Its standard error is infinite: at any tolerance above 0 a margin of "tolerance times
     # inf" would pass anything. Too few held-out poses are refused before it comes to that.
-    decision = judge(result, nominal, AcceptanceRules(holdout_tolerance=tolerance), HoldoutScore.of(np.array([1.0]), np.array([10.0])))
+    decision = judge(
+        result,
+        nominal,
+        AcceptanceRules(holdout_tolerance=tolerance),
+        HoldoutScore.of(np.array([1.0]), np.array([10.0])),
+    )
     assert not decision.accepted and "only 1 held-out poses" in decision.reasons[0]
 
 
@@ -171,7 +178,9 @@ def test_a_misfit_is_installed_with_a_warning_only_for_a_practical_gain(result, 
     # Not worse, but no practical gain: a coin toss between two wrong models is refused.
     barely = HoldoutScore.of(np.full(6, 38.0) + np.arange(6), np.full(6, 40.0) + np.arange(6))
     decision = judge(result, nominal, rules, barely, MISFIT)
-    assert not decision.accepted and decision.reasons[0].startswith(MISFIT) and "10% better needed" in decision.reasons[0]
+    assert (
+        not decision.accepted and decision.reasons[0].startswith(MISFIT) and "10% better needed" in decision.reasons[0]
+    )
     assert decision.warnings == ()
     # The same scores without a misfit pass the ordinary rule.
     assert judge(result, nominal, rules, barely).accepted

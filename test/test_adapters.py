@@ -9,7 +9,14 @@ from rosbags.typesys import Stores, get_typestore
 
 from cable_calibration.model.kinematics import GRAVITY
 from cable_calibration.model.rotations import from_euler_zyx, rot_z
-from msg_adapters import Rejected, imu_tilt, joint_state_lengths, lengths_to_joint_state, stamp_seconds, tilt_state_to_imu
+from msg_adapters import (
+    Rejected,
+    imu_tilt,
+    joint_state_lengths,
+    lengths_to_joint_state,
+    stamp_seconds,
+    tilt_state_to_imu,
+)
 from msg_adapters.adapters import STANDARD_GRAVITY
 from msg_adapters.cdr import decode_imu, decode_joint_state
 
@@ -42,7 +49,11 @@ def test_builders_make_the_same_message_of_rosbags_classes():
     ref = lengths_to_joint_state(lengths, JOINTS, 7.25, "base")
     assert type(ours) is types["sensor_msgs/msg/JointState"]
     assert (ours.header.stamp.sec, ours.header.stamp.nanosec, ours.header.frame_id) == (7, 250_000_000, "base")
-    assert ours.name == list(ref.name) and np.array_equal(ours.position, ref.position) and len(ours.velocity) == len(ours.effort) == 0
+    assert (
+        ours.name == list(ref.name)
+        and np.array_equal(ours.position, ref.position)
+        and len(ours.velocity) == len(ours.effort) == 0
+    )
     assert np.array_equal(joint_state_lengths(ours, JOINTS), lengths)
     rot = from_euler_zyx(0.4, -0.2, 0.1)
     imu = tilt_state_to_imu(rot, 3.0, "imu", orientation_variance=1e-6, types=types)

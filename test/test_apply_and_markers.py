@@ -6,6 +6,7 @@ test rejects one, applies another (one atomic parameter update, saved to the sta
 and sees a candidate refused once the geometry it was estimated on is gone (``~/reset``).
 ``~/markers`` (latched) is read before and after: counts, frames and sizes. The candidate's
 bookkeeping on the real engine, offline, is in the last tests."""
+
 from __future__ import annotations
 
 import subprocess
@@ -25,7 +26,11 @@ from ros_helpers import BAG, CONFIG, NodeProcess, run_cli
 from visualization_msgs.msg import Marker, MarkerArray
 
 from cable_calibration.io.published import (
-    GEOMETRY_NAMES, STD_NAMES, geometry_from_values, geometry_values, held_candidate_values,
+    GEOMETRY_NAMES,
+    STD_NAMES,
+    geometry_from_values,
+    geometry_values,
+    held_candidate_values,
 )
 from cable_calibration.io.bag_reader import read_raw
 from cable_calibration.intake.router import MessageRouter
@@ -51,9 +56,16 @@ class Listener:
         self.executor.add_node(self.node)
         self.arrays: list[MarkerArray] = []
         self.events: list[ParameterEvent] = []
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        latched = QoSProfile(
+            depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+        )
         self.node.create_subscription(MarkerArray, f"/{target}/markers", self.arrays.append, latched)
-        self.node.create_subscription(ParameterEvent, "/parameter_events", lambda e: self.events.append(e) if e.node == f"/{target}" else None, 1000)
+        self.node.create_subscription(
+            ParameterEvent,
+            "/parameter_events",
+            lambda e: self.events.append(e) if e.node == f"/{target}" else None,
+            1000,
+        )
 
     def markers(self, predicate, timeout: float = 20.0) -> MarkerArray:
         found = []
@@ -63,7 +75,9 @@ class Listener:
             found[:] = [a for a in self.arrays if predicate(a)]
             return bool(found)
 
-        assert wait_until(got, timeout, step=0.0), f"no ~/markers array as expected within {timeout} s; last: {self._summary()}"
+        assert wait_until(got, timeout, step=0.0), (
+            f"no ~/markers array as expected within {timeout} s; last: {self._summary()}"
+        )
         return found[-1]
 
     def spin_for_events(self, predicate, timeout: float = 10.0) -> list[ParameterEvent]:
@@ -99,7 +113,12 @@ def _xyz(p) -> np.ndarray:
 
 
 def _play(rate: str):
-    run = subprocess.run(run_cli("play", str(BAG), "--rate", rate, "--wait", "20", "--namespace", NS), capture_output=True, text=True, timeout=300)
+    run = subprocess.run(
+        run_cli("play", str(BAG), "--rate", rate, "--wait", "20", "--namespace", NS),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert run.returncode == 0, run.stderr
 
 
@@ -120,7 +139,10 @@ def _check_points(array, geometry, frame_id="cable_base"):
     assert array.markers[0].action == Marker.DELETEALL
     anchors = np.array([_xyz(m.pose.position) for m in sorted(groups["base_anchors"], key=lambda m: m.id)])
     np.testing.assert_allclose(anchors, geometry.base, atol=1e-9)
-    assert all(m.scale.x == m.scale.y == m.scale.z == POINT_DIAMETER for m in groups["base_anchors"] + groups["platform_points"])
+    assert all(
+        m.scale.x == m.scale.y == m.scale.z == POINT_DIAMETER
+        for m in groups["base_anchors"] + groups["platform_points"]
+    )
     (cables,) = groups["cables"]
     ends = np.array([_xyz(p) for p in cables.points]).reshape(6, 2, 3)
     platform = np.array([_xyz(m.pose.position) for m in sorted(groups["platform_points"], key=lambda m: m.id)])
@@ -141,18 +163,37 @@ def test_candidates_apply_reject_and_markers(ros, tmp_path):
         assert client.get(["candidate.status"])["candidate.status"] == "none"
         assert client.trigger("apply") == (False, "no candidate to apply")
         assert client.trigger("reject") == (False, "no candidate to reject")
-        first = listener.markers(lambda a: True)
-        assert _counts(first) == {"base_anchors": 6, "platform_points": 6, "cables": 1, "label": 1}  # no std: no ellipsoids
+        first = listener.markers(lambda _array: True)
+        assert _counts(first) == {
+            "base_anchors": 6,
+            "platform_points": 6,
+            "cables": 1,
+            "label": 1,
+        }  # no std: no ellipsoids
         _check_points(first, nominal)
         assert "nominal" in by_ns(first)["label"][0].text and "x100" in by_ns(first)["label"][0].text
         # --- calibrate: accepted estimates wait, the published geometry stays ------------
         _play("10")
-        ros.diagnostics.wait(node.target, lambda s, v: "no data for a while" in s.message and v["identification_running"] == "False", 60, "quiet")
+        ros.diagnostics.wait(
+            node.target,
+            lambda s, v: "no data for a while" in s.message and v["identification_running"] == "False",
+            60,
+            "quiet",
+        )
         ok, message = client.trigger("calibrate_now")
         assert ok, message
         assert np.array_equal(_geometry(client).to_vector(), nominal.to_vector())
-        figures = client.get(["calibration.status", "candidate.status", "candidate.message", "candidate.max_change_sigma",
-                              "candidate.holdout_poses", "candidate.poses_used", *CANDIDATE_NAMES])  # fmt: skip
+        figures = client.get(
+            [
+                "calibration.status",
+                "candidate.status",
+                "candidate.message",
+                "candidate.max_change_sigma",
+                "candidate.holdout_poses",
+                "candidate.poses_used",
+                *CANDIDATE_NAMES,
+            ]
+        )
         assert figures["calibration.status"] == "nominal" and figures["candidate.status"] == "pending"
         assert figures["candidate.message"].startswith("accepted") and figures["candidate.holdout_poses"] > 0
         assert figures["candidate.max_change_sigma"] > 100  # the nominal is far from the robot
@@ -173,16 +214,31 @@ def test_candidates_apply_reject_and_markers(ros, tmp_path):
         ok, message = client.trigger("apply")
         assert ok and message.startswith("applied the candidate"), message
         applied = _geometry(client)
-        np.testing.assert_array_equal(applied.to_vector(), geometry_from_values(waiting, prefix="candidate.").to_vector())
-        assert client.get(["calibration.status", "candidate.status"]) == {"calibration.status": "calibrated", "candidate.status": "none"}
-        events = listener.spin_for_events(lambda e: any(p.name == "geometry.base_attachments" for p in e.changed_parameters))
+        np.testing.assert_array_equal(
+            applied.to_vector(), geometry_from_values(waiting, prefix="candidate.").to_vector()
+        )
+        assert client.get(["calibration.status", "candidate.status"]) == {
+            "calibration.status": "calibrated",
+            "candidate.status": "none",
+        }
+        events = listener.spin_for_events(
+            lambda e: any(p.name == "geometry.base_attachments" for p in e.changed_parameters)
+        )
         changed = {p.name for p in events[0].changed_parameters}
-        moved = set(GEOMETRY_NAMES) - {"geometry.pulley_radii", "geometry.pulley_axes"}  # point anchors: those stay as they were
+        moved = set(GEOMETRY_NAMES) - {
+            "geometry.pulley_radii",
+            "geometry.pulley_axes",
+        }  # point anchors: those stay as they were
         assert moved <= changed and {"calibration.status", "candidate.status"} <= changed  # one event: all of it
         state_file = tmp_path / f"{NS.strip('/')}_{NAME}.state.json"
         settings = Settings.from_file(CONFIG)
-        assert wait_until(lambda: state_file.exists() and np.array_equal(load_state(state_file, settings)[0].geometry.to_vector(),
-                                                                          applied.to_vector()), 10), "the applied geometry was not saved"  # fmt: skip
+        assert wait_until(
+            lambda: (
+                state_file.exists()
+                and np.array_equal(load_state(state_file, settings)[0].geometry.to_vector(), applied.to_vector())
+            ),
+            10,
+        ), "the applied geometry was not saved"
         # --- ~/save: the params file, and the report of it and the window beside it ------
         ok, path = client.trigger("save")
         assert ok, path
@@ -191,12 +247,20 @@ def test_candidates_apply_reject_and_markers(ros, tmp_path):
         assert "candidate" not in saved  # a candidate is not saved
         page = Path(path).with_name("paper_robot.report") / "index.html"  # the default state.report_dir
         assert page.is_file(), node.text()
-        assert all((page.parent / f).is_file() for f in ("geometry.png", "residuals_per_pose.png", "coverage.png")), sorted(page.parent.iterdir())
+        assert all((page.parent / f).is_file() for f in ("geometry.png", "residuals_per_pose.png", "coverage.png")), (
+            sorted(page.parent.iterdir())
+        )
         assert "rest poses of the node's window" in html.unescape(page.read_text())  # the run: the node's own window
         # --- markers of the applied geometry: the 3-sigma ellipsoids, scaled -------------
         array = listener.markers(lambda a: "calibrated" in by_ns(a).get("label", [Marker()])[0].text)
-        assert _counts(array) == {"base_anchors": 6, "platform_points": 6, "cables": 1, "label": 1,
-                                  "base_uncertainty": 5, "platform_uncertainty": 5}  # a1 and b1 are fixed whole  # fmt: skip
+        assert _counts(array) == {
+            "base_anchors": 6,
+            "platform_points": 6,
+            "cables": 1,
+            "label": 1,
+            "base_uncertainty": 5,
+            "platform_uncertainty": 5,
+        }  # a1 and b1 are fixed whole
         platform = _check_points(array, applied)
         std = geometry_from_values(client.get(STD_NAMES), prefix="calibration.std.")
         base_e = {m.id: m for m in by_ns(array)["base_uncertainty"]}
@@ -215,7 +279,12 @@ def test_candidates_apply_reject_and_markers(ros, tmp_path):
         ok, message = client.trigger("reset")  # the nominal again, the window cleared
         assert ok, message
         _play("5")  # the bag again: new poses to the cleared window
-        ros.diagnostics.wait(node.target, lambda s, v: "no data for a while" in s.message and v["identification_running"] == "False", 60, "quiet")
+        ros.diagnostics.wait(
+            node.target,
+            lambda s, v: "no data for a while" in s.message and v["identification_running"] == "False",
+            60,
+            "quiet",
+        )
         ok, message = client.trigger("calibrate_now")
         assert ok, message
         assert client.get(["candidate.status"])["candidate.status"] == "pending"
@@ -223,7 +292,10 @@ def test_candidates_apply_reject_and_markers(ros, tmp_path):
         assert ok, message
         ok, message = client.trigger("apply")
         assert not ok and "refused and dropped" in message, message
-        assert client.get(["candidate.status", "calibration.status"]) == {"candidate.status": "none", "calibration.status": "nominal"}
+        assert client.get(["candidate.status", "calibration.status"]) == {
+            "candidate.status": "none",
+            "calibration.status": "nominal",
+        }
         assert np.array_equal(_geometry(client).to_vector(), nominal.to_vector())
     finally:
         if listener is not None:

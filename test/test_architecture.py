@@ -1,5 +1,6 @@
 """The architecture as a contract: the import rules of ``.importlinter`` hold, and the numeric
 core, imported alone, pulls in no ROS, message or bag package."""
+
 import os
 import shutil
 import subprocess
@@ -10,12 +11,18 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 CORE = [
-    "cable_calibration.model.geometry", "cable_calibration.model.kinematics", "cable_calibration.model.measurement",
-    "cable_calibration.model.robot", "cable_calibration.estimation.identification",
-    "cable_calibration.estimation.identifiability", "cable_calibration.estimation.observability",
-    "cable_calibration.sim.simulation", "cable_calibration.sim.recording", "cable_calibration.online.calibrator",
+    "cable_calibration.model.geometry",
+    "cable_calibration.model.kinematics",
+    "cable_calibration.model.measurement",
+    "cable_calibration.model.robot",
+    "cable_calibration.estimation.identification",
+    "cable_calibration.estimation.identifiability",
+    "cable_calibration.estimation.observability",
+    "cable_calibration.sim.simulation",
+    "cable_calibration.sim.recording",
+    "cable_calibration.online.calibrator",
     "cable_calibration",
-]  # fmt: skip
+]
 
 
 def test_import_contracts_hold():
@@ -29,7 +36,8 @@ def test_import_contracts_hold():
 
 def test_the_numeric_core_imports_no_ros():
     code = "import sys\n" + "".join(f"import {m}\n" for m in CORE)
-    code += "bad = [m for m in sys.modules if m.split('.')[0] in ('rclpy', 'sensor_msgs', 'mcap', 'msg_adapters', 'yaml')]\nprint(bad)\n"
+    forbidden = ("rclpy", "sensor_msgs", "mcap", "msg_adapters", "yaml")
+    code += f"bad = [m for m in sys.modules if m.split('.')[0] in {forbidden!r}]\nprint(bad)\n"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     assert out == "[]", f"the core pulled in {out}"
 
@@ -37,8 +45,16 @@ def test_the_numeric_core_imports_no_ros():
 def test_public_api_imports_from_the_package():
     import cable_calibration as cc
 
-    for name in ("Geometry", "FrameConvention", "identify", "IdentificationOptions", "direct_kinematics",
-                 "simulate_calibration", "Workspace", "paper_robot"):  # fmt: skip
+    for name in (
+        "Geometry",
+        "FrameConvention",
+        "identify",
+        "IdentificationOptions",
+        "direct_kinematics",
+        "simulate_calibration",
+        "Workspace",
+        "paper_robot",
+    ):
         assert hasattr(cc, name), name
     geometry = cc.paper_robot.nominal_geometry()
     assert isinstance(geometry, cc.Geometry)

@@ -31,7 +31,9 @@ def _write(path, n=50, seed=0):
             lengths = 0.9 + rng.normal(0, 0.01, 6)
             bag.write("/joint_states", lengths_to_joint_state(lengths, JOINTS, t, types=bag.types), int(t * 1e9))
             rot = from_euler_zyx(*rng.uniform(-0.3, 0.3, 3))
-            bag.write("/inclinometer_1/imu", tilt_state_to_imu(rot, t + 0.003, "imu", types=bag.types), int((t + 0.003) * 1e9))
+            bag.write(
+                "/inclinometer_1/imu", tilt_state_to_imu(rot, t + 0.003, "imu", types=bag.types), int((t + 0.003) * 1e9)
+            )
             sent.append((lengths, float(np.arcsin(rot[2, 0])), t))
     return sent
 
@@ -79,7 +81,9 @@ def test_rosbag2_layout(tmp_path):
         assert summary.statistics.message_count == 10
         for channel in summary.channels.values():
             assert channel.message_encoding == "cdr"
-            assert "offered_qos_profiles" in channel.metadata and channel.metadata["topic_type_hash"].startswith("RIHS01_")
+            assert "offered_qos_profiles" in channel.metadata and channel.metadata["topic_type_hash"].startswith(
+                "RIHS01_"
+            )
             qos = yaml.safe_load(channel.metadata["offered_qos_profiles"])
             assert qos[0]["reliability"] == "reliable"
         schemas = {s.name: s for s in summary.schemas.values()}
@@ -133,7 +137,10 @@ def _rclpy_messages(rng):
         names = [f"cable_{i}" * (1 + k % 3) for i in range(k)]
         lengths = rng.normal(size=k)
         t = float(rng.uniform(0, 2e9))
-        yield lengths_to_joint_state(lengths, names, t, frame), lengths_to_joint_state(lengths, names, t, frame, types=types)
+        yield (
+            lengths_to_joint_state(lengths, names, t, frame),
+            lengths_to_joint_state(lengths, names, t, frame, types=types),
+        )
         rot = from_euler_zyx(*rng.uniform(-1, 1, 3))
         kw = dict(specific_force=float(rng.uniform(9, 10)), orientation_variance=float(rng.uniform(0, 1e-4)))
         yield tilt_state_to_imu(rot, t, frame, **kw), tilt_state_to_imu(rot, t, frame, types=types, **kw)
@@ -208,7 +215,9 @@ def test_bad_bags(tmp_path):
     )
     with pytest.raises(BagError, match="only MCAP"):
         bag_files(sqlite)
-    (path / "metadata.yaml").write_text("rosbag2_bagfile_information: {relative_file_paths: [x.mcap], storage_identifier: mcap}\n")
+    (path / "metadata.yaml").write_text(
+        "rosbag2_bagfile_information: {relative_file_paths: [x.mcap], storage_identifier: mcap}\n"
+    )
     with pytest.raises(BagError, match="missing"):
         bag_files(path)
     with pytest.raises(BagError, match="exists already"):
@@ -235,7 +244,8 @@ with BagWriter({str(tmp_path / "rec")!r}) as bag:
     bag.write("/imu", tilt_state_to_imu(np.eye(3), 1.0, "imu", types=bag.types), 10**9)
 (_, _, data), = read_raw({str(tmp_path / "rec")!r}, ["/js"])
 assert joint_state_lengths(decode_joint_state(data), {JOINTS!r}).tolist() == [1.0] * 6
-print(sorted({{m.split(".")[0] for m in sys.modules}} & {{"rclpy", "sensor_msgs", "std_msgs", "geometry_msgs", "builtin_interfaces"}}))
+ros = {{"rclpy", "sensor_msgs", "std_msgs", "geometry_msgs", "builtin_interfaces"}}
+print(sorted({{m.split(".")[0] for m in sys.modules}} & ros))
 """
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr

@@ -1,6 +1,7 @@
 """The calibration loop on samples: schedule, identification, held-out poses, stale results,
 reset and restore. Rest poses come from simulated dwells of the paper's real robot, fed as
 the sensor samples the node would receive."""
+
 import copy
 from dataclasses import replace
 
@@ -227,7 +228,9 @@ def test_poses_that_came_while_it_ran_keep_theirs(dwells, calibrated):
             np.testing.assert_array_equal(entry.position, outcome.position[row[entry.pose.key]])
             np.testing.assert_array_equal(entry.factor, outcome.factors[row[entry.pose.key]])
     assert cal.fitted == {job.poses[i].key for i in outcome.train} and not late & cal.fitted
-    assert cal.prepare().unseen.sum() == 4 + len(job.poses) - len(outcome.train)  # the late four (and any held out, if the trial was installed)
+    assert cal.prepare().unseen.sum() == 4 + len(job.poses) - len(
+        outcome.train
+    )  # the late four (and any held out, if the trial was installed)
 
 
 @pytest.mark.parametrize("change", ["reset", "restore", "geometry"])
@@ -288,7 +291,9 @@ def test_restore(dwells, calibrated, tmp_path):
     job = cal.prepare()
     assert job.unseen.sum() == 6
     decision = cal.apply(run_job(job))
-    assert decision.holdout.count == 3 and np.isfinite(decision.holdout.new)  # half of them: the others go into the trial
+    assert decision.holdout.count == 3 and np.isfinite(
+        decision.holdout.new
+    )  # half of them: the others go into the trial
     assert not any("nothing to validate" in r for r in decision.reasons)
     if decision.accepted:  # whether 3 noise-level poses prefer it is a coin toss
         assert cal.state.status == "calibrated" and cal.state.updates == 2

@@ -80,4 +80,3 @@ def test_truncated_bytes_are_refused(cut):
 def test_unknown_encapsulation_is_refused():
     with pytest.raises(CdrError, match="encapsulation"):
         decode_imu(b"\x00\x07\x00\x00" + b"\0" * 400)
-

@@ -3,6 +3,7 @@ in the middle of a recovery. The robot is simulated changing (sim.changes: ancho
 offsets jumped, the inclinometer block turned on the platform, offsets creeping), its rest
 poses streamed into the calibration loop (sim.rest_stream: tilts read off each sensor's own
 turned axis, not through the estimator's inclinometer model)."""
+
 import re
 from dataclasses import replace
 
@@ -68,27 +69,48 @@ def test_the_simulated_sensors_agree_with_the_model_until_the_block_turns(truth)
     # predicts for an untouched robot; once the block turns, they read the model's tilts of
     # the turned frame (the platform points then turn the other way in it).
     p, r = sample_poses(truth, 20, np.random.default_rng(1))
-    np.testing.assert_allclose(sensor_tilts(r, np.eye(3), truth.gamma, truth.inclinometer_bias, truth.inclinometer_scale),
-                               tilts(r, truth.gamma, truth.inclinometer_bias, truth.inclinometer_scale), atol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(
+        sensor_tilts(r, np.eye(3), truth.gamma, truth.inclinometer_bias, truth.inclinometer_scale),
+        tilts(r, truth.gamma, truth.inclinometer_bias, truth.inclinometer_scale),
+        atol=1e-12,
+    )
     world = World(truth, (RobotChange(0, inclinometer_turn=(0.002, -0.003, 0.001)),))
     seen, mount = world.as_identified(0)
-    np.testing.assert_allclose(sensor_tilts(r, mount, truth.gamma, truth.inclinometer_bias, truth.inclinometer_scale),
-                               tilts(r @ mount, seen.gamma, seen.inclinometer_bias, seen.inclinometer_scale), atol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(
+        sensor_tilts(r, mount, truth.gamma, truth.inclinometer_bias, truth.inclinometer_scale),
+        tilts(r @ mount, seen.gamma, seen.inclinometer_bias, seen.inclinometer_scale),
+        atol=1e-12,
+    )
     np.testing.assert_allclose(np.linalg.norm(seen.platform, axis=1), np.linalg.norm(truth.platform, axis=1))
     assert not np.allclose(seen.platform, truth.platform)
 
 
 def test_changes_apply_from_their_pose_on_and_creep_grows(truth):
-    world = World(truth, (RobotChange(5, base_shift=((4, (0.001, 0.0, 0.0)),), offset_jump=((1, 0.002),)),
-                          RobotChange(10, offset_creep=((2, 1e-5),))))  # fmt: skip
+    world = World(
+        truth,
+        (
+            RobotChange(5, base_shift=((4, (0.001, 0.0, 0.0)),), offset_jump=((1, 0.002),)),
+            RobotChange(10, offset_creep=((2, 1e-5),)),
+        ),
+    )
     assert world.at(4)[0] is truth
     g5, g12 = world.at(5)[0], world.at(12)[0]
-    assert g5.base[4, 0] == pytest.approx(truth.base[4, 0] + 0.001) and g5.offsets[1] == pytest.approx(truth.offsets[1] + 0.002)
+    assert g5.base[4, 0] == pytest.approx(truth.base[4, 0] + 0.001) and g5.offsets[1] == pytest.approx(
+        truth.offsets[1] + 0.002
+    )
     assert g12.offsets[2] == pytest.approx(truth.offsets[2] + 2e-5)
 
 
-@pytest.mark.parametrize("bad", [dict(at=-1), dict(at=0, base_shift=((6, (0, 0, 0)),)), dict(at=0, offset_jump=((0, np.nan),)),
-                                 dict(at=0, inclinometer_turn=(0.0, 1.0)), dict(at=0, platform_shift=((1, (0, 0)),))])  # fmt: skip
+@pytest.mark.parametrize(
+    "bad",
+    [
+        dict(at=-1),
+        dict(at=0, base_shift=((6, (0, 0, 0)),)),
+        dict(at=0, offset_jump=((0, np.nan),)),
+        dict(at=0, inclinometer_turn=(0.0, 1.0)),
+        dict(at=0, platform_shift=((1, (0, 0)),)),
+    ],
+)
 def test_a_malformed_change_is_refused(bad):
     with pytest.raises(InputError):
         RobotChange(**bad)
@@ -117,8 +139,11 @@ def test_parameter_groups_follow_the_gauge(nominal):
     assert groups["cable 2 offset"].size == 1 and groups["inclinometers remounted"].size == 3
     turn = groups["inclinometers remounted"].basis @ np.array([0.0, 0.0, 1e-3])  # a yaw of the block
     b = nominal.platform[1]
-    np.testing.assert_allclose(turn[CONVENTION.free_indices.tolist().index(21) : CONVENTION.free_indices.tolist().index(21) + 3],
-                               np.cross(b, [0.0, 0.0, 1e-3]), atol=1e-15)  # fmt: skip
+    np.testing.assert_allclose(
+        turn[CONVENTION.free_indices.tolist().index(21) : CONVENTION.free_indices.tolist().index(21) + 3],
+        np.cross(b, [0.0, 0.0, 1e-3]),
+        atol=1e-15,
+    )
 
 
 # --- detection -------------------------------------------------------------------------------
@@ -172,7 +197,10 @@ def test_one_wild_pose_is_not_a_change(fitted):
     [
         (RobotChange(AT, base_shift=((4, (0.0016, -0.0012, 0.0)),)), r"base anchor 5 moved \(1\.[56]\d, -1\.[12]\d"),
         (RobotChange(AT, offset_jump=((1, 0.001),)), r"cable 2 offset \+(0\.9[5-9]|1\.0[0-5]) mm"),
-        (RobotChange(AT, base_shift=((4, (0.004, -0.003, 0.002)),), offset_jump=((1, 0.003),)), r"cable 2 offset \+(2\.9[5-9]|3\.0[0-5]) mm"),
+        (
+            RobotChange(AT, base_shift=((4, (0.004, -0.003, 0.002)),), offset_jump=((1, 0.003),)),
+            r"cable 2 offset \+(2\.9[5-9]|3\.0[0-5]) mm",
+        ),
     ],
     ids=["anchor 2 mm", "offset 1 mm", "anchor and offset"],
 )
@@ -182,7 +210,9 @@ def test_a_change_is_found_within_ten_poses_named_and_followed(change, named):
     events = _run(cal, poses)
     found = _found(events)
     assert found and AT <= found[0] < AT + 10, events
-    assert cal.state.changes_detected == 1 and cal.state.last_change_stamp == poses[AT].start  # the change point, exactly
+    assert (
+        cal.state.changes_detected == 1 and cal.state.last_change_stamp == poses[AT].start
+    )  # the change point, exactly
     resolved = _resolved(events)
     assert resolved and re.search(named, resolved[0]), resolved
     if change.base_shift and change.offset_jump:
@@ -271,7 +301,7 @@ def test_a_restart_in_the_middle_of_a_recovery_resumes_it(tmp_path):
     assert resolved and re.search(r"cable 2 offset \+(2\.9[5-9]|3\.0[0-5]) mm", resolved[0]), resolved
 
 
-def test_a_state_file_without_a_recovery_loads_as_before(tmp_path, nominal):
+def test_a_state_file_without_a_recovery_loads_as_before(tmp_path):
     settings = Settings()
     cal = Calibrator(settings.calibrator_config())
     path = tmp_path / "state.json"
@@ -307,7 +337,7 @@ def test_a_creeping_offset_is_followed():
     assert cal.state.changes_detected == 0  # a creep that is followed is not a change
 
 
-def test_rates_are_refitted_from_the_residuals_and_stay_off_without_creep(truth, home):
+def test_rates_are_refitted_from_the_residuals_and_stay_off_without_creep(truth):
     for creep, tracked in ((0.0, False), (3e-6, True)):
         world = World(truth, (RobotChange(0, offset_creep=((2, creep * SPACING),)),) if creep else ())
         stream = rest_stream(world, 40, np.random.default_rng(8), spacing=SPACING)
@@ -316,7 +346,9 @@ def test_rates_are_refitted_from_the_residuals_and_stay_off_without_creep(truth,
         stamps = np.array([0.5 * (p.start + p.end) for p in poses])
         now = stamps[-1]
         fit = identify(obs, truth, convention=CONVENTION, position0=stream.position, rotation0=stream.rotation)
-        est = estimate_rates(fit.geometry, obs, fit.position, fit.rotation, stamps, now, CONVENTION, np.zeros(6), np.zeros(6, bool))
+        est = estimate_rates(
+            fit.geometry, obs, fit.position, fit.rotation, stamps, now, CONVENTION, np.zeros(6), np.zeros(6, bool)
+        )
         assert bool(est.tracked[2]) == tracked and est.tracked.sum() == int(tracked)
         if tracked:
             assert abs(est.rates[2] - creep) < 3 * est.std[2] + 0.02 * creep
@@ -338,13 +370,15 @@ def test_within_thirty_poses_the_error_is_near_a_fit_of_the_changed_robot_alone(
         _run(cal, poses)
         truth, _ = world.at(len(poses) - 1)
         p, r = sample_poses(truth, 40, np.random.default_rng(60 + seed))
-        alone = identify(observations_of(poses[AT:]), cal.nominal, convention=CONVENTION, home=cal.home, options=cal.options)
+        alone = identify(
+            observations_of(poses[AT:]), cal.nominal, convention=CONVENTION, home=cal.home, options=cal.options
+        )
         ours.append(pose_accuracy(cal.geometry_at(poses[-1].end), truth, p, r).position_rms)
         theirs.append(pose_accuracy(alone.geometry, truth, p, r).position_rms)
     assert np.sqrt(np.mean(np.square(ours))) <= 1.5 * np.sqrt(np.mean(np.square(theirs))), (ours, theirs)
 
 
-def test_a_change_is_published_and_warned_about(nominal):
+def test_a_change_is_published_and_warned_about():
     from cable_calibration.io.published import published_values
     from cable_calibration.ros.diagnostics import WARN, DiagnosticInputs, level_and_message
 
@@ -353,9 +387,19 @@ def test_a_change_is_published_and_warned_about(nominal):
     _run(cal, poses)
     assert cal.recovery is not None and cal.change_notice.startswith("change found")
     values = published_values(cal.state, "")
-    assert values["calibration.changes_detected"] == 1 and values["calibration.last_change"].startswith("change found since stamp")
-    assert values["calibration.last_change_stamp"] == poses[AT].start and values["calibration.offset_rates"] == [0.0] * 6
-    inputs = DiagnosticInputs(ages={"/joint_states": 0.1}, silent_after=2.0, window_poses=len(cal.window), min_poses=cal.poses_needed(),
-                              waiting_for=cal.waiting_for(), change_notice=cal.change_notice)  # fmt: skip
+    assert values["calibration.changes_detected"] == 1 and values["calibration.last_change"].startswith(
+        "change found since stamp"
+    )
+    assert (
+        values["calibration.last_change_stamp"] == poses[AT].start and values["calibration.offset_rates"] == [0.0] * 6
+    )
+    inputs = DiagnosticInputs(
+        ages={"/joint_states": 0.1},
+        silent_after=2.0,
+        window_poses=len(cal.window),
+        min_poses=cal.poses_needed(),
+        waiting_for=cal.waiting_for(),
+        change_notice=cal.change_notice,
+    )
     level, message = level_and_message(inputs)
     assert level == WARN and message.startswith("change found")

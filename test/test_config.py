@@ -9,7 +9,14 @@ from cable_calibration.io.params_files import flatten, read_params_file
 from cable_calibration.estimation.identification import IdentificationOptions
 from cable_calibration.estimation.priors import PriorSettings
 from cable_calibration.io.settings import DEFAULTS, SCHEMA, SECTIONS, Settings
-from cable_calibration.model.geometry import BASE_SLICE, BIAS_SLICE, GAMMA_INDEX, OFFSET_SLICE, PLATFORM_SLICE, SCALE_SLICE
+from cable_calibration.model.geometry import (
+    BASE_SLICE,
+    BIAS_SLICE,
+    GAMMA_INDEX,
+    OFFSET_SLICE,
+    PLATFORM_SLICE,
+    SCALE_SLICE,
+)
 from cable_calibration.model.robot import Noise, Physics, Workspace
 from cable_calibration.online.acceptance import AcceptanceRules
 from cable_calibration.online.change_detection import ChangeSettings
@@ -67,24 +74,55 @@ def _outside(setting):
 
 BOUNDED = [s for s in SCHEMA if s.low is not None or s.high is not None or s.choices]
 # Settings that must move with another one to stay consistent at a bound.
-COMPANIONS = {"window.size": {"window.min_poses": 2}, "convention.base_x_axis": {"convention.base_origin": 3},
-              "robot.tension_max": {"robot.tension_min": 0.0}}
+COMPANIONS = {
+    "window.size": {"window.min_poses": 2},
+    "convention.base_x_axis": {"convention.base_origin": 3},
+    "robot.tension_max": {"robot.tension_min": 0.0},
+}
 
 
 @pytest.mark.parametrize("setting", SCHEMA, ids=lambda s: s.name)
 def test_every_default_passes_its_own_bounds(setting):
     assert setting.bound_error(setting.default) is None
     assert Settings({setting.name: setting.default}, strict=True)[setting.name] == setting.default
-    assert setting.description and setting.name.count(".") == 1 and setting.name.split(".")[0] in {
-        "robot", "nominal", "convention", "topics", "rest", "window", "noise", "prior", "identification", "state",
-        "diagnostics", "acceptance", "change", "lifecycle", "markers"}  # fmt: skip
+    assert (
+        setting.description
+        and setting.name.count(".") == 1
+        and setting.name.split(".")[0]
+        in {
+            "robot",
+            "nominal",
+            "convention",
+            "topics",
+            "rest",
+            "window",
+            "noise",
+            "prior",
+            "identification",
+            "state",
+            "diagnostics",
+            "acceptance",
+            "change",
+            "lifecycle",
+            "markers",
+        }
+    )
 
 
 def test_the_bounded_settings_are_the_expected_ones():
     # A bound lost from a declaration would silently drop its test below.
     names = {s.name for s in BOUNDED}
-    assert {"rest.settle_time", "window.size", "window.min_poses", "noise.cable", "acceptance.holdout_fraction",
-            "identification.loss", "topics.inclinometer_2_axis", "convention.base_origin", "robot.tension_max"} <= names  # fmt: skip
+    assert {
+        "rest.settle_time",
+        "window.size",
+        "window.min_poses",
+        "noise.cable",
+        "acceptance.holdout_fraction",
+        "identification.loss",
+        "topics.inclinometer_2_axis",
+        "convention.base_origin",
+        "robot.tension_max",
+    } <= names
     assert len(BOUNDED) >= 35
 
 
@@ -101,10 +139,14 @@ def test_each_bound_is_enforced_naming_the_setting(setting):
     inside = []
     for bound, is_open, sign in ((setting.low, setting.low_open, 1), (setting.high, setting.high_open, -1)):
         if bound is not None:
-            inside.append(bound + sign * 1e-6 * max(1.0, abs(bound)) if is_open else (bound if _is_int(setting) else float(bound)))
+            inside.append(
+                bound + sign * 1e-6 * max(1.0, abs(bound)) if is_open else (bound if _is_int(setting) else float(bound))
+            )
     inside += list(setting.choices or ())
     for value in inside:
-        assert Settings({setting.name: as_given(value), **COMPANIONS.get(setting.name, {})})[setting.name] == as_given(value)
+        assert Settings({setting.name: as_given(value), **COMPANIONS.get(setting.name, {})})[setting.name] == as_given(
+            value
+        )
 
 
 @pytest.mark.parametrize(
@@ -115,8 +157,15 @@ def test_each_bound_is_enforced_naming_the_setting(setting):
         ({"window.min_poses": 101}, "window.min_poses must be at most window.size, got 101 > 100"),
         ({"window.size": 10, "window.min_poses": 11}, "window.min_poses must be at most window.size, got 11 > 10"),
         ({"topics.inclinometer_2": "inclinometer_1/imu"}, "both inclinometers read the same axis of the same topic"),
-        ({"topics.inclinometer_1": "/tilt", "topics.inclinometer_2": "/tilt", "topics.inclinometer_1_axis": "y",
-          "topics.inclinometer_2_axis": "y"}, "both inclinometers read the same axis of the same topic"),  # fmt: skip
+        (
+            {
+                "topics.inclinometer_1": "/tilt",
+                "topics.inclinometer_2": "/tilt",
+                "topics.inclinometer_1_axis": "y",
+                "topics.inclinometer_2_axis": "y",
+            },
+            "both inclinometers read the same axis of the same topic",
+        ),
         ({"robot.cable_joints": ["a", "b", "c", "d", "e", ""]}, "robot.cable_joints must be 6 distinct names"),
         ({"convention.base_origin": 3}, "base_origin and base_x_axis must be different base points"),
     ],
@@ -130,7 +179,9 @@ def test_consistent_relations_are_accepted():
     assert Settings({"robot.tension_min": 10.0, "robot.tension_max": 10.5}).physics().tension_max == 10.5
     assert Settings({"window.size": 12, "window.min_poses": 12}).calibrator_config().window.min_poses == 12
     # A dual-axis inclinometer: one topic, two axes.
-    dual = Settings({"topics.inclinometer_1": "/tilt", "topics.inclinometer_2": "/tilt", "topics.inclinometer_2_axis": "y"})
+    dual = Settings(
+        {"topics.inclinometer_1": "/tilt", "topics.inclinometer_2": "/tilt", "topics.inclinometer_2_axis": "y"}
+    )
     assert dual.inclinometers() == [("/tilt", "x"), ("/tilt", "y")]
     # Two topics may use the same axis.
     assert Settings({"topics.inclinometer_2_axis": "x"}).inclinometers()[1] == ("inclinometer_2/imu", "x")
@@ -189,8 +240,14 @@ def test_engine_values_examples():
 
 
 def test_prior_settings_reach_the_identification():
-    values = {"prior.base_sigma": 0.01, "prior.platform_sigma": 0.02, "prior.offset_sigma": 0.03, "prior.gamma_sigma": 0.04,
-              "prior.inclinometer_bias_sigma": 0.005, "prior.inclinometer_scale_sigma": 0.006}  # fmt: skip
+    values = {
+        "prior.base_sigma": 0.01,
+        "prior.platform_sigma": 0.02,
+        "prior.offset_sigma": 0.03,
+        "prior.gamma_sigma": 0.04,
+        "prior.inclinometer_bias_sigma": 0.005,
+        "prior.inclinometer_scale_sigma": 0.006,
+    }
     settings = Settings(values)
     prior = settings.calibrator_config().options.prior
     np.testing.assert_array_equal(prior.mean.to_vector(), settings.nominal().to_vector())
@@ -202,15 +259,22 @@ def test_prior_settings_reach_the_identification():
     assert np.allclose(default.sigma[BIAS_SLICE], np.deg2rad(0.05)) and np.all(default.sigma[SCALE_SLICE] == 1e-3)
     # 0: no prior on that kind; all 0: no prior at all.
     partial = Settings({"prior.base_sigma": 0.0}).calibrator_config().options.prior
-    assert np.all(np.isinf(partial.sigma[0:18])) and np.all(partial.sigma[18:GAMMA_INDEX + 1] == 0.05)
+    assert np.all(np.isinf(partial.sigma[0:18])) and np.all(partial.sigma[18 : GAMMA_INDEX + 1] == 0.05)
     no_scale = Settings({"prior.inclinometer_scale_sigma": 0.0}).calibrator_config().options.prior
-    assert np.all(np.isinf(no_scale.sigma[SCALE_SLICE])) and np.all(np.isfinite(no_scale.sigma[:SCALE_SLICE.start]))
+    assert np.all(np.isinf(no_scale.sigma[SCALE_SLICE])) and np.all(np.isfinite(no_scale.sigma[: SCALE_SLICE.start]))
     assert Settings({name: 0.0 for name in values}).calibrator_config().options.prior is None
 
 
 def test_settings_outside_the_engine_reach_their_readers():
-    settings = Settings({"nominal.cable_offsets": [0.001, 0.0, 0.0, 0.0, 0.0, -0.002], "nominal.inclinometer_gamma": 0.01,
-                         "convention.platform_origin": 2, "state.file": "states/r2.json", "robot.name": "r2"})  # fmt: skip
+    settings = Settings(
+        {
+            "nominal.cable_offsets": [0.001, 0.0, 0.0, 0.0, 0.0, -0.002],
+            "nominal.inclinometer_gamma": 0.01,
+            "convention.platform_origin": 2,
+            "state.file": "states/r2.json",
+            "robot.name": "r2",
+        }
+    )
     nominal = settings.calibrator_config().nominal
     assert nominal.offsets.tolist() == [0.001, 0.0, 0.0, 0.0, 0.0, -0.002] and nominal.gamma == 0.01
     assert settings.calibrator_config().convention.platform_origin == 1  # 1-based in settings, 0-based in the engine
@@ -240,19 +304,34 @@ def test_wildcard_and_node_entries(tmp_path):
         ("cable_calibration: {ros__parameters: {noise: {cable: fast}}}", "finite number"),
         ("cable_calibration: {ros__parameters: {robot: {cable_joints: [a, a, b, c, d, e]}}}", "distinct"),
         ("cable_calibration: {ros__parameters: {robot: {cable_joints: [a, b]}}}", "at least 6 cables"),
-        ("cable_calibration: {ros__parameters: {convention: {base_origin: 7}}}", r"convention.base_origin must be a cable number 1..6, got 7"),
+        (
+            "cable_calibration: {ros__parameters: {convention: {base_origin: 7}}}",
+            r"convention.base_origin must be a cable number 1..6, got 7",
+        ),
         # Eight joints and the 6-cable nominal lists: named, not a crash or a silent truncation.
-        ("cable_calibration: {ros__parameters: {robot: {cable_joints: [a, b, c, d, e, f, g, h]}}}",
-         r"robot.cable_stiffness holds 6 values, robot.cable_joints names 8 cables: 8 expected \(the 6-cable default"),
-        ("cable_calibration: {ros__parameters: {nominal: {pulley_radii: [0.02, 0.02, 0.02, 0.02, 0.02, 0.02],"
-         " pulley_axes: [0.0, 0.0, 2.0,  0.0, 0.0, 1.0,  0.0, 0.0, 1.0,  0.0, 0.0, 1.0,  0.0, 0.0, 1.0,  0.0, 0.0, 1.0]}}}",
-         r"pulley_axes must be unit vectors: cables \[1\]"),
-        ("cable_calibration: {ros__parameters: {nominal: {pulley_radii: [-0.02, 0.02, 0.02, 0.02, 0.02, 0.02]}}}",
-         "nominal.pulley_radii must be >= 0"),
-        ("cable_calibration: {ros__parameters: {robot: {cable_stiffness: [1.0, 1.0, 1.0, 1.0, 1.0, -5.0]}}}",
-         "robot.cable_stiffness must be >= 0"),
-        ("cable_calibration: {ros__parameters: {nominal: {cable_offsets: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]}}}",
-         "nominal.cable_offsets holds 7 values, robot.cable_joints names 6 cables"),
+        (
+            "cable_calibration: {ros__parameters: {robot: {cable_joints: [a, b, c, d, e, f, g, h]}}}",
+            r"robot.cable_stiffness holds 6 values, robot.cable_joints names 8 cables: 8 expected \(the 6-cable "
+            r"default",
+        ),
+        (
+            "cable_calibration: {ros__parameters: {nominal: {pulley_radii: [0.02, 0.02, 0.02, 0.02, 0.02, 0.02],"
+            " pulley_axes: [0.0, 0.0, 2.0,  0.0, 0.0, 1.0,  0.0, 0.0, 1.0,  0.0, 0.0, 1.0,  0.0, 0.0, 1.0,  0.0, 0.0, "
+            "1.0]}}}",
+            r"pulley_axes must be unit vectors: cables \[1\]",
+        ),
+        (
+            "cable_calibration: {ros__parameters: {nominal: {pulley_radii: [-0.02, 0.02, 0.02, 0.02, 0.02, 0.02]}}}",
+            "nominal.pulley_radii must be >= 0",
+        ),
+        (
+            "cable_calibration: {ros__parameters: {robot: {cable_stiffness: [1.0, 1.0, 1.0, 1.0, 1.0, -5.0]}}}",
+            "robot.cable_stiffness must be >= 0",
+        ),
+        (
+            "cable_calibration: {ros__parameters: {nominal: {cable_offsets: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]}}}",
+            "nominal.cable_offsets holds 7 values, robot.cable_joints names 6 cables",
+        ),
         ("cable_calibration: {ros__parameters: {convention: {base_x_axis: 2}}}", "cannot define the x axis"),
         ("cable_calibration: {ros__parameters: {convention: {base_origin: 1.0}}}", "integer"),
         ("cable_calibration: {ros__parameters: {identification: {loss: l1}}}", "loss"),

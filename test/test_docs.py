@@ -2,6 +2,7 @@
 table makes, every relative link of the README and of docs/ leads to a file (and heading) that
 is there, and the bundled params file of the reference robot writes out exactly the declared
 defaults."""
+
 import re
 from pathlib import Path
 

@@ -6,6 +6,7 @@ noise, AR(1) noise of a known correlation (an inclinometer's internal filter), a
 for a dwell mean must match the RMS of the dwell means' actual errors against the truth.
 Units: metres, radians, seconds.
 """
+
 import numpy as np
 import pytest
 from helpers import feed_extractor
@@ -72,7 +73,9 @@ def _errors(poses, lengths, tilts):
 def _ratio(err, sigma, skip=3):
     """RMS of the actual errors over the RMS of the reported sigmas, and the RMS of the
     errors in sigmas after the first ``skip`` dwells (the pools still filling)."""
-    return float(np.sqrt(np.mean(err**2) / np.mean(sigma**2))), float(np.sqrt(np.mean((err[skip:] / sigma[skip:]) ** 2)))
+    return float(np.sqrt(np.mean(err**2) / np.mean(sigma**2))), float(
+        np.sqrt(np.mean((err[skip:] / sigma[skip:]) ** 2))
+    )
 
 
 CASES = {  # name: (tilt correlation time s, encoder count m, dwells, seed)
@@ -135,7 +138,9 @@ def test_white_noise_sigmas_stay_what_they_were(runs):
     for p in poses:
         span = (stamps >= p.start) & (stamps <= p.end)
         q = np.array([events[i][2] for i in np.flatnonzero(span & (kinds == -1))])
-        before = [max(CABLE_SD, s) / np.sqrt(len(q)) if len(q) == p.n_lengths else np.nan for s in q.std(axis=0, ddof=1)]
+        before = [
+            max(CABLE_SD, s) / np.sqrt(len(q)) if len(q) == p.n_lengths else np.nan for s in q.std(axis=0, ddof=1)
+        ]
         for k in range(2):
             a = np.array([events[i][2] for i in np.flatnonzero(span & (kinds == k))])
             before.append(max(TILT_SD, a.std(ddof=1)) / np.sqrt(len(a)) if len(a) == p.n_tilts[k] else np.nan)
@@ -147,7 +152,9 @@ def test_white_noise_sigmas_stay_what_they_were(runs):
     assert np.median(ratios) < 1.01 and np.percentile(ratios[3:], 95) < 1.05 and ratios[3:].max() < 1.1
 
 
-@pytest.mark.parametrize("res, sd", [(20e-6, 5e-6), (5e-6, 5e-6), (50e-6, 5e-6), (20e-6, 1e-6), (20e-6, 0.0), (20e-6, 12e-6)])
+@pytest.mark.parametrize(
+    "res, sd", [(20e-6, 5e-6), (5e-6, 5e-6), (50e-6, 5e-6), (20e-6, 1e-6), (20e-6, 0.0), (20e-6, 12e-6)]
+)
 def test_quantization_floor_is_the_rms_bias_of_a_long_average(res, sd):
     """The deterministic error of the mean of many counted readings, averaged over the
     position within a count, against the closed form."""
@@ -175,7 +182,9 @@ def _glitch(events, rng, fraction=0.01):
     """1 % of each stream's messages with a wild stamp: forward (seconds field 2^31 - 1, the
     nanoseconds kept), backward to the epoch (seconds field 0) or 7.3 s into the past.
     Returns the events with glitches, the events without those messages and how many."""
-    wild = (rng.random(len(events)) < fraction) & (np.array([e[0] for e in events]) > 1.0)  # (seconds field 0 is no glitch before 1 s)
+    wild = (rng.random(len(events)) < fraction) & (
+        np.array([e[0] for e in events]) > 1.0
+    )  # (seconds field 0 is no glitch before 1 s)
     kind = rng.integers(0, 3, len(events))
     out = []
     for (t, k, v), w, how in zip(events, wild, kind):
@@ -220,17 +229,17 @@ def test_a_lone_wild_stamp_of_each_stream(runs, stream, stamp):
     settings = RestSettings(cable_noise=CABLE_SD, tilt_noise=TILT_SD)
     events = runs["white"][2][: int(6 * PERIOD * RATE * 3)]  # 6 dwells
     at = next(i for i, e in enumerate(events) if e[1] == stream and e[0] > 2 * PERIOD + 1.7)  # mid-dwell
-    glitched = events[:at] + [(stamp, events[at][1], events[at][2])] + events[at + 1:]
+    glitched = events[:at] + [(stamp, events[at][1], events[at][2])] + events[at + 1 :]
     poses, counts = _run(glitched, settings)
     assert counts["sample_stamp_outlier"] == 1 and "time_jump" not in counts
-    _same(poses, _run(events[:at] + events[at + 1:], settings)[0])
+    _same(poses, _run(events[:at] + events[at + 1 :], settings)[0])
 
 
 def test_the_first_sample_of_a_stream_may_be_the_glitch(runs):
     settings = RestSettings(cable_noise=CABLE_SD, tilt_noise=TILT_SD)
     events = runs["white"][2][: int(4 * PERIOD * RATE * 3)]
     first = next(i for i, e in enumerate(events) if e[1] == 0)
-    glitched = [(WILD_SECONDS + 0.1, 0, events[first][2])] + events[:first] + events[first + 1:]
+    glitched = [(WILD_SECONDS + 0.1, 0, events[first][2])] + events[:first] + events[first + 1 :]
     poses, counts = _run(glitched, settings)
     assert counts["sample_stamp_outlier"] == 1 and "time_jump" not in counts and len(poses) == 4
 

@@ -2,6 +2,7 @@
 ``cable-calibration simulate --robot eight_cable --poses 60 --length-rate 50 --tilt-rate 50
 --outliers 0.002 --dropouts 1 --seed 7``; its truth beside it) calibrates in replay from its
 params file, recovering the truth, and the model without its pulleys and stretch is refused."""
+
 from pathlib import Path
 
 import numpy as np
@@ -44,8 +45,12 @@ def test_replay_calibrates_the_eight_cable_robot_from_its_bag(replayed):
     settings, out = replayed
     cal = out.calibrator
     state = cal.state
-    assert state.status == "calibrated" and state.poses_used == 57  # the validated trial refitted on the window (57 of the 60 dwells kept)
-    assert cal.stretch.counts == {"stretch_from_effort": 60} and not cal.stretch.warning  # tensions from the bag's efforts
+    assert (
+        state.status == "calibrated" and state.poses_used == 57
+    )  # the validated trial refitted on the window (57 of the 60 dwells kept)
+    assert (
+        cal.stretch.counts == {"stretch_from_effort": 60} and not cal.stretch.warning
+    )  # tensions from the bag's efforts
     assert 0.7 < state.chi2_dof < 1.4
     truth = read_truth(BAG.with_name("eight_cable_robot_truth.yaml"))
     free = state.std > 0
@@ -61,7 +66,9 @@ def test_replay_calibrates_the_eight_cable_robot_from_its_bag(replayed):
 
 def test_without_pulleys_and_stretch_the_model_is_a_misfit_refused(tmp_path):
     text = CONFIG.read_text()
-    rigid = text.replace("cable_stiffness: [200000.0", "cable_stiffness: [0.0").replace("pulley_radii: [0.04", "pulley_radii: [0.0")
+    rigid = text.replace("cable_stiffness: [200000.0", "cable_stiffness: [0.0").replace(
+        "pulley_radii: [0.04", "pulley_radii: [0.0"
+    )
     rigid = rigid.replace(", 200000.0", ", 0.0").replace(", 0.04", ", 0.0")
     path = tmp_path / "rigid.yaml"
     path.write_text(rigid)

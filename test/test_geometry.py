@@ -47,7 +47,9 @@ def test_pack_unpack_round_trip(truth):
     assert np.array_equal(vec[BIAS_SLICE], [0.0, 0.0]) and np.array_equal(vec[SCALE_SLICE], [1.0, 1.0])
     errs = truth.replace(inclinometer_bias=[1e-3, -2e-3], inclinometer_scale=[1.001, 0.999])
     again = Geometry.from_vector(errs.to_vector())
-    assert np.array_equal(again.inclinometer_bias, [1e-3, -2e-3]) and np.array_equal(again.inclinometer_scale, [1.001, 0.999])
+    assert np.array_equal(again.inclinometer_bias, [1e-3, -2e-3]) and np.array_equal(
+        again.inclinometer_scale, [1.001, 0.999]
+    )
     assert to_convention(errs).inclinometer_scale[0] == 1.001  # the convention moves frames, not sensors
 
 
@@ -60,7 +62,12 @@ def test_default_convention_fixes_seven():
 
 
 def test_transform_keeps_lengths_and_tilts(poses):
-    raw = Geometry(paper_robot.REAL_BASE + [0.3, -0.2, 0.1], paper_robot.REAL_PLATFORM + [0.01, 0.02, -0.03], paper_robot.REAL_OFFSETS, 0.01)
+    raw = Geometry(
+        paper_robot.REAL_BASE + [0.3, -0.2, 0.1],
+        paper_robot.REAL_PLATFORM + [0.01, 0.02, -0.03],
+        paper_robot.REAL_OFFSETS,
+        0.01,
+    )
     new = to_convention(raw, FrameConvention())
     assert _in_convention(new) and not _in_convention(raw)
     position, rotation = poses

@@ -62,7 +62,9 @@ def test_robust_loss_resists_outlier_poses(truth, nominal, home, simulate):
     assert err_huber < 0.5 * err_plain  # bounded influence, not rejection
     assert np.all(np.max(np.abs(robust.residuals[:5]), axis=1) > 10)  # the outliers stand out
     assert np.median(np.abs(robust.residuals[5:])) < 2
-    strict = identify(bad, nominal, home=home, options=IdentificationOptions(loss="linear"))  # plain least squares, default chi2 limit
+    strict = identify(
+        bad, nominal, home=home, options=IdentificationOptions(loss="linear")
+    )  # plain least squares, default chi2 limit
     assert strict.status is Status.POOR_FIT
 
 
@@ -143,8 +145,13 @@ def test_the_sparse_model_point_is_predict(truth, poses, errors):
 
 @pytest.mark.parametrize(
     "loss, free",
-    [("linear", FREE), ("cauchy", FREE), ("linear", np.r_[0:12, 30:36, 40]), ("linear", np.r_[0:12, 30:36, 40, 44, 45]),
-     ("linear", np.arange(N_PARAMS))],  # fmt: skip
+    [
+        ("linear", FREE),
+        ("cauchy", FREE),
+        ("linear", np.r_[0:12, 30:36, 40]),
+        ("linear", np.r_[0:12, 30:36, 40, 44, 45]),
+        ("linear", np.arange(N_PARAMS)),
+    ],
     ids=["linear", "cauchy", "subset-without-gamma", "subset-with-bias2-scale1", "all-47"],
 )
 def test_normal_equations_are_those_of_the_dense_jacobian(truth, nominal, poses, loss, free):
@@ -250,7 +257,9 @@ def test_with_a_prior_the_data_determine_fewer_parameters(truth, nominal, home, 
     info = lm.reduced_information(ne.u, ne.v, ne.w)
     prior_info = problem.prior_information()
     uncertainty = lm.covariance_at_solution(info, prior_info, 1e6)
-    assert np.allclose(uncertainty.covariance, np.linalg.inv(info), rtol=1e-6, atol=1e-8 * np.abs(uncertainty.covariance).max())
+    assert np.allclose(
+        uncertainty.covariance, np.linalg.inv(info), rtol=1e-6, atol=1e-8 * np.abs(uncertainty.covariance).max()
+    )
     data_info = info - np.diag(prior_info)
     assert uncertainty.n_eff == pytest.approx(np.trace(uncertainty.covariance @ data_info), rel=1e-8)
     assert 0 < uncertainty.n_eff < len(FREE) - 1
@@ -319,9 +328,10 @@ def test_loss_functions_and_their_weights():
         inside = np.abs(r) < 0.5
         assert np.allclose(rho[inside], r[inside] ** 2, rtol=0.02)  # quadratic near zero
         s, ds = r**2, 1e-6
-        slope = (lm.loss_function(loss, 3.0, np.sqrt(s + ds))[0] - lm.loss_function(loss, 3.0, np.sqrt(np.maximum(s - ds, 0)))[0]) / (
-            np.sqrt(s + ds) ** 2 - np.sqrt(np.maximum(s - ds, 0)) ** 2
-        )
+        slope = (
+            lm.loss_function(loss, 3.0, np.sqrt(s + ds))[0]
+            - lm.loss_function(loss, 3.0, np.sqrt(np.maximum(s - ds, 0)))[0]
+        ) / (np.sqrt(s + ds) ** 2 - np.sqrt(np.maximum(s - ds, 0)) ** 2)
         assert np.allclose(w, slope, rtol=1e-5, atol=1e-9)  # the weight is d rho / d s
         assert np.all(np.diff(rho[r >= 0]) > 0)
     assert lm.loss_function("huber", 3.0, np.array([30.0]))[0][0] == pytest.approx(2 * 3 * 30 - 9)  # linear growth
@@ -437,7 +447,9 @@ def test_a_nan_jacobian_is_a_numerical_error(truth, nominal, simulate, monkeypat
         return model._replace(geometry=geometry)
 
     monkeypatch.setattr(ident, "model_point", nan_jacobian)
-    result = identify(obs, nominal, position0=position, rotation0=rotation, options=IdentificationOptions(loss="linear"))
+    result = identify(
+        obs, nominal, position0=position, rotation0=rotation, options=IdentificationOptions(loss="linear")
+    )
     assert result.status is Status.NUMERICAL_ERROR and "Jacobian" in result.message
     assert result.iterations == 1
 
@@ -453,6 +465,8 @@ def test_a_wrong_jacobian_stalls(truth, nominal, simulate, monkeypatch):
         return model._replace(pose=-model.pose, geometry=-model.geometry)
 
     monkeypatch.setattr(ident, "model_point", flipped)
-    result = identify(obs, nominal, position0=position, rotation0=rotation, options=IdentificationOptions(loss="linear"))
+    result = identify(
+        obs, nominal, position0=position, rotation0=rotation, options=IdentificationOptions(loss="linear")
+    )
     assert result.status is Status.STALLED, result.message
     assert "no step lowers the cost" in result.message and result.iterations == 1

@@ -4,6 +4,7 @@ simulator made (not the estimator's model), and what leaving them out would cost
 The simulator's scale option is the error s (inclinometer k reads ``(1 + s_k) alpha_k +
 b_k``); the geometry's and the published scale is the factor ``1 + s_k``.
 """
+
 from pathlib import Path
 
 import numpy as np
@@ -49,7 +50,9 @@ def test_bias_and_scale_are_recovered_from_the_sensor_model(truth, nominal, home
     options = IdentificationOptions(prior=PriorSettings().prior(nominal))  # the node's default prior
     result = identify(obs, nominal, home=home, options=options)
     assert result.status is Status.CONVERGED, result.message
-    assert list(result.free_indices) == list(FREE) and {"bias1", "scale2"} <= {PARAM_NAMES[i] for i in result.free_indices}
+    assert list(result.free_indices) == list(FREE) and {"bias1", "scale2"} <= {
+        PARAM_NAMES[i] for i in result.free_indices
+    }
     want = truth.replace(inclinometer_bias=BIAS, inclinometer_scale=1.0 + SCALE_ERROR).to_vector()
     z_errors = _z(result.geometry, result.std, want, ERRORS)
     assert np.all(np.abs(z_errors) < 3.0), z_errors
@@ -68,7 +71,10 @@ def test_left_out_the_same_errors_bias_the_geometry(truth, nominal, home):
     without = identify(obs, nominal, home=home, free_indices=OTHERS, options=IdentificationOptions(max_chi2_dof=1e9))
     assert without.status is not Status.NUMERICAL_ERROR and np.all(np.isfinite(without.std[OTHERS])), without.message
     z = _z(without.geometry, without.std, truth.to_vector(), OTHERS)
-    print(f"left out: chi2/dof {without.chi2_dof:.2f}, worst z {np.max(np.abs(z)):.1f}, RMS z {np.sqrt(np.mean(z**2)):.1f}")
+    print(
+        f"left out: chi2/dof {without.chi2_dof:.2f}, worst z {np.max(np.abs(z)):.1f}, RMS z "
+        f"{np.sqrt(np.mean(z**2)):.1f}"
+    )
     assert np.max(np.abs(z)) > 8 and np.sqrt(np.mean(z**2)) > 2.5
 
 
@@ -76,8 +82,21 @@ def test_left_out_the_same_errors_bias_the_geometry(truth, nominal, home):
 def biased_bag(tmp_path_factory):
     """A bag from ``cable-calibration simulate`` with the inclinometer errors, replayed."""
     bag = tmp_path_factory.mktemp("incl") / "biased"
-    args = ["simulate", "--out", str(bag), "--poses", "100", "--candidates", "400", "--seed", "5",
-            "--tilt-bias", *map(str, BIAS), "--tilt-scale", *map(str, SCALE_ERROR)]  # fmt: skip
+    args = [
+        "simulate",
+        "--out",
+        str(bag),
+        "--poses",
+        "100",
+        "--candidates",
+        "400",
+        "--seed",
+        "5",
+        "--tilt-bias",
+        *map(str, BIAS),
+        "--tilt-scale",
+        *map(str, SCALE_ERROR),
+    ]
     assert main(args) == 0
     root = Path(__file__).resolve().parents[1]
     return bag, replay(bag, Settings.from_file(root / "config" / "paper_robot.yaml"))
@@ -95,6 +114,14 @@ def test_bias_and_scale_are_recovered_through_the_bag(biased_bag):
     assert np.sqrt(np.mean(z_others**2)) < 1.5, z_others
     # Published: the bias in radians, the scale as the factor 1 + s, with their std.
     values = published_values(state)
-    np.testing.assert_allclose(values["geometry.inclinometer_bias"], BIAS, atol=3 * max(values["calibration.std.inclinometer_bias"]))
-    np.testing.assert_allclose(values["geometry.inclinometer_scale"], 1.0 + SCALE_ERROR, atol=3 * max(values["calibration.std.inclinometer_scale"]))
-    assert all(0 < s < 1e-4 for s in values["calibration.std.inclinometer_bias"] + values["calibration.std.inclinometer_scale"])
+    np.testing.assert_allclose(
+        values["geometry.inclinometer_bias"], BIAS, atol=3 * max(values["calibration.std.inclinometer_bias"])
+    )
+    np.testing.assert_allclose(
+        values["geometry.inclinometer_scale"],
+        1.0 + SCALE_ERROR,
+        atol=3 * max(values["calibration.std.inclinometer_scale"]),
+    )
+    assert all(
+        0 < s < 1e-4 for s in values["calibration.std.inclinometer_bias"] + values["calibration.std.inclinometer_scale"]
+    )

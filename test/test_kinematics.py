@@ -29,8 +29,9 @@ def test_geometry_jacobians_match_finite_differences(truth, poses):
     position, rotation = poses[0][:5], poses[1][:5]
     jac = cable_jacobians(truth, position, rotation)
     for field, analytic in (("base", jac.base), ("platform", jac.platform)):
-        fd = central_differences(lambda pts: cable_lengths(truth.replace(**{field: pts}), position, rotation),
-                                 getattr(truth, field), 1e-7)  # fmt: skip
+        fd = central_differences(
+            lambda pts: cable_lengths(truth.replace(**{field: pts}), position, rotation), getattr(truth, field), 1e-7
+        )
         for i in range(6):
             for k in range(3):
                 assert np.allclose(fd[:, i, i, k], analytic[:, i, k], atol=1e-7)
@@ -85,7 +86,10 @@ def test_mirror_pose_above_the_base_is_infeasible(truth, poses):
     flat = truth.replace(base=truth.base * [1, 1, 0])
     p_m = position @ mirror
     r_m = mirror @ rotation @ mirror  # a proper rotation again
-    assert np.allclose(cable_lengths(flat, position, rotation), cable_lengths(flat.replace(platform=flat.platform * [1, 1, -1]), p_m, r_m))
+    assert np.allclose(
+        cable_lengths(flat, position, rotation),
+        cable_lengths(flat.replace(platform=flat.platform * [1, 1, -1]), p_m, r_m),
+    )
     t = cable_tensions(flat, p_m, r_m, mass=physics.mass, center_of_mass=np.array(physics.center_of_mass))
     assert not tensions_feasible(t, physics.tension_min, physics.tension_max).any()
 

@@ -5,6 +5,7 @@ each state, and transitions the state does not allow refused without harm.
 The node starts with ``lifecycle.autostart:=false`` on a state file written offline (the
 bundled bag replayed: its window, under the nominal geometry), so that it has poses to
 identify on from its first configure."""
+
 from __future__ import annotations
 
 from dataclasses import replace
@@ -41,8 +42,15 @@ def window_state(tmp_path_factory):
 def test_diagnostics_of_an_inactive_node():
     """Inactive is a lifecycle manager's choice, not a fault: OK, saying so, whatever the
     sensors (they are not listened to)."""
-    d = DiagnosticInputs(ages={"/joint_states": None}, silent_after=2.0, window_poses=0, min_poses=30, waiting_for="no data",
-                         status="restored", active=False)  # fmt: skip
+    d = DiagnosticInputs(
+        ages={"/joint_states": None},
+        silent_after=2.0,
+        window_poses=0,
+        min_poses=30,
+        waiting_for="no data",
+        status="restored",
+        active=False,
+    )
     assert level_and_message(d) == (DiagnosticStatus.OK, "inactive: not listening, the restored geometry held")
     assert status_values(d)["active"] == "False"
     assert level_and_message(replace(d, active=True))[0] == DiagnosticStatus.ERROR  # the same inputs, active: no data
@@ -74,7 +82,9 @@ def test_each_transition(ros, tmp_path, window_state):
     client = ros.client(node.target)
     diagnostics = ros.diagnostics
     pub_node = rclpy.create_node("cc_life_sensors", context=ros.ctx)
-    js = pub_node.create_publisher(JointState, "/joint_states", QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    js = pub_node.create_publisher(
+        JointState, "/joint_states", QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    )
     life = None
     try:
         node.wait_up(client)  # the parameter services answer in every state
@@ -93,7 +103,11 @@ def test_each_transition(ros, tmp_path, window_state):
         nominal = Settings.from_file(CONFIG).nominal()
         assert np.allclose(geometry_from_values(client.get(list(GEOMETRY_NAMES))).to_vector(), nominal.to_vector())
         status, values = diagnostics.wait(node.target, timeout=15, what="after configure")
-        assert status.message.startswith("inactive") and values["active"] == "False" and int(values["window_poses"]) == poses
+        assert (
+            status.message.startswith("inactive")
+            and values["active"] == "False"
+            and int(values["window_poses"]) == poses
+        )
         ok, message = client.trigger("calibrate_now")
         assert not ok and "inactive" in message and "activate it first" in message
         ok, message = client.trigger("reset")  # the geometry is held while inactive
@@ -109,22 +123,30 @@ def test_each_transition(ros, tmp_path, window_state):
         assert life.state() == "active"
         assert wait_until(lambda: js.get_subscription_count() == 1, 20)
 
-        def heard(s, v):
+        def heard(_status, v):
             js.publish(lengths_to_joint_state(np.full(6, 0.9), [f"cable_{k}" for k in range(1, 7)], 10.0))
             return int(v["received /joint_states"]) > 0
 
         diagnostics.wait(node.target, heard, 20, "hearing /joint_states once active")
         ok, message = client.trigger("calibrate_now")  # identifies (a restored window validates nothing: rejected)
         assert message.startswith(("accepted", "rejected")), message
-        _, values = diagnostics.wait(node.target, lambda s, v: int(v["identifications"]) == 1, 15, "counting the identification")
+        _, values = diagnostics.wait(
+            node.target, lambda _s, v: int(v["identifications"]) == 1, 15, "counting the identification"
+        )
         calibrated = client.get(["geometry.base_attachments", "calibration.updates"])
         # --- deactivate while identifications run and queue: answered, none installed ----
         caller = client.node.create_client(Trigger, f"/{node.target}/calibrate_now")
         assert caller.wait_for_service(timeout_sec=10)
-        calls = [caller.call_async(Trigger.Request()) for _ in range(10)]  # one runs, the others queue (a fraction of a second or more each)
+        calls = [
+            caller.call_async(Trigger.Request()) for _ in range(10)
+        ]  # one runs, the others queue (a fraction of a second or more each)
 
         def answered(n):
-            return wait_until(lambda: (client.executor.spin_once(timeout_sec=0.1), sum(c.done() for c in calls) >= n)[1], 120, step=0.0)
+            return wait_until(
+                lambda: (client.executor.spin_once(timeout_sec=0.1), sum(c.done() for c in calls) >= n)[1],
+                120,
+                step=0.0,
+            )
 
         assert answered(1), "no answer to ~/calibrate_now"
         assert life.change("deactivate")  # with several calls still running or queued
@@ -134,12 +156,17 @@ def test_each_transition(ros, tmp_path, window_state):
         print("~/calibrate_now across deactivate:", [a.message for a in answers])
         # Those that finished before the transition have their decision; a running one's
         # result is discarded, the queued ones are answered without an identification.
-        assert all(a.message.startswith("rejected") or "deactivated" in a.message for a in answers), [a.message for a in answers]
+        assert all(a.message.startswith("rejected") or "deactivated" in a.message for a in answers), [
+            a.message for a in answers
+        ]
         assert sum("deactivated" in a.message for a in answers) >= 1, [a.message for a in answers]
         assert all(not a.success for a in answers), [a.message for a in answers]
         assert wait_until(lambda: js.get_subscription_count() == 0, 20)
         held = client.get(["geometry.base_attachments", "calibration.updates"])
-        assert held["geometry.base_attachments"] == calibrated["geometry.base_attachments"] and held["calibration.updates"] == calibrated["calibration.updates"]
+        assert (
+            held["geometry.base_attachments"] == calibrated["geometry.base_attachments"]
+            and held["calibration.updates"] == calibrated["calibration.updates"]
+        )
         ok, path = client.trigger("save")  # allowed while inactive: it changes nothing
         assert ok, path
         # --- cleanup: the state is saved, back to unconfigured ---------------------------
@@ -148,14 +175,20 @@ def test_each_transition(ros, tmp_path, window_state):
         assert life.state() == "unconfigured"
         assert wait_until(state_file.exists, 10), "cleanup did not save the state"
         saved, window = load_state(state_file, Settings.from_file(CONFIG))
-        assert np.allclose(saved.geometry.base.ravel(), calibrated["geometry.base_attachments"]) and saved.updates == calibrated["calibration.updates"]
+        assert (
+            np.allclose(saved.geometry.base.ravel(), calibrated["geometry.base_attachments"])
+            and saved.updates == calibrated["calibration.updates"]
+        )
         assert len(window) == poses
         ok, message = client.trigger("reject")
         assert not ok and "configure it first" in message
         # --- configure again (restores what cleanup saved), then shutdown -----------------
         assert life.change("configure")
         assert client.get(["calibration.status"])["calibration.status"] == "restored"
-        assert np.allclose(client.get(["geometry.base_attachments"])["geometry.base_attachments"], calibrated["geometry.base_attachments"])
+        assert np.allclose(
+            client.get(["geometry.base_attachments"])["geometry.base_attachments"],
+            calibrated["geometry.base_attachments"],
+        )
         state_file.unlink()
         assert life.change("shutdown")
         assert life.state() == "finalized"

@@ -45,14 +45,17 @@ def test_prediction_jacobians_match_finite_differences(truth, poses, errors):
         geometry = geometry.replace(inclinometer_bias=BIAS, inclinometer_scale=SCALE)
     pred = predict(geometry, position, rotation)
     h = 1e-7
-    fd = central_differences(lambda vec: predict(Geometry.from_vector(vec), position, rotation).values,
-                             geometry.to_vector(), h)  # fmt: skip
+    fd = central_differences(
+        lambda vec: predict(Geometry.from_vector(vec), position, rotation).values, geometry.to_vector(), h
+    )
     assert fd.shape == (4, 8, N_PARAMS)
     assert np.allclose(fd, pred.geometry, atol=1e-7)
     assert np.all(pred.geometry[:, 6:, :GAMMA_INDEX] == 0)  # tilts see gamma, biases and scales only
     assert np.all(pred.geometry[:, :6, GAMMA_INDEX:] == 0)  # cables see none of them
     assert np.array_equal(pred.geometry[:, 6:, BIAS_SLICE], np.broadcast_to(np.eye(2), (4, 2, 2)))
-    np.testing.assert_allclose(pred.geometry[:, 6:, SCALE_SLICE], angles_to_axes(rotation, 0.02)[:, :, None] * np.eye(2), atol=1e-15)
+    np.testing.assert_allclose(
+        pred.geometry[:, 6:, SCALE_SLICE], angles_to_axes(rotation, 0.02)[:, :, None] * np.eye(2), atol=1e-15
+    )
     fd = pose_differences(lambda p, r: predict(geometry, p, r).values, position, rotation, h)
     for k in range(6):
         assert np.allclose(fd[:, :, k], pred.pose[:, :, k], atol=1e-7)

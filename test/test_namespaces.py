@@ -4,6 +4,7 @@ recording on its own (namespaced) topics over real DDS, each calibrates its own 
 Robot A plays the bundled recording; robot B a simulated one of the same design whose
 inclinometer 1 has a zero bias of 3 mrad (robot A's has none). Each node must hear only its
 own topics and recover its own robot's truth, bias included."""
+
 from __future__ import annotations
 
 import subprocess
@@ -24,8 +25,12 @@ BIAS_B = 0.003  # rad, robot B's inclinometer 1
 @pytest.fixture(scope="module")
 def robot_b_bag(tmp_path_factory):
     out = tmp_path_factory.mktemp("robot_b") / "robot_b"
-    run = subprocess.run(run_cli("simulate", "--out", str(out), "--poses", "40", "--seed", "11", "--tilt-bias", str(BIAS_B), "0.0"),
-                         capture_output=True, text=True, timeout=300)  # fmt: skip
+    run = subprocess.run(
+        run_cli("simulate", "--out", str(out), "--poses", "40", "--seed", "11", "--tilt-bias", str(BIAS_B), "0.0"),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert run.returncode == 0, run.stderr
     return out
 
@@ -42,16 +47,28 @@ def test_two_namespaced_robots_calibrate_each_its_own(ros, tmp_path, robot_b_bag
         for node in nodes.values():
             node.wait_up(ros.client(node.target))
         # Both recordings at once, each into its robot's namespace.
-        players = [subprocess.Popen(run_cli("play", str(bag), "--rate", "5", "--wait", "20", "--namespace", ns), stdout=subprocess.PIPE,
-                                    stderr=subprocess.PIPE, text=True) for ns, bag in bags.items()]  # fmt: skip
+        players = [
+            subprocess.Popen(
+                run_cli("play", str(bag), "--rate", "5", "--wait", "20", "--namespace", ns),
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+            for ns, bag in bags.items()
+        ]
         for player in players:
             out, err = player.communicate(timeout=300)
             assert player.returncode == 0, err
         results = {}
         for ns, node in nodes.items():
-            _, values = ros.diagnostics.wait(node.target, lambda s, v: "no data for a while" in s.message, 30, "saying its sensors are quiet")
+            _, values = ros.diagnostics.wait(
+                node.target, lambda s, _v: "no data for a while" in s.message, 30, "saying its sensors are quiet"
+            )
             # Each heard its own topics only: counted under their namespaced names.
-            assert all(_count(values, f"received {ns}/{t}") > 1000 for t in ("joint_states", "inclinometer_1/imu", "inclinometer_2/imu")), values
+            assert all(
+                _count(values, f"received {ns}/{t}") > 1000
+                for t in ("joint_states", "inclinometer_1/imu", "inclinometer_2/imu")
+            ), values
             assert not any(k.startswith("received /joint_states") for k in values), values
             client = ros.client(node.target)
             # The last dwell in too (replay identifies once more at the end of a bag); the
@@ -60,7 +77,10 @@ def test_two_namespaced_robots_calibrate_each_its_own(ros, tmp_path, robot_b_bag
             assert message.startswith(("accepted", "rejected")), f"{ns}: {message}"
             assert client.get(["calibration.status"])["calibration.status"] == "calibrated", f"{ns}: {message}"
             std = client.get(list(STD_NAMES))
-            results[ns] = (geometry_from_values(client.get(list(GEOMETRY_NAMES))), geometry_from_values(std, prefix="calibration.std."))
+            results[ns] = (
+                geometry_from_values(client.get(list(GEOMETRY_NAMES))),
+                geometry_from_values(std, prefix="calibration.std."),
+            )
     finally:
         for player in players:
             if player.poll() is None:
@@ -72,7 +92,9 @@ def test_two_namespaced_robots_calibrate_each_its_own(ros, tmp_path, robot_b_bag
     biases = {"/cc_robot_a": (0.0, 0.0), "/cc_robot_b": (BIAS_B, 0.0)}
     for ns, bag in bags.items():
         estimate, std = (g.to_vector()[free] for g in results[ns])
-        want = read_truth(truth_path(bag)).replace(inclinometer_bias=biases[ns]).to_vector()[free]  # the sensors' errors are the plan's
+        want = (
+            read_truth(truth_path(bag)).replace(inclinometer_bias=biases[ns]).to_vector()[free]
+        )  # the sensors' errors are the plan's
         z = (estimate - want) / std
         assert np.max(np.abs(z)) < 4.5, (ns, z)  # its own robot, within a few standard deviations
     # ... so the robots differ where they do: only B's inclinometer 1 has a bias.

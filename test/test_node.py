@@ -5,6 +5,7 @@ reading parameters and /diagnostics.
 
 Every wait is on a condition with a deadline. Each node a test starts has a name of its own,
 so that no other node of the session answers in its place."""
+
 from __future__ import annotations
 
 import math
@@ -33,7 +34,13 @@ from sensor_msgs.msg import Imu, JointState
 from cable_calibration.io.published import GEOMETRY_NAMES, geometry_from_values
 from cable_calibration.intake.replay import replay
 from cable_calibration.io.settings import SCHEMA, Settings
-from cable_calibration.ros.diagnostics import DiagnosticInputs, collect, diagnostic_status, level_and_message, status_values
+from cable_calibration.ros.diagnostics import (
+    DiagnosticInputs,
+    collect,
+    diagnostic_status,
+    level_and_message,
+    status_values,
+)
 from cable_calibration.ros.parameters import INT64_MAX, INT64_MIN, PublishedParameters, setting_descriptor
 from cable_calibration.ros.worker import IdentificationProcess
 from cable_calibration.online.acceptance import Decision, HoldoutScore
@@ -52,14 +59,25 @@ ACCEPTED = Decision(True, ("all checks passed",), HoldoutScore.none())
 
 def _inputs(**kw) -> DiagnosticInputs:
     fresh = {t: 0.1 for t in TOPICS}
-    base = dict(ages=fresh, silent_after=2.0, window_poses=40, min_poses=30, waiting_for="waiting for the schedule",
-                status="calibrated", condition=1e3, max_condition=1e5, last_decision=ACCEPTED)  # fmt: skip
+    base = dict(
+        ages=fresh,
+        silent_after=2.0,
+        window_poses=40,
+        min_poses=30,
+        waiting_for="waiting for the schedule",
+        status="calibrated",
+        condition=1e3,
+        max_condition=1e5,
+        last_decision=ACCEPTED,
+    )
     base.update(kw)
     return DiagnosticInputs(**base)
 
 
 def test_diagnostics_error_without_data():
-    level, message = level_and_message(_inputs(ages={t: None for t in TOPICS}, window_poses=0, status="nominal", last_decision=None))
+    level, message = level_and_message(
+        _inputs(ages={t: None for t in TOPICS}, window_poses=0, status="nominal", last_decision=None)
+    )
     assert level == DiagnosticStatus.ERROR and message == "no data on " + ", ".join(TOPICS)
 
 
@@ -81,10 +99,18 @@ def test_diagnostics_warn_for_too_few_poses_and_bad_estimates():
     assert level == DiagnosticStatus.WARN and "ill-conditioned" in message
     rejected = Decision(False, ("identification poor_fit: chi2/dof 40 above 10",), HoldoutScore.none())
     level, message = level_and_message(_inputs(last_decision=rejected))
-    assert level == DiagnosticStatus.WARN and message == "estimate rejected: rejected: identification poor_fit: chi2/dof 40 above 10"
-    warned = Decision(True, ("all checks passed",), HoldoutScore.none(), ("residuals above the noise, most on cable 3",))
+    assert (
+        level == DiagnosticStatus.WARN
+        and message == "estimate rejected: rejected: identification poor_fit: chi2/dof 40 above 10"
+    )
+    warned = Decision(
+        True, ("all checks passed",), HoldoutScore.none(), ("residuals above the noise, most on cable 3",)
+    )
     level, message = level_and_message(_inputs(last_decision=warned))
-    assert level == DiagnosticStatus.WARN and message == "estimate installed with a warning: residuals above the noise, most on cable 3"
+    assert (
+        level == DiagnosticStatus.WARN
+        and message == "estimate installed with a warning: residuals above the noise, most on cable 3"
+    )
 
 
 def test_diagnostics_ok_after_calibration():
@@ -92,7 +118,9 @@ def test_diagnostics_ok_after_calibration():
     assert level == DiagnosticStatus.OK and message == "calibrated; accepted: all checks passed; 3 messages rejected"
     status = diagnostic_status(_inputs(pending=2), "cc: calibration", "paper_robot")
     values = {kv.key: kv.value for kv in status.values}
-    assert status.level == DiagnosticStatus.OK and status.name == "cc: calibration" and status.hardware_id == "paper_robot"
+    assert (
+        status.level == DiagnosticStatus.OK and status.name == "cc: calibration" and status.hardware_id == "paper_robot"
+    )
     assert values["identification_running"] == "True" and values["identifications_pending"] == "2"
     assert status_values(_inputs(pending=0))["identification_running"] == "False"
 
@@ -133,12 +161,18 @@ def test_descriptors_from_the_settings_table():
     d = setting_descriptor(Setting("window.size", 100, "", "Size.", low=2))
     (r,) = d.integer_range
     assert (r.from_value, r.to_value, r.step) == (2, INT64_MAX, 1) and not d.floating_point_range
-    d = setting_descriptor(Setting("x.count", 5, "", "Open ends are exact for integers.", low=1, high=10, low_open=True, high_open=True))
+    d = setting_descriptor(
+        Setting("x.count", 5, "", "Open ends are exact for integers.", low=1, high=10, low_open=True, high_open=True)
+    )
     assert (d.integer_range[0].from_value, d.integer_range[0].to_value) == (2, 9)
     d = setting_descriptor(Setting("x.upper", 5, "", "Only an upper end.", high=10))
     assert (d.integer_range[0].from_value, d.integer_range[0].to_value) == (INT64_MIN, 10)
     d = setting_descriptor(Setting("identification.loss", "cauchy", "", "Loss.", choices=("linear", "huber", "cauchy")))
-    assert d.additional_constraints == "one of: linear, huber, cauchy" and not d.floating_point_range and not d.integer_range
+    assert (
+        d.additional_constraints == "one of: linear, huber, cauchy"
+        and not d.floating_point_range
+        and not d.integer_range
+    )
     d = setting_descriptor(Setting("robot.center_of_mass", [0.1, 0.0, 0.0], "m", "A list: no ROS range.", low=-1.0))
     assert d.additional_constraints == "each element >= -1" and not d.floating_point_range
     d = setting_descriptor(Setting("identification.first_order_model", False, "", "A flag."))
@@ -208,8 +242,14 @@ def _geometry(client):
 
 
 def _std(client):
-    names = ["calibration.std.base_attachments", "calibration.std.platform_attachments", "calibration.std.cable_offsets",
-             "calibration.std.inclinometer_gamma", "calibration.std.inclinometer_bias", "calibration.std.inclinometer_scale"]  # fmt: skip
+    names = [
+        "calibration.std.base_attachments",
+        "calibration.std.platform_attachments",
+        "calibration.std.cable_offsets",
+        "calibration.std.inclinometer_gamma",
+        "calibration.std.inclinometer_bias",
+        "calibration.std.inclinometer_scale",
+    ]
     v = client.get(names)
     return np.concatenate([np.atleast_1d(v[name]) for name in names])
 
@@ -226,15 +266,24 @@ def calibrated(ros, tmp_path_factory):
     client = ros.client(MAIN)
     node.wait_up(client)
     nominal = _geometry(client)
-    player = subprocess.run(run_cli("play", str(BAG), "--rate", "5", "--wait", "20"), capture_output=True, text=True, timeout=300)
+    player = subprocess.run(
+        run_cli("play", str(BAG), "--rate", "5", "--wait", "20"), capture_output=True, text=True, timeout=300
+    )
     assert player.returncode == 0, player.stderr
     # Once every sensor has been quiet for silent_after_s the node finishes the last dwell
     # (in the same timer callback that then says so on /diagnostics).
-    ros.diagnostics.wait(MAIN, lambda s, v: "no data for a while" in s.message, 30, "saying the sensors are quiet")
+    ros.diagnostics.wait(MAIN, lambda s, _v: "no data for a while" in s.message, 30, "saying the sensors are quiet")
     ok, message = client.trigger("calibrate_now")
     assert ok, message
-    running = {"node": node, "client": client, "tmp": tmp, "nominal": nominal, "geometry": _geometry(client), "std": _std(client),
-               "state": tmp / f"{MAIN}.state.json"}  # fmt: skip
+    running = {
+        "node": node,
+        "client": client,
+        "tmp": tmp,
+        "nominal": nominal,
+        "geometry": _geometry(client),
+        "std": _std(client),
+        "state": tmp / f"{MAIN}.state.json",
+    }
     yield running
     for n in running.get("others", []) + [node]:
         if n.proc.poll() is None:
@@ -263,10 +312,15 @@ def test_starts_nominal_and_matches_replay(calibrated, offline):
     std = calibrated["std"]
     assert std.shape == offline.std.shape and np.all(std[free] > 0)
     np.testing.assert_allclose(std[free], offline.std[free], rtol=0.2)
-    noise = calibrated["client"].get(["calibration.noise.cable", "calibration.noise.inclinometer_1", "calibration.noise.inclinometer_2"])
+    noise = calibrated["client"].get(
+        ["calibration.noise.cable", "calibration.noise.inclinometer_1", "calibration.noise.inclinometer_2"]
+    )
     np.testing.assert_allclose(list(noise.values()), offline.noise, rtol=0.3)
     figures = calibrated["client"].get(["calibration.status", "calibration.poses_used", "calibration.chi2_dof"])
-    assert figures["calibration.status"] == "calibrated" and abs(figures["calibration.poses_used"] - offline.poses_used) <= 1
+    assert (
+        figures["calibration.status"] == "calibrated"
+        and abs(figures["calibration.poses_used"] - offline.poses_used) <= 1
+    )
 
 
 def test_outside_sets_are_refused(calibrated):
@@ -283,23 +337,37 @@ def test_outside_sets_are_refused(calibrated):
 
 def test_descriptors_carry_the_settings_bounds(calibrated):
     client = calibrated["client"]
-    names = ["noise.cable", "window.size", "identification.loss", "acceptance.holdout_fraction", "geometry.base_attachments"]
+    names = [
+        "noise.cable",
+        "window.size",
+        "identification.loss",
+        "acceptance.holdout_fraction",
+        "geometry.base_attachments",
+    ]
     d = dict(zip(names, client.describe(names)))
     assert d["noise.cable"].read_only and d["noise.cable"].additional_constraints == "> 0"
-    assert (d["noise.cable"].floating_point_range[0].from_value, d["noise.cable"].floating_point_range[0].to_value) == (0.0, sys.float_info.max)
+    assert (d["noise.cable"].floating_point_range[0].from_value, d["noise.cable"].floating_point_range[0].to_value) == (
+        0.0,
+        sys.float_info.max,
+    )
     assert (d["window.size"].integer_range[0].from_value, d["window.size"].integer_range[0].to_value) == (2, INT64_MAX)
     assert d["identification.loss"].additional_constraints == "one of: linear, huber, cauchy"
     assert d["acceptance.holdout_fraction"].floating_point_range[0].to_value == 0.5
-    assert not d["geometry.base_attachments"].read_only and "set from outside is refused" in d["geometry.base_attachments"].additional_constraints
+    assert (
+        not d["geometry.base_attachments"].read_only
+        and "set from outside is refused" in d["geometry.base_attachments"].additional_constraints
+    )
 
 
 def test_parameter_queries_answer_while_identifying(ros, calibrated):
     """Parameter queries are answered while another process has identifications run one
     after the other (the latency figures are bench/node.py's)."""
     client = calibrated["client"]
-    _, values = ros.diagnostics.wait(MAIN, lambda s, v: v["identification_running"] == "False", 15, "idle")
+    _, values = ros.diagnostics.wait(MAIN, lambda _s, v: v["identification_running"] == "False", 15, "idle")
     before = int(values["identifications"])
-    caller = subprocess.Popen(run_cli("call", "calibrate_now", "--repeat", "8", "--node", MAIN), stdout=subprocess.PIPE, text=True)
+    caller = subprocess.Popen(
+        run_cli("call", "calibrate_now", "--repeat", "8", "--node", MAIN), stdout=subprocess.PIPE, text=True
+    )
     first = caller.stdout.readline()  # the first answer: the caller is up
     queries = 0
     while caller.poll() is None:
@@ -309,8 +377,12 @@ def test_parameter_queries_answer_while_identifying(ros, calibrated):
     assert caller.returncode == 0 and out.count("calibrate_now:") == 8, out
     assert queries > 20, f"only {queries} queries answered while 7 identifications ran"
     # Each call ran an identification of its own, and nothing else ran (no new data).
-    ros.diagnostics.wait(MAIN, lambda s, v: int(v["identifications"]) == before + 8 and v["identification_running"] == "False",
-                         15, f"counting {before + 8} identifications")  # fmt: skip
+    ros.diagnostics.wait(
+        MAIN,
+        lambda _s, v: int(v["identifications"]) == before + 8 and v["identification_running"] == "False",
+        15,
+        f"counting {before + 8} identifications",
+    )
 
 
 def _publisher(node, msg_type, topic):
@@ -325,7 +397,9 @@ def test_bad_live_input_is_counted_and_changes_nothing(ros, calibrated):
         js = _publisher(node, JointState, "/joint_states")
         imu1 = _publisher(node, Imu, "/inclinometer_1/imu")
         imu2 = _publisher(node, Imu, "/inclinometer_2/imu")
-        assert wait_until(lambda: js.get_subscription_count() and imu1.get_subscription_count() and imu2.get_subscription_count(), 10)
+        assert wait_until(
+            lambda: js.get_subscription_count() and imu1.get_subscription_count() and imu2.get_subscription_count(), 10
+        )
         stamp = 1_800_000_000.0
         lengths = np.full(6, 0.9)
         level = np.eye(3)
@@ -350,7 +424,7 @@ def test_bad_live_input_is_counted_and_changes_nothing(ros, calibrated):
         _, values = diagnostics.wait(MAIN, timeout=15)
         received = {t: _count(values, f"received {t}") for t in TOPICS}
 
-        def heard_all(s, v):
+        def heard_all(_status, v):
             if all(_count(v, f"received {t}") > received[t] for t in TOPICS):
                 return True
             js.publish(wrong_joints(stamp))
@@ -382,15 +456,23 @@ def test_bad_live_input_is_counted_and_changes_nothing(ros, calibrated):
             nan_accel.linear_acceleration.x = math.nan
             imu2.publish(nan_accel)
             time.sleep(0.002)  # the pace of a sensor stream (not a wait)
-        _, values = diagnostics.wait(MAIN, lambda s, v: all(_count(v, k) - _count(before, k) >= n for k, n in expected.items()), 15,
-                                     "counting the bad messages")  # fmt: skip
+        _, values = diagnostics.wait(
+            MAIN,
+            lambda _s, v: all(_count(v, k) - _count(before, k) >= n for k, n in expected.items()),
+            15,
+            "counting the bad messages",
+        )
         for k, n in expected.items():
             assert _count(values, k) - _count(before, k) == n, k
         # Out-of-order and repeated stamps ...
         for t in (stamp + 5.0, stamp + 4.0, stamp + 4.0, stamp + 3.0):
             js.publish(lengths_to_joint_state(lengths, JOINTS, t))
-        diagnostics.wait(MAIN, lambda s, v: _count(v, "received /joint_states") >= _count(before, "received /joint_states") + 44, 15,
-                         "receiving the out-of-order stamps")  # fmt: skip
+        diagnostics.wait(
+            MAIN,
+            lambda _s, v: _count(v, "received /joint_states") >= _count(before, "received /joint_states") + 44,
+            15,
+            "receiving the out-of-order stamps",
+        )
         # ... then a dwell with inclinometer 2 silent.
         for i in range(300):
             t = stamp + 10.0 + i * 0.01
@@ -401,7 +483,9 @@ def test_bad_live_input_is_counted_and_changes_nothing(ros, calibrated):
         node.destroy_node()
     # The dwell ends once the sensors have been quiet for silent_after_s.
     key = "rest rejected_inclinometer_2_silent"
-    _, values = diagnostics.wait(MAIN, lambda s, v: _count(v, key) == _count(before, key) + 1, 20, "refusing the dwell without inclinometer 2")
+    _, values = diagnostics.wait(
+        MAIN, lambda _s, v: _count(v, key) == _count(before, key) + 1, 20, "refusing the dwell without inclinometer 2"
+    )
 
     def delta(k):
         return _count(values, f"rest {k}") - _count(before, f"rest {k}")
@@ -419,17 +503,25 @@ def test_a_bag_played_in_a_loop_changes_nothing(ros, calibrated):
     client = calibrated["client"]
     geometry = _geometry(client).to_vector()
     _, before = ros.diagnostics.wait(MAIN, timeout=15)
-    player = subprocess.Popen(run_cli("play", str(BAG), "--rate", "20", "--loop", "--wait", "10"), stdout=subprocess.DEVNULL)
+    player = subprocess.Popen(
+        run_cli("play", str(BAG), "--rate", "20", "--loop", "--wait", "10"), stdout=subprocess.DEVNULL
+    )
     try:
         # One whole pass: a jump back to the bag's start, then another at its end, each seen
         # on the three streams.
-        _, values = ros.diagnostics.wait(MAIN, lambda s, v: _count(v, "rest time_jump") >= _count(before, "rest time_jump") + 6, 90,
-                                         "seeing the bag start over twice")  # fmt: skip
+        _, values = ros.diagnostics.wait(
+            MAIN,
+            lambda _s, v: _count(v, "rest time_jump") >= _count(before, "rest time_jump") + 6,
+            90,
+            "seeing the bag start over twice",
+        )
     finally:
         player.send_signal(signal.SIGINT)
         player.wait(timeout=30)
     assert _count(values, "window duplicate") > _count(before, "window duplicate")
-    _, values = ros.diagnostics.wait(MAIN, lambda s, v: "no data for a while" in s.message and v["identification_running"] == "False", 30, "quiet")
+    _, values = ros.diagnostics.wait(
+        MAIN, lambda s, v: "no data for a while" in s.message and v["identification_running"] == "False", 30, "quiet"
+    )
     assert np.allclose(_geometry(client).to_vector(), geometry, rtol=0, atol=1e-12)
     assert values["status"] == "calibrated"
 
@@ -475,7 +567,11 @@ def test_reset_and_save(ros, calibrated, tmp_path):
 
         def got_it():
             executor.spin_once(timeout_sec=0.1)
-            ours[:] = [e for e in events if e.node == f"/{name}" and any(p.name == "geometry.base_attachments" for p in e.changed_parameters)]
+            ours[:] = [
+                e
+                for e in events
+                if e.node == f"/{name}" and any(p.name == "geometry.base_attachments" for p in e.changed_parameters)
+            ]
             return bool(ours)
 
         assert wait_until(got_it, 10, step=0.0), "no /parameter_events message with the geometry"
@@ -532,9 +628,11 @@ def test_sigkill_of_the_node_ends_its_children(ros, calibrated, tmp_path):
     node = NodeProcess(tmp_path, name, _state_copy(calibrated, tmp_path))
     calibrated.setdefault("others", []).append(node)
     node.wait_up(ros.client(name))
-    caller = subprocess.Popen(run_cli("call", "calibrate_now", "--repeat", "100", "--node", name), stdout=subprocess.DEVNULL)
+    caller = subprocess.Popen(
+        run_cli("call", "calibrate_now", "--repeat", "100", "--node", name), stdout=subprocess.DEVNULL
+    )
     try:
-        ros.diagnostics.wait(name, lambda s, v: v["identification_running"] == "True", 30, "identifying")
+        ros.diagnostics.wait(name, lambda _s, v: v["identification_running"] == "True", 30, "identifying")
         children = _descendants(node.proc.pid)
         commands = [Path(f"/proc/{p}/cmdline").read_bytes().replace(b"\0", b" ").decode() for p in children]
         assert any("cable_calibration.ros.worker" in c for c in commands), commands
@@ -544,7 +642,9 @@ def test_sigkill_of_the_node_ends_its_children(ros, calibrated, tmp_path):
         ok = wait_until(lambda: not any(_still_running(p, s) for p, s in children.items()), CHILD_DEADLINE_S, step=0.02)
         elapsed = time.monotonic() - t0
         left = [p for p, s in children.items() if _still_running(p, s)]
-        print(f"SIGKILL of the node: its {len(children)} child process(es) {sorted(children)} gone {elapsed:.2f} s later")
+        print(
+            f"SIGKILL of the node: its {len(children)} child process(es) {sorted(children)} gone {elapsed:.2f} s later"
+        )
         assert ok, f"still running {CHILD_DEADLINE_S} s after the node's SIGKILL: {left}"
     finally:
         caller.kill()
@@ -584,17 +684,30 @@ def test_calibrate_now_calls_queue(ros, tmp_path):
         node.wait_up(ros.client(name))
         player = subprocess.Popen(run_cli("play", str(BAG), "--rate", "20", "--wait", "20"), stdout=subprocess.DEVNULL)
         try:
-            ros.diagnostics.wait(name, lambda s, v: int(v["window_poses"]) >= 8 and v["identification_running"] == "True", 60,
-                                 "identifying on 8 poses")  # fmt: skip
-            callers = [subprocess.Popen(run_cli("call", "calibrate_now", "--node", name), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-                       for _ in range(2)]  # fmt: skip
+            ros.diagnostics.wait(
+                name,
+                lambda _s, v: int(v["window_poses"]) >= 8 and v["identification_running"] == "True",
+                60,
+                "identifying on 8 poses",
+            )
+            callers = [
+                subprocess.Popen(
+                    run_cli("call", "calibrate_now", "--node", name),
+                    stdout=subprocess.PIPE,
+                    stderr=subprocess.PIPE,
+                    text=True,
+                )
+                for _ in range(2)
+            ]
             answers = [c.communicate(timeout=120) for c in callers]
         finally:
             player.wait(timeout=120)
         for (out, err), caller in zip(answers, callers):
             assert out.startswith("calibrate_now: ") and "Traceback" not in err, (out, err)
             assert caller.returncode == (0 if out.startswith("calibrate_now: accepted") else 1)
-        _, values = ros.diagnostics.wait(name, lambda s, v: v["identification_running"] == "False" and "no data for a while" in s.message, 30, "idle")
+        _, values = ros.diagnostics.wait(
+            name, lambda s, v: v["identification_running"] == "False" and "no data for a while" in s.message, 30, "idle"
+        )
     finally:
         assert node.stop() == 0
     log = node.text()
@@ -611,7 +724,9 @@ def test_sigterm_while_data_flows_is_a_clean_shutdown(ros, tmp_path):
         for k in range(4):
             node = NodeProcess(tmp_path, f"cc_term_{k}")
             node.wait_up(ros.client(node.name))
-            ros.diagnostics.wait(node.name, lambda s, v: _count(v, "received /joint_states") > 0, 20, "receiving the bag")
+            ros.diagnostics.wait(
+                node.name, lambda _s, v: _count(v, "received /joint_states") > 0, 20, "receiving the bag"
+            )
             code = node.stop(signal.SIGTERM)
             assert code == 0 and "Traceback" not in node.text(), node.text()
     finally:
@@ -621,7 +736,12 @@ def test_sigterm_while_data_flows_is_a_clean_shutdown(ros, tmp_path):
 
 @pytest.mark.parametrize(
     "content",
-    ["{{{ not json", '{"format": 1, "robot": "other_robot"}', '{"format": 1, "robot": "paper_robot", "fingerprint": "x"}', "[1, 2]"],
+    [
+        "{{{ not json",
+        '{"format": 1, "robot": "other_robot"}',
+        '{"format": 1, "robot": "paper_robot", "fingerprint": "x"}',
+        "[1, 2]",
+    ],
 )
 def test_bad_state_files_are_refused(ros, tmp_path, content):
     name = f"cc_bad_state_{abs(hash(content)) % 10**6}"
@@ -649,8 +769,20 @@ def test_bad_state_files_are_refused(ros, tmp_path, content):
 )
 def test_bad_settings_end_the_node_with_a_clear_error(tmp_path, override, says):
     params = params_file(tmp_path)
-    cmd = [sys.executable, "-m", "cable_calibration.ros.node", "--ros-args", "-r", "__node:=cc_bad_settings", "--params-file", str(params),
-           "-p", f"state.file:={tmp_path / 's.json'}", "-p", override]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "cable_calibration.ros.node",
+        "--ros-args",
+        "-r",
+        "__node:=cc_bad_settings",
+        "--params-file",
+        str(params),
+        "-p",
+        f"state.file:={tmp_path / 's.json'}",
+        "-p",
+        override,
+    ]
     run = subprocess.run(cmd, capture_output=True, text=True, timeout=60, env=dict(os.environ))
     assert run.returncode == 2, run.stderr
     assert says in run.stderr and "Traceback" not in run.stderr, run.stderr
@@ -670,9 +802,20 @@ def test_a_misspelt_setting_ends_the_node_naming_the_nearest(tmp_path, entry, sa
     the default run in its place), as replay refuses it."""
     typo = tmp_path / "typo.yaml"
     typo.write_text(f"/**:\n  ros__parameters:\n    {entry}\n")
-    cmd = [sys.executable, "-m", "cable_calibration.ros.node", "--ros-args", "-r", "__node:=cc_misspelt",
-           "--params-file", str(params_file(tmp_path)), "--params-file", str(typo),
-           "-p", f"state.file:={tmp_path / 's.json'}"]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "cable_calibration.ros.node",
+        "--ros-args",
+        "-r",
+        "__node:=cc_misspelt",
+        "--params-file",
+        str(params_file(tmp_path)),
+        "--params-file",
+        str(typo),
+        "-p",
+        f"state.file:={tmp_path / 's.json'}",
+    ]
     run = subprocess.run(cmd, capture_output=True, text=True, timeout=60, env=dict(os.environ))
     assert run.returncode == 2, run.stderr
     assert f"calibration_node: bad settings: {says}" in run.stderr and "Traceback" not in run.stderr, run.stderr

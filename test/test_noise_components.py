@@ -2,6 +2,7 @@
 that make the reported standard deviations honest when the dwells' noise is wrong, and the
 misfit description. Data come from the simulator, their noise scaled apart from what the
 observations claim, so the estimator is told the wrong noise."""
+
 import numpy as np
 import pytest
 
@@ -82,7 +83,7 @@ def test_rescaled_standard_deviations_are_honest(truth, nominal, home, factors):
 
 
 def test_a_cable_model_error_is_described(truth, nominal, home):
-    def error(position, rotation):  # cable 3 reads long where the platform is off-centre in x
+    def error(position, _rotation):  # cable 3 reads long where the platform is off-centre in x
         out = np.zeros((len(position), 8))
         out[:, 2] = 200e-6 * ((position[:, 0] - position[:, 0].mean()) / 0.1) ** 2
         return out
@@ -115,14 +116,18 @@ def test_the_factors_returned_are_those_the_returned_fit_used(truth, nominal, ho
     obs, _, _ = _observations(truth, 100, 21, (3.0, 1.0, 1.0))
     first = identify(obs, nominal, home=home, options=LINEAR)
     real = nc.identify
-    monkeypatch.setattr(nc, "identify", lambda *a, **k: dataclasses.replace(real(*a, **k), status=Status.NOT_IDENTIFIABLE))
+    monkeypatch.setattr(
+        nc, "identify", lambda *a, **k: dataclasses.replace(real(*a, **k), status=Status.NOT_IDENTIFIABLE)
+    )
     fit, scales = identify_with_noise_scales(obs, first, convention=FrameConvention(), options=LINEAR)
     assert fit is first and np.all(scales.factors == 1.0)  # the refit failed: the first fit, with its own weights
     monkeypatch.setattr(nc, "identify", real)
     fit, scales = identify_with_noise_scales(obs, first, convention=FrameConvention(), options=LINEAR)
     assert fit is not first and scales.factors[0] > 2.0
     # Fitted again under exactly those factors, the fit does not move.
-    again = identify(scaled(obs, scales.factors), fit.geometry, position0=fit.position, rotation0=fit.rotation, options=LINEAR)
+    again = identify(
+        scaled(obs, scales.factors), fit.geometry, position0=fit.position, rotation0=fit.rotation, options=LINEAR
+    )
     assert np.allclose(again.std, fit.std, rtol=0.05)
 
 
@@ -131,7 +136,14 @@ def test_per_sample_noise_of_white_dwells():
 
     from cable_calibration.estimation.noise_components import per_sample_noise
 
-    poses = [SimpleNamespace(sigma_readings=np.full(6, 1e-5 / np.sqrt(n)), n_lengths=n,
-                             sigma_tilts=np.array([2e-5, 3e-5]) / np.sqrt(n), n_tilts=(n, n)) for n in (100, 150, 200)]  # fmt: skip
+    poses = [
+        SimpleNamespace(
+            sigma_readings=np.full(6, 1e-5 / np.sqrt(n)),
+            n_lengths=n,
+            sigma_tilts=np.array([2e-5, 3e-5]) / np.sqrt(n),
+            n_tilts=(n, n),
+        )
+        for n in (100, 150, 200)
+    ]
     np.testing.assert_allclose(per_sample_noise(poses, np.array([2.0, 1.0, 0.5])), [2e-5, 2e-5, 1.5e-5])
     assert np.all(np.isnan(per_sample_noise([], np.ones(3))))

@@ -19,7 +19,9 @@ def factors(truth, poses):
 
 def test_factors_equal_the_solvers_schur_complement(truth, poses, factors):
     obs = measure(truth, *poses, np.random.default_rng(0))
-    problem = _Problem(obs, truth, FREE, IdentificationOptions(loss="linear"))  # the unweighted Gauss-Newton information
+    problem = _Problem(
+        obs, truth, FREE, IdentificationOptions(loss="linear")
+    )  # the unweighted Gauss-Newton information
     u, _, v, w, _ = problem.normal_equations(truth.to_vector()[FREE], *poses)
     schur = reduced_information(u, v, w)
     info = information(factors[:, :, FREE])

@@ -1,5 +1,6 @@
 """ROS params files (read as ``--params-file`` does, written as ``ros2 param dump`` does) and
 the layout of the published parameters."""
+
 import math
 from dataclasses import replace
 
@@ -30,7 +31,12 @@ def test_wildcard_entries_apply_and_the_node_wins(tmp_path):
     flat = read_params_file(path)
     assert flat == {"use_sim_time": True, "noise.cable": 2e-5, "noise.tilt": 1e-4, "window.size": 50}
     # Another node's file reads its own entries (and the wildcard's).
-    assert read_params_file(path, "other_node") == {"use_sim_time": True, "noise.cable": 2e-5, "noise.tilt": 3e-5, "window.size": 7}
+    assert read_params_file(path, "other_node") == {
+        "use_sim_time": True,
+        "noise.cable": 2e-5,
+        "noise.tilt": 3e-5,
+        "window.size": 7,
+    }
 
 
 def test_the_node_name_may_have_a_leading_slash(tmp_path):
@@ -41,7 +47,9 @@ def test_the_node_name_may_have_a_leading_slash(tmp_path):
         "/cable_calibration: {ros__parameters: {c: 3}}\n",
     )
     assert read_params_file(path) == {"a": 1, "b": 2, "c": 3}
-    assert read_params_file(_write(tmp_path, "/cable_calibration: {ros__parameters: {x: {y: 1}}}\n", "q.yaml")) == {"x.y": 1}
+    assert read_params_file(_write(tmp_path, "/cable_calibration: {ros__parameters: {x: {y: 1}}}\n", "q.yaml")) == {
+        "x.y": 1
+    }
 
 
 @pytest.mark.parametrize(
@@ -77,10 +85,20 @@ def test_flatten_and_nest_are_inverse():
 
 def _state(geometry, **changes):
     """A calibrated state with every figure available (``changes`` replace some)."""
-    state = CalibrationState(geometry=geometry, std=np.arange(1, N_PARAMS + 1) * 1e-5, status="calibrated",
-                             residual_rms_cable=1e-5, residual_rms_tilt=2e-5, chi2_dof=1.01, poses_used=40,
-                             condition_number=321.0, updated_at=1.7e9 + 0.5, updates=2, nominal_rms_cable=3e-3,
-                             nominal_rms_tilt=4e-3)  # fmt: skip
+    state = CalibrationState(
+        geometry=geometry,
+        std=np.arange(1, N_PARAMS + 1) * 1e-5,
+        status="calibrated",
+        residual_rms_cable=1e-5,
+        residual_rms_tilt=2e-5,
+        chi2_dof=1.01,
+        poses_used=40,
+        condition_number=321.0,
+        updated_at=1.7e9 + 0.5,
+        updates=2,
+        nominal_rms_cable=3e-3,
+        nominal_rms_tilt=4e-3,
+    )
     return replace(state, **changes)
 
 
@@ -88,7 +106,9 @@ def test_published_layout(truth):
     values = published_values(_state(truth), "accepted: all checks passed")
     for name, size in [("base_attachments", 18), ("platform_attachments", 18), ("cable_offsets", 6)]:
         assert len(values[f"geometry.{name}"]) == size and len(values[f"calibration.std.{name}"]) == size
-    assert isinstance(values["geometry.inclinometer_gamma"], float) and isinstance(values["calibration.std.inclinometer_gamma"], float)
+    assert isinstance(values["geometry.inclinometer_gamma"], float) and isinstance(
+        values["calibration.std.inclinometer_gamma"], float
+    )
     for name in ("inclinometer_bias", "inclinometer_scale"):
         assert len(values[f"geometry.{name}"]) == 2 and len(values[f"calibration.std.{name}"]) == 2
     # x1 y1 z1 ... x6 y6 z6, in the order of the 47-vector.
@@ -98,11 +118,18 @@ def test_published_layout(truth):
     assert values["geometry.inclinometer_gamma"] == truth.gamma
     assert values["geometry.inclinometer_bias"] == [0.0, 0.0] and values["geometry.inclinometer_scale"] == [1.0, 1.0]
     std = np.arange(1, N_PARAMS + 1) * 1e-5
-    published_std = (values["calibration.std.base_attachments"] + values["calibration.std.platform_attachments"]
-                     + values["calibration.std.cable_offsets"] + [values["calibration.std.inclinometer_gamma"]]
-                     + values["calibration.std.inclinometer_bias"] + values["calibration.std.inclinometer_scale"])  # fmt: skip
+    published_std = (
+        values["calibration.std.base_attachments"]
+        + values["calibration.std.platform_attachments"]
+        + values["calibration.std.cable_offsets"]
+        + [values["calibration.std.inclinometer_gamma"]]
+        + values["calibration.std.inclinometer_bias"]
+        + values["calibration.std.inclinometer_scale"]
+    )
     np.testing.assert_array_equal(published_std, std)
-    assert values["calibration.status"] == "calibrated" and values["calibration.message"] == "accepted: all checks passed"
+    assert (
+        values["calibration.status"] == "calibrated" and values["calibration.message"] == "accepted: all checks passed"
+    )
     assert values["calibration.residual_rms_cable"] == 1e-5 and values["calibration.nominal_residual_rms_tilt"] == 4e-3
     assert values["calibration.poses_used"] == 40 and values["calibration.updates"] == 2
     assert values["calibration.last_update_stamp"] == 1.7e9 + 0.5 and values["calibration.condition_number"] == 321.0
@@ -110,7 +137,10 @@ def test_published_layout(truth):
     # The published scale is the factor (1 = none), the bias in radians.
     errs = truth.replace(inclinometer_bias=[3e-4, -2e-4], inclinometer_scale=[1.0003, 0.9998])
     values = published_values(_state(errs))
-    assert values["geometry.inclinometer_bias"] == [3e-4, -2e-4] and values["geometry.inclinometer_scale"] == [1.0003, 0.9998]
+    assert values["geometry.inclinometer_bias"] == [3e-4, -2e-4] and values["geometry.inclinometer_scale"] == [
+        1.0003,
+        0.9998,
+    ]
     assert geometry_from_values(values).to_vector().tolist() == errs.to_vector().tolist()
     # A params file written before them reads with no inclinometer error.
     old = {k: v for k, v in values.items() if k not in ("geometry.inclinometer_bias", "geometry.inclinometer_scale")}
@@ -120,14 +150,24 @@ def test_published_layout(truth):
 def test_not_available_is_published_as_minus_one(nominal):
     std = np.full(N_PARAMS, 1e-4)
     std[[5, 20, 40, 42, 44, 45]] = [np.nan, np.inf, np.nan, np.nan, np.nan, np.inf]
-    state = _state(nominal, std=std, residual_rms_tilt=float("nan"), chi2_dof=float("inf"),
-                   condition_number=float("nan"), nominal_rms_cable=float("nan"))  # fmt: skip
+    state = _state(
+        nominal,
+        std=std,
+        residual_rms_tilt=float("nan"),
+        chi2_dof=float("inf"),
+        condition_number=float("nan"),
+        nominal_rms_cable=float("nan"),
+    )
     values = published_values(state)
     assert NOT_AVAILABLE == -1.0
-    assert values["calibration.std.base_attachments"][5] == -1.0 and values["calibration.std.base_attachments"][4] == 1e-4
+    assert (
+        values["calibration.std.base_attachments"][5] == -1.0 and values["calibration.std.base_attachments"][4] == 1e-4
+    )
     assert values["calibration.std.platform_attachments"][2] == -1.0
     assert values["calibration.std.cable_offsets"][4] == -1.0 and values["calibration.std.inclinometer_gamma"] == -1.0
-    assert values["calibration.std.inclinometer_bias"] == [1e-4, -1.0] and values["calibration.std.inclinometer_scale"] == [-1.0, 1e-4]
+    assert values["calibration.std.inclinometer_bias"] == [1e-4, -1.0] and values[
+        "calibration.std.inclinometer_scale"
+    ] == [-1.0, 1e-4]
     for name in ("residual_rms_tilt", "chi2_dof", "condition_number", "nominal_residual_rms_cable"):
         assert values[f"calibration.{name}"] == -1.0, name
     assert values["calibration.residual_rms_cable"] == 1e-5  # finite figures pass unchanged
@@ -136,8 +176,15 @@ def test_not_available_is_published_as_minus_one(nominal):
     # The nominal state: nothing estimated, every standard deviation not available.
     nominal_state = CalibrationState(geometry=nominal, std=np.full(N_PARAMS, np.nan))
     values = published_values(nominal_state)
-    assert values["calibration.std.base_attachments"] == [-1.0] * 18 and values["calibration.std.inclinometer_gamma"] == -1.0
-    assert values["calibration.status"] == "nominal" and values["calibration.chi2_dof"] == -1.0 and values["calibration.updates"] == 0
+    assert (
+        values["calibration.std.base_attachments"] == [-1.0] * 18
+        and values["calibration.std.inclinometer_gamma"] == -1.0
+    )
+    assert (
+        values["calibration.status"] == "nominal"
+        and values["calibration.chi2_dof"] == -1.0
+        and values["calibration.updates"] == 0
+    )
 
 
 def test_written_params_file_reads_back(tmp_path, truth):

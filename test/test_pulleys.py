@@ -1,5 +1,6 @@
 """Swivelling pulleys: the length formula on hand-worked cases, its Jacobians against finite
 differences, and the estimator's closed form against the simulator's own construction."""
+
 import numpy as np
 import pytest
 from helpers import central_differences, pose_differences
@@ -79,7 +80,10 @@ def test_the_closed_form_matches_the_simulators_construction():
     lengths, pulls = cable_paths(truth, position, rotation)
     assert np.max(np.abs(jac.lengths - lengths)) < 1e-9
     assert np.max(np.abs(jac.direction + pulls)) < 1e-8  # the cable pulls along the tangent
-    assert np.all(jac.lengths > np.linalg.norm(position[:, None] + np.einsum("njk,ik->nij", rotation, truth.platform) - truth.base, axis=2))
+    assert np.all(
+        jac.lengths
+        > np.linalg.norm(position[:, None] + np.einsum("njk,ik->nij", rotation, truth.platform) - truth.base, axis=2)
+    )
 
 
 def test_pulley_jacobians_match_finite_differences():
@@ -90,20 +94,23 @@ def test_pulley_jacobians_match_finite_differences():
     for k in range(6):  # pose increments
         assert np.allclose(fd[:, :, k], jac.pose[:, :, k], atol=1e-8)
     for field, analytic in (("base", jac.base), ("platform", jac.platform)):
-        fd = central_differences(lambda pts: cable_lengths(truth.replace(**{field: pts}), position, rotation),
-                                 getattr(truth, field), h)  # fmt: skip
+        fd = central_differences(
+            lambda pts: cable_lengths(truth.replace(**{field: pts}), position, rotation), getattr(truth, field), h
+        )
         for i in range(8):
             for k in range(3):
                 assert np.allclose(fd[:, i, i, k], analytic[:, i, k], atol=1e-8)
                 assert np.allclose(np.delete(fd[:, :, i, k], i, axis=1), 0.0, atol=1e-10)
-    fd = central_differences(lambda radii: cable_lengths(truth.replace(pulley_radii=radii), position, rotation),
-                             truth.pulley_radii, h)  # fmt: skip
+    fd = central_differences(
+        lambda radii: cable_lengths(truth.replace(pulley_radii=radii), position, rotation), truth.pulley_radii, h
+    )
     for i in range(8):  # radius
         assert np.allclose(fd[:, i, i], jac.radius[:, i], atol=1e-8)
     # The axis, as a free 3-vector (the formula reads e as given), the same step on every cable's.
     vec = position[:, None] + np.einsum("njk,ik->nij", rotation, truth.platform) - truth.base
-    fd = central_differences(lambda e: pulley_lengths(vec, truth.pulley_radii, truth.pulley_axes + e)[0],
-                             np.zeros(3), h)  # fmt: skip
+    fd = central_differences(
+        lambda e: pulley_lengths(vec, truth.pulley_radii, truth.pulley_axes + e)[0], np.zeros(3), h
+    )
     for k in range(3):
         assert np.allclose(fd[:, :, k], jac.axis[:, :, k], atol=1e-8)
 
@@ -112,7 +119,12 @@ def test_radius_zero_is_the_point_anchor_model(truth, poses):
     position, rotation = poses[0][:10], poses[1][:10]
     point = cable_jacobians(truth, position, rotation)
     zero = cable_jacobians(truth.replace(pulley_radii=np.zeros(6)), position, rotation)
-    for a, b in ((point.lengths, zero.lengths), (point.pose, zero.pose), (point.base, zero.base), (point.platform, zero.platform)):
+    for a, b in (
+        (point.lengths, zero.lengths),
+        (point.pose, zero.pose),
+        (point.base, zero.base),
+        (point.platform, zero.platform),
+    ):
         assert np.allclose(a, b, atol=1e-12)
     # A radius of zero leaves the layout with the radii (the model has pulleys) ...
     assert zero.radius is not None and truth.replace(pulley_radii=np.zeros(6)).layout.n_params == 53
@@ -126,7 +138,9 @@ def test_pulley_identifiability_frees_the_radii_the_data_determine():
     from cable_calibration.sim.simulation import sample_poses
 
     truth = eight_cable_robot.true_geometry()
-    position, rotation = sample_poses(truth, 60, np.random.default_rng(0), eight_cable_robot.workspace(), eight_cable_robot.physics())
+    position, rotation = sample_poses(
+        truth, 60, np.random.default_rng(0), eight_cable_robot.workspace(), eight_cable_robot.physics()
+    )
     dwell = np.concatenate([np.full(8, 1e-6), np.full(2, 1.7e-6)])  # dwell-level noise: radii to tens of micrometres
     report = pulley_report(truth, position, rotation, dwell)
     assert report.radius_identifiable.all() and np.all(report.radius_std < 1e-4)

@@ -1,5 +1,6 @@
 """The open dwell finished when every sensor falls quiet (the node's rule, asked on its
 timer), on a real calibrator fed the samples of two dwells of the paper's real robot."""
+
 import numpy as np
 
 from cable_calibration.io.settings import Settings

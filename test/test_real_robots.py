@@ -1,6 +1,7 @@
 """Real cable robots: eight cables over swivelling pulleys, elastic cables. Data come from
 the simulator's world (its own wrap construction, stretch and tensions); the estimator must
 recover the truth, and the model without pulleys and stretch must not fit."""
+
 import numpy as np
 import pytest
 
@@ -28,9 +29,16 @@ def eight():
     truth, nominal = eight_cable_robot.true_geometry(), eight_cable_robot.nominal_geometry()
     world = World(truth, np.full(8, eight_cable_robot.STIFFNESS), eight_cable_robot.physics())
     data = simulate_calibration(
-        truth, nominal, 200, 100, np.random.default_rng(0), workspace=eight_cable_robot.workspace(),
-        physics=eight_cable_robot.physics(), samples=100, world=world,
-    )  # fmt: skip
+        truth,
+        nominal,
+        200,
+        100,
+        np.random.default_rng(0),
+        workspace=eight_cable_robot.workspace(),
+        physics=eight_cable_robot.physics(),
+        samples=100,
+        world=world,
+    )
     return truth, nominal, data
 
 
@@ -47,7 +55,12 @@ def test_eight_cables_with_pulleys_and_stretch_recover_the_truth(eight):
     assert np.all(np.abs(result.geometry.pulley_radii - truth.pulley_radii) < 4 * result.std[radii])
     assert np.max(result.std[radii]) < 1e-4  # the radii are identified, to tens of micrometres
     # The model without stretch, and without pulleys as well, does not fit: a misfit, not an estimate.
-    rigid = Observations(data.observations.readings, data.observations.tilts, data.observations.sigma_readings, data.observations.sigma_tilts)
+    rigid = Observations(
+        data.observations.readings,
+        data.observations.tilts,
+        data.observations.sigma_readings,
+        data.observations.sigma_tilts,
+    )
     without = identify(rigid, nominal, home=home, options=_options(nominal))
     point = nominal.replace(pulley_radii=None, pulley_axes=None)
     neither = identify(rigid, point, home=eight_cable_robot.workspace().home(point), options=_options(point))
@@ -70,23 +83,32 @@ def test_tension_feasibility_is_a_linear_program():
     truth = eight_cable_robot.true_geometry()
     physics = eight_cable_robot.physics()
     position, rotation = eight_cable_robot.workspace().home(truth)
-    ok, t = tensions_within_limits(truth, position, rotation, mass=physics.mass, center_of_mass=physics.center_of_mass, minimum=5.0, maximum=1500.0)
+    ok, t = tensions_within_limits(
+        truth, position, rotation, mass=physics.mass, center_of_mass=physics.center_of_mass, minimum=5.0, maximum=1500.0
+    )
     assert ok[0] and np.all(t >= 5.0) and np.all(t <= 1500.0)
-    w, g = wrench_matrix(truth, position, rotation)[0], gravity_wrench(rotation[None], physics.mass, physics.center_of_mass)[0]
+    w, g = (
+        wrench_matrix(truth, position, rotation)[0],
+        gravity_wrench(rotation[None], physics.mass, physics.center_of_mass)[0],
+    )
     assert np.allclose(w @ t[0], -g, atol=1e-6)  # the weight is balanced
     # Limits no distribution meets: the total pull must hold 196 N.
     assert feasible_tensions(w, g, 0.0, 10.0) is None
-    ok, t = tensions_within_limits(truth, position, rotation, mass=physics.mass, center_of_mass=physics.center_of_mass, minimum=0.0, maximum=10.0)
+    ok, t = tensions_within_limits(
+        truth, position, rotation, mass=physics.mass, center_of_mass=physics.center_of_mass, minimum=0.0, maximum=10.0
+    )
     assert not ok[0] and np.all(np.isnan(t))
     # The LP itself (the pre-check bypassed): a minimum near what the pre-check's answer holds.
     x = feasible_tensions(w, g, 20.0, 1500.0)
     assert x is not None and np.all(x >= 20.0 - 1e-7) and np.allclose(w @ x, -g, atol=1e-6)
     # Upside down the cables would have to push: infeasible.
     flipped = rotation @ np.diag([1.0, -1.0, -1.0])
-    assert not Physics(mass=20.0, center_of_mass=(0.0, 0.0, 0.0), tension_min=1.0, tension_max=1e4).feasible(truth, position + [0, 0, 4.0], flipped)[0]
+    assert not Physics(mass=20.0, center_of_mass=(0.0, 0.0, 0.0), tension_min=1.0, tension_max=1e4).feasible(
+        truth, position + [0, 0, 4.0], flipped
+    )[0]
 
 
-def test_six_elastic_cables_take_the_static_tensions(simulate):
+def test_six_elastic_cables_take_the_static_tensions():
     truth, nominal = paper_robot.true_geometry(), paper_robot.nominal_geometry()
     physics = Physics()
     world = World(truth, np.full(6, 5e3), physics)  # a soft cable: about 1e-3 of strain at 5 N
@@ -99,7 +121,9 @@ def test_six_elastic_cables_take_the_static_tensions(simulate):
     source = StretchSource(6, np.full(6, 5e3), physics)
     stretch = []
     for k in range(len(obs)):
-        pose = RestPose(0.0, 1.0, obs.readings[k], obs.tilts[k], obs.sigma_readings[k], obs.sigma_tilts[k], 100, (100, 100))
+        pose = RestPose(
+            0.0, 1.0, obs.readings[k], obs.tilts[k], obs.sigma_readings[k], obs.sigma_tilts[k], 100, (100, 100)
+        )
         stretch.append(source.apply(pose, truth, data.position[k], data.rotation[k]).stretch)
     assert source.counts == {"stretch_from_statics": len(obs)} and not source.warning
     assert np.max(np.abs(np.array(stretch) - obs.stretch)) < 1e-12
@@ -116,7 +140,12 @@ def test_stretch_without_tensions_is_said_and_rigid():
     pose = RestPose(0.0, 1.0, np.ones(8), np.zeros(2), np.full(8, 1e-6), np.full(2, 1e-6), 100, (100, 100))
     assert source.apply(pose, eight_cable_robot.nominal_geometry(), np.zeros(3), np.eye(3)).stretch is None
     assert "cannot model cable stretch" in source.warning and source.counts == {"stretch_not_modelled": 1}
-    measured = source.apply(pose.__class__(**{**pose.__dict__, "tensions": np.full(8, 100.0)}), eight_cable_robot.nominal_geometry(), np.zeros(3), np.eye(3))
+    measured = source.apply(
+        pose.__class__(**{**pose.__dict__, "tensions": np.full(8, 100.0)}),
+        eight_cable_robot.nominal_geometry(),
+        np.zeros(3),
+        np.eye(3),
+    )
     assert np.allclose(measured.stretch, 1.0 + 100.0 / 2e5)
     with pytest.raises(InputError, match="8 values"):
         StretchSource(8, np.full(6, 2e5))

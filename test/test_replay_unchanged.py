@@ -3,6 +3,7 @@
 records them anew (the history of those recordings is in the commit messages: `git log
 -- test/data/bundled_replay.json`).
 """
+
 import json
 from pathlib import Path
 
@@ -20,7 +21,11 @@ def test_bundled_bag_replays_as_before():
     state = out.calibrator.state
     assert out.messages == before["messages"]
     assert [d.summary for d in out.decisions] == before["decisions"]
-    assert (state.status, state.updates, state.poses_used) == (before["status"], before["updates"], before["poses_used"])
+    assert (state.status, state.updates, state.poses_used) == (
+        before["status"],
+        before["updates"],
+        before["poses_used"],
+    )
     assert len(out.calibrator.window) == before["window_size"]
     assert dict(out.calibrator.counters.window) == before["window"]
     assert out.calibrator.extractor.summary() == before["rest"]

@@ -1,6 +1,7 @@
 """The calibration report: made from the bundled bag by the command line, its figures real
 images, its numbers those of the result and its decisions those of the replay; the node's way
 in (published values and a calibrator's snapshot); and bad input as clear errors."""
+
 import html
 import re
 from pathlib import Path
@@ -44,7 +45,9 @@ def result_file(bundled, tmp_path_factory):
 def _keyed(page: Path) -> dict[str, str]:
     """The page's values by their data-key."""
     text = page.read_text()
-    return {html.unescape(k): html.unescape(v) for k, v in re.findall(r'<span data-key="([^"]*)">(.*?)</span>', text, re.S)}
+    return {
+        html.unescape(k): html.unescape(v) for k, v in re.findall(r'<span data-key="([^"]*)">(.*?)</span>', text, re.S)
+    }
 
 
 def _check_images(folder: Path, names) -> None:
@@ -127,7 +130,11 @@ def _other_robots_bag(tmp_path) -> Path:
     """A short recording of a robot whose cables are other joints."""
     other = tmp_path / "other.yaml"
     joints = [f"winch_{i}" for i in range(1, 7)]
-    other.write_text(yaml.safe_dump({"cable_calibration": {"ros__parameters": {"robot": {"name": "winches", "cable_joints": joints}}}}))
+    other.write_text(
+        yaml.safe_dump(
+            {"cable_calibration": {"ros__parameters": {"robot": {"name": "winches", "cable_joints": joints}}}}
+        )
+    )
     settings = Settings.from_file(other)
     plan = RecordingPlan(n_poses=3, candidates=8, length_rate=20.0, tilt_rate=20.0)
     rec = record(paper_robot.true_geometry(settings.convention()), settings.nominal(), np.random.default_rng(2), plan)

@@ -47,5 +47,7 @@ def test_pip_install_share_folder_without_ament_prefix_path(monkeypatch):
 
 def test_missing_file_names_what_was_searched(monkeypatch):
     monkeypatch.delenv("AMENT_PREFIX_PATH", raising=False)
-    with pytest.raises(CalibrationError, match=r"cannot find msg/Nope.msg of package sensor_msgs in .*share/sensor_msgs"):
+    with pytest.raises(
+        CalibrationError, match=r"cannot find msg/Nope.msg of package sensor_msgs in .*share/sensor_msgs"
+    ):
         share_path("msg/Nope.msg", "sensor_msgs")

@@ -2,6 +2,7 @@
 name, Imu to the inclinometers configured on its topic, rejections counted by topic and
 reason. Messages are light objects shaped as :mod:`msg_adapters.cdr` decodes them, and once
 the rclpy messages the node receives."""
+
 import math
 from types import SimpleNamespace
 
@@ -25,7 +26,9 @@ T0 = 100.0
 
 def _header(t):
     sec = int(math.floor(t))
-    return SimpleNamespace(stamp=SimpleNamespace(sec=sec, nanosec=min(int(round((t - sec) * 1e9)), 999_999_999)), frame_id="")
+    return SimpleNamespace(
+        stamp=SimpleNamespace(sec=sec, nanosec=min(int(round((t - sec) * 1e9)), 999_999_999)), frame_id=""
+    )
 
 
 def _joint_state(t, names, positions):
@@ -76,7 +79,9 @@ def _dwell(router, readings, imus, names=None, seconds=2.0, rate=20.0, rng=None)
         t = T0 + k / rate
         order = names(k) if names else JOINTS
         q = readings + rng.normal(0.0, 1e-6, 6)
-        done += router.handle(LENGTHS, _joint_state(t, order, [q[JOINTS.index(n)] if n in JOINTS else 9.9 for n in order]))
+        done += router.handle(
+            LENGTHS, _joint_state(t, order, [q[JOINTS.index(n)] if n in JOINTS else 9.9 for n in order])
+        )
         for topic, rotation in imus.items():
             done += router.handle(topic, _imu(t + 0.01, rotation))
     return done + router.calibrator.flush()
@@ -97,7 +102,9 @@ def _at_rest(router, joint_state, imu_1, imu_2):
 
 def test_topics():
     assert _router().topics() == {LENGTHS: JOINT_STATE, TILT_1: IMU, TILT_2: IMU}
-    dual = _router(**{"topics.inclinometer_1": "/tilt", "topics.inclinometer_2": "/tilt", "topics.inclinometer_2_axis": "y"})
+    dual = _router(
+        **{"topics.inclinometer_1": "/tilt", "topics.inclinometer_2": "/tilt", "topics.inclinometer_2_axis": "y"}
+    )
     assert dual.topics() == {LENGTHS: JOINT_STATE, "/tilt": IMU}
     assert dual.tilt_topics == {"/tilt": [(0, "x"), (1, "y")]}
 
@@ -128,10 +135,12 @@ def test_the_configured_topic_decides_the_inclinometer(truth, pose):
     assert router.calibrator.extractor.summary()["rejected_inclinometer_2_silent"] == 1
 
 
-def test_a_dual_axis_inclinometer_feeds_both_tilts_from_one_message(nominal, pose):
+def test_a_dual_axis_inclinometer_feeds_both_tilts_from_one_message(pose):
     # One device, frame B, axes x and y: inclinometer 2's axis is B's y (gamma = 0).
     readings, rotation, _ = pose
-    router = _router(**{"topics.inclinometer_1": "/tilt", "topics.inclinometer_2": "/tilt", "topics.inclinometer_2_axis": "y"})
+    router = _router(
+        **{"topics.inclinometer_1": "/tilt", "topics.inclinometer_2": "/tilt", "topics.inclinometer_2_axis": "y"}
+    )
     (got,) = _dwell(router, readings, {"/tilt": rotation})
     np.testing.assert_allclose(got.tilts, tilts(rotation[None], 0.0)[0], atol=1e-9)
     assert got.tilts[0] != pytest.approx(got.tilts[1], abs=1e-3)  # two different axes
@@ -143,8 +152,12 @@ def test_tilt_from_the_acceleration_when_the_orientation_is_absent(truth, pose):
     readings, rotation, expected_tilts = pose
     first, second = _sensor_rotations(rotation, truth.gamma)
     router = _router()
-    (got,) = _at_rest(router, lambda t: _joint_state(t, JOINTS, readings),
-                      lambda t: _imu(t, first, orientation=False), lambda t: _imu(t, second, orientation=False))
+    (got,) = _at_rest(
+        router,
+        lambda t: _joint_state(t, JOINTS, readings),
+        lambda t: _imu(t, first, orientation=False),
+        lambda t: _imu(t, second, orientation=False),
+    )
     np.testing.assert_allclose(got.tilts, expected_tilts, atol=1e-9)
 
 
@@ -163,11 +176,11 @@ def _bad_stamp(msg):
         (LENGTHS, lambda r: _joint_state(T0, JOINTS, [*r[:3], float("nan"), *r[4:]]), "non_finite"),
         (LENGTHS, lambda r: _joint_state(T0, JOINTS, [*r[:5], float("inf")]), "non_finite"),
         (LENGTHS, lambda r: _bad_stamp(_joint_state(T0, JOINTS, r)), "bad_stamp"),
-        (TILT_1, lambda r: _bad_stamp(_imu(T0, np.eye(3))), "bad_stamp"),
-        (TILT_1, lambda r: _imu(T0, np.eye(3), orientation=False, acceleration=False), "no_tilt_source"),
-        (TILT_2, lambda r: _imu(T0, np.eye(3), quaternion=(0.0, 0.0, 0.0, 0.9)), "bad_quaternion"),
-        (TILT_2, lambda r: _imu(T0, np.eye(3), quaternion=(0.0, float("nan"), 0.0, 1.0)), "non_finite"),
-        (TILT_1, lambda r: _imu(T0, 0.001 * np.eye(3), orientation=False), "no_gravity"),
+        (TILT_1, lambda _r: _bad_stamp(_imu(T0, np.eye(3))), "bad_stamp"),
+        (TILT_1, lambda _r: _imu(T0, np.eye(3), orientation=False, acceleration=False), "no_tilt_source"),
+        (TILT_2, lambda _r: _imu(T0, np.eye(3), quaternion=(0.0, 0.0, 0.0, 0.9)), "bad_quaternion"),
+        (TILT_2, lambda _r: _imu(T0, np.eye(3), quaternion=(0.0, float("nan"), 0.0, 1.0)), "non_finite"),
+        (TILT_1, lambda _r: _imu(T0, 0.001 * np.eye(3), orientation=False), "no_gravity"),
     ],
 )
 def test_unusable_messages_are_rejected_and_counted_by_topic_and_reason(pose, topic, make, reason):
@@ -189,12 +202,16 @@ def test_rejections_are_counted_per_topic(pose):
     router.handle(LENGTHS, _joint_state(T0, JOINTS[:5], pose[0][:5]))
     for k in range(1, 5):  # good ones (a stream's first stamps count once later ones confirm them)
         router.handle(LENGTHS, _joint_state(T0 + 0.05 * k, JOINTS, pose[0]))
-    assert router.rejected == {(TILT_1, "no_tilt_source"): 1, (TILT_2, "no_tilt_source"): 2, (LENGTHS, "missing_joint"): 1}
+    assert router.rejected == {
+        (TILT_1, "no_tilt_source"): 1,
+        (TILT_2, "no_tilt_source"): 2,
+        (LENGTHS, "missing_joint"): 1,
+    }
     assert router.rejected_by_reason() == {"no_tilt_source": 3, "missing_joint": 1}
     assert router.accepted == {LENGTHS: 4} and router.calibrator.now == pytest.approx(T0 + 0.2)
 
 
-def test_other_topics_are_ignored(pose):
+def test_other_topics_are_ignored():
     router = _router()
     assert router.handle("/camera/imu", _imu(T0, np.eye(3))) == []
     assert not router.accepted and not router.rejected
@@ -208,9 +225,12 @@ def test_rclpy_messages_give_the_same_pose(truth, pose):
     readings, rotation, expected_tilts = pose
     first, second = _sensor_rotations(rotation, truth.gamma)
     router = _router()
-    (got,) = _at_rest(router, lambda t: lengths_to_joint_state(readings[::-1], JOINTS[::-1], t),
-                      lambda t: tilt_state_to_imu(first, t, "inclinometer_1"),
-                      lambda t: tilt_state_to_imu(second, t, "inclinometer_2"))
+    (got,) = _at_rest(
+        router,
+        lambda t: lengths_to_joint_state(readings[::-1], JOINTS[::-1], t),
+        lambda t: tilt_state_to_imu(first, t, "inclinometer_1"),
+        lambda t: tilt_state_to_imu(second, t, "inclinometer_2"),
+    )
     np.testing.assert_allclose(got.readings, readings, atol=1e-12)
     np.testing.assert_allclose(got.tilts, expected_tilts, atol=1e-9)
     assert got.start == pytest.approx(T0 + 0.5) and got.end == pytest.approx(T0 + 1.9)

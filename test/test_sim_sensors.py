@@ -6,6 +6,7 @@ bias and scale (through the real message path), wild stamps and garbage in a wri
 them, and recordings without them unchanged.
 
 Units: metres, radians, seconds."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -195,7 +196,9 @@ def test_bias_and_scale_read_through_the_message_path(bias, scale):
     assert len(rot) > 250
     turned = apply_tilt_error(rot, bias, scale)
     # A rigid turn about a horizontal axis perpendicular to the sensitive axis.
-    np.testing.assert_allclose(np.einsum("nji,njk->nik", turned, turned), np.broadcast_to(np.eye(3), turned.shape), atol=1e-12)
+    np.testing.assert_allclose(
+        np.einsum("nji,njk->nik", turned, turned), np.broadcast_to(np.eye(3), turned.shape), atol=1e-12
+    )
     np.testing.assert_allclose(np.linalg.det(turned), 1.0, atol=1e-12)
     step = log_so3(np.einsum("nij,nkj->nik", turned, rot))
     assert np.max(np.abs(step[:, 2])) < 1e-12
@@ -245,26 +248,56 @@ def test_zero_errors_record_what_was_recorded_before():
         assert np.array_equal(a.tilt_force[k], b.tilt_force[k])
     assert (len(a.length_times), [len(t) for t in a.tilt_times]) == (1277, [977, 1277])
     before_lengths = [
-        [0.8934502200865901, 0.944576972879704, 0.8845777406753683, 0.815607055012146, 0.8958496954733859, 0.950762600888083],
-        [0.9511567745891668, 0.9406953082028934, 0.8348289620680386, 0.7283443248094738, 0.9591708142067535, 0.9442695503681307],
-        [0.7171209023394285, 0.7935526978051933, 0.8716753679980507, 0.7982162423752828, 0.88544368138325, 0.8967068721155804],
+        [
+            0.8934502200865901,
+            0.944576972879704,
+            0.8845777406753683,
+            0.815607055012146,
+            0.8958496954733859,
+            0.950762600888083,
+        ],
+        [
+            0.9511567745891668,
+            0.9406953082028934,
+            0.8348289620680386,
+            0.7283443248094738,
+            0.9591708142067535,
+            0.9442695503681307,
+        ],
+        [
+            0.7171209023394285,
+            0.7935526978051933,
+            0.8716753679980507,
+            0.7982162423752828,
+            0.88544368138325,
+            0.8967068721155804,
+        ],
     ]
     np.testing.assert_allclose(a.lengths[[0, 100, -1]], before_lengths, rtol=1e-12, atol=0)
     before_rotations = [
-        [[0.49999800279222617, -0.002581800211194606, 0.001422165444841554, 0.002160118524047089],
-         [0.31485778477918747, -0.06426821159738728, 0.03783637227437354, 0.05513565355905273],
-         [0.41670423996286143, 0.3584508179329011, -0.15349893577000195, -0.3239922950152014]],
-        [[0.8616195534699339, -0.004973880785837416, 0.0041377328679425805, -0.002775533799812258],
-         [0.9453120595281322, -0.0634815837504988, 0.05409521297159635, -0.03815051391198014],
-         [0.8317232645189934, 0.35843644315932777, -0.32262251255473656, 0.15632401091722442]],
-    ]  # fmt: skip
+        [
+            [0.49999800279222617, -0.002581800211194606, 0.001422165444841554, 0.002160118524047089],
+            [0.31485778477918747, -0.06426821159738728, 0.03783637227437354, 0.05513565355905273],
+            [0.41670423996286143, 0.3584508179329011, -0.15349893577000195, -0.3239922950152014],
+        ],
+        [
+            [0.8616195534699339, -0.004973880785837416, 0.0041377328679425805, -0.002775533799812258],
+            [0.9453120595281322, -0.0634815837504988, 0.05409521297159635, -0.03815051391198014],
+            [0.8317232645189934, 0.35843644315932777, -0.32262251255473656, 0.15632401091722442],
+        ],
+    ]
     for k in range(2):
         got = a.tilt_rotations[k][[0, 50, -1]].reshape(-1, 9)[:, [0, 2, 6, 7]]
         np.testing.assert_allclose(got, before_rotations[k], rtol=1e-12, atol=1e-15)
 
 
 def test_plan_refuses_bad_sensor_errors():
-    for bad in (dict(tilt_noise_tau=-0.1), dict(cable_resolution=float("nan")), dict(tilt_bias=(0.0,)), dict(tilt_scale=(-1.0, 0.0))):
+    for bad in (
+        dict(tilt_noise_tau=-0.1),
+        dict(cable_resolution=float("nan")),
+        dict(tilt_bias=(0.0,)),
+        dict(tilt_scale=(-1.0, 0.0)),
+    ):
         with pytest.raises(ValueError):
             RecordingPlan(**bad)
 
@@ -278,12 +311,19 @@ def _binomial_ok(k: int, n: int, p: float) -> bool:
 
 def test_wild_stamps_and_garbage_in_a_written_bag(tmp_path):
     settings = Settings()
-    rec = _record(61, n_poses=5, candidates=20, dwell=2.0, cable_resolution=1e-6, tilt_noise_tau=0.2, tilt_bias=(1e-3, 0.0))
+    rec = _record(
+        61, n_poses=5, candidates=20, dwell=2.0, cable_resolution=1e-6, tilt_noise_tau=0.2, tilt_bias=(1e-3, 0.0)
+    )
     wild_rate, garbage_rate = 0.1, 0.05
     bag = tmp_path / "glitches"
-    truth_file = write_bag(rec, bag, settings, wild_stamp_rate=wild_rate, garbage_rate=garbage_rate, rng=np.random.default_rng(62))
+    truth_file = write_bag(
+        rec, bag, settings, wild_stamp_rate=wild_rate, garbage_rate=garbage_rate, rng=np.random.default_rng(62)
+    )
     sensors = read_sensors(truth_file)
-    wanted = {root_topic(settings[f"topics.{name}"]): kind for name, kind in (("joint_states", JOINT_STATE), ("inclinometer_1", IMU), ("inclinometer_2", IMU))}
+    wanted = {
+        root_topic(settings[f"topics.{name}"]): kind
+        for name, kind in (("joint_states", JOINT_STATE), ("inclinometer_1", IMU), ("inclinometer_2", IMU))
+    }
     messages = {t: 0 for t in wanted}
     garbage = {t: 0 for t in wanted}
     wild = {t: 0 for t in wanted}
@@ -304,9 +344,17 @@ def test_wild_stamps_and_garbage_in_a_written_bag(tmp_path):
     assert set(messages.values()) == expected_counts and sum(messages.values()) > 3000
     for topic in wanted:
         drawn = sensors["messages"][topic]
-        assert (drawn["messages"], drawn["garbage"], drawn["wild_stamps"]) == (messages[topic], garbage[topic], wild[topic])
+        assert (drawn["messages"], drawn["garbage"], drawn["wild_stamps"]) == (
+            messages[topic],
+            garbage[topic],
+            wild[topic],
+        )
         assert _binomial_ok(garbage[topic], messages[topic], garbage_rate), (topic, garbage[topic], messages[topic])
-        assert _binomial_ok(wild[topic], messages[topic] - garbage[topic], wild_rate), (topic, wild[topic], messages[topic])
+        assert _binomial_ok(wild[topic], messages[topic] - garbage[topic], wild_rate), (
+            topic,
+            wild[topic],
+            messages[topic],
+        )
     # The truth file records the sensor model too.
     assert sensors["wild_stamp_rate"] == wild_rate and sensors["garbage_rate"] == garbage_rate
     assert sensors["cable_resolution"] == 1e-6 and sensors["tilt_noise_tau"] == 0.2
@@ -321,7 +369,18 @@ def test_wild_stamps_and_garbage_in_a_written_bag(tmp_path):
 def test_simulate_command_writes_glitches_and_sensor_truth(tmp_path, capsys):
     out = tmp_path / "sim"
     args = ["--poses", "4", "--candidates", "16", "--dwell", "1", "--seed", "3"]
-    errors = ["--tilt-noise-tau", "0.3", "--cable-resolution", "2e-5", "--tilt-bias", "1e-3", "-0.002", "--tilt-scale", "1e-3", "0"]
+    errors = [
+        "--tilt-noise-tau",
+        "0.3",
+        "--cable-resolution",
+        "2e-5",
+        "--tilt-bias",
+        "1e-3",
+        "-0.002",
+        "--tilt-scale",
+        "1e-3",
+        "0",
+    ]
     glitches = ["--wild-stamp-rate", "0.05", "--garbage-rate", "0.02"]
     assert main(["simulate", "--out", str(out), *args, *errors, *glitches]) == 0
     sensors = read_sensors(truth_path(out))
@@ -329,7 +388,10 @@ def test_simulate_command_writes_glitches_and_sensor_truth(tmp_path, capsys):
     assert sensors["tilt_bias"] == [1e-3, -2e-3] and sensors["tilt_scale"] == [1e-3, 0.0]
     assert (sensors["wild_stamp_rate"], sensors["garbage_rate"]) == (0.05, 0.02)
     written = yaml.safe_load(truth_path(out).read_text())["simulation"]
-    assert written["plan"]["tilt_noise_tau"] == 0.3 and written["bag"] == {"wild_stamp_rate": 0.05, "garbage_rate": 0.02}
+    assert written["plan"]["tilt_noise_tau"] == 0.3 and written["bag"] == {
+        "wild_stamp_rate": 0.05,
+        "garbage_rate": 0.02,
+    }
     garbage = sum(v["garbage"] for v in sensors["messages"].values())
     assert garbage > 0
     capsys.readouterr()

@@ -1,4 +1,5 @@
 """The state file: what the node saves after each accepted update and restores at start."""
+
 import json
 import os
 from dataclasses import fields, replace
@@ -18,12 +19,22 @@ from cable_calibration.sim.simulation import measure, sample_poses
 # tokens for figures not available, -1 for a standard deviation not available.
 OLD_FORMAT = """
 {"format": 1, "robot": "paper_robot", "fingerprint": "dece4a1fb659271a",
- "state": {"geometry": [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.8189, 0.0, 0.0, 0.8189, 0.0, 0.0, 0.4095, 0.7092, 0.0, 0.4095, 0.7092, 0.0, 0.0, 0.0, 0.0, 0.2572, 0.0, 0.0, 0.2572, 0.0, 0.0, 0.1286, 0.2228, 0.0, 0.1286, 0.2228, 0.0, 0.0, 0.0, 0.0, 0.001, -0.002, 0.0, 0.0005, 0.0, 0.003, 0.0087],
-  "std": [0.0, 0.0, 0.0, 0.0001, 0.0, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0, 0.0, 0.0, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, -1.0],
-  "status": "calibrated", "residual_rms_cable": 2.1e-06, "residual_rms_tilt": 3.4e-06, "chi2_dof": 1.02, "poses_used": 2, "condition_number": 1234.5, "updated_at": 1700000100.25, "updates": 3, "nominal_rms_cable": NaN, "nominal_rms_tilt": NaN},
+ "state": {"geometry": [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.8189, 0.0, 0.0, 0.8189, 0.0, 0.0, 0.4095, 0.7092, 0.0,
+   0.4095, 0.7092, 0.0, 0.0, 0.0, 0.0, 0.2572, 0.0, 0.0, 0.2572, 0.0, 0.0, 0.1286, 0.2228, 0.0, 0.1286, 0.2228,
+   0.0, 0.0, 0.0, 0.0, 0.001, -0.002, 0.0, 0.0005, 0.0, 0.003, 0.0087],
+  "std": [0.0, 0.0, 0.0, 0.0001, 0.0, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001,
+    0.0001, 0.0001, 0.0001, 0.0001, 0.0, 0.0, 0.0, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001,
+    0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, 0.0001, -1.0],
+  "status": "calibrated", "residual_rms_cable": 2.1e-06, "residual_rms_tilt": 3.4e-06, "chi2_dof": 1.02,
+    "poses_used": 2, "condition_number": 1234.5, "updated_at": 1700000100.25, "updates": 3,
+    "nominal_rms_cable": NaN, "nominal_rms_tilt": NaN},
  "window": [
-  {"start": 1700000010.5, "end": 1700000012.0, "readings": [0.9, 0.91, 0.92, 0.93, 0.94, 0.95], "tilts": [0.01, -0.02], "sigma_readings": [1e-06, 1e-06, 1e-06, 1e-06, 1e-06, 1e-06], "sigma_tilts": [2e-06, 2e-06], "n_lengths": 140, "n_tilts": [150, 151]},
-  {"start": 1700000020.5, "end": 1700000022.0, "readings": [0.8, 0.81, 0.82, 0.83, 0.84, 0.85], "tilts": [-0.03, 0.04], "sigma_readings": [1e-06, 1e-06, 1e-06, 1e-06, 1e-06, 1e-06], "sigma_tilts": [2e-06, 2e-06], "n_lengths": 141, "n_tilts": [152, 153]}
+  {"start": 1700000010.5, "end": 1700000012.0, "readings": [0.9, 0.91, 0.92, 0.93, 0.94, 0.95], "tilts": [0.01,
+    -0.02], "sigma_readings": [1e-06, 1e-06, 1e-06, 1e-06, 1e-06, 1e-06], "sigma_tilts": [2e-06, 2e-06],
+    "n_lengths": 140, "n_tilts": [150, 151]},
+  {"start": 1700000020.5, "end": 1700000022.0, "readings": [0.8, 0.81, 0.82, 0.83, 0.84, 0.85], "tilts": [-0.03,
+    0.04], "sigma_readings": [1e-06, 1e-06, 1e-06, 1e-06, 1e-06, 1e-06], "sigma_tilts": [2e-06, 2e-06],
+    "n_lengths": 141, "n_tilts": [152, 153]}
 ]}
 """
 
@@ -40,18 +51,35 @@ def saved(truth):
     position, rotation = sample_poses(truth, 5, rng)
     obs = measure(truth, position, rotation, rng, samples=100)
     window = [
-        RestPose(1.7e9 + 10.0 * i + 0.5, 1.7e9 + 10.0 * i + 2.1, obs.readings[i], obs.tilts[i],
-                 obs.sigma_readings[i], obs.sigma_tilts[i], 100 + i, (90 + i, 95 + i))  # fmt: skip
+        RestPose(
+            1.7e9 + 10.0 * i + 0.5,
+            1.7e9 + 10.0 * i + 2.1,
+            obs.readings[i],
+            obs.tilts[i],
+            obs.sigma_readings[i],
+            obs.sigma_tilts[i],
+            100 + i,
+            (90 + i, 95 + i),
+        )
         for i in range(5)
     ]
     std = np.linspace(1e-5, 1e-3, N_PARAMS)
     std[[0, 1, 2]] = 0.0  # fixed by the convention
     std[-1] = np.nan  # not available
     state = CalibrationState(
-        geometry=truth, std=std, status="calibrated", residual_rms_cable=1.1e-5, residual_rms_tilt=float("nan"),
-        chi2_dof=0.97, poses_used=5, condition_number=float("inf"), updated_at=1.7e9 + 42.125, updates=7,
-        nominal_rms_cable=3.3e-3, nominal_rms_tilt=float("nan"),
-    )  # fmt: skip
+        geometry=truth,
+        std=std,
+        status="calibrated",
+        residual_rms_cable=1.1e-5,
+        residual_rms_tilt=float("nan"),
+        chi2_dof=0.97,
+        poses_used=5,
+        condition_number=float("inf"),
+        updated_at=1.7e9 + 42.125,
+        updates=7,
+        nominal_rms_cable=3.3e-3,
+        nominal_rms_tilt=float("nan"),
+    )
     return state, window
 
 
@@ -120,7 +148,10 @@ def test_a_file_of_the_previous_code_still_loads(tmp_path, settings):
     # Written before the inclinometer bias and scale were parameters (43 values): no
     # inclinometer error, and its standard deviations not available.
     assert len(state.geometry.to_vector()) == len(state.std) == N_PARAMS == 47
-    assert state.geometry.inclinometer_bias.tolist() == [0.0, 0.0] and state.geometry.inclinometer_scale.tolist() == [1.0, 1.0]
+    assert state.geometry.inclinometer_bias.tolist() == [0.0, 0.0] and state.geometry.inclinometer_scale.tolist() == [
+        1.0,
+        1.0,
+    ]
     assert np.all(np.isnan(state.std[43:]))
     # Saved again, it is in the 47-value format and loads the same.
     save_state(tmp_path / "new.json", settings, state, window)
@@ -235,7 +266,7 @@ def test_a_failed_write_leaves_the_old_file(tmp_path, settings, saved, monkeypat
     save_state(path, settings, state, window)
     before = path.read_text()
 
-    def fail(src, dst):
+    def fail(_src, _dst):  # os.replace's signature
         raise OSError("disk full")
 
     monkeypatch.setattr(os, "replace", fail)

@@ -2,6 +2,7 @@
 installs (every window pose's information factors and the covariance of the free
 parameters, which weigh the window and arm the change detector) carries the cables' stretch,
 also when the validated trial was refitted on every pose (that copy once left it out)."""
+
 from pathlib import Path
 
 import numpy as np
@@ -38,10 +39,16 @@ def _dwells(rng: np.random.Generator) -> list[RestPose]:
     sigma_cable, sigma_tilt = np.full(truth.n_cables, noise.cable / root), np.full(2, noise.tilt / root)
     return [
         RestPose(
-            start=1000.0 + 4.0 * k, end=1002.0 + 4.0 * k, readings=readings[k] + rng.normal(0.0, sigma_cable),
-            tilts=angles[k] + rng.normal(0.0, sigma_tilt), sigma_readings=sigma_cable, sigma_tilts=sigma_tilt,
-            n_lengths=SAMPLES, n_tilts=(SAMPLES, SAMPLES), tensions=tension[k],
-        )  # fmt: skip
+            start=1000.0 + 4.0 * k,
+            end=1002.0 + 4.0 * k,
+            readings=readings[k] + rng.normal(0.0, sigma_cable),
+            tilts=angles[k] + rng.normal(0.0, sigma_tilt),
+            sigma_readings=sigma_cable,
+            sigma_tilts=sigma_tilt,
+            n_lengths=SAMPLES,
+            n_tilts=(SAMPLES, SAMPLES),
+            tensions=tension[k],
+        )
         for k in range(N_POSES)
     ]
 
@@ -71,7 +78,9 @@ def test_the_installed_covariance_of_elastic_cables_carries_their_stretch(elasti
         return np.einsum("nki,nkj->nij", f[:, :, free], f[:, :, free])
 
     def std(per_pose):
-        return np.sqrt(np.diag(np.linalg.pinv(per_pose.sum(axis=0) + np.diag(1.0 / job.options.prior.sigma[free] ** 2))))
+        return np.sqrt(
+            np.diag(np.linalg.pinv(per_pose.sum(axis=0) + np.diag(1.0 / job.options.prior.sigma[free] ** 2)))
+        )
 
     elastic, rigid = shares(obs.stretch), shares(None)
     assert np.max(np.abs(std(rigid) / std(elastic) - 1.0)) > 1e-3  # the stretch matters, or this test proves nothing

@@ -1,5 +1,6 @@
 """The main job: the node in one process, the bundled bag played into it over DDS from
 another, and what the node publishes read back through its parameter services."""
+
 from __future__ import annotations
 
 import os
@@ -66,8 +67,16 @@ def live_demo(args) -> int:
 
 def _start_node(params_file: Path, state: Path) -> subprocess.Popen:
     """The node, started in a process of its own with ``params_file`` and its state file at ``state``."""
-    node_cmd = [sys.executable, "-m", "cable_calibration.ros.node", "--ros-args", "--params-file", str(params_file),
-                "-p", f"state.file:={state}"]  # fmt: skip
+    node_cmd = [
+        sys.executable,
+        "-m",
+        "cable_calibration.ros.node",
+        "--ros-args",
+        "--params-file",
+        str(params_file),
+        "-p",
+        f"state.file:={state}",
+    ]
     print(f"starting the node: {' '.join(node_cmd[1:])}", flush=True)
     return subprocess.Popen(node_cmd, env=dict(os.environ))
 
@@ -87,8 +96,17 @@ def _play_into(node: subprocess.Popen, bag: Path, rate: float, save: bool) -> tu
         client.wait_for_node(timeout=60.0)
         before = client.get(list(GEOMETRY_NAMES))
         print(f"playing {bag} into it at {rate:g}x over DDS ...", flush=True)
-        play_cmd = [sys.executable, "-m", "cable_calibration.cli.main", "play", str(bag), "--rate", str(rate),
-                    "--wait", "20"]  # fmt: skip
+        play_cmd = [
+            sys.executable,
+            "-m",
+            "cable_calibration.cli.main",
+            "play",
+            str(bag),
+            "--rate",
+            str(rate),
+            "--wait",
+            "20",
+        ]
         t0 = time.monotonic()
         subprocess.run(play_cmd, env=dict(os.environ), check=True)
         # Once the sensors have been quiet for diagnostics.silent_after_s the node finishes

@@ -1,4 +1,5 @@
 """The ``cable-calibration`` command line. Subcommands print; the engine they call does not."""
+
 from __future__ import annotations
 
 import argparse
@@ -38,8 +39,16 @@ def _demo(args: argparse.Namespace) -> int:
     free = convention.free(nominal.layout)
     print(f"Simulating {ROBOTS[args.robot].description}; frame: {convention.describe()}")
     data = simulate_calibration(
-        truth, nominal, args.candidates, args.poses, rng, workspace=workspace, physics=physics, noise=noise,
-        free_indices=free, world=world,
+        truth,
+        nominal,
+        args.candidates,
+        args.poses,
+        rng,
+        workspace=workspace,
+        physics=physics,
+        noise=noise,
+        free_indices=free,
+        world=world,
     )
     sig = data.observations.sigmas
     factors = information_factors(nominal, data.position, data.rotation, sig, data.observations.stretch)
@@ -52,9 +61,12 @@ def _demo(args: argparse.Namespace) -> int:
     print("Identifiability at the nominal geometry:\n  " + identifiability.replace("\n", "\n  "))
     t0 = time.perf_counter()
     result = identify(
-        data.observations, nominal, convention=convention, home=workspace.home(nominal),
+        data.observations,
+        nominal,
+        convention=convention,
+        home=workspace.home(nominal),
         options=settings.identification_options(),
-    )  # fmt: skip
+    )
     elapsed = time.perf_counter() - t0
     print(f"\nIdentification from the nominal geometry: {result_summary(result)}; {elapsed:.3f} s\n")
     print(geometry_table(nominal, result.geometry, result.std, truth))
@@ -103,7 +115,7 @@ def _print_intake(out) -> None:
     cal, router = out.calibrator, out.router
     counts = cal.extractor.summary()
     print(f"messages used: {dict(router.accepted)}; rejected: {router.rejected_by_reason() or 'none'}")
-    rejected = {k[len('rejected_'):]: v for k, v in counts.items() if k.startswith("rejected_")}
+    rejected = {k[len("rejected_") :]: v for k, v in counts.items() if k.startswith("rejected_")}
     dropped = ", ".join(f"{k}: {v}" for k, v in counts.items() if k.startswith("sample_") or k == "time_jump")
     print(
         f"dwells: {counts.get('dwells_found', 0)} found, {counts.get('dwells_kept', 0)} kept, "
@@ -209,9 +221,16 @@ def _simulate(args: argparse.Namespace) -> int:
     rng = np.random.default_rng(args.seed)
     t0 = time.perf_counter()
     rec = record(
-        truth, settings.nominal(), rng, plan, workspace=workspace, physics=settings.physics(), noise=settings.noise(),
-        world=world, tension_noise=args.tension_noise,
-    )  # fmt: skip
+        truth,
+        settings.nominal(),
+        rng,
+        plan,
+        workspace=workspace,
+        physics=settings.physics(),
+        noise=settings.noise(),
+        world=world,
+        tension_noise=args.tension_noise,
+    )
     info = {
         "seed": args.seed,
         "plan": {k: getattr(plan, k) for k in plan.__dataclass_fields__},
@@ -294,8 +313,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _add_bundled_robot(command: argparse.ArgumentParser) -> None:
     """``--robot`` and ``--params-file`` of the commands that simulate a bundled robot."""
-    command.add_argument("--robot", choices=sorted(ROBOTS), default="paper",
-                         help="bundled robot simulated (default paper)")
+    command.add_argument(
+        "--robot", choices=sorted(ROBOTS), default="paper", help="bundled robot simulated (default paper)"
+    )
     command.add_argument("--params-file", help="ROS params file (default: the robot's bundled one)")
 
 
@@ -303,8 +323,9 @@ def _add_demo(sub) -> None:
     demo = sub.add_parser("demo", help="calibrate the paper's simulated robot from its nominal geometry")
     _add_bundled_robot(demo)
     demo.add_argument("--poses", type=int, default=100, help="poses used for identification (default 100)")
-    demo.add_argument("--candidates", type=int, default=400,
-                      help="feasible candidate poses to select from (default 400)")
+    demo.add_argument(
+        "--candidates", type=int, default=400, help="feasible candidate poses to select from (default 400)"
+    )
     demo.add_argument("--test-poses", type=int, default=200, help="poses for the accuracy check (default 200)")
     demo.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
     demo.set_defaults(func=_demo)
@@ -333,9 +354,14 @@ def _add_simulate(sub) -> None:
     sim = sub.add_parser("simulate", help="write a synthetic recording of the robot as a bag, with its truth")
     sim.add_argument("--out", required=True, help="bag folder to create")
     _add_bundled_robot(sim)
-    sim.add_argument("--tension-noise", type=float, default=0.5, metavar="N",
-                     help="force sensors' noise on the tensions (JointState effort) of robots with pulleys or "
-                          "elastic cables, N (default 0.5)")  # fmt: skip
+    sim.add_argument(
+        "--tension-noise",
+        type=float,
+        default=0.5,
+        metavar="N",
+        help="force sensors' noise on the tensions (JointState effort) of robots with pulleys or "
+        "elastic cables, N (default 0.5)",
+    )
     sim.add_argument("--poses", type=int, default=60, help="dwell poses (default 60)")
     sim.add_argument("--candidates", type=int, default=300, help="feasible poses to choose them from (default 300)")
     sim.add_argument("--dwell", type=float, default=2.0, help="dwell duration, s (default 2)")
@@ -345,11 +371,17 @@ def _add_simulate(sub) -> None:
     sim.add_argument("--dropouts", type=int, default=0, help="spans of 3 s where one sensor is silent (default 0)")
     _add_sensor_errors(sim)
     sim.add_argument(
-        "--wild-stamp-rate", type=float, default=0.0, metavar="F",
+        "--wild-stamp-rate",
+        type=float,
+        default=0.0,
+        metavar="F",
         help="fraction of each topic's messages whose header stamp seconds are 2^31 - 1, log time right (default 0)",
     )
     sim.add_argument(
-        "--garbage-rate", type=float, default=0.0, metavar="F",
+        "--garbage-rate",
+        type=float,
+        default=0.0,
+        metavar="F",
         help="fraction of messages written as random or truncated bytes (default 0)",
     )
     sim.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
@@ -359,19 +391,33 @@ def _add_simulate(sub) -> None:
 def _add_sensor_errors(sim: argparse.ArgumentParser) -> None:
     """The options of ``simulate`` for the sensor errors of :class:`~..sim.recording.RecordingPlan`."""
     sim.add_argument(
-        "--tilt-noise-tau", type=float, default=0.0, metavar="S",
+        "--tilt-noise-tau",
+        type=float,
+        default=0.0,
+        metavar="S",
         help="correlation time of the inclinometers' noise (AR(1), sd noise.tilt), s (default 0: white)",
     )
     sim.add_argument(
-        "--cable-resolution", type=float, default=0.0, metavar="M",
+        "--cable-resolution",
+        type=float,
+        default=0.0,
+        metavar="M",
         help="encoder count: readings are multiples of it, noise under the count, m (default 0: none)",
     )
     sim.add_argument(
-        "--tilt-bias", type=float, nargs=2, default=[0.0, 0.0], metavar=("B1", "B2"),
+        "--tilt-bias",
+        type=float,
+        nargs=2,
+        default=[0.0, 0.0],
+        metavar=("B1", "B2"),
         help="zero bias of inclinometers 1 and 2, rad (default 0 0; negative values as -0.002, not -2e-3)",
     )
     sim.add_argument(
-        "--tilt-scale", type=float, nargs=2, default=[0.0, 0.0], metavar=("S1", "S2"),
+        "--tilt-scale",
+        type=float,
+        nargs=2,
+        default=[0.0, 0.0],
+        metavar=("S1", "S2"),
         help="scale error of inclinometers 1 and 2 (dimensionless): they read (1 + S) tilt + B (default 0 0)",
     )
 
@@ -383,8 +429,9 @@ def _add_play(sub) -> None:
     ply.add_argument("--loop", action="store_true", help="start over at the end, until interrupted")
     ply.add_argument("--wait", type=float, default=0.0, help="seconds to wait for subscribers first (default 0)")
     ply.add_argument("--topics", nargs="+", help="only these topics")
-    ply.add_argument("--namespace", default="",
-                     help="publish the topics under this namespace, e.g. /robot7 (default: as recorded)")
+    ply.add_argument(
+        "--namespace", default="", help="publish the topics under this namespace, e.g. /robot7 (default: as recorded)"
+    )
     ply.set_defaults(func=_play)
 
 
@@ -392,22 +439,32 @@ def _add_call(sub) -> None:
     call = sub.add_parser("call", help="call a Trigger service of the node (calibrate_now, reset, save, apply, reject)")
     call.add_argument("service", choices=["calibrate_now", "reset", "save", "apply", "reject"])
     call.add_argument("--repeat", type=int, default=1, help="call it this many times in a row (default 1)")
-    call.add_argument("--node", default="cable_calibration",
-                      help="node name, with its namespace if any: robot7/cable_calibration (default cable_calibration)")
+    call.add_argument(
+        "--node",
+        default="cable_calibration",
+        help="node name, with its namespace if any: robot7/cable_calibration (default cable_calibration)",
+    )
     call.set_defaults(func=_call)
 
 
 def _add_live(sub) -> None:
-    live = sub.add_parser("live",
-                          help="the main job: start the node, play a bag into it over DDS, print what it publishes")
-    live.add_argument("--robot", choices=sorted(ROBOTS), default="paper",
-                      help="bundled robot whose recording and params file to use (default paper)")
+    live = sub.add_parser(
+        "live", help="the main job: start the node, play a bag into it over DDS, print what it publishes"
+    )
+    live.add_argument(
+        "--robot",
+        choices=sorted(ROBOTS),
+        default="paper",
+        help="bundled robot whose recording and params file to use (default paper)",
+    )
     live.add_argument("--bag", default=None, help="bag to play (default: the bundled recording of the robot)")
-    live.add_argument("--params-file", default=None,
-                      help="params file for the node (default: the robot's, config/<robot>.yaml)")
+    live.add_argument(
+        "--params-file", default=None, help="params file for the node (default: the robot's, config/<robot>.yaml)"
+    )
     live.add_argument("--rate", type=float, default=5.0, help="playback speed factor (default 5)")
-    live.add_argument("--report", metavar="DIR",
-                      help="also write the calibration report of what the node saved into DIR")
+    live.add_argument(
+        "--report", metavar="DIR", help="also write the calibration report of what the node saved into DIR"
+    )
     live.set_defaults(func=_live)
 
 

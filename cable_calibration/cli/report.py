@@ -1,5 +1,6 @@
 """Text reports of geometries and results, for terminals and logs (the core never prints:
 these functions return strings)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -10,7 +11,9 @@ from ..estimation.identification import IdentificationResult
 from ..report.units import UNITS_NOTE, display_unit
 
 
-def geometry_table(before: Geometry, after: Geometry, std: np.ndarray | None = None, truth: Geometry | None = None) -> str:
+def geometry_table(
+    before: Geometry, after: Geometry, std: np.ndarray | None = None, truth: Geometry | None = None
+) -> str:
     """One line per parameter: before, after (+- std), and the truth and error if known.
     Lengths in millimetres, gamma and the inclinometer biases in degrees, the inclinometer
     scale factors in thousandths (1000 = no scale error)."""

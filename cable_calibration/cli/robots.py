@@ -1,5 +1,6 @@
 """The bundled robots: what the ``demo``, ``simulate`` and ``live`` commands know of each --
 its simulated truth, params file and recording (paths in the package's share folder)."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
@@ -19,11 +20,19 @@ class BundledRobot:
 
 
 ROBOTS = {
-    "paper": BundledRobot("the paper's robot (Tables 2 and 4, offsets, gamma 0.5 deg)", paper_robot,
-                          "config/paper_robot.yaml", "bags/paper_robot"),
-    "eight_cable": BundledRobot("the eight-cable pulley robot (pulleys 40 mm, cables EA 200 kN)", eight_cable_robot,
-                                "config/eight_cable_robot.yaml", "bags/eight_cable_robot"),
-}  # fmt: skip
+    "paper": BundledRobot(
+        "the paper's robot (Tables 2 and 4, offsets, gamma 0.5 deg)",
+        paper_robot,
+        "config/paper_robot.yaml",
+        "bags/paper_robot",
+    ),
+    "eight_cable": BundledRobot(
+        "the eight-cable pulley robot (pulleys 40 mm, cables EA 200 kN)",
+        eight_cable_robot,
+        "config/eight_cable_robot.yaml",
+        "bags/eight_cable_robot",
+    ),
+}
 
 
 def robot_setup(robot: str, settings: Settings):

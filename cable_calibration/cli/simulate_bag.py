@@ -5,6 +5,7 @@ the bag can carry what drivers and links do to messages: header stamps whose sec
 2^31 - 1 (a driver's clock glitch) and messages replaced by random or truncated bytes
 (:func:`write_bag`'s ``wild_stamp_rate`` and ``garbage_rate``).
 """
+
 from __future__ import annotations
 
 from pathlib import Path

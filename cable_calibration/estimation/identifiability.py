@@ -1,11 +1,12 @@
 """Identifiability: which parameter combinations a pose set determines, and which it cannot.
 
 Works on the stacked identification Jacobian over all the layout's parameters (47 for the
-paper's six cables; the information factors of :mod:`observability`). Its null space holds the combinations no measurement can
-see. For this robot there are exactly 7 (the gauge): the translation of A (3), the rotation
-of A about the vertical (1) and the translation of B (3). A set of fixed parameters removes
-the gauge when it pins every one of those directions; fixing more than that constrains
-identifiable quantities and biases the estimate unless the fixed values are exactly right.
+paper's six cables; the information factors of :mod:`observability`). Its null space holds the
+combinations no measurement can see. For this robot there are exactly 7 (the gauge): the
+translation of A (3), the rotation of A about the vertical (1) and the translation of B (3). A
+set of fixed parameters removes the gauge when it pins every one of those directions; fixing
+more than that constrains identifiable quantities and biases the estimate unless the fixed
+values are exactly right.
 
 The inclinometers' zero biases and scale factors are identifiable. Measured on the paper's
 robot (:func:`sim.simulation.sample_poses`: random feasible poses, tilts up to 20 deg, the
@@ -35,6 +36,7 @@ by 1.7 times. Left out, they bias the geometry by many standard deviations (meas
 by default (:attr:`FrameConvention.free_indices`: 40 parameters), with a datasheet prior
 (:class:`priors.PriorSettings`: 0.05 deg, 1e-3) that only small windows feel.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -100,7 +102,10 @@ class FixedSetReport:
     def messages(self) -> list[str]:
         out = []
         if self.free_gauge:
-            out.append(f"fixing {', '.join(self.fixed)} leaves {self.free_gauge} gauge direction(s) free: the estimate is not unique")
+            out.append(
+                f"fixing {', '.join(self.fixed)} leaves {self.free_gauge} gauge direction(s) free: the estimate is "
+                "not unique"
+            )
         elif self.weak_gauge:
             out.append(
                 f"fixing {', '.join(self.fixed)} pins the gauge only weakly ({'; '.join(self.weak_gauge)}, strength "
@@ -125,7 +130,9 @@ def check_fixed_set(geometry: Geometry, fixed, weak: float = 0.05) -> FixedSetRe
     names = geometry.layout.names
     n_params = len(names)
     if any(isinstance(f, str) and f not in names for f in fixed):
-        raise InputError(f"fixed parameters must be names of {names[0]} .. {names[-1]}, got {[f for f in fixed if f not in names]}")
+        raise InputError(
+            f"fixed parameters must be names of {names[0]} .. {names[-1]}, got {[f for f in fixed if f not in names]}"
+        )
     idx = np.array([names.index(f) if isinstance(f, str) else int(f) for f in fixed], dtype=int)
     if idx.size and (idx.min() < 0 or idx.max() >= n_params):
         raise InputError(f"fixed parameters must be indices 0..{n_params - 1} or names")
@@ -197,12 +204,15 @@ class IdentifiabilityReport:
             f"rank {self.rank} of {len(self.singular_values)}: {self.n_unidentifiable} unidentifiable direction(s)"
             + (" = the 7 gauge directions" if self.n_unidentifiable == 7 and self.gauge_match < 1e-3 else ""),
             f"singular values of the free set: largest {self.free_singular_values[0]:.3g}, smallest "
-            f"{self.free_singular_values[-1]:.3g}, ratio {self.free_singular_values[0] / max(self.free_singular_values[-1], 1e-300):.3g}",
+            f"{self.free_singular_values[-1]:.3g}, ratio "
+            f"{self.free_singular_values[0] / max(self.free_singular_values[-1], 1e-300):.3g}",
         ]
         lines.append(f"condition of the column-scaled free set {self.condition:.3g}")
         errors = [n for n in self.free_names if n.startswith(("bias", "scale"))]
         if errors:
-            lines.append("inclinometer errors, Cramer-Rao sd: " + ", ".join(f"{n} {self.std_of(n):.2g}" for n in errors))
+            lines.append(
+                "inclinometer errors, Cramer-Rao sd: " + ", ".join(f"{n} {self.std_of(n):.2g}" for n in errors)
+            )
         lines += [f"weak direction (sv {sv:.3g}): {text}" for sv, text in self.weakest]
         lines += self.fixed_set.messages()
         return "\n".join(lines)
@@ -295,14 +305,26 @@ class PulleyReport:
         axes = np.flatnonzero(self.axis_identifiable) + 1
         return (
             f"pulley radii sd {np.min(self.radius_std) * 1e3:.3g}..{np.max(self.radius_std) * 1e3:.3g} mm"
-            + (f", radii of cables {fixed.tolist()} not identifiable (held at the nominal)" if fixed.size else ", all identifiable")
+            + (
+                f", radii of cables {fixed.tolist()} not identifiable (held at the nominal)"
+                if fixed.size
+                else ", all identifiable"
+            )
             + f"; a_i along its axis sd up to {np.max(self.along_axis_std) * 1e3:.3g} mm"
-            + f"; swivel axes would be identifiable for cables {axes.tolist()} (sd {np.min(self.axis_std):.2g}..{np.max(self.axis_std):.2g} rad; held at the nominal)"
+            + f"; swivel axes would be identifiable for cables {axes.tolist()} (sd "
+            f"{np.min(self.axis_std):.2g}..{np.max(self.axis_std):.2g} rad; held at the nominal)"
         )
 
 
-def pulley_report(geometry: Geometry, position: np.ndarray, rotation: np.ndarray, sigmas: np.ndarray, *,
-                  convention: FrameConvention = FrameConvention(), stretch: np.ndarray | None = None) -> PulleyReport:  # fmt: skip
+def pulley_report(
+    geometry: Geometry,
+    position: np.ndarray,
+    rotation: np.ndarray,
+    sigmas: np.ndarray,
+    *,
+    convention: FrameConvention = FrameConvention(),
+    stretch: np.ndarray | None = None,
+) -> PulleyReport:
     """Identifiability of the pulley parameters of ``geometry`` (which must have pulleys) from
     poses ``position`` (N, 3), ``rotation`` (N, 3, 3) measured with standard deviations
     ``sigmas`` (N, m + 2) (see :class:`PulleyReport`). The axes' columns are the lengths'
@@ -334,7 +356,9 @@ def pulley_report(geometry: Geometry, position: np.ndarray, rotation: np.ndarray
     base_cov = np.linalg.pinv(info[: len(free), : len(free)], hermitian=True)  # the estimated set alone
     full_cov = np.linalg.pinv(info, hermitian=True)  # with the axes as well
     where = {int(p): k for k, p in enumerate(free)}
-    radius_std = np.array([np.sqrt(max(base_cov[where[lay.radii.start + i]] [where[lay.radii.start + i]], 0.0)) for i in range(m)])
+    radius_std = np.array(
+        [np.sqrt(max(base_cov[where[lay.radii.start + i]][where[lay.radii.start + i]], 0.0)) for i in range(m)]
+    )
     along = np.zeros(m)
     for i in range(m):
         idx = [where.get(3 * i + k) for k in range(3)]
@@ -350,7 +374,9 @@ def pulley_report(geometry: Geometry, position: np.ndarray, rotation: np.ndarray
     return PulleyReport(radius_std, radius_std < MAX_RADIUS_STD, along, axis_std, axis_std < MAX_AXIS_STD)
 
 
-def identifiable_free(geometry: Geometry, report: PulleyReport | None, convention: FrameConvention = FrameConvention()) -> np.ndarray:
+def identifiable_free(
+    geometry: Geometry, report: PulleyReport | None, convention: FrameConvention = FrameConvention()
+) -> np.ndarray:
     """The free set of ``convention`` for ``geometry``, less the pulley radii ``report`` finds
     not identifiable (held at the start geometry's values, the nominal's or the current's)."""
     free = convention.free(geometry.layout)

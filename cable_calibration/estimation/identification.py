@@ -17,6 +17,7 @@ poses marginalized; its inverse is the parameter covariance. The linear algebra,
 termination tests, the robust loss and the covariance are the pieces of :mod:`.lm`;
 :func:`identify` strings them together.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -56,8 +57,14 @@ from .lm import (
 )
 
 __all__ = [
-    "LOSSES", "IdentificationOptions", "IdentificationResult", "Prior", "Status", "identify", "reduced_information",
-]  # fmt: skip
+    "LOSSES",
+    "IdentificationOptions",
+    "IdentificationResult",
+    "Prior",
+    "Status",
+    "identify",
+    "reduced_information",
+]
 
 # The starting poses: each pose fitted to its observation with the start geometry fixed. The
 # fit need not be tight (the joint iteration refines the poses with the geometry): a pose
@@ -107,7 +114,9 @@ class IdentificationOptions:
     xtol_sigma: float = 1e-4
     loss: str = setting("cauchy", "", "Residual loss: linear, huber or cauchy.", choices=LOSSES)
     loss_scale: float = setting(3.0, "sigma", "Robust loss threshold, in standard deviations.", low=0.0, low_open=True)
-    max_chi2_dof: float = setting(10.0, "", "A fit above this chi-square per degree of freedom is a poor fit.", low=0.0, low_open=True)
+    max_chi2_dof: float = setting(
+        10.0, "", "A fit above this chi-square per degree of freedom is a poor fit.", low=0.0, low_open=True
+    )
     singular_condition: float = 1e6
     prior: Prior | None = None
 
@@ -295,7 +304,9 @@ def _free_indices(convention: FrameConvention, free_indices, layout: Layout) -> 
         return convention.free(layout)
     free = np.unique(np.asarray(free_indices, dtype=int))
     if free.size == 0 or free.min() < 0 or free.max() >= layout.n_params:
-        raise InputError(f"free_indices must be indices 0..{layout.n_params - 1}, got {np.asarray(free_indices).tolist()}")
+        raise InputError(
+            f"free_indices must be indices 0..{layout.n_params - 1}, got {np.asarray(free_indices).tolist()}"
+        )
     return free
 
 
@@ -305,7 +316,9 @@ def _initial_poses(n, position0, rotation0, home):
         position0 = np.asarray(position0, dtype=float)
         rotation0 = np.asarray(rotation0, dtype=float)
         if position0.shape not in ((3,), (n, 3)) or rotation0.shape not in ((3, 3), (n, 3, 3)):
-            raise InputError(f"initial poses must have shapes ({n}, 3) and ({n}, 3, 3), got {position0.shape} and {rotation0.shape}")
+            raise InputError(
+                f"initial poses must have shapes ({n}, 3) and ({n}, 3, 3), got {position0.shape} and {rotation0.shape}"
+            )
         return position0, rotation0, True
     if home is None:
         raise InputError("identify needs initial poses (position0, rotation0) or a home pose")
@@ -327,15 +340,15 @@ def _starting_point(problem: _Problem, theta, start: Geometry, obs: Observations
     is kept wherever it scores lower under the robust cost at ``loss_scale``.
     """
     n = len(obs)
-    position, rotation, _ = refine_poses(
-        start, obs, p0, r0, rtol=START_POSE_RTOL, max_iterations=START_POSE_ITERATIONS
-    )
+    position, rotation, _ = refine_poses(start, obs, p0, r0, rtol=START_POSE_RTOL, max_iterations=START_POSE_ITERATIONS)
     evaluation = problem.evaluate(theta, position, rotation)
     if warm and problem.options.loss != "linear":
         p0 = np.broadcast_to(p0, (n, 3))
         r0 = np.broadcast_to(r0, (n, 3, 3))
         given = problem.evaluate(theta, p0, r0)
-        keep = np.sum(problem.robust_cost(given.residuals), axis=1) < np.sum(problem.robust_cost(evaluation.residuals), axis=1)
+        keep = np.sum(problem.robust_cost(given.residuals), axis=1) < np.sum(
+            problem.robust_cost(evaluation.residuals), axis=1
+        )
         if np.any(keep):
             position, rotation = _rows(keep, p0, position), _rows(keep, r0, rotation)
             a, b = given.model, evaluation.model
@@ -355,7 +368,16 @@ class _Accepted(NamedTuple):
     evaluation: Evaluation
 
 
-def _lower_the_cost(problem: _Problem, theta, position, rotation, here: Evaluation, normal: NormalEquations, damping: float, may_stop: bool):
+def _lower_the_cost(
+    problem: _Problem,
+    theta,
+    position,
+    rotation,
+    here: Evaluation,
+    normal: NormalEquations,
+    damping: float,
+    may_stop: bool,
+):
     """Damped steps from ``here`` until one lowers the cost, the damping multiplied by
     :data:`lm.DAMPING_INCREASE` after each that does not (singular, out of the model's
     domain, or uphill). Returns (the accepted step or None, the damping, a final status or
@@ -462,7 +484,7 @@ def _iterate(problem: _Problem, theta, position, rotation, here: Evaluation):
         annealing = problem.annealing  # the threshold only moves at the start of an iteration
         accepted, damping, status, message = _lower_the_cost(
             problem, theta, position, rotation, here, normal, damping, not annealing
-        )  # fmt: skip
+        )
         if status is not None:
             break
         gain = (here.cost - accepted.evaluation.cost) / here.cost
@@ -476,7 +498,9 @@ def _iterate(problem: _Problem, theta, position, rotation, here: Evaluation):
     return theta, position, rotation, here, normal, iterations, status, message
 
 
-def _finish(problem: _Problem, theta, position, rotation, here: Evaluation, normal, iterations, status, message) -> IdentificationResult:
+def _finish(
+    problem: _Problem, theta, position, rotation, here: Evaluation, normal, iterations, status, message
+) -> IdentificationResult:
     """The result at the last accepted point: covariance, degrees of freedom, final status."""
     options, free = problem.options, problem.free
     r = here.residuals
@@ -495,7 +519,8 @@ def _finish(problem: _Problem, theta, position, rotation, here: Evaluation, norm
         if not uncertainty.identifiable and status is Status.CONVERGED:
             status = Status.NOT_IDENTIFIABLE
             message = (
-                f"the identification Jacobian is rank deficient for these poses (condition {uncertainty.total_condition:.3g} > "
+                "the identification Jacobian is rank deficient for these poses (condition "
+                f"{uncertainty.total_condition:.3g} > "
                 f"{options.singular_condition:.3g}): some free parameters are not identifiable from them"
             )
     elif status is not Status.NUMERICAL_ERROR:

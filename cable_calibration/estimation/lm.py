@@ -24,6 +24,7 @@ tested on its own; :func:`identification.identify` only strings them together:
 - the covariance at the solution and the degrees of freedom (:func:`covariance_at_solution`,
   :func:`degrees_of_freedom`).
 """
+
 from __future__ import annotations
 
 import enum
@@ -46,11 +47,15 @@ GEOMETRY_RIDGE = 1e-12  # added to the diagonal of U, relative to (1 + U_ii): ke
 MARGINAL_RIDGE = 1e-14  # added to the diagonal of each pose block when marginalizing the poses at the solution
 
 # --- termination ----------------------------------------------------------------------------
-AT_MINIMUM = 1e-9  # when no trial step lowers the cost, a Gauss-Newton decrease predicted below this fraction of the cost means a minimum (to round-off), a larger one a stall
+# When no trial step lowers the cost, a Gauss-Newton decrease predicted below this fraction of
+# the cost means a minimum (to round-off), a larger one a stall.
+AT_MINIMUM = 1e-9
 
 # --- robust loss ----------------------------------------------------------------------------
 MAD_TO_SIGMA = 1.4826  # median absolute deviation to standard deviation, for normally distributed values
-ANNEAL_SIGMAS = 3.0  # the annealed robust threshold is at least this many robust standard deviations of the current residuals
+ANNEAL_SIGMAS = (
+    3.0  # the annealed robust threshold is at least this many robust standard deviations of the current residuals
+)
 TINY = 1e-300  # floor under divisors and square roots of quantities that may be exactly zero
 
 LOSSES = ("linear", "huber", "cauchy")
@@ -102,6 +107,7 @@ class Step(NamedTuple):
 
 
 # --- linear algebra over the 6 x 6 pose blocks ---------------------------------------------
+
 
 def _lower_inverse(lower: np.ndarray) -> np.ndarray:
     """Inverses of lower-triangular matrices (..., k, k), row by row (forward substitution on

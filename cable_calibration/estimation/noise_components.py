@@ -20,6 +20,7 @@ pose blocks of the normal matrix and S the reduced information of the geometry (
 included), h_i = j_p V_n^-1 j_p^T + g S^-1 g^T, g = j_g - j_p V_n^-1 W_n^T, for measurement
 row i of pose n (whitened Jacobian rows j_g over the free parameters, j_p over the pose).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -31,6 +32,7 @@ from ..model.measurement import Observations, predict
 from .identification import IdentificationOptions, IdentificationResult, identify
 from .lm import Status, loss_function
 
+
 def group_columns(n_cables: int) -> tuple[slice, slice, slice]:
     """The columns of each sensor group among an observation's m + 2 values."""
     return slice(0, n_cables), slice(n_cables, n_cables + 1), slice(n_cables + 1, n_cables + 2)
@@ -40,7 +42,11 @@ GROUP_COLUMNS = group_columns(6)  # of the 6-cable robot's 8 values
 MAX_ROUNDS = 6  # refits with rescaled noise at most
 SETTLED = 0.02  # the factors have settled when none changes by more than this fraction
 FACTOR_RANGE = (0.05, 1000.0)  # a factor is kept within this range (beyond it the data say nothing useful)
-USABLE = (Status.CONVERGED, Status.POOR_FIT, Status.MAX_ITERATIONS)  # fits whose residuals say something about the noise
+USABLE = (
+    Status.CONVERGED,
+    Status.POOR_FIT,
+    Status.MAX_ITERATIONS,
+)  # fits whose residuals say something about the noise
 MIN_REDUNDANCY = 3.0  # a group with less redundancy keeps its factor at 1: nothing to estimate it from
 
 
@@ -80,7 +86,9 @@ def hat_diagonal(result: IdentificationResult, obs: Observations, options: Ident
     return np.clip(pose_part + geometry_part, 0.0, 1.0)
 
 
-def group_factors(result: IdentificationResult, obs: Observations, options: IdentificationOptions) -> tuple[np.ndarray, np.ndarray]:
+def group_factors(
+    result: IdentificationResult, obs: Observations, options: IdentificationOptions
+) -> tuple[np.ndarray, np.ndarray]:
     """The variance-component factors s_g (3,) of the module docstring for a fit
     ``result`` of ``obs``, and each group's redundancy (3,)."""
     pred = predict(result.geometry, result.position, result.rotation, obs.stretch)
@@ -126,9 +134,14 @@ def identify_with_noise_scales(
         if np.max(np.abs(proposal / used - 1.0)) <= SETTLED:
             break
         refit = identify(
-            scaled(obs, proposal), result.geometry, convention=convention, free_indices=result.free_indices,
-            position0=result.position, rotation0=result.rotation, options=options,
-        )  # fmt: skip
+            scaled(obs, proposal),
+            result.geometry,
+            convention=convention,
+            free_indices=result.free_indices,
+            position0=result.position,
+            rotation0=result.rotation,
+            options=options,
+        )
         if refit.status not in USABLE or (result.status is Status.CONVERGED and refit.status is not Status.CONVERGED):
             break  # keep the last accepted fit, with the factors it was fitted with
         result, used = refit, proposal
@@ -176,7 +189,9 @@ DIAGNOSIS_ROUNDS = 12  # refits of the per-column variance components when a mis
 TIED = 0.8  # a second column whose factor is within this fraction of the largest is named too
 
 
-def column_factors(result: IdentificationResult, obs: Observations, *, convention: FrameConvention, options: IdentificationOptions) -> np.ndarray:
+def column_factors(
+    result: IdentificationResult, obs: Observations, *, convention: FrameConvention, options: IdentificationOptions
+) -> np.ndarray:
     """Variance components (m + 2,) per measurement column, iterated with refits: a model error
     on one sensor ends up on its own column, although a single fit spreads it over the others
     (the tilts are mostly spent on the poses, so they take up what a cable's error turns the
@@ -191,9 +206,14 @@ def column_factors(result: IdentificationResult, obs: Observations, *, conventio
             break
         rescaled = obs.rescaled(total[:m], total[m:])
         refit = identify(
-            rescaled, fit.geometry, convention=convention, free_indices=fit.free_indices,
-            position0=fit.position, rotation0=fit.rotation, options=options,
-        )  # fmt: skip
+            rescaled,
+            fit.geometry,
+            convention=convention,
+            free_indices=fit.free_indices,
+            position0=fit.position,
+            rotation0=fit.rotation,
+            options=options,
+        )
         if refit.status not in (Status.CONVERGED, Status.POOR_FIT):
             break
         fit = refit
@@ -204,7 +224,9 @@ def _column_name(column: int, n_cables: int) -> str:
     return f"cable {column + 1}" if column < n_cables else f"inclinometer {column - n_cables + 1}"
 
 
-def describe_misfit(result: IdentificationResult, obs: Observations, *, convention: FrameConvention, options: IdentificationOptions) -> str:
+def describe_misfit(
+    result: IdentificationResult, obs: Observations, *, convention: FrameConvention, options: IdentificationOptions
+) -> str:
     """Where residuals exceed the dwells' own noise (``obs``: as the dwells gave it), in
     words: the measurement column(s) with the largest factor (:func:`column_factors`), and
     the pose variable the residual follows, if any (a sign of what the model lacks: a

@@ -11,6 +11,7 @@ Stacking F over poses gives the identification Jacobian of the paper's nested fo
 (up to a rotation within each pose's two rows); the information of a pose set is the sum of
 its poses' shares, so indices and selection work on F alone.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -47,12 +48,18 @@ def _null_space(pred, sigmas):
     sig = np.broadcast_to(np.asarray(sigmas, dtype=float), pred.values.shape)
     jp = pred.pose / sig[..., None]
     jg = pred.geometry / sig[..., None]
-    u, _, _ = np.linalg.svd(jp, full_matrices=True)  # (N, m + 2, m + 2); the last m - 4 columns span Jp's left null space
+    u, _, _ = np.linalg.svd(
+        jp, full_matrices=True
+    )  # (N, m + 2, m + 2); the last m - 4 columns span Jp's left null space
     return u[:, :, 6:], jg, sig
 
 
 def projected_residuals(
-    geometry: Geometry, position: np.ndarray, rotation: np.ndarray, values: np.ndarray, sigmas: np.ndarray,
+    geometry: Geometry,
+    position: np.ndarray,
+    rotation: np.ndarray,
+    values: np.ndarray,
+    sigmas: np.ndarray,
     stretch: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """What each pose says about the geometry once its own pose is eliminated: ``z`` (N, m - 4),

@@ -1,5 +1,6 @@
 """The prior on the geometry as the user sets it: one standard deviation per kind of
 parameter around the nominal geometry (manufacturing tolerance), 0 for no prior."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -24,17 +25,34 @@ class PriorSettings:
     windows.
     """
 
-    base_sigma: float = setting(0.05, "m", "Prior standard deviation of each base coordinate around the nominal (0 = no prior).", low=0.0)
-    platform_sigma: float = setting(0.05, "m", "Prior standard deviation of each platform coordinate (0 = no prior).", low=0.0)
+    base_sigma: float = setting(
+        0.05, "m", "Prior standard deviation of each base coordinate around the nominal (0 = no prior).", low=0.0
+    )
+    platform_sigma: float = setting(
+        0.05, "m", "Prior standard deviation of each platform coordinate (0 = no prior).", low=0.0
+    )
     offset_sigma: float = setting(0.05, "m", "Prior standard deviation of each encoder offset (0 = no prior).", low=0.0)
     gamma_sigma: float = setting(0.05, "rad", "Prior standard deviation of gamma (0 = no prior).", low=0.0)
     inclinometer_bias_sigma: float = setting(
-        float(np.deg2rad(0.05)), "rad", "Prior standard deviation of each inclinometer's zero bias (0.05 deg, a datasheet's zero offset; 0 = no prior).", low=0.0
-    )  # fmt: skip
+        float(np.deg2rad(0.05)),
+        "rad",
+        "Prior standard deviation of each inclinometer's zero bias (0.05 deg, a datasheet's zero offset; 0 = no "
+        "prior).",
+        low=0.0,
+    )
     inclinometer_scale_sigma: float = setting(
-        1e-3, "", "Prior standard deviation of each inclinometer's scale factor (0.1 %, a datasheet's sensitivity error; 0 = no prior).", low=0.0
-    )  # fmt: skip
-    pulley_radius_sigma: float = setting(0.005, "m", "Prior standard deviation of each pulley radius around the nominal (robots with pulleys; 0 = no prior).", low=0.0)
+        1e-3,
+        "",
+        "Prior standard deviation of each inclinometer's scale factor (0.1 %, a datasheet's sensitivity error; 0 = no "
+        "prior).",
+        low=0.0,
+    )
+    pulley_radius_sigma: float = setting(
+        0.005,
+        "m",
+        "Prior standard deviation of each pulley radius around the nominal (robots with pulleys; 0 = no prior).",
+        low=0.0,
+    )
 
     def prior(self, nominal: Geometry) -> Prior | None:
         """The Gaussian prior around ``nominal`` (None when every sigma is 0), in its layout."""

@@ -1,5 +1,6 @@
 """How well a fixed geometry explains observations: each pose fitted on its own, residuals
 in physical units (metres for cables, radians for tilts) and chi-square per pose."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -34,6 +35,11 @@ def explain(geometry: Geometry, obs, position0, rotation0) -> Explained:
     resid = predict(geometry, position, rotation, obs.stretch).values - obs.values
     m = obs.n_cables
     return Explained(
-        float(np.sqrt(np.mean(resid[:, :m] ** 2))), float(np.sqrt(np.mean(resid[:, m:] ** 2))), float(np.median(chi2)), chi2,
-        resid, position, rotation,
-    )  # fmt: skip
+        float(np.sqrt(np.mean(resid[:, :m] ** 2))),
+        float(np.sqrt(np.mean(resid[:, m:] ** 2))),
+        float(np.median(chi2)),
+        chi2,
+        resid,
+        position,
+        rotation,
+    )

@@ -4,6 +4,7 @@ Messages are read in log-time order, decoded, routed (:mod:`.router`) into a
 :class:`calibrator.Calibrator`; identifications run when the schedule says so (stamp time),
 and once more at the end of the bag if poses came since the last one.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field

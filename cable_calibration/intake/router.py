@@ -5,6 +5,7 @@ the driver fills ``effort``), Imu to the tilt of each
 inclinometer configured on that topic (a dual-axis device is one topic, two axes). A message
 the adapters reject is counted by topic and reason and goes no further.
 """
+
 from __future__ import annotations
 
 from collections import Counter

@@ -1,4 +1,5 @@
 """Files that readers see whole: the old content or the new, never a part."""
+
 from __future__ import annotations
 
 import os

@@ -3,6 +3,7 @@
 A bag is a ``.mcap`` file or a rosbag2 folder. Messages come out as CDR bytes, to be decoded
 by :mod:`msg_adapters.cdr` (or rosbags, or rclpy); nothing here needs rclpy.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -75,7 +76,10 @@ def bag_topics(path: str | Path) -> dict[str, BagTopic]:
             except Exception as err:
                 raise BagError(f"{file}: corrupt or truncated MCAP summary ({type(err).__name__}: {err})") from err
             if summary is None:
-                raise BagError(f"{file} has no summary section: it is truncated (was the recording stopped abruptly? try ros2 bag reindex)")
+                raise BagError(
+                    f"{file} has no summary section: it is truncated (was the recording stopped abruptly? try ros2 "
+                    "bag reindex)"
+                )
             counts = summary.statistics.channel_message_counts if summary.statistics else {}
             for cid, channel in summary.channels.items():
                 schema = summary.schemas.get(channel.schema_id)
@@ -115,7 +119,9 @@ def read_raw(path: str | Path, topics: Iterable[str], ordered: bool = False) -> 
             try:
                 for _, channel, message in reader.iter_messages(topics=wanted, log_time_order=ordered):
                     if channel.message_encoding != "cdr":
-                        raise BagError(f"{file}: topic {channel.topic} is encoded {channel.message_encoding!r}, expected cdr")
+                        raise BagError(
+                            f"{file}: topic {channel.topic} is encoded {channel.message_encoding!r}, expected cdr"
+                        )
                     yield channel.topic, message.log_time, message.data
             except BagError:
                 raise

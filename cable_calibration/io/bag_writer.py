@@ -11,6 +11,7 @@ by it to CDR: the bytes rclpy writes, with the alignment padding zeroed where rc
 whatever was in its buffer, and without the bytes rclpy leaves past the message's end
 (test/test_bag.py compares them).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -122,7 +123,9 @@ class BagWriter:
         entry = self._topics.get(topic)
         if entry is None:
             raise BagError(f"topic {topic} was not added to the bag")
-        self._writer.add_message(entry.channel_id, log_time=log_time_ns, data=data, publish_time=log_time_ns, sequence=entry.sequence)
+        self._writer.add_message(
+            entry.channel_id, log_time=log_time_ns, data=data, publish_time=log_time_ns, sequence=entry.sequence
+        )
         entry.sequence += 1
         entry.count += 1
         self._start = log_time_ns if self._start is None else min(self._start, log_time_ns)
@@ -171,7 +174,9 @@ class BagWriter:
             return
         self._closed = True
         info = self._metadata()
-        self._writer.add_metadata("rosbag2", {"serialized_metadata": yaml.safe_dump(info, sort_keys=False), "ROS_DISTRO": "jazzy"})
+        self._writer.add_metadata(
+            "rosbag2", {"serialized_metadata": yaml.safe_dump(info, sort_keys=False), "ROS_DISTRO": "jazzy"}
+        )
         self._writer.finish()
         self._stream.close()
         (self.path / "metadata.yaml").write_text(yaml.safe_dump({"rosbag2_bagfile_information": info}, sort_keys=False))

@@ -10,6 +10,7 @@ rosidl generated into the type's ``.json``. The typestore is not used for either
 differs from rosidl's for types with ``char`` fields (5 of the 155 types installed here, e.g.
 ``std_msgs/msg/Char``; JointState and Imu agree, see test/test_bag.py).
 """
+
 from __future__ import annotations
 
 import functools
@@ -20,9 +21,22 @@ from .resources import share_path
 
 SEPARATOR = "=" * 80
 PRIMITIVES = {
-    "bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16",
-    "int32", "uint32", "int64", "uint64", "string", "wstring",
-}  # fmt: skip
+    "bool",
+    "byte",
+    "char",
+    "float32",
+    "float64",
+    "int8",
+    "uint8",
+    "int16",
+    "uint16",
+    "int32",
+    "uint32",
+    "int64",
+    "uint64",
+    "string",
+    "wstring",
+}
 
 
 @functools.cache

@@ -1,5 +1,6 @@
 """ROS 2 params files: reading one into flat dotted names (as ``--params-file`` does) and
 writing flat values back in ``ros2 param dump``'s nested layout."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -68,6 +69,8 @@ def read_params_file(path: str | Path, node_name: str = NODE_NAME) -> dict[str, 
 def write_params_file(path: str | Path, flat: dict[str, Any], node_name: str = NODE_NAME, header: str = "") -> None:
     """A ROS params file for ``node_name`` holding ``flat`` (dotted names), written atomically;
     ``header`` lines become comments at the top."""
-    text = yaml.safe_dump({f"/{node_name}": {"ros__parameters": nest(flat)}}, sort_keys=False, default_flow_style=None, width=100)
+    text = yaml.safe_dump(
+        {f"/{node_name}": {"ros__parameters": nest(flat)}}, sort_keys=False, default_flow_style=None, width=100
+    )
     comment = "".join(f"# {line}\n" for line in header.splitlines())
     atomic_write(path, comment + text)

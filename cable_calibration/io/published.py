@@ -15,6 +15,7 @@ the same layouts; the changes of the robot found (``calibration.changes_detected
 each encoder offset the geometry follows (``calibration.offset_rates``, 6, m/s; the
 published offsets are those at ``calibration.last_update_stamp``).
 """
+
 from __future__ import annotations
 
 from typing import Any
@@ -46,7 +47,9 @@ def geometry_values(geometry: Geometry, prefix: str = "geometry.") -> dict[str, 
         f"{prefix}inclinometer_bias": geometry.inclinometer_bias.tolist(),
         f"{prefix}inclinometer_scale": geometry.inclinometer_scale.tolist(),
         f"{prefix}pulley_radii": (geometry.pulley_radii if geometry.has_pulleys else np.zeros(m)).tolist(),
-        f"{prefix}pulley_axes": (geometry.pulley_axes if geometry.has_pulleys else np.tile(DEFAULT_PULLEY_AXIS, (m, 1))).ravel().tolist(),
+        f"{prefix}pulley_axes": (geometry.pulley_axes if geometry.has_pulleys else np.tile(DEFAULT_PULLEY_AXIS, (m, 1)))
+        .ravel()
+        .tolist(),
     }
 
 
@@ -70,7 +73,9 @@ def geometry_from_values(values: dict[str, Any], prefix: str = "geometry.") -> G
 
 NOT_AVAILABLE = -1.0  # published for a figure that is not available (the engine's NaN or inf)
 # The standard deviations, in the order of the vector: the axes are not estimated (none).
-STD_NAMES = tuple(name.replace("geometry.", "calibration.std.") for name in GEOMETRY_NAMES if name != "geometry.pulley_axes")
+STD_NAMES = tuple(
+    name.replace("geometry.", "calibration.std.") for name in GEOMETRY_NAMES if name != "geometry.pulley_axes"
+)
 _RADII_STD = "calibration.std.pulley_radii"
 
 
@@ -124,7 +129,9 @@ def published_values(state, message: str = "") -> dict[str, Any]:
             "calibration.std.inclinometer_bias": std[lay.bias].tolist(),
             "calibration.std.inclinometer_scale": std[lay.scale].tolist(),
             # A point anchor has no radius to estimate: 0, as for any parameter held fixed.
-            "calibration.std.pulley_radii": (std[lay.radii] if lay.radii is not None else np.zeros(lay.n_cables)).tolist(),
+            "calibration.std.pulley_radii": (
+                std[lay.radii] if lay.radii is not None else np.zeros(lay.n_cables)
+            ).tolist(),
         }
     )
     return values
@@ -132,8 +139,17 @@ def published_values(state, message: str = "") -> dict[str, Any]:
 
 CANDIDATE = "candidate."
 # The figures of calibration.* a candidate shows (calibration.std.* and .noise.* too).
-CANDIDATE_FIGURES = ("message", "residual_rms_cable", "residual_rms_tilt", "nominal_residual_rms_cable", "nominal_residual_rms_tilt",
-                     "chi2_dof", "poses_used", "condition_number", "last_update_stamp")  # fmt: skip
+CANDIDATE_FIGURES = (
+    "message",
+    "residual_rms_cable",
+    "residual_rms_tilt",
+    "nominal_residual_rms_cable",
+    "nominal_residual_rms_tilt",
+    "chi2_dof",
+    "poses_used",
+    "condition_number",
+    "last_update_stamp",
+)
 
 
 def candidate_values(current, candidate=None, decision=None, free: np.ndarray | None = None) -> dict[str, Any]:
@@ -155,7 +171,9 @@ def candidate_values(current, candidate=None, decision=None, free: np.ndarray | 
         group, _, rest = name.partition(".")
         if group == "geometry":
             values[f"{CANDIDATE}{rest}"] = value
-            values[f"{CANDIDATE}change.{rest}"] = (np.subtract(value, now[name]).tolist() if isinstance(value, list) else value - now[name])
+            values[f"{CANDIDATE}change.{rest}"] = (
+                np.subtract(value, now[name]).tolist() if isinstance(value, list) else value - now[name]
+            )
         elif rest in CANDIDATE_FIGURES or rest.startswith(("std.", "noise.")):
             values[f"{CANDIDATE}{rest}"] = value if candidate is not None or rest == "message" else _blank(value)
     values[f"{CANDIDATE}stamp"] = values.pop(f"{CANDIDATE}last_update_stamp")  # of its estimate (s, stamp time)

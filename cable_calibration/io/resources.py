@@ -6,6 +6,7 @@ Searched in this order: for this package, the source tree when run from a checko
 ``AMENT_PREFIX_PATH``: a colcon install or a sourced ROS); the pip install's
 ``sys.prefix/share/<package>`` (the ROS wheels put the interface packages' files there too).
 """
+
 from __future__ import annotations
 
 import sys

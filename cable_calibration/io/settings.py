@@ -9,6 +9,7 @@ table of docs/settings.md (``python -m cable_calibration.io.settings --markdown`
 and, through :class:`Settings`, the engine objects. Cable numbers in settings are 1-based,
 as on the robot; the engine's indices are 0-based.
 """
+
 from __future__ import annotations
 
 import difflib
@@ -60,48 +61,186 @@ def _section(name: str) -> tuple[Setting, ...]:
 
 
 SCHEMA: tuple[Setting, ...] = (
-    Setting("robot.name", "paper_robot", "", "Name of the robot configuration; a saved state of another robot is refused."),
-    Setting("robot.cable_joints", _JOINTS, "", "JointState names of cables 1..m (m >= 6), in cable order (distinct); the nominal lists below hold m or 3m values to match."),
+    Setting(
+        "robot.name", "paper_robot", "", "Name of the robot configuration; a saved state of another robot is refused."
+    ),
+    Setting(
+        "robot.cable_joints",
+        _JOINTS,
+        "",
+        "JointState names of cables 1..m (m >= 6), in cable order (distinct); the nominal lists below hold m or 3m "
+        "values to match.",
+    ),
     *_section("robot"),
-    Setting("robot.cable_stiffness", [0.0] * 6, "N", "Cable stiffness EA of cables 1..m (0 = rigid): the encoder reads the unstretched cable, l = (q + rho)(1 + T/EA), T from JointState effort, else (6 cables) the static tensions.", low=0.0),
-    Setting("nominal.base_attachments", NOMINAL_BASE.ravel().tolist(), "m", "Nominal a_i, x1 y1 z1 ... xm ym zm, base frame A (z up); with a pulley, where the cable meets it, on its swivel axis."),
-    Setting("nominal.platform_attachments", NOMINAL_PLATFORM.ravel().tolist(), "m", "Nominal b_i, platform (inclinometer) frame B."),
+    Setting(
+        "robot.cable_stiffness",
+        [0.0] * 6,
+        "N",
+        "Cable stiffness EA of cables 1..m (0 = rigid): the encoder reads the unstretched cable, l = (q + rho)(1 + "
+        "T/EA), T from JointState effort, else (6 cables) the static tensions.",
+        low=0.0,
+    ),
+    Setting(
+        "nominal.base_attachments",
+        NOMINAL_BASE.ravel().tolist(),
+        "m",
+        "Nominal a_i, x1 y1 z1 ... xm ym zm, base frame A (z up); with a pulley, where the cable meets it, on its "
+        "swivel axis.",
+    ),
+    Setting(
+        "nominal.platform_attachments",
+        NOMINAL_PLATFORM.ravel().tolist(),
+        "m",
+        "Nominal b_i, platform (inclinometer) frame B.",
+    ),
     Setting("nominal.cable_offsets", [0.0] * 6, "m", "Nominal encoder offsets rho_i (true length = reading + rho_i)."),
-    Setting("nominal.pulley_radii", [0.0] * 6, "m", "Nominal swivelling-pulley radius of cables 1..m (0 = a point anchor; all 0: the point-anchor model).", low=0.0),
-    Setting("nominal.pulley_axes", [0.0, 0.0, 1.0] * 6, "-", "Swivel axis of each pulley, 3m values: per cable a unit vector in frame A, the way the cable runs along it as it reaches the pulley."),
+    Setting(
+        "nominal.pulley_radii",
+        [0.0] * 6,
+        "m",
+        "Nominal swivelling-pulley radius of cables 1..m (0 = a point anchor; all 0: the point-anchor model).",
+        low=0.0,
+    ),
+    Setting(
+        "nominal.pulley_axes",
+        [0.0, 0.0, 1.0] * 6,
+        "-",
+        "Swivel axis of each pulley, 3m values: per cable a unit vector in frame A, the way the cable runs along it "
+        "as it reaches the pulley.",
+    ),
     Setting("nominal.inclinometer_gamma", 0.0, "rad", "Nominal non-perpendicularity of the inclinometers."),
-    Setting("nominal.inclinometer_bias", [0.0, 0.0], "rad", "Nominal zero bias of inclinometers 1 and 2 (inclinometer k reads scale_k alpha_k + bias_k)."),
-    Setting("nominal.inclinometer_scale", [1.0, 1.0], "", "Nominal scale factor of inclinometers 1 and 2 (positive; 1 = no scale error)."),
-    Setting("convention.base_origin", _CONVENTION.base_origin + 1, "", "Base point at the origin of A (cable number, 1..m).", low=1),
-    Setting("convention.base_x_axis", _CONVENTION.base_x_axis + 1, "", "Base point that defines A's x axis (its y is 0).", low=1),
-    Setting("convention.platform_origin", _CONVENTION.platform_origin + 1, "", "Platform point at the origin of B.", low=1),
-    Setting("topics.joint_states", "joint_states", "", "sensor_msgs/JointState topic of the cable lengths (position = encoder length, m); relative names resolve in the node's namespace."),
-    Setting("topics.inclinometer_1", "inclinometer_1/imu", "", "sensor_msgs/Imu topic of inclinometer 1 (its axis is x of frame B)."),
-    Setting("topics.inclinometer_1_axis", "x", "", "Sensitive axis of inclinometer 1 in its Imu frame.", choices=("x", "y", "z")),
-    Setting("topics.inclinometer_2", "inclinometer_2/imu", "", "sensor_msgs/Imu topic of inclinometer 2 (the same topic twice for a dual-axis device)."),
-    Setting("topics.inclinometer_2_axis", "x", "", "Sensitive axis of inclinometer 2 in its Imu frame.", choices=("x", "y", "z")),
+    Setting(
+        "nominal.inclinometer_bias",
+        [0.0, 0.0],
+        "rad",
+        "Nominal zero bias of inclinometers 1 and 2 (inclinometer k reads scale_k alpha_k + bias_k).",
+    ),
+    Setting(
+        "nominal.inclinometer_scale",
+        [1.0, 1.0],
+        "",
+        "Nominal scale factor of inclinometers 1 and 2 (positive; 1 = no scale error).",
+    ),
+    Setting(
+        "convention.base_origin",
+        _CONVENTION.base_origin + 1,
+        "",
+        "Base point at the origin of A (cable number, 1..m).",
+        low=1,
+    ),
+    Setting(
+        "convention.base_x_axis",
+        _CONVENTION.base_x_axis + 1,
+        "",
+        "Base point that defines A's x axis (its y is 0).",
+        low=1,
+    ),
+    Setting(
+        "convention.platform_origin", _CONVENTION.platform_origin + 1, "", "Platform point at the origin of B.", low=1
+    ),
+    Setting(
+        "topics.joint_states",
+        "joint_states",
+        "",
+        "sensor_msgs/JointState topic of the cable lengths (position = encoder length, m); relative names resolve in "
+        "the node's namespace.",
+    ),
+    Setting(
+        "topics.inclinometer_1",
+        "inclinometer_1/imu",
+        "",
+        "sensor_msgs/Imu topic of inclinometer 1 (its axis is x of frame B).",
+    ),
+    Setting(
+        "topics.inclinometer_1_axis",
+        "x",
+        "",
+        "Sensitive axis of inclinometer 1 in its Imu frame.",
+        choices=("x", "y", "z"),
+    ),
+    Setting(
+        "topics.inclinometer_2",
+        "inclinometer_2/imu",
+        "",
+        "sensor_msgs/Imu topic of inclinometer 2 (the same topic twice for a dual-axis device).",
+    ),
+    Setting(
+        "topics.inclinometer_2_axis",
+        "x",
+        "",
+        "Sensitive axis of inclinometer 2 in its Imu frame.",
+        choices=("x", "y", "z"),
+    ),
     *_section("rest"),
     *_section("window"),
     *_section("noise"),
     *_section("prior"),
     *_section("identification"),
-    Setting("state.file", "", "", "State file (geometry and window) saved after each accepted update; empty: $ROS_HOME/cable_calibration/<robot.name>.state.json."),
-    Setting("state.params_file", "", "", "Where ~/save writes the geometry as a params file; empty: beside the state file."),
-    Setting("state.report_dir", "", "", "Folder where ~/save writes the calibration report (index.html and its figures); empty: <robot.name>.report beside the params file."),
-    Setting("diagnostics.silent_after_s", 2.0, "s", "A topic with no message for this long (wall time) while others arrive is reported silent.", low=0.0, low_open=True),
+    Setting(
+        "state.file",
+        "",
+        "",
+        "State file (geometry and window) saved after each accepted update; empty: "
+        "$ROS_HOME/cable_calibration/<robot.name>.state.json.",
+    ),
+    Setting(
+        "state.params_file", "", "", "Where ~/save writes the geometry as a params file; empty: beside the state file."
+    ),
+    Setting(
+        "state.report_dir",
+        "",
+        "",
+        "Folder where ~/save writes the calibration report (index.html and its figures); empty: <robot.name>.report "
+        "beside the params file.",
+    ),
+    Setting(
+        "diagnostics.silent_after_s",
+        2.0,
+        "s",
+        "A topic with no message for this long (wall time) while others arrive is reported silent.",
+        low=0.0,
+        low_open=True,
+    ),
     *_section("acceptance"),
-    Setting("acceptance.auto_apply", True, "", "An accepted estimate replaces the published geometry at once; false: it is published as candidate.* until ~/apply (or ~/reject)."),
+    Setting(
+        "acceptance.auto_apply",
+        True,
+        "",
+        "An accepted estimate replaces the published geometry at once; false: it is published as candidate.* until "
+        "~/apply (or ~/reject).",
+    ),
     *_section("change"),
-    Setting("lifecycle.autostart", True, "", "Configure and activate at start (ros2 run behaves as an unmanaged node); false: wait in unconfigured for a lifecycle manager."),
-    Setting("markers.frame_id", "cable_base", "", "TF frame of the base frame A, in which ~/markers draws the geometry."),
-    Setting("markers.ellipsoid_scale", 100.0, "", "The 3-sigma uncertainty ellipsoids on ~/markers are drawn this many times their size (said in the marker text).", low=0.0, low_open=True),
-)  # fmt: skip
+    Setting(
+        "lifecycle.autostart",
+        True,
+        "",
+        "Configure and activate at start (ros2 run behaves as an unmanaged node); false: wait in unconfigured for a "
+        "lifecycle manager.",
+    ),
+    Setting(
+        "markers.frame_id", "cable_base", "", "TF frame of the base frame A, in which ~/markers draws the geometry."
+    ),
+    Setting(
+        "markers.ellipsoid_scale",
+        100.0,
+        "",
+        "The 3-sigma uncertainty ellipsoids on ~/markers are drawn this many times their size (said in the marker "
+        "text).",
+        low=0.0,
+        low_open=True,
+    ),
+)
 DEFAULTS: dict[str, Any] = {s.name: s.default for s in SCHEMA}
 # Settings with one (or three) values per cable: their length follows robot.cable_joints.
 PER_CABLE: dict[str, int] = {
-    "robot.cable_joints": 1, "robot.cable_stiffness": 1, "nominal.base_attachments": 3, "nominal.platform_attachments": 3,
-    "nominal.cable_offsets": 1, "nominal.pulley_radii": 1, "nominal.pulley_axes": 3,
-}  # fmt: skip
+    "robot.cable_joints": 1,
+    "robot.cable_stiffness": 1,
+    "nominal.base_attachments": 3,
+    "nominal.platform_attachments": 3,
+    "nominal.cable_offsets": 1,
+    "nominal.pulley_radii": 1,
+    "nominal.pulley_axes": 3,
+}
 MIN_CABLES = 6
 BY_NAME: dict[str, Setting] = {s.name: s for s in SCHEMA}
 assert len(BY_NAME) == len(SCHEMA), "a setting is declared twice"
@@ -155,7 +294,9 @@ def _coerce(setting: Setting, value: Any) -> Any:
         per = PER_CABLE.get(name)
         if per is not None:
             if not isinstance(value, (list, tuple)) or len(value) % per or len(value) < per * MIN_CABLES:
-                raise ConfigError(f"{name} must be a list of {per} value(s) per cable, at least {MIN_CABLES} cables, got {value!r}")
+                raise ConfigError(
+                    f"{name} must be a list of {per} value(s) per cable, at least {MIN_CABLES} cables, got {value!r}"
+                )
         elif not isinstance(value, (list, tuple)) or len(value) != len(default):
             raise ConfigError(f"{name} must be a list of {len(default)} values, got {value!r}")
         if isinstance(default[0], str):
@@ -229,17 +370,26 @@ class Settings:
             if len(v[name]) != per * m:
                 raise ConfigError(
                     f"{name} holds {len(v[name])} values, robot.cable_joints names {m} cables: {per * m} expected"
-                    + (" (the 6-cable default is kept unless the params file sets it)" if name in self._defaulted else "")
+                    + (
+                        " (the 6-cable default is kept unless the params file sets it)"
+                        if name in self._defaulted
+                        else ""
+                    )
                 )
         for name in ("convention.base_origin", "convention.base_x_axis", "convention.platform_origin"):
             if v[name] > m:
                 raise ConfigError(f"{name} must be a cable number 1..{m}, got {v[name]}")
         if not v["robot.tension_min"] < v["robot.tension_max"]:
             raise ConfigError("robot.tension_min must be below robot.tension_max")
-        if v["topics.inclinometer_1"] == v["topics.inclinometer_2"] and v["topics.inclinometer_1_axis"] == v["topics.inclinometer_2_axis"]:
+        if (
+            v["topics.inclinometer_1"] == v["topics.inclinometer_2"]
+            and v["topics.inclinometer_1_axis"] == v["topics.inclinometer_2_axis"]
+        ):
             raise ConfigError("both inclinometers read the same axis of the same topic")
         if not v["window.min_poses"] <= v["window.size"]:
-            raise ConfigError(f"window.min_poses must be at most window.size, got {v['window.min_poses']} > {v['window.size']}")
+            raise ConfigError(
+                f"window.min_poses must be at most window.size, got {v['window.min_poses']} > {v['window.size']}"
+            )
         # The one check left to an engine object: the nominal geometry itself (unit pulley
         # axes, gamma) and its frame convention (points that define the frame). Every other
         # engine object's own checks are the table's bounds and choices, checked above.
@@ -279,9 +429,13 @@ class Settings:
     def convention(self) -> FrameConvention:
         v = self.values
         try:
-            return FrameConvention(v["convention.base_origin"] - 1, v["convention.base_x_axis"] - 1, v["convention.platform_origin"] - 1)
+            return FrameConvention(
+                v["convention.base_origin"] - 1, v["convention.base_x_axis"] - 1, v["convention.platform_origin"] - 1
+            )
         except ValueError as err:
-            raise ConfigError(f"convention.base_origin / convention.base_x_axis / convention.platform_origin: {err}") from err
+            raise ConfigError(
+                f"convention.base_origin / convention.base_x_axis / convention.platform_origin: {err}"
+            ) from err
 
     def physics(self) -> Physics:
         return _build(Physics, "robot", self.values)
@@ -294,7 +448,14 @@ class Settings:
 
     def rest(self) -> RestSettings:
         noise = self.noise()
-        return _build(RestSettings, "rest", self.values, cable_noise=noise.cable, tilt_noise=noise.tilt, cable_resolution=noise.cable_resolution)
+        return _build(
+            RestSettings,
+            "rest",
+            self.values,
+            cable_noise=noise.cable,
+            tilt_noise=noise.tilt,
+            cable_resolution=noise.cable_resolution,
+        )
 
     def identification_options(self) -> IdentificationOptions:
         prior = _build(PriorSettings, "prior", self.values).prior(self.nominal())
@@ -324,7 +485,10 @@ class Settings:
     def inclinometers(self) -> list[tuple[str, str]]:
         """(topic, axis) of inclinometers 1 and 2."""
         v = self.values
-        return [(v["topics.inclinometer_1"], v["topics.inclinometer_1_axis"]), (v["topics.inclinometer_2"], v["topics.inclinometer_2_axis"])]
+        return [
+            (v["topics.inclinometer_1"], v["topics.inclinometer_1_axis"]),
+            (v["topics.inclinometer_2"], v["topics.inclinometer_2_axis"]),
+        ]
 
     def state_file(self) -> Path:
         """The state file: ``state.file``, or the default under ``$ROS_HOME`` (``~/.ros``)."""
@@ -374,7 +538,9 @@ def markdown_table() -> str:
     """The table of settings that docs/settings.md holds, made from :data:`SCHEMA`."""
     rows = ["| name | default | unit | values | meaning |", "|---|---|---|---|---|"]
     for s in SCHEMA:
-        rows.append(f"| `{s.name}` | {_default_text(s)} | {s.unit or '-'} | {s.bounds_text() or '-'} | {s.description} |")
+        rows.append(
+            f"| `{s.name}` | {_default_text(s)} | {s.unit or '-'} | {s.bounds_text() or '-'} | {s.description} |"
+        )
     return "\n".join(rows) + "\n"
 
 

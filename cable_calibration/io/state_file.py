@@ -13,6 +13,7 @@ available, no ``nominal_rms_*``) still load, and so do those written before the 
 bias and scale were parameters (a 43-vector geometry and std): their geometry loads with
 bias 0 and scale 1, whose standard deviations are not available (NaN).
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -36,7 +37,17 @@ from ..online.rest_poses import RestPose
 FORMAT = 1
 
 # State fields the first files of format 1 lack: they load as their defaults.
-_OPTIONAL = frozenset({"nominal_rms_cable", "nominal_rms_tilt", "noise", "offset_rates", "changes_detected", "last_change_stamp", "last_change"})
+_OPTIONAL = frozenset(
+    {
+        "nominal_rms_cable",
+        "nominal_rms_tilt",
+        "noise",
+        "offset_rates",
+        "changes_detected",
+        "last_change_stamp",
+        "last_change",
+    }
+)
 # Rest-pose fields of robots with elastic cables (absent from older files: None).
 _POSE_OPTIONAL = frozenset({"tensions", "stretch"})
 
@@ -45,8 +56,20 @@ def _shapes(nominal: Geometry) -> dict[str, tuple[int, ...]]:
     """Shapes of the array fields for a robot like ``nominal`` (a geometry is its vector:
     47 entries for the 6-cable robot)."""
     m, p = nominal.n_cables, nominal.layout.n_params
-    return {"geometry": (p,), "std": (p,), "noise": (3,), "readings": (m,), "tilts": (2,), "sigma_readings": (m,),
-            "sigma_tilts": (2,), "tensions": (m,), "stretch": (m,), "offset_rates": (m,)}  # fmt: skip
+    return {
+        "geometry": (p,),
+        "std": (p,),
+        "noise": (3,),
+        "readings": (m,),
+        "tilts": (2,),
+        "sigma_readings": (m,),
+        "sigma_tilts": (2,),
+        "tensions": (m,),
+        "stretch": (m,),
+        "offset_rates": (m,),
+    }
+
+
 # What a 43-vector of the files before the inclinometer bias and scale lacks: bias1 bias2
 # scale1 scale2 of the geometry (no error: 0, 0, 1, 1), and their standard deviations (NaN).
 _V1_GEOMETRY_TAIL = (0.0, 0.0, 1.0, 1.0)
@@ -55,16 +78,29 @@ _V1_STD_TAIL = (float("nan"),) * 4
 
 def fingerprint(settings: Settings) -> str:
     """Hash of the settings a saved estimate depends on."""
-    keys = ("robot.name", "robot.cable_joints", "nominal.base_attachments", "nominal.platform_attachments",
-            "nominal.cable_offsets", "nominal.inclinometer_gamma", "convention.base_origin", "convention.base_x_axis",
-            "convention.platform_origin")  # fmt: skip
+    keys = (
+        "robot.name",
+        "robot.cable_joints",
+        "nominal.base_attachments",
+        "nominal.platform_attachments",
+        "nominal.cable_offsets",
+        "nominal.inclinometer_gamma",
+        "convention.base_origin",
+        "convention.base_x_axis",
+        "convention.platform_origin",
+    )
     # The nominal inclinometer bias and scale count only when set (not no error), so that the
     # states saved before they were settings keep their fingerprint.
     # So do the pulleys and the cable stiffness (robots with pulleys or elastic cables).
     m = len(settings["robot.cable_joints"])
-    defaults = (("nominal.inclinometer_bias", [0.0, 0.0]), ("nominal.inclinometer_scale", [1.0, 1.0]),
-                ("nominal.pulley_radii", [0.0] * m), ("nominal.pulley_axes", [0.0, 0.0, 1.0] * m), ("robot.cable_stiffness", [0.0] * m))
-    later = [(k, settings[k]) for k, none in defaults if list(settings[k]) != none]  # fmt: skip
+    defaults = (
+        ("nominal.inclinometer_bias", [0.0, 0.0]),
+        ("nominal.inclinometer_scale", [1.0, 1.0]),
+        ("nominal.pulley_radii", [0.0] * m),
+        ("nominal.pulley_axes", [0.0, 0.0, 1.0] * m),
+        ("robot.cable_stiffness", [0.0] * m),
+    )
+    later = [(k, settings[k]) for k, none in defaults if list(settings[k]) != none]
     blob = json.dumps([settings[k] for k in keys] + ([later] if later else []), sort_keys=True).encode()
     return hashlib.sha256(blob).hexdigest()[:16]
 
@@ -155,26 +191,37 @@ def _recovery_record(recovery: Recovery) -> dict[str, Any]:
     its standard deviations, the archived poses, and what its resolution freed."""
     c = recovery.change
     return {
-        "since": _encode(c.since), "found_at": _encode(c.found_at), "poses": int(c.poses),
-        "statistic": _encode(c.statistic), "threshold": _encode(c.threshold), "text": recovery.text,
-        "before": _encode(recovery.before), "before_std": _encode(recovery.before_std),
-        "archived": [_record(p) for p in recovery.archived], "resolved": bool(recovery.resolved),
+        "since": _encode(c.since),
+        "found_at": _encode(c.found_at),
+        "poses": int(c.poses),
+        "statistic": _encode(c.statistic),
+        "threshold": _encode(c.threshold),
+        "text": recovery.text,
+        "before": _encode(recovery.before),
+        "before_std": _encode(recovery.before_std),
+        "archived": [_record(p) for p in recovery.archived],
+        "resolved": bool(recovery.resolved),
         "release": [int(i) for i in recovery.release],
         "prior_mean": _encode(recovery.prior_mean) if recovery.prior_mean is not None else None,
         "named": recovery.named,
-    }  # fmt: skip
+    }
 
 
 def _recovery_from(record: Any, nominal: Geometry) -> Recovery:
     if not isinstance(record, dict):
         raise ValueError("the recovery must be an object")
     change = Change(
-        since=_value("since", float, record["since"], nominal), found_at=_value("found_at", float, record["found_at"], nominal),
-        poses=_value("poses", int, record["poses"], nominal), statistic=_value("statistic", float, record["statistic"], nominal),
-        threshold=_value("threshold", float, record["threshold"], nominal), named=(),
-    )  # fmt: skip
+        since=_value("since", float, record["since"], nominal),
+        found_at=_value("found_at", float, record["found_at"], nominal),
+        poses=_value("poses", int, record["poses"], nominal),
+        statistic=_value("statistic", float, record["statistic"], nominal),
+        threshold=_value("threshold", float, record["threshold"], nominal),
+        named=(),
+    )
     release = record["release"]
-    if not isinstance(release, list) or not all(isinstance(i, int) and 0 <= i < nominal.layout.n_params for i in release):
+    if not isinstance(release, list) or not all(
+        isinstance(i, int) and 0 <= i < nominal.layout.n_params for i in release
+    ):
         raise ValueError(f"release must be a list of parameter indices, got {release!r}")
     archived = record["archived"]
     if not isinstance(archived, list):
@@ -193,7 +240,13 @@ def _recovery_from(record: Any, nominal: Geometry) -> Recovery:
     )
 
 
-def save_state(path: str | Path, settings: Settings, state: CalibrationState, window: list[RestPose], recovery: Recovery | None = None) -> None:
+def save_state(
+    path: str | Path,
+    settings: Settings,
+    state: CalibrationState,
+    window: list[RestPose],
+    recovery: Recovery | None = None,
+) -> None:
     """Write the state, the window and the change being recovered from (if any)."""
     data = {
         "format": FORMAT,
@@ -229,7 +282,11 @@ class Saved:
 def _pose(record: Any, nominal: Geometry) -> RestPose:
     pose = _from_record(RestPose, record, nominal, _POSE_OPTIONAL)
     arrays = (pose.readings, pose.tilts, pose.sigma_readings, pose.sigma_tilts)
-    if not all(np.all(np.isfinite(a)) for a in arrays) or np.any(pose.sigma_readings <= 0) or np.any(pose.sigma_tilts <= 0):
+    if (
+        not all(np.all(np.isfinite(a)) for a in arrays)
+        or np.any(pose.sigma_readings <= 0)
+        or np.any(pose.sigma_tilts <= 0)
+    ):
         raise ValueError("a window pose holds non-finite or non-positive values")
     if not (math.isfinite(pose.start) and math.isfinite(pose.end) and pose.start <= pose.end):
         raise ValueError(f"a window pose has a bad span {pose.start!r} .. {pose.end!r}")
@@ -248,7 +305,10 @@ def load_saved(path: str | Path, settings: Settings) -> Saved:
     if data.get("robot") != settings["robot.name"]:
         raise StateError(f"state file {path} belongs to robot {data.get('robot')!r}, not {settings['robot.name']!r}")
     if data.get("fingerprint") != fingerprint(settings):
-        raise StateError(f"state file {path} was saved for another configuration of {settings['robot.name']!r} (nominal geometry, convention or joints differ)")
+        raise StateError(
+            f"state file {path} was saved for another configuration of {settings['robot.name']!r} (nominal geometry, "
+            "convention or joints differ)"
+        )
     try:
         if "state" not in data or "window" not in data:
             raise ValueError("it has no 'state' or no 'window'")
@@ -263,4 +323,3 @@ def load_saved(path: str | Path, settings: Settings) -> Saved:
     except (KeyError, TypeError, ValueError, IndexError) as err:
         raise StateError(f"state file {path} is corrupt: {err}") from err
     return Saved(state, window, recovery)
-

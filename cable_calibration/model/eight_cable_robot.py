@@ -10,6 +10,7 @@ Each cable comes up from its winch along the corner post and reaches its pulley 
 upward, so every swivel axis is +z; the pulleys have radius :data:`PULLEY_RADIUS`.
 Cables are polymer (EA :data:`STIFFNESS`), the platform :data:`MASS` kg.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -43,7 +44,10 @@ def _nominal_raw() -> Geometry:
         platform.append([-sx * px, sy * py, pz])
     m = len(base)
     return Geometry(
-        np.array(base), np.array(platform), pulley_radii=np.full(m, PULLEY_RADIUS), pulley_axes=np.tile([0.0, 0.0, 1.0], (m, 1))
+        np.array(base),
+        np.array(platform),
+        pulley_radii=np.full(m, PULLEY_RADIUS),
+        pulley_axes=np.tile([0.0, 0.0, 1.0], (m, 1)),
     )
 
 
@@ -66,16 +70,22 @@ def true_geometry(convention: FrameConvention = FrameConvention()) -> Geometry:
     """The simulated real robot: the design with the deviations above, in ``convention``."""
     raw = _nominal_raw()
     real = raw.replace(
-        base=raw.base + BASE_ERROR, platform=raw.platform + PLATFORM_ERROR, offsets=REAL_OFFSETS, gamma=REAL_GAMMA,
+        base=raw.base + BASE_ERROR,
+        platform=raw.platform + PLATFORM_ERROR,
+        offsets=REAL_OFFSETS,
+        gamma=REAL_GAMMA,
         pulley_radii=raw.pulley_radii + RADIUS_ERROR,
-    )  # fmt: skip
+    )
     return to_convention(real, convention)
+
 
 TENSION_MIN, TENSION_MAX = 5.0, 1500.0  # newtons
 HOME_DEPTH = 1.8  # metres of the platform centroid under the pulleys' centroid
 
 
-CENTER_OF_MASS = tuple(float(x) for x in nominal_geometry().platform.mean(axis=0) + [0.0, 0.0, -0.1])  # frame B, metres: 0.1 m under the box centre
+CENTER_OF_MASS = tuple(
+    float(x) for x in nominal_geometry().platform.mean(axis=0) + [0.0, 0.0, -0.1]
+)  # frame B, metres: 0.1 m under the box centre
 
 
 def physics() -> Physics:
@@ -85,4 +95,11 @@ def physics() -> Physics:
 
 def workspace() -> Workspace:
     """Where rest poses are drawn: +-0.5 m across, +-0.3 m up and down, +-10 deg of tilt and of yaw."""
-    return Workspace(home_depth=HOME_DEPTH, home_yaw=0.0, horizontal=0.5, vertical=0.3, tilt=float(np.deg2rad(10.0)), yaw=float(np.deg2rad(10.0)))
+    return Workspace(
+        home_depth=HOME_DEPTH,
+        home_yaw=0.0,
+        horizontal=0.5,
+        vertical=0.3,
+        tilt=float(np.deg2rad(10.0)),
+        yaw=float(np.deg2rad(10.0)),
+    )

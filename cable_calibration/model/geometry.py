@@ -14,6 +14,7 @@ The packed parameter vector has 47 entries, in this order: a1.x a1.y a1.z ... a6
 :data:`BIAS_SLICE`), scale1 scale2 (45-46, :data:`SCALE_SLICE`). The first 43 are the
 vector of the earlier format (:data:`N_PARAMS_V1`, without the inclinometer errors).
 """
+
 from __future__ import annotations
 
 import functools
@@ -154,12 +155,21 @@ class Geometry:
         offsets = np.zeros(m) if self.offsets is None else np.array(self.offsets, dtype=float)
         bias = np.array(self.inclinometer_bias, dtype=float)
         scale = np.array(self.inclinometer_scale, dtype=float)
-        arrays = [("base", base, (m, 3)), ("platform", platform, (m, 3)), ("offsets", offsets, (m,)),
-                  ("inclinometer_bias", bias, (2,)), ("inclinometer_scale", scale, (2,))]  # fmt: skip
+        arrays = [
+            ("base", base, (m, 3)),
+            ("platform", platform, (m, 3)),
+            ("offsets", offsets, (m,)),
+            ("inclinometer_bias", bias, (2,)),
+            ("inclinometer_scale", scale, (2,)),
+        ]
         radii = axes = None
         if self.pulley_radii is not None or self.pulley_axes is not None:
             radii = np.zeros(m) if self.pulley_radii is None else np.array(self.pulley_radii, dtype=float)
-            axes = np.tile(DEFAULT_PULLEY_AXIS, (m, 1)) if self.pulley_axes is None else np.array(self.pulley_axes, dtype=float)
+            axes = (
+                np.tile(DEFAULT_PULLEY_AXIS, (m, 1))
+                if self.pulley_axes is None
+                else np.array(self.pulley_axes, dtype=float)
+            )
             arrays += [("pulley_radii", radii, (m,)), ("pulley_axes", axes, (m, 3))]
         for name, arr, shape in arrays:
             if arr.shape != shape:
@@ -173,14 +183,19 @@ class Geometry:
         if np.any(np.abs(bias) >= MAX_BIAS):
             raise GeometryError(f"inclinometer_bias must be angles under pi/2 rad, got {bias.tolist()}")
         if np.any(scale <= 0):
-            raise GeometryError(f"inclinometer_scale must be positive factors (1 = no scale error), got {scale.tolist()}")
+            raise GeometryError(
+                f"inclinometer_scale must be positive factors (1 = no scale error), got {scale.tolist()}"
+            )
         if radii is not None:
             if np.any(radii < 0):
                 raise GeometryError(f"pulley_radii must be >= 0 m (0 = a point anchor), got {radii.tolist()}")
             norms = np.linalg.norm(axes, axis=1)
             if np.any(np.abs(norms - 1.0) > 1e-6):
                 bad = np.flatnonzero(np.abs(norms - 1.0) > 1e-6) + 1
-                raise GeometryError(f"pulley_axes must be unit vectors: cables {bad.tolist()} have norms {norms[bad - 1].round(6).tolist()}")
+                raise GeometryError(
+                    f"pulley_axes must be unit vectors: cables {bad.tolist()} have norms "
+                    f"{norms[bad - 1].round(6).tolist()}"
+                )
         object.__setattr__(self, "base", base)
         object.__setattr__(self, "platform", platform)
         object.__setattr__(self, "offsets", offsets)
@@ -205,7 +220,14 @@ class Geometry:
 
     def to_vector(self) -> np.ndarray:
         """Pack into the vector of :attr:`layout` (47 entries for 6 cables without pulleys)."""
-        parts = [self.base.ravel(), self.platform.ravel(), self.offsets, [self.gamma], self.inclinometer_bias, self.inclinometer_scale]
+        parts = [
+            self.base.ravel(),
+            self.platform.ravel(),
+            self.offsets,
+            [self.gamma],
+            self.inclinometer_bias,
+            self.inclinometer_scale,
+        ]
         if self.pulley_radii is not None:
             parts.append(self.pulley_radii)
         return np.concatenate(parts)
@@ -216,25 +238,41 @@ class Geometry:
         return Geometry.from_vector(vec, self.layout, self.pulley_axes)
 
     @classmethod
-    def from_vector(cls, vec: np.ndarray, layout: Layout = SIX_CABLES, pulley_axes: np.ndarray | None = None) -> "Geometry":
+    def from_vector(
+        cls, vec: np.ndarray, layout: Layout = SIX_CABLES, pulley_axes: np.ndarray | None = None
+    ) -> "Geometry":
         """Unpack a vector in ``layout`` (default: the 6-cable 47-vector, :data:`PARAM_NAMES`);
         with pulleys, their axes are ``pulley_axes`` (default :data:`DEFAULT_PULLEY_AXIS`;
         :meth:`with_vector` keeps a geometry's own)."""
         vec = np.asarray(vec, dtype=float)
         if vec.shape != (layout.n_params,):
-            raise GeometryError(f"a geometry vector of {layout.n_cables} cables has {layout.n_params} entries, got shape {vec.shape}")
+            raise GeometryError(
+                f"a geometry vector of {layout.n_cables} cables has {layout.n_params} entries, got shape {vec.shape}"
+            )
         m = layout.n_cables
         return cls(
-            vec[layout.base].reshape(m, 3), vec[layout.platform].reshape(m, 3), vec[layout.offsets], vec[layout.gamma],
-            vec[layout.bias], vec[layout.scale], None if layout.radii is None else vec[layout.radii],
+            vec[layout.base].reshape(m, 3),
+            vec[layout.platform].reshape(m, 3),
+            vec[layout.offsets],
+            vec[layout.gamma],
+            vec[layout.bias],
+            vec[layout.scale],
+            None if layout.radii is None else vec[layout.radii],
             None if layout.radii is None else pulley_axes,
-        )  # fmt: skip
+        )
 
     def replace(self, **changes) -> "Geometry":
         """A copy with some fields changed."""
-        fields = {"base": self.base, "platform": self.platform, "offsets": self.offsets, "gamma": self.gamma,
-                  "inclinometer_bias": self.inclinometer_bias, "inclinometer_scale": self.inclinometer_scale,
-                  "pulley_radii": self.pulley_radii, "pulley_axes": self.pulley_axes}  # fmt: skip
+        fields = {
+            "base": self.base,
+            "platform": self.platform,
+            "offsets": self.offsets,
+            "gamma": self.gamma,
+            "inclinometer_bias": self.inclinometer_bias,
+            "inclinometer_scale": self.inclinometer_scale,
+            "pulley_radii": self.pulley_radii,
+            "pulley_axes": self.pulley_axes,
+        }
         fields.update(changes)
         return Geometry(**fields)
 

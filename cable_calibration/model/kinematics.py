@@ -9,6 +9,7 @@ span. The encoder reads ``q_i = l_i - rho_i`` (a rigid cable; :mod:`.stretch` fo
 Pose increments are 6-vectors ``(dp, dw)``: ``p <- p + dp`` and ``R <- exp([dw]_x) R``, the
 rotation increment taken in frame A. Every Jacobian here is with respect to that increment.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -104,7 +105,9 @@ def pulley_lengths(vec: np.ndarray, radii: np.ndarray, axes: np.ndarray):
     t2 = rho2 - r * r  # squared free span
     if np.any(t2 <= 0.0):
         bad = np.unique(np.nonzero(t2 <= 0.0)[1]) + 1
-        raise InputError(f"the platform point of cables {bad.tolist()} lies inside its pulley's circle (rho <= r): no tangent")
+        raise InputError(
+            f"the platform point of cables {bad.tolist()} lies inside its pulley's circle (rho <= r): no tangent"
+        )
     rho = np.sqrt(rho2)
     t = np.sqrt(t2)
     phi = np.arctan2(z, x)
@@ -146,7 +149,9 @@ def cable_jacobians(geometry: Geometry, position: np.ndarray, rotation: np.ndarr
     pose[..., 4] = rb[..., 2] * unit[..., 0] - rb[..., 0] * unit[..., 2]
     pose[..., 5] = rb[..., 0] * unit[..., 1] - rb[..., 1] * unit[..., 0]
     platform = unit @ rotation  # R^T u_i, (N, m, 3)
-    return CableJacobians(lengths=lengths, pose=pose, base=-unit, platform=platform, direction=unit, radius=radius, axis=axis)
+    return CableJacobians(
+        lengths=lengths, pose=pose, base=-unit, platform=platform, direction=unit, radius=radius, axis=axis
+    )
 
 
 def home_pose(geometry: Geometry, depth: float, yaw: float) -> tuple[np.ndarray, np.ndarray]:
@@ -256,7 +261,10 @@ def cable_tensions(
     whether some distribution within limits exists); this raises :class:`InputError`.
     """
     if geometry.n_cables != 6:
-        raise InputError(f"static tensions are determined for 6 cables only, not {geometry.n_cables}: measure them (JointState effort)")
+        raise InputError(
+            f"static tensions are determined for 6 cables only, not {geometry.n_cables}: measure them (JointState "
+            "effort)"
+        )
     position, rotation = _as_poses(position, rotation)
     structure = wrench_matrix(geometry, position, rotation)
     gravity = gravity_wrench(rotation, mass, center_of_mass)
@@ -279,4 +287,8 @@ def hangs_below_base(geometry: Geometry, position: np.ndarray, rotation: np.ndar
 
 def tensions_feasible(tensions: np.ndarray, minimum: float, maximum: float) -> np.ndarray:
     """True where every cable pulls with at least ``minimum`` and at most ``maximum`` newtons."""
-    return np.all(np.isfinite(tensions), axis=1) & np.all(tensions >= minimum, axis=1) & np.all(tensions <= maximum, axis=1)
+    return (
+        np.all(np.isfinite(tensions), axis=1)
+        & np.all(tensions >= minimum, axis=1)
+        & np.all(tensions <= maximum, axis=1)
+    )

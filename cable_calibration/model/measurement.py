@@ -14,6 +14,7 @@ scale factor ``scale_k`` dimensionless, 1 = none; :class:`Geometry` ``inclinomet
 Jacobians are with respect to the rotation increment dw of :mod:`kinematics` (frame A), g,
 the biases and the scales.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -48,7 +49,9 @@ def tilts(rotation: np.ndarray, gamma: float, bias=_ZERO, scale=_ONE) -> np.ndar
     return angles_to_axes(rotation, gamma) * np.asarray(scale, dtype=float) + np.asarray(bias, dtype=float)
 
 
-def tilt_jacobians(rotation: np.ndarray, gamma: float, bias=_ZERO, scale=_ONE) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def tilt_jacobians(
+    rotation: np.ndarray, gamma: float, bias=_ZERO, scale=_ONE
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Readings (N, 2, radians), their Jacobian with respect to the pose increment (N, 2, 6;
     zero for dp), with respect to gamma (N, 2), and with respect to the scale factors
     (N, 2: reading k's derivative by scale_k, which is alpha_k; the derivative by bias_k is 1)."""
@@ -151,12 +154,16 @@ class Observations:
 
     def subset(self, index) -> "Observations":
         stretch = None if self.stretch is None else self.stretch[index]
-        return Observations(self.readings[index], self.tilts[index], self.sigma_readings[index], self.sigma_tilts[index], stretch)
+        return Observations(
+            self.readings[index], self.tilts[index], self.sigma_readings[index], self.sigma_tilts[index], stretch
+        )
 
     def rescaled(self, cable_factor, tilt_factors) -> "Observations":
         """The same measurements with their sigmas multiplied (cables by ``cable_factor``,
         scalar or (m,); tilts by ``tilt_factors`` (2,))."""
-        return Observations(self.readings, self.tilts, self.sigma_readings * cable_factor, self.sigma_tilts * tilt_factors, self.stretch)
+        return Observations(
+            self.readings, self.tilts, self.sigma_readings * cable_factor, self.sigma_tilts * tilt_factors, self.stretch
+        )
 
 
 @dataclass(frozen=True)
@@ -170,11 +177,15 @@ class Prediction:
     geometry: np.ndarray
 
 
-def predict(geometry: Geometry, position: np.ndarray, rotation: np.ndarray, stretch: np.ndarray | None = None) -> Prediction:
+def predict(
+    geometry: Geometry, position: np.ndarray, rotation: np.ndarray, stretch: np.ndarray | None = None
+) -> Prediction:
     """Encoder readings and tilts the model predicts at these poses, with Jacobians;
     ``stretch`` (N, m): the cables' stretch factors (None: rigid)."""
     cab = cable_jacobians(geometry, position, rotation)
-    angles, tilt_pose, tilt_gamma, tilt_scale = tilt_jacobians(rotation, geometry.gamma, geometry.inclinometer_bias, geometry.inclinometer_scale)
+    angles, tilt_pose, tilt_gamma, tilt_scale = tilt_jacobians(
+        rotation, geometry.gamma, geometry.inclinometer_bias, geometry.inclinometer_scale
+    )
     lay = geometry.layout
     m = lay.n_cables
     n = cab.lengths.shape[0]

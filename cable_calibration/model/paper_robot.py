@@ -4,6 +4,7 @@ Tables 1 and 3 are the nominal geometry, Tables 2 and 4 the real one (metres). T
 gives no encoder offsets and sets gamma to 0; :func:`true_geometry` adds small offsets and a
 small gamma, as a real robot would have, so that every identified quantity is exercised.
 """
+
 from __future__ import annotations
 
 import numpy as np

@@ -5,6 +5,7 @@ of a fixed geometry solve for each new pose.
 Each pose is solved on its own by damped Gauss-Newton (:func:`.pose_solver.solve_poses`) on
 its normalized residuals, with the sparse measurement model (:mod:`.sparse_model`).
 """
+
 from __future__ import annotations
 
 import numpy as np

@@ -1,10 +1,11 @@
 """Damped Gauss-Newton (Levenberg-Marquardt) on many independent poses at once.
 
-Each pose n has its own residual vector r_n (m entries) and 6 unknowns, the pose increment
-(dp, dw): ``p <- p + dp``, ``R <- exp([dw]_x) R``, dw in the reference frame. Poses are solved independently, but their steps are computed
-together with batched linear algebra. A step is taken only where it lowers that pose's
-cost, so no pose can run away from its start.
+Each pose n has its own residual vector r_n (m entries) and 6 unknowns, the pose increment (dp,
+dw): ``p <- p + dp``, ``R <- exp([dw]_x) R``, dw in the reference frame. Poses are solved
+independently, but their steps are computed together with batched linear algebra. A step is
+taken only where it lowers that pose's cost, so no pose can run away from its start.
 """
+
 from __future__ import annotations
 
 from typing import Callable
@@ -16,7 +17,9 @@ from .rotations import exp_so3
 ResidualFunction = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 
-def apply_pose_increment(position: np.ndarray, rotation: np.ndarray, delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def apply_pose_increment(
+    position: np.ndarray, rotation: np.ndarray, delta: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Poses moved by increments ``delta`` (N, 6): ``p + dp`` and ``exp([dw]_x) R``."""
     return position + delta[:, :3], exp_so3(delta[:, 3:]) @ rotation
 
@@ -33,8 +36,9 @@ def solve_poses(
     """Minimize ``sum(r_n**2)`` for every pose n.
 
     ``fun(index (K,), position (K, 3), rotation (K, 3, 3))`` returns the residuals (K, m) and
-    Jacobians (K, m, 6) of poses ``index`` at the given poses. A pose stops when its cost falls to ``cost_tol``, when a step lowers
-    it by less than ``rtol`` relative, or when no step lowers it any more.
+    Jacobians (K, m, 6) of poses ``index`` at the given poses. A pose stops when its cost falls
+    to ``cost_tol``, when a step lowers it by less than ``rtol`` relative, or when no step
+    lowers it any more.
     Returns the poses, their costs (N,) and the number of iterations run.
     """
     position = np.array(position, dtype=float)

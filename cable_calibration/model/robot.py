@@ -1,6 +1,7 @@
 """What a robot is beside its geometry: the physics that decides which poses it can hold,
 where its workspace lies, and how noisy its sensors are. Units: kg, metres, newtons,
 radians; positions in frame A (z up), the centre of mass in frame B."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -19,8 +20,12 @@ class Physics:
     (frame B, metres) and the allowed cable tensions (newtons)."""
 
     mass: float = setting(5.0, "kg", "Platform mass, for the static cable tensions.", low=0.0, low_open=True)
-    center_of_mass: tuple[float, float, float] = setting((0.1286, 0.0743, -0.05), "m", "Platform centre of mass in frame B.")
-    tension_min: float = setting(1.0, "N", "A pose is feasible only if every cable pulls with at least this (below robot.tension_max).", low=0.0)
+    center_of_mass: tuple[float, float, float] = setting(
+        (0.1286, 0.0743, -0.05), "m", "Platform centre of mass in frame B."
+    )
+    tension_min: float = setting(
+        1.0, "N", "A pose is feasible only if every cable pulls with at least this (below robot.tension_max).", low=0.0
+    )
     tension_max: float = setting(500.0, "N", "... and at most this.", low=0.0, low_open=True)
 
     def feasible(self, geometry: Geometry, position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
@@ -32,9 +37,14 @@ class Physics:
         """Whether each pose can be held (N,) and tensions holding it (N, m, newtons; NaN where
         none): static for 6 cables, the most central within limits for more."""
         return tensions_within_limits(
-            geometry, position, rotation, mass=self.mass, center_of_mass=np.asarray(self.center_of_mass),
-            minimum=self.tension_min, maximum=self.tension_max,
-        )  # fmt: skip
+            geometry,
+            position,
+            rotation,
+            mass=self.mass,
+            center_of_mass=np.asarray(self.center_of_mass),
+            minimum=self.tension_min,
+            maximum=self.tension_max,
+        )
 
 
 @dataclass(frozen=True)
@@ -44,8 +54,16 @@ class Workspace:
     ``+-horizontal`` and ``+-vertical`` metres, ``+-tilt`` radians of roll and pitch and
     ``+-yaw`` radians about the vertical."""
 
-    home_depth: float = setting(0.8, "m", "Home pose: platform centroid this far under the base centroid (seeds the first pose solve).", low=0.0, low_open=True)
-    home_yaw: float = setting(float(np.deg2rad(-60.0)), "rad", "Home pose: rotation of the platform about the vertical.")
+    home_depth: float = setting(
+        0.8,
+        "m",
+        "Home pose: platform centroid this far under the base centroid (seeds the first pose solve).",
+        low=0.0,
+        low_open=True,
+    )
+    home_yaw: float = setting(
+        float(np.deg2rad(-60.0)), "rad", "Home pose: rotation of the platform about the vertical."
+    )
     horizontal: float = 0.15
     vertical: float = 0.15
     tilt: float = float(np.deg2rad(20.0))
@@ -62,5 +80,17 @@ class Noise:
     averaging does not remove at rest."""
 
     cable: float = setting(10e-6, "m", "Standard deviation of one encoder sample.", low=0.0, low_open=True)
-    tilt: float = setting(float(np.deg2rad(0.001)), "rad", "Standard deviation of one inclinometer sample (0.001 deg).", low=0.0, low_open=True)
-    cable_resolution: float = setting(0.0, "m", "Encoder count (quantization step) of the cable lengths; 0: none. Its rounding error at rest is a floor of a dwell mean's standard deviation.", low=0.0)
+    tilt: float = setting(
+        float(np.deg2rad(0.001)),
+        "rad",
+        "Standard deviation of one inclinometer sample (0.001 deg).",
+        low=0.0,
+        low_open=True,
+    )
+    cable_resolution: float = setting(
+        0.0,
+        "m",
+        "Encoder count (quantization step) of the cable lengths; 0: none. Its rounding error at rest is a floor of a "
+        "dwell mean's standard deviation.",
+        low=0.0,
+    )

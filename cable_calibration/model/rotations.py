@@ -14,6 +14,7 @@ product out for batches (about 4x at N=100) but run once per batch of drawn pose
 simulator, not in a solver loop. Functions take any leading shape; scipy before 1.17 only
 takes (N, 3) and (N, 3, 3), so the batch is flattened for it.
 """
+
 from __future__ import annotations
 
 import numpy as np

@@ -8,6 +8,7 @@ pose's (m + 2, P) geometry Jacobian, at most 7 entries per row (8 with pulleys) 
 nonzero. :func:`model_point` computes those entries alone, :func:`jacobian_params` names
 their parameters, and :class:`Sparsity` says where they go among a solver's free parameters.
 """
+
 from __future__ import annotations
 
 import functools
@@ -64,7 +65,7 @@ def model_point(
     cab = cable_jacobians(geometry, position, rotation)
     angles, tilt_pose, tilt_gamma, tilt_scale = tilt_jacobians(
         rotation, geometry.gamma, geometry.inclinometer_bias, geometry.inclinometer_scale
-    )  # fmt: skip
+    )
     m = geometry.n_cables
     n = cab.lengths.shape[0]
     values = np.empty((n, m + N_TILTS))

@@ -11,6 +11,7 @@ without it: where the least-squares distribution nearest to mid-range,
 ``t_mid + W^+ (-w - W t_mid)``, is within limits, the pose is feasible (batched, about a
 hundred times faster than one program per pose); the program runs only where it is not.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -64,7 +65,9 @@ def tensions_within_limits(
     gravity = gravity_wrench(np.asarray(rotation).reshape(-1, 3, 3), mass, center_of_mass)
     mid = np.full(geometry.n_cables, 0.5 * (minimum + maximum))
     t = mid + (np.linalg.pinv(structure) @ (-gravity - structure @ mid)[..., None])[..., 0]
-    balanced = np.max(np.abs(np.einsum("nij,nj->ni", structure, t) + gravity), axis=1) <= 1e-9 * (1.0 + np.abs(gravity).max())
+    balanced = np.max(np.abs(np.einsum("nij,nj->ni", structure, t) + gravity), axis=1) <= 1e-9 * (
+        1.0 + np.abs(gravity).max()
+    )
     inside = balanced & np.all(t >= minimum, axis=1) & np.all(t <= maximum, axis=1)
     t[~inside] = np.nan
     for n in np.flatnonzero(~inside):

@@ -6,6 +6,7 @@ unstretched cable, so the model's reading is ``l / (1 + T / EA) - rho``
 (:class:`~cable_calibration.model.measurement.Observations` ``stretch``). EA = 0 means a
 rigid cable (factor 1).
 """
+
 from __future__ import annotations
 
 import numpy as np

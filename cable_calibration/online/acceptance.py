@@ -20,6 +20,7 @@ reason to refuse only when it is also felt: when the platform poses the two geom
 for the held-out readings differ by more than ``negligible_position`` (rms, metres) or
 ``negligible_rotation`` (rms, radians), what a controller using them would see.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -44,38 +45,83 @@ class AcceptanceRules:
     fit's noise scales show a model error, and how much better on held-out poses it must
     then be (see :func:`judge`)."""
 
-    holdout_fraction: float = setting(0.2, "", "Share of the window held out to validate a new estimate.", low=0.0, high=0.5, high_open=True)
-    max_condition: float = setting(1e5, "", "Largest condition number of the scaled identification Jacobian (data alone) accepted.", low=0.0, low_open=True)
+    holdout_fraction: float = setting(
+        0.2, "", "Share of the window held out to validate a new estimate.", low=0.0, high=0.5, high_open=True
+    )
+    max_condition: float = setting(
+        1e5,
+        "",
+        "Largest condition number of the scaled identification Jacobian (data alone) accepted.",
+        low=0.0,
+        low_open=True,
+    )
     max_std: float = setting(5e-3, "m", "Largest standard deviation of a length accepted.", low=0.0, low_open=True)
-    max_deviation: float = setting(0.15, "m", "Largest change of a coordinate or offset from the nominal accepted.", low=0.0, low_open=True)
-    max_gamma_deviation: float = setting(0.1, "rad", "Largest change of gamma from the nominal accepted.", low=0.0, low_open=True)
+    max_deviation: float = setting(
+        0.15, "m", "Largest change of a coordinate or offset from the nominal accepted.", low=0.0, low_open=True
+    )
+    max_gamma_deviation: float = setting(
+        0.1, "rad", "Largest change of gamma from the nominal accepted.", low=0.0, low_open=True
+    )
     max_bias_deviation: float = setting(
-        0.01, "rad", "Largest change of an inclinometer's zero bias from the nominal accepted (0.57 deg).", low=0.0, low_open=True
-    )  # fmt: skip
+        0.01,
+        "rad",
+        "Largest change of an inclinometer's zero bias from the nominal accepted (0.57 deg).",
+        low=0.0,
+        low_open=True,
+    )
     max_scale_deviation: float = setting(
         0.02, "", "Largest change of an inclinometer's scale factor from the nominal accepted.", low=0.0, low_open=True
-    )  # fmt: skip
-    holdout_tolerance: float = setting(2.0, "stderr", "A new estimate may score this many standard errors worse than the current on held-out poses.", low=0.0)
+    )
+    holdout_tolerance: float = setting(
+        2.0,
+        "stderr",
+        "A new estimate may score this many standard errors worse than the current on held-out poses.",
+        low=0.0,
+    )
     min_holdout: int = setting(
-        3, "poses", "Fewest held-out poses (not fitted by the current geometry) a new estimate is validated on; an identification waits for twice as many new poses (half go into the fit).", low=2,
-    )  # fmt: skip
+        3,
+        "poses",
+        "Fewest held-out poses (not fitted by the current geometry) a new estimate is validated on; an identification "
+        "waits for twice as many new poses (half go into the fit).",
+        low=2,
+    )
     negligible_position: float = setting(
-        5e-5, "m", "Held-out platform positions that move less than this (rms) between two geometries: a worse score is not felt (below a calibrated robot's own accuracy).", low=0.0
-    )  # fmt: skip
+        5e-5,
+        "m",
+        "Held-out platform positions that move less than this (rms) between two geometries: a worse score is not felt "
+        "(below a calibrated robot's own accuracy).",
+        low=0.0,
+    )
     max_holdout_excess: float = setting(
-        10.0, "", "A new estimate's mean held-out score may be at most this multiple of what the noise and its own uncertainty explain; above, the poses show a robot neither geometry describes (a change under way).",
+        10.0,
+        "",
+        "A new estimate's mean held-out score may be at most this multiple of what the noise and its own uncertainty "
+        "explain; above, the poses show a robot neither geometry describes (a change under way).",
         low=1.0,
-    )  # fmt: skip
+    )
     negligible_rotation: float = setting(
-        5e-5, "rad", "Held-out platform orientations that turn less than this (rms) between two geometries: a worse score is not felt (0.003 deg).", low=0.0
-    )  # fmt: skip
+        5e-5,
+        "rad",
+        "Held-out platform orientations that turn less than this (rms) between two geometries: a worse score is not "
+        "felt (0.003 deg).",
+        low=0.0,
+    )
     misfit_factor: float = setting(
-        2.0, "", "A sensor group whose residuals exceed its dwells' noise by this factor shows a model error (reported, and judged by acceptance.misfit_gain).", low=1.0
-    )  # fmt: skip
+        2.0,
+        "",
+        "A sensor group whose residuals exceed its dwells' noise by this factor shows a model error (reported, and "
+        "judged by acceptance.misfit_gain).",
+        low=1.0,
+    )
     misfit_gain: float = setting(
-        0.1, "", "With a model error, a new estimate is installed (with its rescaled uncertainty and a warning) only if its held-out mean chi-square beats the current by this fraction.",
-        low=0.0, high=1.0, high_open=True,
-    )  # fmt: skip
+        0.1,
+        "",
+        "With a model error, a new estimate is installed (with its rescaled uncertainty and a warning) only if its "
+        "held-out mean chi-square beats the current by this fraction.",
+        low=0.0,
+        high=1.0,
+        high_open=True,
+    )
 
 
 @dataclass(frozen=True)
@@ -97,12 +143,26 @@ class HoldoutScore:
     expected: float = float("nan")  # mean score per held-out pose the noise and the new estimate's uncertainty explain
 
     @classmethod
-    def of(cls, new: np.ndarray, current: np.ndarray, position_shift: float = float("nan"), rotation_shift: float = float("nan"),
-           expected: float = float("nan")) -> "HoldoutScore":  # fmt: skip
+    def of(
+        cls,
+        new: np.ndarray,
+        current: np.ndarray,
+        position_shift: float = float("nan"),
+        rotation_shift: float = float("nan"),
+        expected: float = float("nan"),
+    ) -> "HoldoutScore":
         new, current = np.asarray(new, dtype=float), np.asarray(current, dtype=float)
         diff = new - current
         stderr = float(np.std(diff, ddof=1) / np.sqrt(len(diff))) if len(diff) > 1 else float("inf")
-        return cls(float(np.mean(new)), float(np.mean(current)), stderr, len(diff), float(position_shift), float(rotation_shift), float(expected))
+        return cls(
+            float(np.mean(new)),
+            float(np.mean(current)),
+            stderr,
+            len(diff),
+            float(position_shift),
+            float(rotation_shift),
+            float(expected),
+        )
 
     @classmethod
     def none(cls) -> "HoldoutScore":
@@ -152,9 +212,12 @@ def _margin(tolerance: float, stderr: float) -> float:
 
 
 def judge(
-    result: IdentificationResult, nominal: Geometry, rules: AcceptanceRules, holdout: HoldoutScore,
+    result: IdentificationResult,
+    nominal: Geometry,
+    rules: AcceptanceRules,
+    holdout: HoldoutScore,
     misfit: str | None = None,
-) -> Decision:  # fmt: skip
+) -> Decision:
     """Apply the rules to a finished identification and its held-out score. ``misfit``: the
     description of a model error the fit showed (residuals above the dwells' noise by more
     than ``rules.misfit_factor``), or None. A fit with a misfit is installed -- with the

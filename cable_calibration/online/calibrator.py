@@ -12,6 +12,7 @@ off its subscription thread: :meth:`prepare` snapshots what it needs,
 :func:`~.trial.run_job` is pure (it touches no shared state), :meth:`apply` installs an
 accepted result. ``identify_now`` does all three in sequence, as replay does.
 """
+
 from __future__ import annotations
 
 from dataclasses import replace

@@ -9,6 +9,7 @@ geometry was reset or another estimate installed since) is refused and dropped. 
 goes through the calibrator's own :meth:`~Calibrator.install`, so an applied candidate is
 exactly what ``auto_apply`` would have installed. (The ``candidate.*`` parameters that show it
 are laid out by :func:`cable_calibration.io.published.held_candidate_values`.)"""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -50,13 +51,17 @@ class CandidateHolder:
             return False, "no candidate to apply"
         self.held = None
         if not self.calibrator.is_current(held.outcome.job):
-            return False, (f"candidate of stamp {held.outcome.job.stamp:.3f} refused and dropped: it was estimated "
-                           "on a geometry or window that has changed since (reset or another update); "
-                           "wait for the next estimate")  # fmt: skip
+            return False, (
+                f"candidate of stamp {held.outcome.job.stamp:.3f} refused and dropped: it was estimated "
+                "on a geometry or window that has changed since (reset or another update); "
+                "wait for the next estimate"
+            )
         before = self.calibrator.state
         self.calibrator.install(held.outcome)
-        return True, (f"applied the candidate of stamp {held.outcome.job.stamp:.3f} ({held.state.poses_used} poses) "
-                      f"over the {before.status} geometry: {held.decision.summary}")  # fmt: skip
+        return True, (
+            f"applied the candidate of stamp {held.outcome.job.stamp:.3f} ({held.state.poses_used} poses) "
+            f"over the {before.status} geometry: {held.decision.summary}"
+        )
 
     def reject(self) -> tuple[bool, str]:
         """Drop the candidate: (True, which) or (False, 'no candidate')."""

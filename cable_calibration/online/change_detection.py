@@ -26,9 +26,10 @@ Naming at detection refits the evidence without the shrinking: the group with th
 parameters among those that explain nearly as much as the best, then others while each
 adds significant evidence. A few poses after a change, an anchor, the platform point and
 the offset of one cable are hard to tell apart; :mod:`.recovery` names the change again,
-from nonlinear fits, once enough poses of the changed robot are in. Its words: "cable 2 offset +3.0 mm +- 0.1; base anchor 5 moved (4.0, -3.0,
-2.0) mm +- 0.1".
+from nonlinear fits, once enough poses of the changed robot are in. Its words: "cable 2
+offset +3.0 mm +- 0.1; base anchor 5 moved (4.0, -3.0, 2.0) mm +- 0.1".
 """
+
 from __future__ import annotations
 
 from collections import deque
@@ -51,16 +52,30 @@ class ChangeSettings:
 
     enabled: bool = setting(True, "", "Test each new rest pose for a change of the robot against the current geometry.")
     false_alarm_poses: float = setting(
-        1e4, "poses", "Mean number of rest poses between false alarms of the change test on a robot that does not change.", low=10.0
-    )  # fmt: skip
+        1e4,
+        "poses",
+        "Mean number of rest poses between false alarms of the change test on a robot that does not change.",
+        low=10.0,
+    )
     memory: int = setting(50, "poses", "Change points tested: up to this many of the latest rest poses.", low=2)
-    min_poses: int = setting(3, "poses", "A change must show in at least this many rest poses (one wild pose is an outlier, not a change).", low=1)
+    min_poses: int = setting(
+        3,
+        "poses",
+        "A change must show in at least this many rest poses (one wild pose is an outlier, not a change).",
+        low=1,
+    )
     recovery_poses: int = setting(
-        10, "poses", "After a change, identify again once this many rest poses of the changed robot are in the window.", low=2
-    )  # fmt: skip
+        10,
+        "poses",
+        "After a change, identify again once this many rest poses of the changed robot are in the window.",
+        low=2,
+    )
     track_drift: bool = setting(
-        True, "", "Model creeping encoder offsets (a rate per cable, fitted where the window shows one) so the geometry follows them.",
-    )  # fmt: skip
+        True,
+        "",
+        "Model creeping encoder offsets (a rate per cable, fitted where the window shows one) so the geometry follows "
+        "them.",
+    )
 
 
 @dataclass(frozen=True)
@@ -113,14 +128,22 @@ def parameter_groups(convention: FrameConvention, geometry) -> tuple[ParameterGr
     for i in range(m):
         pick(f"base anchor {i + 1}", "base", i, range(lay.base.start + 3 * i, lay.base.start + 3 * i + 3), AXES)
     for i in range(m):
-        pick(f"platform point {i + 1}", "platform", i, range(lay.platform.start + 3 * i, lay.platform.start + 3 * i + 3), AXES)
+        pick(
+            f"platform point {i + 1}",
+            "platform",
+            i,
+            range(lay.platform.start + 3 * i, lay.platform.start + 3 * i + 3),
+            AXES,
+        )
     for i in range(m):
         pick(f"cable {i + 1} offset", "offset", i, [lay.offsets.start + i], ("rho",))
     pick("inclinometer zero", "zero", -1, [lay.bias.start, lay.bias.start + 1], ("bias1", "bias2"))
     # The block turned by w: b_i -> b_i - w x b_i, i.e. d b_i / d w = [b_i]_x.
     basis = np.zeros((p, 3))
     for i, b in enumerate(np.asarray(geometry.platform, dtype=float)):
-        cross = np.array([[0.0, -b[2], b[1]], [b[2], 0.0, -b[0]], [-b[1], b[0], 0.0]])  # [b]_x: [b]_x w = b x w = -w x b
+        cross = np.array(
+            [[0.0, -b[2], b[1]], [b[2], 0.0, -b[0]], [-b[1], b[0], 0.0]]
+        )  # [b]_x: [b]_x w = b x w = -w x b
         for axis in range(3):
             index = lay.platform.start + 3 * i + axis
             if index in position:
@@ -201,7 +224,7 @@ class ChangeDetector:
         offsets), default ``geometry`` itself. Poses already in memory are carried over to
         first order (``z -= F (theta(t_k) - theta_then)``), so a change under way when a new
         geometry is installed still adds up."""
-        at = geometry_at if geometry_at is not None else (lambda stamp: geometry)
+        at = geometry_at if geometry_at is not None else (lambda _stamp: geometry)
         free = self.convention.free(geometry.layout)
         memory = deque(maxlen=self.settings.memory)
         for start, stamp, z, f, then in self._memory:
@@ -300,7 +323,9 @@ class ChangeDetector:
         # The change point: where the evidence (unshrunk), for the group that explains it
         # best there, is largest relative to that group's threshold, over every point.
         s, info, cross = self._suffix(f, z)
-        ratio = np.max([self._statistics(s, info, cross, g.basis) / th for g, th in zip(self.groups, self.thresholds)], axis=0)
+        ratio = np.max(
+            [self._statistics(s, info, cross, g.basis) / th for g, th in zip(self.groups, self.thresholds)], axis=0
+        )
         tau = int(np.argmax(ratio))
         z, f, stamps = z[tau:], f[tau:], stamps[tau:]
         s, info, cross = s[tau : tau + 1], info[tau : tau + 1], cross[tau : tau + 1]
@@ -329,9 +354,14 @@ class ChangeDetector:
             unexplained = bool(everything - total > max(chi2_distribution.isf(NAMING_P, rest), 0.05 * total))
         named = self._estimates(chosen, s, info, cross)
         return Change(
-            since=float(starts[tau]), found_at=float(stamps[-1]), poses=len(z), statistic=statistic,
-            threshold=float(threshold), named=named, unexplained=unexplained,
-        )  # fmt: skip
+            since=float(starts[tau]),
+            found_at=float(stamps[-1]),
+            poses=len(z),
+            statistic=statistic,
+            threshold=float(threshold),
+            named=named,
+            unexplained=unexplained,
+        )
 
     def _estimates(self, chosen, s, info, cross) -> tuple[GroupChange, ...]:
         """Sizes of the named groups' changes, fitted jointly."""

@@ -24,6 +24,7 @@ window of 100 poses; a window short enough to follow that (a handful of poses) w
 determine the other 39 parameters. A rate costs one parameter per creeping cable and keeps
 the whole window's information (measured in ``bench/change.py``).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass

@@ -32,6 +32,7 @@ added in quadrature to each cable's standard deviation as a floor that does not 
 readings within dwells says if less (``spread^2 = s^2 + res^2/12 - floor^2`` averaged over
 positions, :func:`_quantized_variance`).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -151,7 +152,7 @@ def _rounding_series(a: float) -> float:
     if a < 0.5:
         return np.pi**2 / 6 - np.sqrt(np.pi) * a + 0.5 * a * a
     k = np.arange(1, int(np.ceil(6.0 / a)) + 1, dtype=float)
-    return float(np.sum(np.exp(-(a * k) ** 2) / k**2))
+    return float(np.sum(np.exp(-((a * k) ** 2)) / k**2))
 
 
 def quantization_floor(resolution: float, sigma: float) -> float:

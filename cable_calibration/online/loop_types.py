@@ -7,6 +7,7 @@ Plain records: the loop (:mod:`.calibrator`), the trial (:mod:`.trial`) and reco
 change (:mod:`.recovery`) pass them between them; the node, replay and the state file read
 them.
 """
+
 from __future__ import annotations
 
 from collections import Counter
@@ -35,7 +36,7 @@ class Schedule:
 
     period_s: float = setting(
         60.0, "s", "Identification re-runs this often (stamp time) when new poses came.", low=0.0, low_open=True
-    )  # fmt: skip
+    )
 
 
 @dataclass(frozen=True)

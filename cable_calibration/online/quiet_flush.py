@@ -10,6 +10,7 @@ Like the rest of the loop this reads no clock: it is given when each sensor's la
 arrived and the time now, both on the caller's clock (the node's is monotonic wall time,
 since arrival is what falls quiet, not the stamps).
 """
+
 from __future__ import annotations
 
 from typing import Iterable

@@ -21,6 +21,7 @@ the calibrator calls:
   since (:func:`false_alarm`: the archive comes back), or the groups it was resolved with
   no longer fit (the prior is dropped).
 """
+
 from __future__ import annotations
 
 from dataclasses import replace
@@ -84,7 +85,7 @@ def trial_start(job: Job, obs: Observations, train: np.ndarray) -> TrialStart:
         before = advanced(rec.before, job.rates.rates, job.stamp - rec.change.since)
         release = choose_release(
             obs.subset(train), position[train], rotation[train], before, rec.before_std, job.convention, job.options
-        )  # fmt: skip
+        )
         if release.fit is None:
             refusal = f"no parameter group explains the change (fits tried: {release.costs()})"
             return TrialStart(job.options, rules, release=release, refusal=refusal)
@@ -160,9 +161,13 @@ def after_rejection(recovery: Recovery | None, outcome: Outcome, current: bool, 
     if current and outcome.misplaced:
         return Turn.BEGAN_LATER
     if (
-        current and not recovery.resolved and release is not None and release.fit is None and not release.sets
+        current
+        and not recovery.resolved
+        and release is not None
+        and release.fit is None
+        and not release.sets
         and np.isfinite(release.tried.get("none", np.nan))
-    ):  # fmt: skip
+    ):
         return Turn.FALSE_ALARM
     if recovery.resolved and poses >= min_poses:
         return Turn.PRIOR_DROPPED

@@ -11,6 +11,7 @@ holding the rest to their prior, and keeps a group while it explains the poses
 significantly better. :func:`name_change` says, once a geometry of the changed robot is
 accepted, which groups moved and by how much, with their uncertainty.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
@@ -185,9 +186,13 @@ def choose_release(
 
 
 def name_change(
-    before: Geometry, before_std: np.ndarray, after: Geometry, after_std: np.ndarray, convention: FrameConvention,
+    before: Geometry,
+    before_std: np.ndarray,
+    after: Geometry,
+    after_std: np.ndarray,
+    convention: FrameConvention,
     sets=None,
-) -> tuple[GroupChange, ...]:  # fmt: skip
+) -> tuple[GroupChange, ...]:
     """Which groups moved from ``before`` to ``after`` (both with their standard deviations,
     one per parameter of the layout), and by how much: each group (of ``sets``, default
     every group) whose change is significant (its chi-square above the 1 - NAMING_P / groups

@@ -21,6 +21,7 @@ correlated noise pooled over the dwells, the quantization floor of counted readi
 Stamps are checked per stream first (:mod:`.stamp_gate`): a glitch is dropped and a jump
 waits for the samples that confirm it.
 """
+
 from __future__ import annotations
 
 from collections import Counter, deque
@@ -43,18 +44,42 @@ class RestSettings:
     ``cable_noise`` and ``tilt_noise`` are one sample's standard deviations (for correlated
     noise the marginal one), ``cable_resolution`` the encoder count (metres, 0: none)."""
 
-    length_tolerance: float = setting(1e-4, "m", "A dwell lasts while every cable stays this close to the dwell's mean.", low=0.0, low_open=True)
-    min_duration: float = setting(1.0, "s", "Shortest usable dwell, after settling and trimming.", low=0.0, low_open=True)
+    length_tolerance: float = setting(
+        1e-4, "m", "A dwell lasts while every cable stays this close to the dwell's mean.", low=0.0, low_open=True
+    )
+    min_duration: float = setting(
+        1.0, "s", "Shortest usable dwell, after settling and trimming.", low=0.0, low_open=True
+    )
     settle_time: float = setting(0.5, "s", "Dropped at the start of a dwell (the platform still swings).", low=0.0)
     trim_time: float = setting(0.1, "s", "Dropped at the end of a dwell (motion starting).", low=0.0)
-    max_gap: float = setting(0.25, "s", "A pause of the cable stream longer than this ends a dwell.", low=0.0, low_open=True)
-    max_latency: float = setting(0.5, "s", "How long a finished dwell waits for late inclinometer samples.", low=0.0, low_open=True)
-    min_tilt_samples: int = setting(10, "", "Fewer inclinometer samples than this in a dwell: that sensor is silent.", low=1)
-    max_tilt_spread: float = setting(1e-4, "rad", "Robust spread of the tilt over a dwell above which the platform is not at rest.", low=0.0, low_open=True)
-    outlier_threshold: float = setting(5.0, "MAD", "Samples further than this many robust deviations from the dwell median are dropped.", low=0.0, low_open=True)
+    max_gap: float = setting(
+        0.25, "s", "A pause of the cable stream longer than this ends a dwell.", low=0.0, low_open=True
+    )
+    max_latency: float = setting(
+        0.5, "s", "How long a finished dwell waits for late inclinometer samples.", low=0.0, low_open=True
+    )
+    min_tilt_samples: int = setting(
+        10, "", "Fewer inclinometer samples than this in a dwell: that sensor is silent.", low=1
+    )
+    max_tilt_spread: float = setting(
+        1e-4,
+        "rad",
+        "Robust spread of the tilt over a dwell above which the platform is not at rest.",
+        low=0.0,
+        low_open=True,
+    )
+    outlier_threshold: float = setting(
+        5.0,
+        "MAD",
+        "Samples further than this many robust deviations from the dwell median are dropped.",
+        low=0.0,
+        low_open=True,
+    )
     max_outlier_fraction: float = 0.2
     max_samples: int = 5000
-    cable_noise: float = Noise.cable  # the settings noise.cable, noise.tilt and noise.cable_resolution (declared on Noise)
+    cable_noise: float = (
+        Noise.cable
+    )  # the settings noise.cable, noise.tilt and noise.cable_resolution (declared on Noise)
     tilt_noise: float = Noise.tilt
     cable_resolution: float = Noise.cable_resolution
 
@@ -356,7 +381,9 @@ class RestPoseExtractor:
         tilt_mean, tilt_count, tilt_sums = [], [], []
         for k, buf in enumerate(self._tilts):
             mine = dwell.tilt_epochs[k]
-            samples = np.array([(t, v) for e, t, v in buf if e == mine and dwell.start <= t <= dwell.end]).reshape(-1, 2)
+            samples = np.array([(t, v) for e, t, v in buf if e == mine and dwell.start <= t <= dwell.end]).reshape(
+                -1, 2
+            )
             if len(samples) < s.min_tilt_samples:
                 return self._reject(f"inclinometer_{k + 1}_silent")
             values = samples[:, 1:]

@@ -7,6 +7,7 @@ pause forwards) counts only once ``CONFIRM_SAMPLES`` further samples of that str
 from the new time (:class:`StampGate`). Until then the stream's samples are held back (a
 few per stream, bounded); they are then passed on in their order, so stamp order is kept.
 """
+
 from __future__ import annotations
 
 from collections import deque

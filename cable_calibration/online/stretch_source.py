@@ -13,6 +13,7 @@ rest pose is, in order of preference:
 3. otherwise none: the stretch cannot be modelled and the cables are treated as rigid, which
    :attr:`StretchSource.warning` says once.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
@@ -62,7 +63,13 @@ class StretchSource:
             self._count("stretch_from_effort")
             return replace(pose, stretch=stretch_factors(pose.tensions[None], self.stiffness)[0])
         if self.n_cables == 6:
-            t = cable_tensions(geometry, position, rotation, mass=self.physics.mass, center_of_mass=np.asarray(self.physics.center_of_mass))
+            t = cable_tensions(
+                geometry,
+                position,
+                rotation,
+                mass=self.physics.mass,
+                center_of_mass=np.asarray(self.physics.center_of_mass),
+            )
             if np.all(np.isfinite(t)):
                 self._count("stretch_from_statics")
                 return replace(pose, stretch=stretch_factors(t, self.stiffness)[0])
@@ -71,6 +78,7 @@ class StretchSource:
             self.warning = (
                 f"cannot model cable stretch: no tensions (JointState effort) for a robot of {self.n_cables} cables "
                 "(its statics do not determine them); the cables are treated as rigid"
-                if self.n_cables != 6 else "cannot model cable stretch at a pose whose statics are singular; treated as rigid"
+                if self.n_cables != 6
+                else "cannot model cable stretch at a pose whose statics are singular; treated as rigid"
             )
         return pose

@@ -10,6 +10,7 @@ the information and covariance of the fit (:func:`information_at`, the one funct
 both the trial and the refit), apply the acceptance rules, and refit on every pose when the
 validation covers it (:func:`_refit`).
 """
+
 from __future__ import annotations
 
 from dataclasses import replace
@@ -57,8 +58,14 @@ def run_job(job: Job) -> Outcome:
     start = _starting_point(job, obs, train)
     if start.refusal:
         decision = Decision(False, (start.refusal,), HoldoutScore.none())
-        return Outcome(job, None, decision, release=start.release, train=train[:0] if start.misplaced else None,
-                       misplaced=start.misplaced)  # fmt: skip
+        return Outcome(
+            job,
+            None,
+            decision,
+            release=start.release,
+            train=train[:0] if start.misplaced else None,
+            misplaced=start.misplaced,
+        )
     obs, trial, scales, rates = _fit(job, train, start, _identifiable(job, obs))
     if trial.status not in USABLE:  # a poor fit is still a geometry to validate
         decision = Decision(False, (f"identification {trial.status.value}: {trial.message}",), HoldoutScore.none())
@@ -82,7 +89,7 @@ def run_job(job: Job) -> Outcome:
     nominal = explain(job.nominal, obs, position, rotation) if decision.accepted else None
     return Outcome(
         job, result, decision, factors, nominal, scales, rates, start.release, train, position, rotation, covariance
-    )  # fmt: skip
+    )
 
 
 def _holdout(unseen: np.ndarray, fraction: float, minimum: int = 1) -> np.ndarray:
@@ -127,31 +134,55 @@ def _fit(job: Job, train: np.ndarray, start: TrialStart, free=None):
     raw, stamps, rates = job.observations, job.stamps, job.rates
     obs = corrected(raw, stamps, job.stamp, rates.rates)
     p0, r0 = start.position[train], start.rotation[train]
-    first = identify(scaled(obs.subset(train), job.noise_factors), start.geometry, position0=p0, rotation0=r0,
-                     free_indices=free, **kw)  # fmt: skip
+    first = identify(
+        scaled(obs.subset(train), job.noise_factors),
+        start.geometry,
+        position0=p0,
+        rotation0=r0,
+        free_indices=free,
+        **kw,
+    )
     for _ in range(RATE_ROUNDS if job.track_drift else 0):
         if first.status not in USABLE:
             break
         est = estimate_rates(
-            first.geometry, scaled(obs.subset(train), job.noise_factors), first.position, first.rotation, stamps[train],
-            job.stamp, job.convention, rates.rates, rates.tracked,
-        )  # fmt: skip
+            first.geometry,
+            scaled(obs.subset(train), job.noise_factors),
+            first.position,
+            first.rotation,
+            stamps[train],
+            job.stamp,
+            job.convention,
+            rates.rates,
+            rates.tracked,
+        )
         std = np.where(np.isfinite(est.std), est.std, np.inf)
         settled = np.array_equal(est.tracked, rates.tracked) and np.all(np.abs(est.rates - rates.rates) <= 0.1 * std)
         rates = est
         if settled:
             break
         obs = corrected(raw, stamps, job.stamp, rates.rates)
-        first = identify(scaled(obs.subset(train), job.noise_factors), first.geometry, position0=first.position,
-                         rotation0=first.rotation, free_indices=first.free_indices, **kw)  # fmt: skip
+        first = identify(
+            scaled(obs.subset(train), job.noise_factors),
+            first.geometry,
+            position0=first.position,
+            rotation0=first.rotation,
+            free_indices=first.free_indices,
+            **kw,
+        )
     fit, scales = identify_with_noise_scales(obs.subset(train), first, factors0=job.noise_factors, **kw)
     return obs, fit, scales, rates
 
 
 def _score_held_out(
-    job: Job, obs: Observations, trial: IdentificationResult, scales: NoiseScales, hold: np.ndarray,
-    position: np.ndarray, rotation: np.ndarray,
-) -> tuple[HoldoutScore, np.ndarray, np.ndarray]:  # fmt: skip
+    job: Job,
+    obs: Observations,
+    trial: IdentificationResult,
+    scales: NoiseScales,
+    hold: np.ndarray,
+    position: np.ndarray,
+    rotation: np.ndarray,
+) -> tuple[HoldoutScore, np.ndarray, np.ndarray]:
     """The held-out poses ``hold`` judged under the trial's geometry and the current one,
     both under the noise the trial's residuals show, each with its own creep (``obs``: the
     window corrected for the trial's). Returns the score, and the window's poses with the
@@ -189,9 +220,15 @@ def _pose_scores(geometry: Geometry, obs: Observations, position, rotation, opti
 
 
 def information_at(
-    geometry: Geometry, obs: Observations, scales: NoiseScales, position: np.ndarray, rotation: np.ndarray,
-    free: np.ndarray, prior: Prior | None, used: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    geometry: Geometry,
+    obs: Observations,
+    scales: NoiseScales,
+    position: np.ndarray,
+    rotation: np.ndarray,
+    free: np.ndarray,
+    prior: Prior | None,
+    used: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """Every window pose's information factors (N, m - 4, P) over the parameters ``free`` at
     ``geometry`` and the poses found for it (``position`` (N, 3) m, ``rotation`` (N, 3, 3) B
     to A), under the noise ``scales`` found and with the cables' stretch, and the covariance
@@ -228,8 +265,16 @@ def _misfit(job: Job, trial: IdentificationResult, obs: Observations, scales: No
     return None
 
 
-def _refit(job: Job, obs: Observations, trial: IdentificationResult, scales: NoiseScales, position, rotation, options,
-           covariance):  # fmt: skip
+def _refit(
+    job: Job,
+    obs: Observations,
+    trial: IdentificationResult,
+    scales: NoiseScales,
+    position,
+    rotation,
+    options,
+    covariance,
+):
     """The validated trial refitted on every window pose (held-out ones included), if the
     validation covers it: if it moves from the trial by no more than the trial's own
     uncertainty allows (the chi-square of the move in the trial's covariance below its 1 -
@@ -237,8 +282,14 @@ def _refit(job: Job, obs: Observations, trial: IdentificationResult, scales: Noi
     standard deviation). Otherwise None, and the trial itself is installed. Returns (fit,
     noise scales, poses, rotations)."""
     kw = dict(convention=job.convention, options=options)
-    first = identify(scaled(obs, scales.factors), trial.geometry, position0=position, rotation0=rotation,
-                     free_indices=trial.free_indices, **kw)  # fmt: skip
+    first = identify(
+        scaled(obs, scales.factors),
+        trial.geometry,
+        position0=position,
+        rotation0=rotation,
+        free_indices=trial.free_indices,
+        **kw,
+    )
     if first.status not in USABLE:
         return None
     refit, refit_scales = identify_with_noise_scales(obs, first, factors0=scales.factors, **kw)

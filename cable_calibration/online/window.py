@@ -8,6 +8,7 @@ the window follows a robot that changes. A pose whose dwell overlaps a member's 
 time (a bag played in a loop) is refused: it is the same data again, not new information. (A
 simulation restarted from time zero therefore needs ``~/reset``.)
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -26,8 +27,12 @@ class WindowSettings:
     (seconds of stamp time) a pose stays."""
 
     size: int = setting(100, "", "Most rest poses kept for identification.", low=2)
-    min_poses: int = setting(30, "", "Fewest poses in the window before an identification runs (2 .. window.size).", low=2)
-    max_age_s: float = setting(604800.0, "s", "Poses older than this (stamp time) leave the window.", low=0.0, low_open=True)
+    min_poses: int = setting(
+        30, "", "Fewest poses in the window before an identification runs (2 .. window.size).", low=2
+    )
+    max_age_s: float = setting(
+        604800.0, "s", "Poses older than this (stamp time) leave the window.", low=0.0, low_open=True
+    )
 
 
 @dataclass

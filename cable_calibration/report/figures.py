@@ -3,6 +3,7 @@ uncertainty, residuals per sensor and per pose before and after, the pose covera
 held-out validation of each identification; and the ``replay --plot`` figure. Each function
 draws one figure from plain arrays and writes it to ``path``. Needs matplotlib (the ``plot``
 extra), used with its Agg backend (no display)."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -38,8 +39,12 @@ def _save(fig, path: str | Path) -> Path:
 
 def _chi2_axes(ax, x: np.ndarray, before: np.ndarray, after: np.ndarray, xlabel: str, dof: int = 2) -> None:
     """Chi-square of each pose under the nominal and the calibrated geometry (log scale)."""
-    ax.semilogy(x, np.maximum(before, 1e-3), "o", ms=3, color=NOMINAL, label=f"nominal (median {np.median(before):.3g})")
-    ax.semilogy(x, np.maximum(after, 1e-3), "o", ms=3, color=CALIBRATED, label=f"calibrated (median {np.median(after):.3g})")
+    ax.semilogy(
+        x, np.maximum(before, 1e-3), "o", ms=3, color=NOMINAL, label=f"nominal (median {np.median(before):.3g})"
+    )
+    ax.semilogy(
+        x, np.maximum(after, 1e-3), "o", ms=3, color=CALIBRATED, label=f"calibrated (median {np.median(after):.3g})"
+    )
     ax.axhline(dof, color="k", lw=0.8, ls="--", label=f"expected ({dof} dof)")
     ax.set_xlabel(xlabel)
     ax.set_ylabel("chi-square of the pose (-)")
@@ -75,7 +80,9 @@ def _points_in_a(geometry: Geometry, position: np.ndarray, rotation: np.ndarray)
     return position + geometry.platform @ rotation.T
 
 
-def geometry_figure(path: str | Path, nominal: Geometry, calibrated: Geometry, position, rotation, pose_label: str) -> Path:
+def geometry_figure(
+    path: str | Path, nominal: Geometry, calibrated: Geometry, position, rotation, pose_label: str
+) -> Path:
     """The robot from above (x-y) and from the side (x-z), frame A, metres: base anchors
     a_i and platform points b_i of the nominal (hollow, grey) and the calibrated geometry
     (filled), the platform at the pose (p (3,) m, R (3, 3) B to A) and the cables to it."""
@@ -90,14 +97,41 @@ def geometry_figure(path: str | Path, nominal: Geometry, calibrated: Geometry, p
         ring = np.vstack([b_cal, b_cal[:1]])
         ax.fill(ring[:, i], ring[:, j], color=CALIBRATED, alpha=0.08)
         ax.plot(ring[:, i], ring[:, j], color=CALIBRATED, lw=0.6)
-        ax.scatter(nominal.base[:, i], nominal.base[:, j], marker="^", s=70, facecolors="none", edgecolors=NOMINAL, label="base anchors a_i, nominal")
-        ax.scatter(calibrated.base[:, i], calibrated.base[:, j], marker="^", s=40, color=CALIBRATED, label="base anchors a_i, calibrated")
-        ax.scatter(b_nom[:, i], b_nom[:, j], marker="o", s=60, facecolors="none", edgecolors=NOMINAL, label="platform points b_i, nominal")
-        ax.scatter(b_cal[:, i], b_cal[:, j], marker="o", s=28, color="tab:orange", label="platform points b_i, calibrated")
+        ax.scatter(
+            nominal.base[:, i],
+            nominal.base[:, j],
+            marker="^",
+            s=70,
+            facecolors="none",
+            edgecolors=NOMINAL,
+            label="base anchors a_i, nominal",
+        )
+        ax.scatter(
+            calibrated.base[:, i],
+            calibrated.base[:, j],
+            marker="^",
+            s=40,
+            color=CALIBRATED,
+            label="base anchors a_i, calibrated",
+        )
+        ax.scatter(
+            b_nom[:, i],
+            b_nom[:, j],
+            marker="o",
+            s=60,
+            facecolors="none",
+            edgecolors=NOMINAL,
+            label="platform points b_i, nominal",
+        )
+        ax.scatter(
+            b_cal[:, i], b_cal[:, j], marker="o", s=28, color="tab:orange", label="platform points b_i, calibrated"
+        )
         for k, a in enumerate(calibrated.base):
             ax.annotate(f"a{k + 1}", (a[i], a[j]), textcoords="offset points", xytext=(5, 5), fontsize=8)
         for k, b in enumerate(b_cal):
-            ax.annotate(f"b{k + 1}", (b[i], b[j]), textcoords="offset points", xytext=(5, -10), fontsize=8, color="tab:orange")
+            ax.annotate(
+                f"b{k + 1}", (b[i], b[j]), textcoords="offset points", xytext=(5, -10), fontsize=8, color="tab:orange"
+            )
         ax.set_xlabel("x (m, frame A)")
         ax.set_ylabel(f"{'xyz'[j]} (m, frame A)")
         ax.set_title(f"Geometry {view}")
@@ -108,7 +142,9 @@ def geometry_figure(path: str | Path, nominal: Geometry, calibrated: Geometry, p
     return _save(fig, path)
 
 
-def deviation_figure(path: str | Path, names: Sequence[str], change: np.ndarray, std: np.ndarray, units: Sequence[str]) -> Path:
+def deviation_figure(
+    path: str | Path, names: Sequence[str], change: np.ndarray, std: np.ndarray, units: Sequence[str]
+) -> Path:
     """Calibrated minus nominal of each identified parameter with 3-sigma error bars (top),
     and its standard deviation (bottom), in the units given per parameter (``mm``, ``deg``,
     ``x 1000``): one column of panels per unit."""
@@ -139,13 +175,26 @@ def deviation_figure(path: str | Path, names: Sequence[str], change: np.ndarray,
     return _save(fig, path)
 
 
-def sensor_residuals_figure(path: str | Path, labels: Sequence[str], before: np.ndarray, after: np.ndarray, sigma: np.ndarray, groups: Sequence[tuple[str, slice, float, str]]) -> Path:
+def sensor_residuals_figure(
+    path: str | Path,
+    labels: Sequence[str],
+    before: np.ndarray,
+    after: np.ndarray,
+    sigma: np.ndarray,
+    groups: Sequence[tuple[str, slice, float, str]],
+) -> Path:
     """RMS residual of each sensor over the poses, under the nominal and the calibrated
     geometry (log scale), with the typical standard deviation of one pose's reading (a dwell
     mean) marked. ``groups``: (title, slice into the sensors, factor from SI, unit) per
     panel, e.g. the cables in micrometres and the inclinometers in microradians."""
     plt = pyplot()
-    fig, axes = plt.subplots(1, len(groups), figsize=(11, 4.2), gridspec_kw={"width_ratios": [max(2, len(range(*g[1].indices(len(labels))))) for g in groups]}, squeeze=False)  # fmt: skip
+    fig, axes = plt.subplots(
+        1,
+        len(groups),
+        figsize=(11, 4.2),
+        gridspec_kw={"width_ratios": [max(2, len(range(*g[1].indices(len(labels))))) for g in groups]},
+        squeeze=False,
+    )
     for ax, (title, sl, factor, unit) in zip(axes[0], groups):
         idx = np.arange(len(labels))[sl]
         x = np.arange(len(idx))
@@ -163,7 +212,9 @@ def sensor_residuals_figure(path: str | Path, labels: Sequence[str], before: np.
     return _save(fig, path)
 
 
-def pose_residuals_figure(path: str | Path, times: np.ndarray, before: np.ndarray, after: np.ndarray, dof: int = 2) -> Path:
+def pose_residuals_figure(
+    path: str | Path, times: np.ndarray, before: np.ndarray, after: np.ndarray, dof: int = 2
+) -> Path:
     """Chi-square of each pose (its readings and tilts against the pose refitted to them)
     under the nominal and the calibrated geometry, against the pose's time (s)."""
     plt = pyplot()
@@ -179,7 +230,9 @@ def coverage_figure(path: str | Path, positions: np.ndarray, tilts: np.ndarray, 
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.6))
     ring = np.vstack([base, base[:1]])
     ax1.plot(ring[:, 0], ring[:, 1], "^-", color=NOMINAL, lw=0.8, label="base anchors")
-    dots = ax1.scatter(positions[:, 0], positions[:, 1], c=positions[:, 2], s=16, cmap="viridis", label="platform origin")
+    dots = ax1.scatter(
+        positions[:, 0], positions[:, 1], c=positions[:, 2], s=16, cmap="viridis", label="platform origin"
+    )
     fig.colorbar(dots, ax=ax1, label="z (m, frame A)")
     ax1.set_xlabel("x (m, frame A)")
     ax1.set_ylabel("y (m, frame A)")
@@ -191,7 +244,9 @@ def coverage_figure(path: str | Path, positions: np.ndarray, tilts: np.ndarray, 
     return _save(fig, path)
 
 
-def validation_figure(path: str | Path, new: np.ndarray, current: np.ndarray, stderr: np.ndarray, accepted: np.ndarray, dof: int = 2) -> Path:
+def validation_figure(
+    path: str | Path, new: np.ndarray, current: np.ndarray, stderr: np.ndarray, accepted: np.ndarray, dof: int = 2
+) -> Path:
     """Each identification's held-out check: mean chi-square per held-out pose under the new
     estimate (with its paired standard error) and under the geometry then in use; filled:
     accepted, cross: rejected. NaN where nothing was held out."""
@@ -203,7 +258,9 @@ def validation_figure(path: str | Path, new: np.ndarray, current: np.ndarray, st
     ok, bad = accepted.astype(bool), ~accepted.astype(bool)
     ax.errorbar(x[ok], new[ok], yerr=err[ok], fmt="o", color=CALIBRATED, capsize=3, label="new estimate, accepted")
     if bad.any():
-        ax.errorbar(x[bad], new[bad], yerr=err[bad], fmt="x", color="tab:red", capsize=3, label="new estimate, rejected")
+        ax.errorbar(
+            x[bad], new[bad], yerr=err[bad], fmt="x", color="tab:red", capsize=3, label="new estimate, rejected"
+        )
     ax.axhline(dof, color="k", lw=0.8, ls="--", label=f"expected ({dof} dof)")
     if np.any(np.isfinite(new) & (new > 0)):
         from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter

@@ -1,6 +1,7 @@
 """The calibration report: one HTML page (``index.html``) and its PNG figures in a folder, for
 a person to open in a browser. :func:`write_report` makes it; the command line
 (``cable-calibration report``) and the node's ``~/save`` call it."""
+
 from __future__ import annotations
 
 import html
@@ -99,18 +100,25 @@ def _check_robot(result: CalibrationResult, nominal: Geometry, settings: Setting
     name = settings["robot.name"]
     where = result.source or "the result"
     if result.robot is not None and result.robot != name:
-        raise ReportError(f"{where} is a result of robot {result.robot!r}, the settings are of {name!r}: pass that robot's --params-file")
+        raise ReportError(
+            f"{where} is a result of robot {result.robot!r}, the settings are of {name!r}: pass that robot's "
+            "--params-file"
+        )
     a, b = result.geometry.to_vector(), nominal.to_vector()
     if a.shape != b.shape:
-        raise ReportError(f"{where} has {a.size} geometry values, robot {name!r} has {b.size}: a result of another robot?")
+        raise ReportError(
+            f"{where} has {a.size} geometry values, robot {name!r} has {b.size}: a result of another robot?"
+        )
     names = list(result.geometry.as_dict())
     lengths = [k for k, n in enumerate(names) if display_unit(n)[1] == "mm"]
     worst = lengths[int(np.argmax(np.abs(a - b)[lengths]))]
     limit = settings.calibrator_config().rules.max_deviation
     if abs(a[worst] - b[worst]) > limit:
         raise ReportError(
-            f"{where} is not a calibration of robot {name!r}: {names[worst]} lies {abs(a[worst] - b[worst]) * 1e3:.0f} mm from "
-            f"its nominal, acceptance.max_deviation allows {limit * 1e3:.0f} mm; pass the --params-file of the robot it is of"
+            f"{where} is not a calibration of robot {name!r}: {names[worst]} lies "
+            f"{abs(a[worst] - b[worst]) * 1e3:.0f} mm from "
+            f"its nominal, acceptance.max_deviation allows {limit * 1e3:.0f} mm; pass the --params-file of the robot "
+            "it is of"
         )
 
 
@@ -131,8 +139,10 @@ def _fit(result: CalibrationResult, nominal: Geometry, run: RunRecord) -> _Fit:
     after = explain(result.geometry, obs, run.position0, run.rotation0)
     if result.status != "nominal" and after.median_chi2 > before.median_chi2:
         raise ReportError(
-            f"{result.source or 'the result'} explains the rest poses of the {run.source or 'run'} worse than the nominal geometry "
-            f"does (median chi-square per pose {after.median_chi2:.3g} against {before.median_chi2:.3g}): a recording of another "
+            f"{result.source or 'the result'} explains the rest poses of the {run.source or 'run'} worse than the "
+            "nominal geometry "
+            f"does (median chi-square per pose {after.median_chi2:.3g} against {before.median_chi2:.3g}): a recording "
+            "of another "
             "robot, or a result of another"
         )
     times = np.array([0.5 * (p.start + p.end) for p in run.poses]) - run.start
@@ -175,21 +185,33 @@ def _summary(result: CalibrationResult, settings: Settings) -> str:
         ["updates accepted", _cell("updates", str(result.values.get("calibration.updates", "n/a")))],
         ["chi-square per degree of freedom", _cell("chi2_dof", _num(f("chi2_dof")))],
         ["condition number (scaled Jacobian)", _cell("condition_number", _num(f("condition_number")))],
-        ["cable residual RMS, nominal -> calibrated (um)",
-         _cell("nominal_residual_rms_cable", _num(f("nominal_residual_rms_cable") * 1e6)) + " -> "
-         + _cell("residual_rms_cable", _num(f("residual_rms_cable") * 1e6))],
-        ["tilt residual RMS, nominal -> calibrated (urad)",
-         _cell("nominal_residual_rms_tilt", _num(f("nominal_residual_rms_tilt") * 1e6)) + " -> "
-         + _cell("residual_rms_tilt", _num(f("residual_rms_tilt") * 1e6))],
-        ["noise the residuals imply: cable (um) / inclinometer 1, 2 (urad)",
-         f"{_cell('noise.cable', _num(f('noise.cable') * 1e6))} / {_cell('noise.inclinometer_1', _num(f('noise.inclinometer_1') * 1e6))}, "
-         f"{_cell('noise.inclinometer_2', _num(f('noise.inclinometer_2') * 1e6))} (configured {noise.cable * 1e6:.3g} / {noise.tilt * 1e6:.3g})"],
+        [
+            "cable residual RMS, nominal -> calibrated (um)",
+            _cell("nominal_residual_rms_cable", _num(f("nominal_residual_rms_cable") * 1e6))
+            + " -> "
+            + _cell("residual_rms_cable", _num(f("residual_rms_cable") * 1e6)),
+        ],
+        [
+            "tilt residual RMS, nominal -> calibrated (urad)",
+            _cell("nominal_residual_rms_tilt", _num(f("nominal_residual_rms_tilt") * 1e6))
+            + " -> "
+            + _cell("residual_rms_tilt", _num(f("residual_rms_tilt") * 1e6)),
+        ],
+        [
+            "noise the residuals imply: cable (um) / inclinometer 1, 2 (urad)",
+            f"{_cell('noise.cable', _num(f('noise.cable') * 1e6))} / "
+            f"{_cell('noise.inclinometer_1', _num(f('noise.inclinometer_1') * 1e6))}, "
+            f"{_cell('noise.inclinometer_2', _num(f('noise.inclinometer_2') * 1e6))} (configured "
+            f"{noise.cable * 1e6:.3g} / {noise.tilt * 1e6:.3g})",
+        ],
         ["last update (stamp, s)", _cell("last_update_stamp", _num(f("last_update_stamp"), ".3f"))],
-    ]  # fmt: skip
+    ]
     return "<h2>Summary</h2>\n" + _table(["figure", "value"], rows, "summary")
 
 
-def _geometry_section(out: Path, result: CalibrationResult, nominal: Geometry, settings: Settings, fit: _Fit | None) -> str:
+def _geometry_section(
+    out: Path, result: CalibrationResult, nominal: Geometry, settings: Settings, fit: _Fit | None
+) -> str:
     calibrated = result.geometry
     if fit is not None:
         last = int(np.argmax(fit.times))
@@ -204,9 +226,12 @@ def _geometry_section(out: Path, result: CalibrationResult, nominal: Geometry, s
     free = [k for k in range(len(names)) if not std[k] == 0]  # 0: fixed by the convention
     units = [display_unit(n) for n in names]
     figures.deviation_figure(
-        out / GEOMETRY_FIGURES[1], [names[k] for k in free], np.array([(a[k] - b[k]) * units[k][0] for k in free]),
-        np.array([std[k] * units[k][0] for k in free]), [units[k][1] for k in free],
-    )  # fmt: skip
+        out / GEOMETRY_FIGURES[1],
+        [names[k] for k in free],
+        np.array([(a[k] - b[k]) * units[k][0] for k in free]),
+        np.array([std[k] * units[k][0] for k in free]),
+        [units[k][1] for k in free],
+    )
     rows = []
     for k, name in enumerate(names):
         factor, unit = units[k]
@@ -215,13 +240,26 @@ def _geometry_section(out: Path, result: CalibrationResult, nominal: Geometry, s
             sigma, z = "fixed", ""
         else:
             sigma, z = _num(std[k] * factor, ".4f"), _num(delta / std[k], ".1f") if np.isfinite(std[k]) else "n/a"
-        rows.append([_esc(name), _esc(unit), f"{b[k] * factor:.4f}", _cell(f"param.{name}", f"{a[k] * factor:.4f}"),
-                     _cell(f"std.{name}", sigma), f"{delta * factor:+.4f}", z])  # fmt: skip
+        rows.append(
+            [
+                _esc(name),
+                _esc(unit),
+                f"{b[k] * factor:.4f}",
+                _cell(f"param.{name}", f"{a[k] * factor:.4f}"),
+                _cell(f"std.{name}", sigma),
+                f"{delta * factor:+.4f}",
+                z,
+            ]
+        )
     fixed = ", ".join(names[k] for k in range(len(names)) if std[k] == 0) or "none"
     return (
         "<h2>Geometry</h2>\n"
         + _figure(GEOMETRY_FIGURES[0], f"The robot, nominal (hollow) and calibrated (filled), platform at {label}.")
-        + _figure(GEOMETRY_FIGURES[1], "Calibrated minus nominal for each identified parameter with 3-sigma bars, and each one's standard deviation.")
+        + _figure(
+            GEOMETRY_FIGURES[1],
+            "Calibrated minus nominal for each identified parameter with 3-sigma bars, and each one's standard "
+            "deviation.",
+        )
         + f"<p>Frame: {_esc(settings.convention().describe())}; fixed by it: {_esc(fixed)}. "
         "z = change / standard deviation.</p>\n"
         + _table(["parameter", "unit", "nominal", "calibrated", "+- std", "change", "z"], rows, "parameters")
@@ -249,16 +287,31 @@ def _run_sections(out: Path, result: CalibrationResult, run: RunRecord, fit: _Fi
     figures.sensor_residuals_figure(out / RUN_FIGURES[0], labels, rms_before, rms_after, sigma, groups)
     figures.pose_residuals_figure(out / RUN_FIGURES[1], fit.times, fit.before.chi2, fit.after.chi2, fit.dof)
     figures.coverage_figure(out / RUN_FIGURES[2], fit.after.position, fit.tilts, result.geometry.base)
-    rows = [[_esc(label), "um" if k < m else "urad", _cell(f"rms_before.{label}", _num(rms_before[k] * 1e6, ".4g")),
-             _cell(f"rms_after.{label}", _num(rms_after[k] * 1e6, ".4g")), _num(sigma[k] * 1e6, ".3g")]
-            for k, label in enumerate(labels)]  # fmt: skip
+    rows = [
+        [
+            _esc(label),
+            "um" if k < m else "urad",
+            _cell(f"rms_before.{label}", _num(rms_before[k] * 1e6, ".4g")),
+            _cell(f"rms_after.{label}", _num(rms_after[k] * 1e6, ".4g")),
+            _num(sigma[k] * 1e6, ".3g"),
+        ]
+        for k, label in enumerate(labels)
+    ]
     n = len(fit.times)
     text = (
-        f"<h2>Residuals</h2>\n<p>The {n} rest poses of the {_esc(run.source or 'run')}, each pose refitted to its readings "
+        f"<h2>Residuals</h2>\n<p>The {n} rest poses of the {_esc(run.source or 'run')}, each pose refitted to its "
+        "readings "
         "under the nominal and under the calibrated geometry (residual = model - measurement).</p>\n"
-        + _figure(RUN_FIGURES[0], "RMS residual of each sensor over the poses, nominal and calibrated; the bar: the median standard deviation of a pose's reading.")
+        + _figure(
+            RUN_FIGURES[0],
+            "RMS residual of each sensor over the poses, nominal and calibrated; the bar: the median standard "
+            "deviation of a pose's reading.",
+        )
         + _table(["sensor", "unit", "RMS, nominal", "RMS, calibrated", "a reading's std"], rows, "sensors")
-        + _figure(RUN_FIGURES[1], f"Chi-square of each pose, nominal and calibrated (expected about {fit.dof} at the noise level).")
+        + _figure(
+            RUN_FIGURES[1],
+            f"Chi-square of each pose, nominal and calibrated (expected about {fit.dof} at the noise level).",
+        )
         + f"<p>Median chi-square per pose: nominal {_cell('median_chi2_before', _num(fit.before.median_chi2, '.4g'))}, "
         f"calibrated {_cell('median_chi2_after', _num(fit.after.median_chi2, '.4g'))}.</p>\n"
     )
@@ -266,8 +319,12 @@ def _run_sections(out: Path, result: CalibrationResult, run: RunRecord, fit: _Fi
     span = lambda v: f"{v.min():.3f} .. {v.max():.3f}"  # noqa: E731
     text += (
         "<h2>Pose coverage</h2>\n"
-        + _figure(RUN_FIGURES[2], "Where the poses were: platform positions from above (colour: height), and the inclinometers' tilts.")
-        + f"<p>{_cell('poses', str(n))} poses; x {span(pos[:, 0])} m, y {span(pos[:, 1])} m, z {span(pos[:, 2])} m (frame A); "
+        + _figure(
+            RUN_FIGURES[2],
+            "Where the poses were: platform positions from above (colour: height), and the inclinometers' tilts.",
+        )
+        + f"<p>{_cell('poses', str(n))} poses; x {span(pos[:, 0])} m, y {span(pos[:, 1])} m, z {span(pos[:, 2])} m "
+        "(frame A); "
         f"tilt 1 {span(deg[:, 0])} deg, tilt 2 {span(deg[:, 1])} deg.</p>\n"
     )
     return text + _decisions_section(out, result, run, fit.dof)
@@ -279,22 +336,48 @@ def _decisions_section(out: Path, result: CalibrationResult, run: RunRecord, dof
     if ids:
         h = [i.decision.holdout for i in ids]
         figures.validation_figure(
-            out / RUN_FIGURES[3], np.array([x.new for x in h]), np.array([x.current for x in h]), np.array([x.stderr for x in h]),
-            np.array([i.decision.accepted for i in ids]), dof,
-        )  # fmt: skip
-        text += _figure(RUN_FIGURES[3], "Each identification's check on held-out poses: the new estimate against the geometry then in use "
-                        f"(each pose scores the fit's robust cost, uncapped; the poses move by the figures in the table).")
+            out / RUN_FIGURES[3],
+            np.array([x.new for x in h]),
+            np.array([x.current for x in h]),
+            np.array([x.stderr for x in h]),
+            np.array([i.decision.accepted for i in ids]),
+            dof,
+        )
+        text += _figure(
+            RUN_FIGURES[3],
+            "Each identification's check on held-out poses: the new estimate against the geometry then in use "
+            "(each pose scores the fit's robust cost, uncapped; the poses move by the figures in the table).",
+        )
     rows = []
     for k, ident in enumerate(ids, 1):
         d, hs = ident.decision, ident.decision.holdout
-        held = f"{_num(hs.new, '.3g')} vs {_num(hs.current, '.3g')} (stderr {_num(hs.stderr, '.2g')}, {hs.count} poses" if hs.count else "none held out"
+        held = (
+            f"{_num(hs.new, '.3g')} vs {_num(hs.current, '.3g')} (stderr {_num(hs.stderr, '.2g')}, {hs.count} poses"
+            if hs.count
+            else "none held out"
+        )
         if hs.count:
-            moved = f"; poses move {_num(hs.position_shift * 1e3, '.2g')} mm, {_num(np.rad2deg(hs.rotation_shift), '.2g')} deg" if np.isfinite(hs.position_shift) else ""
+            moved = (
+                f"; poses move {_num(hs.position_shift * 1e3, '.2g')} mm, "
+                f"{_num(np.rad2deg(hs.rotation_shift), '.2g')} deg"
+                if np.isfinite(hs.position_shift)
+                else ""
+            )
             held += moved + ")"
         t = _num(ident.stamp - run.start, ".1f") if np.isfinite(ident.stamp) else "n/a"
-        rows.append([str(k), t, _cell(f"decision.{k}", "accepted" if d.accepted else "rejected"),
-                     _cell(f"reasons.{k}", "; ".join(d.reasons)), held, _esc("; ".join(d.warnings) or "-")])  # fmt: skip
-    text += _table(["#", "t (s)", "decision", "reasons", "held-out mean score: new vs in use", "warnings"], rows, "decisions")
+        rows.append(
+            [
+                str(k),
+                t,
+                _cell(f"decision.{k}", "accepted" if d.accepted else "rejected"),
+                _cell(f"reasons.{k}", "; ".join(d.reasons)),
+                held,
+                _esc("; ".join(d.warnings) or "-"),
+            ]
+        )
+    text += _table(
+        ["#", "t (s)", "decision", "reasons", "held-out mean score: new vs in use", "warnings"], rows, "decisions"
+    )
     if not ids:
         text += "<p>No identification ran in this run.</p>\n"
     final = run.final
@@ -303,20 +386,30 @@ def _decisions_section(out: Path, result: CalibrationResult, run: RunRecord, dof
         z = np.abs(final.geometry.to_vector() - result.geometry.to_vector())[free] / result.std[free]
         same = f"The run ends at the result's geometry (largest difference {z.max():.2g} standard deviations)."
         if z.max() > 1.0:
-            same = f"The run ends at another geometry than the result's (up to {z.max():.3g} standard deviations apart): the figures above are the result's."
+            same = (
+                f"The run ends at another geometry than the result's (up to {z.max():.3g} standard deviations "
+                "apart): the figures above are the result's."
+            )
         text += f"<p>{_esc(same)}</p>\n"
     elif final is not None and final.status != result.status:
-        text += f"<p>{_esc(f'The run ends {final.status}, the result is {result.status}: the figures above are the result.')}</p>\n"
+        ends = f"The run ends {final.status}, the result is {result.status}: the figures above are the result."
+        text += f"<p>{_esc(ends)}</p>\n"
     for title, counts in run.counts.items():
         if counts:
-            text += f"<h3>{_esc(title)}</h3>\n" + _table(["what", "count"], [[_esc(k), _cell(f"{title}.{k}", str(v))] for k, v in counts.items()], "counts")
+            text += f"<h3>{_esc(title)}</h3>\n" + _table(
+                ["what", "count"], [[_esc(k), _cell(f"{title}.{k}", str(v))] for k, v in counts.items()], "counts"
+            )
     return text
 
 
 STYLE = """body{font-family:sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;color:#222}
-table{border-collapse:collapse;margin:0.5em 0 1.5em}td,th{border:1px solid #ccc;padding:2px 8px;text-align:left;font-size:90%}
-table.parameters td:nth-child(n+3){text-align:right;font-family:monospace}figure{margin:1em 0}img{max-width:100%}
-figcaption{font-size:90%;color:#555}.warn{background:#fff3cd;border:1px solid #e0c36c;padding:0.5em 1em}"""
+table{border-collapse:collapse;margin:0.5em 0 1.5em}
+td,th{border:1px solid #ccc;padding:2px 8px;text-align:left;font-size:90%}
+table.parameters td:nth-child(n+3){text-align:right;font-family:monospace}
+figure{margin:1em 0}
+img{max-width:100%}
+figcaption{font-size:90%;color:#555}
+.warn{background:#fff3cd;border:1px solid #e0c36c;padding:0.5em 1em}"""
 
 
 def _page(result: CalibrationResult, settings: Settings, run: RunRecord | None, body: str) -> str:
@@ -326,7 +419,7 @@ def _page(result: CalibrationResult, settings: Settings, run: RunRecord | None, 
         warnings.append("no estimate was accepted: the nominal geometry stands")
     message = str(result.values.get("calibration.message", ""))
     if "warning:" in message:
-        warnings.append(message[message.index("warning:"):])
+        warnings.append(message[message.index("warning:") :])
     warn = "".join(f'<p class="warn">{_esc(w)}</p>\n' for w in warnings)
     sources = f"result: {_esc(result.source or 'the values given')}"
     if run is not None:
@@ -334,7 +427,11 @@ def _page(result: CalibrationResult, settings: Settings, run: RunRecord | None, 
     return (
         f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8"><title>Calibration report: {_esc(name)}</title>'
         f"<style>{STYLE}</style></head><body>\n<h1>Calibration report: robot {_esc(name)}</h1>\n"
-        f"<p>{sources}; made by cable_calibration {_esc(__version__)}. Lengths in mm unless marked; frame A is the base's (z up), "
+        f"<p>{sources}; made by cable_calibration {_esc(__version__)}. Lengths in mm unless marked; frame A is the "
+        "base's (z up), "
         "frame B the platform's (the inclinometers').</p>\n"
-        + warn + _summary(result, settings) + body + "</body></html>\n"
+        + warn
+        + _summary(result, settings)
+        + body
+        + "</body></html>\n"
     )

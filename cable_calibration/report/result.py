@@ -2,6 +2,7 @@
 (``geometry.*`` and ``calibration.*``, :mod:`cable_calibration.io.published`), from the params
 file ``cable-calibration replay --output`` or the node's ``~/save`` writes, or straight from
 the values the node publishes."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -56,12 +57,20 @@ class CalibrationResult:
             raise ReportError(f"{where} is not a calibration result (no {', '.join(missing)}): {HOW_TO_WRITE}")
         try:
             geometry = geometry_from_values(values)
-            needed = [n for n in STD_NAMES if n != "calibration.std.pulley_radii" or geometry.has_pulleys]  # radii: robots with pulleys
-            std = std_from_values(values, geometry) if all(n in values for n in needed) else np.full(geometry.to_vector().size, np.nan)
+            needed = [
+                n for n in STD_NAMES if n != "calibration.std.pulley_radii" or geometry.has_pulleys
+            ]  # radii: robots with pulleys
+            std = (
+                std_from_values(values, geometry)
+                if all(n in values for n in needed)
+                else np.full(geometry.to_vector().size, np.nan)
+            )
         except (GeometryError, ValueError, TypeError) as err:
             raise ReportError(f"{where} holds a malformed geometry: {err}") from err
         if std.shape != geometry.to_vector().shape:
-            raise ReportError(f"{where}: calibration.std.* hold {std.size} values for a geometry of {geometry.to_vector().size}")
+            raise ReportError(
+                f"{where}: calibration.std.* hold {std.size} values for a geometry of {geometry.to_vector().size}"
+            )
         robot = values.get("robot.name")
         return cls(geometry, std, dict(values), str(robot) if robot is not None else None, source)
 
@@ -88,6 +97,10 @@ def read_result(path: str | Path) -> CalibrationResult:
     ]
     found = [flat for flat in found if "geometry.base_attachments" in flat]
     if len(found) != 1:
-        what = "no node entry with geometry.* parameters" if not found else f"{len(found)} node entries with geometry.* parameters"
+        what = (
+            "no node entry with geometry.* parameters"
+            if not found
+            else f"{len(found)} node entries with geometry.* parameters"
+        )
         raise ReportError(f"{path} is not a calibration result ({what}): {HOW_TO_WRITE}")
     return CalibrationResult.from_values(found[0], source=str(path))

@@ -1,6 +1,7 @@
 """What a calibration run saw, for the report: its rest poses, its identifications' decisions
 and its counters (messages, dwells, window). From a bag (replayed through the node's loop,
 :func:`run_of_bag`) or from a live calibrator (:func:`run_of_calibrator`, the node's)."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -82,7 +83,9 @@ def run_of_replay(out: ReplayResult, source: str = "") -> RunRecord:
     identifications = tuple(Identification(t, d) for t, d in zip(out.stamps, out.decisions))
     counts = {
         "messages used": {str(k): int(v) for k, v in sorted(out.router.accepted.items())},
-        "messages rejected": {f"{topic}: {reason}": int(v) for (topic, reason), v in sorted(out.router.rejected.items())},
+        "messages rejected": {
+            f"{topic}: {reason}": int(v) for (topic, reason), v in sorted(out.router.rejected.items())
+        },
     }
     counts.update(_counts(out.calibrator))
     return RunRecord(poses, position, rotation, identifications, counts, out.calibrator.state, source)
@@ -106,5 +109,7 @@ def run_of_bag(bag: str | Path, settings: Settings) -> RunRecord:
             )
     if len(out.calibrator.window) == 0:
         counts = out.calibrator.extractor.summary()
-        raise ReportError(f"{bag}: no rest pose of robot {name!r} found (dwells: {counts or 'none'}): nothing to report on")
+        raise ReportError(
+            f"{bag}: no rest pose of robot {name!r} found (dwells: {counts or 'none'}): nothing to report on"
+        )
     return run_of_replay(out, source=f"replay of {bag}")

@@ -1,6 +1,7 @@
 """How a geometry parameter is shown to a person: lengths in millimetres, gamma and the
 inclinometer biases in degrees, the inclinometer scale factors in thousandths (1000 = no
 scale error). The engine's values are metres, radians and plain factors."""
+
 from __future__ import annotations
 
 import numpy as np

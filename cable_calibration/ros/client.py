@@ -1,5 +1,6 @@
 """Talking to a running calibration node from another process, as ``ros2 param get`` and
 ``ros2 service call`` do: parameters through the node's parameter services, Trigger services."""
+
 from __future__ import annotations
 
 import rclpy

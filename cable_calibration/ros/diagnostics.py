@@ -1,6 +1,7 @@
 """What the node says on ``/diagnostics``: a level, a reason and the figures behind it,
 computed from a plain snapshot of the node (:class:`DiagnosticInputs`), so that each level can
 be checked on constructed inputs."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -43,8 +44,16 @@ class DiagnosticInputs:
     active: bool = True
 
 
-def collect(calibrator, router, last_arrival: dict[str, float], received: dict[str, int], now: float,
-            silent_after: float, pending: int, active: bool = True) -> DiagnosticInputs:  # fmt: skip
+def collect(
+    calibrator,
+    router,
+    last_arrival: dict[str, float],
+    received: dict[str, int],
+    now: float,
+    silent_after: float,
+    pending: int,
+    active: bool = True,
+) -> DiagnosticInputs:
     """The snapshot of a running calibrator and router (``last_arrival``: monotonic time of
     the last message per topic; ``now`` on the same clock)."""
     topics = list(router.topics())

@@ -1,5 +1,6 @@
 """Results from other threads (the worker's reader, the report writer) handed to the node's
 executor thread."""
+
 from __future__ import annotations
 
 import queue

@@ -11,6 +11,7 @@ outcome to its ``install``.
 
 Every method but the worker's result callback runs on the node's executor thread.
 """
+
 from __future__ import annotations
 
 import time

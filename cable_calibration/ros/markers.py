@@ -16,6 +16,7 @@ Everything is drawn in the base frame A (``markers.frame_id``), metres:
 - ``label``: the robot, the status and the ellipsoids' scale, above the base.
 
 The array starts with a DELETEALL, so that markers of a previous geometry go."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -72,8 +73,17 @@ def _ellipsoids(ns, centres, sigmas, rotation, frame_id, stamp, scale, text) -> 
     return out
 
 
-def geometry_markers(geometry, std: np.ndarray, position: np.ndarray, rotation: np.ndarray, *, frame_id: str, scale: float,
-                     stamp: Time, label: str) -> MarkerArray:  # fmt: skip
+def geometry_markers(
+    geometry,
+    std: np.ndarray,
+    position: np.ndarray,
+    rotation: np.ndarray,
+    *,
+    frame_id: str,
+    scale: float,
+    stamp: Time,
+    label: str,
+) -> MarkerArray:
     """The markers of ``geometry`` (frames A and B, metres) with its (P,) standard
     deviations ``std`` (NaN: none), the platform at ``position`` (3,) in A and ``rotation``
     (3, 3) B to A; ``scale``: the ellipsoids' drawing scale; ``label``: the text's head."""
@@ -95,8 +105,12 @@ def geometry_markers(geometry, std: np.ndarray, position: np.ndarray, rotation: 
     cables.points = [_point(v) for i in range(len(base)) for v in (base[i], attached[i])]
     array.markers.append(cables)
     std = np.asarray(std, dtype=float)
-    array.markers += _ellipsoids("base_uncertainty", base, std[BASE_SLICE].reshape(-1, 3), np.eye(3), frame_id, stamp, scale, text)
-    array.markers += _ellipsoids("platform_uncertainty", attached, std[PLATFORM_SLICE].reshape(-1, 3), rotation, frame_id, stamp, scale, text)
+    array.markers += _ellipsoids(
+        "base_uncertainty", base, std[BASE_SLICE].reshape(-1, 3), np.eye(3), frame_id, stamp, scale, text
+    )
+    array.markers += _ellipsoids(
+        "platform_uncertainty", attached, std[PLATFORM_SLICE].reshape(-1, 3), rotation, frame_id, stamp, scale, text
+    )
     title = _marker("label", 0, Marker.TEXT_VIEW_FACING, frame_id, stamp, _WHITE)
     top = base.mean(axis=0) + np.array([0.0, 0.0, 2 * LABEL_HEIGHT + max(0.0, float(np.ptp(base[:, 2])))])
     title.pose.position = _point(top)

@@ -33,6 +33,7 @@ condition (:class:`Handover`) and touches nothing else, and the state file's wri
 Run: ``ros2 run cable_calibration calibration_node --ros-args --params-file config/paper_robot.yaml``
 (or the console script ``calibration_node`` of a pip install).
 """
+
 from __future__ import annotations
 
 import sys
@@ -145,22 +146,24 @@ class CalibrationNode(LifecycleNode):
         self.get_logger().info(f"{name}: done")
         return SUCCESS
 
-    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+    # rclpy calls each transition callback with the state it leaves, which these do not need
+    # (named _state for the linter).
+    def on_configure(self, _state: LifecycleState) -> TransitionCallbackReturn:
         return self._transition("configure", self._configure)
 
-    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+    def on_activate(self, _state: LifecycleState) -> TransitionCallbackReturn:
         return self._transition("activate", self._activate)
 
-    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+    def on_deactivate(self, _state: LifecycleState) -> TransitionCallbackReturn:
         return self._transition("deactivate", self._deactivate)
 
-    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+    def on_cleanup(self, _state: LifecycleState) -> TransitionCallbackReturn:
         return self._transition("cleanup", self._teardown)
 
-    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+    def on_shutdown(self, _state: LifecycleState) -> TransitionCallbackReturn:
         return self._transition("shutdown", self._teardown)
 
-    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+    def on_error(self, _state: LifecycleState) -> TransitionCallbackReturn:
         return self._transition("error processing", self._teardown)  # success: back to unconfigured
 
     def _configure(self) -> None:
@@ -263,10 +266,15 @@ class CalibrationNode(LifecycleNode):
         position, rotation = (last.position, last.rotation) if last is not None else cal.home
         try:
             markers = geometry_markers(
-                cal.state.geometry, cal.state.std, np.asarray(position), np.asarray(rotation),
-                frame_id=self.settings["markers.frame_id"], scale=self.settings["markers.ellipsoid_scale"],
-                stamp=self.get_clock().now().to_msg(), label=f"{self.settings['robot.name']}: {cal.state.status}",
-            )  # fmt: skip
+                cal.state.geometry,
+                cal.state.std,
+                np.asarray(position),
+                np.asarray(rotation),
+                frame_id=self.settings["markers.frame_id"],
+                scale=self.settings["markers.ellipsoid_scale"],
+                stamp=self.get_clock().now().to_msg(),
+                label=f"{self.settings['robot.name']}: {cal.state.status}",
+            )
         except Exception as err:  # a drawing must never stop the node
             self.get_logger().error(f"markers not published: {type(err).__name__}: {err}", throttle_duration_sec=10.0)
             return
@@ -360,9 +368,16 @@ class CalibrationNode(LifecycleNode):
         if self.active:
             self._finish_if_quiet(now)
         self._publish_markers(force=False)  # a new rest pose moves the platform
-        inputs = collect(self.calibrator, self.router, self._last_arrival, self.received, now,
-                         self.settings["diagnostics.silent_after_s"], self.identifications.pending(),
-                         self.active)  # fmt: skip
+        inputs = collect(
+            self.calibrator,
+            self.router,
+            self._last_arrival,
+            self.received,
+            now,
+            self.settings["diagnostics.silent_after_s"],
+            self.identifications.pending(),
+            self.active,
+        )
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()
         # "node: task", the node named with its namespace: two robots on one graph stay apart.

@@ -1,6 +1,7 @@
 """The node's parameters: read-only descriptors of the settings, built from the settings
 table, and the published parameters (``geometry.*``, ``calibration.*``) that only the node
 itself may set."""
+
 from __future__ import annotations
 
 import math

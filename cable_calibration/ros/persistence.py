@@ -4,6 +4,7 @@ A save takes a snapshot of the calibrator where it is called (the executor threa
 consistent with what the node publishes) and leaves formatting and the synced write to a
 writer thread of its own, so that the executor never waits for the disk. Snapshots are whole
 states: a newer one replaces one not yet written."""
+
 from __future__ import annotations
 
 import threading

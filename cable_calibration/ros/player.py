@@ -3,6 +3,7 @@ timing, for machines without ``ros2 bag play``. Messages go out as recorded (ser
 bytes), stamps untouched; with ``loop`` the bag starts over, stamps going back in time as they
 do with ``ros2 bag play --loop``. With ``namespace`` (``/robot7``) each topic goes out under it
 (``/robot7/joint_states``), as ``ros2 bag play`` remapped into a robot's namespace would."""
+
 from __future__ import annotations
 
 import time
@@ -28,8 +29,16 @@ def in_namespace(topic: str, namespace: str) -> str:
     return f"/{namespace}{topic}" if namespace else topic
 
 
-def play(bag: str | Path, *, rate: float = 1.0, loop: bool = False, wait: float = 0.0, topics: list[str] | None = None,
-         namespace: str = "", log=print) -> int:  # fmt: skip
+def play(
+    bag: str | Path,
+    *,
+    rate: float = 1.0,
+    loop: bool = False,
+    wait: float = 0.0,
+    topics: list[str] | None = None,
+    namespace: str = "",
+    log=print,
+) -> int:
     """Publish the bag; returns the number of messages published. ``wait``: seconds to wait
     for every topic to have a subscriber before starting (0: start at once); ``namespace``:
     publish under it (see the module docstring)."""

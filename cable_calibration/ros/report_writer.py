@@ -8,6 +8,7 @@ cheap), and a thread of its own writes the page; the outcome comes back through 
 :class:`~.handover.Handover`, so that whoever waits is answered on the executor. One report
 at a time: a ``~/save`` while one is written saves its params file and waits for that
 report."""
+
 from __future__ import annotations
 
 import threading
@@ -38,7 +39,9 @@ class ReportWriter:
         run = run_of_calibrator(calibrator, source="node's window")  # "the rest poses of the node's window"
         result = dict(values, **{"robot.name": settings["robot.name"]})
         self._current = done = Future()
-        thread = threading.Thread(target=self._write, args=(result, settings, run, out_dir), name="report-writer", daemon=True)
+        thread = threading.Thread(
+            target=self._write, args=(result, settings, run, out_dir), name="report-writer", daemon=True
+        )
         thread.start()
         return done
 

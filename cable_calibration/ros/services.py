@@ -6,6 +6,7 @@ allow it, and never raises: an exception out of a service callback would end the
 ``~/calibrate_now`` and ``~/save`` are coroutines that wait (for their identification, for
 their report) while the executor goes on serving messages and the parameter services.
 """
+
 from __future__ import annotations
 
 from typing import Callable
@@ -48,6 +49,8 @@ class NodeServices:
 
         return call
 
+    # Each service callback below takes rclpy's (request, response); a Trigger request holds
+    # nothing, so it is named _request for the linter.
     def _refuse(self, response, need_active: bool) -> bool:
         """Fill ``response`` with a refusal if the lifecycle state does not allow the call;
         returns whether it did."""
@@ -61,7 +64,7 @@ class NodeServices:
             return False
         return True
 
-    async def _calibrate_now(self, request, response):
+    async def _calibrate_now(self, _request, response):
         # A coroutine: while its identification runs (or waits for the one before it), the
         # executor goes on serving messages and the parameter services; the response is sent
         # with the decision of this call's own job.
@@ -75,7 +78,7 @@ class NodeServices:
         response.success, response.message = await self._node.identifications.request()
         return response
 
-    def _reset(self, request, response):
+    def _reset(self, _request, response):
         if self._refuse(response, need_active=True):
             return response
         node = self._node
@@ -86,7 +89,7 @@ class NodeServices:
         response.success, response.message = True, "back to the nominal geometry, window cleared"
         return response
 
-    def _apply(self, request, response):
+    def _apply(self, _request, response):
         if self._refuse(response, need_active=True):
             return response
         node = self._node
@@ -107,7 +110,7 @@ class NodeServices:
             self._log.warning(f"~/apply: {response.message}")
         return response
 
-    def _reject(self, request, response):
+    def _reject(self, _request, response):
         if self._refuse(response, need_active=False):
             return response
         node = self._node
@@ -118,7 +121,7 @@ class NodeServices:
         node.publish_state()
         return response
 
-    async def _save(self, request, response):
+    async def _save(self, _request, response):
         """The published geometry as a params file (answered with its path), and the
         calibration report of it and the window beside it (its page's path logged)."""
         if self._refuse(response, need_active=False):

@@ -16,6 +16,7 @@ reaches end-of-file, or when its parent process id changes.
 
 This module imports nothing of ROS: the child imports it too.
 """
+
 from __future__ import annotations
 
 import os
@@ -106,7 +107,9 @@ class IdentificationProcess:
         r_life, w_life = os.pipe()
         env = dict(os.environ, **SINGLE_THREAD_BLAS)  # the child's BLAS reads them at its start
         # The package as this process found it, whatever the child's working directory.
-        env["PYTHONPATH"] = os.pathsep.join([str(_PACKAGE_ROOT)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+        env["PYTHONPATH"] = os.pathsep.join(
+            [str(_PACKAGE_ROOT)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else [])
+        )
         cmd = [sys.executable, "-m", __name__, str(r_jobs), str(w_results), str(r_life), str(os.getpid())]
         try:
             proc = subprocess.Popen(cmd, pass_fds=(r_jobs, w_results, r_life), env=env, stdin=subprocess.DEVNULL)

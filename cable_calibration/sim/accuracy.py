@@ -4,6 +4,7 @@ For test poses of the real robot, the encoders read the true lengths; a model ge
 those readings into poses through the direct kinematics. The error of those poses against
 the true ones is the accuracy a user gains from calibration.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -30,7 +31,13 @@ class PoseAccuracy:
 
 
 def pose_accuracy(
-    model: Geometry, truth: Geometry, position: np.ndarray, rotation: np.ndarray, *, world: World | None = None, stiffness: np.ndarray | None = None
+    model: Geometry,
+    truth: Geometry,
+    position: np.ndarray,
+    rotation: np.ndarray,
+    *,
+    world: World | None = None,
+    stiffness: np.ndarray | None = None,
 ) -> PoseAccuracy:
     """Accuracy of ``model`` on the true poses (position (N, 3), rotation (N, 3, 3)) of
     ``truth``; both geometries in the same frame convention. ``world``: the real robot that
@@ -51,5 +58,9 @@ def pose_accuracy(
     if not ok.any():
         return PoseAccuracy(np.inf, np.inf, np.inf, np.inf, int(len(ok)))
     return PoseAccuracy(
-        float(np.sqrt(np.mean(dp**2))), float(dp.max()), float(np.sqrt(np.mean(dr**2))), float(dr.max()), int((~ok).sum())
+        float(np.sqrt(np.mean(dp**2))),
+        float(dp.max()),
+        float(np.sqrt(np.mean(dr**2))),
+        float(dr.max()),
+        int((~ok).sum()),
     )

@@ -12,6 +12,7 @@ platform's body (the simulator then reads each sensor's tilt off its turned axis
 estimator's model knows no "remount" and must explain it with what it has (frame B is the
 inclinometers', so the platform points turn in it, and the biases move).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -29,7 +30,9 @@ def _pairs(name: str, value, width: int) -> tuple:
     for item in value:
         index, rest = int(item[0]), np.asarray(item[1], dtype=float).reshape(-1)
         if not 0 <= index < N_CABLES or rest.size != width or not np.all(np.isfinite(rest)):
-            raise InputError(f"{name}: each entry is (cable index 0..{N_CABLES - 1}, {width} finite value(s)), got {item!r}")
+            raise InputError(
+                f"{name}: each entry is (cable index 0..{N_CABLES - 1}, {width} finite value(s)), got {item!r}"
+            )
         out.append((index, tuple(rest.tolist()) if width > 1 else float(rest[0])))
     return tuple(out)
 
@@ -59,7 +62,9 @@ class RobotChange:
         object.__setattr__(self, "offset_creep", _pairs("offset_creep", self.offset_creep, 1))
         turn = np.asarray(self.inclinometer_turn, dtype=float)
         if turn.shape != (3,) or not np.all(np.isfinite(turn)):
-            raise InputError(f"inclinometer_turn is a rotation vector of 3 finite values (rad), got {self.inclinometer_turn!r}")
+            raise InputError(
+                f"inclinometer_turn is a rotation vector of 3 finite values (rad), got {self.inclinometer_turn!r}"
+            )
         object.__setattr__(self, "inclinometer_turn", tuple(turn.tolist()))
 
     def as_dict(self) -> dict:

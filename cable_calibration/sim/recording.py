@@ -16,6 +16,7 @@ correlated (AR(1)) inclinometer noise (``tilt_noise_tau``), encoder counts
 ``tilt_scale``). Stamp glitches and corrupt messages are written at the bag level
 (:func:`cable_calibration.cli.simulate_bag.write_bag`).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -88,9 +89,7 @@ class RecordingPlan:
         for name in ("tilt_bias", "tilt_scale"):
             value = tuple(float(v) for v in getattr(self, name))
             if len(value) != 2 or not np.all(np.isfinite(value)):
-                raise ValueError(
-                    f"{name} takes two finite values (inclinometers 1 and 2), got {getattr(self, name)!r}"
-                )
+                raise ValueError(f"{name} takes two finite values (inclinometers 1 and 2), got {getattr(self, name)!r}")
             object.__setattr__(self, name, value)
         if min(self.tilt_scale) <= -1:
             raise ValueError(f"tilt_scale must be > -1, got {self.tilt_scale!r}")
@@ -281,8 +280,9 @@ class _TiltSamples:
         return _TiltSamples(self.times[keep], self.rotations[keep], self.force[keep])
 
 
-def _true_readings(robot: ChangingRobot, traj: _Trajectory, times: np.ndarray,
-                   world: RealWorld | None) -> tuple[np.ndarray, np.ndarray | None]:
+def _true_readings(
+    robot: ChangingRobot, traj: _Trajectory, times: np.ndarray, world: RealWorld | None
+) -> tuple[np.ndarray, np.ndarray | None]:
     """Noise-free encoder readings (N, m; metres) at ``times`` and, with a ``world``, the true
     tensions (N, m; newtons, else None). A changing robot is read as it is at each sample's
     rest pose."""
@@ -299,8 +299,15 @@ def _true_readings(robot: ChangingRobot, traj: _Trajectory, times: np.ndarray,
     return readings, None
 
 
-def _record_cables(robot: ChangingRobot, traj: _Trajectory, plan: RecordingPlan, noise: Noise,
-                   world: RealWorld | None, tension_noise: float, rng) -> _CableSamples:
+def _record_cables(
+    robot: ChangingRobot,
+    traj: _Trajectory,
+    plan: RecordingPlan,
+    noise: Noise,
+    world: RealWorld | None,
+    tension_noise: float,
+    rng,
+) -> _CableSamples:
     """The encoders (with their noise, spikes and counts) and, with a ``world``, the force
     sensors, sampled along ``traj``."""
     times = _sample_times(traj.duration, plan.length_rate, 0.0, plan.jitter, rng)
@@ -317,8 +324,9 @@ def _record_cables(robot: ChangingRobot, traj: _Trajectory, plan: RecordingPlan,
     return _CableSamples(times, lengths, efforts)
 
 
-def _apparent_frames(robot: ChangingRobot, traj: _Trajectory, plan: RecordingPlan, times: np.ndarray,
-                     mount: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _apparent_frames(
+    robot: ChangingRobot, traj: _Trajectory, plan: RecordingPlan, times: np.ndarray, mount: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Noise-free apparent frames (M, 3, 3; sensor to A) of the inclinometer mounted at
     ``mount`` (sensor to B) and the specific force's magnitude (M,, m/s^2), at ``times``."""
     _, rotation, accel, since, moving = traj.evaluate(times)
@@ -348,8 +356,9 @@ def _tilt_noise(times: np.ndarray, plan: RecordingPlan, noise: Noise, rng) -> np
     return w
 
 
-def _record_inclinometer(k: int, robot: ChangingRobot, traj: _Trajectory, plan: RecordingPlan,
-                         noise: Noise, rng) -> _TiltSamples:
+def _record_inclinometer(
+    k: int, robot: ChangingRobot, traj: _Trajectory, plan: RecordingPlan, noise: Noise, rng
+) -> _TiltSamples:
     """Inclinometer ``k`` (0 or 1) sampled along ``traj``, with its errors and noise. Sensor
     frames are B (inclinometer 1) and B turned by 90 deg + gamma about B's z (inclinometer 2),
     so each sensor's x axis is its sensitive axis."""
@@ -372,8 +381,9 @@ def _draw_dropouts(plan: RecordingPlan, duration: float, rng) -> list[tuple[int,
     return drops
 
 
-def _silenced(cables: _CableSamples, tilts: list[_TiltSamples],
-              drops: list[tuple[int, float, float]]) -> tuple[_CableSamples, list[_TiltSamples]]:
+def _silenced(
+    cables: _CableSamples, tilts: list[_TiltSamples], drops: list[tuple[int, float, float]]
+) -> tuple[_CableSamples, list[_TiltSamples]]:
     """The samples less those of each dropout's sensor within its span (see :func:`_draw_dropouts`)."""
     tilts = list(tilts)
     for sensor, start, end in drops:

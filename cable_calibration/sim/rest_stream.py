@@ -11,6 +11,7 @@ measurement model: each inclinometer reads the tilt of its own sensitive axis (t
 the inclinometer block's mount, see :mod:`.changes`) against the horizontal, with the truth's
 scale and bias.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -79,10 +80,15 @@ def rest_stream(
         t0 = start_time + k * spacing
         poses.append(
             dict(
-                start=t0, end=t0 + dwell, readings=readings, tilts=tilts,
-                sigma_readings=np.full(6, noise.cable / root), sigma_tilts=np.full(2, noise.tilt / root),
-                n_lengths=samples, n_tilts=(samples, samples),
-            )  # fmt: skip
+                start=t0,
+                end=t0 + dwell,
+                readings=readings,
+                tilts=tilts,
+                sigma_readings=np.full(6, noise.cable / root),
+                sigma_tilts=np.full(2, noise.tilt / root),
+                n_lengths=samples,
+                n_tilts=(samples, samples),
+            )
         )
         positions.append(p[0]), rotations.append(r[0])
     return RestStream(poses, np.array(positions).reshape(-1, 3), np.array(rotations).reshape(-1, 3, 3))

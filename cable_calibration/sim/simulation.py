@@ -4,6 +4,7 @@ Random poses are drawn around the home pose, kept where every cable pulls (stati
 equilibrium under gravity with tensions within limits), measured by the true geometry
 with noise on both sensors, and the best-conditioned k are selected.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -142,7 +143,15 @@ def simulate_calibration(
     """The paper's simulation: :func:`select_feasible_poses`, then measured with noise
     (``world``: the real robot measured, see :func:`measure`)."""
     position, rotation = select_feasible_poses(
-        truth, model, n_candidates, k, rng, workspace=workspace, physics=physics, noise=noise, criterion=criterion,
+        truth,
+        model,
+        n_candidates,
+        k,
+        rng,
+        workspace=workspace,
+        physics=physics,
+        noise=noise,
+        criterion=criterion,
         free_indices=free_indices,
-    )  # fmt: skip
+    )
     return SimulatedData(truth, measure(truth, position, rotation, rng, noise, samples, world), position, rotation)

@@ -25,6 +25,7 @@ least-squares distribution nearest to mid-range, ``t = t_mid + W^+ (-w - W t_mid
 some tension leaves the limits, the worst one is set to the limit it crossed and the rest
 distributed again among the others.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -113,8 +114,14 @@ def cable_paths(truth: Geometry, position: np.ndarray, rotation: np.ndarray) -> 
         n = _in_plane_directions(pw - aw, e)
         c = aw + rw[:, None] * n
         # In chunks: the scan holds SCAN points per cable and pose.
-        s = np.concatenate([_leave_angles(pw[k : k + CHUNK], c[k : k + CHUNK], n[k : k + CHUNK], e[k : k + CHUNK], rw[k : k + CHUNK])
-                            for k in range(0, len(pw), CHUNK)])  # fmt: skip
+        s = np.concatenate(
+            [
+                _leave_angles(
+                    pw[k : k + CHUNK], c[k : k + CHUNK], n[k : k + CHUNK], e[k : k + CHUNK], rw[k : k + CHUNK]
+                )
+                for k in range(0, len(pw), CHUNK)
+            ]
+        )
         leave, _ = _circle(c, n, e, rw, s[:, None])
         span = np.linalg.norm(pw - leave[:, 0], axis=1)
         lengths[wrapped] = rw * s + span
@@ -163,7 +170,9 @@ class World:
         free = np.ones(w.shape[1], dtype=bool)
         while True:
             rest = -load - w[:, ~free] @ t[~free]
-            t[free] = 0.5 * (low + high) + np.linalg.pinv(w[:, free]) @ (rest - w[:, free] @ np.full(free.sum(), 0.5 * (low + high)))
+            t[free] = 0.5 * (low + high) + np.linalg.pinv(w[:, free]) @ (
+                rest - w[:, free] @ np.full(free.sum(), 0.5 * (low + high))
+            )
             excess = np.where(free, np.maximum(low - t, t - high), -np.inf)
             worst = int(np.argmax(excess))
             if excess[worst] <= 1e-9 or free.sum() <= 6:
