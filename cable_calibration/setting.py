@@ -3,7 +3,7 @@
 An engine option dataclass (``RestSettings``, ``IdentificationOptions``, ...) declares each of
 its user-facing fields with :func:`setting`, which keeps the default in the field and the unit,
 bounds and meaning in its metadata (a :class:`Setting` without name and default).
-:mod:`cable_calibration.io.settings` collects these declarations (and the few settings that
+:mod:`cable_calibration.io.settings_table` collects these declarations (and the few settings that
 belong to no engine object) into the one table from which the node's parameter descriptors, the
 params-file validation and the table of docs/settings.md are all derived. This module imports
 nothing of ours, so every layer may use it.

@@ -8,7 +8,8 @@ from cable_calibration.model import paper_robot
 from cable_calibration.io.params_files import flatten, read_params_file
 from cable_calibration.estimation.identification import IdentificationOptions
 from cable_calibration.estimation.priors import PriorSettings
-from cable_calibration.io.settings import DEFAULTS, SCHEMA, SECTIONS, Settings
+from cable_calibration.io.settings import Settings
+from cable_calibration.io.settings_table import DEFAULTS, SCHEMA, SECTIONS
 from cable_calibration.model.geometry import (
     BASE_SLICE,
     BIAS_SLICE,

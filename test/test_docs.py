@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from cable_calibration.io.params_files import read_params_file
-from cable_calibration.io.settings import DEFAULTS, SCHEMA, markdown_table
+from cable_calibration.io.settings_table import DEFAULTS, SCHEMA, markdown_table
 
 ROOT = Path(__file__).resolve().parents[1]
 SETTINGS_PAGE = (ROOT / "docs" / "settings.md").read_text()
@@ -18,7 +18,7 @@ LINK = re.compile(r"\[[^\]]*\]\(([^)\s]+)\)")  # [text](target); a target has no
 
 
 def test_settings_page_table_is_the_generated_one():
-    stale = "docs/settings.md's table is stale: paste python -m cable_calibration.io.settings --markdown"
+    stale = "docs/settings.md's table is stale: paste python -m cable_calibration.io.settings_table --markdown"
     assert markdown_table() in SETTINGS_PAGE, stale
 
 

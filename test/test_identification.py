@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from helpers import central_differences
 
-import cable_calibration.estimation.identification as ident
+import cable_calibration.estimation.joint_problem as joint
 from cable_calibration.errors import InputError, InsufficientDataError
 from cable_calibration.estimation import lm
 from cable_calibration.estimation.identification import IdentificationOptions, Prior, Status, identify
@@ -95,7 +95,7 @@ def _perturbed_problem(truth, nominal, poses, n, loss, prior=None, free=FREE):
     """A joint problem away from its solution: nominal geometry, true poses moved a little."""
     position, rotation = poses[0][:n], poses[1][:n]
     obs = measure(truth, position, rotation, np.random.default_rng(20))
-    problem = ident._Problem(obs, nominal, free, IdentificationOptions(loss=loss, prior=prior))
+    problem = joint.JointProblem(obs, nominal, free, IdentificationOptions(loss=loss, prior=prior))
     rng = np.random.default_rng(21)
     position, rotation = apply_pose_increment(position, rotation, rng.normal(0, 1e-3, (n, 6)))
     theta = nominal.to_vector()[free]
@@ -229,7 +229,7 @@ def _solution(truth, nominal, home, simulate, n=30, seed=22, **options):
     obs, _, _ = simulate(truth, n, seed)
     result = identify(obs, nominal, home=home, options=IdentificationOptions(loss="linear", **options))
     assert result.success, result.message
-    problem = ident._Problem(obs, nominal, FREE, IdentificationOptions(loss="linear", **options))
+    problem = joint.JointProblem(obs, nominal, FREE, IdentificationOptions(loss="linear", **options))
     theta = result.geometry.to_vector()[FREE]
     here = problem.evaluate(theta, result.position, result.rotation)
     return result, problem, theta, here
@@ -438,7 +438,7 @@ def test_nan_observations_are_a_numerical_error(truth, nominal, home, simulate):
 
 def test_a_nan_jacobian_is_a_numerical_error(truth, nominal, simulate, monkeypatch):
     obs, position, rotation = simulate(truth, 30, 15)
-    real = ident.model_point
+    real = joint.model_point
 
     def nan_jacobian(*args, **kwargs):
         model = real(*args, **kwargs)
@@ -446,7 +446,7 @@ def test_a_nan_jacobian_is_a_numerical_error(truth, nominal, simulate, monkeypat
         geometry[0, 1, 0] = np.nan  # d q_2 / d a2.x, a free parameter
         return model._replace(geometry=geometry)
 
-    monkeypatch.setattr(ident, "model_point", nan_jacobian)
+    monkeypatch.setattr(joint, "model_point", nan_jacobian)
     result = identify(
         obs, nominal, position0=position, rotation0=rotation, options=IdentificationOptions(loss="linear")
     )
@@ -458,13 +458,13 @@ def test_a_wrong_jacobian_stalls(truth, nominal, simulate, monkeypatch):
     # Every step the (sign-flipped) model proposes goes uphill: no step lowers the cost,
     # though the model predicts a decrease.
     obs, position, rotation = simulate(truth, 30, 16)
-    real = ident.model_point
+    real = joint.model_point
 
     def flipped(*args, **kwargs):
         model = real(*args, **kwargs)
         return model._replace(pose=-model.pose, geometry=-model.geometry)
 
-    monkeypatch.setattr(ident, "model_point", flipped)
+    monkeypatch.setattr(joint, "model_point", flipped)
     result = identify(
         obs, nominal, position0=position, rotation0=rotation, options=IdentificationOptions(loss="linear")
     )

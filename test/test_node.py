@@ -33,7 +33,8 @@ from sensor_msgs.msg import Imu, JointState
 
 from cable_calibration.io.published import GEOMETRY_NAMES, geometry_from_values
 from cable_calibration.intake.replay import replay
-from cable_calibration.io.settings import SCHEMA, Settings
+from cable_calibration.io.settings import Settings
+from cable_calibration.io.settings_table import SCHEMA
 from cable_calibration.ros.diagnostics import (
     DiagnosticInputs,
     collect,

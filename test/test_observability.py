@@ -3,7 +3,8 @@ import pytest
 
 from cable_calibration.errors import InputError
 from cable_calibration.model.geometry import FrameConvention
-from cable_calibration.estimation.identification import _Problem, IdentificationOptions, reduced_information
+from cable_calibration.estimation.identification import IdentificationOptions, reduced_information
+from cable_calibration.estimation.joint_problem import JointProblem
 from cable_calibration.estimation.observability import indices, information, information_factors, select_poses
 from cable_calibration.model.robot import Noise
 from cable_calibration.sim.simulation import measure
@@ -19,7 +20,7 @@ def factors(truth, poses):
 
 def test_factors_equal_the_solvers_schur_complement(truth, poses, factors):
     obs = measure(truth, *poses, np.random.default_rng(0))
-    problem = _Problem(
+    problem = JointProblem(
         obs, truth, FREE, IdentificationOptions(loss="linear")
     )  # the unweighted Gauss-Newton information
     u, _, v, w, _ = problem.normal_equations(truth.to_vector()[FREE], *poses)

@@ -56,7 +56,8 @@ from msg_adapters.cdr import DECODERS, CdrError
 from ..errors import ConfigError
 from ..intake.router import MessageRouter
 from ..io.published import held_candidate_values, published_values
-from ..io.settings import NODE_NAME, SCHEMA, Settings
+from ..io.settings import NODE_NAME, Settings
+from ..io.settings_table import SCHEMA
 from ..online.calibrator import Calibrator
 from ..online.loop_types import Outcome
 from ..online.candidate import CandidateHolder

@@ -14,7 +14,7 @@ from rclpy.parameter import Parameter
 
 from ..errors import ConfigError
 from ..io.published import PUBLISHED_PREFIXES
-from ..io.settings import refuse_unknown
+from ..io.settings_table import refuse_unknown
 from ..setting import Setting
 
 PUBLISHED_HELP = {
@@ -129,7 +129,7 @@ def refuse_unknown_overrides(node) -> None:
     """Refuse what the params files and ``-p`` give ``node`` that is no setting, no published
     parameter and none of rclpy's own (a misspelt setting, which rclpy would ignore without a
     word and leave its default in force): a :class:`ConfigError` naming each and the nearest
-    known name (:func:`~cable_calibration.io.settings.refuse_unknown`, as replay refuses them).
+    known name (:func:`~cable_calibration.io.settings_table.refuse_unknown`, as replay refuses them).
     Call it once the node has declared its parameters."""
     # rclpy keeps a node's overrides (its entries of every --params-file, matched to the node's
     # name and namespace by rcl, the -p values, the constructor's parameter_overrides) in
