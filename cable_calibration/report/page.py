@@ -334,53 +334,68 @@ def _decisions_section(out: Path, result: CalibrationResult, run: RunRecord, dof
     ids = run.identifications
     text = "<h2>Validation and decisions</h2>\n"
     if ids:
-        h = [i.decision.holdout for i in ids]
-        figures.validation_figure(
-            out / RUN_FIGURES[3],
-            np.array([x.new for x in h]),
-            np.array([x.current for x in h]),
-            np.array([x.stderr for x in h]),
-            np.array([i.decision.accepted for i in ids]),
-            dof,
-        )
-        text += _figure(
-            RUN_FIGURES[3],
-            "Each identification's check on held-out poses: the new estimate against the geometry then in use "
-            "(each pose scores the fit's robust cost, uncapped; the poses move by the figures in the table).",
-        )
-    rows = []
-    for k, ident in enumerate(ids, 1):
-        d, hs = ident.decision, ident.decision.holdout
-        held = (
-            f"{_num(hs.new, '.3g')} vs {_num(hs.current, '.3g')} (stderr {_num(hs.stderr, '.2g')}, {hs.count} poses"
-            if hs.count
-            else "none held out"
-        )
-        if hs.count:
-            moved = (
-                f"; poses move {_num(hs.position_shift * 1e3, '.2g')} mm, "
-                f"{_num(np.rad2deg(hs.rotation_shift), '.2g')} deg"
-                if np.isfinite(hs.position_shift)
-                else ""
-            )
-            held += moved + ")"
-        t = _num(ident.stamp - run.start, ".1f") if np.isfinite(ident.stamp) else "n/a"
-        rows.append(
-            [
-                str(k),
-                t,
-                _cell(f"decision.{k}", "accepted" if d.accepted else "rejected"),
-                _cell(f"reasons.{k}", "; ".join(d.reasons)),
-                held,
-                _esc("; ".join(d.warnings) or "-"),
-            ]
-        )
+        text += _validation_figure(out, ids, dof)
+    rows = [_decision_row(k, ident, run.start) for k, ident in enumerate(ids, 1)]
     text += _table(
         ["#", "t (s)", "decision", "reasons", "held-out mean score: new vs in use", "warnings"], rows, "decisions"
     )
     if not ids:
         text += "<p>No identification ran in this run.</p>\n"
-    final = run.final
+    text += _run_end(result, run.final)
+    for title, counts in run.counts.items():
+        if counts:
+            text += f"<h3>{_esc(title)}</h3>\n" + _table(
+                ["what", "count"], [[_esc(k), _cell(f"{title}.{k}", str(v))] for k, v in counts.items()], "counts"
+            )
+    return text
+
+
+def _validation_figure(out: Path, ids, dof: int) -> str:
+    """The held-out check of each identification, drawn, with its caption."""
+    h = [i.decision.holdout for i in ids]
+    figures.validation_figure(
+        out / RUN_FIGURES[3],
+        np.array([x.new for x in h]),
+        np.array([x.current for x in h]),
+        np.array([x.stderr for x in h]),
+        np.array([i.decision.accepted for i in ids]),
+        dof,
+    )
+    return _figure(
+        RUN_FIGURES[3],
+        "Each identification's check on held-out poses: the new estimate against the geometry then in use "
+        "(each pose scores the fit's robust cost, uncapped; the poses move by the figures in the table).",
+    )
+
+
+def _decision_row(k: int, ident, start: float) -> list[str]:
+    """One identification's row of the decisions table (``start``: the run's first stamp, s)."""
+    d, hs = ident.decision, ident.decision.holdout
+    held = (
+        f"{_num(hs.new, '.3g')} vs {_num(hs.current, '.3g')} (stderr {_num(hs.stderr, '.2g')}, {hs.count} poses"
+        if hs.count
+        else "none held out"
+    )
+    if hs.count:
+        moved = (
+            f"; poses move {_num(hs.position_shift * 1e3, '.2g')} mm, {_num(np.rad2deg(hs.rotation_shift), '.2g')} deg"
+            if np.isfinite(hs.position_shift)
+            else ""
+        )
+        held += moved + ")"
+    t = _num(ident.stamp - start, ".1f") if np.isfinite(ident.stamp) else "n/a"
+    return [
+        str(k),
+        t,
+        _cell(f"decision.{k}", "accepted" if d.accepted else "rejected"),
+        _cell(f"reasons.{k}", "; ".join(d.reasons)),
+        held,
+        _esc("; ".join(d.warnings) or "-"),
+    ]
+
+
+def _run_end(result: CalibrationResult, final) -> str:
+    """Where the run ended against the result (the figures are the result's)."""
     free = np.isfinite(result.std) & (result.std > 0)
     if final is not None and final.status == "calibrated" and free.any():
         z = np.abs(final.geometry.to_vector() - result.geometry.to_vector())[free] / result.std[free]
@@ -390,16 +405,11 @@ def _decisions_section(out: Path, result: CalibrationResult, run: RunRecord, dof
                 f"The run ends at another geometry than the result's (up to {z.max():.3g} standard deviations "
                 "apart): the figures above are the result's."
             )
-        text += f"<p>{_esc(same)}</p>\n"
-    elif final is not None and final.status != result.status:
+        return f"<p>{_esc(same)}</p>\n"
+    if final is not None and final.status != result.status:
         ends = f"The run ends {final.status}, the result is {result.status}: the figures above are the result."
-        text += f"<p>{_esc(ends)}</p>\n"
-    for title, counts in run.counts.items():
-        if counts:
-            text += f"<h3>{_esc(title)}</h3>\n" + _table(
-                ["what", "count"], [[_esc(k), _cell(f"{title}.{k}", str(v))] for k, v in counts.items()], "counts"
-            )
-    return text
+        return f"<p>{_esc(ends)}</p>\n"
+    return ""
 
 
 STYLE = """body{font-family:sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;color:#222}
