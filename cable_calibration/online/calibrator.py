@@ -1,7 +1,8 @@
 """The calibration loop on samples: rest poses -> window -> identification -> acceptance ->
 current geometry. Replay and the on-line node both drive this one class; it holds the loop's
 state (the window, the schedule, the geometry in use, the change being recovered from) and
-calls the rooms that do the work: :mod:`.rest_poses` (samples into poses), :mod:`.window`,
+calls the rooms that do the work: :mod:`.rest_poses` (samples into poses), :mod:`.pose_entry`
+(a pose solved at the geometry in use), :mod:`.window`,
 :mod:`.change_detection`, :mod:`.trial` (one identification, pure), :mod:`.recovery` (the
 course of a change). Its data types are in :mod:`.loop_types`.
 
@@ -19,22 +20,20 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..estimation.noise_components import per_sample_noise, scaled
-from ..estimation.observability import information_factors, projected_residuals
+from ..estimation.noise_components import per_sample_noise
 from ..model.geometry import Geometry
-from ..model.kinematics import hangs_below_base
-from ..model.pose_refinement import refine_poses
 from ..model.robot import Workspace
 from . import recovery
 from .acceptance import Decision
 from .change_detection import Change, ChangeDetector
 from .drift import RateEstimate, advanced
+from .pose_entry import nearest_start, pose_entry
 from .loop_types import CalibrationState, CalibratorConfig, Event, Job, LoopCounters, Outcome, Recovery
 from .recovery import Turn
-from .rest_poses import RestPose, RestPoseExtractor, observations_of
+from .rest_poses import RestPose, RestPoseExtractor
 from .stretch_source import StretchSource
 from .trial import covariance_of, run_job
-from .window import PoseWindow, WindowEntry
+from .window import PoseWindow
 
 STALE = "stale: the window or the geometry changed while it ran"
 
@@ -123,36 +122,17 @@ class Calibrator:
         return advanced(self.state.geometry, self._rates.rates, stamp - self.state.updated_at)
 
     def _offer(self, pose: RestPose) -> None:
-        obs = observations_of([pose])
+        """A new rest pose: solved at the geometry of its stamp (:mod:`.pose_entry`), tested for
+        a change, offered to the window."""
         stamp = 0.5 * (pose.start + pose.end)
         geometry = self.geometry_at(stamp)
-        # Start the pose solve from the window pose whose readings are closest (the same
-        # assembly mode), else from home.
-        if self.window.entries:
-            dist = [np.linalg.norm(e.pose.readings - pose.readings) for e in self.window.entries]
-            near = self.window.entries[int(np.argmin(dist))]
-            start = (near.position, near.rotation)
-        else:
-            start = self.home
-        # A start for the joint fit, not the final pose: a loose tolerance is plenty.
-        position, rotation, _ = refine_poses(geometry, obs, *start, rtol=1e-6, max_iterations=30)
-        # Tensions under a geometry still centimetres off are not a safe test (legitimate
-        # poses come out slightly negative); the assembly mode is.
-        if not hangs_below_base(geometry, position, rotation)[0]:
+        free = self.convention.free(geometry.layout)
+        start = nearest_start(self.window.entries, pose, self.home)
+        solved = pose_entry(pose, geometry, start, self.stretch, self._noise_factors, free, self.detector.armed)
+        if solved is None:
             self.counters.window["rejected_wrong_assembly"] += 1
             return
-        if self.stretch.elastic:
-            pose = self.stretch.apply(pose, geometry, position, rotation)
-            obs = observations_of([pose])
-        # Weighted as the window's members are: by the noise the last fit's residuals showed.
-        sig = scaled(obs, self._noise_factors)
-        free = self.convention.free(geometry.layout)
-        if self.detector.armed:
-            z, factor = projected_residuals(geometry, position, rotation, sig.values, sig.sigmas, obs.stretch)
-            factor = factor[:, :, free]
-        else:
-            factor = information_factors(geometry, position, rotation, sig.sigmas, obs.stretch)[:, :, free]
-        entry = WindowEntry(pose, position[0], rotation[0], factor[0])
+        entry = solved.entry
         if self.now is not None:
             self.counters.window["aged_out"] += self.window.age_out(self.now)
         entered, why = self.window.offer(entry)
@@ -160,7 +140,7 @@ class Calibrator:
         if entered:
             self._new_poses += 1
         if self.detector.armed and why != "duplicate":
-            change = self.detector.add(pose.start, stamp, z[0], factor[0], geometry.to_vector()[free])
+            change = self.detector.add(entry.pose.start, stamp, solved.z, entry.factor, geometry.to_vector()[free])
             if change is not None:
                 self._on_change(change)
 

@@ -1,0 +1,79 @@
+"""A new rest pose made a window entry, at the geometry in use.
+
+The pose of the platform (position of B in A, metres; rotation B to A) is solved from the
+pose's readings, started from the window member whose readings are closest (the same
+assembly mode) or from home; a pose that does not hang below the base is the wrong assembly
+mode and is refused. Elastic cables take their stretch at that pose (:mod:`.stretch_source`).
+The entry carries the pose's information factor (:func:`~..estimation.observability.information_factors`,
+over the convention's free parameters) weighted by the noise the last fit's residuals showed,
+and, when the change detector listens, its projected residual (what it tells about the
+geometry once its own pose is eliminated).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..estimation.noise_components import scaled
+from ..estimation.observability import information_factors, projected_residuals
+from ..model.geometry import Geometry
+from ..model.kinematics import hangs_below_base
+from ..model.pose_refinement import refine_poses
+from .rest_poses import RestPose, observations_of
+from .stretch_source import StretchSource
+from .window import WindowEntry
+
+
+@dataclass(frozen=True)
+class PoseEntry:
+    """A rest pose solved at ``geometry``: its window ``entry`` and, when asked for, its
+    normalized projected residual ``z`` (m - 4,) for the change test (None otherwise)."""
+
+    entry: WindowEntry
+    z: np.ndarray | None
+
+
+def nearest_start(entries: list[WindowEntry], pose: RestPose, home) -> tuple[np.ndarray, np.ndarray]:
+    """Where to start the pose solve: the pose of the member whose readings are closest to
+    ``pose``'s (the same assembly mode), else ``home`` (p (3,), R (3, 3))."""
+    if not entries:
+        return home
+    dist = [np.linalg.norm(e.pose.readings - pose.readings) for e in entries]
+    near = entries[int(np.argmin(dist))]
+    return near.position, near.rotation
+
+
+def pose_entry(
+    pose: RestPose,
+    geometry: Geometry,
+    start,
+    stretch: StretchSource,
+    noise_factors: np.ndarray,
+    free: np.ndarray,
+    with_residual: bool,
+) -> PoseEntry | None:
+    """``pose`` solved at ``geometry`` from ``start`` (p, R), or None if it hangs in the wrong
+    assembly mode; ``noise_factors`` (cables, inclinometers 1, 2) weigh it as the window's
+    members are; ``free``: the parameters of the factor; ``with_residual``: also its
+    projected residual (the change detector listens)."""
+    obs = observations_of([pose])
+    # A start for the joint fit, not the final pose: a loose tolerance is plenty.
+    position, rotation, _ = refine_poses(geometry, obs, *start, rtol=1e-6, max_iterations=30)
+    # Tensions under a geometry still centimetres off are not a safe test (legitimate
+    # poses come out slightly negative); the assembly mode is.
+    if not hangs_below_base(geometry, position, rotation)[0]:
+        return None
+    if stretch.elastic:
+        pose = stretch.apply(pose, geometry, position, rotation)
+        obs = observations_of([pose])
+    sig = scaled(obs, noise_factors)
+    z = None
+    if with_residual:
+        z, factor = projected_residuals(geometry, position, rotation, sig.values, sig.sigmas, obs.stretch)
+        factor = factor[:, :, free]
+        z = z[0]
+    else:
+        factor = information_factors(geometry, position, rotation, sig.sigmas, obs.stretch)[:, :, free]
+    return PoseEntry(WindowEntry(pose, position[0], rotation[0], factor[0]), z)
