@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from typing import Any
 
 SPEC_KEY = "setting"  # the metadata key of a declared field
+SECTION_KEY = "setting_section"  # ... and of its own section, where it is not its class's
 
 
 @dataclass(frozen=True)
@@ -74,18 +75,23 @@ def setting(
     high_open: bool = False,
     choices: tuple[str, ...] | None = None,
     name: str | None = None,
+    section: str | None = None,
 ) -> Any:
     """A dataclass field with ``default`` that is also a user-facing setting. Its metadata
     holds a :class:`Setting` whose ``name`` is the last part of the setting's name when it
-    differs from the field's ('' otherwise) and whose default is left to the field."""
+    differs from the field's ('' otherwise) and whose default is left to the field;
+    ``section``: the setting's section when it is not the one its class is collected under
+    (the workspace's extents, ``workspace.*``, beside the home pose's ``robot.*``)."""
     spec = Setting(name or "", None, unit, description, low, high, low_open, high_open, choices)
+    metadata = {SPEC_KEY: spec} if section is None else {SPEC_KEY: spec, SECTION_KEY: section}
     if isinstance(default, (list, dict)):
-        return dataclasses.field(default_factory=lambda: type(default)(default), metadata={SPEC_KEY: spec})
-    return dataclasses.field(default=default, metadata={SPEC_KEY: spec})
+        return dataclasses.field(default_factory=lambda: type(default)(default), metadata=metadata)
+    return dataclasses.field(default=default, metadata=metadata)
 
 
 def declared(cls: type, section: str) -> list[Setting]:
-    """The settings a dataclass declares, named ``section.field`` (or ``section.<spec.name>``)."""
+    """The settings a dataclass declares, named ``section.field`` (or ``section.<spec.name>``;
+    a field declared with a section of its own is named in it)."""
     out = []
     for f in dataclasses.fields(cls):
         spec = f.metadata.get(SPEC_KEY)
@@ -96,7 +102,8 @@ def declared(cls: type, section: str) -> list[Setting]:
             default = list(default)
         if isinstance(default, float) and not math.isfinite(default):
             raise ValueError(f"{cls.__name__}.{f.name}: a setting's default must be finite")
-        out.append(dataclasses.replace(spec, name=f"{section}.{spec.name or f.name}", default=default))
+        own = f.metadata.get(SECTION_KEY, section)
+        out.append(dataclasses.replace(spec, name=f"{own}.{spec.name or f.name}", default=default))
     return out
 
 

@@ -30,6 +30,11 @@ cable_calibration:
       base_origin: 1                 # a1 at the origin of A
       base_x_axis: 3                 # A's x axis toward a3 (a3.y = 0), the next corner
       platform_origin: 1             # b1 at the origin of B
+    workspace:                       # where poses are planned and suggested, around the home pose (robot.home_*)
+      horizontal: 0.5                # m, platform centroid within +- this of home along x and y
+      vertical: 0.3                  # m, ... and along z
+      tilt: 0.17453292519943295      # rad (10 deg), roll and pitch within +- this
+      yaw: 0.17453292519943295       # rad (10 deg), about the vertical within +- this of home_yaw
     topics:                          # sensor_msgs/JointState and sensor_msgs/Imu topics
       joint_states: "/joint_states"  # position = encoder cable length (m), joints robot.cable_joints
       inclinometer_1: "/inclinometer_1/imu"

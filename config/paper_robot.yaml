@@ -30,6 +30,11 @@ cable_calibration:
       base_origin: 1                 # a1 at the origin of A
       base_x_axis: 3                 # A's x axis toward a3 (a3.y = 0); a2 would be ill conditioned
       platform_origin: 1             # b1 at the origin of B
+    workspace:                       # where poses are planned and suggested, around the home pose (robot.home_*)
+      horizontal: 0.15               # m, platform centroid within +- this of home along x and y
+      vertical: 0.15                 # m, ... and along z
+      tilt: 0.3490658503988659       # rad (20 deg), roll and pitch within +- this
+      yaw: 0.5235987755982988        # rad (30 deg), about the vertical within +- this of home_yaw
     topics:                          # sensor_msgs/JointState and sensor_msgs/Imu topics (relative: in the node's namespace)
       joint_states: "joint_states"   # position = encoder cable length (m), joints robot.cable_joints
       inclinometer_1: "inclinometer_1/imu"

@@ -4,7 +4,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cable_calibration.model import paper_robot
+from cable_calibration.model import eight_cable_robot, paper_robot
 from cable_calibration.io.params_files import flatten, read_params_file
 from cable_calibration.estimation.identification import IdentificationOptions
 from cable_calibration.estimation.priors import PriorSettings
@@ -94,6 +94,7 @@ def test_every_default_passes_its_own_bounds(setting):
             "robot",
             "nominal",
             "convention",
+            "workspace",
             "topics",
             "rest",
             "window",
@@ -356,3 +357,13 @@ def test_missing_file_and_unknown_setting(tmp_path):
 
 def test_flatten():
     assert flatten({"a": {"b": 1, "c": {"d": [1, 2]}}}) == {"a.b": 1, "a.c.d": [1, 2]}
+
+
+def test_the_workspace_extents_are_settings():
+    # The defaults are what Workspace() always held; the eight-cable file holds its robot's own.
+    assert Settings().workspace() == Workspace()
+    eight = Settings.from_file(CONFIG.with_name("eight_cable_robot.yaml")).workspace()
+    assert eight == eight_cable_robot.workspace()
+    assert Settings({"workspace.tilt": 0.1, "workspace.horizontal": 0.3}).workspace().tilt == 0.1
+    with pytest.raises(ConfigError, match="workspace.tilt must be"):
+        Settings({"workspace.tilt": 2.0})

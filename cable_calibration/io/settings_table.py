@@ -52,7 +52,9 @@ SECTIONS: tuple[tuple[str, type], ...] = (
 
 
 def _section(name: str) -> tuple[Setting, ...]:
-    return tuple(s for section, cls in SECTIONS if section == name for s in declared(cls, section))
+    """The declared settings named in section ``name`` (a class may declare a few in another
+    section than its own: the workspace's extents)."""
+    return tuple(s for section, cls in SECTIONS for s in declared(cls, section) if s.name.partition(".")[0] == name)
 
 
 SCHEMA: tuple[Setting, ...] = (
@@ -133,6 +135,7 @@ SCHEMA: tuple[Setting, ...] = (
     Setting(
         "convention.platform_origin", _CONVENTION.platform_origin + 1, "", "Platform point at the origin of B.", low=1
     ),
+    *_section("workspace"),
     Setting(
         "topics.joint_states",
         "joint_states",

@@ -49,10 +49,11 @@ class Physics:
 
 @dataclass(frozen=True)
 class Workspace:
-    """Where poses are drawn: around the home pose (``home_depth`` metres of the platform
-    centroid under the base centroid, ``home_yaw`` radians about the vertical), within
-    ``+-horizontal`` and ``+-vertical`` metres, ``+-tilt`` radians of roll and pitch and
-    ``+-yaw`` radians about the vertical."""
+    """Where poses are drawn, planned and suggested: around the home pose (``home_depth``
+    metres of the platform centroid under the base centroid, ``home_yaw`` radians about the
+    vertical), the platform centroid within ``+-horizontal`` metres along x and y of A and
+    ``+-vertical`` along z, ``+-tilt`` radians of roll and pitch and ``+-yaw`` radians about
+    the vertical. The home pose is set under ``robot.*``, the extents under ``workspace.*``."""
 
     home_depth: float = setting(
         0.8,
@@ -64,10 +65,32 @@ class Workspace:
     home_yaw: float = setting(
         float(np.deg2rad(-60.0)), "rad", "Home pose: rotation of the platform about the vertical."
     )
-    horizontal: float = 0.15
-    vertical: float = 0.15
-    tilt: float = float(np.deg2rad(20.0))
-    yaw: float = float(np.deg2rad(30.0))
+    horizontal: float = setting(
+        0.15,
+        "m",
+        "Poses are drawn, planned and suggested with the platform centroid within +- this of its home position "
+        "along x and y of A.",
+        low=0.0,
+        section="workspace",
+    )
+    vertical: float = setting(0.15, "m", "... and within +- this of it along z (up).", low=0.0, section="workspace")
+    tilt: float = setting(
+        float(np.deg2rad(20.0)),
+        "rad",
+        "... with roll and pitch within +- this (20 deg).",
+        low=0.0,
+        high=float(np.pi / 2),
+        high_open=True,
+        section="workspace",
+    )
+    yaw: float = setting(
+        float(np.deg2rad(30.0)),
+        "rad",
+        "... and the rotation about the vertical within +- this of robot.home_yaw (30 deg).",
+        low=0.0,
+        high=float(np.pi),
+        section="workspace",
+    )
 
     def home(self, geometry: Geometry) -> tuple[np.ndarray, np.ndarray]:
         return home_pose(geometry, self.home_depth, self.home_yaw)
