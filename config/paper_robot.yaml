@@ -107,3 +107,9 @@ cable_calibration:
     markers:                         # ~/markers (visualization_msgs/MarkerArray, latched)
       frame_id: "cable_base"         # TF frame of the base frame A
       ellipsoid_scale: 100.0         # 3-sigma ellipsoids drawn this many times their size
+    guidance:                        # ~/next_poses (geometry_msgs/PoseArray, latched): where the robot should rest next
+      enabled: true                  # suggest, off the executor, after each identification and each new rest pose
+      count: 5                       # poses suggested, best first
+      candidates: 400                # random feasible poses of the workspace they are chosen from
+      criterion: "i_optimal"         # i_optimal: predicted mean platform-pose variance; d_optimal: log det
+      change_weight: 3.0             # after a change, the suspected groups' variance counts this many times the pose variance

@@ -24,6 +24,7 @@ from cable_calibration.online.change_detection import ChangeSettings
 from cable_calibration.online.loop_types import Schedule
 from cable_calibration.online.rest_poses import RestSettings
 from cable_calibration.online.window import WindowSettings
+from cable_calibration.planning.guidance import GuidanceSettings
 from cable_calibration.setting import declared, field_name
 from cable_calibration.errors import ConfigError
 
@@ -107,6 +108,7 @@ def test_every_default_passes_its_own_bounds(setting):
             "change",
             "lifecycle",
             "markers",
+            "guidance",
         }
     )
 
@@ -200,6 +202,7 @@ ENGINE = {
     IdentificationOptions: lambda s: s.calibrator_config().options,
     AcceptanceRules: lambda s: s.calibrator_config().rules,
     ChangeSettings: lambda s: s.calibrator_config().change,
+    GuidanceSettings: lambda s: s.guidance(),
 }
 ENGINE_SETTINGS = [(cls, s) for section, cls in SECTIONS if cls is not PriorSettings for s in declared(cls, section)]
 

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .plan_command import add_plan
 from .robots import ROBOTS, robot_setup
 from ..sim.accuracy import pose_accuracy
 from ..io.settings import Settings
@@ -306,7 +307,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="cable-calibration", description="Calibration of cable-driven parallel robots (6 or more cables)."
     )
     sub = parser.add_subparsers(dest="command", required=True)
-    for add_command in (_add_demo, _add_replay, _add_report, _add_simulate, _add_play, _add_call, _add_live):
+    for add_command in (_add_demo, _add_replay, _add_report, _add_simulate, add_plan, _add_play, _add_call, _add_live):
         add_command(sub)
     return parser
 

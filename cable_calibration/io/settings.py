@@ -27,6 +27,7 @@ from ..online.change_detection import ChangeSettings
 from ..online.loop_types import CalibratorConfig, Schedule
 from ..online.rest_poses import RestSettings
 from ..online.window import WindowSettings
+from ..planning.guidance import GuidanceSettings
 from ..setting import Setting, declared, field_name
 from .params_files import NODE_NAME, read_params_file
 from .settings_table import BY_NAME, DEFAULTS, MIN_CABLES, PER_CABLE, refuse_unknown, unknown_names
@@ -223,6 +224,9 @@ class Settings:
 
     def acceptance(self) -> AcceptanceRules:
         return _build(AcceptanceRules, "acceptance", self.values)
+
+    def guidance(self) -> GuidanceSettings:
+        return _build(GuidanceSettings, "guidance", self.values)
 
     def calibrator_config(self) -> CalibratorConfig:
         """The calibration loop's configuration, as plain engine objects."""

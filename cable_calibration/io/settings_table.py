@@ -28,6 +28,7 @@ from ..online.change_detection import ChangeSettings
 from ..online.loop_types import Schedule
 from ..online.rest_poses import RestSettings
 from ..online.window import WindowSettings
+from ..planning.guidance import GuidanceSettings
 from ..setting import Setting, declared
 from .published import GEOMETRY_NAMES, PUBLISHED_PREFIXES
 
@@ -48,6 +49,7 @@ SECTIONS: tuple[tuple[str, type], ...] = (
     ("identification", IdentificationOptions),
     ("acceptance", AcceptanceRules),
     ("change", ChangeSettings),
+    ("guidance", GuidanceSettings),
 )
 
 
@@ -227,6 +229,7 @@ SCHEMA: tuple[Setting, ...] = (
         low=0.0,
         low_open=True,
     ),
+    *_section("guidance"),
 )
 DEFAULTS: dict[str, Any] = {s.name: s.default for s in SCHEMA}
 # Settings with one (or three) values per cable: their length follows robot.cable_joints.

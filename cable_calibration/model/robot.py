@@ -11,7 +11,7 @@ import numpy as np
 from ..setting import setting
 from .geometry import Geometry
 from .kinematics import home_pose
-from .statics import tensions_within_limits
+from .statics import feasible_poses, tensions_within_limits
 
 
 @dataclass(frozen=True)
@@ -31,7 +31,15 @@ class Physics:
     def feasible(self, geometry: Geometry, position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
         """True where the pose is held with every tension within limits (for m > 6 cables: some
         distribution of tensions, :mod:`.statics`)."""
-        return self.tensions(geometry, position, rotation)[0]
+        return feasible_poses(
+            geometry,
+            position,
+            rotation,
+            mass=self.mass,
+            center_of_mass=np.asarray(self.center_of_mass),
+            minimum=self.tension_min,
+            maximum=self.tension_max,
+        )
 
     def tensions(self, geometry: Geometry, position: np.ndarray, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Whether each pose can be held (N,) and tensions holding it (N, m, newtons; NaN where
@@ -117,3 +125,10 @@ class Noise:
         "dwell mean's standard deviation.",
         low=0.0,
     )
+
+    def pose_sigmas(self, n_cables: int, samples: float = 1.0) -> np.ndarray:
+        """Standard deviations (m + 2,) of one rest pose's measurements, in the order of
+        :attr:`~.measurement.Observations.values` (the m encoder readings, metres; the two
+        tilts, radians), each the mean of ``samples`` white samples."""
+        per_sample = np.concatenate([np.full(n_cables, self.cable), np.full(2, self.tilt)])
+        return per_sample / np.sqrt(samples)

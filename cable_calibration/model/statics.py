@@ -10,6 +10,9 @@ largest deviation from mid-range, ``s``, subject to ``W t = -w``, ``t_min <= t <
 without it: where the least-squares distribution nearest to mid-range,
 ``t_mid + W^+ (-w - W t_mid)``, is within limits, the pose is feasible (batched, about a
 hundred times faster than one program per pose); the program runs only where it is not.
+Where only feasibility is asked (:func:`feasible_poses`: drawing poses), the distribution
+nearest to a low reference is tried too, which decides nearly every pose of a robot whose
+weight needs tensions far below mid-range.
 """
 
 from __future__ import annotations
@@ -20,6 +23,8 @@ from scipy.optimize import linprog
 from ..errors import InputError
 from .geometry import Geometry
 from .kinematics import cable_tensions, gravity_wrench, wrench_matrix
+
+LOW_REFERENCE = 0.1  # share of the tension range above the minimum: the second least-squares distribution tried
 
 
 def feasible_tensions(structure: np.ndarray, wrench: np.ndarray, minimum: float, maximum: float) -> np.ndarray | None:
@@ -63,15 +68,50 @@ def tensions_within_limits(
         return ok, t
     structure = wrench_matrix(geometry, position, rotation)
     gravity = gravity_wrench(np.asarray(rotation).reshape(-1, 3, 3), mass, center_of_mass)
-    mid = np.full(geometry.n_cables, 0.5 * (minimum + maximum))
-    t = mid + (np.linalg.pinv(structure) @ (-gravity - structure @ mid)[..., None])[..., 0]
-    balanced = np.max(np.abs(np.einsum("nij,nj->ni", structure, t) + gravity), axis=1) <= 1e-9 * (
-        1.0 + np.abs(gravity).max()
-    )
-    inside = balanced & np.all(t >= minimum, axis=1) & np.all(t <= maximum, axis=1)
+    t, inside = _nearest(structure, gravity, 0.5 * (minimum + maximum), minimum, maximum)
     t[~inside] = np.nan
     for n in np.flatnonzero(~inside):
         x = feasible_tensions(structure[n], gravity[n], minimum, maximum)
         if x is not None:
             t[n] = x
     return np.all(np.isfinite(t), axis=1), t
+
+
+def _nearest(structure: np.ndarray, gravity: np.ndarray, reference: float, minimum: float, maximum: float):
+    """The least-squares tensions (N, m) that balance ``gravity`` (N, 6) nearest to
+    ``reference`` (newtons, every cable), and where they are within limits (N,)."""
+    ref = np.full(structure.shape[2], reference)
+    t = ref + (np.linalg.pinv(structure) @ (-gravity - structure @ ref)[..., None])[..., 0]
+    balanced = np.max(np.abs(np.einsum("nij,nj->ni", structure, t) + gravity), axis=1) <= 1e-9 * (
+        1.0 + np.abs(gravity).max()
+    )
+    return t, balanced & np.all(t >= minimum, axis=1) & np.all(t <= maximum, axis=1)
+
+
+def feasible_poses(
+    geometry: Geometry,
+    position: np.ndarray,
+    rotation: np.ndarray,
+    *,
+    mass: float,
+    center_of_mass: np.ndarray,
+    minimum: float,
+    maximum: float,
+) -> np.ndarray:
+    """Whether each pose can be held (N,), as :func:`tensions_within_limits` says, faster for
+    m > 6 cables: a least-squares distribution within limits proves a pose feasible, and the
+    one nearest to a tenth of the range above the minimum proves nearly every feasible pose
+    of a robot whose weight needs far less than mid-range tensions; the linear program
+    decides the others."""
+    if geometry.n_cables == 6:
+        return tensions_within_limits(
+            geometry, position, rotation, mass=mass, center_of_mass=center_of_mass, minimum=minimum, maximum=maximum
+        )[0]
+    structure = wrench_matrix(geometry, position, rotation)
+    gravity = gravity_wrench(np.asarray(rotation).reshape(-1, 3, 3), mass, center_of_mass)
+    ok = np.zeros(len(structure), dtype=bool)
+    for reference in (0.5 * (minimum + maximum), minimum + LOW_REFERENCE * (maximum - minimum)):
+        ok |= _nearest(structure, gravity, reference, minimum, maximum)[1]
+    for n in np.flatnonzero(~ok):
+        ok[n] = feasible_tensions(structure[n], gravity[n], minimum, maximum) is not None
+    return ok

@@ -38,17 +38,20 @@ def pose_accuracy(
     *,
     world: World | None = None,
     stiffness: np.ndarray | None = None,
+    measured: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> PoseAccuracy:
     """Accuracy of ``model`` on the true poses (position (N, 3), rotation (N, 3, 3)) of
     ``truth``; both geometries in the same frame convention. ``world``: the real robot that
     the encoders read (pulleys, stretch; default: ``truth``'s rigid model). ``stiffness``
     (m,, N): what the controller takes the cables' EA to be, with the world's tensions
     (its force sensors): it solves for the stretched lengths ``(q + rho)(1 + T / EA)``
-    (None: rigid cables, as the model without stretch has it)."""
+    (None: rigid cables, as the model without stretch has it). ``measured``: what
+    ``world.measure`` gives at these poses, when the caller has it already (a benchmark
+    judging many geometries on the same poses)."""
     if world is None:
         readings = encoder_readings(truth, position, rotation)
     else:
-        readings, tension = world.measure(position, rotation)
+        readings, tension = measured if measured is not None else world.measure(position, rotation)
         if stiffness is not None:  # the stretched lengths, as readings of the model's offsets
             readings = (readings + model.offsets) * stretch_factors(tension, stiffness) - model.offsets
     dk = direct_kinematics(model, readings, position, rotation)

@@ -1,8 +1,10 @@
 """Simulated calibration data, following the paper's procedure.
 
 Random poses are drawn around the home pose, kept where every cable pulls (static
-equilibrium under gravity with tensions within limits), measured by the true geometry
-with noise on both sensors, and the best-conditioned k are selected.
+equilibrium under gravity with tensions within limits:
+:func:`~cable_calibration.model.workspace_poses.sample_poses`, importable from here too),
+measured by the true geometry with noise on both sensors, and the best-conditioned k are
+selected.
 """
 
 from __future__ import annotations
@@ -11,49 +13,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError
 from ..model.geometry import FrameConvention, Geometry
 from ..model.kinematics import encoder_readings
 from ..model.robot import Noise, Physics, Workspace
 from ..model.measurement import Observations, tilts
+from ..model.workspace_poses import sample_poses
 from ..estimation.observability import information_factors, select_poses
-from ..model.rotations import from_euler_zyx
 from ..model.stretch import stretch_factors
 from .world import World
-
-
-def sample_poses(
-    geometry: Geometry,
-    n: int,
-    rng: np.random.Generator,
-    workspace: Workspace = Workspace(),
-    physics: Physics = Physics(),
-    max_draws: int = 100,
-) -> tuple[np.ndarray, np.ndarray]:
-    """``n`` random feasible poses (positions (n, 3), rotations (n, 3, 3)) of ``geometry``."""
-    if n < 1:
-        raise InputError(f"n must be >= 1, got {n}")
-    home_p, _ = workspace.home(geometry)
-    positions, rotations, have = [], [], 0
-    for _ in range(max_draws):
-        m = 2 * (n - have) + 16
-        offset = rng.uniform(-1, 1, (m, 3)) * [workspace.horizontal, workspace.horizontal, workspace.vertical]
-        yaw = workspace.home_yaw + rng.uniform(-1, 1, m) * workspace.yaw
-        pitch, roll = rng.uniform(-1, 1, (2, m)) * workspace.tilt
-        rot = from_euler_zyx(yaw, pitch, roll)
-        # Draw the platform centroid, not the origin of B, around its home position.
-        centroid = geometry.platform.mean(axis=0)
-        _, home_r = workspace.home(geometry)
-        pos = home_p + home_r @ centroid + offset - rot @ centroid
-        ok = physics.feasible(geometry, pos, rot)
-        positions.append(pos[ok])
-        rotations.append(rot[ok])
-        have += int(ok.sum())
-        if have >= n:
-            break
-    if have < n:
-        raise InputError(f"only {have} of {n} feasible poses found in the workspace: widen it or check the physics")
-    return np.concatenate(positions)[:n], np.concatenate(rotations)[:n]
 
 
 def measure(
@@ -118,7 +85,7 @@ def select_feasible_poses(
     position, rotation = sample_poses(truth, max(n_candidates, k), rng, workspace, physics)
     if k >= len(position):
         return position, rotation
-    sigmas = np.concatenate([np.full(model.n_cables, noise.cable), np.full(2, noise.tilt)])
+    sigmas = noise.pose_sigmas(model.n_cables)
     free = FrameConvention().free(model.layout) if free_indices is None else np.asarray(free_indices)
     factors = information_factors(model, position, rotation, sigmas)[:, :, free]
     chosen = select_poses(factors, k, criterion)
