@@ -152,7 +152,9 @@ def _check_points(array, geometry, frame_id="cable_base"):
 
 
 def test_candidates_apply_reject_and_markers(ros, tmp_path):
-    node = NodeProcess(tmp_path, NAME, params=("acceptance.auto_apply:=false", "window.min_poses:=20"), namespace=NS)
+    # (No suggestions on the markers: their count is the geometry's alone; test_guidance_node draws them.)
+    params = ("acceptance.auto_apply:=false", "window.min_poses:=20", "guidance.enabled:=false")
+    node = NodeProcess(tmp_path, NAME, params=params, namespace=NS)
     client = ros.client(node.target)
     listener = None
     try:

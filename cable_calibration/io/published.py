@@ -137,6 +137,26 @@ def published_values(state, message: str = "") -> dict[str, Any]:
     return values
 
 
+# The guidance's figures (the node's ~/next_poses): the predicted RMS platform position (m) and
+# rotation (rad) errors over the workspace now, and the share of the predicted pose variance
+# the first suggestion removes.
+GUIDANCE_NAMES = (
+    "calibration.predicted_pose_error",
+    "calibration.predicted_rotation_error",
+    "calibration.next_pose_gain",
+)
+
+
+def guidance_values(suggestions=None) -> dict[str, float]:
+    """The guidance's figures of ``suggestions`` (a
+    :class:`~cable_calibration.planning.guidance.Suggestions`; None: none yet,
+    :data:`NOT_AVAILABLE`)."""
+    if suggestions is None:
+        return dict.fromkeys(GUIDANCE_NAMES, NOT_AVAILABLE)
+    figures = (suggestions.predicted.position, suggestions.predicted.rotation, suggestions.gain)
+    return {name: _finite(value) for name, value in zip(GUIDANCE_NAMES, figures)}
+
+
 CANDIDATE = "candidate."
 # The figures of calibration.* a candidate shows (calibration.std.* and .noise.* too).
 CANDIDATE_FIGURES = (

@@ -73,6 +73,12 @@ class Calibrator:
         return CalibrationState(geometry=self.nominal, std=std, offset_rates=np.zeros(self.nominal.n_cables))
 
     @property
+    def noise_factors(self) -> np.ndarray:
+        """The factors (cables, inclinometers 1, 2) the window's poses are weighed with: those
+        of the noise the current geometry's fit found (1 before one)."""
+        return self._noise_factors.copy()
+
+    @property
     def fitted(self) -> frozenset[tuple[float, float]]:
         """The keys (:attr:`~.rest_poses.RestPose.key`) of the window poses the geometry in use
         was fitted on; the others are unseen by it, and may validate the next estimate."""

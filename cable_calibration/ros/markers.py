@@ -13,7 +13,10 @@ Everything is drawn in the base frame A (``markers.frame_id``), metres:
   convention fixes (sigma 0) is drawn :data:`FIXED_DIAMETER` wide; a point it fixes whole
   (a1, b1) and every point of a geometry without standard deviations (the nominal) has no
   ellipsoid;
-- ``label``: the robot, the status and the ellipsoids' scale, above the base.
+- ``label``: the robot, the status and the ellipsoids' scale, above the base;
+- ``next_poses``: the suggested next rest poses (``~/next_poses``), each as the platform's
+  points at that pose joined in cable order (a line strip), fading from the first (best) to
+  the last, and ``next_pose_labels``: their rank above each (:func:`suggestion_markers`).
 
 The array starts with a DELETEALL, so that markers of a previous geometry go."""
 
@@ -39,6 +42,8 @@ _ORANGE = ColorRGBA(r=1.0, g=0.55, b=0.1, a=1.0)
 _GREY = ColorRGBA(r=0.7, g=0.7, b=0.7, a=1.0)
 _RED = ColorRGBA(r=1.0, g=0.1, b=0.1, a=0.5)
 _WHITE = ColorRGBA(r=1.0, g=1.0, b=1.0, a=1.0)
+_GREEN = (0.2, 0.9, 0.3)  # the suggestions, alpha fading with rank
+SUGGESTION_WIDTH = 0.004  # m, the suggested platforms' lines
 
 
 def _point(v) -> Point:
@@ -118,3 +123,24 @@ def geometry_markers(
     title.text = f"{label}; {text}"
     array.markers.append(title)
     return array
+
+
+def suggestion_markers(
+    platform: np.ndarray, position: np.ndarray, rotation: np.ndarray, *, frame_id: str, stamp: Time
+) -> list[Marker]:
+    """Markers of the suggested poses (``position`` (K, 3) in A, ``rotation`` (K, 3, 3) B to
+    A; best first) of a platform whose points are ``platform`` (m, 3) in B: its outline at
+    each pose and the pose's rank."""
+    out = []
+    for k, (p, r) in enumerate(zip(position, rotation)):
+        color = ColorRGBA(r=_GREEN[0], g=_GREEN[1], b=_GREEN[2], a=float(1.0 - 0.7 * k / max(len(position), 1)))
+        outline = _marker("next_poses", k, Marker.LINE_STRIP, frame_id, stamp, color)
+        outline.scale.x = SUGGESTION_WIDTH
+        points = p + platform @ r.T
+        outline.points = [_point(v) for v in np.vstack([points, points[:1]])]
+        label = _marker("next_pose_labels", k, Marker.TEXT_VIEW_FACING, frame_id, stamp, _WHITE)
+        label.pose.position = _point(points.mean(axis=0) + [0.0, 0.0, LABEL_HEIGHT])
+        label.scale.z = LABEL_HEIGHT
+        label.text = f"next {k + 1}"
+        out += [outline, label]
+    return out

@@ -11,8 +11,11 @@ answering; queued by :mod:`.identification_queue`), and publishes the accepted g
 ``candidate.*`` until ``~/apply`` (:mod:`~cable_calibration.online.candidate`); diagnostics on
 ``/diagnostics`` (:mod:`.diagnostics`), the geometry on ``~/markers`` (:mod:`.markers`),
 and services ``~/calibrate_now``, ``~/reset``, ``~/save``, ``~/apply`` and ``~/reject``
-(:mod:`.services`). When every sensor falls quiet, the open dwell is finished
-(:mod:`~cable_calibration.online.quiet_flush`, asked on the diagnostics timer).
+(:mod:`.services`). The next poses that would most improve the calibration are suggested on
+``~/next_poses`` (refreshed in a process of their own after each new rest pose and each
+published state: :mod:`.guidance_queue`) and drawn on the markers. When every sensor falls
+quiet, the open dwell is finished (:mod:`~cable_calibration.online.quiet_flush`, asked on
+the diagnostics timer).
 The accepted geometry and the window are saved to a state file after each update and
 restored at configure (:mod:`.persistence`).
 
@@ -27,8 +30,9 @@ refused (ChangeState answers false) and logged.
 
 Threads: every callback runs on the executor's one thread (``main`` spins a
 SingleThreadedExecutor), so the node's state needs no lock. The only other threads are the
-worker's reader, which hands a finished job's outcome over through a queue and a guard
-condition (:class:`Handover`) and touches nothing else, and the state file's writer.
+workers' readers (identification, guidance), each handing a finished job's result over
+through a queue and a guard condition (:class:`Handover`) and touching nothing else, and
+the state file's writer.
 
 Run: ``ros2 run cable_calibration calibration_node --ros-args --params-file config/paper_robot.yaml``
 (or the console script ``calibration_node`` of a pip install).
@@ -45,6 +49,7 @@ from typing import Callable
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseArray
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -55,7 +60,7 @@ from msg_adapters.cdr import DECODERS, CdrError
 
 from ..errors import ConfigError
 from ..intake.router import MessageRouter
-from ..io.published import held_candidate_values, published_values
+from ..io.published import guidance_values, held_candidate_values, published_values
 from ..io.settings import NODE_NAME, Settings
 from ..io.settings_table import SCHEMA
 from ..online.calibrator import Calibrator
@@ -63,8 +68,9 @@ from ..online.loop_types import Outcome
 from ..online.candidate import CandidateHolder
 from ..online.quiet_flush import QuietFlush
 from .diagnostics import collect, diagnostic_status
+from .guidance_queue import GuidanceQueue, pose_array
 from .identification_queue import IdentificationQueue
-from .markers import geometry_markers
+from .markers import geometry_markers, suggestion_markers
 from .parameters import PublishedParameters, declare_settings, refuse_unknown_overrides
 from .persistence import StateStore
 from .services import NodeServices
@@ -98,12 +104,14 @@ class CalibrationNode(LifecycleNode):
         self._marked = None  # what the markers last drew (geometry, last pose key)
         self._sensor_subscriptions: list = []
         self.identifications = IdentificationQueue(self, lambda: self.active, self._install)
+        self.guidance = GuidanceQueue(self, self._publish_suggestions)
         self._trigger_services = NodeServices(self)  # (rclpy's Node keeps its own list in _services)
         self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         latched = QoSProfile(
             depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
         )
         self._markers = self.create_publisher(MarkerArray, "~/markers", latched)
+        self._next_poses = self.create_publisher(PoseArray, "~/next_poses", latched)
         self.create_timer(1.0, self._publish_diagnostics)
         self._guard_transitions()
 
@@ -180,6 +188,7 @@ class CalibrationNode(LifecycleNode):
         self.quiet = QuietFlush(self.calibrator, self.settings["diagnostics.silent_after_s"])
         self.store = StateStore(self.settings.state_file(), self.settings, self.get_logger())
         self.store.restore(self.calibrator)
+        self.guidance.open(self.calibrator, self.settings)
         if self.published is None:
             self.published = PublishedParameters(self, self.current_parameters())
         self.publish_state()
@@ -223,6 +232,7 @@ class CalibrationNode(LifecycleNode):
         if self.active:
             self._deactivate()
         self.identifications.close()
+        self.guidance.close()
         if self.store is not None:
             if save and self.calibrator is not None:
                 self.store.save(self.calibrator)
@@ -245,14 +255,30 @@ class CalibrationNode(LifecycleNode):
         values = published_values(self.calibrator.state, self.calibrator.counters.last_summary)
         if self.candidates is not None:
             values.update(held_candidate_values(self.candidates))
+        values.update(guidance_values(self.guidance.latest))
         return values
 
     def publish_state(self) -> None:
-        """The parameters (one atomic set) and the markers of the state now."""
+        """The parameters (one atomic set) and the markers of the state now; the suggestions
+        are refreshed for it."""
+        self._publish_parameters()
+        self._publish_markers()
+        self.guidance.refresh()
+
+    def _publish_parameters(self) -> None:
         why = self.published.publish(self.current_parameters())
         if why is not None:
             self.get_logger().error(f"could not publish the geometry parameters: {why}")
+
+    def _publish_suggestions(self, suggestions) -> None:
+        """A refresh of the suggestions (None: cleared): ``~/next_poses``, the guidance's
+        parameters and the markers."""
+        self._next_poses.publish(pose_array(suggestions, self.settings["markers.frame_id"], self._now()))
+        self._publish_parameters()
         self._publish_markers()
+
+    def _now(self):
+        return self.get_clock().now().to_msg()
 
     def _publish_markers(self, force: bool = True) -> None:
         """Markers of the geometry in use at the last rest pose (the newest window member;
@@ -273,9 +299,18 @@ class CalibrationNode(LifecycleNode):
                 np.asarray(rotation),
                 frame_id=self.settings["markers.frame_id"],
                 scale=self.settings["markers.ellipsoid_scale"],
-                stamp=self.get_clock().now().to_msg(),
+                stamp=self._now(),
                 label=f"{self.settings['robot.name']}: {cal.state.status}",
             )
+            shown = self.guidance.latest
+            if shown is not None:
+                markers.markers += suggestion_markers(
+                    cal.state.geometry.platform,
+                    shown.position,
+                    shown.rotation,
+                    frame_id=self.settings["markers.frame_id"],
+                    stamp=self._now(),
+                )
         except Exception as err:  # a drawing must never stop the node
             self.get_logger().error(f"markers not published: {type(err).__name__}: {err}", throttle_duration_sec=10.0)
             return
@@ -310,6 +345,8 @@ class CalibrationNode(LifecycleNode):
         if done and stretch.warning and not self._stretch_warned:  # once: elastic cables without tensions
             self._stretch_warned = True
             self.get_logger().warning(stretch.warning)
+        if done:
+            self.guidance.refresh()
         if topic == self.router.length_topic:
             self.identifications.start_if_due()
 
@@ -361,6 +398,7 @@ class CalibrationNode(LifecycleNode):
             return
         if done:
             self.get_logger().info(f"sensors quiet: finished {len(done)} open dwell(s)")
+            self.guidance.refresh()
 
     def _publish_diagnostics(self) -> None:
         if self.calibrator is None:  # unconfigured: nothing to say yet

@@ -36,6 +36,15 @@ PUBLISHED_HELP = {
     "calibration.noise.inclinometer_2": (
         "Per-sample noise of inclinometer 2 the residuals imply, radians (-1: not available)."
     ),
+    "calibration.predicted_pose_error": (
+        "Predicted RMS platform position error over the workspace with the window now, metres (-1: not available)."
+    ),
+    "calibration.predicted_rotation_error": (
+        "Predicted RMS platform rotation error over the workspace with the window now, radians (-1: not available)."
+    ),
+    "calibration.next_pose_gain": (
+        "Share of the predicted pose variance the first pose on ~/next_poses would remove (0..1; -1: not available)."
+    ),
 }
 CANDIDATE_HELP = (
     "An accepted estimate waiting for ~/apply, in the layouts of geometry.* and calibration.* (see docs/node.md)."

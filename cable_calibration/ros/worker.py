@@ -1,5 +1,6 @@
 """The identification process: a child process that runs :func:`run_job` on the jobs the node
-sends it, one at a time.
+sends it, one at a time (and the guidance process, the same child running
+:func:`~cable_calibration.planning.guidance.suggest`: :data:`TARGETS`).
 
 Identification runs in a process of its own so that its numpy work never holds the node's
 interpreter lock: the executor answers messages and parameter queries at once while it runs.
@@ -38,6 +39,8 @@ PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 _PROTOCOL = pickle.HIGHEST_PROTOCOL
 _PACKAGE_ROOT = Path(__file__).resolve().parents[2]
 
+TARGETS = ("identification", "guidance")  # what a child runs on its jobs (see _runner)
+
 # on_result(seq, outcome, error): ``outcome`` an Outcome without its job (None on failure),
 # ``error`` the reason of a failure (None on success). Called on the reader thread.
 ResultCallback = Callable[[int, object, "str | None"], None]
@@ -72,11 +75,15 @@ class IdentificationProcess:
     """The node's identification process (see the module docstring). :meth:`submit` sends a
     job and returns at once; the outcome comes to ``on_result`` on a reader thread. A dead
     process is noticed (the job it held fails with the exit code as the reason) and replaced
-    at the next :meth:`submit`."""
+    at the next :meth:`submit`. ``target``: what the child runs on each job, one of
+    :data:`TARGETS` (the identification's :func:`run_job` by default)."""
 
-    def __init__(self, on_result: ResultCallback, logger=None):
+    def __init__(self, on_result: ResultCallback, logger=None, target: str = "identification"):
+        if target not in TARGETS:
+            raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
         self._on_result = on_result
         self._log = logger
+        self._target = target
         self._lock = threading.Lock()
         self._child: _Child | None = None
         self._in_flight: int | None = None
@@ -110,7 +117,8 @@ class IdentificationProcess:
         env["PYTHONPATH"] = os.pathsep.join(
             [str(_PACKAGE_ROOT)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else [])
         )
-        cmd = [sys.executable, "-m", __name__, str(r_jobs), str(w_results), str(r_life), str(os.getpid())]
+        fds = (str(r_jobs), str(w_results), str(r_life), str(os.getpid()))
+        cmd = [sys.executable, "-m", __name__, *fds, self._target]
         try:
             proc = subprocess.Popen(cmd, pass_fds=(r_jobs, w_results, r_life), env=env, stdin=subprocess.DEVNULL)
         except BaseException:
@@ -236,15 +244,27 @@ def _die_with_parent(parent: int, lifeline: int) -> None:
     threading.Thread(target=watch, name="parent-watchdog", daemon=True).start()
 
 
-def _serve(jobs_fd: int, results_fd: int, lifeline_fd: int, parent: int) -> int:
+def _runner(target: str) -> Callable:
+    """What the child runs on each job: the identification (its outcome goes back without its
+    job: the node holds it, and gives it back, the calibrator checks it by identity) or the
+    guidance's suggestions."""
+    if target == "guidance":
+        from ..planning.guidance import suggest
+
+        return suggest
+    from ..online.trial import run_job
+
+    return lambda job: replace(run_job(job), job=None)
+
+
+def _serve(jobs_fd: int, results_fd: int, lifeline_fd: int, parent: int, target: str) -> int:
     _die_with_parent(parent, lifeline_fd)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # a Ctrl-C in the terminal is the node's to handle
     try:
         os.nice(WORKER_NICENESS)
     except OSError:
         pass
-    from ..online.trial import run_job
-
+    run = _runner(target)
     jobs = os.fdopen(jobs_fd, "rb")
     results = os.fdopen(results_fd, "wb")
 
@@ -256,10 +276,7 @@ def _serve(jobs_fd: int, results_fd: int, lifeline_fd: int, parent: int) -> int:
         except EOFError:
             return 0
         try:
-            # The job goes back without its job: the node holds it, and gives it back (the
-            # calibrator checks it by identity).
-            msg = ("result", seq, replace(run_job(job), job=None))
-            data = pickle.dumps(msg, protocol=_PROTOCOL)
+            data = pickle.dumps(("result", seq, run(job)), protocol=_PROTOCOL)
         except Exception as err:  # a numerical surprise must not end the process
             data = pickle.dumps(("error", seq, f"{type(err).__name__}: {err}"), protocol=_PROTOCOL)
         results.write(data)
@@ -267,4 +284,4 @@ def _serve(jobs_fd: int, results_fd: int, lifeline_fd: int, parent: int) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(_serve(*(int(a) for a in sys.argv[1:5])))
+    sys.exit(_serve(*(int(a) for a in sys.argv[1:5]), sys.argv[5] if len(sys.argv) > 5 else "identification"))
