@@ -132,7 +132,8 @@ def suggest(job: GuidanceJob) -> Suggestions:
     known = with_ridge(window, factors)
     covariance = np.linalg.inv(known)
     weights = _weights(model.combined, covariance, job.emphasis, settings.change_weight)
-    chosen = greedy([Scenario(factors, weights, known, model)], min(settings.count, len(factors)), settings.criterion)
+    scenario = Scenario(factors, weights, known, model, len(job.factors))
+    chosen = greedy([scenario], min(settings.count, len(factors)), settings.criterion)
     now = predicted_error(model, known)
     first = factors[chosen[0]]
     after = predicted_error(model, known + first.T @ first)

@@ -14,6 +14,14 @@ the design that is best on the geometric mean of the criterion over them (each g
 counts alike, however large its criterion). The greedy design adds, one at a time, the
 candidate that scores best (:func:`greedy`); its first k choices are the greedy design of
 k poses, so a plan's prefix is the plan of fewer poses.
+
+An I-optimal design starts D-optimal: until the poses can determine every free parameter
+(P / r poses, the prior aside), the pose variance is the prior's, and the greedy I-optimal
+step, which removes the largest share of it, neglects the directions the next poses will
+need; D-optimality spreads the information over all of them. Measured (the expected
+position error at the true geometry of plans made at the nominal, median of 5 seeds): at
+28 poses 0.085 mm against 0.098 mm for I-optimal from the first pose on the paper's robot,
+0.154 against 0.217 mm on the eight-cable robot (``bench/guidance.py --parts robustness``).
 """
 
 from __future__ import annotations
@@ -34,13 +42,14 @@ class Scenario:
     """One geometry a design is judged at: the candidates' information factors there
     (``factors`` (N, r, P)), the I-criterion's ``weights`` (P, P; e.g. the pose error model's
     :attr:`~.criterion.PoseErrorModel.combined`), the ``information`` (P, P) before the
-    design (the prior, and the poses already taken) and the pose error ``model`` the
-    design's predicted error is told by."""
+    design (the prior, and the ``known`` poses already taken) and the pose error ``model``
+    the design's predicted error is told by."""
 
     factors: np.ndarray
     weights: np.ndarray
     information: np.ndarray
     model: PoseErrorModel | None = None
+    known: int = 0
 
 
 def with_ridge(information: np.ndarray, factors: np.ndarray) -> np.ndarray:
@@ -72,22 +81,26 @@ def information_of(scenario: Scenario, chosen) -> np.ndarray:
     return scenario.information + np.einsum("nki,nkj->ij", f, f)
 
 
-def greedy(scenarios: list[Scenario], k: int, criterion: str = "i_optimal") -> np.ndarray:
+def greedy(scenarios: list[Scenario], k: int, criterion: str = "i_optimal", d_start: bool = True) -> np.ndarray:
     """The ``k`` candidates chosen one at a time, each the best on average over
     ``scenarios`` (the same candidates at every geometry) given those chosen before; their
-    indices, in the order chosen."""
+    indices, in the order chosen. An I-optimal design is D-optimal until the poses (the
+    scenarios' ``known`` ones and those chosen) number P / r (see the module docstring;
+    ``d_start`` False: I-optimal from the first pose, for comparison)."""
     if criterion not in CRITERIA:
         raise InputError(f"criterion must be one of {CRITERIA}, got {criterion!r}")
-    n = scenarios[0].factors.shape[0]
+    n, r, p = scenarios[0].factors.shape
     if not 1 <= k <= n:
         raise InputError(f"k must be between 1 and the {n} candidates, got {k}")
+    undetermined = max(0, int(np.ceil(p / r)) - scenarios[0].known) if d_start else 0
     information = [s.information.copy() for s in scenarios]
     taken = np.zeros(n, dtype=bool)
     chosen: list[int] = []
-    for _ in range(k):
+    for step in range(k):
+        now = "d_optimal" if step < undetermined else criterion
         score = np.zeros(n)
         for scenario, info in zip(scenarios, information):
-            score += gains(scenario.factors, np.linalg.inv(info), scenario.weights, criterion)
+            score += gains(scenario.factors, np.linalg.inv(info), scenario.weights, now)
         score[taken] = -np.inf
         best = int(np.argmax(score))
         chosen.append(best)
