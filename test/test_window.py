@@ -104,6 +104,18 @@ def test_the_exchange_is_the_best_one(rng):
     assert seen == {"exchanged", "no_gain"}  # both cases were met
 
 
+def test_the_exchange_of_poses_with_more_rows(rng):
+    # Eight cables with stretch: 4 rows per pose, not 2; the same best exchange.
+    window = PoseWindow(size=P, max_age=1e9)
+    for i in range(P):
+        window.offer(_entry(rng, 10.0 * (i + 1), factor=rng.normal(size=(4, P))))
+    members = list(window.entries)
+    candidate = _entry(rng, 100.0, factor=3.0 * rng.normal(size=(4, P)))
+    after = [_logdet([candidate.factor if i == j else e.factor for i, e in enumerate(members)]) for j in range(P)]
+    assert window.offer(candidate) == (True, "exchanged")
+    assert window.entries[int(np.argmax(after))] is candidate
+
+
 def test_a_pose_that_adds_nothing_is_refused(rng):
     window = _full(rng)
     members = list(window.entries)

@@ -92,9 +92,9 @@ class PoseWindow:
         info = self._information()
         with_new = info + entry.factor.T @ entry.factor
         inv = np.linalg.inv(with_new)
-        members = np.array([e.factor for e in self.entries])  # (N, m - 4, P)
+        members = np.array([e.factor for e in self.entries])  # (N, r, P): r rows per pose, 2 for 6 cables
         # det(S + Fc'Fc - Fm'Fm) = det(S + Fc'Fc) det(I - Fm (S + Fc'Fc)^-1 Fm') (determinant lemma)
-        m = np.eye(2) - np.einsum("nki,ij,nlj->nkl", members, inv, members)
+        m = np.eye(members.shape[1]) - np.einsum("nki,ij,nlj->nkl", members, inv, members)
         sign, logdet_drop = np.linalg.slogdet(m)
         logdet_drop = np.where(sign > 0, logdet_drop, -np.inf)
         best = int(np.argmax(logdet_drop))
