@@ -106,6 +106,8 @@ def test_tension_feasibility_is_a_linear_program():
     assert not Physics(mass=20.0, center_of_mass=(0.0, 0.0, 0.0), tension_min=1.0, tension_max=1e4).feasible(
         truth, position + [0, 0, 4.0], flipped
     )[0]
+    # No poses at all: no answers (a filter that has already refused every pose).
+    assert physics.feasible(truth, np.zeros((0, 3)), np.zeros((0, 3, 3))).shape == (0,)
 
 
 def test_six_elastic_cables_take_the_static_tensions():

@@ -83,7 +83,7 @@ def _nearest(structure: np.ndarray, gravity: np.ndarray, reference: float, minim
     ref = np.full(structure.shape[2], reference)
     t = ref + (np.linalg.pinv(structure) @ (-gravity - structure @ ref)[..., None])[..., 0]
     balanced = np.max(np.abs(np.einsum("nij,nj->ni", structure, t) + gravity), axis=1) <= 1e-9 * (
-        1.0 + np.abs(gravity).max()
+        1.0 + np.abs(gravity).max(initial=0.0)  # (no poses: nothing balanced)
     )
     return t, balanced & np.all(t >= minimum, axis=1) & np.all(t <= maximum, axis=1)
 
