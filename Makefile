@@ -47,6 +47,8 @@ bench: setup
 	$(BIN)/python bench/rotations.py
 	$(BIN)/python bench/replay.py
 	$(BIN)/python bench/node.py
+	$(BIN)/python bench/guidance.py
+	$(BIN)/python bench/window_exchange.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

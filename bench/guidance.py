@@ -34,9 +34,9 @@ included, over the test poses) is held against the true one at a fixed count (RM
 seeds and runs). Seeds: the median count and the range over them.
 
 The robustness part judges 30-pose plans made at the nominal for ensembles of 1, 4 and 8
-geometries (and the 4 without the D-optimal start) by the expected error at the true
-geometry, against random poses, the condition-number design and a plan made at the truth
-itself.
+geometries (at 0.4 and 1 prior standard deviations; the 4 also without the D-optimal start)
+by the expected error at the true geometry, against random poses, the condition-number
+design and a plan made at the truth itself.
 
 Usage: python bench/guidance.py [--seeds 5] [--runs 3] [--robots paper eight_cable]
 [--methods random condition plan guidance] [--pool 2000] [--parts needed robustness timing]
@@ -56,6 +56,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from cable_calibration.errors import InputError  # noqa: E402
 from cable_calibration.estimation.identification import identify  # noqa: E402
 from cable_calibration.estimation.observability import information_factors, select_poses  # noqa: E402
 from cable_calibration.io.settings import Settings  # noqa: E402
@@ -79,6 +80,8 @@ TENSION_NOISE = 0.5  # N, force sensors of the elastic robot
 TEST_POSES = 300
 START = 10  # random poses guidance starts from, and the first pose count identified
 METHODS = ("random", "condition", "plan", "guidance")
+# The robustness part's ensembles: (label, geometries, spread in prior standard deviations).
+ENSEMBLES = (("nominal alone", 1, 0.0), ("4 at 0.4 sd", 4, 0.4), ("8 at 0.4 sd", 8, 0.4), ("8 at 1 sd", 8, 1.0))
 
 
 @dataclass(frozen=True)
@@ -386,8 +389,8 @@ def _int(x):
 
 def robustness(args) -> None:
     """How a plan made at the nominal holds for the real robot: plans of 30 poses made for
-    ensembles of 1 (the nominal alone), 4 at 0.4 and 8 at 1 prior standard deviations (and
-    the 4 I-optimal from the first pose), each visited by the real robot (the poses it cannot
+    the :data:`ENSEMBLES` (and the 4 I-optimal from the first pose; an ensemble with too few
+    candidates feasible at all its geometries is said and left out), each visited by the real robot (the poses it cannot
     hold skipped), judged by the expected error at the true geometry (the criterion there,
     no noise) against random poses, the condition-number design and a plan made at the true
     geometry itself; medians over seeds."""
@@ -396,9 +399,13 @@ def robustness(args) -> None:
         rows: dict[str, list] = {}
         for seed in range(args.seeds):
             trial = Trial(robot, seed)
-            for label, robust, spread in (("nominal alone", 1, 0.0), ("4 at 0.4 sd", 4, 0.4), ("8 at 1 sd", 8, 1.0)):
+            for label, robust, spread in ENSEMBLES:
                 request = _request(trial, n, args.pool, robust=robust, spread=spread)
-                made = design(request, trial.rng)
+                try:
+                    made = design(request, trial.rng)
+                except InputError as err:  # too few candidates feasible at every geometry
+                    print(f"  seed {seed}, {label}: {err}", flush=True)
+                    continue
                 chosen = made.position[made.chosen], made.rotation[made.chosen]
                 rows.setdefault(label, []).append(_expected(trial, *chosen))
                 if robust == 4:
@@ -414,6 +421,7 @@ def robustness(args) -> None:
                 _expected(trial, oracle.position[oracle.chosen], oracle.rotation[oracle.chosen])
             )
         print(f"{robot.name}: {n} poses planned at the nominal, visited by the real robot ({args.seeds} seeds)")
+        print(f"  (no candidates: {', '.join(label for label, *_ in ENSEMBLES if label not in rows) or 'none'})")
         for label, got in rows.items():
             error, skipped = np.median(np.array(got), axis=0)
             print(f"  {label:<14} expected position error {error * 1e3:.4f} mm, {skipped:.0f} poses skipped")
