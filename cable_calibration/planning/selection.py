@@ -18,10 +18,11 @@ k poses, so a plan's prefix is the plan of fewer poses.
 An I-optimal design starts D-optimal: until the poses can determine every free parameter
 (P / r poses, the prior aside), the pose variance is the prior's, and the greedy I-optimal
 step, which removes the largest share of it, neglects the directions the next poses will
-need; D-optimality spreads the information over all of them. Measured (the expected
-position error at the true geometry of plans made at the nominal, median of 5 seeds): at
-28 poses 0.085 mm against 0.098 mm for I-optimal from the first pose on the paper's robot,
-0.154 against 0.217 mm on the eight-cable robot (``bench/guidance.py --parts robustness``).
+need; D-optimality spreads the information over all of them. ``bench/guidance.py --parts
+robustness`` compares the two (30-pose plans made at the nominal, judged at the true
+geometry, 3 seeds): the D-optimal start was better on the eight-cable robot (0.151 against
+0.189 mm), worse on the paper robot (0.268 against 0.192 mm, where the real robot cannot
+hold a third of the planned poses); see docs/benchmarks.md.
 """
 
 from __future__ import annotations
