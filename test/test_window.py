@@ -167,3 +167,15 @@ def test_observations_follow_the_members(rng):
 def test_bad_size():
     with pytest.raises(ValueError, match="window size must be >= 1, got 0"):
         PoseWindow(size=0, max_age=1.0)
+
+
+def test_the_exchange_is_the_best_one_for_more_cables(rng):
+    # An eight-cable robot's pose has 8 + 2 - 6 = 4 rows (m - 4): the exchange is the same.
+    window = PoseWindow(size=6, max_age=1e9)
+    for i in range(6):
+        window.offer(_entry(rng, 10.0 * (i + 1), factor=rng.normal(size=(4, P))))
+    members = list(window.entries)
+    candidate = _entry(rng, 70.0, factor=3.0 * rng.normal(size=(4, P)))
+    after = [_logdet([candidate.factor if i == j else e.factor for i, e in enumerate(members)]) for j in range(6)]
+    assert window.offer(candidate) == (True, "exchanged")
+    assert window.entries[int(np.argmax(after))] is candidate

@@ -94,7 +94,7 @@ class PoseWindow:
         inv = np.linalg.inv(with_new)
         members = np.array([e.factor for e in self.entries])  # (N, m - 4, P)
         # det(S + Fc'Fc - Fm'Fm) = det(S + Fc'Fc) det(I - Fm (S + Fc'Fc)^-1 Fm') (determinant lemma)
-        m = np.eye(2) - np.einsum("nki,ij,nlj->nkl", members, inv, members)
+        m = np.eye(members.shape[1]) - np.einsum("nki,ij,nlj->nkl", members, inv, members)
         sign, logdet_drop = np.linalg.slogdet(m)
         logdet_drop = np.where(sign > 0, logdet_drop, -np.inf)
         best = int(np.argmax(logdet_drop))
