@@ -140,7 +140,7 @@ class Recording:
         return float(self.length_times[-1] - self.length_times[0])
 
 
-def _min_jerk(s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def min_jerk(s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Minimum-jerk profile on [0, 1]: position and second derivative (per unit time^2)."""
     return 10 * s**3 - 15 * s**4 + 6 * s**5, 60 * s - 180 * s**2 + 120 * s**3
 
@@ -179,7 +179,7 @@ class _Trajectory:
         seg = np.clip(np.searchsorted(self.starts, times, side="right") - 1, 0, len(self.starts) - 1)
         length = self.ends[seg] - self.starts[seg]
         since = times - self.starts[seg]
-        s, s_dd = _min_jerk(np.clip(since / length, 0.0, 1.0))
+        s, s_dd = min_jerk(np.clip(since / length, 0.0, 1.0))
         position = self.p0[seg] + (self.p1[seg] - self.p0[seg]) * s[:, None]
         accel = (self.p1[seg] - self.p0[seg]) * (s_dd / length**2)[:, None]
         rotation = exp_so3(self.rot_step[seg] * s[:, None]) @ self.r0[seg]
