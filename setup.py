@@ -19,6 +19,7 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*.yaml")),
+        ("share/" + package_name + "/config/tasks", glob("config/tasks/*.yaml")),
         ("share/" + package_name + "/launch", glob("launch/*.py")),
         ("share/" + package_name + "/bags", glob("bags/*.yaml")),
         ("share/" + package_name + "/bags/paper_robot", glob("bags/paper_robot/*")),
@@ -40,6 +41,8 @@ setup(
         "console_scripts": [
             "cable-calibration = cable_calibration.cli.main:main",
             "calibration_node = cable_calibration.ros.node:main",
+            "cable_robot_sim = cable_calibration.ros.sim_robot:main",
+            "cable_ik_controller = cable_calibration.ros.ik_controller:main",
         ],
     },
 )

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from .robots import ROBOTS, robot_setup
+from .closed_loop import add_closed_loop, add_live_closed_loop
 from ..sim.accuracy import pose_accuracy
 from ..io.settings import Settings
 from ..errors import CalibrationError
@@ -296,6 +297,10 @@ def _call(args: argparse.Namespace) -> int:
 
 
 def _live(args: argparse.Namespace) -> int:
+    if args.closed_loop:  # the main job with the loop closed (cli/closed_loop.py)
+        from .closed_loop import closed_loop
+
+        return closed_loop(args)
     from .live_demo import live_demo
 
     return live_demo(args)
@@ -308,6 +313,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     for add_command in (_add_demo, _add_replay, _add_report, _add_simulate, _add_play, _add_call, _add_live):
         add_command(sub)
+    add_closed_loop(sub)
     return parser
 
 
@@ -465,6 +471,7 @@ def _add_live(sub) -> None:
     live.add_argument(
         "--report", metavar="DIR", help="also write the calibration report of what the node saved into DIR"
     )
+    add_live_closed_loop(live)
     live.set_defaults(func=_live)
 
 

@@ -1,0 +1,168 @@
+"""The client helper: the geometry a calibration node publishes, for a controller
+(importable as ``cable_calibration.client``).
+
+A :class:`GeometryClient` lives in the controller's node. It reads the calibration node's
+published parameters once over its parameter services (``geometry.*``, ``calibration.std.*``,
+``calibration.updates`` ...; and any settings the controller needs, e.g. ``robot.mass``),
+then follows ``/parameter_events``: the node sets its published parameters atomically, so
+one event carries a whole update, and the client applies each event whole, never a part.
+:attr:`GeometryClient.current` is the latest :class:`PublishedGeometry` (values, standard
+deviations, ``calibration.updates`` as its version); ``on_update`` is called with each new
+one (a change of the geometry or of its version), on the controller's executor.
+
+While the first read is under way, or when the calibration node declares its parameters
+again (a restart: events of new parameters), events are not applied: the client reads
+everything again, until one read completes with no update arriving in the meantime.
+
+::
+
+    from cable_calibration.client import GeometryClient
+
+    client = GeometryClient(node, "cable_calibration", on_update=lambda g: print(g.version))
+    ...
+    if client.current is not None:
+        geometry = client.current.at(stamp)  # offsets moved on by the creep the node follows
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
+
+import numpy as np
+from rcl_interfaces.msg import ParameterEvent, ParameterType
+from rclpy.clock import Clock, ClockType
+from rclpy.parameter import parameter_value_to_python
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import qos_profile_parameter_events
+
+from ..io.params_files import NODE_NAME
+from ..io.published import GEOMETRY_NAMES, STD_NAMES, geometry_from_values, std_from_values
+from ..model.geometry import Geometry
+from ..online.drift import advanced
+
+VERSION = "calibration.updates"
+FIGURES = (VERSION, "calibration.status", "calibration.offset_rates", "calibration.last_update_stamp")
+RETRY_S = 0.5  # s of wall time between tries of the first read
+
+
+@dataclass(frozen=True)
+class PublishedGeometry:
+    """A geometry as the calibration node published it: ``geometry``; ``std`` (in the order
+    of :meth:`Geometry.to_vector`, m and rad; NaN: not available, the nominal's);
+    ``version`` (``calibration.updates``: updates installed, 0 for the nominal); ``status``;
+    the creep it follows (``offset_rates`` m/s, from ``updated_at`` s of stamp time); and
+    ``values``, every published value by name."""
+
+    geometry: Geometry
+    std: np.ndarray
+    version: int
+    status: str
+    offset_rates: np.ndarray
+    updated_at: float
+    values: dict[str, Any] = field(repr=False)
+
+    @classmethod
+    def of(cls, values: dict[str, Any]) -> "PublishedGeometry":
+        geometry = geometry_from_values(values)
+        return cls(
+            geometry,
+            std_from_values(values, geometry),
+            int(values[VERSION]),
+            str(values["calibration.status"]),
+            np.asarray(values["calibration.offset_rates"], dtype=float),
+            float(values["calibration.last_update_stamp"]),
+            dict(values),
+        )
+
+    def at(self, stamp: float) -> Geometry:
+        """The geometry at ``stamp`` (s): its offsets moved on by the creep it follows."""
+        return advanced(self.geometry, self.offset_rates, stamp - self.updated_at)
+
+    def same_as(self, other: "PublishedGeometry | None") -> bool:
+        """Whether ``other`` publishes the same geometry under the same version."""
+        if other is None or other.version != self.version:
+            return False
+        return all(np.array_equal(self.values[n], other.values[n]) for n in GEOMETRY_NAMES if n in self.values)
+
+
+class GeometryClient:
+    """Follows the geometry node ``target`` (its name with its namespace, e.g.
+    ``robot7/cable_calibration``) publishes, from inside ``node`` (see the module
+    docstring). ``settings``: more of the node's parameters to read once (read-only
+    settings, in :attr:`settings` once read)."""
+
+    def __init__(
+        self,
+        node,
+        target: str = NODE_NAME,
+        on_update: Callable[[PublishedGeometry], None] | None = None,
+        settings: Sequence[str] = (),
+    ):
+        self.node = node
+        self.target = "/" + target.strip("/")
+        self.on_update = on_update
+        self.current: PublishedGeometry | None = None
+        self.settings: dict[str, Any] = {}
+        self.events_applied = 0
+        self._published = frozenset([*GEOMETRY_NAMES, *STD_NAMES, *FIGURES])
+        self._names = list(dict.fromkeys([*self._published, *settings]))
+        self._values: dict[str, Any] = {}
+        self._reading = False
+        self._interrupted = False
+        self._params = AsyncParameterClient(node, self.target)
+        node.create_subscription(ParameterEvent, "/parameter_events", self._on_event, qos_profile_parameter_events)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)  # not the controller's (simulated) clock
+        self._retry = node.create_timer(RETRY_S, self._read, clock=steady)
+
+    @property
+    def ready(self) -> bool:
+        return self.current is not None
+
+    def _read(self) -> None:
+        """Ask for every name (again, until a read completes undisturbed)."""
+        if self._reading or not self._params.services_are_ready():
+            return
+        self._reading, self._interrupted = True, False
+        self._params.get_parameters(self._names).add_done_callback(self._on_read)
+
+    def _on_read(self, future) -> None:
+        self._reading = False
+        values = future.result().values if future.result() is not None else []
+        missing = any(v.type == ParameterType.PARAMETER_NOT_SET for v in values)
+        if self._interrupted or missing or len(values) != len(self._names):
+            return  # an update came meanwhile, or not everything is declared yet: the timer reads again
+        self._retry.cancel()
+        read = {n: parameter_value_to_python(v) for n, v in zip(self._names, values)}
+        self.settings = {n: v for n, v in read.items() if n not in self._published}
+        self._values = {n: v for n, v in read.items() if n in self._published}
+        self._install()
+
+    def _on_event(self, event: ParameterEvent) -> None:
+        if event.node != self.target:
+            return
+        if event.new_parameters or event.deleted_parameters:  # declared again: read everything again
+            self._interrupted = True
+            if self.current is not None:
+                self._retry.reset()
+            return
+        published = self._published
+        changed = {p.name: parameter_value_to_python(p.value) for p in event.changed_parameters if p.name in published}
+        if not changed:
+            return
+        if self._reading or self.current is None:
+            self._interrupted = True
+            return
+        self._values.update(changed)  # the whole event at once
+        self.events_applied += 1
+        self._install()
+
+    def _install(self) -> None:
+        """The values now as the current geometry; ``on_update`` if it is a new one."""
+        published = PublishedGeometry.of(self._values)
+        if published.same_as(self.current):
+            self.current = published  # the same geometry (its figures may have moved)
+            return
+        self.current = published
+        if self.on_update is not None:
+            self.on_update(published)
