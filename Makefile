@@ -16,8 +16,9 @@ $(BIN)/.installed: setup.py setup.cfg package.xml
 
 setup: $(BIN)/.installed
 
+# The main job with the loop closed (docs/closed_loop.md); `cable-calibration live` alone is the bag job.
 demo: setup
-	$(BIN)/cable-calibration live --report build/report
+	$(BIN)/cable-calibration live --closed-loop --report build/report
 
 # The report of the bundled recording, committed under docs/report/ (docs/report.md).
 report-docs: setup

@@ -11,12 +11,14 @@ geometries taken into use and the change of the robot; then the course (before c
 with the first accepted geometry, at steady state, after the change, the recovery), the
 geometry switches found inside a move (none: the controller switches at rest) and what the
 node took in. ``--output DIR`` writes ``DIR/calibration.yaml`` (the node's parameters at the
-end, ``ros2 param dump``'s layout) and ``DIR/errors.json``; ``--report DIR`` the node's
+end, ``ros2 param dump``'s layout), ``DIR/errors.json``, ``DIR/loop.json`` (the run's plan and
+its figures: switches inside moves, intake, wall time) and the nodes' logs in ``DIR/logs``; ``--report DIR`` the node's
 calibration report (``~/save``) and the loop's page beside it (``DIR/closed_loop.html``).
 """
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -29,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import CalibrationError, ConfigError
+from ..io.atomic import atomic_write
 from ..io.resources import share_path
 from ..io.settings import Settings
 from ..io.task_file import Task, write_task
@@ -153,6 +156,7 @@ class _Run:
         from ..ros.loop_evaluator import LoopEvaluator
 
         self.plan = plan
+        self.started = time.monotonic()
         self.events: list[str] = []
         overrides = [
             Parameter("use_sim_time", value=True),
@@ -286,7 +290,20 @@ def _finish(plan: LoopPlan, run: _Run, client) -> None:
         header = "cable-calibration closed-loop: the calibration node's parameters at the end"
         write_params_file(plan.output / "calibration.yaml", values, header=header)
         write_errors(plan.output / "errors.json", targets)
-        print(f"wrote {plan.output / 'calibration.yaml'} and {plan.output / 'errors.json'}")
+        run_info = {
+            "robot": plan.robot,
+            "minutes": plan.minutes,
+            "rate": plan.rate,
+            "changes": list(plan.changes),
+            "change_stamp": plan.change_stamp,
+            "switches_in_moves": run.evaluator.switches_in_moves(),
+            "intake": intake,
+            "wall_s": round(time.monotonic() - run.started, 1),
+        }
+        atomic_write(plan.output / "loop.json", json.dumps(run_info, indent=1) + "\n")
+        print(
+            f"wrote {plan.output / 'calibration.yaml'}, {plan.output / 'errors.json'} and {plan.output / 'loop.json'}"
+        )
     if plan.report is not None:
         from ..report.loop_page import write_loop_page
 

@@ -25,7 +25,8 @@ def loop_figure(path: str | Path, targets: list[TargetError], summary: LoopSumma
     errors = np.maximum(np.array([t.error_m for t in targets]) * 1e3, 1e-4)
     versions = np.array([t.geometry_version for t in targets])
     points = ax.scatter(stamps, errors, c=versions, cmap="viridis", s=12)
-    fig.colorbar(points, ax=ax, label="geometry version (calibration.updates)")
+    ticks = np.unique(versions) if len(np.unique(versions)) <= 12 else None
+    fig.colorbar(points, ax=ax, label="geometry version (calibration.updates)", ticks=ticks)
     if np.isfinite(summary.steady):
         ax.axhline(summary.steady * 1e3, color="tab:green", lw=1, label=f"steady state {summary.steady * 1e3:.3g} mm")
     if change is not None:
