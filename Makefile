@@ -48,6 +48,7 @@ bench: setup
 	$(BIN)/python bench/rotations.py
 	$(BIN)/python bench/replay.py
 	$(BIN)/python bench/node.py
+	$(BIN)/python bench/closed_loop.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
