@@ -179,3 +179,4 @@ def test_observations_follow_the_members(rng):
 def test_bad_size():
     with pytest.raises(ValueError, match="window size must be >= 1, got 0"):
         PoseWindow(size=0, max_age=1.0)
+
