@@ -65,7 +65,8 @@ from cable_calibration.model.pose_refinement import refine_poses  # noqa: E402
 from cable_calibration.model import eight_cable_robot, paper_robot  # noqa: E402
 from cable_calibration.model.geometry import FrameConvention, Geometry  # noqa: E402
 from cable_calibration.model.kinematics import direct_kinematics  # noqa: E402
-from cable_calibration.model.measurement import predict, tilts  # noqa: E402
+from cable_calibration.model.measurement import predict  # noqa: E402
+from cable_calibration.model.sensors.inclinometers import errors_of, tilts  # noqa: E402
 from cable_calibration.model.pose_solver import apply_pose_increment  # noqa: E402
 from cable_calibration.model.robot import Workspace  # noqa: E402
 from cable_calibration.sim.simulation import simulate_calibration  # noqa: E402
@@ -143,8 +144,9 @@ def nested_method(obs, start: Geometry, free: np.ndarray, home):
         except ValueError:
             return np.full(2 * len(obs), 1e6)
         dk = direct_kinematics(geometry, obs.readings, p0, r0, tol=1e-12)
-        readings = tilts(dk.rotation, geometry.gamma, geometry.inclinometer_bias, geometry.inclinometer_scale)
-        return ((readings - obs.tilts) / obs.sigma_tilts).ravel()
+        readings = tilts(dk.rotation, *errors_of(geometry))
+        measured, sigma = obs.of("inclinometers")
+        return ((readings - measured) / sigma).ravel()
 
     sol = least_squares(residuals, template[free], jac="2-point", method="trf", x_scale="jac", max_nfev=200 * len(free))
     jac = sol.jac

@@ -26,7 +26,7 @@ import numpy as np  # noqa: E402
 
 from cable_calibration.estimation.identification import IdentificationOptions, identify  # noqa: E402
 from cable_calibration.estimation.noise_components import identify_with_noise_scales  # noqa: E402
-from cable_calibration.estimation.priors import PriorSettings  # noqa: E402
+from cable_calibration.estimation.priors import prior_of  # noqa: E402
 from cable_calibration.model import eight_cable_robot, paper_robot  # noqa: E402
 from cable_calibration.model.geometry import FrameConvention  # noqa: E402
 from cable_calibration.model.measurement import Observations  # noqa: E402
@@ -66,7 +66,7 @@ def _robots():
 
 
 def _calibrate(obs, nominal, workspace):
-    options = IdentificationOptions(prior=PriorSettings().prior(nominal))
+    options = IdentificationOptions(prior=prior_of(nominal))
     first = identify(obs, nominal, home=workspace.home(nominal), options=options)
     result, scales = identify_with_noise_scales(obs, first, convention=FrameConvention(), options=options)
     return result, float(np.max(scales.factors))
@@ -87,7 +87,7 @@ def run(seeds: int, k: int) -> None:
                 )
                 obs = data.observations
                 if model_stiffness is None and obs.stretch is not None:
-                    obs = Observations(obs.readings, obs.tilts, obs.sigma_readings, obs.sigma_tilts)
+                    obs = Observations(obs.values, obs.sigmas, obs.sensors)
                 result, factor = _calibrate(obs, model, workspace)
                 free = result.free_indices
                 # Against the truth where the model has the truth's parameters (the full model).

@@ -42,6 +42,8 @@ from cable_calibration.io.settings import Settings  # noqa: E402
 from cable_calibration.model import paper_robot  # noqa: E402
 from cable_calibration.model.geometry import Geometry  # noqa: E402
 from cable_calibration.model.measurement import Observations  # noqa: E402
+from cable_calibration.model.sensors import default_sensors  # noqa: E402
+from cable_calibration.model.sensors.inclinometers import with_errors  # noqa: E402
 from cable_calibration.online.rest_poses import observations_of  # noqa: E402
 from cable_calibration.sim.accuracy import pose_accuracy  # noqa: E402
 from cable_calibration.sim.recording import RecordingPlan, record  # noqa: E402
@@ -73,15 +75,7 @@ def _true_geometry(plan: RecordingPlan, convention) -> Geometry:
     """The truth the estimate is compared with: the paper's real robot, and the simulated
     inclinometers' bias and scale where the model has them (reading = (1 + s) alpha + b)."""
     truth = paper_robot.true_geometry(convention)
-    if hasattr(truth, "inclinometer_bias"):
-        from dataclasses import replace
-
-        truth = replace(
-            truth,
-            inclinometer_bias=np.asarray(plan.tilt_bias, float),
-            inclinometer_scale=1.0 + np.asarray(plan.tilt_scale, float),
-        )
-    return truth
+    return with_errors(truth, bias=np.asarray(plan.tilt_bias, float), scale=1.0 + np.asarray(plan.tilt_scale, float))
 
 
 def _quantization_sd(res: float, s: float) -> float:
@@ -94,9 +88,9 @@ def _quantization_sd(res: float, s: float) -> float:
 
 def _true_sigmas(poses, plan: RecordingPlan, noise) -> Observations:
     """The rest poses with the standard deviations their dwell means really have."""
-    obs = observations_of(poses)
+    obs = observations_of(poses, default_sensors())
     n_l = np.array([p.n_lengths for p in poses], float)
-    n_t = np.array([p.n_tilts for p in poses], float)
+    n_t = np.array([p.counts[6:] for p in poses], float)
     sig_l = np.sqrt(noise.cable**2 / n_l + _quantization_sd(plan.cable_resolution, noise.cable) ** 2)
     if plan.tilt_noise_tau > 0:
         phi = np.exp(-1.0 / (plan.tilt_rate * plan.tilt_noise_tau))
@@ -104,7 +98,7 @@ def _true_sigmas(poses, plan: RecordingPlan, noise) -> Observations:
         sig_t = noise.tilt * np.sqrt(t) / n_t
     else:
         sig_t = noise.tilt / np.sqrt(n_t)
-    return Observations(obs.readings, obs.tilts, np.repeat(sig_l[:, None], 6, axis=1), sig_t)
+    return obs.with_sigmas(np.concatenate([np.repeat(sig_l[:, None], 6, axis=1), sig_t], axis=1))
 
 
 def run_case(name: str, effects: dict, poses: int, seed: int, workdir: Path) -> dict:

@@ -77,15 +77,21 @@ def setting(
 ) -> Any:
     """A dataclass field with ``default`` that is also a user-facing setting. Its metadata
     holds a :class:`Setting` whose ``name`` is the last part of the setting's name when it
-    differs from the field's ('' otherwise) and whose default is left to the field."""
+    differs from the field's ('' otherwise), or its full dotted name (a class whose settings
+    span sections: a sensor's), and whose default is left to the field."""
     spec = Setting(name or "", None, unit, description, low, high, low_open, high_open, choices)
     if isinstance(default, (list, dict)):
         return dataclasses.field(default_factory=lambda: type(default)(default), metadata={SPEC_KEY: spec})
     return dataclasses.field(default=default, metadata={SPEC_KEY: spec})
 
 
-def declared(cls: type, section: str) -> list[Setting]:
-    """The settings a dataclass declares, named ``section.field`` (or ``section.<spec.name>``)."""
+def _full_name(spec: Setting, field: str, section: str) -> str:
+    return spec.name if "." in spec.name else f"{section}.{spec.name or field}"
+
+
+def declared(cls: type, section: str = "") -> list[Setting]:
+    """The settings a dataclass declares, named ``section.field`` (or ``section.<spec.name>``,
+    or ``spec.name`` itself where it is a full dotted name)."""
     out = []
     for f in dataclasses.fields(cls):
         spec = f.metadata.get(SPEC_KEY)
@@ -96,15 +102,15 @@ def declared(cls: type, section: str) -> list[Setting]:
             default = list(default)
         if isinstance(default, float) and not math.isfinite(default):
             raise ValueError(f"{cls.__name__}.{f.name}: a setting's default must be finite")
-        out.append(dataclasses.replace(spec, name=f"{section}.{spec.name or f.name}", default=default))
+        out.append(dataclasses.replace(spec, name=_full_name(spec, f.name, section), default=default))
     return out
 
 
 def field_name(cls: type, setting_name: str) -> str:
-    """The field of ``cls`` that the setting's last part names."""
+    """The field of ``cls`` that the setting's last part (or its full name) names."""
     last = setting_name.rsplit(".", 1)[-1]
     for f in dataclasses.fields(cls):
         spec = f.metadata.get(SPEC_KEY)
-        if spec is not None and (spec.name or f.name) == last:
+        if spec is not None and (spec.name == setting_name if "." in spec.name else (spec.name or f.name) == last):
             return f.name
     raise KeyError(f"{cls.__name__} declares no setting {setting_name!r}")

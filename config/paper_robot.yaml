@@ -30,6 +30,9 @@ cable_calibration:
       base_origin: 1                 # a1 at the origin of A
       base_x_axis: 3                 # A's x axis toward a3 (a3.y = 0); a2 would be ill conditioned
       platform_origin: 1             # b1 at the origin of B
+      base_plane: 5                  # without inclinometers: a5 in A's xy plane (A's tilt)
+      platform_x_axis: 3             # without inclinometers: B's x axis toward b3
+      platform_plane: 5              # with fewer than two: b5 in B's xy plane
     topics:                          # sensor_msgs/JointState and sensor_msgs/Imu topics (relative: in the node's namespace)
       joint_states: "joint_states"   # position = encoder cable length (m), joints robot.cable_joints
       inclinometer_1: "inclinometer_1/imu"

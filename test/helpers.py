@@ -57,6 +57,75 @@ def feed_extractor(extractor, events) -> tuple[list, dict]:
     and flush it: the rest poses it completed, and its summary counts."""
     poses = []
     for ts, kind, value in events:
-        poses += extractor.add_lengths(ts, value) if kind == "l" else extractor.add_tilt(kind, ts, value)
+        poses += extractor.add_lengths(ts, value) if kind == "l" else extractor.add_sample(kind, ts, value)
     poses += extractor.flush()
     return poses, extractor.summary()
+
+
+# --- the paper's sensor set (cables and two inclinometers), as the tests build it ----------
+
+
+def sensor_set(n_cables: int = 6, *, cable_noise=None, tilt_noise=None, cable_resolution=None, **inclinometers):
+    """The cables and two inclinometers (``inclinometers``: their settings by field), with
+    the noise settings given (None: the default)."""
+    from dataclasses import replace
+
+    from cable_calibration.model.sensors import default_sensors
+
+    sensors = default_sensors(n_cables)
+    cables = {"noise": cable_noise, "resolution": cable_resolution}
+    cables = replace(sensors.cables, **{k: v for k, v in cables.items() if v is not None})
+    if tilt_noise is not None:
+        inclinometers["noise"] = tilt_noise
+    return replace(sensors, cables=cables, others=(replace(sensors.others[0], **inclinometers),))
+
+
+def with_sensor_settings(geometry, **inclinometers):
+    """``geometry`` measured by its sensors with the inclinometers' settings changed."""
+    from dataclasses import replace
+
+    sensors = geometry.sensors
+    others = tuple(replace(s, **inclinometers) if s.kind == "inclinometers" else s for s in sensors.others)
+    return geometry.with_sensors(replace(sensors, others=others))
+
+
+def observations(readings, tilts, sigma_readings, sigma_tilts, stretch=None):
+    """Observations of m cables (the readings' columns) and two inclinometers."""
+    from cable_calibration.model.measurement import Observations
+
+    readings = np.asarray(readings, dtype=float)
+    sensors = sensor_set(readings.shape[1]) if readings.ndim == 2 and readings.shape[1] >= 6 else sensor_set()
+    return Observations.from_parts(sensors, ((readings, sigma_readings), (tilts, sigma_tilts)), stretch)
+
+
+def rest_pose(
+    start, end, readings, tilts, sigma_readings, sigma_tilts, n_lengths, n_tilts, tensions=None, stretch=None
+):
+    """A rest pose of m cables and two inclinometers, as the loop makes it."""
+    from cable_calibration.online.rest_poses import RestPose
+
+    readings = np.asarray(readings, dtype=float)
+    m = len(readings)
+    counts = np.concatenate([np.full(m, int(n_lengths)), np.asarray(n_tilts, dtype=int)])
+    values = np.concatenate([readings, np.asarray(tilts, dtype=float)])
+    sigmas = np.concatenate([np.broadcast_to(sigma_readings, (m,)), np.broadcast_to(sigma_tilts, (2,))])
+    return RestPose(start, end, values, sigmas, counts, m, tensions, stretch)
+
+
+def tilts_of(item) -> np.ndarray:
+    """The inclinometers' readings of a rest pose (2,) or of observations (N, 2)."""
+    if hasattr(item, "n_cables") and hasattr(item, "counts"):
+        return item.values[item.n_cables :]
+    return item.of("inclinometers")[0]
+
+
+def sigma_tilts_of(item) -> np.ndarray:
+    """Their standard deviations, as :func:`tilts_of`."""
+    if hasattr(item, "n_cables") and hasattr(item, "counts"):
+        return item.sigmas[item.n_cables :]
+    return item.of("inclinometers")[1]
+
+
+def n_tilts_of(pose) -> tuple[int, ...]:
+    """The inclinometer samples a rest pose kept, per inclinometer."""
+    return tuple(int(c) for c in pose.counts[pose.n_cables :])

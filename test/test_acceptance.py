@@ -1,8 +1,10 @@
 from dataclasses import replace
 
 import numpy as np
+from helpers import with_sensor_settings
 import pytest
 
+from cable_calibration.model.sensors.inclinometers import with_errors
 from cable_calibration.online.acceptance import AcceptanceRules, HoldoutScore, judge
 from cable_calibration.estimation.identification import identify
 
@@ -36,11 +38,12 @@ def test_a_good_estimate_is_accepted(result, nominal):
 def test_each_rule_can_reject(result, nominal):
     good = HoldoutScore.of(np.full(5, 2.0), np.full(5, 50.0))
     worse = HoldoutScore.of(np.array([3.0, 3.1, 2.9, 3.2, 3.0]), np.array([2.0, 2.1, 1.9, 2.0, 2.1]))
+    gamma_bound = with_sensor_settings(nominal, max_gamma_deviation=1e-4)  # (a bound of the inclinometers')
     cases = [
         (AcceptanceRules(max_condition=10.0), good, "ill-conditioned"),
         (AcceptanceRules(max_std=1e-6), good, "standard deviation"),
         (AcceptanceRules(max_deviation=0.01), good, "out of bounds"),
-        (AcceptanceRules(max_gamma_deviation=1e-4), good, "gamma"),
+        ((AcceptanceRules(), gamma_bound), good, "gamma"),
         (AcceptanceRules(), worse, WORSE),
         (AcceptanceRules(), HoldoutScore.none(), "nothing to validate"),
         (AcceptanceRules(), HoldoutScore.of(np.array([np.nan, 1.0, 1.0]), np.ones(3)), "could not be evaluated"),
@@ -48,7 +51,8 @@ def test_each_rule_can_reject(result, nominal):
         (AcceptanceRules(), HoldoutScore.of(np.full(5, 40.0), np.full(5, 50.0), expected=3.0), "not explained"),
     ]
     for rules, holdout, text in cases:
-        decision = judge(result, nominal, rules, holdout)
+        rules, bounded = rules if isinstance(rules, tuple) else (rules, nominal)
+        decision = judge(result, bounded, rules, holdout)
         assert not decision.accepted and any(text in r for r in decision.reasons), (text, decision.reasons)
         assert decision.summary.startswith("rejected: ")
     failed = replace(result, status=type(result.status).MAX_ITERATIONS, message="ran out")
@@ -155,14 +159,14 @@ def test_the_inclinometer_errors_are_judged_by_their_own_bounds(result, nominal)
     assert np.max(std[LENGTH_SLICE]) < AcceptanceRules().max_std
     assert judge(replace(result, std=std), nominal, AcceptanceRules(), good).accepted
     # A scale 1 % off the nominal is not a 10 mm move either; it has its own bound.
-    off = result.geometry.replace(inclinometer_scale=[1.01, 1.0], inclinometer_bias=[0.0, 0.005])
+    off = with_errors(result.geometry, scale=[1.01, 1.0], bias=[0.0, 0.005])
     assert judge(replace(result, geometry=off), nominal, AcceptanceRules(), good).accepted
-    cases = [
-        (AcceptanceRules(max_scale_deviation=0.005), "inclinometer scale 0.01 from the nominal"),
-        (AcceptanceRules(max_bias_deviation=0.001), "inclinometer bias 0.005 rad from the nominal"),
+    cases = [  # (the bounds of the inclinometers' own)
+        (with_sensor_settings(nominal, max_scale_deviation=0.005), "inclinometer scale 0.01 from the nominal"),
+        (with_sensor_settings(nominal, max_bias_deviation=0.001), "inclinometer bias 0.005 rad from the nominal"),
     ]
-    for rules, text in cases:
-        decision = judge(replace(result, geometry=off), nominal, rules, good)
+    for bounded, text in cases:
+        decision = judge(replace(result, geometry=off), bounded, AcceptanceRules(), good)
         assert not decision.accepted and any(text in r for r in decision.reasons), decision.reasons
 
 

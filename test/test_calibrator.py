@@ -8,11 +8,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from cable_calibration.model.sensors.inclinometers import errors_of
 from cable_calibration.io.settings import Settings
 from cable_calibration.io.state_file import load_state, save_state
 from cable_calibration.model.geometry import LENGTH_SLICE as LENGTHS
 from cable_calibration.model.kinematics import encoder_readings
-from cable_calibration.model.measurement import tilts
+from cable_calibration.model.sensors.inclinometers import tilts
 from cable_calibration.model.robot import Noise
 from cable_calibration.online.calibrator import Calibrator
 from cable_calibration.online.trial import run_job
@@ -28,7 +29,7 @@ STALE = "stale: the window or the geometry changed while it ran"
 def dwells(truth):
     """True encoder readings (60, 6) and tilts (60, 2) of 60 feasible poses."""
     position, rotation = sample_poses(truth, 60, np.random.default_rng(3))
-    return encoder_readings(truth, position, rotation), tilts(rotation, truth.gamma)
+    return encoder_readings(truth, position, rotation), tilts(rotation, errors_of(truth).gamma)
 
 
 def _calibrator(**settings):
@@ -50,7 +51,7 @@ def _feed(cal, dwells, which, t0=T0, seed=1):
             t = start + j / 20.0
             done += cal.add_lengths(t, readings[i] + rng.normal(0.0, noise.cable, 6))
             for s in range(2):
-                done += cal.add_tilt(s, t + 0.01 * (s + 1), angles[i][s] + rng.normal(0.0, noise.tilt))
+                done += cal.add_sample(s, t + 0.01 * (s + 1), angles[i][s] + rng.normal(0.0, noise.tilt))
     return done
 
 
@@ -316,8 +317,8 @@ def test_a_wild_cable_stamp_moves_neither_the_schedule_nor_the_ages(dwells):
             self.lengths += 1
             return self.cal.add_lengths(wild if self.lengths == self.at else t, x)
 
-        def add_tilt(self, s, t, a):
-            return self.cal.add_tilt(s, t, a)
+        def add_sample(self, s, t, a):
+            return self.cal.add_sample(s, t, a)
 
     cal = _calibrator(**{"window.max_age_s": 3600.0})
     _feed(Glitching(cal, at=41 * 6 + 1), dwells, range(12))

@@ -8,15 +8,18 @@ import re
 from dataclasses import replace
 
 import numpy as np
+from helpers import observations
 import pytest
 
+from cable_calibration.model.sensors.inclinometers import errors_of
 from cable_calibration.errors import InputError
 from cable_calibration.estimation.identification import identify
 from cable_calibration.estimation.observability import information_factors, projected_residuals
 from cable_calibration.io.settings import Settings
 from cable_calibration.io.state_file import load_saved, save_state
 from cable_calibration.model.geometry import FrameConvention
-from cable_calibration.model.measurement import Observations, predict, tilts
+from cable_calibration.model.measurement import predict
+from cable_calibration.model.sensors.inclinometers import tilts
 from cable_calibration.model.paper_robot import true_geometry
 from cable_calibration.model.pose_refinement import refine_poses
 from cable_calibration.online.calibrator import Calibrator
@@ -25,7 +28,8 @@ from cable_calibration.online.change_detection import ChangeDetector, ChangeSett
 from cable_calibration.online.drift import corrected, estimate_rates
 from cable_calibration.online.rest_poses import RestPose, observations_of
 from cable_calibration.sim.changes import RobotChange, World
-from cable_calibration.sim.rest_stream import rest_stream, sensor_tilts
+from cable_calibration.sim.rest_stream import rest_stream
+from cable_calibration.sim.sensor_world import inclinometer_tilts as sensor_tilts
 from cable_calibration.sim.simulation import sample_poses
 
 AT = 40  # the first changed rest pose
@@ -70,15 +74,15 @@ def test_the_simulated_sensors_agree_with_the_model_until_the_block_turns(truth)
     # the turned frame (the platform points then turn the other way in it).
     p, r = sample_poses(truth, 20, np.random.default_rng(1))
     np.testing.assert_allclose(
-        sensor_tilts(r, np.eye(3), truth.gamma, truth.inclinometer_bias, truth.inclinometer_scale),
-        tilts(r, truth.gamma, truth.inclinometer_bias, truth.inclinometer_scale),
+        sensor_tilts(r, np.eye(3), errors_of(truth).gamma, errors_of(truth).bias, errors_of(truth).scale),
+        tilts(r, errors_of(truth).gamma, errors_of(truth).bias, errors_of(truth).scale),
         atol=1e-12,
     )
     world = World(truth, (RobotChange(0, inclinometer_turn=(0.002, -0.003, 0.001)),))
     seen, mount = world.as_identified(0)
     np.testing.assert_allclose(
-        sensor_tilts(r, mount, truth.gamma, truth.inclinometer_bias, truth.inclinometer_scale),
-        tilts(r @ mount, seen.gamma, seen.inclinometer_bias, seen.inclinometer_scale),
+        sensor_tilts(r, mount, errors_of(truth).gamma, errors_of(truth).bias, errors_of(truth).scale),
+        tilts(r @ mount, errors_of(seen).gamma, errors_of(seen).bias, errors_of(seen).scale),
         atol=1e-12,
     )
     np.testing.assert_allclose(np.linalg.norm(seen.platform, axis=1), np.linalg.norm(truth.platform, axis=1))
@@ -125,7 +129,7 @@ def test_projected_residuals_are_first_order_in_the_geometry(truth, rng):
     d = np.zeros(47)
     d[CONVENTION.free_indices] = rng.normal(0.0, 2e-6, 40)
     moved = type(truth).from_vector(truth.to_vector() + d)
-    obs = Observations(exact[:, :6], exact[:, 6:], 1e-5, 1e-5)
+    obs = observations(exact[:, :6], exact[:, 6:], 1e-5, 1e-5)
     pm, rm, _ = refine_poses(moved, obs, p, r)
     z, f = projected_residuals(moved, pm, rm, exact, sig)
     assert np.allclose(np.einsum("nki,i->nk", f, -d), z, atol=1e-3 * np.abs(z).max() + 1e-6)
@@ -188,7 +192,7 @@ def test_no_false_alarm_on_a_robot_that_does_not_change(fitted):
 def test_one_wild_pose_is_not_a_change(fitted):
     _, poses = _stream((), 60, seed=12)
     fit, cov = fitted
-    wild = replace(poses[45], readings=poses[45].readings + np.array([0, 0, 5e-3, 0, 0, 0]))
+    wild = replace(poses[45], values=poses[45].values + np.array([0, 0, 5e-3, 0, 0, 0, 0, 0]))  # cable 3's reading
     assert _feed_detector(fit, cov, poses[40:45] + [wild] + poses[46:]) == []
 
 

@@ -4,10 +4,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cable_calibration.model.sensors.inclinometers import errors_of
 from cable_calibration.model import paper_robot
 from cable_calibration.io.params_files import flatten, read_params_file
 from cable_calibration.estimation.identification import IdentificationOptions
-from cable_calibration.estimation.priors import PriorSettings
 from cable_calibration.io.settings import Settings
 from cable_calibration.io.settings_table import DEFAULTS, SCHEMA, SECTIONS
 from cable_calibration.model.geometry import (
@@ -18,7 +18,10 @@ from cable_calibration.model.geometry import (
     PLATFORM_SLICE,
     SCALE_SLICE,
 )
-from cable_calibration.model.robot import Noise, Physics, Workspace
+from cable_calibration.model.robot import Physics, Workspace
+from cable_calibration.model.sensors import KINDS
+from cable_calibration.model.sensors.cables import Cables
+from cable_calibration.model.sensors.inclinometers import Inclinometers
 from cable_calibration.online.acceptance import AcceptanceRules
 from cable_calibration.online.change_detection import ChangeSettings
 from cable_calibration.online.loop_types import Schedule
@@ -56,6 +59,8 @@ def _other(setting):
         return d * 0.5 if d else 0.1
     if isinstance(d, list) and isinstance(d[0], float):
         return [0.5 * v + 0.01 for v in d]
+    if isinstance(d, str) and d:
+        return d + "_b"
     raise AssertionError(f"no other value for {setting.name}")  # pragma: no cover
 
 
@@ -183,16 +188,22 @@ def test_consistent_relations_are_accepted():
     dual = Settings(
         {"topics.inclinometer_1": "/tilt", "topics.inclinometer_2": "/tilt", "topics.inclinometer_2_axis": "y"}
     )
-    assert dual.inclinometers() == [("/tilt", "x"), ("/tilt", "y")]
+    assert _inclinometers(dual) == [("/tilt", "x"), ("/tilt", "y")]
     # Two topics may use the same axis.
-    assert Settings({"topics.inclinometer_2_axis": "x"}).inclinometers()[1] == ("inclinometer_2/imu", "x")
+    assert _inclinometers(Settings({"topics.inclinometer_2_axis": "x"}))[1] == ("inclinometer_2/imu", "x")
+
+
+def _inclinometers(settings):
+    """(topic, axis) of each inclinometer the settings configure."""
+    return [(stream.topic, dict(stream.options)["axis"]) for stream, _ in settings.sensors().streams]
 
 
 # Where the calibration loop (or the simulator) reads each engine object a section configures.
 ENGINE = {
     Workspace: lambda s: s.workspace(),
     Physics: lambda s: s.physics(),
-    Noise: lambda s: s.noise(),
+    Cables: lambda s: s.sensors().cables,  # the sensors declare their own (noise, priors, bounds, topics)
+    Inclinometers: lambda s: s.sensors().get("inclinometers"),
     RestSettings: lambda s: s.calibrator_config().rest,
     WindowSettings: lambda s: s.calibrator_config().window,
     Schedule: lambda s: s.calibrator_config().schedule,
@@ -200,7 +211,8 @@ ENGINE = {
     AcceptanceRules: lambda s: s.calibrator_config().rules,
     ChangeSettings: lambda s: s.calibrator_config().change,
 }
-ENGINE_SETTINGS = [(cls, s) for section, cls in SECTIONS if cls is not PriorSettings for s in declared(cls, section)]
+ENGINE_SETTINGS = [(cls, s) for section, cls in SECTIONS for s in declared(cls, section)]
+ENGINE_SETTINGS += [(kind, s) for kind in KINDS for s in declared(kind)]
 
 
 @pytest.mark.parametrize("cls, setting", ENGINE_SETTINGS, ids=lambda x: getattr(x, "name", None) or x.__name__)
@@ -222,16 +234,17 @@ def test_engine_values_examples():
     assert "identification.first_order_model" not in DEFAULTS
     # The nominal inclinometer bias and scale reach the nominal geometry (and the prior's mean).
     settings = Settings({"nominal.inclinometer_bias": [1e-3, -2e-3], "nominal.inclinometer_scale": [1.001, 0.998]})
-    assert settings.nominal().inclinometer_bias.tolist() == [1e-3, -2e-3]
-    assert settings.nominal().inclinometer_scale.tolist() == [1.001, 0.998]
-    assert settings.calibrator_config().options.prior.mean.inclinometer_scale.tolist() == [1.001, 0.998]
+    assert errors_of(settings.nominal()).bias.tolist() == [1e-3, -2e-3]
+    assert errors_of(settings.nominal()).scale.tolist() == [1.001, 0.998]
+    assert errors_of(settings.calibrator_config().options.prior.mean).scale.tolist() == [1.001, 0.998]
     with pytest.raises(ConfigError, match="inclinometer_scale"):
         Settings({"nominal.inclinometer_scale": [1.0, -0.2]})
     with pytest.raises(ConfigError, match="inclinometer_bias"):
         Settings({"nominal.inclinometer_bias": [2.0, 0.0]})
     # The sensor noise reaches the dwell detector too.
-    rest = Settings({"noise.cable": 3e-5, "noise.tilt": 4e-5}).calibrator_config().rest
-    assert (rest.cable_noise, rest.tilt_noise) == (3e-5, 4e-5)
+    sensors = Settings({"noise.cable": 3e-5, "noise.tilt": 4e-5}).calibrator_config().nominal.sensors  # its sensors
+
+    assert (sensors.cables.noise, sensors.get("inclinometers").noise) == (3e-5, 4e-5)
     # The home pose seeds the first pose solve.
     settings = Settings({"robot.home_depth": 0.6, "robot.home_yaw": 0.3})
     position, rotation = settings.calibrator_config().home
@@ -277,7 +290,7 @@ def test_settings_outside_the_engine_reach_their_readers():
         }
     )
     nominal = settings.calibrator_config().nominal
-    assert nominal.offsets.tolist() == [0.001, 0.0, 0.0, 0.0, 0.0, -0.002] and nominal.gamma == 0.01
+    assert nominal.offsets.tolist() == [0.001, 0.0, 0.0, 0.0, 0.0, -0.002] and errors_of(nominal).gamma == 0.01
     assert settings.calibrator_config().convention.platform_origin == 1  # 1-based in settings, 0-based in the engine
     np.testing.assert_allclose(nominal.platform[1], 0.0, atol=1e-15)  # b2 at the origin of B
     assert settings.state_file() == Path("states/r2.json") and settings.params_output().name == "r2.geometry.yaml"

@@ -9,7 +9,7 @@ Units: metres, radians, seconds.
 
 import numpy as np
 import pytest
-from helpers import feed_extractor
+from helpers import sensor_set, feed_extractor, n_tilts_of, sigma_tilts_of, tilts_of
 from scipy.signal import lfilter
 
 from cable_calibration.online.dwell_noise import effective_count, quantization_floor
@@ -57,8 +57,8 @@ def _recording(rng, n_dwells, tilt_tau=0.0, resolution=0.0):
     return lengths, tilts, events
 
 
-def _run(events, settings):
-    return feed_extractor(RestPoseExtractor(settings), events)
+def _run(events, sensors):
+    return feed_extractor(RestPoseExtractor(RestSettings(), sensors), events)
 
 
 def _errors(poses, lengths, tilts):
@@ -66,8 +66,8 @@ def _errors(poses, lengths, tilts):
     seg = np.array([int(0.5 * (p.start + p.end) // PERIOD) for p in poses])
     assert len(set(seg)) == len(seg) == len(lengths)  # every dwell found, once
     err_l = np.array([p.readings for p in poses]) - lengths[seg]
-    err_t = np.array([p.tilts for p in poses]) - tilts[seg]
-    return err_l, np.array([p.sigma_readings for p in poses]), err_t, np.array([p.sigma_tilts for p in poses])
+    err_t = np.array([tilts_of(p) for p in poses]) - tilts[seg]
+    return err_l, np.array([p.sigma_readings for p in poses]), err_t, np.array([sigma_tilts_of(p) for p in poses])
 
 
 def _ratio(err, sigma, skip=3):
@@ -91,7 +91,7 @@ def runs():
     out = {}
     for name, (tau, res, n, seed) in CASES.items():
         lengths, tilts, events = _recording(np.random.default_rng(seed), n, tilt_tau=tau, resolution=res)
-        settings = RestSettings(cable_noise=CABLE_SD, tilt_noise=TILT_SD, cable_resolution=res)
+        settings = sensor_set(cable_noise=CABLE_SD, tilt_noise=TILT_SD, cable_resolution=res)
         poses, counts = _run(events, settings)
         out[name] = (lengths, tilts, events, poses, counts)
     return out
@@ -117,7 +117,7 @@ def test_white_sigmas_would_understate_correlated_noise(runs, tau):
     name = next(k for k, v in CASES.items() if v[0] == tau)
     lengths, tilts, _, poses, _ = runs[name]
     _, _, err_t, _ = _errors(poses, lengths, tilts)
-    white = TILT_SD / np.sqrt(np.array([p.n_tilts for p in poses]))
+    white = TILT_SD / np.sqrt(np.array([n_tilts_of(p) for p in poses]))
     phi, n = np.exp(-1.0 / (RATE * tau)), 187
     lags = np.abs(np.subtract.outer(np.arange(n), np.arange(n)))
     expected = np.sqrt(np.sum(phi**lags) / n)  # sd of a mean of n AR(1) samples over sd / sqrt(n)
@@ -143,8 +143,8 @@ def test_white_noise_sigmas_stay_what_they_were(runs):
         ]
         for k in range(2):
             a = np.array([events[i][2] for i in np.flatnonzero(span & (kinds == k))])
-            before.append(max(TILT_SD, a.std(ddof=1)) / np.sqrt(len(a)) if len(a) == p.n_tilts[k] else np.nan)
-        ratios.append(np.r_[p.sigma_readings, p.sigma_tilts] / before)
+            before.append(max(TILT_SD, a.std(ddof=1)) / np.sqrt(len(a)) if len(a) == n_tilts_of(p)[k] else np.nan)
+        ratios.append(np.r_[p.sigma_readings, sigma_tilts_of(p)] / before)
     ratios = np.array(ratios)
     assert np.isnan(ratios).sum() < 5
     ratios = np.where(np.isnan(ratios), 1.0, ratios)
@@ -198,13 +198,13 @@ def _glitch(events, rng, fraction=0.01):
 def _same(a, b):
     assert len(a) == len(b)
     for p, q in zip(a, b):
-        assert (p.start, p.end, p.n_lengths, p.n_tilts) == (q.start, q.end, q.n_lengths, q.n_tilts)
-        for f in ("readings", "tilts", "sigma_readings", "sigma_tilts"):
+        assert (p.start, p.end, p.n_lengths, n_tilts_of(p)) == (q.start, q.end, q.n_lengths, n_tilts_of(q))
+        for f in ("values", "sigmas"):  # readings, tilts and their standard deviations
             np.testing.assert_array_equal(getattr(p, f), getattr(q, f))
 
 
 def test_wild_stamps_are_dropped_as_samples_not_taken_as_time_jumps(runs):
-    settings = RestSettings(cable_noise=CABLE_SD, tilt_noise=TILT_SD)
+    settings = sensor_set(cable_noise=CABLE_SD, tilt_noise=TILT_SD)
     events = runs["white"][2]
     events = events[: int(30 * PERIOD * RATE * 3)]  # 30 dwells
     clean, clean_counts = _run(events, settings)
@@ -226,7 +226,7 @@ def test_wild_stamps_are_dropped_as_samples_not_taken_as_time_jumps(runs):
 @pytest.mark.parametrize("stream", ["l", 0, 1])
 @pytest.mark.parametrize("stamp", [WILD_SECONDS + 0.5, 0.5, -3.0, 2.3])
 def test_a_lone_wild_stamp_of_each_stream(runs, stream, stamp):
-    settings = RestSettings(cable_noise=CABLE_SD, tilt_noise=TILT_SD)
+    settings = sensor_set(cable_noise=CABLE_SD, tilt_noise=TILT_SD)
     events = runs["white"][2][: int(6 * PERIOD * RATE * 3)]  # 6 dwells
     at = next(i for i, e in enumerate(events) if e[1] == stream and e[0] > 2 * PERIOD + 1.7)  # mid-dwell
     glitched = events[:at] + [(stamp, events[at][1], events[at][2])] + events[at + 1 :]
@@ -236,7 +236,7 @@ def test_a_lone_wild_stamp_of_each_stream(runs, stream, stamp):
 
 
 def test_the_first_sample_of_a_stream_may_be_the_glitch(runs):
-    settings = RestSettings(cable_noise=CABLE_SD, tilt_noise=TILT_SD)
+    settings = sensor_set(cable_noise=CABLE_SD, tilt_noise=TILT_SD)
     events = runs["white"][2][: int(4 * PERIOD * RATE * 3)]
     first = next(i for i, e in enumerate(events) if e[1] == 0)
     glitched = [(WILD_SECONDS + 0.1, 0, events[first][2])] + events[:first] + events[first + 1 :]
@@ -247,7 +247,7 @@ def test_the_first_sample_of_a_stream_may_be_the_glitch(runs):
 def test_a_confirmed_jump_backwards_is_still_a_time_jump(runs):
     """A bag played in a loop: every stream goes back, and its next samples continue from
     there. Both passes give their dwells; wild stamps in both are still dropped."""
-    settings = RestSettings(cable_noise=CABLE_SD, tilt_noise=TILT_SD)
+    settings = sensor_set(cable_noise=CABLE_SD, tilt_noise=TILT_SD)
     once = runs["white"][2][: int(5 * PERIOD * RATE * 3)]
     first, _ = _run(once, settings)
     poses, counts = _run(once + once, settings)
@@ -265,13 +265,13 @@ def test_a_confirmed_jump_of_the_cable_stream_alone_keeps_the_tilts(runs):
     """The cable stream alone goes back 0.3 s and continues from there for a few samples
     (then a pause forwards back to its time): one time jump, and the dwell keeps the tilts.
     A lone sample from the past is a stamp outlier instead."""
-    settings = RestSettings(cable_noise=CABLE_SD, tilt_noise=TILT_SD)
+    settings = sensor_set(cable_noise=CABLE_SD, tilt_noise=TILT_SD)
     events = runs["white"][2][: int(2 * PERIOD * RATE * 3)]
     at = next(i for i, e in enumerate(events) if e[1] == "l" and e[0] > 0.5)
     past = [(0.2 + i / RATE, "l", events[at][2]) for i in range(4)]
     poses, counts = _run(events[:at] + past + events[at:], settings)
     assert counts["time_jump"] == 1 and "sample_stamp_outlier" not in counts
-    assert len(poses) == 2 and min(min(p.n_tilts) for p in poses) > 150
+    assert len(poses) == 2 and min(min(n_tilts_of(p)) for p in poses) > 150
     poses, counts = _run(events[:at] + past[:1] + events[at:], settings)
     assert counts["sample_stamp_outlier"] == 1 and "time_jump" not in counts and len(poses) == 2
 
@@ -281,7 +281,7 @@ def test_counts_not_configured_are_no_outliers():
     # MAD of a dwell is 0, and without the counts the readings show, the neighbouring count
     # would be dropped as an outlier and the dwell rejected.
     lengths, tilts, events = _recording(np.random.default_rng(6), 20, resolution=50e-6)
-    poses, counts = _run(events, RestSettings(cable_noise=CABLE_SD, tilt_noise=TILT_SD))
+    poses, counts = _run(events, sensor_set(cable_noise=CABLE_SD, tilt_noise=TILT_SD))
     assert len(poses) == 20 and counts.get("rejected_too_many_outliers", 0) == 0, counts
     err_l, sig_l, _, _ = _errors(poses, lengths, tilts)
     assert np.sqrt(np.mean(err_l**2)) < 50e-6 / np.sqrt(12) * 1.5  # the means are a count's rounding off, not more

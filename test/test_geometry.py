@@ -15,7 +15,7 @@ from cable_calibration.model.geometry import (
     to_convention,
 )
 from cable_calibration.model.kinematics import cable_lengths
-from cable_calibration.model.measurement import tilts
+from cable_calibration.model.sensors.inclinometers import errors_of, tilts, with_errors
 from cable_calibration.model.rotations import rot_z
 
 
@@ -41,16 +41,16 @@ def test_pack_unpack_round_trip(truth):
     again = Geometry.from_vector(vec)
     assert np.array_equal(again.to_vector(), vec)
     assert vec[PARAM_NAMES.index("b2.y")] == truth.platform[1, 1]
-    assert vec[GAMMA_INDEX] == truth.gamma and PARAM_NAMES[GAMMA_INDEX] == "gamma"
+    assert vec[GAMMA_INDEX] == errors_of(truth).gamma and PARAM_NAMES[GAMMA_INDEX] == "gamma"
     assert N_PARAMS == 47 and PARAM_NAMES[GAMMA_INDEX + 1 :] == ("bias1", "bias2", "scale1", "scale2")
     # Existing constructors give no inclinometer error: bias 0, scale 1.
     assert np.array_equal(vec[BIAS_SLICE], [0.0, 0.0]) and np.array_equal(vec[SCALE_SLICE], [1.0, 1.0])
-    errs = truth.replace(inclinometer_bias=[1e-3, -2e-3], inclinometer_scale=[1.001, 0.999])
+    errs = with_errors(truth, bias=[1e-3, -2e-3], scale=[1.001, 0.999])
     again = Geometry.from_vector(errs.to_vector())
-    assert np.array_equal(again.inclinometer_bias, [1e-3, -2e-3]) and np.array_equal(
-        again.inclinometer_scale, [1.001, 0.999]
+    assert np.array_equal(errors_of(again).bias, [1e-3, -2e-3]) and np.array_equal(
+        errors_of(again).scale, [1.001, 0.999]
     )
-    assert to_convention(errs).inclinometer_scale[0] == 1.001  # the convention moves frames, not sensors
+    assert errors_of(to_convention(errs)).scale[0] == 1.001  # the convention moves frames, not sensors
 
 
 def test_default_convention_fixes_seven():
@@ -62,18 +62,20 @@ def test_default_convention_fixes_seven():
 
 
 def test_transform_keeps_lengths_and_tilts(poses):
-    raw = Geometry(
-        paper_robot.REAL_BASE + [0.3, -0.2, 0.1],
-        paper_robot.REAL_PLATFORM + [0.01, 0.02, -0.03],
-        paper_robot.REAL_OFFSETS,
-        0.01,
+    raw = with_errors(
+        Geometry(
+            paper_robot.REAL_BASE + [0.3, -0.2, 0.1],
+            paper_robot.REAL_PLATFORM + [0.01, 0.02, -0.03],
+            paper_robot.REAL_OFFSETS,
+        ),
+        gamma=0.01,
     )
     new = to_convention(raw, FrameConvention())
     assert _in_convention(new) and not _in_convention(raw)
     position, rotation = poses
     p2, r2 = _poses_in_convention(raw, FrameConvention(), position, rotation)
     assert np.allclose(cable_lengths(raw, position, rotation), cable_lengths(new, p2, r2), atol=1e-12)
-    assert np.allclose(tilts(rotation, raw.gamma), tilts(r2, new.gamma), atol=1e-12)
+    assert np.allclose(tilts(rotation, errors_of(raw).gamma), tilts(r2, errors_of(new).gamma), atol=1e-12)
 
 
 def test_other_convention(truth):
@@ -104,8 +106,12 @@ def test_coincident_axis_points_are_refused(nominal):
     ],
 )
 def test_bad_geometry(truth, kwargs, match):
+    errors = {"gamma": "gamma", "inclinometer_bias": "bias", "inclinometer_scale": "scale"}  # the inclinometers' own
     with pytest.raises(GeometryError, match=match):
-        truth.replace(**kwargs)
+        if set(kwargs) <= set(errors):
+            with_errors(truth, **{errors[k]: v for k, v in kwargs.items()})
+        else:
+            truth.replace(**kwargs)
 
 
 def test_bad_convention_and_names():

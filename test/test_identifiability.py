@@ -1,12 +1,13 @@
 import numpy as np
 import pytest
 
+from cable_calibration.model.sensors.inclinometers import errors_of, with_errors
 from cable_calibration.model import paper_robot
 from cable_calibration.errors import InputError
 from cable_calibration.model.geometry import Geometry
 from cable_calibration.estimation.identifiability import PAPER_FIXED, analyze, check_fixed_set, gauge_basis
 from cable_calibration.model.kinematics import cable_lengths
-from cable_calibration.model.measurement import tilts
+from cable_calibration.model.sensors.inclinometers import tilts
 from cable_calibration.estimation.observability import information_factors
 from cable_calibration.model.rotations import rot_z
 
@@ -56,11 +57,14 @@ def test_gauge_directions_change_no_measurement(truth, poses):
     assert np.allclose(direction / np.linalg.norm(direction), basis[:, 3], atol=1e-3)
     # The same yaw applied to the poses leaves every length and tilt as it was.
     assert np.allclose(cable_lengths(moved, position @ yaw.T, yaw @ rotation), cable_lengths(truth, position, rotation))
-    assert np.allclose(tilts(yaw @ rotation, truth.gamma), tilts(rotation, truth.gamma))
+    assert np.allclose(tilts(yaw @ rotation, errors_of(truth).gamma), tilts(rotation, errors_of(truth).gamma))
 
 
 def test_papers_fixed_set_is_reported(factors):
-    real = Geometry(paper_robot.REAL_BASE, paper_robot.REAL_PLATFORM, paper_robot.REAL_OFFSETS, paper_robot.REAL_GAMMA)
+    real = with_errors(
+        Geometry(paper_robot.REAL_BASE, paper_robot.REAL_PLATFORM, paper_robot.REAL_OFFSETS),
+        gamma=paper_robot.REAL_GAMMA,
+    )
     report = check_fixed_set(real, PAPER_FIXED)
     assert report.removes_gauge
     assert report.weak_gauge and "rotation of A about the vertical" in report.weak_gauge[0]

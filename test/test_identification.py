@@ -1,16 +1,18 @@
 import numpy as np
 import pytest
-from helpers import central_differences
+from helpers import central_differences, observations, sigma_tilts_of, tilts_of
 
 import cable_calibration.estimation.joint_problem as joint
+from cable_calibration.model.sensors.inclinometers import with_errors
 from cable_calibration.errors import InputError, InsufficientDataError
 from cable_calibration.estimation import lm
 from cable_calibration.estimation.identification import IdentificationOptions, Prior, Status, identify
 from cable_calibration.model.geometry import N_PARAMS, FrameConvention
-from cable_calibration.model.measurement import Observations, predict
+from cable_calibration.model.measurement import predict
 from cable_calibration.model.pose_refinement import refine_poses
 from cable_calibration.model.pose_solver import apply_pose_increment
-from cable_calibration.model.sparse_model import JACOBIAN_PARAMS, model_point
+from cable_calibration.model.geometry import SIX_CABLES
+from cable_calibration.model.sparse_model import jacobian_params, model_point
 from cable_calibration.sim.simulation import measure
 
 FREE = FrameConvention().free_indices
@@ -28,7 +30,7 @@ def test_recovers_the_papers_real_geometry_from_nominal(truth, nominal, home, se
     assert 0.6 < np.sqrt(np.mean(z**2)) < 1.5  # errors at the Cramer-Rao level
     fixed = FrameConvention().fixed_indices
     assert np.all(result.geometry.to_vector()[fixed] == 0) and np.all(result.std[fixed] == 0)
-    assert result.residuals.shape == (100, 8) and result.tilt_residuals.shape == (100, 2)
+    assert result.residuals.shape == (100, 8) and result.residuals_of("inclinometers").shape == (100, 2)
     assert result.dof == 2 * 100 - len(free)  # no prior: every free parameter counts
 
 
@@ -47,9 +49,9 @@ def test_warm_start_from_a_solution_stops_at_once(truth, nominal, home, simulate
 
 def test_robust_loss_resists_outlier_poses(truth, nominal, home, simulate):
     obs, _, _ = simulate(truth, 100, 5)
-    tilt = obs.tilts.copy()
+    tilt = tilts_of(obs).copy()
     tilt[:5, 0] += np.deg2rad(0.5)  # five poses read while the platform still swung
-    bad = Observations(obs.readings, tilt, obs.sigma_readings, obs.sigma_tilts)
+    bad = observations(obs.readings, tilt, obs.sigma_readings, sigma_tilts_of(obs))
     plain = identify(bad, nominal, home=home, options=IdentificationOptions(loss="linear", max_chi2_dof=1e9))
     robust = identify(bad, nominal, home=home, options=IdentificationOptions(loss="cauchy"))
     huber = identify(bad, nominal, home=home, options=IdentificationOptions(loss="huber", max_chi2_dof=1e9))
@@ -127,15 +129,15 @@ def _dense_system(problem, theta, position, rotation, here):
 
 @pytest.mark.parametrize("errors", [False, True], ids=["ideal", "bias-and-scale"])
 def test_the_sparse_model_point_is_predict(truth, poses, errors):
-    geometry = truth.replace(gamma=0.03)
+    geometry = with_errors(truth, gamma=0.03)
     if errors:
-        geometry = geometry.replace(inclinometer_bias=[3e-4, -2e-4], inclinometer_scale=[1.0003, 0.9998])
+        geometry = with_errors(geometry, bias=[3e-4, -2e-4], scale=[1.0003, 0.9998])
     dense = predict(geometry, *poses)
     sparse = model_point(geometry, *poses)
     assert np.array_equal(sparse.values, dense.values) and np.array_equal(sparse.pose, dense.pose)
     rebuilt = np.zeros_like(dense.geometry)
     for m in range(8):
-        for k, p in enumerate(JACOBIAN_PARAMS[m]):
+        for k, p in enumerate(jacobian_params(SIX_CABLES)[m]):
             if p >= 0:
                 rebuilt[:, m, p] = sparse.geometry[:, m, k]
             else:
@@ -407,7 +409,7 @@ def test_estimating_a_gauge_parameter_is_reported(truth, nominal, home, simulate
 def test_unexplainable_measurements_are_a_poor_fit(truth, nominal, home, simulate):
     obs, _, _ = simulate(truth, 60, 12)
     rng = np.random.default_rng(0)
-    scrambled = Observations(obs.readings[rng.permutation(60)], obs.tilts, obs.sigma_readings, obs.sigma_tilts)
+    scrambled = observations(obs.readings[rng.permutation(60)], tilts_of(obs), obs.sigma_readings, sigma_tilts_of(obs))
     # Without the inclinometer errors free, the fit converges to nonsense (gamma at its bound).
     result = identify(scrambled, nominal, home=home, free_indices=FREE[:-4])
     assert result.status is Status.POOR_FIT, result.message
@@ -428,9 +430,9 @@ def test_iteration_budget_is_reported(truth, nominal, home, simulate):
 
 def test_nan_observations_are_a_numerical_error(truth, nominal, home, simulate):
     obs, _, _ = simulate(truth, 30, 14)
-    tilt = obs.tilts.copy()
-    tilt[3, 1] = np.nan
-    object.__setattr__(obs, "tilts", tilt)  # past the validation Observations does on construction
+    values = obs.values.copy()
+    values[3, 7] = np.nan  # inclinometer 2's tilt
+    object.__setattr__(obs, "values", values)  # past the validation Observations does on construction
     result = identify(obs, nominal, home=home)
     assert result.status is Status.NUMERICAL_ERROR and "not finite" in result.message
     assert not result.success

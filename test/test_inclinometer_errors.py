@@ -8,18 +8,20 @@ b_k``); the geometry's and the published scale is the factor ``1 + s_k``.
 from pathlib import Path
 
 import numpy as np
+from helpers import observations
 import pytest
 
+from cable_calibration.model.sensors.inclinometers import errors_of, with_errors
 from cable_calibration.cli.main import main
 from cable_calibration.cli.simulate_bag import read_truth, truth_path
 from cable_calibration.estimation.identification import IdentificationOptions, Status, identify
-from cable_calibration.estimation.priors import PriorSettings
+from cable_calibration.estimation.priors import prior_of
 from cable_calibration.io.published import published_values
 from cable_calibration.intake.replay import replay
 from cable_calibration.io.settings import Settings
 from cable_calibration.model.geometry import BIAS_SLICE, PARAM_NAMES, SCALE_SLICE, FrameConvention
 from cable_calibration.model.kinematics import encoder_readings
-from cable_calibration.model.measurement import Observations, angles_to_axes
+from cable_calibration.model.sensors.inclinometers import angles_to_axes
 from cable_calibration.sim.simulation import sample_poses
 
 BIAS = np.deg2rad([0.02, -0.015])  # rad
@@ -36,8 +38,12 @@ def _observations(truth, n, seed):
     rng = np.random.default_rng(seed)
     position, rotation = sample_poses(truth, n, rng)
     readings = encoder_readings(truth, position, rotation) + rng.normal(0.0, CABLE_SIGMA, (n, 6))
-    angles = (1.0 + SCALE_ERROR) * angles_to_axes(rotation, truth.gamma) + BIAS + rng.normal(0.0, TILT_SIGMA, (n, 2))
-    return Observations(readings, angles, CABLE_SIGMA, TILT_SIGMA)
+    angles = (
+        (1.0 + SCALE_ERROR) * angles_to_axes(rotation, errors_of(truth).gamma)
+        + BIAS
+        + rng.normal(0.0, TILT_SIGMA, (n, 2))
+    )
+    return observations(readings, angles, CABLE_SIGMA, TILT_SIGMA)
 
 
 def _z(geometry, std, truth_vector, index):
@@ -47,13 +53,13 @@ def _z(geometry, std, truth_vector, index):
 @pytest.mark.parametrize("seed", [31, 32])
 def test_bias_and_scale_are_recovered_from_the_sensor_model(truth, nominal, home, seed):
     obs = _observations(truth, 100, seed)
-    options = IdentificationOptions(prior=PriorSettings().prior(nominal))  # the node's default prior
+    options = IdentificationOptions(prior=prior_of(nominal))  # the node's default prior
     result = identify(obs, nominal, home=home, options=options)
     assert result.status is Status.CONVERGED, result.message
     assert list(result.free_indices) == list(FREE) and {"bias1", "scale2"} <= {
         PARAM_NAMES[i] for i in result.free_indices
     }
-    want = truth.replace(inclinometer_bias=BIAS, inclinometer_scale=1.0 + SCALE_ERROR).to_vector()
+    want = with_errors(truth, bias=BIAS, scale=1.0 + SCALE_ERROR).to_vector()
     z_errors = _z(result.geometry, result.std, want, ERRORS)
     assert np.all(np.abs(z_errors) < 3.0), z_errors
     # Determined: each error is more than two standard deviations from none.
@@ -107,7 +113,7 @@ def test_bias_and_scale_are_recovered_through_the_bag(biased_bag):
     truth = read_truth(truth_path(bag))  # the geometry; the sensors' errors are in the plan
     state = out.calibrator.state
     assert state.status == "calibrated" and state.poses_used >= 80, out.decisions
-    want = truth.replace(inclinometer_bias=BIAS, inclinometer_scale=1.0 + SCALE_ERROR).to_vector()
+    want = with_errors(truth, bias=BIAS, scale=1.0 + SCALE_ERROR).to_vector()
     z_errors = (state.geometry.to_vector() - want)[ERRORS] / state.std[ERRORS]
     assert np.all(np.abs(z_errors) < 3.0), z_errors
     z_others = (state.geometry.to_vector() - want)[OTHERS] / state.std[OTHERS]

@@ -1,10 +1,11 @@
 import numpy as np
 import pytest
-from helpers import central_differences, pose_differences
+from helpers import central_differences, observations, pose_differences
 
 from cable_calibration.errors import InputError
 from cable_calibration.model.geometry import BIAS_SLICE, GAMMA_INDEX, N_PARAMS, SCALE_SLICE, Geometry
-from cable_calibration.model.measurement import Observations, angles_to_axes, predict, tilt_jacobians, tilts
+from cable_calibration.model.measurement import predict
+from cable_calibration.model.sensors.inclinometers import angles_to_axes, tilt_jacobians, tilts, with_errors
 
 BIAS = np.array([3e-4, -2.5e-4])  # rad
 SCALE = np.array([1.0004, 0.9997])
@@ -40,9 +41,9 @@ def test_readings_are_scale_times_angle_plus_bias(poses):
 @pytest.mark.parametrize("errors", [False, True], ids=["ideal", "bias-and-scale"])
 def test_prediction_jacobians_match_finite_differences(truth, poses, errors):
     position, rotation = poses[0][:4], poses[1][:4]
-    geometry = truth.replace(gamma=0.02)
+    geometry = with_errors(truth, gamma=0.02)
     if errors:
-        geometry = geometry.replace(inclinometer_bias=BIAS, inclinometer_scale=SCALE)
+        geometry = with_errors(geometry, bias=BIAS, scale=SCALE)
     pred = predict(geometry, position, rotation)
     h = 1e-7
     fd = central_differences(
@@ -63,7 +64,7 @@ def test_prediction_jacobians_match_finite_differences(truth, poses, errors):
 
 def test_observations_validate():
     ok = dict(readings=np.ones((3, 6)), tilts=np.zeros((3, 2)), sigma_readings=1e-5, sigma_tilts=1e-5)
-    obs = Observations(**ok)
+    obs = observations(**ok)
     assert len(obs) == 3 and obs.sigmas.shape == (3, 8)
     bad = [
         (dict(readings=np.ones((3, 5))), "shape"),
@@ -76,4 +77,4 @@ def test_observations_validate():
     ]
     for change, match in bad:
         with pytest.raises(InputError, match=match):
-            Observations(**{**ok, **change})
+            observations(**{**ok, **change})

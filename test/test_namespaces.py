@@ -15,6 +15,7 @@ from helpers import wait_until
 from ros_helpers import BAG, CONFIG, NodeProcess, run_cli
 
 from cable_calibration.cli.simulate_bag import read_truth, truth_path
+from cable_calibration.model.sensors.inclinometers import errors_of, with_errors
 from cable_calibration.io.published import GEOMETRY_NAMES, STD_NAMES, geometry_from_values
 from cable_calibration.io.settings import Settings
 
@@ -92,12 +93,12 @@ def test_two_namespaced_robots_calibrate_each_its_own(ros, tmp_path, robot_b_bag
     biases = {"/cc_robot_a": (0.0, 0.0), "/cc_robot_b": (BIAS_B, 0.0)}
     for ns, bag in bags.items():
         estimate, std = (g.to_vector()[free] for g in results[ns])
-        want = (
-            read_truth(truth_path(bag)).replace(inclinometer_bias=biases[ns]).to_vector()[free]
-        )  # the sensors' errors are the plan's
+        want = with_errors(read_truth(truth_path(bag)), bias=biases[ns]).to_vector()[
+            free
+        ]  # the sensors' errors are the plan's
         z = (estimate - want) / std
         assert np.max(np.abs(z)) < 4.5, (ns, z)  # its own robot, within a few standard deviations
     # ... so the robots differ where they do: only B's inclinometer 1 has a bias.
-    assert abs(results["/cc_robot_a"][0].inclinometer_bias[0]) < 3e-4
-    assert results["/cc_robot_b"][0].inclinometer_bias[0] == pytest.approx(BIAS_B, abs=3e-4)
+    assert abs(errors_of(results["/cc_robot_a"][0]).bias[0]) < 3e-4
+    assert errors_of(results["/cc_robot_b"][0]).bias[0] == pytest.approx(BIAS_B, abs=3e-4)
     assert wait_until(lambda: all((tmp_path / f"cc_robot_{k}_{NAME}.state.json").exists() for k in "ab"), 10)

@@ -4,8 +4,10 @@ misfit description. Data come from the simulator, their noise scaled apart from 
 observations claim, so the estimator is told the wrong noise."""
 
 import numpy as np
+from helpers import observations, rest_pose, sensor_set, sigma_tilts_of
 import pytest
 
+from cable_calibration.model.sensors.inclinometers import errors_of
 from cable_calibration import FrameConvention, IdentificationOptions, identify
 from cable_calibration.estimation.noise_components import (
     MAX_ROUNDS,
@@ -16,7 +18,8 @@ from cable_calibration.estimation.noise_components import (
     scaled,
 )
 from cable_calibration.model.kinematics import encoder_readings
-from cable_calibration.model.measurement import Observations, predict, tilts
+from cable_calibration.model.measurement import predict
+from cable_calibration.model.sensors.inclinometers import tilts
 from cable_calibration.sim.simulation import measure, sample_poses
 
 LINEAR = IdentificationOptions(loss="linear", max_chi2_dof=1e9)
@@ -29,12 +32,14 @@ def _observations(truth, n, seed, factors=(1.0, 1.0, 1.0), extra=None):
     rng = np.random.default_rng(seed)
     position, rotation = sample_poses(truth, n, rng)
     sig = measure(truth, position, rotation, rng).sigmas
-    values = np.concatenate([encoder_readings(truth, position, rotation), tilts(rotation, truth.gamma)], axis=1)
+    values = np.concatenate(
+        [encoder_readings(truth, position, rotation), tilts(rotation, errors_of(truth).gamma)], axis=1
+    )
     scale = np.concatenate([np.full(6, factors[0]), factors[1:]])
     values = values + rng.normal(0.0, 1.0, values.shape) * sig * scale
     if extra is not None:
         values = values + extra(position, rotation)
-    return Observations(values[:, :6], values[:, 6:], sig[:, :6], sig[:, 6:]), position, rotation
+    return observations(values[:, :6], values[:, 6:], sig[:, :6], sig[:, 6:]), position, rotation
 
 
 def test_hat_diagonal_is_the_dense_one(truth, nominal, home):
@@ -103,7 +108,7 @@ def test_scaled_multiplies_each_group(truth):
     obs, _, _ = _observations(truth, 5, 1)
     out = scaled(obs, np.array([2.0, 3.0, 4.0]))
     np.testing.assert_allclose(out.sigma_readings, 2.0 * obs.sigma_readings)
-    np.testing.assert_allclose(out.sigma_tilts, obs.sigma_tilts * [3.0, 4.0])
+    np.testing.assert_allclose(sigma_tilts_of(out), sigma_tilts_of(obs) * [3.0, 4.0])
     np.testing.assert_array_equal(out.readings, obs.readings)
 
 
@@ -132,18 +137,12 @@ def test_the_factors_returned_are_those_the_returned_fit_used(truth, nominal, ho
 
 
 def test_per_sample_noise_of_white_dwells():
-    from types import SimpleNamespace
-
     from cable_calibration.estimation.noise_components import per_sample_noise
 
     poses = [
-        SimpleNamespace(
-            sigma_readings=np.full(6, 1e-5 / np.sqrt(n)),
-            n_lengths=n,
-            sigma_tilts=np.array([2e-5, 3e-5]) / np.sqrt(n),
-            n_tilts=(n, n),
-        )
+        rest_pose(0.0, 1.0, np.ones(6), np.zeros(2), 1e-5 / np.sqrt(n), np.array([2e-5, 3e-5]) / np.sqrt(n), n, (n, n))
         for n in (100, 150, 200)
     ]
-    np.testing.assert_allclose(per_sample_noise(poses, np.array([2.0, 1.0, 0.5])), [2e-5, 2e-5, 1.5e-5])
-    assert np.all(np.isnan(per_sample_noise([], np.ones(3))))
+    sensors = sensor_set()
+    np.testing.assert_allclose(per_sample_noise(poses, np.array([2.0, 1.0, 0.5]), sensors), [2e-5, 2e-5, 1.5e-5])
+    assert np.all(np.isnan(per_sample_noise([], np.ones(3), sensors)))

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
+from cable_calibration.model.sensors.inclinometers import errors_of, with_errors
 from cable_calibration.errors import ConfigError
 from cable_calibration.io.params_files import NODE_NAME, flatten, nest, read_params_file, write_params_file
 from cable_calibration.io.published import NOT_AVAILABLE, geometry_from_values, geometry_values, published_values
@@ -115,7 +116,7 @@ def test_published_layout(truth):
     assert values["geometry.base_attachments"][3:6] == truth.base[1].tolist()
     assert values["geometry.platform_attachments"][15:18] == truth.platform[5].tolist()
     assert values["geometry.cable_offsets"] == truth.offsets.tolist()
-    assert values["geometry.inclinometer_gamma"] == truth.gamma
+    assert values["geometry.inclinometer_gamma"] == errors_of(truth).gamma
     assert values["geometry.inclinometer_bias"] == [0.0, 0.0] and values["geometry.inclinometer_scale"] == [1.0, 1.0]
     std = np.arange(1, N_PARAMS + 1) * 1e-5
     published_std = (
@@ -135,7 +136,7 @@ def test_published_layout(truth):
     assert values["calibration.last_update_stamp"] == 1.7e9 + 0.5 and values["calibration.condition_number"] == 321.0
     assert geometry_from_values(values).to_vector().tolist() == truth.to_vector().tolist()
     # The published scale is the factor (1 = none), the bias in radians.
-    errs = truth.replace(inclinometer_bias=[3e-4, -2e-4], inclinometer_scale=[1.0003, 0.9998])
+    errs = with_errors(truth, bias=[3e-4, -2e-4], scale=[1.0003, 0.9998])
     values = published_values(_state(errs))
     assert values["geometry.inclinometer_bias"] == [3e-4, -2e-4] and values["geometry.inclinometer_scale"] == [
         1.0003,

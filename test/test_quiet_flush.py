@@ -3,9 +3,10 @@ timer), on a real calibrator fed the samples of two dwells of the paper's real r
 
 import numpy as np
 
+from cable_calibration.model.sensors.inclinometers import errors_of
 from cable_calibration.io.settings import Settings
 from cable_calibration.model.kinematics import encoder_readings
-from cable_calibration.model.measurement import tilts
+from cable_calibration.model.sensors.inclinometers import tilts
 from cable_calibration.model.robot import Noise
 from cable_calibration.online.calibrator import Calibrator
 from cable_calibration.online.quiet_flush import QuietFlush
@@ -21,12 +22,12 @@ def _dwell(cal, readings, angles, start, rng):
         t = start + j / 20.0
         cal.add_lengths(t, readings + rng.normal(0.0, noise.cable, 6))
         for s in range(2):
-            cal.add_tilt(s, t + 0.01 * (s + 1), angles[s] + rng.normal(0.0, noise.tilt))
+            cal.add_sample(s, t + 0.01 * (s + 1), angles[s] + rng.normal(0.0, noise.tilt))
 
 
 def test_the_open_dwell_is_finished_once_per_quiet_spell(truth):
     position, rotation = sample_poses(truth, 2, np.random.default_rng(3))
-    readings, angles = encoder_readings(truth, position, rotation), tilts(rotation, truth.gamma)
+    readings, angles = encoder_readings(truth, position, rotation), tilts(rotation, errors_of(truth).gamma)
     rng = np.random.default_rng(1)
     cal = Calibrator(Settings().calibrator_config())
     quiet = QuietFlush(cal, QUIET_S)

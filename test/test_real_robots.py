@@ -3,25 +3,25 @@ the simulator's world (its own wrap construction, stretch and tensions); the est
 recover the truth, and the model without pulleys and stretch must not fit."""
 
 import numpy as np
+from helpers import observations, rest_pose, sigma_tilts_of, tilts_of
 import pytest
 
 from cable_calibration.errors import InputError
 from cable_calibration.estimation.identification import IdentificationOptions, identify
-from cable_calibration.estimation.priors import PriorSettings
+from cable_calibration.estimation.priors import prior_of
 from cable_calibration.model import eight_cable_robot, paper_robot
 from cable_calibration.model.kinematics import direct_kinematics, wrench_matrix, gravity_wrench, encoder_readings
 from cable_calibration.model.measurement import Observations
 from cable_calibration.model.robot import Physics, Workspace
 from cable_calibration.model.statics import feasible_tensions, tensions_within_limits
 from cable_calibration.model.stretch import stretch_factors
-from cable_calibration.online.rest_poses import RestPose
 from cable_calibration.online.stretch_source import StretchSource
 from cable_calibration.sim.simulation import simulate_calibration
 from cable_calibration.sim.world import World
 
 
 def _options(nominal):
-    return IdentificationOptions(prior=PriorSettings().prior(nominal))
+    return IdentificationOptions(prior=prior_of(nominal))
 
 
 @pytest.fixture(scope="module")
@@ -55,12 +55,7 @@ def test_eight_cables_with_pulleys_and_stretch_recover_the_truth(eight):
     assert np.all(np.abs(result.geometry.pulley_radii - truth.pulley_radii) < 4 * result.std[radii])
     assert np.max(result.std[radii]) < 1e-4  # the radii are identified, to tens of micrometres
     # The model without stretch, and without pulleys as well, does not fit: a misfit, not an estimate.
-    rigid = Observations(
-        data.observations.readings,
-        data.observations.tilts,
-        data.observations.sigma_readings,
-        data.observations.sigma_tilts,
-    )
+    rigid = Observations(data.observations.values, data.observations.sigmas, data.observations.sensors)
     without = identify(rigid, nominal, home=home, options=_options(nominal))
     point = nominal.replace(pulley_radii=None, pulley_axes=None)
     neither = identify(rigid, point, home=eight_cable_robot.workspace().home(point), options=_options(point))
@@ -121,23 +116,23 @@ def test_six_elastic_cables_take_the_static_tensions():
     source = StretchSource(6, np.full(6, 5e3), physics)
     stretch = []
     for k in range(len(obs)):
-        pose = RestPose(
-            0.0, 1.0, obs.readings[k], obs.tilts[k], obs.sigma_readings[k], obs.sigma_tilts[k], 100, (100, 100)
+        pose = rest_pose(
+            0.0, 1.0, obs.readings[k], tilts_of(obs)[k], obs.sigma_readings[k], sigma_tilts_of(obs)[k], 100, (100, 100)
         )
         stretch.append(source.apply(pose, truth, data.position[k], data.rotation[k]).stretch)
     assert source.counts == {"stretch_from_statics": len(obs)} and not source.warning
     assert np.max(np.abs(np.array(stretch) - obs.stretch)) < 1e-12
     home = Workspace().home(nominal)
-    elastic = Observations(obs.readings, obs.tilts, obs.sigma_readings, obs.sigma_tilts, np.array(stretch))
+    elastic = observations(obs.readings, tilts_of(obs), obs.sigma_readings, sigma_tilts_of(obs), np.array(stretch))
     result = identify(elastic, nominal, home=home, options=_options(nominal))
     assert result.success and result.chi2_dof < 1.5
-    rigid = Observations(obs.readings, obs.tilts, obs.sigma_readings, obs.sigma_tilts)
+    rigid = observations(obs.readings, tilts_of(obs), obs.sigma_readings, sigma_tilts_of(obs))
     assert identify(rigid, nominal, home=home, options=_options(nominal)).chi2_dof > 5 * result.chi2_dof
 
 
 def test_stretch_without_tensions_is_said_and_rigid():
     source = StretchSource(8, np.full(8, 2e5))
-    pose = RestPose(0.0, 1.0, np.ones(8), np.zeros(2), np.full(8, 1e-6), np.full(2, 1e-6), 100, (100, 100))
+    pose = rest_pose(0.0, 1.0, np.ones(8), np.zeros(2), np.full(8, 1e-6), np.full(2, 1e-6), 100, (100, 100))
     assert source.apply(pose, eight_cable_robot.nominal_geometry(), np.zeros(3), np.eye(3)).stretch is None
     assert "cannot model cable stretch" in source.warning and source.counts == {"stretch_not_modelled": 1}
     measured = source.apply(

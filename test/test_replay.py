@@ -1,14 +1,16 @@
 from pathlib import Path
 
 import numpy as np
+from helpers import tilts_of
 import pytest
 import yaml
 from scipy.spatial.transform import Rotation
 
+from cable_calibration.model.sensors.inclinometers import errors_of
 from cable_calibration.cli.main import main
 from cable_calibration.model import paper_robot
 from cable_calibration.model.kinematics import encoder_readings
-from cable_calibration.model.measurement import tilts
+from cable_calibration.model.sensors.inclinometers import tilts
 from cable_calibration.io.params_files import read_params_file
 from cable_calibration.io.settings import Settings
 from cable_calibration.errors import BagError
@@ -163,4 +165,4 @@ def test_simulate_command_writes_bag_and_truth(tmp_path, capsys):
         rotation = Rotation.from_quat(dwell["orientation_xyzw"]).as_matrix()[None]
         position = np.array(dwell["position"])[None]
         np.testing.assert_allclose(pose.readings, encoder_readings(truth, position, rotation)[0], atol=2e-5)
-        np.testing.assert_allclose(pose.tilts, tilts(rotation, truth.gamma)[0], atol=5e-5)
+        np.testing.assert_allclose(tilts_of(pose), tilts(rotation, errors_of(truth).gamma)[0], atol=5e-5)

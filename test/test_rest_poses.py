@@ -1,10 +1,11 @@
 import numpy as np
 import pytest
-from helpers import feed_extractor
+from helpers import sensor_set, feed_extractor, n_tilts_of, sigma_tilts_of, tilts_of
 
 from cable_calibration.online.rest_poses import RestPoseExtractor, RestSettings, observations_of
 
-SETTINGS = RestSettings(cable_noise=1e-5, tilt_noise=2e-5)
+SETTINGS = RestSettings()
+SENSORS = sensor_set(cable_noise=1e-5, tilt_noise=2e-5)
 BASE = np.array([0.90, 0.91, 0.92, 0.93, 0.94, 0.95])
 
 
@@ -37,8 +38,8 @@ def _stream(segments, rng, rate=100.0, tilt_rate=80.0, silent=(), swing=0.0, dec
     return events
 
 
-def _run(events, settings=SETTINGS):
-    return feed_extractor(RestPoseExtractor(settings), events)
+def _run(events, sensors=SENSORS):
+    return feed_extractor(RestPoseExtractor(SETTINGS, sensors), events)
 
 
 def test_dwells_are_found_and_averaged(rng):
@@ -50,23 +51,23 @@ def test_dwells_are_found_and_averaged(rng):
     assert counts["dwells_found"] == 3 and counts["dwells_kept"] == 3
     for i, (pose, tt) in enumerate(zip(poses, tilts)):
         assert np.allclose(pose.readings, BASE + 0.01 * i, atol=5e-6)
-        assert np.allclose(pose.tilts, tt, atol=2e-5)
-        assert pose.n_lengths > 150 and min(pose.n_tilts) > 100
+        assert np.allclose(tilts_of(pose), tt, atol=2e-5)
+        assert pose.n_lengths > 150 and min(n_tilts_of(pose)) > 100
         # standard deviation of a mean of n samples
         assert np.allclose(pose.sigma_readings, 1e-5 / np.sqrt(pose.n_lengths), rtol=0.3)
-        assert np.allclose(pose.sigma_tilts, 2e-5 / np.sqrt(pose.n_tilts), rtol=0.3)
+        assert np.allclose(sigma_tilts_of(pose), 2e-5 / np.sqrt(n_tilts_of(pose)), rtol=0.3)
         # The span averaged: the dwell less its settling and trimming.
         # (The run may start a sample or two late, where the motion's last samples end it.)
         assert pose.start == pytest.approx(3.5 * i + 1.0 + SETTINGS.settle_time, abs=0.035)
         assert pose.end == pytest.approx(3.5 * (i + 1) - 0.01 - SETTINGS.trim_time, abs=0.011)
     obs = observations_of(poses)
-    assert obs.readings.shape == (3, 6) and obs.tilts.shape == (3, 2)
+    assert obs.readings.shape == (3, 6) and tilts_of(obs).shape == (3, 2)
 
 
 def test_settling_swing_is_dropped(rng):
     segs = [(1.0, None, None), (3.0, BASE, (0.1, 0.2))]
     poses, _ = _run(_stream(segs, rng, swing=2e-3))
-    assert len(poses) == 1 and np.allclose(poses[0].tilts, (0.1, 0.2), atol=2e-5)
+    assert len(poses) == 1 and np.allclose(tilts_of(poses[0]), (0.1, 0.2), atol=2e-5)
 
 
 def test_a_platform_that_keeps_swinging_is_not_at_rest(rng):
@@ -81,7 +82,7 @@ def test_spikes_are_dropped_not_breaking_the_dwell(rng):
     poses, counts = _run(_stream(segs, rng, spikes=spikes))
     assert len(poses) == 1 and counts["sample_outlier"] == 1
     assert np.allclose(poses[0].readings, BASE, atol=5e-6)
-    assert np.allclose(poses[0].tilts, (0.1, 0.2), atol=2e-5)
+    assert np.allclose(tilts_of(poses[0]), (0.1, 0.2), atol=2e-5)
 
 
 def test_silent_inclinometer_rejects_the_dwell(rng):
@@ -124,7 +125,7 @@ def test_late_tilt_samples_are_waited_for(rng, latency):
     events = [(t + latency, k, v) if k != "l" else (t, k, v) for t, k, v in _stream(segs, rng)]
     events.sort(key=lambda e: e[0])
     poses, _ = _run(events)
-    assert len(poses) == 1 and min(poses[0].n_tilts) > 100
+    assert len(poses) == 1 and min(n_tilts_of(poses[0])) > 100
 
 
 def test_a_jump_of_the_cable_stream_alone_keeps_the_tilts(rng):
@@ -146,5 +147,5 @@ def test_too_many_tilt_outliers_reject_the_dwell(rng):
     assert poses == [] and counts["rejected_too_many_outliers"] == 1
     # A few are dropped and the dwell kept.
     poses, counts = _run(_stream(segs, np.random.default_rng(2), spikes=spikes[:10]))
-    assert len(poses) == 1 and np.allclose(poses[0].tilts, (0.1, 0.2), atol=2e-5)
-    assert poses[0].n_tilts[0] == poses[0].n_tilts[1]  # exactly the spikes were dropped
+    assert len(poses) == 1 and np.allclose(tilts_of(poses[0]), (0.1, 0.2), atol=2e-5)
+    assert n_tilts_of(poses[0])[0] == n_tilts_of(poses[0])[1]  # exactly the spikes were dropped

@@ -7,13 +7,15 @@ import math
 from types import SimpleNamespace
 
 import numpy as np
+from helpers import tilts_of, n_tilts_of
 import pytest
 from scipy.spatial.transform import Rotation
 
+from cable_calibration.model.sensors.inclinometers import errors_of
 from cable_calibration.intake.router import IMU, JOINT_STATE, MessageRouter
 from cable_calibration.io.settings import Settings
 from cable_calibration.model.kinematics import encoder_readings
-from cable_calibration.model.measurement import tilts
+from cable_calibration.model.sensors.inclinometers import tilts
 from cable_calibration.online.calibrator import Calibrator
 from cable_calibration.sim.simulation import sample_poses
 
@@ -60,7 +62,7 @@ def _router(**settings):
 def pose(truth):
     """A feasible pose of the real robot: its encoder readings (6,), rotation (3, 3) and tilts (2,)."""
     position, rotation = sample_poses(truth, 1, np.random.default_rng(8))
-    return encoder_readings(truth, position, rotation)[0], rotation[0], tilts(rotation, truth.gamma)[0]
+    return encoder_readings(truth, position, rotation)[0], rotation[0], tilts(rotation, errors_of(truth).gamma)[0]
 
 
 def _sensor_rotations(rotation, gamma):
@@ -106,7 +108,8 @@ def test_topics():
         **{"topics.inclinometer_1": "/tilt", "topics.inclinometer_2": "/tilt", "topics.inclinometer_2_axis": "y"}
     )
     assert dual.topics() == {LENGTHS: JOINT_STATE, "/tilt": IMU}
-    assert dual.tilt_topics == {"/tilt": [(0, "x"), (1, "y")]}
+    streams = dual.stream_topics["/tilt"][1]  # (stream, adapter, its options): both inclinometers on the one topic
+    assert [(k, options["axis"]) for k, _, options in streams] == [(0, "x"), (1, "y")]
 
 
 def test_joints_are_matched_by_name_and_each_imu_feeds_its_inclinometer(truth, pose):
@@ -114,21 +117,21 @@ def test_joints_are_matched_by_name_and_each_imu_feeds_its_inclinometer(truth, p
     router = _router()
     rng = np.random.default_rng(1)
     shuffles = [list(rng.permutation(JOINTS + ["gripper"])) for _ in range(7)]  # other joints are ignored
-    first, second = _sensor_rotations(rotation, truth.gamma)
+    first, second = _sensor_rotations(rotation, errors_of(truth).gamma)
     poses = _dwell(router, readings, {TILT_1: first, TILT_2: second}, names=lambda k: shuffles[k % 7])
     assert len(poses) == 1
     np.testing.assert_allclose(poses[0].readings, readings, atol=2e-6)  # in cable order
-    np.testing.assert_allclose(poses[0].tilts, expected_tilts, atol=1e-9)  # inclinometer 1, then 2
+    np.testing.assert_allclose(tilts_of(poses[0]), expected_tilts, atol=1e-9)  # inclinometer 1, then 2
     assert router.accepted == {LENGTHS: 41, TILT_1: 41, TILT_2: 41} and not router.rejected
 
 
 def test_the_configured_topic_decides_the_inclinometer(truth, pose):
     readings, rotation, expected_tilts = pose
-    first, second = _sensor_rotations(rotation, truth.gamma)
+    first, second = _sensor_rotations(rotation, errors_of(truth).gamma)
     # Inclinometer 1 on the topic named for inclinometer 2, and the other way round.
     router = _router(**{"topics.inclinometer_1": TILT_2, "topics.inclinometer_2": TILT_1})
     (got,) = _dwell(router, readings, {TILT_2: first, TILT_1: second})
-    np.testing.assert_allclose(got.tilts, expected_tilts, atol=1e-9)
+    np.testing.assert_allclose(tilts_of(got), expected_tilts, atol=1e-9)
     # A silent inclinometer 2: the dwell is refused for it (its topic carried nothing).
     router = _router()
     assert _dwell(router, readings, {TILT_1: first}) == []
@@ -142,15 +145,15 @@ def test_a_dual_axis_inclinometer_feeds_both_tilts_from_one_message(pose):
         **{"topics.inclinometer_1": "/tilt", "topics.inclinometer_2": "/tilt", "topics.inclinometer_2_axis": "y"}
     )
     (got,) = _dwell(router, readings, {"/tilt": rotation})
-    np.testing.assert_allclose(got.tilts, tilts(rotation[None], 0.0)[0], atol=1e-9)
-    assert got.tilts[0] != pytest.approx(got.tilts[1], abs=1e-3)  # two different axes
-    assert got.n_tilts[0] == got.n_tilts[1] > 20  # every message fed both
+    np.testing.assert_allclose(tilts_of(got), tilts(rotation[None], 0.0)[0], atol=1e-9)
+    assert tilts_of(got)[0] != pytest.approx(tilts_of(got)[1], abs=1e-3)  # two different axes
+    assert n_tilts_of(got)[0] == n_tilts_of(got)[1] > 20  # every message fed both
     assert router.accepted["/tilt"] == 41  # counted once per message
 
 
 def test_tilt_from_the_acceleration_when_the_orientation_is_absent(truth, pose):
     readings, rotation, expected_tilts = pose
-    first, second = _sensor_rotations(rotation, truth.gamma)
+    first, second = _sensor_rotations(rotation, errors_of(truth).gamma)
     router = _router()
     (got,) = _at_rest(
         router,
@@ -158,7 +161,7 @@ def test_tilt_from_the_acceleration_when_the_orientation_is_absent(truth, pose):
         lambda t: _imu(t, first, orientation=False),
         lambda t: _imu(t, second, orientation=False),
     )
-    np.testing.assert_allclose(got.tilts, expected_tilts, atol=1e-9)
+    np.testing.assert_allclose(tilts_of(got), expected_tilts, atol=1e-9)
 
 
 def _bad_stamp(msg):
@@ -192,7 +195,7 @@ def test_unusable_messages_are_rejected_and_counted_by_topic_and_reason(pose, to
     assert router.rejected_by_reason() == {reason: 3}
     assert not router.accepted
     assert router.calibrator.now is None  # nothing reached the calibrator
-    assert router.calibrator.extractor.tilt_stamps == (None, None)
+    assert router.calibrator.extractor.stream_stamps == (None, None)
 
 
 def test_rejections_are_counted_per_topic(pose):
@@ -215,7 +218,7 @@ def test_other_topics_are_ignored():
     router = _router()
     assert router.handle("/camera/imu", _imu(T0, np.eye(3))) == []
     assert not router.accepted and not router.rejected
-    assert router.calibrator.extractor.tilt_stamps == (None, None)
+    assert router.calibrator.extractor.stream_stamps == (None, None)
 
 
 def test_rclpy_messages_give_the_same_pose(truth, pose):
@@ -223,7 +226,7 @@ def test_rclpy_messages_give_the_same_pose(truth, pose):
     from msg_adapters import lengths_to_joint_state, tilt_state_to_imu
 
     readings, rotation, expected_tilts = pose
-    first, second = _sensor_rotations(rotation, truth.gamma)
+    first, second = _sensor_rotations(rotation, errors_of(truth).gamma)
     router = _router()
     (got,) = _at_rest(
         router,
@@ -232,5 +235,5 @@ def test_rclpy_messages_give_the_same_pose(truth, pose):
         lambda t: tilt_state_to_imu(second, t, "inclinometer_2"),
     )
     np.testing.assert_allclose(got.readings, readings, atol=1e-12)
-    np.testing.assert_allclose(got.tilts, expected_tilts, atol=1e-9)
+    np.testing.assert_allclose(tilts_of(got), expected_tilts, atol=1e-9)
     assert got.start == pytest.approx(T0 + 0.5) and got.end == pytest.approx(T0 + 1.9)

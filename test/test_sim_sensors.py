@@ -15,6 +15,7 @@ import yaml
 from scipy.spatial.transform import Rotation
 from scipy.stats import norm
 
+from cable_calibration.model.sensors.inclinometers import errors_of
 from cable_calibration.cli.main import main
 from cable_calibration.cli.simulate_bag import WILD_STAMP_SEC, read_sensors, truth_path, write_bag
 from cable_calibration.io.bag_reader import read_raw
@@ -49,7 +50,7 @@ def _rest(times: np.ndarray, dwells: np.ndarray, margin: float = 0.01):
 
 def _true_tilts(rec, k: int) -> np.ndarray:
     """Tilt (rad) of inclinometer k's sensitive axis at each dwell pose, without errors."""
-    axis = np.array([1.0, 0.0, 0.0]) if k == 0 else rot_z(np.pi / 2 + rec.truth.gamma)[:, 0]
+    axis = np.array([1.0, 0.0, 0.0]) if k == 0 else rot_z(np.pi / 2 + errors_of(rec.truth).gamma)[:, 0]
     return np.arcsin(rec.rotation[:, 2, :] @ axis)
 
 

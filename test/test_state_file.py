@@ -5,14 +5,15 @@ import os
 from dataclasses import fields, replace
 
 import numpy as np
+from helpers import n_tilts_of, rest_pose, sigma_tilts_of, tilts_of
 import pytest
 
+from cable_calibration.model.sensors.inclinometers import errors_of
 from cable_calibration.errors import StateError
 from cable_calibration.io.settings import Settings
-from cable_calibration.io.state_file import fingerprint, load_state, save_state
+from cable_calibration.io.state_file import fingerprint, load_state, pose_record_fields, save_state
 from cable_calibration.model.geometry import N_PARAMS
 from cable_calibration.online.loop_types import CalibrationState
-from cable_calibration.online.rest_poses import RestPose
 from cable_calibration.sim.simulation import measure, sample_poses
 
 # What the code before the dataclass-driven format wrote (commit 529a61c, re-indented): NaN
@@ -51,13 +52,13 @@ def saved(truth):
     position, rotation = sample_poses(truth, 5, rng)
     obs = measure(truth, position, rotation, rng, samples=100)
     window = [
-        RestPose(
+        rest_pose(
             1.7e9 + 10.0 * i + 0.5,
             1.7e9 + 10.0 * i + 2.1,
             obs.readings[i],
-            obs.tilts[i],
+            tilts_of(obs)[i],
             obs.sigma_readings[i],
-            obs.sigma_tilts[i],
+            sigma_tilts_of(obs)[i],
             100 + i,
             (90 + i, 95 + i),
         )
@@ -106,7 +107,7 @@ def test_round_trip(tmp_path, settings, saved):
     for got, want in zip(poses, window):
         _same(got, want)
         assert got.key == want.key  # the window's poses keep their identity (their span) exactly
-        assert isinstance(got.n_tilts, tuple) and isinstance(got.n_lengths, int)
+        assert isinstance(n_tilts_of(got), tuple) and isinstance(got.n_lengths, int)
 
 
 def test_the_file_is_strict_json_with_null_for_not_available(tmp_path, settings, saved):
@@ -124,7 +125,7 @@ def test_the_file_is_strict_json_with_null_for_not_available(tmp_path, settings,
     assert s["residual_rms_tilt"] is None and s["nominal_rms_tilt"] is None and s["condition_number"] is None
     assert s["std"][-1] is None and s["std"][0] == 0.0 and len(s["std"]) == N_PARAMS
     assert len(s["geometry"]) == N_PARAMS and s["updates"] == 7 and s["status"] == "calibrated"
-    assert set(data["window"][0]) == {f.name for f in fields(RestPose)}
+    assert set(data["window"][0]) == set(pose_record_fields(settings.sensors()))  # sensor by sensor, named
     assert data["window"][0]["n_tilts"] == [90, 95]
 
 
@@ -143,12 +144,12 @@ def test_a_file_of_the_previous_code_still_loads(tmp_path, settings):
     state, window = load_state(path, settings)
     assert state.status == "calibrated" and state.updates == 3 and state.poses_used == 2
     assert state.updated_at == 1700000100.25 and state.chi2_dof == 1.02 and state.condition_number == 1234.5
-    assert state.geometry.gamma == 0.0087 and state.geometry.offsets[5] == 0.003
+    assert errors_of(state.geometry).gamma == 0.0087 and state.geometry.offsets[5] == 0.003
     assert np.isnan(state.std[42])  # -1 was "not available": NaN in the engine
     # Written before the inclinometer bias and scale were parameters (43 values): no
     # inclinometer error, and its standard deviations not available.
     assert len(state.geometry.to_vector()) == len(state.std) == N_PARAMS == 47
-    assert state.geometry.inclinometer_bias.tolist() == [0.0, 0.0] and state.geometry.inclinometer_scale.tolist() == [
+    assert errors_of(state.geometry).bias.tolist() == [0.0, 0.0] and errors_of(state.geometry).scale.tolist() == [
         1.0,
         1.0,
     ]
@@ -162,7 +163,7 @@ def test_a_file_of_the_previous_code_still_loads(tmp_path, settings):
     assert state.std[3] == 1e-4 and state.std[0] == 0.0
     assert np.isnan(state.nominal_rms_cable) and np.isnan(state.nominal_rms_tilt)
     assert [p.key for p in window] == [(1700000010.5, 1700000012.0), (1700000020.5, 1700000022.0)]
-    assert window[1].n_tilts == (152, 153) and window[0].n_lengths == 140
+    assert n_tilts_of(window[1]) == (152, 153) and window[0].n_lengths == 140
     np.testing.assert_array_equal(window[1].readings, [0.8, 0.81, 0.82, 0.83, 0.84, 0.85])
     # The first files of format 1 had no nominal_rms_*.
     data = json.loads(OLD_FORMAT)

@@ -6,13 +6,15 @@ also when the validated trial was refitted on every pose (that copy once left it
 from pathlib import Path
 
 import numpy as np
+from helpers import rest_pose
 import pytest
 
+from cable_calibration.model.sensors.inclinometers import errors_of
 from cable_calibration.estimation.noise_components import scaled
 from cable_calibration.estimation.observability import information_factors
 from cable_calibration.io.settings import Settings
 from cable_calibration.model import eight_cable_robot
-from cable_calibration.model.measurement import tilts
+from cable_calibration.model.sensors.inclinometers import tilts
 from cable_calibration.model.robot import Noise
 from cable_calibration.online.calibrator import Calibrator
 from cable_calibration.online.rest_poses import RestPose
@@ -34,11 +36,11 @@ def _dwells(rng: np.random.Generator) -> list[RestPose]:
     world = World(truth, np.full(truth.n_cables, eight_cable_robot.STIFFNESS), physics)
     position, rotation = sample_poses(truth, N_POSES, rng, eight_cable_robot.workspace(), physics)
     readings, tension = world.measure(position, rotation)
-    angles = tilts(rotation, truth.gamma, truth.inclinometer_bias, truth.inclinometer_scale)
+    angles = tilts(rotation, errors_of(truth).gamma, errors_of(truth).bias, errors_of(truth).scale)
     noise, root = Noise(), np.sqrt(SAMPLES)
     sigma_cable, sigma_tilt = np.full(truth.n_cables, noise.cable / root), np.full(2, noise.tilt / root)
     return [
-        RestPose(
+        rest_pose(
             start=1000.0 + 4.0 * k,
             end=1002.0 + 4.0 * k,
             readings=readings[k] + rng.normal(0.0, sigma_cable),

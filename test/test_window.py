@@ -1,14 +1,14 @@
 import numpy as np
+from helpers import rest_pose, tilts_of
 import pytest
 
-from cable_calibration.online.rest_poses import RestPose
 from cable_calibration.online.window import PoseWindow, WindowEntry
 
 P = 4  # parameters in these tests' information factors
 
 
 def _entry(rng, end, factor=None, start=None):
-    pose = RestPose(
+    pose = rest_pose(
         start=end - 0.5 if start is None else start,
         end=end,
         readings=rng.normal(size=6),
@@ -159,7 +159,7 @@ def test_observations_follow_the_members(rng):
     window = _full(rng, size=3)
     obs = window.observations()
     np.testing.assert_array_equal(obs.readings, [e.pose.readings for e in window.entries])
-    np.testing.assert_array_equal(obs.tilts, [e.pose.tilts for e in window.entries])
+    np.testing.assert_array_equal(tilts_of(obs), [tilts_of(e.pose) for e in window.entries])
     window.clear()
     assert len(window) == 0 and window.indices() is None
 

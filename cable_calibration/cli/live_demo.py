@@ -11,16 +11,16 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
 
 from ..errors import CalibrationError
 from ..model.geometry import Geometry
-from ..io.published import GEOMETRY_NAMES, STD_NAMES, geometry_from_values, std_from_values
+from ..io.published import geometry_from_values, geometry_names, std_from_values, std_names
+from ..io.settings import Settings
 from .robots import ROBOTS
 from .report import geometry_table
 from ..io.resources import share_path
 
-FIGURES = (
+FIGURES = (  # and the standard deviations of the robot's sensors' parameters (std_names)
     "calibration.status",
     "calibration.poses_used",
     "calibration.chi2_dof",
@@ -30,7 +30,6 @@ FIGURES = (
     "calibration.nominal_residual_rms_cable",
     "calibration.nominal_residual_rms_tilt",
     "calibration.message",
-    *STD_NAMES,
 )
 
 
@@ -38,7 +37,6 @@ def _report(saved: tuple[bool, str], out_dir: str, params_file: Path, bag: Path)
     """The report of what the node saved (``~/save``'s answer: its params file)."""
     from dataclasses import replace
 
-    from ..io.settings import Settings
     from ..report import read_result, write_report
 
     ok, path = saved
@@ -52,12 +50,13 @@ def live_demo(args) -> int:
     robot = ROBOTS[getattr(args, "robot", "paper")]
     bag = Path(args.bag) if args.bag else share_path(robot.bag)
     params_file = Path(args.params_file) if args.params_file else share_path(robot.params_file)
+    sensors = Settings.from_file(params_file).sensors()
     with tempfile.TemporaryDirectory() as tmp:
         node = _start_node(params_file, Path(tmp) / "state.json")  # the state file holds JSON
-        before, after, saved = _play_into(node, bag, args.rate, save=bool(args.report))
+        before, after, saved = _play_into(node, bag, args.rate, sensors, save=bool(args.report))
         if args.report:
             page = _report(saved, args.report, params_file, bag)
-    _print_published(before, after)
+    _print_published(before, after, sensors)
     if args.report:
         print(f"\ncalibration report (the node's ~/save, the bag replayed for the residuals and decisions): {page}")
     if after["calibration.status"] != "calibrated":
@@ -81,8 +80,11 @@ def _start_node(params_file: Path, state: Path) -> subprocess.Popen:
     return subprocess.Popen(node_cmd, env=dict(os.environ))
 
 
-def _play_into(node: subprocess.Popen, bag: Path, rate: float, save: bool) -> tuple[dict, dict, tuple[bool, str]]:
-    """Play ``bag`` into the running ``node`` at ``rate`` times its speed, ask for one last
+def _play_into(
+    node: subprocess.Popen, bag: Path, rate: float, sensors, save: bool
+) -> tuple[dict, dict, tuple[bool, str]]:
+    """Play ``bag`` into the running ``node`` (of a robot measured by ``sensors``) at ``rate``
+    times its speed, ask for one last
     identification once the node has seen the sensors fall quiet, and stop the node. Returns
     what the node published before (its geometry) and after (geometry and figures), and, with
     ``save``, the answer of its ``~/save`` (else ``(False, "")``)."""
@@ -94,7 +96,8 @@ def _play_into(node: subprocess.Popen, bag: Path, rate: float, save: bool) -> tu
     client = NodeClient()
     try:
         client.wait_for_node(timeout=60.0)
-        before = client.get(list(GEOMETRY_NAMES))
+        names = list(geometry_names(sensors))
+        before = client.get(names)
         print(f"playing {bag} into it at {rate:g}x over DDS ...", flush=True)
         play_cmd = [
             sys.executable,
@@ -116,7 +119,7 @@ def _play_into(node: subprocess.Popen, bag: Path, rate: float, save: bool) -> tu
         time.sleep(quiet + 1.5)
         _, message = client.trigger("calibrate_now")
         print(f"~/calibrate_now: {message}")
-        after = client.get(list(GEOMETRY_NAMES) + list(FIGURES))
+        after = client.get(names + list(FIGURES) + list(std_names(sensors)))
         saved = client.trigger("save") if save else (False, "")
     finally:
         client.close()
@@ -134,20 +137,19 @@ def _stop(node: subprocess.Popen) -> None:
         node.kill()
 
 
-def _print_published(before: dict, after: dict) -> None:
+def _print_published(before: dict, after: dict, sensors) -> None:
     """The geometry the node published before and after, and its figures."""
-    nominal: Geometry = geometry_from_values(before)
-    current = geometry_from_values(after)
+    nominal: Geometry = geometry_from_values(before, sensors=sensors)
+    current = geometry_from_values(after, sensors=sensors)
     print("\nWhat the node publishes (read over its parameter services, as `ros2 param get` does):")
     print(geometry_table(nominal, current, std_from_values(after)))
     print(
         f"\nstatus {after['calibration.status']}, {after['calibration.poses_used']} poses used, "
         f"chi2/dof {after['calibration.chi2_dof']:.3f}, condition {after['calibration.condition_number']:.3g}"
     )
-    print(
-        f"residual RMS over the window, nominal -> calibrated: "
-        f"cable {after['calibration.nominal_residual_rms_cable'] * 1e6:.1f} -> "
-        f"{after['calibration.residual_rms_cable'] * 1e6:.2f} um, "
-        f"tilt {np.rad2deg(after['calibration.nominal_residual_rms_tilt']):.4f} -> "
-        f"{np.rad2deg(after['calibration.residual_rms_tilt']):.6f} deg"
+    rms = [(s.rms_name, *s.reading_shown) for s in sensors.all]  # cable in um, tilt in urad
+    at_nominal = {n: after[f"calibration.nominal_residual_rms_{n}"] for n, _, _ in rms}
+    words = ", ".join(
+        f"{n} {at_nominal[n] * k:.3g} -> {after[f'calibration.residual_rms_{n}'] * k:.3g} {u}" for n, k, u in rms
     )
+    print(f"residual RMS over the window, nominal -> calibrated: {words}")

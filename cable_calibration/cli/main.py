@@ -133,16 +133,18 @@ def _print_window_residuals(cal, bag: str, plot: str | None) -> None:
     r0 = np.array([e.rotation for e in cal.window.entries])
     before = explain(cal.nominal, obs, p0, r0)
     after = explain(cal.state.geometry, obs, p0, r0)
+    shown = [(s.rms_name, *s.reading_shown) for s in obs.sensors.all]
+    rms = ", ".join(f"{n} {before.rms[n] * k:.3g} -> {after.rms[n] * k:.3g} {unit}" for n, k, unit in shown)
     print(
-        f"residual RMS over the window, nominal -> current: cable {before.rms_cable * 1e6:.1f} -> "
-        f"{after.rms_cable * 1e6:.2f} um, "
-        f"tilt {np.rad2deg(before.rms_tilt):.4f} -> {np.rad2deg(after.rms_tilt):.6f} deg; "
+        f"residual RMS over the window, nominal -> current: {rms}; "
         f"median chi2 per pose {before.median_chi2:.3g} -> {after.median_chi2:.3g}"
     )
     if plot:
+        from ..model.rotations import roll_pitch_yaw
         from ..report.figures import replay_plot
 
-        replay_plot(plot, before, after, obs.tilts, f"{bag}: {cal.state.status}, {len(obs)} poses")
+        angles = roll_pitch_yaw(after.rotation)[:, :2]
+        replay_plot(plot, before, after, angles, f"{bag}: {cal.state.status}, {len(obs)} poses")
         print(f"plot written to {plot}")
 
 
@@ -154,13 +156,11 @@ def _print_calibrated(cal, settings: Settings) -> None:
         f"condition {state.condition_number:.3g}):"
     )
     print(geometry_table(cal.nominal, state.geometry, state.std))
-    configured = settings.noise()
-    print(
-        f"noise the residuals imply (per sample): cable {state.noise[0] * 1e6:.3g} um "
-        f"(configured {configured.cable * 1e6:.3g}), "
-        f"inclinometer 1 {state.noise[1] * 1e6:.3g} urad, inclinometer 2 {state.noise[2] * 1e6:.3g} urad "
-        f"(configured {configured.tilt * 1e6:.3g})"
+    implied = ", ".join(
+        f"{g.label} {noise * 1e6:.3g} {'um' if g.unit == 'm' else 'urad'} (configured {g.configured * 1e6:.3g})"
+        for (g, _), noise in zip(settings.sensors().noise_groups, state.noise)
     )
+    print(f"noise the residuals imply (per sample): {implied}")
 
 
 def _replay_warnings(cal) -> list[str]:

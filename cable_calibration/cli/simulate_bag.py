@@ -31,7 +31,6 @@ def truth_path(bag: str | Path) -> Path:
 
 
 WILD_STAMP_SEC = 2**31 - 1  # s: the header stamp seconds of a glitched message (int32's largest)
-_SENSOR_NAMES = ("cables", "inclinometer_1", "inclinometer_2")  # the sensors by index (0: cables), in the truth file
 
 
 def write_bag(
@@ -101,8 +100,11 @@ def _joints_and_topics(recording: Recording, settings: Settings) -> tuple[list[s
         raise ValueError(
             f"the recording has {recording.lengths.shape[1]} cables, robot.cable_joints names {len(joints)}"
         )
-    tilt_topics = [root_topic(topic) for topic, _ in settings.inclinometers()]
-    if any(axis != "x" for _, axis in settings.inclinometers()) or tilt_topics[0] == tilt_topics[1]:
+    streams = [stream for stream, _ in settings.sensors().streams]
+    if len(streams) != len(recording.tilt_times):
+        raise ValueError(f"the recording has {len(recording.tilt_times)} inclinometers, the settings {len(streams)}")
+    tilt_topics = [root_topic(stream.topic) for stream in streams]
+    if any(dict(s.options).get("axis") != "x" for s in streams) or len(set(tilt_topics)) != len(tilt_topics):
         raise ValueError("the simulator writes one Imu topic per inclinometer, sensitive axis x")
     return joints, [root_topic(settings["topics.joint_states"]), *tilt_topics]
 
@@ -111,7 +113,7 @@ def _events(recording: Recording) -> list[tuple[float, int, int]]:
     """Every sample as (stamp, sensor, index), in time order (sensor 0: cables, 1, 2: inclinometers;
     index: the sample's within its sensor)."""
     events = [(t, 0, i) for i, t in enumerate(recording.length_times)]
-    for k in range(2):
+    for k in range(len(recording.tilt_times)):
         events += [(t, k + 1, i) for i, t in enumerate(recording.tilt_times[k])]
     events.sort()
     return events
@@ -132,7 +134,7 @@ def _message(recording: Recording, sensor: int, i: int, stamp: float, joints: li
     return tilt_state_to_imu(
         recording.tilt_rotations[k][i],
         stamp,
-        f"inclinometer_{k + 1}",
+        f"inclinometer_{recording.inclinometers[k] + 1}",
         specific_force=recording.tilt_force[k][i],
         orientation_variance=noise_tilt**2,
         types=types,
@@ -156,11 +158,16 @@ def _truth(recording: Recording, settings: Settings, glitches: dict, info: dict 
         "truth_named": recording.truth.as_dict(),
         "frame_convention": settings.convention().describe(),
         "dwells": dwells,
-        "dropouts": [{"sensor": _SENSOR_NAMES[s], "start": a, "end": b} for s, a, b in recording.dropouts],
+        "dropouts": [{"sensor": _sensor_name(recording, s), "start": a, "end": b} for s, a, b in recording.dropouts],
         # Sensor model (m, rad, s; scale dimensionless) and the bag's glitches, as drawn.
         "sensors": {**recording.sensors, **glitches},
         "simulation": info or {},
     }
+
+
+def _sensor_name(recording: Recording, sensor: int) -> str:
+    """The name of a recorded sensor by index (0: the cables, then the inclinometers recorded)."""
+    return "cables" if sensor == 0 else f"inclinometer_{recording.inclinometers[sensor - 1] + 1}"
 
 
 def _garbage(data: bytes, rng: np.random.Generator) -> bytes:

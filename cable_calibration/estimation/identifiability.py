@@ -34,7 +34,7 @@ from 3.9 to 15 um at 100 dwell-level poses (still a quarter of the largest), the
 by 1.7 times. Left out, they bias the geometry by many standard deviations (measured in
 ``reality.md``: a 0.01 deg bias, 8.5 sd; a 1e-3 scale error, 20 sd). So all four are free
 by default (:attr:`FrameConvention.free_indices`: 40 parameters), with a datasheet prior
-(:class:`priors.PriorSettings`: 0.05 deg, 1e-3) that only small windows feel.
+(the inclinometers' ``prior.*`` settings: 0.05 deg, 1e-3) that only small windows feel.
 """
 
 from __future__ import annotations
@@ -44,33 +44,38 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
-from ..model.geometry import PARAM_NAMES, FrameConvention, Geometry
+from ..model.geometry import PARAM_NAMES, SIX_CABLES, FrameConvention, Geometry
 from .observability import scaled_condition
 
-GAUGE_NAMES = (
-    "translation of A along x",
-    "translation of A along y",
-    "translation of A along z",
-    "rotation of A about the vertical",
-    "translation of B along x",
-    "translation of B along y",
-    "translation of B along z",
-)
+
+def gauge_names(geometry: Geometry) -> tuple[str, ...]:
+    """The gauge directions of ``geometry``'s sensors (those no sensor pins), in order."""
+    return geometry.layout.free_gauge
+
+
+GAUGE_NAMES = SIX_CABLES.free_gauge  # the paper's: cables and two inclinometers (7)
 
 
 def gauge_basis(geometry: Geometry) -> np.ndarray:
-    """The 7 gauge directions (P, 7) at ``geometry`` (P = 47 for the 6-cable robot), columns
-    in :data:`GAUGE_NAMES` order, each of unit norm. Moving the parameters along one (with
-    the poses moved to match) changes no cable length and no tilt. (With pulleys whose axes
-    are not vertical, a yaw of A turns the axes too, which the vector does not hold: the
-    yaw direction then shows in the data, and the convention's a_x.y pins it.)"""
-    lay = geometry.layout
-    basis = np.zeros((lay.n_params, 7))
-    for axis in range(3):
-        basis[lay.base.start + axis : lay.base.stop : 3, axis] = 1.0  # every a_i moves with A's origin
-        basis[lay.platform.start + axis : lay.platform.stop : 3, 4 + axis] = 1.0  # every b_i moves with B's origin
-    ez_cross_a = np.cross([0.0, 0.0, 1.0], geometry.base)  # d a_i for a small yaw of A
-    basis[lay.base, 3] = ez_cross_a.ravel()
+    """The gauge directions (P, g) at ``geometry``: one column per direction no sensor pins
+    (:func:`gauge_names`; 7 for cables and two inclinometers, P = 47 for the paper's robot),
+    each of unit norm. Moving the parameters along one (with the poses moved to match)
+    changes no reading. Each sensor says how its parameters move
+    (:meth:`~cable_calibration.model.sensors.Sensor.gauge_motion`). (With pulleys whose axes
+    are not along a turn, the turn of A turns the axes too, which the vector does not hold:
+    that direction then shows in the data, weakly, and the convention pins it.)"""
+    layout, sensors = geometry.layout, geometry.sensors
+    own = (np.zeros(0), *geometry.sensor_values)
+    columns = []
+    for direction in layout.free_gauge:
+        column = np.zeros(layout.n_params)
+        for sensor, values in zip(sensors.all, own):
+            motion, at = sensor.gauge_motion(geometry, values, direction), 0
+            for block in sensor.blocks():
+                column[layout.slice(block.name)] = motion[at : at + block.size]
+                at += block.size
+        columns.append(column)
+    basis = np.array(columns).T.reshape(layout.n_params, len(columns))
     return basis / np.linalg.norm(basis, axis=0)
 
 
@@ -137,15 +142,16 @@ def check_fixed_set(geometry: Geometry, fixed, weak: float = 0.05) -> FixedSetRe
     if idx.size and (idx.min() < 0 or idx.max() >= n_params):
         raise InputError(f"fixed parameters must be indices 0..{n_params - 1} or names")
     basis, _ = np.linalg.qr(gauge_basis(geometry))
-    rows = basis[idx]  # (F, 7)
+    g = basis.shape[1]
+    rows = basis[idx]  # (F, g)
     sv = np.linalg.svd(rows, compute_uv=False) if idx.size else np.zeros(0)
-    sv = np.concatenate([sv, np.zeros(7 - len(sv))]) if len(sv) < 7 else sv[:7]
+    sv = np.concatenate([sv, np.zeros(g - len(sv))]) if len(sv) < g else sv[:g]
     pinned = int(np.sum(sv > 1e-9))
     weak_names: tuple[str, ...] = ()
-    if pinned == 7 and sv[-1] < weak:
+    if pinned == g and sv[-1] < weak:
         _, _, vt = np.linalg.svd(rows)
         weak_dir = vt[-1]  # weakest pinned combination of the gauge directions
-        weak_names = (describe_combination(weak_dir, top=2, names=GAUGE_NAMES),)
+        weak_names = (describe_combination(weak_dir, top=2, names=gauge_names(geometry)),)
     # Walk the fixed parameters in the order given: one that pins no new gauge direction
     # fixes an identifiable quantity instead (a2.y after a1.y when a2 = a1, say).
     biasing: list[str] = []
@@ -158,7 +164,7 @@ def check_fixed_set(geometry: Geometry, fixed, weak: float = 0.05) -> FixedSetRe
     extra = len(biasing)
     return FixedSetReport(
         fixed=tuple(names[i] for i in idx),
-        free_gauge=7 - pinned,
+        free_gauge=g - pinned,
         weak_gauge=weak_names,
         strength=float(sv[-1]),
         overconstrained=max(extra, 0),
@@ -173,7 +179,9 @@ class IdentifiabilityReport:
     ``singular_values``: descending (of the Jacobian weighted by the measurement noise).
     ``rank``: how many exceed ``tolerance`` times the largest. ``gauge_match``: the largest
     principal angle (radians) between the null space found (the P - rank unidentifiable
-    directions) and the 7 analytic gauge directions (0 when they are the same space).
+    directions) and the g analytic gauge directions of the sensors (``gauge_dimension``; 7
+    for cables and two inclinometers; 0 when they are the same space, NaN when the null
+    space found has another dimension).
     ``weakest``: (singular value, named combination) of the weakest identifiable directions
     under ``convention``'s free set. ``fixed_set``: the convention's fixed parameters judged
     by :func:`check_fixed_set`. ``free_names``, ``std``: the free parameters and their
@@ -187,6 +195,7 @@ class IdentifiabilityReport:
     weakest: tuple[tuple[float, str], ...]
     free_singular_values: np.ndarray
     fixed_set: FixedSetReport
+    gauge_dimension: int = 7
     free_names: tuple[str, ...] = ()
     std: np.ndarray = field(default_factory=lambda: np.zeros(0))
     condition: float = float("nan")
@@ -202,7 +211,11 @@ class IdentifiabilityReport:
     def summary(self) -> str:
         lines = [
             f"rank {self.rank} of {len(self.singular_values)}: {self.n_unidentifiable} unidentifiable direction(s)"
-            + (" = the 7 gauge directions" if self.n_unidentifiable == 7 and self.gauge_match < 1e-3 else ""),
+            + (
+                f" = the {self.gauge_dimension} gauge directions"
+                if self.n_unidentifiable == self.gauge_dimension and self.gauge_match < 1e-3
+                else ""
+            ),
             f"singular values of the free set: largest {self.free_singular_values[0]:.3g}, smallest "
             f"{self.free_singular_values[-1]:.3g}, ratio "
             f"{self.free_singular_values[0] / max(self.free_singular_values[-1], 1e-300):.3g}",
@@ -227,12 +240,12 @@ def analyze(
     tolerance: float = 1e-8,
     n_weakest: int = 3,
 ) -> IdentifiabilityReport:
-    """Identifiability of the geometry from poses whose information factors (N, m - 4, P) are
-    given (see :func:`observability.information_factors`). The fixed set is ``fixed`` (names
+    """Identifiability of the geometry from poses whose information factors (N, R - 6, P) are
+    given (see :func:`observability.information_factors`; R the rows of its sensors). The fixed set is ``fixed`` (names
     or indices) or, by default, that of ``convention`` (the project's default convention)."""
     factors = np.asarray(factors, dtype=float)
     all_names = geometry.layout.names
-    n_params, rows = len(all_names), geometry.n_cables - 4
+    n_params, rows = len(all_names), geometry.sensors.net_equations
     if factors.ndim != 3 or factors.shape[1:] != (rows, n_params):
         raise InputError(f"factors must have shape (N, {rows}, {n_params}), got {factors.shape}")
     jac = factors.reshape(-1, n_params)
@@ -241,7 +254,7 @@ def analyze(
     rank = int(np.sum(sv > tolerance * sv[0]))
     null = vt[rank:].T
     gauge, _ = np.linalg.qr(gauge_basis(geometry))
-    if null.shape[1] == 7:
+    if null.shape[1] == gauge.shape[1]:
         cos = np.linalg.svd(gauge.T @ null, compute_uv=False)
         match = float(np.arccos(np.clip(cos.min(), -1.0, 1.0)))
     else:
@@ -266,6 +279,7 @@ def analyze(
         weakest=weakest,
         free_singular_values=fsv,
         fixed_set=report,
+        gauge_dimension=gauge.shape[1],
         free_names=tuple(names),
         std=std,
         condition=scaled_condition(jac[:, free].T @ jac[:, free]),
@@ -327,7 +341,7 @@ def pulley_report(
 ) -> PulleyReport:
     """Identifiability of the pulley parameters of ``geometry`` (which must have pulleys) from
     poses ``position`` (N, 3), ``rotation`` (N, 3, 3) measured with standard deviations
-    ``sigmas`` (N, m + 2) (see :class:`PulleyReport`). The axes' columns are the lengths'
+    ``sigmas`` (N, R) (see :class:`PulleyReport`). The axes' columns are the lengths'
     derivatives along two directions orthogonal to each axis, added to the free set."""
     from ..model.kinematics import cable_jacobians  # the model's pulley derivatives
     from ..model.measurement import predict

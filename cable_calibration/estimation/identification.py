@@ -27,7 +27,7 @@ import numpy as np
 
 from ..errors import InputError, InsufficientDataError
 from ..model.geometry import FrameConvention, Geometry, Layout
-from ..model.measurement import N_TILTS, Observations
+from ..model.measurement import Observations
 from ..model.pose_refinement import refine_poses
 from ..model.pose_solver import apply_pose_increment
 from ..setting import setting
@@ -134,12 +134,13 @@ class IdentificationResult:
     identifiable). ``free_indices``: the parameters estimated (the others kept the start's
     values). ``cost``: half the sum of squared normalized residuals (the robust cost if
     a robust loss was used, prior included). ``dof``: degrees of freedom of the chi-square.
-    ``residuals``: (N, m + 2) normalized measurement residuals (predicted minus measured, over
-    sigma); ``cable_residuals`` (N, m, metres) and ``tilt_residuals`` (N, 2, radians) the
-    same in physical units. ``position`` (N, 3, metres) and ``rotation`` (N, 3, 3): the poses
-    found, B in A. ``condition_number``: of the column-scaled identification Jacobian (the
-    square root of that of the reduced normal matrix scaled to unit diagonal), as
-    :func:`observability.indices` reports it.
+    ``residuals``: (N, R) normalized measurement residuals (predicted minus measured, over
+    sigma; R the rows of the observations' sensors, m + 2 with two inclinometers);
+    ``measured_residuals`` (N, R) the same in the readings' units (:meth:`residuals_of` a
+    sensor's, :attr:`cable_residuals` the cables', metres). ``position`` (N, 3, metres) and
+    ``rotation`` (N, 3, 3): the poses found, B in A. ``condition_number``: of the
+    column-scaled identification Jacobian (the square root of that of the reduced normal
+    matrix scaled to unit diagonal), as :func:`observability.indices` reports it.
     """
 
     geometry: Geometry
@@ -149,8 +150,7 @@ class IdentificationResult:
     chi2_dof: float
     dof: float
     residuals: np.ndarray
-    cable_residuals: np.ndarray
-    tilt_residuals: np.ndarray
+    measured_residuals: np.ndarray
     position: np.ndarray
     rotation: np.ndarray
     iterations: int
@@ -166,12 +166,29 @@ class IdentificationResult:
     def n_poses(self) -> int:
         return self.residuals.shape[0]
 
+    @property
+    def cable_residuals(self) -> np.ndarray:
+        """(N, m) the cables' residuals, metres."""
+        return self.measured_residuals[:, : self.geometry.n_cables]
+
+    def residuals_of(self, kind: str) -> np.ndarray:
+        """(N, rows) the residuals of the geometry's sensor of ``kind``, in its readings' units."""
+        rows = self.geometry.sensors.rows_of(kind)
+        if rows is None:
+            raise InputError(f"the fit has no {kind} ({self.geometry.sensors.describe()})")
+        return self.measured_residuals[:, rows]
+
 
 def _validate(obs: Observations, free: np.ndarray, options: IdentificationOptions) -> None:
     n_free = len(free)
     n_prior = 0 if options.prior is None else int(np.sum(np.isfinite(options.prior.sigma[free])))
-    # Each pose brings m + 2 measurements and 6 unknowns: m - 4 net equations.
-    net = obs.n_cables + N_TILTS - 6
+    # Each pose brings R measurements (m + 2 with two inclinometers) and 6 unknowns.
+    net = obs.sensors.net_equations
+    if net <= 0:
+        raise InsufficientDataError(
+            f"each rest pose gives {obs.sensors.rows} readings ({obs.sensors.describe()}) for its 6 unknowns: "
+            "nothing is left to identify the geometry with"
+        )
     if net * len(obs) + n_prior < n_free:
         raise InsufficientDataError(
             f"{len(obs)} poses give {net * len(obs)} net equations for {n_free} free parameters: "
@@ -325,6 +342,10 @@ def _checked(obs: Observations, start: Geometry, convention: FrameConvention, fr
         raise InputError(f"start must be a Geometry, got {type(start).__name__}")
     if obs.n_cables != start.n_cables:
         raise InputError(f"the observations have {obs.n_cables} cables, the geometry {start.n_cables}")
+    if obs.sensors.readings_structure != start.sensors.readings_structure:
+        raise InputError(
+            f"the observations are of {obs.sensors.describe()}, the geometry's sensors {start.sensors.describe()}"
+        )
     free = _free_indices(convention, free_indices, start.layout)
     n_params = start.layout.n_params
     if options.prior is not None and options.prior.sigma.shape != (n_params,):
@@ -386,7 +407,6 @@ def _finish(
     r = here.residuals
     n = r.shape[0]
     std = np.zeros(problem.template.size)
-    m = problem.start.n_cables
     condition = np.inf
     n_eff = float(len(free))
     if np.all(np.isfinite(r)) and normal is None:
@@ -413,7 +433,6 @@ def _finish(
             f"converged to chi-square per degree of freedom {chi2_dof:.3g} > {options.max_chi2_dof:g}: a wrong "
             "minimum (poor start), a wrong model, or noise set too low"
         )
-    sig = problem.sigmas
     return IdentificationResult(
         geometry=problem.geometry(theta),
         std=std,
@@ -422,8 +441,7 @@ def _finish(
         chi2_dof=chi2_dof,
         dof=dof,
         residuals=r,
-        cable_residuals=r[:, :m] * sig[:, :m],
-        tilt_residuals=r[:, m:] * sig[:, m:],
+        measured_residuals=r * problem.sigmas,
         position=position,
         rotation=rotation,
         iterations=iterations,

@@ -23,7 +23,7 @@ if TYPE_CHECKING:  # (identification imports this module)
 
 class Evaluation(NamedTuple):
     """The joint problem at one point: ``cost`` (half the robust sum of squares, prior
-    included), normalized ``residuals`` (N, m + 2) and the ``model`` they came from (with the
+    included), normalized ``residuals`` (N, R) and the ``model`` they came from (with the
     Jacobians that :meth:`JointProblem.normal_equations` reuses)."""
 
     cost: float
@@ -72,7 +72,7 @@ class JointProblem:
         return info
 
     def robust_cost(self, r: np.ndarray) -> np.ndarray:
-        """Per-residual robust cost rho (N, m + 2) at the current threshold."""
+        """Per-residual robust cost rho (N, R) at the current threshold."""
         return loss_function(self.options.loss, self.threshold, r)[0]
 
     def evaluate(self, theta, position, rotation) -> Evaluation:
@@ -109,7 +109,7 @@ class JointProblem:
 
         U is summed from the sparse geometry Jacobian
         (:func:`~cable_calibration.model.sparse_model.jacobian_params`), row by row over the
-        products of its entries, rather than as a dense ((m + 2) N x n_f) product."""
+        products of its entries, rather than as a dense (R N x n_f) product."""
         if evaluation is None:
             evaluation = self.evaluate(theta, position, rotation)
         r, model, sp = evaluation.residuals, evaluation.model, self.sparsity
@@ -118,10 +118,10 @@ class JointProblem:
         else:
             row = scale_for_robust_loss(self.options.loss, self.threshold, r)
             sw, rw = row * self.inv_sigmas, r * row  # row scale: robust weight over sigma
-        jg = model.geometry * sw[..., None]  # (N, m + 2, width), sparse layout
-        jp = model.pose * sw[..., None]  # (N, m + 2, 6)
+        jg = model.geometry * sw[..., None]  # (N, R, width), sparse layout
+        jp = model.pose * sw[..., None]  # (N, R, 6)
         n, nf = r.shape[0], sp.n_free
-        per_row = jg.transpose(1, 2, 0) @ jg.transpose(1, 0, 2)  # (m + 2, width, width): sum over poses, row by row
+        per_row = jg.transpose(1, 2, 0) @ jg.transpose(1, 0, 2)  # (R, width, width): sum over poses, row by row
         u = np.bincount(sp.u_target, weights=per_row.ravel()[sp.u_pairs], minlength=nf * nf).reshape(nf, nf)
         # W and g from the Jacobian laid out over the free parameters (a parameter appears at
         # most once in a row, so the scatter assigns each entry to a place of its own).

@@ -348,7 +348,7 @@ def covariance_at_solution(info: np.ndarray, prior_info: np.ndarray, singular_co
 
 
 def degrees_of_freedom(n_poses: int, n_eff: float, per_pose: int = 2) -> float:
-    """Degrees of freedom of the measurement chi-square: each pose brings m + 2 measurements
-    and 6 unknowns, ``per_pose`` = m - 4 net equations (2 for six cables), less the n_eff
+    """Degrees of freedom of the measurement chi-square: each pose brings R measurements and
+    6 unknowns, ``per_pose`` = R - 6 net equations (2 for six cables and two inclinometers), less the n_eff
     parameters the data determine."""
     return float(per_pose) * n_poses - n_eff

@@ -2,8 +2,9 @@
 
 The standard deviations a fit weights its residuals with (each dwell's, from the samples'
 own spread and correlation) can still be wrong: a sensor noisier than configured, an
-effect the model lacks. A variance component per sensor group -- the cables, inclinometer
-1, inclinometer 2 -- estimates by how much, from the fit's own residuals (Helmert /
+effect the model lacks. A variance component per sensor group (each sensor's
+:meth:`~cable_calibration.model.sensors.Sensor.noise_groups`: the cables, inclinometer 1,
+inclinometer 2, ...) estimates by how much, from the fit's own residuals (Helmert /
 Foerstner variance component estimation): for group g, with normalized residuals r_i and
 redundancy numbers r_ii = 1 - h_ii (h the hat matrix of the joint problem, poses and
 geometry),
@@ -29,16 +30,11 @@ import numpy as np
 
 from ..model.geometry import FrameConvention
 from ..model.measurement import Observations, predict
+from ..model.rotations import roll_pitch_yaw
 from .identification import IdentificationOptions, IdentificationResult, identify
 from .lm import Status, loss_function
 
 
-def group_columns(n_cables: int) -> tuple[slice, slice, slice]:
-    """The columns of each sensor group among an observation's m + 2 values."""
-    return slice(0, n_cables), slice(n_cables, n_cables + 1), slice(n_cables + 1, n_cables + 2)
-
-
-GROUP_COLUMNS = group_columns(6)  # of the 6-cable robot's 8 values
 MAX_ROUNDS = 6  # refits with rescaled noise at most
 SETTLED = 0.02  # the factors have settled when none changes by more than this fraction
 FACTOR_RANGE = (0.05, 1000.0)  # a factor is kept within this range (beyond it the data say nothing useful)
@@ -53,9 +49,10 @@ MIN_REDUNDANCY = 3.0  # a group with less redundancy keeps its factor at 1: noth
 @dataclass(frozen=True)
 class NoiseScales:
     """By how much each sensor group's standard deviations were multiplied: ``factors``
-    (3,) for cables, inclinometer 1, inclinometer 2 (1 = as the dwells said). ``redundancy``
-    (3,): the equations each group contributed beyond what the fit consumed (the
-    denominators of the estimates). ``rounds``: estimates made (at most :data:`MAX_ROUNDS`)."""
+    (G,), one per noise group of the sensors, in their order (cables, inclinometer 1,
+    inclinometer 2 with two inclinometers; 1 = as the dwells said). ``redundancy`` (G,):
+    the equations each group contributed beyond what the fit consumed (the denominators of
+    the estimates). ``rounds``: estimates made (at most :data:`MAX_ROUNDS`)."""
 
     factors: np.ndarray
     redundancy: np.ndarray
@@ -63,16 +60,16 @@ class NoiseScales:
 
 
 def hat_diagonal(result: IdentificationResult, obs: Observations, options: IdentificationOptions) -> np.ndarray:
-    """Diagonal (N, m + 2) of the hat matrix of the (robustly weighted) joint problem at
-    ``result``: how much of each measurement the fit absorbs (0..1; a pose's m + 2 values
-    share its 6 unknowns, so about 6/(m + 2) of them go to the poses)."""
+    """Diagonal (N, R) of the hat matrix of the (robustly weighted) joint problem at
+    ``result``: how much of each measurement the fit absorbs (0..1; a pose's R values
+    share its 6 unknowns, so about 6/R of them go to the poses)."""
     free = np.asarray(result.free_indices)
     pred = predict(result.geometry, result.position, result.rotation, obs.stretch)
     r = (pred.values - obs.values) / obs.sigmas
     _, weight = loss_function(options.loss, options.loss_scale, r)
-    row = np.sqrt(weight) / obs.sigmas  # (N, m + 2): whitening and robust weight of each row
-    jg = pred.geometry[:, :, free] * row[..., None]  # (N, m + 2, nf)
-    jp = pred.pose * row[..., None]  # (N, m + 2, 6)
+    row = np.sqrt(weight) / obs.sigmas  # (N, R): whitening and robust weight of each row
+    jg = pred.geometry[:, :, free] * row[..., None]  # (N, R, nf)
+    jp = pred.pose * row[..., None]  # (N, R, 6)
     v = jp.transpose(0, 2, 1) @ jp  # (N, 6, 6)
     w_t = jp.transpose(0, 2, 1) @ jg  # W_n^T, (N, 6, nf)
     v_inv = np.linalg.inv(v + 1e-14 * np.eye(6))
@@ -80,7 +77,7 @@ def hat_diagonal(result: IdentificationResult, obs: Observations, options: Ident
     if options.prior is not None:
         sigma = options.prior.sigma[free]
         info[np.diag_indices_from(info)] += np.where(np.isfinite(sigma), 1.0 / sigma**2, 0.0)
-    g = jg - jp @ (v_inv @ w_t)  # (N, m + 2, nf)
+    g = jg - jp @ (v_inv @ w_t)  # (N, R, nf)
     pose_part = np.einsum("nka,nab,nkb->nk", jp, v_inv, jp)
     geometry_part = np.einsum("nki,ij,nkj->nk", g, np.linalg.pinv(info, hermitian=True), g)
     return np.clip(pose_part + geometry_part, 0.0, 1.0)
@@ -89,14 +86,15 @@ def hat_diagonal(result: IdentificationResult, obs: Observations, options: Ident
 def group_factors(
     result: IdentificationResult, obs: Observations, options: IdentificationOptions
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The variance-component factors s_g (3,) of the module docstring for a fit
-    ``result`` of ``obs``, and each group's redundancy (3,)."""
+    """The variance-component factors s_g (G,) of the module docstring for a fit
+    ``result`` of ``obs``, and each group's redundancy (G,)."""
     pred = predict(result.geometry, result.position, result.rotation, obs.stretch)
     r = (pred.values - obs.values) / obs.sigmas
     _, weight = loss_function(options.loss, options.loss_scale, r)
     redundancy = weight * (1.0 - hat_diagonal(result, obs, options))
-    factors, red = np.ones(3), np.zeros(3)
-    for k, cols in enumerate(group_columns(obs.n_cables)):
+    groups = obs.sensors.noise_groups
+    factors, red = np.ones(len(groups)), np.zeros(len(groups))
+    for k, (_, cols) in enumerate(groups):
         red[k] = float(np.sum(redundancy[:, cols]))
         if red[k] >= MIN_REDUNDANCY:
             factors[k] = np.sqrt(float(np.sum(weight[:, cols] * r[:, cols] ** 2)) / red[k])
@@ -105,7 +103,7 @@ def group_factors(
 
 def scaled(obs: Observations, factors: np.ndarray) -> Observations:
     """``obs`` with each group's standard deviations multiplied by its factor."""
-    return obs.rescaled(factors[0], np.asarray(factors[1:3]))
+    return obs.rescaled(obs.sensors.row_factors(factors))
 
 
 def identify_with_noise_scales(
@@ -124,10 +122,11 @@ def identify_with_noise_scales(
     or out of iterations: a robust loss converges slowly where the noise is set far too
     low) and does not trade a converged fit for one that is not. A ``first`` that is not
     usable is returned as it is."""
-    used = np.ones(3) if factors0 is None else np.asarray(factors0, dtype=float)
+    g = len(obs.sensors.noise_groups)
+    used = np.ones(g) if factors0 is None else np.asarray(factors0, dtype=float)
     if first.status not in USABLE:
-        return first, NoiseScales(used, np.full(3, np.nan), 0)
-    result, rounds, redundancy = first, 0, np.full(3, np.nan)
+        return first, NoiseScales(used, np.full(g, np.nan), 0)
+    result, rounds, redundancy = first, 0, np.full(g, np.nan)
     for rounds in range(1, MAX_ROUNDS + 1):
         factors, redundancy = group_factors(result, scaled(obs, used), options)
         proposal = np.clip(used * factors, *FACTOR_RANGE)
@@ -148,18 +147,20 @@ def identify_with_noise_scales(
     return result, NoiseScales(used, redundancy, rounds)
 
 
-def per_sample_noise(poses, factors: np.ndarray) -> np.ndarray:
-    """The noise (3,) of one sample the fit's weights imply, per group: cables (m),
-    inclinometers 1 and 2 (rad): the factor times the median over the poses of a dwell
-    mean's sigma times the square root of its sample count (for white noise the per-sample
-    standard deviation; with correlated noise or counts, the white noise that would weigh
-    the same). ``poses``: the rest poses (readings' ``sigma_readings`` (m,), ``n_lengths``,
-    ``sigma_tilts`` (2,), ``n_tilts`` (2,))."""
+def per_sample_noise(poses, factors: np.ndarray, sensors) -> np.ndarray:
+    """The noise (G,) of one sample the fit's weights imply, per noise group of ``sensors``
+    (cables in m, inclinometers 1 and 2 in rad, ...): the factor times the median over the
+    poses of a dwell mean's sigma (the median over the group's rows) times the square root
+    of its sample count (the fewest over the rows; for white noise the per-sample standard
+    deviation; with correlated noise or counts, the white noise that would weigh the same).
+    ``poses``: the rest poses (``sigmas`` and ``counts``, one per row of ``sensors``)."""
+    groups = sensors.noise_groups
     if not poses:
-        return np.full(3, np.nan)
-    cable = np.median([np.median(p.sigma_readings) * np.sqrt(p.n_lengths) for p in poses])
-    tilt = [np.median([p.sigma_tilts[k] * np.sqrt(p.n_tilts[k]) for p in poses]) for k in range(2)]
-    return np.asarray(factors, dtype=float) * np.array([cable, *tilt])
+        return np.full(len(groups), np.nan)
+    implied = [
+        np.median([np.median(p.sigmas[rows]) * np.sqrt(np.min(p.counts[rows])) for p in poses]) for _, rows in groups
+    ]
+    return np.asarray(factors, dtype=float) * np.array(implied)
 
 
 POSE_VARIABLES = ("x", "y", "z", "roll", "pitch", "yaw")
@@ -168,15 +169,12 @@ FOLLOWS = 0.5  # a residual "follows" a pose variable whose correlation with it 
 
 def _pose_variables(position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
     """(N, 6): position (m, frame A) and roll, pitch, yaw (rad, ZYX angles of B in A)."""
-    roll = np.arctan2(rotation[:, 2, 1], rotation[:, 2, 2])
-    pitch = -np.arcsin(np.clip(rotation[:, 2, 0], -1.0, 1.0))
-    yaw = np.arctan2(rotation[:, 1, 0], rotation[:, 0, 0])
-    return np.column_stack([position, roll, pitch, yaw])
+    return np.column_stack([position, roll_pitch_yaw(rotation)])
 
 
 def _column_factor_step(result: IdentificationResult, obs: Observations, options: IdentificationOptions) -> np.ndarray:
-    """One variance-component estimate per measurement column (m + 2,): cables 1-m,
-    inclinometers 1 and 2 (1 where a column has too little redundancy)."""
+    """One variance-component estimate per measurement column (R,): cables 1-m, then each
+    other sensor's rows (1 where a column has too little redundancy)."""
     pred = predict(result.geometry, result.position, result.rotation, obs.stretch)
     r = (pred.values - obs.values) / obs.sigmas
     _, weight = loss_function(options.loss, options.loss_scale, r)
@@ -192,19 +190,18 @@ TIED = 0.8  # a second column whose factor is within this fraction of the larges
 def column_factors(
     result: IdentificationResult, obs: Observations, *, convention: FrameConvention, options: IdentificationOptions
 ) -> np.ndarray:
-    """Variance components (m + 2,) per measurement column, iterated with refits: a model error
+    """Variance components (R,) per measurement column, iterated with refits: a model error
     on one sensor ends up on its own column, although a single fit spreads it over the others
     (the tilts are mostly spent on the poses, so they take up what a cable's error turns the
     pose by). Costs up to :data:`DIAGNOSIS_ROUNDS` warm-started fits: for diagnosis only."""
-    m = obs.n_cables
-    total, fit = np.ones(m + 2), result
+    total, fit = np.ones(obs.sensors.rows), result
     for _ in range(DIAGNOSIS_ROUNDS):
-        rescaled = obs.rescaled(total[:m], total[m:])
+        rescaled = obs.rescaled(total)
         step = _column_factor_step(fit, rescaled, options)
         total = np.clip(total * step, *FACTOR_RANGE)
         if np.max(np.abs(step - 1.0)) <= SETTLED:
             break
-        rescaled = obs.rescaled(total[:m], total[m:])
+        rescaled = obs.rescaled(total)
         refit = identify(
             rescaled,
             fit.geometry,
@@ -220,10 +217,6 @@ def column_factors(
     return total
 
 
-def _column_name(column: int, n_cables: int) -> str:
-    return f"cable {column + 1}" if column < n_cables else f"inclinometer {column - n_cables + 1}"
-
-
 def describe_misfit(
     result: IdentificationResult, obs: Observations, *, convention: FrameConvention, options: IdentificationOptions
 ) -> str:
@@ -234,10 +227,10 @@ def describe_misfit(
     factors = column_factors(result, obs, convention=convention, options=options)
     order = np.argsort(factors)[::-1]
     column = int(order[0])
-    m = obs.n_cables
-    where = f"{_column_name(column, m)} ({factors[column]:.2g} x the noise its dwells show)"
+    names = obs.sensors.row_labels
+    where = f"{names[column]} ({factors[column]:.2g} x the noise its dwells show)"
     if factors[order[1]] >= TIED * factors[column]:
-        where += f" and {_column_name(int(order[1]), m)} ({factors[order[1]]:.2g} x; the data hardly tell them apart)"
+        where += f" and {names[order[1]]} ({factors[order[1]]:.2g} x; the data hardly tell them apart)"
     pred = predict(result.geometry, result.position, result.rotation, obs.stretch)
     r = (pred.values - obs.values) / obs.sigmas
     variables = _pose_variables(result.position, result.rotation)

@@ -1,10 +1,12 @@
 """Observability of the geometry from a set of poses, and pose selection.
 
-Each rest pose gives 8 measurements (m + 2 with m cables) and costs 6 unknowns (its pose).
-Eliminating the pose leaves 2 equations (m - 4) on the geometry: with the weighted Jacobians Jg (8 x P) and Jp (8 x 6)
-of one pose, and Q (8 x 2) an orthonormal basis of the vectors orthogonal to Jp's columns,
+Each rest pose gives R measurements (its sensors' rows: 8 for six cables and two
+inclinometers, m + 2 with m cables) and costs 6 unknowns (its pose). Eliminating the pose
+leaves R - 6 equations (2 for the paper's robot) on the geometry: with the weighted
+Jacobians Jg (R x P) and Jp (R x 6) of one pose, and Q (R x (R - 6)) an orthonormal basis
+of the vectors orthogonal to Jp's columns,
 
-    F = Q^T Jg          (2 x P, the pose's "information factor")
+    F = Q^T Jg          ((R - 6) x P, the pose's "information factor")
 
 and that pose's share of the reduced information matrix is F^T F (= Jg^T (I - Jp Jp^+) Jg).
 Stacking F over poses gives the identification Jacobian of the paper's nested formulation
@@ -32,25 +34,23 @@ def information_factors(
     sigmas: np.ndarray,
     stretch: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Per-pose information factors F (N, m - 4, P) over all P parameters of the geometry's
-    layout (N, 2, 47 for the 6-cable robot: each pose's m + 2 measurements less its 6
-    unknowns); ``sigmas`` (N, m + 2) or (m + 2,) are the measurement standard deviations
-    (readings in metres, tilts in radians); ``stretch`` (N, m) the cables' stretch factors."""
+    """Per-pose information factors F (N, R - 6, P) over all P parameters of the geometry's
+    layout (N, 2, 47 for the paper's robot: each pose's R measurements less its 6
+    unknowns); ``sigmas`` (N, R) or (R,) are the measurement standard deviations (readings
+    in metres, tilts in radians); ``stretch`` (N, m) the cables' stretch factors."""
     pred = predict(geometry, position, rotation, stretch)
     q, jg, _ = _null_space(pred, sigmas)
     return np.einsum("nki,nkj->nij", q, jg)
 
 
 def _null_space(pred, sigmas):
-    """Q (N, m + 2, m - 4), an orthonormal basis of the left null space of each pose's
-    weighted pose Jacobian, the weighted geometry Jacobian (N, m + 2, P), and the sigmas
-    (N, m + 2)."""
+    """Q (N, R, R - 6), an orthonormal basis of the left null space of each pose's
+    weighted pose Jacobian, the weighted geometry Jacobian (N, R, P), and the sigmas
+    (N, R)."""
     sig = np.broadcast_to(np.asarray(sigmas, dtype=float), pred.values.shape)
     jp = pred.pose / sig[..., None]
     jg = pred.geometry / sig[..., None]
-    u, _, _ = np.linalg.svd(
-        jp, full_matrices=True
-    )  # (N, m + 2, m + 2); the last m - 4 columns span Jp's left null space
+    u, _, _ = np.linalg.svd(jp, full_matrices=True)  # (N, R, R); the last R - 6 columns span Jp's left null space
     return u[:, :, 6:], jg, sig
 
 
@@ -62,10 +62,10 @@ def projected_residuals(
     sigmas: np.ndarray,
     stretch: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """What each pose says about the geometry once its own pose is eliminated: ``z`` (N, m - 4),
-    the normalized residuals (measured ``values`` (N, m + 2) minus predicted, over ``sigmas``)
+    """What each pose says about the geometry once its own pose is eliminated: ``z`` (N, R - 6),
+    the normalized residuals (measured ``values`` (N, R) minus predicted, over ``sigmas``)
     in the basis Q of the left null space of the pose Jacobian, and the information
-    factors F (N, m - 4, P) in the same basis. At a pose fitted with the geometry fixed the
+    factors F (N, R - 6, P) in the same basis. At a pose fitted with the geometry fixed the
     residual lies in that null space, and to first order ``z = F (theta_true - theta) +
     noise``, the noise white with unit variance: the linear model of change detection.
     ``stretch`` (N, m): the cables' stretch factors (None: rigid)."""
@@ -76,7 +76,7 @@ def projected_residuals(
 
 
 def information(factors: np.ndarray) -> np.ndarray:
-    """Reduced information matrix sum_n F_n^T F_n of a set of factors (N, m - 4, P)."""
+    """Reduced information matrix sum_n F_n^T F_n of a set of factors (N, R - 6, P)."""
     return np.einsum("nki,nkj->ij", factors, factors)
 
 
@@ -106,7 +106,7 @@ class ObservabilityIndices:
 
 
 def indices(factors: np.ndarray) -> ObservabilityIndices:
-    """Observability indices of the pose set whose factors (N, m - 4, P) are given."""
+    """Observability indices of the pose set whose factors (N, R - 6, P) are given."""
     info = information(factors)
     eig = np.linalg.eigvalsh(info)
     ok = eig[0] > eig[-1] * 1e-15
@@ -121,7 +121,7 @@ def indices(factors: np.ndarray) -> ObservabilityIndices:
 
 
 def select_poses(factors: np.ndarray, k: int, criterion: str = "d_optimal", *, ridge: float = 1e-9) -> np.ndarray:
-    """Greedy choice of ``k`` of the N candidate poses (factors (N, m - 4, P): (N, 2, P) for
+    """Greedy choice of ``k`` of the N candidate poses (factors (N, R - 6, P): (N, 2, P) for
     six cables), as the paper's step 2.
 
     ``d_optimal`` adds, at each step, the pose that most raises the log-determinant of the
@@ -132,7 +132,7 @@ def select_poses(factors: np.ndarray, k: int, criterion: str = "d_optimal", *, r
     """
     factors = np.asarray(factors, dtype=float)
     if factors.ndim != 3 or factors.shape[1] < 2:
-        raise InputError(f"factors must have shape (N, m - 4, P), got {factors.shape}")
+        raise InputError(f"factors must have shape (N, R - 6, P), got {factors.shape}")
     n, rows, p = factors.shape
     if not 1 <= k <= n:
         raise InputError(f"k must be between 1 and the {n} candidates, got {k}")

@@ -1,9 +1,10 @@
 """Messages into the calibrator: the one path the node and replay share.
 
 Routes each message by topic: JointState to cable lengths (and the cables' tensions where
-the driver fills ``effort``), Imu to the tilt of each
-inclinometer configured on that topic (a dual-axis device is one topic, two axes). A message
-the adapters reject is counted by topic and reason and goes no further.
+the driver fills ``effort``), and every other configured sensor's stream to its adapter of
+``msg_adapters`` (:attr:`~..model.sensors.Stream.adapter`: an Imu to the tilt of each
+inclinometer configured on that topic, a dual-axis device being one topic, two axes). A
+message the adapters reject is counted by topic and reason and goes no further.
 """
 
 from __future__ import annotations
@@ -11,14 +12,15 @@ from __future__ import annotations
 from collections import Counter
 from typing import Callable
 
-from msg_adapters import Rejected, imu_tilt, joint_state_efforts, joint_state_lengths, stamp_seconds
+import msg_adapters
+from msg_adapters import Rejected, joint_state_efforts, joint_state_lengths, stamp_seconds
 
 from ..io.settings import Settings
 from ..online.calibrator import Calibrator
 from ..online.rest_poses import RestPose
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
-IMU = "sensor_msgs/msg/Imu"
+IMU = "sensor_msgs/msg/Imu"  # (the inclinometers' stream message: model/sensors/inclinometers.py)
 
 
 def root_topic(name: str) -> str:
@@ -30,26 +32,29 @@ def root_topic(name: str) -> str:
 
 class MessageRouter:
     """Routes decoded messages of the configured topics into one :class:`Calibrator`:
-    cable lengths (metres, matched by joint name) and tilts (radians, per inclinometer);
-    stamps in seconds. Counts what it accepted by topic and rejected by (topic, reason).
-    Topics are the configured names resolved by ``resolve`` (the node's namespace and
-    remappings; :func:`root_topic` for bags)."""
+    cable lengths (metres, matched by joint name) and each stream of the calibrator's other
+    sensors (tilts in radians, per inclinometer); stamps in seconds. Counts what it accepted
+    by topic and rejected by (topic, reason). Topics are the configured names resolved by
+    ``resolve`` (the node's namespace and remappings; :func:`root_topic` for bags)."""
 
     def __init__(self, calibrator: Calibrator, settings: Settings, resolve: Callable[[str], str] = root_topic):
         self.calibrator = calibrator
         self.joints = list(settings["robot.cable_joints"])
         self.wants_efforts = calibrator.stretch.elastic  # tensions matter only for elastic cables
         self.length_topic = resolve(settings["topics.joint_states"])
-        self.tilt_topics: dict[str, list[tuple[int, str]]] = {}
-        for k, (topic, axis) in enumerate(settings.inclinometers()):
-            self.tilt_topics.setdefault(resolve(topic), []).append((k, axis))
+        # topic -> (message type, [(stream index, adapter, its options)]): the streams on it
+        self.stream_topics: dict[str, tuple[str, list]] = {}
+        for k, (stream, _) in enumerate(calibrator.sensors.streams):
+            adapter = getattr(msg_adapters, stream.adapter)
+            entry = self.stream_topics.setdefault(resolve(stream.topic), (stream.message, []))
+            entry[1].append((k, adapter, dict(stream.options)))
         self.rejected: Counter = Counter()  # (topic, reason) -> count
         self.accepted: Counter = Counter()  # topic -> count
 
     def topics(self) -> dict[str, str]:
         """Topic -> message type this router reads."""
         out = {self.length_topic: JOINT_STATE}
-        out.update({t: IMU for t in self.tilt_topics})
+        out.update({t: message for t, (message, _) in self.stream_topics.items()})
         return out
 
     def reject(self, topic: str, reason: str) -> None:
@@ -65,15 +70,16 @@ class MessageRouter:
                 self.accepted[topic] += 1
                 return self.calibrator.add_lengths(stamp, lengths, efforts)
             done: list[RestPose] = []
-            readings = [(k, imu_tilt(msg, axis)) for k, axis in self.tilt_topics.get(topic, ())]
+            streams = self.stream_topics.get(topic, (None, ()))[1]
+            readings = [(k, adapter(msg, **options)) for k, adapter, options in streams]
         except Rejected as err:
             self.reject(topic, err.reason)
             return []
         if not readings:
             return []
         self.accepted[topic] += 1
-        for k, tilt in readings:
-            done += self.calibrator.add_tilt(k, stamp, tilt)
+        for k, value in readings:
+            done += self.calibrator.add_sample(k, stamp, value)
         return done
 
     def rejected_by_reason(self) -> dict[str, int]:

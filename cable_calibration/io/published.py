@@ -1,18 +1,20 @@
 """The published geometry as ROS parameters: names, layouts and values.
 
 Names and layouts (metres, radians; frames of the convention; m cables, 6 for the paper's
-robot): ``geometry.base_attachments`` (3m: x1 y1 z1 ... xm ym zm, frame A),
-``geometry.platform_attachments`` (3m, frame B), ``geometry.cable_offsets`` (m),
+robot), one parameter per block of the packed vector (:class:`~..model.sensors.ParameterBlock`),
+in its order: the cables' ``geometry.base_attachments`` (3m: x1 y1 z1 ... xm ym zm, frame A),
+``geometry.platform_attachments`` (3m, frame B), ``geometry.cable_offsets`` (m); each other
+sensor's, e.g. the inclinometers' ``geometry.inclinometer_gamma`` (two only),
+``geometry.inclinometer_bias`` (one per inclinometer, rad), ``geometry.inclinometer_scale``
+(their scale factors, 1 = none; inclinometer k reads ``scale_k * alpha_k + bias_k``); then
 ``geometry.pulley_radii`` (m, metres; 0 = a point anchor) and ``geometry.pulley_axes`` (3m,
-unit vectors in frame A; held at the nominal, not estimated),
-``geometry.inclinometer_gamma``, ``geometry.inclinometer_bias`` (2, rad: zero bias of
-inclinometers 1 and 2), ``geometry.inclinometer_scale`` (2: their scale factors, 1 = none;
-inclinometer k reads ``scale_k * alpha_k + bias_k``); and ``calibration.*``: status,
+unit vectors in frame A; held at the nominal, not estimated). And ``calibration.*``: status,
 residual RMS, chi-square per degree of freedom, poses used, condition number, last update
-stamp, and the standard deviations of every geometry value under ``calibration.std.*`` in
-the same layouts; the changes of the robot found (``calibration.changes_detected``,
+stamp, the per-sample noise of each noise group (``calibration.noise.<group>``), the
+standard deviations of every geometry value under ``calibration.std.*`` in the same layouts;
+the changes of the robot found (``calibration.changes_detected``,
 ``calibration.last_change_stamp`` s, ``calibration.last_change`` in words) and the creep of
-each encoder offset the geometry follows (``calibration.offset_rates``, 6, m/s; the
+each encoder offset the geometry follows (``calibration.offset_rates``, m, m/s; the
 published offsets are those at ``calibration.last_update_stamp``).
 """
 
@@ -21,62 +23,94 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+
 from ..model.geometry import DEFAULT_PULLEY_AXIS, Geometry
+from ..model.sensors import KINDS, SensorSet, default_sensors
+from ..model.sensors.cables import Cables
 
 # The parameters the node publishes from its estimate: every name under these prefixes.
 PUBLISHED_PREFIXES = ("geometry.", "calibration.", "candidate.")
-GEOMETRY_NAMES = (
-    "geometry.base_attachments",
-    "geometry.platform_attachments",
-    "geometry.cable_offsets",
-    "geometry.inclinometer_gamma",
-    "geometry.inclinometer_bias",
-    "geometry.inclinometer_scale",
-    "geometry.pulley_radii",
-    "geometry.pulley_axes",
-)
+_RADII, _AXES = "pulley_radii", "pulley_axes"
+
+
+def geometry_names(sensors: SensorSet) -> tuple[str, ...]:
+    """The ``geometry.*`` names of a geometry measured by ``sensors``, in order (the pulley
+    radii and axes always: 0 and the default axis for point anchors)."""
+    leading = [b.name for b in sensors.cables.blocks() if not b.tail]
+    others = [b.name for s in sensors.others for b in s.blocks()]
+    return tuple(f"geometry.{n}" for n in (*leading, *others, _RADII, _AXES))
+
+
+def std_names(sensors: SensorSet) -> tuple[str, ...]:
+    """The ``calibration.std.*`` names, in the order of the vector (the axes are not
+    estimated: none)."""
+    return tuple(n.replace("geometry.", "calibration.std.") for n in geometry_names(sensors) if not n.endswith(_AXES))
+
+
+def published_help(sensors: SensorSet) -> dict[str, str]:
+    """What each geometry parameter and noise figure published for ``sensors`` means (the
+    node's parameter descriptors)."""
+    meanings = {f"geometry.{b.name}": b.description for s in sensors.all for b in s.blocks()}
+    meanings["geometry.pulley_radii"] = "Swivelling-pulley radius of each cable, metres (0 = a point anchor)."
+    meanings["geometry.pulley_axes"] = (
+        "Swivel axis of each pulley, unit vectors x1 y1 z1 ... in frame A (held at the nominal)."
+    )
+    for group, _ in sensors.noise_groups:
+        unit = "metres" if group.unit == "m" else "radians"
+        meanings[f"calibration.noise.{group.name}"] = (
+            f"Per-sample noise of the {group.label} the residuals imply, {unit} (-1: not available)."
+        )
+    return meanings
+
+
+GEOMETRY_NAMES = geometry_names(default_sensors())  # the paper's sensor set's (cables, two inclinometers)
+STD_NAMES = std_names(default_sensors())
 
 
 def geometry_values(geometry: Geometry, prefix: str = "geometry.") -> dict[str, Any]:
     m = geometry.n_cables
-    return {
+    values = {
         f"{prefix}base_attachments": geometry.base.ravel().tolist(),
         f"{prefix}platform_attachments": geometry.platform.ravel().tolist(),
         f"{prefix}cable_offsets": geometry.offsets.tolist(),
-        f"{prefix}inclinometer_gamma": float(geometry.gamma),
-        f"{prefix}inclinometer_bias": geometry.inclinometer_bias.tolist(),
-        f"{prefix}inclinometer_scale": geometry.inclinometer_scale.tolist(),
-        f"{prefix}pulley_radii": (geometry.pulley_radii if geometry.has_pulleys else np.zeros(m)).tolist(),
-        f"{prefix}pulley_axes": (geometry.pulley_axes if geometry.has_pulleys else np.tile(DEFAULT_PULLEY_AXIS, (m, 1)))
-        .ravel()
-        .tolist(),
     }
+    for sensor, own in zip(geometry.sensors.others, geometry.sensor_values):
+        values.update({f"{prefix}{name}": value for name, value in sensor.published(own).items()})
+    values[f"{prefix}{_RADII}"] = (geometry.pulley_radii if geometry.has_pulleys else np.zeros(m)).tolist()
+    axes = geometry.pulley_axes if geometry.has_pulleys else np.tile(DEFAULT_PULLEY_AXIS, (m, 1))
+    values[f"{prefix}{_AXES}"] = axes.ravel().tolist()
+    return values
 
 
-def geometry_from_values(values: dict[str, Any], prefix: str = "geometry.") -> Geometry:
-    """The geometry of published values (radii all 0 or absent: the point-anchor model)."""
+def _sensors_of(values: dict[str, Any], prefix: str, m: int, pulleys: bool) -> SensorSet:
+    """The sensors published values show (default settings): the cables, and each other
+    kind whose parameters they hold."""
+    others = [s for s in (k.found_in(values, prefix) for k in KINDS if k is not Cables) if s is not None]
+    return SensorSet(Cables(n_cables=m, pulleys=pulleys), tuple(others))
+
+
+def geometry_from_values(
+    values: dict[str, Any], prefix: str = "geometry.", sensors: SensorSet | None = None
+) -> Geometry:
+    """The geometry of published values (radii all 0 or absent: the point-anchor model),
+    measured by ``sensors`` (default: those the values show, default settings)."""
     offsets = values[f"{prefix}cable_offsets"]
     m = len(offsets)
-    radii = np.asarray(values.get(f"{prefix}pulley_radii", np.zeros(m)), dtype=float)  # absent from older files
+    radii = np.asarray(values.get(f"{prefix}{_RADII}", np.zeros(m)), dtype=float)  # absent from older files
     pulleys = bool(np.any(radii > 0))
+    sensors = _sensors_of(values, prefix, m, pulleys) if sensors is None else sensors.with_cables(m, pulleys)
     return Geometry(
         np.reshape(values[f"{prefix}base_attachments"], (m, 3)),
         np.reshape(values[f"{prefix}platform_attachments"], (m, 3)),
         offsets,
-        values[f"{prefix}inclinometer_gamma"],
-        values.get(f"{prefix}inclinometer_bias", [0.0, 0.0]),  # absent from files written before them
-        values.get(f"{prefix}inclinometer_scale", [1.0, 1.0]),
         radii if pulleys else None,
-        np.reshape(values.get(f"{prefix}pulley_axes", np.tile(DEFAULT_PULLEY_AXIS, m)), (m, 3)) if pulleys else None,
+        np.reshape(values.get(f"{prefix}{_AXES}", np.tile(DEFAULT_PULLEY_AXIS, m)), (m, 3)) if pulleys else None,
+        sensors,
+        tuple(s.from_published(values, prefix) for s in sensors.others),
     )
 
 
 NOT_AVAILABLE = -1.0  # published for a figure that is not available (the engine's NaN or inf)
-# The standard deviations, in the order of the vector: the axes are not estimated (none).
-STD_NAMES = tuple(
-    name.replace("geometry.", "calibration.std.") for name in GEOMETRY_NAMES if name != "geometry.pulley_axes"
-)
-_RADII_STD = "calibration.std.pulley_radii"
 
 
 def std_from_values(values: dict[str, Any], geometry: Geometry | None = None) -> np.ndarray:
@@ -86,7 +120,7 @@ def std_from_values(values: dict[str, Any], geometry: Geometry | None = None) ->
     back as NaN."""
     if geometry is None:
         geometry = geometry_from_values(values)
-    names = [n for n in STD_NAMES if n != _RADII_STD or geometry.has_pulleys]
+    names = [f"calibration.std.{b.name}" for b in geometry.layout.blocks]
     std = np.concatenate([np.ravel(np.asarray(values[name], dtype=float)) for name in names if name in values])
     return np.where(std == NOT_AVAILABLE, np.nan, std)
 
@@ -97,11 +131,24 @@ def _finite(x: float) -> float:
     return float(x) if np.isfinite(x) else NOT_AVAILABLE
 
 
+def _std_values(geometry: Geometry, std: np.ndarray) -> dict[str, Any]:
+    """``calibration.std.*`` in the layouts of ``geometry.*`` (a point anchor has no radius
+    to estimate: 0, as for any parameter held fixed)."""
+    layout = geometry.layout
+    out = {}
+    for block in layout.blocks:
+        part = std[layout.slice(block.name)]
+        out[f"calibration.std.{block.name}"] = float(part[0]) if block.scalar else part.tolist()
+    if layout.radii is None:
+        out[f"calibration.std.{_RADII}"] = np.zeros(layout.n_cables).tolist()
+    return {name: out[name] for name in std_names(geometry.sensors)}
+
+
 def published_values(state, message: str = "") -> dict[str, Any]:
     """Every published parameter for a :class:`calibrator.CalibrationState`."""
     std = np.where(np.isfinite(state.std), state.std, NOT_AVAILABLE)
-    lay = state.geometry.layout
-    values = geometry_values(state.geometry)
+    geometry = state.geometry
+    values = geometry_values(geometry)
     values.update(
         {
             "calibration.status": state.status,
@@ -115,25 +162,19 @@ def published_values(state, message: str = "") -> dict[str, Any]:
             "calibration.condition_number": _finite(state.condition_number),
             "calibration.last_update_stamp": float(state.updated_at),
             "calibration.updates": int(state.updates),
-            "calibration.noise.cable": _finite(state.noise[0]),
-            "calibration.noise.inclinometer_1": _finite(state.noise[1]),
-            "calibration.noise.inclinometer_2": _finite(state.noise[2]),
+        }
+    )
+    for (group, _), noise in zip(geometry.sensors.noise_groups, state.noise):
+        values[f"calibration.noise.{group.name}"] = _finite(noise)
+    values.update(
+        {
             "calibration.changes_detected": int(state.changes_detected),
             "calibration.last_change_stamp": float(state.last_change_stamp),
             "calibration.last_change": state.last_change,
             "calibration.offset_rates": np.asarray(state.offset_rates, dtype=float).tolist(),
-            "calibration.std.base_attachments": std[lay.base].tolist(),
-            "calibration.std.platform_attachments": std[lay.platform].tolist(),
-            "calibration.std.cable_offsets": std[lay.offsets].tolist(),
-            "calibration.std.inclinometer_gamma": float(std[lay.gamma]),
-            "calibration.std.inclinometer_bias": std[lay.bias].tolist(),
-            "calibration.std.inclinometer_scale": std[lay.scale].tolist(),
-            # A point anchor has no radius to estimate: 0, as for any parameter held fixed.
-            "calibration.std.pulley_radii": (
-                std[lay.radii] if lay.radii is not None else np.zeros(lay.n_cables)
-            ).tolist(),
         }
     )
+    values.update(_std_values(geometry, std))
     return values
 
 
@@ -198,7 +239,7 @@ def held_candidate_values(holder) -> dict[str, Any]:
     held, cal = holder.held, holder.calibrator
     if held is None:
         return candidate_values(cal.state)
-    return candidate_values(cal.state, held.state, held.decision, cal.convention.free_indices)
+    return candidate_values(cal.state, held.state, held.decision, cal.convention.free(cal.state.geometry.layout))
 
 
 def _blank(value):

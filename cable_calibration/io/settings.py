@@ -19,9 +19,12 @@ import numpy as np
 
 from ..errors import ConfigError, GeometryError
 from ..estimation.identification import IdentificationOptions
-from ..estimation.priors import PriorSettings
+from ..estimation.priors import prior_of
 from ..model.geometry import FrameConvention, Geometry, to_convention
 from ..model.robot import Noise, Physics, Workspace
+from ..model.sensors import KINDS, SensorSet
+from ..model.sensors.cables import Cables
+from ..model.sensors.table import ordered
 from ..online.acceptance import AcceptanceRules
 from ..online.change_detection import ChangeSettings
 from ..online.loop_types import CalibratorConfig, Schedule
@@ -32,6 +35,16 @@ from .params_files import NODE_NAME, read_params_file
 from .settings_table import BY_NAME, DEFAULTS, MIN_CABLES, PER_CABLE, refuse_unknown, unknown_names
 
 __all__ = ["NODE_NAME", "Settings"]
+
+# The points of the frame convention, in the order of FrameConvention's fields (cable numbers).
+CONVENTION_SETTINGS = (
+    "convention.base_origin",
+    "convention.base_x_axis",
+    "convention.platform_origin",
+    "convention.base_plane",
+    "convention.platform_x_axis",
+    "convention.platform_plane",
+)
 
 
 def _coerce(setting: Setting, value: Any) -> Any:
@@ -136,16 +149,12 @@ class Settings:
                         else ""
                     )
                 )
-        for name in ("convention.base_origin", "convention.base_x_axis", "convention.platform_origin"):
+        for name in CONVENTION_SETTINGS:
             if v[name] > m:
                 raise ConfigError(f"{name} must be a cable number 1..{m}, got {v[name]}")
         if not v["robot.tension_min"] < v["robot.tension_max"]:
             raise ConfigError("robot.tension_min must be below robot.tension_max")
-        if (
-            v["topics.inclinometer_1"] == v["topics.inclinometer_2"]
-            and v["topics.inclinometer_1_axis"] == v["topics.inclinometer_2_axis"]
-        ):
-            raise ConfigError("both inclinometers read the same axis of the same topic")
+        self.sensors()  # (its own relations: two inclinometers on one axis of one topic)
         if not v["window.min_poses"] <= v["window.size"]:
             raise ConfigError(
                 f"window.min_poses must be at most window.size, got {v['window.min_poses']} > {v['window.size']}"
@@ -159,9 +168,20 @@ class Settings:
             raise ConfigError(str(err)) from err
 
     # --- engine objects ---------------------------------------------------------------
+    def sensors(self) -> SensorSet:
+        """The sensors configured: the cables and every other kind of the table whose
+        settings configure one (the inclinometers: each whose topic is set)."""
+        v = self.values
+        m = len(v["robot.cable_joints"])
+        pulleys = bool(np.any(np.asarray(v["nominal.pulley_radii"], dtype=float) > 0))
+        cables = _build(Cables, "", v, n_cables=m, pulleys=pulleys)
+        others = [_build(kind, "", v).configured() for kind in KINDS if kind is not Cables]
+        return SensorSet(cables, ordered(s for s in others if s is not None))
+
     def nominal(self) -> Geometry:
-        """The nominal geometry, moved into the frame convention (a no-op when the params file
-        already gives it so, as ``config/paper_robot.yaml`` does)."""
+        """The nominal geometry, measured by the sensors configured (their nominal values:
+        the inclinometers' gamma, biases and scales), moved into the frame convention (a
+        no-op when the params file already gives it so, as ``config/paper_robot.yaml`` does)."""
         v = self.values
         m = len(v["robot.cable_joints"])
         radii = np.asarray(v["nominal.pulley_radii"], dtype=float)
@@ -171,11 +191,9 @@ class Settings:
                 np.reshape(v["nominal.base_attachments"], (m, 3)),
                 np.reshape(v["nominal.platform_attachments"], (m, 3)),
                 v["nominal.cable_offsets"],
-                v["nominal.inclinometer_gamma"],
-                v["nominal.inclinometer_bias"],
-                v["nominal.inclinometer_scale"],
                 radii if pulleys else None,
                 np.reshape(v["nominal.pulley_axes"], (m, 3)) if pulleys else None,
+                self.sensors(),
             )
         except ValueError as err:
             raise ConfigError(f"nominal geometry: {err}") from err
@@ -189,13 +207,9 @@ class Settings:
     def convention(self) -> FrameConvention:
         v = self.values
         try:
-            return FrameConvention(
-                v["convention.base_origin"] - 1, v["convention.base_x_axis"] - 1, v["convention.platform_origin"] - 1
-            )
+            return FrameConvention(*(v[name] - 1 for name in CONVENTION_SETTINGS))
         except ValueError as err:
-            raise ConfigError(
-                f"convention.base_origin / convention.base_x_axis / convention.platform_origin: {err}"
-            ) from err
+            raise ConfigError(f"{' / '.join(CONVENTION_SETTINGS)}: {err}") from err
 
     def physics(self) -> Physics:
         return _build(Physics, "robot", self.values)
@@ -204,22 +218,14 @@ class Settings:
         return _build(Workspace, "robot", self.values)
 
     def noise(self) -> Noise:
-        return _build(Noise, "noise", self.values)
+        """The per-sample noise the sensors are set to (what the simulator's world has)."""
+        return Noise.of(self.sensors())
 
     def rest(self) -> RestSettings:
-        noise = self.noise()
-        return _build(
-            RestSettings,
-            "rest",
-            self.values,
-            cable_noise=noise.cable,
-            tilt_noise=noise.tilt,
-            cable_resolution=noise.cable_resolution,
-        )
+        return _build(RestSettings, "rest", self.values)
 
     def identification_options(self) -> IdentificationOptions:
-        prior = _build(PriorSettings, "prior", self.values).prior(self.nominal())
-        return _build(IdentificationOptions, "identification", self.values, prior=prior)
+        return _build(IdentificationOptions, "identification", self.values, prior=prior_of(self.nominal()))
 
     def acceptance(self) -> AcceptanceRules:
         return _build(AcceptanceRules, "acceptance", self.values)
@@ -242,14 +248,6 @@ class Settings:
         )
 
     # --- edges ------------------------------------------------------------------------
-    def inclinometers(self) -> list[tuple[str, str]]:
-        """(topic, axis) of inclinometers 1 and 2."""
-        v = self.values
-        return [
-            (v["topics.inclinometer_1"], v["topics.inclinometer_1_axis"]),
-            (v["topics.inclinometer_2"], v["topics.inclinometer_2_axis"]),
-        ]
-
     def state_file(self) -> Path:
         """The state file: ``state.file``, or the default under ``$ROS_HOME`` (``~/.ros``)."""
         if self.values["state.file"]:

@@ -19,10 +19,10 @@ from typing import Any, Iterable
 
 from ..errors import ConfigError
 from ..estimation.identification import IdentificationOptions
-from ..estimation.priors import PriorSettings
 from ..model.geometry import FrameConvention
 from ..model.paper_robot import NOMINAL_BASE, NOMINAL_PLATFORM
-from ..model.robot import Noise, Physics, Workspace
+from ..model.robot import Physics, Workspace
+from ..model.sensors import KINDS
 from ..online.acceptance import AcceptanceRules
 from ..online.change_detection import ChangeSettings
 from ..online.loop_types import Schedule
@@ -36,12 +36,12 @@ __all__ = ["SCHEMA", "DEFAULTS", "BY_NAME", "SECTIONS", "markdown_table", "refus
 _CONVENTION = FrameConvention()
 _JOINTS = [f"cable_{i}" for i in range(1, 7)]
 
-# The engine objects each section configures (several may share a section).
+# The engine objects each section configures (several may share a section); the sensors'
+# settings (noise, priors, bounds, topics ...) are declared on the sensor kinds of the table
+# (model/sensors/table.py), under their full names, and join their sections below.
 SECTIONS: tuple[tuple[str, type], ...] = (
     ("robot", Workspace),
     ("robot", Physics),
-    ("noise", Noise),
-    ("prior", PriorSettings),
     ("rest", RestSettings),
     ("window", WindowSettings),
     ("identification", Schedule),
@@ -52,7 +52,10 @@ SECTIONS: tuple[tuple[str, type], ...] = (
 
 
 def _section(name: str) -> tuple[Setting, ...]:
-    return tuple(s for section, cls in SECTIONS if section == name for s in declared(cls, section))
+    """A section's settings: its engine objects', then the sensor kinds' (in the table's order)."""
+    engine = [s for section, cls in SECTIONS if section == name for s in declared(cls, section)]
+    sensors = [s for kind in KINDS for s in declared(kind) if s.name.startswith(name + ".")]
+    return tuple(engine + sensors)
 
 
 SCHEMA: tuple[Setting, ...] = (
@@ -103,19 +106,7 @@ SCHEMA: tuple[Setting, ...] = (
         "Swivel axis of each pulley, 3m values: per cable a unit vector in frame A, the way the cable runs along it "
         "as it reaches the pulley.",
     ),
-    Setting("nominal.inclinometer_gamma", 0.0, "rad", "Nominal non-perpendicularity of the inclinometers."),
-    Setting(
-        "nominal.inclinometer_bias",
-        [0.0, 0.0],
-        "rad",
-        "Nominal zero bias of inclinometers 1 and 2 (inclinometer k reads scale_k alpha_k + bias_k).",
-    ),
-    Setting(
-        "nominal.inclinometer_scale",
-        [1.0, 1.0],
-        "",
-        "Nominal scale factor of inclinometers 1 and 2 (positive; 1 = no scale error).",
-    ),
+    *_section("nominal"),
     Setting(
         "convention.base_origin",
         _CONVENTION.base_origin + 1,
@@ -134,38 +125,35 @@ SCHEMA: tuple[Setting, ...] = (
         "convention.platform_origin", _CONVENTION.platform_origin + 1, "", "Platform point at the origin of B.", low=1
     ),
     Setting(
+        "convention.base_plane",
+        _CONVENTION.base_plane + 1,
+        "",
+        "Base point in A's xy plane (its z is 0) where no sensor pins A's tilt (no inclinometer).",
+        low=1,
+    ),
+    Setting(
+        "convention.platform_x_axis",
+        _CONVENTION.platform_x_axis + 1,
+        "",
+        "Platform point on B's x axis where no sensor pins B's rotation (no inclinometer).",
+        low=1,
+    ),
+    Setting(
+        "convention.platform_plane",
+        _CONVENTION.platform_plane + 1,
+        "",
+        "Platform point in B's xy plane (its z is 0) where no sensor pins B's rotation about x (fewer than two "
+        "inclinometers).",
+        low=1,
+    ),
+    Setting(
         "topics.joint_states",
         "joint_states",
         "",
         "sensor_msgs/JointState topic of the cable lengths (position = encoder length, m); relative names resolve in "
         "the node's namespace.",
     ),
-    Setting(
-        "topics.inclinometer_1",
-        "inclinometer_1/imu",
-        "",
-        "sensor_msgs/Imu topic of inclinometer 1 (its axis is x of frame B).",
-    ),
-    Setting(
-        "topics.inclinometer_1_axis",
-        "x",
-        "",
-        "Sensitive axis of inclinometer 1 in its Imu frame.",
-        choices=("x", "y", "z"),
-    ),
-    Setting(
-        "topics.inclinometer_2",
-        "inclinometer_2/imu",
-        "",
-        "sensor_msgs/Imu topic of inclinometer 2 (the same topic twice for a dual-axis device).",
-    ),
-    Setting(
-        "topics.inclinometer_2_axis",
-        "x",
-        "",
-        "Sensitive axis of inclinometer 2 in its Imu frame.",
-        choices=("x", "y", "z"),
-    ),
+    *_section("topics"),
     *_section("rest"),
     *_section("window"),
     *_section("noise"),

@@ -3,10 +3,14 @@ and restored at start. A state belongs to one robot configuration: its file name
 and a fingerprint of what the estimate depends on (nominal geometry, frame convention, cable
 joints); another robot's or another configuration's state is refused.
 
-The file holds :class:`CalibrationState` and each window :class:`RestPose` field by field,
-and, while the loop recovers from a change of the robot, that change (the geometry before
-it, the poses before it, what its resolution freed), so that a restart resumes there;
-under the fields' names: the geometry as its parameter vector, arrays and tuples as lists. A figure
+The file holds :class:`CalibrationState` field by field and each window :class:`RestPose`
+sensor by sensor (each sensor's values, sigmas and counts under its
+:attr:`~..model.sensors.Sensor.record_fields`: ``readings``, ``sigma_readings``,
+``n_lengths`` for the cables, ``tilts``, ``sigma_tilts``, ``n_tilts`` for the
+inclinometers), and, while the loop recovers from a change of the robot, that change (the
+geometry before it, the poses before it, what its resolution freed), so that a restart
+resumes there; under the fields' names: the geometry as its parameter vector, arrays and
+tuples as lists. A figure
 that is not available (NaN in the engine) is written as JSON ``null`` and read back as NaN.
 Files of format 1 written before that (``NaN`` tokens, ``-1`` for a standard deviation not
 available, no ``nominal_rms_*``) still load, and so do those written before the inclinometer
@@ -31,10 +35,12 @@ from ..online.change_detection import Change
 from .settings import Settings
 from ..errors import StateError
 from ..model.geometry import N_PARAMS, N_PARAMS_V1, Geometry
+from ..model.sensors import default_sensors
 from .atomic import atomic_write
 from ..online.rest_poses import RestPose
 
 FORMAT = 1
+DEFAULT_STRUCTURE = default_sensors().structure  # the cables and two inclinometers: no mark in the fingerprint
 
 # State fields the first files of format 1 lack: they load as their defaults.
 _OPTIONAL = frozenset(
@@ -49,25 +55,32 @@ _OPTIONAL = frozenset(
     }
 )
 # Rest-pose fields of robots with elastic cables (absent from older files: None).
-_POSE_OPTIONAL = frozenset({"tensions", "stretch"})
+_POSE_OPTIONAL = ("tensions", "stretch")
 
 
 def _shapes(nominal: Geometry) -> dict[str, tuple[int, ...]]:
     """Shapes of the array fields for a robot like ``nominal`` (a geometry is its vector:
     47 entries for the 6-cable robot)."""
     m, p = nominal.n_cables, nominal.layout.n_params
-    return {
+    shapes = {
         "geometry": (p,),
         "std": (p,),
-        "noise": (3,),
-        "readings": (m,),
-        "tilts": (2,),
-        "sigma_readings": (m,),
-        "sigma_tilts": (2,),
+        "noise": (len(nominal.sensors.noise_groups),),
         "tensions": (m,),
         "stretch": (m,),
         "offset_rates": (m,),
     }
+    for sensor in nominal.sensors.all:
+        values, sigmas, _ = sensor.record_fields
+        shapes[values] = shapes[sigmas] = (sensor.rows,)
+    return shapes
+
+
+def pose_record_fields(sensors) -> tuple[str, ...]:
+    """The keys of a window pose in the file, for ``sensors``: its span, each sensor's
+    values, then sigmas, then counts, and the cables' tensions and stretch."""
+    fields_ = [f for k in range(3) for f in (s.record_fields[k] for s in sensors.all)]
+    return ("start", "end", *fields_, *_POSE_OPTIONAL)
 
 
 # What a 43-vector of the files before the inclinometer bias and scale lacks: bias1 bias2
@@ -101,6 +114,14 @@ def fingerprint(settings: Settings) -> str:
         ("robot.cable_stiffness", [0.0] * m),
     )
     later = [(k, settings[k]) for k, none in defaults if list(settings[k]) != none]
+    # Other sensors than two inclinometers: the set, and the points that fix its gauge.
+    structure = settings.sensors().structure
+    if structure[1:] != DEFAULT_STRUCTURE[1:]:
+        later.append(("sensors", [list(map(str, kind)) for kind in structure]))
+        later += [
+            (k, settings[k])
+            for k in ("convention.base_plane", "convention.platform_x_axis", "convention.platform_plane")
+        ]
     blob = json.dumps([settings[k] for k in keys] + ([later] if later else []), sort_keys=True).encode()
     return hashlib.sha256(blob).hexdigest()[:16]
 
@@ -199,7 +220,7 @@ def _recovery_record(recovery: Recovery) -> dict[str, Any]:
         "text": recovery.text,
         "before": _encode(recovery.before),
         "before_std": _encode(recovery.before_std),
-        "archived": [_record(p) for p in recovery.archived],
+        "archived": [_pose_record(p, recovery.before.sensors) for p in recovery.archived],
         "resolved": bool(recovery.resolved),
         "release": [int(i) for i in recovery.release],
         "prior_mean": _encode(recovery.prior_mean) if recovery.prior_mean is not None else None,
@@ -253,7 +274,7 @@ def save_state(
         "robot": settings["robot.name"],
         "fingerprint": fingerprint(settings),
         "state": _record(state),
-        "window": [_record(p) for p in window],
+        "window": [_pose_record(p, state.geometry.sensors) for p in window],
         "recovery": _recovery_record(recovery) if recovery is not None else None,
     }
     # JSON, not YAML: the node writes this after every update, and Python's YAML writer takes
@@ -279,18 +300,55 @@ class Saved:
     recovery: Recovery | None = None
 
 
+def _pose_record(pose: RestPose, sensors) -> dict[str, Any]:
+    """A window pose as a JSON object, sensor by sensor (see the module docstring)."""
+    record: dict[str, Any] = {"start": _encode(pose.start), "end": _encode(pose.end)}
+    for k, part in enumerate((pose.values, pose.sigmas, pose.counts)):
+        for sensor, rows in zip(sensors.all, sensors.row_slices):
+            name = sensor.record_fields[k]
+            if k == 2 and sensor is sensors.cables:  # the cables' count: the fewest over the cables
+                record[name] = int(part[rows].min())
+            else:
+                record[name] = _encode(part[rows])
+    record.update({f: _encode(getattr(pose, f)) for f in _POSE_OPTIONAL})
+    return record
+
+
+def _counts(name: str, raw: Any, rows: int) -> list[int]:
+    if not isinstance(raw, list) or len(raw) != rows:
+        raise ValueError(f"{name} must be a list of {rows} values, got {raw!r}")
+    return [_value(name, int, r, None) for r in raw]
+
+
 def _pose(record: Any, nominal: Geometry) -> RestPose:
-    pose = _from_record(RestPose, record, nominal, _POSE_OPTIONAL)
-    arrays = (pose.readings, pose.tilts, pose.sigma_readings, pose.sigma_tilts)
-    if (
-        not all(np.all(np.isfinite(a)) for a in arrays)
-        or np.any(pose.sigma_readings <= 0)
-        or np.any(pose.sigma_tilts <= 0)
-    ):
+    if not isinstance(record, dict):
+        raise ValueError(f"a RestPose must be an object, got {type(record).__name__}")
+    sensors, shapes = nominal.sensors, _shapes(nominal)
+    for name in pose_record_fields(sensors)[: -len(_POSE_OPTIONAL)]:
+        if name not in record:
+            raise ValueError(f"RestPose field {name!r} is missing")
+    parts = []
+    for k in range(3):
+        part = []
+        for sensor in sensors.all:
+            name = sensor.record_fields[k]
+            if k < 2:
+                part.append(_value(name, np.ndarray, record[name], nominal))
+            elif sensor is sensors.cables:
+                part.append([_value(name, int, record[name], nominal)] * sensor.rows)
+            else:
+                part.append(_counts(name, record[name], shapes[sensor.record_fields[0]][0]))
+        parts.append(np.concatenate(part))
+    values, sigmas, counts = parts
+    start, end = _value("start", float, record["start"], nominal), _value("end", float, record["end"], nominal)
+    optional = {
+        f: _value(f, np.ndarray, record[f], nominal) if record.get(f) is not None else None for f in _POSE_OPTIONAL
+    }
+    if not np.all(np.isfinite(values)) or not np.all(np.isfinite(sigmas)) or np.any(sigmas <= 0):
         raise ValueError("a window pose holds non-finite or non-positive values")
-    if not (math.isfinite(pose.start) and math.isfinite(pose.end) and pose.start <= pose.end):
-        raise ValueError(f"a window pose has a bad span {pose.start!r} .. {pose.end!r}")
-    return pose
+    if not (math.isfinite(start) and math.isfinite(end) and start <= end):
+        raise ValueError(f"a window pose has a bad span {start!r} .. {end!r}")
+    return RestPose(start, end, values, sigmas, counts.astype(int), nominal.n_cables, **optional)
 
 
 def load_saved(path: str | Path, settings: Settings) -> Saved:

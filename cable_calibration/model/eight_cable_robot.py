@@ -16,6 +16,8 @@ from __future__ import annotations
 import numpy as np
 
 from .geometry import FrameConvention, Geometry, to_convention
+from .sensors import SensorSet
+from .sensors.inclinometers import with_errors
 from .robot import Physics, Workspace
 
 WIDTH, DEPTH, HEIGHT = 4.0, 3.0, 3.0  # frame, metres
@@ -61,22 +63,25 @@ RADIUS_ERROR = np.round(_RNG.normal(0.0, 0.0005, 8), 5)
 REAL_GAMMA = float(np.deg2rad(0.3))
 
 
-def nominal_geometry(convention: FrameConvention = FrameConvention()) -> Geometry:
-    """The design: zero offsets, gamma 0, radii :data:`PULLEY_RADIUS`, axes +z; in ``convention``."""
-    return to_convention(_nominal_raw(), convention)
+def nominal_geometry(convention: FrameConvention = FrameConvention(), sensors: SensorSet | None = None) -> Geometry:
+    """The design: zero offsets, gamma 0, radii :data:`PULLEY_RADIUS`, axes +z; in ``convention``
+    for ``sensors`` (default: the cables and two inclinometers)."""
+    raw = _nominal_raw()
+    return to_convention(raw if sensors is None else raw.with_sensors(sensors), convention)
 
 
-def true_geometry(convention: FrameConvention = FrameConvention()) -> Geometry:
-    """The simulated real robot: the design with the deviations above, in ``convention``."""
+def true_geometry(convention: FrameConvention = FrameConvention(), sensors: SensorSet | None = None) -> Geometry:
+    """The simulated real robot: the design with the deviations above, in ``convention`` for
+    ``sensors`` (default: the cables and two inclinometers)."""
     raw = _nominal_raw()
     real = raw.replace(
         base=raw.base + BASE_ERROR,
         platform=raw.platform + PLATFORM_ERROR,
         offsets=REAL_OFFSETS,
-        gamma=REAL_GAMMA,
         pulley_radii=raw.pulley_radii + RADIUS_ERROR,
     )
-    return to_convention(real, convention)
+    real = with_errors(real, gamma=REAL_GAMMA)
+    return to_convention(real if sensors is None else real.with_sensors(sensors), convention)
 
 
 TENSION_MIN, TENSION_MAX = 5.0, 1500.0  # newtons

@@ -13,13 +13,16 @@ rotation increment taken in frame A. Every Jacobian here is with respect to that
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import InputError
-from .geometry import Geometry
 from .pose_solver import solve_poses
 from .rotations import from_euler_zyx
+
+if TYPE_CHECKING:  # (the sensors' modules, which the geometry imports, use this one)
+    from .geometry import Geometry
 
 GRAVITY = 9.80665  # m/s^2, along -z of frame A
 

@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 
 from .geometry import FrameConvention, Geometry, to_convention
+from .sensors import SensorSet
+from .sensors.inclinometers import with_errors
 
 NOMINAL_BASE = np.array(  # Table 1
     [[0, 0, 0], [0, 0, 0], [0.8189, 0, 0], [0.8189, 0, 0], [0.4095, 0.7092, 0], [0.4095, 0.7092, 0]], dtype=float
@@ -42,11 +44,16 @@ REAL_OFFSETS = np.array([0.012, -0.008, 0.005, -0.015, 0.009, -0.004])
 REAL_GAMMA = np.deg2rad(0.5)
 
 
-def nominal_geometry() -> Geometry:
-    """Tables 1 and 3, zero offsets, gamma 0; already in the default frame convention."""
-    return Geometry(NOMINAL_BASE, NOMINAL_PLATFORM)
+def nominal_geometry(sensors: SensorSet | None = None, convention: FrameConvention = FrameConvention()) -> Geometry:
+    """Tables 1 and 3, zero offsets, gamma 0; already in the default frame convention.
+    ``sensors``: what measures it (default: the cables and two inclinometers; other sensors
+    move it into ``convention`` for them)."""
+    nominal = Geometry(NOMINAL_BASE, NOMINAL_PLATFORM)
+    return nominal if sensors is None else to_convention(nominal.with_sensors(sensors), convention)
 
 
-def true_geometry(convention: FrameConvention = FrameConvention()) -> Geometry:
-    """Tables 2 and 4 with :data:`REAL_OFFSETS` and :data:`REAL_GAMMA`, moved into ``convention``."""
-    return to_convention(Geometry(REAL_BASE, REAL_PLATFORM, REAL_OFFSETS, REAL_GAMMA), convention)
+def true_geometry(convention: FrameConvention = FrameConvention(), sensors: SensorSet | None = None) -> Geometry:
+    """Tables 2 and 4 with :data:`REAL_OFFSETS` and :data:`REAL_GAMMA`, moved into ``convention``
+    for ``sensors`` (default: the cables and two inclinometers)."""
+    real = with_errors(Geometry(REAL_BASE, REAL_PLATFORM, REAL_OFFSETS), gamma=REAL_GAMMA)
+    return to_convention(real if sensors is None else real.with_sensors(sensors), convention)

@@ -11,6 +11,9 @@ import numpy as np
 from ..setting import setting
 from .geometry import Geometry
 from .kinematics import home_pose
+from .sensors import SensorSet
+from .sensors.cables import Cables
+from .sensors.inclinometers import Inclinometers
 from .statics import tensions_within_limits
 
 
@@ -75,22 +78,19 @@ class Workspace:
 
 @dataclass(frozen=True)
 class Noise:
-    """Standard deviations of one sensor sample: encoder (metres) and inclinometer (radians);
-    ``cable_resolution``: the encoder's count (metres, 0 for none), whose rounding a dwell's
-    averaging does not remove at rest."""
+    """Standard deviations of one sample of the simulated robot's sensors: encoder (metres)
+    and inclinometer (radians); ``cable_resolution``: the encoder's count (metres, 0 for
+    none), whose rounding a dwell's averaging does not remove at rest. The defaults are the
+    sensors' settings' (``noise.cable``, ``noise.tilt``, ``noise.cable_resolution``, declared
+    with them: :mod:`.sensors`); :meth:`of` reads them off a configured sensor set."""
 
-    cable: float = setting(10e-6, "m", "Standard deviation of one encoder sample.", low=0.0, low_open=True)
-    tilt: float = setting(
-        float(np.deg2rad(0.001)),
-        "rad",
-        "Standard deviation of one inclinometer sample (0.001 deg).",
-        low=0.0,
-        low_open=True,
-    )
-    cable_resolution: float = setting(
-        0.0,
-        "m",
-        "Encoder count (quantization step) of the cable lengths; 0: none. Its rounding error at rest is a floor of a "
-        "dwell mean's standard deviation.",
-        low=0.0,
-    )
+    cable: float = Cables.noise
+    tilt: float = Inclinometers.noise
+    cable_resolution: float = Cables.resolution
+
+    @classmethod
+    def of(cls, sensors: SensorSet) -> "Noise":
+        """The per-sample noise the configured ``sensors`` are set to (a sensor the set lacks:
+        its default)."""
+        inclinometers = sensors.get(Inclinometers.kind) or Inclinometers()
+        return cls(sensors.cables.noise, inclinometers.noise, sensors.cables.resolution)

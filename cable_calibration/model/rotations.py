@@ -68,3 +68,18 @@ def from_euler_zyx(yaw, pitch, roll) -> np.ndarray:
 def rot_z(angle: float | np.ndarray) -> np.ndarray:
     """Rotation about the z axis by ``angle`` (radians); shape (..., 3, 3)."""
     return from_euler_zyx(angle, 0.0, 0.0)
+
+
+def rot_x(angle: float | np.ndarray) -> np.ndarray:
+    """Rotation about the x axis by ``angle`` (radians); shape (..., 3, 3)."""
+    return from_euler_zyx(0.0, 0.0, angle)
+
+
+def roll_pitch_yaw(rotation: np.ndarray) -> np.ndarray:
+    """The ZYX angles (N, 3; roll, pitch, yaw, radians) of rotations (N, 3, 3) (B to A):
+    ``R = Rz(yaw) Ry(pitch) Rx(roll)``."""
+    rotation = np.asarray(rotation, dtype=float)
+    roll = np.arctan2(rotation[:, 2, 1], rotation[:, 2, 2])
+    pitch = -np.arcsin(np.clip(rotation[:, 2, 0], -1.0, 1.0))
+    yaw = np.arctan2(rotation[:, 1, 0], rotation[:, 0, 0])
+    return np.column_stack([roll, pitch, yaw])

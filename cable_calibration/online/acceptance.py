@@ -37,9 +37,9 @@ class AcceptanceRules:
     """``holdout_fraction``: share of the window held out of the trial fit (at least
     ``min_holdout`` poses). ``max_condition``:
     of the column-scaled identification Jacobian. ``max_std``: largest standard deviation of a
-    length (m). ``max_deviation``: largest change of a coordinate or offset from the nominal
-    (m); ``max_gamma_deviation`` (rad); ``max_bias_deviation`` (rad) and ``max_scale_deviation``
-    (dimensionless) for the inclinometers' zero bias and scale factor. ``holdout_tolerance``:
+    length (m). ``max_deviation``: largest change of a length (a coordinate, an offset, a
+    radius) from the nominal (m); the other parameters' bounds are their sensors' settings
+    (:meth:`~..model.sensors.Sensor.deviation_bounds`). ``holdout_tolerance``:
     how many standard errors worse than the current geometry the new one may score on the
     held-out poses (0: no worse on average). ``misfit_factor`` and ``misfit_gain``: when a
     fit's noise scales show a model error, and how much better on held-out poses it must
@@ -58,19 +58,6 @@ class AcceptanceRules:
     max_std: float = setting(5e-3, "m", "Largest standard deviation of a length accepted.", low=0.0, low_open=True)
     max_deviation: float = setting(
         0.15, "m", "Largest change of a coordinate or offset from the nominal accepted.", low=0.0, low_open=True
-    )
-    max_gamma_deviation: float = setting(
-        0.1, "rad", "Largest change of gamma from the nominal accepted.", low=0.0, low_open=True
-    )
-    max_bias_deviation: float = setting(
-        0.01,
-        "rad",
-        "Largest change of an inclinometer's zero bias from the nominal accepted (0.57 deg).",
-        low=0.0,
-        low_open=True,
-    )
-    max_scale_deviation: float = setting(
-        0.02, "", "Largest change of an inclinometer's scale factor from the nominal accepted.", low=0.0, low_open=True
     )
     holdout_tolerance: float = setting(
         2.0,
@@ -281,7 +268,9 @@ def _holdout_reasons(rules: AcceptanceRules, holdout: HoldoutScore) -> list[str]
 
 
 def _bounds_reasons(geometry: Geometry, nominal: Geometry, rules: AcceptanceRules) -> list[str]:
-    """Why ``geometry`` is out of the bounds around the nominal (none: it is within)."""
+    """Why ``geometry`` is out of the bounds around the nominal (none: it is within): its
+    lengths (``max_deviation``), and each block a sensor bounds (the inclinometers' gamma,
+    biases and scales: their own settings)."""
     lay = geometry.layout
     delta = geometry.to_vector() - nominal.to_vector()
     reasons = []
@@ -289,10 +278,14 @@ def _bounds_reasons(geometry: Geometry, nominal: Geometry, rules: AcceptanceRule
     if lengths.max() > rules.max_deviation:
         far = f"{lengths.max() * 1e3:.1f} mm from the nominal > {rules.max_deviation * 1e3:.0f} mm"
         reasons.append(f"out of bounds: {far}")
-    if abs(delta[lay.gamma]) > rules.max_gamma_deviation:
-        reasons.append(f"out of bounds: gamma {delta[lay.gamma]:.3g} rad from the nominal")
-    if np.max(np.abs(delta[lay.bias])) > rules.max_bias_deviation:
-        reasons.append(f"out of bounds: inclinometer bias {np.max(np.abs(delta[lay.bias])):.3g} rad from the nominal")
-    if np.max(np.abs(delta[lay.scale])) > rules.max_scale_deviation:
-        reasons.append(f"out of bounds: inclinometer scale {np.max(np.abs(delta[lay.scale])):.3g} from the nominal")
+    for sensor in nominal.sensors.others:
+        for block, limit, words in sensor.deviation_bounds():
+            where = lay.slice(block)
+            if where is None:
+                continue
+            change = delta[where]
+            largest = float(change[0]) if change.size == 1 else float(np.max(np.abs(change)))  # a lone one signed
+            if abs(largest) > limit:
+                unit = lay.units[where.start]
+                reasons.append(f"out of bounds: {words} {largest:.3g}{' ' + unit if unit else ''} from the nominal")
     return reasons

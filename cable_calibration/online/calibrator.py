@@ -38,6 +38,16 @@ from .window import PoseWindow
 STALE = "stale: the window or the geometry changed while it ran"
 
 
+def residual_rms(result) -> dict[str, float]:
+    """The RMS residual of each sensor of a fit, in its readings' units, by its ``rms_name``
+    (``cable`` m, ``tilt`` rad)."""
+    sensors = result.geometry.sensors
+    resid = result.measured_residuals
+    return {
+        s.rms_name: float(np.sqrt(np.mean(resid[:, rows] ** 2))) for s, rows in zip(sensors.all, sensors.row_slices)
+    }
+
+
 class Calibrator:
     """The calibration loop of one robot (see the module docstring)."""
 
@@ -51,9 +61,10 @@ class Calibrator:
         self.home = config.home if config.home is not None else Workspace().home(self.nominal)
         self.period = config.schedule.period_s
         self.min_poses = config.window.min_poses
-        self.extractor = RestPoseExtractor(config.rest, self.nominal.n_cables)
+        self.sensors = self.nominal.sensors
+        self.extractor = RestPoseExtractor(config.rest, self.sensors)
         self.stretch = StretchSource(self.nominal.n_cables, config.stiffness, config.physics)
-        self.window = PoseWindow(config.window.size, config.window.max_age_s)
+        self.window = PoseWindow(config.window.size, config.window.max_age_s, sensors=self.sensors)
         self.detector = ChangeDetector(config.change, config.convention, self.nominal.layout)
         self.counters = LoopCounters()
         self.generation = 0
@@ -64,13 +75,20 @@ class Calibrator:
         self._last_run: float | None = None
         self._new_poses = 0
         self._fitted: set[tuple[float, float]] = set()  # keys of the rest poses the current geometry was fitted on
-        self._noise_factors = np.ones(3)  # the current geometry's fit's noise factors (cables, inclinometers 1, 2)
+        self._noise_factors = self._no_factors()  # the current geometry's fit's noise factors, one per noise group
         self._rates = RateEstimate.none(self.nominal.n_cables)  # the creep the current geometry follows
         self.state = self.nominal_state()
 
     def nominal_state(self) -> CalibrationState:
         std = np.full(self.nominal.layout.n_params, np.nan)  # not estimated: not available
-        return CalibrationState(geometry=self.nominal, std=std, offset_rates=np.zeros(self.nominal.n_cables))
+        noise = np.full(len(self.sensors.noise_groups), np.nan)
+        return CalibrationState(
+            geometry=self.nominal, std=std, noise=noise, offset_rates=np.zeros(self.nominal.n_cables)
+        )
+
+    def _no_factors(self) -> np.ndarray:
+        """The noise factors of no fit: 1 for each noise group (the dwells' own noise)."""
+        return np.ones(len(self.sensors.noise_groups))
 
     @property
     def fitted(self) -> frozenset[tuple[float, float]]:
@@ -92,8 +110,10 @@ class Calibrator:
             self.now = taken
         return self._take(done)
 
-    def add_tilt(self, sensor: int, stamp: float, tilt: float) -> list[RestPose]:
-        return self._take(self.extractor.add_tilt(sensor, stamp, tilt))
+    def add_sample(self, stream: int, stamp: float, value) -> list[RestPose]:
+        """A sample of the sensors' stream ``stream`` (:attr:`~..model.sensors.SensorSet.streams`:
+        e.g. an inclinometer's tilt, radians); returns the rest poses it completed."""
+        return self._take(self.extractor.add_sample(stream, stamp, value))
 
     def flush(self) -> list[RestPose]:
         """End of data: finish the dwells still open."""
@@ -290,13 +310,15 @@ class Calibrator:
     def state_of(self, outcome: Outcome) -> CalibrationState:
         """The state an accepted outcome makes when installed on the current one."""
         job, r = outcome.job, outcome.result
+        rms = residual_rms(r)
+        groups = len(self.sensors.noise_groups)
         return replace(
             self.state,
             geometry=r.geometry,
             std=r.std.copy(),
             status="calibrated",
-            residual_rms_cable=float(np.sqrt(np.mean(r.cable_residuals**2))),
-            residual_rms_tilt=float(np.sqrt(np.mean(r.tilt_residuals**2))),
+            residual_rms_cable=rms["cable"],
+            residual_rms_tilt=rms.get("tilt", float("nan")),
             chi2_dof=r.chi2_dof,
             poses_used=r.n_poses,
             condition_number=r.condition_number,
@@ -304,7 +326,11 @@ class Calibrator:
             updates=self.state.updates + 1,
             nominal_rms_cable=outcome.nominal.rms_cable if outcome.nominal else float("nan"),
             nominal_rms_tilt=outcome.nominal.rms_tilt if outcome.nominal else float("nan"),
-            noise=np.full(3, np.nan) if outcome.scales is None else per_sample_noise(job.poses, outcome.scales.factors),
+            noise=(
+                np.full(groups, np.nan)
+                if outcome.scales is None
+                else per_sample_noise(job.poses, outcome.scales.factors, self.sensors)
+            ),
             offset_rates=outcome.rates.rates.copy() if outcome.rates is not None else np.zeros(self.nominal.n_cables),
         )
 
@@ -362,7 +388,7 @@ class Calibrator:
         self._new_poses = 0
         self._last_run = None
         self._fitted = set()
-        self._noise_factors = np.ones(3)
+        self._noise_factors = self._no_factors()
         self._rates = RateEstimate.none(self.nominal.n_cables)
         self.recovery = None
         self.change_notice = ""
@@ -375,7 +401,7 @@ class Calibrator:
         self.window.clear()
         self.detector.disarm()
         self.state = replace(state, status="restored")
-        self._noise_factors = np.ones(3)  # the window is weighed by the dwells' own noise until the next fit
+        self._noise_factors = self._no_factors()  # the window is weighed by the dwells' own noise until the next fit
         rates = np.asarray(state.offset_rates, dtype=float)
         self._rates = RateEstimate(rates, np.full(len(rates), np.nan), rates != 0)
         self.recovery = recovery

@@ -80,12 +80,13 @@ class ChangeSettings:
 
 @dataclass(frozen=True)
 class ParameterGroup:
-    """A small group of parameters that can change together: ``name`` in words, ``kind``
-    ('base', 'platform', 'offset', 'mounting' or 'zero'), ``cable`` (0-based, -1 for the
-    inclinometers), ``labels`` of its coordinates, and ``basis`` (P, d): how a change of
-    its d coordinates moves the convention's P free parameters (to first order). For an
-    anchor, a point or an offset the basis picks their free parameters; for the
-    inclinometer block turned on the platform (``mounting``, a rotation vector w in B,
+    """A small group of parameters that can change together (a sensor's
+    :class:`~..model.sensors.ChangeGroup` over the convention's free parameters): ``name``
+    in words, ``kind`` how its change is said ('point', 'offset', 'mounting' or 'angles'),
+    ``cable`` (0-based, -1 for none), ``labels`` of its coordinates, and ``basis`` (P, d):
+    how a change of its d coordinates moves the convention's P free parameters (to first
+    order). For an anchor, a point or an offset the basis picks their free parameters; for
+    the inclinometer block turned on the platform (``mounting``, a rotation vector w in B,
     radians) it moves every platform point by ``-w x b_i``: frame B is the inclinometers',
     so when they turn, the points turn the other way in it."""
 
@@ -106,50 +107,23 @@ class ParameterGroup:
 
 
 def parameter_groups(convention: FrameConvention, geometry) -> tuple[ParameterGroup, ...]:
-    """The groups a change is named with, under ``convention`` at ``geometry`` (a group whose
-    parameters the gauge fixes entirely, such as the origin's anchor, has none to change and
-    is left out: a move of it shows as a move of the others). ``released`` of a group gives
-    indices among the free parameters."""
-    lay = geometry.layout
-    free = convention.free(lay)
-    position = {int(i): j for j, i in enumerate(free)}
-    p = len(free)
+    """The groups a change is named with, under ``convention`` at ``geometry``: each sensor's
+    (:meth:`~..model.sensors.Sensor.change_groups`: each base anchor, platform point and
+    encoder offset, the inclinometers' zero, the inclinometer block turned), over the free
+    parameters. A coordinate the gauge fixes is no coordinate of a group, and a group whose
+    parameters it fixes entirely, such as the origin's anchor, has none to change and is left
+    out: a move of it shows as a move of the others. ``released`` of a group gives indices
+    among the free parameters."""
+    layout = geometry.layout
+    free = convention.free(layout)
     groups = []
-
-    def pick(name, kind, cable, indices, labels):
-        kept = [(int(i), lab) for i, lab in zip(indices, labels) if int(i) in position]
-        if kept:
-            basis = np.zeros((p, len(kept)))
-            for col, (i, _) in enumerate(kept):
-                basis[position[i], col] = 1.0
-            groups.append(ParameterGroup(name, kind, cable, tuple(lab for _, lab in kept), basis))
-
-    m = lay.n_cables
-    for i in range(m):
-        pick(f"base anchor {i + 1}", "base", i, range(lay.base.start + 3 * i, lay.base.start + 3 * i + 3), AXES)
-    for i in range(m):
-        pick(
-            f"platform point {i + 1}",
-            "platform",
-            i,
-            range(lay.platform.start + 3 * i, lay.platform.start + 3 * i + 3),
-            AXES,
-        )
-    for i in range(m):
-        pick(f"cable {i + 1} offset", "offset", i, [lay.offsets.start + i], ("rho",))
-    pick("inclinometer zero", "zero", -1, [lay.bias.start, lay.bias.start + 1], ("bias1", "bias2"))
-    # The block turned by w: b_i -> b_i - w x b_i, i.e. d b_i / d w = [b_i]_x.
-    basis = np.zeros((p, 3))
-    for i, b in enumerate(np.asarray(geometry.platform, dtype=float)):
-        cross = np.array(
-            [[0.0, -b[2], b[1]], [b[2], 0.0, -b[0]], [-b[1], b[0], 0.0]]
-        )  # [b]_x: [b]_x w = b x w = -w x b
-        for axis in range(3):
-            index = lay.platform.start + 3 * i + axis
-            if index in position:
-                basis[position[index]] = cross[axis]
-    if np.any(basis):
-        groups.append(ParameterGroup("inclinometers remounted", "mounting", -1, ("x", "y", "z"), basis))
+    for sensor in geometry.sensors.all:
+        for g in sensor.change_groups(geometry, layout):
+            basis = g.basis[free]
+            kept = np.flatnonzero(np.any(basis != 0, axis=0))
+            if kept.size:
+                labels = tuple(g.labels[k] for k in kept)
+                groups.append(ParameterGroup(g.name, g.style, g.cable, labels, np.ascontiguousarray(basis[:, kept])))
     return tuple(groups)
 
 
@@ -167,7 +141,7 @@ class GroupChange:
         sd = float(np.max(self.std))
         if g.kind == "offset":
             return f"{g.name} {self.delta[0] * 1e3:+.2f} mm +- {sd * 1e3:.2f}"
-        if g.kind in ("base", "platform"):
+        if g.kind == "point":
             values = dict(zip(g.labels, self.delta))
             words = ", ".join(f"{values.get(axis, 0.0) * 1e3:.2f}" for axis in AXES)
             return f"{g.name} moved ({words}) mm +- {sd * 1e3:.2f}"
@@ -245,8 +219,8 @@ class ChangeDetector:
         return len(self._memory)
 
     def add(self, start: float, stamp: float, z: np.ndarray, factor: np.ndarray, theta: np.ndarray) -> Change | None:
-        """One new rest pose (its dwell's ``start`` and mid ``stamp``, s; ``z`` (m - 4,) and ``factor``
-        (m - 4, P) at the geometry whose free parameters are ``theta`` (P,): the armed geometry at
+        """One new rest pose (its dwell's ``start`` and mid ``stamp``, s; ``z`` (R - 6,) and ``factor``
+        (R - 6, P) at the geometry whose free parameters are ``theta`` (P,): the armed geometry at
         that stamp). Returns the change it reveals, or None."""
         if not self.armed:
             return None

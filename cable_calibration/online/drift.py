@@ -48,7 +48,9 @@ def corrected(obs: Observations, stamps: np.ndarray, now: float, rates: np.ndarr
     if not np.any(rates):
         return obs
     shift = (np.asarray(stamps, dtype=float) - now)[:, None] * rates[None, :]
-    return Observations(obs.readings + shift, obs.tilts, obs.sigma_readings, obs.sigma_tilts, obs.stretch)
+    values = obs.values.copy()
+    values[:, : obs.n_cables] = obs.readings + shift
+    return obs.with_values(values)
 
 
 def advanced(geometry: Geometry, rates: np.ndarray, seconds: float) -> Geometry:

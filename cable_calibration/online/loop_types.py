@@ -68,8 +68,9 @@ class CalibrationState:
     0 for the parameters the convention fixes. Throughout the engine NaN means "not
     available": the nominal's std (it is not estimated) and figures not yet computed; the
     published parameters write it as -1. ``updated_at``: stamp (s) of the last accepted
-    update, 0 for none. ``status``: 'nominal', 'restored' or 'calibrated'. ``noise`` (3,):
-    the per-sample noise the residuals imply for the cables (m), inclinometer 1 and 2 (rad):
+    update, 0 for none. ``status``: 'nominal', 'restored' or 'calibrated'. ``noise`` (G,):
+    the per-sample noise the residuals imply for each noise group of the sensors (with two
+    inclinometers the cables (m), inclinometer 1 and 2 (rad)):
     the configured noise times the fit's noise factors (see
     :mod:`~cable_calibration.estimation.noise_components`); ``chi2_dof`` is then that of the
     fit under the rescaled noise. ``offset_rates`` (m,, m/s): the creep of each encoder
@@ -138,7 +139,9 @@ class Job:
     convention: FrameConvention
     options: IdentificationOptions
     rules: AcceptanceRules
-    noise_factors: np.ndarray = field(default_factory=lambda: np.ones(3))  # of the current geometry's fit
+    noise_factors: np.ndarray = field(
+        default_factory=lambda: np.ones(3)
+    )  # of the current geometry's fit, per noise group
     stamps: np.ndarray | None = None
     rates: RateEstimate = field(default_factory=RateEstimate.none)
     track_drift: bool = False
@@ -170,7 +173,7 @@ class TrialStart:
 class Outcome:
     """A finished :class:`Job`: the identification that was validated and is installed if
     accepted (None if none ran), the decision, and, when accepted, the information factors
-    (N, m - 4, P) of every window pose at the new geometry with the poses found for them
+    (N, R - 6, P) of every window pose at the new geometry with the poses found for them
     (``position``, ``rotation``), the covariance (P, P) of the free parameters, how the
     nominal explains the same window, and which poses the fit used (``train``);
     ``scales``: the noise factors per sensor group the fit found; ``rates``: the creep it

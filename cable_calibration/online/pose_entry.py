@@ -29,7 +29,7 @@ from .window import WindowEntry
 @dataclass(frozen=True)
 class PoseEntry:
     """A rest pose solved at ``geometry``: its window ``entry`` and, when asked for, its
-    normalized projected residual ``z`` (m - 4,) for the change test (None otherwise)."""
+    normalized projected residual ``z`` (R - 6,) for the change test (None otherwise)."""
 
     entry: WindowEntry
     z: np.ndarray | None
@@ -55,10 +55,10 @@ def pose_entry(
     with_residual: bool,
 ) -> PoseEntry | None:
     """``pose`` solved at ``geometry`` from ``start`` (p, R), or None if it hangs in the wrong
-    assembly mode; ``noise_factors`` (cables, inclinometers 1, 2) weigh it as the window's
+    assembly mode; ``noise_factors`` (one per noise group of its sensors) weigh it as the window's
     members are; ``free``: the parameters of the factor; ``with_residual``: also its
     projected residual (the change detector listens)."""
-    obs = observations_of([pose])
+    obs = observations_of([pose], geometry.sensors)
     # A start for the joint fit, not the final pose: a loose tolerance is plenty.
     position, rotation, _ = refine_poses(geometry, obs, *start, rtol=1e-6, max_iterations=30)
     # Tensions under a geometry still centimetres off are not a safe test (legitimate
@@ -67,7 +67,7 @@ def pose_entry(
         return None
     if stretch.elastic:
         pose = stretch.apply(pose, geometry, position, rotation)
-        obs = observations_of([pose])
+        obs = observations_of([pose], geometry.sensors)
     sig = scaled(obs, noise_factors)
     z = None
     if with_residual:

@@ -76,7 +76,7 @@ def estimate_turn(
         p, r, _ = refine_poses(current, obs, position, rotation)
         z, f = projected_residuals(current, p, r, obs.values, obs.sigmas, obs.stretch)
         basis = next(g.basis for g in parameter_groups(convention, current) if g.kind == "mounting")
-        x = f[:, :, free] @ basis  # (N, m - 4, 3)
+        x = f[:, :, free] @ basis  # (N, R - 6, 3)
         step = np.linalg.lstsq(x.reshape(-1, 3), z.reshape(-1), rcond=None)[0]
         turn = turn + step
         current = turned(geometry, turn)

@@ -1,22 +1,24 @@
 """Rest-pose extraction: dwells found in the raw sensor streams and averaged into poses.
 
-Inclinometers read tilt only at rest (motion adds acceleration to what they measure), so the
-calibration uses dwells: spans where every cable length holds still. Streams arrive sample
-by sample, unsynchronized and at their own rates; everything is driven by the samples'
-stamps (seconds), never by a clock, so a replay gives the same poses as the live run.
+Inclinometers read tilt only at rest (motion adds acceleration to what they measure), and
+every sensor's noise averages down over a dwell, so the calibration uses dwells: spans where
+every cable length holds still. Streams arrive sample by sample, unsynchronized and at their
+own rates; everything is driven by the samples' stamps (seconds), never by a clock, so a
+replay gives the same poses as the live run.
 
 A run of cable-length samples lasts while every cable stays within ``length_tolerance`` of
 the run's mean (a lone sample off it is a spike and is dropped; three in a row are motion).
 When it ends (the lengths move, the stream pauses longer than ``max_gap``, or time jumps
 backwards) it is judged: its first ``settle_time`` (the platform still swinging) and last
 ``trim_time`` (motion starting) are dropped, and what is left must last ``min_duration``.
-It is then finished once the tilt streams have passed its end (or after ``max_latency`` of
-stream time): each channel is cleaned of outliers by median and MAD (the scale floored at
-half the noise, and for counted readings at one count), the tilts must be steady (robust
-spread under ``max_tilt_spread``) and both inclinometers must have spoken, and the kept
-samples are averaged.
+It is then finished once every other configured stream (the sensors' :class:`~..model.sensors.Stream`:
+each inclinometer, ...) has passed its end (or after ``max_latency`` of stream time): each
+channel is cleaned of outliers by median and MAD (the scale floored at half the noise, and
+for counted readings at one count), each stream must be steady (robust spread under its
+``max_spread``) and must have spoken (``min_samples``), and the kept samples are averaged.
+With no other stream configured (cables alone), a dwell waits for nothing.
 
-Each dwell mean comes with its standard deviation per stream (:mod:`.dwell_noise`:
+Each dwell mean comes with its standard deviation per channel (:mod:`.dwell_noise`:
 correlated noise pooled over the dwells, the quantization floor of counted readings).
 Stamps are checked per stream first (:mod:`.stamp_gate`): a glitch is dropped and a jump
 waits for the samples that confirm it.
@@ -30,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..model.measurement import Observations
-from ..model.robot import Noise
+from ..model.sensors import SensorSet, default_sensors
 from ..setting import setting
 from .dwell_noise import NoisePool, dwell_sigma, lag_sums
 from .stamp_gate import StampGate
@@ -40,9 +42,9 @@ SUSPECTS_FOR_MOTION = 3  # consecutive off-mean length samples that mean the rob
 
 @dataclass(frozen=True)
 class RestSettings:
-    """Thresholds of the dwell detector (seconds, metres, radians); see the module docstring.
-    ``cable_noise`` and ``tilt_noise`` are one sample's standard deviations (for correlated
-    noise the marginal one), ``cable_resolution`` the encoder count (metres, 0: none)."""
+    """Thresholds of the dwell detector (seconds, metres); see the module docstring. The
+    sensors' own rules (noise, counts, steadiness) are theirs
+    (:class:`~..model.sensors.Stream`, the cables' ``noise`` and ``resolution``)."""
 
     length_tolerance: float = setting(
         1e-4, "m", "A dwell lasts while every cable stays this close to the dwell's mean.", low=0.0, low_open=True
@@ -56,15 +58,9 @@ class RestSettings:
         0.25, "s", "A pause of the cable stream longer than this ends a dwell.", low=0.0, low_open=True
     )
     max_latency: float = setting(
-        0.5, "s", "How long a finished dwell waits for late inclinometer samples.", low=0.0, low_open=True
-    )
-    min_tilt_samples: int = setting(
-        10, "", "Fewer inclinometer samples than this in a dwell: that sensor is silent.", low=1
-    )
-    max_tilt_spread: float = setting(
-        1e-4,
-        "rad",
-        "Robust spread of the tilt over a dwell above which the platform is not at rest.",
+        0.5,
+        "s",
+        "How long a finished dwell waits for late samples of the other sensors (inclinometers ...).",
         low=0.0,
         low_open=True,
     )
@@ -77,30 +73,25 @@ class RestSettings:
     )
     max_outlier_fraction: float = 0.2
     max_samples: int = 5000
-    cable_noise: float = (
-        Noise.cable
-    )  # the settings noise.cable, noise.tilt and noise.cable_resolution (declared on Noise)
-    tilt_noise: float = Noise.tilt
-    cable_resolution: float = Noise.cable_resolution
 
 
 @dataclass(frozen=True)
 class RestPose:
-    """One averaged dwell. ``readings`` (m,) metres and ``tilts`` (2,) radians with their
-    standard deviations; ``start``/``end``: the span averaged (stamps, seconds); counts of the
-    samples kept. ``tensions`` (m,) newtons: the mean of the cables' measured tensions
-    (JointState effort) over the span, or None where the driver gave none. ``stretch``
-    (m,): the cables' stretch factors ``1 + T / EA`` the loop found for the pose
-    (:mod:`cable_calibration.online.stretch_source`; None: rigid)."""
+    """One averaged dwell. ``values`` (R,) and ``sigmas`` (R,): the mean of each row of the
+    sensor set (the ``n_cables`` encoder readings first, metres; then each other sensor's,
+    e.g. the inclinometers' tilts, radians) and its standard deviation; ``counts`` (R,): the
+    samples kept for each row (the cables': the fewest kept over the cables);
+    ``start``/``end``: the span averaged (stamps, seconds). ``tensions`` (m,) newtons: the
+    mean of the cables' measured tensions (JointState effort) over the span, or None where
+    the driver gave none. ``stretch`` (m,): the cables' stretch factors ``1 + T / EA`` the
+    loop found for the pose (:mod:`cable_calibration.online.stretch_source`; None: rigid)."""
 
     start: float
     end: float
-    readings: np.ndarray
-    tilts: np.ndarray
-    sigma_readings: np.ndarray
-    sigma_tilts: np.ndarray
-    n_lengths: int
-    n_tilts: tuple[int, int]
+    values: np.ndarray
+    sigmas: np.ndarray
+    counts: np.ndarray
+    n_cables: int
     tensions: np.ndarray | None = None
     stretch: np.ndarray | None = None
 
@@ -111,22 +102,42 @@ class RestPose:
         would not do, CPython reuses the ids of freed objects.)"""
         return (self.start, self.end)
 
+    @property
+    def readings(self) -> np.ndarray:
+        """(m,) the encoder readings, metres."""
+        return self.values[: self.n_cables]
 
-def observations_of(poses: list[RestPose], n_cables: int | None = None) -> Observations:
-    """The engine's observations of a list of rest poses (of ``n_cables`` cables; by default
-    as many as the poses' readings). The poses' stretch factors go with them where any pose
-    has some (1, rigid, for a pose without)."""
-    m = n_cables if n_cables is not None else (len(poses[0].readings) if poses else 6)
+    @property
+    def sigma_readings(self) -> np.ndarray:
+        return self.sigmas[: self.n_cables]
+
+    @property
+    def n_lengths(self) -> int:
+        """Cable-length samples kept (the fewest over the cables)."""
+        return int(self.counts[0])
+
+    def of(self, sensors: SensorSet, kind: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The values, sigmas and counts of the rows of the sensor of ``kind`` in ``sensors``
+        (the set the pose was averaged for)."""
+        rows = sensors.rows_of(kind)
+        if rows is None:
+            raise KeyError(f"no {kind} among {sensors.describe()}")
+        return self.values[rows], self.sigmas[rows], self.counts[rows]
+
+
+def observations_of(poses: list[RestPose], sensors: SensorSet | None = None) -> Observations:
+    """The engine's observations of a list of rest poses, averaged for ``sensors`` (default:
+    their cables and two inclinometers). The poses' stretch factors go with them where any
+    pose has some (1, rigid, for a pose without)."""
+    if sensors is None:
+        sensors = default_sensors(poses[0].n_cables if poses else 6)
+    m, rows = sensors.cables.n_cables, sensors.rows
     stretch = None
     if any(p.stretch is not None for p in poses):
         stretch = np.array([p.stretch if p.stretch is not None else np.ones(m) for p in poses]).reshape(-1, m)
-    return Observations(
-        np.array([p.readings for p in poses]).reshape(-1, m),
-        np.array([p.tilts for p in poses]).reshape(-1, 2),
-        np.array([p.sigma_readings for p in poses]).reshape(-1, m),
-        np.array([p.sigma_tilts for p in poses]).reshape(-1, 2),
-        stretch,
-    )
+    values = np.array([p.values for p in poses]).reshape(-1, rows)
+    sigmas = np.array([p.sigmas for p in poses]).reshape(-1, rows)
+    return Observations(values, sigmas, sensors, stretch)
 
 
 @dataclass
@@ -134,7 +145,7 @@ class _Dwell:
     start: float  # first sample of the run
     end: float  # last sample of the run
     epoch: int = 0  # of the cable stream
-    tilt_epochs: tuple[int, int] = (0, 0)  # of the tilt streams when the run ended
+    stream_epochs: tuple[int, ...] = ()  # of the other streams when the run ended
     stamps: list = field(default_factory=list)
     lengths: list = field(default_factory=list)
     efforts: list = field(default_factory=list)  # per sample: (m,) newtons or None
@@ -174,32 +185,37 @@ def _robust_mean(values: np.ndarray, noise: float, threshold: float, resolution:
 
 
 class RestPoseExtractor:
-    """Streaming dwell detector. Feed it with :meth:`add_lengths` and :meth:`add_tilt`; each
-    returns the rest poses that sample completed. :attr:`counts` tallies dwells found, kept
-    and rejected (by reason) and samples dropped (by reason)."""
+    """Streaming dwell detector of a robot measured by ``sensors`` (default: six cables and
+    two inclinometers). Feed it with :meth:`add_lengths` and :meth:`add_sample` (stream k of
+    :attr:`~..model.sensors.SensorSet.streams`); each returns the rest poses that sample
+    completed. :attr:`counts` tallies dwells found, kept and rejected (by reason) and
+    samples dropped (by reason)."""
 
-    def __init__(self, settings: RestSettings = RestSettings(), n_cables: int = 6):
+    def __init__(self, settings: RestSettings = RestSettings(), sensors: SensorSet | None = None):
         self.settings = settings
-        self.n_cables = n_cables
+        self.sensors = default_sensors() if sensors is None else sensors
+        self.n_cables = self.sensors.cables.n_cables
+        self.streams = self.sensors.streams
+        k = len(self.streams)
         self.counts: Counter = Counter()
         self._run: _Dwell | None = None
-        self._sum = np.zeros(n_cables)
+        self._sum = np.zeros(self.n_cables)
         self._last_length: float | None = None
-        self._last_tilt: list[float | None] = [None, None]
-        self._tilts: list[deque] = [deque(), deque()]  # (epoch, stamp, tilt) per inclinometer
+        self._last_sample: list[float | None] = [None] * k
+        self._samples: list[deque] = [deque() for _ in range(k)]  # (epoch, stamp, values) per stream
         # Each stream counts its backward time jumps (a bag played in a loop, a sim-time reset).
-        # A dwell takes the tilt samples of the epochs the tilt streams were in when it ended,
-        # never a later (or earlier) pass's samples with the same stamps.
+        # A dwell takes the samples of the epochs the streams were in when it ended, never a
+        # later (or earlier) pass's samples with the same stamps.
         self._length_epoch = 0
         self._epoch_start: float | None = None
-        self._tilt_epoch = [0, 0]
+        self._stream_epoch = [0] * k
         self._pending: list[_Dwell] = []
         self._suspects: list[tuple[float, np.ndarray]] = []
         # Stamp glitches are told from jumps per stream before anything else sees them.
         self._length_gate = StampGate(settings.max_gap)
-        self._tilt_gates = [StampGate(settings.max_gap), StampGate(settings.max_gap)]
-        # Pooled lag sums of each stream over its dwells: cables 1-m, inclinometers 1-2.
-        self._pools = [NoisePool() for _ in range(n_cables + 2)]
+        self._stream_gates = [StampGate(settings.max_gap) for _ in range(k)]
+        # Pooled lag sums of each row over its dwells: the cables, then the streams' channels.
+        self._pools = [NoisePool() for _ in range(self.sensors.rows)]
 
     @property
     def stamp(self) -> float | None:
@@ -207,10 +223,10 @@ class RestPoseExtractor:
         return self._last_length
 
     @property
-    def tilt_stamps(self) -> tuple[float | None, float | None]:
-        """The last tilt stamp taken of inclinometer 1 and 2 (seconds; stamp glitches left
-        out), None for one not heard yet."""
-        return self._last_tilt[0], self._last_tilt[1]
+    def stream_stamps(self) -> tuple[float | None, ...]:
+        """The last stamp taken of each other stream (seconds; stamp glitches left out), None
+        for one not heard yet."""
+        return tuple(self._last_sample)
 
     # --- input -------------------------------------------------------------------------
     def add_lengths(self, stamp: float, lengths: np.ndarray, efforts: np.ndarray | None = None) -> list[RestPose]:
@@ -222,12 +238,13 @@ class RestPoseExtractor:
             return self._take_lengths(stamp, payload)
         return [pose for t, q in self._count(*gated) for pose in self._take_lengths(t, q)]
 
-    def add_tilt(self, sensor: int, stamp: float, tilt: float) -> list[RestPose]:
-        """A tilt sample of inclinometer ``sensor`` (0 or 1): stamp in seconds, radians."""
-        gated = self._tilt_gates[sensor].push(stamp, tilt)
+    def add_sample(self, stream: int, stamp: float, value) -> list[RestPose]:
+        """A sample of stream ``stream`` (its channels' values, in their units; a float for
+        one channel, e.g. an inclinometer's tilt in radians), stamped in seconds."""
+        gated = self._stream_gates[stream].push(stamp, value)
         if gated is None:
-            return self._take_tilt(sensor, stamp, tilt)
-        return [pose for t, a in self._count(*gated) for pose in self._take_tilt(sensor, t, a)]
+            return self._take_sample(stream, stamp, value)
+        return [pose for t, a in self._count(*gated) for pose in self._take_sample(stream, t, a)]
 
     def _count(self, passed: list[tuple], outliers: int, duplicate: bool) -> list[tuple]:
         if duplicate:
@@ -287,27 +304,27 @@ class RestPoseExtractor:
             run.efforts.append(efforts)
             self._sum += lengths
 
-    def _take_tilt(self, sensor: int, stamp: float, tilt: float) -> list[RestPose]:
-        last = self._last_tilt[sensor]
+    def _take_sample(self, stream: int, stamp: float, value) -> list[RestPose]:
+        last = self._last_sample[stream]
         done: list[RestPose] = []
         if last is not None and stamp <= last:
             if stamp == last:
                 self.counts["sample_duplicate_stamp"] += 1
                 return done
             self.counts["time_jump"] += 1
-            self._tilt_epoch[sensor] += 1
-        self._last_tilt[sensor] = stamp
-        self._tilts[sensor].append((self._tilt_epoch[sensor], stamp, tilt))
+            self._stream_epoch[stream] += 1
+        self._last_sample[stream] = stamp
+        self._samples[stream].append((self._stream_epoch[stream], stamp, value))
         if self._pending and self._last_length is not None:
             done += self._finish_ready(self._last_length)
-        if len(self._tilts[sensor]) > 256:  # pruning every sample costs more than it saves
+        if len(self._samples[stream]) > 256:  # pruning every sample costs more than it saves
             self._prune()
         return done
 
     def flush(self) -> list[RestPose]:
         """End of data: judge the open run and finish every pending dwell. Samples still held
         for an unconfirmed jump are dropped as stamp outliers."""
-        held = self._length_gate.drop_held() + sum(g.drop_held() for g in self._tilt_gates)
+        held = self._length_gate.drop_held() + sum(g.drop_held() for g in self._stream_gates)
         if held:
             self.counts["sample_stamp_outlier"] += held
         done = self._close_run() if self._run is not None else []
@@ -327,15 +344,15 @@ class RestPoseExtractor:
             self.counts["rejected_too_short"] += 1
             return []
         run.start, run.end = usable_start, usable_end
-        run.tilt_epochs = (self._tilt_epoch[0], self._tilt_epoch[1])
+        run.stream_epochs = tuple(self._stream_epoch)
         self._pending.append(run)
         return []
 
     def _caught_up(self, dwell: _Dwell, now: float) -> bool:
-        """Have the tilt streams passed the dwell's end (or waited long enough)?"""
+        """Have the other streams passed the dwell's end (or waited long enough)?"""
         ready = all(
             e > mine or (e == mine and t is not None and t >= dwell.end)
-            for e, mine, t in zip(self._tilt_epoch, dwell.tilt_epochs, self._last_tilt)
+            for e, mine, t in zip(self._stream_epoch, dwell.stream_epochs, self._last_sample)
         )
         if ready:
             return True
@@ -356,65 +373,75 @@ class RestPoseExtractor:
         return done
 
     def _prune(self) -> None:
-        """Forget tilt samples no open or pending dwell can use."""
-        for k, buf in enumerate(self._tilts):
-            needed = [(d.tilt_epochs[k], d.start) for d in self._pending]
+        """Forget samples no open or pending dwell can use."""
+        for k, buf in enumerate(self._samples):
+            needed = [(d.stream_epochs[k], d.start) for d in self._pending]
             if self._run is not None:
-                needed.append((self._tilt_epoch[k], self._run.start))
+                needed.append((self._stream_epoch[k], self._run.start))
             if needed:
                 keep_from = min(needed)
             elif self._last_length is not None:
-                keep_from = (self._tilt_epoch[k], self._last_length - self.settings.max_latency)
+                keep_from = (self._stream_epoch[k], self._last_length - self.settings.max_latency)
             else:
                 continue
             while buf and buf[0][:2] < keep_from:
                 buf.popleft()
 
     def _finish(self, dwell: _Dwell) -> RestPose | None:
-        s = self.settings
+        s, cables = self.settings, self.sensors.cables
         stamps = np.asarray(dwell.stamps)
         span = (stamps >= dwell.start) & (stamps <= dwell.end)
         lengths = np.asarray(dwell.lengths)[span]
-        mean_l, _, count_l, _, keep_l = _robust_mean(lengths, s.cable_noise, s.outlier_threshold, s.cable_resolution)
+        mean_l, _, count_l, _, keep_l = _robust_mean(lengths, cables.noise, s.outlier_threshold, cables.resolution)
         if np.any(count_l < (1 - s.max_outlier_fraction) * len(lengths)):
             return self._reject("too_many_outliers")
-        tilt_mean, tilt_count, tilt_sums = [], [], []
-        for k, buf in enumerate(self._tilts):
-            mine = dwell.tilt_epochs[k]
-            samples = np.array([(t, v) for e, t, v in buf if e == mine and dwell.start <= t <= dwell.end]).reshape(
-                -1, 2
-            )
-            if len(samples) < s.min_tilt_samples:
-                return self._reject(f"inclinometer_{k + 1}_silent")
-            values = samples[:, 1:]
-            mean_t, _, count_t, mad_t, keep_t = _robust_mean(values, s.tilt_noise, s.outlier_threshold)
-            if mad_t[0] > s.max_tilt_spread:
-                return self._reject("tilt_unsteady")
-            if count_t[0] < (1 - s.max_outlier_fraction) * len(values):
-                return self._reject("too_many_outliers")
-            tilt_mean.append(mean_t[0])
-            tilt_count.append(int(count_t[0]))
-            tilt_sums.append(lag_sums(values, keep_t, mean_t, samples[:, 0]))
+        averaged = []
+        for k in range(len(self.streams)):
+            stream = self._averaged(k, dwell)
+            if isinstance(stream, str):
+                return self._reject(stream)
+            averaged.append(stream)
         self.counts["dwells_kept"] += 1
         # Only a kept dwell enters the pools (a rejected one may be motion, not noise).
         sums = lag_sums(lengths, keep_l, mean_l, stamps[span])
-        m, pools, resolution = self.n_cables, self._pools, s.cable_resolution
-        sigma_l = np.array([dwell_sigma(pools[c], s.cable_noise, *(x[c] for x in sums), resolution) for c in range(m)])
-        sigma_t = np.array([dwell_sigma(pools[m + k], s.tilt_noise, *(x[0] for x in tilt_sums[k])) for k in range(2)])
+        m, pools = self.n_cables, self._pools
+        rows = self.sensors.rows
+        values, sigmas, counts = np.empty(rows), np.empty(rows), np.empty(rows, dtype=int)
+        values[:m], counts[:m] = mean_l, int(count_l.min())
+        sigmas[:m] = [dwell_sigma(pools[c], cables.noise, *(x[c] for x in sums), cables.resolution) for c in range(m)]
+        for (stream, where), (mean, count, stream_sums) in zip(self.streams, averaged):
+            channels = np.arange(rows)[where]
+            values[where], counts[where] = mean, count
+            sigmas[where] = [
+                dwell_sigma(pools[r], stream.noise, *(x[c] for x in stream_sums)) for c, r in enumerate(channels)
+            ]
         efforts = [e for e, inside in zip(dwell.efforts, span) if inside and e is not None]
         # The tension of a dwell: the mean of its samples' efforts, if every sample had them.
         tensions = np.mean(efforts, axis=0) if efforts and len(efforts) == int(span.sum()) else None
-        return RestPose(
-            start=dwell.start,
-            end=dwell.end,
-            readings=mean_l,
-            tilts=np.array(tilt_mean),
-            sigma_readings=sigma_l,
-            sigma_tilts=sigma_t,
-            n_lengths=int(count_l.min()),
-            n_tilts=(tilt_count[0], tilt_count[1]),
-            tensions=tensions,
-        )
+        return RestPose(dwell.start, dwell.end, values, sigmas, counts, m, tensions)
+
+    def _averaged(self, k: int, dwell: _Dwell):
+        """Stream ``k``'s samples over the dwell's span: (mean, kept count, lag sums) per
+        channel, or the reason the dwell is rejected."""
+        stream, _ = self.streams[k]
+        s, mine = self.settings, dwell.stream_epochs[k]
+        width = 1 + len(stream.rows)
+        samples = np.array(
+            [
+                (t, v) if width == 2 else (t, *v)
+                for e, t, v in self._samples[k]
+                if e == mine and dwell.start <= t <= dwell.end
+            ]
+        ).reshape(-1, width)
+        if len(samples) < stream.min_samples:
+            return f"{stream.name}_silent"
+        times, values = samples[:, 0], samples[:, 1:]
+        mean, _, count, mad, keep = _robust_mean(values, stream.noise, s.outlier_threshold)
+        if np.any(mad > stream.max_spread):
+            return stream.unsteady
+        if np.any(count < (1 - s.max_outlier_fraction) * len(values)):
+            return "too_many_outliers"
+        return mean, count, lag_sums(values, keep, mean, times)
 
     def _reject(self, reason: str) -> None:
         self.counts[f"rejected_{reason}"] += 1

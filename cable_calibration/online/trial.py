@@ -229,7 +229,7 @@ def information_at(
     prior: Prior | None,
     used: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Every window pose's information factors (N, m - 4, P) over the parameters ``free`` at
+    """Every window pose's information factors (N, R - 6, P) over the parameters ``free`` at
     ``geometry`` and the poses found for it (``position`` (N, 3) m, ``rotation`` (N, 3, 3) B
     to A), under the noise ``scales`` found and with the cables' stretch, and the covariance
     (P, P) of those parameters from the poses ``used`` (default: all) and the ``prior``."""
@@ -239,7 +239,7 @@ def information_at(
 
 
 def covariance_of(factors: np.ndarray, prior: Prior | None = None, free: np.ndarray | None = None) -> np.ndarray:
-    """The covariance (P, P) that poses of information factors ``factors`` (N, m - 4, P) and
+    """The covariance (P, P) that poses of information factors ``factors`` (N, R - 6, P) and
     the ``prior`` on the parameters ``free`` give (a pseudo-inverse: the window need not
     determine every parameter)."""
     info = information(factors)
@@ -249,11 +249,11 @@ def covariance_of(factors: np.ndarray, prior: Prior | None = None, free: np.ndar
 
 
 def _with_expected(score: HoldoutScore, obs: Observations, held_out: np.ndarray, covariance: np.ndarray):
-    """The score with the chi-square a held-out pose is expected to show: its m - 4 net
+    """The score with the chi-square a held-out pose is expected to show: its R - 6 net
     equations, and the fit's uncertainty (``held_out``: their factors)."""
     if not len(held_out):
         return score
-    expected = (obs.n_cables - 4.0) + np.einsum("nki,ij,nkj->n", held_out, covariance, held_out)
+    expected = float(obs.sensors.net_equations) + np.einsum("nki,ij,nkj->n", held_out, covariance, held_out)
     return replace(score, expected=float(np.mean(expected)))
 
 

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model.measurement import Observations
+from ..model.sensors import SensorSet, default_sensors
 from ..estimation.observability import ObservabilityIndices, indices
 from ..setting import setting
 from .rest_poses import RestPose, observations_of
@@ -38,7 +39,7 @@ class WindowSettings:
 @dataclass
 class WindowEntry:
     """A rest pose with its latest pose estimate (p (3,), R (3, 3)) and information factor
-    (m - 4, P) at the geometry that estimate came from."""
+    (R - 6, P) at the geometry that estimate came from."""
 
     pose: RestPose
     position: np.ndarray
@@ -50,11 +51,13 @@ class PoseWindow:
     """The window (see the module docstring). ``size``: most members; ``max_age``: seconds
     of stamp time a pose stays; ``ridge``: relative regularisation of the information
     matrix in the D-optimal index (keeps it defined before the window determines every
-    parameter)."""
+    parameter). ``sensors``: what its poses were averaged for (default: six cables and two
+    inclinometers)."""
 
-    def __init__(self, size: int, max_age: float, ridge: float = 1e-9):
+    def __init__(self, size: int, max_age: float, ridge: float = 1e-9, sensors: SensorSet | None = None):
         if size < 1:
             raise ValueError(f"window size must be >= 1, got {size}")
+        self.sensors = default_sensors() if sensors is None else sensors
         self.size = size
         self.max_age = max_age
         self.ridge = ridge
@@ -92,9 +95,9 @@ class PoseWindow:
         info = self._information()
         with_new = info + entry.factor.T @ entry.factor
         inv = np.linalg.inv(with_new)
-        members = np.array([e.factor for e in self.entries])  # (N, m - 4, P)
+        members = np.array([e.factor for e in self.entries])  # (N, R - 6, P)
         # det(S + Fc'Fc - Fm'Fm) = det(S + Fc'Fc) det(I - Fm (S + Fc'Fc)^-1 Fm') (determinant lemma)
-        m = np.eye(2) - np.einsum("nki,ij,nlj->nkl", members, inv, members)
+        m = np.eye(members.shape[1]) - np.einsum("nki,ij,nlj->nkl", members, inv, members)
         sign, logdet_drop = np.linalg.slogdet(m)
         logdet_drop = np.where(sign > 0, logdet_drop, -np.inf)
         best = int(np.argmax(logdet_drop))
@@ -105,7 +108,7 @@ class PoseWindow:
         return True, "exchanged"
 
     def observations(self) -> Observations:
-        return observations_of([e.pose for e in self.entries])
+        return observations_of([e.pose for e in self.entries], self.sensors)
 
     def indices(self) -> ObservabilityIndices | None:
         if not self.entries:

@@ -52,25 +52,25 @@ def _chi2_axes(ax, x: np.ndarray, before: np.ndarray, after: np.ndarray, xlabel:
     ax.legend(fontsize=8)
 
 
-def _tilt_axes(ax, tilts: np.ndarray) -> None:
-    """The poses' inclinometer readings (radians in, degrees drawn)."""
-    deg = np.rad2deg(tilts)
+def _tilt_axes(ax, angles: np.ndarray) -> None:
+    """The poses' roll and pitch (radians in, degrees drawn)."""
+    deg = np.rad2deg(angles)
     ax.scatter(deg[:, 0], deg[:, 1], s=12, color=CALIBRATED)
-    ax.set_xlabel("inclinometer 1 tilt (deg)")
-    ax.set_ylabel("inclinometer 2 tilt (deg)")
+    ax.set_xlabel("platform roll (deg)")
+    ax.set_ylabel("platform pitch (deg)")
     ax.set_title(f"Tilts of the {len(deg)} poses")
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(alpha=0.3)
 
 
-def replay_plot(path: str | Path, before, after, tilts: np.ndarray, title: str) -> Path:
+def replay_plot(path: str | Path, before, after, angles: np.ndarray, title: str) -> Path:
     """``before``/``after``: :class:`~cable_calibration.estimation.residuals.Explained` of the
-    window poses under the nominal and the calibrated geometry; ``tilts`` (N, 2) of those
-    poses (radians)."""
+    window poses under the nominal and the calibrated geometry; ``angles`` (N, 2): the
+    platform's roll and pitch at those poses (radians)."""
     plt = pyplot()
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
     _chi2_axes(ax1, np.arange(len(before.chi2)), before.chi2, after.chi2, "window pose")
-    _tilt_axes(ax2, tilts)
+    _tilt_axes(ax2, angles)
     fig.suptitle(title, fontsize=10)
     return _save(fig, path)
 
@@ -223,9 +223,10 @@ def pose_residuals_figure(
     return _save(fig, path)
 
 
-def coverage_figure(path: str | Path, positions: np.ndarray, tilts: np.ndarray, base: np.ndarray) -> Path:
+def coverage_figure(path: str | Path, positions: np.ndarray, angles: np.ndarray, base: np.ndarray) -> Path:
     """Where the poses were: platform positions from above (frame A, m; colour: height z)
-    inside the base anchors' outline, and the inclinometers' tilts (deg)."""
+    inside the base anchors' outline, and the platform's roll and pitch (``angles`` (N, 2),
+    rad; drawn in deg)."""
     plt = pyplot()
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.6))
     ring = np.vstack([base, base[:1]])
@@ -240,7 +241,7 @@ def coverage_figure(path: str | Path, positions: np.ndarray, tilts: np.ndarray, 
     ax1.set_aspect("equal", adjustable="datalim")
     ax1.legend(fontsize=8)
     ax1.grid(alpha=0.3)
-    _tilt_axes(ax2, tilts)
+    _tilt_axes(ax2, angles)
     return _save(fig, path)
 
 

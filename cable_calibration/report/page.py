@@ -17,17 +17,18 @@ from ..errors import ReportError
 from ..estimation.residuals import Explained, explain
 from ..io.settings import Settings
 from ..model.geometry import Geometry
+from ..model.rotations import roll_pitch_yaw
+from ..model.sensors import SensorSet
 from ..online.rest_poses import observations_of
 from . import figures
 from .result import CalibrationResult, read_result
 from .run import RunRecord, run_of_bag
-from .units import display_unit
 
 PAGE = "index.html"
 # Figure files by section; those of the run need its rest poses (a bag or the node's window).
 GEOMETRY_FIGURES = ("geometry.png", "deviations.png")
 RUN_FIGURES = ("residuals_per_sensor.png", "residuals_per_pose.png", "coverage.png", "validation.png")
-POSE_UNKNOWNS = 6  # a pose's chi-square has m + 2 readings less these degrees of freedom (m cables)
+POSE_UNKNOWNS = 6  # a pose's chi-square has its readings less these degrees of freedom
 
 
 @dataclass(frozen=True)
@@ -37,9 +38,9 @@ class _Fit:
 
     before: Explained
     after: Explained
-    sigmas: np.ndarray  # (N, m + 2) standard deviation of each pose's readings
-    tilts: np.ndarray  # (N, 2) rad
+    sigmas: np.ndarray  # (N, R) standard deviation of each pose's readings
     times: np.ndarray  # (N,) s
+    sensors: SensorSet
 
     @property
     def dof(self) -> int:
@@ -110,7 +111,7 @@ def _check_robot(result: CalibrationResult, nominal: Geometry, settings: Setting
             f"{where} has {a.size} geometry values, robot {name!r} has {b.size}: a result of another robot?"
         )
     names = list(result.geometry.as_dict())
-    lengths = [k for k, n in enumerate(names) if display_unit(n)[1] == "mm"]
+    lengths = result.geometry.layout.length_indices
     worst = lengths[int(np.argmax(np.abs(a - b)[lengths]))]
     limit = settings.calibrator_config().rules.max_deviation
     if abs(a[worst] - b[worst]) > limit:
@@ -134,7 +135,7 @@ def _folder(out_dir: str | Path) -> Path:
 
 
 def _fit(result: CalibrationResult, nominal: Geometry, run: RunRecord) -> _Fit:
-    obs = observations_of(list(run.poses))
+    obs = observations_of(list(run.poses), nominal.sensors)
     before = explain(nominal, obs, run.position0, run.rotation0)
     after = explain(result.geometry, obs, run.position0, run.rotation0)
     if result.status != "nominal" and after.median_chi2 > before.median_chi2:
@@ -146,7 +147,7 @@ def _fit(result: CalibrationResult, nominal: Geometry, run: RunRecord) -> _Fit:
             "robot, or a result of another"
         )
     times = np.array([0.5 * (p.start + p.end) for p in run.poses]) - run.start
-    return _Fit(before, after, obs.sigmas, obs.tilts, times)
+    return _Fit(before, after, obs.sigmas, times, nominal.sensors)
 
 
 # --- formatting -----------------------------------------------------------------------------
@@ -175,9 +176,18 @@ def _cell(key: str, text: str) -> str:
 
 
 # --- sections -------------------------------------------------------------------------------
+def _noise_cells(result: CalibrationResult, settings: Settings) -> str:
+    """Each noise group's implied per-sample noise and its configured one (um or urad)."""
+    cells = []
+    for group, _ in settings.sensors().noise_groups:
+        unit = "um" if group.unit == "m" else "urad"
+        implied = _cell(f"noise.{group.name}", _num(result.figure(f"noise.{group.name}") * 1e6))
+        cells.append(f"{_esc(group.label)} {implied} {unit} ({group.configured * 1e6:.3g})")
+    return "; ".join(cells)
+
+
 def _summary(result: CalibrationResult, settings: Settings) -> str:
     f = result.figure
-    noise = settings.noise()
     rows = [
         ["status", _cell("status", result.status)],
         ["message", _cell("message", result.values.get("calibration.message", "") or "-")],
@@ -197,13 +207,7 @@ def _summary(result: CalibrationResult, settings: Settings) -> str:
             + " -> "
             + _cell("residual_rms_tilt", _num(f("residual_rms_tilt") * 1e6)),
         ],
-        [
-            "noise the residuals imply: cable (um) / inclinometer 1, 2 (urad)",
-            f"{_cell('noise.cable', _num(f('noise.cable') * 1e6))} / "
-            f"{_cell('noise.inclinometer_1', _num(f('noise.inclinometer_1') * 1e6))}, "
-            f"{_cell('noise.inclinometer_2', _num(f('noise.inclinometer_2') * 1e6))} (configured "
-            f"{noise.cable * 1e6:.3g} / {noise.tilt * 1e6:.3g})",
-        ],
+        ["noise the residuals imply per sample (configured)", _noise_cells(result, settings)],
         ["last update (stamp, s)", _cell("last_update_stamp", _num(f("last_update_stamp"), ".3f"))],
     ]
     return "<h2>Summary</h2>\n" + _table(["figure", "value"], rows, "summary")
@@ -224,7 +228,7 @@ def _geometry_section(
     names = list(calibrated.as_dict())
     a, b, std = calibrated.to_vector(), nominal.to_vector(), result.std
     free = [k for k in range(len(names)) if not std[k] == 0]  # 0: fixed by the convention
-    units = [display_unit(n) for n in names]
+    units = list(calibrated.layout.shown)
     figures.deviation_figure(
         out / GEOMETRY_FIGURES[1],
         [names[k] for k in free],
@@ -273,29 +277,27 @@ def _no_run_section() -> str:
     )
 
 
-def _sensor_labels(m: int) -> list[str]:
-    return [f"cable {i + 1}" for i in range(m)] + ["inclinometer 1", "inclinometer 2"]
-
-
 def _run_sections(out: Path, result: CalibrationResult, run: RunRecord, fit: _Fit) -> str:
-    m = fit.before.residuals.shape[1] - 2
-    labels = _sensor_labels(m)
+    sensors = fit.sensors
+    labels = list(sensors.row_labels)
     rms_before = np.sqrt(np.mean(fit.before.residuals**2, axis=0))
     rms_after = np.sqrt(np.mean(fit.after.residuals**2, axis=0))
     sigma = np.median(fit.sigmas, axis=0)
-    groups = [("Cables", slice(0, m), 1e6, "um"), ("Inclinometers", slice(m, m + 2), 1e6, "urad")]
+    groups = [(s.title, rows, *s.reading_shown) for s, rows in zip(sensors.all, sensors.row_slices)]
+    shown = [s.reading_shown for s in sensors.all for _ in range(s.rows)]
     figures.sensor_residuals_figure(out / RUN_FIGURES[0], labels, rms_before, rms_after, sigma, groups)
     figures.pose_residuals_figure(out / RUN_FIGURES[1], fit.times, fit.before.chi2, fit.after.chi2, fit.dof)
-    figures.coverage_figure(out / RUN_FIGURES[2], fit.after.position, fit.tilts, result.geometry.base)
+    angles = roll_pitch_yaw(fit.after.rotation)[:, :2]
+    figures.coverage_figure(out / RUN_FIGURES[2], fit.after.position, angles, result.geometry.base)
     rows = [
         [
             _esc(label),
-            "um" if k < m else "urad",
-            _cell(f"rms_before.{label}", _num(rms_before[k] * 1e6, ".4g")),
-            _cell(f"rms_after.{label}", _num(rms_after[k] * 1e6, ".4g")),
-            _num(sigma[k] * 1e6, ".3g"),
+            unit,
+            _cell(f"rms_before.{label}", _num(rms_before[k] * factor, ".4g")),
+            _cell(f"rms_after.{label}", _num(rms_after[k] * factor, ".4g")),
+            _num(sigma[k] * factor, ".3g"),
         ]
-        for k, label in enumerate(labels)
+        for k, (label, (factor, unit)) in enumerate(zip(labels, shown))
     ]
     n = len(fit.times)
     text = (
@@ -315,17 +317,17 @@ def _run_sections(out: Path, result: CalibrationResult, run: RunRecord, fit: _Fi
         + f"<p>Median chi-square per pose: nominal {_cell('median_chi2_before', _num(fit.before.median_chi2, '.4g'))}, "
         f"calibrated {_cell('median_chi2_after', _num(fit.after.median_chi2, '.4g'))}.</p>\n"
     )
-    pos, deg = fit.after.position, np.rad2deg(fit.tilts)
+    pos, deg = fit.after.position, np.rad2deg(angles)
     span = lambda v: f"{v.min():.3f} .. {v.max():.3f}"  # noqa: E731
     text += (
         "<h2>Pose coverage</h2>\n"
         + _figure(
             RUN_FIGURES[2],
-            "Where the poses were: platform positions from above (colour: height), and the inclinometers' tilts.",
+            "Where the poses were: platform positions from above (colour: height), and the platform's roll and pitch.",
         )
         + f"<p>{_cell('poses', str(n))} poses; x {span(pos[:, 0])} m, y {span(pos[:, 1])} m, z {span(pos[:, 2])} m "
         "(frame A); "
-        f"tilt 1 {span(deg[:, 0])} deg, tilt 2 {span(deg[:, 1])} deg.</p>\n"
+        f"roll {span(deg[:, 0])} deg, pitch {span(deg[:, 1])} deg.</p>\n"
     )
     return text + _decisions_section(out, result, run, fit.dof)
 
@@ -437,9 +439,9 @@ def _page(result: CalibrationResult, settings: Settings, run: RunRecord | None, 
     return (
         f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8"><title>Calibration report: {_esc(name)}</title>'
         f"<style>{STYLE}</style></head><body>\n<h1>Calibration report: robot {_esc(name)}</h1>\n"
-        f"<p>{sources}; made by cable_calibration {_esc(__version__)}. Lengths in mm unless marked; frame A is the "
-        "base's (z up), "
-        "frame B the platform's (the inclinometers').</p>\n"
+        f"<p>{sources}; made by cable_calibration {_esc(__version__)}. Lengths in mm unless marked; frames A and B "
+        f"are the base's and the platform's ({_esc(settings.convention().describe(settings.nominal().layout))}); "
+        f"sensors: {_esc(settings.sensors().describe())}.</p>\n"
         + warn
         + _summary(result, settings)
         + body

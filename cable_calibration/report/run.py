@@ -102,7 +102,7 @@ def run_of_bag(bag: str | Path, settings: Settings) -> RunRecord:
     for topic in router.topics():
         if out.router.accepted.get(topic, 0) == 0:
             why = {reason: n for (t, reason), n in router.rejected.items() if t == topic}
-            what = f"the joints {list(router.joints)}" if topic == router.length_topic else "an inclinometer reading"
+            what = f"the joints {list(router.joints)}" if topic == router.length_topic else "a reading of its sensors"
             raise ReportError(
                 f"{bag}: no message on {topic} carries {what} of robot {name!r} (rejected: {why or 'none'}): "
                 "a recording of another robot? Pass that robot's --params-file"

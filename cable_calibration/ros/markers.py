@@ -2,9 +2,9 @@
 
 Everything is drawn in the base frame A (``markers.frame_id``), metres:
 
-- ``base_anchors``: a sphere at each base attachment point a_i (6);
-- ``platform_points``: a sphere at each platform point at the last rest pose, p + R b_i (6);
-- ``cables``: one line list from a_i to p + R b_i (12 points);
+- ``base_anchors``: a sphere at each base attachment point a_i (m);
+- ``platform_points``: a sphere at each platform point at the last rest pose, p + R b_i (m);
+- ``cables``: one line list from a_i to p + R b_i (2m points);
 - ``base_uncertainty`` / ``platform_uncertainty``: each point's 3-sigma ellipsoid from its
   published standard deviations (the marginal sigmas of x, y, z; correlations within a point
   are not drawn), its diameters ``2 * 3 sigma * ellipsoid_scale``, a platform point's axes
@@ -25,8 +25,6 @@ from geometry_msgs.msg import Point, Quaternion
 from scipy.spatial.transform import Rotation
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
-
-from ..model.geometry import BASE_SLICE, PLATFORM_SLICE
 
 POINT_DIAMETER = 0.04  # m, the spheres of the points
 CABLE_WIDTH = 0.005  # m
@@ -105,11 +103,12 @@ def geometry_markers(
     cables.points = [_point(v) for i in range(len(base)) for v in (base[i], attached[i])]
     array.markers.append(cables)
     std = np.asarray(std, dtype=float)
+    layout = geometry.layout
     array.markers += _ellipsoids(
-        "base_uncertainty", base, std[BASE_SLICE].reshape(-1, 3), np.eye(3), frame_id, stamp, scale, text
+        "base_uncertainty", base, std[layout.base].reshape(-1, 3), np.eye(3), frame_id, stamp, scale, text
     )
     array.markers += _ellipsoids(
-        "platform_uncertainty", attached, std[PLATFORM_SLICE].reshape(-1, 3), rotation, frame_id, stamp, scale, text
+        "platform_uncertainty", attached, std[layout.platform].reshape(-1, 3), rotation, frame_id, stamp, scale, text
     )
     title = _marker("label", 0, Marker.TEXT_VIEW_FACING, frame_id, stamp, _WHITE)
     top = base.mean(axis=0) + np.array([0.0, 0.0, 2 * LABEL_HEIGHT + max(0.0, float(np.ptp(base[:, 2])))])

@@ -181,7 +181,7 @@ class CalibrationNode(LifecycleNode):
         self.store = StateStore(self.settings.state_file(), self.settings, self.get_logger())
         self.store.restore(self.calibrator)
         if self.published is None:
-            self.published = PublishedParameters(self, self.current_parameters())
+            self.published = PublishedParameters(self, self.current_parameters(), self.calibrator.sensors)
         self.publish_state()
         self.identifications.open(self.calibrator)
         mode = "auto_apply" if self.candidates is None else "candidates wait for ~/apply"

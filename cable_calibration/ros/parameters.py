@@ -13,30 +13,11 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.parameter import Parameter
 
 from ..errors import ConfigError
-from ..io.published import PUBLISHED_PREFIXES
+from ..io.published import PUBLISHED_PREFIXES, published_help
+from ..model.sensors import SensorSet, default_sensors
 from ..io.settings_table import refuse_unknown
 from ..setting import Setting
 
-PUBLISHED_HELP = {
-    "geometry.base_attachments": (
-        "Base attachment points a_i, x1 y1 z1 ... xm ym zm, metres, base frame A "
-        "(with a pulley: where the cable meets it)."
-    ),
-    "geometry.platform_attachments": "Platform attachment points b_i, metres, platform (inclinometer) frame B.",
-    "geometry.cable_offsets": "Encoder offsets rho_i, metres (true length = reading + offset).",
-    "geometry.inclinometer_gamma": "Non-perpendicularity of the inclinometers, radians.",
-    "geometry.inclinometer_bias": "Zero bias of inclinometers 1 and 2, radians (reading = scale * tilt + bias).",
-    "geometry.inclinometer_scale": "Scale factor of inclinometers 1 and 2 (1 = none; reading = scale * tilt + bias).",
-    "geometry.pulley_radii": "Swivelling-pulley radius of each cable, metres (0 = a point anchor).",
-    "geometry.pulley_axes": "Swivel axis of each pulley, unit vectors x1 y1 z1 ... in frame A (held at the nominal).",
-    "calibration.noise.cable": "Per-sample encoder noise the residuals imply, metres (-1: not available).",
-    "calibration.noise.inclinometer_1": (
-        "Per-sample noise of inclinometer 1 the residuals imply, radians (-1: not available)."
-    ),
-    "calibration.noise.inclinometer_2": (
-        "Per-sample noise of inclinometer 2 the residuals imply, radians (-1: not available)."
-    ),
-}
 CANDIDATE_HELP = (
     "An accepted estimate waiting for ~/apply, in the layouts of geometry.* and calibration.* (see docs/node.md)."
 )
@@ -142,9 +123,10 @@ def refuse_unknown_overrides(node) -> None:
     refuse_unknown(overrides, also_known=[name for name in overrides if node.has_parameter(name)])
 
 
-def published_descriptor(name: str) -> ParameterDescriptor:
+def published_descriptor(name: str, meanings: dict[str, str]) -> ParameterDescriptor:
+    """The descriptor of published parameter ``name`` (``meanings``: :func:`published_help`)."""
     return ParameterDescriptor(
-        description=PUBLISHED_HELP.get(name, CANDIDATE_HELP if name.startswith("candidate.") else STATUS_HELP),
+        description=meanings.get(name, CANDIDATE_HELP if name.startswith("candidate.") else STATUS_HELP),
         additional_constraints=PUBLISHED_CONSTRAINT,
     )
 
@@ -152,13 +134,15 @@ def published_descriptor(name: str) -> ParameterDescriptor:
 class PublishedParameters:
     """The parameters the node publishes from its estimate. They are declared writable (a
     read-only parameter cannot be set by the node either) and every set from outside is
-    refused in the on-set callback; only the node's own :meth:`publish` goes through."""
+    refused in the on-set callback; only the node's own :meth:`publish` goes through.
+    ``sensors``: what the geometry is measured by (the meanings of its parameters)."""
 
-    def __init__(self, node, values: dict[str, Any]):
+    def __init__(self, node, values: dict[str, Any], sensors: SensorSet | None = None):
         self._node = node
         self._own_update = False
+        meanings = published_help(default_sensors() if sensors is None else sensors)
         for name, value in values.items():
-            declare(node, name, value, published_descriptor(name))
+            declare(node, name, value, published_descriptor(name, meanings))
         # A params file may hold geometry.* (a ~/save output, say): the declared value is then
         # the file's, not the estimate's. What is declared counts as published; publish()
         # below sets what differs.

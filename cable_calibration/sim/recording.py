@@ -27,6 +27,7 @@ from ..model.geometry import Geometry
 from ..model.kinematics import GRAVITY, encoder_readings
 from ..model.rotations import exp_so3, log_so3, rot_z
 from ..model.robot import Noise, Physics, Workspace
+from ..model.sensors.inclinometers import errors_of
 from .changes import RobotChange
 from .changes import World as ChangingRobot
 from .simulation import select_feasible_poses
@@ -115,9 +116,10 @@ class RecordingPlan:
 class Recording:
     """Samples of the three sensors: ``length_times`` (N,) and ``lengths`` (N, m) encoder
     readings (metres), and ``efforts`` (N, m; newtons) the force sensors' tensions when the
-    robot measures them; per inclinometer k, ``tilt_times[k]`` (M_k,), the sensor frame's
-    apparent rotation ``tilt_rotations[k]`` (M_k, 3, 3) (sensor to A: its x axis is the
-    sensitive axis) and the specific force magnitude ``tilt_force[k]`` (M_k,, m/s^2). The
+    robot measures them; per inclinometer recorded (``inclinometers``: which, 0 for the first,
+    1 for the second), ``tilt_times[k]`` (M_k,), the sensor frame's apparent rotation
+    ``tilt_rotations[k]`` (M_k, 3, 3) (sensor to A: its x axis is the sensitive axis) and the
+    specific force magnitude ``tilt_force[k]`` (M_k,, m/s^2). The
     truth: ``dwells`` (start, end) and the poses held (``position``, ``rotation``);
     ``sensors``: the sensor model recorded with, ``noise_cable`` (m), ``noise_tilt`` (rad)
     and :meth:`RecordingPlan.sensor_errors`."""
@@ -134,6 +136,7 @@ class Recording:
     dropouts: list[tuple[int, float, float]] = field(default_factory=list)
     sensors: dict = field(default_factory=dict)
     efforts: np.ndarray | None = None  # (N, m) newtons: the cables' measured tensions, with the lengths
+    inclinometers: tuple[int, ...] = (0, 1)  # which inclinometers the tilt lists hold (0: the first)
 
     @property
     def duration(self) -> float:
@@ -362,7 +365,7 @@ def _record_inclinometer(
     """Inclinometer ``k`` (0 or 1) sampled along ``traj``, with its errors and noise. Sensor
     frames are B (inclinometer 1) and B turned by 90 deg + gamma about B's z (inclinometer 2),
     so each sensor's x axis is its sensitive axis."""
-    mount = np.eye(3) if k == 0 else rot_z(np.pi / 2 + robot.truth.gamma)
+    mount = np.eye(3) if k == 0 else rot_z(np.pi / 2 + errors_of(robot.truth).gamma)
     times = _sample_times(traj.duration, plan.tilt_rate, (k + 1) * 0.37 / plan.tilt_rate, plan.jitter, rng)
     apparent, magnitude = _apparent_frames(robot, traj, plan, times, mount)
     if plan.tilt_bias[k] != 0 or plan.tilt_scale[k] != 0:
@@ -370,12 +373,12 @@ def _record_inclinometer(
     return _TiltSamples(times, exp_so3(_tilt_noise(times, plan, noise, rng)) @ apparent, magnitude)
 
 
-def _draw_dropouts(plan: RecordingPlan, duration: float, rng) -> list[tuple[int, float, float]]:
+def _draw_dropouts(plan: RecordingPlan, duration: float, rng, streams: int = 3) -> list[tuple[int, float, float]]:
     """``plan.dropouts`` spans (sensor, start, end; s from the recording's start) where one
-    sensor (0: cables, 1, 2: inclinometers) is silent."""
+    of the ``streams`` sensors recorded (0: cables, 1, 2: the inclinometers recorded) is silent."""
     drops = []
     for _ in range(plan.dropouts):
-        sensor = int(rng.integers(0, 3))
+        sensor = int(rng.integers(0, streams))
         start = float(rng.uniform(0.0, max(duration - plan.dropout_duration, 0.0)))
         drops.append((sensor, start, start + plan.dropout_duration))
     return drops
@@ -415,6 +418,7 @@ def record(
     as force sensors measure them (``tension_noise`` newtons of white noise per sample;
     the statics of each sampled pose, motion's dynamics left out).
 
+    The inclinometers recorded are those the ``model``'s sensors have (none, one or two).
     The draws from ``rng`` come in a fixed order (poses, cables, inclinometer 1, inclinometer 2,
     dropouts), so that a recording is reproduced from its seed."""
     robot = ChangingRobot(truth, plan.changes)
@@ -425,8 +429,10 @@ def record(
     )
     traj = _Trajectory(position, rotation, plan, workspace.home(truth))
     cables = _record_cables(robot, traj, plan, noise, world, tension_noise, rng)
-    tilts = [_record_inclinometer(k, robot, traj, plan, noise, rng) for k in range(2)]
-    drops = _draw_dropouts(plan, traj.duration, rng)
+    inclinometers = model.sensors.get("inclinometers")
+    present = inclinometers.present if inclinometers is not None else ()
+    tilts = [_record_inclinometer(k, robot, traj, plan, noise, rng) for k in present]
+    drops = _draw_dropouts(plan, traj.duration, rng, 1 + len(present))
     cables, tilts = _silenced(cables, tilts, drops)
     t0 = plan.start_time
     sensors = {"noise_cable": float(noise.cable), "noise_tilt": float(noise.tilt), **plan.sensor_errors()}
@@ -445,4 +451,5 @@ def record(
         dropouts=[(s, a + t0, b + t0) for s, a, b in drops],
         sensors=sensors,
         efforts=cables.efforts,
+        inclinometers=tuple(present),
     )

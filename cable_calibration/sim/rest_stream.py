@@ -1,7 +1,8 @@
 """A stream of rest poses of a (possibly changing) robot, without the samples between them.
 
 What a dwell detector would hand the calibration loop: per rest pose the mean encoder
-readings and tilts of ``samples`` sensor samples, with their standard deviations. It is the
+readings and tilts (of the two inclinometers) of ``samples`` sensor samples, with their
+standard deviations. It is the
 quick way to drive :class:`~cable_calibration.online.calibrator.Calibrator` over hundreds of
 poses (benchmarks, tests of change detection); :mod:`.recording` makes the full sample-level
 recording that bags and the node need.
@@ -20,22 +21,10 @@ import numpy as np
 
 from ..model.kinematics import encoder_readings
 from ..model.robot import Noise, Physics, Workspace
-from ..model.rotations import rot_z
+from ..model.sensors.inclinometers import errors_of
 from .changes import World
+from .sensor_world import inclinometer_tilts
 from .simulation import sample_poses
-
-
-def sensor_tilts(rotation: np.ndarray, mount: np.ndarray, gamma: float, bias, scale) -> np.ndarray:
-    """Tilt readings (N, 2; rad) of the two inclinometers on a platform at ``rotation`` (N,
-    3, 3; body to A): sensor 1's sensitive axis is the block's x axis, sensor 2's the block's
-    x axis turned by 90 deg + ``gamma`` about its z; the block sits on the body turned by
-    ``mount`` (3, 3). Each reads ``scale_k * alpha_k + bias_k``, alpha_k the angle of its
-    axis above the horizontal."""
-    out = np.empty((rotation.shape[0], 2))
-    for k, own in enumerate((np.eye(3), rot_z(np.pi / 2 + gamma))):
-        axis = rotation @ mount @ own[:, 0]
-        out[:, k] = scale[k] * np.arcsin(np.clip(axis[:, 2], -1.0, 1.0)) + bias[k]
-    return out
 
 
 @dataclass(frozen=True)
@@ -73,21 +62,20 @@ def rest_stream(
     root = np.sqrt(samples)
     for k in range(first, first + n_poses):
         geometry, mount = world.at(k)
+        m = geometry.n_cables
         p, r = sample_poses(geometry, 1, rng, workspace, physics)
-        readings = encoder_readings(geometry, p, r)[0] + rng.normal(0.0, noise.cable / root, 6)
-        tilts = sensor_tilts(r, mount, geometry.gamma, geometry.inclinometer_bias, geometry.inclinometer_scale)[0]
+        readings = encoder_readings(geometry, p, r)[0] + rng.normal(0.0, noise.cable / root, m)
+        tilts = inclinometer_tilts(r, mount, *errors_of(geometry))[0]
         tilts = tilts + rng.normal(0.0, noise.tilt / root, 2)
         t0 = start_time + k * spacing
         poses.append(
             dict(
                 start=t0,
                 end=t0 + dwell,
-                readings=readings,
-                tilts=tilts,
-                sigma_readings=np.full(6, noise.cable / root),
-                sigma_tilts=np.full(2, noise.tilt / root),
-                n_lengths=samples,
-                n_tilts=(samples, samples),
+                values=np.concatenate([readings, tilts]),
+                sigmas=np.concatenate([np.full(m, noise.cable / root), np.full(2, noise.tilt / root)]),
+                counts=np.full(m + 2, samples),
+                n_cables=m,
             )
         )
         positions.append(p[0]), rotations.append(r[0])

@@ -15,10 +15,12 @@ from ..errors import InputError
 from ..model.geometry import FrameConvention, Geometry
 from ..model.kinematics import encoder_readings
 from ..model.robot import Noise, Physics, Workspace
-from ..model.measurement import Observations, tilts
+from ..model.measurement import Observations
+from ..model.sensors import SensorSet
 from ..estimation.observability import information_factors, select_poses
 from ..model.rotations import from_euler_zyx
 from ..model.stretch import stretch_factors
+from .sensor_world import dwell_readings, sample_noise
 from .world import World
 
 
@@ -65,27 +67,33 @@ def measure(
     samples: int = 1,
     world: World | None = None,
     tension_noise: float = 0.0,
+    sensors: SensorSet | None = None,
 ) -> Observations:
-    """Observations of these poses: encoder readings and tilts with noise, each the mean of
-    ``samples`` sensor samples (so their standard deviation is the noise over sqrt(samples)).
+    """Observations of these poses by ``sensors`` (default: ``geometry``'s), each reading with
+    noise, the mean of ``samples`` sensor samples (so their standard deviation is the noise
+    over sqrt(samples)); every other sensor reads with its own truth, ``geometry``'s values
+    of its parameters (:func:`.sensor_world.dwell_readings`).
 
     ``world``: the real robot (pulleys, elastic cables, :mod:`.world`) measured instead of
     ``geometry``'s rigid point-anchor model; with elastic cables the observations carry the
     stretch factors of the tensions its force sensors measure (``tension_noise`` newtons of
     noise, over sqrt(samples)), for the stiffness the world has."""
+    sensors = geometry.sensors if sensors is None else sensors
     if world is None:
         readings = encoder_readings(geometry, position, rotation)
     else:
         readings, tension = world.measure(position, rotation)
-    angles = tilts(rotation, geometry.gamma, geometry.inclinometer_bias, geometry.inclinometer_scale)
+    seen = geometry.with_sensors(sensors)
     scale = 1.0 / np.sqrt(samples)
-    readings = readings + rng.normal(0.0, noise.cable * scale, readings.shape)
-    angles = angles + rng.normal(0.0, noise.tilt * scale, angles.shape)
+    parts = [(readings + rng.normal(0.0, noise.cable * scale, readings.shape), noise.cable * scale)]
+    for sensor, values in zip(sensors.others, seen.sensor_values):
+        clean, sd = dwell_readings(sensor, values, position, rotation, noise)
+        parts.append((clean + rng.normal(0.0, sd * scale, clean.shape), sd * scale))
     stretch = None
     if world is not None and world.elastic:
         measured = tension + rng.normal(0.0, tension_noise * scale, tension.shape) if tension_noise > 0 else tension
         stretch = stretch_factors(measured, world.stiffness)
-    return Observations(readings, angles, noise.cable * scale, noise.tilt * scale, stretch)
+    return Observations.from_parts(sensors, parts, stretch)
 
 
 @dataclass(frozen=True)
@@ -118,7 +126,7 @@ def select_feasible_poses(
     position, rotation = sample_poses(truth, max(n_candidates, k), rng, workspace, physics)
     if k >= len(position):
         return position, rotation
-    sigmas = np.concatenate([np.full(model.n_cables, noise.cable), np.full(2, noise.tilt)])
+    sigmas = np.concatenate([np.full(s.rows, sample_noise(s, noise)) for s in model.sensors.all])
     free = FrameConvention().free(model.layout) if free_indices is None else np.asarray(free_indices)
     factors = information_factors(model, position, rotation, sigmas)[:, :, free]
     chosen = select_poses(factors, k, criterion)
@@ -140,8 +148,8 @@ def simulate_calibration(
     free_indices: np.ndarray | None = None,
     world: World | None = None,
 ) -> SimulatedData:
-    """The paper's simulation: :func:`select_feasible_poses`, then measured with noise
-    (``world``: the real robot measured, see :func:`measure`)."""
+    """The paper's simulation: :func:`select_feasible_poses`, then measured with noise by the
+    ``model``'s sensors (``world``: the real robot measured, see :func:`measure`)."""
     position, rotation = select_feasible_poses(
         truth,
         model,
@@ -154,4 +162,5 @@ def simulate_calibration(
         criterion=criterion,
         free_indices=free_indices,
     )
-    return SimulatedData(truth, measure(truth, position, rotation, rng, noise, samples, world), position, rotation)
+    obs = measure(truth, position, rotation, rng, noise, samples, world, sensors=model.sensors)
+    return SimulatedData(truth.with_sensors(model.sensors), obs, position, rotation)

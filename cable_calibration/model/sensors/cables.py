@@ -1,0 +1,213 @@
+"""The cables' encoders: the one sensor every robot has.
+
+Cable i runs from base point ``a_i`` (frame A) to platform point ``b_i`` (frame B), or over a
+swivelling pulley of radius ``r_i`` (:func:`~cable_calibration.model.kinematics.pulley_lengths`);
+its encoder reads ``q_i = l_i / stretch_i - rho_i`` (``stretch_i = 1 + T_i / EA_i`` for
+elastic cables, 1 for rigid ones). Their parameters are the robot's geometry itself, the
+named fields of :class:`~cable_calibration.model.geometry.Geometry`: the base points, the
+platform points, the offsets and, with pulleys, the radii (the swivel axes are held at the
+nominal: not in the vector). Reading i depends on a_i, b_i, rho_i (and r_i) alone, which is
+the sparsity the solver keeps. Lengths pin no direction of the frames: moving or turning A
+or B (the points with it) changes no length.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...errors import GeometryError
+from ...setting import setting
+from ..kinematics import cable_jacobians
+from .contract import GAUGE_DIRECTIONS, ChangeGroup, NoiseGroup, ParameterBlock, PosesAt, Sensor
+
+MIN_CABLES = 6  # six cables pin the six pose variables
+AXES = ("x", "y", "z")
+_E = np.eye(3)
+
+
+@dataclass(frozen=True)
+class Cables(Sensor):
+    """The cables as configured. Structure: ``n_cables`` (m >= 6) and ``pulleys`` (whether
+    the model has swivelling pulleys, radii in the vector). The rest are their settings."""
+
+    kind = "cables"
+    title = "Cables"
+    reading_shown = (1e6, "um")
+    rms_name = "cable"
+    record_fields = ("readings", "sigma_readings", "n_lengths")
+
+    n_cables: int = 6
+    pulleys: bool = False
+    noise: float = setting(
+        10e-6, "m", "Standard deviation of one encoder sample.", low=0.0, low_open=True, name="noise.cable"
+    )
+    resolution: float = setting(
+        0.0,
+        "m",
+        "Encoder count (quantization step) of the cable lengths; 0: none. Its rounding error at rest is a floor of a "
+        "dwell mean's standard deviation.",
+        low=0.0,
+        name="noise.cable_resolution",
+    )
+    base_sigma: float = setting(
+        0.05,
+        "m",
+        "Prior standard deviation of each base coordinate around the nominal (0 = no prior).",
+        low=0.0,
+        name="prior.base_sigma",
+    )
+    platform_sigma: float = setting(
+        0.05,
+        "m",
+        "Prior standard deviation of each platform coordinate (0 = no prior).",
+        low=0.0,
+        name="prior.platform_sigma",
+    )
+    offset_sigma: float = setting(
+        0.05, "m", "Prior standard deviation of each encoder offset (0 = no prior).", low=0.0, name="prior.offset_sigma"
+    )
+    radius_sigma: float = setting(
+        0.005,
+        "m",
+        "Prior standard deviation of each pulley radius around the nominal (robots with pulleys; 0 = no prior).",
+        low=0.0,
+        name="prior.pulley_radius_sigma",
+    )
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.n_cables, (int, np.integer)) or self.n_cables < MIN_CABLES:
+            raise GeometryError(f"a robot needs at least {MIN_CABLES} cables, got {self.n_cables!r}")
+
+    def structure(self) -> tuple[int, bool]:
+        return (int(self.n_cables), bool(self.pulleys))
+
+    @classmethod
+    def of_structure(cls, structure) -> "Cables":
+        return cls(n_cables=int(structure[0]), pulleys=bool(structure[1]))
+
+    def row_labels(self) -> tuple[str, ...]:
+        return tuple(f"cable {i + 1}" for i in range(self.n_cables))
+
+    def noise_groups(self) -> tuple[NoiseGroup, ...]:
+        return (NoiseGroup("cable", "cable", tuple(range(self.n_cables)), "m", self.noise),)
+
+    # --- parameters ---------------------------------------------------------------------
+    def blocks(self) -> tuple[ParameterBlock, ...]:
+        m = range(self.n_cables)
+        points = lambda letter: tuple(f"{letter}{i + 1}.{ax}" for i in m for ax in AXES)  # noqa: E731
+        blocks = (
+            ParameterBlock(
+                "base_attachments",
+                points("a"),
+                ("m",) * (3 * self.n_cables),
+                description="Base attachment points a_i, x1 y1 z1 ... xm ym zm, metres, base frame A (with a pulley: "
+                "where the cable meets it).",
+            ),
+            ParameterBlock(
+                "platform_attachments",
+                points("b"),
+                ("m",) * (3 * self.n_cables),
+                description="Platform attachment points b_i, metres, platform frame B.",
+            ),
+            ParameterBlock(
+                "cable_offsets",
+                tuple(f"rho{i + 1}" for i in m),
+                ("m",) * self.n_cables,
+                description="Encoder offsets rho_i, metres (true length = reading + offset).",
+            ),
+        )
+        if not self.pulleys:
+            return blocks
+        radii = ParameterBlock(
+            "pulley_radii",
+            tuple(f"r{i + 1}" for i in m),
+            ("m",) * self.n_cables,
+            tail=True,
+            description="Swivelling-pulley radius of each cable, metres (0 = a point anchor).",
+        )
+        return blocks + (radii,)
+
+    def nominal_values(self) -> np.ndarray:
+        return np.zeros(0)  # its parameters are the geometry's own fields
+
+    def prior_sigmas(self) -> np.ndarray:
+        m = self.n_cables
+        sigmas = [np.full(3 * m, self.base_sigma), np.full(3 * m, self.platform_sigma), np.full(m, self.offset_sigma)]
+        if self.pulleys:
+            sigmas.append(np.full(m, self.radius_sigma))
+        return np.concatenate(sigmas)
+
+    # --- gauge --------------------------------------------------------------------------
+    def gauge_motion(self, geometry, _values: np.ndarray, direction: str) -> np.ndarray:
+        """Every base point moves with A (a turn of A by w moves a_i by ``w x a_i``), every
+        platform point with B; the offsets and radii stay."""
+        m = self.n_cables
+        base, platform = np.zeros((m, 3)), np.zeros((m, 3))
+        k = GAUGE_DIRECTIONS.index(direction)
+        if k < 3:
+            base[:] = _E[k]
+        elif k == 3:
+            base[:] = np.cross(_E[2], geometry.base)
+        elif k < 7:
+            platform[:] = _E[k - 4]
+        elif k < 9:
+            base[:] = np.cross(_E[k - 7], geometry.base)
+        else:
+            platform[:] = np.cross(_E[k - 9], geometry.platform)
+        rest = np.zeros(m * (2 if self.pulleys else 1))
+        return np.concatenate([base.ravel(), platform.ravel(), rest])
+
+    # --- the reading model --------------------------------------------------------------
+    def jacobian_table(self, layout) -> np.ndarray:
+        table = np.full((self.n_cables, 8 if self.pulleys else 7), -1)
+        for i in range(self.n_cables):
+            table[i, :3] = layout.base.start + 3 * i + np.arange(3)
+            table[i, 3:6] = layout.platform.start + 3 * i + np.arange(3)
+            table[i, 6] = layout.offsets.start + i
+            if self.pulleys:
+                table[i, 7] = layout.radii.start + i
+        return table
+
+    def evaluate(self, geometry, _values: np.ndarray, poses: PosesAt, out_values, out_pose, out_geometry) -> None:
+        cab = cable_jacobians(geometry, poses.position, poses.rotation)
+        inv = poses.inv_stretch
+        if inv is None:
+            out_values[:] = cab.lengths - geometry.offsets
+            out_pose[:] = cab.pose
+            out_geometry[:, :, :3] = cab.base  # d q_i / d a_i
+            out_geometry[:, :, 3:6] = cab.platform  # d q_i / d b_i
+            if cab.radius is not None:
+                out_geometry[:, :, 7] = cab.radius  # d q_i / d r_i
+        else:  # q_i = l_i / stretch_i - rho_i
+            out_values[:] = cab.lengths * inv - geometry.offsets
+            out_pose[:] = cab.pose * inv[..., None]
+            out_geometry[:, :, :3] = cab.base * inv[..., None]
+            out_geometry[:, :, 3:6] = cab.platform * inv[..., None]
+            if cab.radius is not None:
+                out_geometry[:, :, 7] = cab.radius * inv
+        out_geometry[:, :, 6] = -1.0  # q_i = l_i - rho_i
+
+    def change_groups(self, _geometry, layout) -> tuple[ChangeGroup, ...]:
+        """Each base anchor, each platform point, each encoder offset."""
+        m, p = self.n_cables, layout.n_params
+
+        def select(start: int, count: int) -> np.ndarray:
+            basis = np.zeros((p, count))
+            basis[np.arange(start, start + count), np.arange(count)] = 1.0
+            return basis
+
+        groups = [
+            ChangeGroup(f"base anchor {i + 1}", "point", i, AXES, select(layout.base.start + 3 * i, 3))
+            for i in range(m)
+        ]
+        groups += [
+            ChangeGroup(f"platform point {i + 1}", "point", i, AXES, select(layout.platform.start + 3 * i, 3))
+            for i in range(m)
+        ]
+        groups += [
+            ChangeGroup(f"cable {i + 1} offset", "offset", i, ("rho",), select(layout.offsets.start + i, 1))
+            for i in range(m)
+        ]
+        return tuple(groups)

@@ -1,0 +1,68 @@
+"""How the simulated robot's sensors other than the cables read at rest, each from the
+sensor's own physics (not with the estimator's measurement model): one entry per kind in
+:data:`WORLDS`, the simulator's side of a sensor kind (``docs/sensors.md``). The
+sample-level streams of a recording are :mod:`.recording`'s.
+
+An inclinometer reads the angle of its sensitive axis above the horizontal, its axis turned
+into A by the platform's rotation and its mount on the platform (the first one's axis is B's
+x axis, the second's turned by 90 deg + gamma about B's z), with its own scale and bias."""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import numpy as np
+
+from ..model.robot import Noise
+from ..model.rotations import rot_z
+from ..model.sensors import Sensor
+
+
+def inclinometer_tilts(
+    rotation: np.ndarray, mount: np.ndarray, gamma: float, bias, scale, present=(0, 1)
+) -> np.ndarray:
+    """Tilt readings (N, k; rad) of the inclinometers ``present`` (0: the first, 1: the
+    second) on a platform at ``rotation`` (N, 3, 3; body to A): sensor 1's sensitive axis is
+    the block's x axis, sensor 2's the block's x axis turned by 90 deg + ``gamma`` about its
+    z; the block sits on the body turned by ``mount`` (3, 3). Each reads ``scale * alpha +
+    bias`` (``bias`` and ``scale`` one per inclinometer present), alpha the angle of its
+    axis above the horizontal."""
+    out = np.empty((rotation.shape[0], len(present)))
+    for r, k in enumerate(present):
+        own = np.eye(3) if k == 0 else rot_z(np.pi / 2 + gamma)
+        axis = rotation @ mount @ own[:, 0]
+        out[:, r] = scale[r] * np.arcsin(np.clip(axis[:, 2], -1.0, 1.0)) + bias[r]
+    return out
+
+
+class SensorWorld(NamedTuple):
+    """A kind's world model at rest: ``readings(sensor, values, position, rotation)``, the
+    noise-free readings (N, rows) of the configured ``sensor`` whose own parameters are the
+    truth's ``values``, at poses (N, 3) m and (N, 3, 3) B to A; ``noise(sensor, noise)``, one
+    sample's standard deviation (the :class:`~..model.robot.Noise` given, or the sensor's
+    own setting)."""
+
+    readings: Callable
+    noise: Callable
+
+
+def _tilts(sensor, values, _position, rotation) -> np.ndarray:
+    """(An inclinometer reads the rotation alone.)"""
+    gamma, bias, scale = sensor.errors(values)
+    present = sensor.present if sensor.two else (0,)  # a lone inclinometer is B's first axis, whichever it is
+    return inclinometer_tilts(rotation, np.eye(3), gamma, bias, scale, present)
+
+
+WORLDS: dict[str, SensorWorld] = {"inclinometers": SensorWorld(_tilts, lambda _sensor, noise: noise.tilt)}
+
+
+def dwell_readings(sensor: Sensor, values: np.ndarray, position, rotation, noise: Noise) -> tuple[np.ndarray, float]:
+    """The noise-free readings (N, rows) of ``sensor`` (parameters ``values``, the truth's)
+    at these poses, and the standard deviation of one of its samples."""
+    world = WORLDS[sensor.kind]
+    return world.readings(sensor, values, position, np.asarray(rotation, dtype=float)), world.noise(sensor, noise)
+
+
+def sample_noise(sensor: Sensor, noise: Noise) -> float:
+    """One sample's standard deviation of ``sensor``'s readings in the simulated world."""
+    return noise.cable if sensor.kind == "cables" else WORLDS[sensor.kind].noise(sensor, noise)
