@@ -12,6 +12,7 @@ import numpy as np
 from .robots import ROBOTS, robot_setup
 from ..sim.accuracy import pose_accuracy
 from ..io.settings import Settings
+from ..io.settings_table import DEFAULTS
 from ..errors import CalibrationError
 from ..estimation.identifiability import analyze
 from ..estimation.identification import identify
@@ -207,7 +208,7 @@ def _simulate(args: argparse.Namespace) -> int:
     from ..sim.recording import record
     from .simulate_bag import write_bag
 
-    settings = Settings.from_file(_params_file(args))
+    settings = _with_inclinometers(Settings.from_file(_params_file(args)), args.inclinometers)
     truth, world, workspace = robot_setup(args.robot, settings)
     for name in ("wild_stamp_rate", "garbage_rate"):
         if not 0.0 <= getattr(args, name) <= 1.0:
@@ -247,6 +248,18 @@ def _simulate(args: argparse.Namespace) -> int:
         f"truth in {truth_file}"
     )
     return 0
+
+
+def _with_inclinometers(settings: Settings, count: int | None) -> Settings:
+    """The settings with ``count`` inclinometers recorded (None: as they say): 0, both topics
+    ""; 1, inclinometer 1 alone; 2, both (on the default topics where a topic was "")."""
+    if count is None:
+        return settings
+    topics = ["topics.inclinometer_1", "topics.inclinometer_2"]
+    values = dict(settings.values)
+    for k, name in enumerate(topics):
+        values[name] = "" if k >= count else (values[name] or DEFAULTS[name])
+    return Settings(values)
 
 
 def _recording_plan(args: argparse.Namespace):
@@ -364,6 +377,21 @@ def _add_simulate(sub) -> None:
     )
     sim.add_argument("--poses", type=int, default=60, help="dwell poses (default 60)")
     sim.add_argument("--candidates", type=int, default=300, help="feasible poses to choose them from (default 300)")
+    sim.add_argument(
+        "--inclinometers",
+        type=int,
+        choices=(0, 1, 2),
+        default=None,
+        help="inclinometers recorded (default: those the params file configures); replay the bag with a params "
+        "file that configures as many",
+    )
+    sim.add_argument(
+        "--no-inclinometers",
+        dest="inclinometers",
+        action="store_const",
+        const=0,
+        help="record the cables alone (as --inclinometers 0)",
+    )
     sim.add_argument("--dwell", type=float, default=2.0, help="dwell duration, s (default 2)")
     sim.add_argument("--length-rate", type=float, default=100.0, help="JointState rate, Hz (default 100)")
     sim.add_argument("--tilt-rate", type=float, default=100.0, help="rate of each Imu, Hz (default 100)")

@@ -36,12 +36,13 @@ ROBOTS = {
 
 
 def robot_setup(robot: str, settings: Settings):
-    """The simulated truth of a bundled robot in the settings' convention, the world that
+    """The simulated truth of a bundled robot in the settings' convention, measured by the
+    sensors they configure (the true values of their parameters), the world that
     measures it (None for a rigid point-anchor robot: the rigid model itself measures it, as
     always, so its recordings stay what they were), and the workspace poses are drawn from
     (the settings' home, the robot's extents)."""
     module = ROBOTS[robot].module
-    truth = module.true_geometry(settings.convention())
+    truth = module.true_geometry(settings.convention(), settings.sensors())
     stiffness = settings.stiffness()
     world = World(truth, stiffness, settings.physics()) if truth.has_pulleys or stiffness is not None else None
     workspace = settings.workspace()

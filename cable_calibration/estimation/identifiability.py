@@ -45,7 +45,8 @@ import numpy as np
 
 from ..errors import InputError
 from ..model.geometry import PARAM_NAMES, SIX_CABLES, FrameConvention, Geometry
-from .observability import scaled_condition
+from ..model.robot import Workspace
+from .observability import information_factors, scaled_condition
 
 
 def gauge_names(geometry: Geometry) -> tuple[str, ...]:
@@ -283,6 +284,55 @@ def analyze(
         free_names=tuple(names),
         std=std,
         condition=scaled_condition(jac[:, free].T @ jac[:, free]),
+    )
+
+
+# --- at configure: can the configured sensors calibrate the robot at all? -----------------
+
+PROBE_POSES = 120  # poses drawn around home to judge a configuration (at least; more for few net equations)
+PROBE_TOLERANCE = 1e-8  # a direction whose column-scaled singular value is below this share of the largest: not pinned
+
+
+def refusal(nominal: Geometry, convention: FrameConvention, workspace: Workspace) -> str | None:
+    """Why the sensors ``nominal`` is measured by cannot identify its free parameters under
+    ``convention`` from any set of rest poses, in words; None when they can. Judged on
+    poses drawn within ``workspace`` (a fixed draw: the same answer every time), at the
+    sensors' configured noise: too few readings per pose (six cables alone: six for six
+    unknowns), or a combination of free parameters no pose pins (a gauge direction the
+    convention leaves free, a parameter no reading sees)."""
+    axes = None if nominal.pulley_axes is None else nominal.pulley_axes.tobytes()
+    key = (nominal.sensors.structure, nominal.to_vector().tobytes(), axes, convention, workspace)
+    if key not in _JUDGED:  # (settings are built often; the judgement is the same for the same robot)
+        _JUDGED[key] = _refusal(nominal, convention, workspace)
+    return _JUDGED[key]
+
+
+_JUDGED: dict = {}
+
+
+def _refusal(nominal: Geometry, convention: FrameConvention, workspace: Workspace) -> str | None:
+    sensors = nominal.sensors
+    if sensors.net_equations <= 0:
+        return (
+            f"{sensors.describe()} give each rest pose {sensors.rows} readings for its 6 pose unknowns: nothing is "
+            "left to identify the geometry with (more cables, or an inclinometer: topics.inclinometer_1)"
+        )
+    free = convention.free(nominal.layout)
+    n = max(PROBE_POSES, 3 * len(free) // sensors.net_equations)
+    position, rotation = workspace.draw(nominal, n, np.random.default_rng(0))
+    noise = np.array([group.configured for group, _ in sensors.noise_groups])[sensors.group_of_row]
+    try:
+        jac = information_factors(nominal, position, rotation, noise)[:, :, free].reshape(-1, len(free))
+    except InputError:  # a drawn pose the model cannot hold (inside a pulley's circle): no judgement
+        return None
+    jac = jac / np.maximum(np.linalg.norm(jac, axis=0), 1e-300)
+    _, sv, vt = np.linalg.svd(jac, full_matrices=False)
+    if sv[-1] > PROBE_TOLERANCE * sv[0]:
+        return None
+    names = [nominal.layout.names[i] for i in free]
+    return (
+        f"{sensors.describe()} cannot identify the geometry in the frame convention "
+        f"({convention.describe(nominal.layout)}): no rest pose pins {describe_combination(vt[-1], names=names)}"
     )
 
 

@@ -144,6 +144,17 @@ def _std_values(geometry: Geometry, std: np.ndarray) -> dict[str, Any]:
     return {name: out[name] for name in std_names(geometry.sensors)}
 
 
+def _residual_rms(state) -> dict[str, float]:
+    """``calibration.residual_rms_<name>`` and ``calibration.nominal_residual_rms_<name>``
+    of each sensor's ``rms_name`` the state holds (the cables', the inclinometers' tilts)."""
+    out = {}
+    for sensor in state.geometry.sensors.all:
+        name = sensor.rms_name
+        out[f"calibration.residual_rms_{name}"] = _finite(getattr(state, f"residual_rms_{name}", float("nan")))
+        out[f"calibration.nominal_residual_rms_{name}"] = _finite(getattr(state, f"nominal_rms_{name}", float("nan")))
+    return dict(sorted(out.items(), key=lambda item: item[0].startswith("calibration.nominal")))
+
+
 def published_values(state, message: str = "") -> dict[str, Any]:
     """Every published parameter for a :class:`calibrator.CalibrationState`."""
     std = np.where(np.isfinite(state.std), state.std, NOT_AVAILABLE)
@@ -153,10 +164,7 @@ def published_values(state, message: str = "") -> dict[str, Any]:
         {
             "calibration.status": state.status,
             "calibration.message": message,
-            "calibration.residual_rms_cable": _finite(state.residual_rms_cable),
-            "calibration.residual_rms_tilt": _finite(state.residual_rms_tilt),
-            "calibration.nominal_residual_rms_cable": _finite(state.nominal_rms_cable),
-            "calibration.nominal_residual_rms_tilt": _finite(state.nominal_rms_tilt),
+            **_residual_rms(state),
             "calibration.chi2_dof": _finite(state.chi2_dof),
             "calibration.poses_used": int(state.poses_used),
             "calibration.condition_number": _finite(state.condition_number),

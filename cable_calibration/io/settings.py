@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError, GeometryError
+from ..estimation.identifiability import refusal
 from ..estimation.identification import IdentificationOptions
 from ..estimation.priors import prior_of
 from ..model.geometry import FrameConvention, Geometry, to_convention
@@ -159,13 +160,17 @@ class Settings:
             raise ConfigError(
                 f"window.min_poses must be at most window.size, got {v['window.min_poses']} > {v['window.size']}"
             )
-        # The one check left to an engine object: the nominal geometry itself (unit pulley
-        # axes, gamma) and its frame convention (points that define the frame). Every other
-        # engine object's own checks are the table's bounds and choices, checked above.
+        # The checks left to engine objects: the nominal geometry itself (unit pulley axes,
+        # gamma) and its frame convention (points that define the frame), and whether the
+        # sensors configured can calibrate it at all. Every other engine object's own checks
+        # are the table's bounds and choices, checked above.
         try:
-            self.nominal()
+            nominal = self.nominal()
         except GeometryError as err:  # (the convention's points; the geometry's own is a ConfigError)
             raise ConfigError(str(err)) from err
+        why = refusal(nominal, self.convention(), self.workspace())
+        if why is not None:
+            raise ConfigError(f"these sensors cannot calibrate the robot: {why}")
 
     # --- engine objects ---------------------------------------------------------------
     def sensors(self) -> SensorSet:

@@ -11,6 +11,7 @@ import numpy as np
 from ..setting import setting
 from .geometry import Geometry
 from .kinematics import home_pose
+from .rotations import from_euler_zyx
 from .sensors import SensorSet
 from .sensors.cables import Cables
 from .sensors.inclinometers import Inclinometers
@@ -74,6 +75,19 @@ class Workspace:
 
     def home(self, geometry: Geometry) -> tuple[np.ndarray, np.ndarray]:
         return home_pose(geometry, self.home_depth, self.home_yaw)
+
+    def draw(self, geometry: Geometry, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """``n`` poses (positions (n, 3), rotations (n, 3, 3)) drawn uniformly within the
+        workspace: the platform centroid around its home position, the rotation around the
+        home yaw (feasible or not: :func:`~cable_calibration.sim.simulation.sample_poses`
+        keeps the feasible ones)."""
+        home_p, home_r = self.home(geometry)
+        offset = rng.uniform(-1, 1, (n, 3)) * [self.horizontal, self.horizontal, self.vertical]
+        yaw = self.home_yaw + rng.uniform(-1, 1, n) * self.yaw
+        pitch, roll = rng.uniform(-1, 1, (2, n)) * self.tilt
+        rotation = from_euler_zyx(yaw, pitch, roll)
+        centroid = geometry.platform.mean(axis=0)  # the centroid is drawn, not the origin of B
+        return home_p + home_r @ centroid + offset - rotation @ centroid, rotation
 
 
 @dataclass(frozen=True)

@@ -186,6 +186,21 @@ def _noise_cells(result: CalibrationResult, settings: Settings) -> str:
     return "; ".join(cells)
 
 
+def _rms_rows(result: CalibrationResult, settings: Settings) -> list[list[str]]:
+    """Each sensor's residual RMS, nominal -> calibrated, in the unit a person reads it in."""
+    rows = []
+    for sensor in settings.sensors().all:
+        name, (factor, unit) = sensor.rms_name, sensor.reading_shown
+        before, after = f"nominal_residual_rms_{name}", f"residual_rms_{name}"
+        cells = (
+            _cell(before, _num(result.figure(before) * factor))
+            + " -> "
+            + _cell(after, _num(result.figure(after) * factor))
+        )
+        rows.append([f"{name} residual RMS, nominal -> calibrated ({unit})", cells])
+    return rows
+
+
 def _summary(result: CalibrationResult, settings: Settings) -> str:
     f = result.figure
     rows = [
@@ -195,18 +210,7 @@ def _summary(result: CalibrationResult, settings: Settings) -> str:
         ["updates accepted", _cell("updates", str(result.values.get("calibration.updates", "n/a")))],
         ["chi-square per degree of freedom", _cell("chi2_dof", _num(f("chi2_dof")))],
         ["condition number (scaled Jacobian)", _cell("condition_number", _num(f("condition_number")))],
-        [
-            "cable residual RMS, nominal -> calibrated (um)",
-            _cell("nominal_residual_rms_cable", _num(f("nominal_residual_rms_cable") * 1e6))
-            + " -> "
-            + _cell("residual_rms_cable", _num(f("residual_rms_cable") * 1e6)),
-        ],
-        [
-            "tilt residual RMS, nominal -> calibrated (urad)",
-            _cell("nominal_residual_rms_tilt", _num(f("nominal_residual_rms_tilt") * 1e6))
-            + " -> "
-            + _cell("residual_rms_tilt", _num(f("residual_rms_tilt") * 1e6)),
-        ],
+        *_rms_rows(result, settings),
         ["noise the residuals imply per sample (configured)", _noise_cells(result, settings)],
         ["last update (stamp, s)", _cell("last_update_stamp", _num(f("last_update_stamp"), ".3f"))],
     ]

@@ -1,8 +1,8 @@
 """The on-line calibration node (ROS 2 Jazzy, rclpy): a managed (lifecycle) node, the wiring,
 and ``main``.
 
-Subscribes to the cable lengths and the inclinometers with sensor-data QoS (relative names,
-resolved in the node's namespace), feeds the
+Subscribes to the cable lengths and the streams of the other sensors configured (the
+inclinometers) with sensor-data QoS (relative names, resolved in the node's namespace), feeds the
 :class:`~cable_calibration.online.calibrator.Calibrator` through the same
 :class:`~cable_calibration.intake.router.MessageRouter` replay uses, runs identifications in a
 worker process (:mod:`.worker`, so that subscriptions and the parameter services keep
@@ -36,6 +36,7 @@ Run: ``ros2 run cable_calibration calibration_node --ros-args --params-file conf
 
 from __future__ import annotations
 
+import importlib
 import sys
 import time
 from collections import Counter
@@ -48,7 +49,6 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from sensor_msgs.msg import Imu, JointState
 from visualization_msgs.msg import MarkerArray
 
 from msg_adapters.cdr import DECODERS, CdrError
@@ -70,6 +70,15 @@ from .persistence import StateStore
 from .services import NodeServices
 
 SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
+
+
+def message_class(type_name: str):
+    """The rclpy message class of a type name (``sensor_msgs/msg/Imu``): what a sensor's
+    stream says it reads (:attr:`~cable_calibration.model.sensors.Stream.message`)."""
+    package, kind, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{package}.{kind}"), name)
+
+
 SENSOR_QUEUE_DEPTH = 100
 
 
@@ -201,7 +210,7 @@ class CalibrationNode(LifecycleNode):
             history=qos_profile_sensor_data.history,
         )
         for topic, type_name in self.router.topics().items():
-            msg_type = JointState if type_name.endswith("JointState") else Imu
+            msg_type = message_class(type_name)
             decode = DECODERS[type_name]
             on_raw = partial(self._on_raw, topic, decode)  # called with the message's bytes
             self._sensor_subscriptions.append(self.create_subscription(msg_type, topic, on_raw, qos, raw=True))

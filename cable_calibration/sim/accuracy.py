@@ -2,7 +2,11 @@
 
 For test poses of the real robot, the encoders read the true lengths; a model geometry turns
 those readings into poses through the direct kinematics. The error of those poses against
-the true ones is the accuracy a user gains from calibration.
+the true ones is the accuracy a user gains from calibration. Where the model's frames are
+the convention's of other anchors than the truth's (cables alone: A's tilt and B's rotation
+come from the points themselves), :func:`platform_point_error` compares what does not
+depend on them: the platform points in A, the estimated frame A aligned to the true one by
+its base points (:func:`frame_alignment`, Kabsch's least squares).
 """
 
 from __future__ import annotations
@@ -30,6 +34,19 @@ class PoseAccuracy:
     failed: int
 
 
+def _solved(model: Geometry, truth: Geometry, position, rotation, world, stiffness):
+    """The poses the ``model``'s direct kinematics finds from what the encoders read at the
+    true poses (started there), and which it solved."""
+    if world is None:
+        readings = encoder_readings(truth, position, rotation)
+    else:
+        readings, tension = world.measure(position, rotation)
+        if stiffness is not None:  # the stretched lengths, as readings of the model's offsets
+            readings = (readings + model.offsets) * stretch_factors(tension, stiffness) - model.offsets
+    dk = direct_kinematics(model, readings, position, rotation)
+    return dk.position, dk.rotation, dk.converged
+
+
 def pose_accuracy(
     model: Geometry,
     truth: Geometry,
@@ -45,16 +62,9 @@ def pose_accuracy(
     (m,, N): what the controller takes the cables' EA to be, with the world's tensions
     (its force sensors): it solves for the stretched lengths ``(q + rho)(1 + T / EA)``
     (None: rigid cables, as the model without stretch has it)."""
-    if world is None:
-        readings = encoder_readings(truth, position, rotation)
-    else:
-        readings, tension = world.measure(position, rotation)
-        if stiffness is not None:  # the stretched lengths, as readings of the model's offsets
-            readings = (readings + model.offsets) * stretch_factors(tension, stiffness) - model.offsets
-    dk = direct_kinematics(model, readings, position, rotation)
-    ok = dk.converged
-    dp = np.linalg.norm(dk.position[ok] - position[ok], axis=1)
-    dr = np.linalg.norm(log_so3(np.einsum("nji,njk->nik", rotation[ok], dk.rotation[ok])), axis=1)
+    dk_position, dk_rotation, ok = _solved(model, truth, position, rotation, world, stiffness)
+    dp = np.linalg.norm(dk_position[ok] - position[ok], axis=1)
+    dr = np.linalg.norm(log_so3(np.einsum("nji,njk->nik", rotation[ok], dk_rotation[ok])), axis=1)
     if not ok.any():
         return PoseAccuracy(np.inf, np.inf, np.inf, np.inf, int(len(ok)))
     return PoseAccuracy(
@@ -64,3 +74,37 @@ def pose_accuracy(
         float(dr.max()),
         int((~ok).sum()),
     )
+
+
+def frame_alignment(points: np.ndarray, onto: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The rigid motion (R (3, 3), t (3,)) taking ``points`` (n, 3) nearest to ``onto``
+    (n, 3) in the least-squares sense (Kabsch): ``onto ~ points @ R.T + t``."""
+    mean_p, mean_q = points.mean(axis=0), onto.mean(axis=0)
+    u, _, vt = np.linalg.svd((points - mean_p).T @ (onto - mean_q))
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    rotation = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    return rotation, mean_q - rotation @ mean_p
+
+
+def platform_point_error(
+    model: Geometry,
+    truth: Geometry,
+    position: np.ndarray,
+    rotation: np.ndarray,
+    *,
+    world: World | None = None,
+    stiffness: np.ndarray | None = None,
+) -> float:
+    """The mean distance (metres) between the platform points the ``model`` puts at the true
+    poses (position (N, 3), rotation (N, 3, 3)) of ``truth`` from the encoders' readings
+    (as :func:`pose_accuracy` solves them) and the true ones, with the model's frame A
+    aligned to the truth's by the base points (:func:`frame_alignment`): a gauge-free
+    accuracy. Poses the direct kinematics does not solve are left out (NaN if none is)."""
+    dk_position, dk_rotation, ok = _solved(model, truth, position, rotation, world, stiffness)
+    if not ok.any():
+        return float("nan")
+    turn, shift = frame_alignment(model.base, truth.base)
+    mine = dk_position[ok, None, :] + np.einsum("nij,kj->nki", dk_rotation[ok], model.platform)
+    mine = mine @ turn.T + shift
+    true = position[ok, None, :] + np.einsum("nij,kj->nki", rotation[ok], truth.platform)
+    return float(np.mean(np.linalg.norm(mine - true, axis=-1)))

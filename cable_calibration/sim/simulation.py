@@ -18,7 +18,6 @@ from ..model.robot import Noise, Physics, Workspace
 from ..model.measurement import Observations
 from ..model.sensors import SensorSet
 from ..estimation.observability import information_factors, select_poses
-from ..model.rotations import from_euler_zyx
 from ..model.stretch import stretch_factors
 from .sensor_world import dwell_readings, sample_noise
 from .world import World
@@ -35,18 +34,9 @@ def sample_poses(
     """``n`` random feasible poses (positions (n, 3), rotations (n, 3, 3)) of ``geometry``."""
     if n < 1:
         raise InputError(f"n must be >= 1, got {n}")
-    home_p, _ = workspace.home(geometry)
     positions, rotations, have = [], [], 0
     for _ in range(max_draws):
-        m = 2 * (n - have) + 16
-        offset = rng.uniform(-1, 1, (m, 3)) * [workspace.horizontal, workspace.horizontal, workspace.vertical]
-        yaw = workspace.home_yaw + rng.uniform(-1, 1, m) * workspace.yaw
-        pitch, roll = rng.uniform(-1, 1, (2, m)) * workspace.tilt
-        rot = from_euler_zyx(yaw, pitch, roll)
-        # Draw the platform centroid, not the origin of B, around its home position.
-        centroid = geometry.platform.mean(axis=0)
-        _, home_r = workspace.home(geometry)
-        pos = home_p + home_r @ centroid + offset - rot @ centroid
+        pos, rot = workspace.draw(geometry, 2 * (n - have) + 16, rng)
         ok = physics.feasible(geometry, pos, rot)
         positions.append(pos[ok])
         rotations.append(rot[ok])
