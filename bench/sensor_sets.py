@@ -8,8 +8,8 @@ from the simulator's world (:mod:`cable_calibration.sim.world`, the inclinometer
 300 feasible ones, each the mean of 200 samples (2 s dwells at 100 Hz) of an encoder of
 ``--cable-noise`` (20 um) per sample and inclinometers of 0.001 deg. The fit starts from
 ``--start`` (``oracle``: the truth; ``nominal``: the design), under the default prior, the
-noise components refitted; the pulley radii ``--radii held`` at the nominal or
-``estimated``; ``--true-radii nominal`` makes the simulated robot's radii the nominal ones
+noise components refitted; the pulley radii ``--radii`` held at the nominal and/or
+``estimated`` (a row each); ``--true-radii nominal`` makes the simulated robot's radii the nominal ones
 (the reference's case: held at the truth), ``real`` keeps its own.
 
 Per row, over seeds: rest poses, chi2/dof, the RMS of error / reported standard deviation
@@ -18,7 +18,8 @@ so both are in the same gauge), and the mean platform-point error on ``--fresh``
 (the model's direct kinematics from the encoders' readings, its frame A aligned to the true
 one by the base points: :func:`cable_calibration.sim.accuracy.platform_point_error`), with
 the nominal's beside it.
-Usage: python bench/sensor_sets.py [--seeds 2] [--poses 80] [--start oracle] [--radii held] [--true-radii nominal]
+Usage: python bench/sensor_sets.py [--seeds 2] [--poses 80] [--start oracle] [--radii held estimated]
+[--true-radii nominal]
 """
 
 from __future__ import annotations
@@ -94,19 +95,20 @@ def calibrate(data, truth, nominal, start: str, radii: str, workspace: Workspace
     return fit
 
 
-def run_row(module, workspace, physics, stiffness, sensors, args, seeds: int):
-    """Figures of one robot and sensor set over seeds: (poses, chi2/dof, z rms, point error, nominal's)."""
+def run_row(module, workspace, physics, stiffness, sensors, args, radii: str):
+    """Figures of one robot and sensor set over seeds, the radii ``held`` or ``estimated``:
+    (poses, chi2/dof, z rms, point error, nominal's, converged) per seed."""
     truth, nominal = _geometries(module, sensors, args.true_radii)
     world = World(truth, stiffness, physics) if truth.has_pulleys or stiffness is not None else None
     noise = Noise(cable=args.cable_noise)
     rows = []
-    for seed in range(seeds):
+    for seed in range(args.seeds):
         rng = np.random.default_rng(4000 + seed)
         data = simulate_calibration(
             truth, nominal, CANDIDATES, args.poses, rng, workspace=workspace, physics=physics, noise=noise,
             samples=SAMPLES, world=world,
         )  # fmt: skip
-        fit = calibrate(data, truth, nominal, args.start, args.radii, workspace)
+        fit = calibrate(data, truth, nominal, args.start, radii, workspace)
         free = fit.free_indices
         z = (fit.geometry.to_vector() - truth.to_vector())[free] / fit.std[free]
         p, r = sample_poses(truth, args.fresh, rng, workspace, physics)
@@ -124,29 +126,30 @@ def main() -> None:
     parser.add_argument("--fresh", type=int, default=300)
     parser.add_argument("--cable-noise", type=float, default=20e-6, help="m per encoder sample (default 20e-6)")
     parser.add_argument("--start", choices=("oracle", "nominal"), default="oracle")
-    parser.add_argument("--radii", choices=("held", "estimated"), default="held")
+    parser.add_argument("--radii", nargs="+", choices=("held", "estimated"), default=["held", "estimated"])
     parser.add_argument("--true-radii", choices=("nominal", "real"), default="nominal")
     parser.add_argument("--robots", nargs="+", default=["eight", "paper"], choices=("eight", "paper"))
     args = parser.parse_args()
     print(
         f"{args.poses} rest poses of {SAMPLES} samples, {args.cable_noise * 1e6:g} um per encoder sample; start: "
-        f"{args.start}; radii {args.radii} (true radii {args.true_radii}); {args.seeds} seeds; error on {args.fresh} "
+        f"{args.start}; true radii {args.true_radii}; {args.seeds} seeds; error on {args.fresh} "
         "fresh poses"
     )
-    heading = f"{'robot':26s} {'sensors':18s} {'poses':>5s} {'chi2/dof':>8s} {'err/sd':>7s}"
+    heading = f"{'robot':26s} {'sensors':18s} {'radii':9s} {'poses':>5s} {'chi2/dof':>8s} {'err/sd':>7s}"
     print(f"{heading} {'point err':>10s} {'nominal':>8s}")
     for name, module, workspace, physics, stiffness in robots():
         if name.split()[0].split("-")[0] not in args.robots:
             continue
         pulleys = module is eight_cable_robot
         for label, sensors in sensor_sets(8 if pulleys else 6, pulleys).items():
-            f = run_row(module, workspace, physics, stiffness, sensors, args, args.seeds)
-            ok = "" if np.all(f[:, 5]) else f"  ({int(len(f) - f[:, 5].sum())} not converged)"
-            print(
-                f"{name:26s} {label:18s} {np.mean(f[:, 0]):5.0f} {np.mean(f[:, 1]):8.3f} {np.mean(f[:, 2]):7.2f} "
-                f"{np.mean(f[:, 3]) * 1e3:7.4f} mm {np.mean(f[:, 4]) * 1e3:6.2f} mm{ok}",
-                flush=True,
-            )
+            for radii in args.radii if pulleys else ["-"]:
+                f = run_row(module, workspace, physics, stiffness, sensors, args, radii)
+                ok = "" if np.all(f[:, 5]) else f"  ({int(len(f) - f[:, 5].sum())} not converged)"
+                print(
+                    f"{name:26s} {label:18s} {radii:9s} {np.mean(f[:, 0]):5.0f} {np.mean(f[:, 1]):8.3f} "
+                    f"{np.mean(f[:, 2]):7.2f} {np.mean(f[:, 3]) * 1e3:7.4f} mm {np.mean(f[:, 4]) * 1e3:6.2f} mm{ok}",
+                    flush=True,
+                )
 
 
 if __name__ == "__main__":
