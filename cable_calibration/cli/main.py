@@ -9,10 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .robots import ROBOTS, robot_setup
+from .robots import ROBOTS, robot_setup, with_inclinometers
 from ..sim.accuracy import pose_accuracy
 from ..io.settings import Settings
-from ..io.settings_table import DEFAULTS
 from ..errors import CalibrationError
 from ..estimation.identifiability import analyze
 from ..estimation.identification import identify
@@ -208,7 +207,7 @@ def _simulate(args: argparse.Namespace) -> int:
     from ..sim.recording import record
     from .simulate_bag import write_bag
 
-    settings = _with_inclinometers(Settings.from_file(_params_file(args)), args.inclinometers)
+    settings = with_inclinometers(Settings.from_file(_params_file(args)), args.inclinometers)
     truth, world, workspace = robot_setup(args.robot, settings)
     for name in ("wild_stamp_rate", "garbage_rate"):
         if not 0.0 <= getattr(args, name) <= 1.0:
@@ -248,18 +247,6 @@ def _simulate(args: argparse.Namespace) -> int:
         f"truth in {truth_file}"
     )
     return 0
-
-
-def _with_inclinometers(settings: Settings, count: int | None) -> Settings:
-    """The settings with ``count`` inclinometers recorded (None: as they say): 0, both topics
-    ""; 1, inclinometer 1 alone; 2, both (on the default topics where a topic was "")."""
-    if count is None:
-        return settings
-    topics = ["topics.inclinometer_1", "topics.inclinometer_2"]
-    values = dict(settings.values)
-    for k, name in enumerate(topics):
-        values[name] = "" if k >= count else (values[name] or DEFAULTS[name])
-    return Settings(values)
 
 
 def _recording_plan(args: argparse.Namespace):

@@ -7,6 +7,7 @@ from dataclasses import dataclass, replace
 from types import ModuleType
 
 from ..io.settings import Settings
+from ..io.settings_table import DEFAULTS
 from ..model import eight_cable_robot, paper_robot
 from ..sim.world import World
 
@@ -49,3 +50,15 @@ def robot_setup(robot: str, settings: Settings):
     if hasattr(module, "workspace"):
         workspace = replace(module.workspace(), home_depth=workspace.home_depth, home_yaw=workspace.home_yaw)
     return truth, world, workspace
+
+
+def with_inclinometers(settings: Settings, count: int | None) -> Settings:
+    """The settings with ``count`` inclinometers recorded (None: as they say): 0, both topics
+    ""; 1, inclinometer 1 alone; 2, both (on the default topics where a topic was "")."""
+    if count is None:
+        return settings
+    topics = ["topics.inclinometer_1", "topics.inclinometer_2"]
+    values = dict(settings.values)
+    for k, name in enumerate(topics):
+        values[name] = "" if k >= count else (values[name] or DEFAULTS[name])
+    return Settings(values)
