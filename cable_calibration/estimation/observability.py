@@ -131,7 +131,7 @@ def select_poses(factors: np.ndarray, k: int, criterion: str = "d_optimal", *, r
     stands in for it. Returns the chosen indices in the order they were added.
     """
     factors = np.asarray(factors, dtype=float)
-    if factors.ndim != 3 or factors.shape[1] < 1:
+    if factors.ndim != 3 or factors.shape[1] < 2:
         raise InputError(f"factors must have shape (N, R - 6, P), got {factors.shape}")
     n, rows, p = factors.shape
     if not 1 <= k <= n:

@@ -119,6 +119,8 @@ def select_feasible_poses(
     sigmas = np.concatenate([np.full(s.rows, sample_noise(s, noise)) for s in model.sensors.all])
     free = FrameConvention().free(model.layout) if free_indices is None else np.asarray(free_indices)
     factors = information_factors(model, position, rotation, sigmas)[:, :, free]
+    if factors.shape[1] == 1:  # (six cables, one inclinometer) a zero row adds no information
+        factors = np.concatenate([factors, np.zeros_like(factors)], axis=1)
     chosen = select_poses(factors, k, criterion)
     return position[chosen], rotation[chosen]
 
