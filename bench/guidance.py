@@ -127,7 +127,7 @@ class Trial:
         self.workspace, self.physics, self.convention = s.workspace(), s.physics(), s.convention()
         self.free = self.convention.free(self.nominal.layout)
         self.prior = prior_information(self.options.prior.sigma[self.free])
-        self.sigmas = s.noise().pose_sigmas(self.nominal.n_cables, SAMPLES)
+        self.sigmas = s.sensors().sample_sigmas / np.sqrt(SAMPLES)
         self.test = sample_poses(robot.truth, TEST_POSES, self.rng, self.workspace, self.physics)
         self.test_measured = robot.world.measure(*self.test)
         self.truth_model = pose_error_model(robot.truth, *self.test, self.free)

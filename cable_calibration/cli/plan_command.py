@@ -50,7 +50,7 @@ def run_plan(args: argparse.Namespace) -> int:
     request = CampaignRequest(
         geometry,
         prior_sigma,
-        settings.noise().pose_sigmas(geometry.n_cables, args.samples),
+        settings.sensors().sample_sigmas / np.sqrt(args.samples),
         args.poses,
         settings.convention(),
         settings.workspace(),

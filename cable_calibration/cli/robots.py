@@ -7,6 +7,7 @@ from dataclasses import dataclass, replace
 from types import ModuleType
 
 from ..io.settings import Settings
+from ..io.settings_table import DEFAULTS
 from ..model import eight_cable_robot, paper_robot
 from ..sim.world import World
 
@@ -36,15 +37,28 @@ ROBOTS = {
 
 
 def robot_setup(robot: str, settings: Settings):
-    """The simulated truth of a bundled robot in the settings' convention, the world that
+    """The simulated truth of a bundled robot in the settings' convention, measured by the
+    sensors they configure (the true values of their parameters), the world that
     measures it (None for a rigid point-anchor robot: the rigid model itself measures it, as
     always, so its recordings stay what they were), and the workspace poses are drawn from
     (the settings' home, the robot's extents)."""
     module = ROBOTS[robot].module
-    truth = module.true_geometry(settings.convention())
+    truth = module.true_geometry(settings.convention(), settings.sensors())
     stiffness = settings.stiffness()
     world = World(truth, stiffness, settings.physics()) if truth.has_pulleys or stiffness is not None else None
     workspace = settings.workspace()
     if hasattr(module, "workspace"):
         workspace = replace(module.workspace(), home_depth=workspace.home_depth, home_yaw=workspace.home_yaw)
     return truth, world, workspace
+
+
+def with_inclinometers(settings: Settings, count: int | None) -> Settings:
+    """The settings with ``count`` inclinometers recorded (None: as they say): 0, both topics
+    ""; 1, inclinometer 1 alone; 2, both (on the default topics where a topic was "")."""
+    if count is None:
+        return settings
+    topics = ["topics.inclinometer_1", "topics.inclinometer_2"]
+    values = dict(settings.values)
+    for k, name in enumerate(topics):
+        values[name] = "" if k >= count else (values[name] or DEFAULTS[name])
+    return Settings(values)

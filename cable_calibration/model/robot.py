@@ -11,6 +11,10 @@ import numpy as np
 from ..setting import setting
 from .geometry import Geometry
 from .kinematics import home_pose
+from .rotations import from_euler_zyx
+from .sensors import SensorSet
+from .sensors.cables import Cables
+from .sensors.inclinometers import Inclinometers
 from .statics import feasible_poses, tensions_within_limits
 
 
@@ -79,17 +83,20 @@ class Workspace:
         "Poses are drawn, planned and suggested with the platform centroid within +- this of its home position "
         "along x and y of A.",
         low=0.0,
-        section="workspace",
+        name="workspace.horizontal",
     )
-    vertical: float = setting(0.15, "m", "... and within +- this of it along z (up).", low=0.0, section="workspace")
+    vertical: float = setting(
+        0.15, "m", "... and within +- this of it along z (up).", low=0.0, name="workspace.vertical"
+    )
     tilt: float = setting(
         float(np.deg2rad(20.0)),
         "rad",
-        "... with roll and pitch within +- this (20 deg).",
-        low=0.0,
+        "... with roll and pitch within +- this (20 deg; at least 1 deg: tilted poses are what show the "
+        "inclinometers and the base points' heights).",
+        low=float(np.deg2rad(1.0)),
         high=float(np.pi / 2),
         high_open=True,
-        section="workspace",
+        name="workspace.tilt",
     )
     yaw: float = setting(
         float(np.deg2rad(30.0)),
@@ -97,38 +104,41 @@ class Workspace:
         "... and the rotation about the vertical within +- this of robot.home_yaw (30 deg).",
         low=0.0,
         high=float(np.pi),
-        section="workspace",
+        name="workspace.yaw",
     )
 
     def home(self, geometry: Geometry) -> tuple[np.ndarray, np.ndarray]:
         return home_pose(geometry, self.home_depth, self.home_yaw)
 
+    def draw(self, geometry: Geometry, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """``n`` poses (positions (n, 3), rotations (n, 3, 3)) drawn uniformly within the
+        workspace: the platform centroid around its home position, the rotation around the
+        home yaw (feasible or not: :func:`~.workspace_poses.sample_poses`
+        keeps the feasible ones)."""
+        home_p, home_r = self.home(geometry)
+        offset = rng.uniform(-1, 1, (n, 3)) * [self.horizontal, self.horizontal, self.vertical]
+        yaw = self.home_yaw + rng.uniform(-1, 1, n) * self.yaw
+        pitch, roll = rng.uniform(-1, 1, (2, n)) * self.tilt
+        rotation = from_euler_zyx(yaw, pitch, roll)
+        centroid = geometry.platform.mean(axis=0)  # the centroid is drawn, not the origin of B
+        return home_p + home_r @ centroid + offset - rotation @ centroid, rotation
+
 
 @dataclass(frozen=True)
 class Noise:
-    """Standard deviations of one sensor sample: encoder (metres) and inclinometer (radians);
-    ``cable_resolution``: the encoder's count (metres, 0 for none), whose rounding a dwell's
-    averaging does not remove at rest."""
+    """Standard deviations of one sample of the simulated robot's sensors: encoder (metres)
+    and inclinometer (radians); ``cable_resolution``: the encoder's count (metres, 0 for
+    none), whose rounding a dwell's averaging does not remove at rest. The defaults are the
+    sensors' settings' (``noise.cable``, ``noise.tilt``, ``noise.cable_resolution``, declared
+    with them: :mod:`.sensors`); :meth:`of` reads them off a configured sensor set."""
 
-    cable: float = setting(10e-6, "m", "Standard deviation of one encoder sample.", low=0.0, low_open=True)
-    tilt: float = setting(
-        float(np.deg2rad(0.001)),
-        "rad",
-        "Standard deviation of one inclinometer sample (0.001 deg).",
-        low=0.0,
-        low_open=True,
-    )
-    cable_resolution: float = setting(
-        0.0,
-        "m",
-        "Encoder count (quantization step) of the cable lengths; 0: none. Its rounding error at rest is a floor of a "
-        "dwell mean's standard deviation.",
-        low=0.0,
-    )
+    cable: float = Cables.noise
+    tilt: float = Inclinometers.noise
+    cable_resolution: float = Cables.resolution
 
-    def pose_sigmas(self, n_cables: int, samples: float = 1.0) -> np.ndarray:
-        """Standard deviations (m + 2,) of one rest pose's measurements, in the order of
-        :attr:`~.measurement.Observations.values` (the m encoder readings, metres; the two
-        tilts, radians), each the mean of ``samples`` white samples."""
-        per_sample = np.concatenate([np.full(n_cables, self.cable), np.full(2, self.tilt)])
-        return per_sample / np.sqrt(samples)
+    @classmethod
+    def of(cls, sensors: SensorSet) -> "Noise":
+        """The per-sample noise the configured ``sensors`` are set to (a sensor the set lacks:
+        its default)."""
+        inclinometers = sensors.get(Inclinometers.kind) or Inclinometers()
+        return cls(sensors.cables.noise, inclinometers.noise, sensors.cables.resolution)
