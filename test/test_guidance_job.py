@@ -8,7 +8,7 @@ import numpy as np
 from cable_calibration.estimation.observability import information_factors
 from cable_calibration.io.settings import Settings
 from cable_calibration.model.kinematics import encoder_readings
-from cable_calibration.model.measurement import tilts
+from cable_calibration.model.sensors.inclinometers import tilts
 from cable_calibration.model.workspace_poses import sample_poses
 from cable_calibration.online.calibrator import Calibrator
 from cable_calibration.online.change_detection import Change, GroupChange, parameter_groups

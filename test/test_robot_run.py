@@ -6,7 +6,7 @@ import pytest
 
 from cable_calibration.errors import InputError
 from cable_calibration.model.kinematics import encoder_readings
-from cable_calibration.model.measurement import tilts
+from cable_calibration.model.sensors.inclinometers import tilts
 from cable_calibration.model.robot import Physics
 from cable_calibration.sim.change_spec import parse_change
 from cable_calibration.sim.driven_robot import DrivenRobot

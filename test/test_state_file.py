@@ -125,7 +125,10 @@ def test_the_file_is_strict_json_with_null_for_not_available(tmp_path, settings,
     assert s["residual_rms_tilt"] is None and s["nominal_rms_tilt"] is None and s["condition_number"] is None
     assert s["std"][-1] is None and s["std"][0] == 0.0 and len(s["std"]) == N_PARAMS
     assert len(s["geometry"]) == N_PARAMS and s["updates"] == 7 and s["status"] == "calibrated"
-    assert set(data["window"][0]) == set(pose_record_fields(settings.sensors()))  # sensor by sensor, named
+    # The record's keys as the previous code wrote them (cables and two inclinometers), named sensor by sensor.
+    written = {"start", "end", "readings", "tilts", "sigma_readings", "sigma_tilts", "n_lengths", "n_tilts"}
+    assert set(data["window"][0]) == written | {"tensions", "stretch"}
+    assert set(data["window"][0]) == set(pose_record_fields(settings.sensors()))
     assert data["window"][0]["n_tilts"] == [90, 95]
 
 
