@@ -48,12 +48,10 @@ bench: setup
 	$(BIN)/python bench/rotations.py
 	$(BIN)/python bench/replay.py
 	$(BIN)/python bench/node.py
-<<<<<<< HEAD
+	$(BIN)/python bench/sensor_sets.py
 	$(BIN)/python bench/guidance.py
 	$(BIN)/python bench/window_exchange.py
-=======
 	$(BIN)/python bench/closed_loop.py
->>>>>>> c18
 
 clean:
 	rm -rf $(VENV) build *.egg-info

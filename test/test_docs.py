@@ -4,6 +4,7 @@ is there, and the bundled params file of the reference robot writes out exactly 
 defaults."""
 
 import re
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -93,3 +94,22 @@ def test_bundled_params_file_holds_the_defaults(name):
 def test_bundled_params_file_sets_nothing_unknown():
     flat = read_params_file(ROOT / "config" / "paper_robot.yaml")
     assert sorted(set(flat) - set(DEFAULTS)) == []
+
+
+def test_no_merge_conflict_left_in_the_tree():
+    # A merge resolved in a hurry can leave its markers in a page or a Makefile that no other test reads.
+    if not (ROOT / ".git").exists():
+        pytest.skip("not a git checkout")
+    tracked = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
+    markers = re.compile(r"^(<{7}|>{7})( |$)|^={7}$", re.MULTILINE)
+    left = []
+    for name in tracked:
+        path = ROOT / name
+        if path.suffix in {".mcap", ".png", ".db3"} or not path.is_file():
+            continue
+        try:
+            text = path.read_text()
+        except UnicodeDecodeError:
+            continue
+        left += [f"{name}: {m.group(0)}" for m in markers.finditer(text)]
+    assert not left, f"merge conflict markers left: {left}"
