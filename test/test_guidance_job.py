@@ -8,16 +8,16 @@ import numpy as np
 from cable_calibration.estimation.observability import information_factors
 from cable_calibration.io.settings import Settings
 from cable_calibration.model.kinematics import encoder_readings
-from cable_calibration.model.sensors.inclinometers import tilts
+from cable_calibration.model.sensors.inclinometers import errors_of, tilts
 from cable_calibration.model.workspace_poses import sample_poses
 from cable_calibration.online.calibrator import Calibrator
 from cable_calibration.online.change_detection import Change, GroupChange, parameter_groups
 from cable_calibration.online.guidance_job import guidance_job
 from cable_calibration.online.loop_types import Recovery
-from cable_calibration.online.rest_poses import RestPose
 from cable_calibration.planning.criterion import prior_information
 from cable_calibration.planning.guidance import GuidanceJob, GuidanceSettings, suggest
 
+from helpers import rest_pose
 from ros_helpers import CONFIG
 
 
@@ -25,11 +25,11 @@ def _calibrator(settings, n=30, seed=6):
     """A calibrator whose window holds n noise-free rest poses of the nominal robot."""
     nominal = settings.nominal()
     position, rotation = sample_poses(nominal, n, np.random.default_rng(seed), settings.workspace(), settings.physics())
-    sigmas = settings.noise().pose_sigmas(nominal.n_cables, 100)
-    readings, angles = encoder_readings(nominal, position, rotation), tilts(rotation, nominal.gamma)
+    sigmas = settings.sensors().sample_sigmas / np.sqrt(100)
+    readings, angles = encoder_readings(nominal, position, rotation), tilts(rotation, errors_of(nominal).gamma)
     m = nominal.n_cables
     poses = [
-        RestPose(10.0 * i, 10.0 * i + 2, readings[i], angles[i], sigmas[:m], sigmas[m:], 100, (100, 100))
+        rest_pose(10.0 * i, 10.0 * i + 2, readings[i], angles[i], sigmas[:m], sigmas[m:], 100, (100, 100))
         for i in range(n)
     ]
     cal = Calibrator(settings.calibrator_config())
@@ -44,7 +44,7 @@ def test_the_job_is_the_window_and_the_noise():
     cal = _calibrator(settings)
     job = guidance_job(cal, GuidanceSettings(), settings.workspace(), seed=0, generation=7)
     assert job.factors.shape == (len(cal.window), 2, 40) and job.generation == 7 and job.emphasis is None
-    np.testing.assert_allclose(job.sigmas, settings.noise().pose_sigmas(6, 100))
+    np.testing.assert_allclose(job.sigmas, settings.sensors().sample_sigmas / np.sqrt(100))
     np.testing.assert_allclose(job.prior_sigma, settings.identification_options().prior.sigma[job.free])
 
 
