@@ -4,6 +4,8 @@ poses, and a far anchor poorly seen."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import yaml
@@ -40,7 +42,7 @@ def _robot(name):
 
 def _request(settings, n, **kw):
     nominal = settings.nominal()
-    sigmas = settings.noise().pose_sigmas(nominal.n_cables, 100)
+    sigmas = settings.sensors().sample_sigmas / np.sqrt(100)
     prior = settings.identification_options().prior.sigma
     return CampaignRequest(
         nominal, prior, sigmas, n, settings.convention(), settings.workspace(), settings.physics(), **kw
@@ -95,9 +97,11 @@ def test_the_criterion_is_the_direct_kinematics_to_first_order(name):
 @pytest.mark.parametrize("name", ["paper", "eight_cable"])
 def test_every_planned_pose_is_feasible_in_the_workspace(name):
     settings, _ = _robot(name)
-    campaign = plan_campaign(_request(settings, 12, pool=300), np.random.default_rng(0))
+    # 20 poses: at 12 the greedy plan of the paper's robot beat random poses on 4 of 5 seeds without the tension
+    # margin and 3 of 5 with it; at 20 on every one, by 3 to 5 times.
+    campaign = plan_campaign(_request(settings, 20, pool=300), np.random.default_rng(0))
     nominal = settings.nominal()
-    assert len(campaign.position) == 12
+    assert len(campaign.position) == 20
     assert _feasible(settings, nominal, campaign.position, campaign.rotation)
     assert _inside_workspace(settings, nominal, campaign.position, campaign.rotation)
     names = [d.name for d in campaign.designs]
@@ -105,6 +109,34 @@ def test_every_planned_pose_is_feasible_in_the_workspace(name):
     plan, random = campaign.designs[0], campaign.designs[1]
     assert plan.at_geometry.combined < random.at_geometry.combined  # what it was chosen for
     assert plan.worst.combined >= plan.at_geometry.combined - 1e-15
+
+
+def test_a_plan_at_the_nominal_is_held_by_the_real_robot():
+    """The paper's robot is 10 cm off its nominal (b4.z: two prior standard deviations): the
+    tension margin keeps (nearly) every pose planned at the nominal holdable at the true
+    geometry; the few drawn geometries alone (no margin) leave a quarter unholdable."""
+    settings, truth = _robot("paper")
+    request = _request(settings, 20, pool=300)
+    assert request.workspace.tension_margin > 0  # the bundled file's, the default
+    physics = settings.physics()
+    unheld = []
+    for margin in (request.workspace.tension_margin, 0.0):
+        made = design(
+            replace(request, workspace=replace(request.workspace, tension_margin=margin)), np.random.default_rng(0)
+        )
+        unheld.append(int((~physics.feasible(truth, made.position[made.chosen], made.rotation[made.chosen])).sum()))
+    assert unheld[0] <= 1 and unheld[1] >= 4, unheld
+
+
+def test_suggestions_before_a_calibration_are_held_by_the_real_robot():
+    """The same rule on-line: before any rest pose the uncertainty is the prior's, and the
+    suggestions at the nominal are holdable by the real robot, 10 cm off."""
+    settings, truth = _robot("paper")
+    nominal = settings.nominal()
+    none = np.zeros((0, 3)), np.zeros((0, 3, 3))
+    for seed in range(2):
+        s = suggest(_job(settings, nominal, *none, GuidanceSettings(count=5, candidates=150), seed=seed))
+        assert _feasible(settings, truth, s.position, s.rotation)
 
 
 @pytest.mark.parametrize("name", ["paper", "eight_cable"])
@@ -124,7 +156,7 @@ def test_every_suggested_pose_is_feasible_in_the_workspace(name):
 
 def _job(settings, geometry, position, rotation, guidance=GuidanceSettings(), emphasis=None, seed=0):
     free = settings.convention().free(geometry.layout)
-    sigmas = settings.noise().pose_sigmas(geometry.n_cables, 100)
+    sigmas = settings.sensors().sample_sigmas / np.sqrt(100)
     factors = information_factors(geometry, position, rotation, sigmas)[:, :, free]
     prior = settings.identification_options().prior.sigma[free]
     physics, workspace = settings.physics(), settings.workspace()

@@ -65,7 +65,9 @@ class Workspace:
     metres of the platform centroid under the base centroid, ``home_yaw`` radians about the
     vertical), the platform centroid within ``+-horizontal`` metres along x and y of A and
     ``+-vertical`` along z, ``+-tilt`` radians of roll and pitch and ``+-yaw`` radians about
-    the vertical. The home pose is set under ``robot.*``, the extents under ``workspace.*``."""
+    the vertical. The home pose is set under ``robot.*``, the extents under ``workspace.*``.
+    Planned and suggested poses also keep their static tensions ``tension_margin`` standard
+    deviations inside the limits (:mod:`cable_calibration.planning.candidates`)."""
 
     home_depth: float = setting(
         0.8,
@@ -105,6 +107,16 @@ class Workspace:
         low=0.0,
         high=float(np.pi),
         name="workspace.yaw",
+    )
+    tension_margin: float = setting(
+        1.5,
+        "sd",
+        "Planned and suggested poses keep every static tension this many standard deviations inside "
+        "robot.tension_min..tension_max, the deviations those of the tensions when the geometry is off by its "
+        "uncertainty (the prior's before calibration; first order; 6 cables: more have no single tensions). 0: the "
+        "limits alone.",
+        low=0.0,
+        name="workspace.tension_margin",
     )
 
     def home(self, geometry: Geometry) -> tuple[np.ndarray, np.ndarray]:

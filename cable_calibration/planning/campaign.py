@@ -4,11 +4,13 @@ The plan is made at a geometry the user has (the nominal, or a result's), which 
 centimetres off the real robot's. So that it holds for the robot as it is, it is made for an
 ensemble: the geometry itself and ``robust - 1`` geometries drawn around it, each free
 parameter off by a normal draw of ``spread`` times its prior standard deviation. The
-candidates are random poses of the workspace feasible at every geometry of the ensemble
-(:mod:`.candidates`), each geometry scores them with its own information factors and pose
-error model (:mod:`.criterion`), and the greedy design picks the N that are best on the
-geometric mean of the criterion over the ensemble (:mod:`.selection`). The N poses are then
-ordered as a short tour (:mod:`.tour`).
+candidates are random poses of the workspace feasible at every geometry of the ensemble, and
+with the tension margin for the prior's full standard deviations (:mod:`.candidates`: the
+few drawn geometries alone left a quarter of a plan for the paper's robot unholdable by the
+real one); each geometry scores them with its own information factors and pose error model
+(:mod:`.criterion`), and the greedy design picks the N that are best on the geometric mean
+of the criterion over the ensemble (:mod:`.selection`). The N poses are then ordered as a
+short tour (:mod:`.tour`).
 
 For comparison the same candidates give two other designs of N: N random feasible poses
 (the first N candidates, drawn at random) and the condition-number design (greedy on the
@@ -29,7 +31,7 @@ from ..estimation.observability import information_factors, select_poses
 from ..model.geometry import FrameConvention, Geometry
 from ..model.kinematics import encoder_readings
 from ..model.robot import Physics, Workspace
-from .candidates import candidate_poses, ensemble
+from .candidates import Uncertainty, candidate_poses, ensemble
 from .criterion import PredictedError, pose_error_model, predicted_error, prior_information
 from .selection import CRITERIA, Scenario, greedy, information_of, with_ridge
 from .tour import tour, tour_length
@@ -129,9 +131,11 @@ def design(request: CampaignRequest, rng: np.random.Generator) -> Design:
     """The ensemble, the candidates and the greedy design of ``request`` (its draws from ``rng``)."""
     geometry = request.geometry
     free = request.convention.free(geometry.layout)
-    spread = request.spread * np.where(np.isfinite(request.prior_sigma), request.prior_sigma, 0.0)[free]
-    geometries = ensemble(geometry, free, np.diag(spread**2), request.robust, rng)
-    position, rotation = candidate_poses(geometries, request.pool, rng, request.workspace, request.physics)
+    sigma = np.where(np.isfinite(request.prior_sigma), request.prior_sigma, 0.0)[free]
+    geometries = ensemble(geometry, free, np.diag((request.spread * sigma) ** 2), request.robust, rng)
+    # The tension margin is for the prior's full standard deviations: how far the geometry may be off.
+    uncertainty = Uncertainty(free, np.diag(sigma**2))
+    position, rotation = candidate_poses(geometries, request.pool, rng, request.workspace, request.physics, uncertainty)
     scenarios = _scenarios(geometries, position, rotation, request, free)
     return Design(position, rotation, free, scenarios, greedy(scenarios, request.poses, request.criterion))
 

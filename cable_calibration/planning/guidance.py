@@ -4,10 +4,12 @@ A :class:`GuidanceJob` is a snapshot of what the loop knows (the geometry in use
 window's information factors, the prior, a rest pose's measurement noise) and
 :func:`suggest` is pure, so the node runs it off its executor. The candidates are random
 poses of the workspace feasible at the geometry in use and at :data:`ENSEMBLE` - 1
-geometries drawn from its covariance (the window's and the prior's information): before the
-first calibration that is the prior's centimetres, and the suggestions keep away from the
-limits the real robot may reach first; once calibrated, the draws are micrometres off and
-the whole workspace is open (:mod:`.candidates`). They are also the workspace samples the
+geometries drawn from its covariance (the window's and the prior's information), with
+every static tension ``workspace.tension_margin`` standard deviations inside the limits for
+the same covariance (the plan's rule): before the first calibration that is the prior's
+centimetres, and the suggestions keep away from the limits the real robot may reach first;
+once calibrated, the draws and the margin are micrometres and the whole workspace is open
+(:mod:`.candidates`). They are also the workspace samples the
 criterion averages the pose error over (:mod:`.criterion`). The
 suggestions are the greedy design of ``guidance.count`` poses on the window's information
 (:mod:`.selection`): the first is the single pose that would most lower the criterion, the
@@ -31,7 +33,7 @@ from ..estimation.observability import information, information_factors
 from ..model.geometry import Geometry
 from ..model.robot import Physics, Workspace
 from ..setting import setting
-from .candidates import candidate_poses, ensemble
+from .candidates import Uncertainty, candidate_poses, ensemble
 from .criterion import PredictedError, pose_error_model, predicted_error, prior_information
 from .selection import CRITERIA, Scenario, greedy, with_ridge
 
@@ -125,8 +127,9 @@ def suggest(job: GuidanceJob) -> Suggestions:
     settings, geometry, free = job.settings, job.geometry, job.free
     window = prior_information(job.prior_sigma) + information(job.factors)
     # Feasible also at geometries the window cannot yet tell from the one in use.
-    drawn = ensemble(geometry, free, np.linalg.pinv(window, hermitian=True), ENSEMBLE, rng)
-    position, rotation = candidate_poses(drawn, settings.candidates, rng, job.workspace, job.physics)
+    uncertainty = Uncertainty(free, np.linalg.pinv(window, hermitian=True))
+    drawn = ensemble(geometry, free, uncertainty.covariance, ENSEMBLE, rng)
+    position, rotation = candidate_poses(drawn, settings.candidates, rng, job.workspace, job.physics, uncertainty)
     factors = information_factors(geometry, position, rotation, job.sigmas)[:, :, free]
     model = pose_error_model(geometry, position, rotation, free)
     known = with_ridge(window, factors)
