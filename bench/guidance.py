@@ -16,8 +16,8 @@ converged estimate and its poses, from the nominal until one converges).
   from the plan's candidates (``--pool`` random poses feasible at every geometry of its
   ensemble);
 - (c) the plan, made at the nominal as ``cable-calibration plan`` makes it (the greedy
-  I-optimal design over an ensemble of 4 geometries at 0.4 prior standard deviations); its
-  first k poses are its plan of k;
+  I-optimal design over an ensemble of 4 geometries at 0.4 prior standard deviations, with
+  the params file's ``workspace.tension_margin``); its first k poses are its plan of k;
 - (d) on-line guidance: the first 10 poses of (a), then the first suggestion refreshed after
   each new rest pose, at the geometry in use (the last converged estimate) on the poses so
   far: what the node publishes on ``~/next_poses``.
