@@ -17,7 +17,7 @@ targets with the replayed geometry, the same way the simulated robot places the 
 (the controller's inverse kinematics on that geometry, the true robot's rest under those
 readings: sim/driven_robot). Target: steady state within 1.5x of it.
 
-Usage: python bench/closed_loop.py [--robots paper eight_cable] [--minutes M] [--rate 2]
+Usage: python bench/closed_loop.py [--robots paper eight_cable] [--minutes M (default 16)] [--rate 2]
 """
 
 from __future__ import annotations
@@ -47,9 +47,11 @@ from cable_calibration.sim.world import World  # noqa: E402
 from cable_calibration.sim.driven_robot import DrivenRobot  # noqa: E402
 
 SLIP = "base_shift=5:0.004,0,0"  # 4 mm, anchor 5, along x (frame A)
-# Simulated minutes per robot: the eight-cable robot's moves are slower and its first geometry
-# (62 parameters) needs more rest poses, about 5 minutes of them: the slip comes after it.
-MINUTES = {"paper": 8.0, "eight_cable": 16.0}
+# Simulated minutes per robot: 16, the slip at 55 % (528 s), so that the steady state is measured
+# once the node's window is full (window.size 100 rest poses: about 7 minutes of the paper robot's
+# task) and not while the geometry still improves from update to update; the eight-cable robot's
+# first geometry (62 parameters) also needs about 5 minutes of rest poses before the slip.
+MINUTES = {"paper": 16.0, "eight_cable": 16.0}
 CLI = [sys.executable, "-m", "cable_calibration.cli.main"]
 
 

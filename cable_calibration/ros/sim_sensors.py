@@ -70,10 +70,15 @@ def cable_sensors(settings: Settings, errors: SensorErrors, start: float) -> lis
 
 
 def inclinometer_sensors(settings: Settings, errors: SensorErrors, start: float) -> list[SimSensor]:
-    """The two inclinometers: one Imu topic each, sensitive axis x."""
-    configured = settings.inclinometers()
-    if any(axis != "x" for _, axis in configured) or configured[0][0] == configured[1][0]:
-        raise ConfigError("the simulated robot publishes one Imu topic per inclinometer, sensitive axis x")
+    """The two inclinometers: one Imu topic each, sensitive axis x (none when no topic is set)."""
+    sensor = settings.sensors().get("inclinometers")
+    if sensor is None:
+        return []
+    configured = [(sensor.topic_1, sensor.axis_1), (sensor.topic_2, sensor.axis_2)]
+    if sensor.present != (0, 1) or any(axis != "x" for _, axis in configured) or sensor.topic_1 == sensor.topic_2:
+        raise ConfigError(
+            "the simulated robot publishes none or two inclinometers, one Imu topic each, sensitive axis x"
+        )
     variance = float(settings["noise.tilt"]) ** 2
     sensors = []
     for k, (topic, _) in enumerate(configured):

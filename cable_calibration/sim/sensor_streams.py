@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..model.rotations import exp_so3, rot_z
+from ..model.sensors.inclinometers import errors_of
 from .recording import apply_tilt_error, ar1_noise
 from .robot_run import RobotRun
 
@@ -96,8 +97,8 @@ class InclinometerStream:
         """Stamps (N,) and apparent sensor frames (N, 3, 3; sensor to A) due by ``stop``."""
         times = self.clock.until(stop, rng)
         state = run.at(times)
-        truth = run.robot.truth
+        truth = errors_of(run.robot.truth)
         own = np.eye(3) if self.k == 0 else rot_z(np.pi / 2 + truth.gamma)
         frames = state.rotation @ state.mount @ own
-        frames = apply_tilt_error(frames, truth.inclinometer_bias[self.k], truth.inclinometer_scale[self.k] - 1.0)
+        frames = apply_tilt_error(frames, truth.bias[self.k], truth.scale[self.k] - 1.0)
         return times, exp_so3(self._noise(times, rng)) @ frames
