@@ -6,7 +6,7 @@ import pytest
 
 from cable_calibration.errors import InputError
 from cable_calibration.model.kinematics import encoder_readings
-from cable_calibration.model.sensors.inclinometers import tilts
+from cable_calibration.model.sensors.inclinometers import errors_of, tilts
 from cable_calibration.model.robot import Physics
 from cable_calibration.sim.change_spec import parse_change
 from cable_calibration.sim.driven_robot import DrivenRobot
@@ -110,7 +110,7 @@ def test_the_sensors_read_the_truth_with_their_noise(truth, two_poses):
     assert np.allclose(np.mean(efforts, axis=0), run.rest.tensions, atol=0.05)
     counted = EncoderStream(SampleClock(100.0, 0.0), 1e-6, resolution=2e-5).sample(run, 1.0, rng)[1]
     assert np.allclose(counted / 2e-5, np.round(counted / 2e-5))
-    model = tilts(r[:1], truth.gamma, truth.inclinometer_bias, truth.inclinometer_scale)[0]
+    model = tilts(r[:1], *errors_of(truth))[0]
     for k in range(2):
         _, frames = InclinometerStream(k, SampleClock(100.0, 0.0), 1.75e-5).sample(run, 20.0, rng)
         alpha = np.arcsin(frames[:, 2, 0])  # the tilt of the sensitive axis, as msg_adapters reads it

@@ -14,6 +14,8 @@ from ..model.geometry import Geometry
 from .params_files import read_params_file
 from .published import geometry_from_values
 
+REQUIRED = ("geometry.base_attachments", "geometry.platform_attachments", "geometry.cable_offsets")
+
 
 def read_geometry(path: str | Path) -> Geometry:
     """The geometry ``geometry.*`` of a params file or a simulated bag's truth file
@@ -26,6 +28,9 @@ def read_geometry(path: str | Path) -> Geometry:
     values = tree.get("truth") if isinstance(tree, dict) and isinstance(tree.get("truth"), dict) else None
     if values is None:
         values = read_params_file(path)
+    missing = [name for name in REQUIRED if name not in values]  # before the sensors see a partial geometry
+    if missing:
+        raise ConfigError(f"geometry file {path} has no {missing[0]} (a params file with geometry.*)")
     try:
         return geometry_from_values(values)
     except KeyError as err:
