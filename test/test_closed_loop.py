@@ -50,7 +50,9 @@ class Loop:
 
     def __init__(self, ros, tmp: Path):
         self.ros = ros
-        self.node = NodeProcess(tmp, "cable_calibration", params=("use_sim_time:=true",))
+        # The node's own guidance off: test_idle_the_controller_visits_the_next_poses publishes ~/next_poses itself
+        # (the guidance's tests are its own), and the CI machine is spared its process.
+        self.node = NodeProcess(tmp, "cable_calibration", params=("use_sim_time:=true", "guidance.enabled:=false"))
         self.sim = _sim_robot(tmp)
         self.switches: list = []  # (version, the controller's PublishedGeometry in use)
         self.updates: list = []  # the client helper's on_update calls
@@ -184,7 +186,7 @@ def test_idle_the_controller_visits_the_next_poses(loop):
     listener = rclpy.create_node("cc_test_next_poses", context=ctx)
     listener.create_subscription(JointTrajectory, "/cc_idle/joint_trajectory", commands.append, 10)
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    # The calibration node will publish ~/next_poses (the guidance issue); here the test does, by that contract.
+    # The node publishes ~/next_poses (docs/guidance.md; off in this loop); here the test does, by that contract.
     publisher = listener.create_publisher(PoseArray, "/cable_calibration/next_poses", latched)
     task = read_task(TASK)
     msg = PoseArray()
