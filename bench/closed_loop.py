@@ -17,7 +17,7 @@ targets with the replayed geometry, the same way the simulated robot places the 
 (the controller's inverse kinematics on that geometry, the true robot's rest under those
 readings: sim/driven_robot). Target: steady state within 1.5x of it.
 
-Usage: python bench/closed_loop.py [--robots paper eight_cable] [--minutes M (default 16)] [--rate 2]
+Usage: python bench/closed_loop.py [--robots paper eight_cable] [--minutes M (default 16)] [--rate 2] [--keep DIR]
 """
 
 from __future__ import annotations
@@ -129,11 +129,13 @@ def report(robot: str, run: dict, replay_m: float, replay_wall: float, minutes: 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--robots", nargs="+", choices=sorted(ROBOTS), default=["paper", "eight_cable"])
-    parser.add_argument("--minutes", type=float, help="simulated minutes (default: 8 paper, 16 eight_cable)")
+    parser.add_argument("--minutes", type=float, help="simulated minutes (default: 16, both robots)")
     parser.add_argument("--rate", type=float, default=2.0)
+    parser.add_argument("--keep", type=Path, help="keep each run's output and the nodes' logs in this folder")
     args = parser.parse_args()
-    with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
+    with tempfile.TemporaryDirectory() as scratch:
+        tmp = args.keep or Path(scratch)
+        tmp.mkdir(parents=True, exist_ok=True)
         for robot in args.robots:
             replay_m, replay_wall = replay_accuracy(robot, tmp)
             minutes = args.minutes or MINUTES[robot]
