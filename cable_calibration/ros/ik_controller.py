@@ -35,11 +35,9 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import PoseArray, PoseStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.time import Time
@@ -50,12 +48,12 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from msg_adapters import Rejected, joint_state_lengths
 
-from ..errors import CalibrationError
 from ..io.params_files import NODE_NAME as CALIBRATION_NODE
 from ..io.task_file import Task, read_task
 from ..model.inverse_kinematics import encoder_commands
 from ..model.robot import Physics
 from .geometry_client import GeometryClient, PublishedGeometry
+from .node_main import spin_node
 
 NODE_NAME = "cable_ik_controller"
 PEAK_SPEED = 1.875  # a minimum-jerk profile's peak speed over its mean
@@ -304,25 +302,7 @@ class IKController(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = IKController()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except CalibrationError as err:
-        print(f"{NODE_NAME}: {err}", file=sys.stderr)
-        code = 2
-    except RuntimeError:
-        if rclpy.ok():  # the context shut down under a callback (SIGINT, SIGTERM): a clean end
-            raise
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return spin_node(NODE_NAME, IKController, args)
 
 
 if __name__ == "__main__":

@@ -36,13 +36,11 @@ import sys
 import time
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -58,6 +56,7 @@ from ..sim.driven_robot import DrivenRobot
 from ..sim.robot_run import RobotRun
 from ..sim.world import World
 from .sim_sensors import SensorErrors, robot_sensors
+from .node_main import spin_node
 
 NODE_NAME = "cable_robot_sim"
 TICK_S = 0.01  # s of wall time between ticks
@@ -294,27 +293,7 @@ class SimRobotNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = SimRobotNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except CalibrationError as err:
-        print(f"{NODE_NAME}: {err}", file=sys.stderr)
-        code = 2
-    except RuntimeError:
-        # SIGINT or SIGTERM shut the context down between a callback's check and its
-        # publishing ("publisher's context is invalid"): the same clean shutdown.
-        if rclpy.ok():
-            raise
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return spin_node(NODE_NAME, SimRobotNode, args)
 
 
 if __name__ == "__main__":
