@@ -219,13 +219,7 @@ class Run:
 
 def _joined(a: Observations, b: Observations) -> Observations:
     stretch = None if a.stretch is None else np.vstack([a.stretch, b.stretch])
-    return Observations(
-        np.vstack([a.readings, b.readings]),
-        np.vstack([a.tilts, b.tilts]),
-        np.vstack([a.sigma_readings, b.sigma_readings]),
-        np.vstack([a.sigma_tilts, b.sigma_tilts]),
-        stretch,
-    )
+    return Observations(np.vstack([a.values, b.values]), np.vstack([a.sigmas, b.sigmas]), a.sensors, stretch)
 
 
 def listed(position: np.ndarray, rotation: np.ndarray):
