@@ -487,12 +487,10 @@ def _job_seconds(robot: Robot, obs: Observations, position, rotation) -> float:
         RestPose(
             start=10.0 * i,
             end=10.0 * i + 2.0,
-            readings=obs.readings[i],
-            tilts=obs.tilts[i],
-            sigma_readings=obs.sigma_readings[i],
-            sigma_tilts=obs.sigma_tilts[i],
-            n_lengths=SAMPLES,
-            n_tilts=(SAMPLES, SAMPLES),
+            values=obs.values[i],
+            sigmas=obs.sigmas[i],
+            counts=np.full(obs.sensors.rows, SAMPLES),
+            n_cables=robot.truth.n_cables,
             tensions=None if tensions is None else tensions[i],
         )
         for i in range(len(obs))

@@ -44,7 +44,7 @@ def d_window(factors: np.ndarray, size: int) -> list[int]:
     """The stream's poses the loop's D-optimal window keeps."""
     window = PoseWindow(size, max_age=np.inf)
     for i, f in enumerate(factors):
-        pose = RestPose(float(i), i + 0.5, np.zeros(1), np.zeros(2), np.ones(1), np.ones(2), 1, (1, 1))
+        pose = RestPose(float(i), i + 0.5, np.zeros(3), np.ones(3), np.ones(3, dtype=int), 1)
         window.offer(WindowEntry(pose, np.zeros(3), np.eye(3), f))
     return sorted(int(e.pose.start) for e in window.entries)
 
