@@ -91,7 +91,7 @@ def imus_cdr(
     specific_force: Sequence[float] | None = None,
     orientation_variance: float = 0.0,
 ) -> list[bytes]:
-    """The Imu messages of :func:`.tilt_states_to_imus` (orientation ``rotations`` (N, 3, 3),
+    """The Imu messages of :func:`.tilt_state_to_imu` (orientation ``rotations`` (N, 3, 3),
     specific force along the up direction, angular velocity absent) as CDR bytes."""
     rotations = np.asarray(rotations, dtype=float).reshape(-1, 3, 3)
     if not len(rotations):

@@ -220,7 +220,8 @@ def test_idle_the_controller_visits_the_next_poses(loop):
         )
         for command, k in zip(commands, (3, 7)):
             stamp = command.header.stamp.sec + command.header.stamp.nanosec * 1e-9
-            in_use = [g for t, g in switches if t <= stamp][-1]  # the geometry in use when it moved
+            # The geometry in use when it moved (the stamp went through integer nanoseconds: 1 ns of slack).
+            in_use = [g for t, g in switches if t <= stamp + 1e-9][-1]
             geometry = in_use.at(stamp)
             expected = encoder_commands(geometry, task.position[k][None], task.rotation[k][None], physics).readings[0]
             assert np.allclose(command.points[-1].positions, expected, atol=1e-12)

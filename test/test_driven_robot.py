@@ -6,7 +6,7 @@ import pytest
 
 from cable_calibration.errors import InputError
 from cable_calibration.model import eight_cable_robot
-from cable_calibration.model.inverse_kinematics import encoder_commands
+from cable_calibration.model.inverse_kinematics import encoder_commands, held_command
 from cable_calibration.model.kinematics import cable_lengths, encoder_readings
 from cable_calibration.model.robot import Physics
 from cable_calibration.model.rotations import exp_so3
@@ -111,3 +111,12 @@ def test_an_elastic_command_the_statics_cannot_hold_is_not_a_number():
     weak = Physics(mass=20.0, center_of_mass=EIGHT["physics"].center_of_mass, tension_min=1000.0, tension_max=1001.0)
     command = encoder_commands(truth, p, r, weak, STIFFNESS)
     assert not command.feasible.any() and np.all(np.isnan(command.readings))
+
+
+def test_a_pose_whose_tensions_leave_the_limits_has_no_command(truth, poses):
+    # Six rigid cables always have tensions: the limits are what tells a pose the robot cannot hold.
+    p, r = poses
+    assert np.array_equal(held_command(truth, p[0], r[0], Physics()), encoder_readings(truth, p[:1], r[:1])[0])
+    tight = Physics(tension_min=1e6, tension_max=2e6)
+    assert encoder_commands(truth, p[:1], r[:1], tight).feasible[0] == np.False_
+    assert held_command(truth, p[0], r[0], tight) is None

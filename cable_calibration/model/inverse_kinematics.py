@@ -52,3 +52,19 @@ def encoder_commands(
         factors[held] = stretch_factors(tensions[held], stiffness)
         lengths = np.where(held[:, None], lengths / factors, np.nan)
     return Commands(lengths - geometry.offsets, tensions, feasible)
+
+
+def held_command(
+    geometry: Geometry,
+    position: np.ndarray,
+    rotation: np.ndarray,
+    physics: Physics,
+    stiffness: np.ndarray | None = None,
+) -> np.ndarray | None:
+    """The readings (m,) to command for one pose (``position`` (3,), ``rotation`` (3, 3)), or
+    None where the model cannot hold it: no tensions, or a tension outside the physics' limits
+    (six rigid cables always have tensions; the limits are what tells a slack cable)."""
+    command = encoder_commands(geometry, position[None], rotation[None], physics, stiffness)
+    if not (command.feasible[0] and np.all(np.isfinite(command.readings[0]))):
+        return None
+    return command.readings[0]

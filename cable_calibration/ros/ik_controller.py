@@ -50,7 +50,7 @@ from msg_adapters import Rejected, joint_state_lengths
 
 from ..io.params_files import NODE_NAME as CALIBRATION_NODE
 from ..io.task_file import Task, read_task
-from ..model.inverse_kinematics import encoder_commands
+from ..model.inverse_kinematics import held_command
 from ..model.robot import Physics
 from .geometry_client import GeometryClient, PublishedGeometry
 from .node_main import spin_node
@@ -253,11 +253,11 @@ class IKController(Node):
         )
         stiffness = np.asarray(s["robot.cable_stiffness"], dtype=float)
         geometry = self.in_use.at(now)
-        command = encoder_commands(geometry, target.position[None], target.rotation[None], physics, stiffness).readings[
-            0
-        ]
-        if not np.all(np.isfinite(command)):
-            self.get_logger().warning(f"target {target.index} of {target.source}: no tensions hold it; skipped")
+        command = held_command(geometry, target.position, target.rotation, physics, stiffness)
+        if command is None:
+            self.get_logger().warning(
+                f"target {target.index} of {target.source}: no tensions within the limits hold it; skipped"
+            )
             return
         duration = max(
             self.options["min_move_s"],
@@ -269,7 +269,7 @@ class IKController(Node):
 
     def _trajectory(self, command: np.ndarray, now: float, duration: float) -> JointTrajectory:
         msg = JointTrajectory()
-        msg.header.stamp = Time(nanoseconds=int(now * 1e9)).to_msg()
+        msg.header.stamp = Time(nanoseconds=round(now * 1e9)).to_msg()
         msg.joint_names = list(self.client.settings["robot.cable_joints"])
         point = JointTrajectoryPoint()
         point.positions = [float(v) for v in command]
@@ -289,7 +289,7 @@ class IKController(Node):
             target.index,
         )
         msg = PoseStamped()
-        msg.header.stamp = Time(nanoseconds=int(self.move_end * 1e9)).to_msg()
+        msg.header.stamp = Time(nanoseconds=round(self.move_end * 1e9)).to_msg()
         msg.header.frame_id = self.client.settings["markers.frame_id"]
         msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(v) for v in target.position)
         q = Rotation.from_matrix(target.rotation).as_quat(canonical=True)

@@ -50,7 +50,7 @@ from trajectory_msgs.msg import JointTrajectory
 from ..errors import CalibrationError, ConfigError
 from ..io.geometry_file import read_geometry
 from ..io.settings import Settings
-from ..model.inverse_kinematics import encoder_commands
+from ..model.inverse_kinematics import held_command
 from ..sim.change_spec import ChangeSpec, parse_change
 from ..sim.driven_robot import DrivenRobot
 from ..sim.robot_run import RobotRun
@@ -145,9 +145,9 @@ class SimRobotNode(Node):
         robot = DrivenRobot(World(truth, self.stiffness, physics), self.min_tension)
         nominal = self.settings.nominal()
         home_p, home_r = self.settings.workspace().home(nominal)
-        held = encoder_commands(nominal, home_p[None], home_r[None], physics, self.stiffness).readings[0]
-        if not np.all(np.isfinite(held)):
-            raise ConfigError("no tensions hold the platform at home on the nominal geometry")
+        held = held_command(nominal, home_p, home_r, physics, self.stiffness)
+        if held is None:
+            raise ConfigError("no tensions within the limits hold the platform at home on the nominal geometry")
         self.run = RobotRun(robot, robot.rest(held, home_p, home_r))
 
     # --- time ------------------------------------------------------------------------------
