@@ -25,14 +25,16 @@ row i of pose n (whitened Jacobian rows j_g over the free parameters, j_p over t
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from ..model.geometry import FrameConvention
 from ..model.measurement import Observations, predict
 from ..model.rotations import roll_pitch_yaw
-from .identification import IdentificationOptions, IdentificationResult, identify
-from .lm import Status, loss_function
+from ..model.sparse_model import model_point, sparsity
+from .identification import IdentificationOptions, IdentificationResult, Prior, identify
+from .lm import MARGINAL_RIDGE, Status, loss_function
 
 
 MAX_ROUNDS = 6  # refits with rescaled noise at most
@@ -59,28 +61,67 @@ class NoiseScales:
     rounds: int
 
 
+class _WeightedRows(NamedTuple):
+    """A fit's measurement rows at its solution: normalized residuals ``r`` (N, R), the
+    robust loss's weights ``weight`` (N, R) at ``loss_scale``, and the whitened, robustly
+    weighted Jacobian rows over the free parameters ``jg`` (N, R, n_f) and the pose ``jp``
+    (N, R, 6)."""
+
+    r: np.ndarray
+    weight: np.ndarray
+    jg: np.ndarray
+    jp: np.ndarray
+
+
+def _weighted_rows(result: IdentificationResult, obs: Observations, options: IdentificationOptions) -> _WeightedRows:
+    """:class:`_WeightedRows` of ``result`` on ``obs``, from one evaluation of the sparse
+    measurement model (its geometry Jacobian laid out over the free parameters only)."""
+    free = np.asarray(result.free_indices)
+    inv_stretch = None if obs.stretch is None else 1.0 / np.asarray(obs.stretch, dtype=float)
+    model = model_point(result.geometry, result.position, result.rotation, inv_stretch)
+    r = (model.values - obs.values) / obs.sigmas
+    _, weight = loss_function(options.loss, options.loss_scale, r)
+    row = np.sqrt(weight) / obs.sigmas  # (N, R): whitening and robust weight of each row
+    sp = sparsity(tuple(int(i) for i in free), result.geometry.layout)
+    jg = np.zeros((r.shape[0], sp.n_rows, sp.n_free))
+    jg[:, sp.row, sp.free] = model.geometry[:, sp.row, sp.col] * row[:, sp.row]
+    return _WeightedRows(r, weight, jg, model.pose * row[..., None])
+
+
+def _hat_of(rows: _WeightedRows, prior: Prior | None, free: np.ndarray) -> np.ndarray:
+    """The hat diagonal (N, R) of the module docstring from the weighted rows, batched over
+    the poses: V_n^-1 on the stacked (N, 6, 6) blocks, the sums over poses as one product
+    of the rows stacked (N R, n_f)."""
+    jg, jp = rows.jg, rows.jp
+    n, nr, nf = jg.shape
+    jp_t = jp.transpose(0, 2, 1)
+    v_inv = np.linalg.inv(jp_t @ jp + MARGINAL_RIDGE * np.eye(6))  # (N, 6, 6)
+    w_t = jp_t @ jg  # W_n^T, (N, 6, nf)
+    y = v_inv @ w_t  # V_n^-1 W_n^T
+    stacked = jg.reshape(n * nr, nf)
+    info = stacked.T @ stacked - w_t.reshape(6 * n, nf).T @ y.reshape(6 * n, nf)
+    if prior is not None:
+        sigma = prior.sigma[free]
+        info[np.diag_indices_from(info)] += np.where(np.isfinite(sigma), 1.0 / sigma**2, 0.0)
+    g = jg - jp @ y  # (N, R, nf)
+    pose_part = np.sum((jp @ v_inv) * jp, axis=2)
+    geometry_part = np.sum((g.reshape(n * nr, nf) @ np.linalg.pinv(info, hermitian=True)).reshape(g.shape) * g, axis=2)
+    return np.clip(pose_part + geometry_part, 0.0, 1.0)
+
+
 def hat_diagonal(result: IdentificationResult, obs: Observations, options: IdentificationOptions) -> np.ndarray:
     """Diagonal (N, R) of the hat matrix of the (robustly weighted) joint problem at
     ``result``: how much of each measurement the fit absorbs (0..1; a pose's R values
     share its 6 unknowns, so about 6/R of them go to the poses)."""
-    free = np.asarray(result.free_indices)
-    pred = predict(result.geometry, result.position, result.rotation, obs.stretch)
-    r = (pred.values - obs.values) / obs.sigmas
-    _, weight = loss_function(options.loss, options.loss_scale, r)
-    row = np.sqrt(weight) / obs.sigmas  # (N, R): whitening and robust weight of each row
-    jg = pred.geometry[:, :, free] * row[..., None]  # (N, R, nf)
-    jp = pred.pose * row[..., None]  # (N, R, 6)
-    v = jp.transpose(0, 2, 1) @ jp  # (N, 6, 6)
-    w_t = jp.transpose(0, 2, 1) @ jg  # W_n^T, (N, 6, nf)
-    v_inv = np.linalg.inv(v + 1e-14 * np.eye(6))
-    info = np.einsum("nki,nkj->ij", jg, jg) - np.einsum("nai,nab,nbj->ij", w_t, v_inv, w_t)
-    if options.prior is not None:
-        sigma = options.prior.sigma[free]
-        info[np.diag_indices_from(info)] += np.where(np.isfinite(sigma), 1.0 / sigma**2, 0.0)
-    g = jg - jp @ (v_inv @ w_t)  # (N, R, nf)
-    pose_part = np.einsum("nka,nab,nkb->nk", jp, v_inv, jp)
-    geometry_part = np.einsum("nki,ij,nkj->nk", g, np.linalg.pinv(info, hermitian=True), g)
-    return np.clip(pose_part + geometry_part, 0.0, 1.0)
+    return _hat_of(_weighted_rows(result, obs, options), options.prior, np.asarray(result.free_indices))
+
+
+def _redundancy(result: IdentificationResult, obs: Observations, options: IdentificationOptions):
+    """The normalized residuals (N, R), the robust weights (N, R) and each row's weighted
+    redundancy ``w_i (1 - h_ii)`` (N, R) of ``result`` on ``obs``."""
+    rows = _weighted_rows(result, obs, options)
+    hat = _hat_of(rows, options.prior, np.asarray(result.free_indices))
+    return rows.r, rows.weight, rows.weight * (1.0 - hat)
 
 
 def group_factors(
@@ -88,10 +129,7 @@ def group_factors(
 ) -> tuple[np.ndarray, np.ndarray]:
     """The variance-component factors s_g (G,) of the module docstring for a fit
     ``result`` of ``obs``, and each group's redundancy (G,)."""
-    pred = predict(result.geometry, result.position, result.rotation, obs.stretch)
-    r = (pred.values - obs.values) / obs.sigmas
-    _, weight = loss_function(options.loss, options.loss_scale, r)
-    redundancy = weight * (1.0 - hat_diagonal(result, obs, options))
+    r, weight, redundancy = _redundancy(result, obs, options)
     groups = obs.sensors.noise_groups
     factors, red = np.ones(len(groups)), np.zeros(len(groups))
     for k, (_, cols) in enumerate(groups):
@@ -175,10 +213,8 @@ def _pose_variables(position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
 def _column_factor_step(result: IdentificationResult, obs: Observations, options: IdentificationOptions) -> np.ndarray:
     """One variance-component estimate per measurement column (R,): cables 1-m, then each
     other sensor's rows (1 where a column has too little redundancy)."""
-    pred = predict(result.geometry, result.position, result.rotation, obs.stretch)
-    r = (pred.values - obs.values) / obs.sigmas
-    _, weight = loss_function(options.loss, options.loss_scale, r)
-    redundancy = np.sum(weight * (1.0 - hat_diagonal(result, obs, options)), axis=0)
+    r, weight, redundancy = _redundancy(result, obs, options)
+    redundancy = np.sum(redundancy, axis=0)
     spread = np.sum(weight * r**2, axis=0)
     return np.where(redundancy >= MIN_REDUNDANCY, np.sqrt(spread / np.maximum(redundancy, 1e-300)), 1.0)
 

@@ -1,0 +1,220 @@
+"""Benchmark: what one identification job costs, step by step, against one ``identify()``.
+
+The job is the node's (:func:`cable_calibration.online.trial.run_job`): the trial fit with its
+noise scales, the held-out scoring, the information and covariance, the acceptance rules and
+the refit on every pose. Set up as the loop meets it: a calibrator of the bundled params file
+takes ``--poses`` minus ``--new`` simulated rest poses (each the mean of 100 samples, the
+simulator's world: pulley wraps, stretch), identifies once from the nominal and installs the
+result; then ``--new`` more poses arrive and the job timed is the next one (window full,
+those poses unseen, a warm start from the geometry in use). One ``identify()``: the same
+window's observations fitted from the geometry in use and its poses, as the job's first fit.
+
+Prints per robot (the paper's and the eight-cable one): each step of the job (its calls, CPU
+time, share of the job), inside them the ``identify()`` calls and the noise scales'
+estimates, and the ratio job / one ``identify()``. With ``--base DIR`` (a checkout of the
+previous main with its own ``.venv``) the same script runs there too, in the same run, and
+the ratio of the two jobs is printed. Times are CPU time (``time.process_time``), BLAS
+single-threaded, medians of ``--repeats`` repeats.
+
+Usage: python bench/identification_job.py [--poses 100] [--new 20] [--repeats 5] [--robots paper eight_cable] [--base DIR]
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")  # before numpy loads BLAS
+
+import argparse  # noqa: E402
+import functools  # noqa: E402
+import json  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+import cable_calibration.estimation.noise_components as noise_components  # noqa: E402
+import cable_calibration.online.trial as trial  # noqa: E402
+from cable_calibration.estimation.identification import identify  # noqa: E402
+from cable_calibration.io.settings import Settings  # noqa: E402
+from cable_calibration.model import eight_cable_robot, paper_robot  # noqa: E402
+from cable_calibration.model.workspace_poses import sample_poses  # noqa: E402
+from cable_calibration.online.calibrator import Calibrator  # noqa: E402
+from cable_calibration.online.rest_poses import RestPose  # noqa: E402
+from cable_calibration.sim.simulation import measure  # noqa: E402
+from cable_calibration.sim.world import World  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLES = 100  # sensor samples averaged per rest pose
+TENSION_NOISE = 0.5  # N, force sensors of the elastic robot
+ROBOTS = {"paper": (paper_robot, "paper_robot.yaml"), "eight_cable": (eight_cable_robot, "eight_cable_robot.yaml")}
+# The job's steps, as run_job calls them (inclusive CPU time each), and inside them the
+# calls counted on their own (the identifications, the noise scales' estimates).
+STEPS = ("_identifiable", "_fit", "_score_held_out", "information_at", "_misfit", "judge", "_refit", "explain")
+INSIDE = {"identify": (trial, noise_components), "group_factors": (noise_components,)}
+
+
+class Meter:
+    """CPU time and calls of named functions, wrapped where the job's modules call them."""
+
+    def __init__(self):
+        self.calls: dict[str, int] = {}
+        self.seconds: dict[str, float] = {}
+
+    def wrap(self, name: str, modules) -> None:
+        for module in modules:
+            original = getattr(module, name, None)
+            if original is not None:
+                setattr(module, name, self._timed(name, original))
+
+    def _timed(self, name, original):
+        @functools.wraps(original)
+        def timed(*args, **kwargs):
+            t0 = time.process_time()
+            try:
+                return original(*args, **kwargs)
+            finally:
+                self.calls[name] = self.calls.get(name, 0) + 1
+                self.seconds[name] = self.seconds.get(name, 0.0) + time.process_time() - t0
+
+        return timed
+
+    def reset(self) -> None:
+        self.calls.clear()
+        self.seconds.clear()
+
+
+def rest_poses(name: str, settings: Settings, n: int, seed: int) -> list[RestPose]:
+    """``n`` simulated rest poses of robot ``name`` (feasible, random), stamped 10 s apart."""
+    module = ROBOTS[name][0]
+    truth = module.true_geometry(settings.convention())
+    world = World(truth, settings.stiffness(), settings.physics())
+    rng = np.random.default_rng(seed)
+    position, rotation = sample_poses(truth, n, rng, settings.workspace(), settings.physics())
+    elastic = settings.stiffness() is not None
+    noise = TENSION_NOISE if elastic else 0.0
+    obs = measure(truth, position, rotation, rng, settings.noise(), SAMPLES, world, noise)
+    tensions = world.measure(position, rotation)[1] if elastic else None
+    return [
+        RestPose(
+            start=10.0 * i,
+            end=10.0 * i + 2.0,
+            values=obs.values[i],
+            sigmas=obs.sigmas[i],
+            counts=np.full(obs.sensors.rows, SAMPLES),
+            n_cables=truth.n_cables,
+            tensions=None if tensions is None else tensions[i],
+        )
+        for i in range(n)
+    ]
+
+
+def steady_job(name: str, poses: int, new: int, seed: int):
+    """The calibrator's job once ``new`` poses arrived after a first accepted identification."""
+    settings = Settings.from_file(ROOT / "config" / ROBOTS[name][1])
+    cal = Calibrator(settings.calibrator_config())
+    dwells = rest_poses(name, settings, poses, seed)
+    cal.add_rest_poses(dwells[: poses - new])
+    decision = cal.apply(trial.run_job(cal.prepare()))
+    if not decision.accepted:
+        raise RuntimeError(f"{name}: the first identification was not accepted: {decision}")
+    cal.add_rest_poses(dwells[poses - new :])
+    return cal.prepare()
+
+
+def measure_robot(name: str, poses: int, new: int, repeats: int, seed: int) -> dict:
+    """The job's steps and its time, and one identify()'s, medians over ``repeats``."""
+    job = steady_job(name, poses, new, seed)
+    meter = Meter()
+    for step in STEPS:
+        meter.wrap(step, (trial,))
+    for inner, modules in INSIDE.items():
+        meter.wrap(inner, modules)
+    runs, jobs, singles = [], [], []
+    for _ in range(repeats):
+        meter.reset()
+        t0 = time.process_time()
+        outcome = trial.run_job(job)
+        jobs.append(time.process_time() - t0)
+        runs.append((dict(meter.calls), dict(meter.seconds)))
+        t0 = time.process_time()
+        identify(job.observations, job.current, position0=job.position, rotation0=job.rotation, options=job.options)
+        singles.append(time.process_time() - t0)
+    k = int(np.argsort(jobs)[len(jobs) // 2])  # the median run's breakdown
+    return {
+        "job": float(np.median(jobs)),
+        "identify": float(np.median(singles)),
+        "calls": runs[k][0],
+        "seconds": runs[k][1],
+        "breakdown_job": jobs[k],
+        "accepted": bool(outcome.decision.accepted),
+        "window": len(job.observations),
+    }
+
+
+def print_robot(name: str, ours: dict, base: dict | None) -> None:
+    total = ours["breakdown_job"]
+    print(f"\n{name}: a job at {ours['window']} poses (accepted: {ours['accepted']})")
+    print(f"  {'step':<18} {'calls':>5} {'CPU ms':>8} {'share':>6}")
+    listed = 0.0
+    for step in STEPS + tuple(INSIDE):
+        if step not in ours["calls"]:
+            continue
+        seconds = ours["seconds"][step]
+        inside = step in INSIDE
+        listed += 0.0 if inside else seconds
+        label = f"  ({step})" if inside else step
+        print(f"  {label:<18} {ours['calls'][step]:>5} {seconds * 1e3:8.1f} {seconds / total:6.1%}")
+    print(f"  {'other':<18} {'':>5} {(total - listed) * 1e3:8.1f} {(total - listed) / total:6.1%}")
+    job, single = ours["job"], ours["identify"]
+    print(f"  job {job * 1e3:.1f} ms, one identify() {single * 1e3:.1f} ms: ratio {job / single:.1f}x (target <= 4x)")
+    if base is not None:
+        b_job, b_single = base["job"], base["identify"]
+        print(
+            f"  previous main: job {b_job * 1e3:.1f} ms, one identify() {b_single * 1e3:.1f} ms, ratio "
+            f"{b_job / b_single:.1f}x; this job is {b_job / job:.1f}x faster "
+            f"(identify() {b_single / single:.2f}x); identify() calls {sum_calls(base)} -> {sum_calls(ours)}"
+        )
+
+
+def sum_calls(figures: dict) -> int:
+    return figures["calls"].get("identify", 0)
+
+
+def run_base(base: Path, args) -> dict:
+    """This script run in ``base`` with its own interpreter: its figures, as JSON."""
+    command = [str(base / ".venv" / "bin" / "python"), str(Path(__file__).resolve()), "--json"]
+    command += ["--poses", str(args.poses), "--new", str(args.new), "--repeats", str(args.repeats)]
+    command += ["--seed", str(args.seed), "--robots", *args.robots]
+    env = dict(os.environ, PYTHONPATH=str(base))
+    out = subprocess.run(command, cwd=base, env=env, check=True, capture_output=True, text=True)
+    return json.loads(out.stdout)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--poses", type=int, default=100, help="the window's poses at the job")
+    parser.add_argument("--new", type=int, default=20, help="poses arrived since the last identification")
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--seed", type=int, default=7)
+    parser.add_argument("--robots", nargs="+", choices=list(ROBOTS), default=list(ROBOTS))
+    parser.add_argument("--base", type=Path, help="a checkout of the previous main with its own .venv")
+    parser.add_argument("--json", action="store_true", help="print the figures as JSON (how --base reads them)")
+    args = parser.parse_args()
+    figures = {}
+    for name in args.robots:  # the base runs after, on the same jobs: the seed makes them
+        figures[name] = measure_robot(name, args.poses, args.new, args.repeats, args.seed)
+    if args.json:
+        json.dump(figures, sys.stdout)
+        return
+    base = run_base(args.base, args) if args.base is not None else {}
+    print(f"One identification job, CPU time, BLAS single-threaded, median of {args.repeats} repeats")
+    for name in args.robots:
+        print_robot(name, figures[name], base.get(name))
+
+
+if __name__ == "__main__":
+    main()
