@@ -472,3 +472,31 @@ def test_a_wrong_jacobian_stalls(truth, nominal, simulate, monkeypatch):
     )
     assert result.status is Status.STALLED, result.message
     assert "no step lowers the cost" in result.message and result.iterations == 1
+
+
+def test_the_batched_pose_elimination_is_the_per_pose_formula():
+    """The Schur complement over the pose blocks and the damped step, batched over the
+    stacked (N, 6, 6) blocks, against the formula written pose by pose."""
+    rng = np.random.default_rng(3)
+    n, nf = 25, 11
+    rows = rng.normal(size=(n, 9, 6 + nf))  # each pose's Jacobian rows: its 6 pose columns, then theta's
+    u = np.einsum("nki,nkj->ij", rows[:, :, 6:], rows[:, :, 6:]) + np.eye(nf)
+    v = rows[:, :, :6].transpose(0, 2, 1) @ rows[:, :, :6]
+    w = (rows[:, :, :6].transpose(0, 2, 1) @ rows[:, :, 6:]).transpose(0, 2, 1)  # (N, n_f, 6)
+    g, gp = rng.normal(size=nf), rng.normal(size=(n, 6))
+    pose_diag = rng.uniform(0.1, 1.0, size=(n, 6))
+    complement, g_poses, *_ = lm._eliminate_poses(u, v, w, gp, pose_diag)
+    expected, expected_g = u.copy(), np.zeros(nf)
+    for k in range(n):
+        damped_inv = np.linalg.inv(v[k] + np.diag(pose_diag[k]))
+        expected -= w[k] @ damped_inv @ w[k].T
+        expected_g += w[k] @ damped_inv @ gp[k]
+    np.testing.assert_allclose(complement, expected, rtol=0, atol=1e-10 * np.max(np.abs(expected)))
+    np.testing.assert_allclose(g_poses, expected_g, rtol=0, atol=1e-10 * np.max(np.abs(expected_g)))
+    damping = 1e-2
+    step = lm.damped_step(lm.NormalEquations(u, g, v, w, gp), damping)
+    dv = np.einsum("nii->ni", v)
+    for k in range(n):
+        damped = v[k] + np.diag(damping * dv[k] + lm.POSE_RIDGE)
+        d_pose = -np.linalg.solve(damped, gp[k] + w[k].T @ step.d_theta)
+        np.testing.assert_allclose(step.d_pose[k], d_pose, rtol=0, atol=1e-10 * np.max(np.abs(d_pose)))

@@ -146,3 +146,27 @@ def test_per_sample_noise_of_white_dwells():
     sensors = sensor_set()
     np.testing.assert_allclose(per_sample_noise(poses, np.array([2.0, 1.0, 0.5]), sensors), [2e-5, 2e-5, 1.5e-5])
     assert np.all(np.isnan(per_sample_noise([], np.ones(3), sensors)))
+
+
+def test_warm_started_noise_scales_reach_the_cold_started_ones(truth, nominal, home):
+    """From the factors of the last identification (a window of 80 of these 100 poses), the
+    cables' factor of the whole window comes out as from a cold start (factors 1), to the
+    convergence tolerance. (The inclinometers' factors are left out:
+    with some ten redundant equations each they creep from round to round, and neither start
+    settles them within MAX_ROUNDS here.)"""
+    from cable_calibration.estimation.noise_components import SETTLED
+
+    obs, _, _ = _observations(truth, 100, 31, (3.0, 1.0, 1.0))
+    convention = FrameConvention()
+    first = identify(obs, nominal, home=home, options=LINEAR)
+    cold_fit, cold = identify_with_noise_scales(obs, first, convention=convention, options=LINEAR)
+    earlier = obs.subset(np.arange(80))
+    first_earlier = identify(earlier, nominal, home=home, options=LINEAR)
+    _, last = identify_with_noise_scales(earlier, first_earlier, convention=convention, options=LINEAR)
+    start = identify(scaled(obs, last.factors), cold_fit.geometry, home=home, options=LINEAR)
+    warm_fit, warm = identify_with_noise_scales(
+        obs, start, convention=convention, options=LINEAR, factors0=last.factors
+    )
+    assert warm_fit.success and cold_fit.success
+    assert abs(warm.factors[0] / cold.factors[0] - 1.0) <= 2 * SETTLED
+    assert abs(cold.factors[0] / last.factors[0] - 1.0) <= 2 * SETTLED  # the warm start begins near them

@@ -24,6 +24,26 @@ def apply_pose_increment(
     return position + delta[:, :3], exp_so3(delta[:, 3:]) @ rotation
 
 
+AT_MINIMUM = 1e-15  # a pose whose Gauss-Newton step promises less than this fraction of its cost is at its minimum (below what its cost resolves)
+RIDGE = 1e-15  # added to the diagonal of each pose's J^T J
+
+
+def _at_minimum(jtj: np.ndarray, grad: np.ndarray, cost: np.ndarray, tolerance: float) -> np.ndarray:
+    """(K,) whether poses whose damped step failed are at their minimum to round-off: the
+    undamped (Gauss-Newton) step of ``J^T J`` (K, 6, 6) and gradient ``J^T r`` (K, 6)
+    promises to lower the cost ``|r|^2`` by no more than ``tolerance`` of it. Damping such a
+    pose further (by 5 a try, to 1e10) could only find a step lowering it by less than the
+    stopping gain, so it stops now rather than after some twenty tries."""
+    if not len(cost):
+        return np.zeros(0, dtype=bool)
+    try:
+        step = np.linalg.solve(jtj + RIDGE * np.eye(6), grad[..., None])[..., 0]
+    except np.linalg.LinAlgError:  # a singular block: let the damping decide
+        return np.zeros(len(cost), dtype=bool)
+    predicted = np.sum(grad * step, axis=1)  # the decrease of |r + J d|^2 at d = -(J^T J)^-1 J^T r
+    return ~(predicted > tolerance * cost)
+
+
 def solve_poses(
     fun: ResidualFunction,
     position: np.ndarray,
@@ -38,7 +58,8 @@ def solve_poses(
     ``fun(index (K,), position (K, 3), rotation (K, 3, 3))`` returns the residuals (K, m) and
     Jacobians (K, m, 6) of poses ``index`` at the given poses. A pose stops when its cost falls
     to ``cost_tol``, when a step lowers it by less than ``rtol`` relative, or when no step
-    lowers it any more.
+    lowers it any more: a step failed and even the Gauss-Newton step promises less than
+    ``min(rtol, AT_MINIMUM)`` of its cost (:func:`_at_minimum`), or the damping passed 1e10.
     Returns the poses, their costs (N,) and the number of iterations run.
     """
     position = np.array(position, dtype=float)
@@ -57,7 +78,7 @@ def solve_poses(
         jtj = j_t @ j
         grad = (j_t @ r[..., None])[..., 0]
         diag = np.einsum("nii->ni", jtj)
-        lhs = jtj + (damping[idx, None] * diag + 1e-15)[..., None] * np.eye(6)
+        lhs = jtj + (damping[idx, None] * diag + RIDGE)[..., None] * np.eye(6)
         step = -np.linalg.solve(lhs, grad[..., None])[..., 0]
         step = np.where(np.isfinite(step), step, 0.0)
         new_pos, new_rot = apply_pose_increment(position[idx], rotation[idx], step)
@@ -69,7 +90,9 @@ def solve_poses(
         position[take], rotation[take] = new_pos[better], new_rot[better]
         res[take], jac[take], cost[take] = new_res[better], new_jac[better], new_cost[better]
         damping[take] = np.maximum(damping[take] / 3.0, 1e-12)
-        damping[idx[~better]] *= 5.0
+        failed = idx[~better]
+        damping[failed] *= 5.0
         active[idx[small_gain]] = False
+        active[failed[_at_minimum(jtj[~better], grad[~better], cost[failed], min(rtol, AT_MINIMUM))]] = False
         active &= (cost > cost_tol) & (damping < 1e10)
     return position, rotation, cost, iterations
