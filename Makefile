@@ -42,6 +42,7 @@ format: setup
 
 bench: setup
 	$(BIN)/python bench/identification.py
+	$(BIN)/python bench/identification_job.py
 	$(BIN)/python bench/sensors.py
 	$(BIN)/python bench/change.py
 	$(BIN)/python bench/robots.py

@@ -16,7 +16,8 @@ previous main with its own ``.venv``) the same script runs there too, in the sam
 the ratio of the two jobs is printed. Times are CPU time (``time.process_time``), BLAS
 single-threaded, medians of ``--repeats`` repeats.
 
-Usage: python bench/identification_job.py [--poses 100] [--new 20] [--repeats 5] [--robots paper eight_cable] [--base DIR]
+Usage: python bench/identification_job.py [--poses 100] [--new 20] [--repeats 5] [--robots paper eight_cable]
+       [--base DIR]
 """
 
 from __future__ import annotations

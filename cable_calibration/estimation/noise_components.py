@@ -159,7 +159,17 @@ def identify_with_noise_scales(
     two always belong together. A refit is accepted if it is usable (converged, a poor fit,
     or out of iterations: a robust loss converges slowly where the noise is set far too
     low) and does not trade a converged fit for one that is not. A ``first`` that is not
-    usable is returned as it is."""
+    usable is returned as it is.
+
+    The fixed point sought: factors f whose fit of ``scaled(obs, f)`` shows variance
+    components of one, ``group_factors(fit(f), scaled(obs, f)) = 1`` for every group. Each
+    round moves f to ``f * s(f)``; it stops at the first estimate s within :data:`SETTLED`
+    of one (the returned f then needs no move larger than that), after :data:`MAX_ROUNDS`
+    at most. The on-line loop starts it warm: ``factors0`` are the last identification's
+    factors and ``first`` a fit under them, so when the window changed by a fifth or less
+    the first estimate is settled or one or two re-weightings settle it. The test is on the
+    step: a group with little redundancy (an inclinometer's, some ten equations at 100
+    poses) may creep by less than SETTLED a round and stop short of the fixed point."""
     g = len(obs.sensors.noise_groups)
     used = np.ones(g) if factors0 is None else np.asarray(factors0, dtype=float)
     if first.status not in USABLE:

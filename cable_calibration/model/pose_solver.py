@@ -24,7 +24,7 @@ def apply_pose_increment(
     return position + delta[:, :3], exp_so3(delta[:, 3:]) @ rotation
 
 
-AT_MINIMUM = 1e-15  # a pose whose Gauss-Newton step promises less than this fraction of its cost is at its minimum (below what its cost resolves)
+AT_MINIMUM = 1e-13  # a Gauss-Newton step promising less than this fraction of a pose's cost: at its minimum
 RIDGE = 1e-15  # added to the diagonal of each pose's J^T J
 
 
