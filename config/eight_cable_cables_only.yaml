@@ -29,6 +29,10 @@ cable_calibration:
       inclinometer_gamma: 0.0        # rad, non-perpendicularity of the two inclinometers
       inclinometer_bias: [0.0, 0.0]  # rad, zero bias of inclinometers 1, 2 (reading = scale alpha + bias)
       inclinometer_scale: [1.0, 1.0] # scale factor of inclinometers 1, 2 (1.0 = no scale error)
+      tracker_reflector: [0.0, 0.0, 0.0]  # m, the laser tracker's reflector in frame B
+      tracker_frame: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]  # frame A in the tracker's frame (the solver's start): x y z m, quaternion x y z w
+      mocap_body: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]  # the motion-capture body in frame B: x y z m, quaternion x y z w
+      mocap_frame: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]  # frame A in the mocap world (the solver's start): x y z m, quaternion x y z w
     convention:                      # which points fix the 12 unidentifiable quantities (no inclinometer)
       base_origin: 1                 # a1 at the origin of A
       base_x_axis: 3                 # A's x axis toward a3 (a3.y = 0), the next corner
@@ -42,6 +46,8 @@ cable_calibration:
       inclinometer_1_axis: "x"       # sensitive axis in the Imu frame (x, y or z)
       inclinometer_2: ""               # "": no inclinometer 2 (either alone is one inclinometer)
       inclinometer_2_axis: "x"       # ... with axis "y"
+      tracker: ""                    # "": no laser tracker (geometry_msgs/PointStamped)
+      mocap: ""                      # "": no motion capture (geometry_msgs/PoseStamped of the body on the platform)
     rest:                            # dwell detection (rest poses)
       length_tolerance: 0.0001       # m, every cable within this of the dwell mean
       min_duration: 1.0              # s, shortest usable dwell after settling and trimming
@@ -51,6 +57,11 @@ cable_calibration:
       max_latency: 0.5               # s, a finished dwell waits this long for late tilt samples
       min_tilt_samples: 10           # fewer in a dwell: that inclinometer is silent
       max_tilt_spread: 0.0001        # rad, robust tilt spread above which the platform is not at rest
+      min_tracker_samples: 10        # fewer tracker samples in a dwell: the beam was broken
+      max_tracker_spread: 0.0002     # m, robust spread of the tracker over a dwell above which it is not at rest
+      min_mocap_samples: 10          # fewer mocap samples in a dwell: the body was lost
+      max_mocap_spread: 0.001        # m, robust spread of the mocap position over a dwell above which it is not at rest
+      max_mocap_rotation_spread: 0.008726646259971648  # rad (0.5 deg), ... of the mocap rotation
       outlier_threshold: 5.0         # MADs from the dwell median beyond which a sample is dropped
     window:
       size: 100                      # most rest poses kept
@@ -60,6 +71,9 @@ cable_calibration:
       cable: 2.0e-05                 # m, standard deviation of one encoder sample (20 um: the reference robot's)
       tilt: 1.7453292519943296e-05   # rad (0.001 deg), of one inclinometer sample
       cable_resolution: 0.0          # m, encoder count (quantization step); 0.0 = none
+      tracker: 1.5e-05               # m, standard deviation of one laser-tracker sample
+      mocap_position: 0.0002         # m, of one motion-capture position sample
+      mocap_rotation: 0.0017453292519943296  # rad (0.1 deg), of one motion-capture rotation sample
     prior:                           # manufacturing tolerance around the nominal (0.0 = none)
       base_sigma: 0.05               # m
       platform_sigma: 0.05           # m
@@ -68,6 +82,8 @@ cable_calibration:
       inclinometer_bias_sigma: 0.0008726646259971648  # rad (0.05 deg, a datasheet's zero offset)
       inclinometer_scale_sigma: 0.001  # scale factor (0.1 %, a datasheet's sensitivity error)
       pulley_radius_sigma: 0.005     # m, robots with pulleys
+      tracker_reflector_sigma: 0.05  # m, prior sd of each coordinate of the reflector in B (0 = no prior)
+      mocap_body_sigma: 0.05         # m, prior sd of each coordinate of the mocap body's origin in B (0 = no prior)
     identification:
       period_s: 60.0                 # s (stamp time) between identifications, when new poses came
       max_iterations: 100            # Levenberg-Marquardt iterations

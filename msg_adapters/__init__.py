@@ -11,6 +11,11 @@ from .adapters import (
     joint_state_efforts,
     joint_state_lengths,
     lengths_to_joint_state,
+    point_position,
+    point_stamped,
+    pose_position,
+    pose_rotation_vector,
+    pose_stamped,
     stamp_seconds,
     tilt_state_to_imu,
 )
@@ -21,6 +26,11 @@ __all__ = [
     "joint_state_efforts",
     "joint_state_lengths",
     "lengths_to_joint_state",
+    "point_position",
+    "point_stamped",
+    "pose_position",
+    "pose_rotation_vector",
+    "pose_stamped",
     "stamp_seconds",
     "tilt_state_to_imu",
 ]

@@ -1,4 +1,4 @@
-"""Adapters between ``sensor_msgs`` messages and numpy (metres, radians, seconds).
+"""Adapters between ``sensor_msgs`` and ``geometry_msgs`` messages and numpy (metres, radians, seconds).
 
 Frames: an Imu's orientation is that of the sensor frame in a world frame whose z axis is up
 (REP 145: roll and pitch gravity-aligned, yaw arbitrary); its linear acceleration is the
@@ -138,6 +138,45 @@ def imu_tilt(
     return math.asin(max(-1.0, min(1.0, (ex * fx + ey * fy + ez * fz) / norm)))
 
 
+def _finite_vector(values: tuple[float, ...], what: str) -> tuple[float, ...]:
+    if not all(map(math.isfinite, values)):
+        raise Rejected("non_finite", f"{what} is not finite: {list(values)}")
+    return values
+
+
+def point_position(msg) -> tuple[float, float, float]:
+    """The point (metres) of a ``geometry_msgs/PointStamped`` (a laser tracker's reflector in
+    its frame)."""
+    p = msg.point
+    return _finite_vector((float(p.x), float(p.y), float(p.z)), "PointStamped point")
+
+
+def pose_position(msg) -> tuple[float, float, float]:
+    """The position (metres) of a ``geometry_msgs/PoseStamped`` (a motion-capture body's
+    origin in the mocap world); its orientation is checked too (:func:`pose_rotation_vector`),
+    so that a message is accepted or rejected whole."""
+    pose_rotation_vector(msg)
+    p = msg.pose.position
+    return _finite_vector((float(p.x), float(p.y), float(p.z)), "PoseStamped position")
+
+
+def pose_rotation_vector(msg, *, quaternion_tolerance: float = 1e-3) -> tuple[float, float, float]:
+    """The rotation vector (radians, length <= pi) of a ``geometry_msgs/PoseStamped``'s
+    orientation: its axis times its angle, of the normalised quaternion (either sign).
+    Rejected: NaN (``non_finite``), a quaternion far from unit norm or zero (``bad_quaternion``)."""
+    o = msg.pose.orientation
+    x, y, z, w = _finite_vector((float(o.x), float(o.y), float(o.z), float(o.w)), "PoseStamped orientation")
+    norm = math.sqrt(x * x + y * y + z * z + w * w)
+    if abs(norm - 1.0) > quaternion_tolerance:
+        raise Rejected("bad_quaternion", f"PoseStamped orientation quaternion has norm {norm:.6g}, expected 1")
+    if w < 0:  # the same rotation: the angle taken in [0, pi]
+        x, y, z, w = -x, -y, -z, -w
+    sine = math.sqrt(x * x + y * y + z * z)
+    angle = 2.0 * math.atan2(sine, w)
+    factor = angle / sine if sine > 1e-12 else 2.0 / max(w, 1e-12)  # near 0: 2 (x, y, z) / w
+    return x * factor, y * factor, z * factor
+
+
 def _classes(types: Mapping | None, *names: str) -> list:
     """Message classes of type names ``pkg/msg/Type``: ``types[name]``, or the rclpy classes
     when ``types`` is None (imported on first use: this package needs no ROS otherwise)."""
@@ -213,4 +252,40 @@ def tilt_state_to_imu(
         angular_velocity_covariance=absent,
         linear_acceleration=vector3(x=fx, y=fy, z=fz),
         linear_acceleration_covariance=np.zeros(9),
+    )
+
+
+def point_stamped(position: Sequence[float], stamp: float, frame_id: str, *, types: Mapping | None = None):
+    """A ``geometry_msgs/PointStamped`` at ``position`` (metres), stamped ``stamp`` (seconds);
+    of ``types``' classes if given (see the module docstring)."""
+    point_msg, point, header, time = _classes(
+        types,
+        "geometry_msgs/msg/PointStamped",
+        "geometry_msgs/msg/Point",
+        "std_msgs/msg/Header",
+        "builtin_interfaces/msg/Time",
+    )
+    x, y, z = (float(v) for v in position)
+    return point_msg(header=_header(header, time, stamp, frame_id), point=point(x=x, y=y, z=z))
+
+
+def pose_stamped(
+    position: Sequence[float], quaternion: Sequence[float], stamp: float, frame_id: str, *, types: Mapping | None = None
+):
+    """A ``geometry_msgs/PoseStamped`` at ``position`` (metres) with orientation ``quaternion``
+    (x y z w), stamped ``stamp`` (seconds); of ``types``' classes if given."""
+    pose_msg, pose, point, orientation, header, time = _classes(
+        types,
+        "geometry_msgs/msg/PoseStamped",
+        "geometry_msgs/msg/Pose",
+        "geometry_msgs/msg/Point",
+        "geometry_msgs/msg/Quaternion",
+        "std_msgs/msg/Header",
+        "builtin_interfaces/msg/Time",
+    )
+    x, y, z = (float(v) for v in position)
+    qx, qy, qz, qw = (float(v) for v in quaternion)
+    return pose_msg(
+        header=_header(header, time, stamp, frame_id),
+        pose=pose(position=point(x=x, y=y, z=z), orientation=orientation(x=qx, y=qy, z=qz, w=qw)),
     )

@@ -1,4 +1,4 @@
-"""Fast decoding of the two message types the calibration reads from bags.
+"""Fast decoding of the message types the calibration reads from bags.
 
 rosbag2 stores messages as CDR (XCDR1, the ROS 2 default). These decoders read the bytes with
 precompiled ``struct`` formats and return light objects with the messages' field names
@@ -32,6 +32,8 @@ class _Formats:
         self.u32 = struct.Struct(order + "I")
         self.stamp = struct.Struct(order + "iI")
         self.imu = struct.Struct(order + "37d")
+        self.point = struct.Struct(order + "3d")
+        self.pose = struct.Struct(order + "7d")
         self.order = order
 
 
@@ -128,6 +130,32 @@ def _imu(buf: memoryview, fmt: _Formats) -> tuple[SimpleNamespace, int]:
     return msg, pos + 8 * 37
 
 
+def _fixed(buf: memoryview, fmt: _Formats, layout: struct.Struct) -> tuple[SimpleNamespace, tuple[float, ...]]:
+    """A header, then doubles of a fixed ``layout`` (aligned to 8)."""
+    try:
+        header, pos = _header(buf, fmt)
+        return header, layout.unpack_from(buf, pos + (-pos & 7))
+    except struct.error as err:
+        raise CdrError(f"message ends early (truncated or of another type): {err}") from None
+
+
+def decode_point_stamped(data: bytes) -> SimpleNamespace:
+    """``geometry_msgs/msg/PointStamped`` from CDR bytes."""
+    buf, fmt = _open(data)
+    header, v = _fixed(buf, fmt, fmt.point)
+    return SimpleNamespace(header=header, point=SimpleNamespace(x=v[0], y=v[1], z=v[2]))
+
+
+def decode_pose_stamped(data: bytes) -> SimpleNamespace:
+    """``geometry_msgs/msg/PoseStamped`` from CDR bytes (position, then orientation x y z w)."""
+    buf, fmt = _open(data)
+    header, v = _fixed(buf, fmt, fmt.pose)
+    pose = SimpleNamespace(
+        position=SimpleNamespace(x=v[0], y=v[1], z=v[2]), orientation=SimpleNamespace(x=v[3], y=v[4], z=v[5], w=v[6])
+    )
+    return SimpleNamespace(header=header, pose=pose)
+
+
 def decode_joint_state(data: bytes) -> SimpleNamespace:
     """``sensor_msgs/msg/JointState`` from CDR bytes."""
     return _joint_state(*_open(data))[0]
@@ -138,4 +166,9 @@ def decode_imu(data: bytes) -> SimpleNamespace:
     return _imu(*_open(data))[0]
 
 
-DECODERS = {"sensor_msgs/msg/JointState": decode_joint_state, "sensor_msgs/msg/Imu": decode_imu}
+DECODERS = {
+    "sensor_msgs/msg/JointState": decode_joint_state,
+    "sensor_msgs/msg/Imu": decode_imu,
+    "geometry_msgs/msg/PointStamped": decode_point_stamped,
+    "geometry_msgs/msg/PoseStamped": decode_pose_stamped,
+}

@@ -10,11 +10,11 @@ import numpy as np
 
 from .plan_command import add_plan
 from .replay_command import add_replay
-from .robots import ROBOTS, robot_setup, with_inclinometers
+from .robots import ROBOTS, robot_setup, with_inclinometers, with_outside
 from .closed_loop import add_closed_loop, add_live_closed_loop
 from ..sim.accuracy import pose_accuracy
 from ..io.settings import Settings
-from ..errors import CalibrationError
+from ..errors import CalibrationError, ConfigError
 from ..estimation.identifiability import analyze
 from ..estimation.identification import identify
 from ..estimation.observability import indices, information_factors
@@ -93,6 +93,11 @@ def _simulate(args: argparse.Namespace) -> int:
     from .simulate_bag import write_bag
 
     settings = with_inclinometers(Settings.from_file(_params_file(args)), args.inclinometers)
+    try:
+        settings = with_outside(settings, args.tracker, args.mocap)
+    except ConfigError as err:
+        print(f"cable-calibration simulate: error: {err}", file=sys.stderr)
+        return 2
     truth, world, workspace = robot_setup(args.robot, settings)
     for name in ("wild_stamp_rate", "garbage_rate"):
         if not 0.0 <= getattr(args, name) <= 1.0:
@@ -258,6 +263,16 @@ def _add_simulate(sub) -> None:
         action="store_const",
         const=0,
         help="record the cables alone (as --inclinometers 0)",
+    )
+    sim.add_argument(
+        "--tracker", type=float, metavar="SD", help="record a laser tracker of SD m per sample (on topics.tracker)"
+    )
+    sim.add_argument(
+        "--mocap",
+        type=float,
+        nargs=2,
+        metavar=("SD_M", "SD_RAD"),
+        help="record motion capture of SD_M m and SD_RAD rad per sample (on topics.mocap)",
     )
     sim.add_argument("--dwell", type=float, default=2.0, help="dwell duration, s (default 2)")
     sim.add_argument("--length-rate", type=float, default=100.0, help="JointState rate, Hz (default 100)")

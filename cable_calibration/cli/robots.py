@@ -9,7 +9,11 @@ from types import ModuleType
 from ..io.settings import Settings
 from ..io.settings_table import DEFAULTS
 from ..model import eight_cable_robot, paper_robot
+from ..sim.sensor_world import lab_values
 from ..sim.world import World
+
+# The topics ``simulate --tracker`` and ``--mocap`` write when a params file names none.
+OUTSIDE_TOPICS = {"tracker": "tracker/point", "mocap": "mocap/pose"}
 
 
 @dataclass(frozen=True)
@@ -41,9 +45,13 @@ def robot_setup(robot: str, settings: Settings):
     sensors they configure (the true values of their parameters), the world that
     measures it (None for a rigid point-anchor robot: the rigid model itself measures it, as
     always, so its recordings stay what they were), and the workspace poses are drawn from
-    (the settings' home, the robot's extents)."""
+    (the settings' home, the robot's extents). A laser tracker or motion capture stands where
+    the simulated laboratory has it (:func:`~..sim.sensor_world.lab_values`)."""
     module = ROBOTS[robot].module
     truth = module.true_geometry(settings.convention(), settings.sensors())
+    for sensor in truth.sensors.others:
+        if lab_values(sensor) is not None:
+            truth = truth.with_sensor_values(sensor.kind, lab_values(sensor))
     stiffness = settings.stiffness()
     world = World(truth, stiffness, settings.physics()) if truth.has_pulleys or stiffness is not None else None
     workspace = settings.workspace()
@@ -61,4 +69,18 @@ def with_inclinometers(settings: Settings, count: int | None) -> Settings:
     values = dict(settings.values)
     for k, name in enumerate(topics):
         values[name] = "" if k >= count else (values[name] or DEFAULTS[name])
+    return Settings(values)
+
+
+def with_outside(settings: Settings, tracker: float | None, mocap: tuple[float, float] | None) -> Settings:
+    """The settings with a laser tracker of ``tracker`` m per sample and motion capture of
+    ``mocap`` (m, rad) per sample recorded (None: as they say), on their topics (the
+    defaults of :data:`OUTSIDE_TOPICS` where a topic is "")."""
+    values = dict(settings.values)
+    if tracker is not None:
+        values["topics.tracker"] = values["topics.tracker"] or OUTSIDE_TOPICS["tracker"]
+        values["noise.tracker"] = float(tracker)
+    if mocap is not None:
+        values["topics.mocap"] = values["topics.mocap"] or OUTSIDE_TOPICS["mocap"]
+        values["noise.mocap_position"], values["noise.mocap_rotation"] = (float(v) for v in mocap)
     return Settings(values)

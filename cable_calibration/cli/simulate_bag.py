@@ -14,7 +14,7 @@ import numpy as np
 import yaml
 from scipy.spatial.transform import Rotation
 
-from msg_adapters import lengths_to_joint_state, tilt_state_to_imu
+from msg_adapters import lengths_to_joint_state, point_stamped, pose_stamped, tilt_state_to_imu
 
 from ..io.bag_writer import BagWriter
 from ..io.settings import Settings
@@ -54,15 +54,14 @@ def write_bag(
     channel at the same log time. Both draw from ``rng`` (needed when a rate is above 0);
     at 0, the default, nothing is drawn and the bag is what it was without them."""
     _check_glitch_rates(wild_stamp_rate, garbage_rate, rng)
-    joints, topics = _joints_and_topics(recording, settings)
+    joints, topics, messages = _joints_and_topics(recording, settings)
     events = _events(recording)
     wild = _draw_glitches(len(events), wild_stamp_rate, rng)
     garbage = _draw_glitches(len(events), garbage_rate, rng)
     counts = {topic: {"messages": 0, "wild_stamps": 0, "garbage": 0} for topic in topics}
     with BagWriter(path) as bag:
-        bag.add_topic(topics[0], JOINT_STATE)
-        for topic in topics[1:]:
-            bag.add_topic(topic, IMU)
+        for topic, message in zip(topics, messages):
+            bag.add_topic(topic, message)
         for (t, sensor, i), is_wild, is_garbage in zip(events, wild, garbage):
             topic = topics[sensor]
             msg = _message(recording, sensor, i, t, joints, float(settings["noise.tilt"]), bag.types)
@@ -92,29 +91,36 @@ def _check_glitch_rates(wild_stamp_rate: float, garbage_rate: float, rng: np.ran
         raise ValueError("write_bag needs rng for wild_stamp_rate or garbage_rate above 0")
 
 
-def _joints_and_topics(recording: Recording, settings: Settings) -> tuple[list[str], list[str]]:
-    """The cable joints' names and the topics by sensor (the JointState topic, then one Imu
-    topic per inclinometer), checked against what the simulator writes."""
+def _joints_and_topics(recording: Recording, settings: Settings) -> tuple[list[str], list[str], list[str]]:
+    """The cable joints' names, the topics by sensor (the JointState topic, one Imu topic per
+    inclinometer, then the outside sensors' topics) and their message types, checked against
+    what the simulator writes."""
     joints = list(settings["robot.cable_joints"])
     if len(joints) != recording.lengths.shape[1]:
         raise ValueError(
             f"the recording has {recording.lengths.shape[1]} cables, robot.cable_joints names {len(joints)}"
         )
-    streams = [stream for stream, _ in settings.sensors().streams]
+    streams = [stream for stream, _ in settings.sensors().streams if stream.message == IMU]
     if len(streams) != len(recording.tilt_times):
         raise ValueError(f"the recording has {len(recording.tilt_times)} inclinometers, the settings {len(streams)}")
     tilt_topics = [root_topic(stream.topic) for stream in streams]
     if any(dict(s.options).get("axis") != "x" for s in streams) or len(set(tilt_topics)) != len(tilt_topics):
         raise ValueError("the simulator writes one Imu topic per inclinometer, sensitive axis x")
-    return joints, [root_topic(settings["topics.joint_states"]), *tilt_topics]
+    outside = [root_topic(s.topic) for s in recording.outside]
+    messages = [JOINT_STATE] + [IMU] * len(tilt_topics) + [OUTSIDE_MESSAGES[s.kind] for s in recording.outside]
+    return joints, [root_topic(settings["topics.joint_states"]), *tilt_topics, *outside], messages
+
+
+OUTSIDE_MESSAGES = {"tracker": "geometry_msgs/msg/PointStamped", "mocap": "geometry_msgs/msg/PoseStamped"}
 
 
 def _events(recording: Recording) -> list[tuple[float, int, int]]:
-    """Every sample as (stamp, sensor, index), in time order (sensor 0: cables, 1, 2: inclinometers;
-    index: the sample's within its sensor)."""
+    """Every sample as (stamp, sensor, index), in time order (sensor 0: cables, then the
+    inclinometers, then the outside sensors; index: the sample's within its sensor)."""
     events = [(t, 0, i) for i, t in enumerate(recording.length_times)]
-    for k in range(len(recording.tilt_times)):
-        events += [(t, k + 1, i) for i, t in enumerate(recording.tilt_times[k])]
+    streams = recording.tilt_times + [s.times for s in recording.outside]
+    for k, times in enumerate(streams):
+        events += [(t, k + 1, i) for i, t in enumerate(times)]
     events.sort()
     return events
 
@@ -125,12 +131,18 @@ def _draw_glitches(n: int, rate: float, rng: np.random.Generator | None) -> np.n
 
 
 def _message(recording: Recording, sensor: int, i: int, stamp: float, joints: list[str], noise_tilt: float, types):
-    """Sample ``i`` of ``sensor`` (0: a JointState of the cables, 1, 2: an inclinometer's Imu,
-    whose orientation variance is ``noise_tilt`` (rad) squared), stamped ``stamp`` (s)."""
+    """Sample ``i`` of ``sensor`` (0: a JointState of the cables, then an inclinometer's Imu,
+    whose orientation variance is ``noise_tilt`` (rad) squared, then a tracker's PointStamped
+    or a mocap body's PoseStamped), stamped ``stamp`` (s)."""
     if sensor == 0:
         efforts = recording.efforts[i] if recording.efforts is not None else None
         return lengths_to_joint_state(recording.lengths[i], joints, stamp, types=types, efforts=efforts)
     k = sensor - 1
+    if k >= len(recording.tilt_times):
+        outside = recording.outside[k - len(recording.tilt_times)]
+        if outside.quaternions is None:
+            return point_stamped(outside.positions[i], stamp, outside.kind, types=types)
+        return pose_stamped(outside.positions[i], outside.quaternions[i], stamp, outside.kind, types=types)
     return tilt_state_to_imu(
         recording.tilt_rotations[k][i],
         stamp,

@@ -192,7 +192,8 @@ def to_convention(geometry: Geometry, convention: FrameConvention = FrameConvent
     the three points), ``platform_shift`` = b_o and ``R_B`` B's rotation where free, the new
     points are ``a' = R_A^T (a - shift)``, ``b' = R_B^T (b - platform_shift)`` (pulley axes
     ``e' = R_A^T e``), and a pose (p, R) becomes ``p' = R_A^T (p + R platform_shift - shift)``,
-    ``R' = R_A^T R R_B``.
+    ``R' = R_A^T R R_B``; each sensor's own parameters as it says
+    (:meth:`~.sensors.Sensor.reframed`: a registration moves with A).
     """
     layout = geometry.layout
     convention.check(geometry.n_cables, layout)
@@ -214,4 +215,8 @@ def to_convention(geometry: Geometry, convention: FrameConvention = FrameConvent
             platform[convention.platform_x_axis, 1:] = 0.0
     platform[convention.platform_origin] = 0.0
     axes = None if geometry.pulley_axes is None else geometry.pulley_axes @ rotation
-    return geometry.replace(base=base, platform=platform, pulley_axes=axes)
+    own = tuple(
+        sensor.reframed(values, shift, rotation, platform_shift, turn)
+        for sensor, values in zip(geometry.sensors.others, geometry.sensor_values)
+    )
+    return geometry.replace(base=base, platform=platform, pulley_axes=axes, sensor_values=own)

@@ -134,6 +134,13 @@ class Layout:
         """Every parameter that is a length (metres): coordinates, offsets, pulley radii."""
         return np.flatnonzero(np.array(self.units) == "m")
 
+    @cached_property
+    def deviation_indices(self) -> np.ndarray:
+        """The lengths judged against the nominal (``acceptance.max_deviation``): every one but
+        a registration's (:attr:`~.sensors.ParameterBlock.registration`)."""
+        judged = [u == "m" and not b.registration for b in self.blocks for u in b.units]
+        return np.flatnonzero(judged)
+
     @property
     def free_gauge(self) -> tuple[str, ...]:
         """The gauge directions no sensor of the set pins (see :mod:`.convention`)."""

@@ -274,7 +274,7 @@ def _bounds_reasons(geometry: Geometry, nominal: Geometry, rules: AcceptanceRule
     lay = geometry.layout
     delta = geometry.to_vector() - nominal.to_vector()
     reasons = []
-    lengths = np.abs(delta[lay.length_indices])
+    lengths = np.abs(delta[lay.deviation_indices])
     if lengths.max() > rules.max_deviation:
         far = f"{lengths.max() * 1e3:.1f} mm from the nominal > {rules.max_deviation * 1e3:.0f} mm"
         reasons.append(f"out of bounds: {far}")

@@ -145,6 +145,10 @@ class GroupChange:
             values = dict(zip(g.labels, self.delta))
             words = ", ".join(f"{values.get(axis, 0.0) * 1e3:.2f}" for axis in AXES)
             return f"{g.name} moved ({words}) mm +- {sd * 1e3:.2f}"
+        if g.kind == "frame":  # x y z (m), then a rotation vector (rad)
+            moved = ", ".join(f"{v * 1e3:.2f}" for v in self.delta[:3])
+            turned = ", ".join(f"{np.rad2deg(v):.3f}" for v in self.delta[3:])
+            return f"{g.name}: ({moved}) mm, turned ({turned}) deg"
         if g.kind == "mounting":
             words = ", ".join(f"{np.rad2deg(v):.3f}" for v in self.delta)
             return f"{g.name}: platform frame turned ({words}) deg +- {np.rad2deg(sd):.3f}"

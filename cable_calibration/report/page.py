@@ -111,7 +111,7 @@ def _check_robot(result: CalibrationResult, nominal: Geometry, settings: Setting
             f"{where} has {a.size} geometry values, robot {name!r} has {b.size}: a result of another robot?"
         )
     names = list(result.geometry.as_dict())
-    lengths = result.geometry.layout.length_indices
+    lengths = result.geometry.layout.deviation_indices
     worst = lengths[int(np.argmax(np.abs(a - b)[lengths]))]
     limit = settings.calibrator_config().rules.max_deviation
     if abs(a[worst] - b[worst]) > limit:

@@ -19,7 +19,7 @@ correlated (AR(1)) inclinometer noise (``tilt_noise_tau``), encoder counts
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -30,6 +30,7 @@ from ..model.robot import Noise, Physics, Workspace
 from ..model.sensors.inclinometers import errors_of
 from .changes import RobotChange
 from .changes import World as ChangingRobot
+from .outside_streams import OutsideSamples, record_outside
 from .simulation import select_feasible_poses
 from .world import World as RealWorld
 
@@ -76,6 +77,7 @@ class RecordingPlan:
     dropouts: int = 0
     dropout_duration: float = 3.0
     start_time: float = 1_700_000_000.0
+    outside_rate: float = 100.0  # Hz: a laser tracker's or a motion-capture system's samples
     tilt_noise_tau: float = 0.0
     cable_resolution: float = 0.0
     tilt_bias: tuple[float, float] = (0.0, 0.0)
@@ -122,7 +124,8 @@ class Recording:
     specific force magnitude ``tilt_force[k]`` (M_k,, m/s^2). The
     truth: ``dwells`` (start, end) and the poses held (``position``, ``rotation``);
     ``sensors``: the sensor model recorded with, ``noise_cable`` (m), ``noise_tilt`` (rad)
-    and :meth:`RecordingPlan.sensor_errors`."""
+    and :meth:`RecordingPlan.sensor_errors`; ``outside``: the samples of a laser tracker or
+    motion capture (:mod:`.outside_streams`)."""
 
     truth: Geometry
     length_times: np.ndarray
@@ -137,6 +140,7 @@ class Recording:
     sensors: dict = field(default_factory=dict)
     efforts: np.ndarray | None = None  # (N, m) newtons: the cables' measured tensions, with the lengths
     inclinometers: tuple[int, ...] = (0, 1)  # which inclinometers the tilt lists hold (0: the first)
+    outside: list[OutsideSamples] = field(default_factory=list)  # a tracker's, a motion-capture system's
 
     @property
     def duration(self) -> float:
@@ -418,9 +422,11 @@ def record(
     as force sensors measure them (``tension_noise`` newtons of white noise per sample;
     the statics of each sampled pose, motion's dynamics left out).
 
-    The inclinometers recorded are those the ``model``'s sensors have (none, one or two).
-    The draws from ``rng`` come in a fixed order (poses, cables, inclinometer 1, inclinometer 2,
-    dropouts), so that a recording is reproduced from its seed."""
+    The inclinometers recorded are those the ``model``'s sensors have (none, one or two),
+    and so are a laser tracker and motion capture (their truth: ``truth``'s values of their
+    parameters). The draws from ``rng`` come in a fixed order (poses, cables, inclinometer 1,
+    inclinometer 2, dropouts, the outside sensors), so that a recording is reproduced from its
+    seed."""
     robot = ChangingRobot(truth, plan.changes)
     if robot.changing and world is not None:
         raise ValueError("a changing robot is recorded with point anchors and rigid cables (no world)")
@@ -434,6 +440,14 @@ def record(
     tilts = [_record_inclinometer(k, robot, traj, plan, noise, rng) for k in present]
     drops = _draw_dropouts(plan, traj.duration, rng, 1 + len(present))
     cables, tilts = _silenced(cables, tilts, drops)
+    outside = record_outside(
+        model.sensors.others,
+        truth.with_sensors(model.sensors).sensor_values,
+        traj,
+        lambda rate, phase: _sample_times(traj.duration, rate, phase, plan.jitter, rng),
+        plan.outside_rate,
+        rng,
+    )
     t0 = plan.start_time
     sensors = {"noise_cable": float(noise.cable), "noise_tilt": float(noise.tilt), **plan.sensor_errors()}
     if world is not None:
@@ -452,4 +466,5 @@ def record(
         sensors=sensors,
         efforts=cables.efforts,
         inclinometers=tuple(present),
+        outside=[replace(s, times=s.times + t0) for s in outside],
     )

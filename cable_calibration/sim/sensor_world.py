@@ -5,13 +5,22 @@ sample-level streams of a recording are :mod:`.recording`'s.
 
 An inclinometer reads the angle of its sensitive axis above the horizontal, its axis turned
 into A by the platform's rotation and its mount on the platform (the first one's axis is B's
-x axis, the second's turned by 90 deg + gamma about B's z), with its own scale and bias."""
+x axis, the second's turned by 90 deg + gamma about B's z), with its own scale and bias.
+
+A laser tracker and a motion-capture system see the platform from their own frame W: the
+reflector's position, or the body's origin and axes, composed as rigid transforms (scipy's
+:class:`~scipy.spatial.transform.Rotation`): W from A (the registration), A from B (the
+pose), B from the body. The simulated laboratory places them at :data:`LAB` (the truth of
+their parameters when a bundled robot is simulated, :func:`lab_values`); their noise is
+their own ``noise.*`` setting, on each coordinate (and, for the mocap's axes, a small
+rotation about each axis)."""
 
 from __future__ import annotations
 
 from typing import Callable, NamedTuple
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from ..model.robot import Noise
 from ..model.rotations import rot_z
@@ -53,7 +62,51 @@ def _tilts(sensor, values, _position, rotation) -> np.ndarray:
     return inclinometer_tilts(rotation, np.eye(3), gamma, bias, scale, present)
 
 
-WORLDS: dict[str, SensorWorld] = {"inclinometers": SensorWorld(_tilts, lambda _sensor, noise: noise.tilt)}
+def seen_from_outside(frame: np.ndarray, position, rotation, body: np.ndarray):
+    """The body fixed in B at ``body`` (its origin, then a rotation vector: 6) as W sees it,
+    A being at ``frame`` in W (6): its origin (N, 3) and axes (a Rotation of N)."""
+    frame, body = np.array(frame, dtype=float), np.array(body, dtype=float)  # (scipy refuses read-only arrays)
+    w_from_a = Rotation.from_rotvec(frame[3:6])
+    a_from_b = Rotation.from_matrix(rotation)
+    origin = w_from_a.apply(position + a_from_b.apply(body[:3])) + frame[:3]
+    return origin, w_from_a * a_from_b * Rotation.from_rotvec(body[3:6])
+
+
+def _tracker(_sensor, values, position, rotation) -> np.ndarray:
+    """(The reflector: a body without axes.)"""
+    origin, _ = seen_from_outside(values[3:], position, rotation, np.concatenate([values[:3], np.zeros(3)]))
+    return origin
+
+
+def _mocap(_sensor, values, position, rotation) -> np.ndarray:
+    """(The body's axes as a rotation vector, as the adapter reads a PoseStamped.)"""
+    origin, axes = seen_from_outside(values[6:], position, rotation, values[:6])
+    return np.concatenate([origin, axes.as_rotvec()], axis=1)
+
+
+WORLDS: dict[str, SensorWorld] = {
+    "inclinometers": SensorWorld(_tilts, lambda _sensor, noise: noise.tilt),
+    "tracker": SensorWorld(_tracker, lambda sensor, _noise: sensor.noise),
+    "mocap": SensorWorld(_mocap, lambda s, _noise: np.repeat([s.noise_position, s.noise_rotation], 3)),
+}
+
+# The simulated laboratory: where the outside sensors stand (A's frame in theirs: x y z m,
+# then a rotation vector, rad) and what they see on the platform (the reflector in B, m; the
+# mocap body's frame in B). A mocap world whose y axis is up (turned 90 deg about A's x, and
+# 30 deg about its up axis), a tracker 2 m off, turned about the vertical.
+LAB = {
+    "tracker": np.array([0.012, -0.021, 0.035, 1.9, -0.6, 0.4, 0.0, 0.0, 0.6]),
+    "mocap": np.concatenate(
+        [[0.02, -0.015, 0.04], Rotation.from_euler("z", 10, degrees=True).as_rotvec(), [0.8, 0.3, -1.1]]
+        + [(Rotation.from_euler("y", 30, degrees=True) * Rotation.from_euler("x", -90, degrees=True)).as_rotvec()]
+    ),
+}
+
+
+def lab_values(sensor: Sensor) -> np.ndarray | None:
+    """The true parameters of ``sensor`` in the simulated laboratory, or None for a kind
+    whose truth is the robot's own (the inclinometers')."""
+    return LAB.get(sensor.kind)
 
 
 def dwell_readings(sensor: Sensor, values: np.ndarray, position, rotation, noise: Noise) -> tuple[np.ndarray, float]:

@@ -78,7 +78,9 @@ class ParameterBlock:
     double, not a list. ``tail``: placed after every kind's other blocks (the pulley radii,
     which came after the inclinometers' before the sensors were modules: files keep that
     order). ``shown``: how a person is shown an entry (factor on the value, unit), e.g.
-    (1e3, "mm"). ``description``: the published parameter's meaning."""
+    (1e3, "mm"). ``description``: the published parameter's meaning. ``registration``: an
+    outside frame's registration (its nominal is only the solver's start: its metre entries
+    are not judged by ``acceptance.max_deviation``)."""
 
     name: str
     labels: tuple[str, ...]
@@ -87,6 +89,7 @@ class ParameterBlock:
     tail: bool = False
     shown: tuple[float, str] = (1e3, "mm")
     description: str = ""
+    registration: bool = False
 
     @property
     def size(self) -> int:
@@ -112,7 +115,8 @@ class NoiseGroup:
 class ChangeGroup:
     """A small group of parameters that can change together, for change detection: ``name``
     in words, ``style`` how its change is said (``offset``: one length; ``point``: a point
-    moved, labels ``x y z``; ``mounting``: frame B turned, a rotation vector; ``angles``:
+    moved, labels ``x y z``; ``mounting``: frame B turned, a rotation vector; ``frame``: a
+    frame moved, ``x y z`` then a rotation vector; ``angles``:
     angles named by their labels), ``cable`` (0-based; -1 for none), ``labels`` of its
     coordinates and ``basis`` (P, d): how a change of its d coordinates moves the layout's P
     parameters, to first order."""
@@ -258,6 +262,13 @@ class Sensor:
         first order), for :func:`~cable_calibration.estimation.identifiability.gauge_basis`:
         zero for parameters that no frame change moves."""
         return np.zeros(len(values))
+
+    def reframed(self, values: np.ndarray, _base_shift, _base_turn, _platform_shift, _platform_turn) -> np.ndarray:
+        """Its own parameters once the frame convention re-expresses A (new origin at
+        ``base_shift`` (3, m, in old A), new axes ``base_turn`` (3, 3, in old A)) and B
+        (``platform_shift``, ``platform_turn``: None where B keeps its axes); those that
+        no frame change moves stay."""
+        return values
 
     # --- the reading model --------------------------------------------------------------
     def jacobian_table(self, layout) -> np.ndarray:

@@ -8,9 +8,11 @@ from __future__ import annotations
 from .cables import Cables
 from .contract import Sensor
 from .inclinometers import Inclinometers
+from .mocap import Mocap
 from .sensor_set import SensorSet
+from .tracker import Tracker
 
-KINDS: tuple[type[Sensor], ...] = (Cables, Inclinometers)
+KINDS: tuple[type[Sensor], ...] = (Cables, Inclinometers, Tracker, Mocap)
 BY_KIND: dict[str, type[Sensor]] = {k.kind: k for k in KINDS}
 
 

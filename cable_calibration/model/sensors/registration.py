@@ -1,0 +1,228 @@
+"""Rigid frames for the sensors that measure the platform from outside (a laser tracker, motion
+capture): a frame's 6 free parameters, the 7 numbers it is published as, their Jacobians,
+how a frame moves along a gauge direction and when the convention re-expresses A or B.
+
+A frame F in a frame G is ``(t, r)``: F's origin in G (metres) and the rotation vector r
+(radians) of F's axes in G, ``R = exp([r]_x)`` (a point of F at x is at ``t + R x`` in G). In
+the packed vector a frame is these 6 numbers; it is published as 7: ``x y z`` of ``t``, then
+the quaternion ``x y z w`` of R (read back normalised, either sign). The rotation vector is a
+chart of every rotation (|r| <= pi as read; the solver may step past pi, the map stays
+smooth below 2 pi, :data:`MAX_ANGLE`).
+
+Jacobians use the left Jacobian ``J_l(r)`` of SO(3): ``exp(r + dr) = exp([J_l(r) dr]_x)
+exp(r)`` to first order, and its inverse for the logarithm: a rotation M turned to
+``exp([d]_x) M`` has ``log`` changed by ``J_l(log M)^-1 d``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ...errors import GeometryError
+from .contract import GAUGE_DIRECTIONS, ChangeGroup, Sensor
+
+MAX_ANGLE = 1.9 * np.pi  # rad: the model's domain of a frame's rotation vector (exp is smooth below 2 pi)
+IDENTITY = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)  # a frame at the origin with the axes of its parent
+FRAME_UNITS = ("m",) * 3 + ("rad",) * 3
+_E = np.eye(3)
+
+
+def frame_labels(prefix: str) -> tuple[str, ...]:
+    """The packed-vector labels of a frame: ``<prefix>.x .y .z .rx .ry .rz``."""
+    return tuple(f"{prefix}.{c}" for c in ("x", "y", "z", "rx", "ry", "rz"))
+
+
+def cross_matrix(v: np.ndarray) -> np.ndarray:
+    """``[v]_x`` (..., 3, 3): ``[v]_x u = v x u``."""
+    v = np.asarray(v, dtype=float)
+    out = np.zeros(v.shape[:-1] + (3, 3))
+    out[..., 0, 1], out[..., 0, 2], out[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
+    out[..., 1, 0], out[..., 2, 0], out[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
+    return out
+
+
+def rotation_of(r: np.ndarray) -> np.ndarray:
+    """``exp([r]_x)`` (..., 3, 3) of rotation vectors r (..., 3), radians."""
+    return Rotation.from_rotvec(np.array(r, dtype=float).reshape(-1, 3)).as_matrix().reshape(np.shape(r)[:-1] + (3, 3))
+
+
+def log_of(rotation: np.ndarray) -> np.ndarray:
+    """The rotation vectors (..., 3), |r| <= pi, of rotations (..., 3, 3)."""
+    rotation = np.asarray(rotation, dtype=float)
+    return Rotation.from_matrix(np.array(rotation).reshape(-1, 3, 3)).as_rotvec().reshape(rotation.shape[:-2] + (3,))
+
+
+def _coefficients(r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """theta, (1 - cos theta) / theta^2 and (theta - sin theta) / theta^3 (series near 0)."""
+    theta = np.linalg.norm(r, axis=-1)
+    small = theta < 1e-4
+    t = np.where(small, 1.0, theta)
+    a = np.where(small, 0.5 - theta**2 / 24, (1 - np.cos(t)) / t**2)
+    b = np.where(small, 1 / 6 - theta**2 / 120, (t - np.sin(t)) / t**3)
+    return theta, a, b
+
+
+def left_jacobian(r: np.ndarray) -> np.ndarray:
+    """``J_l(r)`` (..., 3, 3) = I + a [r]_x + b [r]_x^2 (see :func:`_coefficients`)."""
+    _, a, b = _coefficients(np.asarray(r, dtype=float))
+    k = cross_matrix(r)
+    return _E + a[..., None, None] * k + b[..., None, None] * (k @ k)
+
+
+def left_jacobian_inverse(r: np.ndarray) -> np.ndarray:
+    """``J_l(r)^-1`` (..., 3, 3) = I - [r]_x / 2 + c [r]_x^2, c = 1/theta^2 - (1 + cos theta) /
+    (2 theta sin theta) (1/12 near 0), for |r| < 2 pi."""
+    r = np.asarray(r, dtype=float)
+    theta = np.linalg.norm(r, axis=-1)
+    small = theta < 1e-4
+    t = np.where(small, 1.0, theta)
+    c = np.where(small, 1 / 12 + theta**2 / 720, 1 / t**2 - (1 + np.cos(t)) / (2 * t * np.sin(t)))
+    k = cross_matrix(r)
+    return _E - 0.5 * k + c[..., None, None] * (k @ k)
+
+
+# --- the published form -----------------------------------------------------------------
+def published_frame(values: np.ndarray) -> list[float]:
+    """A frame's 6 packed values as its 7 published numbers (x y z, quaternion x y z w, w >= 0)."""
+    quaternion = Rotation.from_rotvec(np.array(values[3:6], dtype=float)).as_quat(canonical=True)
+    return [float(v) for v in values[:3]] + [float(q) for q in quaternion]
+
+
+def frame_from_published(given, name: str) -> np.ndarray:
+    """A frame's 6 packed values from its 7 published numbers (the quaternion normalised, its
+    sign immaterial); :class:`GeometryError` for a wrong length, NaN or a zero quaternion."""
+    given = np.ravel(np.asarray(given, dtype=float))
+    if given.shape != (7,) or not np.all(np.isfinite(given)):
+        raise GeometryError(f"{name} must be 7 finite numbers (x y z, then a quaternion x y z w), got {given.tolist()}")
+    norm = np.linalg.norm(given[3:])
+    if norm < 1e-9:
+        raise GeometryError(f"{name}'s quaternion is zero: it names no rotation")
+    return np.concatenate([given[:3], Rotation.from_quat(given[3:] / norm).as_rotvec()])
+
+
+def check_frame(values: np.ndarray, name: str) -> None:
+    """:class:`GeometryError` for a rotation vector outside the model's domain."""
+    if not np.linalg.norm(values[3:6]) < MAX_ANGLE:
+        raise GeometryError(f"{name}'s rotation vector must be shorter than 1.9 pi rad, got {values[3:6].tolist()}")
+
+
+# --- a point seen from outside ------------------------------------------------------------
+def point_in_world(frame: np.ndarray, position, rotation, point: np.ndarray):
+    """Where a point fixed in B at ``point`` (3,) is in the outside frame W, A being at
+    ``frame`` (6: A in W) and the platform at poses ``position`` (N, 3), ``rotation`` (N, 3,
+    3; B to A): ``y = t + R_W (p + R c)`` (N, 3), and its Jacobians by the pose increment (N,
+    3, 6), by the frame (N, 3, 6) and by the point (N, 3, 3)."""
+    r_w = rotation_of(frame[3:6])
+    turned = rotation @ point  # R c, in A
+    in_a = position + turned
+    y = frame[:3] + in_a @ r_w.T
+    n = len(position)
+    pose = np.empty((n, 3, 6))
+    pose[:, :, :3] = r_w
+    pose[:, :, 3:] = -r_w @ cross_matrix(turned)  # R_W [dw]_x R c = -R_W [R c]_x dw
+    by_frame = np.empty((n, 3, 6))
+    by_frame[:, :, :3] = _E
+    by_frame[:, :, 3:] = -cross_matrix(in_a @ r_w.T) @ left_jacobian(frame[3:6])
+    return y, pose, by_frame, r_w @ rotation
+
+
+def orientation_in_world(frame: np.ndarray, rotation, body: np.ndarray):
+    """The rotation vector (N, 3) of a body frame fixed in B (``body``: its 6, in B) as seen
+    in W: ``log(R_W R R_b)``, and its Jacobians by the pose increment's rotation (N, 3, 3),
+    by the frame's rotation vector (N, 3, 3) and by the body's (N, 3, 3)."""
+    r_w, r_b = rotation_of(frame[3:6]), rotation_of(body[3:6])
+    y = log_of(r_w @ rotation @ r_b)
+    inverse = left_jacobian_inverse(y)
+    by_dw = inverse @ r_w  # M -> exp(R_W dw) M
+    by_frame = inverse @ left_jacobian(frame[3:6])
+    by_body = inverse @ (r_w @ rotation) @ left_jacobian(body[3:6])
+    return y, by_dw, by_frame, by_body
+
+
+# --- the gauge and the convention ------------------------------------------------------------
+def registration_motion(frame: np.ndarray, direction: str) -> np.ndarray:
+    """How A's frame in W (6) moves along a gauge ``direction`` (unit speed, first order) so
+    that every point of the robot stays where W sees it: A moved by e (the points' coordinates
+    in A grow by e) moves A's origin by ``-R_W e``; A turned by w (coordinates grow by w x x)
+    turns its axes by ``-R_W w`` in W. B's directions do not move it."""
+    k = GAUGE_DIRECTIONS.index(direction)
+    out = np.zeros(6)
+    r_w = rotation_of(frame[3:6])
+    if k < 3:
+        out[:3] = -r_w[:, k]
+    elif k == 3 or k in (7, 8):
+        axis = _E[2] if k == 3 else _E[k - 7]
+        out[3:] = -left_jacobian_inverse(frame[3:6]) @ (r_w @ axis)
+    return out
+
+
+def body_motion(point: np.ndarray, direction: str, body_rotation: np.ndarray | None = None) -> np.ndarray:
+    """How a point fixed in B (3; with ``body_rotation``, a frame's 6) moves along a gauge
+    ``direction``, as the platform points do: by e when B moves, ``w x c`` when B turns (a
+    frame's axes turn by w). A's directions do not move it."""
+    k = GAUGE_DIRECTIONS.index(direction)
+    size = 3 if body_rotation is None else 6
+    out = np.zeros(size)
+    if 4 <= k < 7:
+        out[:3] = _E[k - 4]
+    elif k >= 9:
+        out[:3] = np.cross(_E[k - 9], point)
+        if body_rotation is not None:
+            out[3:] = left_jacobian_inverse(body_rotation) @ _E[k - 9]
+    return out
+
+
+def reframed_registration(frame: np.ndarray, shift: np.ndarray, turn: np.ndarray) -> np.ndarray:
+    """A's frame in W after A is re-expressed with its origin at ``shift`` (in old A) and
+    axes ``turn`` (3, 3; the new axes in old A): ``t' = t + R_W shift``, ``R' = R_W turn``."""
+    r_w = rotation_of(frame[3:6])
+    return np.concatenate([frame[:3] + r_w @ shift, log_of(r_w @ turn)])
+
+
+def reframed_body(body: np.ndarray, shift: np.ndarray, turn: np.ndarray | None) -> np.ndarray:
+    """A frame (6) or point (3) fixed in B after B is re-expressed with its origin at
+    ``shift`` and axes ``turn`` (None: unturned): ``c' = turn^T (c - shift)``, ``R' = turn^T R``."""
+    turn = _E if turn is None else turn
+    point = (body[:3] - shift) @ turn
+    if len(body) == 3:
+        return point
+    return np.concatenate([point, log_of(turn.T @ rotation_of(body[3:6]))])
+
+
+class Registered(Sensor):
+    """The part a sensor measuring from outside shares: its frame blocks (6 entries, labels
+    of :func:`frame_labels`) are published as 7 numbers and read back from them; its other
+    blocks as the base class does."""
+
+    def published(self, values: np.ndarray) -> dict[str, Any]:
+        out, at = {}, 0
+        for b in self.blocks():
+            part = values[at : at + b.size]
+            out[b.name] = published_frame(part) if b.units == FRAME_UNITS else part.tolist()
+            at += b.size
+        return out
+
+    def from_published(self, values: dict[str, Any], prefix: str) -> np.ndarray:
+        nominal, out, at = self.nominal_values(), [], 0
+        for b in self.blocks():
+            given = values.get(prefix + b.name)
+            if given is None:
+                out.append(nominal[at : at + b.size])
+            elif b.units == FRAME_UNITS:
+                out.append(frame_from_published(given, prefix + b.name))
+            else:
+                out.append(np.ravel(np.asarray(given, dtype=float)))
+            at += b.size
+        return np.concatenate(out)
+
+
+def frame_change_group(name: str, layout, block: str) -> ChangeGroup:
+    """The change group of a frame block: its 6 entries moved (``frame`` style: metres, then
+    radians)."""
+    where = layout.slice(block)
+    basis = np.zeros((layout.n_params, 6))
+    basis[np.arange(where.start, where.stop), np.arange(6)] = 1.0
+    return ChangeGroup(name, "frame", -1, ("x", "y", "z", "rx", "ry", "rz"), basis)

@@ -1,0 +1,235 @@
+"""The sensors that see the platform from outside: a laser tracker (a reflector in B, frame A in
+the tracker's frame) and motion capture (a rigid body's frame in B, frame A in the mocap
+world). Each module's Jacobians against finite differences and against the simulator's own
+world model, the gauge the information matrix shows for each set with them, the frame
+convention moving their registration with A, recover-the-truth with honest sd and the
+registration's error, and their messages (NaN, zero quaternions, stamps, a body lost, a beam
+break) counted and rejected."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from helpers import central_differences, pose_differences
+
+from cable_calibration.errors import ConfigError
+from cable_calibration.estimation.identifiability import analyze
+from cable_calibration.estimation.identification import identify
+from cable_calibration.estimation.observability import information_factors
+from cable_calibration.io.published import geometry_from_values, geometry_values
+from cable_calibration.io.settings import Settings
+from cable_calibration.model import eight_cable_robot, paper_robot
+from cable_calibration.model.geometry import FrameConvention, to_convention
+from cable_calibration.model.robot import Noise, Physics, Workspace
+from cable_calibration.model.sensors import SensorSet, default_sensors
+from cable_calibration.model.sensors.inclinometers import Inclinometers
+from cable_calibration.model.sensors.mocap import Mocap
+from cable_calibration.model.sensors.registration import frame_from_published, published_frame
+from cable_calibration.model.sensors.tracker import Tracker
+from cable_calibration.model.sparse_model import jacobian_params, model_point
+from cable_calibration.sim.sensor_world import LAB, dwell_readings
+from cable_calibration.sim.simulation import sample_poses, simulate_calibration
+
+SETS = {
+    "mocap": (Mocap(),),
+    "tracker": (Tracker(),),
+    "inclinometers + mocap": (Inclinometers(), Mocap()),
+    "all": (Inclinometers(), Tracker(), Mocap()),
+}
+
+
+def _robot(robot: str, others, truth_values: bool = True):
+    """(truth, workspace, physics) of ``robot`` ("paper", "eight": over pulleys, "eight rigid")
+    measured by the cables and ``others``, the outside sensors where the lab has them."""
+    n = 6 if robot == "paper" else 8
+    sensors = SensorSet(default_sensors(n, robot == "eight").cables, others)
+    if robot == "paper":
+        truth, workspace, physics = paper_robot.true_geometry(FrameConvention(), sensors), Workspace(), Physics()
+    else:
+        truth = eight_cable_robot.true_geometry(FrameConvention(), sensors)
+        workspace, physics = eight_cable_robot.workspace(), eight_cable_robot.physics()
+        if robot == "eight rigid":
+            truth = truth.replace(pulley_radii=None, pulley_axes=None).with_sensors(
+                SensorSet(default_sensors(8, False).cables, others)
+            )
+    for s in others if truth_values else ():
+        if s.kind in LAB:
+            truth = truth.with_sensor_values(s.kind, LAB[s.kind])
+    return truth, workspace, physics
+
+
+CASES = [(robot, label) for robot in ("paper", "eight rigid", "eight") for label in SETS]
+
+
+@pytest.mark.parametrize("robot, label", CASES)
+def test_jacobians_match_finite_differences_and_the_world_model(robot, label):
+    """By the pose increment and by every entry of the packed vector (the sensors' own
+    parameters, the geometry); and the readings are the simulator's world model's."""
+    truth, workspace, physics = _robot(robot, SETS[label])
+    position, rotation = sample_poses(truth, 5, np.random.default_rng(3), workspace, physics)
+    point = model_point(truth, position, rotation)
+    fd_pose = pose_differences(lambda p, r: model_point(truth, p, r).values, position, rotation, 1e-6)
+    np.testing.assert_allclose(fd_pose, point.pose, rtol=0, atol=1e-7)
+    fd = central_differences(
+        lambda v: model_point(truth.with_vector(v), position, rotation).values, truth.to_vector(), 1e-7
+    )
+    table = jacobian_params(truth.layout)
+    dense = np.zeros_like(fd)
+    rows, cols = np.nonzero(table >= 0)
+    np.add.at(dense, (slice(None), rows, table[rows, cols]), point.geometry[:, rows, cols])
+    np.testing.assert_allclose(dense, fd, rtol=0, atol=1e-6)
+    sensors = truth.sensors
+    for sensor, values, rows in zip(sensors.others, truth.sensor_values, sensors.row_slices[1:]):
+        clean, _ = dwell_readings(sensor, values, position, rotation, Noise())
+        np.testing.assert_allclose(clean, point.values[:, rows], rtol=0, atol=1e-12)
+
+
+# --- the gauge --------------------------------------------------------------------------------
+GAUGE = [
+    ("eight rigid", "mocap", 12),
+    ("eight rigid", "tracker", 12),
+    ("paper", "mocap", 12),
+    ("paper", "inclinometers + mocap", 7),
+    ("eight rigid", "all", 7),
+]
+
+
+@pytest.mark.parametrize("robot, label, dimension", GAUGE)
+def test_the_information_matrix_shows_the_gauge_with_outside_sensors(robot, label, dimension):
+    """An outside sensor pins no frame: the null space is A's and B's free motions, with the
+    registration moving with A and the marker with B (their gauge_motion), and the
+    convention's free set is full rank."""
+    truth, workspace, physics = _robot(robot, SETS[label])
+    sensors = truth.sensors
+    position, rotation = sample_poses(truth, 150, np.random.default_rng(1), workspace, physics)
+    noise = sensors.sample_sigmas
+    report = analyze(truth, information_factors(truth, position, rotation, noise), convention=FrameConvention())
+    assert report.gauge_dimension == dimension == report.n_unidentifiable == len(sensors.free_gauge)
+    assert report.gauge_match < 1e-6
+    assert len(report.fixed_set.fixed) == dimension and np.all(np.isfinite(report.std))
+
+
+def test_six_cables_with_motion_capture_alone_are_accepted():
+    with pytest.raises(ConfigError):
+        Settings({**Settings().values, "topics.inclinometer_1": "", "topics.inclinometer_2": ""})
+    ok = Settings({**Settings().values, "topics.inclinometer_1": "", "topics.inclinometer_2": "", "topics.mocap": "m"})
+    assert ok.sensors().rows == 12 and ok.sensors().describe().startswith("6 cables")
+
+
+# --- the convention moves the registration with A ---------------------------------------------
+def _kabsch(old: np.ndarray, new: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(shift, turn) with ``new = turn^T (old - shift)`` (rows of points)."""
+    mean_old, mean_new = old.mean(0), new.mean(0)
+    u, _, vt = np.linalg.svd((new - mean_new).T @ (old - mean_old))
+    turn = (u @ vt).T  # old-frame axes of the new frame
+    return mean_old - turn @ mean_new, turn
+
+
+@pytest.mark.parametrize("label", ["mocap", "tracker", "all"])
+def test_the_frame_convention_moves_the_registration_with_a_and_the_marker_with_b(label):
+    """Re-expressed in another convention (other anchors fix A and B), every reading at the
+    same physical poses is unchanged: the outside sensors' parameters moved with the frames."""
+    truth, workspace, physics = _robot("eight rigid", SETS[label])
+    position, rotation = sample_poses(truth, 4, np.random.default_rng(5), workspace, physics)
+    other = to_convention(truth, FrameConvention(base_origin=1, base_x_axis=5, platform_origin=2, platform_x_axis=6))
+    shift, turn = _kabsch(truth.base, other.base)
+    platform_shift, platform_turn = _kabsch(truth.platform, other.platform)
+    moved_rotation = turn.T @ rotation @ platform_turn
+    moved_position = (position + rotation @ platform_shift - shift) @ turn
+    before = model_point(truth, position, rotation).values
+    after = model_point(other, moved_position, moved_rotation).values
+    np.testing.assert_allclose(after, before, rtol=0, atol=1e-9)
+    assert not np.allclose(other.to_vector(), truth.to_vector())
+
+
+# --- the published form -------------------------------------------------------------------------
+def test_a_frame_is_published_as_seven_and_read_back_whatever_the_quaternions_sign_and_norm():
+    frame = LAB["mocap"][6:]
+    seven = published_frame(frame)
+    assert len(seven) == 7 and seven[6] >= 0
+    np.testing.assert_allclose(frame_from_published(seven, "f"), frame, atol=1e-12)
+    flipped = seven[:3] + [-2.0 * q for q in seven[3:]]
+    np.testing.assert_allclose(frame_from_published(flipped, "f"), frame, atol=1e-12)
+    for bad in ([0.0] * 7, [1.0, 2.0, 3.0, np.nan, 0.0, 0.0, 1.0], [0.0] * 6):
+        with pytest.raises(Exception, match="mocap_frame|f"):
+            frame_from_published(bad, "f")
+    truth, _, _ = _robot("eight", SETS["all"])
+    values = geometry_values(truth)
+    assert len(values["geometry.mocap_frame"]) == 7 and len(values["geometry.tracker_frame"]) == 7
+    np.testing.assert_allclose(geometry_from_values(values).to_vector(), truth.to_vector(), atol=1e-12)
+
+
+def test_a_nominal_frame_that_is_no_frame_is_refused_at_configure():
+    with pytest.raises(ConfigError, match="quaternion is zero"):
+        Settings({"topics.mocap": "m", "nominal.mocap_frame": [0.0] * 7}).sensors()
+    with pytest.raises(ConfigError, match="7 values"):
+        Settings({"topics.tracker": "t", "nominal.tracker_frame": [0.0] * 4}).sensors()
+
+
+# --- recover the truth ----------------------------------------------------------------------------
+def _start(truth, others):
+    """The user's start: the nominal robot, the registration a few cm and degrees off."""
+    nominal = eight_cable_robot.nominal_geometry(FrameConvention())
+    nominal = nominal.replace(pulley_radii=None, pulley_axes=None).with_sensors(truth.sensors)
+    for sensor in others:
+        values = truth.sensor_and_values(sensor.kind)[1].copy()
+        values[-6:-3] += [0.03, -0.04, 0.02]
+        values[-3:] += [0.02, -0.03, 0.04]
+        nominal = nominal.with_sensor_values(sensor.kind, values)
+    return nominal
+
+
+@pytest.mark.parametrize("label", ["mocap", "tracker"])
+def test_recovers_the_truth_and_the_registration_with_honest_sd(label):
+    """The eight-cable robot (point anchors) without inclinometers, with the outside sensor
+    alone: the geometry within honest sd (error / sd 0.7-1.4 RMS) in the convention's frames,
+    and the registration's error: the anchors expressed in the registered frame against the
+    truth."""
+    others = SETS[label]
+    truth, workspace, physics = _robot("eight rigid", others)
+    start = _start(truth, others)
+    noise = Noise(cable=10e-6)
+    rms = []
+    for seed in (1, 2, 3):
+        data = simulate_calibration(
+            truth,
+            start,
+            150,
+            60,
+            np.random.default_rng(seed),
+            workspace=workspace,
+            physics=physics,
+            noise=noise,
+            samples=100,
+        )
+        result = identify(data.observations, start, home=workspace.home(truth))
+        free = result.free_indices
+        z = (result.geometry.to_vector() - truth.to_vector())[free] / result.std[free]
+        assert 0.7 < result.chi2_dof < 1.4 and np.max(np.abs(z)) < 5.0
+        rms.append(np.sqrt(np.mean(z**2)))
+        kind = others[0].kind
+        mine, true = result.geometry.sensor_and_values(kind)[1][-6:], truth.sensor_and_values(kind)[1][-6:]
+        error = _anchors_in(mine, truth.base) - _anchors_in(true, truth.base)
+        registration = np.sqrt(np.mean(np.sum(error**2, axis=1)))
+        print(
+            f"{label} seed {seed}: error / sd RMS {rms[-1]:.2f}, chi2/dof {result.chi2_dof:.2f}, "
+            f"registration {registration * 1e6:.1f} um"
+        )
+        assert registration < 0.5e-3
+    assert 0.7 < np.mean(rms) < 1.4, rms
+
+
+def _anchors_in(frame: np.ndarray, base: np.ndarray) -> np.ndarray:
+    """The base anchors (m, 3; frame A) as the outside frame sees them, A at ``frame`` in it."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_rotvec(np.array(frame[3:])).apply(np.array(base)) + frame[:3]
+
+
+# --- messages -----------------------------------------------------------------------------
+def _pose(x=0.1, y=0.2, z=0.3, q=(0.0, 0.0, 0.0, 1.0), sec=10, nanosec=0):
+    header = SimpleNamespace(stamp=SimpleNamespace(sec=sec, nanosec=nanosec), frame_id="mocap")
+    orientation = SimpleNamespace(x=q[0], y=q[1], z=q[2], w=q[3])
+    return SimpleNamespace(
+        header=header, pose=SimpleNamespace(position=SimpleNamespace(x=x, y=y, z=z), orientation=orientation)
+    )
