@@ -24,6 +24,7 @@ setup(
         ("share/" + package_name + "/bags", glob("bags/*.yaml")),
         ("share/" + package_name + "/bags/paper_robot", glob("bags/paper_robot/*")),
         ("share/" + package_name + "/bags/eight_cable_robot", glob("bags/eight_cable_robot/*")),
+        ("share/" + package_name + "/bags/eight_cable_mocap", glob("bags/eight_cable_mocap/*")),
     ],
     python_requires=">=3.10",
     install_requires=["setuptools", "numpy>=1.24", "scipy>=1.11", "PyYAML>=6", "mcap>=1.1", "rosbags>=0.10"],

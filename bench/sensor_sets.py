@@ -2,9 +2,11 @@
 
 For the eight-cable pulley robot (swivelling pulleys, elastic cables whose tensions the
 driver measures) and the paper's six-cable robot, one row per sensor set: the cables alone
-(where m >= 7: six cables alone are refused), with one inclinometer, with two. Data come
-from the simulator's world (:mod:`cable_calibration.sim.world`, the inclinometers' tilts from
-:mod:`cable_calibration.sim.sensor_world`): ``--poses`` rest poses chosen D-optimally among
+(where m >= 7: six cables alone are refused), with one inclinometer, with two, then the two
+with a laser tracker (15 um per sample), with motion capture (0.2 mm, 0.1 deg) and with all
+of them. Data come from the simulator's world (:mod:`cable_calibration.sim.world`, the other
+sensors' readings from :mod:`cable_calibration.sim.sensor_world`, the outside sensors where
+its laboratory has them): ``--poses`` rest poses chosen D-optimally among
 300 feasible ones, each the mean of 200 samples (2 s dwells at 100 Hz) of an encoder of
 ``--cable-noise`` (20 um) per sample and inclinometers of 0.001 deg. The fit starts from
 ``--start`` (``oracle``: the truth; ``nominal``: the design), under the default prior, the
@@ -17,7 +19,10 @@ over the free parameters (the truth expressed in the same frame convention as th
 so both are in the same gauge), and the mean platform-point error on ``--fresh`` fresh poses
 (the model's direct kinematics from the encoders' readings, its frame A aligned to the true
 one by the base points: :func:`cable_calibration.sim.accuracy.platform_point_error`), with
-the nominal's beside it.
+the nominal's beside it, and the registration error of a tracker's or mocap's frame (the
+base points seen through the estimated registration against the truth's,
+:func:`cable_calibration.sim.accuracy.registration_error`; the nominal start has the
+registration 3-5 cm and 2-4 deg off).
 Usage: python bench/sensor_sets.py [--seeds 2] [--poses 80] [--start oracle] [--radii held estimated]
 [--true-radii nominal]
 """
@@ -41,7 +46,10 @@ from cable_calibration.model.geometry import FrameConvention  # noqa: E402
 from cable_calibration.model.robot import Noise, Physics, Workspace  # noqa: E402
 from cable_calibration.model.sensors import SensorSet, default_sensors  # noqa: E402
 from cable_calibration.model.sensors.inclinometers import Inclinometers  # noqa: E402
-from cable_calibration.sim.accuracy import platform_point_error  # noqa: E402
+from cable_calibration.model.sensors.mocap import Mocap  # noqa: E402
+from cable_calibration.model.sensors.tracker import Tracker  # noqa: E402
+from cable_calibration.sim.accuracy import platform_point_error, registration_error  # noqa: E402
+from cable_calibration.sim.sensor_world import LAB  # noqa: E402
 from cable_calibration.sim.simulation import sample_poses, simulate_calibration  # noqa: E402
 from cable_calibration.sim.world import World  # noqa: E402
 
@@ -51,9 +59,17 @@ CONVENTION = FrameConvention()
 
 
 def sensor_sets(n_cables: int, pulleys: bool) -> dict[str, SensorSet]:
-    """The sets of a robot of ``n_cables`` cables: alone (m >= 7), one inclinometer, two."""
+    """The sets of a robot of ``n_cables`` cables: alone (m >= 7), one inclinometer, two, two
+    and a tracker, two and motion capture, all."""
     two = default_sensors(n_cables, pulleys)
-    sets = {"+ 1 inclinometer": SensorSet(two.cables, (Inclinometers(present=(0,)),)), "+ 2 inclinometers": two}
+    tracker, mocap = Tracker(topic="t"), Mocap(topic="m")
+    sets = {
+        "+ 1 inclinometer": SensorSet(two.cables, (Inclinometers(present=(0,)),)),
+        "+ 2 inclinometers": two,
+        "+ tracker": SensorSet(two.cables, (*two.others, tracker)),
+        "+ mocap": SensorSet(two.cables, (*two.others, mocap)),
+        "all": SensorSet(two.cables, (*two.others, tracker, mocap)),
+    }
     if n_cables >= 7:
         sets = {"cables alone": SensorSet(two.cables, ()), **sets}
     return sets
@@ -73,7 +89,15 @@ def _geometries(module, sensors: SensorSet, true_radii: str):
     nominal = module.nominal_geometry(sensors=sensors, convention=CONVENTION)
     if truth.has_pulleys and true_radii == "nominal":
         truth = truth.replace(pulley_radii=nominal.pulley_radii)
+    for sensor in sensors.others:
+        if sensor.kind in LAB:  # the registration a few cm and degrees off at the nominal
+            truth = truth.with_sensor_values(sensor.kind, LAB[sensor.kind])
+            off = LAB[sensor.kind] + np.concatenate([np.zeros(len(LAB[sensor.kind]) - 6), REGISTRATION_OFF])
+            nominal = nominal.with_sensor_values(sensor.kind, off)
     return truth, nominal
+
+
+REGISTRATION_OFF = np.array([0.03, -0.04, 0.05, 0.02, -0.03, 0.04])  # m, then a rotation vector's rad
 
 
 def calibrate(data, truth, nominal, start: str, radii: str, workspace: Workspace):
@@ -97,7 +121,8 @@ def calibrate(data, truth, nominal, start: str, radii: str, workspace: Workspace
 
 def run_row(module, workspace, physics, stiffness, sensors, args, radii: str):
     """Figures of one robot and sensor set over seeds, the radii ``held`` or ``estimated``:
-    (poses, chi2/dof, z rms, point error, nominal's, converged) per seed."""
+    (poses, chi2/dof, z rms, point error, nominal's, converged, registration error: the
+    largest of its outside sensors', NaN without) per seed."""
     truth, nominal = _geometries(module, sensors, args.true_radii)
     world = World(truth, stiffness, physics) if truth.has_pulleys or stiffness is not None else None
     noise = Noise(cable=args.cable_noise)
@@ -115,7 +140,9 @@ def run_row(module, workspace, physics, stiffness, sensors, args, radii: str):
         errors = [
             platform_point_error(g, truth, p, r, world=world, stiffness=stiffness) for g in (fit.geometry, nominal)
         ]
-        rows.append((fit.n_poses, fit.chi2_dof, float(np.sqrt(np.mean(z**2))), *errors, fit.success))
+        outside = [registration_error(fit.geometry, truth, s.kind) for s in sensors.others if s.kind in LAB]
+        registration = max(outside) if outside else np.nan
+        rows.append((fit.n_poses, fit.chi2_dof, float(np.sqrt(np.mean(z**2))), *errors, fit.success, registration))
     return np.array(rows, dtype=float)
 
 
@@ -136,7 +163,7 @@ def main() -> None:
         "fresh poses"
     )
     heading = f"{'robot':26s} {'sensors':18s} {'radii':9s} {'poses':>5s} {'chi2/dof':>8s} {'err/sd':>7s}"
-    print(f"{heading} {'point err':>10s} {'nominal':>8s}")
+    print(f"{heading} {'point err':>10s} {'nominal':>8s} {'registration':>12s}")
     for name, module, workspace, physics, stiffness in robots():
         if name.split()[0].split("-")[0] not in args.robots:
             continue
@@ -145,9 +172,11 @@ def main() -> None:
             for radii in args.radii if pulleys else ["-"]:
                 f = run_row(module, workspace, physics, stiffness, sensors, args, radii)
                 ok = "" if np.all(f[:, 5]) else f"  ({int(len(f) - f[:, 5].sum())} not converged)"
+                registration = "-" if np.isnan(f[0, 6]) else f"{np.mean(f[:, 6]) * 1e3:.4f} mm"
                 print(
                     f"{name:26s} {label:18s} {radii:9s} {np.mean(f[:, 0]):5.0f} {np.mean(f[:, 1]):8.3f} "
-                    f"{np.mean(f[:, 2]):7.2f} {np.mean(f[:, 3]) * 1e3:7.4f} mm {np.mean(f[:, 4]) * 1e3:6.2f} mm{ok}",
+                    f"{np.mean(f[:, 2]):7.2f} {np.mean(f[:, 3]) * 1e3:7.4f} mm {np.mean(f[:, 4]) * 1e3:6.2f} mm "
+                    f"{registration:>12s}{ok}",
                     flush=True,
                 )
 

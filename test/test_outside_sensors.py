@@ -27,6 +27,7 @@ from cable_calibration.model.sensors.mocap import Mocap
 from cable_calibration.model.sensors.registration import frame_from_published, published_frame
 from cable_calibration.model.sensors.tracker import Tracker
 from cable_calibration.model.sparse_model import jacobian_params, model_point
+from cable_calibration.sim.accuracy import registration_error
 from cable_calibration.sim.sensor_world import LAB, dwell_readings
 from cable_calibration.sim.simulation import sample_poses, simulate_calibration
 
@@ -208,22 +209,13 @@ def test_recovers_the_truth_and_the_registration_with_honest_sd(label):
         assert 0.7 < result.chi2_dof < 1.4 and np.max(np.abs(z)) < 5.0
         rms.append(np.sqrt(np.mean(z**2)))
         kind = others[0].kind
-        mine, true = result.geometry.sensor_and_values(kind)[1][-6:], truth.sensor_and_values(kind)[1][-6:]
-        error = _anchors_in(mine, truth.base) - _anchors_in(true, truth.base)
-        registration = np.sqrt(np.mean(np.sum(error**2, axis=1)))
+        registration = registration_error(result.geometry, truth, kind)
         print(
             f"{label} seed {seed}: error / sd RMS {rms[-1]:.2f}, chi2/dof {result.chi2_dof:.2f}, "
             f"registration {registration * 1e6:.1f} um"
         )
         assert registration < 0.5e-3
     assert 0.7 < np.mean(rms) < 1.4, rms
-
-
-def _anchors_in(frame: np.ndarray, base: np.ndarray) -> np.ndarray:
-    """The base anchors (m, 3; frame A) as the outside frame sees them, A at ``frame`` in it."""
-    from scipy.spatial.transform import Rotation
-
-    return Rotation.from_rotvec(np.array(frame[3:])).apply(np.array(base)) + frame[:3]
 
 
 # --- messages -----------------------------------------------------------------------------
@@ -233,3 +225,154 @@ def _pose(x=0.1, y=0.2, z=0.3, q=(0.0, 0.0, 0.0, 1.0), sec=10, nanosec=0):
     return SimpleNamespace(
         header=header, pose=SimpleNamespace(position=SimpleNamespace(x=x, y=y, z=z), orientation=orientation)
     )
+
+
+def _point(x, y, z, sec=10, nanosec=0):
+    header = SimpleNamespace(stamp=SimpleNamespace(sec=sec, nanosec=nanosec), frame_id="tracker")
+    return SimpleNamespace(header=header, point=SimpleNamespace(x=x, y=y, z=z))
+
+
+JOINTS = [f"cable_{i}" for i in range(1, 7)]
+OUTSIDE = {"topics.inclinometer_1": "", "topics.inclinometer_2": "", "topics.mocap": "/mocap", "topics.tracker": "/t"}
+
+
+def _dwell(router, lengths, mocap=None, tracker=None, seconds=2.0, rate=20.0):
+    """A dwell of JointStates at ``lengths`` (50 ms apart from t = 100 s), each followed 10 ms
+    later by ``mocap(k, t)`` (a PoseStamped or None: nothing sent) and ``tracker(k, t)``.
+    Returns the rest poses completed (after a flush)."""
+    rng, done = np.random.default_rng(0), []
+    for k in range(int(seconds * rate) + 1):
+        t = 100.0 + k / rate
+        header = SimpleNamespace(stamp=SimpleNamespace(sec=int(t), nanosec=int(round((t % 1) * 1e9))), frame_id="")
+        q = lengths + rng.normal(0.0, 1e-6, len(lengths))
+        msg = SimpleNamespace(header=header, name=JOINTS, position=list(q), velocity=[], effort=[])
+        done += router.handle("/joint_states", msg)
+        for topic, make in (("/mocap", mocap), ("/t", tracker)):
+            sent = None if make is None else make(k, t + 0.01)
+            if sent is not None:
+                done += router.handle(topic, sent)
+    return done + router.calibrator.flush()
+
+
+def _stamp(t):
+    return {"sec": int(t), "nanosec": int(round((t % 1) * 1e9))}
+
+
+@pytest.fixture(scope="module")
+def at_rest():
+    """A pose of the paper's robot: its encoder readings, and what motion capture and a
+    tracker in the lab see there (their own world model)."""
+    from cable_calibration.model.kinematics import encoder_readings
+
+    truth, workspace, physics = _robot("paper", SETS["all"])
+    position, rotation = sample_poses(truth, 1, np.random.default_rng(8), workspace, physics)
+    seen = {}
+    for sensor, values in zip(truth.sensors.others, truth.sensor_values):
+        seen[sensor.kind] = dwell_readings(sensor, values, position, rotation, Noise())[0][0]
+    return encoder_readings(truth, position, rotation)[0], seen
+
+
+def _router(**settings):
+    from cable_calibration.intake.router import MessageRouter
+    from cable_calibration.online.calibrator import Calibrator
+
+    s = Settings({**OUTSIDE, **settings})
+    return MessageRouter(Calibrator(s.calibrator_config()), s)
+
+
+def _quaternion(rotation_vector):
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_rotvec(rotation_vector).as_quat()
+
+
+def test_bad_outside_messages_are_counted_and_rejected_and_the_dwell_kept(at_rest):
+    """NaN, a zero or far from unit quaternion, a bad stamp: each message counted by topic and
+    reason and dropped; the dwell averages the rest (its readings are what the sensors saw;
+    a quaternion of either sign is the same rotation)."""
+    lengths, seen = at_rest
+    mocap, tracker = seen["mocap"], seen["tracker"]
+    q = _quaternion(mocap[3:])
+    bad_mocap = {
+        3: dict(x=np.nan),
+        5: dict(q=(0.0, 0.0, 0.0, 0.0)),
+        7: dict(q=tuple(2 * q)),
+        9: dict(nanosec=2_000_000_000),
+    }
+
+    def mocap_message(k, t):
+        sign = -1.0 if k % 2 else 1.0  # either sign of the quaternion
+        fields = {
+            "x": mocap[0],
+            "y": mocap[1],
+            "z": mocap[2],
+            "q": tuple(sign * q),
+            **_stamp(t),
+            **bad_mocap.get(k, {}),
+        }
+        return _pose(**fields)
+
+    def tracker_message(k, t):
+        return _point(np.inf if k == 4 else tracker[0], tracker[1], tracker[2], **_stamp(t))
+
+    router = _router()
+    (pose,) = _dwell(router, lengths, mocap_message, tracker_message)
+    sensors = router.calibrator.sensors
+    np.testing.assert_allclose(pose.values[sensors.rows_of("mocap")], mocap, atol=1e-9)
+    np.testing.assert_allclose(pose.values[sensors.rows_of("tracker")], tracker, atol=1e-12)
+    assert router.rejected == {
+        ("/mocap", "non_finite"): 1,
+        ("/mocap", "bad_quaternion"): 2,
+        ("/mocap", "bad_stamp"): 1,
+        ("/t", "non_finite"): 1,
+    }
+
+
+def test_a_body_lost_or_a_beam_broken_flags_the_dwell_never_a_worse_geometry(at_rest):
+    """The mocap body lost for most of a dwell (no messages): the dwell waits for it, then is
+    refused as silent. A tracker beam break that re-locks on another spot (a 5 mm jump for
+    half the dwell): refused (too many outliers). A lone jumped sample: an outlier, dropped."""
+    lengths, seen = at_rest
+    mocap, tracker = seen["mocap"], seen["tracker"]
+    q = _quaternion(mocap[3:])
+
+    noise = np.random.default_rng(2).normal(0.0, 15e-6, 100)  # the tracker's, per sample (m)
+
+    def mocap_message(_k, t):
+        return _pose(*mocap[:3], q=q, **_stamp(t))
+
+    def lost(k, t):
+        return mocap_message(k, t) if k < 5 else None
+
+    def tracker_message(k, t, jump=lambda _k: 0.0):
+        return _point(tracker[0] + noise[k] + jump(k), tracker[1], tracker[2], **_stamp(t))
+
+    router = _router()
+    assert _dwell(router, lengths, lost, tracker_message) == []
+    assert router.calibrator.extractor.summary()["rejected_mocap_position_silent"] == 1
+    router = _router()
+    assert _dwell(router, lengths, mocap_message, lambda k, t: tracker_message(k, t, lambda k: 5e-3 * (k > 20))) == []
+    summary = router.calibrator.extractor.summary()  # (most samples one side: the others outliers)
+    assert summary["rejected_too_many_outliers"] == 1 and summary["dwells_found"] == 1, summary
+    router = _router()
+    (pose,) = _dwell(router, lengths, mocap_message, lambda k, t: tracker_message(k, t, lambda k: 5e-3 * (k == 20)))
+    np.testing.assert_allclose(pose.values[router.calibrator.sensors.rows_of("tracker")], tracker, atol=2e-5)
+
+
+def test_the_cdr_decoders_read_what_rclpy_writes():
+    from rclpy.serialization import serialize_message
+
+    from msg_adapters import point_stamped, pose_stamped
+    from msg_adapters.cdr import DECODERS
+
+    pose = pose_stamped((0.1, -0.2, 0.3), (0.0, 0.6, 0.0, 0.8), 12.25, "mocap")
+    got = DECODERS["geometry_msgs/msg/PoseStamped"](serialize_message(pose))
+    assert (got.header.stamp.sec, got.header.stamp.nanosec, got.header.frame_id) == (12, 250_000_000, "mocap")
+    assert (got.pose.position.x, got.pose.position.y, got.pose.orientation.y, got.pose.orientation.w) == (
+        0.1,
+        -0.2,
+        0.6,
+        0.8,
+    )
+    point = DECODERS["geometry_msgs/msg/PointStamped"](serialize_message(point_stamped((1.0, 2.0, 3.0), 5.5, "t")))
+    assert (point.point.x, point.point.y, point.point.z, point.header.frame_id) == (1.0, 2.0, 3.0, "t")

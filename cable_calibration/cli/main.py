@@ -149,6 +149,7 @@ def _recording_plan(args: argparse.Namespace):
         dwell=args.dwell,
         length_rate=args.length_rate,
         tilt_rate=args.tilt_rate,
+        outside_rate=args.outside_rate,
         outlier_rate=args.outliers,
         dropouts=args.dropouts,
         tilt_noise_tau=args.tilt_noise_tau,
@@ -273,6 +274,9 @@ def _add_simulate(sub) -> None:
         nargs=2,
         metavar=("SD_M", "SD_RAD"),
         help="record motion capture of SD_M m and SD_RAD rad per sample (on topics.mocap)",
+    )
+    sim.add_argument(
+        "--outside-rate", type=float, default=100.0, help="rate of a laser tracker and motion capture, Hz (default 100)"
     )
     sim.add_argument("--dwell", type=float, default=2.0, help="dwell duration, s (default 2)")
     sim.add_argument("--length-rate", type=float, default=100.0, help="JointState rate, Hz (default 100)")

@@ -18,6 +18,7 @@ import numpy as np
 from ..model.geometry import Geometry
 from ..model.kinematics import direct_kinematics, encoder_readings
 from ..model.rotations import log_so3
+from ..model.sensors.registration import rotation_of
 from ..model.stretch import stretch_factors
 from .world import World
 
@@ -112,3 +113,15 @@ def platform_point_error(
     mine = mine @ turn.T + shift
     true = position[ok, None, :] + np.einsum("nij,kj->nki", rotation[ok], truth.platform)
     return float(np.mean(np.linalg.norm(mine - true, axis=-1)))
+
+
+def registration_error(model: Geometry, truth: Geometry, kind: str) -> float:
+    """The RMS distance (metres) between where the ``model``'s registration of its sensor of
+    ``kind`` (a laser tracker's or motion capture's frame A in theirs: its last 6 parameters)
+    puts the model's base points and where the truth's puts the true ones: each in its own
+    frame A, so the comparison is gauge-free."""
+    seen = []
+    for geometry in (model, truth):
+        frame = geometry.sensor_and_values(kind)[1][-6:]
+        seen.append(geometry.base @ rotation_of(frame[3:]).T + frame[:3])
+    return float(np.sqrt(np.mean(np.sum((seen[0] - seen[1]) ** 2, axis=1))))

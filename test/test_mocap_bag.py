@@ -1,0 +1,85 @@
+"""The bundled recording of the eight-cable robot with motion capture and without inclinometers
+(``bags/eight_cable_mocap``, its params file ``config/eight_cable_mocap.yaml``): replayed, it
+recovers the truth within honest sd and the registration (frame A in the mocap world) to a
+fraction of a millimetre; a real node over DDS publishes the new parameters in the layout
+``ros2 param get`` shows (the frames as 7 numbers, their sd as 6)."""
+
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from ros_helpers import NodeProcess, run_cli
+
+from cable_calibration.cli.simulate_bag import read_truth, truth_path
+from cable_calibration.intake.replay import replay
+from cable_calibration.io.published import geometry_from_values, geometry_names
+from cable_calibration.io.settings import Settings
+from cable_calibration.sim.accuracy import registration_error
+
+ROOT = Path(__file__).resolve().parents[1]
+BAG = ROOT / "bags" / "eight_cable_mocap"
+PARAMS = ROOT / "config" / "eight_cable_mocap.yaml"
+
+
+@pytest.fixture(scope="module")
+def replayed():
+    return replay(BAG, Settings.from_file(PARAMS))
+
+
+def test_the_bundled_mocap_recording_is_short_and_has_no_inclinometer():
+    size = sum(p.stat().st_size for p in BAG.iterdir())
+    assert size < 3.5e6
+    text = (BAG / "metadata.yaml").read_text()
+    assert "geometry_msgs/msg/PoseStamped" in text and "sensor_msgs/msg/Imu" not in text
+    assert Settings.from_file(PARAMS).sensors().get("inclinometers") is None
+
+
+def test_replay_recovers_the_truth_and_the_registration_with_honest_sd(replayed):
+    state = replayed.calibrator.state
+    counts = replayed.calibrator.extractor.summary()
+    assert not any("silent" in key or "unsteady" in key for key in counts), counts
+    assert state.status == "calibrated" and 0.6 < state.chi2_dof < 1.5
+    truth = read_truth(truth_path(BAG))
+    free = replayed.calibrator.convention.free(truth.layout)
+    z = (state.geometry.to_vector() - truth.to_vector())[free] / state.std[free]
+    # As with the cables alone (test_sensor_sets): the pulley axes are held vertical in A, and
+    # A's plane is that of a1, a3 and a5, a little off level: a little more spread than the
+    # noise alone gives (measured: 1.19 RMS, the largest of the free parameters 5.2 sd).
+    assert 0.6 < np.sqrt(np.mean(z**2)) < 2.0 and np.max(np.abs(z)) < 6.0
+    assert registration_error(state.geometry, truth, "mocap") < 1e-3
+
+
+def test_a_node_publishes_the_mocap_parameters_over_dds(ros, tmp_path):
+    """The params file in a real node: it subscribes to the cables and the mocap body, finds
+    the dwells as replay does, calibrates, and publishes geometry.mocap_body and
+    geometry.mocap_frame (x y z, quaternion x y z w) and their sd (x y z, rotation vector)."""
+    tree = yaml.safe_load(PARAMS.read_text())["cable_calibration"]
+    del tree["ros__parameters"]["state"]  # the node's own state file in tmp_path (NodeProcess)
+    params = tmp_path / "mocap.yaml"
+    params.write_text(yaml.safe_dump({"/**": tree}))
+    name = "cc_mocap"
+    node = NodeProcess(tmp_path, name, params_files=(params,))
+    client = ros.client(name)
+    try:
+        node.wait_up(client)
+        player = subprocess.run(
+            run_cli("play", str(BAG), "--rate", "5", "--wait", "20"), capture_output=True, text=True, timeout=300
+        )
+        assert player.returncode == 0, player.stderr
+        ros.diagnostics.wait(name, lambda s, _v: "no data for a while" in s.message, 30, "saying the sensors are quiet")
+        client.trigger("calibrate_now")  # (refused when the last dwells add too few held-out poses)
+        values = client.get(["calibration.status", "calibration.std.mocap_frame", "calibration.noise.mocap_rotation"])
+        assert values["calibration.status"] == "calibrated"
+        assert len(values["calibration.std.mocap_frame"]) == 6 and values["calibration.noise.mocap_rotation"] > 0
+        names = list(geometry_names(Settings.from_file(PARAMS).sensors()))
+        assert "geometry.mocap_frame" in names and "geometry.mocap_body" in names
+        published = client.get(names)
+        frame = published["geometry.mocap_frame"]
+        assert len(frame) == 7 and abs(np.linalg.norm(frame[3:]) - 1) < 1e-9
+        geometry = geometry_from_values(published)
+        assert registration_error(geometry, read_truth(truth_path(BAG)), "mocap") < 1e-3
+    finally:
+        assert node.stop() == 0
+    assert "Traceback" not in node.text()
