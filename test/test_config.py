@@ -1,4 +1,5 @@
 import re
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +23,8 @@ from cable_calibration.model.robot import Physics, Workspace
 from cable_calibration.model.sensors import KINDS
 from cable_calibration.model.sensors.cables import Cables
 from cable_calibration.model.sensors.inclinometers import Inclinometers
+from cable_calibration.model.sensors.mocap import Mocap
+from cable_calibration.model.sensors.tracker import Tracker
 from cable_calibration.online.acceptance import AcceptanceRules
 from cable_calibration.online.change_detection import ChangeSettings
 from cable_calibration.online.loop_types import Schedule
@@ -60,8 +63,8 @@ def _other(setting):
         return d * 0.5 if d else 0.1
     if isinstance(d, list) and isinstance(d[0], float):
         return [0.5 * v + 0.01 for v in d]
-    if isinstance(d, str) and d:
-        return d + "_b"
+    if isinstance(d, str):
+        return d + "_b" if d else "/other"
     raise AssertionError(f"no other value for {setting.name}")  # pragma: no cover
 
 
@@ -201,6 +204,19 @@ def _inclinometers(settings):
     return [(stream.topic, dict(stream.options)["axis"]) for stream, _ in settings.sensors().streams]
 
 
+def _as_given(kind):
+    """The sensor of ``kind`` the settings give, configured or not: a kind whose topic is ""
+    configures none, so it is read with a topic, and its topic put back as given."""
+
+    def read(settings):
+        topic = next(s.name for s in declared(kind) if s.name.startswith("topics."))
+        given = settings[topic]
+        sensor = Settings({**settings.values, topic: given or "/on"}).sensors().get(kind.kind)
+        return replace(sensor, topic=given)
+
+    return read
+
+
 # Where the calibration loop (or the simulator) reads each engine object a section configures.
 ENGINE = {
     Workspace: lambda s: s.workspace(),
@@ -214,6 +230,8 @@ ENGINE = {
     AcceptanceRules: lambda s: s.calibrator_config().rules,
     ChangeSettings: lambda s: s.calibrator_config().change,
     GuidanceSettings: lambda s: s.guidance(),
+    Tracker: _as_given(Tracker),
+    Mocap: _as_given(Mocap),
 }
 ENGINE_SETTINGS = [(cls, s) for section, cls in SECTIONS for s in declared(cls, section)]
 ENGINE_SETTINGS += [(kind, s) for kind in KINDS for s in declared(kind)]

@@ -376,3 +376,17 @@ def test_the_cdr_decoders_read_what_rclpy_writes():
     )
     point = DECODERS["geometry_msgs/msg/PointStamped"](serialize_message(point_stamped((1.0, 2.0, 3.0), 5.5, "t")))
     assert (point.point.x, point.point.y, point.point.z, point.header.frame_id) == (1.0, 2.0, 3.0, "t")
+
+
+def test_change_detection_names_the_outside_sensors_groups():
+    """The body moved on the platform, the mocap frame moved, the tracker moved: groups of the
+    free parameters, said in millimetres and degrees."""
+    from cable_calibration.online.change_detection import GroupChange, parameter_groups
+
+    truth, _, _ = _robot("eight rigid", SETS["all"])
+    groups = {g.name: g for g in parameter_groups(FrameConvention(), truth)}
+    for name in ("mocap body moved on the platform", "mocap frame moved", "tracker moved"):
+        assert groups[name].size == 6
+    assert groups["tracker reflector moved on the platform"].size == 3
+    words = GroupChange(groups["mocap frame moved"], np.array([1e-3, 0, 0, 0, 0, np.deg2rad(1.0)]), np.full(6, 1e-4))
+    assert words.describe() == "mocap frame moved: (1.00, 0.00, 0.00) mm, turned (0.000, 0.000, 1.000) deg"
