@@ -390,3 +390,29 @@ def test_change_detection_names_the_outside_sensors_groups():
     assert groups["tracker reflector moved on the platform"].size == 3
     words = GroupChange(groups["mocap frame moved"], np.array([1e-3, 0, 0, 0, 0, np.deg2rad(1.0)]), np.full(6, 1e-4))
     assert words.describe() == "mocap frame moved: (1.00, 0.00, 0.00) mm, turned (0.000, 0.000, 1.000) deg"
+
+
+def test_simulate_records_a_tracker_and_motion_capture_that_replay_reads(tmp_path):
+    """``simulate --tracker SD --mocap SD_M SD_RAD`` writes a PointStamped and a PoseStamped
+    topic beside the others; replay with those topics configured keeps every dwell, waiting
+    for each; the truth file holds where the laboratory has them."""
+    import yaml
+
+    from cable_calibration.cli.main import main
+    from cable_calibration.cli.simulate_bag import read_truth, truth_path
+    from cable_calibration.intake.replay import replay
+
+    bag = tmp_path / "outside"
+    args = ["simulate", "--tracker", "15e-6", "--mocap", "2e-4", "0.0017", "--poses", "8", "--candidates", "30"]
+    assert main([*args, "--length-rate", "50", "--tilt-rate", "50", "--outside-rate", "50", "--out", str(bag)]) == 0
+    text = (bag / "metadata.yaml").read_text()
+    assert "geometry_msgs/msg/PointStamped" in text and "geometry_msgs/msg/PoseStamped" in text
+    params = tmp_path / "outside.yaml"
+    topics = {"tracker": "/tracker/point", "mocap": "/mocap/pose"}
+    params.write_text(yaml.safe_dump({"cable_calibration": {"ros__parameters": {"topics": topics}}}))
+    result = replay(bag, Settings.from_file(params))
+    counts = result.calibrator.extractor.summary()
+    assert counts["dwells_found"] == counts["dwells_kept"] == 8, counts
+    truth = read_truth(truth_path(bag))
+    assert truth.sensors.get("tracker") is not None and truth.sensors.get("mocap") is not None
+    np.testing.assert_allclose(truth.sensor_and_values("mocap")[1], LAB["mocap"], atol=1e-12)
