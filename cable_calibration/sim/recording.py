@@ -401,6 +401,13 @@ def _silenced(
     return cables, tilts
 
 
+def _record_outside(truth: Geometry, model: Geometry, traj: _Trajectory, plan: RecordingPlan, rng):
+    """The outside sensors the ``model`` has, seeing ``truth``'s values of their parameters."""
+    seen = truth.with_sensors(model.sensors).sensor_values
+    clock = lambda rate, phase: _sample_times(traj.duration, rate, phase, plan.jitter, rng)  # noqa: E731
+    return record_outside(model.sensors.others, seen, traj, clock, plan.outside_rate, rng)
+
+
 def record(
     truth: Geometry,
     model: Geometry,
@@ -440,14 +447,7 @@ def record(
     tilts = [_record_inclinometer(k, robot, traj, plan, noise, rng) for k in present]
     drops = _draw_dropouts(plan, traj.duration, rng, 1 + len(present))
     cables, tilts = _silenced(cables, tilts, drops)
-    outside = record_outside(
-        model.sensors.others,
-        truth.with_sensors(model.sensors).sensor_values,
-        traj,
-        lambda rate, phase: _sample_times(traj.duration, rate, phase, plan.jitter, rng),
-        plan.outside_rate,
-        rng,
-    )
+    outside = _record_outside(truth, model, traj, plan, rng)
     t0 = plan.start_time
     sensors = {"noise_cable": float(noise.cable), "noise_tilt": float(noise.tilt), **plan.sensor_errors()}
     if world is not None:
