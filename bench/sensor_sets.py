@@ -8,9 +8,12 @@ from the simulator's world (:mod:`cable_calibration.sim.world`, the inclinometer
 300 feasible ones, each the mean of 200 samples (2 s dwells at 100 Hz) of an encoder of
 ``--cable-noise`` (20 um) per sample and inclinometers of 0.001 deg. The fit starts from
 ``--start`` (``oracle``: the truth; ``nominal``: the design), under the default prior, the
-noise components refitted; the pulley radii ``--radii`` held at the nominal and/or
-``estimated`` (a row each); ``--true-radii nominal`` makes the simulated robot's radii the nominal ones
-(the reference's case: held at the truth), ``real`` keeps its own.
+noise components refitted; the pulley radii (``--radii``, a row each) ``held`` at the nominal
+or estimated under a prior of the standard deviation given in millimetres (``0.1``: a
+machined pulley's effective radius; ``5``: the old default); ``--true-radii`` makes the
+simulated robot's radii the nominal ones (``nominal``: the reference's case, held at the
+truth), keeps its own (``real``: 0.5 mm sd about the nominal) or puts each a number of
+millimetres off the nominal, alternately above and below (``0.3``).
 
 Per row, over seeds: rest poses, chi2/dof, the RMS of error / reported standard deviation
 over the free parameters (the truth expressed in the same frame convention as the estimate,
@@ -18,8 +21,8 @@ so both are in the same gauge), and the mean platform-point error on ``--fresh``
 (the model's direct kinematics from the encoders' readings, its frame A aligned to the true
 one by the base points: :func:`cable_calibration.sim.accuracy.platform_point_error`), with
 the nominal's beside it.
-Usage: python bench/sensor_sets.py [--seeds 2] [--poses 80] [--start oracle] [--radii held estimated]
-[--true-radii nominal]
+Usage: python bench/sensor_sets.py [--seeds 2] [--poses 80] [--start oracle] [--radii held 0.1 5]
+[--true-radii nominal real 0.3]
 """
 
 from __future__ import annotations
@@ -35,7 +38,8 @@ import numpy as np  # noqa: E402
 
 from cable_calibration.estimation.identification import IdentificationOptions, identify  # noqa: E402
 from cable_calibration.estimation.noise_components import identify_with_noise_scales  # noqa: E402
-from cable_calibration.estimation.priors import prior_of  # noqa: E402
+from cable_calibration.estimation.identification import Prior  # noqa: E402
+from cable_calibration.estimation.priors import prior_sigmas  # noqa: E402
 from cable_calibration.model import eight_cable_robot, paper_robot  # noqa: E402
 from cable_calibration.model.geometry import FrameConvention  # noqa: E402
 from cable_calibration.model.robot import Noise, Physics, Workspace  # noqa: E402
@@ -73,17 +77,29 @@ def _geometries(module, sensors: SensorSet, true_radii: str):
     nominal = module.nominal_geometry(sensors=sensors, convention=CONVENTION)
     if truth.has_pulleys and true_radii == "nominal":
         truth = truth.replace(pulley_radii=nominal.pulley_radii)
+    elif truth.has_pulleys and true_radii != "real":  # millimetres off, alternately above and below
+        signs = np.where(np.arange(nominal.n_cables) % 2 == 0, 1.0, -1.0)
+        truth = truth.replace(pulley_radii=nominal.pulley_radii + signs * float(true_radii) * 1e-3)
     return truth, nominal
 
 
+def _prior(nominal, radii: str) -> Prior:
+    """The default prior, the radii's standard deviation ``radii`` mm (``held``: the default's)."""
+    sigma = prior_sigmas(nominal)
+    if nominal.has_pulleys and radii != "held":
+        sigma[nominal.layout.radii] = float(radii) * 1e-3
+    return Prior(nominal, np.where(sigma > 0, sigma, np.inf))
+
+
 def calibrate(data, truth, nominal, start: str, radii: str, workspace: Workspace):
-    """The fit of ``data`` from the truth (at the true poses) or the nominal (poses from the
-    workspace's home), the radii held at the nominal or free."""
+    """The fit of ``data`` from the truth (at the true poses; its radii the nominal ones) or
+    the nominal (poses from the workspace's home), the radii held at the nominal or
+    estimated under a prior of ``radii`` mm."""
     free = CONVENTION.free(nominal.layout)
     if nominal.has_pulleys and radii == "held":
         layout = nominal.layout
         free = np.setdiff1d(free, np.arange(layout.radii.start, layout.radii.stop))
-    options = IdentificationOptions(prior=prior_of(nominal))
+    options = IdentificationOptions(prior=_prior(nominal, radii))
     geometry = truth.replace(pulley_radii=nominal.pulley_radii) if start == "oracle" else nominal
     kw = (
         dict(position0=data.position, rotation0=data.rotation)
@@ -95,10 +111,11 @@ def calibrate(data, truth, nominal, start: str, radii: str, workspace: Workspace
     return fit
 
 
-def run_row(module, workspace, physics, stiffness, sensors, args, radii: str):
-    """Figures of one robot and sensor set over seeds, the radii ``held`` or ``estimated``:
-    (poses, chi2/dof, z rms, point error, nominal's, converged) per seed."""
-    truth, nominal = _geometries(module, sensors, args.true_radii)
+def run_row(module, workspace, physics, stiffness, sensors, args, radii: str, true_radii: str):
+    """Figures of one robot and sensor set over seeds, the radii ``held`` or under a prior of
+    ``radii`` mm, the truth's ``true_radii``: (poses, chi2/dof, z rms, point error, nominal's,
+    converged) per seed."""
+    truth, nominal = _geometries(module, sensors, true_radii)
     world = World(truth, stiffness, physics) if truth.has_pulleys or stiffness is not None else None
     noise = Noise(cable=args.cable_noise)
     rows = []
@@ -126,30 +143,50 @@ def main() -> None:
     parser.add_argument("--fresh", type=int, default=300)
     parser.add_argument("--cable-noise", type=float, default=20e-6, help="m per encoder sample (default 20e-6)")
     parser.add_argument("--start", choices=("oracle", "nominal"), default="oracle")
-    parser.add_argument("--radii", nargs="+", choices=("held", "estimated"), default=["held", "estimated"])
-    parser.add_argument("--true-radii", choices=("nominal", "real"), default="nominal")
+    parser.add_argument("--radii", nargs="+", type=_radii_choice, default=["held", "0.1", "5"], help="held, or mm")
+    parser.add_argument(
+        "--true-radii", nargs="+", type=_true_radii_choice, default=["nominal"], help="nominal, real, or mm"
+    )
     parser.add_argument("--robots", nargs="+", default=["eight", "paper"], choices=("eight", "paper"))
     args = parser.parse_args()
     print(
         f"{args.poses} rest poses of {SAMPLES} samples, {args.cable_noise * 1e6:g} um per encoder sample; start: "
-        f"{args.start}; true radii {args.true_radii}; {args.seeds} seeds; error on {args.fresh} "
+        f"{args.start}; {args.seeds} seeds; error on {args.fresh} "
         "fresh poses"
     )
-    heading = f"{'robot':26s} {'sensors':18s} {'radii':9s} {'poses':>5s} {'chi2/dof':>8s} {'err/sd':>7s}"
-    print(f"{heading} {'point err':>10s} {'nominal':>8s}")
+    heading = f"{'robot':26s} {'sensors':18s} {'true radii':10s} {'radii':9s} {'poses':>5s} {'chi2/dof':>8s}"
+    print(f"{heading} {'err/sd':>7s} {'point err':>10s} {'nominal':>8s}")
     for name, module, workspace, physics, stiffness in robots():
         if name.split()[0].split("-")[0] not in args.robots:
             continue
         pulleys = module is eight_cable_robot
         for label, sensors in sensor_sets(8 if pulleys else 6, pulleys).items():
-            for radii in args.radii if pulleys else ["-"]:
-                f = run_row(module, workspace, physics, stiffness, sensors, args, radii)
-                ok = "" if np.all(f[:, 5]) else f"  ({int(len(f) - f[:, 5].sum())} not converged)"
-                print(
-                    f"{name:26s} {label:18s} {radii:9s} {np.mean(f[:, 0]):5.0f} {np.mean(f[:, 1]):8.3f} "
-                    f"{np.mean(f[:, 2]):7.2f} {np.mean(f[:, 3]) * 1e3:7.4f} mm {np.mean(f[:, 4]) * 1e3:6.2f} mm{ok}",
-                    flush=True,
-                )
+            for true_radii in args.true_radii if pulleys else ["-"]:
+                for radii in args.radii if pulleys else ["-"]:
+                    f = run_row(module, workspace, physics, stiffness, sensors, args, radii, true_radii)
+                    _print_row(name, label, true_radii, radii, f)
+
+
+def _print_row(name: str, label: str, true_radii: str, radii: str, f: np.ndarray) -> None:
+    ok = "" if np.all(f[:, 5]) else f"  ({int(len(f) - f[:, 5].sum())} not converged)"
+    radii = radii if radii in ("held", "-") else f"sd {radii}"
+    print(
+        f"{name:26s} {label:18s} {true_radii:10s} {radii:9s} {np.mean(f[:, 0]):5.0f} {np.mean(f[:, 1]):8.3f} "
+        f"{np.mean(f[:, 2]):7.2f} {np.mean(f[:, 3]) * 1e3:7.4f} mm {np.mean(f[:, 4]) * 1e3:6.2f} mm{ok}",
+        flush=True,
+    )
+
+
+def _radii_choice(text: str) -> str:
+    if text != "held":
+        float(text)  # a prior in mm
+    return text
+
+
+def _true_radii_choice(text: str) -> str:
+    if text not in ("nominal", "real"):
+        float(text)  # mm off the nominal
+    return text
 
 
 if __name__ == "__main__":

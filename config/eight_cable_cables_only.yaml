@@ -67,7 +67,7 @@ cable_calibration:
       gamma_sigma: 0.05              # rad
       inclinometer_bias_sigma: 0.0008726646259971648  # rad (0.05 deg, a datasheet's zero offset)
       inclinometer_scale_sigma: 0.001  # scale factor (0.1 %, a datasheet's sensitivity error)
-      pulley_radius_sigma: 0.005     # m, robots with pulleys
+      pulley_radius_sigma: 0.0005    # m, this robot's pulleys: within 0.5 mm
     identification:
       period_s: 60.0                 # s (stamp time) between identifications, when new poses came
       max_iterations: 100            # Levenberg-Marquardt iterations
@@ -88,8 +88,8 @@ cable_calibration:
       max_holdout_excess: 10.0       # ... it explains them within this multiple of what noise and its uncertainty give,
       negligible_position: 5.0e-05   # m: held-out poses moving less than this (rms) make a worse score unfelt,
       negligible_rotation: 5.0e-05   # rad: ... and turning less than this,
-      max_condition: 100000.0        # ... the scaled identification Jacobian is conditioned below this,
-      max_std: 0.005                 # m, ... no length has a larger standard deviation,
+      max_condition: 1000000.0       # ... conditioned below this (cables alone over pulleys: A's tilt pinned weakly, by the axes),
+      max_std: 0.02                  # m, ... no length has a larger sd (the base heights: 12-15 mm at 45 rest poses),
       max_deviation: 0.15            # m, ... no coordinate or offset moved further from the nominal,
       max_gamma_deviation: 0.1       # rad, ... nor gamma,
       max_bias_deviation: 0.01       # rad, ... nor an inclinometer's zero bias,

@@ -132,9 +132,9 @@ def test_radius_zero_is_the_point_anchor_model(truth, poses):
     assert truth.layout.n_params == 47 and point.radius is None
 
 
-def test_pulley_identifiability_frees_the_radii_the_data_determine():
-    from cable_calibration.estimation.identifiability import identifiable_free, pulley_report
-    from cable_calibration.model.geometry import FrameConvention
+def test_pulley_report_says_how_well_the_data_see_the_radii():
+    """A diagnostic: the radii are always estimated under their prior (below)."""
+    from cable_calibration.estimation.identifiability import pulley_report
     from cable_calibration.sim.simulation import sample_poses
 
     truth = eight_cable_robot.true_geometry()
@@ -143,14 +143,41 @@ def test_pulley_identifiability_frees_the_radii_the_data_determine():
     )
     dwell = np.concatenate([np.full(8, 1e-6), np.full(2, 1.7e-6)])  # dwell-level noise: radii to tens of micrometres
     report = pulley_report(truth, position, rotation, dwell)
-    assert report.radius_identifiable.all() and np.all(report.radius_std < 1e-4)
-    assert np.array_equal(identifiable_free(truth, report), FrameConvention().free(truth.layout))
+    assert np.all(report.radius_std < 1e-4)
     assert np.all(report.along_axis_std < 1e-3) and report.axis_std.shape == (8,)
     assert "held at the nominal" in report.summary()
-    # Ten poses and metre-level noise: the data say nothing of the radii; they are held.
+    # Ten poses and metre-level noise: the data say nothing of the radii (their prior holds them).
     poor = pulley_report(truth, position[:10], rotation[:10], np.concatenate([np.full(8, 1e-2), np.full(2, 1e-2)]))
-    assert not poor.radius_identifiable.any()
-    free = identifiable_free(truth, poor)
-    assert not np.isin(np.arange(truth.layout.radii.start, truth.layout.radii.stop), free).any() and len(free) == 62 - 8
+    assert np.all(poor.radius_std > 1e-3)
     with pytest.raises(InputError, match="needs a geometry with pulleys"):
         pulley_report(paper_robot.true_geometry(), position[:3], rotation[:3], np.ones(8))
+
+
+@pytest.mark.parametrize("sigma, near", [(1e-6, "nominal"), (5e-3, "truth")])
+def test_the_radii_prior_alone_decides_how_far_the_data_move_them(sigma, near):
+    """Every radius is estimated, 0.3 mm off the nominal in truth, the data seeing it to tens
+    of a tenth of a millimetre: a tight prior (1 um) keeps it at the nominal, a loose one (5 mm) lets it
+    go to the truth, within its reported standard deviation."""
+    from cable_calibration.estimation.identification import IdentificationOptions, Prior, identify
+    from cable_calibration.model.geometry import FrameConvention
+    from cable_calibration.model.robot import Noise
+    from cable_calibration.sim.simulation import measure, sample_poses
+
+    nominal = eight_cable_robot.nominal_geometry()
+    off = np.where(np.arange(8) % 2 == 0, 3e-4, -3e-4)
+    truth = eight_cable_robot.true_geometry().replace(pulley_radii=nominal.pulley_radii + off)
+    rng = np.random.default_rng(5)
+    position, rotation = sample_poses(truth, 60, rng, eight_cable_robot.workspace(), eight_cable_robot.physics())
+    obs = measure(truth, position, rotation, rng, Noise(cable=20e-6), samples=200)
+    sigmas = np.full(nominal.layout.n_params, np.inf)
+    sigmas[nominal.layout.radii] = sigma
+    options = IdentificationOptions(prior=Prior(nominal, sigmas))
+    start = truth.replace(pulley_radii=nominal.pulley_radii)
+    fit = identify(obs, start, position0=position, rotation0=rotation, options=options)
+    radii, std = fit.geometry.pulley_radii, fit.std[nominal.layout.radii]
+    assert fit.success and np.array_equal(fit.free_indices, FrameConvention().free(nominal.layout))
+    if near == "nominal":
+        assert np.all(np.abs(radii - nominal.pulley_radii) < 3e-6) and np.all(std < 1.1e-6)
+    else:
+        moved = np.sqrt(np.mean((radii - truth.pulley_radii) ** 2))
+        assert np.all(std < 1.5e-4) and np.all(np.abs(radii - truth.pulley_radii) < 4 * std) and moved < 1.5e-4

@@ -114,17 +114,18 @@ def test_the_information_matrix_shows_each_sets_gauge(robot, label):
 
 def test_over_pulleys_their_axes_pin_the_tilt_of_a_only_weakly():
     """Swivelling pulleys whose axes are given in A see A's tilt: cables alone leave 10 exact
-    null directions, the 2 of A's tilt 4 to 15 times weaker than the weakest geometry
-    direction; the convention fixes all 12 (the axes are not known that well)."""
+    null directions, the gauge (the cables pin A's tilt), the 2 of A's tilt 4 to 15 times
+    weaker than the weakest geometry direction; the convention fixes those 10, A's tilt
+    left to the axes (A's z along them, as the nominal gives them)."""
     sensors = _set_of("eight", "cables alone")
     truth, workspace, physics = _robot("eight", sensors)
     position, rotation = sample_poses(truth, 150, np.random.default_rng(1), workspace, physics)
     noise = np.array([group.configured for group, _ in sensors.noise_groups])[sensors.group_of_row]
     report = analyze(truth, information_factors(truth, position, rotation, noise), convention=FrameConvention())
     sv = report.singular_values / report.singular_values[0]
-    assert report.n_unidentifiable == 10 and report.gauge_dimension == 12
+    assert report.n_unidentifiable == 10 and report.gauge_dimension == 10 and report.gauge_match < 1e-6
     assert np.all(sv[-12:-10] < 1e-4) and np.all(sv[-12:-10] > 1e-6) and sv[-13] > 3 * sv[-12]
-    assert len(report.fixed_set.fixed) == 12 and np.all(np.isfinite(report.std))
+    assert len(report.fixed_set.fixed) == 10 and np.all(np.isfinite(report.std))
 
 
 # --- refusal at configure -------------------------------------------------------------------
@@ -185,7 +186,7 @@ def test_the_cables_only_params_file_configures_cables_alone():
     settings = Settings(read_params_file(CABLES_ONLY), strict=True)
     assert settings.sensors().describe() == "8 cables over pulleys alone"
     assert (
-        len(settings.sensors().free_gauge) == 12 and len(settings.convention().fixed(settings.nominal().layout)) == 12
+        len(settings.sensors().free_gauge) == 10 and len(settings.convention().fixed(settings.nominal().layout)) == 10
     )
 
 
@@ -203,12 +204,11 @@ def test_replay_recovers_the_truth_from_the_cables_alone_with_honest_sd(cables_o
     assert state.status == "calibrated" and 0.6 < state.chi2_dof < 1.5
     truth = read_truth(truth_path(cables_only_bag))
     free = cables_only.calibrator.convention.free(truth.layout)
-    assert len(free) == truth.layout.n_params - 12
+    assert len(free) == truth.layout.n_params - 10
     z = (state.geometry.to_vector() - truth.to_vector())[free] / state.std[free]
-    # The truth within a few sd, a little more spread than the noise alone gives (0.9-1.2 RMS):
-    # the pulley axes are held vertical in A, A's xy plane without inclinometers is that of a1,
-    # a3 and a5, 8 mrad from level on this robot (docs/model.md: measured 1.5-1.75 RMS).
-    assert 0.6 < np.sqrt(np.mean(z**2)) < 2.0 and np.max(np.abs(z)) < 5.0
+    # The truth within its sd: over pulleys the swivel axes fix A's tilt (docs/model.md; measured
+    # 1.07 RMS, 2.0 at most; 1.5-1.75 RMS when A's plane was that of a1, a3 and a5, 8 mrad off the axes).
+    assert 0.6 < np.sqrt(np.mean(z**2)) < 1.4 and np.max(np.abs(z)) < 5.0
 
 
 def test_one_inclinometer_through_simulate_and_replay(tmp_path):

@@ -343,37 +343,31 @@ b1 at the origin, b2.y = 0)."""
 
 # --- Swivelling pulleys: which of their parameters the data determine ----------------------
 
-MAX_RADIUS_STD = 1e-3  # m: a pulley radius the data pin less well than this is held at the nominal
 MAX_AXIS_STD = 0.01  # rad: a swivel axis direction the data would pin better than this is identifiable
 
 
 @dataclass(frozen=True)
 class PulleyReport:
     """What a pose set determines of the pulleys, at the data's noise (Cramer-Rao, the poses
-    marginalized, no prior): per cable the radius' standard deviation ``radius_std`` (m,
-    metres) and whether it is identifiable (``radius_identifiable``, below
-    :data:`MAX_RADIUS_STD`); the standard deviation of the position of a_i along its swivel
-    axis ``along_axis_std`` (m, metres; it is part of a_i); and ``axis_std`` (m, radians),
-    the larger of the two tilts of the swivel axis, were it estimated too (the axes are held
-    at the nominal: :class:`~cable_calibration.model.geometry.Layout` does not hold them),
-    with ``axis_identifiable`` below :data:`MAX_AXIS_STD`."""
+    marginalized, no prior): a diagnostic, the radii being always estimated under their prior
+    (``prior.pulley_radius_sigma``), which alone decides how far the data may move them. Per
+    cable the radius' standard deviation ``radius_std`` (m, metres); the standard deviation
+    of the position of a_i along its swivel axis ``along_axis_std`` (m, metres; it is part of
+    a_i); and ``axis_std`` (m, radians), the larger of the two tilts of the swivel axis, were
+    it estimated too (the axes are held at the nominal:
+    :class:`~cable_calibration.model.geometry.Layout` does not hold them), with
+    ``axis_identifiable`` below :data:`MAX_AXIS_STD`."""
 
     radius_std: np.ndarray
-    radius_identifiable: np.ndarray
     along_axis_std: np.ndarray
     axis_std: np.ndarray
     axis_identifiable: np.ndarray
 
     def summary(self) -> str:
-        fixed = np.flatnonzero(~self.radius_identifiable) + 1
         axes = np.flatnonzero(self.axis_identifiable) + 1
         return (
-            f"pulley radii sd {np.min(self.radius_std) * 1e3:.3g}..{np.max(self.radius_std) * 1e3:.3g} mm"
-            + (
-                f", radii of cables {fixed.tolist()} not identifiable (held at the nominal)"
-                if fixed.size
-                else ", all identifiable"
-            )
+            f"pulley radii sd {np.min(self.radius_std) * 1e3:.3g}..{np.max(self.radius_std) * 1e3:.3g} mm from the "
+            "data alone"
             + f"; a_i along its axis sd up to {np.max(self.along_axis_std) * 1e3:.3g} mm"
             + f"; swivel axes would be identifiable for cables {axes.tolist()} (sd "
             f"{np.min(self.axis_std):.2g}..{np.max(self.axis_std):.2g} rad; held at the nominal)"
@@ -435,16 +429,4 @@ def pulley_report(
         along[i] = np.sqrt(max(e @ cov @ e, 0.0))
     diag = np.diag(full_cov)[len(free) :].reshape(m, 2)
     axis_std = np.sqrt(np.maximum(diag, 0.0)).max(axis=1)
-    return PulleyReport(radius_std, radius_std < MAX_RADIUS_STD, along, axis_std, axis_std < MAX_AXIS_STD)
-
-
-def identifiable_free(
-    geometry: Geometry, report: PulleyReport | None, convention: FrameConvention = FrameConvention()
-) -> np.ndarray:
-    """The free set of ``convention`` for ``geometry``, less the pulley radii ``report`` finds
-    not identifiable (held at the start geometry's values, the nominal's or the current's)."""
-    free = convention.free(geometry.layout)
-    if report is None or not geometry.has_pulleys:
-        return free
-    drop = geometry.layout.radii.start + np.flatnonzero(~report.radius_identifiable)
-    return np.setdiff1d(free, drop)
+    return PulleyReport(radius_std, along, axis_std, axis_std < MAX_AXIS_STD)

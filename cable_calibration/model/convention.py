@@ -4,7 +4,9 @@ Some frame changes leave every reading unchanged (the gauge, :data:`~.sensors.GA
 frames A and B may always be moved, and A turned about the vertical; which rotations the
 readings pin depends on the sensors (:meth:`~.sensors.Sensor.fixes`): inclinometers pin A's
 tilt (their z is up) and B's rotation (B is theirs), but for a lone inclinometer's own axis;
-cables alone pin neither. The convention fixes one coordinate per free direction, each at 0:
+cables over point anchors pin neither, cables over swivelling pulleys A's tilt (the axes are
+given in A: A's z is the one the nominal's axes are given in). The convention fixes one
+coordinate per free direction, each at 0:
 
     translation of A          a_o = 0                  (base_origin)
     rotation of A about z     a_x.y = 0                (base_x_axis)
@@ -14,8 +16,8 @@ cables alone pin neither. The convention fixes one coordinate per free direction
     rotation of B about y, z  b_x.z = 0, b_x.y = 0     (platform_x_axis)
 
 so that with two inclinometers frame A has its origin at a1, its x axis toward a3 and z up,
-and b1 is B's origin (the project's convention); with cables alone A's xy plane is the plane
-of a1, a3 and a5, and B's that of b1, b3 and b5 (x toward b3).
+and b1 is B's origin (the project's convention); with cables alone over point anchors A's xy
+plane is the plane of a1, a3 and a5, and B's that of b1, b3 and b5 (x toward b3).
 """
 
 from __future__ import annotations

@@ -18,7 +18,6 @@ from dataclasses import replace
 import numpy as np
 from scipy.stats import chi2 as chi2_distribution
 
-from ..estimation.identifiability import identifiable_free, pulley_report
 from ..estimation.identification import IdentificationOptions, IdentificationResult, Prior, identify
 from ..estimation.lm import loss_function
 from ..estimation.noise_components import USABLE, NoiseScales, describe_misfit, identify_with_noise_scales, scaled
@@ -66,7 +65,7 @@ def run_job(job: Job) -> Outcome:
             train=train[:0] if start.misplaced else None,
             misplaced=start.misplaced,
         )
-    obs, trial, scales, rates = _fit(job, train, start, _identifiable(job, obs))
+    obs, trial, scales, rates = _fit(job, train, start)
     if trial.status not in USABLE:  # a poor fit is still a geometry to validate
         decision = Decision(False, (f"identification {trial.status.value}: {trial.message}",), HoldoutScore.none())
         return Outcome(job, trial, decision, scales=scales, rates=rates, release=start.release)
@@ -114,22 +113,13 @@ def _starting_point(job: Job, obs: Observations, train: np.ndarray) -> TrialStar
     return trial_start(job, obs, train)
 
 
-def _identifiable(job: Job, obs: Observations) -> np.ndarray | None:
-    """The parameters the trial fits: the convention's (None); with pulleys, less the radii
-    the window does not determine."""
-    if not job.current.has_pulleys:
-        return None
-    geometry, convention = job.current, job.convention
-    report = pulley_report(geometry, job.position, job.rotation, obs.sigmas, convention=convention, stretch=obs.stretch)
-    return identifiable_free(geometry, report, convention)
-
-
-def _fit(job: Job, train: np.ndarray, start: TrialStart, free=None):
+def _fit(job: Job, train: np.ndarray, start: TrialStart):
     """The fit of the ``train`` poses from ``start``: first under the noise of the current
     geometry's fit, with the creep of the offsets refitted where it is followed (before the
     noise factors are, which would otherwise take a creep for noise), then under the noise
     its residuals show. Returns the observations corrected for the creep found, the fit,
-    its noise scales and the creep. ``free``: the parameters to fit (default: the convention's)."""
+    its noise scales and the creep. It fits the convention's free parameters (with pulleys, the
+    radii under their prior)."""
     kw = dict(convention=job.convention, options=start.options)
     raw, stamps, rates = job.observations, job.stamps, job.rates
     obs = corrected(raw, stamps, job.stamp, rates.rates)
@@ -139,7 +129,6 @@ def _fit(job: Job, train: np.ndarray, start: TrialStart, free=None):
         start.geometry,
         position0=p0,
         rotation0=r0,
-        free_indices=free,
         **kw,
     )
     for _ in range(RATE_ROUNDS if job.track_drift else 0):

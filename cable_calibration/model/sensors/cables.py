@@ -7,8 +7,10 @@ elastic cables, 1 for rigid ones). Their parameters are the robot's geometry its
 named fields of :class:`~cable_calibration.model.geometry.Geometry`: the base points, the
 platform points, the offsets and, with pulleys, the radii (the swivel axes are held at the
 nominal: not in the vector). Reading i depends on a_i, b_i, rho_i (and r_i) alone, which is
-the sparsity the solver keeps. Lengths pin no direction of the frames: moving or turning A
-or B (the points with it) changes no length.
+the sparsity the solver keeps. Lengths over point anchors pin no direction of the frames:
+moving or turning A or B (the points with it) changes no length. Over swivelling pulleys they
+pin A's tilt: the swivel axes are given in A (held at the nominal), so tilting A's points
+under fixed axes changes the lengths, weakly (:meth:`Cables.fixes`).
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ import numpy as np
 from ...errors import GeometryError
 from ...setting import setting
 from ..kinematics import cable_jacobians
-from .contract import GAUGE_DIRECTIONS, ChangeGroup, NoiseGroup, ParameterBlock, PosesAt, Sensor
+from .contract import A_TILT, GAUGE_DIRECTIONS, ChangeGroup, NoiseGroup, ParameterBlock, PosesAt, Sensor
 
 MIN_CABLES = 6  # six cables pin the six pose variables
 AXES = ("x", "y", "z")
@@ -69,9 +71,11 @@ class Cables(Sensor):
         0.05, "m", "Prior standard deviation of each encoder offset (0 = no prior).", low=0.0, name="prior.offset_sigma"
     )
     radius_sigma: float = setting(
-        0.005,
+        1e-4,
         "m",
-        "Prior standard deviation of each pulley radius around the nominal (robots with pulleys; 0 = no prior).",
+        "Prior standard deviation of each pulley radius around the nominal (robots with pulleys; 0 = no prior): how "
+        "well the effective radius is known (0.1 mm: a machined pulley). It alone decides how far the data move a "
+        "radius.",
         low=0.0,
         name="prior.pulley_radius_sigma",
     )
@@ -140,6 +144,16 @@ class Cables(Sensor):
         return np.concatenate(sigmas)
 
     # --- gauge --------------------------------------------------------------------------
+    def fixes(self) -> frozenset[str]:
+        """Over swivelling pulleys, A's tilt: A's z is the direction the nominal's swivel axes
+        are given in. Fixing A's tilt by three base points instead (as over point anchors)
+        would tilt A off those axes by the points' height errors (8 mrad on the simulated
+        eight-cable robot: error / sd 6 RMS from the nominal with the radii held, 2 with them
+        estimated, 0.6-1.3 with the axes fixing it; docs/model.md). The base points' heights
+        are then estimated under their prior (``prior.base_sigma``), the data pinning the tilt
+        of their plane to about 1 mrad at 80 rest poses (base heights 3-5 mm)."""
+        return frozenset(A_TILT) if self.pulleys else frozenset()
+
     def gauge_motion(self, geometry, _values: np.ndarray, direction: str) -> np.ndarray:
         """Every base point moves with A (a turn of A by w moves a_i by ``w x a_i``), every
         platform point with B; the offsets and radii stay."""
