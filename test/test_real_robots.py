@@ -7,7 +7,7 @@ from helpers import observations, rest_pose, sigma_tilts_of, tilts_of
 import pytest
 
 from cable_calibration.errors import InputError
-from cable_calibration.estimation.identification import IdentificationOptions, identify
+from cable_calibration.estimation.identification import IdentificationOptions, Prior, identify
 from cable_calibration.estimation.priors import prior_of
 from cable_calibration.model import eight_cable_robot, paper_robot
 from cable_calibration.model.kinematics import direct_kinematics, wrench_matrix, gravity_wrench, encoder_readings
@@ -21,7 +21,14 @@ from cable_calibration.sim.world import World
 
 
 def _options(nominal):
-    return IdentificationOptions(prior=prior_of(nominal))
+    """The default prior, the eight-cable robot's radii's that of its params files (the
+    tolerance its pulleys are drawn with)."""
+    prior = prior_of(nominal)
+    if nominal.has_pulleys:
+        sigma = prior.sigma.copy()
+        sigma[nominal.layout.radii] = eight_cable_robot.RADIUS_TOLERANCE
+        prior = Prior(nominal, sigma)
+    return IdentificationOptions(prior=prior)
 
 
 @pytest.fixture(scope="module")

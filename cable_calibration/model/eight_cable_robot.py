@@ -59,7 +59,8 @@ _RNG = np.random.default_rng(8)
 BASE_ERROR = np.round(_RNG.normal(0.0, 0.01, (8, 3)), 4)
 PLATFORM_ERROR = np.round(_RNG.normal(0.0, 0.005, (8, 3)), 4)
 REAL_OFFSETS = np.round(_RNG.normal(0.0, 0.008, 8), 4)
-RADIUS_ERROR = np.round(_RNG.normal(0.0, 0.0005, 8), 5)
+RADIUS_TOLERANCE = 0.0005  # m: the sd its pulleys' radii are drawn with (its params files' prior.pulley_radius_sigma)
+RADIUS_ERROR = np.round(_RNG.normal(0.0, RADIUS_TOLERANCE, 8), 5)
 REAL_GAMMA = float(np.deg2rad(0.3))
 
 
