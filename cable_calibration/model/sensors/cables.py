@@ -147,11 +147,13 @@ class Cables(Sensor):
     def fixes(self) -> frozenset[str]:
         """Over swivelling pulleys, A's tilt: A's z is the direction the nominal's swivel axes
         are given in. Fixing A's tilt by three base points instead (as over point anchors)
-        would tilt A off those axes by the points' height errors (8 mrad on the simulated
-        eight-cable robot: error / sd 6 RMS from the nominal with the radii held, 2 with them
-        estimated, 0.6-1.3 with the axes fixing it; docs/model.md). The base points' heights
-        are then estimated under their prior (``prior.base_sigma``), the data pinning the tilt
-        of their plane to about 1 mrad at 80 rest poses (base heights 3-5 mm)."""
+        tilted A off those axes by the points' height errors (8 mrad on the simulated
+        eight-cable robot; from the nominal, 80 rest poses: error / sd 6.2 RMS and 0.55 mm
+        platform-point error with the radii held; with the axes fixing it 0.97 and 0.097 mm,
+        ``bench/sensor_sets.py --start nominal``). The base points' heights are then
+        estimated under their prior (``prior.base_sigma``), the data pinning the tilt of their
+        plane weakly (a3.z, a5.z: 3-5 mm at 80 rest poses, radii held; 12-15 mm at 45, radii
+        estimated)."""
         return frozenset(A_TILT) if self.pulleys else frozenset()
 
     def gauge_motion(self, geometry, _values: np.ndarray, direction: str) -> np.ndarray:
