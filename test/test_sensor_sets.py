@@ -188,6 +188,7 @@ def test_the_cables_only_params_file_configures_cables_alone():
     assert (
         len(settings.sensors().free_gauge) == 10 and len(settings.convention().fixed(settings.nominal().layout)) == 10
     )
+    assert "z along the swivel axes" in settings.convention().describe(settings.nominal().layout)
 
 
 def test_simulate_no_inclinometers_records_the_cables_alone(cables_only_bag):

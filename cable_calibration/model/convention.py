@@ -30,6 +30,7 @@ from ..errors import GeometryError
 from .geometry import SIX_CABLES, Geometry, Layout
 from .rotations import rot_x, rot_z
 from .sensors import GAUGE_DIRECTIONS
+from .sensors.contract import A_TILT
 
 _FIELDS = ("base_origin", "base_x_axis", "platform_origin", "base_plane", "platform_x_axis", "platform_plane")
 
@@ -133,13 +134,19 @@ class FrameConvention:
             p = self.base_plane + 1
             base = f"origin at a{o}, x axis toward a{x}, a{p} in the xy plane"
         else:
-            base = f"origin at a{o}, x axis toward a{x} (a{x}.y = 0), z up"
+            up = "z along the swivel axes" if _axes_level(layout) else "z up"
+            base = f"origin at a{o}, x axis toward a{x} (a{x}.y = 0), {up}"
         platform = f"b{b} at the origin of B"
         if GAUGE_DIRECTIONS[10] in free:
             platform += f", x axis toward b{self.platform_x_axis + 1}, b{self.platform_plane + 1} in the xy plane"
         elif GAUGE_DIRECTIONS[9] in free:
             platform += f", b{self.platform_plane + 1} in the xy plane"
         return f"{base}; {platform}"
+
+
+def _axes_level(layout: Layout) -> bool:
+    """Whether the swivel axes alone fix A's tilt (pulleys, no other sensor pinning it)."""
+    return layout.pulleys and not any(set(A_TILT) <= s.fixes() for s in layout.sensors.others)
 
 
 def _frame(x_toward: np.ndarray, in_plane: np.ndarray, what: str) -> np.ndarray:
