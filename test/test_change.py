@@ -23,6 +23,8 @@ from cable_calibration.model.sensors.inclinometers import tilts
 from cable_calibration.model.paper_robot import true_geometry
 from cable_calibration.model.pose_refinement import refine_poses
 from cable_calibration.online.calibrator import Calibrator
+from cable_calibration.online import recovery
+from cable_calibration.online.acceptance import Decision
 from cable_calibration.online.trial import run_job
 from cable_calibration.online.change_detection import ChangeDetector, ChangeSettings, parameter_groups
 from cable_calibration.online.drift import corrected, estimate_rates
@@ -303,6 +305,39 @@ def test_a_restart_in_the_middle_of_a_recovery_resumes_it(tmp_path):
     events = _run(again, poses[k:])
     resolved = _resolved(events)
     assert resolved and re.search(r"cable 2 offset \+(2\.9[5-9]|3\.0[0-5]) mm", resolved[0]), resolved
+
+
+def test_the_prior_stays_through_a_refusal_until_the_window_is_full_or_the_fit_contradicts_it():
+    # A resolved recovery, the window past window.min_poses but not full: a refusal for no
+    # practical gain keeps the prior of the geometry before the change; one whose fit pulls a
+    # parameter the prior holds 20 of its standard deviations away drops it, and so does
+    # any refusal once the window is full.
+    _, poses = _stream((RobotChange(AT, offset_jump=((1, 0.003),)),), AT + 45, seed=3)
+    cal = _calibrator()
+    for pose in poses:
+        cal.add_rest_poses([pose])
+        if cal.due():
+            cal.identify_now()
+        if cal.recovery is not None and cal.recovery.resolved and len(cal.window) >= cal.min_poses:
+            break
+    rec = cal.recovery
+    assert rec is not None and rec.resolved and cal.min_poses <= len(cal.window) < cal.window.size
+    outcome = run_job(cal.prepare())
+    no_gain = Decision(False, ("model error; and no practical gain on held-out poses",), outcome.decision.holdout)
+    refused = replace(outcome, decision=no_gain)
+    assert recovery.after_rejection(rec, refused, True, window_full=False) is recovery.Turn.NOTHING
+    assert recovery.after_rejection(rec, refused, True, window_full=True) is recovery.Turn.PRIOR_DROPPED
+    cal.apply(refused)
+    assert cal.recovery is rec  # kept
+    held = next(i for i in CONVENTION.free_indices if i not in rec.release and np.isfinite(rec.before_std[i]))
+    vector = outcome.result.geometry.to_vector()
+    vector[held] += 20.0 * rec.before_std[held]
+    pulled = replace(refused, result=replace(outcome.result, geometry=outcome.result.geometry.with_vector(vector)))
+    assert (
+        recovery.after_rejection(rec, pulled, False, window_full=False) is recovery.Turn.NOTHING
+    )  # stale: says nothing
+    cal.apply(pulled)
+    assert cal.recovery is None  # dropped: identify on the changed robot's poses alone
 
 
 def test_a_state_file_without_a_recovery_loads_as_before(tmp_path):

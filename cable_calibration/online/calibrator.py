@@ -192,7 +192,8 @@ class Calibrator:
 
     def _after_rejection(self, outcome: Outcome, current: bool) -> None:
         """What a rejected outcome says of the recovery in course (:func:`.recovery.after_rejection`)."""
-        turn = recovery.after_rejection(self.recovery, outcome, current, len(self.window), self.min_poses)
+        full = len(self.window) >= self.window.size
+        turn = recovery.after_rejection(self.recovery, outcome, current, full)
         if turn is Turn.BEGAN_LATER:
             self.recovery = recovery.move_change_point(self.recovery, self.window, outcome.misplaced)
             self.state = replace(self.state, last_change_stamp=self.recovery.change.since)

@@ -18,8 +18,10 @@ the calibrator calls:
   changed, in words; the archive is forgotten; the prior stays until the window is full of
   the changed robot's poses). A rejected trial may say more (:func:`after_rejection`): the
   change began later (:func:`move_change_point`), the geometry before it explains the poses
-  since (:func:`false_alarm`: the archive comes back), or the groups it was resolved with
-  no longer fit (the prior is dropped).
+  since (:func:`false_alarm`: the archive comes back), or, once it is resolved, the window
+  is full of the changed robot's poses or the refused fit pulls what the prior holds away
+  from it (:func:`contradicts_prior`: the groups it was resolved with no longer fit): the
+  prior is dropped. Any other refusal keeps it.
 """
 
 from __future__ import annotations
@@ -29,10 +31,11 @@ from enum import Enum
 from typing import Callable
 
 import numpy as np
+from scipy.stats import chi2 as chi2_distribution
 
 from ..model.geometry import FrameConvention, Geometry
 from ..model.measurement import Observations
-from .change_detection import Change
+from .change_detection import NAMING_P, Change
 from .drift import advanced
 from .loop_types import Event, Job, Outcome, Recovery, TrialStart
 from .release import choose_release, name_change, recovery_prior
@@ -148,13 +151,16 @@ class Turn(Enum):
     NOTHING = "nothing"
     BEGAN_LATER = "the change began later"  # its first poses were the robot before it: the change point moves on
     FALSE_ALARM = "false alarm"  # the geometry before the change explains the poses since
-    PRIOR_DROPPED = "prior dropped"  # the groups it was resolved with no longer fit: identify on the data alone
+    PRIOR_DROPPED = "prior dropped"  # the window is full, or the prior is contradicted: identify on the data alone
 
 
-def after_rejection(recovery: Recovery | None, outcome: Outcome, current: bool, poses: int, min_poses: int) -> Turn:
+def after_rejection(recovery: Recovery | None, outcome: Outcome, current: bool, window_full: bool) -> Turn:
     """What a rejected ``outcome`` says of ``recovery``, the one in course (``current``: the
-    outcome was prepared from this window and geometry, not stale; ``poses``: the window's
-    size, ``min_poses`` the configured minimum)."""
+    outcome was prepared from this window and geometry, not stale; ``window_full``: the
+    window holds ``window.size`` poses, all of the changed robot since :func:`begin` archived
+    the others). Once the change is resolved the prior stays, whatever a refusal's reason (no
+    practical gain, too few held-out poses...), until the window is full or the refused fit
+    shows the prior wrong (:func:`contradicts_prior`)."""
     if recovery is None or outcome.job.recovery is not recovery:
         return Turn.NOTHING
     release = outcome.release
@@ -169,9 +175,33 @@ def after_rejection(recovery: Recovery | None, outcome: Outcome, current: bool, 
         and np.isfinite(release.tried.get("none", np.nan))
     ):
         return Turn.FALSE_ALARM
-    if recovery.resolved and poses >= min_poses:
+    if recovery.resolved and (
+        window_full or (current and not outcome.job.rechoose and contradicts_prior(recovery, outcome))
+    ):
         return Turn.PRIOR_DROPPED
     return Turn.NOTHING
+
+
+def contradicts_prior(recovery: Recovery, outcome: Outcome) -> bool:
+    """Whether the fit of ``outcome`` (made, once the change is resolved, with the geometry
+    before it as a prior on what the change did not move) moved the parameters the prior
+    holds further from its mean than the prior allows: their chi-square in prior standard
+    deviations above its 1 - NAMING_P quantile. Where the prior is right the fit's departure
+    from its mean has a variance below the prior's (the prior's less the fit's), so the test
+    is conservative; where the change moved a group the resolution did not free, the poses
+    pull that group away."""
+    result = outcome.result
+    prior = recovery_prior(
+        recovery.prior_mean if recovery.prior_mean is not None else recovery.before,
+        recovery.before_std,
+        recovery.release,
+    )
+    if result is None or prior is None:
+        return False
+    held = np.isfinite(prior.sigma)
+    z = (result.geometry.to_vector() - prior.mean.to_vector())[held] / prior.sigma[held]
+    moved = int(np.count_nonzero(z))  # parameters the convention fixes stay at the mean: no degree of freedom
+    return moved > 0 and float(z @ z) > chi2_distribution.isf(NAMING_P, moved)
 
 
 def move_change_point(recovery: Recovery, window: PoseWindow, count: int) -> Recovery:
