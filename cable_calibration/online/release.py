@@ -8,7 +8,9 @@ the offset of the same cable; nonlinear fits on the poses since the change can.
 :func:`choose_release` tries the groups greedily (each anchor, platform point and offset,
 the inclinometer block turned, the inclinometers' zero), each freeing its parameters and
 holding the rest to their prior, and keeps a group while it explains the poses
-significantly better. :func:`name_change` says, once a geometry of the changed robot is
+significantly better; each round fits only the :data:`FITTED_PER_ROUND` sets whose linear
+score (:func:`linear_scores`, at the round's fit) is the best, not every group.
+:func:`name_change` says, once a geometry of the changed robot is
 accepted, which groups moved and by how much, with their uncertainty.
 """
 
@@ -29,6 +31,7 @@ from ..model.rotations import exp_so3
 from .change_detection import MAX_NAMED, NAMING_P, GroupChange, ParameterGroup, parameter_groups
 
 PRIOR_INFLATION = 1.0  # the geometry before a change is a prior at this many times its standard deviations (its own)
+FITTED_PER_ROUND = 4  # release sets fitted in each round of choose_release: the best by their linear score
 
 
 @dataclass(frozen=True)
@@ -128,6 +131,37 @@ def _fit(obs, mean, before_std, released, position, rotation, convention, option
     return result if np.isfinite(result.cost) else None
 
 
+def linear_scores(sets, chosen, fit: IdentificationResult, prior: Prior, obs: Observations, convention) -> np.ndarray:
+    """For each of ``sets``, to first order at ``fit`` (its geometry and poses, fitted with
+    ``prior`` on what the ``chosen`` sets do not free), how much freeing it too would lower
+    the chi-square, less the 1 - NAMING_P quantile for the coordinates it frees (the margin
+    :func:`choose_release` tests). The linear problem: the poses' projected residuals and the
+    prior's (its mean less the fit, in its standard deviations) against a step of the
+    convention's free parameters, the step held by the prior, plus the set's coordinates
+    (its groups' bases) free of it. A set already chosen scores -inf."""
+    free = convention.free(fit.geometry.layout)
+    z, f = projected_residuals(fit.geometry, fit.position, fit.rotation, obs.values, obs.sigmas, obs.stretch)
+    data = f[:, :, free].reshape(-1, len(free))
+    sigma = prior.sigma[free]
+    held = np.isfinite(sigma)
+    pull = ((prior.mean.to_vector() - fit.geometry.to_vector())[free] / sigma)[held]
+    rows = np.concatenate([z.reshape(-1), pull])
+    step = np.vstack([data, np.eye(len(free))[held] / sigma[held, None]])
+
+    def left(extra: np.ndarray) -> float:  # the chi-square left with ``extra`` (P, d) directions free of the prior
+        columns = np.hstack([step, np.vstack([data @ extra, np.zeros((len(pull), extra.shape[1]))])])
+        solution = np.linalg.lstsq(columns, rows, rcond=None)[0]
+        return float(np.sum((rows - columns @ solution) ** 2))
+
+    base = left(np.zeros((len(free), 0)))
+    scores = np.full(len(sets), -np.inf)
+    for k, s in enumerate(sets):
+        if s not in chosen:
+            basis = np.hstack([g.basis for g in s.groups])
+            scores[k] = base - left(basis) - chi2_distribution.isf(NAMING_P, max(basis.shape[1], 1))
+    return scores
+
+
 def choose_release(
     obs: Observations,
     position: np.ndarray,
@@ -142,7 +176,8 @@ def choose_release(
     with none (the geometry before the change, held to its prior), add the set whose fit
     lowers the chi-square most beyond the 1 - NAMING_P quantile for the parameters it frees
     (fewer parameters win a near tie: an anchor's three would soak up an offset's jump on a
-    few poses), and keep adding while one does so, and by more than 10 %."""
+    few poses), and keep adding while one does so, and by more than 10 %. Each round fits
+    the :data:`FITTED_PER_ROUND` sets of the best :func:`linear_scores` only."""
     sets = release_sets(convention, before)
     chosen: list[ReleaseSet] = []
     indices: set[int] = set()
@@ -154,8 +189,11 @@ def choose_release(
     turn_mean = None
     while len(chosen) < MAX_NAMED:
         best = None
-        for s in sets:
-            if s in chosen:
+        prior = recovery_prior(mean, before_std, sorted(indices))
+        scores = linear_scores(sets, chosen, current, prior, obs, convention)
+        for k in np.argsort(-scores)[:FITTED_PER_ROUND]:
+            s = sets[k]
+            if not np.isfinite(scores[k]):
                 continue
             if s.turn and turn_mean is None:
                 turn_mean = estimate_turn(before, obs, current.position, current.rotation, convention)
