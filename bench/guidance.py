@@ -258,7 +258,8 @@ def _guidance_job(run: Run) -> GuidanceJob:
     f = information_factors(geometry, r.position, r.rotation, obs.sigmas, obs.stretch)[:, :, t.free]
     prior_sigma = t.options.prior.sigma[t.free]
     seed = int(run.rng.integers(2**31))
-    return GuidanceJob(geometry, t.free, f, prior_sigma, t.sigmas, t.workspace, t.physics, seed=seed)
+    fitted = run.geometry is not None  # else the nominal, off by the prior
+    return GuidanceJob(geometry, t.free, f, prior_sigma, t.sigmas, t.workspace, t.physics, seed=seed, fitted=fitted)
 
 
 def designs(trial: Trial, n: int, pool: int):

@@ -39,6 +39,7 @@ cable_calibration:
       tilt: 0.17453292519943295      # rad (10 deg), roll and pitch within +- this
       yaw: 0.17453292519943295       # rad (10 deg), about the vertical within +- this of home_yaw
       tension_margin: 1.5            # sd, planned and suggested poses keep static tensions this far inside the limits
+      min_tension_margin: 1.0        # N, ... and at least this far (the calibrated sd are millinewtons)
     topics:                          # sensor_msgs/JointState and sensor_msgs/Imu topics
       joint_states: "/joint_states"  # position = encoder cable length (m), joints robot.cable_joints
       inclinometer_1: "/inclinometer_1/imu"

@@ -39,6 +39,7 @@ cable_calibration:
       tilt: 0.3490658503988659       # rad (20 deg), roll and pitch within +- this
       yaw: 0.5235987755982988        # rad (30 deg), about the vertical within +- this of home_yaw
       tension_margin: 1.5            # sd, planned and suggested poses keep static tensions this far inside the limits
+      min_tension_margin: 1.0        # N, ... and at least this far (the calibrated sd are millinewtons)
     topics:                          # sensor_msgs/JointState and sensor_msgs/Imu topics (relative: in the node's namespace)
       joint_states: "joint_states"   # position = encoder cable length (m), joints robot.cable_joints
       inclinometer_1: "inclinometer_1/imu"

@@ -17,7 +17,7 @@ from cable_calibration.estimation.observability import information_factors
 from cable_calibration.io.plan_file import read_plan
 from cable_calibration.io.settings import Settings
 from cable_calibration.model import eight_cable_robot, paper_robot
-from cable_calibration.model.kinematics import direct_kinematics, encoder_readings, hangs_below_base
+from cable_calibration.model.kinematics import cable_tensions, direct_kinematics, encoder_readings, hangs_below_base
 from cable_calibration.model.rotations import log_so3
 from cable_calibration.model.workspace_poses import sample_poses
 from cable_calibration.planning.campaign import CampaignRequest, design, plan_campaign
@@ -120,10 +120,9 @@ def test_a_plan_at_the_nominal_is_held_by_the_real_robot():
     assert request.workspace.tension_margin > 0  # the bundled file's, the default
     physics = settings.physics()
     unheld = []
-    for margin in (request.workspace.tension_margin, 0.0):
-        made = design(
-            replace(request, workspace=replace(request.workspace, tension_margin=margin)), np.random.default_rng(0)
-        )
+    for margin, floor in ((request.workspace.tension_margin, request.workspace.min_tension_margin), (0.0, 0.0)):
+        workspace = replace(request.workspace, tension_margin=margin, min_tension_margin=floor)
+        made = design(replace(request, workspace=workspace), np.random.default_rng(0))
         unheld.append(int((~physics.feasible(truth, made.position[made.chosen], made.rotation[made.chosen])).sum()))
     assert unheld[0] <= 1 and unheld[1] >= 4, unheld
 
@@ -152,6 +151,41 @@ def test_every_suggested_pose_is_feasible_in_the_workspace(name):
     assert _inside_workspace(settings, nominal, s.position, s.rotation)
     assert 0.0 < s.gain < 1.0 and s.predicted.position > 0 and s.predicted.rotation > 0
     assert _feasible(settings, truth, s.position, s.rotation) or name == "paper"  # the nominal is 10 cm off
+
+
+def test_suggestions_are_held_by_the_real_robot_with_a_geometry_a_few_sd_off():
+    """Issue 17: the suggestions at a geometry the real robot's is a few of its standard
+    deviations off are holdable by the real robot: calibrated (the window's covariance, the
+    tensions' deviations millinewtons), each static tension keeps the floor of
+    workspace.min_tension_margin newtons inside the limits; with the nominal among 20 poses it
+    was not fitted on (the window's covariance is not the nominal's: centimetres off), the
+    margin is the prior's."""
+    settings, truth = _robot("paper")
+    physics, guidance = settings.physics(), GuidanceSettings(count=5, candidates=150)
+    floor = settings.workspace().min_tension_margin
+    assert floor > 0  # the bundled file's, the default
+    com = np.asarray(physics.center_of_mass)
+    for seed in range(2):
+        rng = np.random.default_rng(seed)
+        position, rotation = sample_poses(truth, 40, rng, settings.workspace(), physics)
+        at_truth = _job(settings, truth, position, rotation, guidance, seed=seed)
+        covariance = np.linalg.inv(
+            prior_information(at_truth.prior_sigma) + np.einsum("nki,nkj->ij", *[at_truth.factors] * 2)
+        )
+        values, vectors = np.linalg.eigh(covariance)
+        vector = truth.to_vector()
+        vector[at_truth.free] += 3.0 * (vectors * np.sqrt(np.maximum(values, 0.0))) @ rng.normal(size=len(values))
+        off = truth.with_vector(vector)
+        s = suggest(_job(settings, off, position, rotation, guidance, seed=seed))
+        assert _feasible(settings, truth, s.position, s.rotation)
+        tensions = cable_tensions(off, s.position, s.rotation, mass=physics.mass, center_of_mass=com)
+        assert np.all(tensions >= physics.tension_min + floor - 1e-9) and np.all(
+            tensions <= physics.tension_max - floor
+        )
+        nominal = settings.nominal()
+        job = replace(_job(settings, nominal, position[:20], rotation[:20], guidance, seed=seed), fitted=False)
+        s = suggest(job)
+        assert _feasible(settings, truth, s.position, s.rotation)
 
 
 def _job(settings, geometry, position, rotation, guidance=GuidanceSettings(), emphasis=None, seed=0):

@@ -67,7 +67,8 @@ class Workspace:
     ``+-vertical`` along z, ``+-tilt`` radians of roll and pitch and ``+-yaw`` radians about
     the vertical. The home pose is set under ``robot.*``, the extents under ``workspace.*``.
     Planned and suggested poses also keep their static tensions ``tension_margin`` standard
-    deviations inside the limits (:mod:`cable_calibration.planning.candidates`)."""
+    deviations, and at least ``min_tension_margin`` newtons, inside the limits
+    (:mod:`cable_calibration.planning.candidates`)."""
 
     home_depth: float = setting(
         0.8,
@@ -117,6 +118,16 @@ class Workspace:
         "limits alone.",
         low=0.0,
         name="workspace.tension_margin",
+    )
+    min_tension_margin: float = setting(
+        1.0,
+        "N",
+        "... and at least this many newtons inside them (6 cables), however small those deviations: once "
+        "calibrated they are millinewtons, and the real robot's tensions differ from the model's statics by more "
+        "(its mass, centre of mass, the geometry's own error). 1 N: the bundled paper robot's tension_min, about "
+        "5 % of its largest static tensions. 0: the deviations alone.",
+        low=0.0,
+        name="workspace.min_tension_margin",
     )
 
     def home(self, geometry: Geometry) -> tuple[np.ndarray, np.ndarray]:

@@ -4,7 +4,10 @@ executor).
 
 The window's information factors (at the geometry in use, weighed by the noise the last
 fit's residuals showed) are the information the suggestions add to; one rest pose's
-measurement noise is the median of the window's; the prior is the identification's.
+measurement noise is the median of the window's; the prior is the identification's. Until
+the geometry in use is fitted on the window (the nominal, or the geometry before a change
+not yet resolved) the job says so (``fitted``): the candidates' tension margin is then the
+prior's.
 
 Change-aware: after a change is found and until it is resolved, the loop identifies on the
 poses since the change with the geometry before it as a prior on what the change did not
@@ -27,6 +30,7 @@ from ..planning.criterion import platform_radius
 from ..planning.guidance import GuidanceJob, GuidanceSettings
 from .calibrator import Calibrator
 from .loop_types import Recovery
+from .recovery import holds_detector
 
 ANGULAR_GROUP = "zero"  # the group whose parameters are angles (the inclinometers' zero biases, rad)
 
@@ -49,8 +53,10 @@ def guidance_job(
     if calibrator.recovery is not None:
         prior_sigma, emphasis = _after_change(calibrator.recovery, free, prior_sigma, platform_radius(geometry))
     physics = calibrator.config.physics
+    # Fitted on the window: neither the nominal nor, in a recovery not yet resolved, the geometry before the change.
+    fitted = calibrator.state.status != "nominal" and not holds_detector(calibrator.recovery)
     return GuidanceJob(
-        geometry, free, factors, prior_sigma, sigmas, workspace, physics, settings, seed, emphasis, generation
+        geometry, free, factors, prior_sigma, sigmas, workspace, physics, settings, seed, emphasis, generation, fitted
     )
 
 

@@ -13,7 +13,10 @@ near the limits (a nearly slack cable is what shows a far anchor), and the real 
 geometry is off in directions the draws missed. So candidates of a 6-cable robot also keep
 every static tension ``workspace.tension_margin`` standard deviations inside the limits,
 the standard deviations of the tensions when the geometry's free parameters are off by their
-covariance (:class:`Uncertainty`), to first order (:func:`tension_sd`). With more cables the
+covariance (:class:`Uncertainty`), to first order (:func:`tension_sd`), and at least
+``workspace.min_tension_margin`` newtons: once calibrated, the deviations are millinewtons,
+and a pose that close to a limit is not held by a real robot whose statics differ from the
+model's by more (its mass and centre of mass, the geometry's own error). With more cables the
 tensions are not determined by statics (the feasibility is some distribution existing), and
 the draws alone decide.
 """
@@ -107,12 +110,20 @@ def within_margin(
     rotation: np.ndarray,
 ) -> np.ndarray:
     """True where every static tension is ``workspace.tension_margin`` of its standard
-    deviations inside the limits (N,); everywhere for robots of more than 6 cables, no
-    ``uncertainty`` or no margin."""
-    if uncertainty is None or workspace.tension_margin <= 0 or geometry.n_cables != 6 or len(position) == 0:
+    deviations, and at least ``workspace.min_tension_margin`` newtons, inside the limits (N,);
+    everywhere for robots of more than 6 cables or with neither margin (with no
+    ``uncertainty`` the floor alone)."""
+    floor, scale = workspace.min_tension_margin, workspace.tension_margin
+    by_sd = scale > 0 and uncertainty is not None
+    if not (by_sd or floor > 0) or geometry.n_cables != 6 or len(position) == 0:
         return np.ones(len(position), dtype=bool)
-    tensions, sd = tension_sd(geometry, uncertainty, physics, position, rotation)
-    margin = workspace.tension_margin * sd
+    if not by_sd:
+        com = np.asarray(physics.center_of_mass)
+        tensions = cable_tensions(geometry, position, rotation, mass=physics.mass, center_of_mass=com)
+        margin = floor
+    else:
+        tensions, sd = tension_sd(geometry, uncertainty, physics, position, rotation)
+        margin = np.maximum(scale * sd, floor)
     inside = (tensions - margin >= physics.tension_min) & (tensions + margin <= physics.tension_max)
     return np.all(inside, axis=1)  # NaN tensions compare False
 
@@ -144,5 +155,5 @@ def candidate_poses(
             return np.concatenate(positions)[:n], np.concatenate(rotations)[:n]
     raise InputError(
         f"only {have} of {n} poses of the workspace are feasible at every geometry: narrow the spread or the tension "
-        "margin (workspace.tension_margin), or widen the workspace"
+        "margins (workspace.tension_margin, workspace.min_tension_margin), or widen the workspace"
     )

@@ -5,13 +5,15 @@ window's information factors, the prior, a rest pose's measurement noise) and
 :func:`suggest` is pure, so the node runs it off its executor. The candidates are random
 poses of the workspace feasible at the geometry in use and at :data:`ENSEMBLE` - 1
 geometries drawn from its covariance (the window's and the prior's information), with
-every static tension ``workspace.tension_margin`` standard deviations inside the limits for
-the same covariance (the plan's rule): before the first calibration that is the prior's
-centimetres, and the suggestions keep away from the limits the real robot may reach first;
-once calibrated, the draws and the margin are micrometres and the whole workspace is open
-(:mod:`.candidates`). They are also the workspace samples the
-criterion averages the pose error over (:mod:`.criterion`). The
-suggestions are the greedy design of ``guidance.count`` poses on the window's information
+every static tension ``workspace.tension_margin`` standard deviations of the geometry in
+use's uncertainty inside the limits (the plan's rule), and at least
+``workspace.min_tension_margin`` newtons. That uncertainty is the window's covariance once
+the geometry in use was fitted on the window (``fitted``), and the prior's before (the
+nominal among a first calibration's poses: centimetres, however many poses the window
+holds), so that the suggestions keep away from the limits the real robot may reach first;
+once calibrated, the draws are micrometres and the margin is the floor (:mod:`.candidates`).
+They are also the workspace samples the criterion averages the pose error over
+(:mod:`.criterion`). The suggestions are the greedy design of ``guidance.count`` poses on the window's information
 (:mod:`.selection`): the first is the single pose that would most lower the criterion, the
 next the best given the first, and so on. With them come the predicted error now and the
 share of the predicted pose variance the first would remove (``gain``).
@@ -82,8 +84,9 @@ class GuidanceJob:
     (``prior_sigma`` (P,), inf: none); one rest pose's measurement standard deviations
     (``sigmas``, in the order of the observations' values); where poses may go
     (``workspace``, ``physics``); the ``settings``; the ``seed`` of the candidates' draw;
-    the suspected groups' coordinates (``emphasis`` (P, d), or None); and a ``generation``
-    the caller tells results apart by."""
+    the suspected groups' coordinates (``emphasis`` (P, d), or None); a ``generation``
+    the caller tells results apart by; and whether the geometry was ``fitted`` on the
+    window (else it is off by the prior's uncertainty, not the window's: see :func:`suggest`)."""
 
     geometry: Geometry
     free: np.ndarray
@@ -96,6 +99,7 @@ class GuidanceJob:
     seed: int = 0
     emphasis: np.ndarray | None = None
     generation: int = 0
+    fitted: bool = True
 
 
 @dataclass(frozen=True)
@@ -125,10 +129,15 @@ def suggest(job: GuidanceJob) -> Suggestions:
     """The suggestions of ``job`` (see the module docstring)."""
     rng = np.random.default_rng(job.seed)
     settings, geometry, free = job.settings, job.geometry, job.free
-    window = prior_information(job.prior_sigma) + information(job.factors)
-    # Feasible also at geometries the window cannot yet tell from the one in use.
-    uncertainty = Uncertainty(free, np.linalg.pinv(window, hermitian=True))
-    drawn = ensemble(geometry, free, uncertainty.covariance, ENSEMBLE, rng)
+    prior = prior_information(job.prior_sigma)
+    window = prior + information(job.factors)
+    # Feasible also at geometries the window cannot yet tell from the one in use, and with
+    # the tension margin of the uncertainty of the geometry in use: the window's once it was
+    # fitted on it; before that (the nominal among a first calibration's poses, the geometry
+    # before a change among the poses since) the prior's, however many poses the window holds.
+    spread = np.linalg.pinv(window, hermitian=True)
+    uncertainty = Uncertainty(free, spread if job.fitted else np.linalg.pinv(prior, hermitian=True))
+    drawn = ensemble(geometry, free, spread, ENSEMBLE, rng)
     position, rotation = candidate_poses(drawn, settings.candidates, rng, job.workspace, job.physics, uncertainty)
     factors = information_factors(geometry, position, rotation, job.sigmas)[:, :, free]
     model = pose_error_model(geometry, position, rotation, free)
