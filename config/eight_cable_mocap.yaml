@@ -83,7 +83,7 @@ cable_calibration:
       gamma_sigma: 0.05              # rad
       inclinometer_bias_sigma: 0.0008726646259971648  # rad (0.05 deg, a datasheet's zero offset)
       inclinometer_scale_sigma: 0.001  # scale factor (0.1 %, a datasheet's sensitivity error)
-      pulley_radius_sigma: 0.005     # m, robots with pulleys
+      pulley_radius_sigma: 0.0005    # m, this robot's pulleys: within 0.5 mm
       tracker_reflector_sigma: 0.05  # m, prior sd of each coordinate of the reflector in B (0 = no prior)
       mocap_body_sigma: 0.05         # m, prior sd of each coordinate of the mocap body's origin in B (0 = no prior)
     identification:
