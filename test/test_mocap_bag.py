@@ -44,10 +44,10 @@ def test_replay_recovers_the_truth_and_the_registration_with_honest_sd(replayed)
     truth = read_truth(truth_path(BAG))
     free = replayed.calibrator.convention.free(truth.layout)
     z = (state.geometry.to_vector() - truth.to_vector())[free] / state.std[free]
-    # As with the cables alone (test_sensor_sets): the pulley axes are held vertical in A, and
-    # A's plane is that of a1, a3 and a5, a little off level: a little more spread than the
-    # noise alone gives (measured: 1.19 RMS, the largest of the free parameters 5.2 sd).
-    assert 0.6 < np.sqrt(np.mean(z**2)) < 2.0 and np.max(np.abs(z)) < 6.0
+    # Without inclinometers A's z is the swivel axes' direction (model/convention.py), so the
+    # base heights are estimated, pinned weakly through the axes (measured: 1.34 RMS, the largest
+    # of the free parameters 3.6 sd; 1.19 and 5.2 sd when A's plane was that of a1, a3, a5).
+    assert 0.6 < np.sqrt(np.mean(z**2)) < 1.5 and np.max(np.abs(z)) < 5.0
     assert registration_error(state.geometry, truth, "mocap") < 1e-3
 
 

@@ -50,9 +50,10 @@ def _robot(robot: str, others, truth_values: bool = True):
         truth = eight_cable_robot.true_geometry(FrameConvention(), sensors)
         workspace, physics = eight_cable_robot.workspace(), eight_cable_robot.physics()
         if robot == "eight rigid":
-            truth = truth.replace(pulley_radii=None, pulley_axes=None).with_sensors(
-                SensorSet(default_sensors(8, False).cables, others)
-            )
+            # point anchors: the truth in their convention (A's plane through a1, a3, a5),
+            # not the pulleys' (A's z along the swivel axes)
+            rigid = truth.replace(pulley_radii=None, pulley_axes=None)
+            truth = to_convention(rigid.with_sensors(SensorSet(default_sensors(8, False).cables, others)))
     for s in others if truth_values else ():
         if s.kind in LAB:
             truth = truth.with_sensor_values(s.kind, LAB[s.kind])
