@@ -11,6 +11,7 @@ cable_calibration:
     robot:
       name: "eight_cable_cables_only"  # a saved state of another robot name is refused
       cable_joints: ["cable_1", "cable_2", "cable_3", "cable_4", "cable_5", "cable_6", "cable_7", "cable_8"]  # JointState names, cable order
+      swivel_joints: [""]            # JointState names of the pulleys' swivel encoders, cable order; [""]: none
       home_depth: 1.8                # m, platform centroid under the pulleys' centroid at home
       home_yaw: 0.0                  # rad about the vertical
       mass: 20.0                      # kg, platform mass (static tensions)
@@ -59,6 +60,7 @@ cable_calibration:
     noise:
       cable: 2.0e-05                 # m, standard deviation of one encoder sample (20 um: the reference robot's)
       tilt: 1.7453292519943296e-05   # rad (0.001 deg), of one inclinometer sample
+      swivel: 0.001                  # rad, of one swivel encoder sample
       cable_resolution: 0.0          # m, encoder count (quantization step); 0.0 = none
     prior:                           # manufacturing tolerance around the nominal (0.0 = none)
       base_sigma: 0.05               # m
@@ -67,6 +69,7 @@ cable_calibration:
       gamma_sigma: 0.05              # rad
       inclinometer_bias_sigma: 0.0008726646259971648  # rad (0.05 deg, a datasheet's zero offset)
       inclinometer_scale_sigma: 0.001  # scale factor (0.1 %, a datasheet's sensitivity error)
+      swivel_offset_sigma: 0.1       # rad, each swivel encoder's offset around 0 (robots with swivel encoders)
       pulley_radius_sigma: 0.005     # m, robots with pulleys
     identification:
       period_s: 60.0                 # s (stamp time) between identifications, when new poses came
@@ -94,6 +97,7 @@ cable_calibration:
       max_gamma_deviation: 0.1       # rad, ... nor gamma,
       max_bias_deviation: 0.01       # rad, ... nor an inclinometer's zero bias,
       max_scale_deviation: 0.02      # ... nor an inclinometer's scale factor.
+      max_swivel_offset_deviation: 0.5  # rad, ... nor a swivel encoder's offset.
       misfit_factor: 2.0             # residuals this many times the dwells' noise show a model error;
       misfit_gain: 0.1               # with one, a new estimate must beat the current on held-out poses by 10 %.
     change:                          # changes of the robot while it works (see docs/estimator.md)

@@ -8,6 +8,7 @@ decoded from bags (:mod:`msg_adapters.cdr`) alike. A message that cannot be used
 from .adapters import (
     Rejected,
     imu_tilt,
+    joint_state_angles,
     joint_state_efforts,
     joint_state_lengths,
     lengths_to_joint_state,
@@ -18,6 +19,7 @@ from .adapters import (
 __all__ = [
     "Rejected",
     "imu_tilt",
+    "joint_state_angles",
     "joint_state_efforts",
     "joint_state_lengths",
     "lengths_to_joint_state",

@@ -31,7 +31,8 @@ STANDARD_GRAVITY = 9.80665
 class Rejected(ValueError):
     """A message the calibration cannot use. ``reason`` is a short code for counting:
     ``missing_joint``, ``duplicate_joint``, ``length_mismatch``, ``non_finite``,
-    ``bad_quaternion``, ``no_gravity``, ``no_tilt_source`` or ``bad_stamp``."""
+    ``bad_quaternion``, ``no_gravity``, ``no_tilt_source``, ``bad_stamp``, ``missing_swivel_joint`` or
+    ``non_finite_swivel``."""
 
     def __init__(self, reason: str, text: str):
         super().__init__(text)
@@ -72,6 +73,23 @@ def joint_state_lengths(msg, joint_names: Sequence[str]) -> np.ndarray:
     if not np.isfinite(lengths).all():
         raise Rejected("non_finite", f"JointState positions are not finite: {lengths.tolist()}")
     return lengths
+
+
+def joint_state_angles(msg, joint_names: Sequence[str]) -> np.ndarray:
+    """The positions (radians) of the angle joints ``joint_names`` (a robot's swivel
+    encoders), in that order, from the cables' JointState, read after
+    :func:`joint_state_lengths` accepted the message (names checked there). A name missing is
+    ``missing_swivel_joint``, a position not finite ``non_finite_swivel``: rejected as a
+    sample of these joints alone."""
+    names, position = msg.name, msg.position
+    try:
+        angles = np.array([position[names.index(j)] for j in joint_names], dtype=float)
+    except ValueError:
+        missing = [j for j in joint_names if j not in names]
+        raise Rejected("missing_swivel_joint", f"JointState lacks the angle joints {missing}") from None
+    if not np.isfinite(angles).all():
+        raise Rejected("non_finite_swivel", f"JointState angle positions are not finite: {angles.tolist()}")
+    return angles
 
 
 def joint_state_efforts(msg, joint_names: Sequence[str]) -> np.ndarray | None:

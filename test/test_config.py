@@ -22,6 +22,7 @@ from cable_calibration.model.robot import Physics, Workspace
 from cable_calibration.model.sensors import KINDS
 from cable_calibration.model.sensors.cables import Cables
 from cable_calibration.model.sensors.inclinometers import Inclinometers
+from cable_calibration.model.sensors.swivels import SwivelEncoders
 from cable_calibration.online.acceptance import AcceptanceRules
 from cable_calibration.online.change_detection import ChangeSettings
 from cable_calibration.online.loop_types import Schedule
@@ -207,6 +208,7 @@ ENGINE = {
     Physics: lambda s: s.physics(),
     Cables: lambda s: s.sensors().cables,  # the sensors declare their own (noise, priors, bounds, topics)
     Inclinometers: lambda s: s.sensors().get("inclinometers"),
+    SwivelEncoders: lambda s: s.sensors().get("swivels") or SwivelEncoders(),  # (none configured: the defaults)
     RestSettings: lambda s: s.calibrator_config().rest,
     WindowSettings: lambda s: s.calibrator_config().window,
     Schedule: lambda s: s.calibrator_config().schedule,
@@ -217,13 +219,17 @@ ENGINE = {
 }
 ENGINE_SETTINGS = [(cls, s) for section, cls in SECTIONS for s in declared(cls, section)]
 ENGINE_SETTINGS += [(kind, s) for kind in KINDS for s in declared(kind)]
+# The settings an engine object needs beside its own to be configured at all (swivel encoders: pulleys).
+SWIVEL_ROBOT = read_params_file(CONFIG.with_name("eight_cable_swivel.yaml"))
+BESIDE = {SwivelEncoders: SWIVEL_ROBOT}
+OTHER = {"robot.swivel_joints": [f"pulley_{i}_angle" for i in range(1, 9)]}
 
 
 @pytest.mark.parametrize("cls, setting", ENGINE_SETTINGS, ids=lambda x: getattr(x, "name", None) or x.__name__)
 def test_engine_objects_get_the_values(cls, setting):
-    value = _other(setting)
+    value = OTHER.get(setting.name) or _other(setting)
     assert value != setting.default and setting.bound_error(value) is None
-    got = getattr(ENGINE[cls](Settings({setting.name: value})), field_name(cls, setting.name))
+    got = getattr(ENGINE[cls](Settings({**BESIDE.get(cls, {}), setting.name: value})), field_name(cls, setting.name))
     assert (list(got) if isinstance(got, tuple) else got) == value
     default = getattr(ENGINE[cls](Settings()), field_name(cls, setting.name))
     assert (list(default) if isinstance(default, tuple) else default) == setting.default

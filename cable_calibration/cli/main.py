@@ -10,7 +10,7 @@ import numpy as np
 
 from .plan_command import add_plan
 from .replay_command import add_replay
-from .robots import ROBOTS, robot_setup, with_inclinometers
+from .robots import ROBOTS, robot_setup, with_inclinometers, with_swivels
 from .closed_loop import add_closed_loop, add_live_closed_loop
 from ..sim.accuracy import pose_accuracy
 from ..io.settings import Settings
@@ -92,7 +92,7 @@ def _simulate(args: argparse.Namespace) -> int:
     from ..sim.recording import record
     from .simulate_bag import write_bag
 
-    settings = with_inclinometers(Settings.from_file(_params_file(args)), args.inclinometers)
+    settings = with_swivels(with_inclinometers(Settings.from_file(_params_file(args)), args.inclinometers), args.swivel)
     truth, world, workspace = robot_setup(args.robot, settings)
     for name in ("wild_stamp_rate", "garbage_rate"):
         if not 0.0 <= getattr(args, name) <= 1.0:
@@ -258,6 +258,14 @@ def _add_simulate(sub) -> None:
         action="store_const",
         const=0,
         help="record the cables alone (as --inclinometers 0)",
+    )
+    sim.add_argument(
+        "--swivel",
+        type=float,
+        default=None,
+        metavar="SD",
+        help="record the pulleys' swivel encoders, SD rad per sample (noise.swivel), in the cables' JointState "
+        "under robot.swivel_joints (swivel_1 .. swivel_m where the params file names none); robots with pulleys",
     )
     sim.add_argument("--dwell", type=float, default=2.0, help="dwell duration, s (default 2)")
     sim.add_argument("--length-rate", type=float, default=100.0, help="JointState rate, Hz (default 100)")

@@ -62,3 +62,16 @@ def with_inclinometers(settings: Settings, count: int | None) -> Settings:
     for k, name in enumerate(topics):
         values[name] = "" if k >= count else (values[name] or DEFAULTS[name])
     return Settings(values)
+
+
+def with_swivels(settings: Settings, noise: float | None) -> Settings:
+    """The settings with swivel encoders of ``noise`` rad per sample recorded (None: as they
+    say): their joints those the settings name, or ``swivel_1`` .. ``swivel_m``.
+    :class:`~..errors.ConfigError` where the robot has no pulleys or the noise is not > 0."""
+    if noise is None:
+        return settings
+    values = dict(settings.values)
+    if list(values["robot.swivel_joints"]) in ([], [""]):
+        values["robot.swivel_joints"] = [f"swivel_{i + 1}" for i in range(len(values["robot.cable_joints"]))]
+    values["noise.swivel"] = float(noise)
+    return Settings(values)

@@ -93,14 +93,19 @@ def _check_glitch_rates(wild_stamp_rate: float, garbage_rate: float, rng: np.ran
 
 
 def _joints_and_topics(recording: Recording, settings: Settings) -> tuple[list[str], list[str]]:
-    """The cable joints' names and the topics by sensor (the JointState topic, then one Imu
-    topic per inclinometer), checked against what the simulator writes."""
+    """The JointState's names (the cable joints', then any swivel encoders') and the topics by
+    sensor (the JointState topic, then one Imu topic per inclinometer), checked against what
+    the simulator writes."""
     joints = list(settings["robot.cable_joints"])
     if len(joints) != recording.lengths.shape[1]:
         raise ValueError(
             f"the recording has {recording.lengths.shape[1]} cables, robot.cable_joints names {len(joints)}"
         )
-    streams = [stream for stream, _ in settings.sensors().streams]
+    swivels = settings.sensors().get("swivels")
+    if (recording.swivels is None) != (swivels is None):
+        raise ValueError("the recording's swivel encoders and the settings' (robot.swivel_joints) differ")
+    joints += list(swivels.joints) if swivels is not None else []
+    streams = [stream for stream, _ in settings.sensors().streams if stream.message == IMU]
     if len(streams) != len(recording.tilt_times):
         raise ValueError(f"the recording has {len(recording.tilt_times)} inclinometers, the settings {len(streams)}")
     tilt_topics = [root_topic(stream.topic) for stream in streams]
@@ -127,9 +132,12 @@ def _draw_glitches(n: int, rate: float, rng: np.random.Generator | None) -> np.n
 def _message(recording: Recording, sensor: int, i: int, stamp: float, joints: list[str], noise_tilt: float, types):
     """Sample ``i`` of ``sensor`` (0: a JointState of the cables, 1, 2: an inclinometer's Imu,
     whose orientation variance is ``noise_tilt`` (rad) squared), stamped ``stamp`` (s)."""
-    if sensor == 0:
-        efforts = recording.efforts[i] if recording.efforts is not None else None
-        return lengths_to_joint_state(recording.lengths[i], joints, stamp, types=types, efforts=efforts)
+    if sensor == 0:  # (the swivel encoders' angles after the lengths; no effort of theirs: NaN)
+        positions, efforts = recording.lengths[i], recording.efforts[i] if recording.efforts is not None else None
+        if recording.swivels is not None:
+            positions = np.concatenate([positions, recording.swivels[i]])
+            efforts = None if efforts is None else np.concatenate([efforts, np.full(len(recording.swivels[i]), np.nan)])
+        return lengths_to_joint_state(positions, joints, stamp, types=types, efforts=efforts)
     k = sensor - 1
     return tilt_state_to_imu(
         recording.tilt_rotations[k][i],

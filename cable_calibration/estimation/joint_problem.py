@@ -37,6 +37,7 @@ class JointProblem:
 
     def __init__(self, obs: Observations, start: Geometry, free: np.ndarray, options: IdentificationOptions):
         self.values = obs.values
+        self.sensors = obs.sensors
         self.sigmas = obs.sigmas
         self.inv_sigmas = 1.0 / self.sigmas
         self.template = start.to_vector()
@@ -79,7 +80,7 @@ class JointProblem:
         """Residuals and cost at (theta, poses). Raises ``ValueError`` if theta is outside
         the model's domain."""
         model = model_point(self.geometry(theta), position, rotation, self.inv_stretch)
-        r = (model.values - self.values) / self.sigmas
+        r = self.sensors.difference(model.values, self.values) / self.sigmas
         return Evaluation(self.cost(theta, r), r, model)
 
     def cost(self, theta, r) -> float:

@@ -65,7 +65,7 @@ def hat_diagonal(result: IdentificationResult, obs: Observations, options: Ident
     share its 6 unknowns, so about 6/R of them go to the poses)."""
     free = np.asarray(result.free_indices)
     pred = predict(result.geometry, result.position, result.rotation, obs.stretch)
-    r = (pred.values - obs.values) / obs.sigmas
+    r = obs.sensors.difference(pred.values, obs.values) / obs.sigmas
     _, weight = loss_function(options.loss, options.loss_scale, r)
     row = np.sqrt(weight) / obs.sigmas  # (N, R): whitening and robust weight of each row
     jg = pred.geometry[:, :, free] * row[..., None]  # (N, R, nf)
@@ -89,7 +89,7 @@ def group_factors(
     """The variance-component factors s_g (G,) of the module docstring for a fit
     ``result`` of ``obs``, and each group's redundancy (G,)."""
     pred = predict(result.geometry, result.position, result.rotation, obs.stretch)
-    r = (pred.values - obs.values) / obs.sigmas
+    r = obs.sensors.difference(pred.values, obs.values) / obs.sigmas
     _, weight = loss_function(options.loss, options.loss_scale, r)
     redundancy = weight * (1.0 - hat_diagonal(result, obs, options))
     groups = obs.sensors.noise_groups
@@ -176,7 +176,7 @@ def _column_factor_step(result: IdentificationResult, obs: Observations, options
     """One variance-component estimate per measurement column (R,): cables 1-m, then each
     other sensor's rows (1 where a column has too little redundancy)."""
     pred = predict(result.geometry, result.position, result.rotation, obs.stretch)
-    r = (pred.values - obs.values) / obs.sigmas
+    r = obs.sensors.difference(pred.values, obs.values) / obs.sigmas
     _, weight = loss_function(options.loss, options.loss_scale, r)
     redundancy = np.sum(weight * (1.0 - hat_diagonal(result, obs, options)), axis=0)
     spread = np.sum(weight * r**2, axis=0)
@@ -232,7 +232,7 @@ def describe_misfit(
     if factors[order[1]] >= TIED * factors[column]:
         where += f" and {names[order[1]]} ({factors[order[1]]:.2g} x; the data hardly tell them apart)"
     pred = predict(result.geometry, result.position, result.rotation, obs.stretch)
-    r = (pred.values - obs.values) / obs.sigmas
+    r = obs.sensors.difference(pred.values, obs.values) / obs.sigmas
     variables = _pose_variables(result.position, result.rotation)
     if len(r) >= 5 and np.std(r[:, column]) > 0:
         corr = np.array([abs(np.corrcoef(r[:, column], v)[0, 1]) if np.std(v) > 0 else 0.0 for v in variables.T])

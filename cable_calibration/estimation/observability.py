@@ -71,7 +71,7 @@ def projected_residuals(
     ``stretch`` (N, m): the cables' stretch factors (None: rigid)."""
     pred = predict(geometry, position, rotation, stretch)
     q, jg, sig = _null_space(pred, sigmas)
-    r = (np.asarray(values, dtype=float) - pred.values) / sig
+    r = -geometry.sensors.difference(pred.values, np.asarray(values, dtype=float)) / sig
     return np.einsum("nki,nk->ni", q, r), np.einsum("nki,nkj->nij", q, jg)
 
 

@@ -41,7 +41,7 @@ class Explained:
 def explain(geometry: Geometry, obs: Observations, position0, rotation0) -> Explained:
     """Fit each pose to its observation with ``geometry`` fixed, and report the residuals."""
     position, rotation, chi2 = refine_poses(geometry, obs, position0, rotation0)
-    resid = predict(geometry, position, rotation, obs.stretch).values - obs.values
+    resid = obs.sensors.difference(predict(geometry, position, rotation, obs.stretch).values, obs.values)
     sensors = obs.sensors
     rms = {s.rms_name: float(np.sqrt(np.mean(resid[:, rows] ** 2))) for s, rows in zip(sensors.all, sensors.row_slices)}
     return Explained(rms, float(np.median(chi2)), chi2, resid, position, rotation)

@@ -3,8 +3,10 @@
 Routes each message by topic: JointState to cable lengths (and the cables' tensions where
 the driver fills ``effort``), and every other configured sensor's stream to its adapter of
 ``msg_adapters`` (:attr:`~..model.sensors.Stream.adapter`: an Imu to the tilt of each
-inclinometer configured on that topic, a dual-axis device being one topic, two axes). A
-message the adapters reject is counted by topic and reason and goes no further.
+inclinometer configured on that topic, a dual-axis device being one topic, two axes; the
+JointState's swivel angles, a stream of topic "", after its lengths). A message the
+adapters reject is counted by topic and reason and goes no further (a JointState whose
+lengths were taken but whose swivel angles were not: the angles alone).
 """
 
 from __future__ import annotations
@@ -46,8 +48,10 @@ class MessageRouter:
         self.stream_topics: dict[str, tuple[str, list]] = {}
         for k, (stream, _) in enumerate(calibrator.sensors.streams):
             adapter = getattr(msg_adapters, stream.adapter)
-            entry = self.stream_topics.setdefault(resolve(stream.topic), (stream.message, []))
+            topic = resolve(stream.topic) if stream.topic else self.length_topic  # "": the cables' JointState
+            entry = self.stream_topics.setdefault(topic, (stream.message, []))
             entry[1].append((k, adapter, dict(stream.options)))
+        self.on_lengths = self.stream_topics.pop(self.length_topic, (None, []))[1]
         self.rejected: Counter = Counter()  # (topic, reason) -> count
         self.accepted: Counter = Counter()  # topic -> count
 
@@ -68,7 +72,7 @@ class MessageRouter:
                 lengths = joint_state_lengths(msg, self.joints)
                 efforts = joint_state_efforts(msg, self.joints) if self.wants_efforts else None
                 self.accepted[topic] += 1
-                return self.calibrator.add_lengths(stamp, lengths, efforts)
+                return self.calibrator.add_lengths(stamp, lengths, efforts) + self._riding(topic, stamp, msg)
             done: list[RestPose] = []
             streams = self.stream_topics.get(topic, (None, ()))[1]
             readings = [(k, adapter(msg, **options)) for k, adapter, options in streams]
@@ -79,6 +83,19 @@ class MessageRouter:
             return []
         self.accepted[topic] += 1
         for k, value in readings:
+            done += self.calibrator.add_sample(k, stamp, value)
+        return done
+
+    def _riding(self, topic: str, stamp: float, msg) -> list[RestPose]:
+        """The streams on the lengths' JointState (swivel angles): each its own sample, a
+        rejected one counted alone (the lengths were taken)."""
+        done: list[RestPose] = []
+        for k, adapter, options in self.on_lengths:
+            try:
+                value = adapter(msg, **options)
+            except Rejected as err:
+                self.reject(topic, err.reason)
+                continue
             done += self.calibrator.add_sample(k, stamp, value)
         return done
 

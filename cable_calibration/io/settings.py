@@ -34,7 +34,7 @@ from ..online.window import WindowSettings
 from ..planning.guidance import GuidanceSettings
 from ..setting import Setting, declared, field_name
 from .params_files import NODE_NAME, read_params_file
-from .settings_table import BY_NAME, DEFAULTS, MIN_CABLES, PER_CABLE, refuse_unknown, unknown_names
+from .settings_table import ANY_LENGTH, BY_NAME, DEFAULTS, MIN_CABLES, PER_CABLE, refuse_unknown, unknown_names
 
 __all__ = ["NODE_NAME", "Settings"]
 
@@ -72,7 +72,7 @@ def _coerce(setting: Setting, value: Any) -> Any:
                 raise ConfigError(
                     f"{name} must be a list of {per} value(s) per cable, at least {MIN_CABLES} cables, got {value!r}"
                 )
-        elif not isinstance(value, (list, tuple)) or len(value) != len(default):
+        elif not isinstance(value, (list, tuple)) or (len(value) != len(default) and name not in ANY_LENGTH):
             raise ConfigError(f"{name} must be a list of {len(default)} values, got {value!r}")
         if isinstance(default[0], str):
             if not all(isinstance(v, str) for v in value):
@@ -182,7 +182,11 @@ class Settings:
         pulleys = bool(np.any(np.asarray(v["nominal.pulley_radii"], dtype=float) > 0))
         cables = _build(Cables, "", v, n_cables=m, pulleys=pulleys)
         others = [_build(kind, "", v).configured() for kind in KINDS if kind is not Cables]
-        return SensorSet(cables, ordered(s for s in others if s is not None))
+        others = [s for s in others if s is not None]
+        why = next((w for w in (s.mismatch(cables) for s in others) if w), None)
+        if why is not None:
+            raise ConfigError(why)
+        return SensorSet(cables, ordered(others))
 
     def nominal(self) -> Geometry:
         """The nominal geometry, measured by the sensors configured (their nominal values:

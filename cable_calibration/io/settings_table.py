@@ -230,6 +230,8 @@ PER_CABLE: dict[str, int] = {
     "nominal.pulley_radii": 1,
     "nominal.pulley_axes": 3,
 }
+# Lists of names of any length (not one per cable: none is [""], as ROS parameters cannot be empty lists).
+ANY_LENGTH: frozenset[str] = frozenset({"robot.swivel_joints"})
 MIN_CABLES = 6
 BY_NAME: dict[str, Setting] = {s.name: s for s in SCHEMA}
 assert len(BY_NAME) == len(SCHEMA), "a setting is declared twice"
@@ -274,6 +276,8 @@ def _default_text(setting: Setting) -> str:
     if isinstance(d, list):
         if d and all(x == d[0] for x in d) and len(d) > 3:
             return f"{len(d)} x {d[0]!r}"
+        if d == [""]:
+            return '[""]'
         if d and isinstance(d[0], str):
             return f"{d[0]} .. {d[-1]}"
         return "[" + ", ".join(f"{x:g}" for x in d) + "]"

@@ -191,7 +191,8 @@ def to_convention(geometry: Geometry, convention: FrameConvention = FrameConvent
     (about the vertical, putting the x point on +x; or, with A's tilt free, onto the plane of
     the three points), ``platform_shift`` = b_o and ``R_B`` B's rotation where free, the new
     points are ``a' = R_A^T (a - shift)``, ``b' = R_B^T (b - platform_shift)`` (pulley axes
-    ``e' = R_A^T e``), and a pose (p, R) becomes ``p' = R_A^T (p + R platform_shift - shift)``,
+    ``e' = R_A^T e``; the sensors' own parameters :meth:`~.sensors.Sensor.reframed`), and a
+    pose (p, R) becomes ``p' = R_A^T (p + R platform_shift - shift)``,
     ``R' = R_A^T R R_B``.
     """
     layout = geometry.layout
@@ -214,4 +215,5 @@ def to_convention(geometry: Geometry, convention: FrameConvention = FrameConvent
             platform[convention.platform_x_axis, 1:] = 0.0
     platform[convention.platform_origin] = 0.0
     axes = None if geometry.pulley_axes is None else geometry.pulley_axes @ rotation
-    return geometry.replace(base=base, platform=platform, pulley_axes=axes)
+    own = tuple(s.reframed(geometry, v, rotation) for s, v in zip(geometry.sensors.others, geometry.sensor_values))
+    return geometry.replace(base=base, platform=platform, pulley_axes=axes, sensor_values=own)

@@ -61,6 +61,7 @@ PLATFORM_ERROR = np.round(_RNG.normal(0.0, 0.005, (8, 3)), 4)
 REAL_OFFSETS = np.round(_RNG.normal(0.0, 0.008, 8), 4)
 RADIUS_ERROR = np.round(_RNG.normal(0.0, 0.0005, 8), 5)
 REAL_GAMMA = float(np.deg2rad(0.3))
+REAL_SWIVEL_OFFSETS = np.round(_RNG.normal(0.0, 0.05, 8), 4)  # rad: each swivel encoder's zero (with them)
 
 
 def nominal_geometry(convention: FrameConvention = FrameConvention(), sensors: SensorSet | None = None) -> Geometry:
@@ -81,7 +82,11 @@ def true_geometry(convention: FrameConvention = FrameConvention(), sensors: Sens
         pulley_radii=raw.pulley_radii + RADIUS_ERROR,
     )
     real = with_errors(real, gamma=REAL_GAMMA)
-    return to_convention(real if sensors is None else real.with_sensors(sensors), convention)
+    if sensors is not None:
+        real = real.with_sensors(sensors)
+        if sensors.get("swivels") is not None:
+            real = real.with_sensor_values("swivels", REAL_SWIVEL_OFFSETS)
+    return to_convention(real, convention)
 
 
 TENSION_MIN, TENSION_MAX = 5.0, 1500.0  # newtons

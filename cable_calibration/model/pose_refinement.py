@@ -39,7 +39,7 @@ def refine_poses(
     def residuals(index, pos, rot):
         model = model_point(geometry, pos, rot, None if inv_stretch is None else inv_stretch[index])
         sig = sigmas[index]
-        return (model.values - values[index]) / sig, model.pose / sig[..., None]
+        return geometry.sensors.difference(model.values, values[index]) / sig, model.pose / sig[..., None]
 
     position = np.broadcast_to(np.asarray(position0, dtype=float), (n, 3))
     rotation = np.broadcast_to(np.asarray(rotation0, dtype=float), (n, 3, 3))

@@ -15,6 +15,7 @@ from .rotations import from_euler_zyx
 from .sensors import SensorSet
 from .sensors.cables import Cables
 from .sensors.inclinometers import Inclinometers
+from .sensors.swivels import SwivelEncoders
 from .statics import feasible_poses, tensions_within_limits
 
 
@@ -147,10 +148,12 @@ class Noise:
     cable: float = Cables.noise
     tilt: float = Inclinometers.noise
     cable_resolution: float = Cables.resolution
+    swivel: float = SwivelEncoders.noise  # radians, a swivel encoder's
 
     @classmethod
     def of(cls, sensors: SensorSet) -> "Noise":
         """The per-sample noise the configured ``sensors`` are set to (a sensor the set lacks:
         its default)."""
         inclinometers = sensors.get(Inclinometers.kind) or Inclinometers()
-        return cls(sensors.cables.noise, inclinometers.noise, sensors.cables.resolution)
+        swivels = sensors.get(SwivelEncoders.kind) or SwivelEncoders()
+        return cls(sensors.cables.noise, inclinometers.noise, sensors.cables.resolution, swivels.noise)

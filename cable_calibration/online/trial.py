@@ -214,7 +214,7 @@ def _pose_scores(geometry: Geometry, obs: Observations, position, rotation, opti
     wrong geometries alike) and the pose found."""
     position, rotation, _ = refine_poses(geometry, obs, position, rotation)
     inv_stretch = None if obs.stretch is None else 1.0 / obs.stretch
-    r = (model_point(geometry, position, rotation, inv_stretch).values - obs.values) / obs.sigmas
+    r = obs.sensors.difference(model_point(geometry, position, rotation, inv_stretch).values, obs.values) / obs.sigmas
     score = np.sum(loss_function(options.loss, options.loss_scale, r)[0], axis=1)
     return score, position, rotation
 

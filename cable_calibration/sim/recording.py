@@ -32,6 +32,7 @@ from .changes import RobotChange
 from .changes import World as ChangingRobot
 from .simulation import select_feasible_poses
 from .world import World as RealWorld
+from .world import swivel_angles
 
 
 @dataclass(frozen=True)
@@ -137,6 +138,7 @@ class Recording:
     sensors: dict = field(default_factory=dict)
     efforts: np.ndarray | None = None  # (N, m) newtons: the cables' measured tensions, with the lengths
     inclinometers: tuple[int, ...] = (0, 1)  # which inclinometers the tilt lists hold (0: the first)
+    swivels: np.ndarray | None = None  # (N, m) radians: the swivel encoders' readings, with the lengths
 
     @property
     def duration(self) -> float:
@@ -397,6 +399,16 @@ def _silenced(
     return cables, tilts
 
 
+def _record_swivels(truth: Geometry, traj: _Trajectory, times: np.ndarray, noise: Noise, rng) -> np.ndarray:
+    """The swivel encoders at the cables' sample ``times`` (they share the JointState): the
+    angle each pulley of ``truth`` has swivelled to (:func:`.world.swivel_angles`) plus its
+    offset, with white noise of ``noise.swivel``."""
+    position, rotation, _, _, _ = traj.evaluate(times)
+    offsets = truth.sensor_and_values("swivels")[1]
+    clean = swivel_angles(truth, position, rotation) + offsets
+    return clean + rng.normal(0.0, noise.swivel, clean.shape)
+
+
 def record(
     truth: Geometry,
     model: Geometry,
@@ -418,9 +430,10 @@ def record(
     as force sensors measure them (``tension_noise`` newtons of white noise per sample;
     the statics of each sampled pose, motion's dynamics left out).
 
-    The inclinometers recorded are those the ``model``'s sensors have (none, one or two).
-    The draws from ``rng`` come in a fixed order (poses, cables, inclinometer 1, inclinometer 2,
-    dropouts), so that a recording is reproduced from its seed."""
+    The inclinometers recorded are those the ``model``'s sensors have (none, one or two), and
+    the swivel encoders where it has them. The draws from ``rng`` come in a fixed order (poses,
+    cables, inclinometer 1, inclinometer 2, dropouts, swivels), so that a recording is
+    reproduced from its seed."""
     robot = ChangingRobot(truth, plan.changes)
     if robot.changing and world is not None:
         raise ValueError("a changing robot is recorded with point anchors and rigid cables (no world)")
@@ -434,8 +447,13 @@ def record(
     tilts = [_record_inclinometer(k, robot, traj, plan, noise, rng) for k in present]
     drops = _draw_dropouts(plan, traj.duration, rng, 1 + len(present))
     cables, tilts = _silenced(cables, tilts, drops)
+    swivels = None
+    if model.sensors.get("swivels") is not None:
+        swivels = _record_swivels(truth, traj, cables.times, noise, rng)
     t0 = plan.start_time
     sensors = {"noise_cable": float(noise.cable), "noise_tilt": float(noise.tilt), **plan.sensor_errors()}
+    if swivels is not None:
+        sensors["noise_swivel"] = float(noise.swivel)
     if world is not None:
         sensors["tension_noise"] = float(tension_noise)
     return Recording(
@@ -452,4 +470,5 @@ def record(
         sensors=sensors,
         efforts=cables.efforts,
         inclinometers=tuple(present),
+        swivels=swivels,
     )

@@ -5,7 +5,9 @@ sample-level streams of a recording are :mod:`.recording`'s.
 
 An inclinometer reads the angle of its sensitive axis above the horizontal, its axis turned
 into A by the platform's rotation and its mount on the platform (the first one's axis is B's
-x axis, the second's turned by 90 deg + gamma about B's z), with its own scale and bias."""
+x axis, the second's turned by 90 deg + gamma about B's z), with its own scale and bias.
+A swivel encoder reads the angle its pulley has swivelled to from its housing's zero
+(:func:`.world.swivel_angles`, the pulley's own state in the world) plus its offset."""
 
 from __future__ import annotations
 
@@ -16,6 +18,7 @@ import numpy as np
 from ..model.robot import Noise
 from ..model.rotations import rot_z
 from ..model.sensors import Sensor
+from .world import swivel_angles
 
 
 def inclinometer_tilts(
@@ -40,10 +43,12 @@ class SensorWorld(NamedTuple):
     noise-free readings (N, rows) of the configured ``sensor`` whose own parameters are the
     truth's ``values``, at poses (N, 3) m and (N, 3, 3) B to A; ``noise(sensor, noise)``, one
     sample's standard deviation (the :class:`~..model.robot.Noise` given, or the sensor's
-    own setting)."""
+    own setting); ``of_robot``: ``readings`` takes the truth geometry too, as a fifth
+    argument (a sensor on the robot's own parts: the pulleys)."""
 
     readings: Callable
     noise: Callable
+    of_robot: bool = False
 
 
 def _tilts(sensor, values, _position, rotation) -> np.ndarray:
@@ -53,14 +58,28 @@ def _tilts(sensor, values, _position, rotation) -> np.ndarray:
     return inclinometer_tilts(rotation, np.eye(3), gamma, bias, scale, present)
 
 
-WORLDS: dict[str, SensorWorld] = {"inclinometers": SensorWorld(_tilts, lambda _sensor, noise: noise.tilt)}
+def _swivels(_sensor, values, position, rotation, truth) -> np.ndarray:
+    """(Each encoder's zero sits ``-offset`` from its housing's x axis.)"""
+    return swivel_angles(truth, position, rotation) + values
 
 
-def dwell_readings(sensor: Sensor, values: np.ndarray, position, rotation, noise: Noise) -> tuple[np.ndarray, float]:
+WORLDS: dict[str, SensorWorld] = {
+    "inclinometers": SensorWorld(_tilts, lambda _sensor, noise: noise.tilt),
+    "swivels": SensorWorld(_swivels, lambda _sensor, noise: noise.swivel, of_robot=True),
+}
+
+
+def dwell_readings(
+    sensor: Sensor, values: np.ndarray, position, rotation, noise: Noise, truth=None
+) -> tuple[np.ndarray, float]:
     """The noise-free readings (N, rows) of ``sensor`` (parameters ``values``, the truth's)
-    at these poses, and the standard deviation of one of its samples."""
+    at these poses of the robot ``truth`` (its geometry), and the standard deviation of one
+    of its samples."""
     world = WORLDS[sensor.kind]
-    return world.readings(sensor, values, position, np.asarray(rotation, dtype=float)), world.noise(sensor, noise)
+    robot = (truth,) if world.of_robot else ()
+    return world.readings(sensor, values, position, np.asarray(rotation, dtype=float), *robot), world.noise(
+        sensor, noise
+    )
 
 
 def sample_noise(sensor: Sensor, noise: Noise) -> float:

@@ -54,7 +54,7 @@ def measure(
     scale = 1.0 / np.sqrt(samples)
     parts = [(readings + rng.normal(0.0, noise.cable * scale, readings.shape), noise.cable * scale)]
     for sensor, values in zip(sensors.others, seen.sensor_values):
-        clean, sd = dwell_readings(sensor, values, position, rotation, noise)
+        clean, sd = dwell_readings(sensor, values, position, rotation, noise, seen)
         parts.append((clean + rng.normal(0.0, sd * scale, clean.shape), sd * scale))
     stretch = None
     if world is not None and world.elastic:

@@ -80,16 +80,37 @@ def _leave_angles(p, c, n, e, r):
     return 0.5 * (lo + hi)
 
 
-def _in_plane_directions(v: np.ndarray, e: np.ndarray) -> np.ndarray:
-    """The unit directions (K, 3), perpendicular to ``e``, toward which the pulleys' planes
-    swivel to hold the points at ``v`` (K, 3) from a_i: a fixed reference perpendicular to e
-    turned about e by the angle of v's projection."""
+def _housing_axes(e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each pulley housing's in-plane axes (K, 3) x and y = e x x, perpendicular to ``e``:
+    x is A's x axis (its y axis where ``|e . x| >= 0.9``) with its part along e removed. A
+    swivel encoder's zero is the housing's x."""
     ref = np.where(np.abs(e[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
     x = ref - np.sum(ref * e, axis=1, keepdims=True) * e
     x /= np.linalg.norm(x, axis=1, keepdims=True)
-    y = np.cross(e, x)
+    return x, np.cross(e, x)
+
+
+def _in_plane_directions(v: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """The unit directions (K, 3), perpendicular to ``e``, toward which the pulleys' planes
+    swivel to hold the points at ``v`` (K, 3) from a_i: the housing's x axis turned about e
+    by the angle of v's projection."""
+    x, y = _housing_axes(e)
     angle = np.arctan2(np.sum(v * y, axis=1), np.sum(v * x, axis=1))[:, None]
     return np.cos(angle) * x + np.sin(angle) * y
+
+
+def swivel_angles(truth: Geometry, position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+    """The angle (N, m; radians, in (-pi, pi]) each pulley of ``truth`` has swivelled to at
+    these poses: the direction of its plane (where it turned to hold the platform point)
+    from its housing's x axis, right-handed about its axis."""
+    position = np.asarray(position, dtype=float).reshape(-1, 3)
+    rotation = np.asarray(rotation, dtype=float).reshape(-1, 3, 3)
+    points = position[:, None, :] + np.einsum("njk,ik->nij", rotation, truth.platform)  # (N, m, 3)
+    e = np.broadcast_to(truth.pulley_axes, points.shape).reshape(-1, 3)
+    plane = _in_plane_directions((points - truth.base[None]).reshape(-1, 3), e)
+    x, y = _housing_axes(e)
+    angles = np.arctan2(np.sum(plane * y, axis=1), np.sum(plane * x, axis=1))
+    return angles.reshape(points.shape[:2])
 
 
 def cable_paths(truth: Geometry, position: np.ndarray, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -129,7 +129,8 @@ class Stream:
     """One stream of samples a rest pose averages (:mod:`~cable_calibration.online.rest_poses`),
     besides the cable lengths that make the dwell: ``name`` (for counts and reasons:
     ``rejected_<name>_silent``), the sensor's ``rows`` its channels fill, where its messages
-    come from (``topic``, ``message`` type, the ``adapter`` function of ``msg_adapters``
+    come from (``topic``: "" for the cables' JointState, ``message`` type, the ``adapter``
+    function of ``msg_adapters``
     that turns one message into the channels' values and its keyword ``options``), and the
     rules: ``noise`` (one sample's standard deviation, a floor of the spread), ``min_samples``
     (fewer in a dwell: the sensor was silent), ``max_spread`` (a robust spread above it: the
@@ -167,6 +168,7 @@ class Sensor:
     reading_shown: ClassVar[tuple[float, str]]  # how a person reads its rows: factor, unit (1e6, "um")
     rms_name: ClassVar[str]  # calibration.residual_rms_<rms_name>
     record_fields: ClassVar[tuple[str, str, str]]  # a rest pose's values, sigmas and counts as saved
+    periodic: ClassVar[bool] = False  # readings are angles compared modulo 2 pi (:meth:`wrap`)
 
     # --- structure ----------------------------------------------------------------------
     def configured(self) -> "Sensor | None":
@@ -174,6 +176,16 @@ class Sensor:
         have a topic), or None when they configure none. Raises
         :class:`~cable_calibration.errors.ConfigError` for settings that contradict each other."""
         return self
+
+    def mismatch(self, _cables) -> str | None:
+        """Why it cannot measure a robot of these ``cables`` (configured; e.g. swivel encoders
+        on point anchors), in words, or None."""
+        return None
+
+    def wrap(self, differences: np.ndarray) -> np.ndarray:
+        """Differences of its readings (model minus measurement, (N, rows)) as compared: the
+        same, or modulo a period for a :attr:`periodic` kind."""
+        return differences
 
     def structure(self) -> Hashable:
         """What the packed vector and the model depend on (not the settings)."""
@@ -258,6 +270,12 @@ class Sensor:
         first order), for :func:`~cable_calibration.estimation.identifiability.gauge_basis`:
         zero for parameters that no frame change moves."""
         return np.zeros(len(values))
+
+    def reframed(self, _geometry, values: np.ndarray, _rotation: np.ndarray) -> np.ndarray:
+        """Its own parameters once frame A is turned by ``rotation`` (3, 3; its columns the
+        new axes in the old; :func:`~cable_calibration.model.convention.to_convention`), the
+        same readings explained: unchanged for parameters no frame of A enters."""
+        return values
 
     # --- the reading model --------------------------------------------------------------
     def jacobian_table(self, layout) -> np.ndarray:

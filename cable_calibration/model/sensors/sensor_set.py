@@ -36,6 +36,9 @@ class SensorSet:
         kinds = [s.kind for s in self.others]
         if Cables.kind in kinds or len(set(kinds)) != len(kinds):
             raise GeometryError(f"a sensor set holds the cables and at most one sensor of each other kind, got {kinds}")
+        why = next((w for w in (s.mismatch(self.cables) for s in self.others) if w), None)
+        if why is not None:
+            raise GeometryError(why)
 
     @cached_property
     def all(self) -> tuple[Sensor, ...]:
@@ -119,6 +122,19 @@ class SensorSet:
     def net_equations(self) -> int:
         """What a rest pose tells of the geometry once its 6 pose unknowns are spent."""
         return self.rows - 6
+
+    @cached_property
+    def periodic(self) -> tuple[tuple[Sensor, slice], ...]:
+        """The sensors whose readings are compared modulo a period, with their rows."""
+        return tuple((s, rows) for s, rows in zip(self.all, self.row_slices) if s.periodic)
+
+    def difference(self, model: np.ndarray, measured: np.ndarray) -> np.ndarray:
+        """Residuals ``model - measured`` (..., rows), each periodic sensor's wrapped
+        (:meth:`~.contract.Sensor.wrap`): the one way readings are compared."""
+        out = model - measured
+        for sensor, rows in self.periodic:
+            out[..., rows] = sensor.wrap(out[..., rows])
+        return out
 
     # --- dwells and messages --------------------------------------------------------------
     @cached_property

@@ -9,8 +9,9 @@ from .cables import Cables
 from .contract import Sensor
 from .inclinometers import Inclinometers
 from .sensor_set import SensorSet
+from .swivels import SwivelEncoders
 
-KINDS: tuple[type[Sensor], ...] = (Cables, Inclinometers)
+KINDS: tuple[type[Sensor], ...] = (Cables, Inclinometers, SwivelEncoders)
 BY_KIND: dict[str, type[Sensor]] = {k.kind: k for k in KINDS}
 
 

@@ -1,0 +1,123 @@
+# The eight-cable suspended robot of config/eight_cable_robot.yaml with a swivel encoder on
+# each pulley (an IRMA8-class robot's): the angle each pulley has swivelled to about its axis,
+# in the cables' JointState under robot.swivel_joints, besides the two inclinometers. A ROS 2
+# params file for node `cable_calibration`. Units: metres, radians, kilograms, newtons,
+# seconds. Write doubles with a decimal point. Cable numbers are 1-based.
+cable_calibration:
+  ros__parameters:
+    robot:
+      name: "eight_cable_swivel"     # a saved state of another robot name is refused
+      cable_joints: ["cable_1", "cable_2", "cable_3", "cable_4", "cable_5", "cable_6", "cable_7", "cable_8"]  # JointState names, cable order
+      swivel_joints: ["swivel_1", "swivel_2", "swivel_3", "swivel_4", "swivel_5", "swivel_6", "swivel_7", "swivel_8"]  # JointState names of the pulleys' swivel encoders, cable order
+      home_depth: 1.8                # m, platform centroid under the pulleys' centroid at home
+      home_yaw: 0.0                  # rad about the vertical
+      mass: 20.0                      # kg, platform mass (static tensions)
+      center_of_mass: [0.2, -0.15, 0.025]  # m, in frame B
+      tension_min: 5.0                # N, some distribution of tensions at least this ...
+      tension_max: 1500.0             # N, ... and at most this must hold the platform
+      cable_stiffness: [200000.0, 200000.0, 200000.0, 200000.0, 200000.0, 200000.0, 200000.0, 200000.0]  # N, EA per cable (polymer cable)
+    nominal:
+      # frame A: origin at a1, x toward a3, z up; a_i where each cable meets its pulley, m
+      base_attachments: [0.0, 0.0, 0.0,  -0.12, 0.12, 0.0,  3.76, 0.0, 0.0,  3.88, 0.12, 0.0,  3.76, 3.0, 0.0,  3.88, 2.88, 0.0,  0.0, 3.0, 0.0,  -0.12, 2.88, 0.0]
+      # frame B = inclinometer frame, b1 at its origin, m
+      platform_attachments: [0.0, 0.0, 0.0,  0.4, -0.3, 0.25,  0.4, 0.0, 0.0,  0.0, -0.3, 0.25,  0.4, -0.3, 0.0,  0.0, 0.0, 0.25,  0.0, -0.3, 0.0,  0.4, 0.0, 0.25]
+      cable_offsets: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # m, true length = encoder reading + offset
+      pulley_radii: [0.04, 0.04, 0.04, 0.04, 0.04, 0.04, 0.04, 0.04]   # m, swivelling pulleys
+      pulley_axes: [0.0, 0.0, 1.0,  0.0, 0.0, 1.0,  0.0, 0.0, 1.0,  0.0, 0.0, 1.0,  0.0, 0.0, 1.0,  0.0, 0.0, 1.0,  0.0, 0.0, 1.0,  0.0, 0.0, 1.0]  # unit swivel axes in frame A: each cable comes up its corner post
+      inclinometer_gamma: 0.0        # rad, non-perpendicularity of the two inclinometers
+      inclinometer_bias: [0.0, 0.0]  # rad, zero bias of inclinometers 1, 2 (reading = scale alpha + bias)
+      inclinometer_scale: [1.0, 1.0] # scale factor of inclinometers 1, 2 (1.0 = no scale error)
+    convention:                      # which points fix the 7 unidentifiable quantities
+      base_origin: 1                 # a1 at the origin of A
+      base_x_axis: 3                 # A's x axis toward a3 (a3.y = 0), the next corner
+      platform_origin: 1             # b1 at the origin of B
+      base_plane: 5                  # without inclinometers: a5 in A's xy plane (A's tilt)
+      platform_x_axis: 3             # without inclinometers: B's x axis toward b3
+      platform_plane: 5              # with fewer than two: b5 in B's xy plane
+    workspace:                       # where poses are planned and suggested, around the home pose (robot.home_*)
+      horizontal: 0.5                # m, platform centroid within +- this of home along x and y
+      vertical: 0.3                  # m, ... and along z
+      tilt: 0.17453292519943295      # rad (10 deg), roll and pitch within +- this
+      yaw: 0.17453292519943295       # rad (10 deg), about the vertical within +- this of home_yaw
+      tension_margin: 1.5            # sd, planned and suggested poses keep static tensions this far inside the limits
+    topics:                          # sensor_msgs/JointState and sensor_msgs/Imu topics
+      joint_states: "/joint_states"  # position = encoder cable length (m), joints robot.cable_joints
+      inclinometer_1: "/inclinometer_1/imu"
+      inclinometer_1_axis: "x"       # sensitive axis in the Imu frame (x, y or z)
+      inclinometer_2: "/inclinometer_2/imu"  # a dual-axis device: the same topic as inclinometer_1 ...
+      inclinometer_2_axis: "x"       # ... with axis "y"
+    rest:                            # dwell detection (rest poses)
+      length_tolerance: 0.0001       # m, every cable within this of the dwell mean
+      min_duration: 1.0              # s, shortest usable dwell after settling and trimming
+      settle_time: 0.5               # s, dropped at the start of a dwell (platform swinging)
+      trim_time: 0.1                 # s, dropped at the end (motion starting)
+      max_gap: 0.25                  # s, a longer pause of the cable stream ends a dwell
+      max_latency: 0.5               # s, a finished dwell waits this long for late tilt samples
+      min_tilt_samples: 10           # fewer in a dwell: that inclinometer is silent
+      max_tilt_spread: 0.0001        # rad, robust tilt spread above which the platform is not at rest
+      outlier_threshold: 5.0         # MADs from the dwell median beyond which a sample is dropped
+    window:
+      size: 100                      # most rest poses kept
+      min_poses: 30                  # fewest before an identification runs
+      max_age_s: 604800.0            # s (a week, stamp time), older poses leave the window
+    noise:
+      cable: 1.0e-05                 # m, standard deviation of one encoder sample
+      tilt: 1.7453292519943296e-05   # rad (0.001 deg), of one inclinometer sample
+      swivel: 0.001                  # rad, of one swivel encoder sample
+      cable_resolution: 0.0          # m, encoder count (quantization step); 0.0 = none
+    prior:                           # manufacturing tolerance around the nominal (0.0 = none)
+      base_sigma: 0.05               # m
+      platform_sigma: 0.05           # m
+      offset_sigma: 0.05             # m
+      gamma_sigma: 0.05              # rad
+      inclinometer_bias_sigma: 0.0008726646259971648  # rad (0.05 deg, a datasheet's zero offset)
+      inclinometer_scale_sigma: 0.001  # scale factor (0.1 %, a datasheet's sensitivity error)
+      swivel_offset_sigma: 0.1       # rad, each swivel encoder's offset around 0 (robots with swivel encoders)
+      pulley_radius_sigma: 0.005     # m, robots with pulleys
+    identification:
+      period_s: 60.0                 # s (stamp time) between identifications, when new poses came
+      max_iterations: 100            # Levenberg-Marquardt iterations
+      loss: "cauchy"                 # linear | huber | cauchy (cauchy: outliers barely count)
+      loss_scale: 3.0                # robust threshold, in standard deviations
+      max_chi2_dof: 10.0             # above: reported as a poor fit, never accepted
+    state:
+      file: ""                       # state file; "": $ROS_HOME/cable_calibration/<robot.name>.state.json
+      params_file: ""                # ~/save writes here; "": beside the state file
+      report_dir: ""                 # ~/save writes the calibration report here; "": <robot.name>.report beside the params file
+    diagnostics:
+      silent_after_s: 2.0            # s (wall time) without a message on a topic: reported silent
+    acceptance:                      # a new estimate replaces the geometry only if ...
+      auto_apply: true               # false: an accepted estimate waits as candidate.* for ~/apply or ~/reject
+      holdout_fraction: 0.2          # ... on this share of the window, held out of the trial fit,
+      holdout_tolerance: 2.0         # ... it scores no more than this many standard errors worse,
+      min_holdout: 4                 # ... on at least this many held-out poses,
+      max_holdout_excess: 10.0       # ... it explains them within this multiple of what noise and its uncertainty give,
+      negligible_position: 5.0e-05   # m: held-out poses moving less than this (rms) make a worse score unfelt,
+      negligible_rotation: 5.0e-05   # rad: ... and turning less than this,
+      max_condition: 100000.0        # ... the scaled identification Jacobian is conditioned below this,
+      max_std: 0.005                 # m, ... no length has a larger standard deviation,
+      max_deviation: 0.15            # m, ... no coordinate or offset moved further from the nominal,
+      max_gamma_deviation: 0.1       # rad, ... nor gamma,
+      max_bias_deviation: 0.01       # rad, ... nor an inclinometer's zero bias,
+      max_scale_deviation: 0.02      # ... nor an inclinometer's scale factor.
+      max_swivel_offset_deviation: 0.5  # rad, ... nor a swivel encoder's offset.
+      misfit_factor: 2.0             # residuals this many times the dwells' noise show a model error;
+      misfit_gain: 0.1               # with one, a new estimate must beat the current on held-out poses by 10 %.
+    change:                          # changes of the robot while it works (see docs/estimator.md)
+      enabled: true                  # test each new rest pose against the current geometry
+      false_alarm_poses: 10000.0     # rest poses between false alarms on a robot that does not change
+      memory: 50                     # change points tested: up to this many of the latest rest poses
+      min_poses: 3                   # a change must show in at least this many rest poses
+      recovery_poses: 10             # after a change, identify again with this many poses of the changed robot
+      track_drift: true              # follow creeping encoder offsets with a rate per cable
+    lifecycle:
+      autostart: true                # configure and activate at start; false: wait for a lifecycle manager
+    markers:                         # ~/markers (visualization_msgs/MarkerArray, latched)
+      frame_id: "cable_base"         # TF frame of the base frame A
+      ellipsoid_scale: 100.0         # 3-sigma ellipsoids drawn this many times their size
+    guidance:                        # ~/next_poses (geometry_msgs/PoseArray, latched): where the robot should rest next
+      enabled: true                  # suggest, off the executor, after each identification and each new rest pose
+      count: 5                       # poses suggested, best first
+      candidates: 400                # random feasible poses of the workspace they are chosen from
+      criterion: "i_optimal"         # i_optimal: predicted mean platform-pose variance; d_optimal: log det
+      change_weight: 3.0             # after a change, the suspected groups' variance counts this many times the pose variance
