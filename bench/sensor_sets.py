@@ -2,15 +2,17 @@
 
 For the eight-cable pulley robot (swivelling pulleys, elastic cables whose tensions the
 driver measures) and the paper's six-cable robot, one row per sensor set: the cables alone
-(where m >= 7: six cables alone are refused), with one inclinometer, with two. Data come
-from the simulator's world (:mod:`cable_calibration.sim.world`, the inclinometers' tilts from
+(where m >= 7: six cables alone are refused), with one inclinometer, with two; on the pulley
+robot also with swivel encoders (``noise.swivel``, 1 mrad per sample), alone and with two
+inclinometers. Data come from the simulator's world (:mod:`cable_calibration.sim.world`, the
+inclinometers' tilts and the pulleys' swivel angles from
 :mod:`cable_calibration.sim.sensor_world`): ``--poses`` rest poses chosen D-optimally among
 300 feasible ones, each the mean of 200 samples (2 s dwells at 100 Hz) of an encoder of
 ``--cable-noise`` (20 um) per sample and inclinometers of 0.001 deg. The fit starts from
 ``--start`` (``oracle``: the truth; ``nominal``: the design), under the default prior, the
 noise components refitted; the pulley radii ``--radii`` held at the nominal and/or
-``estimated`` (a row each); ``--true-radii nominal`` makes the simulated robot's radii the nominal ones
-(the reference's case: held at the truth), ``real`` keeps its own.
+``estimated`` (a row each); ``--true-radii nominal`` makes the simulated robot's radii the
+nominal ones (the reference's case: held at the truth), ``real`` keeps its own.
 
 Per row, over seeds: rest poses, chi2/dof, the RMS of error / reported standard deviation
 over the free parameters (the truth expressed in the same frame convention as the estimate,
@@ -41,6 +43,7 @@ from cable_calibration.model.geometry import FrameConvention  # noqa: E402
 from cable_calibration.model.robot import Noise, Physics, Workspace  # noqa: E402
 from cable_calibration.model.sensors import SensorSet, default_sensors  # noqa: E402
 from cable_calibration.model.sensors.inclinometers import Inclinometers  # noqa: E402
+from cable_calibration.model.sensors.swivels import SwivelEncoders  # noqa: E402
 from cable_calibration.sim.accuracy import platform_point_error  # noqa: E402
 from cable_calibration.sim.simulation import sample_poses, simulate_calibration  # noqa: E402
 from cable_calibration.sim.world import World  # noqa: E402
@@ -51,11 +54,16 @@ CONVENTION = FrameConvention()
 
 
 def sensor_sets(n_cables: int, pulleys: bool) -> dict[str, SensorSet]:
-    """The sets of a robot of ``n_cables`` cables: alone (m >= 7), one inclinometer, two."""
+    """The sets of a robot of ``n_cables`` cables: alone (m >= 7), one inclinometer, two; with
+    pulleys, swivel encoders alone and with two inclinometers."""
     two = default_sensors(n_cables, pulleys)
     sets = {"+ 1 inclinometer": SensorSet(two.cables, (Inclinometers(present=(0,)),)), "+ 2 inclinometers": two}
     if n_cables >= 7:
         sets = {"cables alone": SensorSet(two.cables, ()), **sets}
+    if pulleys:
+        swivels = SwivelEncoders(n_pulleys=n_cables)
+        sets["+ swivel"] = SensorSet(two.cables, (swivels,))
+        sets["+ 2 incl. + swivel"] = SensorSet(two.cables, (*two.others, swivels))
     return sets
 
 

@@ -348,3 +348,41 @@ def test_simulate_swivel_on_point_anchors_is_refused_saying_why(tmp_path, capsys
 
     assert main(["simulate", "--swivel", "0.001", "--poses", "5", "--out", str(tmp_path / "b")]) == 2
     assert "this robot has none" in capsys.readouterr().err
+
+
+# --- change detection: "swivel encoder 3 slipped" ---------------------------------------------
+def test_a_slipped_swivel_encoder_is_found_and_named():
+    """The eight-cable robot with swivels identified on 60 rest poses; fresh poses from the
+    same robot raise nothing, and from the tenth on encoder 3's zero slipped by 0.5 deg:
+    found within ten poses and named alone."""
+    from cable_calibration.estimation.observability import projected_residuals
+    from cable_calibration.model.pose_refinement import refine_poses
+    from cable_calibration.online.change_detection import ChangeDetector, ChangeSettings
+    from cable_calibration.sim.simulation import measure
+
+    convention = FrameConvention()
+    truth = _truth()
+    workspace, physics = eight_cable_robot.workspace(), eight_cable_robot.physics()
+    rng = np.random.default_rng(21)
+    data = simulate_calibration(truth, truth, 200, 60, rng, workspace=workspace, physics=physics, samples=100)
+    fit = identify(data.observations, truth, convention=convention, position0=data.position, rotation0=data.rotation)
+    free = fit.free_indices
+    f = information_factors(fit.geometry, fit.position, fit.rotation, data.observations.sigmas)[:, :, free]
+    cov = np.linalg.inv(np.einsum("nki,nkj->ij", f, f))
+    slipped = truth.with_sensor_values("swivels", TRUE_OFFSETS + np.deg2rad(0.5) * (np.arange(8) == 2))
+    detector = ChangeDetector(ChangeSettings(), convention, fit.geometry.layout)
+    detector.arm(fit.geometry, cov)
+    position, rotation = _poses(truth, 30, 22)
+    found = []
+    for k in range(30):
+        robot = truth if k < 10 else slipped
+        obs = measure(robot, position[k : k + 1], rotation[k : k + 1], rng, samples=100)
+        p, r, _ = refine_poses(fit.geometry, obs, position[k], rotation[k])
+        z, factor = projected_residuals(fit.geometry, p, r, obs.values, obs.sigmas)
+        change = detector.add(float(k), float(k) + 0.5, z[0], factor[0][:, free], fit.geometry.to_vector()[free])
+        if change is not None:
+            found.append((k, change))
+            break
+    assert found and 10 <= found[0][0] < 20, found
+    words = found[0][1].describe()
+    assert words.startswith("swivel encoder 3 slipped by +0.") and ";" not in words, words

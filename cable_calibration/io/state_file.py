@@ -47,6 +47,8 @@ _OPTIONAL = frozenset(
     {
         "nominal_rms_cable",
         "nominal_rms_tilt",
+        "residual_rms_swivel",
+        "nominal_rms_swivel",
         "noise",
         "offset_rates",
         "changes_detected",

@@ -82,7 +82,7 @@ class ChangeSettings:
 class ParameterGroup:
     """A small group of parameters that can change together (a sensor's
     :class:`~..model.sensors.ChangeGroup` over the convention's free parameters): ``name``
-    in words, ``kind`` how its change is said ('point', 'offset', 'mounting' or 'angles'),
+    in words, ``kind`` how its change is said ('point', 'offset', 'mounting', 'angles' or 'slip'),
     ``cable`` (0-based, -1 for none), ``labels`` of its coordinates, and ``basis`` (P, d):
     how a change of its d coordinates moves the convention's P free parameters (to first
     order). For an anchor, a point or an offset the basis picks their free parameters; for
@@ -148,6 +148,8 @@ class GroupChange:
         if g.kind == "mounting":
             words = ", ".join(f"{np.rad2deg(v):.3f}" for v in self.delta)
             return f"{g.name}: platform frame turned ({words}) deg +- {np.rad2deg(sd):.3f}"
+        if g.kind == "slip":  # one angle's zero: "swivel encoder 3 slipped by +0.573 deg"
+            return f"{g.name} by {np.rad2deg(self.delta[0]):+.3f} deg +- {np.rad2deg(sd):.3f}"
         words = ", ".join(f"{label} {np.rad2deg(v):+.4f} deg" for label, v in zip(g.labels, self.delta))
         return f"{g.name} changed: {words} +- {np.rad2deg(sd):.4f}"
 

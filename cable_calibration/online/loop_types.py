@@ -84,6 +84,7 @@ class CalibrationState:
     status: str = "nominal"
     residual_rms_cable: float = float("nan")
     residual_rms_tilt: float = float("nan")
+    residual_rms_swivel: float = float("nan")  # rad (the swivel encoders'; NaN without them)
     chi2_dof: float = float("nan")
     poses_used: int = 0
     condition_number: float = float("nan")
@@ -91,6 +92,7 @@ class CalibrationState:
     updates: int = 0
     nominal_rms_cable: float = float("nan")
     nominal_rms_tilt: float = float("nan")
+    nominal_rms_swivel: float = float("nan")
     noise: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
     offset_rates: np.ndarray = field(default_factory=lambda: np.zeros(N_CABLES))
     changes_detected: int = 0

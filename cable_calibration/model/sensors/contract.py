@@ -113,9 +113,9 @@ class ChangeGroup:
     """A small group of parameters that can change together, for change detection: ``name``
     in words, ``style`` how its change is said (``offset``: one length; ``point``: a point
     moved, labels ``x y z``; ``mounting``: frame B turned, a rotation vector; ``angles``:
-    angles named by their labels), ``cable`` (0-based; -1 for none), ``labels`` of its
-    coordinates and ``basis`` (P, d): how a change of its d coordinates moves the layout's P
-    parameters, to first order."""
+    angles named by their labels; ``slip``: one angle's zero slipped), ``cable`` (0-based;
+    -1 for none), ``labels`` of its coordinates and ``basis`` (P, d): how a change of its d
+    coordinates moves the layout's P parameters, to first order."""
 
     name: str
     style: str

@@ -237,7 +237,7 @@ class SwivelEncoders(Sensor):
         for i in range(self.n_pulleys):
             basis = np.zeros((layout.n_params, 1))
             basis[offsets.start + i, 0] = 1.0
-            groups.append(ChangeGroup(f"swivel encoder {i + 1} slipped", "angles", i, (f"swivel{i + 1}",), basis))
+            groups.append(ChangeGroup(f"swivel encoder {i + 1} slipped", "slip", i, (f"swivel{i + 1}",), basis))
         return tuple(groups)
 
     # --- messages and dwells ------------------------------------------------------------
