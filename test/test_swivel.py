@@ -386,3 +386,46 @@ def test_a_slipped_swivel_encoder_is_found_and_named():
     assert found and 10 <= found[0][0] < 20, found
     words = found[0][1].describe()
     assert words.startswith("swivel encoder 3 slipped by +0.") and ";" not in words, words
+
+
+# --- a real node over DDS ------------------------------------------------------------------------
+def test_a_node_publishes_and_calibrates_the_swivel_offsets(ros, tmp_path, swivel_bag):
+    """The swivel params file in a real node: it reads the swivel angles from the cables'
+    JointState of the simulated bag (played fast) and publishes ``geometry.swivel_offsets``
+    and ``calibration.std.swivel_offsets`` (m doubles, rad) and ``calibration.noise.swivel``."""
+    import subprocess
+
+    import yaml
+    from ros_helpers import NodeProcess, run_cli
+
+    from cable_calibration.cli.simulate_bag import read_truth, truth_path
+
+    tree = yaml.safe_load(SWIVEL_FILE.read_text())["cable_calibration"]
+    del tree["ros__parameters"]["state"]  # the node's own state file in tmp_path (NodeProcess)
+    params = tmp_path / "swivel.yaml"
+    params.write_text(yaml.safe_dump({"/**": tree}))
+    name = "cc_swivel"
+    node = NodeProcess(tmp_path, name, params_files=(params,))
+    client = ros.client(name)
+    names = ["geometry.swivel_offsets", "calibration.std.swivel_offsets", "calibration.noise.swivel"]
+    try:
+        node.wait_up(client)
+        before = client.get(names)
+        assert before["geometry.swivel_offsets"] == [0.0] * 8
+        player = subprocess.run(
+            run_cli("play", str(swivel_bag), "--rate", "5", "--wait", "20"), capture_output=True, text=True, timeout=300
+        )
+        assert player.returncode == 0, player.stderr
+        ros.diagnostics.wait(name, lambda s, _v: "no data for a while" in s.message, 30, "saying the sensors are quiet")
+        client.trigger("calibrate_now")
+        values = client.get(["calibration.status", *names])
+        assert values["calibration.status"] == "calibrated"
+        truth = offsets_of(read_truth(truth_path(swivel_bag)))
+        assert np.max(np.abs(wrap(np.array(values["geometry.swivel_offsets"]) - truth))) < 1e-3
+        std = np.array(values["calibration.std.swivel_offsets"])
+        assert (
+            std.shape == (8,) and np.all((std > 0) & (std < 1e-3)) and 3e-4 < values["calibration.noise.swivel"] < 3e-3
+        )
+    finally:
+        assert node.stop() == 0
+    assert "Traceback" not in node.text()
