@@ -399,10 +399,15 @@ def _silenced(
     return cables, tilts
 
 
-def _record_swivels(truth: Geometry, traj: _Trajectory, times: np.ndarray, noise: Noise, rng) -> np.ndarray:
-    """The swivel encoders at the cables' sample ``times`` (they share the JointState): the
-    angle each pulley of ``truth`` has swivelled to (:func:`.world.swivel_angles`) plus its
-    offset, with white noise of ``noise.swivel``."""
+def _record_swivels(
+    truth: Geometry, model: Geometry, traj: _Trajectory, times: np.ndarray, noise: Noise, rng
+) -> np.ndarray | None:
+    """The swivel encoders at the cables' sample ``times`` (they share the JointState), where
+    the ``model``'s sensors have them (else None): the angle each pulley of ``truth`` has
+    swivelled to (:func:`.world.swivel_angles`) plus its offset, with white noise of
+    ``noise.swivel``."""
+    if model.sensors.get("swivels") is None:
+        return None
     position, rotation, _, _, _ = traj.evaluate(times)
     offsets = truth.sensor_and_values("swivels")[1]
     clean = swivel_angles(truth, position, rotation) + offsets
@@ -447,13 +452,10 @@ def record(
     tilts = [_record_inclinometer(k, robot, traj, plan, noise, rng) for k in present]
     drops = _draw_dropouts(plan, traj.duration, rng, 1 + len(present))
     cables, tilts = _silenced(cables, tilts, drops)
-    swivels = None
-    if model.sensors.get("swivels") is not None:
-        swivels = _record_swivels(truth, traj, cables.times, noise, rng)
+    swivels = _record_swivels(truth, model, traj, cables.times, noise, rng)
     t0 = plan.start_time
     sensors = {"noise_cable": float(noise.cable), "noise_tilt": float(noise.tilt), **plan.sensor_errors()}
-    if swivels is not None:
-        sensors["noise_swivel"] = float(noise.swivel)
+    sensors.update({} if swivels is None else {"noise_swivel": float(noise.swivel)})
     if world is not None:
         sensors["tension_noise"] = float(tension_noise)
     return Recording(
