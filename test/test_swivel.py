@@ -226,6 +226,8 @@ def test_swivels_on_a_robot_without_pulleys_are_refused_saying_why():
         Settings({"robot.swivel_joints": names})
     with pytest.raises(ConfigError, match="names 7 swivel encoders for 8 cables"):
         Settings(_with_pulleys({"robot.swivel_joints": names + ["swivel_7"]}))
+    with pytest.raises(ConfigError, match=r"share the names \['cable_8'\]"):
+        Settings(_with_pulleys({"robot.swivel_joints": names + ["swivel_7", "cable_8"]}))
     with pytest.raises(ConfigError, match="distinct non-empty names"):
         Settings(_with_pulleys({"robot.swivel_joints": ["s"] * 8}))
     with pytest.raises(GeometryError, match="has none"):

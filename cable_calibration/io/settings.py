@@ -183,6 +183,9 @@ class Settings:
         cables = _build(Cables, "", v, n_cables=m, pulleys=pulleys)
         others = [_build(kind, "", v).configured() for kind in KINDS if kind is not Cables]
         others = [s for s in others if s is not None]
+        shared = set(v["robot.swivel_joints"]) & set(v["robot.cable_joints"])
+        if shared:
+            raise ConfigError(f"robot.swivel_joints and robot.cable_joints share the names {sorted(shared)}")
         why = next((w for w in (s.mismatch(cables) for s in others) if w), None)
         if why is not None:
             raise ConfigError(why)
