@@ -285,6 +285,22 @@ def test_the_swivel_angles_come_by_name_from_the_cables_joint_state():
     assert router.accepted == {LENGTHS: 41} and not router.rejected
 
 
+def test_a_dwell_at_the_wrap_is_averaged_across_it():
+    """An encoder at rest reading about pi, its samples on both sides of the wrap (pi - e,
+    -pi + e): one dwell, its mean within the noise of pi (modulo 2 pi), not unsteady."""
+    router = _swivel_router()
+    rng = np.random.default_rng(1)
+
+    def at_the_wrap(_k, names, positions):
+        positions = list(positions)
+        positions[7] = float(wrap(np.pi + rng.normal(0.0, 1e-3)))  # swivel 1 (listed last of the swivels)
+        return names, positions
+
+    (pose,), _ = _dwell(router, at_the_wrap)
+    rows = router.calibrator.sensors.rows_of("swivels")
+    assert abs(wrap(pose.values[rows][0] - np.pi)) < 1e-3 and pose.sigmas[rows][0] < 1e-3
+
+
 @pytest.mark.parametrize(
     "spoil, reason",
     [

@@ -134,7 +134,8 @@ class Stream:
     that turns one message into the channels' values and its keyword ``options``), and the
     rules: ``noise`` (one sample's standard deviation, a floor of the spread), ``min_samples``
     (fewer in a dwell: the sensor was silent), ``max_spread`` (a robust spread above it: the
-    platform was not at rest; reason ``rejected_<unsteady>``)."""
+    platform was not at rest; reason ``rejected_<unsteady>``), ``period`` (0: none; 2 pi for
+    angles: a dwell's samples are taken around its first, whichever turn they were read in)."""
 
     name: str
     rows: tuple[int, ...]
@@ -146,6 +147,7 @@ class Stream:
     min_samples: int
     max_spread: float
     unsteady: str
+    period: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -256,6 +256,7 @@ class SwivelEncoders(Sensor):
                 MIN_SAMPLES,
                 SPREAD_FACTOR * self.noise,
                 "swivel_unsteady",
+                period=2.0 * np.pi,
             ),
         )
 
