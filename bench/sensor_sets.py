@@ -3,10 +3,12 @@
 For the eight-cable pulley robot (swivelling pulleys, elastic cables whose tensions the
 driver measures) and the paper's six-cable robot, one row per sensor set: the cables alone
 (where m >= 7: six cables alone are refused), with one inclinometer, with two, then the two
-with a laser tracker (15 um per sample), with motion capture (0.2 mm, 0.1 deg) and with all
-of them. Data come from the simulator's world (:mod:`cable_calibration.sim.world`, the other
-sensors' readings from :mod:`cable_calibration.sim.sensor_world`, the outside sensors where
-its laboratory has them): ``--poses`` rest poses chosen D-optimally among
+with a laser tracker (15 um per sample), with motion capture (0.2 mm, 0.1 deg); on the
+pulley robot with swivel encoders (``noise.swivel``, 1 mrad per sample), alone and with two
+inclinometers; and with all of them. Data come from the simulator's world
+(:mod:`cable_calibration.sim.world`, the other sensors' readings from
+:mod:`cable_calibration.sim.sensor_world`, the outside sensors where its laboratory has
+them): ``--poses`` rest poses chosen D-optimally among
 300 feasible ones, each the mean of 200 samples (2 s dwells at 100 Hz) of an encoder of
 ``--cable-noise`` (20 um) per sample and inclinometers of 0.001 deg. The fit starts from
 ``--start`` (``oracle``: the truth; ``nominal``: the design), under the default prior, the
@@ -54,6 +56,7 @@ from cable_calibration.model.sensors.mocap import Mocap  # noqa: E402
 from cable_calibration.model.sensors.tracker import Tracker  # noqa: E402
 from cable_calibration.sim.accuracy import platform_point_error, registration_error  # noqa: E402
 from cable_calibration.sim.sensor_world import LAB  # noqa: E402
+from cable_calibration.model.sensors.swivels import SwivelEncoders  # noqa: E402
 from cable_calibration.sim.simulation import sample_poses, simulate_calibration  # noqa: E402
 from cable_calibration.sim.world import World  # noqa: E402
 
@@ -64,7 +67,8 @@ CONVENTION = FrameConvention()
 
 def sensor_sets(n_cables: int, pulleys: bool) -> dict[str, SensorSet]:
     """The sets of a robot of ``n_cables`` cables: alone (m >= 7), one inclinometer, two, two
-    and a tracker, two and motion capture, all."""
+    and a tracker, two and motion capture; with pulleys, swivel encoders alone and with two
+    inclinometers; all."""
     two = default_sensors(n_cables, pulleys)
     tracker, mocap = Tracker(topic="t"), Mocap(topic="m")
     sets = {
@@ -76,6 +80,11 @@ def sensor_sets(n_cables: int, pulleys: bool) -> dict[str, SensorSet]:
     }
     if n_cables >= 7:
         sets = {"cables alone": SensorSet(two.cables, ()), **sets}
+    if pulleys:
+        swivels = SwivelEncoders(n_pulleys=n_cables)
+        sets["+ swivel"] = SensorSet(two.cables, (swivels,))
+        sets["+ 2 incl. + swivel"] = SensorSet(two.cables, (*two.others, swivels))
+        sets["all"] = SensorSet(two.cables, (*two.others, swivels, tracker, mocap))
     return sets
 
 

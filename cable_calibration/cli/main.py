@@ -10,7 +10,7 @@ import numpy as np
 
 from .plan_command import add_plan
 from .replay_command import add_replay
-from .robots import ROBOTS, robot_setup, with_inclinometers, with_outside
+from .robots import ROBOTS, robot_setup, with_inclinometers, with_outside, with_swivels
 from .closed_loop import add_closed_loop, add_live_closed_loop
 from ..sim.accuracy import pose_accuracy
 from ..io.settings import Settings
@@ -92,7 +92,7 @@ def _simulate(args: argparse.Namespace) -> int:
     from ..sim.recording import record
     from .simulate_bag import write_bag
 
-    settings = with_inclinometers(Settings.from_file(_params_file(args)), args.inclinometers)
+    settings = with_swivels(with_inclinometers(Settings.from_file(_params_file(args)), args.inclinometers), args.swivel)
     try:
         settings = with_outside(settings, args.tracker, args.mocap)
     except ConfigError as err:
@@ -277,6 +277,14 @@ def _add_simulate(sub) -> None:
     )
     sim.add_argument(
         "--outside-rate", type=float, default=100.0, help="rate of a laser tracker and motion capture, Hz (default 100)"
+    )
+    sim.add_argument(
+        "--swivel",
+        type=float,
+        default=None,
+        metavar="SD",
+        help="record the pulleys' swivel encoders, SD rad per sample (noise.swivel), in the cables' JointState "
+        "under robot.swivel_joints (swivel_1 .. swivel_m where the params file names none); robots with pulleys",
     )
     sim.add_argument("--dwell", type=float, default=2.0, help="dwell duration, s (default 2)")
     sim.add_argument("--length-rate", type=float, default=100.0, help="JointState rate, Hz (default 100)")

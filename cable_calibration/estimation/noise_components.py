@@ -79,7 +79,7 @@ def _weighted_rows(result: IdentificationResult, obs: Observations, options: Ide
     free = np.asarray(result.free_indices)
     inv_stretch = None if obs.stretch is None else 1.0 / np.asarray(obs.stretch, dtype=float)
     model = model_point(result.geometry, result.position, result.rotation, inv_stretch)
-    r = (model.values - obs.values) / obs.sigmas
+    r = obs.sensors.difference(model.values, obs.values) / obs.sigmas
     _, weight = loss_function(options.loss, options.loss_scale, r)
     row = np.sqrt(weight) / obs.sigmas  # (N, R): whitening and robust weight of each row
     sp = sparsity(tuple(int(i) for i in free), result.geometry.layout)
@@ -278,7 +278,7 @@ def describe_misfit(
     if factors[order[1]] >= TIED * factors[column]:
         where += f" and {names[order[1]]} ({factors[order[1]]:.2g} x; the data hardly tell them apart)"
     pred = predict(result.geometry, result.position, result.rotation, obs.stretch)
-    r = (pred.values - obs.values) / obs.sigmas
+    r = obs.sensors.difference(pred.values, obs.values) / obs.sigmas
     variables = _pose_variables(result.position, result.rotation)
     if len(r) >= 5 and np.std(r[:, column]) > 0:
         corr = np.array([abs(np.corrcoef(r[:, column], v)[0, 1]) if np.std(v) > 0 else 0.0 for v in variables.T])

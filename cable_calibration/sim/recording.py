@@ -33,6 +33,7 @@ from .changes import World as ChangingRobot
 from .outside_streams import OutsideSamples, record_outside
 from .simulation import select_feasible_poses
 from .world import World as RealWorld
+from .world import swivel_angles
 
 
 @dataclass(frozen=True)
@@ -141,6 +142,7 @@ class Recording:
     efforts: np.ndarray | None = None  # (N, m) newtons: the cables' measured tensions, with the lengths
     inclinometers: tuple[int, ...] = (0, 1)  # which inclinometers the tilt lists hold (0: the first)
     outside: list[OutsideSamples] = field(default_factory=list)  # a tracker's, a motion-capture system's
+    swivels: np.ndarray | None = None  # (N, m) radians: the swivel encoders' readings, with the lengths
 
     @property
     def duration(self) -> float:
@@ -408,6 +410,21 @@ def _record_outside(truth: Geometry, model: Geometry, traj: _Trajectory, plan: R
     return record_outside(model.sensors.others, seen, traj, clock, plan.outside_rate, rng)
 
 
+def _record_swivels(
+    truth: Geometry, model: Geometry, traj: _Trajectory, times: np.ndarray, noise: Noise, rng
+) -> np.ndarray | None:
+    """The swivel encoders at the cables' sample ``times`` (they share the JointState), where
+    the ``model``'s sensors have them (else None): the angle each pulley of ``truth`` has
+    swivelled to (:func:`.world.swivel_angles`) plus its offset, with white noise of
+    ``noise.swivel``."""
+    if model.sensors.get("swivels") is None:
+        return None
+    position, rotation, _, _, _ = traj.evaluate(times)
+    offsets = truth.sensor_and_values("swivels")[1]
+    clean = swivel_angles(truth, position, rotation) + offsets
+    return clean + rng.normal(0.0, noise.swivel, clean.shape)
+
+
 def record(
     truth: Geometry,
     model: Geometry,
@@ -429,11 +446,11 @@ def record(
     as force sensors measure them (``tension_noise`` newtons of white noise per sample;
     the statics of each sampled pose, motion's dynamics left out).
 
-    The inclinometers recorded are those the ``model``'s sensors have (none, one or two),
-    and so are a laser tracker and motion capture (their truth: ``truth``'s values of their
-    parameters). The draws from ``rng`` come in a fixed order (poses, cables, inclinometer 1,
-    inclinometer 2, dropouts, the outside sensors), so that a recording is reproduced from its
-    seed."""
+    The inclinometers recorded are those the ``model``'s sensors have (none, one or two), the
+    swivel encoders where it has them, and so are a laser tracker and motion capture (their
+    truth: ``truth``'s values of their parameters). The draws from ``rng`` come in a fixed
+    order (poses, cables, inclinometer 1, inclinometer 2, dropouts, the outside sensors,
+    swivels), so that a recording is reproduced from its seed."""
     robot = ChangingRobot(truth, plan.changes)
     if robot.changing and world is not None:
         raise ValueError("a changing robot is recorded with point anchors and rigid cables (no world)")
@@ -448,8 +465,10 @@ def record(
     drops = _draw_dropouts(plan, traj.duration, rng, 1 + len(present))
     cables, tilts = _silenced(cables, tilts, drops)
     outside = _record_outside(truth, model, traj, plan, rng)
+    swivels = _record_swivels(truth, model, traj, cables.times, noise, rng)
     t0 = plan.start_time
     sensors = {"noise_cable": float(noise.cable), "noise_tilt": float(noise.tilt), **plan.sensor_errors()}
+    sensors.update({} if swivels is None else {"noise_swivel": float(noise.swivel)})
     if world is not None:
         sensors["tension_noise"] = float(tension_noise)
     return Recording(
@@ -467,4 +486,5 @@ def record(
         efforts=cables.efforts,
         inclinometers=tuple(present),
         outside=[replace(s, times=s.times + t0) for s in outside],
+        swivels=swivels,
     )

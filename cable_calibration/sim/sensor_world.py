@@ -13,7 +13,10 @@ reflector's position, or the body's origin and axes, composed as rigid transform
 pose), B from the body. The simulated laboratory places them at :data:`LAB` (the truth of
 their parameters when a bundled robot is simulated, :func:`lab_values`); their noise is
 their own ``noise.*`` setting, on each coordinate (and, for the mocap's axes, a small
-rotation about each axis)."""
+rotation about each axis).
+
+A swivel encoder reads the angle its pulley has swivelled to from its housing's zero
+(:func:`.world.swivel_angles`, the pulley's own state in the world) plus its offset."""
 
 from __future__ import annotations
 
@@ -25,6 +28,7 @@ from scipy.spatial.transform import Rotation
 from ..model.robot import Noise
 from ..model.rotations import rot_z
 from ..model.sensors import Sensor
+from .world import swivel_angles
 
 
 def inclinometer_tilts(
@@ -49,10 +53,12 @@ class SensorWorld(NamedTuple):
     noise-free readings (N, rows) of the configured ``sensor`` whose own parameters are the
     truth's ``values``, at poses (N, 3) m and (N, 3, 3) B to A; ``noise(sensor, noise)``, one
     sample's standard deviation (the :class:`~..model.robot.Noise` given, or the sensor's
-    own setting)."""
+    own setting); ``of_robot``: ``readings`` takes the truth geometry too, as a fifth
+    argument (a sensor on the robot's own parts: the pulleys)."""
 
     readings: Callable
     noise: Callable
+    of_robot: bool = False
 
 
 def _tilts(sensor, values, _position, rotation) -> np.ndarray:
@@ -60,6 +66,11 @@ def _tilts(sensor, values, _position, rotation) -> np.ndarray:
     gamma, bias, scale = sensor.errors(values)
     present = sensor.present if sensor.two else (0,)  # a lone inclinometer is B's first axis, whichever it is
     return inclinometer_tilts(rotation, np.eye(3), gamma, bias, scale, present)
+
+
+def _swivels(_sensor, values, position, rotation, truth) -> np.ndarray:
+    """(Each encoder's zero sits ``-offset`` from its housing's x axis.)"""
+    return swivel_angles(truth, position, rotation) + values
 
 
 def seen_from_outside(frame: np.ndarray, position, rotation, body: np.ndarray):
@@ -88,6 +99,7 @@ WORLDS: dict[str, SensorWorld] = {
     "inclinometers": SensorWorld(_tilts, lambda _sensor, noise: noise.tilt),
     "tracker": SensorWorld(_tracker, lambda sensor, _noise: sensor.noise),
     "mocap": SensorWorld(_mocap, lambda s, _noise: np.repeat([s.noise_position, s.noise_rotation], 3)),
+    "swivels": SensorWorld(_swivels, lambda _sensor, noise: noise.swivel, of_robot=True),
 }
 
 # The simulated laboratory: where the outside sensors stand (A's frame in theirs: x y z m,
@@ -109,11 +121,17 @@ def lab_values(sensor: Sensor) -> np.ndarray | None:
     return LAB.get(sensor.kind)
 
 
-def dwell_readings(sensor: Sensor, values: np.ndarray, position, rotation, noise: Noise) -> tuple[np.ndarray, float]:
+def dwell_readings(
+    sensor: Sensor, values: np.ndarray, position, rotation, noise: Noise, truth=None
+) -> tuple[np.ndarray, float]:
     """The noise-free readings (N, rows) of ``sensor`` (parameters ``values``, the truth's)
-    at these poses, and the standard deviation of one of its samples."""
+    at these poses of the robot ``truth`` (its geometry), and the standard deviation of one
+    of its samples."""
     world = WORLDS[sensor.kind]
-    return world.readings(sensor, values, position, np.asarray(rotation, dtype=float)), world.noise(sensor, noise)
+    robot = (truth,) if world.of_robot else ()
+    return world.readings(sensor, values, position, np.asarray(rotation, dtype=float), *robot), world.noise(
+        sensor, noise
+    )
 
 
 def sample_noise(sensor: Sensor, noise: Noise) -> float:

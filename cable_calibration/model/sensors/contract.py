@@ -116,8 +116,8 @@ class ChangeGroup:
     """A small group of parameters that can change together, for change detection: ``name``
     in words, ``style`` how its change is said (``offset``: one length; ``point``: a point
     moved, labels ``x y z``; ``mounting``: frame B turned, a rotation vector; ``frame``: a
-    frame moved, ``x y z`` then a rotation vector; ``angles``:
-    angles named by their labels), ``cable`` (0-based; -1 for none), ``labels`` of its
+    frame moved, ``x y z`` then a rotation vector; ``angles``: angles named by their labels;
+    ``slip``: one angle's zero slipped), ``cable`` (0-based; -1 for none), ``labels`` of its
     coordinates and ``basis`` (P, d): how a change of its d coordinates moves the layout's P
     parameters, to first order."""
 
@@ -133,11 +133,13 @@ class Stream:
     """One stream of samples a rest pose averages (:mod:`~cable_calibration.online.rest_poses`),
     besides the cable lengths that make the dwell: ``name`` (for counts and reasons:
     ``rejected_<name>_silent``), the sensor's ``rows`` its channels fill, where its messages
-    come from (``topic``, ``message`` type, the ``adapter`` function of ``msg_adapters``
+    come from (``topic``: "" for the cables' JointState, ``message`` type, the ``adapter``
+    function of ``msg_adapters``
     that turns one message into the channels' values and its keyword ``options``), and the
     rules: ``noise`` (one sample's standard deviation, a floor of the spread), ``min_samples``
     (fewer in a dwell: the sensor was silent), ``max_spread`` (a robust spread above it: the
-    platform was not at rest; reason ``rejected_<unsteady>``)."""
+    platform was not at rest; reason ``rejected_<unsteady>``), ``period`` (0: none; 2 pi for
+    angles: a dwell's samples are taken around its first, whichever turn they were read in)."""
 
     name: str
     rows: tuple[int, ...]
@@ -149,6 +151,7 @@ class Stream:
     min_samples: int
     max_spread: float
     unsteady: str
+    period: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -171,6 +174,7 @@ class Sensor:
     reading_shown: ClassVar[tuple[float, str]]  # how a person reads its rows: factor, unit (1e6, "um")
     rms_name: ClassVar[str]  # calibration.residual_rms_<rms_name>
     record_fields: ClassVar[tuple[str, str, str]]  # a rest pose's values, sigmas and counts as saved
+    periodic: ClassVar[bool] = False  # readings are angles compared modulo 2 pi (:meth:`wrap`)
 
     # --- structure ----------------------------------------------------------------------
     def configured(self) -> "Sensor | None":
@@ -178,6 +182,16 @@ class Sensor:
         have a topic), or None when they configure none. Raises
         :class:`~cable_calibration.errors.ConfigError` for settings that contradict each other."""
         return self
+
+    def mismatch(self, _cables) -> str | None:
+        """Why it cannot measure a robot of these ``cables`` (configured; e.g. swivel encoders
+        on point anchors), in words, or None."""
+        return None
+
+    def wrap(self, differences: np.ndarray) -> np.ndarray:
+        """Differences of its readings (model minus measurement, (N, rows)) as compared: the
+        same, or modulo a period for a :attr:`periodic` kind."""
+        return differences
 
     def structure(self) -> Hashable:
         """What the packed vector and the model depend on (not the settings)."""
@@ -263,11 +277,15 @@ class Sensor:
         zero for parameters that no frame change moves."""
         return np.zeros(len(values))
 
-    def reframed(self, values: np.ndarray, _base_shift, _base_turn, _platform_shift, _platform_turn) -> np.ndarray:
+    def reframed(
+        self, _geometry, values: np.ndarray, _base_shift, _base_turn, _platform_shift, _platform_turn
+    ) -> np.ndarray:
         """Its own parameters once the frame convention re-expresses A (new origin at
-        ``base_shift`` (3, m, in old A), new axes ``base_turn`` (3, 3, in old A)) and B
-        (``platform_shift``, ``platform_turn``: None where B keeps its axes); those that
-        no frame change moves stay."""
+        ``base_shift`` (3, m, in old A), new axes ``base_turn`` (3, 3, its columns the new axes
+        in old A)) and B (``platform_shift``, ``platform_turn``: None where B keeps its axes),
+        the same readings explained (``geometry``: before the change,
+        :func:`~cable_calibration.model.convention.to_convention`); those that no frame
+        change moves stay."""
         return values
 
     # --- the reading model --------------------------------------------------------------

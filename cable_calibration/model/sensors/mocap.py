@@ -197,7 +197,9 @@ class Mocap(Registered):
             [body_motion(values[:3], direction, values[3:6]), registration_motion(values[6:], direction)]
         )
 
-    def reframed(self, values: np.ndarray, base_shift, base_turn, platform_shift, platform_turn) -> np.ndarray:
+    def reframed(
+        self, _geometry, values: np.ndarray, base_shift, base_turn, platform_shift, platform_turn
+    ) -> np.ndarray:
         return np.concatenate(
             [
                 reframed_body(values[:6], platform_shift, platform_turn),

@@ -10,9 +10,10 @@ from .contract import Sensor
 from .inclinometers import Inclinometers
 from .mocap import Mocap
 from .sensor_set import SensorSet
+from .swivels import SwivelEncoders
 from .tracker import Tracker
 
-KINDS: tuple[type[Sensor], ...] = (Cables, Inclinometers, Tracker, Mocap)
+KINDS: tuple[type[Sensor], ...] = (Cables, Inclinometers, SwivelEncoders, Tracker, Mocap)
 BY_KIND: dict[str, type[Sensor]] = {k.kind: k for k in KINDS}
 
 

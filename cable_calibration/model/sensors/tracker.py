@@ -160,7 +160,9 @@ class Tracker(Registered):
         """The reflector moves with B, the registration with A (:mod:`.registration`)."""
         return np.concatenate([body_motion(values[:3], direction), registration_motion(values[3:], direction)])
 
-    def reframed(self, values: np.ndarray, base_shift, base_turn, platform_shift, platform_turn) -> np.ndarray:
+    def reframed(
+        self, _geometry, values: np.ndarray, base_shift, base_turn, platform_shift, platform_turn
+    ) -> np.ndarray:
         return np.concatenate(
             [
                 reframed_body(values[:3], platform_shift, platform_turn),
