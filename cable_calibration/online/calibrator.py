@@ -74,7 +74,6 @@ class Calibrator:
         self.change_notice = ""  # a change found or resolved, until the next accepted update after it (a WARN)
         self._last_run: float | None = None
         self._new_poses = 0
-        self._fitted: set[tuple[float, float]] = set()  # keys of the rest poses the current geometry was fitted on
         self._noise_factors = self._no_factors()  # the current geometry's fit's noise factors, one per noise group
         self._rates = RateEstimate.none(self.nominal.n_cables)  # the creep the current geometry follows
         self.state = self.nominal_state()
@@ -100,7 +99,7 @@ class Calibrator:
     def fitted(self) -> frozenset[tuple[float, float]]:
         """The keys (:attr:`~.rest_poses.RestPose.key`) of the window poses the geometry in use
         was fitted on; the others are unseen by it, and may validate the next estimate."""
-        return frozenset(self._fitted)
+        return self.window.fitted
 
     # --- samples -----------------------------------------------------------------------
     def add_lengths(self, stamp: float, lengths: np.ndarray, efforts: np.ndarray | None = None) -> list[RestPose]:
@@ -178,7 +177,7 @@ class Calibrator:
         self.generation += 1  # a job still running was fitted across the change: stale
         self._new_poses = len(self.window)
         self._last_run = None
-        self._fitted = set()  # the current geometry is not the changed robot's: every pose is unseen by it
+        self.window.mark_fitted(())  # the current geometry is not the changed robot's: every pose is unseen by it
         found = self.state.changes_detected + 1
         self.state = replace(self.state, changes_detected=found, last_change_stamp=change.since)
         self._tell(event)
@@ -200,7 +199,8 @@ class Calibrator:
             self._new_poses = len(self.window)
         elif turn is Turn.FALSE_ALARM:
             rec, self.recovery = self.recovery, None
-            self._fitted, event = recovery.false_alarm(rec, self._offer, self.window, outcome.job.stamp)
+            fitted, event = recovery.false_alarm(rec, self._offer, self.window, outcome.job.stamp)
+            self.window.mark_fitted(fitted)
             self._tell(event)
             self._arm()
         elif turn is Turn.PRIOR_DROPPED:
@@ -227,13 +227,12 @@ class Calibrator:
             return min(self.min_poses, self.change_settings.recovery_poses)
         return self.min_poses
 
-    def _unseen(self) -> int:
-        return sum(e.pose.key not in self._fitted for e in self.window.entries)
-
     def _too_few_to_validate(self) -> bool:
         """Are the poses the geometry in use was not fitted on too few to validate a new one?"""
         rules = self.rules
-        return rules.holdout_fraction > 0 and self.state.status != "nominal" and self._unseen() < 2 * rules.min_holdout
+        return (
+            rules.holdout_fraction > 0 and self.state.status != "nominal" and self.window.unseen < 2 * rules.min_holdout
+        )
 
     def due(self, ignore_period: bool = False) -> bool:
         """Is an identification due at the current stamp time? (``ignore_period``: due as soon
@@ -254,7 +253,7 @@ class Calibrator:
         if self._new_poses == 0:
             return "no new poses since the last identification"
         if self._too_few_to_validate():
-            counts = f"{self._unseen()} of {2 * self.rules.min_holdout}"
+            counts = f"{self.window.unseen} of {2 * self.rules.min_holdout}"
             return f"waiting for poses to validate with: {counts} not yet fitted (half to fit, half to hold out)"
         return "waiting for the schedule"
 
@@ -270,7 +269,7 @@ class Calibrator:
             generation=self.generation,
             stamp=stamp,
             poses=tuple(e.pose for e in entries),
-            unseen=np.array([e.pose.key not in self._fitted for e in entries], dtype=bool),
+            unseen=np.array([self.window.is_unseen(e) for e in entries], dtype=bool),
             observations=self.window.observations(),
             position=np.array([e.position for e in entries]),
             rotation=np.array([e.rotation for e in entries]),
@@ -349,7 +348,7 @@ class Calibrator:
         # came while it ran keep theirs).
         row = {pose.key: i for i, pose in enumerate(job.poses)}
         train = outcome.train if outcome.train is not None else np.arange(len(job.poses))
-        self._fitted = {job.poses[i].key for i in train}
+        self.window.mark_fitted(job.poses[i].key for i in train)
         for entry in self.window.entries:
             i = row.get(entry.pose.key)
             if i is not None:
@@ -393,7 +392,7 @@ class Calibrator:
         self.state = self.nominal_state()
         self._new_poses = 0
         self._last_run = None
-        self._fitted = set()
+        self.window.mark_fitted(())
         self._noise_factors = self._no_factors()
         self._rates = RateEstimate.none(self.nominal.n_cables)
         self.recovery = None
@@ -415,5 +414,5 @@ class Calibrator:
             self._offer(pose)
         self._new_poses = 0 if recovery is None else len(self.window)
         # The saved geometry came from the window's poses (in a recovery it came from before the change).
-        self._fitted = {e.pose.key for e in self.window.entries} if recovery is None else set()
+        self.window.mark_fitted([e.pose.key for e in self.window.entries] if recovery is None else [])
         self._arm()

@@ -49,7 +49,7 @@ def begin(change: Change, window: PoseWindow, geometry: Geometry, std: np.ndarra
     with its standard deviations ``std``. Returns the recovery and its event."""
     text = f"change found since stamp {change.since:.3f} ({change.poses} poses show it): probably {change.describe()}"
     archived = tuple(e.pose for e in window.entries if e.pose.start < change.since)
-    window.entries = [e for e in window.entries if e.pose.start >= change.since]
+    window.retain(lambda e: e.pose.start >= change.since)
     return Recovery(change, geometry, std.copy(), archived, text), Event("change_found", change.found_at, text)
 
 
@@ -180,7 +180,7 @@ def move_change_point(recovery: Recovery, window: PoseWindow, count: int) -> Rec
     entries = sorted(window.entries, key=lambda e: e.pose.start)
     moved, kept = entries[:count], entries[count:]
     since = kept[0].pose.start if kept else recovery.change.since
-    window.entries = [e for e in window.entries if e in kept]
+    window.retain(lambda e: e in kept)
     change = replace(recovery.change, since=since, poses=max(recovery.change.poses - count, 1))
     return replace(recovery, change=change, archived=recovery.archived + tuple(e.pose for e in moved))
 

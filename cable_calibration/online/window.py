@@ -7,6 +7,10 @@ removal costs least leaves. Poses older than ``max_age`` seconds (stamp time) ag
 the window follows a robot that changes. A pose whose dwell overlaps a member's in stamp
 time (a bag played in a loop) is refused: it is the same data again, not new information. (A
 simulation restarted from time zero therefore needs ``~/reset``.)
+
+The window also knows which poses the geometry in use was fitted on (:meth:`PoseWindow.mark_fitted`)
+and keeps the count of its members that were not (:attr:`PoseWindow.unseen`) up to date as
+members enter and leave, so that the loop's schedule asks it in O(1) on every sample.
 """
 
 from __future__ import annotations
@@ -61,19 +65,49 @@ class PoseWindow:
         self.size = size
         self.max_age = max_age
         self.ridge = ridge
-        self.entries: list[WindowEntry] = []
+        self.entries: list[WindowEntry] = []  # change it only through the methods (they keep the count)
+        self._fitted: frozenset[tuple[float, float]] = frozenset()
+        self._unseen = 0  # members whose key is not in _fitted
 
     def __len__(self) -> int:
         return len(self.entries)
 
+    @property
+    def fitted(self) -> frozenset[tuple[float, float]]:
+        """The keys (:attr:`~.rest_poses.RestPose.key`) of the poses the geometry in use was
+        fitted on (members or not)."""
+        return self._fitted
+
+    @property
+    def unseen(self) -> int:
+        """How many members the geometry in use was not fitted on (kept up to date: O(1))."""
+        return self._unseen
+
+    def is_unseen(self, entry: WindowEntry) -> bool:
+        return entry.pose.key not in self._fitted
+
+    def mark_fitted(self, keys) -> None:
+        """The geometry in use was fitted on the poses of ``keys`` (an iterable of pose keys)."""
+        self._fitted = frozenset(keys)
+        self._unseen = sum(self.is_unseen(e) for e in self.entries)
+
+    def retain(self, keep) -> int:
+        """Keep the members for which ``keep(entry)`` is true, in their order; returns how
+        many left."""
+        kept = [e for e in self.entries if keep(e)]
+        left = len(self.entries) - len(kept)
+        if left:
+            self.entries = kept
+            self._unseen = sum(self.is_unseen(e) for e in kept)
+        return left
+
     def clear(self) -> None:
         self.entries = []
+        self._unseen = 0
 
     def age_out(self, now: float) -> int:
         """Drop poses whose dwell ended more than ``max_age`` seconds before ``now``."""
-        before = len(self.entries)
-        self.entries = [e for e in self.entries if now - e.pose.end <= self.max_age]
-        return before - len(self.entries)
+        return self.retain(lambda e: now - e.pose.end <= self.max_age)
 
     def _information(self) -> np.ndarray:
         f = np.array([e.factor for e in self.entries])
@@ -91,6 +125,7 @@ class PoseWindow:
             return False, "duplicate"
         if len(self.entries) < self.size:
             self.entries.append(entry)
+            self._unseen += self.is_unseen(entry)
             return True, "added"
         info = self._information()
         with_new = info + entry.factor.T @ entry.factor
@@ -104,6 +139,7 @@ class PoseWindow:
         gain = np.linalg.slogdet(with_new)[1] + logdet_drop[best] - np.linalg.slogdet(info)[1]
         if gain <= 0:
             return False, "no_gain"
+        self._unseen += self.is_unseen(entry) - self.is_unseen(self.entries[best])
         self.entries[best] = entry
         return True, "exchanged"
 
