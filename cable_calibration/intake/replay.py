@@ -1,6 +1,7 @@
 """Offline replay of a bag through the very loop the node runs (no DDS).
 
-Messages are read in log-time order, decoded, routed (:mod:`.router`) into a
+Messages are read in the order they were written, chunk by chunk, decoded (a chunk's at once
+where they share a layout: :mod:`.batch_decode`), routed (:mod:`.router`) into a
 :class:`calibrator.Calibrator`; identifications run when the schedule says so (stamp time),
 and once more at the end of the bag if poses came since the last one.
 """
@@ -13,11 +14,12 @@ from typing import Callable
 
 from msg_adapters.cdr import DECODERS, CdrError
 
-from ..io.bag_reader import check_topics, read_raw
+from ..io.bag_reader import check_topics, read_batches
 from ..io.settings import Settings
 from ..online.acceptance import Decision
 from ..online.calibrator import Calibrator
 from ..online.loop_types import Event
+from .batch_decode import BatchDecoder
 from .router import MessageRouter
 
 
@@ -50,22 +52,27 @@ def replay(
     topics = check_topics(bag, wanted)
     total = sum(topics[t].message_count for t in wanted)
     decoders = {topic: DECODERS[type_name] for topic, type_name in wanted.items()}
+    batches = BatchDecoder(router)
     out = ReplayResult(calibrator, router)
     length_topic = router.length_topic
-    for topic, _, data in read_raw(bag, wanted):
-        out.messages += 1
-        try:
-            msg = decoders[topic](data)
-        except CdrError:
-            router.reject(topic, "decode_error")
-            continue
-        router.handle(topic, msg)
-        if calibrator.events:
-            out.events += calibrator.take_events()
-        if topic == length_topic and calibrator.due():
-            _identify(out)
-        if progress is not None and out.messages % progress_every == 0:
-            progress(out.messages, total, out)
+    for batch in read_batches(bag, wanted):
+        for (topic, _, data), sample in zip(batch, batches.samples(batch)):
+            out.messages += 1
+            if sample is not None:
+                router.take(topic, sample)
+            else:  # the one-message path: another layout, or a message to judge
+                try:
+                    msg = decoders[topic](data)
+                except CdrError:
+                    router.reject(topic, "decode_error")
+                    continue
+                router.handle(topic, msg)
+            if calibrator.events:
+                out.events += calibrator.take_events()
+            if topic == length_topic and calibrator.due():
+                _identify(out)
+            if progress is not None and out.messages % progress_every == 0:
+                progress(out.messages, total, out)
     calibrator.flush()
     out.events += calibrator.take_events()
     if calibrator.due(ignore_period=True):

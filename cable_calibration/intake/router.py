@@ -13,6 +13,7 @@ from collections import Counter
 from typing import Callable
 
 import msg_adapters
+import numpy as np
 from msg_adapters import Rejected, joint_state_efforts, joint_state_lengths, stamp_seconds
 
 from ..io.settings import Settings
@@ -67,17 +68,32 @@ class MessageRouter:
             if topic == self.length_topic:
                 lengths = joint_state_lengths(msg, self.joints)
                 efforts = joint_state_efforts(msg, self.joints) if self.wants_efforts else None
-                self.accepted[topic] += 1
-                return self.calibrator.add_lengths(stamp, lengths, efforts)
-            done: list[RestPose] = []
+                return self.take_lengths(stamp, lengths, efforts)
             streams = self.stream_topics.get(topic, (None, ()))[1]
             readings = [(k, adapter(msg, **options)) for k, adapter, options in streams]
         except Rejected as err:
             self.reject(topic, err.reason)
             return []
+        return self.take_readings(topic, stamp, readings)
+
+    def take(self, topic: str, sample: tuple) -> list[RestPose]:
+        """An accepted message's values decoded elsewhere (:mod:`.batch_decode`): (stamp,
+        lengths, efforts) on the length topic, (stamp, readings) on another."""
+        if topic == self.length_topic:
+            return self.take_lengths(*sample)
+        return self.take_readings(topic, *sample)
+
+    def take_lengths(self, stamp: float, lengths: np.ndarray, efforts: np.ndarray | None) -> list[RestPose]:
+        """An accepted cable-length message's values (stamp s, lengths m, tensions N or None)."""
+        self.accepted[self.length_topic] += 1
+        return self.calibrator.add_lengths(stamp, lengths, efforts)
+
+    def take_readings(self, topic: str, stamp: float, readings: list[tuple[int, object]]) -> list[RestPose]:
+        """An accepted message's readings of the streams on ``topic``: (stream index, value)."""
         if not readings:
             return []
         self.accepted[topic] += 1
+        done: list[RestPose] = []
         for k, value in readings:
             done += self.calibrator.add_sample(k, stamp, value)
         return done

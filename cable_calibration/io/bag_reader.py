@@ -7,12 +7,14 @@ by :mod:`msg_adapters.cdr` (or rosbags, or rclpy); nothing here needs rclpy.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import islice
 from pathlib import Path
 from typing import Iterable, Iterator
 
 import yaml
 
 from ..errors import BagError
+from .mcap_chunks import read_file_chunks
 
 
 def bag_files(path: str | Path) -> list[Path]:
@@ -111,19 +113,48 @@ def read_raw(path: str | Path, topics: Iterable[str], ordered: bool = False) -> 
     """(topic, log time in ns, CDR bytes) of the messages on ``topics``, file by file in the
     order they were written (rosbag2 writes them as they arrive, so each topic is in order;
     sorting every message by log time costs more than all the decoding), or in log time
-    order if ``ordered`` (for playing a bag back in time)."""
+    order if ``ordered`` (for playing a bag back in time). Read by the ``mcap`` library's iterator."""
+    wanted = list(topics)
+    for file in bag_files(path):
+        with open(file, "rb") as stream:
+            yield from _iterated(_reader(stream, file), file, wanted, ordered)
+
+
+def read_chunked(path: str | Path, topics: Iterable[str]) -> Iterator[tuple[str, int, memoryview]]:
+    """The messages of :func:`read_raw` (not ``ordered``), in the same order, read chunk by
+    chunk (:func:`read_batches`); the CDR bytes are views into the chunk's."""
+    for batch in read_batches(path, topics):
+        yield from batch
+
+
+def read_batches(path: str | Path, topics: Iterable[str], size: int = 4096) -> Iterator[list[tuple[str, int, bytes]]]:
+    """The messages of :func:`read_raw` (not ``ordered``), in the same order, in lists: one per
+    chunk (:mod:`.mcap_chunks`: a chunk read at once, its records sliced by offset, the CDR
+    bytes views into it), or of ``size`` messages from the library's iterator for a file
+    without chunk indexes."""
     wanted = list(topics)
     for file in bag_files(path):
         with open(file, "rb") as stream:
             reader = _reader(stream, file)
             try:
-                for _, channel, message in reader.iter_messages(topics=wanted, log_time_order=ordered):
-                    if channel.message_encoding != "cdr":
-                        raise BagError(
-                            f"{file}: topic {channel.topic} is encoded {channel.message_encoding!r}, expected cdr"
-                        )
-                    yield channel.topic, message.log_time, message.data
-            except BagError:
-                raise
+                summary = reader.get_summary()
             except Exception as err:
-                raise BagError(f"{file}: corrupt or truncated MCAP data ({type(err).__name__}: {err})") from err
+                raise BagError(f"{file}: corrupt or truncated MCAP summary ({type(err).__name__}: {err})") from err
+            if summary is None or not summary.chunk_indexes:
+                messages = _iterated(reader, file, wanted, False)
+                while batch := list(islice(messages, size)):
+                    yield batch
+                continue
+        yield from read_file_chunks(file, summary, wanted)
+
+
+def _iterated(reader, file: Path, wanted: list[str], ordered: bool) -> Iterator[tuple[str, int, bytes]]:
+    try:
+        for _, channel, message in reader.iter_messages(topics=wanted, log_time_order=ordered):
+            if channel.message_encoding != "cdr":
+                raise BagError(f"{file}: topic {channel.topic} is encoded {channel.message_encoding!r}, expected cdr")
+            yield channel.topic, message.log_time, message.data
+    except BagError:
+        raise
+    except Exception as err:
+        raise BagError(f"{file}: corrupt or truncated MCAP data ({type(err).__name__}: {err})") from err

@@ -1,0 +1,68 @@
+"""A chunk's messages decoded topic by topic as arrays (:mod:`msg_adapters.batch`), for replay.
+
+Replay reads a bag chunk by chunk (:func:`~..io.bag_reader.read_batches`); decoding each
+message into an object and adapting it costs more than reading it. Here each topic's messages
+of a chunk are decoded at once into what the router takes (:meth:`.router.MessageRouter.take`):
+(stamp s, lengths m, tensions N or None) for the cable lengths, (stamp s, [(stream index,
+value)]) for the other sensors' streams. A message the arrays leave out (another layout, or
+one the adapters are to judge), and every message of a topic whose adapter has no array form,
+gets None: it goes the one-message path (decode, :meth:`.router.MessageRouter.handle`), where
+rejections are counted by reason. The samples are the one-message path's to the last bit.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Sequence
+
+import msg_adapters
+from msg_adapters.batch import imu_tilt_arrays, joint_state_arrays
+
+from .router import IMU, MessageRouter
+
+
+class BatchDecoder:
+    """Decodes a chunk's messages for ``router`` (see the module docstring)."""
+
+    def __init__(self, router: MessageRouter):
+        self.router = router
+        self._decoders: dict[str, Callable[[Sequence], list]] = {router.length_topic: self._lengths}
+        for topic, (message, streams) in router.stream_topics.items():
+            tilts = all(
+                adapter is msg_adapters.imu_tilt and set(options) <= {"axis"} for _, adapter, options in streams
+            )
+            if message == IMU and streams and tilts:
+                self._decoders[topic] = self._tilts_of(streams)
+
+    def samples(self, batch: list[tuple[str, int, bytes]]) -> list[tuple | None]:
+        """For each (topic, log time, CDR bytes) of ``batch``, in order: its sample, or None."""
+        rows: dict[str, list[int]] = {}
+        for i, (topic, _, _) in enumerate(batch):
+            rows.setdefault(topic, []).append(i)
+        out: list[tuple | None] = [None] * len(batch)
+        for topic, where in rows.items():
+            decode = self._decoders.get(topic)
+            if decode is not None:
+                for i, sample in zip(where, decode([batch[i][2] for i in where])):
+                    out[i] = sample
+        return out
+
+    def _lengths(self, datas: Sequence) -> list[tuple | None]:
+        router = self.router
+        ok, stamps, lengths, efforts = joint_state_arrays(datas, router.joints, router.wants_efforts)
+        stamps = stamps.tolist()
+        return [
+            (stamps[i], lengths[i], efforts[i] if efforts is not None else None) if good else None
+            for i, good in enumerate(ok.tolist())
+        ]
+
+    @staticmethod
+    def _tilts_of(streams: list) -> Callable[[Sequence], list]:
+        indices = [k for k, _, _ in streams]
+        axes = [options.get("axis", "x") for _, _, options in streams]
+
+        def decode(datas: Sequence) -> list[tuple | None]:
+            ok, stamps, tilts = imu_tilt_arrays(datas, axes)
+            stamps, tilts = stamps.tolist(), tilts.tolist()
+            return [(stamps[i], list(zip(indices, tilts[i]))) if good else None for i, good in enumerate(ok.tolist())]
+
+        return decode

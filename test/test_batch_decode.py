@@ -1,0 +1,58 @@
+"""A chunk's messages decoded at once (intake/batch_decode, msg_adapters.batch) give the
+one-message path's samples to the last bit, and leave to it every message it would reject
+or cannot read in bulk."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cable_calibration.intake.batch_decode import BatchDecoder
+from cable_calibration.intake.router import MessageRouter
+from cable_calibration.io.bag_reader import read_batches
+from cable_calibration.io.settings import Settings
+from cable_calibration.online.calibrator import Calibrator
+from msg_adapters import Rejected, imu_tilt, joint_state_efforts, joint_state_lengths, stamp_seconds
+from msg_adapters.cdr import DECODERS
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _router(robot: str) -> MessageRouter:
+    settings = Settings.from_file(ROOT / "config" / f"{robot}_robot.yaml")
+    return MessageRouter(Calibrator(settings.calibrator_config()), settings)
+
+
+def _one_message(router: MessageRouter, topic: str, data):
+    """What the one-message path makes of a message: its sample, or None if rejected."""
+    msg = DECODERS[router.topics()[topic]](data)
+    try:
+        stamp = stamp_seconds(msg)
+        if topic == router.length_topic:
+            efforts = joint_state_efforts(msg, router.joints) if router.wants_efforts else None
+            return stamp, joint_state_lengths(msg, router.joints), efforts
+        return stamp, [(k, imu_tilt(msg, **options)) for k, _, options in router.stream_topics[topic][1]]
+    except Rejected:
+        return None
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return isinstance(a, np.ndarray) and isinstance(b, np.ndarray) and a.tobytes() == b.tobytes()
+    if isinstance(a, (tuple, list)):
+        return type(a) is type(b) and len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    return type(a) is type(b) and (a == b or (a != a and b != b))
+
+
+@pytest.mark.parametrize("robot", ["paper", "eight_cable"])
+def test_the_bundled_bags_decode_in_bulk_as_one_by_one(robot):
+    router = _router(robot)
+    batches = BatchDecoder(router)
+    n = bulk = 0
+    for batch in read_batches(ROOT / "bags" / f"{robot}_robot", router.topics()):
+        for (topic, _, data), sample in zip(batch, batches.samples(batch)):
+            n += 1
+            if sample is not None:
+                bulk += 1
+                assert _same(sample, _one_message(router, topic, data))
+    assert bulk == n > 0  # every message of a clean recording is read in bulk
