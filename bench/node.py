@@ -13,8 +13,15 @@ parameter queries (as ``ros2 param get`` makes them) while another process has i
 run back to back on the bundled bag's window; the slowest must stay under 100 ms (the exit
 status says whether it did).
 
-Usage: python bench/node.py [--parts rates hour latency] [--rates 200 500 1000] [--seconds 20]
-[--hour-rate 20] [--calls 8]
+CPU (issue 19): ``cpu``, the node's subscription path in this process (decode, route, the
+schedule's question; identifications off) per second of 100 Hz data on three topics against
+decoding the same messages (target: within 1.5x); ``growth``, its cost per message in the
+first and the last five minutes of an hour of stamp time (no cost that grows with the
+window or the history); ``node_cpu``, the node process's CPU time per second of the same
+data published at 100 Hz, above its idle.
+
+Usage: python bench/node.py [--parts rates hour latency cpu growth node_cpu] [--rates 200 500 1000]
+[--seconds 20] [--hour-rate 20] [--calls 8]
 """
 
 from __future__ import annotations
@@ -36,12 +43,16 @@ from sensor_msgs.msg import Imu, JointState
 
 from cable_calibration.errors import CalibrationError
 from cable_calibration.intake.replay import replay
+from cable_calibration.intake.router import MessageRouter
 from cable_calibration.io.settings import Settings
 from cable_calibration.io.state_file import save_state
 from cable_calibration.model import paper_robot
+from cable_calibration.online.calibrator import Calibrator
 from cable_calibration.ros.client import NodeClient
 from cable_calibration.sim.recording import RecordingPlan, record
 from msg_adapters import lengths_to_joint_state, tilt_state_to_imu
+from msg_adapters.cdr import DECODERS
+from msg_adapters.cdr_encode import imus_cdr, joint_states_cdr
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config" / "paper_robot.yaml"
@@ -207,6 +218,120 @@ def hour(bench: Bench, args, rec, tmp: Path) -> None:
     proc.wait(timeout=30)
 
 
+def stamped_messages(rec, shift: float) -> list[tuple[int, float, bytes]]:
+    """The recording's three topics as CDR bytes, stamps moved on by ``shift`` seconds, in stamp
+    order: (topic index, stamp s, bytes)."""
+    joints = [f"cable_{j}" for j in range(1, 7)]
+    times = rec.length_times + shift
+    out = list(zip([0] * len(times), times.tolist(), joint_states_cdr(rec.lengths, joints, times)))
+    for s in range(2):
+        times = rec.tilt_times[s] + shift
+        out += zip([s + 1] * len(times), times.tolist(), imus_cdr(rec.tilt_rotations[s], times, f"imu{s}"))
+    out.sort(key=lambda m: m[1])
+    return out
+
+
+class SubscriptionPath:
+    """The node's subscription path without rclpy (ros/node._on_raw and _on_message): decode,
+    route into the calibrator, the events looked at, and at each cable length the schedule's
+    question (identification_queue.start_if_due), its answer not acted on: identifications off."""
+
+    def __init__(self, settings: Settings):
+        self.calibrator = Calibrator(settings.calibrator_config())
+        self.router = MessageRouter(self.calibrator, settings)
+        topics = self.router.topics()
+        self.decoders = [DECODERS[topics[t]] for t in TOPICS]
+        self.due = 0
+
+    def feed(self, messages) -> None:
+        router, calibrator = self.router, self.calibrator
+        for k, _, data in messages:
+            router.handle(TOPICS[k], self.decoders[k](data))
+            if calibrator.events:
+                calibrator.take_events()
+            if k == 0 and calibrator.due():
+                self.due += 1
+
+
+def cpu(rec) -> None:
+    """CPU time per second of data (100 Hz per topic in the recording) of the subscription
+    path in this process against decoding the same messages."""
+    msgs = stamped_messages(rec, 0.0)
+    seconds = msgs[-1][1] - msgs[0][1]
+    decoders = SubscriptionPath(Settings.from_file(CONFIG)).decoders
+    t0 = time.process_time()
+    for k, _, data in msgs:
+        decoders[k](data)
+    t_decode = time.process_time() - t0
+    path = SubscriptionPath(Settings.from_file(CONFIG))
+    t0 = time.process_time()
+    path.feed(msgs)
+    t_path = time.process_time() - t0
+    per = 1e3 / seconds
+    print(
+        f"\nsubscription path, {len(msgs)} messages over {seconds:.0f} s of data, identifications off: "
+        f"{t_path * per:.1f} ms CPU per second of data ({t_path / len(msgs) * 1e6:.1f} us per message); "
+        f"bare decode {t_decode * per:.1f} ms per second (ratio {t_path / t_decode:.2f}, target <= 1.5); "
+        f"{len(path.calibrator.window)} poses"
+    )
+
+
+def growth(rec) -> None:
+    """The subscription path's cost per message over an hour of stamp time (the recording
+    repeated, its stamps moved on each time): the first and the last five minutes."""
+    path = SubscriptionPath(Settings.from_file(CONFIG))
+    start = None
+    spans: dict[int, list[float]] = {}  # five-minute span -> [CPU s, messages]
+    shift = 0.0
+    while start is None or shift < 3600.0:
+        msgs = stamped_messages(rec, shift)
+        start = msgs[0][1] if start is None else start
+        for i in range(0, len(msgs), 1000):
+            part = msgs[i : i + 1000]
+            t0 = time.process_time()
+            path.feed(part)
+            span = spans.setdefault(int((part[0][1] - start) // 300), [0.0, 0])
+            span[0] += time.process_time() - t0
+            span[1] += len(part)
+        shift += rec.duration + 1.0
+    first, last = spans[min(spans)], spans[max(spans) - 1]  # (the last complete span)
+    print(
+        f"\nan hour of stamp time through the subscription path ({sum(n for _, n in spans.values())} messages, "
+        f"window {len(path.calibrator.window)} poses, {dict(path.calibrator.counters.window)}): "
+        f"{first[0] / first[1] * 1e6:.1f} us per message in the first five minutes, "
+        f"{last[0] / last[1] * 1e6:.1f} us in the last"
+    )
+
+
+def node_cpu(bench: Bench, args, rec, tmp: Path) -> None:
+    """The node process's CPU time per second of 100 Hz data on three topics, identifications
+    off, less its CPU time idle over as long."""
+    msgs = stamped_messages(rec, 0.0)
+    n = int(100 * args.seconds) * 3
+    proc = bench.start_node(tmp / "cpu.json", min_poses=100, period=3600.0)
+    idle = cpu_seconds(proc.pid)
+    time.sleep(args.seconds)
+    idle = (cpu_seconds(proc.pid) - idle) / args.seconds  # CPU s per s, idle
+    before, t0 = cpu_seconds(proc.pid), time.monotonic()
+    bench.publish([(k, data) for k, _, data in msgs[:n]], 100.0)
+    diag = bench.received(3.0)
+    busy = cpu_seconds(proc.pid) - before - idle * (time.monotonic() - t0)
+    got = sum(int(diag.get(f"received {t}", 0)) for t in TOPICS)
+    print(
+        f"\nthe node at 100 Hz on three topics for {args.seconds:g} s, identifications off: "
+        f"{busy / (n / 300.0) * 1e3:.1f} ms CPU per second of data above idle "
+        f"(idle {idle * 1e3:.1f} ms per second; received {got}/{n})"
+    )
+    proc.terminate()
+    proc.wait(timeout=30)
+
+
+def cpu_seconds(pid: int) -> float:
+    """User and system CPU time (s) of process ``pid``."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def latency(args, tmp: Path) -> bool:
     """Parameter queries timed while ``args.calls`` ~/calibrate_now calls from another process
     run identifications back to back on the bundled bag's window; True if the slowest
@@ -288,7 +413,10 @@ def latency(args, tmp: Path) -> bool:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
-        "--parts", nargs="+", choices=["rates", "hour", "latency"], default=["rates", "hour", "latency"]
+        "--parts",
+        nargs="+",
+        choices=["rates", "hour", "latency", "cpu", "growth", "node_cpu"],
+        default=["rates", "hour", "latency", "cpu", "growth", "node_cpu"],
     )
     parser.add_argument("--rates", type=float, nargs="+", default=[200.0, 500.0, 1000.0])
     parser.add_argument("--seconds", type=float, default=20.0)
@@ -311,6 +439,12 @@ def main() -> None:
             hour(bench, args, rec, Path(tmp))
         if "latency" in args.parts:
             ok = latency(args, Path(tmp))
+        if "cpu" in args.parts:
+            cpu(rec)
+        if "growth" in args.parts:
+            growth(rec)
+        if "node_cpu" in args.parts:
+            node_cpu(bench, args, rec, Path(tmp))
     sys.stdout.flush()
     os._exit(0 if ok else 1)
 

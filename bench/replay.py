@@ -1,106 +1,261 @@
-"""Benchmark: replay speed against the recording's duration.
+"""Benchmark: replay speed against the recording's duration and against reading the bag.
 
-Simulates a 10-minute recording of the paper's robot at 100 Hz on three topics (JointState
-and two Imu), writes it as a rosbag2 MCAP bag in a temporary folder, and replays it through
-the same loop the node runs. Baselines measured in the same run: reading the bag's messages
-without decoding them (the mcap library alone), and decoding them with our decoders
-(msg_adapters.cdr), with rosbags' typestore.deserialize_cdr and with
-rclpy.serialization.deserialize_message: the figure that keeps msg_adapters.cdr.
+Simulates a 10-minute recording at 100 Hz on three topics (JointState and two Imu) of the
+paper's robot, writes it as a rosbag2 MCAP bag in a temporary folder, and takes the
+eight-cable robot's bundled recording (pulleys, elastic cables, tensions in the JointState's
+effort; 100 Hz on three topics, about 3.3 minutes: simulating that robot's world takes
+minutes per minute of data; ``--simulate-eight`` simulates ``--minutes`` of it instead).
+Measured for each, in one run, in CPU time of this process (``time.process_time``):
 
-Prints the recording's duration, the replay time, their ratio (target: at least 100), and
-the baselines. Usage: python bench/replay.py [--minutes 10] [--rate 100]
+- the bare read by the ``mcap`` library's iterator (every message's bytes, not decoded);
+- our read (``io.bag_reader.read_batches``: chunks read at once, records sliced by offset);
+- decoding: one message at a time (``msg_adapters.cdr``) and a chunk's at once
+  (``intake.batch_decode``); for the paper's robot also rosbags' and rclpy's decoders
+  (the figure that keeps msg_adapters.cdr);
+- the whole replay, its real-time factor and its ratio to the bare read (targets: within
+  1.5 x, at least 300 x real time), and each stage's share, from a second replay whose
+  stages are timed: the rest poses (the dwell extractor), the pose entry and the window,
+  the change detection, the identifications; what is left is reading, decoding and routing;
+- with ``--baseline DIR`` (a checkout of the previous main with its own ``.venv``): that
+  checkout's ``cable-calibration replay`` of the same bag in a child process, and ours the
+  same way, each timed by the child's CPU time (start-up included), and their ratio.
+
+Usage: python bench/replay.py [--minutes 10] [--rate 100] [--robots paper eight_cable] [--simulate-eight]
+[--baseline DIR]
 """
 
 from __future__ import annotations
 
 import argparse
+import resource
+import subprocess
+import sys
 import tempfile
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
-from cable_calibration.model import paper_robot
-from cable_calibration.io.bag_reader import read_raw
-from cable_calibration.io.settings import Settings
-from cable_calibration.sim.recording import RecordingPlan, record
-from cable_calibration.intake.replay import replay
+from cable_calibration.cli.robots import ROBOTS, robot_setup
 from cable_calibration.cli.simulate_bag import write_bag
+from cable_calibration.intake.batch_decode import BatchDecoder
+from cable_calibration.intake.replay import replay
+from cable_calibration.intake.router import MessageRouter
+from cable_calibration.io.bag_reader import bag_files, read_batches
+from cable_calibration.io.settings import Settings
+from cable_calibration.online.calibrator import Calibrator
+from cable_calibration.online.change_detection import ChangeDetector
+from cable_calibration.online.rest_poses import RestPoseExtractor
+from cable_calibration.sim.recording import RecordingPlan, record
+from msg_adapters.cdr import DECODERS
 
+ROOT = Path(__file__).resolve().parents[1]
 JS, IMU = "sensor_msgs/msg/JointState", "sensor_msgs/msg/Imu"
+
+
+def make_bag(robot: str, minutes: float, rate: float, folder: Path) -> tuple[Path, Settings, float]:
+    """The robot's simulated recording as a bag in ``folder``: (bag, settings, duration s)."""
+    settings = Settings.from_file(ROOT / ROBOTS[robot].params_file)
+    truth, world, workspace = robot_setup(robot, settings)
+    plan = RecordingPlan(n_poses=int(minutes * 60 / 3.6), candidates=400, length_rate=rate, tilt_rate=rate)
+    t0 = time.perf_counter()
+    rec = record(
+        truth,
+        settings.nominal(),
+        np.random.default_rng(11),
+        plan,
+        workspace=workspace,
+        physics=settings.physics(),
+        noise=settings.noise(),
+        world=world,
+        tension_noise=0.5,
+    )
+    bag = folder / robot
+    write_bag(rec, bag, settings)
+    size = sum(f.stat().st_size for f in bag_files(bag))
+    print(
+        f"\n{robot}: recording {rec.duration:.1f} s, {len(rec.dwells)} dwells, {size / 1e6:.1f} MB, made in "
+        f"{time.perf_counter() - t0:.1f} s"
+    )
+    return bag, settings, rec.duration
+
+
+def bundled_bag(robot: str) -> tuple[Path, Settings, float]:
+    """The robot's bundled recording: (bag, settings, duration s: its log times' span)."""
+    from mcap.reader import make_reader
+
+    bag = ROOT / ROBOTS[robot].bag
+    settings = Settings.from_file(ROOT / ROBOTS[robot].params_file)
+    with open(bag_files(bag)[0], "rb") as stream:
+        stats = make_reader(stream).get_summary().statistics
+    duration = (stats.message_end_time - stats.message_start_time) * 1e-9
+    print(f"\n{robot}: the bundled recording, {duration:.1f} s, {stats.message_count} messages")
+    return bag, settings, duration
+
+
+def cpu_of(work) -> tuple[float, object]:
+    t0 = time.process_time()
+    out = work()
+    return time.process_time() - t0, out
+
+
+def bare_read(bag: Path, topics: list[str]) -> int:
+    """Every message's bytes by the mcap library's iterator, in write order; how many."""
+    from mcap.reader import make_reader
+
+    n = 0
+    for file in bag_files(bag):
+        with open(file, "rb") as stream:
+            for _, _, message in make_reader(stream).iter_messages(topics=topics, log_time_order=False):
+                n += len(message.data) > 0
+    return n
+
+
+def reads_and_decodes(bag: Path, settings: Settings) -> tuple[float, list]:
+    """Prints the bare read, ours and the decodings; returns the bare read's CPU time and the batches."""
+    router = MessageRouter(Calibrator(settings.calibrator_config()), settings)
+    topics = router.topics()
+    t_bare, n = cpu_of(lambda: bare_read(bag, list(topics)))
+    t_ours, batches = cpu_of(lambda: list(read_batches(bag, topics)))
+    decoders = {t: DECODERS[name] for t, name in topics.items()}
+    t_one, _ = cpu_of(lambda: [decoders[t](d) for batch in batches for t, _, d in batch])
+    bulk = BatchDecoder(router)
+    t_bulk, samples = cpu_of(lambda: [bulk.samples(batch) for batch in batches])
+    left = sum(s is None for part in samples for s in part)
+    print(f"bare read (mcap iterator): {t_bare:6.2f} s for {n} messages ({t_bare / n * 1e6:.1f} us each)")
+    print(f"our read (chunks at once): {t_ours:6.2f} s ({t_ours / t_bare:.2f} x the bare read)")
+    print(
+        f"decode one by one (msg_adapters.cdr): {t_one:6.2f} s; a chunk's at once (batch_decode): {t_bulk:6.2f} s "
+        f"({left} messages left to the one-message path)"
+    )
+    return t_bare, batches
+
+
+def other_decoders(batches: list) -> None:
+    """msg_adapters.cdr against rosbags' and rclpy's decoders, per message type."""
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import Imu, JointState
+
+    from cable_calibration.io.interfaces import typestore
+
+    store = typestore()
+    js = [bytes(d) for batch in batches for t, _, d in batch if t == "/joint_states"]
+    imu = [bytes(d) for batch in batches for t, _, d in batch if t != "/joint_states"]
+    decoders = {  # name: (decode a JointState, decode an Imu), each from CDR bytes
+        "msg_adapters.cdr": (DECODERS[JS], DECODERS[IMU]),
+        "rosbags": (lambda data: store.deserialize_cdr(data, JS), lambda data: store.deserialize_cdr(data, IMU)),
+        "rclpy": (lambda data: deserialize_message(data, JointState), lambda data: deserialize_message(data, Imu)),
+    }
+    times = {}
+    for name, (decode_js, decode_imu) in decoders.items():
+        times[name] = (cpu_of(lambda: [decode_js(d) for d in js])[0], cpu_of(lambda: [decode_imu(d) for d in imu])[0])
+    base = times["msg_adapters.cdr"]
+    print(f"decode {len(js)} JointState and {len(imu)} Imu messages (per message; x: times msg_adapters.cdr's):")
+    for name, (t_js, t_imu) in times.items():
+        print(
+            f"  {name:17s} {t_js + t_imu:6.2f} s; JointState {t_js / len(js) * 1e6:5.1f} us "
+            f"({t_js / base[0]:4.1f} x), Imu {t_imu / len(imu) * 1e6:5.1f} us ({t_imu / base[1]:4.1f} x)"
+        )
+
+
+STAGES = {  # stage: the methods whose time is its (each call's own time, its inner stages' taken out)
+    "rest poses": [(RestPoseExtractor, "add_lengths"), (RestPoseExtractor, "add_sample"), (RestPoseExtractor, "flush")],
+    "pose entry and window": [(Calibrator, "_offer")],
+    "change detection": [(ChangeDetector, "add")],
+    "identification": [(Calibrator, "identify_now")],
+}
+
+
+@contextmanager
+def timed_stages(spent: dict[str, float]):
+    """While inside, the STAGES' methods add their CPU time to ``spent`` (an inner stage's
+    time is taken out of the stage that called it)."""
+    saved, stack = [], []
+
+    def timer(stage, method):
+        def wrapped(*args, **kwargs):
+            stack.append(0.0)
+            t0 = time.process_time()
+            try:
+                return method(*args, **kwargs)
+            finally:
+                total = time.process_time() - t0
+                inner = stack.pop()
+                spent[stage] = spent.get(stage, 0.0) + total - inner
+                if stack:
+                    stack[-1] += total
+
+        return wrapped
+
+    for stage, methods in STAGES.items():
+        for cls, name in methods:
+            saved.append((cls, name, getattr(cls, name)))
+            setattr(cls, name, timer(stage, getattr(cls, name)))
+    try:
+        yield
+    finally:
+        for cls, name, method in saved:
+            setattr(cls, name, method)
+
+
+def replays(bag: Path, settings: Settings, duration: float, t_bare: float) -> None:
+    t_replay, out = cpu_of(lambda: replay(bag, settings))
+    cal = out.calibrator
+    print(
+        f"replay: {t_replay:6.2f} s ({cal.counters.identifications} identifications, {cal.state.status}, "
+        f"{cal.state.poses_used} poses); {duration / t_replay:.0f} x real time (target >= 300); "
+        f"{t_replay / t_bare:.2f} x the bare read (target <= 1.5)"
+    )
+    spent: dict[str, float] = {}
+    with timed_stages(spent):
+        t_timed, _ = cpu_of(lambda: replay(bag, settings))
+    spent["read, decode, routing"] = t_timed - sum(spent.values())
+    shares = ", ".join(f"{stage} {t:.2f} s ({t / t_timed:.0%})" for stage, t in spent.items())
+    print(f"stages (a timed replay, {t_timed:.2f} s): {shares}")
+
+
+def child_cpu(cmd: list[str], cwd: Path) -> float:
+    """CPU time (s) of running ``cmd`` in a child process (its output dropped)."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    subprocess.run(cmd, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=False)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
+
+
+def against_baseline(bag: Path, robot: str, baseline: Path) -> None:
+    args = ["-m", "cable_calibration.cli.main", "replay", str(bag), "--quiet", "--params-file"]
+    ours = child_cpu([sys.executable, *args, str(ROOT / ROBOTS[robot].params_file)], ROOT)
+    base = child_cpu(
+        [str(baseline / ".venv" / "bin" / "python"), *args, str(baseline / ROBOTS[robot].params_file)], baseline
+    )
+    print(
+        f"replay command (child CPU, start-up included): this checkout {ours:.2f} s, "
+        f"the baseline {base:.2f} s ({base / ours:.1f} x)"
+    )
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--minutes", type=float, default=10.0)
     parser.add_argument("--rate", type=float, default=100.0)
+    parser.add_argument("--robots", nargs="+", choices=list(ROBOTS), default=list(ROBOTS))
+    parser.add_argument("--simulate-eight", action="store_true", help="simulate the eight-cable robot's recording")
+    parser.add_argument("--baseline", type=Path, help="a checkout of the previous main, with its .venv")
     args = parser.parse_args()
-    settings = Settings()
-    plan = RecordingPlan(
-        n_poses=int(args.minutes * 60 / 3.6), candidates=400, length_rate=args.rate, tilt_rate=args.rate
-    )
-    t0 = time.perf_counter()
-    rec = record(paper_robot.true_geometry(), settings.nominal(), np.random.default_rng(11), plan)
     with tempfile.TemporaryDirectory() as tmp:
-        bag = Path(tmp) / "bench"
-        write_bag(rec, bag, settings)
-        size = sum(f.stat().st_size for f in bag.iterdir())
-        print(
-            f"recording: {rec.duration:.1f} s, {len(rec.dwells)} dwells, {size / 1e6:.1f} MB, made in "
-            f"{time.perf_counter() - t0:.1f} s"
-        )
-        topics = ["/joint_states", "/inclinometer_1/imu", "/inclinometer_2/imu"]
-
-        t0 = time.perf_counter()
-        raw = list(read_raw(bag, topics))
-        t_read = time.perf_counter() - t0
-        print(
-            f"baseline, read only (mcap):            {t_read:6.2f} s for {len(raw)} messages "
-            f"({t_read / len(raw) * 1e6:.1f} us each)"
-        )
-
-        from rclpy.serialization import deserialize_message
-        from sensor_msgs.msg import Imu, JointState
-
-        from cable_calibration.io.interfaces import typestore
-        from msg_adapters.cdr import decode_imu, decode_joint_state
-
-        store = typestore()
-        js = [data for topic, _, data in raw if topic == "/joint_states"]
-        imu = [data for topic, _, data in raw if topic != "/joint_states"]
-        decoders = {  # name: (decode a JointState, decode an Imu), each from CDR bytes
-            "msg_adapters.cdr": (decode_joint_state, decode_imu),
-            "rosbags": (lambda data: store.deserialize_cdr(data, JS), lambda data: store.deserialize_cdr(data, IMU)),
-            "rclpy": (lambda data: deserialize_message(data, JointState), lambda data: deserialize_message(data, Imu)),
-        }
-        times = {}
-        for name, (decode_js, decode_other) in decoders.items():
-            t0 = time.perf_counter()
-            for data in js:
-                decode_js(data)
-            t1 = time.perf_counter()
-            for data in imu:
-                decode_other(data)
-            times[name] = (t1 - t0, time.perf_counter() - t1)
-        base = times["msg_adapters.cdr"]
-        print(f"decode {len(js)} JointState and {len(imu)} Imu messages (per message; x: times msg_adapters.cdr's):")
-        for name, (t_js, t_imu) in times.items():
-            print(
-                f"  {name:17s} {t_js + t_imu:6.2f} s; JointState {t_js / len(js) * 1e6:5.1f} us "
-                f"({t_js / base[0]:4.1f} x), "
-                f"Imu {t_imu / len(imu) * 1e6:5.1f} us ({t_imu / base[1]:4.1f} x)"
-            )
-
-        t0 = time.perf_counter()
-        out = replay(bag, settings)
-        t_replay = time.perf_counter() - t0
-        state = out.calibrator.state
-        print(
-            f"replay (read, decode, rest poses, window, {out.calibrator.counters.identifications} identifications): "
-            f"{t_replay:6.2f} s; "
-            f"{state.status}, {state.poses_used} poses"
-        )
-        print(f"replay speed: {rec.duration / t_replay:.0f} x the recording's duration (target >= 100)")
+        for robot in args.robots:
+            if robot == "paper" or args.simulate_eight:
+                bag, settings, duration = make_bag(robot, args.minutes, args.rate, Path(tmp))
+            else:
+                bag, settings, duration = bundled_bag(robot)
+            t_bare, batches = reads_and_decodes(bag, settings)
+            if robot == "paper":
+                other_decoders(batches)
+            del batches
+            replays(bag, settings, duration, t_bare)
+            if args.baseline is not None:
+                against_baseline(bag, robot, args.baseline)
 
 
 if __name__ == "__main__":

@@ -114,8 +114,8 @@ def joint_state_arrays(
     if not set(joint_names) <= set(names) or (with_efforts and len(msg.effort) not in (0, len(names))):
         return none
     blocks, end, layout = _joint_state_layout(first)
-    if end + 4 != len(first):
-        return none  # not the layout read here (trailing bytes): the one-message path judges
+    if end + 4 > len(first):
+        return none  # cut short: the one-message path judges
     rows, ok = _stacked(datas, layout)
     stamps, ok_stamp = _stamps(rows)
     columns = [names.index(j) for j in joint_names]
@@ -153,8 +153,8 @@ def imu_tilt_arrays(
         return none
     frame = 12 + _u32(first, 8)  # where the frame id ends (after the encapsulation header)
     pos = frame + (-frame & 7)
-    if pos + 8 * 37 != len(first) - 4:
-        return none
+    if pos + 8 * 37 > len(first) - 4:
+        return none  # cut short: the one-message path judges (bytes after the values are not read)
     layout = np.zeros(len(first), dtype=bool)
     layout[:2] = layout[12 : 4 + frame] = True  # the encapsulation, the frame id's length and bytes
     rows, ok = _stacked(datas, layout)

@@ -56,3 +56,33 @@ def test_the_bundled_bags_decode_in_bulk_as_one_by_one(robot):
                 bulk += 1
                 assert _same(sample, _one_message(router, topic, data))
     assert bulk == n > 0  # every message of a clean recording is read in bulk
+
+
+def test_messages_to_judge_or_of_another_layout_are_left_to_the_one_message_path():
+    from msg_adapters.batch import imu_tilt_arrays, joint_state_arrays
+    from msg_adapters.cdr_encode import imus_cdr, joint_states_cdr
+
+    rng = np.random.default_rng(0)
+    joints = [f"cable_{i}" for i in range(1, 7)]
+    stamps = 100.0 + 0.01 * np.arange(8)
+    js = [bytearray(d) for d in joint_states_cdr(0.9 + rng.normal(0, 0.01, (8, 6)), joints, stamps)]
+    js[1][-56:-48] = np.float64(np.nan).tobytes()  # the first length (6 doubles, then two empty sequences)
+    js[2][8:12] = (2_000_000_000).to_bytes(4, "little")  # nanosec out of range
+    js[3] = js[3][:-3]  # truncated
+    js[4][1] = 0  # big endian
+    js[5] = bytearray(joint_states_cdr(np.full((1, 6), 0.9), [*joints[1:], "cable_x"], stamps[:1])[0])  # names
+    ok, got_stamps, lengths, _ = joint_state_arrays([bytes(d) for d in js], joints, False)
+    assert ok.tolist() == [True, False, False, False, False, False, True, True]
+    for i in (0, 6, 7):
+        msg = DECODERS["sensor_msgs/msg/JointState"](bytes(js[i]))
+        assert (
+            got_stamps[i] == stamp_seconds(msg) and lengths[i].tobytes() == joint_state_lengths(msg, joints).tobytes()
+        )
+
+    turns = np.array([np.eye(3)] * 6)
+    imu = [bytearray(d) for d in imus_cdr(turns, stamps[:6], "imu")]
+    imu[1][-37 * 8 : -36 * 8] = np.float64(1.5).tobytes()  # quaternion x: off norm
+    imu[2] = bytearray(imus_cdr(turns[:1], stamps[:1], "another_frame")[0])
+    ok, _, tilts = imu_tilt_arrays([bytes(d) for d in imu], ["x"])
+    assert ok.tolist() == [True, False, False, True, True, True]
+    assert tilts[0, 0] == imu_tilt(DECODERS["sensor_msgs/msg/Imu"](bytes(imu[0])), axis="x")

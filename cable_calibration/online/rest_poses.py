@@ -273,7 +273,7 @@ class RestPoseExtractor:
             done += self._close_run()
         self._last_length = stamp
         run = self._run
-        if run is not None and np.max(np.abs(lengths - self._sum / len(run.lengths))) > s.length_tolerance:
+        if run is not None and np.abs(lengths - self._sum / len(run.lengths)).max() > s.length_tolerance:
             # Off the run's mean: a spike, or motion. Motion shows in consecutive samples;
             # an isolated spike is dropped and the run goes on.
             self._suspects.append((stamp, payload))
