@@ -6,8 +6,9 @@ of a chunk are decoded at once into what the router takes (:meth:`.router.Messag
 (stamp s, lengths m, tensions N or None) for the cable lengths, (stamp s, [(stream index,
 value)]) for the other sensors' streams. A message the arrays leave out (another layout, or
 one the adapters are to judge), every message of a topic whose adapter has no array form, and
-the JointState where other streams ride on it (swivel encoders), gets None: it goes the one-message path (decode, :meth:`.router.MessageRouter.handle`), where
-rejections are counted by reason. The samples are the one-message path's to the last bit.
+the JointState where other streams ride on it (swivel encoders), gets None: it goes the
+one-message path (decode, :meth:`.router.MessageRouter.handle`), where rejections are
+counted by reason. The samples are the one-message path's to the last bit.
 """
 
 from __future__ import annotations
