@@ -14,10 +14,14 @@ import yaml
 
 from ..errors import GeometryError, ReportError
 from ..io.params_files import flatten
-from ..io.published import GEOMETRY_NAMES, STD_NAMES, geometry_from_values, std_from_values
+from ..io.published import geometry_from_values, geometry_names, std_from_values, std_names
 from ..model.geometry import Geometry
+from ..model.sensors import SensorSet
+from ..model.sensors.cables import Cables
 
 HOW_TO_WRITE = "write one with `cable-calibration replay BAG --output RESULT.yaml` or the node's ~/save"
+# What every result holds, whichever sensors measured it: the cables' geometry (base, platform, offsets).
+CABLE_NAMES = geometry_names(SensorSet(Cables(), ()))[:-2]  # less the pulley radii and axes (absent from older files)
 
 
 @dataclass(frozen=True)
@@ -52,14 +56,14 @@ class CalibrationResult:
         """From flat published values (:func:`cable_calibration.io.published.published_values`
         and, optionally, ``robot.name``); :class:`ReportError` if they are not a result."""
         where = source or "the values"
-        missing = [n for n in (*GEOMETRY_NAMES[:4], "calibration.status") if n not in values]
+        missing = [n for n in (*CABLE_NAMES, "calibration.status") if n not in values]
         if missing:
             raise ReportError(f"{where} is not a calibration result (no {', '.join(missing)}): {HOW_TO_WRITE}")
         try:
             geometry = geometry_from_values(values)
-            needed = [
-                n for n in STD_NAMES if n != "calibration.std.pulley_radii" or geometry.has_pulleys
-            ]  # radii: robots with pulleys
+            needed = [  # of the sensors the values show; the radii: robots with pulleys
+                n for n in std_names(geometry.sensors) if n != "calibration.std.pulley_radii" or geometry.has_pulleys
+            ]
             std = (
                 std_from_values(values, geometry)
                 if all(n in values for n in needed)
