@@ -14,6 +14,10 @@ Everything is drawn in the base frame A (``markers.frame_id``), metres:
   (a1, b1) and every point of a geometry without standard deviations (the nominal) has no
   ellipsoid;
 - ``label``: the robot, the status and the ellipsoids' scale, above the base;
+- ``<block>_axes`` (``tracker_frame_axes``, ``mocap_frame_axes``): each outside frame W a
+  sensor is registered to (a block with ``registration``: A in W), drawn in A as its axes, a
+  line list of three lines :data:`AXIS_LENGTH` long from W's origin (x red, y green, z blue),
+  and ``<block>_label``: the block's name at W's origin (:func:`registration_markers`);
 - ``next_poses``: the suggested next rest poses (``~/next_poses``), each as the platform's
   points at that pose joined in cable order (a line strip), fading from the first (best) to
   the last, and ``next_pose_labels``: their rank above each (:func:`suggestion_markers`).
@@ -29,6 +33,8 @@ from scipy.spatial.transform import Rotation
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
+from ..model.sensors.registration import rotation_of
+
 POINT_DIAMETER = 0.04  # m, the spheres of the points
 CABLE_WIDTH = 0.005  # m
 FIXED_DIAMETER = 0.002  # m, an ellipsoid's axis along a coordinate the convention fixes
@@ -42,6 +48,13 @@ _RED = ColorRGBA(r=1.0, g=0.1, b=0.1, a=0.5)
 _WHITE = ColorRGBA(r=1.0, g=1.0, b=1.0, a=1.0)
 _GREEN = (0.2, 0.9, 0.3)  # the suggestions, alpha fading with rank
 SUGGESTION_WIDTH = 0.004  # m, the suggested platforms' lines
+AXIS_LENGTH = 0.3  # m, a registered frame's axes
+AXIS_WIDTH = 0.01  # m
+_AXIS_COLORS = (  # x, y, z
+    ColorRGBA(r=1.0, g=0.0, b=0.0, a=1.0),
+    ColorRGBA(r=0.0, g=0.8, b=0.0, a=1.0),
+    ColorRGBA(r=0.0, g=0.3, b=1.0, a=1.0),
+)
 
 
 def _point(v) -> Point:
@@ -121,7 +134,31 @@ def geometry_markers(
     title.scale.z = LABEL_HEIGHT
     title.text = f"{label}; {text}"
     array.markers.append(title)
+    array.markers += registration_markers(geometry, frame_id=frame_id, stamp=stamp)
     return array
+
+
+def registration_markers(geometry, *, frame_id: str, stamp: Time) -> list[Marker]:
+    """Each outside frame W the geometry's sensors are registered to, as axes in frame A.
+
+    A registration block holds A in W, ``(t, r)``: a point at x in A is at ``t + R x`` in W,
+    ``R = exp([r]_x)`` (metres, radians). Inverted, W's origin is at ``-R^T t`` in A and its
+    axes are R^T's columns (R's rows), which the lines follow."""
+    vector, layout, out = geometry.to_vector(), geometry.layout, []
+    for block in (b for b in layout.blocks if b.registration):
+        frame = vector[layout.slice(block.name)]
+        turn = rotation_of(frame[3:6])
+        origin = -turn.T @ frame[:3]
+        axes = _marker(f"{block.name}_axes", 0, Marker.LINE_LIST, frame_id, stamp, _WHITE)
+        axes.scale.x = AXIS_WIDTH
+        axes.points = [_point(v) for axis in turn for v in (origin, origin + AXIS_LENGTH * axis)]
+        axes.colors = [c for c in _AXIS_COLORS for _ in range(2)]
+        name = _marker(f"{block.name}_label", 0, Marker.TEXT_VIEW_FACING, frame_id, stamp, _WHITE)
+        name.pose.position = _point(origin + [0.0, 0.0, LABEL_HEIGHT])
+        name.scale.z = LABEL_HEIGHT
+        name.text = block.name
+        out += [axes, name]
+    return out
 
 
 def suggestion_markers(
