@@ -2,7 +2,7 @@
 (``bags/eight_cable_mocap``, its params file ``config/eight_cable_mocap.yaml``): replayed, it
 recovers the truth within honest sd and the registration (frame A in the mocap world) to a
 fraction of a millimetre; a real node over DDS publishes the new parameters in the layout
-``ros2 param get`` shows (the frames as 7 numbers, their sd as 6)."""
+``ros2 param get`` shows (the frames and their sd as 7 numbers: x y z, quaternion x y z w)."""
 
 import subprocess
 from pathlib import Path
@@ -14,8 +14,9 @@ from ros_helpers import NodeProcess, run_cli
 
 from cable_calibration.cli.simulate_bag import read_truth, truth_path
 from cable_calibration.intake.replay import replay
-from cable_calibration.io.published import geometry_from_values, geometry_names
+from cable_calibration.io.published import geometry_from_values, geometry_names, std_from_values, std_names
 from cable_calibration.io.settings import Settings
+from cable_calibration.model.sensors.registration import published_frame_std
 from cable_calibration.sim.accuracy import registration_error
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -54,7 +55,8 @@ def test_replay_recovers_the_truth_and_the_registration_with_honest_sd(replayed)
 def test_a_node_publishes_the_mocap_parameters_over_dds(ros, tmp_path):
     """The params file in a real node: it subscribes to the cables and the mocap body, finds
     the dwells as replay does, calibrates, and publishes geometry.mocap_body and
-    geometry.mocap_frame (x y z, quaternion x y z w) and their sd (x y z, rotation vector)."""
+    geometry.mocap_frame (x y z, quaternion x y z w) and their sd in the same layout (the
+    quaternion's propagated from the rotation vector's: read back, they are the 6 the node keeps)."""
     tree = yaml.safe_load(PARAMS.read_text())["cable_calibration"]
     del tree["ros__parameters"]["state"]  # the node's own state file in tmp_path (NodeProcess)
     params = tmp_path / "mocap.yaml"
@@ -72,13 +74,20 @@ def test_a_node_publishes_the_mocap_parameters_over_dds(ros, tmp_path):
         client.trigger("calibrate_now")  # (refused when the last dwells add too few held-out poses)
         values = client.get(["calibration.status", "calibration.std.mocap_frame", "calibration.noise.mocap_rotation"])
         assert values["calibration.status"] == "calibrated"
-        assert len(values["calibration.std.mocap_frame"]) == 6 and values["calibration.noise.mocap_rotation"] > 0
-        names = list(geometry_names(Settings.from_file(PARAMS).sensors()))
+        assert len(values["calibration.std.mocap_frame"]) == 7 and values["calibration.noise.mocap_rotation"] > 0
+        sensors = Settings.from_file(PARAMS).sensors()
+        names = list(geometry_names(sensors))
         assert "geometry.mocap_frame" in names and "geometry.mocap_body" in names
-        published = client.get(names)
+        published = client.get(names + list(std_names(sensors)))
         frame = published["geometry.mocap_frame"]
         assert len(frame) == 7 and abs(np.linalg.norm(frame[3:]) - 1) < 1e-9
         geometry = geometry_from_values(published)
+        for name in ("mocap_frame", "mocap_body"):
+            sd = published[f"calibration.std.{name}"]
+            own = geometry.to_vector()[geometry.layout.slice(name)]
+            kept = std_from_values(published, geometry)[geometry.layout.slice(name)]
+            assert len(sd) == 7 and np.all(kept > 0)
+            np.testing.assert_allclose(published_frame_std(own, kept), sd, rtol=1e-9)
         assert registration_error(geometry, read_truth(truth_path(BAG)), "mocap") < 1e-3
     finally:
         assert node.stop() == 0

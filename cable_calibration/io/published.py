@@ -11,7 +11,8 @@ sensor's, e.g. the inclinometers' ``geometry.inclinometer_gamma`` (two only),
 unit vectors in frame A; held at the nominal, not estimated). And ``calibration.*``: status,
 residual RMS, chi-square per degree of freedom, poses used, condition number, last update
 stamp, the per-sample noise of each noise group (``calibration.noise.<group>``), the
-standard deviations of every geometry value under ``calibration.std.*`` in the same layouts;
+standard deviations of every geometry value under ``calibration.std.*`` in the same layouts
+(a frame's quaternion sd propagated to first order from its rotation vector's);
 the changes of the robot found (``calibration.changes_detected``,
 ``calibration.last_change_stamp`` s, ``calibration.last_change`` in words) and the creep of
 each encoder offset the geometry follows (``calibration.offset_rates``, m, m/s; the
@@ -130,12 +131,23 @@ NOT_AVAILABLE = -1.0  # published for a figure that is not available (the engine
 def std_from_values(values: dict[str, Any], geometry: Geometry | None = None) -> np.ndarray:
     """The standard deviations ``calibration.std.*`` as one vector in the order of
     :meth:`Geometry.to_vector` of ``geometry`` (by default the one the values publish; the
-    radii's only for a geometry with pulleys), metres, radians; :data:`NOT_AVAILABLE` read
+    radii's only for a geometry with pulleys), metres, radians; a frame's 7 read back as its 6
+    (:meth:`~..model.sensors.contract.Sensor.std_from_published`); :data:`NOT_AVAILABLE` read
     back as NaN."""
     if geometry is None:
         geometry = geometry_from_values(values)
-    names = [f"calibration.std.{b.name}" for b in geometry.layout.blocks]
-    std = np.concatenate([np.ravel(np.asarray(values[name], dtype=float)) for name in names if name in values])
+    prefix, others = "calibration.std.", geometry.sensors.others
+    owned = {b.name for s in others for b in s.blocks()}
+    cables = [b for b in geometry.layout.blocks if b.name not in owned]
+
+    def plain(blocks) -> list[np.ndarray]:
+        return [np.ravel(np.asarray(values[prefix + b.name], dtype=float)) for b in blocks if prefix + b.name in values]
+
+    parts = plain(b for b in cables if not b.tail)
+    for sensor, own in zip(others, geometry.sensor_values):
+        if all(prefix + b.name in values for b in sensor.blocks()):
+            parts.append(sensor.std_from_published(values, prefix, own))
+    std = np.concatenate(parts + plain(b for b in cables if b.tail))
     return np.where(std == NOT_AVAILABLE, np.nan, std)
 
 
@@ -147,15 +159,21 @@ def _finite(x: float) -> float:
 
 def _std_values(geometry: Geometry, std: np.ndarray) -> dict[str, Any]:
     """``calibration.std.*`` in the layouts of ``geometry.*`` (a point anchor has no radius
-    to estimate: 0, as for any parameter held fixed)."""
+    to estimate: 0, as for any parameter held fixed; a frame's 7 propagated from its 6,
+    :meth:`~..model.sensors.contract.Sensor.published_std`); NaN as :data:`NOT_AVAILABLE`."""
     layout = geometry.layout
-    out = {}
+    out: dict[str, Any] = {}
     for block in layout.blocks:
         part = std[layout.slice(block.name)]
         out[f"calibration.std.{block.name}"] = float(part[0]) if block.scalar else part.tolist()
+    for sensor, own, span in zip(geometry.sensors.others, geometry.sensor_values, layout.sensor_spans):
+        out.update({f"calibration.std.{n}": v for n, v in sensor.published_std(own, std[span]).items()})
     if layout.radii is None:
         out[f"calibration.std.{_RADII}"] = np.zeros(layout.n_cables).tolist()
-    return {name: out[name] for name in std_names(geometry.sensors)}
+    return {
+        name: [_finite(v) for v in out[name]] if isinstance(out[name], list) else _finite(out[name])
+        for name in std_names(geometry.sensors)
+    }
 
 
 def _residual_rms(state) -> dict[str, float]:
@@ -171,7 +189,6 @@ def _residual_rms(state) -> dict[str, float]:
 
 def published_values(state, message: str = "") -> dict[str, Any]:
     """Every published parameter for a :class:`calibrator.CalibrationState`."""
-    std = np.where(np.isfinite(state.std), state.std, NOT_AVAILABLE)
     geometry = state.geometry
     values = geometry_values(geometry)
     values.update(
@@ -196,7 +213,7 @@ def published_values(state, message: str = "") -> dict[str, Any]:
             "calibration.offset_rates": np.asarray(state.offset_rates, dtype=float).tolist(),
         }
     )
-    values.update(_std_values(geometry, std))
+    values.update(_std_values(geometry, state.std))
     return values
 
 

@@ -254,6 +254,17 @@ class Sensor:
             at += b.size
         return np.concatenate(out) if out else np.zeros(0)
 
+    def published_std(self, _values: np.ndarray, std: np.ndarray) -> dict[str, Any]:
+        """Its standard deviations ``std`` in the published layouts of its blocks, at its
+        estimate ``values`` (a layout that is a function of the value needs it)."""
+        return self.published(std)
+
+    def std_from_published(self, values: dict[str, Any], prefix: str, _own: np.ndarray) -> np.ndarray:
+        """Its packed standard deviations back from published ``values`` (``prefix`` + block
+        name), at its estimate ``own``."""
+        parts = [np.ravel(np.asarray(values[prefix + b.name], dtype=float)) for b in self.blocks()]
+        return np.concatenate(parts) if parts else np.zeros(0)
+
     @classmethod
     def found_in(cls, _values: dict[str, Any], _prefix: str) -> "Sensor | None":
         """The sensor of this kind that published ``values`` show (default settings), or None

@@ -159,7 +159,7 @@ class Mocap(Registered):
                 frame_labels("mocap_body"),
                 FRAME_UNITS,
                 description="Frame of the motion-capture body in B: x y z (m), then the quaternion x y z w of its axes "
-                "(calibration.std: x y z, then the rotation vector's 3, rad).",
+                "(calibration.std in the same layout, the quaternion sd to first order).",
             ),
             ParameterBlock(
                 "mocap_frame",
@@ -167,7 +167,7 @@ class Mocap(Registered):
                 FRAME_UNITS,
                 registration=True,
                 description="Frame A in the mocap world: x y z (m) of A's origin, then the quaternion x y z w of A's "
-                "axes (calibration.std: x y z, then the rotation vector's 3, rad).",
+                "axes (calibration.std in the same layout, the quaternion sd to first order).",
             ),
         )
 

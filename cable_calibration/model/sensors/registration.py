@@ -5,7 +5,9 @@ how a frame moves along a gauge direction and when the convention re-expresses A
 A frame F in a frame G is ``(t, r)``: F's origin in G (metres) and the rotation vector r
 (radians) of F's axes in G, ``R = exp([r]_x)`` (a point of F at x is at ``t + R x`` in G). In
 the packed vector a frame is these 6 numbers; it is published as 7: ``x y z`` of ``t``, then
-the quaternion ``x y z w`` of R (read back normalised, either sign). The rotation vector is a
+the quaternion ``x y z w`` of R (read back normalised, either sign), and its standard
+deviations too (the quaternion's propagated to first order from the rotation vector's,
+:func:`published_frame_std`). The rotation vector is a
 chart of every rotation (|r| <= pi as read; the solver may step past pi, the map stays
 smooth below 2 pi, :data:`MAX_ANGLE`).
 
@@ -89,6 +91,56 @@ def published_frame(values: np.ndarray) -> list[float]:
     """A frame's 6 packed values as its 7 published numbers (x y z, quaternion x y z w, w >= 0)."""
     quaternion = Rotation.from_rotvec(np.array(values[3:6], dtype=float)).as_quat(canonical=True)
     return [float(v) for v in values[:3]] + [float(q) for q in quaternion]
+
+
+def quaternion_jacobian(r: np.ndarray) -> np.ndarray:
+    """``dq/dr`` (4, 3) of the quaternion ``q = (sin(theta/2) r/theta, cos(theta/2))``, x y z
+    w, theta = |r|, in the sign :func:`published_frame` publishes it with (w >= 0: the
+    Jacobian turns with q when the rotation vector is past a half turn). With s = sin(theta/2)
+    / theta: ``dq_xyz/dr = s I + (cos(theta/2)/2 - s) / theta^2 r r^T``, ``dq_w/dr = -s/2
+    r^T`` (near 0, s = 1/2 - theta^2/48 and the second coefficient -1/24 + theta^2/960)."""
+    r = np.array(r, dtype=float)  # (a copy: scipy takes no read-only view)
+    theta = np.linalg.norm(r)
+    if theta < 1e-4:
+        s, k = 0.5 - theta**2 / 48, -1 / 24 + theta**2 / 960
+    else:
+        s = np.sin(theta / 2) / theta
+        k = (np.cos(theta / 2) / 2 - s) / theta**2
+    jacobian = np.vstack([s * _E + k * np.outer(r, r), -0.5 * s * r])
+    quaternion = Rotation.from_rotvec(r).as_quat()
+    published = Rotation.from_rotvec(r).as_quat(canonical=True)
+    return jacobian if np.dot(quaternion, published) >= 0 else -jacobian
+
+
+def published_frame_std(values: np.ndarray, std: np.ndarray, covariance: np.ndarray | None = None) -> list[float]:
+    """A frame's standard deviations in its published layout (7: x y z, quaternion x y z w)
+    from its packed ones (6: x y z, rotation vector; metres, radians) at its estimate
+    ``values`` (6): the position's as they are; the quaternion's ``sqrt(diag(J C J^T))``,
+    ``J`` = :func:`quaternion_jacobian` at the estimate and ``C`` the rotation vector's
+    ``covariance`` (3, 3; by default ``diag(std[3:]^2)``, no correlation known). This is a
+    first-order propagation: good while the rotation sd are small against a radian (a 0.1 rad
+    sd is off by about 1 %). NaN (not available) stays NaN."""
+    std = np.asarray(std, dtype=float)
+    covariance = np.diag(std[3:6] ** 2) if covariance is None else np.asarray(covariance, dtype=float)
+    jacobian = quaternion_jacobian(values[3:6])
+    quaternion = np.sqrt(np.einsum("ij,jk,ik->i", jacobian, covariance, jacobian))
+    return [float(v) for v in std[:3]] + [float(q) for q in quaternion]
+
+
+def frame_std_from_published(given, values: np.ndarray) -> np.ndarray:
+    """A frame's 6 packed standard deviations back from its 7 published ones at its estimate
+    ``values`` (6): the inverse of :func:`published_frame_std` with no correlation (the
+    rotation vector's variances are the least-squares solution of ``(J * J) v = sd_q^2``;
+    exact for what it publishes, the Jacobian having rank 3 below 2 pi). A rotation sd not
+    available (NaN, -1) reads back as NaN."""
+    given = np.ravel(np.asarray(given, dtype=float))
+    if given.shape != (7,):
+        raise GeometryError(f"a frame's sd must be 7 numbers (x y z, then a quaternion x y z w), got {given.tolist()}")
+    squared = quaternion_jacobian(values[3:6]) ** 2
+    if not np.all(given[3:] >= 0):  # NaN or -1: not available
+        return np.concatenate([given[:3], np.full(3, np.nan)])
+    variances = np.linalg.lstsq(squared, given[3:] ** 2, rcond=None)[0]
+    return np.concatenate([given[:3], np.sqrt(np.clip(variances, 0.0, None))])
 
 
 def frame_from_published(given, name: str) -> np.ndarray:
@@ -215,6 +267,29 @@ class Registered(Sensor):
                 out.append(frame_from_published(given, prefix + b.name))
             else:
                 out.append(np.ravel(np.asarray(given, dtype=float)))
+            at += b.size
+        return np.concatenate(out)
+
+    def published_std(self, values: np.ndarray, std: np.ndarray) -> dict[str, Any]:
+        """Its standard deviations in the published layouts: a frame block's as 7 numbers
+        (:func:`published_frame_std` at the estimate ``values``), the others as they are."""
+        out, at = {}, 0
+        for b in self.blocks():
+            part = slice(at, at + b.size)
+            framed = b.units == FRAME_UNITS
+            out[b.name] = published_frame_std(values[part], std[part]) if framed else std[part].tolist()
+            at += b.size
+        return out
+
+    def std_from_published(self, values: dict[str, Any], prefix: str, own: np.ndarray) -> np.ndarray:
+        """Its packed standard deviations back from published ``values`` (``prefix`` + block
+        name; a frame's 7 at its estimate ``own``, :func:`frame_std_from_published`). A
+        frame's sd given as 6 (written before the 7-number layout) is taken as it is."""
+        out, at = [], 0
+        for b in self.blocks():
+            given = np.ravel(np.asarray(values[prefix + b.name], dtype=float))
+            framed = b.units == FRAME_UNITS and given.size == 7
+            out.append(frame_std_from_published(given, own[at : at + b.size]) if framed else given)
             at += b.size
         return np.concatenate(out)
 

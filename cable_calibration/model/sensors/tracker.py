@@ -135,7 +135,7 @@ class Tracker(Registered):
                 FRAME_UNITS,
                 registration=True,
                 description="Frame A in the tracker's frame: x y z (m) of A's origin, then the quaternion x y z w of "
-                "A's axes (calibration.std: x y z, then the rotation vector's 3, rad).",
+                "A's axes (calibration.std in the same layout, the quaternion sd to first order).",
             ),
         )
 
