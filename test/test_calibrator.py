@@ -154,7 +154,7 @@ def test_good_data_is_accepted_and_the_state_changes(dwells, truth, nominal):
     assert np.max(np.abs(error / state.std[free])) < 4.5  # the truth within a few standard deviations
     assert np.max(np.abs(error)) < 0.1 * np.max(np.abs((nominal.to_vector() - truth.to_vector())[free]))
     assert 0.5 < state.chi2_dof < 1.5 and np.isfinite(state.condition_number)
-    assert state.nominal_rms_cable > 10 * state.residual_rms_cable
+    assert state.nominal_rms["cable"] > 10 * state.residual_rms["cable"]
     assert (cal.counters.identifications, cal.counters.accepted, cal.counters.rejected) == (1, 1, 0)
     assert cal.counters.last_decision is decision and cal.counters.last_summary == decision.summary
     # The window's poses now carry the fit's pose estimates.

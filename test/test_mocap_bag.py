@@ -14,7 +14,13 @@ from ros_helpers import NodeProcess, run_cli
 
 from cable_calibration.cli.simulate_bag import read_truth, truth_path
 from cable_calibration.intake.replay import replay
-from cable_calibration.io.published import geometry_from_values, geometry_names, std_from_values, std_names
+from cable_calibration.io.published import (
+    geometry_from_values,
+    geometry_names,
+    published_values,
+    std_from_values,
+    std_names,
+)
 from cable_calibration.io.settings import Settings
 from cable_calibration.model.sensors.registration import published_frame_std
 from cable_calibration.sim.accuracy import registration_error
@@ -50,6 +56,22 @@ def test_replay_recovers_the_truth_and_the_registration_with_honest_sd(replayed)
     # of the free parameters 3.6 sd; 1.19 and 5.2 sd when A's plane was that of a1, a3, a5).
     assert 0.6 < np.sqrt(np.mean(z**2)) < 1.5 and np.max(np.abs(z)) < 5.0
     assert registration_error(state.geometry, truth, "mocap") < 1e-3
+
+
+def test_the_mocap_residual_rms_is_published_measured_from_the_window(replayed):
+    """``calibration.residual_rms_mocap`` (the mocap's six rows together, metres and radians)
+    is the RMS of the accepted fit's mocap residuals over its window, measured as the cables'
+    is; the nominal geometry explains the readings worse. No inclinometer, no tracker: none
+    of theirs."""
+    state = replayed.calibrator.state
+    values = published_values(state)
+    for name in ("cable", "mocap"):
+        rms, before = values[f"calibration.residual_rms_{name}"], values[f"calibration.nominal_residual_rms_{name}"]
+        assert rms == state.residual_rms[name] and 0 < rms < before, (name, rms, before)
+    assert values["calibration.residual_rms_mocap"] < 1e-3  # measured 2.0e-4 (nominal: 0.108)
+    assert not any(
+        name.startswith(("calibration.residual_rms_t", "calibration.nominal_residual_rms_t")) for name in values
+    )
 
 
 def test_a_node_publishes_the_mocap_parameters_over_dds(ros, tmp_path):

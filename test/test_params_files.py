@@ -90,15 +90,13 @@ def _state(geometry, **changes):
         geometry=geometry,
         std=np.arange(1, N_PARAMS + 1) * 1e-5,
         status="calibrated",
-        residual_rms_cable=1e-5,
-        residual_rms_tilt=2e-5,
+        residual_rms={"cable": 1e-5, "tilt": 2e-5},
         chi2_dof=1.01,
         poses_used=40,
         condition_number=321.0,
         updated_at=1.7e9 + 0.5,
         updates=2,
-        nominal_rms_cable=3e-3,
-        nominal_rms_tilt=4e-3,
+        nominal_rms={"cable": 3e-3, "tilt": 4e-3},
     )
     return replace(state, **changes)
 
@@ -154,10 +152,10 @@ def test_not_available_is_published_as_minus_one(nominal):
     state = _state(
         nominal,
         std=std,
-        residual_rms_tilt=float("nan"),
+        residual_rms={"cable": 1e-5, "tilt": float("nan")},
         chi2_dof=float("inf"),
         condition_number=float("nan"),
-        nominal_rms_cable=float("nan"),
+        nominal_rms={"cable": float("nan"), "tilt": 4e-3},
     )
     values = published_values(state)
     assert NOT_AVAILABLE == -1.0

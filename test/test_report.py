@@ -74,7 +74,7 @@ def test_report_of_the_bundled_bag(tmp_path, bundled, result_file, capsys):
     assert keyed["status"] == "calibrated" == state.status
     assert keyed["poses_used"] == str(state.poses_used)
     assert keyed["chi2_dof"] == format(state.chi2_dof, ".4g")
-    assert keyed["residual_rms_cable"] == format(state.residual_rms_cable * 1e6, ".4g")
+    assert keyed["residual_rms_cable"] == format(state.residual_rms["cable"] * 1e6, ".4g")
     assert keyed["noise.inclinometer_2"] == format(state.noise[2] * 1e6, ".4g")
     for name, value, std in zip(state.geometry.as_dict(), state.geometry.to_vector(), state.std):
         factor = np.rad2deg(1.0) if name == "gamma" or name.startswith("bias") else 1e3  # deg; mm and scale x 1000

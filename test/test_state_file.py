@@ -71,15 +71,13 @@ def saved(truth):
         geometry=truth,
         std=std,
         status="calibrated",
-        residual_rms_cable=1.1e-5,
-        residual_rms_tilt=float("nan"),
+        residual_rms={"cable": 1.1e-5, "tilt": float("nan")},
         chi2_dof=0.97,
         poses_used=5,
         condition_number=float("inf"),
         updated_at=1.7e9 + 42.125,
         updates=7,
-        nominal_rms_cable=3.3e-3,
-        nominal_rms_tilt=float("nan"),
+        nominal_rms={"cable": 3.3e-3, "tilt": float("nan")},
     )
     return state, window
 
@@ -90,8 +88,8 @@ def _same(a, b):
         x, y = getattr(a, f.name), getattr(b, f.name)
         if hasattr(x, "to_vector"):
             x, y = x.to_vector(), y.to_vector()
-        if isinstance(x, (np.ndarray, float)):
-            np.testing.assert_array_equal(x, y, err_msg=f.name)
+        if isinstance(x, (np.ndarray, float, dict)):  # (assert_equal: NaN equal to NaN, dicts key by key)
+            (np.testing.assert_equal if isinstance(x, dict) else np.testing.assert_array_equal)(x, y, err_msg=f.name)
         else:
             assert x == y, f.name
 
@@ -122,7 +120,7 @@ def test_the_file_is_strict_json_with_null_for_not_available(tmp_path, settings,
     assert data["format"] == 1 and data["robot"] == "paper_robot" and data["fingerprint"] == fingerprint(settings)
     s = data["state"]
     assert set(s) == {f.name for f in fields(CalibrationState)}  # the keys are the field names
-    assert s["residual_rms_tilt"] is None and s["nominal_rms_tilt"] is None and s["condition_number"] is None
+    assert s["residual_rms"]["tilt"] is None and s["nominal_rms"]["tilt"] is None and s["condition_number"] is None
     assert s["std"][-1] is None and s["std"][0] == 0.0 and len(s["std"]) == N_PARAMS
     assert len(s["geometry"]) == N_PARAMS and s["updates"] == 7 and s["status"] == "calibrated"
     # The record's keys as the previous code wrote them (cables and two inclinometers), named sensor by sensor.
@@ -164,7 +162,9 @@ def test_a_file_of_the_previous_code_still_loads(tmp_path, settings):
     np.testing.assert_array_equal(again.geometry.to_vector(), state.geometry.to_vector())
     np.testing.assert_array_equal(again.std, state.std)
     assert state.std[3] == 1e-4 and state.std[0] == 0.0
-    assert np.isnan(state.nominal_rms_cable) and np.isnan(state.nominal_rms_tilt)
+    assert np.isnan(state.nominal_rms["cable"]) and np.isnan(state.nominal_rms["tilt"])
+    # The per-sensor fields of those files are the mappings by rms_name.
+    assert state.residual_rms == {"cable": 2.1e-06, "tilt": 3.4e-06} and set(state.nominal_rms) == {"cable", "tilt"}
     assert [p.key for p in window] == [(1700000010.5, 1700000012.0), (1700000020.5, 1700000022.0)]
     assert n_tilts_of(window[1]) == (152, 153) and window[0].n_lengths == 140
     np.testing.assert_array_equal(window[1].readings, [0.8, 0.81, 0.82, 0.83, 0.84, 0.85])
@@ -173,7 +173,7 @@ def test_a_file_of_the_previous_code_still_loads(tmp_path, settings):
     del data["state"]["nominal_rms_cable"], data["state"]["nominal_rms_tilt"]
     path.write_text(json.dumps(data))
     state, _ = load_state(path, settings)
-    assert np.isnan(state.nominal_rms_cable) and state.updates == 3
+    assert np.isnan(state.nominal_rms.get("cable", np.nan)) and state.updates == 3
 
 
 @pytest.mark.parametrize(

@@ -178,12 +178,13 @@ def _std_values(geometry: Geometry, std: np.ndarray) -> dict[str, Any]:
 
 def _residual_rms(state) -> dict[str, float]:
     """``calibration.residual_rms_<name>`` and ``calibration.nominal_residual_rms_<name>``
-    of each sensor's ``rms_name`` the state holds (the cables', the inclinometers' tilts)."""
+    of each sensor's ``rms_name`` (the cables', the inclinometers' tilts ...; one the state
+    does not hold: :data:`NOT_AVAILABLE`)."""
     out = {}
     for sensor in state.geometry.sensors.all:
         name = sensor.rms_name
-        out[f"calibration.residual_rms_{name}"] = _finite(getattr(state, f"residual_rms_{name}", float("nan")))
-        out[f"calibration.nominal_residual_rms_{name}"] = _finite(getattr(state, f"nominal_rms_{name}", float("nan")))
+        out[f"calibration.residual_rms_{name}"] = _finite(state.residual_rms.get(name, float("nan")))
+        out[f"calibration.nominal_residual_rms_{name}"] = _finite(state.nominal_rms.get(name, float("nan")))
     return dict(sorted(out.items(), key=lambda item: item[0].startswith("calibration.nominal")))
 
 

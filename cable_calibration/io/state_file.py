@@ -13,7 +13,9 @@ resumes there; under the fields' names: the geometry as its parameter vector, ar
 tuples as lists. A figure
 that is not available (NaN in the engine) is written as JSON ``null`` and read back as NaN.
 Files of format 1 written before that (``NaN`` tokens, ``-1`` for a standard deviation not
-available, no ``nominal_rms_*``) still load, and so do those written before the inclinometer
+available, no ``nominal_rms_*``) still load, and so do those that held the residual RMS in a
+field per sensor (``residual_rms_cable``, ``nominal_rms_tilt`` ...: now one mapping by the
+sensor's ``rms_name``, ``residual_rms`` and ``nominal_rms``), and those written before the inclinometer
 bias and scale were parameters (a 43-vector geometry and std): their geometry loads with
 bias 0 and scale 1, whose standard deviations are not available (NaN).
 """
@@ -45,10 +47,7 @@ DEFAULT_STRUCTURE = default_sensors().structure  # the cables and two inclinomet
 # State fields the first files of format 1 lack: they load as their defaults.
 _OPTIONAL = frozenset(
     {
-        "nominal_rms_cable",
-        "nominal_rms_tilt",
-        "residual_rms_swivel",
-        "nominal_rms_swivel",
+        "nominal_rms",
         "noise",
         "offset_rates",
         "changes_detected",
@@ -137,6 +136,8 @@ def _encode(value: Any) -> Any:
         value = value.tolist()
     if isinstance(value, (list, tuple)):
         return [_encode(v) for v in value]
+    if isinstance(value, dict):
+        return {str(k): _encode(v) for k, v in value.items()}
     if isinstance(value, (bool, np.bool_)):
         return bool(value)
     if isinstance(value, (int, np.integer)):
@@ -186,12 +187,34 @@ def _value(name: str, kind: Any, raw: Any, nominal: Geometry) -> Any:
         if not isinstance(raw, str):
             raise ValueError(f"{name} must be a string, got {raw!r}")
         return raw
+    if get_origin(kind) is dict:  # figures by name (dict[str, float])
+        if not isinstance(raw, dict):
+            raise ValueError(f"{name} must be an object, got {raw!r}")
+        return {str(k): _float(f"{name}.{k}", v) for k, v in raw.items()}
     if get_origin(kind) is tuple:
         args = get_args(kind)
         if not isinstance(raw, list) or len(raw) != len(args):
             raise ValueError(f"{name} must be a list of {len(args)} values, got {raw!r}")
         return tuple(_value(name, t, r, nominal) for t, r in zip(args, raw))
     raise TypeError(f"{name}: no JSON form for {kind!r}")  # pragma: no cover - a new field type
+
+
+# The state's per-sensor figures: one mapping by rms_name, once a field per sensor.
+_RMS_FIELDS = {"residual_rms": "residual_rms_", "nominal_rms": "nominal_rms_"}
+
+
+def _rms_mappings(record: Any) -> Any:
+    """A state record with the per-sensor RMS fields of older files (``residual_rms_cable``,
+    ``nominal_rms_tilt`` ...) gathered into the mappings ``residual_rms`` and ``nominal_rms``
+    by the sensor's ``rms_name``; a record of today's files as it is."""
+    if not isinstance(record, dict) or "residual_rms" in record:
+        return record
+    out = dict(record)
+    for mapping, prefix in _RMS_FIELDS.items():
+        old = {k: k.removeprefix(prefix) for k in record if k.startswith(prefix)}
+        if old:
+            out[mapping] = {name: out.pop(key) for key, name in old.items()}
+    return out
 
 
 def _from_record(cls: type, record: Any, nominal: Geometry, optional: frozenset = frozenset()):
@@ -373,7 +396,7 @@ def load_saved(path: str | Path, settings: Settings) -> Saved:
         if "state" not in data or "window" not in data:
             raise ValueError("it has no 'state' or no 'window'")
         nominal = settings.nominal()
-        state = _from_record(CalibrationState, data["state"], nominal, _OPTIONAL)
+        state = _from_record(CalibrationState, _rms_mappings(data["state"]), nominal, _OPTIONAL)
         if np.any(state.std < 0):  # files of format 1 wrote -1 for "not available"
             state = replace(state, std=np.where(state.std < 0, np.nan, state.std))
         if not isinstance(data["window"], list):

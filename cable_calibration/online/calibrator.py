@@ -323,17 +323,13 @@ class Calibrator:
             geometry=r.geometry,
             std=r.std.copy(),
             status="calibrated",
-            residual_rms_cable=rms["cable"],
-            residual_rms_tilt=rms.get("tilt", float("nan")),
-            residual_rms_swivel=rms.get("swivel", float("nan")),
+            residual_rms=rms,
             chi2_dof=r.chi2_dof,
             poses_used=r.n_poses,
             condition_number=r.condition_number,
             updated_at=job.stamp,
             updates=self.state.updates + 1,
-            nominal_rms_cable=outcome.nominal.rms_cable if outcome.nominal else float("nan"),
-            nominal_rms_tilt=outcome.nominal.rms_tilt if outcome.nominal else float("nan"),
-            nominal_rms_swivel=outcome.nominal.rms.get("swivel", float("nan")) if outcome.nominal else float("nan"),
+            nominal_rms=dict(outcome.nominal.rms) if outcome.nominal else {},
             noise=(
                 np.full(groups, np.nan)
                 if outcome.scales is None

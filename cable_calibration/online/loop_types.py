@@ -68,7 +68,11 @@ class CalibrationState:
     0 for the parameters the convention fixes. Throughout the engine NaN means "not
     available": the nominal's std (it is not estimated) and figures not yet computed; the
     published parameters write it as -1. ``updated_at``: stamp (s) of the last accepted
-    update, 0 for none. ``status``: 'nominal', 'restored' or 'calibrated'. ``noise`` (G,):
+    update, 0 for none. ``status``: 'nominal', 'restored' or 'calibrated'. ``residual_rms``:
+    the RMS residual of each sensor over the window at the last accepted update, in its
+    readings' units, by the sensor's ``rms_name`` (``cable`` m, ``tilt`` rad, ``mocap`` m and
+    rad ...; a sensor absent: not available), ``nominal_rms`` the same at the nominal
+    geometry. ``noise`` (G,):
     the per-sample noise the residuals imply for each noise group of the sensors (with two
     inclinometers the cables (m), inclinometer 1 and 2 (rad)):
     the configured noise times the fit's noise factors (see
@@ -82,17 +86,13 @@ class CalibrationState:
     geometry: Geometry
     std: np.ndarray
     status: str = "nominal"
-    residual_rms_cable: float = float("nan")
-    residual_rms_tilt: float = float("nan")
-    residual_rms_swivel: float = float("nan")  # rad (the swivel encoders'; NaN without them)
+    residual_rms: dict[str, float] = field(default_factory=dict)
     chi2_dof: float = float("nan")
     poses_used: int = 0
     condition_number: float = float("nan")
     updated_at: float = 0.0
     updates: int = 0
-    nominal_rms_cable: float = float("nan")
-    nominal_rms_tilt: float = float("nan")
-    nominal_rms_swivel: float = float("nan")
+    nominal_rms: dict[str, float] = field(default_factory=dict)
     noise: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
     offset_rates: np.ndarray = field(default_factory=lambda: np.zeros(N_CABLES))
     changes_detected: int = 0
