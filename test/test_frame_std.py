@@ -2,6 +2,8 @@
 the quaternion x y z w): the quaternion's propagated to first order from the rotation vector's
 covariance, against a Monte Carlo of that covariance; read back as the 6 the engine keeps."""
 
+import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -114,11 +116,25 @@ def test_a_node_state_publishes_each_frame_sd_as_seven_and_reads_them_back(mocap
     np.testing.assert_allclose(std_from_values(values, state.geometry)[rest], state.std[rest], rtol=1e-9)
 
 
-def test_the_state_file_keeps_the_six_and_the_node_publishes_seven(tmp_path, mocap_state):
+def test_a_state_file_of_the_previous_code_keeps_the_six_and_the_node_publishes_seven(tmp_path, mocap_state):
+    """The previous code wrote the same file but for a field per sensor's residual RMS
+    (``residual_rms_cable`` ... ``nominal_rms_swivel``, no mocap's): rewritten so, it loads
+    with the frames' sd as the 6 it holds, and publishes them as 7."""
     settings, state = mocap_state
+    state = replace(state, residual_rms={"cable": 1e-6, "mocap": 2e-4}, nominal_rms={"cable": 1e-2})
     path = tmp_path / "state.json"
     save_state(path, settings, state, [])
+    data = json.loads(path.read_text())
+    record = data["state"]
+    del record["residual_rms"], record["nominal_rms"]
+    for name in ("cable", "tilt", "swivel"):
+        record[f"residual_rms_{name}"] = 1e-6 if name == "cable" else None
+        record[f"nominal_rms_{name}"] = 1e-2 if name == "cable" else None
+    path.write_text(json.dumps(data))
     loaded, _ = load_state(path, settings)
     assert len(loaded.std) == len(state.std) == len(state.geometry.to_vector())
     np.testing.assert_array_equal(loaded.std, state.std)
-    assert len(published_values(loaded)["calibration.std.mocap_frame"]) == 7
+    assert loaded.residual_rms["cable"] == 1e-6 and "mocap" not in loaded.residual_rms
+    values = published_values(loaded)
+    assert len(values["calibration.std.mocap_frame"]) == 7
+    assert values["calibration.residual_rms_cable"] == 1e-6 and values["calibration.residual_rms_mocap"] == -1.0
