@@ -24,7 +24,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...errors import ConfigError, GeometryError
 from ...setting import setting
 from .contract import NoiseGroup, ParameterBlock, PosesAt, Stream
 from .registration import (
@@ -125,23 +124,6 @@ class Mocap(Registered):
     )
 
     # --- configuration ----------------------------------------------------------------
-    def configured(self) -> "Mocap | None":
-        """None without a topic; :class:`ConfigError` for a nominal frame that is no frame."""
-        if not self.topic:
-            return None
-        try:
-            self.nominal_values()
-        except GeometryError as err:
-            raise ConfigError(str(err)) from None
-        return self
-
-    def structure(self) -> tuple:
-        return ()
-
-    @classmethod
-    def of_structure(cls, _structure) -> "Mocap":
-        return cls()
-
     def row_labels(self) -> tuple[str, ...]:
         return ("mocap x", "mocap y", "mocap z", "mocap rx", "mocap ry", "mocap rz")
 

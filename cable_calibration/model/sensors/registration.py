@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ...errors import GeometryError
+from ...errors import ConfigError, GeometryError
 from .contract import GAUGE_DIRECTIONS, ChangeGroup, Sensor
 
 MAX_ANGLE = 1.9 * np.pi  # rad: the model's domain of a frame's rotation vector (exp is smooth below 2 pi)
@@ -245,9 +245,26 @@ def reframed_body(body: np.ndarray, shift: np.ndarray, turn: np.ndarray | None) 
 
 
 class Registered(Sensor):
-    """The part a sensor measuring from outside shares: its frame blocks (6 entries, labels
-    of :func:`frame_labels`) are published as 7 numbers and read back from them; its other
-    blocks as the base class does."""
+    """The part a sensor measuring from outside shares: configured by its ``topic`` field
+    alone ("": none; it has no structure); its frame blocks (6 entries, labels of :func:`frame_labels`) are
+    published as 7 numbers and read back from them; its other blocks as the base class does."""
+
+    def configured(self):
+        """None without a topic; :class:`ConfigError` for a nominal frame that is no frame."""
+        if not self.topic:
+            return None
+        try:
+            self.nominal_values()
+        except GeometryError as err:
+            raise ConfigError(str(err)) from None
+        return self
+
+    def structure(self) -> tuple:
+        return ()
+
+    @classmethod
+    def of_structure(cls, _structure):
+        return cls()
 
     def published(self, values: np.ndarray) -> dict[str, Any]:
         out, at = {}, 0

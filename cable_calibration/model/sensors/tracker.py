@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...errors import ConfigError, GeometryError
+from ...errors import GeometryError
 from ...setting import setting
 from .contract import ChangeGroup, NoiseGroup, ParameterBlock, PosesAt, Stream
 from .registration import (
@@ -97,23 +97,6 @@ class Tracker(Registered):
     )
 
     # --- configuration ----------------------------------------------------------------
-    def configured(self) -> "Tracker | None":
-        """None without a topic; :class:`ConfigError` for a nominal frame that is no frame."""
-        if not self.topic:
-            return None
-        try:
-            self.nominal_values()
-        except GeometryError as err:
-            raise ConfigError(str(err)) from None
-        return self
-
-    def structure(self) -> tuple:
-        return ()
-
-    @classmethod
-    def of_structure(cls, _structure) -> "Tracker":
-        return cls()
-
     def row_labels(self) -> tuple[str, ...]:
         return ("tracker x", "tracker y", "tracker z")
 
