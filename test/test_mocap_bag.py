@@ -5,15 +5,19 @@ fraction of a millimetre; a real node over DDS publishes the new parameters in t
 ``ros2 param get`` shows (the frames and their sd as 7 numbers: x y z, quaternion x y z w)."""
 
 import subprocess
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+import rclpy
 import yaml
+from rclpy.executors import SingleThreadedExecutor
 from ros_helpers import NodeProcess, run_cli
 
 from cable_calibration.cli.simulate_bag import read_truth, truth_path
 from cable_calibration.intake.replay import replay
+from cable_calibration.client import GeometryClient
 from cable_calibration.io.published import (
     geometry_from_values,
     geometry_names,
@@ -111,6 +115,29 @@ def test_a_node_publishes_the_mocap_parameters_over_dds(ros, tmp_path):
             assert len(sd) == 7 and np.all(kept > 0)
             np.testing.assert_allclose(published_frame_std(own, kept), sd, rtol=1e-9)
         assert registration_error(geometry, read_truth(truth_path(BAG)), "mocap") < 1e-3
+        _the_client_helper_follows(ros, node.target, geometry)
     finally:
         assert node.stop() == 0
     assert "Traceback" not in node.text()
+
+
+def _the_client_helper_follows(ros, target: str, geometry) -> None:
+    """The client helper (``cable_calibration.client``) of a controller of this robot: its
+    geometry is the published one, mocap frames included (it asked for the paper robot's
+    inclinometer parameters, which this node never declares, and never became ready)."""
+    helper_node = rclpy.create_node("cc_test_mocap_client", context=ros.ctx)
+    executor = SingleThreadedExecutor(context=ros.ctx)
+    executor.add_node(helper_node)
+    try:
+        helper = GeometryClient(helper_node, target)
+        deadline = time.monotonic() + 30.0
+        while helper.current is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.1)
+        assert helper.current is not None, "the client helper never read the mocap robot's geometry"
+        got = helper.current
+        assert got.geometry.sensors.get("mocap") is not None and got.geometry.sensors.get("inclinometers") is None
+        np.testing.assert_allclose(got.geometry.to_vector(), geometry.to_vector(), rtol=0, atol=1e-12)
+        assert np.all(np.isfinite(got.std[geometry.layout.slice("mocap_frame")]))
+    finally:
+        executor.shutdown()
+        helper_node.destroy_node()

@@ -80,6 +80,16 @@ GUIDANCE_HELP = {
 
 GEOMETRY_NAMES = geometry_names(default_sensors())  # the paper's sensor set's (cables, two inclinometers)
 STD_NAMES = std_names(default_sensors())
+CABLE_GEOMETRY_NAMES = geometry_names(SensorSet(Cables(), ()))  # what every robot publishes (radii and axes too)
+CABLE_STD_NAMES = std_names(SensorSet(Cables(), ()))
+# What the other sensor kinds may publish, a robot those its sensors have: geometry.* and calibration.std.*
+SENSOR_NAMES = tuple(
+    f"{prefix}{block.name}"
+    for kind in KINDS
+    if kind is not Cables
+    for block in kind().blocks()
+    for prefix in ("geometry.", "calibration.std.")
+)
 
 
 def geometry_values(geometry: Geometry, prefix: str = "geometry.") -> dict[str, Any]:

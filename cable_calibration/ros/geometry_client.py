@@ -37,7 +37,7 @@ from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import qos_profile_parameter_events
 
 from ..io.params_files import NODE_NAME
-from ..io.published import GEOMETRY_NAMES, STD_NAMES, geometry_from_values, std_from_values
+from ..io.published import CABLE_GEOMETRY_NAMES, CABLE_STD_NAMES, SENSOR_NAMES, geometry_from_values, std_from_values
 from ..model.geometry import Geometry
 from ..online.drift import advanced
 
@@ -83,7 +83,10 @@ class PublishedGeometry:
         """Whether ``other`` publishes the same geometry under the same version."""
         if other is None or other.version != self.version:
             return False
-        return all(np.array_equal(self.values[n], other.values[n]) for n in GEOMETRY_NAMES if n in self.values)
+        names = {n for n in (*self.values, *other.values) if n.startswith("geometry.")}
+        return all(
+            n in self.values and n in other.values and np.array_equal(self.values[n], other.values[n]) for n in names
+        )
 
 
 class GeometryClient:
@@ -105,8 +108,10 @@ class GeometryClient:
         self.current: PublishedGeometry | None = None
         self.settings: dict[str, Any] = {}
         self.events_applied = 0
-        self._published = frozenset([*GEOMETRY_NAMES, *STD_NAMES, *FIGURES])
-        self._names = list(dict.fromkeys([*self._published, *settings]))
+        # every robot publishes the cables' and the figures; the other sensors' where it has them
+        self._published = frozenset([*CABLE_GEOMETRY_NAMES, *CABLE_STD_NAMES, *SENSOR_NAMES, *FIGURES])
+        self._wanted = list(dict.fromkeys([*self._published, *settings]))
+        self._names = self._wanted  # those of them the node declares, once listed
         self._values: dict[str, Any] = {}
         self._reading = False
         self._interrupted = False
@@ -120,10 +125,18 @@ class GeometryClient:
         return self.current is not None
 
     def _read(self) -> None:
-        """Ask for every name (again, until a read completes undisturbed)."""
+        """Ask which of the other sensors' names the node declares, then for every name (again,
+        until a read completes undisturbed). (A parameter service answers a request naming one
+        undeclared parameter with no values at all, so the names are listed first.)"""
         if self._reading or not self._params.services_are_ready():
             return
         self._reading, self._interrupted = True, False
+        prefixes = sorted({n.rsplit(".", 1)[0] for n in SENSOR_NAMES})
+        self._params.list_parameters(prefixes).add_done_callback(self._on_listed)
+
+    def _on_listed(self, future) -> None:
+        listed = set(future.result().result.names) if future.result() is not None else set()
+        self._names = [n for n in self._wanted if n not in SENSOR_NAMES or n in listed]
         self._params.get_parameters(self._names).add_done_callback(self._on_read)
 
     def _on_read(self, future) -> None:
