@@ -23,6 +23,7 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-threadpoolctl</exec_depend>
   <!-- The Python mcap and rosbags libraries (bag writing and reading) are not declared by rosdep key:
        pip install mcap rosbags (setup.py lists them). -->
 

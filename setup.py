@@ -27,7 +27,15 @@ setup(
         ("share/" + package_name + "/bags/eight_cable_mocap", glob("bags/eight_cable_mocap/*")),
     ],
     python_requires=">=3.10",
-    install_requires=["setuptools", "numpy>=1.24", "scipy>=1.11", "PyYAML>=6", "mcap>=1.1", "rosbags>=0.10"],
+    install_requires=[
+        "setuptools",
+        "numpy>=1.24",
+        "scipy>=1.11",
+        "threadpoolctl>=3.1",
+        "PyYAML>=6",
+        "mcap>=1.1",
+        "rosbags>=0.10",
+    ],
     extras_require={
         "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces"],
         "plot": ["matplotlib>=3.6"],

@@ -13,30 +13,40 @@ Prints per robot (the paper's and the eight-cable one): each step of the job (it
 time, share of the job), inside them the ``identify()`` calls and the noise scales'
 estimates, and the ratio job / one ``identify()``. With ``--base DIR`` (a checkout of the
 previous main with its own ``.venv``) the same script runs there too, in the same run, and
-the ratio of the two jobs is printed. Times are CPU time (``time.process_time``), BLAS
-single-threaded, medians of ``--repeats`` repeats.
+the ratio of the two jobs is printed. Times are CPU time (``time.process_time``), medians of
+``--repeats`` repeats. BLAS runs as the replay and the command line run it, with OpenBLAS's
+own thread count (one per core), unless ``--blas-threads N`` sets it for the process (1: as
+the node's worker runs). That is the gap issue 19 found between this benchmark (then always
+on one thread) and the replay's identifications: a job of the replay cost 25 x this one's.
+Since then the job and ``identify()`` limit BLAS to one thread themselves
+(:mod:`cable_calibration.estimation.blas_threads`), whatever the process's setting. The
+noise scales' rounds (:func:`~cable_calibration.estimation.noise_components.identify_with_noise_scales`:
+the trial's, then the refit's) are printed too: a job whose rounds reach the cap costs more.
 
 Usage: python bench/identification_job.py [--poses 100] [--new 20] [--repeats 5] [--robots paper eight_cable]
-       [--base DIR]
+       [--blas-threads N] [--base DIR]
 """
 
 from __future__ import annotations
 
 import os
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")  # before numpy loads BLAS
+import sys
+
+if "--blas-threads" in sys.argv[:-1]:  # before numpy loads BLAS
+    for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[_var] = sys.argv[sys.argv.index("--blas-threads") + 1]
 
 import argparse  # noqa: E402
 import functools  # noqa: E402
 import json  # noqa: E402
 import subprocess  # noqa: E402
-import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+import cable_calibration  # noqa: E402
 import cable_calibration.estimation.noise_components as noise_components  # noqa: E402
 import cable_calibration.online.trial as trial  # noqa: E402
 from cable_calibration.estimation.identification import identify  # noqa: E402
@@ -48,7 +58,7 @@ from cable_calibration.online.rest_poses import RestPose  # noqa: E402
 from cable_calibration.sim.simulation import measure  # noqa: E402
 from cable_calibration.sim.world import World  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(cable_calibration.__file__).resolve().parents[1]  # the checkout that runs: its params files
 SAMPLES = 100  # sensor samples averaged per rest pose
 TENSION_NOISE = 0.5  # N, force sensors of the elastic robot
 ROBOTS = {"paper": (paper_robot, "paper_robot.yaml"), "eight_cable": (eight_cable_robot, "eight_cable_robot.yaml")}
@@ -56,6 +66,7 @@ ROBOTS = {"paper": (paper_robot, "paper_robot.yaml"), "eight_cable": (eight_cabl
 # calls counted on their own (the identifications, the noise scales' estimates).
 STEPS = ("_identifiable", "_fit", "_score_held_out", "information_at", "_misfit", "judge", "_refit", "explain")
 INSIDE = {"identify": (trial, noise_components), "group_factors": (noise_components,)}
+ROUNDS = "identify_with_noise_scales"  # its rounds are counted (the trial's, then the refit's)
 
 
 class Meter:
@@ -64,6 +75,16 @@ class Meter:
     def __init__(self):
         self.calls: dict[str, int] = {}
         self.seconds: dict[str, float] = {}
+        self.rounds: list[int] = []
+        original = getattr(trial, ROUNDS)
+
+        @functools.wraps(original)
+        def counted(*args, **kwargs):
+            fit, scales = original(*args, **kwargs)
+            self.rounds.append(scales.rounds)
+            return fit, scales
+
+        setattr(trial, ROUNDS, counted)
 
     def wrap(self, name: str, modules) -> None:
         for module in modules:
@@ -86,6 +107,7 @@ class Meter:
     def reset(self) -> None:
         self.calls.clear()
         self.seconds.clear()
+        self.rounds.clear()
 
 
 def rest_poses(name: str, settings: Settings, n: int, seed: int) -> list[RestPose]:
@@ -140,7 +162,7 @@ def measure_robot(name: str, poses: int, new: int, repeats: int, seed: int) -> d
         t0 = time.process_time()
         outcome = trial.run_job(job)
         jobs.append(time.process_time() - t0)
-        runs.append((dict(meter.calls), dict(meter.seconds)))
+        runs.append((dict(meter.calls), dict(meter.seconds), list(meter.rounds)))
         t0 = time.process_time()
         identify(job.observations, job.current, position0=job.position, rotation0=job.rotation, options=job.options)
         singles.append(time.process_time() - t0)
@@ -150,6 +172,7 @@ def measure_robot(name: str, poses: int, new: int, repeats: int, seed: int) -> d
         "identify": float(np.median(singles)),
         "calls": runs[k][0],
         "seconds": runs[k][1],
+        "rounds": runs[k][2],
         "breakdown_job": jobs[k],
         "accepted": bool(outcome.decision.accepted),
         "window": len(job.observations),
@@ -158,7 +181,7 @@ def measure_robot(name: str, poses: int, new: int, repeats: int, seed: int) -> d
 
 def print_robot(name: str, ours: dict, base: dict | None) -> None:
     total = ours["breakdown_job"]
-    print(f"\n{name}: a job at {ours['window']} poses (accepted: {ours['accepted']})")
+    print(f"\n{name}: a job at {ours['window']} poses (accepted: {ours['accepted']}), noise rounds {ours['rounds']}")
     print(f"  {'step':<18} {'calls':>5} {'CPU ms':>8} {'share':>6}")
     listed = 0.0
     for step in STEPS + tuple(INSIDE):
@@ -177,7 +200,8 @@ def print_robot(name: str, ours: dict, base: dict | None) -> None:
         print(
             f"  previous main: job {b_job * 1e3:.1f} ms, one identify() {b_single * 1e3:.1f} ms, ratio "
             f"{b_job / b_single:.1f}x; this job is {b_job / job:.1f}x faster "
-            f"(identify() {b_single / single:.2f}x); identify() calls {sum_calls(base)} -> {sum_calls(ours)}"
+            f"(identify() {b_single / single:.2f}x); identify() calls {sum_calls(base)} -> {sum_calls(ours)}, "
+            f"noise rounds {base.get('rounds')} -> {ours['rounds']}"
         )
 
 
@@ -190,6 +214,7 @@ def run_base(base: Path, args) -> dict:
     command = [str(base / ".venv" / "bin" / "python"), str(Path(__file__).resolve()), "--json"]
     command += ["--poses", str(args.poses), "--new", str(args.new), "--repeats", str(args.repeats)]
     command += ["--seed", str(args.seed), "--robots", *args.robots]
+    command += [] if args.blas_threads is None else ["--blas-threads", str(args.blas_threads)]
     env = dict(os.environ, PYTHONPATH=str(base))
     out = subprocess.run(command, cwd=base, env=env, check=True, capture_output=True, text=True)
     return json.loads(out.stdout)
@@ -202,6 +227,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--seed", type=int, default=7)
     parser.add_argument("--robots", nargs="+", choices=list(ROBOTS), default=list(ROBOTS))
+    parser.add_argument("--blas-threads", type=int, help="BLAS threads of the process (default: OpenBLAS's own)")
     parser.add_argument("--base", type=Path, help="a checkout of the previous main with its own .venv")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON (how --base reads them)")
     args = parser.parse_args()
@@ -212,7 +238,8 @@ def main() -> None:
         json.dump(figures, sys.stdout)
         return
     base = run_base(args.base, args) if args.base is not None else {}
-    print(f"One identification job, CPU time, BLAS single-threaded, median of {args.repeats} repeats")
+    threads = "OpenBLAS's own" if args.blas_threads is None else args.blas_threads
+    print(f"One identification job, CPU time, median of {args.repeats} repeats; the process's BLAS threads: {threads}")
     for name in args.robots:
         print_robot(name, figures[name], base.get(name))
 

@@ -32,6 +32,7 @@ from ..model.pose_refinement import refine_poses
 from ..model.pose_solver import apply_pose_increment
 from ..setting import setting
 from ..model.sparse_model import ModelPoint
+from .blas_threads import on_one_thread
 from .joint_problem import Evaluation, JointProblem
 from .lm import (
     DAMPING_DECREASE,
@@ -300,6 +301,7 @@ def _lower_the_cost(
     return (None, damping) + judge_no_descent(normal, here.cost)
 
 
+@on_one_thread  # small problems: a threaded BLAS costs many times the work (.blas_threads)
 def identify(
     obs: Observations,
     start: Geometry,

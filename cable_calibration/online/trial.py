@@ -18,6 +18,7 @@ from dataclasses import replace
 import numpy as np
 from scipy.stats import chi2 as chi2_distribution
 
+from ..estimation.blas_threads import on_one_thread
 from ..estimation.identification import IdentificationOptions, IdentificationResult, Prior, identify
 from ..estimation.lm import loss_function
 from ..estimation.noise_components import USABLE, NoiseScales, describe_misfit, identify_with_noise_scales, scaled
@@ -37,6 +38,7 @@ RATE_ROUNDS = 3  # refits at most while the creep estimate settles (it is linear
 REFIT_P = 1e-3  # a refit on every pose is covered by the trial's validation unless it moves this improbably far
 
 
+@on_one_thread  # every step's linear algebra is small (estimation.blas_threads)
 def run_job(job: Job) -> Outcome:
     """Identify on the window less its held-out poses, judge the held-out poses under the new
     and the current geometry, and apply the acceptance rules. What is installed is the fit
