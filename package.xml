@@ -23,9 +23,9 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <exec_depend>python3-threadpoolctl</exec_depend>
-  <!-- The Python mcap and rosbags libraries (bag writing and reading) are not declared by rosdep key:
-       pip install mcap rosbags (setup.py lists them). -->
+  <!-- The Python mcap and rosbags libraries (bag writing and reading) and threadpoolctl (the
+       identification's BLAS on one thread) are not declared by rosdep key:
+       pip install mcap rosbags threadpoolctl (setup.py lists them). -->
 
   <test_depend>python3-pytest</test_depend>
 
