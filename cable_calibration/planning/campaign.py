@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
+from ..estimation.blas_threads import on_one_thread
 from ..estimation.observability import information_factors, select_poses
 from ..model.geometry import FrameConvention, Geometry
 from ..model.kinematics import encoder_readings
@@ -140,6 +141,7 @@ def design(request: CampaignRequest, rng: np.random.Generator) -> Design:
     return Design(position, rotation, free, scenarios, greedy(scenarios, request.poses, request.criterion))
 
 
+@on_one_thread  # small products: BLAS threads cost more than they give (estimation.blas_threads)
 def plan_campaign(request: CampaignRequest, rng: np.random.Generator) -> Campaign:
     """The campaign of ``request`` (see the module docstring), its random draws from ``rng``."""
     made = design(request, rng)
