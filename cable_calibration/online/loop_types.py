@@ -199,13 +199,16 @@ class Outcome:
 @dataclass
 class LoopCounters:
     """What the loop counts, for diagnostics and summaries: the window's decisions on poses
-    offered (by reason), identifications run, accepted and rejected, and the last decision
-    (an object until it is printed: :attr:`last_summary` is its text)."""
+    offered (by reason), identifications run, accepted and rejected, those abandoned while
+    they ran (the node's, made stale by a change: never judged, so in none of the three
+    others), and the last decision (an object until it is printed: :attr:`last_summary` is
+    its text)."""
 
     window: Counter = field(default_factory=Counter)
     identifications: int = 0
     accepted: int = 0
     rejected: int = 0
+    abandoned: int = 0
     last_decision: Decision | None = None
 
     @property

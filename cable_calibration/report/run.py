@@ -68,12 +68,21 @@ def _counts(calibrator: Calibrator) -> dict[str, dict[str, int]]:
 
 def run_of_calibrator(calibrator: Calibrator, source: str = "node's window") -> RunRecord:
     """A snapshot of a live calibrator (cheap: take it where the calibrator is driven, build
-    the report elsewhere). Its window and counters; of its identifications only the last
-    decision is kept by the calibrator, and its stamp is not (NaN)."""
+    the report elsewhere). Its window and counters (the identifications run, accepted,
+    rejected and abandoned among them); of its identifications only the last decision is kept
+    by the calibrator, and its stamp is not (NaN)."""
     poses, position, rotation = _window(calibrator)
     last = calibrator.counters.last_decision
     identifications = (Identification(float("nan"), last),) if last is not None else ()
-    return RunRecord(poses, position, rotation, identifications, _counts(calibrator), calibrator.state, source)
+    counters = calibrator.counters
+    counts = _counts(calibrator)
+    counts["identifications"] = {
+        "run": counters.identifications,
+        "accepted": counters.accepted,
+        "rejected": counters.rejected,
+        "abandoned": counters.abandoned,  # made stale by a change while they ran
+    }
+    return RunRecord(poses, position, rotation, identifications, counts, calibrator.state, source)
 
 
 def run_of_replay(out: ReplayResult, source: str = "") -> RunRecord:

@@ -33,6 +33,7 @@ class DiagnosticInputs:
     identifications: int = 0
     accepted: int = 0
     rejected: int = 0
+    abandoned: int = 0
     pending: int = 0
     received: dict[str, int] = field(default_factory=dict)
     rejected_messages: dict[tuple[str, str], int] = field(default_factory=dict)
@@ -73,6 +74,7 @@ def collect(
         identifications=counters.identifications,
         accepted=counters.accepted,
         rejected=counters.rejected,
+        abandoned=counters.abandoned,
         pending=pending,
         received={t: received.get(t, 0) for t in topics},
         rejected_messages=dict(router.rejected),
@@ -128,6 +130,7 @@ def status_values(d: DiagnosticInputs) -> dict[str, str]:
         "identifications": d.identifications,
         "accepted": d.accepted,
         "rejected": d.rejected,
+        "abandoned": d.abandoned,
         "last_decision": d.last_decision.summary if d.last_decision is not None else "",
         "identification_running": d.pending > 0,
         "identifications_pending": d.pending,

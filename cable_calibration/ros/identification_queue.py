@@ -108,6 +108,32 @@ class IdentificationQueue:
             self.running.waiter.set_result((False, why))
             self.running = replace(self.running, waiter=None)
 
+    def abandon_stale(self, reason: str) -> bool:
+        """Give up the running identification if the calibrator would judge its result stale
+        (its window generation or geometry is no longer the calibrator's: a change was found or
+        resolved while it ran): the worker's process is replaced at once, the abandonment is
+        logged and counted (``counters.abandoned``), whoever waits is answered, and the queued
+        calls start. ``reason``: why, in words ("change found"). Returns whether one was
+        abandoned (not if none runs, it is current, or its result is already on its way: that
+        one is judged stale when it comes)."""
+        running = self.running
+        if running is None or self._calibrator.is_current(running.job):
+            return False
+        if self._worker.abandon() != running.seq:
+            return False
+        self.running = None
+        self._calibrator.counters.abandoned += 1
+        seconds = time.monotonic() - running.started
+        poses = len(running.job.observations)
+        self._log.warning(
+            f"identification abandoned: {reason} (identification {running.seq} on {poses} poses, {seconds:.1f} s in; "
+            f"its result would be stale)"
+        )
+        if running.waiter is not None:
+            running.waiter.set_result((False, f"identification abandoned: {reason}; its result would be stale"))
+        self._start_next()
+        return True
+
     def _start(self, waiter: Future | None) -> None:
         """Start an identification in the (idle) worker; ``waiter`` gets (success, message)."""
         cal = self._calibrator

@@ -86,6 +86,8 @@ def message_class(type_name: str):
 
 
 SENSOR_QUEUE_DEPTH = 100
+# The calibrator's events after which a running identification may be stale, and why in words.
+ABANDONS = {"change_found": "change found", "change_resolved": "change resolved", "false_alarm": "change not confirmed"}
 
 
 class CalibrationNode(LifecycleNode):
@@ -360,14 +362,17 @@ class CalibrationNode(LifecycleNode):
             self.identifications.start_if_due()
 
     def announce_events(self) -> None:
-        """Log the calibrator's change events (a change found or not confirmed: WARN), save
-        the state (a change's archive survives a restart) and republish the parameters."""
+        """Log the calibrator's change events (a change found or not confirmed: WARN), give up
+        an identification such an event made stale (:meth:`IdentificationQueue.abandon_stale`),
+        save the state (a change's archive survives a restart) and republish the parameters."""
         events = self.calibrator.take_events()
         for event in events:
             if event.kind in ("change_found", "false_alarm"):
                 self.get_logger().warning(event.text)
             else:
                 self.get_logger().info(event.text)
+            if event.kind in ABANDONS:
+                self.identifications.abandon_stale(ABANDONS[event.kind])
         if events:
             self.store.save(self.calibrator)
             self.publish_state()

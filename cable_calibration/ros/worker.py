@@ -206,20 +206,45 @@ class IdentificationProcess:
                 pass
         child.close_lifeline()
 
-    def close(self, timeout: float = 5.0) -> None:
-        """End the child now (a job it runs is abandoned)."""
+    def abandon(self, timeout: float = 5.0) -> int | None:
+        """Give up the job in flight, if any: its child is killed and reaped here, and a new
+        one started at once (its imports take a second). Returns the job's sequence number
+        (None: no job was in flight, nothing done). A result the old child sent before it died
+        is dropped by the reader (its child is no longer ours). Killing the child rather than
+        asking the solver to stop: a job is pure (the child holds no state but its imports), so a
+        new child is the old one without the job, and a kill ends it wherever it is, deep in a
+        factorization or between two fits of a release choice, with no check in the numeric
+        code."""
         with self._lock:
-            self._closed = True
-            child, self._child = self._child, None
-        if child is None:
-            return
+            seq, child = self._in_flight, self._child
+            if seq is None or self._closed:
+                return None
+            self._in_flight = None
+            self._child = self._spawn()
+        self._end(child, timeout, kill=True)
+        return seq
+
+    @staticmethod
+    def _end(child: _Child, timeout: float, kill: bool = False) -> None:
+        """End ``child`` and reap it (no zombie left): killed at once (``kill``), or told to
+        go (its lifeline closed) and killed if it has not within ``timeout`` seconds."""
         child.close_lifeline()  # the child's watchdog sees end-of-file and exits at once
         child.outbox.put(None)
+        if kill:
+            child.proc.kill()
         try:
             child.proc.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
             child.proc.kill()
             child.proc.wait()
+
+    def close(self, timeout: float = 5.0) -> None:
+        """End the child now (a job it runs is abandoned)."""
+        with self._lock:
+            self._closed = True
+            child, self._child = self._child, None
+        if child is not None:
+            self._end(child, timeout)
 
 
 # --- the child -----------------------------------------------------------------------------
