@@ -10,8 +10,8 @@ poses and seconds from the change to the first of 3 targets within 2x of the ste
 state; target: under 20 rest poses) and the geometry switches found inside a move (target:
 none). From the node's log (wall clock): the course after the change (found, an identification
 it made stale abandoned or not, each identification after it with its wall time, resolved),
-and the load of the machine over the run (the 1-minute load average at its end: the machine
-may be shared).
+where the recovery's rest poses went (bench/recovery_split.py), and the load of the machine
+(the 1-minute load average at the end of the run: the machine may be shared).
 
 The replay accuracy of the same robot and noise, measured in the same run: the bundled
 recording of the robot (same truth, the same params file's sensor noise) is replayed
@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import re
 import subprocess
 import sys
 import tempfile
@@ -49,6 +48,7 @@ from cable_calibration.model.inverse_kinematics import encoder_commands  # noqa:
 from cable_calibration.report.loop_errors import per_minute, read_errors, summarize  # noqa: E402
 from cable_calibration.sim.world import World  # noqa: E402
 from cable_calibration.sim.driven_robot import DrivenRobot  # noqa: E402
+from recovery_split import change_course, recovery_split  # noqa: E402
 
 SLIP = "base_shift=5:0.004,0,0"  # 4 mm, anchor 5, along x (frame A)
 # Simulated minutes per robot: 16, the slip at 55 % (528 s), so that the steady state is measured
@@ -99,26 +99,16 @@ def closed_loop(robot: str, minutes: float, rate: float, out: Path) -> dict:
         subprocess.run(cmd, check=True, stdout=log, stderr=subprocess.STDOUT)
     targets = read_errors(out / "errors.json")
     info = json.loads((out / "loop.json").read_text())
-    course = change_course(out / "logs" / "calibration_node.log")
-    summary = summarize(targets, float(change_at))
-    return {"targets": targets, "summary": summary, "info": info, "course": course, "load": os.getloadavg()[0]}
-
-
-# The node's log lines of a change's course: rclpy's "[LEVEL] [wall stamp] [node]: text".
-LOG_LINE = re.compile(r"^\[(\w+)\] \[(\d+\.\d+)\] \[[^\]]*\]: (.*)$")
-COURSE = ("change found", "identification abandoned", "identification on", "resolved", "not confirmed")
-
-
-def change_course(log: Path) -> list[tuple[float, str]]:
-    """The node log's lines of the course of a change, from the first 'change found' on: (wall
-    seconds since it, text)."""
-    lines = []
-    for raw in log.read_text(errors="replace").splitlines() if log.exists() else []:
-        m = LOG_LINE.match(raw)
-        if m and any(k in m.group(3) for k in COURSE):
-            lines.append((float(m.group(2)), m.group(3)))
-    start = next((t for t, text in lines if "change found" in text), None)
-    return [] if start is None else [(t - start, text) for t, text in lines if t >= start]
+    node_log = out / "logs" / "calibration_node.log"
+    stamps = np.array([t.stamp for t in targets])
+    return {
+        "targets": targets,
+        "summary": summarize(targets, float(change_at)),
+        "info": info,
+        "course": change_course(node_log),
+        "split": recovery_split(node_log, out.with_suffix(".log"), stamps, float(change_at)),
+        "load": os.getloadavg()[0],
+    }
 
 
 def report(robot: str, run: dict, replay_m: float, replay_wall: float, minutes: float, rate: float) -> None:
@@ -147,11 +137,13 @@ def report(robot: str, run: dict, replay_m: float, replay_wall: float, minutes: 
         f"  geometry switches inside a move: {info['switches_in_moves']} (target 0); sensor messages received "
         f"{intake['received']} of {intake['published']}, rejected {intake['rejected']}"
     )
-    course = run["course"]
+    course, split = run["course"], run["split"]
     abandoned = sum("identification abandoned" in text for _, text in course)
     print(f"  the node's log after the change (wall s since found; {abandoned} identification(s) abandoned):")
-    for seconds, text in course:
-        print(f"    {seconds:7.1f}  {text[:160]}")
+    for stamp, text in course:
+        print(f"    {stamp - course[0][0]:7.1f}  {text[:160]}")
+    if split is not None:
+        print(f"  the recovery's rest poses: {split.describe()}")
     print(f"  load average (1 min) at the end of the run: {run['load']:.1f} on {os.cpu_count()} cores")
 
 

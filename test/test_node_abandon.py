@@ -25,6 +25,7 @@ from test_node import _descendants, _geometry
 from cable_calibration.cli.simulate_bag import write_bag
 from cable_calibration.io.settings import Settings
 from cable_calibration.sim.changes import RobotChange, World
+from cable_calibration.ros.worker import IdentificationProcess
 from cable_calibration.sim.recording import Recording, RecordingPlan, record
 
 NAME = "cc_abandon"
@@ -97,6 +98,31 @@ def _play(bag: Path) -> None:
         run_cli("play", str(bag), "--rate", "8", "--wait", "20"), capture_output=True, text=True, timeout=600
     )
     assert player.returncode == 0, player.stderr
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+def test_abandon_replaces_the_process_and_reaps_the_old_one():
+    """A job in flight in a stopped child: abandon() kills and reaps that child (gone from
+    /proc, no zombie), starts a new one at once, drops the abandoned job's result and serves
+    the next job; with nothing in flight it does nothing."""
+    results = []
+    worker = IdentificationProcess(lambda *r: results.append(r))
+    worker.start()
+    try:
+        assert wait_until(lambda: worker.ready, 30), "the identification process did not come up"
+        assert worker.abandon() is None  # nothing in flight: the child stays
+        old = worker.pid
+        os.kill(old, signal.SIGSTOP)  # the job below hangs in it
+        seq = worker.submit("not a job")
+        assert worker.abandon() == seq
+        assert _gone(old), "the abandoned child was not reaped"
+        assert worker.pid not in (None, old)
+        assert wait_until(lambda: worker.ready, 30), "no new identification process"
+        again = worker.submit("not a job either")  # fails in run_job: an error result, of this job
+        assert wait_until(lambda: results, 30), "the new process answered nothing"
+        assert [r[0] for r in results] == [again] and results[0][1] is None and results[0][2]
+    finally:
+        worker.close()
 
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
