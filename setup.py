@@ -31,7 +31,7 @@ setup(
         "setuptools",
         "numpy>=1.24",
         "scipy>=1.11",
-        "threadpoolctl>=3.1",
+        "threadpoolctl>=3.5",
         "PyYAML>=6",
         "mcap>=1.1",
         "rosbags>=0.10",

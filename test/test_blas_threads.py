@@ -2,11 +2,13 @@
 limit is in force inside and lifted after, and a job run so gives what the plain job gives
 with BLAS on two threads (the replay's default on this machine before issue 19)."""
 
+import contextlib
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from cable_calibration.estimation import blas_threads as limiting
 from cable_calibration.estimation.blas_threads import _controller, on_one_thread
 from cable_calibration.io.settings import Settings
 from cable_calibration.model import paper_robot
@@ -57,12 +59,27 @@ def job():
     return cal.prepare()
 
 
-def test_the_job_on_one_thread_gives_the_plain_jobs_result_on_two(job):
+def test_the_job_on_one_thread_gives_the_plain_jobs_result_on_two(job, monkeypatch):
     with two_threads():
-        plain = run_job.__wrapped__(job)
+        with monkeypatch.context() as unlimited:  # every limited call inside (identify's too) left alone
+            unlimited.setattr(limiting, "_one_thread", contextlib.nullcontext)
+            assert on_one_thread(blas_threads)() == {2}
+            plain = run_job(job)
         limited = run_job(job)
     assert plain.decision == limited.decision and plain.decision.accepted
     np.testing.assert_allclose(limited.result.geometry.to_vector(), plain.result.geometry.to_vector(), rtol=1e-12)
     np.testing.assert_allclose(limited.covariance, plain.covariance, rtol=1e-9, atol=1e-300)
     np.testing.assert_allclose(limited.scales.factors, plain.scales.factors, rtol=1e-12)
     np.testing.assert_allclose(limited.position, plain.position, rtol=0, atol=1e-12)
+
+
+def test_without_threadpoolctl_a_limited_function_runs_and_says_so(monkeypatch):
+    """threadpoolctl missing (a colcon install without the pip step): the function runs on
+    BLAS's own threads and one RuntimeWarning names the fix."""
+    monkeypatch.setitem(__import__("sys").modules, "threadpoolctl", None)  # import fails
+    _controller.cache_clear()
+    try:
+        with pytest.warns(RuntimeWarning, match="threadpoolctl is not installed"):
+            assert on_one_thread(lambda x: 2 * x)(21) == 42
+    finally:
+        _controller.cache_clear()

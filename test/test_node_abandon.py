@@ -126,6 +126,46 @@ def test_abandon_replaces_the_process_and_reaps_the_old_one():
 
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+def test_abandon_when_no_new_process_can_start(monkeypatch):
+    """The system refuses a new process (EMFILE, injected where the spawn asks for its pipes):
+    abandon() still gives the job up (the old child killed and reaped, its result never
+    delivered), logs why, and the next submit() starts a process and is served."""
+    import errno
+
+    results, errors = [], []
+
+    class Log:
+        def error(self, text):
+            errors.append(text)
+
+        def warning(self, text):
+            pass
+
+    worker = IdentificationProcess(lambda *r: results.append(r), logger=Log())
+    worker.start()
+    try:
+        assert wait_until(lambda: worker.ready, 30), "the identification process did not come up"
+        old = worker.pid
+        os.kill(old, signal.SIGSTOP)
+        seq = worker.submit("not a job")
+        spawn = IdentificationProcess._spawn
+
+        def refused(_self):
+            raise OSError(errno.EMFILE, "Too many open files")
+
+        monkeypatch.setattr(IdentificationProcess, "_spawn", refused)
+        assert worker.abandon() == seq
+        assert _gone(old) and worker.pid is None
+        assert errors and f"abandoning job {seq}" in errors[0]
+        monkeypatch.setattr(IdentificationProcess, "_spawn", spawn)
+        again = worker.submit("not a job either")
+        assert wait_until(lambda: results, 60), "no process served the next job"
+        assert [r[0] for r in results] == [again]
+    finally:
+        worker.close()
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
 def test_a_change_abandons_the_running_identification(ros, two_parts, tmp_path):
     (before, after), changed = two_parts
     node = NodeProcess(tmp_path, NAME, params=("identification.period_s:=15.0",))

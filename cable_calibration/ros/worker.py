@@ -214,14 +214,24 @@ class IdentificationProcess:
         asking the solver to stop: a job is pure (the child holds no state but its imports), so a
         new child is the old one without the job, and a kill ends it wherever it is, deep in a
         factorization or between two fits of a release choice, with no check in the numeric
-        code."""
+        code. If no new child can be started (OSError: no processes or file descriptors
+        left), that is logged and the next :meth:`submit` tries again (and says so): the job is
+        abandoned all the same."""
         with self._lock:
             seq, child = self._in_flight, self._child
             if seq is None or self._closed:
                 return None
             self._in_flight = None
-            self._child = self._spawn()
+            self._child = None  # from here the reader drops whatever the old child sends
         self._end(child, timeout, kill=True)
+        with self._lock:
+            if self._closed or self._child is not None:
+                return seq
+            try:
+                self._child = self._spawn()
+            except OSError as err:
+                if self._log is not None:
+                    self._log.error(f"no new identification process after abandoning job {seq}: {err}")
         return seq
 
     @staticmethod
