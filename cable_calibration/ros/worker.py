@@ -25,6 +25,7 @@ import pickle
 import queue
 import select
 import signal
+import itertools
 import subprocess
 import sys
 import threading
@@ -37,6 +38,9 @@ SINGLE_THREAD_BLAS = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_
 PARENT_CHECK_S = 0.5  # how often the child's watchdog checks its parent process id
 PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 _PROTOCOL = pickle.HIGHEST_PROTOCOL
+# Job numbers, one series per target for every worker of the process: a result of a worker
+# closed at cleanup, still waiting in a handover, can never pass for a later worker's job.
+_JOB_NUMBERS: dict[str, itertools.count] = {}
 _PACKAGE_ROOT = Path(__file__).resolve().parents[2]
 
 TARGETS = ("identification", "guidance")  # what a child runs on its jobs (see _runner)
@@ -87,7 +91,6 @@ class IdentificationProcess:
         self._lock = threading.Lock()
         self._child: _Child | None = None
         self._in_flight: int | None = None
-        self._seq = 0
         self._closed = False
 
     @property
@@ -146,12 +149,12 @@ class IdentificationProcess:
                 if self._child is not None and self._log is not None:
                     self._log.warning("identification process gone: starting a new one")
                 self._child = self._spawn()
-            self._seq += 1
-            self._in_flight = self._seq
+            seq = next(_JOB_NUMBERS.setdefault(self._target, itertools.count(1)))
+            self._in_flight = seq
             # Pickled here (a millisecond), written by the sender thread: a pipe takes 64 kB
             # before a write blocks, and the executor must not wait for a child still importing.
-            self._child.outbox.put(pickle.dumps((self._seq, job), protocol=_PROTOCOL))
-            return self._seq
+            self._child.outbox.put(pickle.dumps((seq, job), protocol=_PROTOCOL))
+            return seq
 
     def _send(self, child: _Child) -> None:
         while True:
