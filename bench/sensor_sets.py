@@ -1,35 +1,48 @@
-"""Benchmark: the sensor sets a robot may carry, calibrated on the same simulated rest poses.
+"""Benchmark: the sensor sets a robot may carry, paired on the same rest poses, fresh poses and noise.
 
-For the eight-cable pulley robot (swivelling pulleys, elastic cables whose tensions the
-driver measures) and the paper's six-cable robot, one row per sensor set: the cables alone
-(where m >= 7: six cables alone are refused), with one inclinometer, with two, then the two
-with a laser tracker (15 um per sample), with motion capture (0.2 mm, 0.1 deg); on the
-pulley robot with swivel encoders (``noise.swivel``, 1 mrad per sample), alone and with two
-inclinometers; and with all of them. Data come from the simulator's world
-(:mod:`cable_calibration.sim.world`, the other sensors' readings from
-:mod:`cable_calibration.sim.sensor_world`, the outside sensors where its laboratory has
-them): ``--poses`` rest poses chosen D-optimally among
-300 feasible ones, each the mean of 200 samples (2 s dwells at 100 Hz) of an encoder of
-``--cable-noise`` (20 um) per sample and inclinometers of 0.001 deg. The fit starts from
-``--start`` (``oracle``: the truth; ``nominal``: the design), under the default prior, the
-noise components refitted; the pulley radii (``--radii``, a row each) ``held`` at the nominal
-or estimated under a prior of the standard deviation given in millimetres (``0.1``: a
-machined pulley's effective radius; ``5``: the old default); ``--true-radii`` makes the
-simulated robot's radii the nominal ones (``nominal``: the reference's case, held at the
-truth), keeps its own (``real``: 0.5 mm sd about the nominal) or puts each a number of
-millimetres off the nominal, alternately above and below (``0.3``).
+Parts (``--parts``):
 
-Per row, over seeds: rest poses, chi2/dof, the RMS of error / reported standard deviation
-over the free parameters (the truth expressed in the same frame convention as the estimate,
-so both are in the same gauge), and the mean platform-point error on ``--fresh`` fresh poses
-(the model's direct kinematics from the encoders' readings, its frame A aligned to the true
-one by the base points: :func:`cable_calibration.sim.accuracy.platform_point_error`), with
-the nominal's beside it, and the registration error of a tracker's or mocap's frame (the
-base points seen through the estimated registration against the truth's,
-:func:`cable_calibration.sim.accuracy.registration_error`; the nominal start has the
-registration 3-5 cm and 2-4 deg off).
-Usage: python bench/sensor_sets.py [--seeds 2] [--poses 80] [--start oracle] [--radii held 0.1 5]
-[--true-radii nominal real 0.3]
+- ``rows``: for the eight-cable pulley robot (swivelling pulleys, elastic cables whose
+  tensions the driver measures) and the paper's six-cable robot, one row per sensor set: the
+  cables alone (where m >= 7: six cables alone are refused), with one inclinometer, with two;
+  on the pulley robot swivel encoders (1 mrad per sample), alone and with two inclinometers;
+  two inclinometers with a laser tracker (15 um per sample), with motion capture (0.2 mm,
+  0.1 deg); all of them. The rows are PAIRED: per seed, one pool of ``--pool`` feasible poses
+  of the real robot, from which ``--poses`` are chosen once, D-optimally for the robot's
+  smallest set (``--design-for smallest``: the cables alone, or one inclinometer on the paper
+  robot; ``all``: the full set), and every set reads those same physical poses, with the same
+  cable noise and the same fresh poses (:mod:`sensor_trials`). Then, for every set and each
+  set it extends by one sensor kind, the per-seed ratio of their point errors.
+- ``alone``: the cables alone on the eight-cable robot against issue 16's reference (0.043 mm),
+  with the poses chosen by each ``--designs`` (``d_optimal``, the ``plan`` command's I-optimal
+  design, ``random``) from pools of each ``--pools`` size (nested: the first 300 of the 2000).
+- ``timing``: identification at ``--timing-poses`` (100) poses with today's set (cables and two
+  inclinometers) of ``--timing-robots`` (the paper robot: the eight-cable robot's default prior
+  on its radii differs between checkouts, so its problems differ), this tree against
+  ``--baseline`` (another checkout with its own ``.venv``), alternately, in child processes
+  (:mod:`sensor_timing`), the CPU time's median per run.
+
+Data come from the simulator's world (:mod:`cable_calibration.sim.world`, the other sensors'
+readings from :mod:`cable_calibration.sim.sensor_world`, the outside sensors where its
+laboratory has them); each rest pose is the mean of 200 samples (2 s dwells at 100 Hz) of an
+encoder of ``--cable-noise`` (20 um) per sample and inclinometers of 0.001 deg. The fit starts
+from ``--start`` (``oracle``: the truth, its radii the nominal ones, at the true poses;
+``nominal``: the design from the workspace's home), under the default prior, the noise
+components refitted; the pulley radii (``--radii``, a row each) ``held`` at the nominal or
+estimated under a prior of that many millimetres (``0.1``: the default, a machined pulley);
+``--true-radii``: the simulated robot's radii at the nominal (``nominal``: the reference's
+case), its own (``real``: 0.5 mm sd) or that many millimetres off, alternately above and below.
+
+Per row, over seeds: rest poses, chi2/dof, the RMS of error / reported standard deviation over
+the free parameters (the truth in the same frame convention as the estimate: the same gauge),
+the mean platform-point error on ``--fresh`` fresh poses (the model's direct kinematics from
+the encoders' readings, its frame A aligned to the true one by the base points:
+:func:`cable_calibration.sim.accuracy.platform_point_error`) with the nominal's beside it, and
+the registration error of a tracker's or mocap's frame (the base points seen through the
+estimated registration against the truth's, the largest of the set's:
+:func:`cable_calibration.sim.accuracy.registration_error`).
+Usage: python bench/sensor_sets.py [--parts rows alone timing] [--seeds 6] [--robots eight paper] [--sets ...]
+[--radii held 0.1] [--designs d_optimal plan random] [--pools 300 2000] [--baseline PATH]
 """
 
 from __future__ import annotations
@@ -40,12 +53,12 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")  # before numpy loads BLAS
 
 import argparse  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from cable_calibration.estimation.identification import IdentificationOptions, identify  # noqa: E402
+from cable_calibration.estimation.identification import IdentificationOptions, Prior, identify  # noqa: E402
 from cable_calibration.estimation.noise_components import identify_with_noise_scales  # noqa: E402
-from cable_calibration.estimation.identification import Prior  # noqa: E402
 from cable_calibration.estimation.priors import prior_sigmas  # noqa: E402
 from cable_calibration.model import eight_cable_robot, paper_robot  # noqa: E402
 from cable_calibration.model.geometry import FrameConvention  # noqa: E402
@@ -53,70 +66,111 @@ from cable_calibration.model.robot import Noise, Physics, Workspace  # noqa: E40
 from cable_calibration.model.sensors import SensorSet, default_sensors  # noqa: E402
 from cable_calibration.model.sensors.inclinometers import Inclinometers  # noqa: E402
 from cable_calibration.model.sensors.mocap import Mocap  # noqa: E402
+from cable_calibration.model.sensors.swivels import SwivelEncoders  # noqa: E402
 from cable_calibration.model.sensors.tracker import Tracker  # noqa: E402
 from cable_calibration.sim.accuracy import platform_point_error, registration_error  # noqa: E402
 from cable_calibration.sim.sensor_world import LAB  # noqa: E402
-from cable_calibration.model.sensors.swivels import SwivelEncoders  # noqa: E402
-from cable_calibration.sim.simulation import sample_poses, simulate_calibration  # noqa: E402
+from cable_calibration.sim.simulation import measure  # noqa: E402
 from cable_calibration.sim.world import World  # noqa: E402
+from sensor_timing import compare_timing  # noqa: E402
+from sensor_trials import DESIGNS, Seed, design, draw_seed, dwell_sigmas, poses_in  # noqa: E402
 
 SAMPLES = 200  # samples averaged per rest pose (2 s at 100 Hz)
-CANDIDATES = 300
 CONVENTION = FrameConvention()
+REFERENCE = 0.043e-3  # m: issue 16's cables-alone figure on the eight-cable robot
+REGISTRATION_OFF = np.array([0.03, -0.04, 0.05, 0.02, -0.03, 0.04])  # m, then a rotation vector's rad
+INCLINED = ("incl1", "incl2")
+EIGHT_SETS = {
+    "cables alone": (),
+    "+ 1 inclinometer": ("incl1",),
+    "+ 2 inclinometers": INCLINED,
+    "+ swivel": ("swivel",),
+    "+ 2 incl. + swivel": (*INCLINED, "swivel"),
+    "+ tracker": (*INCLINED, "tracker"),
+    "+ mocap": (*INCLINED, "mocap"),
+    "all": (*INCLINED, "swivel", "tracker", "mocap"),
+}
+PAPER_SETS = {k: v for k, v in EIGHT_SETS.items() if v and "swivel" not in v}
+PAPER_SETS["all"] = (*INCLINED, "tracker", "mocap")
 
 
-def sensor_sets(n_cables: int, pulleys: bool) -> dict[str, SensorSet]:
-    """The sets of a robot of ``n_cables`` cables: alone (m >= 7), one inclinometer, two, two
-    and a tracker, two and motion capture; with pulleys, swivel encoders alone and with two
-    inclinometers; all."""
-    two = default_sensors(n_cables, pulleys)
-    tracker, mocap = Tracker(topic="t"), Mocap(topic="m")
-    sets = {
-        "+ 1 inclinometer": SensorSet(two.cables, (Inclinometers(present=(0,)),)),
-        "+ 2 inclinometers": two,
-        "+ tracker": SensorSet(two.cables, (*two.others, tracker)),
-        "+ mocap": SensorSet(two.cables, (*two.others, mocap)),
-        "all": SensorSet(two.cables, (*two.others, tracker, mocap)),
-    }
-    if n_cables >= 7:
-        sets = {"cables alone": SensorSet(two.cables, ()), **sets}
-    if pulleys:
-        swivels = SwivelEncoders(n_pulleys=n_cables)
-        sets["+ swivel"] = SensorSet(two.cables, (swivels,))
-        sets["+ 2 incl. + swivel"] = SensorSet(two.cables, (*two.others, swivels))
-        sets["all"] = SensorSet(two.cables, (*two.others, swivels, tracker, mocap))
-    return sets
+@dataclass(frozen=True)
+class Robot:
+    """A bundled robot, its sensor sets (label: the sensors beside the cables) and its world's
+    cable ``stiffness`` (N per unit strain; None: rigid cables, no world)."""
+
+    name: str
+    module: object
+    workspace: Workspace
+    physics: Physics
+    stiffness: np.ndarray | None
+    sets: dict[str, tuple[str, ...]]
+    shown: tuple[str, ...] = ()  # the sets of the rows (none: all)
+
+    @property
+    def labels(self) -> list[str]:
+        """The sets of the rows: :attr:`shown` (those the robot has), or all."""
+        return [label for label in self.sets if not self.shown or label in self.shown]
+
+    @property
+    def pulleys(self) -> bool:
+        return self.module is eight_cable_robot
+
+    def sensors(self, label: str) -> SensorSet:
+        """The sensor set of ``label``."""
+        parts, n = self.sets[label], 8 if self.pulleys else 6
+        cables = default_sensors(n, self.pulleys).cables
+        present = tuple(i for i, name in enumerate(INCLINED) if name in parts)
+        others = (Inclinometers(present=present),) if present else ()
+        others += (SwivelEncoders(n_pulleys=n),) if "swivel" in parts else ()
+        others += (Tracker(topic="t"),) if "tracker" in parts else ()
+        others += (Mocap(topic="m"),) if "mocap" in parts else ()
+        return SensorSet(cables, others)
+
+    def pairs(self) -> list[tuple[str, str]]:
+        """(set, the set without one of its sensor kinds) for every set it extends directly
+        (no set of the rows between them)."""
+        kinds = {label: set(self.sets[label]) for label in self.labels}
+        out = []
+        for big, has in kinds.items():
+            for small, lacks in kinds.items():
+                between = any(lacks < mid < has for mid in kinds.values())
+                if lacks < has and not between:
+                    out.append((big, small))
+        return out
 
 
-def robots():
-    """(name, module, workspace, physics, stiffness) of the two bundled robots."""
+def robots(names, shown=()) -> list[Robot]:
+    """The bundled robots of ``names`` (``eight``, ``paper``), their rows the sets ``shown`` (none: all)."""
     e8 = eight_cable_robot
-    return [
-        ("eight-cable pulley robot", e8, e8.workspace(), e8.physics(), np.full(8, e8.STIFFNESS)),
-        ("paper robot", paper_robot, Workspace(), Physics(), None),
-    ]
+    made = {
+        "eight": Robot(
+            "eight-cable pulley robot", e8, e8.workspace(), e8.physics(), np.full(8, e8.STIFFNESS), EIGHT_SETS, shown
+        ),
+        "paper": Robot("paper robot", paper_robot, Workspace(), Physics(), None, PAPER_SETS, shown),
+    }
+    return [made[n] for n in names]
 
 
-def _geometries(module, sensors: SensorSet, true_radii: str):
-    truth = module.true_geometry(CONVENTION, sensors)
-    nominal = module.nominal_geometry(sensors=sensors, convention=CONVENTION)
+def geometries(robot: Robot, sensors: SensorSet, true_radii: str):
+    """(truth, nominal) of ``robot`` with ``sensors``, both in :data:`CONVENTION`; the truth's
+    radii as ``true_radii`` says, an outside sensor's registration a few cm and degrees off at the nominal."""
+    truth = robot.module.true_geometry(CONVENTION, sensors)
+    nominal = robot.module.nominal_geometry(sensors=sensors, convention=CONVENTION)
     if truth.has_pulleys and true_radii == "nominal":
         truth = truth.replace(pulley_radii=nominal.pulley_radii)
     elif truth.has_pulleys and true_radii != "real":  # millimetres off, alternately above and below
         signs = np.where(np.arange(nominal.n_cables) % 2 == 0, 1.0, -1.0)
         truth = truth.replace(pulley_radii=nominal.pulley_radii + signs * float(true_radii) * 1e-3)
     for sensor in sensors.others:
-        if sensor.kind in LAB:  # the registration a few cm and degrees off at the nominal
+        if sensor.kind in LAB:
             truth = truth.with_sensor_values(sensor.kind, LAB[sensor.kind])
             off = LAB[sensor.kind] + np.concatenate([np.zeros(len(LAB[sensor.kind]) - 6), REGISTRATION_OFF])
             nominal = nominal.with_sensor_values(sensor.kind, off)
     return truth, nominal
 
 
-REGISTRATION_OFF = np.array([0.03, -0.04, 0.05, 0.02, -0.03, 0.04])  # m, then a rotation vector's rad
-
-
-def _prior(nominal, radii: str) -> Prior:
+def prior(nominal, radii: str) -> Prior:
     """The default prior, the radii's standard deviation ``radii`` mm (``held``: the default's)."""
     sigma = prior_sigmas(nominal)
     if nominal.has_pulleys and radii != "held":
@@ -124,94 +178,188 @@ def _prior(nominal, radii: str) -> Prior:
     return Prior(nominal, np.where(sigma > 0, sigma, np.inf))
 
 
-def calibrate(data, truth, nominal, start: str, radii: str, workspace: Workspace):
-    """The fit of ``data`` from the truth (at the true poses; its radii the nominal ones) or
-    the nominal (poses from the workspace's home), the radii held at the nominal or
-    estimated under a prior of ``radii`` mm."""
+def calibrate(obs, position, rotation, truth, nominal, start: str, radii: str, workspace: Workspace):
+    """The fit of ``obs`` from the truth (at the true poses; its radii the nominal ones) or the
+    nominal (poses from the workspace's home), the radii held at the nominal or estimated
+    under a prior of ``radii`` mm; the noise components refitted."""
     free = CONVENTION.free(nominal.layout)
     if nominal.has_pulleys and radii == "held":
-        layout = nominal.layout
-        free = np.setdiff1d(free, np.arange(layout.radii.start, layout.radii.stop))
-    options = IdentificationOptions(prior=_prior(nominal, radii))
-    geometry = truth.replace(pulley_radii=nominal.pulley_radii) if start == "oracle" else nominal
-    kw = (
-        dict(position0=data.position, rotation0=data.rotation)
-        if start == "oracle"
-        else dict(home=workspace.home(nominal))
-    )
-    first = identify(data.observations, geometry, convention=CONVENTION, free_indices=free, options=options, **kw)
-    fit, _ = identify_with_noise_scales(data.observations, first, convention=CONVENTION, options=options)
+        free = np.setdiff1d(free, np.arange(nominal.layout.radii.start, nominal.layout.radii.stop))
+    options = IdentificationOptions(prior=prior(nominal, radii))
+    if start == "oracle":
+        geometry, kw = truth.replace(pulley_radii=nominal.pulley_radii), dict(position0=position, rotation0=rotation)
+    else:
+        geometry, kw = nominal, dict(home=workspace.home(nominal))
+    first = identify(obs, geometry, convention=CONVENTION, free_indices=free, options=options, **kw)
+    fit, _ = identify_with_noise_scales(obs, first, convention=CONVENTION, options=options)
     return fit
 
 
-def run_row(module, workspace, physics, stiffness, sensors, args, radii: str, true_radii: str):
-    """Figures of one robot and sensor set over seeds, the radii ``held`` or under a prior of
-    ``radii`` mm, the truth's ``true_radii``: (poses, chi2/dof, z rms, point error, nominal's,
-    converged, registration error: the largest of its outside sensors', NaN without) per seed."""
-    truth, nominal = _geometries(module, sensors, true_radii)
-    world = World(truth, stiffness, physics) if truth.has_pulleys or stiffness is not None else None
+FIELDS = ("poses", "chi2/dof", "err/sd", "point err", "nominal", "converged", "registration")
+
+
+def evaluate(robot: Robot, label: str, seed: Seed, chosen, args, radii: str, true_radii: str) -> np.ndarray:
+    """One set on one seed's shared draws at the pool's poses ``chosen``: the :data:`FIELDS`
+    (metres; registration NaN without an outside sensor)."""
+    sensors = robot.sensors(label)
+    truth, nominal = geometries(robot, sensors, true_radii)
+    world = World(truth, robot.stiffness, robot.physics) if robot.stiffness is not None else None
+    position, rotation = poses_in(seed.pool.take(chosen), truth)
+    rng = np.random.default_rng(seed.noise_seed)
     noise = Noise(cable=args.cable_noise)
-    rows = []
-    for seed in range(args.seeds):
-        rng = np.random.default_rng(4000 + seed)
-        data = simulate_calibration(
-            truth, nominal, CANDIDATES, args.poses, rng, workspace=workspace, physics=physics, noise=noise,
-            samples=SAMPLES, world=world,
-        )  # fmt: skip
-        fit = calibrate(data, truth, nominal, args.start, radii, workspace)
-        free = fit.free_indices
-        z = (fit.geometry.to_vector() - truth.to_vector())[free] / fit.std[free]
-        p, r = sample_poses(truth, args.fresh, rng, workspace, physics)
-        errors = [
-            platform_point_error(g, truth, p, r, world=world, stiffness=stiffness) for g in (fit.geometry, nominal)
-        ]
-        outside = [registration_error(fit.geometry, truth, s.kind) for s in sensors.others if s.kind in LAB]
-        registration = max(outside) if outside else np.nan
-        rows.append((fit.n_poses, fit.chi2_dof, float(np.sqrt(np.mean(z**2))), *errors, fit.success, registration))
-    return np.array(rows, dtype=float)
+    obs = measure(truth, position, rotation, rng, noise, SAMPLES, world, sensors=nominal.sensors)
+    fit = calibrate(obs, position, rotation, truth, nominal, args.start, radii, robot.workspace)
+    z = (fit.geometry.to_vector() - truth.to_vector())[fit.free_indices] / fit.std[fit.free_indices]
+    fresh = poses_in(seed.fresh, truth)
+    kw = dict(world=world, stiffness=robot.stiffness)
+    errors = [platform_point_error(g, truth, *fresh, **kw) for g in (fit.geometry, nominal)]
+    outside = [registration_error(fit.geometry, truth, s.kind) for s in sensors.others if s.kind in LAB]
+    registration = max(outside) if outside else np.nan
+    return np.array([fit.n_poses, fit.chi2_dof, np.sqrt(np.mean(z**2)), *errors, fit.success, registration])
+
+
+def design_sets(robot: Robot, which: str) -> str:
+    """The set whose D-optimal poses every set reads: the robot's smallest, or ``all``."""
+    return "all" if which == "all" else min(robot.sets, key=lambda label: len(robot.sets[label]))
+
+
+def chosen_poses(robot: Robot, label: str, seed: Seed, name: str, pool: int, k: int, true_radii: str, rng):
+    """The indices of the ``k`` of the seed's first ``pool`` candidates design ``name`` chooses
+    at the nominal of set ``label`` (its free parameters, the default prior)."""
+    sensors = robot.sensors(label)
+    _, nominal = geometries(robot, sensors, true_radii)
+    sigmas = dwell_sigmas(nominal, Noise(cable=NOISE_CABLE), SAMPLES)
+    free = CONVENTION.free(nominal.layout)
+    return design(name, nominal, seed.pool.take(np.arange(pool)), k, sigmas, free, prior(nominal, "held").sigma, rng)
+
+
+NOISE_CABLE = 20e-6  # m per encoder sample, what the designs assume (the default --cable-noise)
+
+
+def run_rows(robot: Robot, args) -> None:
+    """The ``rows`` part for one robot: every set and radii on each seed's shared poses, then
+    the table and the pairs."""
+    base = design_sets(robot, args.design_for)
+    radii_rows = args.radii if robot.pulleys else ["-"]
+    for true_radii in args.true_radii if robot.pulleys else ["nominal"]:
+        truth, _ = geometries(robot, robot.sensors(base), true_radii)
+        figures = {(label, radii): [] for label in robot.labels for radii in radii_rows}
+        for s in range(args.seeds):
+            seed = draw_seed(truth, s, args.pools[0], args.fresh, robot.workspace, robot.physics)
+            rng = np.random.default_rng((4000 + s, 2))
+            chosen = chosen_poses(robot, base, seed, "d_optimal", args.pools[0], args.poses, true_radii, rng)
+            for label in robot.labels:
+                for radii in radii_rows:
+                    f = evaluate(robot, label, seed, chosen, args, radii, true_radii)
+                    figures[label, radii].append(f)
+                    print(f"  seed {s} {label:18s} radii {radii:5s} point err {f[3] * 1e3:.4f} mm", flush=True)
+        print(f"\n{robot.name}, true radii {true_radii}: poses D-optimal for '{base}' among {args.pools[0]}")
+        print_rows(figures)
+        print_pairs(robot, figures, radii_rows)
+
+
+def print_rows(figures: dict) -> None:
+    print(
+        f"{'sensors':18s} {'radii':6s} {'chi2/dof':>8s} {'err/sd':>6s} {'point err mm':>22s} "
+        f"{'nominal':>8s} {'reg mm':>7s}"
+    )
+    for (label, radii), rows in figures.items():
+        f = np.array(rows)
+        err = f[:, 3] * 1e3
+        reg = "-" if np.isnan(f[0, 6]) else f"{np.mean(f[:, 6]) * 1e3:.4f}"
+        bad = "" if np.all(f[:, 5]) else f" ({int(len(f) - f[:, 5].sum())} not converged)"
+        print(
+            f"{label:18s} {radii:6s} {np.mean(f[:, 1]):8.3f} {np.mean(f[:, 2]):6.2f} "
+            f"{np.mean(err):7.4f} ({np.min(err):.3f}-{np.max(err):.3f}) {np.mean(f[:, 4]) * 1e3:8.2f} {reg:>7s}{bad}"
+        )
+
+
+def print_pairs(robot: Robot, figures: dict, radii_rows) -> None:
+    """Per pair (set, set without one of its kinds) and radii: on how many seeds the set was no
+    worse, and the per-seed ratio of their point errors: its geometric mean, that mean's
+    standard error as a factor (exp of the log ratios' sd over sqrt(seeds)) and its range."""
+    print(f"\n{'set':18s} {'against':18s} {'radii':6s} {'no worse':>8s} {'ratio':>6s} {'se x':>5s} {'range':>13s}")
+    for big, small in robot.pairs():
+        for radii in radii_rows:
+            logs = np.log(np.array(figures[big, radii])[:, 3] / np.array(figures[small, radii])[:, 3])
+            se = np.std(logs, ddof=1) / np.sqrt(len(logs)) if len(logs) > 1 else np.nan
+            print(
+                f"{big:18s} {small:18s} {radii:6s} {int(np.sum(logs <= 0.0)):>4d} of {len(logs)} "
+                f"{np.exp(np.mean(logs)):6.3f} {np.exp(se):5.2f} {np.exp(np.min(logs)):6.3f}-{np.exp(np.max(logs)):.3f}"
+            )
+
+
+def run_alone(args) -> None:
+    """The ``alone`` part: the cables alone on the eight-cable robot, each design and pool and
+    radii, paired by seed."""
+    robot = robots(["eight"])[0]
+    label = "cables alone"
+    truth, _ = geometries(robot, robot.sensors(label), "nominal")
+    methods = [(d, p) for d in args.designs for p in (args.pools if d != "random" else args.pools[:1])]
+    figures = {(d, p, r): [] for d, p in methods for r in args.radii}
+    for s in range(args.seeds):
+        seed = draw_seed(truth, s, max(args.pools), args.fresh, robot.workspace, robot.physics)
+        for name, pool in methods:
+            rng = np.random.default_rng((4000 + s, 2))
+            chosen = chosen_poses(robot, label, seed, name, pool, args.poses, "nominal", rng)
+            for radii in args.radii:
+                f = evaluate(robot, label, seed, chosen, args, radii, "nominal")
+                figures[name, pool, radii].append(f)
+                print(f"  seed {s} {name:9s} pool {pool:5d} radii {radii:5s} point err {f[3] * 1e3:.4f} mm", flush=True)
+    print(f"\ncables alone, eight-cable robot, {args.poses} poses, against {REFERENCE * 1e3:.3f} mm (1.5x: 0.0645 mm)")
+    print(
+        f"{'design':9s} {'pool':>5s} {'radii':6s} {'chi2/dof':>8s} {'err/sd':>6s} {'point err mm':>22s} "
+        f"{'x ref':>6s} {'seeds <= 1.5x':>13s}"
+    )
+    for (name, pool, radii), rows in figures.items():
+        f = np.array(rows)
+        err = f[:, 3]
+        within = int(np.sum(err <= 1.5 * REFERENCE))
+        print(
+            f"{name:9s} {pool:5d} {radii:6s} {np.mean(f[:, 1]):8.3f} {np.mean(f[:, 2]):6.2f} "
+            f"{np.mean(err) * 1e3:7.4f} ({np.min(err) * 1e3:.3f}-{np.max(err) * 1e3:.3f}) "
+            f"{np.mean(err) / REFERENCE:6.2f} {within:>6d} of {len(err)}"
+        )
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--seeds", type=int, default=2)
+    parser.add_argument("--parts", nargs="+", default=["rows"], choices=("rows", "alone", "timing"))
+    parser.add_argument("--seeds", type=int, default=6)
     parser.add_argument("--poses", type=int, default=80)
     parser.add_argument("--fresh", type=int, default=300)
-    parser.add_argument("--cable-noise", type=float, default=20e-6, help="m per encoder sample (default 20e-6)")
-    parser.add_argument("--start", choices=("oracle", "nominal"), default="oracle")
-    parser.add_argument("--radii", nargs="+", type=_radii_choice, default=["held", "0.1", "5"], help="held, or mm")
+    parser.add_argument("--pools", type=int, nargs="+", default=[300, 2000], help="candidate pools (rows: the first)")
+    parser.add_argument("--designs", nargs="+", default=list(DESIGNS), choices=DESIGNS, help="alone: pose designs")
     parser.add_argument(
-        "--true-radii", nargs="+", type=_true_radii_choice, default=["nominal"], help="nominal, real, or mm"
+        "--design-for", choices=("smallest", "all"), default="smallest", help="rows: whose D-optimal poses"
     )
+    parser.add_argument("--cable-noise", type=float, default=NOISE_CABLE, help="m per encoder sample (20e-6)")
+    parser.add_argument("--start", choices=("oracle", "nominal"), default="oracle")
+    parser.add_argument("--radii", nargs="+", type=_radii_choice, default=["held", "0.1"], help="held, or mm")
+    parser.add_argument(
+        "--true-radii", nargs="+", type=_true_radii_choice, default=["nominal"], help="nominal, real, mm"
+    )
+    parser.add_argument("--sets", nargs="+", default=[], choices=list(EIGHT_SETS), help="rows: these sets (all)")
     parser.add_argument("--robots", nargs="+", default=["eight", "paper"], choices=("eight", "paper"))
+    parser.add_argument("--baseline", help="timing: another checkout (with its .venv) to time against")
+    parser.add_argument("--timing-poses", type=int, default=100)
+    parser.add_argument(
+        "--timing-robots", nargs="+", default=["paper"], choices=("eight", "paper"), help="timing: robots (paper)"
+    )
+    parser.add_argument("--timing-rounds", type=int, default=3, help="timing: alternating child runs per tree")
     args = parser.parse_args()
     print(
-        f"{args.poses} rest poses of {SAMPLES} samples, {args.cable_noise * 1e6:g} um per encoder sample; start: "
-        f"{args.start}; {args.seeds} seeds; error on {args.fresh} "
-        "fresh poses"
-    )
-    heading = f"{'robot':26s} {'sensors':18s} {'true radii':10s} {'radii':9s} {'poses':>5s} {'chi2/dof':>8s}"
-    print(f"{heading} {'err/sd':>7s} {'point err':>10s} {'nominal':>8s} {'registration':>12s}")
-    for name, module, workspace, physics, stiffness in robots():
-        if name.split()[0].split("-")[0] not in args.robots:
-            continue
-        pulleys = module is eight_cable_robot
-        for label, sensors in sensor_sets(8 if pulleys else 6, pulleys).items():
-            for true_radii in args.true_radii if pulleys else ["-"]:
-                for radii in args.radii if pulleys else ["-"]:
-                    f = run_row(module, workspace, physics, stiffness, sensors, args, radii, true_radii)
-                    _print_row(name, label, true_radii, radii, f)
-
-
-def _print_row(name: str, label: str, true_radii: str, radii: str, f: np.ndarray) -> None:
-    ok = "" if np.all(f[:, 5]) else f"  ({int(len(f) - f[:, 5].sum())} not converged)"
-    radii = radii if radii in ("held", "-") else f"sd {radii}"
-    registration = "-" if np.isnan(f[0, 6]) else f"{np.mean(f[:, 6]) * 1e3:.4f} mm"
-    print(
-        f"{name:26s} {label:18s} {true_radii:10s} {radii:9s} {np.mean(f[:, 0]):5.0f} {np.mean(f[:, 1]):8.3f} "
-        f"{np.mean(f[:, 2]):7.2f} {np.mean(f[:, 3]) * 1e3:7.4f} mm {np.mean(f[:, 4]) * 1e3:6.2f} mm "
-        f"{registration:>12s}{ok}",
+        f"{args.poses} rest poses of {SAMPLES} samples, {args.cable_noise * 1e6:g} um per encoder sample; start "
+        f"{args.start}; {args.seeds} seeds; error on {args.fresh} fresh poses",
         flush=True,
     )
+    if "rows" in args.parts:
+        for robot in robots(args.robots, tuple(args.sets)):
+            run_rows(robot, args)
+    if "alone" in args.parts:
+        run_alone(args)
+    if "timing" in args.parts:
+        compare_timing(args.baseline, args.timing_robots, args.timing_poses, args.timing_rounds)
 
 
 def _radii_choice(text: str) -> str:
