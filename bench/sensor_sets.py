@@ -306,19 +306,28 @@ def run_alone(args) -> None:
                 f = evaluate(robot, label, seed, chosen, args, radii, "nominal")
                 figures[name, pool, radii].append(f)
                 print(f"  seed {s} {name:9s} pool {pool:5d} radii {radii:5s} point err {f[3] * 1e3:.4f} mm", flush=True)
-    print(f"\ncables alone, eight-cable robot, {args.poses} poses, against {REFERENCE * 1e3:.3f} mm (1.5x: 0.0645 mm)")
+    print_alone(figures, args.poses)
+
+
+def print_alone(figures: dict, poses: int) -> None:
+    """The ``alone`` table: per design, pool and radii, the means over seeds, the point error
+    against :data:`REFERENCE`, the seeds within 1.5x of it, and the per-seed ratio of the point
+    error to the first design's at the same radii (geometric mean)."""
+    print(f"\ncables alone, eight-cable robot, {poses} poses, against {REFERENCE * 1e3:.3f} mm (1.5x: 0.0645 mm)")
     print(
         f"{'design':9s} {'pool':>5s} {'radii':6s} {'chi2/dof':>8s} {'err/sd':>6s} {'point err mm':>22s} "
-        f"{'x ref':>6s} {'seeds <= 1.5x':>13s}"
+        f"{'x ref':>6s} {'seeds <= 1.5x':>13s} {'paired':>7s}"
     )
+    first = next(iter(figures))[:2]
     for (name, pool, radii), rows in figures.items():
         f = np.array(rows)
         err = f[:, 3]
         within = int(np.sum(err <= 1.5 * REFERENCE))
+        paired = np.exp(np.mean(np.log(err / np.array(figures[(*first, radii)])[:, 3])))
         print(
             f"{name:9s} {pool:5d} {radii:6s} {np.mean(f[:, 1]):8.3f} {np.mean(f[:, 2]):6.2f} "
             f"{np.mean(err) * 1e3:7.4f} ({np.min(err) * 1e3:.3f}-{np.max(err) * 1e3:.3f}) "
-            f"{np.mean(err) / REFERENCE:6.2f} {within:>6d} of {len(err)}"
+            f"{np.mean(err) / REFERENCE:6.2f} {within:>6d} of {len(err)} {paired:7.3f}"
         )
 
 
@@ -346,7 +355,7 @@ def main() -> None:
     parser.add_argument(
         "--timing-robots", nargs="+", default=["paper"], choices=("eight", "paper"), help="timing: robots (paper)"
     )
-    parser.add_argument("--timing-rounds", type=int, default=3, help="timing: alternating child runs per tree")
+    parser.add_argument("--timing-rounds", type=int, default=6, help="timing: alternating child runs per tree")
     args = parser.parse_args()
     print(
         f"{args.poses} rest poses of {SAMPLES} samples, {args.cable_noise * 1e6:g} um per encoder sample; start "

@@ -5,10 +5,12 @@ Run as a script it times, in the interpreter running it (so the checkout whose p
 interpreter imports), ``--repeats`` identifications of one simulated data set of ``--poses``
 rest poses of a bundled robot (the paper's robot, or the eight-cable robot with its pulleys
 and elastic cables from the simulator's world), from the nominal geometry under the default
-prior, and prints one JSON line: the median CPU time (``time.process_time``, BLAS
-single-threaded as in the node's identification process), the fit's chi2/dof and its counts
+prior, and prints one JSON line: the median and the least CPU time (``time.process_time``,
+BLAS single-threaded as in the node's identification process; the least is the steadiest on a
+shared machine, where caches and clocks suffer from the other processes), the fit's chi2/dof and its counts
 (the same in both checkouts when they solve the same problem). :func:`compare_timing` runs it
-under this checkout's interpreter and another's, alternately, so both see the same load.
+under this checkout's interpreter and another's, alternately and in turn first, so both see
+the same load.
 """
 
 from __future__ import annotations
@@ -62,6 +64,7 @@ def time_identification(robot: str, poses: int, repeats: int) -> dict:
         times.append(time.process_time() - start)
     return {
         "seconds": statistics.median(times),
+        "fastest": min(times),
         "chi2_dof": float(result.chi2_dof),
         "free": int(len(result.free_indices)),
         "poses": int(result.n_poses),
@@ -83,9 +86,10 @@ def _child(python: str, robot: str, poses: int, repeats: int) -> dict:
     return json.loads(out.strip().splitlines()[-1])
 
 
-def compare_timing(baseline: str | None, robots: list[str], poses: int, rounds: int, repeats: int = 3) -> None:
-    """Print, per robot, this checkout's and ``baseline``'s medians over ``rounds`` alternating
-    child runs (each the median of ``repeats``) and their ratio (target: at most 1.2)."""
+def compare_timing(baseline: str | None, robots: list[str], poses: int, rounds: int, repeats: int = 30) -> None:
+    """Print, per robot, this checkout's and ``baseline``'s times over ``rounds`` alternating
+    child runs of ``repeats`` each (the median of their medians, and the least) and their
+    ratios (target: at most 1.2)."""
     if baseline is None:
         raise SystemExit("--parts timing needs --baseline: a checkout with its own .venv")
     pythons = {"this": sys.executable, "baseline": str(Path(baseline) / ".venv" / "bin" / "python")}
@@ -93,19 +97,24 @@ def compare_timing(baseline: str | None, robots: list[str], poses: int, rounds: 
     for robot in robots:
         runs = {name: [] for name in pythons}
         for r in range(rounds):
-            for name, python in pythons.items():
+            order = list(pythons.items()) if r % 2 == 0 else list(pythons.items())[::-1]  # neither always first
+            for name, python in order:
                 got = _child(python, robot, poses, repeats)
                 runs[name].append(got)
                 print(f"  {robot} round {r} {name}: {got}", flush=True)
         this, base = (statistics.median(g["seconds"] for g in runs[n]) for n in ("this", "baseline"))
-        print(f"{robot}: this {this:.3f} s, baseline {base:.3f} s, ratio {this / base:.3f} (target <= 1.2)")
+        fast, base_fast = (min(g["fastest"] for g in runs[n]) for n in ("this", "baseline"))
+        print(
+            f"{robot}: median this {this:.4f} s, baseline {base:.4f} s, ratio {this / base:.3f}; least this "
+            f"{fast:.4f} s, baseline {base_fast:.4f} s, ratio {fast / base_fast:.3f} (target <= 1.2)"
+        )
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--robot", choices=("paper", "eight"), default="paper")
     parser.add_argument("--poses", type=int, default=100)
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=30)
     args = parser.parse_args()
     print(json.dumps(time_identification(args.robot, args.poses, args.repeats)))
 
