@@ -66,14 +66,17 @@ CASES = [(robot, label) for robot in ("paper", "eight rigid", "eight") for label
 @pytest.mark.parametrize("robot, label", CASES)
 def test_jacobians_match_finite_differences_and_the_world_model(robot, label):
     """By the pose increment and by every entry of the packed vector (the sensors' own
-    parameters, the geometry); and the readings are the simulator's world model's."""
+    parameters, the geometry), of the residual against readings the model explains (a
+    rotation's: its turn, :func:`~cable_calibration.model.sensors.registration.rotation_difference`);
+    and the readings are the simulator's world model's."""
     truth, workspace, physics = _robot(robot, SETS[label])
     position, rotation = sample_poses(truth, 5, np.random.default_rng(3), workspace, physics)
     point = model_point(truth, position, rotation)
-    fd_pose = pose_differences(lambda p, r: model_point(truth, p, r).values, position, rotation, 1e-6)
+    residual = lambda values: truth.sensors.difference(values, point.values)  # noqa: E731
+    fd_pose = pose_differences(lambda p, r: residual(model_point(truth, p, r).values), position, rotation, 1e-6)
     np.testing.assert_allclose(fd_pose, point.pose, rtol=0, atol=1e-7)
     fd = central_differences(
-        lambda v: model_point(truth.with_vector(v), position, rotation).values, truth.to_vector(), 1e-7
+        lambda v: residual(model_point(truth.with_vector(v), position, rotation).values), truth.to_vector(), 1e-7
     )
     table = jacobian_params(truth.layout)
     dense = np.zeros_like(fd)

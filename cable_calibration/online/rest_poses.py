@@ -438,12 +438,13 @@ class RestPoseExtractor:
         times, values = samples[:, 0], samples[:, 1:]
         if stream.period:  # angles: each sample within half a turn of the first (none split at the wrap)
             values = values[0] + np.mod(values - values[0] + 0.5 * stream.period, stream.period) - 0.5 * stream.period
+        values, reading_of = stream.around_first(values)  # rotations: turns from the first
         mean, _, count, mad, keep = _robust_mean(values, stream.noise, s.outlier_threshold)
         if np.any(mad > stream.max_spread):
             return stream.unsteady
         if np.any(count < (1 - s.max_outlier_fraction) * len(values)):
             return "too_many_outliers"
-        return mean, count, lag_sums(values, keep, mean, times)
+        return reading_of(mean), count, lag_sums(values, keep, mean, times)
 
     def _reject(self, reason: str) -> None:
         self.counts[f"rejected_{reason}"] += 1

@@ -54,11 +54,14 @@ class SensorWorld(NamedTuple):
     truth's ``values``, at poses (N, 3) m and (N, 3, 3) B to A; ``noise(sensor, noise)``, one
     sample's standard deviation (the :class:`~..model.robot.Noise` given, or the sensor's
     own setting); ``of_robot``: ``readings`` takes the truth geometry too, as a fifth
-    argument (a sensor on the robot's own parts: the pulleys)."""
+    argument (a sensor on the robot's own parts: the pulleys); ``turned``: the rows of a
+    rotation vector (the mocap's axes), whose noise turns the axes rather than shifting the
+    vector (:func:`noisy_readings`)."""
 
     readings: Callable
     noise: Callable
     of_robot: bool = False
+    turned: slice | None = None
 
 
 def _tilts(sensor, values, _position, rotation) -> np.ndarray:
@@ -98,7 +101,9 @@ def _mocap(_sensor, values, position, rotation) -> np.ndarray:
 WORLDS: dict[str, SensorWorld] = {
     "inclinometers": SensorWorld(_tilts, lambda _sensor, noise: noise.tilt),
     "tracker": SensorWorld(_tracker, lambda sensor, _noise: sensor.noise),
-    "mocap": SensorWorld(_mocap, lambda s, _noise: np.repeat([s.noise_position, s.noise_rotation], 3)),
+    "mocap": SensorWorld(
+        _mocap, lambda s, _noise: np.repeat([s.noise_position, s.noise_rotation], 3), turned=slice(3, 6)
+    ),
     "swivels": SensorWorld(_swivels, lambda _sensor, noise: noise.swivel, of_robot=True),
 }
 
@@ -137,3 +142,17 @@ def dwell_readings(
 def sample_noise(sensor: Sensor, noise: Noise) -> float:
     """One sample's standard deviation of ``sensor``'s readings in the simulated world."""
     return noise.cable if sensor.kind == "cables" else WORLDS[sensor.kind].noise(sensor, noise)
+
+
+def noisy_readings(sensor: Sensor, clean: np.ndarray, sd, rng: np.random.Generator) -> np.ndarray:
+    """Readings (N, rows) of ``sensor`` with normal noise of ``sd`` (a float or (rows,)) on
+    each row, drawn from ``rng``: added, except to a rotation vector's rows (``turned``), whose
+    axes are turned by the noise, a small rotation about each axis of W (the reading's vector
+    may jump between +pi and -pi times its axis near a half turn, as a real one does)."""
+    draw = rng.normal(0.0, sd, clean.shape)
+    out = clean + draw
+    turned = WORLDS[sensor.kind].turned if sensor.kind in WORLDS else None
+    if turned is not None:
+        axes = Rotation.from_rotvec(draw[:, turned]) * Rotation.from_rotvec(np.array(clean[:, turned]))
+        out[:, turned] = axes.as_rotvec()
+    return out

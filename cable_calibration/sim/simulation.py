@@ -21,7 +21,7 @@ from ..model.sensors import SensorSet
 from ..model.workspace_poses import sample_poses
 from ..estimation.observability import information_factors, select_poses
 from ..model.stretch import stretch_factors
-from .sensor_world import dwell_readings, sample_noise
+from .sensor_world import dwell_readings, noisy_readings, sample_noise
 from .world import World
 
 
@@ -55,7 +55,7 @@ def measure(
     parts = [(readings + rng.normal(0.0, noise.cable * scale, readings.shape), noise.cable * scale)]
     for sensor, values in zip(sensors.others, seen.sensor_values):
         clean, sd = dwell_readings(sensor, values, position, rotation, noise, seen)
-        parts.append((clean + rng.normal(0.0, sd * scale, clean.shape), sd * scale))
+        parts.append((noisy_readings(sensor, clean, sd * scale, rng), sd * scale))
     stretch = None
     if world is not None and world.elastic:
         measured = tension + rng.normal(0.0, tension_noise * scale, tension.shape) if tension_noise > 0 else tension

@@ -20,7 +20,9 @@ What a kind states (each a method or class attribute of :class:`Sensor`, documen
   rows), their Jacobian by the pose increment (N, rows, 6; dp then dw, frame A, as in
   :mod:`~cable_calibration.model.kinematics`) and by the geometry in the sparse per-row
   layout of :mod:`~cable_calibration.model.sparse_model` (N, rows, width: the entries of the
-  parameters its :meth:`~Sensor.jacobian_table` names);
+  parameters its :meth:`~Sensor.jacobian_table` names); rows holding a rotation vector
+  (:attr:`~Sensor.rotation_rows`) are compared as rotations and their Jacobians are those of
+  the model's turn (:mod:`.registration`);
 - the **parameters it adds** to the packed vector (:class:`ParameterBlock`: names, units,
   how they are published as ``geometry.<name>`` and ``calibration.std.<name>``), their
   nominal values, domain (:meth:`~Sensor.check_values`), priors (:meth:`~Sensor.prior_sigmas`)
@@ -40,7 +42,7 @@ What a kind states (each a method or class attribute of :class:`Sensor`, documen
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, ClassVar, Hashable
+from typing import Any, Callable, ClassVar, Hashable
 
 import numpy as np
 
@@ -139,7 +141,11 @@ class Stream:
     rules: ``noise`` (one sample's standard deviation, a floor of the spread), ``min_samples``
     (fewer in a dwell: the sensor was silent), ``max_spread`` (a robust spread above it: the
     platform was not at rest; reason ``rejected_<unsteady>``), ``period`` (0: none; 2 pi for
-    angles: a dwell's samples are taken around its first, whichever turn they were read in)."""
+    angles: a dwell's samples are taken around its first, whichever turn they were read in),
+    ``chart`` (None: the samples are averaged as they are; else a function of a dwell's samples
+    (N, channels) giving their coordinates around the first, where they are averaged, and the
+    map of a mean of those back to a reading: rotations,
+    :func:`~.registration.around_first_rotation`)."""
 
     name: str
     rows: tuple[int, ...]
@@ -152,6 +158,12 @@ class Stream:
     max_spread: float
     unsteady: str
     period: float = 0.0
+    chart: Callable | None = None
+
+    def around_first(self, values: np.ndarray):
+        """A dwell's samples (N, channels) in the coordinates they are averaged in, and the map
+        of a mean of them back to a reading (:attr:`chart`; the identity without one)."""
+        return (values, lambda mean: mean) if self.chart is None else self.chart(values)
 
 
 @dataclass(frozen=True)
@@ -175,6 +187,9 @@ class Sensor:
     rms_name: ClassVar[str]  # calibration.residual_rms_<rms_name>
     record_fields: ClassVar[tuple[str, str, str]]  # a rest pose's values, sigmas and counts as saved
     periodic: ClassVar[bool] = False  # readings are angles compared modulo 2 pi (:meth:`wrap`)
+    # The first of each three rows holding a rotation vector, compared as rotations
+    # (:func:`~.registration.rotation_difference`; their Jacobians: of the model's turn).
+    rotation_rows: ClassVar[tuple[int, ...]] = ()
 
     # --- structure ----------------------------------------------------------------------
     def configured(self) -> "Sensor | None":

@@ -10,9 +10,10 @@ system reads the body's origin and the rotation vector of its axes in W:
     position = t + R_W (p + R c)            (3 rows, metres)
     rotation = log(R_W R R_b)               (3 rows, radians; |rotation| <= pi)
 
-A dwell averages the rotation vectors channel by channel, which needs the body's orientation
-in W away from a half turn (the vector wraps at pi): a mocap world whose axes are within
-about 150 deg of A's at every pose. Motion capture pins no gauge direction: A and B stay the
+The rotation rows are compared as rotations, a dwell's samples averaged as turns from its
+first (:mod:`.registration`): the body's orientation in W may be anywhere, a half turn too
+(a mocap world whose x and y point opposite A's), where the vector jumps between +pi and -pi
+times its axis. Motion capture pins no gauge direction: A and B stay the
 frames the convention chooses, the registration moves with A and the body with B
 (:meth:`Mocap.gauge_motion`). The body on the platform has a prior on its origin
 (``prior.mocap_body_sigma``, as the platform points); the registration has none.
@@ -30,6 +31,7 @@ from .registration import (
     FRAME_UNITS,
     IDENTITY,
     Registered,
+    around_first_rotation,
     body_motion,
     check_frame,
     frame_change_group,
@@ -55,6 +57,7 @@ class Mocap(Registered):
     reading_shown = (1e3, "mm, mrad")
     rms_name = "mocap"
     record_fields = ("mocap", "sigma_mocap", "n_mocap")
+    rotation_rows = (3,)
 
     topic: str = setting(
         "",
@@ -240,5 +243,6 @@ class Mocap(Registered):
                 self.min_samples,
                 self.max_rotation_spread,
                 "mocap_unsteady",
+                chart=around_first_rotation,
             ),
         )

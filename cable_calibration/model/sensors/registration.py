@@ -14,6 +14,15 @@ smooth below 2 pi, :data:`MAX_ANGLE`).
 Jacobians use the left Jacobian ``J_l(r)`` of SO(3): ``exp(r + dr) = exp([J_l(r) dr]_x)
 exp(r)`` to first order, and its inverse for the logarithm: a rotation M turned to
 ``exp([d]_x) M`` has ``log`` changed by ``J_l(log M)^-1 d``.
+
+An orientation reading (a rotation vector of a body's axes in W) is compared on the rotations,
+never channel by channel (the vector jumps from +pi to -pi times its axis where the body is a
+half turn from W's axes): the residual is the rotation from the reading to the model,
+``log(R_model R_reading^T)`` (rad about W's axes, :func:`rotation_difference`), and the
+model's Jacobian of such rows is that of the turn ``d`` of its rotation, ``R_model ->
+exp([d]_x) R_model`` (the residual's Jacobian where it is small: ``J_l(e)^-1 = I + O(|e|)``,
+``|e|`` a dwell's noise, about 1e-4 rad). A dwell's samples are averaged around the first
+(:func:`around_first_rotation`).
 """
 
 from __future__ import annotations
@@ -84,6 +93,24 @@ def left_jacobian_inverse(r: np.ndarray) -> np.ndarray:
     c = np.where(small, 1 / 12 + theta**2 / 720, 1 / t**2 - (1 + np.cos(t)) / (2 * t * np.sin(t)))
     k = cross_matrix(r)
     return _E - 0.5 * k + c[..., None, None] * (k @ k)
+
+
+def rotation_difference(model: np.ndarray, measured: np.ndarray) -> np.ndarray:
+    """The rotation (..., 3; rotation vector, rad about W's axes) that turns the reading
+    ``measured`` into the ``model`` (both rotation vectors (..., 3) of axes in W): ``log(R_model
+    R_measured^T)``, the same for either representation of a half turn."""
+    model, measured = np.asarray(model, dtype=float), np.asarray(measured, dtype=float)
+    return log_of(rotation_of(model) @ np.swapaxes(rotation_of(measured), -1, -2))
+
+
+def around_first_rotation(values: np.ndarray):
+    """A dwell's rotation-vector samples (N, 3; axes in W) as small rotations from the first,
+    ``d_k = log(R_k R_0^T)`` (N, 3; rad about W's axes: their mean, spread and noise are those
+    of the body's turns, wherever its vector wraps), and the map taking a mean ``d`` of them back
+    to a reading, ``log(exp(d) R_0)``."""
+    first = rotation_of(values[0])
+    local = log_of(rotation_of(values) @ first.T)
+    return local, lambda mean: log_of(rotation_of(mean) @ first)
 
 
 # --- the published form -----------------------------------------------------------------
@@ -183,14 +210,15 @@ def point_in_world(frame: np.ndarray, position, rotation, point: np.ndarray):
 
 def orientation_in_world(frame: np.ndarray, rotation, body: np.ndarray):
     """The rotation vector (N, 3) of a body frame fixed in B (``body``: its 6, in B) as seen
-    in W: ``log(R_W R R_b)``, and its Jacobians by the pose increment's rotation (N, 3, 3),
-    by the frame's rotation vector (N, 3, 3) and by the body's (N, 3, 3)."""
+    in W: ``log(R_W R R_b)``, and the Jacobians of its turn in W (the module docstring: the
+    residual's) by the pose increment's rotation (N, 3, 3), by the frame's rotation vector
+    (N, 3, 3) and by the body's (N, 3, 3)."""
     r_w, r_b = rotation_of(frame[3:6]), rotation_of(body[3:6])
     y = log_of(r_w @ rotation @ r_b)
-    inverse = left_jacobian_inverse(y)
-    by_dw = inverse @ r_w  # M -> exp(R_W dw) M
-    by_frame = inverse @ left_jacobian(frame[3:6])
-    by_body = inverse @ (r_w @ rotation) @ left_jacobian(body[3:6])
+    n = len(rotation)
+    by_dw = np.broadcast_to(r_w, (n, 3, 3))  # R_W exp(dw) R R_b = exp(R_W dw) R_W R R_b
+    by_frame = np.broadcast_to(left_jacobian(frame[3:6]), (n, 3, 3))
+    by_body = (r_w @ rotation) @ left_jacobian(body[3:6])  # R_W R exp(J dr) R_b = exp(R_W R J dr) M
     return y, by_dw, by_frame, by_body
 
 

@@ -14,6 +14,7 @@ import numpy as np
 from ...errors import GeometryError
 from .cables import Cables
 from .contract import GAUGE_DIRECTIONS, NoiseGroup, Sensor, Stream
+from .registration import rotation_difference
 
 
 def _index(rows: np.ndarray) -> slice | np.ndarray:
@@ -128,12 +129,25 @@ class SensorSet:
         """The sensors whose readings are compared modulo a period, with their rows."""
         return tuple((s, rows) for s, rows in zip(self.all, self.row_slices) if s.periodic)
 
+    @cached_property
+    def rotations(self) -> tuple[slice, ...]:
+        """The rows of each rotation vector among a rest pose's measurements (3 each)."""
+        return tuple(
+            slice(rows.start + first, rows.start + first + 3)
+            for s, rows in zip(self.all, self.row_slices)
+            for first in s.rotation_rows
+        )
+
     def difference(self, model: np.ndarray, measured: np.ndarray) -> np.ndarray:
         """Residuals ``model - measured`` (..., rows), each periodic sensor's wrapped
-        (:meth:`~.contract.Sensor.wrap`): the one way readings are compared."""
+        (:meth:`~.contract.Sensor.wrap`), each rotation vector's the rotation from the reading
+        to the model (:func:`~.registration.rotation_difference`): the one way readings are
+        compared."""
         out = model - measured
         for sensor, rows in self.periodic:
             out[..., rows] = sensor.wrap(out[..., rows])
+        for rows in self.rotations:
+            out[..., rows] = rotation_difference(model[..., rows], measured[..., rows])
         return out
 
     # --- dwells and messages --------------------------------------------------------------
