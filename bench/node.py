@@ -47,12 +47,24 @@ from cable_calibration.intake.router import MessageRouter
 from cable_calibration.io.settings import Settings
 from cable_calibration.io.state_file import save_state
 from cable_calibration.model import paper_robot
+from cable_calibration.online import calibrator as calibrator_module
+from cable_calibration.online import pose_entry as pose_entry_module
 from cable_calibration.online.calibrator import Calibrator
+from cable_calibration.online.change_detection import ChangeDetector
+from cable_calibration.online.rest_poses import RestPoseExtractor
+from cable_calibration.online.window import PoseWindow
 from cable_calibration.ros.client import NodeClient
 from cable_calibration.sim.recording import RecordingPlan, record
-from msg_adapters import lengths_to_joint_state, tilt_state_to_imu
+from msg_adapters import (
+    joint_state_efforts,
+    joint_state_lengths,
+    lengths_to_joint_state,
+    stamp_seconds,
+    tilt_state_to_imu,
+)
 from msg_adapters.cdr import DECODERS
 from msg_adapters.cdr_encode import imus_cdr, joint_states_cdr
+from stage_timer import timed_stages
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config" / "paper_robot.yaml"
@@ -243,19 +255,103 @@ class SubscriptionPath:
         self.decoders = [DECODERS[topics[t]] for t in TOPICS]
         self.due = 0
 
+    def decode(self, k: int, data: bytes):
+        return self.decoders[k](data)
+
     def feed(self, messages) -> None:
         router, calibrator = self.router, self.calibrator
         for k, _, data in messages:
-            router.handle(TOPICS[k], self.decoders[k](data))
+            router.handle(TOPICS[k], self.decode(k, data))
             if calibrator.events:
                 calibrator.take_events()
             if k == 0 and calibrator.due():
                 self.due += 1
 
 
+POSE_STAGES = {  # per rest pose: the functions whose time is its (each call's own, its inner stages' taken out)
+    "dwell averaging": [(RestPoseExtractor, "_finish")],
+    "pose entry (nearest start, bookkeeping)": [(Calibrator, "_offer"), (calibrator_module, "nearest_start")],
+    "pose solve": [(pose_entry_module, "refine_poses")],
+    "pose factor, assembly test": [
+        (calibrator_module, "pose_entry"),
+        (pose_entry_module, "information_factors"),
+        (pose_entry_module, "projected_residuals"),
+    ],
+    "window exchange": [(PoseWindow, "offer"), (PoseWindow, "age_out")],
+    "change detection": [(ChangeDetector, "add")],
+}
+
+
+def adapted(path: "SubscriptionPath", msgs) -> list[tuple]:
+    """The messages decoded and adapted as the router does it: (k, stamp, lengths, efforts)
+    for a JointState, (k, stamp, [(stream index, value)]) for another topic."""
+    router = path.router
+    out = []
+    for k, _, data in msgs:
+        msg = path.decode(k, data)
+        stamp = stamp_seconds(msg)
+        if k == 0:
+            efforts = joint_state_efforts(msg, router.joints) if router.wants_efforts else None
+            out.append((k, stamp, joint_state_lengths(msg, router.joints), efforts))
+        else:
+            streams = router.stream_topics[TOPICS[k]][1]
+            out.append((k, stamp, [(j, adapter(msg, **options)) for j, adapter, options in streams]))
+    return out
+
+
+def extract(extractor: RestPoseExtractor, samples: list[tuple]) -> None:
+    """The dwell extractor alone, fed the adapted samples."""
+    for sample in samples:
+        if sample[0] == 0:
+            extractor.add_lengths(*sample[1:])
+        else:
+            for j, value in sample[2]:
+                extractor.add_sample(j, sample[1], value)
+
+
+def stage_table(msgs, seconds: float, t_decode: float) -> None:
+    """The subscription path's stages: the per-message ones by difference (decode, decode and
+    adapt, the extractor alone on the adapted samples, the whole path), the per-pose ones
+    timed function by function in the whole path (few calls: the timing costs nothing to speak of)."""
+    settings = Settings.from_file(CONFIG)
+    path = SubscriptionPath(settings)
+    t_adapt, samples = cpu_of(lambda: adapted(path, msgs))
+    spent: dict[str, float] = {}
+    with timed_stages({"dwell averaging": POSE_STAGES["dwell averaging"]}, spent):
+        t_extract, _ = cpu_of(
+            lambda: extract(RestPoseExtractor(path.calibrator.config.rest, path.calibrator.sensors), samples)
+        )
+    spent.clear()
+    with timed_stages(POSE_STAGES, spent):
+        path = SubscriptionPath(settings)
+        t_path, _ = cpu_of(lambda: path.feed(msgs))
+    per_pose = sum(t for stage, t in spent.items() if stage != "dwell averaging")
+    rows = {
+        "decode": t_decode,
+        "adapters (stamp, lengths, tilts)": t_adapt - t_decode,
+        "dwell extractor per sample": t_extract - spent["dwell averaging"],
+        "routing, calibrator, schedule, loop": t_path - t_adapt - t_extract - per_pose,
+    }
+    poses = sum(path.calibrator.counters.window.values())
+    print(f"stages ({t_path:.2f} s, {len(msgs)} messages, {poses} rest poses offered):")
+    for stage, t in rows.items():
+        print(f"  {stage:46s} {t * 1e3 / seconds:6.2f} ms per s of data  {t / len(msgs) * 1e6:7.2f} us per message")
+    for stage, t in spent.items():
+        print(
+            f"  {stage + ' (per pose)':46s} {t * 1e3 / seconds:6.2f} ms per s of data  "
+            f"{t / poses * 1e3:7.2f} ms per pose"
+        )
+
+
+def cpu_of(work) -> tuple[float, object]:
+    t0 = time.process_time()
+    out = work()
+    return time.process_time() - t0, out
+
+
 def cpu(rec) -> None:
     """CPU time per second of data (100 Hz per topic in the recording) of the subscription
-    path in this process against decoding the same messages."""
+    path in this process against decoding the same messages, and its stages."""
     msgs = stamped_messages(rec, 0.0)
     seconds = msgs[-1][1] - msgs[0][1]
     decoders = SubscriptionPath(Settings.from_file(CONFIG)).decoders
@@ -274,6 +370,7 @@ def cpu(rec) -> None:
         f"bare decode {t_decode * per:.1f} ms per second (ratio {t_path / t_decode:.2f}, target <= 1.5); "
         f"{len(path.calibrator.window)} poses"
     )
+    stage_table(msgs, seconds, t_decode)
 
 
 def growth(rec) -> None:

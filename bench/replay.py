@@ -32,7 +32,6 @@ import subprocess
 import sys
 import tempfile
 import time
-from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -49,6 +48,7 @@ from cable_calibration.online.change_detection import ChangeDetector
 from cable_calibration.online.rest_poses import RestPoseExtractor
 from cable_calibration.sim.recording import RecordingPlan, record
 from msg_adapters.cdr import DECODERS
+from stage_timer import timed_stages
 
 ROOT = Path(__file__).resolve().parents[1]
 JS, IMU = "sensor_msgs/msg/JointState", "sensor_msgs/msg/Imu"
@@ -167,38 +167,6 @@ STAGES = {  # stage: the methods whose time is its (each call's own time, its in
 }
 
 
-@contextmanager
-def timed_stages(spent: dict[str, float]):
-    """While inside, the STAGES' methods add their CPU time to ``spent`` (an inner stage's
-    time is taken out of the stage that called it)."""
-    saved, stack = [], []
-
-    def timer(stage, method):
-        def wrapped(*args, **kwargs):
-            stack.append(0.0)
-            t0 = time.process_time()
-            try:
-                return method(*args, **kwargs)
-            finally:
-                total = time.process_time() - t0
-                inner = stack.pop()
-                spent[stage] = spent.get(stage, 0.0) + total - inner
-                if stack:
-                    stack[-1] += total
-
-        return wrapped
-
-    for stage, methods in STAGES.items():
-        for cls, name in methods:
-            saved.append((cls, name, getattr(cls, name)))
-            setattr(cls, name, timer(stage, getattr(cls, name)))
-    try:
-        yield
-    finally:
-        for cls, name, method in saved:
-            setattr(cls, name, method)
-
-
 def replays(bag: Path, settings: Settings, duration: float, t_bare: float) -> None:
     t_replay, out = cpu_of(lambda: replay(bag, settings))
     cal = out.calibrator
@@ -208,7 +176,7 @@ def replays(bag: Path, settings: Settings, duration: float, t_bare: float) -> No
         f"{t_replay / t_bare:.2f} x the bare read (target <= 1.5)"
     )
     spent: dict[str, float] = {}
-    with timed_stages(spent):
+    with timed_stages(STAGES, spent):
         t_timed, _ = cpu_of(lambda: replay(bag, settings))
     spent["read, decode, routing"] = t_timed - sum(spent.values())
     shares = ", ".join(f"{stage} {t:.2f} s ({t / t_timed:.0%})" for stage, t in spent.items())

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterator
 
 from msg_adapters.cdr import DECODERS, CdrError
 
@@ -54,22 +54,11 @@ def replay(
     decoders = {topic: DECODERS[type_name] for topic, type_name in wanted.items()}
     batches = BatchDecoder(router)
     out = ReplayResult(calibrator, router)
-    length_topic = router.length_topic
     for batch in read_batches(bag, wanted):
-        for (topic, _, data), sample in zip(batch, batches.samples(batch)):
-            out.messages += 1
-            if sample is not None:
-                router.take(topic, sample)
-            else:  # the one-message path: another layout, or a message to judge
-                try:
-                    msg = decoders[topic](data)
-                except CdrError:
-                    router.reject(topic, "decode_error")
-                    continue
-                router.handle(topic, msg)
+        for topic in _chunk(batch, batches, decoders, out):
             if calibrator.events:
                 out.events += calibrator.take_events()
-            if topic == length_topic and calibrator.due():
+            if topic == router.length_topic and calibrator.due():
                 _identify(out)
             if progress is not None and out.messages % progress_every == 0:
                 progress(out.messages, total, out)
@@ -78,6 +67,44 @@ def replay(
     if calibrator.due(ignore_period=True):
         _identify(out)
     return out
+
+
+def _chunk(batch: list, batches: BatchDecoder, decoders: dict, out: ReplayResult) -> Iterator[str]:
+    """Feeds a chunk's messages to the router in order, yielding each one's topic once it is
+    taken (for the schedule's question; "" for one taken before, with a span). A cable-length
+    message in the arrays starts a span of them the calibrator takes at once as far as they
+    only extend the dwell in course (:meth:`.router.MessageRouter.take_quiet_lengths`); the
+    span's other messages are then passed over. The other topics' messages between them meet the same extractor state as
+    one by one: what they touch (their own streams, the open dwell's start) the span does
+    not change, and no pose can be completed in it."""
+    router = out.router
+    samples, rows = batches.decode(batch)
+    j = taken = 0  # the next cable-length row; the rows up to ``taken`` are in
+    for (topic, _, data), sample in zip(batch, samples):
+        out.messages += 1
+        if topic == router.length_topic and rows is not None:
+            j += 1
+            if j <= taken:
+                yield ""  # taken with the span: nothing to ask
+                continue
+            if sample is not None:
+                end = rows.held_to[j - 1]
+                efforts = None if rows.efforts is None else rows.efforts[j - 1 : end]
+                n = router.take_quiet_lengths(rows.stamps[j - 1 : end], rows.lengths[j - 1 : end], efforts)
+                if n:
+                    taken = j - 1 + n
+                    yield topic
+                    continue
+        if sample is not None:
+            router.take(topic, sample)
+        else:  # the one-message path: another layout, or a message to judge
+            try:
+                msg = decoders[topic](data)
+            except CdrError:
+                router.reject(topic, "decode_error")
+                continue
+            router.handle(topic, msg)
+        yield topic
 
 
 def _identify(out: ReplayResult) -> None:

@@ -92,6 +92,15 @@ class MessageRouter:
         self.accepted[self.length_topic] += 1
         return self.calibrator.add_lengths(stamp, lengths, efforts)
 
+    def take_quiet_lengths(self, stamps: np.ndarray, lengths: np.ndarray, efforts: np.ndarray | None) -> int:
+        """Accepted cable-length messages' values as arrays (stamps (N,) s, lengths (N, m) m,
+        tensions (N, m) N or None), taken at once as far as the calibrator can
+        (:meth:`~..online.calibrator.Calibrator.add_quiet_lengths`: none completes a pose);
+        how many were taken."""
+        n = self.calibrator.add_quiet_lengths(stamps, lengths, efforts)
+        self.accepted[self.length_topic] += n
+        return n
+
     def take_readings(self, topic: str, stamp: float, readings: list[tuple[int, object]]) -> list[RestPose]:
         """An accepted message's readings of the streams on ``topic``: (stream index, value)."""
         if not readings:

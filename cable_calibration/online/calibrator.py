@@ -115,6 +115,30 @@ class Calibrator:
             self.now = taken
         return self._take(done)
 
+    def add_quiet_lengths(self, stamps: np.ndarray, lengths: np.ndarray, efforts: np.ndarray | None = None) -> int:
+        """Cable-length samples (stamps (N,) s, lengths (N, m) m, tensions (N, m) N or None)
+        taken at once as far as they only extend the dwell in course
+        (:meth:`.rest_poses.RestPoseExtractor.quiet_lengths`), up to the one at which an
+        identification falls due; how many were taken. The same as :meth:`add_lengths` of
+        each of them in turn (none completes a pose); the others are for that."""
+        n = self.extractor.quiet_lengths(stamps, lengths)
+        if n == 0 or (self.now is not None and stamps[0] < self.now):
+            return 0
+        n = self._due_within(stamps[:n])
+        self.extractor.take_quiet_lengths(stamps[:n], lengths[:n], None if efforts is None else efforts[:n])
+        self.now = float(stamps[n - 1])
+        return n
+
+    def _due_within(self, stamps: np.ndarray) -> int:
+        """How many of ``stamps`` (s, rising) pass up to the first at which :meth:`due` would
+        say yes, that one included (all if none), the window as it is."""
+        if len(self.window) < self.poses_needed() or self._new_poses == 0 or self._too_few_to_validate():
+            return len(stamps)
+        if self._last_run is None:
+            return 1
+        due = stamps - self._last_run >= self.period
+        return int(np.argmax(due)) + 1 if due.any() else len(stamps)
+
     def add_sample(self, stream: int, stamp: float, value) -> list[RestPose]:
         """A sample of the sensors' stream ``stream`` (:attr:`~..model.sensors.SensorSet.streams`:
         e.g. an inclinometer's tilt, radians); returns the rest poses it completed."""

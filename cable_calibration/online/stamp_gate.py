@@ -82,6 +82,25 @@ class StampGate:
             return [], len(self.branches.pop(0)), False
         return [], 0, False
 
+    def passing(self, stamps: np.ndarray) -> int:
+        """How many of ``stamps`` (s, in order), pushed one after the other, would each pass on
+        at once, alone: none is held and each comes after the one before (the first after
+        the last passed) by at most ``max_gap``."""
+        if self.branches or self.last is None or len(stamps) == 0:
+            return 0
+        steps = np.diff(stamps, prepend=self.last)
+        ok = (steps > 0.0) & (steps <= self.max_gap)
+        return len(stamps) if ok.all() else int(np.argmin(ok))
+
+    def take_passing(self, stamps: np.ndarray) -> None:
+        """``stamps`` (s), all of which :meth:`passing` passes: the gate as if each had been pushed."""
+        steps = np.diff(stamps).tolist()
+        first = float(stamps[0])
+        if self._arrival is not None and first > self._arrival:
+            steps.insert(0, first - self._arrival)
+        self._steps.extend(steps[-STEP_HISTORY:])
+        self._arrival = self.last = float(stamps[-1])
+
     def _pass(self, stamp: float, payload) -> tuple[list[tuple], int, bool]:
         dropped = sum(len(b) for b in self.branches)
         self.branches = []
