@@ -42,6 +42,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 
 from cable_calibration.errors import CalibrationError
+from cable_calibration.intake.known_layouts import KnownLayouts
 from cable_calibration.intake.replay import replay
 from cable_calibration.intake.router import MessageRouter
 from cable_calibration.io.settings import Settings
@@ -244,24 +245,32 @@ def stamped_messages(rec, shift: float) -> list[tuple[int, float, bytes]]:
 
 
 class SubscriptionPath:
-    """The node's subscription path without rclpy (ros/node._on_raw and _on_message): decode,
-    route into the calibrator, the events looked at, and at each cable length the schedule's
-    question (identification_queue.start_if_due), its answer not acted on: identifications off."""
+    """The node's subscription path without rclpy (ros/node._on_raw and _on_message): each
+    message read from its bytes where its stream keeps its layout (intake/known_layouts),
+    else decoded and adapted (``from_bytes`` False: every message so, the path before issue
+    19), routed into the calibrator, the events looked at, and at each cable length the
+    schedule's question (identification_queue.start_if_due), its answer not acted on:
+    identifications off."""
 
-    def __init__(self, settings: Settings):
+    def __init__(self, settings: Settings, from_bytes: bool = True):
         self.calibrator = Calibrator(settings.calibrator_config())
         self.router = MessageRouter(self.calibrator, settings)
         topics = self.router.topics()
         self.decoders = [DECODERS[topics[t]] for t in TOPICS]
+        self.known = KnownLayouts(self.router) if from_bytes else None
         self.due = 0
 
     def decode(self, k: int, data: bytes):
         return self.decoders[k](data)
 
     def feed(self, messages) -> None:
-        router, calibrator = self.router, self.calibrator
+        router, calibrator, known = self.router, self.calibrator, self.known
         for k, _, data in messages:
-            router.handle(TOPICS[k], self.decode(k, data))
+            sample = None if known is None else known.sample(TOPICS[k], data)
+            if sample is None:
+                router.handle(TOPICS[k], self.decode(k, data))
+            else:
+                router.take(TOPICS[k], sample)
             if calibrator.events:
                 calibrator.take_events()
             if k == 0 and calibrator.due():
@@ -282,7 +291,7 @@ POSE_STAGES = {  # per rest pose: the functions whose time is its (each call's o
 }
 
 
-def adapted(path: "SubscriptionPath", msgs) -> list[tuple]:
+def adapted(path: SubscriptionPath, msgs) -> list[tuple]:
     """The messages decoded and adapted as the router does it: (k, stamp, lengths, efforts)
     for a JointState, (k, stamp, [(stream index, value)]) for another topic."""
     router = path.router
@@ -299,6 +308,13 @@ def adapted(path: "SubscriptionPath", msgs) -> list[tuple]:
     return out
 
 
+def read_from_bytes(path: SubscriptionPath, msgs) -> int:
+    """The messages read from their bytes (intake/known_layouts); how many were left to the
+    one-message path."""
+    known = KnownLayouts(path.router)
+    return sum(known.sample(TOPICS[k], data) is None for k, _, data in msgs)
+
+
 def extract(extractor: RestPoseExtractor, samples: list[tuple]) -> None:
     """The dwell extractor alone, fed the adapted samples."""
     for sample in samples:
@@ -311,26 +327,28 @@ def extract(extractor: RestPoseExtractor, samples: list[tuple]) -> None:
 
 def stage_table(msgs, seconds: float, t_decode: float) -> None:
     """The subscription path's stages: the per-message ones by difference (decode, decode and
-    adapt, the extractor alone on the adapted samples, the whole path), the per-pose ones
-    timed function by function in the whole path (few calls: the timing costs nothing to speak of)."""
+    adapt, read from the bytes, the extractor alone on the samples, the whole path), the
+    per-pose ones timed function by function in the whole path (few calls: the timing costs
+    nothing to speak of)."""
     settings = Settings.from_file(CONFIG)
     path = SubscriptionPath(settings)
     t_adapt, samples = cpu_of(lambda: adapted(path, msgs))
+    t_bytes, left = cpu_of(lambda: read_from_bytes(path, msgs))
     spent: dict[str, float] = {}
+    rest, sensors = path.calibrator.config.rest, path.calibrator.sensors
     with timed_stages({"dwell averaging": POSE_STAGES["dwell averaging"]}, spent):
-        t_extract, _ = cpu_of(
-            lambda: extract(RestPoseExtractor(path.calibrator.config.rest, path.calibrator.sensors), samples)
-        )
+        t_extract, _ = cpu_of(lambda: extract(RestPoseExtractor(rest, sensors), samples))
     spent.clear()
     with timed_stages(POSE_STAGES, spent):
         path = SubscriptionPath(settings)
         t_path, _ = cpu_of(lambda: path.feed(msgs))
     per_pose = sum(t for stage, t in spent.items() if stage != "dwell averaging")
     rows = {
-        "decode": t_decode,
-        "adapters (stamp, lengths, tilts)": t_adapt - t_decode,
+        "(decode alone, the one-message path)": t_decode,
+        "(decode and adapt, the one-message path)": t_adapt,
+        f"read from the bytes ({left} left to decoding)": t_bytes,
         "dwell extractor per sample": t_extract - spent["dwell averaging"],
-        "routing, calibrator, schedule, loop": t_path - t_adapt - t_extract - per_pose,
+        "routing, calibrator, schedule, loop": t_path - t_bytes - t_extract - per_pose,
     }
     poses = sum(path.calibrator.counters.window.values())
     print(f"stages ({t_path:.2f} s, {len(msgs)} messages, {poses} rest poses offered):")
@@ -351,7 +369,8 @@ def cpu_of(work) -> tuple[float, object]:
 
 def cpu(rec) -> None:
     """CPU time per second of data (100 Hz per topic in the recording) of the subscription
-    path in this process against decoding the same messages, and its stages."""
+    path in this process against decoding the same messages, the path before issue 19 (every
+    message decoded and adapted) in the same run, and the path's stages."""
     msgs = stamped_messages(rec, 0.0)
     seconds = msgs[-1][1] - msgs[0][1]
     decoders = SubscriptionPath(Settings.from_file(CONFIG)).decoders
@@ -359,16 +378,18 @@ def cpu(rec) -> None:
     for k, _, data in msgs:
         decoders[k](data)
     t_decode = time.process_time() - t0
-    path = SubscriptionPath(Settings.from_file(CONFIG))
-    t0 = time.process_time()
-    path.feed(msgs)
-    t_path = time.process_time() - t0
+    times = {}
+    for from_bytes in (False, True):
+        path = SubscriptionPath(Settings.from_file(CONFIG), from_bytes)
+        times[from_bytes], _ = cpu_of(lambda: path.feed(msgs))
     per = 1e3 / seconds
+    t_path, t_before = times[True], times[False]
     print(
         f"\nsubscription path, {len(msgs)} messages over {seconds:.0f} s of data, identifications off: "
         f"{t_path * per:.1f} ms CPU per second of data ({t_path / len(msgs) * 1e6:.1f} us per message); "
         f"bare decode {t_decode * per:.1f} ms per second (ratio {t_path / t_decode:.2f}, target <= 1.5); "
-        f"{len(path.calibrator.window)} poses"
+        f"every message decoded and adapted (the path before) {t_before * per:.1f} ms per second (ratio "
+        f"{t_before / t_decode:.2f}); {len(path.calibrator.window)} poses"
     )
     stage_table(msgs, seconds, t_decode)
 

@@ -18,11 +18,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
-import msg_adapters
 import numpy as np
 from msg_adapters.batch import imu_tilt_arrays, joint_state_arrays
 
-from .router import IMU, MessageRouter
+from .router import MessageRouter
 
 
 @dataclass(frozen=True)
@@ -47,12 +46,8 @@ class BatchDecoder:
         self._decoders: dict[str, Callable[[Sequence], list]] = {}
         # streams riding on the JointState (swivel angles) take the one-message path
         self._reads_lengths = not router.on_lengths
-        for topic, (message, streams) in router.stream_topics.items():
-            tilts = all(
-                adapter is msg_adapters.imu_tilt and set(options) <= {"axis"} for _, adapter, options in streams
-            )
-            if message == IMU and streams and tilts:
-                self._decoders[topic] = self._tilts_of(streams)
+        for topic, (indices, axes) in router.tilt_topics().items():
+            self._decoders[topic] = self._tilts_of(indices, axes)
 
     def samples(self, batch: list[tuple[str, int, bytes]]) -> list[tuple | None]:
         """For each (topic, log time, CDR bytes) of ``batch``, in order: its sample, or None."""
@@ -94,9 +89,7 @@ class BatchDecoder:
         ]
 
     @staticmethod
-    def _tilts_of(streams: list) -> Callable[[Sequence], list]:
-        indices = [k for k, _, _ in streams]
-        axes = [options.get("axis", "x") for _, _, options in streams]
+    def _tilts_of(indices: list[int], axes: list) -> Callable[[Sequence], list]:
 
         def decode(datas: Sequence) -> list[tuple | None]:
             ok, stamps, tilts = imu_tilt_arrays(datas, axes)

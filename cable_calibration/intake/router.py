@@ -56,6 +56,19 @@ class MessageRouter:
         self.rejected: Counter = Counter()  # (topic, reason) -> count
         self.accepted: Counter = Counter()  # topic -> count
 
+    def tilt_topics(self) -> dict[str, tuple[list[int], list]]:
+        """The topics whose streams are all Imu tilts (:func:`msg_adapters.imu_tilt`, options
+        at most an axis), which the array and known-layout readers read: topic -> (stream
+        indices, their axes)."""
+        out = {}
+        for topic, (message, streams) in self.stream_topics.items():
+            plain = all(
+                adapter is msg_adapters.imu_tilt and set(options) <= {"axis"} for _, adapter, options in streams
+            )
+            if message == IMU and streams and plain:
+                out[topic] = ([k for k, _, _ in streams], [options.get("axis", "x") for _, _, options in streams])
+        return out
+
     def topics(self) -> dict[str, str]:
         """Topic -> message type this router reads."""
         out = {self.length_topic: JOINT_STATE}

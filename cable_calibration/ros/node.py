@@ -59,6 +59,7 @@ from visualization_msgs.msg import MarkerArray
 from msg_adapters.cdr import DECODERS, CdrError
 
 from ..errors import ConfigError
+from ..intake.known_layouts import KnownLayouts
 from ..intake.router import MessageRouter
 from ..io.published import guidance_values, held_candidate_values, published_values
 from ..io.settings import NODE_NAME, Settings
@@ -102,6 +103,7 @@ class CalibrationNode(LifecycleNode):
         self.settings: Settings | None = None
         self.calibrator: Calibrator | None = None
         self.router: MessageRouter | None = None
+        self._known_layouts: KnownLayouts | None = None  # the sensor messages read from their bytes (at activate)
         self.candidates: CandidateHolder | None = None
         self.store: StateStore | None = None
         self.quiet: QuietFlush | None = None
@@ -218,6 +220,7 @@ class CalibrationNode(LifecycleNode):
             durability=qos_profile_sensor_data.durability,
             history=qos_profile_sensor_data.history,
         )
+        self._known_layouts = KnownLayouts(self.router)
         for topic, type_name in self.router.topics().items():
             msg_type = message_class(type_name)
             decode = DECODERS[type_name]
@@ -329,19 +332,24 @@ class CalibrationNode(LifecycleNode):
     def _on_raw(self, topic: str, decode, data: bytes) -> None:
         if not self.active:  # taken before deactivate destroyed the subscription
             return
+        sample = self._known_layouts.sample(topic, data)  # the stream's usual layout: read from the bytes
+        if sample is not None:
+            self._on_message(topic, sample, self.router.take)
+            return
         try:
             msg = decode(data)
         except CdrError:
             self.received[topic] += 1
             self.router.reject(topic, "decode_error")
             return
-        self._on_message(topic, msg)
+        self._on_message(topic, msg, self.router.handle)
 
-    def _on_message(self, topic: str, msg) -> None:
+    def _on_message(self, topic: str, msg, route: Callable) -> None:
+        """A message (decoded, or its sample) into the router by ``route`` (``handle``, ``take``)."""
         self.received[topic] += 1
         self._last_arrival[topic] = time.monotonic()
         try:
-            done = self.router.handle(topic, msg)
+            done = route(topic, msg)
         except Exception as err:  # bad input must never stop the node
             self.router.reject(topic, "internal_error")
             self.get_logger().error(

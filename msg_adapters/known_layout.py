@@ -1,0 +1,157 @@
+"""One CDR message of a stream's usual layout read straight from its bytes into numbers
+(seconds, metres, radians): the node's messages arrive one at a time, and decoding each into
+an object and adapting it costs more than what the calibration then does with it.
+
+A reader learns a layout from a message the one-message path (:mod:`.cdr` and
+:mod:`.adapters`) accepted: the bytes that say the layout (encapsulation, frame id, names,
+sequence counts and the padding between them: all but the stamp and the values) and where
+the values are. A later message with exactly those bytes and the same size has its stamp
+and values read at those places; anything else (another layout, a stamp or value the
+one-message path would reject or judge) gives None and goes the one-message path, where
+rejections are counted by reason. The arithmetic is the one-message path's (the same
+functions or the same operations in the same order), so the numbers are the same to the
+last bit.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from operator import itemgetter
+from typing import Callable, Sequence
+
+import numpy as np
+
+from .adapters import (
+    STANDARD_GRAVITY,
+    Rejected,
+    _axis,
+    joint_state_efforts,
+    joint_state_lengths,
+    stamp_seconds,
+    tilt_of,
+)
+from .batch import LITTLE, _joint_state_layout, _u32
+from .cdr import CdrError, decode_imu, decode_joint_state
+
+_STAMP = struct.Struct("<iI")  # sec, nanosec, after the encapsulation header
+_IMU = struct.Struct("<37d")  # orientation, angular velocity, linear acceleration and their covariances
+
+
+def _stamp(data) -> float | None:
+    """The header stamp (s) as :func:`.adapters.stamp_seconds` computes it, or None if its
+    nanosec is out of range (the one-message path rejects it)."""
+    sec, nanosec = _STAMP.unpack_from(data, 4)
+    return sec + nanosec * 1e-9 if nanosec < 1_000_000_000 else None
+
+
+class JointStateReader:
+    """Cable lengths (m) of ``joint_names`` and, if ``with_efforts``, their efforts (N, or
+    None as :func:`.adapters.joint_state_efforts` says) from JointState bytes of the learnt
+    layout; :meth:`read` gives (stamp s, lengths (m,), efforts) or None."""
+
+    def __init__(self, joint_names: Sequence[str], with_efforts: bool):
+        self.joint_names = list(joint_names)
+        self.with_efforts = with_efforts
+        self._size = -1
+        self._layout: list[tuple[tuple[int, int], bytes]] = []  # ((start, end), bytes) of each layout piece
+        self._positions: tuple[struct.Struct, int, Callable] | None = None  # format, offset, the joints' columns
+        self._efforts: tuple[struct.Struct, int] | None = None
+
+    def read(self, data) -> tuple[float, np.ndarray, np.ndarray | None] | None:
+        if len(data) != self._size:
+            return self._learn(data)
+        for (start, end), piece in self._layout:
+            if data[start:end] != piece:
+                return self._learn(data)
+        stamp = _stamp(data)
+        form, offset, pick = self._positions
+        values = pick(form.unpack_from(data, offset))
+        if stamp is None or not all(map(math.isfinite, values)):
+            return None  # (a Python float's test: as the adapter's, without an array per message)
+        efforts = None
+        if self._efforts is not None:
+            form, offset = self._efforts
+            tensions = pick(form.unpack_from(data, offset))
+            efforts = np.array(tensions, dtype=float) if all(map(math.isfinite, tensions)) else None
+        return stamp, np.array(values, dtype=float), efforts
+
+    def _learn(self, data) -> None:
+        """A message of another layout: learnt if the one-message path takes it (the next
+        of that layout is read here); None either way (this one goes that path)."""
+        self._size = -1
+        if bytes(data[:2]) != LITTLE:
+            return None
+        try:
+            msg = decode_joint_state(data)
+            stamp_seconds(msg)
+            joint_state_lengths(msg, self.joint_names)
+            if self.with_efforts:
+                joint_state_efforts(msg, self.joint_names)
+            blocks, end, _ = _joint_state_layout(data)
+        except (CdrError, Rejected):
+            return None
+        if end != len(data) - 4:
+            return None  # bytes after the values: the one-message path judges
+        cuts, start = [(0, 4)], 12  # the encapsulation header; then all but the stamp and the values
+        for count, pos in blocks:
+            if start == cuts[-1][1]:
+                cuts[-1] = (cuts[-1][0], 4 + pos)
+            else:
+                cuts.append((start, 4 + pos))
+            start = 4 + pos + 8 * count
+        self._layout, self._size = [((a, b), bytes(data[a:b])) for a, b in cuts], len(data)
+        columns = [msg.name.index(j) for j in self.joint_names]
+        (n, pos), _, (n_effort, pos_effort) = blocks
+        pick = itemgetter(*columns) if len(columns) > 1 else lambda values: (values[columns[0]],)
+        self._positions = (struct.Struct(f"<{n}d"), 4 + pos, pick)
+        self._efforts = (struct.Struct(f"<{n}d"), 4 + pos_effort) if self.with_efforts and n_effort else None
+        return None
+
+
+class ImuTiltReader:
+    """The tilt (radians) of each sensor axis of ``axes`` from Imu bytes of the learnt
+    layout, as :func:`.adapters.imu_tilt` computes it; :meth:`read` gives (stamp s, [tilt
+    per axis]) or None."""
+
+    def __init__(
+        self,
+        axes: Sequence,
+        *,
+        quaternion_tolerance: float = 1e-3,
+        min_gravity: float = 0.1 * STANDARD_GRAVITY,
+    ):
+        self.axes = [_axis(a) for a in axes]
+        self.limits = (quaternion_tolerance, min_gravity)
+        self._size = -1
+        self._layout = (b"", b"")  # the encapsulation header; the frame id and the padding after it
+        self._values = 0  # where the 37 doubles start, in bytes
+
+    def read(self, data) -> tuple[float, list[float]] | None:
+        if len(data) != self._size or (data[:4], data[12 : self._values]) != self._layout:
+            return self._learn(data)
+        stamp = _stamp(data)
+        if stamp is None:
+            return None
+        v = _IMU.unpack_from(data, self._values)
+        orientation, acceleration, flags = v[0:4], v[25:28], (v[4], v[28])
+        try:
+            return stamp, [tilt_of(axis, orientation, acceleration, flags, *self.limits) for axis in self.axes]
+        except Rejected:
+            return None
+
+    def _learn(self, data) -> None:
+        self._size = -1
+        if bytes(data[:2]) != LITTLE:
+            return None
+        try:
+            decode_imu(data)
+        except CdrError:
+            return None
+        frame = 12 + _u32(data, 8)  # where the frame id ends (after the encapsulation header)
+        pos = frame + (-frame & 7)
+        if 4 + pos + 8 * 37 != len(data):
+            return None  # bytes after the values: the one-message path judges
+        self._layout = (bytes(data[:4]), bytes(data[12 : 4 + pos]))  # all before the values but the stamp
+        self._values, self._size = 4 + pos, len(data)
+        return None

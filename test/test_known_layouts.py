@@ -1,0 +1,79 @@
+"""Single messages read straight from their bytes where a stream keeps its layout
+(msg_adapters.known_layout, intake/known_layouts: the node's path) give the one-message
+path's samples to the last bit, and leave to it every message it would reject or judge, or
+of another layout."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_batch_decode import _one_message, _router, _same
+
+from cable_calibration.intake.known_layouts import KnownLayouts
+from cable_calibration.io.bag_reader import read_batches
+from msg_adapters.cdr_encode import imus_cdr, joint_states_cdr
+from msg_adapters.known_layout import ImuTiltReader, JointStateReader
+
+ROOT = Path(__file__).resolve().parents[1]
+JOINTS = [f"cable_{i}" for i in range(1, 7)]
+
+
+@pytest.mark.parametrize("robot", ["paper", "eight_cable"])
+def test_the_bundled_bags_read_one_by_one_from_the_bytes_as_decoded(robot):
+    router = _router(robot)
+    readers = KnownLayouts(router)
+    n = read = 0
+    for batch in read_batches(ROOT / "bags" / f"{robot}_robot", router.topics()):
+        for topic, _, data in batch:
+            data = bytes(data)
+            sample = readers.sample(topic, data)
+            n += 1
+            if sample is not None:
+                read += 1
+                assert _same(sample, _one_message(router, topic, data))
+    assert read >= n - 10  # all but each stream's first messages (its layout learnt from them)
+
+
+def _lengths_of(reader, datas):
+    got = [reader.read(bytes(d)) for d in datas]
+    return [g is not None for g in got], got
+
+
+def test_joint_states_to_judge_or_of_another_layout_are_left_to_the_one_message_path():
+    rng = np.random.default_rng(0)
+    stamps = 100.0 + 0.01 * np.arange(9)
+    js = [bytearray(d) for d in joint_states_cdr(0.9 + rng.normal(0, 0.01, (9, 6)), JOINTS, stamps)]
+    js[2][-56:-48] = np.float64(np.nan).tobytes()  # the first length (6 doubles, then two empty sequences)
+    js[3][8:12] = (2_000_000_000).to_bytes(4, "little")  # nanosec out of range
+    js[4] = js[4][:-3]  # truncated
+    js[5][1] = 0  # big endian
+    js[6] = bytearray(joint_states_cdr(np.full((1, 6), 0.9), [*JOINTS[1:], "cable_x"], stamps[:1])[0])  # names
+    reader = JointStateReader(JOINTS, False)
+    read, got = _lengths_of(reader, js)
+    # the first teaches the layout; after a message of another layout the next teaches it again
+    assert read == [False, True, False, False, False, False, False, False, True]
+    assert abs(got[1][0] - stamps[1]) < 1e-9 and got[1][2] is None
+
+
+def test_tensions_are_read_as_the_adapter_reads_them():
+    rng = np.random.default_rng(1)
+    stamps = 50.0 + 0.01 * np.arange(4)
+    lengths, efforts = 0.9 + rng.normal(0, 0.01, (4, 6)), 100.0 + rng.normal(0, 1.0, (4, 6))
+    js = [bytearray(d) for d in joint_states_cdr(lengths, JOINTS[::-1], stamps, efforts=efforts)]
+    js[3][-8:] = np.float64(np.inf).tobytes()  # the last effort: tensions not measured, lengths kept
+    read, got = _lengths_of(JointStateReader(JOINTS, True), js)
+    assert read == [False, True, True, True]
+    assert got[1][1].tobytes() == lengths[1][::-1].tobytes() and got[1][2].tobytes() == efforts[1][::-1].tobytes()
+    assert got[3][2] is None
+
+
+def test_imus_to_judge_or_of_another_layout_are_left_to_the_one_message_path():
+    turns = np.array([np.eye(3)] * 6)
+    stamps = 100.0 + 0.01 * np.arange(6)
+    imu = [bytearray(d) for d in imus_cdr(turns, stamps, "imu")]
+    imu[2][-37 * 8 : -36 * 8] = np.float64(1.5).tobytes()  # quaternion x: off norm
+    imu[3] = bytearray(imus_cdr(turns[:1], stamps[:1], "another_frame")[0])
+    reader = ImuTiltReader(["x", "y"])
+    got = [reader.read(bytes(d)) for d in imu]
+    assert [g is not None for g in got] == [False, True, False, False, False, True]
+    assert abs(got[1][0] - stamps[1]) < 1e-9 and got[1][1] == [0.0, 0.0]
