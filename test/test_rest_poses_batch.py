@@ -173,3 +173,19 @@ def test_a_recording_played_twice_and_tensions_give_the_same_poses_in_batches(rn
 def test_the_sample_cap_gives_the_same_poses_in_batches(rng):
     events = _stream(rng, SEGMENTS)
     _assert_same(events, lambda: RestPoseExtractor(RestSettings(max_samples=120), SENSORS))
+
+
+def _replayed(robot: str):
+    from cable_calibration.intake.replay import replay
+
+    out = replay(ROOT / "bags" / f"{robot}_robot", Settings.from_file(ROOT / "config" / f"{robot}_robot.yaml"))
+    cal = out.calibrator
+    poses = [tuple(_bits(getattr(e.pose, f.name)) for f in fields(e.pose)) for e in cal.window.entries]
+    decisions = [(d.summary, _bits(s)) for d, s in zip(out.decisions, out.stamps)]
+    return poses, decisions, _bits(cal.state.geometry.to_vector()), _bits(cal.state.std), out.router.accepted
+
+
+def test_replay_with_the_quiet_spans_at_once_is_the_replay_one_by_one(monkeypatch):
+    at_once = _replayed("paper")
+    monkeypatch.setattr(MessageRouter, "take_quiet_lengths", lambda *_: 0)
+    assert _replayed("paper") == at_once

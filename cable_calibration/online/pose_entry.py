@@ -40,8 +40,10 @@ def nearest_start(entries: list[WindowEntry], pose: RestPose, home) -> tuple[np.
     ``pose``'s (the same assembly mode), else ``home`` (p (3,), R (3, 3))."""
     if not entries:
         return home
-    dist = [np.linalg.norm(e.pose.readings - pose.readings) for e in entries]
-    near = entries[int(np.argmin(dist))]
+    # Squared distances, all members at once (the square root changes no order; a tie goes
+    # to the first member, as it did pose by pose).
+    apart = np.array([e.pose.readings for e in entries]) - pose.readings
+    near = entries[int(np.argmin(np.einsum("ij,ij->i", apart, apart)))]
     return near.position, near.rotation
 
 
