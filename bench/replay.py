@@ -160,7 +160,13 @@ def other_decoders(batches: list) -> None:
 
 
 STAGES = {  # stage: the methods whose time is its (each call's own time, its inner stages' taken out)
-    "rest poses": [(RestPoseExtractor, "add_lengths"), (RestPoseExtractor, "add_sample"), (RestPoseExtractor, "flush")],
+    "rest poses": [
+        (RestPoseExtractor, "add_lengths"),
+        (RestPoseExtractor, "quiet_lengths"),
+        (RestPoseExtractor, "take_quiet_lengths"),
+        (RestPoseExtractor, "add_sample"),
+        (RestPoseExtractor, "flush"),
+    ],
     "pose entry and window": [(Calibrator, "_offer")],
     "change detection": [(ChangeDetector, "add")],
     "identification": [(Calibrator, "identify_now")],

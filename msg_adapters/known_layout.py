@@ -35,7 +35,6 @@ from .batch import LITTLE, _joint_state_layout, _u32
 from .cdr import CdrError, decode_imu, decode_joint_state
 
 _STAMP = struct.Struct("<iI")  # sec, nanosec, after the encapsulation header
-_IMU = struct.Struct("<37d")  # orientation, angular velocity, linear acceleration and their covariances
 
 
 def _stamp(data) -> float | None:
@@ -126,15 +125,16 @@ class ImuTiltReader:
         self._size = -1
         self._layout = (b"", b"")  # the encapsulation header; the frame id and the padding after it
         self._values = 0  # where the 37 doubles start, in bytes
+        self._read = _STAMP  # the stamp, the orientation and its covariance's first, the same of the acceleration
 
     def read(self, data) -> tuple[float, list[float]] | None:
         if len(data) != self._size or (data[:4], data[12 : self._values]) != self._layout:
             return self._learn(data)
-        stamp = _stamp(data)
-        if stamp is None:
-            return None
-        v = _IMU.unpack_from(data, self._values)
-        orientation, acceleration, flags = v[0:4], v[25:28], (v[4], v[28])
+        sec, nanosec, *v = self._read.unpack_from(data, 4)
+        if nanosec >= 1_000_000_000:
+            return None  # (the one-message path rejects it)
+        stamp = sec + nanosec * 1e-9  # as adapters.stamp_seconds
+        orientation, acceleration, flags = v[0:4], v[5:8], (v[4], v[8])
         try:
             return stamp, [tilt_of(axis, orientation, acceleration, flags, *self.limits) for axis in self.axes]
         except Rejected:
@@ -154,4 +154,7 @@ class ImuTiltReader:
             return None  # bytes after the values: the one-message path judges
         self._layout = (bytes(data[:4]), bytes(data[12 : 4 + pos]))  # all before the values but the stamp
         self._values, self._size = 4 + pos, len(data)
+        # after the stamp: padding to the values, orientation (4) and its covariance's first,
+        # 8 + 3 + 9 doubles skipped, linear acceleration (3) and its covariance's first
+        self._read = struct.Struct(f"<iI{pos - 8}x5d160x4d")
         return None

@@ -90,7 +90,6 @@ class BatchDecoder:
 
     @staticmethod
     def _tilts_of(indices: list[int], axes: list) -> Callable[[Sequence], list]:
-
         def decode(datas: Sequence) -> list[tuple | None]:
             ok, stamps, tilts = imu_tilt_arrays(datas, axes)
             stamps, tilts = stamps.tolist(), tilts.tolist()

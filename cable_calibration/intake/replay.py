@@ -74,12 +74,12 @@ def _chunk(batch: list, batches: BatchDecoder, decoders: dict, out: ReplayResult
     taken (for the schedule's question; "" for one taken before, with a span). A cable-length
     message in the arrays starts a span of them the calibrator takes at once as far as they
     only extend the dwell in course (:meth:`.router.MessageRouter.take_quiet_lengths`); the
-    span's other messages are then passed over. The other topics' messages between them meet the same extractor state as
-    one by one: what they touch (their own streams, the open dwell's start) the span does
-    not change, and no pose can be completed in it."""
+    span's other messages are then passed over. The other topics' messages between them meet
+    the same extractor state as one by one: what they touch (their own streams, the open
+    dwell's start) the span does not change, and no pose can be completed in it."""
     router = out.router
     samples, rows = batches.decode(batch)
-    j = taken = 0  # the next cable-length row; the rows up to ``taken`` are in
+    j = taken = 0  # cable-length messages seen; how many of them are in
     for (topic, _, data), sample in zip(batch, samples):
         out.messages += 1
         if topic == router.length_topic and rows is not None:

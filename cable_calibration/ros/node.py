@@ -212,7 +212,8 @@ class CalibrationNode(LifecycleNode):
 
     def _activate(self) -> None:
         # Sensor-data QoS (best effort, volatile: it matches drivers and ros2 bag play alike),
-        # with a deeper queue so that bursts are not dropped. Messages arrive serialized and are
+        # with a deeper queue so that bursts are not dropped. Messages arrive serialized: read
+        # straight from their bytes where a stream keeps its layout (intake/known_layouts), else
         # decoded by the same fast decoders as bags (rclpy's own decoding costs 20-30 us each).
         qos = QoSProfile(
             depth=SENSOR_QUEUE_DEPTH,
