@@ -20,8 +20,12 @@ Measured for each, in one run, in CPU time of this process (``time.process_time`
   checkout's ``cable-calibration replay`` of the same bag in a child process, and ours the
   same way, each timed by the child's CPU time (start-up included), and their ratio.
 
+With ``--no-identifications`` (window.size and window.min_poses above any recording's poses,
+in our replays and in both checkouts' child replays): the loop without identifications,
+what the other stages cost (the window only grows: no exchanges).
+
 Usage: python bench/replay.py [--minutes 10] [--rate 100] [--robots paper eight_cable] [--simulate-eight]
-[--baseline DIR]
+[--baseline DIR] [--no-identifications]
 """
 
 from __future__ import annotations
@@ -197,14 +201,30 @@ def child_cpu(cmd: list[str], cwd: Path) -> float:
     return after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
 
 
-def against_baseline(bag: Path, robot: str, baseline: Path) -> None:
-    args = ["-m", "cable_calibration.cli.main", "replay", str(bag), "--quiet", "--params-file"]
-    ours = child_cpu([sys.executable, *args, str(ROOT / ROBOTS[robot].params_file)], ROOT)
-    base = child_cpu(
-        [str(baseline / ".venv" / "bin" / "python"), *args, str(baseline / ROBOTS[robot].params_file)], baseline
-    )
+# Identifications left out: a window larger than any recording here, none due before it is full.
+NO_IDENTIFICATIONS = {"window.size": 100_000, "window.min_poses": 100_000}
+# A replay with those settings, run by a checkout's own python in its own folder: argv bag, params file.
+REPLAY_WITHOUT = f"""
+import sys
+from cable_calibration.intake.replay import replay
+from cable_calibration.io.settings import Settings
+settings = Settings.from_file(sys.argv[2])
+replay(sys.argv[1], Settings({{**settings.values, **{NO_IDENTIFICATIONS!r}}}))
+"""
+
+
+def against_baseline(bag: Path, robot: str, baseline: Path, identify: bool) -> None:
+    """Our replay command and the baseline's on ``bag`` (``identify`` False: the replay
+    without identifications, :data:`REPLAY_WITHOUT`, in each checkout)."""
+    command = ["-m", "cable_calibration.cli.main", "replay", str(bag), "--quiet", "--params-file"]
+    if not identify:
+        command = ["-c", REPLAY_WITHOUT, str(bag)]
+    params = ROBOTS[robot].params_file
+    ours = child_cpu([sys.executable, *command, str(ROOT / params)], ROOT)
+    base = child_cpu([str(baseline / ".venv" / "bin" / "python"), *command, str(baseline / params)], baseline)
+    what = "replay command" if identify else "replay without identifications"
     print(
-        f"replay command (child CPU, start-up included): this checkout {ours:.2f} s, "
+        f"{what} (child CPU, start-up included): this checkout {ours:.2f} s, "
         f"the baseline {base:.2f} s ({base / ours:.1f} x)"
     )
 
@@ -216,6 +236,9 @@ def main() -> None:
     parser.add_argument("--robots", nargs="+", choices=list(ROBOTS), default=list(ROBOTS))
     parser.add_argument("--simulate-eight", action="store_true", help="simulate the eight-cable robot's recording")
     parser.add_argument("--baseline", type=Path, help="a checkout of the previous main, with its .venv")
+    parser.add_argument(
+        "--no-identifications", action="store_true", help="a window none fills: the loop without identifications"
+    )
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         for robot in args.robots:
@@ -227,9 +250,11 @@ def main() -> None:
             if robot == "paper":
                 other_decoders(batches)
             del batches
+            if args.no_identifications:
+                settings = Settings({**settings.values, **NO_IDENTIFICATIONS})
             replays(bag, settings, duration, t_bare)
             if args.baseline is not None:
-                against_baseline(bag, robot, args.baseline)
+                against_baseline(bag, robot, args.baseline, not args.no_identifications)
 
 
 if __name__ == "__main__":
