@@ -56,6 +56,19 @@ class MessageRouter:
         self.rejected: Counter = Counter()  # (topic, reason) -> count
         self.accepted: Counter = Counter()  # topic -> count
 
+    def tilt_topics(self) -> dict[str, tuple[list[int], list]]:
+        """The topics whose streams are all Imu tilts (:func:`msg_adapters.imu_tilt`, options
+        at most an axis), which the array and known-layout readers read: topic -> (stream
+        indices, their axes)."""
+        out = {}
+        for topic, (message, streams) in self.stream_topics.items():
+            plain = all(
+                adapter is msg_adapters.imu_tilt and set(options) <= {"axis"} for _, adapter, options in streams
+            )
+            if message == IMU and streams and plain:
+                out[topic] = ([k for k, _, _ in streams], [options.get("axis", "x") for _, _, options in streams])
+        return out
+
     def topics(self) -> dict[str, str]:
         """Topic -> message type this router reads."""
         out = {self.length_topic: JOINT_STATE}
@@ -91,6 +104,15 @@ class MessageRouter:
         """An accepted cable-length message's values (stamp s, lengths m, tensions N or None)."""
         self.accepted[self.length_topic] += 1
         return self.calibrator.add_lengths(stamp, lengths, efforts)
+
+    def take_quiet_lengths(self, stamps: np.ndarray, lengths: np.ndarray, efforts: np.ndarray | None) -> int:
+        """Accepted cable-length messages' values as arrays (stamps (N,) s, lengths (N, m) m,
+        tensions (N, m) N or None), taken at once as far as the calibrator can
+        (:meth:`~..online.calibrator.Calibrator.add_quiet_lengths`: none completes a pose);
+        how many were taken."""
+        n = self.calibrator.add_quiet_lengths(stamps, lengths, efforts)
+        self.accepted[self.length_topic] += n
+        return n
 
     def take_readings(self, topic: str, stamp: float, readings: list[tuple[int, object]]) -> list[RestPose]:
         """An accepted message's readings of the streams on ``topic``: (stream index, value)."""
