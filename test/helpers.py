@@ -51,6 +51,25 @@ def pose_differences(f, position: np.ndarray, rotation: np.ndarray, h: float) ->
     return central_differences(at, np.zeros(6), h)
 
 
+def assert_model_jacobians(geometry, position: np.ndarray, rotation: np.ndarray, residual) -> None:
+    """The measurement model's Jacobians of ``geometry`` at the poses (N, 3), (N, 3, 3), by the
+    pose increment and by every entry of the packed vector, against central differences of
+    ``residual(values)`` (the residual of the model's values against fixed readings)."""
+    from cable_calibration.model.sparse_model import jacobian_params, model_point
+
+    point = model_point(geometry, position, rotation)
+    fd_pose = pose_differences(lambda p, r: residual(model_point(geometry, p, r).values), position, rotation, 1e-6)
+    np.testing.assert_allclose(fd_pose, point.pose, rtol=0, atol=1e-7)
+    fd = central_differences(
+        lambda v: residual(model_point(geometry.with_vector(v), position, rotation).values), geometry.to_vector(), 1e-7
+    )
+    table = jacobian_params(geometry.layout)
+    dense = np.zeros_like(fd)
+    rows, cols = np.nonzero(table >= 0)
+    np.add.at(dense, (slice(None), rows, table[rows, cols]), point.geometry[:, rows, cols])
+    np.testing.assert_allclose(dense, fd, rtol=0, atol=1e-6)
+
+
 def feed_extractor(extractor, events) -> tuple[list, dict]:
     """Feed ``events`` ((stamp s, kind, value): kind ``"l"`` for the cable lengths (m,),
     0 or 1 for that inclinometer's tilt, rad), in their order, to a rest-pose ``extractor``

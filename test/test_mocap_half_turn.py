@@ -9,7 +9,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from helpers import central_differences, pose_differences
+from helpers import assert_model_jacobians
 from scipy.spatial.transform import Rotation
 
 from cable_calibration.estimation.identification import identify
@@ -19,7 +19,7 @@ from cable_calibration.model.robot import Noise
 from cable_calibration.model.sensors import SensorSet, default_sensors
 from cable_calibration.model.sensors.mocap import Mocap
 from cable_calibration.model.sensors.registration import around_first_rotation, rotation_difference
-from cable_calibration.model.sparse_model import jacobian_params, model_point
+from cable_calibration.model.sparse_model import model_point
 from cable_calibration.online.rest_poses import RestPoseExtractor, RestSettings
 from cable_calibration.sim.accuracy import registration_error
 from cable_calibration.sim.simulation import sample_poses, simulate_calibration
@@ -108,19 +108,7 @@ def test_jacobians_at_a_half_turn_match_finite_differences_of_the_residual(angle
     flipped[:, rows.start + 3 : rows.stop] = turned * (1 - 2 * np.pi / length)  # the same rotations
     np.testing.assert_allclose(sensors.difference(point.values, flipped), 0.0, atol=1e-9)
 
-    def residual(values):
-        return sensors.difference(values, flipped)
-
-    fd_pose = pose_differences(lambda p, r: residual(model_point(truth, p, r).values), position, rotation, 1e-6)
-    np.testing.assert_allclose(fd_pose, point.pose, rtol=0, atol=1e-7)
-    fd = central_differences(
-        lambda v: residual(model_point(truth.with_vector(v), position, rotation).values), truth.to_vector(), 1e-7
-    )
-    table = jacobian_params(truth.layout)
-    dense = np.zeros_like(fd)
-    r, c = np.nonzero(table >= 0)
-    np.add.at(dense, (slice(None), r, table[r, c]), point.geometry[:, r, c])
-    np.testing.assert_allclose(dense, fd, rtol=0, atol=1e-6)
+    assert_model_jacobians(truth, position, rotation, lambda values: sensors.difference(values, flipped))
 
 
 @pytest.mark.parametrize("angle", [180.0, 179.9, 170.0])

@@ -10,7 +10,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from helpers import central_differences, pose_differences
+from helpers import assert_model_jacobians
 
 from cable_calibration.errors import ConfigError
 from cable_calibration.estimation.identifiability import analyze
@@ -26,7 +26,7 @@ from cable_calibration.model.sensors.inclinometers import Inclinometers
 from cable_calibration.model.sensors.mocap import Mocap
 from cable_calibration.model.sensors.registration import frame_from_published, published_frame
 from cable_calibration.model.sensors.tracker import Tracker
-from cable_calibration.model.sparse_model import jacobian_params, model_point
+from cable_calibration.model.sparse_model import model_point
 from cable_calibration.sim.accuracy import registration_error
 from cable_calibration.sim.sensor_world import LAB, dwell_readings
 from cable_calibration.sim.simulation import sample_poses, simulate_calibration
@@ -72,17 +72,7 @@ def test_jacobians_match_finite_differences_and_the_world_model(robot, label):
     truth, workspace, physics = _robot(robot, SETS[label])
     position, rotation = sample_poses(truth, 5, np.random.default_rng(3), workspace, physics)
     point = model_point(truth, position, rotation)
-    residual = lambda values: truth.sensors.difference(values, point.values)  # noqa: E731
-    fd_pose = pose_differences(lambda p, r: residual(model_point(truth, p, r).values), position, rotation, 1e-6)
-    np.testing.assert_allclose(fd_pose, point.pose, rtol=0, atol=1e-7)
-    fd = central_differences(
-        lambda v: residual(model_point(truth.with_vector(v), position, rotation).values), truth.to_vector(), 1e-7
-    )
-    table = jacobian_params(truth.layout)
-    dense = np.zeros_like(fd)
-    rows, cols = np.nonzero(table >= 0)
-    np.add.at(dense, (slice(None), rows, table[rows, cols]), point.geometry[:, rows, cols])
-    np.testing.assert_allclose(dense, fd, rtol=0, atol=1e-6)
+    assert_model_jacobians(truth, position, rotation, lambda values: truth.sensors.difference(values, point.values))
     sensors = truth.sensors
     for sensor, values, rows in zip(sensors.others, truth.sensor_values, sensors.row_slices[1:]):
         clean, _ = dwell_readings(sensor, values, position, rotation, Noise())
