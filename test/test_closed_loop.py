@@ -70,9 +70,17 @@ class Loop:
         self.executor = SingleThreadedExecutor(context=ctx)
         for n in (self.controller, self.evaluator, self.helper_node):
             self.executor.add_node(n)
-        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.stopping = threading.Event()
+        self.thread = threading.Thread(target=self._spin, daemon=True)
         self.thread.start()
         self.client = ros.client("cable_calibration")
+
+    def _spin(self) -> None:
+        # Until close() asks: the thread ends before the executor is shut down (shutting an
+        # executor down while its thread is in a callback's handler destroys the guard
+        # condition that handler triggers: rclpy's InvalidHandle in the thread).
+        while not self.stopping.is_set():
+            self.executor.spin_once(timeout_sec=0.1)
 
     def wait(self, condition, what: str, timeout: float = DEADLINE_S) -> None:
         deadline = time.monotonic() + timeout
@@ -88,8 +96,9 @@ class Loop:
         return [t for t in self.evaluator.targets if t.geometry_version >= since_version]
 
     def close(self) -> None:
-        self.executor.shutdown()
+        self.stopping.set()
         self.thread.join(timeout=10)
+        self.executor.shutdown()
         for n in (self.controller, self.evaluator, self.helper_node):
             n.destroy_node()
         if self.sim.poll() is None:
