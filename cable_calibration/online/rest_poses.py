@@ -481,9 +481,7 @@ class RestPoseExtractor:
         if len(samples) < stream.min_samples:
             return f"{stream.name}_silent"
         times, values = samples[:, 0], samples[:, 1:]
-        if stream.period:  # angles: each sample within half a turn of the first (none split at the wrap)
-            values = values[0] + np.mod(values - values[0] + 0.5 * stream.period, stream.period) - 0.5 * stream.period
-        values, reading_of = stream.around_first(values)  # rotations: turns from the first
+        values, reading_of = stream.around_first(values)  # angles, rotations: from the first (none split at a wrap)
         mean, _, count, mad, keep = _robust_mean(values, stream.noise, s.outlier_threshold)
         if np.any(mad > stream.max_spread):
             return stream.unsteady

@@ -140,11 +140,10 @@ class Stream:
     that turns one message into the channels' values and its keyword ``options``), and the
     rules: ``noise`` (one sample's standard deviation, a floor of the spread), ``min_samples``
     (fewer in a dwell: the sensor was silent), ``max_spread`` (a robust spread above it: the
-    platform was not at rest; reason ``rejected_<unsteady>``), ``period`` (0: none; 2 pi for
-    angles: a dwell's samples are taken around its first, whichever turn they were read in),
-    ``chart`` (None: the samples are averaged as they are; else a function of a dwell's samples
-    (N, channels) giving their coordinates around the first, where they are averaged, and the
-    map of a mean of those back to a reading: rotations,
+    platform was not at rest; reason ``rejected_<unsteady>``), ``chart`` (None: the samples
+    are averaged as they are; else a function of a dwell's samples (N, channels) giving their
+    coordinates around the first, where they are averaged, and the map of a mean of those back
+    to a reading: angles, :func:`~.swivels.around_first_angle`; rotations,
     :func:`~.registration.around_first_rotation`)."""
 
     name: str
@@ -157,7 +156,6 @@ class Stream:
     min_samples: int
     max_spread: float
     unsteady: str
-    period: float = 0.0
     chart: Callable | None = None
 
     def around_first(self, values: np.ndarray):

@@ -62,6 +62,13 @@ def wrap(angles: np.ndarray) -> np.ndarray:
     return np.pi - np.mod(np.pi - np.asarray(angles, dtype=float), 2.0 * np.pi)
 
 
+def around_first_angle(values: np.ndarray):
+    """A dwell's angle samples (N, channels; rad) each taken within half a turn of the first,
+    whichever turn it was read in (a pulley resting at +-pi keeps its dwell), and the map of
+    their mean back to a reading (the identity: the mean is an angle as read)."""
+    return values[0] + np.mod(values - values[0] + np.pi, 2.0 * np.pi) - np.pi, _same
+
+
 def swivel_jacobians(geometry, position: np.ndarray, rotation: np.ndarray):
     """The swivel angles theta_i (N, m; radians, no offsets) of ``geometry``'s pulleys at N
     poses and their derivatives: by the pose increment (N, m, 6), by a_i (N, m, 3) and by b_i
@@ -258,9 +265,13 @@ class SwivelEncoders(Sensor):
                 MIN_SAMPLES,
                 SPREAD_FACTOR * self.noise,
                 "swivel_unsteady",
-                period=2.0 * np.pi,
+                chart=around_first_angle,
             ),
         )
+
+
+def _same(mean: np.ndarray) -> np.ndarray:
+    return mean
 
 
 def offsets_of(geometry) -> np.ndarray:
