@@ -20,9 +20,9 @@ What a kind states (each a method or class attribute of :class:`Sensor`, documen
   rows), their Jacobian by the pose increment (N, rows, 6; dp then dw, frame A, as in
   :mod:`~cable_calibration.model.kinematics`) and by the geometry in the sparse per-row
   layout of :mod:`~cable_calibration.model.sparse_model` (N, rows, width: the entries of the
-  parameters its :meth:`~Sensor.jacobian_table` names); rows holding a rotation vector
-  (:attr:`~Sensor.rotation_rows`) are compared as rotations and their Jacobians are those of
-  the model's turn (:mod:`.registration`);
+  parameters its :meth:`~Sensor.jacobian_table` names); readings that are not compared by
+  their plain difference (angles modulo a turn, rotation vectors as rotations) say how
+  (:meth:`~Sensor.difference`), and their Jacobians are those of that difference;
 - the **parameters it adds** to the packed vector (:class:`ParameterBlock`: names, units,
   how they are published as ``geometry.<name>`` and ``calibration.std.<name>``), their
   nominal values, domain (:meth:`~Sensor.check_values`), priors (:meth:`~Sensor.prior_sigmas`)
@@ -184,10 +184,7 @@ class Sensor:
     reading_shown: ClassVar[tuple[float, str]]  # how a person reads its rows: factor, unit (1e6, "um")
     rms_name: ClassVar[str]  # calibration.residual_rms_<rms_name>
     record_fields: ClassVar[tuple[str, str, str]]  # a rest pose's values, sigmas and counts as saved
-    periodic: ClassVar[bool] = False  # readings are angles compared modulo 2 pi (:meth:`wrap`)
-    # The first of each three rows holding a rotation vector, compared as rotations
-    # (:func:`~.registration.rotation_difference`; their Jacobians: of the model's turn).
-    rotation_rows: ClassVar[tuple[int, ...]] = ()
+    plain_difference: ClassVar[bool] = True  # its readings compared as model - measured (:meth:`difference`)
 
     # --- structure ----------------------------------------------------------------------
     def configured(self) -> "Sensor | None":
@@ -201,10 +198,11 @@ class Sensor:
         on point anchors), in words, or None."""
         return None
 
-    def wrap(self, differences: np.ndarray) -> np.ndarray:
-        """Differences of its readings (model minus measurement, (N, rows)) as compared: the
-        same, or modulo a period for a :attr:`periodic` kind."""
-        return differences
+    def difference(self, model: np.ndarray, measured: np.ndarray) -> np.ndarray:
+        """Its readings compared: the residuals of the ``model``'s against the ``measured``
+        (..., its rows). ``model - measured``; a kind whose readings are angles or rotations
+        overrides it (and sets :attr:`plain_difference` False)."""
+        return model - measured
 
     def structure(self) -> Hashable:
         """What the packed vector and the model depend on (not the settings)."""

@@ -41,6 +41,7 @@ from .registration import (
     point_in_world,
     reframed_body,
     reframed_registration,
+    rotation_difference,
     registration_motion,
 )
 
@@ -57,7 +58,7 @@ class Mocap(Registered):
     reading_shown = (1e3, "mm, mrad")
     rms_name = "mocap"
     record_fields = ("mocap", "sigma_mocap", "n_mocap")
-    rotation_rows = (3,)
+    plain_difference = False  # the orientation's rows compared as rotations (:meth:`difference`)
 
     topic: str = setting(
         "",
@@ -210,6 +211,14 @@ class Mocap(Registered):
         out_geometry[:, :3, 6:12] = by_frame
         out_geometry[:, 3:, 3:6] = by_body_rotation
         out_geometry[:, 3:, 9:12] = by_frame_rotation
+
+    def difference(self, model: np.ndarray, measured: np.ndarray) -> np.ndarray:
+        """The position's rows as ``model - measured`` (m), the orientation's as the rotation
+        from the reading to the model (:func:`.registration.rotation_difference`, rad about the
+        mocap world's axes: the same for either vector of a half turn)."""
+        out = model - measured
+        out[..., 3:] = rotation_difference(model[..., 3:], measured[..., 3:])
+        return out
 
     def change_groups(self, _geometry, layout):
         return (

@@ -14,7 +14,6 @@ import numpy as np
 from ...errors import GeometryError
 from .cables import Cables
 from .contract import GAUGE_DIRECTIONS, NoiseGroup, Sensor, Stream
-from .registration import rotation_difference
 
 
 def _index(rows: np.ndarray) -> slice | np.ndarray:
@@ -125,29 +124,17 @@ class SensorSet:
         return self.rows - 6
 
     @cached_property
-    def periodic(self) -> tuple[tuple[Sensor, slice], ...]:
-        """The sensors whose readings are compared modulo a period, with their rows."""
-        return tuple((s, rows) for s, rows in zip(self.all, self.row_slices) if s.periodic)
-
-    @cached_property
-    def rotations(self) -> tuple[slice, ...]:
-        """The rows of each rotation vector among a rest pose's measurements (3 each)."""
-        return tuple(
-            slice(rows.start + first, rows.start + first + 3)
-            for s, rows in zip(self.all, self.row_slices)
-            for first in s.rotation_rows
-        )
+    def not_plain(self) -> tuple[tuple[Sensor, slice], ...]:
+        """The sensors whose readings are not compared by their plain difference, with their rows."""
+        return tuple((s, rows) for s, rows in zip(self.all, self.row_slices) if not s.plain_difference)
 
     def difference(self, model: np.ndarray, measured: np.ndarray) -> np.ndarray:
-        """Residuals ``model - measured`` (..., rows), each periodic sensor's wrapped
-        (:meth:`~.contract.Sensor.wrap`), each rotation vector's the rotation from the reading
-        to the model (:func:`~.registration.rotation_difference`): the one way readings are
-        compared."""
+        """Residuals ``model - measured`` (..., rows), each sensor's rows as it compares them
+        (:meth:`~.contract.Sensor.difference`: angles wrapped, rotations as turns): the one way
+        readings are compared."""
         out = model - measured
-        for sensor, rows in self.periodic:
-            out[..., rows] = sensor.wrap(out[..., rows])
-        for rows in self.rotations:
-            out[..., rows] = rotation_difference(model[..., rows], measured[..., rows])
+        for sensor, rows in self.not_plain:
+            out[..., rows] = sensor.difference(model[..., rows], measured[..., rows])
         return out
 
     # --- dwells and messages --------------------------------------------------------------

@@ -14,8 +14,8 @@ axis where ``|e_i . x| >= 0.9``), and encoder i reads ``theta_i + o_i``: one off
 (radians) per pulley, the only parameters the kind adds. Its derivatives: with the in-plane
 tangent ``t_i = e_i x u_i``, ``d theta / d v = t / h``, so by the pose increment ``(t / h,
 R b x t / h)``, by a_i ``-t / h``, by b_i ``R^T t / h`` and by o_i 1. Angles are periodic: a
-reading and a prediction are compared modulo 2 pi (:meth:`SwivelEncoders.wrap`, residuals in
-(-pi, pi]).
+reading and a prediction are compared modulo 2 pi (:meth:`SwivelEncoders.difference`,
+residuals in (-pi, pi]).
 
 Gauge: the readings are unchanged by moving A or B (the points and poses moved with them),
 but a turn of A about the vertical by w turns every u_i by w about a vertical axis while the
@@ -196,11 +196,11 @@ class SwivelEncoders(Sensor):
         return None if offsets is None else cls(n_pulleys=len(offsets))
 
     # --- periodic readings --------------------------------------------------------------
-    periodic = True
+    plain_difference = False
 
-    def wrap(self, differences: np.ndarray) -> np.ndarray:
-        """Differences of readings (radians) wrapped to (-pi, pi]."""
-        return wrap(differences)
+    def difference(self, model: np.ndarray, measured: np.ndarray) -> np.ndarray:
+        """Differences of the angles (radians) wrapped to (-pi, pi]."""
+        return wrap(model - measured)
 
     # --- gauge --------------------------------------------------------------------------
     def gauge_motion(self, geometry, values: np.ndarray, direction: str) -> np.ndarray:
