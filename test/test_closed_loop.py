@@ -242,3 +242,19 @@ def test_idle_the_controller_visits_the_next_poses(loop):
         executor.shutdown()
         idle.destroy_node()
         listener.destroy_node()
+
+
+def test_last_the_counts_compare_once_the_sensors_stop(loop):
+    # Last in the module: it stops the simulated robot's sensors. While messages flow, each side's
+    # count is taken at its own diagnostics, a second of wall time apart: the node could show more
+    # received than the robot had published.
+    _calibrated_targets(loop, 1)
+    future = loop.evaluator.stop_sensors()
+    assert future is not None
+    loop.wait(lambda: future.done() and loop.evaluator.intake_settled("cable_calibration"), "final counts")
+    assert future.result().success and "sensors stopped" in future.result().message
+    final = loop.evaluator.intake("cable_calibration")
+    assert 0.9 * final["published"] <= final["received"] <= final["published"], final
+    time.sleep(2.5)  # two more diagnostics of each: nothing more published or received
+    later = loop.evaluator.intake("cable_calibration")
+    assert (later["published"], later["received"]) == (final["published"], final["received"])

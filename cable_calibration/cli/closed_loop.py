@@ -44,6 +44,7 @@ DEFAULT_RATE = 5.0
 DEFAULT_SLIP = "base_shift=5:0.004,0,0"  # a 4 mm slip of anchor 5 along x
 STALL_S = 60.0  # s of wall time without simulated time moving on: the run is given up
 ROW_DELAY_S = 10.0  # s of simulated time: a minute's row waits this long for its last targets' dwells
+SETTLE_S = 15.0  # s of wall time the final intake waits for the counts to stop moving
 TASK_TARGETS, TASK_MARGIN = 40, 5.0  # the bundled tasks: targets, tension margin over robot.tension_min
 # What ``live --closed-loop`` runs: the closed-loop command with these defaults (live's --robot,
 # --params-file, --rate and --report are its own: the same names, the same meaning).
@@ -202,6 +203,18 @@ class _Run:
                 print(f" {minute:6d}  {n:7d}  {_fmt(median):>17}  {', '.join(map(str, versions))}", flush=True)
         return max(printed, upto)
 
+    def final_intake(self, calibration_node: str, timeout: float = SETTLE_S) -> tuple[dict, bool]:
+        """The node's intake once final: the simulated robot's sensors stopped, then spun until the
+        node's count of messages received stays the same over two of its diagnostics (the counts
+        of each side, taken at their own times while messages flow, are seconds apart). Returns the
+        intake and whether it settled within ``timeout`` s of wall time."""
+        future, deadline = self.evaluator.stop_sensors(), time.monotonic() + timeout
+        while future is not None and time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.05)
+            if future.done() and self.evaluator.intake_settled(calibration_node):
+                return self.evaluator.intake(calibration_node), True
+        return self.evaluator.intake(calibration_node), False
+
     def close(self) -> None:
         self.executor.shutdown()
         self.controller.destroy_node()
@@ -276,9 +289,10 @@ def _finish(plan: LoopPlan, run: _Run, client) -> None:
     targets = run.evaluator.targets
     summary = summarize(targets, plan.change_stamp)
     _print_summary(summary, plan, run.evaluator.switches_in_moves(), len(targets))
-    intake = run.evaluator.intake(client.target)
+    intake, final = run.final_intake(client.target)
     print(
-        f"the node received {intake['received']} of the {intake['published']} sensor messages published, "
+        f"the node received {intake['received']} of the {intake['published']} sensor messages published"
+        f"{'' if final else ' (counts taken while messages still flowed: not comparable)'}, "
         f"rejected {intake['rejected']}; dwells found {intake['dwells_found']}, kept {intake['dwells_kept']}"
     )
     values = _node_parameters(client)

@@ -7,7 +7,9 @@ the pose of the platform's body), to the controller's commands (``JointTrajector
 move runs from its header stamp to its last point's time) and to the controller's
 ``geometry_version`` on ``/parameter_events`` (stamped in the controller's clock). It is
 keeps the latest ``/diagnostics`` values of every status by name (what the calibration
-node took in, what the simulated robot published). It is
+node took in, what the simulated robot published) and, once the simulated robot's sensors are
+stopped (:meth:`stop_sensors`), the values each status showed after that, so that the counts can
+be compared when they are final (:meth:`intake_settled`). It is
 told of each target reached (:meth:`reached`, the controller's ``on_reached``) and, once the
 true poses of the target's whole dwell have come, records the distance from the target's
 position to the median true position during the dwell
@@ -24,6 +26,7 @@ from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import ParameterEvent
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_parameter_events
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from ..report.loop_errors import TargetError
@@ -31,6 +34,11 @@ from .ik_controller import NODE_NAME as CONTROLLER, Reached
 from .sim_robot import NODE_NAME as SIM_ROBOT
 
 HISTORY_S = 120.0  # s of simulated time of true poses kept
+
+
+def _total(values: dict[str, str], prefix: str) -> int:
+    """The sum of a status's values whose keys begin with ``prefix`` (-1: the status was not heard)."""
+    return sum(int(v) for k, v in values.items() if k.startswith(prefix)) if values else -1
 
 
 def _seconds(stamp) -> float:
@@ -47,6 +55,9 @@ class LoopEvaluator(Node):
         self.switches: list[tuple[float, int]] = []  # (stamp, version)
         self.latest = -np.inf  # the latest true pose's stamp
         self.diagnostics: dict[str, dict[str, str]] = {}  # status name -> its latest values
+        self._sim_status = f"{sim_robot.strip('/')}: sensors"
+        self._since_stop: dict[str, list[dict[str, str]]] = {}  # status name -> values since the sensors stopped
+        self._stop = self.create_client(Trigger, f"/{sim_robot.strip('/')}/stop_sensors")
         self._poses: deque = deque()
         self._pending: list[Reached] = []
         self._controller = "/" + controller.strip("/")
@@ -93,7 +104,26 @@ class LoopEvaluator(Node):
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
-            self.diagnostics[status.name] = {kv.key: kv.value for kv in status.values}
+            values = {kv.key: kv.value for kv in status.values}
+            self.diagnostics[status.name] = values
+            if status.name == self._sim_status and values.get("sensors_stopped") == "true":
+                self._since_stop.setdefault(status.name, [])
+            if self._sim_status in self._since_stop:
+                self._since_stop.setdefault(status.name, []).append(values)
+
+    def stop_sensors(self):
+        """Ask the simulated robot to publish no more sensor messages (``~/stop_sensors``); the
+        call's future, or None where the service is not there."""
+        if not self._stop.wait_for_service(timeout_sec=5.0):
+            return None
+        return self._stop.call_async(Trigger.Request())
+
+    def intake_settled(self, calibration_node: str) -> bool:
+        """True once the simulated robot's sensors are stopped and the calibration node's count
+        of messages received showed the same total in two of its diagnostics since: the counts
+        of :meth:`intake` are then final (nothing left in flight)."""
+        heard = self._since_stop.get(f"{calibration_node.strip('/')}: calibration", [])
+        return len(heard) >= 2 and _total(heard[-1], "received ") == _total(heard[-2], "received ")
 
     def intake(self, calibration_node: str, sim_robot: str = SIM_ROBOT) -> dict[str, int]:
         """What the simulated robot published and the calibration node took in, by the
@@ -102,14 +132,10 @@ class LoopEvaluator(Node):
         ``dwells_kept`` (-1 where not heard)."""
         node = self.diagnostics.get(f"{calibration_node.strip('/')}: calibration", {})
         sim = self.diagnostics.get(f"{sim_robot.strip('/')}: sensors", {})
-
-        def total(values, prefix):  # -1: that status was not heard
-            return sum(int(v) for k, v in values.items() if k.startswith(prefix)) if values else -1
-
         return {
-            "published": total(sim, "published "),
-            "received": total(node, "received "),
-            "rejected": total(node, "rejected /"),
+            "published": _total(sim, "published "),
+            "received": _total(node, "received "),
+            "rejected": _total(node, "rejected /"),
             "dwells_found": int(node.get("rest dwells_found", -1)),
             "dwells_kept": int(node.get("rest dwells_kept", -1)),
         }

@@ -22,7 +22,11 @@ robot's true geometry puts it, and publishes what a driver publishes, in simulat
   :mod:`~cable_calibration.sim.change_spec`), each made once when its time comes, at the
   platform's next rest, and logged.
 - ``/diagnostics``: ``cable_robot_sim: sensors`` at 1 Hz of wall time, the messages
-  published per topic, the simulated time, the changes made.
+  published per topic, the simulated time, the changes made, ``sensors_stopped``.
+- ``~/stop_sensors`` (``std_srvs/Trigger``, for the end of an evaluation): from then on no
+  sensor message is published (time, commands and the true pose go on), so that the messages
+  published, in its answer and in every later ``/diagnostics``, are final and can be compared
+  with what a node received once its own count stops moving.
 - For evaluation only: ``~/true_pose`` (``geometry_msgs/PoseStamped``, frame
   ``markers.frame_id``, ``true_pose_rate`` Hz of simulated time): the platform body's pose.
 
@@ -45,6 +49,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 from scipy.spatial.transform import Rotation
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from ..errors import CalibrationError, ConfigError
@@ -124,6 +129,8 @@ class SimRobotNode(Node):
         self.add_on_set_parameters_callback(self._on_set)
         self.published = {self.resolve_topic_name(s.topic): 0 for s in self.sensors}
         self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.sensors_stopped = False
+        self.create_service(Trigger, "~/stop_sensors", self._stop_sensors)
         self._wall = time.monotonic()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(TICK_S, self._tick, clock=steady)
@@ -157,7 +164,7 @@ class SimRobotNode(Node):
         self._wall = wall
         self._clock_pub.publish(ClockMsg(clock=_stamp(stop)))
         messages = []
-        for sensor, publisher in zip(self.sensors, self._sensor_pubs):
+        for sensor, publisher in zip(self.sensors, self._sensor_pubs) if not self.sensors_stopped else ():
             taken = sensor.take(self.run, stop, self.rng)
             messages += [(t, i, publisher, msg) for i, (t, msg) in enumerate(taken)]
             self.published[publisher.topic_name] += len(taken)
@@ -190,6 +197,7 @@ class SimRobotNode(Node):
         values = {f"published {topic}": str(n) for topic, n in self.published.items()}
         values["simulated_time_s"] = f"{self.now - self.start:.3f}"
         values["changes_made"] = "; ".join(c.text for c in self.changes)
+        values["sensors_stopped"] = str(self.sensors_stopped).lower()
         status = DiagnosticStatus(
             level=DiagnosticStatus.OK,
             name=f"{self.get_fully_qualified_name().lstrip('/')}: sensors",
@@ -199,6 +207,13 @@ class SimRobotNode(Node):
         array = DiagnosticArray(status=[status])
         array.header.stamp = _stamp(self.now)
         self._diagnostics.publish(array)
+
+    def _stop_sensors(self, _request, response):
+        self.sensors_stopped = True
+        self._publish_diagnostics()
+        counts = ", ".join(f"{topic} {n}" for topic, n in self.published.items())
+        response.success, response.message = True, f"sensors stopped; messages published: {counts}"
+        return response
 
     # --- commands --------------------------------------------------------------------------
     def _points(self, msg: JointTrajectory) -> list[tuple[float, np.ndarray]]:
