@@ -20,7 +20,7 @@ termination tests, the robust loss and the covariance are the pieces of :mod:`.l
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -142,6 +142,10 @@ class IdentificationResult:
     ``rotation`` (N, 3, 3): the poses found, B in A. ``condition_number``: of the
     column-scaled identification Jacobian (the square root of that of the reduced normal
     matrix scaled to unit diagonal), as :func:`observability.indices` reports it.
+    ``model``: the sparse measurement model at ``geometry`` and the poses found (values and
+    Jacobians, :func:`~cable_calibration.model.sparse_model.model_point` with the fitted
+    observations' stretch), the fit's last evaluation: what evaluates the fit again (its
+    noise scales, a warm-started refit) reuses it rather than computing it once more.
     """
 
     geometry: Geometry
@@ -158,6 +162,7 @@ class IdentificationResult:
     status: Status
     message: str
     condition_number: float
+    model: ModelPoint | None = field(default=None, repr=False, compare=False)
 
     @property
     def success(self) -> bool:
@@ -228,14 +233,15 @@ def _rows(keep: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.where(keep.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)
 
 
-def _starting_point(problem: JointProblem, theta, start: Geometry, obs: Observations, p0, r0, warm: bool):
+def _starting_point(problem: JointProblem, theta, start: Geometry, obs: Observations, p0, r0, warm: bool, model0):
     """Poses and evaluation to start the joint iteration from.
 
     Each pose is fitted to its observation with the start geometry held fixed
     (:func:`refine_poses`, loosely). That fit is plain least squares: under a robust loss it
     moves a pose off the robust optimum that a previous solution found for it, and the joint
     iteration would then spend iterations bringing it back. So on a warm start a given pose
-    is kept wherever it scores lower under the robust cost at ``loss_scale``.
+    is kept wherever it scores lower under the robust cost at ``loss_scale``; ``model0``, if
+    not None, is the measurement model at the given poses (not evaluated again).
     """
     n = len(obs)
     position, rotation, _ = refine_poses(start, obs, p0, r0, rtol=START_POSE_RTOL, max_iterations=START_POSE_ITERATIONS)
@@ -243,7 +249,7 @@ def _starting_point(problem: JointProblem, theta, start: Geometry, obs: Observat
     if warm and problem.options.loss != "linear":
         p0 = np.broadcast_to(p0, (n, 3))
         r0 = np.broadcast_to(r0, (n, 3, 3))
-        given = problem.evaluate(theta, p0, r0)
+        given = problem.evaluate(theta, p0, r0) if model0 is None else problem.evaluation_of(theta, model0)
         keep = np.sum(problem.robust_cost(given.residuals), axis=1) < np.sum(
             problem.robust_cost(evaluation.residuals), axis=1
         )
@@ -312,6 +318,7 @@ def identify(
     rotation0: np.ndarray | None = None,
     home: tuple[np.ndarray, np.ndarray] | None = None,
     options: IdentificationOptions = IdentificationOptions(),
+    model0: ModelPoint | None = None,
 ) -> IdentificationResult:
     """Maximum-likelihood geometry from rest-pose observations (see the module docstring).
 
@@ -322,6 +329,9 @@ def identify(
     them at ``start``'s values). Poses start from ``position0`` and ``rotation0`` (one per
     observation, e.g. a previous solution; metres, B to A) or from the ``home`` pose (p (3,),
     R (3, 3)); they are first fitted to the observations with ``start`` held fixed.
+    ``model0``: the measurement model at ``start`` and the given poses, if at hand (a fit's
+    :attr:`~IdentificationResult.model` when refitting it from its own solution, e.g. with
+    rescaled noise: the observations' values and stretch the same); it saves one evaluation.
 
     Raises :class:`InputError` for malformed arguments and :class:`InsufficientDataError`
     when there are too few poses. A numerical failure does not raise: the result's
@@ -331,7 +341,7 @@ def identify(
     p0, r0, warm = _initial_poses(len(obs), position0, rotation0, home)
     problem = JointProblem(obs, start, free, options)
     theta = start.to_vector()[free]
-    position, rotation, here = _starting_point(problem, theta, start, obs, p0, r0, warm)
+    position, rotation, here = _starting_point(problem, theta, start, obs, p0, r0, warm, model0)
     return _finish(problem, *_iterate(problem, theta, position, rotation, here))
 
 
@@ -450,4 +460,5 @@ def _finish(
         status=status,
         message=message,
         condition_number=condition,
+        model=here.model,
     )

@@ -79,7 +79,11 @@ class JointProblem:
     def evaluate(self, theta, position, rotation) -> Evaluation:
         """Residuals and cost at (theta, poses). Raises ``ValueError`` if theta is outside
         the model's domain."""
-        model = model_point(self.geometry(theta), position, rotation, self.inv_stretch)
+        return self.evaluation_of(theta, model_point(self.geometry(theta), position, rotation, self.inv_stretch))
+
+    def evaluation_of(self, theta, model: ModelPoint) -> Evaluation:
+        """The evaluation at theta whose measurement model ``model`` is at hand (what
+        :meth:`evaluate` computes at the poses it is of, e.g. a previous fit's last)."""
         r = self.sensors.difference(model.values, self.values) / self.sigmas
         return Evaluation(self.cost(theta, r), r, model)
 

@@ -74,11 +74,15 @@ class _WeightedRows(NamedTuple):
 
 
 def _weighted_rows(result: IdentificationResult, obs: Observations, options: IdentificationOptions) -> _WeightedRows:
-    """:class:`_WeightedRows` of ``result`` on ``obs``, from one evaluation of the sparse
-    measurement model (its geometry Jacobian laid out over the free parameters only)."""
+    """:class:`_WeightedRows` of ``result`` on ``obs`` (the observations it was fitted to,
+    their standard deviations perhaps rescaled), from the sparse measurement model at the
+    fit (its geometry Jacobian laid out over the free parameters only): the fit's own
+    :attr:`~.identification.IdentificationResult.model`, else evaluated here."""
     free = np.asarray(result.free_indices)
-    inv_stretch = None if obs.stretch is None else 1.0 / np.asarray(obs.stretch, dtype=float)
-    model = model_point(result.geometry, result.position, result.rotation, inv_stretch)
+    model = result.model
+    if model is None:
+        inv_stretch = None if obs.stretch is None else 1.0 / np.asarray(obs.stretch, dtype=float)
+        model = model_point(result.geometry, result.position, result.rotation, inv_stretch)
     r = obs.sensors.difference(model.values, obs.values) / obs.sigmas
     _, weight = loss_function(options.loss, options.loss_scale, r)
     row = np.sqrt(weight) / obs.sigmas  # (N, R): whitening and robust weight of each row
@@ -188,6 +192,7 @@ def identify_with_noise_scales(
             position0=result.position,
             rotation0=result.rotation,
             options=options,
+            model0=result.model,
         )
         if refit.status not in USABLE or (result.status is Status.CONVERGED and refit.status is not Status.CONVERGED):
             break  # keep the last accepted fit, with the factors it was fitted with
@@ -256,6 +261,7 @@ def column_factors(
             position0=fit.position,
             rotation0=fit.rotation,
             options=options,
+            model0=fit.model,
         )
         if refit.status not in (Status.CONVERGED, Status.POOR_FIT):
             break
