@@ -47,6 +47,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 import cable_calibration  # noqa: E402
+import cable_calibration.estimation.identification as identification  # noqa: E402
 import cable_calibration.estimation.noise_components as noise_components  # noqa: E402
 import cable_calibration.online.trial as trial  # noqa: E402
 from cable_calibration.estimation.identification import identify  # noqa: E402
@@ -63,9 +64,16 @@ SAMPLES = 100  # sensor samples averaged per rest pose
 TENSION_NOISE = 0.5  # N, force sensors of the elastic robot
 ROBOTS = {"paper": (paper_robot, "paper_robot.yaml"), "eight_cable": (eight_cable_robot, "eight_cable_robot.yaml")}
 # The job's steps, as run_job calls them (inclusive CPU time each), and inside them the
-# calls counted on their own (the identifications, the noise scales' estimates).
+# calls counted on their own (the identifications, the noise scales' estimates), and inside
+# each identify() what it costs beyond its Levenberg-Marquardt iterations: the starting
+# poses (each fitted with the start geometry fixed) and the end (covariance, status).
 STEPS = ("_identifiable", "_fit", "_score_held_out", "information_at", "_misfit", "judge", "_refit", "explain")
-INSIDE = {"identify": (trial, noise_components), "group_factors": (noise_components,)}
+INSIDE = {
+    "identify": (trial, noise_components),
+    "group_factors": (noise_components,),
+    "_starting_point": (identification,),
+    "_finish": (identification,),
+}
 ROUNDS = "identify_with_noise_scales"  # its rounds are counted (the trial's, then the refit's)
 
 
@@ -76,6 +84,7 @@ class Meter:
         self.calls: dict[str, int] = {}
         self.seconds: dict[str, float] = {}
         self.rounds: list[int] = []
+        self.iterations: list[int] = []  # the Levenberg-Marquardt iterations of each identify() call
         original = getattr(trial, ROUNDS)
 
         @functools.wraps(original)
@@ -97,10 +106,13 @@ class Meter:
         def timed(*args, **kwargs):
             t0 = time.process_time()
             try:
-                return original(*args, **kwargs)
+                out = original(*args, **kwargs)
             finally:
                 self.calls[name] = self.calls.get(name, 0) + 1
                 self.seconds[name] = self.seconds.get(name, 0.0) + time.process_time() - t0
+            if name == "identify":
+                self.iterations.append(out.iterations)
+            return out
 
         return timed
 
@@ -108,6 +120,10 @@ class Meter:
         self.calls.clear()
         self.seconds.clear()
         self.rounds.clear()
+        self.iterations.clear()
+
+    def snapshot(self) -> tuple[dict, dict, list, list]:
+        return dict(self.calls), dict(self.seconds), list(self.rounds), list(self.iterations)
 
 
 def rest_poses(name: str, settings: Settings, n: int, seed: int) -> list[RestPose]:
@@ -156,24 +172,33 @@ def measure_robot(name: str, poses: int, new: int, repeats: int, seed: int) -> d
         meter.wrap(step, (trial,))
     for inner, modules in INSIDE.items():
         meter.wrap(inner, modules)
-    runs, jobs, singles = [], [], []
+    runs, jobs, singles, single_runs = [], [], [], []
     for _ in range(repeats):
         meter.reset()
         t0 = time.process_time()
         outcome = trial.run_job(job)
         jobs.append(time.process_time() - t0)
-        runs.append((dict(meter.calls), dict(meter.seconds), list(meter.rounds)))
+        runs.append(meter.snapshot())
+        meter.reset()
         t0 = time.process_time()
-        identify(job.observations, job.current, position0=job.position, rotation0=job.rotation, options=job.options)
+        fit = identify(
+            job.observations, job.current, position0=job.position, rotation0=job.rotation, options=job.options
+        )
         singles.append(time.process_time() - t0)
+        single_runs.append((meter.snapshot()[1], fit.iterations))
     k = int(np.argsort(jobs)[len(jobs) // 2])  # the median run's breakdown
+    s = int(np.argsort(singles)[len(singles) // 2])
     return {
         "job": float(np.median(jobs)),
         "identify": float(np.median(singles)),
         "calls": runs[k][0],
         "seconds": runs[k][1],
         "rounds": runs[k][2],
+        "iterations": runs[k][3],
+        "single_seconds": single_runs[s][0],
+        "single_iterations": single_runs[s][1],
         "breakdown_job": jobs[k],
+        "breakdown_single": singles[s],
         "accepted": bool(outcome.decision.accepted),
         "window": len(job.observations),
     }
@@ -195,6 +220,7 @@ def print_robot(name: str, ours: dict, base: dict | None) -> None:
     print(f"  {'other':<18} {'':>5} {(total - listed) * 1e3:8.1f} {(total - listed) / total:6.1%}")
     job, single = ours["job"], ours["identify"]
     print(f"  job {job * 1e3:.1f} ms, one identify() {single * 1e3:.1f} ms: ratio {job / single:.1f}x (target <= 4x)")
+    print_iterations(ours)
     if base is not None:
         b_job, b_single = base["job"], base["identify"]
         print(
@@ -203,6 +229,21 @@ def print_robot(name: str, ours: dict, base: dict | None) -> None:
             f"(identify() {b_single / single:.2f}x); identify() calls {sum_calls(base)} -> {sum_calls(ours)}, "
             f"noise rounds {base.get('rounds')} -> {ours['rounds']}"
         )
+
+
+def print_iterations(ours: dict) -> None:
+    """The job's identify() calls against the one: their Levenberg-Marquardt iterations (the
+    poses of the trial's calls are the window less its held-out ones), and what the one
+    costs beyond them (its starting poses and its end)."""
+    its, one = ours.get("iterations", []), ours.get("single_iterations")
+    if not its or one is None:
+        return
+    seconds, total = ours["single_seconds"], ours["breakdown_single"]
+    fixed = seconds.get("_starting_point", 0.0) + seconds.get("_finish", 0.0)
+    print(
+        f"  LM iterations: the job's identify() calls {its} = {sum(its)}, the one identify() {one}: "
+        f"{sum(its) / one:.1f}x; the one's starting poses and end {fixed * 1e3:.1f} ms ({fixed / total:.0%})"
+    )
 
 
 def sum_calls(figures: dict) -> int:

@@ -244,7 +244,9 @@ def _starting_point(problem: JointProblem, theta, start: Geometry, obs: Observat
     not None, is the measurement model at the given poses (not evaluated again).
     """
     n = len(obs)
-    position, rotation, _ = refine_poses(start, obs, p0, r0, rtol=START_POSE_RTOL, max_iterations=START_POSE_ITERATIONS)
+    position, rotation, _ = refine_poses(
+        start, obs, p0, r0, rtol=START_POSE_RTOL, max_iterations=START_POSE_ITERATIONS, model0=model0
+    )
     evaluation = problem.evaluate(theta, position, rotation)
     if warm and problem.options.loss != "linear":
         p0 = np.broadcast_to(p0, (n, 3))
@@ -339,6 +341,8 @@ def identify(
     """
     free = _checked(obs, start, convention, free_indices, options)
     p0, r0, warm = _initial_poses(len(obs), position0, rotation0, home)
+    if model0 is not None and (not warm or model0.values.shape != obs.values.shape):
+        raise InputError("model0 is the model at the given initial poses, one row of readings per observation")
     problem = JointProblem(obs, start, free, options)
     theta = start.to_vector()[free]
     position, rotation, here = _starting_point(problem, theta, start, obs, p0, r0, warm, model0)

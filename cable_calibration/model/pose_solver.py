@@ -52,6 +52,7 @@ def solve_poses(
     cost_tol: float = 0.0,
     rtol: float = 1e-14,
     max_iterations: int = 100,
+    start: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """Minimize ``sum(r_n**2)`` for every pose n.
 
@@ -60,12 +61,13 @@ def solve_poses(
     to ``cost_tol``, when a step lowers it by less than ``rtol`` relative, or when no step
     lowers it any more: a step failed and even the Gauss-Newton step promises less than
     ``min(rtol, AT_MINIMUM)`` of its cost (:func:`_at_minimum`), or the damping passed 1e10.
+    ``start``: what ``fun`` gives at the starting poses, if at hand (it is then not called there).
     Returns the poses, their costs (N,) and the number of iterations run.
     """
     position = np.array(position, dtype=float)
     rotation = np.array(rotation, dtype=float)
     n = position.shape[0]
-    res, jac = fun(np.arange(n), position, rotation)
+    res, jac = fun(np.arange(n), position, rotation) if start is None else (np.array(start[0]), np.array(start[1]))
     cost = np.sum(res**2, axis=1)
     damping = np.full(n, 1e-3)
     active = cost > cost_tol

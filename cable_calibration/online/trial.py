@@ -28,7 +28,7 @@ from ..model.geometry import Geometry
 from ..model.measurement import Observations
 from ..model.pose_refinement import refine_poses
 from ..model.rotations import log_so3
-from ..model.sparse_model import model_point
+from ..model.sparse_model import ModelPoint, model_point
 from .acceptance import Decision, HoldoutScore, judge
 from .drift import corrected, estimate_rates
 from .loop_types import Job, Outcome, TrialStart
@@ -73,7 +73,7 @@ def run_job(job: Job) -> Outcome:
         return Outcome(job, trial, decision, scales=scales, rates=rates, release=start.release)
     position, rotation = start.position.copy(), start.rotation.copy()
     position[train], rotation[train] = trial.position, trial.rotation
-    score, position, rotation = _score_held_out(job, obs, trial, scales, hold, position, rotation)
+    score, position, rotation, held_model = _score_held_out(job, obs, trial, scales, hold, position, rotation)
     free = job.convention.free(trial.geometry.layout)
     prior = start.options.prior
     factors, covariance = information_at(trial.geometry, obs, scales, position, rotation, free, prior, train)
@@ -82,7 +82,8 @@ def run_job(job: Job) -> Outcome:
     decision = judge(trial, job.nominal, start.rules, score, misfit)
     result = trial
     if decision.accepted and len(hold):
-        refit = _refit(job, obs, trial, scales, position, rotation, start.options, covariance)
+        model = _window_model(n, ((train, trial.model), (hold, held_model)))
+        refit = _refit(job, obs, trial, scales, position, rotation, start.options, covariance, model)
         if refit is not None:  # the validation covers it: install the estimate on every pose
             result, scales, position, rotation = refit
             train = np.arange(n)
@@ -173,41 +174,57 @@ def _score_held_out(
     hold: np.ndarray,
     position: np.ndarray,
     rotation: np.ndarray,
-) -> tuple[HoldoutScore, np.ndarray, np.ndarray]:
+) -> tuple[HoldoutScore, np.ndarray, np.ndarray, ModelPoint | None]:
     """The held-out poses ``hold`` judged under the trial's geometry and the current one,
     both under the noise the trial's residuals show, each with its own creep (``obs``: the
-    window corrected for the trial's). Returns the score, and the window's poses with the
-    held-out ones those the trial's geometry gives them."""
+    window corrected for the trial's). Returns the score, the window's poses with the
+    held-out ones those the trial's geometry gives them, and the trial geometry's
+    measurement model at those held-out poses (None without any)."""
     if not len(hold):
-        return HoldoutScore.none(), position, rotation
+        return HoldoutScore.none(), position, rotation, None
     mine = scaled(obs.subset(hold), scales.factors)
     theirs = scaled(corrected(job.observations, job.stamps, job.stamp, job.rates.rates).subset(hold), scales.factors)
     new, current = (trial.geometry, mine), (job.current, theirs)
-    score, p_hold, r_hold = _holdout_score(new, current, position[hold], rotation[hold], job.options)
+    score, p_hold, r_hold, model = _holdout_score(new, current, position[hold], rotation[hold], job.options)
     position[hold], rotation[hold] = p_hold, r_hold
-    return score, position, rotation
+    return score, position, rotation, model
 
 
-def _holdout_score(new, current, position, rotation, options) -> tuple[HoldoutScore, np.ndarray, np.ndarray]:
+def _holdout_score(new, current, position, rotation, options):
     """The paired comparison of two models on the held-out poses: ``new`` and ``current`` are
     (geometry, observations corrected for that model's creep), ``position``/``rotation`` the
-    poses to start from. Returns the score, and the poses the new geometry gives them."""
-    s_new, p_new, r_new = _pose_scores(new[0], new[1], position, rotation, options)
-    s_cur, p_cur, r_cur = _pose_scores(current[0], current[1], position, rotation, options)
+    poses to start from. Returns the score, the poses the new geometry gives them and its
+    measurement model there."""
+    s_new, p_new, r_new, model = _pose_scores(new[0], new[1], position, rotation, options)
+    s_cur, p_cur, r_cur, _ = _pose_scores(current[0], current[1], position, rotation, options)
     shift = float(np.sqrt(np.mean(np.sum((p_new - p_cur) ** 2, axis=1))))
     turn = float(np.sqrt(np.mean(np.sum(log_so3(np.einsum("nij,nkj->nik", r_new, r_cur)) ** 2, axis=1))))
-    return HoldoutScore.of(s_new, s_cur, shift, turn), p_new, r_new
+    return HoldoutScore.of(s_new, s_cur, shift, turn), p_new, r_new, model
 
 
 def _pose_scores(geometry: Geometry, obs: Observations, position, rotation, options: IdentificationOptions):
     """Each held-out pose fitted with ``geometry`` fixed: its score (the sum over its
     residuals of the fit's loss, in standard deviations: unbounded, so no cap makes two
-    wrong geometries alike) and the pose found."""
+    wrong geometries alike), the pose found and the measurement model there."""
     position, rotation, _ = refine_poses(geometry, obs, position, rotation)
     inv_stretch = None if obs.stretch is None else 1.0 / obs.stretch
-    r = obs.sensors.difference(model_point(geometry, position, rotation, inv_stretch).values, obs.values) / obs.sigmas
+    model = model_point(geometry, position, rotation, inv_stretch)
+    r = obs.sensors.difference(model.values, obs.values) / obs.sigmas
     score = np.sum(loss_function(options.loss, options.loss_scale, r)[0], axis=1)
-    return score, position, rotation
+    return score, position, rotation, model
+
+
+def _window_model(n: int, parts) -> ModelPoint | None:
+    """The measurement model at the ``n`` window poses put together from models at parts of
+    it: ``parts`` pairs (pose indices, the model at those poses, or None: then None)."""
+    if any(model is None for _, model in parts):
+        return None
+    first = parts[0][1]
+    stacked = ModelPoint(*(np.empty((n,) + a.shape[1:]) for a in first))
+    for index, model in parts:
+        for whole, part in zip(stacked, model):
+            whole[index] = part
+    return stacked
 
 
 def information_at(
@@ -265,13 +282,15 @@ def _refit(
     rotation,
     options,
     covariance,
+    model=None,
 ):
     """The validated trial refitted on every window pose (held-out ones included), if the
     validation covers it: if it moves from the trial by no more than the trial's own
     uncertainty allows (the chi-square of the move in the trial's covariance below its 1 -
     :data:`REFIT_P` quantile; adding a fifth more poses moves an estimate by about half its
     standard deviation). Otherwise None, and the trial itself is installed. Returns (fit,
-    noise scales, poses, rotations)."""
+    noise scales, poses, rotations). ``model``: the trial geometry's measurement model at
+    ``position``/``rotation``, if at hand (:func:`_window_model`)."""
     kw = dict(convention=job.convention, options=options)
     first = identify(
         scaled(obs, scales.factors),
@@ -279,6 +298,7 @@ def _refit(
         position0=position,
         rotation0=rotation,
         free_indices=trial.free_indices,
+        model0=model,
         **kw,
     )
     if first.status not in USABLE:
