@@ -22,7 +22,8 @@ import numpy as np
 
 from ..errors import InputError
 from ..model.geometry import Geometry
-from ..model.measurement import predict
+from ..model.measurement import dense_prediction, predict
+from ..model.sparse_model import ModelPoint
 
 CRITERIA = ("d_optimal", "condition")
 
@@ -33,12 +34,15 @@ def information_factors(
     rotation: np.ndarray,
     sigmas: np.ndarray,
     stretch: np.ndarray | None = None,
+    model: ModelPoint | None = None,
 ) -> np.ndarray:
     """Per-pose information factors F (N, R - 6, P) over all P parameters of the geometry's
     layout (N, 2, 47 for the paper's robot: each pose's R measurements less its 6
     unknowns); ``sigmas`` (N, R) or (R,) are the measurement standard deviations (readings
-    in metres, tilts in radians); ``stretch`` (N, m) the cables' stretch factors."""
-    pred = predict(geometry, position, rotation, stretch)
+    in metres, tilts in radians); ``stretch`` (N, m) the cables' stretch factors.
+    ``model``: the sparse measurement model at these poses with that stretch, if at hand (a
+    fit's :attr:`~.identification.IdentificationResult.model`: not evaluated again)."""
+    pred = predict(geometry, position, rotation, stretch) if model is None else dense_prediction(model, geometry.layout)
     q, jg, _ = _null_space(pred, sigmas)
     return np.einsum("nki,nkj->nij", q, jg)
 

@@ -15,9 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
-from .geometry import Geometry
+from .geometry import Geometry, Layout
 from .sensors import SensorSet
-from .sparse_model import jacobian_params, model_point
+from .sparse_model import ModelPoint, jacobian_params, model_point
 
 
 @dataclass(frozen=True)
@@ -143,9 +143,15 @@ def predict(
     :func:`~.sparse_model.model_point`, its geometry Jacobian laid out densely); ``stretch``
     (N, m): the cables' stretch factors (None: rigid)."""
     model = model_point(geometry, position, rotation, None if stretch is None else 1.0 / np.asarray(stretch, float))
-    table = jacobian_params(geometry.layout)
+    return dense_prediction(model, geometry.layout)
+
+
+def dense_prediction(model: ModelPoint, layout: Layout) -> Prediction:
+    """The :class:`Prediction` of a sparse model point (:func:`~.sparse_model.model_point`)
+    of a geometry of ``layout``: its geometry Jacobian laid out densely."""
+    table = jacobian_params(layout)
     rows, cols = np.nonzero(table >= 0)
     n = model.values.shape[0]
-    dense = np.zeros((n, table.shape[0], geometry.layout.n_params))
+    dense = np.zeros((n, table.shape[0], layout.n_params))
     dense[:, rows, table[rows, cols]] = model.geometry[:, rows, cols]
     return Prediction(values=model.values, pose=model.pose, geometry=dense)

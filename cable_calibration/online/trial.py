@@ -76,18 +76,20 @@ def run_job(job: Job) -> Outcome:
     score, position, rotation, held_model = _score_held_out(job, obs, trial, scales, hold, position, rotation)
     free = job.convention.free(trial.geometry.layout)
     prior = start.options.prior
-    factors, covariance = information_at(trial.geometry, obs, scales, position, rotation, free, prior, train)
+    model = _window_model(n, ((train, trial.model), (hold, held_model)))
+    factors, covariance = information_at(trial.geometry, obs, scales, position, rotation, free, prior, train, model)
     score = _with_expected(score, obs, factors[hold], covariance)
     misfit = _misfit(job, trial, obs.subset(train), scales, start.options)
     decision = judge(trial, job.nominal, start.rules, score, misfit)
     result = trial
     if decision.accepted and len(hold):
-        model = _window_model(n, ((train, trial.model), (hold, held_model)))
         refit = _refit(job, obs, trial, scales, position, rotation, start.options, covariance, model)
         if refit is not None:  # the validation covers it: install the estimate on every pose
             result, scales, position, rotation = refit
             train = np.arange(n)
-            factors, covariance = information_at(result.geometry, obs, scales, position, rotation, free, prior)
+            factors, covariance = information_at(
+                result.geometry, obs, scales, position, rotation, free, prior, model=result.model
+            )
     nominal = explain(job.nominal, obs, position, rotation) if decision.accepted else None
     return Outcome(
         job, result, decision, factors, nominal, scales, rates, start.release, train, position, rotation, covariance
@@ -216,8 +218,10 @@ def _pose_scores(geometry: Geometry, obs: Observations, position, rotation, opti
 
 def _window_model(n: int, parts) -> ModelPoint | None:
     """The measurement model at the ``n`` window poses put together from models at parts of
-    it: ``parts`` pairs (pose indices, the model at those poses, or None: then None)."""
-    if any(model is None for _, model in parts):
+    it: ``parts`` pairs (pose indices, the model at those poses, or None: then None; an
+    empty part needs none)."""
+    parts = [(index, model) for index, model in parts if len(index)]
+    if not parts or any(model is None for _, model in parts):
         return None
     first = parts[0][1]
     stacked = ModelPoint(*(np.empty((n,) + a.shape[1:]) for a in first))
@@ -236,13 +240,15 @@ def information_at(
     free: np.ndarray,
     prior: Prior | None,
     used: np.ndarray | None = None,
+    model: ModelPoint | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Every window pose's information factors (N, R - 6, P) over the parameters ``free`` at
     ``geometry`` and the poses found for it (``position`` (N, 3) m, ``rotation`` (N, 3, 3) B
     to A), under the noise ``scales`` found and with the cables' stretch, and the covariance
-    (P, P) of those parameters from the poses ``used`` (default: all) and the ``prior``."""
+    (P, P) of those parameters from the poses ``used`` (default: all) and the ``prior``.
+    ``model``: the measurement model there, if at hand (not evaluated again)."""
     sigmas = scaled(obs, scales.factors).sigmas
-    factors = information_factors(geometry, position, rotation, sigmas, obs.stretch)[:, :, free]
+    factors = information_factors(geometry, position, rotation, sigmas, obs.stretch, model)[:, :, free]
     return factors, covariance_of(factors if used is None else factors[used], prior, free)
 
 
