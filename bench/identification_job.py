@@ -207,7 +207,7 @@ def measure_robot(name: str, poses: int, new: int, repeats: int, seed: int) -> d
 def print_robot(name: str, ours: dict, base: dict | None) -> None:
     total = ours["breakdown_job"]
     print(f"\n{name}: a job at {ours['window']} poses (accepted: {ours['accepted']}), noise rounds {ours['rounds']}")
-    print(f"  {'step':<18} {'calls':>5} {'CPU ms':>8} {'share':>6}")
+    print(f"  {'step':<20} {'calls':>5} {'CPU ms':>8} {'share':>6}")
     listed = 0.0
     for step in STEPS + tuple(INSIDE):
         if step not in ours["calls"]:
@@ -216,8 +216,8 @@ def print_robot(name: str, ours: dict, base: dict | None) -> None:
         inside = step in INSIDE
         listed += 0.0 if inside else seconds
         label = f"  ({step})" if inside else step
-        print(f"  {label:<18} {ours['calls'][step]:>5} {seconds * 1e3:8.1f} {seconds / total:6.1%}")
-    print(f"  {'other':<18} {'':>5} {(total - listed) * 1e3:8.1f} {(total - listed) / total:6.1%}")
+        print(f"  {label:<20} {ours['calls'][step]:>5} {seconds * 1e3:8.1f} {seconds / total:6.1%}")
+    print(f"  {'other':<20} {'':>5} {(total - listed) * 1e3:8.1f} {(total - listed) / total:6.1%}")
     job, single = ours["job"], ours["identify"]
     print(f"  job {job * 1e3:.1f} ms, one identify() {single * 1e3:.1f} ms: ratio {job / single:.1f}x (target <= 4x)")
     print_iterations(ours)
