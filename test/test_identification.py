@@ -388,6 +388,15 @@ def test_malformed_arguments_raise(truth, nominal, home, simulate):
         Prior(nominal, np.zeros(N_PARAMS))
 
 
+def test_a_model_at_the_start_is_one_at_the_given_poses(truth, nominal, home, simulate):
+    obs, position, rotation = simulate(truth, 30, 9)
+    model = model_point(nominal, position, rotation)
+    with pytest.raises(InputError, match="model0"):
+        identify(obs, nominal, home=home, model0=model)
+    with pytest.raises(InputError, match="model0"):
+        identify(obs.subset(np.arange(25)), nominal, position0=position[:25], rotation0=rotation[:25], model0=model)
+
+
 def test_identical_poses_are_not_identifiable(truth, nominal, home, simulate):
     obs, position, rotation = simulate(truth, 1, 10)
     same = np.repeat(np.arange(1), 40)

@@ -3,6 +3,8 @@ that make the reported standard deviations honest when the dwells' noise is wron
 misfit description. Data come from the simulator, their noise scaled apart from what the
 observations claim, so the estimator is told the wrong noise."""
 
+from dataclasses import replace
+
 import numpy as np
 from helpers import observations, rest_pose, sensor_set, sigma_tilts_of
 import pytest
@@ -170,3 +172,24 @@ def test_warm_started_noise_scales_reach_the_cold_started_ones(truth, nominal, h
     assert warm_fit.success and cold_fit.success
     assert abs(warm.factors[0] / cold.factors[0] - 1.0) <= 2 * SETTLED
     assert abs(cold.factors[0] / last.factors[0] - 1.0) <= 2 * SETTLED  # the warm start begins near them
+
+
+def test_a_fits_own_model_is_what_evaluating_it_again_gives(truth, nominal, home):
+    """The noise estimate and a refit from a fit's solution reuse the fit's last model
+    (IdentificationResult.model): the same numbers to the last bit as evaluating it again."""
+    obs, _, _ = _observations(truth, 40, 5, factors=(1.0, 2.0, 2.0))
+    options = IdentificationOptions()
+    fit = identify(obs, nominal, home=home, options=options)
+    again = predict(fit.geometry, fit.position, fit.rotation)
+    np.testing.assert_array_equal(fit.model.values, again.values)
+    np.testing.assert_array_equal(fit.model.pose, again.pose)
+    bare = replace(fit, model=None)
+    for a, b in zip(group_factors(fit, obs, options), group_factors(bare, obs, options)):
+        np.testing.assert_array_equal(a, b)
+    rescaled = scaled(obs, np.array([1.0, 2.0, 2.0]))
+    warm = dict(free_indices=fit.free_indices, position0=fit.position, rotation0=fit.rotation, options=options)
+    reused = identify(rescaled, fit.geometry, model0=fit.model, **warm)
+    evaluated = identify(rescaled, fit.geometry, **warm)
+    np.testing.assert_array_equal(reused.geometry.to_vector(), evaluated.geometry.to_vector())
+    np.testing.assert_array_equal(reused.std, evaluated.std)
+    assert reused.iterations == evaluated.iterations
