@@ -170,3 +170,20 @@ def test_warm_started_noise_scales_reach_the_cold_started_ones(truth, nominal, h
     assert warm_fit.success and cold_fit.success
     assert abs(warm.factors[0] / cold.factors[0] - 1.0) <= 2 * SETTLED
     assert abs(cold.factors[0] / last.factors[0] - 1.0) <= 2 * SETTLED  # the warm start begins near them
+
+
+def test_tilt_factors_the_cables_can_take_are_not_estimated(truth, nominal, home):
+    """Six cables fix a pose's six unknowns, so each pose's two redundant equations are what
+    the cables and the tilts disagree on, and either may be the noisy sensor: the tilts'
+    redundancy (some ten equations at 100 poses) is shared with the cables', and their
+    factor estimated alone creeps round after round along a ridge where the cables' falls as
+    theirs rises (issue 19: 3 of 10 jobs of a replay at the cap, tilt factors of 1.3 and 2.5
+    on a true 1). The tilts keep 1 and the iteration settles in a few rounds."""
+    for seed in range(3):
+        obs, _, _ = _observations(truth, 100, 50 + seed, (1.0, 2.0, 2.0))
+        first = identify(obs, nominal, home=home, options=LINEAR)
+        factors, redundancy = group_factors(first, obs, LINEAR)
+        assert np.all(redundancy[1:] > 3.0)  # enough equations in number, but not the tilts' own
+        np.testing.assert_array_equal(factors[1:], 1.0)
+        fit, scales = identify_with_noise_scales(obs, first, convention=FrameConvention(), options=LINEAR)
+        assert fit.success and scales.rounds <= 3

@@ -45,7 +45,7 @@ USABLE = (
     Status.POOR_FIT,
     Status.MAX_ITERATIONS,
 )  # fits whose residuals say something about the noise
-MIN_REDUNDANCY = 3.0  # a group with less redundancy keeps its factor at 1: nothing to estimate it from
+MIN_REDUNDANCY = 3.0  # a group with less redundancy (or own redundancy) keeps its factor: nothing to estimate it from
 
 
 @dataclass(frozen=True)
@@ -88,10 +88,20 @@ def _weighted_rows(result: IdentificationResult, obs: Observations, options: Ide
     return _WeightedRows(r, weight, jg, model.pose * row[..., None])
 
 
-def _hat_of(rows: _WeightedRows, prior: Prior | None, free: np.ndarray) -> np.ndarray:
-    """The hat diagonal (N, R) of the module docstring from the weighted rows, batched over
-    the poses: V_n^-1 on the stacked (N, 6, 6) blocks, the sums over poses as one product
-    of the rows stacked (N R, n_f)."""
+class _HatParts(NamedTuple):
+    """The pieces of the hat matrix of the module docstring: ``v_inv`` (N, 6, 6) the pose
+    blocks V_n^-1, ``g`` (N, R, n_f) the rows with the poses eliminated, ``s_inv``
+    (n_f, n_f) the inverse reduced information S^-1 of the geometry (prior included)."""
+
+    v_inv: np.ndarray
+    g: np.ndarray
+    s_inv: np.ndarray
+
+
+def _hat_parts(rows: _WeightedRows, prior: Prior | None, free: np.ndarray) -> _HatParts:
+    """:class:`_HatParts` from the weighted rows, batched over the poses: V_n^-1 on the
+    stacked (N, 6, 6) blocks, the sums over poses as one product of the rows stacked
+    (N R, n_f)."""
     jg, jp = rows.jg, rows.jp
     n, nr, nf = jg.shape
     jp_t = jp.transpose(0, 2, 1)
@@ -103,24 +113,52 @@ def _hat_of(rows: _WeightedRows, prior: Prior | None, free: np.ndarray) -> np.nd
     if prior is not None:
         sigma = prior.sigma[free]
         info[np.diag_indices_from(info)] += np.where(np.isfinite(sigma), 1.0 / sigma**2, 0.0)
-    g = jg - jp @ y  # (N, R, nf)
-    pose_part = np.sum((jp @ v_inv) * jp, axis=2)
-    geometry_part = np.sum((g.reshape(n * nr, nf) @ np.linalg.pinv(info, hermitian=True)).reshape(g.shape) * g, axis=2)
+    return _HatParts(v_inv, jg - jp @ y, np.linalg.pinv(info, hermitian=True))
+
+
+def _hat_of(rows: _WeightedRows, parts: _HatParts) -> np.ndarray:
+    """The hat diagonal (N, R) of the module docstring."""
+    pose_part = np.sum((rows.jp @ parts.v_inv) * rows.jp, axis=2)
+    g = parts.g
+    n, nr, nf = g.shape
+    geometry_part = np.sum((g.reshape(n * nr, nf) @ parts.s_inv).reshape(g.shape) * g, axis=2)
     return np.clip(pose_part + geometry_part, 0.0, 1.0)
+
+
+def _own_redundancy(rows: _WeightedRows, parts: _HatParts, cols) -> float:
+    """The redundancy a group keeps to itself: sum over its rows i, j of (I - H)_ij^2, the
+    squared block of the redundancy matrix I - H on the group's rows (all poses). Its
+    redundancy sum (1 - h_ii) counts equations whose residuals it may share with other
+    groups (a pose's 6 unknowns take what cables and tilts disagree on, and either may be
+    the noisy one); this counts only what tells its own noise apart: 2 / it is the variance
+    of its variance component's estimate were the other groups' known (Helmert's
+    equations). (weighted, like the other redundancy numbers.)"""
+    jp, g = rows.jp[:, cols], parts.g[:, cols]  # (N, c, 6), (N, c, nf)
+    n, c, nf = g.shape
+    # H on the group's rows is P + G S^-1 G^T (P the pose parts, block-diagonal over the
+    # poses); ||I - H||^2 = n c - 2 tr H + ||H||^2, each term over n_f x n_f or c x c blocks.
+    pose = jp @ parts.v_inv @ jp.transpose(0, 2, 1)  # (N, c, c)
+    flat = g.reshape(n * c, nf)
+    gram = parts.s_inv @ (flat.T @ flat)  # S^-1 G^T G
+    cross = np.einsum("nij,nja,ab,nib->", pose, g, parts.s_inv, g)  # tr(P G S^-1 G^T)
+    trace = np.trace(pose, axis1=1, axis2=2).sum() + np.trace(gram)
+    square = np.sum(pose**2) + 2.0 * cross + np.sum(gram * gram.T)
+    return float(n * c - 2.0 * trace + square)
 
 
 def hat_diagonal(result: IdentificationResult, obs: Observations, options: IdentificationOptions) -> np.ndarray:
     """Diagonal (N, R) of the hat matrix of the (robustly weighted) joint problem at
     ``result``: how much of each measurement the fit absorbs (0..1; a pose's R values
     share its 6 unknowns, so about 6/R of them go to the poses)."""
-    return _hat_of(_weighted_rows(result, obs, options), options.prior, np.asarray(result.free_indices))
+    rows = _weighted_rows(result, obs, options)
+    return _hat_of(rows, _hat_parts(rows, options.prior, np.asarray(result.free_indices)))
 
 
 def _redundancy(result: IdentificationResult, obs: Observations, options: IdentificationOptions):
     """The normalized residuals (N, R), the robust weights (N, R) and each row's weighted
     redundancy ``w_i (1 - h_ii)`` (N, R) of ``result`` on ``obs``."""
     rows = _weighted_rows(result, obs, options)
-    hat = _hat_of(rows, options.prior, np.asarray(result.free_indices))
+    hat = _hat_of(rows, _hat_parts(rows, options.prior, np.asarray(result.free_indices)))
     return rows.r, rows.weight, rows.weight * (1.0 - hat)
 
 
@@ -128,14 +166,20 @@ def group_factors(
     result: IdentificationResult, obs: Observations, options: IdentificationOptions
 ) -> tuple[np.ndarray, np.ndarray]:
     """The variance-component factors s_g (G,) of the module docstring for a fit
-    ``result`` of ``obs``, and each group's redundancy (G,)."""
-    r, weight, redundancy = _redundancy(result, obs, options)
+    ``result`` of ``obs``, and each group's redundancy (G,). A group keeps 1 (no move)
+    unless both its redundancy and its own redundancy (:func:`_own_redundancy`) reach
+    :data:`MIN_REDUNDANCY`: with six cables the tilts' residuals are mostly shared with
+    the cables' through the poses, and their factor, estimated alone, creeps along a
+    ridge where the cables' falls as theirs rises."""
+    rows = _weighted_rows(result, obs, options)
+    parts = _hat_parts(rows, options.prior, np.asarray(result.free_indices))
+    redundancy = rows.weight * (1.0 - _hat_of(rows, parts))
     groups = obs.sensors.noise_groups
     factors, red = np.ones(len(groups)), np.zeros(len(groups))
     for k, (_, cols) in enumerate(groups):
         red[k] = float(np.sum(redundancy[:, cols]))
-        if red[k] >= MIN_REDUNDANCY:
-            factors[k] = np.sqrt(float(np.sum(weight[:, cols] * r[:, cols] ** 2)) / red[k])
+        if red[k] >= MIN_REDUNDANCY and _own_redundancy(rows, parts, cols) >= MIN_REDUNDANCY:
+            factors[k] = np.sqrt(float(np.sum(rows.weight[:, cols] * rows.r[:, cols] ** 2)) / red[k])
     return factors, red
 
 
@@ -168,8 +212,10 @@ def identify_with_noise_scales(
     at most. The on-line loop starts it warm: ``factors0`` are the last identification's
     factors and ``first`` a fit under them, so when the window changed by a fifth or less
     the first estimate is settled or one or two re-weightings settle it. The test is on the
-    step: a group with little redundancy (an inclinometer's, some ten equations at 100
-    poses) may creep by less than SETTLED a round and stop short of the fixed point."""
+    step: a group with little redundancy may creep by less than SETTLED a round and stop
+    short of the fixed point (a group whose residuals are mostly shared with another's, as
+    the tilts' with the cables' on a six-cable robot, is not estimated: see
+    :func:`group_factors`)."""
     g = len(obs.sensors.noise_groups)
     used = np.ones(g) if factors0 is None else np.asarray(factors0, dtype=float)
     if first.status not in USABLE:
