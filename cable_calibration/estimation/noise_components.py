@@ -144,7 +144,8 @@ def _own_redundancy(rows: _WeightedRows, parts: _HatParts, cols) -> float:
     pose = jp @ parts.v_inv @ jp.transpose(0, 2, 1)  # (N, c, c)
     flat = g.reshape(n * c, nf)
     gram = parts.s_inv @ (flat.T @ flat)  # S^-1 G^T G
-    cross = np.einsum("nij,nja,ab,nib->", pose, g, parts.s_inv, g)  # tr(P G S^-1 G^T)
+    within = (g @ parts.s_inv) @ g.transpose(0, 2, 1)  # (N, c, c): the pose blocks of G S^-1 G^T
+    cross = float(np.sum(pose * within.transpose(0, 2, 1)))  # tr(P G S^-1 G^T), P block-diagonal
     trace = np.trace(pose, axis1=1, axis2=2).sum() + np.trace(gram)
     square = np.sum(pose**2) + 2.0 * cross + np.sum(gram * gram.T)
     return float(n * c - 2.0 * trace + square)
