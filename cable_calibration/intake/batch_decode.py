@@ -2,15 +2,14 @@
 
 Replay reads a bag chunk by chunk (:func:`~..io.bag_reader.read_batches`); decoding each
 message into an object and adapting it costs more than reading it. Here each topic's messages
-of a chunk are decoded at once into what the router takes (:meth:`.router.MessageRouter.take`):
-(stamp s, lengths m, tensions N or None) for the cable lengths, (stamp s, [(stream index,
-value)]) for the other sensors' streams. A message the arrays leave out (another layout, or
-one the adapters are to judge), every message of a topic whose adapter has no array form, and
-the JointState where other streams ride on it (swivel encoders), gets None: it goes the
-one-message path (decode, :meth:`.router.MessageRouter.handle`), where rejections are
-counted by reason. The samples are the one-message path's to the last bit. The cable lengths
-come as arrays too (:class:`LengthRows`): replay hands the dwell extractor the spans that only
-extend a dwell at once (:meth:`.router.MessageRouter.take_quiet_lengths`).
+of a chunk are decoded at once into arrays (:class:`Chunk`): the cable lengths as
+:class:`LengthRows` (stamps s, lengths m, tensions N or None), each Imu topic's tilts as
+:class:`TiltRows` (stamps s, one tilt in radians per stream on the topic). A message the
+arrays leave out (another layout, or one the adapters are to judge), every message of a topic
+whose adapter has no array form, and the JointState where other streams ride on it (swivel
+encoders), goes the one-message path (decode, :meth:`.router.MessageRouter.handle`), where
+rejections are counted by reason. A row's sample (:meth:`LengthRows.sample`,
+:meth:`TiltRows.sample`) is the one-message path's to the last bit.
 """
 
 from __future__ import annotations
@@ -37,41 +36,70 @@ class LengthRows:
     efforts: list | None
     held_to: list[int]
 
+    def sample(self, i: int) -> tuple:
+        """Row ``i`` as the router takes it (:meth:`.router.MessageRouter.take`): (stamp s,
+        lengths (m,) m, tensions (m,) N or None)."""
+        return float(self.stamps[i]), self.lengths[i], None if self.efforts is None else self.efforts[i]
+
+
+@dataclass(frozen=True)
+class TiltRows:
+    """A chunk's messages of one Imu topic as arrays, in order: ``ok`` (n,) which ones the
+    arrays hold, their ``stamps`` (n,) s and ``tilts`` (n, c) rad, column j the tilt of the
+    sensors' stream ``streams[j]``."""
+
+    ok: np.ndarray
+    stamps: np.ndarray
+    tilts: np.ndarray
+    streams: list[int]
+
+    def sample(self, i: int) -> tuple:
+        """Row ``i`` as the router takes it: (stamp s, [(stream index, tilt rad)])."""
+        return float(self.stamps[i]), list(zip(self.streams, self.tilts[i].tolist()))
+
+
+@dataclass(frozen=True)
+class Chunk:
+    """A chunk's messages by topic: ``where`` topic -> (n,) the indices of its messages in
+    the chunk; ``rows`` topic -> its arrays (topics without an array form are absent)."""
+
+    where: dict[str, np.ndarray]
+    rows: dict[str, LengthRows | TiltRows]
+
 
 class BatchDecoder:
     """Decodes a chunk's messages for ``router`` (see the module docstring)."""
 
     def __init__(self, router: MessageRouter):
         self.router = router
-        self._decoders: dict[str, Callable[[Sequence], list]] = {}
+        self._decoders: dict[str, Callable[[Sequence], LengthRows | TiltRows]] = {}
         # streams riding on the JointState (swivel angles) take the one-message path
-        self._reads_lengths = not router.on_lengths
+        if not router.on_lengths:
+            self._decoders[router.length_topic] = self._lengths
         for topic, (indices, axes) in router.tilt_topics().items():
             self._decoders[topic] = self._tilts_of(indices, axes)
 
-    def samples(self, batch: list[tuple[str, int, bytes]]) -> list[tuple | None]:
-        """For each (topic, log time, CDR bytes) of ``batch``, in order: its sample, or None."""
-        return self.decode(batch)[0]
-
-    def decode(self, batch: list[tuple[str, int, bytes]]) -> tuple[list[tuple | None], LengthRows | None]:
-        """:meth:`samples`, and the cable-length messages as arrays (None where they take
-        the one-message path, or the chunk has none)."""
-        rows: dict[str, list[int]] = {}
+    def decode(self, batch: list[tuple[str, int, bytes]]) -> Chunk:
+        """The (topic, log time, CDR bytes) of ``batch`` as a :class:`Chunk`."""
+        where: dict[str, list[int]] = {}
         for i, (topic, _, _) in enumerate(batch):
-            rows.setdefault(topic, []).append(i)
-        out: list[tuple | None] = [None] * len(batch)
-        for topic, where in rows.items():
+            where.setdefault(topic, []).append(i)
+        rows = {}
+        for topic, indices in where.items():
             decode = self._decoders.get(topic)
             if decode is not None:
-                for i, sample in zip(where, decode([batch[i][2] for i in where])):
-                    out[i] = sample
-        where = rows.get(self.router.length_topic)
-        if not (self._reads_lengths and where):
-            return out, None
-        lengths = self._lengths([batch[i][2] for i in where])
-        for i, sample in zip(where, self._length_samples(lengths)):
-            out[i] = sample
-        return out, lengths
+                rows[topic] = decode([batch[i][2] for i in indices])
+        return Chunk({topic: np.array(indices) for topic, indices in where.items()}, rows)
+
+    def samples(self, batch: list[tuple[str, int, bytes]]) -> list[tuple | None]:
+        """For each message of ``batch``, in order: its sample as the router takes it, or None
+        (the one-message path's)."""
+        chunk = self.decode(batch)
+        out: list[tuple | None] = [None] * len(batch)
+        for topic, rows in chunk.rows.items():
+            for j, (i, good) in enumerate(zip(chunk.where[topic].tolist(), rows.ok.tolist())):
+                out[i] = rows.sample(j) if good else None
+        return out
 
     def _lengths(self, datas: Sequence) -> LengthRows:
         router = self.router
@@ -81,18 +109,9 @@ class BatchDecoder:
         return LengthRows(ok, stamps, lengths, efforts, held_to.tolist())
 
     @staticmethod
-    def _length_samples(rows: LengthRows) -> list[tuple | None]:
-        stamps, lengths, efforts = rows.stamps.tolist(), rows.lengths, rows.efforts
-        return [
-            (stamps[i], lengths[i], efforts[i] if efforts is not None else None) if good else None
-            for i, good in enumerate(rows.ok.tolist())
-        ]
-
-    @staticmethod
-    def _tilts_of(indices: list[int], axes: list) -> Callable[[Sequence], list]:
-        def decode(datas: Sequence) -> list[tuple | None]:
+    def _tilts_of(indices: list[int], axes: list) -> Callable[[Sequence], TiltRows]:
+        def decode(datas: Sequence) -> TiltRows:
             ok, stamps, tilts = imu_tilt_arrays(datas, axes)
-            stamps, tilts = stamps.tolist(), tilts.tolist()
-            return [(stamps[i], list(zip(indices, tilts[i]))) if good else None for i, good in enumerate(ok.tolist())]
+            return TiltRows(ok, stamps, np.asarray(tilts, dtype=float).reshape(len(datas), len(axes)), indices)
 
         return decode

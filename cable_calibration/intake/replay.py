@@ -2,24 +2,25 @@
 
 Messages are read in the order they were written, chunk by chunk, decoded (a chunk's at once
 where they share a layout: :mod:`.batch_decode`), routed (:mod:`.router`) into a
-:class:`calibrator.Calibrator`; identifications run when the schedule says so (stamp time),
-and once more at the end of the bag if poses came since the last one.
+:class:`calibrator.Calibrator` as arrays where the loop only stores them (:mod:`.chunk_feed`);
+identifications run when the schedule says so (stamp time), and once more at the end of the
+bag if poses came since the last one.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import Callable
 
-from msg_adapters.cdr import DECODERS, CdrError
+from msg_adapters.cdr import DECODERS
 
 from ..io.bag_reader import check_topics, read_batches
 from ..io.settings import Settings
 from ..online.acceptance import Decision
 from ..online.calibrator import Calibrator
 from ..online.loop_types import Event
-from .batch_decode import BatchDecoder
+from .chunk_feed import ChunkFeed
 from .router import MessageRouter
 
 
@@ -51,17 +52,17 @@ def replay(
     wanted = router.topics()
     topics = check_topics(bag, wanted)
     total = sum(topics[t].message_count for t in wanted)
-    decoders = {topic: DECODERS[type_name] for topic, type_name in wanted.items()}
-    batches = BatchDecoder(router)
+    feed = ChunkFeed(router, {topic: DECODERS[type_name] for topic, type_name in wanted.items()})
     out = ReplayResult(calibrator, router)
     for batch in read_batches(bag, wanted):
-        for topic in _chunk(batch, batches, decoders, out):
+        before = out.messages
+        for taken in feed.feed(batch):
             if calibrator.events:
                 out.events += calibrator.take_events()
-            if topic == router.length_topic and calibrator.due():
+            if calibrator.due():
                 _identify(out)
-            if progress is not None and out.messages % progress_every == 0:
-                progress(out.messages, total, out)
+            _count(out, before + taken, progress, progress_every, total)
+        _count(out, before + len(batch), progress, progress_every, total)
     calibrator.flush()
     out.events += calibrator.take_events()
     if calibrator.due(ignore_period=True):
@@ -69,42 +70,11 @@ def replay(
     return out
 
 
-def _chunk(batch: list, batches: BatchDecoder, decoders: dict, out: ReplayResult) -> Iterator[str]:
-    """Feeds a chunk's messages to the router in order, yielding each one's topic once it is
-    taken (for the schedule's question; "" for one taken before, with a span). A cable-length
-    message in the arrays starts a span of them the calibrator takes at once as far as they
-    only extend the dwell in course (:meth:`.router.MessageRouter.take_quiet_lengths`); the
-    span's other messages are then passed over. The other topics' messages between them meet
-    the same extractor state as one by one: what they touch (their own streams, the open
-    dwell's start) the span does not change, and no pose can be completed in it."""
-    router = out.router
-    samples, rows = batches.decode(batch)
-    j = taken = 0  # cable-length messages seen; how many of them are in
-    for (topic, _, data), sample in zip(batch, samples):
-        out.messages += 1
-        if topic == router.length_topic and rows is not None:
-            j += 1
-            if j <= taken:
-                yield ""  # taken with the span: nothing to ask
-                continue
-            if sample is not None:
-                end = rows.held_to[j - 1]
-                efforts = None if rows.efforts is None else rows.efforts[j - 1 : end]
-                n = router.take_quiet_lengths(rows.stamps[j - 1 : end], rows.lengths[j - 1 : end], efforts)
-                if n:
-                    taken = j - 1 + n
-                    yield topic
-                    continue
-        if sample is not None:
-            router.take(topic, sample)
-        else:  # the one-message path: another layout, or a message to judge
-            try:
-                msg = decoders[topic](data)
-            except CdrError:
-                router.reject(topic, "decode_error")
-                continue
-            router.handle(topic, msg)
-        yield topic
+def _count(out: ReplayResult, messages: int, progress: Callable | None, every: int, total: int) -> None:
+    """``messages`` read so far; ``progress`` called when they pass a multiple of ``every``."""
+    done, out.messages = out.messages, messages
+    if progress is not None and done // every < messages // every:
+        progress(messages, total, out)
 
 
 def _identify(out: ReplayResult) -> None:

@@ -35,9 +35,8 @@ from ..model.measurement import Observations
 from ..model.sensors import SensorSet, default_sensors
 from ..setting import setting
 from .dwell_noise import NoisePool, dwell_sigma, lag_sums
+from .rest_arrays import PRUNE_ABOVE, SUSPECTS_FOR_MOTION, ArrayIntake
 from .stamp_gate import StampGate
-
-SUSPECTS_FOR_MOTION = 3  # consecutive off-mean length samples that mean the robot moves
 
 
 @dataclass(frozen=True)
@@ -184,12 +183,13 @@ def _robust_mean(values: np.ndarray, noise: float, threshold: float, resolution:
     return mean, np.sqrt(var), count, mad, keep
 
 
-class RestPoseExtractor:
+class RestPoseExtractor(ArrayIntake):
     """Streaming dwell detector of a robot measured by ``sensors`` (default: six cables and
     two inclinometers). Feed it with :meth:`add_lengths` and :meth:`add_sample` (stream k of
     :attr:`~..model.sensors.SensorSet.streams`); each returns the rest poses that sample
-    completed. :attr:`counts` tallies dwells found, kept and rejected (by reason) and
-    samples dropped (by reason)."""
+    completed; or with arrays where one by one they would only be stored
+    (:class:`~.rest_arrays.ArrayIntake`). :attr:`counts` tallies dwells found, kept and
+    rejected (by reason) and samples dropped (by reason)."""
 
     def __init__(self, settings: RestSettings = RestSettings(), sensors: SensorSet | None = None):
         self.settings = settings
@@ -246,51 +246,6 @@ class RestPoseExtractor:
             return self._take_sample(stream, stamp, value)
         return [pose for t, a in self._count(*gated) for pose in self._take_sample(stream, t, a)]
 
-    def quiet_lengths(self, stamps: np.ndarray, lengths: np.ndarray) -> int:
-        """How many of the leading cable-length samples (stamps (N,) s, lengths (N, m) m) only
-        extend the dwell in course: each passes the stamp gate at once, is within
-        ``length_tolerance`` of the run's mean so far and ends nothing, no dwell waits to be
-        finished and no spike is held. They can be taken at once (:meth:`take_quiet_lengths`),
-        and the rest one by one, with the very poses that one by one would give."""
-        run, gate = self._run, self._length_gate
-        if run is None or self._pending or self._suspects or gate.last != self._last_length:
-            return 0
-        n = gate.passing(stamps[: self.settings.max_samples - len(run.lengths)])
-        return self._first_off_mean(lengths[:n]) if n else 0
-
-    def _first_off_mean(self, lengths: np.ndarray) -> int:
-        """The index of the first of ``lengths`` (n, m) off the open run's mean as each would
-        find it (the mean over the run and the samples before it), or n. The running sums add
-        one sample at a time, as :meth:`_append` does (``np.add.accumulate`` is sequential),
-        so each mean is the one-by-one path's to the last bit. Blocks of growing size: a run
-        that ends early costs little."""
-        total, count, start, size = self._sum, len(self._run.lengths), 0, 16
-        tolerance = self.settings.length_tolerance
-        while start < len(lengths):
-            block = lengths[start : start + size]
-            sums = np.add.accumulate(np.vstack([total, block[:-1]]))  # the sum before each sample
-            counts = np.arange(count + start, count + start + len(block), dtype=float)
-            # (a NaN compares False: in tolerance, as one by one)
-            off = np.abs(block - sums / counts[:, None]).max(axis=1) > tolerance
-            if off.any():
-                return start + int(np.argmax(off))
-            total = sums[-1] + block[-1]
-            start, size = start + len(block), 2 * size
-        return len(lengths)
-
-    def take_quiet_lengths(self, stamps: np.ndarray, lengths: np.ndarray, efforts: np.ndarray | None = None) -> None:
-        """Samples that :meth:`quiet_lengths` counted as quiet (or fewer of its first), taken
-        at once: the same state as :meth:`add_lengths` of each in turn (which would return no
-        pose). ``efforts`` (N, m) newtons or None."""
-        run = self._run
-        self._length_gate.take_passing(stamps)
-        self._sum = np.add.accumulate(np.vstack([self._sum, lengths]))[-1]
-        times = stamps.tolist()
-        run.stamps += times
-        run.lengths += list(lengths)
-        run.efforts += [None] * len(times) if efforts is None else list(efforts)
-        run.end = self._last_length = times[-1]
-
     def _count(self, passed: list[tuple], outliers: int, duplicate: bool) -> list[tuple]:
         if duplicate:
             self.counts["sample_duplicate_stamp"] += 1
@@ -338,16 +293,19 @@ class RestPoseExtractor:
 
     def _append(self, stamp: float, payload) -> None:
         lengths, efforts = payload
-        run = self._run
-        if run is None:
-            run = self._run = _Dwell(start=stamp, end=stamp, epoch=self._length_epoch)
-            self._sum = np.zeros(self.n_cables)
+        run = self._run if self._run is not None else self._start_run(stamp)
         run.end = stamp
         if len(run.lengths) < self.settings.max_samples:
             run.stamps.append(stamp)
             run.lengths.append(lengths)
             run.efforts.append(efforts)
             self._sum += lengths
+
+    def _start_run(self, stamp: float) -> _Dwell:
+        """A new run of cable-length samples from ``stamp`` (s), empty."""
+        self._run = _Dwell(start=stamp, end=stamp, epoch=self._length_epoch)
+        self._sum = np.zeros(self.n_cables)
+        return self._run
 
     def _take_sample(self, stream: int, stamp: float, value) -> list[RestPose]:
         last = self._last_sample[stream]
@@ -362,7 +320,7 @@ class RestPoseExtractor:
         self._samples[stream].append((self._stream_epoch[stream], stamp, value))
         if self._pending and self._last_length is not None:
             done += self._finish_ready(self._last_length)
-        if len(self._samples[stream]) > 256:  # pruning every sample costs more than it saves
+        if len(self._samples[stream]) > PRUNE_ABOVE:
             self._prune()
         return done
 
