@@ -169,6 +169,8 @@ STAGES = {  # stage: the methods whose time is its (each call's own time, its in
         (RestPoseExtractor, "quiet_lengths"),
         (RestPoseExtractor, "take_quiet_lengths"),
         (RestPoseExtractor, "add_sample"),
+        (RestPoseExtractor, "quiet_samples"),
+        (RestPoseExtractor, "take_quiet_samples"),
         (RestPoseExtractor, "flush"),
     ],
     "pose entry and window": [(Calibrator, "_offer")],

@@ -1,8 +1,9 @@
-"""The dwell extractor's batch entry point (``quiet_lengths`` / ``take_quiet_lengths``: cable
-lengths as arrays, the spans that only extend a dwell taken at once) gives the one-by-one
-path's rest poses to the last bit, at the same samples, with the same counts: on the bundled
-recordings and on the edge cases (a dwell split across batches, stamps going backwards, a
-repeated stamp, NaN, a gap, spikes, the sample cap, a batch of one)."""
+"""The dwell extractor's array entry points (online/rest_arrays: cable lengths that extend a
+dwell or are a move, and the other streams' samples while no dwell waits, taken at once)
+give the one-by-one path's rest poses to the last bit, at the same samples, with the same
+counts: on the bundled recordings and on the edge cases (a dwell split across batches, stamps
+going backwards, a repeated stamp, NaN, a gap, spikes, the same of a tilt stream, the sample
+cap, a batch of one)."""
 
 from dataclasses import fields
 from pathlib import Path
@@ -35,11 +36,13 @@ def _one_by_one(extractor: RestPoseExtractor, events: list[tuple]) -> list[tuple
     return out + [(len(events), p) for p in extractor.flush()]
 
 
-def _batched(extractor: RestPoseExtractor, events: list[tuple], size: int) -> tuple[list[tuple], int]:
-    """As :func:`_one_by_one`, the events in batches of ``size`` as replay takes a chunk: at a
-    cable sample not taken yet, the quiet ones from it on in the batch are taken at once, the
-    others one by one; also how many were taken at once."""
-    out, quiet = [], 0
+def _batched(extractor: RestPoseExtractor, events: list[tuple], size: int) -> tuple[list[tuple], int, int]:
+    """As :func:`_one_by_one`, the events in batches of ``size`` as replay takes a chunk
+    (intake/chunk_feed): at a cable sample not taken yet, the other streams' samples before
+    it are taken at once per stream as far as they can, the rest one by one in order; then
+    the cable samples from it on in the batch that extend the dwell or are a move are taken at
+    once, else it goes alone. Also how many cable and other samples were taken at once."""
+    out, quiet, stored = [], 0, 0
     for start in range(0, len(events), size):
         part = events[start : start + size]
         cables = [e for e in part if e[0] == "l"]
@@ -47,22 +50,43 @@ def _batched(extractor: RestPoseExtractor, events: list[tuple], size: int) -> tu
         lengths = np.array([e[2] for e in cables]).reshape(len(cables), extractor.n_cables)
         efforts = [e[3] for e in cables]
         j = taken = 0
+        held: list[tuple] = []  # (event index, stream, stamp, value) not taken yet
         for i, event in enumerate(part, start):
-            if event[0] == "l":
-                j += 1
-                if j <= taken:
-                    continue
-                n = extractor.quiet_lengths(stamps[j - 1 :], lengths[j - 1 :])
-                if n:
-                    extractor.take_quiet_lengths(
-                        stamps[j - 1 : j - 1 + n], lengths[j - 1 : j - 1 + n], efforts[j - 1 : j - 1 + n]
-                    )
-                    taken, quiet = j - 1 + n, quiet + n
-                    continue
-                out += [(i, p) for p in extractor.add_lengths(*event[1:])]
-            else:
-                out += [(i, p) for k, value in event[2] for p in extractor.add_sample(k, event[1], value)]
-    return out + [(len(events), p) for p in extractor.flush()], quiet
+            if event[0] == "s":
+                held += [(i, k, event[1], value) for k, value in event[2]]
+                continue
+            j += 1
+            if j <= taken:
+                continue
+            stored += _take_held(extractor, held, out)
+            held = []
+            n = extractor.quiet_lengths(stamps[j - 1 :], lengths[j - 1 :])
+            if n:
+                extractor.take_quiet_lengths(
+                    stamps[j - 1 : j - 1 + n], lengths[j - 1 : j - 1 + n], efforts[j - 1 : j - 1 + n]
+                )
+                taken, quiet = j - 1 + n, quiet + n
+                continue
+            out += [(i, p) for p in extractor.add_lengths(*event[1:])]
+        stored += _take_held(extractor, held, out)
+    return out + [(len(events), p) for p in extractor.flush()], quiet, stored
+
+
+def _take_held(extractor: RestPoseExtractor, held: list[tuple], out: list) -> int:
+    """The held samples: per stream the leading ones at once as far as they can be, the rest
+    one by one in their order (their poses onto ``out``); how many went at once."""
+    alone, stored = [], 0
+    for k in sorted({k for _, k, _, _ in held}):
+        mine = [h for h in held if h[1] == k]
+        stamps = np.array([h[2] for h in mine])
+        n = extractor.quiet_samples(k, stamps)
+        if n:
+            extractor.take_quiet_samples(k, stamps[:n], np.array([h[3] for h in mine[:n]]))
+        alone += mine[n:]
+        stored += n
+    for i, k, stamp, value in sorted(alone, key=lambda h: h[0]):
+        out += [(i, p) for p in extractor.add_sample(k, stamp, value)]
+    return stored
 
 
 def _bits(value):
@@ -71,15 +95,18 @@ def _bits(value):
     return value if value is None or isinstance(value, int) else float(value).hex()
 
 
-def _assert_same(events: list[tuple], make, sizes=(1, 7, 64, 100_000)) -> list[int]:
+def _assert_same(events: list[tuple], make, sizes=(1, 7, 64, 100_000), stored: list | None = None) -> list[int]:
     """The batched path's poses, counts and stamps equal the one-by-one path's for each batch
-    size; how many samples each size took at once."""
+    size; how many cable samples each size took at once (and onto ``stored`` how many of the
+    other streams')."""
     reference = make()
     expected = _one_by_one(reference, events)
     taken = []
     for size in sizes:
         extractor = make()
-        got, quiet = _batched(extractor, events, size)
+        got, quiet, at_once = _batched(extractor, events, size)
+        if stored is not None:
+            stored.append(at_once)
         assert [i for i, _ in got] == [i for i, _ in expected], f"batch size {size}"
         for (_, a), (_, b) in zip(got, expected):
             for f in fields(a):
@@ -105,9 +132,14 @@ def _bag_events(robot: str) -> tuple[list[tuple], MessageRouter]:
 def test_the_bundled_recordings_give_the_same_poses_in_batches(robot):
     events, router = _bag_events(robot)
     cal = router.calibrator
-    taken = _assert_same(events, lambda: RestPoseExtractor(cal.config.rest, cal.sensors), sizes=(13, 4000))
+    stored: list[int] = []
+    taken = _assert_same(
+        events, lambda: RestPoseExtractor(cal.config.rest, cal.sensors), sizes=(13, 4000), stored=stored
+    )
     cables = sum(e[0] == "l" for e in events)
     assert min(taken) > 0.3 * cables  # the dwells' samples mostly go at once, or this test proves little
+    assert taken[-1] > 0.95 * cables  # in large batches the moves' samples too
+    assert stored[-1] > 0.9 * sum(len(e[2]) for e in events if e[0] == "s")  # and the other streams'
 
 
 def _stream(rng, segments, rate=100.0, tilt_rate=80.0, efforts=False) -> list[tuple]:
@@ -154,14 +186,37 @@ EDITS = {
     "a spike": lambda ev, rows: _set(ev, rows[200], lengths=ev[rows[200]][2] + 1e-3),
     "two spikes": lambda ev, rows: [_set(ev, r, lengths=ev[r][2] + 1e-3) for r in rows[200:202]],
     "a gap": lambda ev, rows: [ev.__setitem__(r, ("s", ev[r][1], [])) for r in rows[180:220]],
+    "a tilt glitch in the past": lambda ev, _: _tilt(ev, 300, stamp=-50.0),
+    "a tilt glitch far ahead": lambda ev, _: _tilt(ev, 300, stamp=2.0**31 - 1),
+    "a repeated tilt stamp": lambda ev, _: _tilt(ev, 300, stamp=_tilts(ev)[299][1]),
+    "a NaN tilt": lambda ev, _: _tilt(ev, 300, value=np.nan),
+    "a tilt stream pausing": lambda ev, _: [ev.__setitem__(i, ("s", ev[i][1], [])) for i in _tilt_rows(ev)[250:350]],
 }
+
+
+def _tilt_rows(events) -> list[int]:
+    return [i for i, e in enumerate(events) if e[0] == "s" and e[2] and e[2][0][0] == 0]
+
+
+def _tilts(events) -> list[tuple]:
+    return [events[i] for i in _tilt_rows(events)]
+
+
+def _tilt(events, n, stamp=None, value=None):
+    """The ``n``-th sample of the first inclinometer given another stamp or value."""
+    i = _tilt_rows(events)[n]
+    _, t, [(k, v)] = events[i]
+    events[i] = ("s", t if stamp is None else stamp, [(k, v if value is None else value)])
 
 
 @pytest.mark.parametrize("edit", list(EDITS))
 def test_edge_cases_give_the_same_poses_in_batches(rng, edit):
     events = _edited(_stream(rng, SEGMENTS), EDITS[edit])
-    taken = _assert_same(events, lambda: RestPoseExtractor(RestSettings(), SENSORS))
+    stored: list[int] = []
+    taken = _assert_same(events, lambda: RestPoseExtractor(RestSettings(), SENSORS), stored=stored)
     assert min(taken) > 100
+    assert taken[-1] > 0.9 * len(_cable_rows(events))  # the moves' samples too
+    assert stored[-1] > 0.7 * sum(len(e[2]) for e in events if e[0] == "s")  # and the tilts
 
 
 def test_a_recording_played_twice_and_tensions_give_the_same_poses_in_batches(rng):
@@ -188,4 +243,5 @@ def _replayed(robot: str):
 def test_replay_with_the_quiet_spans_at_once_is_the_replay_one_by_one(monkeypatch):
     at_once = _replayed("paper")
     monkeypatch.setattr(MessageRouter, "take_quiet_lengths", lambda *_: 0)
+    monkeypatch.setattr(MessageRouter, "take_quiet_tilts", lambda *_: 0)
     assert _replayed("paper") == at_once
