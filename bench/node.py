@@ -18,9 +18,10 @@ schedule's question; identifications off) per second of 100 Hz data on three top
 decoding the same messages (target: within 1.5x); ``growth``, its cost per message in the
 first and the last five minutes of an hour of stamp time (no cost that grows with the
 window or the history); ``node_cpu``, the node process's CPU time per second of the same
-data published at 100 Hz, above its idle.
+data published at 100 Hz, above its idle; ``batches`` (not by default), the subscription
+path with the messages buffered and fed in batches through replay's array path.
 
-Usage: python bench/node.py [--parts rates hour latency cpu growth node_cpu] [--rates 200 500 1000]
+Usage: python bench/node.py [--parts rates hour latency cpu growth node_cpu batches] [--rates 200 500 1000]
 [--seconds 20] [--hour-rate 20] [--calls 8]
 """
 
@@ -42,6 +43,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 
 from cable_calibration.errors import CalibrationError
+from cable_calibration.intake.chunk_feed import ChunkFeed
 from cable_calibration.intake.known_layouts import KnownLayouts
 from cable_calibration.intake.replay import replay
 from cable_calibration.intake.router import MessageRouter
@@ -394,6 +396,33 @@ def cpu(rec) -> None:
     stage_table(msgs, seconds, t_decode)
 
 
+def batches(rec) -> None:
+    """The subscription path one message at a time against the same messages buffered and
+    fed in batches of N in arrival order through replay's array path (intake/chunk_feed),
+    the events and the schedule's question after each cable-length step: whether buffering
+    in the node pays, and the latency it would add (N messages at 300 per second)."""
+    msgs = stamped_messages(rec, 0.0)
+    seconds = msgs[-1][1] - msgs[0][1]
+    path = SubscriptionPath(Settings.from_file(CONFIG))
+    t_one, _ = cpu_of(lambda: path.feed(msgs))
+    line = [f"one by one {t_one * 1e3 / seconds:.1f}"]
+    for size in (8, 16, 32, 64, 128):
+        path = SubscriptionPath(Settings.from_file(CONFIG))
+        feed = ChunkFeed(path.router, {t: DECODERS[name] for t, name in path.router.topics().items()})
+        batch = [(TOPICS[k], 0, data) for k, _, data in msgs]
+
+        def fed(calibrator=path.calibrator, feed=feed, batch=batch, size=size):
+            for i in range(0, len(batch), size):
+                for _ in feed.feed(batch[i : i + size]):
+                    if calibrator.events:
+                        calibrator.take_events()
+                    calibrator.due()
+
+        t_batched, _ = cpu_of(fed)
+        line.append(f"{size} ({size / 300 * 1e3:.0f} ms) {t_batched * 1e3 / seconds:.1f}")
+    print(f"\nsubscription path, ms CPU per second of data, messages in batches of N (latency): {'; '.join(line)}")
+
+
 def growth(rec) -> None:
     """The subscription path's cost per message over an hour of stamp time (the recording
     repeated, its stamps moved on each time): the first and the last five minutes."""
@@ -533,7 +562,7 @@ def main() -> None:
     parser.add_argument(
         "--parts",
         nargs="+",
-        choices=["rates", "hour", "latency", "cpu", "growth", "node_cpu"],
+        choices=["rates", "hour", "latency", "cpu", "growth", "node_cpu", "batches"],
         default=["rates", "hour", "latency", "cpu", "growth", "node_cpu"],
     )
     parser.add_argument("--rates", type=float, nargs="+", default=[200.0, 500.0, 1000.0])
@@ -561,6 +590,8 @@ def main() -> None:
             cpu(rec)
         if "growth" in args.parts:
             growth(rec)
+        if "batches" in args.parts:
+            batches(rec)
         if "node_cpu" in args.parts:
             node_cpu(bench, args, rec, Path(tmp))
     sys.stdout.flush()
