@@ -157,7 +157,9 @@ class ArrayIntake:
         """Samples that :meth:`quiet_samples` counted (or fewer of its first), ``values`` (N,)
         one channel each (an inclinometer's tilt, radians): stored as :meth:`add_sample` of
         each in turn would (which would return no pose). The buffer is pruned once at the end
-        rather than at each sample: what a prune drops, no dwell open or to come uses."""
+        rather than at each sample: what a prune drops (samples before every open or waiting
+        dwell's start) no later dwell uses, unless the cable stream jumps back in time while
+        this stream does not (then one by one, too, depends on when its prunes fell)."""
         self._stream_gates[stream].take_passing(stamps)
         times = stamps.tolist()
         buffer = self._samples[stream]
