@@ -117,14 +117,10 @@ class MessageRouter:
     def take_quiet_tilts(self, topic: str, stamps: np.ndarray, tilts: np.ndarray, streams: list[int]) -> int:
         """Accepted messages of ``topic`` as arrays (stamps (N,) s, tilts (N, c) rad, column j
         of the stream ``streams[j]``), taken at once as far as the dwell extractor only stores
-        them (:meth:`~..online.rest_arrays.ArrayIntake.quiet_samples`: none completes a pose);
-        how many were taken."""
-        extractor = self.calibrator.extractor
-        n = min(extractor.quiet_samples(k, stamps) for k in streams)
-        if n:
-            for j, k in enumerate(streams):
-                extractor.take_quiet_samples(k, stamps[:n], tilts[:n, j])
-            self.accepted[topic] += n
+        them (:meth:`~..online.calibrator.Calibrator.add_quiet_samples`: none completes a
+        pose); how many were taken."""
+        n = self.calibrator.add_quiet_samples(streams, stamps, tilts)
+        self.accepted[topic] += n
         return n
 
     def take_readings(self, topic: str, stamp: float, readings: list[tuple[int, object]]) -> list[RestPose]:

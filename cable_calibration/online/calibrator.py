@@ -139,6 +139,16 @@ class Calibrator:
         due = stamps - self._last_run >= self.period
         return int(np.argmax(due)) + 1 if due.any() else len(stamps)
 
+    def add_quiet_samples(self, streams: list[int], stamps: np.ndarray, values: np.ndarray) -> int:
+        """Samples of the sensors' ``streams`` (column j of ``values`` (N, c) that of stream
+        ``streams[j]``, stamps (N,) s) taken at once as far as the dwell extractor only stores
+        them (:meth:`~.rest_arrays.ArrayIntake.quiet_samples`: none completes a pose); how many
+        were taken. The same as :meth:`add_sample` of each of them in turn; the others are for that."""
+        n = min(self.extractor.quiet_samples(k, stamps) for k in streams)
+        for j, k in enumerate(streams if n else ()):
+            self.extractor.take_quiet_samples(k, stamps[:n], values[:n, j])
+        return n
+
     def add_sample(self, stream: int, stamp: float, value) -> list[RestPose]:
         """A sample of the sensors' stream ``stream`` (:attr:`~..model.sensors.SensorSet.streams`:
         e.g. an inclinometer's tilt, radians); returns the rest poses it completed."""
