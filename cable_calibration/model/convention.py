@@ -23,6 +23,7 @@ plane is the plane of a1, a3 and a5, and B's that of b1, b3 and b5 (x toward b3)
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -97,16 +98,16 @@ class FrameConvention:
 
     def fixed(self, layout: Layout = SIX_CABLES) -> np.ndarray:
         """Indices (into ``layout``'s vector) of the parameters this convention holds fixed:
-        one per free gauge direction of ``layout``'s sensors (7 with two inclinometers)."""
-        self.check(layout.n_cables, layout)
-        start = {"a": layout.base.start, "b": layout.platform.start}
-        coords = [self._coordinates(d) for d in layout.free_gauge]
-        return np.array([start[frame] + 3 * point + axis for frame, point, axis in coords], dtype=int)
+        one per free gauge direction of ``layout``'s sensors (7 with two inclinometers).
+        Computed once per convention and layout (both frozen): a read-only array."""
+        return _indices(self, layout)[0]
 
     def free(self, layout: Layout = SIX_CABLES) -> np.ndarray:
         """Indices of the parameters identified under this convention: every one but the
-        fixed (40 for the paper's robot: 36 geometric quantities and bias1 bias2 scale1 scale2)."""
-        return np.setdiff1d(np.arange(layout.n_params), self.fixed(layout))
+        fixed (40 for the paper's robot: 36 geometric quantities and bias1 bias2 scale1 scale2).
+        Computed once per convention and layout (the loop asks at every rest pose): a
+        read-only array."""
+        return _indices(self, layout)[1]
 
     @property
     def fixed_indices(self) -> np.ndarray:
@@ -230,3 +231,16 @@ def to_convention(geometry: Geometry, convention: FrameConvention = FrameConvent
         for sensor, values in zip(geometry.sensors.others, geometry.sensor_values)
     )
     return geometry.replace(base=base, platform=platform, pulley_axes=axes, sensor_values=own)
+
+
+@lru_cache(maxsize=64)
+def _indices(convention: FrameConvention, layout: Layout) -> tuple[np.ndarray, np.ndarray]:
+    """The fixed and free indices of ``convention`` on ``layout`` (see :meth:`FrameConvention.fixed`
+    and :meth:`FrameConvention.free`), read-only so that no caller can change the cached copies."""
+    convention.check(layout.n_cables, layout)
+    start = {"a": layout.base.start, "b": layout.platform.start}
+    coords = [convention._coordinates(d) for d in layout.free_gauge]
+    fixed = np.array([start[frame] + 3 * point + axis for frame, point, axis in coords], dtype=int)
+    free = np.setdiff1d(np.arange(layout.n_params), fixed)
+    fixed.flags.writeable = free.flags.writeable = False
+    return fixed, free

@@ -34,7 +34,8 @@ import numpy as np
 from ..model.measurement import Observations
 from ..model.sensors import SensorSet, default_sensors
 from ..setting import setting
-from .dwell_noise import NoisePool, dwell_sigma, lag_sums
+from .dwell_average import robust_mean
+from .dwell_noise import NoisePool, dwell_sigmas, lag_sums
 from .stamp_gate import StampGate
 
 SUSPECTS_FOR_MOTION = 3  # consecutive off-mean length samples that mean the robot moves
@@ -151,39 +152,6 @@ class _Dwell:
     efforts: list = field(default_factory=list)  # per sample: (m,) newtons or None
 
 
-QUANTIZED_SHARE = 0.25  # a column with fewer distinct values than this share of its samples is counted
-
-
-def _apparent_counts(values: np.ndarray) -> np.ndarray:
-    """Per column of ``values`` (n, k): the smallest spacing between its distinct values when
-    they are few (counted readings), else 0."""
-    out = np.zeros(values.shape[1])
-    for c in range(values.shape[1]):
-        distinct = np.unique(values[:, c])
-        if 1 < len(distinct) <= QUANTIZED_SHARE * len(values):
-            out[c] = float(np.min(np.diff(distinct)))
-    return out
-
-
-def _robust_mean(values: np.ndarray, noise: float, threshold: float, resolution: float = 0.0):
-    """Mean, spread, kept count, MAD and kept mask of ``values`` (n, k) per column after
-    dropping samples more than ``threshold`` robust deviations from the median (scale floored
-    at half the noise, and at one count of ``resolution``: counted readings at rest mostly
-    repeat one count, MAD 0, and the neighbouring count is not an outlier). Where the count
-    is not configured but a column takes few distinct values, their smallest spacing (the
-    count the readings show) floors the scale the same way."""
-    median = np.median(values, axis=0)
-    mad = 1.4826 * np.median(np.abs(values - median), axis=0)
-    scale = np.maximum(mad, max(0.5 * noise, resolution))
-    if resolution <= 0.0 and values.ndim == 2:
-        scale = np.maximum(scale, _apparent_counts(values))
-    keep = np.abs(values - median) <= threshold * scale
-    count = keep.sum(axis=0)
-    mean = np.where(count > 0, np.sum(np.where(keep, values, 0.0), axis=0) / np.maximum(count, 1), median)
-    var = np.sum(np.where(keep, (values - mean) ** 2, 0.0), axis=0) / np.maximum(count - 1, 1)
-    return mean, np.sqrt(var), count, mad, keep
-
-
 class RestPoseExtractor:
     """Streaming dwell detector of a robot measured by ``sensors`` (default: six cables and
     two inclinometers). Feed it with :meth:`add_lengths` and :meth:`add_sample` (stream k of
@@ -214,8 +182,8 @@ class RestPoseExtractor:
         # Stamp glitches are told from jumps per stream before anything else sees them.
         self._length_gate = StampGate(settings.max_gap)
         self._stream_gates = [StampGate(settings.max_gap) for _ in range(k)]
-        # Pooled lag sums of each row over its dwells: the cables, then the streams' channels.
-        self._pools = [NoisePool() for _ in range(self.sensors.rows)]
+        # Pooled lag sums of each row over its dwells: the cables', then each stream's channels'.
+        self._pools = [NoisePool(self.n_cables)] + [NoisePool(len(stream.rows)) for stream, _ in self.streams]
 
     @property
     def stamp(self) -> float | None:
@@ -437,7 +405,7 @@ class RestPoseExtractor:
         stamps = np.asarray(dwell.stamps)
         span = (stamps >= dwell.start) & (stamps <= dwell.end)
         lengths = np.asarray(dwell.lengths)[span]
-        mean_l, _, count_l, _, keep_l = _robust_mean(lengths, cables.noise, s.outlier_threshold, cables.resolution)
+        mean_l, _, count_l, _, keep_l = robust_mean(lengths, cables.noise, s.outlier_threshold, cables.resolution)
         if np.any(count_l < (1 - s.max_outlier_fraction) * len(lengths)):
             return self._reject("too_many_outliers")
         averaged = []
@@ -449,17 +417,13 @@ class RestPoseExtractor:
         self.counts["dwells_kept"] += 1
         # Only a kept dwell enters the pools (a rejected one may be motion, not noise).
         sums = lag_sums(lengths, keep_l, mean_l, stamps[span])
-        m, pools = self.n_cables, self._pools
-        rows = self.sensors.rows
+        m, rows = self.n_cables, self.sensors.rows
         values, sigmas, counts = np.empty(rows), np.empty(rows), np.empty(rows, dtype=int)
         values[:m], counts[:m] = mean_l, int(count_l.min())
-        sigmas[:m] = [dwell_sigma(pools[c], cables.noise, *(x[c] for x in sums), cables.resolution) for c in range(m)]
-        for (stream, where), (mean, count, stream_sums) in zip(self.streams, averaged):
-            channels = np.arange(rows)[where]
+        sigmas[:m] = dwell_sigmas(self._pools[0], cables.noise, sums, cables.resolution)
+        for (stream, where), pool, (mean, count, stream_sums) in zip(self.streams, self._pools[1:], averaged):
             values[where], counts[where] = mean, count
-            sigmas[where] = [
-                dwell_sigma(pools[r], stream.noise, *(x[c] for x in stream_sums)) for c, r in enumerate(channels)
-            ]
+            sigmas[where] = dwell_sigmas(pool, stream.noise, stream_sums)
         efforts = [e for e, inside in zip(dwell.efforts, span) if inside and e is not None]
         # The tension of a dwell: the mean of its samples' efforts, if every sample had them.
         tensions = np.mean(efforts, axis=0) if efforts and len(efforts) == int(span.sum()) else None
@@ -482,7 +446,7 @@ class RestPoseExtractor:
             return f"{stream.name}_silent"
         times, values = samples[:, 0], samples[:, 1:]
         values, reading_of = stream.around_first(values)  # angles, rotations: from the first (none split at a wrap)
-        mean, _, count, mad, keep = _robust_mean(values, stream.noise, s.outlier_threshold)
+        mean, _, count, mad, keep = robust_mean(values, stream.noise, s.outlier_threshold)
         if np.any(mad > stream.max_spread):
             return stream.unsteady
         if np.any(count < (1 - s.max_outlier_fraction) * len(values)):

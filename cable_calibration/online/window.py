@@ -66,6 +66,7 @@ class PoseWindow:
         self.max_age = max_age
         self.ridge = ridge
         self.entries: list[WindowEntry] = []  # change it only through the methods (they keep the count)
+        self._spans = np.zeros((0, 2))  # (N, 2) each member's dwell start and end (s), kept with the entries
         self._fitted: frozenset[tuple[float, float]] = frozenset()
         self._unseen = 0  # members whose key is not in _fitted
 
@@ -94,45 +95,52 @@ class PoseWindow:
     def retain(self, keep) -> int:
         """Keep the members for which ``keep(entry)`` is true, in their order; returns how
         many left."""
-        kept = [e for e in self.entries if keep(e)]
-        left = len(self.entries) - len(kept)
+        kept = np.array([bool(keep(e)) for e in self.entries], dtype=bool)
+        left = len(self.entries) - int(kept.sum())
         if left:
-            self.entries = kept
-            self._unseen = sum(self.is_unseen(e) for e in kept)
+            self.entries = [e for e, k in zip(self.entries, kept) if k]
+            self._spans = self._spans[kept]
+            self._unseen = sum(self.is_unseen(e) for e in self.entries)
         return left
 
     def clear(self) -> None:
         self.entries = []
+        self._spans = np.zeros((0, 2))
         self._unseen = 0
 
     def age_out(self, now: float) -> int:
         """Drop poses whose dwell ended more than ``max_age`` seconds before ``now``."""
         return self.retain(lambda e: now - e.pose.end <= self.max_age)
 
-    def _information(self) -> np.ndarray:
-        f = np.array([e.factor for e in self.entries])
-        info = np.einsum("nki,nkj->ij", f, f)
+    def _information(self, members: np.ndarray) -> np.ndarray:
+        """The members' information ``sum F'F`` (P, P) of their factors ``members`` (N, R - 6,
+        P), with the ridge."""
+        flat = members.reshape(-1, members.shape[-1])
+        info = flat.T @ flat
         return info + np.eye(info.shape[0]) * self.ridge * max(np.trace(info) / info.shape[0], 1e-300)
 
     def is_duplicate(self, pose: RestPose) -> bool:
         """A pose whose dwell overlaps a member's in time is the same data again (a bag played
         in a loop, a replayed stream): the robot cannot rest in two places at once."""
-        return any(max(e.pose.start, pose.start) < min(e.pose.end, pose.end) for e in self.entries)
+        starts, ends = self._spans[:, 0], self._spans[:, 1]
+        return bool(np.any(np.maximum(starts, pose.start) < np.minimum(ends, pose.end)))
 
     def offer(self, entry: WindowEntry) -> tuple[bool, str]:
         """Offer a new pose; returns whether it entered and why (or why not)."""
         if self.is_duplicate(entry.pose):
             return False, "duplicate"
+        span = np.array([[entry.pose.start, entry.pose.end]])
         if len(self.entries) < self.size:
             self.entries.append(entry)
+            self._spans = np.vstack([self._spans, span])
             self._unseen += self.is_unseen(entry)
             return True, "added"
-        info = self._information()
+        members = np.array([e.factor for e in self.entries])  # (N, R - 6, P)
+        info = self._information(members)
         with_new = info + entry.factor.T @ entry.factor
         inv = np.linalg.inv(with_new)
-        members = np.array([e.factor for e in self.entries])  # (N, R - 6, P)
         # det(S + Fc'Fc - Fm'Fm) = det(S + Fc'Fc) det(I - Fm (S + Fc'Fc)^-1 Fm') (determinant lemma)
-        m = np.eye(members.shape[1]) - np.einsum("nki,ij,nlj->nkl", members, inv, members)
+        m = np.eye(members.shape[1]) - (members @ inv) @ members.transpose(0, 2, 1)
         sign, logdet_drop = np.linalg.slogdet(m)
         logdet_drop = np.where(sign > 0, logdet_drop, -np.inf)
         best = int(np.argmax(logdet_drop))
@@ -141,6 +149,7 @@ class PoseWindow:
             return False, "no_gain"
         self._unseen += self.is_unseen(entry) - self.is_unseen(self.entries[best])
         self.entries[best] = entry
+        self._spans[best] = span[0]
         return True, "exchanged"
 
     def observations(self) -> Observations:
