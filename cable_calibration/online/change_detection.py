@@ -216,6 +216,7 @@ class ChangeDetector:
         tail = 1.0 / (self.settings.false_alarm_poses * len(self.groups) * self.settings.memory)
         self.thresholds = np.array([chi2_distribution.isf(tail, g.size) for g in self.groups])
         self._naming = np.array([chi2_distribution.isf(NAMING_P / len(self.groups), g.size) for g in self.groups])
+        self._stacked = _StackedGroups(self.groups)
 
     def disarm(self) -> None:
         self._memory.clear()
@@ -284,18 +285,19 @@ class ChangeDetector:
 
     def _test(self) -> tuple[float, float, int]:
         """The largest statistic over change points (with ``min_poses`` after them) and
-        groups, as a multiple of its threshold; the statistic; the group."""
+        groups, as a multiple of its threshold; the statistic; the group (the first of equals;
+        (0, 0, 0) when none is positive)."""
         _, _, z, f = self._arrays(clip=True)
-        s, info, cross = self._suffix(f, z)
         n = len(z)
         valid = (n - np.arange(n)) >= self.settings.min_poses
-        best = (0.0, 0.0, 0)
-        for gi, group in enumerate(self.groups):
-            t = self._statistics(s[valid], info[valid], cross[valid], group.basis)
-            k = int(np.argmax(t))
-            if t[k] / self.thresholds[gi] > best[0]:
-                best = (float(t[k] / self.thresholds[gi]), float(t[k]), gi)
-        return best
+        t = self._stacked.statistics(f, z, self._sigma)[valid]  # (change points, groups)
+        k = np.argmax(t, axis=0)  # each group's change point
+        peak = t[k, np.arange(t.shape[1])]
+        ratio = np.where(np.isnan(peak), 0.0, peak / self.thresholds)  # a group whose T is undefined: no evidence
+        gi = int(np.argmax(ratio))
+        if not ratio[gi] > 0.0:
+            return 0.0, 0.0, 0
+        return float(ratio[gi]), float(peak[gi]), gi
 
     # --- naming --------------------------------------------------------------------------
     def _name(self, statistic: float, threshold: float) -> Change:
@@ -354,3 +356,39 @@ class ChangeDetector:
             out.append(GroupChange(self.groups[k], delta[at : at + width], std[at : at + width]))
             at += width
         return tuple(out)
+
+
+class _StackedGroups:
+    """Every group's statistic T at every change point in one pass (the test runs at every
+    rest pose): the groups' bases side by side, ``basis`` (P, D) with D the sum of their
+    sizes, and the groups of each size with their columns in it. A group's ``A``, ``C Sigma
+    C'`` and ``s`` are the diagonal blocks and the slices of the stacked ones, so the solves
+    run once per group size rather than once per group."""
+
+    def __init__(self, groups: tuple[ParameterGroup, ...]):
+        self.count = len(groups)
+        self.basis = np.hstack([g.basis for g in groups]) if groups else np.zeros((0, 0))
+        ends = np.cumsum([g.size for g in groups], dtype=int)
+        self.by_size = []  # (size, the groups' indices (G,), their columns in basis (G, size))
+        for size in sorted({g.size for g in groups}):
+            members = np.array([i for i, g in enumerate(groups) if g.size == size], dtype=int)
+            self.by_size.append((size, members, (ends[members] - size)[:, None] + np.arange(size)))
+
+    def statistics(self, f: np.ndarray, z: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+        """(N, groups) T of each group for each change point tau (the module docstring), of
+        the poses' factors ``f`` (N, R - 6, P) and residuals ``z`` (N, R - 6); ``sigma`` (P,
+        P) the covariance of the geometry tested against."""
+        fb = f @ self.basis  # (N, R - 6, D): each pose's factor over the groups' coordinates
+        fb_t = fb.transpose(0, 2, 1)
+        rev = lambda x: np.cumsum(x[::-1], axis=0)[::-1]  # noqa: E731  (suffix sums over k >= tau)
+        s = rev(np.einsum("nkd,nk->nd", fb, z))  # (N, D)
+        c = rev(fb_t @ f)  # (N, D, P)
+        cov = rev(fb_t @ fb) + c @ sigma @ c.transpose(0, 2, 1)  # (N, D, D): A + C Sigma C'
+        t = np.empty((len(z), self.count))
+        for size, members, columns in self.by_size:
+            block = cov[:, columns[:, :, None], columns[:, None, :]]  # (N, G, d, d)
+            trace = np.trace(block, axis1=2, axis2=3)
+            block = block + 1e-12 * np.maximum(trace, 1e-300)[..., None, None] * np.eye(size)  # one pose has rank 2
+            sg = s[:, columns]  # (N, G, d)
+            t[:, members] = np.einsum("ngi,ngi->ng", sg, np.linalg.solve(block, sg[..., None])[..., 0])
+        return t
