@@ -1,6 +1,6 @@
 """The standard deviation of a dwell mean, per stream (each cable, each inclinometer): the
 statistics of correlated (AR(1)) sensor noise and of counted (quantized) readings, for the
-dwells :mod:`.rest_poses` averages (:mod:`.dwell_average`), every channel of a stream at once.
+dwells :mod:`.rest_poses` averages (:mod:`.dwell_average`).
 
 Sensor noise is not white: inclinometers filter internally (AR(1)-like, correlation time
 0.1-1 s), and an encoder at rest reads the same count. For an AR(1) noise of lag-1
@@ -18,7 +18,7 @@ value at which the expected pooled sums, ``E[S0] = g0 sum_d A(phi, n_d)`` and ``
 sum_d B(phi, n_d)`` (:func:`_lag_moments`), have the observed ratio. ``phi`` is kept in
 ``[0, PHI_MAX]`` and is 0 (white) while fewer than ``MIN_POOLED_PAIRS`` pairs are pooled.
 The dwell mean's standard deviation is then ``max(noise, spread) / sqrt(n_eff)`` with the
-dwell's own spread (``n - 1`` degrees of freedom; :func:`dwell_sigmas`); for white noise
+dwell's own spread (``n - 1`` degrees of freedom; :func:`dwell_sigma`); for white noise
 nothing changes (``n_eff = n``). For correlated noise the spread reads low (the dwell's mean
 takes up part of the noise: by ``A(phi, n) / (n - 1)`` in variance), so ``noise`` must be
 one sample's standard deviation, the marginal one: correcting the spread by ``A`` is
@@ -44,16 +44,16 @@ EVEN_SPACING = 0.5  # a pair counts if its step is within this fraction of the d
 
 
 # --- correlated noise: AR(1) moments of a short series less its mean ---------------------
-# ``phi`` may be an array (one per channel) broadcast against ``n``; at ``phi = 0`` the
-# formulas give ``T = n`` and ``c = 1 / n`` exactly (white noise).
-def _ar1_sum(phi, n: np.ndarray) -> np.ndarray:
+def _ar1_sum(phi: float, n: np.ndarray) -> np.ndarray:
     """``T = sum_{i,j<n} phi^|i-j|`` (unit variance): the mean of ``n`` AR(1) samples has
     variance ``T / n^2`` of one sample's."""
     n = np.asarray(n, dtype=float)
+    if phi == 0.0:
+        return n
     return n * (1 + phi) / (1 - phi) - 2 * phi * (1 - phi**n) / (1 - phi) ** 2
 
 
-def effective_count(phi, n) -> np.ndarray:
+def effective_count(phi: float, n) -> np.ndarray:
     """How many independent samples ``n`` consecutive AR(1) samples of lag-1 correlation
     ``phi`` are worth for their mean: ``n^2 / T`` (``n`` for white noise, about
     ``n (1 - phi) / (1 + phi)`` when ``n (1 - phi)`` is large)."""
@@ -61,7 +61,7 @@ def effective_count(phi, n) -> np.ndarray:
     return n**2 / _ar1_sum(phi, n)
 
 
-def _lag_moments(phi, n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _lag_moments(phi: float, n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Expected lag-0 and lag-1 sums of ``n`` consecutive unit-variance AR(1) samples less
     their own mean: ``A = E sum_i (x_i - m)^2 = n - T/n`` and ``B = E sum_{i<n-1} (x_i - m)
     (x_{i+1} - m) = (n - 1) phi - (n + 1) v + 2 c``, with ``v = T / n^2 = Var m`` and
@@ -70,128 +70,61 @@ def _lag_moments(phi, n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     all but the last sample and of all but the first add to ``2 n v - c_1 - c_n``)."""
     n = np.asarray(n, dtype=float)
     v = _ar1_sum(phi, n) / n**2
-    c = (1 - phi**n) / ((1 - phi) * n)
+    c = 1.0 / n if phi == 0.0 else (1 - phi**n) / ((1 - phi) * n)
     return n - n * v, (n - 1) * phi - (n + 1) * v + 2 * c
 
 
 class NoisePool:
-    """The pooled lag sums of ``channels`` streams (channels) over their dwells, and the AR(1)
-    correlation each pool gives, all channels at once.
+    """One stream's pooled lag sums over its dwells, and the AR(1) correlation they give.
 
-    ``add`` takes a dwell's kept samples ``n``, usable lag-1 pairs ``pairs`` and sums ``s0 =
-    sum (x - m)^2``, ``s1 = sum (x_i - m)(x_{i+1} - m)`` (each (channels,), stream units
-    squared). The dwell sizes are kept as counts per channel (at most ``max_samples``
-    distinct values), since the expected sums depend on each dwell's own ``n``."""
+    ``add`` takes a dwell's ``n`` kept samples, its ``pairs`` usable lag-1 pairs and its sums
+    ``s0 = sum (x - m)^2``, ``s1 = sum (x_i - m)(x_{i+1} - m)`` (stream units squared). The
+    dwell sizes are kept as counts (at most ``max_samples`` distinct values), since the
+    expected sums depend on each dwell's own ``n``."""
 
-    def __init__(self, channels: int):
-        self.s0 = np.zeros(channels)
-        self.s1 = np.zeros(channels)
-        self.pairs = np.zeros(channels, dtype=int)
-        self._row: dict[int, int] = {}  # dwell size n -> its row in the two tables below
-        self._dwells = np.zeros((0, channels))  # (sizes, channels): dwells of that size
-        self._shares = np.zeros((0, channels))  # ... and their summed pairs / (n - 1)
+    def __init__(self):
+        self.s0 = 0.0
+        self.s1 = 0.0
+        self.pairs = 0
+        self._sizes: dict[int, list[float]] = {}  # n -> [dwells, sum of pairs / (n - 1)]
 
-    def add(self, n: np.ndarray, pairs: np.ndarray, s0: np.ndarray, s1: np.ndarray) -> None:
-        n, pairs = np.asarray(n, dtype=int), np.asarray(pairs, dtype=int)
-        used = n >= 2  # a channel with fewer kept samples adds nothing
-        self.s0 += np.where(used, s0, 0.0)
-        self.s1 += np.where(used, s1, 0.0)
-        self.pairs += np.where(used, pairs, 0)
-        for size in np.unique(n[used]).tolist():  # the few distinct sizes, not the channels
-            row = self._row.setdefault(size, len(self._row))
-            if row == len(self._dwells):
-                self._dwells = np.vstack([self._dwells, np.zeros(len(n))])
-                self._shares = np.vstack([self._shares, np.zeros(len(n))])
-            these = n == size
-            self._dwells[row, these] += 1.0
-            # A dwell with holes has fewer pairs: B scaled by its share.
-            self._shares[row, these] += pairs[these] / (size - 1)
+    def add(self, n: int, pairs: int, s0: float, s1: float) -> None:
+        if n < 2:
+            return
+        self.s0 += s0
+        self.s1 += s1
+        self.pairs += pairs
+        entry = self._sizes.setdefault(n, [0.0, 0.0])
+        entry[0] += 1.0
+        entry[1] += pairs / (n - 1)  # a dwell with holes has fewer pairs: B scaled by its share
 
-    def _sizes(self) -> np.ndarray:
-        """(sizes, 1) the dwell sizes of the tables' rows."""
-        return np.fromiter(self._row, dtype=float, count=len(self._row))[:, None]
+    def phi(self) -> float:
+        """The pooled lag-1 correlation, unbiased for the dwells' mean removal (method of
+        moments: ``E[S1](phi) / E[S0](phi) = s1 / s0``, solved on ``[0, PHI_MAX]``; the
+        ratio is increasing in ``phi``); 0 while too few pairs are pooled."""
+        if self.pairs < MIN_POOLED_PAIRS or self.s0 <= 0.0:
+            return 0.0
+        ratio = self.s1 / self.s0
+        n = np.fromiter(self._sizes, dtype=float)
+        weights = np.array(list(self._sizes.values()))  # (dwells, pair shares) per size
 
-    def phi(self) -> np.ndarray:
-        """(channels,) the pooled lag-1 correlations, unbiased for the dwells' mean removal
-        (method of moments: ``E[S1](phi) / E[S0](phi) = s1 / s0``, solved on ``[0,
-        PHI_MAX]``; the ratio is increasing in ``phi``); 0 where too few pairs are pooled."""
-        out = np.zeros(len(self.s0))
-        live = np.flatnonzero((self.pairs >= MIN_POOLED_PAIRS) & (self.s0 > 0.0))
-        if not live.size:
-            return out
-        ratio = self.s1[live] / self.s0[live]
-        n, dwells, shares = self._sizes(), self._dwells[:, live], self._shares[:, live]
-
-        def gap(phi: np.ndarray, at: np.ndarray) -> np.ndarray:
-            """The moment ratio less the observed one, of the live channels ``at``."""
+        def gap(phi: float) -> float:
             a, b = _lag_moments(phi, n)
-            return np.sum(shares[:, at] * b, axis=0) / np.sum(dwells[:, at] * a, axis=0) - ratio[at]
+            return float(weights[:, 1] @ b) / float(weights[:, 0] @ a) - ratio
 
-        every = np.arange(live.size)
-        low, high = gap(np.zeros(live.size), every), gap(np.full(live.size, PHI_MAX), every)
-        # White where the moment ratio is not below the observed one at 0; the most
-        # correlated where it is still below at PHI_MAX; a root between them elsewhere.
-        phi = np.where((low < 0.0) & (high <= 0.0), PHI_MAX, 0.0)
-        inside = np.flatnonzero((low < 0.0) & (high > 0.0))
-        if inside.size:
-            phi[inside] = brentq_many(gap, 0.0, PHI_MAX, low[inside], high[inside], inside, xtol=1e-7)
-        out[live] = phi
-        return out
+        if gap(0.0) >= 0.0:
+            return 0.0
+        if gap(PHI_MAX) <= 0.0:
+            return PHI_MAX
+        return float(brentq(gap, 0.0, PHI_MAX, xtol=1e-7))
 
-    def variance(self) -> np.ndarray:
-        """(channels,) pooled variance of one sample about its dwell's mean (``s0 / sum_d
-        (n_d - 1)``, unbiased for white noise), NaN where too few pairs are pooled."""
-        dof = np.sum(self._dwells * (self._sizes() - 1), axis=0)
-        known = (self.pairs >= MIN_POOLED_PAIRS) & (dof > 0)
-        return np.where(known, self.s0 / np.where(known, dof, 1.0), np.nan)
-
-
-BRENT_RTOL = 4 * np.finfo(float).eps  # scipy's brentq default relative tolerance
-BRENT_ITERATIONS = 100
-
-
-def brentq_many(f, a: float, b: float, fa: np.ndarray, fb: np.ndarray, which: np.ndarray, xtol: float):
-    """Roots of ``len(which)`` functions at once by Brent's method, step for step as
-    :func:`scipy.optimize.brentq` takes them on each (bracket ``[a, b]``, ``fa`` and ``fb`` of
-    opposite signs there). ``f(x, at)`` evaluates the functions ``which[at]`` at ``x`` (len(at),).
-
-    Per function: ``cur`` the best point so far, ``pre`` the previous one, ``blk`` the other
-    end of the bracket; each step tries inverse interpolation (secant from two points, inverse
-    quadratic from three) and falls back to bisection when the step is not short enough."""
-    k = len(which)
-    x_pre, x_cur = np.full(k, float(a)), np.full(k, float(b))
-    f_pre, f_cur = np.array(fa, dtype=float), np.array(fb, dtype=float)
-    x_blk, f_blk, s_pre, s_cur = np.zeros(k), np.zeros(k), np.zeros(k), np.zeros(k)
-    active = np.ones(k, dtype=bool)
-    for _ in range(BRENT_ITERATIONS):
-        # A new bracket where the last step crossed the root.
-        cross = active & (f_pre != 0) & (f_cur != 0) & (np.signbit(f_pre) != np.signbit(f_cur))
-        x_blk, f_blk = np.where(cross, x_pre, x_blk), np.where(cross, f_pre, f_blk)
-        s_pre, s_cur = np.where(cross, x_cur - x_pre, s_pre), np.where(cross, x_cur - x_pre, s_cur)
-        # Keep the better end as the current point.
-        swap = active & (np.abs(f_blk) < np.abs(f_cur))
-        x_pre, x_cur, x_blk = np.where(swap, x_cur, x_pre), np.where(swap, x_blk, x_cur), np.where(swap, x_cur, x_blk)
-        f_pre, f_cur, f_blk = np.where(swap, f_cur, f_pre), np.where(swap, f_blk, f_cur), np.where(swap, f_cur, f_blk)
-        delta = (xtol + BRENT_RTOL * np.abs(x_cur)) / 2
-        s_bis = (x_blk - x_cur) / 2
-        active &= ~((f_cur == 0) | (np.abs(s_bis) < delta))
-        if not active.any():
-            break
-        with np.errstate(divide="ignore", invalid="ignore"):
-            secant = -f_cur * (x_cur - x_pre) / (f_cur - f_pre)
-            d_pre = (f_pre - f_cur) / (x_pre - x_cur)
-            d_blk = (f_blk - f_cur) / (x_blk - x_cur)
-            quadratic = -f_cur * (f_blk * d_blk - f_pre * d_pre) / (d_blk * d_pre * (f_blk - f_pre))
-        s_try = np.where(x_pre == x_blk, secant, quadratic)
-        tried = (np.abs(s_pre) > delta) & (np.abs(f_cur) < np.abs(f_pre))
-        short = tried & (2 * np.abs(s_try) < np.minimum(np.abs(s_pre), 3 * np.abs(s_bis) - delta))
-        s_pre, s_cur = np.where(short, s_cur, s_bis), np.where(short, s_try, s_bis)
-        x_pre, f_pre = np.where(active, x_cur, x_pre), np.where(active, f_cur, f_pre)
-        step = np.where(np.abs(s_cur) > delta, s_cur, np.where(s_bis > 0, delta, -delta))
-        x_cur = np.where(active, x_cur + step, x_cur)
-        at = np.flatnonzero(active)
-        f_cur[at] = f(x_cur[at], which[at])
-    return x_cur
+    def variance(self) -> float | None:
+        """Pooled variance of one sample about its dwell's mean (``s0 / sum_d (n_d - 1)``,
+        unbiased for white noise), or None while too few pairs are pooled."""
+        if self.pairs < MIN_POOLED_PAIRS:
+            return None
+        dof = sum(count * (n - 1) for n, (count, _) in self._sizes.items())
+        return self.s0 / dof if dof > 0 else None
 
 
 def lag_sums(values: np.ndarray, keep: np.ndarray, mean: np.ndarray, stamps: np.ndarray):
@@ -256,26 +189,27 @@ def _noise_under_counts(resolution: float, variance: float) -> float:
     return float(brentq(lambda s: _quantized_variance(resolution, s) - variance, 0.0, hi, xtol=1e-12 * max(hi, 1e-12)))
 
 
-def dwell_sigmas(pool: NoisePool, noise: float, sums, resolution: float = 0.0) -> np.ndarray:
-    """(channels,) standard deviations of a dwell's means of the ``pool``'s channels (units of
-    the stream): their kept samples ``n``, pairs and lag sums ``s0``, ``s1`` (``sums``, as
-    :func:`lag_sums` gives them) join the pool first, then ``max(noise, spread) / sqrt(n_eff)``
-    with the pooled correlations, and the quantization floor of ``resolution`` in quadrature
-    (see the module docstring). ``noise``: one sample's standard deviation (the marginal one)."""
-    n, pairs, s0, s1 = (np.asarray(x) for x in sums)
-    pool.add(n, pairs, s0, s1)
+def dwell_sigma(
+    pool: NoisePool, noise: float, n: int, pairs: int, s0: float, s1: float, resolution: float = 0.0
+) -> float:
+    """Standard deviation of a dwell mean of one stream (units of the stream): its ``n`` kept
+    samples with lag sums ``s0``, ``s1`` over ``pairs`` pairs (:func:`lag_sums`) join the
+    stream's ``pool`` first, then ``max(noise, spread) / sqrt(n_eff)`` with the pooled
+    correlation, and the quantization floor of ``resolution`` in quadrature (see the module
+    docstring). ``noise``: one sample's standard deviation (the marginal one)."""
+    pool.add(int(n), int(pairs), float(s0), float(s1))
     phi = pool.phi()
     # The dwell's own spread. For correlated noise it reads low (the dwell's mean takes up
     # part of the noise) and ``noise`` decides: correcting it by the mean removal
     # (s0 / A(phi, n)) is unstable, A -> 0 as phi -> 1, where n_eff -> 1 is not.
-    spread = np.sqrt(s0 / np.maximum(n - 1, 1))
-    var = np.maximum(noise, spread) ** 2 / effective_count(phi, n)
+    spread = np.sqrt(s0 / max(n - 1, 1))
+    var = max(noise, spread) ** 2 / effective_count(phi, n)
     if resolution > 0.0:
         # The noise under the counts: the configured one, or what the readings' scatter
         # within dwells (pooled over many positions in a count) says if less. The floor
         # falls fast as the noise grows (exp(-2 pi^2 s^2 / res^2)), and the pooled figure
         # scatters with the dwells' positions, so the smaller (the larger floor) is used.
-        # (One root per channel: counted readings only, none of today's bundled robots.)
-        under = [noise if np.isnan(v) else min(noise, _noise_under_counts(resolution, v)) for v in pool.variance()]
-        var = var + np.array([quantization_floor(resolution, u) for u in under]) ** 2
-    return np.sqrt(var)
+        pooled = pool.variance()
+        under = noise if pooled is None else min(noise, _noise_under_counts(resolution, pooled))
+        var += quantization_floor(resolution, under) ** 2
+    return float(np.sqrt(var))

@@ -35,7 +35,7 @@ from ..model.measurement import Observations
 from ..model.sensors import SensorSet, default_sensors
 from ..setting import setting
 from .dwell_average import robust_mean
-from .dwell_noise import NoisePool, dwell_sigmas, lag_sums
+from .dwell_noise import NoisePool, dwell_sigma, lag_sums
 from .stamp_gate import StampGate
 
 SUSPECTS_FOR_MOTION = 3  # consecutive off-mean length samples that mean the robot moves
@@ -182,8 +182,8 @@ class RestPoseExtractor:
         # Stamp glitches are told from jumps per stream before anything else sees them.
         self._length_gate = StampGate(settings.max_gap)
         self._stream_gates = [StampGate(settings.max_gap) for _ in range(k)]
-        # Pooled lag sums of each row over its dwells: the cables', then each stream's channels'.
-        self._pools = [NoisePool(self.n_cables)] + [NoisePool(len(stream.rows)) for stream, _ in self.streams]
+        # Pooled lag sums of each row over its dwells: the cables, then the streams' channels.
+        self._pools = [NoisePool() for _ in range(self.sensors.rows)]
 
     @property
     def stamp(self) -> float | None:
@@ -417,13 +417,17 @@ class RestPoseExtractor:
         self.counts["dwells_kept"] += 1
         # Only a kept dwell enters the pools (a rejected one may be motion, not noise).
         sums = lag_sums(lengths, keep_l, mean_l, stamps[span])
-        m, rows = self.n_cables, self.sensors.rows
+        m, pools = self.n_cables, self._pools
+        rows = self.sensors.rows
         values, sigmas, counts = np.empty(rows), np.empty(rows), np.empty(rows, dtype=int)
         values[:m], counts[:m] = mean_l, int(count_l.min())
-        sigmas[:m] = dwell_sigmas(self._pools[0], cables.noise, sums, cables.resolution)
-        for (stream, where), pool, (mean, count, stream_sums) in zip(self.streams, self._pools[1:], averaged):
+        sigmas[:m] = [dwell_sigma(pools[c], cables.noise, *(x[c] for x in sums), cables.resolution) for c in range(m)]
+        for (stream, where), (mean, count, stream_sums) in zip(self.streams, averaged):
+            channels = np.arange(rows)[where]
             values[where], counts[where] = mean, count
-            sigmas[where] = dwell_sigmas(pool, stream.noise, stream_sums)
+            sigmas[where] = [
+                dwell_sigma(pools[r], stream.noise, *(x[c] for x in stream_sums)) for c, r in enumerate(channels)
+            ]
         efforts = [e for e, inside in zip(dwell.efforts, span) if inside and e is not None]
         # The tension of a dwell: the mean of its samples' efforts, if every sample had them.
         tensions = np.mean(efforts, axis=0) if efforts and len(efforts) == int(span.sum()) else None
