@@ -262,8 +262,7 @@ class ChangeDetector:
         w = np.ones(len(z)) if weights is None else weights
         g = np.einsum("nki,nk->ni", f, z) * w[:, None]
         ff = np.einsum("nki,nkj->nij", f, f)
-        rev = lambda x: np.cumsum(x[::-1], axis=0)[::-1]  # noqa: E731
-        return rev(g), rev(ff * (w**2)[:, None, None]), rev(ff * w[:, None, None])
+        return _suffix_sums(g), _suffix_sums(ff * (w**2)[:, None, None]), _suffix_sums(ff * w[:, None, None])
 
     def _statistics(self, s, info, cross, basis, estimate: bool = False):
         """For every tau: T (see the module docstring) and, with ``estimate``, the change in
@@ -358,6 +357,19 @@ class ChangeDetector:
         return tuple(out)
 
 
+def _suffix_sums(x: np.ndarray) -> np.ndarray:
+    """``out[tau] = sum_{k >= tau} x[k]`` along the first axis, added in the order of
+    ``np.cumsum(x[::-1], axis=0)[::-1]`` (the same numbers) but a row at a time: numpy's
+    cumulative sum down the first axis of a stack of matrices walks it element by element,
+    several times slower for the memory's 50 (P, P) matrices."""
+    out = np.empty_like(x)
+    if len(x):
+        out[-1] = x[-1]
+    for k in range(len(x) - 2, -1, -1):
+        np.add(out[k + 1], x[k], out=out[k])
+    return out
+
+
 class _StackedGroups:
     """Every group's statistic T at every change point in one pass (the test runs at every
     rest pose): the groups' bases side by side, ``basis`` (P, D) with D the sum of their
@@ -377,16 +389,19 @@ class _StackedGroups:
     def statistics(self, f: np.ndarray, z: np.ndarray, sigma: np.ndarray) -> np.ndarray:
         """(N, groups) T of each group for each change point tau (the module docstring), of
         the poses' factors ``f`` (N, R - 6, P) and residuals ``z`` (N, R - 6); ``sigma`` (P,
-        P) the covariance of the geometry tested against."""
-        fb = f @ self.basis  # (N, R - 6, D): each pose's factor over the groups' coordinates
+        P) the covariance of the geometry tested against. Only the diagonal blocks of ``C
+        Sigma C'`` are formed (a group's own), each from ``C Sigma`` (one product for all)."""
+        n, p = len(z), f.shape[-1]
+        fb = (f.reshape(-1, p) @ self.basis).reshape(n, -1, self.basis.shape[1])  # (N, R - 6, D)
         fb_t = fb.transpose(0, 2, 1)
-        rev = lambda x: np.cumsum(x[::-1], axis=0)[::-1]  # noqa: E731  (suffix sums over k >= tau)
-        s = rev(np.einsum("nkd,nk->nd", fb, z))  # (N, D)
-        c = rev(fb_t @ f)  # (N, D, P)
-        cov = rev(fb_t @ fb) + c @ sigma @ c.transpose(0, 2, 1)  # (N, D, D): A + C Sigma C'
-        t = np.empty((len(z), self.count))
+        s = _suffix_sums(np.einsum("nkd,nk->nd", fb, z))  # (N, D)
+        a = _suffix_sums(fb_t @ fb)  # (N, D, D)
+        c = _suffix_sums(fb_t @ f)  # (N, D, P)
+        c_sigma = (c.reshape(-1, p) @ sigma).reshape(c.shape)
+        t = np.empty((n, self.count))
         for size, members, columns in self.by_size:
-            block = cov[:, columns[:, :, None], columns[:, None, :]]  # (N, G, d, d)
+            spread = np.einsum("ngip,ngjp->ngij", c_sigma[:, columns], c[:, columns])  # (N, G, d, d)
+            block = a[:, columns[:, :, None], columns[:, None, :]] + spread
             trace = np.trace(block, axis1=2, axis2=3)
             block = block + 1e-12 * np.maximum(trace, 1e-300)[..., None, None] * np.eye(size)  # one pose has rank 2
             sg = s[:, columns]  # (N, G, d)
