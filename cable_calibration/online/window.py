@@ -95,10 +95,13 @@ class PoseWindow:
     def retain(self, keep) -> int:
         """Keep the members for which ``keep(entry)`` is true, in their order; returns how
         many left."""
-        kept = np.array([bool(keep(e)) for e in self.entries], dtype=bool)
-        left = len(self.entries) - int(kept.sum())
+        return self._keep(np.array([bool(keep(e)) for e in self.entries], dtype=bool))
+
+    def _keep(self, kept: np.ndarray) -> int:
+        """Keep the members where ``kept`` (N,) is true; returns how many left."""
+        left = len(self.entries) - int(np.count_nonzero(kept))
         if left:
-            self.entries = [e for e, k in zip(self.entries, kept) if k]
+            self.entries = [e for e, k in zip(self.entries, kept.tolist()) if k]
             self._spans = self._spans[kept]
             self._unseen = sum(self.is_unseen(e) for e in self.entries)
         return left
@@ -110,7 +113,7 @@ class PoseWindow:
 
     def age_out(self, now: float) -> int:
         """Drop poses whose dwell ended more than ``max_age`` seconds before ``now``."""
-        return self.retain(lambda e: now - e.pose.end <= self.max_age)
+        return self._keep(now - self._spans[:, 1] <= self.max_age)
 
     def _information(self, members: np.ndarray) -> np.ndarray:
         """The members' information ``sum F'F`` (P, P) of their factors ``members`` (N, R - 6,
