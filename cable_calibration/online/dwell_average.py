@@ -32,9 +32,11 @@ def apparent_counts(values: np.ndarray) -> np.ndarray:
 
 def column_median(values: np.ndarray) -> np.ndarray:
     """``np.median(values, axis=0)`` to the last bit, without its general machinery when
-    ``values`` is (n, k) with n > 0: the middle one, or the mean of the middle two, of each
+    ``values`` is (n, k) or (n,) with n > 0: the middle one, or the mean of the middle two, of each
     column partitioned; NaN where a column has one."""
     n = len(values)
+    if values.ndim == 1 and n:
+        return column_median(values[:, None])[0]
     if values.ndim != 2 or n == 0:
         return np.median(values, axis=0)
     middle = [n // 2 - 1, n // 2] if n % 2 == 0 else [n // 2]

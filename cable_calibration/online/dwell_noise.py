@@ -15,7 +15,7 @@ their dwell mean (over kept, consecutive, evenly spaced samples: :func:`lag_sums
 removal biases the lag-1 ratio low (about ``(1 + 3 phi) / n``, far more when ``n (1 - phi)``
 is small); the estimate removes that bias exactly by the method of moments: ``phi`` is the
 value at which the expected pooled sums, ``E[S0] = g0 sum_d A(phi, n_d)`` and ``E[S1] = g0
-sum_d B(phi, n_d)`` (:func:`_lag_moments`), have the observed ratio. ``phi`` is kept in
+sum_d B(phi, n_d)`` (:class:`_LagMoments`), have the observed ratio. ``phi`` is kept in
 ``[0, PHI_MAX]`` and is 0 (white) while fewer than ``MIN_POOLED_PAIRS`` pairs are pooled.
 The dwell mean's standard deviation is then ``max(noise, spread) / sqrt(n_eff)`` with the
 dwell's own spread (``n - 1`` degrees of freedom; :func:`dwell_sigma`); for white noise
@@ -37,6 +37,8 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.optimize import brentq
+
+from .dwell_average import column_median
 
 PHI_MAX = 0.999  # largest lag-1 correlation the pooled estimate takes
 MIN_POOLED_PAIRS = 100  # fewer pooled sample pairs: the stream is taken as white
@@ -61,17 +63,28 @@ def effective_count(phi: float, n) -> np.ndarray:
     return n**2 / _ar1_sum(phi, n)
 
 
-def _lag_moments(phi: float, n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+class _LagMoments:
     """Expected lag-0 and lag-1 sums of ``n`` consecutive unit-variance AR(1) samples less
     their own mean: ``A = E sum_i (x_i - m)^2 = n - T/n`` and ``B = E sum_{i<n-1} (x_i - m)
     (x_{i+1} - m) = (n - 1) phi - (n + 1) v + 2 c``, with ``v = T / n^2 = Var m`` and
     ``c = Cov(x_1, m) = (1 - phi^n) / ((1 - phi) n)`` (from ``E (x_i - m)(x_j - m) =
     phi^|i-j| - c_i - c_j + v``, ``c_i = Cov(x_i, m)``, summed over the pairs: the ``c_i`` of
-    all but the last sample and of all but the first add to ``2 n v - c_1 - c_n``)."""
-    n = np.asarray(n, dtype=float)
-    v = _ar1_sum(phi, n) / n**2
-    c = 1.0 / n if phi == 0.0 else (1 - phi**n) / ((1 - phi) * n)
-    return n - n * v, (n - 1) * phi - (n + 1) * v + 2 * c
+    all but the last sample and of all but the first add to ``2 n v - c_1 - c_n``).
+
+    For the dwell sizes ``n`` (S,), what does not depend on ``phi`` computed once: a root
+    search asks at many values of ``phi`` (the same operations as from scratch, so the same
+    numbers)."""
+
+    def __init__(self, n: np.ndarray):
+        self.n = np.asarray(n, dtype=float)
+        self.n2, self.below, self.above, self.inverse = self.n**2, self.n - 1, self.n + 1, 1.0 / self.n
+
+    def at(self, phi: float) -> tuple[np.ndarray, np.ndarray]:
+        """``A`` and ``B`` (S,) at ``phi``."""
+        n = self.n
+        v = _ar1_sum(phi, n) / self.n2
+        c = self.inverse if phi == 0.0 else (1 - phi**n) / ((1 - phi) * n)
+        return n - n * v, self.below * phi - self.above * v + 2 * c
 
 
 class NoisePool:
@@ -105,11 +118,11 @@ class NoisePool:
         if self.pairs < MIN_POOLED_PAIRS or self.s0 <= 0.0:
             return 0.0
         ratio = self.s1 / self.s0
-        n = np.fromiter(self._sizes, dtype=float)
+        moments = _LagMoments(np.fromiter(self._sizes, dtype=float))
         weights = np.array(list(self._sizes.values()))  # (dwells, pair shares) per size
 
         def gap(phi: float) -> float:
-            a, b = _lag_moments(phi, n)
+            a, b = moments.at(phi)
             return float(weights[:, 1] @ b) / float(weights[:, 0] @ a) - ratio
 
         if gap(0.0) >= 0.0:
@@ -136,7 +149,7 @@ def lag_sums(values: np.ndarray, keep: np.ndarray, mean: np.ndarray, stamps: np.
     if len(stamps) < 2:
         return keep.sum(axis=0), np.zeros(values.shape[1], dtype=int), s0, np.zeros(values.shape[1])
     step = np.diff(stamps)
-    median = np.median(step)
+    median = column_median(step)
     even = np.abs(step - median) <= EVEN_SPACING * median
     pair = keep[:-1] & keep[1:] & even[:, None]
     s1 = np.sum(np.where(pair, dev[:-1] * dev[1:], 0.0), axis=0)
