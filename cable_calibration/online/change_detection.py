@@ -390,14 +390,16 @@ class _StackedGroups:
         """(N, groups) T of each group for each change point tau (the module docstring), of
         the poses' factors ``f`` (N, R - 6, P) and residuals ``z`` (N, R - 6); ``sigma`` (P,
         P) the covariance of the geometry tested against. Only the diagonal blocks of ``C
-        Sigma C'`` are formed (a group's own), each from ``C Sigma`` (one product for all)."""
-        n, p = len(z), f.shape[-1]
-        fb = (f.reshape(-1, p) @ self.basis).reshape(n, -1, self.basis.shape[1])  # (N, R - 6, D)
+        Sigma C'`` are formed (a group's own), each from ``C Sigma``."""
+        # Products pose by pose (stacked): each small enough that BLAS runs it on one thread
+        # (one product over the whole stack would start BLAS's threads, costly on a busy machine).
+        n = len(z)
+        fb = f @ self.basis  # (N, R - 6, D)
         fb_t = fb.transpose(0, 2, 1)
         s = _suffix_sums(np.einsum("nkd,nk->nd", fb, z))  # (N, D)
         a = _suffix_sums(fb_t @ fb)  # (N, D, D)
         c = _suffix_sums(fb_t @ f)  # (N, D, P)
-        c_sigma = (c.reshape(-1, p) @ sigma).reshape(c.shape)
+        c_sigma = c @ sigma
         t = np.empty((n, self.count))
         for size, members, columns in self.by_size:
             spread = np.einsum("ngip,ngjp->ngij", c_sigma[:, columns], c[:, columns])  # (N, G, d, d)

@@ -118,8 +118,7 @@ class PoseWindow:
     def _information(self, members: np.ndarray) -> np.ndarray:
         """The members' information ``sum F'F`` (P, P) of their factors ``members`` (N, R - 6,
         P), with the ridge."""
-        flat = members.reshape(-1, members.shape[-1])
-        info = flat.T @ flat
+        info = np.einsum("nki,nkj->ij", members, members)  # (not one BLAS product: its threads cost more here)
         return info + np.eye(info.shape[0]) * self.ridge * max(np.trace(info) / info.shape[0], 1e-300)
 
     def is_duplicate(self, pose: RestPose) -> bool:
@@ -143,6 +142,7 @@ class PoseWindow:
         with_new = info + entry.factor.T @ entry.factor
         inv = np.linalg.inv(with_new)
         # det(S + Fc'Fc - Fm'Fm) = det(S + Fc'Fc) det(I - Fm (S + Fc'Fc)^-1 Fm') (determinant lemma)
+        # (member by member, stacked: products small enough for BLAS to run on one thread)
         m = np.eye(members.shape[1]) - (members @ inv) @ members.transpose(0, 2, 1)
         sign, logdet_drop = np.linalg.slogdet(m)
         logdet_drop = np.where(sign > 0, logdet_drop, -np.inf)
