@@ -12,10 +12,12 @@ detection of ``bench/replay.py``):
   once, in a temporary folder), identifications on as configured.
 
 With ``--baseline DIR`` (a checkout of the previous main with its own ``.venv``) the same runs
-in that checkout, in a child process (its package, its bench modules), right after ours on
-the same recordings: the table compares them run for run.
+in that checkout, on the same recordings. Each checkout runs in a child process (its package,
+its bench modules), ``--repeats`` times in turn, the order reversed each time (ours, the
+baseline's, the baseline's, ours, ...); each figure is the least of its runs (a busy machine
+only adds time).
 
-Usage: python bench/pose_stages.py [--baseline DIR] [--minutes 10] [--rate 100]
+Usage: python bench/pose_stages.py [--baseline DIR] [--minutes 10] [--rate 100] [--repeats 2]
 """
 
 from __future__ import annotations
@@ -88,6 +90,7 @@ def main() -> None:
     parser.add_argument("--baseline", type=Path, help="a checkout of the previous main, with its .venv")
     parser.add_argument("--minutes", type=float, default=10.0)
     parser.add_argument("--rate", type=float, default=100.0)
+    parser.add_argument("--repeats", type=int, default=2, help="runs of each checkout, in turn; the least time kept")
     parser.add_argument("--tree", type=Path, help=argparse.SUPPRESS)  # a child's checkout
     parser.add_argument("--bag", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -100,9 +103,14 @@ def main() -> None:
         import replay as replay_bench
 
         bag, _, _ = replay_bench.make_bag("paper", args.minutes, args.rate, Path(tmp))
-        runs = {"this checkout": in_child(Path(sys.executable), root, bag)}
+        checkouts = {"this checkout": (Path(sys.executable), root)}
         if args.baseline is not None:
-            runs["baseline"] = in_child(args.baseline / ".venv" / "bin" / "python", args.baseline.resolve(), bag)
+            checkouts["baseline"] = (args.baseline / ".venv" / "bin" / "python", args.baseline.resolve())
+        runs: dict[str, dict] = {}
+        for k in range(args.repeats):  # in turn, the order reversed each time (A B B A ...): the least of each
+            for name in list(checkouts)[:: 1 if k % 2 == 0 else -1]:
+                got = in_child(*checkouts[name], bag)
+                runs[name] = {key: min(v, runs.get(name, got)[key]) for key, v in got.items()}
     names = list(runs)
     print(f"\n{'ms per rest pose (CPU)':58s}" + "".join(f"{name:>15s}" for name in names))
     for key in runs[names[0]]:
