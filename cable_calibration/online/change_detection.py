@@ -216,6 +216,7 @@ class ChangeDetector:
         tail = 1.0 / (self.settings.false_alarm_poses * len(self.groups) * self.settings.memory)
         self.thresholds = np.array([chi2_distribution.isf(tail, g.size) for g in self.groups])
         self._naming = np.array([chi2_distribution.isf(NAMING_P / len(self.groups), g.size) for g in self.groups])
+        self._stacked = _StackedGroups(self.groups)
 
     def disarm(self) -> None:
         self._memory.clear()
@@ -261,8 +262,7 @@ class ChangeDetector:
         w = np.ones(len(z)) if weights is None else weights
         g = np.einsum("nki,nk->ni", f, z) * w[:, None]
         ff = np.einsum("nki,nkj->nij", f, f)
-        rev = lambda x: np.cumsum(x[::-1], axis=0)[::-1]  # noqa: E731
-        return rev(g), rev(ff * (w**2)[:, None, None]), rev(ff * w[:, None, None])
+        return _suffix_sums(g), _suffix_sums(ff * (w**2)[:, None, None]), _suffix_sums(ff * w[:, None, None])
 
     def _statistics(self, s, info, cross, basis, estimate: bool = False):
         """For every tau: T (see the module docstring) and, with ``estimate``, the change in
@@ -284,18 +284,19 @@ class ChangeDetector:
 
     def _test(self) -> tuple[float, float, int]:
         """The largest statistic over change points (with ``min_poses`` after them) and
-        groups, as a multiple of its threshold; the statistic; the group."""
+        groups, as a multiple of its threshold; the statistic; the group (the first of equals;
+        (0, 0, 0) when none is positive)."""
         _, _, z, f = self._arrays(clip=True)
-        s, info, cross = self._suffix(f, z)
         n = len(z)
         valid = (n - np.arange(n)) >= self.settings.min_poses
-        best = (0.0, 0.0, 0)
-        for gi, group in enumerate(self.groups):
-            t = self._statistics(s[valid], info[valid], cross[valid], group.basis)
-            k = int(np.argmax(t))
-            if t[k] / self.thresholds[gi] > best[0]:
-                best = (float(t[k] / self.thresholds[gi]), float(t[k]), gi)
-        return best
+        t = self._stacked.statistics(f, z, self._sigma)[valid]  # (change points, groups)
+        k = np.argmax(t, axis=0)  # each group's change point
+        peak = t[k, np.arange(t.shape[1])]
+        ratio = np.where(np.isnan(peak), 0.0, peak / self.thresholds)  # a group whose T is undefined: no evidence
+        gi = int(np.argmax(ratio))
+        if not ratio[gi] > 0.0:
+            return 0.0, 0.0, 0
+        return float(ratio[gi]), float(peak[gi]), gi
 
     # --- naming --------------------------------------------------------------------------
     def _name(self, statistic: float, threshold: float) -> Change:
@@ -354,3 +355,57 @@ class ChangeDetector:
             out.append(GroupChange(self.groups[k], delta[at : at + width], std[at : at + width]))
             at += width
         return tuple(out)
+
+
+def _suffix_sums(x: np.ndarray) -> np.ndarray:
+    """``out[tau] = sum_{k >= tau} x[k]`` along the first axis, added in the order of
+    ``np.cumsum(x[::-1], axis=0)[::-1]`` (the same numbers) but a row at a time: numpy's
+    cumulative sum down the first axis of a stack of matrices walks it element by element,
+    several times slower for the memory's 50 (P, P) matrices."""
+    out = np.empty_like(x)
+    if len(x):
+        out[-1] = x[-1]
+    for k in range(len(x) - 2, -1, -1):
+        np.add(out[k + 1], x[k], out=out[k])
+    return out
+
+
+class _StackedGroups:
+    """Every group's statistic T at every change point in one pass (the test runs at every
+    rest pose): the groups' bases side by side, ``basis`` (P, D) with D the sum of their
+    sizes, and the groups of each size with their columns in it. A group's ``A``, ``C Sigma
+    C'`` and ``s`` are the diagonal blocks and the slices of the stacked ones, so the solves
+    run once per group size rather than once per group."""
+
+    def __init__(self, groups: tuple[ParameterGroup, ...]):
+        self.count = len(groups)
+        self.basis = np.hstack([g.basis for g in groups]) if groups else np.zeros((0, 0))
+        ends = np.cumsum([g.size for g in groups], dtype=int)
+        self.by_size = []  # (size, the groups' indices (G,), their columns in basis (G, size))
+        for size in sorted({g.size for g in groups}):
+            members = np.array([i for i, g in enumerate(groups) if g.size == size], dtype=int)
+            self.by_size.append((size, members, (ends[members] - size)[:, None] + np.arange(size)))
+
+    def statistics(self, f: np.ndarray, z: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+        """(N, groups) T of each group for each change point tau (the module docstring), of
+        the poses' factors ``f`` (N, R - 6, P) and residuals ``z`` (N, R - 6); ``sigma`` (P,
+        P) the covariance of the geometry tested against. Only the diagonal blocks of ``C
+        Sigma C'`` are formed (a group's own), each from ``C Sigma``."""
+        # Products pose by pose (stacked): each small enough that BLAS runs it on one thread
+        # (one product over the whole stack would start BLAS's threads, costly on a busy machine).
+        n = len(z)
+        fb = f @ self.basis  # (N, R - 6, D)
+        fb_t = fb.transpose(0, 2, 1)
+        s = _suffix_sums(np.einsum("nkd,nk->nd", fb, z))  # (N, D)
+        a = _suffix_sums(fb_t @ fb)  # (N, D, D)
+        c = _suffix_sums(fb_t @ f)  # (N, D, P)
+        c_sigma = c @ sigma
+        t = np.empty((n, self.count))
+        for size, members, columns in self.by_size:
+            spread = np.einsum("ngip,ngjp->ngij", c_sigma[:, columns], c[:, columns])  # (N, G, d, d)
+            block = a[:, columns[:, :, None], columns[:, None, :]] + spread
+            trace = np.trace(block, axis1=2, axis2=3)
+            block = block + 1e-12 * np.maximum(trace, 1e-300)[..., None, None] * np.eye(size)  # one pose has rank 2
+            sg = s[:, columns]  # (N, G, d)
+            t[:, members] = np.einsum("ngi,ngi->ng", sg, np.linalg.solve(block, sg[..., None])[..., 0])
+        return t

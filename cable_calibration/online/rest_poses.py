@@ -34,6 +34,7 @@ import numpy as np
 from ..model.measurement import Observations
 from ..model.sensors import SensorSet, default_sensors
 from ..setting import setting
+from .dwell_average import robust_mean
 from .dwell_noise import NoisePool, dwell_sigma, lag_sums
 from .rest_arrays import PRUNE_ABOVE, SUSPECTS_FOR_MOTION, ArrayIntake
 from .stamp_gate import StampGate
@@ -148,39 +149,6 @@ class _Dwell:
     stamps: list = field(default_factory=list)
     lengths: list = field(default_factory=list)
     efforts: list = field(default_factory=list)  # per sample: (m,) newtons or None
-
-
-QUANTIZED_SHARE = 0.25  # a column with fewer distinct values than this share of its samples is counted
-
-
-def _apparent_counts(values: np.ndarray) -> np.ndarray:
-    """Per column of ``values`` (n, k): the smallest spacing between its distinct values when
-    they are few (counted readings), else 0."""
-    out = np.zeros(values.shape[1])
-    for c in range(values.shape[1]):
-        distinct = np.unique(values[:, c])
-        if 1 < len(distinct) <= QUANTIZED_SHARE * len(values):
-            out[c] = float(np.min(np.diff(distinct)))
-    return out
-
-
-def _robust_mean(values: np.ndarray, noise: float, threshold: float, resolution: float = 0.0):
-    """Mean, spread, kept count, MAD and kept mask of ``values`` (n, k) per column after
-    dropping samples more than ``threshold`` robust deviations from the median (scale floored
-    at half the noise, and at one count of ``resolution``: counted readings at rest mostly
-    repeat one count, MAD 0, and the neighbouring count is not an outlier). Where the count
-    is not configured but a column takes few distinct values, their smallest spacing (the
-    count the readings show) floors the scale the same way."""
-    median = np.median(values, axis=0)
-    mad = 1.4826 * np.median(np.abs(values - median), axis=0)
-    scale = np.maximum(mad, max(0.5 * noise, resolution))
-    if resolution <= 0.0 and values.ndim == 2:
-        scale = np.maximum(scale, _apparent_counts(values))
-    keep = np.abs(values - median) <= threshold * scale
-    count = keep.sum(axis=0)
-    mean = np.where(count > 0, np.sum(np.where(keep, values, 0.0), axis=0) / np.maximum(count, 1), median)
-    var = np.sum(np.where(keep, (values - mean) ** 2, 0.0), axis=0) / np.maximum(count - 1, 1)
-    return mean, np.sqrt(var), count, mad, keep
 
 
 class RestPoseExtractor(ArrayIntake):
@@ -395,7 +363,7 @@ class RestPoseExtractor(ArrayIntake):
         stamps = np.asarray(dwell.stamps)
         span = (stamps >= dwell.start) & (stamps <= dwell.end)
         lengths = np.asarray(dwell.lengths)[span]
-        mean_l, _, count_l, _, keep_l = _robust_mean(lengths, cables.noise, s.outlier_threshold, cables.resolution)
+        mean_l, _, count_l, _, keep_l = robust_mean(lengths, cables.noise, s.outlier_threshold, cables.resolution)
         if np.any(count_l < (1 - s.max_outlier_fraction) * len(lengths)):
             return self._reject("too_many_outliers")
         averaged = []
@@ -440,7 +408,7 @@ class RestPoseExtractor(ArrayIntake):
             return f"{stream.name}_silent"
         times, values = samples[:, 0], samples[:, 1:]
         values, reading_of = stream.around_first(values)  # angles, rotations: from the first (none split at a wrap)
-        mean, _, count, mad, keep = _robust_mean(values, stream.noise, s.outlier_threshold)
+        mean, _, count, mad, keep = robust_mean(values, stream.noise, s.outlier_threshold)
         if np.any(mad > stream.max_spread):
             return stream.unsteady
         if np.any(count < (1 - s.max_outlier_fraction) * len(values)):
