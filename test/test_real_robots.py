@@ -10,14 +10,22 @@ from cable_calibration.errors import InputError
 from cable_calibration.estimation.identification import IdentificationOptions, Prior, identify
 from cable_calibration.estimation.priors import prior_of
 from cable_calibration.model import eight_cable_robot, paper_robot
-from cable_calibration.model.kinematics import direct_kinematics, wrench_matrix, gravity_wrench, encoder_readings
+from cable_calibration.model.kinematics import (
+    GRAVITY,
+    direct_kinematics,
+    encoder_readings,
+    gravity_wrench,
+    wrench_matrix,
+)
 from cable_calibration.model.measurement import Observations
 from cable_calibration.model.robot import Physics, Workspace
+from cable_calibration.model.rotations import exp_so3
+from cable_calibration.model.sensors import SensorSet, default_sensors
 from cable_calibration.model.statics import feasible_tensions, tensions_within_limits
 from cable_calibration.model.stretch import stretch_factors
 from cable_calibration.online.stretch_source import StretchSource
 from cable_calibration.sim.simulation import simulate_calibration
-from cable_calibration.sim.world import World
+from cable_calibration.sim.world import World, cable_paths
 
 
 def _options(nominal):
@@ -110,6 +118,26 @@ def test_tension_feasibility_is_a_linear_program():
     )[0]
     # No poses at all: no answers (a filter that has already refused every pose).
     assert physics.feasible(truth, np.zeros((0, 3)), np.zeros((0, 3, 3))).shape == (0,)
+
+
+def test_a_redundant_world_never_pulls_with_a_pushing_cable():
+    """A pose the statics can hold but the closed-form distribution cannot (it ran out of free
+    tensions at -497 N): the world's controller takes the most central tensions within the
+    limits, and they hold the platform."""
+    cables = default_sensors(8, True).cables
+    truth = eight_cable_robot.true_geometry(sensors=SensorSet(cables, ()))  # cables alone: B from its points
+    physics = eight_cable_robot.physics()
+    position, rotation = np.array([[2.109, 1.654, -1.364]]), exp_so3(np.array([[-0.005, 0.175, -0.155]]))
+    assert physics.feasible(truth, position, rotation)[0]
+    _, pulls = cable_paths(truth, position, rotation)
+    world = World(truth, np.full(8, eight_cable_robot.STIFFNESS), physics)
+    tension = world.tensions(rotation, pulls)[0]
+    assert np.all(tension >= physics.tension_min - 1e-6) and np.all(tension <= physics.tension_max + 1e-6)
+    arms = rotation[0] @ truth.platform.T  # (3, m): the points from B's origin, in A
+    com = rotation[0] @ np.asarray(physics.center_of_mass)
+    weight = np.array([0.0, 0.0, -physics.mass * GRAVITY])
+    assert np.allclose(pulls[0].T @ tension, -weight, atol=1e-6)  # forces balance
+    assert np.allclose(np.cross(arms.T, pulls[0]).T @ tension, -np.cross(com, weight), atol=1e-6)  # moments
 
 
 def test_six_elastic_cables_take_the_static_tensions():

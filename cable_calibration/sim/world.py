@@ -23,7 +23,10 @@ point where it leaves its pulley, from the construction above); for more, the ro
 controller chooses, as a closed-form force distribution does (Pott's method): the
 least-squares distribution nearest to mid-range, ``t = t_mid + W^+ (-w - W t_mid)``; while
 some tension leaves the limits, the worst one is set to the limit it crossed and the rest
-distributed again among the others.
+distributed again among the others. Where that leaves a cable pushing (a negative tension:
+no state of a cable, the closed form having run out of free tensions), the controller takes
+the most central distribution within the limits instead (:func:`..model.statics.feasible_tensions`,
+a linear program over the world's own pull directions), as one that can hold the pose does.
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ from ..errors import InputError
 from ..model.geometry import Geometry
 from ..model.kinematics import GRAVITY
 from ..model.robot import Physics
+from ..model.statics import feasible_tensions
 from ..model.stretch import check_stiffness, is_elastic
 
 SCAN = 180  # angles scanned for the tangent's bracket (2 deg: the two tangent points lie 2 arccos(r / rho) apart)
@@ -185,7 +189,17 @@ class World:
         return out
 
     def _distribute(self, w: np.ndarray, load: np.ndarray) -> np.ndarray:
-        """Tensions (m,) of a redundant robot balancing ``load`` (see the module docstring)."""
+        """Tensions (m,) of a redundant robot balancing ``load`` (see the module docstring): the
+        closed form's, or where it leaves a cable pushing, the most central within the limits
+        (the closed form's still if there are none)."""
+        t = self._closed_form(w, load)
+        if np.all(t >= 0.0):
+            return t
+        central = feasible_tensions(w, load, self.physics.tension_min, self.physics.tension_max)
+        return t if central is None else central
+
+    def _closed_form(self, w: np.ndarray, load: np.ndarray) -> np.ndarray:
+        """The closed-form distribution (m,) of the module docstring, its limits clamped in turn."""
         low, high = self.physics.tension_min, self.physics.tension_max
         t = np.full(w.shape[1], 0.5 * (low + high))
         free = np.ones(w.shape[1], dtype=bool)
