@@ -15,7 +15,12 @@ Parts (``--parts``):
   set it extends by one sensor kind, the per-seed ratio of their point errors.
 - ``alone``: the cables alone on the eight-cable robot against issue 16's reference (0.043 mm),
   with the poses chosen by each ``--designs`` (``d_optimal``, the ``plan`` command's I-optimal
-  design, ``random``) from pools of each ``--pools`` size (nested: the first 300 of the 2000).
+  design, ``random``) from pools of each ``--pools`` size (nested: the first 300 of the 2000),
+  the pools drawn in each of ``--regions`` (``workspace``: the robot's configured one; ``H/V/DEG``:
+  the centroid within +-H m across and +-V m up and down, +-DEG of tilt and of yaw), the fresh
+  poses always in the robot's workspace; ``--known``: a row each with the ``offsets`` or A's tilt
+  (``a-tilt``) held at the truth, what each unknown costs; ``--predict``: beside the Monte
+  Carlo's point error, the one the fit's information predicts (:mod:`sensor_trials`).
 - ``timing``: identification at ``--timing-poses`` (100) poses with today's set (cables and two
   inclinometers) of ``--timing-robots`` (the paper robot: the eight-cable robot's default prior
   on its radii differs between checkouts, so its problems differ), this tree against
@@ -24,9 +29,9 @@ Parts (``--parts``):
 
 Data come from the simulator's world (:mod:`cable_calibration.sim.world`, the other sensors'
 readings from :mod:`cable_calibration.sim.sensor_world`, the outside sensors where its
-laboratory has them); each rest pose is the mean of 200 samples (2 s dwells at 100 Hz) of an
-encoder of ``--cable-noise`` (20 um) per sample and inclinometers of 0.001 deg. The fit starts
-from ``--start`` (``oracle``: the truth, its radii the nominal ones, at the true poses;
+laboratory has them); each rest pose is the mean of ``--samples`` (200: 2 s dwells at 100 Hz)
+samples of an encoder of ``--cable-noise`` (20 um) per sample and inclinometers of 0.001 deg.
+The fit starts from ``--start`` (``oracle``: the truth, its radii the nominal ones, at the true poses;
 ``nominal``: the design from the workspace's home), under the default prior, the noise
 components refitted; the pulley radii (``--radii``, a row each) ``held`` at the nominal or
 estimated under a prior of that many millimetres (``0.1``: the default, a machined pulley);
@@ -42,7 +47,8 @@ the registration error of a tracker's or mocap's frame (the base points seen thr
 estimated registration against the truth's, the largest of the set's:
 :func:`cable_calibration.sim.accuracy.registration_error`).
 Usage: python bench/sensor_sets.py [--parts rows alone timing] [--seeds 6] [--robots eight paper] [--sets ...]
-[--radii held 0.1] [--designs d_optimal plan random] [--pools 300 2000] [--baseline PATH]
+[--radii held 0.1] [--designs d_optimal plan random] [--pools 300 2000] [--regions workspace 1.0/0.6/10]
+[--known none offsets a-tilt] [--predict] [--poses 80] [--samples 200] [--baseline PATH]
 """
 
 from __future__ import annotations
@@ -53,7 +59,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")  # before numpy loads BLAS
 
 import argparse  # noqa: E402
-from dataclasses import dataclass  # noqa: E402
+from dataclasses import dataclass, replace  # noqa: E402
 
 import numpy as np  # noqa: E402
 
@@ -73,7 +79,7 @@ from cable_calibration.sim.sensor_world import LAB  # noqa: E402
 from cable_calibration.sim.simulation import measure  # noqa: E402
 from cable_calibration.sim.world import World  # noqa: E402
 from sensor_timing import compare_timing  # noqa: E402
-from sensor_trials import DESIGNS, Seed, design, draw_seed, dwell_sigmas, poses_in  # noqa: E402
+from sensor_trials import DESIGNS, Seed, design, draw_seed, dwell_sigmas, poses_in, predicted_point_error  # noqa: E402
 
 SAMPLES = 200  # samples averaged per rest pose (2 s at 100 Hz)
 CONVENTION = FrameConvention()
@@ -178,13 +184,30 @@ def prior(nominal, radii: str) -> Prior:
     return Prior(nominal, np.where(sigma > 0, sigma, np.inf))
 
 
-def calibrate(obs, position, rotation, truth, nominal, start: str, radii: str, workspace: Workspace):
-    """The fit of ``obs`` from the truth (at the true poses; its radii the nominal ones) or the
-    nominal (poses from the workspace's home), the radii held at the nominal or estimated
-    under a prior of ``radii`` mm; the noise components refitted."""
-    free = CONVENTION.free(nominal.layout)
+KNOWN = ("none", "offsets", "a-tilt")  # alone: what a fit may be told beyond the radii
+
+
+def fit_free(nominal, radii: str, known: str = "none") -> np.ndarray:
+    """The parameters a fit estimates: the convention's free ones, less the radii when
+    ``held`` and the :data:`KNOWN` group ``known`` (held at the start's values: the truth's
+    from the oracle): ``offsets``, or ``a-tilt``, the two coordinates that would fix A's tilt
+    were it a gauge direction (a_x.z, a_p.z; over pulleys the swivel axes pin it, weakly)."""
+    lay = nominal.layout
+    free = CONVENTION.free(lay)
     if nominal.has_pulleys and radii == "held":
-        free = np.setdiff1d(free, np.arange(nominal.layout.radii.start, nominal.layout.radii.stop))
+        free = np.setdiff1d(free, np.arange(lay.radii.start, lay.radii.stop))
+    if known == "offsets":
+        free = np.setdiff1d(free, np.arange(lay.offsets.start, lay.offsets.stop))
+    elif known == "a-tilt":
+        free = np.setdiff1d(free, [lay.base.start + 3 * i + 2 for i in (CONVENTION.base_x_axis, CONVENTION.base_plane)])
+    return free
+
+
+def calibrate(obs, position, rotation, truth, nominal, start: str, radii: str, workspace: Workspace, known="none"):
+    """The fit of ``obs`` from the truth (at the true poses; its radii the nominal ones) or the
+    nominal (poses from the workspace's home), over :func:`fit_free` (the radii held at the
+    nominal or estimated under a prior of ``radii`` mm); the noise components refitted."""
+    free = fit_free(nominal, radii, known)
     options = IdentificationOptions(prior=prior(nominal, radii))
     if start == "oracle":
         geometry, kw = truth.replace(pulley_radii=nominal.pulley_radii), dict(position0=position, rotation0=rotation)
@@ -195,27 +218,36 @@ def calibrate(obs, position, rotation, truth, nominal, start: str, radii: str, w
     return fit
 
 
-FIELDS = ("poses", "chi2/dof", "err/sd", "point err", "nominal", "converged", "registration")
+FIELDS = ("poses", "chi2/dof", "err/sd", "point err", "nominal", "converged", "registration", "predicted")
 
 
-def evaluate(robot: Robot, label: str, seed: Seed, chosen, args, radii: str, true_radii: str) -> np.ndarray:
+def evaluate(
+    robot: Robot, label: str, seed: Seed, chosen, args, radii: str, true_radii: str, known="none", predict=False
+) -> np.ndarray:
     """One set on one seed's shared draws at the pool's poses ``chosen``: the :data:`FIELDS`
-    (metres; registration NaN without an outside sensor)."""
+    (metres; registration NaN without an outside sensor; ``predict``: the point error the
+    fit's information promises, :func:`sensor_trials.predicted_point_error`, else NaN)."""
     sensors = robot.sensors(label)
     truth, nominal = geometries(robot, sensors, true_radii)
     world = World(truth, robot.stiffness, robot.physics) if robot.stiffness is not None else None
     position, rotation = poses_in(seed.pool.take(chosen), truth)
     rng = np.random.default_rng(seed.noise_seed)
     noise = Noise(cable=args.cable_noise)
-    obs = measure(truth, position, rotation, rng, noise, SAMPLES, world, sensors=nominal.sensors)
-    fit = calibrate(obs, position, rotation, truth, nominal, args.start, radii, robot.workspace)
+    obs = measure(truth, position, rotation, rng, noise, args.samples, world, sensors=nominal.sensors)
+    fit = calibrate(obs, position, rotation, truth, nominal, args.start, radii, robot.workspace, known)
     z = (fit.geometry.to_vector() - truth.to_vector())[fit.free_indices] / fit.std[fit.free_indices]
     fresh = poses_in(seed.fresh, truth)
     kw = dict(world=world, stiffness=robot.stiffness)
     errors = [platform_point_error(g, truth, *fresh, **kw) for g in (fit.geometry, nominal)]
     outside = [registration_error(fit.geometry, truth, s.kind) for s in sensors.others if s.kind in LAB]
     registration = max(outside) if outside else np.nan
-    return np.array([fit.n_poses, fit.chi2_dof, np.sqrt(np.mean(z**2)), *errors, fit.success, registration])
+    predicted = np.nan
+    if predict:
+        sigmas = dwell_sigmas(nominal, noise, args.samples)
+        free, prior_sigma = fit.free_indices, prior(nominal, radii).sigma
+        predicted = predicted_point_error(truth, position, rotation, fresh, free, sigmas, prior_sigma, rng)
+    z_rms = np.sqrt(np.mean(z**2))
+    return np.array([fit.n_poses, fit.chi2_dof, z_rms, *errors, fit.success, registration, predicted])
 
 
 def design_sets(robot: Robot, which: str) -> str:
@@ -223,12 +255,13 @@ def design_sets(robot: Robot, which: str) -> str:
     return "all" if which == "all" else min(robot.sets, key=lambda label: len(robot.sets[label]))
 
 
-def chosen_poses(robot: Robot, label: str, seed: Seed, name: str, pool: int, k: int, true_radii: str, rng):
+def chosen_poses(robot: Robot, label: str, seed: Seed, name: str, pool: int, k: int, true_radii: str, rng, samples):
     """The indices of the ``k`` of the seed's first ``pool`` candidates design ``name`` chooses
-    at the nominal of set ``label`` (its free parameters, the default prior)."""
+    at the nominal of set ``label`` (its free parameters, the default prior), for dwells of
+    ``samples`` samples."""
     sensors = robot.sensors(label)
     _, nominal = geometries(robot, sensors, true_radii)
-    sigmas = dwell_sigmas(nominal, Noise(cable=NOISE_CABLE), SAMPLES)
+    sigmas = dwell_sigmas(nominal, Noise(cable=NOISE_CABLE), samples)
     free = CONVENTION.free(nominal.layout)
     return design(name, nominal, seed.pool.take(np.arange(pool)), k, sigmas, free, prior(nominal, "held").sigma, rng)
 
@@ -247,7 +280,9 @@ def run_rows(robot: Robot, args) -> None:
         for s in range(args.seeds):
             seed = draw_seed(truth, s, args.pools[0], args.fresh, robot.workspace, robot.physics)
             rng = np.random.default_rng((4000 + s, 2))
-            chosen = chosen_poses(robot, base, seed, "d_optimal", args.pools[0], args.poses, true_radii, rng)
+            chosen = chosen_poses(
+                robot, base, seed, "d_optimal", args.pools[0], args.poses, true_radii, rng, args.samples
+            )
             for label in robot.labels:
                 for radii in radii_rows:
                     f = evaluate(robot, label, seed, chosen, args, radii, true_radii)
@@ -289,45 +324,75 @@ def print_pairs(robot: Robot, figures: dict, radii_rows) -> None:
             )
 
 
+def region(text: str) -> str:
+    """A candidate region of the ``alone`` part: ``workspace`` (the robot's) or ``H/V/DEG``."""
+    if text != "workspace" and len([float(v) for v in text.split("/")]) != 3:
+        raise argparse.ArgumentTypeError(f"a region is 'workspace' or H/V/DEG (m, m, deg), got {text!r}")
+    return text
+
+
+def pool_workspace(robot: Robot, text: str) -> Workspace:
+    """The workspace a :func:`region` spec draws candidates from: the robot's, or its home
+    with the centroid within +-H m across, +-V m up and down, +-DEG deg of tilt and of yaw."""
+    if text == "workspace":
+        return robot.workspace
+    horizontal, vertical, degrees = (float(v) for v in text.split("/"))
+    angle = float(np.deg2rad(degrees))
+    return replace(robot.workspace, horizontal=horizontal, vertical=vertical, tilt=angle, yaw=angle)
+
+
 def run_alone(args) -> None:
-    """The ``alone`` part: the cables alone on the eight-cable robot, each design and pool and
-    radii, paired by seed."""
+    """The ``alone`` part: the cables alone on the eight-cable robot, each candidate region,
+    design, pool, known group and radii, paired by seed; the fresh poses always in the
+    robot's workspace (where the figure is defined)."""
     robot = robots(["eight"])[0]
     label = "cables alone"
     truth, _ = geometries(robot, robot.sensors(label), "nominal")
     methods = [(d, p) for d in args.designs for p in (args.pools if d != "random" else args.pools[:1])]
-    figures = {(d, p, r): [] for d, p in methods for r in args.radii}
+    keys = [(g, d, p, k, r) for g in args.regions for d, p in methods for k in args.known for r in args.radii]
+    figures = {key: [] for key in keys}
     for s in range(args.seeds):
-        seed = draw_seed(truth, s, max(args.pools), args.fresh, robot.workspace, robot.physics)
-        for name, pool in methods:
-            rng = np.random.default_rng((4000 + s, 2))
-            chosen = chosen_poses(robot, label, seed, name, pool, args.poses, "nominal", rng)
-            for radii in args.radii:
-                f = evaluate(robot, label, seed, chosen, args, radii, "nominal")
-                figures[name, pool, radii].append(f)
-                print(f"  seed {s} {name:9s} pool {pool:5d} radii {radii:5s} point err {f[3] * 1e3:.4f} mm", flush=True)
-    print_alone(figures, args.poses)
+        for where in args.regions:
+            ws = pool_workspace(robot, where)
+            seed = draw_seed(truth, s, max(args.pools), args.fresh, ws, robot.physics, robot.workspace)
+            for name, pool in methods:
+                rng = np.random.default_rng((4000 + s, 2))
+                chosen = chosen_poses(robot, label, seed, name, pool, args.poses, "nominal", rng, args.samples)
+                for known in args.known:
+                    for radii in args.radii:
+                        f = evaluate(robot, label, seed, chosen, args, radii, "nominal", known, predict=args.predict)
+                        figures[where, name, pool, known, radii].append(f)
+                        print(
+                            f"  seed {s} {where} {name:9s} pool {pool:5d} known {known} radii {radii:5s} "
+                            f"point err {f[3] * 1e3:.4f} mm predicted {f[7] * 1e3:.4f} mm",
+                            flush=True,
+                        )
+    print_alone(figures, args)
 
 
-def print_alone(figures: dict, poses: int) -> None:
-    """The ``alone`` table: per design, pool and radii, the means over seeds, the point error
-    against :data:`REFERENCE`, the seeds within 1.5x of it, and the per-seed ratio of the point
-    error to the first design's at the same radii (geometric mean)."""
-    print(f"\ncables alone, eight-cable robot, {poses} poses, against {REFERENCE * 1e3:.3f} mm (1.5x: 0.0645 mm)")
+def print_alone(figures: dict, args) -> None:
+    """The ``alone`` table: per region, design, pool, known group and radii, the means over
+    seeds, the point error against :data:`REFERENCE` (and its prediction, with ``--predict``),
+    the seeds within 1.5x of it, and the per-seed ratio of the point error to the first row's
+    at the same radii (geometric mean)."""
     print(
-        f"{'design':9s} {'pool':>5s} {'radii':6s} {'chi2/dof':>8s} {'err/sd':>6s} {'point err mm':>22s} "
-        f"{'x ref':>6s} {'seeds <= 1.5x':>13s} {'paired':>7s}"
+        f"\ncables alone, eight-cable robot, {args.poses} poses of {args.samples} samples, against "
+        f"{REFERENCE * 1e3:.3f} mm (1.5x: 0.0645 mm); fresh poses in the robot's workspace"
     )
-    first = next(iter(figures))[:2]
-    for (name, pool, radii), rows in figures.items():
+    print(
+        f"{'region':13s} {'design':9s} {'pool':>5s} {'known':7s} {'radii':6s} {'chi2/dof':>8s} {'err/sd':>6s} "
+        f"{'point err mm':>22s} {'predicted':>9s} {'x ref':>6s} {'seeds <= 1.5x':>13s} {'paired':>7s}"
+    )
+    first = next(iter(figures))[:4]
+    for (where, name, pool, known, radii), rows in figures.items():
         f = np.array(rows)
         err = f[:, 3]
         within = int(np.sum(err <= 1.5 * REFERENCE))
         paired = np.exp(np.mean(np.log(err / np.array(figures[(*first, radii)])[:, 3])))
         print(
-            f"{name:9s} {pool:5d} {radii:6s} {np.mean(f[:, 1]):8.3f} {np.mean(f[:, 2]):6.2f} "
+            f"{where:13s} {name:9s} {pool:5d} {known:7s} {radii:6s} {np.mean(f[:, 1]):8.3f} {np.mean(f[:, 2]):6.2f} "
             f"{np.mean(err) * 1e3:7.4f} ({np.min(err) * 1e3:.3f}-{np.max(err) * 1e3:.3f}) "
-            f"{np.mean(err) / REFERENCE:6.2f} {within:>6d} of {len(err)} {paired:7.3f}"
+            f"{np.mean(f[:, 7]) * 1e3:9.4f} {np.mean(err) / REFERENCE:6.2f} {within:>6d} of {len(err)} {paired:7.3f}"
         )
 
 
@@ -343,6 +408,12 @@ def main() -> None:
         "--design-for", choices=("smallest", "all"), default="smallest", help="rows: whose D-optimal poses"
     )
     parser.add_argument("--cable-noise", type=float, default=NOISE_CABLE, help="m per encoder sample (20e-6)")
+    parser.add_argument("--samples", type=int, default=SAMPLES, help="samples averaged per rest pose (200)")
+    parser.add_argument(
+        "--regions", nargs="+", type=region, default=["workspace"], help="alone: candidates' regions, H/V/DEG"
+    )
+    parser.add_argument("--known", nargs="+", default=["none"], choices=KNOWN, help="alone: groups held at the truth")
+    parser.add_argument("--predict", action="store_true", help="alone: the covariance's predicted point error too")
     parser.add_argument("--start", choices=("oracle", "nominal"), default="oracle")
     parser.add_argument("--radii", nargs="+", type=_radii_choice, default=["held", "0.1"], help="held, or mm")
     parser.add_argument(
@@ -358,7 +429,7 @@ def main() -> None:
     parser.add_argument("--timing-rounds", type=int, default=6, help="timing: alternating child runs per tree")
     args = parser.parse_args()
     print(
-        f"{args.poses} rest poses of {SAMPLES} samples, {args.cable_noise * 1e6:g} um per encoder sample; start "
+        f"{args.poses} rest poses of {args.samples} samples, {args.cable_noise * 1e6:g} um per encoder sample; start "
         f"{args.start}; {args.seeds} seeds; error on {args.fresh} fresh poses",
         flush=True,
     )

@@ -17,6 +17,9 @@ the dwell's measurement standard deviations):
   ensemble of 4 geometries drawn at 0.4 prior standard deviations (the command's defaults);
   the candidates are the pool's (feasible at the real robot), not the command's own;
 - ``random``: the pool's first k (drawn at random).
+
+:func:`predicted_point_error` is what a design's information promises: the expected point
+error of a fit whose errors follow its covariance (to compare with the Monte Carlo's).
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ from cable_calibration.model.robot import Noise, Physics, Workspace
 from cable_calibration.planning.candidates import ensemble
 from cable_calibration.planning.criterion import pose_error_model, prior_information
 from cable_calibration.planning.selection import Scenario, greedy, with_ridge
-from cable_calibration.sim.accuracy import frame_alignment
+from cable_calibration.sim.accuracy import frame_alignment, platform_point_error
 from cable_calibration.sim.sensor_world import sample_noise
 from cable_calibration.sim.simulation import sample_poses
 
@@ -113,12 +116,54 @@ class Seed:
     noise_seed: int
 
 
-def draw_seed(truth: Geometry, seed: int, pool: int, fresh: int, workspace: Workspace, physics: Physics) -> Seed:
-    """The shared draws of ``seed``: a pool of ``pool`` feasible poses of ``truth``, drawn in
-    chunks of :data:`CHUNK` so that the first n of a larger pool are the pool of n, and
-    ``fresh`` others from their own stream."""
+def draw_seed(
+    truth: Geometry,
+    seed: int,
+    pool: int,
+    fresh: int,
+    workspace: Workspace,
+    physics: Physics,
+    fresh_workspace: Workspace | None = None,
+) -> Seed:
+    """The shared draws of ``seed``: a pool of ``pool`` feasible poses of ``truth`` in
+    ``workspace``, drawn in chunks of :data:`CHUNK` so that the first n of a larger pool are
+    the pool of n, and ``fresh`` others from their own stream, in ``fresh_workspace`` (default:
+    ``workspace``; the same stream, so a wider pool leaves the fresh poses as they were)."""
     rng = np.random.default_rng(4000 + seed)
     chunks = [sample_poses(truth, CHUNK, rng, workspace, physics) for _ in range(-(-pool // CHUNK))]
     candidates = Poses(truth, *(np.concatenate(parts)[:pool] for parts in zip(*chunks)))
-    test = Poses(truth, *sample_poses(truth, fresh, np.random.default_rng((4000 + seed, 1)), workspace, physics))
+    region = workspace if fresh_workspace is None else fresh_workspace
+    test = Poses(truth, *sample_poses(truth, fresh, np.random.default_rng((4000 + seed, 1)), region, physics))
     return Seed(candidates, test, 90_000 + seed)
+
+
+PREDICTION_DRAWS = 16  # geometries drawn from the covariance per prediction
+
+
+def predicted_point_error(
+    truth: Geometry,
+    position: np.ndarray,
+    rotation: np.ndarray,
+    fresh: tuple[np.ndarray, np.ndarray],
+    free: np.ndarray,
+    sigmas: np.ndarray,
+    prior_sigma: np.ndarray,
+    rng: np.random.Generator,
+) -> float:
+    """The mean platform-point error (metres) on the ``fresh`` poses (position, rotation) that
+    fits from rest poses (``position``, ``rotation``, read with ``sigmas``) would have if their
+    errors over ``free`` followed the linearized covariance at the truth (the information
+    with the poses eliminated, plus ``prior_sigma``'s over the layout, inf: none): the mean of
+    :func:`platform_point_error` over :data:`PREDICTION_DRAWS` geometries drawn from it (the
+    rigid model reading itself, so only the geometry's errors count)."""
+    factors = information_factors(truth, position, rotation, sigmas)[:, :, free]
+    information = np.einsum("nki,nkj->ij", factors, factors) + prior_information(prior_sigma[free])
+    values, vectors = np.linalg.eigh(information)
+    root = vectors / np.sqrt(values)  # covariance = root @ root.T
+    start = truth.to_vector()
+    errors = []
+    for _ in range(PREDICTION_DRAWS):
+        vector = start.copy()
+        vector[free] += root @ rng.standard_normal(len(free))
+        errors.append(platform_point_error(truth.with_vector(vector), truth, *fresh))
+    return float(np.mean(errors))
