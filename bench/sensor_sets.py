@@ -341,6 +341,16 @@ def pool_workspace(robot: Robot, text: str) -> Workspace:
     return replace(robot.workspace, horizontal=horizontal, vertical=vertical, tilt=angle, yaw=angle)
 
 
+FEASIBILITY_DRAWS = 4000  # poses drawn per region to tell the share the statics can hold
+
+
+def feasible_share(robot: Robot, truth, workspace: Workspace) -> float:
+    """The share of poses drawn uniformly in ``workspace`` that ``truth`` holds within its
+    tension limits (the statics alone: no cable interference or collisions)."""
+    position, rotation = workspace.draw(truth, FEASIBILITY_DRAWS, np.random.default_rng(1))
+    return float(np.mean(robot.physics.feasible(truth, position, rotation)))
+
+
 def run_alone(args) -> None:
     """The ``alone`` part: the cables alone on the eight-cable robot, each candidate region,
     design, pool, known group and radii, paired by seed; the fresh poses always in the
@@ -351,6 +361,9 @@ def run_alone(args) -> None:
     methods = [(d, p) for d in args.designs for p in (args.pools if d != "random" else args.pools[:1])]
     keys = [(g, d, p, k, r) for g in args.regions for d, p in methods for k in args.known for r in args.radii]
     figures = {key: [] for key in keys}
+    for where in args.regions:
+        share = feasible_share(robot, truth, pool_workspace(robot, where))
+        print(f"region {where}: {share:.1%} of {FEASIBILITY_DRAWS} poses drawn there feasible", flush=True)
     for s in range(args.seeds):
         for where in args.regions:
             ws = pool_workspace(robot, where)
@@ -364,7 +377,8 @@ def run_alone(args) -> None:
                         figures[where, name, pool, known, radii].append(f)
                         print(
                             f"  seed {s} {where} {name:9s} pool {pool:5d} known {known} radii {radii:5s} "
-                            f"point err {f[3] * 1e3:.4f} mm predicted {f[7] * 1e3:.4f} mm",
+                            f"point err {f[3] * 1e3:.4f} mm"
+                            + (f", predicted {f[7] * 1e3:.4f} mm" if args.predict else ""),
                             flush=True,
                         )
     print_alone(figures, args)
@@ -387,12 +401,13 @@ def print_alone(figures: dict, args) -> None:
     for (where, name, pool, known, radii), rows in figures.items():
         f = np.array(rows)
         err = f[:, 3]
+        predicted = f"{np.mean(f[:, 7]) * 1e3:9.4f}" if np.all(np.isfinite(f[:, 7])) else f"{'-':>9s}"
         within = int(np.sum(err <= 1.5 * REFERENCE))
         paired = np.exp(np.mean(np.log(err / np.array(figures[(*first, radii)])[:, 3])))
         print(
             f"{where:13s} {name:9s} {pool:5d} {known:7s} {radii:6s} {np.mean(f[:, 1]):8.3f} {np.mean(f[:, 2]):6.2f} "
             f"{np.mean(err) * 1e3:7.4f} ({np.min(err) * 1e3:.3f}-{np.max(err) * 1e3:.3f}) "
-            f"{np.mean(f[:, 7]) * 1e3:9.4f} {np.mean(err) / REFERENCE:6.2f} {within:>6d} of {len(err)} {paired:7.3f}"
+            f"{predicted} {np.mean(err) / REFERENCE:6.2f} {within:>6d} of {len(err)} {paired:7.3f}"
         )
 
 
