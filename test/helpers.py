@@ -148,3 +148,23 @@ def sigma_tilts_of(item) -> np.ndarray:
 def n_tilts_of(pose) -> tuple[int, ...]:
     """The inclinometer samples a rest pose kept, per inclinometer."""
     return tuple(int(c) for c in pose.counts[pose.n_cables :])
+
+
+def window_entry(rng, start, end, factor):
+    """A window entry (:class:`~cable_calibration.online.window.WindowEntry`) of a rest pose of six
+    cables and two inclinometers over ``start`` .. ``end`` (s), readings and tilts drawn from
+    ``rng``, at the origin pose, with information factor ``factor`` (an array, or a callable
+    drawing it after the pose's draws)."""
+    from cable_calibration.online.window import WindowEntry
+
+    pose = rest_pose(
+        start=start,
+        end=end,
+        readings=rng.normal(size=6),
+        tilts=rng.uniform(-0.2, 0.2, size=2),
+        sigma_readings=np.full(6, 1e-6),
+        sigma_tilts=np.full(2, 1e-6),
+        n_lengths=100,
+        n_tilts=(100, 100),
+    )
+    return WindowEntry(pose, np.zeros(3), np.eye(3), factor() if callable(factor) else factor)

@@ -1,24 +1,15 @@
 import numpy as np
-from helpers import rest_pose, tilts_of
+from helpers import tilts_of, window_entry
 import pytest
 
-from cable_calibration.online.window import PoseWindow, WindowEntry
+from cable_calibration.online.window import PoseWindow
 
 P = 4  # parameters in these tests' information factors
 
 
 def _entry(rng, end, factor=None, start=None):
-    pose = rest_pose(
-        start=end - 0.5 if start is None else start,
-        end=end,
-        readings=rng.normal(size=6),
-        tilts=rng.uniform(-0.2, 0.2, size=2),
-        sigma_readings=np.full(6, 1e-6),
-        sigma_tilts=np.full(2, 1e-6),
-        n_lengths=100,
-        n_tilts=(100, 100),
-    )
-    return WindowEntry(pose, np.zeros(3), np.eye(3), rng.normal(size=(2, P)) if factor is None else factor)
+    default = lambda: rng.normal(size=(2, P))  # noqa: E731 (drawn after the pose, as before)
+    return window_entry(rng, end - 0.5 if start is None else start, end, default if factor is None else factor)
 
 
 def _logdet(factors):

@@ -4,25 +4,15 @@ long stream of offers (duplicates, ageing and exchanges among them), 40 paramete
 paper's robot has."""
 
 import numpy as np
-from helpers import rest_pose
+from helpers import window_entry
 
-from cable_calibration.online.window import PoseWindow, WindowEntry
+from cable_calibration.online.window import PoseWindow
 
 P = 40
 
 
 def _entry(rng, start, end):
-    pose = rest_pose(
-        start=start,
-        end=end,
-        readings=rng.normal(size=6),
-        tilts=rng.uniform(-0.2, 0.2, size=2),
-        sigma_readings=np.full(6, 1e-6),
-        sigma_tilts=np.full(2, 1e-6),
-        n_lengths=100,
-        n_tilts=(100, 100),
-    )
-    return WindowEntry(pose, np.zeros(3), np.eye(3), rng.normal(size=(2, P)) * rng.uniform(0.2, 3.0))
+    return window_entry(rng, start, end, lambda: rng.normal(size=(2, P)) * rng.uniform(0.2, 3.0))
 
 
 def _former_offer(entries, entry, size, ridge):
