@@ -64,7 +64,8 @@ class CableJacobians:
     """Derivatives of the true cable lengths at N poses.
 
     ``pose``: (N, m, 6), d l_i / d(dp, dw). ``base``: (N, m, 3), d l_i / d a_i.
-    ``platform``: (N, m, 3), d l_i / d b_i. ``direction``: (N, m, 3), the unit vector along
+    ``platform``: (N, m, 3), d l_i / d b_i (both None when only the pose's were asked for:
+    :func:`cable_jacobians`). ``direction``: (N, m, 3), the unit vector along
     which cable i leaves toward the platform (frame A; from a_i, or from the point where it
     leaves its pulley): the platform point's gradient of l_i, and minus the direction of the
     cable's pull. With pulleys: ``radius`` (N, m), d l_i / d r_i, and ``axis`` (N, m, 3),
@@ -74,14 +75,14 @@ class CableJacobians:
 
     lengths: np.ndarray
     pose: np.ndarray
-    base: np.ndarray
-    platform: np.ndarray
+    base: np.ndarray | None
+    platform: np.ndarray | None
     direction: np.ndarray
     radius: np.ndarray | None = None
     axis: np.ndarray | None = None
 
 
-def pulley_lengths(vec: np.ndarray, radii: np.ndarray, axes: np.ndarray):
+def pulley_lengths(vec: np.ndarray, radii: np.ndarray, axes: np.ndarray, by_pulley: bool = True):
     """Cable lengths over swivelling pulleys and their derivatives, for vectors ``vec``
     (N, m, 3) from the point a_i where each cable meets its pulley to the platform point,
     pulley radii ``radii`` (m,) metres and unit swivel axes ``axes`` (m, 3), frame A.
@@ -94,7 +95,8 @@ def pulley_lengths(vec: np.ndarray, radii: np.ndarray, axes: np.ndarray):
     ``l = r beta + sqrt(rho^2 - r^2)`` (``|v|`` for r = 0).
 
     Returns ``lengths`` (N, m), ``grad`` (N, m, 3) = d l / d v (the unit tangent toward the
-    platform point), ``d_radius`` (N, m) and ``d_axis`` (N, m, 3). Raises
+    platform point), ``d_radius`` (N, m) and ``d_axis`` (N, m, 3) (None without ``by_pulley``:
+    only the lengths and their gradient wanted, by the same arithmetic). Raises
     :class:`~cable_calibration.errors.InputError` where the platform point lies inside a
     pulley's circle (rho <= r), where no tangent exists.
     """
@@ -122,6 +124,8 @@ def pulley_lengths(vec: np.ndarray, radii: np.ndarray, axes: np.ndarray):
     l_x = (t * x + r * z) / rho2
     l_z = (t * z - r * x) / rho2
     grad = l_x[..., None] * u + l_z[..., None] * axes[None]  # dh = u.dv, dz = e.dv
+    if not by_pulley:
+        return lengths, grad, None, None
     # d/dr at fixed v: dx = -dr; d beta = -dphi - d arccos(r/rho), d arccos(r/rho) =
     # -(dr - r drho / rho) / t; dt = (rho drho - r dr) / t.
     drho = -x / rho
@@ -133,14 +137,18 @@ def pulley_lengths(vec: np.ndarray, radii: np.ndarray, axes: np.ndarray):
     return lengths, grad, d_radius, d_axis
 
 
-def cable_jacobians(geometry: Geometry, position: np.ndarray, rotation: np.ndarray) -> CableJacobians:
-    """Lengths and analytic Jacobians (see :class:`CableJacobians`)."""
+def cable_jacobians(
+    geometry: Geometry, position: np.ndarray, rotation: np.ndarray, by_geometry: bool = True
+) -> CableJacobians:
+    """Lengths and analytic Jacobians (see :class:`CableJacobians`); without ``by_geometry``
+    the lengths and pose Jacobian alone (by the same arithmetic; ``base``, ``platform``,
+    ``radius`` and ``axis`` None)."""
     position, rotation = _as_poses(position, rotation)
     rb = geometry.platform @ rotation.transpose(0, 2, 1)  # R b_i, (N, m, 3)
     vec = position[:, None, :] + rb - geometry.base[None]
     radius = axis = None
     if geometry.has_pulleys:
-        lengths, unit, radius, axis = pulley_lengths(vec, geometry.pulley_radii, geometry.pulley_axes)
+        lengths, unit, radius, axis = pulley_lengths(vec, geometry.pulley_radii, geometry.pulley_axes, by_geometry)
     else:
         lengths = np.sqrt(np.einsum("nij,nij->ni", vec, vec))
         unit = vec / lengths[..., None]  # u_i, from a_i toward the platform point
@@ -151,6 +159,8 @@ def cable_jacobians(geometry: Geometry, position: np.ndarray, rotation: np.ndarr
     pose[..., 3] = rb[..., 1] * unit[..., 2] - rb[..., 2] * unit[..., 1]
     pose[..., 4] = rb[..., 2] * unit[..., 0] - rb[..., 0] * unit[..., 2]
     pose[..., 5] = rb[..., 0] * unit[..., 1] - rb[..., 1] * unit[..., 0]
+    if not by_geometry:
+        return CableJacobians(lengths=lengths, pose=pose, base=None, platform=None, direction=unit)
     platform = unit @ rotation  # R^T u_i, (N, m, 3)
     return CableJacobians(
         lengths=lengths, pose=pose, base=-unit, platform=platform, direction=unit, radius=radius, axis=axis
@@ -214,7 +224,7 @@ def direct_kinematics(
         jac = cable_jacobians(geometry, pos, rot)
         return jac.lengths - target[index], jac.pose
 
-    position, rotation, _, iterations = solve_poses(
+    position, rotation, _, iterations, _ = solve_poses(
         residuals, position, rotation, cost_tol=tol**2, max_iterations=max_iterations, rtol=1e-14 if m == 6 else 1e-20
     )
     jac = cable_jacobians(geometry, position, rotation)

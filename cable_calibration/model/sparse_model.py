@@ -44,30 +44,36 @@ class ModelPoint(NamedTuple):
     geometry Jacobian kept sparse): ``values`` (N, R; metres, radians), ``pose``
     (N, R, 6), their Jacobian with respect to the pose increments (dp, dw), and
     ``geometry`` (N, R, width), the entries of their Jacobian with respect to the
-    parameters :func:`jacobian_params` names (zero where it names none)."""
+    parameters :func:`jacobian_params` names (zero where it names none; None for the
+    pose-only model a pose solve asks for)."""
 
     values: np.ndarray
     pose: np.ndarray
-    geometry: np.ndarray
+    geometry: np.ndarray | None
 
 
 def model_point(
-    geometry: Geometry, position: np.ndarray, rotation: np.ndarray, inv_stretch: np.ndarray | None = None
+    geometry: Geometry,
+    position: np.ndarray,
+    rotation: np.ndarray,
+    inv_stretch: np.ndarray | None = None,
+    *,
+    geometry_jacobian: bool = True,
 ) -> ModelPoint:
     """Every sensor's readings at these poses with their Jacobians, the geometry's in the
     sparse layout of :func:`jacobian_params` (the solver's hot path: the dense (N, R, P) one
     is mostly zeros). ``inv_stretch`` (N, m): one over the cables' stretch factors (None:
-    rigid)."""
+    rigid). Without ``geometry_jacobian`` the pose-only model of a pose solve: the values and
+    pose Jacobian by exactly the same arithmetic, ``geometry`` None (not formed)."""
     sensors = geometry.sensors
     n = np.shape(position)[0]
-    width = jacobian_params(geometry.layout).shape[1]
     values = np.empty((n, sensors.rows))
     pose = np.empty((n, sensors.rows, 6))
-    jac = np.zeros((n, sensors.rows, width))
+    jac = np.zeros((n, sensors.rows, jacobian_params(geometry.layout).shape[1])) if geometry_jacobian else None
     poses = PosesAt(position, rotation, inv_stretch)
     own = (np.zeros(0), *geometry.sensor_values)  # the cables' parameters are the geometry's fields
     for sensor, rows, mine in zip(sensors.all, sensors.row_slices, own):
-        sensor.evaluate(geometry, mine, poses, values[:, rows], pose[:, rows], jac[:, rows])
+        sensor.evaluate(geometry, mine, poses, values[:, rows], pose[:, rows], None if jac is None else jac[:, rows])
     return ModelPoint(values, pose, jac)
 
 

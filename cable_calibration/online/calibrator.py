@@ -186,7 +186,7 @@ class Calibrator:
         stamp = 0.5 * (pose.start + pose.end)
         geometry = self.geometry_at(stamp)
         free = self.convention.free(geometry.layout)
-        start = nearest_start(self.window.entries, pose, self.home)
+        start = nearest_start(self.window, pose, self.home)
         solved = pose_entry(pose, geometry, start, self.stretch, self._noise_factors, free, self.detector.armed)
         if solved is None:
             self.counters.window["rejected_wrong_assembly"] += 1

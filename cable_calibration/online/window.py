@@ -67,6 +67,7 @@ class PoseWindow:
         self.ridge = ridge
         self.entries: list[WindowEntry] = []  # change it only through the methods (they keep the count)
         self._spans = np.zeros((0, 2))  # (N, 2) each member's dwell start and end (s), kept with the entries
+        self._readings = np.zeros((0, 0))  # (N, m) each member's encoder readings (m), kept with the entries
         self._fitted: frozenset[tuple[float, float]] = frozenset()
         self._unseen = 0  # members whose key is not in _fitted
 
@@ -103,12 +104,14 @@ class PoseWindow:
         if left:
             self.entries = [e for e, k in zip(self.entries, kept.tolist()) if k]
             self._spans = self._spans[kept]
+            self._readings = self._readings[kept]
             self._unseen = sum(self.is_unseen(e) for e in self.entries)
         return left
 
     def clear(self) -> None:
         self.entries = []
         self._spans = np.zeros((0, 2))
+        self._readings = np.zeros((0, 0))
         self._unseen = 0
 
     def age_out(self, now: float) -> int:
@@ -120,6 +123,17 @@ class PoseWindow:
         P), with the ridge."""
         info = np.einsum("nki,nkj->ij", members, members)  # (not one BLAS product: its threads cost more here)
         return info + np.eye(info.shape[0]) * self.ridge * max(np.trace(info) / info.shape[0], 1e-300)
+
+    def nearest(self, pose: RestPose) -> WindowEntry | None:
+        """The member whose encoder readings are closest to ``pose``'s (None: no members). A
+        member's readings never change (a refit gives it new stretch factors, not readings),
+        so they are kept stacked as members enter and leave."""
+        if not self.entries:
+            return None
+        # Squared distances, all members at once (the square root changes no order; a tie goes
+        # to the first member, as it did pose by pose).
+        apart = self._readings - pose.readings
+        return self.entries[int(np.argmin(np.einsum("ij,ij->i", apart, apart)))]
 
     def is_duplicate(self, pose: RestPose) -> bool:
         """A pose whose dwell overlaps a member's in time is the same data again (a bag played
@@ -133,6 +147,8 @@ class PoseWindow:
             return False, "duplicate"
         span = np.array([[entry.pose.start, entry.pose.end]])
         if len(self.entries) < self.size:
+            readings = entry.pose.readings[None]
+            self._readings = np.vstack([self._readings, readings]) if self.entries else readings.copy()
             self.entries.append(entry)
             self._spans = np.vstack([self._spans, span])
             self._unseen += self.is_unseen(entry)
@@ -153,6 +169,7 @@ class PoseWindow:
         self._unseen += self.is_unseen(entry) - self.is_unseen(self.entries[best])
         self.entries[best] = entry
         self._spans[best] = span[0]
+        self._readings[best] = entry.pose.readings
         return True, "exchanged"
 
     def observations(self) -> Observations:

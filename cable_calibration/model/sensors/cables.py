@@ -187,18 +187,22 @@ class Cables(Sensor):
         return table
 
     def evaluate(self, geometry, _values: np.ndarray, poses: PosesAt, out_values, out_pose, out_geometry) -> None:
-        cab = cable_jacobians(geometry, poses.position, poses.rotation)
+        cab = cable_jacobians(geometry, poses.position, poses.rotation, out_geometry is not None)
         inv = poses.inv_stretch
         if inv is None:
             out_values[:] = cab.lengths - geometry.offsets
             out_pose[:] = cab.pose
+        else:  # q_i = l_i / stretch_i - rho_i
+            out_values[:] = cab.lengths * inv - geometry.offsets
+            out_pose[:] = cab.pose * inv[..., None]
+        if out_geometry is None:  # the pose's Jacobian alone
+            return
+        if inv is None:
             out_geometry[:, :, :3] = cab.base  # d q_i / d a_i
             out_geometry[:, :, 3:6] = cab.platform  # d q_i / d b_i
             if cab.radius is not None:
                 out_geometry[:, :, 7] = cab.radius  # d q_i / d r_i
-        else:  # q_i = l_i / stretch_i - rho_i
-            out_values[:] = cab.lengths * inv - geometry.offsets
-            out_pose[:] = cab.pose * inv[..., None]
+        else:
             out_geometry[:, :, :3] = cab.base * inv[..., None]
             out_geometry[:, :, 3:6] = cab.platform * inv[..., None]
             if cab.radius is not None:

@@ -20,7 +20,8 @@ What a kind states (each a method or class attribute of :class:`Sensor`, documen
   rows), their Jacobian by the pose increment (N, rows, 6; dp then dw, frame A, as in
   :mod:`~cable_calibration.model.kinematics`) and by the geometry in the sparse per-row
   layout of :mod:`~cable_calibration.model.sparse_model` (N, rows, width: the entries of the
-  parameters its :meth:`~Sensor.jacobian_table` names); readings that are not compared by
+  parameters its :meth:`~Sensor.jacobian_table` names; not formed when a pose solve asks for
+  the pose's alone); readings that are not compared by
   their plain difference (angles modulo a turn, rotation vectors as rotations) say how
   (:meth:`~Sensor.difference`), and their Jacobians are those of that difference;
 - the **parameters it adds** to the packed vector (:class:`ParameterBlock`: names, units,
@@ -320,7 +321,9 @@ class Sensor:
         """Write the model at ``poses`` into views of the sensor set's arrays: readings
         ``out_values`` (N, rows), their pose Jacobian ``out_pose`` (N, rows, 6) and the
         entries of their geometry Jacobian ``out_geometry`` (N, rows, width, zeros on entry)
-        in :meth:`jacobian_table`'s layout. ``values``: its own parameters."""
+        in :meth:`jacobian_table`'s layout. ``values``: its own parameters. ``out_geometry``
+        None: the pose-only model (a pose solve's), the readings and pose Jacobian by exactly
+        the same arithmetic, the geometry Jacobian's entries not formed."""
         raise NotImplementedError
 
     def change_groups(self, _geometry, _layout) -> tuple[ChangeGroup, ...]:

@@ -368,14 +368,16 @@ class Inclinometers(Sensor):
         gamma, bias, scale = self.errors(values)
         if self.two:
             readings, pose, d_gamma, alpha = tilt_jacobians(poses.rotation, gamma, bias, scale)
-            out_geometry[:, :, 0] = d_gamma
-            out_geometry[:, :, 1] = 1.0  # d reading_k / d bias_k
-            out_geometry[:, :, 2] = alpha  # d reading_k / d scale_k = alpha_k
+            if out_geometry is not None:
+                out_geometry[:, :, 0] = d_gamma
+                out_geometry[:, :, 1] = 1.0  # d reading_k / d bias_k
+                out_geometry[:, :, 2] = alpha  # d reading_k / d scale_k = alpha_k
         else:  # the first axis of the pair alone: alpha = asin(R[2,0])
             readings, pose, _, alpha = tilt_jacobians(poses.rotation, 0.0, (bias[0], 0.0), (scale[0], 1.0))
             readings, pose, alpha = readings[:, :1], pose[:, :1], alpha[:, :1]
-            out_geometry[:, :, 0] = 1.0
-            out_geometry[:, :, 1] = alpha
+            if out_geometry is not None:
+                out_geometry[:, :, 0] = 1.0
+                out_geometry[:, :, 1] = alpha
         out_values[:] = readings
         out_pose[:] = pose
 

@@ -201,12 +201,15 @@ class Mocap(Registered):
 
     def evaluate(self, _geometry, values: np.ndarray, poses: PosesAt, out_values, out_pose, out_geometry) -> None:
         body, frame = values[:6], values[6:]
-        position, by_pose, by_frame, by_point = point_in_world(frame, poses.position, poses.rotation, body[:3])
-        rotation, by_dw, by_frame_rotation, by_body_rotation = orientation_in_world(frame, poses.rotation, body)
+        full = out_geometry is not None
+        position, by_pose, by_frame, by_point = point_in_world(frame, poses.position, poses.rotation, body[:3], full)
+        rotation, by_dw, by_frame_rotation, by_body_rotation = orientation_in_world(frame, poses.rotation, body, full)
         out_values[:, :3], out_values[:, 3:] = position, rotation
         out_pose[:, :3] = by_pose
         out_pose[:, 3:, :3] = 0.0
         out_pose[:, 3:, 3:] = by_dw
+        if not full:  # the pose's Jacobian alone
+            return
         out_geometry[:, :3, 0:3] = by_point  # the body's origin
         out_geometry[:, :3, 6:12] = by_frame
         out_geometry[:, 3:, 3:6] = by_body_rotation

@@ -189,11 +189,12 @@ def check_frame(values: np.ndarray, name: str) -> None:
 
 
 # --- a point seen from outside ------------------------------------------------------------
-def point_in_world(frame: np.ndarray, position, rotation, point: np.ndarray):
+def point_in_world(frame: np.ndarray, position, rotation, point: np.ndarray, by_geometry: bool = True):
     """Where a point fixed in B at ``point`` (3,) is in the outside frame W, A being at
     ``frame`` (6: A in W) and the platform at poses ``position`` (N, 3), ``rotation`` (N, 3,
     3; B to A): ``y = t + R_W (p + R c)`` (N, 3), and its Jacobians by the pose increment (N,
-    3, 6), by the frame (N, 3, 6) and by the point (N, 3, 3)."""
+    3, 6), by the frame (N, 3, 6) and by the point (N, 3, 3) (the last two None without
+    ``by_geometry``)."""
     r_w = rotation_of(frame[3:6])
     turned = rotation @ point  # R c, in A
     in_a = position + turned
@@ -202,21 +203,25 @@ def point_in_world(frame: np.ndarray, position, rotation, point: np.ndarray):
     pose = np.empty((n, 3, 6))
     pose[:, :, :3] = r_w
     pose[:, :, 3:] = -r_w @ cross_matrix(turned)  # R_W [dw]_x R c = -R_W [R c]_x dw
+    if not by_geometry:
+        return y, pose, None, None
     by_frame = np.empty((n, 3, 6))
     by_frame[:, :, :3] = _E
     by_frame[:, :, 3:] = -cross_matrix(in_a @ r_w.T) @ left_jacobian(frame[3:6])
     return y, pose, by_frame, r_w @ rotation
 
 
-def orientation_in_world(frame: np.ndarray, rotation, body: np.ndarray):
+def orientation_in_world(frame: np.ndarray, rotation, body: np.ndarray, by_geometry: bool = True):
     """The rotation vector (N, 3) of a body frame fixed in B (``body``: its 6, in B) as seen
     in W: ``log(R_W R R_b)``, and the Jacobians of its turn in W (the module docstring: the
     residual's) by the pose increment's rotation (N, 3, 3), by the frame's rotation vector
-    (N, 3, 3) and by the body's (N, 3, 3)."""
+    (N, 3, 3) and by the body's (N, 3, 3) (the last two None without ``by_geometry``)."""
     r_w, r_b = rotation_of(frame[3:6]), rotation_of(body[3:6])
     y = log_of(r_w @ rotation @ r_b)
     n = len(rotation)
     by_dw = np.broadcast_to(r_w, (n, 3, 3))  # R_W exp(dw) R R_b = exp(R_W dw) R_W R R_b
+    if not by_geometry:
+        return y, by_dw, None, None
     by_frame = np.broadcast_to(left_jacobian(frame[3:6]), (n, 3, 3))
     by_body = (r_w @ rotation) @ left_jacobian(body[3:6])  # R_W R exp(J dr) R_b = exp(R_W R J dr) M
     return y, by_dw, by_frame, by_body

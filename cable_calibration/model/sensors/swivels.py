@@ -69,10 +69,10 @@ def around_first_angle(values: np.ndarray):
     return values[0] + np.mod(values - values[0] + np.pi, 2.0 * np.pi) - np.pi, _same
 
 
-def swivel_jacobians(geometry, position: np.ndarray, rotation: np.ndarray):
+def swivel_jacobians(geometry, position: np.ndarray, rotation: np.ndarray, by_geometry: bool = True):
     """The swivel angles theta_i (N, m; radians, no offsets) of ``geometry``'s pulleys at N
     poses and their derivatives: by the pose increment (N, m, 6), by a_i (N, m, 3) and by b_i
-    (N, m, 3) (see the module docstring)."""
+    (N, m, 3) (see the module docstring; the last two None without ``by_geometry``)."""
     axes = geometry.pulley_axes
     r, s = references(axes)
     rb = np.einsum("njk,ik->nij", rotation, geometry.platform)  # R b_i, (N, m, 3)
@@ -84,6 +84,8 @@ def swivel_jacobians(geometry, position: np.ndarray, rotation: np.ndarray):
     pose = np.empty(grad.shape[:-1] + (6,))
     pose[..., :3] = grad
     pose[..., 3:] = np.cross(rb, grad)  # d v = dp + dw x R b: (R b x grad) . dw
+    if not by_geometry:
+        return np.arctan2(y, x), pose, None, None
     return np.arctan2(y, x), pose, -grad, grad @ rotation
 
 
@@ -232,9 +234,13 @@ class SwivelEncoders(Sensor):
         return table
 
     def evaluate(self, geometry, values: np.ndarray, poses: PosesAt, out_values, out_pose, out_geometry) -> None:
-        theta, pose, d_base, d_platform = swivel_jacobians(geometry, poses.position, poses.rotation)
+        theta, pose, d_base, d_platform = swivel_jacobians(
+            geometry, poses.position, poses.rotation, out_geometry is not None
+        )
         out_values[:] = theta + values
         out_pose[:] = pose
+        if out_geometry is None:  # the pose's Jacobian alone
+            return
         out_geometry[:, :, :3] = d_base
         out_geometry[:, :, 3:6] = d_platform
         out_geometry[:, :, 6] = 1.0

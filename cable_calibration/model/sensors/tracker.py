@@ -159,9 +159,13 @@ class Tracker(Registered):
         return np.tile(np.arange(reflector.start, frame.stop), (3, 1))  # (the two blocks are adjacent)
 
     def evaluate(self, _geometry, values: np.ndarray, poses: PosesAt, out_values, out_pose, out_geometry) -> None:
-        position, by_pose, by_frame, by_point = point_in_world(values[3:], poses.position, poses.rotation, values[:3])
+        position, by_pose, by_frame, by_point = point_in_world(
+            values[3:], poses.position, poses.rotation, values[:3], out_geometry is not None
+        )
         out_values[:] = position
         out_pose[:] = by_pose
+        if out_geometry is None:  # the pose's Jacobian alone
+            return
         out_geometry[:, :, :3] = by_point
         out_geometry[:, :, 3:9] = by_frame
 

@@ -1,0 +1,109 @@
+"""The pose-only measurement model a pose solve evaluates (issue 19): every sensor kind's
+readings and pose Jacobian exactly those of the full model (the same arithmetic, the
+geometry Jacobian not formed); the pose solve that keeps the full model where it ends gives
+the same poses to the last bit and that model; the window's nearest start the member whose
+readings are closest, as the list of members gave it."""
+
+import numpy as np
+import pytest
+
+from cable_calibration.model import eight_cable_robot, paper_robot
+from cable_calibration.model.geometry import FrameConvention
+from cable_calibration.model.measurement import Observations
+from cable_calibration.model.pose_refinement import refine_poses, refine_poses_with_model
+from cable_calibration.model.robot import Physics, Workspace
+from cable_calibration.model.sensors import SensorSet, default_sensors
+from cable_calibration.model.sensors.inclinometers import Inclinometers
+from cable_calibration.model.sensors.mocap import Mocap
+from cable_calibration.model.sensors.swivels import SwivelEncoders
+from cable_calibration.model.sensors.tracker import Tracker
+from cable_calibration.model.sparse_model import model_point
+from cable_calibration.online.pose_entry import nearest_start
+from cable_calibration.online.rest_poses import RestPose
+from cable_calibration.online.window import PoseWindow, WindowEntry
+from cable_calibration.sim.sensor_world import LAB
+from cable_calibration.sim.simulation import sample_poses
+
+SWIVEL_OFFSETS = np.array([0.03, -0.05, 3.1, -3.12, 0.0, 1.5, -1.5, 0.07])  # rad: two near the wrap
+
+
+def _robot(case: str):
+    """(truth, workspace, physics) of a robot with sensors of every kind among its cases:
+    point-anchor cables with one or two inclinometers, the tracker and mocap; cables over
+    swivelling pulleys with their swivel encoders, two inclinometers, the tracker and mocap."""
+    if case == "paper, inclinometer 1":
+        sensors = SensorSet(default_sensors(6, False).cables, (Inclinometers(present=(0,)),))
+        return paper_robot.true_geometry(FrameConvention(), sensors), Workspace(), Physics()
+    if case == "paper, outside sensors":
+        sensors = SensorSet(default_sensors(6, False).cables, (Inclinometers(), Tracker(), Mocap()))
+        truth = paper_robot.true_geometry(FrameConvention(), sensors)
+        workspace, physics = Workspace(), Physics()
+    else:  # "eight over pulleys, every kind"
+        two = default_sensors(8, True)
+        sensors = SensorSet(two.cables, (*two.others, SwivelEncoders(8), Tracker(), Mocap()))
+        truth = eight_cable_robot.true_geometry(FrameConvention(), sensors).with_sensor_values(
+            "swivels", SWIVEL_OFFSETS
+        )
+        workspace, physics = eight_cable_robot.workspace(), eight_cable_robot.physics()
+    for kind in ("tracker", "mocap"):
+        truth = truth.with_sensor_values(kind, LAB[kind])
+    return truth, workspace, physics
+
+
+CASES = ["paper, inclinometer 1", "paper, outside sensors", "eight over pulleys, every kind"]
+
+
+@pytest.mark.parametrize("case", CASES)
+@pytest.mark.parametrize("stretched", [False, True])
+def test_the_pose_only_model_is_the_full_models_values_and_pose_jacobian_exactly(case, stretched):
+    truth, workspace, physics = _robot(case)
+    position, rotation = sample_poses(truth, 5, np.random.default_rng(3), workspace, physics)
+    inv_stretch = 1.0 - np.random.default_rng(4).uniform(0, 1e-3, (5, truth.n_cables)) if stretched else None
+    full = model_point(truth, position, rotation, inv_stretch)
+    pose_only = model_point(truth, position, rotation, inv_stretch, geometry_jacobian=False)
+    assert pose_only.geometry is None
+    for sensor, rows in zip(truth.sensors.all, truth.sensors.row_slices):  # each kind's own rows, named
+        assert np.array_equal(pose_only.values[:, rows], full.values[:, rows]), sensor.kind
+        assert np.array_equal(pose_only.pose[:, rows], full.pose[:, rows]), sensor.kind
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_the_solve_that_keeps_its_model_finds_the_same_poses_and_the_model_there(case):
+    """From a start off the truth: the same poses and chi-squares to the last bit as the
+    pose-only solve, and the model kept is the full model at the poses found."""
+    truth, workspace, physics = _robot(case)
+    position, rotation = sample_poses(truth, 4, np.random.default_rng(5), workspace, physics)
+    exact = model_point(truth, position, rotation).values
+    values = exact + 1e-5 * np.random.default_rng(6).normal(size=exact.shape)
+    obs = Observations(values, np.full(exact.shape, 1e-5), truth.sensors)
+    start = (position + 0.01, rotation)
+    p, r, chi2 = refine_poses(truth, obs, *start, rtol=1e-6, max_iterations=30)
+    p_kept, r_kept, chi2_kept, model = refine_poses_with_model(truth, obs, *start, rtol=1e-6, max_iterations=30)
+    for a, b in ((p, p_kept), (r, r_kept), (chi2, chi2_kept)):
+        assert np.array_equal(a, b)
+    again = model_point(truth, p_kept, r_kept)
+    for a, b in zip(model, again):
+        assert np.array_equal(a, b)
+
+
+def _pose(rng, start: float, m: int = 6) -> RestPose:
+    values = rng.uniform(1.0, 2.0, m + 2)
+    return RestPose(start, start + 1.0, values, np.full(m + 2, 1e-6), np.full(m + 2, 100), m)
+
+
+def test_the_windows_nearest_start_is_the_closest_members_pose_as_members_come_and_go():
+    rng = np.random.default_rng(7)
+    window = PoseWindow(size=5, max_age=1e9)
+    home = (np.zeros(3), np.eye(3))
+    probe = _pose(rng, -10.0)
+    assert nearest_start(window, probe, home) is home
+    for k in range(12):  # filling, then exchanging (random factors), then ageing out
+        factor = rng.normal(size=(2, 9))
+        window.offer(WindowEntry(_pose(rng, 10.0 * k), rng.normal(size=3), np.eye(3), factor))
+        if k == 9:
+            window.age_out(10.0 * k + 1.0 + 1e9 - 35.0)
+        apart = np.array([e.pose.readings for e in window.entries]) - probe.readings
+        near = window.entries[int(np.argmin(np.einsum("ij,ij->i", apart, apart)))]
+        assert nearest_start(window, probe, home)[0] is near.position
+    window.clear()
+    assert nearest_start(window, probe, home) is home
