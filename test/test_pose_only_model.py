@@ -1,8 +1,8 @@
 """The pose-only measurement model a pose solve evaluates (issue 19): every sensor kind's
 readings and pose Jacobian exactly those of the full model (the same arithmetic, the
-geometry Jacobian not formed); the pose solve that keeps the full model where it ends gives
-the same poses to the last bit and that model; the window's nearest start the member whose
-readings are closest, as the list of members gave it."""
+geometry Jacobian not formed); the pose solve on it finds the full model's poses to the last
+bit; the window's nearest start the member whose readings are closest, as the list of
+members gave it."""
 
 import numpy as np
 import pytest
@@ -10,7 +10,8 @@ import pytest
 from cable_calibration.model import eight_cable_robot, paper_robot
 from cable_calibration.model.geometry import FrameConvention
 from cable_calibration.model.measurement import Observations
-from cable_calibration.model.pose_refinement import refine_poses, refine_poses_with_model
+from cable_calibration.model.pose_refinement import refine_poses
+from cable_calibration.model.pose_solver import solve_poses
 from cable_calibration.model.robot import Physics, Workspace
 from cable_calibration.model.sensors import SensorSet, default_sensors
 from cable_calibration.model.sensors.inclinometers import Inclinometers
@@ -68,21 +69,25 @@ def test_the_pose_only_model_is_the_full_models_values_and_pose_jacobian_exactly
 
 
 @pytest.mark.parametrize("case", CASES)
-def test_the_solve_that_keeps_its_model_finds_the_same_poses_and_the_model_there(case):
+def test_the_pose_solve_on_the_pose_only_model_finds_the_full_models_poses_exactly(case):
     """From a start off the truth: the same poses and chi-squares to the last bit as the
-    pose-only solve, and the model kept is the full model at the poses found."""
+    solve on the full model (as it was before the pose-only model)."""
     truth, workspace, physics = _robot(case)
     position, rotation = sample_poses(truth, 4, np.random.default_rng(5), workspace, physics)
     exact = model_point(truth, position, rotation).values
     values = exact + 1e-5 * np.random.default_rng(6).normal(size=exact.shape)
-    obs = Observations(values, np.full(exact.shape, 1e-5), truth.sensors)
+    sigmas = np.full(exact.shape, 1e-5)
+
+    def on_the_full_model(index, pos, rot):
+        model = model_point(truth, pos, rot)
+        return truth.sensors.difference(model.values, values[index]) / sigmas[index], model.pose / sigmas[
+            index, :, None
+        ]
+
     start = (position + 0.01, rotation)
-    p, r, chi2 = refine_poses(truth, obs, *start, rtol=1e-6, max_iterations=30)
-    p_kept, r_kept, chi2_kept, model = refine_poses_with_model(truth, obs, *start, rtol=1e-6, max_iterations=30)
-    for a, b in ((p, p_kept), (r, r_kept), (chi2, chi2_kept)):
-        assert np.array_equal(a, b)
-    again = model_point(truth, p_kept, r_kept)
-    for a, b in zip(model, again):
+    found = refine_poses(truth, Observations(values, sigmas, truth.sensors), *start, rtol=1e-6, max_iterations=30)
+    full = solve_poses(on_the_full_model, *start, rtol=1e-6, max_iterations=30)[:3]
+    for a, b in zip(found, full):
         assert np.array_equal(a, b)
 
 

@@ -42,13 +42,9 @@ def information_factors(
     in metres, tilts in radians); ``stretch`` (N, m) the cables' stretch factors.
     ``model``: the sparse measurement model at these poses with that stretch, if at hand (a
     fit's :attr:`~.identification.IdentificationResult.model`: not evaluated again)."""
-    q, jg, _ = _null_space(_prediction(geometry, position, rotation, stretch, model), sigmas)
+    pred = predict(geometry, position, rotation, stretch) if model is None else dense_prediction(model, geometry.layout)
+    q, jg, _ = _null_space(pred, sigmas)
     return np.einsum("nki,nkj->nij", q, jg)
-
-
-def _prediction(geometry, position, rotation, stretch, model: ModelPoint | None):
-    """The dense prediction at these poses: from ``model``, the sparse one there, if at hand."""
-    return predict(geometry, position, rotation, stretch) if model is None else dense_prediction(model, geometry.layout)
 
 
 def _null_space(pred, sigmas):
@@ -69,7 +65,6 @@ def projected_residuals(
     values: np.ndarray,
     sigmas: np.ndarray,
     stretch: np.ndarray | None = None,
-    model: ModelPoint | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """What each pose says about the geometry once its own pose is eliminated: ``z`` (N, R - 6),
     the normalized residuals (measured ``values`` (N, R) minus predicted, over ``sigmas``)
@@ -77,9 +72,8 @@ def projected_residuals(
     factors F (N, R - 6, P) in the same basis. At a pose fitted with the geometry fixed the
     residual lies in that null space, and to first order ``z = F (theta_true - theta) +
     noise``, the noise white with unit variance: the linear model of change detection.
-    ``stretch`` (N, m): the cables' stretch factors (None: rigid); ``model``: the sparse
-    measurement model there, if at hand (as :func:`information_factors` takes it)."""
-    pred = _prediction(geometry, position, rotation, stretch, model)
+    ``stretch`` (N, m): the cables' stretch factors (None: rigid)."""
+    pred = predict(geometry, position, rotation, stretch)
     q, jg, sig = _null_space(pred, sigmas)
     r = -geometry.sensors.difference(pred.values, np.asarray(values, dtype=float)) / sig
     return np.einsum("nki,nk->ni", q, r), np.einsum("nki,nkj->nij", q, jg)

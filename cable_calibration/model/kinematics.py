@@ -224,7 +224,7 @@ def direct_kinematics(
         jac = cable_jacobians(geometry, pos, rot)
         return jac.lengths - target[index], jac.pose
 
-    position, rotation, _, iterations, _ = solve_poses(
+    position, rotation, _, iterations = solve_poses(
         residuals, position, rotation, cost_tol=tol**2, max_iterations=max_iterations, rtol=1e-14 if m == 6 else 1e-20
     )
     jac = cable_jacobians(geometry, position, rotation)

@@ -12,7 +12,7 @@ import numpy as np
 
 from .geometry import Geometry
 from .measurement import Observations
-from .pose_solver import PoseSolution, solve_poses
+from .pose_solver import solve_poses
 from .sparse_model import ModelPoint, model_point
 
 
@@ -27,38 +27,14 @@ def refine_poses(
     model0: ModelPoint | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Poses that best explain every observation (readings and tilts) for a fixed geometry,
-    by plain least squares on the normalized residuals (the pose-only model: no geometry
-    Jacobian is formed).
+    by plain least squares on the normalized residuals (with the pose-only model: no geometry
+    Jacobian formed).
 
     Starts from ``position0``/``rotation0`` ((3,) and (3, 3), or one per pose; metres, B to
     A). ``model0``: the measurement model at the starting poses, if at hand (one per pose; not
     evaluated again). Returns the poses ((N, 3), (N, 3, 3)) and each pose's chi-square (sum
     of squared normalized residuals).
     """
-    solved = _solve(geometry, obs, position0, rotation0, max_iterations, rtol, model0, with_model=False)
-    return solved.position, solved.rotation, solved.cost
-
-
-def refine_poses_with_model(
-    geometry: Geometry,
-    obs: Observations,
-    position0: np.ndarray,
-    rotation0: np.ndarray,
-    *,
-    max_iterations: int = 100,
-    rtol: float = 1e-12,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, ModelPoint]:
-    """:func:`refine_poses` (the same poses and chi-squares, to the last bit) with the full
-    measurement model, its geometry Jacobian included, evaluated at every step, and that model
-    at the poses returned: for a caller that needs it there (a pose's information factor), it
-    saves evaluating the model once more."""
-    solved = _solve(geometry, obs, position0, rotation0, max_iterations, rtol, None, with_model=True)
-    return solved.position, solved.rotation, solved.cost, ModelPoint(*solved.kept)
-
-
-def _solve(geometry, obs, position0, rotation0, max_iterations, rtol, model0, with_model: bool) -> PoseSolution:
-    """The pose solve of :func:`refine_poses`; ``with_model``: the full model at each step,
-    kept (:attr:`~.pose_solver.PoseSolution.kept`) at the poses found."""
     n = len(obs)
     values, sigmas = obs.values, obs.sigmas
     inv_stretch = None if obs.stretch is None else 1.0 / obs.stretch
@@ -67,12 +43,14 @@ def _solve(geometry, obs, position0, rotation0, max_iterations, rtol, model0, wi
         sig = sigmas[index]
         return geometry.sensors.difference(model.values, values[index]) / sig, model.pose / sig[..., None]
 
-    def residuals(index, pos, rot):
+    def residuals(index, pos, rot):  # the pose-only model: its geometry Jacobian is not needed here
         stretched = None if inv_stretch is None else inv_stretch[index]
-        model = model_point(geometry, pos, rot, stretched, geometry_jacobian=with_model)
-        return (*weighted(index, model), model) if with_model else weighted(index, model)
+        return weighted(index, model_point(geometry, pos, rot, stretched, geometry_jacobian=False))
 
     position = np.broadcast_to(np.asarray(position0, dtype=float), (n, 3))
     rotation = np.broadcast_to(np.asarray(rotation0, dtype=float), (n, 3, 3))
     start = None if model0 is None else weighted(np.arange(n), model0)
-    return solve_poses(residuals, position, rotation, rtol=rtol, max_iterations=max_iterations, start=start)
+    position, rotation, cost, _ = solve_poses(
+        residuals, position, rotation, rtol=rtol, max_iterations=max_iterations, start=start
+    )
+    return position, rotation, cost

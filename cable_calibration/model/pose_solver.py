@@ -8,26 +8,13 @@ taken only where it lowers that pose's cost, so no pose can run away from its st
 
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+from typing import Callable
 
 import numpy as np
 
 from .rotations import exp_so3
 
-ResidualFunction = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple]
-
-
-class PoseSolution(NamedTuple):
-    """What :func:`solve_poses` found: the poses ``position`` (N, 3) and ``rotation`` (N, 3,
-    3), their costs (N,), the ``iterations`` run, and ``kept``: what the residual function
-    gave beside the residuals at each returned pose (a tuple of per-pose arrays; () if it gave
-    nothing)."""
-
-    position: np.ndarray
-    rotation: np.ndarray
-    cost: np.ndarray
-    iterations: int
-    kept: tuple
+ResidualFunction = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 
 def apply_pose_increment(
@@ -65,26 +52,22 @@ def solve_poses(
     cost_tol: float = 0.0,
     rtol: float = 1e-14,
     max_iterations: int = 100,
-    start: tuple | None = None,
-) -> PoseSolution:
+    start: tuple[np.ndarray, np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """Minimize ``sum(r_n**2)`` for every pose n.
 
     ``fun(index (K,), position (K, 3), rotation (K, 3, 3))`` returns the residuals (K, m) and
-    Jacobians (K, m, 6) of poses ``index`` at the given poses, and optionally a tuple of more
-    per-pose arrays (K, ...; None entries stay None), kept for each pose's accepted step as its
-    residuals are (e.g. the model they came from: :attr:`PoseSolution.kept`). A pose stops when its cost falls
+    Jacobians (K, m, 6) of poses ``index`` at the given poses. A pose stops when its cost falls
     to ``cost_tol``, when a step lowers it by less than ``rtol`` relative, or when no step
     lowers it any more: a step failed and even the Gauss-Newton step promises less than
     ``min(rtol, AT_MINIMUM)`` of its cost (:func:`_at_minimum`), or the damping passed 1e10.
     ``start``: what ``fun`` gives at the starting poses, if at hand (it is then not called there).
-    Returns the :class:`PoseSolution`.
+    Returns the poses, their costs (N,) and the number of iterations run.
     """
     position = np.array(position, dtype=float)
     rotation = np.array(rotation, dtype=float)
     n = position.shape[0]
-    first = fun(np.arange(n), position, rotation) if start is None else start
-    res, jac = np.array(first[0]), np.array(first[1])
-    kept = tuple(None if a is None else np.array(a) for a in (first[2] if len(first) > 2 else ()))
+    res, jac = fun(np.arange(n), position, rotation) if start is None else (np.array(start[0]), np.array(start[1]))
     cost = np.sum(res**2, axis=1)
     damping = np.full(n, 1e-3)
     active = cost > cost_tol
@@ -101,20 +84,17 @@ def solve_poses(
         step = -np.linalg.solve(lhs, grad[..., None])[..., 0]
         step = np.where(np.isfinite(step), step, 0.0)
         new_pos, new_rot = apply_pose_increment(position[idx], rotation[idx], step)
-        new_res, new_jac, *new_kept = fun(idx, new_pos, new_rot)
+        new_res, new_jac = fun(idx, new_pos, new_rot)
         new_cost = np.sum(new_res**2, axis=1)
         better = np.isfinite(new_cost) & (new_cost < cost[idx])
         small_gain = better & (cost[idx] - new_cost <= rtol * cost[idx])
         take = idx[better]
         position[take], rotation[take] = new_pos[better], new_rot[better]
         res[take], jac[take], cost[take] = new_res[better], new_jac[better], new_cost[better]
-        for mine, new in zip(kept, new_kept[0] if new_kept else ()):
-            if mine is not None:
-                mine[take] = new[better]
         damping[take] = np.maximum(damping[take] / 3.0, 1e-12)
         failed = idx[~better]
         damping[failed] *= 5.0
         active[idx[small_gain]] = False
         active[failed[_at_minimum(jtj[~better], grad[~better], cost[failed], min(rtol, AT_MINIMUM))]] = False
         active &= (cost > cost_tol) & (damping < 1e10)
-    return PoseSolution(position, rotation, cost, iterations, kept)
+    return position, rotation, cost, iterations

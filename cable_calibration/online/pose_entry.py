@@ -20,13 +20,10 @@ from ..estimation.noise_components import scaled
 from ..estimation.observability import information_factors, projected_residuals
 from ..model.geometry import Geometry
 from ..model.kinematics import hangs_below_base
-from ..model.pose_refinement import refine_poses, refine_poses_with_model
+from ..model.pose_refinement import refine_poses
 from .rest_poses import RestPose, observations_of
 from .stretch_source import StretchSource
 from .window import PoseWindow, WindowEntry
-
-
-POSE_SOLVE = {"rtol": 1e-6, "max_iterations": 30}  # a start for the joint fit, not the final pose
 
 
 @dataclass(frozen=True)
@@ -60,14 +57,8 @@ def pose_entry(
     members are; ``free``: the parameters of the factor; ``with_residual``: also its
     projected residual (the change detector listens)."""
     obs = observations_of([pose], geometry.sensors)
-    # Rigid cables: the factor is taken where the solve ends, from the model it ends with (its
-    # geometry Jacobian formed at every step); elastic ones: at the stretch found there, the
-    # model evaluated anew, so their solve forms the pose's Jacobian alone.
-    model = None
-    if stretch.elastic:
-        position, rotation, _ = refine_poses(geometry, obs, *start, **POSE_SOLVE)
-    else:
-        position, rotation, _, model = refine_poses_with_model(geometry, obs, *start, **POSE_SOLVE)
+    # A start for the joint fit, not the final pose: a loose tolerance is plenty.
+    position, rotation, _ = refine_poses(geometry, obs, *start, rtol=1e-6, max_iterations=30)
     # Tensions under a geometry still centimetres off are not a safe test (legitimate
     # poses come out slightly negative); the assembly mode is.
     if not hangs_below_base(geometry, position, rotation)[0]:
@@ -78,9 +69,9 @@ def pose_entry(
     sig = scaled(obs, noise_factors)
     z = None
     if with_residual:
-        z, factor = projected_residuals(geometry, position, rotation, sig.values, sig.sigmas, obs.stretch, model)
+        z, factor = projected_residuals(geometry, position, rotation, sig.values, sig.sigmas, obs.stretch)
         factor = factor[:, :, free]
         z = z[0]
     else:
-        factor = information_factors(geometry, position, rotation, sig.sigmas, obs.stretch, model)[:, :, free]
+        factor = information_factors(geometry, position, rotation, sig.sigmas, obs.stretch)[:, :, free]
     return PoseEntry(WindowEntry(pose, position[0], rotation[0], factor[0]), z)
