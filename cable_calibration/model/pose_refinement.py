@@ -27,7 +27,8 @@ def refine_poses(
     model0: ModelPoint | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Poses that best explain every observation (readings and tilts) for a fixed geometry,
-    by plain least squares on the normalized residuals.
+    by plain least squares on the normalized residuals (with the pose-only model: no geometry
+    Jacobian formed).
 
     Starts from ``position0``/``rotation0`` ((3,) and (3, 3), or one per pose; metres, B to
     A). ``model0``: the measurement model at the starting poses, if at hand (one per pose; not
@@ -42,8 +43,9 @@ def refine_poses(
         sig = sigmas[index]
         return geometry.sensors.difference(model.values, values[index]) / sig, model.pose / sig[..., None]
 
-    def residuals(index, pos, rot):
-        return weighted(index, model_point(geometry, pos, rot, None if inv_stretch is None else inv_stretch[index]))
+    def residuals(index, pos, rot):  # the pose-only model: its geometry Jacobian is not needed here
+        stretched = None if inv_stretch is None else inv_stretch[index]
+        return weighted(index, model_point(geometry, pos, rot, stretched, geometry_jacobian=False))
 
     position = np.broadcast_to(np.asarray(position0, dtype=float), (n, 3))
     rotation = np.broadcast_to(np.asarray(rotation0, dtype=float), (n, 3, 3))

@@ -23,7 +23,7 @@ from ..model.kinematics import hangs_below_base
 from ..model.pose_refinement import refine_poses
 from .rest_poses import RestPose, observations_of
 from .stretch_source import StretchSource
-from .window import WindowEntry
+from .window import PoseWindow, WindowEntry
 
 
 @dataclass(frozen=True)
@@ -35,16 +35,12 @@ class PoseEntry:
     z: np.ndarray | None
 
 
-def nearest_start(entries: list[WindowEntry], pose: RestPose, home) -> tuple[np.ndarray, np.ndarray]:
-    """Where to start the pose solve: the pose of the member whose readings are closest to
-    ``pose``'s (the same assembly mode), else ``home`` (p (3,), R (3, 3))."""
-    if not entries:
-        return home
-    # Squared distances, all members at once (the square root changes no order; a tie goes
-    # to the first member, as it did pose by pose).
-    apart = np.array([e.pose.readings for e in entries]) - pose.readings
-    near = entries[int(np.argmin(np.einsum("ij,ij->i", apart, apart)))]
-    return near.position, near.rotation
+def nearest_start(window: PoseWindow, pose: RestPose, home) -> tuple[np.ndarray, np.ndarray]:
+    """Where to start the pose solve: the pose of the ``window`` member whose readings are
+    closest to ``pose``'s (the same assembly mode, :meth:`~.window.PoseWindow.nearest`), else
+    ``home`` (p (3,), R (3, 3))."""
+    near = window.nearest(pose)
+    return home if near is None else (near.position, near.rotation)
 
 
 def pose_entry(
