@@ -58,19 +58,30 @@ def test_the_bundled_bags_decode_in_bulk_as_one_by_one(robot):
     assert bulk == n > 0  # every message of a clean recording is read in bulk
 
 
+def damaged_joint_states(rng, joints, stamps, first: int) -> list[bytearray]:
+    """JointState messages (CDR) of ``joints`` at ``stamps`` (s), lengths about 0.9 m drawn from
+    ``rng``; the five from index ``first`` on damaged one way each: a NaN length, a nanosec out
+    of range, truncated, big endian, other joint names."""
+    from msg_adapters.cdr_encode import joint_states_cdr
+
+    m = len(joints)
+    js = [bytearray(d) for d in joint_states_cdr(0.9 + rng.normal(0, 0.01, (len(stamps), m)), joints, stamps)]
+    js[first][-8 * m - 8 : -8 * m] = np.float64(np.nan).tobytes()  # the first length (m doubles, two empty sequences)
+    js[first + 1][8:12] = (2_000_000_000).to_bytes(4, "little")  # nanosec out of range
+    js[first + 2] = js[first + 2][:-3]  # truncated
+    js[first + 3][1] = 0  # big endian
+    js[first + 4] = bytearray(joint_states_cdr(np.full((1, m), 0.9), [*joints[1:], "cable_x"], stamps[:1])[0])
+    return js
+
+
 def test_messages_to_judge_or_of_another_layout_are_left_to_the_one_message_path():
     from msg_adapters.batch import imu_tilt_arrays, joint_state_arrays
-    from msg_adapters.cdr_encode import imus_cdr, joint_states_cdr
+    from msg_adapters.cdr_encode import imus_cdr
 
     rng = np.random.default_rng(0)
     joints = [f"cable_{i}" for i in range(1, 7)]
     stamps = 100.0 + 0.01 * np.arange(8)
-    js = [bytearray(d) for d in joint_states_cdr(0.9 + rng.normal(0, 0.01, (8, 6)), joints, stamps)]
-    js[1][-56:-48] = np.float64(np.nan).tobytes()  # the first length (6 doubles, then two empty sequences)
-    js[2][8:12] = (2_000_000_000).to_bytes(4, "little")  # nanosec out of range
-    js[3] = js[3][:-3]  # truncated
-    js[4][1] = 0  # big endian
-    js[5] = bytearray(joint_states_cdr(np.full((1, 6), 0.9), [*joints[1:], "cable_x"], stamps[:1])[0])  # names
+    js = damaged_joint_states(rng, joints, stamps, 1)
     ok, got_stamps, lengths, _ = joint_state_arrays([bytes(d) for d in js], joints, False)
     assert ok.tolist() == [True, False, False, False, False, False, True, True]
     for i in (0, 6, 7):

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_batch_decode import _one_message, _router, _same
+from test_batch_decode import _one_message, _router, _same, damaged_joint_states
 
 from cable_calibration.intake.known_layouts import KnownLayouts
 from cable_calibration.io.bag_reader import read_batches
@@ -42,12 +42,7 @@ def _lengths_of(reader, datas):
 def test_joint_states_to_judge_or_of_another_layout_are_left_to_the_one_message_path():
     rng = np.random.default_rng(0)
     stamps = 100.0 + 0.01 * np.arange(9)
-    js = [bytearray(d) for d in joint_states_cdr(0.9 + rng.normal(0, 0.01, (9, 6)), JOINTS, stamps)]
-    js[2][-56:-48] = np.float64(np.nan).tobytes()  # the first length (6 doubles, then two empty sequences)
-    js[3][8:12] = (2_000_000_000).to_bytes(4, "little")  # nanosec out of range
-    js[4] = js[4][:-3]  # truncated
-    js[5][1] = 0  # big endian
-    js[6] = bytearray(joint_states_cdr(np.full((1, 6), 0.9), [*JOINTS[1:], "cable_x"], stamps[:1])[0])  # names
+    js = damaged_joint_states(rng, JOINTS, stamps, 2)
     reader = JointStateReader(JOINTS, False)
     read, got = _lengths_of(reader, js)
     # the first teaches the layout; after a message of another layout the next teaches it again
