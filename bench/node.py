@@ -67,7 +67,7 @@ from msg_adapters import (
 )
 from msg_adapters.cdr import DECODERS
 from msg_adapters.cdr_encode import imus_cdr, joint_states_cdr
-from stage_timer import timed_stages
+from stage_timer import cpu_of, timed_stages
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config" / "paper_robot.yaml"
@@ -361,12 +361,6 @@ def stage_table(msgs, seconds: float, t_decode: float) -> None:
             f"  {stage + ' (per pose)':46s} {t * 1e3 / seconds:6.2f} ms per s of data  "
             f"{t / poses * 1e3:7.2f} ms per pose"
         )
-
-
-def cpu_of(work) -> tuple[float, object]:
-    t0 = time.process_time()
-    out = work()
-    return time.process_time() - t0, out
 
 
 def cpu(rec) -> None:

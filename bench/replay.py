@@ -52,7 +52,7 @@ from cable_calibration.online.change_detection import ChangeDetector
 from cable_calibration.online.rest_poses import RestPoseExtractor
 from cable_calibration.sim.recording import RecordingPlan, record
 from msg_adapters.cdr import DECODERS
-from stage_timer import timed_stages
+from stage_timer import cpu_of, timed_stages
 
 ROOT = Path(__file__).resolve().parents[1]
 JS, IMU = "sensor_msgs/msg/JointState", "sensor_msgs/msg/Imu"
@@ -96,12 +96,6 @@ def bundled_bag(robot: str) -> tuple[Path, Settings, float]:
     duration = (stats.message_end_time - stats.message_start_time) * 1e-9
     print(f"\n{robot}: the bundled recording, {duration:.1f} s, {stats.message_count} messages")
     return bag, settings, duration
-
-
-def cpu_of(work) -> tuple[float, object]:
-    t0 = time.process_time()
-    out = work()
-    return time.process_time() - t0, out
 
 
 def bare_read(bag: Path, topics: list[str]) -> int:

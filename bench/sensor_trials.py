@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cable_calibration.estimation.observability import information_factors, select_poses
+from cable_calibration.estimation.observability import information, information_factors, select_poses
 from cable_calibration.model.geometry import Geometry
 from cable_calibration.model.robot import Noise, Physics, Workspace
 from cable_calibration.planning.candidates import ensemble
@@ -157,8 +157,7 @@ def predicted_point_error(
     :func:`platform_point_error` over :data:`PREDICTION_DRAWS` geometries drawn from it (the
     rigid model reading itself, so only the geometry's errors count)."""
     factors = information_factors(truth, position, rotation, sigmas)[:, :, free]
-    information = np.einsum("nki,nkj->ij", factors, factors) + prior_information(prior_sigma[free])
-    values, vectors = np.linalg.eigh(information)
+    values, vectors = np.linalg.eigh(information(factors) + prior_information(prior_sigma[free]))
     root = vectors / np.sqrt(values)  # covariance = root @ root.T
     start = truth.to_vector()
     errors = []

@@ -42,3 +42,10 @@ def timed_stages(stages: dict[str, list[tuple[object, str]]], spent: dict[str, f
     finally:
         for owner, name, function in reversed(saved):
             setattr(owner, name, function)
+
+
+def cpu_of(work) -> tuple[float, object]:
+    """The CPU time (s) of calling ``work()`` and what it returned."""
+    t0 = time.process_time()
+    out = work()
+    return time.process_time() - t0, out

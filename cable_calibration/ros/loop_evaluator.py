@@ -56,7 +56,8 @@ class LoopEvaluator(Node):
         self.latest = -np.inf  # the latest true pose's stamp
         self.diagnostics: dict[str, dict[str, str]] = {}  # status name -> its latest values
         self._sim_status = f"{sim_robot.strip('/')}: sensors"
-        self._since_stop: dict[str, list[dict[str, str]]] = {}  # status name -> values since the sensors stopped
+        self._stopped = False  # the simulated robot's diagnostics said its sensors are stopped
+        self._received: dict[str, deque] = {}  # status name -> its last two "received" totals since then
         self._stop = self.create_client(Trigger, f"/{sim_robot.strip('/')}/stop_sensors")
         self._poses: deque = deque()
         self._pending: list[Reached] = []
@@ -107,9 +108,9 @@ class LoopEvaluator(Node):
             values = {kv.key: kv.value for kv in status.values}
             self.diagnostics[status.name] = values
             if status.name == self._sim_status and values.get("sensors_stopped") == "true":
-                self._since_stop.setdefault(status.name, [])
-            if self._sim_status in self._since_stop:
-                self._since_stop.setdefault(status.name, []).append(values)
+                self._stopped = True
+            if self._stopped:
+                self._received.setdefault(status.name, deque(maxlen=2)).append(_total(values, "received "))
 
     def stop_sensors(self):
         """Ask the simulated robot to publish no more sensor messages (``~/stop_sensors``); the
@@ -122,8 +123,8 @@ class LoopEvaluator(Node):
         """True once the simulated robot's sensors are stopped and the calibration node's count
         of messages received showed the same total in two of its diagnostics since: the counts
         of :meth:`intake` are then final (nothing left in flight)."""
-        heard = self._since_stop.get(f"{calibration_node.strip('/')}: calibration", [])
-        return len(heard) >= 2 and _total(heard[-1], "received ") == _total(heard[-2], "received ")
+        heard = self._received.get(f"{calibration_node.strip('/')}: calibration", ())
+        return len(heard) == 2 and heard[0] == heard[1]
 
     def intake(self, calibration_node: str, sim_robot: str = SIM_ROBOT) -> dict[str, int]:
         """What the simulated robot published and the calibration node took in, by the

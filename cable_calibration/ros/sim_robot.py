@@ -164,7 +164,8 @@ class SimRobotNode(Node):
         self._wall = wall
         self._clock_pub.publish(ClockMsg(clock=_stamp(stop)))
         messages = []
-        for sensor, publisher in zip(self.sensors, self._sensor_pubs) if not self.sensors_stopped else ():
+        pairs = () if self.sensors_stopped else zip(self.sensors, self._sensor_pubs)
+        for sensor, publisher in pairs:
             taken = sensor.take(self.run, stop, self.rng)
             messages += [(t, i, publisher, msg) for i, (t, msg) in enumerate(taken)]
             self.published[publisher.topic_name] += len(taken)

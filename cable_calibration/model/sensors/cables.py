@@ -197,16 +197,14 @@ class Cables(Sensor):
             out_pose[:] = cab.pose * inv[..., None]
         if out_geometry is None:  # the pose's Jacobian alone
             return
-        if inv is None:
-            out_geometry[:, :, :3] = cab.base  # d q_i / d a_i
-            out_geometry[:, :, 3:6] = cab.platform  # d q_i / d b_i
-            if cab.radius is not None:
-                out_geometry[:, :, 7] = cab.radius  # d q_i / d r_i
-        else:
-            out_geometry[:, :, :3] = cab.base * inv[..., None]
-            out_geometry[:, :, 3:6] = cab.platform * inv[..., None]
-            if cab.radius is not None:
-                out_geometry[:, :, 7] = cab.radius * inv
+        base, platform, radius = cab.base, cab.platform, cab.radius
+        if inv is not None:
+            base, platform = base * inv[..., None], platform * inv[..., None]
+            radius = None if radius is None else radius * inv
+        out_geometry[:, :, :3] = base  # d q_i / d a_i
+        out_geometry[:, :, 3:6] = platform  # d q_i / d b_i
+        if radius is not None:
+            out_geometry[:, :, 7] = radius  # d q_i / d r_i
         out_geometry[:, :, 6] = -1.0  # q_i = l_i - rho_i
 
     def change_groups(self, _geometry, layout) -> tuple[ChangeGroup, ...]:
