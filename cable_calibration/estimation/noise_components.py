@@ -151,20 +151,24 @@ def _own_redundancy(rows: _WeightedRows, parts: _HatParts, cols) -> float:
     return float(n * c - 2.0 * trace + square)
 
 
+def _rows_and_parts(result: IdentificationResult, obs: Observations, options: IdentificationOptions):
+    """The weighted rows of ``result`` on ``obs`` and their hat matrix's parts."""
+    rows = _weighted_rows(result, obs, options)
+    return rows, _hat_parts(rows, options.prior, np.asarray(result.free_indices))
+
+
 def hat_diagonal(result: IdentificationResult, obs: Observations, options: IdentificationOptions) -> np.ndarray:
     """Diagonal (N, R) of the hat matrix of the (robustly weighted) joint problem at
     ``result``: how much of each measurement the fit absorbs (0..1; a pose's R values
     share its 6 unknowns, so about 6/R of them go to the poses)."""
-    rows = _weighted_rows(result, obs, options)
-    return _hat_of(rows, _hat_parts(rows, options.prior, np.asarray(result.free_indices)))
+    return _hat_of(*_rows_and_parts(result, obs, options))
 
 
 def _redundancy(result: IdentificationResult, obs: Observations, options: IdentificationOptions):
     """The normalized residuals (N, R), the robust weights (N, R) and each row's weighted
     redundancy ``w_i (1 - h_ii)`` (N, R) of ``result`` on ``obs``."""
-    rows = _weighted_rows(result, obs, options)
-    hat = _hat_of(rows, _hat_parts(rows, options.prior, np.asarray(result.free_indices)))
-    return rows.r, rows.weight, rows.weight * (1.0 - hat)
+    rows, parts = _rows_and_parts(result, obs, options)
+    return rows.r, rows.weight, rows.weight * (1.0 - _hat_of(rows, parts))
 
 
 def group_factors(
@@ -176,8 +180,7 @@ def group_factors(
     :data:`MIN_REDUNDANCY`: with six cables the tilts' residuals are mostly shared with
     the cables' through the poses, and their factor, estimated alone, creeps along a
     ridge where the cables' falls as theirs rises."""
-    rows = _weighted_rows(result, obs, options)
-    parts = _hat_parts(rows, options.prior, np.asarray(result.free_indices))
+    rows, parts = _rows_and_parts(result, obs, options)
     redundancy = rows.weight * (1.0 - _hat_of(rows, parts))
     groups = obs.sensors.noise_groups
     factors, red = np.ones(len(groups)), np.zeros(len(groups))

@@ -132,7 +132,7 @@ class Calibrator:
     def _due_within(self, stamps: np.ndarray) -> int:
         """How many of ``stamps`` (s, rising) pass up to the first at which :meth:`due` would
         say yes, that one included (all if none), the window as it is."""
-        if len(self.window) < self.poses_needed() or self._new_poses == 0 or self._too_few_to_validate():
+        if not self._window_ready():
             return len(stamps)
         if self._last_run is None:
             return 1
@@ -272,11 +272,14 @@ class Calibrator:
     def due(self, ignore_period: bool = False) -> bool:
         """Is an identification due at the current stamp time? (``ignore_period``: due as soon
         as the window holds enough poses and new ones came, as at the end of a replay.)"""
-        if len(self.window) < self.poses_needed() or self._new_poses == 0 or self.now is None:
-            return False
-        if self._too_few_to_validate():
+        if self.now is None or not self._window_ready():
             return False
         return ignore_period or self._last_run is None or self.now - self._last_run >= self.period
+
+    def _window_ready(self) -> bool:
+        """Enough poses, new ones since the last identification, and enough to validate: what
+        :meth:`due` and :meth:`_due_within` ask before the period."""
+        return len(self.window) >= self.poses_needed() and self._new_poses > 0 and not self._too_few_to_validate()
 
     def waiting_for(self) -> str:
         """Why no identification is due, in words (for diagnostics)."""

@@ -64,6 +64,10 @@ class ArrayIntake:
             run.end = times[-1]
         self._last_length = times[-1]
 
+    def _shortest_run(self) -> float:
+        """The shortest run of quiet samples (s) that may be a dwell: shorter ones are moves."""
+        return 0.5 * self.settings.min_duration
+
     def _off_mean(self, lengths: np.ndarray) -> bool:
         """Is the sample ``lengths`` (m,) off the open run's mean (as :meth:`_take_lengths` finds)?"""
         return bool(np.abs(lengths - self._sum / len(self._run.lengths)).max() > self.settings.length_tolerance)
@@ -121,7 +125,7 @@ class ArrayIntake:
         off = np.abs(lengths - means[np.arange(n) // k]).max(axis=1) > self.settings.length_tolerance
         # A group's third sample closes the run before it, which must be too short to be a dwell.
         spans = np.concatenate([[last - first], stamps[k - 1 : whole : k] - stamps[0:whole:k]])
-        off[k - 1 : whole : k] &= spans[:groups] < 0.5 * self.settings.min_duration
+        off[k - 1 : whole : k] &= spans[:groups] < self._shortest_run()
         good = n if off.all() else int(np.argmin(off))
         if groups == 0:
             return good, (mean, first, last)

@@ -241,7 +241,7 @@ class RestPoseExtractor(ArrayIntake):
             done += self._close_run()
         self._last_length = stamp
         run = self._run
-        if run is not None and np.abs(lengths - self._sum / len(run.lengths)).max() > s.length_tolerance:
+        if run is not None and self._off_mean(lengths):
             # Off the run's mean: a spike, or motion. Motion shows in consecutive samples;
             # an isolated spike is dropped and the run goes on.
             self._suspects.append((stamp, payload))
@@ -307,7 +307,7 @@ class RestPoseExtractor(ArrayIntake):
         run, self._run = self._run, None
         self._suspects = []
         s = self.settings
-        if run is None or run.end - run.start < 0.5 * s.min_duration:
+        if run is None or run.end - run.start < self._shortest_run():
             return []  # the robot was moving (or barely paused): not a dwell
         self.counts["dwells_found"] += 1
         usable_start, usable_end = run.start + s.settle_time, run.end - s.trim_time

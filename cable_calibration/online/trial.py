@@ -198,19 +198,22 @@ def _holdout_score(new, current, position, rotation, options):
     poses to start from. Returns the score, the poses the new geometry gives them and its
     measurement model there."""
     s_new, p_new, r_new, model = _pose_scores(new[0], new[1], position, rotation, options)
-    s_cur, p_cur, r_cur, _ = _pose_scores(current[0], current[1], position, rotation, options)
+    s_cur, p_cur, r_cur, _ = _pose_scores(current[0], current[1], position, rotation, options, full=False)
     shift = float(np.sqrt(np.mean(np.sum((p_new - p_cur) ** 2, axis=1))))
     turn = float(np.sqrt(np.mean(np.sum(log_so3(np.einsum("nij,nkj->nik", r_new, r_cur)) ** 2, axis=1))))
     return HoldoutScore.of(s_new, s_cur, shift, turn), p_new, r_new, model
 
 
-def _pose_scores(geometry: Geometry, obs: Observations, position, rotation, options: IdentificationOptions):
+def _pose_scores(
+    geometry: Geometry, obs: Observations, position, rotation, options: IdentificationOptions, full: bool = True
+):
     """Each held-out pose fitted with ``geometry`` fixed: its score (the sum over its
     residuals of the fit's loss, in standard deviations: unbounded, so no cap makes two
-    wrong geometries alike), the pose found and the measurement model there."""
+    wrong geometries alike), the pose found and the measurement model there (``full``: with
+    its geometry Jacobian; else the values and the pose's Jacobian only, the same numbers)."""
     position, rotation, _ = refine_poses(geometry, obs, position, rotation)
     inv_stretch = None if obs.stretch is None else 1.0 / obs.stretch
-    model = model_point(geometry, position, rotation, inv_stretch)
+    model = model_point(geometry, position, rotation, inv_stretch, geometry_jacobian=full)
     r = obs.sensors.difference(model.values, obs.values) / obs.sigmas
     score = np.sum(loss_function(options.loss, options.loss_scale, r)[0], axis=1)
     return score, position, rotation, model
