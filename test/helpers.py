@@ -55,7 +55,8 @@ def assert_model_jacobians(geometry, position: np.ndarray, rotation: np.ndarray,
     """The measurement model's Jacobians of ``geometry`` at the poses (N, 3), (N, 3, 3), by the
     pose increment and by every entry of the packed vector, against central differences of
     ``residual(values)`` (the residual of the model's values against fixed readings)."""
-    from cable_calibration.model.sparse_model import jacobian_params, model_point
+    from cable_calibration.model.measurement import dense_prediction
+    from cable_calibration.model.sparse_model import model_point
 
     point = model_point(geometry, position, rotation)
     fd_pose = pose_differences(lambda p, r: residual(model_point(geometry, p, r).values), position, rotation, 1e-6)
@@ -63,11 +64,7 @@ def assert_model_jacobians(geometry, position: np.ndarray, rotation: np.ndarray,
     fd = central_differences(
         lambda v: residual(model_point(geometry.with_vector(v), position, rotation).values), geometry.to_vector(), 1e-7
     )
-    table = jacobian_params(geometry.layout)
-    dense = np.zeros_like(fd)
-    rows, cols = np.nonzero(table >= 0)
-    np.add.at(dense, (slice(None), rows, table[rows, cols]), point.geometry[:, rows, cols])
-    np.testing.assert_allclose(dense, fd, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(dense_prediction(point, geometry.layout).geometry, fd, rtol=0, atol=1e-6)
 
 
 def feed_extractor(extractor, events) -> tuple[list, dict]:
