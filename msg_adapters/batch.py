@@ -28,18 +28,45 @@ LITTLE = b"\x00\x01"  # the encapsulation read here (big-endian messages take th
 _STAMP = slice(4, 12)  # sec (int32), nanosec (uint32), after the encapsulation header
 
 
+class Slices(Sequence):
+    """Messages as slices of one buffer: message i is ``buffer[starts[i]:ends[i]]`` (bytes,
+    starts and ends (n,) integer arrays); item i is a view of its bytes. The messages of one
+    size are stacked (:func:`_stacked`) by one gather, not message by message."""
+
+    def __init__(self, buffer: bytes, starts: np.ndarray, ends: np.ndarray):
+        self.buffer, self.starts, self.ends = buffer, starts, ends
+
+    def __len__(self) -> int:
+        return len(self.starts)
+
+    def __getitem__(self, i: int) -> memoryview:
+        return memoryview(self.buffer)[int(self.starts[i]) : int(self.ends[i])]
+
+    def rows(self, size: int) -> tuple[np.ndarray, np.ndarray]:
+        """The messages as rows of a (n, size) byte array (others than of ``size`` bytes get a
+        zero row) and which have that size."""
+        same = self.ends - self.starts == size
+        rows = np.zeros((len(self), size), dtype=np.uint8)
+        at = self.starts[same]
+        rows[same] = np.frombuffer(self.buffer, dtype=np.uint8)[at[:, None] + np.arange(size)]
+        return rows, same
+
+
 def _stacked(datas: Sequence, layout: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The messages as rows of a (n, size) byte array (size: the first message's; others get
     a zero row) and which rows have that size and the first row's bytes where ``layout`` is
     true (what is neither stamp nor value)."""
     size = len(datas[0])
-    same = np.array([len(d) == size for d in datas])
-    rows = np.zeros((len(datas), size), dtype=np.uint8)
-    if same.all():
-        rows[:] = np.frombuffer(b"".join(datas), dtype=np.uint8).reshape(len(datas), size)
+    if isinstance(datas, Slices):
+        rows, same = datas.rows(size)
     else:
-        for i in np.flatnonzero(same):
-            rows[i] = np.frombuffer(datas[i], dtype=np.uint8)
+        same = np.array([len(d) == size for d in datas])
+        rows = np.zeros((len(datas), size), dtype=np.uint8)
+        if same.all():
+            rows[:] = np.frombuffer(b"".join(datas), dtype=np.uint8).reshape(len(datas), size)
+        else:
+            for i in np.flatnonzero(same):
+                rows[i] = np.frombuffer(datas[i], dtype=np.uint8)
     same &= (rows[:, layout] == rows[0, layout]).all(axis=1)
     return rows, same
 
@@ -177,5 +204,6 @@ def imu_tilt_arrays(
             up_q = ex * 2 * (x * z - y * w) + ey * 2 * (y * z + x * w) + ez * (1 - 2 * (x * x + y * y))
             up_f = (ex * f_x + ey * f_y + ez * f_z) / f_norm
             up = np.where(oriented, up_q, up_f)
-            tilts[:, a] = [math.asin(max(-1.0, min(1.0, u))) if good else 0.0 for u, good in zip(up.tolist(), ok)]
+            # clipped to [-1, 1] as the one-message path clips (a message read here has a finite up), 0 where not read
+            tilts[:, a] = list(map(math.asin, np.clip(np.where(ok, up, 0.0), -1.0, 1.0).tolist()))
     return ok, stamps, tilts

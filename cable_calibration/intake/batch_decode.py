@@ -18,8 +18,9 @@ from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import numpy as np
-from msg_adapters.batch import imu_tilt_arrays, joint_state_arrays
+from msg_adapters.batch import Slices, imu_tilt_arrays, joint_state_arrays
 
+from ..io.mcap_chunks import ChunkMessages
 from .router import MessageRouter
 
 
@@ -79,17 +80,24 @@ class BatchDecoder:
         for topic, (indices, axes) in router.tilt_topics().items():
             self._decoders[topic] = self._tilts_of(indices, axes)
 
-    def decode(self, batch: list[tuple[str, int, bytes]]) -> Chunk:
-        """The (topic, log time, CDR bytes) of ``batch`` as a :class:`Chunk`."""
-        where: dict[str, list[int]] = {}
-        for i, (topic, _, _) in enumerate(batch):
-            where.setdefault(topic, []).append(i)
+    def decode(self, batch: Sequence[tuple[str, int, bytes]]) -> Chunk:
+        """The (topic, log time, CDR bytes) of ``batch`` (a list, or a chunk's
+        :class:`~..io.mcap_chunks.ChunkMessages`: its bytes sliced at once) as a :class:`Chunk`."""
+        if isinstance(batch, ChunkMessages):
+            where = batch.where()
+            datas = {topic: Slices(batch.data, batch.starts[at], batch.ends[at]) for topic, at in where.items()}
+        else:
+            listed: dict[str, list[int]] = {}
+            for i, (topic, _, _) in enumerate(batch):
+                listed.setdefault(topic, []).append(i)
+            where = {topic: np.array(indices) for topic, indices in listed.items()}
+            datas = {topic: [batch[i][2] for i in indices] for topic, indices in listed.items()}
         rows = {}
-        for topic, indices in where.items():
+        for topic, messages in datas.items():
             decode = self._decoders.get(topic)
             if decode is not None:
-                rows[topic] = decode([batch[i][2] for i in indices])
-        return Chunk({topic: np.array(indices) for topic, indices in where.items()}, rows)
+                rows[topic] = decode(messages)
+        return Chunk(where, rows)
 
     def samples(self, batch: list[tuple[str, int, bytes]]) -> list[tuple | None]:
         """For each message of ``batch``, in order: its sample as the router takes it, or None

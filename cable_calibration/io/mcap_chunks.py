@@ -22,11 +22,14 @@ from __future__ import annotations
 import struct
 import zlib
 from pathlib import Path
-from typing import Iterable, Iterator
+from dataclasses import dataclass
+from typing import Iterable, Iterator, Sequence
+
+import numpy as np
 
 from ..errors import BagError
 
-CHUNK, MESSAGE = 6, 5
+CHUNK, MESSAGE, MESSAGE_INDEX = 6, 5, 7
 _RECORD = struct.Struct("<BQ")  # opcode, content length
 _CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, CRC, compression length
 _MESSAGE_HEAD = struct.Struct("<BQHIQ")  # opcode, length, channel id, sequence, log time
@@ -81,35 +84,111 @@ def chunk_records(record: bytes) -> bytes:
     return data
 
 
-def chunk_messages(data: bytes, topics: dict[int, str]) -> Iterator[tuple[str, int, memoryview]]:
-    """(topic, log time in ns, message bytes) of the Message records in a chunk's decompressed
-    records ``data`` whose channel id is in ``topics`` (channel id -> topic), in their order.
-    The bytes are views into ``data``. BagError if a record runs past the chunk's end."""
-    view = memoryview(data)
+@dataclass(frozen=True)
+class ChunkMessages(Sequence):
+    """A chunk's messages on the wanted topics, in their order, as arrays over its decompressed
+    records ``data``: message i is on ``topics[topic[i]]``, logged at ``log_times[i]`` ns, its
+    CDR bytes ``data[starts[i]:ends[i]]``. Item i is (topic, log time ns, a view of its bytes)."""
+
+    data: bytes
+    topics: tuple[str, ...]
+    topic: np.ndarray
+    log_times: np.ndarray
+    starts: np.ndarray
+    ends: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.topic)
+
+    def __getitem__(self, i: int) -> tuple[str, int, memoryview]:
+        start, end = int(self.starts[i]), int(self.ends[i])
+        return self.topics[self.topic[i]], int(self.log_times[i]), memoryview(self.data)[start:end]
+
+    def where(self) -> dict[str, np.ndarray]:
+        """Topic -> the indices (n,) of its messages, for the topics that have any, in order of first message."""
+        found = np.unique(self.topic, return_index=True)
+        return {self.topics[k]: np.flatnonzero(self.topic == k) for k in found[0][np.argsort(found[1])]}
+
+
+def chunk_messages(data: bytes, topics: dict[int, str], index: bytes = b"") -> ChunkMessages:
+    """The Message records in a chunk's decompressed records ``data`` whose channel id is in
+    ``topics`` (channel id -> topic), in their order. ``index``: the chunk's MessageIndex
+    records, if read; where the positions they give chain over the whole chunk (each record
+    ends where the next starts, the first at 0, the last at the end) they are the records the
+    walk would find and it is skipped. BagError if a record runs past the chunk's end."""
+    positions = _indexed_positions(data, index) if index else None
+    if positions is None:
+        positions = _walked_positions(data)
+    buffer = np.frombuffer(data, dtype=np.uint8)
+    names = tuple(dict.fromkeys(topics.values()))
+    code_of = np.full(max(topics, default=0) + 1, -1)  # channel id -> its topic's index in names, or -1
+    for cid, topic in topics.items():
+        code_of[cid] = names.index(topic)
+    channel = _gathered(buffer, positions + _RECORD.size, "<u2").astype(np.int64)
+    topic = np.where(channel < len(code_of), code_of[np.minimum(channel, len(code_of) - 1)], -1)
+    kept = positions[topic >= 0]
+    ends = kept + _RECORD.size + _gathered(buffer, kept + 1, "<u8").astype(np.int64)
+    log_times = _gathered(buffer, kept + _RECORD.size + 6, "<u8").astype(np.int64)
+    return ChunkMessages(data, names, topic[topic >= 0], log_times, kept + _MESSAGE_DATA, ends)
+
+
+def _gathered(buffer: np.ndarray, at: np.ndarray, dtype: str) -> np.ndarray:
+    """The little-endian values of ``dtype`` at byte offsets ``at`` of ``buffer``, as an array."""
+    width = np.dtype(dtype).itemsize
+    return np.ascontiguousarray(buffer[at[:, None] + np.arange(width)]).view(dtype)[:, 0]
+
+
+def _walked_positions(data: bytes) -> np.ndarray:
+    """Where the Message records of ``data`` start, walking record after record."""
     end = len(data)
     pos = 0
-    head, record = _MESSAGE_HEAD.unpack_from, _RECORD.unpack_from
+    found = []
+    record = _RECORD.unpack_from
     while pos < end:
-        if pos + _MESSAGE_DATA <= end:
-            opcode, length, channel, _, log_time = head(data, pos)
-        else:
-            opcode, length = record(data, pos) if pos + _RECORD.size <= end else (None, 0)
-            if opcode is None or opcode == MESSAGE:
-                raise BagError(f"a record in a chunk is cut short at byte {pos} of {end}")
+        opcode, length = record(data, pos) if pos + _RECORD.size <= end else (None, 0)
+        if opcode is None or (opcode == MESSAGE and pos + _MESSAGE_DATA > end):
+            raise BagError(f"a record in a chunk is cut short at byte {pos} of {end}")
         following = pos + _RECORD.size + length
         if following > end:
             raise BagError(f"a record in a chunk runs past its end ({following} of {end} bytes)")
         if opcode == MESSAGE:
-            topic = topics.get(channel)
-            if topic is not None:
-                yield topic, log_time, view[pos + _MESSAGE_DATA : following]
+            found.append(pos)
         pos = following
+    return np.array(found, dtype=np.int64)
 
 
-def read_file_chunks(file: Path, summary, topics: Iterable[str]) -> Iterator[list[tuple[str, int, memoryview]]]:
+def _indexed_positions(data: bytes, index: bytes) -> np.ndarray | None:
+    """Where the Message records of ``data`` start, by the chunk's MessageIndex records
+    ``index`` (opcode 7: channel id uint16, then uint32-prefixed (log time, offset) uint64
+    pairs), if those records are well formed and their Message records chain over the whole
+    chunk; else None (the walk decides)."""
+    offsets, pos = [], 0
+    while pos + _RECORD.size + 6 <= len(index):
+        opcode, length = _RECORD.unpack_from(index, pos)
+        content = pos + _RECORD.size
+        (size,) = struct.unpack_from("<I", index, content + 2)
+        if opcode != MESSAGE_INDEX or size % 16 or content + 6 + size > min(len(index), content + length):
+            return None
+        offsets.append(np.frombuffer(index, dtype="<u8", count=size // 8, offset=content + 6)[1::2])
+        pos = content + length
+    if pos != len(index) or not offsets:
+        return None
+    positions = np.sort(np.concatenate(offsets)).astype(np.int64)
+    end = len(data)
+    if positions[0] != 0 or positions[-1] + _MESSAGE_DATA > end:
+        return None
+    buffer = np.frombuffer(data, dtype=np.uint8)
+    lengths = _gathered(buffer, positions + 1, "<u8")
+    if (buffer[positions] != MESSAGE).any() or (lengths < _MESSAGE_DATA - _RECORD.size).any():
+        return None
+    following = positions + _RECORD.size + lengths.astype(np.int64)
+    return positions if (following[:-1] == positions[1:]).all() and following[-1] == end else None
+
+
+def read_file_chunks(file: Path, summary, topics: Iterable[str]) -> Iterator[ChunkMessages]:
     """The messages on ``topics`` in one MCAP ``file`` whose ``summary`` (the ``mcap``
-    library's, with chunk indexes) is given, in write order: a list of (topic, log time in ns,
-    CDR bytes) per chunk. BagError if a wanted topic is not CDR or a chunk is bad."""
+    library's, with chunk indexes) is given, in write order: a :class:`ChunkMessages` of
+    (topic, log time in ns, CDR bytes) per chunk. BagError if a wanted topic is not CDR or a chunk is bad."""
     wanted = set(topics)
     channels = {cid: ch for cid, ch in summary.channels.items() if ch.topic in wanted}
     for channel in channels.values():
@@ -121,7 +200,9 @@ def read_file_chunks(file: Path, summary, topics: Iterable[str]) -> Iterator[lis
             if index.message_index_offsets and not by_id.keys() & index.message_index_offsets.keys():
                 continue  # the chunk holds none of the wanted channels (as the library skips it)
             stream.seek(index.chunk_start_offset)
+            record = stream.read(index.chunk_length)
+            message_index = stream.read(index.message_index_length)  # the chunk's MessageIndex records follow it
             try:
-                yield list(chunk_messages(chunk_records(stream.read(index.chunk_length)), by_id))
+                yield chunk_messages(chunk_records(record), by_id, message_index)
             except BagError as err:
                 raise BagError(f"{file}: chunk at byte {index.chunk_start_offset}: {err}") from None
