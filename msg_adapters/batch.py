@@ -48,7 +48,8 @@ class Slices(Sequence):
         same = self.ends - self.starts == size
         rows = np.zeros((len(self), size), dtype=np.uint8)
         at = self.starts[same]
-        rows[same] = np.frombuffer(self.buffer, dtype=np.uint8)[at[:, None] + np.arange(size)]
+        # every window of size bytes of the buffer as a row (a view), the messages' rows taken from it
+        rows[same] = np.lib.stride_tricks.sliding_window_view(np.frombuffer(self.buffer, dtype=np.uint8), size)[at]
         return rows, same
 
 

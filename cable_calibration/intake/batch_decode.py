@@ -47,12 +47,13 @@ class LengthRows:
 class TiltRows:
     """A chunk's messages of one Imu topic as arrays, in order: ``ok`` (n,) which ones the
     arrays hold, their ``stamps`` (n,) s and ``tilts`` (n, c) rad, column j the tilt of the
-    sensors' stream ``streams[j]``."""
+    sensors' stream ``streams[j]``; ``held_to`` (n,) as :class:`LengthRows`'."""
 
     ok: np.ndarray
     stamps: np.ndarray
     tilts: np.ndarray
     streams: list[int]
+    held_to: list[int]
 
     def sample(self, i: int) -> tuple:
         """Row ``i`` as the router takes it: (stamp s, [(stream index, tilt rad)])."""
@@ -112,14 +113,18 @@ class BatchDecoder:
     def _lengths(self, datas: Sequence) -> LengthRows:
         router = self.router
         ok, stamps, lengths, efforts = joint_state_arrays(datas, router.joints, router.wants_efforts)
-        # the first row not held at or after each row (n if none)
-        held_to = np.minimum.accumulate(np.where(ok, len(ok), np.arange(len(ok)))[::-1])[::-1]
-        return LengthRows(ok, stamps, lengths, efforts, held_to.tolist())
+        return LengthRows(ok, stamps, lengths, efforts, _held_to(ok))
 
     @staticmethod
     def _tilts_of(indices: list[int], axes: list) -> Callable[[Sequence], TiltRows]:
         def decode(datas: Sequence) -> TiltRows:
             ok, stamps, tilts = imu_tilt_arrays(datas, axes)
-            return TiltRows(ok, stamps, np.asarray(tilts, dtype=float).reshape(len(datas), len(axes)), indices)
+            tilts = np.asarray(tilts, dtype=float).reshape(len(datas), len(axes))
+            return TiltRows(ok, stamps, tilts, indices, _held_to(ok))
 
         return decode
+
+
+def _held_to(ok: np.ndarray) -> list[int]:
+    """For each row, the first row at or after it that the arrays do not hold (n if none)."""
+    return np.minimum.accumulate(np.where(ok, len(ok), np.arange(len(ok)))[::-1])[::-1].tolist()

@@ -111,9 +111,7 @@ class _Others:
 
     def _quiet(self, topic: str, rows: TiltRows, start: int, end: int) -> int:
         """Of rows ``start``..``end``, how many leading ones the arrays hold were taken at once."""
-        ok = rows.ok[start:end]
-        held = end - start if ok.all() else int(np.argmin(ok))
-        if held == 0:
+        stop = min(rows.held_to[start], end)
+        if stop == start:
             return 0
-        stop = start + held
         return self.feed.router.take_quiet_tilts(topic, rows.stamps[start:stop], rows.tilts[start:stop], rows.streams)

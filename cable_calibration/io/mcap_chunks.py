@@ -134,8 +134,8 @@ def chunk_messages(data: bytes, topics: dict[int, str], index: bytes = b"") -> C
 
 def _gathered(buffer: np.ndarray, at: np.ndarray, dtype: str) -> np.ndarray:
     """The little-endian values of ``dtype`` at byte offsets ``at`` of ``buffer``, as an array."""
-    width = np.dtype(dtype).itemsize
-    return np.ascontiguousarray(buffer[at[:, None] + np.arange(width)]).view(dtype)[:, 0]
+    windows = np.lib.stride_tricks.sliding_window_view(buffer, np.dtype(dtype).itemsize)  # a view
+    return np.ascontiguousarray(windows[at]).view(dtype)[:, 0]
 
 
 def _walked_positions(data: bytes) -> np.ndarray:

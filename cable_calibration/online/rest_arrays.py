@@ -138,13 +138,9 @@ class ArrayIntake:
         whole = len(times) // k * k
         if whole:
             a = whole - k
-            run = self._start_run(times[a])
+            self._start_run(times[a])
             for t, q, f in zip(times[a:whole], rows[a:whole], forces[a:whole]):
-                run.stamps.append(t)
-                run.lengths.append(q)
-                run.efforts.append(f)
-                self._sum += q
-            run.end = times[whole - 1]
+                self._append(t, (q, f))
         self._suspects = [(t, (q, f)) for t, q, f in zip(times[whole:], rows[whole:], forces[whole:])]
 
     # --- the other streams ---------------------------------------------------------------

@@ -65,11 +65,8 @@ class PoseWindow:
         self.size = size
         self.max_age = max_age
         self.ridge = ridge
-        self.entries: list[WindowEntry] = []  # change it only through the methods (they keep the count)
-        self._spans = np.zeros((0, 2))  # (N, 2) each member's dwell start and end (s), kept with the entries
-        self._readings = np.zeros((0, 0))  # (N, m) each member's encoder readings (m), kept with the entries
         self._fitted: frozenset[tuple[float, float]] = frozenset()
-        self._unseen = 0  # members whose key is not in _fitted
+        self.clear()
 
     def __len__(self) -> int:
         return len(self.entries)
@@ -109,10 +106,11 @@ class PoseWindow:
         return left
 
     def clear(self) -> None:
-        self.entries = []
-        self._spans = np.zeros((0, 2))
-        self._readings = np.zeros((0, 0))
-        self._unseen = 0
+        """No members (what the geometry in use was fitted on is kept)."""
+        self.entries: list[WindowEntry] = []  # change it only through the methods (they keep the count)
+        self._spans = np.zeros((0, 2))  # (N, 2) each member's dwell start and end (s), kept with the entries
+        self._readings = np.zeros((0, 0))  # (N, m) each member's encoder readings (m), kept with the entries
+        self._unseen = 0  # members whose key is not in _fitted
 
     def age_out(self, now: float) -> int:
         """Drop poses whose dwell ended more than ``max_age`` seconds before ``now``."""
