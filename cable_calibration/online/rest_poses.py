@@ -355,7 +355,7 @@ class RestPoseExtractor(ArrayIntake):
                 keep_from = (self._stream_epoch[k], self._last_length - self.settings.max_latency)
             else:
                 continue
-            while buf and buf[0][:2] < keep_from:
+            while buf and buf[0] < keep_from:  # (epoch, stamp, value) < (epoch, stamp): the first two decide
                 buf.popleft()
 
     def _finish(self, dwell: _Dwell) -> RestPose | None:

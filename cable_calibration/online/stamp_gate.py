@@ -88,7 +88,9 @@ class StampGate:
         the last passed) by at most ``max_gap``."""
         if self.branches or self.last is None or len(stamps) == 0:
             return 0
-        steps = np.diff(stamps, prepend=self.last)
+        steps = np.empty(len(stamps))  # np.diff(stamps, prepend=self.last), without its overhead
+        steps[0] = stamps[0] - self.last
+        np.subtract(stamps[1:], stamps[:-1], out=steps[1:])
         ok = (steps > 0.0) & (steps <= self.max_gap)
         return len(stamps) if ok.all() else int(np.argmin(ok))
 
