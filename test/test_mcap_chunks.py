@@ -10,7 +10,7 @@ from mcap.writer import CompressionType, Writer
 
 from cable_calibration.errors import BagError
 from cable_calibration.io.bag_reader import read_batches, read_chunked, read_raw
-from cable_calibration.io.mcap_chunks import chunk_messages, chunk_records
+from cable_calibration.io.mcap_chunks import _indexed_positions, chunk_messages, chunk_records
 from test_bag import _write
 
 TOPICS = ["/joint_states", "/inclinometer_1/imu"]
@@ -49,6 +49,38 @@ def test_a_chunk_is_read_and_its_messages_sliced():
     ]
     unknown_record = struct.pack("<BQ", 0x7F, 3) + b"xyz"  # records of other kinds are skipped
     assert len(list(chunk_messages(chunk_records(_chunk(unknown_record + records)), {2: "/b"}))) == 1
+
+
+def _message_index(channel: int, entries: list[tuple[int, int]]) -> bytes:
+    """A MessageIndex record: ``channel``'s (log time, offset in the chunk's records) pairs."""
+    pairs = b"".join(struct.pack("<QQ", time, offset) for time, offset in entries)
+    content = struct.pack("<HI", channel, len(pairs)) + pairs
+    return struct.pack("<BQ", 7, len(content)) + content
+
+
+def test_the_message_index_finds_the_walks_messages_or_the_walk_decides():
+    a, b, c = _message(1, 10, b"\x00\x01\x00\x00abc"), _message(2, 11, b"x"), _message(1, 12, b"")
+    records = a + b + c
+    walked = [(t, time, bytes(d)) for t, time, d in chunk_messages(records, {1: "/a", 2: "/b"})]
+    assert walked == [("/a", 10, b"\x00\x01\x00\x00abc"), ("/b", 11, b"x"), ("/a", 12, b"")]
+    index = _message_index(1, [(10, 0), (12, len(a + b))]) + _message_index(2, [(11, len(a))])
+    assert _indexed_positions(records, index).tolist() == [0, len(a), len(a + b)]  # the index is used
+    messages = chunk_messages(records, {1: "/a", 2: "/b"}, index)
+    assert [(t, time, bytes(d)) for t, time, d in messages] == walked
+    assert list(messages.where()) == ["/a", "/b"] and messages.where()["/a"].tolist() == [0, 2]
+    # an index that misses a record, points off a record, or is cut short: the walk's messages
+    unknown = struct.pack("<BQ", 0x7F, 3) + b"xyz"
+    for data, bad in [
+        (records, _message_index(1, [(10, 0), (12, len(a + b))])),
+        (records, index[:-3]),
+        (unknown + records, _message_index(1, [(10, len(unknown))])),
+        (records, _message_index(1, [(10, 1)])),
+    ]:
+        assert _indexed_positions(data, bad) is None
+        expected = [(t, time, bytes(d)) for t, time, d in chunk_messages(data, {1: "/a", 2: "/b"})]
+        assert [(t, time, bytes(d)) for t, time, d in chunk_messages(data, {1: "/a", 2: "/b"}, bad)] == expected
+    with pytest.raises(BagError, match="runs past its end|cut short"):
+        chunk_messages(records[:-2], {1: "/a"}, index)
 
 
 def test_bad_chunks_are_clear_errors():

@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from itertools import islice
 from pathlib import Path
-from typing import Iterable, Iterator
+from typing import Iterable, Iterator, Sequence
 
 import yaml
 
@@ -127,11 +127,13 @@ def read_chunked(path: str | Path, topics: Iterable[str]) -> Iterator[tuple[str,
         yield from batch
 
 
-def read_batches(path: str | Path, topics: Iterable[str], size: int = 4096) -> Iterator[list[tuple[str, int, bytes]]]:
-    """The messages of :func:`read_raw` (not ``ordered``), in the same order, in lists: one per
-    chunk (:mod:`.mcap_chunks`: a chunk read at once, its records sliced by offset, the CDR
-    bytes views into it), or of ``size`` messages from the library's iterator for a file
-    without chunk indexes."""
+def read_batches(
+    path: str | Path, topics: Iterable[str], size: int = 4096
+) -> Iterator[Sequence[tuple[str, int, bytes]]]:
+    """The messages of :func:`read_raw` (not ``ordered``), in the same order, in batches: one
+    per chunk (:class:`.mcap_chunks.ChunkMessages`: a chunk read at once, its records found by
+    offset, the CDR bytes views into it), or lists of ``size`` messages from the library's
+    iterator for a file without chunk indexes."""
     wanted = list(topics)
     for file in bag_files(path):
         with open(file, "rb") as stream:

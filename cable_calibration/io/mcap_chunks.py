@@ -4,25 +4,29 @@ Replay reads every message of a few topics, in the order they were written. The 
 iterator makes a Python object per record (and reads each field through a stream object);
 here each chunk (found through the summary's chunk indexes) is read in one piece, checked
 (opcode, lengths, compression, the CRC of its records), decompressed with the libraries
-``mcap`` itself uses (``zstandard``, ``lz4``), and its message records sliced out of the
-decompressed bytes by offset. The messages come out in the same order as the library's
-``iter_messages(log_time_order=False)``: chunk after chunk as the summary lists them, each
-chunk's records in their order.
+``mcap`` itself uses (``zstandard``, ``lz4``), and its message records found in the
+decompressed bytes: by the chunk's MessageIndex records (read with it, they follow it in the
+file) where the records they point at chain over the whole chunk, which proves they are the
+records a walk from the start finds, else by that walk. The messages are kept as arrays over
+the chunk's bytes (:class:`ChunkMessages`: no Python object per message until one is asked
+for). They come out in the same order as the library's ``iter_messages(log_time_order=False)``:
+chunk after chunk as the summary lists them, each chunk's records in their order.
 
 MCAP layout read (the MCAP specification, version 0): a record is an opcode (1 byte), its
 content's length (uint64) and the content, little endian. A Chunk (opcode 6): start and end
 log time (uint64 each), uncompressed size (uint64), uncompressed CRC32 (uint32, 0: not
 computed), compression (uint32-prefixed string), records (uint64-prefixed bytes). A Message
 (opcode 5) inside it: channel id (uint16), sequence (uint32), log time (uint64, ns), publish
-time (uint64), and the message bytes to the end of the record.
+time (uint64), and the message bytes to the end of the record. A MessageIndex (opcode 7): channel
+id (uint16), then uint32-prefixed (log time, offset into the chunk's records) uint64 pairs.
 """
 
 from __future__ import annotations
 
 import struct
 import zlib
-from pathlib import Path
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Iterable, Iterator, Sequence
 
 import numpy as np
