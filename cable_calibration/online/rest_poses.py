@@ -26,8 +26,10 @@ waits for the samples that confirm it.
 
 from __future__ import annotations
 
+from bisect import bisect_left, bisect_right
 from collections import Counter, deque
 from dataclasses import dataclass, field
+from itertools import islice
 
 import numpy as np
 
@@ -170,7 +172,8 @@ class RestPoseExtractor(ArrayIntake):
         self._sum = np.zeros(self.n_cables)
         self._last_length: float | None = None
         self._last_sample: list[float | None] = [None] * k
-        self._samples: list[deque] = [deque() for _ in range(k)]  # (epoch, stamp, values) per stream
+        # (epoch, stamp, values) per stream, in (epoch, stamp) order (a stream's stamps rise within an epoch)
+        self._samples: list[deque] = [deque() for _ in range(k)]
         # Each stream counts its backward time jumps (a bag played in a loop, a sim-time reset).
         # A dwell takes the samples of the epochs the streams were in when it ended, never a
         # later (or earlier) pass's samples with the same stamps.
@@ -355,7 +358,7 @@ class RestPoseExtractor(ArrayIntake):
                 keep_from = (self._stream_epoch[k], self._last_length - self.settings.max_latency)
             else:
                 continue
-            while buf and buf[0] < keep_from:  # (epoch, stamp, value) < (epoch, stamp): the first two decide
+            for _ in range(bisect_left(buf, keep_from, key=_epoch_stamp)):  # the samples before keep_from lead
                 buf.popleft()
 
     def _finish(self, dwell: _Dwell) -> RestPose | None:
@@ -397,13 +400,10 @@ class RestPoseExtractor(ArrayIntake):
         stream, _ = self.streams[k]
         s, mine = self.settings, dwell.stream_epochs[k]
         width = 1 + len(stream.rows)
-        samples = np.array(
-            [
-                (t, v) if width == 2 else (t, *v)
-                for e, t, v in self._samples[k]
-                if e == mine and dwell.start <= t <= dwell.end
-            ]
-        ).reshape(-1, width)
+        buf = self._samples[k]
+        first = bisect_left(buf, (mine, dwell.start), key=_epoch_stamp)
+        inside = islice(buf, first, bisect_right(buf, (mine, dwell.end), key=_epoch_stamp))
+        samples = np.array([(t, v) if width == 2 else (t, *v) for _, t, v in inside]).reshape(-1, width)
         if len(samples) < stream.min_samples:
             return f"{stream.name}_silent"
         times, values = samples[:, 0], samples[:, 1:]
@@ -422,3 +422,8 @@ class RestPoseExtractor(ArrayIntake):
     def summary(self) -> dict[str, int]:
         """Dwells found, kept, rejected by reason, and samples dropped by reason."""
         return dict(sorted(self.counts.items()))
+
+
+def _epoch_stamp(sample: tuple) -> tuple:
+    """A stream buffer's sample (epoch, stamp, values) by its place in the buffer: (epoch, stamp)."""
+    return sample[:2]
