@@ -96,7 +96,7 @@ class StampGate:
 
     def take_passing(self, stamps: np.ndarray) -> None:
         """``stamps`` (s), all of which :meth:`passing` passes: the gate as if each had been pushed."""
-        steps = np.diff(stamps).tolist()
+        steps = (stamps[1:] - stamps[:-1]).tolist()  # np.diff's steps, without its overhead
         first = float(stamps[0])
         if self._arrival is not None and first > self._arrival:
             steps.insert(0, first - self._arrival)
