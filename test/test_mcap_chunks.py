@@ -75,6 +75,8 @@ def test_the_message_index_finds_the_walks_messages_or_the_walk_decides():
         (records, index[:-3]),
         (unknown + records, _message_index(1, [(10, len(unknown))])),
         (records, _message_index(1, [(10, 1)])),
+        (records, _message_index(1, [])),
+        (records, index + _message_index(1, [(13, 2**64 - 1)])),
     ]:
         assert _indexed_positions(data, bad) is None
         expected = [(t, time, bytes(d)) for t, time, d in chunk_messages(data, {1: "/a", 2: "/b"})]

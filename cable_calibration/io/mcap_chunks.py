@@ -36,7 +36,6 @@ from ..errors import BagError
 CHUNK, MESSAGE, MESSAGE_INDEX = 6, 5, 7
 _RECORD = struct.Struct("<BQ")  # opcode, content length
 _CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, CRC, compression length
-_MESSAGE_HEAD = struct.Struct("<BQHIQ")  # opcode, length, channel id, sequence, log time
 _MESSAGE_DATA = 1 + 8 + 2 + 4 + 8 + 8  # a message record's bytes before its data
 
 
@@ -132,7 +131,7 @@ def chunk_messages(data: bytes, topics: dict[int, str], index: bytes = b"") -> C
     topic = np.where(channel < len(code_of), code_of[np.minimum(channel, len(code_of) - 1)], -1)
     kept = positions[topic >= 0]
     ends = kept + _RECORD.size + _gathered(buffer, kept + 1, "<u8").astype(np.int64)
-    log_times = _gathered(buffer, kept + _RECORD.size + 6, "<u8").astype(np.int64)
+    log_times = _gathered(buffer, kept + _RECORD.size + 6, "<u8")
     return ChunkMessages(data, names, topic[topic >= 0], log_times, kept + _MESSAGE_DATA, ends)
 
 
@@ -175,15 +174,14 @@ def _indexed_positions(data: bytes, index: bytes) -> np.ndarray | None:
             return None
         offsets.append(np.frombuffer(index, dtype="<u8", count=size // 8, offset=content + 6)[1::2])
         pos = content + length
-    if pos != len(index) or not offsets:
-        return None
-    positions = np.sort(np.concatenate(offsets)).astype(np.int64)
+    positions = np.sort(np.concatenate(offsets)) if offsets else np.zeros(0, dtype="<u8")
     end = len(data)
-    if positions[0] != 0 or positions[-1] + _MESSAGE_DATA > end:
+    if pos != len(index) or not len(positions) or positions[0] != 0 or int(positions[-1]) + _MESSAGE_DATA > end:
         return None
+    positions = positions.astype(np.int64)  # each below the chunk's end: exact
     buffer = np.frombuffer(data, dtype=np.uint8)
     lengths = _gathered(buffer, positions + 1, "<u8")
-    if (buffer[positions] != MESSAGE).any() or (lengths < _MESSAGE_DATA - _RECORD.size).any():
+    if (buffer[positions] != MESSAGE).any() or ((lengths < _MESSAGE_DATA - _RECORD.size) | (lengths > end)).any():
         return None
     following = positions + _RECORD.size + lengths.astype(np.int64)
     return positions if (following[:-1] == positions[1:]).all() and following[-1] == end else None
