@@ -68,6 +68,7 @@ def test_the_message_index_finds_the_walks_messages_or_the_walk_decides():
     messages = chunk_messages(records, {1: "/a", 2: "/b"}, index)
     assert [(t, time, bytes(d)) for t, time, d in messages] == walked
     assert list(messages.where()) == ["/a", "/b"] and messages.where()["/a"].tolist() == [0, 2]
+    assert [(t, time, bytes(d)) for t, time, d in messages[1:]] == walked[1:]
     # an index that misses a record, points off a record, or is cut short: the walk's messages
     unknown = struct.pack("<BQ", 0x7F, 3) + b"xyz"
     for data, bad in [

@@ -91,7 +91,8 @@ def chunk_records(record: bytes) -> bytes:
 class ChunkMessages(Sequence):
     """A chunk's messages on the wanted topics, in their order, as arrays over its decompressed
     records ``data``: message i is on ``topics[topic[i]]``, logged at ``log_times[i]`` ns, its
-    CDR bytes ``data[starts[i]:ends[i]]``. Item i is (topic, log time ns, a view of its bytes)."""
+    CDR bytes ``data[starts[i]:ends[i]]``. Item i is (topic, log time ns, a view of its bytes);
+    a slice, the messages of the slice."""
 
     data: bytes
     topics: tuple[str, ...]
@@ -103,7 +104,11 @@ class ChunkMessages(Sequence):
     def __len__(self) -> int:
         return len(self.topic)
 
-    def __getitem__(self, i: int) -> tuple[str, int, memoryview]:
+    def __getitem__(self, i):
+        if isinstance(i, slice):  # the messages of the slice, over the same bytes
+            return ChunkMessages(
+                self.data, self.topics, *(a[i] for a in (self.topic, self.log_times, self.starts, self.ends))
+            )
         start, end = int(self.starts[i]), int(self.ends[i])
         return self.topics[self.topic[i]], int(self.log_times[i]), memoryview(self.data)[start:end]
 
