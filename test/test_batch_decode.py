@@ -97,3 +97,24 @@ def test_messages_to_judge_or_of_another_layout_are_left_to_the_one_message_path
     ok, _, tilts = imu_tilt_arrays([bytes(d) for d in imu], ["x"])
     assert ok.tolist() == [True, False, False, True, True, True]
     assert tilts[0, 0] == imu_tilt(DECODERS["sensor_msgs/msg/Imu"](bytes(imu[0])), axis="x")
+
+
+def test_messages_sliced_from_one_buffer_decode_as_a_list_of_them():
+    from msg_adapters.batch import Slices, imu_tilt_arrays, joint_state_arrays
+    from msg_adapters.cdr_encode import imus_cdr
+
+    def sliced(messages: list[bytes]) -> Slices:  # each after 5 bytes of something else
+        starts = 5 + np.cumsum([0] + [len(d) + 5 for d in messages[:-1]])
+        buffer = b"".join(b"\x07" * 5 + d for d in messages)
+        return Slices(buffer, starts, starts + np.array([len(d) for d in messages]))
+
+    rng = np.random.default_rng(1)
+    joints = [f"cable_{i}" for i in range(1, 7)]
+    js = [bytes(d) for d in damaged_joint_states(rng, joints, 100.0 + 0.01 * np.arange(8), 2)]
+    assert [bytes(d) for d in sliced(js)] == js
+    for a, b in zip(joint_state_arrays(sliced(js), joints, False)[:3], joint_state_arrays(js, joints, False)[:3]):
+        assert a.tobytes() == b.tobytes()
+    imu = [bytes(d) for d in imus_cdr(np.array([np.eye(3)] * 4), 100.0 + 0.01 * np.arange(4), "imu")]
+    imu[1] = imu[1][:-3]
+    for a, b in zip(imu_tilt_arrays(sliced(imu), ["x", "y"]), imu_tilt_arrays(imu, ["x", "y"])):
+        assert a.tobytes() == b.tobytes()
