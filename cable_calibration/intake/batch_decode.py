@@ -18,8 +18,9 @@ from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import numpy as np
-from msg_adapters.batch import imu_tilt_arrays, joint_state_arrays
+from msg_adapters.batch import Slices, imu_tilt_arrays, joint_state_arrays
 
+from ..io.mcap_chunks import ChunkMessages
 from .router import MessageRouter
 
 
@@ -46,12 +47,13 @@ class LengthRows:
 class TiltRows:
     """A chunk's messages of one Imu topic as arrays, in order: ``ok`` (n,) which ones the
     arrays hold, their ``stamps`` (n,) s and ``tilts`` (n, c) rad, column j the tilt of the
-    sensors' stream ``streams[j]``."""
+    sensors' stream ``streams[j]``; ``held_to`` (n,) as :class:`LengthRows`'."""
 
     ok: np.ndarray
     stamps: np.ndarray
     tilts: np.ndarray
     streams: list[int]
+    held_to: list[int]
 
     def sample(self, i: int) -> tuple:
         """Row ``i`` as the router takes it: (stamp s, [(stream index, tilt rad)])."""
@@ -79,17 +81,24 @@ class BatchDecoder:
         for topic, (indices, axes) in router.tilt_topics().items():
             self._decoders[topic] = self._tilts_of(indices, axes)
 
-    def decode(self, batch: list[tuple[str, int, bytes]]) -> Chunk:
-        """The (topic, log time, CDR bytes) of ``batch`` as a :class:`Chunk`."""
-        where: dict[str, list[int]] = {}
-        for i, (topic, _, _) in enumerate(batch):
-            where.setdefault(topic, []).append(i)
+    def decode(self, batch: Sequence[tuple[str, int, bytes]]) -> Chunk:
+        """The (topic, log time, CDR bytes) of ``batch`` (a list, or a chunk's
+        :class:`~..io.mcap_chunks.ChunkMessages`: its bytes sliced at once) as a :class:`Chunk`."""
+        if isinstance(batch, ChunkMessages):
+            where = batch.where()
+            datas = {topic: Slices(batch.data, batch.starts[at], batch.ends[at]) for topic, at in where.items()}
+        else:
+            listed: dict[str, list[int]] = {}
+            for i, (topic, _, _) in enumerate(batch):
+                listed.setdefault(topic, []).append(i)
+            where = {topic: np.array(indices) for topic, indices in listed.items()}
+            datas = {topic: [batch[i][2] for i in indices] for topic, indices in listed.items()}
         rows = {}
-        for topic, indices in where.items():
+        for topic, messages in datas.items():
             decode = self._decoders.get(topic)
             if decode is not None:
-                rows[topic] = decode([batch[i][2] for i in indices])
-        return Chunk({topic: np.array(indices) for topic, indices in where.items()}, rows)
+                rows[topic] = decode(messages)
+        return Chunk(where, rows)
 
     def samples(self, batch: list[tuple[str, int, bytes]]) -> list[tuple | None]:
         """For each message of ``batch``, in order: its sample as the router takes it, or None
@@ -104,14 +113,18 @@ class BatchDecoder:
     def _lengths(self, datas: Sequence) -> LengthRows:
         router = self.router
         ok, stamps, lengths, efforts = joint_state_arrays(datas, router.joints, router.wants_efforts)
-        # the first row not held at or after each row (n if none)
-        held_to = np.minimum.accumulate(np.where(ok, len(ok), np.arange(len(ok)))[::-1])[::-1]
-        return LengthRows(ok, stamps, lengths, efforts, held_to.tolist())
+        return LengthRows(ok, stamps, lengths, efforts, _held_to(ok))
 
     @staticmethod
     def _tilts_of(indices: list[int], axes: list) -> Callable[[Sequence], TiltRows]:
         def decode(datas: Sequence) -> TiltRows:
             ok, stamps, tilts = imu_tilt_arrays(datas, axes)
-            return TiltRows(ok, stamps, np.asarray(tilts, dtype=float).reshape(len(datas), len(axes)), indices)
+            tilts = np.asarray(tilts, dtype=float).reshape(len(datas), len(axes))
+            return TiltRows(ok, stamps, tilts, indices, _held_to(ok))
 
         return decode
+
+
+def _held_to(ok: np.ndarray) -> list[int]:
+    """For each row, the first row at or after it that the arrays do not hold (n if none)."""
+    return np.minimum.accumulate(np.where(ok, len(ok), np.arange(len(ok)))[::-1])[::-1].tolist()

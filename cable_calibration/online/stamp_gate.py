@@ -88,13 +88,15 @@ class StampGate:
         the last passed) by at most ``max_gap``."""
         if self.branches or self.last is None or len(stamps) == 0:
             return 0
-        steps = np.diff(stamps, prepend=self.last)
+        steps = np.empty(len(stamps))  # np.diff(stamps, prepend=self.last), without its overhead
+        steps[0] = stamps[0] - self.last
+        np.subtract(stamps[1:], stamps[:-1], out=steps[1:])
         ok = (steps > 0.0) & (steps <= self.max_gap)
         return len(stamps) if ok.all() else int(np.argmin(ok))
 
     def take_passing(self, stamps: np.ndarray) -> None:
         """``stamps`` (s), all of which :meth:`passing` passes: the gate as if each had been pushed."""
-        steps = np.diff(stamps).tolist()
+        steps = (stamps[1:] - stamps[:-1]).tolist()  # np.diff's steps, without its overhead
         first = float(stamps[0])
         if self._arrival is not None and first > self._arrival:
             steps.insert(0, first - self._arrival)
