@@ -70,7 +70,7 @@ ROBOTS = {"paper": (paper_robot, "paper_robot.yaml"), "eight_cable": (eight_cabl
 STEPS = ("_identifiable", "_fit", "_score_held_out", "information_at", "_misfit", "judge", "_refit", "explain")
 INSIDE = {
     "identify": (trial, noise_components),
-    "group_factors": (noise_components,),
+    "variance_estimate": (noise_components,),
     "_starting_point": (identification,),
     "_finish": (identification,),
 }

@@ -13,6 +13,8 @@ from cable_calibration.model.sensors.inclinometers import errors_of
 from cable_calibration import FrameConvention, IdentificationOptions, identify
 from cable_calibration.estimation.noise_components import (
     MAX_ROUNDS,
+    _redundancy_matrix,
+    _rows_and_parts,
     describe_misfit,
     group_factors,
     hat_diagonal,
@@ -59,6 +61,31 @@ def test_hat_diagonal_is_the_dense_one(truth, nominal, home):
     expected = np.sum(q**2, axis=1).reshape(n, 8)
     np.testing.assert_allclose(hat_diagonal(fit, obs, LINEAR), expected, atol=1e-8)
     assert hat_diagonal(fit, obs, LINEAR).sum() == pytest.approx(6 * n + nf, abs=1e-6)
+
+
+def test_redundancy_matrix_is_the_dense_one(truth, nominal, home):
+    """Helmert's matrix of the groups (sums of the squared blocks of I - H) from the block
+    structure equals the one of the dense hat matrix; each row sums to the group's
+    redundancy (I - H a projection, no prior)."""
+    obs, _, _ = _observations(truth, 40, 3)
+    fit = identify(obs, nominal, home=home, options=LINEAR)
+    free = fit.free_indices
+    pred = predict(fit.geometry, fit.position, fit.rotation)
+    n, nf = len(obs), len(free)
+    dense = np.zeros((8 * n, nf + 6 * n))
+    for k in range(n):
+        rows = slice(8 * k, 8 * k + 8)
+        dense[rows, :nf] = pred.geometry[k][:, free] / obs.sigmas[k][:, None]
+        dense[rows, nf + 6 * k : nf + 6 * k + 6] = pred.pose[k] / obs.sigmas[k][:, None]
+    q, _ = np.linalg.qr(dense)
+    squared = (np.eye(8 * n) - q @ q.T) ** 2
+    groups = [cols for _, cols in obs.sensors.noise_groups]
+    column = np.tile(np.arange(8), n)  # each dense row's measurement column
+    of = [np.isin(column, np.arange(8)[cols]) for cols in groups]
+    expected = np.array([[squared[np.ix_(a, b)].sum() for b in of] for a in of])
+    matrix = _redundancy_matrix(*_rows_and_parts(fit, obs, LINEAR), groups)
+    np.testing.assert_allclose(matrix, expected, rtol=1e-7, atol=1e-6)
+    np.testing.assert_allclose(matrix.sum(axis=1), group_factors(fit, obs, LINEAR)[1], rtol=1e-7)
 
 
 def test_factors_are_one_when_the_noise_is_right(truth, nominal, home):

@@ -46,6 +46,7 @@ USABLE = (
     Status.MAX_ITERATIONS,
 )  # fits whose residuals say something about the noise
 MIN_REDUNDANCY = 3.0  # a group with less redundancy (or own redundancy) keeps its factor: nothing to estimate it from
+ACCELERATION = 5.0  # a coupled step larger than this many times the plain one is not taken (the plain one is)
 
 
 @dataclass(frozen=True)
@@ -129,26 +130,36 @@ def _hat_of(rows: _WeightedRows, parts: _HatParts) -> np.ndarray:
     return np.clip(pose_part + geometry_part, 0.0, 1.0)
 
 
-def _own_redundancy(rows: _WeightedRows, parts: _HatParts, cols) -> float:
-    """The redundancy a group keeps to itself: sum over its rows i, j of (I - H)_ij^2, the
-    squared block of the redundancy matrix I - H on the group's rows (all poses). Its
-    redundancy sum (1 - h_ii) counts equations whose residuals it may share with other
-    groups (a pose's 6 unknowns take what cables and tilts disagree on, and either may be
-    the noisy one); this counts only what tells its own noise apart: 2 / it is the variance
-    of its variance component's estimate were the other groups' known (Helmert's
-    equations). (weighted, like the other redundancy numbers.)"""
-    jp, g = rows.jp[:, cols], parts.g[:, cols]  # (N, c, 6), (N, c, nf)
-    n, c, nf = g.shape
-    # H on the group's rows is P + G S^-1 G^T (P the pose parts, block-diagonal over the
-    # poses); ||I - H||^2 = n c - 2 tr H + ||H||^2, each term over n_f x n_f or c x c blocks.
+def _redundancy_matrix(rows: _WeightedRows, parts: _HatParts, groups) -> np.ndarray:
+    """Helmert's matrix (G, G) of the groups ``groups`` (each group's columns): entry (a, b)
+    the sum over rows i of group a and j of group b (all poses) of (I - H)_ij^2, the squared
+    block of the redundancy matrix I - H (weighted, like the other redundancy numbers). Its
+    diagonal is what a group keeps to itself: its redundancy sum (1 - h_ii) counts equations
+    whose residuals it may share with other groups (a pose's 6 unknowns take what cables and
+    tilts disagree on, and either may be the noisy one); the diagonal counts only what tells
+    its own noise apart: 2 / it is the variance of its variance component's estimate were
+    the other groups' known. The off-diagonal entries are what two groups share; with
+    I - H a projection each row sums to the group's redundancy."""
+    if not groups:
+        return np.zeros((0, 0))
+    columns = [np.arange(rows.r.shape[1])[cols] for cols in groups]
+    every = np.concatenate(columns)  # the groups' columns, group after group
+    member = np.zeros((len(every), len(groups)))  # which group each of those columns is in
+    member[np.arange(len(every)), np.repeat(np.arange(len(groups)), [len(c) for c in columns])] = 1.0
+    jp, g = rows.jp[:, every], parts.g[:, every]  # (N, c, 6), (N, c, nf)
+    # H on these rows is P + G S^-1 G^T (P the pose parts, block-diagonal over the poses), so
+    # ||H_ab||^2 = sum_n (||P_n,ab||^2 + 2 <P_n,ab, (G S^-1 G^T)_n,ab>) + tr(S^-1 A_a S^-1 A_b),
+    # A_a = G_a^T G_a over all poses; (I - H)_aa adds its n c_a - 2 tr H_aa.
     pose = jp @ parts.v_inv @ jp.transpose(0, 2, 1)  # (N, c, c)
-    flat = g.reshape(n * c, nf)
-    gram = parts.s_inv @ (flat.T @ flat)  # S^-1 G^T G
-    within = (g @ parts.s_inv) @ g.transpose(0, 2, 1)  # (N, c, c): the pose blocks of G S^-1 G^T
-    cross = float(np.sum(pose * within.transpose(0, 2, 1)))  # tr(P G S^-1 G^T), P block-diagonal
-    trace = np.trace(pose, axis1=1, axis2=2).sum() + np.trace(gram)
-    square = np.sum(pose**2) + 2.0 * cross + np.sum(gram * gram.T)
-    return float(n * c - 2.0 * trace + square)
+    within = (g.reshape(-1, g.shape[2]) @ parts.s_inv).reshape(g.shape) @ g.transpose(0, 2, 1)  # blocks of G S^-1 G^T
+    same_pose = member.T @ np.sum(pose * (pose + 2.0 * within), axis=0) @ member
+    gram = np.stack([parts.s_inv @ (x.T @ x) for x in (parts.g[:, c].reshape(-1, g.shape[2]) for c in columns)])
+    nf2 = gram.shape[1] * gram.shape[2]
+    across = gram.reshape(len(groups), nf2) @ gram.transpose(0, 2, 1).reshape(len(groups), nf2).T
+    pose_trace = member.T @ np.einsum("nkk->k", pose)
+    counts = pose.shape[0] * member.sum(axis=0)
+    own = counts - 2.0 * (pose_trace + np.trace(gram, axis1=1, axis2=2))
+    return same_pose + across + np.diag(own)
 
 
 def _rows_and_parts(result: IdentificationResult, obs: Observations, options: IdentificationOptions):
@@ -171,24 +182,71 @@ def _redundancy(result: IdentificationResult, obs: Observations, options: Identi
     return rows.r, rows.weight, rows.weight * (1.0 - _hat_of(rows, parts))
 
 
+class VarianceEstimate(NamedTuple):
+    """One estimate of the groups' variance components at a fit: ``factors`` (G,) the
+    plain estimates s_g of the module docstring (Foerstner's: each group's residuals over
+    its own redundancy), ``redundancy`` (G,) those redundancies, and ``coupled`` (G,) the
+    step that also counts what the groups share (Helmert's equations: :func:`_coupled_step`),
+    the plain one where that is not usable. Both are 1 for a group not estimated."""
+
+    factors: np.ndarray
+    redundancy: np.ndarray
+    coupled: np.ndarray
+
+
+def variance_estimate(
+    result: IdentificationResult, obs: Observations, options: IdentificationOptions
+) -> VarianceEstimate:
+    """:class:`VarianceEstimate` for a fit ``result`` of ``obs``. A group keeps 1 (no move)
+    unless both its redundancy and its own redundancy (the diagonal of
+    :func:`_redundancy_matrix`) reach :data:`MIN_REDUNDANCY`: with six cables the tilts'
+    residuals are mostly shared with the cables' through the poses, and their factor,
+    estimated alone, creeps along a ridge where the cables' falls as theirs rises."""
+    rows, parts = _rows_and_parts(result, obs, options)
+    hat = _hat_of(rows, parts)
+    groups = [cols for _, cols in obs.sensors.noise_groups]
+    red = np.array([float(np.sum(rows.weight[:, cols] * (1.0 - hat[:, cols]))) for cols in groups])
+    spread = np.array([float(np.sum(rows.weight[:, cols] * rows.r[:, cols] ** 2)) for cols in groups])
+    counted = np.flatnonzero(red >= MIN_REDUNDANCY)  # today's gate asks their own redundancy only
+    matrix = _redundancy_matrix(rows, parts, [groups[k] for k in counted])
+    own = np.diag(matrix) >= MIN_REDUNDANCY
+    estimated, matrix = counted[own], matrix[np.ix_(own, own)]
+    factors = np.ones(len(groups))
+    factors[estimated] = np.sqrt(spread[estimated] / red[estimated])
+    coupled = factors.copy()
+    # rows of Helmert's matrix scaled to the weighted redundancies the plain estimate uses
+    # (with I - H a projection a row sums to its unweighted sum of 1 - h_ii): the plain step
+    # is the coupled one with each row lumped onto its diagonal
+    lumped = np.array([float(np.sum(1.0 - hat[:, groups[k]])) for k in estimated])
+    step = _coupled_step(matrix * (red[estimated] / lumped)[:, None], spread[estimated], red[estimated])
+    plain = np.max(np.abs(np.log(factors)))
+    if step is not None and np.max(np.abs(np.log(step)), initial=0.0) <= ACCELERATION * plain:
+        coupled[estimated] = step
+    return VarianceEstimate(factors, red, coupled)
+
+
+def _coupled_step(matrix: np.ndarray, spread: np.ndarray, redundancy: np.ndarray) -> np.ndarray | None:
+    """The factors (k,) that Helmert's equations ``matrix (theta - 1) = spread - redundancy``
+    give the k estimated groups (theta: the variances' ratios, the factors' squares; the
+    groups not estimated keep theirs), or None where they give no positive variances. Its
+    fixed point is the plain estimate's (spread = redundancy); where groups share redundancy
+    the plain step moves each group by only its share of the way (a slow linear iteration:
+    the eight-cable robot's inclinometer 1 gained half of its remaining distance a round),
+    the coupled step the whole way."""
+    try:
+        theta = 1.0 + np.linalg.solve(matrix, spread - redundancy)
+    except np.linalg.LinAlgError:
+        return None
+    return np.sqrt(theta) if np.all(np.isfinite(theta)) and np.all(theta > 0.0) else None
+
+
 def group_factors(
     result: IdentificationResult, obs: Observations, options: IdentificationOptions
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The variance-component factors s_g (G,) of the module docstring for a fit
-    ``result`` of ``obs``, and each group's redundancy (G,). A group keeps 1 (no move)
-    unless both its redundancy and its own redundancy (:func:`_own_redundancy`) reach
-    :data:`MIN_REDUNDANCY`: with six cables the tilts' residuals are mostly shared with
-    the cables' through the poses, and their factor, estimated alone, creeps along a
-    ridge where the cables' falls as theirs rises."""
-    rows, parts = _rows_and_parts(result, obs, options)
-    redundancy = rows.weight * (1.0 - _hat_of(rows, parts))
-    groups = obs.sensors.noise_groups
-    factors, red = np.ones(len(groups)), np.zeros(len(groups))
-    for k, (_, cols) in enumerate(groups):
-        red[k] = float(np.sum(redundancy[:, cols]))
-        if red[k] >= MIN_REDUNDANCY and _own_redundancy(rows, parts, cols) >= MIN_REDUNDANCY:
-            factors[k] = np.sqrt(float(np.sum(rows.weight[:, cols] * rows.r[:, cols] ** 2)) / red[k])
-    return factors, red
+    """The plain variance-component factors s_g (G,) of the module docstring for a fit
+    ``result`` of ``obs``, and each group's redundancy (G,) (:func:`variance_estimate`)."""
+    estimate = variance_estimate(result, obs, options)
+    return estimate.factors, estimate.redundancy
 
 
 def scaled(obs: Observations, factors: np.ndarray) -> Observations:
@@ -229,11 +287,16 @@ def identify_with_noise_scales(
     if first.status not in USABLE:
         return first, NoiseScales(used, np.full(g, np.nan), 0)
     result, rounds, redundancy = first, 0, np.full(g, np.nan)
+    coupling, last_move = True, np.inf
     for rounds in range(1, MAX_ROUNDS + 1):
-        factors, redundancy = group_factors(result, scaled(obs, used), options)
-        proposal = np.clip(used * factors, *FACTOR_RANGE)
-        if np.max(np.abs(proposal / used - 1.0)) <= SETTLED:
+        estimate = variance_estimate(result, scaled(obs, used), options)
+        redundancy = estimate.redundancy
+        move = np.max(np.abs(np.clip(used * estimate.factors, *FACTOR_RANGE) / used - 1.0))
+        if move <= SETTLED:
             break
+        coupling = coupling and move < last_move  # a coupled step that did not shrink the plain one: plain from now
+        proposal = np.clip(used * (estimate.coupled if coupling else estimate.factors), *FACTOR_RANGE)
+        last_move = move
         refit = identify(
             scaled(obs, proposal),
             result.geometry,
