@@ -146,6 +146,8 @@ class IdentificationResult:
     Jacobians, :func:`~cable_calibration.model.sparse_model.model_point` with the fitted
     observations' stretch), the fit's last evaluation: what evaluates the fit again (its
     noise scales, a warm-started refit) reuses it rather than computing it once more.
+    ``damping``: the Levenberg-Marquardt damping the iteration ended with (relative to the
+    diagonal of J^T J), where a refit from this solution starts (``identify(damping0=)``).
     """
 
     geometry: Geometry
@@ -163,6 +165,7 @@ class IdentificationResult:
     message: str
     condition_number: float
     model: ModelPoint | None = field(default=None, repr=False, compare=False)
+    damping: float = INITIAL_DAMPING
 
     @property
     def success(self) -> bool:
@@ -321,6 +324,7 @@ def identify(
     home: tuple[np.ndarray, np.ndarray] | None = None,
     options: IdentificationOptions = IdentificationOptions(),
     model0: ModelPoint | None = None,
+    damping0: float = INITIAL_DAMPING,
 ) -> IdentificationResult:
     """Maximum-likelihood geometry from rest-pose observations (see the module docstring).
 
@@ -334,6 +338,10 @@ def identify(
     ``model0``: the measurement model at ``start`` and the given poses, if at hand (a fit's
     :attr:`~IdentificationResult.model` when refitting it from its own solution, e.g. with
     rescaled noise: the observations' values and stretch the same); it saves one evaluation.
+    ``damping0``: the Levenberg-Marquardt damping to start from; a refit from a fit's own
+    solution passes the fit's :attr:`~IdentificationResult.damping`, so that it does not
+    spend its first iterations as damped as a start far from the solution needs (each
+    accepted step divides the damping by only :data:`~.lm.DAMPING_DECREASE`).
 
     Raises :class:`InputError` for malformed arguments and :class:`InsufficientDataError`
     when there are too few poses. A numerical failure does not raise: the result's
@@ -346,7 +354,7 @@ def identify(
     problem = JointProblem(obs, start, free, options)
     theta = start.to_vector()[free]
     position, rotation, here = _starting_point(problem, theta, start, obs, p0, r0, warm, model0)
-    return _finish(problem, *_iterate(problem, theta, position, rotation, here))
+    return _finish(problem, *_iterate(problem, theta, position, rotation, here, damping0))
 
 
 def _checked(obs: Observations, start: Geometry, convention: FrameConvention, free_indices, options) -> np.ndarray:
@@ -370,14 +378,14 @@ def _checked(obs: Observations, start: Geometry, convention: FrameConvention, fr
     return free
 
 
-def _iterate(problem: JointProblem, theta, position, rotation, here: Evaluation):
+def _iterate(problem: JointProblem, theta, position, rotation, here: Evaluation, damping: float):
     """The Levenberg-Marquardt iteration from (theta, poses) whose evaluation is ``here``,
-    until a termination test (:mod:`.lm`) gives a status. Returns the last accepted point,
-    its evaluation, the normal equations there if computed (else None), the iterations
-    run, the status and its message (the arguments of :func:`_finish`)."""
+    starting at ``damping``, until a termination test (:mod:`.lm`) gives a status. Returns
+    the last accepted point, its evaluation, the normal equations there if computed (else
+    None), the iterations run, the status and its message, and the damping reached (the
+    arguments of :func:`_finish`)."""
     options = problem.options
     normal = None  # the normal equations at ``here``, once computed
-    damping = INITIAL_DAMPING
     status, message = None, ""
     iterations = 0
     previous_cost = here.cost
@@ -412,11 +420,11 @@ def _iterate(problem: JointProblem, theta, position, rotation, here: Evaluation)
         if annealing:
             continue  # still annealing the robust threshold: not at the final problem yet
         status, message = check_termination(gain, step_in_sigmas(accepted.step), options.ftol, options.xtol_sigma)
-    return theta, position, rotation, here, normal, iterations, status, message
+    return theta, position, rotation, here, normal, iterations, status, message, damping
 
 
 def _finish(
-    problem: JointProblem, theta, position, rotation, here: Evaluation, normal, iterations, status, message
+    problem: JointProblem, theta, position, rotation, here: Evaluation, normal, iterations, status, message, damping
 ) -> IdentificationResult:
     """The result at the last accepted point: covariance, degrees of freedom, final status."""
     options, free = problem.options, problem.free
@@ -465,4 +473,5 @@ def _finish(
         message=message,
         condition_number=condition,
         model=here.model,
+        damping=damping,
     )

@@ -306,6 +306,7 @@ def identify_with_noise_scales(
             rotation0=result.rotation,
             options=options,
             model0=result.model,
+            damping0=result.damping,
         )
         if refit.status not in USABLE or (result.status is Status.CONVERGED and refit.status is not Status.CONVERGED):
             break  # keep the last accepted fit, with the factors it was fitted with
@@ -375,6 +376,7 @@ def column_factors(
             rotation0=fit.rotation,
             options=options,
             model0=fit.model,
+            damping0=fit.damping,
         )
         if refit.status not in (Status.CONVERGED, Status.POOR_FIT):
             break

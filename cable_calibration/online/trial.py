@@ -308,6 +308,7 @@ def _refit(
         rotation0=rotation,
         free_indices=trial.free_indices,
         model0=model,
+        damping0=trial.damping,
         **kw,
     )
     if first.status not in USABLE:
