@@ -397,6 +397,28 @@ def test_a_model_at_the_start_is_one_at_the_given_poses(truth, nominal, home, si
         identify(obs.subset(np.arange(25)), nominal, position0=position[:25], rotation0=rotation[:25], model0=model)
 
 
+@pytest.mark.parametrize("loss", ["linear", "cauchy"])
+def test_a_refit_from_its_own_solution_starts_where_the_fit_ended(truth, nominal, home, simulate, loss):
+    """A refit with rescaled noise from a fit's own solution, started at the fit's damping
+    with its poses taken as they are, reaches the minimum the cold-damped refit reaches (both
+    stop within xtol_sigma of it), in fewer iterations."""
+    obs, _, _ = simulate(truth, 60, 5)
+    options = IdentificationOptions(loss=loss)
+    fit = identify(obs, nominal, home=home, options=options)
+    assert fit.success and 0.0 < fit.damping < lm.INITIAL_DAMPING
+    rescaled = obs.rescaled(np.concatenate([np.ones(6), [2.0, 2.0]]))
+    again = dict(free_indices=fit.free_indices, position0=fit.position, rotation0=fit.rotation, options=options)
+    cold = identify(rescaled, fit.geometry, model0=fit.model, **again)
+    warm = identify(rescaled, fit.geometry, model0=fit.model, damping0=fit.damping, poses_solved=True, **again)
+    assert cold.success and warm.success
+    free = fit.free_indices
+    moved = (warm.geometry.to_vector() - cold.geometry.to_vector())[free] / cold.std[free]
+    assert np.max(np.abs(moved)) < 2e-3
+    assert warm.iterations < cold.iterations
+    with pytest.raises(InputError, match="poses_solved"):
+        identify(obs, nominal, home=home, poses_solved=True)
+
+
 def test_identical_poses_are_not_identifiable(truth, nominal, home, simulate):
     obs, position, rotation = simulate(truth, 1, 10)
     same = np.repeat(np.arange(1), 40)

@@ -236,17 +236,22 @@ def _rows(keep: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.where(keep.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)
 
 
-def _starting_point(problem: JointProblem, theta, start: Geometry, obs: Observations, p0, r0, warm: bool, model0):
-    """Poses and evaluation to start the joint iteration from.
-
-    Each pose is fitted to its observation with the start geometry held fixed
-    (:func:`refine_poses`, loosely). That fit is plain least squares: under a robust loss it
-    moves a pose off the robust optimum that a previous solution found for it, and the joint
-    iteration would then spend iterations bringing it back. So on a warm start a given pose
-    is kept wherever it scores lower under the robust cost at ``loss_scale``; ``model0``, if
-    not None, is the measurement model at the given poses (not evaluated again).
+def _starting_point(
+    problem: JointProblem, theta, start: Geometry, obs: Observations, p0, r0, warm: bool, model0, solved: bool
+):
+    """Poses and evaluation to start the joint iteration from: the given poses as they are
+    if ``solved`` (they are a solution's at ``start``), else each fitted to its observation
+    with the start geometry held fixed (:func:`refine_poses`, loosely). That fit is plain
+    least squares: under a robust loss it moves a pose off the robust optimum that a
+    previous solution found for it, and the joint iteration would then spend iterations
+    bringing it back. So on a warm start a given pose is kept wherever it scores lower under
+    the robust cost at ``loss_scale``; ``model0``, if not None, is the measurement model at
+    the given poses (not evaluated again).
     """
     n = len(obs)
+    if solved:
+        p0, r0 = np.broadcast_to(p0, (n, 3)), np.broadcast_to(r0, (n, 3, 3))
+        return p0, r0, problem.evaluate(theta, p0, r0) if model0 is None else problem.evaluation_of(theta, model0)
     position, rotation, _ = refine_poses(
         start, obs, p0, r0, rtol=START_POSE_RTOL, max_iterations=START_POSE_ITERATIONS, model0=model0
     )
@@ -325,6 +330,7 @@ def identify(
     options: IdentificationOptions = IdentificationOptions(),
     model0: ModelPoint | None = None,
     damping0: float = INITIAL_DAMPING,
+    poses_solved: bool = False,
 ) -> IdentificationResult:
     """Maximum-likelihood geometry from rest-pose observations (see the module docstring).
 
@@ -342,6 +348,9 @@ def identify(
     solution passes the fit's :attr:`~IdentificationResult.damping`, so that it does not
     spend its first iterations as damped as a start far from the solution needs (each
     accepted step divides the damping by only :data:`~.lm.DAMPING_DECREASE`).
+    ``poses_solved``: the given poses are already solved for ``start`` (a fit's own, or
+    fitted with ``start`` held fixed): the joint iteration starts from them as they are,
+    without fitting each again first.
 
     Raises :class:`InputError` for malformed arguments and :class:`InsufficientDataError`
     when there are too few poses. A numerical failure does not raise: the result's
@@ -351,9 +360,11 @@ def identify(
     p0, r0, warm = _initial_poses(len(obs), position0, rotation0, home)
     if model0 is not None and (not warm or model0.values.shape != obs.values.shape):
         raise InputError("model0 is the model at the given initial poses, one row of readings per observation")
+    if poses_solved and not warm:
+        raise InputError("poses_solved needs the solved poses as position0 and rotation0")
     problem = JointProblem(obs, start, free, options)
     theta = start.to_vector()[free]
-    position, rotation, here = _starting_point(problem, theta, start, obs, p0, r0, warm, model0)
+    position, rotation, here = _starting_point(problem, theta, start, obs, p0, r0, warm, model0, poses_solved)
     return _finish(problem, *_iterate(problem, theta, position, rotation, here, damping0))
 
 

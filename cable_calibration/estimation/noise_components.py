@@ -307,6 +307,7 @@ def identify_with_noise_scales(
             options=options,
             model0=result.model,
             damping0=result.damping,
+            poses_solved=True,
         )
         if refit.status not in USABLE or (result.status is Status.CONVERGED and refit.status is not Status.CONVERGED):
             break  # keep the last accepted fit, with the factors it was fitted with
@@ -377,6 +378,7 @@ def column_factors(
             options=options,
             model0=fit.model,
             damping0=fit.damping,
+            poses_solved=True,
         )
         if refit.status not in (Status.CONVERGED, Status.POOR_FIT):
             break

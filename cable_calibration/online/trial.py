@@ -309,6 +309,7 @@ def _refit(
         free_indices=trial.free_indices,
         model0=model,
         damping0=trial.damping,
+        poses_solved=True,
         **kw,
     )
     if first.status not in USABLE:
