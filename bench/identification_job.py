@@ -70,7 +70,8 @@ ROBOTS = {"paper": (paper_robot, "paper_robot.yaml"), "eight_cable": (eight_cabl
 STEPS = ("_identifiable", "_fit", "_score_held_out", "information_at", "_misfit", "judge", "_refit", "explain")
 INSIDE = {
     "identify": (trial, noise_components),
-    "variance_estimate": (noise_components,),
+    "variance_estimate": (noise_components,),  # the noise scales' estimates (the previous main's: group_factors)
+    "group_factors": (noise_components,),
     "_starting_point": (identification,),
     "_finish": (identification,),
 }
@@ -85,6 +86,7 @@ class Meter:
         self.seconds: dict[str, float] = {}
         self.rounds: list[int] = []
         self.iterations: list[int] = []  # the Levenberg-Marquardt iterations of each identify() call
+        self.estimates: list[list[float]] = []  # each noise estimate's plain factors, one per noise group
         original = getattr(trial, ROUNDS)
 
         @functools.wraps(original)
@@ -112,6 +114,8 @@ class Meter:
                 self.seconds[name] = self.seconds.get(name, 0.0) + time.process_time() - t0
             if name == "identify":
                 self.iterations.append(out.iterations)
+            elif name in ("variance_estimate", "group_factors"):
+                self.estimates.append([round(float(f), 4) for f in out[0]])
             return out
 
         return timed
@@ -121,9 +125,10 @@ class Meter:
         self.seconds.clear()
         self.rounds.clear()
         self.iterations.clear()
+        self.estimates.clear()
 
-    def snapshot(self) -> tuple[dict, dict, list, list]:
-        return dict(self.calls), dict(self.seconds), list(self.rounds), list(self.iterations)
+    def snapshot(self) -> tuple[dict, dict, list, list, list]:
+        return dict(self.calls), dict(self.seconds), list(self.rounds), list(self.iterations), list(self.estimates)
 
 
 def rest_poses(name: str, settings: Settings, n: int, seed: int) -> list[RestPose]:
@@ -195,6 +200,7 @@ def measure_robot(name: str, poses: int, new: int, repeats: int, seed: int) -> d
         "seconds": runs[k][1],
         "rounds": runs[k][2],
         "iterations": runs[k][3],
+        "estimates": runs[k][4],
         "single_seconds": single_runs[s][0],
         "single_iterations": single_runs[s][1],
         "breakdown_job": jobs[k],
@@ -221,6 +227,7 @@ def print_robot(name: str, ours: dict, base: dict | None) -> None:
     job, single = ours["job"], ours["identify"]
     print(f"  job {job * 1e3:.1f} ms, one identify() {single * 1e3:.1f} ms: ratio {job / single:.1f}x (target <= 4x)")
     print_iterations(ours)
+    print(f"  noise estimates, round by round (plain factors per group): {ours['estimates']}")
     if base is not None:
         b_job, b_single = base["job"], base["identify"]
         print(
@@ -229,6 +236,7 @@ def print_robot(name: str, ours: dict, base: dict | None) -> None:
             f"(identify() {b_single / single:.2f}x); identify() calls {sum_calls(base)} -> {sum_calls(ours)}, "
             f"noise rounds {base.get('rounds')} -> {ours['rounds']}"
         )
+        print(f"  previous main's noise estimates: {base.get('estimates', 'not recorded')}")
 
 
 def print_iterations(ours: dict) -> None:
