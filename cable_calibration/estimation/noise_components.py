@@ -12,7 +12,8 @@ geometry),
     s_g^2 = sum_{i in g} w_i r_i^2 / sum_{i in g} w_i r_ii,
 
 w the robust loss's weights. The group's standard deviations are multiplied by s_g and the
-problem solved again, until the factors settle. The covariance of the last fit is then
+problem solved again, until the factors settle (each round by the step Helmert's equations
+give, which also count the redundancy groups share: :func:`variance_estimate`). The covariance of the last fit is then
 honest when the configured noise was not, and the factors themselves say where residuals
 exceed the noise the dwells show (a sign of model error).
 
@@ -273,11 +274,14 @@ def identify_with_noise_scales(
 
     The fixed point sought: factors f whose fit of ``scaled(obs, f)`` shows variance
     components of one, ``group_factors(fit(f), scaled(obs, f)) = 1`` for every group. Each
-    round moves f to ``f * s(f)``; it stops at the first estimate s within :data:`SETTLED`
-    of one (the returned f then needs no move larger than that), after :data:`MAX_ROUNDS`
-    at most. The on-line loop starts it warm: ``factors0`` are the last identification's
-    factors and ``first`` a fit under them, so when the window changed by a fifth or less
-    the first estimate is settled or one or two re-weightings settle it. The test is on the
+    round moves f by the coupled step (:class:`VarianceEstimate`: where groups share
+    redundancy, the plain ``f * s(f)`` goes only part of the way), the plain one where that
+    is not usable or once a round's plain move did not shrink; it stops at the first
+    plain estimate s within :data:`SETTLED` of one (the returned f then needs no plain move
+    larger than that), after :data:`MAX_ROUNDS` at most. Each refit starts from the last
+    fit's poses and damping. The on-line loop starts it warm: ``factors0`` are the last
+    identification's factors and ``first`` a fit under them, so when the window changed by
+    a fifth or less the first estimate is settled or one or two re-weightings settle it. The test is on the
     step: a group with little redundancy may creep by less than SETTLED a round and stop
     short of the fixed point (a group whose residuals are mostly shared with another's, as
     the tilts' with the cables' on a six-cable robot, is not estimated: see
