@@ -13,6 +13,8 @@ from cable_calibration.model.sensors.inclinometers import errors_of
 from cable_calibration import FrameConvention, IdentificationOptions, identify
 from cable_calibration.estimation.noise_components import (
     MAX_ROUNDS,
+    SETTLED,
+    _coupled_step,
     _redundancy_matrix,
     _rows_and_parts,
     describe_misfit,
@@ -86,6 +88,33 @@ def test_redundancy_matrix_is_the_dense_one(truth, nominal, home):
     matrix = _redundancy_matrix(*_rows_and_parts(fit, obs, LINEAR), groups)
     np.testing.assert_allclose(matrix, expected, rtol=1e-7, atol=1e-6)
     np.testing.assert_allclose(matrix.sum(axis=1), group_factors(fit, obs, LINEAR)[1], rtol=1e-7)
+
+
+def test_the_coupled_step_lumped_is_the_plain_one():
+    """Helmert's equations with each row lumped onto its diagonal (the redundancies) give the
+    plain estimate sqrt(spread / redundancy); no positive variances: no coupled step."""
+    spread, redundancy = np.array([120.0, 30.0]), np.array([100.0, 40.0])
+    np.testing.assert_allclose(_coupled_step(np.diag(redundancy), spread, redundancy), np.sqrt(spread / redundancy))
+    shared = np.array([[80.0, 20.0], [20.0, 20.0]])  # rows sum to the redundancies
+    spread = np.array([110.0, 36.0])
+    step, plain = _coupled_step(shared, spread, redundancy), np.sqrt(spread / redundancy)
+    assert step[0] > plain[0] > 1.0 > plain[1] > step[1]  # each moves farther than its share
+    assert _coupled_step(np.diag(redundancy), np.array([120.0, -30.0]), redundancy) is None
+
+
+def test_noise_scales_settle_near_their_fixed_point(truth, nominal, home, monkeypatch):
+    """The factors returned are within SETTLED of their fixed point (the same iteration run
+    to 1e-6 in at most 100 rounds), from a start three times off."""
+    import cable_calibration.estimation.noise_components as noise_components
+
+    obs, _, _ = _observations(truth, 100, 31, (3.0, 1.0, 1.0))
+    first = identify(obs, nominal, home=home, options=LINEAR)
+    fit, scales = identify_with_noise_scales(obs, first, convention=FrameConvention(), options=LINEAR)
+    monkeypatch.setattr(noise_components, "SETTLED", 1e-6)
+    monkeypatch.setattr(noise_components, "MAX_ROUNDS", 100)
+    _, fixed = identify_with_noise_scales(obs, first, convention=FrameConvention(), options=LINEAR)
+    assert fit.success and scales.rounds <= MAX_ROUNDS
+    assert np.max(np.abs(scales.factors / fixed.factors - 1.0)) <= SETTLED
 
 
 def test_factors_are_one_when_the_noise_is_right(truth, nominal, home):
