@@ -146,6 +146,8 @@ class IdentificationResult:
     Jacobians, :func:`~cable_calibration.model.sparse_model.model_point` with the fitted
     observations' stretch), the fit's last evaluation: what evaluates the fit again (its
     noise scales, a warm-started refit) reuses it rather than computing it once more.
+    ``damping``: the Levenberg-Marquardt damping the iteration ended with (relative to the
+    diagonal of J^T J), where a refit from this solution starts (``identify(damping0=)``).
     """
 
     geometry: Geometry
@@ -163,6 +165,7 @@ class IdentificationResult:
     message: str
     condition_number: float
     model: ModelPoint | None = field(default=None, repr=False, compare=False)
+    damping: float = INITIAL_DAMPING
 
     @property
     def success(self) -> bool:
@@ -233,17 +236,22 @@ def _rows(keep: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.where(keep.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)
 
 
-def _starting_point(problem: JointProblem, theta, start: Geometry, obs: Observations, p0, r0, warm: bool, model0):
-    """Poses and evaluation to start the joint iteration from.
-
-    Each pose is fitted to its observation with the start geometry held fixed
-    (:func:`refine_poses`, loosely). That fit is plain least squares: under a robust loss it
-    moves a pose off the robust optimum that a previous solution found for it, and the joint
-    iteration would then spend iterations bringing it back. So on a warm start a given pose
-    is kept wherever it scores lower under the robust cost at ``loss_scale``; ``model0``, if
-    not None, is the measurement model at the given poses (not evaluated again).
+def _starting_point(
+    problem: JointProblem, theta, start: Geometry, obs: Observations, p0, r0, warm: bool, model0, solved: bool
+):
+    """Poses and evaluation to start the joint iteration from: the given poses as they are
+    if ``solved`` (they are a solution's at ``start``), else each fitted to its observation
+    with the start geometry held fixed (:func:`refine_poses`, loosely). That fit is plain
+    least squares: under a robust loss it moves a pose off the robust optimum that a
+    previous solution found for it, and the joint iteration would then spend iterations
+    bringing it back. So on a warm start a given pose is kept wherever it scores lower under
+    the robust cost at ``loss_scale``; ``model0``, if not None, is the measurement model at
+    the given poses (not evaluated again).
     """
     n = len(obs)
+    if solved:
+        p0, r0 = np.broadcast_to(p0, (n, 3)), np.broadcast_to(r0, (n, 3, 3))
+        return p0, r0, problem.evaluate(theta, p0, r0) if model0 is None else problem.evaluation_of(theta, model0)
     position, rotation, _ = refine_poses(
         start, obs, p0, r0, rtol=START_POSE_RTOL, max_iterations=START_POSE_ITERATIONS, model0=model0
     )
@@ -321,6 +329,8 @@ def identify(
     home: tuple[np.ndarray, np.ndarray] | None = None,
     options: IdentificationOptions = IdentificationOptions(),
     model0: ModelPoint | None = None,
+    damping0: float = INITIAL_DAMPING,
+    poses_solved: bool = False,
 ) -> IdentificationResult:
     """Maximum-likelihood geometry from rest-pose observations (see the module docstring).
 
@@ -334,6 +344,13 @@ def identify(
     ``model0``: the measurement model at ``start`` and the given poses, if at hand (a fit's
     :attr:`~IdentificationResult.model` when refitting it from its own solution, e.g. with
     rescaled noise: the observations' values and stretch the same); it saves one evaluation.
+    ``damping0``: the Levenberg-Marquardt damping to start from; a refit from a fit's own
+    solution passes the fit's :attr:`~IdentificationResult.damping`, so that it does not
+    spend its first iterations as damped as a start far from the solution needs (each
+    accepted step divides the damping by only :data:`~.lm.DAMPING_DECREASE`).
+    ``poses_solved``: the given poses are already solved for ``start`` (a fit's own, or
+    fitted with ``start`` held fixed): the joint iteration starts from them as they are,
+    without fitting each again first.
 
     Raises :class:`InputError` for malformed arguments and :class:`InsufficientDataError`
     when there are too few poses. A numerical failure does not raise: the result's
@@ -343,10 +360,12 @@ def identify(
     p0, r0, warm = _initial_poses(len(obs), position0, rotation0, home)
     if model0 is not None and (not warm or model0.values.shape != obs.values.shape):
         raise InputError("model0 is the model at the given initial poses, one row of readings per observation")
+    if poses_solved and not warm:
+        raise InputError("poses_solved needs the solved poses as position0 and rotation0")
     problem = JointProblem(obs, start, free, options)
     theta = start.to_vector()[free]
-    position, rotation, here = _starting_point(problem, theta, start, obs, p0, r0, warm, model0)
-    return _finish(problem, *_iterate(problem, theta, position, rotation, here))
+    position, rotation, here = _starting_point(problem, theta, start, obs, p0, r0, warm, model0, poses_solved)
+    return _finish(problem, *_iterate(problem, theta, position, rotation, here, damping0))
 
 
 def _checked(obs: Observations, start: Geometry, convention: FrameConvention, free_indices, options) -> np.ndarray:
@@ -370,14 +389,14 @@ def _checked(obs: Observations, start: Geometry, convention: FrameConvention, fr
     return free
 
 
-def _iterate(problem: JointProblem, theta, position, rotation, here: Evaluation):
+def _iterate(problem: JointProblem, theta, position, rotation, here: Evaluation, damping: float):
     """The Levenberg-Marquardt iteration from (theta, poses) whose evaluation is ``here``,
-    until a termination test (:mod:`.lm`) gives a status. Returns the last accepted point,
-    its evaluation, the normal equations there if computed (else None), the iterations
-    run, the status and its message (the arguments of :func:`_finish`)."""
+    starting at ``damping``, until a termination test (:mod:`.lm`) gives a status. Returns
+    the last accepted point, its evaluation, the normal equations there if computed (else
+    None), the iterations run, the status and its message, and the damping reached (the
+    arguments of :func:`_finish`)."""
     options = problem.options
     normal = None  # the normal equations at ``here``, once computed
-    damping = INITIAL_DAMPING
     status, message = None, ""
     iterations = 0
     previous_cost = here.cost
@@ -412,11 +431,11 @@ def _iterate(problem: JointProblem, theta, position, rotation, here: Evaluation)
         if annealing:
             continue  # still annealing the robust threshold: not at the final problem yet
         status, message = check_termination(gain, step_in_sigmas(accepted.step), options.ftol, options.xtol_sigma)
-    return theta, position, rotation, here, normal, iterations, status, message
+    return theta, position, rotation, here, normal, iterations, status, message, damping
 
 
 def _finish(
-    problem: JointProblem, theta, position, rotation, here: Evaluation, normal, iterations, status, message
+    problem: JointProblem, theta, position, rotation, here: Evaluation, normal, iterations, status, message, damping
 ) -> IdentificationResult:
     """The result at the last accepted point: covariance, degrees of freedom, final status."""
     options, free = problem.options, problem.free
@@ -465,4 +484,5 @@ def _finish(
         message=message,
         condition_number=condition,
         model=here.model,
+        damping=damping,
     )
