@@ -18,8 +18,9 @@ Parts (``--parts``):
   design, ``random``) from pools of each ``--pools`` size (nested: the first 300 of the 2000),
   the pools drawn in each of ``--regions`` (``workspace``: the robot's configured one; ``H/V/DEG``:
   the centroid within +-H m across and +-V m up and down, +-DEG of tilt and of yaw), the fresh
-  poses always in the robot's workspace; ``--known``: a row each with the ``offsets`` or A's tilt
-  (``a-tilt``) held at the truth, what each unknown costs; ``--predict``: beside the Monte
+  poses in ``--fresh-region`` (``workspace``, the robot's, by default; or ``H/V/DEG``); ``--known``:
+  a row each with the ``offsets`` or A's tilt (``a-tilt``) held at the truth, what each unknown
+  costs; ``--predict``: beside the Monte
   Carlo's point error, the one the fit's information predicts (:mod:`sensor_trials`).
 - ``timing``: identification at ``--timing-poses`` (100) poses with today's set (cables and two
   inclinometers) of ``--timing-robots`` (the paper robot: the eight-cable robot's default prior
@@ -48,7 +49,7 @@ estimated registration against the truth's, the largest of the set's:
 :func:`cable_calibration.sim.accuracy.registration_error`).
 Usage: python bench/sensor_sets.py [--parts rows alone timing] [--seeds 6] [--robots eight paper] [--sets ...]
 [--radii held 0.1] [--designs d_optimal plan random] [--pools 300 2000] [--regions workspace 1.0/0.6/10]
-[--known none offsets a-tilt] [--predict] [--poses 80] [--samples 200] [--baseline PATH]
+[--fresh-region workspace] [--known none offsets a-tilt] [--predict] [--poses 80] [--samples 200] [--baseline PATH]
 """
 
 from __future__ import annotations
@@ -353,8 +354,8 @@ def feasible_share(robot: Robot, truth, workspace: Workspace) -> float:
 
 def run_alone(args) -> None:
     """The ``alone`` part: the cables alone on the eight-cable robot, each candidate region,
-    design, pool, known group and radii, paired by seed; the fresh poses always in the
-    robot's workspace (where the figure is defined)."""
+    design, pool, known group and radii, paired by seed; the fresh poses (where the figure is
+    defined) in ``--fresh-region``, the same for every region."""
     robot = robots(["eight"])[0]
     label = "cables alone"
     truth, _ = geometries(robot, robot.sensors(label), "nominal")
@@ -367,7 +368,8 @@ def run_alone(args) -> None:
     for s in range(args.seeds):
         for where in args.regions:
             ws = pool_workspace(robot, where)
-            seed = draw_seed(truth, s, max(args.pools), args.fresh, ws, robot.physics, robot.workspace)
+            fresh_ws = pool_workspace(robot, args.fresh_region)
+            seed = draw_seed(truth, s, max(args.pools), args.fresh, ws, robot.physics, fresh_ws)
             for name, pool in methods:
                 rng = np.random.default_rng((4000 + s, 2))
                 chosen = chosen_poses(robot, label, seed, name, pool, args.poses, "nominal", rng, args.samples)
@@ -391,7 +393,7 @@ def print_alone(figures: dict, args) -> None:
     at the same radii (geometric mean)."""
     print(
         f"\ncables alone, eight-cable robot, {args.poses} poses of {args.samples} samples, against "
-        f"{REFERENCE * 1e3:.3f} mm (1.5x: 0.0645 mm); fresh poses in the robot's workspace"
+        f"{REFERENCE * 1e3:.3f} mm (1.5x: 0.0645 mm); fresh poses in {args.fresh_region}"
     )
     print(
         f"{'region':13s} {'design':9s} {'pool':>5s} {'known':7s} {'radii':6s} {'chi2/dof':>8s} {'err/sd':>6s} "
@@ -427,6 +429,7 @@ def main() -> None:
     parser.add_argument(
         "--regions", nargs="+", type=region, default=["workspace"], help="alone: candidates' regions, H/V/DEG"
     )
+    parser.add_argument("--fresh-region", type=region, default="workspace", help="alone: fresh poses' region")
     parser.add_argument("--known", nargs="+", default=["none"], choices=KNOWN, help="alone: groups held at the truth")
     parser.add_argument("--predict", action="store_true", help="alone: the covariance's predicted point error too")
     parser.add_argument("--start", choices=("oracle", "nominal"), default="oracle")

@@ -10,7 +10,7 @@ from cable_calibration.model.inverse_kinematics import encoder_commands, held_co
 from cable_calibration.model.kinematics import cable_lengths, encoder_readings
 from cable_calibration.model.robot import Physics
 from cable_calibration.model.rotations import exp_so3
-from cable_calibration.sim.driven_robot import DrivenRobot
+from cable_calibration.sim.driven_robot import ROUNDING, DrivenRobot
 from cable_calibration.sim.simulation import sample_poses
 from cable_calibration.sim.world import World, cable_paths
 
@@ -39,10 +39,16 @@ def test_six_rigid_cables_rest_where_their_lengths_put_them(truth):
 
 
 def test_elastic_cables_rest_in_the_equilibrium_of_their_stretch():
-    truth, p, r = _eight(5, seed=4)
+    truth, p, r = _eight(20, seed=4)
     physics = EIGHT["physics"]
     robot = DrivenRobot(World(truth, STIFFNESS, physics), min_tension=physics.tension_min)
-    # The commands of the true geometry: the model's statics' tensions, the stretch they make.
+    # The commands of the true geometry: the model's statics' tensions, the stretch they make; at the first 5
+    # poses whose tensions stay 20 roundings above the winches' floor, where it bends a stretch by under 1e-9
+    # (a cable nearer the floor: the reeling tests below).
+    command = encoder_commands(truth, p, r, physics, STIFFNESS)
+    clear = np.flatnonzero(command.tensions.min(axis=1) > physics.tension_min * (1.0 + 20 * ROUNDING))[:5]
+    assert len(clear) == 5
+    p, r = p[clear], r[clear]
     command = encoder_commands(truth, p, r, physics, STIFFNESS)
     for k in range(len(p)):
         rest = robot.rest(command.readings[k], p[k] + [0.02, 0.0, -0.01], r[k])

@@ -105,12 +105,16 @@ def physics() -> Physics:
 
 
 def workspace() -> Workspace:
-    """Where rest poses are drawn: +-0.5 m across, +-0.3 m up and down, +-10 deg of tilt and of yaw."""
+    """Where rest poses are drawn: what the frame holds around home (``bench/workspace_extent.py``,
+    docs/model.md), +-0.8 m across, +-0.7 m up and down, +-10 deg of tilt and of yaw. Every corner of that box
+    is held with the tensions 1 N inside their limits, at the nominal and the real robot; the platform stays
+    0.5 m off the frame's walls, 0.3 m off the floor and 0.9 m under the pulleys; no cable runs into the
+    platform's box (at +-0.85 m across one does, by 3.5 mm at a corner of the box; at +-12 deg by 14 mm)."""
     return Workspace(
         home_depth=HOME_DEPTH,
         home_yaw=0.0,
-        horizontal=0.5,
-        vertical=0.3,
+        horizontal=0.8,
+        vertical=0.7,
         tilt=float(np.deg2rad(10.0)),
         yaw=float(np.deg2rad(10.0)),
     )

@@ -139,11 +139,19 @@ class Workspace:
         workspace: the platform centroid around its home position, the rotation around the
         home yaw (feasible or not: :func:`~.workspace_poses.sample_poses`
         keeps the feasible ones)."""
+        offset = rng.uniform(-1, 1, (n, 3))
+        yaw = rng.uniform(-1, 1, n)
+        pitch, roll = rng.uniform(-1, 1, (2, n))
+        return self.at(geometry, np.column_stack([offset, yaw, pitch, roll]))
+
+    def at(self, geometry: Geometry, unit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The poses (positions (n, 3), rotations (n, 3, 3)) at ``unit`` (n, 6): the centroid's
+        x, y, z offsets, the yaw, pitch and roll, each as a share of its extent in -1..1 (the
+        box's corners are the rows of +-1)."""
+        unit = np.asarray(unit, dtype=float).reshape(-1, 6)
         home_p, home_r = self.home(geometry)
-        offset = rng.uniform(-1, 1, (n, 3)) * [self.horizontal, self.horizontal, self.vertical]
-        yaw = self.home_yaw + rng.uniform(-1, 1, n) * self.yaw
-        pitch, roll = rng.uniform(-1, 1, (2, n)) * self.tilt
-        rotation = from_euler_zyx(yaw, pitch, roll)
+        offset = unit[:, :3] * [self.horizontal, self.horizontal, self.vertical]
+        rotation = from_euler_zyx(self.home_yaw + unit[:, 3] * self.yaw, unit[:, 4] * self.tilt, unit[:, 5] * self.tilt)
         centroid = geometry.platform.mean(axis=0)  # the centroid is drawn, not the origin of B
         return home_p + home_r @ centroid + offset - rotation @ centroid, rotation
 

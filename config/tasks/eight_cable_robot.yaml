@@ -1,5 +1,6 @@
 # The task of the eight-cable pulley robot (pulleys 40 mm, cables EA 200 kN) for cable_ik_controller: 40 targets,
-# written by cable-calibration closed-loop --robot eight_cable --write-task FILE (cli/closed_loop.plan_task).
+# written by cable-calibration closed-loop --robot eight_cable --write-task FILE (cli/closed_loop.plan_task) when the
+# robot's workspace was +-0.5 m across, +-0.3 m up, +-10 deg: inside today's (+-0.8 m, +-0.7 m, +-10 deg), kept as it was.
 task:
   frame_id: cable_base
   dwell_s: 2.0
