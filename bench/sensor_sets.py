@@ -8,10 +8,11 @@ Parts (``--parts``):
   on the pulley robot swivel encoders (1 mrad per sample), alone and with two inclinometers;
   two inclinometers with a laser tracker (15 um per sample), with motion capture (0.2 mm,
   0.1 deg); all of them. The rows are PAIRED: per seed, one pool of ``--pool`` feasible poses
-  of the real robot, from which ``--poses`` are chosen once, D-optimally for the robot's
-  smallest set (``--design-for smallest``: the cables alone, or one inclinometer on the paper
-  robot; ``all``: the full set), and every set reads those same physical poses, with the same
-  cable noise and the same fresh poses (:mod:`sensor_trials`). Then, for every set and each
+  of the real robot (less those some set's robot cannot hold: :func:`held_by_every_set`), from
+  which ``--poses`` are chosen once, D-optimally for the robot's smallest set (``--design-for
+  smallest``: the cables alone, or one inclinometer on the paper robot; ``all``: the full set),
+  and every set reads those same physical poses, with the same cable noise and the same fresh
+  poses (:mod:`sensor_trials`). Then, for every set and each
   set it extends by one sensor kind, the per-seed ratio of their point errors.
 - ``alone``: the cables alone on the eight-cable robot against issue 16's reference (0.043 mm),
   with the poses chosen by each ``--designs`` (``d_optimal``, the ``plan`` command's I-optimal
@@ -80,7 +81,16 @@ from cable_calibration.sim.sensor_world import LAB  # noqa: E402
 from cable_calibration.sim.simulation import measure  # noqa: E402
 from cable_calibration.sim.world import World  # noqa: E402
 from sensor_timing import compare_timing  # noqa: E402
-from sensor_trials import DESIGNS, Seed, design, draw_seed, dwell_sigmas, poses_in, predicted_point_error  # noqa: E402
+from sensor_trials import (  # noqa: E402
+    DESIGNS,
+    Poses,
+    Seed,
+    design,
+    draw_seed,
+    dwell_sigmas,
+    poses_in,
+    predicted_point_error,
+)
 
 SAMPLES = 200  # samples averaged per rest pose (2 s at 100 Hz)
 CONVENTION = FrameConvention()
@@ -279,10 +289,12 @@ def run_rows(robot: Robot, args) -> None:
         truth, _ = geometries(robot, robot.sensors(base), true_radii)
         figures = {(label, radii): [] for label in robot.labels for radii in radii_rows}
         for s in range(args.seeds):
-            seed = draw_seed(truth, s, args.pools[0], args.fresh, robot.workspace, robot.physics)
+            seed = held_by_every_set(
+                robot, draw_seed(truth, s, args.pools[0], args.fresh, robot.workspace, robot.physics), true_radii
+            )
             rng = np.random.default_rng((4000 + s, 2))
             chosen = chosen_poses(
-                robot, base, seed, "d_optimal", args.pools[0], args.poses, true_radii, rng, args.samples
+                robot, base, seed, "d_optimal", len(seed.pool), args.poses, true_radii, rng, args.samples
             )
             for label in robot.labels:
                 for radii in radii_rows:
@@ -292,6 +304,22 @@ def run_rows(robot: Robot, args) -> None:
         print(f"\n{robot.name}, true radii {true_radii}: poses D-optimal for '{base}' among {args.pools[0]}")
         print_rows(figures)
         print_pairs(robot, figures, radii_rows)
+
+
+def held_by_every_set(robot: Robot, seed: Seed, true_radii: str) -> Seed:
+    """The seed with its pool and fresh poses cut to those every set's truth holds (tensions
+    within the limits): the centre of mass is given in frame B, whose convention differs by set,
+    so a pose near the limits that one set's robot holds another's may not (its world would
+    then push with a cable, a model-world mismatch of millimetres)."""
+
+    def held(poses: Poses) -> np.ndarray:
+        ok = np.ones(len(poses), dtype=bool)
+        for label in robot.labels:
+            truth, _ = geometries(robot, robot.sensors(label), true_radii)
+            ok &= robot.physics.feasible(truth, *poses_in(poses, truth))
+        return np.flatnonzero(ok)
+
+    return replace(seed, pool=seed.pool.take(held(seed.pool)), fresh=seed.fresh.take(held(seed.fresh)))
 
 
 def print_rows(figures: dict) -> None:
