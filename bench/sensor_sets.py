@@ -308,9 +308,12 @@ def run_rows(robot: Robot, args) -> None:
 
 def held_by_every_set(robot: Robot, seed: Seed, true_radii: str) -> Seed:
     """The seed with its pool and fresh poses cut to those every set's truth holds (tensions
-    within the limits): the centre of mass is given in frame B, whose convention differs by set,
-    so a pose near the limits that one set's robot holds another's may not (its world would
-    then push with a cable, a model-world mismatch of millimetres)."""
+    within the limits), for a robot with a world (without, the model measures and no tension
+    enters): the centre of mass is given in frame B, whose convention differs by set, so a pose
+    near the limits that one set's robot holds another's may not (its world would then push
+    with a cable, a model-world mismatch of millimetres)."""
+    if robot.stiffness is None:
+        return seed
 
     def held(poses: Poses) -> np.ndarray:
         ok = np.ones(len(poses), dtype=bool)
