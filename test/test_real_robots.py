@@ -2,6 +2,9 @@
 the simulator's world (its own wrap construction, stretch and tensions); the estimator must
 recover the truth, and the model without pulleys and stretch must not fit."""
 
+from dataclasses import replace
+from itertools import product
+
 import numpy as np
 from helpers import observations, rest_pose, sigma_tilts_of, tilts_of
 import pytest
@@ -183,3 +186,23 @@ def test_stretch_without_tensions_is_said_and_rigid():
         StretchSource(8, np.full(6, 2e5))
     with pytest.raises(InputError, match=">= 0"):
         stretch_factors(np.ones((1, 6)), np.array([1.0, 1, 1, 1, 1, -1]))
+
+
+def test_the_eight_cable_workspace_is_what_its_frame_holds():
+    """The bundled eight-cable box (+-0.8 m, +-0.7 m, +-10 deg; bench/workspace_extent.py): every
+    one of its 64 corners held with the tensions 1 N (workspace.min_tension_margin) inside their
+    limits, at the nominal and the real robot, the platform's points 0.4 m inside the frame's walls,
+    0.8 m under the pulleys and 0.3 m above the floor."""
+    corners = np.array(list(product((-1.0, 1.0), repeat=6)))
+    physics = eight_cable_robot.physics()
+    margin = 1.0
+    narrowed = replace(physics, tension_min=physics.tension_min + margin, tension_max=physics.tension_max - margin)
+    workspace, nominal = eight_cable_robot.workspace(), eight_cable_robot.nominal_geometry()
+    for geometry in (nominal, eight_cable_robot.true_geometry()):
+        assert narrowed.feasible(geometry, *workspace.at(nominal, corners)).all()
+    position, rotation = workspace.at(nominal, corners)
+    points = np.einsum("nij,kj->nki", rotation, nominal.platform) + position[:, None, :]
+    top = nominal.base[:, 2].max()
+    assert np.all(points[..., :2] > nominal.base[:, :2].min(axis=0) + 0.4)
+    assert np.all(points[..., :2] < nominal.base[:, :2].max(axis=0) - 0.4)
+    assert np.all(points[..., 2] < top - 0.8) and np.all(points[..., 2] > top - eight_cable_robot.HEIGHT + 0.3)
