@@ -8,18 +8,20 @@ Parts (``--parts``):
   on the pulley robot swivel encoders (1 mrad per sample), alone and with two inclinometers;
   two inclinometers with a laser tracker (15 um per sample), with motion capture (0.2 mm,
   0.1 deg); all of them. The rows are PAIRED: per seed, one pool of ``--pool`` feasible poses
-  of the real robot, from which ``--poses`` are chosen once, D-optimally for the robot's
-  smallest set (``--design-for smallest``: the cables alone, or one inclinometer on the paper
-  robot; ``all``: the full set), and every set reads those same physical poses, with the same
-  cable noise and the same fresh poses (:mod:`sensor_trials`). Then, for every set and each
+  of the real robot (less those some set's robot cannot hold: :func:`held_by_every_set`), from
+  which ``--poses`` are chosen once, D-optimally for the robot's smallest set (``--design-for
+  smallest``: the cables alone, or one inclinometer on the paper robot; ``all``: the full set),
+  and every set reads those same physical poses, with the same cable noise and the same fresh
+  poses (:mod:`sensor_trials`). Then, for every set and each
   set it extends by one sensor kind, the per-seed ratio of their point errors.
 - ``alone``: the cables alone on the eight-cable robot against issue 16's reference (0.043 mm),
   with the poses chosen by each ``--designs`` (``d_optimal``, the ``plan`` command's I-optimal
   design, ``random``) from pools of each ``--pools`` size (nested: the first 300 of the 2000),
   the pools drawn in each of ``--regions`` (``workspace``: the robot's configured one; ``H/V/DEG``:
   the centroid within +-H m across and +-V m up and down, +-DEG of tilt and of yaw), the fresh
-  poses always in the robot's workspace; ``--known``: a row each with the ``offsets`` or A's tilt
-  (``a-tilt``) held at the truth, what each unknown costs; ``--predict``: beside the Monte
+  poses in ``--fresh-region`` (``workspace``, the robot's, by default; or ``H/V/DEG``); ``--known``:
+  a row each with the ``offsets`` or A's tilt (``a-tilt``) held at the truth, what each unknown
+  costs; ``--predict``: beside the Monte
   Carlo's point error, the one the fit's information predicts (:mod:`sensor_trials`).
 - ``timing``: identification at ``--timing-poses`` (100) poses with today's set (cables and two
   inclinometers) of ``--timing-robots`` (the paper robot: the eight-cable robot's default prior
@@ -48,7 +50,7 @@ estimated registration against the truth's, the largest of the set's:
 :func:`cable_calibration.sim.accuracy.registration_error`).
 Usage: python bench/sensor_sets.py [--parts rows alone timing] [--seeds 6] [--robots eight paper] [--sets ...]
 [--radii held 0.1] [--designs d_optimal plan random] [--pools 300 2000] [--regions workspace 1.0/0.6/10]
-[--known none offsets a-tilt] [--predict] [--poses 80] [--samples 200] [--baseline PATH]
+[--fresh-region workspace] [--known none offsets a-tilt] [--predict] [--poses 80] [--samples 200] [--baseline PATH]
 """
 
 from __future__ import annotations
@@ -79,7 +81,16 @@ from cable_calibration.sim.sensor_world import LAB  # noqa: E402
 from cable_calibration.sim.simulation import measure  # noqa: E402
 from cable_calibration.sim.world import World  # noqa: E402
 from sensor_timing import compare_timing  # noqa: E402
-from sensor_trials import DESIGNS, Seed, design, draw_seed, dwell_sigmas, poses_in, predicted_point_error  # noqa: E402
+from sensor_trials import (  # noqa: E402
+    DESIGNS,
+    Poses,
+    Seed,
+    design,
+    draw_seed,
+    dwell_sigmas,
+    poses_in,
+    predicted_point_error,
+)
 
 SAMPLES = 200  # samples averaged per rest pose (2 s at 100 Hz)
 CONVENTION = FrameConvention()
@@ -278,10 +289,12 @@ def run_rows(robot: Robot, args) -> None:
         truth, _ = geometries(robot, robot.sensors(base), true_radii)
         figures = {(label, radii): [] for label in robot.labels for radii in radii_rows}
         for s in range(args.seeds):
-            seed = draw_seed(truth, s, args.pools[0], args.fresh, robot.workspace, robot.physics)
+            seed = held_by_every_set(
+                robot, draw_seed(truth, s, args.pools[0], args.fresh, robot.workspace, robot.physics), true_radii
+            )
             rng = np.random.default_rng((4000 + s, 2))
             chosen = chosen_poses(
-                robot, base, seed, "d_optimal", args.pools[0], args.poses, true_radii, rng, args.samples
+                robot, base, seed, "d_optimal", len(seed.pool), args.poses, true_radii, rng, args.samples
             )
             for label in robot.labels:
                 for radii in radii_rows:
@@ -291,6 +304,25 @@ def run_rows(robot: Robot, args) -> None:
         print(f"\n{robot.name}, true radii {true_radii}: poses D-optimal for '{base}' among {args.pools[0]}")
         print_rows(figures)
         print_pairs(robot, figures, radii_rows)
+
+
+def held_by_every_set(robot: Robot, seed: Seed, true_radii: str) -> Seed:
+    """The seed with its pool and fresh poses cut to those every set's truth holds (tensions
+    within the limits), for a robot with a world (without, the model measures and no tension
+    enters): the centre of mass is given in frame B, whose convention differs by set, so a pose
+    near the limits that one set's robot holds another's may not (its world would then push
+    with a cable, a model-world mismatch of millimetres)."""
+    if robot.stiffness is None:
+        return seed
+
+    def held(poses: Poses) -> np.ndarray:
+        ok = np.ones(len(poses), dtype=bool)
+        for label in robot.labels:
+            truth, _ = geometries(robot, robot.sensors(label), true_radii)
+            ok &= robot.physics.feasible(truth, *poses_in(poses, truth))
+        return np.flatnonzero(ok)
+
+    return replace(seed, pool=seed.pool.take(held(seed.pool)), fresh=seed.fresh.take(held(seed.fresh)))
 
 
 def print_rows(figures: dict) -> None:
@@ -353,8 +385,8 @@ def feasible_share(robot: Robot, truth, workspace: Workspace) -> float:
 
 def run_alone(args) -> None:
     """The ``alone`` part: the cables alone on the eight-cable robot, each candidate region,
-    design, pool, known group and radii, paired by seed; the fresh poses always in the
-    robot's workspace (where the figure is defined)."""
+    design, pool, known group and radii, paired by seed; the fresh poses (where the figure is
+    defined) in ``--fresh-region``, the same for every region."""
     robot = robots(["eight"])[0]
     label = "cables alone"
     truth, _ = geometries(robot, robot.sensors(label), "nominal")
@@ -367,7 +399,8 @@ def run_alone(args) -> None:
     for s in range(args.seeds):
         for where in args.regions:
             ws = pool_workspace(robot, where)
-            seed = draw_seed(truth, s, max(args.pools), args.fresh, ws, robot.physics, robot.workspace)
+            fresh_ws = pool_workspace(robot, args.fresh_region)
+            seed = draw_seed(truth, s, max(args.pools), args.fresh, ws, robot.physics, fresh_ws)
             for name, pool in methods:
                 rng = np.random.default_rng((4000 + s, 2))
                 chosen = chosen_poses(robot, label, seed, name, pool, args.poses, "nominal", rng, args.samples)
@@ -391,7 +424,7 @@ def print_alone(figures: dict, args) -> None:
     at the same radii (geometric mean)."""
     print(
         f"\ncables alone, eight-cable robot, {args.poses} poses of {args.samples} samples, against "
-        f"{REFERENCE * 1e3:.3f} mm (1.5x: 0.0645 mm); fresh poses in the robot's workspace"
+        f"{REFERENCE * 1e3:.3f} mm (1.5x: 0.0645 mm); fresh poses in {args.fresh_region}"
     )
     print(
         f"{'region':13s} {'design':9s} {'pool':>5s} {'known':7s} {'radii':6s} {'chi2/dof':>8s} {'err/sd':>6s} "
@@ -427,6 +460,7 @@ def main() -> None:
     parser.add_argument(
         "--regions", nargs="+", type=region, default=["workspace"], help="alone: candidates' regions, H/V/DEG"
     )
+    parser.add_argument("--fresh-region", type=region, default="workspace", help="alone: fresh poses' region")
     parser.add_argument("--known", nargs="+", default=["none"], choices=KNOWN, help="alone: groups held at the truth")
     parser.add_argument("--predict", action="store_true", help="alone: the covariance's predicted point error too")
     parser.add_argument("--start", choices=("oracle", "nominal"), default="oracle")
