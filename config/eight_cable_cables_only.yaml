@@ -41,6 +41,19 @@ cable_calibration:
       base_plane: 5                  # without inclinometers: a5 in A's xy plane (A's tilt)
       platform_x_axis: 3             # without inclinometers: B's x axis toward b3
       platform_plane: 5              # with fewer than two: b5 in B's xy plane
+    workspace:                       # where poses are planned and suggested, around the home pose (robot.home_*)
+      # What the 4 x 3 x 3 m frame holds (bench/workspace_extent.py; docs/model.md): all 64 corners of this box
+      # are held with every tension 1 N (min_tension_margin) inside its limits, at the nominal and the simulated
+      # real robot, and 99 % of the poses drawn in it; the platform keeps 0.5 m off the walls (the planes of the
+      # outer pulleys), 0.3 m off the floor, 0.9 m under the pulleys; no cable runs into the platform's box
+      # (at +-0.85 m across one does, by 3.5 mm at a corner of the box; at +-12 deg by 14 mm). Cables 1-7, 2-4,
+      # 3-5 and 6-8 cross near the platform at home already (the crossing design): not a limit of the box.
+      horizontal: 0.8                # m, platform centroid within +- this of home along x and y
+      vertical: 0.7                  # m, ... and along z
+      tilt: 0.17453292519943295      # rad (10 deg), roll and pitch within +- this
+      yaw: 0.17453292519943295       # rad (10 deg), about the vertical within +- this of home_yaw
+      tension_margin: 1.5            # sd, planned and suggested poses keep static tensions this far inside the limits
+      min_tension_margin: 1.0        # N, ... and at least this far (the calibrated sd are millinewtons)
     topics:                          # sensor_msgs/JointState and sensor_msgs/Imu topics
       joint_states: "/joint_states"  # position = encoder cable length (m), joints robot.cable_joints
       inclinometer_1: ""               # "": no inclinometer 1
