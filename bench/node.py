@@ -58,13 +58,7 @@ from cable_calibration.online.rest_poses import RestPoseExtractor
 from cable_calibration.online.window import PoseWindow
 from cable_calibration.ros.client import NodeClient
 from cable_calibration.sim.recording import RecordingPlan, record
-from msg_adapters import (
-    joint_state_efforts,
-    joint_state_lengths,
-    lengths_to_joint_state,
-    stamp_seconds,
-    tilt_state_to_imu,
-)
+from msg_adapters import lengths_to_joint_state, tilt_state_to_imu
 from msg_adapters.cdr import DECODERS
 from msg_adapters.cdr_encode import imus_cdr, joint_states_cdr
 from stage_timer import cpu_of, timed_stages
@@ -294,20 +288,11 @@ POSE_STAGES = {  # per rest pose: the functions whose time is its (each call's o
 
 
 def adapted(path: SubscriptionPath, msgs) -> list[tuple]:
-    """The messages decoded and adapted as the router does it: (k, stamp, lengths, efforts)
-    for a JointState, (k, stamp, [(stream index, value)]) for another topic."""
-    router = path.router
-    out = []
-    for k, _, data in msgs:
-        msg = path.decode(k, data)
-        stamp = stamp_seconds(msg)
-        if k == 0:
-            efforts = joint_state_efforts(msg, router.joints) if router.wants_efforts else None
-            out.append((k, stamp, joint_state_lengths(msg, router.joints), efforts))
-        else:
-            streams = router.stream_topics[TOPICS[k]][1]
-            out.append((k, stamp, [(j, adapter(msg, **options)) for j, adapter, options in streams]))
-    return out
+    """The messages decoded and adapted as the router does it (:meth:`MessageRouter.sample`):
+    (k, stamp, lengths, efforts) for a JointState, (k, stamp, [(stream index, value)]) for
+    another topic."""
+    sample = path.router.sample
+    return [(k, *sample(TOPICS[k], path.decode(k, data))) for k, _, data in msgs]
 
 
 def read_from_bytes(path: SubscriptionPath, msgs) -> int:

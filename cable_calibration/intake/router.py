@@ -78,20 +78,30 @@ class MessageRouter:
     def reject(self, topic: str, reason: str) -> None:
         self.rejected[(topic, reason)] += 1
 
+    def sample(self, topic: str, msg) -> tuple:
+        """A decoded message of ``topic`` adapted into what :meth:`take` takes: (stamp s,
+        lengths m, tensions N or None) on the length topic, (stamp s, [(stream index,
+        value)]) on another (the streams riding on the JointState are not in it:
+        :meth:`handle` reads them after the lengths). Raises
+        :class:`~msg_adapters.Rejected` for a message the adapters reject."""
+        stamp = stamp_seconds(msg)
+        if topic == self.length_topic:
+            lengths = joint_state_lengths(msg, self.joints)
+            efforts = joint_state_efforts(msg, self.joints) if self.wants_efforts else None
+            return stamp, lengths, efforts
+        streams = self.stream_topics.get(topic, (None, ()))[1]
+        return stamp, [(k, adapter(msg, **options)) for k, adapter, options in streams]
+
     def handle(self, topic: str, msg) -> list[RestPose]:
         """Feed one message; returns the rest poses it completed."""
         try:
-            stamp = stamp_seconds(msg)
-            if topic == self.length_topic:
-                lengths = joint_state_lengths(msg, self.joints)
-                efforts = joint_state_efforts(msg, self.joints) if self.wants_efforts else None
-                return self.take_lengths(stamp, lengths, efforts) + self._riding(topic, stamp, msg)
-            streams = self.stream_topics.get(topic, (None, ()))[1]
-            readings = [(k, adapter(msg, **options)) for k, adapter, options in streams]
+            sample = self.sample(topic, msg)
         except Rejected as err:
             self.reject(topic, err.reason)
             return []
-        return self.take_readings(topic, stamp, readings)
+        if topic == self.length_topic:
+            return self.take_lengths(*sample) + self._riding(topic, sample[0], msg)
+        return self.take_readings(topic, *sample)
 
     def take(self, topic: str, sample: tuple) -> list[RestPose]:
         """An accepted message's values decoded elsewhere (:mod:`.batch_decode`): (stamp,
