@@ -19,10 +19,12 @@ decoding the same messages (target: within 1.5x); ``growth``, its cost per messa
 first and the last five minutes of an hour of stamp time (no cost that grows with the
 window or the history); ``node_cpu``, the node process's CPU time per second of the same
 data published at 100 Hz, above its idle; ``batches`` (not by default), the subscription
-path with the messages buffered and fed in batches through replay's array path.
+path with the messages buffered and fed in batches through replay's array path. With
+``--baseline DIR`` (a checkout of the previous main with its own ``.venv``) the ``cpu`` part
+of DIR's bench runs right after ours, for the ratio in the same run.
 
 Usage: python bench/node.py [--parts rates hour latency cpu growth node_cpu batches] [--rates 200 500 1000]
-[--seconds 20] [--hour-rate 20] [--calls 8]
+[--seconds 20] [--hour-rate 20] [--calls 8] [--baseline DIR]
 """
 
 from __future__ import annotations
@@ -375,6 +377,16 @@ def cpu(rec) -> None:
     stage_table(msgs, seconds, t_decode)
 
 
+def baseline_cpu(baseline: Path, seconds: float) -> None:
+    """The same ``cpu`` part of ``baseline``'s own bench/node.py (a checkout of the previous
+    main with its ``.venv``), run as a child right after ours: its summary line (its ratio
+    is to its own bare decode, measured in that run)."""
+    command = [str(baseline / ".venv" / "bin" / "python"), "bench/node.py", "--parts", "cpu", "--seconds", str(seconds)]
+    out = subprocess.run(command, cwd=baseline, capture_output=True, text=True, check=True).stdout
+    summary = next(line for line in out.splitlines() if line.startswith("subscription path"))
+    print(f"\nthe baseline ({baseline.name}), {summary}")
+
+
 def batches(rec) -> None:
     """The subscription path one message at a time against the same messages buffered and
     fed in batches of N in arrival order through replay's array path (intake/chunk_feed),
@@ -548,6 +560,9 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=20.0)
     parser.add_argument("--hour-rate", type=float, default=20.0, help="sensor rate (Hz) of the hour of data")
     parser.add_argument("--calls", type=int, default=8, help="~/calibrate_now calls of the latency part")
+    parser.add_argument(
+        "--baseline", type=Path, help="a checkout of the previous main with its .venv: its cpu part after ours"
+    )
     args = parser.parse_args()
     settings = Settings()
     rec = record(
@@ -567,6 +582,8 @@ def main() -> None:
             ok = latency(args, Path(tmp))
         if "cpu" in args.parts:
             cpu(rec)
+            if args.baseline is not None:
+                baseline_cpu(args.baseline, args.seconds)
         if "growth" in args.parts:
             growth(rec)
         if "batches" in args.parts:

@@ -129,20 +129,21 @@ def imu_tilt(
     acceleration, unless that too is flagged absent (``linear_acceleration_covariance[0] == -1``).
     """
     o, a = msg.orientation, msg.linear_acceleration
-    orientation, acceleration = (o.x, o.y, o.z, o.w), (a.x, a.y, a.z)
+    orientation = (float(o.x), float(o.y), float(o.z), float(o.w))
+    acceleration = (float(a.x), float(a.y), float(a.z))
     flags = (msg.orientation_covariance[0], msg.linear_acceleration_covariance[0])
     return tilt_of(_axis(axis), orientation, acceleration, flags, quaternion_tolerance, min_gravity)
 
 
 def tilt_of(axis, orientation, acceleration, flags, quaternion_tolerance: float, min_gravity: float) -> float:
     """The tilt (radians) of the unit sensor axis ``axis`` (3 floats) as :func:`imu_tilt`
-    says, from an Imu's orientation (x, y, z, w), linear acceleration (x, y, z; m/s^2) and
-    ``flags``: the first element of their covariances (-1: absent). Scalar arithmetic on
-    purpose: this runs once per message (the one-message path and
+    says, from an Imu's orientation (x, y, z, w), linear acceleration (x, y, z; m/s^2), each
+    Python floats, and ``flags``: the first element of their covariances (-1: absent).
+    Scalar arithmetic on purpose: this runs once per message (the one-message path and
     :mod:`.known_layout` alike)."""
     ex, ey, ez = axis
     if flags[0] != -1.0:
-        x, y, z, w = map(float, orientation)
+        x, y, z, w = orientation
         norm = math.sqrt(x * x + y * y + z * z + w * w)
         if not math.isfinite(norm):
             raise Rejected("non_finite", f"Imu orientation is not finite: {[x, y, z, w]}")
@@ -154,7 +155,7 @@ def tilt_of(axis, orientation, acceleration, flags, quaternion_tolerance: float,
         return math.asin(max(-1.0, min(1.0, up)))
     if flags[1] == -1.0:
         raise Rejected("no_tilt_source", "Imu has neither orientation nor linear acceleration (both flagged -1)")
-    fx, fy, fz = map(float, acceleration)
+    fx, fy, fz = acceleration
     norm = math.sqrt(fx * fx + fy * fy + fz * fz)
     if not math.isfinite(norm):
         raise Rejected("non_finite", f"Imu linear acceleration is not finite: {[fx, fy, fz]}")

@@ -53,15 +53,15 @@ class JointStateReader:
         self.joint_names = list(joint_names)
         self.with_efforts = with_efforts
         self._size = -1
-        self._layout: list[tuple[tuple[int, int], bytes]] = []  # ((start, end), bytes) of each layout piece
+        self._layout: list[tuple[bytes, int]] = []  # (bytes, where they start) of each layout piece
         self._positions: tuple[struct.Struct, int, Callable] | None = None  # format, offset, the joints' columns
         self._efforts: tuple[struct.Struct, int] | None = None
 
     def read(self, data) -> tuple[float, np.ndarray, np.ndarray | None] | None:
         if len(data) != self._size:
             return self._learn(data)
-        for (start, end), piece in self._layout:
-            if data[start:end] != piece:
+        for piece, start in self._layout:
+            if not data.startswith(piece, start):
                 return self._learn(data)
         stamp = _stamp(data)
         form, offset, pick = self._positions
@@ -99,7 +99,7 @@ class JointStateReader:
             else:
                 cuts.append((start, 4 + pos))
             start = 4 + pos + 8 * count
-        self._layout, self._size = [((a, b), bytes(data[a:b])) for a, b in cuts], len(data)
+        self._layout, self._size = [(bytes(data[a:b]), a) for a, b in cuts], len(data)
         columns = [msg.name.index(j) for j in self.joint_names]
         (n, pos), _, (n_effort, pos_effort) = blocks
         pick = itemgetter(*columns) if len(columns) > 1 else lambda values: (values[columns[0]],)
@@ -123,18 +123,18 @@ class ImuTiltReader:
         self.axes = [_axis(a) for a in axes]
         self.limits = (quaternion_tolerance, min_gravity)
         self._size = -1
-        self._layout = (b"", b"")  # the encapsulation header; the frame id and the padding after it
-        self._values = 0  # where the 37 doubles start, in bytes
+        self._layout = (b"", b"")  # the encapsulation header; the frame id and the padding after it (from byte 12)
         self._read = _STAMP  # the stamp, the orientation and its covariance's first, the same of the acceleration
 
     def read(self, data) -> tuple[float, list[float]] | None:
-        if len(data) != self._size or (data[:4], data[12 : self._values]) != self._layout:
+        header, frame = self._layout
+        if len(data) != self._size or not (data.startswith(header) and data.startswith(frame, 12)):
             return self._learn(data)
-        sec, nanosec, *v = self._read.unpack_from(data, 4)
+        sec, nanosec, x, y, z, w, o_flag, fx, fy, fz, a_flag = self._read.unpack_from(data, 4)
         if nanosec >= 1_000_000_000:
             return None  # (the one-message path rejects it)
         stamp = sec + nanosec * 1e-9  # as adapters.stamp_seconds
-        orientation, acceleration, flags = v[0:4], v[5:8], (v[4], v[8])
+        orientation, acceleration, flags = (x, y, z, w), (fx, fy, fz), (o_flag, a_flag)
         try:
             return stamp, [tilt_of(axis, orientation, acceleration, flags, *self.limits) for axis in self.axes]
         except Rejected:
@@ -153,7 +153,7 @@ class ImuTiltReader:
         if 4 + pos + 8 * 37 != len(data):
             return None  # bytes after the values: the one-message path judges
         self._layout = (bytes(data[:4]), bytes(data[12 : 4 + pos]))  # all before the values but the stamp
-        self._values, self._size = 4 + pos, len(data)
+        self._size = len(data)
         # after the stamp: padding to the values, orientation (4) and its covariance's first,
         # 8 + 3 + 9 doubles skipped, linear acceleration (3) and its covariance's first
         self._read = struct.Struct(f"<iI{pos - 8}x5d160x4d")

@@ -100,6 +100,7 @@ class NoisePool:
         self.s1 = 0.0
         self.pairs = 0
         self._sizes: dict[int, list[float]] = {}  # n -> [dwells, sum of pairs / (n - 1)]
+        self._moments: _LagMoments | None = None  # of the sizes so far (made anew when a size comes first)
 
     def add(self, n: int, pairs: int, s0: float, s1: float) -> None:
         if n < 2:
@@ -107,6 +108,8 @@ class NoisePool:
         self.s0 += s0
         self.s1 += s1
         self.pairs += pairs
+        if n not in self._sizes:
+            self._moments = None
         entry = self._sizes.setdefault(n, [0.0, 0.0])
         entry[0] += 1.0
         entry[1] += pairs / (n - 1)  # a dwell with holes has fewer pairs: B scaled by its share
@@ -118,7 +121,9 @@ class NoisePool:
         if self.pairs < MIN_POOLED_PAIRS or self.s0 <= 0.0:
             return 0.0
         ratio = self.s1 / self.s0
-        moments = _LagMoments(np.fromiter(self._sizes, dtype=float))
+        if self._moments is None:
+            self._moments = _LagMoments(np.fromiter(self._sizes, dtype=float))
+        moments = self._moments
         weights = np.array(list(self._sizes.values()))  # (dwells, pair shares) per size
 
         def gap(phi: float) -> float:

@@ -256,7 +256,8 @@ class RestPoseExtractor(ArrayIntake):
                 self.counts["sample_outlier"] += len(self._suspects)
                 self._suspects = []
             self._append(stamp, payload)
-        done += self._finish_ready(stamp)
+        if self._pending:
+            done += self._finish_ready(stamp)
         return done
 
     def _append(self, stamp: float, payload) -> None:
