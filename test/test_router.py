@@ -6,6 +6,7 @@ the rclpy messages the node receives."""
 import math
 from types import SimpleNamespace
 
+import msg_adapters
 import numpy as np
 from helpers import tilts_of, n_tilts_of
 import pytest
@@ -212,6 +213,23 @@ def test_rejections_are_counted_per_topic(pose):
     }
     assert router.rejected_by_reason() == {"no_tilt_source": 3, "missing_joint": 1}
     assert router.accepted == {LENGTHS: 4} and router.calibrator.now == pytest.approx(T0 + 0.2)
+
+
+def test_sample_is_what_handle_takes(pose):
+    """``sample`` adapts a message into what ``take`` takes, with nothing counted; ``handle``
+    is ``sample`` then ``take``, and a rejection raises from ``sample``."""
+    readings, rotation, _ = pose
+    router = _router()
+    stamp, lengths, efforts = router.sample(LENGTHS, _joint_state(T0, JOINTS[::-1], readings[::-1]))
+    assert stamp == pytest.approx(T0) and efforts is None
+    np.testing.assert_array_equal(lengths, readings)
+    stamp, tilt_readings = router.sample(TILT_2, _imu(T0, rotation))
+    assert stamp == pytest.approx(T0) and [k for k, _ in tilt_readings] == [1]
+    assert tilt_readings[0][1] == msg_adapters.imu_tilt(_imu(T0, rotation))
+    assert not router.accepted and not router.rejected and router.calibrator.now is None
+    with pytest.raises(msg_adapters.Rejected, match="missing"):
+        router.sample(LENGTHS, _joint_state(T0, JOINTS[:5], readings[:5]))
+    assert not router.rejected
 
 
 def test_other_topics_are_ignored():
