@@ -348,6 +348,12 @@ def stage_table(msgs, seconds: float, t_decode: float) -> None:
             f"  {stage + ' (per pose)':46s} {t * 1e3 / seconds:6.2f} ms per s of data  "
             f"{t / poses * 1e3:7.2f} ms per pose"
         )
+    t_poses = sum(spent.values())
+    print(
+        f"  in all: per message {(t_path - t_poses) * 1e3 / seconds:.2f} ms per s of data "
+        f"({(t_path - t_poses) / t_decode:.2f} x the bare decode), per pose {t_poses * 1e3 / seconds:.2f} ms "
+        f"({t_poses / t_decode:.2f} x)"
+    )
 
 
 def cpu(rec) -> None:

@@ -25,8 +25,10 @@ def apparent_counts(values: np.ndarray) -> np.ndarray:
     rises = steps > 0.0  # between distinct neighbours (a step to a NaN is none)
     has_nan = np.isnan(ordered[-1])
     distinct = 1 + rises.sum(axis=0) + (has_nan & ~np.isnan(ordered[0]))
-    spacing = np.where(has_nan, np.nan, np.min(np.where(rises, steps, np.inf), axis=0, initial=np.inf))
     counted = (distinct > 1) & (distinct <= QUANTIZED_SHARE * len(values))
+    if not counted.any():
+        return np.zeros(values.shape[1:])  # the usual case (readings not counted): no spacing to find
+    spacing = np.where(has_nan, np.nan, np.min(np.where(rises, steps, np.inf), axis=0, initial=np.inf))
     return np.where(counted, spacing, 0.0)
 
 
