@@ -21,10 +21,11 @@ window or the history); ``node_cpu``, the node process's CPU time per second of 
 data published at 100 Hz, above its idle; ``batches`` (not by default), the subscription
 path with the messages buffered and fed in batches through replay's array path. With
 ``--baseline DIR`` (a checkout of the previous main with its own ``.venv``) the ``cpu`` part
-of DIR's bench runs right after ours, for the ratio in the same run.
+of DIR's bench runs right after ours, for the ratio in the same run; ``--repeats N``: the
+``cpu`` part's path and bare decode also alternate N times (the median ratio).
 
 Usage: python bench/node.py [--parts rates hour latency cpu growth node_cpu batches] [--rates 200 500 1000]
-[--seconds 20] [--hour-rate 20] [--calls 8] [--baseline DIR]
+[--seconds 20] [--hour-rate 20] [--calls 8] [--repeats 1] [--baseline DIR]
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -356,17 +358,15 @@ def stage_table(msgs, seconds: float, t_decode: float) -> None:
     )
 
 
-def cpu(rec) -> None:
+def cpu(rec, repeats: int = 1) -> None:
     """CPU time per second of data (100 Hz per topic in the recording) of the subscription
     path in this process against decoding the same messages, the path before issue 19 (every
-    message decoded and adapted) in the same run, and the path's stages."""
+    message decoded and adapted) and rclpy's deserialization of the same bytes in the same
+    run, with ``repeats`` > 1 the path and the decode alternating, and the path's stages."""
     msgs = stamped_messages(rec, 0.0)
     seconds = msgs[-1][1] - msgs[0][1]
     decoders = SubscriptionPath(Settings.from_file(CONFIG)).decoders
-    t0 = time.process_time()
-    for k, _, data in msgs:
-        decoders[k](data)
-    t_decode = time.process_time() - t0
+    t_decode, _ = cpu_of(lambda: decode_each(msgs, decoders))
     times = {}
     for from_bytes in (False, True):
         path = SubscriptionPath(Settings.from_file(CONFIG), from_bytes)
@@ -380,7 +380,43 @@ def cpu(rec) -> None:
         f"every message decoded and adapted (the path before) {t_before * per:.1f} ms per second (ratio "
         f"{t_before / t_decode:.2f}); {len(path.calibrator.window)} poses"
     )
+    from rclpy.serialization import deserialize_message
+
+    classes = (JointState, Imu, Imu)
+    t_rclpy, _ = cpu_of(lambda: decode_each(msgs, [partial(deserialize_message, message_type=c) for c in classes]))
+    print(
+        f"rclpy's deserialize_message of the same bytes: {t_rclpy * per:.1f} ms per second of data "
+        f"({t_rclpy / len(msgs) * 1e6:.1f} us per message; the path is {t_path / t_rclpy:.2f} x it)"
+    )
+    if repeats > 1:
+        alternating(msgs, decoders, repeats, per)
     stage_table(msgs, seconds, t_decode)
+
+
+def decode_each(msgs, decoders) -> None:
+    """Each message decoded by its topic's decoder, and dropped (none kept: keeping them
+    all would time the garbage collector)."""
+    for k, _, data in msgs:
+        decoders[k](data)
+
+
+def alternating(msgs, decoders, repeats: int, per: float) -> None:
+    """The bare decode and the path (a fresh calibrator each time) in turn ``repeats`` times:
+    the median of each and of their ratios pair by pair (pairs keep the ratio when the
+    machine's speed drifts)."""
+    decodes, paths = [], []
+    for _ in range(repeats):
+        t_decode, _ = cpu_of(lambda: decode_each(msgs, decoders))
+        path = SubscriptionPath(Settings.from_file(CONFIG))
+        t_path, _ = cpu_of(lambda: path.feed(msgs))
+        decodes.append(t_decode)
+        paths.append(t_path)
+    ratios = np.array(paths) / np.array(decodes)
+    print(
+        f"{repeats} alternating passes: the path {np.median(paths) * per:.1f} ms per second of data, bare decode "
+        f"{np.median(decodes) * per:.1f} ms, ratio median {np.median(ratios):.2f} (least {ratios.min():.2f}, "
+        f"most {ratios.max():.2f})"
+    )
 
 
 def baseline_cpu(baseline: Path, seconds: float) -> None:
@@ -566,6 +602,7 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=20.0)
     parser.add_argument("--hour-rate", type=float, default=20.0, help="sensor rate (Hz) of the hour of data")
     parser.add_argument("--calls", type=int, default=8, help="~/calibrate_now calls of the latency part")
+    parser.add_argument("--repeats", type=int, default=1, help="the cpu part's alternating passes (more than 1)")
     parser.add_argument(
         "--baseline", type=Path, help="a checkout of the previous main with its .venv: its cpu part after ours"
     )
@@ -587,7 +624,7 @@ def main() -> None:
         if "latency" in args.parts:
             ok = latency(args, Path(tmp))
         if "cpu" in args.parts:
-            cpu(rec)
+            cpu(rec, args.repeats)
             if args.baseline is not None:
                 baseline_cpu(args.baseline, args.seconds)
         if "growth" in args.parts:
