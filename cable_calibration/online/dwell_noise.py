@@ -73,18 +73,26 @@ class _LagMoments:
 
     For the dwell sizes ``n`` (S,), what does not depend on ``phi`` computed once: a root
     search asks at many values of ``phi`` (the same operations as from scratch, so the same
-    numbers)."""
+    numbers). The values at the ends of the root's bracket, 0 and ``PHI_MAX``, are kept: every
+    search over these sizes asks there first."""
 
     def __init__(self, n: np.ndarray):
         self.n = np.asarray(n, dtype=float)
         self.n2, self.below, self.above, self.inverse = self.n**2, self.n - 1, self.n + 1, 1.0 / self.n
+        self._ends: dict[float, tuple[np.ndarray, np.ndarray]] = {}  # phi -> (A, B) at 0 and PHI_MAX
 
     def at(self, phi: float) -> tuple[np.ndarray, np.ndarray]:
-        """``A`` and ``B`` (S,) at ``phi``."""
+        """``A`` and ``B`` (S,) at ``phi`` (not to be written to: the ends' are kept)."""
+        kept = self._ends.get(phi)
+        if kept is not None:
+            return kept
         n = self.n
         v = _ar1_sum(phi, n) / self.n2
         c = self.inverse if phi == 0.0 else (1 - phi**n) / ((1 - phi) * n)
-        return n - n * v, self.below * phi - self.above * v + 2 * c
+        moments = n - n * v, self.below * phi - self.above * v + 2 * c
+        if phi in (0.0, PHI_MAX):
+            self._ends[phi] = moments
+        return moments
 
 
 class NoisePool:
