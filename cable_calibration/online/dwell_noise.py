@@ -73,18 +73,26 @@ class _LagMoments:
 
     For the dwell sizes ``n`` (S,), what does not depend on ``phi`` computed once: a root
     search asks at many values of ``phi`` (the same operations as from scratch, so the same
-    numbers)."""
+    numbers). The values at the ends of the root's bracket, 0 and ``PHI_MAX``, are kept: every
+    search over these sizes asks there first."""
 
     def __init__(self, n: np.ndarray):
         self.n = np.asarray(n, dtype=float)
         self.n2, self.below, self.above, self.inverse = self.n**2, self.n - 1, self.n + 1, 1.0 / self.n
+        self._ends: dict[float, tuple[np.ndarray, np.ndarray]] = {}  # phi -> (A, B) at 0 and PHI_MAX
 
     def at(self, phi: float) -> tuple[np.ndarray, np.ndarray]:
-        """``A`` and ``B`` (S,) at ``phi``."""
+        """``A`` and ``B`` (S,) at ``phi`` (not to be written to: the ends' are kept)."""
+        kept = self._ends.get(phi)
+        if kept is not None:
+            return kept
         n = self.n
         v = _ar1_sum(phi, n) / self.n2
         c = self.inverse if phi == 0.0 else (1 - phi**n) / ((1 - phi) * n)
-        return n - n * v, self.below * phi - self.above * v + 2 * c
+        moments = n - n * v, self.below * phi - self.above * v + 2 * c
+        if phi in (0.0, PHI_MAX):
+            self._ends[phi] = moments
+        return moments
 
 
 class NoisePool:
@@ -100,6 +108,7 @@ class NoisePool:
         self.s1 = 0.0
         self.pairs = 0
         self._sizes: dict[int, list[float]] = {}  # n -> [dwells, sum of pairs / (n - 1)]
+        self._moments: _LagMoments | None = None  # of the sizes so far (made anew when a size comes first)
 
     def add(self, n: int, pairs: int, s0: float, s1: float) -> None:
         if n < 2:
@@ -107,6 +116,8 @@ class NoisePool:
         self.s0 += s0
         self.s1 += s1
         self.pairs += pairs
+        if n not in self._sizes:
+            self._moments = None
         entry = self._sizes.setdefault(n, [0.0, 0.0])
         entry[0] += 1.0
         entry[1] += pairs / (n - 1)  # a dwell with holes has fewer pairs: B scaled by its share
@@ -118,7 +129,9 @@ class NoisePool:
         if self.pairs < MIN_POOLED_PAIRS or self.s0 <= 0.0:
             return 0.0
         ratio = self.s1 / self.s0
-        moments = _LagMoments(np.fromiter(self._sizes, dtype=float))
+        if self._moments is None:
+            self._moments = _LagMoments(np.fromiter(self._sizes, dtype=float))
+        moments = self._moments
         weights = np.array(list(self._sizes.values()))  # (dwells, pair shares) per size
 
         def gap(phi: float) -> float:
