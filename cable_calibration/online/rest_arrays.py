@@ -69,8 +69,18 @@ class ArrayIntake:
         return 0.5 * self.settings.min_duration
 
     def _off_mean(self, lengths: np.ndarray) -> bool:
-        """Is the sample ``lengths`` (m,) off the open run's mean (as :meth:`_take_lengths` finds)?"""
-        return bool(np.abs(lengths - self._sum / len(self._run.lengths)).max() > self.settings.length_tolerance)
+        """Is the sample ``lengths`` (m,) off the open run's mean (as :meth:`_take_lengths` finds)?
+        On plain floats, one sample at a time: for the m values of one message, numpy's calls
+        cost twice the arithmetic. The same numbers as numpy's (IEEE division and subtraction),
+        and the same answer: a NaN anywhere is in tolerance, as ``max`` of an array with a NaN
+        compares False."""
+        count, tolerance, off = len(self._run.lengths), self.settings.length_tolerance, False
+        for length, total in zip(lengths.tolist(), self._sum.tolist()):
+            difference = abs(length - total / count)
+            if difference != difference:  # NaN
+                return False
+            off = off or difference > tolerance
+        return off
 
     def _first_off_mean(self, lengths: np.ndarray) -> int:
         """The index of the first of ``lengths`` (n, m) off the open run's mean as each would
