@@ -452,6 +452,27 @@ def test_unexplainable_measurements_are_a_poor_fit(truth, nominal, home, simulat
     assert result.chi2_dof > 10
 
 
+def test_a_refit_starts_no_more_damped_than_a_cold_start(truth, nominal, home, simulate):
+    """A refit handed a damping far above the cold start's (a fit's final damping holds the
+    raises of its last rejected steps) reaches the cold-damped refit's minimum, where started
+    at that damping it would stop at once short of it; a damping that is not a positive
+    number is refused."""
+    obs, _, _ = simulate(truth, 60, 5)
+    fit = identify(obs, nominal, home=home)
+    rescaled = obs.rescaled(np.concatenate([np.ones(6), [3.0, 3.0]]))
+    again = dict(free_indices=fit.free_indices, position0=fit.position, rotation0=fit.rotation, poses_solved=True)
+    cold = identify(rescaled, fit.geometry, **again)
+    free = fit.free_indices
+    for damping in (1e5, 1e20):
+        damped = identify(rescaled, fit.geometry, damping0=damping, **again)
+        assert damped.success
+        moved = (damped.geometry.to_vector() - cold.geometry.to_vector())[free] / cold.std[free]
+        assert np.max(np.abs(moved)) < 2e-3
+    for damping in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(InputError, match="damping0"):
+            identify(rescaled, fit.geometry, damping0=damping, **again)
+
+
 def test_iteration_budget_is_reported(truth, nominal, home, simulate):
     obs, _, _ = simulate(truth, 60, 13)
     result = identify(obs, nominal, home=home, options=IdentificationOptions(max_iterations=2))

@@ -6,7 +6,6 @@ convention moving their registration with A, recover-the-truth with honest sd an
 registration's error, and their messages (NaN, zero quaternions, stamps, a body lost, a beam
 break) counted and rejected."""
 
-from dataclasses import replace
 from types import SimpleNamespace
 
 import numpy as np
@@ -183,10 +182,8 @@ def test_recovers_the_truth_and_the_registration_with_honest_sd(label):
     truth."""
     others = SETS[label]
     truth, workspace, physics = _robot("eight rigid", others)
-    # The box this was written for (the eight-cable robot's before issue 16 widened it): every pose starts at
-    # home, and in the wider box one pose of the 180 (mocap, seed 2, 0.64 m above home) stays 31 mm off, its
-    # residuals thousands of sd that the Cauchy loss leaves alone (chi2/dof 2.7, the geometry within 0.1 mm).
-    workspace = replace(workspace, horizontal=0.5, vertical=0.3)
+    # Every pose starts at home, over the robot's whole +-0.8 m box: robust from home, one pose of seed 2's
+    # (mocap, 0.64 m above home) stayed 31 mm off, chi2/dof 2.7 (identification._untrapped is why not now).
     start = _start(truth, others)
     noise = Noise(cable=10e-6)
     rms = []

@@ -20,7 +20,7 @@ termination tests, the robust loss and the covariance are the pieces of :mod:`.l
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -51,6 +51,7 @@ from .lm import (
     damped_step,
     degrees_of_freedom,
     judge_no_descent,
+    loss_function,
     reduced_information,
     step_in_sigmas,
 )
@@ -250,7 +251,7 @@ def _starting_point(
     """
     n = len(obs)
     if solved:
-        p0, r0 = np.broadcast_to(p0, (n, 3)), np.broadcast_to(r0, (n, 3, 3))
+        p0, r0 = np.array(np.broadcast_to(p0, (n, 3))), np.array(np.broadcast_to(r0, (n, 3, 3)))  # the caller's, copied
         return p0, r0, problem.evaluate(theta, p0, r0) if model0 is None else problem.evaluation_of(theta, model0)
     position, rotation, _ = refine_poses(
         start, obs, p0, r0, rtol=START_POSE_RTOL, max_iterations=START_POSE_ITERATIONS, model0=model0
@@ -340,7 +341,9 @@ def identify(
     ``free_indices`` names another (e.g. without the inclinometer biases and scales, to hold
     them at ``start``'s values). Poses start from ``position0`` and ``rotation0`` (one per
     observation, e.g. a previous solution; metres, B to A) or from the ``home`` pose (p (3,),
-    R (3, 3)); they are first fitted to the observations with ``start`` held fixed.
+    R (3, 3)); they are first fitted to the observations with ``start`` held fixed. From
+    ``home`` under a robust loss, a pose the fit left in a wrong minimum of its own residuals
+    is brought in and the fit done again (:func:`_untrapped`).
     ``model0``: the measurement model at ``start`` and the given poses, if at hand (a fit's
     :attr:`~IdentificationResult.model` when refitting it from its own solution, e.g. with
     rescaled noise: the observations' values and stretch the same); it saves one evaluation.
@@ -362,10 +365,64 @@ def identify(
         raise InputError("model0 is the model at the given initial poses, one row of readings per observation")
     if poses_solved and not warm:
         raise InputError("poses_solved needs the solved poses as position0 and rotation0")
+    if not (np.isfinite(damping0) and damping0 > 0.0):
+        raise InputError(f"damping0 must be a positive finite number, got {damping0!r}")
     problem = JointProblem(obs, start, free, options)
     theta = start.to_vector()[free]
     position, rotation, here = _starting_point(problem, theta, start, obs, p0, r0, warm, model0, poses_solved)
-    return _finish(problem, *_iterate(problem, theta, position, rotation, here, damping0))
+    # A fit's final damping may hold the raises of its last rejected steps: a refit starts no
+    # more damped than a cold start (a step from a minimum that damped is barely a step, and
+    # the refit would stop at once, "converged", short of its own minimum).
+    result = _finish(problem, *_iterate(problem, theta, position, rotation, here, min(damping0, INITIAL_DAMPING)))
+    return result if warm or options.loss == "linear" else _untrapped(result, obs, options)
+
+
+TRAPPED_SIGMA = 10.0  # a cold fit's pose with a residual beyond this many sd is solved again from its neighbour's
+TRAPPED_GAIN = 0.5  # ... and taken where that solve leaves it less than this share of its robust cost
+
+
+def _untrapped(result: IdentificationResult, obs: Observations, options) -> IdentificationResult:
+    """A cold fit (every pose started at one home pose) under a robust loss, with the poses it
+    left in a wrong minimum of their own residuals brought in. From home, a pose far from it
+    can start near such a minimum; the robust loss then caps its residuals (thousands of sd)
+    and leaves it there while the rest converges. Each pose with a residual beyond
+    :data:`TRAPPED_SIGMA` is solved again (plain least squares at the fit's geometry) from the
+    pose of its nearest neighbour in readings among the others; where that leaves it less
+    than :data:`TRAPPED_GAIN` of its robust cost it was trapped, and the fit is done again from
+    those poses (an outlier of the data keeps its chi-square from any start: nothing more is
+    done). Measured on the eight-cable robot with motion capture, 150 poses over its +-0.8 m
+    box (seed 2 of test_outside_sensors): one pose left 31 mm off and chi2/dof 2.70, then
+    chi2/dof 0.94. The iterations reported are both fits'."""
+    suspect = np.flatnonzero(np.max(np.abs(result.residuals), axis=1) > TRAPPED_SIGMA)
+    others = np.setdiff1d(np.arange(len(obs)), suspect)
+    if suspect.size == 0 or others.size == 0 or not np.all(np.isfinite(result.residuals[suspect])):
+        return result
+    scaled = obs.values / obs.sigmas
+    distance = np.linalg.norm(scaled[suspect, None, :] - scaled[None, others, :], axis=2)
+    nearest = others[np.argmin(distance, axis=1)]
+    subset = obs.subset(suspect)
+    position, rotation, _ = refine_poses(result.geometry, subset, result.position[nearest], result.rotation[nearest])
+    problem = JointProblem(subset, result.geometry, result.free_indices, options)
+    residuals = problem.evaluate(result.geometry.to_vector()[result.free_indices], position, rotation).residuals
+    robust = [
+        np.sum(loss_function(options.loss, options.loss_scale, r)[0], axis=1)
+        for r in (residuals, result.residuals[suspect])
+    ]
+    trapped = robust[0] < TRAPPED_GAIN * robust[1]
+    if not trapped.any():
+        return result
+    start_position, start_rotation = result.position.copy(), result.rotation.copy()
+    start_position[suspect[trapped]], start_rotation[suspect[trapped]] = position[trapped], rotation[trapped]
+    again = identify(
+        obs,
+        result.geometry,
+        free_indices=result.free_indices,
+        position0=start_position,
+        rotation0=start_rotation,
+        options=options,
+    )
+    again = replace(again, iterations=result.iterations + again.iterations)
+    return again if again.cost < result.cost else result
 
 
 def _checked(obs: Observations, start: Geometry, convention: FrameConvention, free_indices, options) -> np.ndarray:
