@@ -105,6 +105,14 @@ def test_bad_chunks_are_clear_errors():
         chunk_records(b"\x05" + good[1:])
     with pytest.raises(BagError, match="runs past its end|cut short"):
         list(chunk_messages(records[:-2], {1: "/a"}))
+    short = struct.pack("<BQ", 5, 10) + bytes(10)  # a message record whose length leaves out its header's end
+    with pytest.raises(BagError, match="shorter .* than its header"):
+        chunk_messages(short + records, {1: "/a"})
+
+
+def test_a_chunk_without_records_has_no_messages():
+    for data in (b"", struct.pack("<BQ", 2, 3) + b"abc"):  # nothing; one record that is not a message
+        assert len(chunk_messages(data, {1: "/a"})) == 0
 
 
 def test_a_bag_with_a_bad_chunk_or_no_summary_is_refused(tmp_path):

@@ -87,7 +87,7 @@ def chunk_records(record: bytes) -> bytes:
     return data
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # its fields are arrays: no field-wise == or hash
 class ChunkMessages(Sequence):
     """A chunk's messages on the wanted topics, in their order, as arrays over its decompressed
     records ``data``: message i is on ``topics[topic[i]]``, logged at ``log_times[i]`` ns, its
@@ -142,6 +142,8 @@ def chunk_messages(data: bytes, topics: dict[int, str], index: bytes = b"") -> C
 
 def _gathered(buffer: np.ndarray, at: np.ndarray, dtype: str) -> np.ndarray:
     """The little-endian values of ``dtype`` at byte offsets ``at`` of ``buffer``, as an array."""
+    if len(at) == 0:  # (a buffer shorter than one value has no windows to take)
+        return np.zeros(0, dtype=dtype)
     windows = np.lib.stride_tricks.sliding_window_view(buffer, np.dtype(dtype).itemsize)  # a view
     return np.ascontiguousarray(windows[at]).view(dtype)[:, 0]
 
@@ -156,6 +158,8 @@ def _walked_positions(data: bytes) -> np.ndarray:
         opcode, length = record(data, pos) if pos + _RECORD.size <= end else (None, 0)
         if opcode is None or (opcode == MESSAGE and pos + _MESSAGE_DATA > end):
             raise BagError(f"a record in a chunk is cut short at byte {pos} of {end}")
+        if opcode == MESSAGE and length < _MESSAGE_DATA - _RECORD.size:
+            raise BagError(f"a message record at byte {pos} of a chunk is shorter ({length} bytes) than its header")
         following = pos + _RECORD.size + length
         if following > end:
             raise BagError(f"a record in a chunk runs past its end ({following} of {end} bytes)")
