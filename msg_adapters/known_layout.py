@@ -57,7 +57,9 @@ class JointStateReader:
         self._positions: tuple[struct.Struct, int, Callable] | None = None  # format, offset, the joints' columns
         self._efforts: tuple[struct.Struct, int] | None = None
 
-    def read(self, data) -> tuple[float, np.ndarray, np.ndarray | None] | None:
+    def read(self, data: bytes) -> tuple[float, np.ndarray, np.ndarray | None] | None:
+        """``data``: one message's CDR bytes (``bytes``: the layout checks are ``bytes.startswith``;
+        convert a memoryview first)."""
         if len(data) != self._size:
             return self._learn(data)
         for piece, start in self._layout:
@@ -126,7 +128,9 @@ class ImuTiltReader:
         self._layout = (b"", b"")  # the encapsulation header; the frame id and the padding after it (from byte 12)
         self._read = _STAMP  # the stamp, the orientation and its covariance's first, the same of the acceleration
 
-    def read(self, data) -> tuple[float, list[float]] | None:
+    def read(self, data: bytes) -> tuple[float, list[float]] | None:
+        """``data``: one message's CDR bytes (``bytes``: the layout checks are ``bytes.startswith``;
+        convert a memoryview first)."""
         header, frame = self._layout
         if len(data) != self._size or not (data.startswith(header) and data.startswith(frame, 12)):
             return self._learn(data)

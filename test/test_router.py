@@ -230,6 +230,11 @@ def test_sample_is_what_handle_takes(pose):
     with pytest.raises(msg_adapters.Rejected, match="missing"):
         router.sample(LENGTHS, _joint_state(T0, JOINTS[:5], readings[:5]))
     assert not router.rejected
+    handled, taken = _router(), _router()
+    for topic, msg in ((LENGTHS, _joint_state(T0, JOINTS, readings)), (TILT_2, _imu(T0 + 0.01, rotation))):
+        assert handled.handle(topic, msg) == taken.take(topic, taken.sample(topic, msg))
+    assert handled.accepted == taken.accepted and handled.calibrator.now == taken.calibrator.now
+    assert handled.calibrator.extractor.summary() == taken.calibrator.extractor.summary()
 
 
 def test_other_topics_are_ignored():

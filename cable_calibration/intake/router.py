@@ -99,9 +99,8 @@ class MessageRouter:
         except Rejected as err:
             self.reject(topic, err.reason)
             return []
-        if topic == self.length_topic:
-            return self.take_lengths(*sample) + self._riding(topic, sample[0], msg)
-        return self.take_readings(topic, *sample)
+        riding = self._riding(topic, sample[0], msg) if topic == self.length_topic else []
+        return self.take(topic, sample) + riding
 
     def take(self, topic: str, sample: tuple) -> list[RestPose]:
         """An accepted message's values decoded elsewhere (:mod:`.batch_decode`): (stamp,
