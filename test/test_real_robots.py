@@ -206,3 +206,14 @@ def test_the_eight_cable_workspace_is_what_its_frame_holds():
     assert np.all(points[..., :2] > nominal.base[:, :2].min(axis=0) + 0.4)
     assert np.all(points[..., :2] < nominal.base[:, :2].max(axis=0) - 0.4)
     assert np.all(points[..., 2] < top - 0.8) and np.all(points[..., 2] > top - eight_cable_robot.HEIGHT + 0.3)
+
+
+def test_workspace_coordinates_of_another_shape_are_refused():
+    """``Workspace.at`` takes (n, 6) or (6,) box coordinates; an (n, 5) array whose size six
+    divides is refused, not regrouped."""
+    workspace, nominal = eight_cable_robot.workspace(), eight_cable_robot.nominal_geometry()
+    position, rotation = workspace.at(nominal, np.zeros(6))
+    assert position.shape == (1, 3) and rotation.shape == (1, 3, 3)
+    for shape in ((6, 5), (2, 2, 6), (7,)):
+        with pytest.raises(InputError, match="workspace coordinates"):
+            workspace.at(nominal, np.zeros(shape))

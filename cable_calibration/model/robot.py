@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import InputError
 from ..setting import setting
 from .geometry import Geometry
 from .kinematics import home_pose
@@ -147,8 +148,11 @@ class Workspace:
     def at(self, geometry: Geometry, unit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The poses (positions (n, 3), rotations (n, 3, 3)) at ``unit`` (n, 6): the centroid's
         x, y, z offsets, the yaw, pitch and roll, each as a share of its extent in -1..1 (the
-        box's corners are the rows of +-1)."""
-        unit = np.asarray(unit, dtype=float).reshape(-1, 6)
+        box's corners are the rows of +-1); one row (6,) is one pose. InputError for another shape."""
+        unit = np.asarray(unit, dtype=float)
+        if unit.ndim not in (1, 2) or unit.shape[-1] != 6:
+            raise InputError(f"workspace coordinates must be (n, 6) or (6,), got shape {unit.shape}")
+        unit = unit.reshape(-1, 6)
         home_p, home_r = self.home(geometry)
         offset = unit[:, :3] * [self.horizontal, self.horizontal, self.vertical]
         rotation = from_euler_zyx(self.home_yaw + unit[:, 3] * self.yaw, unit[:, 4] * self.tilt, unit[:, 5] * self.tilt)
