@@ -183,6 +183,7 @@ EDITS = {
     "a glitch far ahead": lambda ev, rows: _set(ev, rows[200], stamp=2.0**31 - 1),
     "a repeated stamp": lambda ev, rows: _set(ev, rows[200], stamp=ev[rows[199]][1]),
     "NaN lengths": lambda ev, rows: _set(ev, rows[200], lengths=np.full(6, np.nan)),
+    "a NaN beside a spike": lambda ev, rows: _set(ev, rows[200], lengths=ev[rows[200]][2] + [1e-3, np.nan, 0, 0, 0, 0]),
     "a spike": lambda ev, rows: _set(ev, rows[200], lengths=ev[rows[200]][2] + 1e-3),
     "two spikes": lambda ev, rows: [_set(ev, r, lengths=ev[r][2] + 1e-3) for r in rows[200:202]],
     "a gap": lambda ev, rows: [ev.__setitem__(r, ("s", ev[r][1], [])) for r in rows[180:220]],
