@@ -100,7 +100,7 @@ class BatchDecoder:
                 rows[topic] = decode(messages)
         return Chunk(where, rows)
 
-    def samples(self, batch: list[tuple[str, int, bytes]]) -> list[tuple | None]:
+    def samples(self, batch: Sequence[tuple[str, int, bytes]]) -> list[tuple | None]:
         """For each message of ``batch``, in order: its sample as the router takes it, or None
         (the one-message path's)."""
         chunk = self.decode(batch)

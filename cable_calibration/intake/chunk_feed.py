@@ -20,7 +20,7 @@ after each cable-length message.
 
 from __future__ import annotations
 
-from typing import Callable, Iterator
+from typing import Callable, Iterator, Sequence
 
 import numpy as np
 from msg_adapters.cdr import CdrError
@@ -38,7 +38,7 @@ class ChunkFeed:
         self.decoders = decoders
         self.batches = BatchDecoder(router)
 
-    def feed(self, batch: list[tuple[str, int, bytes]]) -> Iterator[int]:
+    def feed(self, batch: Sequence[tuple[str, int, bytes]]) -> Iterator[int]:
         """Feeds ``batch``, yielding after each cable-length step how many of its messages are
         taken so far (not after a message that does not decode, as one by one)."""
         chunk = self.batches.decode(batch)
@@ -65,7 +65,7 @@ class ChunkFeed:
         efforts = None if rows.efforts is None else rows.efforts[j:end]
         return self.router.take_quiet_lengths(rows.stamps[j:end], rows.lengths[j:end], efforts)
 
-    def one(self, batch: list, i: int, rows: LengthRows | TiltRows | None, j: int) -> bool:
+    def one(self, batch: Sequence, i: int, rows: LengthRows | TiltRows | None, j: int) -> bool:
         """Message ``i`` of ``batch`` alone: its row ``j`` of ``rows`` if the arrays hold it,
         else the one-message path (decode, :meth:`.router.MessageRouter.handle`). False if it
         does not decode (counted as a rejection)."""
@@ -86,7 +86,7 @@ class _Others:
     """The chunk's messages of the topics other than the cable lengths, taken up to a point in
     the chunk (see the module docstring); each topic's next message not taken yet."""
 
-    def __init__(self, feed: ChunkFeed, batch: list, chunk: Chunk):
+    def __init__(self, feed: ChunkFeed, batch: Sequence, chunk: Chunk):
         self.feed, self.batch = feed, batch
         self.topics = [
             (topic, where, chunk.rows.get(topic))
