@@ -97,11 +97,15 @@ def _weighted_rows(result: IdentificationResult, obs: Observations, options: Ide
 class _HatParts(NamedTuple):
     """The pieces of the hat matrix of the module docstring: ``v_inv`` (N, 6, 6) the pose
     blocks V_n^-1, ``g`` (N, R, n_f) the rows with the poses eliminated, ``s_inv``
-    (n_f, n_f) the inverse reduced information S^-1 of the geometry (prior included)."""
+    (n_f, n_f) the inverse reduced information S^-1 of the geometry (prior included), and
+    the products both the hat diagonal and Helmert's matrix take, formed once: ``jp_v``
+    (N, R, 6) the rows j_p V_n^-1, ``g_s`` (N, R, n_f) the rows g S^-1."""
 
     v_inv: np.ndarray
     g: np.ndarray
     s_inv: np.ndarray
+    jp_v: np.ndarray
+    g_s: np.ndarray
 
 
 def _hat_parts(rows: _WeightedRows, prior: Prior | None, free: np.ndarray) -> _HatParts:
@@ -119,15 +123,14 @@ def _hat_parts(rows: _WeightedRows, prior: Prior | None, free: np.ndarray) -> _H
     if prior is not None:
         sigma = prior.sigma[free]
         info[np.diag_indices_from(info)] += np.where(np.isfinite(sigma), 1.0 / sigma**2, 0.0)
-    return _HatParts(v_inv, jg - jp @ y, np.linalg.pinv(info, hermitian=True))
+    g, s_inv = jg - jp @ y, np.linalg.pinv(info, hermitian=True)
+    return _HatParts(v_inv, g, s_inv, jp @ v_inv, (g.reshape(n * nr, nf) @ s_inv).reshape(g.shape))
 
 
 def _hat_of(rows: _WeightedRows, parts: _HatParts) -> np.ndarray:
     """The hat diagonal (N, R) of the module docstring."""
-    pose_part = np.sum((rows.jp @ parts.v_inv) * rows.jp, axis=2)
-    g = parts.g
-    n, nr, nf = g.shape
-    geometry_part = np.sum((g.reshape(n * nr, nf) @ parts.s_inv).reshape(g.shape) * g, axis=2)
+    pose_part = np.sum(parts.jp_v * rows.jp, axis=2)
+    geometry_part = np.sum(parts.g_s * parts.g, axis=2)
     return np.clip(pose_part + geometry_part, 0.0, 1.0)
 
 
@@ -151,8 +154,8 @@ def _redundancy_matrix(rows: _WeightedRows, parts: _HatParts, groups) -> np.ndar
     # H on these rows is P + G S^-1 G^T (P the pose parts, block-diagonal over the poses), so
     # ||H_ab||^2 = sum_n (||P_n,ab||^2 + 2 <P_n,ab, (G S^-1 G^T)_n,ab>) + tr(S^-1 A_a S^-1 A_b),
     # A_a = G_a^T G_a over all poses; (I - H)_aa adds its n c_a - 2 tr H_aa.
-    pose = jp @ parts.v_inv @ jp.transpose(0, 2, 1)  # (N, c, c)
-    within = (g.reshape(-1, g.shape[2]) @ parts.s_inv).reshape(g.shape) @ g.transpose(0, 2, 1)  # blocks of G S^-1 G^T
+    pose = parts.jp_v[:, every] @ jp.transpose(0, 2, 1)  # (N, c, c)
+    within = parts.g_s[:, every] @ g.transpose(0, 2, 1)  # blocks of G S^-1 G^T
     same_pose = member.T @ np.sum(pose * (pose + 2.0 * within), axis=0) @ member
     gram = np.stack([parts.s_inv @ (x.T @ x) for x in (parts.g[:, c].reshape(-1, g.shape[2]) for c in columns)])
     nf2 = gram.shape[1] * gram.shape[2]
