@@ -16,7 +16,7 @@ from cable_calibration.model.kinematics import encoder_readings
 from cable_calibration.model.sensors.inclinometers import tilts
 from cable_calibration.model.robot import Noise
 from cable_calibration.online.calibrator import Calibrator
-from cable_calibration.online.trial import run_job
+from cable_calibration.online.trial import for_parent, run_job
 from cable_calibration.sim.simulation import sample_poses
 
 T0 = 1_000.0  # stamp of the first dwell (s)
@@ -181,6 +181,23 @@ def test_held_out_poses_are_only_poses_the_geometry_was_not_fitted_on(dwells, ca
     assert outcome.decision.holdout.count == 3
     assert cal.apply(outcome).accepted and cal.state.updates == 2
     assert cal.fitted == {job.poses[i].key for i in outcome.train}
+
+
+def test_the_outcome_sent_back_installs_what_the_whole_outcome_does(dwells, calibrated):
+    # The node's identification process sends the outcome without its job and the fit's
+    # measurement model (for_parent); with the job given back it installs the same state.
+    _feed(calibrated, dwells, range(30, 37), t0=calibrated.now + 2.0)
+    job = calibrated.prepare()
+    outcome = run_job(job)
+    sent = replace(for_parent(outcome), job=job)
+    assert sent.job is job and sent.result.model is None and outcome.result.model is not None
+    whole, slim = calibrated, copy.deepcopy(calibrated)
+    assert whole.apply(outcome).accepted and slim.apply(sent).accepted
+    for name, value in vars(whole.state).items():
+        other = getattr(slim.state, name)
+        assert np.array_equal(value, other, equal_nan=True) if isinstance(value, np.ndarray) else value == other, name
+    for a, b in zip(whole.window.entries, slim.window.entries):
+        assert np.array_equal(a.position, b.position) and np.array_equal(a.factor, b.factor)
 
 
 def test_an_identification_waits_for_enough_poses_to_validate_with(dwells, calibrated):

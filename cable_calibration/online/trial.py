@@ -96,6 +96,16 @@ def run_job(job: Job) -> Outcome:
     )
 
 
+def for_parent(outcome: Outcome) -> Outcome:
+    """``outcome`` as the node's identification process sends it back: without its job (the
+    node holds it and gives it back) and without the fit's measurement model
+    (:attr:`~.identification.IdentificationResult.model`, the values and Jacobians at every
+    pose, 90-120 KB: what this job's warm refits start from; the loop installs the geometry,
+    its std, residuals and the outcome's factors, never the model)."""
+    result = None if outcome.result is None else replace(outcome.result, model=None)
+    return replace(outcome, job=None, result=result)
+
+
 def _holdout(unseen: np.ndarray, fraction: float, minimum: int = 1) -> np.ndarray:
     """Indices held out of the trial fit: ``fraction`` of the window, at least ``minimum``,
     spread evenly over the poses the current geometry was not fitted on (a pose it was

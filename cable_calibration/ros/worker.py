@@ -29,7 +29,6 @@ import itertools
 import subprocess
 import sys
 import threading
-from dataclasses import replace
 from pathlib import Path
 from typing import Callable
 
@@ -284,15 +283,16 @@ def _die_with_parent(parent: int, lifeline: int) -> None:
 
 def _runner(target: str) -> Callable:
     """What the child runs on each job: the identification (its outcome goes back without its
-    job: the node holds it, and gives it back, the calibrator checks it by identity) or the
+    job: the node holds it, and gives it back, the calibrator checks it by identity; and
+    without what the node does not use: :func:`~..online.trial.for_parent`) or the
     guidance's suggestions."""
     if target == "guidance":
         from ..planning.guidance import suggest
 
         return suggest
-    from ..online.trial import run_job
+    from ..online.trial import for_parent, run_job
 
-    return lambda job: replace(run_job(job), job=None)
+    return lambda job: for_parent(run_job(job))
 
 
 def _serve(jobs_fd: int, results_fd: int, lifeline_fd: int, parent: int, target: str) -> int:
