@@ -8,8 +8,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model.geometry import Geometry
-from ..model.measurement import Observations, predict
+from ..model.measurement import Observations
 from ..model.pose_refinement import refine_poses
+from ..model.sparse_model import model_point
 
 
 @dataclass(frozen=True)
@@ -39,9 +40,12 @@ class Explained:
 
 
 def explain(geometry: Geometry, obs: Observations, position0, rotation0) -> Explained:
-    """Fit each pose to its observation with ``geometry`` fixed, and report the residuals."""
+    """Fit each pose to its observation with ``geometry`` fixed, and report the residuals
+    (the model's values at the poses found: its pose-only evaluation, no geometry Jacobian)."""
     position, rotation, chi2 = refine_poses(geometry, obs, position0, rotation0)
-    resid = obs.sensors.difference(predict(geometry, position, rotation, obs.stretch).values, obs.values)
+    inv_stretch = None if obs.stretch is None else 1.0 / np.asarray(obs.stretch, float)
+    values = model_point(geometry, position, rotation, inv_stretch, geometry_jacobian=False).values
+    resid = obs.sensors.difference(values, obs.values)
     sensors = obs.sensors
     rms = {s.rms_name: float(np.sqrt(np.mean(resid[:, rows] ** 2))) for s, rows in zip(sensors.all, sensors.row_slices)}
     return Explained(rms, float(np.median(chi2)), chi2, resid, position, rotation)
