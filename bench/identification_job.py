@@ -13,7 +13,8 @@ Prints per robot (the paper's and the eight-cable one): each step of the job (it
 time, share of the job), inside them the ``identify()`` calls and the noise scales'
 estimates, and the ratio job / one ``identify()``. With ``--base DIR`` (a checkout of the
 previous main with its own ``.venv``) the same script runs there too, in the same run, and
-the ratio of the two jobs is printed. Times are CPU time (``time.process_time``), medians of
+the ratio of the two jobs is printed, and the pickled size of the outcome the node's
+identification process sends back (``trial.for_parent``). Times are CPU time (``time.process_time``), medians of
 ``--repeats`` repeats. BLAS runs as the replay and the command line run it, with OpenBLAS's
 own thread count (one per core), unless ``--blas-threads N`` sets it for the process (1: as
 the node's worker runs). That is the gap issue 19 found between this benchmark (then always
@@ -40,8 +41,10 @@ if "--blas-threads" in sys.argv[:-1]:  # before numpy loads BLAS
 import argparse  # noqa: E402
 import functools  # noqa: E402
 import json  # noqa: E402
+import pickle  # noqa: E402
 import subprocess  # noqa: E402
 import time  # noqa: E402
+from dataclasses import replace  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -207,7 +210,17 @@ def measure_robot(name: str, poses: int, new: int, repeats: int, seed: int) -> d
         "breakdown_single": singles[s],
         "accepted": bool(outcome.decision.accepted),
         "window": len(job.observations),
+        "bytes": outcome_bytes(outcome),
     }
+
+
+def outcome_bytes(outcome) -> dict:
+    """The pickled size of the outcome without its job (``whole``) and of what the node's
+    identification process sends back (``sent``: ``trial.for_parent``, where it exists)."""
+    size = functools.partial(pickle.dumps, protocol=pickle.HIGHEST_PROTOCOL)
+    whole = len(size(replace(outcome, job=None)))
+    send = getattr(trial, "for_parent", None)
+    return {"whole": whole, "sent": whole if send is None else len(size(send(outcome)))}
 
 
 def print_robot(name: str, ours: dict, base: dict | None) -> None:
@@ -228,6 +241,9 @@ def print_robot(name: str, ours: dict, base: dict | None) -> None:
     print(f"  job {job * 1e3:.1f} ms, one identify() {single * 1e3:.1f} ms: ratio {job / single:.1f}x (target <= 4x)")
     print_iterations(ours)
     print(f"  noise estimates, round by round (plain factors per group): {ours['estimates']}")
+    sizes = ours["bytes"]
+    sent, whole = sizes["sent"] / 1e3, sizes["whole"] / 1e3
+    print(f"  the outcome sent back {sent:.0f} KB (the whole outcome less its job {whole:.0f} KB)")
     if base is not None:
         b_job, b_single = base["job"], base["identify"]
         print(
@@ -237,6 +253,8 @@ def print_robot(name: str, ours: dict, base: dict | None) -> None:
             f"noise rounds {base.get('rounds')} -> {ours['rounds']}"
         )
         print(f"  previous main's noise estimates: {base.get('estimates', 'not recorded')}")
+        if "bytes" in base:
+            print(f"  previous main's outcome sent back {base['bytes']['sent'] / 1e3:.0f} KB")
 
 
 def print_iterations(ours: dict) -> None:
