@@ -18,10 +18,10 @@ from cable_calibration.estimation.noise_components import (
     _redundancy_matrix,
     _rows_and_parts,
     describe_misfit,
-    group_factors,
     hat_diagonal,
     identify_with_noise_scales,
     scaled,
+    variance_estimate,
 )
 from cable_calibration.model.kinematics import encoder_readings
 from cable_calibration.model.measurement import predict
@@ -87,7 +87,7 @@ def test_redundancy_matrix_is_the_dense_one(truth, nominal, home):
     expected = np.array([[squared[np.ix_(a, b)].sum() for b in of] for a in of])
     matrix = _redundancy_matrix(*_rows_and_parts(fit, obs, LINEAR), groups)
     np.testing.assert_allclose(matrix, expected, rtol=1e-7, atol=1e-6)
-    np.testing.assert_allclose(matrix.sum(axis=1), group_factors(fit, obs, LINEAR)[1], rtol=1e-7)
+    np.testing.assert_allclose(matrix.sum(axis=1), variance_estimate(fit, obs, LINEAR).redundancy, rtol=1e-7)
 
 
 def test_the_coupled_step_lumped_is_the_plain_one():
@@ -122,7 +122,7 @@ def test_factors_are_one_when_the_noise_is_right(truth, nominal, home):
     for seed in range(6):
         obs, _, _ = _observations(truth, 100, seed)
         fit = identify(obs, nominal, home=home, options=LINEAR)
-        factors.append(group_factors(fit, obs, LINEAR)[0])
+        factors.append(variance_estimate(fit, obs, LINEAR).factors)
     mean = np.mean(factors, axis=0)
     assert abs(mean[0] - 1.0) < 0.05  # ~150 redundant cable equations a fit
     assert np.all(np.abs(mean[1:] - 1.0) < 0.2)  # ~9 redundant equations each: the tilts are mostly spent on the poses
@@ -240,7 +240,7 @@ def test_a_fits_own_model_is_what_evaluating_it_again_gives(truth, nominal, home
     np.testing.assert_array_equal(fit.model.values, again.values)
     np.testing.assert_array_equal(fit.model.pose, again.pose)
     bare = replace(fit, model=None)
-    for a, b in zip(group_factors(fit, obs, options), group_factors(bare, obs, options)):
+    for a, b in zip(variance_estimate(fit, obs, options), variance_estimate(bare, obs, options)):
         np.testing.assert_array_equal(a, b)
     rescaled = scaled(obs, np.array([1.0, 2.0, 2.0]))
     warm = dict(free_indices=fit.free_indices, position0=fit.position, rotation0=fit.rotation, options=options)
@@ -261,8 +261,27 @@ def test_tilt_factors_the_cables_can_take_are_not_estimated(truth, nominal, home
     for seed in range(3):
         obs, _, _ = _observations(truth, 100, 50 + seed, (1.0, 2.0, 2.0))
         first = identify(obs, nominal, home=home, options=LINEAR)
-        factors, redundancy = group_factors(first, obs, LINEAR)
+        factors, redundancy, _ = variance_estimate(first, obs, LINEAR)
         assert np.all(redundancy[1:] > 3.0)  # enough equations in number, but not the tilts' own
         np.testing.assert_array_equal(factors[1:], 1.0)
         fit, scales = identify_with_noise_scales(obs, first, convention=FrameConvention(), options=LINEAR)
         assert fit.success and scales.rounds <= 3
+
+
+def test_the_coupled_step_settles_in_fewer_rounds_and_its_guard_falls_back(truth, nominal, home, monkeypatch):
+    """Cables three times noisier than said: the coupled step (Helmert's equations) reaches the
+    plain iteration's fixed point in fewer rounds; a coupled step larger than ACCELERATION
+    times the plain one is not taken (at 0 none is: the plain one is)."""
+    import cable_calibration.estimation.noise_components as noise_components
+
+    obs, _, _ = _observations(truth, 100, 31, (3.0, 1.0, 1.0))
+    first = identify(obs, nominal, home=home, options=LINEAR)
+    estimate = variance_estimate(first, obs, LINEAR)
+    assert estimate.coupled[0] > estimate.factors[0] > 2.5  # the plain step goes only part of the way
+    _, coupled = identify_with_noise_scales(obs, first, convention=FrameConvention(), options=LINEAR)
+    monkeypatch.setattr(noise_components, "ACCELERATION", 0.0)
+    guarded = variance_estimate(first, obs, LINEAR)
+    np.testing.assert_array_equal(guarded.coupled, guarded.factors)
+    _, plain = identify_with_noise_scales(obs, first, convention=FrameConvention(), options=LINEAR)
+    assert coupled.rounds < plain.rounds
+    assert np.max(np.abs(coupled.factors / plain.factors - 1.0)) <= SETTLED

@@ -142,8 +142,10 @@ def _redundancy_matrix(rows: _WeightedRows, parts: _HatParts, groups) -> np.ndar
     whose residuals it may share with other groups (a pose's 6 unknowns take what cables and
     tilts disagree on, and either may be the noisy one); the diagonal counts only what tells
     its own noise apart: 2 / it is the variance of its variance component's estimate were
-    the other groups' known. The off-diagonal entries are what two groups share; with
-    I - H a projection each row sums to the group's redundancy."""
+    the other groups' known. The off-diagonal entries are what two groups share. Without a
+    prior, unweighted and over every group's rows, I - H is a projection and each row sums
+    to the group's redundancy; with a prior, robust weights or some groups left out it does
+    not (the caller rescales the rows, :func:`variance_estimate`)."""
     if not groups:
         return np.zeros((0, 0))
     columns = [np.arange(rows.r.shape[1])[cols] for cols in groups]
@@ -211,16 +213,17 @@ def variance_estimate(
     groups = [cols for _, cols in obs.sensors.noise_groups]
     red = np.array([float(np.sum(rows.weight[:, cols] * (1.0 - hat[:, cols]))) for cols in groups])
     spread = np.array([float(np.sum(rows.weight[:, cols] * rows.r[:, cols] ** 2)) for cols in groups])
-    counted = np.flatnonzero(red >= MIN_REDUNDANCY)  # today's gate asks their own redundancy only
+    counted = np.flatnonzero(red >= MIN_REDUNDANCY)  # Helmert's matrix only of the groups past the first gate
     matrix = _redundancy_matrix(rows, parts, [groups[k] for k in counted])
     own = np.diag(matrix) >= MIN_REDUNDANCY
     estimated, matrix = counted[own], matrix[np.ix_(own, own)]
     factors = np.ones(len(groups))
     factors[estimated] = np.sqrt(spread[estimated] / red[estimated])
     coupled = factors.copy()
-    # rows of Helmert's matrix scaled to the weighted redundancies the plain estimate uses
-    # (with I - H a projection a row sums to its unweighted sum of 1 - h_ii): the plain step
-    # is the coupled one with each row lumped onto its diagonal
+    # rows of Helmert's matrix scaled to the weighted redundancies the plain estimate uses.
+    # Where I - H is a projection over these rows (no prior, no robust weights, every group
+    # estimated) a row sums to its unweighted sum of 1 - h_ii and the plain step is the
+    # coupled one with each row lumped onto its diagonal; otherwise only approximately
     lumped = np.array([float(np.sum(1.0 - hat[:, groups[k]])) for k in estimated])
     step = _coupled_step(matrix * (red[estimated] / lumped)[:, None], spread[estimated], red[estimated])
     plain = np.max(np.abs(np.log(factors)))
@@ -242,15 +245,6 @@ def _coupled_step(matrix: np.ndarray, spread: np.ndarray, redundancy: np.ndarray
     except np.linalg.LinAlgError:
         return None
     return np.sqrt(theta) if np.all(np.isfinite(theta)) and np.all(theta > 0.0) else None
-
-
-def group_factors(
-    result: IdentificationResult, obs: Observations, options: IdentificationOptions
-) -> tuple[np.ndarray, np.ndarray]:
-    """The plain variance-component factors s_g (G,) of the module docstring for a fit
-    ``result`` of ``obs``, and each group's redundancy (G,) (:func:`variance_estimate`)."""
-    estimate = variance_estimate(result, obs, options)
-    return estimate.factors, estimate.redundancy
 
 
 def scaled(obs: Observations, factors: np.ndarray) -> Observations:
@@ -276,7 +270,7 @@ def identify_with_noise_scales(
     usable is returned as it is.
 
     The fixed point sought: factors f whose fit of ``scaled(obs, f)`` shows variance
-    components of one, ``group_factors(fit(f), scaled(obs, f)) = 1`` for every group. Each
+    components of one, ``variance_estimate(fit(f), scaled(obs, f)).factors = 1`` for every group. Each
     round moves f by the coupled step (:class:`VarianceEstimate`: where groups share
     redundancy, the plain ``f * s(f)`` goes only part of the way), the plain one where that
     is not usable or once a round's plain move did not shrink; it stops at the first
@@ -288,7 +282,7 @@ def identify_with_noise_scales(
     step: a group with little redundancy may creep by less than SETTLED a round and stop
     short of the fixed point (a group whose residuals are mostly shared with another's, as
     the tilts' with the cables' on a six-cable robot, is not estimated: see
-    :func:`group_factors`)."""
+    :func:`variance_estimate`)."""
     g = len(obs.sensors.noise_groups)
     used = np.ones(g) if factors0 is None else np.asarray(factors0, dtype=float)
     if first.status not in USABLE:
