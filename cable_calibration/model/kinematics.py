@@ -25,6 +25,7 @@ if TYPE_CHECKING:  # (the sensors' modules, which the geometry imports, use this
     from .geometry import Geometry
 
 GRAVITY = 9.80665  # m/s^2, along -z of frame A
+_NEXT, _AFTER = np.array([1, 2, 0]), np.array([2, 0, 1])  # (a x b)_k = a_next b_after - a_after b_next
 
 
 def _as_poses(position: np.ndarray, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -152,13 +153,12 @@ def cable_jacobians(
     else:
         lengths = np.sqrt(np.einsum("nij,nij->ni", vec, vec))
         unit = vec / lengths[..., None]  # u_i, from a_i toward the platform point
-    # dl = u . (dp + dw x R b) = u . dp + (R b x u) . dw; the cross product written out in
-    # place (np.cross and np.concatenate are several times slower on arrays this small).
+    # dl = u . (dp + dw x R b) = u . dp + (R b x u) . dw; the cross product written out, its
+    # three components at once by cycled indices (np.cross and np.concatenate are several
+    # times slower on arrays this small; each component is the same product difference).
     pose = np.empty(unit.shape[:-1] + (6,))
     pose[..., :3] = unit
-    pose[..., 3] = rb[..., 1] * unit[..., 2] - rb[..., 2] * unit[..., 1]
-    pose[..., 4] = rb[..., 2] * unit[..., 0] - rb[..., 0] * unit[..., 2]
-    pose[..., 5] = rb[..., 0] * unit[..., 1] - rb[..., 1] * unit[..., 0]
+    pose[..., 3:] = rb[..., _NEXT] * unit[..., _AFTER] - rb[..., _AFTER] * unit[..., _NEXT]
     if not by_geometry:
         return CableJacobians(lengths=lengths, pose=pose, base=None, platform=None, direction=unit)
     platform = unit @ rotation  # R^T u_i, (N, m, 3)

@@ -26,6 +26,8 @@ def apply_pose_increment(
 
 AT_MINIMUM = 1e-13  # a Gauss-Newton step promising less than this fraction of a pose's cost: at its minimum
 RIDGE = 1e-15  # added to the diagonal of each pose's J^T J
+_EYE6 = np.eye(6)
+_EYE6.setflags(write=False)
 
 
 def _at_minimum(jtj: np.ndarray, grad: np.ndarray, cost: np.ndarray, tolerance: float) -> np.ndarray:
@@ -34,10 +36,8 @@ def _at_minimum(jtj: np.ndarray, grad: np.ndarray, cost: np.ndarray, tolerance: 
     promises to lower the cost ``|r|^2`` by no more than ``tolerance`` of it. Damping such a
     pose further (by 5 a try, to 1e10) could only find a step lowering it by less than the
     stopping gain, so it stops now rather than after some twenty tries."""
-    if not len(cost):
-        return np.zeros(0, dtype=bool)
     try:
-        step = np.linalg.solve(jtj + RIDGE * np.eye(6), grad[..., None])[..., 0]
+        step = np.linalg.solve(jtj + RIDGE * _EYE6, grad[..., None])[..., 0]
     except np.linalg.LinAlgError:  # a singular block: let the damping decide
         return np.zeros(len(cost), dtype=bool)
     predicted = np.sum(grad * step, axis=1)  # the decrease of |r + J d|^2 at d = -(J^T J)^-1 J^T r
@@ -75,26 +75,32 @@ def solve_poses(
     while np.any(active) and iterations < max_iterations:
         iterations += 1
         idx = np.flatnonzero(active)
-        j, r = jac[idx], res[idx]
+        # Every pose still active (always so for one pose): the arrays themselves, not copies.
+        every = len(idx) == n
+        j, r = (jac, res) if every else (jac[idx], res[idx])
+        pos_now, rot_now = (position, rotation) if every else (position[idx], rotation[idx])
+        cost_now = cost[idx]
         j_t = j.transpose(0, 2, 1)
         jtj = j_t @ j
         grad = (j_t @ r[..., None])[..., 0]
         diag = np.einsum("nii->ni", jtj)
-        lhs = jtj + (damping[idx, None] * diag + RIDGE)[..., None] * np.eye(6)
+        lhs = jtj + (damping[idx, None] * diag + RIDGE)[..., None] * _EYE6
         step = -np.linalg.solve(lhs, grad[..., None])[..., 0]
         step = np.where(np.isfinite(step), step, 0.0)
-        new_pos, new_rot = apply_pose_increment(position[idx], rotation[idx], step)
+        new_pos, new_rot = apply_pose_increment(pos_now, rot_now, step)
         new_res, new_jac = fun(idx, new_pos, new_rot)
         new_cost = np.sum(new_res**2, axis=1)
-        better = np.isfinite(new_cost) & (new_cost < cost[idx])
-        small_gain = better & (cost[idx] - new_cost <= rtol * cost[idx])
+        better = np.isfinite(new_cost) & (new_cost < cost_now)
+        small_gain = better & (cost_now - new_cost <= rtol * cost_now)
         take = idx[better]
         position[take], rotation[take] = new_pos[better], new_rot[better]
         res[take], jac[take], cost[take] = new_res[better], new_jac[better], new_cost[better]
         damping[take] = np.maximum(damping[take] / 3.0, 1e-12)
-        failed = idx[~better]
-        damping[failed] *= 5.0
         active[idx[small_gain]] = False
-        active[failed[_at_minimum(jtj[~better], grad[~better], cost[failed], min(rtol, AT_MINIMUM))]] = False
+        if not better.all():  # (the Gauss-Newton test of the poses whose step failed)
+            failed = idx[~better]
+            damping[failed] *= 5.0
+            worse = ~better
+            active[failed[_at_minimum(jtj[worse], grad[worse], cost[failed], min(rtol, AT_MINIMUM))]] = False
         active &= (cost > cost_tol) & (damping < 1e10)
     return position, rotation, cost, iterations

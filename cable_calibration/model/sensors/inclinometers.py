@@ -68,14 +68,17 @@ def tilt_jacobians(
     scale factors (N, 2: reading k's derivative by scale_k, which is alpha_k; the derivative
     by bias_k is 1)."""
     rotation = np.asarray(rotation, dtype=float)
-    s1, s2 = _sines(rotation, gamma)
     n = rotation.shape[0]
-    k1, k2 = float(scale[0]), float(scale[1])
+    # Both axes' sines in one (N, 2) array, then scale_k d asin(s) / ds, the angles and the
+    # readings for both at once (the same arithmetic per entry as one axis at a time).
+    sines = np.empty((n, 2))
+    sines[:, 0], sines[:, 1] = _sines(rotation, gamma)
+    k = np.array((scale[0], scale[1]), dtype=float)
+    inv = k / np.sqrt(np.maximum(1.0 - sines**2, 1e-12))
+    inv1, inv2 = inv[:, 0], inv[:, 1]
     # Under R <- (I + [dw]x) R the bottom row changes by d R[2,j] = R[1,j] dw_x - R[0,j] dw_y
     # (and not with dw_z); the entries are written in place (np.stack is slow on small arrays).
     cos_g, sin_g = np.cos(gamma), np.sin(gamma)
-    inv1 = k1 / np.sqrt(np.maximum(1.0 - s1**2, 1e-12))  # scale_k d asin(s) / ds
-    inv2 = k2 / np.sqrt(np.maximum(1.0 - s2**2, 1e-12))
     pose = np.zeros((n, 2, 6))
     pose[:, 0, 3] = rotation[:, 1, 0] * inv1  # d R[2,0] / dw_x
     pose[:, 0, 4] = -rotation[:, 0, 0] * inv1  # d R[2,0] / dw_y
@@ -83,12 +86,8 @@ def tilt_jacobians(
     pose[:, 1, 4] = (sin_g * rotation[:, 0, 0] - cos_g * rotation[:, 0, 1]) * inv2
     d_gamma = np.zeros((n, 2))
     d_gamma[:, 1] = -(rotation[:, 2, 0] * cos_g + rotation[:, 2, 1] * sin_g) * inv2
-    alpha = np.empty((n, 2))
-    alpha[:, 0], alpha[:, 1] = s1, s2
-    alpha = np.arcsin(np.clip(alpha, -1.0, 1.0, out=alpha), out=alpha)
-    readings = np.empty((n, 2))
-    readings[:, 0] = k1 * alpha[:, 0] + float(bias[0])
-    readings[:, 1] = k2 * alpha[:, 1] + float(bias[1])
+    alpha = np.arcsin(np.clip(sines, -1.0, 1.0, out=sines), out=sines)
+    readings = k * alpha + np.array((bias[0], bias[1]), dtype=float)
     return readings, pose, d_gamma, alpha
 
 

@@ -27,6 +27,7 @@ exp([d]_x) R_model`` (the residual's Jacobian where it is small: ``J_l(e)^-1 = I
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import numpy as np
@@ -56,8 +57,24 @@ def cross_matrix(v: np.ndarray) -> np.ndarray:
 
 
 def rotation_of(r: np.ndarray) -> np.ndarray:
-    """``exp([r]_x)`` (..., 3, 3) of rotation vectors r (..., 3), radians."""
-    return Rotation.from_rotvec(np.array(r, dtype=float).reshape(-1, 3)).as_matrix().reshape(np.shape(r)[:-1] + (3, 3))
+    """``exp([r]_x)`` (..., 3, 3) of rotation vectors r (..., 3), radians. One vector (a
+    frame's, a body's, a pose's reading: the same few at every step of a pose solve) is
+    computed once per value and shared, read-only."""
+    r = np.array(r, dtype=float)
+    if r.size == 3:
+        return _one_rotation(r.shape, r.tobytes())
+    return _rotations(r)
+
+
+def _rotations(r: np.ndarray) -> np.ndarray:
+    return Rotation.from_rotvec(r.reshape(-1, 3)).as_matrix().reshape(r.shape[:-1] + (3, 3))
+
+
+@functools.lru_cache(maxsize=256)
+def _one_rotation(shape: tuple[int, ...], data: bytes) -> np.ndarray:
+    rotation = _rotations(np.frombuffer(data).reshape(shape).copy())
+    rotation.setflags(write=False)
+    return rotation
 
 
 def log_of(rotation: np.ndarray) -> np.ndarray:
