@@ -57,10 +57,11 @@ def solve_poses(
     """Minimize ``sum(r_n**2)`` for every pose n.
 
     ``fun(index (K,), position (K, 3), rotation (K, 3, 3))`` returns the residuals (K, m) and
-    Jacobians (K, m, 6) of poses ``index`` at the given poses. A pose stops when its cost falls
-    to ``cost_tol``, when a step lowers it by less than ``rtol`` relative, or when no step
-    lowers it any more: a step failed and even the Gauss-Newton step promises less than
-    ``min(rtol, AT_MINIMUM)`` of its cost (:func:`_at_minimum`), or the damping passed 1e10.
+    Jacobians (K, m, 6) of poses ``index`` at the given poses, as new arrays (the solver keeps
+    them and updates them in place). A pose stops when its cost falls to ``cost_tol``, when a
+    step lowers it by less than ``rtol`` relative, or when no step lowers it any more: a step
+    failed and even the Gauss-Newton step promises less than ``min(rtol, AT_MINIMUM)`` of its
+    cost (:func:`_at_minimum`), or the damping passed 1e10.
     ``start``: what ``fun`` gives at the starting poses, if at hand (it is then not called there).
     Returns the poses, their costs (N,) and the number of iterations run.
     """
@@ -93,8 +94,11 @@ def solve_poses(
         better = np.isfinite(new_cost) & (new_cost < cost_now)
         small_gain = better & (cost_now - new_cost <= rtol * cost_now)
         take = idx[better]
-        position[take], rotation[take] = new_pos[better], new_rot[better]
-        res[take], jac[take], cost[take] = new_res[better], new_jac[better], new_cost[better]
+        if every and len(take) == n:  # every pose improved (one pose: unless its step failed): the new arrays
+            position, rotation, res, jac, cost = new_pos, new_rot, new_res, new_jac, new_cost
+        else:
+            position[take], rotation[take] = new_pos[better], new_rot[better]
+            res[take], jac[take], cost[take] = new_res[better], new_jac[better], new_cost[better]
         damping[take] = np.maximum(damping[take] / 3.0, 1e-12)
         active[idx[small_gain]] = False
         if not better.all():  # (the Gauss-Newton test of the poses whose step failed)
