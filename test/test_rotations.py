@@ -3,6 +3,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from cable_calibration.model.rotations import exp_so3, from_euler_zyx, log_so3, rot_z
+from cable_calibration.model.sensors.registration import rotation_of
 
 
 def test_exp_log_round_trip(rng):
@@ -49,3 +50,16 @@ def test_euler_order_and_rot_z():
     assert np.allclose(rot_z(yaw), rz, atol=1e-15)
     batch = from_euler_zyx(np.array([yaw, 0.0]), pitch, np.array([[roll], [0.0]]))  # broadcast to (2, 2)
     assert batch.shape == (2, 2, 3, 3) and np.allclose(batch[0, 0], rz @ ry @ rx)
+
+
+def test_registration_rotation_of_one_vector_is_shared_and_the_same():
+    # One vector (a frame's, a body's) is computed once per value and shared read-only; its
+    # matrix is the one of the same vector in a batch, to the last bit.
+    rng = np.random.default_rng(3)
+    vectors = rng.normal(size=(5, 3))
+    batch = rotation_of(vectors)
+    for k, v in enumerate(vectors):
+        one = rotation_of(v)
+        assert one.shape == (3, 3) and np.array_equal(one, batch[k])
+        assert rotation_of(v.copy()) is one and not one.flags.writeable
+        assert rotation_of(v[None]).shape == (1, 3, 3)
