@@ -69,11 +69,11 @@ def solve_poses(
     rotation = np.array(rotation, dtype=float)
     n = position.shape[0]
     res, jac = fun(np.arange(n), position, rotation) if start is None else (np.array(start[0]), np.array(start[1]))
-    cost = np.sum(res**2, axis=1)
+    cost = (res**2).sum(axis=1)
     damping = np.full(n, 1e-3)
     active = cost > cost_tol
     iterations = 0
-    while np.any(active) and iterations < max_iterations:
+    while active.any() and iterations < max_iterations:
         iterations += 1
         idx = np.flatnonzero(active)
         # Every pose still active (always so for one pose): the arrays themselves, not copies.
@@ -84,13 +84,13 @@ def solve_poses(
         j_t = j.transpose(0, 2, 1)
         jtj = j_t @ j
         grad = (j_t @ r[..., None])[..., 0]
-        diag = np.einsum("nii->ni", jtj)
+        diag = jtj.diagonal(axis1=1, axis2=2)
         lhs = jtj + (damping[idx, None] * diag + RIDGE)[..., None] * _EYE6
         step = -np.linalg.solve(lhs, grad[..., None])[..., 0]
         step = np.where(np.isfinite(step), step, 0.0)
         new_pos, new_rot = apply_pose_increment(pos_now, rot_now, step)
         new_res, new_jac = fun(idx, new_pos, new_rot)
-        new_cost = np.sum(new_res**2, axis=1)
+        new_cost = (new_res**2).sum(axis=1)
         better = np.isfinite(new_cost) & (new_cost < cost_now)
         small_gain = better & (cost_now - new_cost <= rtol * cost_now)
         take = idx[better]

@@ -36,15 +36,16 @@ AXES = ("x", "y", "z")
 _DEG = float(np.rad2deg(1.0))
 
 
-def _sines(rotation: np.ndarray, gamma: float) -> tuple[np.ndarray, np.ndarray]:
+def _sines(rotation: np.ndarray, cos_gamma, sin_gamma) -> tuple[np.ndarray, np.ndarray]:
+    """The sines (N,) of the two axes' angles above the horizontal, gamma given by its cosine and sine."""
     r20, r21 = rotation[:, 2, 0], rotation[:, 2, 1]
-    return r20, r21 * np.cos(gamma) - r20 * np.sin(gamma)
+    return r20, r21 * cos_gamma - r20 * sin_gamma
 
 
 def angles_to_axes(rotation: np.ndarray, gamma: float) -> np.ndarray:
     """The true angles alpha (N, 2), radians, of the two sensitive axes above the horizontal
     at rotations (N, 3, 3) (B to A), without bias and scale."""
-    s1, s2 = _sines(np.asarray(rotation, dtype=float), gamma)
+    s1, s2 = _sines(np.asarray(rotation, dtype=float), np.cos(gamma), np.sin(gamma))
     return np.arcsin(np.clip(np.stack([s1, s2], axis=-1), -1.0, 1.0))
 
 
@@ -71,14 +72,14 @@ def tilt_jacobians(
     n = rotation.shape[0]
     # Both axes' sines in one (N, 2) array, then scale_k d asin(s) / ds, the angles and the
     # readings for both at once (the same arithmetic per entry as one axis at a time).
+    cos_g, sin_g = np.cos(gamma), np.sin(gamma)
     sines = np.empty((n, 2))
-    sines[:, 0], sines[:, 1] = _sines(rotation, gamma)
+    sines[:, 0], sines[:, 1] = _sines(rotation, cos_g, sin_g)
     k = np.array((scale[0], scale[1]), dtype=float)
     inv = k / np.sqrt(np.maximum(1.0 - sines**2, 1e-12))
     inv1, inv2 = inv[:, 0], inv[:, 1]
     # Under R <- (I + [dw]x) R the bottom row changes by d R[2,j] = R[1,j] dw_x - R[0,j] dw_y
     # (and not with dw_z); the entries are written in place (np.stack is slow on small arrays).
-    cos_g, sin_g = np.cos(gamma), np.sin(gamma)
     pose = np.zeros((n, 2, 6))
     pose[:, 0, 3] = rotation[:, 1, 0] * inv1  # d R[2,0] / dw_x
     pose[:, 0, 4] = -rotation[:, 0, 0] * inv1  # d R[2,0] / dw_y
