@@ -44,6 +44,15 @@ def _at_minimum(jtj: np.ndarray, grad: np.ndarray, cost: np.ndarray, tolerance: 
     return ~(predicted > tolerance * cost)
 
 
+def _damped_step(jtj: np.ndarray, grad: np.ndarray, damping: np.ndarray) -> np.ndarray:
+    """The Levenberg-Marquardt steps (K, 6) of poses with ``J^T J`` (K, 6, 6), gradient ``J^T
+    r`` (K, 6) and ``damping`` (K,): ``(J^T J + damping diag(J^T J) + RIDGE) d = -J^T r``,
+    zero where the solve gives no finite step."""
+    lhs = jtj + (damping[:, None] * jtj.diagonal(axis1=1, axis2=2) + RIDGE)[..., None] * _EYE6
+    step = -np.linalg.solve(lhs, grad[..., None])[..., 0]
+    return np.where(np.isfinite(step), step, 0.0)
+
+
 def solve_poses(
     fun: ResidualFunction,
     position: np.ndarray,
@@ -84,11 +93,7 @@ def solve_poses(
         j_t = j.transpose(0, 2, 1)
         jtj = j_t @ j
         grad = (j_t @ r[..., None])[..., 0]
-        diag = jtj.diagonal(axis1=1, axis2=2)
-        lhs = jtj + (damping[idx, None] * diag + RIDGE)[..., None] * _EYE6
-        step = -np.linalg.solve(lhs, grad[..., None])[..., 0]
-        step = np.where(np.isfinite(step), step, 0.0)
-        new_pos, new_rot = apply_pose_increment(pos_now, rot_now, step)
+        new_pos, new_rot = apply_pose_increment(pos_now, rot_now, _damped_step(jtj, grad, damping[idx]))
         new_res, new_jac = fun(idx, new_pos, new_rot)
         new_cost = (new_res**2).sum(axis=1)
         better = np.isfinite(new_cost) & (new_cost < cost_now)
