@@ -26,6 +26,8 @@ def apply_pose_increment(
 
 AT_MINIMUM = 1e-13  # a Gauss-Newton step promising less than this fraction of a pose's cost: at its minimum
 RIDGE = 1e-15  # added to the diagonal of each pose's J^T J
+_EYE6 = np.eye(6)
+_EYE6.setflags(write=False)
 
 
 def _at_minimum(jtj: np.ndarray, grad: np.ndarray, cost: np.ndarray, tolerance: float) -> np.ndarray:
@@ -34,14 +36,21 @@ def _at_minimum(jtj: np.ndarray, grad: np.ndarray, cost: np.ndarray, tolerance: 
     promises to lower the cost ``|r|^2`` by no more than ``tolerance`` of it. Damping such a
     pose further (by 5 a try, to 1e10) could only find a step lowering it by less than the
     stopping gain, so it stops now rather than after some twenty tries."""
-    if not len(cost):
-        return np.zeros(0, dtype=bool)
     try:
-        step = np.linalg.solve(jtj + RIDGE * np.eye(6), grad[..., None])[..., 0]
+        step = np.linalg.solve(jtj + RIDGE * _EYE6, grad[..., None])[..., 0]
     except np.linalg.LinAlgError:  # a singular block: let the damping decide
         return np.zeros(len(cost), dtype=bool)
     predicted = np.sum(grad * step, axis=1)  # the decrease of |r + J d|^2 at d = -(J^T J)^-1 J^T r
     return ~(predicted > tolerance * cost)
+
+
+def _damped_step(jtj: np.ndarray, grad: np.ndarray, damping: np.ndarray) -> np.ndarray:
+    """The Levenberg-Marquardt steps (K, 6) of poses with ``J^T J`` (K, 6, 6), gradient ``J^T
+    r`` (K, 6) and ``damping`` (K,): ``(J^T J + damping diag(J^T J) + RIDGE) d = -J^T r``,
+    zero where the solve gives no finite step."""
+    lhs = jtj + (damping[:, None] * jtj.diagonal(axis1=1, axis2=2) + RIDGE)[..., None] * _EYE6
+    step = -np.linalg.solve(lhs, grad[..., None])[..., 0]
+    return np.where(np.isfinite(step), step, 0.0)
 
 
 def solve_poses(
@@ -57,10 +66,11 @@ def solve_poses(
     """Minimize ``sum(r_n**2)`` for every pose n.
 
     ``fun(index (K,), position (K, 3), rotation (K, 3, 3))`` returns the residuals (K, m) and
-    Jacobians (K, m, 6) of poses ``index`` at the given poses. A pose stops when its cost falls
-    to ``cost_tol``, when a step lowers it by less than ``rtol`` relative, or when no step
-    lowers it any more: a step failed and even the Gauss-Newton step promises less than
-    ``min(rtol, AT_MINIMUM)`` of its cost (:func:`_at_minimum`), or the damping passed 1e10.
+    Jacobians (K, m, 6) of poses ``index`` at the given poses, as new arrays (the solver keeps
+    them and updates them in place). A pose stops when its cost falls to ``cost_tol``, when a
+    step lowers it by less than ``rtol`` relative, or when no step lowers it any more: a step
+    failed and even the Gauss-Newton step promises less than ``min(rtol, AT_MINIMUM)`` of its
+    cost (:func:`_at_minimum`), or the damping passed 1e10.
     ``start``: what ``fun`` gives at the starting poses, if at hand (it is then not called there).
     Returns the poses, their costs (N,) and the number of iterations run.
     """
@@ -68,33 +78,38 @@ def solve_poses(
     rotation = np.array(rotation, dtype=float)
     n = position.shape[0]
     res, jac = fun(np.arange(n), position, rotation) if start is None else (np.array(start[0]), np.array(start[1]))
-    cost = np.sum(res**2, axis=1)
+    cost = (res**2).sum(axis=1)
     damping = np.full(n, 1e-3)
     active = cost > cost_tol
     iterations = 0
-    while np.any(active) and iterations < max_iterations:
+    while active.any() and iterations < max_iterations:
         iterations += 1
         idx = np.flatnonzero(active)
-        j, r = jac[idx], res[idx]
+        # Every pose still active (always so for one pose): the arrays themselves, not copies.
+        every = len(idx) == n
+        j, r = (jac, res) if every else (jac[idx], res[idx])
+        pos_now, rot_now = (position, rotation) if every else (position[idx], rotation[idx])
+        cost_now = cost[idx]
         j_t = j.transpose(0, 2, 1)
         jtj = j_t @ j
         grad = (j_t @ r[..., None])[..., 0]
-        diag = np.einsum("nii->ni", jtj)
-        lhs = jtj + (damping[idx, None] * diag + RIDGE)[..., None] * np.eye(6)
-        step = -np.linalg.solve(lhs, grad[..., None])[..., 0]
-        step = np.where(np.isfinite(step), step, 0.0)
-        new_pos, new_rot = apply_pose_increment(position[idx], rotation[idx], step)
+        new_pos, new_rot = apply_pose_increment(pos_now, rot_now, _damped_step(jtj, grad, damping[idx]))
         new_res, new_jac = fun(idx, new_pos, new_rot)
-        new_cost = np.sum(new_res**2, axis=1)
-        better = np.isfinite(new_cost) & (new_cost < cost[idx])
-        small_gain = better & (cost[idx] - new_cost <= rtol * cost[idx])
+        new_cost = (new_res**2).sum(axis=1)
+        better = np.isfinite(new_cost) & (new_cost < cost_now)
+        small_gain = better & (cost_now - new_cost <= rtol * cost_now)
         take = idx[better]
-        position[take], rotation[take] = new_pos[better], new_rot[better]
-        res[take], jac[take], cost[take] = new_res[better], new_jac[better], new_cost[better]
+        if every and len(take) == n:  # every pose improved (one pose: unless its step failed): the new arrays
+            position, rotation, res, jac, cost = new_pos, new_rot, new_res, new_jac, new_cost
+        else:
+            position[take], rotation[take] = new_pos[better], new_rot[better]
+            res[take], jac[take], cost[take] = new_res[better], new_jac[better], new_cost[better]
         damping[take] = np.maximum(damping[take] / 3.0, 1e-12)
-        failed = idx[~better]
-        damping[failed] *= 5.0
         active[idx[small_gain]] = False
-        active[failed[_at_minimum(jtj[~better], grad[~better], cost[failed], min(rtol, AT_MINIMUM))]] = False
+        if not better.all():  # (the Gauss-Newton test of the poses whose step failed)
+            failed = idx[~better]
+            damping[failed] *= 5.0
+            worse = ~better
+            active[failed[_at_minimum(jtj[worse], grad[worse], cost[failed], min(rtol, AT_MINIMUM))]] = False
         active &= (cost > cost_tol) & (damping < 1e10)
     return position, rotation, cost, iterations
