@@ -91,6 +91,7 @@ from sensor_trials import (  # noqa: E402
     poses_in,
     predicted_point_error,
 )
+from workspace_box import box_of, box_spec  # noqa: E402
 
 SAMPLES = 200  # samples averaged per rest pose (2 s at 100 Hz)
 CONVENTION = FrameConvention()
@@ -356,23 +357,6 @@ def print_pairs(robot: Robot, figures: dict, radii_rows) -> None:
             )
 
 
-def region(text: str) -> str:
-    """A candidate region of the ``alone`` part: ``workspace`` (the robot's) or ``H/V/DEG``."""
-    if text != "workspace" and len([float(v) for v in text.split("/")]) != 3:
-        raise argparse.ArgumentTypeError(f"a region is 'workspace' or H/V/DEG (m, m, deg), got {text!r}")
-    return text
-
-
-def pool_workspace(robot: Robot, text: str) -> Workspace:
-    """The workspace a :func:`region` spec draws candidates from: the robot's, or its home
-    with the centroid within +-H m across, +-V m up and down, +-DEG deg of tilt and of yaw."""
-    if text == "workspace":
-        return robot.workspace
-    horizontal, vertical, degrees = (float(v) for v in text.split("/"))
-    angle = float(np.deg2rad(degrees))
-    return replace(robot.workspace, horizontal=horizontal, vertical=vertical, tilt=angle, yaw=angle)
-
-
 FEASIBILITY_DRAWS = 4000  # poses drawn per region to tell the share the statics can hold
 
 
@@ -394,12 +378,12 @@ def run_alone(args) -> None:
     keys = [(g, d, p, k, r) for g in args.regions for d, p in methods for k in args.known for r in args.radii]
     figures = {key: [] for key in keys}
     for where in args.regions:
-        share = feasible_share(robot, truth, pool_workspace(robot, where))
+        share = feasible_share(robot, truth, box_of(robot.workspace, where))
         print(f"region {where}: {share:.1%} of {FEASIBILITY_DRAWS} poses drawn there feasible", flush=True)
     for s in range(args.seeds):
         for where in args.regions:
-            ws = pool_workspace(robot, where)
-            fresh_ws = pool_workspace(robot, args.fresh_region)
+            ws = box_of(robot.workspace, where)
+            fresh_ws = box_of(robot.workspace, args.fresh_region)
             seed = draw_seed(truth, s, max(args.pools), args.fresh, ws, robot.physics, fresh_ws)
             for name, pool in methods:
                 rng = np.random.default_rng((4000 + s, 2))
@@ -458,9 +442,9 @@ def main() -> None:
     parser.add_argument("--cable-noise", type=float, default=NOISE_CABLE, help="m per encoder sample (20e-6)")
     parser.add_argument("--samples", type=int, default=SAMPLES, help="samples averaged per rest pose (200)")
     parser.add_argument(
-        "--regions", nargs="+", type=region, default=["workspace"], help="alone: candidates' regions, H/V/DEG"
+        "--regions", nargs="+", type=box_spec, default=["workspace"], help="alone: candidates' regions, H/V/DEG"
     )
-    parser.add_argument("--fresh-region", type=region, default="workspace", help="alone: fresh poses' region")
+    parser.add_argument("--fresh-region", type=box_spec, default="workspace", help="alone: fresh poses' region")
     parser.add_argument("--known", nargs="+", default=["none"], choices=KNOWN, help="alone: groups held at the truth")
     parser.add_argument("--predict", action="store_true", help="alone: the covariance's predicted point error too")
     parser.add_argument("--start", choices=("oracle", "nominal"), default="oracle")
