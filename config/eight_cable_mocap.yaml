@@ -45,10 +45,13 @@ cable_calibration:
     workspace:                       # where poses are planned and suggested, around the home pose (robot.home_*)
       # What the 4 x 3 x 3 m frame holds (bench/workspace_extent.py; docs/model.md): all 64 corners of this box
       # are held with every tension 1 N (min_tension_margin) inside its limits, at the nominal and the simulated
-      # real robot, and 99 % of the poses drawn in it; the platform keeps 0.5 m off the walls (the planes of the
-      # outer pulleys), 0.3 m off the floor, 0.9 m under the pulleys; no cable runs into the platform's box
-      # (at +-0.85 m across one does, by 3.5 mm at a corner of the box; at +-12 deg by 14 mm). Cables 1-7, 2-4,
-      # 3-5 and 6-8 cross near the platform at home already (the crossing design): not a limit of the box.
+      # real robot, and 99 % of the poses drawn in it. At the NOMINAL geometry only: the platform keeps 0.49 m
+      # off the walls (the planes of the outer pulleys), 0.3 m off the floor, 0.9 m under the pulleys, and no
+      # cable runs into the box of its attachment points (no margin: at +-0.82 m across one does by 0.3 mm, at
+      # +-10.5 deg by 2 mm). That box is a proxy for the platform and the real robot's points are up to 40 mm
+      # off: there cables run up to 12 mm into it at 39 of the 64 corners (8 mm at 24 in the earlier +-0.5 m box).
+      # Up and down: +-0.8 m passes every check (0.2 m off the floor), +-0.9 m fails; 0.7 keeps 0.3 m off it.
+      # Cables 1-7, 2-4, 3-5 and 6-8 intersect near the platform at home already (the crossing design).
       horizontal: 0.8                # m, platform centroid within +- this of home along x and y
       vertical: 0.7                  # m, ... and along z
       tilt: 0.17453292519943295      # rad (10 deg), roll and pitch within +- this

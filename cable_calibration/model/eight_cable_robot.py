@@ -107,9 +107,13 @@ def physics() -> Physics:
 def workspace() -> Workspace:
     """Where rest poses are drawn: what the frame holds around home (``bench/workspace_extent.py``,
     docs/model.md), +-0.8 m across, +-0.7 m up and down, +-10 deg of tilt and of yaw. Every corner of that box
-    is held with the tensions 1 N inside their limits, at the nominal and the real robot; the platform stays
-    0.5 m off the frame's walls, 0.3 m off the floor and 0.9 m under the pulleys; no cable runs into the
-    platform's box (at +-0.85 m across one does, by 3.5 mm at a corner of the box; at +-12 deg by 14 mm)."""
+    is held with the tensions 1 N inside their limits, at the nominal and the real robot. At the nominal
+    geometry only, and with no margin: the platform stays 0.49 m off the frame's walls, 0.3 m off the floor
+    and 0.9 m under the pulleys, and no cable runs into the box of the platform's attachment points (at
+    +-0.82 m across one does, by 0.3 mm at a corner; at +-10.5 deg by 2 mm). That box is a proxy for the
+    platform, and at the real robot (its points up to 40 mm off) cables run up to 12 mm into it at 39 of
+    the 64 corners (8 mm at 24 in the earlier +-0.5 m / +-0.3 m box). +-0.8 m up and down would pass every
+    check (0.2 m off the floor); +-0.7 m keeps the platform 0.3 m off it."""
     return Workspace(
         home_depth=HOME_DEPTH,
         home_yaw=0.0,
