@@ -40,7 +40,6 @@ if "--blas-threads" in sys.argv[:-1]:  # before numpy loads BLAS
 import argparse  # noqa: E402
 import functools  # noqa: E402
 import json  # noqa: E402
-import subprocess  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -58,6 +57,7 @@ from cable_calibration.online.calibrator import Calibrator  # noqa: E402
 from cable_calibration.online.rest_poses import RestPose  # noqa: E402
 from cable_calibration.sim.simulation import measure  # noqa: E402
 from cable_calibration.sim.world import World  # noqa: E402
+from base_checkout import run_json  # noqa: E402
 
 ROOT = Path(cable_calibration.__file__).resolve().parents[1]  # the checkout that runs: its params files
 SAMPLES = 100  # sensor samples averaged per rest pose
@@ -264,9 +264,7 @@ def run_base(base: Path, args) -> dict:
     command += ["--poses", str(args.poses), "--new", str(args.new), "--repeats", str(args.repeats)]
     command += ["--seed", str(args.seed), "--robots", *args.robots]
     command += [] if args.blas_threads is None else ["--blas-threads", str(args.blas_threads)]
-    env = dict(os.environ, PYTHONPATH=str(base))
-    out = subprocess.run(command, cwd=base, env=env, check=True, capture_output=True, text=True)
-    return json.loads(out.stdout)
+    return run_json(base, command)
 
 
 def main() -> None:

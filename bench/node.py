@@ -65,6 +65,7 @@ from cable_calibration.sim.recording import RecordingPlan, record
 from msg_adapters import lengths_to_joint_state, tilt_state_to_imu
 from msg_adapters.cdr import DECODERS
 from msg_adapters.cdr_encode import imus_cdr, joint_states_cdr
+from base_checkout import interpreter, run_in
 from stage_timer import cpu_of, timed_stages
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -423,8 +424,8 @@ def baseline_cpu(baseline: Path, seconds: float) -> None:
     """The same ``cpu`` part of ``baseline``'s own bench/node.py (a checkout of the previous
     main with its ``.venv``), run as a child right after ours: its summary line (its ratio
     is to its own bare decode, measured in that run)."""
-    command = [str(baseline / ".venv" / "bin" / "python"), "bench/node.py", "--parts", "cpu", "--seconds", str(seconds)]
-    out = subprocess.run(command, cwd=baseline, capture_output=True, text=True, check=True).stdout
+    command = [interpreter(baseline), "bench/node.py", "--parts", "cpu", "--seconds", str(seconds)]
+    out = run_in(baseline, command)
     summary = next(line for line in out.splitlines() if line.startswith("subscription path"))
     print(f"\nthe baseline ({baseline.name}), {summary}")
 

@@ -4,9 +4,8 @@ The loop of :mod:`bench/identification_job.py` (its robots, rest poses and seed:
 ``--new`` poses, a first identification from the nominal, then ``--new`` new poses a job),
 run for ``--jobs`` successive jobs, each warm from the last installed fit and its noise
 factors. Per job it prints the noise scales' rounds (the trial's, then the refit's), the
-``identify()`` calls and their Levenberg-Marquardt iterations, the job's CPU time and the
-factors installed: whether many rounds are a transient of the first identifications or the
-loop's steady state.
+``identify()`` calls and their Levenberg-Marquardt iterations and the factors installed:
+whether many rounds are a transient of the first identifications or the loop's steady state.
 
 Per noise call (:func:`~cable_calibration.estimation.noise_components.identify_with_noise_scales`,
 the trial's and the refit's) it also prints how far the call's result is from the fixed point
@@ -25,10 +24,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +33,7 @@ import cable_calibration.estimation.noise_components as noise_components
 import cable_calibration.online.trial as trial
 from cable_calibration.io.settings import Settings
 from cable_calibration.online.calibrator import Calibrator
+from base_checkout import interpreter, run_json
 from identification_job import ROBOTS, ROOT, rest_poses
 
 REFERENCE = (1e-6, 100)  # SETTLED and MAX_ROUNDS of the reference iteration
@@ -91,15 +88,12 @@ def series(name: str, jobs: int, poses: int, new: int, seed: int) -> list[dict]:
         recorder.calls.clear()
         recorder.iterations.clear()
         job = cal.prepare()
-        t0 = time.process_time()
         outcome = trial.run_job(job)
-        cpu = time.process_time() - t0  # the reference iterations included: see "distance"
         decision = cal.apply(outcome)
         figures.append(
             dict(
                 calls=list(recorder.calls),
                 iterations=list(recorder.iterations),
-                cpu=cpu,
                 accepted=bool(decision.accepted),
                 factors=[round(float(f), 4) for f in cal.noise_factors],
             )
@@ -131,12 +125,10 @@ def print_series(name: str, ours: list[dict], base: list[dict] | None) -> None:
 
 def run_base(base: Path, args) -> dict:
     """This script run in ``base`` with its own interpreter: its figures, as JSON."""
-    command = [str(base / ".venv" / "bin" / "python"), str(Path(__file__).resolve()), "--json"]
+    command = [interpreter(base), str(Path(__file__).resolve()), "--json"]
     command += ["--jobs", str(args.jobs), "--poses", str(args.poses), "--new", str(args.new)]
     command += ["--seed", str(args.seed), "--robots", *args.robots]
-    env = dict(os.environ, PYTHONPATH=f"{base}{os.pathsep}{Path(__file__).resolve().parent}")
-    out = subprocess.run(command, cwd=base, env=env, check=True, capture_output=True, text=True)
-    return json.loads(out.stdout)
+    return run_json(base, command)
 
 
 def main() -> None:
