@@ -399,11 +399,15 @@ def test_flatten():
     assert flatten({"a": {"b": 1, "c": {"d": [1, 2]}}}) == {"a.b": 1, "a.c.d": [1, 2]}
 
 
+@pytest.mark.parametrize("params_file", sorted(CONFIG.parent.glob("eight_cable_*.yaml")), ids=lambda p: p.name)
+def test_every_eight_cable_params_file_holds_its_robots_workspace(params_file):
+    # Each eight-cable file carries the robot's own workspace block (without it: the generic defaults).
+    assert Settings.from_file(params_file).workspace() == eight_cable_robot.workspace()
+
+
 def test_the_workspace_extents_are_settings():
-    # The defaults are what Workspace() always held; the eight-cable file holds its robot's own.
+    # The defaults are what Workspace() always held.
     assert Settings().workspace() == Workspace()
-    eight = Settings.from_file(CONFIG.with_name("eight_cable_robot.yaml")).workspace()
-    assert eight == eight_cable_robot.workspace()
     assert Settings({"workspace.tilt": 0.1, "workspace.horizontal": 0.3}).workspace().tilt == 0.1
     with pytest.raises(ConfigError, match="workspace.tilt must be"):
         Settings({"workspace.tilt": 2.0})

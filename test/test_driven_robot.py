@@ -49,18 +49,18 @@ def test_elastic_cables_rest_in_the_equilibrium_of_their_stretch():
     clear = np.flatnonzero(command.tensions.min(axis=1) > physics.tension_min * (1.0 + 20 * ROUNDING))[:5]
     assert len(clear) == 5
     p, r = p[clear], r[clear]
-    command = encoder_commands(truth, p, r, physics, STIFFNESS)
+    readings, tensions = command.readings[clear], command.tensions[clear]
     for k in range(len(p)):
-        rest = robot.rest(command.readings[k], p[k] + [0.02, 0.0, -0.01], r[k])
+        rest = robot.rest(readings[k], p[k] + [0.02, 0.0, -0.01], r[k])
         assert rest.converged and rest.force_residual < 1e-6 and rest.moment_residual < 1e-6
         assert np.all(rest.tensions > physics.tension_min)
         # The equilibrium, checked on its own terms: each cable's tension is its stretch ...
         lengths, _ = cable_paths(truth, rest.position[None], rest.rotation[None])
-        unstretched = command.readings[k] + truth.offsets
+        unstretched = readings[k] + truth.offsets
         assert np.allclose(rest.tensions, STIFFNESS * (lengths[0] / unstretched - 1.0), rtol=1e-9)
         # ... and the pose is the one the controller commanded, with the tensions it planned.
         assert np.linalg.norm(rest.position - p[k]) < 1e-8
-        assert np.allclose(rest.tensions, command.tensions[k], atol=1e-4)
+        assert np.allclose(rest.tensions, tensions[k], atol=1e-4)
 
 
 def test_a_cable_the_command_would_slacken_is_reeled_in_and_its_encoder_says_so(truth, nominal):

@@ -192,7 +192,7 @@ def test_the_eight_cable_workspace_is_what_its_frame_holds():
     """The bundled eight-cable box (+-0.8 m, +-0.7 m, +-10 deg; bench/workspace_extent.py): every
     one of its 64 corners held with the tensions 1 N (workspace.min_tension_margin) inside their
     limits, at the nominal and the real robot, the platform's points 0.4 m inside the frame's walls,
-    0.8 m under the pulleys and 0.3 m above the floor."""
+    0.8 m under the pulleys and 0.3 m above the floor, and no cable inside the platform's box."""
     corners = np.array(list(product((-1.0, 1.0), repeat=6)))
     physics = eight_cable_robot.physics()
     margin = 1.0
@@ -206,3 +206,20 @@ def test_the_eight_cable_workspace_is_what_its_frame_holds():
     assert np.all(points[..., :2] > nominal.base[:, :2].min(axis=0) + 0.4)
     assert np.all(points[..., :2] < nominal.base[:, :2].max(axis=0) - 0.4)
     assert np.all(points[..., 2] < top - 0.8) and np.all(points[..., 2] > top - eight_cable_robot.HEIGHT + 0.3)
+    # The limit that sets the box: no cable, straight from a_i to b_i, runs into the box the platform's
+    # attachment points span in frame B (nominal geometry, no margin; +-0.82 m across would enter it).
+    assert _deepest_cable_in_platform(nominal, position, rotation) <= 0.0
+
+
+def _deepest_cable_in_platform(geometry, position, rotation, steps: int = 200) -> float:
+    """The deepest (m) any point of a cable, its last 1 % at b_i left out, lies inside the platform's box
+    (the box of the attachment points in frame B; <= 0: outside it), over the poses."""
+    ends = np.einsum("nij,kj->nki", rotation, geometry.platform) + position[:, None, :]
+    low, high = geometry.platform.min(axis=0), geometry.platform.max(axis=0)
+    t = np.linspace(0.0, 0.99, steps)[None, :, None]
+    deepest = -np.inf
+    for i in range(geometry.n_cables):
+        along = geometry.base[i] + t * (ends[:, i] - geometry.base[i])[:, None, :] - position[:, None, :]
+        in_b = np.einsum("nji,ntj->nti", rotation, along)  # R^T (a_i + t (b_i - a_i) - p)
+        deepest = max(deepest, float(np.minimum(in_b - low, high - in_b).min(axis=2).max()))
+    return deepest
