@@ -195,9 +195,10 @@ def test_the_eight_cable_workspace_is_what_its_frame_holds():
     0.8 m under the pulleys and 0.3 m above the floor, and no cable inside the platform's box."""
     corners = np.array(list(product((-1.0, 1.0), repeat=6)))
     physics = eight_cable_robot.physics()
-    margin = 1.0
-    narrowed = replace(physics, tension_min=physics.tension_min + margin, tension_max=physics.tension_max - margin)
     workspace, nominal = eight_cable_robot.workspace(), eight_cable_robot.nominal_geometry()
+    margin = workspace.min_tension_margin
+    assert margin == 1.0
+    narrowed = replace(physics, tension_min=physics.tension_min + margin, tension_max=physics.tension_max - margin)
     for geometry in (nominal, eight_cable_robot.true_geometry()):
         assert narrowed.feasible(geometry, *workspace.at(nominal, corners)).all()
     position, rotation = workspace.at(nominal, corners)
