@@ -48,8 +48,10 @@ def _observations(truth, n, seed, factors=(1.0, 1.0, 1.0), extra=None):
     return observations(values[:, :6], values[:, 6:], sig[:, :6], sig[:, 6:]), position, rotation
 
 
-def test_hat_diagonal_is_the_dense_one(truth, nominal, home):
-    obs, _, _ = _observations(truth, 20, 3)
+def _fit_and_dense_basis(obs, nominal, home):
+    """A plain fit of ``obs`` from the nominal, and an orthonormal basis (8 N, nf + 6 N) of
+    the columns of its dense weighted Jacobian (the free geometry, then each pose's 6): the
+    hat matrix is q q^T."""
     fit = identify(obs, nominal, home=home, options=LINEAR)
     free = fit.free_indices
     pred = predict(fit.geometry, fit.position, fit.rotation)
@@ -59,7 +61,13 @@ def test_hat_diagonal_is_the_dense_one(truth, nominal, home):
         rows = slice(8 * k, 8 * k + 8)
         dense[rows, :nf] = pred.geometry[k][:, free] / obs.sigmas[k][:, None]
         dense[rows, nf + 6 * k : nf + 6 * k + 6] = pred.pose[k] / obs.sigmas[k][:, None]
-    q, _ = np.linalg.qr(dense)
+    return fit, np.linalg.qr(dense)[0]
+
+
+def test_hat_diagonal_is_the_dense_one(truth, nominal, home):
+    obs, _, _ = _observations(truth, 20, 3)
+    fit, q = _fit_and_dense_basis(obs, nominal, home)
+    n, nf = len(obs), len(fit.free_indices)
     expected = np.sum(q**2, axis=1).reshape(n, 8)
     np.testing.assert_allclose(hat_diagonal(fit, obs, LINEAR), expected, atol=1e-8)
     assert hat_diagonal(fit, obs, LINEAR).sum() == pytest.approx(6 * n + nf, abs=1e-6)
@@ -70,16 +78,8 @@ def test_redundancy_matrix_is_the_dense_one(truth, nominal, home):
     structure equals the one of the dense hat matrix; each row sums to the group's
     redundancy (I - H a projection, no prior)."""
     obs, _, _ = _observations(truth, 40, 3)
-    fit = identify(obs, nominal, home=home, options=LINEAR)
-    free = fit.free_indices
-    pred = predict(fit.geometry, fit.position, fit.rotation)
-    n, nf = len(obs), len(free)
-    dense = np.zeros((8 * n, nf + 6 * n))
-    for k in range(n):
-        rows = slice(8 * k, 8 * k + 8)
-        dense[rows, :nf] = pred.geometry[k][:, free] / obs.sigmas[k][:, None]
-        dense[rows, nf + 6 * k : nf + 6 * k + 6] = pred.pose[k] / obs.sigmas[k][:, None]
-    q, _ = np.linalg.qr(dense)
+    fit, q = _fit_and_dense_basis(obs, nominal, home)
+    n = len(obs)
     squared = (np.eye(8 * n) - q @ q.T) ** 2
     groups = [cols for _, cols in obs.sensors.noise_groups]
     column = np.tile(np.arange(8), n)  # each dense row's measurement column
