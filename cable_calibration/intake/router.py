@@ -99,8 +99,8 @@ class MessageRouter:
         except Rejected as err:
             self.reject(topic, err.reason)
             return []
-        riding = self._riding(topic, sample[0], msg) if topic == self.length_topic else []
-        return self.take(topic, sample) + riding
+        done = self.take(topic, sample)  # the lengths first, then the streams riding on their JointState
+        return done + self._riding(topic, sample[0], msg) if topic == self.length_topic else done
 
     def take(self, topic: str, sample: tuple) -> list[RestPose]:
         """An accepted message's values decoded elsewhere (:mod:`.batch_decode`): (stamp,
