@@ -473,6 +473,29 @@ def test_a_refit_starts_no_more_damped_than_a_cold_start(truth, nominal, home, s
             identify(rescaled, fit.geometry, damping0=damping, **again)
 
 
+def test_outliers_of_the_data_are_not_taken_for_trapped_poses(truth, nominal, home, simulate, monkeypatch):
+    """A cold robust fit with five outlier poses (tilts read while the platform swung): the
+    recovery of trapped poses solves them again from their neighbours, finds their cost the
+    data's, and leaves the fit as it was, to the bit; a fit out of iterations is left as it
+    is, within its budget."""
+    import cable_calibration.estimation.identification as identification
+
+    obs, _, _ = simulate(truth, 100, 5)
+    tilt = tilts_of(obs).copy()
+    tilt[:5, 0] += np.deg2rad(0.5)
+    bad = observations(obs.readings, tilt, obs.sigma_readings, sigma_tilts_of(obs))
+    options = IdentificationOptions(loss="cauchy")
+    fit = identify(bad, nominal, home=home, options=options)
+    assert np.all(np.max(np.abs(fit.residuals[:5]), axis=1) > identification.TRAPPED_SIGMA)  # suspects
+    monkeypatch.setattr(identification, "TRAPPED_SIGMA", np.inf)  # no pose is a suspect
+    plain = identify(bad, nominal, home=home, options=options)
+    np.testing.assert_array_equal(fit.geometry.to_vector(), plain.geometry.to_vector())
+    assert fit.iterations == plain.iterations
+    monkeypatch.undo()
+    short = identify(bad, nominal, home=home, options=IdentificationOptions(loss="cauchy", max_iterations=6))
+    assert short.status is Status.MAX_ITERATIONS and short.iterations == 6
+
+
 def test_iteration_budget_is_reported(truth, nominal, home, simulate):
     obs, _, _ = simulate(truth, 60, 13)
     result = identify(obs, nominal, home=home, options=IdentificationOptions(max_iterations=2))

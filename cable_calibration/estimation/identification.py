@@ -51,7 +51,6 @@ from .lm import (
     damped_step,
     degrees_of_freedom,
     judge_no_descent,
-    loss_function,
     reduced_information,
     step_in_sigmas,
 )
@@ -148,7 +147,8 @@ class IdentificationResult:
     observations' stretch), the fit's last evaluation: what evaluates the fit again (its
     noise scales, a warm-started refit) reuses it rather than computing it once more.
     ``damping``: the Levenberg-Marquardt damping the iteration ended with (relative to the
-    diagonal of J^T J), where a refit from this solution starts (``identify(damping0=)``).
+    diagonal of J^T J), where a refit from this solution starts (``identify(damping0=)``, at
+    most the cold start's).
     """
 
     geometry: Geometry
@@ -347,7 +347,8 @@ def identify(
     ``model0``: the measurement model at ``start`` and the given poses, if at hand (a fit's
     :attr:`~IdentificationResult.model` when refitting it from its own solution, e.g. with
     rescaled noise: the observations' values and stretch the same); it saves one evaluation.
-    ``damping0``: the Levenberg-Marquardt damping to start from; a refit from a fit's own
+    ``damping0``: the Levenberg-Marquardt damping to start from, at most
+    :data:`~.lm.INITIAL_DAMPING` (a larger one starts there); a refit from a fit's own
     solution passes the fit's :attr:`~IdentificationResult.damping`, so that it does not
     spend its first iterations as damped as a start far from the solution needs (each
     accepted step divides the damping by only :data:`~.lm.DAMPING_DECREASE`).
@@ -374,7 +375,9 @@ def identify(
     # more damped than a cold start (a step from a minimum that damped is barely a step, and
     # the refit would stop at once, "converged", short of its own minimum).
     result = _finish(problem, *_iterate(problem, theta, position, rotation, here, min(damping0, INITIAL_DAMPING)))
-    return result if warm or options.loss == "linear" else _untrapped(result, obs, options)
+    if warm or options.loss == "linear" or result.status not in (Status.CONVERGED, Status.POOR_FIT):
+        return result  # (a fit that did not converge has large residuals everywhere: nothing to tell apart)
+    return _untrapped(result, obs, options)
 
 
 TRAPPED_SIGMA = 10.0  # a cold fit's pose with a residual beyond this many sd is solved again from its neighbour's
@@ -392,10 +395,12 @@ def _untrapped(result: IdentificationResult, obs: Observations, options) -> Iden
     those poses (an outlier of the data keeps its chi-square from any start: nothing more is
     done). Measured on the eight-cable robot with motion capture, 150 poses over its +-0.8 m
     box (seed 2 of test_outside_sensors): one pose left 31 mm off and chi2/dof 2.70, then
-    chi2/dof 0.94. The iterations reported are both fits'."""
+    chi2/dof 0.94. The two fits share ``options.max_iterations`` (none again where the first
+    used it up), and the iterations reported are both fits', whichever is kept."""
     suspect = np.flatnonzero(np.max(np.abs(result.residuals), axis=1) > TRAPPED_SIGMA)
     others = np.setdiff1d(np.arange(len(obs)), suspect)
-    if suspect.size == 0 or others.size == 0 or not np.all(np.isfinite(result.residuals[suspect])):
+    budget = options.max_iterations - result.iterations
+    if suspect.size == 0 or others.size == 0 or budget < 1 or not np.all(np.isfinite(result.residuals[suspect])):
         return result
     scaled = obs.values / obs.sigmas
     distance = np.linalg.norm(scaled[suspect, None, :] - scaled[None, others, :], axis=2)
@@ -404,11 +409,9 @@ def _untrapped(result: IdentificationResult, obs: Observations, options) -> Iden
     position, rotation, _ = refine_poses(result.geometry, subset, result.position[nearest], result.rotation[nearest])
     problem = JointProblem(subset, result.geometry, result.free_indices, options)
     residuals = problem.evaluate(result.geometry.to_vector()[result.free_indices], position, rotation).residuals
-    robust = [
-        np.sum(loss_function(options.loss, options.loss_scale, r)[0], axis=1)
-        for r in (residuals, result.residuals[suspect])
-    ]
-    trapped = robust[0] < TRAPPED_GAIN * robust[1]
+    trapped = problem.robust_cost(residuals).sum(axis=1) < TRAPPED_GAIN * problem.robust_cost(
+        result.residuals[suspect]
+    ).sum(axis=1)  # (a new problem's threshold is options.loss_scale)
     if not trapped.any():
         return result
     start_position, start_rotation = result.position.copy(), result.rotation.copy()
@@ -419,10 +422,10 @@ def _untrapped(result: IdentificationResult, obs: Observations, options) -> Iden
         free_indices=result.free_indices,
         position0=start_position,
         rotation0=start_rotation,
-        options=options,
+        options=replace(options, max_iterations=budget),
     )
-    again = replace(again, iterations=result.iterations + again.iterations)
-    return again if again.cost < result.cost else result
+    kept = again if again.cost < result.cost else result
+    return replace(kept, iterations=result.iterations + again.iterations)
 
 
 def _checked(obs: Observations, start: Geometry, convention: FrameConvention, free_indices, options) -> np.ndarray:
