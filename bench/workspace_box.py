@@ -22,8 +22,8 @@ def box_spec(text: str) -> str:
         extents = [float(v) for v in text.split("/")]
     except ValueError:
         extents = []
-    if len(extents) != 3:
-        raise argparse.ArgumentTypeError(f"a box is 'workspace' or H/V/DEG (m, m, deg), got {text!r}")
+    if len(extents) != 3 or not all(np.isfinite(e) and e > 0.0 for e in extents):
+        raise argparse.ArgumentTypeError(f"a box is 'workspace' or H/V/DEG (m, m, deg; each > 0), got {text!r}")
     return text
 
 

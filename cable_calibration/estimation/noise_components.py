@@ -143,9 +143,10 @@ def _redundancy_matrix(rows: _WeightedRows, parts: _HatParts, groups) -> np.ndar
     tilts disagree on, and either may be the noisy one); the diagonal counts only what tells
     its own noise apart: 2 / it is the variance of its variance component's estimate were
     the other groups' known. The off-diagonal entries are what two groups share. Without a
-    prior, unweighted and over every group's rows, I - H is a projection and each row sums
-    to the group's redundancy; with a prior, robust weights or some groups left out it does
-    not (the caller rescales the rows, :func:`variance_estimate`)."""
+    prior and over every group's rows, I - H (on the weighted rows) is a projection and each
+    row sums to the group's unweighted sum of 1 - h_ii; with a prior or some groups left out
+    it does not. Robust weights make that sum differ from the weighted redundancy the plain
+    estimate uses (the caller rescales the rows to it, :func:`variance_estimate`)."""
     if not groups:
         return np.zeros((0, 0))
     columns = [np.arange(rows.r.shape[1])[cols] for cols in groups]
@@ -221,9 +222,9 @@ def variance_estimate(
     factors[estimated] = np.sqrt(spread[estimated] / red[estimated])
     coupled = factors.copy()
     # rows of Helmert's matrix scaled to the weighted redundancies the plain estimate uses.
-    # Where I - H is a projection over these rows (no prior, no robust weights, every group
-    # estimated) a row sums to its unweighted sum of 1 - h_ii and the plain step is the
-    # coupled one with each row lumped onto its diagonal; otherwise only approximately
+    # Where I - H is a projection over these rows (no prior, every group estimated) a row sums
+    # to its unweighted sum of 1 - h_ii, so after the scaling the plain step is the coupled
+    # one with each row lumped onto its diagonal; otherwise only approximately
     lumped = np.array([float(np.sum(1.0 - hat[:, groups[k]])) for k in estimated])
     step = _coupled_step(matrix * (red[estimated] / lumped)[:, None], spread[estimated], red[estimated])
     plain = np.max(np.abs(np.log(factors)))
