@@ -42,7 +42,7 @@ class JointProblem:
         self.inv_sigmas = 1.0 / self.sigmas
         self.template = start.to_vector()
         self.start = start
-        self.inv_stretch = None if obs.stretch is None else 1.0 / obs.stretch
+        self.inv_stretch = obs.inv_stretch
         self.free = free
         self.options = options
         self.threshold = options.loss_scale

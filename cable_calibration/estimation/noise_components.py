@@ -83,7 +83,7 @@ def _weighted_rows(result: IdentificationResult, obs: Observations, options: Ide
     free = np.asarray(result.free_indices)
     model = result.model
     if model is None:
-        inv_stretch = None if obs.stretch is None else 1.0 / np.asarray(obs.stretch, dtype=float)
+        inv_stretch = obs.inv_stretch
         model = model_point(result.geometry, result.position, result.rotation, inv_stretch)
     r = obs.sensors.difference(model.values, obs.values) / obs.sigmas
     _, weight = loss_function(options.loss, options.loss_scale, r)

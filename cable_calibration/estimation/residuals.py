@@ -43,7 +43,7 @@ def explain(geometry: Geometry, obs: Observations, position0, rotation0) -> Expl
     """Fit each pose to its observation with ``geometry`` fixed, and report the residuals
     (the model's values at the poses found: its pose-only evaluation, no geometry Jacobian)."""
     position, rotation, chi2 = refine_poses(geometry, obs, position0, rotation0)
-    inv_stretch = None if obs.stretch is None else 1.0 / np.asarray(obs.stretch, float)
+    inv_stretch = obs.inv_stretch
     values = model_point(geometry, position, rotation, inv_stretch, geometry_jacobian=False).values
     resid = obs.sensors.difference(values, obs.values)
     sensors = obs.sensors

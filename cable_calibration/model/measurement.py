@@ -67,6 +67,12 @@ class Observations:
                 arr.setflags(write=False)
             object.__setattr__(self, name, arr)
 
+    @property
+    def inv_stretch(self) -> np.ndarray | None:
+        """(N, m) the reciprocals of the stretch factors (what the model scales the cables'
+        lengths by), or None for rigid cables."""
+        return None if self.stretch is None else 1.0 / self.stretch
+
     @classmethod
     def from_parts(cls, sensors: SensorSet, parts, stretch: np.ndarray | None = None) -> "Observations":
         """From one (values (N, rows), sigmas, broadcast to the values) pair per sensor of

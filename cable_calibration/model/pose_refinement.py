@@ -37,7 +37,7 @@ def refine_poses(
     """
     n = len(obs)
     values, sigmas = obs.values, obs.sigmas
-    inv_stretch = None if obs.stretch is None else 1.0 / obs.stretch
+    inv_stretch = obs.inv_stretch
 
     def weighted(index, model: ModelPoint):
         sig = sigmas[index]

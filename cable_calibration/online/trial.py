@@ -222,7 +222,7 @@ def _pose_scores(
     wrong geometries alike), the pose found and the measurement model there (``full``: with
     its geometry Jacobian; else the values and the pose's Jacobian only, the same numbers)."""
     position, rotation, _ = refine_poses(geometry, obs, position, rotation)
-    inv_stretch = None if obs.stretch is None else 1.0 / obs.stretch
+    inv_stretch = obs.inv_stretch
     model = model_point(geometry, position, rotation, inv_stretch, geometry_jacobian=full)
     r = obs.sensors.difference(model.values, obs.values) / obs.sigmas
     score = np.sum(loss_function(options.loss, options.loss_scale, r)[0], axis=1)
