@@ -102,13 +102,20 @@ def test_the_coupled_step_lumped_is_the_plain_one():
     assert _coupled_step(np.diag(redundancy), np.array([120.0, -30.0]), redundancy) is None
 
 
-def test_noise_scales_settle_near_their_fixed_point(truth, nominal, home, monkeypatch):
+@pytest.fixture(scope="module")
+def cables_three_times_off(truth, nominal, home):
+    """100 poses whose cables are three times noisier than their sigmas say, and a plain fit of
+    them from the nominal."""
+    obs, _, _ = _observations(truth, 100, 31, (3.0, 1.0, 1.0))
+    return obs, identify(obs, nominal, home=home, options=LINEAR)
+
+
+def test_noise_scales_settle_near_their_fixed_point(cables_three_times_off, monkeypatch):
     """The factors returned are within SETTLED of their fixed point (the same iteration run
     to 1e-6 in at most 100 rounds), from a start three times off."""
     import cable_calibration.estimation.noise_components as noise_components
 
-    obs, _, _ = _observations(truth, 100, 31, (3.0, 1.0, 1.0))
-    first = identify(obs, nominal, home=home, options=LINEAR)
+    obs, first = cables_three_times_off
     fit, scales = identify_with_noise_scales(obs, first, convention=FrameConvention(), options=LINEAR)
     monkeypatch.setattr(noise_components, "SETTLED", 1e-6)
     monkeypatch.setattr(noise_components, "MAX_ROUNDS", 100)
@@ -268,14 +275,13 @@ def test_tilt_factors_the_cables_can_take_are_not_estimated(truth, nominal, home
         assert fit.success and scales.rounds <= 3
 
 
-def test_the_coupled_step_settles_in_fewer_rounds_and_its_guard_falls_back(truth, nominal, home, monkeypatch):
+def test_the_coupled_step_settles_in_fewer_rounds_and_its_guard_falls_back(cables_three_times_off, monkeypatch):
     """Cables three times noisier than said: the coupled step (Helmert's equations) reaches the
     plain iteration's fixed point in fewer rounds; a coupled step larger than ACCELERATION
     times the plain one is not taken (at 0 none is: the plain one is)."""
     import cable_calibration.estimation.noise_components as noise_components
 
-    obs, _, _ = _observations(truth, 100, 31, (3.0, 1.0, 1.0))
-    first = identify(obs, nominal, home=home, options=LINEAR)
+    obs, first = cables_three_times_off
     estimate = variance_estimate(first, obs, LINEAR)
     assert estimate.coupled[0] > estimate.factors[0] > 2.5  # the plain step goes only part of the way
     _, coupled = identify_with_noise_scales(obs, first, convention=FrameConvention(), options=LINEAR)
