@@ -478,7 +478,7 @@ def test_outliers_of_the_data_are_not_taken_for_trapped_poses(truth, nominal, ho
     recovery of trapped poses solves them again from their neighbours, finds their cost the
     data's, and leaves the fit as it was, to the bit; a fit out of iterations is left as it
     is, within its budget."""
-    import cable_calibration.estimation.identification as identification
+    import cable_calibration.estimation.trapped_poses as trapped_poses
 
     obs, _, _ = simulate(truth, 100, 5)
     tilt = tilts_of(obs).copy()
@@ -486,8 +486,8 @@ def test_outliers_of_the_data_are_not_taken_for_trapped_poses(truth, nominal, ho
     bad = observations(obs.readings, tilt, obs.sigma_readings, sigma_tilts_of(obs))
     options = IdentificationOptions(loss="cauchy")
     fit = identify(bad, nominal, home=home, options=options)
-    assert np.all(np.max(np.abs(fit.residuals[:5]), axis=1) > identification.TRAPPED_SIGMA)  # suspects
-    monkeypatch.setattr(identification, "TRAPPED_SIGMA", np.inf)  # no pose is a suspect
+    assert np.all(np.max(np.abs(fit.residuals[:5]), axis=1) > trapped_poses.TRAPPED_SIGMA)  # suspects
+    monkeypatch.setattr(trapped_poses, "TRAPPED_SIGMA", np.inf)  # no pose is a suspect
     plain = identify(bad, nominal, home=home, options=options)
     np.testing.assert_array_equal(fit.geometry.to_vector(), plain.geometry.to_vector())
     assert fit.iterations == plain.iterations

@@ -183,7 +183,7 @@ def test_recovers_the_truth_and_the_registration_with_honest_sd(label):
     others = SETS[label]
     truth, workspace, physics = _robot("eight rigid", others)
     # Every pose starts at home, over the robot's whole +-0.8 m box: robust from home, one pose of seed 2's
-    # (mocap, 0.64 m above home) stayed 31 mm off, chi2/dof 2.7 (identification._untrapped is why not now).
+    # (mocap, 0.64 m above home) stayed 31 mm off, chi2/dof 2.7 (estimation.trapped_poses is why not now).
     start = _start(truth, others)
     noise = Noise(cable=10e-6)
     rms = []

@@ -34,6 +34,7 @@ from ..setting import setting
 from ..model.sparse_model import ModelPoint
 from .blas_threads import on_one_thread
 from .joint_problem import Evaluation, JointProblem
+from .trapped_poses import freed_poses
 from .lm import (
     DAMPING_DECREASE,
     DAMPING_INCREASE,
@@ -380,48 +381,22 @@ def identify(
     return _untrapped(result, obs, options)
 
 
-TRAPPED_SIGMA = 10.0  # a cold fit's pose with a residual beyond this many sd is solved again from its neighbour's
-TRAPPED_GAIN = 0.5  # ... and taken where that solve leaves it less than this share of its robust cost
-
-
 def _untrapped(result: IdentificationResult, obs: Observations, options) -> IdentificationResult:
-    """A cold fit (every pose started at one home pose) under a robust loss, with the poses it
-    left in a wrong minimum of their own residuals brought in. From home, a pose far from it
-    can start near such a minimum; the robust loss then caps its residuals (thousands of sd)
-    and leaves it there while the rest converges. Each pose with a residual beyond
-    :data:`TRAPPED_SIGMA` is solved again (plain least squares at the fit's geometry) from the
-    pose of its nearest neighbour in readings among the others; where that leaves it less
-    than :data:`TRAPPED_GAIN` of its robust cost it was trapped, and the fit is done again from
-    those poses (an outlier of the data keeps its chi-square from any start: nothing more is
-    done). Measured on the eight-cable robot with motion capture, 150 poses over its +-0.8 m
-    box (seed 2 of test_outside_sensors): one pose left 31 mm off and chi2/dof 2.70, then
-    chi2/dof 0.94. The two fits share ``options.max_iterations`` (none again where the first
-    used it up), and the iterations reported are both fits', whichever is kept."""
-    suspect = np.flatnonzero(np.max(np.abs(result.residuals), axis=1) > TRAPPED_SIGMA)
-    others = np.setdiff1d(np.arange(len(obs)), suspect)
+    """A cold fit (every pose started at one home pose) under a robust loss, fitted again
+    where it left poses in a wrong minimum of their own residuals (:mod:`.trapped_poses`),
+    if that lowers the cost. The two fits share ``options.max_iterations`` (none again
+    where the first used it up), and the iterations reported are both fits', whichever is
+    kept."""
     budget = options.max_iterations - result.iterations
-    if suspect.size == 0 or others.size == 0 or budget < 1 or not np.all(np.isfinite(result.residuals[suspect])):
+    freed = freed_poses(result, obs, options) if budget >= 1 else None
+    if freed is None:
         return result
-    scaled = obs.values / obs.sigmas
-    distance = np.linalg.norm(scaled[suspect, None, :] - scaled[None, others, :], axis=2)
-    nearest = others[np.argmin(distance, axis=1)]
-    subset = obs.subset(suspect)
-    position, rotation, _ = refine_poses(result.geometry, subset, result.position[nearest], result.rotation[nearest])
-    problem = JointProblem(subset, result.geometry, result.free_indices, options)
-    residuals = problem.evaluate(result.geometry.to_vector()[result.free_indices], position, rotation).residuals
-    trapped = problem.robust_cost(residuals).sum(axis=1) < TRAPPED_GAIN * problem.robust_cost(
-        result.residuals[suspect]
-    ).sum(axis=1)  # (a new problem's threshold is options.loss_scale)
-    if not trapped.any():
-        return result
-    start_position, start_rotation = result.position.copy(), result.rotation.copy()
-    start_position[suspect[trapped]], start_rotation[suspect[trapped]] = position[trapped], rotation[trapped]
     again = identify(
         obs,
         result.geometry,
         free_indices=result.free_indices,
-        position0=start_position,
-        rotation0=start_rotation,
+        position0=freed[0],
+        rotation0=freed[1],
         options=replace(options, max_iterations=budget),
     )
     kept = again if again.cost < result.cost else result
