@@ -12,7 +12,12 @@ one (a change of the geometry or of its version), on the controller's executor.
 
 While the first read is under way, or when the calibration node declares its parameters
 again (a restart: events of new parameters), events are not applied: the client reads
-everything again, until one read completes with no update arriving in the meantime.
+everything again, every ``RETRY_S``, until one read completes with no update arriving in the
+meantime. A read an update interrupted is still one consistent snapshot (the node answers a
+read and sets an update each in one callback of its single-threaded executor), newer than
+the read before it: it is installed meanwhile, so that a node publishing updates faster than
+a read completes (a loaded machine) still gives the controller a geometry, at most
+``RETRY_S`` (plus a read) old.
 
 ::
 
@@ -143,9 +148,11 @@ class GeometryClient:
         self._reading = False
         values = future.result().values if future.result() is not None else []
         missing = any(v.type == ParameterType.PARAMETER_NOT_SET for v in values)
-        if self._interrupted or missing or len(values) != len(self._names):
-            return  # an update came meanwhile, or not everything is declared yet: the timer reads again
-        self._retry.cancel()
+        if missing or len(values) != len(self._names):
+            return  # not everything is declared yet: the timer reads again
+        if not self._interrupted:
+            self._retry.cancel()  # undisturbed: from now on the events keep the values
+        # (else an update came meanwhile: this snapshot is installed, and the timer reads again)
         read = {n: parameter_value_to_python(v) for n, v in zip(self._names, values)}
         self.settings = {n: v for n, v in read.items() if n not in self._published}
         self._values = {n: v for n, v in read.items() if n in self._published}
