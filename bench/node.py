@@ -258,20 +258,22 @@ class SubscriptionPath:
         self.router = MessageRouter(self.calibrator, settings)
         topics = self.router.topics()
         self.decoders = [DECODERS[topics[t]] for t in TOPICS]
-        self.known = KnownLayouts(self.router) if from_bytes else None
+        known = KnownLayouts(self.router) if from_bytes else None
+        self.intakes = [known.intake(t) if known else (lambda _: None, None) for t in TOPICS]  # (read, take)
         self.due = 0
 
     def decode(self, k: int, data: bytes):
         return self.decoders[k](data)
 
     def feed(self, messages) -> None:
-        router, calibrator, known = self.router, self.calibrator, self.known
+        router, calibrator, intakes = self.router, self.calibrator, self.intakes
         for k, _, data in messages:
-            sample = None if known is None else known.sample(TOPICS[k], data)
+            read, take = intakes[k]
+            sample = read(data)
             if sample is None:
                 router.handle(TOPICS[k], self.decode(k, data))
             else:
-                router.take(TOPICS[k], sample)
+                take(*sample)
             if calibrator.events:
                 calibrator.take_events()
             if k == 0 and calibrator.due():
@@ -301,10 +303,11 @@ def adapted(path: SubscriptionPath, msgs) -> list[tuple]:
 
 
 def read_from_bytes(path: SubscriptionPath, msgs) -> int:
-    """The messages read from their bytes (intake/known_layouts); how many were left to the
-    one-message path."""
+    """The messages read from their bytes (intake/known_layouts, each topic's reader as the
+    node binds it); how many were left to the one-message path."""
     known = KnownLayouts(path.router)
-    return sum(known.sample(TOPICS[k], data) is None for k, _, data in msgs)
+    reads = [known.intake(t)[0] for t in TOPICS]
+    return sum(reads[k](data) is None for k, _, data in msgs)
 
 
 def extract(extractor: RestPoseExtractor, samples: list[tuple]) -> None:

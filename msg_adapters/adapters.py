@@ -129,41 +129,55 @@ def imu_tilt(
     acceleration, unless that too is flagged absent (``linear_acceleration_covariance[0] == -1``).
     """
     o, a = msg.orientation, msg.linear_acceleration
-    orientation = (float(o.x), float(o.y), float(o.z), float(o.w))
-    acceleration = (float(a.x), float(a.y), float(a.z))
-    flags = (msg.orientation_covariance[0], msg.linear_acceleration_covariance[0])
-    return tilt_of(_axis(axis), orientation, acceleration, flags, quaternion_tolerance, min_gravity)
+    reading = (
+        float(o.x),
+        float(o.y),
+        float(o.z),
+        float(o.w),
+        msg.orientation_covariance[0],
+        float(a.x),
+        float(a.y),
+        float(a.z),
+        msg.linear_acceleration_covariance[0],
+    )
+    return axis_tilts((_axis(axis),), reading, quaternion_tolerance, min_gravity)[0]
 
 
-def tilt_of(axis, orientation, acceleration, flags, quaternion_tolerance: float, min_gravity: float) -> float:
-    """The tilt (radians) of the unit sensor axis ``axis`` (3 floats) as :func:`imu_tilt`
-    says, from an Imu's orientation (x, y, z, w), linear acceleration (x, y, z; m/s^2), each
-    Python floats, and ``flags``: the first element of their covariances (-1: absent).
-    Scalar arithmetic on purpose: this runs once per message (the one-message path and
-    :mod:`.known_layout` alike)."""
-    ex, ey, ez = axis
-    if flags[0] != -1.0:
-        x, y, z, w = orientation
+def axis_tilts(axes, reading: tuple, quaternion_tolerance: float, min_gravity: float) -> list[float]:
+    """The tilt (radians) of each unit sensor axis of ``axes`` (3 floats each) as
+    :func:`imu_tilt` says, from an Imu's ``reading``: the orientation (x, y, z, w), the first
+    element of its covariance (-1: absent), the linear acceleration (x, y, z; m/s^2) and the
+    first element of its covariance, Python floats in the order of the message's bytes.
+    Scalar arithmetic on purpose, and the checks once for all axes: this runs once per
+    message (the one-message path and :mod:`.known_layout` alike)."""
+    x, y, z, w, orientation_flag, fx, fy, fz, acceleration_flag = reading
+    if orientation_flag != -1.0:
         norm = math.sqrt(x * x + y * y + z * z + w * w)
         if not math.isfinite(norm):
             raise Rejected("non_finite", f"Imu orientation is not finite: {[x, y, z, w]}")
         if abs(norm - 1.0) > quaternion_tolerance:
             raise Rejected("bad_quaternion", f"Imu orientation quaternion has norm {norm:.6g}, expected 1")
         x, y, z, w = x / norm, y / norm, z / norm, w / norm
-        # Bottom row of the rotation matrix: the z components of the sensor axes in the world.
-        up = ex * 2 * (x * z - y * w) + ey * 2 * (y * z + x * w) + ez * (1 - 2 * (x * x + y * y))
-        return math.asin(max(-1.0, min(1.0, up)))
-    if flags[1] == -1.0:
-        raise Rejected("no_tilt_source", "Imu has neither orientation nor linear acceleration (both flagged -1)")
-    fx, fy, fz = acceleration
-    norm = math.sqrt(fx * fx + fy * fy + fz * fz)
-    if not math.isfinite(norm):
-        raise Rejected("non_finite", f"Imu linear acceleration is not finite: {[fx, fy, fz]}")
-    if norm < min_gravity:
-        raise Rejected(
-            "no_gravity", f"Imu linear acceleration {norm:.3g} m/s^2 is too small to give a tilt (free fall or no data)"
-        )
-    return math.asin(max(-1.0, min(1.0, (ex * fx + ey * fy + ez * fz) / norm)))
+        # Bottom row of the rotation matrix: the z components of the sensor axes in the world
+        # (divided by 1 below: exact, so the one loop serves both sources).
+        ux, uy, uz, scale = 2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y), 1.0
+    else:
+        if acceleration_flag == -1.0:
+            raise Rejected("no_tilt_source", "Imu has neither orientation nor linear acceleration (both flagged -1)")
+        norm = math.sqrt(fx * fx + fy * fy + fz * fz)
+        if not math.isfinite(norm):
+            raise Rejected("non_finite", f"Imu linear acceleration is not finite: {[fx, fy, fz]}")
+        if norm < min_gravity:
+            raise Rejected(
+                "no_gravity",
+                f"Imu linear acceleration {norm:.3g} m/s^2 is too small to give a tilt (free fall or no data)",
+            )
+        ux, uy, uz, scale = fx, fy, fz, norm  # the specific force's direction: up
+    tilts = []
+    for ex, ey, ez in axes:  # (a loop and comparisons: a comprehension and min/max cost three times as much)
+        up = (ex * ux + ey * uy + ez * uz) / scale  # finite: the checks above
+        tilts.append(math.asin(-1.0 if up < -1.0 else 1.0 if up > 1.0 else up))
+    return tilts
 
 
 def _finite_vector(values: tuple[float, ...], what: str) -> tuple[float, ...]:

@@ -26,22 +26,18 @@ from .adapters import (
     STANDARD_GRAVITY,
     Rejected,
     _axis,
+    axis_tilts,
     joint_state_efforts,
     joint_state_lengths,
     stamp_seconds,
-    tilt_of,
 )
 from .batch import LITTLE, _joint_state_layout, _u32
 from .cdr import CdrError, decode_imu, decode_joint_state
 
 _STAMP = struct.Struct("<iI")  # sec, nanosec, after the encapsulation header
-
-
-def _stamp(data) -> float | None:
-    """The header stamp (s) as :func:`.adapters.stamp_seconds` computes it, or None if its
-    nanosec is out of range (the one-message path rejects it)."""
-    sec, nanosec = _STAMP.unpack_from(data, 4)
-    return sec + nanosec * 1e-9 if nanosec < 1_000_000_000 else None
+# A stamp's nanosec at or above this the one-message path rejects; below it the stamp (s) is
+# sec + nanosec * 1e-9, as adapters.stamp_seconds computes it.
+NANOSEC_LIMIT = 1_000_000_000
 
 
 class JointStateReader:
@@ -65,17 +61,17 @@ class JointStateReader:
         for piece, start in self._layout:
             if not data.startswith(piece, start):
                 return self._learn(data)
-        stamp = _stamp(data)
+        sec, nanosec = _STAMP.unpack_from(data, 4)
         form, offset, pick = self._positions
         values = pick(form.unpack_from(data, offset))
-        if stamp is None or not all(map(math.isfinite, values)):
+        if nanosec >= NANOSEC_LIMIT or not all(map(math.isfinite, values)):
             return None  # (a Python float's test: as the adapter's, without an array per message)
         efforts = None
         if self._efforts is not None:
             form, offset = self._efforts
             tensions = pick(form.unpack_from(data, offset))
             efforts = np.array(tensions, dtype=float) if all(map(math.isfinite, tensions)) else None
-        return stamp, np.array(values, dtype=float), efforts
+        return sec + nanosec * 1e-9, np.array(values, dtype=float), efforts
 
     def _learn(self, data) -> None:
         """A message of another layout: learnt if the one-message path takes it (the next
@@ -112,8 +108,8 @@ class JointStateReader:
 
 class ImuTiltReader:
     """The tilt (radians) of each sensor axis of ``axes`` from Imu bytes of the learnt
-    layout, as :func:`.adapters.imu_tilt` computes it; :meth:`read` gives (stamp s, [tilt
-    per axis]) or None."""
+    layout, as :func:`.adapters.imu_tilt` computes it (:func:`.adapters.axis_tilts`);
+    :meth:`read` gives (stamp s, [tilt per axis]) or None."""
 
     def __init__(
         self,
@@ -134,13 +130,12 @@ class ImuTiltReader:
         header, frame = self._layout
         if len(data) != self._size or not (data.startswith(header) and data.startswith(frame, 12)):
             return self._learn(data)
-        sec, nanosec, x, y, z, w, o_flag, fx, fy, fz, a_flag = self._read.unpack_from(data, 4)
-        if nanosec >= 1_000_000_000:
+        values = self._read.unpack_from(data, 4)  # sec, nanosec, then the reading axis_tilts takes
+        sec, nanosec = values[0], values[1]
+        if nanosec >= NANOSEC_LIMIT:
             return None  # (the one-message path rejects it)
-        stamp = sec + nanosec * 1e-9  # as adapters.stamp_seconds
-        orientation, acceleration, flags = (x, y, z, w), (fx, fy, fz), (o_flag, a_flag)
         try:
-            return stamp, [tilt_of(axis, orientation, acceleration, flags, *self.limits) for axis in self.axes]
+            return sec + nanosec * 1e-9, axis_tilts(self.axes, values[2:], *self.limits)
         except Rejected:
             return None
 

@@ -5,14 +5,24 @@ lengths, (stamp s, [(stream index, tilt rad)]) for the Imu tilts. None for a mes
 another layout or one to judge, for every message of a topic these readers do not read (other
 adapters, streams riding on the JointState), and the message goes the one-message path
 (decode, :meth:`.router.MessageRouter.handle`), where rejections are counted by reason. The
-samples are the one-message path's to the last bit.
+samples are the one-message path's to the last bit. The node takes each topic's reader and
+the router's step for it bound once (:meth:`KnownLayouts.intake`: no dispatch by topic per
+message, and the tilts go to the calibrator without being paired with their streams first).
 """
 
 from __future__ import annotations
 
+from functools import partial
+from typing import Callable
+
 from msg_adapters.known_layout import ImuTiltReader, JointStateReader
 
 from .router import MessageRouter
+
+
+def _not_read(_data) -> None:
+    """The reader of a topic these readers do not read: every message to the one-message path."""
+    return None
 
 
 class KnownLayouts:
@@ -22,6 +32,22 @@ class KnownLayouts:
         self.length_topic = router.length_topic
         self._lengths = None if router.on_lengths else JointStateReader(router.joints, router.wants_efforts)
         self._tilts = {topic: (indices, ImuTiltReader(axes)) for topic, (indices, axes) in router.tilt_topics().items()}
+        # topic -> (read the bytes into a sample or None, take the sample's parts into the router)
+        self._intakes: dict[str, tuple[Callable, Callable]] = {
+            topic: (reader.read, partial(router.take_values, topic, indices))
+            for topic, (indices, reader) in self._tilts.items()
+        }
+        if self._lengths is not None:
+            self._intakes[self.length_topic] = (self._lengths.read, router.take_lengths)
+
+    def intake(self, topic: str) -> tuple[Callable, Callable | None]:
+        """The node's per-message path of ``topic``, bound once: ``read(data)`` gives the CDR
+        bytes ``data`` read into a tuple, (stamp s, lengths m, tensions N or None) or (stamp s,
+        [tilt rad of each stream on the topic]), or None (as for :meth:`sample`), and
+        ``take(*read)`` feeds it to the router and returns the rest poses it completed
+        (:meth:`.router.MessageRouter.take_lengths`, or ``take_values`` with the topic's
+        stream indices bound). (``_not_read``, None) for a topic these readers do not read."""
+        return self._intakes.get(topic, (_not_read, None))
 
     def sample(self, topic: str, data) -> tuple | None:
         """The sample of the CDR bytes ``data`` of ``topic``, or None (see the module docstring)."""

@@ -12,7 +12,7 @@ lengths were taken but whose swivel angles were not: the angles alone).
 from __future__ import annotations
 
 from collections import Counter
-from typing import Callable
+from typing import Callable, Sequence
 
 import msg_adapters
 import numpy as np
@@ -136,9 +136,17 @@ class MessageRouter:
         """An accepted message's readings of the streams on ``topic``: (stream index, value)."""
         if not readings:
             return []
+        streams, values = zip(*readings)
+        return self.take_values(topic, streams, stamp, values)
+
+    def take_values(self, topic: str, streams: Sequence[int], stamp: float, values: Sequence) -> list[RestPose]:
+        """An accepted message's values on ``topic``, one per stream of ``streams`` (stream
+        indices, in that order; :mod:`.known_layouts` binds them per topic), stamp in s."""
         self.accepted[topic] += 1
+        if len(streams) == 1:  # (one stream a topic, the usual case: no list to gather into)
+            return self.calibrator.add_sample(streams[0], stamp, values[0])
         done: list[RestPose] = []
-        for k, value in readings:
+        for k, value in zip(streams, values):
             done += self.calibrator.add_sample(k, stamp, value)
         return done
 

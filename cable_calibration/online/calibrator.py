@@ -74,6 +74,7 @@ class Calibrator:
         self.change_notice = ""  # a change found or resolved, until the next accepted update after it (a WARN)
         self._last_run: float | None = None
         self._new_poses = 0
+        self._ready: bool | None = None  # _window_ready's answer, None: to be asked again (see there)
         self._noise_factors = self._no_factors()  # the current geometry's fit's noise factors, one per noise group
         self._rates = RateEstimate.none(self.nominal.n_cables)  # the creep the current geometry follows
         self.state = self.nominal_state()
@@ -105,15 +106,16 @@ class Calibrator:
     def add_lengths(self, stamp: float, lengths: np.ndarray, efforts: np.ndarray | None = None) -> list[RestPose]:
         """A cable-length sample (and the cables' measured tensions, newtons, if any); returns
         the rest poses it completed (already offered to the window)."""
-        done = self.extractor.add_lengths(stamp, lengths, efforts)
+        extractor = self.extractor
+        done = extractor.add_lengths(stamp, lengths, efforts)
         # Stamp time is the extractor's: a lone wild stamp (a driver's clock glitch) is held
         # back and dropped there, and moves neither the schedule nor the window's ages.
-        taken = self.extractor.stamp
+        taken = extractor.stamp
         if taken is not None:
             if self.now is not None and taken < self.now:
                 self._last_run = None  # time went backwards: restart the schedule from here
             self.now = taken
-        return self._take(done)
+        return self._take(done) if done else done
 
     def add_quiet_lengths(self, stamps: np.ndarray, lengths: np.ndarray, efforts: np.ndarray | None = None) -> int:
         """Cable-length samples (stamps (N,) s, lengths (N, m) m, tensions (N, m) N or None)
@@ -152,7 +154,8 @@ class Calibrator:
     def add_sample(self, stream: int, stamp: float, value) -> list[RestPose]:
         """A sample of the sensors' stream ``stream`` (:attr:`~..model.sensors.SensorSet.streams`:
         e.g. an inclinometer's tilt, radians); returns the rest poses it completed."""
-        return self._take(self.extractor.add_sample(stream, stamp, value))
+        done = self.extractor.add_sample(stream, stamp, value)
+        return self._take(done) if done else done
 
     def flush(self) -> list[RestPose]:
         """End of data: finish the dwells still open."""
@@ -183,6 +186,7 @@ class Calibrator:
     def _offer(self, pose: RestPose) -> None:
         """A new rest pose: solved at the geometry of its stamp (:mod:`.pose_entry`), tested for
         a change, offered to the window."""
+        self._ready = None
         stamp = 0.5 * (pose.start + pose.end)
         geometry = self.geometry_at(stamp)
         free = self.convention.free(geometry.layout)
@@ -207,6 +211,7 @@ class Calibrator:
     def _on_change(self, change: Change) -> None:
         """A change found: the poses before it leave the window (archived), identification
         restarts on the poses since, and everyone hears of it (:func:`.recovery.begin`)."""
+        self._ready = None
         self.recovery, event = recovery.begin(change, self.window, self.state.geometry, self.state.std)
         self.generation += 1  # a job still running was fitted across the change: stale
         self._new_poses = len(self.window)
@@ -225,6 +230,7 @@ class Calibrator:
 
     def _after_rejection(self, outcome: Outcome, current: bool) -> None:
         """What a rejected outcome says of the recovery in course (:func:`.recovery.after_rejection`)."""
+        self._ready = None
         full = len(self.window) >= self.window.size
         turn = recovery.after_rejection(self.recovery, outcome, current, full)
         if turn is Turn.BEGAN_LATER:
@@ -271,15 +277,25 @@ class Calibrator:
 
     def due(self, ignore_period: bool = False) -> bool:
         """Is an identification due at the current stamp time? (``ignore_period``: due as soon
-        as the window holds enough poses and new ones came, as at the end of a replay.)"""
-        if self.now is None or not self._window_ready():
+        as the window holds enough poses and new ones came, as at the end of a replay.) Asked
+        at every cable length: O(1), the window's readiness kept until something changes it."""
+        ready = self._ready
+        if ready is None:
+            ready = self._window_ready()
+        if not ready or self.now is None:
             return False
         return ignore_period or self._last_run is None or self.now - self._last_run >= self.period
 
     def _window_ready(self) -> bool:
         """Enough poses, new ones since the last identification, and enough to validate: what
-        :meth:`due` and :meth:`_due_within` ask before the period."""
-        return len(self.window) >= self.poses_needed() and self._new_poses > 0 and not self._too_few_to_validate()
+        :meth:`due` and :meth:`_due_within` ask before the period. Kept in ``_ready`` until a
+        method that may change the answer (the window, the poses since the last
+        identification, the recovery, the state's status) clears it."""
+        if self._ready is None:
+            self._ready = (
+                len(self.window) >= self.poses_needed() and self._new_poses > 0 and not self._too_few_to_validate()
+            )
+        return self._ready
 
     def waiting_for(self) -> str:
         """Why no identification is due, in words (for diagnostics)."""
@@ -299,6 +315,7 @@ class Calibrator:
         """Snapshot the window for an identification (None if the window is too small)."""
         if len(self.window) < max(2, self.poses_needed() // 2):
             return None
+        self._ready = None
         self._last_run = self.now
         self._new_poses = 0
         entries = self.window.entries
@@ -378,6 +395,7 @@ class Calibrator:
     def install(self, outcome: Outcome) -> None:
         """Make an accepted, current outcome the geometry in use."""
         job = outcome.job
+        self._ready = None
         self.state = self.state_of(outcome)
         # The poses the fit used count as fitted; the held-out ones stay unseen, to validate
         # the next estimate. Members that took part take its poses and factors (members that
@@ -423,6 +441,7 @@ class Calibrator:
 
     def reset(self) -> None:
         """Back to the nominal geometry, window cleared."""
+        self._ready = None
         self.generation += 1
         self.window.clear()
         self.state = self.nominal_state()
@@ -438,6 +457,7 @@ class Calibrator:
     def restore(self, state: CalibrationState, window_poses: list[RestPose], recovery: Recovery | None = None) -> None:
         """Install a saved state and window (the node's restart), and the change it was
         recovering from, if any (the window then holds the poses since the change)."""
+        self._ready = None
         self.generation += 1
         self.window.clear()
         self.detector.disarm()

@@ -10,6 +10,7 @@ few per stream, bounded); they are then passed on in their order, so stamp order
 
 from __future__ import annotations
 
+import math
 from collections import deque
 
 import numpy as np
@@ -42,7 +43,8 @@ class StampGate:
         self.last: float | None = None  # the last stamp passed on
         self.branches: list[list[tuple]] = []  # held (stamp, payload), each branch in order
         self._steps: deque = deque(maxlen=STEP_HISTORY)
-        self._arrival: float | None = None
+        # The last stamp pushed: +inf before any (no stamp comes after it: no step to record).
+        self._arrival = math.inf
 
     def _reach(self) -> float:
         if not self._steps:
@@ -53,13 +55,18 @@ class StampGate:
         """A sample: None if it passes on at once, alone (the usual case); else the samples
         to pass on now (stamp, payload) in order, how many held samples turned out stamp
         outliers, and whether this one duplicates a stamp."""
-        arrival, last = self._arrival, self.last
-        if arrival is not None and stamp > arrival:
+        arrival, self._arrival = self._arrival, stamp
+        if stamp > arrival:
             self._steps.append(stamp - arrival)
-        self._arrival = stamp
-        if not self.branches and last is not None and 0.0 < stamp - last <= self.max_gap:
+        last = self.last
+        if last is not None and not self.branches and 0.0 < stamp - last <= self.max_gap:
             self.last = stamp
             return None
+        return self._held(stamp, payload, last)
+
+    def _held(self, stamp: float, payload, last: float | None) -> tuple[list[tuple], int, bool]:
+        """:meth:`push` of a sample that does not pass on at once, alone (``last``: the last
+        stamp passed on)."""
         if stamp == last or any(b[-1][0] == stamp for b in self.branches):
             return [], 0, True
         if last is not None and 0.0 < stamp - last <= self.max_gap:
@@ -98,7 +105,7 @@ class StampGate:
         """``stamps`` (s), all of which :meth:`passing` passes: the gate as if each had been pushed."""
         steps = (stamps[1:] - stamps[:-1]).tolist()  # np.diff's steps, without its overhead
         first = float(stamps[0])
-        if self._arrival is not None and first > self._arrival:
+        if first > self._arrival:
             steps.insert(0, first - self._arrival)
         self._steps.extend(steps[-STEP_HISTORY:])
         self._arrival = self.last = float(stamps[-1])

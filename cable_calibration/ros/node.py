@@ -105,7 +105,6 @@ class CalibrationNode(LifecycleNode):
         self.settings: Settings | None = None
         self.calibrator: Calibrator | None = None
         self.router: MessageRouter | None = None
-        self._known_layouts: KnownLayouts | None = None  # the sensor messages read from their bytes (at activate)
         self.candidates: CandidateHolder | None = None
         self.store: StateStore | None = None
         self.quiet: QuietFlush | None = None
@@ -223,11 +222,12 @@ class CalibrationNode(LifecycleNode):
             durability=qos_profile_sensor_data.durability,
             history=qos_profile_sensor_data.history,
         )
-        self._known_layouts = KnownLayouts(self.router)
+        known = KnownLayouts(self.router)  # the sensor messages read from their bytes
         for topic, type_name in self.router.topics().items():
             msg_type = message_class(type_name)
             decode = DECODERS[type_name]
-            on_raw = partial(self._on_raw, topic, decode)  # called with the message's bytes
+            # called with the message's bytes; the topic's reader and router step bound once
+            on_raw = partial(self._on_raw, topic, decode, *known.intake(topic))
             self._sensor_subscriptions.append(self.create_subscription(msg_type, topic, on_raw, qos, raw=True))
         self.active = True
         self.get_logger().info(f"active: listening on {', '.join(self.router.topics())}")
@@ -332,12 +332,14 @@ class CalibrationNode(LifecycleNode):
         self._markers.publish(markers)
 
     # --- data ----------------------------------------------------------------------------
-    def _on_raw(self, topic: str, decode, data: bytes) -> None:
+    def _on_raw(self, topic: str, decode, read: Callable, take: Callable | None, data: bytes) -> None:
+        """A message's bytes: ``read`` (:meth:`KnownLayouts.intake`) reads the stream's usual
+        layout and ``take`` routes what it read; any other message is decoded and handled."""
         if not self.active:  # taken before deactivate destroyed the subscription
             return
-        sample = self._known_layouts.sample(topic, data)  # the stream's usual layout: read from the bytes
+        sample = read(data)
         if sample is not None:
-            self._on_message(topic, sample, self.router.take)
+            self._on_message(topic, take, *sample)
             return
         try:
             msg = decode(data)
@@ -345,14 +347,15 @@ class CalibrationNode(LifecycleNode):
             self.received[topic] += 1
             self.router.reject(topic, "decode_error")
             return
-        self._on_message(topic, msg, self.router.handle)
+        self._on_message(topic, self.router.handle, topic, msg)
 
-    def _on_message(self, topic: str, msg, route: Callable) -> None:
-        """A message (decoded, or its sample) into the router by ``route`` (``handle``, ``take``)."""
+    def _on_message(self, topic: str, route: Callable, *args) -> None:
+        """A message into the router: ``route(*args)`` (``handle`` of the decoded message, or
+        the topic's ``take`` of what was read from its bytes) returns the rest poses it completed."""
         self.received[topic] += 1
         self._last_arrival[topic] = time.monotonic()
         try:
-            done = route(topic, msg)
+            done = route(*args)
         except Exception as err:  # bad input must never stop the node
             self.router.reject(topic, "internal_error")
             self.get_logger().error(
