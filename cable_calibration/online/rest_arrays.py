@@ -57,7 +57,7 @@ class ArrayIntake:
             self._take_move(times, rows, forces)
         else:
             run = self._run
-            self._sum = np.add.accumulate(np.vstack([self._sum, lengths]))[-1]
+            self._sum = np.add.accumulate(np.vstack([self._sum, lengths]))[-1].tolist()
             run.stamps += times
             run.lengths += rows
             run.efforts += forces
@@ -69,18 +69,26 @@ class ArrayIntake:
         return 0.5 * self.settings.min_duration
 
     def _off_mean(self, lengths: np.ndarray) -> bool:
-        """Is the sample ``lengths`` (m,) off the open run's mean (as :meth:`_take_lengths` finds)?
-        On plain floats, one sample at a time: for the m values of one message, numpy's calls
-        cost twice the arithmetic. The same numbers as numpy's (IEEE division and subtraction),
-        and the same answer: a NaN anywhere is in tolerance, as ``max`` of an array with a NaN
-        compares False."""
-        count, tolerance, off = len(self._run.lengths), self.settings.length_tolerance, False
-        for length, total in zip(lengths.tolist(), self._sum.tolist()):
+        """Is the sample ``lengths`` (m,) off the open run's mean (as :meth:`_take_lengths` finds)?"""
+        return self._summed_near(lengths) is None
+
+    def _summed_near(self, lengths: np.ndarray) -> list[float] | None:
+        """The open run's running sums (m,) with the sample ``lengths`` (m,) added, if it is
+        within ``length_tolerance`` of the run's mean; None if it is off the mean. On plain
+        floats, one sample at a time: for the m values of one message, numpy's calls cost twice
+        the arithmetic, and the test and the sum share one pass. The same numbers as numpy's
+        (IEEE division, subtraction, addition), and the same answer: a NaN anywhere is in
+        tolerance, as ``max`` of an array with a NaN compares False."""
+        count, tolerance, off, nan = len(self._run.lengths), self.settings.length_tolerance, False, False
+        sums = []
+        for length, total in zip(lengths.tolist(), self._sum):
             difference = abs(length - total / count)
-            if difference != difference:  # NaN
-                return False
-            off = off or difference > tolerance
-        return off
+            if difference > tolerance:
+                off = True
+            elif difference != difference:  # NaN
+                nan = True
+            sums.append(total + length)
+        return None if off and not nan else sums
 
     def _first_off_mean(self, lengths: np.ndarray) -> int:
         """The index of the first of ``lengths`` (n, m) off the open run's mean as each would
@@ -109,7 +117,7 @@ class ArrayIntake:
         if self.settings.max_samples < SUSPECTS_FOR_MOTION:
             return 0
         run = self._run
-        before = (self._sum / len(run.lengths), run.start, run.end)  # the run the next group meets
+        before = (np.divide(self._sum, len(run.lengths)), run.start, run.end)  # the run the next group meets
         start, size = 0, FIRST_BLOCK
         while start < len(stamps):
             stop = min(len(stamps), start + size)

@@ -30,6 +30,7 @@ from bisect import bisect_left, bisect_right
 from collections import Counter, deque
 from dataclasses import dataclass, field
 from itertools import islice
+from operator import add
 
 import numpy as np
 
@@ -169,7 +170,7 @@ class RestPoseExtractor(ArrayIntake):
         k = len(self.streams)
         self.counts: Counter = Counter()
         self._run: _Dwell | None = None
-        self._sum = np.zeros(self.n_cables)
+        self._sum = [0.0] * self.n_cables  # the open run's running sum of each cable's lengths (m), floats
         self._last_length: float | None = None
         self._last_sample: list[float | None] = [None] * k
         # (epoch, stamp, values) per stream, in (epoch, stamp) order (a stream's stamps rise within an epoch)
@@ -225,8 +226,6 @@ class RestPoseExtractor(ArrayIntake):
         return passed
 
     def _take_lengths(self, stamp: float, payload) -> list[RestPose]:
-        lengths = payload[0]
-        s = self.settings
         done: list[RestPose] = []
         last = self._last_length
         if last is not None and stamp <= last:
@@ -240,11 +239,12 @@ class RestPoseExtractor(ArrayIntake):
             self._length_epoch += 1
             self._epoch_start = stamp
             self._suspects = []
-        elif last is not None and stamp - last > s.max_gap and self._run is not None:
+        elif last is not None and stamp - last > self.settings.max_gap and self._run is not None:
             done += self._close_run()
         self._last_length = stamp
         run = self._run
-        if run is not None and self._off_mean(lengths):
+        summed = None if run is None else self._summed_near(payload[0])  # the run's sums with it, if near
+        if run is not None and summed is None:
             # Off the run's mean: a spike, or motion. Motion shows in consecutive samples;
             # an isolated spike is dropped and the run goes on.
             self._suspects.append((stamp, payload))
@@ -258,12 +258,15 @@ class RestPoseExtractor(ArrayIntake):
             if self._suspects:
                 self.counts["sample_outlier"] += len(self._suspects)
                 self._suspects = []
-            self._append(stamp, payload)
+            self._append(stamp, payload, summed)
         if self._pending:
             done += self._finish_ready(stamp)
         return done
 
-    def _append(self, stamp: float, payload) -> None:
+    def _append(self, stamp: float, payload, summed: list[float] | None = None) -> None:
+        """The sample (stamp s, (lengths (m,) m, tensions or None)) into the open run (a new one
+        if none); ``summed``: the run's sums with it added, where the caller has them
+        (:meth:`~.rest_arrays.ArrayIntake._summed_near`)."""
         lengths, efforts = payload
         run = self._run if self._run is not None else self._start_run(stamp)
         run.end = stamp
@@ -271,12 +274,12 @@ class RestPoseExtractor(ArrayIntake):
             run.stamps.append(stamp)
             run.lengths.append(lengths)
             run.efforts.append(efforts)
-            self._sum += lengths
+            self._sum = summed if summed is not None else list(map(add, self._sum, lengths.tolist()))
 
     def _start_run(self, stamp: float) -> _Dwell:
         """A new run of cable-length samples from ``stamp`` (s), empty."""
         self._run = _Dwell(start=stamp, end=stamp, epoch=self._length_epoch)
-        self._sum = np.zeros(self.n_cables)
+        self._sum = [0.0] * self.n_cables
         return self._run
 
     def _take_sample(self, stream: int, stamp: float, value) -> list[RestPose]:
