@@ -157,10 +157,16 @@ def axis_tilts(axes, reading: tuple, quaternion_tolerance: float, min_gravity: f
             raise Rejected("non_finite", f"Imu orientation is not finite: {[x, y, z, w]}")
         if abs(norm - 1.0) > quaternion_tolerance:
             raise Rejected("bad_quaternion", f"Imu orientation quaternion has norm {norm:.6g}, expected 1")
-        x, y, z, w = x / norm, y / norm, z / norm, w / norm
+        x = x / norm  # (one statement each: no tuple built and taken apart)
+        y = y / norm
+        z = z / norm
+        w = w / norm
         # Bottom row of the rotation matrix: the z components of the sensor axes in the world
         # (divided by 1 below: exact, so the one loop serves both sources).
-        ux, uy, uz, scale = 2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y), 1.0
+        ux = 2 * (x * z - y * w)
+        uy = 2 * (y * z + x * w)
+        uz = 1 - 2 * (x * x + y * y)
+        scale = 1.0
     else:
         if acceleration_flag == -1.0:
             raise Rejected("no_tilt_source", "Imu has neither orientation nor linear acceleration (both flagged -1)")
@@ -172,7 +178,8 @@ def axis_tilts(axes, reading: tuple, quaternion_tolerance: float, min_gravity: f
                 "no_gravity",
                 f"Imu linear acceleration {norm:.3g} m/s^2 is too small to give a tilt (free fall or no data)",
             )
-        ux, uy, uz, scale = fx, fy, fz, norm  # the specific force's direction: up
+        ux, uy, uz = fx, fy, fz  # the specific force's direction: up
+        scale = norm
     tilts = []
     for ex, ey, ez in axes:  # (a loop and comparisons: a comprehension and min/max cost three times as much)
         up = (ex * ux + ey * uy + ez * uz) / scale  # finite: the checks above

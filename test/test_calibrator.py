@@ -111,6 +111,52 @@ def test_identification_is_due_period_seconds_of_stamp_time_after_the_last(dwell
     assert cal.now == last + PERIOD and cal.due()
 
 
+def test_the_schedule_kept_between_changes_answers_as_asked_afresh(dwells):
+    """due() keeps the window's readiness until a method changes it (O(1) at each cable
+    length): after every sample and every step of the loop it answers as a calibrator that
+    asks everything again."""
+    cal = _calibrator()
+
+    def afresh(c):
+        other = copy.copy(c)  # the same window and state, nothing kept
+        other._ready = None
+        return other.due(), other.due(ignore_period=True)
+
+    def check():
+        assert (cal.due(), cal.due(ignore_period=True)) == afresh(cal)
+
+    class Checked:
+        def add_lengths(self, *args):
+            done = cal.add_lengths(*args)
+            check()
+            return done
+
+        def add_sample(self, *args):
+            done = cal.add_sample(*args)
+            check()
+            return done
+
+    check()
+    _feed(Checked(), dwells, range(30))
+    cal.flush()
+    check()
+    assert cal.due() and cal.identify_now().accepted  # (as _calibrated)
+    check()
+    _feed(Checked(), dwells, range(30, 38), t0=cal.now + 2.0)
+    job = cal.prepare()
+    check()
+    cal.apply(run_job(job))
+    check()
+    state, window = cal.state, [e.pose for e in cal.window.entries]
+    cal.reset()
+    check()
+    _feed(Checked(), dwells, range(38, 44), t0=cal.now + 2.0)
+    cal.restore(state, window)
+    check()
+    _feed(Checked(), dwells, range(44, 52), t0=cal.now + 2.0)
+    assert cal.due(ignore_period=True)
+
+
 def test_time_going_backwards_restarts_the_schedule(dwells, calibrated):
     cal = calibrated
     assert cal.now > T0 + 29 * EVERY

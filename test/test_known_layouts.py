@@ -11,6 +11,7 @@ from test_batch_decode import _one_message, _router, _same, damaged_joint_states
 
 from cable_calibration.intake.known_layouts import KnownLayouts
 from cable_calibration.io.bag_reader import read_batches
+from msg_adapters.cdr import DECODERS
 from msg_adapters.cdr_encode import imus_cdr, joint_states_cdr
 from msg_adapters.known_layout import ImuTiltReader, JointStateReader
 
@@ -32,6 +33,29 @@ def test_the_bundled_bags_read_one_by_one_from_the_bytes_as_decoded(robot):
                 read += 1
                 assert _same(sample, _one_message(router, topic, data))
     assert read >= n - 10  # all but each stream's first messages (its layout learnt from them)
+
+
+@pytest.mark.parametrize("robot", ["paper", "eight_cable"])
+def test_the_nodes_per_topic_path_takes_the_bundled_bags_as_the_one_message_path(robot):
+    """Each topic's reader and router step as the node binds them (KnownLayouts.intake): the
+    same rest poses, counts and stamp time as every message decoded and handled."""
+    bound, handled = _router(robot), _router(robot)
+    intakes = {topic: KnownLayouts(bound).intake(topic) for topic in bound.topics()}
+    topics = handled.topics()
+    got, want = [], []
+    for batch in read_batches(ROOT / "bags" / f"{robot}_robot", topics):
+        for topic, _, data in batch:
+            data = bytes(data)
+            read, take = intakes[topic]
+            sample = read(data)
+            got += bound.handle(topic, DECODERS[topics[topic]](data)) if sample is None else take(*sample)
+            want += handled.handle(topic, DECODERS[topics[topic]](data))
+    assert len(want) > 5 and [p.key for p in got] == [p.key for p in want]
+    for a, b in zip(got, want):
+        assert a.values.tobytes() == b.values.tobytes() and a.sigmas.tobytes() == b.sigmas.tobytes()
+    assert bound.accepted == handled.accepted and bound.rejected == handled.rejected
+    a, b = bound.calibrator, handled.calibrator
+    assert a.extractor.summary() == b.extractor.summary() and a.now == b.now and a.due() == b.due()
 
 
 def _lengths_of(reader, datas):
