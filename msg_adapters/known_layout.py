@@ -119,7 +119,7 @@ class ImuTiltReader:
         min_gravity: float = 0.1 * STANDARD_GRAVITY,
     ):
         self.axes = [_axis(a) for a in axes]
-        self.limits = (quaternion_tolerance, min_gravity)
+        self.quaternion_tolerance, self.min_gravity = quaternion_tolerance, min_gravity
         self._size = -1
         self._layout = (b"", b"")  # the encapsulation header; the frame id and the padding after it (from byte 12)
         self._read = _STAMP  # the stamp, the orientation and its covariance's first, the same of the acceleration
@@ -135,7 +135,7 @@ class ImuTiltReader:
         if nanosec >= NANOSEC_LIMIT:
             return None  # (the one-message path rejects it)
         try:
-            return sec + nanosec * 1e-9, axis_tilts(self.axes, values[2:], *self.limits)
+            return sec + nanosec * 1e-9, axis_tilts(self.axes, values[2:], self.quaternion_tolerance, self.min_gravity)
         except Rejected:
             return None
 
