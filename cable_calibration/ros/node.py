@@ -364,11 +364,11 @@ class CalibrationNode(LifecycleNode):
             return
         if self.calibrator.events:
             self.announce_events()
-        stretch = self.calibrator.stretch
-        if done and stretch.warning and not self._stretch_warned:  # once: elastic cables without tensions
-            self._stretch_warned = True
-            self.get_logger().warning(stretch.warning)
         if done:
+            stretch = self.calibrator.stretch
+            if stretch.warning and not self._stretch_warned:  # once: elastic cables without tensions
+                self._stretch_warned = True
+                self.get_logger().warning(stretch.warning)
             self.guidance.refresh()
         if topic == self.router.length_topic:
             self.identifications.start_if_due()
