@@ -14,7 +14,7 @@ from cable_calibration.io.bag_reader import read_batches
 from cable_calibration.io.settings import Settings
 from cable_calibration.online import rest_poses
 from cable_calibration.online.calibrator import Calibrator
-from cable_calibration.online.dwell_average import apparent_counts, column_median, robust_mean
+from cable_calibration.online.dwell_average import apparent_counts, column_median, robust_average, robust_mean
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -51,7 +51,7 @@ def _assert_same(values, noise, threshold, resolution=0.0):
 
 
 def _dwell_inputs(robot: str, monkeypatch) -> list[tuple]:
-    """Every robust_mean call the extractor makes on the bundled recording of ``robot``."""
+    """Every robust average the extractor takes (robust_average) on the bundled recording of ``robot``."""
     settings = Settings.from_file(ROOT / "config" / f"{robot}_robot.yaml")
     router = MessageRouter(Calibrator(settings.calibrator_config()), settings)
     cal, decoder = router.calibrator, BatchDecoder(router)
@@ -59,9 +59,9 @@ def _dwell_inputs(robot: str, monkeypatch) -> list[tuple]:
 
     def recorded(values, *args):
         calls.append((np.array(values), *args))
-        return robust_mean(values, *args)
+        return robust_average(values, *args)
 
-    monkeypatch.setattr(rest_poses, "robust_mean", recorded)
+    monkeypatch.setattr(rest_poses, "robust_average", recorded)
     extractor = rest_poses.RestPoseExtractor(cal.config.rest, cal.sensors)
     for batch in read_batches(ROOT / "bags" / f"{robot}_robot", router.topics()):
         for (topic, _, _), sample in zip(batch, decoder.samples(batch)):

@@ -20,14 +20,22 @@ def apparent_counts(values: np.ndarray) -> np.ndarray:
     """Per column of ``values`` (n, k): the smallest spacing between its distinct values when
     they are few (counted readings), else 0. (NaNs count as one distinct value and make the
     spacing NaN, as :func:`numpy.unique` and :func:`numpy.diff` of the distinct values would.)"""
-    ordered = np.sort(values, axis=0)  # NaNs last
-    steps = np.diff(ordered, axis=0)
+    return _apparent_counts_of_sorted(np.sort(values, axis=0))
+
+
+def _apparent_counts_of_sorted(ordered: np.ndarray) -> np.ndarray:
+    """:func:`apparent_counts` of values (n, k) already sorted per column (NaNs last)."""
+    steps = ordered[1:] - ordered[:-1]
     rises = steps > 0.0  # between distinct neighbours (a step to a NaN is none)
+    rising = np.add.reduce(rises, axis=0)
+    few = QUANTIZED_SHARE * len(ordered)
+    if rising.size and 1 + rising.min() > few:  # every column has more distinct values than few: none counted
+        return np.zeros(ordered.shape[1:])  # the usual case (readings not counted): no spacing to find
     has_nan = np.isnan(ordered[-1])
-    distinct = 1 + rises.sum(axis=0) + (has_nan & ~np.isnan(ordered[0]))
-    counted = (distinct > 1) & (distinct <= QUANTIZED_SHARE * len(values))
+    distinct = 1 + rising + (has_nan & ~np.isnan(ordered[0]))
+    counted = (distinct > 1) & (distinct <= few)
     if not counted.any():
-        return np.zeros(values.shape[1:])  # the usual case (readings not counted): no spacing to find
+        return np.zeros(ordered.shape[1:])
     spacing = np.where(has_nan, np.nan, np.min(np.where(rises, steps, np.inf), axis=0, initial=np.inf))
     return np.where(counted, spacing, 0.0)
 
@@ -37,29 +45,50 @@ def column_median(values: np.ndarray) -> np.ndarray:
     ``values`` is (n, k) or (n,) with n > 0: the middle one, or the mean of the middle two, of each
     column partitioned; NaN where a column has one."""
     n = len(values)
-    if values.ndim == 1 and n:
-        return column_median(values[:, None])[0]
-    if values.ndim != 2 or n == 0:
+    if values.ndim > 2 or n == 0:
         return np.median(values, axis=0)
     middle = [n // 2 - 1, n // 2] if n % 2 == 0 else [n // 2]
-    part = np.partition(values, middle + [n - 1], axis=0)  # the last: each column's NaN, if any
-    median = part[middle[0]] if n % 2 else (part[middle[0]] + part[middle[1]]) / 2.0
-    return np.where(np.isnan(part[-1]), np.nan, median)
+    return _middle(np.partition(values, middle + [n - 1], axis=0), middle)  # the last: each column's NaN, if any
 
 
-def robust_mean(values: np.ndarray, noise: float, threshold: float, resolution: float = 0.0):
-    """Mean, spread, kept count, MAD and kept mask of ``values`` (n, k) per column after
-    dropping samples more than ``threshold`` robust deviations from the median (see the module
+def _middle(part: np.ndarray, middle: list[int]) -> np.ndarray:
+    """The median of each column of ``part`` (n, k) or (n,), partitioned at the ``middle``
+    rows and at the last (or sorted): NaN where the last is."""
+    median = part[middle[0]] if len(middle) == 1 else (part[middle[0]] + part[middle[1]]) / 2.0
+    median = np.where(np.isnan(part[-1]), np.nan, median)
+    return median if part.ndim > 1 else median[()]  # (a scalar for (n,), as np.median gives)
+
+
+def robust_average(values: np.ndarray, noise: float, threshold: float, resolution: float = 0.0):
+    """Mean, kept count, MAD and kept mask of ``values`` (n, k) per column after dropping
+    samples more than ``threshold`` robust deviations from the median (see the module
     docstring for the scale's floors: half the ``noise``, one count of ``resolution``, the
     apparent count where none is configured). Units of the values."""
-    median = column_median(values)
+    n = len(values)
+    counts_apparent = resolution <= 0.0 and values.ndim == 2 and n > 0
+    if counts_apparent:  # one sort gives the median and the apparent counts
+        ordered = np.sort(values, axis=0)
+        median = _middle(ordered, [n // 2 - 1, n // 2] if n % 2 == 0 else [n // 2])
+    else:
+        median = column_median(values)
     deviation = np.abs(values - median)
     mad = MAD_TO_SD * column_median(deviation)
     scale = np.maximum(mad, max(0.5 * noise, resolution))
-    if resolution <= 0.0 and values.ndim == 2:
-        scale = np.maximum(scale, apparent_counts(values))
+    if counts_apparent:
+        scale = np.maximum(scale, _apparent_counts_of_sorted(ordered))
     keep = deviation <= threshold * scale
-    count = keep.sum(axis=0)
-    mean = np.where(count > 0, np.sum(np.where(keep, values, 0.0), axis=0) / np.maximum(count, 1), median)
+    count = np.add.reduce(keep, axis=0)
+    total = np.add.reduce(np.where(keep, values, 0.0), axis=0)
+    if n and count.min() > 0:
+        mean = total / count
+    else:  # a column with none kept keeps its median
+        mean = np.where(count > 0, total / np.maximum(count, 1), median)
+    return mean, count, mad, keep
+
+
+def robust_mean(values: np.ndarray, noise: float, threshold: float, resolution: float = 0.0):
+    """:func:`robust_average`'s mean with the kept samples' spread (their standard deviation,
+    ``n - 1`` degrees of freedom), then its kept count, MAD and kept mask."""
+    mean, count, mad, keep = robust_average(values, noise, threshold, resolution)
     var = np.sum(np.where(keep, (values - mean) ** 2, 0.0), axis=0) / np.maximum(count - 1, 1)
     return mean, np.sqrt(var), count, mad, keep

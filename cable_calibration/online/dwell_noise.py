@@ -72,13 +72,17 @@ class _LagMoments:
     all but the last sample and of all but the first add to ``2 n v - c_1 - c_n``).
 
     For the dwell sizes ``n`` (S,), what does not depend on ``phi`` computed once: a root
-    search asks at many values of ``phi`` (the same operations as from scratch, so the same
-    numbers). The values at the ends of the root's bracket, 0 and ``PHI_MAX``, are kept: every
-    search over these sizes asks there first."""
+    search asks at many values of ``phi``. There are few sizes (a handful of dwell lengths),
+    so past ``phi ** n`` the arithmetic runs on plain floats, size by size: numpy's calls cost
+    more than the few operations they would do. The same operations, in the same order, as the
+    arrays' (IEEE products, quotients and differences), so the same numbers. The values at the
+    ends of the root's bracket, 0 and ``PHI_MAX``, are kept: every search over these sizes
+    asks there first."""
 
     def __init__(self, n: np.ndarray):
         self.n = np.asarray(n, dtype=float)
-        self.n2, self.below, self.above, self.inverse = self.n**2, self.n - 1, self.n + 1, 1.0 / self.n
+        # per size: n, n^2, n - 1, n + 1
+        self._sizes = list(zip(*(x.tolist() for x in (self.n, self.n**2, self.n - 1, self.n + 1))))
         self._ends: dict[float, tuple[np.ndarray, np.ndarray]] = {}  # phi -> (A, B) at 0 and PHI_MAX
 
     def at(self, phi: float) -> tuple[np.ndarray, np.ndarray]:
@@ -86,10 +90,16 @@ class _LagMoments:
         kept = self._ends.get(phi)
         if kept is not None:
             return kept
-        n = self.n
-        v = _ar1_sum(phi, n) / self.n2
-        c = self.inverse if phi == 0.0 else (1 - phi**n) / ((1 - phi) * n)
-        moments = n - n * v, self.below * phi - self.above * v + 2 * c
+        rise, fall, twice = 1 + phi, 1 - phi, 2 * phi
+        fall2 = fall**2
+        a, b = [], []
+        for (n, n2, below, above), power in zip(self._sizes, (phi**self.n).tolist()):
+            left = 1 - power
+            v = (n * rise / fall - twice * left / fall2) / n2  # T / n^2 (_ar1_sum: T = n at phi 0)
+            c = left / (fall * n)
+            a.append(n - n * v)
+            b.append(below * phi - above * v + 2 * c)
+        moments = np.array(a), np.array(b)
         if phi in (0.0, PHI_MAX):
             self._ends[phi] = moments
         return moments
@@ -133,16 +143,21 @@ class NoisePool:
             self._moments = _LagMoments(np.fromiter(self._sizes, dtype=float))
         moments = self._moments
         weights = np.array(list(self._sizes.values()))  # (dwells, pair shares) per size
+        dwells, shares = weights[:, 0], weights[:, 1]
 
         def gap(phi: float) -> float:
             a, b = moments.at(phi)
-            return float(weights[:, 1] @ b) / float(weights[:, 0] @ a) - ratio
+            return float(shares @ b) / float(dwells @ a) - ratio
 
-        if gap(0.0) >= 0.0:
+        at_zero = gap(0.0)
+        if at_zero >= 0.0:
             return 0.0
-        if gap(PHI_MAX) <= 0.0:
+        at_most = gap(PHI_MAX)
+        if at_most <= 0.0:
             return PHI_MAX
-        return float(brentq(gap, 0.0, PHI_MAX, xtol=1e-7))
+        # (the search asks at the bracket's ends first: their values are known)
+        ends = {0.0: at_zero, PHI_MAX: at_most}
+        return float(brentq(lambda phi: ends[phi] if phi in ends else gap(phi), 0.0, PHI_MAX, xtol=1e-7))
 
     def variance(self) -> float | None:
         """Pooled variance of one sample about its dwell's mean (``s0 / sum_d (n_d - 1)``,
@@ -153,20 +168,22 @@ class NoisePool:
         return self.s0 / dof if dof > 0 else None
 
 
-def lag_sums(values: np.ndarray, keep: np.ndarray, mean: np.ndarray, stamps: np.ndarray):
+def lag_sums(values: np.ndarray, keep: np.ndarray, mean: np.ndarray, stamps: np.ndarray, count=None):
     """Per column of ``values`` (n, k): kept count, usable pairs, ``sum (x - mean)^2`` over
     the kept samples and ``sum (x_i - mean)(x_{i+1} - mean)`` over pairs of consecutive kept
-    samples whose stamp step is within ``EVEN_SPACING`` of the median step."""
+    samples whose stamp step is within ``EVEN_SPACING`` of the median step. ``count``: the
+    kept count (k,) where the caller has it (``keep``'s column sums)."""
+    count = np.add.reduce(keep, axis=0) if count is None else count
     dev = np.where(keep, values - mean, 0.0)
-    s0 = np.sum(dev**2, axis=0)
+    s0 = np.add.reduce(dev**2, axis=0)
     if len(stamps) < 2:
-        return keep.sum(axis=0), np.zeros(values.shape[1], dtype=int), s0, np.zeros(values.shape[1])
-    step = np.diff(stamps)
+        return count, np.zeros(values.shape[1], dtype=int), s0, np.zeros(values.shape[1])
+    step = stamps[1:] - stamps[:-1]
     median = column_median(step)
     even = np.abs(step - median) <= EVEN_SPACING * median
     pair = keep[:-1] & keep[1:] & even[:, None]
-    s1 = np.sum(np.where(pair, dev[:-1] * dev[1:], 0.0), axis=0)
-    return keep.sum(axis=0), pair.sum(axis=0), s0, s1
+    s1 = np.add.reduce(np.where(pair, dev[:-1] * dev[1:], 0.0), axis=0)
+    return count, np.add.reduce(pair, axis=0), s0, s1
 
 
 # --- quantization -------------------------------------------------------------------------

@@ -36,7 +36,7 @@ import numpy as np
 from ..model.measurement import Observations
 from ..model.sensors import SensorSet, default_sensors
 from ..setting import setting
-from .dwell_average import robust_mean
+from .dwell_average import robust_average
 from .dwell_noise import NoisePool, dwell_sigma, lag_sums
 from .rest_arrays import PRUNE_ABOVE, SUSPECTS_FOR_MOTION, ArrayIntake
 from .stamp_gate import StampGate
@@ -364,11 +364,13 @@ class RestPoseExtractor(ArrayIntake):
 
     def _finish(self, dwell: _Dwell) -> RestPose | None:
         s, cables = self.settings, self.sensors.cables
-        stamps = np.asarray(dwell.stamps)
-        span = (stamps >= dwell.start) & (stamps <= dwell.end)
-        lengths = np.asarray(dwell.lengths)[span]
-        mean_l, _, count_l, _, keep_l = robust_mean(lengths, cables.noise, s.outlier_threshold, cables.resolution)
-        if np.any(count_l < (1 - s.max_outlier_fraction) * len(lengths)):
+        # The run's stamps rise: the span averaged is one slice of its samples.
+        first, stop = bisect_left(dwell.stamps, dwell.start), bisect_right(dwell.stamps, dwell.end)
+        stamps = np.array(dwell.stamps[first:stop])
+        lengths = np.array(dwell.lengths[first:stop]).reshape(stop - first, self.n_cables)
+        mean_l, count_l, _, keep_l = robust_average(lengths, cables.noise, s.outlier_threshold, cables.resolution)
+        fewest = int(count_l.min())
+        if fewest < (1 - s.max_outlier_fraction) * len(lengths):
             return self._reject("too_many_outliers")
         averaged = []
         for k in range(len(self.streams)):
@@ -378,21 +380,18 @@ class RestPoseExtractor(ArrayIntake):
             averaged.append(stream)
         self.counts["dwells_kept"] += 1
         # Only a kept dwell enters the pools (a rejected one may be motion, not noise).
-        sums = lag_sums(lengths, keep_l, mean_l, stamps[span])
+        sums = lag_sums(lengths, keep_l, mean_l, stamps, count_l)
         m, pools = self.n_cables, self._pools
         rows = self.sensors.rows
         values, sigmas, counts = np.empty(rows), np.empty(rows), np.empty(rows, dtype=int)
-        values[:m], counts[:m] = mean_l, int(count_l.min())
-        sigmas[:m] = [dwell_sigma(pools[c], cables.noise, *(x[c] for x in sums), cables.resolution) for c in range(m)]
+        values[:m], counts[:m] = mean_l, fewest
+        sigmas[:m] = _sigmas(pools[:m], cables.noise, sums, cables.resolution)
         for (stream, where), (mean, count, stream_sums) in zip(self.streams, averaged):
-            channels = np.arange(rows)[where]
             values[where], counts[where] = mean, count
-            sigmas[where] = [
-                dwell_sigma(pools[r], stream.noise, *(x[c] for x in stream_sums)) for c, r in enumerate(channels)
-            ]
-        efforts = [e for e, inside in zip(dwell.efforts, span) if inside and e is not None]
+            sigmas[where] = _sigmas([pools[r] for r in np.arange(rows)[where].tolist()], stream.noise, stream_sums)
+        efforts = dwell.efforts[first:stop]
         # The tension of a dwell: the mean of its samples' efforts, if every sample had them.
-        tensions = np.mean(efforts, axis=0) if efforts and len(efforts) == int(span.sum()) else None
+        tensions = np.mean(efforts, axis=0) if efforts and not any(e is None for e in efforts) else None
         return RestPose(dwell.start, dwell.end, values, sigmas, counts, m, tensions)
 
     def _averaged(self, k: int, dwell: _Dwell):
@@ -400,21 +399,23 @@ class RestPoseExtractor(ArrayIntake):
         channel, or the reason the dwell is rejected."""
         stream, _ = self.streams[k]
         s, mine = self.settings, dwell.stream_epochs[k]
-        width = 1 + len(stream.rows)
         buf = self._samples[k]
         first = bisect_left(buf, (mine, dwell.start), key=_epoch_stamp)
-        inside = islice(buf, first, bisect_right(buf, (mine, dwell.end), key=_epoch_stamp))
-        samples = np.array([(t, v) if width == 2 else (t, *v) for _, t, v in inside]).reshape(-1, width)
-        if len(samples) < stream.min_samples:
+        inside = list(islice(buf, first, bisect_right(buf, (mine, dwell.end), key=_epoch_stamp)))
+        if len(inside) < stream.min_samples:
             return f"{stream.name}_silent"
-        times, values = samples[:, 0], samples[:, 1:]
+        if len(stream.rows) == 1:  # (epoch, stamp, value) rows: one array, no tuples rebuilt
+            samples = np.array(inside)
+        else:
+            samples = np.array([(e, t, *v) for e, t, v in inside]).reshape(len(inside), 2 + len(stream.rows))
+        times, values = samples[:, 1], samples[:, 2:]
         values, reading_of = stream.around_first(values)  # angles, rotations: from the first (none split at a wrap)
-        mean, _, count, mad, keep = robust_mean(values, stream.noise, s.outlier_threshold)
+        mean, count, mad, keep = robust_average(values, stream.noise, s.outlier_threshold)
         if np.any(mad > stream.max_spread):
             return stream.unsteady
-        if np.any(count < (1 - s.max_outlier_fraction) * len(values)):
+        if count.min() < (1 - s.max_outlier_fraction) * len(values):
             return "too_many_outliers"
-        return reading_of(mean), count, lag_sums(values, keep, mean, times)
+        return reading_of(mean), count, lag_sums(values, keep, mean, times, count)
 
     def _reject(self, reason: str) -> None:
         self.counts[f"rejected_{reason}"] += 1
@@ -428,3 +429,12 @@ class RestPoseExtractor(ArrayIntake):
 def _epoch_stamp(sample: tuple) -> tuple:
     """A stream buffer's sample (epoch, stamp, values) by its place in the buffer: (epoch, stamp)."""
     return sample[:2]
+
+
+def _sigmas(pools: list[NoisePool], noise: float, sums: tuple, resolution: float = 0.0) -> list[float]:
+    """The standard deviation of the dwell mean of each channel of one sensor (its ``pools``,
+    one a channel), its lag sums (:func:`~.dwell_noise.lag_sums`: arrays, one entry a channel)
+    joining its pool first (:func:`~.dwell_noise.dwell_sigma`)."""
+    return [
+        dwell_sigma(pool, noise, *channel, resolution) for pool, *channel in zip(pools, *(x.tolist() for x in sums))
+    ]
