@@ -12,7 +12,7 @@ import pytest
 from helpers import sensor_set, feed_extractor, n_tilts_of, sigma_tilts_of, tilts_of
 from scipy.signal import lfilter
 
-from cable_calibration.online.dwell_noise import effective_count, quantization_floor
+from cable_calibration.online.dwell_noise import PHI_MAX, _ar1_sum, _LagMoments, effective_count, quantization_floor
 from cable_calibration.online.rest_poses import RestPoseExtractor, RestSettings
 
 RATE = 100.0  # Hz, every stream
@@ -285,3 +285,17 @@ def test_counts_not_configured_are_no_outliers():
     assert len(poses) == 20 and counts.get("rejected_too_many_outliers", 0) == 0, counts
     err_l, sig_l, _, _ = _errors(poses, lengths, tilts)
     assert np.sqrt(np.mean(err_l**2)) < 50e-6 / np.sqrt(12) * 1.5  # the means are a count's rounding off, not more
+
+
+@pytest.mark.parametrize("phi", [0.0, 1e-9, 0.3, 0.7, 0.95, PHI_MAX])
+def test_lag_moments_on_floats_are_the_array_formula_to_the_last_bit(phi):
+    """:class:`_LagMoments` reckons size by size on plain floats: the very numbers of the
+    formula on arrays (``A = n - n v``, ``B = (n - 1) phi - (n + 1) v + 2 c``), at the
+    bracket's ends (kept) and inside it."""
+    n = np.array([2.0, 3.0, 57.0, 118.0, 119.0, 131.0, 4999.0])
+    v = _ar1_sum(phi, n) / n**2
+    c = 1.0 / n if phi == 0.0 else (1 - phi**n) / ((1 - phi) * n)
+    moments = _LagMoments(n)
+    for _ in range(2):  # asked again: the kept ends, the same numbers
+        a, b = moments.at(phi)
+        assert np.array_equal(a, n - n * v) and np.array_equal(b, (n - 1) * phi - (n + 1) * v + 2 * c)

@@ -149,3 +149,14 @@ def test_too_many_tilt_outliers_reject_the_dwell(rng):
     poses, counts = _run(_stream(segs, np.random.default_rng(2), spikes=spikes[:10]))
     assert len(poses) == 1 and np.allclose(tilts_of(poses[0]), (0.1, 0.2), atol=2e-5)
     assert n_tilts_of(poses[0])[0] == n_tilts_of(poses[0])[1]  # exactly the spikes were dropped
+
+
+def test_a_dwell_whose_kept_samples_end_before_its_span_is_too_short(rng):
+    """Beyond ``max_samples`` a run's samples are not kept: with fewer than its settling time
+    holds, none is left in the span averaged, and the dwell is rejected (not averaged empty)."""
+    segs = [(1.0, None, None), (2.5, BASE, (0.1, 0.2)), (1.0, None, None)]
+    events = _stream(segs, rng)
+    poses, counts = feed_extractor(RestPoseExtractor(RestSettings(max_samples=20), SENSORS), events)
+    assert poses == [] and counts["dwells_found"] == 1 and counts["rejected_too_short"] == 1
+    kept, _ = feed_extractor(RestPoseExtractor(RestSettings(max_samples=200), SENSORS), events)
+    assert len(kept) == 1  # the same dwell with its samples kept: the control

@@ -366,8 +366,10 @@ class RestPoseExtractor(ArrayIntake):
         s, cables = self.settings, self.sensors.cables
         # The run's stamps rise: the span averaged is one slice of its samples.
         first, stop = bisect_left(dwell.stamps, dwell.start), bisect_right(dwell.stamps, dwell.end)
+        if stop == first:  # (samples beyond max_samples are not kept: none may be left in the span)
+            return self._reject("too_short")
         stamps = np.array(dwell.stamps[first:stop])
-        lengths = np.array(dwell.lengths[first:stop]).reshape(stop - first, self.n_cables)
+        lengths = _stacked(dwell.lengths[first:stop])
         mean_l, count_l, _, keep_l = robust_average(lengths, cables.noise, s.outlier_threshold, cables.resolution)
         fewest = int(count_l.min())
         if fewest < (1 - s.max_outlier_fraction) * len(lengths):
@@ -391,7 +393,7 @@ class RestPoseExtractor(ArrayIntake):
             sigmas[where] = _sigmas([pools[r] for r in np.arange(rows)[where].tolist()], stream.noise, stream_sums)
         efforts = dwell.efforts[first:stop]
         # The tension of a dwell: the mean of its samples' efforts, if every sample had them.
-        tensions = np.mean(efforts, axis=0) if efforts and not any(e is None for e in efforts) else None
+        tensions = None if any(e is None for e in efforts) else np.add.reduce(_stacked(efforts), axis=0) / len(efforts)
         return RestPose(dwell.start, dwell.end, values, sigmas, counts, m, tensions)
 
     def _averaged(self, k: int, dwell: _Dwell):
@@ -404,11 +406,11 @@ class RestPoseExtractor(ArrayIntake):
         inside = list(islice(buf, first, bisect_right(buf, (mine, dwell.end), key=_epoch_stamp)))
         if len(inside) < stream.min_samples:
             return f"{stream.name}_silent"
-        if len(stream.rows) == 1:  # (epoch, stamp, value) rows: one array, no tuples rebuilt
-            samples = np.array(inside)
-        else:
-            samples = np.array([(e, t, *v) for e, t, v in inside]).reshape(len(inside), 2 + len(stream.rows))
-        times, values = samples[:, 1], samples[:, 2:]
+        # (epoch, stamp, values) rows: one column at a time (an array of the tuples costs several times more)
+        channels = len(stream.rows)
+        times = np.fromiter((t for _, t, _ in inside), float, len(inside))
+        shape = float if channels == 1 else np.dtype((float, channels))  # a float each, or a row of channels
+        values = np.fromiter((v for _, _, v in inside), shape, len(inside)).reshape(len(inside), channels)
         values, reading_of = stream.around_first(values)  # angles, rotations: from the first (none split at a wrap)
         mean, count, mad, keep = robust_average(values, stream.noise, s.outlier_threshold)
         if np.any(mad > stream.max_spread):
@@ -429,6 +431,11 @@ class RestPoseExtractor(ArrayIntake):
 def _epoch_stamp(sample: tuple) -> tuple:
     """A stream buffer's sample (epoch, stamp, values) by its place in the buffer: (epoch, stamp)."""
     return sample[:2]
+
+
+def _stacked(rows: list[np.ndarray]) -> np.ndarray:
+    """Equal rows (k,), at least one, stacked (n, k): as ``np.array(rows)``, in a third less time."""
+    return np.concatenate(rows).reshape(len(rows), -1)
 
 
 def _sigmas(pools: list[NoisePool], noise: float, sums: tuple, resolution: float = 0.0) -> list[float]:
