@@ -35,6 +35,8 @@ positions, :func:`_quantized_variance`).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.optimize import brentq
 
@@ -99,7 +101,8 @@ class _LagMoments:
             c = left / (fall * n)
             a.append(n - n * v)
             b.append(below * phi - above * v + 2 * c)
-        moments = np.array(a), np.array(b)
+        both = np.array(a + b)  # (one array: A then B)
+        moments = both[: len(a)], both[len(a) :]
         if phi in (0.0, PHI_MAX):
             self._ends[phi] = moments
         return moments
@@ -147,7 +150,7 @@ class NoisePool:
 
         def gap(phi: float) -> float:
             a, b = moments.at(phi)
-            return float(shares @ b) / float(dwells @ a) - ratio
+            return float(shares.dot(b)) / float(dwells.dot(a)) - ratio  # (the method: the same product, less call)
 
         at_zero = gap(0.0)
         if at_zero >= 0.0:
@@ -245,8 +248,9 @@ def dwell_sigma(
     # The dwell's own spread. For correlated noise it reads low (the dwell's mean takes up
     # part of the noise) and ``noise`` decides: correcting it by the mean removal
     # (s0 / A(phi, n)) is unstable, A -> 0 as phi -> 1, where n_eff -> 1 is not.
-    spread = np.sqrt(s0 / max(n - 1, 1))
-    var = max(noise, spread) ** 2 / effective_count(phi, n)
+    spread = math.sqrt(s0 / max(n - 1, 1))
+    n_eff = n if phi == 0.0 else effective_count(phi, n)  # (white: n^2 / T with T = n, n itself)
+    var = max(noise, spread) ** 2 / n_eff
     if resolution > 0.0:
         # The noise under the counts: the configured one, or what the readings' scatter
         # within dwells (pooled over many positions in a count) says if less. The floor
@@ -255,4 +259,4 @@ def dwell_sigma(
         pooled = pool.variance()
         under = noise if pooled is None else min(noise, _noise_under_counts(resolution, pooled))
         var += quantization_floor(resolution, under) ** 2
-    return float(np.sqrt(var))
+    return math.sqrt(var)

@@ -30,6 +30,7 @@ from bisect import bisect_left, bisect_right
 from collections import Counter, deque
 from dataclasses import dataclass, field
 from itertools import islice
+from operator import itemgetter
 
 import numpy as np
 
@@ -408,9 +409,9 @@ class RestPoseExtractor(ArrayIntake):
             return f"{stream.name}_silent"
         # (epoch, stamp, values) rows: one column at a time (an array of the tuples costs several times more)
         channels = len(stream.rows)
-        times = np.fromiter((t for _, t, _ in inside), float, len(inside))
+        times = np.fromiter(map(_STAMP, inside), float, len(inside))
         shape = float if channels == 1 else np.dtype((float, channels))  # a float each, or a row of channels
-        values = np.fromiter((v for _, _, v in inside), shape, len(inside)).reshape(len(inside), channels)
+        values = np.fromiter(map(_VALUES, inside), shape, len(inside)).reshape(len(inside), channels)
         values, reading_of = stream.around_first(values)  # angles, rotations: from the first (none split at a wrap)
         mean, count, mad, keep = robust_average(values, stream.noise, s.outlier_threshold)
         if np.any(mad > stream.max_spread):
@@ -426,6 +427,9 @@ class RestPoseExtractor(ArrayIntake):
     def summary(self) -> dict[str, int]:
         """Dwells found, kept, rejected by reason, and samples dropped by reason."""
         return dict(sorted(self.counts.items()))
+
+
+_STAMP, _VALUES = itemgetter(1), itemgetter(2)  # of a stream buffer's sample (epoch, stamp, values)
 
 
 def _epoch_stamp(sample: tuple) -> tuple:
