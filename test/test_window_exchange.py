@@ -54,3 +54,26 @@ def test_the_window_decides_as_before():
         assert len(window.entries) == len(former) and all(a is b for a, b in zip(window.entries, former))
         whys.add(why)
     assert whys == {"added", "exchanged", "no_gain", "duplicate"}  # every path taken, or this test proves little
+
+
+def test_a_refit_members_new_factors_are_the_ones_the_exchange_weighs():
+    """The window keeps its members' information between offers while the members and their
+    factors stay; a refit gives members new factors (objects replaced): the next offer weighs
+    those, as the former algorithm on the entries as they are."""
+    rng = np.random.default_rng(11)
+    window = PoseWindow(size=20, max_age=1e9)
+    for k in range(20):
+        window.offer(_entry(rng, 2.0 * k, 2.0 * k + 1.5))
+    whys = []
+    for k in range(20, 140):
+        if k % 10 == 0:  # a refit: every member's factor made anew
+            for e in window.entries:
+                e.factor = e.factor * rng.uniform(0.2, 3.0)
+        entry = _entry(rng, 2.0 * k, 2.0 * k + 1.5)
+        entered, why, left = _former_offer(list(window.entries), entry, window.size, window.ridge)
+        before = list(window.entries)
+        assert window.offer(entry) == (entered, why)
+        if why == "exchanged":
+            assert window.entries[left] is entry and sum(a is not b for a, b in zip(before, window.entries)) == 1
+        whys.append(why)
+    assert {"exchanged", "no_gain"} <= set(whys)  # both paths after refits, or this test proves little

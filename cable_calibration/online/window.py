@@ -103,6 +103,7 @@ class PoseWindow:
             self._spans = self._spans[kept]
             self._readings = self._readings[kept]
             self._unseen = sum(self.is_unseen(e) for e in self.entries)
+            self._stacked = None
         return left
 
     def clear(self) -> None:
@@ -111,6 +112,10 @@ class PoseWindow:
         self._spans = np.zeros((0, 2))  # (N, 2) each member's dwell start and end (s), kept with the entries
         self._readings = np.zeros((0, 0))  # (N, m) each member's encoder readings (m), kept with the entries
         self._unseen = 0  # members whose key is not in _fitted
+        # The members' factors stacked, their information and its log-determinant, as the last
+        # exchange test found them (None: to be made). Kept while the same factor objects are the
+        # members' (a refit replaces a member's factor, never writes into it).
+        self._stacked: tuple[list[np.ndarray], np.ndarray, np.ndarray, float] | None = None
 
     def age_out(self, now: float) -> int:
         """Drop poses whose dwell ended more than ``max_age`` seconds before ``now``."""
@@ -121,6 +126,19 @@ class PoseWindow:
         P), with the ridge."""
         info = np.einsum("nki,nkj->ij", members, members)  # (not one BLAS product: its threads cost more here)
         return info + np.eye(info.shape[0]) * self.ridge * max(np.trace(info) / info.shape[0], 1e-300)
+
+    def _members(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """The members' factors stacked (N, R - 6, P), their information (P, P, with the ridge)
+        and its log-determinant: made anew only when a member or a member's factor changed
+        since the last exchange test (most offers to a full window are refused: the members
+        stay)."""
+        factors = [e.factor for e in self.entries]
+        kept = self._stacked
+        if kept is None or len(kept[0]) != len(factors) or any(a is not b for a, b in zip(kept[0], factors)):
+            members = np.array(factors)
+            info = self._information(members)
+            kept = self._stacked = (factors, members, info, float(np.linalg.slogdet(info)[1]))
+        return kept[1:]
 
     def nearest(self, pose: RestPose) -> WindowEntry | None:
         """The member whose encoder readings are closest to ``pose``'s (None: no members). A
@@ -151,8 +169,7 @@ class PoseWindow:
             self._spans = np.vstack([self._spans, span])
             self._unseen += self.is_unseen(entry)
             return True, "added"
-        members = np.array([e.factor for e in self.entries])  # (N, R - 6, P)
-        info = self._information(members)
+        members, info, logdet = self._members()  # (N, R - 6, P), (P, P)
         with_new = info + entry.factor.T @ entry.factor
         inv = np.linalg.inv(with_new)
         # det(S + Fc'Fc - Fm'Fm) = det(S + Fc'Fc) det(I - Fm (S + Fc'Fc)^-1 Fm') (determinant lemma)
@@ -161,11 +178,12 @@ class PoseWindow:
         sign, logdet_drop = np.linalg.slogdet(m)
         logdet_drop = np.where(sign > 0, logdet_drop, -np.inf)
         best = int(np.argmax(logdet_drop))
-        gain = np.linalg.slogdet(with_new)[1] + logdet_drop[best] - np.linalg.slogdet(info)[1]
+        gain = np.linalg.slogdet(with_new)[1] + logdet_drop[best] - logdet
         if gain <= 0:
             return False, "no_gain"
         self._unseen += self.is_unseen(entry) - self.is_unseen(self.entries[best])
         self.entries[best] = entry
+        self._stacked = None
         self._spans[best] = span[0]
         self._readings[best] = entry.pose.readings
         return True, "exchanged"
