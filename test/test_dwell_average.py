@@ -12,7 +12,7 @@ from cable_calibration.intake.batch_decode import BatchDecoder
 from cable_calibration.intake.router import MessageRouter
 from cable_calibration.io.bag_reader import read_batches
 from cable_calibration.io.settings import Settings
-from cable_calibration.online import rest_poses
+from cable_calibration.online import rest_poses, stream_average
 from cable_calibration.online.calibrator import Calibrator
 from cable_calibration.online.dwell_average import apparent_counts, column_median, robust_average, robust_mean
 
@@ -45,23 +45,31 @@ def _former_robust_mean(values, noise, threshold, resolution=0.0):
 
 def _assert_same(values, noise, threshold, resolution=0.0):
     got = robust_mean(values, noise, threshold, resolution)
+    if np.ndim(noise):  # streams side by side (stream_average), a noise each: each column as it would be alone
+        for c, alone in enumerate(noise):
+            want = _former_robust_mean(np.ascontiguousarray(values[:, c : c + 1]), alone, threshold, resolution)
+            for a, b in zip(got, want):
+                assert a.dtype == b.dtype and np.array_equal(a[..., c], b[..., 0], equal_nan=True)
+        return
     want = _former_robust_mean(values, noise, threshold, resolution)
     for a, b in zip(got, want):
         assert a.dtype == b.dtype and np.array_equal(a, b, equal_nan=True)
 
 
 def _dwell_inputs(robot: str, monkeypatch) -> list[tuple]:
-    """Every robust average the extractor takes (robust_average) on the bundled recording of ``robot``."""
+    """Every robust average the extractor takes (robust_average: its cables, its streams) on the bundled recording of
+    ``robot``."""
     settings = Settings.from_file(ROOT / "config" / f"{robot}_robot.yaml")
     router = MessageRouter(Calibrator(settings.calibrator_config()), settings)
     cal, decoder = router.calibrator, BatchDecoder(router)
     calls = []
 
     def recorded(values, *args):
-        calls.append((np.array(values), *args))
+        calls.append((values.copy(order="K"), *args))  # (a block of streams side by side: kept column-major)
         return robust_average(values, *args)
 
     monkeypatch.setattr(rest_poses, "robust_average", recorded)
+    monkeypatch.setattr(stream_average, "robust_average", recorded)
     extractor = rest_poses.RestPoseExtractor(cal.config.rest, cal.sensors)
     for batch in read_batches(ROOT / "bags" / f"{robot}_robot", router.topics()):
         for (topic, _, _), sample in zip(batch, decoder.samples(batch)):

@@ -73,7 +73,8 @@ def robust_average(values: np.ndarray, noise: float, threshold: float, resolutio
         median = column_median(values)
     deviation = np.abs(values - median)
     mad = MAD_TO_SD * column_median(deviation)
-    scale = np.maximum(mad, max(0.5 * noise, resolution))
+    floor = np.maximum(0.5 * noise, resolution) if isinstance(noise, np.ndarray) else max(0.5 * noise, resolution)
+    scale = np.maximum(mad, floor)
     if counts_apparent:
         scale = np.maximum(scale, _apparent_counts_of_sorted(ordered))
     keep = deviation <= threshold * scale

@@ -174,8 +174,9 @@ class NoisePool:
 def lag_sums(values: np.ndarray, keep: np.ndarray, mean: np.ndarray, stamps: np.ndarray, count=None):
     """Per column of ``values`` (n, k): kept count, usable pairs, ``sum (x - mean)^2`` over
     the kept samples and ``sum (x_i - mean)(x_{i+1} - mean)`` over pairs of consecutive kept
-    samples whose stamp step is within ``EVEN_SPACING`` of the median step. ``count``: the
-    kept count (k,) where the caller has it (``keep``'s column sums)."""
+    samples whose stamp step is within ``EVEN_SPACING`` of the median step. ``stamps``: (n,)
+    seconds, or (n, k) one column a column; ``count``: the kept count (k,) where the caller has
+    it (``keep``'s column sums)."""
     count = np.add.reduce(keep, axis=0) if count is None else count
     dev = np.where(keep, values - mean, 0.0)
     s0 = np.add.reduce(dev**2, axis=0)
@@ -184,7 +185,7 @@ def lag_sums(values: np.ndarray, keep: np.ndarray, mean: np.ndarray, stamps: np.
     step = stamps[1:] - stamps[:-1]
     median = column_median(step)
     even = np.abs(step - median) <= EVEN_SPACING * median
-    pair = keep[:-1] & keep[1:] & even[:, None]
+    pair = keep[:-1] & keep[1:] & (even if even.ndim == 2 else even[:, None])
     s1 = np.add.reduce(np.where(pair, dev[:-1] * dev[1:], 0.0), axis=0)
     return count, np.add.reduce(pair, axis=0), s0, s1
 

@@ -41,6 +41,7 @@ from .dwell_average import robust_average
 from .dwell_noise import NoisePool, dwell_sigma, lag_sums
 from .rest_arrays import PRUNE_ABOVE, SUSPECTS_FOR_MOTION, ArrayIntake
 from .stamp_gate import StampGate
+from .stream_average import stream_statistics
 
 
 @dataclass(frozen=True)
@@ -375,12 +376,9 @@ class RestPoseExtractor(ArrayIntake):
         fewest = int(count_l.min())
         if fewest < (1 - s.max_outlier_fraction) * len(lengths):
             return self._reject("too_many_outliers")
-        averaged = []
-        for k in range(len(self.streams)):
-            stream = self._averaged(k, dwell)
-            if isinstance(stream, str):
-                return self._reject(stream)
-            averaged.append(stream)
+        averaged = self._streams_averaged(dwell)
+        if isinstance(averaged, str):
+            return self._reject(averaged)
         self.counts["dwells_kept"] += 1
         # Only a kept dwell enters the pools (a rejected one may be motion, not noise).
         sums = lag_sums(lengths, keep_l, mean_l, stamps, count_l)
@@ -397,28 +395,42 @@ class RestPoseExtractor(ArrayIntake):
         tensions = None if any(e is None for e in efforts) else np.add.reduce(_stacked(efforts), axis=0) / len(efforts)
         return RestPose(dwell.start, dwell.end, values, sigmas, counts, m, tensions)
 
-    def _averaged(self, k: int, dwell: _Dwell):
-        """Stream ``k``'s samples over the dwell's span: (mean, kept count, lag sums) per
-        channel, or the reason the dwell is rejected."""
+    def _streams_averaged(self, dwell: _Dwell) -> list | str:
+        """Every other stream's samples over the dwell's span: (mean, kept count, lag sums) per
+        channel each, or the reason the dwell is rejected (the first stream's to fail, in their
+        order: silent, unsteady, too many outliers)."""
+        s = self.settings
+        blocks = [self._span_samples(k, dwell) for k in range(len(self.streams))]
+        noises = [stream.noise for stream, _ in self.streams]
+        statistics = stream_statistics([b and b[:2] for b in blocks], noises, s.outlier_threshold)
+        averaged = []
+        for (stream, _), block, got in zip(self.streams, blocks, statistics):
+            if got is None:
+                return f"{stream.name}_silent"
+            mean, count, mad, sums = got
+            if np.any(mad > stream.max_spread):
+                return stream.unsteady
+            if count.min() < (1 - s.max_outlier_fraction) * len(block[0]):
+                return "too_many_outliers"
+            averaged.append((block[2](mean), count, sums))
+        return averaged
+
+    def _span_samples(self, k: int, dwell: _Dwell):
+        """Stream ``k``'s samples over the dwell's span: stamps (n,) s, values (n, channels) in
+        the coordinates they are averaged in, and the map of their mean back to a reading; None
+        when fewer than the stream's ``min_samples``."""
         stream, _ = self.streams[k]
-        s, mine = self.settings, dwell.stream_epochs[k]
-        buf = self._samples[k]
+        mine, buf = dwell.stream_epochs[k], self._samples[k]
         first = bisect_left(buf, (mine, dwell.start), key=_epoch_stamp)
         inside = list(islice(buf, first, bisect_right(buf, (mine, dwell.end), key=_epoch_stamp)))
         if len(inside) < stream.min_samples:
-            return f"{stream.name}_silent"
+            return None
         # (epoch, stamp, values) rows: one column at a time (an array of the tuples costs several times more)
         channels = len(stream.rows)
         times = np.fromiter(map(_STAMP, inside), float, len(inside))
         shape = float if channels == 1 else np.dtype((float, channels))  # a float each, or a row of channels
         values = np.fromiter(map(_VALUES, inside), shape, len(inside)).reshape(len(inside), channels)
-        values, reading_of = stream.around_first(values)  # angles, rotations: from the first (none split at a wrap)
-        mean, count, mad, keep = robust_average(values, stream.noise, s.outlier_threshold)
-        if np.any(mad > stream.max_spread):
-            return stream.unsteady
-        if count.min() < (1 - s.max_outlier_fraction) * len(values):
-            return "too_many_outliers"
-        return reading_of(mean), count, lag_sums(values, keep, mean, times, count)
+        return (times, *stream.around_first(values))  # angles, rotations: from the first (none split at a wrap)
 
     def _reject(self, reason: str) -> None:
         self.counts[f"rejected_{reason}"] += 1
