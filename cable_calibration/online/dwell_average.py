@@ -67,7 +67,9 @@ def robust_average(values: np.ndarray, noise: float, threshold: float, resolutio
     n = len(values)
     counts_apparent = resolution <= 0.0 and values.ndim == 2 and n > 0
     if counts_apparent:  # one sort gives the median and the apparent counts
-        ordered = np.sort(values, axis=0)
+        ordered = values.T.copy()  # each column a contiguous row: sorted in place, faster than down strided columns
+        ordered.sort(axis=1)
+        ordered = ordered.T
         median = _middle(ordered, [n // 2 - 1, n // 2] if n % 2 == 0 else [n // 2])
     else:
         median = column_median(values)
