@@ -59,11 +59,14 @@ def _middle(part: np.ndarray, middle: list[int]) -> np.ndarray:
     return median if part.ndim > 1 else median[()]  # (a scalar for (n,), as np.median gives)
 
 
-def robust_average(values: np.ndarray, noise: float, threshold: float, resolution: float = 0.0):
+def robust_average(values: np.ndarray, noise: float | np.ndarray, threshold: float, resolution: float = 0.0):
     """Mean, kept count, MAD and kept mask of ``values`` (n, k) per column after dropping
     samples more than ``threshold`` robust deviations from the median (see the module
     docstring for the scale's floors: half the ``noise``, one count of ``resolution``, the
-    apparent count where none is configured). Units of the values."""
+    apparent count where none is configured). Units of the values; ``noise`` one for every
+    column or (k,) one a column. Every step runs down each column on its own: a column's
+    figures are those it would have alone (to the last bit where it is contiguous alone and
+    here, as in a column-major block: numpy sums a contiguous column pairwise)."""
     n = len(values)
     counts_apparent = resolution <= 0.0 and values.ndim == 2 and n > 0
     if counts_apparent:  # one sort gives the median and the apparent counts
