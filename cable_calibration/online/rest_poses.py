@@ -30,17 +30,18 @@ from bisect import bisect_left, bisect_right
 from collections import Counter, deque
 from dataclasses import dataclass, field
 from itertools import islice
-from operator import add
+from operator import add, itemgetter
 
 import numpy as np
 
 from ..model.measurement import Observations
 from ..model.sensors import SensorSet, default_sensors
 from ..setting import setting
-from .dwell_average import robust_mean
+from .dwell_average import robust_average
 from .dwell_noise import NoisePool, dwell_sigma, lag_sums
 from .rest_arrays import PRUNE_ABOVE, SUSPECTS_FOR_MOTION, ArrayIntake
 from .stamp_gate import StampGate
+from .stream_average import stream_statistics
 
 
 @dataclass(frozen=True)
@@ -367,57 +368,71 @@ class RestPoseExtractor(ArrayIntake):
 
     def _finish(self, dwell: _Dwell) -> RestPose | None:
         s, cables = self.settings, self.sensors.cables
-        stamps = np.asarray(dwell.stamps)
-        span = (stamps >= dwell.start) & (stamps <= dwell.end)
-        lengths = np.asarray(dwell.lengths)[span]
-        mean_l, _, count_l, _, keep_l = robust_mean(lengths, cables.noise, s.outlier_threshold, cables.resolution)
-        if np.any(count_l < (1 - s.max_outlier_fraction) * len(lengths)):
+        # The run's stamps rise: the span averaged is one slice of its samples.
+        first, stop = bisect_left(dwell.stamps, dwell.start), bisect_right(dwell.stamps, dwell.end)
+        if stop == first:  # (samples beyond max_samples are not kept: none may be left in the span)
+            return self._reject("too_short")
+        stamps = np.array(dwell.stamps[first:stop])
+        lengths = _stacked(dwell.lengths[first:stop])
+        mean_l, count_l, _, keep_l = robust_average(lengths, cables.noise, s.outlier_threshold, cables.resolution)
+        fewest = int(count_l.min())
+        if fewest < (1 - s.max_outlier_fraction) * len(lengths):
             return self._reject("too_many_outliers")
-        averaged = []
-        for k in range(len(self.streams)):
-            stream = self._averaged(k, dwell)
-            if isinstance(stream, str):
-                return self._reject(stream)
-            averaged.append(stream)
+        averaged = self._streams_averaged(dwell)
+        if isinstance(averaged, str):
+            return self._reject(averaged)
         self.counts["dwells_kept"] += 1
         # Only a kept dwell enters the pools (a rejected one may be motion, not noise).
-        sums = lag_sums(lengths, keep_l, mean_l, stamps[span])
+        sums = lag_sums(lengths, keep_l, mean_l, stamps, count_l)
         m, pools = self.n_cables, self._pools
         rows = self.sensors.rows
         values, sigmas, counts = np.empty(rows), np.empty(rows), np.empty(rows, dtype=int)
-        values[:m], counts[:m] = mean_l, int(count_l.min())
-        sigmas[:m] = [dwell_sigma(pools[c], cables.noise, *(x[c] for x in sums), cables.resolution) for c in range(m)]
+        values[:m], counts[:m] = mean_l, fewest
+        sigmas[:m] = _sigmas(pools[:m], cables.noise, sums, cables.resolution)
         for (stream, where), (mean, count, stream_sums) in zip(self.streams, averaged):
-            channels = np.arange(rows)[where]
             values[where], counts[where] = mean, count
-            sigmas[where] = [
-                dwell_sigma(pools[r], stream.noise, *(x[c] for x in stream_sums)) for c, r in enumerate(channels)
-            ]
-        efforts = [e for e, inside in zip(dwell.efforts, span) if inside and e is not None]
+            sigmas[where] = _sigmas([pools[r] for r in np.arange(rows)[where].tolist()], stream.noise, stream_sums)
+        efforts = dwell.efforts[first:stop]
         # The tension of a dwell: the mean of its samples' efforts, if every sample had them.
-        tensions = np.mean(efforts, axis=0) if efforts and len(efforts) == int(span.sum()) else None
+        tensions = None if any(e is None for e in efforts) else np.add.reduce(_stacked(efforts), axis=0) / len(efforts)
         return RestPose(dwell.start, dwell.end, values, sigmas, counts, m, tensions)
 
-    def _averaged(self, k: int, dwell: _Dwell):
-        """Stream ``k``'s samples over the dwell's span: (mean, kept count, lag sums) per
-        channel, or the reason the dwell is rejected."""
+    def _streams_averaged(self, dwell: _Dwell) -> list | str:
+        """Every other stream's samples over the dwell's span: (mean, kept count, lag sums) per
+        channel each, or the reason the dwell is rejected (the first stream's to fail, in their
+        order: silent, unsteady, too many outliers)."""
+        s = self.settings
+        blocks = [self._span_samples(k, dwell) for k in range(len(self.streams))]
+        noises = [stream.noise for stream, _ in self.streams]
+        statistics = stream_statistics([b and b[:2] for b in blocks], noises, s.outlier_threshold)
+        averaged = []
+        for (stream, _), block, got in zip(self.streams, blocks, statistics):
+            if got is None:
+                return f"{stream.name}_silent"
+            mean, count, mad, sums = got
+            if np.any(mad > stream.max_spread):
+                return stream.unsteady
+            if count.min() < (1 - s.max_outlier_fraction) * len(block[0]):
+                return "too_many_outliers"
+            averaged.append((block[2](mean), count, sums))
+        return averaged
+
+    def _span_samples(self, k: int, dwell: _Dwell):
+        """Stream ``k``'s samples over the dwell's span: stamps (n,) s, values (n, channels) in
+        the coordinates they are averaged in, and the map of their mean back to a reading; None
+        when fewer than the stream's ``min_samples``."""
         stream, _ = self.streams[k]
-        s, mine = self.settings, dwell.stream_epochs[k]
-        width = 1 + len(stream.rows)
-        buf = self._samples[k]
+        mine, buf = dwell.stream_epochs[k], self._samples[k]
         first = bisect_left(buf, (mine, dwell.start), key=_epoch_stamp)
-        inside = islice(buf, first, bisect_right(buf, (mine, dwell.end), key=_epoch_stamp))
-        samples = np.array([(t, v) if width == 2 else (t, *v) for _, t, v in inside]).reshape(-1, width)
-        if len(samples) < stream.min_samples:
-            return f"{stream.name}_silent"
-        times, values = samples[:, 0], samples[:, 1:]
-        values, reading_of = stream.around_first(values)  # angles, rotations: from the first (none split at a wrap)
-        mean, _, count, mad, keep = robust_mean(values, stream.noise, s.outlier_threshold)
-        if np.any(mad > stream.max_spread):
-            return stream.unsteady
-        if np.any(count < (1 - s.max_outlier_fraction) * len(values)):
-            return "too_many_outliers"
-        return reading_of(mean), count, lag_sums(values, keep, mean, times)
+        inside = list(islice(buf, first, bisect_right(buf, (mine, dwell.end), key=_epoch_stamp)))
+        if len(inside) < stream.min_samples:
+            return None
+        # (epoch, stamp, values) rows: one column at a time (an array of the tuples costs several times more)
+        channels = len(stream.rows)
+        times = np.fromiter(map(_STAMP, inside), float, len(inside))
+        shape = float if channels == 1 else np.dtype((float, channels))  # a float each, or a row of channels
+        values = np.fromiter(map(_VALUES, inside), shape, len(inside)).reshape(len(inside), channels)
+        return (times, *stream.around_first(values))  # angles, rotations: from the first (none split at a wrap)
 
     def _reject(self, reason: str) -> None:
         self.counts[f"rejected_{reason}"] += 1
@@ -428,6 +443,23 @@ class RestPoseExtractor(ArrayIntake):
         return dict(sorted(self.counts.items()))
 
 
+_STAMP, _VALUES = itemgetter(1), itemgetter(2)  # of a stream buffer's sample (epoch, stamp, values)
+
+
 def _epoch_stamp(sample: tuple) -> tuple:
     """A stream buffer's sample (epoch, stamp, values) by its place in the buffer: (epoch, stamp)."""
     return sample[:2]
+
+
+def _stacked(rows: list[np.ndarray]) -> np.ndarray:
+    """Equal rows (k,), at least one, stacked (n, k): as ``np.array(rows)``, in a third less time."""
+    return np.concatenate(rows).reshape(len(rows), -1)
+
+
+def _sigmas(pools: list[NoisePool], noise: float, sums: tuple, resolution: float = 0.0) -> list[float]:
+    """The standard deviation of the dwell mean of each channel of one sensor (its ``pools``,
+    one a channel), its lag sums (:func:`~.dwell_noise.lag_sums`: arrays, one entry a channel)
+    joining its pool first (:func:`~.dwell_noise.dwell_sigma`)."""
+    return [
+        dwell_sigma(pool, noise, *channel, resolution) for pool, *channel in zip(pools, *(x.tolist() for x in sums))
+    ]
