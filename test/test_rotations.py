@@ -63,3 +63,17 @@ def test_registration_rotation_of_one_vector_is_shared_and_the_same():
         assert one.shape == (3, 3) and np.array_equal(one, batch[k])
         assert rotation_of(v.copy()) is one and not one.flags.writeable
         assert rotation_of(v[None]).shape == (1, 3, 3)
+
+
+def test_exp_of_one_vector_gives_scipys_bits():
+    # The one-vector path (Python floats) repeats scipy's arithmetic: the same bits, on both
+    # sides of the series' 1 mrad switch, and for a (3,) and a (1, 3) vector alike.
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(7)
+    for scale in (0.0, 1e-9, 1e-4, 9e-4, 1.1e-3, 1e-2, 0.5, 3.0):
+        for w in rng.normal(size=(300, 3)) * scale:
+            expected = Rotation.from_rotvec(w[None]).as_matrix()
+            assert np.array_equal(exp_so3(w[None]), expected)
+            assert np.array_equal(exp_so3(w), expected[0])
+    assert np.all(np.isnan(exp_so3(np.array([np.inf, 0.0, 0.0]))))  # not finite: scipy's answer

@@ -46,9 +46,10 @@ def _at_minimum(jtj: np.ndarray, grad: np.ndarray, cost: np.ndarray, tolerance: 
 
 def _damped_step(jtj: np.ndarray, grad: np.ndarray, damping: np.ndarray) -> np.ndarray:
     """The Levenberg-Marquardt steps (K, 6) of poses with ``J^T J`` (K, 6, 6), gradient ``J^T
-    r`` (K, 6) and ``damping`` (K,): ``(J^T J + damping diag(J^T J) + RIDGE) d = -J^T r``,
-    zero where the solve gives no finite step."""
-    lhs = jtj + (damping[:, None] * jtj.diagonal(axis1=1, axis2=2) + RIDGE)[..., None] * _EYE6
+    r`` (K, 6) and ``damping`` (K,, or one float for one pose): ``(J^T J + damping diag(J^T J)
+    + RIDGE) d = -J^T r``, zero where the solve gives no finite step."""
+    scale = damping[:, None] if isinstance(damping, np.ndarray) else damping
+    lhs = jtj + (scale * jtj.diagonal(axis1=1, axis2=2) + RIDGE)[..., None] * _EYE6
     step = -np.linalg.solve(lhs, grad[..., None])[..., 0]
     return np.where(np.isfinite(step), step, 0.0)
 
@@ -78,6 +79,8 @@ def solve_poses(
     rotation = np.array(rotation, dtype=float)
     n = position.shape[0]
     res, jac = fun(np.arange(n), position, rotation) if start is None else (np.array(start[0]), np.array(start[1]))
+    if n == 1:
+        return _solve_one(fun, position, rotation, res, jac, cost_tol, rtol, max_iterations)
     cost = (res**2).sum(axis=1)
     damping = np.full(n, 1e-3)
     active = cost > cost_tol
@@ -113,3 +116,43 @@ def solve_poses(
             active[failed[_at_minimum(jtj[worse], grad[worse], cost[failed], min(rtol, AT_MINIMUM))]] = False
         active &= (cost > cost_tol) & (damping < 1e10)
     return position, rotation, cost, iterations
+
+
+_FIRST = np.zeros(1, dtype=int)  # the index of the one pose of a one-pose solve
+_FIRST.setflags(write=False)
+
+
+def _solve_one(
+    fun: ResidualFunction,
+    position: np.ndarray,
+    rotation: np.ndarray,
+    res: np.ndarray,
+    jac: np.ndarray,
+    cost_tol: float,
+    rtol: float,
+    max_iterations: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """:func:`solve_poses` for one pose (arrays (1, ...)), its cost and damping kept as Python
+    floats: the same arithmetic on the same arrays (the products, solves and sums on the
+    same shapes), without the bookkeeping of which poses are still active."""
+    cost = float((res**2).sum(axis=1)[0])
+    damping = 1e-3
+    iterations = 0
+    active = cost > cost_tol
+    while active and iterations < max_iterations:
+        iterations += 1
+        j_t = jac.transpose(0, 2, 1)
+        jtj = j_t @ jac
+        grad = (j_t @ res[..., None])[..., 0]
+        new_pos, new_rot = apply_pose_increment(position, rotation, _damped_step(jtj, grad, damping))
+        new_res, new_jac = fun(_FIRST, new_pos, new_rot)
+        new_cost = float((new_res**2).sum(axis=1)[0])
+        if new_cost < cost:  # (False for NaN)
+            active = cost - new_cost > rtol * cost
+            position, rotation, res, jac, cost = new_pos, new_rot, new_res, new_jac, new_cost
+            damping = max(damping / 3.0, 1e-12)
+        else:
+            damping *= 5.0
+            active = not _at_minimum(jtj, grad, np.array([cost]), min(rtol, AT_MINIMUM))[0]
+        active = active and cost > cost_tol and damping < 1e10
+    return position, rotation, np.array([cost]), iterations

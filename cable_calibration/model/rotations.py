@@ -6,8 +6,10 @@ radians. Perturbations used by the solvers are taken on the left, in the referen
 
 The maths is :class:`scipy.spatial.transform.Rotation`'s; only the logarithm is written out,
 because it is 2 to 18 times faster than scipy's for 1 to 10,000 matrices (scipy goes through
-a quaternion and orthonormalizes every matrix first). ``python bench/rotations.py`` prints
-the figures; one run on two shared cores, per call:
+a quaternion and orthonormalizes every matrix first), and the exponential of one vector (each
+step of a one-pose solve) is scipy's arithmetic written out on Python floats, its bits at 2.5
+against 15 us a call (scipy's array-API layer costs more than the arithmetic for one).
+``python bench/rotations.py`` prints the figures; one run on two shared cores, per call:
 N=1: exp 10.6 us (scipy) / 21.5 (Rodrigues written out); log 20.7 (ours) / 46.1 (scipy);
 N=100: exp 12.1 / 31.1; log 24.5 / 124.0. scipy's Euler angles are slower than writing the
 product out for batches (about 4x at N=100) but run once per batch of drawn poses in the
@@ -17,6 +19,8 @@ takes (N, 3) and (N, 3, 3), so the batch is flattened for it.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -24,7 +28,35 @@ from scipy.spatial.transform import Rotation
 def exp_so3(w: np.ndarray) -> np.ndarray:
     """Rotation vectors (..., 3) (axis times angle, radians) to rotation matrices (..., 3, 3)."""
     w = np.asarray(w, dtype=float)
+    if w.size == 3:  # one vector (a pose solve's step): scipy's arithmetic on Python floats
+        entries = _exp_one(*w.ravel().tolist())
+        if entries is not None:
+            return np.array(entries).reshape(w.shape[:-1] + (3, 3))
     return Rotation.from_rotvec(w.reshape(-1, 3)).as_matrix().reshape(w.shape[:-1] + (3, 3))
+
+
+def _exp_one(wx: float, wy: float, wz: float) -> list[list[float]] | None:
+    """The rows of the rotation matrix of one rotation vector by scipy's own arithmetic
+    (``Rotation.from_rotvec`` then ``as_matrix``: the unit quaternion, its half-angle sine by a
+    series below 1 mrad, then the matrix of the quaternion), operation for operation, so that
+    it gives scipy's bits (``test_rotations`` compares them) at a sixth of its call's cost.
+    None for a vector that is not finite (left to scipy)."""
+    angle = math.sqrt(wx * wx + wy * wy + wz * wz)
+    if not math.isfinite(angle):
+        return None
+    if angle <= 1e-3:
+        angle2 = angle * angle
+        scale = 0.5 - angle2 / 48 + angle2 * angle2 / 3840
+    else:
+        scale = math.sin(angle / 2) / angle
+    x, y, z, w = wx * scale, wy * scale, wz * scale, math.cos(angle / 2)
+    x2, y2, z2, w2 = x * x, y * y, z * z, w * w
+    xy, zw, xz, yw, yz, xw = x * y, z * w, x * z, y * w, y * z, x * w
+    return [
+        [x2 - y2 - z2 + w2, 2 * (xy - zw), 2 * (xz + yw)],
+        [2 * (xy + zw), -x2 + y2 - z2 + w2, 2 * (yz - xw)],
+        [2 * (xz - yw), 2 * (yz + xw), -x2 - y2 + z2 + w2],
+    ]
 
 
 def log_so3(rot: np.ndarray) -> np.ndarray:
