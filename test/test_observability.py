@@ -29,6 +29,15 @@ def test_factors_equal_the_solvers_schur_complement(truth, poses, factors):
     assert np.allclose(info, schur, rtol=1e-6, atol=1e-6 * np.abs(schur).max())
 
 
+def test_factors_of_the_free_parameters_alone_are_the_same_numbers(truth, poses, factors):
+    # Formed from the sparse model without the dense Jacobian: the same bits as the columns
+    # taken from the whole factor, for one pose and for many.
+    sig = np.r_[np.full(6, Noise().cable), np.full(2, Noise().tilt)]
+    assert np.array_equal(information_factors(truth, *poses, sig, free=FREE), factors[:, :, FREE])
+    one = information_factors(truth, poses[0][:1], poses[1][:1], sig, free=FREE)
+    assert np.array_equal(one, factors[:1, :, FREE])
+
+
 def test_indices_of_a_pose_set(factors):
     idx = indices(factors[:, :, FREE])
     assert idx.n_poses == len(factors)

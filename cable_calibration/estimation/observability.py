@@ -21,9 +21,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
-from ..model.geometry import Geometry
-from ..model.measurement import dense_prediction, predict
-from ..model.sparse_model import ModelPoint
+from ..model.geometry import Geometry, Layout
+from ..model.measurement import dense_prediction
+from ..model.sparse_model import ModelPoint, model_point, sparsity
 
 CRITERIA = ("d_optimal", "condition")
 
@@ -35,25 +35,38 @@ def information_factors(
     sigmas: np.ndarray,
     stretch: np.ndarray | None = None,
     model: ModelPoint | None = None,
+    free: np.ndarray | None = None,
 ) -> np.ndarray:
     """Per-pose information factors F (N, R - 6, P) over all P parameters of the geometry's
     layout (N, 2, 47 for the paper's robot: each pose's R measurements less its 6
     unknowns); ``sigmas`` (N, R) or (R,) are the measurement standard deviations (readings
     in metres, tilts in radians); ``stretch`` (N, m) the cables' stretch factors.
     ``model``: the sparse measurement model at these poses with that stretch, if at hand (a
-    fit's :attr:`~.identification.IdentificationResult.model`: not evaluated again)."""
-    pred = predict(geometry, position, rotation, stretch) if model is None else dense_prediction(model, geometry.layout)
-    q, jg, _ = _null_space(pred, sigmas)
+    fit's :attr:`~.identification.IdentificationResult.model`: not evaluated again).
+    ``free``: the columns of these parameters alone (N, R - 6, len(free)), the same numbers as
+    ``F[:, :, free]`` without the dense geometry Jacobian."""
+    model = _model_at(geometry, position, rotation, stretch) if model is None else model
+    q, jg, _ = _null_space(model, geometry.layout, sigmas, free)
     return np.einsum("nki,nkj->nij", q, jg)
 
 
-def _null_space(pred, sigmas):
+def _model_at(geometry: Geometry, position, rotation, stretch) -> ModelPoint:
+    """The sparse measurement model at these poses, the cables stretched by ``stretch`` (None: rigid)."""
+    return model_point(geometry, position, rotation, None if stretch is None else 1.0 / np.asarray(stretch, float))
+
+
+def _null_space(model: ModelPoint, layout: Layout, sigmas, free):
     """Q (N, R, R - 6), an orthonormal basis of the left null space of each pose's
-    weighted pose Jacobian, the weighted geometry Jacobian (N, R, P), and the sigmas
-    (N, R)."""
-    sig = np.broadcast_to(np.asarray(sigmas, dtype=float), pred.values.shape)
-    jp = pred.pose / sig[..., None]
-    jg = pred.geometry / sig[..., None]
+    weighted pose Jacobian, the weighted geometry Jacobian (N, R, P; of the ``free``
+    parameters' columns alone unless None), and the sigmas (N, R)."""
+    sig = np.broadcast_to(np.asarray(sigmas, dtype=float), model.values.shape)
+    jp = model.pose / sig[..., None]
+    if free is None:
+        jg = dense_prediction(model, layout).geometry / sig[..., None]
+    else:  # each nonzero entry over its row's sigma, as in the dense Jacobian, laid out over the free columns
+        sp = sparsity(tuple(free.tolist()), layout)
+        jg = np.zeros(model.values.shape + (sp.n_free,))
+        jg[:, sp.row, sp.free] = model.geometry[:, sp.row, sp.col] / sig[:, sp.row]
     u, _, _ = np.linalg.svd(jp, full_matrices=True)  # (N, R, R); the last R - 6 columns span Jp's left null space
     return u[:, :, 6:], jg, sig
 
@@ -65,6 +78,7 @@ def projected_residuals(
     values: np.ndarray,
     sigmas: np.ndarray,
     stretch: np.ndarray | None = None,
+    free: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """What each pose says about the geometry once its own pose is eliminated: ``z`` (N, R - 6),
     the normalized residuals (measured ``values`` (N, R) minus predicted, over ``sigmas``)
@@ -72,10 +86,11 @@ def projected_residuals(
     factors F (N, R - 6, P) in the same basis. At a pose fitted with the geometry fixed the
     residual lies in that null space, and to first order ``z = F (theta_true - theta) +
     noise``, the noise white with unit variance: the linear model of change detection.
-    ``stretch`` (N, m): the cables' stretch factors (None: rigid)."""
-    pred = predict(geometry, position, rotation, stretch)
-    q, jg, sig = _null_space(pred, sigmas)
-    r = -geometry.sensors.difference(pred.values, np.asarray(values, dtype=float)) / sig
+    ``stretch`` (N, m): the cables' stretch factors (None: rigid); ``free``: F of these
+    parameters alone (as :func:`information_factors`)."""
+    model = _model_at(geometry, position, rotation, stretch)
+    q, jg, sig = _null_space(model, geometry.layout, sigmas, free)
+    r = -geometry.sensors.difference(model.values, np.asarray(values, dtype=float)) / sig
     return np.einsum("nki,nk->ni", q, r), np.einsum("nki,nkj->nij", q, jg)
 
 

@@ -69,9 +69,8 @@ def pose_entry(
     sig = scaled(obs, noise_factors)
     z = None
     if with_residual:
-        z, factor = projected_residuals(geometry, position, rotation, sig.values, sig.sigmas, obs.stretch)
-        factor = factor[:, :, free]
+        z, factor = projected_residuals(geometry, position, rotation, sig.values, sig.sigmas, obs.stretch, free)
         z = z[0]
     else:
-        factor = information_factors(geometry, position, rotation, sig.sigmas, obs.stretch)[:, :, free]
+        factor = information_factors(geometry, position, rotation, sig.sigmas, obs.stretch, free=free)
     return PoseEntry(WindowEntry(pose, position[0], rotation[0], factor[0]), z)

@@ -21,6 +21,7 @@ Jacobians are with respect to the rotation increment dw of
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -70,6 +71,8 @@ def tilt_jacobians(
     by bias_k is 1)."""
     rotation = np.asarray(rotation, dtype=float)
     n = rotation.shape[0]
+    if n == 1:
+        return _tilt_jacobians_of_one(rotation[0], gamma, bias, scale)
     # Both axes' sines in one (N, 2) array, then scale_k d asin(s) / ds, the angles and the
     # readings for both at once (the same arithmetic per entry as one axis at a time).
     cos_g, sin_g = np.cos(gamma), np.sin(gamma)
@@ -90,6 +93,27 @@ def tilt_jacobians(
     alpha = np.arcsin(np.clip(sines, -1.0, 1.0, out=sines), out=sines)
     readings = k * alpha + np.array((bias[0], bias[1]), dtype=float)
     return readings, pose, d_gamma, alpha
+
+
+def _tilt_jacobians_of_one(rotation: np.ndarray, gamma: float, bias, scale):
+    """:func:`tilt_jacobians` at one rotation (3, 3): the same arithmetic entry by entry on
+    Python floats (the sines and angles by numpy's own functions), so the same bits at a
+    fifth of the small arrays' cost."""
+    (r00, r01, _), (r10, r11, _), (r20, r21, _) = rotation.tolist()
+    cos_g, sin_g = float(np.cos(gamma)), float(np.sin(gamma))
+    k1, k2 = float(scale[0]), float(scale[1])
+    s2 = r21 * cos_g - r20 * sin_g
+    inv1 = k1 / math.sqrt(max(1.0 - r20 * r20, 1e-12))
+    inv2 = k2 / math.sqrt(max(1.0 - s2 * s2, 1e-12))
+    alpha1, alpha2 = (float(a) for a in np.arcsin((min(max(r20, -1.0), 1.0), min(max(s2, -1.0), 1.0))))
+    pose = np.zeros((1, 2, 6))
+    pose[0, :, 3:5] = (
+        (r10 * inv1, -r00 * inv1),
+        ((cos_g * r11 - sin_g * r10) * inv2, (sin_g * r00 - cos_g * r01) * inv2),
+    )
+    d_gamma = np.array([[0.0, -(r20 * cos_g + r21 * sin_g) * inv2]])
+    readings = np.array([[k1 * alpha1 + float(bias[0]), k2 * alpha2 + float(bias[1])]])
+    return readings, pose, d_gamma, np.array([[alpha1, alpha2]])
 
 
 class InclinometerErrors(NamedTuple):
