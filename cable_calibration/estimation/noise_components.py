@@ -250,7 +250,12 @@ def _coupled_step(matrix: np.ndarray, spread: np.ndarray, redundancy: np.ndarray
 
 def scaled(obs: Observations, factors: np.ndarray) -> Observations:
     """``obs`` with each group's standard deviations multiplied by its factor."""
-    return obs.rescaled(obs.sensors.row_factors(factors))
+    return obs.with_sigmas(scaled_sigmas(obs, factors))
+
+
+def scaled_sigmas(obs: Observations, factors: np.ndarray) -> np.ndarray:
+    """The standard deviations (N, R) of :func:`scaled` alone (no new observations checked)."""
+    return obs.sigmas * obs.sensors.row_factors(factors)
 
 
 def identify_with_noise_scales(

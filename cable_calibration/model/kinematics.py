@@ -13,7 +13,7 @@ rotation increment taken in frame A. Every Jacobian here is with respect to that
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -25,7 +25,6 @@ if TYPE_CHECKING:  # (the sensors' modules, which the geometry imports, use this
     from .geometry import Geometry
 
 GRAVITY = 9.80665  # m/s^2, along -z of frame A
-_NEXT, _AFTER = np.array([1, 2, 0]), np.array([2, 0, 1])  # (a x b)_k = a_next b_after - a_after b_next
 
 
 def _as_poses(position: np.ndarray, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -60,8 +59,7 @@ def encoder_readings(geometry: Geometry, position: np.ndarray, rotation: np.ndar
     return cable_lengths(geometry, position, rotation) - geometry.offsets
 
 
-@dataclass(frozen=True)
-class CableJacobians:
+class CableJacobians(NamedTuple):  # (a named tuple: built at every model evaluation, a frozen dataclass costs more)
     """Derivatives of the true cable lengths at N poses.
 
     ``pose``: (N, m, 6), d l_i / d(dp, dw). ``base``: (N, m, 3), d l_i / d a_i.
@@ -154,11 +152,13 @@ def cable_jacobians(
         lengths = np.sqrt(np.einsum("nij,nij->ni", vec, vec))
         unit = vec / lengths[..., None]  # u_i, from a_i toward the platform point
     # dl = u . (dp + dw x R b) = u . dp + (R b x u) . dw; the cross product written out, its
-    # three components at once by cycled indices (np.cross and np.concatenate are several
-    # times slower on arrays this small; each component is the same product difference).
+    # three components at once (np.cross is several times slower on arrays this small):
+    # (a x b)_k = a_{k+1} b_{k+2} - a_{k+2} b_{k+1}, indices mod 3, read off a and b followed
+    # by their first two components again (slices of one copy: cheaper than index arrays).
+    rb_c, unit_c = (np.concatenate((v, v[..., :2]), axis=-1) for v in (rb, unit))
     pose = np.empty(unit.shape[:-1] + (6,))
     pose[..., :3] = unit
-    pose[..., 3:] = rb[..., _NEXT] * unit[..., _AFTER] - rb[..., _AFTER] * unit[..., _NEXT]
+    np.subtract(rb_c[..., 1:4] * unit_c[..., 2:5], rb_c[..., 2:5] * unit_c[..., 1:4], out=pose[..., 3:])
     if not by_geometry:
         return CableJacobians(lengths=lengths, pose=pose, base=None, platform=None, direction=unit)
     platform = unit @ rotation  # R^T u_i, (N, m, 3)

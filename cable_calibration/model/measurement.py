@@ -52,13 +52,13 @@ class Observations:
             if stretch.shape != (n, m):
                 raise InputError(f"stretch must have shape ({n}, {m}) to match the readings, got {stretch.shape}")
             arrays.append(("stretch", stretch))
-        for name, arr in arrays:
-            if not np.all(np.isfinite(arr)):
+        for name, arr in arrays:  # (the arrays' own methods: numpy's wrappers cost more than one pose's check)
+            if not np.isfinite(arr).all():
                 bad = np.flatnonzero(~np.all(np.isfinite(arr.reshape(n, -1)), axis=1))
                 raise InputError(f"{name} hold NaN or infinite values (poses {bad[:10].tolist()})")
-        if np.any(sigmas <= 0):
+        if (sigmas <= 0).any():
             raise InputError("standard deviations must be positive")
-        if stretch is not None and np.any(stretch < 1.0):
+        if stretch is not None and (stretch < 1.0).any():
             raise InputError("stretch factors 1 + T/EA must be >= 1 (a cable does not push)")
         for sensor, part in zip(self.sensors.all, self.sensors.row_slices):
             sensor.check_readings(values[:, part])

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..estimation.noise_components import scaled
+from ..estimation.noise_components import scaled_sigmas
 from ..estimation.observability import information_factors, projected_residuals
 from ..model.geometry import Geometry
 from ..model.kinematics import hangs_below_base
@@ -66,11 +66,11 @@ def pose_entry(
     if stretch.elastic:
         pose = stretch.apply(pose, geometry, position, rotation)
         obs = observations_of([pose], geometry.sensors)
-    sig = scaled(obs, noise_factors)
+    sigmas = scaled_sigmas(obs, noise_factors)
     z = None
     if with_residual:
-        z, factor = projected_residuals(geometry, position, rotation, sig.values, sig.sigmas, obs.stretch, free)
+        z, factor = projected_residuals(geometry, position, rotation, obs.values, sigmas, obs.stretch, free)
         z = z[0]
     else:
-        factor = information_factors(geometry, position, rotation, sig.sigmas, obs.stretch, free=free)
+        factor = information_factors(geometry, position, rotation, sigmas, obs.stretch, free=free)
     return PoseEntry(WindowEntry(pose, position[0], rotation[0], factor[0]), z)
