@@ -36,20 +36,27 @@ def refine_poses(
     of squared normalized residuals).
     """
     n = len(obs)
-    values, sigmas = obs.values, obs.sigmas
-    inv_stretch = obs.inv_stretch
+    values, sigmas, inv_stretch = obs.values, obs.sigmas, obs.inv_stretch
+    sigma_column = sigmas[..., None]
 
-    def weighted(index, model: ModelPoint):
+    def rows_of(index):
+        """The measured values, sigmas (N, R and N, R, 1) and stretch of poses ``index``: the
+        arrays themselves when every pose is asked for (always so for one)."""
+        if len(index) == n:
+            return values, sigmas, sigma_column, inv_stretch
         sig = sigmas[index]
-        return geometry.sensors.difference(model.values, values[index]) / sig, model.pose / sig[..., None]
+        return values[index], sig, sig[..., None], None if inv_stretch is None else inv_stretch[index]
+
+    def weighted(model: ModelPoint, measured, sig, sig_column):
+        return geometry.sensors.difference(model.values, measured) / sig, model.pose / sig_column
 
     def residuals(index, pos, rot):  # the pose-only model: its geometry Jacobian is not needed here
-        stretched = None if inv_stretch is None else inv_stretch[index]
-        return weighted(index, model_point(geometry, pos, rot, stretched, geometry_jacobian=False))
+        measured, sig, sig_column, stretched = rows_of(index)
+        return weighted(model_point(geometry, pos, rot, stretched, geometry_jacobian=False), measured, sig, sig_column)
 
     position = np.broadcast_to(np.asarray(position0, dtype=float), (n, 3))
     rotation = np.broadcast_to(np.asarray(rotation0, dtype=float), (n, 3, 3))
-    start = None if model0 is None else weighted(np.arange(n), model0)
+    start = None if model0 is None else weighted(model0, values, sigmas, sigma_column)
     position, rotation, cost, _ = solve_poses(
         residuals, position, rotation, rtol=rtol, max_iterations=max_iterations, start=start
     )
