@@ -107,7 +107,7 @@ def pulley_lengths(vec: np.ndarray, radii: np.ndarray, axes: np.ndarray, by_pull
     x = h - r
     rho2 = x * x + z * z
     t2 = rho2 - r * r  # squared free span
-    if np.any(t2 <= 0.0):
+    if (t2 <= 0.0).any():
         bad = np.unique(np.nonzero(t2 <= 0.0)[1]) + 1
         raise InputError(
             f"the platform point of cables {bad.tolist()} lies inside its pulley's circle (rho <= r): no tangent"

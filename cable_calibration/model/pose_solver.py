@@ -51,7 +51,7 @@ def _damped_step(jtj: np.ndarray, grad: np.ndarray, damping: np.ndarray) -> np.n
     scale = damping[:, None] if isinstance(damping, np.ndarray) else damping
     lhs = jtj + (scale * jtj.diagonal(axis1=1, axis2=2) + RIDGE)[..., None] * _EYE6
     step = -np.linalg.solve(lhs, grad[..., None])[..., 0]
-    return np.where(np.isfinite(step), step, 0.0)
+    return step if np.isfinite(step).all() else np.where(np.isfinite(step), step, 0.0)
 
 
 def solve_poses(
