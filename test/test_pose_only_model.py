@@ -1,8 +1,9 @@
 """The pose-only measurement model a pose solve evaluates (issue 19): every sensor kind's
 readings and pose Jacobian exactly those of the full model (the same arithmetic, the
 geometry Jacobian not formed); the pose solve on it finds the full model's poses to the last
-bit; the window's nearest start the member whose readings are closest, as the list of
-members gave it."""
+bit, a pose solved alone the same as among others; skipping the steps that promise less than
+the tolerance saves evaluations; the window's nearest start the member whose readings are
+closest, as the list of members gave it."""
 
 import numpy as np
 import pytest
@@ -89,6 +90,53 @@ def test_the_pose_solve_on_the_pose_only_model_finds_the_full_models_poses_exact
     full = solve_poses(on_the_full_model, *start, rtol=1e-6, max_iterations=30)[:3]
     for a, b in zip(found, full):
         assert np.array_equal(a, b)
+
+
+def _noisy_readings(truth, workspace, physics):
+    """Four poses, their readings with noise (sigma 1e-5) and a start 1 cm off."""
+    position, rotation = sample_poses(truth, 4, np.random.default_rng(5), workspace, physics)
+    exact = model_point(truth, position, rotation).values
+    values = exact + 1e-5 * np.random.default_rng(6).normal(size=exact.shape)
+    return Observations(values, np.full(exact.shape, 1e-5), truth.sensors), (position + 0.01, rotation)
+
+
+@pytest.mark.parametrize("robot", ["paper", "eight"])
+def test_a_pose_solved_alone_is_the_same_pose_solved_among_others(robot):
+    """A one-pose solve (its own loop, the inclinometers' model on Python floats) gives the
+    pose and chi-square of the batched solve to the last bit (cables and inclinometers; the
+    outside sensors' solves differed in the last bits alone and together before it too)."""
+    if robot == "paper":
+        truth, workspace, physics = paper_robot.true_geometry(FrameConvention()), Workspace(), Physics()
+    else:
+        truth = eight_cable_robot.true_geometry(FrameConvention())
+        workspace, physics = eight_cable_robot.workspace(), eight_cable_robot.physics()
+    obs, start = _noisy_readings(truth, workspace, physics)
+    together = refine_poses(truth, obs, *start, rtol=1e-6, max_iterations=30)
+    for k in range(4):
+        alone = refine_poses(truth, obs.subset([k]), start[0][k], start[1][k], rtol=1e-6, max_iterations=30)
+        for a, b in zip(alone, together):
+            assert np.array_equal(a[0], b[k])
+
+
+@pytest.mark.parametrize("case", CASES)
+@pytest.mark.parametrize("poses", [1, 4])
+def test_skipping_the_steps_that_promise_less_than_the_tolerance_saves_evaluations(case, poses):
+    truth, workspace, physics = _robot(case)
+    obs, start = _noisy_readings(truth, workspace, physics)
+    obs, start = obs.subset(np.arange(poses)), (start[0][:poses], start[1][:poses])
+    calls = []
+
+    def counted(index, pos, rot):
+        calls.append(len(index))
+        model = model_point(truth, pos, rot, geometry_jacobian=False)
+        return truth.sensors.difference(model.values, obs.values[index]) / 1e-5, model.pose / 1e-5
+
+    tried = solve_poses(counted, *start, rtol=1e-6, max_iterations=30)
+    every = sum(calls)
+    calls.clear()
+    skipped = solve_poses(counted, *start, rtol=1e-6, max_iterations=30, skip_small_steps=True)
+    assert sum(calls) < every
+    assert np.all(skipped[2] <= tried[2] * (1 + 1e-5))
 
 
 def _pose(rng, start: float, m: int = 6) -> RestPose:

@@ -25,6 +25,7 @@ def refine_poses(
     max_iterations: int = 100,
     rtol: float = 1e-12,
     model0: ModelPoint | None = None,
+    skip_small_steps: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Poses that best explain every observation (readings and tilts) for a fixed geometry,
     by plain least squares on the normalized residuals (with the pose-only model: no geometry
@@ -32,8 +33,9 @@ def refine_poses(
 
     Starts from ``position0``/``rotation0`` ((3,) and (3, 3), or one per pose; metres, B to
     A). ``model0``: the measurement model at the starting poses, if at hand (one per pose; not
-    evaluated again). Returns the poses ((N, 3), (N, 3, 3)) and each pose's chi-square (sum
-    of squared normalized residuals).
+    evaluated again). ``skip_small_steps``: no step is tried that promises less than ``rtol``
+    of a pose's cost (:func:`~.pose_solver.solve_poses`). Returns the poses ((N, 3), (N, 3,
+    3)) and each pose's chi-square (sum of squared normalized residuals).
     """
     n = len(obs)
     values, sigmas, inv_stretch = obs.values, obs.sigmas, obs.inv_stretch
@@ -58,6 +60,12 @@ def refine_poses(
     rotation = np.broadcast_to(np.asarray(rotation0, dtype=float), (n, 3, 3))
     start = None if model0 is None else weighted(model0, values, sigmas, sigma_column)
     position, rotation, cost, _ = solve_poses(
-        residuals, position, rotation, rtol=rtol, max_iterations=max_iterations, start=start
+        residuals,
+        position,
+        rotation,
+        rtol=rtol,
+        max_iterations=max_iterations,
+        start=start,
+        skip_small_steps=skip_small_steps,
     )
     return position, rotation, cost

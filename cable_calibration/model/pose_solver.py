@@ -54,6 +54,12 @@ def _damped_step(jtj: np.ndarray, grad: np.ndarray, damping: np.ndarray) -> np.n
     return step if np.isfinite(step).all() else np.where(np.isfinite(step), step, 0.0)
 
 
+def _promised_decrease(jtj: np.ndarray, grad: np.ndarray, step: np.ndarray) -> np.ndarray:
+    """(K,) how much the linearized model promises ``step`` (K, 6) lowers each pose's cost:
+    ``|r|^2 - |r + J d|^2 = -(2 g.d + d' J^T J d)``, gradient g = ``grad`` (K, 6)."""
+    return -(2.0 * np.sum(grad * step, axis=1) + np.einsum("ni,nij,nj->n", step, jtj, step))
+
+
 def solve_poses(
     fun: ResidualFunction,
     position: np.ndarray,
@@ -63,6 +69,7 @@ def solve_poses(
     rtol: float = 1e-14,
     max_iterations: int = 100,
     start: tuple[np.ndarray, np.ndarray] | None = None,
+    skip_small_steps: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """Minimize ``sum(r_n**2)`` for every pose n.
 
@@ -71,7 +78,10 @@ def solve_poses(
     them and updates them in place). A pose stops when its cost falls to ``cost_tol``, when a
     step lowers it by less than ``rtol`` relative, or when no step lowers it any more: a step
     failed and even the Gauss-Newton step promises less than ``min(rtol, AT_MINIMUM)`` of its
-    cost (:func:`_at_minimum`), or the damping passed 1e10.
+    cost (:func:`_at_minimum`), or the damping passed 1e10. With ``skip_small_steps`` a step
+    whose linearized model promises to lower the cost by no more than ``rtol`` of it is not
+    tried: the pose stops where it is (the evaluation that would only confirm a gain below
+    the tolerance is saved; the pose stays as far from its minimum as that gain says).
     ``start``: what ``fun`` gives at the starting poses, if at hand (it is then not called there).
     Returns the poses, their costs (N,) and the number of iterations run.
     """
@@ -79,8 +89,14 @@ def solve_poses(
     rotation = np.array(rotation, dtype=float)
     n = position.shape[0]
     res, jac = fun(np.arange(n), position, rotation) if start is None else (np.array(start[0]), np.array(start[1]))
-    if n == 1:
-        return _solve_one(fun, position, rotation, res, jac, cost_tol, rtol, max_iterations)
+    solve = _solve_one if n == 1 else _solve_many
+    return solve(fun, position, rotation, res, jac, cost_tol, rtol, max_iterations, skip_small_steps)
+
+
+def _solve_many(fun, position, rotation, res, jac, cost_tol, rtol, max_iterations, skip_small_steps):
+    """:func:`solve_poses` of N poses at once (their residuals ``res`` and Jacobians ``jac``
+    at the start given)."""
+    n = position.shape[0]
     cost = (res**2).sum(axis=1)
     damping = np.full(n, 1e-3)
     active = cost > cost_tol
@@ -88,21 +104,27 @@ def solve_poses(
     while active.any() and iterations < max_iterations:
         iterations += 1
         idx = np.flatnonzero(active)
-        # Every pose still active (always so for one pose): the arrays themselves, not copies.
+        # Every pose still active: the arrays themselves, not copies.
         every = len(idx) == n
         j, r = (jac, res) if every else (jac[idx], res[idx])
-        pos_now, rot_now = (position, rotation) if every else (position[idx], rotation[idx])
-        cost_now = cost[idx]
         j_t = j.transpose(0, 2, 1)
         jtj = j_t @ j
         grad = (j_t @ r[..., None])[..., 0]
-        new_pos, new_rot = apply_pose_increment(pos_now, rot_now, _damped_step(jtj, grad, damping[idx]))
+        step = _damped_step(jtj, grad, damping[idx])
+        if skip_small_steps:
+            worth = _promised_decrease(jtj, grad, step) > rtol * cost[idx]
+            if not worth.all():
+                active[idx[~worth]] = False
+                idx, jtj, grad, step, every = idx[worth], jtj[worth], grad[worth], step[worth], False
+        pos_now, rot_now = (position, rotation) if every else (position[idx], rotation[idx])
+        cost_now = cost[idx]
+        new_pos, new_rot = apply_pose_increment(pos_now, rot_now, step)
         new_res, new_jac = fun(idx, new_pos, new_rot)
         new_cost = (new_res**2).sum(axis=1)
         better = np.isfinite(new_cost) & (new_cost < cost_now)
         small_gain = better & (cost_now - new_cost <= rtol * cost_now)
         take = idx[better]
-        if every and len(take) == n:  # every pose improved (one pose: unless its step failed): the new arrays
+        if every and len(take) == n:  # every pose improved: the new arrays
             position, rotation, res, jac, cost = new_pos, new_rot, new_res, new_jac, new_cost
         else:
             position[take], rotation[take] = new_pos[better], new_rot[better]
@@ -131,6 +153,7 @@ def _solve_one(
     cost_tol: float,
     rtol: float,
     max_iterations: int,
+    skip_small_steps: bool,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """:func:`solve_poses` for one pose (arrays (1, ...)), its cost and damping kept as Python
     floats: the same arithmetic on the same arrays (the products, solves and sums on the
@@ -144,7 +167,10 @@ def _solve_one(
         j_t = jac.transpose(0, 2, 1)
         jtj = j_t @ jac
         grad = (j_t @ res[..., None])[..., 0]
-        new_pos, new_rot = apply_pose_increment(position, rotation, _damped_step(jtj, grad, damping))
+        step = _damped_step(jtj, grad, damping)
+        if skip_small_steps and not _promised_decrease(jtj, grad, step)[0] > rtol * cost:
+            break
+        new_pos, new_rot = apply_pose_increment(position, rotation, step)
         new_res, new_jac = fun(_FIRST, new_pos, new_rot)
         new_cost = float((new_res**2).sum(axis=1)[0])
         if new_cost < cost:  # (False for NaN)
