@@ -96,24 +96,31 @@ def tilt_jacobians(
 
 
 def _tilt_jacobians_of_one(rotation: np.ndarray, gamma: float, bias, scale):
-    """:func:`tilt_jacobians` at one rotation (3, 3): the same arithmetic entry by entry on
+    """:func:`tilt_jacobians` at one rotation (3, 3), from :func:`_tilts_of_one`."""
+    readings, slopes, d_gamma, alpha = _tilts_of_one(rotation, gamma, bias, scale)
+    pose = np.zeros((1, 2, 6))
+    pose[0, :, 3:5] = slopes
+    return np.array([readings]), pose, np.array([[0.0, d_gamma]]), np.array([alpha])
+
+
+def _tilts_of_one(rotation: np.ndarray, gamma: float, bias, scale):
+    """The arithmetic of :func:`tilt_jacobians` at one rotation (3, 3), entry by entry on
     Python floats (the sines and angles by numpy's own functions), so the same bits at a
-    fifth of the small arrays' cost."""
+    fifth of the small arrays' cost: the two readings, their slopes by (dw_x, dw_y) (2 x 2),
+    the second reading's derivative by gamma and the two angles."""
     (r00, r01, _), (r10, r11, _), (r20, r21, _) = rotation.tolist()
     cos_g, sin_g = float(np.cos(gamma)), float(np.sin(gamma))
     k1, k2 = float(scale[0]), float(scale[1])
     s2 = r21 * cos_g - r20 * sin_g
     inv1 = k1 / math.sqrt(max(1.0 - r20 * r20, 1e-12))
     inv2 = k2 / math.sqrt(max(1.0 - s2 * s2, 1e-12))
-    alpha1, alpha2 = (float(a) for a in np.arcsin((min(max(r20, -1.0), 1.0), min(max(s2, -1.0), 1.0))))
-    pose = np.zeros((1, 2, 6))
-    pose[0, :, 3:5] = (
-        (r10 * inv1, -r00 * inv1),
-        ((cos_g * r11 - sin_g * r10) * inv2, (sin_g * r00 - cos_g * r01) * inv2),
-    )
-    d_gamma = np.array([[0.0, -(r20 * cos_g + r21 * sin_g) * inv2]])
-    readings = np.array([[k1 * alpha1 + float(bias[0]), k2 * alpha2 + float(bias[1])]])
-    return readings, pose, d_gamma, np.array([[alpha1, alpha2]])
+    alpha1, alpha2 = np.arcsin((min(max(r20, -1.0), 1.0), min(max(s2, -1.0), 1.0))).tolist()
+    slopes = [
+        [r10 * inv1, -r00 * inv1],
+        [(cos_g * r11 - sin_g * r10) * inv2, (sin_g * r00 - cos_g * r01) * inv2],
+    ]
+    readings = [k1 * alpha1 + float(bias[0]), k2 * alpha2 + float(bias[1])]
+    return readings, slopes, -(r20 * cos_g + r21 * sin_g) * inv2, [alpha1, alpha2]
 
 
 class InclinometerErrors(NamedTuple):
@@ -390,20 +397,25 @@ class Inclinometers(Sensor):
 
     def evaluate(self, _geometry, values: np.ndarray, poses: PosesAt, out_values, out_pose, out_geometry) -> None:
         gamma, bias, scale = self.errors(values)
-        if self.two:
-            readings, pose, d_gamma, alpha = tilt_jacobians(poses.rotation, gamma, bias, scale)
-            if out_geometry is not None:
-                out_geometry[:, :, 0] = d_gamma
-                out_geometry[:, :, 1] = 1.0  # d reading_k / d bias_k
-                out_geometry[:, :, 2] = alpha  # d reading_k / d scale_k = alpha_k
-        else:  # the first axis of the pair alone: alpha = asin(R[2,0])
-            readings, pose, _, alpha = tilt_jacobians(poses.rotation, 0.0, (bias[0], 0.0), (scale[0], 1.0))
-            readings, pose, alpha = readings[:, :1], pose[:, :1], alpha[:, :1]
-            if out_geometry is not None:
-                out_geometry[:, :, 0] = 1.0
-                out_geometry[:, :, 1] = alpha
-        out_values[:] = readings
-        out_pose[:] = pose
+        if not self.two:  # the first axis of the pair alone: alpha = asin(R[2,0])
+            gamma, bias, scale = 0.0, (bias[0], 0.0), (scale[0], 1.0)
+        rows = len(self.present)
+        if out_geometry is None and len(poses.rotation) == 1:  # a pose solve's step: written in place
+            readings, slopes, _, _ = _tilts_of_one(poses.rotation[0], gamma, bias, scale)
+            out_values[0] = readings[:rows]
+            out_pose[0] = 0.0
+            out_pose[0, :, 3:5] = slopes[:rows]
+            return
+        readings, pose, d_gamma, alpha = tilt_jacobians(poses.rotation, gamma, bias, scale)
+        if out_geometry is not None and self.two:
+            out_geometry[:, :, 0] = d_gamma
+            out_geometry[:, :, 1] = 1.0  # d reading_k / d bias_k
+            out_geometry[:, :, 2] = alpha  # d reading_k / d scale_k = alpha_k
+        elif out_geometry is not None:
+            out_geometry[:, :, 0] = 1.0
+            out_geometry[:, :, 1] = alpha[:, :1]
+        out_values[:] = readings[:, :rows]
+        out_pose[:] = pose[:, :rows]
 
     def change_groups(self, geometry, layout) -> tuple[ChangeGroup, ...]:
         """Their zero (the biases) shifted, and the block of them turned on the platform by
