@@ -160,3 +160,17 @@ def test_the_windows_nearest_start_is_the_closest_members_pose_as_members_come_a
         assert nearest_start(window, probe, home)[0] is near.position
     window.clear()
     assert nearest_start(window, probe, home) is home
+
+
+def test_one_systems_solve_is_numpys():
+    # LAPACK's gesv called for one pose's 6 x 6 system: numpy's solve's numbers, and its error
+    # for a singular system.
+    from cable_calibration.model.pose_solver import _solve_one_system
+
+    rng = np.random.default_rng(8)
+    for _ in range(200):
+        jac = rng.normal(size=(8, 6)) * rng.uniform(1e-3, 1e6, size=6)
+        lhs, rhs = jac.T @ jac, rng.normal(size=6)
+        assert np.array_equal(_solve_one_system(lhs, rhs), np.linalg.solve(lhs[None], rhs[None, :, None])[0, :, 0])
+    with pytest.raises(np.linalg.LinAlgError):
+        _solve_one_system(np.zeros((6, 6)), np.ones(6))

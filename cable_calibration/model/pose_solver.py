@@ -11,6 +11,7 @@ from __future__ import annotations
 from typing import Callable
 
 import numpy as np
+from scipy.linalg import lapack
 
 from .rotations import exp_so3
 
@@ -50,8 +51,21 @@ def _damped_step(jtj: np.ndarray, grad: np.ndarray, damping: np.ndarray) -> np.n
     + RIDGE) d = -J^T r``, zero where the solve gives no finite step."""
     scale = damping[:, None] if isinstance(damping, np.ndarray) else damping
     lhs = jtj + (scale * jtj.diagonal(axis1=1, axis2=2) + RIDGE)[..., None] * _EYE6
-    step = -np.linalg.solve(lhs, grad[..., None])[..., 0]
+    step = -(
+        _solve_one_system(lhs[0], grad[0])[None] if len(lhs) == 1 else np.linalg.solve(lhs, grad[..., None])[..., 0]
+    )
     return step if np.isfinite(step).all() else np.where(np.isfinite(step), step, 0.0)
+
+
+def _solve_one_system(lhs: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """``lhs^-1 rhs`` for one 6 x 6 system by LAPACK's ``gesv`` called directly, the routine
+    ``np.linalg.solve`` runs (LU with partial pivoting; the same bits here), without its
+    stacked-array wrapping (a third of its cost for one system). Raises
+    :class:`numpy.linalg.LinAlgError` for a singular one, as ``np.linalg.solve`` does."""
+    _, _, x, info = lapack.dgesv(lhs, rhs[:, None])
+    if info > 0:
+        raise np.linalg.LinAlgError("Singular matrix")
+    return x[:, 0]
 
 
 def _promised_decrease(jtj: np.ndarray, grad: np.ndarray, step: np.ndarray) -> np.ndarray:
