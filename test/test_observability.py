@@ -5,7 +5,13 @@ from cable_calibration.errors import InputError
 from cable_calibration.model.geometry import FrameConvention
 from cable_calibration.estimation.identification import IdentificationOptions, reduced_information
 from cable_calibration.estimation.joint_problem import JointProblem
-from cable_calibration.estimation.observability import indices, information, information_factors, select_poses
+from cable_calibration.estimation.observability import (
+    indices,
+    information,
+    information_factors,
+    projected_residuals,
+    select_poses,
+)
 from cable_calibration.model.robot import Noise
 from cable_calibration.sim.simulation import measure
 
@@ -36,6 +42,11 @@ def test_factors_of_the_free_parameters_alone_are_the_same_numbers(truth, poses,
     assert np.array_equal(information_factors(truth, *poses, sig, free=FREE), factors[:, :, FREE])
     one = information_factors(truth, poses[0][:1], poses[1][:1], sig, free=FREE)
     assert np.array_equal(one, factors[:1, :, FREE])
+    # (one pose's null space by LAPACK called directly: the same bits for the residuals too)
+    values = measure(truth, *poses, np.random.default_rng(1)).values
+    z, f = projected_residuals(truth, *poses, values, sig)
+    z_one, f_one = projected_residuals(truth, poses[0][:1], poses[1][:1], values[:1], sig, free=FREE)
+    assert np.array_equal(z_one, z[:1]) and np.array_equal(f_one, f[:1, :, FREE])
 
 
 def test_indices_of_a_pose_set(factors):

@@ -19,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import lapack
 
 from ..errors import InputError
 from ..model.geometry import Geometry, Layout
@@ -67,8 +68,20 @@ def _null_space(model: ModelPoint, layout: Layout, sigmas, free):
         sp = sparsity(tuple(free.tolist()), layout)
         jg = np.zeros(model.values.shape + (sp.n_free,))
         jg[:, sp.row, sp.free] = model.geometry[:, sp.row, sp.col] / sig[:, sp.row]
-    u, _, _ = np.linalg.svd(jp, full_matrices=True)  # (N, R, R); the last R - 6 columns span Jp's left null space
-    return u[:, :, 6:], jg, sig
+    return _left_singular_vectors(jp)[:, :, 6:], jg, sig  # the last R - 6 columns span Jp's left null space
+
+
+def _left_singular_vectors(jp: np.ndarray) -> np.ndarray:
+    """U (N, R, R) of the full SVDs of ``jp`` (N, R, 6). For one pose by LAPACK's ``gesdd``
+    called directly (scipy.linalg.lapack), the routine ``np.linalg.svd`` runs (the same bits
+    here) at about half its cost for one matrix; :class:`numpy.linalg.LinAlgError` if it does
+    not converge, as there."""
+    if len(jp) != 1:
+        return np.linalg.svd(jp, full_matrices=True)[0]
+    u, _, _, info = lapack.dgesdd(jp[0], compute_uv=1, full_matrices=1)
+    if info > 0:
+        raise np.linalg.LinAlgError("SVD did not converge")
+    return np.ascontiguousarray(u)[None]  # (C order, as numpy's: the products after it sum in the same order)
 
 
 def projected_residuals(
