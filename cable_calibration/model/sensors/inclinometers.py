@@ -366,7 +366,7 @@ class Inclinometers(Sensor):
             raise GeometryError(f"inclinometer_scale must be positive factors (1 = no scale error), got {scale}")
 
     def check_readings(self, readings: np.ndarray) -> None:
-        if np.any(np.abs(readings) >= np.pi / 2):
+        if (np.abs(readings) >= np.pi / 2).any():
             raise InputError("tilts must lie strictly between -pi/2 and pi/2 rad")
 
     def prior_sigmas(self) -> np.ndarray:
