@@ -155,7 +155,7 @@ def cable_jacobians(
     # three components at once (np.cross is several times slower on arrays this small):
     # (a x b)_k = a_{k+1} b_{k+2} - a_{k+2} b_{k+1}, indices mod 3, read off a and b followed
     # by their first two components again (slices of one copy: cheaper than index arrays).
-    rb_c, unit_c = (np.concatenate((v, v[..., :2]), axis=-1) for v in (rb, unit))
+    rb_c, unit_c = np.concatenate((rb, rb[..., :2]), axis=-1), np.concatenate((unit, unit[..., :2]), axis=-1)
     pose = np.empty(unit.shape[:-1] + (6,))
     pose[..., :3] = unit
     np.subtract(rb_c[..., 1:4] * unit_c[..., 2:5], rb_c[..., 2:5] * unit_c[..., 1:4], out=pose[..., 3:])

@@ -70,8 +70,8 @@ def _solve_one_system(lhs: np.ndarray, rhs: np.ndarray) -> np.ndarray:
 
 def _promised_decrease(jtj: np.ndarray, grad: np.ndarray, step: np.ndarray) -> np.ndarray:
     """(K,) how much the linearized model promises ``step`` (K, 6) lowers each pose's cost:
-    ``|r|^2 - |r + J d|^2 = -(2 g.d + d' J^T J d)``, gradient g = ``grad`` (K, 6)."""
-    return -(2.0 * np.sum(grad * step, axis=1) + np.einsum("ni,nij,nj->n", step, jtj, step))
+    ``|r|^2 - |r + J d|^2 = -(2 g + J^T J d).d``, gradient g = ``grad`` (K, 6)."""
+    return -((2.0 * grad + (jtj @ step[..., None])[..., 0]) * step).sum(axis=1)
 
 
 def solve_poses(
