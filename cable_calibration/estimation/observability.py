@@ -65,7 +65,7 @@ def _null_space(model: ModelPoint, layout: Layout, sigmas, free):
     if free is None:
         jg = dense_prediction(model, layout).geometry / sig[..., None]
     else:  # each nonzero entry over its row's sigma, as in the dense Jacobian, laid out over the free columns
-        sp = sparsity(tuple(free.tolist()), layout)
+        sp = sparsity(tuple(np.asarray(free).tolist()), layout)
         jg = np.zeros(model.values.shape + (sp.n_free,))
         jg[:, sp.row, sp.free] = model.geometry[:, sp.row, sp.col] / sig[:, sp.row]
     return _left_singular_vectors(jp)[:, :, 6:], jg, sig  # the last R - 6 columns span Jp's left null space

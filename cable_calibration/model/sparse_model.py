@@ -66,7 +66,7 @@ def model_point(
     rigid). Without ``geometry_jacobian`` the pose-only model of a pose solve: the values and
     pose Jacobian by exactly the same arithmetic, ``geometry`` None (not formed)."""
     sensors = geometry.sensors
-    n = np.shape(position)[0]
+    n = len(position)
     values = np.empty((n, sensors.rows))
     pose = np.empty((n, sensors.rows, 6))
     jac = np.zeros((n, sensors.rows, jacobian_params(geometry.layout).shape[1])) if geometry_jacobian else None
