@@ -57,8 +57,9 @@ def pose_entry(
     members are; ``free``: the parameters of the factor; ``with_residual``: also its
     projected residual (the change detector listens)."""
     obs = observations_of([pose], geometry.sensors)
-    # A start for the joint fit, not the final pose: a loose tolerance is plenty.
-    position, rotation, _ = refine_poses(geometry, obs, *start, rtol=1e-6, max_iterations=30)
+    # A start for the joint fit, not the final pose: a loose tolerance is plenty, and a step
+    # promising less than it is not tried (the evaluation that would only confirm it saved).
+    position, rotation, _ = refine_poses(geometry, obs, *start, rtol=1e-6, max_iterations=30, skip_small_steps=True)
     # Tensions under a geometry still centimetres off are not a safe test (legitimate
     # poses come out slightly negative); the assembly mode is.
     if not hangs_below_base(geometry, position, rotation)[0]:
