@@ -5,7 +5,13 @@ from cable_calibration.errors import InputError
 from cable_calibration.model.geometry import FrameConvention
 from cable_calibration.estimation.identification import IdentificationOptions, reduced_information
 from cable_calibration.estimation.joint_problem import JointProblem
-from cable_calibration.estimation.observability import indices, information, information_factors, select_poses
+from cable_calibration.estimation.observability import (
+    indices,
+    information,
+    information_factors,
+    projected_residuals,
+    select_poses,
+)
 from cable_calibration.model.robot import Noise
 from cable_calibration.sim.simulation import measure
 
@@ -27,6 +33,20 @@ def test_factors_equal_the_solvers_schur_complement(truth, poses, factors):
     schur = reduced_information(u, v, w)
     info = information(factors[:, :, FREE])
     assert np.allclose(info, schur, rtol=1e-6, atol=1e-6 * np.abs(schur).max())
+
+
+def test_factors_of_the_free_parameters_alone_are_the_same_numbers(truth, poses, factors):
+    # Formed from the sparse model without the dense Jacobian: the same bits as the columns
+    # taken from the whole factor, for one pose and for many.
+    sig = np.r_[np.full(6, Noise().cable), np.full(2, Noise().tilt)]
+    assert np.array_equal(information_factors(truth, *poses, sig, free=FREE), factors[:, :, FREE])
+    one = information_factors(truth, poses[0][:1], poses[1][:1], sig, free=FREE)
+    assert np.array_equal(one, factors[:1, :, FREE])
+    # (one pose's null space by LAPACK called directly: the same bits for the residuals too)
+    values = measure(truth, *poses, np.random.default_rng(1)).values
+    z, f = projected_residuals(truth, *poses, values, sig)
+    z_one, f_one = projected_residuals(truth, poses[0][:1], poses[1][:1], values[:1], sig, free=FREE)
+    assert np.array_equal(z_one, z[:1]) and np.array_equal(f_one, f[:1, :, FREE])
 
 
 def test_indices_of_a_pose_set(factors):

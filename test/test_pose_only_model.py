@@ -1,8 +1,9 @@
 """The pose-only measurement model a pose solve evaluates (issue 19): every sensor kind's
 readings and pose Jacobian exactly those of the full model (the same arithmetic, the
 geometry Jacobian not formed); the pose solve on it finds the full model's poses to the last
-bit; the window's nearest start the member whose readings are closest, as the list of
-members gave it."""
+bit, a pose solved alone the same as among others; skipping the steps that promise less than
+the tolerance saves evaluations; the window's nearest start the member whose readings are
+closest, as the list of members gave it."""
 
 import numpy as np
 import pytest
@@ -91,6 +92,53 @@ def test_the_pose_solve_on_the_pose_only_model_finds_the_full_models_poses_exact
         assert np.array_equal(a, b)
 
 
+def _noisy_readings(truth, workspace, physics):
+    """Four poses, their readings with noise (sigma 1e-5) and a start 1 cm off."""
+    position, rotation = sample_poses(truth, 4, np.random.default_rng(5), workspace, physics)
+    exact = model_point(truth, position, rotation).values
+    values = exact + 1e-5 * np.random.default_rng(6).normal(size=exact.shape)
+    return Observations(values, np.full(exact.shape, 1e-5), truth.sensors), (position + 0.01, rotation)
+
+
+@pytest.mark.parametrize("robot", ["paper", "eight"])
+def test_a_pose_solved_alone_is_the_same_pose_solved_among_others(robot):
+    """A one-pose solve (its own loop, the inclinometers' model on Python floats) gives the
+    pose and chi-square of the batched solve to the last bit (cables and inclinometers; the
+    outside sensors' solves differed in the last bits alone and together before it too)."""
+    if robot == "paper":
+        truth, workspace, physics = paper_robot.true_geometry(FrameConvention()), Workspace(), Physics()
+    else:
+        truth = eight_cable_robot.true_geometry(FrameConvention())
+        workspace, physics = eight_cable_robot.workspace(), eight_cable_robot.physics()
+    obs, start = _noisy_readings(truth, workspace, physics)
+    together = refine_poses(truth, obs, *start, rtol=1e-6, max_iterations=30)
+    for k in range(4):
+        alone = refine_poses(truth, obs.subset([k]), start[0][k], start[1][k], rtol=1e-6, max_iterations=30)
+        for a, b in zip(alone, together):
+            assert np.array_equal(a[0], b[k])
+
+
+@pytest.mark.parametrize("case", CASES)
+@pytest.mark.parametrize("poses", [1, 4])
+def test_skipping_the_steps_that_promise_less_than_the_tolerance_saves_evaluations(case, poses):
+    truth, workspace, physics = _robot(case)
+    obs, start = _noisy_readings(truth, workspace, physics)
+    obs, start = obs.subset(np.arange(poses)), (start[0][:poses], start[1][:poses])
+    calls = []
+
+    def counted(index, pos, rot):
+        calls.append(len(index))
+        model = model_point(truth, pos, rot, geometry_jacobian=False)
+        return truth.sensors.difference(model.values, obs.values[index]) / 1e-5, model.pose / 1e-5
+
+    tried = solve_poses(counted, *start, rtol=1e-6, max_iterations=30)
+    every = sum(calls)
+    calls.clear()
+    skipped = solve_poses(counted, *start, rtol=1e-6, max_iterations=30, skip_small_steps=True)
+    assert sum(calls) < every
+    assert np.all(skipped[2] <= tried[2] * (1 + 1e-5))
+
+
 def _pose(rng, start: float, m: int = 6) -> RestPose:
     values = rng.uniform(1.0, 2.0, m + 2)
     return RestPose(start, start + 1.0, values, np.full(m + 2, 1e-6), np.full(m + 2, 100), m)
@@ -112,3 +160,17 @@ def test_the_windows_nearest_start_is_the_closest_members_pose_as_members_come_a
         assert nearest_start(window, probe, home)[0] is near.position
     window.clear()
     assert nearest_start(window, probe, home) is home
+
+
+def test_one_systems_solve_is_numpys():
+    # LAPACK's gesv called for one pose's 6 x 6 system: numpy's solve's numbers, and its error
+    # for a singular system.
+    from cable_calibration.model.pose_solver import _solve_one_system
+
+    rng = np.random.default_rng(8)
+    for _ in range(200):
+        jac = rng.normal(size=(8, 6)) * rng.uniform(1e-3, 1e6, size=6)
+        lhs, rhs = jac.T @ jac, rng.normal(size=6)
+        assert np.array_equal(_solve_one_system(lhs, rhs), np.linalg.solve(lhs[None], rhs[None, :, None])[0, :, 0])
+    with pytest.raises(np.linalg.LinAlgError):
+        _solve_one_system(np.zeros((6, 6)), np.ones(6))

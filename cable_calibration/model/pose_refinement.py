@@ -25,6 +25,7 @@ def refine_poses(
     max_iterations: int = 100,
     rtol: float = 1e-12,
     model0: ModelPoint | None = None,
+    skip_small_steps: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Poses that best explain every observation (readings and tilts) for a fixed geometry,
     by plain least squares on the normalized residuals (with the pose-only model: no geometry
@@ -32,25 +33,39 @@ def refine_poses(
 
     Starts from ``position0``/``rotation0`` ((3,) and (3, 3), or one per pose; metres, B to
     A). ``model0``: the measurement model at the starting poses, if at hand (one per pose; not
-    evaluated again). Returns the poses ((N, 3), (N, 3, 3)) and each pose's chi-square (sum
-    of squared normalized residuals).
+    evaluated again). ``skip_small_steps``: no step is tried that promises less than ``rtol``
+    of a pose's cost (:func:`~.pose_solver.solve_poses`). Returns the poses ((N, 3), (N, 3,
+    3)) and each pose's chi-square (sum of squared normalized residuals).
     """
     n = len(obs)
-    values, sigmas = obs.values, obs.sigmas
-    inv_stretch = obs.inv_stretch
+    values, sigmas, inv_stretch = obs.values, obs.sigmas, obs.inv_stretch
+    sigma_column = sigmas[..., None]
 
-    def weighted(index, model: ModelPoint):
+    def rows_of(index):
+        """The measured values, sigmas (N, R and N, R, 1) and stretch of poses ``index``: the
+        arrays themselves when every pose is asked for (always so for one)."""
+        if len(index) == n:
+            return values, sigmas, sigma_column, inv_stretch
         sig = sigmas[index]
-        return geometry.sensors.difference(model.values, values[index]) / sig, model.pose / sig[..., None]
+        return values[index], sig, sig[..., None], None if inv_stretch is None else inv_stretch[index]
+
+    def weighted(model: ModelPoint, measured, sig, sig_column):
+        return geometry.sensors.difference(model.values, measured) / sig, model.pose / sig_column
 
     def residuals(index, pos, rot):  # the pose-only model: its geometry Jacobian is not needed here
-        stretched = None if inv_stretch is None else inv_stretch[index]
-        return weighted(index, model_point(geometry, pos, rot, stretched, geometry_jacobian=False))
+        measured, sig, sig_column, stretched = rows_of(index)
+        return weighted(model_point(geometry, pos, rot, stretched, geometry_jacobian=False), measured, sig, sig_column)
 
     position = np.broadcast_to(np.asarray(position0, dtype=float), (n, 3))
     rotation = np.broadcast_to(np.asarray(rotation0, dtype=float), (n, 3, 3))
-    start = None if model0 is None else weighted(np.arange(n), model0)
+    start = None if model0 is None else weighted(model0, values, sigmas, sigma_column)
     position, rotation, cost, _ = solve_poses(
-        residuals, position, rotation, rtol=rtol, max_iterations=max_iterations, start=start
+        residuals,
+        position,
+        rotation,
+        rtol=rtol,
+        max_iterations=max_iterations,
+        start=start,
+        skip_small_steps=skip_small_steps,
     )
     return position, rotation, cost

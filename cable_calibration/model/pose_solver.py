@@ -11,6 +11,7 @@ from __future__ import annotations
 from typing import Callable
 
 import numpy as np
+from scipy.linalg import lapack
 
 from .rotations import exp_so3
 
@@ -46,11 +47,31 @@ def _at_minimum(jtj: np.ndarray, grad: np.ndarray, cost: np.ndarray, tolerance: 
 
 def _damped_step(jtj: np.ndarray, grad: np.ndarray, damping: np.ndarray) -> np.ndarray:
     """The Levenberg-Marquardt steps (K, 6) of poses with ``J^T J`` (K, 6, 6), gradient ``J^T
-    r`` (K, 6) and ``damping`` (K,): ``(J^T J + damping diag(J^T J) + RIDGE) d = -J^T r``,
-    zero where the solve gives no finite step."""
-    lhs = jtj + (damping[:, None] * jtj.diagonal(axis1=1, axis2=2) + RIDGE)[..., None] * _EYE6
-    step = -np.linalg.solve(lhs, grad[..., None])[..., 0]
-    return np.where(np.isfinite(step), step, 0.0)
+    r`` (K, 6) and ``damping`` (K,, or one float for one pose): ``(J^T J + damping diag(J^T J)
+    + RIDGE) d = -J^T r``, zero where the solve gives no finite step."""
+    scale = damping[:, None] if isinstance(damping, np.ndarray) else damping
+    lhs = jtj + (scale * jtj.diagonal(axis1=1, axis2=2) + RIDGE)[..., None] * _EYE6
+    step = -(
+        _solve_one_system(lhs[0], grad[0])[None] if len(lhs) == 1 else np.linalg.solve(lhs, grad[..., None])[..., 0]
+    )
+    return step if np.isfinite(step).all() else np.where(np.isfinite(step), step, 0.0)
+
+
+def _solve_one_system(lhs: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """``lhs^-1 rhs`` for one 6 x 6 system by LAPACK's ``gesv`` called directly, the routine
+    ``np.linalg.solve`` runs (LU with partial pivoting; the same bits here), without its
+    stacked-array wrapping (a third of its cost for one system). Raises
+    :class:`numpy.linalg.LinAlgError` for a singular one, as ``np.linalg.solve`` does."""
+    _, _, x, info = lapack.dgesv(lhs, rhs[:, None])
+    if info > 0:
+        raise np.linalg.LinAlgError("Singular matrix")
+    return x[:, 0]
+
+
+def _promised_decrease(jtj: np.ndarray, grad: np.ndarray, step: np.ndarray) -> np.ndarray:
+    """(K,) how much the linearized model promises ``step`` (K, 6) lowers each pose's cost:
+    ``|r|^2 - |r + J d|^2 = -(2 g + J^T J d).d``, gradient g = ``grad`` (K, 6)."""
+    return -((2.0 * grad + (jtj @ step[..., None])[..., 0]) * step).sum(axis=1)
 
 
 def solve_poses(
@@ -62,6 +83,7 @@ def solve_poses(
     rtol: float = 1e-14,
     max_iterations: int = 100,
     start: tuple[np.ndarray, np.ndarray] | None = None,
+    skip_small_steps: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """Minimize ``sum(r_n**2)`` for every pose n.
 
@@ -70,7 +92,10 @@ def solve_poses(
     them and updates them in place). A pose stops when its cost falls to ``cost_tol``, when a
     step lowers it by less than ``rtol`` relative, or when no step lowers it any more: a step
     failed and even the Gauss-Newton step promises less than ``min(rtol, AT_MINIMUM)`` of its
-    cost (:func:`_at_minimum`), or the damping passed 1e10.
+    cost (:func:`_at_minimum`), or the damping passed 1e10. With ``skip_small_steps`` a step
+    whose linearized model promises to lower the cost by no more than ``rtol`` of it is not
+    tried: the pose stops where it is (the evaluation that would only confirm a gain below
+    the tolerance is saved; the pose stays as far from its minimum as that gain says).
     ``start``: what ``fun`` gives at the starting poses, if at hand (it is then not called there).
     Returns the poses, their costs (N,) and the number of iterations run.
     """
@@ -78,6 +103,14 @@ def solve_poses(
     rotation = np.array(rotation, dtype=float)
     n = position.shape[0]
     res, jac = fun(np.arange(n), position, rotation) if start is None else (np.array(start[0]), np.array(start[1]))
+    solve = _solve_one if n == 1 else _solve_many
+    return solve(fun, position, rotation, res, jac, cost_tol, rtol, max_iterations, skip_small_steps)
+
+
+def _solve_many(fun, position, rotation, res, jac, cost_tol, rtol, max_iterations, skip_small_steps):
+    """:func:`solve_poses` of N poses at once (their residuals ``res`` and Jacobians ``jac``
+    at the start given)."""
+    n = position.shape[0]
     cost = (res**2).sum(axis=1)
     damping = np.full(n, 1e-3)
     active = cost > cost_tol
@@ -85,21 +118,27 @@ def solve_poses(
     while active.any() and iterations < max_iterations:
         iterations += 1
         idx = np.flatnonzero(active)
-        # Every pose still active (always so for one pose): the arrays themselves, not copies.
+        # Every pose still active: the arrays themselves, not copies.
         every = len(idx) == n
         j, r = (jac, res) if every else (jac[idx], res[idx])
-        pos_now, rot_now = (position, rotation) if every else (position[idx], rotation[idx])
-        cost_now = cost[idx]
         j_t = j.transpose(0, 2, 1)
         jtj = j_t @ j
         grad = (j_t @ r[..., None])[..., 0]
-        new_pos, new_rot = apply_pose_increment(pos_now, rot_now, _damped_step(jtj, grad, damping[idx]))
+        step = _damped_step(jtj, grad, damping[idx])
+        if skip_small_steps:
+            worth = _promised_decrease(jtj, grad, step) > rtol * cost[idx]
+            if not worth.all():
+                active[idx[~worth]] = False
+                idx, jtj, grad, step, every = idx[worth], jtj[worth], grad[worth], step[worth], False
+        pos_now, rot_now = (position, rotation) if every else (position[idx], rotation[idx])
+        cost_now = cost[idx]
+        new_pos, new_rot = apply_pose_increment(pos_now, rot_now, step)
         new_res, new_jac = fun(idx, new_pos, new_rot)
         new_cost = (new_res**2).sum(axis=1)
         better = np.isfinite(new_cost) & (new_cost < cost_now)
         small_gain = better & (cost_now - new_cost <= rtol * cost_now)
         take = idx[better]
-        if every and len(take) == n:  # every pose improved (one pose: unless its step failed): the new arrays
+        if every and len(take) == n:  # every pose improved: the new arrays
             position, rotation, res, jac, cost = new_pos, new_rot, new_res, new_jac, new_cost
         else:
             position[take], rotation[take] = new_pos[better], new_rot[better]
@@ -113,3 +152,47 @@ def solve_poses(
             active[failed[_at_minimum(jtj[worse], grad[worse], cost[failed], min(rtol, AT_MINIMUM))]] = False
         active &= (cost > cost_tol) & (damping < 1e10)
     return position, rotation, cost, iterations
+
+
+_FIRST = np.zeros(1, dtype=int)  # the index of the one pose of a one-pose solve
+_FIRST.setflags(write=False)
+
+
+def _solve_one(
+    fun: ResidualFunction,
+    position: np.ndarray,
+    rotation: np.ndarray,
+    res: np.ndarray,
+    jac: np.ndarray,
+    cost_tol: float,
+    rtol: float,
+    max_iterations: int,
+    skip_small_steps: bool,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """:func:`solve_poses` for one pose (arrays (1, ...)), its cost and damping kept as Python
+    floats: the same arithmetic on the same arrays (the products, solves and sums on the
+    same shapes), without the bookkeeping of which poses are still active."""
+    cost = float((res**2).sum(axis=1)[0])
+    damping = 1e-3
+    iterations = 0
+    active = cost > cost_tol
+    while active and iterations < max_iterations:
+        iterations += 1
+        j_t = jac.transpose(0, 2, 1)
+        jtj = j_t @ jac
+        grad = (j_t @ res[..., None])[..., 0]
+        step = _damped_step(jtj, grad, damping)
+        if skip_small_steps and not _promised_decrease(jtj, grad, step)[0] > rtol * cost:
+            break
+        new_pos, new_rot = apply_pose_increment(position, rotation, step)
+        new_res, new_jac = fun(_FIRST, new_pos, new_rot)
+        new_cost = float((new_res**2).sum(axis=1)[0])
+        if new_cost < cost:  # (False for NaN)
+            active = cost - new_cost > rtol * cost
+            position, rotation, res, jac, cost = new_pos, new_rot, new_res, new_jac, new_cost
+            damping = max(damping / 3.0, 1e-12)
+        else:
+            damping *= 5.0
+            active = not _at_minimum(jtj, grad, np.array([cost]), min(rtol, AT_MINIMUM))[0]
+        active = active and cost > cost_tol and damping < 1e10
+    return position, rotation, np.array([cost]), iterations

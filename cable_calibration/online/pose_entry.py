@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..estimation.noise_components import scaled
+from ..estimation.noise_components import scaled_sigmas
 from ..estimation.observability import information_factors, projected_residuals
 from ..model.geometry import Geometry
 from ..model.kinematics import hangs_below_base
@@ -57,8 +57,9 @@ def pose_entry(
     members are; ``free``: the parameters of the factor; ``with_residual``: also its
     projected residual (the change detector listens)."""
     obs = observations_of([pose], geometry.sensors)
-    # A start for the joint fit, not the final pose: a loose tolerance is plenty.
-    position, rotation, _ = refine_poses(geometry, obs, *start, rtol=1e-6, max_iterations=30)
+    # A start for the joint fit, not the final pose: a loose tolerance is plenty, and a step
+    # promising less than it is not tried (the evaluation that would only confirm it saved).
+    position, rotation, _ = refine_poses(geometry, obs, *start, rtol=1e-6, max_iterations=30, skip_small_steps=True)
     # Tensions under a geometry still centimetres off are not a safe test (legitimate
     # poses come out slightly negative); the assembly mode is.
     if not hangs_below_base(geometry, position, rotation)[0]:
@@ -66,12 +67,11 @@ def pose_entry(
     if stretch.elastic:
         pose = stretch.apply(pose, geometry, position, rotation)
         obs = observations_of([pose], geometry.sensors)
-    sig = scaled(obs, noise_factors)
+    sigmas = scaled_sigmas(obs, noise_factors)
     z = None
     if with_residual:
-        z, factor = projected_residuals(geometry, position, rotation, sig.values, sig.sigmas, obs.stretch)
-        factor = factor[:, :, free]
+        z, factor = projected_residuals(geometry, position, rotation, obs.values, sigmas, obs.stretch, free)
         z = z[0]
     else:
-        factor = information_factors(geometry, position, rotation, sig.sigmas, obs.stretch)[:, :, free]
+        factor = information_factors(geometry, position, rotation, sigmas, obs.stretch, free=free)
     return PoseEntry(WindowEntry(pose, position[0], rotation[0], factor[0]), z)
