@@ -21,11 +21,12 @@ window or the history); ``node_cpu``, the node process's CPU time per second of 
 data published at 100 Hz, above its idle; ``batches`` (not by default), the subscription
 path with the messages buffered and fed in batches through replay's array path. With
 ``--baseline DIR`` (a checkout of the previous main with its own ``.venv``) the ``cpu`` part
-of DIR's bench runs right after ours, for the ratio in the same run; ``--repeats N``: the
-``cpu`` part's path and bare decode also alternate N times (the median ratio).
+of DIR's bench runs right after ours, for the ratio in the same run; ``--repeats N`` (3): the
+``cpu`` part's path and bare decode also run in turn block by block N times (the median
+ratio, the target's figure: the machine's speed drifts too much for two passes in a row).
 
 Usage: python bench/node.py [--parts rates hour latency cpu growth node_cpu batches] [--rates 200 500 1000]
-[--seconds 20] [--hour-rate 20] [--calls 8] [--repeats 1] [--baseline DIR]
+[--seconds 20] [--hour-rate 20] [--calls 8] [--repeats 3] [--baseline DIR]
 """
 
 from __future__ import annotations
@@ -362,11 +363,12 @@ def stage_table(msgs, seconds: float, t_decode: float) -> None:
     )
 
 
-def cpu(rec, repeats: int = 1) -> None:
+def cpu(rec, repeats: int = 3) -> None:
     """CPU time per second of data (100 Hz per topic in the recording) of the subscription
     path in this process against decoding the same messages, the path before issue 19 (every
     message decoded and adapted) and rclpy's deserialization of the same bytes in the same
-    run, with ``repeats`` > 1 the path and the decode alternating, and the path's stages."""
+    run; the path and the decode in turn block by block ``repeats`` times (the target's figure:
+    :func:`interleaved`), and the path's stages."""
     msgs = stamped_messages(rec, 0.0)
     seconds = msgs[-1][1] - msgs[0][1]
     decoders = SubscriptionPath(Settings.from_file(CONFIG)).decoders
@@ -392,8 +394,7 @@ def cpu(rec, repeats: int = 1) -> None:
         f"rclpy's deserialize_message of the same bytes: {t_rclpy * per:.1f} ms per second of data "
         f"({t_rclpy / len(msgs) * 1e6:.1f} us per message; the path is {t_path / t_rclpy:.2f} x it)"
     )
-    if repeats > 1:
-        alternating(msgs, decoders, repeats, per)
+    interleaved(msgs, decoders, repeats, per)
     stage_table(msgs, seconds, t_decode)
 
 
@@ -404,22 +405,31 @@ def decode_each(msgs, decoders) -> None:
         decoders[k](data)
 
 
-def alternating(msgs, decoders, repeats: int, per: float) -> None:
-    """The bare decode and the path (a fresh calibrator each time) in turn ``repeats`` times:
-    the median of each and of their ratios pair by pair (pairs keep the ratio when the
-    machine's speed drifts)."""
-    decodes, paths = [], []
+def interleaved(msgs, decoders, repeats: int, per: float, block: int = 1000) -> None:
+    """The bare decode and the path in turn block by block (``block`` messages, about 3 s of
+    data and 5-15 ms of CPU), which goes first switched at each block, over the whole
+    recording, ``repeats`` times (a fresh calibrator each): on this shared machine the speed
+    drifts by tens of percent over seconds, and block by block both see the same drift, where
+    two passes one after the other do not. The path's blocks are its messages in order, so it
+    does what one pass does. The median of the passes' ratios (the target's figure)."""
+    paths, decodes = [], []
     for _ in range(repeats):
-        t_decode, _ = cpu_of(lambda: decode_each(msgs, decoders))
         path = SubscriptionPath(Settings.from_file(CONFIG))
-        t_path, _ = cpu_of(lambda: path.feed(msgs))
-        decodes.append(t_decode)
+        t_path = t_decode = 0.0
+        for i, start in enumerate(range(0, len(msgs), block)):
+            part = msgs[start : start + block]
+            for step in (0, 1) if i % 2 else (1, 0):
+                if step:
+                    t_path += cpu_of(lambda: path.feed(part))[0]
+                else:
+                    t_decode += cpu_of(lambda: decode_each(part, decoders))[0]
         paths.append(t_path)
+        decodes.append(t_decode)
     ratios = np.array(paths) / np.array(decodes)
     print(
-        f"{repeats} alternating passes: the path {np.median(paths) * per:.1f} ms per second of data, bare decode "
-        f"{np.median(decodes) * per:.1f} ms, ratio median {np.median(ratios):.2f} (least {ratios.min():.2f}, "
-        f"most {ratios.max():.2f})"
+        f"{repeats} passes, the path and the bare decode in turn every {block} messages: the path "
+        f"{np.median(paths) * per:.2f} ms per second of data, bare decode {np.median(decodes) * per:.2f} ms, "
+        f"ratio median {np.median(ratios):.2f} (least {ratios.min():.2f}, most {ratios.max():.2f}; target <= 1.5)"
     )
 
 
@@ -606,7 +616,7 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=20.0)
     parser.add_argument("--hour-rate", type=float, default=20.0, help="sensor rate (Hz) of the hour of data")
     parser.add_argument("--calls", type=int, default=8, help="~/calibrate_now calls of the latency part")
-    parser.add_argument("--repeats", type=int, default=1, help="the cpu part's alternating passes (more than 1)")
+    parser.add_argument("--repeats", type=int, default=3, help="the cpu part's interleaved passes")
     parser.add_argument(
         "--baseline", type=Path, help="a checkout of the previous main with its .venv: its cpu part after ours"
     )
