@@ -447,14 +447,20 @@ def batches(rec) -> None:
     """The subscription path one message at a time against the same messages buffered and
     fed in batches of N in arrival order through replay's array path (intake/chunk_feed),
     the events and the schedule's question after each cable-length step: whether buffering
-    in the node pays, and the latency it would add (N messages at 300 per second)."""
+    in the node pays, and the latency it would add (N messages at 300 per second). Both with
+    the schedule off for real (``window.size`` and ``window.min_poses`` above the recording's
+    poses, as ``bench/replay.py --no-identifications``: the window only grows). With it on and
+    no identification ever run, as in the ``cpu`` part, one is due at every sample once the
+    window is ready, and the array path would take one sample at a time from then on."""
     msgs = stamped_messages(rec, 0.0)
     seconds = msgs[-1][1] - msgs[0][1]
-    path = SubscriptionPath(Settings.from_file(CONFIG))
+    settings = Settings.from_file(CONFIG)
+    settings = Settings({**settings.values, "window.size": 100_000, "window.min_poses": 100_000})
+    path = SubscriptionPath(settings)
     t_one, _ = cpu_of(lambda: path.feed(msgs))
     line = [f"one by one {t_one * 1e3 / seconds:.1f}"]
-    for size in (8, 16, 32, 64, 128):
-        path = SubscriptionPath(Settings.from_file(CONFIG))
+    for size in (8, 16, 32, 64, 128, 512):
+        path = SubscriptionPath(settings)
         feed = ChunkFeed(path.router, {t: DECODERS[name] for t, name in path.router.topics().items()})
         batch = [(TOPICS[k], 0, data) for k, _, data in msgs]
 
