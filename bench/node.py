@@ -433,14 +433,17 @@ def interleaved(msgs, decoders, repeats: int, per: float, block: int = 1000) -> 
     )
 
 
-def baseline_cpu(baseline: Path, seconds: float) -> None:
+def baseline_cpu(baseline: Path, seconds: float, repeats: int) -> None:
     """The same ``cpu`` part of ``baseline``'s own bench/node.py (a checkout of the previous
-    main with its ``.venv``), run as a child right after ours: its summary line (its ratio
-    is to its own bare decode, measured in that run)."""
+    main with its ``.venv``), run as a child right after ours: its summary lines (its ratios
+    are to its own bare decode, measured in that run, by its own method: the previous main's
+    bench times one pass of each and, with ``--repeats``, alternating whole passes, not the
+    block-by-block turns of :func:`interleaved`, so only its figures of the same kind compare)."""
     command = [interpreter(baseline), "bench/node.py", "--parts", "cpu", "--seconds", str(seconds)]
-    out = run_in(baseline, command)
-    summary = next(line for line in out.splitlines() if line.startswith("subscription path"))
-    print(f"\nthe baseline ({baseline.name}), {summary}")
+    out = run_in(baseline, [*command, "--repeats", str(repeats)])
+    for line in out.splitlines():
+        if line.startswith("subscription path") or " passes" in line.split(":")[0]:
+            print(f"\nthe baseline ({baseline.name}), {line}")
 
 
 def batches(rec) -> None:
@@ -646,7 +649,7 @@ def main() -> None:
         if "cpu" in args.parts:
             cpu(rec, args.repeats)
             if args.baseline is not None:
-                baseline_cpu(args.baseline, args.seconds)
+                baseline_cpu(args.baseline, args.seconds, args.repeats)
         if "growth" in args.parts:
             growth(rec)
         if "batches" in args.parts:
