@@ -18,6 +18,7 @@ from cable_calibration.model.robot import Noise
 from cable_calibration.online.calibrator import Calibrator
 from cable_calibration.online.trial import for_parent, run_job
 from cable_calibration.sim.simulation import sample_poses
+from calibrator_checks import assert_schedule_as_afresh
 
 T0 = 1_000.0  # stamp of the first dwell (s)
 EVERY = 4.0  # a dwell starts every 4 s of stamp time
@@ -117,13 +118,8 @@ def test_the_schedule_kept_between_changes_answers_as_asked_afresh(dwells):
     asks everything again."""
     cal = _calibrator()
 
-    def afresh(c):
-        other = copy.copy(c)  # the same window and state, nothing kept
-        other._ready = None
-        return other.due(), other.due(ignore_period=True)
-
     def check():
-        assert (cal.due(), cal.due(ignore_period=True)) == afresh(cal)
+        assert_schedule_as_afresh(cal)
 
     class Checked:
         def add_lengths(self, *args):
@@ -145,15 +141,16 @@ def test_the_schedule_kept_between_changes_answers_as_asked_afresh(dwells):
     _feed(Checked(), dwells, range(30, 38), t0=cal.now + 2.0)
     job = cal.prepare()
     check()
+    _feed(Checked(), dwells, range(38, 41), t0=cal.now + 2.0)  # two poses arrive while the job runs
     cal.apply(run_job(job))
-    check()
+    check()  # (installing marks the job's poses fitted: the two are new, too few to validate)
     state, window = cal.state, [e.pose for e in cal.window.entries]
     cal.reset()
     check()
-    _feed(Checked(), dwells, range(38, 44), t0=cal.now + 2.0)
+    _feed(Checked(), dwells, range(41, 47), t0=cal.now + 2.0)
     cal.restore(state, window)
     check()
-    _feed(Checked(), dwells, range(44, 52), t0=cal.now + 2.0)
+    _feed(Checked(), dwells, range(47, 55), t0=cal.now + 2.0)
     assert cal.due(ignore_period=True)
 
 

@@ -28,6 +28,7 @@ from cable_calibration.online.acceptance import Decision
 from cable_calibration.online.trial import run_job
 from cable_calibration.online.change_detection import ChangeDetector, ChangeSettings, parameter_groups
 from cable_calibration.online.drift import corrected, estimate_rates
+from calibrator_checks import assert_schedule_as_afresh
 from cable_calibration.online.rest_poses import RestPose, observations_of
 from cable_calibration.sim.changes import RobotChange, World
 from cable_calibration.sim.rest_stream import rest_stream
@@ -251,12 +252,14 @@ def test_nothing_is_published_between_a_change_and_its_validated_estimate():
             job = cal.prepare()
             outcome = run_job(job)
             decision = cal.apply(outcome)
+            assert_schedule_as_afresh(cal)
             if found_at is not None and decision.accepted:
                 # The estimate installed is the one the held-out poses judged, and those
                 # poses were the changed robot's, fitted by neither geometry.
                 assert outcome.result.geometry is cal.state.geometry
                 held = set(range(len(job.poses))) - set(outcome.train.tolist())
                 assert all(job.poses[i].start >= poses[AT].start for i in held)
+        assert_schedule_as_afresh(cal)
         if any(e.kind == "change_found" for e in cal.take_events()):
             found_at = k
             assert cal.state.geometry is before.geometry and cal.recovery is not None
@@ -327,7 +330,9 @@ def test_the_prior_stays_through_a_refusal_until_the_window_is_full_or_the_fit_c
     refused = replace(outcome, decision=no_gain)
     assert recovery.after_rejection(rec, refused, True, window_full=False) is recovery.Turn.NOTHING
     assert recovery.after_rejection(rec, refused, True, window_full=True) is recovery.Turn.PRIOR_DROPPED
+    assert_schedule_as_afresh(cal)  # (asked while the job runs: the node asks at every cable length)
     cal.apply(refused)
+    assert_schedule_as_afresh(cal)
     assert cal.recovery is rec  # kept
     held = next(i for i in CONVENTION.free_indices if i not in rec.release and np.isfinite(rec.before_std[i]))
     vector = outcome.result.geometry.to_vector()
@@ -336,7 +341,9 @@ def test_the_prior_stays_through_a_refusal_until_the_window_is_full_or_the_fit_c
     assert (
         recovery.after_rejection(rec, pulled, False, window_full=False) is recovery.Turn.NOTHING
     )  # stale: says nothing
+    assert_schedule_as_afresh(cal)
     cal.apply(pulled)
+    assert_schedule_as_afresh(cal)
     assert cal.recovery is None  # dropped: identify on the changed robot's poses alone
 
 
