@@ -15,7 +15,7 @@ last bit.
 
 from __future__ import annotations
 
-import math
+from math import isfinite
 import struct
 from operator import itemgetter
 from typing import Callable, Sequence
@@ -34,7 +34,8 @@ from .adapters import (
 from .batch import LITTLE, _joint_state_layout, _u32
 from .cdr import CdrError, decode_imu, decode_joint_state
 
-_STAMP = struct.Struct("<iI")  # sec, nanosec, after the encapsulation header
+_NOTHING_LEARNT = struct.Struct("<0s")  # a reader's form before it learnt a layout (b"" only)
+_IMU_LAYOUT = itemgetter(0, 3)  # an Imu's fields of its layout's bytes: the encapsulation header; frame id, padding
 # A stamp's nanosec at or above this the one-message path rejects; below it the stamp (s) is
 # sec + nanosec * 1e-9, as adapters.stamp_seconds computes it.
 NANOSEC_LIMIT = 1_000_000_000
@@ -43,40 +44,47 @@ NANOSEC_LIMIT = 1_000_000_000
 class JointStateReader:
     """Cable lengths (m) of ``joint_names`` and, if ``with_efforts``, their efforts (N, or
     None as :func:`.adapters.joint_state_efforts` says) from JointState bytes of the learnt
-    layout; :meth:`read` gives (stamp s, lengths (m,), efforts) or None."""
+    layout; :meth:`read` gives (stamp s, lengths (m,), efforts) or None.
+
+    One struct reads a whole message of the learnt layout: its size is the layout's, the
+    layout's bytes come out as ``bytes`` fields compared with the learnt ones in one tuple
+    comparison, and the stamp and values come out as numbers (the values not read, velocities
+    and unwanted efforts, are skipped as padding)."""
 
     def __init__(self, joint_names: Sequence[str], with_efforts: bool):
         self.joint_names = list(joint_names)
         self.with_efforts = with_efforts
-        self._size = -1
-        self._layout: list[tuple[bytes, int]] = []  # (bytes, where they start) of each layout piece
-        self._positions: tuple[struct.Struct, int, Callable] | None = None  # format, offset, the joints' columns
-        self._efforts: tuple[struct.Struct, int] | None = None
+        self._form = _NOTHING_LEARNT  # the whole message: layout bytes, stamp, values
+        self._layout_of: Callable = itemgetter(0)  # the fields of the layout's bytes ...
+        self._layout: tuple | None = None  # ... as learnt (None: nothing learnt yet)
+        self._positions_of: Callable = itemgetter(0)  # the joints' positions among the fields
+        self._efforts_of: Callable | None = None  # their efforts, if wanted and sent
 
     def read(self, data: bytes) -> tuple[float, np.ndarray, np.ndarray | None] | None:
-        """``data``: one message's CDR bytes (``bytes``: the layout checks are ``bytes.startswith``;
-        convert a memoryview first)."""
-        if len(data) != self._size:
+        """``data``: one message's CDR bytes (anything with the buffer protocol)."""
+        try:
+            fields = self._form.unpack(data)
+        except struct.error:  # not the learnt layout's size
             return self._learn(data)
-        for piece, start in self._layout:
-            if not data.startswith(piece, start):
-                return self._learn(data)
-        sec, nanosec = _STAMP.unpack_from(data, 4)
-        form, offset, pick = self._positions
-        values = pick(form.unpack_from(data, offset))
-        if nanosec >= NANOSEC_LIMIT or not all(map(math.isfinite, values)):
-            return None  # (a Python float's test: as the adapter's, without an array per message)
+        if self._layout_of(fields) != self._layout:
+            return self._learn(data)
+        nanosec = fields[2]
+        values = self._positions_of(fields)
+        if nanosec >= NANOSEC_LIMIT or not isfinite(sum(values)):
+            # A sum of floats is finite only if each is (one call where a test of each costs three);
+            # finite values whose sum overflows (no cable's length) go the one-message path too.
+            return None
         efforts = None
-        if self._efforts is not None:
-            form, offset = self._efforts
-            tensions = pick(form.unpack_from(data, offset))
-            efforts = np.array(tensions, dtype=float) if all(map(math.isfinite, tensions)) else None
-        return sec + nanosec * 1e-9, np.array(values, dtype=float), efforts
+        if self._efforts_of is not None:
+            tensions = self._efforts_of(fields)
+            efforts = np.array(tensions) if all(map(isfinite, tensions)) else None
+        # (Python floats into float64, as dtype=float gives them, in half the time)
+        return fields[1] + nanosec * 1e-9, np.array(values), efforts
 
     def _learn(self, data) -> None:
         """A message of another layout: learnt if the one-message path takes it (the next
         of that layout is read here); None either way (this one goes that path)."""
-        self._size = -1
+        self._layout = None
         if bytes(data[:2]) != LITTLE:
             return None
         try:
@@ -90,20 +98,36 @@ class JointStateReader:
             return None
         if end != len(data) - 4:
             return None  # bytes after the values: the one-message path judges
-        cuts, start = [(0, 4)], 12  # the encapsulation header; then all but the stamp and the values
-        for count, pos in blocks:
-            if start == cuts[-1][1]:
-                cuts[-1] = (cuts[-1][0], 4 + pos)
-            else:
-                cuts.append((start, 4 + pos))
-            start = 4 + pos + 8 * count
-        self._layout, self._size = [(bytes(data[a:b]), a) for a, b in cuts], len(data)
+        # The fields in the message's order: the encapsulation header, the stamp (sec,
+        # nanosec), then before each block of values the layout's bytes from where the last
+        # ended (frame id, names, counts, padding), and the block read or skipped.
+        form, layout, done = ["<4s", "iI"], [0], 12
+        starts, field = [], 3  # the field index of each block's first value (None: skipped); the next field's
+        for k, (count, pos) in enumerate(blocks):
+            if 4 + pos > done:
+                form.append(f"{4 + pos - done}s")
+                layout.append(field)
+                field += 1
+            read = count and (k == 0 or (k == 2 and self.with_efforts))
+            starts.append(field if read else None)
+            form.append(f"{count}d" if read else f"{8 * count}x")
+            field += count if read else 0
+            done = 4 + pos + 8 * count
+        self._form = struct.Struct("".join(form))
+        self._layout_of = itemgetter(*layout)
+        self._layout = self._layout_of(self._form.unpack(data))
         columns = [msg.name.index(j) for j in self.joint_names]
-        (n, pos), _, (n_effort, pos_effort) = blocks
-        pick = itemgetter(*columns) if len(columns) > 1 else lambda values: (values[columns[0]],)
-        self._positions = (struct.Struct(f"<{n}d"), 4 + pos, pick)
-        self._efforts = (struct.Struct(f"<{n}d"), 4 + pos_effort) if self.with_efforts and n_effort else None
+        self._positions_of = _picker([starts[0] + c for c in columns])
+        self._efforts_of = None if starts[2] is None else _picker([starts[2] + c for c in columns])
         return None
+
+
+def _picker(indices: list[int]) -> Callable:
+    """The fields at ``indices`` of a tuple, as a tuple (one index too)."""
+    if len(indices) > 1:
+        return itemgetter(*indices)
+    (index,) = indices
+    return lambda fields: (fields[index],)
 
 
 class ImuTiltReader:
@@ -120,27 +144,29 @@ class ImuTiltReader:
     ):
         self.axes = [_axis(a) for a in axes]
         self.quaternion_tolerance, self.min_gravity = quaternion_tolerance, min_gravity
-        self._size = -1
-        self._layout = (b"", b"")  # the encapsulation header; the frame id and the padding after it (from byte 12)
-        self._read = _STAMP  # the stamp, the orientation and its covariance's first, the same of the acceleration
+        self._form = _NOTHING_LEARNT  # the whole message: layout bytes, stamp, the reading axis_tilts takes
+        self._layout: tuple | None = None  # the encapsulation header; the frame id and the padding after it
 
     def read(self, data: bytes) -> tuple[float, list[float]] | None:
-        """``data``: one message's CDR bytes (``bytes``: the layout checks are ``bytes.startswith``;
-        convert a memoryview first)."""
-        header, frame = self._layout
-        if len(data) != self._size or not (data.startswith(header) and data.startswith(frame, 12)):
+        """``data``: one message's CDR bytes (anything with the buffer protocol)."""
+        try:
+            fields = self._form.unpack(data)
+        except struct.error:  # not the learnt layout's size
             return self._learn(data)
-        values = self._read.unpack_from(data, 4)  # sec, nanosec, then the reading axis_tilts takes
-        sec, nanosec = values[0], values[1]
+        if _IMU_LAYOUT(fields) != self._layout:
+            return self._learn(data)
+        nanosec = fields[2]
         if nanosec >= NANOSEC_LIMIT:
             return None  # (the one-message path rejects it)
         try:
-            return sec + nanosec * 1e-9, axis_tilts(self.axes, values[2:], self.quaternion_tolerance, self.min_gravity)
+            return fields[1] + nanosec * 1e-9, axis_tilts(
+                self.axes, fields[4:], self.quaternion_tolerance, self.min_gravity
+            )
         except Rejected:
             return None
 
     def _learn(self, data) -> None:
-        self._size = -1
+        self._layout = None
         if bytes(data[:2]) != LITTLE:
             return None
         try:
@@ -151,8 +177,21 @@ class ImuTiltReader:
         pos = frame + (-frame & 7)
         if 4 + pos + 8 * 37 != len(data):
             return None  # bytes after the values: the one-message path judges
+        # The encapsulation header, the stamp, the frame id and the padding after it; then
+        # orientation (4) and its covariance's first, 8 + 3 + 9 doubles skipped, linear
+        # acceleration (3) and its covariance's first, its 8 others skipped.
+        self._form = struct.Struct(f"<4siI{pos - 8}s5d160x4d64x")
+        self._layout = _IMU_LAYOUT(self._form.unpack(data))
+        return None
+        try:
+            decode_imu(data)
+        except CdrError:
+            return None
+        frame = 12 + _u32(data, 8)  # where the frame id ends (after the encapsulation header)
+        pos = frame + (-frame & 7)
+        if 4 + pos + 8 * 37 != len(data):
+            return None  # bytes after the values: the one-message path judges
         self._layout = (bytes(data[:4]), bytes(data[12 : 4 + pos]))  # all before the values but the stamp
-        self._size = len(data)
         # after the stamp: padding to the values, orientation (4) and its covariance's first,
         # 8 + 3 + 9 doubles skipped, linear acceleration (3) and its covariance's first
         self._read = struct.Struct(f"<iI{pos - 8}x5d160x4d")

@@ -96,3 +96,16 @@ def test_imus_to_judge_or_of_another_layout_are_left_to_the_one_message_path():
     got = [reader.read(bytes(d)) for d in imu]
     assert [g is not None for g in got] == [False, True, False, False, False, True]
     assert abs(got[1][0] - stamps[1]) < 1e-9 and got[1][1] == [0.0, 0.0]
+
+
+def test_finite_lengths_whose_sum_overflows_are_left_to_the_one_message_path():
+    # The reader tests the lengths' sum for finiteness: finite lengths that overflow it are
+    # not rejected, only left to the one-message path, which takes them.
+    stamps = 10.0 + 0.01 * np.arange(3)
+    lengths = np.full((3, 6), 0.9)
+    lengths[2, :2] = 1e308
+    js = joint_states_cdr(lengths, JOINTS, stamps)
+    read, got = _lengths_of(JointStateReader(JOINTS, False), js)
+    assert read == [False, True, False]
+    router = _router("paper")
+    assert _one_message(router, router.length_topic, js[2])[1].tobytes() == lengths[2].tobytes()
