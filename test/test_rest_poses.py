@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 from helpers import sensor_set, feed_extractor, n_tilts_of, sigma_tilts_of, tilts_of
 
+from cable_calibration.online.rest_arrays import PRUNE_ABOVE
 from cable_calibration.online.rest_poses import RestPoseExtractor, RestSettings, observations_of
 
 SETTINGS = RestSettings()
@@ -160,3 +161,38 @@ def test_a_dwell_whose_kept_samples_end_before_its_span_is_too_short(rng):
     assert poses == [] and counts["dwells_found"] == 1 and counts["rejected_too_short"] == 1
     kept, _ = feed_extractor(RestPoseExtractor(RestSettings(max_samples=200), SENSORS), events)
     assert len(kept) == 1  # the same dwell with its samples kept: the control
+
+
+class _PrunedAtEverySample(RestPoseExtractor):
+    """The extractor as it pruned before: at every sample once a buffer holds PRUNE_ABOVE."""
+
+    def _prune(self):
+        super()._prune()
+        self._prune_above = PRUNE_ABOVE
+
+
+def test_long_dwells_are_pruned_seldom_with_the_same_poses(rng):
+    # Dwells of 8 s at 80 Hz: each buffer holds some 640 samples of the open run, more than
+    # PRUNE_ABOVE, which a prune cannot drop.
+    segs = [(1.0, None, None), (8.0, BASE, (0.1, -0.2)), (1.0, None, None), (8.0, BASE + 0.01, (0.05, 0.15))]
+    segs += [(1.0, None, None)]
+    events = _stream(segs, rng)
+    extractor, every = RestPoseExtractor(SETTINGS, SENSORS), _PrunedAtEverySample(SETTINGS, SENSORS)
+    prunes = {}
+    for x in (extractor, every):
+        prune, prunes[x] = x._prune, 0
+
+        def counted(prune=prune, x=x):
+            prunes[x] += 1
+            prune()
+
+        x._prune = counted
+    poses, counts = feed_extractor(extractor, events)
+    before, counts_before = feed_extractor(every, events)
+    assert counts == counts_before and counts["dwells_kept"] == 2
+    for pose, old in zip(poses, before, strict=True):
+        assert pose.key == old.key and np.array_equal(pose.values, old.values)
+        assert np.array_equal(pose.sigmas, old.sigmas) and np.array_equal(pose.counts, old.counts)
+    assert prunes[every] > 1000 and prunes[extractor] < 20
+    # A buffer holds at most a dwell's samples (8 s at 80 Hz) and PRUNE_ABOVE more.
+    assert max(map(len, extractor._samples)) <= 8 * 80 + PRUNE_ABOVE

@@ -22,7 +22,9 @@ import numpy as np
 
 SUSPECTS_FOR_MOTION = 3  # consecutive off-mean length samples that mean the robot moves
 FIRST_BLOCK = 8 * SUSPECTS_FOR_MOTION  # samples a move's first check looks at (then blocks of twice as many)
-PRUNE_ABOVE = 256  # samples a stream buffer holds before it is pruned (pruning every sample costs more than it saves)
+# samples a stream buffer takes before it is pruned (pruning every sample costs more than it
+# saves), at first and after each prune (RestPoseExtractor._prune)
+PRUNE_ABOVE = 256
 
 
 class ArrayIntake:
@@ -183,5 +185,5 @@ class ArrayIntake:
         buffer = self._samples[stream]
         buffer.extend(zip(repeat(self._stream_epoch[stream]), times, values.tolist()))
         self._last_sample[stream] = times[-1]
-        if len(buffer) > PRUNE_ABOVE:
+        if len(buffer) > self._prune_above:
             self._prune()

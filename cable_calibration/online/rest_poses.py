@@ -183,6 +183,7 @@ class RestPoseExtractor(ArrayIntake):
         self._epoch_start: float | None = None
         self._stream_epoch = [0] * k
         self._pending: list[_Dwell] = []
+        self._prune_above = PRUNE_ABOVE  # the longest a stream buffer grows to unpruned (see _prune)
         self._suspects: list[tuple[float, np.ndarray]] = []
         # Stamp glitches are told from jumps per stream before anything else sees them.
         self._length_gate = StampGate(settings.max_gap)
@@ -296,7 +297,7 @@ class RestPoseExtractor(ArrayIntake):
         self._samples[stream].append((self._stream_epoch[stream], stamp, value))
         if self._pending and self._last_length is not None:
             done += self._finish_ready(self._last_length)
-        if len(self._samples[stream]) > PRUNE_ABOVE:
+        if len(self._samples[stream]) > self._prune_above:
             self._prune()
         return done
 
@@ -365,6 +366,9 @@ class RestPoseExtractor(ArrayIntake):
                 continue
             for _ in range(bisect_left(buf, keep_from, key=_epoch_stamp)):  # the samples before keep_from lead
                 buf.popleft()
+        # The next prune once a buffer grew by PRUNE_ABOVE samples: a dwell longer than that keeps
+        # its samples, and pruning at each of its samples would find nothing to drop.
+        self._prune_above = PRUNE_ABOVE + max(map(len, self._samples), default=0)
 
     def _finish(self, dwell: _Dwell) -> RestPose | None:
         s, cables = self.settings, self.sensors.cables
