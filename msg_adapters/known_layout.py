@@ -44,7 +44,7 @@ NANOSEC_LIMIT = 1_000_000_000
 class JointStateReader:
     """Cable lengths (m) of ``joint_names`` and, if ``with_efforts``, their efforts (N, or
     None as :func:`.adapters.joint_state_efforts` says) from JointState bytes of the learnt
-    layout; :meth:`read` gives (stamp s, lengths (m,), efforts) or None.
+    layout; :meth:`read` gives (stamp s, lengths (a tuple of floats), efforts) or None.
 
     One struct reads a whole message of the learnt layout: its size is the layout's, the
     layout's bytes come out as ``bytes`` fields compared with the learnt ones in one tuple
@@ -60,7 +60,7 @@ class JointStateReader:
         self._positions_of: Callable = itemgetter(0)  # the joints' positions among the fields
         self._efforts_of: Callable | None = None  # their efforts, if wanted and sent
 
-    def read(self, data: bytes) -> tuple[float, np.ndarray, np.ndarray | None] | None:
+    def read(self, data: bytes) -> tuple[float, tuple[float, ...], np.ndarray | None] | None:
         """``data``: one message's CDR bytes (anything with the buffer protocol)."""
         try:
             fields = self._form.unpack(data)
@@ -77,9 +77,9 @@ class JointStateReader:
         efforts = None
         if self._efforts_of is not None:
             tensions = self._efforts_of(fields)
-            efforts = np.array(tensions) if all(map(isfinite, tensions)) else None
-        # (Python floats into float64, as dtype=float gives them, in half the time)
-        return fields[1] + nanosec * 1e-9, np.array(values), efforts
+            efforts = np.array(tensions) if all(map(isfinite, tensions)) else None  # (float64, as dtype=float)
+        # (the lengths as Python floats: the dwell extractor keeps them so, no array made per message)
+        return fields[1] + nanosec * 1e-9, values, efforts
 
     def _learn(self, data) -> None:
         """A message of another layout: learnt if the one-message path takes it (the next

@@ -31,7 +31,7 @@ def test_the_bundled_bags_read_one_by_one_from_the_bytes_as_decoded(robot):
             n += 1
             if sample is not None:
                 read += 1
-                assert _same(sample, _one_message(router, topic, data))
+                assert _same(_lengths_as_array(router, topic, sample), _one_message(router, topic, data))
     assert read >= n - 10  # all but each stream's first messages (its layout learnt from them)
 
 
@@ -58,6 +58,16 @@ def test_the_nodes_per_topic_path_takes_the_bundled_bags_as_the_one_message_path
     assert a.extractor.summary() == b.extractor.summary() and a.now == b.now and a.due() == b.due()
 
 
+def _lengths_as_array(router, topic, sample):
+    """A read sample with its cable lengths (Python floats, as the reader gives them) as the
+    one-message path's array (float64: the same numbers)."""
+    if topic != router.length_topic:
+        return sample
+    stamp, lengths, efforts = sample
+    assert type(lengths) is tuple and all(type(x) is float for x in lengths)
+    return stamp, np.array(lengths), efforts
+
+
 def _lengths_of(reader, datas):
     got = [reader.read(bytes(d)) for d in datas]
     return [g is not None for g in got], got
@@ -82,7 +92,8 @@ def test_tensions_are_read_as_the_adapter_reads_them():
     js[3][-8:] = np.float64(np.inf).tobytes()  # the last effort: tensions not measured, lengths kept
     read, got = _lengths_of(JointStateReader(JOINTS, True), js)
     assert read == [False, True, True, True]
-    assert got[1][1].tobytes() == lengths[1][::-1].tobytes() and got[1][2].tobytes() == efforts[1][::-1].tobytes()
+    assert np.array(got[1][1]).tobytes() == lengths[1][::-1].tobytes()
+    assert got[1][2].tobytes() == efforts[1][::-1].tobytes()
     assert got[3][2] is None
 
 

@@ -1,7 +1,7 @@
 """The node's messages read one at a time straight from their bytes where a stream keeps its
 layout (:mod:`msg_adapters.known_layout`), into what the router takes
-(:meth:`.router.MessageRouter.take`): (stamp s, lengths m, tensions N or None) for the cable
-lengths, (stamp s, [(stream index, tilt rad)]) for the Imu tilts. None for a message of
+(:meth:`.router.MessageRouter.take`): (stamp s, lengths m as a tuple of floats, tensions N or
+None) for the cable lengths, (stamp s, [(stream index, tilt rad)]) for the Imu tilts. None for a message of
 another layout or one to judge, for every message of a topic these readers do not read (other
 adapters, streams riding on the JointState), and the message goes the one-message path
 (decode, :meth:`.router.MessageRouter.handle`), where rejections are counted by reason. The

@@ -109,8 +109,9 @@ class MessageRouter:
             return self.take_lengths(*sample)
         return self.take_readings(topic, *sample)
 
-    def take_lengths(self, stamp: float, lengths: np.ndarray, efforts: np.ndarray | None) -> list[RestPose]:
-        """An accepted cable-length message's values (stamp s, lengths m, tensions N or None)."""
+    def take_lengths(self, stamp: float, lengths: Sequence[float], efforts: np.ndarray | None) -> list[RestPose]:
+        """An accepted cable-length message's values (stamp s, lengths m: an array or floats,
+        tensions N or None)."""
         self.accepted[self.length_topic] += 1
         return self.calibrator.add_lengths(stamp, lengths, efforts)
 

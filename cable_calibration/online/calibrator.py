@@ -17,6 +17,7 @@ accepted result. ``identify_now`` does all three in sequence, as replay does.
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import Sequence
 
 import numpy as np
 
@@ -103,9 +104,12 @@ class Calibrator:
         return self.window.fitted
 
     # --- samples -----------------------------------------------------------------------
-    def add_lengths(self, stamp: float, lengths: np.ndarray, efforts: np.ndarray | None = None) -> list[RestPose]:
-        """A cable-length sample (and the cables' measured tensions, newtons, if any); returns
-        the rest poses it completed (already offered to the window)."""
+    def add_lengths(
+        self, stamp: float, lengths: np.ndarray | Sequence[float], efforts: np.ndarray | None = None
+    ) -> list[RestPose]:
+        """A cable-length sample (lengths m: an array or floats; and the cables' measured
+        tensions, newtons, if any); returns the rest poses it completed (already offered to the
+        window)."""
         extractor = self.extractor
         done = extractor.add_lengths(stamp, lengths, efforts)
         # Stamp time is the extractor's: a lone wild stamp (a driver's clock glitch) is held

@@ -44,7 +44,7 @@ class ArrayIntake:
             return 0
         if self._off_mean(lengths[0]):
             return self._move_span(stamps[: gate.passing(stamps)], lengths)
-        n = gate.passing(stamps[: self.settings.max_samples - len(run.lengths)])
+        n = gate.passing(stamps[: self.settings.max_samples - len(run.stamps)])
         return self._first_off_mean(lengths[:n]) if n else 0
 
     def take_quiet_lengths(self, stamps: np.ndarray, lengths: np.ndarray, efforts: np.ndarray | None = None) -> None:
@@ -53,7 +53,7 @@ class ArrayIntake:
         ``efforts`` (N, m) newtons or None."""
         self._length_gate.take_passing(stamps)
         times = stamps.tolist()
-        rows = list(lengths)
+        rows = lengths.tolist()
         forces = [None] * len(times) if efforts is None else list(efforts)
         if self._off_mean(lengths[0]):
             self._take_move(times, rows, forces)
@@ -61,7 +61,7 @@ class ArrayIntake:
             run = self._run
             self._sum = np.add.accumulate(np.vstack([self._sum, lengths]))[-1].tolist()
             run.stamps += times
-            run.lengths += rows
+            run.lengths += lengths.ravel().tolist()
             run.efforts += forces
             run.end = times[-1]
         self._last_length = times[-1]
@@ -72,18 +72,18 @@ class ArrayIntake:
 
     def _off_mean(self, lengths: np.ndarray) -> bool:
         """Is the sample ``lengths`` (m,) off the open run's mean (as :meth:`_take_lengths` finds)?"""
-        return self._summed_near(lengths) is None
+        return self._summed_near(lengths.tolist()) is None
 
-    def _summed_near(self, lengths: np.ndarray) -> list[float] | None:
-        """The open run's running sums (m,) with the sample ``lengths`` (m,) added, if it is
+    def _summed_near(self, lengths: list[float]) -> list[float] | None:
+        """The open run's running sums (m,) with the sample ``lengths`` (m floats) added, if it is
         within ``length_tolerance`` of the run's mean; None if it is off the mean. On plain
         floats, one sample at a time: for the m values of one message, numpy's calls cost twice
         the arithmetic, and the test and the sum share one pass. The same numbers as numpy's
         (IEEE division, subtraction, addition), and the same answer: a NaN anywhere is in
         tolerance, as ``max`` of an array with a NaN compares False."""
-        count, tolerance, off, nan = len(self._run.lengths), self.settings.length_tolerance, False, False
+        count, tolerance, off, nan = len(self._run.stamps), self.settings.length_tolerance, False, False
         sums = []
-        for length, total in zip(lengths.tolist(), self._sum):
+        for length, total in zip(lengths, self._sum):
             difference = abs(length - total / count)
             if difference > tolerance:
                 off = True
@@ -98,7 +98,7 @@ class ArrayIntake:
         one sample at a time, as :meth:`_append` does (``np.add.accumulate`` is sequential),
         so each mean is the one-by-one path's to the last bit. Blocks of growing size: a run
         that ends early costs little."""
-        total, count, start, size = self._sum, len(self._run.lengths), 0, 16
+        total, count, start, size = self._sum, len(self._run.stamps), 0, 16
         tolerance = self.settings.length_tolerance
         while start < len(lengths):
             block = lengths[start : start + size]
@@ -119,7 +119,7 @@ class ArrayIntake:
         if self.settings.max_samples < SUSPECTS_FOR_MOTION:
             return 0
         run = self._run
-        before = (np.divide(self._sum, len(run.lengths)), run.start, run.end)  # the run the next group meets
+        before = (np.divide(self._sum, len(run.stamps)), run.start, run.end)  # the run the next group meets
         start, size = 0, FIRST_BLOCK
         while start < len(stamps):
             stop = min(len(stamps), start + size)
@@ -152,7 +152,7 @@ class ArrayIntake:
         return good, (means[-1], float(stamps[whole - k]), float(stamps[whole - 1]))
 
     def _take_move(self, times: list[float], rows: list, forces: list) -> None:
-        """A move's samples (stamps s, lengths (m,) m, tensions or None), as one by one: the
+        """A move's samples (stamps s, lengths m floats each, m, tensions or None), as one by one: the
         run is the last whole group (if any), the samples after it are held as suspects."""
         k = SUSPECTS_FOR_MOTION
         whole = len(times) // k * k

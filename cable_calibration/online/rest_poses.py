@@ -31,6 +31,7 @@ from collections import Counter, deque
 from dataclasses import dataclass, field
 from itertools import islice
 from operator import add, itemgetter
+from typing import Sequence
 
 import numpy as np
 
@@ -151,7 +152,7 @@ class _Dwell:
     epoch: int = 0  # of the cable stream
     stream_epochs: tuple[int, ...] = ()  # of the other streams when the run ended
     stamps: list = field(default_factory=list)
-    lengths: list = field(default_factory=list)
+    lengths: list = field(default_factory=list)  # the samples' cable lengths (m), flat: m floats a sample
     efforts: list = field(default_factory=list)  # per sample: (m,) newtons or None
 
 
@@ -203,10 +204,13 @@ class RestPoseExtractor(ArrayIntake):
         return tuple(self._last_sample)
 
     # --- input -------------------------------------------------------------------------
-    def add_lengths(self, stamp: float, lengths: np.ndarray, efforts: np.ndarray | None = None) -> list[RestPose]:
+    def add_lengths(
+        self, stamp: float, lengths: np.ndarray | Sequence[float], efforts: np.ndarray | None = None
+    ) -> list[RestPose]:
         """A cable-length sample (stamp in seconds, m encoder readings in metres), and the
-        cables' tensions (m, newtons) where the driver measures them."""
-        payload = (lengths, efforts)
+        cables' tensions (m, newtons) where the driver measures them. ``lengths``: an array, or
+        Python floats (a tuple or list: the node's readers give them so, no array made)."""
+        payload = (lengths.tolist() if isinstance(lengths, np.ndarray) else lengths, efforts)
         gated = self._length_gate.push(stamp, payload)
         if gated is None:
             return self._take_lengths(stamp, payload)
@@ -266,17 +270,17 @@ class RestPoseExtractor(ArrayIntake):
         return done
 
     def _append(self, stamp: float, payload, summed: list[float] | None = None) -> None:
-        """The sample (stamp s, (lengths (m,) m, tensions or None)) into the open run (a new one
-        if none); ``summed``: the run's sums with it added, where the caller has them
+        """The sample (stamp s, (lengths: m floats, m; tensions or None)) into the open run (a
+        new one if none); ``summed``: the run's sums with it added, where the caller has them
         (:meth:`~.rest_arrays.ArrayIntake._summed_near`)."""
         lengths, efforts = payload
         run = self._run if self._run is not None else self._start_run(stamp)
         run.end = stamp
-        if len(run.lengths) < self.settings.max_samples:
+        if len(run.stamps) < self.settings.max_samples:
             run.stamps.append(stamp)
-            run.lengths.append(lengths)
+            run.lengths += lengths
             run.efforts.append(efforts)
-            self._sum = summed if summed is not None else list(map(add, self._sum, lengths.tolist()))
+            self._sum = summed if summed is not None else list(map(add, self._sum, lengths))
 
     def _start_run(self, stamp: float) -> _Dwell:
         """A new run of cable-length samples from ``stamp`` (s), empty."""
@@ -377,7 +381,8 @@ class RestPoseExtractor(ArrayIntake):
         if stop == first:  # (samples beyond max_samples are not kept: none may be left in the span)
             return self._reject("too_short")
         stamps = np.array(dwell.stamps[first:stop])
-        lengths = _stacked(dwell.lengths[first:stop])
+        m = self.n_cables
+        lengths = np.array(dwell.lengths[first * m : stop * m]).reshape(stop - first, m)  # (n, m) m
         mean_l, count_l, _, keep_l = robust_average(lengths, cables.noise, s.outlier_threshold, cables.resolution)
         fewest = int(count_l.min())
         if fewest < (1 - s.max_outlier_fraction) * len(lengths):
@@ -388,7 +393,7 @@ class RestPoseExtractor(ArrayIntake):
         self.counts["dwells_kept"] += 1
         # Only a kept dwell enters the pools (a rejected one may be motion, not noise).
         sums = lag_sums(lengths, keep_l, mean_l, stamps, count_l)
-        m, pools = self.n_cables, self._pools
+        pools = self._pools
         rows = self.sensors.rows
         values, sigmas, counts = np.empty(rows), np.empty(rows), np.empty(rows, dtype=int)
         values[:m], counts[:m] = mean_l, fewest
