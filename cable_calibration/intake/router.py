@@ -109,7 +109,9 @@ class MessageRouter:
             return self.take_lengths(*sample)
         return self.take_readings(topic, *sample)
 
-    def take_lengths(self, stamp: float, lengths: Sequence[float], efforts: np.ndarray | None) -> list[RestPose]:
+    def take_lengths(
+        self, stamp: float, lengths: np.ndarray | Sequence[float], efforts: np.ndarray | None
+    ) -> list[RestPose]:
         """An accepted cable-length message's values (stamp s, lengths m: an array or floats,
         tensions N or None)."""
         self.accepted[self.length_topic] += 1

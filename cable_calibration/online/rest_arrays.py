@@ -53,10 +53,9 @@ class ArrayIntake:
         ``efforts`` (N, m) newtons or None."""
         self._length_gate.take_passing(stamps)
         times = stamps.tolist()
-        rows = lengths.tolist()
         forces = [None] * len(times) if efforts is None else list(efforts)
         if self._off_mean(lengths[0]):
-            self._take_move(times, rows, forces)
+            self._take_move(times, lengths.tolist(), forces)
         else:
             run = self._run
             self._sum = np.add.accumulate(np.vstack([self._sum, lengths]))[-1].tolist()
