@@ -10,9 +10,17 @@ Units: metres, radians, seconds.
 import numpy as np
 import pytest
 from helpers import sensor_set, feed_extractor, n_tilts_of, sigma_tilts_of, tilts_of
+from scipy.optimize import brentq
 from scipy.signal import lfilter
 
-from cable_calibration.online.dwell_noise import PHI_MAX, _ar1_sum, _LagMoments, effective_count, quantization_floor
+from cable_calibration.online.dwell_noise import (
+    PHI_MAX,
+    _ar1_sum,
+    _LagMoments,
+    _moment_root,
+    effective_count,
+    quantization_floor,
+)
 from cable_calibration.online.rest_poses import RestPoseExtractor, RestSettings
 
 RATE = 100.0  # Hz, every stream
@@ -291,11 +299,59 @@ def test_counts_not_configured_are_no_outliers():
 def test_lag_moments_on_floats_are_the_array_formula_to_the_last_bit(phi):
     """:class:`_LagMoments` reckons size by size on plain floats: the very numbers of the
     formula on arrays (``A = n - n v``, ``B = (n - 1) phi - (n + 1) v + 2 c``), at the
-    bracket's ends (kept) and inside it."""
+    bracket's ends and inside it."""
     n = np.array([2.0, 3.0, 57.0, 118.0, 119.0, 131.0, 4999.0])
     v = _ar1_sum(phi, n) / n**2
     c = 1.0 / n if phi == 0.0 else (1 - phi**n) / ((1 - phi) * n)
     moments = _LagMoments(n)
-    for _ in range(2):  # asked again: the kept ends, the same numbers
-        a, b = moments.at(phi)
+    for _ in range(2):  # asked again: the same numbers
+        a, b, _, _ = np.array(moments.terms(phi)).T  # (A, B, and their slopes, per size)
         assert np.array_equal(a, n - n * v) and np.array_equal(b, (n - 1) * phi - (n + 1) * v + 2 * c)
+
+
+SIZES = {122: [3.0, 3.0], 124: [3.0, 2.5], 121: [5.0, 4.9], 123: [2.0, 2.0], 57: [1.0, 1.0]}  # n -> [dwells, shares]
+
+
+def _ratio_at(moments, weights, phi):
+    sum_a, sum_b, _, _ = moments.sums(phi, weights)
+    return sum_b / sum_a
+
+
+@pytest.mark.parametrize("phi", [0.0, 1e-6, 0.3, 0.9, 0.998])
+def test_lag_moment_sums_slope_is_the_ratio_s_derivative(phi):
+    """The slopes :meth:`_LagMoments.sums` gives the root search: central differences agree."""
+    moments, weights = _LagMoments(np.fromiter(SIZES, float)), list(SIZES.values())
+    sum_a, sum_b, slope_a, slope_b = moments.sums(phi, weights)
+    h = 1e-4 * (1 - phi)  # (near PHI_MAX the ratio keeps some 13 digits: not too small a step)
+    lo, hi = max(phi - h, 0.0), phi + h
+    numeric = (_ratio_at(moments, weights, hi) - _ratio_at(moments, weights, lo)) / (hi - lo)
+    assert (slope_b * sum_a - sum_b * slope_a) / sum_a**2 == pytest.approx(numeric, rel=1e-6)
+
+
+@pytest.mark.parametrize("start", [0.0, 0.5, PHI_MAX])
+@pytest.mark.parametrize("truth", [1e-9, 1e-6, 0.004, 0.3, 0.8, 0.99, 0.998, 0.9989])
+def test_moment_root_is_the_converged_bracketed_root(truth, start):
+    """The pooled correlation's Newton search lands on the root a converged Brent search finds
+    (1e-9 relative or better), from any start: the previous root, an end of the bracket."""
+    moments, weights = _LagMoments(np.fromiter(SIZES, float)), list(SIZES.values())
+    ratio = _ratio_at(moments, weights, truth)
+    found = _moment_root(moments, weights, ratio, start)
+    gap = lambda phi: _ratio_at(moments, weights, phi) - ratio  # noqa: E731
+    reference = brentq(gap, 0.0, PHI_MAX, xtol=1e-16, rtol=8.9e-16, maxiter=500)
+    assert found == pytest.approx(reference, rel=1e-9, abs=0.0)
+    assert found == pytest.approx(truth, rel=1e-9, abs=1e-17)  # (the ratio at truth keeps about 1e-18 of phi)
+
+
+@pytest.mark.parametrize("start", [0.0, 0.5, PHI_MAX])
+def test_moment_root_without_a_root_is_the_bracket_s_end(start):
+    """White-looking pools (the ratio below ``R(0)``) give 0 exactly, pools more correlated
+    than ``PHI_MAX`` allows give ``PHI_MAX``, from any start."""
+    moments, weights = _LagMoments(np.fromiter(SIZES, float)), list(SIZES.values())
+    at_zero, at_most = _ratio_at(moments, weights, 0.0), _ratio_at(moments, weights, PHI_MAX)
+    for ratio in (at_zero - 1e-12, -0.5):
+        assert _moment_root(moments, weights, ratio, start) == 0.0
+    for ratio in (at_most + 1e-12, 1.0):
+        assert _moment_root(moments, weights, ratio, start) == PHI_MAX
+    # The ratio at an end itself: the end, or a Newton step's convergence beside it.
+    assert _moment_root(moments, weights, at_zero, start) == pytest.approx(0.0, abs=1e-15)
+    assert _moment_root(moments, weights, at_most, start) == pytest.approx(PHI_MAX, rel=1e-12)

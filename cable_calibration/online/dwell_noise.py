@@ -45,6 +45,8 @@ from .dwell_average import column_median
 PHI_MAX = 0.999  # largest lag-1 correlation the pooled estimate takes
 MIN_POOLED_PAIRS = 100  # fewer pooled sample pairs: the stream is taken as white
 EVEN_SPACING = 0.5  # a pair counts if its step is within this fraction of the dwell's median step
+ROOT_STEP = 1e-10  # the correlation's search stops at a Newton step below this fraction of phi
+ROOT_STEPS_MAX = 100  # (steps and halvings: the bracket is then far below a float's spacing)
 
 
 # --- correlated noise: AR(1) moments of a short series less its mean ---------------------
@@ -74,38 +76,80 @@ class _LagMoments:
     all but the last sample and of all but the first add to ``2 n v - c_1 - c_n``).
 
     For the dwell sizes ``n`` (S,), what does not depend on ``phi`` computed once: a root
-    search asks at many values of ``phi``. There are few sizes (a handful of dwell lengths),
-    so past ``phi ** n`` the arithmetic runs on plain floats, size by size: numpy's calls cost
-    more than the few operations they would do. The same operations, in the same order, as the
-    arrays' (IEEE products, quotients and differences), so the same numbers. The values at the
-    ends of the root's bracket, 0 and ``PHI_MAX``, are kept: every search over these sizes
-    asks there first."""
+    search asks at several values of ``phi``. There are few sizes (a handful of dwell lengths),
+    so the arithmetic runs on plain floats, size by size: numpy's calls cost more than the few
+    operations they would do. The same operations, in the same order, as the arrays' (IEEE
+    powers, products, quotients and differences), so the same numbers."""
 
     def __init__(self, n: np.ndarray):
         self.n = np.asarray(n, dtype=float)
         # per size: n, n^2, n - 1, n + 1
         self._sizes = list(zip(*(x.tolist() for x in (self.n, self.n**2, self.n - 1, self.n + 1))))
-        self._ends: dict[float, tuple[np.ndarray, np.ndarray]] = {}  # phi -> (A, B) at 0 and PHI_MAX
 
-    def at(self, phi: float) -> tuple[np.ndarray, np.ndarray]:
-        """``A`` and ``B`` (S,) at ``phi`` (not to be written to: the ends' are kept)."""
-        kept = self._ends.get(phi)
-        if kept is not None:
-            return kept
+    def sums(self, phi: float, weights: list) -> tuple[float, float, float, float]:
+        """``sum_s w0 A``, ``sum_s w1 B`` and their derivatives in ``phi``, for ``weights``
+        (S, 2) of the sizes (a pool's dwells and pair shares per size)."""
+        sum_a = sum_b = slope_a = slope_b = 0.0
+        for (dwells, shares), (a, b, da, db) in zip(weights, self.terms(phi)):
+            sum_a += dwells * a
+            sum_b += shares * b
+            slope_a += dwells * da
+            slope_b += shares * db
+        return sum_a, sum_b, slope_a, slope_b
+
+    def terms(self, phi: float) -> list[tuple[float, float, float, float]]:
+        """``(A, B, dA/dphi, dB/dphi)`` per size."""
         rise, fall, twice = 1 + phi, 1 - phi, 2 * phi
         fall2 = fall**2
-        a, b = [], []
-        for (n, n2, below, above), power in zip(self._sizes, (phi**self.n).tolist()):
+        terms = []
+        for n, n2, below, above in self._sizes:
+            lower = phi**below  # phi^(n-1)
+            power = phi**n
             left = 1 - power
             v = (n * rise / fall - twice * left / fall2) / n2  # T / n^2 (_ar1_sum: T = n at phi 0)
             c = left / (fall * n)
-            a.append(n - n * v)
-            b.append(below * phi - above * v + 2 * c)
-        both = np.array(a + b)  # (one array: A then B)
-        moments = both[: len(a)], both[len(a) :]
-        if phi in (0.0, PHI_MAX):
-            self._ends[phi] = moments
-        return moments
+            # With d(phi^n) = n phi^(n-1): T' = (2 n - 2 (left - n phi^n) - 4 phi left / fall) / fall^2
+            # and c' = (left - n phi^(n-1) fall) / (fall^2 n); A' = -n v', B' = (n - 1) - (n + 1) v' + 2 c'.
+            dv = (2 * n - 2 * (left - n * power) - 2 * twice * left / fall) / (fall2 * n2)
+            dc = (left - n * lower * fall) / (fall2 * n)
+            terms.append((n - n * v, below * phi - above * v + 2 * c, -n * dv, below - above * dv + 2 * dc))
+        return terms
+
+
+def _moment_root(moments: _LagMoments, weights: list, ratio: float, start: float) -> float:
+    """``phi`` in ``[0, PHI_MAX]`` at which the expected lag-sum ratio ``R = sum_s w1 B /
+    sum_s w0 A`` (:meth:`_LagMoments.sums`) is ``ratio``; an end of the bracket when the gap
+    ``R - ratio`` (increasing in ``phi``) has one sign over it (0 when ``R(0) >= ratio``).
+
+    Newton's steps on the gap with its analytic slope, from ``start`` (the pool's last root:
+    one more dwell moves it little, so two or three steps), kept in the bracket of the gap's
+    signs seen: a step that leaves it asks at the bracket's end if not yet asked (the end may
+    be the answer), else halves the bracket. Converged when a step is below ``ROOT_STEP`` of
+    ``phi`` (plus 1e-16): the step after would be about its square, far below that."""
+    lo, hi = 0.0, PHI_MAX  # the root lies in [lo, hi]
+    unasked = [0.0, PHI_MAX]
+    phi = min(max(start, lo), hi)
+    for _ in range(ROOT_STEPS_MAX):
+        sum_a, sum_b, slope_a, slope_b = moments.sums(phi, weights)
+        gap = sum_b / sum_a - ratio
+        if phi in unasked:
+            unasked.remove(phi)
+        if gap >= 0.0 and phi == 0.0:
+            return 0.0
+        if gap <= 0.0 and phi == PHI_MAX:
+            return PHI_MAX
+        if gap == 0.0:
+            return phi
+        lo, hi = (phi, hi) if gap < 0.0 else (lo, phi)
+        slope = (slope_b * sum_a - sum_b * slope_a) / sum_a**2  # d(sum_b / sum_a) / dphi
+        after = phi - gap / slope if slope > 0.0 else lo - 1.0  # (not increasing here: out of the bracket)
+        if lo <= after <= hi and abs(after - phi) <= ROOT_STEP * phi + 1e-16:
+            return after
+        if not lo < after < hi:
+            end = lo if after <= lo else hi
+            after = end if end in unasked else 0.5 * (lo + hi)
+        phi = after
+    return phi
 
 
 class NoisePool:
@@ -122,6 +166,7 @@ class NoisePool:
         self.pairs = 0
         self._sizes: dict[int, list[float]] = {}  # n -> [dwells, sum of pairs / (n - 1)]
         self._moments: _LagMoments | None = None  # of the sizes so far (made anew when a size comes first)
+        self._phi = 0.0  # the last pooled correlation found (the next search's start)
 
     def add(self, n: int, pairs: int, s0: float, s1: float) -> None:
         if n < 2:
@@ -137,30 +182,14 @@ class NoisePool:
 
     def phi(self) -> float:
         """The pooled lag-1 correlation, unbiased for the dwells' mean removal (method of
-        moments: ``E[S1](phi) / E[S0](phi) = s1 / s0``, solved on ``[0, PHI_MAX]``; the
-        ratio is increasing in ``phi``); 0 while too few pairs are pooled."""
+        moments: ``E[S1](phi) / E[S0](phi) = s1 / s0``, solved on ``[0, PHI_MAX]`` by
+        :func:`_moment_root` from the last one found); 0 while too few pairs are pooled."""
         if self.pairs < MIN_POOLED_PAIRS or self.s0 <= 0.0:
             return 0.0
-        ratio = self.s1 / self.s0
         if self._moments is None:
             self._moments = _LagMoments(np.fromiter(self._sizes, dtype=float))
-        moments = self._moments
-        weights = np.array(list(self._sizes.values()))  # (dwells, pair shares) per size
-        dwells, shares = weights[:, 0], weights[:, 1]
-
-        def gap(phi: float) -> float:
-            a, b = moments.at(phi)
-            return float(shares.dot(b)) / float(dwells.dot(a)) - ratio  # (the method: the same product, less call)
-
-        at_zero = gap(0.0)
-        if at_zero >= 0.0:
-            return 0.0
-        at_most = gap(PHI_MAX)
-        if at_most <= 0.0:
-            return PHI_MAX
-        # (the search asks at the bracket's ends first: their values are known)
-        ends = {0.0: at_zero, PHI_MAX: at_most}
-        return float(brentq(lambda phi: ends[phi] if phi in ends else gap(phi), 0.0, PHI_MAX, xtol=1e-7))
+        self._phi = _moment_root(self._moments, list(self._sizes.values()), self.s1 / self.s0, self._phi)
+        return self._phi
 
     def variance(self) -> float | None:
         """Pooled variance of one sample about its dwell's mean (``s0 / sum_d (n_d - 1)``,
