@@ -50,20 +50,20 @@ ROOT_STEPS_MAX = 100  # (steps and halvings: the bracket is then far below a flo
 
 
 # --- correlated noise: AR(1) moments of a short series less its mean ---------------------
-def _ar1_sum(phi: float, n: np.ndarray) -> np.ndarray:
+def _ar1_sum(phi: float, n):
     """``T = sum_{i,j<n} phi^|i-j|`` (unit variance): the mean of ``n`` AR(1) samples has
-    variance ``T / n^2`` of one sample's."""
-    n = np.asarray(n, dtype=float)
+    variance ``T / n^2`` of one sample's. ``n``: a float, or an array of floats."""
     if phi == 0.0:
         return n
     return n * (1 + phi) / (1 - phi) - 2 * phi * (1 - phi**n) / (1 - phi) ** 2
 
 
-def effective_count(phi: float, n) -> np.ndarray:
+def effective_count(phi: float, n) -> np.ndarray | float:
     """How many independent samples ``n`` consecutive AR(1) samples of lag-1 correlation
     ``phi`` are worth for their mean: ``n^2 / T`` (``n`` for white noise, about
-    ``n (1 - phi) / (1 + phi)`` when ``n (1 - phi)`` is large)."""
-    n = np.asarray(n, dtype=float)
+    ``n (1 - phi) / (1 + phi)`` when ``n (1 - phi)`` is large). ``n``: a float (reckoned on
+    floats: a dwell's, without numpy's cost per call), or counts of any shape."""
+    n = n if isinstance(n, float) else np.asarray(n, dtype=float)
     return n**2 / _ar1_sum(phi, n)
 
 
@@ -85,6 +85,7 @@ class _LagMoments:
         self.n = np.asarray(n, dtype=float)
         # per size: n, n^2, n - 1, n + 1
         self._sizes = list(zip(*(x.tolist() for x in (self.n, self.n**2, self.n - 1, self.n + 1))))
+        self._white = self._reckon(0.0)  # the terms at phi 0: every search of a white stream asks there
 
     def sums(self, phi: float, weights: list) -> tuple[float, float, float, float]:
         """``sum_s w0 A``, ``sum_s w1 B`` and their derivatives in ``phi``, for ``weights``
@@ -98,7 +99,11 @@ class _LagMoments:
         return sum_a, sum_b, slope_a, slope_b
 
     def terms(self, phi: float) -> list[tuple[float, float, float, float]]:
-        """``(A, B, dA/dphi, dB/dphi)`` per size."""
+        """``(A, B, dA/dphi, dB/dphi)`` per size (not to be written to: phi 0's are kept)."""
+        return self._white if phi == 0.0 else self._reckon(phi)
+
+    def _reckon(self, phi: float) -> list[tuple[float, float, float, float]]:
+        """:meth:`terms`, reckoned."""
         rise, fall, twice = 1 + phi, 1 - phi, 2 * phi
         fall2 = fall**2
         terms = []
@@ -279,7 +284,7 @@ def dwell_sigma(
     # part of the noise) and ``noise`` decides: correcting it by the mean removal
     # (s0 / A(phi, n)) is unstable, A -> 0 as phi -> 1, where n_eff -> 1 is not.
     spread = math.sqrt(s0 / max(n - 1, 1))
-    n_eff = n if phi == 0.0 else effective_count(phi, n)  # (white: n^2 / T with T = n, n itself)
+    n_eff = n if phi == 0.0 else effective_count(phi, float(n))  # (white: n^2 / T with T = n, n itself)
     var = max(noise, spread) ** 2 / n_eff
     if resolution > 0.0:
         # The noise under the counts: the configured one, or what the readings' scatter
