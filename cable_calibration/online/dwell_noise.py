@@ -45,7 +45,7 @@ from .dwell_average import column_median
 PHI_MAX = 0.999  # largest lag-1 correlation the pooled estimate takes
 MIN_POOLED_PAIRS = 100  # fewer pooled sample pairs: the stream is taken as white
 EVEN_SPACING = 0.5  # a pair counts if its step is within this fraction of the dwell's median step
-ROOT_STEP = 1e-10  # the correlation's search stops at a Newton step below this fraction of phi
+ROOT_STEP = 1e-6  # the correlation's search stops at a Newton step below this fraction of phi
 ROOT_STEPS_MAX = 100  # (steps and halvings: the bracket is then far below a float's spacing)
 
 
@@ -130,7 +130,9 @@ def _moment_root(moments: _LagMoments, weights: list, ratio: float, start: float
     one more dwell moves it little, so two or three steps), kept in the bracket of the gap's
     signs seen: a step that leaves it asks at the bracket's end if not yet asked (the end may
     be the answer), else halves the bracket. Converged when a step is below ``ROOT_STEP`` of
-    ``phi`` (plus 1e-16): the step after would be about its square, far below that."""
+    ``phi`` (plus 1e-16): Newton's error after a step is about the step's square times the
+    gap's curvature over twice its slope (of order 1 here), some 1e-12 of ``phi`` at most
+    (bench/node.py's recording: 2.4e-14 relative at most from a converged Brent search)."""
     lo, hi = 0.0, PHI_MAX  # the root lies in [lo, hi]
     unasked = [0.0, PHI_MAX]
     phi = min(max(start, lo), hi)
