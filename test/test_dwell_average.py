@@ -101,6 +101,9 @@ def test_edge_cases_average_as_before(n):
     all_nan[:, 1] = np.nan
     for values in (noisy, counted, with_nan, all_nan, np.zeros((n, 2))):
         assert np.array_equal(column_median(values), np.median(values, axis=0), equal_nan=True)
+        for column in values.T:  # (n,): a numpy scalar, as np.median's
+            alone, reference = column_median(column), np.median(column)
+            assert type(alone) is type(reference) and np.array_equal(alone, reference, equal_nan=True)
         assert np.array_equal(apparent_counts(values), _former_apparent_counts(values), equal_nan=True)
         _assert_same(values, 1e-5, 5.0)
         _assert_same(values, 1e-5, 5.0, resolution=2e-5)

@@ -55,8 +55,9 @@ def _middle(part: np.ndarray, middle: list[int]) -> np.ndarray:
     """The median of each column of ``part`` (n, k) or (n,), partitioned at the ``middle``
     rows and at the last (or sorted): NaN where the last is."""
     median = part[middle[0]] if len(middle) == 1 else (part[middle[0]] + part[middle[1]]) / 2.0
-    median = np.where(np.isnan(part[-1]), np.nan, median)
-    return median if part.ndim > 1 else median[()]  # (a scalar for (n,), as np.median gives)
+    if part.ndim == 1:  # numpy scalars (a scalar for (n,), as np.median gives), without an array's calls
+        return np.float64(np.nan) if np.isnan(part[-1]) else median
+    return np.where(np.isnan(part[-1]), np.nan, median)
 
 
 def robust_average(values: np.ndarray, noise: float | np.ndarray, threshold: float, resolution: float = 0.0):
