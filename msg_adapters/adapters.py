@@ -39,11 +39,14 @@ class Rejected(ValueError):
         self.reason = reason
 
 
+NANOSEC_LIMIT = 1_000_000_000  # a stamp's nanosec must be below this (one second)
+
+
 def stamp_seconds(msg) -> float:
-    """The header stamp of ``msg`` in seconds."""
+    """The header stamp of ``msg`` in seconds (sec + nanosec * 1e-9)."""
     stamp = msg.header.stamp
     sec, nanosec = int(stamp.sec), int(stamp.nanosec)
-    if nanosec < 0 or nanosec >= 1_000_000_000:
+    if nanosec < 0 or nanosec >= NANOSEC_LIMIT:
         raise Rejected("bad_stamp", f"header stamp nanosec {nanosec} is out of range")
     return sec + nanosec * 1e-9
 

@@ -21,7 +21,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .adapters import STANDARD_GRAVITY, _axis
+from .adapters import NANOSEC_LIMIT, STANDARD_GRAVITY, _axis
 from .cdr import CdrError, decode_imu, decode_joint_state
 
 LITTLE = b"\x00\x01"  # the encapsulation read here (big-endian messages take the one-message path)
@@ -78,7 +78,7 @@ def _stamps(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     fields = np.ascontiguousarray(rows[:, _STAMP])
     sec = fields[:, :4].view("<i4")[:, 0].astype(np.float64)
     nanosec = fields[:, 4:].view("<u4")[:, 0]
-    return sec + nanosec.astype(np.float64) * 1e-9, nanosec < 1_000_000_000
+    return sec + nanosec.astype(np.float64) * 1e-9, nanosec < NANOSEC_LIMIT
 
 
 def _doubles(rows: np.ndarray, start: int, count: int) -> np.ndarray:

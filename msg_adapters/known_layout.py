@@ -23,6 +23,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from .adapters import (
+    NANOSEC_LIMIT,
     STANDARD_GRAVITY,
     Rejected,
     _axis,
@@ -36,9 +37,6 @@ from .cdr import CdrError, decode_imu, decode_joint_state
 
 _NOTHING_LEARNT = struct.Struct("<0s")  # a reader's form before it learnt a layout (b"" only)
 _IMU_LAYOUT = itemgetter(0, 3)  # an Imu's fields of its layout's bytes: the encapsulation header; frame id, padding
-# A stamp's nanosec at or above this the one-message path rejects; below it the stamp (s) is
-# sec + nanosec * 1e-9, as adapters.stamp_seconds computes it.
-NANOSEC_LIMIT = 1_000_000_000
 
 
 class JointStateReader:

@@ -14,7 +14,7 @@ from cable_calibration.io.bag_reader import read_batches
 from cable_calibration.io.settings import Settings
 from cable_calibration.online import rest_poses, stream_average
 from cable_calibration.online.calibrator import Calibrator
-from cable_calibration.online.dwell_average import apparent_counts, column_median, robust_average, robust_mean
+from cable_calibration.online.dwell_average import apparent_counts, column_median, robust_average
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -39,12 +39,11 @@ def _former_robust_mean(values, noise, threshold, resolution=0.0):
     keep = np.abs(values - median) <= threshold * scale
     count = keep.sum(axis=0)
     mean = np.where(count > 0, np.sum(np.where(keep, values, 0.0), axis=0) / np.maximum(count, 1), median)
-    var = np.sum(np.where(keep, (values - mean) ** 2, 0.0), axis=0) / np.maximum(count - 1, 1)
-    return mean, np.sqrt(var), count, mad, keep
+    return mean, count, mad, keep
 
 
 def _assert_same(values, noise, threshold, resolution=0.0):
-    got = robust_mean(values, noise, threshold, resolution)
+    got = robust_average(values, noise, threshold, resolution)
     if np.ndim(noise):  # streams side by side (stream_average), a noise each: each column as it would be alone
         for c, alone in enumerate(noise):
             want = _former_robust_mean(np.ascontiguousarray(values[:, c : c + 1]), alone, threshold, resolution)

@@ -23,11 +23,14 @@ JOINTS = [f"cable_{i}" for i in range(1, 7)]
 def test_the_bundled_bags_read_one_by_one_from_the_bytes_as_decoded(robot):
     router = _router(robot)
     readers = KnownLayouts(router)
+    streams = {topic: indices for topic, (indices, _) in router.tilt_topics().items()}
     n = read = 0
     for batch in read_batches(ROOT / "bags" / f"{robot}_robot", router.topics()):
         for topic, _, data in batch:
             data = bytes(data)
-            sample = readers.sample(topic, data)
+            sample = readers.intake(topic)[0](data)
+            if sample is not None and topic in streams:  # the tilts paired with their streams, as the router takes them
+                sample = (sample[0], list(zip(streams[topic], sample[1])))
             n += 1
             if sample is not None:
                 read += 1

@@ -43,19 +43,8 @@ class KnownLayouts:
     def intake(self, topic: str) -> tuple[Callable, Callable | None]:
         """The node's per-message path of ``topic``, bound once: ``read(data)`` gives the CDR
         bytes ``data`` read into a tuple, (stamp s, lengths m, tensions N or None) or (stamp s,
-        [tilt rad of each stream on the topic]), or None (as for :meth:`sample`), and
+        [tilt rad of each stream on the topic]), or None (see the module docstring), and
         ``take(*read)`` feeds it to the router and returns the rest poses it completed
         (:meth:`.router.MessageRouter.take_lengths`, or ``take_values`` with the topic's
         stream indices bound). (``_not_read``, None) for a topic these readers do not read."""
         return self._intakes.get(topic, (_not_read, None))
-
-    def sample(self, topic: str, data) -> tuple | None:
-        """The sample of the CDR bytes ``data`` of ``topic``, or None (see the module docstring)."""
-        if topic == self.length_topic:
-            return None if self._lengths is None else self._lengths.read(data)
-        entry = self._tilts.get(topic)
-        if entry is None:
-            return None
-        indices, reader = entry
-        read = reader.read(data)
-        return None if read is None else (read[0], list(zip(indices, read[1])))

@@ -283,7 +283,7 @@ class Calibrator:
         """Is an identification due at the current stamp time? (``ignore_period``: due as soon
         as the window holds enough poses and new ones came, as at the end of a replay.) Asked
         at every cable length: O(1), the window's readiness kept until something changes it."""
-        ready = self._ready
+        ready = self._ready  # (read here first: the method call only when it must be asked again)
         if ready is None:
             ready = self._window_ready()
         if not ready or self.now is None:
@@ -291,10 +291,11 @@ class Calibrator:
         return ignore_period or self._last_run is None or self.now - self._last_run >= self.period
 
     def _window_ready(self) -> bool:
-        """Enough poses, new ones since the last identification, and enough to validate: what
-        :meth:`due` and :meth:`_due_within` ask before the period. Kept in ``_ready`` until a
-        method that may change the answer (the window, the poses since the last
-        identification, the recovery, the state's status) clears it."""
+        """Enough poses, new ones since the last identification, and enough to validate (window
+        poses the geometry in use was not fitted on): what :meth:`due` and :meth:`_due_within`
+        ask before the period. Kept in ``_ready`` until a method that may change the answer
+        (the window, the poses since the last identification, the poses marked fitted, the
+        recovery and its prior, the state's status) clears it."""
         if self._ready is None:
             self._ready = (
                 len(self.window) >= self.poses_needed() and self._new_poses > 0 and not self._too_few_to_validate()

@@ -91,11 +91,3 @@ def robust_average(values: np.ndarray, noise: float | np.ndarray, threshold: flo
     else:  # a column with none kept keeps its median
         mean = np.where(count > 0, total / np.maximum(count, 1), median)
     return mean, count, mad, keep
-
-
-def robust_mean(values: np.ndarray, noise: float, threshold: float, resolution: float = 0.0):
-    """:func:`robust_average`'s mean with the kept samples' spread (their standard deviation,
-    ``n - 1`` degrees of freedom), then its kept count, MAD and kept mask."""
-    mean, count, mad, keep = robust_average(values, noise, threshold, resolution)
-    var = np.sum(np.where(keep, (values - mean) ** 2, 0.0), axis=0) / np.maximum(count - 1, 1)
-    return mean, np.sqrt(var), count, mad, keep
