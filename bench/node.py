@@ -284,7 +284,7 @@ class SubscriptionPath:
 POSE_STAGES = {  # per rest pose: the functions whose time is its (each call's own, its inner stages' taken out)
     "dwell averaging": [(RestPoseExtractor, "_finish")],
     "pose entry (nearest start, bookkeeping)": [(Calibrator, "_offer"), (calibrator_module, "nearest_start")],
-    "pose solve": [(pose_entry_module, "refine_poses")],
+    "pose solve": [(pose_entry_module, "refine_with_model")],
     "pose factor, assembly test": [
         (calibrator_module, "pose_entry"),
         (pose_entry_module, "information_factors"),

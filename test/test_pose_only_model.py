@@ -2,8 +2,9 @@
 readings and pose Jacobian exactly those of the full model (the same arithmetic, the
 geometry Jacobian not formed); the pose solve on it finds the full model's poses to the last
 bit, a pose solved alone the same as among others; skipping the steps that promise less than
-the tolerance saves evaluations; the window's nearest start the member whose readings are
-closest, as the list of members gave it."""
+the tolerance saves evaluations; the geometry Jacobian added to a pose-only model and the model
+a one-pose solve keeps are the full model's at the solved pose to the last bit; the window's
+nearest start the member whose readings are closest, as the list of members gave it."""
 
 import numpy as np
 import pytest
@@ -11,7 +12,7 @@ import pytest
 from cable_calibration.model import eight_cable_robot, paper_robot
 from cable_calibration.model.geometry import FrameConvention
 from cable_calibration.model.measurement import Observations
-from cable_calibration.model.pose_refinement import refine_poses
+from cable_calibration.model.pose_refinement import refine_poses, refine_with_model
 from cable_calibration.model.pose_solver import solve_poses
 from cable_calibration.model.robot import Physics, Workspace
 from cable_calibration.model.sensors import SensorSet, default_sensors
@@ -19,7 +20,7 @@ from cable_calibration.model.sensors.inclinometers import Inclinometers
 from cable_calibration.model.sensors.mocap import Mocap
 from cable_calibration.model.sensors.swivels import SwivelEncoders
 from cable_calibration.model.sensors.tracker import Tracker
-from cable_calibration.model.sparse_model import model_point
+from cable_calibration.model.sparse_model import model_point, with_geometry_jacobian
 from cable_calibration.online.pose_entry import nearest_start
 from cable_calibration.online.rest_poses import RestPose
 from cable_calibration.online.window import PoseWindow, WindowEntry
@@ -90,6 +91,40 @@ def test_the_pose_solve_on_the_pose_only_model_finds_the_full_models_poses_exact
     full = solve_poses(on_the_full_model, *start, rtol=1e-6, max_iterations=30)[:3]
     for a, b in zip(found, full):
         assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("case", CASES)
+@pytest.mark.parametrize("poses", [1, 5])
+@pytest.mark.parametrize("stretched", [False, True])
+def test_the_geometry_jacobian_added_to_a_pose_only_model_is_the_full_models_exactly(case, poses, stretched):
+    truth, workspace, physics = _robot(case)
+    position, rotation = sample_poses(truth, poses, np.random.default_rng(3), workspace, physics)
+    inv_stretch = 1.0 - np.random.default_rng(4).uniform(0, 1e-3, (poses, truth.n_cables)) if stretched else None
+    full = model_point(truth, position, rotation, inv_stretch)
+    pose_only = model_point(truth, position, rotation, inv_stretch, geometry_jacobian=False)
+    added = with_geometry_jacobian(truth, pose_only, position, rotation, inv_stretch)
+    assert added.values is pose_only.values and added.pose is pose_only.pose
+    for sensor, rows in zip(truth.sensors.all, truth.sensors.row_slices):
+        assert np.array_equal(added.geometry[:, rows], full.geometry[:, rows]), sensor.kind
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_a_one_pose_solve_keeps_the_model_at_the_pose_it_found(case):
+    """The same pose as :func:`refine_poses`, and the pose-only model evaluated there (from a
+    start and from the solved pose itself, where no step is taken); none for several poses."""
+    truth, workspace, physics = _robot(case)
+    obs, start = _noisy_readings(truth, workspace, physics)
+    one, at = obs.subset([0]), (start[0][:1], start[1][:1])
+    found = refine_with_model(truth, one, *at, rtol=1e-6, max_iterations=30, skip_small_steps=True)
+    again = refine_with_model(truth, one, found.position, found.rotation, rtol=1e-6, skip_small_steps=True)
+    for refined, begun in ((found, at), (again, (found.position, found.rotation))):
+        plain = refine_poses(truth, one, *begun, rtol=1e-6, max_iterations=30, skip_small_steps=True)
+        for a, b in zip(refined[:3], plain):
+            assert np.array_equal(a, b)
+        model = model_point(truth, refined.position, refined.rotation, geometry_jacobian=False)
+        assert np.array_equal(refined.model.values, model.values)
+        assert np.array_equal(refined.model.pose, model.pose)
+    assert refine_with_model(truth, obs, *start, rtol=1e-6, max_iterations=30).model is None
 
 
 def _noisy_readings(truth, workspace, physics):

@@ -60,14 +60,18 @@ def _null_space(model: ModelPoint, layout: Layout, sigmas, free):
     """Q (N, R, R - 6), an orthonormal basis of the left null space of each pose's
     weighted pose Jacobian, the weighted geometry Jacobian (N, R, P; of the ``free``
     parameters' columns alone unless None), and the sigmas (N, R)."""
-    sig = np.broadcast_to(np.asarray(sigmas, dtype=float), model.values.shape)
+    shape = model.values.shape
+    given = isinstance(sigmas, np.ndarray) and sigmas.shape == shape and sigmas.dtype == float
+    sig = sigmas if given else np.broadcast_to(np.asarray(sigmas, dtype=float), shape)
     jp = model.pose / sig[..., None]
     if free is None:
         jg = dense_prediction(model, layout).geometry / sig[..., None]
     else:  # each nonzero entry over its row's sigma, as in the dense Jacobian, laid out over the free columns
         sp = sparsity(tuple(np.asarray(free).tolist()), layout)
-        jg = np.zeros(model.values.shape + (sp.n_free,))
-        jg[:, sp.row, sp.free] = model.geometry[:, sp.row, sp.col] / sig[:, sp.row]
+        n = len(sig)  # (flat indices: a third of the cost of the pairs of index arrays for one pose)
+        jg = np.zeros((n, sp.n_rows * sp.n_free))
+        jg[:, sp.flat_target] = model.geometry.reshape(n, -1)[:, sp.flat_entry] / sig[:, sp.row]
+        jg = jg.reshape(n, sp.n_rows, sp.n_free)
     return _left_singular_vectors(jp)[:, :, 6:], jg, sig  # the last R - 6 columns span Jp's left null space
 
 
@@ -92,6 +96,7 @@ def projected_residuals(
     sigmas: np.ndarray,
     stretch: np.ndarray | None = None,
     free: np.ndarray | None = None,
+    model: ModelPoint | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """What each pose says about the geometry once its own pose is eliminated: ``z`` (N, R - 6),
     the normalized residuals (measured ``values`` (N, R) minus predicted, over ``sigmas``)
@@ -100,8 +105,9 @@ def projected_residuals(
     residual lies in that null space, and to first order ``z = F (theta_true - theta) +
     noise``, the noise white with unit variance: the linear model of change detection.
     ``stretch`` (N, m): the cables' stretch factors (None: rigid); ``free``: F of these
-    parameters alone (as :func:`information_factors`)."""
-    model = _model_at(geometry, position, rotation, stretch)
+    parameters alone (as :func:`information_factors`); ``model``: the sparse measurement model
+    at these poses with that stretch, if at hand (not evaluated again)."""
+    model = _model_at(geometry, position, rotation, stretch) if model is None else model
     q, jg, sig = _null_space(model, geometry.layout, sigmas, free)
     r = -geometry.sensors.difference(model.values, np.asarray(values, dtype=float)) / sig
     return np.einsum("nki,nk->ni", q, r), np.einsum("nki,nkj->nij", q, jg)

@@ -136,6 +136,23 @@ def pulley_lengths(vec: np.ndarray, radii: np.ndarray, axes: np.ndarray, by_pull
     return lengths, grad, d_radius, d_axis
 
 
+def _point_anchor_lengths(vec: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The lengths (N, m) of vectors ``vec`` (N, m, 3) from point anchors a_i to the platform
+    points, and their unit vectors u_i (N, m, 3), from a_i toward the platform point."""
+    lengths = np.sqrt(np.einsum("nij,nij->ni", vec, vec))
+    return lengths, vec / lengths[..., None]
+
+
+def point_anchor_directions(geometry: Geometry, position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+    """The unit vectors u_i (N, m, 3) from the point anchors a_i toward the platform points
+    (frame A) by the arithmetic of :func:`cable_jacobians` (the same bits as its ``direction``),
+    without the pose Jacobian: what the geometry Jacobian needs at a pose whose lengths and pose
+    Jacobian are at hand. Point anchors only (no pulleys)."""
+    position, rotation = _as_poses(position, rotation)
+    rb = geometry.platform @ rotation.transpose(0, 2, 1)
+    return _point_anchor_lengths(position[:, None, :] + rb - geometry.base[None])[1]
+
+
 def cable_jacobians(
     geometry: Geometry, position: np.ndarray, rotation: np.ndarray, by_geometry: bool = True
 ) -> CableJacobians:
@@ -149,8 +166,7 @@ def cable_jacobians(
     if geometry.has_pulleys:
         lengths, unit, radius, axis = pulley_lengths(vec, geometry.pulley_radii, geometry.pulley_axes, by_geometry)
     else:
-        lengths = np.sqrt(np.einsum("nij,nij->ni", vec, vec))
-        unit = vec / lengths[..., None]  # u_i, from a_i toward the platform point
+        lengths, unit = _point_anchor_lengths(vec)
     # dl = u . (dp + dw x R b) = u . dp + (R b x u) . dw; the cross product written out, its
     # three components at once (np.cross is several times slower on arrays this small):
     # (a x b)_k = a_{k+1} b_{k+2} - a_{k+2} b_{k+1}, indices mod 3, read off a and b followed

@@ -8,12 +8,27 @@ its normalized residuals, with the sparse measurement model (:mod:`.sparse_model
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from .geometry import Geometry
 from .measurement import Observations
 from .pose_solver import solve_poses
 from .sparse_model import ModelPoint, model_point
+
+
+class RefinedPoses(NamedTuple):
+    """Poses solved for a fixed geometry (:func:`refine_with_model`): ``position`` (N, 3, metres),
+    ``rotation`` (N, 3, 3, B to A), each pose's chi-square ``cost`` (N,), and ``model``, the
+    pose-only measurement model the solve evaluated at these very poses (geometry None), or
+    None where it is not at hand (more than one pose, or a solve that took no step from a
+    given ``model0``)."""
+
+    position: np.ndarray
+    rotation: np.ndarray
+    cost: np.ndarray
+    model: ModelPoint | None
 
 
 def refine_poses(
@@ -37,9 +52,39 @@ def refine_poses(
     of a pose's cost (:func:`~.pose_solver.solve_poses`). Returns the poses ((N, 3), (N, 3,
     3)) and each pose's chi-square (sum of squared normalized residuals).
     """
+    refined = refine_with_model(
+        geometry,
+        obs,
+        position0,
+        rotation0,
+        max_iterations=max_iterations,
+        rtol=rtol,
+        model0=model0,
+        skip_small_steps=skip_small_steps,
+    )
+    return refined.position, refined.rotation, refined.cost
+
+
+def refine_with_model(
+    geometry: Geometry,
+    obs: Observations,
+    position0: np.ndarray,
+    rotation0: np.ndarray,
+    *,
+    max_iterations: int = 100,
+    rtol: float = 1e-12,
+    model0: ModelPoint | None = None,
+    skip_small_steps: bool = False,
+) -> RefinedPoses:
+    """:func:`refine_poses` (the same arguments, the same poses), with the pose-only model at
+    the solved pose of a one-pose solve kept (what a factor at that pose starts from:
+    :func:`~.sparse_model.with_geometry_jacobian`)."""
     n = len(obs)
     values, sigmas, inv_stretch = obs.values, obs.sigmas, obs.inv_stretch
     sigma_column = sigmas[..., None]
+    # A one-pose solve returns the very position array of the evaluation it kept (it never
+    # updates its arrays in place): the model evaluated there is found by identity.
+    evaluated: list[tuple[np.ndarray, ModelPoint]] = []
 
     def rows_of(index):
         """The measured values, sigmas (N, R and N, R, 1) and stretch of poses ``index``: the
@@ -54,7 +99,10 @@ def refine_poses(
 
     def residuals(index, pos, rot):  # the pose-only model: its geometry Jacobian is not needed here
         measured, sig, sig_column, stretched = rows_of(index)
-        return weighted(model_point(geometry, pos, rot, stretched, geometry_jacobian=False), measured, sig, sig_column)
+        model = model_point(geometry, pos, rot, stretched, geometry_jacobian=False)
+        if n == 1:
+            evaluated.append((pos, model))
+        return weighted(model, measured, sig, sig_column)
 
     position = np.broadcast_to(np.asarray(position0, dtype=float), (n, 3))
     rotation = np.broadcast_to(np.asarray(rotation0, dtype=float), (n, 3, 3))
@@ -68,4 +116,5 @@ def refine_poses(
         start=start,
         skip_small_steps=skip_small_steps,
     )
-    return position, rotation, cost
+    model = next((m for pos, m in reversed(evaluated) if pos is position), None)
+    return RefinedPoses(position, rotation, cost, model)

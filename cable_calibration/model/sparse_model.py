@@ -77,6 +77,25 @@ def model_point(
     return ModelPoint(values, pose, jac)
 
 
+def with_geometry_jacobian(
+    geometry: Geometry,
+    model: ModelPoint,
+    position: np.ndarray,
+    rotation: np.ndarray,
+    inv_stretch: np.ndarray | None = None,
+) -> ModelPoint:
+    """The pose-only ``model`` (a pose solve's, at these poses and ``inv_stretch``) with its
+    geometry Jacobian added: each sensor's entries alone (:meth:`~.sensors.Sensor.evaluate_geometry`),
+    the same bits as :func:`model_point` gives, the readings and pose Jacobian not formed again."""
+    sensors = geometry.sensors
+    jac = np.zeros((len(position), sensors.rows, jacobian_params(geometry.layout).shape[1]))
+    poses = PosesAt(position, rotation, inv_stretch)
+    own = (np.zeros(0), *geometry.sensor_values)
+    for sensor, rows, mine in zip(sensors.all, sensors.row_slices, own):
+        sensor.evaluate_geometry(geometry, mine, poses, jac[:, rows])
+    return ModelPoint(model.values, model.pose, jac)
+
+
 class Sparsity:
     """Where the entries of :class:`ModelPoint` ``geometry`` go among the free parameters
     ``free`` (n_f of them) of ``layout``.
@@ -85,7 +104,8 @@ class Sparsity:
     is a free parameter, ``free``: its position in theta. ``u_pairs`` / ``u_target``: for
     each pair of such entries on the same row, its flat index in the per-row products
     (R, width, width) and in U (n_f * n_f); pairs with the same target (gamma, in both
-    tilt rows) add up."""
+    tilt rows) add up. ``flat_entry`` / ``flat_target``: each entry's flat index in a pose's
+    sparse Jacobian (R * width) and in its Jacobian over the free parameters (R * n_f)."""
 
     def __init__(self, free: np.ndarray, layout: Layout):
         nf = len(free)
@@ -102,6 +122,8 @@ class Sparsity:
         self.u_target = where[m, i] * nf + where[m, j]
         self.n_free = nf
         self.n_rows = rows
+        self.flat_entry = self.row * width + self.col
+        self.flat_target = self.row * nf + self.free
 
 
 @functools.lru_cache(maxsize=8)

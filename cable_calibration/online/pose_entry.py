@@ -20,7 +20,8 @@ from ..estimation.noise_components import scaled_sigmas
 from ..estimation.observability import information_factors, projected_residuals
 from ..model.geometry import Geometry
 from ..model.kinematics import hangs_below_base
-from ..model.pose_refinement import refine_poses
+from ..model.pose_refinement import refine_with_model
+from ..model.sparse_model import with_geometry_jacobian
 from .rest_poses import RestPose, observations_of
 from .stretch_source import StretchSource
 from .window import PoseWindow, WindowEntry
@@ -59,19 +60,24 @@ def pose_entry(
     obs = observations_of([pose], geometry.sensors)
     # A start for the joint fit, not the final pose: a loose tolerance is plenty, and a step
     # promising less than it is not tried (the evaluation that would only confirm it saved).
-    position, rotation, _ = refine_poses(geometry, obs, *start, rtol=1e-6, max_iterations=30, skip_small_steps=True)
+    position, rotation, _, model = refine_with_model(
+        geometry, obs, *start, rtol=1e-6, max_iterations=30, skip_small_steps=True
+    )
     # Tensions under a geometry still centimetres off are not a safe test (legitimate
     # poses come out slightly negative); the assembly mode is.
     if not hangs_below_base(geometry, position, rotation)[0]:
         return None
-    if stretch.elastic:
+    if stretch.elastic:  # the stretch at the solved pose: the solve's model is not the factor's
         pose = stretch.apply(pose, geometry, position, rotation)
         obs = observations_of([pose], geometry.sensors)
+        model = None
+    if model is not None:  # the solve's last evaluation, its geometry Jacobian added
+        model = with_geometry_jacobian(geometry, model, position, rotation, obs.inv_stretch)
     sigmas = scaled_sigmas(obs, noise_factors)
     z = None
     if with_residual:
-        z, factor = projected_residuals(geometry, position, rotation, obs.values, sigmas, obs.stretch, free)
+        z, factor = projected_residuals(geometry, position, rotation, obs.values, sigmas, obs.stretch, free, model)
         z = z[0]
     else:
-        factor = information_factors(geometry, position, rotation, sigmas, obs.stretch, free=free)
+        factor = information_factors(geometry, position, rotation, sigmas, obs.stretch, model, free)
     return PoseEntry(WindowEntry(pose, position[0], rotation[0], factor[0]), z)

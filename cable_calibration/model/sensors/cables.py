@@ -21,7 +21,7 @@ import numpy as np
 
 from ...errors import GeometryError
 from ...setting import setting
-from ..kinematics import cable_jacobians
+from ..kinematics import cable_jacobians, point_anchor_directions
 from .contract import A_TILT, GAUGE_DIRECTIONS, ChangeGroup, NoiseGroup, ParameterBlock, PosesAt, Sensor
 
 MIN_CABLES = 6  # six cables pin the six pose variables
@@ -195,17 +195,17 @@ class Cables(Sensor):
         else:  # q_i = l_i / stretch_i - rho_i
             out_values[:] = cab.lengths * inv - geometry.offsets
             out_pose[:] = cab.pose * inv[..., None]
-        if out_geometry is None:  # the pose's Jacobian alone
+        if out_geometry is not None:
+            _write_geometry(cab.base, cab.platform, cab.radius, inv, out_geometry)
+
+    def evaluate_geometry(self, geometry, values: np.ndarray, poses: PosesAt, out_geometry) -> None:
+        """Over point anchors from the cables' directions alone (:func:`point_anchor_directions`:
+        the lengths and pose Jacobian not formed again); over pulleys by :meth:`evaluate`."""
+        if self.pulleys:
+            super().evaluate_geometry(geometry, values, poses, out_geometry)
             return
-        base, platform, radius = cab.base, cab.platform, cab.radius
-        if inv is not None:
-            base, platform = base * inv[..., None], platform * inv[..., None]
-            radius = None if radius is None else radius * inv
-        out_geometry[:, :, :3] = base  # d q_i / d a_i
-        out_geometry[:, :, 3:6] = platform  # d q_i / d b_i
-        if radius is not None:
-            out_geometry[:, :, 7] = radius  # d q_i / d r_i
-        out_geometry[:, :, 6] = -1.0  # q_i = l_i - rho_i
+        unit = point_anchor_directions(geometry, poses.position, poses.rotation)
+        _write_geometry(-unit, unit @ poses.rotation, None, poses.inv_stretch, out_geometry)
 
     def change_groups(self, _geometry, layout) -> tuple[ChangeGroup, ...]:
         """Each base anchor, each platform point, each encoder offset."""
@@ -229,3 +229,18 @@ class Cables(Sensor):
             for i in range(m)
         ]
         return tuple(groups)
+
+
+def _write_geometry(base, platform, radius, inv, out_geometry) -> None:
+    """The cables' geometry Jacobian entries (N, m, width) from the true lengths' derivatives by
+    the base points ``base`` (N, m, 3), the platform points ``platform`` (N, m, 3) and the
+    pulley radii ``radius`` (N, m; None: point anchors), the readings being the lengths times
+    ``inv`` (N, m; one over the stretch factors, None: rigid) less the offsets."""
+    if inv is not None:
+        base, platform = base * inv[..., None], platform * inv[..., None]
+        radius = None if radius is None else radius * inv
+    out_geometry[:, :, :3] = base  # d q_i / d a_i
+    out_geometry[:, :, 3:6] = platform  # d q_i / d b_i
+    if radius is not None:
+        out_geometry[:, :, 7] = radius  # d q_i / d r_i
+    out_geometry[:, :, 6] = -1.0  # q_i = l_i - rho_i

@@ -396,9 +396,7 @@ class Inclinometers(Sensor):
         return np.stack([bias.start + rows, scale.start + rows], axis=1)
 
     def evaluate(self, _geometry, values: np.ndarray, poses: PosesAt, out_values, out_pose, out_geometry) -> None:
-        gamma, bias, scale = self.errors(values)
-        if not self.two:  # the first axis of the pair alone: alpha = asin(R[2,0])
-            gamma, bias, scale = 0.0, (bias[0], 0.0), (scale[0], 1.0)
+        gamma, bias, scale = self._model_errors(values)
         rows = len(self.present)
         if out_geometry is None and len(poses.rotation) == 1:  # a pose solve's step: written in place
             readings, slopes, _, _ = _tilts_of_one(poses.rotation[0], gamma, bias, scale)
@@ -407,15 +405,37 @@ class Inclinometers(Sensor):
             out_pose[0, :, 3:5] = slopes[:rows]
             return
         readings, pose, d_gamma, alpha = tilt_jacobians(poses.rotation, gamma, bias, scale)
-        if out_geometry is not None and self.two:
+        if out_geometry is not None:
+            self._write_geometry(d_gamma, alpha, out_geometry)
+        out_values[:] = readings[:, :rows]
+        out_pose[:] = pose[:, :rows]
+
+    def evaluate_geometry(self, geometry, values: np.ndarray, poses: PosesAt, out_geometry) -> None:
+        """At one pose from :func:`_tilts_of_one` alone (the numbers :meth:`evaluate` writes)."""
+        if len(poses.rotation) != 1:
+            super().evaluate_geometry(geometry, values, poses, out_geometry)
+            return
+        _, _, d_gamma, alpha = _tilts_of_one(poses.rotation[0], *self._model_errors(values))
+        self._write_geometry([[0.0, d_gamma]], [alpha], out_geometry)
+
+    def _model_errors(self, values: np.ndarray) -> tuple:
+        """Gamma, biases and scales as the pair's model takes them (:func:`tilt_jacobians`): a
+        lone first inclinometer as the first axis of a pair, alpha = asin(R[2,0])."""
+        gamma, bias, scale = self.errors(values)
+        if not self.two:
+            return 0.0, (bias[0], 0.0), (scale[0], 1.0)
+        return gamma, bias, scale
+
+    def _write_geometry(self, d_gamma, alpha, out_geometry) -> None:
+        """The geometry Jacobian's entries (N, rows, width) from the second reading's derivative
+        by gamma ``d_gamma`` (N, 2; the first's is zero) and the angles ``alpha`` (N, 2)."""
+        if self.two:
             out_geometry[:, :, 0] = d_gamma
             out_geometry[:, :, 1] = 1.0  # d reading_k / d bias_k
             out_geometry[:, :, 2] = alpha  # d reading_k / d scale_k = alpha_k
-        elif out_geometry is not None:
+        else:
             out_geometry[:, :, 0] = 1.0
-            out_geometry[:, :, 1] = alpha[:, :1]
-        out_values[:] = readings[:, :rows]
-        out_pose[:] = pose[:, :rows]
+            out_geometry[:, :, 1] = np.asarray(alpha)[:, :1]
 
     def change_groups(self, geometry, layout) -> tuple[ChangeGroup, ...]:
         """Their zero (the biases) shifted, and the block of them turned on the platform by
