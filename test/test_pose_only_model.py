@@ -3,7 +3,8 @@ readings and pose Jacobian exactly those of the full model (the same arithmetic,
 geometry Jacobian not formed); the pose solve on it finds the full model's poses to the last
 bit, a pose solved alone the same as among others; skipping the steps that promise less than
 the tolerance saves evaluations; the geometry Jacobian added to a pose-only model and the model
-a one-pose solve keeps are the full model's at the solved pose to the last bit; the window's
+a one-pose solve keeps are the full model's at the solved pose to the last bit, a pose entry
+started from a member's kept model the same entry, an evaluation saved; the window's
 nearest start the member whose readings are closest, as the list of members gave it."""
 
 import numpy as np
@@ -12,6 +13,7 @@ import pytest
 from cable_calibration.model import eight_cable_robot, paper_robot
 from cable_calibration.model.geometry import FrameConvention
 from cable_calibration.model.measurement import Observations
+from cable_calibration.model import pose_refinement
 from cable_calibration.model.pose_refinement import refine_poses, refine_with_model
 from cable_calibration.model.pose_solver import solve_poses
 from cable_calibration.model.robot import Physics, Workspace
@@ -21,7 +23,8 @@ from cable_calibration.model.sensors.mocap import Mocap
 from cable_calibration.model.sensors.swivels import SwivelEncoders
 from cable_calibration.model.sensors.tracker import Tracker
 from cable_calibration.model.sparse_model import model_point, with_geometry_jacobian
-from cable_calibration.online.pose_entry import nearest_start
+from cable_calibration.online.pose_entry import nearest_start, pose_entry
+from cable_calibration.online.stretch_source import StretchSource
 from cable_calibration.online.rest_poses import RestPose
 from cable_calibration.online.window import PoseWindow, WindowEntry
 from cable_calibration.sim.sensor_world import LAB
@@ -172,6 +175,38 @@ def test_skipping_the_steps_that_promise_less_than_the_tolerance_saves_evaluatio
     skipped = solve_poses(counted, *start, rtol=1e-6, max_iterations=30, skip_small_steps=True)
     assert sum(calls) < every
     assert np.all(skipped[2] <= tried[2] * (1 + 1e-5))
+
+
+@pytest.mark.parametrize("with_residual", [False, True])
+def test_a_pose_entry_started_from_a_members_kept_model_is_the_same_entry_one_evaluation_fewer(
+    with_residual, monkeypatch
+):
+    truth = paper_robot.true_geometry(FrameConvention())
+    obs, start = _noisy_readings(truth, Workspace(), Physics())
+    poses = [RestPose(k, k + 1.0, obs.values[k], obs.sigmas[k], np.full(8, 100), 6) for k in range(2)]
+    free, rigid, factors = np.arange(truth.layout.n_params), StretchSource(6), np.ones(len(truth.sensors.noise_groups))
+    member = pose_entry(poses[0], truth, (start[0][0], start[1][0]), rigid, factors, free, False).entry
+    assert member.solve_model is not None
+    calls = []
+    monkeypatch.setattr(pose_refinement, "model_point", lambda *a, **k: calls.append(1) or model_point(*a, **k))
+    entries = {}
+    for name, kept in (("kept", member.solve_model), ("plain", None), ("other geometry", member.solve_model)):
+        geometry = truth.replace(offsets=truth.offsets.copy()) if name == "other geometry" else truth
+        at = (member.position, member.rotation) if kept is None else nearest_start_of(member, kept)
+        calls.clear()
+        entries[name] = (pose_entry(poses[1], geometry, at, rigid, factors, free, with_residual), len(calls))
+    (kept, kept_calls), (plain, plain_calls) = entries["kept"], entries["plain"]
+    assert kept_calls == plain_calls - 1 and entries["other geometry"][1] == plain_calls
+    for a, b in ((kept.entry.position, plain.entry.position), (kept.entry.factor, plain.entry.factor)):
+        assert np.array_equal(a, b)
+    assert with_residual == (kept.z is not None) and (kept.z is None or np.array_equal(kept.z, plain.z))
+
+
+def nearest_start_of(member: WindowEntry, kept) -> tuple:
+    """The start :func:`nearest_start` gives for ``member`` (its pose and kept model)."""
+    window = PoseWindow(size=5, max_age=1e9)
+    window.offer(WindowEntry(member.pose, member.position, member.rotation, member.factor, kept))
+    return nearest_start(window, member.pose, None)
 
 
 def _pose(rng, start: float, m: int = 6) -> RestPose:

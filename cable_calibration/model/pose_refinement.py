@@ -21,9 +21,9 @@ from .sparse_model import ModelPoint, model_point
 class RefinedPoses(NamedTuple):
     """Poses solved for a fixed geometry (:func:`refine_with_model`): ``position`` (N, 3, metres),
     ``rotation`` (N, 3, 3, B to A), each pose's chi-square ``cost`` (N,), and ``model``, the
-    pose-only measurement model the solve evaluated at these very poses (geometry None), or
-    None where it is not at hand (more than one pose, or a solve that took no step from a
-    given ``model0``)."""
+    pose-only measurement model the solve evaluated at these very poses (geometry None; the
+    ``model0`` given when no step was taken), or None where it is not at hand (more than one
+    pose, or a solve that took no step and was given none)."""
 
     position: np.ndarray
     rotation: np.ndarray
@@ -117,4 +117,6 @@ def refine_with_model(
         skip_small_steps=skip_small_steps,
     )
     model = next((m for pos, m in reversed(evaluated) if pos is position), None)
+    if model is None and n == 1:  # no step taken: still the start, whose model was given (or None)
+        model = model0
     return RefinedPoses(position, rotation, cost, model)

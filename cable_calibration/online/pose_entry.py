@@ -13,6 +13,7 @@ geometry once its own pose is eliminated).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -21,7 +22,7 @@ from ..estimation.observability import information_factors, projected_residuals
 from ..model.geometry import Geometry
 from ..model.kinematics import hangs_below_base
 from ..model.pose_refinement import refine_with_model
-from ..model.sparse_model import with_geometry_jacobian
+from ..model.sparse_model import ModelPoint, with_geometry_jacobian
 from .rest_poses import RestPose, observations_of
 from .stretch_source import StretchSource
 from .window import PoseWindow, WindowEntry
@@ -36,12 +37,38 @@ class PoseEntry:
     z: np.ndarray | None
 
 
+class SolveModel(NamedTuple):
+    """The pose-only measurement model (:class:`~..model.sparse_model.ModelPoint`, rigid
+    cables) a pose solve evaluated at the pose it found (``position`` (3,), ``rotation``
+    (3, 3): the arrays the window entry holds) under ``geometry``."""
+
+    geometry: Geometry
+    position: np.ndarray
+    rotation: np.ndarray
+    model: ModelPoint
+
+    def at(self, geometry: Geometry, position: np.ndarray, rotation: np.ndarray) -> ModelPoint | None:
+        """The model if it is that of these very objects (the geometry and the entry's arrays,
+        which a fit replaces rather than overwrites), else None."""
+        same = geometry is self.geometry and position is self.position and rotation is self.rotation
+        return self.model if same else None
+
+
+class Start(NamedTuple):
+    """Where a pose solve starts: ``position`` (3,), ``rotation`` (3, 3) and, if kept, the
+    model evaluated there (:class:`SolveModel`)."""
+
+    position: np.ndarray
+    rotation: np.ndarray
+    solve_model: SolveModel | None = None
+
+
 def nearest_start(window: PoseWindow, pose: RestPose, home) -> tuple[np.ndarray, np.ndarray]:
     """Where to start the pose solve: the pose of the ``window`` member whose readings are
-    closest to ``pose``'s (the same assembly mode, :meth:`~.window.PoseWindow.nearest`), else
-    ``home`` (p (3,), R (3, 3))."""
+    closest to ``pose``'s (the same assembly mode, :meth:`~.window.PoseWindow.nearest`), with
+    the model its solve evaluated there (a :class:`Start`), else ``home`` (p (3,), R (3, 3))."""
     near = window.nearest(pose)
-    return home if near is None else (near.position, near.rotation)
+    return home if near is None else Start(near.position, near.rotation, near.solve_model)
 
 
 def pose_entry(
@@ -58,10 +85,15 @@ def pose_entry(
     members are; ``free``: the parameters of the factor; ``with_residual``: also its
     projected residual (the change detector listens)."""
     obs = observations_of([pose], geometry.sensors)
+    kept = getattr(start, "solve_model", None)  # (the model at the start: its evaluation saved)
+    model0 = None if kept is None or obs.stretch is not None else kept.at(geometry, start[0], start[1])
     # A start for the joint fit, not the final pose: a loose tolerance is plenty, and a step
     # promising less than it is not tried (the evaluation that would only confirm it saved).
     position, rotation, _, model = refine_with_model(
-        geometry, obs, *start, rtol=1e-6, max_iterations=30, skip_small_steps=True
+        geometry, obs, start[0], start[1], rtol=1e-6, max_iterations=30, skip_small_steps=True, model0=model0
+    )
+    solve_model = (
+        None if model is None or obs.stretch is not None else SolveModel(geometry, position[0], rotation[0], model)
     )
     # Tensions under a geometry still centimetres off are not a safe test (legitimate
     # poses come out slightly negative); the assembly mode is.
@@ -80,4 +112,5 @@ def pose_entry(
         z = z[0]
     else:
         factor = information_factors(geometry, position, rotation, sigmas, obs.stretch, model, free)
-    return PoseEntry(WindowEntry(pose, position[0], rotation[0], factor[0]), z)
+    at = (position[0], rotation[0]) if solve_model is None else (solve_model.position, solve_model.rotation)
+    return PoseEntry(WindowEntry(pose, *at, factor[0], solve_model), z)

@@ -43,12 +43,15 @@ class WindowSettings:
 @dataclass
 class WindowEntry:
     """A rest pose with its latest pose estimate (p (3,), R (3, 3)) and information factor
-    (R - 6, P) at the geometry that estimate came from."""
+    (R - 6, P) at the geometry that estimate came from. ``solve_model``: what the pose solve
+    that found it evaluated there, for a later solve started from it
+    (:class:`~.pose_entry.SolveModel`; None if not kept)."""
 
     pose: RestPose
     position: np.ndarray
     rotation: np.ndarray
     factor: np.ndarray
+    solve_model: object | None = None
 
 
 class PoseWindow:
