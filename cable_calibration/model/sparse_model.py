@@ -92,7 +92,7 @@ def with_geometry_jacobian(
     poses = PosesAt(position, rotation, inv_stretch)
     own = (np.zeros(0), *geometry.sensor_values)
     for sensor, rows, mine in zip(sensors.all, sensors.row_slices, own):
-        sensor.evaluate_geometry(geometry, mine, poses, jac[:, rows])
+        sensor.evaluate_geometry(geometry, mine, poses, model.pose[:, rows], jac[:, rows])
     return ModelPoint(model.values, model.pose, jac)
 
 

@@ -198,13 +198,18 @@ class Cables(Sensor):
         if out_geometry is not None:
             _write_geometry(cab.base, cab.platform, cab.radius, inv, out_geometry)
 
-    def evaluate_geometry(self, geometry, values: np.ndarray, poses: PosesAt, out_geometry) -> None:
-        """Over point anchors from the cables' directions alone (:func:`point_anchor_directions`:
-        the lengths and pose Jacobian not formed again); over pulleys by :meth:`evaluate`."""
+    def evaluate_geometry(self, geometry, values: np.ndarray, poses: PosesAt, pose_jacobian, out_geometry) -> None:
+        """Over point anchors from the cables' directions alone: those of rigid cables are their
+        pose Jacobian's first three columns (d l_i / d p = u_i), stretched ones' are formed again
+        (:func:`point_anchor_directions`; the lengths and pose Jacobian not); over pulleys by
+        :meth:`evaluate`."""
         if self.pulleys:
-            super().evaluate_geometry(geometry, values, poses, out_geometry)
+            super().evaluate_geometry(geometry, values, poses, pose_jacobian, out_geometry)
             return
-        unit = point_anchor_directions(geometry, poses.position, poses.rotation)
+        if poses.inv_stretch is None:
+            unit = pose_jacobian[..., :3]
+        else:
+            unit = point_anchor_directions(geometry, poses.position, poses.rotation)
         _write_geometry(-unit, unit @ poses.rotation, None, poses.inv_stretch, out_geometry)
 
     def change_groups(self, _geometry, layout) -> tuple[ChangeGroup, ...]:

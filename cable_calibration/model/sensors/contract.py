@@ -326,10 +326,11 @@ class Sensor:
         the same arithmetic, the geometry Jacobian's entries not formed."""
         raise NotImplementedError
 
-    def evaluate_geometry(self, geometry, values: np.ndarray, poses: PosesAt, out_geometry) -> None:
+    def evaluate_geometry(self, geometry, values: np.ndarray, poses: PosesAt, _pose_jacobian, out_geometry) -> None:
         """Write only the entries of the geometry Jacobian (``out_geometry`` as in :meth:`evaluate`,
-        the same bits) at poses whose readings and pose Jacobian are at hand (a pose solve's last
-        evaluation). By default :meth:`evaluate` into scratch arrays; a kind may skip the rest."""
+        the same bits) at poses whose readings and pose Jacobian (``_pose_jacobian``, N, rows, 6:
+        its rows) are at hand (a pose solve's last evaluation). By default :meth:`evaluate` into
+        scratch arrays; a kind may skip the rest."""
         n, rows = out_geometry.shape[:2]
         self.evaluate(geometry, values, poses, np.empty((n, rows)), np.empty((n, rows, 6)), out_geometry)
 

@@ -410,10 +410,10 @@ class Inclinometers(Sensor):
         out_values[:] = readings[:, :rows]
         out_pose[:] = pose[:, :rows]
 
-    def evaluate_geometry(self, geometry, values: np.ndarray, poses: PosesAt, out_geometry) -> None:
+    def evaluate_geometry(self, geometry, values: np.ndarray, poses: PosesAt, pose_jacobian, out_geometry) -> None:
         """At one pose from :func:`_tilts_of_one` alone (the numbers :meth:`evaluate` writes)."""
         if len(poses.rotation) != 1:
-            super().evaluate_geometry(geometry, values, poses, out_geometry)
+            super().evaluate_geometry(geometry, values, poses, pose_jacobian, out_geometry)
             return
         _, _, d_gamma, alpha = _tilts_of_one(poses.rotation[0], *self._model_errors(values))
         self._write_geometry([[0.0, d_gamma]], [alpha], out_geometry)
