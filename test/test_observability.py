@@ -79,3 +79,14 @@ def test_selection_rejects_bad_arguments(factors):
         select_poses(factors, 3, "a_optimal")
     with pytest.raises(InputError):
         select_poses(factors[:, :1], 3)
+
+
+@pytest.mark.parametrize("n", [1, 3])
+def test_a_pose_with_a_nan_raises_rather_than_giving_a_zero_factor(truth, poses, n):
+    # One pose's null space comes from LAPACK called directly, which refuses a NaN (and leaves
+    # U zero) where numpy's SVD, for several poses, says it did not converge: both raise.
+    sig = np.r_[np.full(6, Noise().cable), np.full(2, Noise().tilt)]
+    position = poses[0][:n].copy()
+    position[0, 0] = np.nan
+    with pytest.raises(np.linalg.LinAlgError):
+        information_factors(truth, position, poses[1][:n], sig, free=FREE)

@@ -250,11 +250,12 @@ def _coupled_step(matrix: np.ndarray, spread: np.ndarray, redundancy: np.ndarray
 
 def scaled(obs: Observations, factors: np.ndarray) -> Observations:
     """``obs`` with each group's standard deviations multiplied by its factor."""
-    return obs.with_sigmas(scaled_sigmas(obs, factors))
+    return obs.rescaled(obs.sensors.row_factors(factors))
 
 
 def scaled_sigmas(obs: Observations, factors: np.ndarray) -> np.ndarray:
-    """The standard deviations (N, R) of :func:`scaled` alone (no new observations checked)."""
+    """The standard deviations (N, R) of :func:`scaled` alone (no new observations checked:
+    the pose entry's, which needs no more)."""
     return obs.sigmas * obs.sensors.row_factors(factors)
 
 

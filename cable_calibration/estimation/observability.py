@@ -23,8 +23,8 @@ from scipy.linalg import lapack
 
 from ..errors import InputError
 from ..model.geometry import Geometry, Layout
-from ..model.measurement import dense_prediction
-from ..model.sparse_model import ModelPoint, model_point, sparsity
+from ..model.measurement import dense_prediction, model_at
+from ..model.sparse_model import ModelPoint, sparsity
 
 CRITERIA = ("d_optimal", "condition")
 
@@ -46,14 +46,9 @@ def information_factors(
     fit's :attr:`~.identification.IdentificationResult.model`: not evaluated again).
     ``free``: the columns of these parameters alone (N, R - 6, len(free)), the same numbers as
     ``F[:, :, free]`` without the dense geometry Jacobian."""
-    model = _model_at(geometry, position, rotation, stretch) if model is None else model
+    model = model_at(geometry, position, rotation, stretch) if model is None else model
     q, jg, _ = _null_space(model, geometry.layout, sigmas, free)
     return np.einsum("nki,nkj->nij", q, jg)
-
-
-def _model_at(geometry: Geometry, position, rotation, stretch) -> ModelPoint:
-    """The sparse measurement model at these poses, the cables stretched by ``stretch`` (None: rigid)."""
-    return model_point(geometry, position, rotation, None if stretch is None else 1.0 / np.asarray(stretch, float))
 
 
 def _null_space(model: ModelPoint, layout: Layout, sigmas, free):
@@ -79,11 +74,12 @@ def _left_singular_vectors(jp: np.ndarray) -> np.ndarray:
     """U (N, R, R) of the full SVDs of ``jp`` (N, R, 6). For one pose by LAPACK's ``gesdd``
     called directly (scipy.linalg.lapack), the routine ``np.linalg.svd`` runs (the same bits
     here) at about half its cost for one matrix; :class:`numpy.linalg.LinAlgError` if it does
-    not converge, as there."""
+    not converge or the matrix holds a NaN (``gesdd`` then refuses its argument and leaves U
+    zero), as there."""
     if len(jp) != 1:
         return np.linalg.svd(jp, full_matrices=True)[0]
     u, _, _, info = lapack.dgesdd(jp[0], compute_uv=1, full_matrices=1)
-    if info > 0:
+    if info != 0:
         raise np.linalg.LinAlgError("SVD did not converge")
     return np.ascontiguousarray(u)[None]  # (C order, as numpy's: the products after it sum in the same order)
 
@@ -107,7 +103,7 @@ def projected_residuals(
     ``stretch`` (N, m): the cables' stretch factors (None: rigid); ``free``: F of these
     parameters alone (as :func:`information_factors`); ``model``: the sparse measurement model
     at these poses with that stretch, if at hand (not evaluated again)."""
-    model = _model_at(geometry, position, rotation, stretch) if model is None else model
+    model = model_at(geometry, position, rotation, stretch) if model is None else model
     q, jg, sig = _null_space(model, geometry.layout, sigmas, free)
     r = -geometry.sensors.difference(model.values, np.asarray(values, dtype=float)) / sig
     return np.einsum("nki,nk->ni", q, r), np.einsum("nki,nkj->nij", q, jg)

@@ -148,8 +148,13 @@ def predict(
     """What the geometry's sensors read at these poses, with Jacobians (the sparse model of
     :func:`~.sparse_model.model_point`, its geometry Jacobian laid out densely); ``stretch``
     (N, m): the cables' stretch factors (None: rigid)."""
-    model = model_point(geometry, position, rotation, None if stretch is None else 1.0 / np.asarray(stretch, float))
-    return dense_prediction(model, geometry.layout)
+    return dense_prediction(model_at(geometry, position, rotation, stretch), geometry.layout)
+
+
+def model_at(geometry: Geometry, position: np.ndarray, rotation: np.ndarray, stretch: np.ndarray | None = None):
+    """The sparse measurement model (:func:`~.sparse_model.model_point`) at these poses, the
+    cables stretched by ``stretch`` (N, m) (None: rigid)."""
+    return model_point(geometry, position, rotation, None if stretch is None else 1.0 / np.asarray(stretch, float))
 
 
 def dense_prediction(model: ModelPoint, layout: Layout) -> Prediction:

@@ -68,6 +68,8 @@ def _solve_one_system(lhs: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     _, _, x, info = lapack.dgesv(lhs, rhs[:, None])
     if info > 0:
         raise np.linalg.LinAlgError("Singular matrix")
+    if info < 0:  # (an argument LAPACK refuses: not met with a 6 x 6 system and its right-hand side)
+        raise np.linalg.LinAlgError(f"gesv refused argument {-info}")
     return x[:, 0]
 
 
@@ -133,6 +135,8 @@ def _solve_many(fun, position, rotation, res, jac, cost_tol, rtol, max_iteration
             if not worth.all():
                 active[idx[~worth]] = False
                 idx, jtj, grad, step, every = idx[worth], jtj[worth], grad[worth], step[worth], False
+                if not len(idx):
+                    continue  # no step worth taking: those poses are done (the loop ends)
         pos_now, rot_now = (position, rotation) if every else (position[idx], rotation[idx])
         cost_now = cost[idx]
         new_pos, new_rot = apply_pose_increment(pos_now, rot_now, step)
