@@ -181,16 +181,3 @@ class ImuTiltReader:
         self._form = struct.Struct(f"<4siI{pos - 8}s5d160x4d64x")
         self._layout = _IMU_LAYOUT(self._form.unpack(data))
         return None
-        try:
-            decode_imu(data)
-        except CdrError:
-            return None
-        frame = 12 + _u32(data, 8)  # where the frame id ends (after the encapsulation header)
-        pos = frame + (-frame & 7)
-        if 4 + pos + 8 * 37 != len(data):
-            return None  # bytes after the values: the one-message path judges
-        self._layout = (bytes(data[:4]), bytes(data[12 : 4 + pos]))  # all before the values but the stamp
-        # after the stamp: padding to the values, orientation (4) and its covariance's first,
-        # 8 + 3 + 9 doubles skipped, linear acceleration (3) and its covariance's first
-        self._read = struct.Struct(f"<iI{pos - 8}x5d160x4d")
-        return None

@@ -32,36 +32,11 @@ class RefinedPoses(NamedTuple):
 
 
 def refine_poses(
-    geometry: Geometry,
-    obs: Observations,
-    position0: np.ndarray,
-    rotation0: np.ndarray,
-    *,
-    max_iterations: int = 100,
-    rtol: float = 1e-12,
-    model0: ModelPoint | None = None,
-    skip_small_steps: bool = False,
+    geometry: Geometry, obs: Observations, position0: np.ndarray, rotation0: np.ndarray, **options
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Poses that best explain every observation (readings and tilts) for a fixed geometry,
-    by plain least squares on the normalized residuals (with the pose-only model: no geometry
-    Jacobian formed).
-
-    Starts from ``position0``/``rotation0`` ((3,) and (3, 3), or one per pose; metres, B to
-    A). ``model0``: the measurement model at the starting poses, if at hand (one per pose; not
-    evaluated again). ``skip_small_steps``: no step is tried that promises less than ``rtol``
-    of a pose's cost (:func:`~.pose_solver.solve_poses`). Returns the poses ((N, 3), (N, 3,
-    3)) and each pose's chi-square (sum of squared normalized residuals).
-    """
-    refined = refine_with_model(
-        geometry,
-        obs,
-        position0,
-        rotation0,
-        max_iterations=max_iterations,
-        rtol=rtol,
-        model0=model0,
-        skip_small_steps=skip_small_steps,
-    )
+    """The poses ((N, 3), (N, 3, 3)) and chi-squares (N,) of :func:`refine_with_model` (the
+    same arguments and keyword ``options``), without the model it keeps."""
+    refined = refine_with_model(geometry, obs, position0, rotation0, **options)
     return refined.position, refined.rotation, refined.cost
 
 
@@ -76,9 +51,18 @@ def refine_with_model(
     model0: ModelPoint | None = None,
     skip_small_steps: bool = False,
 ) -> RefinedPoses:
-    """:func:`refine_poses` (the same arguments, the same poses), with the pose-only model at
-    the solved pose of a one-pose solve kept (what a factor at that pose starts from:
-    :func:`~.sparse_model.with_geometry_jacobian`)."""
+    """Poses that best explain every observation (readings and tilts) for a fixed geometry,
+    by plain least squares on the normalized residuals (with the pose-only model: no geometry
+    Jacobian formed).
+
+    Starts from ``position0``/``rotation0`` ((3,) and (3, 3), or one per pose; metres, B to
+    A). ``model0``: the measurement model at the starting poses, if at hand (one per pose; not
+    evaluated again). ``skip_small_steps``: no step is tried that promises less than ``rtol``
+    of a pose's cost (:func:`~.pose_solver.solve_poses`). Returns the poses ((N, 3), (N, 3,
+    3)), each pose's chi-square (sum of squared normalized residuals) and, for a one-pose
+    solve, the pose-only model at the solved pose (what a factor at that pose starts from:
+    :func:`~.sparse_model.with_geometry_jacobian`; else None).
+    """
     n = len(obs)
     values, sigmas, inv_stretch = obs.values, obs.sigmas, obs.inv_stretch
     sigma_column = sigmas[..., None]
