@@ -49,14 +49,13 @@ def _damped_step(jtj: np.ndarray, grad: np.ndarray, damping: np.ndarray) -> np.n
     """The Levenberg-Marquardt steps (K, 6) of poses with ``J^T J`` (K, 6, 6), gradient ``J^T
     r`` (K, 6) and ``damping`` (K,, or one float for one pose): ``(J^T J + damping diag(J^T J)
     + RIDGE) d = -J^T r``, zero where the solve gives no finite step."""
-    if isinstance(damping, np.ndarray):
+    if not isinstance(damping, np.ndarray):  # one pose: its diagonal added alone (the same sums: the others gain + 0.0)
+        step = -_solve_one_system(jtj[0] + np.diag(damping * jtj[0].diagonal() + RIDGE), grad[0])[None]
+    else:
         lhs = jtj + (damping[:, None] * jtj.diagonal(axis1=1, axis2=2) + RIDGE)[..., None] * _EYE6
-        one = lhs[0] if len(lhs) == 1 else None
-    else:  # one pose: its diagonal added alone (the same sums: the other entries gained + 0.0)
-        one = jtj[0] + np.diag(damping * jtj[0].diagonal() + RIDGE)
-    step = -(
-        _solve_one_system(one, grad[0])[None] if one is not None else np.linalg.solve(lhs, grad[..., None])[..., 0]
-    )
+        step = -(
+            _solve_one_system(lhs[0], grad[0])[None] if len(lhs) == 1 else np.linalg.solve(lhs, grad[..., None])[..., 0]
+        )
     return step if np.isfinite(step).all() else np.where(np.isfinite(step), step, 0.0)
 
 
