@@ -19,6 +19,13 @@ the read before it: it is installed meanwhile, so that a node publishing updates
 a read completes (a loaded machine) still gives the controller a geometry, at most
 ``RETRY_S`` (plus a read) old.
 
+A read is also asked again when its answer does not come within ``READ_TIMEOUT_S`` (Fast DDS
+drops a service's response when the server has not yet matched the reader of a client it
+has just heard from, which a loaded machine makes likely; and a node that ends with the
+request pending never answers): the late answer, if one comes, is ignored. An event whose
+version is more than one past the current one means an event was lost (the node publishes
+only the values that changed): everything is read again.
+
 ::
 
     from cable_calibration.client import GeometryClient
@@ -31,6 +38,7 @@ a read completes (a loaded machine) still gives the controller a geometry, at mo
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
@@ -49,6 +57,7 @@ from ..online.drift import advanced
 VERSION = "calibration.updates"
 FIGURES = (VERSION, "calibration.status", "calibration.offset_rates", "calibration.last_update_stamp")
 RETRY_S = 0.5  # s of wall time between tries of the first read
+READ_TIMEOUT_S = 3.0  # s of wall time a read may take before it is asked again
 
 
 @dataclass(frozen=True)
@@ -120,6 +129,9 @@ class GeometryClient:
         self._values: dict[str, Any] = {}
         self._reading = False
         self._interrupted = False
+        self._read_started = 0.0  # time.monotonic() when the read under way was asked
+        self._pending = None  # the future of the read's call under way
+        self.reads_abandoned = 0  # reads asked again because no answer came in time
         self._params = AsyncParameterClient(node, self.target)
         node.create_subscription(ParameterEvent, "/parameter_events", self._on_event, qos_profile_parameter_events)
         steady = Clock(clock_type=ClockType.STEADY_TIME)  # not the controller's (simulated) clock
@@ -129,20 +141,51 @@ class GeometryClient:
     def ready(self) -> bool:
         return self.current is not None
 
+    @property
+    def reading(self) -> bool:
+        """Whether a read of the node's parameters is under way (asked, not yet answered)."""
+        return self._reading
+
     def _read(self) -> None:
         """Ask which of the other sensors' names the node declares, then for every name (again,
         until a read completes undisturbed). (A parameter service answers a request naming one
         undeclared parameter with no values at all, so the names are listed first.)"""
-        if self._reading or not self._params.services_are_ready():
+        if self._reading:
+            if time.monotonic() - self._read_started < READ_TIMEOUT_S:
+                return
+            self._abandon()
+        if not self._params.services_are_ready():
             return
         self._reading, self._interrupted = True, False
+        self._read_started = time.monotonic()
         prefixes = sorted({n.rsplit(".", 1)[0] for n in SENSOR_NAMES})
-        self._params.list_parameters(prefixes).add_done_callback(self._on_listed)
+        self._call(self._params.list_parameters(prefixes), self._on_listed)
+
+    def _call(self, future, then: Callable) -> None:
+        self._pending = future
+        future.add_done_callback(lambda done: self._answered(done, then))
+
+    def _answered(self, future, then: Callable) -> None:
+        if future is not self._pending or future.cancelled():
+            return  # the answer of a read abandoned: a newer one is under way, or will be
+        self._pending = None
+        then(future)
+
+    def _abandon(self) -> None:
+        """The read under way will not be answered (see the module docstring): forget it."""
+        future, self._pending = self._pending, None
+        self._reading = False
+        self.reads_abandoned += 1
+        self.node.get_logger().warn(
+            f"no answer from {self.target}'s parameter services within {READ_TIMEOUT_S} s: asking again"
+        )
+        if future is not None:
+            future.cancel()  # the service client forgets the request
 
     def _on_listed(self, future) -> None:
         listed = set(future.result().result.names) if future.result() is not None else set()
         self._names = [n for n in self._wanted if n not in SENSOR_NAMES or n in listed]
-        self._params.get_parameters(self._names).add_done_callback(self._on_read)
+        self._call(self._params.get_parameters(self._names), self._on_read)
 
     def _on_read(self, future) -> None:
         self._reading = False
@@ -162,9 +205,7 @@ class GeometryClient:
         if event.node != self.target:
             return
         if event.new_parameters or event.deleted_parameters:  # declared again: read everything again
-            self._interrupted = True
-            if self.current is not None:
-                self._retry.reset()
+            self._read_again()
             return
         published = self._published
         changed = {p.name: parameter_value_to_python(p.value) for p in event.changed_parameters if p.name in published}
@@ -173,9 +214,17 @@ class GeometryClient:
         if self._reading or self.current is None:
             self._interrupted = True
             return
+        if VERSION in changed and changed[VERSION] > self.current.version + 1:
+            self._read_again()  # an event was lost: the values it changed are not in this one
+            return
         self._values.update(changed)  # the whole event at once
         self.events_applied += 1
         self._install()
+
+    def _read_again(self) -> None:
+        self._interrupted = True
+        if self.current is not None:
+            self._retry.reset()
 
     def _install(self) -> None:
         """The values now as the current geometry; ``on_update`` if it is a new one."""
