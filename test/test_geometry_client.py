@@ -121,20 +121,26 @@ def test_a_node_updating_faster_than_a_read_still_gives_a_geometry(busy):
 
 def test_a_read_never_answered_is_asked_again(ros_context):
     """The node is found but never answers (hung), then ends with the request pending and
-    comes back: the request is lost for good. The client asks again within READ_TIMEOUT_S
-    (plus a retry) and gets the new node's geometry."""
+    comes back: the request is lost for good. The client asks again after READ_TIMEOUT_S,
+    then after twice as long, and gets the new node's geometry."""
     ctx, node, executor = ros_context
     hung = BusyNode(ctx, "cc_hung_target", period=None, spin=False)
     client = GeometryClient(node, "cc_hung_target")
     try:
         assert spin_until(executor, lambda: client.reading, 20.0), "no read asked"
-        assert not spin_until(executor, lambda: client.current is not None, 1.0)  # nobody answers
+        assert spin_until(executor, lambda: client.reads_abandoned == 1, READ_TIMEOUT_S + 10.0)
+        first = time.monotonic()
+        assert spin_until(executor, lambda: client.reads_abandoned == 2, 2 * READ_TIMEOUT_S + 10.0)
+        assert time.monotonic() - first > 2 * READ_TIMEOUT_S - RETRY_S  # the second read given twice as long
+        assert client.current is None  # nobody answered
     finally:
         hung.close()
     back = BusyNode(ctx, "cc_hung_target", period=None)
     try:
         back.published.publish(back.update(7))
-        assert spin_until(executor, lambda: client.current is not None, READ_TIMEOUT_S + 20.0), "the lost read stuck"
+        assert spin_until(executor, lambda: client.current is not None, 4 * READ_TIMEOUT_S + 20.0), (
+            "the lost read stuck"
+        )
         assert client.current.version == 7 and client.reads_abandoned >= 1
     finally:
         back.close()
@@ -157,6 +163,7 @@ def test_events_lost_while_the_controller_stalls_are_made_good_by_a_read(ros_con
             target.published.publish({**target.update(version), "geometry.inclinometer_bias": bias})
         assert spin_until(executor, lambda: client.current.version == last, 20.0)
         spin_until(executor, lambda: False, 2.0)  # a read under way ends
+        assert client.events_skipped >= 1  # (events were lost: the first one seen was not the next version)
         assert client.current.values["geometry.inclinometer_bias"] == bias
         np.testing.assert_array_equal(
             client.current.values["geometry.cable_offsets"], target.update(last)["geometry.cable_offsets"]

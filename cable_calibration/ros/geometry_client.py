@@ -10,21 +10,23 @@ one event carries a whole update, and the client applies each event whole, never
 deviations, ``calibration.updates`` as its version); ``on_update`` is called with each new
 one (a change of the geometry or of its version), on the controller's executor.
 
-While the first read is under way, or when the calibration node declares its parameters
-again (a restart: events of new parameters), events are not applied: the client reads
-everything again, every ``RETRY_S``, until one read completes with no update arriving in the
-meantime. A read an update interrupted is still one consistent snapshot (the node answers a
-read and sets an update each in one callback of its single-threaded executor), newer than
-the read before it: it is installed meanwhile, so that a node publishing updates faster than
-a read completes (a loaded machine) still gives the controller a geometry, at most
-``RETRY_S`` (plus a read) old.
+Until a read completes with no update arriving in the meantime, and whenever the client
+cannot trust the events to carry on from its values, events are not applied: the client reads
+everything again, every ``RETRY_S``. That is the first read; the calibration node declaring
+its parameters again (a restart: events of new parameters); and an event whose
+``calibration.updates`` is not the next version (events were lost, as when a controller
+stalls past the 1000 events its subscription keeps, or came out of order with a read: the
+node publishes only the values that changed, so applying it could mix two updates). A read an
+update interrupted is still one consistent snapshot (the node answers a read and sets an
+update each in one callback of its single-threaded executor), newer than the read before it:
+it is installed meanwhile, so that a node publishing updates faster than a read completes (a
+loaded machine) still gives the controller a geometry, at most ``RETRY_S`` (plus a read) old.
 
-A read is also asked again when its answer does not come within ``READ_TIMEOUT_S`` (Fast DDS
-drops a service's response when the server has not yet matched the reader of a client it
-has just heard from, which a loaded machine makes likely; and a node that ends with the
-request pending never answers): the late answer, if one comes, is ignored. An event whose
-version is more than one past the current one means an event was lost (the node publishes
-only the values that changed): everything is read again.
+A read not answered within ``READ_TIMEOUT_S`` (doubling at each read abandoned in a row, up
+to ``READ_TIMEOUT_MAX_S``) is asked again, its late answer ignored: Fast DDS drops a service's
+response when the server has not yet matched the reader of a client it has just heard from,
+which a loaded machine makes likely, and a node that ends with a request pending never
+answers it. Before, one lost answer left the client reading for ever, deaf to every event.
 
 ::
 
@@ -57,7 +59,8 @@ from ..online.drift import advanced
 VERSION = "calibration.updates"
 FIGURES = (VERSION, "calibration.status", "calibration.offset_rates", "calibration.last_update_stamp")
 RETRY_S = 0.5  # s of wall time between tries of the first read
-READ_TIMEOUT_S = 3.0  # s of wall time a read may take before it is asked again
+READ_TIMEOUT_S = 3.0  # s of wall time a read may take before it is asked again (the first time)
+READ_TIMEOUT_MAX_S = 30.0  # s: the longest it may take after reads abandoned in a row
 
 
 @dataclass(frozen=True)
@@ -127,11 +130,14 @@ class GeometryClient:
         self._wanted = list(dict.fromkeys([*self._published, *settings]))
         self._names = self._wanted  # those of them the node declares, once listed
         self._values: dict[str, Any] = {}
+        self._following = False  # applying events (after a read completed undisturbed; the timer off)
         self._reading = False
-        self._interrupted = False
+        self._interrupted = False  # an update came while the read under way was asked
         self._read_started = 0.0  # time.monotonic() when the read under way was asked
+        self._timeout = READ_TIMEOUT_S
         self._pending = None  # the future of the read's call under way
         self.reads_abandoned = 0  # reads asked again because no answer came in time
+        self.events_skipped = 0  # events not applied: not the next version (everything read again)
         self._params = AsyncParameterClient(node, self.target)
         node.create_subscription(ParameterEvent, "/parameter_events", self._on_event, qos_profile_parameter_events)
         steady = Clock(clock_type=ClockType.STEADY_TIME)  # not the controller's (simulated) clock
@@ -151,7 +157,7 @@ class GeometryClient:
         until a read completes undisturbed). (A parameter service answers a request naming one
         undeclared parameter with no values at all, so the names are listed first.)"""
         if self._reading:
-            if time.monotonic() - self._read_started < READ_TIMEOUT_S:
+            if time.monotonic() - self._read_started < self._timeout:
                 return
             self._abandon()
         if not self._params.services_are_ready():
@@ -172,13 +178,15 @@ class GeometryClient:
         then(future)
 
     def _abandon(self) -> None:
-        """The read under way will not be answered (see the module docstring): forget it."""
+        """No answer to the read under way in time (lost, or late: see the module docstring):
+        forget it, and give the next one longer."""
         future, self._pending = self._pending, None
         self._reading = False
         self.reads_abandoned += 1
         self.node.get_logger().warn(
-            f"no answer from {self.target}'s parameter services within {READ_TIMEOUT_S} s: asking again"
+            f"no answer from {self.target}'s parameter services within {self._timeout:g} s: asking again"
         )
+        self._timeout = min(2.0 * self._timeout, READ_TIMEOUT_MAX_S)
         if future is not None:
             future.cancel()  # the service client forgets the request
 
@@ -189,12 +197,14 @@ class GeometryClient:
 
     def _on_read(self, future) -> None:
         self._reading = False
+        self._timeout = READ_TIMEOUT_S  # answered
         values = future.result().values if future.result() is not None else []
         missing = any(v.type == ParameterType.PARAMETER_NOT_SET for v in values)
         if missing or len(values) != len(self._names):
             return  # not everything is declared yet: the timer reads again
         if not self._interrupted:
-            self._retry.cancel()  # undisturbed: from now on the events keep the values
+            self._following = True  # undisturbed: from now on the events keep the values
+            self._retry.cancel()
         # (else an update came meanwhile: this snapshot is installed, and the timer reads again)
         read = {n: parameter_value_to_python(v) for n, v in zip(self._names, values)}
         self.settings = {n: v for n, v in read.items() if n not in self._published}
@@ -211,20 +221,24 @@ class GeometryClient:
         changed = {p.name: parameter_value_to_python(p.value) for p in event.changed_parameters if p.name in published}
         if not changed:
             return
-        if self._reading or self.current is None:
-            self._interrupted = True
+        if not self._following:
+            self._interrupted = True  # (a read asked before this event is older than it: read again)
             return
-        if VERSION in changed and changed[VERSION] > self.current.version + 1:
-            self._read_again()  # an event was lost: the values it changed are not in this one
+        if VERSION in changed and changed[VERSION] != self.current.version + 1:
+            self.events_skipped += 1
+            self._read_again()  # events lost, or older than the read: this one's values may not follow on
             return
         self._values.update(changed)  # the whole event at once
         self.events_applied += 1
         self._install()
 
     def _read_again(self) -> None:
+        """Stop applying events; read everything again, every ``RETRY_S`` until a read completes
+        undisturbed."""
         self._interrupted = True
-        if self.current is not None:
-            self._retry.reset()
+        if self._following:
+            self._following = False
+            self._retry.reset()  # (cancelled while following: a running timer is not pushed back)
 
     def _install(self) -> None:
         """The values now as the current geometry; ``on_update`` if it is a new one."""
