@@ -347,6 +347,36 @@ def test_the_prior_stays_through_a_refusal_until_the_window_is_full_or_the_fit_c
     assert cal.recovery is None  # dropped: identify on the changed robot's poses alone
 
 
+def test_a_change_found_to_begin_later_while_poses_came_asks_for_poses_again():
+    # Poses arrive while a job runs (as in the node, whose worker runs it), and the schedule,
+    # asked at every cable length, keeps the window's readiness. The job's refusal says the
+    # change began later: the poses before it leave the window, and the schedule must ask
+    # for change.recovery_poses again, not run an identification on the poses it kept as enough.
+    _, poses = _stream((RobotChange(AT, offset_jump=((1, 0.003),)),), AT + 45, seed=3)
+    cal = _calibrator()
+    fed = iter(poses)
+    for pose in fed:
+        cal.add_rest_poses([pose])
+        if cal.recovery is not None and not cal.recovery.resolved and cal.due():
+            break
+        if cal.due():
+            cal.identify_now()
+    rec = cal.recovery
+    assert rec is not None and not rec.resolved and len(cal.window) == cal.poses_needed()
+    job = cal.prepare()
+    cal.add_rest_poses([next(fed)])  # a pose while the job runs
+    assert cal.due(ignore_period=True)
+    outcome = run_job(job)
+    later = replace(
+        outcome, misplaced=3, decision=Decision(False, ("the change began later",), outcome.decision.holdout)
+    )
+    assert recovery.after_rejection(rec, later, True, window_full=False) is recovery.Turn.BEGAN_LATER
+    cal.apply(later)
+    assert len(cal.window) < cal.poses_needed()  # the misplaced poses left
+    assert not cal.due(ignore_period=True)
+    assert_schedule_as_afresh(cal)
+
+
 def test_a_state_file_without_a_recovery_loads_as_before(tmp_path):
     settings = Settings()
     cal = Calibrator(settings.calibrator_config())
