@@ -36,7 +36,7 @@ class Prior:
 
 @dataclass(frozen=True)
 class IdentificationOptions:
-    """Settings of :func:`identify`.
+    """Settings of :func:`~.identification.identify`.
 
     ``loss``: 'linear' (plain least squares), 'huber' or 'cauchy', on residuals normalized by
     their standard deviations, with threshold ``loss_scale`` (in standard deviations).
@@ -73,7 +73,7 @@ class IdentificationOptions:
 
 @dataclass(frozen=True)
 class IdentificationResult:
-    """What :func:`identify` found. Arrays over the parameters follow the geometry's layout
+    """What :func:`~.identification.identify` found. Arrays over the parameters follow the geometry's layout
     (:attr:`~cable_calibration.model.geometry.Layout.names`; 47 for the paper's six cables).
 
     ``std``: standard deviations (metres, radians; 0 for fixed parameters, inf when not

@@ -30,15 +30,14 @@ class KnownLayouts:
 
     def __init__(self, router: MessageRouter):
         self.length_topic = router.length_topic
-        self._lengths = None if router.on_lengths else JointStateReader(router.joints, router.wants_efforts)
-        self._tilts = {topic: (indices, ImuTiltReader(axes)) for topic, (indices, axes) in router.tilt_topics().items()}
         # topic -> (read the bytes into a sample or None, take the sample's parts into the router)
         self._intakes: dict[str, tuple[Callable, Callable]] = {
-            topic: (reader.read, partial(router.take_values, topic, indices))
-            for topic, (indices, reader) in self._tilts.items()
+            topic: (ImuTiltReader(axes).read, partial(router.take_values, topic, indices))
+            for topic, (indices, axes) in router.tilt_topics().items()
         }
-        if self._lengths is not None:
-            self._intakes[self.length_topic] = (self._lengths.read, router.take_lengths)
+        if not router.on_lengths:
+            lengths = JointStateReader(router.joints, router.wants_efforts)
+            self._intakes[self.length_topic] = (lengths.read, router.take_lengths)
 
     def intake(self, topic: str) -> tuple[Callable, Callable | None]:
         """The node's per-message path of ``topic``, bound once: ``read(data)`` gives the CDR

@@ -176,8 +176,11 @@ def _solve_one(
     skip_small_steps: bool,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """:func:`solve_poses` for one pose (arrays (1, ...)), its cost and damping kept as Python
-    floats: the same arithmetic on the same arrays (the products, solves and sums on the
-    same shapes), without the bookkeeping of which poses are still active."""
+    floats, its 6x6 systems solved by LAPACK's gesv (:func:`_solve_one_system`: the bits of
+    numpy's stacked solve), without the bookkeeping of which poses are still active. It
+    never updates its arrays in place: the position it returns is the very array ``fun``
+    was last given at an accepted step, or :func:`solve_poses`' copy of the start if none
+    was (:func:`~.pose_refinement.refine_with_model` finds the model it keeps by that)."""
     cost = float((res**2).sum(axis=1)[0])
     damping = 1e-3
     iterations = 0

@@ -71,10 +71,16 @@ def model_point(
     pose = np.empty((n, sensors.rows, 6))
     jac = np.zeros((n, sensors.rows, jacobian_params(geometry.layout).shape[1])) if geometry_jacobian else None
     poses = PosesAt(position, rotation, inv_stretch)
-    own = (np.zeros(0), *geometry.sensor_values)  # the cables' parameters are the geometry's fields
-    for sensor, rows, mine in zip(sensors.all, sensors.row_slices, own):
+    for sensor, rows, mine in _each_sensor(geometry):
         sensor.evaluate(geometry, mine, poses, values[:, rows], pose[:, rows], None if jac is None else jac[:, rows])
     return ModelPoint(values, pose, jac)
+
+
+def _each_sensor(geometry: Geometry):
+    """Each sensor of ``geometry`` with its rows and its own parameters' values."""
+    sensors = geometry.sensors
+    own = (np.zeros(0), *geometry.sensor_values)  # the cables' parameters are the geometry's fields
+    return zip(sensors.all, sensors.row_slices, own)
 
 
 def with_geometry_jacobian(
@@ -90,8 +96,7 @@ def with_geometry_jacobian(
     sensors = geometry.sensors
     jac = np.zeros((len(position), sensors.rows, jacobian_params(geometry.layout).shape[1]))
     poses = PosesAt(position, rotation, inv_stretch)
-    own = (np.zeros(0), *geometry.sensor_values)
-    for sensor, rows, mine in zip(sensors.all, sensors.row_slices, own):
+    for sensor, rows, mine in _each_sensor(geometry):
         sensor.evaluate_geometry(geometry, mine, poses, model.pose[:, rows], jac[:, rows])
     return ModelPoint(model.values, model.pose, jac)
 

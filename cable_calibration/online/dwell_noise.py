@@ -82,9 +82,9 @@ class _LagMoments:
     powers, products, quotients and differences), so the same numbers."""
 
     def __init__(self, n: np.ndarray):
-        self.n = np.asarray(n, dtype=float)
+        n = np.asarray(n, dtype=float)
         # per size: n, n^2, n - 1, n + 1
-        self._sizes = list(zip(*(x.tolist() for x in (self.n, self.n**2, self.n - 1, self.n + 1))))
+        self._sizes = list(zip(*(x.tolist() for x in (n, n**2, n - 1, n + 1))))
         self._white = self._reckon(0.0)  # the terms at phi 0: every search of a white stream asks there
 
     def sums(self, phi: float, weights: list) -> tuple[float, float, float, float]:
@@ -286,7 +286,7 @@ def dwell_sigma(
     # part of the noise) and ``noise`` decides: correcting it by the mean removal
     # (s0 / A(phi, n)) is unstable, A -> 0 as phi -> 1, where n_eff -> 1 is not.
     spread = math.sqrt(s0 / max(n - 1, 1))
-    n_eff = n if phi == 0.0 else effective_count(phi, float(n))  # (white: n^2 / T with T = n, n itself)
+    n_eff = effective_count(phi, float(n))
     var = max(noise, spread) ** 2 / n_eff
     if resolution > 0.0:
         # The noise under the counts: the configured one, or what the readings' scatter

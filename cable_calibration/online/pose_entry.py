@@ -63,7 +63,7 @@ class Start(NamedTuple):
     solve_model: SolveModel | None = None
 
 
-def nearest_start(window: PoseWindow, pose: RestPose, home) -> tuple[np.ndarray, np.ndarray]:
+def nearest_start(window: PoseWindow, pose: RestPose, home) -> Start | tuple[np.ndarray, np.ndarray]:
     """Where to start the pose solve: the pose of the ``window`` member whose readings are
     closest to ``pose``'s (the same assembly mode, :meth:`~.window.PoseWindow.nearest`), with
     the model its solve evaluated there (a :class:`Start`), else ``home`` (p (3,), R (3, 3))."""
@@ -92,9 +92,8 @@ def pose_entry(
     position, rotation, _, model = refine_with_model(
         geometry, obs, start[0], start[1], rtol=1e-6, max_iterations=30, skip_small_steps=True, model0=model0
     )
-    solve_model = (
-        None if model is None or obs.stretch is not None else SolveModel(geometry, position[0], rotation[0], model)
-    )
+    p0, r0 = position[0], rotation[0]  # the entry's arrays (a kept model is found by their identity)
+    solve_model = None if model is None or obs.stretch is not None else SolveModel(geometry, p0, r0, model)
     # Tensions under a geometry still centimetres off are not a safe test (legitimate
     # poses come out slightly negative); the assembly mode is.
     if not hangs_below_base(geometry, position, rotation)[0]:
@@ -112,5 +111,4 @@ def pose_entry(
         z = z[0]
     else:
         factor = information_factors(geometry, position, rotation, sigmas, obs.stretch, model, free)
-    at = (position[0], rotation[0]) if solve_model is None else (solve_model.position, solve_model.rotation)
-    return PoseEntry(WindowEntry(pose, *at, factor[0], solve_model), z)
+    return PoseEntry(WindowEntry(pose, p0, r0, factor[0], solve_model), z)

@@ -106,7 +106,6 @@ class PoseWindow:
             self._spans = self._spans[kept]
             self._readings = self._readings[kept]
             self._unseen = sum(self.is_unseen(e) for e in self.entries)
-            self._stacked = None
         return left
 
     def clear(self) -> None:
@@ -186,7 +185,6 @@ class PoseWindow:
             return False, "no_gain"
         self._unseen += self.is_unseen(entry) - self.is_unseen(self.entries[best])
         self.entries[best] = entry
-        self._stacked = None
         self._spans[best] = span[0]
         self._readings[best] = entry.pose.readings
         return True, "exchanged"
