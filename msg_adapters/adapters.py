@@ -16,7 +16,8 @@ from __future__ import annotations
 
 import importlib
 import math
-from typing import Mapping, Sequence
+from functools import cache, partial
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -143,7 +144,50 @@ def imu_tilt(
         float(a.z),
         msg.linear_acceleration_covariance[0],
     )
-    return axis_tilts((_axis(axis),), reading, quaternion_tolerance, min_gravity)[0]
+    return one_axis_tilt(_axis(axis))(reading, quaternion_tolerance, min_gravity)
+
+
+@cache  # (a handful of axes: the one-message path asks once per message)
+def one_axis_tilt(axis: tuple[float, float, float]) -> Callable[[tuple, float, float], float]:
+    """The tilt (radians) of the one unit sensor axis ``axis`` (3 floats) as a function of an
+    Imu's reading, the quaternion tolerance and the least gravity (as :func:`axis_tilts`
+    takes them): :func:`coordinate_tilt` for a coordinate axis (the usual case, 'x', 'y' or
+    'z', either way), else :func:`axis_tilts` of that axis alone. The same float either way."""
+    nonzero = [k for k, e in enumerate(axis) if e != 0.0]
+    if len(nonzero) == 1 and abs(axis[nonzero[0]]) == 1.0:
+        return partial(coordinate_tilt, nonzero[0], axis[nonzero[0]])
+    return partial(_one_of_axis_tilts, (axis,))
+
+
+def _one_of_axis_tilts(axes, reading: tuple, quaternion_tolerance: float, min_gravity: float) -> float:
+    return axis_tilts(axes, reading, quaternion_tolerance, min_gravity)[0]
+
+
+def _orientation_norm(x: float, y: float, z: float, w: float, quaternion_tolerance: float) -> float:
+    """The norm of an orientation quaternion, which must be finite and within
+    ``quaternion_tolerance`` of 1."""
+    norm = math.sqrt(x * x + y * y + z * z + w * w)
+    if not math.isfinite(norm):
+        raise Rejected("non_finite", f"Imu orientation is not finite: {[x, y, z, w]}")
+    if abs(norm - 1.0) > quaternion_tolerance:
+        raise Rejected("bad_quaternion", f"Imu orientation quaternion has norm {norm:.6g}, expected 1")
+    return norm
+
+
+def _gravity_norm(fx: float, fy: float, fz: float, acceleration_flag: float, min_gravity: float) -> float:
+    """The norm (m/s^2) of a specific force, which must be there (its covariance's first
+    element not -1), finite and at least ``min_gravity``."""
+    if acceleration_flag == -1.0:
+        raise Rejected("no_tilt_source", "Imu has neither orientation nor linear acceleration (both flagged -1)")
+    norm = math.sqrt(fx * fx + fy * fy + fz * fz)
+    if not math.isfinite(norm):
+        raise Rejected("non_finite", f"Imu linear acceleration is not finite: {[fx, fy, fz]}")
+    if norm < min_gravity:
+        raise Rejected(
+            "no_gravity",
+            f"Imu linear acceleration {norm:.3g} m/s^2 is too small to give a tilt (free fall or no data)",
+        )
+    return norm
 
 
 def axis_tilts(axes, reading: tuple, quaternion_tolerance: float, min_gravity: float) -> list[float]:
@@ -155,11 +199,7 @@ def axis_tilts(axes, reading: tuple, quaternion_tolerance: float, min_gravity: f
     message (the one-message path and :mod:`.known_layout` alike)."""
     x, y, z, w, orientation_flag, fx, fy, fz, acceleration_flag = reading
     if orientation_flag != -1.0:
-        norm = math.sqrt(x * x + y * y + z * z + w * w)
-        if not math.isfinite(norm):
-            raise Rejected("non_finite", f"Imu orientation is not finite: {[x, y, z, w]}")
-        if abs(norm - 1.0) > quaternion_tolerance:
-            raise Rejected("bad_quaternion", f"Imu orientation quaternion has norm {norm:.6g}, expected 1")
+        norm = _orientation_norm(x, y, z, w, quaternion_tolerance)
         x = x / norm  # (one statement each: no tuple built and taken apart)
         y = y / norm
         z = z / norm
@@ -171,23 +211,47 @@ def axis_tilts(axes, reading: tuple, quaternion_tolerance: float, min_gravity: f
         uz = 1 - 2 * (x * x + y * y)
         scale = 1.0
     else:
-        if acceleration_flag == -1.0:
-            raise Rejected("no_tilt_source", "Imu has neither orientation nor linear acceleration (both flagged -1)")
-        norm = math.sqrt(fx * fx + fy * fy + fz * fz)
-        if not math.isfinite(norm):
-            raise Rejected("non_finite", f"Imu linear acceleration is not finite: {[fx, fy, fz]}")
-        if norm < min_gravity:
-            raise Rejected(
-                "no_gravity",
-                f"Imu linear acceleration {norm:.3g} m/s^2 is too small to give a tilt (free fall or no data)",
-            )
+        scale = _gravity_norm(fx, fy, fz, acceleration_flag, min_gravity)
         ux, uy, uz = fx, fy, fz  # the specific force's direction: up
-        scale = norm
     tilts = []
     for ex, ey, ez in axes:  # (a loop and comparisons: a comprehension and min/max cost three times as much)
         up = (ex * ux + ey * uy + ez * uz) / scale  # finite: the checks above
         tilts.append(math.asin(-1.0 if up < -1.0 else 1.0 if up > 1.0 else up))
     return tilts
+
+
+def coordinate_tilt(
+    coordinate: int, sign: float, reading: tuple, quaternion_tolerance: float, min_gravity: float
+) -> float:
+    """The tilt (radians) of the sensor axis ``sign`` (1.0 or -1.0) times the coordinate axis
+    ``coordinate`` (0, 1, 2: x, y, z) from an Imu's ``reading``, as :func:`axis_tilts` gives
+    it for that axis, to the last bit, for a third of its cost: only the one component of the
+    bottom row (or of the specific force) is reckoned. :func:`axis_tilts`' dot product with
+    the axis adds ``0.0 *`` the other two components to ``sign *`` this one: exact, but for
+    the sign of a zero sum, so a zero component goes :func:`axis_tilts` itself."""
+    x, y, z, w, orientation_flag, fx, fy, fz, acceleration_flag = reading
+    if orientation_flag != -1.0:
+        norm = _orientation_norm(x, y, z, w, quaternion_tolerance)
+        x = x / norm
+        y = y / norm
+        z = z / norm
+        w = w / norm
+        # the bottom row's component, as axis_tilts reckons it (divided by 1 there: exact)
+        if coordinate == 0:
+            component = 2 * (x * z - y * w)
+        elif coordinate == 1:
+            component = 2 * (y * z + x * w)
+        else:
+            component = 1 - 2 * (x * x + y * y)
+        up = sign * component
+    else:
+        component = (fx, fy, fz)[coordinate]
+        up = sign * component / _gravity_norm(fx, fy, fz, acceleration_flag, min_gravity)
+    if component == 0.0:
+        axis = [0.0, 0.0, 0.0]
+        axis[coordinate] = sign
+        return axis_tilts((tuple(axis),), reading, quaternion_tolerance, min_gravity)[0]
+    return math.asin(-1.0 if up < -1.0 else 1.0 if up > 1.0 else up)
 
 
 def _finite_vector(values: tuple[float, ...], what: str) -> tuple[float, ...]:

@@ -15,8 +15,9 @@ last bit.
 
 from __future__ import annotations
 
-from math import isfinite
 import struct
+from functools import partial
+from math import isfinite
 from operator import itemgetter
 from typing import Callable, Sequence
 
@@ -29,6 +30,7 @@ from .adapters import (
     _axis,
     axis_tilts,
     joint_state_efforts,
+    one_axis_tilt,
     joint_state_lengths,
     stamp_seconds,
 )
@@ -131,7 +133,9 @@ def _picker(indices: list[int]) -> Callable:
 class ImuTiltReader:
     """The tilt (radians) of each sensor axis of ``axes`` from Imu bytes of the learnt
     layout, as :func:`.adapters.imu_tilt` computes it (:func:`.adapters.axis_tilts`);
-    :meth:`read` gives (stamp s, [tilt per axis]) or None."""
+    :meth:`read` gives (stamp s, [tilt per axis]) or None, or for one axis (``one``)
+    (stamp s, its tilt) (:func:`.adapters.one_axis_tilt`: a coordinate axis for a third of
+    the cost, the same float)."""
 
     def __init__(
         self,
@@ -139,13 +143,18 @@ class ImuTiltReader:
         *,
         quaternion_tolerance: float = 1e-3,
         min_gravity: float = 0.1 * STANDARD_GRAVITY,
+        one: bool = False,
     ):
         self.axes = [_axis(a) for a in axes]
+        if one and len(self.axes) != 1:
+            raise ValueError(f"one axis asked for, {len(self.axes)} given")
         self.quaternion_tolerance, self.min_gravity = quaternion_tolerance, min_gravity
+        # the reading (a tuple as axis_tilts takes it) into the tilts, or the one tilt
+        self._tilts = one_axis_tilt(self.axes[0]) if one else partial(axis_tilts, self.axes)
         self._form = _NOTHING_LEARNT  # the whole message: layout bytes, stamp, the reading axis_tilts takes
         self._layout: tuple | None = None  # the encapsulation header; the frame id and the padding after it
 
-    def read(self, data: bytes) -> tuple[float, list[float]] | None:
+    def read(self, data: bytes) -> tuple[float, list[float] | float] | None:
         """``data``: one message's CDR bytes (anything with the buffer protocol)."""
         try:
             fields = self._form.unpack(data)
@@ -157,9 +166,7 @@ class ImuTiltReader:
         if nanosec >= NANOSEC_LIMIT:
             return None  # (the one-message path rejects it)
         try:
-            return fields[1] + nanosec * 1e-9, axis_tilts(
-                self.axes, fields[4:], self.quaternion_tolerance, self.min_gravity
-            )
+            return fields[1] + nanosec * 1e-9, self._tilts(fields[4:], self.quaternion_tolerance, self.min_gravity)
         except Rejected:
             return None
 

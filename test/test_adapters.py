@@ -17,7 +17,7 @@ from msg_adapters import (
     stamp_seconds,
     tilt_state_to_imu,
 )
-from msg_adapters.adapters import STANDARD_GRAVITY
+from msg_adapters.adapters import STANDARD_GRAVITY, axis_tilts, coordinate_tilt, one_axis_tilt
 from msg_adapters.cdr import decode_imu, decode_joint_state
 
 JOINTS = [f"cable_{i}" for i in range(1, 7)]
@@ -157,6 +157,62 @@ def test_bad_imu_messages(kwargs, reason):
     with pytest.raises(Rejected) as err:
         imu_tilt(_imu(**kwargs), "x")
     assert err.value.reason == reason
+
+
+def _readings(rng, n: int) -> list[tuple]:
+    """Imu readings (as axis_tilts takes them) of random orientations and specific forces,
+    some with a component of the bottom row or of the force exactly zero, some beyond the
+    asin's range by round-off, from either source."""
+    out = []
+    for k in range(n):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        force = rng.choice([-1.0, 1.0], 3) * rng.uniform(2.0, 6.0, 3)  # (m/s^2: at least the least gravity)
+        if k % 5 == 0:
+            q = np.array([0.0, 0.0, q[2], q[3]]) / np.hypot(q[2], q[3])  # level: x and y components 0
+        if k % 7 == 0:
+            force[k % 3] = 0.0
+        if k % 11 == 0:
+            q = np.array([0.0, np.sqrt(0.5), 0.0, np.sqrt(0.5)])  # x axis straight down
+        source = -1.0 if k % 2 else 0.0  # odd: the orientation flagged absent, the force read
+        out.append((*q.tolist(), source, *force.tolist(), 0.0))
+    return out
+
+
+def test_a_coordinate_axis_tilt_is_the_general_ones_to_the_last_bit():
+    rng = np.random.default_rng(7)
+    axes = [(1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0), (-1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, -1.0)]
+    zeros = 0
+    for reading in _readings(rng, 400):
+        for axis in axes:
+            want = axis_tilts((axis,), reading, 1e-3, 0.98)[0]
+            got = coordinate_tilt(int(np.flatnonzero(axis)[0]), sum(axis), reading, 1e-3, 0.98)
+            assert np.float64(got).tobytes() == np.float64(want).tobytes(), (reading, axis)
+            zeros += want == 0.0
+    assert zeros > 20  # the zero components (where the sign of a zero sum differs) were met
+    assert one_axis_tilt((0.0, 1.0, 0.0)).func is coordinate_tilt
+    tilted = (0.0, 0.6, 0.8)
+    reading = _readings(rng, 1)[0]
+    assert one_axis_tilt(tilted)(reading, 1e-3, 0.98) == axis_tilts((tilted,), reading, 1e-3, 0.98)[0]
+
+
+@pytest.mark.parametrize("coordinate, sign", [(0, 1.0), (1, -1.0), (2, 1.0)])
+def test_a_coordinate_axis_tilt_rejects_what_the_general_one_rejects(coordinate, sign):
+    bad = [
+        (0.0, 0.0, 0.0, 0.9, 0.0, 0.0, 0.0, 9.8, 0.0),
+        (float("nan"), 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 9.8, 0.0),
+        (0.0, 0.0, 0.0, 1.0, -1.0, 0.0, 0.01, 0.3, 0.0),
+        (0.0, 0.0, 0.0, 1.0, -1.0, float("inf"), 0.0, 9.8, 0.0),
+        (0.0, 0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 9.8, -1.0),
+    ]
+    axis = [0.0, 0.0, 0.0]
+    axis[coordinate] = sign
+    for reading in bad:
+        with pytest.raises(Rejected) as general:
+            axis_tilts((tuple(axis),), reading, 1e-3, 0.98)
+        with pytest.raises(Rejected) as one:
+            coordinate_tilt(coordinate, sign, reading, 1e-3, 0.98)
+        assert one.value.reason == general.value.reason and str(one.value) == str(general.value)
 
 
 def test_bad_stamp_and_axis():

@@ -30,7 +30,8 @@ def test_the_bundled_bags_read_one_by_one_from_the_bytes_as_decoded(robot):
             data = bytes(data)
             sample = readers.intake(topic)[0](data)
             if sample is not None and topic in streams:  # the tilts paired with their streams, as the router takes them
-                sample = (sample[0], list(zip(streams[topic], sample[1])))
+                tilts = sample[1] if len(streams[topic]) > 1 else [sample[1]]  # (one stream: its tilt alone)
+                sample = (sample[0], list(zip(streams[topic], tilts)))
             n += 1
             if sample is not None:
                 read += 1
@@ -110,6 +111,10 @@ def test_imus_to_judge_or_of_another_layout_are_left_to_the_one_message_path():
     got = [reader.read(bytes(d)) for d in imu]
     assert [g is not None for g in got] == [False, True, False, False, False, True]
     assert abs(got[1][0] - stamps[1]) < 1e-9 and got[1][1] == [0.0, 0.0]
+    one = ImuTiltReader(["y"], one=True)  # one axis: its tilt alone, the same message left to that path
+    assert [one.read(bytes(d)) for d in imu][1:3] == [(got[1][0], 0.0), None]
+    with pytest.raises(ValueError, match="one axis"):
+        ImuTiltReader(["x", "y"], one=True)
 
 
 def test_finite_lengths_whose_sum_overflows_are_left_to_the_one_message_path():

@@ -25,6 +25,14 @@ def _not_read(_data) -> None:
     return None
 
 
+def _tilt_intake(router: MessageRouter, topic: str, indices: list[int], axes: list) -> tuple[Callable, Callable]:
+    """The reader of an Imu topic's tilts and the router's step for it: for one stream (the
+    usual case) the reader gives its one tilt and the step takes it alone."""
+    if len(indices) == 1:
+        return ImuTiltReader(axes, one=True).read, partial(router.take_value, topic, indices[0])
+    return ImuTiltReader(axes).read, partial(router.take_values, topic, indices)
+
+
 class KnownLayouts:
     """Reads single messages for ``router`` (see the module docstring)."""
 
@@ -32,8 +40,7 @@ class KnownLayouts:
         self.length_topic = router.length_topic
         # topic -> (read the bytes into a sample or None, take the sample's parts into the router)
         self._intakes: dict[str, tuple[Callable, Callable]] = {
-            topic: (ImuTiltReader(axes).read, partial(router.take_values, topic, indices))
-            for topic, (indices, axes) in router.tilt_topics().items()
+            topic: _tilt_intake(router, topic, indices, axes) for topic, (indices, axes) in router.tilt_topics().items()
         }
         if not router.on_lengths:
             lengths = JointStateReader(router.joints, router.wants_efforts)
@@ -41,9 +48,11 @@ class KnownLayouts:
 
     def intake(self, topic: str) -> tuple[Callable, Callable | None]:
         """The node's per-message path of ``topic``, bound once: ``read(data)`` gives the CDR
-        bytes ``data`` read into a tuple, (stamp s, lengths m, tensions N or None) or (stamp s,
-        [tilt rad of each stream on the topic]), or None (see the module docstring), and
-        ``take(*read)`` feeds it to the router and returns the rest poses it completed
-        (:meth:`.router.MessageRouter.take_lengths`, or ``take_values`` with the topic's
-        stream indices bound). (``_not_read``, None) for a topic these readers do not read."""
+        bytes ``data`` read into a tuple, (stamp s, lengths m, tensions N or None), (stamp s,
+        [tilt rad of each stream on the topic]) or, for a topic of one stream, (stamp s, its
+        tilt rad), or None (see the module docstring), and ``take(*read)`` feeds it to the
+        router and returns the rest poses it completed
+        (:meth:`.router.MessageRouter.take_lengths`, ``take_value`` with the topic's stream
+        index bound, or ``take_values`` with its stream indices). (``_not_read``, None) for a
+        topic these readers do not read."""
         return self._intakes.get(topic, (_not_read, None))

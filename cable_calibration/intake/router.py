@@ -153,6 +153,13 @@ class MessageRouter:
             done += self.calibrator.add_sample(k, stamp, value)
         return done
 
+    def take_value(self, topic: str, stream: int, stamp: float, value) -> list[RestPose]:
+        """An accepted message's value of the one stream ``stream`` on ``topic`` (stamp s):
+        :meth:`take_values` of one stream, without the lists (:mod:`.known_layouts` binds it
+        for a topic of one stream, the usual case)."""
+        self.accepted[topic] += 1
+        return self.calibrator.add_sample(stream, stamp, value)
+
     def _riding(self, topic: str, stamp: float, msg) -> list[RestPose]:
         """The streams on the lengths' JointState (swivel angles): each its own sample, a
         rejected one counted alone (the lengths were taken)."""
