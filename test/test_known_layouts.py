@@ -10,6 +10,9 @@ import pytest
 from test_batch_decode import _one_message, _router, _same, damaged_joint_states
 
 from cable_calibration.intake.known_layouts import KnownLayouts
+from cable_calibration.intake.router import MessageRouter
+from cable_calibration.io.settings import Settings
+from cable_calibration.online.calibrator import Calibrator
 from cable_calibration.io.bag_reader import read_batches
 from msg_adapters.cdr import DECODERS
 from msg_adapters.cdr_encode import imus_cdr, joint_states_cdr
@@ -60,6 +63,32 @@ def test_the_nodes_per_topic_path_takes_the_bundled_bags_as_the_one_message_path
     assert bound.accepted == handled.accepted and bound.rejected == handled.rejected
     a, b = bound.calibrator, handled.calibrator
     assert a.extractor.summary() == b.extractor.summary() and a.now == b.now and a.due() == b.due()
+
+
+def test_a_dual_axis_topic_is_taken_by_the_nodes_path_as_by_the_one_message_path():
+    """Both inclinometers on one Imu topic (a dual-axis device, axes x and y): its reader gives
+    both tilts and the router's step takes them together (take_values), with the poses, counts
+    and stamp time of every message decoded and handled."""
+    settings = Settings.from_file(ROOT / "config" / "paper_robot.yaml")
+    one = settings.values["topics.inclinometer_1"]
+    dual = Settings({**settings.values, "topics.inclinometer_2": one, "topics.inclinometer_2_axis": "y"})
+    bound, handled = (MessageRouter(Calibrator(dual.calibrator_config()), dual) for _ in range(2))
+    topic = next(t for t in bound.topics() if t != bound.length_topic)
+    assert list(bound.topics()) == [bound.length_topic, topic] and bound.tilt_topics()[topic][0] == [0, 1]
+    intakes = {t: KnownLayouts(bound).intake(t) for t in bound.topics()}
+    got, want, read = [], [], 0
+    for batch in read_batches(ROOT / "bags" / "paper_robot", bound.topics()):
+        for name, _, data in batch:
+            data = bytes(data)
+            sample = intakes[name][0](data)
+            decoded = DECODERS[bound.topics()[name]](data)
+            got += bound.handle(name, decoded) if sample is None else intakes[name][1](*sample)
+            want += handled.handle(name, DECODERS[bound.topics()[name]](data))
+            read += sample is not None and name == topic
+    assert read > 1000 and len(want) > 5 and [p.key for p in got] == [p.key for p in want]
+    assert all(a.values.tobytes() == b.values.tobytes() for a, b in zip(got, want))
+    assert bound.accepted == handled.accepted and bound.rejected == handled.rejected
+    assert bound.calibrator.extractor.summary() == handled.calibrator.extractor.summary()
 
 
 def _lengths_as_array(router, topic, sample):
