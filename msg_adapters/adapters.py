@@ -225,7 +225,7 @@ def coordinate_tilt(
 ) -> float:
     """The tilt (radians) of the sensor axis ``sign`` (1.0 or -1.0) times the coordinate axis
     ``coordinate`` (0, 1, 2: x, y, z) from an Imu's ``reading``, as :func:`axis_tilts` gives
-    it for that axis, to the last bit, for a third of its cost: only the one component of the
+    it for that axis, to the last bit, in about half its time: only the one component of the
     bottom row (or of the specific force) is reckoned. :func:`axis_tilts`' dot product with
     the axis adds ``0.0 *`` the other two components to ``sign *`` this one: exact, but for
     the sign of a zero sum, so a zero component goes :func:`axis_tilts` itself."""

@@ -30,8 +30,8 @@ from .adapters import (
     _axis,
     axis_tilts,
     joint_state_efforts,
-    one_axis_tilt,
     joint_state_lengths,
+    one_axis_tilt,
     stamp_seconds,
 )
 from .batch import LITTLE, _joint_state_layout, _u32
@@ -134,8 +134,8 @@ class ImuTiltReader:
     """The tilt (radians) of each sensor axis of ``axes`` from Imu bytes of the learnt
     layout, as :func:`.adapters.imu_tilt` computes it (:func:`.adapters.axis_tilts`);
     :meth:`read` gives (stamp s, [tilt per axis]) or None, or for one axis (``one``)
-    (stamp s, its tilt) (:func:`.adapters.one_axis_tilt`: a coordinate axis for a third of
-    the cost, the same float)."""
+    (stamp s, its tilt) (:func:`.adapters.one_axis_tilt`: a coordinate axis in about half
+    the time, the same float)."""
 
     def __init__(
         self,
