@@ -153,6 +153,12 @@ def point_anchor_directions(geometry: Geometry, position: np.ndarray, rotation: 
     return _point_anchor_lengths(position[:, None, :] + rb - geometry.base[None])[1]
 
 
+# The components a_{k+1}, a_{k+2} and b_{k+2}, b_{k+1} of (a x b)_k, k = 0, 1, 2 (cable_jacobians)
+_CROSS_LEFT, _CROSS_RIGHT = np.array([1, 2, 0, 2, 0, 1]), np.array([2, 0, 1, 1, 2, 0])
+_CROSS_LEFT.setflags(write=False)
+_CROSS_RIGHT.setflags(write=False)
+
+
 def cable_jacobians(
     geometry: Geometry, position: np.ndarray, rotation: np.ndarray, by_geometry: bool = True
 ) -> CableJacobians:
@@ -169,12 +175,12 @@ def cable_jacobians(
         lengths, unit = _point_anchor_lengths(vec)
     # dl = u . (dp + dw x R b) = u . dp + (R b x u) . dw; the cross product written out, its
     # three components at once (np.cross is several times slower on arrays this small):
-    # (a x b)_k = a_{k+1} b_{k+2} - a_{k+2} b_{k+1}, indices mod 3, read off a and b followed
-    # by their first two components again (slices of one copy: cheaper than index arrays).
-    rb_c, unit_c = np.concatenate((rb, rb[..., :2]), axis=-1), np.concatenate((unit, unit[..., :2]), axis=-1)
+    # (a x b)_k = a_{k+1} b_{k+2} - a_{k+2} b_{k+1}, indices mod 3: both products of every
+    # component in one (N, m, 6) product of a and b taken in those orders, then one difference.
+    products = np.take(rb, _CROSS_LEFT, axis=-1) * np.take(unit, _CROSS_RIGHT, axis=-1)
     pose = np.empty(unit.shape[:-1] + (6,))
     pose[..., :3] = unit
-    np.subtract(rb_c[..., 1:4] * unit_c[..., 2:5], rb_c[..., 2:5] * unit_c[..., 1:4], out=pose[..., 3:])
+    np.subtract(products[..., :3], products[..., 3:], out=pose[..., 3:])
     if not by_geometry:
         return CableJacobians(lengths=lengths, pose=pose, base=None, platform=None, direction=unit)
     platform = unit @ rotation  # R^T u_i, (N, m, 3)

@@ -8,6 +8,7 @@ taken only where it lowers that pose's cost, so no pose can run away from its st
 
 from __future__ import annotations
 
+import math
 from typing import Callable
 
 import numpy as np
@@ -49,14 +50,25 @@ def _damped_step(jtj: np.ndarray, grad: np.ndarray, damping: np.ndarray) -> np.n
     """The Levenberg-Marquardt steps (K, 6) of poses with ``J^T J`` (K, 6, 6), gradient ``J^T
     r`` (K, 6) and ``damping`` (K,, or one float for one pose): ``(J^T J + damping diag(J^T J)
     + RIDGE) d = -J^T r``, zero where the solve gives no finite step."""
-    if not isinstance(damping, np.ndarray):  # one pose: its diagonal added alone (the same sums: the others gain + 0.0)
-        step = -_solve_one_system(jtj[0] + np.diag(damping * jtj[0].diagonal() + RIDGE), grad[0])[None]
-    else:
-        lhs = jtj + (damping[:, None] * jtj.diagonal(axis1=1, axis2=2) + RIDGE)[..., None] * _EYE6
-        step = -(
-            _solve_one_system(lhs[0], grad[0])[None] if len(lhs) == 1 else np.linalg.solve(lhs, grad[..., None])[..., 0]
-        )
+    if not isinstance(damping, np.ndarray):  # one pose: its diagonal added alone
+        step = -_solve_one_system(_damped_system(jtj[0], damping), grad[0])[None]
+        # (a NaN or infinite entry makes the floats' sum so; one that only overflows takes the general way)
+        return step if math.isfinite(sum(step[0].tolist())) else np.where(np.isfinite(step), step, 0.0)
+    lhs = jtj + (damping[:, None] * jtj.diagonal(axis1=1, axis2=2) + RIDGE)[..., None] * _EYE6
+    step = -(
+        _solve_one_system(lhs[0], grad[0])[None] if len(lhs) == 1 else np.linalg.solve(lhs, grad[..., None])[..., 0]
+    )
     return step if np.isfinite(step).all() else np.where(np.isfinite(step), step, 0.0)
+
+
+def _damped_system(jtj: np.ndarray, damping: float) -> np.ndarray:
+    """``J^T J + diag(damping diag(J^T J) + RIDGE)`` of one pose (6, 6): as adding that diagonal
+    matrix, to the bit (off the diagonal ``+ 0.0``, which turns a -0.0 into 0.0 as adding its
+    zeros does), without forming it."""
+    diagonal = jtj.diagonal()
+    lhs = jtj + 0.0
+    lhs.flat[::7] = diagonal + (damping * diagonal + RIDGE)
+    return lhs
 
 
 def _solve_one_system(lhs: np.ndarray, rhs: np.ndarray) -> np.ndarray:

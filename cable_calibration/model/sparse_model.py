@@ -76,10 +76,14 @@ def model_point(
     return ModelPoint(values, pose, jac)
 
 
+_NO_VALUES = np.zeros(0)  # the cables' own parameter values: none
+_NO_VALUES.setflags(write=False)
+
+
 def _each_sensor(geometry: Geometry):
     """Each sensor of ``geometry`` with its rows and its own parameters' values."""
     sensors = geometry.sensors
-    own = (np.zeros(0), *geometry.sensor_values)  # the cables' parameters are the geometry's fields
+    own = (_NO_VALUES, *geometry.sensor_values)  # the cables' parameters are the geometry's fields
     return zip(sensors.all, sensors.row_slices, own)
 
 

@@ -56,7 +56,7 @@ def corrected(obs: Observations, stamps: np.ndarray, now: float, rates: np.ndarr
 def advanced(geometry: Geometry, rates: np.ndarray, seconds: float) -> Geometry:
     """``geometry`` with its offsets moved on by ``rates`` (m/s) for ``seconds``."""
     rates = np.asarray(rates, dtype=float)
-    if not np.any(rates) or seconds == 0:
+    if not rates.any() or seconds == 0:
         return geometry
     return geometry.replace(offsets=geometry.offsets + rates * seconds)
 

@@ -191,6 +191,8 @@ class RestPoseExtractor(ArrayIntake):
         self._stream_gates = [StampGate(settings.max_gap) for _ in range(k)]
         # Pooled lag sums of each row over its dwells: the cables, then the streams' channels.
         self._pools = [NoisePool() for _ in range(self.sensors.rows)]
+        rows = np.arange(self.sensors.rows)  # each stream's pools, in its channels' order
+        self._stream_pools = [[self._pools[r] for r in rows[where].tolist()] for _, where in self.streams]
 
     @property
     def stamp(self) -> float | None:
@@ -398,9 +400,11 @@ class RestPoseExtractor(ArrayIntake):
         values, sigmas, counts = np.empty(rows), np.empty(rows), np.empty(rows, dtype=int)
         values[:m], counts[:m] = mean_l, fewest
         sigmas[:m] = _sigmas(pools[:m], cables.noise, sums, cables.resolution)
-        for (stream, where), (mean, count, stream_sums) in zip(self.streams, averaged):
+        for (stream, where), stream_pools, (mean, count, stream_sums) in zip(
+            self.streams, self._stream_pools, averaged
+        ):
             values[where], counts[where] = mean, count
-            sigmas[where] = _sigmas([pools[r] for r in np.arange(rows)[where].tolist()], stream.noise, stream_sums)
+            sigmas[where] = _sigmas(stream_pools, stream.noise, stream_sums)
         efforts = dwell.efforts[first:stop]
         # The tension of a dwell: the mean of its samples' efforts, if every sample had them.
         tensions = None if any(e is None for e in efforts) else np.add.reduce(_stacked(efforts), axis=0) / len(efforts)
@@ -419,7 +423,7 @@ class RestPoseExtractor(ArrayIntake):
             if got is None:
                 return f"{stream.name}_silent"
             mean, count, mad, sums = got
-            if np.any(mad > stream.max_spread):
+            if (mad > stream.max_spread).any():
                 return stream.unsteady
             if count.min() < (1 - s.max_outlier_fraction) * len(block[0]):
                 return "too_many_outliers"

@@ -31,7 +31,8 @@ def stream_statistics(blocks: list, noises: list[float], threshold: float) -> li
     out: list = [None] * len(blocks)
     for streams in groups.values():
         stamps, values = _side_by_side([blocks[k] for k in streams])
-        noise = noises[streams[0]] if len(streams) == 1 else np.array([noises[k] for k in streams])
+        group_noises = [noises[k] for k in streams]  # one float when they agree (two inclinometers): the same floors
+        noise = group_noises[0] if group_noises.count(group_noises[0]) == len(streams) else np.array(group_noises)
         mean, count, mad, keep = robust_average(values, noise, threshold)
         sums = lag_sums(values, keep, mean, stamps, count)
         first = 0

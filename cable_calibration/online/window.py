@@ -157,7 +157,7 @@ class PoseWindow:
         """A pose whose dwell overlaps a member's in time is the same data again (a bag played
         in a loop, a replayed stream): the robot cannot rest in two places at once."""
         starts, ends = self._spans[:, 0], self._spans[:, 1]
-        return bool(np.any(np.maximum(starts, pose.start) < np.minimum(ends, pose.end)))
+        return bool((np.maximum(starts, pose.start) < np.minimum(ends, pose.end)).any())
 
     def offer(self, entry: WindowEntry) -> tuple[bool, str]:
         """Offer a new pose; returns whether it entered and why (or why not)."""
@@ -166,9 +166,9 @@ class PoseWindow:
         span = np.array([[entry.pose.start, entry.pose.end]])
         if len(self.entries) < self.size:
             readings = entry.pose.readings[None]
-            self._readings = np.vstack([self._readings, readings]) if self.entries else readings.copy()
+            self._readings = np.concatenate((self._readings, readings)) if self.entries else readings.copy()
             self.entries.append(entry)
-            self._spans = np.vstack([self._spans, span])
+            self._spans = np.concatenate((self._spans, span))
             self._unseen += self.is_unseen(entry)
             return True, "added"
         members, info, logdet = self._members()  # (N, R - 6, P), (P, P)

@@ -190,7 +190,7 @@ class Cables(Sensor):
         cab = cable_jacobians(geometry, poses.position, poses.rotation, out_geometry is not None)
         inv = poses.inv_stretch
         if inv is None:
-            out_values[:] = cab.lengths - geometry.offsets
+            np.subtract(cab.lengths, geometry.offsets, out=out_values)
             out_pose[:] = cab.pose
         else:  # q_i = l_i / stretch_i - rho_i
             out_values[:] = cab.lengths * inv - geometry.offsets

@@ -43,7 +43,7 @@ What a kind states (each a method or class attribute of :class:`Sensor`, documen
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable, ClassVar, Hashable
+from typing import Any, Callable, ClassVar, Hashable, NamedTuple
 
 import numpy as np
 
@@ -165,8 +165,7 @@ class Stream:
         return (values, lambda mean: mean) if self.chart is None else self.chart(values)
 
 
-@dataclass(frozen=True)
-class PosesAt:
+class PosesAt(NamedTuple):  # (a named tuple: built at every model evaluation, a frozen dataclass costs more)
     """The poses a model is evaluated at: ``position`` (N, 3, metres, B's origin in A),
     ``rotation`` (N, 3, 3, B to A) and the cables' ``inv_stretch`` (N, m; one over the
     stretch factors ``1 + T / EA``; None: rigid)."""
