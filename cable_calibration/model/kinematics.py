@@ -317,7 +317,7 @@ def hangs_below_base(geometry: Geometry, position: np.ndarray, rotation: np.ndar
     the same cable lengths, fails this test."""
     position, rotation = _as_poses(position, rotation)
     z = position[:, None, 2] + np.einsum("nk,ik->ni", rotation[:, 2, :], geometry.platform)
-    return np.all(z < geometry.base[:, 2].min(), axis=1)
+    return (z < geometry.base[:, 2].min()).all(axis=1)
 
 
 def tensions_feasible(tensions: np.ndarray, minimum: float, maximum: float) -> np.ndarray:

@@ -44,7 +44,8 @@ class Observations:
         if values.ndim != 2 or values.shape[1] != rows:
             raise InputError(f"readings must have shape (N, {rows}) for {self.sensors.describe()}, got {values.shape}")
         n = values.shape[0]
-        sigmas = np.broadcast_to(np.asarray(self.sigmas, dtype=float), (n, rows)).copy()
+        sigmas = np.asarray(self.sigmas, dtype=float)  # (broadcast only where it has another shape: a copy either way)
+        sigmas = sigmas.copy() if sigmas.shape == (n, rows) else np.broadcast_to(sigmas, (n, rows)).copy()
         arrays = [("readings", values), ("standard deviations", sigmas)]
         stretch = None
         if self.stretch is not None:

@@ -88,8 +88,8 @@ def refine_with_model(
             evaluated.append((pos, model))
         return weighted(model, measured, sig, sig_column)
 
-    position = np.broadcast_to(np.asarray(position0, dtype=float), (n, 3))
-    rotation = np.broadcast_to(np.asarray(rotation0, dtype=float), (n, 3, 3))
+    position = _each_pose(np.asarray(position0, dtype=float), (n, 3))
+    rotation = _each_pose(np.asarray(rotation0, dtype=float), (n, 3, 3))
     start = None if model0 is None else weighted(model0, values, sigmas, sigma_column)
     position, rotation, cost, _ = solve_poses(
         residuals,
@@ -104,3 +104,9 @@ def refine_with_model(
     if model is None and n == 1:  # no step taken: still the start, whose model was given (or None)
         model = model0
     return RefinedPoses(position, rotation, cost, model)
+
+
+def _each_pose(start: np.ndarray, shape: tuple) -> np.ndarray:
+    """``start`` broadcast to one per pose (``shape``), as ``np.broadcast_to``; one pose's start
+    ((3,) or (3, 3)) for one pose as a view with an axis in front, without its wrapping."""
+    return start[None] if shape[0] == 1 and start.shape == shape[1:] else np.broadcast_to(start, shape)

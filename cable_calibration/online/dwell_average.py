@@ -48,7 +48,9 @@ def column_median(values: np.ndarray) -> np.ndarray:
     if values.ndim > 2 or n == 0:
         return np.median(values, axis=0)
     middle = [n // 2 - 1, n // 2] if n % 2 == 0 else [n // 2]
-    return _middle(np.partition(values, middle + [n - 1], axis=0), middle)  # the last: each column's NaN, if any
+    part = values.copy(order="K")  # (what np.partition does, without its wrapping)
+    part.partition(middle + [n - 1], axis=0)  # the last: each column's NaN, if any
+    return _middle(part, middle)
 
 
 def _middle(part: np.ndarray, middle: list[int]) -> np.ndarray:

@@ -140,9 +140,15 @@ def observations_of(poses: list[RestPose], sensors: SensorSet | None = None) -> 
     stretch = None
     if any(p.stretch is not None for p in poses):
         stretch = np.array([p.stretch if p.stretch is not None else np.ones(m) for p in poses]).reshape(-1, m)
-    values = np.array([p.values for p in poses]).reshape(-1, rows)
-    sigmas = np.array([p.sigmas for p in poses]).reshape(-1, rows)
+    values = _rows_of([p.values for p in poses], rows)
+    sigmas = _rows_of([p.sigmas for p in poses], rows)
     return Observations(values, sigmas, sensors, stretch)
+
+
+def _rows_of(arrays: list, rows: int) -> np.ndarray:
+    """The poses' ``arrays`` (each (rows,)) as (N, rows): for one pose (a new pose's entry) its
+    array itself (the observations copy it) rather than a stack of one."""
+    return (np.asarray(arrays[0]) if len(arrays) == 1 else np.array(arrays)).reshape(-1, rows)
 
 
 @dataclass
