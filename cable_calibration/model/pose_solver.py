@@ -118,7 +118,11 @@ def solve_poses(
     position = np.array(position, dtype=float)
     rotation = np.array(rotation, dtype=float)
     n = position.shape[0]
-    res, jac = fun(np.arange(n), position, rotation) if start is None else (np.array(start[0]), np.array(start[1]))
+    if start is None:
+        res, jac = fun(np.arange(n), position, rotation)
+    else:  # (copies for many poses, whose solve writes into them; a one-pose solve never does)
+        held = np.asarray if n == 1 else np.array
+        res, jac = held(start[0]), held(start[1])
     solve = _solve_one if n == 1 else _solve_many
     return solve(fun, position, rotation, res, jac, cost_tol, rtol, max_iterations, skip_small_steps)
 

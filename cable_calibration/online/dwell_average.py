@@ -10,6 +10,8 @@ way.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 QUANTIZED_SHARE = 0.25  # a column with fewer distinct values than this share of its samples is counted
@@ -59,6 +61,8 @@ def _middle(part: np.ndarray, middle: list[int]) -> np.ndarray:
     median = part[middle[0]] if len(middle) == 1 else (part[middle[0]] + part[middle[1]]) / 2.0
     if part.ndim == 1:  # numpy scalars (a scalar for (n,), as np.median gives), without an array's calls
         return np.float64(np.nan) if np.isnan(part[-1]) else median
+    if part.dtype == float and not math.isnan(sum(part[-1].tolist())):  # no NaN (the floats' sum would be one)
+        return median  # (what np.where gives then, without its copy)
     return np.where(np.isnan(part[-1]), np.nan, median)
 
 
