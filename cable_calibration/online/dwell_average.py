@@ -31,7 +31,7 @@ def _apparent_counts_of_sorted(ordered: np.ndarray) -> np.ndarray:
     rises = steps > 0.0  # between distinct neighbours (a step to a NaN is none)
     rising = np.add.reduce(rises, axis=0)
     few = QUANTIZED_SHARE * len(ordered)
-    if rising.size and 1 + rising.min() > few:  # every column has more distinct values than few: none counted
+    if rising.size and 1 + min(rising.tolist()) > few:  # every column has more distinct values than few: none counted
         return np.zeros(ordered.shape[1:])  # the usual case (readings not counted): no spacing to find
     has_nan = np.isnan(ordered[-1])
     distinct = 1 + rising + (has_nan & ~np.isnan(ordered[0]))
@@ -92,8 +92,15 @@ def robust_average(values: np.ndarray, noise: float | np.ndarray, threshold: flo
     keep = deviation <= threshold * scale
     count = np.add.reduce(keep, axis=0)
     total = np.add.reduce(np.where(keep, values, 0.0), axis=0)
-    if n and count.min() > 0:
+    if n and _least(count) > 0:
         mean = total / count
     else:  # a column with none kept keeps its median
         mean = np.where(count > 0, total / np.maximum(count, 1), median)
     return mean, count, mad, keep
+
+
+def _least(counts) -> int:
+    """The least of ``counts`` (a few columns' counts, or one column's as a numpy scalar) by
+    Python's ``min`` on their ints: the array's ``min`` costs several times more."""
+    listed = counts.tolist()
+    return min(listed) if isinstance(listed, list) else listed

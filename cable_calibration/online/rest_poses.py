@@ -388,11 +388,14 @@ class RestPoseExtractor(ArrayIntake):
         first, stop = bisect_left(dwell.stamps, dwell.start), bisect_right(dwell.stamps, dwell.end)
         if stop == first:  # (samples beyond max_samples are not kept: none may be left in the span)
             return self._reject("too_short")
-        stamps = np.array(dwell.stamps[first:stop])
-        m = self.n_cables
-        lengths = np.array(dwell.lengths[first * m : stop * m]).reshape(stop - first, m)  # (n, m) m
+        n, m = (
+            stop - first,
+            self.n_cables,
+        )  # (the floats read in one pass, their count given: a third less than np.array)
+        stamps = np.fromiter(dwell.stamps[first:stop], float, n)
+        lengths = np.fromiter(dwell.lengths[first * m : stop * m], float, n * m).reshape(n, m)  # (n, m) m
         mean_l, count_l, _, keep_l = robust_average(lengths, cables.noise, s.outlier_threshold, cables.resolution)
-        fewest = int(count_l.min())
+        fewest = min(count_l.tolist())  # (a few counts: Python's min is cheaper than the array's)
         if fewest < (1 - s.max_outlier_fraction) * len(lengths):
             return self._reject("too_many_outliers")
         averaged = self._streams_averaged(dwell)
@@ -429,9 +432,9 @@ class RestPoseExtractor(ArrayIntake):
             if got is None:
                 return f"{stream.name}_silent"
             mean, count, mad, sums = got
-            if (mad > stream.max_spread).any():
+            if any(spread > stream.max_spread for spread in mad.tolist()):  # (a channel or few: on floats)
                 return stream.unsteady
-            if count.min() < (1 - s.max_outlier_fraction) * len(block[0]):
+            if min(count.tolist()) < (1 - s.max_outlier_fraction) * len(block[0]):
                 return "too_many_outliers"
             averaged.append((block[2](mean), count, sums))
         return averaged
