@@ -177,7 +177,7 @@ def cable_jacobians(
     # three components at once (np.cross is several times slower on arrays this small):
     # (a x b)_k = a_{k+1} b_{k+2} - a_{k+2} b_{k+1}, indices mod 3: both products of every
     # component in one (N, m, 6) product of a and b taken in those orders, then one difference.
-    products = np.take(rb, _CROSS_LEFT, axis=-1) * np.take(unit, _CROSS_RIGHT, axis=-1)
+    products = rb.take(_CROSS_LEFT, axis=-1) * unit.take(_CROSS_RIGHT, axis=-1)
     pose = np.empty(unit.shape[:-1] + (6,))
     pose[..., :3] = unit
     np.subtract(products[..., :3], products[..., 3:], out=pose[..., 3:])

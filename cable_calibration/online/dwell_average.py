@@ -22,22 +22,24 @@ def apparent_counts(values: np.ndarray) -> np.ndarray:
     """Per column of ``values`` (n, k): the smallest spacing between its distinct values when
     they are few (counted readings), else 0. (NaNs count as one distinct value and make the
     spacing NaN, as :func:`numpy.unique` and :func:`numpy.diff` of the distinct values would.)"""
-    return _apparent_counts_of_sorted(np.sort(values, axis=0))
+    spacing = _apparent_counts_of_sorted(np.sort(values, axis=0))
+    return np.zeros(values.shape[1:]) if spacing is None else spacing
 
 
-def _apparent_counts_of_sorted(ordered: np.ndarray) -> np.ndarray:
-    """:func:`apparent_counts` of values (n, k) already sorted per column (NaNs last)."""
+def _apparent_counts_of_sorted(ordered: np.ndarray) -> np.ndarray | None:
+    """:func:`apparent_counts` of values (n, k) already sorted per column (NaNs last); None
+    where no column is counted (every spacing 0)."""
     steps = ordered[1:] - ordered[:-1]
     rises = steps > 0.0  # between distinct neighbours (a step to a NaN is none)
     rising = np.add.reduce(rises, axis=0)
     few = QUANTIZED_SHARE * len(ordered)
     if rising.size and 1 + min(rising.tolist()) > few:  # every column has more distinct values than few: none counted
-        return np.zeros(ordered.shape[1:])  # the usual case (readings not counted): no spacing to find
+        return None  # the usual case (readings not counted): no spacing to find
     has_nan = np.isnan(ordered[-1])
     distinct = 1 + rising + (has_nan & ~np.isnan(ordered[0]))
     counted = (distinct > 1) & (distinct <= few)
     if not counted.any():
-        return np.zeros(ordered.shape[1:])
+        return None
     spacing = np.where(has_nan, np.nan, np.min(np.where(rises, steps, np.inf), axis=0, initial=np.inf))
     return np.where(counted, spacing, 0.0)
 
@@ -87,8 +89,9 @@ def robust_average(values: np.ndarray, noise: float | np.ndarray, threshold: flo
     mad = MAD_TO_SD * column_median(deviation)
     floor = np.maximum(0.5 * noise, resolution) if isinstance(noise, np.ndarray) else max(0.5 * noise, resolution)
     scale = np.maximum(mad, floor)
-    if counts_apparent:
-        scale = np.maximum(scale, _apparent_counts_of_sorted(ordered))
+    spacing = _apparent_counts_of_sorted(ordered) if counts_apparent else None
+    if spacing is not None:  # (none counted: every spacing 0, of which the scale, >= 0 or NaN, is the maximum)
+        scale = np.maximum(scale, spacing)
     keep = deviation <= threshold * scale
     count = np.add.reduce(keep, axis=0)
     total = np.add.reduce(np.where(keep, values, 0.0), axis=0)
