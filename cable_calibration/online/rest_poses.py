@@ -466,11 +466,7 @@ class RestPoseExtractor(ArrayIntake):
 
 
 _STAMP, _VALUES = itemgetter(1), itemgetter(2)  # of a stream buffer's sample (epoch, stamp, values)
-
-
-def _epoch_stamp(sample: tuple) -> tuple:
-    """A stream buffer's sample (epoch, stamp, values) by its place in the buffer: (epoch, stamp)."""
-    return sample[:2]
+_epoch_stamp = itemgetter(0, 1)  # a buffer's sample by its place in the buffer: (epoch, stamp) (a bisection's key)
 
 
 def _stacked(rows: list[np.ndarray]) -> np.ndarray:
