@@ -244,3 +244,18 @@ def test_one_systems_solve_is_numpys():
         assert np.array_equal(_solve_one_system(lhs, rhs), np.linalg.solve(lhs[None], rhs[None, :, None])[0, :, 0])
     with pytest.raises(np.linalg.LinAlgError):
         _solve_one_system(np.zeros((6, 6)), np.ones(6))
+
+
+def test_one_damped_system_is_the_diagonal_added():
+    # A one-pose damped system formed in place: the bits of J^T J + diag(damping diag + ridge),
+    # a -0.0 off the diagonal turned 0.0 as adding the diagonal matrix's zeros does.
+    from cable_calibration.model.pose_solver import RIDGE, _damped_system
+
+    rng = np.random.default_rng(9)
+    for k in range(300):
+        jac = rng.normal(size=(8, 6)) * 10.0 ** rng.uniform(-6, 6, size=6)
+        jtj = jac.T @ jac
+        jtj[1, 2] = jtj[4, 0] = -0.0 if k % 2 else jtj[1, 2]
+        damping = float(10.0 ** rng.uniform(-12, 10))
+        want = jtj + np.diag(damping * jtj.diagonal() + RIDGE)
+        assert _damped_system(jtj, damping).tobytes() == want.tobytes()
