@@ -160,11 +160,16 @@ _CROSS_RIGHT.setflags(write=False)
 
 
 def cable_jacobians(
-    geometry: Geometry, position: np.ndarray, rotation: np.ndarray, by_geometry: bool = True
+    geometry: Geometry,
+    position: np.ndarray,
+    rotation: np.ndarray,
+    by_geometry: bool = True,
+    pose_out: np.ndarray | None = None,
 ) -> CableJacobians:
     """Lengths and analytic Jacobians (see :class:`CableJacobians`); without ``by_geometry``
     the lengths and pose Jacobian alone (by the same arithmetic; ``base``, ``platform``,
-    ``radius`` and ``axis`` None)."""
+    ``radius`` and ``axis`` None). ``pose_out``: an (N, m, 6) array the pose Jacobian is
+    written into (and returned as), e.g. a model's rows (None: a new one)."""
     position, rotation = _as_poses(position, rotation)
     rb = geometry.platform @ rotation.transpose(0, 2, 1)  # R b_i, (N, m, 3)
     vec = position[:, None, :] + rb - geometry.base[None]
@@ -178,7 +183,7 @@ def cable_jacobians(
     # (a x b)_k = a_{k+1} b_{k+2} - a_{k+2} b_{k+1}, indices mod 3: both products of every
     # component in one (N, m, 6) product of a and b taken in those orders, then one difference.
     products = rb.take(_CROSS_LEFT, axis=-1) * unit.take(_CROSS_RIGHT, axis=-1)
-    pose = np.empty(unit.shape[:-1] + (6,))
+    pose = np.empty(unit.shape[:-1] + (6,)) if pose_out is None else pose_out
     pose[..., :3] = unit
     np.subtract(products[..., :3], products[..., 3:], out=pose[..., 3:])
     if not by_geometry:

@@ -187,11 +187,13 @@ class Cables(Sensor):
         return table
 
     def evaluate(self, geometry, _values: np.ndarray, poses: PosesAt, out_values, out_pose, out_geometry) -> None:
-        cab = cable_jacobians(geometry, poses.position, poses.rotation, out_geometry is not None)
         inv = poses.inv_stretch
+        # (rigid cables: the pose Jacobian written into the model's rows, as the readings are)
+        cab = cable_jacobians(
+            geometry, poses.position, poses.rotation, out_geometry is not None, out_pose if inv is None else None
+        )
         if inv is None:
             np.subtract(cab.lengths, geometry.offsets, out=out_values)
-            out_pose[:] = cab.pose
         else:  # q_i = l_i / stretch_i - rho_i
             out_values[:] = cab.lengths * inv - geometry.offsets
             out_pose[:] = cab.pose * inv[..., None]
