@@ -85,7 +85,8 @@ def robust_average(values: np.ndarray, noise: float | np.ndarray, threshold: flo
         median = _middle(ordered, [n // 2 - 1, n // 2] if n % 2 == 0 else [n // 2])
     else:
         median = column_median(values)
-    deviation = np.abs(values - median)
+    deviation = values - median
+    np.abs(deviation, out=deviation)  # (in place: no second array)
     mad = MAD_TO_SD * column_median(deviation)
     floor = np.maximum(0.5 * noise, resolution) if isinstance(noise, np.ndarray) else max(0.5 * noise, resolution)
     scale = np.maximum(mad, floor)

@@ -220,7 +220,8 @@ def lag_sums(values: np.ndarray, keep: np.ndarray, mean: np.ndarray, stamps: np.
         return count, np.zeros(values.shape[1], dtype=int), s0, np.zeros(values.shape[1])
     step = stamps[1:] - stamps[:-1]
     median = column_median(step)
-    even = np.abs(step - median) <= EVEN_SPACING * median
+    off = step - median
+    even = np.abs(off, out=off) <= EVEN_SPACING * median  # (the absolute value in place: no second array)
     pair = keep[:-1] & keep[1:] & (even if even.ndim == 2 else even[:, None])
     s1 = np.add.reduce(np.where(pair, dev[:-1] * dev[1:], 0.0), axis=0)
     return count, np.add.reduce(pair, axis=0), s0, s1
