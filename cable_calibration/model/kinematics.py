@@ -153,12 +153,23 @@ def point_anchor_directions(geometry: Geometry, position: np.ndarray, rotation: 
     return _point_anchor_lengths(position[:, None, :] + rb - geometry.base[None])[1]
 
 
+# The components a_{k+1}, a_{k+2} and b_{k+2}, b_{k+1} of (a x b)_k, k = 0, 1, 2 (cable_jacobians)
+_CROSS_LEFT, _CROSS_RIGHT = np.array([1, 2, 0, 2, 0, 1]), np.array([2, 0, 1, 1, 2, 0])
+_CROSS_LEFT.setflags(write=False)
+_CROSS_RIGHT.setflags(write=False)
+
+
 def cable_jacobians(
-    geometry: Geometry, position: np.ndarray, rotation: np.ndarray, by_geometry: bool = True
+    geometry: Geometry,
+    position: np.ndarray,
+    rotation: np.ndarray,
+    by_geometry: bool = True,
+    pose_out: np.ndarray | None = None,
 ) -> CableJacobians:
     """Lengths and analytic Jacobians (see :class:`CableJacobians`); without ``by_geometry``
     the lengths and pose Jacobian alone (by the same arithmetic; ``base``, ``platform``,
-    ``radius`` and ``axis`` None)."""
+    ``radius`` and ``axis`` None). ``pose_out``: an (N, m, 6) array the pose Jacobian is
+    written into (and returned as), e.g. a model's rows (None: a new one)."""
     position, rotation = _as_poses(position, rotation)
     rb = geometry.platform @ rotation.transpose(0, 2, 1)  # R b_i, (N, m, 3)
     vec = position[:, None, :] + rb - geometry.base[None]
@@ -169,12 +180,12 @@ def cable_jacobians(
         lengths, unit = _point_anchor_lengths(vec)
     # dl = u . (dp + dw x R b) = u . dp + (R b x u) . dw; the cross product written out, its
     # three components at once (np.cross is several times slower on arrays this small):
-    # (a x b)_k = a_{k+1} b_{k+2} - a_{k+2} b_{k+1}, indices mod 3, read off a and b followed
-    # by their first two components again (slices of one copy: cheaper than index arrays).
-    rb_c, unit_c = np.concatenate((rb, rb[..., :2]), axis=-1), np.concatenate((unit, unit[..., :2]), axis=-1)
-    pose = np.empty(unit.shape[:-1] + (6,))
+    # (a x b)_k = a_{k+1} b_{k+2} - a_{k+2} b_{k+1}, indices mod 3: both products of every
+    # component in one (N, m, 6) product of a and b taken in those orders, then one difference.
+    products = rb.take(_CROSS_LEFT, axis=-1) * unit.take(_CROSS_RIGHT, axis=-1)
+    pose = np.empty(unit.shape[:-1] + (6,)) if pose_out is None else pose_out
     pose[..., :3] = unit
-    np.subtract(rb_c[..., 1:4] * unit_c[..., 2:5], rb_c[..., 2:5] * unit_c[..., 1:4], out=pose[..., 3:])
+    np.subtract(products[..., :3], products[..., 3:], out=pose[..., 3:])
     if not by_geometry:
         return CableJacobians(lengths=lengths, pose=pose, base=None, platform=None, direction=unit)
     platform = unit @ rotation  # R^T u_i, (N, m, 3)
@@ -311,7 +322,7 @@ def hangs_below_base(geometry: Geometry, position: np.ndarray, rotation: np.ndar
     the same cable lengths, fails this test."""
     position, rotation = _as_poses(position, rotation)
     z = position[:, None, 2] + np.einsum("nk,ik->ni", rotation[:, 2, :], geometry.platform)
-    return np.all(z < geometry.base[:, 2].min(), axis=1)
+    return (z < geometry.base[:, 2].min()).all(axis=1)
 
 
 def tensions_feasible(tensions: np.ndarray, minimum: float, maximum: float) -> np.ndarray:

@@ -10,6 +10,8 @@ way.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 QUANTIZED_SHARE = 0.25  # a column with fewer distinct values than this share of its samples is counted
@@ -20,22 +22,24 @@ def apparent_counts(values: np.ndarray) -> np.ndarray:
     """Per column of ``values`` (n, k): the smallest spacing between its distinct values when
     they are few (counted readings), else 0. (NaNs count as one distinct value and make the
     spacing NaN, as :func:`numpy.unique` and :func:`numpy.diff` of the distinct values would.)"""
-    return _apparent_counts_of_sorted(np.sort(values, axis=0))
+    spacing = _apparent_counts_of_sorted(np.sort(values, axis=0))
+    return np.zeros(values.shape[1:]) if spacing is None else spacing
 
 
-def _apparent_counts_of_sorted(ordered: np.ndarray) -> np.ndarray:
-    """:func:`apparent_counts` of values (n, k) already sorted per column (NaNs last)."""
+def _apparent_counts_of_sorted(ordered: np.ndarray) -> np.ndarray | None:
+    """:func:`apparent_counts` of values (n, k) already sorted per column (NaNs last); None
+    where no column is counted (every spacing 0)."""
     steps = ordered[1:] - ordered[:-1]
     rises = steps > 0.0  # between distinct neighbours (a step to a NaN is none)
     rising = np.add.reduce(rises, axis=0)
     few = QUANTIZED_SHARE * len(ordered)
-    if rising.size and 1 + rising.min() > few:  # every column has more distinct values than few: none counted
-        return np.zeros(ordered.shape[1:])  # the usual case (readings not counted): no spacing to find
+    if rising.size and 1 + min(rising.tolist()) > few:  # every column has more distinct values than few: none counted
+        return None  # the usual case (readings not counted): no spacing to find
     has_nan = np.isnan(ordered[-1])
     distinct = 1 + rising + (has_nan & ~np.isnan(ordered[0]))
     counted = (distinct > 1) & (distinct <= few)
     if not counted.any():
-        return np.zeros(ordered.shape[1:])
+        return None
     spacing = np.where(has_nan, np.nan, np.min(np.where(rises, steps, np.inf), axis=0, initial=np.inf))
     return np.where(counted, spacing, 0.0)
 
@@ -48,7 +52,9 @@ def column_median(values: np.ndarray) -> np.ndarray:
     if values.ndim > 2 or n == 0:
         return np.median(values, axis=0)
     middle = [n // 2 - 1, n // 2] if n % 2 == 0 else [n // 2]
-    return _middle(np.partition(values, middle + [n - 1], axis=0), middle)  # the last: each column's NaN, if any
+    part = values.copy(order="K")  # (what np.partition does, without its wrapping)
+    part.partition(middle + [n - 1], axis=0)  # the last: each column's NaN, if any
+    return _middle(part, middle)
 
 
 def _middle(part: np.ndarray, middle: list[int]) -> np.ndarray:
@@ -57,6 +63,8 @@ def _middle(part: np.ndarray, middle: list[int]) -> np.ndarray:
     median = part[middle[0]] if len(middle) == 1 else (part[middle[0]] + part[middle[1]]) / 2.0
     if part.ndim == 1:  # numpy scalars (a scalar for (n,), as np.median gives), without an array's calls
         return np.float64(np.nan) if np.isnan(part[-1]) else median
+    if part.dtype == float and not math.isnan(sum(part[-1].tolist())):  # no NaN (the floats' sum would be one)
+        return median  # (what np.where gives then, without its copy)
     return np.where(np.isnan(part[-1]), np.nan, median)
 
 
@@ -77,17 +85,26 @@ def robust_average(values: np.ndarray, noise: float | np.ndarray, threshold: flo
         median = _middle(ordered, [n // 2 - 1, n // 2] if n % 2 == 0 else [n // 2])
     else:
         median = column_median(values)
-    deviation = np.abs(values - median)
+    deviation = values - median
+    np.abs(deviation, out=deviation)  # (in place: no second array)
     mad = MAD_TO_SD * column_median(deviation)
     floor = np.maximum(0.5 * noise, resolution) if isinstance(noise, np.ndarray) else max(0.5 * noise, resolution)
     scale = np.maximum(mad, floor)
-    if counts_apparent:
-        scale = np.maximum(scale, _apparent_counts_of_sorted(ordered))
+    spacing = _apparent_counts_of_sorted(ordered) if counts_apparent else None
+    if spacing is not None:  # (none counted: every spacing 0, of which the scale, >= 0 or NaN, is the maximum)
+        scale = np.maximum(scale, spacing)
     keep = deviation <= threshold * scale
     count = np.add.reduce(keep, axis=0)
     total = np.add.reduce(np.where(keep, values, 0.0), axis=0)
-    if n and count.min() > 0:
+    if n and _least(count) > 0:
         mean = total / count
     else:  # a column with none kept keeps its median
         mean = np.where(count > 0, total / np.maximum(count, 1), median)
     return mean, count, mad, keep
+
+
+def _least(counts) -> int:
+    """The least of ``counts`` (a few columns' counts, or one column's as a numpy scalar) by
+    Python's ``min`` on their ints: the array's ``min`` costs several times more."""
+    listed = counts.tolist()
+    return min(listed) if isinstance(listed, list) else listed

@@ -140,9 +140,15 @@ def observations_of(poses: list[RestPose], sensors: SensorSet | None = None) -> 
     stretch = None
     if any(p.stretch is not None for p in poses):
         stretch = np.array([p.stretch if p.stretch is not None else np.ones(m) for p in poses]).reshape(-1, m)
-    values = np.array([p.values for p in poses]).reshape(-1, rows)
-    sigmas = np.array([p.sigmas for p in poses]).reshape(-1, rows)
+    values = _rows_of([p.values for p in poses], rows)
+    sigmas = _rows_of([p.sigmas for p in poses], rows)
     return Observations(values, sigmas, sensors, stretch)
+
+
+def _rows_of(arrays: list, rows: int) -> np.ndarray:
+    """The poses' ``arrays`` (each (rows,)) as (N, rows): for one pose (a new pose's entry) its
+    array itself (the observations copy it) rather than a stack of one."""
+    return (np.asarray(arrays[0]) if len(arrays) == 1 else np.array(arrays)).reshape(-1, rows)
 
 
 @dataclass
@@ -191,6 +197,8 @@ class RestPoseExtractor(ArrayIntake):
         self._stream_gates = [StampGate(settings.max_gap) for _ in range(k)]
         # Pooled lag sums of each row over its dwells: the cables, then the streams' channels.
         self._pools = [NoisePool() for _ in range(self.sensors.rows)]
+        rows = np.arange(self.sensors.rows)  # each stream's pools, in its channels' order
+        self._stream_pools = [[self._pools[r] for r in rows[where].tolist()] for _, where in self.streams]
 
     @property
     def stamp(self) -> float | None:
@@ -380,11 +388,14 @@ class RestPoseExtractor(ArrayIntake):
         first, stop = bisect_left(dwell.stamps, dwell.start), bisect_right(dwell.stamps, dwell.end)
         if stop == first:  # (samples beyond max_samples are not kept: none may be left in the span)
             return self._reject("too_short")
-        stamps = np.array(dwell.stamps[first:stop])
-        m = self.n_cables
-        lengths = np.array(dwell.lengths[first * m : stop * m]).reshape(stop - first, m)  # (n, m) m
+        n, m = (
+            stop - first,
+            self.n_cables,
+        )  # (the floats read in one pass, their count given: a third less than np.array)
+        stamps = np.fromiter(dwell.stamps[first:stop], float, n)
+        lengths = np.fromiter(dwell.lengths[first * m : stop * m], float, n * m).reshape(n, m)  # (n, m) m
         mean_l, count_l, _, keep_l = robust_average(lengths, cables.noise, s.outlier_threshold, cables.resolution)
-        fewest = int(count_l.min())
+        fewest = min(count_l.tolist())  # (a few counts: Python's min is cheaper than the array's)
         if fewest < (1 - s.max_outlier_fraction) * len(lengths):
             return self._reject("too_many_outliers")
         averaged = self._streams_averaged(dwell)
@@ -398,9 +409,11 @@ class RestPoseExtractor(ArrayIntake):
         values, sigmas, counts = np.empty(rows), np.empty(rows), np.empty(rows, dtype=int)
         values[:m], counts[:m] = mean_l, fewest
         sigmas[:m] = _sigmas(pools[:m], cables.noise, sums, cables.resolution)
-        for (stream, where), (mean, count, stream_sums) in zip(self.streams, averaged):
+        for (stream, where), stream_pools, (mean, count, stream_sums) in zip(
+            self.streams, self._stream_pools, averaged
+        ):
             values[where], counts[where] = mean, count
-            sigmas[where] = _sigmas([pools[r] for r in np.arange(rows)[where].tolist()], stream.noise, stream_sums)
+            sigmas[where] = _sigmas(stream_pools, stream.noise, stream_sums)
         efforts = dwell.efforts[first:stop]
         # The tension of a dwell: the mean of its samples' efforts, if every sample had them.
         tensions = None if any(e is None for e in efforts) else np.add.reduce(_stacked(efforts), axis=0) / len(efforts)
@@ -419,9 +432,9 @@ class RestPoseExtractor(ArrayIntake):
             if got is None:
                 return f"{stream.name}_silent"
             mean, count, mad, sums = got
-            if np.any(mad > stream.max_spread):
+            if any(spread > stream.max_spread for spread in mad.tolist()):  # (a channel or few: on floats)
                 return stream.unsteady
-            if count.min() < (1 - s.max_outlier_fraction) * len(block[0]):
+            if min(count.tolist()) < (1 - s.max_outlier_fraction) * len(block[0]):
                 return "too_many_outliers"
             averaged.append((block[2](mean), count, sums))
         return averaged
@@ -453,11 +466,7 @@ class RestPoseExtractor(ArrayIntake):
 
 
 _STAMP, _VALUES = itemgetter(1), itemgetter(2)  # of a stream buffer's sample (epoch, stamp, values)
-
-
-def _epoch_stamp(sample: tuple) -> tuple:
-    """A stream buffer's sample (epoch, stamp, values) by its place in the buffer: (epoch, stamp)."""
-    return sample[:2]
+_epoch_stamp = itemgetter(0, 1)  # a buffer's sample by its place in the buffer: (epoch, stamp) (a bisection's key)
 
 
 def _stacked(rows: list[np.ndarray]) -> np.ndarray:
