@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import importlib
 import math
-from functools import cache, partial
+from functools import partial
 from typing import Callable, Mapping, Sequence
 
 import numpy as np
@@ -144,22 +144,23 @@ def imu_tilt(
         float(a.z),
         msg.linear_acceleration_covariance[0],
     )
-    return one_axis_tilt(_axis(axis))(reading, quaternion_tolerance, min_gravity)
+    return axis_tilts((_axis(axis),), reading, quaternion_tolerance, min_gravity)[0]
 
 
-@cache  # (a handful of axes: the one-message path asks once per message)
 def one_axis_tilt(axis: tuple[float, float, float]) -> Callable[[tuple, float, float], float]:
     """The tilt (radians) of the one unit sensor axis ``axis`` (3 floats) as a function of an
     Imu's reading, the quaternion tolerance and the least gravity (as :func:`axis_tilts`
-    takes them): :func:`coordinate_tilt` for a coordinate axis (the usual case, 'x', 'y' or
-    'z', either way), else :func:`axis_tilts` of that axis alone. The same float either way."""
+    takes them), bound once by a reader: :func:`coordinate_tilt` for a coordinate axis (the
+    usual case, 'x', 'y' or 'z', either way, its zeros of either sign), else
+    :func:`axis_tilts` of that axis alone. The same float either way."""
     nonzero = [k for k, e in enumerate(axis) if e != 0.0]
     if len(nonzero) == 1 and abs(axis[nonzero[0]]) == 1.0:
-        return partial(coordinate_tilt, nonzero[0], axis[nonzero[0]])
-    return partial(_one_of_axis_tilts, (axis,))
+        return partial(coordinate_tilt, tuple(axis), nonzero[0])
+    return partial(_one_of_axis_tilts, (tuple(axis),))
 
 
 def _one_of_axis_tilts(axes, reading: tuple, quaternion_tolerance: float, min_gravity: float) -> float:
+    """:func:`axis_tilts` of one axis (``axes``: that axis alone), its one tilt."""
     return axis_tilts(axes, reading, quaternion_tolerance, min_gravity)[0]
 
 
@@ -221,15 +222,17 @@ def axis_tilts(axes, reading: tuple, quaternion_tolerance: float, min_gravity: f
 
 
 def coordinate_tilt(
-    coordinate: int, sign: float, reading: tuple, quaternion_tolerance: float, min_gravity: float
+    axis: tuple[float, float, float], coordinate: int, reading: tuple, quaternion_tolerance: float, min_gravity: float
 ) -> float:
-    """The tilt (radians) of the sensor axis ``sign`` (1.0 or -1.0) times the coordinate axis
-    ``coordinate`` (0, 1, 2: x, y, z) from an Imu's ``reading``, as :func:`axis_tilts` gives
-    it for that axis, to the last bit, in about half its time: only the one component of the
-    bottom row (or of the specific force) is reckoned. :func:`axis_tilts`' dot product with
-    the axis adds ``0.0 *`` the other two components to ``sign *`` this one: exact, but for
-    the sign of a zero sum, so a zero component goes :func:`axis_tilts` itself."""
+    """The tilt (radians) of the sensor axis ``axis``, the coordinate axis ``coordinate`` (0, 1,
+    2: x, y, z) either way (``axis[coordinate]`` 1.0 or -1.0, the others zeros of either sign),
+    from an Imu's ``reading``, as :func:`axis_tilts` gives it for that axis, to the last bit, in
+    about half its time: only the one component of the bottom row (or of the specific force)
+    is reckoned. :func:`axis_tilts`' dot product with the axis adds the zeros' products with
+    the other two components to ``axis[coordinate] *`` this one: exact, but for the sign of a
+    zero sum, so a zero component goes :func:`axis_tilts` itself."""
     x, y, z, w, orientation_flag, fx, fy, fz, acceleration_flag = reading
+    sign = axis[coordinate]
     if orientation_flag != -1.0:
         norm = _orientation_norm(x, y, z, w, quaternion_tolerance)
         x = x / norm
@@ -248,9 +251,7 @@ def coordinate_tilt(
         component = (fx, fy, fz)[coordinate]
         up = sign * component / _gravity_norm(fx, fy, fz, acceleration_flag, min_gravity)
     if component == 0.0:
-        axis = [0.0, 0.0, 0.0]
-        axis[coordinate] = sign
-        return axis_tilts((tuple(axis),), reading, quaternion_tolerance, min_gravity)[0]
+        return axis_tilts((axis,), reading, quaternion_tolerance, min_gravity)[0]
     return math.asin(-1.0 if up < -1.0 else 1.0 if up > 1.0 else up)
 
 

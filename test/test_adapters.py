@@ -181,19 +181,22 @@ def _readings(rng, n: int) -> list[tuple]:
 
 def test_a_coordinate_axis_tilt_is_the_general_ones_to_the_last_bit():
     rng = np.random.default_rng(7)
-    axes = [(1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0), (-1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, -1.0)]
+    axes = [tuple(sign * e for e in row) for sign in (1.0, -1.0) for row in np.eye(3).tolist()]
+    axes += [(-0.0, 1.0, 0.0), (1.0, -0.0, -0.0), (0.0, -0.0, -1.0)]  # zeros of either sign too
     zeros = 0
     for reading in _readings(rng, 400):
         for axis in axes:
             want = axis_tilts((axis,), reading, 1e-3, 0.98)[0]
-            got = coordinate_tilt(int(np.flatnonzero(axis)[0]), sum(axis), reading, 1e-3, 0.98)
+            got = one_axis_tilt(axis)(reading, 1e-3, 0.98)
             assert np.float64(got).tobytes() == np.float64(want).tobytes(), (reading, axis)
             zeros += want == 0.0
     assert zeros > 20  # the zero components (where the sign of a zero sum differs) were met
-    assert one_axis_tilt((0.0, 1.0, 0.0)).func is coordinate_tilt
-    tilted = (0.0, 0.6, 0.8)
-    reading = _readings(rng, 1)[0]
-    assert one_axis_tilt(tilted)(reading, 1e-3, 0.98) == axis_tilts((tilted,), reading, 1e-3, 0.98)[0]
+    assert all(one_axis_tilt(axis).func is coordinate_tilt for axis in axes)
+    for tilted in [(0.0, 0.6, 0.8), (-0.0, 0.6, 0.8), (0.6, -0.0, -0.8)]:  # the general way, zeros' signs kept
+        assert one_axis_tilt(tilted).func is not coordinate_tilt
+        for reading in _readings(rng, 60):
+            got, want = one_axis_tilt(tilted)(reading, 1e-3, 0.98), axis_tilts((tilted,), reading, 1e-3, 0.98)[0]
+            assert np.float64(got).tobytes() == np.float64(want).tobytes()
 
 
 @pytest.mark.parametrize("coordinate, sign", [(0, 1.0), (1, -1.0), (2, 1.0)])
@@ -211,7 +214,7 @@ def test_a_coordinate_axis_tilt_rejects_what_the_general_one_rejects(coordinate,
         with pytest.raises(Rejected) as general:
             axis_tilts((tuple(axis),), reading, 1e-3, 0.98)
         with pytest.raises(Rejected) as one:
-            coordinate_tilt(coordinate, sign, reading, 1e-3, 0.98)
+            coordinate_tilt(tuple(axis), coordinate, reading, 1e-3, 0.98)
         assert one.value.reason == general.value.reason and str(one.value) == str(general.value)
 
 

@@ -107,3 +107,21 @@ def test_edge_cases_average_as_before(n):
         _assert_same(values, 1e-5, 5.0)
         _assert_same(values, 1e-5, 5.0, resolution=2e-5)
     assert np.any(apparent_counts(counted) > 0) or n < 8  # the counted case is one, or this test proves little
+
+
+def test_float32_samples_are_judged_on_a_float64_scale_and_one_column_counts():
+    # The scale was always promoted to float64 by the counted spacings' maximum (zeros when none
+    # is counted): a far sample at the float32-rounded threshold is judged against the float64
+    # product, as before. A lone column (n,) gives its spacing as a numpy scalar.
+    met = 0
+    for a in np.linspace(0.1, 1, 500).astype(np.float32):
+        values = np.array([0, 0, 0, 0, a, -a, a, -a, 0, 5], np.float32)[:, None]
+        scale = robust_average(values, 0.0, 3.0)[2][0]  # the mad: the scale here (no floor)
+        if float(np.float32(3.0) * scale) > 3.0 * float(scale):
+            values[-1, 0] = np.float32(3.0) * scale  # beyond the float64 threshold, at the float32 one
+            _, count, _, keep = robust_average(values, 0.0, 3.0)
+            assert not keep[-1, 0] and count[0] == 9
+            met += 1
+    assert met > 0
+    assert apparent_counts(np.arange(1.0, 9.0)) == 0.0
+    assert apparent_counts(np.repeat([0.0, 0.5, 1.0], 10)) == 0.5

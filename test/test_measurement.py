@@ -78,18 +78,3 @@ def test_observations_validate():
     for change, match in bad:
         with pytest.raises(InputError, match=match):
             observations(**{**ok, **change})
-
-
-def test_one_rotations_tilts_keep_gammas_sign():
-    # The one-pose tilts keep each gamma's cosine and sine: 0.0 and -0.0 asked in turn give the
-    # many-pose model's numbers each (their sines differ in sign).
-    from cable_calibration.model.sensors.inclinometers import _tilts_of_one
-
-    rotation = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [-0.0, 0.0, 1.0]])  # d gamma: -(-0.0 + 0.0 sin g)
-    for gamma in (0.0, -0.0, 0.0, -0.0, 0.01):
-        readings, _, d_gamma, _ = _tilts_of_one(rotation, gamma, (0.0, 0.0), (1.0, 1.0))
-        many, _, many_gamma, _ = tilt_jacobians(np.stack([rotation, rotation]), gamma)
-        assert (
-            np.array(readings).tobytes() == many[0].tobytes()
-            and np.float64(d_gamma).tobytes() == many_gamma[0, 1].tobytes()
-        )

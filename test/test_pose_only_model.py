@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from cable_calibration.model import eight_cable_robot, paper_robot
+from cable_calibration.model.rotations import from_euler_zyx
 from cable_calibration.model.geometry import FrameConvention
 from cable_calibration.model.measurement import Observations
 from cable_calibration.model import pose_refinement
@@ -18,7 +19,7 @@ from cable_calibration.model.pose_refinement import refine_poses, refine_with_mo
 from cable_calibration.model.pose_solver import solve_poses
 from cable_calibration.model.robot import Physics, Workspace
 from cable_calibration.model.sensors import SensorSet, default_sensors
-from cable_calibration.model.sensors.inclinometers import Inclinometers
+from cable_calibration.model.sensors.inclinometers import Inclinometers, tilt_jacobians
 from cable_calibration.model.sensors.mocap import Mocap
 from cable_calibration.model.sensors.swivels import SwivelEncoders
 from cable_calibration.model.sensors.tracker import Tracker
@@ -259,3 +260,41 @@ def test_one_damped_system_is_the_diagonal_added():
         damping = float(10.0 ** rng.uniform(-12, 10))
         want = jtj + np.diag(damping * jtj.diagonal() + RIDGE)
         assert _damped_system(jtj, damping).tobytes() == want.tobytes()
+
+
+def test_one_rotations_tilts_keep_gammas_sign_and_type():
+    # The one-pose tilts keep each gamma's cosine and sine: 0.0 and -0.0 asked in turn give the
+    # many-pose model's numbers each (their sines differ in sign); a numpy scalar of gamma (a
+    # float32 0.5 is an equal key with another cosine) is reckoned, not taken for the float's.
+    from cable_calibration.model.sensors.inclinometers import _tilts_of_one
+
+    rotation = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [-0.0, 0.0, 1.0]])  # d gamma: -(-0.0 + 0.0 sin g)
+    turned = from_euler_zyx(0.3, 0.2, -0.1)
+    for gamma in (0.0, -0.0, 0.0, -0.0, 0.01, np.float32(0.5), 0.5, np.float64(0.5), np.float32(0.5)):
+        for at in (rotation, turned):
+            readings, _, d_gamma, _ = _tilts_of_one(at, gamma, (0.0, 0.0), (1.0, 1.0))
+            many, _, many_gamma, _ = tilt_jacobians(np.stack([at, at]), gamma)
+            assert (
+                np.array(readings).tobytes() == many[0].tobytes()
+                and np.float64(d_gamma).tobytes() == many_gamma[0, 1].tobytes()
+            ), (gamma, type(gamma))
+
+
+def test_a_one_pose_start_of_any_layout_solves_as_a_contiguous_one():
+    # A one-pose solve keeps its start's residuals and Jacobian without a copy only when they
+    # are C-ordered: a strided start (another summation order in J^T r) is copied as before.
+    rng = np.random.default_rng(1)
+    a, b = rng.standard_normal((30, 6)), rng.standard_normal(30)
+
+    def fun(index, position, rotation):
+        x = np.concatenate([position, rotation[:, :, 0]], axis=1)
+        return x @ a.T - b, np.broadcast_to(a, (len(index), 30, 6)).copy()
+
+    p0, r0 = np.zeros((1, 3)), np.eye(3)[None]
+    res, jac = fun([0], p0, r0)
+    wide_res, wide_jac = np.zeros((1, 60)), np.zeros((1, 60, 12))
+    wide_res[:, ::2], wide_jac[:, ::2, ::2] = res, jac
+    strided = solve_poses(fun, p0, r0, start=(wide_res[:, ::2], wide_jac[:, ::2, ::2]))
+    contiguous = solve_poses(fun, p0, r0, start=(res, jac))
+    for x, y in zip(strided[:3], contiguous[:3]):
+        assert x.tobytes() == y.tobytes()

@@ -107,6 +107,7 @@ def refine_with_model(
 
 
 def _each_pose(start: np.ndarray, shape: tuple) -> np.ndarray:
-    """``start`` broadcast to one per pose (``shape``), as ``np.broadcast_to``; one pose's start
-    ((3,) or (3, 3)) for one pose as a view with an axis in front, without its wrapping."""
+    """``start`` broadcast to one per pose (``shape``) by ``np.broadcast_to`` (a read-only
+    view); one pose's start ((3,) or (3, 3)) for one pose as a view with an axis in front,
+    without its wrapping (writable, but :func:`~.pose_solver.solve_poses` copies it first)."""
     return start[None] if shape[0] == 1 and start.shape == shape[1:] else np.broadcast_to(start, shape)

@@ -120,11 +120,19 @@ def solve_poses(
     n = position.shape[0]
     if start is None:
         res, jac = fun(np.arange(n), position, rotation)
-    else:  # (copies for many poses, whose solve writes into them; a one-pose solve never does)
-        held = np.asarray if n == 1 else np.array
-        res, jac = held(start[0]), held(start[1])
+    else:
+        res, jac = _held(start[0], n), _held(start[1], n)
     solve = _solve_one if n == 1 else _solve_many
     return solve(fun, position, rotation, res, jac, cost_tol, rtol, max_iterations, skip_small_steps)
+
+
+def _held(given, n: int) -> np.ndarray:
+    """A start's residuals or Jacobian as the solve keeps them: a copy (``np.array``), which a
+    many-pose solve writes into; for one pose, which never writes into them, a C-ordered array
+    itself (a copy would have its layout: the same products and sums)."""
+    if n == 1 and isinstance(given, np.ndarray) and given.flags.c_contiguous:
+        return given
+    return np.array(given)
 
 
 def _solve_many(fun, position, rotation, res, jac, cost_tol, rtol, max_iterations, skip_small_steps):

@@ -33,7 +33,7 @@ def _apparent_counts_of_sorted(ordered: np.ndarray) -> np.ndarray | None:
     rises = steps > 0.0  # between distinct neighbours (a step to a NaN is none)
     rising = np.add.reduce(rises, axis=0)
     few = QUANTIZED_SHARE * len(ordered)
-    if rising.size and 1 + min(rising.tolist()) > few:  # every column has more distinct values than few: none counted
+    if rising.size and 1 + least_count(rising) > few:  # every column has more distinct values than few: none counted
         return None  # the usual case (readings not counted): no spacing to find
     has_nan = np.isnan(ordered[-1])
     distinct = 1 + rising + (has_nan & ~np.isnan(ordered[0]))
@@ -90,20 +90,23 @@ def robust_average(values: np.ndarray, noise: float | np.ndarray, threshold: flo
     mad = MAD_TO_SD * column_median(deviation)
     floor = np.maximum(0.5 * noise, resolution) if isinstance(noise, np.ndarray) else max(0.5 * noise, resolution)
     scale = np.maximum(mad, floor)
-    spacing = _apparent_counts_of_sorted(ordered) if counts_apparent else None
-    if spacing is not None:  # (none counted: every spacing 0, of which the scale, >= 0 or NaN, is the maximum)
-        scale = np.maximum(scale, spacing)
+    if counts_apparent:
+        spacing = _apparent_counts_of_sorted(ordered)
+        # None counted: every spacing 0, of which a float64 scale (>= 0 or NaN) is the maximum
+        # as it is; a scale of another dtype is promoted by that maximum, as it always was.
+        if spacing is not None or scale.dtype != np.float64:
+            scale = np.maximum(scale, np.zeros(ordered.shape[1:]) if spacing is None else spacing)
     keep = deviation <= threshold * scale
     count = np.add.reduce(keep, axis=0)
     total = np.add.reduce(np.where(keep, values, 0.0), axis=0)
-    if n and _least(count) > 0:
+    if n and least_count(count) > 0:
         mean = total / count
     else:  # a column with none kept keeps its median
         mean = np.where(count > 0, total / np.maximum(count, 1), median)
     return mean, count, mad, keep
 
 
-def _least(counts) -> int:
+def least_count(counts) -> int:
     """The least of ``counts`` (a few columns' counts, or one column's as a numpy scalar) by
     Python's ``min`` on their ints: the array's ``min`` costs several times more."""
     listed = counts.tolist()

@@ -38,7 +38,7 @@ import numpy as np
 from ..model.measurement import Observations
 from ..model.sensors import SensorSet, default_sensors
 from ..setting import setting
-from .dwell_average import robust_average
+from .dwell_average import least_count, robust_average
 from .dwell_noise import NoisePool, dwell_sigma, lag_sums
 from .rest_arrays import PRUNE_ABOVE, SUSPECTS_FOR_MOTION, ArrayIntake
 from .stamp_gate import StampGate
@@ -388,14 +388,12 @@ class RestPoseExtractor(ArrayIntake):
         first, stop = bisect_left(dwell.stamps, dwell.start), bisect_right(dwell.stamps, dwell.end)
         if stop == first:  # (samples beyond max_samples are not kept: none may be left in the span)
             return self._reject("too_short")
-        n, m = (
-            stop - first,
-            self.n_cables,
-        )  # (the floats read in one pass, their count given: a third less than np.array)
+        n, m = stop - first, self.n_cables
+        # (the floats read in one pass, their count given: a third less than np.array's)
         stamps = np.fromiter(dwell.stamps[first:stop], float, n)
         lengths = np.fromiter(dwell.lengths[first * m : stop * m], float, n * m).reshape(n, m)  # (n, m) m
         mean_l, count_l, _, keep_l = robust_average(lengths, cables.noise, s.outlier_threshold, cables.resolution)
-        fewest = min(count_l.tolist())  # (a few counts: Python's min is cheaper than the array's)
+        fewest = least_count(count_l)
         if fewest < (1 - s.max_outlier_fraction) * len(lengths):
             return self._reject("too_many_outliers")
         averaged = self._streams_averaged(dwell)
@@ -434,7 +432,7 @@ class RestPoseExtractor(ArrayIntake):
             mean, count, mad, sums = got
             if any(spread > stream.max_spread for spread in mad.tolist()):  # (a channel or few: on floats)
                 return stream.unsteady
-            if min(count.tolist()) < (1 - s.max_outlier_fraction) * len(block[0]):
+            if least_count(count) < (1 - s.max_outlier_fraction) * len(block[0]):
                 return "too_many_outliers"
             averaged.append((block[2](mean), count, sums))
         return averaged

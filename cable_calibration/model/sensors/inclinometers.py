@@ -110,7 +110,10 @@ def _tilts_of_one(rotation: np.ndarray, gamma: float, bias, scale):
     fifth of the small arrays' cost: the two readings, their slopes by (dw_x, dw_y) (2 x 2),
     the second reading's derivative by gamma and the two angles."""
     (r00, r01, _), (r10, r11, _), (r20, r21, _) = rotation.tolist()
-    cos_g, sin_g = _cos_sin(gamma, math.copysign(1.0, gamma))
+    if type(gamma) is float:  # (kept per value and sign; another type, numpy's scalars, reckoned each time)
+        cos_g, sin_g = _cos_sin(gamma, math.copysign(1.0, gamma))
+    else:
+        cos_g, sin_g = float(np.cos(gamma)), float(np.sin(gamma))
     k1, k2 = float(scale[0]), float(scale[1])
     s2 = r21 * cos_g - r20 * sin_g
     inv1 = k1 / math.sqrt(max(1.0 - r20 * r20, 1e-12))
@@ -126,9 +129,10 @@ def _tilts_of_one(rotation: np.ndarray, gamma: float, bias, scale):
 
 @functools.lru_cache(maxsize=64)
 def _cos_sin(gamma: float, _sign: float) -> tuple[float, float]:
-    """``cos`` and ``sin`` of ``gamma`` by numpy's functions (those of the many-pose model), as
-    floats, kept: every one-pose evaluation of a geometry asks for its gamma's. (Keyed by the
-    sign too: 0.0 and -0.0 are one key alone, and their sines differ in sign.)"""
+    """``cos`` and ``sin`` of ``gamma`` (a Python float) by numpy's functions (those of the
+    many-pose model), as floats, kept: every one-pose evaluation of a geometry asks for its
+    gamma's. (Keyed by the sign too: 0.0 and -0.0 are one key alone, and their sines differ in
+    sign; floats only: numpy's scalars of other precisions are equal keys with other sines.)"""
     return float(np.cos(gamma)), float(np.sin(gamma))
 
 
