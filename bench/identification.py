@@ -66,7 +66,8 @@ from cable_calibration.model import eight_cable_robot, paper_robot  # noqa: E402
 from cable_calibration.model.geometry import FrameConvention, Geometry  # noqa: E402
 from cable_calibration.model.kinematics import direct_kinematics  # noqa: E402
 from cable_calibration.model.measurement import predict  # noqa: E402
-from cable_calibration.model.sensors.inclinometers import errors_of, tilts  # noqa: E402
+from cable_calibration.model.sensors.inclinometers import errors_of  # noqa: E402
+from cable_calibration.model.sensors.tilt_model import tilts  # noqa: E402
 from cable_calibration.model.pose_solver import apply_pose_increment  # noqa: E402
 from cable_calibration.model.robot import Workspace  # noqa: E402
 from cable_calibration.sim.simulation import simulate_calibration  # noqa: E402

@@ -13,7 +13,7 @@ from cable_calibration.io.settings import Settings
 from cable_calibration.io.state_file import load_state, save_state
 from cable_calibration.model.geometry import LENGTH_SLICE as LENGTHS
 from cable_calibration.model.kinematics import encoder_readings
-from cable_calibration.model.sensors.inclinometers import tilts
+from cable_calibration.model.sensors.tilt_model import tilts
 from cable_calibration.model.robot import Noise
 from cable_calibration.online.calibrator import Calibrator
 from cable_calibration.online.trial import for_parent, run_job

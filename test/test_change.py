@@ -19,7 +19,7 @@ from cable_calibration.io.settings import Settings
 from cable_calibration.io.state_file import load_saved, save_state
 from cable_calibration.model.geometry import FrameConvention
 from cable_calibration.model.measurement import predict
-from cable_calibration.model.sensors.inclinometers import tilts
+from cable_calibration.model.sensors.tilt_model import tilts
 from cable_calibration.model.paper_robot import true_geometry
 from cable_calibration.model.pose_refinement import refine_poses
 from cable_calibration.online.calibrator import Calibrator

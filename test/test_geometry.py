@@ -15,7 +15,8 @@ from cable_calibration.model.geometry import (
     to_convention,
 )
 from cable_calibration.model.kinematics import cable_lengths
-from cable_calibration.model.sensors.inclinometers import errors_of, tilts, with_errors
+from cable_calibration.model.sensors.inclinometers import errors_of, with_errors
+from cable_calibration.model.sensors.tilt_model import tilts
 from cable_calibration.model.rotations import rot_z
 
 

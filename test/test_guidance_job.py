@@ -8,7 +8,8 @@ import numpy as np
 from cable_calibration.estimation.observability import information_factors
 from cable_calibration.io.settings import Settings
 from cable_calibration.model.kinematics import encoder_readings
-from cable_calibration.model.sensors.inclinometers import errors_of, tilts
+from cable_calibration.model.sensors.inclinometers import errors_of
+from cable_calibration.model.sensors.tilt_model import tilts
 from cable_calibration.model.workspace_poses import sample_poses
 from cable_calibration.online.calibrator import Calibrator
 from cable_calibration.online.change_detection import Change, GroupChange, parameter_groups

@@ -7,7 +7,7 @@ from cable_calibration.errors import InputError
 from cable_calibration.model.geometry import Geometry
 from cable_calibration.estimation.identifiability import PAPER_FIXED, analyze, check_fixed_set, gauge_basis
 from cable_calibration.model.kinematics import cable_lengths
-from cable_calibration.model.sensors.inclinometers import tilts
+from cable_calibration.model.sensors.tilt_model import tilts
 from cable_calibration.estimation.observability import information_factors
 from cable_calibration.model.rotations import rot_z
 

@@ -21,7 +21,7 @@ from cable_calibration.intake.replay import replay
 from cable_calibration.io.settings import Settings
 from cable_calibration.model.geometry import BIAS_SLICE, PARAM_NAMES, SCALE_SLICE, FrameConvention
 from cable_calibration.model.kinematics import encoder_readings
-from cable_calibration.model.sensors.inclinometers import angles_to_axes
+from cable_calibration.model.sensors.tilt_model import angles_to_axes
 from cable_calibration.sim.simulation import sample_poses
 
 BIAS = np.deg2rad([0.02, -0.015])  # rad

@@ -5,7 +5,8 @@ from helpers import central_differences, observations, pose_differences
 from cable_calibration.errors import InputError
 from cable_calibration.model.geometry import BIAS_SLICE, GAMMA_INDEX, N_PARAMS, SCALE_SLICE, Geometry
 from cable_calibration.model.measurement import predict
-from cable_calibration.model.sensors.inclinometers import angles_to_axes, tilt_jacobians, tilts, with_errors
+from cable_calibration.model.sensors.inclinometers import with_errors
+from cable_calibration.model.sensors.tilt_model import angles_to_axes, tilt_jacobians, tilts
 
 BIAS = np.array([3e-4, -2.5e-4])  # rad
 SCALE = np.array([1.0004, 0.9997])

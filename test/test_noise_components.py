@@ -25,7 +25,7 @@ from cable_calibration.estimation.noise_components import (
 )
 from cable_calibration.model.kinematics import encoder_readings
 from cable_calibration.model.measurement import predict
-from cable_calibration.model.sensors.inclinometers import tilts
+from cable_calibration.model.sensors.tilt_model import tilts
 from cable_calibration.sim.simulation import measure, sample_poses
 
 LINEAR = IdentificationOptions(loss="linear", max_chi2_dof=1e9)

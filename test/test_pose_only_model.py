@@ -19,7 +19,8 @@ from cable_calibration.model.pose_refinement import refine_poses, refine_with_mo
 from cable_calibration.model.pose_solver import solve_poses
 from cable_calibration.model.robot import Physics, Workspace
 from cable_calibration.model.sensors import SensorSet, default_sensors
-from cable_calibration.model.sensors.inclinometers import Inclinometers, tilt_jacobians
+from cable_calibration.model.sensors.inclinometers import Inclinometers
+from cable_calibration.model.sensors.tilt_model import tilt_jacobians
 from cable_calibration.model.sensors.mocap import Mocap
 from cable_calibration.model.sensors.swivels import SwivelEncoders
 from cable_calibration.model.sensors.tracker import Tracker
@@ -266,13 +267,13 @@ def test_one_rotations_tilts_keep_gammas_sign_and_type():
     # The one-pose tilts keep each gamma's cosine and sine: 0.0 and -0.0 asked in turn give the
     # many-pose model's numbers each (their sines differ in sign); a numpy scalar of gamma (a
     # float32 0.5 is an equal key with another cosine) is reckoned, not taken for the float's.
-    from cable_calibration.model.sensors.inclinometers import _tilts_of_one
+    from cable_calibration.model.sensors.tilt_model import tilts_of_one
 
     rotation = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [-0.0, 0.0, 1.0]])  # d gamma: -(-0.0 + 0.0 sin g)
     turned = from_euler_zyx(0.3, 0.2, -0.1)
     for gamma in (0.0, -0.0, 0.0, -0.0, 0.01, np.float32(0.5), 0.5, np.float64(0.5), np.float32(0.5)):
         for at in (rotation, turned):
-            readings, _, d_gamma, _ = _tilts_of_one(at, gamma, (0.0, 0.0), (1.0, 1.0))
+            readings, _, d_gamma, _ = tilts_of_one(at, gamma, (0.0, 0.0), (1.0, 1.0))
             many, _, many_gamma, _ = tilt_jacobians(np.stack([at, at]), gamma)
             assert (
                 np.array(readings).tobytes() == many[0].tobytes()

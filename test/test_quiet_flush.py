@@ -6,7 +6,7 @@ import numpy as np
 from cable_calibration.model.sensors.inclinometers import errors_of
 from cable_calibration.io.settings import Settings
 from cable_calibration.model.kinematics import encoder_readings
-from cable_calibration.model.sensors.inclinometers import tilts
+from cable_calibration.model.sensors.tilt_model import tilts
 from cable_calibration.model.robot import Noise
 from cable_calibration.online.calibrator import Calibrator
 from cable_calibration.online.quiet_flush import QuietFlush

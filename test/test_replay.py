@@ -10,7 +10,7 @@ from cable_calibration.model.sensors.inclinometers import errors_of
 from cable_calibration.cli.main import main
 from cable_calibration.model import paper_robot
 from cable_calibration.model.kinematics import encoder_readings
-from cable_calibration.model.sensors.inclinometers import tilts
+from cable_calibration.model.sensors.tilt_model import tilts
 from cable_calibration.io.params_files import read_params_file
 from cable_calibration.io.settings import Settings
 from cable_calibration.errors import BagError

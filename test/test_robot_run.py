@@ -6,7 +6,8 @@ import pytest
 
 from cable_calibration.errors import InputError
 from cable_calibration.model.kinematics import encoder_readings
-from cable_calibration.model.sensors.inclinometers import errors_of, tilts
+from cable_calibration.model.sensors.inclinometers import errors_of
+from cable_calibration.model.sensors.tilt_model import tilts
 from cable_calibration.model.robot import Physics
 from cable_calibration.sim.change_spec import parse_change
 from cable_calibration.sim.driven_robot import DrivenRobot

@@ -16,7 +16,7 @@ from cable_calibration.model.sensors.inclinometers import errors_of
 from cable_calibration.intake.router import IMU, JOINT_STATE, MessageRouter
 from cable_calibration.io.settings import Settings
 from cable_calibration.model.kinematics import encoder_readings
-from cable_calibration.model.sensors.inclinometers import tilts
+from cable_calibration.model.sensors.tilt_model import tilts
 from cable_calibration.online.calibrator import Calibrator
 from cable_calibration.sim.simulation import sample_poses
 

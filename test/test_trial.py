@@ -14,7 +14,7 @@ from cable_calibration.estimation.noise_components import scaled
 from cable_calibration.estimation.observability import information_factors
 from cable_calibration.io.settings import Settings
 from cable_calibration.model import eight_cable_robot
-from cable_calibration.model.sensors.inclinometers import tilts
+from cable_calibration.model.sensors.tilt_model import tilts
 from cable_calibration.model.robot import Noise
 from cable_calibration.online.calibrator import Calibrator
 from cable_calibration.online.rest_poses import RestPose
