@@ -144,10 +144,10 @@ class MessageRouter:
 
     def take_values(self, topic: str, streams: Sequence[int], stamp: float, values: Sequence) -> list[RestPose]:
         """An accepted message's values on ``topic``, one per stream of ``streams`` (stream
-        indices, in that order; :mod:`.known_layouts` binds them per topic), stamp in s."""
-        self.accepted[topic] += 1
+        indices, in that order; :mod:`.known_layouts` binds them per topic of several), stamp in s."""
         if len(streams) == 1:  # (one stream a topic, the usual case: no list to gather into)
-            return self.calibrator.add_sample(streams[0], stamp, values[0])
+            return self.take_value(topic, streams[0], stamp, values[0])
+        self.accepted[topic] += 1
         done: list[RestPose] = []
         for k, value in zip(streams, values):
             done += self.calibrator.add_sample(k, stamp, value)
@@ -156,7 +156,8 @@ class MessageRouter:
     def take_value(self, topic: str, stream: int, stamp: float, value) -> list[RestPose]:
         """An accepted message's value of the one stream ``stream`` on ``topic`` (stamp s):
         :meth:`take_values` of one stream, without the lists (:mod:`.known_layouts` binds it
-        for a topic of one stream, the usual case)."""
+        for a topic of one stream, the usual case, and :meth:`take_values` passes such a
+        topic's value on to it)."""
         self.accepted[topic] += 1
         return self.calibrator.add_sample(stream, stamp, value)
 
